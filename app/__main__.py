@@ -1,0 +1,165 @@
+"""``pop3d-app``: open a sequence (or the demo) in the desktop app.
+
+Usage::
+
+    pop3d-app PATH                     # a sequence folder or a dataset root
+    pop3d-app --demo                   # generate (once, cached) and open a synthetic session
+    pop3d-app --demo --screenshot shot.png   # render everything, save the window, exit 0
+
+System libraries are checked before Qt is imported, so a missing one gives
+the Debian packages to install instead of a Qt abort.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import sys
+import time
+from pathlib import Path
+
+__all__ = ["main", "demo_path"]
+
+_T0 = time.perf_counter()
+DEMO_VERSION = "demo-v1"
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="pop3d-app", description=__doc__.split("\n\n")[0])
+    p.add_argument("path", nargs="?", help="sequence folder or dataset root")
+    p.add_argument("--demo", action="store_true",
+                   help="open the synthetic demo session (generated once into the cache folder)")
+    p.add_argument("--demo-dir", type=Path, default=None,
+                   help="where the demo lives (default: $XDG_CACHE_HOME/pop3d/%s)" % DEMO_VERSION)
+    p.add_argument("--workspace", type=Path, default=None, help="workspace folder (default: POP3DAP_Data)")
+    p.add_argument("--frame", type=int, default=0, help="frame to show first")
+    p.add_argument("--size", default="1800x1000", help="window size WxH (default 1800x1000)")
+    p.add_argument("--screenshot", type=Path, default=None, metavar="FILE.png",
+                   help="wait until every panel has rendered, save the whole window as PNG, exit")
+    p.add_argument("--timeout", type=float, default=120.0,
+                   help="seconds --screenshot waits for the panels (default 120)")
+    p.add_argument("--timing", action="store_true",
+                   help="print start-up timings (s since start) as JSON on stdout")
+    return p
+
+
+def demo_path(where: Path | None = None, log=print) -> Path:
+    """The demo sequence folder, synthesised on first use (3 birds, 10 s, 960x540).
+
+    Generation writes into a temporary folder next to the target and renames it,
+    so an interrupted run never leaves a half-made demo behind.
+    """
+    if where is None:
+        cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+        where = cache / "pop3d" / DEMO_VERSION
+    where = Path(where)
+    done = where / "DONE"
+    if not done.exists():
+        from pop3d.synth import synthesize
+
+        log(f"pop3d-app: generating the demo session in {where} (once)...")
+        tmp = where.with_name(where.name + f".tmp{os.getpid()}")
+        shutil.rmtree(tmp, ignore_errors=True)
+        synthesize(tmp, birds=3, seconds=10, seed=1, resolution=(960, 540))
+        (tmp / "DONE").write_text("ok\n")
+        if where.exists():
+            shutil.rmtree(where)
+        tmp.rename(where)
+    return _only_sequence(where)
+
+
+def _only_sequence(root: Path) -> Path:
+    from pop3d.io.dataset import resolve_sequence_dir
+
+    return resolve_sequence_dir(root)
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise SystemExit(f"pop3d-app: --size must be WxH, got {text!r}") from None
+    return w, h
+
+
+def main(argv=None) -> int:
+    """Entry point of ``pop3d-app``; returns the exit code."""
+    args = _parser().parse_args(argv)
+    if not args.demo and not args.path:
+        _parser().error("give a PATH or --demo")
+    from .gl_check import check_system, configure_vtk
+
+    check = check_system()
+    if not check.ok:
+        print(check.message(), file=sys.stderr)
+        return 3
+    vtk_ok, vtk_reason = configure_vtk()
+    try:
+        from PySide6 import QtWidgets
+    except ImportError as exc:
+        print(f"pop3d-app: the GUI extra is not installed ({exc}): pip install 'pop3d[gui]'",
+              file=sys.stderr)
+        return 3
+    from pop3d.errors import Pop3dError
+
+    timings = {}
+    try:
+        path = demo_path(args.demo_dir, log=lambda m: print(m, file=sys.stderr)) if args.demo \
+            else Path(args.path)
+        timings["demo_ready_s"] = time.perf_counter() - _T0
+        app = QtWidgets.QApplication.instance() or QtWidgets.QApplication(sys.argv[:1])
+        app.setApplicationName("pop3d")
+        from pop3d.state.session import Session
+
+        session = Session.open(path, workspace=args.workspace)
+    except Pop3dError as exc:
+        print(f"pop3d-app: {exc}", file=sys.stderr)
+        return 2
+    return _run(app, session, args, vtk_ok, vtk_reason, timings)
+
+
+def _run(app, session, args, vtk_ok, vtk_reason, timings) -> int:
+    from PySide6 import QtCore
+
+    from .main_window import MainWindow
+
+    win = MainWindow(session, vtk=vtk_ok, vtk_reason=vtk_reason)
+    win.resize(*_size(args.size))
+    session.playhead.frame = args.frame
+    win.show()
+    result = {"rc": 0}
+
+    def on_settled(frame: int) -> None:
+        if "first_frame_s" not in timings:
+            timings["first_frame_s"] = time.perf_counter() - _T0
+            if args.timing:
+                print(json.dumps({k: round(v, 3) for k, v in timings.items()}), flush=True)
+        if args.screenshot is not None and not result.get("saved"):
+            result["saved"] = True
+            QtCore.QTimer.singleShot(0, lambda: finish(0))
+
+    def finish(rc: int) -> None:
+        if rc:
+            print(f"pop3d-app: panels did not all render within {args.timeout:g} s "
+                  f"(shown: {win.frames_shown()}); saving what is there", file=sys.stderr)
+        win.save_screenshot(args.screenshot)
+        print(f"pop3d-app: wrote {args.screenshot}", file=sys.stderr)
+        result["rc"] = rc
+        win.close()
+        app.quit()
+
+    win.settled.connect(on_settled)
+    if args.screenshot is not None:
+        timer = QtCore.QTimer(win)
+        timer.setSingleShot(True)
+        timer.timeout.connect(lambda: None if result.get("saved") else (result.update(saved=True), finish(1)))
+        timer.start(int(args.timeout * 1000))
+    QtCore.QTimer.singleShot(0, win._check_settled)
+    rc = app.exec()
+    return result["rc"] or rc
+
+
+if __name__ == "__main__":
+    sys.exit(main())

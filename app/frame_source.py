@@ -1,0 +1,113 @@
+"""FrameSource: the Qt side of one camera's :class:`pop3d.video.worker.DecodeWorker`.
+
+The worker decodes in its own thread and calls back in that thread; this
+adapter turns the callbacks into Qt signals delivered to the GUI thread
+(queued connections), so widgets are only ever touched on the GUI thread.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from PySide6 import QtCore
+
+__all__ = ["FrameSource", "view_size_for"]
+
+
+def view_size_for(size, max_width: int = 960) -> tuple[int, int]:
+    """Decode size for a video of ``size`` (W, H): the original, or scaled to ``max_width``.
+
+    Both sides are kept even (the decoder's reformat prefers it).
+    """
+    w, h = int(size[0]), int(size[1])
+    if w <= max_width:
+        return w, h
+    s = max_width / w
+    return max_width, max(2, int(round(h * s / 2)) * 2)
+
+
+class FrameSource(QtCore.QObject):
+    """Decoded frames of one camera, delivered on the GUI thread.
+
+    Parameters
+    ----------
+    path : str or Path
+        Video file (original or proxy).
+    camera : int
+        Camera index (passed back in the signals).
+    max_width : int
+        Frames are decoded at most this wide (the decoder scales them).
+    worker_kwargs : dict, optional
+        Passed to ``DecodeWorker`` (cache size, read-ahead, threads).
+    parent : QObject, optional
+
+    Signals
+    -------
+    frame_ready(int frame, object image)
+        A frame asked for with :meth:`request` that was not cached;
+        image (H, W, 3) uint8 RGB.
+    failed(int frame, str message)
+        Decoding failed.
+    """
+
+    frame_ready = QtCore.Signal(int, object)
+    failed = QtCore.Signal(int, str)
+    _from_worker = QtCore.Signal(int, int, object)
+    _error_from_worker = QtCore.Signal(int, int, str)
+
+    def __init__(self, path, camera: int = 0, max_width: int = 960, worker_kwargs=None,
+                 parent=None) -> None:
+        super().__init__(parent)
+        from pop3d.video.worker import DecodeWorker
+        from pop3d.video.index import load_index
+
+        self.path = Path(path)
+        self.camera = int(camera)
+        index = load_index(self.path)
+        kwargs = dict(threads=1, cache_frames=240, read_ahead=30, read_behind=30)
+        kwargs.update(worker_kwargs or {})
+        self._from_worker.connect(self._deliver, QtCore.Qt.ConnectionType.QueuedConnection)
+        self._error_from_worker.connect(self._deliver_error, QtCore.Qt.ConnectionType.QueuedConnection)
+        self.worker = DecodeWorker(self.path, camera=self.camera, on_frame=self._on_frame,
+                                   on_error=self._on_error, index=index,
+                                   view_size=view_size_for(index.size, max_width), **kwargs)
+
+    @property
+    def n_frames(self) -> int:
+        """Frames in the video."""
+        return int(self.worker.n_frames)
+
+    @property
+    def size(self) -> tuple[int, int]:
+        """Size (W, H) of the video file in px."""
+        return tuple(self.worker.size)
+
+    def request(self, frame: int) -> np.ndarray | None:
+        """Ask for ``frame``: the image now if cached, else None and ``frame_ready`` later."""
+        return self.worker.request(int(frame))
+
+    def read(self, frame: int, timeout: float = 30.0) -> np.ndarray:
+        """Blocking read (benchmarks and screenshots)."""
+        return self.worker.read(int(frame), timeout=timeout)
+
+    def close(self) -> None:
+        """Stop the decode thread and close the video."""
+        self.worker.on_frame = None
+        self.worker.on_error = None
+        self.worker.close()
+
+    # worker thread -> GUI thread
+    def _on_frame(self, _camera: int, frame: int, image: np.ndarray) -> None:
+        self._from_worker.emit(self.camera, int(frame), image)
+
+    def _on_error(self, _camera: int, frame: int, exc: Exception) -> None:
+        self._error_from_worker.emit(self.camera, int(frame), str(exc))
+
+    @QtCore.Slot(int, int, object)
+    def _deliver(self, _camera: int, frame: int, image) -> None:
+        self.frame_ready.emit(frame, image)
+
+    @QtCore.Slot(int, int, str)
+    def _deliver_error(self, _camera: int, frame: int, message: str) -> None:
+        self.failed.emit(frame, message)

@@ -1,0 +1,279 @@
+"""MainWindow: the video grid, the 3D panel, the timeline and the transport bar of one session.
+
+Layout: video grid (left) and 3D panel (right) over the timeline, with the
+transport bar at the bottom. Every panel follows the session's Playhead; the
+window reports when all of them show the current frame (:attr:`settled`),
+which the screenshot path and the tests wait on.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import numpy as np
+from PySide6 import QtCore, QtGui, QtWidgets
+
+from .frame_source import FrameSource
+from .timeline_view import TimelineView
+from .transport_bar import TransportBar
+from .video_grid import VideoGrid
+from .video_view import OVERLAYS
+
+__all__ = ["MainWindow"]
+
+log = logging.getLogger(__name__)
+
+_OVERLAY_KEYS = {"keypoints": "K", "skeleton": "S", "markers": "M", "boxes": "B", "predictions": "D"}
+
+
+class MainWindow(QtWidgets.QMainWindow):
+    """The app window over one :class:`~pop3d.state.session.Session`.
+
+    Parameters
+    ----------
+    session : Session
+    sources : list of FrameSource or None, optional
+        One per camera; by default opened from the sequence's video paths.
+    vtk : bool
+        Show the VTK 3D panel (False: a note explaining why not).
+    vtk_reason : str
+        Shown instead of the panel when ``vtk`` is False.
+
+    Signals
+    -------
+    settled(int)
+        Every panel shows this frame (the current one).
+    """
+
+    settled = QtCore.Signal(int)
+
+    def __init__(self, session, sources=None, vtk: bool = True, vtk_reason: str = "",
+                 parent=None) -> None:
+        super().__init__(parent)
+        self.session = session
+        self.setWindowTitle(f"pop3d - {getattr(session.sequence, 'name', '')}")
+        self.sources = self._open_sources(session) if sources is None else list(sources)
+        self.grid = VideoGrid(session, self.sources, self)
+        self.scene = self._make_scene(vtk, vtk_reason)
+        self.timeline = TimelineView(session, self)
+        self.transport = TransportBar(session, self)
+        self._layout_panels()
+        self._build_menus()
+        self._status = QtWidgets.QLabel(self)
+        self.statusBar().addPermanentWidget(self._status)
+        session.playhead.frame_changed.connect(self._on_frame_changed)
+        session.selection_changed.connect(self._on_selection_changed)
+        self.grid.frame_shown.connect(self._check_settled)
+        if self.scene is not None and hasattr(self.scene, "rendered"):
+            self.scene.rendered.connect(self._check_settled)
+        self._on_frame_changed(session.playhead.frame)
+
+    # ------------------------------------------------------------ public
+    def is_settled(self) -> bool:
+        """True when views, 3D panel and timeline all show the current frame."""
+        f = self.session.playhead.frame
+        scene_ok = self.scene is None or not hasattr(self.scene, "rendered_frame") \
+            or self.scene.rendered_frame == f
+        return self.grid.all_shown(f) and scene_ok and self.timeline.drawn_frame == f
+
+    def frames_shown(self) -> dict[str, int]:
+        """Frame each panel shows, by panel name."""
+        out = {v.cam.name or f"view{v.camera}": v.shown_frame for v in self.grid.views}
+        if self.scene is not None and hasattr(self.scene, "rendered_frame"):
+            out["3d"] = self.scene.rendered_frame
+        out["timeline"] = self.timeline.drawn_frame
+        out["spinbox"] = self.transport._spin.value()
+        out["slider"] = self.transport._slider.value()
+        return out
+
+    def grab_composite(self) -> QtGui.QImage:
+        """The whole window as an image, with the VTK panel pasted in.
+
+        ``QWidget.grab`` cannot capture the VTK panel (it paints outside Qt);
+        its pixels are read with vtkWindowToImageFilter and drawn over the grab.
+        """
+        img = self.grab().toImage().convertToFormat(QtGui.QImage.Format.Format_RGB888)
+        if self.scene is not None and hasattr(self.scene, "grab_image") and self.scene.isVisible():
+            self.scene.render_now()
+            arr = np.ascontiguousarray(self.scene.grab_image())
+            h, w = arr.shape[:2]
+            panel = QtGui.QImage(arr.data, w, h, 3 * w, QtGui.QImage.Format.Format_RGB888).copy()
+            dpr = img.devicePixelRatio() or 1.0
+            top_left = self.scene.mapTo(self, QtCore.QPoint(0, 0))
+            target = QtCore.QRectF(top_left.x() * dpr, top_left.y() * dpr,
+                                   self.scene.width() * dpr, self.scene.height() * dpr)
+            painter = QtGui.QPainter(img)
+            painter.drawImage(target, panel)
+            painter.end()
+        return img
+
+    def save_screenshot(self, path) -> Path:
+        """Write :meth:`grab_composite` to a PNG (atomically)."""
+        from pop3d.atomic import atomic_write
+
+        path = Path(path)
+        buf = QtCore.QBuffer()
+        buf.open(QtCore.QIODevice.OpenModeFlag.WriteOnly)
+        if not self.grab_composite().save(buf, "PNG"):
+            raise OSError(f"{path}: could not encode the screenshot as PNG")
+        with atomic_write(path, "wb") as fh:
+            fh.write(bytes(buf.data()))
+        return path
+
+    def show_help(self) -> None:
+        """A dialog listing every keyboard shortcut."""
+        rows = self.transport.shortcut_table() + [
+            (a.shortcut().toString(), a.text().replace("&", "")) for a in self._view_actions
+            if not a.shortcut().isEmpty()]
+        html = "<table>" + "".join(f"<tr><td><b>{k}</b>&nbsp;&nbsp;</td><td>{t}</td></tr>"
+                                   for k, t in rows) + "</table>"
+        html += "<p>Mouse: wheel zooms, drag pans, double click maximises a view; " \
+                "click or drag in the timeline seeks; click a bird in the 3D panel to select it.</p>"
+        box = QtWidgets.QMessageBox(self)
+        box.setWindowTitle("Keyboard shortcuts")
+        box.setTextFormat(QtCore.Qt.TextFormat.RichText)
+        box.setText(html)
+        box.open()
+        self._help_box = box
+
+    def closeEvent(self, event):  # noqa: N802 (Qt override)
+        self.shutdown()
+        super().closeEvent(event)
+
+    def shutdown(self) -> None:
+        """Stop playback, disconnect panels, close decoders and the VTK window."""
+        if getattr(self, "_shut", False):
+            return
+        self._shut = True
+        self.transport.detach()
+        self.grid.detach()
+        self.session.playhead.frame_changed.disconnect(self._on_frame_changed)
+        self.session.selection_changed.disconnect(self._on_selection_changed)
+        if self.scene is not None and hasattr(self.scene, "finalize"):
+            self.scene.finalize()
+        for s in self.sources:
+            if s is not None:
+                s.close()
+
+    # ---------------------------------------------------------- building
+    def _open_sources(self, session) -> list:
+        out = []
+        for c, path in enumerate(getattr(session.sequence, "video_paths", None) or [None] * session.n_cameras):
+            if path is None or not Path(path).exists():
+                out.append(None)
+                continue
+            try:
+                out.append(FrameSource(self._playback_file(session, path), camera=c, parent=self))
+            except Exception as exc:  # an unreadable video must not stop the app: say so
+                log.warning("camera %d: cannot open %s: %s", c + 1, path, exc)
+                out.append(None)
+        return out
+
+    def _playback_file(self, session, path) -> Path:
+        """The proxy of ``path`` when one exists in the workspace, else ``path``."""
+        root = session.workspace_root
+        if root is not None:
+            try:
+                from pop3d.video.proxy import find_proxy
+
+                proxy = find_proxy(root / "proxies", path)
+                if proxy is not None:
+                    return proxy
+            except (ImportError, OSError):
+                pass
+        return Path(path)
+
+    def _make_scene(self, vtk: bool, reason: str):
+        if vtk:
+            from .scene_panel import ScenePanel
+
+            return ScenePanel(self.session, parent=self)
+        label = QtWidgets.QLabel(f"3D panel unavailable:\n{reason}", self)
+        label.setWordWrap(True)
+        label.setAlignment(QtCore.Qt.AlignmentFlag.AlignCenter)
+        return label
+
+    def _layout_panels(self) -> None:
+        top = QtWidgets.QSplitter(QtCore.Qt.Orientation.Horizontal, self)
+        top.addWidget(self.grid)
+        top.addWidget(self.scene)
+        top.setStretchFactor(0, 3)
+        top.setStretchFactor(1, 2)
+        top.setSizes([1100, 700])
+        main = QtWidgets.QSplitter(QtCore.Qt.Orientation.Vertical, self)
+        main.addWidget(top)
+        main.addWidget(self.timeline)
+        main.setStretchFactor(0, 4)
+        main.setStretchFactor(1, 1)
+        main.setSizes([720, 200])
+        central = QtWidgets.QWidget(self)
+        lay = QtWidgets.QVBoxLayout(central)
+        lay.setContentsMargins(2, 2, 2, 2)
+        lay.addWidget(main, 1)
+        lay.addWidget(self.transport)
+        self.setCentralWidget(central)
+
+    def _build_menus(self) -> None:
+        bar = self.menuBar()
+        file_menu = bar.addMenu("&File")
+        self._add(file_menu, "Save &screenshot...", "Ctrl+Shift+S", self._ask_screenshot)
+        self._add(file_menu, "&Quit", "Ctrl+Q", self.close)
+        play = bar.addMenu("&Playback")
+        for act in self.transport.actions.values():
+            play.addAction(act)
+            self.addAction(act)
+        view = bar.addMenu("&View")
+        self._view_actions = []
+        for name in OVERLAYS:
+            a = self._add(view, f"Show {name}", _OVERLAY_KEYS[name],
+                          lambda on, n=name: self.grid.set_overlay(n, on), checkable=True)
+            a.setChecked(True)
+            self._view_actions.append(a)
+        view.addSeparator()
+        follow = self._add(view, "&Follow selected bird", "Z", self.grid.set_follow, checkable=True)
+        nxt = self._add(view, "Select next bird", "Tab", self._select_next_bird)
+        expand = self._add(view, "&Expand timeline lanes by reason", "E", self.timeline.set_expanded,
+                           checkable=True)
+        whole = self._add(view, "Show whole timeline", "Ctrl+0",
+                          lambda: self.timeline.show_range(0, self.session.n_frames - 1))
+        self._view_actions += [follow, nxt, expand, whole]
+        help_menu = bar.addMenu("&Help")
+        self._view_actions.append(self._add(help_menu, "&Keyboard shortcuts", "F1", self.show_help))
+
+    def _add(self, menu, text, key, handler, checkable=False) -> QtGui.QAction:
+        act = QtGui.QAction(text, self)
+        act.setShortcut(QtGui.QKeySequence(key))
+        act.setShortcutContext(QtCore.Qt.ShortcutContext.WindowShortcut)
+        act.setCheckable(checkable)
+        if checkable:
+            act.toggled.connect(lambda on: handler(on))
+        else:
+            act.triggered.connect(lambda _=False: handler())
+        menu.addAction(act)
+        self.addAction(act)
+        return act
+
+    # ---------------------------------------------------------- handlers
+    def _ask_screenshot(self) -> None:
+        path, _ = QtWidgets.QFileDialog.getSaveFileName(self, "Save screenshot", "pop3d.png", "PNG (*.png)")
+        if path:
+            self.save_screenshot(path)
+
+    def _select_next_bird(self) -> None:
+        n = len(self.session.birds)
+        cur = self.session.selected_bird
+        self.session.select_bird(0 if cur is None else (cur + 1) % n)
+
+    def _on_frame_changed(self, frame: int) -> None:
+        s = self.session
+        bird = "-" if s.selected_bird is None else s.birds[s.selected_bird]
+        self._status.setText(f"frame {frame} / {s.n_frames - 1}   t = {frame / s.fps:.3f} s   bird {bird}")
+        QtCore.QTimer.singleShot(0, self._check_settled)
+
+    def _on_selection_changed(self, _bird) -> None:
+        self._on_frame_changed(self.session.playhead.frame)
+
+    def _check_settled(self, *_) -> None:
+        if self.is_settled():
+            self.settled.emit(self.session.playhead.frame)

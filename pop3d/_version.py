@@ -1,0 +1,3 @@
+"""pop3d version (kept in step with pyproject.toml)."""
+
+__version__ = "0.1.0"

@@ -1,0 +1,108 @@
+"""Bounding boxes: the published 3D-POP rule, and clean boxes for export.
+
+Published rule (reference notes §4.8, verified on the published data): per camera,
+frame and bird, over **all** P projected points (markers included, before the
+out-of-image NaN test): ``x = minx - 60``, ``y = miny - 40``, right ``maxx + 60``,
+bottom ``maxy + 60``; negative corner coordinates are clamped to 0 (both corners),
+the right/bottom edges are **not** clamped to the image; when any marker is NaN
+(the pose is missing) the previous frame's box is repeated (forward fill), and
+boxes are NaN until the first valid frame. These quirks are reproduced only where
+the published layout is written; :func:`export_bbox` computes boxes afresh.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+
+__all__ = ["published_bbox", "export_bbox", "forward_fill"]
+
+
+def forward_fill(values, valid, axis: int = 0) -> np.ndarray:
+    """Repeat the last valid entry along ``axis`` (NaN before the first one).
+
+    Parameters
+    ----------
+    values : (F, ..., D) float
+    valid : (F, ...) bool, broadcastable to ``values`` without its last axis.
+    """
+    values = np.moveaxis(np.asarray(values, dtype=np.float64), axis, 0)
+    valid = np.moveaxis(np.asarray(valid, dtype=bool), axis, 0)
+    f = values.shape[0]
+    idx = np.where(valid, np.arange(f).reshape((f,) + (1,) * (valid.ndim - 1)), -1)
+    idx = np.maximum.accumulate(idx, axis=0)
+    gathered = np.take_along_axis(values, np.maximum(idx, 0)[..., None], axis=0)
+    gathered[idx < 0] = np.nan
+    return np.moveaxis(gathered, 0, axis)
+
+
+def published_bbox(points2d, marker_mask, offset: float = 60.0, top: float | None = None,
+                   clamp_to=None) -> np.ndarray:
+    """Boxes by the published rule.
+
+    Parameters
+    ----------
+    points2d : (F, B, P, 2) float, px, projections of every point (not NaN-ed off image).
+    marker_mask : (P,) bool, which points are markers.
+    offset : float
+        Margin in px (60 in the reference).
+    top : float, optional
+        Top margin; default ``offset - round(offset / 3)`` (40 px).
+    clamp_to : (W, H), optional
+        Also clamp the right/bottom edges to the image (not in the published data).
+
+    Returns
+    -------
+    (F, B, 4) float64: x, y, w, h in px; NaN before the first valid frame.
+    """
+    p = np.asarray(points2d, dtype=np.float64)
+    top = offset - round(offset / 3) if top is None else top
+    with np.errstate(invalid="ignore"):
+        valid = np.all(np.isfinite(p[:, :, np.asarray(marker_mask)]), axis=(2, 3))
+        lo = np.nanmin(np.where(np.isfinite(p), p, np.inf), axis=2)
+        hi = np.nanmax(np.where(np.isfinite(p), p, -np.inf), axis=2)
+    lx = np.maximum(lo[..., 0] - offset, 0)
+    ly = np.maximum(lo[..., 1] - top, 0)
+    rx = np.maximum(hi[..., 0] + offset, 0)
+    ry = np.maximum(hi[..., 1] + offset, 0)
+    if clamp_to is not None:
+        rx = np.minimum(rx, clamp_to[0])
+        ry = np.minimum(ry, clamp_to[1])
+    box = np.stack([lx, ly, rx - lx, ry - ly], axis=-1)
+    box[~valid] = np.nan
+    return forward_fill(box, valid, axis=0)
+
+
+def export_bbox(points2d, visible, size, margin: float = 0.0) -> np.ndarray:
+    """Boxes for training export: from visible points only, clamped to the image.
+
+    Parameters
+    ----------
+    points2d : (..., P, 2) float, px.
+    visible : (..., P) bool, points that count (in image; occluded ones may count too).
+    size : (W, H)
+        Image (or crop) size; the box is clamped to [-0.5, W-0.5] x [-0.5, H-0.5],
+        the image's extent in OpenCV pixel convention.
+    margin : float
+        Margin in px added on every side before clamping.
+
+    Returns
+    -------
+    (..., 4) float64: x, y, w, h (NaN where no point is visible).
+    """
+    p = np.asarray(points2d, dtype=np.float64)
+    vis = np.asarray(visible, dtype=bool) & np.all(np.isfinite(p), axis=-1)
+    x = np.where(vis, p[..., 0], np.nan)
+    y = np.where(vis, p[..., 1], np.nan)
+    any_vis = vis.any(axis=-1)
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows -> NaN box
+        x0, x1 = np.nanmin(x, axis=-1) - margin, np.nanmax(x, axis=-1) + margin
+        y0, y1 = np.nanmin(y, axis=-1) - margin, np.nanmax(y, axis=-1) + margin
+    w, h = size
+    x0, x1 = np.clip(x0, -0.5, w - 0.5), np.clip(x1, -0.5, w - 0.5)
+    y0, y1 = np.clip(y0, -0.5, h - 0.5), np.clip(y1, -0.5, h - 0.5)
+    box = np.stack([x0, y0, x1 - x0, y1 - y0], axis=-1)
+    box[~any_vis] = np.nan
+    return box

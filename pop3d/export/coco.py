@@ -1,0 +1,113 @@
+"""COCO keypoints JSON.
+
+Layout written below the export folder::
+
+    annotations.json              every image
+    annotations_<split>.json      one per split (when splitting)
+    images/<split>/<sequence>/<camera>/F<frame>[_<bird>].<ext>
+
+Keypoints are ``[x, y, v]`` triplets in px with OpenCV pixel centres (COCO
+keypoints are pixel indices too), ``v`` 0 = not labelled (written as 0, 0, 0),
+1 = labelled but occluded, 2 = visible. ``bbox`` is x, y, w, h in edge
+coordinates ([0, W] x [0, H]), clamped. The category's ``skeleton`` is 1-based,
+as COCO's. Extra fields (ignored by pycocotools) make every image traceable:
+``sequence``, ``camera``, ``frame``, ``split`` and ``crop`` = [x0, y0, side, out]
+(source px offset and side of the crop, and its output side; null for full frames).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..atomic import write_text
+from .boxes import CropWindow, from_crop
+
+__all__ = ["coco_image_name", "coco_dict", "write_coco", "read_coco_keypoints"]
+
+
+def coco_image_name(rec, ext: str = "jpg") -> str:
+    """Relative image path of a record."""
+    bird = f"_{rec.instances[0].bird}" if rec.window is not None and rec.instances else ""
+    return f"images/{rec.split}/{rec.sequence}/{rec.camera}/F{rec.frame:06d}{bird}.{ext}"
+
+
+def _category(species) -> dict:
+    names = list(species.keypoint_names)
+    pos = {n: i + 1 for i, n in enumerate(names)}
+    skel = [[pos[a], pos[b]] for a, b in species.skeleton if a in pos and b in pos]
+    flips = [[pos[a], pos[b]] for a, b in species.flip_pairs if a in pos and b in pos]
+    return {"id": 1, "name": species.name, "supercategory": "animal", "keypoints": names,
+            "skeleton": skel, "flip_pairs": flips}
+
+
+def coco_dict(records, species, description: str = "pop3d export") -> dict:
+    """The COCO dictionary of some image records."""
+    images, anns = [], []
+    for rec in records:
+        images.append({"id": rec.index + 1, "file_name": rec.file_name, "width": rec.width,
+                       "height": rec.height, "sequence": rec.sequence, "camera": rec.camera,
+                       "frame": rec.frame, "split": rec.split,
+                       "crop": rec.window.as_list() if rec.window else None,
+                       "bird": rec.instances[0].bird if rec.window and rec.instances else None})
+        for inst in rec.instances:
+            kp = np.where(inst.visibility[:, None] > 0, inst.keypoints, 0.0)
+            trip = np.concatenate([np.round(kp, 4), inst.visibility[:, None]], axis=1)
+            x, y, w, h = (round(float(v), 4) for v in inst.bbox)
+            anns.append({"id": len(anns) + 1, "image_id": rec.index + 1, "category_id": 1,
+                         "keypoints": [float(v) if i % 3 < 2 else int(v)
+                                       for i, v in enumerate(trip.ravel())],
+                         "num_keypoints": int((inst.visibility > 0).sum()),
+                         "bbox": [x, y, w, h], "area": round(w * h, 4), "iscrowd": 0,
+                         "bird": inst.bird})
+    return {"info": {"description": description, "version": "1.0"}, "licenses": [],
+            "images": images, "annotations": anns, "categories": [_category(species)]}
+
+
+def write_coco(records, species, out, splits) -> list[Path]:
+    """Write ``annotations.json`` and one ``annotations_<split>.json`` per split.
+
+    Parameters
+    ----------
+    records : list of ImageRecord (file names set).
+    species : Species
+    out : Path
+    splits : list of str, split names ("all" alone = no split files).
+
+    Returns
+    -------
+    list of Path written.
+    """
+    out = Path(out)
+    written = [write_text(out / "annotations.json", json.dumps(coco_dict(records, species)))]
+    if splits != ["all"]:
+        for s in splits:
+            sub = [r for r in records if r.split == s]
+            written.append(write_text(out / f"annotations_{s}.json",
+                                      json.dumps(coco_dict(sub, species))))
+    return written
+
+
+def read_coco_keypoints(path) -> list[dict]:
+    """Read back a pop3d COCO file with keypoints in source-frame px.
+
+    Returns
+    -------
+    list of dict per annotation: ``sequence``, ``camera``, ``frame``, ``bird``,
+    ``keypoints`` (K, 2) float64 source px (crop and scale undone; NaN where v = 0),
+    ``visibility`` (K,) int.
+    """
+    data = json.loads(Path(path).read_text(encoding="utf-8"))
+    images = {im["id"]: im for im in data["images"]}
+    out = []
+    for a in data["annotations"]:
+        im = images[a["image_id"]]
+        trip = np.asarray(a["keypoints"], dtype=np.float64).reshape(-1, 3)
+        kp = np.where(trip[:, 2:3] > 0, trip[:, :2], np.nan)
+        if im.get("crop"):
+            kp = from_crop(kp, CropWindow(*im["crop"]))
+        out.append({"sequence": im["sequence"], "camera": im["camera"], "frame": im["frame"],
+                    "bird": a["bird"], "keypoints": kp, "visibility": trip[:, 2].astype(int)})
+    return out

@@ -1,0 +1,152 @@
+"""DeepLabCut project (labelled data, as DeepLabCut's own labelling tools write it).
+
+Layout::
+
+    config.yaml
+    labeled-data/<sequence>-<camera>/img<frame>[_<bird>].png
+    labeled-data/<sequence>-<camera>/CollectedData_<scorer>.h5   (key "df_with_missing")
+    labeled-data/<sequence>-<camera>/CollectedData_<scorer>.csv
+    splits.json                                                   image paths per split
+
+The folder name is the stem of the camera's video (3D-POP: ``<sequence>-CamN.mp4``),
+as DeepLabCut expects. Rows are indexed by the MultiIndex ``("labeled-data",
+<video>, <image>)``; columns are ``(scorer, bodyparts, coords)`` for a
+single-animal project (crops, or one bird everywhere) and ``(scorer,
+individuals, bodyparts, coords)`` for a multi-animal one. Coordinates are px
+with OpenCV pixel centres; keypoints that are not labelled are NaN (DeepLabCut
+has no visibility flag, so occluded points are present unless the export
+drops them). ``pd.read_hdf(path)`` and ``pd.read_csv(path, header=[0, 1, 2(, 3)],
+index_col=[0, 1, 2])`` read the files back as DeepLabCut does.
+
+Multi-animal ``individuals``: the bird IDs when every sequence has the same
+birds; otherwise slots ``bird1..birdN`` filled in ``Subjects`` order (and
+``identity: false``), with the slot -> bird mapping in ``splits.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import yaml
+
+from ..atomic import write_text
+
+__all__ = ["dlc_image_name", "write_dlc", "read_dlc_labels"]
+
+
+def dlc_image_name(rec, ext: str = "png") -> str:
+    """Relative image path of a record inside the DeepLabCut project."""
+    bird = f"_{rec.instances[0].bird}" if rec.window is not None and rec.instances else ""
+    return f"labeled-data/{rec.sequence}-{rec.camera}/img{rec.frame:06d}{bird}.{ext}"
+
+
+def _individuals(records, sources) -> tuple[list[str], bool, dict]:
+    """Individual names, whether they are identities, and the per-sequence slot map."""
+    sets = {tuple(sources[r.source].birds) for r in records}
+    if len(sets) == 1:
+        birds = list(next(iter(sets)))
+        return birds, True, {s.name: {b: b for b in s.birds} for s in sources}
+    n = max(len(b) for b in sets)
+    slots = [f"bird{i + 1}" for i in range(n)]
+    return slots, False, {s.name: {b: slots[i] for i, b in enumerate(s.birds)} for s in sources}
+
+
+def write_dlc(records, sources, species, out, splits, scorer: str = "pop3d") -> list[Path]:
+    """Write the labelled data, ``config.yaml`` and ``splits.json``.
+
+    Returns
+    -------
+    list of Path written (config, h5 and csv files).
+    """
+    out = Path(out)
+    crops = any(r.window is not None for r in records)
+    multi = not crops and any(len(s.birds) > 1 for s in {r.source: sources[r.source]
+                                                          for r in records}.values())
+    parts = list(species.keypoint_names)
+    individuals, identity, slot = _individuals(records, sources) if multi else ([], False, {})
+    written = []
+    by_video: dict[str, list] = {}
+    for r in records:
+        by_video.setdefault(f"{r.sequence}-{r.camera}", []).append(r)
+    for video, recs in sorted(by_video.items()):
+        df = _frame(recs, sources, parts, scorer, individuals, slot, multi)
+        folder = out / "labeled-data" / video
+        written += _write_df(df, folder / f"CollectedData_{scorer}")
+    cfg = _config(out, records, sources, species, scorer, multi, individuals, identity)
+    written.append(write_text(out / "config.yaml", yaml.safe_dump(cfg, sort_keys=False)))
+    split_map = {s: [r.file_name for r in records if r.split == s] for s in splits}
+    written.append(write_text(out / "splits.json", json.dumps(
+        {"splits": split_map, "individual_slots": slot}, indent=1)))
+    return written
+
+
+def _frame(recs, sources, parts, scorer, individuals, slot, multi) -> pd.DataFrame:
+    """One video's labels as DeepLabCut's DataFrame."""
+    K = len(parts)
+    index = pd.MultiIndex.from_tuples([tuple(r.file_name.split("/")) for r in recs])
+    if not multi:
+        cols = pd.MultiIndex.from_product([[scorer], parts, ["x", "y"]],
+                                          names=["scorer", "bodyparts", "coords"])
+        data = np.full((len(recs), K, 2), np.nan)
+        for i, r in enumerate(recs):
+            if r.instances:
+                data[i] = r.instances[0].keypoints
+        return pd.DataFrame(data.reshape(len(recs), -1), index=index, columns=cols)
+    cols = pd.MultiIndex.from_product([[scorer], individuals, parts, ["x", "y"]],
+                                      names=["scorer", "individuals", "bodyparts", "coords"])
+    data = np.full((len(recs), len(individuals), K, 2), np.nan)
+    pos = {n: i for i, n in enumerate(individuals)}
+    for i, r in enumerate(recs):
+        m = slot[r.sequence]
+        for inst in r.instances:
+            data[i, pos[m[inst.bird]]] = inst.keypoints
+    return pd.DataFrame(data.reshape(len(recs), -1), index=index, columns=cols)
+
+
+def _write_df(df: pd.DataFrame, stem: Path) -> list[Path]:
+    """Write ``stem.h5`` and ``stem.csv`` atomically."""
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    h5 = stem.with_suffix(".h5")
+    tmp = h5.with_name(f".{h5.name}.tmp")
+    df.to_hdf(tmp, key="df_with_missing", mode="w")
+    os.replace(tmp, h5)
+    csv = write_text(stem.with_suffix(".csv"), df.to_csv())
+    return [h5, csv]
+
+
+def _config(out, records, sources, species, scorer, multi, individuals, identity) -> dict:
+    """DeepLabCut ``config.yaml`` content."""
+    parts = list(species.keypoint_names)
+    videos = {}
+    for r in records:
+        src = sources[r.source]
+        path = (src.video_paths or [None] * len(src.camera_names))[r.camera_index]
+        key = str(path) if path else f"videos/{r.sequence}-{r.camera}.mp4"
+        w, h = (int(v) for v in src.image_sizes[r.camera_index])
+        videos[key] = {"crop": f"0, {w}, 0, {h}"}
+    skeleton = [[a, b] for a, b in species.skeleton if a in parts and b in parts]
+    cfg = {"Task": "pop3d", "scorer": scorer, "date": "export", "multianimalproject": multi,
+           "identity": identity if multi else None, "project_path": str(Path(out).resolve()),
+           "video_sets": videos}
+    if multi:
+        cfg.update({"individuals": individuals, "uniquebodyparts": [],
+                    "multianimalbodyparts": parts, "bodyparts": "MULTI!"})
+    else:
+        cfg["bodyparts"] = parts
+    cfg.update({"start": 0, "stop": 1, "numframes2pick": 20, "skeleton": skeleton,
+                "skeleton_color": "black", "pcutoff": 0.6, "dotsize": 12, "alphavalue": 0.7,
+                "colormap": "rainbow", "TrainingFraction": [0.95], "iteration": 0,
+                "default_net_type": "resnet_50", "default_augmenter": "default",
+                "snapshotindex": -1, "batch_size": 8, "cropping": False,
+                "x1": 0, "x2": 640, "y1": 277, "y2": 624, "corner2move2": [50, 50],
+                "move2corner": True})
+    return cfg
+
+
+def read_dlc_labels(h5_path) -> pd.DataFrame:
+    """Read a ``CollectedData_<scorer>.h5`` exactly as DeepLabCut does."""
+    return pd.read_hdf(h5_path)

@@ -1,0 +1,179 @@
+"""Read export sources from sequence folders or a dataset root.
+
+Keypoints come from the sequence's workspace when ``pop3d run`` has written
+propagated results there (``<workspace>/Annotation/<T>-CamN-Keypoint2D.csv``
+and ``-Keypoint3D.csv``, the published layout), else from the published
+``Annotation/`` files. QA marks come from ``<workspace>/QA/flags.csv``
+(a ``frame`` column; every flagged frame is excluded) and
+``<workspace>/QA/verdicts.csv`` (``frame,bird,body_part,verdict``; verdicts
+``reject``/``rejected``/``bad``/``wrong``/``fail`` reject; ``body_part`` is a
+keypoint name, a body prefix such as ``hd``, or empty/``all``).
+Ground-truth visibility of synthetic sessions is used when the session has it
+(``GroundTruth/visibility.npz`` with a ``visibility`` (C, F, B, K) array).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..errors import FormatError, Pop3dError
+from .source import ExportSource, build_source
+
+__all__ = ["load_source", "load_sources", "read_flags", "read_verdicts", "REJECT"]
+
+REJECT = {"reject", "rejected", "bad", "wrong", "fail", "failed"}
+
+
+def load_sources(path, species=None, workspace=None) -> list[ExportSource]:
+    """Every sequence below ``path`` (a sequence folder or a dataset root)."""
+    from ..io.dataset import resolve_sequence_dir
+    from ..io.metadata import find_sequences
+
+    path = Path(path)
+    if not path.exists():
+        raise Pop3dError(f"{path}: no such file or folder")
+    if (path / "CalibrationInfo").is_dir() or (path / "Annotation").is_dir():
+        return [load_source(path, species, workspace)]
+    seqs = [p for p in find_sequences(path) if p.exists()]
+    if not seqs:
+        resolve_sequence_dir(path)          # raises the reader's clear message
+    if workspace is not None and len(seqs) > 1:
+        raise Pop3dError("--workspace names one sequence's workspace; give one sequence folder")
+    return [load_source(p, species, workspace) for p in seqs]
+
+
+def load_source(path, species=None, workspace=None) -> ExportSource:
+    """One sequence, with propagated keypoints, visibility and QA marks when present."""
+    import pop3d
+
+    seq = pop3d.read_sequence(path, species=species) if species else pop3d.read_sequence(path)
+    ws = Path(workspace) if workspace else Path(seq.path) / "POP3DAP_Data"
+    inputs = [p for c in seq.camera_names for p in _published_files(seq, c)]
+    p2, p3, used = _propagated(seq, ws)
+    inputs += used
+    vis, vis_file = _ground_truth_visibility(seq)
+    if vis_file:
+        inputs.append(vis_file)
+    F, B, K = p3.shape[0], len(seq.birds), len(seq.species.keypoint_names)
+    flagged = np.zeros(F, dtype=bool)
+    rejected = np.zeros((F, B, K), dtype=bool)
+    if (ws / "QA" / "flags.csv").exists():
+        flagged = read_flags(ws / "QA" / "flags.csv", F)
+        inputs.append(ws / "QA" / "flags.csv")
+    if (ws / "QA" / "verdicts.csv").exists():
+        rejected = read_verdicts(ws / "QA" / "verdicts.csv", seq.birds, seq.species, F)
+        inputs.append(ws / "QA" / "verdicts.csv")
+    src = build_source(seq.name, seq.species, seq.birds, seq.camera_names,
+                       [c.size for c in seq.cameras], p2, points3d=p3, cameras=list(seq.cameras),
+                       visibility=vis, video_paths=list(seq.video_paths), flagged=flagged,
+                       rejected=rejected, path=Path(seq.path),
+                       recording=seq.metadata.get("ViconTrial") or None,
+                       inputs=[Path(p) for p in inputs if Path(p).exists()])
+    src.sequence = seq
+    src.keypoint_source = "propagated" if used else "published"
+    return src
+
+
+def _published_files(seq, cam) -> list[Path]:
+    from ..io.layout import sequence_files
+
+    f = sequence_files(seq.path, seq.name, cam)
+    return [f[k] for k in ("intrinsics", "extrinsics", "keypoint2d", "keypoint3d")]
+
+
+def _propagated(seq, ws: Path):
+    """(points2d (C,F,B,P,2), points3d (F,B,P,3), files used) from the workspace, else published."""
+    from ..io.csvtable import read_table
+    from ..io.layout import parse_point_columns
+
+    ann = ws / "Annotation"
+    files2d = [ann / f"{seq.name}-{c}-Keypoint2D.csv" for c in seq.camera_names]
+    file3d = ann / f"{seq.name}-{seq.camera_names[0]}-Keypoint3D.csv"
+    if not (file3d.exists() and all(f.exists() for f in files2d)):
+        return seq.points2d, seq.points3d, []
+    F = seq.n_frames
+    pts = seq.species.point_names
+
+    def fill(path, coords):
+        t = read_table(path)
+        out = np.full((F, len(seq.birds), len(pts), len(coords)), np.nan)
+        idx, _ = parse_point_columns(t.columns, seq.birds, pts, coords)
+        ok = (idx[:, 0] >= 0)
+        rows = t.frames
+        if rows.size and (rows.min() < 0 or rows.max() >= F):
+            raise FormatError(path, f"frame outside 0..{F - 1}", column="frame")
+        bi, pi, ci = idx[ok].T
+        out[rows[:, None], bi[None], pi[None], ci[None]] = t.values[:, ok]
+        return out
+
+    p2 = np.stack([fill(f, "xy") for f in files2d])
+    return p2, fill(file3d, "xyz"), files2d + [file3d]
+
+
+def _ground_truth_visibility(seq):
+    """(C, F, B, K) int8 or None, and the file it came from."""
+    p = Path(seq.path) / "GroundTruth" / "visibility.npz"
+    if not p.exists():
+        return None, None
+    with np.load(p) as z:
+        if "visibility" not in z:
+            raise FormatError(p, "no 'visibility' array")
+        v = np.asarray(z["visibility"])
+    want = (len(seq.cameras), seq.n_frames, len(seq.birds), len(seq.species.keypoint_names))
+    if v.shape != want:
+        raise FormatError(p, f"visibility has shape {v.shape}, expected (C, F, B, K) = {want}")
+    return v.astype(np.int8), p
+
+
+def read_flags(path, n_frames: int) -> np.ndarray:
+    """(F,) bool: frames named in a QA flags CSV (``frame`` column required)."""
+    df = pd.read_csv(path)
+    if "frame" not in df.columns:
+        raise FormatError(path, f"missing column 'frame' (have {list(df.columns)})", line=1)
+    fr = _int_column(df, "frame", path)
+    out = np.zeros(n_frames, dtype=bool)
+    out[fr[(fr >= 0) & (fr < n_frames)]] = True
+    return out
+
+
+def read_verdicts(path, birds, species, n_frames: int) -> np.ndarray:
+    """(F, B, K) bool: keypoints with a rejecting verdict in ``QA/verdicts.csv``."""
+    df = pd.read_csv(path, dtype=str, keep_default_na=False)
+    for col in ("frame", "bird", "body_part", "verdict"):
+        if col not in df.columns:
+            raise FormatError(path, f"missing column {col!r} (have {list(df.columns)})", line=1)
+    fr = _int_column(df, "frame", path)
+    names = list(species.keypoint_names)
+    kb = np.asarray(species.keypoint_body)
+    prefixes = {b.prefix: i for i, b in enumerate(species.bodies)}
+    out = np.zeros((n_frames, len(birds), len(names)), dtype=bool)
+    for i, (f, b, part, verdict) in enumerate(zip(fr, df["bird"], df["body_part"], df["verdict"])):
+        if verdict.strip().lower() not in REJECT or not 0 <= f < n_frames:
+            continue
+        b, part = b.strip(), part.strip()
+        if b and b not in birds:
+            raise FormatError(path, f"unknown bird {b!r}", line=i + 2, column="bird")
+        bsel = [birds.index(b)] if b else list(range(len(birds)))
+        if part in ("", "all", "bird"):
+            ksel = np.ones(len(names), dtype=bool)
+        elif part in prefixes:
+            ksel = kb == prefixes[part]
+        elif part in names:
+            ksel = np.asarray([n == part for n in names])
+        else:
+            raise FormatError(path, f"unknown body_part {part!r}", line=i + 2, column="body_part")
+        out[f, bsel] |= ksel
+    return out
+
+
+def _int_column(df, col, path) -> np.ndarray:
+    v = pd.to_numeric(df[col], errors="coerce").to_numpy(dtype=float)
+    bad = ~np.isfinite(v) | (v != np.round(v))
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise FormatError(path, f"{col} must be an integer, got {df[col].iloc[i]!r}", line=i + 2,
+                          column=col)
+    return v.astype(np.int64)

@@ -1,0 +1,156 @@
+"""One export, start to finish: select, name, extract images, write labels, manifest.
+
+Order matters for resumability: the manifest of a previous run (and the
+annotation files it lists) are removed first, images are extracted (skipping
+those already done), then the annotation files are written, and the manifest
+last. An interrupted export therefore never has a manifest, and rerunning the
+same command continues where it stopped.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+from ..errors import Pop3dError
+from .coco import coco_image_name, write_coco
+from .dlc import dlc_image_name, write_dlc
+from .images import ImageSettings, extract_images
+from .lift3d import write_lift3d
+from .manifest import MANIFEST, build_manifest, write_manifest
+from .records import CropSettings, build_records
+from .select import SelectOptions, select
+from .threedpop import n6000_image_name, n6000_mixed_records, write_3dpop, write_n6000
+from .yolo import write_yolo, yolo_image_name
+
+__all__ = ["FORMATS", "ExportOptions", "run_export"]
+
+FORMATS = ("coco", "dlc", "yolo", "yolo-pose", "3dpop", "n6000", "lift3d")
+_NAMERS = {"coco": coco_image_name, "dlc": dlc_image_name, "yolo": yolo_image_name,
+           "yolo-pose": yolo_image_name, "n6000": n6000_image_name}
+_NO_IMAGES = ("3dpop", "lift3d")
+
+
+@dataclass
+class ExportOptions:
+    """What to export and how.
+
+    Attributes
+    ----------
+    format : str, one of FORMATS.
+    out : Path, export folder.
+    select : SelectOptions
+    crop : CropSettings (used when ``select.crop``).
+    images : ImageSettings or None (None: labels only, no image files).
+    scorer : str, DeepLabCut scorer name.
+    hash_videos : bool, hash the videos in the manifest.
+    """
+
+    format: str
+    out: Path
+    select: SelectOptions = field(default_factory=SelectOptions)
+    crop: CropSettings = field(default_factory=CropSettings)
+    images: ImageSettings | None = field(default_factory=ImageSettings)
+    scorer: str = "pop3d"
+    hash_videos: bool = True
+
+
+def _check(opt: ExportOptions) -> ExportOptions:
+    if opt.format not in FORMATS:
+        raise Pop3dError(f"unknown export format {opt.format!r}; choose from {', '.join(FORMATS)}")
+    if opt.format == "n6000" and opt.select.crop:
+        raise Pop3dError("the n6000 format holds full frames; drop --crop")
+    if opt.format in _NO_IMAGES:
+        opt = replace(opt, images=None)
+    return opt
+
+
+def run_export(sources, options: ExportOptions, dry_run: bool = False, progress: bool = True,
+               on_image=None) -> dict:
+    """Export some sequences.
+
+    Parameters
+    ----------
+    sources : list of ExportSource
+    options : ExportOptions
+    dry_run : bool
+        Only select and count (nothing is written).
+    progress : bool
+        Show a tqdm bar on stderr while extracting images.
+    on_image : callable(record), optional
+        Called after every image (tests interrupt the export with it).
+
+    Returns
+    -------
+    dict: ``counts`` per split, ``excluded``, ``leakage``, ``images``, ``outputs``, ``out``.
+    """
+    opt = _check(options)
+    sel = select(sources, opt.select)
+    summary = {"format": opt.format, "out": str(opt.out), "counts": sel.counts(),
+               "excluded": sel.excluded, "leakage": sel.leakage, "dry_run": dry_run}
+    if dry_run:
+        return summary
+    out = Path(opt.out)
+    out.mkdir(parents=True, exist_ok=True)
+    _forget_previous(out)
+    records = build_records(sel, opt.crop)
+    ext = (opt.images.format if opt.images else "") or ("png" if opt.format == "dlc" else "jpg")
+    namer = _NAMERS.get(opt.format)
+    for r in records:
+        r.file_name = namer(r, ext) if namer else ""
+    mixed = n6000_mixed_records(records, opt.select.seed, ext) if opt.format == "n6000" else {}
+    img_counts = None
+    if opt.images is not None and namer:
+        settings = replace(opt.images, format=ext)
+        img_counts = _images(records + list(mixed.values()), sources, out, settings, progress,
+                             on_image)
+    outputs = _write_labels(opt, sel, records, mixed, sources, out)
+    params = {"crop": asdict(opt.crop), "images": asdict(opt.images) if opt.images else None,
+              "image_ext": ext, "scorer": opt.scorer}
+    man = build_manifest(sel, opt.format, out, outputs, params, img_counts, opt.hash_videos)
+    outputs.append(write_manifest(man, out))
+    summary.update(images=img_counts, outputs=[str(p) for p in outputs])
+    return summary
+
+
+def _images(records, sources, out, settings, progress, on_image):
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=len(records), unit="img", desc="export images")
+    try:
+        return extract_images(records, sources, out, settings, bar, on_image)
+    finally:
+        if bar is not None:
+            bar.close()
+
+
+def _write_labels(opt, sel, records, mixed, sources, out) -> list:
+    species = sources[0].species
+    fmt = opt.format
+    if fmt == "coco":
+        return write_coco(records, species, out, sel.splits)
+    if fmt in ("yolo", "yolo-pose"):
+        return write_yolo(records, species, out, sel.splits, pose=fmt == "yolo-pose")
+    if fmt == "dlc":
+        return write_dlc(records, sources, species, out, sel.splits, opt.scorer)
+    if fmt == "n6000":
+        return write_n6000(records, mixed, sources, species, out, sel.splits)
+    if fmt == "3dpop":
+        return write_3dpop(sel, out)
+    return write_lift3d(sel, out)
+
+
+def _forget_previous(out: Path) -> None:
+    """Remove a previous manifest and the annotation files it lists (not the images)."""
+    man = out / MANIFEST
+    if not man.exists():
+        return
+    with contextlib.suppress(ValueError, OSError):
+        for rec in json.loads(man.read_text(encoding="utf-8")).get("outputs", []):
+            p = out / rec["path"]
+            if p.is_file():
+                p.unlink()
+    man.unlink()

@@ -1,0 +1,183 @@
+"""3D-POP layout subsets and the N6000-style image JSON.
+
+``3dpop``: a dataset root (``Pop3DMetadata.csv``, ``PigeonNN/<trial>/``) written
+by the reader's own writer (:func:`pop3d.write_sequence`), so ``pop3d.read_sequence``
+reads it back. Rows keep their video frame numbers (they index the original
+videos, linked under ``Videos/``); frames that are not selected (in any camera)
+are empty. With splits, ``TrainingSplit/<Train|Val|Test>/<T>-CamN-*.csv`` hold
+each split's rows. Unlike the published TrainingSplit, no cut videos are made and
+``frame`` is not renumbered.
+
+``n6000``: the image benchmark format of 3D-POP (not COCO): per split
+``Annotation/<Split>-3D.json`` (one entry per frame, ``CameraData`` per camera with
+``Path``, ``BBox`` corners ``[x1, y1, x2, y2]`` and ``Keypoint2D``) and
+``<Split>-2D.json`` (one seeded-random view per frame, its image copied to
+``<Split>/MixedViews/Cam<k>-<T>-F<frame>.jpg``); images ``<Split>/CamN/<T>-F<frame>.jpg``;
+calibration pickles under ``Calibration/``. Keypoints only (no markers), names
+without the bird ID; missing values are ``null`` (the published JSON has none,
+because it sampled complete frames only).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from ..atomic import write_text
+from ..errors import Pop3dError
+from .sampling import sequence_rng
+
+__all__ = ["write_3dpop", "n6000_image_name", "n6000_mixed_records", "write_n6000"]
+
+
+def _split_dir(split: str) -> str:
+    return split.capitalize()
+
+
+def write_3dpop(selection, out) -> list[Path]:
+    """Write the selected frames of every source in the 3D-POP layout below ``out``."""
+    from ..io.csvtable import write_table
+    from ..io.dataset import write_sequence
+    from ..io.layout import columns_2d, columns_3d, columns_bbox, sequence_files
+
+    out = Path(out)
+    im = selection.images
+    written = []
+    for si, src in enumerate(selection.sources):
+        seq = src.sequence
+        if seq is None:
+            raise Pop3dError(f"{src.name}: the 3dpop format needs a sequence read from disk")
+        sel = im["source"] == si
+        rows = np.unique(im["row"][sel])
+        keep = np.zeros(seq.n_frames, dtype=bool)
+        keep[rows] = True
+        sub = _masked(seq, keep)
+        seq_dir = write_sequence(sub, out, float_format="%.6f")
+        written.append(seq_dir)
+        _link_videos(seq, seq_dir)
+        if selection.splits == ["all"]:
+            continue
+        birds, pts = seq.birds, seq.point_names
+        c2, c3, cb = columns_2d(birds, pts), columns_3d(birds, pts), columns_bbox(birds)
+        for s in selection.splits:
+            r = np.unique(im["row"][sel & (im["split"] == s)])
+            if r.size == 0:
+                continue
+            d = seq_dir / "TrainingSplit" / _split_dir(s)
+            for ci, cam in enumerate(seq.cameras):
+                stem = d / f"{seq.name}-{cam.name}"
+                p2 = sub.points2d[ci, r].reshape(r.size, -1)
+                write_table(f"{stem}-Keypoint2D.csv", r, c2, p2)
+                write_table(f"{stem}-Keypoint2DFiltered.csv", r, c2, p2)
+                write_table(f"{stem}-Keypoint3D.csv", r, c3, sub.points3d[r].reshape(r.size, -1))
+                write_table(f"{stem}-BBox.csv", r, cb, sub.bbox[ci, r].reshape(r.size, -1))
+    return written
+
+
+def _masked(seq, keep):
+    """A copy of a sequence with the rows not in ``keep`` emptied (NaN)."""
+    def mask(a, axis):
+        if a is None:
+            return None
+        a = a.copy()
+        idx = [slice(None)] * a.ndim
+        idx[axis] = ~keep
+        a[tuple(idx)] = np.nan
+        return a
+    return dataclasses.replace(seq, points3d=mask(seq.points3d, 0), points2d=mask(seq.points2d, 1),
+                               points2d_filtered=mask(seq.points2d_filtered, 1),
+                               bbox=mask(seq.bbox, 1))
+
+
+def _link_videos(seq, seq_dir: Path) -> None:
+    """Symlink the original videos into ``Videos/`` (frame numbers refer to them)."""
+    for p in seq.video_paths:
+        if p and Path(p).exists():
+            dst = seq_dir / "Videos" / Path(p).name
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            if not dst.exists() and Path(p).resolve() != dst.resolve():
+                os.symlink(Path(p).resolve(), dst)
+
+
+def n6000_image_name(rec, ext: str = "jpg") -> str:
+    """``<Split>/<CamN>/<T>-F<frame>.jpg``."""
+    return f"{_split_dir(rec.split)}/{rec.camera}/{rec.sequence}-F{rec.frame}.{ext}"
+
+
+def n6000_mixed_records(records, seed: int, ext: str = "jpg") -> dict:
+    """One seeded-random view per (source, frame): ``{(source, row): record copy}``.
+
+    The copies carry the MixedViews file name ``<Split>/MixedViews/Cam<k>-<T>-F<frame>.jpg``.
+    """
+    groups: dict[tuple[int, int], list] = {}
+    for r in records:
+        groups.setdefault((r.source, r.row), []).append(r)
+    out = {}
+    for key, recs in sorted(groups.items()):
+        rng = sequence_rng(seed, f"mixed:{recs[0].sequence}:{recs[0].frame}")
+        pick = recs[int(rng.integers(len(recs)))]
+        mixed = dataclasses.replace(pick, file_name=f"{_split_dir(pick.split)}/MixedViews/"
+                                    f"{pick.camera}-{pick.sequence}-F{pick.frame}.{ext}")
+        out[key] = mixed
+    return out
+
+
+def _kp_dict(names, arr) -> dict:
+    return {n: (None if np.isnan(v).any() else [float(round(x, 6)) for x in v])
+            for n, v in zip(names, arr)}
+
+
+def _cam_entry(rec, names) -> dict:
+    box = {i.bird: [round(float(i.bbox[0]), 4), round(float(i.bbox[1]), 4),
+                    round(float(i.bbox[0] + i.bbox[2]), 4), round(float(i.bbox[1] + i.bbox[3]), 4)]
+           for i in rec.instances}
+    kp = {i.bird: _kp_dict(names, i.keypoints) for i in rec.instances}
+    return {"CamName": rec.camera, "Path": rec.file_name, "BBox": box, "Keypoint2D": kp}
+
+
+def write_n6000(records, mixed, sources, species, out, splits) -> list[Path]:
+    """Write ``Annotation/<Split>-3D.json`` / ``-2D.json`` and copy calibration pickles."""
+    out = Path(out)
+    names = list(species.keypoint_names)
+    info = {"Description": "Sampled 3D ground truth Data from 3D-POP dataset (pop3d export)",
+            "Collated by": "pop3d", "Keypoints": names}
+    groups: dict[tuple[int, int], list] = {}
+    for r in records:
+        groups.setdefault((r.source, r.row), []).append(r)
+    written = []
+    for s in splits:
+        ann3, ann2 = [], []
+        for (si, row), recs in sorted(groups.items()):
+            if recs[0].split != s:
+                continue
+            src = sources[si]
+            birds = sorted({i.bird for r in recs for i in r.instances}, key=src.birds.index)
+            k3 = {b: _kp_dict(names, src.points3d[row, src.birds.index(b)]) for b in birds} \
+                if src.points3d is not None else {}
+            entry = {"Image-ID": len(ann3), "BirdID": birds, "Keypoint3D": k3}
+            ann3.append({**entry, "CameraData": [_cam_entry(r, names) for r in recs]})
+            m = _cam_entry(mixed[(si, row)], names)
+            ann2.append({**entry, "Path": m["Path"], "Keypoint2D": m["Keypoint2D"],
+                         "BBox": m["BBox"]})
+        for kind, ann in (("3D", ann3), ("2D", ann2)):
+            data = {"info": {**info, "TotalImages": len(ann)}, "Annotations": ann}
+            written.append(write_text(out / "Annotation" / f"{_split_dir(s)}-{kind}.json",
+                                      json.dumps(data)))
+    _copy_calibration(sources, out)
+    return written
+
+
+def _copy_calibration(sources, out: Path) -> None:
+    """Copy each sequence's Intrinsics/Extrinsics pickles to ``Calibration/``."""
+    for src in sources:
+        if src.path is None:
+            continue
+        for p in sorted((Path(src.path) / "CalibrationInfo").glob("*-Cam*-*trinsics.p")):
+            dst = out / "Calibration" / p.name
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(p, dst)

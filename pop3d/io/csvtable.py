@@ -1,0 +1,165 @@
+"""Reading and writing the published 3D-POP CSV tables, with clear errors.
+
+Published tables are pandas ``to_csv`` output: one or more leading index columns
+(the first with an empty name; re-saved files carry ``Unnamed: 0``,
+``Unnamed: 0.1``...), then ``frame`` (0-based video frame), then data columns.
+Missing values are empty fields.
+
+Errors name the file, the 1-based line and the column: wrong field counts,
+non-numeric cells, a missing or non-integer ``frame`` column.
+"""
+
+from __future__ import annotations
+
+import io
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..atomic import atomic_write
+from ..errors import FormatError
+
+__all__ = ["Table", "read_table", "write_table"]
+
+
+@dataclass
+class Table:
+    """A data table read from a CSV.
+
+    Attributes
+    ----------
+    path : Path
+    frames : (N,) int64, the ``frame`` column.
+    columns : list of str, data column names (index columns dropped).
+    values : (N, len(columns)) float64, NaN = empty field.
+    warnings : list of str
+    """
+
+    path: Path
+    frames: np.ndarray
+    columns: list[str]
+    values: np.ndarray
+    warnings: list[str] = field(default_factory=list)
+
+
+def _check_field_counts(path: Path, raw: bytes) -> None:
+    lines = raw.split(b"\n")
+    expected = lines[0].count(b",")
+    for i, line in enumerate(lines[1:], start=2):
+        line = line.rstrip(b"\r")
+        if not line:
+            continue
+        n = line.count(b",")
+        if n != expected and b'"' not in line:
+            raise FormatError(path, f"expected {expected + 1} fields, found {n + 1}", line=i)
+
+
+def _first_bad_cell(path: Path, df: pd.DataFrame, col: str):
+    series = df[col]
+    num = pd.to_numeric(series, errors="coerce")
+    bad = num.isna() & series.notna() & (series.astype(str).str.strip() != "")
+    row = int(np.flatnonzero(bad.to_numpy())[0])
+    return FormatError(path, f"non-numeric value {series.iloc[row]!r}", line=row + 2, column=col)
+
+
+def read_table(path, required_frame: bool = True, frame_column: str = "frame") -> Table:
+    """Read a published-layout CSV.
+
+    Parameters
+    ----------
+    path : str or Path
+    required_frame : bool
+        Raise if there is no ``frame`` column (else rows are numbered 0..N-1).
+    frame_column : str
+        Name of the frame column (``Frame`` in Raw3DTrackingData).
+
+    Raises
+    ------
+    FormatError
+        Naming the file, line and column of the first problem.
+    """
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise FormatError(path, "file not found") from None
+    if not raw.strip():
+        raise FormatError(path, "file is empty")
+    _check_field_counts(path, raw)
+    try:
+        df = pd.read_csv(io.BytesIO(raw), low_memory=False)
+    except (pd.errors.ParserError, UnicodeDecodeError) as exc:
+        raise FormatError(path, f"cannot parse CSV: {exc}") from None
+    keep = [c for c in df.columns if str(c).strip() and not str(c).startswith("Unnamed")]
+    warnings = []
+    if frame_column in keep:
+        fr = pd.to_numeric(df[frame_column], errors="coerce")
+        if fr.isna().any():
+            row = int(np.flatnonzero(fr.isna().to_numpy())[0])
+            raise FormatError(path, f"frame must be an integer, got {df[frame_column].iloc[row]!r}",
+                              line=row + 2, column=frame_column)
+        if not np.all(fr == np.round(fr)):
+            raise FormatError(path, "frame values must be integers", column=frame_column)
+        frames = fr.to_numpy().astype(np.int64)
+        keep.remove(frame_column)
+    elif required_frame:
+        raise FormatError(path, f"no {frame_column!r} column (header must be ',{frame_column},<columns>...')", line=1)
+    else:
+        frames = np.arange(len(df), dtype=np.int64)
+    values = np.empty((len(df), len(keep)), dtype=np.float64)
+    for j, col in enumerate(keep):
+        s = df[col]
+        if s.dtype.kind not in "fiub":
+            num = pd.to_numeric(s, errors="coerce")
+            if (num.isna() & s.notna() & (s.astype(str).str.strip() != "")).any():
+                raise _first_bad_cell(path, df, col)
+            s = num
+        values[:, j] = s.to_numpy(dtype=np.float64)
+    if len(frames) and np.any(np.diff(frames) != 1):
+        warnings.append(f"{path}: frame column is not consecutive "
+                        f"({frames[0]}..{frames[-1]}, {len(frames)} rows)")
+    return Table(path, frames, [str(c) for c in keep], values, warnings)
+
+
+def write_table(path, frames, columns, values, float_format: str = "%.6f",
+                index: bool = True, frame_column: str = "frame") -> Path:
+    """Write a table in the published layout, atomically.
+
+    Header ``,frame,<columns>`` (blank-named pandas index column first, unless
+    ``index=False``), one row per frame, NaN written as an empty field.
+
+    Parameters
+    ----------
+    frames : (N,) int
+    columns : sequence of str
+    values : (N, len(columns)) float
+    float_format : str
+        printf format of the values; ``"%r"`` gives exact round trips (slower).
+    """
+    values = np.asarray(values, dtype=np.float64)
+    frames = np.asarray(frames, dtype=np.int64)
+    if values.shape != (frames.size, len(columns)):
+        raise ValueError(f"values {values.shape} do not match {frames.size} frames x "
+                         f"{len(columns)} columns")
+    head = ([""] if index else []) + [frame_column] + list(columns)
+    row_fmt = ",".join((["%d"] if index else []) + ["%d"] + [float_format] * len(columns))
+    with atomic_write(path, "w") as fh:
+        fh.write(",".join(head) + "\n")
+        chunk = 2000
+        for s in range(0, frames.size, chunk):
+            fv = frames[s:s + chunk].tolist()
+            rows = values[s:s + chunk].tolist()
+            if index:
+                lines = [row_fmt % (s + i, f, *r) for i, (f, r) in enumerate(zip(fv, rows))]
+            else:
+                lines = [row_fmt % (f, *r) for f, r in zip(fv, rows)]
+            text = "\n".join(lines) + "\n"
+            fh.write(_blank_nan(text))
+    return Path(path)
+
+
+def _blank_nan(text: str) -> str:
+    # printf gives 'nan' (or '-nan'); the published files have empty fields.
+    return text.replace("-nan", "").replace("nan", "")

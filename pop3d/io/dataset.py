@@ -1,0 +1,262 @@
+"""Read and write a sequence in the published 3D-POP layout.
+
+``read_sequence(path)`` accepts a sequence folder (``PigeonNN/SequenceS_nNN_DDMMYYYY``)
+or a dataset root holding exactly one sequence. ``write_sequence(seq, path)``
+writes a sequence folder (if ``path`` is named like a trial) or a dataset root
+(``path/PigeonNN/<trial>`` plus a merged ``Pop3DMetadata.csv``).
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+
+from ..camera import Camera
+from ..errors import FormatError, Pop3dError
+from ..sequence import Sequence
+from ..species import Species, default_species
+from .calibration import (DEFAULT_SIZE, read_extrinsics, read_intrinsics, read_sidecar, read_sync,
+                          video_size, write_camera_pickles, write_sidecar, write_sync)
+from .csvtable import read_table, write_table
+from .layout import (TRIAL_RE, columns_2d, columns_3d, columns_bbox, infer_birds,
+                     parse_bbox_columns, parse_point_columns, sequence_files)
+from .metadata import (METADATA_NAME, find_sequences, metadata_row_for, read_metadata,
+                       write_metadata)
+
+__all__ = ["read_sequence", "write_sequence", "resolve_sequence_dir", "camera_names"]
+
+
+def resolve_sequence_dir(path) -> Path:
+    """The sequence folder for a path that is a sequence folder or a one-sequence root."""
+    path = Path(path)
+    if not path.exists():
+        raise Pop3dError(f"{path}: no such file or folder")
+    if (path / "CalibrationInfo").is_dir() or (path / "Annotation").is_dir():
+        return path
+    if (path / METADATA_NAME).exists() or path.is_dir():
+        seqs = [p for p in find_sequences(path) if p.exists()]
+        if len(seqs) == 1:
+            return seqs[0]
+        if not seqs:
+            raise Pop3dError(f"{path}: no sequence folder found")
+        names = ", ".join(p.name for p in seqs[:5])
+        raise Pop3dError(f"{path}: a dataset root with {len(seqs)} sequences ({names}...); "
+                         "give one sequence folder")
+    raise Pop3dError(f"{path}: not a sequence folder or dataset root")
+
+
+def camera_names(seq_dir, trial: str) -> list[str]:
+    """Camera names present in a sequence (from the intrinsics pickles or CSVs), numeric order."""
+    d = Path(seq_dir)
+    pat = re.compile(re.escape(trial) + r"-(Cam\d+)-")
+    names = set()
+    for sub in ("CalibrationInfo", "Annotation"):
+        for p in (d / sub).glob(f"{trial}-Cam*"):
+            m = pat.match(p.name)
+            if m:
+                names.add(m.group(1))
+    return sorted(names, key=lambda n: int(n[3:]))
+
+
+def _read_camera(seq_dir: Path, trial: str, cam: str, problems: list) -> tuple[Camera, object]:
+    f = sequence_files(seq_dir, trial, cam)
+    if not f["intrinsics"].exists() or not f["extrinsics"].exists():
+        missing = [str(f[k]) for k in ("intrinsics", "extrinsics") if not f[k].exists()]
+        raise FormatError(missing[0], f"calibration of {cam} is missing (the reference reader "
+                                      "would silently use identity; pop3d refuses)")
+    K, dist = read_intrinsics(f["intrinsics"])
+    rvec, tvec = read_extrinsics(f["extrinsics"])
+    size = video_size(f["video"]) if f["video"].exists() else None
+    if size is None:
+        side = read_sidecar(seq_dir).get("image_size", {}).get(cam)
+        if side:
+            size = tuple(side)
+        else:
+            size = DEFAULT_SIZE
+            problems.append(f"{cam}: image size unknown (no readable video); assuming 3840x2160")
+    sync = None
+    if f["sync"].exists():
+        sync = read_sync(f["sync"])
+    else:
+        problems.append(f"{cam}: no SyncArray pickle ({f['sync'].name})")
+    return Camera(K, dist, rvec, tvec, size, cam), sync
+
+
+def _fill_points(table, birds, points, coords, n_frames, problems) -> np.ndarray:
+    out = np.full((n_frames, len(birds), len(points), len(coords)), np.nan)
+    index, unknown = parse_point_columns(table.columns, birds, points, coords)
+    if unknown:
+        problems.append(f"{table.path.name}: {len(unknown)} unknown column(s), e.g. {unknown[0]!r}")
+    expected = len(birds) * len(points) * len(coords)
+    found = int((index[:, 0] >= 0).sum())
+    if found < expected:
+        problems.append(f"{table.path.name}: {expected - found} expected column(s) missing "
+                        "(left NaN)")
+    rows = _row_positions(table, n_frames, problems)
+    ok = index[:, 0] >= 0
+    vals = table.values[:, ok]
+    bi, pi, ci = index[ok].T
+    out[rows[:, None], bi[None], pi[None], ci[None]] = vals
+    return out
+
+
+def _row_positions(table, n_frames, problems) -> np.ndarray:
+    rows = table.frames
+    bad = (rows < 0) | (rows >= n_frames)
+    if bad.any():
+        raise FormatError(table.path, f"frame {int(rows[bad][0])} is outside 0..{n_frames - 1}",
+                          column="frame")
+    if np.unique(rows).size != rows.size:
+        raise FormatError(table.path, "duplicate frame numbers", column="frame")
+    problems.extend(table.warnings)
+    return rows
+
+
+def _read_bbox(table, birds, n_frames, problems) -> np.ndarray:
+    out = np.full((n_frames, len(birds), 4), np.nan)
+    index, unknown = parse_bbox_columns(table.columns, birds)
+    if unknown:
+        problems.append(f"{table.path.name}: {len(unknown)} unknown column(s), e.g. {unknown[0]!r}")
+    rows = _row_positions(table, n_frames, problems)
+    ok = index[:, 0] >= 0
+    bi, fi = index[ok].T
+    out[rows[:, None], bi[None], fi[None]] = table.values[:, ok]
+    return out
+
+
+def read_sequence(path, species: Species | None = None) -> Sequence:
+    """Load a sequence (real or synthetic) in the published layout.
+
+    Parameters
+    ----------
+    path : str or Path
+        Sequence folder, or a dataset root with one sequence.
+    species : Species, optional
+        Body plan; default: the sidecar's species file if any, else pigeon.
+
+    Returns
+    -------
+    Sequence
+        With ``problems`` listing what was odd but usable.
+
+    Raises
+    ------
+    Pop3dError / FormatError
+        For unusable input, naming the file, line and column.
+    """
+    seq_dir = resolve_sequence_dir(path)
+    trial = seq_dir.name
+    problems: list[str] = []
+    if species is None:
+        species = _sidecar_species(seq_dir) or default_species()
+    points = species.point_names
+    meta = metadata_row_for(seq_dir) or {}
+    if not TRIAL_RE.match(trial):
+        problems.append(f"folder name {trial!r} is not SequenceS_nNN_DDMMYYYY")
+    cams = camera_names(seq_dir, trial)
+    if not cams:
+        raise Pop3dError(f"{seq_dir}: no CalibrationInfo/{trial}-CamN-* files")
+    files = {c: sequence_files(seq_dir, trial, c) for c in cams}
+    tables2d = {c: read_table(files[c]["keypoint2d"]) for c in cams if files[c]["keypoint2d"].exists()}
+    birds = list(meta.get("Subjects") or [])
+    if not birds:
+        cols = next(iter(tables2d.values())).columns if tables2d else []
+        birds = infer_birds(cols, points, "xy")
+        problems.append("no metadata row: bird IDs taken from the CSV columns")
+    cameras, syncs = zip(*(_read_camera(seq_dir, trial, c, problems) for c in cams))
+    counts = [len(tables2d[c].frames) if c in tables2d else 0 for c in cams]
+    n_frames = max([int(t.frames.max()) + 1 for t in tables2d.values() if len(t.frames)] + [0])
+    if len(set(counts)) > 1:
+        problems.append(f"cameras have different frame counts {dict(zip(cams, counts))}; "
+                        "shorter ones are padded with NaN")
+    C, B, P = len(cams), len(birds), len(points)
+    p2 = np.full((C, n_frames, B, P, 2), np.nan)
+    p2f = None
+    box = np.full((C, n_frames, B, 4), np.nan)
+    for ci, c in enumerate(cams):
+        if c in tables2d:
+            p2[ci] = _fill_points(tables2d[c], birds, points, "xy", n_frames, problems)
+        else:
+            problems.append(f"{c}: no Keypoint2D CSV")
+        if files[c]["keypoint2d_filtered"].exists():
+            if p2f is None:
+                p2f = np.full_like(p2, np.nan)
+            p2f[ci] = _fill_points(read_table(files[c]["keypoint2d_filtered"]), birds, points, "xy",
+                                   n_frames, problems)
+        if files[c]["bbox"].exists():
+            box[ci] = _read_bbox(read_table(files[c]["bbox"]), birds, n_frames, problems)
+    p3 = _read_3d(files, cams, birds, points, n_frames, problems)
+    return Sequence(trial, seq_dir, species, birds, list(cameras), p3, p2, box, p2f, list(syncs),
+                    counts, [files[c]["video"] for c in cams], meta, problems)
+
+
+def _read_3d(files, cams, birds, points, n_frames, problems) -> np.ndarray:
+    for c in cams:
+        if files[c]["keypoint3d"].exists():
+            return _fill_points(read_table(files[c]["keypoint3d"]), birds, points, "xyz",
+                                n_frames, problems)
+    problems.append("no Keypoint3D CSV in any camera: 3D left NaN")
+    return np.full((n_frames, len(birds), len(points), 3), np.nan)
+
+
+def _sidecar_species(seq_dir) -> Species | None:
+    from ..species import read_species
+
+    side = read_sidecar(seq_dir)
+    sp = side.get("species_file")
+    if sp:
+        p = Path(seq_dir) / "POP3DAP_Data" / sp
+        return read_species(p)
+    return None
+
+
+def write_sequence(seq: Sequence, path, float_format: str = "%.6f") -> Path:
+    """Write a sequence in the published layout; returns the sequence folder.
+
+    Per camera: Intrinsics/Extrinsics/SyncArray pickles and the four Annotation
+    CSVs (blank index column, ``frame``, data; NaN as empty fields). 3D is written
+    to every camera's Keypoint3D file, as published. If ``path`` is not named like
+    a trial, it is taken as a dataset root and the metadata row is merged into its
+    ``Pop3DMetadata.csv``.
+    """
+    path = Path(path)
+    if TRIAL_RE.match(path.name):
+        seq_dir = path
+    else:
+        seq_dir = path / ("Pigeon%02d" % len(seq.birds)) / seq.name
+        _merge_metadata(path, seq)
+    trial = seq_dir.name
+    F = seq.n_frames
+    frames = np.arange(F)
+    birds, points = seq.birds, seq.point_names
+    c2, c3, cb = columns_2d(birds, points), columns_3d(birds, points), columns_bbox(birds)
+    v3 = seq.points3d.reshape(F, -1)
+    for ci, cam in enumerate(seq.cameras):
+        f = sequence_files(seq_dir, trial, cam.name)
+        write_camera_pickles(cam, f["intrinsics"], f["extrinsics"])
+        if seq.sync and seq.sync[ci] is not None:
+            write_sync(seq.sync[ci], f["sync"])
+        write_table(f["keypoint2d"], frames, c2, seq.points2d[ci].reshape(F, -1), float_format)
+        filt = seq.points2d_filtered if seq.points2d_filtered is not None else seq.points2d
+        write_table(f["keypoint2d_filtered"], frames, c2, filt[ci].reshape(F, -1), float_format)
+        write_table(f["keypoint3d"], frames, c3, v3, float_format)
+        write_table(f["bbox"], frames, cb, seq.bbox[ci].reshape(F, -1), float_format)
+    write_sidecar(seq_dir, {"image_size": {c.name: list(c.size) for c in seq.cameras}})
+    return seq_dir
+
+
+def _merge_metadata(root: Path, seq: Sequence) -> None:
+    meta = root / METADATA_NAME
+    rows = read_metadata(meta) if meta.exists() else []
+    m = TRIAL_RE.match(seq.name)
+    if not m:
+        raise Pop3dError(f"cannot write {seq.name!r} into a dataset root: the trial name must be "
+                         "SequenceS_nNN_DDMMYYYY")
+    row = {"Sequence": m["seq"], "ViconTrial": seq.metadata.get("ViconTrial", ""),
+           "SonyVideoName": seq.metadata.get("SonyVideoName", ""),
+           "IndividualNum": str(len(seq.birds)), "Date": m["date"], "Subjects": list(seq.birds)}
+    rows = [r for r in rows if r["Sequence"] != row["Sequence"]] + [row]
+    rows.sort(key=lambda r: int(r["Sequence"]))
+    write_metadata(meta, rows)

@@ -1,0 +1,181 @@
+"""Side files of the annotation pipeline (``POP3DAP_Data/Data/``).
+
+* ``Raw3DTrackingData.csv``: ``Frame`` (the Vicon frame number) then
+  ``<bird>_<marker>_x/_y/_z`` in world mm, 100 Hz, empty = not seen. Other columns
+  (e.g. a sync object) are kept as further markers.
+* ``<bird>.mp``: marker template in the rigid body's own frame, mm; text lines
+  ``name=value``, three per marker (``452_0107_hd1_x=12.3``).
+* ``<bird>.customFeatures.txt``: keypoint template, lines ``<bird>_<kp>=x,y,z``
+  in the frame of the body named by the keypoint's prefix, mm.
+
+Unlike the reference parser, a malformed line raises an error naming the line
+instead of silently returning an empty template.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+
+from ..atomic import write_text
+from ..errors import FormatError
+from ..mocap import MocapData
+from .csvtable import read_table, write_table
+
+__all__ = ["read_raw_tracking", "write_raw_tracking", "read_marker_template",
+           "write_marker_template", "read_custom_features", "write_custom_features",
+           "raw_tracking_path", "marker_template_path", "custom_features_path"]
+
+
+def raw_tracking_path(seq_dir) -> Path:
+    """``<seq>/POP3DAP_Data/Data/Raw3DTrackingData.csv``."""
+    return Path(seq_dir) / "POP3DAP_Data" / "Data" / "Raw3DTrackingData.csv"
+
+
+def marker_template_path(seq_dir, bird: str) -> Path:
+    """``<seq>/POP3DAP_Data/Data/<bird>.mp``."""
+    return Path(seq_dir) / "POP3DAP_Data" / "Data" / f"{bird}.mp"
+
+
+def custom_features_path(data_dir, bird: str) -> Path:
+    """``<data_dir>/<bird>.customFeatures.txt``."""
+    return Path(data_dir) / f"{bird}.customFeatures.txt"
+
+
+def read_raw_tracking(path, rate: float = 100.0) -> MocapData:
+    """Read ``Raw3DTrackingData.csv`` into :class:`~pop3d.mocap.MocapData`.
+
+    Columns after ``Frame`` must come in ``_x, _y, _z`` triplets of one marker.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise FormatError(path, "file not found")
+    with path.open("rb") as fh:
+        header = fh.readline().decode("utf-8", "replace").strip().split(",")
+    frame_col = "Frame" if "Frame" in header else ("frame" if "frame" in header else None)
+    if frame_col is None:
+        raise FormatError(path, "no 'Frame' column", line=1)
+    tab = read_table(path, frame_column=frame_col)
+    cols = tab.columns
+    if len(cols) % 3:
+        raise FormatError(path, f"{len(cols)} marker columns is not a multiple of 3", line=1)
+    labels = []
+    for j in range(0, len(cols), 3):
+        trip = cols[j:j + 3]
+        base = trip[0][:-2]
+        if [c[-2:] for c in trip] != ["_x", "_y", "_z"] or any(c[:-2] != base for c in trip):
+            raise FormatError(path, f"columns {trip} are not one marker's _x,_y,_z", line=1,
+                              column=trip[0])
+        labels.append(base)
+    pts = tab.values.reshape(len(tab.frames), len(labels), 3)
+    return MocapData(labels, pts, tab.frames, rate, str(path))
+
+
+def write_raw_tracking(path, mocap: MocapData) -> Path:
+    """Write ``Raw3DTrackingData.csv`` (``Frame`` first, no index column)."""
+    cols = [f"{lab}_{c}" for lab in mocap.labels for c in "xyz"]
+    return write_table(path, mocap.frames, cols, mocap.points.reshape(mocap.n_frames, -1),
+                       "%.4f", index=False, frame_column="Frame")
+
+
+_LINE = re.compile(r"^\s*([^=\s]+)\s*=\s*(.+?)\s*$")
+
+
+def read_marker_template(path, markers=None) -> dict[str, np.ndarray]:
+    """Read a ``.mp`` marker template.
+
+    Parameters
+    ----------
+    markers : sequence of str, optional
+        Marker names to collect (``hd1``...): each must match exactly three lines
+        (the reference rule), taken in file order as x, y, z. Default: group lines
+        by their name without the trailing ``_x/_y/_z``.
+
+    Returns
+    -------
+    dict
+        Marker name (without bird prefix) -> (3,) float64, body frame mm.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise FormatError(path, "marker template not found")
+    entries = []
+    for i, line in enumerate(path.read_text().splitlines(), start=1):
+        if not line.strip() or line.lstrip().startswith("#"):
+            continue
+        m = _LINE.match(line)
+        if not m:
+            raise FormatError(path, f"expected 'name=value', got {line!r}", line=i)
+        try:
+            entries.append((m.group(1), float(m.group(2)), i))
+        except ValueError:
+            raise FormatError(path, f"value {m.group(2)!r} is not a number", line=i) from None
+    out: dict[str, np.ndarray] = {}
+    if markers is not None:
+        for mk in markers:
+            tok = re.compile(r"(^|_)" + re.escape(mk) + r"(_|$)")
+            vals = [v for n, v, _ in entries if tok.search(n)]
+            if len(vals) != 3:
+                raise FormatError(path, f"marker {mk!r} has {len(vals)} coordinate lines, expected 3")
+            out[mk] = np.array(vals)
+        return out
+    groups: dict[str, dict[str, float]] = {}
+    for n, v, i in entries:
+        if n[-2:] not in ("_x", "_y", "_z"):
+            raise FormatError(path, f"name {n!r} does not end in _x, _y or _z", line=i)
+        groups.setdefault(n[:-2], {})[n[-1]] = v
+    for base, g in groups.items():
+        if set(g) != {"x", "y", "z"}:
+            raise FormatError(path, f"marker {base!r} lacks some of x, y, z")
+        out[base.rsplit("_", 1)[-1] if "_" in base else base] = np.array([g["x"], g["y"], g["z"]])
+    return out
+
+
+def write_marker_template(path, bird: str, markers: dict) -> Path:
+    """Write a ``.mp`` template: ``<bird>_<marker>_<c>=value`` lines, body frame mm."""
+    lines = [f"{bird}_{name}_{c}={float(v)!r}" for name, xyz in markers.items()
+             for c, v in zip("xyz", np.asarray(xyz, dtype=float))]
+    return write_text(path, "\n".join(lines) + "\n")
+
+
+def read_custom_features(path, bird: str | None = None) -> dict[str, np.ndarray]:
+    """Read ``<bird>.customFeatures.txt``.
+
+    Returns
+    -------
+    dict
+        Keypoint name without the bird prefix (``hd_beak``) -> (3,) float64 mm in
+        its body's frame. With ``bird`` given, lines of other birds are skipped.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise FormatError(path, "keypoint template not found")
+    out: dict[str, np.ndarray] = {}
+    for i, line in enumerate(path.read_text().splitlines(), start=1):
+        if not line.strip() or line.lstrip().startswith("#"):
+            continue
+        if line.count("=") != 1:
+            raise FormatError(path, f"expected '<bird>_<keypoint>=x,y,z', got {line!r}", line=i)
+        name, vals = (s.strip() for s in line.split("="))
+        parts = vals.split(",")
+        try:
+            xyz = np.array([float(p) for p in parts])
+        except ValueError:
+            raise FormatError(path, f"coordinates {vals!r} are not numbers", line=i) from None
+        if xyz.size != 3:
+            raise FormatError(path, f"expected 3 coordinates, got {xyz.size}", line=i)
+        if bird is not None:
+            if not name.startswith(bird + "_"):
+                continue
+            name = name[len(bird) + 1:]
+        out[name] = xyz
+    return out
+
+
+def write_custom_features(path, bird: str, keypoints: dict) -> Path:
+    """Write a keypoint template in the reference format (``<bird>_<kp>=x,y,z``)."""
+    lines = [f"{bird}_{name}=" + ",".join(repr(float(v)) for v in np.asarray(xyz, dtype=float))
+             for name, xyz in keypoints.items()]
+    return write_text(path, "\n".join(lines) + "\n")

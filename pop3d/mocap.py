@@ -1,0 +1,83 @@
+"""Raw mo-cap marker trajectories, independent of the file they came from."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["MocapData"]
+
+
+@dataclass
+class MocapData:
+    """Marker trajectories.
+
+    Attributes
+    ----------
+    labels : list of str
+        (M,) marker names as in the file (e.g. ``452_0107_hd1`` or ``Subject:Marker``).
+    points : (T, M, 3) float64
+        World mm, NaN = not seen.
+    frames : (T,) int64
+        The file's own frame numbers (Vicon counts from 1 at the trial start).
+    rate : float
+        Frames per second (Hz).
+    source : str
+        File it was read from.
+    """
+
+    labels: list[str]
+    points: np.ndarray
+    frames: np.ndarray
+    rate: float = 100.0
+    source: str = ""
+    extra: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        self.points = np.asarray(self.points, dtype=np.float64)
+        self.frames = np.asarray(self.frames, dtype=np.int64).ravel()
+        self.labels = list(self.labels)
+        t, m = self.points.shape[:2]
+        if self.points.ndim != 3 or self.points.shape[2] != 3:
+            raise ValueError(f"mo-cap points must be (T, M, 3), got {self.points.shape}")
+        if len(self.labels) != m or self.frames.size != t:
+            raise ValueError(f"mo-cap shapes disagree: {len(self.labels)} labels, "
+                             f"{self.frames.size} frames, points {self.points.shape}")
+
+    @property
+    def first_frame(self) -> int:
+        """The file's frame number of the first row."""
+        return int(self.frames[0]) if self.frames.size else 0
+
+    @property
+    def n_frames(self) -> int:
+        """T."""
+        return int(self.frames.size)
+
+    def index(self, label: str) -> int:
+        """Column of a marker label."""
+        try:
+            return self.labels.index(label)
+        except ValueError:
+            raise KeyError(f"no marker {label!r} in {self.source or 'mo-cap data'}") from None
+
+    def select(self, labels) -> np.ndarray:
+        """(T, len(labels), 3) trajectories of the named markers (NaN for unknown names)."""
+        out = np.full((self.n_frames, len(labels), 3), np.nan)
+        pos = {n: i for i, n in enumerate(self.labels)}
+        for j, n in enumerate(labels):
+            if n in pos:
+                out[:, j] = self.points[:, pos[n]]
+        return out
+
+    def row_of(self, frames) -> np.ndarray:
+        """Row indices of file frame numbers (assumes consecutive frames); -1 if absent."""
+        f = np.asarray(frames, dtype=np.int64)
+        rows = f - self.first_frame
+        ok = (rows >= 0) & (rows < self.n_frames)
+        rows = np.where(ok, rows, -1)
+        if ok.any() and not np.array_equal(self.frames[rows[ok]], f[ok]):
+            pos = {int(v): i for i, v in enumerate(self.frames)}
+            rows = np.array([pos.get(int(v), -1) for v in f.ravel()]).reshape(f.shape)
+        return rows

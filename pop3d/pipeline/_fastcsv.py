@@ -1,0 +1,141 @@
+"""Fast CSV encoding of numeric tables in the published layout (numpy only).
+
+printf-style formatting (``np.savetxt``, pandas ``to_csv``) handles about a
+million numbers a second; a 36k-frame, 10-bird sequence has ~120 million.
+Here every number is turned into fixed-point digits by integer arithmetic on
+whole blocks, written into a byte matrix, and the unwanted leading zeros, plus
+signs and NaN fields are dropped with one boolean mask, so each block is a
+handful of vectorised passes. The text equals ``"%.{d}f"`` formatting, with NaN
+as an empty field (pandas ``to_csv`` style); ``-0.000000`` is written ``0.000000``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..atomic import atomic_write
+
+__all__ = ["encode_rows", "write_csv"]
+
+_LIMIT = 2.0e9  # integer part must fit int32
+
+
+def _digits(a, n):
+    """(..., n) uint8 ASCII digits of non-negative int32 ``a`` (zero-padded to n).
+
+    int32 floor division by a constant is vectorised by numpy (libdivide); the
+    remainder is taken as ``a - 10 q`` (``%`` is several times slower).
+    """
+    out = np.empty(a.shape + (n,), np.uint8)
+    q = a
+    for j in range(n - 1, -1, -1):
+        q10 = q // 10
+        out[..., j] = q - q10 * 10
+        q = q10
+    out += 48
+    return out
+
+
+def _encode_block(values, decimals):
+    """Byte matrix and keep-mask of one block.
+
+    Parameters
+    ----------
+    values : (n, K) float64
+    decimals : int
+
+    Returns
+    -------
+    buf : (n, K * W) uint8, mask : (n, K * W) bool (W chars per field, separator last)
+    """
+    n, K = values.shape
+    nan = ~np.isfinite(values)
+    v = np.where(nan, 0.0, values)
+    scale = 10.0**decimals
+    av = np.abs(v)
+    if av.size and av.max() >= _LIMIT:
+        raise ValueError(f"value {av.max():g} too large for fixed-point CSV output")
+    a = np.rint(av * scale).astype(np.int64)
+    ip = (a // int(scale)).astype(np.int32)
+    fp = (a - ip.astype(np.int64) * int(scale)).astype(np.int32)
+    nd = np.ones(ip.shape, np.int64)
+    p = 10
+    top = int(ip.max()) if ip.size else 0
+    while p <= top:
+        nd += ip >= p
+        p *= 10
+    D = int(nd.max()) if nd.size else 1
+    W = 1 + D + (1 + decimals if decimals else 0) + 1
+    buf = np.empty((n, K, W), np.uint8)
+    mask = np.ones((n, K, W), bool)
+    buf[..., 0] = ord("-")
+    mask[..., 0] = (v < 0) & (a > 0)
+    buf[..., 1:1 + D] = _digits(ip, D)
+    mask[..., 1:1 + D] = np.arange(D) >= (D - nd)[..., None]
+    if decimals:
+        buf[..., 1 + D] = ord(".")
+        buf[..., 2 + D:W - 1] = _digits(fp, decimals)
+    buf[..., W - 1] = ord(",")
+    mask[nan, :W - 1] = False
+    return buf.reshape(n, K * W), mask.reshape(n, K * W)
+
+
+def encode_rows(values, decimals: int = 6, int_columns=None) -> bytes:
+    """Encode rows as CSV text.
+
+    Parameters
+    ----------
+    values : (n, K) float64, NaN -> empty field
+    decimals : int, digits after the point
+    int_columns : (n, J) int64, optional, written first, as integers
+
+    Returns
+    -------
+    bytes, n lines ending in ``\\n``
+    """
+    parts, masks = [], []
+    if int_columns is not None:
+        b, m = _encode_block(np.asarray(int_columns, np.float64), 0)
+        parts.append(b)
+        masks.append(m)
+    b, m = _encode_block(np.asarray(values, np.float64), decimals)
+    parts.append(b)
+    masks.append(m)
+    buf = np.concatenate(parts, axis=1) if len(parts) > 1 else parts[0]
+    mask = np.concatenate(masks, axis=1) if len(masks) > 1 else masks[0]
+    buf[:, -1] = ord("\n")
+    mask[:, -1] = True
+    return buf[mask].tobytes()
+
+
+def write_csv(path, header, values, frames, decimals: int = 6, index: bool = True,
+              block: int = 1024, encoded: bytes | None = None) -> bytes:
+    """Write a published-layout table: ``,frame,<header>`` then one row per frame.
+
+    Parameters
+    ----------
+    path : str or Path, written atomically
+    header : list of str, (K,) data column names
+    values : (N, K) float64
+    frames : (N,) int64, the ``frame`` column
+    index : bool, write the blank-named pandas index column 0..N-1 first
+    block : int, rows encoded at a time
+    encoded : bytes, optional, a body already encoded by an earlier call (reused as is)
+
+    Returns
+    -------
+    bytes, the encoded body (to reuse for an identical table)
+    """
+    frames = np.asarray(frames, np.int64)
+    head = ([""] if index else []) + ["frame"] + list(header)
+    if encoded is None:
+        chunks = []
+        for s in range(0, len(frames), block):
+            e = min(len(frames), s + block)
+            ints = np.column_stack(([np.arange(s, e)] if index else []) + [frames[s:e]])
+            chunks.append(encode_rows(values[s:e], decimals, ints))
+        encoded = b"".join(chunks)
+    with atomic_write(path, "wb") as fh:
+        fh.write((",".join(head) + "\n").encode())
+        fh.write(encoded)
+    return encoded

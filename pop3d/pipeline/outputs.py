@@ -1,0 +1,91 @@
+"""Writing propagation results: the published ``Annotation/`` layout and a native npz.
+
+Published layout (reference notes §1.4), one set per camera ``CamN`` in the
+workspace's ``Annotation/`` folder (never the sequence's own ``Annotation/``):
+
+* ``T-CamN-Keypoint2D.csv``: ``,frame,<bird>_<point>_x,<bird>_<point>_y,...`` px,
+  empty field where the point is not visible;
+* ``T-CamN-Keypoint3D.csv``: ``,frame,<bird>_<point>_x,_y,_z`` world mm;
+* ``T-CamN-BBox.csv``: ``,frame,<bird>_BBox_x,_y,_w,_h`` px.
+
+Numbers are written with 6 decimals. When two cameras have identical 3D rows (the
+same sync), the 3D text is encoded once and reused.
+
+The native ``T.propagation.npz`` holds the arrays themselves (3D stored once
+per distinct sync) for the app: ``points3d`` (F, B, P, 3), ``points2d``
+(C, F, B, P, 2), ``visible`` (C, F, B, P), ``bbox`` (C, F, B, 4), ``frames``,
+``birds``, ``point_names``, ``cameras``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..atomic import atomic_write
+from ..io.layout import columns_2d, columns_3d, columns_bbox
+from ._fastcsv import write_csv
+from .propagate import Propagation
+
+__all__ = ["annotation_paths", "write_annotation", "write_propagation_npz", "read_propagation_npz"]
+
+
+def annotation_paths(folder, trial: str, cam: str) -> dict[str, Path]:
+    """The three published-layout files of one camera in ``folder``."""
+    folder = Path(folder)
+    return {kind: folder / f"{trial}-{cam}-{kind}.csv" for kind in ("Keypoint2D", "Keypoint3D", "BBox")}
+
+
+def write_annotation(folder, trial: str, cam_names, prop: Propagation, points3d_per_cam=None,
+                     progress=None) -> list[Path]:
+    """Write the published-layout CSVs of every camera.
+
+    Parameters
+    ----------
+    folder : Path, the workspace ``Annotation/`` folder
+    trial : str, sequence name used in file names
+    cam_names : list of C str (``Cam1`` ...)
+    prop : Propagation
+    points3d_per_cam : list of C (F, B, P, 3) arrays, optional
+        3D per camera when cameras have different syncs (default: ``prop.points3d`` for all).
+    progress : callable, optional, called with a short label after each file
+
+    Returns
+    -------
+    list of written paths
+    """
+    F, B, P = prop.points3d.shape[:3]
+    h2, h3, hb = (columns_2d(prop.birds, prop.point_names), columns_3d(prop.birds, prop.point_names),
+                  columns_bbox(prop.birds))
+    written, cache = [], {}
+    for ci, cam in enumerate(cam_names):
+        paths = annotation_paths(folder, trial, cam)
+        X = prop.points3d if points3d_per_cam is None else points3d_per_cam[ci]
+        key = id(X)
+        cache[key] = write_csv(paths["Keypoint3D"], h3, X.reshape(F, -1), prop.frames, encoded=cache.get(key))
+        write_csv(paths["Keypoint2D"], h2, prop.points2d[ci].reshape(F, -1), prop.frames)
+        write_csv(paths["BBox"], hb, prop.bbox[ci].reshape(F, -1), prop.frames)
+        written += [paths["Keypoint2D"], paths["Keypoint3D"], paths["BBox"]]
+        if progress is not None:
+            progress(cam)
+    return written
+
+
+def write_propagation_npz(path, prop: Propagation, cam_names, provenance: dict | None = None) -> Path:
+    """Save a :class:`Propagation` as an uncompressed npz (fast to load), atomically."""
+    with atomic_write(path, "wb") as fh:
+        np.savez(fh, points3d=prop.points3d, points2d=prop.points2d, visible=prop.visible, bbox=prop.bbox,
+                 frames=prop.frames, birds=np.array(prop.birds), point_names=np.array(prop.point_names),
+                 cameras=np.array(list(cam_names)), provenance=np.array(json.dumps(provenance or {})))
+    return Path(path)
+
+
+def read_propagation_npz(path) -> tuple[Propagation, list[str]]:
+    """Load what :func:`write_propagation_npz` wrote: (Propagation, camera names)."""
+    with np.load(path, allow_pickle=False) as z:
+        prop = Propagation(list(z["birds"].tolist()), list(z["point_names"].tolist()), z["frames"],
+                           z["points3d"], z["points2d"], z["visible"], z["bbox"])
+        cams = list(z["cameras"].tolist())
+    return prop, cams

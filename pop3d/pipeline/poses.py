@@ -1,0 +1,212 @@
+"""Rigid-body poses of every bird from mo-cap markers, and their value at video times.
+
+``fit_poses`` fits each body's marker template (``<bird>.mp``) to the measured
+markers in every mo-cap frame (:func:`pop3d.pipeline.kabsch.kabsch`, 3 markers
+suffice) and keeps the fit residual as a quality signal.
+
+``poses_at_video_frames`` maps each video frame to a fractional mo-cap frame
+through the camera's :class:`pop3d.sync.SyncMap` (linear between flashes) and
+interpolates the pose there: translation linearly, rotation by SLERP, instead of
+rounding to the nearest 10 ms mo-cap frame as the reference does. A video frame
+gets NaN when
+
+* it lies before the first or after the last flash (no sync; ``outside="linear"``
+  extrapolates the nearest segment's rate, up to ``limit`` frames),
+* its mo-cap time is outside the recorded mo-cap frames, or
+* either neighbouring mo-cap pose is missing (no interpolation across gaps).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import Pop3dError
+from ..geometry import matrix_to_quat, quat_to_matrix, slerp
+from .kabsch import kabsch
+
+__all__ = ["PoseSeries", "fit_poses", "poses_at_video_frames", "template_markers", "marker_labels"]
+
+
+@dataclass
+class PoseSeries:
+    """Poses of B birds x NB rigid bodies over T frames (mo-cap or video).
+
+    Attributes
+    ----------
+    birds : list of str, (B,) bird IDs
+    bodies : list of str, (NB,) body prefixes in species order (``bp``, ``hd``)
+    frames : (T,) float64
+        Mo-cap frame numbers (for fitted poses) or video frame indices (after
+        :func:`poses_at_video_frames`).
+    R : (T, B, NB, 3, 3) float64, body -> world rotation; NaN = no pose
+    t : (T, B, NB, 3) float64, world mm; NaN = no pose
+    residual : (T, B, NB) float64, RMS marker fit residual, mm
+    n_markers : (T, B, NB) int64, markers used in the fit
+    mocap_time : (T,) float64, fractional mo-cap frame of each row (= frames for mo-cap poses)
+    problems : list of str, warnings found while fitting (all-NaN bodies ...)
+    """
+
+    birds: list
+    bodies: list
+    frames: np.ndarray
+    R: np.ndarray
+    t: np.ndarray
+    residual: np.ndarray
+    n_markers: np.ndarray
+    mocap_time: np.ndarray | None = None
+    problems: list = field(default_factory=list)
+
+    @property
+    def valid(self) -> np.ndarray:
+        """(T, B, NB) bool: pose known."""
+        return np.isfinite(self.t[..., 0])
+
+    def summary(self) -> dict:
+        """Counts and residual percentiles for ``--json`` output."""
+        res = self.residual[np.isfinite(self.residual)]
+        return {
+            "frames": int(len(self.frames)), "birds": list(self.birds), "bodies": list(self.bodies),
+            "valid_fraction": float(self.valid.mean()) if self.valid.size else 0.0,
+            "three_marker_fits": int((self.n_markers == 3).sum()),
+            "residual_mm_median": float(np.median(res)) if res.size else None,
+            "residual_mm_p99": float(np.percentile(res, 99)) if res.size else None,
+            "problems": list(self.problems),
+        }
+
+
+def marker_labels(mocap_labels, bird: str, marker: str) -> str | None:
+    """The mo-cap label of one bird's marker (``452_0107_hd1`` or ``452_0107:hd1``), or None."""
+    for cand in (f"{bird}_{marker}", f"{bird}:{marker}", f"{bird}_{bird}:{marker}"):
+        if cand in mocap_labels:
+            return cand
+    return None
+
+
+def template_markers(template: dict, bird: str, markers, source: str = "") -> np.ndarray:
+    """(M, 3) template positions of ``markers`` (names like ``hd1``), body mm.
+
+    ``template`` maps marker names, with or without the ``<bird>_`` prefix, to (3,) mm.
+    A missing marker raises :class:`Pop3dError` naming the bird and marker.
+    """
+    out = np.empty((len(markers), 3))
+    for j, m in enumerate(markers):
+        for key in (m, f"{bird}_{m}"):
+            if key in template:
+                out[j] = np.asarray(template[key], dtype=np.float64).reshape(3)
+                break
+        else:
+            where = f" ({source})" if source else ""
+            raise Pop3dError(f"marker template of bird {bird}{where} has no marker {m!r}; "
+                             f"it has {sorted(template)}")
+    return out
+
+
+def fit_poses(mocap, templates: dict, species, birds=None, min_markers: int = 3) -> PoseSeries:
+    """Fit every rigid body of every bird in every mo-cap frame.
+
+    Parameters
+    ----------
+    mocap : pop3d.mocap.MocapData
+        Marker trajectories, (T, M, 3) world mm, NaN = not seen.
+    templates : dict
+        Bird ID -> marker template (``{marker name: (3,) body mm}``, as read from ``<bird>.mp``).
+    species : pop3d.species.Species
+    birds : list of str, optional
+        Birds to fit (default: the keys of ``templates``).
+    min_markers : int
+        Fewest markers per fit (3 or more).
+
+    Returns
+    -------
+    PoseSeries with ``frames`` = the mo-cap file's frame numbers.
+    """
+    birds = list(templates) if birds is None else list(birds)
+    bodies = [b.prefix for b in species.bodies]
+    T, B, NB = mocap.n_frames, len(birds), len(bodies)
+    R = np.full((T, B, NB, 3, 3), np.nan)
+    t = np.full((T, B, NB, 3), np.nan)
+    res = np.full((T, B, NB), np.nan)
+    n = np.zeros((T, B, NB), np.int64)
+    problems = []
+    for bi, bird in enumerate(birds):
+        if bird not in templates:
+            raise Pop3dError(f"no marker template (<bird>.mp) for bird {bird}")
+        for k, body in enumerate(species.bodies):
+            tmpl = template_markers(templates[bird], bird, body.markers)
+            labels = [marker_labels(mocap.labels, bird, m) for m in body.markers]
+            missing = [m for m, lab in zip(body.markers, labels) if lab is None]
+            if len(missing) == len(labels):
+                raise Pop3dError(f"{mocap.source or 'mo-cap data'}: no markers of {bird}_{body.prefix} "
+                                 f"(looked for {bird}_{body.markers[0]} ...)")
+            if missing:
+                problems.append(f"{bird}_{body.prefix}: markers {missing} are not in the mo-cap data")
+            meas = mocap.select([lab or "" for lab in labels])
+            fit = kabsch(tmpl, meas, min_markers=min_markers)
+            R[:, bi, k], t[:, bi, k], res[:, bi, k], n[:, bi, k] = fit.R, fit.t, fit.residual, fit.n_used
+            if T and not fit.ok.any():
+                problems.append(f"{bird}_{body.prefix}: no frame has {min_markers} or more markers (all NaN)")
+    frames = mocap.frames.astype(np.float64)
+    return PoseSeries(birds, bodies, frames, R, t, res, n, mocap_time=frames.copy(), problems=problems)
+
+
+def _rows_of(frames, m):
+    """Fractional row positions of fractional mo-cap frame numbers ``m`` (NaN outside)."""
+    frames = np.asarray(frames, dtype=np.float64)
+    if len(frames) == 0:
+        return np.full(np.shape(m), np.nan)
+    rows = np.interp(m, frames, np.arange(len(frames), dtype=np.float64))
+    rows[~((m >= frames[0]) & (m <= frames[-1]))] = np.nan
+    return rows
+
+
+def poses_at_video_frames(poses: PoseSeries, sync, n_frames: int | None = None,
+                          outside: str = "nan", limit: float = np.inf) -> PoseSeries:
+    """Interpolate mo-cap poses at the mo-cap time of each video frame.
+
+    Parameters
+    ----------
+    poses : PoseSeries
+        Fitted poses at mo-cap frames.
+    sync : pop3d.sync.SyncMap
+        The camera's flash map (video frame -> fractional mo-cap frame).
+    n_frames : int, optional
+        F, number of video frames (default: up to the last flash).
+    outside : {"nan", "linear"}
+        Frames outside the first/last flash: NaN (default) or extrapolated sync.
+    limit : float
+        With "linear", extrapolate at most this many video frames.
+
+    Returns
+    -------
+    PoseSeries with F rows; ``frames`` = video frame indices 0..F-1 and
+    ``mocap_time`` (F,) the fractional mo-cap frame (NaN = no sync).
+    """
+    F = int(sync.last + 1 if n_frames is None else n_frames)
+    video = np.arange(F, dtype=np.float64)
+    m = sync.video_to_mocap(video, outside=outside, limit=limit)
+    rows = _rows_of(poses.frames, m)
+    ok = np.isfinite(rows)
+    r = np.where(ok, rows, 0.0)
+    i0 = np.floor(r).astype(np.int64)
+    w = r - i0
+    i1 = np.minimum(i0 + 1, max(len(poses.frames) - 1, 0))
+    w = np.where(i1 == i0, 0.0, w)
+    if len(poses.frames) == 0:
+        i0 = i1 = np.zeros(F, np.int64)
+    wq = w[:, None, None]
+    t0, t1 = poses.t[i0], poses.t[i1]
+    exact = wq == 0.0
+    t = np.where(exact[..., None], t0, (1 - wq[..., None]) * t0 + wq[..., None] * t1)
+    q0, q1 = matrix_to_quat(poses.R[i0]), matrix_to_quat(poses.R[i1])
+    with np.errstate(invalid="ignore"):
+        q = np.where(exact[..., None], q0, slerp(q0, q1, np.broadcast_to(wq, q0.shape[:-1])))
+    R = quat_to_matrix(q)
+    have = np.isfinite(t0[..., 0]) & (exact | np.isfinite(t1[..., 0])) & ok[:, None, None]
+    R[~have] = np.nan
+    t[~have] = np.nan
+    res = np.where(have, np.fmax(poses.residual[i0], np.where(exact, -np.inf, poses.residual[i1])), np.nan)
+    n = np.where(have, np.minimum(poses.n_markers[i0], np.where(exact, 99, poses.n_markers[i1])), 0)
+    return PoseSeries(list(poses.birds), list(poses.bodies), video, R, t, res, n,
+                      mocap_time=m, problems=list(poses.problems))

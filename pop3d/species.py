@@ -1,0 +1,294 @@
+"""Body plans: rigid bodies, their markers, keypoints, skeleton and left/right pairs.
+
+The body plan is data, not code: a species file (TOML) describes it, and every
+part of pop3d (reader, writer, synthesis, pipeline, QA, export, app) takes the
+point layout from a :class:`Species`. See ``resources/species/pigeon.toml``.
+
+Point order (P points per bird) is the published 3D-POP CSV order: for each
+rigid body in file order, its markers, then the keypoints attached to it.
+Keypoint order (K) is the annotation order, i.e. the file order of ``keypoints``.
+"""
+
+from __future__ import annotations
+
+import re
+import tomllib
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+
+from ._paths import resource_path
+from .errors import SpeciesError
+
+__all__ = ["RigidBody", "Keypoint", "Species", "read_species", "write_species", "default_species"]
+
+_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9]*(_[A-Za-z0-9]+)*$")
+
+
+@dataclass(frozen=True)
+class RigidBody:
+    """One rigid body tracked by mo-cap (e.g. the head).
+
+    Attributes
+    ----------
+    name : str
+        Human-readable name ("head").
+    prefix : str
+        Column prefix used in point names ("hd").
+    markers : tuple of str
+        Marker point names in template order ("hd1", ..., "hd4"); at least 3.
+    """
+
+    name: str
+    prefix: str
+    markers: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class Keypoint:
+    """An anatomical keypoint rigidly attached to one body.
+
+    Attributes
+    ----------
+    name : str
+        Full point name including the body prefix ("hd_beak").
+    body : str
+        Prefix of the rigid body it belongs to ("hd").
+    color : str
+        RGB hex colour for drawing ("#0000ff").
+    """
+
+    name: str
+    body: str
+    color: str = "#ffffff"
+
+    @property
+    def rgb(self) -> tuple[int, int, int]:
+        """Colour as an (r, g, b) tuple of ints 0-255."""
+        h = self.color.lstrip("#")
+        return int(h[0:2], 16), int(h[2:4], 16), int(h[4:6], 16)
+
+
+@dataclass(frozen=True)
+class Species:
+    """A body plan.
+
+    Attributes
+    ----------
+    name : str
+    bodies : tuple of RigidBody
+        In published column order.
+    keypoints : tuple of Keypoint
+        In annotation order.
+    skeleton : tuple of (str, str)
+        Edges between keypoint (or marker) names.
+    flip_pairs : tuple of (str, str)
+        Left/right pairs, for horizontal-flip augmentation.
+    """
+
+    name: str
+    bodies: tuple[RigidBody, ...]
+    keypoints: tuple[Keypoint, ...]
+    skeleton: tuple[tuple[str, str], ...] = ()
+    flip_pairs: tuple[tuple[str, str], ...] = ()
+    source: str = field(default="", compare=False)
+
+    # ----- derived layout --------------------------------------------------
+    @cached_property
+    def point_names(self) -> tuple[str, ...]:
+        """(P,) point names in published order (markers then keypoints, per body)."""
+        names: list[str] = []
+        for body in self.bodies:
+            names.extend(body.markers)
+            names.extend(k.name for k in self.keypoints if k.body == body.prefix)
+        return tuple(names)
+
+    @cached_property
+    def point_body(self) -> np.ndarray:
+        """(P,) int: index into ``bodies`` of each point."""
+        out = []
+        for bi, body in enumerate(self.bodies):
+            n = len(body.markers) + sum(k.body == body.prefix for k in self.keypoints)
+            out.extend([bi] * n)
+        return np.asarray(out, dtype=np.intp)
+
+    @cached_property
+    def point_is_marker(self) -> np.ndarray:
+        """(P,) bool: True for markers, False for keypoints."""
+        markers = {m for b in self.bodies for m in b.markers}
+        return np.array([n in markers for n in self.point_names], dtype=bool)
+
+    @cached_property
+    def keypoint_names(self) -> tuple[str, ...]:
+        """(K,) keypoint names in annotation order."""
+        return tuple(k.name for k in self.keypoints)
+
+    @cached_property
+    def keypoint_point_index(self) -> np.ndarray:
+        """(K,) int: index into ``point_names`` of each keypoint."""
+        pos = {n: i for i, n in enumerate(self.point_names)}
+        return np.array([pos[k.name] for k in self.keypoints], dtype=np.intp)
+
+    @cached_property
+    def keypoint_body(self) -> np.ndarray:
+        """(K,) int: index into ``bodies`` of each keypoint."""
+        pos = {b.prefix: i for i, b in enumerate(self.bodies)}
+        return np.array([pos[k.body] for k in self.keypoints], dtype=np.intp)
+
+    @property
+    def n_points(self) -> int:
+        """P, points per bird."""
+        return len(self.point_names)
+
+    def body_index(self, prefix: str) -> int:
+        """Index of the body with this prefix (or name)."""
+        for i, b in enumerate(self.bodies):
+            if prefix in (b.prefix, b.name):
+                return i
+        raise KeyError(f"species {self.name!r} has no rigid body {prefix!r}")
+
+    def body_marker_index(self, body: int | str) -> np.ndarray:
+        """(M_b,) int: indices into ``point_names`` of a body's markers, template order."""
+        b = self.bodies[body if isinstance(body, int) else self.body_index(body)]
+        pos = {n: i for i, n in enumerate(self.point_names)}
+        return np.array([pos[m] for m in b.markers], dtype=np.intp)
+
+    def body_point_index(self, body: int | str) -> np.ndarray:
+        """Indices into ``point_names`` of all points (markers + keypoints) of a body."""
+        bi = body if isinstance(body, int) else self.body_index(body)
+        return np.flatnonzero(self.point_body == bi)
+
+    def point_index(self, name: str) -> int:
+        """Index of a point name in ``point_names``."""
+        try:
+            return self.point_names.index(name)
+        except ValueError:
+            raise KeyError(f"species {self.name!r} has no point {name!r}") from None
+
+    @cached_property
+    def skeleton_index(self) -> np.ndarray:
+        """(E, 2) int: skeleton edges as indices into ``point_names``."""
+        return np.array([[self.point_index(a), self.point_index(b)] for a, b in self.skeleton],
+                        dtype=np.intp).reshape(-1, 2)
+
+
+def _req(table: dict, key: str, kind, path, where: str):
+    if key not in table:
+        raise SpeciesError(path, f"{where}: missing field {key!r}")
+    value = table[key]
+    if not isinstance(value, kind):
+        raise SpeciesError(path, f"{where}: field {key!r} must be {kind.__name__}, "
+                                 f"got {type(value).__name__}")
+    return value
+
+
+_FIELDS = {"top level": {"name", "bodies", "keypoints", "skeleton", "flip_pairs"},
+           "bodies": {"name", "prefix", "markers"}, "keypoints": {"name", "body", "color"}}
+
+
+def _no_unknown(table: dict, kind: str, path, where: str) -> None:
+    extra = sorted(set(table) - _FIELDS[kind])
+    if extra:
+        raise SpeciesError(path, f"{where}: unknown field {extra[0]!r} (top-level keys such as "
+                                 "skeleton must come before the first [[table]])")
+
+
+def _parse(data: dict, path) -> Species:
+    _no_unknown(data, "top level", path, "top level")
+    name = _req(data, "name", str, path, "top level")
+    bodies_raw = _req(data, "bodies", list, path, "top level")
+    if not bodies_raw:
+        raise SpeciesError(path, "at least one [[bodies]] table is required")
+    bodies = []
+    for i, b in enumerate(bodies_raw, 1):
+        where = f"bodies #{i}"
+        _no_unknown(b, "bodies", path, where)
+        markers = tuple(_req(b, "markers", list, path, where))
+        if len(markers) < 3:
+            raise SpeciesError(path, f"{where}: a rigid body needs at least 3 markers "
+                                     f"for a 6-DOF pose, got {len(markers)}")
+        bodies.append(RigidBody(_req(b, "name", str, path, where),
+                                _req(b, "prefix", str, path, where), markers))
+    prefixes = {b.prefix for b in bodies}
+    kps = []
+    for i, k in enumerate(data.get("keypoints", []), 1):
+        where = f"keypoints #{i}"
+        _no_unknown(k, "keypoints", path, where)
+        body = _req(k, "body", str, path, where)
+        if body not in prefixes:
+            raise SpeciesError(path, f"{where}: body {body!r} is not one of {sorted(prefixes)}")
+        color = k.get("color", "#ffffff")
+        if not re.fullmatch(r"#[0-9a-fA-F]{6}", str(color)):
+            raise SpeciesError(path, f"{where}: color {color!r} is not #rrggbb")
+        kps.append(Keypoint(_req(k, "name", str, path, where), body, color))
+    species = Species(name, tuple(bodies), tuple(kps),
+                      tuple(tuple(e) for e in data.get("skeleton", [])),
+                      tuple(tuple(e) for e in data.get("flip_pairs", [])), str(path))
+    _validate(species, path)
+    return species
+
+
+def _validate(sp: Species, path) -> None:
+    names = sp.point_names
+    if len(set(names)) != len(names):
+        dup = sorted({n for n in names if names.count(n) > 1})
+        raise SpeciesError(path, f"duplicate point names: {dup}")
+    for n in names:
+        if not _NAME.match(n) or n.endswith(("_x", "_y", "_z")):
+            raise SpeciesError(path, f"point name {n!r} must be letters/digits/underscores "
+                                     "and must not end in _x/_y/_z")
+    for field_name, edges in (("skeleton", sp.skeleton), ("flip_pairs", sp.flip_pairs)):
+        for e in edges:
+            if len(e) != 2 or any(n not in names for n in e):
+                raise SpeciesError(path, f"{field_name}: edge {list(e)} names an unknown point")
+
+
+def read_species(path) -> Species:
+    """Read a species (body-plan) TOML file.
+
+    Raises
+    ------
+    SpeciesError
+        Naming the file and the field when the file is malformed.
+    """
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise SpeciesError(path, "species file not found") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SpeciesError(path, f"not valid TOML: {exc}") from None
+    return _parse(data, path)
+
+
+def write_species(species: Species, path) -> Path:
+    """Write a species file (atomically) that :func:`read_species` reads back."""
+    import tomli_w
+
+    from .atomic import write_text
+
+    data = {
+        "name": species.name,
+        "bodies": [{"name": b.name, "prefix": b.prefix, "markers": list(b.markers)}
+                   for b in species.bodies],
+        "keypoints": [{"name": k.name, "body": k.body, "color": k.color} for k in species.keypoints],
+        "skeleton": [list(e) for e in species.skeleton],
+        "flip_pairs": [list(e) for e in species.flip_pairs],
+    }
+    return write_text(path, tomli_w.dumps(data))
+
+
+def default_species() -> Species:
+    """The pigeon body plan of 3D-POP (2 rigid bodies x 4 markers, 9 keypoints)."""
+    return _default()
+
+
+_cache: dict[str, Species] = {}
+
+
+def _default() -> Species:
+    if "pigeon" not in _cache:
+        _cache["pigeon"] = read_species(resource_path("species", "pigeon.toml"))
+    return _cache["pigeon"]

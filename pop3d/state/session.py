@@ -1,0 +1,328 @@
+"""An open sequence: its data, its workspace results, the Playhead and the selection.
+
+:class:`Session` is what the app (and headless scripts) hold while working on
+one sequence. It adds no maths of its own: it picks the arrays to show
+(propagated results from the workspace when they exist, else the published
+ones), reads the QA flags, derives the timeline lanes and owns the single
+:class:`~pop3d.state.playhead.Playhead`.
+
+GUI-free: numpy, pandas and psygnal only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from psygnal import Signal
+
+from ..errors import FormatError
+from .playhead import Playhead
+
+__all__ = ["Flags", "Lanes", "Session", "read_flags_table"]
+
+
+@dataclass(frozen=True)
+class Flags:
+    """QA flags, one row per (video frame, bird, body part, reason).
+
+    Attributes
+    ----------
+    frame : (N,) int64
+        Video frame index.
+    bird : (N,) int64
+        Index into ``Session.birds``.
+    body : (N,) int64
+        Index into ``species.bodies``; -1 when the flag is for the whole bird.
+    reason : (N,) str (object)
+        Why the frame was flagged (e.g. ``"gesd_detector"``, ``"fit_residual"``).
+    score : (N,) float64
+        The flag's score (NaN when not given).
+    """
+
+    frame: np.ndarray
+    bird: np.ndarray
+    body: np.ndarray
+    reason: np.ndarray
+    score: np.ndarray
+
+    @classmethod
+    def empty(cls) -> Flags:
+        """A table without rows."""
+        i = np.zeros(0, np.int64)
+        return cls(i, i.copy(), i.copy(), np.zeros(0, object), np.zeros(0))
+
+    def __len__(self) -> int:
+        return int(self.frame.size)
+
+    @property
+    def reasons(self) -> tuple[str, ...]:
+        """Distinct reasons, sorted."""
+        return tuple(sorted(set(self.reason.tolist())))
+
+
+@dataclass(frozen=True)
+class Lanes:
+    """Timeline lanes: boolean event masks over the frames.
+
+    Attributes
+    ----------
+    names : tuple of str
+        (L,) lane labels, e.g. ``"452_0107 flags"``.
+    bird : (L,) int64
+        Bird index of each lane.
+    kind : tuple of str
+        (L,) ``"flags"``, ``"flags:<reason>"``, ``"gaps"``, ``"annotated"`` or ``"verdicts"``.
+    masks : (L, F) bool
+        True where the lane has an event at that frame.
+    """
+
+    names: tuple[str, ...]
+    bird: np.ndarray
+    kind: tuple[str, ...]
+    masks: np.ndarray = field(repr=False)
+
+
+def read_flags_table(path, birds, species) -> Flags:
+    """Read a QA flags CSV (``frame,bird,body_part,reason,score``).
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``QA/flags.csv`` file.
+    birds : sequence of str
+        Bird IDs in session order (``bird`` column values are looked up here).
+    species : pop3d.species.Species
+        For the ``body_part`` prefixes.
+
+    Raises
+    ------
+    FormatError
+        Naming the file, line and column for a missing column, an unknown bird
+        or body part, or a non-integer frame.
+    """
+    import pandas as pd
+
+    path = Path(path)
+    df = pd.read_csv(path, dtype={"bird": str, "body_part": str, "reason": str})
+    for col in ("frame", "bird", "body_part", "reason"):
+        if col not in df.columns:
+            raise FormatError(path, f"missing column {col!r} (have {list(df.columns)})")
+    frames = pd.to_numeric(df["frame"], errors="coerce").to_numpy(float)
+    bad = ~np.isfinite(frames) | (frames != np.round(frames))
+    if bad.any():
+        raise FormatError(path, "frame is not an integer", line=int(np.argmax(bad)) + 2, column="frame")
+    bird_pos = {b: i for i, b in enumerate(birds)}
+    bird = _lookup(df["bird"].astype(str).str.strip(), bird_pos, path, "bird")
+    body_pos = {b.prefix: i for i, b in enumerate(species.bodies)}
+    body_pos.update({"": -1, "nan": -1, "all": -1, "bird": -1})
+    body = _lookup(df["body_part"].fillna("").astype(str).str.strip(), body_pos, path, "body_part")
+    score = (pd.to_numeric(df["score"], errors="coerce").to_numpy(float)
+             if "score" in df.columns else np.full(len(df), np.nan))
+    reason = df["reason"].fillna("").astype(str).to_numpy(object)
+    return Flags(frames.astype(np.int64), bird, body, reason, score)
+
+
+def _lookup(values, table: dict, path, column: str) -> np.ndarray:
+    out = values.map(table)
+    missing = out.isna().to_numpy()
+    if missing.any():
+        i = int(np.argmax(missing))
+        raise FormatError(path, f"unknown {column} {values.iloc[i]!r} (known: {sorted(k for k in table if k)})",
+                          line=i + 2, column=column)
+    return out.to_numpy(np.int64)
+
+
+class Session:
+    """One open sequence with the arrays the views show.
+
+    Parameters
+    ----------
+    sequence : pop3d.sequence.Sequence
+        The sequence as read by :func:`pop3d.read_sequence`.
+    points3d : (F, B, P, 3) float64, world mm, NaN = missing, optional
+        Propagated 3D points; default ``sequence.points3d``.
+    points2d : (C, F, B, P, 2) float64, px, NaN = missing, optional
+        Propagated 2D points per camera; default ``sequence.points2d``.
+    bbox : (C, F, B, 4) float64, px (x, y, w, h), optional
+        Boxes; default ``sequence.bbox``.
+    flags : Flags, optional
+        QA flags; default none.
+    annotated : (F, B) bool, optional
+        Frames with manual annotations per bird.
+    verdicts : (F, B) bool, optional
+        Frames with a QA verdict per bird.
+    predictions : (C, F, B, K, 2) float64 px, optional
+        Detector predictions per camera (NaN = none).
+
+    Attributes
+    ----------
+    playhead : Playhead
+        The current frame.
+    selected_bird : int or None
+        Index into ``birds``; change it with :meth:`select_bird`.
+    """
+
+    selection_changed = Signal(object)
+    data_changed = Signal()
+
+    def __init__(self, sequence, points3d=None, points2d=None, bbox=None, flags: Flags | None = None,
+                 annotated=None, verdicts=None, predictions=None, workspace_root=None) -> None:
+        self.sequence = sequence
+        self.species = sequence.species
+        self.birds = tuple(sequence.birds)
+        self.cameras = list(sequence.cameras)
+        self.points3d = np.asarray(sequence.points3d if points3d is None else points3d, float)
+        self.points2d = np.asarray(sequence.points2d if points2d is None else points2d, float)
+        box = sequence.bbox if bbox is None else bbox
+        self.bbox = None if box is None else np.asarray(box, float)
+        self.predictions = None if predictions is None else np.asarray(predictions, float)
+        self.flags = Flags.empty() if flags is None else flags
+        f, b = self.n_frames, len(self.birds)
+        self.annotated = np.zeros((f, b), bool) if annotated is None else np.asarray(annotated, bool)
+        self.verdicts = np.zeros((f, b), bool) if verdicts is None else np.asarray(verdicts, bool)
+        self.workspace_root = None if workspace_root is None else Path(workspace_root)
+        self.playhead = Playhead(f)
+        self.selected_bird: int | None = None
+        self._axes_ref: dict[int, np.ndarray] | None = None
+
+    # -------------------------------------------------------------- loading
+    @classmethod
+    def open(cls, path, species=None, workspace=None) -> Session:
+        """Read a sequence and whatever results its workspace holds.
+
+        Parameters
+        ----------
+        path : str or Path
+            A sequence folder.
+        species : pop3d.species.Species, optional
+        workspace : str or Path, optional
+            The workspace folder; default ``<sequence>/POP3DAP_Data``.
+        """
+        import pop3d
+
+        seq = pop3d.read_sequence(path, species=species) if species else pop3d.read_sequence(path)
+        root = Path(workspace) if workspace else Path(seq.path) / "POP3DAP_Data"
+        flags_path = root / "QA" / "flags.csv"
+        flags = read_flags_table(flags_path, seq.birds, seq.species) if flags_path.exists() else None
+        return cls(seq, flags=flags, workspace_root=root)
+
+    # ------------------------------------------------------------ properties
+    @property
+    def n_frames(self) -> int:
+        """F, video frames (the shortest camera when they differ)."""
+        return int(self.points3d.shape[0])
+
+    @property
+    def n_cameras(self) -> int:
+        """C, cameras."""
+        return len(self.cameras)
+
+    @property
+    def fps(self) -> float:
+        """Nominal video rate in frames/s (metadata ``fps`` or 30)."""
+        meta = getattr(self.sequence, "metadata", None) or {}
+        try:
+            return float(meta.get("fps", 30.0))
+        except (TypeError, ValueError):
+            return 30.0
+
+    def select_bird(self, bird: int | None) -> None:
+        """Select a bird by index (None clears); emits ``selection_changed`` on change."""
+        if bird is not None:
+            bird = int(bird)
+            if not 0 <= bird < len(self.birds):
+                raise IndexError(f"bird index {bird} out of range 0..{len(self.birds) - 1}")
+        if bird != self.selected_bird:
+            self.selected_bird = bird
+            self.selection_changed.emit(bird)
+
+    def set_flags(self, flags: Flags) -> None:
+        """Replace the QA flags and emit ``data_changed``."""
+        self.flags = flags
+        self.data_changed.emit()
+
+    # --------------------------------------------------------- derived data
+    @property
+    def flag_frames(self) -> np.ndarray:
+        """(N,) int64 sorted unique frames with at least one flag."""
+        return np.unique(self.flags.frame)
+
+    def gaps(self) -> np.ndarray:
+        """(F, B, NB) bool: True where a rigid body has no pose (all its points NaN)."""
+        nb = len(self.species.bodies)
+        finite = np.isfinite(self.points3d).all(axis=-1)  # (F, B, P)
+        out = np.empty(finite.shape[:2] + (nb,), bool)
+        for bi in range(nb):
+            out[:, :, bi] = ~finite[:, :, self.species.point_body == bi].any(axis=-1)
+        return out
+
+    def lanes(self, expanded: bool = False) -> Lanes:
+        """Timeline lanes, grouped per bird.
+
+        Parameters
+        ----------
+        expanded : bool
+            One flag lane per reason (True) or one lane for all flags (False).
+        """
+        f, nbird = self.n_frames, len(self.birds)
+        reasons = self.flags.reasons if expanded else ()
+        gaps = self.gaps().any(axis=-1)
+        names, birds, kinds, masks = [], [], [], []
+        fl = self.flags
+        ok = (fl.frame >= 0) & (fl.frame < f)
+        for b, bird in enumerate(self.birds):
+            sel = ok & (fl.bird == b)
+            groups = [(f"flags:{r}", sel & (fl.reason == r)) for r in reasons] or [("flags", sel)]
+            for kind, rows in groups:
+                m = np.zeros(f, bool)
+                m[fl.frame[rows]] = True
+                masks.append(m), kinds.append(kind), birds.append(b)
+                names.append(f"{bird} {kind.replace('flags:', '')}")
+            for kind, m in (("gaps", gaps[:, b]), ("annotated", self.annotated[:, b]),
+                            ("verdicts", self.verdicts[:, b])):
+                masks.append(m), kinds.append(kind), birds.append(b), names.append(f"{bird} {kind}")
+        arr = np.array(masks, bool).reshape(len(masks), f) if masks else np.zeros((0, f), bool)
+        return Lanes(tuple(names), np.array(birds, np.int64), tuple(kinds), arr)
+
+    def body_axes(self, frame: int) -> tuple[np.ndarray, np.ndarray]:
+        """Origin and orientation of every rigid body at one frame.
+
+        The orientation is the rigid fit (Kabsch, :func:`pop3d.pipeline.kabsch.kabsch`)
+        of the body's marker layout at its first complete frame onto the current
+        markers, so the axes turn with the body; the origin is the fitted marker centroid.
+
+        Returns
+        -------
+        origin : (B, NB, 3) float64, world mm, NaN = missing
+        rotation : (B, NB, 3, 3) float64, NaN = missing
+        """
+        from ..pipeline.kabsch import kabsch
+
+        sp = self.species
+        nbirds, nb = len(self.birds), len(sp.bodies)
+        origin = np.full((nbirds, nb, 3), np.nan)
+        rot = np.full((nbirds, nb, 3, 3), np.nan)
+        for bi in range(nb):
+            ii = sp.body_marker_index(bi)
+            ref = self._marker_reference(bi, ii)  # (B, M, 3) centred
+            cur = self.points3d[frame][:, ii]  # (B, M, 3)
+            fit = kabsch(ref, cur)
+            rot[:, bi] = fit.R
+            origin[:, bi] = fit.t  # the template is centred: its origin is the marker centroid
+        return origin, rot
+
+    def _marker_reference(self, body: int, idx: np.ndarray) -> np.ndarray:
+        """(B, M, 3) marker layout of each bird's body at its first complete frame, centred."""
+        if self._axes_ref is None:
+            self._axes_ref = {}
+        if body not in self._axes_ref:
+            pts = self.points3d[:, :, idx]  # (F, B, M, 3)
+            full = np.isfinite(pts).all(axis=(-1, -2))  # (F, B)
+            first = np.argmax(full, axis=0)
+            layout = pts[first, np.arange(pts.shape[1])]
+            layout = layout - layout.mean(axis=1, keepdims=True)
+            layout[~full.any(axis=0)] = np.nan
+            self._axes_ref[body] = layout
+        return self._axes_ref[body]

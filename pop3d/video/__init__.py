@@ -1,0 +1,14 @@
+"""Frame-exact video access without Qt: index sidecars, reader, cache, decode workers, proxies.
+
+Frame n is always the n-th frame in presentation order of the file (from the
+packet timestamps), never time x fps. See ``docs/video.md``.
+"""
+
+from pop3d.video.cache import FrameCache
+from pop3d.video.index import VideoIndex, build_index, load_index
+from pop3d.video.reader import VideoReader, convert_frame
+from pop3d.video.testvideo import read_barcode, write_test_video
+from pop3d.video.worker import DecodeWorker
+
+__all__ = ["FrameCache", "VideoIndex", "build_index", "load_index", "VideoReader",
+           "convert_frame", "read_barcode", "write_test_video", "DecodeWorker"]

@@ -1,0 +1,17 @@
+"""Shared test configuration.
+
+* GUI fixtures (Qt, VTK GL probe, app window) come from ``app_fixtures`` when
+  PySide6 is installed.
+* Synthetic sessions are generated once per test session (``--no-video`` at 4K
+  for accuracy tests; a short low-resolution session with video for GUI/video).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+if importlib.util.find_spec("PySide6") is not None:
+    from app_fixtures import *  # noqa: F401,F403

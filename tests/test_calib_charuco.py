@@ -1,0 +1,177 @@
+"""Synthetic data for the calibration tests (independent of pop3d's projection code).
+
+Boards are rendered by inverting the distortion per output pixel with
+``cv2.undistortPoints`` (converged), intersecting each ray with the board
+plane and sampling the flat board image with ``cv2.remap``.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+PX_PER_MM = 5.0
+TRUE_K = np.array([[1000.0, 0.0, 652.3], [0.0, 1003.0, 371.8], [0.0, 0.0, 1.0]])
+TRUE_DIST = np.array([-0.21, 0.09, 0.0012, -0.0008, -0.015])
+SIZE = (1280, 720)
+
+
+def board_image(board, sx, sy, square_mm):
+    w, h = int(sx * square_mm * PX_PER_MM), int(sy * square_mm * PX_PER_MM)
+    flat = board.generateImage((w, h), marginSize=0, borderBits=1)
+    return cv2.GaussianBlur(flat, (0, 0), 1.5)  # anti-alias: the board is seen ~3x smaller
+
+
+def render_view(flat, rvec, tvec, K=TRUE_K, dist=TRUE_DIST, size=SIZE, rng=None):
+    """Render the flat board seen from pose (rvec, tvec) (board mm -> camera)."""
+    w, h = size
+    u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+    px = np.stack([u, v], -1).reshape(-1, 1, 2)
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12)
+    xy = cv2.undistortPoints(px, K, dist, criteria=crit).reshape(-1, 2)
+    rays = np.concatenate([xy, np.ones((len(xy), 1))], 1)
+    R, _ = cv2.Rodrigues(np.asarray(rvec, dtype=np.float64))
+    t = np.asarray(tvec, dtype=np.float64).reshape(3)
+    n = R[:, 2]
+    lam = (n @ t) / (rays @ n)
+    pb = (lam[:, None] * rays - t) @ R  # R^T (X - t)
+    mx = (pb[:, 0] * PX_PER_MM - 0.5).reshape(h, w).astype(np.float32)
+    my = (pb[:, 1] * PX_PER_MM - 0.5).reshape(h, w).astype(np.float32)
+    bad = (lam <= 0).reshape(h, w)
+    mx[bad] = -1e6
+    img = cv2.remap(flat, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=235)
+    img = cv2.GaussianBlur(img, (0, 0), 0.6)
+    if rng is not None:
+        img = np.clip(img + rng.normal(0, 2.0, img.shape), 0, 255).astype(np.uint8)
+    return img
+
+
+def board_poses(n, sx, sy, square_mm, seed=0):
+    """Board poses spread over the image: (n, 3) rvecs and (n, 3) tvecs, mm."""
+    rng = np.random.default_rng(seed)
+    bw, bh = sx * square_mm, sy * square_mm
+    rvecs, tvecs = [], []
+    for i in range(n):
+        ang = np.deg2rad(rng.uniform(-35, 35, 3) * np.array([1, 1, 0.5]))
+        R, _ = cv2.Rodrigues(ang)
+        z = rng.uniform(450, 750)
+        # board centre aimed at a random image position, incl. corners
+        tx = rng.uniform(-0.45, 0.45) * SIZE[0] * z / TRUE_K[0, 0]
+        ty = rng.uniform(-0.4, 0.4) * SIZE[1] * z / TRUE_K[1, 1]
+        centre = np.array([bw / 2, bh / 2, 0.0])
+        t = np.array([tx, ty, z]) - R @ centre
+        rvecs.append(cv2.Rodrigues(R)[0].ravel())
+        tvecs.append(t)
+    return np.array(rvecs), np.array(tvecs)
+
+
+# ----------------------------------------------------------------------------- tests
+import json
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from pop3d.calib import charuco
+from pop3d.errors import Pop3dError
+
+SPEC = charuco.BoardSpec(8, 11, 24.0, 18.75, "DICT_4X4_1000")
+
+
+@pytest.fixture(scope="module")
+def board_dir(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("charuco")
+    flat = board_image(SPEC.board(), SPEC.squares_x, SPEC.squares_y, SPEC.square_mm)
+    rvecs, tvecs = board_poses(14, SPEC.squares_x, SPEC.squares_y, SPEC.square_mm)
+    rng = np.random.default_rng(1)
+    for i, (r, t) in enumerate(zip(rvecs, tvecs)):
+        cv2.imwrite(str(folder / f"view{i}.png"), render_view(flat, r, t, rng=rng))
+    return folder
+
+
+def test_renderer_matches_projectpoints(board_dir):
+    """A detected corner sits where cv2.projectPoints puts it (checks the generator)."""
+    flat = board_image(SPEC.board(), SPEC.squares_x, SPEC.squares_y, SPEC.square_mm)
+    rvecs, tvecs = board_poses(1, SPEC.squares_x, SPEC.squares_y, SPEC.square_mm, seed=5)
+    img = render_view(flat, rvecs[0], tvecs[0])
+    det = charuco.detect_board(img, SPEC)
+    assert det is not None and len(det.ids) > 30
+    proj, _ = cv2.projectPoints(SPEC.corners_mm[det.ids], rvecs[0], tvecs[0], TRUE_K, TRUE_DIST)
+    err = np.linalg.norm(proj.reshape(-1, 2) - det.corners_px, axis=1)
+    assert np.median(err) < 0.15
+
+
+def test_intrinsics_recovered(board_dir):
+    dets, size, n = charuco.detect_source(board_dir, SPEC)
+    assert size == SIZE and n == 14 and len(dets) >= 12
+    res = charuco.calibrate_intrinsics(dets, SPEC, size)
+    assert abs(res.K[0, 0] / TRUE_K[0, 0] - 1) < 0.002
+    assert abs(res.K[1, 1] / TRUE_K[1, 1] - 1) < 0.002
+    assert np.hypot(res.K[0, 2] - TRUE_K[0, 2], res.K[1, 2] - TRUE_K[1, 2]) < 1.0
+    assert res.rms < 0.5
+    assert 0.3 < res.coverage <= 1.0
+    assert len(res.per_image_rms) == len(res.used)
+
+
+def test_bad_view_rejected(board_dir):
+    dets, size, _ = charuco.detect_source(board_dir, SPEC)
+    bad = charuco.Detection("bad", dets[0].corners_px + np.random.default_rng(0).normal(0, 6, dets[0].corners_px.shape),
+                            dets[0].ids)
+    res = charuco.calibrate_intrinsics(dets + [bad], SPEC, size)
+    assert "bad" in res.rejected and "bad" not in res.used
+    assert abs(res.K[0, 0] / TRUE_K[0, 0] - 1) < 0.002
+
+
+def test_select_views_spreads():
+    rng = np.random.default_rng(0)
+    ids = np.arange(10)
+    dets = [charuco.Detection(str(i), rng.uniform(0, 50, (10, 2)) + 10, ids) for i in range(30)]
+    dets.append(charuco.Detection("far", rng.uniform(0, 50, (10, 2)) + 1200, ids))
+    chosen = charuco.select_views(dets, (1280, 1280), max_views=3)
+    assert len(chosen) == 3 and "far" in [d.name for d in chosen]
+
+
+def test_wrong_board_and_empty_folder(board_dir, tmp_path):
+    wrong = charuco.BoardSpec(8, 11, 24.0, 18.75, "DICT_5X5_1000")
+    dets, size, _ = charuco.detect_source(board_dir, wrong)
+    with pytest.raises(Pop3dError, match="board found in 0 image"):
+        charuco.calibrate_intrinsics(dets, wrong, size, source=board_dir)
+    with pytest.raises(Pop3dError, match="no images"):
+        list(charuco.iter_images(tmp_path))
+    (tmp_path / "x.png").write_bytes(b"not a png")
+    with pytest.raises(Pop3dError, match="cannot read"):
+        list(charuco.iter_images(tmp_path))
+    with pytest.raises(Pop3dError, match="dictionary"):
+        charuco.BoardSpec(dictionary="DICT_NOPE")
+    with pytest.raises(Pop3dError, match="8x11"):
+        charuco.parse_squares("8by11")
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "pop3d.cli", *map(str, args)],
+                          capture_output=True, text=True, cwd=Path(__file__).parents[1])
+
+
+def test_cli_intrinsics(board_dir, tmp_path):
+    out = tmp_path / "calib.toml"
+    png = tmp_path / "cov.png"
+    r = _cli("calibrate", "intrinsics", board_dir, "--squares", "8x11", "--square-mm", "24",
+             "--marker-mm", "18.75", "--dictionary", "DICT_4X4_1000", "--out", out, "--json",
+             "--plot", png)
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout)
+    assert summary["n_images"] >= 12 and summary["rms"] < 0.5
+    doc = tomllib.loads(out.read_text())
+    cams = [v for v in doc.values() if isinstance(v, dict) and "matrix" in v]
+    assert len(cams) == 1
+    K = np.array(cams[0]["matrix"])
+    assert abs(K[0, 0] / TRUE_K[0, 0] - 1) < 0.002 and cams[0]["size"] == [1280, 720]
+    assert len(cams[0]["distortions"]) == 5
+    assert png.stat().st_size > 1000
+
+
+def test_cli_intrinsics_bad_input(tmp_path):
+    r = _cli("calibrate", "intrinsics", tmp_path / "missing", "--out", tmp_path / "c.toml")
+    assert r.returncode == 2 and "no such file" in r.stderr and "Traceback" not in r.stderr

@@ -1,0 +1,151 @@
+"""LED synchronisation on synthetic flash trains with a known clock offset and drift."""
+
+import cv2
+import numpy as np
+import pytest
+
+from pop3d.calib import ledsync
+from pop3d.camera import Camera
+from pop3d.errors import Pop3dError
+from pop3d.pickles import load_pickle
+
+FPS, RATE = 29.97, 100.0
+M0, DRIFT = 1234.37, 15e-6            # mo-cap frame at video frame 0; clock drift
+B = RATE / FPS * (1 + DRIFT)
+
+
+def true_map(v):
+    return M0 + B * np.asarray(v, float)
+
+
+def flash_starts(n=120, period_s=5.0, first_s=2.0, jitter_s=0.0, seed=0):
+    rng = np.random.default_rng(seed)
+    k = np.arange(n)
+    return (first_s + k * period_s + rng.uniform(-jitter_s, jitter_s, n)) * FPS  # video frames
+
+
+def video_signal(starts, n_frames, dur=15.0, seed=1):
+    """Brightness = fraction of each frame's exposure [k-0.5, k+0.5] with the LED lit."""
+    k = np.arange(n_frames, dtype=float)[:, None]
+    lit = np.clip(np.minimum(k + 0.5, starts + dur) - np.maximum(k - 0.5, starts), 0, 1).sum(axis=1)
+    return 40 + 180 * lit + np.random.default_rng(seed).normal(0, 1.0, n_frames)
+
+
+def mocap_count(starts, frames, dur=15.0):
+    on_m, off_m = true_map(starts), true_map(starts + dur)
+    j = frames[:, None].astype(float)
+    lit = ((j >= on_m) & (j < off_m)).any(axis=1)
+    return np.where(lit, 6, 4)
+
+
+@pytest.fixture(scope="module")
+def trains():
+    starts = flash_starts()
+    n_frames = int(starts[-1] + 100)
+    sig = video_signal(starts, n_frames)
+    frames = np.arange(1, int(true_map(n_frames)) + 1)
+    count = mocap_count(starts, frames)
+    return starts, sig, frames, count
+
+
+def _check(res, lo, hi):
+    v = np.arange(lo, hi)
+    err_ms = np.abs(res.a + res.b * v - true_map(v)) / RATE * 1e3
+    assert err_ms.max() < 2.0, err_ms.max()
+    assert abs((res.b / B - 1) * 1e6) < 20
+
+
+def test_onsets_subframe(trains):
+    starts, sig, frames, count = trains
+    v = ledsync.detect_video_flashes(sig)
+    assert v.size == starts.size
+    assert np.abs(v - starts).max() < 0.05
+    m = ledsync.detect_mocap_flashes(count, frames)
+    assert m.size == starts.size and np.abs(m - true_map(starts)).max() <= 0.5 + 1e-9
+
+
+def test_clean_sync(trains):
+    starts, sig, frames, count = trains
+    res = ledsync.synchronise(ledsync.detect_video_flashes(sig), ledsync.detect_mocap_flashes(count, frames), FPS, RATE)
+    assert res.shift == 0 and len(res.pairs) == 120
+    _check(res, 0, sig.size)
+    assert abs(res.drift_ppm - ((1 + DRIFT) - 1) * 1e6) < 20
+    assert res.sync.first == pytest.approx(starts[0], abs=4) and len(res.sync.video_frames) == 120
+
+
+def _missed_first_and_spurious(trains):
+    starts, _, frames, count = trains
+    sig = video_signal(starts[1:], int(starts[-1] + 100))          # first flash not seen on video
+    mid = int(starts[40] + 70)
+    sig[mid:mid + 2] += 150                                          # a reflection: spurious flash
+    cm = count.copy()
+    gap = (frames >= true_map(starts[60]) - 1) & (frames < true_map(starts[60] + 20))
+    cm[gap] = 4                                                      # a flash missed by the mo-cap
+    return sig, ledsync.detect_video_flashes(sig), ledsync.detect_mocap_flashes(cm, frames)
+
+
+def test_missed_first_flash_is_ambiguous_without_check(trains):
+    sig, v, m = _missed_first_and_spurious(trains)
+    res = ledsync.synchronise(v, m, FPS, RATE)
+    assert res.ambiguous and any("--shift" in w for w in res.warnings)
+    assert len(res.spurious_video) == 1
+
+
+def _scene(seed=2):
+    """A marker flying a non-periodic path, seen by one camera (cv2.projectPoints as truth)."""
+    t = np.arange(0, 70000, dtype=float)
+    path = np.stack([800 * np.sin(t / 97.0) + 300 * np.sin(t / 23.0), 900 * np.cos(t / 131.0),
+                     600 + 200 * np.sin(t / 41.0)], axis=1)[:, None, :]      # (T, 1, 3) mm
+    K = np.array([[1400.0, 0, 960], [0, 1400, 540], [0, 0, 1]])
+    dist = np.array([-0.1, 0.02, 0, 0, 0])
+    rvec, tvec = np.array([2.0, 0.6, -0.4]), np.array([-100.0, -400.0, 3500.0])
+    cam = Camera(K, dist, rvec, tvec, (1920, 1080))
+    rng = np.random.default_rng(seed)
+    vf = np.sort(rng.choice(np.arange(200, 17000), 15, replace=False))
+    frames = np.arange(1, t.size + 1)
+    exact = ledsync.interpolate_points(path, 1, true_map(vf))
+    obs, _ = cv2.projectPoints(exact.reshape(-1, 3), rvec, tvec, K, dist)
+    obs = obs.reshape(-1, 1, 2) + rng.normal(0, 1.0, (vf.size, 1, 2))
+    return ledsync.reprojection_scorer(cam, path, frames, vf, obs)
+
+
+def test_missed_first_flash_resolved_by_reprojection(trains):
+    sig, v, m = _missed_first_and_spurious(trains)
+    res = ledsync.synchronise(v, m, FPS, RATE, scorer=_scene())
+    assert not res.ambiguous and res.shift == 1
+    assert res.filled >= 1 and len(res.spurious_video) == 1
+    _check(res, int(v[0]), sig.size)
+
+
+def test_irregular_flashes_need_no_check():
+    starts = flash_starts(n=60, jitter_s=0.3, seed=4)
+    sig = video_signal(starts[1:], int(starts[-1] + 100))
+    frames = np.arange(1, int(true_map(sig.size)) + 1)
+    res = ledsync.synchronise(ledsync.detect_video_flashes(sig),
+                              ledsync.detect_mocap_flashes(mocap_count(starts, frames), frames), FPS, RATE)
+    assert res.shift == 1 and not res.ambiguous
+    _check(res, int(starts[1]), sig.size)
+
+
+def test_best_lag_finds_shifted_sync():
+    scorer = _scene()
+    lag, scores = ledsync.best_lag(scorer, lambda f: true_map(f) - 3.0, np.arange(-100, 101, 10), RATE)
+    assert lag == 30 and scores.min() < 2.0
+
+
+def test_write_sync_array(trains, tmp_path):
+    starts, sig, frames, count = trains
+    res = ledsync.synchronise(ledsync.detect_video_flashes(sig), ledsync.detect_mocap_flashes(count, frames), FPS, RATE)
+    err = ledsync.write_sync_array(tmp_path / "T-Cam1-SyncArray.p", res)
+    video, mocap = load_pickle(tmp_path / "T-Cam1-SyncArray.p")
+    assert video.dtype == np.int64 and mocap.dtype == np.int64 and video.size == 120
+    assert err < 1.5  # ms, integer mo-cap frames picked where the fit is nearly whole
+    assert np.abs(mocap - true_map(video)).max() / RATE * 1e3 < 2.0
+
+
+def test_too_few_and_mismatched_flashes():
+    with pytest.raises(Pop3dError, match="only 2 flash"):
+        ledsync.synchronise(np.array([10.0, 160.0]), np.arange(5) * 500.0, FPS, RATE)
+    v = np.arange(10) * 149.85
+    with pytest.raises(Pop3dError, match="flash period"):
+        ledsync.synchronise(v, np.arange(10) * 300.0, FPS, RATE)

@@ -1,0 +1,462 @@
+"""Tests of pop3d.video: frame-exact reading, index sidecars, cache, worker, proxies."""
+
+from __future__ import annotations
+
+import os
+import threading
+from fractions import Fraction
+
+import numpy as np
+import pytest
+
+from pop3d.errors import FormatError, Pop3dError
+from pop3d.video import index as vindex
+from pop3d.video.index import load_index, sidecar_path
+from pop3d.video.reader import VideoReader
+from pop3d.video.testvideo import read_barcode, render_test_frame, write_test_video
+
+N_FRAMES = 90
+GOP = 12
+DROP = 40
+
+
+@pytest.fixture(scope="session")
+def video_dir(tmp_path_factory):
+    return tmp_path_factory.mktemp("videos")
+
+
+@pytest.fixture(scope="session")
+def camera_video(video_dir):
+    """Like a camera file: B-frames, 29.97 fps, start at 1.5 s, one dropped frame."""
+    return write_test_video(video_dir / "cam.mp4", N_FRAMES, (320, 240), start_time=1.5,
+                            gop=GOP, drops=(DROP,))
+
+
+@pytest.fixture(scope="session")
+def open_gop_video(video_dir):
+    return write_test_video(video_dir / "open.mp4", 60, (160, 120), gop=10, open_gop=True)
+
+
+@pytest.fixture(scope="session")
+def reference_frames(camera_video):
+    """Every frame of ``camera_video`` from one plain sequential decode (no seeks)."""
+    import av
+
+    with av.open(str(camera_video)) as c:
+        return [f.to_ndarray(format="rgb24") for f in c.decode(c.streams.video[0])]
+
+
+# -- test videos ------------------------------------------------------------------
+@pytest.mark.parametrize("n", [0, 1, 2, 37, 1023, 65535, 2**20 - 1])
+def test_barcode_round_trip_at_any_scale(n):
+    import cv2
+
+    img = render_test_frame(n, (320, 240))
+    assert read_barcode(img) == n
+    small = cv2.resize(img, (80, 60), interpolation=cv2.INTER_AREA)
+    assert read_barcode(small) == n
+    assert read_barcode(img[..., ::-1]) == n  # BGR
+    assert read_barcode(img.mean(axis=2).astype(np.uint8)) == n
+
+
+def test_barcode_rejects_non_test_images():
+    rng = np.random.default_rng(3)
+    with pytest.raises(ValueError):
+        read_barcode(np.zeros((120, 160, 3), np.uint8))
+    with pytest.raises(ValueError):
+        read_barcode(rng.integers(0, 255, (120, 160, 3), dtype=np.uint8) // 2)
+
+
+def test_test_video_has_camera_properties(camera_video):
+    import av
+
+    with av.open(str(camera_video)) as c:
+        s = c.streams.video[0]
+        assert s.codec_context.has_b_frames
+        packets = [p for p in c.demux(s) if p.pts is not None]
+    pts = [p.pts for p in packets]
+    assert pts != sorted(pts)  # decode order differs from display order
+
+
+# -- index ------------------------------------------------------------------------
+def test_index_timestamps_keyframes_and_gap(camera_video):
+    idx = load_index(camera_video, use_cache=False)
+    assert idx.n_frames == N_FRAMES
+    assert idx.fps == Fraction(30000, 1001)
+    assert idx.size == (320, 240)
+    assert np.all(np.diff(idx.pts) > 0)
+    assert float(idx.pts[0] * idx.time_base) == pytest.approx(1.5, abs=1e-3)
+    assert idx.gaps().tolist() == [DROP]
+    assert idx.key_indices.tolist() == list(range(0, N_FRAMES, GOP))
+    assert idx.keyframe_before(GOP - 1) == 0 and idx.keyframe_before(GOP) == GOP
+    assert idx.times[1] == pytest.approx(1001 / 30000)
+    assert idx.index_of_pts(int(idx.pts[17])) == 17 and idx.index_of_pts(-5) == -1
+
+
+def test_sidecar_is_written_reused_and_invalidated(tmp_path, monkeypatch):
+    video = write_test_video(tmp_path / "v.mp4", 20, (64, 48), gop=5)
+    first = load_index(video)
+    assert sidecar_path(video).exists()
+
+    def fail(path):
+        raise AssertionError("index rebuilt although the sidecar is valid")
+
+    monkeypatch.setattr(vindex, "build_index", fail)
+    again = load_index(video)
+    assert np.array_equal(again.pts, first.pts) and again.fps == first.fps
+    monkeypatch.undo()
+    st = video.stat()
+    os.utime(video, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))  # "modified"
+    built = []
+    real = vindex.build_index
+    monkeypatch.setattr(vindex, "build_index", lambda p: built.append(p) or real(p))
+    load_index(video)
+    assert built == [video]
+
+
+def test_sidecar_goes_to_cache_dir_when_folder_is_read_only(tmp_path, monkeypatch):
+    video = write_test_video(tmp_path / "ro.mp4", 10, (64, 48), gop=5)
+    monkeypatch.setenv("POP3D_CACHE_DIR", str(tmp_path / "cache"))
+    real = vindex._write_sidecar
+
+    def write(index, target):
+        if target.parent == video.parent.resolve():
+            raise PermissionError(f"{target}: read-only")
+        real(index, target)
+
+    monkeypatch.setattr(vindex, "_write_sidecar", write)
+    load_index(video)
+    assert not sidecar_path(video).exists()
+    assert sidecar_path(video, in_cache=True).exists()
+    assert str(tmp_path / "cache") in str(sidecar_path(video, in_cache=True))
+
+
+def test_missing_and_broken_files_raise_clear_errors(tmp_path):
+    with pytest.raises(Pop3dError, match="not found"):
+        VideoReader(tmp_path / "nope.mp4")
+    bad = tmp_path / "bad.mp4"
+    bad.write_text("not a video")
+    with pytest.raises(FormatError, match="bad.mp4"):
+        VideoReader(bad)
+
+
+# -- reader -----------------------------------------------------------------------
+def _assert_reads(reader, order, reference=None):
+    for n in order:
+        img = reader.read(n)
+        assert read_barcode(img) == n, f"asked for frame {n}"
+        if reference is not None:
+            assert np.array_equal(img, reference[n]), f"pixels of frame {n} differ"
+
+
+def test_sequential_reads_are_exact(camera_video, reference_frames):
+    with VideoReader(camera_video) as r:
+        assert (r.n_frames, r.fps, r.size) == (N_FRAMES, Fraction(30000, 1001), (320, 240))
+        _assert_reads(r, range(N_FRAMES), reference_frames)
+        got = [(n, read_barcode(f.to_ndarray(format="rgb24"))) for n, f in r.frames(30, 45)]
+    assert got == [(n, n) for n in range(30, 45)]
+
+
+def test_random_and_backward_reads_are_exact(camera_video, reference_frames):
+    rng = np.random.default_rng(7)
+    with VideoReader(camera_video, threads=1) as r:
+        _assert_reads(r, rng.integers(0, N_FRAMES, 40), reference_frames)
+        _assert_reads(r, range(N_FRAMES - 1, -1, -1), reference_frames)
+
+
+def test_keyframe_boundaries_and_gap_are_exact(camera_video, reference_frames):
+    order = []
+    for k in range(GOP, N_FRAMES, GOP):
+        order += [k - 1, k, k + 1, k - 2, k, k - 1]
+    order += [DROP - 1, DROP, DROP + 1, DROP - 1]
+    with VideoReader(camera_video) as r:
+        _assert_reads(r, [n for n in order if n < N_FRAMES], reference_frames)
+
+
+def test_open_gop_video_is_exact(open_gop_video):
+    import av
+
+    with av.open(str(open_gop_video)) as c:
+        ref = [f.to_ndarray(format="rgb24") for f in c.decode(c.streams.video[0])]
+    with VideoReader(open_gop_video) as r:
+        _assert_reads(r, [9, 10, 19, 8, 20, 29, 30, 31, 29, 59, 0, 39, 40], ref)
+
+
+def test_read_scales_and_converts(camera_video):
+    with VideoReader(camera_video) as r:
+        small = r.read(33, size=(160, 120))
+        assert small.shape == (120, 160, 3) and small.dtype == np.uint8
+        assert read_barcode(small) == 33
+        bgr = r.read(33, format="bgr24")
+        assert np.array_equal(bgr[..., ::-1], r.read(33))
+        assert r.read(34, format="gray").shape == (240, 320)
+        assert r.read(35, format="bgra").shape == (240, 320, 4)
+
+
+def test_out_of_range_frame_is_a_user_error(camera_video):
+    with VideoReader(camera_video) as r:
+        for n in (-1, N_FRAMES):
+            with pytest.raises(Pop3dError, match=f"frame {n} out of range"):
+                r.read(n)
+        assert read_barcode(r.read(3)) == 3  # still usable
+
+
+# -- cache ------------------------------------------------------------------------
+def _img(n, nbytes=3):
+    return np.full((1, 1, nbytes), n % 256, np.uint8)
+
+
+def test_cache_evicts_farthest_from_cursor_then_least_recent():
+    from pop3d.video.cache import FrameCache
+
+    cache = FrameCache(capacity=3)
+    cache.cursor = 50
+    for n in (48, 49, 50, 51):
+        cache.put(n, _img(n))
+    assert sorted(cache.keys()) == [49, 50, 51]  # 48 was the farthest
+    cache.put(52, _img(52))  # 49 and 51 tie at distance 1 < 52's 2: farthest is 52 itself
+    assert sorted(cache.keys()) == [49, 50, 51]
+    cache.get(49)  # 51 is now the least recently used of the tied pair
+    cache.cursor = 50
+    cache.put(50, _img(50))
+    cache.capacity = 2
+    cache.put(50, _img(50))
+    assert sorted(cache.keys()) == [49, 50]
+    assert cache.get(51) is None and cache.missing([48, 49, 50]) == [48]
+
+
+def test_cache_respects_byte_budget():
+    from pop3d.video.cache import FrameCache
+
+    cache = FrameCache(capacity=100, max_bytes=10 * 3)
+    cache.cursor = 0
+    for n in range(20):
+        cache.put(n, _img(n))
+    assert sorted(cache.keys()) == list(range(10)) and cache.nbytes == 30
+    cache.clear()
+    assert len(cache) == 0 and cache.nbytes == 0
+
+
+# -- worker -----------------------------------------------------------------------
+@pytest.fixture
+def worker(camera_video):
+    from pop3d.video.worker import DecodeWorker
+
+    delivered = []
+    w = DecodeWorker(camera_video, camera=3, view_size=(160, 120), read_ahead=8, read_behind=5,
+                     cache_frames=30, threads=1,
+                     on_frame=lambda c, n, img: delivered.append((c, n, read_barcode(img))))
+    w.delivered = delivered
+    yield w
+    w.close()
+
+
+def _assert_cache_exact(w):
+    for n in w.cache.keys():
+        img = w.cache.get(n)
+        assert img.shape == (120, 160, 3) and read_barcode(img) == n
+
+
+def test_worker_delivers_exact_frames_via_callback(worker):
+    assert (worker.n_frames, worker.size, worker.view_size) == (N_FRAMES, (320, 240), (160, 120))
+    worker.wait_idle(30)
+    assert worker.request(61) is None
+    assert worker.wait_idle(30)
+    assert worker.delivered == [(3, 61, 61)]
+    img = worker.request(61)  # now cached: returned at once, no callback
+    assert read_barcode(img) == 61 and len(worker.delivered) == 1
+
+
+def test_worker_reads_ahead_in_the_stepping_direction(worker):
+    worker.read(30)
+    assert worker.wait_idle(30)
+    assert set(range(30 - 5, 30 + 8 + 1)) <= set(worker.cache.keys())
+    worker.read(70)
+    worker.read(69)  # stepping backward: the long window is now behind
+    assert worker.wait_idle(30)
+    assert set(range(69 - 8, 69 + 5 + 1)) <= set(worker.cache.keys())
+    _assert_cache_exact(worker)
+    for n in range(69, 60, -1):  # backward steps are cache hits
+        assert read_barcode(worker.request(n)) == n
+
+
+def test_newest_request_wins(camera_video):
+    from pop3d.video.worker import DecodeWorker
+
+    gate, delivered = threading.Event(), []
+
+    def on_frame(c, n, img):
+        delivered.append(n)
+        gate.wait(30)  # hold the worker busy while requests pile up
+
+    w = DecodeWorker(camera_video, on_frame=on_frame, read_ahead=2, read_behind=2,
+                     cache_frames=10, threads=1)
+    try:
+        w.request(5)
+        while not delivered:
+            threading.Event().wait(0.005)
+        for n in (60, 61, 62, 80, 20):
+            assert w.request(n) is None
+        gate.set()
+        assert w.wait_idle(30)
+        assert delivered == [5, 20]
+        assert 60 not in w.cache and 80 not in w.cache
+    finally:
+        gate.set()
+        w.close()
+
+
+def test_worker_full_resolution_and_view_size_change(worker):
+    full = worker.read(44, full=True)
+    assert full.shape == (240, 320, 3) and read_barcode(full) == 44
+    worker.set_view_size((80, 60))
+    small = worker.read(45)
+    assert small.shape == (60, 80, 3) and read_barcode(small) == 45
+    worker.wait_idle(30)
+    assert all(worker.cache.get(n).shape == (60, 80, 3) for n in worker.cache.keys())
+
+
+def test_worker_reports_errors_and_closes_in_its_own_thread(worker, monkeypatch):
+    errors, closed_in = [], []
+    worker.on_error = lambda c, n, exc: errors.append((c, n, str(exc)))
+
+    def broken_walk(n):
+        raise FormatError(worker.path, f"frame {n} is broken")
+        yield  # pragma: no cover
+
+    worker.wait_idle(30)
+    monkeypatch.setattr(worker._reader, "walk", broken_walk)
+    with pytest.raises(FormatError, match="frame 77 is broken"):
+        worker.read(77)
+    assert errors[0][:2] == (3, 77)
+    real_close = worker._reader.close
+    monkeypatch.setattr(worker._reader, "close",
+                        lambda: closed_in.append(threading.current_thread().name) or real_close())
+    worker.close()
+    assert not worker._thread.is_alive()
+    assert closed_in == ["DecodeWorker-3"]
+
+
+def test_worker_rejects_cache_smaller_than_window(camera_video):
+    from pop3d.video.worker import DecodeWorker
+
+    with pytest.raises(ValueError, match="read-ahead window"):
+        DecodeWorker(camera_video, cache_frames=10, read_ahead=30, read_behind=30)
+
+
+# -- proxies ----------------------------------------------------------------------
+@pytest.fixture(scope="session")
+def proxy_video(camera_video, video_dir):
+    from pop3d.video.proxy import make_proxy
+
+    calls = []
+    path = make_proxy(camera_video, video_dir / "proxies" / "cam-proxy.mp4", width=160,
+                      progress=lambda done, total: calls.append((done, total)))
+    return path, calls
+
+
+def test_proxy_frames_are_one_to_one_with_the_original(proxy_video, camera_video):
+    import av
+
+    proxy_video, calls = proxy_video
+    assert calls[-1] == (N_FRAMES, N_FRAMES) and len(calls) == N_FRAMES
+    with av.open(str(proxy_video)) as c:
+        assert not c.streams.video[0].codec_context.has_b_frames
+    orig = load_index(camera_video)
+    with VideoReader(proxy_video) as r:
+        assert (r.n_frames, r.size, r.fps) == (N_FRAMES, (160, 120), orig.fps)
+        assert r.index.gaps().tolist() == [DROP]
+        assert np.allclose(r.index.times, orig.times, atol=1e-3)
+        assert r.index.key_indices.tolist() == list(range(0, N_FRAMES, 10))
+        rng = np.random.default_rng(11)
+        _assert_reads(r, list(range(N_FRAMES - 1, -1, -1)) + list(rng.integers(0, N_FRAMES, 20)))
+
+
+def test_proxy_cancel_leaves_nothing(camera_video, tmp_path):
+    from pop3d.video.proxy import ProxyCancelled, make_proxy
+
+    cancel = threading.Event()
+
+    def progress(done, total):
+        if done == 10:
+            cancel.set()
+
+    dst = tmp_path / "p" / "x.mp4"
+    with pytest.raises(ProxyCancelled):
+        make_proxy(camera_video, dst, width=64, progress=progress, cancel=cancel)
+    assert not dst.exists() and list(dst.parent.iterdir()) == []
+
+
+def test_proxy_path_follows_source_size_and_mtime(tmp_path):
+    from pop3d.video.proxy import find_proxy, make_proxies, proxy_path
+    from pop3d.workspace import Workspace
+
+    video = write_test_video(tmp_path / "seq" / "Videos" / "T-Cam1.mp4", 12, (64, 48), gop=4)
+    ws = Workspace(tmp_path / "seq")
+    assert find_proxy(ws, video, 32) is None
+    (made,) = make_proxies([video], ws, width=32)
+    assert made.parent == tmp_path / "seq" / "POP3DAP_Data" / "proxies"
+    assert find_proxy(ws, video, 32) == made
+    st = video.stat()
+    os.utime(video, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))
+    assert find_proxy(ws, video, 32) is None and proxy_path(ws, video, 32) != made
+
+
+@pytest.mark.parametrize("size", [(160, 120), (80, 60), (240, 180)])
+def test_proxy_pixel_mapping_matches_the_scaled_image(size):
+    """A bright square centred at (103.5, 63.5) px lands where scale_pixels says."""
+    import av
+
+    from pop3d.video.proxy import from_proxy_px, to_proxy_px
+    from pop3d.video.reader import convert_frame
+
+    img = np.zeros((240, 320, 3), np.uint8)
+    img[60:68, 100:108] = 255
+    frame = av.VideoFrame.from_ndarray(img, format="rgb24").reformat(format="yuv420p")
+    small = convert_frame(frame, size, "gray").astype(np.float64)
+    yy, xx = np.mgrid[: small.shape[0], : small.shape[1]]
+    centroid = np.array([(small * xx).sum(), (small * yy).sum()]) / small.sum()
+    expected = to_proxy_px([103.5, 63.5], (320, 240), size)
+    assert np.allclose(centroid, expected, atol=0.05)
+    assert np.allclose(from_proxy_px(expected, (320, 240), size), [103.5, 63.5])
+
+
+# -- command line -----------------------------------------------------------------
+def test_cli_video_index_json(camera_video, capsys):
+    import json
+
+    from pop3d.cli import main
+
+    assert main(["video-index", str(camera_video), "--json"]) == 0
+    (rec,) = json.loads(capsys.readouterr().out)["videos"]
+    assert rec["frames"] == N_FRAMES and rec["fps_exact"] == "30000/1001"
+    assert rec["gaps_after_frames"] == [DROP - 1] and rec["mean_gop"] == GOP
+    assert rec["start_time_s"] == pytest.approx(1.5, abs=1e-3)
+
+
+def test_cli_proxies(tmp_path, monkeypatch, capsys):
+    import json
+
+    from pop3d.cli import cmd_video, main
+
+    videos = [write_test_video(tmp_path / f"c{i}.mp4", 8, (64, 48), gop=4) for i in (1, 2)]
+    monkeypatch.setattr(cmd_video, "_sequence_videos", lambda seq: videos)
+    ws = tmp_path / "ws"
+    assert main(["proxies", str(tmp_path), "--width", "32", "--workspace", str(ws), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert [p["made"] for p in out["proxies"]] == [True, True]
+    for rec in out["proxies"]:
+        with VideoReader(rec["proxy"]) as r:
+            assert r.size == (32, 24) and read_barcode(r.read(7)) == 7
+    assert main(["proxies", str(tmp_path), "--width", "32", "--workspace", str(ws), "--json"]) == 0
+    assert [p["made"] for p in json.loads(capsys.readouterr().out)["proxies"]] == [False, False]
+
+
+def test_cli_user_errors_are_one_line(tmp_path, capsys):
+    from pop3d.cli import main
+
+    assert main(["video-index", str(tmp_path / "missing.mp4")]) == 2
+    err = capsys.readouterr().err
+    assert "missing.mp4" in err and "Traceback" not in err
+    assert main(["proxies", str(tmp_path), "--width", "33"]) == 2
+    assert "--width" in capsys.readouterr().err
