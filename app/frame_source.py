@@ -33,13 +33,16 @@ class FrameSource(QtCore.QObject):
     Parameters
     ----------
     path : str or Path
-        Video file (original or proxy).
+        Video file played back (the proxy when there is one, else the original).
     camera : int
         Camera index (passed back in the signals).
     max_width : int
         Frames are decoded at most this wide (the decoder scales them).
     worker_kwargs : dict, optional
         Passed to ``DecodeWorker`` (cache size, read-ahead, threads).
+    original : str or Path, optional
+        The original video when ``path`` is a proxy: full-resolution frames
+        (:meth:`request_full`) come from it, through a second worker opened on first use.
     parent : QObject, optional
 
     Signals
@@ -47,17 +50,21 @@ class FrameSource(QtCore.QObject):
     frame_ready(int frame, object image)
         A frame asked for with :meth:`request` that was not cached;
         image (H, W, 3) uint8 RGB.
+    full_ready(int frame, object image)
+        A full-resolution frame asked for with :meth:`request_full`.
     failed(int frame, str message)
         Decoding failed.
     """
 
     frame_ready = QtCore.Signal(int, object)
+    full_ready = QtCore.Signal(int, object)
     failed = QtCore.Signal(int, str)
     _from_worker = QtCore.Signal(int, int, object)
+    _full_from_worker = QtCore.Signal(int, int, object)
     _error_from_worker = QtCore.Signal(int, int, str)
 
     def __init__(self, path, camera: int = 0, max_width: int = 960, worker_kwargs=None,
-                 parent=None) -> None:
+                 original=None, parent=None) -> None:
         super().__init__(parent)
         from pop3d.video.worker import DecodeWorker
         from pop3d.video.index import load_index
@@ -69,9 +76,39 @@ class FrameSource(QtCore.QObject):
         kwargs.update(worker_kwargs or {})
         self._from_worker.connect(self._deliver, QtCore.Qt.ConnectionType.QueuedConnection)
         self._error_from_worker.connect(self._deliver_error, QtCore.Qt.ConnectionType.QueuedConnection)
+        self._full_from_worker.connect(self._deliver_full, QtCore.Qt.ConnectionType.QueuedConnection)
+        self.original = None if original is None else Path(original)
         self.worker = DecodeWorker(self.path, camera=self.camera, on_frame=self._on_frame,
-                                   on_error=self._on_error, index=index,
+                                   on_full=self._on_full, on_error=self._on_error, index=index,
                                    view_size=view_size_for(index.size, max_width), **kwargs)
+        self._full_worker = None
+
+    @property
+    def full_size(self) -> tuple[int, int]:
+        """Size (W, H) of the full-resolution frames (the original's when known)."""
+        if self.original is not None and self._full_worker is not None:
+            return tuple(self._full_worker.size)
+        return self.size
+
+    @property
+    def decoded_size(self) -> tuple[int, int]:
+        """Size (W, H) of the frames :meth:`request` delivers."""
+        return tuple(self.worker.view_size)
+
+    def request_full(self, frame: int) -> np.ndarray | None:
+        """Ask for ``frame`` at full resolution: the image if cached, else ``full_ready`` later."""
+        return self._full().request_full(int(frame))
+
+    def _full(self):
+        if self.original is None or self.original == self.path:
+            return self.worker
+        if self._full_worker is None:
+            from pop3d.video.worker import DecodeWorker
+
+            self._full_worker = DecodeWorker(self.original, camera=self.camera, on_full=self._on_full,
+                                             on_error=self._on_error, cache_frames=3, read_ahead=1,
+                                             read_behind=1, threads="auto")
+        return self._full_worker
 
     @property
     def n_frames(self) -> int:
@@ -93,13 +130,17 @@ class FrameSource(QtCore.QObject):
 
     def close(self) -> None:
         """Stop the decode thread and close the video."""
-        self.worker.on_frame = None
-        self.worker.on_error = None
-        self.worker.close()
+        for w in (self.worker, self._full_worker):
+            if w is not None:
+                w.on_frame = w.on_full = w.on_error = None
+                w.close()
 
     # worker thread -> GUI thread
     def _on_frame(self, _camera: int, frame: int, image: np.ndarray) -> None:
         self._from_worker.emit(self.camera, int(frame), image)
+
+    def _on_full(self, _camera: int, frame: int, image: np.ndarray) -> None:
+        self._full_from_worker.emit(self.camera, int(frame), image)
 
     def _on_error(self, _camera: int, frame: int, exc: Exception) -> None:
         self._error_from_worker.emit(self.camera, int(frame), str(exc))
@@ -107,6 +148,10 @@ class FrameSource(QtCore.QObject):
     @QtCore.Slot(int, int, object)
     def _deliver(self, _camera: int, frame: int, image) -> None:
         self.frame_ready.emit(frame, image)
+
+    @QtCore.Slot(int, int, object)
+    def _deliver_full(self, _camera: int, frame: int, image) -> None:
+        self.full_ready.emit(frame, image)
 
     @QtCore.Slot(int, int, str)
     def _deliver_error(self, _camera: int, frame: int, message: str) -> None:

@@ -65,6 +65,8 @@ class MainWindow(QtWidgets.QMainWindow):
         session.playhead.frame_changed.connect(self._on_frame_changed)
         session.selection_changed.connect(self._on_selection_changed)
         self.grid.frame_shown.connect(self._check_settled)
+        self.transport.playing_changed.connect(
+            lambda on: [v.set_paused(not on) for v in self.grid.views])
         if self.scene is not None and hasattr(self.scene, "rendered"):
             self.scene.rendered.connect(self._check_settled)
         self._on_frame_changed(session.playhead.frame)
@@ -164,7 +166,8 @@ class MainWindow(QtWidgets.QMainWindow):
                 out.append(None)
                 continue
             try:
-                out.append(FrameSource(self._playback_file(session, path), camera=c, parent=self))
+                out.append(FrameSource(self._playback_file(session, path), camera=c, original=path,
+                                       parent=self))
             except Exception as exc:  # an unreadable video must not stop the app: say so
                 log.warning("camera %d: cannot open %s: %s", c + 1, path, exc)
                 out.append(None)

@@ -250,6 +250,7 @@ class ScenePanel(QtWidgets.QWidget):
         xy = np.vstack([centres[:, :2], pts[np.isfinite(pts).all(1), :2]]) if len(centres) else \
             pts[np.isfinite(pts).all(1), :2]
         lo, hi = (xy.min(0), xy.max(0)) if len(xy) else (np.array([-2000.0] * 2), np.array([2000.0] * 2))
+        self._arena = (lo, hi)
         self._static += self._floor(lo, hi)
         self._static += self._frusta(session.cameras, depth=0.12 * float(np.max(hi - lo)))
         for a in self._static:
@@ -304,15 +305,16 @@ class ScenePanel(QtWidgets.QWidget):
         return out
 
     def _reset_camera(self, session) -> None:
+        """Look at the arena from above one long side, the floor filling the panel."""
+        lo, hi = self._arena
+        centre = np.array([*(lo + hi) / 2, 0.0])
+        span = float(np.max(hi - lo))
         cam = self._ren.GetActiveCamera()
-        centres = np.array([c.center for c in session.cameras]).reshape(-1, 3)
-        target = np.zeros(3) if not len(centres) else np.array([*centres[:, :2].mean(0), 0.0])
-        span = float(np.ptp(centres[:, :2], axis=0).max()) if len(centres) else 4000.0
-        cam.SetFocalPoint(*target)
-        cam.SetPosition(*(target + np.array([0.25 * span, -1.1 * span, 0.9 * span])))
+        cam.SetFocalPoint(*centre)
+        cam.SetPosition(*(centre + np.array([0.2 * span, -0.9 * span, 0.75 * span])))
         cam.SetViewUp(0, 0, 1)
-        self._ren.ResetCamera()
-        cam.Zoom(1.25)
+        self._ren.ResetCamera(lo[0], hi[0], lo[1], hi[1], 0.0, 0.1 * span)
+        cam.Zoom(1.35)
         self._ren.ResetCameraClippingRange()
 
     # ------------------------------------------------------ dynamic scene

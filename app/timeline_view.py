@@ -147,7 +147,7 @@ class TimelineView(pg.PlotWidget):
         axis.setTicks([[(i + 0.5, n) for i, n in enumerate(lanes.names)]])
         self._vb.setYRange(0, max(1, masks.shape[0]), padding=0)
         self._vb.setLimits(xMin=-0.5, xMax=max(masks.shape[1], 1) - 0.5,
-                           minXRange=min(20, max(masks.shape[1], 1)))
+                           minXRange=min(5, max(masks.shape[1], 1)))
         self.redraw()
 
     def show_range(self, first: float, last: float) -> None:

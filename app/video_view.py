@@ -69,6 +69,8 @@ class VideoView(pg.GraphicsLayoutWidget):
         self.shown_frame = -1
         self.image: np.ndarray | None = None
         self.follow = False
+        self.paused = True  # the main window clears it during playback
+        self.full_res = False  # whether the image on screen is a full-resolution decode
         self.visible_overlays = {name: True for name in OVERLAYS}
         self._title = self.addLabel(self.cam.name or f"camera {camera + 1}", row=0, col=0,
                                     justify="left", color="#dddddd", size="9pt")
@@ -83,7 +85,9 @@ class VideoView(pg.GraphicsLayoutWidget):
         session.selection_changed.connect(self._on_selection_changed)
         if source is not None:
             source.frame_ready.connect(self._on_frame_ready)
+            source.full_ready.connect(self._on_full_ready)
             source.failed.connect(self._on_failed)
+        self.vb.sigRangeChanged.connect(lambda *_: self._maybe_full())
         self._on_frame_changed(session.playhead.frame)
 
     # ------------------------------------------------------------ public
@@ -124,6 +128,7 @@ class VideoView(pg.GraphicsLayoutWidget):
         self.session.selection_changed.disconnect(self._on_selection_changed)
         if self.source is not None:
             self.source.frame_ready.disconnect(self._on_frame_ready)
+            self.source.full_ready.disconnect(self._on_full_ready)
             self.source.failed.disconnect(self._on_failed)
 
     def mouseDoubleClickEvent(self, event):  # noqa: N802 (Qt override)
@@ -159,17 +164,43 @@ class VideoView(pg.GraphicsLayoutWidget):
             self.vb.addItem(it)
 
     # ----------------------------------------------------------- drawing
+    def set_paused(self, paused: bool) -> None:
+        """Playback state: full-resolution frames are decoded only while paused."""
+        self.paused = bool(paused)
+        self._maybe_full()
+
+    def zoom_factor(self) -> float:
+        """How many times the frame is magnified relative to the whole-frame view."""
+        (x0, x1), _ = self.vb.viewRange()
+        return self.cam.size[0] / max(x1 - x0, 1e-9)
+
+    def _set_image(self, image: np.ndarray, full: bool) -> None:
+        self.image = image
+        self.full_res = full
+        self.image_item.setImage(image, autoLevels=False, levels=(0, 255))
+        self.image_item.setRect(QtCore.QRectF(*image_rect(self.cam.size)))
+
     def _show(self, frame: int, image: np.ndarray | None) -> None:
         if image is not None:
-            self.image = image
-            self.image_item.setImage(image, autoLevels=False, levels=(0, 255))
-            self.image_item.setRect(QtCore.QRectF(*image_rect(self.cam.size)))
+            self._set_image(image, full=False)
         self._draw_overlays(frame)
         if self.follow:
             self._follow(frame)
         self._title.setText(f"{self.cam.name or 'camera'}   frame {frame}")
         self.shown_frame = frame
         self.shown.emit(self.camera, frame)
+        self._maybe_full()
+
+    def _maybe_full(self) -> None:
+        """Zoomed in and paused on a scaled decode: ask for the full-resolution frame."""
+        src = self.source
+        if src is None or self.full_res or self.shown_frame < 0 or not self.paused:
+            return
+        if self.zoom_factor() < 1.5 or src.decoded_size[0] >= self.cam.size[0]:
+            return
+        image = src.request_full(self.shown_frame)
+        if image is not None:
+            self._set_image(image, full=True)
 
     def _draw_overlays(self, frame: int) -> None:
         s, sp, on = self.session, self.session.species, self.visible_overlays
@@ -237,6 +268,10 @@ class VideoView(pg.GraphicsLayoutWidget):
     def _on_frame_ready(self, frame: int, image) -> None:
         if frame == self.session.playhead.frame:  # drop stale results
             self._show(frame, image)
+
+    def _on_full_ready(self, frame: int, image) -> None:
+        if frame == self.shown_frame and self.paused:
+            self._set_image(image, full=True)
 
     def _on_failed(self, frame: int, message: str) -> None:
         self._title.setText(f"{self.cam.name}   frame {frame}: decode error: {message}")

@@ -7,8 +7,18 @@ plane and sampling the flat board image with ``cv2.remap``.
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
 import cv2
 import numpy as np
+import pytest
+
+from pop3d.calib import charuco
+from pop3d.errors import Pop3dError
 
 PX_PER_MM = 5.0
 TRUE_K = np.array([[1000.0, 0.0, 652.3], [0.0, 1003.0, 371.8], [0.0, 0.0, 1.0]])
@@ -66,16 +76,6 @@ def board_poses(n, sx, sy, square_mm, seed=0):
 
 
 # ----------------------------------------------------------------------------- tests
-import json
-import subprocess
-import sys
-import tomllib
-from pathlib import Path
-
-import pytest
-
-from pop3d.calib import charuco
-from pop3d.errors import Pop3dError
 
 SPEC = charuco.BoardSpec(8, 11, 24.0, 18.75, "DICT_4X4_1000")
 
@@ -150,7 +150,8 @@ def test_wrong_board_and_empty_folder(board_dir, tmp_path):
 
 
 def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "pop3d.cli", *map(str, args)],
+    """Run the real ``pop3d`` command in a subprocess (exit code, stdout, stderr)."""
+    return subprocess.run([sys.executable, "-m", "pop3d", *map(str, args)],
                           capture_output=True, text=True, cwd=Path(__file__).parents[1])
 
 
@@ -175,3 +176,37 @@ def test_cli_intrinsics(board_dir, tmp_path):
 def test_cli_intrinsics_bad_input(tmp_path):
     r = _cli("calibrate", "intrinsics", tmp_path / "missing", "--out", tmp_path / "c.toml")
     assert r.returncode == 2 and "no such file" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_detect_in_video(board_dir, tmp_path):
+    import av
+
+    files = sorted(board_dir.glob("*.png"))
+    with av.open(str(tmp_path / "board.mp4"), "w") as c:
+        s = c.add_stream("libx264", rate=30)
+        s.width, s.height, s.pix_fmt = SIZE[0], SIZE[1], "yuv420p"
+        s.options = {"crf": "12"}
+        for f in files[:6]:
+            img = cv2.imread(str(f))
+            for pkt in s.encode(av.VideoFrame.from_ndarray(img, format="bgr24")):
+                c.mux(pkt)
+        for pkt in s.encode():
+            c.mux(pkt)
+    dets, size, n = charuco.detect_source(tmp_path / "board.mp4", SPEC, step=2)
+    assert n == 3 and size == SIZE and [d.name for d in dets] == ["frame 0", "frame 2", "frame 4"][:len(dets)]
+    assert len(dets) == 3
+
+
+def test_legacy_pattern_option():
+    """Boards printed with OpenCV < 4.6 (even number of rows) are found only with --legacy."""
+    legacy = charuco.BoardSpec(6, 8, 30.0, 22.0, "DICT_4X4_250", legacy=True)
+    modern = charuco.BoardSpec(6, 8, 30.0, 22.0, "DICT_4X4_250")
+    flat = board_image(legacy.board(), 6, 8, 30.0)
+    rv, tv = np.array([0.1, -0.15, 0.05]), np.array([-90.0, -120.0, 600.0])
+    img = render_view(flat, rv, tv)
+    found = charuco.detect_board(img, legacy)
+    assert found is not None and len(found.ids) >= 30
+    proj, _ = cv2.projectPoints(legacy.corners_mm[found.ids], rv, tv, TRUE_K, TRUE_DIST)
+    assert np.median(np.linalg.norm(proj.reshape(-1, 2) - found.corners_px, axis=1)) < 0.2
+    wrong = charuco.detect_board(img, modern)
+    assert wrong is None or len(wrong.ids) < len(found.ids) / 2

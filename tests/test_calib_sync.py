@@ -18,7 +18,8 @@ def true_map(v):
     return M0 + B * np.asarray(v, float)
 
 
-def flash_starts(n=120, period_s=5.0, first_s=2.0, jitter_s=0.0, seed=0):
+def flash_starts(n=120, period_s=5.0 * (1 + 40e-6), first_s=2.0, jitter_s=0.001, seed=0):
+    """LED onsets in video frames: the LED box has its own clock (40 ppm off) and 1 ms jitter."""
     rng = np.random.default_rng(seed)
     k = np.arange(n)
     return (first_s + k * period_s + rng.uniform(-jitter_s, jitter_s, n)) * FPS  # video frames
@@ -149,3 +150,84 @@ def test_too_few_and_mismatched_flashes():
     v = np.arange(10) * 149.85
     with pytest.raises(Pop3dError, match="flash period"):
         ledsync.synchronise(v, np.arange(10) * 300.0, FPS, RATE)
+
+
+# ----------------------------------------------------------------------------- video + CLI
+def _write_video(path, starts, n_frames, fps=FPS):
+    import av
+    from fractions import Fraction
+
+    k = np.arange(n_frames, dtype=float)[:, None]
+    lit = np.clip(np.minimum(k + 0.5, starts + 15) - np.maximum(k - 0.5, starts), 0, 1).sum(axis=1)
+    with av.open(str(path), "w") as c:
+        s = c.add_stream("libx264", rate=Fraction(30000, 1001))
+        s.width, s.height, s.pix_fmt = 64, 48, "yuv420p"
+        s.options = {"bf": "2", "g": "30", "crf": "10"}
+        for i in range(n_frames):
+            img = np.full((48, 64, 3), 30, np.uint8)
+            img[10:22, 40:52] = int(30 + 200 * lit[i])
+            for pkt in s.encode(av.VideoFrame.from_ndarray(img, format="rgb24")):
+                c.mux(pkt)
+        for pkt in s.encode():
+            c.mux(pkt)
+    return lit
+
+
+def test_video_flash_signal(tmp_path):
+    starts = flash_starts(n=3)
+    lit = _write_video(tmp_path / "v.mp4", starts, 400)
+    sig = ledsync.video_flash_signal(tmp_path / "v.mp4", (38, 8, 16, 16))
+    assert sig.size == 400
+    np.testing.assert_allclose(sig, 30 + 200 * lit, atol=6)
+    with pytest.raises(Pop3dError, match="leaves the 64x48"):
+        ledsync.video_flash_signal(tmp_path / "v.mp4", (60, 8, 16, 16))
+
+
+def test_cli_sync(tmp_path):
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from pop3d.calib.vicon import write_vicon_csv
+    from pop3d.mocap import MocapData
+
+    starts = flash_starts(n=8)
+    n = int(starts[-1] + 60)
+    _write_video(tmp_path / "v.mp4", starts, n)
+    frames = np.arange(1, int(true_map(n)) + 1)
+    count = mocap_count(starts, frames)
+    pts = np.zeros((frames.size, 7, 3))
+    pts[:, 4:6][count == 4] = np.nan          # two LED markers dark
+    labels = [f"syncbox:m{i}" for i in range(6)] + ["bird:bp1"]
+    write_vicon_csv(tmp_path / "trial.csv", MocapData(labels, pts, frames, RATE), extra_sections=True)
+    out = tmp_path / "T-Cam1-SyncArray.p"
+    r = subprocess.run([sys.executable, "-m", "pop3d", "sync", tmp_path / "v.mp4", tmp_path / "trial.csv",
+                        "--box", "38,8,16,16", "--sync-object", "syncbox", "--out", out, "--json",
+                        "--plot", tmp_path / "sync.png"], capture_output=True, text=True,
+                       cwd=Path(__file__).parents[1])
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert s["n_pairs"] == 8 and s["shift"] == 0 and abs(s["drift_ppm"] - DRIFT * 1e6) < 200
+    video, mocap = load_pickle(out)
+    assert np.abs(mocap - true_map(video)).max() < 0.6   # mo-cap frames (short clip: 8 flashes)
+    r = subprocess.run([sys.executable, "-m", "pop3d", "sync", tmp_path / "v.mp4", tmp_path / "trial.csv",
+                        "--box", "38,8,16,16", "--sync-object", "nobody", "--out", out],
+                       capture_output=True, text=True, cwd=Path(__file__).parents[1])
+    assert r.returncode == 2 and "syncbox" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_locked_led_warns_about_quantisation():
+    """An LED locked to the mo-cap clock keeps one phase: the result says how uncertain it is."""
+    starts = (2.0 + np.arange(120) * 5.0 / (1 + DRIFT)) * FPS        # exactly 500 mo-cap frames apart
+    sig = video_signal(starts, int(starts[-1] + 100))
+    frames = np.arange(1, int(true_map(sig.size)) + 1)
+    res = ledsync.synchronise(ledsync.detect_video_flashes(sig),
+                              ledsync.detect_mocap_flashes(mocap_count(starts, frames), frames), FPS, RATE)
+    assert any("quantisation does not average out" in w for w in res.warnings)
+
+
+def test_full_overlap_is_not_ambiguous(trains):
+    starts, sig, frames, count = trains
+    res = ledsync.synchronise(ledsync.detect_video_flashes(sig), ledsync.detect_mocap_flashes(count, frames), FPS, RATE)
+    assert not res.ambiguous and res.shift == 0

@@ -97,3 +97,38 @@ def test_read_flags_table_errors(tmp_path, fake_sequence, text, where):
 
 def test_empty_flags():
     assert len(Flags.empty()) == 0 and Flags.empty().reasons == ()
+
+
+def test_propagation_npz_is_laid_onto_frames_and_birds(tmp_path, fake_sequence):
+    from pop3d.pipeline.outputs import write_propagation_npz
+    from pop3d.pipeline.propagate import Propagation
+    from pop3d.state.session import _read_propagation
+
+    seq = fake_sequence
+    frames = np.arange(5, 41)
+    order = [1, 0]  # the npz lists the birds in another order
+    p3 = seq.points3d[frames][:, order] + 1.0
+    p2 = seq.points2d[:, frames][:, :, order] + 2.0
+    box = seq.bbox[:, frames][:, :, order]
+    vis = np.isfinite(p2).all(-1)
+    prop = Propagation([seq.birds[i] for i in order], list(seq.point_names), frames, p3, p2, vis, box)
+    path = write_propagation_npz(tmp_path / "T.propagation.npz", prop, [c.name for c in seq.cameras])
+    problems = []
+    a3, a2, abox = _read_propagation(path, seq, problems)
+    assert problems == []
+    assert np.isnan(a3[:5]).all() and np.isnan(a3[41:]).all()
+    assert np.allclose(a3[5:41], seq.points3d[5:41] + 1.0, equal_nan=True)
+    assert np.allclose(a2[:, 5:41], seq.points2d[:, 5:41] + 2.0, equal_nan=True)
+    assert np.allclose(abox[:, 5:41], seq.bbox[:, 5:41], equal_nan=True)
+    s = Session(seq, a3, a2, abox)
+    assert s.points2d is not seq.points2d and np.allclose(s.points3d[10], a3[10], equal_nan=True)
+
+
+def test_propagation_npz_mismatch_is_reported(tmp_path, fake_sequence):
+    from pop3d.state.session import _read_propagation
+
+    bad = tmp_path / "T.propagation.npz"
+    bad.write_bytes(b"not an npz")
+    problems = []
+    assert _read_propagation(bad, fake_sequence, problems) == (None, None, None)
+    assert "unreadable" in problems[0]

@@ -98,7 +98,7 @@ def test_sidecar_is_written_reused_and_invalidated(tmp_path, monkeypatch):
     first = load_index(video)
     assert sidecar_path(video).exists()
 
-    def fail(path):
+    def fail(path, progress=None):
         raise AssertionError("index rebuilt although the sidecar is valid")
 
     monkeypatch.setattr(vindex, "build_index", fail)
@@ -109,7 +109,7 @@ def test_sidecar_is_written_reused_and_invalidated(tmp_path, monkeypatch):
     os.utime(video, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))  # "modified"
     built = []
     real = vindex.build_index
-    monkeypatch.setattr(vindex, "build_index", lambda p: built.append(p) or real(p))
+    monkeypatch.setattr(vindex, "build_index", lambda p, progress=None: built.append(p) or real(p))
     load_index(video)
     assert built == [video]
 

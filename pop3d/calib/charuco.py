@@ -122,7 +122,8 @@ class IntrinsicsResult:
     rms : float, overall reprojection RMS of the used views, px.
     used : list of str, names of the views used in the final fit.
     per_image_rms : (U,) float64 per used view, px.
-    rejected : dict name -> reason for views dropped during the fit.
+    rejected : dict name -> reason for views dropped for their error.
+    skipped : list of str, views not chosen because others cover the same place and pose.
     coverage : float, fraction of a 10x10 image grid holding at least one used corner.
     rvecs, tvecs : (U, 3) float64 board poses (board -> camera, mm).
     """
@@ -134,6 +135,7 @@ class IntrinsicsResult:
     used: list[str]
     per_image_rms: np.ndarray
     rejected: dict[str, str] = field(default_factory=dict)
+    skipped: list[str] = field(default_factory=list)
     coverage: float = 0.0
     rvecs: np.ndarray | None = None
     tvecs: np.ndarray | None = None
@@ -142,6 +144,7 @@ class IntrinsicsResult:
         """JSON-ready summary (focal lengths, principal point, rms, counts)."""
         return {
             "rms": float(self.rms), "n_images": len(self.used), "n_rejected": len(self.rejected),
+            "n_skipped": len(self.skipped),
             "fx": float(self.K[0, 0]), "fy": float(self.K[1, 1]),
             "cx": float(self.K[0, 2]), "cy": float(self.K[1, 2]),
             "distortions": [float(v) for v in self.dist], "size": list(self.size),
@@ -346,7 +349,9 @@ def calibrate_intrinsics(detections: list[Detection], spec: BoardSpec, size,
                          f"need at least {min_views}; check --squares, --dictionary and --legacy")
     obj_all = spec.corners_mm
     views = select_views(detections, size, max_views)
-    rejected = {d.name: "not chosen (similar view)" for d in detections if d not in views}
+    chosen = {id(d) for d in views}
+    skipped = [d.name for d in detections if id(d) not in chosen]
+    rejected = {}
     for _ in range(3):
         rms, K, dist, rvecs, tvecs, per = _calibrate_once(views, obj_all, size, flags)
         bad = (per > reject_px) & (per > reject_factor * np.median(per))
@@ -360,4 +365,4 @@ def calibrate_intrinsics(detections: list[Detection], spec: BoardSpec, size,
     cover = float((coverage_grid(pts, size) > 0).mean())
     return IntrinsicsResult(K=K, dist=np.asarray(dist, dtype=np.float64), size=tuple(int(s) for s in size),
                             rms=float(rms), used=[d.name for d in views], per_image_rms=per,
-                            rejected=rejected, coverage=cover, rvecs=rvecs, tvecs=tvecs)
+                            rejected=rejected, skipped=skipped, coverage=cover, rvecs=rvecs, tvecs=tvecs)

@@ -305,7 +305,7 @@ def _polygon_centroid(pts):
 
 
 def synchronise(video_onsets, mocap_onsets, fps: float, rate: float, scorer=None,
-                max_drift_ppm: float = 1000.0, rel_tol: float = 1.5) -> SyncResult:
+                max_drift_ppm: float = 1000.0, rel_tol: float = 1.5, shift: int | None = None) -> SyncResult:
     """Match two flash trains and fit ``mocap = a + b video``.
 
     Parameters
@@ -320,7 +320,9 @@ def synchronise(video_onsets, mocap_onsets, fps: float, rate: float, scorer=None
     max_drift_ppm : float
         Shifts implying a larger clock-rate difference are refused.
     rel_tol : float
-        Shifts with an RMS within this factor of the best (or 1 mo-cap frame) compete.
+        Shifts with an RMS within this factor of the best (or half a mo-cap frame more) compete.
+    shift : int, optional
+        Force this shift (mo-cap grid index of video grid index 0).
 
     Returns
     -------
@@ -344,6 +346,10 @@ def synchronise(video_onsets, mocap_onsets, fps: float, rate: float, scorer=None
         res = (gm[jm] - (a + b * gv[jv]))[keep]
         cands.append({"shift": d, "n_pairs": int(keep.sum()), "rms_ms": float(np.sqrt(np.mean(res ** 2)) / rate * 1e3),
                       "a": a, "b": b, "jv": jv[keep], "jm": jm[keep]})
+    if shift is not None:
+        cands = [c for c in cands if c["shift"] == shift]
+        if not cands:
+            raise Pop3dError(f"shift {shift} leaves fewer than 3 matched flashes")
     if not cands:
         raise Pop3dError(f"the flash trains do not overlap (video {len(gv)}, mo-cap {len(gm)} flashes)")
     return _choose(cands, gv, gm, nv, nm, fps, rate, scorer, rel_tol, v_on[iv < 0], m_on[im < 0])
@@ -361,18 +367,23 @@ def _choose(cands, gv, gm, nv, nm, fps, rate, scorer, rel_tol, spur_v, spur_m) -
             c["score"] = float(scorer(lambda f, c=c: c["a"] + c["b"] * np.asarray(f, float)))
         rivals.sort(key=lambda c: c["score"])
         ambiguous = not rivals[0]["score"] < 0.7 * rivals[1]["score"]
-    elif len(rivals) > 1:
+    elif len(rivals) > 1:  # most matched flashes wins; a tie is undecidable from the trains
         natural = int(nm.min() - nv.min())
         rivals.sort(key=lambda c: (-c["n_pairs"], abs(c["shift"] - natural)))
-        ambiguous = True
+        ambiguous = rivals[1]["n_pairs"] == rivals[0]["n_pairs"]
     if ambiguous:
         warnings.append(f"{len(rivals)} whole-period shifts fit the flashes equally well "
                         f"({', '.join(str(c['shift']) for c in rivals)}); chose {rivals[0]['shift']}. "
-                        "Check with projected markers (--check) or force one with --shift")
+                        "Check with projected markers (--check-camera, --check-points) or force one with --shift")
     c = rivals[0]
     a, b, e = _feasible_centre(gv[c["jv"]], gm[c["jm"]], c["a"], c["b"])
     if e < 0.75:  # errors bounded by the frame quantisation: the minimax fit is sharper
         c = {**c, "a": a, "b": b}
+    if e < 0.35:
+        warnings.append(f"the flashes kept nearly the same phase within the mo-cap frames (all within "
+                        f"+-{e * 1e3 / rate:.1f} ms of a line): frame quantisation does not average out, so the "
+                        f"offset is only known to about +-{0.5e3 / rate:.0f} ms and the drift to about "
+                        f"{1e6 / max(np.ptp(gv[c['jv']]) / fps * rate, 1):.0f} ppm; refine with --check-camera")
     return _result(c, gv, gm, nv, fps, rate, cands, ambiguous, warnings, spur_v, spur_m)
 
 

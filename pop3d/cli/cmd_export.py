@@ -31,6 +31,9 @@ def register(subparsers) -> None:
     p.add_argument("--workspace", type=Path, help="workspace of the sequence "
                    "(default <sequence>/POP3DAP_Data)")
     g = p.add_argument_group("selection")
+    g.add_argument("--sequences", help="comma-separated trial names or numbers (default all)")
+    g.add_argument("--filtered", action="store_true",
+                   help="use the published Keypoint2DFiltered 2D (GESD-filtered)")
     g.add_argument("--cameras", help="comma-separated camera names (default all)")
     g.add_argument("--birds", help="comma-separated bird IDs (default all)")
     g.add_argument("--frames", help="video frame range START:STOP (STOP excluded)")
@@ -136,7 +139,8 @@ def run_export_cmd(args) -> int:
     if args.out is None and not args.dry_run:
         raise Pop3dError("--out is required (or use --dry-run)")
     opt = options_from_args(args)
-    sources = load_sources(args.source, workspace=args.workspace)
+    sources = load_sources(args.source, workspace=args.workspace,
+                           sequences=_names(args.sequences), filtered=args.filtered)
     summary = run_export(sources, opt, dry_run=args.dry_run, progress=not args.json)
     if args.json:
         print_json(summary)

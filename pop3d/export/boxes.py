@@ -13,11 +13,13 @@ between the two exactly (pixel-centre aware, like ``cv2.resize``).
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
 __all__ = ["export_boxes", "box_overlap", "CropWindow", "crop_window", "to_crop", "from_crop", "box_to_crop",
+           "crop_windows", "points_to_crops", "boxes_to_crops",
            "clamp_boxes"]
 
 
@@ -42,7 +44,8 @@ def export_boxes(points2d, labelled, image_sizes, margin: float = 0.1,
     NaN where no keypoint is labelled.
     """
     p = np.where(labelled[..., None], np.asarray(points2d, dtype=np.float64), np.nan)
-    with np.errstate(invalid="ignore"), _quiet():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)               # all-NaN slices
         lo = np.nanmin(p, axis=-2) + 0.5
         hi = np.nanmax(p, axis=-2) + 0.5
     m = np.maximum(margin * (hi - lo).max(axis=-1, keepdims=True), min_margin)
@@ -127,14 +130,15 @@ class CropWindow:
         return [self.x0, self.y0, self.side, self.out]
 
 
-def crop_window(box, margin: float = 0.25, out: int | None = 256, min_side: int = 16) -> CropWindow:
-    """Square crop around a box.
+def crop_windows(boxes, margin: float = 0.25, out: int | None = 256,
+                 min_side: int = 16) -> np.ndarray:
+    """Square crops around boxes, vectorised.
 
     Parameters
     ----------
-    box : (4,) float, x, y, w, h in edge coordinates.
+    boxes : (N, 4) float, x, y, w, h in edge coordinates.
     margin : float
-        Extra side length as a fraction of the box's larger side.
+        Extra side length as a fraction of each box's larger side.
     out : int or None
         Output side in px; None keeps the source resolution.
     min_side : int
@@ -142,14 +146,19 @@ def crop_window(box, margin: float = 0.25, out: int | None = 256, min_side: int 
 
     Returns
     -------
-    CropWindow
+    (N, 4) int64: x0, y0 (source pixel index of the crop's top-left pixel), side, out.
     """
-    x, y, w, h = (float(v) for v in box)
-    side = max(int(np.ceil(max(w, h) * (1.0 + margin))), min_side)
-    cx, cy = x + w / 2.0, y + h / 2.0
-    x0 = int(np.floor(cx - side / 2.0))
-    y0 = int(np.floor(cy - side / 2.0))
-    return CropWindow(x0, y0, side, side if out is None else int(out))
+    b = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
+    side = np.maximum(np.ceil(np.maximum(b[:, 2], b[:, 3]) * (1.0 + margin)), min_side)
+    x0 = np.floor(b[:, 0] + b[:, 2] / 2.0 - side / 2.0)
+    y0 = np.floor(b[:, 1] + b[:, 3] / 2.0 - side / 2.0)
+    o = side if out is None else np.full_like(side, int(out))
+    return np.stack([x0, y0, side, o], axis=-1).astype(np.int64)
+
+
+def crop_window(box, margin: float = 0.25, out: int | None = 256, min_side: int = 16) -> CropWindow:
+    """Square crop around one box (x, y, w, h, edge coordinates); see :func:`crop_windows`."""
+    return CropWindow(*(int(v) for v in crop_windows([box], margin, out, min_side)[0]))
 
 
 def to_crop(points, window: CropWindow) -> np.ndarray:
@@ -168,22 +177,27 @@ def from_crop(points, window: CropWindow) -> np.ndarray:
 
 def box_to_crop(box, window: CropWindow) -> np.ndarray:
     """Edge-coordinate box x, y, w, h in the source -> in the crop, clamped to the crop."""
-    b = np.asarray(box, dtype=np.float64)
-    s = window.scale
-    x0 = (b[..., 0] - window.x0) * s
-    y0 = (b[..., 1] - window.y0) * s
-    c = np.stack([x0, y0, x0 + b[..., 2] * s, y0 + b[..., 3] * s], axis=-1)
-    return clamp_boxes(c, np.array([window.out, window.out]), corners=True)
+    return boxes_to_crops(np.asarray(box, dtype=np.float64)[None],
+                          np.asarray([window.as_list()]))[0]
 
 
-class _quiet:
-    """Silence numpy's all-NaN warnings in nanmin/nanmax."""
+def points_to_crops(points, windows) -> np.ndarray:
+    """Source px -> crop px for many crops: (N, ..., 2) with windows (N, 4) [x0, y0, side, out]."""
+    p = np.asarray(points, dtype=np.float64)
+    w = np.asarray(windows, dtype=np.float64).reshape((-1,) + (1,) * (p.ndim - 2) + (4,))
+    scale = (w[..., 3] / w[..., 2])[..., None]
+    return (p - w[..., :2] + 0.5) * scale - 0.5
 
-    def __enter__(self):
-        import warnings
-        self._w = warnings.catch_warnings()
-        self._w.__enter__()
-        warnings.simplefilter("ignore", RuntimeWarning)
 
-    def __exit__(self, *exc):
-        return self._w.__exit__(*exc)
+def boxes_to_crops(boxes, windows) -> np.ndarray:
+    """Edge-coordinate boxes (N, 4) into their crops (N, 4) [x0, y0, side, out], clamped."""
+    b = np.asarray(boxes, dtype=np.float64)
+    w = np.asarray(windows, dtype=np.float64)
+    s = w[:, 3] / w[:, 2]
+    x0 = (b[:, 0] - w[:, 0]) * s
+    y0 = (b[:, 1] - w[:, 1]) * s
+    c = np.stack([x0, y0, x0 + b[:, 2] * s, y0 + b[:, 3] * s], axis=-1)
+    out = w[:, 3:4]
+    lo = np.clip(c[:, :2], 0.0, out)
+    hi = np.clip(c[:, 2:], 0.0, out)
+    return np.concatenate([lo, hi - lo], axis=-1)

@@ -93,7 +93,7 @@ def demo_source(n_frames: int = 30, n_birds: int = 2, size=(480, 270), name: str
 
 def write_demo_sequence(root, n_frames: int = 20, n_birds: int = 2, size=(480, 270),
                         videos: bool = True, sequence: int = 1, date: str = "01072022",
-                        seed: int = 0, radius: int = 4):
+                        seed: int = 0, radius: float = 2.0):
     """Write a demo sequence in the published layout (and painted videos).
 
     Every keypoint is painted in every frame as a filled disc of its species
@@ -170,7 +170,7 @@ def _paint_video(path, cam, p3, species, radius) -> None:
                 b, k = divmod(int(j), K)
                 if np.isfinite(px[f, b, k]).all():
                     c = (int(round(px[f, b, k, 0] * 16)), int(round(px[f, b, k, 1] * 16)))
-                    cv2.circle(img, c, radius * 16, colors[k], -1, cv2.LINE_AA, shift=4)
+                    cv2.circle(img, c, int(round(radius * 16)), colors[k], -1, cv2.LINE_AA, shift=4)
             frame = av.VideoFrame.from_ndarray(img, format="rgb24").reformat(format="yuv420p")
             frame.pts, frame.time_base = f * 1001, tb
             out.mux(stream.encode(frame))

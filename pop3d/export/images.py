@@ -15,8 +15,9 @@ or stale image is never taken as done.
 from __future__ import annotations
 
 import hashlib
+import os
 import threading
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -147,24 +148,36 @@ def extract_images(records, sources, out, settings: ImageSettings | None = None,
     journal = _Journal(out)
     counts = {"written": 0, "skipped": 0, "videos": len(groups)}
     lock = threading.Lock()
+    stop = threading.Event()          # set when any worker fails or the user interrupts
 
     def run(item):
         (si, c), recs = item
-        video = _video_path(sources[si], c)
-        w, s = _extract_video(video, recs, out, settings, journal, progress, on_image)
+        try:
+            video = _video_path(sources[si], c)
+            w, s = _extract_video(video, recs, out, settings, journal, progress, on_image, stop,
+                                  threads)
+        except BaseException:
+            stop.set()
+            raise
         with lock:
             counts["written"] += w
             counts["skipped"] += s
 
+    jobs = max(1, min(int(settings.jobs), len(groups) or 1))
+    threads = "auto" if jobs == 1 else max(1, (os.cpu_count() or 2) // jobs)
     try:
-        jobs = max(1, min(int(settings.jobs), len(groups) or 1))
         if jobs == 1:
             for item in groups.items():
                 run(item)
         else:
             with ThreadPoolExecutor(jobs) as pool:
-                for f in [pool.submit(run, item) for item in groups.items()]:
-                    f.result()
+                futures = [pool.submit(run, item) for item in groups.items()]
+                try:
+                    for f in as_completed(futures):
+                        f.result()
+                except BaseException:
+                    stop.set()
+                    raise
     finally:
         journal.close()
     return counts
@@ -180,7 +193,7 @@ def _video_path(src, c) -> Path:
     return Path(p)
 
 
-def _extract_video(video, recs, out, settings, journal, progress, on_image):
+def _extract_video(video, recs, out, settings, journal, progress, on_image, stop, threads):
     """Decode one video in frame order and write its images; returns (written, skipped)."""
     from ..video.reader import VideoReader, convert_frame
 
@@ -199,9 +212,11 @@ def _extract_video(video, recs, out, settings, journal, progress, on_image):
     params = ([cv2.IMWRITE_JPEG_QUALITY, int(settings.quality)] if settings.format == "jpg"
               else [cv2.IMWRITE_PNG_COMPRESSION, 1])
     written = 0
-    with VideoReader(video, threads=1 if settings.jobs > 1 else "auto") as reader:
+    with VideoReader(video, threads=threads) as reader:
         current, image = None, None
         for rec, key in todo:
+            if stop.is_set():
+                break
             if rec.frame != current:
                 image = convert_frame(reader.frame(rec.frame), format="bgr24")
                 current = rec.frame

@@ -9,7 +9,8 @@ and ``-Keypoint3D.csv``, the published layout), else from the published
 ``reject``/``rejected``/``bad``/``wrong``/``fail`` reject; ``body_part`` is a
 keypoint name, a body prefix such as ``hd``, or empty/``all``).
 Ground-truth visibility of synthetic sessions is used when the session has it
-(``GroundTruth/visibility.npz`` with a ``visibility`` (C, F, B, K) array).
+(``GroundTruth/visibility.npz`` with a ``visibility`` (C, F, B, K) array: codes 0/1/2,
+or booleans as ``pop3d synth`` writes them, True = seen, False = hidden).
 """
 
 from __future__ import annotations
@@ -27,8 +28,20 @@ __all__ = ["load_source", "load_sources", "read_flags", "read_verdicts", "REJECT
 REJECT = {"reject", "rejected", "bad", "wrong", "fail", "failed"}
 
 
-def load_sources(path, species=None, workspace=None) -> list[ExportSource]:
-    """Every sequence below ``path`` (a sequence folder or a dataset root)."""
+def load_sources(path, species=None, workspace=None, sequences=None,
+                 filtered: bool = False) -> list[ExportSource]:
+    """Every sequence below ``path`` (a sequence folder or a dataset root).
+
+    Parameters
+    ----------
+    path : Path, a sequence folder or a dataset root.
+    species : Species, optional
+    workspace : Path, optional, the workspace of a single sequence.
+    sequences : iterable of str, optional
+        Keep these sequences only: trial names (``Sequence5_n05_01072022``) or numbers (``5``).
+    filtered : bool
+        Use the published ``Keypoint2DFiltered`` (GESD-filtered) 2D instead of ``Keypoint2D``.
+    """
     from ..io.dataset import resolve_sequence_dir
     from ..io.metadata import find_sequences
 
@@ -36,16 +49,32 @@ def load_sources(path, species=None, workspace=None) -> list[ExportSource]:
     if not path.exists():
         raise Pop3dError(f"{path}: no such file or folder")
     if (path / "CalibrationInfo").is_dir() or (path / "Annotation").is_dir():
-        return [load_source(path, species, workspace)]
-    seqs = [p for p in find_sequences(path) if p.exists()]
-    if not seqs:
-        resolve_sequence_dir(path)          # raises the reader's clear message
+        seqs = [path]
+    else:
+        seqs = [p for p in find_sequences(path) if p.exists()]
+        if not seqs:
+            resolve_sequence_dir(path)          # raises the reader's clear message
+    if sequences is not None:
+        seqs = _pick(seqs, sequences)
     if workspace is not None and len(seqs) > 1:
         raise Pop3dError("--workspace names one sequence's workspace; give one sequence folder")
-    return [load_source(p, species, workspace) for p in seqs]
+    return [load_source(p, species, workspace, filtered) for p in seqs]
 
 
-def load_source(path, species=None, workspace=None) -> ExportSource:
+def _pick(seqs, wanted) -> list[Path]:
+    """Sequence folders named (or numbered) in ``wanted``, in dataset order."""
+    wanted = [str(w).strip() for w in wanted]
+    number = {p: p.name.split("_")[0].removeprefix("Sequence") for p in seqs}
+    out = [p for p in seqs if p.name in wanted or number[p] in wanted]
+    known = {p.name for p in seqs} | set(number.values())
+    missing = [w for w in wanted if w not in known]
+    if missing:
+        raise Pop3dError(f"unknown sequence(s) {', '.join(missing)}; known: "
+                         f"{', '.join(p.name for p in seqs)}")
+    return out
+
+
+def load_source(path, species=None, workspace=None, filtered: bool = False) -> ExportSource:
     """One sequence, with propagated keypoints, visibility and QA marks when present."""
     import pop3d
 
@@ -53,6 +82,10 @@ def load_source(path, species=None, workspace=None) -> ExportSource:
     ws = Path(workspace) if workspace else Path(seq.path) / "POP3DAP_Data"
     inputs = [p for c in seq.camera_names for p in _published_files(seq, c)]
     p2, p3, used = _propagated(seq, ws)
+    if filtered and not used:
+        if seq.points2d_filtered is None:
+            raise Pop3dError(f"{seq.path}: --filtered: no Keypoint2DFiltered CSVs")
+        p2 = seq.points2d_filtered
     inputs += used
     vis, vis_file = _ground_truth_visibility(seq)
     if vis_file:
@@ -125,6 +158,8 @@ def _ground_truth_visibility(seq):
     want = (len(seq.cameras), seq.n_frames, len(seq.birds), len(seq.species.keypoint_names))
     if v.shape != want:
         raise FormatError(p, f"visibility has shape {v.shape}, expected (C, F, B, K) = {want}")
+    if v.dtype == bool:            # pop3d synth: True = seen; False = hidden or outside
+        v = np.where(v, 2, 1)      # outside-the-image points become 0 in build_source
     return v.astype(np.int8), p
 
 

@@ -9,12 +9,14 @@ window kept so a reader can undo it (:func:`pop3d.export.boxes.from_crop`).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
-from .boxes import CropWindow, box_to_crop, crop_window, to_crop
+from ..atomic import write_text
+from .boxes import CropWindow, boxes_to_crops, crop_windows, points_to_crops
 
-__all__ = ["Instance", "ImageRecord", "CropSettings", "build_records"]
+__all__ = ["Instance", "ImageRecord", "CropSettings", "build_records", "write_image_index"]
 
 
 @dataclass(frozen=True)
@@ -94,7 +96,7 @@ class ImageRecord:
 
 
 def build_records(selection, crop: CropSettings | None = None) -> list[ImageRecord]:
-    """Image records of a selection.
+    """Image records of a selection (vectorised over instances).
 
     Parameters
     ----------
@@ -104,39 +106,77 @@ def build_records(selection, crop: CropSettings | None = None) -> list[ImageReco
 
     Returns
     -------
-    list of ImageRecord, in image-table order.
+    list of ImageRecord, in image-table order; each record's instances in bird order.
     """
     crop = crop or CropSettings()
     im, inst = selection.images, selection.instances
-    order = np.argsort(inst["image"], kind="stable")
-    starts = np.searchsorted(inst["image"][order], np.arange(im["source"].size + 1))
-    out = []
-    for i in range(im["source"].size):
-        si, c, r, b = (int(im[k][i]) for k in ("source", "camera", "row", "bird"))
-        src = selection.sources[si]
-        lab = selection.labelled[si][c, r]                             # (B, K)
-        box = selection.boxes[si][c, r]                                # (B, 4)
-        w, h = (int(v) for v in src.image_sizes[c])
-        window = crop_window(box[b], crop.margin, crop.size) if b >= 0 else None
-        if window is not None:
-            w = h = window.out
-        rec = ImageRecord(i, str(im["split"][i]), src.name, src.camera_names[c], si, c, r,
-                          int(src.frames[r]), w, h, window)
-        for j in order[starts[i]:starts[i + 1]]:
-            bi = int(inst["bird"][j])
-            rec.instances.append(_instance(src, c, r, bi, lab[bi], box[bi], window))
-        out.append(rec)
-    return out
+    order = np.lexsort((inst["bird"], inst["image"]))
+    ii, bb = inst["image"][order], inst["bird"][order]
+    kp, vis, box = _gather(selection, ii, bb)
+    n_img = im["source"].size
+    windows = np.full((n_img, 4), -1, dtype=np.int64)
+    is_crop = im["bird"] >= 0
+    if is_crop.any():
+        own = np.full((n_img, 4), np.nan)
+        mine = bb == im["bird"][ii]
+        own[ii[mine]] = box[mine]
+        windows[is_crop] = crop_windows(own[is_crop], crop.margin, crop.size)
+        inst_crop = is_crop[ii]
+        w = windows[ii[inst_crop]]
+        k = points_to_crops(kp[inst_crop], w)
+        out = w[:, 3, None, None] - 0.5
+        inside = ((k >= -0.5) & (k <= out)).all(-1)
+        vis[inst_crop] = np.where(inside, vis[inst_crop], 0)
+        kp[inst_crop] = np.where(vis[inst_crop][..., None] > 0, k, np.nan)
+        box[inst_crop] = boxes_to_crops(box[inst_crop], w)
+    starts = np.searchsorted(ii, np.arange(n_img + 1))
+    return [_record(selection, i, windows[i], kp, vis, box, bb, starts[i], starts[i + 1])
+            for i in range(n_img)]
 
 
-def _instance(src, c, r, bi, lab, box, window) -> Instance:
-    """Keypoints, visibility and box of bird ``bi`` in one image."""
-    kp = np.where(lab[:, None], src.points2d[c, r, bi], np.nan)
-    vis = np.where(lab, src.visibility[c, r, bi], 0).astype(np.int64)
-    if window is not None:
-        kp = to_crop(kp, window)
-        inside = (kp >= -0.5).all(-1) & (kp <= window.out - 0.5).all(-1)
-        vis = np.where(inside, vis, 0)
-        kp = np.where(vis[:, None] > 0, kp, np.nan)
-        box = box_to_crop(box, window)
-    return Instance(src.birds[bi], bi, kp, vis, np.asarray(box, dtype=np.float64))
+def _gather(selection, ii, bb):
+    """Keypoints (M, K, 2), visibility (M, K) and boxes (M, 4) of every instance, source px."""
+    im = selection.images
+    K = len(selection.sources[0].keypoint_names)
+    M = ii.size
+    kp = np.full((M, K, 2), np.nan)
+    vis = np.zeros((M, K), dtype=np.int64)
+    box = np.full((M, 4), np.nan)
+    src_of = im["source"][ii]
+    for si, src in enumerate(selection.sources):
+        m = src_of == si
+        c, r, b = im["camera"][ii[m]], im["row"][ii[m]], bb[m]
+        lab = selection.labelled[si][c, r, b]
+        kp[m] = np.where(lab[..., None], src.points2d[c, r, b], np.nan)
+        vis[m] = np.where(lab, src.visibility[c, r, b], 0)
+        box[m] = selection.boxes[si][c, r, b]
+    return kp, vis, box
+
+
+def _record(selection, i, window, kp, vis, box, bb, lo, hi) -> ImageRecord:
+    im = selection.images
+    si, c, r = int(im["source"][i]), int(im["camera"][i]), int(im["row"][i])
+    src = selection.sources[si]
+    win = CropWindow(*(int(v) for v in window)) if window[2] > 0 else None
+    w, h = (win.out, win.out) if win else (int(src.image_sizes[c, 0]), int(src.image_sizes[c, 1]))
+    rec = ImageRecord(i, str(im["split"][i]), src.name, src.camera_names[c], si, c, r,
+                      int(src.frames[r]), w, h, win)
+    rec.instances = [Instance(src.birds[int(bb[j])], int(bb[j]), kp[j], vis[j], box[j])
+                     for j in range(lo, hi)]
+    return rec
+
+
+def write_image_index(records, out) -> Path:
+    """Write ``images.csv``: where every exported image comes from.
+
+    Columns ``file, split, sequence, camera, frame, bird, crop_x0, crop_y0, crop_side,
+    crop_out`` (crop columns empty for full frames; ``bird`` empty for full frames).
+    Source px = (image px + 0.5) * crop_side / crop_out - 0.5 + crop_x0 (same for y).
+    """
+    lines = ["file,split,sequence,camera,frame,bird,crop_x0,crop_y0,crop_side,crop_out"]
+    for r in records:
+        crop = r.window.as_list() if r.window else ["", "", "", ""]
+        bird = r.instances[0].bird if r.window and r.instances else ""
+        lines.append(",".join(str(v) for v in [r.file_name, r.split, r.sequence, r.camera,
+                                                r.frame, bird, *crop]))
+    return write_text(Path(out) / "images.csv", "\n".join(lines) + "\n")

@@ -20,7 +20,7 @@ from .dlc import dlc_image_name, write_dlc
 from .images import ImageSettings, extract_images
 from .lift3d import write_lift3d
 from .manifest import MANIFEST, build_manifest, write_manifest
-from .records import CropSettings, build_records
+from .records import CropSettings, build_records, write_image_index
 from .select import SelectOptions, select
 from .threedpop import n6000_image_name, n6000_mixed_records, write_3dpop, write_n6000
 from .yolo import write_yolo, yolo_image_name
@@ -107,6 +107,8 @@ def run_export(sources, options: ExportOptions, dry_run: bool = False, progress:
         img_counts = _images(records + list(mixed.values()), sources, out, settings, progress,
                              on_image)
     outputs = _write_labels(opt, sel, records, mixed, sources, out)
+    if namer:
+        outputs.append(write_image_index(records + list(mixed.values()), out))
     params = {"crop": asdict(opt.crop), "images": asdict(opt.images) if opt.images else None,
               "image_ext": ext, "scorer": opt.scorer}
     man = build_manifest(sel, opt.format, out, outputs, params, img_counts, opt.hash_videos)

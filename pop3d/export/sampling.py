@@ -15,6 +15,7 @@ centres in one frame) are filled at random.
 
 from __future__ import annotations
 
+import warnings
 import zlib
 
 import numpy as np
@@ -92,7 +93,9 @@ def _stratified(src, rows, keep, k, rng) -> np.ndarray:
     if ok.sum() >= k:
         data = desc[ok]
         seed = int(rng.integers(2**31 - 1))
-        centres, _ = kmeans2(data, k, seed=seed, minit="++")
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)      # "one of the clusters is empty"
+            centres, _ = kmeans2(data, k, seed=seed, minit="++")
         d = ((data[None] - centres[:, None]) ** 2).sum(axis=-1)       # (k, n)
         nearest = np.argmin(d, axis=1)
         chosen = sorted(set(rows[ri[ok][nearest]].tolist()))

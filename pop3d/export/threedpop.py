@@ -43,7 +43,7 @@ def write_3dpop(selection, out) -> list[Path]:
     """Write the selected frames of every source in the 3D-POP layout below ``out``."""
     from ..io.csvtable import write_table
     from ..io.dataset import write_sequence
-    from ..io.layout import columns_2d, columns_3d, columns_bbox, sequence_files
+    from ..io.layout import columns_2d, columns_3d, columns_bbox
 
     out = Path(out)
     im = selection.images

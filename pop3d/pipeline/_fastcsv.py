@@ -93,6 +93,9 @@ def encode_rows(values, decimals: int = 6, int_columns=None) -> bytes:
     -------
     bytes, n lines ending in ``\\n``
     """
+    values = np.asarray(values, np.float64)
+    if values.size and np.nanmax(np.abs(np.where(np.isfinite(values), values, 0.0))) >= _LIMIT:
+        return _encode_slow(values, decimals, int_columns)
     parts, masks = [], []
     if int_columns is not None:
         b, m = _encode_block(np.asarray(int_columns, np.float64), 0)
@@ -106,6 +109,24 @@ def encode_rows(values, decimals: int = 6, int_columns=None) -> bytes:
     buf[:, -1] = ord("\n")
     mask[:, -1] = True
     return buf[mask].tobytes()
+
+
+def _encode_slow(values, decimals, int_columns):
+    """printf fallback for blocks with huge values (e.g. points near a camera's plane)."""
+    fmt = f"%.{decimals}f"
+    negzero = "-" + fmt % 0.0
+
+    def cell(x):
+        if x != x or x in (np.inf, -np.inf):
+            return ""
+        text = fmt % x
+        return text[1:] if text == negzero else text
+
+    ints = np.zeros((len(values), 0), np.int64) if int_columns is None else np.asarray(int_columns, np.int64)
+    lines = []
+    for irow, row in zip(ints.tolist(), values.tolist()):
+        lines.append(",".join([str(i) for i in irow] + [cell(x) for x in row]))
+    return ("\n".join(lines) + "\n").encode()
 
 
 def write_csv(path, header, values, frames, decimals: int = 6, index: bool = True,

@@ -26,7 +26,7 @@ from ..errors import Pop3dError
 from ..geometry import matrix_to_quat, quat_to_matrix, slerp
 from .kabsch import kabsch
 
-__all__ = ["PoseSeries", "fit_poses", "poses_at_video_frames", "template_markers", "marker_labels"]
+__all__ = ["PoseSeries", "fit_poses", "poses_at_video_frames", "video_to_mocap", "smooth_poses", "template_markers", "marker_labels"]
 
 
 @dataclass
@@ -151,6 +151,42 @@ def fit_poses(mocap, templates: dict, species, birds=None, min_markers: int = 3)
     return PoseSeries(birds, bodies, frames, R, t, res, n, mocap_time=frames.copy(), problems=problems)
 
 
+def smooth_poses(poses: PoseSeries, sigma_frames: float, suspect_factor: float = 5.0) -> PoseSeries:
+    """Gaussian smoothing of the poses over time (normalised convolution, gaps kept).
+
+    Translation is smoothed directly, rotation as sign-aligned quaternions
+    (re-normalised); NaN poses stay NaN and do not contaminate their neighbours'
+    weights. ``sigma_frames`` is the Gaussian sigma in mo-cap frames (1.0 = 10 ms at
+    100 Hz); 0 returns ``poses`` unchanged. Fits whose residual exceeds
+    ``suspect_factor`` x the body's median residual (swaps, displaced markers) are
+    neither used for their neighbours nor smoothed themselves (QA still sees them).
+    """
+    from scipy.ndimage import gaussian_filter1d
+
+    if not sigma_frames:
+        return poses
+    valid = poses.valid
+    with np.errstate(invalid="ignore"), np.testing.suppress_warnings() as sup:
+        sup.filter(RuntimeWarning)
+        med = np.nanmedian(poses.residual, axis=0)
+    suspect = valid & (poses.residual > suspect_factor * np.maximum(med, 1e-6))
+    ok = valid & ~suspect
+    w = gaussian_filter1d(ok.astype(np.float64), sigma_frames, axis=0, mode="constant")
+    t = gaussian_filter1d(np.where(ok[..., None], poses.t, 0.0), sigma_frames, axis=0, mode="constant")
+    q = matrix_to_quat(np.where(ok[..., None, None], poses.R, np.eye(3)))
+    flip = np.cumsum(np.r_["0", np.zeros((1,) + ok.shape[1:]), (q[1:] * q[:-1]).sum(-1) < 0], axis=0) % 2
+    q = np.where(flip[..., None] == 1, -q, q)
+    qs = gaussian_filter1d(np.where(ok[..., None], q, 0.0), sigma_frames, axis=0, mode="constant")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = t / w[..., None]
+    R = quat_to_matrix(qs)
+    R[suspect], t[suspect] = poses.R[suspect], poses.t[suspect]
+    R[~valid] = np.nan
+    t[~valid] = np.nan
+    return PoseSeries(list(poses.birds), list(poses.bodies), poses.frames, R, t, poses.residual,
+                      poses.n_markers, poses.mocap_time, list(poses.problems))
+
+
 def _rows_of(frames, m):
     """Fractional row positions of fractional mo-cap frame numbers ``m`` (NaN outside)."""
     frames = np.asarray(frames, dtype=np.float64)
@@ -161,8 +197,45 @@ def _rows_of(frames, m):
     return rows
 
 
+def video_to_mocap(sync, frames, model: str = "auto", offset: float = 0.0, outside: str = "nan",
+                   limit: float = np.inf, problems: list | None = None) -> np.ndarray:
+    """Fractional mo-cap frame numbers of video frames.
+
+    Parameters
+    ----------
+    sync : pop3d.sync.SyncMap
+    frames : (N,) video frame indices
+    model : {"auto", "line", "piecewise"}
+        ``piecewise``: linear between consecutive flashes (the reference's map).
+        ``line``: one least-squares line through all flashes: the clocks drift at a
+        constant rate, and each flash pair is quantised independently (up to a video
+        frame, 33 ms), so the line averages that error away. ``auto`` uses the line
+        unless a flash is more than 4 mo-cap frames off it (dropped video frames),
+        then falls back to piecewise and says so in ``problems``.
+    offset : float
+        Mo-cap frames added (e.g. the offset estimated from the clicks by ``pop3d template``).
+    outside, limit : as :meth:`pop3d.sync.SyncMap.video_to_mocap` (NaN outside the flashes by default).
+    """
+    f = np.asarray(frames, dtype=np.float64)
+    m = sync.video_to_mocap(f, outside=outside, limit=limit)
+    if model not in ("auto", "line", "piecewise"):
+        raise Pop3dError(f"sync model must be auto, line or piecewise, got {model!r}")
+    if model != "piecewise":
+        v = sync.video_frames.astype(np.float64)
+        mm = np.asarray(sync.mocap_frames, np.float64)
+        b, a = np.polyfit(v, mm, 1)
+        off = np.abs(a + b * v - mm).max()
+        if model == "line" or off <= 4.0:
+            m = np.where(np.isfinite(m), a + b * f, np.nan)
+        elif problems is not None:
+            problems.append(f"sync: a flash is {off:.1f} mo-cap frames off the straight line through all "
+                            "flashes (dropped video frames?): using the piecewise map")
+    return m + offset
+
+
 def poses_at_video_frames(poses: PoseSeries, sync, n_frames: int | None = None,
-                          outside: str = "nan", limit: float = np.inf) -> PoseSeries:
+                          outside: str = "nan", limit: float = np.inf, frames=None,
+                          model: str = "piecewise", offset: float = 0.0) -> PoseSeries:
     """Interpolate mo-cap poses at the mo-cap time of each video frame.
 
     Parameters
@@ -177,15 +250,20 @@ def poses_at_video_frames(poses: PoseSeries, sync, n_frames: int | None = None,
         Frames outside the first/last flash: NaN (default) or extrapolated sync.
     limit : float
         With "linear", extrapolate at most this many video frames.
+    frames : (F,) int, optional
+        Only these video frames (instead of 0..n_frames-1).
+    model, offset : see :func:`video_to_mocap`.
 
     Returns
     -------
-    PoseSeries with F rows; ``frames`` = video frame indices 0..F-1 and
+    PoseSeries with F rows; ``frames`` = video frame indices and
     ``mocap_time`` (F,) the fractional mo-cap frame (NaN = no sync).
     """
     F = int(sync.last + 1 if n_frames is None else n_frames)
-    video = np.arange(F, dtype=np.float64)
-    m = sync.video_to_mocap(video, outside=outside, limit=limit)
+    video = np.arange(F, dtype=np.float64) if frames is None else np.asarray(frames, np.float64)
+    F = len(video)
+    problems = list(poses.problems)
+    m = video_to_mocap(sync, video, model, offset, outside, limit, problems)
     rows = _rows_of(poses.frames, m)
     ok = np.isfinite(rows)
     r = np.where(ok, rows, 0.0)
@@ -209,4 +287,4 @@ def poses_at_video_frames(poses: PoseSeries, sync, n_frames: int | None = None,
     res = np.where(have, np.fmax(poses.residual[i0], np.where(exact, -np.inf, poses.residual[i1])), np.nan)
     n = np.where(have, np.minimum(poses.n_markers[i0], np.where(exact, 99, poses.n_markers[i1])), 0)
     return PoseSeries(list(poses.birds), list(poses.bodies), video, R, t, res, n,
-                      mocap_time=m, problems=list(poses.problems))
+                      mocap_time=m, problems=problems)

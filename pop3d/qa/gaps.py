@@ -9,7 +9,8 @@ Filling works per point series on (F, B, P, 3) arrays:
 - ``linear``: straight line between the frames bounding the gap;
 - ``spline``: cubic spline through all tracked frames of the body (not-a-knot);
 - ``hybrid``: triangulated detector predictions inside the gap, optionally
-  smoothed in time and corrected with the neighbouring mo-cap (the offset
+  smoothed in time (running median, then running mean, ``smooth_frames``
+  frames each) and corrected with the neighbouring mo-cap (the offset
   between mo-cap and triangulation at both ends of the gap, blended linearly
   across it). Points the detector could not triangulate fall back to linear.
 
@@ -20,6 +21,7 @@ uint8 code array (:data:`FILL_CODES`).
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -232,10 +234,58 @@ def _hybrid(values, fill, tri, smooth_frames: int, correct: bool, window: int):
     """Triangulated values inside the gaps (smoothed, offset-corrected); NaN where none."""
     tri = np.asarray(tri, dtype=np.float64)
     if smooth_frames > 1:
-        tri = _smooth(tri, smooth_frames)
+        tri = _smooth(_rolling_median(tri, smooth_frames), smooth_frames)
     out = np.where(fill[..., None], tri, np.nan)
     if correct:
         out = out + _edge_offsets(values, tri, fill, window)
+    return out
+
+
+def _rigid_bodies(pts, tri, species, fill):
+    """Triangulated points replaced by rigid fits of each body inside the gaps.
+
+    Parameters
+    ----------
+    pts : (F, B, P, 3) mo-cap points (NaN in gaps); tri : (F, B, P, 3) triangulated
+    fill : (F, B, P) bool, values to fill
+
+    Returns
+    -------
+    (F, B, P, 3) float64: ``tri`` where no fit was possible, else the fitted body
+    """
+    from pop3d.pipeline.kabsch import kabsch
+
+    out = tri.copy()
+    F, B = pts.shape[:2]
+    for n in range(len(species.bodies)):
+        idx = species.body_point_index(n)
+        need = fill[:, :, idx].any(-1)                                       # (F, B)
+        series, start, length = gap_runs(need)
+        for b, a, m in zip(series, start, length):
+            ref = pts[a - 1, b, idx]                                         # body before the gap
+            if a == 0 or not np.isfinite(ref).all():
+                continue
+            meas = tri[a:a + m, b, idx]
+            fit = kabsch(np.broadcast_to(ref, meas.shape), meas)
+            body = np.einsum("tij,pj->tpi", fit.R, ref) + fit.t[:, None]
+            ok = np.isfinite(body).all(-1).all(-1)
+            out[a:a + m, b, idx] = np.where(ok[:, None, None], body, tri[a:a + m, b, idx])
+    return out
+
+
+def _rolling_median(x: np.ndarray, size: int) -> np.ndarray:
+    """NaN-aware centred running median over axis 0 of (F, S, 3), removing detector spikes."""
+    from numpy.lib.stride_tricks import sliding_window_view
+
+    half = size // 2
+    out = np.full_like(x, np.nan)
+    for s in np.flatnonzero(np.isfinite(x).all(-1).any(0)):
+        pad = np.concatenate([np.full((half, 3), np.nan), x[:, s], np.full((half, 3), np.nan)])
+        win = sliding_window_view(pad, size, axis=0)                         # (F, 3, size)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            med = np.nanmedian(win, axis=-1)
+        out[:, s] = np.where(np.isfinite(x[:, s]), med, np.nan)
     return out
 
 
@@ -249,7 +299,8 @@ def _smooth(x: np.ndarray, size: int) -> np.ndarray:
 
 
 def fill_gaps(points, method: str = "linear", triangulated=None, max_gap: int | None = None,
-              smooth_frames: int = 5, correct_offset: bool = True, window: int = 5) -> FillResult:
+              smooth_frames: int = 3, correct_offset: bool = False, window: int = 5,
+              species=None) -> FillResult:
     """Fill interior gaps of every point series.
 
     Parameters
@@ -262,11 +313,19 @@ def fill_gaps(points, method: str = "linear", triangulated=None, max_gap: int | 
     max_gap : int, optional
         Leave gaps longer than this (frames) unfilled.
     smooth_frames : int
-        ``hybrid``: moving-average window over the triangulated values (1 = none).
+        ``hybrid``: running-median then running-mean window over the triangulated
+        values, frames (1 = none).
     correct_offset : bool
         ``hybrid``: add the mo-cap minus triangulation offset at the gap ends, blended across.
     window : int
         ``hybrid``: frames on each side used for that offset (median).
+    species : pop3d.species.Species, optional
+        ``hybrid``: with it, each body's points are the rigid fit (Kabsch) of
+        the body as last seen by the mo-cap before the gap onto the
+        triangulated keypoints (>= 3 needed), so keypoints the detector misses
+        (occluded) and the markers are filled too, and detector noise averages
+        over the body's keypoints. Frames with fewer than 3 triangulated
+        keypoints use the triangulated values themselves.
 
     Returns
     -------
@@ -285,8 +344,10 @@ def fill_gaps(points, method: str = "linear", triangulated=None, max_gap: int | 
     if method == "hybrid":
         if triangulated is None or np.shape(triangulated) != pts.shape:
             raise Pop3dError(f"fill_gaps: hybrid needs triangulated points of shape {pts.shape}")
-        hyb = _hybrid(flat, fill, np.asarray(triangulated).reshape(F, B * P, 3), smooth_frames,
-                      correct_offset, window)
+        tri = np.asarray(triangulated, dtype=np.float64)
+        if species is not None:
+            tri = _rigid_bodies(pts, tri, species, fill.reshape(F, B, P))
+        hyb = _hybrid(flat, fill, tri.reshape(F, B * P, 3), smooth_frames, correct_offset, window)
         got = fill & np.isfinite(hyb).all(-1)
         out = flat.copy()
         out[got] = hyb[got]

@@ -160,6 +160,8 @@ class Session:
     ----------
     playhead : Playhead
         The current frame.
+    problems : list of str
+        Side files that were present but could not be used.
     selected_bird : int or None
         Index into ``birds``; change it with :meth:`select_bird`.
     """
@@ -184,6 +186,7 @@ class Session:
         self.verdicts = np.zeros((f, b), bool) if verdicts is None else np.asarray(verdicts, bool)
         self.workspace_root = None if workspace_root is None else Path(workspace_root)
         self.playhead = Playhead(f)
+        self.problems: list[str] = []
         self.selected_bird: int | None = None
         self._axes_ref: dict[int, np.ndarray] | None = None
 
@@ -192,21 +195,36 @@ class Session:
     def open(cls, path, species=None, workspace=None) -> Session:
         """Read a sequence and whatever results its workspace holds.
 
+        Loaded when present: propagated arrays (``<workspace>/Annotation/T.propagation.npz``,
+        written by ``pop3d propagate``), QA flags (``<workspace>/QA/flags.csv``) and
+        detector predictions (``<sequence>/Predictions/``). A side file that cannot be
+        used is reported in :attr:`problems` and left out; the sequence itself must read.
+
         Parameters
         ----------
         path : str or Path
-            A sequence folder.
+            A sequence folder (or a dataset root with one sequence).
         species : pop3d.species.Species, optional
         workspace : str or Path, optional
             The workspace folder; default ``<sequence>/POP3DAP_Data``.
+
+        Raises
+        ------
+        Pop3dError
+            When the sequence cannot be read, or the flags file is malformed.
         """
         import pop3d
 
         seq = pop3d.read_sequence(path, species=species) if species else pop3d.read_sequence(path)
         root = Path(workspace) if workspace else Path(seq.path) / "POP3DAP_Data"
+        problems: list[str] = []
         flags_path = root / "QA" / "flags.csv"
         flags = read_flags_table(flags_path, seq.birds, seq.species) if flags_path.exists() else None
-        return cls(seq, flags=flags, workspace_root=root)
+        arrays = _read_propagation(root / "Annotation" / f"{seq.name}.propagation.npz", seq, problems)
+        pred = _read_predictions(Path(seq.path) / "Predictions", seq, problems)
+        session = cls(seq, *arrays, flags=flags, predictions=pred, workspace_root=root)
+        session.problems = problems
+        return session
 
     # ------------------------------------------------------------ properties
     @property
@@ -326,3 +344,52 @@ class Session:
             layout[~full.any(axis=0)] = np.nan
             self._axes_ref[body] = layout
         return self._axes_ref[body]
+
+
+def _read_propagation(path: Path, seq, problems: list) -> tuple:
+    """(points3d, points2d, bbox) from a propagation npz laid onto the sequence's frames and birds."""
+    if not path.exists():
+        return None, None, None
+    from ..pipeline.outputs import read_propagation_npz
+
+    try:
+        prop, cams = read_propagation_npz(path)
+    except (OSError, ValueError, KeyError) as exc:
+        problems.append(f"{path}: unreadable ({exc}); showing the published points")
+        return None, None, None
+    pos = {b: i for i, b in enumerate(seq.birds)}
+    if set(prop.birds) - set(pos) or list(prop.point_names) != list(seq.point_names) \
+            or len(cams) != len(seq.cameras):
+        problems.append(f"{path}: birds, points or cameras differ from the sequence; "
+                        "showing the published points")
+        return None, None, None
+    f = seq.points3d.shape[0]
+    frames = np.asarray(prop.frames, np.int64)
+    keep = (frames >= 0) & (frames < f)
+    bi = np.array([pos[b] for b in prop.birds], np.int64)
+    c, b, p = len(cams), len(seq.birds), len(seq.point_names)
+    p3 = np.full((f, b, p, 3), np.nan)
+    p2 = np.full((c, f, b, p, 2), np.nan)
+    box = np.full((c, f, b, 4), np.nan)
+    p3[frames[keep][:, None], bi[None]] = prop.points3d[keep]
+    p2[:, frames[keep][:, None], bi[None]] = prop.points2d[:, keep]
+    box[:, frames[keep][:, None], bi[None]] = prop.bbox[:, keep]
+    return p3, p2, box
+
+
+def _read_predictions(folder: Path, seq, problems: list):
+    """(C, F, B, K, 2) px detector predictions from ``Predictions/``, or None."""
+    if not folder.is_dir():
+        return None
+    from ..errors import Pop3dError
+    from ..qa.predictions import load_predictions
+
+    cams = [c.name for c in seq.cameras]
+    try:
+        pred = load_predictions(folder, cams, list(seq.birds), list(seq.species.keypoint_names),
+                                seq.points3d.shape[0])
+    except Pop3dError as exc:
+        problems.append(f"predictions not shown: {exc}")
+        return None
+    problems.extend(pred.problems)
+    return pred.points_px

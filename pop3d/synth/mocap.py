@@ -179,13 +179,16 @@ def _corrupt(species, templates, meas, true, R, occ, rows, ref_rows, share, slic
 
 def _label_swaps(species, templates, meas, true, R, occ, rows, slices, clocks, rng):
     T, B = meas.shape[:2]
-    n = rng.poisson(B * clocks.n_video / clocks.video_fps / 20.0)
-    for event in range(n):
+    n = max(1, rng.poisson(B * clocks.n_video / clocks.video_fps / 20.0))
+    event = done = 0
+    while done < n and event < 20 * n:
+        event += 1
         b, k = int(rng.integers(B)), int(rng.integers(len(slices)))
         length = int(rng.integers(3, 31))
         start = int(rng.integers(0, max(T - length, 1)))
         if occ[max(start - 1, 0):start + length + 1, b, k].any():
             continue
+        done += 1
         names, sl = species.bodies[k].markers, slices[k]
         i, j = (int(v) for v in rng.choice(len(names), 2, replace=False))
         span = slice(start, start + length)

@@ -121,13 +121,17 @@ def _nominal_fps(pts: np.ndarray, time_base: Fraction, fallback) -> Fraction:
     return Fraction(1) / (step * time_base)
 
 
-def build_index(path: str | Path) -> VideoIndex:
+def build_index(path: str | Path, progress=None) -> VideoIndex:
     """Build the index of ``path`` by demuxing every packet (no decoding).
+
+    This reads the whole file once (I/O bound: a 20-min 4K file is ~9 GB).
 
     Parameters
     ----------
     path : str or Path
         A video file; its first video stream is indexed.
+    progress : callable(bytes_done, bytes_total), optional
+        Called every 256 packets with the file position.
 
     Returns
     -------
@@ -157,11 +161,13 @@ def build_index(path: str | Path) -> VideoIndex:
                 raise FormatError(path, f"packet {len(pts_list)} has no presentation timestamp")
             pts_list.append(packet.pts)
             key_list.append(packet.is_keyframe)
+            if progress is not None and len(pts_list) % 256 == 0 and packet.pos is not None:
+                progress(int(packet.pos), st.st_size)
         tb = stream.time_base
         size = (stream.codec_context.width, stream.codec_context.height)
         codec, rate = stream.codec_context.name, stream.average_rate
     pts = np.asarray(pts_list, dtype=np.int64)
-    order = np.arange(pts.size)
+    order = np.argsort(pts, kind="stable")
     pts, key = pts[order], np.asarray(key_list, dtype=bool)[order]
     if pts.size == 0:
         raise FormatError(path, "video stream has no frames")
@@ -220,7 +226,8 @@ def _read_sidecar(target: Path, video: Path) -> VideoIndex | None:
     return index if index.matches(video) else None
 
 
-def load_index(path: str | Path, use_cache: bool = True, rebuild: bool = False) -> VideoIndex:
+def load_index(path: str | Path, use_cache: bool = True, rebuild: bool = False,
+               progress=None) -> VideoIndex:
     """The index of ``path``: from a valid sidecar, or built and then stored.
 
     Parameters
@@ -231,6 +238,8 @@ def load_index(path: str | Path, use_cache: bool = True, rebuild: bool = False) 
         Read and write sidecars; False always builds and stores nothing.
     rebuild : bool
         Ignore existing sidecars (they are replaced).
+    progress : callable(bytes_done, bytes_total), optional
+        Passed to :func:`build_index` when the index must be built.
 
     Returns
     -------
@@ -239,13 +248,13 @@ def load_index(path: str | Path, use_cache: bool = True, rebuild: bool = False) 
     path = Path(path)
     _stat(path)
     if not use_cache:
-        return build_index(path)
+        return build_index(path, progress)
     targets = (sidecar_path(path), sidecar_path(path, in_cache=True))
     if not rebuild:
         for target in targets:
             if target.exists() and (found := _read_sidecar(target, path)) is not None:
                 return found
-    index = build_index(path)
+    index = build_index(path, progress)
     for target in targets:
         try:
             _write_sidecar(index, target)

@@ -42,18 +42,31 @@ def _cell_edges(width: int) -> np.ndarray:
     return np.round(np.linspace(0, width, _N_CELLS + 1)).astype(int)
 
 
-def _background(n: int, size: tuple[int, int]) -> np.ndarray:
-    """A moving colour pattern so that consecutive frames differ; (H, W, 3) uint8."""
+def _background(n: int, size: tuple[int, int], noise: int = 0) -> np.ndarray:
+    """A moving colour pattern so that consecutive frames differ; (H, W, 3) uint8.
+
+    ``noise`` > 0 adds temporal noise of that amplitude (grey levels), which
+    raises the bitrate towards that of real camera files (for benchmarks).
+    """
     w, h = size
-    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    x = np.arange(w, dtype=np.float32)[None, :]
+    y = np.arange(h, dtype=np.float32)[:, None]
     phase = 0.15 * n
-    r = 127 + 100 * np.sin(xx / 23.0 + phase)
-    g = 127 + 100 * np.sin(yy / 17.0 - 0.7 * phase)
-    b = 127 + 100 * np.sin((xx + yy) / 31.0 + 1.3 * phase)
-    return np.stack([r, g, b], axis=-1).astype(np.uint8)
+    img = np.empty((h, w, 3), np.uint8)
+    img[..., 0] = 127 + 100 * np.sin(x / 23.0 + phase)
+    img[..., 1] = 127 + 100 * np.sin(y / 17.0 - 0.7 * phase)
+    a, b = x / 31.0 + 1.3 * phase, y / 31.0  # sin(a + b), separably
+    img[..., 2] = 127 + 100 * (np.sin(a) * np.cos(b) + np.cos(a) * np.sin(b))
+    if noise:
+        rng = np.random.default_rng(n)
+        tile = rng.integers(0, 2 * noise + 1, (min(h, 256), min(w, 256), 1), dtype=np.uint8)
+        reps = (-(-h // tile.shape[0]), -(-w // tile.shape[1]), 3)
+        img = np.clip(img.astype(np.int16) + np.tile(tile, reps)[:h, :w] - noise, 0, 255)
+        img = img.astype(np.uint8)
+    return img
 
 
-def render_test_frame(n: int, size: tuple[int, int]) -> np.ndarray:
+def render_test_frame(n: int, size: tuple[int, int], noise: int = 0) -> np.ndarray:
     """Render the image of test frame ``n``.
 
     Parameters
@@ -62,6 +75,8 @@ def render_test_frame(n: int, size: tuple[int, int]) -> np.ndarray:
         Frame number to draw (0 <= n < 2**BARCODE_BITS).
     size : (W, H) int
         Image size in px.
+    noise : int
+        Amplitude of added temporal noise in grey levels (0: none).
 
     Returns
     -------
@@ -70,7 +85,7 @@ def render_test_frame(n: int, size: tuple[int, int]) -> np.ndarray:
     if not 0 <= n < 2**BARCODE_BITS:
         raise ValueError(f"frame number {n} does not fit in {BARCODE_BITS} bits")
     w, h = size
-    img = _background(n, size)
+    img = _background(n, size, noise)
     band = max(4, int(round(_BAND * h)))
     edges = _cell_edges(w)
     for value, x0, x1 in zip(_barcode_cells(n), edges[:-1], edges[1:]):
@@ -150,6 +165,7 @@ def write_test_video(
     crf: int = 18,
     preset: str = "veryfast",
     open_gop: bool = False,
+    noise: int = 0,
 ) -> Path:
     """Write an H.264 mp4 whose frame n shows the number n.
 
@@ -180,6 +196,8 @@ def write_test_video(
     open_gop : bool
         Let B-frames that precede a keyframe in display order reference the
         previous GOP (seeking to that keyframe cannot decode them).
+    noise : int
+        Temporal noise amplitude (grey levels); > 0 gives realistic bitrates.
 
     Returns
     -------
@@ -208,7 +226,7 @@ def write_test_video(
             + (":open-gop=1" if open_gop else ""),
         }
         for n in range(n_frames):
-            frame = av.VideoFrame.from_ndarray(render_test_frame(n, size), format="rgb24")
+            frame = av.VideoFrame.from_ndarray(render_test_frame(n, size, noise), format="rgb24")
             frame = frame.reformat(format="yuv420p")
             frame.pts, frame.time_base = int(pts[n]), time_base
             out.mux(stream.encode(frame))

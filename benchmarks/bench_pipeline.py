@@ -1,0 +1,156 @@
+"""Pipeline figures: speed (propagation, CSV writing, triangulation, memory) and accuracy.
+
+    python benchmarks/bench_pipeline.py speed [--frames 36000 --birds 10] [--loop-frames N]
+    python benchmarks/bench_pipeline.py accuracy [--seeds 20 --frames 5 --birds 3 --seconds 10]
+
+``speed`` propagates F frames x B birds x 17 points x 4 cameras (4K, distortion,
+published boxes), then times a per-frame Python loop over the same data (the
+same maths called frame by frame; ``--loop-frames`` times it on the first N
+frames and scales up), writes the published CSVs, and triangulates 100,000
+points in 4 views. ``accuracy`` synthesises sessions (4K, no video), simulates
+clicks, runs the pipeline and prints the validation metrics over seeds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import json
+import resource
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def _rig():
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    from pipeline_rig import rig
+
+    return rig()
+
+
+def _poses(F, B, rng):
+    from pop3d.geometry import rodrigues_to_matrix
+    from pop3d.pipeline.poses import PoseSeries
+
+    R = rodrigues_to_matrix(rng.normal(0, 1, (F, B, 2, 3)))
+    t = np.stack([rng.uniform(-900, 900, (F, B, 2)), rng.uniform(-300, 1700, (F, B, 2)),
+                  rng.uniform(100, 250, (F, B, 2))], -1)
+    return PoseSeries([f"{i}_0107" for i in range(B)], ["bp", "hd"], np.arange(F, dtype=float), R, t,
+                      np.zeros((F, B, 2)), np.full((F, B, 2), 4))
+
+
+def _peak_mb():
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def speed(args):
+    from pop3d.pipeline.outputs import write_annotation
+    from pop3d.pipeline.propagate import propagate
+    from pop3d.pipeline.triangulate import triangulate_points
+    from pop3d.species import default_species
+
+    sp, cams, rng = default_species(), _rig(), np.random.default_rng(0)
+    poses = _poses(args.frames, args.birds, rng)
+    bp = rng.normal(0, 50, (args.birds, 17, 3))
+    base = _peak_mb()
+    t0 = time.perf_counter()
+    prop = propagate(poses, bp, sp, cams)
+    dt = time.perf_counter() - t0
+    arrays = sum(a.nbytes for a in (prop.points3d, prop.points2d, prop.visible, prop.bbox)) / 2**30
+    print(f"propagation: {args.frames} frames x {args.birds} birds x 17 points x 4 cameras in {dt:.2f} s "
+          f"= {args.frames / dt:,.0f} frames/s; arrays {arrays:.2f} GiB, peak RSS {_peak_mb() / 1024:.2f} GiB "
+          f"(+{(_peak_mb() - base) / 1024:.2f})")
+    n = min(args.loop_frames or args.frames, args.frames)
+    sub = type(poses)(poses.birds, poses.bodies, poses.frames[:1], poses.R[:1], poses.t[:1],
+                      poses.residual[:1], poses.n_markers[:1])
+    t0 = time.perf_counter()
+    for f in range(n):
+        sub.R, sub.t = poses.R[f:f + 1], poses.t[f:f + 1]
+        propagate(sub, bp, sp, cams, chunk=1)
+    loop = (time.perf_counter() - t0) * args.frames / n
+    print(f"per-frame loop (same maths frame by frame{'' if n == args.frames else f', {n} frames scaled'}): "
+          f"{loop:.1f} s = {args.frames / loop:,.0f} frames/s; vectorised is {loop / dt:.0f}x faster")
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        files = write_annotation(tmp, "Seq", [c.name for c in cams], prop)
+        dw = time.perf_counter() - t0
+        size = sum(f.stat().st_size for f in files) / 2**20
+    print(f"CSV writing (12 files, {size:,.0f} MiB, 3D encoded once): {dw:.1f} s")
+    from pipeline_rig import arena_points, cv_project
+
+    X = arena_points(100_000, rng)
+    px = np.array([cv_project(c, X) for c in cams]) + rng.normal(0, 1.0, (4, 100_000, 2))
+    t0 = time.perf_counter()
+    triangulate_points(px, cams, refine=False, robust=False)
+    dl = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    triangulate_points(px, cams)
+    dr = time.perf_counter() - t0
+    print(f"triangulation of 100,000 points in 4 views: linear stage (undistortion + DLT + flags) {dl:.2f} s = "
+          f"{1e5 / dl:,.0f} points/s; with refinement and robust step {dr:.2f} s = {1e5 / dr:,.0f} points/s")
+    print(f"peak RSS {_peak_mb() / 1024:.2f} GiB")
+
+
+def accuracy(args):
+    from pop3d.cli import main as cli
+    from pop3d.synth import synthesize
+
+    rows = []
+    for seed in range(args.seeds):
+        with tempfile.TemporaryDirectory() as tmp:
+            seq = synthesize(tmp, birds=args.birds, seconds=args.seconds, seed=seed, video=False, progress=False)
+            buf = io.StringIO()
+            with contextlib.redirect_stdout(buf):
+                cli(["annotate-sim", str(seq), "--frames", str(args.frames), "--noise-px", str(args.noise_px),
+                     "--seed", str(seed), "--json"])
+                cli(["run", str(seq), "--json", "--smooth", str(args.smooth)])
+            buf = io.StringIO()
+            with contextlib.redirect_stdout(buf):
+                cli(["validate", str(seq), "--json"])
+            res = json.loads(buf.getvalue())
+            rows.append(res)
+            t, p = res["template"], res["propagation"]
+            print(f"seed {seed}: template max RMSE {t['rmse_mm_max']} mm coverage {t['coverage90']} "
+                  f"placed {t['placed']}/{t['keypoints']}; 2D {p['rmse_2d_px_clean']} px, 3D {p['rmse_3d_mm_clean']} mm; "
+                  f"pose ratio {res['poses']['worst_ratio']}", file=sys.stderr)
+    names = list(rows[0]["template"]["rmse_mm"])
+    err = np.array([[r["template"]["rmse_mm"][n] if r["template"]["rmse_mm"][n] is not None else np.nan
+                     for n in names] for r in rows])
+    print(f"template RMSE per keypoint over {args.seeds} seeds x {args.birds} birds ({args.frames} frames, "
+          f"{args.noise_px} px clicks), mm:")
+    for n, v in zip(names, np.sqrt(np.nanmean(err**2, axis=0))):
+        print(f"  {n:18s} {v:.2f}")
+    cov = [r["template"]["coverage90"] for r in rows if r["template"]["coverage90"] is not None]
+    print(f"90% interval coverage: {np.mean(cov):.3f}")
+    for key in ("rmse_2d_px_clean", "rmse_3d_mm_clean", "rmse_3d_mm_markers_clean"):
+        v = np.array([r["propagation"][key] for r in rows])
+        print(f"propagation {key}: mean {v.mean():.3f}, max {v.max():.3f}")
+    w = [r["poses"]["worst_ratio"] for r in rows]
+    print(f"pose error ratio vs exact fit of the true template: worst {max(w):.3f}")
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="mode", required=True)
+    s = sub.add_parser("speed")
+    s.add_argument("--frames", type=int, default=36000)
+    s.add_argument("--birds", type=int, default=10)
+    s.add_argument("--loop-frames", type=int, default=None)
+    a = sub.add_parser("accuracy")
+    a.add_argument("--seeds", type=int, default=20)
+    a.add_argument("--frames", type=int, default=5)
+    a.add_argument("--birds", type=int, default=3)
+    a.add_argument("--seconds", type=float, default=10.0)
+    a.add_argument("--noise-px", type=float, default=2.0)
+    a.add_argument("--smooth", type=float, default=0.0)
+    args = ap.parse_args()
+    speed(args) if args.mode == "speed" else accuracy(args)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,225 @@
+"""Marker-to-bird/body assignment and marker templates (``<bird>.mp``).
+
+Labels are matched to the species' markers by name: a label is split into a
+subject and a marker name at ``:`` (Vicon ``Subject:Marker``) or at the last
+``_`` (``452_0107_bp1``); the subject loses a trailing ``_<body prefix>``
+(Vicon objects named ``452_0107_hd``). A mapping file overrides names:
+a CSV with the header ``label,bird,marker``.
+
+A template is built from a *calm stretch*: the window of frames where all the
+body's markers are seen and the distances between them vary least. The
+markers are aligned over the window (Kabsch), averaged, centred on their
+centroid and kept in the world orientation of the window's first frame (as
+Vicon does when an object is created).
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from pop3d.errors import FormatError, Pop3dError
+from pop3d.mocap import MocapData
+
+__all__ = ["MarkerAssignment", "assign_markers", "read_mapping", "to_raw_tracking",
+           "calm_window", "build_template", "build_templates"]
+
+
+@dataclass
+class MarkerAssignment:
+    """Which mo-cap column holds which bird's marker.
+
+    Attributes
+    ----------
+    birds : list of str, (B,) in first-seen order.
+    markers : list of str, (Ms,) species marker names in body order (bp1..bp4, hd1..hd4).
+    marker_body : list of str, (Ms,) body prefix of each marker.
+    index : (B, Ms) int64 column into the mo-cap labels, -1 = not in the file.
+    unassigned : list of str, labels that match no bird marker (e.g. the sync object).
+    """
+
+    birds: list[str]
+    markers: list[str]
+    marker_body: list[str]
+    index: np.ndarray
+    unassigned: list[str] = field(default_factory=list)
+
+    def columns(self, bird: str, body: str) -> np.ndarray:
+        """(M_b,) int64 mo-cap columns of one body of one bird (-1 = missing)."""
+        sel = [i for i, b in enumerate(self.marker_body) if b == body]
+        return self.index[self.birds.index(bird), sel]
+
+    def summary(self) -> dict:
+        """JSON-ready summary: per bird, the missing markers."""
+        return {"birds": self.birds, "unassigned": self.unassigned,
+                "missing": {b: [m for m, i in zip(self.markers, self.index[k]) if i < 0]
+                            for k, b in enumerate(self.birds)}}
+
+
+def read_mapping(path) -> dict[str, tuple[str, str]]:
+    """``label -> (bird, marker)`` from a CSV with the header ``label,bird,marker``."""
+    path = Path(path)
+    try:
+        rows = list(csv.reader(path.open(newline="")))
+    except FileNotFoundError:
+        raise FormatError(path, "file not found") from None
+    if not rows or [c.strip().lower() for c in rows[0][:3]] != ["label", "bird", "marker"]:
+        raise FormatError(path, "the header must be label,bird,marker", line=1)
+    out = {}
+    for i, r in enumerate(rows[1:], start=2):
+        if not any(c.strip() for c in r):
+            continue
+        if len(r) < 3 or not all(c.strip() for c in r[:3]):
+            raise FormatError(path, "expected label,bird,marker", line=i)
+        out[r[0].strip()] = (r[1].strip(), r[2].strip())
+    return out
+
+
+def _split(label: str, markers: set[str], prefixes: set[str]):
+    if ":" in label:
+        subject, name = label.rsplit(":", 1)
+    else:
+        subject, _, name = label.rpartition("_")
+    if name not in markers or not subject:
+        return None
+    for p in prefixes:
+        if subject.endswith("_" + p):
+            subject = subject[: -len(p) - 1]
+    return subject, name
+
+
+def assign_markers(labels, species=None, mapping=None) -> MarkerAssignment:
+    """Match mo-cap labels to birds and species markers.
+
+    Parameters
+    ----------
+    labels : sequence of str, (M,) as in the file.
+    species : pop3d.species.Species, optional (pigeon by default).
+    mapping : dict label -> (bird, marker), optional; overrides name matching.
+
+    Returns
+    -------
+    MarkerAssignment
+
+    Raises
+    ------
+    Pop3dError
+        No bird found, or one bird marker claimed by two labels.
+    """
+    if species is None:
+        from pop3d.species import default_species
+
+        species = default_species()
+    markers = [m for b in species.bodies for m in b.markers]
+    bodies = [b.prefix for b in species.bodies for _ in b.markers]
+    mset, prefixes = set(markers), {b.prefix for b in species.bodies}
+    found, unassigned = {}, []
+    for col, lab in enumerate(labels):
+        hit = (mapping or {}).get(lab) or _split(lab, mset, prefixes)
+        if hit is None or hit[1] not in mset:
+            unassigned.append(lab)
+            continue
+        if hit in found:
+            raise Pop3dError(f"marker {hit[1]!r} of bird {hit[0]!r} is claimed by both "
+                             f"{labels[found[hit]]!r} and {lab!r}")
+        found[hit] = col
+    birds = list(dict.fromkeys(b for b, _ in found))
+    if not birds:
+        raise Pop3dError(f"no label matches a {species.name} marker ({', '.join(markers)}); "
+                         "give a mapping file (label,bird,marker)")
+    index = np.full((len(birds), len(markers)), -1, dtype=np.int64)
+    for (bird, mk), col in found.items():
+        index[birds.index(bird), markers.index(mk)] = col
+    return MarkerAssignment(birds, markers, bodies, index, unassigned)
+
+
+def to_raw_tracking(mocap: MocapData, assignment: MarkerAssignment) -> MocapData:
+    """Reorder to the dataset's ``Raw3DTrackingData.csv`` naming: ``<bird>_<marker>`` per bird, body order."""
+    labels, cols = [], []
+    for b, bird in enumerate(assignment.birds):
+        for m, mk in enumerate(assignment.markers):
+            labels.append(f"{bird}_{mk}")
+            cols.append(assignment.index[b, m])
+    cols = np.asarray(cols)
+    pts = np.where((cols >= 0)[None, :, None], mocap.points[:, np.maximum(cols, 0)], np.nan)
+    return MocapData(labels, pts, mocap.frames.copy(), mocap.rate, mocap.source)
+
+
+def _pair_distances(points) -> np.ndarray:
+    """(T, M, 3) -> (T, M*(M-1)/2) distances between markers, mm."""
+    i, j = np.triu_indices(points.shape[1], 1)
+    return np.linalg.norm(points[:, i] - points[:, j], axis=-1)
+
+
+def calm_window(points, window: int = 100) -> int:
+    """Row where the calmest ``window`` frames begin.
+
+    Parameters
+    ----------
+    points : (T, M, 3) float64 one body's markers, mm, NaN = missing.
+
+    Returns
+    -------
+    int row index; raises Pop3dError if no window has all markers in every frame.
+    """
+    t = points.shape[0]
+    if t < window:
+        raise Pop3dError(f"only {t} frames; a calm stretch needs {window}")
+    d = _pair_distances(points)
+    full = np.isfinite(d).all(1)
+    if not full.any():
+        raise Pop3dError("the markers are never all seen together")
+    x = np.where(full[:, None], d - np.median(d[full], axis=0), 0.0)  # centred: no cancellation
+
+    def window_sum(a):
+        c = np.concatenate([np.zeros((1,) + a.shape[1:]), np.cumsum(a, axis=0)])
+        return c[window:] - c[:-window]
+
+    n_ok = window_sum(full.astype(np.float64))
+    var = window_sum(x ** 2) / window - (window_sum(x) / window) ** 2
+    score = np.where(n_ok == window, var.sum(1), np.inf)
+    if not np.isfinite(score).any():
+        raise Pop3dError(f"no stretch of {window} frames with all markers seen; use a shorter --calm-window")
+    return int(np.argmin(score))
+
+
+def build_template(points, window: int = 100) -> np.ndarray:
+    """A marker template from the calmest stretch.
+
+    Parameters
+    ----------
+    points : (T, M, 3) float64 one body's markers, world mm, NaN = missing.
+
+    Returns
+    -------
+    (M, 3) float64 body-frame positions, mm (centroid at the origin).
+    """
+    from pop3d.pipeline.kabsch import kabsch
+
+    s = calm_window(points, window)
+    seg = points[s:s + window]
+    ref = seg[0] - seg[0].mean(0)
+    for _ in range(2):
+        fit = kabsch(ref, seg)
+        back = np.einsum("tji,tmj->tmi", fit.R, seg - fit.t[:, None])  # R^T (x - t)
+        ref = back.mean(0)
+        ref -= ref.mean(0)
+    return ref
+
+
+def build_templates(mocap: MocapData, assignment: MarkerAssignment, window: int = 100):
+    """Templates of every bird: ``{bird: {marker: (3,) mm}}`` (bodies with a missing marker are skipped)."""
+    out = {}
+    for b, bird in enumerate(assignment.birds):
+        tmpl = {}
+        for body in dict.fromkeys(assignment.marker_body):
+            cols = assignment.columns(bird, body)
+            if (cols < 0).any():
+                continue
+            names = [m for m, bb in zip(assignment.markers, assignment.marker_body) if bb == body]
+            tmpl.update(zip(names, build_template(mocap.points[:, cols], window)))
+        out[bird] = tmpl
+    return out

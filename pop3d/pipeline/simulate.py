@@ -1,0 +1,123 @@
+"""Simulated manual annotation from a synthetic sequence's ``GroundTruth/`` (``pop3d annotate-sim``).
+
+Frames: ``n_frames`` video frames between the first and last flash, one drawn at
+random from each of ``n_frames`` equal stretches (a human spreads them too).
+Clicks: the true 2D of every keypoint that is truly visible (ground-truth
+visibility: inside the image and not occluded) plus Gaussian noise of
+``noise_px`` per axis; keypoints inside the image but occluded are marked
+"not visible"; the rest are left unannotated. Written through the same undoable
+command as a person's clicks, to the native file and the reference ``CamN_T.csv``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import Pop3dError
+from ..io.csvtable import read_table
+from ..io.layout import columns_2d, columns_3d, sequence_files
+from .annotations import NOT_VISIBLE, AnnotationStore, SetPoints, write_annotations, write_reference_csv
+
+__all__ = ["read_truth_points", "choose_frames", "simulate_clicks", "annotate_sim"]
+
+
+def read_truth_points(seq, what: str = "2d") -> np.ndarray:
+    """Ground-truth points of a synthetic sequence.
+
+    Returns
+    -------
+    (C, F, B, P, 2) px for ``"2d"``; (F, B, P, 3) world mm for ``"3d"``. NaN = missing.
+    """
+    gt = Path(seq.path) / "GroundTruth"
+    if not gt.is_dir():
+        raise Pop3dError(f"{seq.path}: no GroundTruth/ folder (only synthetic sequences have one)")
+    pts = seq.species.point_names
+    if what == "3d":
+        tab = read_table(sequence_files(gt, seq.name, seq.cameras[0].name)["keypoint3d"])
+        return _ordered(tab, columns_3d(seq.birds, pts), 3, len(seq.birds), len(pts))
+    out = []
+    for cam in seq.cameras:
+        tab = read_table(sequence_files(gt, seq.name, cam.name)["keypoint2d"])
+        out.append(_ordered(tab, columns_2d(seq.birds, pts), 2, len(seq.birds), len(pts)))
+    return np.stack(out)
+
+
+def _ordered(tab, cols, d, B, P):
+    if list(tab.columns) != list(cols):
+        pos = {c: i for i, c in enumerate(tab.columns)}
+        missing = [c for c in cols if c not in pos]
+        if missing:
+            raise Pop3dError(f"{tab.path}: ground truth lacks columns {missing[:3]}...")
+        vals = tab.values[:, [pos[c] for c in cols]]
+    else:
+        vals = tab.values
+    F = int(tab.frames.max()) + 1 if len(tab.frames) else 0
+    out = np.full((F, B * P * d), np.nan)
+    out[tab.frames] = vals
+    return out.reshape(F, B, P, d)
+
+
+def choose_frames(first: int, last: int, n: int, rng) -> np.ndarray:
+    """(n,) sorted video frames, one at random from each of n equal stretches of [first, last]."""
+    if n < 1:
+        raise Pop3dError(f"--frames must be at least 1, got {n}")
+    span = last - first + 1
+    if n > span:
+        raise Pop3dError(f"--frames {n} is more than the {span} frames between the first and last flash")
+    edges = np.linspace(first, last + 1, n + 1)
+    lo, hi = np.ceil(edges[:-1]).astype(int), np.ceil(edges[1:]).astype(int)
+    return np.array([rng.integers(a, max(a + 1, b)) for a, b in zip(lo, hi)], np.int64)
+
+
+def simulate_clicks(truth2d, visibility, in_image, frames, noise_px, rng):
+    """Entries for :class:`SetPoints`: (cam, frame, bird, keypoint index, value).
+
+    Parameters
+    ----------
+    truth2d : (C, F, B, K, 2) px, keypoints only
+    visibility : (C, F, B, K) bool, truly visible
+    in_image : (C, F, B, K) bool
+    frames : (Fa,) int
+    """
+    entries = []
+    for f in frames:
+        vis, ins = visibility[:, f], in_image[:, f]
+        noise = rng.normal(0.0, noise_px, truth2d[:, f].shape)
+        for c, b, k in zip(*np.nonzero(vis | ins)):
+            if vis[c, b, k] and np.isfinite(truth2d[c, f, b, k]).all():
+                entries.append((int(c), int(f), int(b), int(k), tuple(truth2d[c, f, b, k] + noise[c, b, k])))
+            else:
+                entries.append((int(c), int(f), int(b), int(k), NOT_VISIBLE))
+    return entries
+
+
+def annotate_sim(ctx, n_frames: int = 5, noise_px: float = 2.0, seed: int = 0, history=None) -> dict:
+    """Write simulated clicks for a synthetic sequence into the workspace ``Data/``."""
+    seq = ctx.seq
+    gt = Path(seq.path) / "GroundTruth"
+    if not (gt / "visibility.npz").exists():
+        raise Pop3dError(f"{gt}: no visibility.npz (not a pop3d synthetic sequence?)")
+    if noise_px < 0:
+        raise Pop3dError(f"--noise-px must be >= 0, got {noise_px}")
+    kp = seq.species.keypoint_point_index
+    truth = read_truth_points(seq)[:, :, :, kp]
+    with np.load(gt / "visibility.npz", allow_pickle=False) as z:
+        vis, ins = z["visibility"], z["in_image"][..., kp]
+    rng = np.random.default_rng(seed)
+    s = seq.sync[0]
+    F = min(truth.shape[1], vis.shape[1])
+    frames = choose_frames(max(0, s.first), min(s.last, F - 1), n_frames, rng)
+    store = AnnotationStore([c.name for c in seq.cameras], seq.birds, list(seq.species.keypoint_names))
+    cmd = SetPoints(store, simulate_clicks(truth, vis, ins, frames, noise_px, rng),
+                    text=f"simulated clicks ({n_frames} frames, {noise_px} px)")
+    if history is not None:
+        history.push(cmd)
+    else:
+        cmd.redo()
+    native = write_annotations(ctx.ws.path("Data", f"{seq.name}.annotations.csv"), store)
+    refs = [write_reference_csv(ctx.ws.path("Data", f"{c}_{seq.name}.csv"), store, c) for c in store.cameras]
+    _, _, st = store.arrays()
+    return {"frames": frames.tolist(), "clicks": int((st == 1).sum()), "not_visible": int((st == 2).sum()),
+            "noise_px": noise_px, "seed": seed, "files": [str(native)] + [str(r) for r in refs]}

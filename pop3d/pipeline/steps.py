@@ -1,0 +1,351 @@
+"""The pipeline steps on a sequence folder and its workspace (what ``pop3d run`` does).
+
+Inputs (the sequence's ``POP3DAP_Data/Data/``): ``Raw3DTrackingData.csv``,
+``<bird>.mp``; manual clicks in the workspace ``Data/T.annotations.csv`` (native)
+or, if that is absent, the reference ``Data/CamN_T.csv`` files.
+
+Outputs (workspace, default ``<seq>/POP3DAP_Data``):
+
+=================================  ===========================================
+``Data/T.poses.npz``               poses per mo-cap frame (``pop3d poses``)
+``Data/T.triangulated.csv``        triangulated clicks, flags (``pop3d triangulate``)
+``Data/<bird>.customFeatures.txt`` keypoint template, reference format
+``Data/<bird>.template.json``      the same with covariance, uncertainty, disagreeing views
+``Data/T.customFeatures.txt``      all birds' templates (reference)
+``Annotation/T-CamN-*.csv``        propagated results, published layout
+``Annotation/T.propagation.npz``   the same arrays, native (``pop3d propagate``)
+=================================  ===========================================
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..atomic import atomic_write, write_text
+from ..errors import Pop3dError
+from ..io.pipeline_files import (
+    custom_features_path, marker_template_path, raw_tracking_path, read_custom_features, read_marker_template,
+    read_raw_tracking, write_custom_features)
+from ..workspace import Workspace
+from .annotations import AnnotationStore, read_annotations, read_reference_csv
+from .outputs import write_annotation, write_propagation_npz
+from .poses import PoseSeries, fit_poses, poses_at_video_frames, smooth_poses
+from .propagate import body_points, propagate
+from .template import body_noise, read_template_json, solve_templates, write_template_json
+from .triangulate import Flag, triangulate_points
+
+__all__ = ["Context", "open_context", "load_annotations", "step_poses", "step_triangulate", "step_template",
+           "step_propagate", "load_poses"]
+
+
+@dataclass
+class Context:
+    """What every step needs: the sequence, its workspace and the marker templates."""
+
+    seq: object
+    ws: Workspace
+    markers: dict
+
+    @property
+    def trial(self) -> str:
+        return self.seq.name
+
+    @property
+    def n_frames(self) -> int:
+        """F, video frames to propagate (published table length, else up to the last flash)."""
+        if max(self.seq.frame_counts or [0]) > 0:
+            return int(max(self.seq.frame_counts))
+        return int(max(s.last + 1 for s in self.seq.sync if s is not None))
+
+
+def open_context(seq_path, workspace=None) -> Context:
+    """Read the sequence, its marker templates, and open the workspace."""
+    from ..io.dataset import read_sequence
+
+    seq = read_sequence(seq_path)
+    if not seq.sync or any(s is None for s in seq.sync):
+        missing = [c.name for c, s in zip(seq.cameras, seq.sync or [None] * len(seq.cameras)) if s is None]
+        raise Pop3dError(f"{seq.path}: no SyncArray for {', '.join(missing)}: cannot map video to mo-cap time")
+    markers = {}
+    for bird in seq.birds:
+        p = marker_template_path(seq.path, bird)
+        markers[bird] = read_marker_template(p, markers=[m for b in seq.species.bodies for m in b.markers])
+    return Context(seq, Workspace(seq.path, workspace), markers)
+
+
+# ----- poses ----------------------------------------------------------------------
+def _poses_path(ctx):
+    return ctx.ws.path("Data", f"{ctx.trial}.poses.npz")
+
+
+def step_poses(ctx: Context, smooth_frames: float = 0.0) -> PoseSeries:
+    """Fit every body in every mo-cap frame and save ``Data/T.poses.npz``.
+
+    ``smooth_frames``: Gaussian sigma (mo-cap frames) of temporal smoothing
+    (:func:`pop3d.pipeline.poses.smooth_poses`), 0 = none.
+    """
+    mocap = read_raw_tracking(raw_tracking_path(ctx.seq.path))
+    poses = smooth_poses(fit_poses(mocap, ctx.markers, ctx.seq.species, birds=ctx.seq.birds), smooth_frames)
+    with atomic_write(_poses_path(ctx), "wb") as fh:
+        np.savez(fh, R=poses.R, t=poses.t, residual=poses.residual, n_markers=poses.n_markers,
+                 frames=poses.frames, birds=np.array(poses.birds), bodies=np.array(poses.bodies),
+                 problems=np.array(poses.problems, dtype=str))
+    return poses
+
+
+def load_poses(ctx: Context) -> PoseSeries:
+    """Poses from ``Data/T.poses.npz``, fitting them first when the file is missing."""
+    p = _poses_path(ctx)
+    if not p.exists():
+        return step_poses(ctx)
+    with np.load(p, allow_pickle=False) as z:
+        poses = PoseSeries(list(z["birds"].tolist()), list(z["bodies"].tolist()), z["frames"], z["R"], z["t"],
+                           z["residual"], z["n_markers"], z["frames"].copy(), list(z["problems"].tolist()))
+    if poses.birds != list(ctx.seq.birds):
+        return step_poses(ctx)
+    return poses
+
+
+# ----- annotations -------------------------------------------------------------------
+def load_annotations(ctx: Context) -> AnnotationStore:
+    """The manual clicks: native ``Data/T.annotations.csv``, else reference ``Data/CamN_T.csv``."""
+    sp = ctx.seq.species
+    store = AnnotationStore([c.name for c in ctx.seq.cameras], ctx.seq.birds, list(sp.keypoint_names))
+    native = ctx.ws.path("Data", f"{ctx.trial}.annotations.csv", mkdir=False)
+    if native.exists():
+        read_annotations(native, store).redo()
+        return store
+    found = False
+    for cam in store.cameras:
+        ref = ctx.ws.path("Data", f"{cam}_{ctx.trial}.csv", mkdir=False)
+        if ref.exists():
+            read_reference_csv(ref, store, cam).redo()
+            found = True
+    if not found:
+        raise Pop3dError(f"no manual annotations: neither {native} nor {native.parent}/CamN_{ctx.trial}.csv "
+                         "(click in the app, or run `pop3d annotate-sim`)")
+    return store
+
+
+# ----- triangulation ------------------------------------------------------------------
+def step_triangulate(ctx: Context, store: AnnotationStore | None = None) -> dict:
+    """Triangulate every clicked (frame, bird, keypoint); write ``Data/T.triangulated.csv``."""
+    store = store or load_annotations(ctx)
+    frames, xy, _ = store.arrays()
+    C, Fa, B, K, _ = xy.shape
+    tr = triangulate_points(xy.reshape(C, -1, 2), ctx.seq.cameras)
+    X = tr.points.reshape(Fa, B, K, 3)
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["frame", "bird", "keypoint", "x", "y", "z", "n_views", "max_residual_px", "flags"])
+    res = np.where(tr.used, tr.residuals, np.nan)
+    seen = (np.isfinite(xy).all(-1).sum(0) > 0).reshape(-1)
+    for i in np.flatnonzero(seen):
+        f, b, k = np.unravel_index(i, (Fa, B, K))
+        mr = np.nanmax(res[:, i]) if np.isfinite(res[:, i]).any() else np.nan
+        w.writerow([int(frames[f]), store.birds[b], store.keypoints[k],
+                    *("" if not np.isfinite(v) else f"{v:.4f}" for v in X[f, b, k]),
+                    int(tr.n_views[i]), "" if not np.isfinite(mr) else f"{mr:.3f}", Flag.describe(int(tr.flags[i]))])
+    write_text(ctx.ws.path("Data", f"{ctx.trial}.triangulated.csv"), buf.getvalue())
+    flags = tr.flags[seen]
+    return {"points": int(seen.sum()), "triangulated": int(np.isfinite(tr.points[seen, 0]).sum()),
+            "flags": {f.name.lower(): int(((flags & f) > 0).sum()) for f in Flag if f},
+            "residual_px_median": float(np.nanmedian(res)) if np.isfinite(res).any() else None,
+            "problems": tr.problems([f"frame {frames[i // (B * K)]} {store.birds[(i // K) % B]} "
+                                     f"{store.keypoints[i % K]}" for i in range(Fa * B * K)])[:200]}
+
+
+# ----- templates -------------------------------------------------------------------------
+def _marker_array(ctx):
+    sp = ctx.seq.species
+    n = max(len(b.markers) for b in sp.bodies)
+    out = np.full((len(ctx.seq.birds), len(sp.bodies), n, 3), np.nan)
+    for bi, bird in enumerate(ctx.seq.birds):
+        for j, body in enumerate(sp.bodies):
+            out[bi, j, :len(body.markers)] = [ctx.markers[bird][m] for m in body.markers]
+    return out
+
+
+def _timing_path(ctx):
+    return ctx.ws.path("Data", f"{ctx.trial}.timing.json")
+
+
+def read_timing(ctx) -> dict:
+    """Sync model and time offset (mo-cap frames) found by ``pop3d template``; defaults if none."""
+    import json
+
+    p = _timing_path(ctx)
+    if p.exists():
+        return json.loads(p.read_text())
+    return {"model": "auto", "offset_mocap_frames": 0.0}
+
+
+def _solve_at(ctx, poses, frames, xy, noise, offset, model, sigma, reject=True, suspect_factor=5.0):
+    sp = ctx.seq.species
+    vp = poses_at_video_frames(poses, ctx.seq.sync[0], frames=frames, model=model, offset=offset)
+    with np.errstate(invalid="ignore"), np.testing.suppress_warnings() as sup:
+        sup.filter(RuntimeWarning)
+        med = np.nanmedian(poses.residual, axis=0)
+    suspect = np.isfinite(vp.t[..., 0]) & (vp.residual > suspect_factor * np.maximum(med, 1e-6))
+    vp.R[suspect] = np.nan
+    vp.t[suspect] = np.nan
+    sol = solve_templates(xy, vp.R, vp.t, sp.keypoint_body, ctx.seq.cameras, noise, birds=ctx.seq.birds,
+                          keypoints=list(sp.keypoint_names), frames=frames, sigma_click_px=sigma, reject=reject)
+    return sol, vp, suspect
+
+
+def estimate_time_offset(ctx, poses, frames, xy, noise, model="auto", sigma=None, span=6.0):
+    """Time offset (mo-cap frames) between video and mo-cap that best explains the clicks.
+
+    The flash pairs are quantised (a video frame sees a flash up to 33 ms after it
+    starts), so the sync map can be off by a constant. The total GLS chi-square of
+    the template solve is minimised over the offset (grid of 0.5 frames over
+    +-``span``, then golden-section); the offset is kept only if it lowers the
+    chi-square by more than 4 (else 0).
+    """
+    def cost(d):
+        return _solve_at(ctx, poses, frames, xy, noise, d, model, sigma, reject=False)[0].cost
+
+    grid = np.arange(-span, span + 1e-9, 0.5)
+    costs = np.array([cost(d) for d in grid])
+    i = int(np.nanargmin(costs))
+    lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
+    g = (np.sqrt(5) - 1) / 2
+    c, d = hi - g * (hi - lo), lo + g * (hi - lo)
+    fc, fd = cost(c), cost(d)
+    for _ in range(12):
+        if fc < fd:
+            hi, d, fd = d, c, fc
+            c = hi - g * (hi - lo)
+            fc = cost(c)
+        else:
+            lo, c, fc = c, d, fd
+            d = lo + g * (hi - lo)
+            fd = cost(d)
+    best = (lo + hi) / 2
+    c0 = costs[np.argmin(np.abs(grid))]
+    keep = np.isfinite(c0) and c0 - min(fc, fd) > 4.0
+    return (float(best) if keep else 0.0), {"grid": grid.tolist(), "chi2": costs.tolist(),
+                                            "chi2_at_0": float(c0), "chi2_best": float(min(fc, fd))}
+
+
+def step_template(ctx: Context, store=None, poses=None, sigma_click_px=None, time_offset="auto",
+                  model: str = "auto") -> dict:
+    """Solve every bird's keypoint template from the clicks; write reference + native files.
+
+    ``time_offset``: "auto" (estimate from the clicks, see :func:`estimate_time_offset`),
+    "none" (0), or a number of mo-cap frames. The offset and sync model go to
+    ``Data/T.timing.json`` and are used by :func:`step_propagate`.
+    """
+    import json
+
+    store = store or load_annotations(ctx)
+    poses = poses or load_poses(ctx)
+    sp = ctx.seq.species
+    frames, xy, _ = store.arrays()
+    if len(frames) == 0:
+        raise Pop3dError("no annotated frames")
+    noise = body_noise(_marker_array(ctx), poses.residual, poses.n_markers)
+    if time_offset == "auto":
+        sigma = sigma_click_px or _solve_at(ctx, poses, frames, xy, noise, 0.0, model, None)[0].sigma_click_px
+        offset, curve = estimate_time_offset(ctx, poses, frames, xy, noise, model, sigma)
+    else:
+        offset, curve = (0.0 if time_offset in (None, "none") else float(time_offset)), {}
+    sol, vp, suspect = _solve_at(ctx, poses, frames, xy, noise, offset, model, sigma_click_px)
+    write_text(_timing_path(ctx), json.dumps({"model": model, "offset_mocap_frames": offset,
+                                              "search": curve}, indent=1) + "\n")
+    no_pose = ~np.isfinite(vp.t[..., 0]) & ~suspect
+    problems = list(sol.problems) + [p for p in vp.problems if p.startswith("sync")]
+    for f, b, j in zip(*np.nonzero(suspect)):
+        problems.append(f"frame {frames[f]}: pose of {ctx.seq.birds[b]}_{poses.bodies[j]} is suspect (marker fit "
+                        f"residual {vp.residual[f, b, j]:.2f} mm, > 5x its median): its clicks are unused")
+    for f, b, j in zip(*np.nonzero(no_pose)):
+        problems.append(f"frame {frames[f]}: no pose for {ctx.seq.birds[b]}_{poses.bodies[j]} "
+                        "(markers missing or outside the flashes); its clicks are unused")
+    all_lines = []
+    prov = ctx.ws.provenance("template", {"sigma_click_px": sol.sigma_click_px, "frames": frames.tolist(),
+                                         "time_offset_mocap_frames": offset, "sync_model": model})
+    for b, bird in enumerate(ctx.seq.birds):
+        kps = {k: sol.points[b, i] for i, k in enumerate(sp.keypoint_names) if np.isfinite(sol.points[b, i]).all()}
+        if kps:
+            out = custom_features_path(ctx.ws.data_dir(), bird)
+            _keep_original(out)
+            write_custom_features(out, bird, kps)
+            all_lines += [f"{bird}_{k}=" + ",".join(repr(float(v)) for v in p) for k, p in kps.items()]
+        write_template_json(ctx.ws.path("Data", f"{bird}.template.json"), bird, sp.keypoint_names, sol, b, prov)
+    write_text(ctx.ws.path("Data", f"{ctx.trial}.customFeatures.txt"), "\n".join(all_lines) + "\n")
+    unc = sol.uncertainty_mm
+    return {"frames": frames.tolist(), "sigma_click_px": sol.sigma_click_px, "time_offset_mocap_frames": offset,
+            "placed": int(np.isfinite(sol.points[..., 0]).sum()), "keypoints": int(sol.points[..., 0].size),
+            "uncertainty_mm": {bird: {k: (None if not np.isfinite(unc[b, i]) else round(float(unc[b, i]), 3))
+                                      for i, k in enumerate(sp.keypoint_names)} for b, bird in enumerate(ctx.seq.birds)},
+            "disagreeing": sol.disagreeing, "problems": problems}
+
+
+def _keep_original(path: Path) -> None:
+    """Before pop3d first overwrites a template it did not write, keep it as ``<name>.orig``."""
+    orig = path.with_name(path.name + ".orig")
+    if path.exists() and not orig.exists() and not path.with_name(path.name.replace(
+            ".customFeatures.txt", ".template.json")).exists():
+        orig.write_bytes(path.read_bytes())
+
+
+def keypoint_templates(ctx: Context, folder=None) -> dict:
+    """Each bird's keypoint template: ``folder`` (another sequence of the same bird-day) or the workspace."""
+    out = {}
+    folder = Path(folder) if folder is not None else ctx.ws.data_dir()
+    for bird in ctx.seq.birds:
+        native, ref = folder / f"{bird}.template.json", custom_features_path(folder, bird)
+        if native.exists():
+            out[bird] = read_template_json(native)
+        elif ref.exists():
+            out[bird] = read_custom_features(ref, bird=bird)
+        else:
+            raise Pop3dError(f"no keypoint template for bird {bird} in {folder} "
+                             "(run `pop3d template`, or pass --templates DIR of the same bird-day)")
+    return out
+
+
+# ----- propagation -------------------------------------------------------------------------
+def step_propagate(ctx: Context, poses=None, templates_dir=None, clamp: bool = False, write_csv: bool = True,
+                   progress=None) -> dict:
+    """Propagate to every video frame and camera; write ``Annotation/`` CSVs and the npz."""
+    poses = poses or load_poses(ctx)
+    sp, seq = ctx.seq.species, ctx.seq
+    kt = keypoint_templates(ctx, templates_dir)
+    bp = body_points(sp, seq.birds, ctx.markers, kt)
+    F = ctx.n_frames
+    groups: dict = {}
+    for ci, s in enumerate(seq.sync):
+        groups.setdefault((tuple(s.video_frames.tolist()), tuple(np.asarray(s.mocap_frames).tolist())), []).append(ci)
+    C, B, P = len(seq.cameras), len(seq.birds), len(sp.point_names)
+    p3_per_cam = [None] * C
+    p2 = np.empty((C, F, B, P, 2))
+    vis = np.empty((C, F, B, P), bool)
+    box = np.empty((C, F, B, 4))
+    prop = None
+    timing = read_timing(ctx)
+    for cams in groups.values():
+        vp = poses_at_video_frames(poses, seq.sync[cams[0]], n_frames=F, model=timing["model"],
+                                   offset=timing["offset_mocap_frames"])
+        pr = propagate(vp, bp, sp, [seq.cameras[c] for c in cams], clamp=clamp)
+        for j, c in enumerate(cams):
+            p3_per_cam[c], p2[c], vis[c], box[c] = pr.points3d, pr.points2d[j], pr.visible[j], pr.bbox[j]
+        prop = prop or pr
+    prop.points2d, prop.visible, prop.bbox = p2, vis, box
+    names = [c.name for c in seq.cameras]
+    written = []
+    if write_csv:
+        written = write_annotation(ctx.ws.annotation_dir(), ctx.trial, names, prop,
+                                   points3d_per_cam=p3_per_cam, progress=progress)
+    npz = write_propagation_npz(ctx.ws.path("Annotation", f"{ctx.trial}.propagation.npz"), prop, names,
+                                ctx.ws.provenance("propagate", {"clamp": clamp}))
+    no_sync = ~np.isfinite(prop.points3d[..., 0]).any((1, 2))
+    return {"frames": F, "birds": B, "cameras": C, "files": [str(p) for p in written + [npz]],
+            "frames_without_any_pose": int(no_sync.sum()), "visible_fraction": float(vis.mean()),
+            "sync_groups": len(groups), "time_offset_mocap_frames": timing["offset_mocap_frames"]}

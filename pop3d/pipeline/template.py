@@ -1,0 +1,343 @@
+"""Keypoint templates: each keypoint's body-frame point from all clicks at once.
+
+For keypoint k of bird b, attached to rigid body j, the unknown is its body-frame
+position p (3,). Each annotated frame f has the body pose (R_f, t_f) from the
+markers, so a click u_{f,c} in camera c is modelled as
+
+    u_{f,c} = proj_c(R_f p + t_f) + e,
+
+one least-squares problem over every frame and view (no per-frame triangulation,
+no 5 mm cut as in the reference). It is solved by generalised Gauss-Newton with
+the error model
+
+* click noise: independent, sigma_click px per axis, estimated from how well the
+  views of the same frame agree (per-frame triangulation residuals, pooled over
+  all keypoints: pose errors do not enter them);
+* pose noise: per frame, shared by all views of that frame; from the rigid fit's
+  marker noise sigma_m (pooled Kabsch residuals) propagated to the point,
+  ``cov(X) = sigma_m^2 (I / n + [q]x L^-1 [q]x^T)`` with q = p - marker centroid and
+  L = sum_i (|a_i|^2 I - a_i a_i^T) over the centred template markers.
+
+The covariance of p is the inverse of the GLS normal matrix (mm^2); its 90%
+region is the ellipsoid ``d^T cov^-1 d <= chi2_3(0.9) = 6.25``. Views whose
+standardised residual exceeds chi2_2(0.999) are reported as disagreeing and left
+out of a second solve.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..atomic import write_text
+from ..errors import FormatError
+from ._projection import lens_of, project_jacobian
+from .triangulate import triangulate_points
+
+__all__ = ["BodyNoise", "body_noise", "TemplateSolution", "solve_templates", "write_template_json",
+           "read_template_json", "CHI2_3_90"]
+
+CHI2_3_90 = 6.251388631170325  # chi-square, 3 dof, 90% quantile
+_CHI2_2_999 = 13.815510557964274
+
+
+@dataclass(frozen=True)
+class BodyNoise:
+    """Pose-noise model of each rigid body.
+
+    Attributes
+    ----------
+    sigma_mm : (B, NB) float64, per-axis marker noise from the rigid-fit residuals, mm
+    centroid : (B, NB, 3) float64, marker centroid in the body frame, mm
+    inertia_inv : (B, NB, 3, 3) float64, inverse of sum (|a|^2 I - a a^T) over centred markers, mm^-2
+    n_markers : (B, NB) int64
+    """
+
+    sigma_mm: np.ndarray
+    centroid: np.ndarray
+    inertia_inv: np.ndarray
+    n_markers: np.ndarray
+
+
+def body_noise(marker_pts, residual, n_used) -> BodyNoise:
+    """Pose-noise model from templates and Kabsch residuals.
+
+    Parameters
+    ----------
+    marker_pts : (B, NB, M, 3) float64, template markers, body mm
+    residual : (T, B, NB) float64, RMS fit residuals, mm (NaN = no fit)
+    n_used : (T, B, NB) int, markers used per fit
+    """
+    a = np.asarray(marker_pts, np.float64)
+    c = a.mean(axis=2)
+    q = a - c[:, :, None]
+    L = (np.einsum("bjmi,bjmi->bjm", q, q)[..., None, None] * np.eye(3)
+         - np.einsum("bjmi,bjmk->bjmik", q, q)).sum(2)
+    ok = np.isfinite(residual) & (n_used >= 4)
+    n = np.where(ok, n_used, 0)
+    ss = np.where(ok, residual**2 * n, 0.0).sum(0)
+    dof = np.where(ok, 3 * n - 6, 0).sum(0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        sigma = np.sqrt(ss / dof)
+    return BodyNoise(np.where(dof > 0, sigma, 0.0), c, np.linalg.inv(L), np.full(c.shape[:2], a.shape[2]))
+
+
+@dataclass
+class TemplateSolution:
+    """Solved keypoint templates.
+
+    Attributes
+    ----------
+    points : (B, K, 3) float64, body mm; NaN where the keypoint cannot be placed
+    cov : (B, K, 3, 3) float64, covariance, mm^2
+    n_obs : (B, K) int64, views used; n_frames : (B, K) int64, frames used
+    rms_px : (B, K) float64, RMS reprojection residual of the used views, px
+    residuals : (C, Fa, B, K) float64, reprojection residual per click, px
+    used : (C, Fa, B, K) bool, clicks used in the final solve
+    sigma_click_px : float, click noise estimate used
+    problems : list of str, one message per keypoint that could not be placed or had disagreeing views
+    disagreeing : list of dict, {bird, keypoint, camera, frame, residual_px}
+    cost : float, total GLS chi-square of the used clicks (NaN when views were rejected)
+    """
+
+    points: np.ndarray
+    cov: np.ndarray
+    n_obs: np.ndarray
+    n_frames: np.ndarray
+    rms_px: np.ndarray
+    residuals: np.ndarray
+    used: np.ndarray
+    sigma_click_px: float
+    problems: list = field(default_factory=list)
+    disagreeing: list = field(default_factory=list)
+    cost: float = float("nan")
+
+    @property
+    def uncertainty_mm(self) -> np.ndarray:
+        """(B, K) float64: RMS 3D uncertainty sqrt(trace cov), mm."""
+        return np.sqrt(np.trace(self.cov, axis1=-2, axis2=-1))
+
+    def mahalanobis2(self, truth) -> np.ndarray:
+        """(B, K) squared Mahalanobis distance of true points (B, K, 3) body mm."""
+        d = self.points - np.asarray(truth)
+        ok = np.isfinite(d).all(-1) & np.isfinite(self.cov).all((-1, -2))
+        out = np.full(d.shape[:-1], np.nan)
+        out[ok] = np.einsum("ni,ni->n", d[ok], np.linalg.solve(self.cov[ok], d[ok][..., None])[..., 0])
+        return out
+
+
+def _click_sigma(clicks, cameras, outlier_px):
+    """Pooled click noise (px) from per-frame multi-view triangulation residuals."""
+    C = clicks.shape[0]
+    px = clicks.reshape(C, -1, 2)
+    tr = triangulate_points(px, cameras, outlier_px=outlier_px)
+    res = np.where(tr.used, tr.residuals, np.nan)
+    n = tr.used.sum(0)
+    rss = np.nansum(res**2, axis=0)
+    keep = (n >= 2) & np.isfinite(tr.points).all(1)
+    dof = (2 * n - 3)[keep].sum()
+    sigma = float(np.sqrt(rss[keep].sum() / dof)) if dof > 0 else np.nan
+    return sigma, tr.points.reshape(clicks.shape[1:-1] + (3,))
+
+
+def _initial(X_frames, R, t):
+    """Median over frames of per-frame triangulations moved into the body frame."""
+    pb = np.einsum("mfji,mfj->mfi", R, X_frames - t)
+    with np.errstate(invalid="ignore"), np.testing.suppress_warnings() as sup:
+        sup.filter(RuntimeWarning)
+        p0 = np.nanmedian(pb, axis=1)
+    return p0
+
+
+def _normal_equations(p, R, t, uv, obs, lenses, noise_b, sig_c):
+    """GLS normal matrix H (M,3,3), gradient g (M,3), cost (M,), S (M,Fa,2C,2C), r (M,Fa,2C)."""
+    M, Fa, C = obs.shape
+    X = np.einsum("mfij,mj->mfi", R, p) + t
+    r = np.zeros((M, Fa, C, 2))
+    Jx = np.zeros((M, Fa, C, 2, 3))
+    for ci, ln in enumerate(lenses):
+        u, J, z = project_jacobian(ln, X.reshape(-1, 3))
+        o = obs[:, :, ci] & (z.reshape(M, Fa) > 0)
+        r[:, :, ci] = np.where(o[..., None], u.reshape(M, Fa, 2) - uv[:, :, ci], 0.0)
+        Jx[:, :, ci] = np.where(o[..., None, None], J.reshape(M, Fa, 2, 3), 0.0)
+    sigma_m, cen, Linv, nm = noise_b
+    q = p - cen
+    Q = np.zeros((M, 3, 3))
+    Q[:, 0, 1], Q[:, 0, 2], Q[:, 1, 2] = -q[:, 2], q[:, 1], -q[:, 0]
+    Q[:, 1, 0], Q[:, 2, 0], Q[:, 2, 1] = q[:, 2], -q[:, 1], q[:, 0]
+    Cb = (sigma_m**2)[:, None, None] * (Q @ Linv @ Q.transpose(0, 2, 1) + np.eye(3) / nm[:, None, None])
+    Cw = np.einsum("mfij,mjk,mflk->mfil", R, Cb, R)
+    Jf = Jx.reshape(M, Fa, 2 * C, 3)
+    S = Jf @ Cw @ Jf.transpose(0, 1, 3, 2)
+    od = np.repeat(obs, 2, axis=2)
+    S = S + np.where(od, sig_c**2, 1.0)[..., None] * np.eye(2 * C)
+    W = np.linalg.inv(S)
+    Jp = Jf @ R
+    rf = r.reshape(M, Fa, 2 * C)
+    WJ = W @ Jp
+    H = np.einsum("mfai,mfaj->mij", Jp, WJ)
+    g = np.einsum("mfai,mfa->mi", WJ, rf)
+    cost = np.einsum("mfa,mfab,mfb->m", rf, W, rf)
+    return H, g, cost, S, rf
+
+
+def _gls(p, R, t, uv, obs, lenses, noise_b, sig_c, iterations=20):
+    lam = np.full(len(p), 1e-3)
+    H, g, cost, S, r = _normal_equations(p, R, t, uv, obs, lenses, noise_b, sig_c)
+    for _ in range(iterations):
+        A = H + lam[:, None, None] * (np.einsum("mii->mi", H)[:, :, None] * np.eye(3)) + 1e-12 * np.eye(3)
+        ok = np.isfinite(A).all((1, 2)) & (obs.sum((1, 2)) > 0)
+        dp = np.zeros_like(p)
+        dp[ok] = -np.linalg.solve(A[ok], g[ok][..., None])[..., 0]
+        new = _normal_equations(p + dp, R, t, uv, obs, lenses, noise_b, sig_c)
+        better = new[2] <= cost
+        p = np.where(better[:, None], p + dp, p)
+        H, g, cost, S, r = (np.where(better.reshape((-1,) + (1,) * (a.ndim - 1)), b, a)
+                            for a, b in zip((H, g, cost, S, r), new))
+        lam = np.where(better, lam * 0.3, lam * 10)
+        if np.abs(dp[better]).max(initial=0.0) < 1e-7:
+            break
+    return p, H, S, r
+
+
+def solve_templates(clicks, R, t, keypoint_body, cameras, noise: BodyNoise, birds=None, keypoints=None,
+                    frames=None, sigma_click_px: float | None = None, outlier_px: float = 10.0,
+                    max_condition: float = 1e8, max_uncertainty_mm: float = 5.0,
+                    reject: bool = True) -> TemplateSolution:
+    """Solve every keypoint template from all annotated frames and views.
+
+    Parameters
+    ----------
+    clicks : (C, Fa, B, K, 2) float64, px; NaN = no click (or not visible)
+    R : (Fa, B, NB, 3, 3) float64, body -> world rotation at each annotated frame
+    t : (Fa, B, NB, 3) float64, world mm
+    keypoint_body : (K,) int, rigid body of each keypoint
+    cameras : list of C Camera
+    noise : BodyNoise, pose-noise model (:func:`body_noise`)
+    birds, keypoints, frames : names and video frame numbers, for messages
+    sigma_click_px : float, optional, click noise (default: estimated from the data)
+    outlier_px : float, triangulation outlier threshold used for the click-noise estimate
+    max_condition : float, larger normal-matrix condition numbers mean "not constrained"
+    max_uncertainty_mm : float, keypoints less certain than this (sqrt trace cov) are not placed
+    reject : bool, leave out disagreeing views and solve again
+
+    Returns
+    -------
+    TemplateSolution
+    """
+    clicks = np.asarray(clicks, np.float64)
+    C, Fa, B, K, _ = clicks.shape
+    birds = birds or [str(b) for b in range(B)]
+    keypoints = keypoints or [str(k) for k in range(K)]
+    frames = list(range(Fa)) if frames is None else [int(f) for f in frames]
+    kb = np.asarray(keypoint_body)
+    lenses = [lens_of(c) for c in cameras]
+    M = B * K
+    Rm = R[:, :, kb].transpose(1, 2, 0, 3, 4).reshape(M, Fa, 3, 3)
+    tm = t[:, :, kb].transpose(1, 2, 0, 3).reshape(M, Fa, 3)
+    uv = clicks.transpose(2, 3, 1, 0, 4).reshape(M, Fa, C, 2)
+    pose_ok = np.isfinite(tm).all(-1) & np.isfinite(Rm).all((-1, -2))
+    obs = np.isfinite(uv).all(-1) & pose_ok[..., None]
+    uv = np.where(obs[..., None], uv, 0.0)
+    Rm = np.where(pose_ok[..., None, None], Rm, np.eye(3))
+    tm = np.where(pose_ok[..., None], tm, 0.0)
+    sig_est, X_frames = _click_sigma(clicks, cameras, outlier_px)
+    sig_c = float(sigma_click_px) if sigma_click_px is not None else sig_est
+    if not np.isfinite(sig_c) or sig_c <= 0:
+        sig_c = 1.0
+    nb = (noise.sigma_mm[:, kb].reshape(M), noise.centroid[:, kb].reshape(M, 3),
+          noise.inertia_inv[:, kb].reshape(M, 3, 3), noise.n_markers[:, kb].reshape(M))
+    X_frames = X_frames.transpose(1, 2, 0, 3).reshape(M, Fa, 3)
+    p0 = _initial(np.where(pose_ok[..., None], X_frames, np.nan), Rm, tm)
+    p0 = np.where(np.isfinite(p0), p0, nb[1])
+    p, H, S, r = _gls(p0, Rm, tm, uv, obs, lenses, nb, sig_c)
+    # disagreeing views: standardised residual per view, then one re-solve without them
+    Sv = S.reshape(M, Fa, C, 2, C, 2)[:, :, np.arange(C), :, np.arange(C), :].transpose(1, 2, 0, 3, 4)
+    rv = r.reshape(M, Fa, C, 2)
+    z2 = np.einsum("mfca,mfcab,mfcb->mfc", rv, np.linalg.inv(Sv), rv)
+    bad = obs & (z2 > _CHI2_2_999) & reject
+    if bad.any():
+        obs2 = obs & ~bad
+        p, H, S, r = _gls(p, Rm, tm, uv, obs2, lenses, nb, sig_c)
+        r = _normal_equations(p, Rm, tm, uv, obs, lenses, nb, sig_c)[4]  # residuals of every click
+    else:
+        obs2 = obs
+    sol = _finish(p, H, r, obs, obs2, bad, z2, birds, keypoints, frames, cameras, sig_c, max_condition,
+                  max_uncertainty_mm, (B, K, C, Fa))
+    sol.cost = float(np.where(obs2, z2, 0.0).sum()) if not bad.any() else float("nan")
+    return sol
+
+
+def _finish(p, H, r, obs, used, bad, z2, birds, keypoints, frames, cameras, sig_c, max_condition,
+            max_unc, shape):
+    B, K, C, Fa = shape
+    M = B * K
+    rn = np.linalg.norm(r.reshape(M, Fa, C, 2), axis=-1)
+    n_obs = used.sum((1, 2))
+    ev = np.linalg.eigvalsh(H)
+    cond = ev[:, -1] / np.maximum(ev[:, 0], 1e-300)
+    placed = (n_obs >= 2) & (ev[:, 0] > 0) & (cond < max_condition)
+    cov = np.full((M, 3, 3), np.nan)
+    cov[placed] = np.linalg.inv(H[placed])
+    unc = np.sqrt(np.trace(cov, axis1=1, axis2=2))
+    vague = placed & (unc > max_unc)
+    placed &= ~vague
+    pts = np.where(placed[:, None], p, np.nan)
+    problems, disagreeing = [], []
+    for m in range(M):
+        b, k = divmod(m, K)
+        name = f"{birds[b]} {keypoints[k]}"
+        if n_obs[m] == 0:
+            if obs[m].any():
+                problems.append(f"{name}: every click disagrees with the others; not placed")
+            continue
+        if vague[m]:
+            problems.append(f"{name}: uncertainty {unc[m]:.1f} mm > {max_unc:g} mm (seen in {n_obs[m]} views of "
+                            f"{used[m].any(1).sum()} frames; click it in more views); not placed")
+        elif not placed[m]:
+            why = ("clicked in one view of one frame only" if n_obs[m] < 2 else
+                   "the clicks do not fix the point (rays nearly parallel / one view with little motion)")
+            problems.append(f"{name}: {why}; not placed")
+        for f, c in zip(*np.nonzero(bad[m])):
+            disagreeing.append({"bird": birds[b], "keypoint": keypoints[k], "camera": cameras[c].name or str(c),
+                                "frame": frames[f], "residual_px": float(rn[m, f, c]),
+                                "z2": float(z2[m, f, c])})
+            problems.append(f"{name}: click in {cameras[c].name or c} frame {frames[f]} disagrees "
+                            f"({rn[m, f, c]:.1f} px); left out")
+    with np.errstate(invalid="ignore"):
+        rms = np.sqrt(np.where(used, rn**2, 0.0).sum((1, 2)) / np.maximum(n_obs, 1))
+    res = np.where(obs, rn, np.nan).reshape(B, K, Fa, C).transpose(3, 2, 0, 1)
+    cov[~placed] = np.nan
+    return TemplateSolution(points=pts.reshape(B, K, 3), cov=cov.reshape(B, K, 3, 3),
+                            n_obs=n_obs.reshape(B, K), n_frames=used.any(2).sum(1).reshape(B, K),
+                            rms_px=np.where(n_obs > 0, rms, np.nan).reshape(B, K), residuals=res,
+                            used=used.reshape(B, K, Fa, C).transpose(3, 2, 0, 1), sigma_click_px=sig_c,
+                            problems=problems, disagreeing=disagreeing)
+
+
+def write_template_json(path, bird: str, keypoints, sol: TemplateSolution, b: int, provenance=None) -> Path:
+    """Native template file: points, covariance, uncertainty and disagreeing views of one bird."""
+    entries = {}
+    for k, name in enumerate(keypoints):
+        if not np.isfinite(sol.points[b, k]).all():
+            continue
+        entries[name] = {"xyz_mm": sol.points[b, k].tolist(), "cov_mm2": sol.cov[b, k].tolist(),
+                         "uncertainty_mm": float(sol.uncertainty_mm[b, k]), "n_views": int(sol.n_obs[b, k]),
+                         "n_frames": int(sol.n_frames[b, k]), "rms_px": float(sol.rms_px[b, k])}
+    doc = {"format": "pop3d-keypoint-template", "version": 1, "bird": bird, "units": "mm, body frame",
+           "sigma_click_px": sol.sigma_click_px, "keypoints": entries,
+           "disagreeing": [d for d in sol.disagreeing if d["bird"] == bird], "provenance": provenance or {}}
+    return write_text(path, json.dumps(doc, indent=1) + "\n")
+
+
+def read_template_json(path) -> dict:
+    """Keypoint name -> (3,) body mm from a native template file."""
+    path = Path(path)
+    try:
+        doc = json.loads(path.read_text())
+        return {k: np.asarray(v["xyz_mm"], np.float64) for k, v in doc["keypoints"].items()}
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise FormatError(path, f"not a pop3d keypoint template ({exc})") from None

@@ -1,0 +1,201 @@
+"""The paper's gap-fill evaluation: remove mo-cap in random gaps, fill, compare.
+
+Protocol (``mode="paper"``): for every bird, 25 % of the video frames are
+removed in gaps of 30-90 frames (1-3 s at 30 fps), drawn with a seeded
+generator, non-overlapping, never touching the first or last frame (so every
+gap has mo-cap on both sides). ``mode="reference"`` reproduces the released
+script instead: ``int(0.3 N / 30)`` times a random start in [0, N] and 31 rows
+blanked from there (overlaps and truncation allowed).
+
+Each gap is filled with every method (:func:`pop3d.qa.gaps.fill_gaps`):
+linear, cubic spline and hybrid (the detector's predictions triangulated in
+the removed frames, smoothed and offset-corrected with the neighbouring
+mo-cap). The error of a keypoint is its Euclidean distance (mm) to the removed
+mo-cap value; RMSE per keypoint and method over all removed frames that had
+mo-cap, in the paper's table shape (keypoints x methods).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.ndimage import binary_dilation
+
+from pop3d.errors import Pop3dError
+
+from .gaps import fill_gaps
+
+__all__ = ["GapfillEval", "paper_gaps", "reference_gaps", "triangulate_predictions", "evaluate_gapfill"]
+
+METHODS = ("linear", "spline", "hybrid")
+
+
+def paper_gaps(n_frames: int, rng, fraction: float = 0.25, min_len: int = 30,
+               max_len: int = 90) -> np.ndarray:
+    """(F,) bool: non-overlapping random gaps covering ``fraction`` of the frames.
+
+    Lengths are uniform in [min_len, max_len]; the last one is shortened (not
+    below ``min_len``) to hit the target; gaps are separated by >= 1 frame and
+    never touch frame 0 or F - 1.
+    """
+    target = int(round(fraction * n_frames))
+    lengths = []
+    while sum(lengths) < target:
+        lengths.append(int(rng.integers(min_len, max_len + 1)))
+    if lengths and sum(lengths) > target:
+        lengths[-1] = max(min_len, lengths[-1] - (sum(lengths) - target))
+    free = n_frames - sum(lengths) - (len(lengths) + 1)
+    if not lengths or free < 0:
+        raise Pop3dError(f"gap-fill evaluation: {n_frames} frames are too few for {fraction:.0%} "
+                         f"in gaps of {min_len}-{max_len} frames")
+    cuts = np.sort(rng.integers(0, free + 1, len(lengths) + 1))
+    slack = np.diff(np.r_[0, cuts[:-1], free])                    # extra frames before each gap
+    out = np.zeros(n_frames, bool)
+    pos = 0
+    for extra, n in zip(slack, lengths):
+        pos += 1 + int(extra)
+        out[pos:pos + n] = True
+        pos += n
+    return out
+
+
+def reference_gaps(n_frames: int, rng, fraction: float = 0.3, length: int = 31) -> np.ndarray:
+    """(F,) bool: the released script's gaps (random starts, ``length`` rows each)."""
+    out = np.zeros(n_frames, bool)
+    for start in rng.integers(0, n_frames + 1, int(fraction * n_frames / (length - 1))):
+        out[start:start + length] = True
+    return out
+
+
+def triangulate_predictions(pred_px, likelihood, cameras, mask, threshold: float = 0.5) -> np.ndarray:
+    """Triangulate detector keypoints in the masked (frame, bird) pairs.
+
+    Parameters
+    ----------
+    pred_px : (C, F, B, K, 2) float64, px, NaN = missing
+    likelihood : (C, F, B, K) float64
+    cameras : sequence of C Camera
+    mask : (F, B) bool, where to triangulate
+    threshold : float, predictions below this likelihood are not used
+
+    Returns
+    -------
+    (F, B, K, 3) float64, world mm, NaN elsewhere or where < 2 views agree
+    """
+    from pop3d.pipeline.triangulate import triangulate
+
+    C, F, B, K, _ = pred_px.shape
+    f, b = np.nonzero(mask)
+    px = pred_px[:, f, b]                                                 # (C, N, K, 2)
+    ok = np.asarray(likelihood)[:, f, b] >= threshold
+    px = np.where(ok[..., None], px, np.nan)
+    out = np.full((F, B, K, 3), np.nan)
+    if f.size:
+        X = triangulate(px.reshape(C, -1, 2), list(cameras))
+        out[f, b] = X.reshape(f.size, K, 3)
+    return out
+
+
+@dataclass
+class GapfillEval:
+    """Result of :func:`evaluate_gapfill`.
+
+    Attributes
+    ----------
+    keypoints : tuple of str (K)
+    methods : tuple of str
+    rmse : (K, n_methods) float64, mm
+    mean_rmse : (n_methods,) float64, mm, mean over keypoints
+    n : (K,) int64, removed keypoint values with mo-cap truth
+    removed_fraction : float, share of (frame, bird) pairs removed
+    coverage : (K, n_methods) float64, share of removed values each method filled
+    """
+
+    keypoints: tuple
+    methods: tuple
+    rmse: np.ndarray
+    mean_rmse: np.ndarray
+    n: np.ndarray
+    removed_fraction: float
+    coverage: np.ndarray
+
+    def table(self) -> str:
+        """The paper's table: keypoints as rows, methods as columns (RMSE mm)."""
+        head = f"{'keypoint':<18}" + "".join(f"{m:>10}" for m in self.methods)
+        rows = [head]
+        for k, name in enumerate(self.keypoints):
+            rows.append(f"{name:<18}" + "".join(f"{v:>10.2f}" for v in self.rmse[k]))
+        rows.append(f"{'mean':<18}" + "".join(f"{v:>10.2f}" for v in self.mean_rmse))
+        return "\n".join(rows)
+
+    def as_dict(self) -> dict:
+        return {"methods": list(self.methods), "removed_fraction": self.removed_fraction,
+                "mean_rmse_mm": dict(zip(self.methods, self.mean_rmse.tolist())),
+                "rmse_mm": {k: dict(zip(self.methods, self.rmse[i].tolist()))
+                            for i, k in enumerate(self.keypoints)},
+                "coverage": {k: dict(zip(self.methods, self.coverage[i].tolist()))
+                             for i, k in enumerate(self.keypoints)},
+                "n": dict(zip(self.keypoints, self.n.tolist()))}
+
+
+def evaluate_gapfill(points3d, species, predictions=None, cameras=None, seed: int = 0,
+                     mode: str = "paper", methods=METHODS, likelihood_threshold: float = 0.8,
+                     smooth_frames: int = 3, window: int = 5, reference=None,
+                     rigid: bool = True) -> GapfillEval:
+    """Run the gap-fill evaluation on one sequence's mo-cap points.
+
+    Parameters
+    ----------
+    points3d : (F, B, P, 3) float64, world mm, NaN = missing (the reference)
+    species : pop3d.species.Species
+    predictions : pop3d.qa.predictions.Predictions, optional (needed for hybrid)
+    cameras : sequence of C Camera, optional (needed for hybrid)
+    seed : int
+    mode : {"paper", "reference"}
+    methods : sequence of method names
+    likelihood_threshold : float, detector predictions below it are not triangulated
+    smooth_frames, window : int, hybrid smoothing window and offset window (frames)
+    reference : (F, B, P, 3) float64, optional
+        What the filled values are compared with (default ``points3d``, the
+        paper's protocol); e.g. a synthetic sequence's true points.
+    rigid : bool
+        Hybrid: fit each body rigidly to its triangulated keypoints (see ``fill_gaps``).
+    """
+    pts = np.asarray(points3d, dtype=np.float64)
+    F, B = pts.shape[:2]
+    rng = np.random.default_rng(seed)
+    if mode == "paper":
+        removed = np.stack([paper_gaps(F, rng) for _ in range(B)], axis=1)       # (F, B)
+    elif mode == "reference":
+        removed = np.stack([reference_gaps(F, rng) for _ in range(B)], axis=1)
+    else:
+        raise Pop3dError(f"gap-fill evaluation: mode must be 'paper' or 'reference', not {mode!r}")
+    methods = tuple(methods)
+    if "hybrid" in methods and (predictions is None or cameras is None):
+        raise Pop3dError("gap-fill evaluation: the hybrid method needs --predictions")
+    gapped = np.where(removed[:, :, None, None], np.nan, pts)
+    kp = species.keypoint_point_index
+    truth = (pts if reference is None else np.asarray(reference, dtype=np.float64))[:, :, kp]
+    K = kp.size
+    rmse = np.full((K, len(methods)), np.nan)
+    cover = np.zeros((K, len(methods)))
+    sel = removed[:, :, None] & np.isfinite(truth).all(-1)                         # (F, B, K)
+    for j, m in enumerate(methods):
+        tri = None
+        if m == "hybrid":
+            tri = np.full_like(pts, np.nan)
+            # also a few frames around each gap: the offset to the mo-cap is measured there
+            near = binary_dilation(removed, np.ones((2 * window + 1, 1), bool))
+            tri[:, :, kp] = triangulate_predictions(predictions.points_px, predictions.likelihood,
+                                                    cameras, near, likelihood_threshold)
+        res = fill_gaps(gapped, m, triangulated=tri, smooth_frames=smooth_frames, window=window,
+                        species=species if rigid else None)
+        err = np.linalg.norm(res.points[:, :, kp] - truth, axis=-1)
+        for k in range(K):
+            e = err[..., k][sel[..., k]]
+            have = np.isfinite(e)
+            cover[k, j] = have.mean() if e.size else np.nan
+            rmse[k, j] = np.sqrt(np.mean(e[have] ** 2)) if have.any() else np.nan
+    return GapfillEval(tuple(species.keypoint_names), methods, rmse, np.nanmean(rmse, axis=0),
+                       sel.reshape(-1, K).sum(0), float(removed.mean()), cover)

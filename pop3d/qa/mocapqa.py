@@ -1,0 +1,147 @@
+"""Mo-cap quality signals at video frames: rigid-fit residuals and inter-marker distances.
+
+Both come from the raw marker trajectories (``POP3DAP_Data/Data/Raw3DTrackingData.csv``)
+and the per-bird marker templates (``<bird>.mp``), which the published dataset
+may lack; then only the detector and motion flags are available.
+
+Video frame f is matched to mo-cap frame ``round(sync(f))`` (the reference
+pipeline's rule, which the published points follow) or, with ``rows="bracket"``,
+to both mo-cap frames around ``sync(f)`` (worst of the two; what SLERP
+interpolation uses).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from pop3d.errors import Pop3dError
+
+__all__ = ["MocapQuality", "marker_distance_deviation", "mocap_quality", "load_mocap_quality"]
+
+
+@dataclass
+class MocapQuality:
+    """Per video frame, bird and body part.
+
+    Attributes
+    ----------
+    residual : (F, B, NB) float64, RMS rigid-fit residual, mm, NaN = no fit
+    deviation : (F, B, NB) float64, largest |inter-marker distance - template|, mm
+    mocap_rows : (F,) float64, mo-cap frame used for each video frame (NaN = no sync)
+    problems : list of str
+    """
+
+    residual: np.ndarray
+    deviation: np.ndarray
+    mocap_rows: np.ndarray
+    problems: list = field(default_factory=list)
+
+
+def marker_distance_deviation(template, measured) -> np.ndarray:
+    """Largest change of any inter-marker distance against the template.
+
+    Parameters
+    ----------
+    template : (M, 3) float64, body mm
+    measured : (T, M, 3) float64, world mm, NaN = not seen
+
+    Returns
+    -------
+    (T,) float64 mm, NaN where fewer than 2 markers are seen
+    """
+    tm = np.asarray(template, dtype=np.float64)
+    d_t = np.linalg.norm(tm[:, None] - tm[None], axis=-1)
+    d_m = np.linalg.norm(measured[:, :, None] - measured[:, None], axis=-1)
+    dev = np.abs(d_m - d_t)
+    iu = np.triu_indices(tm.shape[0], 1)
+    dev = dev[:, iu[0], iu[1]]
+    ok = np.isfinite(dev)
+    return np.where(ok.any(-1), np.where(ok, dev, -np.inf).max(-1), np.nan)
+
+
+def _video_rows(mocap_frames, mocap_time, rows: str):
+    """Row indices (F, 2) into the mo-cap arrays for every video frame (-1 = none)."""
+    frames = np.asarray(mocap_frames, dtype=np.float64)
+    r = np.interp(mocap_time, frames, np.arange(frames.size, dtype=np.float64))
+    bad = ~np.isfinite(mocap_time) | (mocap_time < frames[0] - 0.5) | (mocap_time > frames[-1] + 0.5)
+    if rows == "round":
+        a = np.floor(r + 0.5)
+        b = a
+    elif rows == "bracket":
+        a, b = np.floor(r), np.ceil(r)
+    else:
+        raise Pop3dError(f"mocap rows must be 'round' or 'bracket', not {rows!r}")
+    out = np.stack([a, b], axis=-1)
+    out[bad] = -1
+    return np.nan_to_num(out, nan=-1).astype(np.int64)
+
+
+def _at_video(values, idx):
+    """(T, B, NB) -> (F, B, NB), worst of the rows in ``idx`` (F, 2)."""
+    padded = np.concatenate([values, np.full((1,) + values.shape[1:], np.nan)], axis=0)
+    take = np.where(idx < 0, values.shape[0], idx)
+    return np.fmax(padded[take[:, 0]], padded[take[:, 1]])
+
+
+def mocap_quality(mocap, templates: dict, species, birds, mocap_time, rows: str = "round") -> MocapQuality:
+    """Residuals and inter-marker distance changes at video frames.
+
+    Parameters
+    ----------
+    mocap : pop3d.mocap.MocapData
+    templates : dict bird -> {marker: (3,) body mm}
+    species : pop3d.species.Species
+    birds : sequence of str (B)
+    mocap_time : (F,) float64, fractional mo-cap frame of each video frame (NaN = no sync)
+    rows : {"round", "bracket"}
+    """
+    from pop3d.pipeline.poses import fit_poses, marker_labels, template_markers
+
+    poses = fit_poses(mocap, templates, species, birds=list(birds))
+    T, B, NB = poses.residual.shape
+    dev = np.full((T, B, NB), np.nan)
+    for b, bird in enumerate(birds):
+        for k, body in enumerate(species.bodies):
+            labels = [marker_labels(mocap.labels, bird, m) for m in body.markers]
+            meas = mocap.select([lab or "" for lab in labels])
+            dev[:, b, k] = marker_distance_deviation(
+                template_markers(templates[bird], bird, body.markers), meas)
+    idx = _video_rows(mocap.frames, np.asarray(mocap_time, dtype=np.float64), rows)
+    return MocapQuality(_at_video(poses.residual, idx), _at_video(dev, idx),
+                        np.where(idx[:, 0] >= 0, idx[:, 0], np.nan).astype(np.float64),
+                        list(poses.problems))
+
+
+def load_mocap_quality(seq, rows: str = "round") -> MocapQuality | None:
+    """Mo-cap quality of a sequence from its ``POP3DAP_Data/Data`` files, or None.
+
+    Parameters
+    ----------
+    seq : pop3d.sequence.Sequence
+        Its first camera's sync maps video frames to mo-cap frames.
+
+    Returns
+    -------
+    MocapQuality, or None (with the reason in ``seq.problems``-style text via Pop3dError
+    never raised) when the raw tracking, templates or sync are missing.
+    """
+    from pop3d.io import pipeline_files as pf
+
+    raw = pf.raw_tracking_path(seq.path)
+    if not Path(raw).exists():
+        return None
+    sync = next((s for s in (seq.sync or []) if s is not None), None)
+    if sync is None:
+        return None
+    templates = {}
+    for bird in seq.birds:
+        p = pf.marker_template_path(seq.path, bird)
+        if not Path(p).exists():
+            return None
+        templates[bird] = pf.read_marker_template(p)
+    mocap = pf.read_raw_tracking(raw)
+    time = sync.video_to_mocap(np.arange(seq.n_frames))
+    return mocap_quality(mocap, templates, seq.species, seq.birds, time, rows)

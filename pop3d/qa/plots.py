@@ -1,0 +1,110 @@
+"""QA report plots (PNG), drawn with matplotlib's Agg canvas (no pyplot, no GUI backend)."""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+
+from pop3d.atomic import atomic_write
+
+from .gaps import body_missing, gap_runs
+from .posevar import PLANES, pose_variation
+
+__all__ = ["write_plots"]
+
+
+def _figure(w=8.0, h=4.0):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(w, h), dpi=100)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _save(fig, path) -> None:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    with atomic_write(path, "wb") as fh:
+        fh.write(buf.getvalue())
+
+
+def _errors_plot(result, names, path):
+    fig = _figure()
+    ax = fig.add_subplot(111)
+    e = result.errors
+    for k, name in enumerate(names):
+        x = e[..., k].ravel()
+        x = x[np.isfinite(x)]
+        if x.size:
+            ax.hist(np.clip(x, 0, 1.0), bins=100, histtype="step", label=name)
+    ax.set_yscale("log")
+    ax.set_xlabel("detector error / bird size (clipped at 1)")
+    ax.set_ylabel("predictions")
+    ax.legend(fontsize=7)
+    _save(fig, path)
+
+
+def _flags_plot(result, seq, path):
+    fig = _figure(10, 4)
+    ax = fig.add_subplot(111)
+    reasons = [r for r, m in result.masks.items()]
+    for i, r in enumerate(reasons):
+        f = np.flatnonzero(result.masks[r].any(axis=(1, 2)))
+        ax.scatter(f, np.full(f.size, i), s=2, marker="|")
+    ax.set_yticks(range(len(reasons)), reasons)
+    ax.set_xlabel("video frame")
+    ax.set_xlim(0, max(seq.n_frames, 1))
+    ax.set_title("flags over time (any bird / body part)")
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def _gaps_plot(seq, path):
+    fig = _figure()
+    ax = fig.add_subplot(111)
+    _, _, length = gap_runs(body_missing(seq.points3d, seq.species))
+    if length.size:
+        ax.hist(length, bins=np.unique(np.r_[1, np.geomspace(1, max(length.max(), 2), 30).round()]))
+        ax.set_xscale("log")
+    ax.set_xlabel("gap length (video frames)")
+    ax.set_ylabel("gaps")
+    _save(fig, path)
+
+
+def _posevar_plot(seq, path):
+    names = set(seq.species.point_names)
+    planes = {k: v for k, v in PLANES.items() if set(v) <= names}
+    if not planes:
+        return False
+    res = pose_variation(seq.points3d, seq.species, planes)
+    fig = _figure(10, 3.5 * len(res))
+    for i, (name, pv) in enumerate(res.items()):
+        for k, axis in enumerate("xyz"):
+            ax = fig.add_subplot(len(res), 3, 3 * i + k + 1)
+            ax.bar(pv.bin_edges_deg[:-1], pv.histograms[k], width=1.0, align="edge")
+            ax.set_title(f"{name} normal vs {axis} ({pv.unique_orientations} unique)", fontsize=8)
+            ax.set_xlabel("degrees", fontsize=8)
+    fig.tight_layout()
+    _save(fig, path)
+    return True
+
+
+def write_plots(seq, result, workspace) -> dict:
+    """Write the QA PNGs; returns name -> path."""
+    out = {}
+    if result.errors is not None:
+        p = workspace.path("QA", "qa_errors.png")
+        _errors_plot(result, seq.species.keypoint_names, p)
+        out["plot_errors"] = p
+    p = workspace.path("QA", "qa_flags.png")
+    _flags_plot(result, seq, p)
+    out["plot_flags"] = p
+    p = workspace.path("QA", "qa_gaps.png")
+    _gaps_plot(seq, p)
+    out["plot_gaps"] = p
+    p = workspace.path("QA", "qa_pose_variation.png")
+    if _posevar_plot(seq, p):
+        out["plot_pose_variation"] = p
+    return out

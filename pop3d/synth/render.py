@@ -1,0 +1,339 @@
+"""Video rendering through a path independent of ``Camera.project``.
+
+Each frame is first ray-cast as an **undistorted pinhole image** (own maths:
+``K^-1`` rays against the floor, the far arena walls, the sync box and every
+bird ellipsoid, nearest hit wins) on a canvas padded so that it covers the whole
+distorted view. The lens distortion is then applied with ``cv2.remap``; its maps
+come from ``cv2.initUndistortRectifyMap`` (pinhole pixel -> distorted pixel),
+inverted by fixed-point iteration to distorted pixel -> pinhole pixel. A
+projection bug in pop3d therefore cannot cancel out against the renderer.
+
+Frames are encoded with PyAV / libx264 (yuv420p, B-frames, CRF 20), frame ``k``
+at pts ``k`` in time base 1001/30000 (29.97 fps).
+"""
+
+from __future__ import annotations
+
+from fractions import Fraction
+
+import cv2
+import numpy as np
+
+from .mocap import SyncBox
+from .rig import Arena
+from .scene import MARKER, PROBE, SHADOW, Primitives, quadrics
+
+__all__ = ["CameraRenderer", "floor_texture", "encode_video", "distortion_maps"]
+
+_LIGHT = np.array([0.3, 0.2, 1.0]) / np.linalg.norm([0.3, 0.2, 1.0])
+_TEXEL_MM = 2.5
+_SIZES = np.array([4, 6, 8, 12, 16, 24, 32, 48, 64, 96, 128, 192, 256, 384, 512, 768, 1024, 1536])
+
+
+def floor_texture(rng: np.random.Generator, n: int = 2048) -> np.ndarray:
+    """(n, n, 3) uint8 BGR floor texture (sand and wood shavings), ``_TEXEL_MM`` per texel."""
+    tex = np.zeros((n, n), np.float32)
+    for cells, amp in ((8, 10.0), (32, 8.0), (128, 7.0), (512, 5.0), (n, 4.0)):
+        tex += amp * cv2.resize(rng.normal(size=(cells, cells)).astype(np.float32), (n, n),
+                                interpolation=cv2.INTER_CUBIC)
+    img = np.stack([140 + tex, 170 + tex * 1.05, 192 + tex * 1.1], -1)
+    img = np.clip(img, 0, 255).astype(np.uint8)
+    for _ in range(6000):
+        c = (int(rng.integers(n)), int(rng.integers(n)))
+        axes = (int(rng.integers(3, 9)), int(rng.integers(1, 3)))
+        shade = int(rng.integers(-45, 35))
+        col = tuple(int(np.clip(v + shade, 0, 255)) for v in (120, 150, 175))
+        cv2.ellipse(img, c, axes, float(rng.uniform(0, 180)), 0, 360, col, -1, cv2.LINE_AA)
+    return img
+
+
+def distortion_maps(cam, pad: int, iters: int = 30):
+    """Maps from distorted pixels to the padded pinhole canvas.
+
+    Parameters
+    ----------
+    cam : Camera
+    pad : int
+        Canvas margin in px; the pinhole canvas has K with ``cx + pad, cy + pad``.
+
+    Returns
+    -------
+    map_x, map_y : (H, W) float32
+        Pinhole-canvas coordinates of each distorted pixel centre.
+    residual : float
+        Largest |forward(map) - pixel| in px after the iteration.
+    forward : (fx, fy), each (H + 2 pad, W + 2 pad) float32
+        ``cv2.initUndistortRectifyMap``: distorted pixel of each pinhole-canvas pixel.
+    """
+    w, h = cam.size
+    Kp = cam.K.copy()
+    Kp[0, 2] += pad
+    Kp[1, 2] += pad
+    size_p = (w + 2 * pad, h + 2 * pad)
+    fx, fy = cv2.initUndistortRectifyMap(cam.K, cam.dist, None, Kp, size_p, cv2.CV_32FC1)
+    gx, gy = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+    qx, qy = gx + pad, gy + pad
+    for _ in range(iters):
+        ex = gx - cv2.remap(fx, qx, qy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        ey = gy - cv2.remap(fy, qx, qy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        qx, qy = qx + ex, qy + ey
+        if max(np.abs(ex).max(), np.abs(ey).max()) < 1e-4:
+            break
+    res = max(np.abs(ex).max(), np.abs(ey).max())
+    return qx, qy, float(res), (fx, fy)
+
+
+class CameraRenderer:
+    """Renders frames of one camera.
+
+    Parameters
+    ----------
+    cam : Camera
+    arena : Arena
+    box : SyncBox
+    texture : (n, n, 3) uint8
+        Floor texture from :func:`floor_texture`.
+    """
+
+    def __init__(self, cam, arena: Arena, box: SyncBox, texture: np.ndarray):
+        self.cam = cam
+        w, h = cam.size
+        self.pad = int(np.ceil(0.06 * max(w, h))) + 4
+        mx, my, self.map_residual, self._fwd = distortion_maps(cam, self.pad)
+        if mx.min() < 0 or my.min() < 0 or mx.max() > w + 2 * self.pad - 1 or my.max() > h + 2 * self.pad - 1:
+            raise RuntimeError(f"{cam.name}: distortion needs a wider pinhole canvas")
+        self._m1, self._m2 = cv2.convertMaps(mx, my, cv2.CV_16SC2)
+        self.K = cam.K.copy()
+        self.K[0, 2] += self.pad
+        self.K[1, 2] += self.pad
+        self.size_p = (w + 2 * self.pad, h + 2 * self.pad)
+        self._light = cam.R @ _LIGHT
+        self.backgrounds = self._background(arena, box, texture)
+        self.backgrounds_distorted = [cv2.remap(bg, self._m1, self._m2, cv2.INTER_LINEAR)
+                                      for bg in self.backgrounds]
+        self._work = [bg.copy() for bg in self.backgrounds]
+        self.led_px = self._led_pixel(box)
+
+    # ----- static scene ---------------------------------------------------------
+    def _rays(self):
+        wp, hp = self.size_p
+        u, v = np.meshgrid(np.arange(wp, dtype=np.float64), np.arange(hp, dtype=np.float64))
+        K = self.K
+        y = (v - K[1, 2]) / K[1, 1]
+        x = (u - K[0, 2] - K[0, 1] * y) / K[0, 0]
+        d = np.stack([x, y, np.ones_like(x)], -1)
+        return d, d @ self.cam.R  # camera-frame and world-frame directions
+
+    def _background(self, arena: Arena, box: SyncBox, texture) -> list:
+        """Pinhole backgrounds [LED off, LED on]: (Hp, Wp, 3) uint8 each."""
+        d_cam, d = self._rays()
+        C = self.cam.center
+        img = np.empty(d.shape, np.float32)
+        img[:] = (58 + 20 * np.clip(-d[..., 2:3], 0, 1)) * np.array([1.0, 1.02, 1.05])
+        depth = np.full(d.shape[:2], np.inf)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s = np.where(d[..., 2] < 0, -C[2] / d[..., 2], np.inf)
+            p = C + s[..., None] * d
+            inside = ((p[..., 0] >= arena.x_range[0]) & (p[..., 0] <= arena.x_range[1])
+                      & (p[..., 1] >= arena.y_range[0]) & (p[..., 1] <= arena.y_range[1]))
+            tx = ((p[..., 0] - arena.x_range[0] + 100) / _TEXEL_MM).astype(np.float32)
+            ty = ((p[..., 1] - arena.y_range[0] + 100) / _TEXEL_MM).astype(np.float32)
+        tx, ty = np.nan_to_num(tx, nan=-1), np.nan_to_num(ty, nan=-1)
+        floor = cv2.remap(texture, tx, ty, cv2.INTER_LINEAR, borderValue=(90, 95, 100)).astype(np.float32)
+        floor = np.where(inside[..., None], floor, np.array([88, 92, 96], np.float32))
+        hit = np.isfinite(s)
+        img[hit], depth[hit] = floor[hit] * 0.92, s[hit]
+        self._walls(arena, C, d, img, depth)
+        lit = self._box(box, C, d, img, depth)
+        off = img.copy()
+        off[lit] = (45, 45, 120)
+        img[lit] = (255, 250, 255)
+        self._glow(img, box.led)
+        return [np.clip(v, 0, 255).astype(np.uint8) for v in (off, img)]
+
+    def _walls(self, arena: Arena, C, d, img, depth):
+        for axis, value, inner in ((0, arena.x_range[0], 1), (0, arena.x_range[1], -1),
+                                   (1, arena.y_range[0], 1), (1, arena.y_range[1], -1)):
+            if (C[axis] - value) * inner <= 0:
+                continue  # camera outside this wall: seen from behind, drawn as a see-through net
+            with np.errstate(divide="ignore", invalid="ignore"):
+                s = (value - C[axis]) / d[..., axis]
+                p = C + s[..., None] * d
+            other = 1 - axis
+            rng_o = arena.y_range if axis == 0 else arena.x_range
+            ok = ((s > 0) & (s < depth) & (p[..., 2] >= 0) & (p[..., 2] <= arena.wall_height)
+                  & (p[..., other] >= rng_o[0]) & (p[..., other] <= rng_o[1]))
+            z = np.clip(p[..., 2] / arena.wall_height, 0, 1)
+            shade = np.where(z < 0.12, 0.6, 0.78 + 0.22 * z)
+            img[ok] = (np.array([196, 202, 206], np.float32) * shade[..., None])[ok]
+            depth[ok] = s[ok]
+
+    def _box(self, box: SyncBox, C, d, img, depth) -> np.ndarray:
+        """Draw the box; return the (Hp, Wp) bool mask of the LED dome."""
+        c, size = np.asarray(box.center, float), np.asarray(box.size, float)
+        lo = c - [size[0] / 2, size[1] / 2, 0]
+        hi = c + [size[0] / 2, size[1] / 2, size[2]]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t1, t2 = (lo - C) / d, (hi - C) / d
+        tmin, tmax = np.minimum(t1, t2), np.maximum(t1, t2)
+        t_in, face = tmin.max(-1), tmin.argmax(-1)
+        ok = (t_in <= tmax.min(-1)) & (t_in > 0) & (t_in < depth)
+        normal = np.zeros(d.shape)
+        np.put_along_axis(normal, face[..., None], -np.sign(np.take_along_axis(d, face[..., None], -1)), -1)
+        shade = 0.45 + 0.55 * np.clip(normal @ _LIGHT, 0, 1)
+        img[ok] = (np.array([48, 50, 52], np.float32) * shade[..., None])[ok] + 10
+        depth[ok] = t_in[ok]
+        # LED dome
+        oc = C - box.led
+        b = np.einsum("...i,i->...", d, oc)
+        a = np.einsum("...i,...i->...", d, d)
+        disc = b * b - a * (oc @ oc - 14.0**2)
+        on = disc >= 0
+        s = (-b - np.sqrt(np.where(on, disc, 0))) / a
+        on &= (s > 0) & (s < depth)
+        depth[on] = s[on]
+        return on
+
+    def _glow(self, img, point):
+        pc = self.cam.R @ point + self.cam.tvec
+        u = self.K[0, 0] * pc[0] / pc[2] + self.K[0, 2]
+        v = self.K[1, 1] * pc[1] / pc[2] + self.K[1, 2]
+        r = 3.0 * self.K[0, 0] * 14.0 / pc[2] + 2
+        h, w = img.shape[:2]
+        x0, x1 = int(max(u - 4 * r, 0)), int(min(u + 4 * r, w))
+        y0, y1 = int(max(v - 4 * r, 0)), int(min(v + 4 * r, h))
+        if x1 <= x0 or y1 <= y0:
+            return
+        yy, xx = np.mgrid[y0:y1, x0:x1]
+        g = np.exp(-((xx - u) ** 2 + (yy - v) ** 2) / (2 * r * r))[..., None]
+        img[y0:y1, x0:x1] += g * np.array([90, 110, 230], np.float32)
+
+    def _led_pixel(self, box: SyncBox) -> list:
+        """LED centre in the distorted image (px), via cv2.projectPoints."""
+        px, _ = cv2.projectPoints(box.led[None].astype(np.float64), self.cam.rvec, self.cam.tvec,
+                                  self.cam.K, self.cam.dist)
+        return [float(v) for v in px.ravel()]
+
+    # ----- birds -----------------------------------------------------------------
+    def prepare(self, prims: Primitives):
+        """Camera-frame quadrics of all time samples: (A, c, pixel centre, patch size)."""
+        A, c = quadrics(prims, self.cam.R, self.cam.tvec)
+        z = np.maximum(c[..., 2], 1.0)
+        u = self.K[0, 0] * c[..., 0] / z + self.K[0, 2]
+        v = self.K[1, 1] * c[..., 1] / z + self.K[1, 2]
+        r = 1.1 * prims.axes.max(-1) * max(self.K[0, 0], self.K[1, 1]) / z + 1.5
+        size = _SIZES[np.minimum(np.searchsorted(_SIZES, 2 * r + 2), _SIZES.size - 1)]
+        return A, c, np.stack([u, v], -1), size
+
+    def render(self, prims: Primitives, prep, n: int, led: bool) -> np.ndarray:
+        """The distorted BGR frame at time sample ``n``: (H, W, 3) uint8."""
+        out = self.backgrounds_distorted[int(led)].copy()
+        canvas = self._work[int(led)]
+        A, c, uv, size = (x[n] for x in prep)
+        front = c[:, 2] > 10.0
+        hits = []
+        for s in np.unique(size[front]):
+            g = np.flatnonzero(front & (size == s))
+            hit = self._patch(A[g], c[g], uv[g], int(s), prims, g, canvas)
+            if hit is not None:
+                hits.append(hit)
+        if not hits:
+            return out
+        lin, dep, col, bird = (np.concatenate(v) for v in zip(*hits))
+        order = np.argsort(dep, kind="stable")
+        pick = order[np.unique(lin[order], return_index=True)[1]]
+        flat = canvas.reshape(-1, 3)
+        flat[lin[pick]] = col[pick]
+        wp = self.size_p[0]
+        for b in np.unique(bird):
+            sel = lin[bird == b]
+            self._remap_roi(out, canvas, sel % wp, sel // wp)
+        flat[lin] = self.backgrounds[int(led)].reshape(-1, 3)[lin]
+        return out
+
+    def _remap_roi(self, out, canvas, xs, ys):
+        """Re-distort the part of ``out`` whose source lies in the pinhole box of xs, ys."""
+        x0, x1, y0, y1 = xs.min() - 2, xs.max() + 3, ys.min() - 2, ys.max() + 3
+        h, w = out.shape[:2]
+        fx, fy = self._fwd[0][y0:y1, x0:x1], self._fwd[1][y0:y1, x0:x1]
+        u0, u1 = max(int(np.floor(fx.min())) - 1, 0), min(int(np.ceil(fx.max())) + 2, w)
+        v0, v1 = max(int(np.floor(fy.min())) - 1, 0), min(int(np.ceil(fy.max())) + 2, h)
+        if u1 <= u0 or v1 <= v0:
+            return
+        out[v0:v1, u0:u1] = cv2.remap(canvas, self._m1[v0:v1, u0:u1], self._m2[v0:v1, u0:u1],
+                                      cv2.INTER_LINEAR)
+
+    def _patch(self, A, c, uv, s: int, prims: Primitives, g, canvas):
+        wp, hp = self.size_p
+        off = np.arange(s) - s // 2
+        x = np.floor(uv[:, 0:1]).astype(int) + off  # (G, s)
+        y = np.floor(uv[:, 1:2]).astype(int) + off
+        X = np.broadcast_to(x[:, None, :], (len(g), s, s)).reshape(len(g), -1)
+        Y = np.broadcast_to(y[:, :, None], (len(g), s, s)).reshape(len(g), -1)
+        K = self.K
+        yn = (Y - K[1, 2]) / K[1, 1]
+        d = np.stack([(X - K[0, 2] - K[0, 1] * yn) / K[0, 0], yn, np.ones(X.shape)], -1)
+        Ad = d @ A  # A is symmetric
+        a = np.sum(Ad * d, axis=-1)
+        b = (Ad @ c[:, :, None])[..., 0]
+        cc = (c[:, None, :] @ A @ c[:, :, None])[:, 0, 0] - 1.0
+        disc = b * b - a * cc[:, None]
+        ok = (disc >= 0) & (X >= 0) & (X < wp) & (Y >= 0) & (Y < hp)
+        if not ok.any():
+            return None
+        gi, pi = np.nonzero(ok)
+        dd = d[gi, pi]
+        depth = (b[gi, pi] - np.sqrt(disc[gi, pi])) / a[gi, pi]
+        normal = (A[gi] @ (depth[:, None] * dd - c[gi])[:, :, None])[..., 0]
+        normal /= np.linalg.norm(normal, axis=-1, keepdims=True)
+        lam = np.clip(normal @ self._light, 0, 1)
+        e = g[gi]
+        kind = prims.kind[e]
+        col = prims.color[e] * (0.42 + 0.7 * lam)[:, None]
+        half = self._light - dd / np.linalg.norm(dd, axis=-1, keepdims=True)
+        half /= np.linalg.norm(half, axis=-1, keepdims=True)
+        spec = np.clip(np.sum(normal * half, axis=-1), 0, 1) ** 24
+        col += np.where(kind == MARKER, 150.0, 25.0)[:, None] * spec[:, None]
+        lin = Y[gi, pi] * wp + X[gi, pi]
+        probe = kind == PROBE
+        col[probe] = prims.color[e[probe]]
+        depth = np.where(probe, depth - 1e5, depth)
+        shadow = kind == SHADOW
+        if shadow.any():
+            col[shadow] = canvas.reshape(-1, 3)[lin[shadow]] * 0.62
+        return lin, depth, np.clip(col, 0, 255).astype(np.uint8), prims.bird[e]
+
+
+def encode_video(path, frames, size, crf: int = 20, preset: str = "superfast") -> int:
+    """Encode BGR frames to an H.264 mp4 at 30000/1001 fps; frame k has pts k.
+
+    Parameters
+    ----------
+    path : str or Path
+    frames : iterable of (H, W, 3) uint8 BGR
+    size : (W, H), even numbers.
+
+    Returns
+    -------
+    int, frames written.
+    """
+    import av
+
+    n = 0
+    with av.open(str(path), "w") as out:
+        stream = out.add_stream("libx264", rate=Fraction(30000, 1001))
+        stream.width, stream.height = int(size[0]), int(size[1])
+        stream.pix_fmt = "yuv420p"
+        stream.codec_context.time_base = Fraction(1001, 30000)
+        stream.options = {"crf": str(crf), "preset": preset, "bf": "2", "g": "60"}
+        for img in frames:
+            # BT.601 limited range, as swscale would do, but about twice as fast
+            frame = av.VideoFrame.from_ndarray(cv2.cvtColor(img, cv2.COLOR_BGR2YUV_I420),
+                                               format="yuv420p")
+            frame.pts = n
+            for packet in stream.encode(frame):
+                out.mux(packet)
+            n += 1
+        for packet in stream.encode():
+            out.mux(packet)
+    return n
