@@ -41,7 +41,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--timeout", type=float, default=120.0,
                    help="seconds --screenshot waits for the panels (default 120)")
     p.add_argument("--timing", action="store_true",
-                   help="print start-up timings (s since start) as JSON on stdout")
+                   help="print start-up timings as JSON on stdout (s since start: demo ready, "
+                        "first frame in all video views, all panels rendered)")
     return p
 
 
@@ -62,12 +63,30 @@ def demo_path(where: Path | None = None, log=print) -> Path:
         log(f"pop3d-app: generating the demo session in {where} (once)...")
         tmp = where.with_name(where.name + f".tmp{os.getpid()}")
         shutil.rmtree(tmp, ignore_errors=True)
-        synthesize(tmp, birds=3, seconds=10, seed=1, resolution=(960, 540))
+        seq_dir = synthesize(tmp, birds=3, seconds=10, seed=1, resolution=(960, 540))
+        _demo_qa(seq_dir, log)
         (tmp / "DONE").write_text("ok\n")
         if where.exists():
             shutil.rmtree(where)
         tmp.rename(where)
     return _only_sequence(where)
+
+
+def _demo_qa(seq_dir: Path, log) -> None:
+    """Run QA on the fresh demo (detector + mo-cap-free flags) so the timeline has flags."""
+    import pop3d
+    from pop3d.errors import Pop3dError
+    from pop3d.qa.predictions import load_predictions
+    from pop3d.qa.report import run_qa, write_qa
+    from pop3d.workspace import Workspace
+
+    seq = pop3d.read_sequence(seq_dir)
+    try:
+        pred = load_predictions(seq_dir / "Predictions", [c.name for c in seq.cameras], list(seq.birds),
+                                list(seq.species.keypoint_names), seq.n_frames)
+        write_qa(seq, run_qa(seq, predictions=pred), Workspace(seq_dir), plots=False)
+    except Pop3dError as exc:  # the demo still opens, without flags
+        log(f"pop3d-app: QA on the demo failed, the timeline will show no flags: {exc}")
 
 
 def _only_sequence(root: Path) -> Path:
@@ -132,8 +151,9 @@ def _run(app, session, args, vtk_ok, vtk_reason, timings) -> int:
     result = {"rc": 0}
 
     def on_settled(frame: int) -> None:
-        if "first_frame_s" not in timings:
-            timings["first_frame_s"] = time.perf_counter() - _T0
+        if "all_panels_s" not in timings:
+            on_view(0, frame)
+            timings["all_panels_s"] = time.perf_counter() - _T0
             if args.timing:
                 print(json.dumps({k: round(v, 3) for k, v in timings.items()}), flush=True)
         if args.screenshot is not None and not result.get("saved"):
@@ -150,6 +170,11 @@ def _run(app, session, args, vtk_ok, vtk_reason, timings) -> int:
         win.close()
         app.quit()
 
+    def on_view(_cam: int, frame: int) -> None:
+        if "first_video_frame_s" not in timings and win.grid.all_shown(frame):
+            timings["first_video_frame_s"] = time.perf_counter() - _T0
+
+    win.grid.frame_shown.connect(on_view)
     win.settled.connect(on_settled)
     if args.screenshot is not None:
         timer = QtCore.QTimer(win)

@@ -209,7 +209,7 @@ class MainWindow(QtWidgets.QMainWindow):
         main.addWidget(self.timeline)
         main.setStretchFactor(0, 4)
         main.setStretchFactor(1, 1)
-        main.setSizes([720, 200])
+        main.setSizes([700, 230])
         central = QtWidgets.QWidget(self)
         lay = QtWidgets.QVBoxLayout(central)
         lay.setContentsMargins(2, 2, 2, 2)

@@ -115,6 +115,7 @@ class ScenePanel(QtWidgets.QWidget):
         super().__init__(parent)
         self.trail = int(trail)
         self.rendered_frame = -1
+        self._render_pending = False
         self._session = None
         self._pick_birds: dict[int, np.ndarray] = {}
         self._press = None
@@ -399,8 +400,18 @@ class ScenePanel(QtWidgets.QWidget):
 
     # ---------------------------------------------------------- handlers
     def _on_frame_changed(self, frame: int) -> None:
-        self._fill(frame)
-        self.render_now()
+        # Render after the pending paints (the video views first): coalesced, one per event-loop turn.
+        if not self._render_pending:
+            self._render_pending = True
+            QtCore.QTimer.singleShot(0, self._deferred_render)
+
+    def _deferred_render(self) -> None:
+        self._render_pending = False
+        # let the video views paint the new frame first (the 3D panel may lag, they may not)
+        QtCore.QCoreApplication.sendPostedEvents()
+        if self._session is not None:
+            self._fill(self._session.playhead.frame)
+            self.render_now()
 
     def _on_selection_changed(self, _bird) -> None:
         if self._session is not None:

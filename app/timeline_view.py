@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 import pyqtgraph as pg
-from PySide6 import QtCore
+from PySide6 import QtCore, QtGui
 
 from .colors import LANE_COLORS, bird_color
 
@@ -70,7 +70,7 @@ class TimelineView(pg.PlotWidget):
 
     def __init__(self, session=None, parent=None) -> None:
         super().__init__(parent, viewBox=_LaneViewBox())
-        self.setMinimumHeight(90)
+        self.setMinimumHeight(120)
         self.setBackground((24, 25, 28))
         self._vb = self.getViewBox()
         self._vb.invertY(True)
@@ -78,6 +78,11 @@ class TimelineView(pg.PlotWidget):
         self._vb.setMenuEnabled(False)
         self.hideButtons()
         self.getPlotItem().setClipToView(True)
+        left = self.getPlotItem().getAxis("left")
+        font = QtGui.QFont()
+        font.setPointSize(7)
+        left.setStyle(tickFont=font, hideOverlappingLabels=False, tickLength=0)
+        left.setWidth(110)
         self._image = pg.ImageItem(axisOrder="row-major")
         self.addItem(self._image)
         self._cursor = pg.InfiniteLine(pos=0, angle=90, movable=False,

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pyqtgraph as pg
-from PySide6 import QtCore, QtGui
+from PySide6 import QtCore, QtWidgets
 
 from .colors import bird_color
 from .pixels import cv_to_scene, image_rect
@@ -72,9 +72,10 @@ class VideoView(pg.GraphicsLayoutWidget):
         self.paused = True  # the main window clears it during playback
         self.full_res = False  # whether the image on screen is a full-resolution decode
         self.visible_overlays = {name: True for name in OVERLAYS}
-        self._title = self.addLabel(self.cam.name or f"camera {camera + 1}", row=0, col=0,
-                                    justify="left", color="#dddddd", size="9pt")
-        self.vb = self.addViewBox(row=1, col=0, lockAspect=True, invertY=True, enableMenu=False)
+        self._title = QtWidgets.QLabel(self.cam.name or f"camera {camera + 1}", self)
+        self._title.setStyleSheet("color: #e0e0e0; background: rgba(0, 0, 0, 140); padding: 1px 4px;")
+        self._title.move(4, 4)
+        self.vb = self.addViewBox(row=0, col=0, lockAspect=True, invertY=True, enableMenu=False)
         self.vb.setDefaultPadding(0.0)
         self.image_item = pg.ImageItem(axisOrder="row-major")
         self.vb.addItem(self.image_item)
@@ -140,16 +141,16 @@ class VideoView(pg.GraphicsLayoutWidget):
         w, h = self.cam.size
         s = min(1.0, 480.0 / max(w, 1))
         img = np.full((max(2, int(h * s)), max(2, int(w * s)), 3), 40, np.uint8)
-        self.image_item.setImage(img, autoLevels=False, levels=(0, 255))
-        self.image_item.setRect(QtCore.QRectF(*image_rect(self.cam.size)))
+        self._set_image(img, full=False)
+        self.image = None
 
     def _build_overlays(self) -> None:
         nb = len(self.session.birds)
         self._brushes = [pg.mkBrush(*bird_color(b)) for b in range(nb)]
         self._pens = [pg.mkPen(*bird_color(b), width=2) for b in range(nb)]
         self._scatter = {
-            "keypoints": pg.ScatterPlotItem(size=7, pen=pg.mkPen(0, 0, 0, 200, width=1), pxMode=True),
-            "markers": pg.ScatterPlotItem(size=5, brush=pg.mkBrush(235, 235, 235), pxMode=True),
+            "keypoints": pg.ScatterPlotItem(size=6, pen=pg.mkPen(0, 0, 0, 200, width=1), pxMode=True),
+            "markers": pg.ScatterPlotItem(size=4, brush=pg.mkBrush(235, 235, 235), pxMode=True),
             "predictions": pg.ScatterPlotItem(size=9, symbol="x", pxMode=True),
         }
         self._birds = []
@@ -177,7 +178,8 @@ class VideoView(pg.GraphicsLayoutWidget):
     def _set_image(self, image: np.ndarray, full: bool) -> None:
         self.image = image
         self.full_res = full
-        self.image_item.setImage(image, autoLevels=False, levels=(0, 255))
+        # uint8 RGB without levels: pyqtgraph wraps the array in a QImage without rescaling
+        self.image_item.setImage(image, autoLevels=False)
         self.image_item.setRect(QtCore.QRectF(*image_rect(self.cam.size)))
 
     def _show(self, frame: int, image: np.ndarray | None) -> None:
@@ -187,6 +189,7 @@ class VideoView(pg.GraphicsLayoutWidget):
         if self.follow:
             self._follow(frame)
         self._title.setText(f"{self.cam.name or 'camera'}   frame {frame}")
+        self._title.adjustSize()
         self.shown_frame = frame
         self.shown.emit(self.camera, frame)
         self._maybe_full()
@@ -275,6 +278,7 @@ class VideoView(pg.GraphicsLayoutWidget):
 
     def _on_failed(self, frame: int, message: str) -> None:
         self._title.setText(f"{self.cam.name}   frame {frame}: decode error: {message}")
+        self._title.adjustSize()
 
     def _on_selection_changed(self, _bird) -> None:
         if self.follow and self.shown_frame >= 0:

@@ -148,14 +148,14 @@ def bench_window(app, n_frames=300, size=(960, 540), steps=60):
 def bench_first_frame(demo: bool):
     cache = Path.home() / ".cache" / "pop3d" / "demo-v1" / "DONE"
     if not demo and not cache.exists():
-        return {"first_frame_s": "skipped (no demo yet: run with --demo)"}
+        return {"first_video_frame_s": "skipped (no demo yet: run with --demo)"}
     with tempfile.TemporaryDirectory() as d:
         r = subprocess.run([sys.executable, "-m", "app", "--demo", "--timing", "--screenshot",
                             str(Path(d) / "shot.png")], cwd=REPO, capture_output=True, text=True,
                            timeout=600)
     lines = [ln for ln in r.stdout.splitlines() if ln.startswith("{")]
     if r.returncode or not lines:
-        return {"first_frame_s": f"failed (rc {r.returncode}): {r.stderr[-300:]}"}
+        return {"first_video_frame_s": f"failed (rc {r.returncode}): {r.stderr[-300:]}"}
     return json.loads(lines[-1])
 
 

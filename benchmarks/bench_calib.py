@@ -86,6 +86,24 @@ def bench_sync(n_seeds: int) -> None:
           f"{1e3 * t_total / n_seeds:.0f} ms per sync")
 
 
+def bench_sync_locked(n_seeds: int) -> None:
+    """Worst case: the LED is locked to the mo-cap clock, so its phase in the mo-cap frames never changes."""
+    errs, warned = [], 0
+    for seed in range(n_seeds):
+        ts.M0 = 1234.37 + 0.097 * seed
+        starts = (2.0 + np.arange(120) * 5.0 / (1 + ts.DRIFT)) * ts.FPS
+        n = int(starts[-1] + 100)
+        sig = ts.video_signal(starts, n, seed=seed)
+        frames = np.arange(1, int(ts.true_map(n)) + 1)
+        res = ledsync.synchronise(ledsync.detect_video_flashes(sig),
+                                  ledsync.detect_mocap_flashes(ts.mocap_count(starts, frames), frames), ts.FPS, ts.RATE)
+        v = np.arange(int(starts[0]), n)
+        errs.append(np.abs(res.a + res.b * v - ts.true_map(v)).max() / ts.RATE * 1e3)
+        warned += any("quantisation" in w for w in res.warnings)
+    print(f"sync locked LED (phase fixed in mo-cap frames), {n_seeds} phases: max map err median "
+          f"{np.median(errs):.2f} ms, max {np.max(errs):.2f} ms; warned in {warned}/{n_seeds}")
+
+
 def bench_vicon(n_frames: int, n_markers: int) -> None:
     rng = np.random.default_rng(0)
     pts = rng.normal(0, 1000, (n_frames, n_markers, 3))
@@ -117,6 +135,7 @@ def main() -> None:
     bench_intrinsics(10 if q else 20)
     bench_extrinsics(20 if q else 200)
     bench_sync(3 if q else 10)
+    bench_sync_locked(3 if q else 10)
     bench_vicon(6000 if q else 60000, 40)
     bench_swaps(6000 if q else 60000)
 

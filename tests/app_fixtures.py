@@ -31,7 +31,7 @@ from app.gl_check import configure_vtk  # noqa: E402  (no Qt import)
 configure_vtk()
 
 __all__ = ["vtk_gl", "make_camera", "make_fake_sequence", "fake_sequence", "fake_session",
-           "write_test_videos", "app_window",
+           "write_test_videos", "app_window", "app_synth_root",
            "probe_vtk_gl"]
 
 _PROBE = textwrap.dedent("""
@@ -207,3 +207,13 @@ def app_window(qapp, tmp_path_factory, vtk_gl):
     yield win
     win.close()
     qapp.processEvents()
+
+
+@pytest.fixture(scope="session")
+def app_synth_root(tmp_path_factory):
+    """A tiny synthetic dataset root with video (2 birds, 5 s, 320x180), made once per session."""
+    from pop3d.synth import synthesize
+
+    root = tmp_path_factory.mktemp("app_synth")
+    synthesize(root, birds=2, seconds=5, seed=2, resolution=(320, 180), progress=False)
+    return root

@@ -122,3 +122,39 @@ def test_c3d_corrupt(tmp_path):
             read_c3d(tmp_path / name)
     with pytest.raises(FormatError, match="not found"):
         read_c3d(tmp_path / "none.c3d")
+
+
+def test_read_mocap_dispatch_and_rate(tmp_path):
+    from pop3d.calib.importers import read_mocap
+    from pop3d.io.pipeline_files import write_raw_tracking
+
+    m = _mocap()
+    write_c3d(tmp_path / "a.c3d", m)
+    write_vicon_csv(tmp_path / "a.csv", m)
+    write_raw_tracking(tmp_path / "raw.csv", MocapData(["b_bp1"], m.points[:, :1], m.frames, 100.0))
+    assert read_mocap(tmp_path / "a.c3d").labels == m.labels
+    assert read_mocap(tmp_path / "a.csv").first_frame == 17
+    assert read_mocap(tmp_path / "raw.csv").labels == ["b_bp1"]
+    with pytest.raises(FormatError, match="expected 120 Hz"):
+        read_mocap(tmp_path / "a.c3d", rate=120)
+    with pytest.raises(FormatError, match="unknown mo-cap format"):
+        read_mocap(tmp_path / "a.trc")
+
+
+def test_c3d_rotations_passed_through(tmp_path):
+    import ezc3d
+
+    c = ezc3d.c3d()
+    c["parameters"]["POINT"]["RATE"]["value"] = [100]
+    c["parameters"]["POINT"]["LABELS"]["value"] = ("a",)
+    c["data"]["points"] = np.ones((4, 1, 3))
+    c.add_parameter("ROTATION", "LABELS", ["body"])
+    c.add_parameter("ROTATION", "RATE", [100.0])
+    rot = np.tile(np.eye(4)[:, :, None, None], (1, 1, 1, 3))
+    rot[0, 3, 0, 1] = 12.5                       # translation x of frame 1
+    c["data"]["rotations"] = rot
+    c.write(str(tmp_path / "r.c3d"))
+    back = read_c3d(tmp_path / "r.c3d")
+    assert back.extra["rotation_labels"] == ["body"] and back.extra["rotations"].shape == (3, 1, 4, 4)
+    np.testing.assert_allclose(back.extra["rotations"][0, 0], np.eye(4))
+    assert back.extra["rotations"][1, 0, 0, 3] == 12.5

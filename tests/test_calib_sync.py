@@ -69,6 +69,7 @@ def test_clean_sync(trains):
     starts, sig, frames, count = trains
     res = ledsync.synchronise(ledsync.detect_video_flashes(sig), ledsync.detect_mocap_flashes(count, frames), FPS, RATE)
     assert res.shift == 0 and len(res.pairs) == 120
+    assert not any("quantisation" in w for w in res.warnings)
     _check(res, 0, sig.size)
     assert abs(res.drift_ppm - ((1 + DRIFT) - 1) * 1e6) < 20
     assert res.sync.first == pytest.approx(starts[0], abs=4) and len(res.sync.video_frames) == 120
@@ -140,8 +141,10 @@ def test_write_sync_array(trains, tmp_path):
     err = ledsync.write_sync_array(tmp_path / "T-Cam1-SyncArray.p", res)
     video, mocap = load_pickle(tmp_path / "T-Cam1-SyncArray.p")
     assert video.dtype == np.int64 and mocap.dtype == np.int64 and video.size == 120
-    assert err < 1.5  # ms, integer mo-cap frames picked where the fit is nearly whole
-    assert np.abs(mocap - true_map(video)).max() / RATE * 1e3 < 2.0
+    assert err < 1.8  # ms: of the first 4 lit frames, the one whose mo-cap frame is nearly whole
+    assert np.abs(mocap - true_map(video)).max() / RATE * 1e3 < 2.5
+    lag = video - starts
+    assert np.all((lag > 0) & (lag < 4.5))   # every pair lies on a lit frame of its flash
 
 
 def test_too_few_and_mismatched_flashes():
@@ -231,3 +234,37 @@ def test_full_overlap_is_not_ambiguous(trains):
     starts, sig, frames, count = trains
     res = ledsync.synchronise(ledsync.detect_video_flashes(sig), ledsync.detect_mocap_flashes(count, frames), FPS, RATE)
     assert not res.ambiguous and res.shift == 0
+
+
+@pytest.mark.slow
+@pytest.mark.video
+def test_sync_on_pop3d_synthetic_session(tmp_path):
+    """End to end on `pop3d synth` output: H.264 with B-frames, a video that starts on a lit flash."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).parents[1]
+    r = subprocess.run([sys.executable, "-m", "pop3d", "synth", tmp_path / "ds", "--birds", "1", "--seconds", "10",
+                        "--resolution", "320x180", "--no-progress", "--json"], capture_output=True, text=True, cwd=root)
+    assert r.returncode == 0, r.stderr
+    seq = Path(json.loads(r.stdout)["sequence"])
+    truth = json.loads((seq / "GroundTruth" / "truth.json").read_text())
+    cam1 = truth["cameras"][0]
+    x, y = (int(round(v)) for v in cam1["led_px"])
+    clocks = truth["clocks"]
+    r = subprocess.run([sys.executable, "-m", "pop3d", "sync", next((seq / "Videos").glob("*-Cam1.mp4")),
+                        seq / "POP3DAP_Data" / "Data" / "Raw3DTrackingData.csv", "--box", f"{x - 6},{y - 6},12,12",
+                        "--sync-object", "SyncBox", "--out", tmp_path / "sync.p", "--json"],
+                       capture_output=True, text=True, cwd=root)
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert s["video_starts_lit"] and s["n_flashes"] == 3 and s["shift"] == 0 and not s["ambiguous"]
+    video, mocap = load_pickle(tmp_path / "sync.p")
+    assert s["first_video_frame"] == 0 and 0 <= video[0] <= 3           # first lit frame (+ reach)
+    assert video[-1] == truth["n_video_frames"] - 1                       # last flash on the last frame
+    t_video = clocks["video_t0"] + video / clocks["video_rate_true"]          # mo-cap clock, s
+    true_m = clocks["mocap_first_frame"] + t_video * clocks["mocap_rate"]
+    # the synthetic camera samples instantly (no partial frames): +-half a video frame per flash
+    assert np.abs(mocap - true_m).max() < 2.5

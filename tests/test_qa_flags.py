@@ -130,5 +130,21 @@ def test_bird_size_scales_with_distance():
     pts[:, :, kp] = np.random.default_rng(0).normal(0, 50, (1, 1, kp.size, 3))
     pts[0, ..., 2] += 2000
     pts[1, ..., 2] += 4000
-    s = bird_size_px([cam], SP.keypoint_point_index, pts) if False else bird_size_px(pts, [cam], kp)
+    s = bird_size_px(pts, [cam], kp)
     assert abs(s[0, 0, 0] / s[0, 1, 0] - 2.0) < 0.05
+
+
+def test_rigidity_report_finds_a_slipped_harness():
+    from pop3d.qa.rigidity import rigidity_report, suggest_split
+
+    rng = np.random.default_rng(4)
+    err = np.abs(rng.normal(0.05, 0.01, (4, 9000, 2, K)))
+    tail = SP.keypoint_names.index("bp_tail")
+    err[:, 5400:, 1, tail] += 0.2                       # bird 1's tail template is off after frame 5400
+    rep = rigidity_report(err, SP.keypoint_names, block_frames=900)
+    assert rep.median.shape == (10, 2, K)
+    s = rep.summary(["a", "b"])
+    assert s["bp_tail"]["best_split"]["b"]["frame"] == 5400
+    assert s["bp_tail"]["best_split"]["b"]["gain"] > 0.9
+    assert s["bp_tail"]["best_split"]["a"]["gain"] < 0.6
+    assert suggest_split([np.nan, 1.0, 2.0]) == (None, 0.0)

@@ -101,7 +101,7 @@ def test_hybrid_uses_detector_and_corrects_offset():
     tri = np.full_like(truth, np.nan)
     tri[:, :, kp] = truth[:, :, kp] + rng.normal(0, 2.0, truth[:, :, kp].shape) + 7.0  # biased, noisy
     tri[120:125] = np.nan                 # detector lost it for 5 frames
-    res = fill_gaps(pts, "hybrid", triangulated=tri)
+    res = fill_gaps(pts, "hybrid", triangulated=tri, correct_offset=True, smooth_frames=5)
     idx = SP.body_point_index(0)
     kp_body = np.intersect1d(idx, kp)
     markers = np.setdiff1d(idx, kp)
@@ -127,3 +127,30 @@ def test_fill_errors():
         fill_gaps(pts, "hybrid")
     with pytest.raises(Pop3dError, match=r"\(F, B, P, 3\)"):
         fill_gaps(pts[0], "linear")
+
+
+def test_hybrid_rigid_fills_occluded_keypoints_and_markers():
+    rng = np.random.default_rng(6)
+    F = 120
+    truth = np.zeros((F, 1, SP.n_points, 3))
+    base = rng.normal(0, 30, (SP.n_points, 3))
+    ang = np.linspace(0, 3.0, F)                             # body turns 170 deg about z
+    c, s_ = np.cos(ang), np.sin(ang)
+    R = np.zeros((F, 3, 3))
+    R[:, 0, 0], R[:, 0, 1], R[:, 1, 0], R[:, 1, 1], R[:, 2, 2] = c, -s_, s_, c, 1
+    truth[:, 0] = np.einsum("fij,pj->fpi", R, base) + np.linspace(0, 300, F)[:, None, None] * [1, 0, 0]
+    pts = truth.copy()
+    _blank(pts, 30, 90, 0, 0)
+    kp = SP.keypoint_point_index
+    tri = np.full_like(truth, np.nan)
+    tri[:, :, kp] = truth[:, :, kp] + rng.normal(0, 1.0, truth[:, :, kp].shape)
+    occluded = SP.point_index("bp_bottomKeel")
+    tri[:, :, occluded] = np.nan
+    plain = fill_gaps(pts, "hybrid", triangulated=tri)
+    rigid = fill_gaps(pts, "hybrid", triangulated=tri, species=SP)
+    idx = SP.body_point_index(0)
+    assert (plain.method[30:90, 0, occluded] == LINEAR).all()
+    assert (rigid.method[30:90, 0, idx] == HYBRID).all()          # markers and occluded too
+    e_r = np.linalg.norm(rigid.points[30:90, 0, idx] - truth[30:90, 0, idx], axis=-1)
+    e_p = np.linalg.norm(plain.points[30:90, 0, occluded] - truth[30:90, 0, occluded], axis=-1)
+    assert np.sqrt((e_r ** 2).mean()) < 2.5 and e_p.max() > 5.0

@@ -8,8 +8,8 @@ import pandas as pd
 import pytest
 
 from pop3d.errors import FormatError, Pop3dError
-from pop3d.qa.predictions import (load_predictions, map_predictions, read_dlc_csv,
-                                  read_prediction_file, read_sleap_h5)
+from pop3d.qa.predictions import (load_predictions, read_dlc_csv, read_prediction_file,
+                                  read_sleap_h5)
 
 BIRDS = ("452_0107", "484_0107")
 KPS = ("hd_beak", "hd_nose", "bp_tail")

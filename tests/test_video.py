@@ -15,6 +15,8 @@ from pop3d.video.index import load_index, sidecar_path
 from pop3d.video.reader import VideoReader
 from pop3d.video.testvideo import read_barcode, render_test_frame, write_test_video
 
+pytestmark = pytest.mark.video
+
 N_FRAMES = 90
 GOP = 12
 DROP = 40
@@ -460,3 +462,45 @@ def test_cli_user_errors_are_one_line(tmp_path, capsys):
     assert "missing.mp4" in err and "Traceback" not in err
     assert main(["proxies", str(tmp_path), "--width", "33"]) == 2
     assert "--width" in capsys.readouterr().err
+
+
+def test_worker_without_prefetch_decodes_only_requests(camera_video, monkeypatch):
+    from pop3d.video.worker import DecodeWorker
+
+    delivered = []
+    with DecodeWorker(camera_video, prefetch=False, cache_frames=4, full_cache_frames=2,
+                      on_full=lambda c, n, img: delivered.append((n, img.shape))) as w:
+        walks = []
+        real_walk = w._reader.walk
+        monkeypatch.setattr(w._reader, "walk", lambda n: walks.append(n) or real_walk(n))
+        assert read_barcode(w.read(50, full=True)) == 50
+        assert w.request_full(50) is not None  # cached now
+        assert read_barcode(w.read(51)) == 51
+        assert w.wait_idle(30)
+        assert walks == [50, 51] and sorted(w.cache.keys()) == [50, 51]
+        assert delivered == [(50, (240, 320, 3))]
+
+
+def test_duplicate_request_decodes_once_and_answers_twice(camera_video, monkeypatch):
+    from pop3d.video.worker import DecodeWorker
+
+    gate, delivered = threading.Event(), []
+
+    def on_frame(c, n, img):
+        delivered.append(n)
+        gate.wait(30)
+
+    with DecodeWorker(camera_video, on_frame=on_frame, prefetch=False, cache_frames=4) as w:
+        walks = []
+        real_walk = w._reader.walk
+        monkeypatch.setattr(w._reader, "walk", lambda n: walks.append(n) or real_walk(n))
+        w.request(33)
+        while not delivered:
+            threading.Event().wait(0.005)
+        assert w.request(33) is not None  # already cached: no second callback needed
+        w._pending = 33  # a second request that raced the first decode
+        with w._cond:
+            w._cond.notify_all()
+        gate.set()
+        assert w.wait_idle(30)
+        assert walks == [33] and delivered == [33, 33]

@@ -213,6 +213,23 @@ def write_correspondences_csv(path, points2d, points3d, frames=None) -> Path:
     return Path(path)
 
 
+def _jac_sparsity(cam_of_obs, point_of_obs, point_offset: int, n_par: int):
+    """Sparsity of the (2 N_obs, n_par) Jacobian: each observation's 2 residuals
+    depend on its camera's 6 pose parameters and its point's 3 coordinates
+    (-1 = held fixed)."""
+    from scipy.sparse import coo_matrix
+
+    rows = np.arange(2 * cam_of_obs.size).reshape(-1, 2)
+    has_cam, has_pt = cam_of_obs >= 0, point_of_obs >= 0
+    r_cam = np.repeat(rows[has_cam], 6, axis=1).ravel()
+    c_cam = np.tile(6 * cam_of_obs[has_cam][:, None] + np.arange(6), (1, 2)).ravel()
+    r_pt = np.repeat(rows[has_pt], 3, axis=1).ravel()
+    c_pt = np.tile(point_offset + 3 * point_of_obs[has_pt][:, None] + np.arange(3), (1, 2)).ravel()
+    return coo_matrix((np.ones(r_cam.size + r_pt.size, dtype=np.int8),
+                       (np.concatenate([r_cam, r_pt]), np.concatenate([c_cam, c_pt]))),
+                      shape=(2 * cam_of_obs.size, n_par)).tocsr()
+
+
 def refine_cameras(cameras, points2d, points3d, fixed=None, loss: str = "huber", f_scale: float = 2.0):
     """Adjust all cameras' extrinsics (and the free 3D points) to the 2D observations.
 
@@ -233,7 +250,6 @@ def refine_cameras(cameras, points2d, points3d, fixed=None, loss: str = "huber",
     rms_px : (C,) float64 reprojection RMS per camera after refinement
     """
     from scipy.optimize import least_squares
-    from scipy.sparse import coo_matrix
 
     obs = np.asarray(points2d, float)
     X0 = np.asarray(points3d, float).copy()
@@ -265,15 +281,7 @@ def refine_cameras(cameras, points2d, points3d, fixed=None, loss: str = "huber",
         return res.ravel()
 
     n_par = 6 * cam_ids.size + 3 * free.size
-    rows = np.arange(2 * ci.size).reshape(-1, 2)                       # two residuals per observation
-    has_cam, has_pt = cam_pos[ci] >= 0, free_pos[pi] >= 0
-    r_cam = np.repeat(rows[has_cam], 6, axis=1).ravel()
-    c_cam = np.tile(6 * cam_pos[ci[has_cam]][:, None] + np.arange(6), (1, 2)).ravel()
-    r_pt = np.repeat(rows[has_pt], 3, axis=1).ravel()
-    c_pt = np.tile(6 * cam_ids.size + 3 * free_pos[pi[has_pt]][:, None] + np.arange(3), (1, 2)).ravel()
-    sparsity = coo_matrix((np.ones(r_cam.size + r_pt.size, dtype=np.int8),
-                           (np.concatenate([r_cam, r_pt]), np.concatenate([c_cam, c_pt]))),
-                          shape=(2 * ci.size, n_par)).tocsr()
+    sparsity = _jac_sparsity(cam_pos[ci], free_pos[pi], 6 * cam_ids.size, n_par)
     theta0 = np.concatenate([np.concatenate([cameras[c].rvec, cameras[c].tvec]) for c in cam_ids] + [X0[free].ravel()])
     sol = least_squares(residuals, theta0, jac_sparsity=sparsity, loss=loss, f_scale=f_scale, x_scale="jac",
                         method="trf", ftol=1e-10, xtol=1e-10)

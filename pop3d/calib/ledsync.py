@@ -31,9 +31,11 @@ import numpy as np
 from pop3d.errors import Pop3dError
 from pop3d.sync import SyncMap
 
+from .synccheck import best_lag, interpolate_points, reprojection_scorer
+
 __all__ = [
     "video_flash_signal", "detect_video_flashes", "mocap_marker_count", "detect_mocap_flashes",
-    "SyncResult", "synchronise", "grid_index", "reprojection_scorer", "best_lag", "write_sync_array",
+    "SyncResult", "synchronise", "grid_index", "leading_flash", "reprojection_scorer", "best_lag", "write_sync_array",
 ]
 
 
@@ -109,7 +111,8 @@ def detect_video_flashes(signal, threshold: float = 30.0, min_gap: int = 5, subf
     if not subframe or k.size == 0:
         return k.astype(np.float64) - 0.5
     lo = s[np.clip(k - 2, 0, None)]
-    hi = s[np.clip(k + 1, None, s.size - 1)]
+    hi = np.where(k + 1 < s.size, s[np.clip(k + 1, None, s.size - 1)], np.nan)
+    hi = np.where(np.isfinite(hi), hi, np.nanmedian(hi) if np.isfinite(hi).any() else s[k])  # flash on the last frame
     span = np.where(hi - lo > threshold, hi - lo, np.nan)
     lit = np.clip((s[k] - lo) / span, 0, 1) + np.clip((s[np.clip(k - 1, 0, None)] - lo) / span, 0, 1)
     return np.where(np.isfinite(lit), k + 0.5 - lit, k - 0.5)
@@ -193,7 +196,7 @@ class SyncResult:
     ----------
     sync : SyncMap
         At every flash of the grid from the first to the last matched one
-        (missed flashes filled); video frames int, mo-cap frames float (fit).
+        (missed flashes filled): first lit video frame of each flash (int), mo-cap frames float (fit).
     a, b : float
         ``mocap_frame = a + b * video_frame``.
     fps, rate : float
@@ -305,7 +308,8 @@ def _polygon_centroid(pts):
 
 
 def synchronise(video_onsets, mocap_onsets, fps: float, rate: float, scorer=None,
-                max_drift_ppm: float = 1000.0, rel_tol: float = 1.5, shift: int | None = None) -> SyncResult:
+                max_drift_ppm: float = 1000.0, rel_tol: float = 1.5, shift: int | None = None,
+                video_leading: float | None = None, mocap_leading: float | None = None) -> SyncResult:
     """Match two flash trains and fit ``mocap = a + b video``.
 
     Parameters
@@ -323,29 +327,35 @@ def synchronise(video_onsets, mocap_onsets, fps: float, rate: float, scorer=None
         Shifts with an RMS within this factor of the best (or half a mo-cap frame more) compete.
     shift : int, optional
         Force this shift (mo-cap grid index of video grid index 0).
+    video_leading, mocap_leading : float, optional
+        Approximate onset of a flash already lit in the first frame (see
+        :func:`leading_flash`): its onset is unknown, so it counts when the
+        trains are matched but not in the fit.
 
     Returns
     -------
     SyncResult
     """
-    v_on, m_on = np.asarray(video_onsets, float), np.asarray(mocap_onsets, float)
+    v_on, m_on, cen_v, cen_m = _with_leading(video_onsets, video_leading, mocap_onsets, mocap_leading)
     iv, pv, _ = grid_index(v_on)
     im, pm, _ = grid_index(m_on)
     ratio = pm / pv
     if abs(ratio * fps / rate - 1) * 1e6 > max_drift_ppm:
         raise Pop3dError(f"flash period is {pv / fps:.3f} s in the video but {pm / rate:.3f} s in the "
                          f"mo-cap: wrong --fps/rate or not the same LED")
-    gv, gm = v_on[iv >= 0], m_on[im >= 0]
+    gv, gm, cv, cm = v_on[iv >= 0], m_on[im >= 0], cen_v[iv >= 0], cen_m[im >= 0]
     nv, nm = iv[iv >= 0], im[im >= 0]
     cands = []
     for d in range(int(nm.min() - nv.max()), int(nm.max() - nv.min()) + 1):
         common, jv, jm = np.intersect1d(nv + d, nm, return_indices=True)
-        if common.size < 3:
+        fit = ~cv[jv] & ~cm[jm]
+        if common.size < 3 or fit.sum() < 2:
             continue
-        a, b, keep = _fit_pairs(gv[jv], gm[jm])
-        res = (gm[jm] - (a + b * gv[jv]))[keep]
-        cands.append({"shift": d, "n_pairs": int(keep.sum()), "rms_ms": float(np.sqrt(np.mean(res ** 2)) / rate * 1e3),
-                      "a": a, "b": b, "jv": jv[keep], "jm": jm[keep]})
+        a, b, keep = _fit_pairs(gv[jv[fit]], gm[jm[fit]])
+        res = (gm[jm[fit]] - (a + b * gv[jv[fit]]))[keep]
+        cands.append({"shift": d, "n_pairs": int(keep.sum() + (~fit).sum()),
+                      "rms_ms": float(np.sqrt(np.mean(res ** 2)) / rate * 1e3), "a": a, "b": b,
+                      "jv": jv[fit][keep], "jm": jm[fit][keep], "span": (int(nv[jv].min()), int(nv[jv].max()))})
     if shift is not None:
         cands = [c for c in cands if c["shift"] == shift]
         if not cands:
@@ -353,6 +363,31 @@ def synchronise(video_onsets, mocap_onsets, fps: float, rate: float, scorer=None
     if not cands:
         raise Pop3dError(f"the flash trains do not overlap (video {len(gv)}, mo-cap {len(gm)} flashes)")
     return _choose(cands, gv, gm, nv, nm, fps, rate, scorer, rel_tol, v_on[iv < 0], m_on[im < 0])
+
+
+def _with_leading(v_on, v_lead, m_on, m_lead):
+    """Onsets with the censored leading flashes prepended, and their censored masks."""
+    v_on, m_on = np.asarray(v_on, float), np.asarray(m_on, float)
+    cv, cm = np.zeros(v_on.size, bool), np.zeros(m_on.size, bool)
+    if v_lead is not None:
+        v_on, cv = np.concatenate([[v_lead], v_on]), np.concatenate([[True], cv])
+    if m_lead is not None:
+        m_on, cm = np.concatenate([[m_lead], m_on]), np.concatenate([[True], cm])
+    return v_on, m_on, cv, cm
+
+
+def leading_flash(signal, threshold: float = 30.0) -> bool:
+    """True when the first sample is already lit (a flash began before the recording).
+
+    Parameters
+    ----------
+    signal : (F,) float brightness (video) or (T,) marker count (mo-cap).
+    threshold : float
+        Lit = more than this above the dark level (10th percentile); for a
+        marker count pass half the on/off difference.
+    """
+    s = np.asarray(signal, dtype=np.float64)
+    return bool(s.size) and bool(s[0] - np.percentile(s, 10) > threshold)
 
 
 def _choose(cands, gv, gm, nv, nm, fps, rate, scorer, rel_tol, spur_v, spur_m) -> SyncResult:
@@ -392,99 +427,36 @@ def _result(c, gv, gm, nv, fps, rate, cands, ambiguous, warnings, spur_v, spur_m
     n_used = nv[jv]
     A = np.stack([np.ones(jv.size), n_used], axis=1)
     (v0, pv), *_ = np.linalg.lstsq(A, gv[jv], rcond=None)
-    grid = np.arange(n_used.min(), n_used.max() + 1)
-    video = np.rint(v0 + grid * pv).astype(np.int64)
+    grid = np.arange(c["span"][0], c["span"][1] + 1)
+    video = np.maximum(np.ceil(v0 + grid * pv), 0).astype(np.int64)  # first frame at/after each onset
     sync = SyncMap(video, a + b * video.astype(np.float64))
     res_ms = (gm[jm] - (a + b * gv[jv])) / rate * 1e3
     warnings.append(f"video frames before {video[0]} and after {video[-1]} lie outside the flashes: no sync there")
     table = [{k: v for k, v in x.items() if k in ("shift", "n_pairs", "rms_ms", "score")} for x in cands]
     return SyncResult(sync, a, b, fps, rate, c["shift"], np.stack([gv[jv], gm[jm]], axis=1), res_ms,
-                      ambiguous, table, spur_v, spur_m, int(grid.size - jv.size), warnings)
+                      ambiguous, table, spur_v, spur_m, int(grid.size - c["n_pairs"]), warnings)
 
 
-def reprojection_scorer(camera, mocap_points, mocap_frames, video_frames, observed_px):
-    """A scorer that projects mo-cap markers into the video and compares them to observations.
-
-    Parameters
-    ----------
-    camera : pop3d.camera.Camera
-    mocap_points : (T, M, 3) float64 world mm, NaN = missing.
-    mocap_frames : (T,) int, consecutive file frame numbers.
-    video_frames : (N,) int, video frames where markers were observed.
-    observed_px : (N, M, 2) float64 px, NaN where not observed.
-
-    Returns
-    -------
-    callable ``scorer(video_to_mocap) -> float``: median pixel distance (inf if nothing compares).
-    """
-    pts = np.asarray(mocap_points, float)
-    first = int(np.asarray(mocap_frames)[0])
-    obs = np.asarray(observed_px, float)
-    vf = np.asarray(video_frames, float)
-
-    def score(video_to_mocap) -> float:
-        proj = camera.project(interpolate_points(pts, first, video_to_mocap(vf)))
-        err = np.linalg.norm(proj - obs, axis=-1)
-        err = err[np.isfinite(err)]
-        return float(np.median(err)) if err.size else np.inf
-
-    return score
-
-
-def interpolate_points(points, first_frame: int, frames) -> np.ndarray:
-    """Linear interpolation of (T, M, 3) trajectories at fractional frame numbers -> (N, M, 3); NaN outside."""
-    f = np.asarray(frames, float) - first_frame
-    t = points.shape[0]
-    ok = np.isfinite(f) & (f >= 0) & (f <= t - 1)
-    i0 = np.clip(np.floor(np.where(ok, f, 0)).astype(int), 0, max(t - 2, 0))
-    w = (np.where(ok, f, 0) - i0)[:, None, None]
-    out = points[i0] * (1 - w) + points[np.minimum(i0 + 1, t - 1)] * w
-    out[~ok] = np.nan
-    return out
-
-
-def best_lag(scorer, video_to_mocap, lags_ms, rate: float):
-    """Score the sync shifted by each lag; the lag with the lowest score says how far off it is.
-
-    Parameters
-    ----------
-    scorer : callable from :func:`reprojection_scorer`.
-    video_to_mocap : callable, (N,) video frames -> (N,) mo-cap frames.
-    lags_ms : (L,) float, lags to try, ms (positive = mo-cap later).
-    rate : float, mo-cap rate, Hz.
-
-    Returns
-    -------
-    best : float, ms
-    scores : (L,) float64
-    """
-    lags = np.asarray(lags_ms, float)
-    scores = np.array([scorer(lambda f, d=d: video_to_mocap(f) + d * rate / 1e3) for d in lags])
-    return float(lags[int(np.argmin(scores))]), scores
-
-
-def write_sync_array(path, result: SyncResult):
+def write_sync_array(path, result: SyncResult, reach: int = 3, n_video_frames: int | None = None):
     """Write the dataset's ``SyncArray`` pickle: (video frames, mo-cap frames), both int64.
 
-    The video frames were chosen so that the fitted mo-cap frame is nearly an
-    integer; the largest rounding error (ms) is returned.
+    Each pair is the first lit video frame of a flash or up to ``reach`` frames
+    later (the LED is still lit for flashes of 0.15 s or more), whichever has
+    the fitted mo-cap frame closest to a whole number; ``reach=0`` keeps the
+    first lit frames; pairs never pass the video's last frame
+    (``n_video_frames - 1``). Returns the largest rounding of the mo-cap
+    frames, ms (at most ~1.7 ms with ``reach=3`` at 30 fps / 100 Hz, 5 ms with 0).
     """
     from pop3d.pickles import dump_pickle
 
-    video = _whole_frames(result.sync.video_frames, result.a, result.b)
+    video = result.sync.video_frames.astype(np.int64)
+    cand = video[:, None] + np.arange(reach + 1)[None, :]
+    exact = result.a + result.b * cand
+    off = np.abs(exact - np.rint(exact))
+    if n_video_frames is not None:
+        off[(cand > n_video_frames - 1) & (np.arange(reach + 1) > 0)] = np.inf
+    video = cand[np.arange(video.size), np.argmin(off, axis=1)]
     exact = result.a + result.b * video
     mocap = np.rint(exact).astype(np.int64)
     dump_pickle((video, mocap), path)
     return float(np.max(np.abs(mocap - exact)) / result.rate * 1e3)
-
-
-def _whole_frames(video, a, b, reach: int = 15):
-    """Video frames within ``reach`` of each flash where ``a + b f`` is nearly whole (inside the range)."""
-    lo = np.full(video.size, -reach)
-    hi = np.full(video.size, reach)
-    lo[0], hi[-1] = 0, 0
-    offsets = np.arange(-reach, reach + 1)
-    cand = video[:, None] + offsets[None, :]
-    frac = np.abs((a + b * cand) - np.rint(a + b * cand))
-    frac[(offsets[None, :] < lo[:, None]) | (offsets[None, :] > hi[:, None])] = np.inf
-    return cand[np.arange(video.size), np.argmin(frac, axis=1)].astype(np.int64)

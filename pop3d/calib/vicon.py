@@ -37,15 +37,36 @@ def _blank(row: list[str]) -> bool:
     return all(not c.strip() for c in row)
 
 
-def _find_sections(rows: list[list[str]]) -> dict[str, int]:
+class _Rows:
+    """Lines of a CSV file, split into cells only when looked at (files reach 100+ MB)."""
+
+    def __init__(self, text: str):
+        self.lines = text.splitlines()
+
+    def __len__(self) -> int:
+        return len(self.lines)
+
+    def __getitem__(self, i: int) -> list[str]:
+        return next(csv.reader([self.lines[i]]), [])
+
+    def head(self, i: int) -> tuple[str, bool]:
+        """First cell (stripped) and whether the rest of the line is empty."""
+        first, _, rest = self.lines[i].partition(",")
+        return first.strip(), not rest.strip(", \t")
+
+    def blank(self, i: int) -> bool:
+        return not self.lines[i].strip(", \t")
+
+
+def _find_sections(rows: _Rows) -> dict[str, int]:
     """Section name -> row index, for rows holding one word followed by a rate row."""
     found = {}
-    for i, row in enumerate(rows[:-1]):
-        cells = [c.strip() for c in row]
-        if cells and cells[0] and not any(cells[1:]) and not _is_number(cells[0]):
-            nxt = [c.strip() for c in rows[i + 1]]
-            if nxt and (_is_number(nxt[0]) or (nxt[0] and not any(nxt[1:]))):
-                found.setdefault(cells[0], i)
+    for i in range(len(rows) - 1):
+        first, alone = rows.head(i)
+        if first and alone and not _is_number(first):
+            nxt, nxt_alone = rows.head(i + 1)
+            if _is_number(nxt) or (nxt and nxt_alone):
+                found.setdefault(first, i)
     return found
 
 
@@ -84,7 +105,7 @@ def read_vicon_csv(path, rate: float | None = None) -> MocapData:
         text = path.read_text(encoding="utf-8-sig", errors="replace")
     except FileNotFoundError:
         raise FormatError(path, "file not found") from None
-    rows = list(csv.reader(io.StringIO(text)))
+    rows = _Rows(text)
     sections = _find_sections(rows)
     if "Trajectories" not in sections:
         have = ", ".join(sections) or "none"
@@ -97,7 +118,7 @@ def read_vicon_csv(path, rate: float | None = None) -> MocapData:
     labels, cols, hdr = _parse_header(path, rows, i + 2)
     start, scale = _parse_units(path, rows, hdr + 1, cols)
     end = start
-    while end < len(rows) and not _blank(rows[end]):
+    while end < len(rows) and not rows.blank(end):
         end += 1
     frames, points = _parse_data(path, rows, start, end, cols)
     return MocapData(labels, points * scale, frames, file_rate, source=str(path),
@@ -152,7 +173,7 @@ def _parse_data(path, rows, start, end, cols):
     import pandas as pd
 
     keep = np.concatenate([[0, 1], (cols[:, None] + np.arange(3)).ravel()])
-    body = "\n".join(",".join(r) for r in rows[start:end])
+    body = "\n".join(rows.lines[start:end])
     names = list(range(int(keep.max()) + 1))
     try:
         df = pd.read_csv(io.StringIO(body), header=None, names=names, usecols=list(keep),

@@ -85,6 +85,8 @@ def _propagate_args(p):
                         "(default: the workspace Data/)")
     p.add_argument("--clamp", action="store_true", help="clamp boxes to the image (not in the published data)")
     p.add_argument("--no-csv", action="store_true", help="write only the npz")
+    p.add_argument("--keep-suspect", action="store_true",
+                   help="keep mo-cap fits with residual > 5x the body's median (default: drop them, NaN)")
 
 
 def _ctx(args):
@@ -108,7 +110,8 @@ def _do(step, ctx, args, bar=None, cache=None):
         offset = args.time_offset if args.time_offset in ("auto", "none") else _number(args.time_offset)
         return steps.step_template(ctx, cache["store"], cache.get("poses"), args.sigma_px, offset, args.sync_model)
     prog = (lambda cam: bar.set_postfix_str(f"wrote {cam}")) if bar is not None else None
-    return steps.step_propagate(ctx, cache.get("poses"), args.templates, args.clamp, not args.no_csv, prog)
+    return steps.step_propagate(ctx, cache.get("poses"), args.templates, args.clamp, not args.no_csv, prog,
+                                args.keep_suspect)
 
 
 def _number(text):

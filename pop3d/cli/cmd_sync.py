@@ -34,6 +34,9 @@ def register(subparsers) -> None:
     p.add_argument("--check-camera", type=Path, help="calibration of this camera (any format)")
     p.add_argument("--camera", help="camera name inside --check-camera (default: the first)")
     p.add_argument("--check-points", type=Path, help="CSV frame,label,u_px,v_px of markers seen in the video")
+    p.add_argument("--reach", type=int, default=3,
+                   help="pairs may move up to this many lit frames past a flash onset so that the integer "
+                        "mo-cap frame is nearly exact (default 3; 0 = first lit frame)")
     p.add_argument("--out", type=Path, required=True, help="SyncArray pickle to write (e.g. T-Cam1-SyncArray.p)")
     p.add_argument("--plot", type=Path, help="PNG of both flash signals and the residuals")
     p.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
@@ -106,16 +109,25 @@ def run(args) -> int:
         scorer = ledsync.reprojection_scorer(cam, mocap.select(names), mocap.frames, frames, obs)
     elif args.check_camera or args.check_points:
         raise Pop3dError("--check-camera and --check-points go together")
-    res = ledsync.synchronise(v_on, m_on, fps, mocap.rate, scorer=scorer, shift=args.shift)
+    v_lead = -0.5 if ledsync.leading_flash(signal, args.threshold) else None
+    m_lead = mocap.frames[0] - 0.5 if ledsync.leading_flash(count, (args.on - args.off) / 2) else None
+    res = ledsync.synchronise(v_on, m_on, fps, mocap.rate, scorer=scorer, shift=args.shift,
+                              video_leading=v_lead, mocap_leading=m_lead)
+    for name, lead in (("video", v_lead), ("mo-cap", m_lead)):
+        if lead is not None:
+            res.warnings.append(f"the {name} starts during a flash: it is matched but not used in the fit")
     if scorer is not None:
         lag, _ = ledsync.best_lag(scorer, res.sync.video_to_mocap, np.arange(-200, 201, 10.0), mocap.rate)
         check = {"best_lag_ms": lag, "median_px": scorer(res.sync.video_to_mocap)}
-    err_ms = ledsync.write_sync_array(args.out, res)
+    if args.reach < 0:
+        raise Pop3dError("--reach must be >= 0")
+    err_ms = ledsync.write_sync_array(args.out, res, args.reach, signal.size)
     if args.plot:
         from pop3d.calib.plots import plot_sync
 
         plot_sync(res, signal, v_on, count, mocap.frames, m_on, args.plot, args.threshold)
     summary = {**res.summary(), "n_video_flashes": int(v_on.size), "n_mocap_flashes": int(m_on.size),
+               "video_starts_lit": v_lead is not None, "mocap_starts_lit": m_lead is not None,
                "rounding_ms": err_ms, "check": check, "written": str(args.out)}
     if args.json:
         from pop3d.cli import print_json

@@ -23,7 +23,8 @@ def register(subparsers) -> None:
                    help="write into this folder instead of <sequence>/POP3DAP_Data")
     p.add_argument("--force", action="store_true", help="remake existing proxies")
     p.add_argument("--threads", default="auto",
-                   help="decoder/encoder threads: auto (default) or a number (1 = leave a core free)")
+                   help="decoder/encoder threads: auto (default) or a number "
+                        "(1 leaves a core free)")
     p.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
     p.set_defaults(func=run_proxies)
 
@@ -93,9 +94,16 @@ def run_video_index(args) -> int:
     """Index videos and report what was found; exit code 0."""
     from pop3d.video.index import load_index, sidecar_path
 
+    from tqdm import tqdm
+
     records, lines = [], []
     for video in args.videos:
-        idx = load_index(video, rebuild=args.rebuild)
+        with tqdm(total=0, unit="B", unit_scale=True, desc=Path(video).name, file=sys.stderr,
+                  disable=None, leave=False) as bar:
+            def progress(done, total):
+                bar.total = total
+                bar.update(done - bar.n)
+            idx = load_index(video, rebuild=args.rebuild, progress=progress)
         keys = idx.key_indices
         gop = int(max(1, round(float(sum(keys[1:] - keys[:-1]) / max(1, len(keys) - 1)))))
         side = sidecar_path(video)

@@ -18,6 +18,8 @@ gets NaN when
 
 from __future__ import annotations
 
+import warnings
+
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -26,7 +28,8 @@ from ..errors import Pop3dError
 from ..geometry import matrix_to_quat, quat_to_matrix, slerp
 from .kabsch import kabsch
 
-__all__ = ["PoseSeries", "fit_poses", "poses_at_video_frames", "video_to_mocap", "smooth_poses", "template_markers", "marker_labels"]
+__all__ = ["PoseSeries", "fit_poses", "poses_at_video_frames", "video_to_mocap", "smooth_poses",
+           "suspect_fits", "drop_suspect", "template_markers", "marker_labels"]
 
 
 @dataclass
@@ -151,6 +154,28 @@ def fit_poses(mocap, templates: dict, species, birds=None, min_markers: int = 3)
     return PoseSeries(birds, bodies, frames, R, t, res, n, mocap_time=frames.copy(), problems=problems)
 
 
+def suspect_fits(poses: PoseSeries, factor: float = 5.0) -> np.ndarray:
+    """(T, B, NB) bool: valid fits whose residual exceeds ``factor`` x the body's median residual.
+
+    Marker swaps, wrong correspondences and displaced markers give residuals far
+    above the noise floor (median ~0.35 mm, 99th percentile ~0.6 mm for 0.3 mm
+    jitter), so 5x the median separates them from clean fits.
+    """
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        med = np.nanmedian(poses.residual, axis=0)
+    return poses.valid & (poses.residual > factor * np.maximum(med, 1e-6))
+
+
+def drop_suspect(poses: PoseSeries, factor: float = 5.0) -> tuple[PoseSeries, np.ndarray]:
+    """A copy with suspect fits (:func:`suspect_fits`) set to NaN, and the (T, B, NB) mask."""
+    bad = suspect_fits(poses, factor)
+    R, t = poses.R.copy(), poses.t.copy()
+    R[bad], t[bad] = np.nan, np.nan
+    return PoseSeries(list(poses.birds), list(poses.bodies), poses.frames, R, t, poses.residual,
+                      poses.n_markers, poses.mocap_time, list(poses.problems)), bad
+
+
 def smooth_poses(poses: PoseSeries, sigma_frames: float, suspect_factor: float = 5.0) -> PoseSeries:
     """Gaussian smoothing of the poses over time (normalised convolution, gaps kept).
 
@@ -166,10 +191,7 @@ def smooth_poses(poses: PoseSeries, sigma_frames: float, suspect_factor: float =
     if not sigma_frames:
         return poses
     valid = poses.valid
-    with np.errstate(invalid="ignore"), np.testing.suppress_warnings() as sup:
-        sup.filter(RuntimeWarning)
-        med = np.nanmedian(poses.residual, axis=0)
-    suspect = valid & (poses.residual > suspect_factor * np.maximum(med, 1e-6))
+    suspect = suspect_fits(poses, suspect_factor)
     ok = valid & ~suspect
     w = gaussian_filter1d(ok.astype(np.float64), sigma_frames, axis=0, mode="constant")
     t = gaussian_filter1d(np.where(ok[..., None], poses.t, 0.0), sigma_frames, axis=0, mode="constant")
@@ -197,8 +219,36 @@ def _rows_of(frames, m):
     return rows
 
 
+#: mo-cap frames per video frame assumed when nothing better is known: 100 Hz Vicon, 29.97 fps cameras
+NOMINAL_RATIO = 100.0 / (30000 / 1001)
+CLOCK_PPM = 50.0  #: prior uncertainty of a clock's true rate around its nominal rate, ppm
+
+
+def _clock_ratio(v, m, nominal: float | None = NOMINAL_RATIO) -> float:
+    """Mo-cap frames per video frame from the flashes, helped by the nominal rates.
+
+    Each flash pair is quantised (about 1 mo-cap frame RMS: up to a video frame late
+    in the video, up to a mo-cap frame in the mo-cap), so on a short sequence the
+    slope of a line through a few flashes is poor (29.97 and 30 fps differ by only
+    0.1%). The fitted slope is combined with ``nominal`` weighted by a 50 ppm prior,
+    unless it is more than 3 standard errors away from it (then the fit is used).
+    """
+    if len(v) < 2:
+        return float(nominal or NOMINAL_RATIO)
+    b_fit = float(np.polyfit(v, m, 1)[0])
+    if nominal is None:
+        return b_fit
+    se = np.sqrt((nominal**2 + 1.0) / 12.0) / np.sqrt(np.sum((v - v.mean()) ** 2))
+    if abs(nominal - b_fit) > 3 * se + nominal * CLOCK_PPM * 1e-6:
+        return b_fit
+    s0 = nominal * CLOCK_PPM * 1e-6
+    w_fit, w0 = 1 / se**2, 1 / s0**2
+    return float((w_fit * b_fit + w0 * nominal) / (w_fit + w0))
+
+
 def video_to_mocap(sync, frames, model: str = "auto", offset: float = 0.0, outside: str = "nan",
-                   limit: float = np.inf, problems: list | None = None) -> np.ndarray:
+                   limit: float = np.inf, problems: list | None = None,
+                   nominal_ratio: float | None = NOMINAL_RATIO) -> np.ndarray:
     """Fractional mo-cap frame numbers of video frames.
 
     Parameters
@@ -215,6 +265,8 @@ def video_to_mocap(sync, frames, model: str = "auto", offset: float = 0.0, outsi
     offset : float
         Mo-cap frames added (e.g. the offset estimated from the clicks by ``pop3d template``).
     outside, limit : as :meth:`pop3d.sync.SyncMap.video_to_mocap` (NaN outside the flashes by default).
+    nominal_ratio : float or None
+        Mo-cap rate / video rate expected (default 100 Hz / 29.97 fps), the prior of the line's slope.
     """
     f = np.asarray(frames, dtype=np.float64)
     m = sync.video_to_mocap(f, outside=outside, limit=limit)
@@ -223,7 +275,8 @@ def video_to_mocap(sync, frames, model: str = "auto", offset: float = 0.0, outsi
     if model != "piecewise":
         v = sync.video_frames.astype(np.float64)
         mm = np.asarray(sync.mocap_frames, np.float64)
-        b, a = np.polyfit(v, mm, 1)
+        b = _clock_ratio(v, mm, nominal_ratio)
+        a = float(np.mean(mm - b * v))
         off = np.abs(a + b * v - mm).max()
         if model == "line" or off <= 4.0:
             m = np.where(np.isfinite(m), a + b * f, np.nan)
@@ -235,7 +288,8 @@ def video_to_mocap(sync, frames, model: str = "auto", offset: float = 0.0, outsi
 
 def poses_at_video_frames(poses: PoseSeries, sync, n_frames: int | None = None,
                           outside: str = "nan", limit: float = np.inf, frames=None,
-                          model: str = "piecewise", offset: float = 0.0) -> PoseSeries:
+                          model: str = "piecewise", offset: float = 0.0,
+                          nominal_ratio: float | None = NOMINAL_RATIO) -> PoseSeries:
     """Interpolate mo-cap poses at the mo-cap time of each video frame.
 
     Parameters
@@ -252,7 +306,7 @@ def poses_at_video_frames(poses: PoseSeries, sync, n_frames: int | None = None,
         With "linear", extrapolate at most this many video frames.
     frames : (F,) int, optional
         Only these video frames (instead of 0..n_frames-1).
-    model, offset : see :func:`video_to_mocap`.
+    model, offset, nominal_ratio : see :func:`video_to_mocap`.
 
     Returns
     -------
@@ -263,7 +317,7 @@ def poses_at_video_frames(poses: PoseSeries, sync, n_frames: int | None = None,
     video = np.arange(F, dtype=np.float64) if frames is None else np.asarray(frames, np.float64)
     F = len(video)
     problems = list(poses.problems)
-    m = video_to_mocap(sync, video, model, offset, outside, limit, problems)
+    m = video_to_mocap(sync, video, model, offset, outside, limit, problems, nominal_ratio)
     rows = _rows_of(poses.frames, m)
     ok = np.isfinite(rows)
     r = np.where(ok, rows, 0.0)

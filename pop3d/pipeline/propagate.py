@@ -104,10 +104,13 @@ def world_points(R, t, body_pts, point_body) -> np.ndarray:
     out = np.empty((F, B, P, 3))
     for k in range(R.shape[2]):
         idx = np.flatnonzero(np.asarray(point_body) == k)
-        pts = np.ascontiguousarray(body_pts[:, idx].transpose(0, 2, 1))  # (B, 3, Pk)
-        X = np.matmul(R[:, :, k], pts)  # (F, B, 3, Pk)
-        X += t[:, :, k, :, None]
-        out[:, :, idx] = X.transpose(0, 1, 3, 2)
+        if len(idx) == 0:
+            continue
+        contiguous = idx[-1] - idx[0] + 1 == len(idx)
+        sel = slice(idx[0], idx[-1] + 1) if contiguous else idx
+        X = np.matmul(body_pts[None, :, sel], R[:, :, k].transpose(0, 1, 3, 2))  # (F, B, Pk, 3)
+        X += t[:, :, k, None, :]
+        out[:, :, sel] = X
     return out
 
 

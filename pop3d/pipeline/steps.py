@@ -19,6 +19,8 @@ Outputs (workspace, default ``<seq>/POP3DAP_Data``):
 
 from __future__ import annotations
 
+import warnings
+
 import csv
 import io
 from dataclasses import dataclass
@@ -34,7 +36,7 @@ from ..io.pipeline_files import (
 from ..workspace import Workspace
 from .annotations import AnnotationStore, read_annotations, read_reference_csv
 from .outputs import write_annotation, write_propagation_npz
-from .poses import PoseSeries, fit_poses, poses_at_video_frames, smooth_poses
+from .poses import PoseSeries, drop_suspect, fit_poses, poses_at_video_frames, smooth_poses
 from .propagate import body_points, propagate
 from .template import body_noise, read_template_json, solve_templates, write_template_json
 from .triangulate import Flag, triangulate_points
@@ -50,10 +52,32 @@ class Context:
     seq: object
     ws: Workspace
     markers: dict
+    _ratio: float = 0.0
+
+    def __post_init__(self):
+        self._ratio = self.nominal_ratio
 
     @property
     def trial(self) -> str:
         return self.seq.name
+
+    @property
+    def nominal_ratio(self) -> float:
+        """Mo-cap frames per video frame expected: 100 Hz over the video's frame rate (29.97 if unknown)."""
+        from .poses import NOMINAL_RATIO
+
+        for p in self.seq.video_paths:
+            if p is not None and Path(p).exists():
+                try:
+                    import av
+
+                    with av.open(str(p)) as c:
+                        rate = c.streams.video[0].average_rate
+                    if rate:
+                        return 100.0 / float(rate)
+                except Exception:  # noqa: BLE001 - an unreadable video only loses the prior
+                    pass
+        return NOMINAL_RATIO
 
     @property
     def n_frames(self) -> int:
@@ -187,9 +211,10 @@ def read_timing(ctx) -> dict:
 
 def _solve_at(ctx, poses, frames, xy, noise, offset, model, sigma, reject=True, suspect_factor=5.0):
     sp = ctx.seq.species
-    vp = poses_at_video_frames(poses, ctx.seq.sync[0], frames=frames, model=model, offset=offset)
-    with np.errstate(invalid="ignore"), np.testing.suppress_warnings() as sup:
-        sup.filter(RuntimeWarning)
+    vp = poses_at_video_frames(poses, ctx.seq.sync[0], frames=frames, model=model, offset=offset,
+                               nominal_ratio=ctx._ratio)
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
         med = np.nanmedian(poses.residual, axis=0)
     suspect = np.isfinite(vp.t[..., 0]) & (vp.residual > suspect_factor * np.maximum(med, 1e-6))
     vp.R[suspect] = np.nan
@@ -258,6 +283,7 @@ def step_template(ctx: Context, store=None, poses=None, sigma_click_px=None, tim
         offset, curve = (0.0 if time_offset in (None, "none") else float(time_offset)), {}
     sol, vp, suspect = _solve_at(ctx, poses, frames, xy, noise, offset, model, sigma_click_px)
     write_text(_timing_path(ctx), json.dumps({"model": model, "offset_mocap_frames": offset,
+                                              "nominal_ratio": ctx._ratio,
                                               "search": curve}, indent=1) + "\n")
     no_pose = ~np.isfinite(vp.t[..., 0]) & ~suspect
     problems = list(sol.problems) + [p for p in vp.problems if p.startswith("sync")]
@@ -313,9 +339,18 @@ def keypoint_templates(ctx: Context, folder=None) -> dict:
 
 # ----- propagation -------------------------------------------------------------------------
 def step_propagate(ctx: Context, poses=None, templates_dir=None, clamp: bool = False, write_csv: bool = True,
-                   progress=None) -> dict:
-    """Propagate to every video frame and camera; write ``Annotation/`` CSVs and the npz."""
+                   progress=None, keep_suspect: bool = False) -> dict:
+    """Propagate to every video frame and camera; write ``Annotation/`` CSVs and the npz.
+
+    Mo-cap fits with a residual above 5x their body's median (swaps, displaced
+    markers) are dropped (NaN) unless ``keep_suspect``: a wrong pose would give
+    wrong points for every keypoint of that body.
+    """
     poses = poses or load_poses(ctx)
+    n_suspect = 0
+    if not keep_suspect:
+        poses, bad = drop_suspect(poses)
+        n_suspect = int(bad.sum())
     sp, seq = ctx.seq.species, ctx.seq
     kt = keypoint_templates(ctx, templates_dir)
     bp = body_points(sp, seq.birds, ctx.markers, kt)
@@ -332,7 +367,8 @@ def step_propagate(ctx: Context, poses=None, templates_dir=None, clamp: bool = F
     timing = read_timing(ctx)
     for cams in groups.values():
         vp = poses_at_video_frames(poses, seq.sync[cams[0]], n_frames=F, model=timing["model"],
-                                   offset=timing["offset_mocap_frames"])
+                                   offset=timing["offset_mocap_frames"],
+                                   nominal_ratio=timing.get("nominal_ratio", ctx._ratio))
         pr = propagate(vp, bp, sp, [seq.cameras[c] for c in cams], clamp=clamp)
         for j, c in enumerate(cams):
             p3_per_cam[c], p2[c], vis[c], box[c] = pr.points3d, pr.points2d[j], pr.visible[j], pr.bbox[j]
@@ -348,4 +384,5 @@ def step_propagate(ctx: Context, poses=None, templates_dir=None, clamp: bool = F
     no_sync = ~np.isfinite(prop.points3d[..., 0]).any((1, 2))
     return {"frames": F, "birds": B, "cameras": C, "files": [str(p) for p in written + [npz]],
             "frames_without_any_pose": int(no_sync.sum()), "visible_fraction": float(vis.mean()),
-            "sync_groups": len(groups), "time_offset_mocap_frames": timing["offset_mocap_frames"]}
+            "sync_groups": len(groups), "time_offset_mocap_frames": timing["offset_mocap_frames"],
+            "suspect_mocap_fits_dropped": n_suspect}

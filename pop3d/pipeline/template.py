@@ -26,6 +26,8 @@ out of a second solve.
 
 from __future__ import annotations
 
+import warnings
+
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -70,6 +72,9 @@ def body_noise(marker_pts, residual, n_used) -> BodyNoise:
     marker_pts : (B, NB, M, 3) float64, template markers, body mm
     residual : (T, B, NB) float64, RMS fit residuals, mm (NaN = no fit)
     n_used : (T, B, NB) int, markers used per fit
+
+    Fits with fewer than 4 markers or a residual above 5x the body's median
+    (faults, not noise) are left out of the pooled estimate.
     """
     a = np.asarray(marker_pts, np.float64)
     c = a.mean(axis=2)
@@ -77,6 +82,10 @@ def body_noise(marker_pts, residual, n_used) -> BodyNoise:
     L = (np.einsum("bjmi,bjmi->bjm", q, q)[..., None, None] * np.eye(3)
          - np.einsum("bjmi,bjmk->bjmik", q, q)).sum(2)
     ok = np.isfinite(residual) & (n_used >= 4)
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        med = np.nanmedian(np.where(ok, residual, np.nan), axis=0)
+    ok &= residual <= 5.0 * med  # swaps / displaced markers are not noise (see poses.suspect_fits)
     n = np.where(ok, n_used, 0)
     ss = np.where(ok, residual**2 * n, 0.0).sum(0)
     dof = np.where(ok, 3 * n - 6, 0).sum(0)
@@ -146,8 +155,8 @@ def _click_sigma(clicks, cameras, outlier_px):
 def _initial(X_frames, R, t):
     """Median over frames of per-frame triangulations moved into the body frame."""
     pb = np.einsum("mfji,mfj->mfi", R, X_frames - t)
-    with np.errstate(invalid="ignore"), np.testing.suppress_warnings() as sup:
-        sup.filter(RuntimeWarning)
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
         p0 = np.nanmedian(pb, axis=1)
     return p0
 
@@ -205,7 +214,7 @@ def _gls(p, R, t, uv, obs, lenses, noise_b, sig_c, iterations=20):
 
 def solve_templates(clicks, R, t, keypoint_body, cameras, noise: BodyNoise, birds=None, keypoints=None,
                     frames=None, sigma_click_px: float | None = None, outlier_px: float = 10.0,
-                    max_condition: float = 1e8, max_uncertainty_mm: float = 5.0,
+                    max_condition: float = 1e8, max_uncertainty_mm: float = 4.0,
                     reject: bool = True) -> TemplateSolution:
     """Solve every keypoint template from all annotated frames and views.
 

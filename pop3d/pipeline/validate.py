@@ -7,7 +7,8 @@ Metrics (all on the workspace outputs):
   solver's 90% uncertainty ellipsoid;
 * ``propagation``: 2D RMSE (px) per camera and keypoint against the true 2D, over
   points that both have; 3D RMSE (mm) per keypoint; counted separately on frames
-  without an injected mo-cap fault (``GroundTruth/faults.csv``) and on all frames;
+  without an injected pose fault (``corrupted_pose`` / ``label_swap`` in
+  ``GroundTruth/faults.csv``; dropouts count as clean) and on all frames;
 * ``poses``: rotation (deg) and translation (mm) RMS error per body at the mo-cap
   frames, against the truth, and the same for an exact least-squares fit of the
   *true* marker template to the same noisy markers (ratio <= 1.2 is the target);
@@ -83,7 +84,7 @@ def _fault_frames(seq, F):
     if p.exists():
         with p.open() as fh:
             for row in csv.DictReader(fh):
-                if row.get("kind") == "corrupted_pose" and row["bird"] in seq.birds and int(row["frame"]) < F:
+                if row.get("kind") in ("corrupted_pose", "label_swap") and row["bird"] in seq.birds and int(row["frame"]) < F:
                     bad[int(row["frame"]), seq.birds.index(row["bird"])] = True
     return bad
 

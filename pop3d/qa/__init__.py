@@ -1,0 +1,13 @@
+"""Quality assurance: GESD outlier flags, detector-free flags, gaps and gap filling,
+pose variation and accuracy metrics (see docs/qa.md).
+
+Modules are imported on use; the most used entry points::
+
+    from pop3d.qa.gesd import gesd
+    from pop3d.qa.predictions import load_predictions
+    from pop3d.qa.report import run_qa, write_qa
+"""
+
+from .gesd import GesdResult, gesd
+
+__all__ = ["gesd", "GesdResult"]

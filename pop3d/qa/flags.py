@@ -178,7 +178,7 @@ def detector_flags(err, unsure, outlier, keypoint_body, n_bodies: int, posed, cf
     body_err = _body_median(err, onehot)                                   # (C, F, B, NB)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        score = np.nanmedian(np.where(vote, body_err, np.nan), axis=0)
+        score = _nanmedian_small(np.where(vote, body_err, np.nan), axis=0)
     low = posed & (n_testable < cfg.min_cameras) & ((n_unsure >= cfg.min_keypoints).any(0))
     low_score = n_unsure.sum(0) / np.maximum(per_body * err.shape[0], 1)
     return {"detector": (flagged, np.nan_to_num(score)), "low_likelihood": (low & ~flagged, low_score)}
@@ -209,7 +209,7 @@ def consensus_flags(err, keypoint_body, n_bodies: int, posed, cfg: FlagConfig, p
     enough = np.isfinite(per_cam).sum(0) >= cfg.min_cameras
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        stat = np.where(enough, np.nanmedian(per_cam, axis=0), np.nan)        # (F, B, NB)
+        stat = np.where(enough, _nanmedian_small(per_cam, axis=0), np.nan)    # (F, B, NB)
     mask = np.zeros(stat.shape, dtype=bool)
     for n in range(n_bodies):
         x = stat[:, :, n].ravel()
@@ -226,13 +226,23 @@ def consensus_flags(err, keypoint_body, n_bodies: int, posed, cfg: FlagConfig, p
     return mask & posed, np.nan_to_num(stat)
 
 
+def _nanmedian_small(x, axis: int) -> np.ndarray:
+    """Median ignoring NaN along a short axis (NaN where all are NaN); much faster than
+    ``np.nanmedian`` for axes of a few elements."""
+    x = np.sort(np.moveaxis(np.asarray(x, dtype=np.float64), axis, -1), axis=-1)   # NaN last
+    n = np.isfinite(x).sum(-1)
+    lo = np.take_along_axis(x, np.maximum((n - 1) // 2, 0)[..., None], -1)[..., 0]
+    hi = np.take_along_axis(x, np.maximum(n // 2, 0)[..., None], -1)[..., 0]
+    return np.where(n > 0, 0.5 * (lo + np.where(n > 1, hi, lo)), np.nan)
+
+
 def _body_median(err, onehot):
     """(C, F, B, NB) median normalised error over each body's tested keypoints."""
     out = []
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         for n in range(onehot.shape[1]):
-            out.append(np.nanmedian(err[..., onehot[:, n] == 1], axis=-1))
+            out.append(_nanmedian_small(err[..., onehot[:, n] == 1], axis=-1))
     return np.stack(out, axis=-1)
 
 
@@ -286,6 +296,20 @@ def _spike(step):
     return np.minimum(into, out)
 
 
+def _body_frames(body):
+    """(F, B, 3, 3) orthonormal frames (columns) from a body's first three points (NaN if missing).
+
+    The published points are rigid-body fits, so the frame turns exactly with the body.
+    """
+    a = body[:, :, 1] - body[:, :, 0]
+    b = body[:, :, 2] - body[:, :, 0]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        e1 = a / np.linalg.norm(a, axis=-1, keepdims=True)
+        e3 = np.cross(a, b)
+        e3 /= np.linalg.norm(e3, axis=-1, keepdims=True)
+    return np.stack([e1, np.cross(e3, e1), e3], axis=-1)
+
+
 def motion_flags(points3d, species, cfg: FlagConfig):
     """Implausible speed and angular speed (isolated jumps) per body part.
 
@@ -298,8 +322,6 @@ def motion_flags(points3d, species, cfg: FlagConfig):
     -------
     dict reason -> (mask (F, B, NB), score (F, B, NB)); speed mm/s, angular speed deg/s
     """
-    from pop3d.pipeline.kabsch import kabsch
-
     pts = np.asarray(points3d, dtype=np.float64)
     F, B = pts.shape[:2]
     NB = len(species.bodies)
@@ -312,10 +334,10 @@ def motion_flags(points3d, species, cfg: FlagConfig):
         body = pts[:, :, species.body_point_index(n)]                        # (F, B, Pn, 3)
         step = np.linalg.norm(np.diff(body.mean(2), axis=0), axis=-1) * cfg.fps
         speed[:, :, n] = _spike(step)
-        a, b = body[:-1].reshape(-1, *body.shape[2:]), body[1:].reshape(-1, *body.shape[2:])
-        fit = kabsch(a, b)
-        cosang = np.clip((np.trace(fit.R, axis1=-2, axis2=-1) - 1) / 2, -1, 1)
-        ang[:, :, n] = _spike((np.degrees(np.arccos(cosang)) * cfg.fps).reshape(F - 1, B))
+        frame = _body_frames(body)                                           # (F, B, 3, 3)
+        rel = np.einsum("fbji,fbjk->fbik", frame[:-1], frame[1:])
+        cosang = np.clip((np.trace(rel, axis1=-2, axis2=-1) - 1) / 2, -1, 1)
+        ang[:, :, n] = _spike(np.degrees(np.arccos(cosang)) * cfg.fps)
     with np.errstate(invalid="ignore"):
         return {"speed": (speed > cfg.max_speed_mm_s, np.nan_to_num(speed)),
                 "angular_speed": (ang > cfg.max_angular_speed_deg_s, np.nan_to_num(ang))}

@@ -7,7 +7,7 @@ A gap is a run of consecutive frames in which a bird's rigid body has no pose
 Filling works per point series on (F, B, P, 3) arrays:
 
 - ``linear``: straight line between the frames bounding the gap;
-- ``spline``: cubic spline through all tracked frames of the body (not-a-knot);
+- ``spline``: natural cubic spline through the 5 tracked frames on each side of the gap;
 - ``hybrid``: triangulated detector predictions inside the gap, optionally
   smoothed in time (running median, then running mean, ``smooth_frames``
   frames each) and corrected with the neighbouring mo-cap (the offset
@@ -193,8 +193,13 @@ def _fillable(miss: np.ndarray, max_gap: int | None) -> np.ndarray:
     return out.T
 
 
-def _fill_series(values: np.ndarray, fill: np.ndarray, method: str) -> np.ndarray:
-    """Interpolate the (F, S, 3) series at ``fill`` (F, S) frames from their finite frames."""
+def _fill_series(values: np.ndarray, fill: np.ndarray, method: str, anchors: int = 5) -> np.ndarray:
+    """Interpolate the (F, S, 3) series at ``fill`` (F, S) frames from their finite frames.
+
+    ``spline``: per gap, a natural cubic spline through the ``anchors`` tracked
+    frames on each side (a local fill, like mo-cap software's spline fill; a
+    spline through the whole trajectory overshoots across long gaps).
+    """
     out = values.copy()
     t = np.arange(values.shape[0], dtype=np.float64)
     for s in np.flatnonzero(fill.any(0)):
@@ -203,11 +208,24 @@ def _fill_series(values: np.ndarray, fill: np.ndarray, method: str) -> np.ndarra
         if ok.sum() < 2:
             continue
         if method == "spline" and ok.sum() >= 4:
-            out[at, s] = CubicSpline(t[ok], values[ok, s], axis=0)(t[at])
+            _spline_gaps(out, values, ok, fill[:, s], s, t, anchors)
         else:
             for k in range(3):
                 out[at, s, k] = np.interp(t[at], t[ok], values[ok, s, k])
     return out
+
+
+def _spline_gaps(out, values, ok, fill_s, s, t, anchors: int) -> None:
+    """Fill each gap of series ``s`` with a local natural cubic spline."""
+    known = np.flatnonzero(ok)
+    _, start, length = gap_runs(fill_s)
+    for a, n in zip(start, length):
+        i = np.searchsorted(known, a)
+        use = known[max(i - anchors, 0):i + anchors]
+        if use.size < 4 or use[0] >= a or use[-1] < a + n:
+            use = known
+        spline = CubicSpline(t[use], values[use, s], axis=0, bc_type="natural")
+        out[a:a + n, s] = spline(t[a:a + n])
 
 
 def _edge_offsets(mocap: np.ndarray, tri: np.ndarray, fill: np.ndarray, window: int) -> np.ndarray:

@@ -30,7 +30,6 @@ values are always refused.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np

@@ -125,8 +125,9 @@ def load_mocap_quality(seq, rows: str = "round") -> MocapQuality | None:
 
     Returns
     -------
-    MocapQuality, or None (with the reason in ``seq.problems``-style text via Pop3dError
-    never raised) when the raw tracking, templates or sync are missing.
+    MocapQuality, or None when the raw tracking, a marker template or the sync is
+    missing (the published dataset ships none of them); the QA report then says
+    that the residual and marker-distance flags were skipped.
     """
     from pop3d.io import pipeline_files as pf
 

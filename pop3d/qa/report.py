@@ -99,6 +99,10 @@ def run_qa(seq, predictions=None, mocap=None, cfg: FlagConfig | None = None) -> 
     table = flag_rows(flags, seq.birds, bodies)
     masks = {r: m for r, (m, _) in flags.items()}
     summary = _summary(seq, table, masks, cfg, problems, time.perf_counter() - t0)
+    if errors is not None:
+        from .rigidity import rigidity_report
+
+        summary["rigidity"] = rigidity_report(errors, sp.keypoint_names).summary(seq.birds)
     return QaResult(table, masks, errors, summary, problems)
 
 

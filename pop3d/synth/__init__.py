@@ -59,7 +59,7 @@ def _date(rng: np.random.Generator) -> str:
 
 def synthesize(out, birds: int = 3, seconds: float = 20.0, seed: int = 1, resolution=(3840, 2160),
                faults: float = 0.03, video: bool = True, species=None, progress: bool = True,
-               jitter=0.3, sigma_px: float = 3.0, sequence: int = 1) -> Path:
+               jitter=0.3, sigma_px: float = 3.0, sequence: int = 1, workers: int | None = None) -> Path:
     """Write a synthetic dataset root with one sequence and its ground truth.
 
     Parameters
@@ -88,6 +88,8 @@ def synthesize(out, birds: int = 3, seconds: float = 20.0, seed: int = 1, resolu
         Detector noise sigma for a typical bird at 4K, px.
     sequence : int
         Sequence number in the trial name and metadata.
+    workers : int, optional
+        Processes that render cameras in parallel (default: up to 2).
 
     Returns
     -------
@@ -95,12 +97,12 @@ def synthesize(out, birds: int = 3, seconds: float = 20.0, seed: int = 1, resolu
         The sequence folder ``OUT/PigeonNN/SequenceS_nNN_DDMMYYYY``.
     """
     return run_synthesis(out, birds, seconds, seed, resolution, faults, video, species, progress,
-                         jitter, sigma_px, sequence)[0]
+                         jitter, sigma_px, sequence, workers)[0]
 
 
 def run_synthesis(out, birds=3, seconds=20.0, seed=1, resolution=(3840, 2160), faults=0.03,
                   video=True, species=None, progress=True, jitter=0.3, sigma_px=3.0,
-                  sequence=1) -> tuple[Path, dict]:
+                  sequence=1, workers=None) -> tuple[Path, dict]:
     """:func:`synthesize`, also returning a JSON-ready summary (paths, counts, timings)."""
     from . import session as _session
 
@@ -116,7 +118,8 @@ def run_synthesis(out, birds=3, seconds=20.0, seed=1, resolution=(3840, 2160), f
                   seconds_requested=float(seconds), resolution=list(size), faults=float(faults),
                   video=bool(video), sigma_px_4k=float(sigma_px), jitter_mm=jit.tolist(),
                   species_source=sp.source)
-    seq_dir = _session.write(Path(out), session, rngs, video=video, progress=progress, params=params)
+    seq_dir = _session.write(Path(out), session, rngs, video=video, progress=progress, params=params,
+                             workers=workers)
     f = session.mocap.faults
     summary = SynthResult(
         root=str(Path(out)), sequence=str(seq_dir), trial=session.trial, birds=session.birds,

@@ -52,7 +52,7 @@ ROLE_ELLIPSOID = {
 # Marker post box (lo, hi) and allowed pair distances per role, mm.
 _MARKER_BOX = {
     TRUNK: ((-25.0, -20.0, 12.0), (25.0, 20.0, 35.0), (23.0, 47.0)),
-    HEAD: ((-14.0, -11.0, 22.0), (8.0, 11.0, 40.0), (17.0, 35.0)),
+    HEAD: ((-18.0, -14.0, 20.0), (12.0, 14.0, 46.0), (17.0, 35.0)),
     EXTRA: ((-25.0, -25.0, 10.0), (25.0, 25.0, 30.0), (15.0, 45.0)),
 }
 
@@ -118,7 +118,7 @@ def _draw_markers(n: int, role: str, rng: np.random.Generator, taken: list[np.nd
         dmax += 8.0 * (n - 4)
     sep, uniq = 2.5, 2.0
     for attempt in range(60):
-        cand = lo + (hi - lo) * rng.random((400, n, 3))
+        cand = lo + (hi - lo) * rng.random((1500, n, 3))
         d = _pair_dists(cand)
         ok = np.all((d >= dmin) & (d <= dmax), axis=1)
         if d.shape[1] > 1:
@@ -131,8 +131,8 @@ def _draw_markers(n: int, role: str, rng: np.random.Generator, taken: list[np.nd
             pick = cand[np.flatnonzero(ok)[0]]
             taken.append(np.sort(_pair_dists(pick)))
             return pick
-        if attempt % 10 == 9:
-            sep, uniq, dmin = sep * 0.7, uniq * 0.7, dmin * 0.85
+        if attempt % 15 == 14:
+            sep, uniq, dmin = sep * 0.8, uniq * 0.8, dmin * 0.9
     raise RuntimeError(f"could not draw a unique {n}-marker configuration")
 
 

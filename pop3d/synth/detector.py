@@ -15,6 +15,8 @@ Model, per camera, frame, bird and keypoint (truth = the true 2D point):
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pandas as pd
 
@@ -79,8 +81,8 @@ def simulate_detector(species, cams, true2d, visible, depth, scales, rng: np.ran
     partner = _partner(species)
     other = np.where(partner == np.arange(kp.size), (np.arange(kp.size) + 1) % max(kp.size, 1), partner)
     swap = t[:, :, :, other] + rng.normal(size=t.shape) * sigma[..., None]
-    with np.errstate(invalid="ignore"), np.testing.suppress_warnings() as sup:
-        sup.filter(RuntimeWarning)
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN birds (outside the image)
         lo, hi = np.nanmin(true2d, axis=3), np.nanmax(true2d, axis=3)
     grow = 0.3 * (hi - lo)
     anywhere = (lo - grow)[:, :, :, None] + rng.random(t.shape) * (hi - lo + 2 * grow)[:, :, :, None]

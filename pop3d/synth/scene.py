@@ -156,24 +156,24 @@ def ray_hits(d, A, c) -> np.ndarray:
 
     Parameters
     ----------
-    d : (..., R, 3) ray directions with z = 1 (depth = ray parameter).
-    A : (..., E, 3, 3), c : (..., E, 3), camera frame.
+    d : (n, R, 3) ray directions with z = 1 (depth = ray parameter).
+    A : (n, E, 3, 3), c : (n, E, 3), camera frame.
 
     Returns
     -------
-    (..., R, E) float64 depth, mm.
+    (n, R, E) float64 depth, mm.
     """
-    Ad = np.einsum("...eij,...rj->...rei", A, d)
-    a = np.einsum("...rei,...ri->...re", Ad, d)
-    b = np.einsum("...rei,...ei->...re", Ad, c)
-    cc = np.einsum("...ei,...eij,...ej->...e", c, A, c) - 1.0
-    disc = b * b - a * cc[..., None, :]
+    Ad = d[:, None] @ A  # (n, E, R, 3); A is symmetric
+    a = np.sum(Ad * d[:, None], axis=-1)
+    b = np.sum(Ad * c[:, :, None, :], axis=-1)
+    cc = np.sum((c[:, :, None, :] @ A)[:, :, 0] * c, axis=-1) - 1.0
+    disc = b * b - a * cc[..., None]
     with np.errstate(invalid="ignore"):
         s = (b - np.sqrt(disc)) / a
-    return np.where(disc >= 0, s, np.inf)
+    return np.swapaxes(np.where(disc >= 0, s, np.inf), 1, 2)
 
 
-def visibility(prims: Primitives, cam, points, chunk: int = 40) -> np.ndarray:
+def visibility(prims: Primitives, cam, points, chunk: int = 60) -> np.ndarray:
     """True visibility of points in one camera.
 
     Parameters
@@ -189,6 +189,7 @@ def visibility(prims: Primitives, cam, points, chunk: int = 40) -> np.ndarray:
     """
     N, B, P = points.shape[:3]
     keep = np.isin(prims.kind, (OPAQUE, MARKER))
+    reach = prims.axes[keep].max(-1)
     out = np.zeros((N, B, P), bool)
     for n0 in range(0, N, chunk):
         sl = slice(n0, min(n0 + chunk, N))
@@ -197,8 +198,24 @@ def visibility(prims: Primitives, cam, points, chunk: int = 40) -> np.ndarray:
         pc = cam.to_camera(points[sl]).reshape(sl.stop - sl.start, B * P, 3)
         z = pc[..., 2]
         d = pc / z[..., None]
-        depth = ray_hits(d, A, c)
-        hidden = np.any((depth > 1.0) & (depth < z[..., None] - VIS_TOL_MM), axis=-1)
+        cz = np.maximum(c[..., 2], 1.0)
+        # cull: ellipsoids whose bounding sphere cannot cover the ray, or lie behind the point
+        du = d[:, :, None, :2] - (c[..., :2] / cz[..., None])[:, None]
+        rad = 1.2 * reach / cz
+        cand = (np.sum(du * du, axis=-1) < (rad * rad)[:, None]) \
+            & ((cz - reach)[:, None, :] < (z - VIS_TOL_MM)[..., None])
+        ni, ri, ei = np.nonzero(cand)
+        dd, Ae, ce = d[ni, ri], A[ni, ei], c[ni, ei]
+        Ad = (Ae @ dd[:, :, None])[..., 0]
+        a = np.sum(Ad * dd, -1)
+        b = np.sum(Ad * ce, -1)
+        cc = np.sum((Ae @ ce[:, :, None])[..., 0] * ce, -1) - 1.0
+        disc = b * b - a * cc
+        with np.errstate(invalid="ignore"):
+            depth = (b - np.sqrt(disc)) / a
+        occl = (disc >= 0) & (depth > 1.0) & (depth < z[ni, ri] - VIS_TOL_MM)
+        hidden = np.zeros(z.shape, bool)
+        hidden[ni[occl], ri[occl]] = True
         out[sl] = (~hidden & (z > 1.0)).reshape(-1, B, P)
     px = project_cv(cam, points, float32=False)
     with np.errstate(invalid="ignore"):

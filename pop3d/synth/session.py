@@ -88,6 +88,10 @@ def simulate(sp, n_birds, seconds, size, faults, jitter, sigma_px, rngs, date, s
 _JOB: dict = {}
 
 
+def _init_job(args) -> None:
+    _JOB["args"] = args
+
+
 def _render_camera(i: int) -> dict:
     """Render and encode camera ``i`` of the session in ``_JOB`` (runs in a worker)."""
     import cv2
@@ -119,24 +123,28 @@ def _render(seq_dir: Path, s: Session, rng, progress: bool, workers: int | None 
 
     from .render import floor_texture
 
-    _JOB["args"] = (seq_dir, s, floor_texture(rng), progress)
+    args = (seq_dir, s, floor_texture(rng), progress)
     n_cams = len(s.cams)
     if workers is None:
         workers = min(2, os.cpu_count() or 1)
-    try:
-        if workers > 1 and "fork" in mp.get_all_start_methods():
-            from concurrent.futures import ProcessPoolExecutor
+    if workers > 1:
+        from concurrent.futures import ProcessPoolExecutor
 
-            with ProcessPoolExecutor(min(workers, n_cams), mp_context=mp.get_context("fork")) as ex:
-                infos = list(ex.map(_render_camera, range(n_cams)))
-        else:
+        # spawn, not fork: a forked child can inherit a lock held by a BLAS/OpenCV thread
+        with ProcessPoolExecutor(min(workers, n_cams), mp_context=mp.get_context("spawn"),
+                                 initializer=_init_job, initargs=(args,)) as ex:
+            infos = list(ex.map(_render_camera, range(n_cams)))
+    else:
+        _init_job(args)
+        try:
             infos = [_render_camera(i) for i in range(n_cams)]
-    finally:
-        _JOB.clear()
+        finally:
+            _JOB.clear()
     return {cam.name: info for cam, info in zip(s.cams, infos)}
 
 
-def write(root: Path, s: Session, rngs, video: bool, progress: bool, params: dict) -> Path:
+def write(root: Path, s: Session, rngs, video: bool, progress: bool, params: dict,
+          workers: int | None = None) -> Path:
     """Write the session under the dataset root ``root``; returns the sequence folder."""
     tick = time.perf_counter()
     sp = s.species
@@ -147,7 +155,7 @@ def write(root: Path, s: Session, rngs, video: bool, progress: bool, params: dic
     render_info = {}
     if video:
         tick = time.perf_counter()
-        render_info = _render(seq_dir, s, rngs["render"], progress)
+        render_info = _render(seq_dir, s, rngs["render"], progress, workers)
         s.timings["render_s"] = time.perf_counter() - tick
     params = dict(params, **_truth_params(s, render_info))
     write_ground_truth(seq_dir, s.trial, sp, s.birds, s.cams, s.truth, s.poses_video, s.poses_mocap,

@@ -6,9 +6,11 @@ packet timestamps), never time x fps. See ``docs/video.md``.
 
 from pop3d.video.cache import FrameCache
 from pop3d.video.index import VideoIndex, build_index, load_index
+from pop3d.video.proxy import ProxyCancelled, find_proxy, make_proxies, make_proxy
 from pop3d.video.reader import VideoReader, convert_frame
 from pop3d.video.testvideo import read_barcode, write_test_video
 from pop3d.video.worker import DecodeWorker
 
 __all__ = ["FrameCache", "VideoIndex", "build_index", "load_index", "VideoReader",
-           "convert_frame", "read_barcode", "write_test_video", "DecodeWorker"]
+           "convert_frame", "read_barcode", "write_test_video", "DecodeWorker", "make_proxy",
+           "make_proxies", "find_proxy", "ProxyCancelled"]

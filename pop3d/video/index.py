@@ -17,6 +17,7 @@ from __future__ import annotations
 import hashlib
 import os
 from dataclasses import dataclass
+from functools import cached_property
 from fractions import Fraction
 from pathlib import Path
 
@@ -73,7 +74,7 @@ class VideoIndex:
         """Number of frames F."""
         return int(self.pts.size)
 
-    @property
+    @cached_property
     def key_indices(self) -> np.ndarray:
         """Frame indices of the keyframes; (NK,) int64, ascending."""
         return np.flatnonzero(self.keyframe)

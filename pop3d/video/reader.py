@@ -174,7 +174,8 @@ class VideoReader:
             if idx == n:
                 return
 
-    def frames(self, start: int = 0, stop: int | None = None) -> Iterator[tuple[int, av.VideoFrame]]:
+    def frames(self, start: int = 0,
+               stop: int | None = None) -> Iterator[tuple[int, av.VideoFrame]]:
         """Yield ``(n, frame)`` for n in ``start..stop-1``, decoding sequentially."""
         stop = self.n_frames if stop is None else min(stop, self.n_frames)
         if start >= stop:

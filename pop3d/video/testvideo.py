@@ -96,7 +96,8 @@ def render_test_frame(n: int, size: tuple[int, int], noise: int = 0) -> np.ndarr
     (tw, th), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, thick)
     org = (max(0, (w - tw) // 2), band + (h - band + th) // 2)
     cv2.rectangle(img, (org[0] - 4, org[1] - th - 4), (org[0] + tw + 4, org[1] + 8), (0, 0, 0), -1)
-    cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), thick, cv2.LINE_AA)
+    cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), thick,
+                cv2.LINE_AA)
     return img
 
 
@@ -123,15 +124,16 @@ def read_barcode(image: np.ndarray) -> int:
         or a corrupted one).
     """
     img = np.asarray(image)
-    grey = img.mean(axis=2) if img.ndim == 3 else img.astype(np.float64)
-    h, w = grey.shape
+    h, w = img.shape[:2]
     band = max(4, int(round(_BAND * h)))
     y0, y1 = band // 4, max(band // 4 + 1, (3 * band) // 4)
+    rows = img[y0:y1:max(1, (y1 - y0) // 4)].astype(np.float64)  # a few rows suffice
+    grey = rows.mean(axis=2) if rows.ndim == 3 else rows
     edges = _cell_edges(w)
     values = []
     for x0, x1 in zip(edges[:-1], edges[1:]):
         q = (x1 - x0) // 4
-        cell = grey[y0:y1, x0 + q : max(x0 + q + 1, x1 - q)]
+        cell = grey[:, x0 + q : max(x0 + q + 1, x1 - q)]
         values.append(1 if cell.mean() > 127.5 else 0)
     cells = np.array(values)
     bits = cells[2 : 2 + BARCODE_BITS]

@@ -47,7 +47,8 @@ class DecodeWorker:
     camera : int
         Camera number passed back to the callbacks.
     on_frame : callable(camera, index, image), optional
-        Receives requested view-size frames; image (H, W, 3) uint8.
+        Receives requested view-size frames; image (H, W, 3) uint8. It may
+        arrive for a frame the user has already left: compare ``index``.
     on_full : callable(camera, index, image), optional
         Receives full-resolution frames asked for with :meth:`request_full`.
     on_error : callable(camera, index, exception), optional
@@ -66,6 +67,10 @@ class DecodeWorker:
         Decoder threads: ``"auto"`` for a single view, 1 when four run at once.
     index : VideoIndex, optional
         Prebuilt frame index (else loaded from the sidecar).
+    prefetch : bool
+        Fill the read-ahead window when idle. False decodes only what is
+        requested (e.g. a second worker on the original video that serves
+        :meth:`request_full` for the focused view while the others use proxies).
 
     Raises
     ------
@@ -78,11 +83,12 @@ class DecodeWorker:
                  view_size: tuple[int, int] | None = None, format: str = "rgb24",
                  cache_frames: int = 300, full_cache_frames: int = 4, read_ahead: int = 30,
                  read_behind: int = 30, threads: str | int = "auto",
-                 index: VideoIndex | None = None):
+                 index: VideoIndex | None = None, prefetch: bool = True):
         self.path, self.camera, self.format = Path(path), camera, format
         self.on_frame, self.on_full, self.on_error = on_frame, on_full, on_error
         self.read_ahead, self.read_behind = int(read_ahead), int(read_behind)
-        if cache_frames < self.read_ahead + self.read_behind + 1:
+        self.prefetch = bool(prefetch)
+        if self.prefetch and cache_frames < self.read_ahead + self.read_behind + 1:
             raise ValueError(f"cache_frames={cache_frames} must hold the read-ahead window "
                              f"({self.read_ahead} + {self.read_behind} + 1 frames)")
         self.cache = FrameCache(cache_frames)
@@ -152,6 +158,7 @@ class DecodeWorker:
         """Ask for frame ``n`` at full resolution (``on_full`` delivers it if not cached)."""
         n = self._clip(n)
         img = self.full_cache.get(n)
+        self.full_cache.cursor = n
         if img is None:
             with self._cond:
                 self._bad.pop(n, None)
@@ -213,10 +220,11 @@ class DecodeWorker:
 
     def _prefetch_target(self) -> int | None:  # lock held
         """The most useful uncached frame near the cursor, or None."""
+        if not self.prefetch:
+            return None
         c, d = self._cursor, self._direction
-        first = self.read_ahead
-        second = self.read_behind
-        order = [c] + [c + d * i for i in range(1, first + 1)] + [c - d * i for i in range(1, second + 1)]
+        order = ([c] + [c + d * i for i in range(1, self.read_ahead + 1)]
+                 + [c - d * i for i in range(1, self.read_behind + 1)])
         for n in order:
             if 0 <= n < self.n_frames and n not in self.cache and n not in self._bad:
                 return n
@@ -228,9 +236,9 @@ class DecodeWorker:
                 return True
             if job == "prefetch":
                 return self._pending is not None or self._pending_full is not None
-            if job == "view":
-                return self._pending is not None and self._pending != target
-            return self._pending is not None
+            # a newer request for another frame wins; one for the same frame waits
+            return ((self._pending is not None and self._pending != target)
+                    or (job == "full" and self._pending_full not in (None, target)))
 
     # -- the thread ---------------------------------------------------------------
     def _run(self, threads, index) -> None:
@@ -290,21 +298,29 @@ class DecodeWorker:
 
     def _decode(self, kind: str, n: int) -> np.ndarray | None:
         """Decode up to frame ``n``, caching window frames on the way; None if superseded."""
+        cached = (self.full_cache if kind == "full" else self.cache).get(n)
+        if cached is not None:  # e.g. the same frame requested twice
+            return cached
         with self._cond:
             size, gen = self._view_size, self._generation
             lo, hi = self._window()
+            # keep passing frames while filling the window or stepping backward; a forward
+            # jump delivers its target first (read-ahead fills in behind it afterwards)
+            keep = kind == "prefetch" or self._direction < 0
         for idx, frame in self._reader.walk(n):
             if idx == n:
                 if kind == "full":
                     image = convert_frame(frame, None, self.format)
                     self.full_cache.put(n, image)
+                    if n not in self.cache:  # the view image comes almost for free
+                        self._store(n, convert_frame(frame, size, self.format), gen)
                     return image
                 image = self.cache.get(n)
                 if image is None:
                     image = convert_frame(frame, size, self.format)
                     self._store(n, image, gen)
                 return image if gen == self._generation else None
-            if lo <= idx <= hi and idx not in self.cache:
+            if keep and lo <= idx <= hi and idx not in self.cache:
                 self._store(idx, convert_frame(frame, size, self.format), gen)
             if self._superseded(kind, n):
                 return None

@@ -1,0 +1,259 @@
+"""AnnotationPanel: bird and keypoint picker, frames to annotate, template building and propagation.
+
+* Bird (combo) and keypoint (list; keys 1-9 pick the first nine): the list shows
+  each keypoint's live status in the current frame (views clicked, residual).
+* Not visible / Delete act on the current keypoint in the last view clicked.
+* Frames: the annotated frames of the bird (a tick = used for the template:
+  untick to reject a frame) and suggested frames (:func:`pop3d.review.suggest.suggest_frames`);
+  double click jumps there.
+* Template: built from the ticked frames in the background
+  (:func:`pop3d.pipeline.steps.step_template`), saved per bird in the workspace
+  (``Data/<bird>.template.json``, reusable for every sequence of the same bird-day:
+  "Templates from..." picks another sequence's ``Data`` folder); the table shows
+  each keypoint's uncertainty (mm) and the clicks that disagree.
+* Propagate runs :func:`pop3d.pipeline.steps.step_propagate` in the background;
+  the views update when it is done.
+
+The panel holds no data: it reads the document and calls the :class:`~app.part2.Part2` actions.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from PySide6 import QtCore, QtGui, QtWidgets
+
+__all__ = ["AnnotationPanel"]
+
+
+def _swatch(rgb) -> QtGui.QIcon:
+    pm = QtGui.QPixmap(12, 12)
+    pm.fill(QtGui.QColor(*rgb))
+    return QtGui.QIcon(pm)
+
+
+class AnnotationPanel(QtWidgets.QWidget):
+    """The annotation dock's contents.
+
+    Parameters
+    ----------
+    part2 : app.part2.Part2
+    """
+
+    def __init__(self, part2, parent=None) -> None:
+        super().__init__(parent)
+        self.part2 = part2
+        self.ctrl = part2.controller
+        self.doc = part2.doc
+        self.session = part2.window.session
+        self.suggested: list[int] = []
+        self.rejected_frames: set[int] = set()
+        lay = QtWidgets.QVBoxLayout(self)
+        lay.setContentsMargins(4, 4, 4, 4)
+        lay.addLayout(self._build_picker())
+        lay.addWidget(self._build_keypoints(), 3)
+        lay.addLayout(self._build_point_buttons())
+        lay.addWidget(self._build_frames(), 2)
+        lay.addWidget(self._build_template(), 3)
+        self.ctrl.live_changed.connect(self._on_live)
+        self.ctrl.selection_changed.connect(self._sync_selection)
+        self.doc.annotations.changed.connect(lambda *_: self._fill_frames())
+        self._fill_frames()
+        self._on_live(self.ctrl.live)
+
+    # ------------------------------------------------------------ building
+    def _build_picker(self):
+        row = QtWidgets.QHBoxLayout()
+        self.bird_box = QtWidgets.QComboBox(self)
+        self.bird_box.addItems(list(self.session.birds))
+        self.bird_box.currentIndexChanged.connect(self._on_bird)
+        self.enable_box = QtWidgets.QCheckBox("clicks annotate", self)
+        self.enable_box.setChecked(True)
+        self.enable_box.toggled.connect(lambda on: setattr(self.ctrl, "enabled", bool(on)))
+        row.addWidget(QtWidgets.QLabel("Bird", self))
+        row.addWidget(self.bird_box, 1)
+        row.addWidget(self.enable_box)
+        return row
+
+    def _build_keypoints(self):
+        self.kp_list = QtWidgets.QListWidget(self)
+        for k, kp in enumerate(self.ctrl.species.keypoints):
+            key = f"{k + 1}  " if k < 9 else "   "
+            item = QtWidgets.QListWidgetItem(_swatch(kp.rgb), f"{key}{kp.name}")
+            self.kp_list.addItem(item)
+        self.kp_list.currentRowChanged.connect(lambda r: self.ctrl.set_keypoint(r) if r >= 0 else None)
+        self.kp_list.setCurrentRow(self.ctrl.keypoint)
+        return self.kp_list
+
+    def _build_point_buttons(self):
+        row = QtWidgets.QHBoxLayout()
+        self.hidden_button = QtWidgets.QPushButton("Not visible (N)", self)
+        self.hidden_button.clicked.connect(lambda: self.ctrl.mark_not_visible())
+        self.delete_button = QtWidgets.QPushButton("Delete (Del)", self)
+        self.delete_button.clicked.connect(lambda: self.ctrl.delete())
+        self.camera_label = QtWidgets.QLabel("", self)
+        for w in (self.hidden_button, self.delete_button, self.camera_label):
+            row.addWidget(w)
+        return row
+
+    def _build_frames(self):
+        box = QtWidgets.QGroupBox("Frames (tick = use for the template; double click = go)", self)
+        lay = QtWidgets.QVBoxLayout(box)
+        self.frame_list = QtWidgets.QListWidget(box)
+        self.frame_list.itemDoubleClicked.connect(self._go_to_item)
+        self.frame_list.itemChanged.connect(self._on_frame_ticked)
+        row = QtWidgets.QHBoxLayout()
+        self.suggest_button = QtWidgets.QPushButton("Suggest frames", box)
+        self.suggest_button.clicked.connect(self.suggest)
+        self.n_suggest = QtWidgets.QSpinBox(box)
+        self.n_suggest.setRange(1, 100)
+        self.n_suggest.setValue(8)
+        row.addWidget(self.suggest_button)
+        row.addWidget(self.n_suggest)
+        lay.addWidget(self.frame_list)
+        lay.addLayout(row)
+        return box
+
+    def _build_template(self):
+        box = QtWidgets.QGroupBox("Template (body frame) and propagation", self)
+        lay = QtWidgets.QVBoxLayout(box)
+        row = QtWidgets.QHBoxLayout()
+        self.template_button = QtWidgets.QPushButton("Build template", box)
+        self.template_button.clicked.connect(lambda: self.part2.build_template())
+        self.propagate_button = QtWidgets.QPushButton("Propagate", box)
+        self.propagate_button.clicked.connect(lambda: self.part2.propagate())
+        self.reuse_button = QtWidgets.QPushButton("Templates from...", box)
+        self.reuse_button.clicked.connect(self._choose_templates)
+        for w in (self.template_button, self.propagate_button, self.reuse_button):
+            row.addWidget(w)
+        self.template_table = QtWidgets.QTableWidget(0, 5, box)
+        self.template_table.setHorizontalHeaderLabels(["keypoint", "uncert. mm", "views", "frames", "disagreeing clicks"])
+        self.template_table.horizontalHeader().setStretchLastSection(True)
+        self.template_table.verticalHeader().setVisible(False)
+        self.template_table.itemDoubleClicked.connect(self._go_to_disagreeing)
+        self.template_label = QtWidgets.QLabel("", box)
+        self.template_label.setWordWrap(True)
+        lay.addLayout(row)
+        lay.addWidget(self.template_table)
+        lay.addWidget(self.template_label)
+        return box
+
+    # ------------------------------------------------------------ frames
+    def annotated_frames(self, bird: int | None = None) -> list[int]:
+        """Frames with at least one entry for ``bird`` (default: the current one)."""
+        b = self.ctrl.bird if bird is None else bird
+        frames, _, st = self.doc.annotations.arrays()
+        return [int(f) for i, f in enumerate(frames) if st[:, i, b].any()]
+
+    def template_frames(self) -> list[int]:
+        """Annotated frames (any bird) that are ticked for the template."""
+        return [f for f in self.doc.annotations.frames() if f not in self.rejected_frames]
+
+    def _fill_frames(self) -> None:
+        self.frame_list.blockSignals(True)
+        self.frame_list.clear()
+        for f in self.annotated_frames():
+            item = QtWidgets.QListWidgetItem(f"frame {f}  (annotated)")
+            item.setData(QtCore.Qt.ItemDataRole.UserRole, f)
+            item.setFlags(item.flags() | QtCore.Qt.ItemFlag.ItemIsUserCheckable)
+            item.setCheckState(QtCore.Qt.CheckState.Unchecked if f in self.rejected_frames
+                               else QtCore.Qt.CheckState.Checked)
+            self.frame_list.addItem(item)
+        done = set(self.annotated_frames())
+        for f in self.suggested:
+            if f not in done:
+                item = QtWidgets.QListWidgetItem(f"frame {f}  (suggested)")
+                item.setData(QtCore.Qt.ItemDataRole.UserRole, f)
+                item.setForeground(QtGui.QColor(120, 170, 255))
+                self.frame_list.addItem(item)
+        self.frame_list.blockSignals(False)
+
+    def suggest(self) -> list[int]:
+        """Suggest frames for the current bird (diverse orientations, seen well)."""
+        from pop3d.review.suggest import suggest_frames
+
+        s = self.session
+        sug = suggest_frames(s.points3d, s.cameras, s.species, self.ctrl.bird, n=self.n_suggest.value(),
+                             annotated=self.annotated_frames())
+        self.suggested = sug.frames.tolist()
+        self._fill_frames()
+        return self.suggested
+
+    def _go_to_item(self, item) -> None:
+        self.session.playhead.frame = int(item.data(QtCore.Qt.ItemDataRole.UserRole))
+
+    def _on_frame_ticked(self, item) -> None:
+        f = int(item.data(QtCore.Qt.ItemDataRole.UserRole))
+        if item.checkState() == QtCore.Qt.CheckState.Checked:
+            self.rejected_frames.discard(f)
+        else:
+            self.rejected_frames.add(f)
+
+    # ------------------------------------------------------------ template
+    def show_template(self, summary: dict) -> None:
+        """Fill the table from a :func:`~pop3d.pipeline.steps.step_template` summary."""
+        bird = self.session.birds[self.ctrl.bird]
+        unc = summary.get("uncertainty_mm", {}).get(bird, {})
+        dis = [d for d in summary.get("disagreeing", []) if d["bird"] == bird]
+        names = list(self.ctrl.species.keypoint_names)
+        t = self.template_table
+        t.setRowCount(len(names))
+        for r, name in enumerate(names):
+            u = unc.get(name)
+            bad = [d for d in dis if d["keypoint"] == name]
+            cells = [name, "not placed" if u is None else f"{u:.2f}", "", "",
+                     "; ".join(f"{d['camera']} f{d['frame']} ({d['residual_px']:.1f} px)" for d in bad)]
+            for c, text in enumerate(cells):
+                item = QtWidgets.QTableWidgetItem(text)
+                item.setFlags(item.flags() & ~QtCore.Qt.ItemFlag.ItemIsEditable)
+                if bad:
+                    item.setData(QtCore.Qt.ItemDataRole.UserRole, int(bad[0]["frame"]))
+                    item.setForeground(QtGui.QColor(255, 120, 90))
+                t.setItem(r, c, item)
+        info = summary.get("n_views_frames", {}).get(bird, {})
+        for r, name in enumerate(names):
+            if name in info:
+                t.item(r, 2).setText(str(info[name][0]))
+                t.item(r, 3).setText(str(info[name][1]))
+        self.template_label.setText(
+            f"click noise {summary.get('sigma_click_px', float('nan')):.2f} px; placed {summary.get('placed')} of "
+            f"{summary.get('keypoints')} keypoints; saved per bird in {self.doc.root / 'Data'}")
+
+    def _go_to_disagreeing(self, item) -> None:
+        f = item.data(QtCore.Qt.ItemDataRole.UserRole)
+        if f is not None:
+            self.session.playhead.frame = int(f)
+
+    def _choose_templates(self) -> None:
+        folder = QtWidgets.QFileDialog.getExistingDirectory(self, "Data folder with <bird>.template.json "
+                                                            "of the same bird-day")
+        if folder:
+            self.part2.templates_dir = folder
+            self.template_label.setText(f"propagation uses the templates in {folder}")
+
+    # ------------------------------------------------------------ handlers
+    def _on_bird(self, index: int) -> None:
+        if index >= 0 and index != self.ctrl.bird:
+            self.ctrl.set_bird(index)
+            self._fill_frames()
+
+    def _sync_selection(self) -> None:
+        if self.kp_list.currentRow() != self.ctrl.keypoint:
+            self.kp_list.setCurrentRow(self.ctrl.keypoint)
+        if self.bird_box.currentIndex() != self.ctrl.bird:
+            self.bird_box.setCurrentIndex(self.ctrl.bird)
+        self.camera_label.setText(f"view: {self.session.cameras[self.ctrl.active_camera].name}")
+
+    def _on_live(self, live) -> None:
+        if live is None:
+            return
+        b = self.ctrl.bird
+        names = self.ctrl.species.keypoint_names
+        for k in range(self.kp_list.count()):
+            key = f"{k + 1}  " if k < 9 else "   "
+            n_hidden = sum(self.doc.annotations.get(c, live.frame, b, k) == "not_visible"
+                           for c in range(len(self.session.cameras)))
+            status = live.describe(b, k) if np.isfinite(live.clicks[:, b, k, 0]).any() else "not clicked"
+            if n_hidden:
+                status += f", not visible in {n_hidden}"
+            self.kp_list.item(k).setText(f"{key}{names[k]}   [{status}]")
+        self._sync_selection()

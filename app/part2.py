@@ -1,0 +1,428 @@
+"""Part 2 of the app: annotation, templates, propagation, QA review, verdicts, export, wizards.
+
+:func:`install` adds everything to an existing :class:`~app.main_window.MainWindow`:
+
+* an **Annotate** dock (:class:`~app.annotation_panel.AnnotationPanel`) and the
+  :class:`~app.annotation_controller.AnnotationController` over the video views;
+* a **Review** dock (:class:`~app.review_panel.ReviewPanel`);
+* a job bar in the status bar (:class:`~app.job_runner.JobBar`): propagation,
+  template building, QA and gap filling run in the background with Cancel;
+* menus and shortcuts: Edit (Undo Ctrl+Z, Redo Ctrl+Shift+Z / Ctrl+Y, Save Ctrl+S,
+  keypoints 1-9, Not visible N, Delete Del), Annotate (Build template Ctrl+T,
+  Propagate Ctrl+P, Suggest frames), Review (Accept A, Reject R, Fix X, Run QA,
+  Fill gaps), Tools (Export, Species editor, New recording).
+
+All edits live in a :class:`pop3d.review.document.EditDocument` in the
+session's workspace: journaled before they are applied, recovered on the next
+start after a crash.
+"""
+
+from __future__ import annotations
+
+import logging
+import tempfile
+from pathlib import Path
+
+import numpy as np
+from PySide6 import QtCore, QtGui, QtWidgets
+
+from pop3d.review.document import EditDocument
+
+from .annotation_controller import AnnotationController
+from .annotation_panel import AnnotationPanel
+from .job_runner import JobBar, JobRunner
+
+__all__ = ["install", "Part2", "workspace_for"]
+
+log = logging.getLogger(__name__)
+
+
+def workspace_for(session) -> Path:
+    """Where a session's edits go: its workspace, else ``<sequence>/POP3DAP_Data``, else a temp folder."""
+    if session.workspace_root is not None:
+        return Path(session.workspace_root)
+    seq_path = Path(getattr(session.sequence, "path", ""))
+    if seq_path.is_dir():
+        return seq_path / "POP3DAP_Data"
+    return Path(tempfile.gettempdir()) / "pop3d-unsaved" / getattr(session.sequence, "name", "sequence")
+
+
+# ----- background jobs (run in worker threads: no widgets, no Session) --------------------
+def _template_job(seq_path, root, store):
+    from pop3d.pipeline.steps import load_poses, open_context, step_template
+
+    yield 0.05, "reading the sequence"
+    ctx = open_context(seq_path, root)
+    yield 0.25, "fitting poses"
+    poses = load_poses(ctx)
+    yield 0.5, "solving the templates"
+    summary = step_template(ctx, store=store, poses=poses)
+    frames, xy, _ = store.arrays()
+    seen = np.isfinite(xy[..., 0])  # (C, Fa, B, K)
+    summary["n_views_frames"] = {
+        bird: {k: (int(seen[:, :, b, i].sum()), int(seen[:, :, b, i].any(0).sum()))
+               for i, k in enumerate(ctx.seq.species.keypoint_names)} for b, bird in enumerate(ctx.seq.birds)}
+    return summary
+
+
+def _propagate_job(seq_path, root, templates_dir):
+    from pop3d.pipeline.steps import load_poses, open_context, step_propagate
+
+    yield 0.05, "reading the sequence"
+    ctx = open_context(seq_path, root)
+    yield 0.2, "poses"
+    poses = load_poses(ctx)
+    yield 0.4, "propagating"
+    return step_propagate(ctx, poses=poses, templates_dir=templates_dir)
+
+
+def _qa_job(seq_path, root):
+    from pop3d.io.dataset import read_sequence
+    from pop3d.qa.mocapqa import load_mocap_quality
+    from pop3d.qa.report import run_qa, write_qa
+    from pop3d.workspace import Workspace
+
+    yield 0.05, "reading the sequence"
+    seq = read_sequence(seq_path)
+    pred = None
+    folder = Path(seq.path) / "Predictions"
+    if folder.is_dir():
+        from pop3d.qa.predictions import load_predictions
+
+        yield 0.2, "reading predictions"
+        pred = load_predictions(folder, seq.camera_names, seq.birds, seq.species.keypoint_names, seq.n_frames)
+    yield 0.4, "mo-cap quality"
+    mocap = load_mocap_quality(seq)
+    yield 0.6, "flags"
+    result = run_qa(seq, pred, mocap)
+    files = write_qa(seq, result, Workspace(seq.path, root), plots=False)
+    return {"flags": str(files["flags"]), "rows": len(result.flags)}
+
+
+def _gapfill_job(points3d, species):
+    from pop3d.qa.gaps import fill_gaps
+
+    yield 0.1, "filling gaps"
+    return fill_gaps(points3d, "linear", species=species)
+
+
+class Part2:
+    """Everything part 2 adds to one MainWindow (see the module docstring).
+
+    Attributes
+    ----------
+    window : MainWindow
+    doc : EditDocument
+    controller : AnnotationController
+    runner : JobRunner
+    annotation_panel : AnnotationPanel
+    review_panel : ReviewPanel
+    templates_dir : str or None, folder of templates reused for propagation (None: the workspace)
+    last_template : dict or None, the summary of the last template build
+    """
+
+    def __init__(self, window, workspace=None) -> None:
+        self.window = window
+        s = self.session = window.session
+        self.root = Path(workspace) if workspace is not None else workspace_for(s)
+        trial = getattr(s.sequence, "name", "sequence")
+        self.doc = EditDocument.open(self.root, trial, [c.name for c in s.cameras], s.birds, s.species)
+        if self.doc.problems:
+            log.warning("; ".join(self.doc.problems))
+        self.templates_dir = None
+        self.last_template = None
+        self.last_error = ""
+        self._base: dict = {}  # (frame, bird) -> propagated rows overwritten by fixes
+        self.runner = JobRunner(window)
+        self.controller = AnnotationController(window, self.doc)
+        self.annotation_panel = AnnotationPanel(self)
+        from .review_panel import ReviewPanel
+
+        self.review_panel = ReviewPanel(self)
+        self.annotation_dock = self._dock("Annotate", self.annotation_panel, QtCore.Qt.DockWidgetArea.RightDockWidgetArea)
+        self.review_dock = self._dock("Review", self.review_panel, QtCore.Qt.DockWidgetArea.RightDockWidgetArea)
+        window.tabifyDockWidget(self.annotation_dock, self.review_dock)
+        self.annotation_dock.raise_()
+        self.job_bar = JobBar(self.runner, window)
+        window.statusBar().addWidget(self.job_bar)
+        self.runner.failed.connect(self._on_job_failed)
+        self._build_menus()
+        self.doc.history.changed.connect(self._on_history)
+        self.doc.annotations.changed.connect(self._on_annotation_changed)
+        self.doc.verdicts.changed.connect(self._on_verdict_changed)
+        self.doc.fixes.changed.connect(self._on_fix_changed)
+        self._update_lanes()
+        self._apply_all_fixes()
+        self._on_history()
+        window.installEventFilter(_CloseWatcher(self, window))
+        if self.doc.recovered:
+            window.statusBar().showMessage(f"recovered {self.doc.recovered} unsaved edits from the journal", 10000)
+
+    # ------------------------------------------------------------ building
+    def _dock(self, title, widget, area) -> QtWidgets.QDockWidget:
+        dock = QtWidgets.QDockWidget(title, self.window)
+        dock.setObjectName(f"dock_{title.lower()}")
+        dock.setWidget(widget)
+        self.window.addDockWidget(area, dock)
+        return dock
+
+    def _action(self, menu, text, keys, handler) -> QtGui.QAction:
+        act = QtGui.QAction(text, self.window)
+        if keys:
+            act.setShortcuts([QtGui.QKeySequence(k) for k in ([keys] if isinstance(keys, str) else keys)])
+            act.setShortcutContext(QtCore.Qt.ShortcutContext.WindowShortcut)
+        act.triggered.connect(lambda _=False: handler())
+        menu.addAction(act)
+        self.window.addAction(act)
+        return act
+
+    def _build_menus(self) -> None:
+        bar, c = self.window.menuBar(), self.controller
+        edit = bar.addMenu("&Edit")
+        self.undo_action = self._action(edit, "Undo", "Ctrl+Z", c.undo)
+        self.redo_action = self._action(edit, "Redo", ["Ctrl+Shift+Z", "Ctrl+Y"], c.redo)
+        self._action(edit, "Save annotations, verdicts and fixes", "Ctrl+S", self.save)
+        edit.addSeparator()
+        self._action(edit, "Mark keypoint not visible (in the last view clicked)", "N", c.mark_not_visible)
+        self._action(edit, "Delete keypoint (in the last view clicked)", "Del", c.delete)
+        kp = edit.addMenu("Keypoint")
+        for k, name in enumerate(self.session.species.keypoint_names[:9]):
+            self._action(kp, name, str(k + 1), lambda k=k: c.set_keypoint(k))
+        self._action(edit, "Next bird to annotate", "Ctrl+Tab", lambda: c.set_bird(c.bird + 1))
+        ann = bar.addMenu("&Annotate")
+        self._action(ann, "Suggest frames", None, self.annotation_panel.suggest)
+        self._action(ann, "Build template", "Ctrl+T", self.build_template)
+        self._action(ann, "Propagate", "Ctrl+P", self.propagate)
+        rev = bar.addMenu("&Review")
+        rp = self.review_panel
+        self._action(rev, "Accept flagged frame", "A", lambda: rp.give_verdict("accept"))
+        self._action(rev, "Reject flagged frame", "R", lambda: rp.give_verdict("reject"))
+        self._action(rev, "Fix flagged frame from the clicks", "X", lambda: rp.give_verdict("fix"))
+        self._action(rev, "Run QA", None, self.run_qa)
+        self._action(rev, "Fill gaps (linear, display)", None, self.fill_gaps)
+        tools = bar.addMenu("&Tools")
+        self._action(tools, "Export dataset...", None, self.open_export)
+        self._action(tools, "Species editor...", None, self.open_species_editor)
+        self._action(tools, "New recording...", None, self.open_wizard)
+
+    # ------------------------------------------------------------ actions
+    def save(self) -> list[Path]:
+        """Save clicks, verdicts and fixes (atomically) and start a new journal."""
+        paths = self.doc.save()
+        self.window.statusBar().showMessage(f"saved {', '.join(p.name for p in paths)} in {self.root}", 5000)
+        return paths
+
+    def template_store(self):
+        """A copy of the clicks of the frames ticked for the template (for a worker thread)."""
+        from pop3d.pipeline.annotations import AnnotationStore, SetPoints
+
+        a = self.doc.annotations
+        frames = self.annotation_panel.template_frames()
+        store = AnnotationStore(a.cameras, a.birds, a.keypoints)
+        fr, xy, st = a.arrays(frames)
+        entries = [(int(c), int(fr[i]), int(b), int(k), "not_visible" if st[c, i, b, k] == 2 else tuple(xy[c, i, b, k]))
+                   for c, i, b, k in zip(*st.nonzero())]
+        SetPoints(store, entries).redo()
+        return store
+
+    def build_template(self) -> None:
+        """Solve the keypoint templates from the ticked frames in the background."""
+        self.doc.save()
+        self.runner.start("template", _template_job, Path(self.session.sequence.path), self.root,
+                          self.template_store(), on_done=self._on_template)
+
+    def propagate(self) -> None:
+        """Propagate the templates to every frame in the background; the views update when done."""
+        self.runner.start("propagate", _propagate_job, Path(self.session.sequence.path), self.root,
+                          self.templates_dir, on_done=lambda _r: self.reload_propagation())
+
+    def run_qa(self) -> None:
+        """Run QA in the background; the review panel and timeline update when done."""
+        self.runner.start("qa", _qa_job, Path(self.session.sequence.path), self.root, on_done=self._on_qa)
+
+    def fill_gaps(self) -> None:
+        """Fill mo-cap gaps (linear) in the displayed points, in the background."""
+        self.runner.start("gap filling", _gapfill_job, self.session.points3d.copy(), self.session.species,
+                          on_done=self._on_gapfill)
+
+    def reload_propagation(self) -> bool:
+        """Show the workspace's propagated results (with the fixes on top); False if there are none."""
+        from pop3d.state.session import _read_propagation  # no public reload yet (asked part 1)
+
+        s = self.session
+        problems: list = []
+        p3, p2, box = _read_propagation(self.root / "Annotation" / f"{s.sequence.name}.propagation.npz",
+                                        s.sequence, problems)
+        if p3 is None:
+            self.last_error = "; ".join(problems) or "no propagation results"
+            return False
+        s.points3d[...] = p3[: s.n_frames]
+        s.points2d[...] = p2[:, : s.n_frames]
+        if box is not None and s.bbox is not None:
+            s.bbox[...] = box[:, : s.n_frames]
+        self._base.clear()
+        self._apply_all_fixes()
+        self.refresh_views()
+        return True
+
+    def refresh_views(self) -> None:
+        """Redraw every panel from the session arrays (after they changed in place)."""
+        w = self.window
+        for v in w.grid.views:
+            v.set_overlay("keypoints", v.visible_overlays["keypoints"])  # redraws the overlays
+        if hasattr(w.scene, "set_session"):
+            w.scene.set_session(self.session)
+        self.session.data_changed.emit()
+
+    def open_export(self):
+        from .export_dialog import ExportDialog
+
+        dlg = ExportDialog(self.session, self.root, self.window)
+        dlg.show()
+        return dlg
+
+    def open_species_editor(self):
+        from .species_editor import SpeciesEditor
+
+        dlg = SpeciesEditor(self.session.species, self.window)
+        dlg.show()
+        return dlg
+
+    def open_wizard(self):
+        from .recording_wizard import RecordingWizard
+
+        wiz = RecordingWizard(self.window)
+        wiz.show()
+        return wiz
+
+    def shutdown(self) -> None:
+        """Stop jobs, detach, close the journal (unsaved edits stay in it for recovery)."""
+        if getattr(self, "_shut", False):
+            return
+        self._shut = True
+        self.runner.shutdown()
+        self.controller.detach()
+        self.doc.close()
+
+    # ------------------------------------------------------------ fixes
+    def _apply_fix_rows(self, frame: int, b: int) -> None:
+        from pop3d.review.fixes import apply_fixes
+
+        s = self.session
+        if frame >= s.n_frames:
+            return
+        key = (frame, b)
+        if key not in self._base:
+            self._base[key] = (s.points3d[frame, b].copy(), s.points2d[:, frame, b].copy())
+        base3, base2 = self._base[key]
+        p3, p2 = apply_fixes(base3[None, None], base2[:, None, None], s.cameras, s.species.keypoint_point_index,
+                             _FixesOf(self.doc.fixes, frame, s.birds[b]), birds=[s.birds[b]])
+        s.points3d[frame, b] = p3[0, 0]
+        s.points2d[:, frame, b] = p2[:, 0, 0]
+
+    def _apply_all_fixes(self) -> None:
+        for f, bird, _, _ in self.doc.fixes.rows():
+            self._apply_fix_rows(f, self.session.birds.index(bird))
+
+    # ------------------------------------------------------------ handlers
+    def _on_history(self) -> None:
+        h = self.doc.history
+        self.undo_action.setEnabled(h.can_undo)
+        self.redo_action.setEnabled(h.can_redo)
+        self.undo_action.setText(f"Undo {h.undo_text}" if h.can_undo else "Undo")
+        self.redo_action.setText(f"Redo {h.redo_text}" if h.can_redo else "Redo")
+        self.window.setWindowModified(not h.is_clean)
+
+    def _update_lanes(self) -> None:
+        s = self.session
+        frames, _, st = self.doc.annotations.arrays()
+        s.annotated[:] = False
+        ok = frames < s.n_frames
+        s.annotated[frames[ok]] = st[:, ok].any(axis=(0, 3))
+        s.verdicts[:] = self.doc.verdicts.frame_mask(s.n_frames)
+
+    def _on_annotation_changed(self, _c, frame: int) -> None:
+        s = self.session
+        if frame < s.n_frames:
+            _, _, st = self.doc.annotations.arrays([frame])
+            row = st[:, 0].any(axis=(0, 2))
+            if not np.array_equal(s.annotated[frame], row):
+                s.annotated[frame] = row
+                s.data_changed.emit()
+
+    def _on_verdict_changed(self, frame: int, _bird: str) -> None:
+        from pop3d.review.verdicts import write_verdicts
+
+        write_verdicts(self.doc.verdicts_path, self.doc.verdicts)  # export reads it at once
+        self.session.verdicts[:] = self.doc.verdicts.frame_mask(self.session.n_frames)
+        self.session.data_changed.emit()
+
+    def _on_fix_changed(self, frame: int, bird: str) -> None:
+        from pop3d.review.fixes import write_fixes
+
+        write_fixes(self.doc.fixes_path, self.doc.fixes)
+        self._apply_fix_rows(frame, self.session.birds.index(bird))
+        if frame == self.session.playhead.frame:
+            self.refresh_views()
+
+    def _on_template(self, summary: dict) -> None:
+        self.last_template = summary
+        self.annotation_panel.show_template(summary)
+
+    def _on_qa(self, result: dict) -> None:
+        from pop3d.state.session import read_flags_table
+
+        s = self.session
+        s.set_flags(read_flags_table(result["flags"], s.birds, s.species))
+        self.review_panel.reload()
+
+    def _on_gapfill(self, result) -> None:
+        s = self.session
+        filled = (result.method > 0) & (result.method < 255)
+        s.points3d[filled] = result.points[filled]
+        for c, cam in enumerate(s.cameras):
+            s.points2d[c][filled] = cam.project(result.points[filled])
+        self.refresh_views()
+        self.window.statusBar().showMessage(f"gap filling: {int(filled.sum())} point values filled", 5000)
+
+    def _on_job_failed(self, name: str, msg: str) -> None:
+        self.last_error = msg
+        log.warning("%s failed: %s", name, msg)
+        self.window.statusBar().showMessage(f"{name} failed: {msg.splitlines()[0]}", 15000)
+
+
+class _FixesOf:
+    """The fixes of one (frame, bird), shaped as a one-frame FixStore for :func:`apply_fixes`."""
+
+    def __init__(self, store, frame: int, bird: str):
+        self.birds = [bird]
+        rows = [r for r in store.rows() if r[0] == frame and r[1] == bird]
+        self._rows = [(0, 0, store.keypoints.index(k), X) for _, _, k, X in rows]
+
+    def arrays(self):
+        f = np.array([r[0] for r in self._rows], np.int64)
+        b = np.array([r[1] for r in self._rows], np.int64)
+        k = np.array([r[2] for r in self._rows], np.int64)
+        p = np.array([r[3] for r in self._rows], np.float64).reshape(-1, 3)
+        return f, b, k, p
+
+
+class _CloseWatcher(QtCore.QObject):
+    """Shuts part 2 down when the window closes (MainWindow has no hook for it)."""
+
+    def __init__(self, part2, parent):
+        super().__init__(parent)
+        self.part2 = part2
+
+    def eventFilter(self, obj, event):  # noqa: N802 (Qt override)
+        if event.type() == QtCore.QEvent.Type.Close:
+            self.part2.shutdown()
+        return False
+
+
+def install(window, workspace=None) -> Part2:
+    """Add part 2 (docks, menus, shortcuts, background jobs) to a MainWindow; returns it (also ``window.part2``)."""
+    if getattr(window, "part2", None) is not None:
+        return window.part2
+    window.part2 = Part2(window, workspace)
+    return window.part2

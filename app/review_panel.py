@@ -1,0 +1,274 @@
+"""ReviewPanel: the QA flags as a list, annotation vs prediction side by side, and verdicts.
+
+* The list has one row per flag (``QA/flags.csv``: frame, bird, body part,
+  reason, score) and the verdict given to its (frame, bird, body part); filter
+  by bird, reason and minimum score. Selecting a row jumps there (frame and bird).
+* Side by side, for one camera: the frame cropped to the bird with the
+  propagated keypoints (left) and with the detector's predictions (right).
+* Verdict buttons (keys A / R / X): accept, reject, fix. *Fix* stores the
+  3D keypoints triangulated from the clicks made in this frame
+  (:mod:`pop3d.review.fixes`, applied on top of every later propagation)
+  together with the verdict, as one undo step. Verdicts are written to
+  ``QA/verdicts.csv`` at once (``pop3d export`` honours rejections).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pyqtgraph as pg
+from PySide6 import QtCore, QtWidgets
+
+from pop3d.review.fixes import SetFix
+from pop3d.review.verdicts import SetVerdict
+
+from .colors import bird_color
+from .pixels import cv_to_scene, image_rect
+
+__all__ = ["ReviewPanel"]
+
+_COLS = ["frame", "bird", "body part", "reason", "score", "verdict"]
+
+
+class _SideBySide(pg.GraphicsLayoutWidget):
+    """Two crops of one camera's frame: propagated keypoints | detector predictions."""
+
+    def __init__(self, parent=None) -> None:
+        super().__init__(parent)
+        self.setMinimumHeight(180)
+        self.boxes, self.images, self.points = [], [], []
+        for col, title in enumerate(("annotation", "prediction")):
+            self.addLabel(title, row=0, col=col, size="8pt")
+            vb = self.addViewBox(row=1, col=col, lockAspect=True, invertY=True, enableMenu=False)
+            img = pg.ImageItem(axisOrder="row-major")
+            sc = pg.ScatterPlotItem(size=7, pxMode=True, symbol="o" if col == 0 else "x")
+            vb.addItem(img)
+            vb.addItem(sc)
+            self.boxes.append(vb)
+            self.images.append(img)
+            self.points.append(sc)
+
+    def show_crop(self, image, cam, box, annotation_px, prediction_px, color) -> None:
+        """Show ``image`` (any decoded size) of ``cam`` cropped to ``box`` (x, y, w, h px) with both point sets."""
+        for img, sc, vb, pts in zip(self.images, self.points, self.boxes, (annotation_px, prediction_px)):
+            if image is not None:
+                img.setImage(image, autoLevels=False, levels=(0, 255))
+                img.setRect(QtCore.QRectF(*image_rect(cam.size)))
+            p = cv_to_scene(np.zeros((0, 2)) if pts is None else np.asarray(pts, float).reshape(-1, 2))
+            p = p[np.isfinite(p).all(-1)]
+            sc.setData(pos=p, brush=pg.mkBrush(*color), pen=pg.mkPen(*color, width=2))
+            if box is not None and np.isfinite(box).all():
+                x, y = cv_to_scene(box[:2])
+                vb.setRange(QtCore.QRectF(x, y, max(box[2], 4), max(box[3], 4)), padding=0.05)
+            else:
+                vb.setRange(QtCore.QRectF(*image_rect(cam.size)), padding=0)
+
+
+class ReviewPanel(QtWidgets.QWidget):
+    """The review dock's contents.
+
+    Parameters
+    ----------
+    part2 : app.part2.Part2
+    """
+
+    def __init__(self, part2, parent=None) -> None:
+        super().__init__(parent)
+        self.part2, self.doc = part2, part2.doc
+        self.window = part2.window
+        self.session = part2.window.session
+        self.rows = np.zeros(0, np.int64)  # indices into session.flags of the listed rows
+        lay = QtWidgets.QVBoxLayout(self)
+        lay.setContentsMargins(4, 4, 4, 4)
+        lay.addLayout(self._build_filters())
+        self.table = QtWidgets.QTableWidget(0, len(_COLS), self)
+        self.table.setHorizontalHeaderLabels(_COLS)
+        self.table.setSelectionBehavior(QtWidgets.QAbstractItemView.SelectionBehavior.SelectRows)
+        self.table.setSelectionMode(QtWidgets.QAbstractItemView.SelectionMode.SingleSelection)
+        self.table.setEditTriggers(QtWidgets.QAbstractItemView.EditTrigger.NoEditTriggers)
+        self.table.verticalHeader().setVisible(False)
+        self.table.horizontalHeader().setStretchLastSection(True)
+        self.table.currentCellChanged.connect(lambda r, *_: self._on_row(r))
+        lay.addWidget(self.table, 3)
+        cam_row = QtWidgets.QHBoxLayout()
+        self.camera_box = QtWidgets.QComboBox(self)
+        self.camera_box.addItems([c.name or f"camera {i + 1}" for i, c in enumerate(self.session.cameras)])
+        self.camera_box.currentIndexChanged.connect(lambda _i: self.update_side_by_side())
+        cam_row.addWidget(QtWidgets.QLabel("camera", self))
+        cam_row.addWidget(self.camera_box, 1)
+        lay.addLayout(cam_row)
+        self.side = _SideBySide(self)
+        lay.addWidget(self.side, 2)
+        lay.addLayout(self._build_verdicts())
+        self.message = QtWidgets.QLabel("", self)
+        self.message.setWordWrap(True)
+        lay.addWidget(self.message)
+        self.doc.verdicts.changed.connect(lambda *_: self._refresh_verdicts())
+        self.session.data_changed.connect(self._on_data_changed)
+        for v in self.window.grid.views:
+            v.shown.connect(lambda cam, frame: self.update_side_by_side() if cam == self.camera else None)
+        self.reload()
+
+    # ------------------------------------------------------------ building
+    def _build_filters(self):
+        row = QtWidgets.QHBoxLayout()
+        self.bird_filter = QtWidgets.QComboBox(self)
+        self.reason_filter = QtWidgets.QComboBox(self)
+        self.score_filter = QtWidgets.QDoubleSpinBox(self)
+        self.score_filter.setRange(-1e9, 1e9)
+        self.score_filter.setDecimals(2)
+        self.score_filter.setValue(-1e9)
+        self.score_filter.setSpecialValueText("any score")
+        for w in (self.bird_filter, self.reason_filter):
+            w.currentIndexChanged.connect(lambda _i: self.apply_filter())
+        self.score_filter.valueChanged.connect(lambda _v: self.apply_filter())
+        for label, w in (("bird", self.bird_filter), ("reason", self.reason_filter), ("score >=", self.score_filter)):
+            row.addWidget(QtWidgets.QLabel(label, self))
+            row.addWidget(w, 1)
+        return row
+
+    def _build_verdicts(self):
+        row = QtWidgets.QHBoxLayout()
+        self.buttons = {}
+        for v, text in (("accept", "Accept (A)"), ("reject", "Reject (R)"), ("fix", "Fix from clicks (X)"),
+                        (None, "Clear")):
+            b = QtWidgets.QPushButton(text, self)
+            b.clicked.connect(lambda _=False, v=v: self.give_verdict(v))
+            row.addWidget(b)
+            self.buttons[v] = b
+        return row
+
+    # ------------------------------------------------------------ listing
+    @property
+    def camera(self) -> int:
+        """Camera shown side by side."""
+        return max(self.camera_box.currentIndex(), 0)
+
+    def reload(self) -> None:
+        """Rebuild the filter choices from the session's flags and list them."""
+        fl = self.session.flags
+        for box, items in ((self.bird_filter, ["all birds"] + list(self.session.birds)),
+                           (self.reason_filter, ["all reasons"] + list(fl.reasons))):
+            cur = box.currentText()
+            box.blockSignals(True)
+            box.clear()
+            box.addItems(items)
+            box.setCurrentIndex(max(box.findText(cur), 0))
+            box.blockSignals(False)
+        self.apply_filter()
+
+    def apply_filter(self) -> None:
+        """List the flags that pass the bird, reason and score filters (sorted by frame)."""
+        fl = self.session.flags
+        keep = np.ones(len(fl), bool)
+        if self.bird_filter.currentIndex() > 0:
+            keep &= fl.bird == self.bird_filter.currentIndex() - 1
+        if self.reason_filter.currentIndex() > 0:
+            keep &= fl.reason == self.reason_filter.currentText()
+        if self.score_filter.value() > self.score_filter.minimum():
+            keep &= np.nan_to_num(fl.score, nan=-np.inf) >= self.score_filter.value()
+        idx = np.flatnonzero(keep)
+        self.rows = idx[np.lexsort((fl.bird[idx], fl.frame[idx]))]
+        t = self.table
+        t.blockSignals(True)
+        t.setRowCount(len(self.rows))
+        for r, i in enumerate(self.rows):
+            vals = [str(fl.frame[i]), self.session.birds[fl.bird[i]], self._part(i) or "all", str(fl.reason[i]),
+                    "" if not np.isfinite(fl.score[i]) else f"{fl.score[i]:.3g}", ""]
+            for c, text in enumerate(vals):
+                t.setItem(r, c, QtWidgets.QTableWidgetItem(text))
+        t.blockSignals(False)
+        self._refresh_verdicts()
+
+    def _part(self, i: int) -> str:
+        body = int(self.session.flags.body[i])
+        return "" if body < 0 else self.session.species.bodies[body].prefix
+
+    def key(self, r: int | None = None):
+        """(frame, bird name, body part) of a listed row (default: the selected one), or None."""
+        r = self.table.currentRow() if r is None else r
+        if not 0 <= r < len(self.rows):
+            return None
+        i = self.rows[r]
+        fl = self.session.flags
+        return int(fl.frame[i]), self.session.birds[fl.bird[i]], self._part(i)
+
+    def _refresh_verdicts(self) -> None:
+        for r in range(len(self.rows)):
+            got = self.doc.verdicts.get(*self.key(r))
+            item = self.table.item(r, len(_COLS) - 1)
+            if item is not None:
+                item.setText("" if got is None else got[0])
+
+    def select_row(self, r: int) -> None:
+        """Select a listed row (jumps to its frame and bird)."""
+        self.table.setCurrentCell(r, 0)
+
+    # ------------------------------------------------------------ verdicts
+    def give_verdict(self, verdict) -> bool:
+        """Record ``verdict`` (accept / reject / fix, None clears) for the selected row; undoable."""
+        key = self.key()
+        if key is None:
+            self.message.setText("select a flagged frame first")
+            return False
+        frame, bird, part = key
+        edits = self.doc.edits
+        if verdict != "fix":
+            edits.push(SetVerdict(self.doc.verdicts, frame, bird, part, verdict))
+            self.message.setText(f"{verdict or 'cleared'}: frame {frame} {bird} {part or 'all'}")
+            return True
+        fixes = self._fix_points(frame, bird, part)
+        if not fixes:
+            self.message.setText("fix: click the wrong keypoints in at least two views of this frame first")
+            return False
+        with edits.group(f"fix frame {frame} {bird} {part or 'all'}"):
+            for kp, X in fixes:
+                edits.push(SetFix(self.doc.fixes, frame, bird, kp, X))
+            edits.push(SetVerdict(self.doc.verdicts, frame, bird, part, "fix",
+                                  note=f"{len(fixes)} keypoints fixed from clicks"))
+        self.message.setText(f"fixed {', '.join(k for k, _ in fixes)} at frame {frame}")
+        return True
+
+    def _fix_points(self, frame: int, bird: str, part: str) -> list:
+        from pop3d.review.live import live_triangulation
+
+        live = live_triangulation(self.doc.annotations, frame, self.session.cameras)
+        b = self.session.birds.index(bird)
+        sp = self.session.species
+        out = []
+        for k, kp in enumerate(sp.keypoints):
+            if part and part not in (kp.body, kp.name):
+                continue
+            X = live.points[b, k]
+            if np.isfinite(X).all():
+                out.append((kp.name, X))
+        return out
+
+    # ------------------------------------------------------------ handlers
+    def _on_row(self, r: int) -> None:
+        key = self.key(r)
+        if key is None:
+            return
+        frame, bird, _ = key
+        b = self.session.birds.index(bird)
+        self.part2.controller.set_bird(b)
+        self.session.playhead.frame = frame
+        self.update_side_by_side()
+
+    def update_side_by_side(self) -> None:
+        """Redraw the two crops for the selected row in the chosen camera."""
+        key = self.key()
+        if key is None:
+            return
+        frame, bird, _ = key
+        s, c = self.session, self.camera
+        b = s.birds.index(bird)
+        view = self.window.grid.views[c]
+        image = view.image if view.shown_frame == frame else None
+        kp = s.species.keypoint_point_index
+        ann = s.points2d[c, frame, b, kp] if frame < s.n_frames else None
+        pred = None if s.predictions is None else s.predictions[c, frame, b]
+        box = None if s.bbox is None else s.bbox[c, frame, b]
+        self.side.show_crop(image, s.cameras[c], box, ann, pred, bird_color(b))
+
+    def _on_data_changed(self) -> None:
+        self.update_side_by_side()

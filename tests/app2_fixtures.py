@@ -1,0 +1,54 @@
+"""Fixtures of the part-2 app tests: the shared window with part 2 installed, helpers to click like a user."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from PySide6 import QtCore
+from PySide6.QtTest import QTest
+
+from app_fixtures import *  # noqa: F401,F403  (app_window, vtk_gl, ...)
+
+__all__ = ["part2", "click_view", "zoom_view", "press_key"]
+
+
+@pytest.fixture(scope="session")
+def part2(app_window, tmp_path_factory):
+    """Part 2 installed on the shared window, editing into a temporary workspace."""
+    from app.part2 import install
+
+    p2 = install(app_window, workspace=tmp_path_factory.mktemp("workspace"))
+    return p2
+
+
+def zoom_view(view, center_px, width_px) -> None:
+    """Show ``width_px`` image pixels around ``center_px`` (OpenCV px) in a VideoView."""
+    from app.pixels import cv_to_scene
+
+    x, y = cv_to_scene(np.asarray(center_px, float))
+    h = width_px * view.cam.size[1] / view.cam.size[0]
+    view.vb.setRange(QtCore.QRectF(x - width_px / 2, y - h / 2, width_px, h), padding=0)
+    QtCore.QCoreApplication.processEvents()
+
+
+def click_view(controller, camera: int, xy_px, button=QtCore.Qt.MouseButton.LeftButton):
+    """Click the viewport of a view where image pixel ``xy_px`` is shown; returns the widget point used."""
+    view = controller.window.grid.views[camera]
+    w = controller.px_to_widget(camera, xy_px)
+    pt = QtCore.QPoint(int(round(w.x())), int(round(w.y())))
+    QTest.mouseClick(view.viewport(), button, QtCore.Qt.KeyboardModifier.NoModifier, pt)
+    QtCore.QCoreApplication.processEvents()
+    return pt
+
+
+def press_key(window, key: str) -> None:
+    """Type a key sequence (e.g. ``"Ctrl+Z"``) into the window, as a user with a video view focused."""
+    from PySide6 import QtGui
+
+    window.activateWindow()
+    QTest.qWaitForWindowActive(window, 5000)
+    target = window.grid.views[0]
+    target.setFocus()
+    combo = QtGui.QKeySequence(key)[0]
+    QTest.keyClick(target, combo.key(), combo.keyboardModifiers())
+    QtCore.QCoreApplication.processEvents()

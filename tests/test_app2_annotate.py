@@ -1,0 +1,113 @@
+"""Drive the real window like a user: click to annotate, undo/redo, live triangulation in every view and in 3D."""
+
+import numpy as np
+import pytest
+from PySide6 import QtCore
+
+from app2_fixtures import *  # noqa: F401,F403
+from app2_fixtures import click_view, press_key, zoom_view
+
+pytestmark = pytest.mark.gui
+
+
+def _go(qtbot, win, frame):
+    win.session.playhead.frame = frame
+    qtbot.waitUntil(lambda: win.grid.all_shown(frame), timeout=20000)
+
+
+@pytest.mark.parametrize("zoom_width", [None, 40.0, 9.0])
+def test_click_adds_annotation_where_clicked_and_undo_redo(qtbot, app_window, part2, zoom_width):
+    win, ctrl, store = app_window, part2.controller, part2.doc.annotations
+    frame = {None: 3, 40.0: 4, 9.0: 7}[zoom_width]
+    _go(qtbot, win, frame)
+    ctrl.set_bird(0)
+    press_key(win, "3")  # keypoint 3 by keyboard
+    assert ctrl.keypoint == 2
+    view = win.grid.views[1]
+    target = np.array([171.3, 88.6])
+    if zoom_width is None:
+        view.reset_zoom()
+    else:
+        zoom_view(view, target, zoom_width)
+    pt = click_view(ctrl, 1, target)
+    # where the mouse really was, in image px (OpenCV convention), by the view's own mapping
+    sp = view.vb.mapSceneToView(view.mapToScene(pt))
+    expected = (sp.x() - 0.5, sp.y() - 0.5)
+    got = store.get(1, frame, 0, 2)
+    assert got is not None and np.allclose(got, expected, atol=1e-6)
+    tol = 0.75 * (zoom_width or view.cam.size[0]) / view.vb.width()  # a widget pixel, in image px
+    assert np.hypot(*(np.asarray(got) - target)) <= tol
+    # the click is drawn where it was made
+    drawn = np.stack(ctrl._overlays[1].clicks.getData(), -1) - 0.5  # scene px -> OpenCV px
+    assert np.isclose(drawn, got, atol=1e-9).all(-1).any()
+    press_key(win, "Ctrl+Z")
+    assert store.get(1, frame, 0, 2) is None
+    press_key(win, "Ctrl+Shift+Z")
+    assert store.get(1, frame, 0, 2) == got
+    view.reset_zoom()
+
+
+def test_drag_moves_a_click_as_one_undo_step(qtbot, app_window, part2):
+    from PySide6.QtTest import QTest
+
+    win, ctrl, store, h = app_window, part2.controller, part2.doc.annotations, part2.doc.history
+    _go(qtbot, win, 9)
+    ctrl.set_bird(0)
+    ctrl.set_keypoint(0)
+    view = win.grid.views[0]
+    view.reset_zoom()
+    start = np.array([100.0, 60.0])
+    click_view(ctrl, 0, start)
+    first = store.get(0, 9, 0, 0)
+    n = len(h)
+    a = ctrl.px_to_widget(0, first)
+    a = QtCore.QPoint(round(a.x()), round(a.y()))
+    b = a + QtCore.QPoint(30, 12)
+    QTest.mousePress(view.viewport(), QtCore.Qt.MouseButton.LeftButton, QtCore.Qt.KeyboardModifier.NoModifier, a)
+    for i in range(1, 7):
+        QTest.mouseMove(view.viewport(), a + (b - a) * (i / 6))
+    QTest.mouseRelease(view.viewport(), QtCore.Qt.MouseButton.LeftButton, QtCore.Qt.KeyboardModifier.NoModifier, b)
+    moved = store.get(0, 9, 0, 0)
+    assert len(h) == n + 1  # one command for the whole drag
+    assert np.hypot(*(np.asarray(moved) - first)) > 10
+    sp = view.vb.mapSceneToView(view.mapToScene(b))
+    assert np.allclose(moved, (sp.x() - 0.5, sp.y() - 0.5), atol=1e-6)
+    ctrl.undo()
+    assert store.get(0, 9, 0, 0) == first
+    ctrl.undo()
+    assert store.get(0, 9, 0, 0) is None
+
+
+def test_two_views_give_3d_point_and_reprojections_within_a_pixel(qtbot, app_window, part2):
+    win, ctrl, store = app_window, part2.controller, part2.doc.annotations
+    s = win.session
+    frame, bird = 20, 1  # (bird 1's head is missing on frames 10-14)
+    _go(qtbot, win, frame)
+    ctrl.set_bird(bird)
+    k = list(s.species.keypoint_names).index("hd_beak")
+    ctrl.set_keypoint(k)
+    p = s.species.keypoint_point_index[k]
+    truth3 = s.sequence.points3d[frame, bird, p]
+    truth2 = np.stack([cam.project(truth3[None])[0] for cam in s.cameras])
+    for c in (0, 2):
+        zoom_view(win.grid.views[c], truth2[c], 24.0)  # as a user zooms in to click precisely
+        click_view(ctrl, c, truth2[c])
+        win.grid.views[c].reset_zoom()
+    live = ctrl.live
+    assert np.linalg.norm(live.points[bird, k] - truth3) < 15.0  # mm, from two ~0.1 px clicks
+    for c in (1, 3):  # reprojections in the views that were not clicked
+        assert np.hypot(*(live.reprojected[c, bird, k] - truth2[c])) < 1.0
+        drawn = np.stack(ctrl._overlays[c].reproj.getData(), -1) - 0.5
+        assert (np.hypot(*(drawn - truth2[c]).T) < 1.0).any()
+    # residual shown in the clicked views is small; the 3D panel holds the point in its keypoint colour
+    assert (live.residual[[0, 2], bird, k] < 0.5).all()
+    pts, cols = ctrl.live_points_3d()
+    assert np.allclose(pts, live.points[bird, k][None]) and tuple(cols[0]) == s.species.keypoints[k].rgb
+    if hasattr(win.scene, "grab_image"):
+        img = win.scene.grab_image()
+        u, v = np.round(win.scene.world_to_pixel(pts)[0]).astype(int)
+        patch = img[max(v - 2, 0):v + 3, max(u - 2, 0):u + 3].reshape(-1, 3).astype(int)
+        assert (np.abs(patch - np.array(s.species.keypoints[k].rgb)).sum(-1) < 40).any()
+    for c in (0, 2):
+        ctrl.undo()
+    assert store.get(0, frame, bird, k) is None

@@ -1,0 +1,74 @@
+"""pop3d-app end to end on a synthetic sequence: the command line, the screenshot, overlays vs truth."""
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from app.colors import BACKGROUND
+from app_fixtures import app_synth_root  # noqa: F401
+from pop3d.video.testvideo import read_barcode  # noqa: F401  (videos here are synthetic scenes)
+
+pytestmark = [pytest.mark.gui, pytest.mark.video, pytest.mark.slow]
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _run_app(*args, timeout=300):
+    return subprocess.run([sys.executable, "-m", "app", *map(str, args)], cwd=REPO, capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def test_demo_screenshot(app_synth_root, tmp_path, vtk_gl):
+    """``--demo --screenshot``: waits for every panel, writes the window with the 3D panel, exits 0."""
+    demo = tmp_path / "demo"
+    shutil.copytree(app_synth_root, demo)
+    (demo / "DONE").write_text("ok\n")  # an existing demo is reused, not regenerated
+    shot = tmp_path / "shot.png"
+    r = _run_app("--demo", "--demo-dir", demo, "--screenshot", shot, "--size", "1400x900", "--timing")
+    assert r.returncode == 0, r.stderr[-2000:]
+    img = cv2.imread(str(shot))[:, :, ::-1]
+    assert img.shape == (900, 1400, 3)
+    right = img[60:500, 1000:1380]  # inside the 3D panel
+    not_bg = (np.abs(right.astype(int) - BACKGROUND).sum(-1) > 30).mean()
+    assert 0.05 < not_bg < 0.98, not_bg  # floor, grid and frusta drawn: not black, not empty
+    left = img[60:400, 20:500]
+    assert left.std() > 10  # video frames are shown
+    assert '"all_panels_s"' in r.stdout
+
+
+def test_bad_path_is_one_clear_line(tmp_path):
+    r = _run_app(tmp_path / "nothing-here", "--screenshot", tmp_path / "x.png")
+    assert r.returncode == 2
+    assert "Traceback" not in r.stderr and "pop3d-app:" in r.stderr
+
+
+def test_overlays_match_ground_truth(app_synth_root, qtbot):
+    from app.main_window import MainWindow
+    from pop3d.pipeline.simulate import read_truth_points
+    from pop3d.state.session import Session
+
+    session = Session.open(app_synth_root)
+    truth = read_truth_points(session.sequence, "2d")  # (C, F, B, P, 2) px
+    win = MainWindow(session, vtk=False, vtk_reason="not needed here")
+    qtbot.addWidget(win)
+    win.resize(1200, 800)
+    win.show()
+    kp = ~session.species.point_is_marker
+    try:
+        for frame in (0, 40, 97):
+            session.playhead.frame = frame
+            qtbot.waitUntil(lambda: win.grid.all_shown(frame), timeout=20000)
+            for c, view in enumerate(win.grid.views):
+                drawn = view.overlay_points("keypoints") - 0.5  # scene -> OpenCV px
+                pts = session.points2d[c, frame][:, kp]
+                ok = np.isfinite(pts).all(-1)
+                assert np.abs(drawn - pts[ok]).max() < 0.05
+                err = np.linalg.norm(pts[ok] - truth[c, frame][:, kp][ok], axis=-1)
+                assert np.nanmax(err) < 1.0, (c, frame, np.nanmax(err))
+                assert view.image.shape[:2] == (180, 320)
+    finally:
+        win.close()
