@@ -26,7 +26,7 @@ import pyqtgraph as pg
 from PySide6 import QtCore
 
 from pop3d.pipeline.annotations import NOT_VISIBLE, SetPoint
-from pop3d.review.live import LiveResult, live_triangulation
+from pop3d.review.live import LiveResult, update_live
 
 from .pixels import cv_to_scene, scene_to_cv
 
@@ -108,6 +108,10 @@ class AnnotationController(QtCore.QObject):
             scene.installEventFilter(self)
             self._scenes[scene] = v
         self._actor = self._make_actor()
+        self._render_timer = QtCore.QTimer(self)  # one 3D render for a burst of changes, after the 2D paint
+        self._render_timer.setSingleShot(True)
+        self._render_timer.setInterval(0)
+        self._render_timer.timeout.connect(lambda: self.window.scene.render_now())
         doc.annotations.changed.connect(self._on_store_changed)
         self.session.playhead.frame_changed.connect(self._on_frame_changed)
         self.refresh()
@@ -242,7 +246,7 @@ class AnnotationController(QtCore.QObject):
     # ------------------------------------------------------------ drawing
     def refresh(self) -> None:
         """Triangulate the current frame's clicks and redraw every overlay and the 3D points."""
-        self.live = live_triangulation(self.doc.annotations, self.frame, self.cameras)
+        self.live = update_live(self.live, self.doc.annotations, self.frame, self.cameras)
         for c, ov in enumerate(self._overlays):
             self._draw_view(c, ov)
         self._draw_3d()
@@ -299,7 +303,7 @@ class AnnotationController(QtCore.QObject):
         pts, cols = self.live_points_3d()
         self._mapper.SetInputData(_points_polydata(pts, cols))
         self._actor.SetVisibility(bool(len(pts)))
-        self.window.scene.render_now()
+        self._render_timer.start()
 
     # ----------------------------------------------------------- handlers
     def _on_store_changed(self, _camera: int, frame: int) -> None:
@@ -307,6 +311,14 @@ class AnnotationController(QtCore.QObject):
             self.refresh()
 
     def _on_frame_changed(self, _frame: int) -> None:
+        self.refresh()
+
+    def set_doc(self, doc) -> None:
+        """Edit another document (a different workspace)."""
+        self.doc.annotations.changed.disconnect(self._on_store_changed)
+        self.doc = doc
+        doc.annotations.changed.connect(self._on_store_changed)
+        self.live = None
         self.refresh()
 
     def detach(self) -> None:

@@ -43,7 +43,6 @@ class AnnotationPanel(QtWidgets.QWidget):
         super().__init__(parent)
         self.part2 = part2
         self.ctrl = part2.controller
-        self.doc = part2.doc
         self.session = part2.window.session
         self.suggested: list[int] = []
         self.rejected_frames: set[int] = set()
@@ -56,9 +55,13 @@ class AnnotationPanel(QtWidgets.QWidget):
         lay.addWidget(self._build_template(), 3)
         self.ctrl.live_changed.connect(self._on_live)
         self.ctrl.selection_changed.connect(self._sync_selection)
-        self.doc.annotations.changed.connect(lambda *_: self._fill_frames())
-        self._fill_frames()
+        self.fill_frames()  # Part2 calls it again whenever the clicks change
         self._on_live(self.ctrl.live)
+
+    @property
+    def doc(self):
+        """The edit document (Part2's current one)."""
+        return self.part2.doc
 
     # ------------------------------------------------------------ building
     def _build_picker(self):
@@ -126,7 +129,8 @@ class AnnotationPanel(QtWidgets.QWidget):
         for w in (self.template_button, self.propagate_button, self.reuse_button):
             row.addWidget(w)
         self.template_table = QtWidgets.QTableWidget(0, 5, box)
-        self.template_table.setHorizontalHeaderLabels(["keypoint", "uncert. mm", "views", "frames", "disagreeing clicks"])
+        self.template_table.setHorizontalHeaderLabels(["keypoint", "uncert. mm", "views", "frames",
+                                                       "disagreeing clicks"])
         self.template_table.horizontalHeader().setStretchLastSection(True)
         self.template_table.verticalHeader().setVisible(False)
         self.template_table.itemDoubleClicked.connect(self._go_to_disagreeing)
@@ -148,7 +152,8 @@ class AnnotationPanel(QtWidgets.QWidget):
         """Annotated frames (any bird) that are ticked for the template."""
         return [f for f in self.doc.annotations.frames() if f not in self.rejected_frames]
 
-    def _fill_frames(self) -> None:
+    def fill_frames(self) -> None:
+        """Relist the annotated and suggested frames."""
         self.frame_list.blockSignals(True)
         self.frame_list.clear()
         for f in self.annotated_frames():
@@ -175,7 +180,7 @@ class AnnotationPanel(QtWidgets.QWidget):
         sug = suggest_frames(s.points3d, s.cameras, s.species, self.ctrl.bird, n=self.n_suggest.value(),
                              annotated=self.annotated_frames())
         self.suggested = sug.frames.tolist()
-        self._fill_frames()
+        self.fill_frames()
         return self.suggested
 
     def _go_to_item(self, item) -> None:
@@ -234,7 +239,7 @@ class AnnotationPanel(QtWidgets.QWidget):
     def _on_bird(self, index: int) -> None:
         if index >= 0 and index != self.ctrl.bird:
             self.ctrl.set_bird(index)
-            self._fill_frames()
+            self.fill_frames()
 
     def _sync_selection(self) -> None:
         if self.kp_list.currentRow() != self.ctrl.keypoint:

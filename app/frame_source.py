@@ -21,6 +21,7 @@ def view_size_for(size, max_width: int = 960) -> tuple[int, int]:
     Both sides are kept even (the decoder's reformat prefers it).
     """
     w, h = int(size[0]), int(size[1])
+    max_width = max(2, int(max_width) // 2 * 2)
     if w <= max_width:
         return w, h
     s = max_width / w
@@ -71,6 +72,7 @@ class FrameSource(QtCore.QObject):
 
         self.path = Path(path)
         self.camera = int(camera)
+        self.max_width = int(max_width)
         index = load_index(self.path)
         kwargs = dict(threads=1, cache_frames=240, read_ahead=30, read_behind=30)
         kwargs.update(worker_kwargs or {})
@@ -94,6 +96,17 @@ class FrameSource(QtCore.QObject):
     def decoded_size(self) -> tuple[int, int]:
         """Size (W, H) of the frames :meth:`request` delivers."""
         return tuple(self.worker.view_size)
+
+    def fit_width(self, width_px: int) -> bool:
+        """Decode at about ``width_px`` wide (the view's size; at most ``max_width``, at least 64).
+
+        Returns True when the decode size changed (the cache was emptied: ask again).
+        """
+        size = view_size_for(self.size, min(self.max_width, max(64, int(width_px))))
+        if size == self.decoded_size:
+            return False
+        self.worker.set_view_size(size)
+        return True
 
     def request_full(self, frame: int) -> np.ndarray | None:
         """Ask for ``frame`` at full resolution: the image if cached, else ``full_ready`` later."""

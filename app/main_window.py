@@ -15,6 +15,7 @@ import numpy as np
 from PySide6 import QtCore, QtGui, QtWidgets
 
 from .frame_source import FrameSource
+from .proxy_builder import ProxyBuilder, needs_proxy
 from .timeline_view import TimelineView
 from .transport_bar import TransportBar
 from .video_grid import VideoGrid
@@ -70,6 +71,8 @@ class MainWindow(QtWidgets.QMainWindow):
         if self.scene is not None and hasattr(self.scene, "rendered"):
             self.scene.rendered.connect(self._check_settled)
         self._on_frame_changed(session.playhead.frame)
+        self.proxies = None
+        self._start_proxies()
 
     # ------------------------------------------------------------ public
     def is_settled(self) -> bool:
@@ -152,6 +155,8 @@ class MainWindow(QtWidgets.QMainWindow):
         self.grid.detach()
         self.session.playhead.frame_changed.disconnect(self._on_frame_changed)
         self.session.selection_changed.disconnect(self._on_selection_changed)
+        if self.proxies is not None:
+            self.proxies.cancel()
         if self.scene is not None and hasattr(self.scene, "finalize"):
             self.scene.finalize()
         for s in self.sources:
@@ -186,6 +191,28 @@ class MainWindow(QtWidgets.QMainWindow):
             except (ImportError, OSError):
                 pass
         return Path(path)
+
+    def _start_proxies(self) -> None:
+        """Make missing proxies of large videos in the background; switch to each when done."""
+        root = self.session.workspace_root
+        todo = [(c, s.original or s.path) for c, s in enumerate(self.sources)
+                if s is not None and s.path == (s.original or s.path) and needs_proxy(s.size)]
+        if root is None or not todo:
+            return
+        self.proxies = ProxyBuilder(todo, root / "proxies", parent=self)
+        self.proxies.progress.connect(
+            lambda d, t: self.statusBar().showMessage(f"making playback proxies: {100 * d // max(t, 1)}%"))
+        self.proxies.failed.connect(lambda m: self.statusBar().showMessage(f"proxies failed: {m}"))
+        self.proxies.finished.connect(self._use_proxies)
+        self.proxies.start()
+
+    def _use_proxies(self, proxies: dict) -> None:
+        for cam, path in proxies.items():
+            old = self.sources[cam]
+            self.sources[cam] = FrameSource(path, camera=cam, original=old.original or old.path, parent=self)
+            self.grid.views[cam].set_source(self.sources[cam])
+            old.close()
+        self.statusBar().showMessage("playback proxies ready", 5000)
 
     def _make_scene(self, vtk: bool, reason: str):
         if vtk:

@@ -31,6 +31,7 @@ from pop3d.review.document import EditDocument
 from .annotation_controller import AnnotationController
 from .annotation_panel import AnnotationPanel
 from .job_runner import JobBar, JobRunner
+from .part2_jobs import gapfill_job, propagate_job, qa_job, template_job
 
 __all__ = ["install", "Part2", "workspace_for"]
 
@@ -38,72 +39,13 @@ log = logging.getLogger(__name__)
 
 
 def workspace_for(session) -> Path:
-    """Where a session's edits go: its workspace, else ``<sequence>/POP3DAP_Data``, else a temp folder."""
+    """Where a session's edits go: its workspace, else ``<sequence>/POP3DAP_Data``, else a new temp folder."""
     if session.workspace_root is not None:
         return Path(session.workspace_root)
     seq_path = Path(getattr(session.sequence, "path", ""))
     if seq_path.is_dir():
         return seq_path / "POP3DAP_Data"
-    return Path(tempfile.gettempdir()) / "pop3d-unsaved" / getattr(session.sequence, "name", "sequence")
-
-
-# ----- background jobs (run in worker threads: no widgets, no Session) --------------------
-def _template_job(seq_path, root, store):
-    from pop3d.pipeline.steps import load_poses, open_context, step_template
-
-    yield 0.05, "reading the sequence"
-    ctx = open_context(seq_path, root)
-    yield 0.25, "fitting poses"
-    poses = load_poses(ctx)
-    yield 0.5, "solving the templates"
-    summary = step_template(ctx, store=store, poses=poses)
-    frames, xy, _ = store.arrays()
-    seen = np.isfinite(xy[..., 0])  # (C, Fa, B, K)
-    summary["n_views_frames"] = {
-        bird: {k: (int(seen[:, :, b, i].sum()), int(seen[:, :, b, i].any(0).sum()))
-               for i, k in enumerate(ctx.seq.species.keypoint_names)} for b, bird in enumerate(ctx.seq.birds)}
-    return summary
-
-
-def _propagate_job(seq_path, root, templates_dir):
-    from pop3d.pipeline.steps import load_poses, open_context, step_propagate
-
-    yield 0.05, "reading the sequence"
-    ctx = open_context(seq_path, root)
-    yield 0.2, "poses"
-    poses = load_poses(ctx)
-    yield 0.4, "propagating"
-    return step_propagate(ctx, poses=poses, templates_dir=templates_dir)
-
-
-def _qa_job(seq_path, root):
-    from pop3d.io.dataset import read_sequence
-    from pop3d.qa.mocapqa import load_mocap_quality
-    from pop3d.qa.report import run_qa, write_qa
-    from pop3d.workspace import Workspace
-
-    yield 0.05, "reading the sequence"
-    seq = read_sequence(seq_path)
-    pred = None
-    folder = Path(seq.path) / "Predictions"
-    if folder.is_dir():
-        from pop3d.qa.predictions import load_predictions
-
-        yield 0.2, "reading predictions"
-        pred = load_predictions(folder, seq.camera_names, seq.birds, seq.species.keypoint_names, seq.n_frames)
-    yield 0.4, "mo-cap quality"
-    mocap = load_mocap_quality(seq)
-    yield 0.6, "flags"
-    result = run_qa(seq, pred, mocap)
-    files = write_qa(seq, result, Workspace(seq.path, root), plots=False)
-    return {"flags": str(files["flags"]), "rows": len(result.flags)}
-
-
-def _gapfill_job(points3d, species):
-    from pop3d.qa.gaps import fill_gaps
-
-    yield 0.1, "filling gaps"
-    return fill_gaps(points3d, "linear", species=species)
+    return Path(tempfile.mkdtemp(prefix="pop3d-unsaved-"))  # a sequence with no folder (made in memory)
 
 
 class Part2:
@@ -139,24 +81,55 @@ class Part2:
         from .review_panel import ReviewPanel
 
         self.review_panel = ReviewPanel(self)
-        self.annotation_dock = self._dock("Annotate", self.annotation_panel, QtCore.Qt.DockWidgetArea.RightDockWidgetArea)
-        self.review_dock = self._dock("Review", self.review_panel, QtCore.Qt.DockWidgetArea.RightDockWidgetArea)
+        right = QtCore.Qt.DockWidgetArea.RightDockWidgetArea
+        self.annotation_dock = self._dock("Annotate", self.annotation_panel, right)
+        self.review_dock = self._dock("Review", self.review_panel, right)
         window.tabifyDockWidget(self.annotation_dock, self.review_dock)
         self.annotation_dock.raise_()
         self.job_bar = JobBar(self.runner, window)
         window.statusBar().addWidget(self.job_bar)
         self.runner.failed.connect(self._on_job_failed)
         self._build_menus()
-        self.doc.history.changed.connect(self._on_history)
-        self.doc.annotations.changed.connect(self._on_annotation_changed)
-        self.doc.verdicts.changed.connect(self._on_verdict_changed)
-        self.doc.fixes.changed.connect(self._on_fix_changed)
+        self._wire(self.doc, True)
         self._update_lanes()
         self._apply_all_fixes()
         self._on_history()
+        if "[*]" not in window.windowTitle():
+            window.setWindowTitle(window.windowTitle() + " [*]")  # unsaved edits show as '*'
         window.installEventFilter(_CloseWatcher(self, window))
         if self.doc.recovered:
             window.statusBar().showMessage(f"recovered {self.doc.recovered} unsaved edits from the journal", 10000)
+
+    def set_workspace(self, root) -> None:
+        """Edit into another workspace: the current document is closed (its journal kept), the other opened."""
+        root = Path(root)
+        if root == self.root:
+            return
+        s = self.session
+        self._wire(self.doc, False)
+        self.doc.close()
+        for key in list(self._base):  # back to the propagated values before applying the new fixes
+            f, b = key
+            s.points3d[f, b], s.points2d[:, f, b] = self._base.pop(key)
+        self.root = root
+        self.doc = EditDocument.open(root, getattr(s.sequence, "name", "sequence"), [c.name for c in s.cameras],
+                                     s.birds, s.species)
+        self.controller.set_doc(self.doc)
+        self._wire(self.doc, True)
+        self._update_lanes()
+        self._apply_all_fixes()
+        self.annotation_panel.fill_frames()
+        self.review_panel.refresh_verdicts()
+        self._on_history()
+        self.refresh_views()
+
+    def _wire(self, doc, on: bool) -> None:
+        pairs = [(doc.history.changed, self._on_history), (doc.annotations.changed, self._on_annotation_changed),
+                 (doc.annotations.changed, self.annotation_panel.fill_frames),
+                 (doc.verdicts.changed, self._on_verdict_changed),
+                 (doc.verdicts.changed, self.review_panel.refresh_verdicts), (doc.fixes.changed, self._on_fix_changed)]
+        for sig, slot in pairs:
+            sig.connect(slot) if on else sig.disconnect(slot)
 
     # ------------------------------------------------------------ building
     def _dock(self, title, widget, area) -> QtWidgets.QDockWidget:
@@ -228,21 +201,21 @@ class Part2:
     def build_template(self) -> None:
         """Solve the keypoint templates from the ticked frames in the background."""
         self.doc.save()
-        self.runner.start("template", _template_job, Path(self.session.sequence.path), self.root,
+        self.runner.start("template", template_job, Path(self.session.sequence.path), self.root,
                           self.template_store(), on_done=self._on_template)
 
     def propagate(self) -> None:
         """Propagate the templates to every frame in the background; the views update when done."""
-        self.runner.start("propagate", _propagate_job, Path(self.session.sequence.path), self.root,
+        self.runner.start("propagate", propagate_job, Path(self.session.sequence.path), self.root,
                           self.templates_dir, on_done=lambda _r: self.reload_propagation())
 
     def run_qa(self) -> None:
         """Run QA in the background; the review panel and timeline update when done."""
-        self.runner.start("qa", _qa_job, Path(self.session.sequence.path), self.root, on_done=self._on_qa)
+        self.runner.start("qa", qa_job, Path(self.session.sequence.path), self.root, on_done=self._on_qa)
 
     def fill_gaps(self) -> None:
         """Fill mo-cap gaps (linear) in the displayed points, in the background."""
-        self.runner.start("gap filling", _gapfill_job, self.session.points3d.copy(), self.session.species,
+        self.runner.start("gap filling", gapfill_job, self.session.points3d.copy(), self.session.species,
                           on_done=self._on_gapfill)
 
     def reload_propagation(self) -> bool:
@@ -316,7 +289,7 @@ class Part2:
             self._base[key] = (s.points3d[frame, b].copy(), s.points2d[:, frame, b].copy())
         base3, base2 = self._base[key]
         p3, p2 = apply_fixes(base3[None, None], base2[:, None, None], s.cameras, s.species.keypoint_point_index,
-                             _FixesOf(self.doc.fixes, frame, s.birds[b]), birds=[s.birds[b]])
+                             self.doc.fixes, birds=[s.birds[b]], frames=[frame])
         s.points3d[frame, b] = p3[0, 0]
         s.points2d[:, frame, b] = p2[:, 0, 0]
 
@@ -391,22 +364,6 @@ class Part2:
         self.window.statusBar().showMessage(f"{name} failed: {msg.splitlines()[0]}", 15000)
 
 
-class _FixesOf:
-    """The fixes of one (frame, bird), shaped as a one-frame FixStore for :func:`apply_fixes`."""
-
-    def __init__(self, store, frame: int, bird: str):
-        self.birds = [bird]
-        rows = [r for r in store.rows() if r[0] == frame and r[1] == bird]
-        self._rows = [(0, 0, store.keypoints.index(k), X) for _, _, k, X in rows]
-
-    def arrays(self):
-        f = np.array([r[0] for r in self._rows], np.int64)
-        b = np.array([r[1] for r in self._rows], np.int64)
-        k = np.array([r[2] for r in self._rows], np.int64)
-        p = np.array([r[3] for r in self._rows], np.float64).reshape(-1, 3)
-        return f, b, k, p
-
-
 class _CloseWatcher(QtCore.QObject):
     """Shuts part 2 down when the window closes (MainWindow has no hook for it)."""
 
@@ -421,8 +378,13 @@ class _CloseWatcher(QtCore.QObject):
 
 
 def install(window, workspace=None) -> Part2:
-    """Add part 2 (docks, menus, shortcuts, background jobs) to a MainWindow; returns it (also ``window.part2``)."""
+    """Add part 2 (docks, menus, shortcuts, background jobs) to a MainWindow; returns it (also ``window.part2``).
+
+    Calling it again returns the installed one, moved to ``workspace`` when one is given.
+    """
     if getattr(window, "part2", None) is not None:
+        if workspace is not None:
+            window.part2.set_workspace(workspace)
         return window.part2
     window.part2 = Part2(window, workspace)
     return window.part2

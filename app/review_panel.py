@@ -24,9 +24,10 @@ from pop3d.review.verdicts import SetVerdict
 from .colors import bird_color
 from .pixels import cv_to_scene, image_rect
 
-__all__ = ["ReviewPanel"]
+__all__ = ["ReviewPanel", "VERDICT_COLUMN"]
 
-_COLS = ["frame", "bird", "body part", "reason", "score", "verdict"]
+_COLS = ["frame", "bird", "body part", "verdict", "reason", "score"]
+VERDICT_COLUMN = 3
 
 
 class _SideBySide(pg.GraphicsLayoutWidget):
@@ -73,7 +74,7 @@ class ReviewPanel(QtWidgets.QWidget):
 
     def __init__(self, part2, parent=None) -> None:
         super().__init__(parent)
-        self.part2, self.doc = part2, part2.doc
+        self.part2 = part2
         self.window = part2.window
         self.session = part2.window.session
         self.rows = np.zeros(0, np.int64)  # indices into session.flags of the listed rows
@@ -86,7 +87,7 @@ class ReviewPanel(QtWidgets.QWidget):
         self.table.setSelectionMode(QtWidgets.QAbstractItemView.SelectionMode.SingleSelection)
         self.table.setEditTriggers(QtWidgets.QAbstractItemView.EditTrigger.NoEditTriggers)
         self.table.verticalHeader().setVisible(False)
-        self.table.horizontalHeader().setStretchLastSection(True)
+        self.table.horizontalHeader().setSectionResizeMode(QtWidgets.QHeaderView.ResizeMode.ResizeToContents)
         self.table.currentCellChanged.connect(lambda r, *_: self._on_row(r))
         lay.addWidget(self.table, 3)
         cam_row = QtWidgets.QHBoxLayout()
@@ -102,11 +103,15 @@ class ReviewPanel(QtWidgets.QWidget):
         self.message = QtWidgets.QLabel("", self)
         self.message.setWordWrap(True)
         lay.addWidget(self.message)
-        self.doc.verdicts.changed.connect(lambda *_: self._refresh_verdicts())
         self.session.data_changed.connect(self._on_data_changed)
         for v in self.window.grid.views:
             v.shown.connect(lambda cam, frame: self.update_side_by_side() if cam == self.camera else None)
         self.reload()
+
+    @property
+    def doc(self):
+        """The edit document (Part2's current one)."""
+        return self.part2.doc
 
     # ------------------------------------------------------------ building
     def _build_filters(self):
@@ -172,12 +177,12 @@ class ReviewPanel(QtWidgets.QWidget):
         t.blockSignals(True)
         t.setRowCount(len(self.rows))
         for r, i in enumerate(self.rows):
-            vals = [str(fl.frame[i]), self.session.birds[fl.bird[i]], self._part(i) or "all", str(fl.reason[i]),
-                    "" if not np.isfinite(fl.score[i]) else f"{fl.score[i]:.3g}", ""]
+            vals = [str(fl.frame[i]), self.session.birds[fl.bird[i]], self._part(i) or "all", "", str(fl.reason[i]),
+                    "" if not np.isfinite(fl.score[i]) else f"{fl.score[i]:.3g}"]
             for c, text in enumerate(vals):
                 t.setItem(r, c, QtWidgets.QTableWidgetItem(text))
         t.blockSignals(False)
-        self._refresh_verdicts()
+        self.refresh_verdicts()
 
     def _part(self, i: int) -> str:
         body = int(self.session.flags.body[i])
@@ -192,10 +197,11 @@ class ReviewPanel(QtWidgets.QWidget):
         fl = self.session.flags
         return int(fl.frame[i]), self.session.birds[fl.bird[i]], self._part(i)
 
-    def _refresh_verdicts(self) -> None:
+    def refresh_verdicts(self) -> None:
+        """Show the current verdict of every listed row."""
         for r in range(len(self.rows)):
             got = self.doc.verdicts.get(*self.key(r))
-            item = self.table.item(r, len(_COLS) - 1)
+            item = self.table.item(r, VERDICT_COLUMN)
             if item is not None:
                 item.setText("" if got is None else got[0])
 

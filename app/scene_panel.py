@@ -24,73 +24,20 @@ import vtkmodules.vtkInteractionStyle  # noqa: E402,F401  (factory registration)
 import vtkmodules.vtkRenderingFreeType  # noqa: E402,F401
 import vtkmodules.vtkRenderingOpenGL2  # noqa: E402,F401
 from vtkmodules.qt.QVTKRenderWindowInteractor import QVTKRenderWindowInteractor  # noqa: E402
-from vtkmodules.util.numpy_support import numpy_to_vtk, numpy_to_vtkIdTypeArray, vtk_to_numpy  # noqa: E402
-from vtkmodules.vtkCommonCore import vtkPoints  # noqa: E402
-from vtkmodules.vtkCommonDataModel import vtkCellArray, vtkPolyData  # noqa: E402
-from vtkmodules.vtkFiltersSources import vtkPlaneSource, vtkSphereSource  # noqa: E402
+from vtkmodules.util.numpy_support import vtk_to_numpy  # noqa: E402
+from vtkmodules.vtkCommonDataModel import vtkPolyData  # noqa: E402
+from vtkmodules.vtkFiltersSources import vtkPlaneSource  # noqa: E402
 from vtkmodules.vtkInteractionStyle import vtkInteractorStyleTrackballCamera  # noqa: E402
 from vtkmodules.vtkRenderingCore import (  # noqa: E402
-    vtkActor, vtkBillboardTextActor3D, vtkGlyph3DMapper, vtkPointPicker, vtkPolyDataMapper,
-    vtkRenderer, vtkWindowToImageFilter)
+    vtkActor, vtkBillboardTextActor3D, vtkPointPicker, vtkPolyDataMapper, vtkRenderer,
+    vtkWindowToImageFilter)
 
 from .colors import BACKGROUND, FLAG_COLOR, FLOOR, as_float, bird_color  # noqa: E402
+from .vtk_geometry import box_edges, glyph_actor, line_actor, polydata  # noqa: E402
 
 __all__ = ["ScenePanel"]
 
 _AXIS_RGB = np.array([[230, 60, 60], [60, 200, 60], [70, 110, 255]], np.uint8)
-
-
-def _polydata(points, lines=None, colors=None, cell_colors=None) -> vtkPolyData:
-    """vtkPolyData from (N, 3) points, optional (E, 2) line index pairs and (N|E, 3) uint8 colours."""
-    pd = vtkPolyData()
-    pts = vtkPoints()
-    pts.SetData(numpy_to_vtk(np.ascontiguousarray(points, np.float64).reshape(-1, 3), deep=True))
-    pd.SetPoints(pts)
-    if lines is not None and len(lines):
-        lines = np.asarray(lines, np.int64).reshape(-1, 2)
-        cells = vtkCellArray()
-        offsets = np.arange(0, 2 * len(lines) + 1, 2, dtype=np.int64)
-        cells.SetData(numpy_to_vtkIdTypeArray(offsets, deep=True),
-                      numpy_to_vtkIdTypeArray(np.ascontiguousarray(lines.ravel()), deep=True))
-        pd.SetLines(cells)
-    for arr, target in ((colors, pd.GetPointData()), (cell_colors, pd.GetCellData())):
-        if arr is not None and len(arr):
-            v = numpy_to_vtk(np.ascontiguousarray(arr, np.uint8).reshape(-1, 3), deep=True)
-            v.SetName("rgb")
-            target.SetScalars(v)
-    return pd
-
-
-def _glyph_actor(radius: float, lit: bool = False, wire: bool = False, opacity: float = 1.0):
-    sphere = vtkSphereSource()
-    sphere.SetRadius(radius)
-    sphere.SetThetaResolution(12)
-    sphere.SetPhiResolution(8)
-    mapper = vtkGlyph3DMapper()
-    mapper.SetSourceConnection(sphere.GetOutputPort())
-    mapper.SetScalarModeToUsePointData()
-    mapper.SetColorModeToDirectScalars()
-    mapper.ScalingOff()
-    actor = vtkActor()
-    actor.SetMapper(mapper)
-    prop = actor.GetProperty()
-    prop.SetLighting(lit)
-    prop.SetOpacity(opacity)
-    if wire:
-        prop.SetRepresentationToWireframe()
-    return actor, mapper
-
-
-def _line_actor(width: float, opacity: float = 1.0):
-    mapper = vtkPolyDataMapper()
-    mapper.SetScalarModeToUseCellData()
-    mapper.SetColorModeToDirectScalars()
-    actor = vtkActor()
-    actor.SetMapper(mapper)
-    actor.GetProperty().SetLineWidth(width)
-    actor.GetProperty().SetLighting(False)
-    actor.GetProperty().SetOpacity(opacity)
-    return actor, mapper
 
 
 class ScenePanel(QtWidgets.QWidget):
@@ -136,15 +83,15 @@ class ScenePanel(QtWidgets.QWidget):
         self._picker = vtkPointPicker()
         self._picker.SetTolerance(0.01)
         self._static: list = []
-        self._kp_actor, self._kp_mapper = _glyph_actor(11.0)
-        self._mk_actor, self._mk_mapper = _glyph_actor(7.0, lit=True)
-        self._err_actor, self._err_mapper = _glyph_actor(55.0, wire=True)
+        self._kp_actor, self._kp_mapper = glyph_actor(11.0)
+        self._mk_actor, self._mk_mapper = glyph_actor(7.0, lit=True)
+        self._err_actor, self._err_mapper = glyph_actor(55.0, wire=True)
         self._err_actor.GetProperty().SetColor(*as_float(FLAG_COLOR))
         self._err_mapper.ScalarVisibilityOff()
-        self._skel_actor, self._skel_mapper = _line_actor(3.0)
-        self._axes_actor, self._axes_mapper = _line_actor(2.0)
-        self._trail_actor, self._trail_mapper = _line_actor(2.0, opacity=0.6)
-        self._sel_actor, self._sel_mapper = _line_actor(2.0)
+        self._skel_actor, self._skel_mapper = line_actor(3.0)
+        self._axes_actor, self._axes_mapper = line_actor(2.0)
+        self._trail_actor, self._trail_mapper = line_actor(2.0, opacity=0.6)
+        self._sel_actor, self._sel_mapper = line_actor(2.0)
         for a in (self._kp_actor, self._mk_actor, self._err_actor, self._skel_actor,
                   self._axes_actor, self._trail_actor, self._sel_actor):
             self._ren.AddActor(a)
@@ -171,10 +118,12 @@ class ScenePanel(QtWidgets.QWidget):
         if self._session is not None:
             self._session.playhead.frame_changed.disconnect(self._on_frame_changed)
             self._session.selection_changed.disconnect(self._on_selection_changed)
+            self._session.data_changed.disconnect(self._on_data_changed)
         self._session = session
         self._build_static(session)
         session.playhead.frame_changed.connect(self._on_frame_changed)
         session.selection_changed.connect(self._on_selection_changed)
+        session.data_changed.connect(self._on_data_changed)
         self._fill(session.playhead.frame)
         self._reset_camera(session)
         self.render_now()
@@ -234,6 +183,7 @@ class ScenePanel(QtWidgets.QWidget):
         if self._session is not None:
             self._session.playhead.frame_changed.disconnect(self._on_frame_changed)
             self._session.selection_changed.disconnect(self._on_selection_changed)
+            self._session.data_changed.disconnect(self._on_data_changed)
             self._session = None
         self._vtk.Finalize()
 
@@ -274,8 +224,8 @@ class ScenePanel(QtWidgets.QWidget):
         gy = np.arange(lo[1], hi[1] + 1, step)
         seg = [((x, lo[1], 0), (x, hi[1], 0)) for x in gx] + [((lo[0], y, 0), (hi[0], y, 0)) for y in gy]
         p = np.array(seg, float).reshape(-1, 3)
-        grid, gm = _line_actor(1.0)
-        gm.SetInputData(_polydata(p, np.arange(len(p)).reshape(-1, 2),
+        grid, gm = line_actor(1.0)
+        gm.SetInputData(polydata(p, np.arange(len(p)).reshape(-1, 2),
                                   cell_colors=np.full((len(seg), 3), 110, np.uint8)))
         return [solid, grid]
 
@@ -299,8 +249,8 @@ class ScenePanel(QtWidgets.QWidget):
             label.GetTextProperty().SetColor(0.95, 0.95, 0.8)
             out.append(label)
         if pts:
-            actor, mapper = _line_actor(2.0)
-            mapper.SetInputData(_polydata(np.array(pts), np.array(lines),
+            actor, mapper = line_actor(2.0)
+            mapper.SetInputData(polydata(np.array(pts), np.array(lines),
                                           cell_colors=np.full((len(lines), 3), (235, 220, 120), np.uint8)))
             out.append(actor)
         return out
@@ -329,14 +279,14 @@ class ScenePanel(QtWidgets.QWidget):
         ok = np.isfinite(pts).all(-1)
         kp = ok & ~sp.point_is_marker[None]
         mk = ok & sp.point_is_marker[None]
-        self._kp_mapper.SetInputData(_polydata(pts[kp], colors=cols[birds[kp]]))
-        self._mk_mapper.SetInputData(_polydata(pts[mk], colors=np.full((mk.sum(), 3), 225, np.uint8)))
+        self._kp_mapper.SetInputData(polydata(pts[kp], colors=cols[birds[kp]]))
+        self._mk_mapper.SetInputData(polydata(pts[mk], colors=np.full((mk.sum(), 3), 225, np.uint8)))
         # point ids of the pick list: keypoints then markers
         self._pick_birds = {id(self._kp_actor): birds[kp], id(self._mk_actor): birds[mk]}
         self._skel_mapper.SetInputData(self._skeleton(pts, cols))
         self._axes_mapper.SetInputData(self._axes(frame))
         self._trail_mapper.SetInputData(self._trail(frame, cols))
-        self._err_mapper.SetInputData(_polydata(self._flag_centres(frame)))
+        self._err_mapper.SetInputData(polydata(self._flag_centres(frame)))
         self._sel_mapper.SetInputData(self._selection_box(pts))
 
     def _skeleton(self, pts, cols) -> vtkPolyData:
@@ -346,7 +296,7 @@ class ScenePanel(QtWidgets.QWidget):
         idx = (np.arange(nb)[:, None, None] * p + e[None]).reshape(-1, 2)
         good = np.isfinite(flat[idx]).all(axis=(1, 2))
         edge_bird = np.repeat(np.arange(nb), len(e))[good]
-        return _polydata(flat, idx[good], cell_colors=cols[edge_bird])
+        return polydata(flat, idx[good], cell_colors=cols[edge_bird])
 
     def _axes(self, frame: int) -> vtkPolyData:
         origin, rot = self._session.body_axes(frame)  # (B, NB, 3), (B, NB, 3, 3)
@@ -358,21 +308,22 @@ class ScenePanel(QtWidgets.QWidget):
         pts = np.concatenate([o[:, None], tips], axis=1).reshape(-1, 3)
         base = np.arange(len(o))[:, None] * 4
         lines = np.stack([np.repeat(base, 3, 1), base + np.arange(1, 4)], -1).reshape(-1, 2)
-        return _polydata(pts, lines, cell_colors=np.tile(_AXIS_RGB, (len(o), 1)))
+        return polydata(pts, lines, cell_colors=np.tile(_AXIS_RGB, (len(o), 1)))
 
     def _trail(self, frame: int, cols) -> vtkPolyData:
+        """Line segments joining each bird's keypoint centroid over the last ``trail`` frames."""
         s = self._session
-        f0 = max(0, frame - self.trail)
-        kp = s.points3d[f0: frame + 1][:, :, ~s.species.point_is_marker]  # (N, B, K, 3)
-        with np.errstate(invalid="ignore"):
-            centre = np.nanmean(np.where(np.isfinite(kp), kp, np.nan), axis=2) if kp.size else kp[:, :, 0]
-        n, nb = centre.shape[:2]
+        kp = s.points3d[max(0, frame - self.trail): frame + 1][:, :, ~s.species.point_is_marker]
+        n, nb = kp.shape[:2]  # (N, B, K, 3)
+        finite = np.isfinite(kp).all(-1, keepdims=True)
+        count = finite.sum(2)
+        centre = np.where(finite, kp, 0.0).sum(2) / np.maximum(count, 1)  # (N, B, 3)
+        centre[count[..., 0] == 0] = np.nan
         flat = centre.transpose(1, 0, 2).reshape(-1, 3)  # bird-major
-        a = (np.arange(nb)[:, None] * n + np.arange(n - 1)[None]).ravel()
-        good = np.isfinite(flat[a]).all(1) & np.isfinite(flat[a + 1]).all(1) if n > 1 else np.zeros(0, bool)
-        lines = np.stack([a[good], a[good] + 1], 1) if n > 1 else np.zeros((0, 2), int)
-        seg_bird = (a // max(n, 1))[good] if n > 1 else np.zeros(0, int)
-        return _polydata(np.nan_to_num(flat), lines, cell_colors=cols[seg_bird])
+        a = (np.arange(nb)[:, None] * n + np.arange(max(n - 1, 0))[None]).ravel()
+        good = np.isfinite(flat[a]).all(1) & np.isfinite(flat[a + 1]).all(1)
+        a = a[good]
+        return polydata(np.nan_to_num(flat), np.stack([a, a + 1], 1), cell_colors=cols[a // max(n, 1)])
 
     def _flag_centres(self, frame: int) -> np.ndarray:
         s = self._session
@@ -392,11 +343,9 @@ class ScenePanel(QtWidgets.QWidget):
         b = self._session.selected_bird
         sel = pts[b][np.isfinite(pts[b]).all(1)] if b is not None else np.zeros((0, 3))
         if not len(sel):
-            return _polydata(np.zeros((0, 3)))
-        lo, hi = sel.min(0) - 30, sel.max(0) + 30
-        corners = np.array([[x, y, z] for z in (lo[2], hi[2]) for y in (lo[1], hi[1]) for x in (lo[0], hi[0])])
-        edges = [(0, 1), (2, 3), (4, 5), (6, 7), (0, 2), (1, 3), (4, 6), (5, 7), (0, 4), (1, 5), (2, 6), (3, 7)]
-        return _polydata(corners, np.array(edges), cell_colors=np.full((12, 3), (255, 255, 120), np.uint8))
+            return polydata(np.zeros((0, 3)))
+        corners, edges = box_edges(sel.min(0) - 30, sel.max(0) + 30)
+        return polydata(corners, edges, cell_colors=np.full((len(edges), 3), (255, 255, 120), np.uint8))
 
     # ---------------------------------------------------------- handlers
     def _on_frame_changed(self, frame: int) -> None:
@@ -412,6 +361,10 @@ class ScenePanel(QtWidgets.QWidget):
         if self._session is not None:
             self._fill(self._session.playhead.frame)
             self.render_now()
+
+    def _on_data_changed(self) -> None:
+        """Arrays or flags changed in place: redraw the current frame (camera kept)."""
+        self._on_frame_changed(self._session.playhead.frame if self._session is not None else 0)
 
     def _on_selection_changed(self, _bird) -> None:
         if self._session is not None:

@@ -84,11 +84,16 @@ class VideoView(pg.GraphicsLayoutWidget):
         self.vb.setRange(QtCore.QRectF(*image_rect(self.cam.size)), padding=0)
         session.playhead.frame_changed.connect(self._on_frame_changed)
         session.selection_changed.connect(self._on_selection_changed)
+        session.data_changed.connect(self._on_data_changed)
         if source is not None:
             source.frame_ready.connect(self._on_frame_ready)
             source.full_ready.connect(self._on_full_ready)
             source.failed.connect(self._on_failed)
         self.vb.sigRangeChanged.connect(lambda *_: self._maybe_full())
+        self._fit_timer = QtCore.QTimer(self)  # debounces resizes before re-decoding at the new size
+        self._fit_timer.setSingleShot(True)
+        self._fit_timer.setInterval(150)
+        self._fit_timer.timeout.connect(self._fit_decode)
         self._on_frame_changed(session.playhead.frame)
 
     # ------------------------------------------------------------ public
@@ -123,14 +128,49 @@ class VideoView(pg.GraphicsLayoutWidget):
         x, y = item.getData()
         return np.stack([x, y], -1) if x is not None else np.zeros((0, 2))
 
-    def detach(self) -> None:
-        """Disconnect from the session and the source (before closing)."""
-        self.session.playhead.frame_changed.disconnect(self._on_frame_changed)
-        self.session.selection_changed.disconnect(self._on_selection_changed)
+    def set_source(self, source) -> None:
+        """Switch to another decoder (e.g. a proxy once it exists) and show the current frame."""
         if self.source is not None:
             self.source.frame_ready.disconnect(self._on_frame_ready)
             self.source.full_ready.disconnect(self._on_full_ready)
             self.source.failed.disconnect(self._on_failed)
+        self.source = source
+        if source is not None:
+            source.frame_ready.connect(self._on_frame_ready)
+            source.full_ready.connect(self._on_full_ready)
+            source.failed.connect(self._on_failed)
+        self.full_res = False
+        self._on_frame_changed(self.session.playhead.frame)
+
+    def detach(self) -> None:
+        """Disconnect from the session and the source (before closing)."""
+        self._fit_timer.stop()
+        self.session.playhead.frame_changed.disconnect(self._on_frame_changed)
+        self.session.selection_changed.disconnect(self._on_selection_changed)
+        self.session.data_changed.disconnect(self._on_data_changed)
+        if self.source is not None:
+            self.source.frame_ready.disconnect(self._on_frame_ready)
+            self.source.full_ready.disconnect(self._on_full_ready)
+            self.source.failed.disconnect(self._on_failed)
+
+    def closeEvent(self, event):  # noqa: N802 (Qt override)
+        self._fit_timer.stop()
+        super().closeEvent(event)
+
+    def resizeEvent(self, event):  # noqa: N802 (Qt override)
+        super().resizeEvent(event)
+        timer = getattr(self, "_fit_timer", None)  # None while the base class is being built
+        if timer is not None and self.source is not None:
+            timer.start()
+
+    def _fit_decode(self) -> None:
+        """Decode at the size the frame is shown (whole-frame view), then show the frame again."""
+        w, h = self.cam.size
+        vb_w, vb_h = self.vb.width(), self.vb.height()
+        shown_w = min(vb_w, vb_h * w / max(h, 1)) * self.devicePixelRatioF()
+        if self.source is not None and shown_w > 0 and self.source.fit_width(int(shown_w)):
+            self.full_res = False
+            self._on_frame_changed(self.session.playhead.frame)
 
     def mouseDoubleClickEvent(self, event):  # noqa: N802 (Qt override)
         self.maximise_requested.emit(self.camera)
@@ -148,6 +188,7 @@ class VideoView(pg.GraphicsLayoutWidget):
         nb = len(self.session.birds)
         self._brushes = [pg.mkBrush(*bird_color(b)) for b in range(nb)]
         self._pens = [pg.mkPen(*bird_color(b), width=2) for b in range(nb)]
+        self._pens_selected = [pg.mkPen(*bird_color(b), width=4) for b in range(nb)]
         self._scatter = {
             "keypoints": pg.ScatterPlotItem(size=6, pen=pg.mkPen(0, 0, 0, 200, width=1), pxMode=True),
             "markers": pg.ScatterPlotItem(size=4, brush=pg.mkBrush(235, 235, 235), pxMode=True),
@@ -217,7 +258,9 @@ class VideoView(pg.GraphicsLayoutWidget):
         self._scatter["markers"].setData(pos=pts[mk], pen=[self._pens[b] for b in birds[mk]])
         self._draw_predictions(frame)
         edges = sp.skeleton_index
+        selected = s.selected_bird
         for b, items in enumerate(self._birds):
+            items.skeleton.setPen(self._pens_selected[b] if b == selected else self._pens[b])
             seg = pts[b][edges] if len(edges) else np.zeros((0, 2, 2))  # (E, 2, 2)
             seg = seg[np.isfinite(seg).all(axis=(1, 2))].reshape(-1, 2)
             if not on["skeleton"]:
@@ -280,6 +323,12 @@ class VideoView(pg.GraphicsLayoutWidget):
         self._title.setText(f"{self.cam.name}   frame {frame}: decode error: {message}")
         self._title.adjustSize()
 
+    def _on_data_changed(self) -> None:
+        if self.shown_frame >= 0:
+            self._draw_overlays(self.shown_frame)
+
     def _on_selection_changed(self, _bird) -> None:
-        if self.follow and self.shown_frame >= 0:
-            self._follow(self.shown_frame)
+        if self.shown_frame >= 0:
+            self._draw_overlays(self.shown_frame)  # the selected bird's skeleton is drawn thicker
+            if self.follow:
+                self._follow(self.shown_frame)

@@ -57,13 +57,43 @@ def _export(video, frames, birds, size, crop: bool, every: int, out: Path) -> tu
     return counts["written"] / (time.perf_counter() - t), counts["written"]
 
 
+def occlusion_agreement(seq_dir) -> None:
+    """Print how often the estimated visibility matches a synthetic session's ground truth."""
+    import numpy as np
+
+    import pop3d
+    from pop3d.export.occlusion import estimate_occlusion
+    from pop3d.export.source import in_image_mask
+
+    seq = pop3d.read_sequence(seq_dir)
+    sp = seq.species
+    hidden = ~np.load(Path(seq_dir) / "GroundTruth" / "visibility.npz")["visibility"]
+    kp = seq.points3d[:, :, sp.keypoint_point_index]
+    inside = in_image_mask(seq.points2d[:, :, :, sp.keypoint_point_index],
+                           [c.size for c in seq.cameras])
+    for label, own in (("other birds only", False), ("other birds + own body", True)):
+        est = estimate_occlusion(seq.cameras, kp, sp, seq.points3d, self_occlusion=own)
+        g, e = hidden[inside], est[inside]
+        print(f"occlusion rule, {label}: agreement {(g == e).mean():.3f} on {g.size} in-image "
+              f"keypoints (true occluded {g.mean():.3f}, estimated {e.mean():.3f})")
+        if own:
+            per = [f"{n} {(hidden[..., k][inside[..., k]] == est[..., k][inside[..., k]]).mean():.2f}"
+                   for k, n in enumerate(sp.keypoint_names)]
+            print("  per keypoint: " + ", ".join(per))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=60)
     ap.add_argument("--birds", type=int, default=5)
     ap.add_argument("--size", default="3840x2160")
     ap.add_argument("--video", type=Path, help="reuse this test video (written if missing)")
+    ap.add_argument("--occlusion-session", type=Path, metavar="SEQ",
+                    help="only compare the occlusion rule with a `pop3d synth` session's truth")
     args = ap.parse_args()
+    if args.occlusion_session:
+        occlusion_agreement(args.occlusion_session)
+        return
     size = tuple(int(v) for v in args.size.split("x"))
     from pop3d.video.testvideo import write_test_video
 

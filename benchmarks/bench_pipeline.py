@@ -2,6 +2,7 @@
 
     python benchmarks/bench_pipeline.py speed [--frames 36000 --birds 10] [--loop-frames N]
     python benchmarks/bench_pipeline.py accuracy [--seeds 20 --frames 5 --birds 3 --seconds 10]
+    python benchmarks/bench_pipeline.py residual [--displacement 3]
 
 ``speed`` propagates F frames x B birds x 17 points x 4 cameras (4K, distortion,
 published boxes), then times a per-frame Python loop over the same data (the
@@ -134,6 +135,28 @@ def accuracy(args):
     print(f"pose error ratio vs exact fit of the true template: worst {max(w):.3f}")
 
 
+def residual(args):
+    """Fit residual of frames with one marker displaced by 3 mm vs the clean 99th percentile."""
+    from pop3d.geometry import rodrigues_to_matrix
+    from pop3d.pipeline.kabsch import kabsch
+
+    rng = np.random.default_rng(0)
+    tmpl = np.array([[0, 0, 0], [23.4, 0, 0], [5, 30, 0], [10, 12, 25.0]])
+    tmpl -= tmpl.mean(0)
+    T = 20000
+    R = rodrigues_to_matrix(rng.normal(0, 1, (T, 3)))
+    true = np.einsum("tij,mj->tmi", R, tmpl) + rng.normal(0, 500, (T, 1, 3))
+    for sig in (0.05, 0.1, 0.2, 0.3):
+        meas = true + rng.normal(0, sig, true.shape)
+        p99 = np.percentile(kabsch(tmpl, meas).residual, 99)
+        d = rng.normal(size=(T, 3))
+        bad = meas.copy()
+        bad[np.arange(T), rng.integers(0, 4, T)] += args.displacement * d / np.linalg.norm(d, axis=1, keepdims=True)
+        r = kabsch(tmpl, bad).residual / p99
+        print(f"jitter {sig} mm/axis: clean p99 {p99:.3f} mm; {args.displacement} mm displacement gives "
+              f"residual / p99: min {r.min():.2f}, 1st pct {np.percentile(r, 1):.2f}, median {np.median(r):.2f}")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="mode", required=True)
@@ -148,8 +171,10 @@ def main():
     a.add_argument("--seconds", type=float, default=10.0)
     a.add_argument("--noise-px", type=float, default=2.0)
     a.add_argument("--smooth", type=float, default=0.0)
+    r = sub.add_parser("residual")
+    r.add_argument("--displacement", type=float, default=3.0)
     args = ap.parse_args()
-    speed(args) if args.mode == "speed" else accuracy(args)
+    {"speed": speed, "accuracy": accuracy, "residual": residual}[args.mode](args)
 
 
 if __name__ == "__main__":

@@ -37,7 +37,7 @@ def main() -> None:
     ap.add_argument("--resolution", default="960x540")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--no-video", action="store_true")
-    ap.add_argument("--workers", type=int, default=None)
+    ap.add_argument("--workers", type=int, default=2, help="render processes (the CLI default)")
     ap.add_argument("--out", type=Path, default=None, help="keep the output here")
     a = ap.parse_args()
     w, h = (int(v) for v in a.resolution.split("x"))

@@ -6,7 +6,8 @@ Makes its own test videos (pop3d.video.testvideo: H.264 with 2 B-frames, GOP 30,
 delivered is checked with its barcode, so the figures are for exact frames.
 
 Run:  .venv/bin/python benchmarks/bench_video.py [--keep /tmp/pop3d-bench] [--quick]
-Takes about 3-5 minutes on 2 cores (most of it making the 4K test clip).
+Took 6-8 minutes on the shared 2-core machine at load 7-10 (making the 4K clip the first
+time adds about 1 minute; the 4K jumps take most of the rest); less on an idle machine.
 """
 
 from __future__ import annotations
@@ -202,12 +203,15 @@ def steps(paths, start: int, n_steps: int, hz: float = 10.0) -> tuple[list, list
     return fwd, back, views.bad
 
 
-def forward_limit(paths, n: int) -> float:
-    """Decode-forward limit: 4 threads, plain PyAV (1 thread each), keyframe seek + decode to n."""
-    readers = [VideoReader(p, threads=1) for p in paths]
+def forward_limit(readers, n: int) -> float:
+    """Decode-forward limit: plain PyAV in one thread per view, keyframe seek + decode to n.
+
+    ``readers`` are open, warmed-up VideoReaders (1 decoder thread each); only their
+    containers and index are used, so this is the bare work any exact reader must do.
+    """
     idx = readers[0].index
     k = idx.keyframe_before(n)
-    barrier, times = threading.Barrier(len(paths) + 1), []
+    barrier = threading.Barrier(len(readers) + 1)
 
     def one(r):
         c, s = r._container, r._stream
@@ -224,10 +228,7 @@ def forward_limit(paths, n: int) -> float:
     t = time.perf_counter()
     for th in threads:
         th.join()
-    times.append(time.perf_counter() - t)
-    for r in readers:
-        r.close()
-    return times[0]
+    return time.perf_counter() - t
 
 
 def jumps(paths, targets) -> tuple[list, list, int]:
@@ -238,13 +239,18 @@ def jumps(paths, targets) -> tuple[list, list, int]:
     """
     views = FourViews(paths, prefetch=False)
     views.show(0)
+    readers = [VideoReader(p, threads=1) for p in paths]
+    for r in readers:
+        r.read(0)  # warm up like the workers
     lat, lim = [], []
     for n in targets:
         for w in views.workers:  # cold: forget what the cache holds
             w.cache.clear()
         lat.append(views.show(int(n)))
-        lim.append(forward_limit(paths, int(n)))
+        lim.append(forward_limit(readers, int(n)))
     views.close()
+    for r in readers:
+        r.close()
     return lat, lim, views.bad
 
 
@@ -277,6 +283,7 @@ def section_decode(vids) -> None:
     print("\n1. Decode throughput, one view: frames/s (CPU ms per frame)", _load())
     for name, p in vids.items():
         ff = decode_ffmpeg_binary(p)
+        decode_pyav(p)  # warm-up: page cache, codec initialisation
         ref, rd, conv = decode_pyav(p), decode_reader(p), decode_reader(p, VIEW, "rgb24")
         print(f"  {name:6s} ffmpeg binary: {'%.1f' % ff if ff else 'not installed'}   "
               f"PyAV decode-only: {ref[0]:.1f} ({ref[1]:.1f} ms)   VideoReader: {rd[0]:.1f} "
@@ -311,7 +318,7 @@ def section_steps(vids, proxies) -> None:
 def section_jumps(vids, proxies, rng) -> None:
     print("\n4. Four views, jump to a random frame (cold cache) vs the decode-forward limit",
           _load())
-    cases = (("4K originals", [vids["4k"]] * 4, 6), ("proxies", [proxies["1080p"]] * 4, 20))
+    cases = (("4K originals", [vids["4k"]] * 4, 5), ("proxies", [proxies["1080p"]] * 4, 20))
     for name, paths, k in cases:
         targets = rng.integers(0, VideoReader(paths[0]).n_frames, k)
         lat, lim, bad = jumps(paths, targets)

@@ -35,6 +35,7 @@ def atomic_write(path, mode: str = "w", encoding: str | None = "utf-8", newline:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.fchmod(fd, 0o666 & ~_UMASK)  # mkstemp makes 0600; give the usual permissions
     binary = "b" in mode
     try:
         with os.fdopen(fd, "wb" if binary else "w",
@@ -48,6 +49,17 @@ def atomic_write(path, mode: str = "w", encoding: str | None = "utf-8", newline:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+
+
+def _read_umask() -> int:
+    # os.umask can only be read by setting it: do it once, at import, not per write
+    # (worker threads may create files concurrently).
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+_UMASK = _read_umask()
 
 
 def _fsync_dir(folder: Path) -> None:

@@ -165,7 +165,8 @@ def fake_session(fake_sequence):
 
 
 def write_test_videos(folder, n_frames=60, size=(320, 180)):
-    """One barcode test video per camera (B-frames, 29.97 fps, start time 1.5 s; Cam2 drops a frame).
+    """One barcode test video per camera (B-frames, 29.97 fps, start time 1.5 s; Cam2 drops a
+    camera frame before frame min(20, n_frames // 2)).
 
     Returns
     -------
@@ -181,7 +182,7 @@ def write_test_videos(folder, n_frames=60, size=(320, 180)):
         p = folder / f"Cam{c + 1}.mp4"
         if not p.exists():
             write_test_video(p, n_frames, size=size, start_time=1.5, gop=12,
-                             drops=(20,) if c == 1 else ())
+                             drops=(min(20, n_frames // 2),) if c == 1 else ())
         out.append(p)
     return out
 

@@ -104,6 +104,7 @@ def test_two_views_give_3d_point_and_reprojections_within_a_pixel(qtbot, app_win
     pts, cols = ctrl.live_points_3d()
     assert np.allclose(pts, live.points[bird, k][None]) and tuple(cols[0]) == s.species.keypoints[k].rgb
     if hasattr(win.scene, "grab_image"):
+        qtbot.waitUntil(lambda: not ctrl._render_timer.isActive(), timeout=5000)  # the coalesced 3D render
         img = win.scene.grab_image()
         u, v = np.round(win.scene.world_to_pixel(pts)[0]).astype(int)
         patch = img[max(v - 2, 0):v + 3, max(u - 2, 0):u + 3].reshape(-1, 3).astype(int)
@@ -111,3 +112,23 @@ def test_two_views_give_3d_point_and_reprojections_within_a_pixel(qtbot, app_win
     for c in (0, 2):
         ctrl.undo()
     assert store.get(0, frame, bird, k) is None
+
+
+def test_switching_workspace_shows_its_edits(qtbot, app_window, part2, tmp_path):
+    from app.part2 import install
+    from pop3d.pipeline.annotations import SetPoint
+    from pop3d.review.document import EditDocument
+
+    s, ctrl = app_window.session, part2.controller
+    other = EditDocument.open(tmp_path, s.sequence.name, [c.name for c in s.cameras], s.birds, s.species)
+    other.edits.push(SetPoint(other.annotations, 2, 33, 1, "bp_tail", (55.5, 66.25)))
+    other.close()  # not saved: it comes from the journal
+    first = part2.root
+    _go(qtbot, app_window, 33)
+    assert install(app_window, workspace=tmp_path) is part2 and part2.root == tmp_path
+    k = list(s.species.keypoint_names).index("bp_tail")
+    assert np.allclose(ctrl.live.clicks[2, 1, k], (55.5, 66.25)) and s.annotated[33, 1]
+    drawn = np.stack(ctrl._overlays[2].clicks.getData(), -1) - 0.5
+    assert np.isclose(drawn, (55.5, 66.25)).all(-1).any()
+    install(app_window, workspace=first)
+    assert part2.root == first and np.isnan(ctrl.live.clicks[2, 1, k]).all() and not s.annotated[33, 1]

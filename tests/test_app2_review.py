@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from app2_fixtures import *  # noqa: F401,F403
+from app.review_panel import VERDICT_COLUMN
 from app2_fixtures import click_view, press_key, zoom_view
 from pop3d.export.loading import read_verdicts as export_read_verdicts
 from pop3d.review.document import EditDocument
@@ -43,11 +44,11 @@ def test_verdict_is_saved_undoable_and_survives_reopen(qtbot, app_window, part2)
     rej = export_read_verdicts(path, list(s.birds), s.species, s.n_frames)
     body = np.asarray(s.species.keypoint_body) == 0
     assert rej[30, 1, body].all() and rej.sum() == body.sum()  # export leaves these keypoints out
-    assert rp.table.item(_row(rp, 30), 5).text() == "reject"
+    assert rp.table.item(_row(rp, 30), VERDICT_COLUMN).text() == "reject"
     assert s.verdicts[30, 1]  # timeline lane
     press_key(win, "Ctrl+Z")
     assert part2.doc.verdicts.get(*key) is None and "30," not in path.read_text()
-    assert rp.table.item(_row(rp, 30), 5).text() == ""
+    assert rp.table.item(_row(rp, 30), VERDICT_COLUMN).text() == ""
     press_key(win, "Ctrl+Shift+Z")
     assert part2.doc.verdicts.get(*key) == ("reject", "")
     reopened = EditDocument.open(part2.root, s.sequence.name, [c.name for c in s.cameras], s.birds, s.species)

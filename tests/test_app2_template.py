@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from PySide6 import QtCore
 
 from app2_fixtures import *  # noqa: F401,F403
 
@@ -49,7 +50,7 @@ def test_template_from_clicks_then_propagate_updates_the_overlays(qtbot, synth_w
     p2.doc.edits.push(cmd)
     assert set(panel.template_frames()) == set(frames.tolist())
     with qtbot.waitSignal(p2.runner.finished, timeout=120000) as sig:
-        qtbot.mouseClick(panel.template_button, __import__("PySide6").QtCore.Qt.MouseButton.LeftButton)
+        qtbot.mouseClick(panel.template_button, QtCore.Qt.MouseButton.LeftButton)
     assert sig.args[0] == "template", p2.last_error
     summary = p2.last_template
     assert summary["placed"] >= summary["keypoints"] // 2
@@ -60,7 +61,7 @@ def test_template_from_clicks_then_propagate_updates_the_overlays(qtbot, synth_w
     s.playhead.frame = f
     before = s.points2d[:, f].copy()
     with qtbot.waitSignal(p2.runner.finished, timeout=120000) as sig:
-        qtbot.mouseClick(panel.propagate_button, __import__("PySide6").QtCore.Qt.MouseButton.LeftButton)
+        qtbot.mouseClick(panel.propagate_button, QtCore.Qt.MouseButton.LeftButton)
     assert sig.args[0] == "propagate", p2.last_error
     from pop3d.pipeline.outputs import read_propagation_npz
 

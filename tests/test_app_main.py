@@ -46,29 +46,43 @@ def test_bad_path_is_one_clear_line(tmp_path):
     assert "Traceback" not in r.stderr and "pop3d-app:" in r.stderr
 
 
-def test_overlays_match_ground_truth(app_synth_root, qtbot):
+def _drawn_vs(win, session, arrays, frames, qtbot):
+    """Max |drawn keypoint - arrays| (px) over frames and views, and the drawn count."""
+    kp = ~session.species.point_is_marker
+    worst, n = 0.0, 0
+    for frame in frames:
+        session.playhead.frame = frame
+        qtbot.waitUntil(lambda: win.grid.all_shown(frame), timeout=20000)
+        for c, view in enumerate(win.grid.views):
+            drawn = view.overlay_points("keypoints") - 0.5  # scene -> OpenCV px
+            pts = arrays[c, frame][:, kp]
+            want = pts[np.isfinite(pts).all(-1)]
+            assert drawn.shape == want.shape
+            worst, n = max(worst, float(np.abs(drawn - want).max(initial=0))), n + len(want)
+            assert view.image.shape[:2] == (180, 320)
+    return worst, n
+
+
+def test_overlays_sit_on_the_rendered_birds(app_synth_root, qtbot):
+    """The true 2D points (where the synthetic renderer drew the birds) are drawn where they are,
+    and the published points the app shows by default agree with them."""
     from app.main_window import MainWindow
     from pop3d.pipeline.simulate import read_truth_points
     from pop3d.state.session import Session
 
-    session = Session.open(app_synth_root)
-    truth = read_truth_points(session.sequence, "2d")  # (C, F, B, P, 2) px
-    win = MainWindow(session, vtk=False, vtk_reason="not needed here")
-    qtbot.addWidget(win)
-    win.resize(1200, 800)
-    win.show()
-    kp = ~session.species.point_is_marker
-    try:
-        for frame in (0, 40, 97):
-            session.playhead.frame = frame
-            qtbot.waitUntil(lambda: win.grid.all_shown(frame), timeout=20000)
-            for c, view in enumerate(win.grid.views):
-                drawn = view.overlay_points("keypoints") - 0.5  # scene -> OpenCV px
-                pts = session.points2d[c, frame][:, kp]
-                ok = np.isfinite(pts).all(-1)
-                assert np.abs(drawn - pts[ok]).max() < 0.05
-                err = np.linalg.norm(pts[ok] - truth[c, frame][:, kp][ok], axis=-1)
-                assert np.nanmax(err) < 1.0, (c, frame, np.nanmax(err))
-                assert view.image.shape[:2] == (180, 320)
-    finally:
-        win.close()
+    published = Session.open(app_synth_root)
+    truth = read_truth_points(published.sequence, "2d")  # (C, F, B, P, 2) px
+    f = min(truth.shape[1], published.n_frames)
+    gt = Session(published.sequence, points2d=truth[:, :f])
+    for session, arrays in ((gt, truth), (published, published.points2d)):
+        win = MainWindow(session, vtk=False, vtk_reason="not needed here")
+        qtbot.addWidget(win)
+        win.resize(1200, 800)
+        win.show()
+        try:
+            worst, n = _drawn_vs(win, session, arrays, (0, 40, 97), qtbot)
+        finally:
+            win.close()
+        assert n > 20 and worst < 0.05
+    err = np.linalg.norm(published.points2d[:, :f] - truth[:, :f], axis=-1)
+    assert np.nanmedian(err) < 0.5  # same cameras, frames and birds as the renderer

@@ -73,3 +73,52 @@ def test_full_resolution_when_zoomed_and_paused(view, qtbot):
     ph.frame = 13
     qtbot.waitUntil(lambda: view.shown_frame == 13, timeout=15000)
     assert not view.full_res and view.image.shape[:2] == (90, 160)
+
+
+def test_proxies_are_made_in_the_background_and_used(qtbot, tmp_path):
+    """Videos wider than 960 px get a 960 px proxy; the views switch to it, frame-exact."""
+    from app.main_window import MainWindow
+
+    seq = make_fake_sequence(n_frames=16, size=(1280, 720))
+    seq.video_paths = write_test_videos(tmp_path / "videos", 16, (1280, 720))
+    session = Session(seq, workspace_root=tmp_path / "ws")
+    win = MainWindow(session, vtk=False, vtk_reason="not needed")
+    qtbot.addWidget(win)
+    win.show()
+    try:
+        assert win.proxies is not None
+        with qtbot.waitSignal(win.proxies.finished, timeout=120000):
+            pass
+        qtbot.waitUntil(lambda: all(s.path.parent == tmp_path / "ws" / "proxies" for s in win.sources),
+                        timeout=5000)
+        for f in (9, 3):
+            session.playhead.frame = f
+            qtbot.waitUntil(lambda: win.grid.all_shown(f) and all(
+                v.image is not None and v.image.shape[1] <= 960 for v in win.grid.views),
+                timeout=20000)
+            assert [read_barcode(v.image) for v in win.grid.views] == [f] * 4
+            assert all(s.size == (960, 540) for s in win.sources)  # the proxy files
+    finally:
+        win.close()
+    assert len(list((tmp_path / "ws" / "proxies").glob("*.mp4"))) == 4
+
+
+def test_decodes_at_the_size_it_is_shown(qtbot, videos):
+    seq = make_fake_sequence(n_frames=40)
+    session = Session(seq)
+    src = FrameSource(videos[0], camera=0, max_width=320)
+    v = VideoView(session, 0, src)
+    qtbot.addWidget(v)
+    v.resize(640, 400)
+    v.show()
+    try:
+        session.playhead.frame = 7
+        qtbot.waitUntil(lambda: v.shown_frame == 7 and v.image.shape[1] == 320, timeout=15000)
+        drawn = v.overlay_points("keypoints")
+        v.resize(200, 150)
+        qtbot.waitUntil(lambda: v.image.shape[1] < 220, timeout=15000)
+        assert v.shown_frame == 7 and read_barcode(v.image) == 7
+        assert np.array_equal(v.overlay_points("keypoints"), drawn)  # scene units do not change
+    finally:
+        v.detach()
+        src.close()

@@ -264,3 +264,47 @@ def test_screenshot_composites_the_3d_panel(app_window, qtbot, tmp_path):
     crop = arr[tl.y(): tl.y() + panel.shape[0], tl.x(): tl.x() + panel.shape[1]]
     assert crop.shape == panel.shape
     assert np.abs(crop.astype(int) - panel).max() <= 1
+
+
+def test_data_changed_redraws_overlays_and_3d(app_window, qtbot):
+    win = app_window
+    _seek(qtbot, win, 28)
+    s = win.session
+    before = win.grid.views[0].overlay_points("keypoints")
+    img_before = win.scene.grab_image()
+    s.points2d[0, 28] += 5.0
+    s.points3d[28] += np.array([0.0, 0.0, 300.0])
+    try:
+        s.data_changed.emit()
+        assert np.allclose(win.grid.views[0].overlay_points("keypoints"), before + 5.0)
+        qtbot.waitUntil(lambda: (win.scene.grab_image() != img_before).any(-1).sum() > 20, timeout=10000)
+    finally:
+        s.points2d[0, 28] -= 5.0
+        s.points3d[28] -= np.array([0.0, 0.0, 300.0])
+        s.data_changed.emit()
+    assert np.allclose(win.grid.views[0].overlay_points("keypoints"), before)
+
+
+def test_3d_trail_axes_and_error_glyphs(app_window, qtbot):
+    win = app_window
+    scene = win.scene
+    cols = np.array([bird_color(b) for b in range(2)], np.uint8)
+    assert scene._trail(35, cols).GetNumberOfLines() == 2 * 30  # 30 segments per bird
+    assert scene._axes(35).GetNumberOfLines() == 2 * 2 * 3  # 2 birds x 2 bodies x 3 axes
+    assert scene._axes(12).GetNumberOfLines() == 3 * 3  # bird 2's head has no pose there
+    assert len(scene._flag_centres(30)) == 1 and len(scene._flag_centres(29)) == 0
+    _seek(qtbot, win, 30)
+    assert scene._err_mapper.GetInput().GetNumberOfPoints() == 1
+
+
+def test_selection_thickens_skeleton(app_window, qtbot):
+    win = app_window
+    _seek(qtbot, win, 8)
+    view = win.grid.views[0]
+    win.session.select_bird(1)
+    try:
+        assert view._birds[1].skeleton.opts["pen"].width() == 4
+        assert view._birds[0].skeleton.opts["pen"].width() == 2
+    finally:
+        win.session.select_bird(None)
+    assert view._birds[1].skeleton.opts["pen"].width() == 2

@@ -1,6 +1,6 @@
-"""Synthetic data for the calibration tests (independent of pop3d's projection code).
+"""ChArUco intrinsics on rendered boards with a known camera, and the intrinsics command.
 
-Boards are rendered by inverting the distortion per output pixel with
+The renderer is independent of pop3d's projection code: boards are rendered by inverting the distortion per output pixel with
 ``cv2.undistortPoints`` (converged), intersecting each ray with the board
 plane and sampling the flat board image with ``cv2.remap``.
 """

@@ -268,3 +268,46 @@ def test_sync_on_pop3d_synthetic_session(tmp_path):
     true_m = clocks["mocap_first_frame"] + t_video * clocks["mocap_rate"]
     # the synthetic camera samples instantly (no partial frames): +-half a video frame per flash
     assert np.abs(mocap - true_m).max() < 2.5
+
+
+def test_cli_sync_check_resolves_missed_first_flash(tmp_path):
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from pop3d.calib.formats import write_calibration
+    from pop3d.calib.vicon import write_vicon_csv
+    from pop3d.mocap import MocapData
+
+    starts = flash_starts(n=8)
+    n = int(starts[-1] + 60)
+    _write_video(tmp_path / "v.mp4", starts[1:], n)                 # the video misses the first flash
+    frames = np.arange(1, int(true_map(n)) + 1)
+    count = mocap_count(starts, frames)
+    t = frames.astype(float)
+    bird = np.stack([800 * np.sin(t / 97.0) + 300 * np.sin(t / 23.0), 900 * np.cos(t / 131.0),
+                     600 + 200 * np.sin(t / 41.0)], axis=1)
+    pts = np.zeros((frames.size, 7, 3))
+    pts[:, 4:6][count == 4] = np.nan
+    pts[:, 6] = bird
+    write_vicon_csv(tmp_path / "trial.csv", MocapData([f"box:m{i}" for i in range(6)] + ["b:bp1"], pts, frames, RATE))
+    K = np.array([[1400.0, 0, 960], [0, 1400, 540], [0, 0, 1]])
+    rvec, tvec = np.array([2.0, 0.6, -0.4]), np.array([-100.0, -400.0, 3500.0])
+    write_calibration(tmp_path / "cam.toml", [Camera(K, np.zeros(5), rvec, tvec, (1920, 1080), "Cam1")])
+    vf = np.arange(100, n - 100, 97)
+    xyz = ledsync.interpolate_points(bird[:, None], 1, true_map(vf))[:, 0]
+    uv, _ = cv2.projectPoints(xyz, rvec, tvec, K, np.zeros(5))
+    (tmp_path / "seen.csv").write_text("frame,label,u_px,v_px\n" + "".join(
+        f"{f},b:bp1,{u},{v}\n" for f, (u, v) in zip(vf, uv.reshape(-1, 2))))
+    args = [sys.executable, "-m", "pop3d", "sync", tmp_path / "v.mp4", tmp_path / "trial.csv", "--box", "38,8,16,16",
+            "--sync-object", "box", "--out", tmp_path / "s.p", "--json"]
+    root = Path(__file__).parents[1]
+    plain = json.loads(subprocess.run(args, capture_output=True, text=True, cwd=root).stdout)
+    assert plain["ambiguous"]
+    r = subprocess.run(args + ["--check-camera", tmp_path / "cam.toml", "--check-points", tmp_path / "seen.csv"],
+                       capture_output=True, text=True, cwd=root)
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert not s["ambiguous"] and s["shift"] == 1 and s["check"]["median_px"] < 3
+    assert abs(s["check"]["best_lag_ms"]) <= 10

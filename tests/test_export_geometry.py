@@ -96,7 +96,7 @@ def test_occlusion_by_a_bird_in_front_only():
     far, near, aside = _bird([500.0, 0, 0], 0.5), _bird([0.0, 0, 0], 2.0), _bird([0.0, 1500.0, 0])
     pts = np.stack([far, near, aside])[None]                           # (F=1, B=3, P, 3)
     kp = pts[:, :, sp.keypoint_point_index]
-    occ = estimate_occlusion([cam], kp, sp, pts)
+    occ = estimate_occlusion([cam], kp, sp, pts, self_occlusion=False)
     assert occ.shape == (1, 1, 3, len(sp.keypoint_names))
     # bird 0's backpack keypoints (on the camera axis, behind bird 1) are hidden
     bp = sp.keypoint_body == 0
@@ -104,7 +104,8 @@ def test_occlusion_by_a_bird_in_front_only():
     assert not occ[0, 0, 1].any() and not occ[0, 0, 2].any()
     # moving the near bird away clears it
     pts2 = np.stack([far, _bird([0.0, -1500.0, 0]), aside])[None]
-    occ2 = estimate_occlusion([cam], pts2[:, :, sp.keypoint_point_index], sp, pts2)
+    occ2 = estimate_occlusion([cam], pts2[:, :, sp.keypoint_point_index], sp, pts2,
+                              self_occlusion=False)
     assert not occ2.any()
 
 
@@ -124,8 +125,27 @@ def test_missing_bodies_never_occlude():
     sp = default_species()
     cam = _camera_on_x_axis()
     pts = np.stack([_bird([500.0, 0, 0]), np.full((sp.n_points, 3), np.nan)])[None]
-    occ = estimate_occlusion([cam], pts[:, :, sp.keypoint_point_index], sp, pts)
+    occ = estimate_occlusion([cam], pts[:, :, sp.keypoint_point_index], sp, pts,
+                             self_occlusion=False)
     assert not occ.any()
+    assert not estimate_occlusion([cam], pts[:, :, sp.keypoint_point_index], sp, pts)[:, :, 1].any()
+
+
+def test_own_body_hides_its_far_side():
+    sp = default_species()
+    cam = _camera_on_x_axis()                                          # at x = -2000, looking +x
+    kp = np.zeros((1, 1, len(sp.keypoint_names), 3))
+    offsets = {"bp_leftShoulder": [-40, 30, 0], "bp_rightShoulder": [-40, -30, 0],
+               "bp_topKeel": [-60, 0, -20], "bp_bottomKeel": [60, 0, -10], "bp_tail": [80, 0, 5],
+               "hd_beak": [-30, 0, 80], "hd_nose": [-20, 0, 85], "hd_leftEye": [0, 12, 80],
+               "hd_rightEye": [10, -12, 80]}
+    for k, name in enumerate(sp.keypoint_names):
+        kp[0, 0, k] = offsets[name]
+    occ = estimate_occlusion([cam], kp, sp)[0, 0, 0]
+    hidden = {n for n, o in zip(sp.keypoint_names, occ) if o}
+    # the points on the far side (+x) of their body's centroid face away from the camera
+    assert {"bp_bottomKeel", "bp_tail"} <= hidden
+    assert not {"bp_leftShoulder", "bp_topKeel", "hd_beak", "hd_nose"} & hidden
 
 
 @pytest.mark.parametrize("crop", [False, True])

@@ -99,10 +99,11 @@ def test_crop_keypoints_sit_on_the_painted_bird(sources, tmp_path):
     assert total >= 10 and hits / total >= 0.9, (hits, total)
 
 
-def test_resume_after_interruption(sources, tmp_path):
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_resume_after_interruption(sources, tmp_path, jobs):
     out = tmp_path / "resume"
     opt = ExportOptions("yolo-pose", out, SelectOptions(crop=True, max_overlap=None),
-                        CropSettings(size=64), ImageSettings(format="png", jobs=2))
+                        CropSettings(size=64), ImageSettings(format="png", jobs=jobs))
 
     class Stop(Exception):
         pass
@@ -118,7 +119,11 @@ def test_resume_after_interruption(sources, tmp_path):
         run_export(sources, opt, progress=False, on_image=stop_after_5)
     assert not (out / "manifest.json").exists() and not (out / "data.yaml").exists()
     done = (out / JOURNAL).read_text().splitlines()
-    assert 5 <= len(done) <= 6                           # the other thread may finish one more
+    n_all = run_export(sources, opt, dry_run=True)["counts"]["all"]["images"]
+    if jobs == 1:
+        assert len(done) == 5
+    else:                                  # the other thread stops at its next image
+        assert 5 <= len(done) < n_all
     # a half-written image (not journaled) must not count as done
     victim = out / seen[0]
     first_bytes = victim.read_bytes()
@@ -154,3 +159,54 @@ def test_parallel_and_serial_exports_are_identical(sources, tmp_path):
                                           images=ImageSettings(jobs=jobs)), progress=False)
         files[jobs] = {p.relative_to(out): p.read_bytes() for p in out.glob("labeled-data/*/*.png")}
     assert files[1] and files[1] == files[2]
+
+
+@pytest.fixture(scope="module")
+def synth_seq(tmp_path_factory):
+    from pop3d.synth import run_synthesis
+
+    seq_dir, _ = run_synthesis(tmp_path_factory.mktemp("synth"), birds=2, seconds=3.0, seed=3,
+                               resolution=(480, 270), video=True, progress=False)
+    return seq_dir
+
+
+def test_synthetic_session_crops_have_keypoints_on_the_rendered_bird(synth_seq, tmp_path):
+    """Visible backpack keypoints land on the grey rendered bird, not on the sandy floor."""
+    src = load_sources(synth_seq)[0]
+    assert src.visibility_source == "ground-truth"
+    out = tmp_path / "synth"
+    run_export([src], ExportOptions("coco", out, SelectOptions(crop=True, every=10),
+                                    CropSettings(margin=0.5, size=0), ImageSettings(format="png")),
+               progress=False)
+    data = json.loads((out / "annotations.json").read_text())
+    names = data["categories"][0]["keypoints"]
+    images = {im["id"]: im for im in data["images"]}
+    body = [k for k, n in enumerate(names) if n in ("bp_leftShoulder", "bp_rightShoulder",
+                                                    "bp_topKeel")]
+    on_bird, floor = [], []
+    from pop3d.video.reader import VideoReader
+    for a in data["annotations"]:
+        im = images[a["image_id"]]
+        img = cv2.imread(str(out / im["file_name"])).astype(int)
+        kp = np.asarray(a["keypoints"], dtype=float).reshape(-1, 3)
+        for k in body:
+            x, y, v = kp[k]
+            if v == 2:
+                b, _, r = img[int(round(y)), int(round(x))]
+                on_bird.append(r - b)
+        for y, x in ((1, 1), (1, -2), (-2, 1), (-2, -2)):
+            b, _, r = img[y, x]
+            floor.append(r - b)
+        # crops at source resolution are exact copies of the frame
+        if len(on_bird) < 8:
+            c = src.camera_names.index(im["camera"])
+            with VideoReader(src.video_paths[c]) as rd:
+                frame = rd.read(im["frame"], format="bgr24")
+            x0, y0, side, _ = im["crop"]
+            xs, ys = max(x0, 0), max(y0, 0)
+            patch = frame[ys:y0 + side, xs:x0 + side]
+            np.testing.assert_array_equal(img[ys - y0:ys - y0 + patch.shape[0],
+                                              xs - x0:xs - x0 + patch.shape[1]], patch)
+    # the rendered bird is grey (R ~ B), the floor is sand (R - B ~ 50)
+    assert len(on_bird) >= 20
+    assert np.median(on_bird) < 20 < 35 < np.median(floor), (np.median(on_bird), np.median(floor))

@@ -82,6 +82,10 @@ def test_ground_truth_visibility_is_used(seq_dir):
     assert src.visibility_source == "ground-truth"
     inside = est.visibility > 0
     np.testing.assert_array_equal(src.visibility, np.where(inside, gt, 0))
+    # pop3d synth writes booleans (True = seen): hidden in-image points become 1
+    np.savez(seq_dir / "GroundTruth" / "visibility.npz", visibility=gt == 2)
+    src = load_source(seq_dir)
+    np.testing.assert_array_equal(src.visibility, np.where(inside, gt, 0))
     np.savez(seq_dir / "GroundTruth" / "visibility.npz", visibility=gt[:1])
     with pytest.raises(FormatError, match="shape"):
         load_source(seq_dir)
@@ -118,3 +122,38 @@ def test_filtered_2d_is_used_on_request(seq_dir):
     plain, filt = load_source(seq_dir), load_source(seq_dir, filtered=True)
     beak = list(plain.keypoint_names).index("hd_beak")
     assert plain.visibility[0, 3, 0, beak] > 0 and filt.visibility[0, 3, 0, beak] == 0
+
+
+def test_manual_fixes_are_laid_over_the_keypoints(seq_dir):
+    before = load_source(seq_dir)
+    beak = list(before.keypoint_names).index("hd_beak")
+    moved = [float(v) for v in before.points3d[4, 1, beak] + np.array([0.0, 0.0, 5.0])]
+    qa = seq_dir / "POP3DAP_Data" / "QA"
+    qa.mkdir(parents=True)
+    (qa / "fixes.csv").write_text("frame,bird,keypoint,x,y,z\n"
+                                  f"4,451_0107,hd_beak,{moved[0]!r},{moved[1]!r},{moved[2]!r}\n")
+    after = load_source(seq_dir)
+    np.testing.assert_allclose(after.points3d[4, 1, beak], moved)
+    ok = after.visibility[:, 4, 1, beak] > 0
+    proj = np.stack([c.project(moved) for c in after.cameras])
+    np.testing.assert_allclose(after.points2d[ok, 4, 1, beak], proj[ok], atol=1e-9)
+    assert after.points3d[5, 1, beak].tolist() == before.points3d[5, 1, beak].tolist()
+
+
+def test_native_propagation_npz_is_read(seq_dir):
+    import pop3d
+    from pop3d.pipeline.outputs import write_propagation_npz
+    from pop3d.pipeline.propagate import Propagation
+
+    seq = pop3d.read_sequence(seq_dir)
+    p2 = seq.points2d.copy()
+    p2[..., 1] += 0.75
+    prop = Propagation(list(seq.birds), list(seq.point_names), np.arange(seq.n_frames),
+                       seq.points3d, p2, ~np.isnan(p2[..., 0]), seq.bbox)
+    write_propagation_npz(seq_dir / "POP3DAP_Data" / "Annotation" / f"{seq.name}.propagation.npz",
+                          prop, seq.camera_names)
+    src = load_source(seq_dir)
+    assert src.keypoint_source == "propagated"
+    kp = seq.points2d[:, :, :, seq.species.keypoint_point_index]
+    ok = src.visibility > 0
+    np.testing.assert_allclose(src.points2d[ok][:, 1] - kp[ok][:, 1], 0.75, atol=1e-9)

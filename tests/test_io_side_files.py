@@ -91,3 +91,20 @@ def test_info_command_prints_summary_and_problems(tmp_path):
     r = subprocess.run([sys.executable, "-m", "pop3d", "info", str(d / "nothing")],
                        capture_output=True, text=True)
     assert r.returncode == 2 and "Traceback" not in r.stderr and "no such file" in r.stderr
+
+
+def test_atomic_write_gives_normal_permissions_and_keeps_old_file_on_error(tmp_path):
+    import os
+
+    from pop3d.atomic import atomic_write, write_text
+
+    p = write_text(tmp_path / "a.txt", "old")
+    mask = os.umask(0)
+    os.umask(mask)
+    assert (p.stat().st_mode & 0o777) == (0o666 & ~mask)
+    with pytest.raises(RuntimeError):
+        with atomic_write(p) as fh:
+            fh.write("half")
+            raise RuntimeError("disk full")
+    assert p.read_text() == "old"
+    assert [q.name for q in tmp_path.iterdir()] == ["a.txt"]  # no temp file left

@@ -134,3 +134,26 @@ def test_reference_unknown_bird_column(store, tmp_path):
     p.write_text("frame,5_0107_hd_beak_x,5_0107_hd_beak_y\n1,3,4\n")
     with pytest.raises(FormatError, match="5_0107_hd_beak_x"):
         read_reference_csv(p, store, "Cam1")
+
+
+def test_history_limit_and_clear(store):
+    h = History(limit=3)
+    for i in range(5):
+        h.push(SetPoint(store, 0, i, 0, 0, (i, i)))
+    assert len(h) == 3
+    while h.undo():
+        pass
+    assert store.get(0, 1, 0, 0) == (1.0, 1.0) and store.get(0, 2, 0, 0) is None
+    h.clear()
+    assert not h.can_undo and not h.can_redo and h.is_clean
+
+
+def test_choose_frames_spreads_and_checks():
+    import numpy as np
+
+    from pop3d.pipeline.simulate import choose_frames
+
+    f = choose_frames(0, 299, 5, np.random.default_rng(0))
+    assert len(set(f)) == 5 and all(60 * i <= x < 60 * (i + 1) for i, x in enumerate(f))
+    with pytest.raises(Pop3dError, match="--frames"):
+        choose_frames(0, 3, 10, np.random.default_rng(0))

@@ -126,3 +126,8 @@ def test_world_points_vectorised_equals_loop(setup):
                 k = sp.point_body[p]
                 exp = poses.R[f, b, k] @ bp[b, p] + poses.t[f, b, k]
                 assert np.allclose(X[f, b, p], exp, equal_nan=True)
+
+
+def test_csv_encoder_falls_back_for_huge_values():
+    v = np.array([[1.5, 3e12, np.nan, -2.0]])
+    assert encode_rows(v, 6, np.array([[0, 7]])).decode() == "0,7,1.500000,3000000000000.000000,,-2.000000\n"

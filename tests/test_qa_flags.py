@@ -148,3 +148,14 @@ def test_rigidity_report_finds_a_slipped_harness():
     assert s["bp_tail"]["best_split"]["b"]["gain"] > 0.9
     assert s["bp_tail"]["best_split"]["a"]["gain"] < 0.6
     assert suggest_split([np.nan, 1.0, 2.0]) == (None, 0.0)
+
+
+def test_too_few_values_for_gesd_is_reported():
+    err = np.full((1, 50, 1, K), np.nan)
+    err[0, :5, 0, 0] = [0.1, 0.2, 0.1, 5.0, 0.1]
+    err[0, :, 0, 1] = np.abs(np.random.default_rng(0).normal(0.05, 0.01, 50))
+    err[0, 7, 0, 1] = 3.0
+    problems = []
+    out = gesd_outliers(err, 0.05, 0.2, problems, (["Cam1"], SP.keypoint_names))
+    assert problems == [f"Cam1/{SP.keypoint_names[0]}: only 5 tested predictions, GESD skipped"]
+    assert not out[..., 0].any() and out[0, 7, 0, 1]

@@ -154,3 +154,21 @@ def test_hybrid_rigid_fills_occluded_keypoints_and_markers():
     e_r = np.linalg.norm(rigid.points[30:90, 0, idx] - truth[30:90, 0, idx], axis=-1)
     e_p = np.linalg.norm(plain.points[30:90, 0, occluded] - truth[30:90, 0, occluded], axis=-1)
     assert np.sqrt((e_r ** 2).mean()) < 2.5 and e_p.max() > 5.0
+
+
+def test_paper_and_reference_gap_protocols():
+    from pop3d.qa.gapfill_eval import paper_gaps, reference_gaps
+
+    rng = np.random.default_rng(0)
+    m = paper_gaps(3000, rng)
+    s, a, n = gap_runs(m)
+    assert abs(m.mean() - 0.25) < 0.005
+    assert n.min() >= 30 and n.max() <= 90
+    assert a.min() > 0 and (a + n).max() < 3000                      # never touches the ends
+    assert np.all(a[1:] > (a + n)[:-1])                              # separated by >= 1 frame
+    again = paper_gaps(3000, np.random.default_rng(0))
+    assert np.array_equal(m, again)                                  # seeded
+    r = reference_gaps(3000, np.random.default_rng(1))
+    assert 0.15 < r.mean() < 0.30                                    # 30 % drawn, overlaps merge
+    with pytest.raises(Pop3dError, match="too few"):
+        paper_gaps(50, rng)

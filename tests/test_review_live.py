@@ -76,3 +76,25 @@ def test_frames_without_views_are_never_suggested():
     p3[:30] += [1e5, 0, 0]  # far outside every camera for the first half
     sug = suggest_frames(p3, cams, sp, bird=0, n=5)
     assert (sug.frames >= 30).all()
+
+
+def test_incremental_update_equals_a_full_solve():
+    from pop3d.review.live import update_live
+
+    sp, cams = default_species(), demo_rig()
+    st = _store(cams, sp)
+    rng = np.random.default_rng(5)
+    p3 = demo_points3d(n_frames=1, n_birds=2, seed=1)[0]
+    live = None
+    for step in range(25):
+        b, k, c = rng.integers(2), rng.integers(len(sp.keypoints)), rng.integers(4)
+        X = p3[b, sp.keypoint_point_index[k]]
+        value = None if step % 7 == 6 else tuple(_cv_project(cams[c], X)[0] + rng.normal(0, 0.5, 2))
+        SetPoint(st, c, 4, b, k, value).redo()
+        live = update_live(live, st, 4, cams)
+        full = live_triangulation(st, 4, cams)
+        for a, f in zip((live.points, live.reprojected, live.residual), (full.points, full.reprojected, full.residual)):
+            # the refinement stops on a batch-wide step size: other points change the last iteration (< 1e-6)
+            assert np.allclose(a, f, atol=1e-6, rtol=0, equal_nan=True)
+        assert np.array_equal(live.used, full.used) and np.array_equal(live.flags, full.flags)
+        assert np.array_equal(live.clicks, full.clicks, equal_nan=True)

@@ -504,3 +504,21 @@ def test_duplicate_request_decodes_once_and_answers_twice(camera_video, monkeypa
         gate.set()
         assert w.wait_idle(30)
         assert walks == [33] and delivered == [33, 33]
+
+
+def test_cli_proxies_on_a_written_sequence(tmp_path, capsys):
+    """End to end: a sequence in the published layout -> proxies in its workspace."""
+    import json
+
+    from pop3d.cli import main
+    from pop3d.export.demo import write_demo_sequence
+
+    seq = write_demo_sequence(tmp_path / "root", n_frames=6, n_birds=1, size=(96, 54))
+    assert main(["proxies", str(seq), "--width", "48", "--json"]) == 0
+    recs = json.loads(capsys.readouterr().out)["proxies"]
+    assert len(recs) >= 1
+    for rec in recs:
+        assert rec["proxy"].startswith(str(seq / "POP3DAP_Data" / "proxies"))
+        with VideoReader(rec["video"]) as orig, VideoReader(rec["proxy"]) as prox:
+            assert prox.n_frames == orig.n_frames == 6 and prox.size == (48, 28)
+            assert [read_barcode(prox.read(n)) for n in (5, 0, 3)] == [5, 0, 3]

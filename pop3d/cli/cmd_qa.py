@@ -143,7 +143,8 @@ def run_gapfill_eval(args) -> int:
         reference = true_points3d(seq)
     res = evaluate_gapfill(seq.points3d, seq.species, pred, seq.cameras, seed=args.seed,
                            mode="reference" if args.reference_gaps else "paper", methods=methods,
-                           likelihood_threshold=args.likelihood, reference=reference)
+                           likelihood_threshold=args.likelihood, reference=reference,
+                           progress=not args.json)
     if args.json:
         out = res.as_dict()
         out["sequence"] = seq.name

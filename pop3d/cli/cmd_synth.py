@@ -42,6 +42,8 @@ def register(sub) -> None:
     p.add_argument("--species", type=Path, default=None, help="species TOML (default pigeon)")
     p.add_argument("--sequence", type=int, default=1, help="sequence number (default 1)")
     p.add_argument("--no-video", action="store_true", help="skip rendering the videos (fast)")
+    p.add_argument("--workers", type=int, default=2,
+                   help="processes rendering cameras in parallel (default 2)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
     p.set_defaults(func=run)
@@ -56,7 +58,7 @@ def run(args) -> int:
         args.out, birds=args.birds, seconds=args.seconds, seed=args.seed,
         resolution=args.resolution, faults=args.faults, video=not args.no_video,
         species=args.species, progress=not (args.no_progress or args.json), jitter=args.jitter,
-        sigma_px=args.detector_sigma, sequence=args.sequence)
+        sigma_px=args.detector_sigma, sequence=args.sequence, workers=max(1, args.workers))
     if args.json:
         print_json(summary)
     else:

@@ -152,7 +152,7 @@ def crop_windows(boxes, margin: float = 0.25, out: int | None = 256,
     side = np.maximum(np.ceil(np.maximum(b[:, 2], b[:, 3]) * (1.0 + margin)), min_side)
     x0 = np.floor(b[:, 0] + b[:, 2] / 2.0 - side / 2.0)
     y0 = np.floor(b[:, 1] + b[:, 3] / 2.0 - side / 2.0)
-    o = side if out is None else np.full_like(side, int(out))
+    o = side if not out else np.full_like(side, int(out))
     return np.stack([x0, y0, side, o], axis=-1).astype(np.int64)
 
 

@@ -1,13 +1,15 @@
 """Read export sources from sequence folders or a dataset root.
 
 Keypoints come from the sequence's workspace when ``pop3d run`` has written
-propagated results there (``<workspace>/Annotation/<T>-CamN-Keypoint2D.csv``
-and ``-Keypoint3D.csv``, the published layout), else from the published
-``Annotation/`` files. QA marks come from ``<workspace>/QA/flags.csv``
+propagated results there (the native ``<workspace>/Annotation/<T>.propagation.npz``,
+else ``<workspace>/Annotation/<T>-CamN-Keypoint2D.csv`` and ``-Keypoint3D.csv``,
+the published layout), else from the published ``Annotation/`` files. QA marks come from ``<workspace>/QA/flags.csv``
 (a ``frame`` column; every flagged frame is excluded) and
 ``<workspace>/QA/verdicts.csv`` (``frame,bird,body_part,verdict``; verdicts
 ``reject``/``rejected``/``bad``/``wrong``/``fail`` reject; ``body_part`` is a
-keypoint name, a body prefix such as ``hd``, or empty/``all``).
+keypoint name, a body prefix such as ``hd``, or empty/``all``). Manual
+corrections in ``<workspace>/QA/fixes.csv`` (:mod:`pop3d.review.fixes`) are laid
+over the keypoints (a ``fix`` verdict is therefore not a rejection).
 Ground-truth visibility of synthetic sessions is used when the session has it
 (``GroundTruth/visibility.npz`` with a ``visibility`` (C, F, B, K) array: codes 0/1/2,
 or booleans as ``pop3d synth`` writes them, True = seen, False = hidden).
@@ -86,6 +88,10 @@ def load_source(path, species=None, workspace=None, filtered: bool = False) -> E
         if seq.points2d_filtered is None:
             raise Pop3dError(f"{seq.path}: --filtered: no Keypoint2DFiltered CSVs")
         p2 = seq.points2d_filtered
+    fixes = ws / "QA" / "fixes.csv"
+    if fixes.exists():
+        p3, p2 = _apply_fixes(seq, p3, p2, fixes)
+        inputs.append(fixes)
     inputs += used
     vis, vis_file = _ground_truth_visibility(seq)
     if vis_file:
@@ -110,6 +116,16 @@ def load_source(path, species=None, workspace=None, filtered: bool = False) -> E
     return src
 
 
+def _apply_fixes(seq, p3, p2, path):
+    """Lay the manual corrections of ``QA/fixes.csv`` over the keypoints."""
+    from ..review.fixes import FixStore, apply_fixes, load_fixes
+
+    store = FixStore(seq.birds, seq.species.keypoint_names)
+    load_fixes(path, store)
+    return apply_fixes(p3, p2, seq.cameras, seq.species.keypoint_point_index, store,
+                       birds=seq.birds)
+
+
 def _published_files(seq, cam) -> list[Path]:
     from ..io.layout import sequence_files
 
@@ -123,6 +139,10 @@ def _propagated(seq, ws: Path):
     from ..io.layout import parse_point_columns
 
     ann = ws / "Annotation"
+    npz = ann / f"{seq.name}.propagation.npz"
+    if npz.exists():
+        p2, p3 = _propagation_npz(seq, npz)
+        return p2, p3, [npz]
     files2d = [ann / f"{seq.name}-{c}-Keypoint2D.csv" for c in seq.camera_names]
     file3d = ann / f"{seq.name}-{seq.camera_names[0]}-Keypoint3D.csv"
     if not (file3d.exists() and all(f.exists() for f in files2d)):
@@ -144,6 +164,28 @@ def _propagated(seq, ws: Path):
 
     p2 = np.stack([fill(f, "xy") for f in files2d])
     return p2, fill(file3d, "xyz"), files2d + [file3d]
+
+
+def _propagation_npz(seq, path):
+    """(points2d (C,F,B,P,2), points3d (F,B,P,3)) from ``pop3d run``'s native npz, in seq order."""
+    from ..pipeline.outputs import read_propagation_npz
+
+    prop, cams = read_propagation_npz(path)
+    F, pts = seq.n_frames, list(seq.species.point_names)
+    try:
+        bi = [list(prop.birds).index(b) for b in seq.birds]
+        pi = [list(prop.point_names).index(n) for n in pts]
+        ci = [cams.index(c) for c in seq.camera_names]
+    except ValueError as exc:
+        raise FormatError(path, f"does not match the sequence ({exc})") from None
+    rows = np.asarray(prop.frames, dtype=np.int64)
+    if rows.size and (rows.min() < 0 or rows.max() >= F):
+        raise FormatError(path, f"frames outside 0..{F - 1}")
+    p3 = np.full((F, len(bi), len(pi), 3), np.nan)
+    p2 = np.full((len(ci), F, len(bi), len(pi), 2), np.nan)
+    p3[rows] = prop.points3d[:, bi][:, :, pi]
+    p2[:, rows] = prop.points2d[ci][:, :, bi][:, :, :, pi]
+    return p2, p3
 
 
 def _ground_truth_visibility(seq):

@@ -1,18 +1,25 @@
 """Occlusion of keypoints by other birds, estimated from 3D geometry.
 
-The rule (documented in docs/export.md): every rigid body of every bird is
-modelled as a solid ellipsoid fitted to its 3D points in that frame (centre =
-mean of the points; axes = principal directions of the points; semi-axes =
-``shrink`` x the largest extent of the points along each axis, at least
-``min_axis`` mm). A keypoint is *occluded* in a camera when the straight
-segment from the camera centre to the keypoint enters an ellipsoid of
-another bird (a keypoint inside another bird's ellipsoid counts too).
-Self-occlusion (a bird's own body hiding its far-side keypoints) is not
-modelled: the paper's annotations do not model it either.
+The rule (documented in docs/export.md) has two parts; a keypoint is *occluded*
+in a camera if either says so:
 
-With ``shrink`` < 1 the ellipsoids sit inside the point cloud, so the rule
-errs towards "visible": a point is called occluded only when the ray passes
-through the solid core of another bird.
+1. *Other birds*: every rigid body of every bird is a solid ellipsoid fitted to
+   its 3D points in that frame (centre = mean of the points; axes = principal
+   directions; semi-axes = ``shrink`` x the largest extent of the points along
+   each axis, at least ``min_axis`` mm). The keypoint is hidden when the segment
+   from the camera centre to it enters an ellipsoid of another bird (a keypoint
+   inside another bird's ellipsoid counts too). With ``shrink`` < 1 only a ray
+   through another bird's core counts.
+2. *Own body* (back-face test): the keypoints of a rigid body lie on its
+   surface, with the outward normal approximated by the direction from the
+   centroid of the body's keypoints to the keypoint. The keypoint faces away
+   from the camera, and is hidden by its own body, when that normal and the
+   direction to the camera make an angle over 90 degrees.
+
+Measured against the rendered ground truth of ``pop3d synth`` (see
+docs/export.md) the rule agrees on most backpack keypoints and on fewer head
+keypoints (the head is small and the beak protrudes); synthetic sessions use
+their ground truth instead.
 """
 
 from __future__ import annotations
@@ -66,7 +73,8 @@ def fit_ellipsoids(points, point_body, n_bodies: int, shrink: float = 0.8,
 
 
 def estimate_occlusion(cameras, keypoints3d, species, points3d_all=None, shrink: float = 0.8,
-                       min_axis: float = 15.0, chunk: int = 256) -> np.ndarray:
+                       min_axis: float = 15.0, chunk: int = 256,
+                       self_occlusion: bool = True) -> np.ndarray:
     """Which keypoints another bird hides from each camera.
 
     Parameters
@@ -81,10 +89,12 @@ def estimate_occlusion(cameras, keypoints3d, species, points3d_all=None, shrink:
         See :func:`fit_ellipsoids`.
     chunk : int
         Frames per vectorised block (memory bound).
+    self_occlusion : bool
+        Apply the back-face test of the module docstring too.
 
     Returns
     -------
-    (C, F, B, K) bool: True = occluded by another bird's ellipsoid.
+    (C, F, B, K) bool: True = occluded.
     """
     kp = np.asarray(keypoints3d, dtype=np.float64)
     F, B, K = kp.shape[:3]
@@ -100,6 +110,24 @@ def estimate_occlusion(cameras, keypoints3d, species, points3d_all=None, shrink:
         for s in range(0, F, chunk):
             sl = slice(s, s + chunk)
             out[c, sl] = _segment_hits(o, kp[sl], centers[sl], quad[sl], other)
+    if self_occlusion:
+        out |= _back_facing(cameras, kp, species.keypoint_body, len(species.bodies))
+    return out
+
+
+def _back_facing(cameras, kp, keypoint_body, n_bodies: int) -> np.ndarray:
+    """(C, F, B, K) bool: keypoint normal (from its body's keypoint centroid) faces away."""
+    body = np.asarray(keypoint_body)
+    cent = np.zeros_like(kp)
+    for nb in range(n_bodies):
+        sel = body == nb
+        with np.errstate(invalid="ignore"):
+            cent[:, :, sel] = kp[:, :, sel].mean(axis=2, keepdims=True)
+    normal = kp - cent
+    out = np.empty((len(cameras),) + kp.shape[:3], dtype=bool)
+    for c, cam in enumerate(cameras):
+        with np.errstate(invalid="ignore"):
+            out[c] = (normal * (cam.center - kp)).sum(axis=-1) < 0      # NaN -> False
     return out
 
 

@@ -229,12 +229,16 @@ def project_jacobian(lens: Lens, points):
     px = np.empty(P.shape[:-1] + (2,))
     px[..., 0] = lens.fx * xd + lens.skew * yd + lens.cx
     px[..., 1] = lens.fy * yd + lens.cy
-    Jn = np.zeros(P.shape[:-1] + (2, 3))
     iz = 1.0 / Z
-    Jn[..., 0, 0] = iz
-    Jn[..., 0, 2] = -x * iz
-    Jn[..., 1, 1] = iz
-    Jn[..., 1, 2] = -y * iz
-    Kd = np.array([[lens.fx, lens.skew], [0.0, lens.fy]])
-    J = np.einsum("ab,...bc,...cd,de->...ae", Kd, Jd, Jn, lens.R)
+    A = np.empty(P.shape[:-1] + (2, 3))  # d(xd, yd) / d(X_c): Jd @ Jn, written out
+    for i in range(2):
+        A[..., i, 0] = Jd[..., i, 0] * iz
+        A[..., i, 1] = Jd[..., i, 1] * iz
+        A[..., i, 2] = -(Jd[..., i, 0] * x + Jd[..., i, 1] * y) * iz
+    if lens.skew:
+        A[..., 0, :] = lens.fx * A[..., 0, :] + lens.skew * A[..., 1, :]
+    else:
+        A[..., 0, :] *= lens.fx
+    A[..., 1, :] *= lens.fy
+    J = A @ lens.R
     return px, J, Z

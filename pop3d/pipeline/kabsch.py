@@ -67,7 +67,9 @@ def kabsch(template, measured, min_markers: int = 3) -> RigidFit:
     measured = np.asarray(measured, dtype=np.float64)
     if measured.ndim != 3 or measured.shape[-1] != 3:
         raise ValueError(f"measured must be (T, M, 3), got {measured.shape}")
-    template = np.broadcast_to(np.asarray(template, dtype=np.float64), measured.shape)
+    template = np.asarray(template, dtype=np.float64)
+    fixed = template.ndim == 2
+    template = np.broadcast_to(template, measured.shape)
     min_markers = max(3, int(min_markers))
     w = (np.isfinite(measured).all(-1) & np.isfinite(template).all(-1))  # (T, M)
     n = w.sum(-1)
@@ -90,12 +92,25 @@ def kabsch(template, measured, min_markers: int = 3) -> RigidFit:
     fitted = np.einsum("tij,tmj->tmi", R, template) + t[:, None]
     err2 = np.where(w, ((fitted - measured) ** 2).sum(-1), 0.0)
     residual = np.sqrt(err2.sum(-1) / nn[:, 0])
-    spread = np.linalg.svd(ac, compute_uv=False)[:, 1] if len(ac) else np.zeros(0)
+    spread = _spread(template, w) if fixed else (np.linalg.svd(ac, compute_uv=False)[:, 1] if len(ac) else np.zeros(0))
     bad = (n < min_markers) | (spread < MIN_SPREAD_MM)
     R[bad] = np.nan
     t[bad] = np.nan
     residual[bad] = np.nan
     return RigidFit(R=R, t=t, residual=residual, n_used=n.astype(np.int64))
+
+
+def _spread(template, w):
+    """(T,) second singular value of the centred used template markers, one SVD per marker subset."""
+    code = (w * (1 << np.arange(w.shape[1]))).sum(1)
+    out = np.zeros(len(code))
+    for c in np.unique(code):
+        m = w[np.argmax(code == c)]
+        if m.sum() < 2:
+            continue
+        a = template[0, m] - template[0, m].mean(0)
+        out[code == c] = np.linalg.svd(a, compute_uv=False)[1]
+    return out
 
 
 def apply_rigid(R, t, points):

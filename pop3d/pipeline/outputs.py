@@ -11,8 +11,8 @@ workspace's ``Annotation/`` folder (never the sequence's own ``Annotation/``):
 Numbers are written with 6 decimals. When two cameras have identical 3D rows (the
 same sync), the 3D text is encoded once and reused.
 
-The native ``T.propagation.npz`` holds the arrays themselves (3D stored once
-per distinct sync) for the app: ``points3d`` (F, B, P, 3), ``points2d``
+The native ``T.propagation.npz`` holds the arrays themselves (3D stored once,
+at Cam1's sync; the per-camera 3D CSVs differ only if the cameras' syncs do) for the app: ``points3d`` (F, B, P, 3), ``points2d``
 (C, F, B, P, 2), ``visible`` (C, F, B, P), ``bbox`` (C, F, B, 4), ``frames``,
 ``birds``, ``point_names``, ``cameras``.
 """

@@ -359,21 +359,25 @@ def step_propagate(ctx: Context, poses=None, templates_dir=None, clamp: bool = F
     for ci, s in enumerate(seq.sync):
         groups.setdefault((tuple(s.video_frames.tolist()), tuple(np.asarray(s.mocap_frames).tolist())), []).append(ci)
     C, B, P = len(seq.cameras), len(seq.birds), len(sp.point_names)
-    p3_per_cam = [None] * C
-    p2 = np.empty((C, F, B, P, 2))
-    vis = np.empty((C, F, B, P), bool)
-    box = np.empty((C, F, B, 4))
-    prop = None
     timing = read_timing(ctx)
+    results, p3_per_cam = [], [None] * C
     for cams in groups.values():
         vp = poses_at_video_frames(poses, seq.sync[cams[0]], n_frames=F, model=timing["model"],
                                    offset=timing["offset_mocap_frames"],
                                    nominal_ratio=timing.get("nominal_ratio", ctx._ratio))
         pr = propagate(vp, bp, sp, [seq.cameras[c] for c in cams], clamp=clamp)
-        for j, c in enumerate(cams):
-            p3_per_cam[c], p2[c], vis[c], box[c] = pr.points3d, pr.points2d[j], pr.visible[j], pr.bbox[j]
-        prop = prop or pr
-    prop.points2d, prop.visible, prop.bbox = p2, vis, box
+        results.append((cams, pr))
+        for c in cams:
+            p3_per_cam[c] = pr.points3d
+    if len(results) == 1 and results[0][0] == list(range(C)):
+        prop = results[0][1]  # every camera shares one sync: no copies
+    else:
+        prop = results[0][1]
+        p2, vis, box = np.empty((C, F, B, P, 2)), np.empty((C, F, B, P), bool), np.empty((C, F, B, 4))
+        for cams, pr in results:
+            p2[cams], vis[cams], box[cams] = pr.points2d, pr.visible, pr.bbox
+        prop.points2d, prop.visible, prop.bbox = p2, vis, box
+    vis = prop.visible
     names = [c.name for c in seq.cameras]
     written = []
     if write_csv:

@@ -193,6 +193,26 @@ def _normal_equations(p, R, t, uv, obs, lenses, noise_b, sig_c):
     return H, g, cost, S, rf
 
 
+def _bad_frames(r, S, obs, kb, B, K, p_limit=1e-4):
+    """(B, NB, Fa) bool: frames whose clicks of one body disagree jointly with its pose.
+
+    Per keypoint and frame the GLS statistic r' S^-1 r (2 per view, pose noise
+    included) is summed over the body's keypoints and tested against chi-square.
+    """
+    from scipy.stats import chi2
+
+    M, Fa = r.shape[:2]
+    od = np.repeat(obs, 2, axis=2)
+    rr = np.where(od, r, 0.0)
+    z = np.einsum("mfa,mfab,mfb->mf", rr, np.linalg.inv(S), rr).reshape(B, K, Fa)
+    n = (2 * obs.sum(2)).reshape(B, K, Fa)
+    NB = int(kb.max()) + 1
+    zs = np.stack([z[:, kb == j].sum(1) for j in range(NB)], 1)
+    ns = np.stack([n[:, kb == j].sum(1) for j in range(NB)], 1)
+    with np.errstate(invalid="ignore"):
+        return (ns > 3) & (chi2.sf(zs, np.maximum(ns - 3, 1)) < p_limit)
+
+
 def _gls(p, R, t, uv, obs, lenses, noise_b, sig_c, iterations=20):
     lam = np.full(len(p), 1e-3)
     H, g, cost, S, r = _normal_equations(p, R, t, uv, obs, lenses, noise_b, sig_c)
@@ -214,7 +234,7 @@ def _gls(p, R, t, uv, obs, lenses, noise_b, sig_c, iterations=20):
 
 def solve_templates(clicks, R, t, keypoint_body, cameras, noise: BodyNoise, birds=None, keypoints=None,
                     frames=None, sigma_click_px: float | None = None, outlier_px: float = 10.0,
-                    max_condition: float = 1e8, max_uncertainty_mm: float = 4.0,
+                    max_condition: float = 1e8, max_uncertainty_mm: float = 3.0,
                     reject: bool = True) -> TemplateSolution:
     """Solve every keypoint template from all annotated frames and views.
 
@@ -268,6 +288,8 @@ def solve_templates(clicks, R, t, keypoint_body, cameras, noise: BodyNoise, bird
     rv = r.reshape(M, Fa, C, 2)
     z2 = np.einsum("mfca,mfcab,mfcb->mfc", rv, np.linalg.inv(Sv), rv)
     bad = obs & (z2 > _CHI2_2_999) & reject
+    bad_frames = _bad_frames(r, S, obs & ~bad, kb, B, K) if reject else np.zeros((B, kb.max() + 1, Fa), bool)
+    bad |= obs & bad_frames[:, kb].reshape(M, Fa)[..., None]
     if bad.any():
         obs2 = obs & ~bad
         p, H, S, r = _gls(p, Rm, tm, uv, obs2, lenses, nb, sig_c)
@@ -276,6 +298,9 @@ def solve_templates(clicks, R, t, keypoint_body, cameras, noise: BodyNoise, bird
         obs2 = obs
     sol = _finish(p, H, r, obs, obs2, bad, z2, birds, keypoints, frames, cameras, sig_c, max_condition,
                   max_uncertainty_mm, (B, K, C, Fa))
+    for b, j, f in zip(*np.nonzero(bad_frames)):
+        sol.problems.append(f"{birds[b]} body {j} frame {frames[f]}: the clicks disagree with the pose as a whole "
+                            "(a displaced or swapped marker?); frame left out for that body")
     sol.cost = float(np.where(obs2, z2, 0.0).sum()) if not bad.any() else float("nan")
     return sol
 

@@ -156,37 +156,47 @@ def _linear(norm_xy, obs, lenses, c, s):
         return c + s * h[:, :3] / h[:, 3:4]
 
 
-def _refine(X, px, obs, lenses, iterations=10):
-    """Gauss-Newton/LM on the pixel reprojection error of the observed views."""
+def _refine(X, px, obs, lenses, iterations=10, tol_mm=1e-5):
+    """Gauss-Newton/LM on the pixel reprojection error of the observed views.
+
+    Points whose step falls below ``tol_mm`` leave the active set, so later
+    iterations only touch the few that still move.
+    """
     X = X.copy()
     lam = np.full(len(X), 1e-6)
+    act = np.arange(len(X))
 
-    def cost(Y):
-        r = _residual_vectors(Y, px, obs, lenses)
+    def cost(Y, idx):
+        r = _residual_vectors(Y, px[:, idx], obs[:, idx], lenses)
         return np.nansum((r**2).sum(-1), axis=0)
 
-    cur = cost(X)
+    cur = cost(X, act)
     for _ in range(iterations):
-        H = np.zeros((len(X), 3, 3))
-        g = np.zeros((len(X), 3))
-        for ci, ln in enumerate(lenses):
-            m = obs[ci]
-            p, J, _ = project_jacobian(ln, X)
-            r = np.where(m[:, None], p - px[ci], 0.0)
-            J = J * m[:, None, None]
-            H += np.einsum("nai,naj->nij", J, J)
-            g += np.einsum("nai,na->ni", J, r)
-        Hd = H + lam[:, None, None] * np.einsum("nii->ni", H)[:, :, None] * np.eye(3) + 1e-12 * np.eye(3)
-        ok = np.isfinite(Hd).all((1, 2)) & np.isfinite(g).all(1)
-        dX = np.zeros_like(X)
-        dX[ok] = -np.linalg.solve(Hd[ok], g[ok][..., None])[..., 0]
-        new = cost(X + dX)
-        better = new <= cur
-        X[better] += dX[better]
-        cur = np.where(better, new, cur)
-        lam = np.where(better, lam * 0.3, lam * 10.0)
-        if np.nanmax(np.abs(dX[better]), initial=0.0) < 1e-9:
+        if len(act) == 0:
             break
+        Xa, oa = X[act], obs[:, act]
+        H = np.zeros((len(act), 3, 3))
+        g = np.zeros((len(act), 3))
+        for ci, ln in enumerate(lenses):
+            m = oa[ci]
+            p, J, _ = project_jacobian(ln, Xa)
+            r = np.where(m[:, None], p - px[ci, act], 0.0)
+            J = J * m[:, None, None]
+            Jt = J.transpose(0, 2, 1)
+            H += Jt @ J
+            g += (Jt @ r[..., None])[..., 0]
+        la = lam[act]
+        Hd = H + la[:, None, None] * np.einsum("nii->ni", H)[:, :, None] * np.eye(3) + 1e-12 * np.eye(3)
+        ok = np.isfinite(Hd).all((1, 2)) & np.isfinite(g).all(1)
+        dX = np.zeros_like(Xa)
+        dX[ok] = -np.linalg.solve(Hd[ok], g[ok][..., None])[..., 0]
+        new = cost(Xa + dX, act)
+        better = new <= cur
+        X[act[better]] += dX[better]
+        cur = np.where(better, new, cur)
+        lam[act] = np.where(better, la * 0.3, la * 10.0)
+        moving = np.abs(dX).max(1) >= tol_mm
+        act, cur = act[moving], cur[moving]
     return X
 
 

@@ -17,6 +17,7 @@ mo-cap, in the paper's table shape (keypoints x methods).
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,6 +41,9 @@ def paper_gaps(n_frames: int, rng, fraction: float = 0.25, min_len: int = 30,
     never touch frame 0 or F - 1.
     """
     target = int(round(fraction * n_frames))
+    if target < min_len:
+        raise Pop3dError(f"gap-fill evaluation: {n_frames} frames are too few for {fraction:.0%} "
+                         f"in gaps of {min_len}-{max_len} frames")
     lengths = []
     while sum(lengths) < target:
         lengths.append(int(rng.integers(min_len, max_len + 1)))
@@ -142,7 +146,7 @@ class GapfillEval:
 def evaluate_gapfill(points3d, species, predictions=None, cameras=None, seed: int = 0,
                      mode: str = "paper", methods=METHODS, likelihood_threshold: float = 0.8,
                      smooth_frames: int = 3, window: int = 5, reference=None,
-                     rigid: bool = True) -> GapfillEval:
+                     rigid: bool = True, progress: bool = False) -> GapfillEval:
     """Run the gap-fill evaluation on one sequence's mo-cap points.
 
     Parameters
@@ -161,6 +165,8 @@ def evaluate_gapfill(points3d, species, predictions=None, cameras=None, seed: in
         paper's protocol); e.g. a synthetic sequence's true points.
     rigid : bool
         Hybrid: fit each body rigidly to its triangulated keypoints (see ``fill_gaps``).
+    progress : bool
+        tqdm bar over the methods on stderr.
     """
     pts = np.asarray(points3d, dtype=np.float64)
     F, B = pts.shape[:2]
@@ -181,7 +187,9 @@ def evaluate_gapfill(points3d, species, predictions=None, cameras=None, seed: in
     rmse = np.full((K, len(methods)), np.nan)
     cover = np.zeros((K, len(methods)))
     sel = removed[:, :, None] & np.isfinite(truth).all(-1)                         # (F, B, K)
-    for j, m in enumerate(methods):
+    from tqdm import tqdm
+
+    for j, m in enumerate(tqdm(methods, desc="gap fill", file=sys.stderr, disable=not progress)):
         tri = None
         if m == "hybrid":
             tri = np.full_like(pts, np.nan)

@@ -120,7 +120,7 @@ class SetFix:
         self.store._put(self.key, self.old)
 
 
-def apply_fixes(points3d, points2d, cameras, keypoint_point_index, store: FixStore, birds=None):
+def apply_fixes(points3d, points2d, cameras, keypoint_point_index, store: FixStore, birds=None, frames=None):
     """Lay the fixes over propagated results (copies; the inputs are not changed).
 
     Parameters
@@ -131,6 +131,7 @@ def apply_fixes(points3d, points2d, cameras, keypoint_point_index, store: FixSto
     keypoint_point_index : (K,) int, index of each keypoint into P
     store : FixStore
     birds : sequence of str, (B,) bird order of the arrays (default ``store.birds``)
+    frames : (F,) int, video frame of each array row (default 0 .. F-1)
 
     Returns
     -------
@@ -144,7 +145,10 @@ def apply_fixes(points3d, points2d, cameras, keypoint_point_index, store: FixSto
     if birds is not None:
         pos = {name: i for i, name in enumerate(birds)}
         b = np.array([pos.get(store.birds[i], -1) for i in b], np.int64)
-    ok = (f < p3.shape[0]) & (b >= 0)
+    if frames is not None:
+        row = {int(v): i for i, v in enumerate(np.asarray(frames).reshape(-1))}
+        f = np.array([row.get(int(v), -1) for v in f], np.int64)
+    ok = (f >= 0) & (f < p3.shape[0]) & (b >= 0)
     f, b, X = f[ok], b[ok], X[ok]
     p = np.asarray(keypoint_point_index, np.int64)[k[ok]]
     if not len(f):

@@ -27,9 +27,11 @@ import json
 import os
 from pathlib import Path
 
+import numpy as np
+
 from ..atomic import write_text
 from ..errors import Pop3dError
-from ..pipeline.annotations import ClearPoints, SetPoint, SetPoints
+from ..pipeline.annotations import SetPoint, SetPoints  # ClearPoints is a SetPoints
 from ..state.history import Group
 from .fixes import SetFix
 from .verdicts import SetVerdict
@@ -142,8 +144,6 @@ def decode_command(rec: dict, stores: dict):
     elif kind == "SetFix":
         f, bird, kp = rec["key"]
         cmd = SetFix(stores["fixes"], f, bird, kp, rec["new"])
-        import numpy as np
-
         cmd.old = None if rec["old"] is None else np.asarray(rec["old"], np.float64)
     elif kind == "Group":
         cmd = Group(rec["text"], [decode_command(c, stores) for c in rec["commands"]])

@@ -17,7 +17,7 @@ import numpy as np
 
 from ..pipeline.triangulate import Flag, triangulate_points
 
-__all__ = ["LiveResult", "live_triangulation", "triangulate_clicks"]
+__all__ = ["LiveResult", "live_triangulation", "update_live", "triangulate_clicks"]
 
 
 @dataclass(frozen=True)
@@ -48,7 +48,8 @@ class LiveResult:
         """A short status of one keypoint, e.g. ``"3 views, max residual 0.8 px"``."""
         n = int(np.isfinite(self.clicks[:, b, k, 0]).sum())
         if not np.isfinite(self.points[b, k]).all():
-            return f"{n} view{'s' if n != 1 else ''}: {Flag.describe(int(self.flags[b, k])) if n >= 2 else 'click a second view'}"
+            why = Flag.describe(int(self.flags[b, k])) if n >= 2 else "click a second view"
+            return f"{n} view{'s' if n != 1 else ''}: {why}"
         r = np.nanmax(np.where(self.used[:, b, k], self.residual[:, b, k], np.nan))
         text = f"{int(self.used[:, b, k].sum())} views, max residual {r:.2f} px"
         if self.flags[b, k] & Flag.VIEW_REJECTED:
@@ -67,20 +68,27 @@ def triangulate_clicks(clicks, cameras, outlier_px: float = 10.0):
     """
     clicks = np.asarray(clicks, np.float64)
     C, shape = clicks.shape[0], clicks.shape[1:-1]
-    with warnings.catch_warnings():  # a camera without any click: the undistortion's nanmax warns
-        warnings.filterwarnings("ignore", "All-NaN slice", RuntimeWarning)
-        tr = triangulate_points(clicks.reshape(C, -1, 2), cameras, outlier_px=outlier_px)
-    X = tr.points
-    reproj = np.full((C, len(X), 2), np.nan)
+    flat = clicks.reshape(C, -1, 2)
+    N = flat.shape[1]
+    clicked = np.isfinite(flat).all(-1)
+    todo = np.flatnonzero(clicked.sum(0) >= 2)  # the others cannot be triangulated: skip the work
+    X = np.full((N, 3), np.nan)
+    used = np.zeros((C, N), bool)
+    flags = np.full(N, int(Flag.TOO_FEW_VIEWS), np.int64)
+    if len(todo):
+        with warnings.catch_warnings():  # a camera without any click: the undistortion's nanmax warns
+            warnings.filterwarnings("ignore", "All-NaN slice", RuntimeWarning)
+            tr = triangulate_points(flat[:, todo], cameras, outlier_px=outlier_px)
+        X[todo], used[:, todo], flags[todo] = tr.points, tr.used, tr.flags
+    reproj = np.full((C, N, 2), np.nan)
     ok = np.isfinite(X).all(-1)
     for c, cam in enumerate(cameras):
-        front = np.zeros(len(X), bool)
+        front = np.zeros(N, bool)
         front[ok] = cam.in_front(X[ok])
         reproj[c, front] = cam.project(X[front])
-    clicked = np.isfinite(clicks.reshape(C, -1, 2)).all(-1)
-    res = np.where(clicked, np.linalg.norm(reproj - clicks.reshape(C, -1, 2), axis=-1), np.nan)
+    res = np.where(clicked, np.linalg.norm(reproj - flat, axis=-1), np.nan)
     return (X.reshape(shape + (3,)), reproj.reshape((C,) + shape + (2,)), res.reshape((C,) + shape),
-            (tr.used & ok[None]).reshape((C,) + shape), tr.flags.reshape(shape))
+            (used & ok[None]).reshape((C,) + shape), flags.reshape(shape))
 
 
 def live_triangulation(store, frame: int, cameras, outlier_px: float = 10.0) -> LiveResult:
@@ -100,4 +108,26 @@ def live_triangulation(store, frame: int, cameras, outlier_px: float = 10.0) -> 
     _, xy, _ = store.arrays([int(frame)])
     clicks = xy[:, 0]  # (C, B, K, 2)
     X, reproj, res, used, flags = triangulate_clicks(clicks, cameras, outlier_px)
+    return LiveResult(int(frame), clicks, X, reproj, res, used, flags)
+
+
+def update_live(prev: LiveResult | None, store, frame: int, cameras, outlier_px: float = 10.0) -> LiveResult:
+    """:func:`live_triangulation`, re-solving only the keypoints whose clicks changed since ``prev``.
+
+    A click changes one keypoint, so the GUI re-triangulates one point instead of
+    the whole frame; the result equals a full :func:`live_triangulation`.
+    """
+    if prev is None or prev.frame != int(frame):
+        return live_triangulation(store, frame, cameras, outlier_px)
+    _, xy, _ = store.arrays([int(frame)])
+    clicks = xy[:, 0]
+    same = (clicks == prev.clicks) | (np.isnan(clicks) & np.isnan(prev.clicks))
+    changed = ~same.all(axis=(0, -1))  # (B, K)
+    if not changed.any():
+        return prev
+    X, reproj, res, used, flags = (a.copy() for a in (prev.points, prev.reprojected, prev.residual, prev.used,
+                                                       prev.flags))
+    b, k = np.nonzero(changed)
+    X[b, k], reproj[:, b, k], res[:, b, k], used[:, b, k], flags[b, k] = triangulate_clicks(
+        clicks[:, b, k], cameras, outlier_px)
     return LiveResult(int(frame), clicks, X, reproj, res, used, flags)

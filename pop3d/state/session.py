@@ -166,7 +166,9 @@ class Session:
         Index into ``birds``; change it with :meth:`select_bird`.
     """
 
+    #: the selected bird changed (int or None)
     selection_changed = Signal(object)
+    #: arrays, flags, annotations or verdicts changed in place: every view redraws
     data_changed = Signal()
 
     def __init__(self, sequence, points3d=None, points2d=None, bbox=None, flags: Flags | None = None,
@@ -189,6 +191,7 @@ class Session:
         self.problems: list[str] = []
         self.selected_bird: int | None = None
         self._axes_ref: dict[int, np.ndarray] | None = None
+        self.data_changed.connect(self._forget_derived)
 
     # -------------------------------------------------------------- loading
     @classmethod
@@ -255,6 +258,9 @@ class Session:
         if bird != self.selected_bird:
             self.selected_bird = bird
             self.selection_changed.emit(bird)
+
+    def _forget_derived(self) -> None:
+        self._axes_ref = None
 
     def set_flags(self, flags: Flags) -> None:
         """Replace the QA flags and emit ``data_changed``."""

@@ -59,7 +59,7 @@ def _date(rng: np.random.Generator) -> str:
 
 def synthesize(out, birds: int = 3, seconds: float = 20.0, seed: int = 1, resolution=(3840, 2160),
                faults: float = 0.03, video: bool = True, species=None, progress: bool = True,
-               jitter=0.3, sigma_px: float = 3.0, sequence: int = 1, workers: int | None = None) -> Path:
+               jitter=0.3, sigma_px: float = 3.0, sequence: int = 1, workers: int = 1) -> Path:
     """Write a synthetic dataset root with one sequence and its ground truth.
 
     Parameters
@@ -88,8 +88,10 @@ def synthesize(out, birds: int = 3, seconds: float = 20.0, seed: int = 1, resolu
         Detector noise sigma for a typical bird at 4K, px.
     sequence : int
         Sequence number in the trial name and metadata.
-    workers : int, optional
-        Processes that render cameras in parallel (default: up to 2).
+    workers : int
+        Processes that render the cameras in parallel (spawned; default 1 so that
+        a script without an ``if __name__ == "__main__":`` guard works; the
+        command line uses 2).
 
     Returns
     -------
@@ -102,7 +104,7 @@ def synthesize(out, birds: int = 3, seconds: float = 20.0, seed: int = 1, resolu
 
 def run_synthesis(out, birds=3, seconds=20.0, seed=1, resolution=(3840, 2160), faults=0.03,
                   video=True, species=None, progress=True, jitter=0.3, sigma_px=3.0,
-                  sequence=1, workers=None) -> tuple[Path, dict]:
+                  sequence=1, workers=1) -> tuple[Path, dict]:
     """:func:`synthesize`, also returning a JSON-ready summary (paths, counts, timings)."""
     from . import session as _session
 

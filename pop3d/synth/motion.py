@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
-from .birds import EXTRA, HEAD, TRUNK, TRUNK_HEIGHT
+from .birds import HEAD, TRUNK, TRUNK_HEIGHT
 from .rig import ARENA, Arena
 
 __all__ = ["Motion", "simulate_motion", "euler_zyx"]
@@ -186,13 +186,13 @@ def _integrate(n_birds, duration, arena, obstacles, rng):
         wander += -wander * _DT / 0.8 + rng.normal(0, 0.6, n_birds) * np.sqrt(_DT)
         moving = state == 1
         cmd_rate = np.where(moving, np.clip(3.0 * steer, -3, 3) + wander, tgt_rate)
-        ahead = (dist < 320) & (np.einsum("bd,bjd->bj", head, -(pos[:, None] - pos[None])) > 0)
+        ahead = (dist < 380) & (np.einsum("bd,bjd->bj", head, -(pos[:, None] - pos[None])) > 0)
         cmd_speed = np.where(ahead.any(axis=1), 0.2, 1.0) * tgt_speed
         speed += (cmd_speed - speed) * _DT / 0.25
         rate += (cmd_rate - rate) * _DT / 0.15
         yaw = yaw + rate * _DT
         pos = np.clip(pos + speed[:, None] * np.stack([np.cos(yaw), np.sin(yaw)], -1) * _DT, lo, hi)
-        close = dist < 230.0
+        close = dist < 280.0
         if close.any():
             d = pos[:, None] - pos[None]
             push = np.sum(np.where(close[..., None], d / np.maximum(dist, 1)[..., None], 0), axis=1)

@@ -27,7 +27,7 @@ __all__ = ["CameraRenderer", "floor_texture", "encode_video", "distortion_maps"]
 
 _LIGHT = np.array([0.3, 0.2, 1.0]) / np.linalg.norm([0.3, 0.2, 1.0])
 _TEXEL_MM = 2.5
-_SIZES = np.array([4, 6, 8, 12, 16, 24, 32, 48, 64, 96, 128, 192, 256, 384, 512, 768, 1024, 1536])
+_SIZES = np.array([12, 18, 27, 40, 60, 90, 135, 200, 300, 450, 675, 1000, 1500])
 
 
 def floor_texture(rng: np.random.Generator, n: int = 2048) -> np.ndarray:
@@ -112,6 +112,8 @@ class CameraRenderer:
         self.backgrounds_distorted = [cv2.remap(bg, self._m1, self._m2, cv2.INTER_LINEAR)
                                       for bg in self.backgrounds]
         self._work = [bg.copy() for bg in self.backgrounds]
+        self._out = self.backgrounds_distorted[0].copy()
+        self._out_led, self._dirty = False, []
         self.led_px = self._led_pixel(box)
 
     # ----- static scene ---------------------------------------------------------
@@ -221,35 +223,63 @@ class CameraRenderer:
         z = np.maximum(c[..., 2], 1.0)
         u = self.K[0, 0] * c[..., 0] / z + self.K[0, 2]
         v = self.K[1, 1] * c[..., 1] / z + self.K[1, 2]
-        r = 1.1 * prims.axes.max(-1) * max(self.K[0, 0], self.K[1, 1]) / z + 1.5
+        # bounding-sphere radius in px, grown by 1/cos(off-axis angle) for oblique views
+        r = 1.1 * prims.axes.max(-1) * max(self.K[0, 0], self.K[1, 1]) * np.linalg.norm(c, axis=-1) \
+            / (z * z) + 1.5
         size = _SIZES[np.minimum(np.searchsorted(_SIZES, 2 * r + 2), _SIZES.size - 1)]
         return A, c, np.stack([u, v], -1), size
 
     def render(self, prims: Primitives, prep, n: int, led: bool) -> np.ndarray:
-        """The distorted BGR frame at time sample ``n``: (H, W, 3) uint8."""
-        out = self.backgrounds_distorted[int(led)].copy()
+        """The distorted BGR frame at time sample ``n``: (H, W, 3) uint8.
+
+        The returned array is reused by the next call (copy it to keep it).
+        """
+        out = self._out
+        bg = self.backgrounds_distorted[int(led)]
+        if led != self._out_led:
+            out[:] = bg
+            self._out_led = led
+        else:
+            for v0, v1, u0, u1 in self._dirty:
+                out[v0:v1, u0:u1] = bg[v0:v1, u0:u1]
+        self._dirty = []
         canvas = self._work[int(led)]
         A, c, uv, size = (x[n] for x in prep)
-        front = c[:, 2] > 10.0
-        hits = []
-        for s in np.unique(size[front]):
-            g = np.flatnonzero(front & (size == s))
-            hit = self._patch(A[g], c[g], uv[g], int(s), prims, g, canvas)
-            if hit is not None:
-                hits.append(hit)
-        if not hits:
+        hit = self._hits(A, c, uv, size, np.flatnonzero(c[:, 2] > 10.0))
+        if hit is None:
             return out
-        lin, dep, col, bird = (np.concatenate(v) for v in zip(*hits))
+        lin, dep, e, dd = hit
+        dep = np.where(prims.kind[e] == PROBE, dep - 1e5, dep)
         order = np.argsort(dep, kind="stable")
         pick = order[np.unique(lin[order], return_index=True)[1]]
+        lin, dep, e, dd = lin[pick], dep[pick], e[pick], dd[pick]
         flat = canvas.reshape(-1, 3)
-        flat[lin[pick]] = col[pick]
+        flat[lin] = self._shade(A, c, prims, lin, dep, e, dd, flat)
         wp = self.size_p[0]
+        bird = prims.bird[e]
         for b in np.unique(bird):
             sel = lin[bird == b]
             self._remap_roi(out, canvas, sel % wp, sel // wp)
         flat[lin] = self.backgrounds[int(led)].reshape(-1, 3)[lin]
         return out
+
+    def _shade(self, A, c, prims: Primitives, lin, depth, e, dd, flat) -> np.ndarray:
+        """(n, 3) uint8 colours of the visible surface points (Lambert + specular)."""
+        kind = prims.kind[e]
+        depth = np.where(kind == PROBE, depth + 1e5, depth)
+        normal = np.sum(A[e] * (depth[:, None] * dd - c[e])[:, None, :], axis=-1)
+        normal /= np.sqrt(np.sum(normal * normal, axis=-1, keepdims=True))
+        lam = np.clip(normal @ self._light, 0, 1)
+        col = prims.color[e] * (0.42 + 0.7 * lam)[:, None]
+        half = self._light - dd / np.sqrt(np.sum(dd * dd, axis=-1, keepdims=True))
+        half /= np.sqrt(np.sum(half * half, axis=-1, keepdims=True))
+        spec = np.clip(np.sum(normal * half, axis=-1), 0, 1) ** 24
+        col += np.where(kind == MARKER, 150.0, 25.0)[:, None] * spec[:, None]
+        probe = kind == PROBE
+        col[probe] = prims.color[e[probe]]
+        shadow = kind == SHADOW
+        col[shadow] = flat[lin[shadow]] * 0.62
+        return np.clip(col, 0, 255).astype(np.uint8)
 
     def _remap_roi(self, out, canvas, xs, ys):
         """Re-distort the part of ``out`` whose source lies in the pinhole box of xs, ys."""
@@ -262,8 +292,27 @@ class CameraRenderer:
             return
         out[v0:v1, u0:u1] = cv2.remap(canvas, self._m1[v0:v1, u0:u1], self._m2[v0:v1, u0:u1],
                                       cv2.INTER_LINEAR)
+        self._dirty.append((v0, v1, u0, u1))
 
-    def _patch(self, A, c, uv, s: int, prims: Primitives, g, canvas):
+    def _hits(self, A, c, uv, size, idx):
+        """Ray-cast a size x size pixel patch around each ellipsoid in ``idx``.
+
+        Ellipsoids are grouped by patch size so that each group is one batched
+        matrix product. Returns (canvas pixel index, depth mm, primitive index,
+        ray) of every hit, or None.
+        """
+        hits = []
+        for s in np.unique(size[idx]):
+            g = idx[size[idx] == s]
+            hit = self._patch(A[g], c[g], uv[g], int(s), g)
+            if hit is not None:
+                hits.append(hit)
+        if not hits:
+            return None
+        return tuple(np.concatenate(v) for v in zip(*hits))
+
+    def _patch(self, A, c, uv, s: int, g):
+        """Ray-cast an s x s pixel patch around each ellipsoid of group ``g``."""
         wp, hp = self.size_p
         off = np.arange(s) - s // 2
         x = np.floor(uv[:, 0:1]).astype(int) + off  # (G, s)
@@ -282,29 +331,11 @@ class CameraRenderer:
         if not ok.any():
             return None
         gi, pi = np.nonzero(ok)
-        dd = d[gi, pi]
         depth = (b[gi, pi] - np.sqrt(disc[gi, pi])) / a[gi, pi]
-        normal = (A[gi] @ (depth[:, None] * dd - c[gi])[:, :, None])[..., 0]
-        normal /= np.linalg.norm(normal, axis=-1, keepdims=True)
-        lam = np.clip(normal @ self._light, 0, 1)
-        e = g[gi]
-        kind = prims.kind[e]
-        col = prims.color[e] * (0.42 + 0.7 * lam)[:, None]
-        half = self._light - dd / np.linalg.norm(dd, axis=-1, keepdims=True)
-        half /= np.linalg.norm(half, axis=-1, keepdims=True)
-        spec = np.clip(np.sum(normal * half, axis=-1), 0, 1) ** 24
-        col += np.where(kind == MARKER, 150.0, 25.0)[:, None] * spec[:, None]
-        lin = Y[gi, pi] * wp + X[gi, pi]
-        probe = kind == PROBE
-        col[probe] = prims.color[e[probe]]
-        depth = np.where(probe, depth - 1e5, depth)
-        shadow = kind == SHADOW
-        if shadow.any():
-            col[shadow] = canvas.reshape(-1, 3)[lin[shadow]] * 0.62
-        return lin, depth, np.clip(col, 0, 255).astype(np.uint8), prims.bird[e]
+        return Y[gi, pi] * wp + X[gi, pi], depth, g[gi], d[gi, pi]
 
 
-def encode_video(path, frames, size, crf: int = 20, preset: str = "superfast") -> int:
+def encode_video(path, frames, size, crf: int = 20, preset: str = "ultrafast") -> int:
     """Encode BGR frames to an H.264 mp4 at 30000/1001 fps; frame k has pts k.
 
     Parameters

@@ -24,9 +24,12 @@ MARKER_RADIUS = 4.0  #: mm (8 mm retro-reflective balls)
 VIS_TOL_MM = 5.0
 OPAQUE, MARKER, PROBE, SHADOW = 0, 1, 2, 3
 
-# (role, centre, semi-axes, BGR colour, kind) in body frames at scale 1, mm.
+# (role, centre, semi-axes, BGR colour, kind) in body frames at scale 1, mm:
+# trunk, folded wings, tail, backpack, legs; head, beak, cere; a generic body.
 _PARTS = [
-    (TRUNK, (10, 0, -55), (70, 48, 50), (150, 140, 128), OPAQUE),
+    (TRUNK, (10, 0, -55), (70, 48, 50), (146, 141, 136), OPAQUE),
+    (TRUNK, (-20, 32, -58), (55, 17, 28), (118, 116, 114), OPAQUE),
+    (TRUNK, (-20, -32, -58), (55, 17, 28), (118, 116, 114), OPAQUE),
     (TRUNK, (-58, 0, -34), (32, 24, 6), (95, 92, 88), OPAQUE),
     (TRUNK, (0, 0, -2), (24, 17, 6), (35, 35, 38), OPAQUE),
     (TRUNK, (18, 14, -138), (5, 5, 34), (90, 90, 190), OPAQUE),

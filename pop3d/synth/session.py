@@ -117,16 +117,15 @@ def _render_camera(i: int) -> dict:
 
 
 def _render(seq_dir: Path, s: Session, rng, progress: bool, workers: int | None = None) -> dict:
-    """Render every camera, in up to ``workers`` forked processes (default: 2 if possible)."""
+    """Render every camera, in ``workers`` spawned processes (1: in this process)."""
     import multiprocessing as mp
-    import os
 
     from .render import floor_texture
 
     args = (seq_dir, s, floor_texture(rng), progress)
     n_cams = len(s.cams)
     if workers is None:
-        workers = min(2, os.cpu_count() or 1)
+        workers = 1
     if workers > 1:
         from concurrent.futures import ProcessPoolExecutor
 

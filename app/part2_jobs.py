@@ -1,0 +1,76 @@
+"""The background jobs of part 2 (run by :class:`app.job_runner.JobRunner` in worker threads).
+
+Each is a generator: it yields ``(fraction, message)`` progress and returns its
+result. They touch no widget and no Session: inputs are copies, results are
+applied on the GUI thread by :class:`app.part2.Part2`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["template_job", "propagate_job", "qa_job", "gapfill_job"]
+
+
+def template_job(seq_path, root, store):
+    """Solve the keypoint templates from ``store`` (a copy of the clicks); returns the step's summary."""
+    from pop3d.pipeline.steps import load_poses, open_context, step_template
+
+    yield 0.05, "reading the sequence"
+    ctx = open_context(seq_path, root)
+    yield 0.25, "fitting poses"
+    poses = load_poses(ctx)
+    yield 0.5, "solving the templates"
+    summary = step_template(ctx, store=store, poses=poses)
+    frames, xy, _ = store.arrays()
+    seen = np.isfinite(xy[..., 0])  # (C, Fa, B, K)
+    summary["n_views_frames"] = {
+        bird: {k: (int(seen[:, :, b, i].sum()), int(seen[:, :, b, i].any(0).sum()))
+               for i, k in enumerate(ctx.seq.species.keypoint_names)} for b, bird in enumerate(ctx.seq.birds)}
+    return summary
+
+
+def propagate_job(seq_path, root, templates_dir):
+    """Propagate the templates (of ``templates_dir``, default the workspace) to every frame."""
+    from pop3d.pipeline.steps import load_poses, open_context, step_propagate
+
+    yield 0.05, "reading the sequence"
+    ctx = open_context(seq_path, root)
+    yield 0.2, "poses"
+    poses = load_poses(ctx)
+    yield 0.4, "propagating"
+    return step_propagate(ctx, poses=poses, templates_dir=templates_dir)
+
+
+def qa_job(seq_path, root):
+    """Run QA (detector flags when ``Predictions/`` exists, mo-cap flags, gaps); returns the flags path."""
+    from pop3d.io.dataset import read_sequence
+    from pop3d.qa.mocapqa import load_mocap_quality
+    from pop3d.qa.report import run_qa, write_qa
+    from pop3d.workspace import Workspace
+
+    yield 0.05, "reading the sequence"
+    seq = read_sequence(seq_path)
+    pred = None
+    folder = Path(seq.path) / "Predictions"
+    if folder.is_dir():
+        from pop3d.qa.predictions import load_predictions
+
+        yield 0.2, "reading predictions"
+        pred = load_predictions(folder, seq.camera_names, seq.birds, seq.species.keypoint_names, seq.n_frames)
+    yield 0.4, "mo-cap quality"
+    mocap = load_mocap_quality(seq)
+    yield 0.6, "flags"
+    result = run_qa(seq, pred, mocap)
+    files = write_qa(seq, result, Workspace(seq.path, root), plots=False)
+    return {"flags": str(files["flags"]), "rows": len(result.flags)}
+
+
+def gapfill_job(points3d, species):
+    """Fill interior gaps linearly in a copy of (F, B, P, 3) world mm points; returns the FillResult."""
+    from pop3d.qa.gaps import fill_gaps
+
+    yield 0.1, "filling gaps"
+    return fill_gaps(points3d, "linear", species=species)
