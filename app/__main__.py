@@ -132,7 +132,7 @@ def main(argv=None) -> int:
         app.setApplicationName("pop3d")
         from pop3d.state.session import Session
 
-        session = Session.open(path, workspace=args.workspace)
+        session = Session.open(path, workspace=args.workspace, predictions=False)
     except Pop3dError as exc:
         print(f"pop3d-app: {exc}", file=sys.stderr)
         return 2
@@ -148,6 +148,7 @@ def _run(app, session, args, vtk_ok, vtk_reason, timings) -> int:
     win.resize(*_size(args.size))
     session.playhead.frame = args.frame
     win.show()
+    win.load_predictions_in_background()
     result = {"rc": 0}
 
     def on_settled(frame: int) -> None:

@@ -9,6 +9,7 @@ which the screenshot path and the tests wait on.
 from __future__ import annotations
 
 import logging
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -48,6 +49,7 @@ class MainWindow(QtWidgets.QMainWindow):
     """
 
     settled = QtCore.Signal(int)
+    _predictions_read = QtCore.Signal(object, object)  # array or None, problems (from a thread)
 
     def __init__(self, session, sources=None, vtk: bool = True, vtk_reason: str = "",
                  parent=None) -> None:
@@ -73,6 +75,25 @@ class MainWindow(QtWidgets.QMainWindow):
         self._on_frame_changed(session.playhead.frame)
         self.proxies = None
         self._start_proxies()
+        self._predictions_read.connect(self._on_predictions_read, QtCore.Qt.ConnectionType.QueuedConnection)
+
+    def load_predictions_in_background(self) -> threading.Thread:
+        """Read the session's detector predictions off the GUI thread, then show them."""
+        def work():
+            problems: list[str] = []
+            self._predictions_read.emit(self.session.read_predictions(problems), problems)
+
+        thread = threading.Thread(target=work, name="read-predictions", daemon=True)
+        thread.start()
+        return thread
+
+    def _on_predictions_read(self, predictions, problems) -> None:
+        if getattr(self, "_shut", False):
+            return
+        self.session.problems.extend(problems)
+        if predictions is not None:
+            self.session.set_predictions(predictions)
+            self.statusBar().showMessage("detector predictions loaded", 5000)
 
     # ------------------------------------------------------------ public
     def is_settled(self) -> bool:

@@ -12,13 +12,16 @@ Figures:
   views (p50 / p95), 960x540 barcode videos (proxy-like: H.264, GOP 10);
 * 3D panel: render time per frame change;
 * first frame after start on the demo (``python -m app --demo --timing``),
-  when the demo exists or ``--demo`` is given.
+  when the demo exists or ``--demo`` is given;
+* the 1-minute load average before and after, since other jobs on a shared
+  machine inflate every figure.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -115,7 +118,10 @@ def bench_window(app, n_frames=300, size=(960, 540), steps=60):
     stamps = {}
     for v in win.grid.views:
         _paint_spy(v, stamps)
-    # fill the caches around frame 100, as stepping or playback would
+    # let the views settle on their decode size, then fill the caches around frame 100
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < 0.5:
+        app.processEvents()
     session.playhead.frame = 100
     settle(100)
     for s in win.sources:
@@ -139,9 +145,11 @@ def bench_window(app, n_frames=300, size=(960, 540), steps=60):
             t1 = time.perf_counter()
             win.scene.render_window.Render()
             scene_ms.append(time.perf_counter() - t1)
+    decoded = win.sources[0].decoded_size
     win.close()
     return {"step_from_cache_ms_p50": _pct(lat, 50), "step_from_cache_ms_p95": _pct(lat, 95),
-            "step_video_size": f"{size[0]}x{size[1]}", "steps": steps,
+            "step_video_size": f"{size[0]}x{size[1]}", "step_decoded_size": f"{decoded[0]}x{decoded[1]}",
+            "steps": steps,
             "scene_render_ms_p50": _pct(scene_ms, 50) if scene_ms else None}
 
 
@@ -167,10 +175,12 @@ def main(argv=None) -> int:
     from PySide6 import QtWidgets
 
     app = QtWidgets.QApplication.instance() or QtWidgets.QApplication([])
-    out = bench_timeline(app)
+    out = {"load_average_1min_start": os.getloadavg()[0]}
+    out.update(bench_timeline(app))
     if not args.skip_window:
         out.update(bench_window(app))
     out.update(bench_first_frame(args.demo))
+    out["load_average_1min_end"] = os.getloadavg()[0]
     for k, v in out.items():
         print(f"{k:32s} {v:.2f}" if isinstance(v, float) else f"{k:32s} {v}")
     return 0

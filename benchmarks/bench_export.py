@@ -77,8 +77,10 @@ def occlusion_agreement(seq_dir) -> None:
         print(f"occlusion rule, {label}: agreement {(g == e).mean():.3f} on {g.size} in-image "
               f"keypoints (true occluded {g.mean():.3f}, estimated {e.mean():.3f})")
         if own:
-            per = [f"{n} {(hidden[..., k][inside[..., k]] == est[..., k][inside[..., k]]).mean():.2f}"
-                   for k, n in enumerate(sp.keypoint_names)]
+            per = []
+            for k, n in enumerate(sp.keypoint_names):
+                m = inside[..., k]
+                per.append(f"{n} {(hidden[..., k][m] == est[..., k][m]).mean():.2f}")
             print("  per keypoint: " + ", ".join(per))
 
 

@@ -18,6 +18,7 @@ import argparse
 import contextlib
 import io
 import json
+import os
 import resource
 import sys
 import tempfile
@@ -59,41 +60,53 @@ def speed(args):
     poses = _poses(args.frames, args.birds, rng)
     bp = rng.normal(0, 50, (args.birds, 17, 3))
     base = _peak_mb()
-    t0 = time.perf_counter()
+    print(f"load average before: {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs (CPU time is shown too: "
+          "wall time on a shared machine depends on the other jobs)")
+    t0, c0 = time.perf_counter(), time.process_time()
     prop = propagate(poses, bp, sp, cams)
-    dt = time.perf_counter() - t0
+    dt, dc = time.perf_counter() - t0, time.process_time() - c0
     arrays = sum(a.nbytes for a in (prop.points3d, prop.points2d, prop.visible, prop.bbox)) / 2**30
-    print(f"propagation: {args.frames} frames x {args.birds} birds x 17 points x 4 cameras in {dt:.2f} s "
-          f"= {args.frames / dt:,.0f} frames/s; arrays {arrays:.2f} GiB, peak RSS {_peak_mb() / 1024:.2f} GiB "
-          f"(+{(_peak_mb() - base) / 1024:.2f})")
+    print(f"propagation: {args.frames} frames x {args.birds} birds x 17 points x 4 cameras in {dt:.2f} s wall "
+          f"({dc:.2f} s CPU) = {args.frames / dt:,.0f} frames/s; arrays {arrays:.2f} GiB, "
+          f"peak RSS {_peak_mb() / 1024:.2f} GiB (+{(_peak_mb() - base) / 1024:.2f})")
     n = min(args.loop_frames or args.frames, args.frames)
     sub = type(poses)(poses.birds, poses.bodies, poses.frames[:1], poses.R[:1], poses.t[:1],
                       poses.residual[:1], poses.n_markers[:1])
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for f in range(n):
         sub.R, sub.t = poses.R[f:f + 1], poses.t[f:f + 1]
         propagate(sub, bp, sp, cams, chunk=1)
     loop = (time.perf_counter() - t0) * args.frames / n
+    loopc = (time.process_time() - c0) * args.frames / n
     print(f"per-frame loop (same maths frame by frame{'' if n == args.frames else f', {n} frames scaled'}): "
-          f"{loop:.1f} s = {args.frames / loop:,.0f} frames/s; vectorised is {loop / dt:.0f}x faster")
+          f"{loop:.1f} s wall ({loopc:.1f} s CPU) = {args.frames / loop:,.0f} frames/s; vectorised is "
+          f"{loop / dt:.0f}x faster (CPU {loopc / dc:.0f}x)")
     with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         files = write_annotation(tmp, "Seq", [c.name for c in cams], prop)
-        dw = time.perf_counter() - t0
+        dw, dwc = time.perf_counter() - t0, time.process_time() - c0
         size = sum(f.stat().st_size for f in files) / 2**20
-    print(f"CSV writing (12 files, {size:,.0f} MiB, 3D encoded once): {dw:.1f} s")
+    print(f"CSV writing (12 files, {size:,.0f} MiB, 3D encoded once): {dw:.1f} s wall ({dwc:.1f} s CPU)")
     from pipeline_rig import arena_points, cv_project
 
     X = arena_points(100_000, rng)
     px = np.array([cv_project(c, X) for c in cams]) + rng.normal(0, 1.0, (4, 100_000, 2))
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     triangulate_points(px, cams, refine=False, robust=False)
-    dl = time.perf_counter() - t0
+    dl, dlc = time.perf_counter() - t0, time.process_time() - c0
     t0 = time.perf_counter()
     triangulate_points(px, cams)
     dr = time.perf_counter() - t0
-    print(f"triangulation of 100,000 points in 4 views: linear stage (undistortion + DLT + flags) {dl:.2f} s = "
-          f"{1e5 / dl:,.0f} points/s; with refinement and robust step {dr:.2f} s = {1e5 / dr:,.0f} points/s")
+    print(f"triangulation of 100,000 points in 4 views: linear stage (undistortion + DLT + flags) {dl:.2f} s wall "
+          f"({dlc:.2f} s CPU) = {1e5 / dl:,.0f} points/s; with refinement and robust step {dr:.2f} s = {1e5 / dr:,.0f} points/s")
+    from pop3d.pipeline.kabsch import kabsch
+
+    meas = rng.normal(0, 15, (120_000, 4, 3))
+    meas[rng.random((120_000, 4)) < 0.02] = np.nan
+    t0, c0 = time.perf_counter(), time.process_time()
+    kabsch(rng.normal(0, 15, (4, 3)), meas)
+    print(f"Kabsch fit of one body over 120,000 mo-cap frames (2% markers missing): "
+          f"{time.perf_counter() - t0:.2f} s wall ({time.process_time() - c0:.2f} s CPU)")
     print(f"peak RSS {_peak_mb() / 1024:.2f} GiB")
 
 

@@ -132,3 +132,21 @@ def test_switching_workspace_shows_its_edits(qtbot, app_window, part2, tmp_path)
     assert np.isclose(drawn, (55.5, 66.25)).all(-1).any()
     install(app_window, workspace=first)
     assert part2.root == first and np.isnan(ctrl.live.clicks[2, 1, k]).all() and not s.annotated[33, 1]
+
+
+def test_not_visible_and_delete_keys_act_on_the_last_view(qtbot, app_window, part2):
+    win, ctrl, store = app_window, part2.controller, part2.doc.annotations
+    _go(qtbot, win, 40)
+    ctrl.set_bird(1)
+    press_key(win, "5")
+    win.grid.views[3].reset_zoom()
+    click_view(ctrl, 3, (150.0, 90.0))
+    assert ctrl.active_camera == 3 and store.get(3, 40, 1, 4) is not None
+    press_key(win, "N")
+    assert store.get(3, 40, 1, 4) == "not_visible"
+    assert "not visible in 1" in part2.annotation_panel.kp_list.item(4).text()
+    press_key(win, "Del")
+    assert store.get(3, 40, 1, 4) is None
+    for _ in range(3):
+        press_key(win, "Ctrl+Z")
+    assert store.get(3, 40, 1, 4) is None and not part2.session.annotated[40, 1]

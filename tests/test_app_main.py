@@ -86,3 +86,26 @@ def test_overlays_sit_on_the_rendered_birds(app_synth_root, qtbot):
         assert n > 20 and worst < 0.05
     err = np.linalg.norm(published.points2d[:, :f] - truth[:, :f], axis=-1)
     assert np.nanmedian(err) < 0.5  # same cameras, frames and birds as the renderer
+
+
+def test_predictions_load_in_the_background(app_synth_root, qtbot):
+    from app.main_window import MainWindow
+    from pop3d.state.session import Session
+
+    session = Session.open(app_synth_root, predictions=False)
+    assert session.predictions is None
+    win = MainWindow(session, vtk=False, vtk_reason="not needed here")
+    qtbot.addWidget(win)
+    win.show()
+    try:
+        session.playhead.frame = 30
+        qtbot.waitUntil(lambda: win.grid.all_shown(30), timeout=20000)
+        assert len(win.grid.views[0].overlay_points("predictions")) == 0
+        win.load_predictions_in_background()
+        qtbot.waitUntil(lambda: session.predictions is not None, timeout=60000)
+        want = session.predictions[0, 30]
+        drawn = win.grid.views[0].overlay_points("predictions") - 0.5
+        assert np.abs(drawn - want[np.isfinite(want).all(-1)]).max() < 0.05
+        assert len(drawn) > 0
+    finally:
+        win.close()

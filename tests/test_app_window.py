@@ -308,3 +308,39 @@ def test_selection_thickens_skeleton(app_window, qtbot):
     finally:
         win.session.select_bird(None)
     assert view._birds[1].skeleton.opts["pen"].width() == 2
+
+
+def test_loop_range_speed_and_go_to(app_window, qtbot, monkeypatch):
+    from PySide6 import QtWidgets
+
+    win = app_window
+    tr, ph = win.transport, win.session.playhead
+    _focus(qtbot, win)
+    _seek(qtbot, win, 40)
+    qtbot.keyClick(win.grid.views[0], Qt.Key.Key_BracketLeft)
+    _seek(qtbot, win, 44)
+    qtbot.keyClick(win.grid.views[0], Qt.Key.Key_BracketRight)
+    assert ph.loop_range == (40, 44)
+    qtbot.keyClick(win.grid.views[0], Qt.Key.Key_L)
+    assert tr.loop
+    qtbot.keyClick(win.grid.views[0], Qt.Key.Key_Plus)
+    assert tr.speed == 2.0
+    seen = []
+    ph.frame_changed.connect(seen.append)
+    try:
+        qtbot.keyClick(win.grid.views[0], Qt.Key.Key_Space)
+        assert tr.playing
+        qtbot.waitUntil(lambda: 40 in seen and len(seen) >= 8, timeout=20000)
+        qtbot.keyClick(win.grid.views[0], Qt.Key.Key_Space)
+        assert not tr.playing
+    finally:
+        ph.frame_changed.disconnect(seen.append)
+        tr.play(False)
+        tr._loop_box.setChecked(False)
+        tr.set_speed(1.0)
+        ph.loop_range = (0, ph.n_frames - 1)
+    assert set(seen) <= set(range(40, 45))
+    monkeypatch.setattr(QtWidgets.QInputDialog, "getInt", staticmethod(lambda *a, **k: (17, True)))
+    qtbot.keyClick(win.grid.views[0], Qt.Key.Key_G, Qt.KeyboardModifier.ControlModifier)
+    _settle(qtbot, win, 17)
+    _check_all_on(win, 17)

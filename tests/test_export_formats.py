@@ -132,7 +132,8 @@ def test_yolo_round_trip(sources, tmp_path, fmt, crop):
     checked = 0
     for rel, row in index.items():
         w, h = (int(row.crop_out),) * 2 if row.crop_side != "" else (480, 270)
-        boxes, kp, vis = read_yolo_labels(out / label_path(rel), w, h, K if fmt == "yolo-pose" else 0)
+        nk = K if fmt == "yolo-pose" else 0
+        boxes, kp, vis = read_yolo_labels(out / label_path(rel), w, h, nk)
         assert (boxes[:, :2] >= -1e-6).all() and (boxes[:, 0] + boxes[:, 2] <= w + 1e-6).all()
         if fmt != "yolo-pose" or row.crop_side == "":
             continue

@@ -87,7 +87,8 @@ def test_crop_keypoints_sit_on_the_painted_bird(sources, tmp_path):
         c, r = src.camera_names.index(im["camera"]), src.frame_row([im["frame"]])[0]
         others = src.points2d[c, r].reshape(-1, 2)
         d = np.linalg.norm(others - src.points2d[c, r, src.birds.index(a["bird"]), beak], axis=1)
-        if v != 2 or np.sort(np.nan_to_num(d, nan=1e9))[1] < 3.5:   # isolated: no other disc (r = 2 px) covers it
+        # isolated visible beaks only: no other disc (r = 2 px) covers the beak's centre
+        if v != 2 or np.sort(np.nan_to_num(d, nan=1e9))[1] < 3.5:
             continue
         img = cv2.imread(str(tmp_path / "crop" / im["file_name"]))[..., ::-1].astype(float)
         px = img[int(round(y)), int(round(x))]
@@ -210,3 +211,14 @@ def test_synthetic_session_crops_have_keypoints_on_the_rendered_bird(synth_seq, 
     # the rendered bird is grey (R ~ B), the floor is sand (R - B ~ 50)
     assert len(on_bird) >= 20
     assert np.median(on_bird) < 20 < 35 < np.median(floor), (np.median(on_bird), np.median(floor))
+
+
+def test_reexport_with_a_smaller_selection_removes_stale_images(sources, tmp_path):
+    out = tmp_path / "again"
+    for every in (2, 4):
+        summary = run_export(sources, ExportOptions("yolo", out, SelectOptions(every=every,
+                                                                               max_overlap=None),
+                                                    images=ImageSettings(jobs=1)), progress=False)
+    n = summary["counts"]["all"]["images"]
+    assert summary["images"]["pruned"] == n          # every 2nd minus every 4th: as many again
+    assert len(list(out.glob("images/**/*.jpg"))) == n == len(list(out.glob("labels/**/*.txt")))

@@ -77,6 +77,8 @@ def _template_args(p):
                    help="video/mo-cap offset in mo-cap frames: auto (estimate from the clicks), none, or a number")
     p.add_argument("--sync-model", choices=("auto", "line", "piecewise"), default="auto",
                    help="video->mo-cap map: one line through all flashes, or piecewise (default auto)")
+    p.add_argument("--max-uncertainty", type=float, default=3.0, metavar="MM",
+                   help="do not place keypoints less certain than this (sqrt of the covariance trace, default 3 mm)")
 
 
 def _propagate_args(p):
@@ -108,7 +110,8 @@ def _do(step, ctx, args, bar=None, cache=None):
     if step == "template":
         cache.setdefault("store", steps.load_annotations(ctx))
         offset = args.time_offset if args.time_offset in ("auto", "none") else _number(args.time_offset)
-        return steps.step_template(ctx, cache["store"], cache.get("poses"), args.sigma_px, offset, args.sync_model)
+        return steps.step_template(ctx, cache["store"], cache.get("poses"), args.sigma_px, offset, args.sync_model,
+                                   args.max_uncertainty)
     prog = (lambda cam: bar.set_postfix_str(f"wrote {cam}")) if bar is not None else None
     return steps.step_propagate(ctx, cache.get("poses"), args.templates, args.clamp, not args.no_csv, prog,
                                 args.keep_suspect)

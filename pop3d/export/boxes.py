@@ -18,9 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["export_boxes", "box_overlap", "CropWindow", "crop_window", "to_crop", "from_crop", "box_to_crop",
-           "crop_windows", "points_to_crops", "boxes_to_crops",
-           "clamp_boxes"]
+__all__ = ["export_boxes", "box_overlap", "CropWindow", "crop_window", "crop_windows", "to_crop",
+           "from_crop", "box_to_crop", "points_to_crops", "boxes_to_crops", "clamp_boxes"]
 
 
 def export_boxes(points2d, labelled, image_sizes, margin: float = 0.1,
@@ -90,8 +89,10 @@ def box_overlap(boxes) -> np.ndarray:
     b = np.asarray(boxes, dtype=np.float64)
     x0, y0 = b[..., 0], b[..., 1]
     x1, y1 = x0 + b[..., 2], y0 + b[..., 3]
-    iw = np.minimum(x1[..., :, None], x1[..., None, :]) - np.maximum(x0[..., :, None], x0[..., None, :])
-    ih = np.minimum(y1[..., :, None], y1[..., None, :]) - np.maximum(y0[..., :, None], y0[..., None, :])
+    iw = (np.minimum(x1[..., :, None], x1[..., None, :])
+          - np.maximum(x0[..., :, None], x0[..., None, :]))
+    ih = (np.minimum(y1[..., :, None], y1[..., None, :])
+          - np.maximum(y0[..., :, None], y0[..., None, :]))
     inter = np.clip(iw, 0, None) * np.clip(ih, 0, None)               # (..., B, B)
     area = (b[..., 2] * b[..., 3])[..., :, None]
     with np.errstate(invalid="ignore", divide="ignore"):

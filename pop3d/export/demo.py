@@ -34,7 +34,8 @@ def demo_rig(size=(480, 270), n_cameras: int = 4, radius: float = 3000.0) -> lis
         R = np.stack([x, y, z])
         rvec = _rvec(R)
         K = np.array([[f, 0, (w - 1) / 2], [0, f, (h - 1) / 2], [0, 0, 1]])
-        cams.append(Camera(K, np.array([0.02, -0.01, 0, 0, 0]), rvec, -R @ centre, size, f"Cam{c + 1}"))
+        dist = np.array([0.02, -0.01, 0, 0, 0])
+        cams.append(Camera(K, dist, rvec, -R @ centre, size, f"Cam{c + 1}"))
     return cams
 
 
@@ -79,8 +80,8 @@ def demo_points3d(n_frames: int = 30, n_birds: int = 2, species=None, seed: int 
     return out
 
 
-def demo_source(n_frames: int = 30, n_birds: int = 2, size=(480, 270), name: str = "Sequence1_n02_01072022",
-                birds=None, **extra) -> ExportSource:
+def demo_source(n_frames: int = 30, n_birds: int = 2, size=(480, 270),
+                name: str = "Sequence1_n02_01072022", birds=None, **extra) -> ExportSource:
     """An :class:`ExportSource` of :func:`demo_points3d` seen by :func:`demo_rig`."""
     species = default_species()
     cams = demo_rig(size)

@@ -27,7 +27,7 @@ import numpy as np
 from ..atomic import write_bytes
 from ..errors import Pop3dError
 
-__all__ = ["ImageSettings", "extract_images", "render_crop", "JOURNAL"]
+__all__ = ["ImageSettings", "extract_images", "render_crop", "prune_images", "JOURNAL"]
 
 JOURNAL = Path(".pop3d-export") / "done.txt"
 
@@ -117,6 +117,33 @@ class _Journal:
 
     def close(self) -> None:
         self._fh.close()
+
+
+def prune_images(out, keep) -> int:
+    """Delete images an earlier export in ``out`` wrote that the current one does not name.
+
+    Only files recorded in the journal are touched (never anything pop3d did not write).
+    Stale images would otherwise be picked up as unlabelled (background) images by
+    trainers that list a folder (YOLO). Returns the number of files deleted.
+    """
+    out = Path(out)
+    path = out / JOURNAL
+    if not path.exists():
+        return 0
+    keep = set(keep)
+    lines = path.read_text(encoding="utf-8").splitlines()
+    kept, removed = [], 0
+    for line in lines:
+        parts = line.split(" ", 1)
+        if len(parts) != 2:
+            continue
+        if parts[1] in keep:
+            kept.append(line)
+        elif (out / parts[1]).is_file():
+            (out / parts[1]).unlink()
+            removed += 1
+    write_bytes(path, ("\n".join(kept) + "\n" if kept else "").encode())
+    return removed
 
 
 def extract_images(records, sources, out, settings: ImageSettings | None = None,
@@ -220,8 +247,8 @@ def _extract_video(video, recs, out, settings, journal, progress, on_image, stop
             if rec.frame != current:
                 image = convert_frame(reader.frame(rec.frame), format="bgr24")
                 current = rec.frame
-            ok, buf = cv2.imencode("." + settings.format, render_crop(image, rec.window, settings.pad),
-                                   params)
+            crop = render_crop(image, rec.window, settings.pad)
+            ok, buf = cv2.imencode("." + settings.format, crop, params)
             if not ok:
                 raise Pop3dError(f"cannot encode {rec.file_name}")
             write_bytes(out / rec.file_name, buf.tobytes())

@@ -3,7 +3,8 @@
 Keypoints come from the sequence's workspace when ``pop3d run`` has written
 propagated results there (the native ``<workspace>/Annotation/<T>.propagation.npz``,
 else ``<workspace>/Annotation/<T>-CamN-Keypoint2D.csv`` and ``-Keypoint3D.csv``,
-the published layout), else from the published ``Annotation/`` files. QA marks come from ``<workspace>/QA/flags.csv``
+the published layout), else from the published ``Annotation/`` files. QA marks
+come from ``<workspace>/QA/flags.csv``
 (a ``frame`` column; every flagged frame is excluded) and
 ``<workspace>/QA/verdicts.csv`` (``frame,bird,body_part,verdict``; verdicts
 ``reject``/``rejected``/``bad``/``wrong``/``fail`` reject; ``body_part`` is a

@@ -74,7 +74,8 @@ def build_manifest(selection, fmt: str, out, outputs, params: dict, images: dict
     """
     out = Path(out)
     inputs, seen = [], set()
-    used = {(int(s), int(c)) for s, c in zip(selection.images["source"], selection.images["camera"])}
+    im = selection.images
+    used = {(int(s), int(c)) for s, c in zip(im["source"], im["camera"])}
     for si, src in enumerate(selection.sources):
         files = list(src.inputs)
         if hash_videos and images is not None and src.video_paths:

@@ -17,7 +17,7 @@ from pathlib import Path
 from ..errors import Pop3dError
 from .coco import coco_image_name, write_coco
 from .dlc import dlc_image_name, write_dlc
-from .images import ImageSettings, extract_images
+from .images import ImageSettings, extract_images, prune_images
 from .lift3d import write_lift3d
 from .manifest import MANIFEST, build_manifest, write_manifest
 from .records import CropSettings, build_records, write_image_index
@@ -102,10 +102,13 @@ def run_export(sources, options: ExportOptions, dry_run: bool = False, progress:
         r.file_name = namer(r, ext) if namer else ""
     mixed = n6000_mixed_records(records, opt.select.seed, ext) if opt.format == "n6000" else {}
     img_counts = None
+    names = [r.file_name for r in records] + [r.file_name for r in mixed.values()]
+    pruned = prune_images(out, names)
     if opt.images is not None and namer:
         settings = replace(opt.images, format=ext)
         img_counts = _images(records + list(mixed.values()), sources, out, settings, progress,
                              on_image)
+        img_counts["pruned"] = pruned
     outputs = _write_labels(opt, sel, records, mixed, sources, out)
     if namer:
         outputs.append(write_image_index(records + list(mixed.values()), out))

@@ -138,7 +138,8 @@ def in_image_mask(points2d, image_sizes) -> np.ndarray:
 
 
 def build_source(name, species, birds, camera_names, image_sizes, points2d, points3d=None,
-                 cameras=None, visibility=None, frames=None, points3d_all=None, **extra) -> ExportSource:
+                 cameras=None, visibility=None, frames=None, points3d_all=None,
+                 **extra) -> ExportSource:
     """Make an :class:`ExportSource` from arrays, deriving visibility and masks.
 
     Parameters
@@ -189,7 +190,8 @@ def build_source(name, species, birds, camera_names, image_sizes, points2d, poin
         vis_src = "ground-truth"
     elif p3 is not None and cameras is not None:
         occ = estimate_occlusion(cameras, p3, species, p3_all)
-        vis = np.where(inside, np.where(occ, VIS_OCCLUDED, VIS_VISIBLE), VIS_MISSING).astype(np.int8)
+        vis = np.where(inside, np.where(occ, VIS_OCCLUDED, VIS_VISIBLE), VIS_MISSING)
+        vis = vis.astype(np.int8)
         vis_src = "estimated"
     else:
         vis = np.where(inside, VIS_VISIBLE, VIS_MISSING).astype(np.int8)

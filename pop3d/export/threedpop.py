@@ -144,8 +144,11 @@ def write_n6000(records, mixed, sources, species, out, splits) -> list[Path]:
     """Write ``Annotation/<Split>-3D.json`` / ``-2D.json`` and copy calibration pickles."""
     out = Path(out)
     names = list(species.keypoint_names)
+    import datetime as _dt
+
     info = {"Description": "Sampled 3D ground truth Data from 3D-POP dataset (pop3d export)",
-            "Collated by": "pop3d", "Keypoints": names}
+            "Collated by": "pop3d", "Date": _dt.date.today().strftime("%d/%m/%Y"),
+            "Keypoints": names}
     groups: dict[tuple[int, int], list] = {}
     for r in records:
         groups.setdefault((r.source, r.row), []).append(r)

@@ -76,6 +76,10 @@ def write_yolo(records, species, out, splits, pose: bool) -> list[Path]:
     list of Path: data.yaml (label files are not listed).
     """
     out = Path(out)
+    wanted = {out / label_path(rec.file_name) for rec in records}
+    for old in (out / "labels").rglob("*.txt") if (out / "labels").is_dir() else ():
+        if old not in wanted:
+            old.unlink()                       # labels of an earlier export in this folder
     for rec in records:
         write_text(out / label_path(rec.file_name), "\n".join(yolo_lines(rec, pose)) + "\n")
     names = splits if splits != ["all"] else ["all"]

@@ -19,7 +19,6 @@ gets NaN when
 from __future__ import annotations
 
 import warnings
-
 from dataclasses import dataclass, field
 
 import numpy as np

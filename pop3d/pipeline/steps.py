@@ -19,10 +19,10 @@ Outputs (workspace, default ``<seq>/POP3DAP_Data``):
 
 from __future__ import annotations
 
-import warnings
-
 import csv
 import io
+import json
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -201,15 +201,14 @@ def _timing_path(ctx):
 
 def read_timing(ctx) -> dict:
     """Sync model and time offset (mo-cap frames) found by ``pop3d template``; defaults if none."""
-    import json
-
     p = _timing_path(ctx)
     if p.exists():
         return json.loads(p.read_text())
     return {"model": "auto", "offset_mocap_frames": 0.0}
 
 
-def _solve_at(ctx, poses, frames, xy, noise, offset, model, sigma, reject=True, suspect_factor=5.0):
+def _solve_at(ctx, poses, frames, xy, noise, offset, model, sigma, reject=True, suspect_factor=5.0,
+              max_uncertainty_mm=3.0):
     sp = ctx.seq.species
     vp = poses_at_video_frames(poses, ctx.seq.sync[0], frames=frames, model=model, offset=offset,
                                nominal_ratio=ctx._ratio)
@@ -220,7 +219,8 @@ def _solve_at(ctx, poses, frames, xy, noise, offset, model, sigma, reject=True, 
     vp.R[suspect] = np.nan
     vp.t[suspect] = np.nan
     sol = solve_templates(xy, vp.R, vp.t, sp.keypoint_body, ctx.seq.cameras, noise, birds=ctx.seq.birds,
-                          keypoints=list(sp.keypoint_names), frames=frames, sigma_click_px=sigma, reject=reject)
+                          keypoints=list(sp.keypoint_names), frames=frames, sigma_click_px=sigma, reject=reject,
+                          max_uncertainty_mm=max_uncertainty_mm)
     return sol, vp, suspect
 
 
@@ -260,15 +260,13 @@ def estimate_time_offset(ctx, poses, frames, xy, noise, model="auto", sigma=None
 
 
 def step_template(ctx: Context, store=None, poses=None, sigma_click_px=None, time_offset="auto",
-                  model: str = "auto") -> dict:
+                  model: str = "auto", max_uncertainty_mm: float = 3.0) -> dict:
     """Solve every bird's keypoint template from the clicks; write reference + native files.
 
     ``time_offset``: "auto" (estimate from the clicks, see :func:`estimate_time_offset`),
     "none" (0), or a number of mo-cap frames. The offset and sync model go to
     ``Data/T.timing.json`` and are used by :func:`step_propagate`.
     """
-    import json
-
     store = store or load_annotations(ctx)
     poses = poses or load_poses(ctx)
     sp = ctx.seq.species
@@ -281,7 +279,8 @@ def step_template(ctx: Context, store=None, poses=None, sigma_click_px=None, tim
         offset, curve = estimate_time_offset(ctx, poses, frames, xy, noise, model, sigma)
     else:
         offset, curve = (0.0 if time_offset in (None, "none") else float(time_offset)), {}
-    sol, vp, suspect = _solve_at(ctx, poses, frames, xy, noise, offset, model, sigma_click_px)
+    sol, vp, suspect = _solve_at(ctx, poses, frames, xy, noise, offset, model, sigma_click_px,
+                                 max_uncertainty_mm=max_uncertainty_mm)
     write_text(_timing_path(ctx), json.dumps({"model": model, "offset_mocap_frames": offset,
                                               "nominal_ratio": ctx._ratio,
                                               "search": curve}, indent=1) + "\n")

@@ -26,9 +26,8 @@ out of a second solve.
 
 from __future__ import annotations
 
-import warnings
-
 import json
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 

@@ -195,7 +195,7 @@ class Session:
 
     # -------------------------------------------------------------- loading
     @classmethod
-    def open(cls, path, species=None, workspace=None) -> Session:
+    def open(cls, path, species=None, workspace=None, predictions: bool = True) -> Session:
         """Read a sequence and whatever results its workspace holds.
 
         Loaded when present: propagated arrays (``<workspace>/Annotation/T.propagation.npz``,
@@ -210,6 +210,10 @@ class Session:
         species : pop3d.species.Species, optional
         workspace : str or Path, optional
             The workspace folder; default ``<sequence>/POP3DAP_Data``.
+        predictions : bool
+            Read the detector predictions now. The app passes False and loads them in the
+            background with :meth:`read_predictions` / :meth:`set_predictions` (reading DLC
+            CSVs is slow), so the first frame is not kept waiting.
 
         Raises
         ------
@@ -224,7 +228,7 @@ class Session:
         flags_path = root / "QA" / "flags.csv"
         flags = read_flags_table(flags_path, seq.birds, seq.species) if flags_path.exists() else None
         arrays = _read_propagation(root / "Annotation" / f"{seq.name}.propagation.npz", seq, problems)
-        pred = _read_predictions(Path(seq.path) / "Predictions", seq, problems)
+        pred = _read_predictions(Path(seq.path) / "Predictions", seq, problems) if predictions else None
         session = cls(seq, *arrays, flags=flags, predictions=pred, workspace_root=root)
         session.problems = problems
         return session
@@ -258,6 +262,23 @@ class Session:
         if bird != self.selected_bird:
             self.selected_bird = bird
             self.selection_changed.emit(bird)
+
+    def read_predictions(self, problems: list | None = None):
+        """Read ``<sequence>/Predictions/`` (any thread; touches no session state).
+
+        Returns
+        -------
+        (C, F, B, K, 2) float64 px or None
+            None when there is no such folder or it cannot be used (reason appended to
+            ``problems``).
+        """
+        return _read_predictions(Path(self.sequence.path) / "Predictions", self.sequence,
+                                 self.problems if problems is None else problems)
+
+    def set_predictions(self, predictions) -> None:
+        """Show these detector predictions, (C, F, B, K, 2) px or None; emits ``data_changed``."""
+        self.predictions = None if predictions is None else np.asarray(predictions, float)
+        self.data_changed.emit()
 
     def _forget_derived(self) -> None:
         self._axes_ref = None

@@ -83,6 +83,21 @@ def distortion_maps(cam, pad: int, iters: int = 30):
     return qx, qy, float(res), (fx, fy)
 
 
+def _canvas_pad(cam) -> int:
+    """Margin (px) the pinhole canvas needs to cover the whole distorted image."""
+    w, h = cam.size
+    t = np.linspace(0, 1, 65)
+    border = np.concatenate([np.stack([t * (w - 1), np.zeros_like(t)], 1),
+                             np.stack([t * (w - 1), np.full_like(t, h - 1)], 1),
+                             np.stack([np.zeros_like(t), t * (h - 1)], 1),
+                             np.stack([np.full_like(t, w - 1), t * (h - 1)], 1)])
+    und = cv2.undistortPoints(border[:, None], cam.K, cam.dist, P=cam.K,
+                              criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-10))
+    und = und.reshape(-1, 2)
+    need = max(0.0, -und[:, 0].min(), und[:, 0].max() - w, -und[:, 1].min(), und[:, 1].max() - h)
+    return int(np.ceil(need)) + 8
+
+
 class CameraRenderer:
     """Renders frames of one camera.
 
@@ -98,7 +113,7 @@ class CameraRenderer:
     def __init__(self, cam, arena: Arena, box: SyncBox, texture: np.ndarray):
         self.cam = cam
         w, h = cam.size
-        self.pad = int(np.ceil(0.06 * max(w, h))) + 4
+        self.pad = _canvas_pad(cam)
         mx, my, self.map_residual, self._fwd = distortion_maps(cam, self.pad)
         if mx.min() < 0 or my.min() < 0 or mx.max() > w + 2 * self.pad - 1 or my.max() > h + 2 * self.pad - 1:
             raise RuntimeError(f"{cam.name}: distortion needs a wider pinhole canvas")
@@ -124,7 +139,8 @@ class CameraRenderer:
         y = (v - K[1, 2]) / K[1, 1]
         x = (u - K[0, 2] - K[0, 1] * y) / K[0, 0]
         d = np.stack([x, y, np.ones_like(x)], -1)
-        return d, d @ self.cam.R  # camera-frame and world-frame directions
+        # world-frame directions; float32 is plenty for the static background (< 1 mm at 10 m)
+        return d, (d @ self.cam.R).astype(np.float32)
 
     def _background(self, arena: Arena, box: SyncBox, texture) -> list:
         """Pinhole backgrounds [LED off, LED on]: (Hp, Wp, 3) uint8 each."""
