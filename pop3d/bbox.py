@@ -7,16 +7,15 @@ bottom ``maxy + 60``; negative corner coordinates are clamped to 0 (both corners
 the right/bottom edges are **not** clamped to the image; when any marker is NaN
 (the pose is missing) the previous frame's box is repeated (forward fill), and
 boxes are NaN until the first valid frame. These quirks are reproduced only where
-the published layout is written; :func:`export_bbox` computes boxes afresh.
+the published layout is written; export computes boxes afresh from visible
+points, clamped to the image (:func:`pop3d.export.boxes.export_boxes`).
 """
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 
-__all__ = ["published_bbox", "export_bbox", "forward_fill"]
+__all__ = ["published_bbox", "forward_fill"]
 
 
 def forward_fill(values, valid, axis: int = 0) -> np.ndarray:
@@ -72,37 +71,3 @@ def published_bbox(points2d, marker_mask, offset: float = 60.0, top: float | Non
     box = np.stack([lx, ly, rx - lx, ry - ly], axis=-1)
     box[~valid] = np.nan
     return forward_fill(box, valid, axis=0)
-
-
-def export_bbox(points2d, visible, size, margin: float = 0.0) -> np.ndarray:
-    """Boxes for training export: from visible points only, clamped to the image.
-
-    Parameters
-    ----------
-    points2d : (..., P, 2) float, px.
-    visible : (..., P) bool, points that count (in image; occluded ones may count too).
-    size : (W, H)
-        Image (or crop) size; the box is clamped to [-0.5, W-0.5] x [-0.5, H-0.5],
-        the image's extent in OpenCV pixel convention.
-    margin : float
-        Margin in px added on every side before clamping.
-
-    Returns
-    -------
-    (..., 4) float64: x, y, w, h (NaN where no point is visible).
-    """
-    p = np.asarray(points2d, dtype=np.float64)
-    vis = np.asarray(visible, dtype=bool) & np.all(np.isfinite(p), axis=-1)
-    x = np.where(vis, p[..., 0], np.nan)
-    y = np.where(vis, p[..., 1], np.nan)
-    any_vis = vis.any(axis=-1)
-    with np.errstate(invalid="ignore"), warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows -> NaN box
-        x0, x1 = np.nanmin(x, axis=-1) - margin, np.nanmax(x, axis=-1) + margin
-        y0, y1 = np.nanmin(y, axis=-1) - margin, np.nanmax(y, axis=-1) + margin
-    w, h = size
-    x0, x1 = np.clip(x0, -0.5, w - 0.5), np.clip(x1, -0.5, w - 0.5)
-    y0, y1 = np.clip(y0, -0.5, h - 0.5), np.clip(y1, -0.5, h - 0.5)
-    box = np.stack([x0, y0, x1 - x0, y1 - y0], axis=-1)
-    box[~any_vis] = np.nan
-    return box

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from pop3d.bbox import export_bbox, published_bbox
+from pop3d.bbox import published_bbox
 from pop3d.sync import SyncMap
 
 
@@ -27,13 +27,6 @@ def test_boxes_are_nan_until_first_valid_frame():
     p[2, 0] = [[5, 5], [6, 6]]
     box = published_bbox(p, np.array([True, True]))
     assert np.isnan(box[:2]).all() and np.isfinite(box[2]).all()
-
-
-def test_export_boxes_use_visible_points_and_clamp():
-    p = np.array([[[-20.0, 10.0], [50.0, 40.0], [900.0, 900.0]]])
-    vis = np.array([[True, True, False]])
-    box = export_bbox(p, vis, (100, 60), margin=5)
-    assert box[0] == pytest.approx([-0.5, 5.0, 55.5, 40.0])
 
 
 def test_sync_map_interpolates_and_is_explicit_outside():
