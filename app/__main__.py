@@ -144,7 +144,7 @@ def _run(app, session, args, vtk_ok, vtk_reason, timings) -> int:
 
     from .main_window import MainWindow
 
-    win = MainWindow(session, vtk=vtk_ok, vtk_reason=vtk_reason)
+    win = MainWindow(session, vtk=vtk_ok, vtk_reason=vtk_reason, defer_scene=True)
     win.resize(*_size(args.size))
     session.playhead.frame = args.frame
     win.show()

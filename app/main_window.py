@@ -41,6 +41,9 @@ class MainWindow(QtWidgets.QMainWindow):
         Show the VTK 3D panel (False: a note explaining why not).
     vtk_reason : str
         Shown instead of the panel when ``vtk`` is False.
+    defer_scene : bool
+        Build the 3D panel (and import VTK) only after the video views show their first
+        frame, so they appear sooner (``pop3d-app`` does this); ``is_settled`` waits for it.
 
     Signals
     -------
@@ -52,13 +55,15 @@ class MainWindow(QtWidgets.QMainWindow):
     _predictions_read = QtCore.Signal(object, object)  # array or None, problems (from a thread)
 
     def __init__(self, session, sources=None, vtk: bool = True, vtk_reason: str = "",
-                 parent=None) -> None:
+                 defer_scene: bool = False, parent=None) -> None:
         super().__init__(parent)
         self.session = session
         self.setWindowTitle(f"pop3d - {getattr(session.sequence, 'name', '')}")
         self.sources = self._open_sources(session) if sources is None else list(sources)
         self.grid = VideoGrid(session, self.sources, self)
-        self.scene = self._make_scene(vtk, vtk_reason)
+        self._scene_pending = bool(vtk and defer_scene)
+        self.scene = self._placeholder("3D panel: loading...") if self._scene_pending \
+            else self._make_scene(vtk, vtk_reason)
         self.timeline = TimelineView(session, self)
         self.transport = TransportBar(session, self)
         self._layout_panels()
@@ -68,6 +73,8 @@ class MainWindow(QtWidgets.QMainWindow):
         session.playhead.frame_changed.connect(self._on_frame_changed)
         session.selection_changed.connect(self._on_selection_changed)
         self.grid.frame_shown.connect(self._check_settled)
+        if self._scene_pending:
+            self.grid.frame_shown.connect(self._maybe_build_scene)
         self.transport.playing_changed.connect(
             lambda on: [v.set_paused(not on) for v in self.grid.views])
         if self.scene is not None and hasattr(self.scene, "rendered"):
@@ -99,6 +106,8 @@ class MainWindow(QtWidgets.QMainWindow):
     def is_settled(self) -> bool:
         """True when views, 3D panel and timeline all show the current frame."""
         f = self.session.playhead.frame
+        if self._scene_pending:
+            return False
         scene_ok = self.scene is None or not hasattr(self.scene, "rendered_frame") \
             or self.scene.rendered_frame == f
         return self.grid.all_shown(f) and scene_ok and self.timeline.drawn_frame == f
@@ -240,13 +249,33 @@ class MainWindow(QtWidgets.QMainWindow):
             from .scene_panel import ScenePanel
 
             return ScenePanel(self.session, parent=self)
-        label = QtWidgets.QLabel(f"3D panel unavailable:\n{reason}", self)
+        return self._placeholder(f"3D panel unavailable:\n{reason}")
+
+    def _placeholder(self, text: str) -> QtWidgets.QLabel:
+        label = QtWidgets.QLabel(text, self)
         label.setWordWrap(True)
         label.setAlignment(QtCore.Qt.AlignmentFlag.AlignCenter)
         return label
 
+    def _maybe_build_scene(self, *_) -> None:
+        """Deferred 3D panel: build it once every view shows its first frame."""
+        if not self._scene_pending or not self.grid.all_shown(self.session.playhead.frame):
+            return
+        self._scene_pending = False
+        self.grid.frame_shown.disconnect(self._maybe_build_scene)
+        QtCore.QTimer.singleShot(0, self._build_scene)  # after the views have painted
+
+    def _build_scene(self) -> None:
+        if getattr(self, "_shut", False):
+            return
+        placeholder, self.scene = self.scene, self._make_scene(True, "")
+        self._top.replaceWidget(self._top.indexOf(placeholder), self.scene)
+        placeholder.deleteLater()
+        self.scene.rendered.connect(self._check_settled)
+        self.scene.show()
+
     def _layout_panels(self) -> None:
-        top = QtWidgets.QSplitter(QtCore.Qt.Orientation.Horizontal, self)
+        top = self._top = QtWidgets.QSplitter(QtCore.Qt.Orientation.Horizontal, self)
         top.addWidget(self.grid)
         top.addWidget(self.scene)
         top.setStretchFactor(0, 3)

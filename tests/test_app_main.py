@@ -11,7 +11,6 @@ import pytest
 
 from app.colors import BACKGROUND
 from app_fixtures import app_synth_root  # noqa: F401
-from pop3d.video.testvideo import read_barcode  # noqa: F401  (videos here are synthetic scenes)
 
 pytestmark = [pytest.mark.gui, pytest.mark.video, pytest.mark.slow]
 REPO = Path(__file__).resolve().parents[1]

@@ -29,7 +29,8 @@ def register(sub) -> None:
     p.add_argument("out", type=Path, help="dataset root to write (created if needed)")
     p.add_argument("--birds", type=int, default=3, help="number of birds, 1-12 (default 3)")
     p.add_argument("--seconds", type=float, default=20.0,
-                   help="video duration in s, rounded to whole 5 s LED periods (default 20)")
+                   help="video duration in s (default 20); the ~5 s LED period is adjusted "
+                        "to divide it, and the video runs from flash to flash")
     p.add_argument("--seed", type=int, default=1, help="random seed; output is deterministic")
     p.add_argument("--resolution", type=_resolution, default=(3840, 2160), metavar="WxH",
                    help="image size (default 3840x2160; K scales with it)")

@@ -20,64 +20,58 @@ __all__ = ["encode_rows", "write_csv"]
 _LIMIT = 2.0e9  # integer part must fit int32
 
 
-def _digits(a, n):
-    """(..., n) uint8 ASCII digits of non-negative int32 ``a`` (zero-padded to n).
+def _digits(a, out):
+    """Write the ASCII digits of non-negative int32 ``a`` (...) into ``out`` (..., n) uint8, zero-padded.
 
     int32 floor division by a constant is vectorised by numpy (libdivide); the
     remainder is taken as ``a - 10 q`` (``%`` is several times slower).
     """
-    out = np.empty(a.shape + (n,), np.uint8)
     q = a
-    for j in range(n - 1, -1, -1):
+    for j in range(out.shape[-1] - 1, -1, -1):
         q10 = q // 10
         out[..., j] = q - q10 * 10
         q = q10
     out += 48
-    return out
 
 
-def _encode_block(values, decimals):
-    """Byte matrix and keep-mask of one block.
-
-    Parameters
-    ----------
-    values : (n, K) float64
-    decimals : int
-
-    Returns
-    -------
-    buf : (n, K * W) uint8, mask : (n, K * W) bool (W chars per field, separator last)
-    """
-    n, K = values.shape
+def _prepare(values, decimals):
+    """Integer and fraction parts, digit counts and field width of one block of values (n, K)."""
     nan = ~np.isfinite(values)
     v = np.where(nan, 0.0, values)
     scale = 10.0**decimals
     av = np.abs(v)
     if av.size and av.max() >= _LIMIT:
         raise ValueError(f"value {av.max():g} too large for fixed-point CSV output")
-    a = np.rint(av * scale).astype(np.int64)
-    ip = (a // int(scale)).astype(np.int32)
-    fp = (a - ip.astype(np.int64) * int(scale)).astype(np.int32)
-    nd = np.ones(ip.shape, np.int64)
-    p = 10
+    af = np.rint(av * scale)  # exact integers in float64 (< 2e15)
+    ipf = np.floor(af / scale)
+    fp = (af - ipf * scale).astype(np.int32)
+    ip = ipf.astype(np.int32)
+    nd = np.ones(ip.shape, np.int8)
     top = int(ip.max()) if ip.size else 0
+    p = 10
     while p <= top:
         nd += ip >= p
         p *= 10
     D = int(nd.max()) if nd.size else 1
-    W = 1 + D + (1 + decimals if decimals else 0) + 1
-    buf = np.empty((n, K, W), np.uint8)
-    mask = np.ones((n, K, W), bool)
+    width = 1 + D + (1 + decimals if decimals else 0) + 1
+    return {"nan": nan, "neg": (v < 0) & (af > 0), "ip": ip, "fp": fp, "nd": nd, "D": D, "W": width,
+            "decimals": decimals}
+
+
+def _fill(pr, buf, mask):
+    """Write one prepared block into (n, K, W) views of the row buffer and its keep-mask."""
+    D, W, dec = pr["D"], pr["W"], pr["decimals"]
     buf[..., 0] = ord("-")
-    mask[..., 0] = (v < 0) & (a > 0)
-    buf[..., 1:1 + D] = _digits(ip, D)
-    mask[..., 1:1 + D] = np.arange(D) >= (D - nd)[..., None]
-    if decimals:
+    mask[..., 0] = pr["neg"]
+    _digits(pr["ip"], buf[..., 1:1 + D])
+    mask[..., 1:1 + D] = np.arange(D, dtype=np.int8) >= (D - pr["nd"])[..., None]
+    if dec:
         buf[..., 1 + D] = ord(".")
-        buf[..., 2 + D:W - 1] = _digits(fp, decimals)
+        _digits(pr["fp"], buf[..., 2 + D:W - 1])
+        mask[..., 1 + D:] = True
     buf[..., W - 1] = ord(",")
-    mask[nan, :W - 1] = False
-    return buf.reshape(n, K * W), mask.reshape(n, K * W)
+    mask[..., W - 1] = True
+    mask[pr["nan"], :W - 1] = False
 
 
 def encode_rows(values, decimals: int = 6, int_columns=None) -> bytes:
@@ -96,16 +90,19 @@ def encode_rows(values, decimals: int = 6, int_columns=None) -> bytes:
     values = np.asarray(values, np.float64)
     if values.size and np.nanmax(np.abs(np.where(np.isfinite(values), values, 0.0))) >= _LIMIT:
         return _encode_slow(values, decimals, int_columns)
-    parts, masks = [], []
+    parts = []
     if int_columns is not None:
-        b, m = _encode_block(np.asarray(int_columns, np.float64), 0)
-        parts.append(b)
-        masks.append(m)
-    b, m = _encode_block(np.asarray(values, np.float64), decimals)
-    parts.append(b)
-    masks.append(m)
-    buf = np.concatenate(parts, axis=1) if len(parts) > 1 else parts[0]
-    mask = np.concatenate(masks, axis=1) if len(masks) > 1 else masks[0]
+        parts.append(_prepare(np.asarray(int_columns, np.float64), 0))
+    parts.append(_prepare(values, decimals))
+    n = len(values)
+    widths = [pr["ip"].shape[1] * pr["W"] for pr in parts]
+    buf = np.empty((n, sum(widths)), np.uint8)
+    mask = np.empty((n, sum(widths)), bool)
+    off = 0
+    for pr, w in zip(parts, widths):
+        shape = (n, pr["ip"].shape[1], pr["W"])
+        _fill(pr, buf[:, off:off + w].reshape(shape), mask[:, off:off + w].reshape(shape))
+        off += w
     buf[:, -1] = ord("\n")
     mask[:, -1] = True
     return buf[mask].tobytes()

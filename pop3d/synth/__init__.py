@@ -69,7 +69,7 @@ def synthesize(out, birds: int = 3, seconds: float = 20.0, seed: int = 1, resolu
     birds : int
         B, 1-12 birds.
     seconds : float
-        Video duration (rounded to whole LED periods of ~5 s, flash to flash).
+        Video duration; the ~5 s LED period is adjusted to divide it (flash to flash).
     seed : int
         Everything is deterministic for a seed; ``video`` does not change the data.
     resolution : (W, H)
