@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pyqtgraph as pg
-from PySide6 import QtCore, QtWidgets
+from PySide6 import QtCore, QtGui, QtWidgets
 
 from .colors import bird_color
 from .pixels import cv_to_scene, image_rect
@@ -33,7 +33,7 @@ OVERLAYS = ("keypoints", "skeleton", "markers", "boxes", "predictions")
 class _BirdItems:
     skeleton: pg.PlotCurveItem
     box: pg.PlotCurveItem
-    label: pg.TextItem
+    label: QtWidgets.QGraphicsSimpleTextItem
 
 
 class VideoView(pg.GraphicsLayoutWidget):
@@ -194,11 +194,17 @@ class VideoView(pg.GraphicsLayoutWidget):
             "markers": pg.ScatterPlotItem(size=4, brush=pg.mkBrush(235, 235, 235), pxMode=True),
             "predictions": pg.ScatterPlotItem(size=9, symbol="x", pxMode=True),
         }
+        self._label_font = QtGui.QFont()
+        self._label_font.setBold(True)
         self._birds = []
         for b in range(nb):
             skel = pg.PlotCurveItem(pen=self._pens[b], connect="pairs")
-            box = pg.PlotCurveItem(pen=pg.mkPen(*bird_color(b), width=1, style=QtCore.Qt.PenStyle.DashLine))
-            label = pg.TextItem(self.session.birds[b], color=bird_color(b), anchor=(0, 1))
+            box = pg.PlotCurveItem(pen=pg.mkPen(*bird_color(b), width=1))  # solid: dashes paint slowly
+            label = QtWidgets.QGraphicsSimpleTextItem(self.session.birds[b])  # cheaper than pg.TextItem
+            label.setBrush(QtGui.QBrush(QtGui.QColor(*bird_color(b))))
+            label.setFont(self._label_font)
+            label.setFlag(QtWidgets.QGraphicsItem.GraphicsItemFlag.ItemIgnoresTransformations)
+            label.setTransform(QtGui.QTransform.fromTranslate(0, -label.boundingRect().height()))
             for it in (skel, box, label):
                 self.vb.addItem(it)
             self._birds.append(_BirdItems(skel, box, label))

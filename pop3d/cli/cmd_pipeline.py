@@ -87,6 +87,9 @@ def _propagate_args(p):
                         "(default: the workspace Data/)")
     p.add_argument("--clamp", action="store_true", help="clamp boxes to the image (not in the published data)")
     p.add_argument("--no-csv", action="store_true", help="write only the npz")
+    p.add_argument("--offset", type=float, default=None, metavar="FRAMES",
+                   help="video/mo-cap time offset in mo-cap frames (default: Data/T.timing.json from "
+                        "`pop3d template`, else 0)")
     p.add_argument("--keep-suspect", action="store_true",
                    help="keep mo-cap fits with residual > 5x the body's median (default: drop them, NaN)")
 
@@ -114,7 +117,7 @@ def _do(step, ctx, args, bar=None, cache=None):
                                    args.max_uncertainty)
     prog = (lambda cam: bar.set_postfix_str(f"wrote {cam}")) if bar is not None else None
     return steps.step_propagate(ctx, cache.get("poses"), args.templates, args.clamp, not args.no_csv, prog,
-                                args.keep_suspect)
+                                args.keep_suspect, args.offset)
 
 
 def _number(text):

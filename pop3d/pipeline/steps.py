@@ -338,12 +338,13 @@ def keypoint_templates(ctx: Context, folder=None) -> dict:
 
 # ----- propagation -------------------------------------------------------------------------
 def step_propagate(ctx: Context, poses=None, templates_dir=None, clamp: bool = False, write_csv: bool = True,
-                   progress=None, keep_suspect: bool = False) -> dict:
+                   progress=None, keep_suspect: bool = False, offset: float | None = None) -> dict:
     """Propagate to every video frame and camera; write ``Annotation/`` CSVs and the npz.
 
     Mo-cap fits with a residual above 5x their body's median (swaps, displaced
     markers) are dropped (NaN) unless ``keep_suspect``: a wrong pose would give
-    wrong points for every keypoint of that body.
+    wrong points for every keypoint of that body. ``offset`` (mo-cap frames)
+    overrides the time offset of ``Data/T.timing.json``.
     """
     poses = poses or load_poses(ctx)
     n_suspect = 0
@@ -359,6 +360,8 @@ def step_propagate(ctx: Context, poses=None, templates_dir=None, clamp: bool = F
         groups.setdefault((tuple(s.video_frames.tolist()), tuple(np.asarray(s.mocap_frames).tolist())), []).append(ci)
     C, B, P = len(seq.cameras), len(seq.birds), len(sp.point_names)
     timing = read_timing(ctx)
+    if offset is not None:
+        timing["offset_mocap_frames"] = float(offset)
     results, p3_per_cam = [], [None] * C
     for cams in groups.values():
         vp = poses_at_video_frames(poses, seq.sync[cams[0]], n_frames=F, model=timing["model"],
