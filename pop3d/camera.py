@@ -8,8 +8,9 @@ Conventions (see docs/architecture.md):
   ``cv2.projectPoints`` silently ignores it, :meth:`Camera.project` does not;
 * ``dist`` is OpenCV's order ``k1, k2, p1, p2[, k3[, k4, k5, k6]]``.
 
-Projection is plain numpy on whole arrays: it agrees with ``cv2.projectPoints``
-to 1e-6 px (when there is no skew) without computing a Jacobian per point.
+Projection is plain numpy on whole arrays (the one implementation of the lens
+model is :mod:`pop3d.lens`): it agrees with ``cv2.projectPoints`` to 1e-6 px (when
+there is no skew) without computing a Jacobian per point.
 """
 
 from __future__ import annotations
@@ -18,9 +19,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import lens as _lens
 from .geometry import rodrigues_to_matrix
 
-__all__ = ["Camera", "scale_pixels", "distort_normalized", "undistort_normalized"]
+__all__ = ["Camera", "scale_pixels"]
 
 
 def scale_pixels(px, sx: float, sy: float | None = None) -> np.ndarray:
@@ -40,71 +42,11 @@ def scale_pixels(px, sx: float, sy: float | None = None) -> np.ndarray:
     return (p + 0.5) * np.array([sx, sy]) - 0.5
 
 
-def _dist8(dist) -> np.ndarray:
+def _check_dist(dist) -> np.ndarray:
     d = np.asarray(dist, dtype=np.float64).ravel()
     if d.size not in (0, 4, 5, 8):
         raise ValueError(f"distortion must have 0, 4, 5 or 8 coefficients, got {d.size}")
-    out = np.zeros(8)
-    out[: d.size] = d
-    return out
-
-
-def distort_normalized(xy, dist) -> np.ndarray:
-    """Apply OpenCV's distortion to normalised image coordinates.
-
-    Parameters
-    ----------
-    xy : (..., 2) float, ``X/Z, Y/Z`` in the camera frame.
-    dist : (n,) float, OpenCV order.
-
-    Returns
-    -------
-    (..., 2) float64 distorted normalised coordinates.
-    """
-    k1, k2, p1, p2, k3, k4, k5, k6 = _dist8(dist)
-    x, y = xy[..., 0], xy[..., 1]
-    r2 = x * x + y * y
-    radial = (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
-    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-    return np.stack([xd, yd], axis=-1)
-
-
-def undistort_normalized(xyd, dist, tol: float = 1e-14, max_iter: int = 50) -> np.ndarray:
-    """Invert :func:`distort_normalized` to convergence (Newton's method).
-
-    OpenCV's ``undistortPoints`` stops after 5 fixed-point iterations by default,
-    which leaves up to 0.7 mm of triangulation error with strong distortion.
-
-    Parameters
-    ----------
-    xyd : (..., 2) float, distorted normalised coordinates.
-    dist : (n,) float
-    tol : float
-        Stop when every update is below this (normalised units).
-
-    Returns
-    -------
-    (..., 2) float64 undistorted normalised coordinates (NaN stays NaN).
-    """
-    xyd = np.asarray(xyd, dtype=np.float64)
-    if not np.any(_dist8(dist)):
-        return xyd.copy()
-    xy = xyd.copy()
-    h = 1e-7
-    for _ in range(max_iter):
-        f = distort_normalized(xy, dist) - xyd
-        jx = (distort_normalized(xy + [h, 0], dist) - distort_normalized(xy - [h, 0], dist)) / (2 * h)
-        jy = (distort_normalized(xy + [0, h], dist) - distort_normalized(xy - [0, h], dist)) / (2 * h)
-        det = jx[..., 0] * jy[..., 1] - jy[..., 0] * jx[..., 1]
-        det = np.where(np.abs(det) < 1e-12, 1e-12, det)
-        dx = (jy[..., 1] * f[..., 0] - jy[..., 0] * f[..., 1]) / det
-        dy = (-jx[..., 1] * f[..., 0] + jx[..., 0] * f[..., 1]) / det
-        xy[..., 0] -= dx
-        xy[..., 1] -= dy
-        if not np.any(np.abs(dx) > tol) and not np.any(np.abs(dy) > tol):
-            break
-    return xy
+    return d
 
 
 @dataclass
@@ -135,8 +77,7 @@ class Camera:
 
     def __post_init__(self):
         self.K = np.asarray(self.K, dtype=np.float64).reshape(3, 3)
-        self.dist = np.asarray(self.dist, dtype=np.float64).ravel()
-        _dist8(self.dist)
+        self.dist = _check_dist(self.dist)
         self.rvec = np.asarray(self.rvec, dtype=np.float64).reshape(3)
         self.tvec = np.asarray(self.tvec, dtype=np.float64).reshape(3)
         self.size = (int(self.size[0]), int(self.size[1]))
@@ -172,6 +113,11 @@ class Camera:
         """(...,) bool: point is at least ``min_depth`` mm in front of the camera."""
         return self.to_camera(points)[..., 2] > min_depth
 
+    @property
+    def lens(self) -> "_lens.Lens":
+        """The unpacked numbers for :mod:`pop3d.lens` (made afresh: K and dist may change)."""
+        return _lens.lens_of(self)
+
     def project(self, points) -> np.ndarray:
         """Project world points to pixels, with distortion and skew.
 
@@ -184,18 +130,7 @@ class Camera:
         (..., 2) float64, px (OpenCV convention). Points behind the camera are
         projected too (as OpenCV does); test them with :meth:`in_front`.
         """
-        pc = self.to_camera(points)
-        z = pc[..., 2:3]
-        xy = pc[..., :2] / z
-        xyd = distort_normalized(xy, self.dist)
-        return self.normalized_to_pixels(xyd)
-
-    def normalized_to_pixels(self, xy) -> np.ndarray:
-        """Distorted normalised coordinates -> px using K (with skew)."""
-        K = self.K
-        u = K[0, 0] * xy[..., 0] + K[0, 1] * xy[..., 1] + K[0, 2]
-        v = K[1, 1] * xy[..., 1] + K[1, 2]
-        return np.stack([u, v], axis=-1)
+        return _lens.project(self.lens, points)[0]
 
     def pixels_to_normalized(self, px) -> np.ndarray:
         """px -> distorted normalised coordinates (inverse of K, with skew)."""
@@ -206,8 +141,12 @@ class Camera:
         return np.stack([x, y], axis=-1)
 
     def undistort_points(self, px) -> np.ndarray:
-        """px -> undistorted normalised coordinates ``X/Z, Y/Z``, (..., 2) -> (..., 2)."""
-        return undistort_normalized(self.pixels_to_normalized(px), self.dist)
+        """px -> undistorted normalised coordinates ``X/Z, Y/Z``, (..., 2) -> (..., 2).
+
+        Newton's method to convergence (OpenCV's default of 5 fixed-point
+        iterations leaves up to 0.7 mm of triangulation error with strong distortion).
+        """
+        return _lens.undistort(self.lens, px)
 
     def rays(self, px) -> np.ndarray:
         """Unit viewing rays in world coordinates through pixels, (..., 2) -> (..., 3)."""

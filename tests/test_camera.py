@@ -40,9 +40,9 @@ def test_skew_is_applied_unlike_cv2():
     cam = _cam(K=K)
     X = np.array([[0.0, 0.0, 100.0], [500.0, 800.0, 50.0]])
     xy = cam.to_camera(X)[:, :2] / cam.to_camera(X)[:, 2:]
-    from pop3d.camera import distort_normalized
+    from pop3d.lens import distort
 
-    xd = distort_normalized(xy, cam.dist)
+    xd = np.stack(distort(cam.lens, xy[:, 0], xy[:, 1]), axis=-1)
     expected_u = K[0, 0] * xd[:, 0] + 5.0 * xd[:, 1] + K[0, 2]
     assert cam.project(X)[:, 0] == pytest.approx(expected_u, abs=1e-9)
     # round trip through the inverse
@@ -54,9 +54,10 @@ def test_undistort_converges_for_strong_distortion():
     cam = _cam(dist=strong)
     rng = np.random.default_rng(1)
     xy = rng.uniform(-0.6, 0.6, size=(2000, 2))
-    from pop3d.camera import distort_normalized
+    from pop3d.lens import distort
 
-    px = cam.normalized_to_pixels(distort_normalized(xy, strong))
+    xd = np.stack(distort(cam.lens, xy[:, 0], xy[:, 1]), axis=-1)
+    px = np.stack([cam.K[0, 0] * xd[:, 0] + cam.K[0, 2], cam.K[1, 1] * xd[:, 1] + cam.K[1, 2]], -1)
     back = cam.undistort_points(px)
     assert np.max(np.abs(back - xy)) < 1e-10
     # OpenCV's default 5 iterations are visibly worse on the same points

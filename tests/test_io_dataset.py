@@ -97,3 +97,9 @@ def test_mismatched_frame_counts_warn_and_pad(tmp_path):
 def test_not_a_sequence_is_a_clear_error(tmp_path):
     with pytest.raises(Pop3dError):
         pop3d.read_sequence(tmp_path / "nope")
+
+
+def test_relative_paths_resolve(tmp_path, monkeypatch):
+    d = pop3d.write_sequence(small_sequence(n_frames=3), tmp_path)
+    monkeypatch.chdir(d)
+    assert pop3d.read_sequence(".").name == "Sequence7_n02_01072022"

@@ -7,7 +7,7 @@ from pipeline_rig import cv_project, rig
 from pop3d.bbox import published_bbox
 from pop3d.geometry import rodrigues_to_matrix
 from pop3d.io.csvtable import read_table
-from pop3d.pipeline._fastcsv import encode_rows
+from pop3d.io._fastcsv import encode_rows
 from pop3d.pipeline.outputs import annotation_paths, read_propagation_npz, write_annotation, write_propagation_npz
 from pop3d.pipeline.poses import PoseSeries
 from pop3d.pipeline.propagate import body_points, propagate, world_points

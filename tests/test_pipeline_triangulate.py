@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from pipeline_rig import arena_points, cv_project, rig
 
-from pop3d.pipeline._projection import distort_jacobian, lens_of, project, project_jacobian, undistort
+from pop3d.lens import distort_jacobian, lens_of, project, project_jacobian, undistort
 from pop3d.pipeline.triangulate import Flag, _linear, _normaliser, dlt, triangulate, triangulate_points
 
 

@@ -12,6 +12,7 @@ non-numeric cells, a missing or non-integer ``frame`` column.
 from __future__ import annotations
 
 import io
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -20,8 +21,9 @@ import pandas as pd
 
 from ..atomic import atomic_write
 from ..errors import FormatError
+from ._fastcsv import encode_rows
 
-__all__ = ["Table", "read_table", "write_table"]
+__all__ = ["Table", "read_table", "write_table", "encode_table"]
 
 
 @dataclass
@@ -123,8 +125,31 @@ def read_table(path, required_frame: bool = True, frame_column: str = "frame") -
     return Table(path, frames, [str(c) for c in keep], values, warnings)
 
 
+def encode_table(frames, values, decimals: int = 6, index: bool = True,
+                 block: int = 1024) -> bytes:
+    """The body (no header) of a published-layout table as bytes.
+
+    Rows are ``[index,]frame,values...`` with ``%.{decimals}f`` numbers and NaN as
+    empty fields, encoded by the vectorised fixed-point encoder (:mod:`._fastcsv`,
+    about 5 M values/s, text identical to printf).
+
+    Parameters
+    ----------
+    frames : (N,) int
+    values : (N, K) float
+    """
+    frames = np.asarray(frames, dtype=np.int64)
+    values = np.asarray(values, dtype=np.float64)
+    chunks = []
+    for s in range(0, frames.size, block):
+        e = min(frames.size, s + block)
+        ints = np.column_stack(([np.arange(s, e)] if index else []) + [frames[s:e]])
+        chunks.append(encode_rows(values[s:e], decimals, ints))
+    return b"".join(chunks)
+
+
 def write_table(path, frames, columns, values, float_format: str = "%.6f",
-                index: bool = True, frame_column: str = "frame") -> Path:
+                index: bool = True, frame_column: str = "frame", encoded: bytes | None = None) -> Path:
     """Write a table in the published layout, atomically.
 
     Header ``,frame,<columns>`` (blank-named pandas index column first, unless
@@ -134,30 +159,41 @@ def write_table(path, frames, columns, values, float_format: str = "%.6f",
     ----------
     frames : (N,) int
     columns : sequence of str
-    values : (N, len(columns)) float
+    values : (N, len(columns)) float (ignored when ``encoded`` is given)
     float_format : str
-        printf format of the values; ``"%r"`` gives exact round trips (slower).
+        ``"%.Nf"`` (fast vectorised encoder) or any printf format such as ``"%r"``
+        (exact round trips, slower).
+    encoded : bytes, optional
+        A body from :func:`encode_table` to reuse (identical tables in several files).
     """
-    values = np.asarray(values, dtype=np.float64)
     frames = np.asarray(frames, dtype=np.int64)
-    if values.shape != (frames.size, len(columns)):
-        raise ValueError(f"values {values.shape} do not match {frames.size} frames x "
-                         f"{len(columns)} columns")
     head = ([""] if index else []) + [frame_column] + list(columns)
-    row_fmt = ",".join((["%d"] if index else []) + ["%d"] + [float_format] * len(columns))
-    with atomic_write(path, "w") as fh:
-        fh.write(",".join(head) + "\n")
-        chunk = 2000
-        for s in range(0, frames.size, chunk):
-            fv = frames[s:s + chunk].tolist()
-            rows = values[s:s + chunk].tolist()
-            if index:
-                lines = [row_fmt % (s + i, f, *r) for i, (f, r) in enumerate(zip(fv, rows))]
-            else:
-                lines = [row_fmt % (f, *r) for f, r in zip(fv, rows)]
-            text = "\n".join(lines) + "\n"
-            fh.write(_blank_nan(text))
+    if encoded is None:
+        values = np.asarray(values, dtype=np.float64)
+        if values.shape != (frames.size, len(columns)):
+            raise ValueError(f"values {values.shape} do not match {frames.size} frames x "
+                             f"{len(columns)} columns")
+        fixed = re.fullmatch(r"%\.(\d+)f", float_format)
+        encoded = (encode_table(frames, values, int(fixed.group(1)), index) if fixed
+                   else _printf_body(frames, values, float_format, index))
+    with atomic_write(path, "wb") as fh:
+        fh.write((",".join(head) + "\n").encode())
+        fh.write(encoded)
     return Path(path)
+
+
+def _printf_body(frames, values, float_format: str, index: bool) -> bytes:
+    row_fmt = ",".join((["%d"] if index else []) + ["%d"] + [float_format] * values.shape[1])
+    out = []
+    for s in range(0, frames.size, 2000):
+        fv = frames[s:s + 2000].tolist()
+        rows = values[s:s + 2000].tolist()
+        if index:
+            lines = [row_fmt % (s + i, f, *r) for i, (f, r) in enumerate(zip(fv, rows))]
+        else:
+            lines = [row_fmt % (f, *r) for f, r in zip(fv, rows)]
+        out.append(_blank_nan("\n".join(lines) + "\n").encode())
+    return b"".join(out)
 
 
 def _blank_nan(text: str) -> str:

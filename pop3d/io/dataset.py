@@ -33,6 +33,7 @@ def resolve_sequence_dir(path) -> Path:
     path = Path(path)
     if not path.exists():
         raise Pop3dError(f"{path}: no such file or folder")
+    path = path.resolve()  # '.' or 'seq/..' must still give the trial name
     if (path / "CalibrationInfo").is_dir() or (path / "Annotation").is_dir():
         return path
     if (path / METADATA_NAME).exists() or path.is_dir():

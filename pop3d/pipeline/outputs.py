@@ -26,7 +26,7 @@ import numpy as np
 
 from ..atomic import atomic_write
 from ..io.layout import columns_2d, columns_3d, columns_bbox
-from ._fastcsv import write_csv
+from ..io.csvtable import encode_table, write_table
 from .propagate import Propagation
 
 __all__ = ["annotation_paths", "write_annotation", "write_propagation_npz", "read_propagation_npz"]
@@ -64,9 +64,11 @@ def write_annotation(folder, trial: str, cam_names, prop: Propagation, points3d_
         paths = annotation_paths(folder, trial, cam)
         X = prop.points3d if points3d_per_cam is None else points3d_per_cam[ci]
         key = id(X)
-        cache[key] = write_csv(paths["Keypoint3D"], h3, X.reshape(F, -1), prop.frames, encoded=cache.get(key))
-        write_csv(paths["Keypoint2D"], h2, prop.points2d[ci].reshape(F, -1), prop.frames)
-        write_csv(paths["BBox"], hb, prop.bbox[ci].reshape(F, -1), prop.frames)
+        if key not in cache:
+            cache[key] = encode_table(prop.frames, X.reshape(F, -1))
+        write_table(paths["Keypoint3D"], prop.frames, h3, None, encoded=cache[key])
+        write_table(paths["Keypoint2D"], prop.frames, h2, prop.points2d[ci].reshape(F, -1))
+        write_table(paths["BBox"], prop.frames, hb, prop.bbox[ci].reshape(F, -1))
         written += [paths["Keypoint2D"], paths["Keypoint3D"], paths["BBox"]]
         if progress is not None:
             progress(cam)

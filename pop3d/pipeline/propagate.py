@@ -5,7 +5,7 @@ blocks of ``chunk`` so the temporaries stay in cache (no per-frame Python loop).
 
 * 3D: ``X = R_f p + t_f`` per rigid body (markers from ``<bird>.mp``, keypoints
   from the keypoint template), world mm, in the published point order.
-* 2D: OpenCV's projection with distortion in numpy (:mod:`._projection`), equal to
+* 2D: OpenCV's projection with distortion in numpy (:mod:`pop3d.lens`), equal to
   ``cv2.projectPoints`` to ~1e-9 px; skew kept.
 * visibility: in front of the camera (depth > ``min_depth`` mm) and inside the
   image by the published rule ``0 <= x <= W, 0 <= y <= H`` (``Camera.in_image``).
@@ -23,7 +23,7 @@ import numpy as np
 
 from ..bbox import forward_fill
 from ..errors import Pop3dError
-from ._projection import lens_of, project_xy
+from ..lens import lens_of, project_xy
 from .poses import template_markers
 
 __all__ = ["Propagation", "body_points", "world_points", "project_all", "propagate"]

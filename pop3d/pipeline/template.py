@@ -35,7 +35,7 @@ import numpy as np
 
 from ..atomic import write_text
 from ..errors import FormatError
-from ._projection import lens_of, project_jacobian
+from ..lens import lens_of, project_jacobian
 from .triangulate import triangulate_points
 
 __all__ = ["BodyNoise", "body_noise", "TemplateSolution", "solve_templates", "write_template_json",

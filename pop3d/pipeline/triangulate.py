@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._projection import lens_of, project, project_jacobian, undistort
+from ..lens import lens_of, project, project_jacobian, undistort
 
 __all__ = ["Flag", "Triangulation", "triangulate", "triangulate_points", "dlt"]
 

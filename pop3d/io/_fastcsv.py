@@ -13,9 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..atomic import atomic_write
 
-__all__ = ["encode_rows", "write_csv"]
+__all__ = ["encode_rows"]
 
 _LIMIT = 2.0e9  # integer part must fit int32
 
@@ -124,36 +123,3 @@ def _encode_slow(values, decimals, int_columns):
     for irow, row in zip(ints.tolist(), values.tolist()):
         lines.append(",".join([str(i) for i in irow] + [cell(x) for x in row]))
     return ("\n".join(lines) + "\n").encode()
-
-
-def write_csv(path, header, values, frames, decimals: int = 6, index: bool = True,
-              block: int = 1024, encoded: bytes | None = None) -> bytes:
-    """Write a published-layout table: ``,frame,<header>`` then one row per frame.
-
-    Parameters
-    ----------
-    path : str or Path, written atomically
-    header : list of str, (K,) data column names
-    values : (N, K) float64
-    frames : (N,) int64, the ``frame`` column
-    index : bool, write the blank-named pandas index column 0..N-1 first
-    block : int, rows encoded at a time
-    encoded : bytes, optional, a body already encoded by an earlier call (reused as is)
-
-    Returns
-    -------
-    bytes, the encoded body (to reuse for an identical table)
-    """
-    frames = np.asarray(frames, np.int64)
-    head = ([""] if index else []) + ["frame"] + list(header)
-    if encoded is None:
-        chunks = []
-        for s in range(0, len(frames), block):
-            e = min(len(frames), s + block)
-            ints = np.column_stack(([np.arange(s, e)] if index else []) + [frames[s:e]])
-            chunks.append(encode_rows(values[s:e], decimals, ints))
-        encoded = b"".join(chunks)
-    with atomic_write(path, "wb") as fh:
-        fh.write((",".join(head) + "\n").encode())
-        fh.write(encoded)
-    return encoded
