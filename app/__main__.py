@@ -144,7 +144,7 @@ def _run(app, session, args, vtk_ok, vtk_reason, timings) -> int:
 
     from .main_window import MainWindow
 
-    win = MainWindow(session, vtk=vtk_ok, vtk_reason=vtk_reason, defer_scene=True)
+    win = MainWindow(session, vtk=vtk_ok, vtk_reason=vtk_reason, defer_scene=True, tools=True)
     win.resize(*_size(args.size))
     session.playhead.frame = args.frame
     win.show()
@@ -176,6 +176,7 @@ def _run(app, session, args, vtk_ok, vtk_reason, timings) -> int:
             timings["first_video_frame_s"] = time.perf_counter() - _T0
 
     win.grid.frame_shown.connect(on_view)
+    QtCore.QTimer.singleShot(0, lambda: on_view(0, session.playhead.frame))  # frames already cached
     win.settled.connect(on_settled)
     if args.screenshot is not None:
         timer = QtCore.QTimer(win)

@@ -44,6 +44,9 @@ class MainWindow(QtWidgets.QMainWindow):
     defer_scene : bool
         Build the 3D panel (and import VTK) only after the video views show their first
         frame, so they appear sooner (``pop3d-app`` does this); ``is_settled`` waits for it.
+    tools : bool
+        Add the annotation, review, job, export and wizard tools (:func:`app.part2.install`),
+        with their docks hidden until asked for (``pop3d-app`` does this).
 
     Signals
     -------
@@ -55,7 +58,7 @@ class MainWindow(QtWidgets.QMainWindow):
     _predictions_read = QtCore.Signal(object, object)  # array or None, problems (from a thread)
 
     def __init__(self, session, sources=None, vtk: bool = True, vtk_reason: str = "",
-                 defer_scene: bool = False, parent=None) -> None:
+                 defer_scene: bool = False, tools: bool = False, parent=None) -> None:
         super().__init__(parent)
         self.session = session
         self.setWindowTitle(f"pop3d - {getattr(session.sequence, 'name', '')}")
@@ -75,6 +78,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.grid.frame_shown.connect(self._check_settled)
         if self._scene_pending:
             self.grid.frame_shown.connect(self._maybe_build_scene)
+            QtCore.QTimer.singleShot(0, self._maybe_build_scene)  # cached frames were shown already
         self.transport.playing_changed.connect(
             lambda on: [v.set_paused(not on) for v in self.grid.views])
         if self.scene is not None and hasattr(self.scene, "rendered"):
@@ -83,6 +87,10 @@ class MainWindow(QtWidgets.QMainWindow):
         self.proxies = None
         self._start_proxies()
         self._predictions_read.connect(self._on_predictions_read, QtCore.Qt.ConnectionType.QueuedConnection)
+        if tools:  # annotation, review, background jobs, export and wizards (app part 2)
+            from .part2 import install
+
+            install(self, show=False)  # docks hidden until asked for (F2 / F3)
 
     def load_predictions_in_background(self) -> threading.Thread:
         """Read the session's detector predictions off the GUI thread, then show them."""
@@ -259,9 +267,10 @@ class MainWindow(QtWidgets.QMainWindow):
 
     def _maybe_build_scene(self, *_) -> None:
         """Deferred 3D panel: build it once every view shows its first frame."""
-        if not self._scene_pending or not self.grid.all_shown(self.session.playhead.frame):
+        if not self._scene_pending or getattr(self, "_scene_scheduled", False) \
+                or not self.grid.all_shown(self.session.playhead.frame):
             return
-        self._scene_pending = False
+        self._scene_scheduled = True
         self.grid.frame_shown.disconnect(self._maybe_build_scene)
         QtCore.QTimer.singleShot(0, self._build_scene)  # after the views have painted
 
@@ -271,6 +280,7 @@ class MainWindow(QtWidgets.QMainWindow):
         placeholder, self.scene = self.scene, self._make_scene(True, "")
         self._top.replaceWidget(self._top.indexOf(placeholder), self.scene)
         placeholder.deleteLater()
+        self._scene_pending = False
         self.scene.rendered.connect(self._check_settled)
         self.scene.show()
 

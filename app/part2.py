@@ -132,6 +132,13 @@ class Part2:
             sig.connect(slot) if on else sig.disconnect(slot)
 
     # ------------------------------------------------------------ building
+    def show_docks(self, visible: bool) -> None:
+        """Show (Annotate raised) or hide the Annotate and Review docks."""
+        self.annotation_dock.setVisible(visible)
+        self.review_dock.setVisible(visible)
+        if visible:
+            self.annotation_dock.raise_()
+
     def _dock(self, title, widget, area) -> QtWidgets.QDockWidget:
         dock = QtWidgets.QDockWidget(title, self.window)
         dock.setObjectName(f"dock_{title.lower()}")
@@ -163,10 +170,18 @@ class Part2:
             self._action(kp, name, str(k + 1), lambda k=k: c.set_keypoint(k))
         self._action(edit, "Next bird to annotate", "Ctrl+Tab", lambda: c.set_bird(c.bird + 1))
         ann = bar.addMenu("&Annotate")
+        show_ann = self.annotation_dock.toggleViewAction()
+        show_ann.setText("Annotation panel")
+        show_ann.setShortcut(QtGui.QKeySequence("F2"))
+        ann.addAction(show_ann)
         self._action(ann, "Suggest frames", None, self.annotation_panel.suggest)
         self._action(ann, "Build template", "Ctrl+T", self.build_template)
         self._action(ann, "Propagate", "Ctrl+P", self.propagate)
         rev = bar.addMenu("&Review")
+        show_rev = self.review_dock.toggleViewAction()
+        show_rev.setText("Review panel")
+        show_rev.setShortcut(QtGui.QKeySequence("F3"))
+        rev.addAction(show_rev)
         rp = self.review_panel
         self._action(rev, "Accept flagged frame", "A", lambda: rp.give_verdict("accept"))
         self._action(rev, "Reject flagged frame", "R", lambda: rp.give_verdict("reject"))
@@ -377,14 +392,18 @@ class _CloseWatcher(QtCore.QObject):
         return False
 
 
-def install(window, workspace=None) -> Part2:
+def install(window, workspace=None, show: bool | None = None) -> Part2:
     """Add part 2 (docks, menus, shortcuts, background jobs) to a MainWindow; returns it (also ``window.part2``).
 
     Calling it again returns the installed one, moved to ``workspace`` when one is given.
+    ``show`` shows or hides the Annotate/Review docks (default: shown on a first install,
+    unchanged afterwards); the Annotate and Review menus toggle them (F2, F3).
     """
-    if getattr(window, "part2", None) is not None:
-        if workspace is not None:
-            window.part2.set_workspace(workspace)
-        return window.part2
-    window.part2 = Part2(window, workspace)
+    if getattr(window, "part2", None) is None:
+        window.part2 = Part2(window, workspace)
+        show = True if show is None else show
+    elif workspace is not None:
+        window.part2.set_workspace(workspace)
+    if show is not None:
+        window.part2.show_docks(show)
     return window.part2

@@ -13,6 +13,8 @@ Clicking a bird's point (without dragging) selects that bird everywhere.
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 from PySide6 import QtCore, QtWidgets
 
@@ -54,6 +56,9 @@ class ScenePanel(QtWidgets.QWidget):
     ----------
     rendered_frame : int
         Frame of the last completed ``Render()`` (-1 before the first).
+    min_interval_ms : float
+        Renders are at least this far apart; frame changes in between are coalesced
+        (during playback the panel lags, the last frame always renders).
     """
 
     rendered = QtCore.Signal(int)
@@ -62,7 +67,9 @@ class ScenePanel(QtWidgets.QWidget):
         super().__init__(parent)
         self.trail = int(trail)
         self.rendered_frame = -1
+        self.min_interval_ms = 100.0  # at most 10 renders/s (software GL costs ~20 ms each)
         self._render_pending = False
+        self._last_render = 0.0
         self._session = None
         self._pick_birds: dict[int, np.ndarray] = {}
         self._press = None
@@ -349,13 +356,16 @@ class ScenePanel(QtWidgets.QWidget):
 
     # ---------------------------------------------------------- handlers
     def _on_frame_changed(self, frame: int) -> None:
-        # Render after the pending paints (the video views first): coalesced, one per event-loop turn.
+        # Render after the pending paints (the video views first), coalesced, and at most once
+        # per ``min_interval_ms`` (during playback the panel lags; the last frame always renders).
         if not self._render_pending:
             self._render_pending = True
-            QtCore.QTimer.singleShot(0, self._deferred_render)
+            wait = self.min_interval_ms - (time.perf_counter() - self._last_render) * 1e3
+            QtCore.QTimer.singleShot(max(0, int(wait)), self._deferred_render)
 
     def _deferred_render(self) -> None:
         self._render_pending = False
+        self._last_render = time.perf_counter()
         # let the video views paint the new frame first (the 3D panel may lag, they may not)
         QtCore.QCoreApplication.sendPostedEvents()
         if self._session is not None:

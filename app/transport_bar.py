@@ -9,6 +9,8 @@ window adds to itself so they work everywhere) and are listed by
 
 from __future__ import annotations
 
+import time
+
 from PySide6 import QtCore, QtGui, QtWidgets
 
 __all__ = ["TransportBar", "SPEEDS"]
@@ -43,6 +45,7 @@ class TransportBar(QtWidgets.QWidget):
         self.ph = session.playhead
         self.speed = 1.0
         self.loop = False
+        self._t0, self._played = 0.0, 0
         self._timer = QtCore.QTimer(self)
         self._timer.setTimerType(QtCore.Qt.TimerType.PreciseTimer)
         self._timer.timeout.connect(self._tick)
@@ -63,6 +66,7 @@ class TransportBar(QtWidgets.QWidget):
         if on == self.playing:
             return
         if on:
+            self._clock_start()
             self._timer.start(self._interval_ms())
         else:
             self._timer.stop()
@@ -76,6 +80,7 @@ class TransportBar(QtWidgets.QWidget):
     def set_speed(self, speed: float) -> None:
         """Set the playback speed factor."""
         self.speed = float(speed)
+        self._clock_start()
         i = self._speed.findData(self.speed)
         if i >= 0 and i != self._speed.currentIndex():
             self._speed.setCurrentIndex(i)
@@ -169,10 +174,19 @@ class TransportBar(QtWidgets.QWidget):
     def _interval_ms(self) -> int:
         return max(1, int(round(1000.0 / (self.session.fps * self.speed))))
 
+    def _clock_start(self) -> None:
+        self._t0, self._played = time.perf_counter(), 0
+
     def _tick(self) -> None:
+        """Advance to where the wall clock says playback should be (frames are dropped,
+        not slowed down, when drawing cannot keep up)."""
+        due = int((time.perf_counter() - self._t0) * self.session.fps * self.speed)
+        if due <= self._played:
+            return
         before = self.ph.frame
-        self.ph.step(1, loop=self.loop)
-        if self.ph.frame == before:  # reached the end
+        self.ph.step(due - self._played, loop=self.loop)
+        self._played = due
+        if self.ph.frame == before and not self.loop:  # reached the end
             self.play(False)
 
     def _set_loop(self, start, stop) -> None:

@@ -11,6 +11,7 @@ Figures:
 * 4-view step +-1 from the cache: key press to the last paint of all four
   views (p50 / p95), 960x540 barcode videos (proxy-like: H.264, GOP 10);
 * 3D panel: render time per frame change;
+* playback at 1x (29.97 fps): distinct frames shown per second in each view;
 * first frame after start on the demo (``python -m app --demo --timing``),
   when the demo exists or ``--demo`` is given;
 * the 1-minute load average before and after, since other jobs on a shared
@@ -146,11 +147,32 @@ def bench_window(app, n_frames=300, size=(960, 540), steps=60):
             win.scene.render_window.Render()
             scene_ms.append(time.perf_counter() - t1)
     decoded = win.sources[0].decoded_size
+    play = _bench_playback(app, win, session)
     win.close()
     return {"step_from_cache_ms_p50": _pct(lat, 50), "step_from_cache_ms_p95": _pct(lat, 95),
             "step_video_size": f"{size[0]}x{size[1]}", "step_decoded_size": f"{decoded[0]}x{decoded[1]}",
             "steps": steps,
-            "scene_render_ms_p50": _pct(scene_ms, 50) if scene_ms else None}
+            "scene_render_ms_p50": _pct(scene_ms, 50) if scene_ms else None, **play}
+
+
+def _bench_playback(app, win, session, seconds=4.0):
+    """Play at 1x (29.97 fps) for ``seconds``: frames shown per second in each view."""
+    shown = {v.camera: set() for v in win.grid.views}
+
+    def record(cam, frame):
+        shown[cam].add(frame)
+
+    win.grid.frame_shown.connect(record)
+    session.playhead.frame = 0
+    win.transport.play(True)
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        app.processEvents()
+    win.transport.play(False)
+    elapsed = time.perf_counter() - t0
+    win.grid.frame_shown.disconnect(record)
+    fps = [len(f) / elapsed for f in shown.values()]
+    return {"playback_1x_fps_per_view_min": min(fps), "playback_playhead_fps": session.playhead.frame / elapsed}
 
 
 def bench_first_frame(demo: bool):

@@ -108,3 +108,22 @@ def test_predictions_load_in_the_background(app_synth_root, qtbot):
         assert len(drawn) > 0
     finally:
         win.close()
+
+
+def test_deferred_3d_panel_is_built_after_the_first_frames(app_synth_root, qtbot, vtk_gl):
+    from app.main_window import MainWindow
+    from app.scene_panel import ScenePanel
+    from pop3d.state.session import Session
+
+    session = Session.open(app_synth_root, predictions=False)
+    win = MainWindow(session, defer_scene=True)
+    qtbot.addWidget(win)
+    win.resize(1200, 800)
+    win.show()
+    try:
+        assert not isinstance(win.scene, ScenePanel) and not win.is_settled()
+        qtbot.waitUntil(win.is_settled, timeout=30000)
+        assert isinstance(win.scene, ScenePanel) and win.scene.rendered_frame == 0
+        assert win.scene.grab_image().mean() > 5
+    finally:
+        win.close()
