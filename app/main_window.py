@@ -91,6 +91,9 @@ class MainWindow(QtWidgets.QMainWindow):
             from .part2 import install
 
             install(self, show=False)  # docks hidden until asked for (F2 / F3)
+            bar = self.menuBar()  # keep Help the last menu
+            bar.removeAction(self._help_menu.menuAction())
+            bar.addMenu(self._help_menu)
 
     def load_predictions_in_background(self) -> threading.Thread:
         """Read the session's detector predictions off the GUI thread, then show them."""
@@ -166,9 +169,7 @@ class MainWindow(QtWidgets.QMainWindow):
 
     def show_help(self) -> None:
         """A dialog listing every keyboard shortcut."""
-        rows = self.transport.shortcut_table() + [
-            (a.shortcut().toString(), a.text().replace("&", "")) for a in self._view_actions
-            if not a.shortcut().isEmpty()]
+        rows = self.transport.shortcut_table() + _menu_shortcuts(self.menuBar())
         html = "<table>" + "".join(f"<tr><td><b>{k}</b>&nbsp;&nbsp;</td><td>{t}</td></tr>"
                                    for k, t in rows) + "</table>"
         html += "<p>Mouse: wheel zooms, drag pans, double click maximises a view; " \
@@ -328,7 +329,7 @@ class MainWindow(QtWidgets.QMainWindow):
         whole = self._add(view, "Show whole timeline", "Ctrl+0",
                           lambda: self.timeline.show_range(0, self.session.n_frames - 1))
         self._view_actions += [follow, nxt, expand, whole]
-        help_menu = bar.addMenu("&Help")
+        help_menu = self._help_menu = bar.addMenu("&Help")
         self._view_actions.append(self._add(help_menu, "&Keyboard shortcuts", "F1", self.show_help))
 
     def _add(self, menu, text, key, handler, checkable=False) -> QtGui.QAction:
@@ -367,3 +368,15 @@ class MainWindow(QtWidgets.QMainWindow):
     def _check_settled(self, *_) -> None:
         if self.is_settled():
             self.settled.emit(self.session.playhead.frame)
+
+
+def _menu_shortcuts(widget) -> list[tuple[str, str]]:
+    """(keys, text) of every action with a shortcut in a menu bar or menu, depth first."""
+    rows = []
+    for act in widget.actions():
+        if act.menu() is not None:
+            rows += _menu_shortcuts(act.menu())
+        elif act.shortcuts():
+            keys = ", ".join(k.toString() for k in act.shortcuts())
+            rows.append((keys, act.text().replace("&", "")))
+    return rows

@@ -2,7 +2,7 @@
 
 Usage (under a display, e.g. ``xvfb-run -a -s '-screen 0 1920x1080x24'``)::
 
-    python -m app.part2_demo docs/img
+    python -m app.part2_demo docs/images
 
 writes ``annotation.png`` (clicks in three views of one bird, live reprojections
 and residuals, the triangulated points in the 3D panel) and ``review.png``
@@ -37,9 +37,9 @@ def _wait(app, win, frame, timeout_s=60.0):
 
 
 def main(argv=None) -> int:
-    """Write the two screenshots into the folder ``argv[0]`` (default ``docs/img``)."""
+    """Write the two screenshots into the folder ``argv[0]`` (default ``docs/images``)."""
     argv = sys.argv[1:] if argv is None else argv
-    out = Path(argv[0] if argv else "docs/img")
+    out = Path(argv[0] if argv else "docs/images")
     from .__main__ import demo_path
     from .gl_check import configure_vtk
 
