@@ -11,6 +11,8 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import math
+import os
 import pkgutil
 import sys
 
@@ -32,14 +34,24 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def print_json(obj) -> None:
-    """Print a JSON summary on stdout (numpy scalars and paths converted)."""
-    def default(o):
-        if hasattr(o, "tolist"):
-            return o.tolist()
-        return str(o)
+def _plain(o):
+    """JSON-ready copy: numpy values to Python, NaN/inf to null (strict JSON), paths to str."""
+    if isinstance(o, dict):
+        return {str(k): _plain(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_plain(v) for v in o]
+    if hasattr(o, "tolist"):
+        return _plain(o.tolist())
+    if isinstance(o, float):
+        return o if math.isfinite(o) else None
+    if o is None or isinstance(o, (bool, int, str)):
+        return o
+    return str(o)
 
-    print(json.dumps(obj, indent=2, default=default))
+
+def print_json(obj) -> None:
+    """Print a JSON summary on stdout (strict JSON: numpy converted, NaN as null)."""
+    print(json.dumps(_plain(obj), indent=2, allow_nan=False))
 
 
 def main(argv=None) -> int:
@@ -57,6 +69,9 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print(f"pop3d {args.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # e.g. `pop3d ... --json | head`: the reader left, not an error
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":  # pragma: no cover

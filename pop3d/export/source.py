@@ -50,7 +50,8 @@ class ExportSource:
     partial : (C, F, B) bool
         The bird is in the image but some of its keypoints are outside it.
     gap : (F, B) bool
-        Some keypoint of the bird has no 3D position (mo-cap gap).
+        Some keypoint of the bird has no 3D position (mo-cap gap); keypoints that have
+        no position in any frame (never defined) do not count.
     points3d : (F, B, K, 3) float64 or None
         World mm; NaN = missing.
     cameras : list of pop3d.camera.Camera or None
@@ -197,7 +198,12 @@ def build_source(name, species, birds, camera_names, image_sizes, points2d, poin
         vis = np.where(inside, VIS_VISIBLE, VIS_MISSING).astype(np.int8)
     partial = _partial(p2, inside, p3, cameras)
     if p3 is not None:
-        gap = np.isnan(p3).any(axis=-1).any(axis=-1)
+        # A keypoint with no position in any frame was never defined (e.g. its template
+        # was refused as too uncertain): it is exported as absent (v = 0), not as a gap
+        # that would exclude every frame of the bird.
+        missing = np.isnan(p3).any(axis=-1)
+        defined = ~missing.all(axis=0)
+        gap = (missing & defined[None]).any(axis=-1)
     else:
         gap = (~inside.any(axis=0)).any(axis=-1) & inside.any(axis=(0, 3))
     frames = np.arange(F) if frames is None else np.asarray(frames, dtype=np.int64)
