@@ -273,19 +273,9 @@ class AnnotationController(QtCore.QObject):
         scene = getattr(self.window, "scene", None)
         if scene is None or not hasattr(scene, "renderer"):
             return None
-        from vtkmodules.vtkFiltersSources import vtkSphereSource
-        from vtkmodules.vtkRenderingCore import vtkActor, vtkGlyph3DMapper
+        from .vtk_geometry import glyph_actor
 
-        sphere = vtkSphereSource()
-        sphere.SetRadius(14.0)
-        mapper = vtkGlyph3DMapper()
-        mapper.SetSourceConnection(sphere.GetOutputPort())
-        mapper.SetScalarModeToUsePointData()
-        mapper.SetColorModeToDirectScalars()
-        mapper.ScalingOff()
-        actor = vtkActor()
-        actor.SetMapper(mapper)
-        actor.GetProperty().SetLighting(False)
+        actor, mapper = glyph_actor(14.0)  # unlit: the keypoint colour exactly
         scene.renderer.AddActor(actor)
         self._mapper = mapper
         return actor
