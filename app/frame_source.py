@@ -84,6 +84,11 @@ class FrameSource(QtCore.QObject):
                                    on_full=self._on_full, on_error=self._on_error, index=index,
                                    view_size=view_size_for(index.size, max_width), **kwargs)
         self._full_worker = None
+        self._step_delay = self.worker.prefetch_delay
+
+    def set_playing(self, playing: bool) -> None:
+        """During playback read ahead at once; when stepping, let the views paint first."""
+        self.worker.prefetch_delay = 0.0 if playing else self._step_delay
 
     @property
     def full_size(self) -> tuple[int, int]:

@@ -215,6 +215,8 @@ class VideoView(pg.GraphicsLayoutWidget):
     def set_paused(self, paused: bool) -> None:
         """Playback state: full-resolution frames are decoded only while paused."""
         self.paused = bool(paused)
+        if self.source is not None and hasattr(self.source, "set_playing"):
+            self.source.set_playing(not self.paused)
         self._maybe_full()
 
     def zoom_factor(self) -> float:

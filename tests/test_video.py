@@ -522,3 +522,21 @@ def test_cli_proxies_on_a_written_sequence(tmp_path, capsys):
         with VideoReader(rec["video"]) as orig, VideoReader(rec["proxy"]) as prox:
             assert prox.n_frames == orig.n_frames == 6 and prox.size == (48, 28)
             assert [read_barcode(prox.read(n)) for n in (5, 0, 3)] == [5, 0, 3]
+
+
+def test_read_ahead_waits_for_the_prefetch_delay(tmp_path):
+    """No read-ahead decode starts within prefetch_delay of a request; it does after."""
+    import time
+
+    from pop3d.video.testvideo import write_test_video
+    from pop3d.video.worker import DecodeWorker
+
+    path = write_test_video(tmp_path / "d.mp4", 40, (160, 96))
+    with DecodeWorker(path, read_ahead=5, read_behind=0, cache_frames=20, threads=1,
+                      prefetch_delay=0.5) as w:
+        w.read(0)
+        w.request(0)
+        time.sleep(0.1)
+        assert w.get(3) is None  # held off
+        assert w.wait_idle(timeout=10)
+        assert w.get(3) is not None  # filled once the delay passed

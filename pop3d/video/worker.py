@@ -22,6 +22,7 @@ resolution is decoded only on demand (:meth:`DecodeWorker.request_full`).
 from __future__ import annotations
 
 import threading
+import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -71,6 +72,10 @@ class DecodeWorker:
         Fill the read-ahead window when idle. False decodes only what is
         requested (e.g. a second worker on the original video that serves
         :meth:`request_full` for the focused view while the others use proxies).
+    prefetch_delay : float
+        Seconds after the last request before read-ahead starts, so that while a
+        user steps, decoding the window does not compete with showing the frame
+        just asked for (and with the other views' workers).
 
     Raises
     ------
@@ -83,11 +88,14 @@ class DecodeWorker:
                  view_size: tuple[int, int] | None = None, format: str = "rgb24",
                  cache_frames: int = 300, full_cache_frames: int = 4, read_ahead: int = 30,
                  read_behind: int = 30, threads: str | int = "auto",
-                 index: VideoIndex | None = None, prefetch: bool = True):
+                 index: VideoIndex | None = None, prefetch: bool = True,
+                 prefetch_delay: float = 0.03):
         self.path, self.camera, self.format = Path(path), camera, format
         self.on_frame, self.on_full, self.on_error = on_frame, on_full, on_error
         self.read_ahead, self.read_behind = int(read_ahead), int(read_behind)
         self.prefetch = bool(prefetch)
+        self.prefetch_delay = float(prefetch_delay)
+        self._last_request = 0.0  # time.monotonic() of the last request()
         if self.prefetch and cache_frames < self.read_ahead + self.read_behind + 1:
             raise ValueError(f"cache_frames={cache_frames} must hold the read-ahead window "
                              f"({self.read_ahead} + {self.read_behind} + 1 frames)")
@@ -147,6 +155,7 @@ class DecodeWorker:
         with self._cond:
             self._bad.pop(n, None)  # an explicit request retries a failed frame
             self._move_cursor(n)
+            self._last_request = time.monotonic()
             img = self.cache.get(n)
             self._pending = None if img is not None else n
             if self._pending_full is not None and self._pending_full != n:
@@ -273,6 +282,10 @@ class DecodeWorker:
                 else:
                     n = self._prefetch_target()
                     kind = "prefetch"
+                    hold = self._last_request + self.prefetch_delay - time.monotonic()
+                    if n is not None and hold > 0:  # let the views paint first
+                        self._cond.wait(hold)
+                        continue
                 if n is not None:
                     self._busy = True
                     return kind, n
