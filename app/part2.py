@@ -235,19 +235,11 @@ class Part2:
 
     def reload_propagation(self) -> bool:
         """Show the workspace's propagated results (with the fixes on top); False if there are none."""
-        from pop3d.state.session import _read_propagation  # no public reload yet (asked part 1)
-
         s = self.session
-        problems: list = []
-        p3, p2, box = _read_propagation(self.root / "Annotation" / f"{s.sequence.name}.propagation.npz",
-                                        s.sequence, problems)
-        if p3 is None:
-            self.last_error = "; ".join(problems) or "no propagation results"
+        n_problems = len(s.problems)
+        if not s.reload_propagation(self.root):
+            self.last_error = "; ".join(s.problems[n_problems:]) or "no propagation results"
             return False
-        s.points3d[...] = p3[: s.n_frames]
-        s.points2d[...] = p2[:, : s.n_frames]
-        if box is not None and s.bbox is not None:
-            s.bbox[...] = box[:, : s.n_frames]
         self._base.clear()
         self._apply_all_fixes()
         self.refresh_views()
@@ -255,12 +247,7 @@ class Part2:
 
     def refresh_views(self) -> None:
         """Redraw every panel from the session arrays (after they changed in place)."""
-        w = self.window
-        for v in w.grid.views:
-            v.set_overlay("keypoints", v.visible_overlays["keypoints"])  # redraws the overlays
-        if hasattr(w.scene, "set_session"):
-            w.scene.set_session(self.session)
-        self.session.data_changed.emit()
+        self.session.data_changed.emit()  # the views, 3D panel and timeline redraw on it
 
     def open_export(self):
         from .export_dialog import ExportDialog

@@ -233,6 +233,29 @@ class Session:
         session.problems = problems
         return session
 
+    def reload_propagation(self, workspace_root=None) -> bool:
+        """Lay the workspace's propagated results (``Annotation/T.propagation.npz``) onto
+        the shown arrays, in place, and emit ``data_changed``.
+
+        Returns False (arrays unchanged, the reason appended to :attr:`problems`) when
+        there are none or they do not fit the sequence.
+        """
+        root = Path(workspace_root) if workspace_root else self.workspace_root
+        if root is None:
+            return False
+        problems: list[str] = []
+        p3, p2, box = _read_propagation(root / "Annotation" / f"{self.sequence.name}.propagation.npz",
+                                        self.sequence, problems)
+        if p3 is None:
+            self.problems = self.problems + (problems or ["no propagation results"])
+            return False
+        self.points3d[...] = p3[: self.n_frames]
+        self.points2d[...] = p2[:, : self.n_frames]
+        if box is not None and self.bbox is not None:
+            self.bbox[...] = box[:, : self.n_frames]
+        self.data_changed.emit()
+        return True
+
     # ------------------------------------------------------------ properties
     @property
     def n_frames(self) -> int:
