@@ -54,6 +54,11 @@ def register(sub) -> None:
                    help="the released script's variant: 30%% in 31-frame gaps")
     e.add_argument("--likelihood", type=float, default=0.8,
                    help="predictions below this likelihood are not triangulated (default 0.8)")
+    e.add_argument("--points", choices=("auto", "workspace", "published"), default="auto",
+                   help="the mo-cap-derived points to remove and fill: pop3d's propagation in the "
+                        "workspace (sub-frame sync), the published Annotation/ files, or auto: "
+                        "the workspace's when `pop3d run` has written them (default)")
+    e.add_argument("--workspace", type=Path, help="workspace folder (default <sequence>/POP3DAP_Data)")
     e.add_argument("--against", choices=("mocap", "truth"), default="mocap",
                    help="compare with the mo-cap (the paper) or, for a synthetic sequence, "
                         "the true points in GroundTruth/")
@@ -134,6 +139,7 @@ def run_gapfill_eval(args) -> int:
     from ..qa.gapfill_eval import METHODS, evaluate_gapfill
 
     seq = read_sequence(args.sequence)
+    points, source = _gapfill_points(seq, args.points, args.workspace)
     pred = _predictions(seq, args.predictions, args.mapping) if args.predictions else None
     methods = METHODS if pred is not None else ("linear", "spline")
     reference = None
@@ -141,7 +147,7 @@ def run_gapfill_eval(args) -> int:
         from ..qa.accuracy import true_points3d
 
         reference = true_points3d(seq)
-    res = evaluate_gapfill(seq.points3d, seq.species, pred, seq.cameras, seed=args.seed,
+    res = evaluate_gapfill(points, seq.species, pred, seq.cameras, seed=args.seed,
                            mode="reference" if args.reference_gaps else "paper", methods=methods,
                            likelihood_threshold=args.likelihood, reference=reference,
                            progress=not args.json)
@@ -149,14 +155,30 @@ def run_gapfill_eval(args) -> int:
         out = res.as_dict()
         out["sequence"] = seq.name
         out["against"] = args.against
+        out["points"] = source
         print_json(out)
     else:
-        print(f"{seq.name}: {100 * res.removed_fraction:.1f}% of (frame, bird) removed; "
-              f"RMSE mm against the {args.against}")
+        print(f"{seq.name}: {100 * res.removed_fraction:.1f}% of (frame, bird) removed from the "
+              f"{source} points; RMSE mm against the {args.against}")
         print(res.table())
         if pred is None:
             print("(no --predictions: hybrid skipped)")
     return 0
+
+
+def _gapfill_points(seq, choice: str, workspace):
+    """(points3d, source name) for gapfill-eval."""
+    from ..errors import Pop3dError
+    from ..state.session import read_workspace_points
+
+    if choice != "published":
+        p3 = read_workspace_points(seq, workspace)[0]
+        if p3 is not None:
+            return p3, "workspace (pop3d propagation)"
+        if choice == "workspace":
+            raise Pop3dError(f"{seq.path}: no propagation results in the workspace; run `pop3d run` "
+                             "first or use --points published")
+    return seq.points3d, "published"
 
 
 def run_pose_variation(args) -> int:

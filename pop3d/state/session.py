@@ -396,6 +396,25 @@ class Session:
         return self._axes_ref[body]
 
 
+def read_workspace_points(seq, workspace_root=None, problems: list | None = None) -> tuple:
+    """pop3d's propagated results of a sequence, laid onto its frames and birds.
+
+    Parameters
+    ----------
+    seq : Sequence
+    workspace_root : str or Path, optional
+        Default ``<sequence>/POP3DAP_Data``.
+
+    Returns
+    -------
+    (points3d (F, B, P, 3) world mm, points2d (C, F, B, P, 2) px, bbox (C, F, B, 4) px),
+    or (None, None, None) when the workspace holds no usable ``T.propagation.npz``.
+    """
+    root = Path(workspace_root) if workspace_root else Path(seq.path) / "POP3DAP_Data"
+    return _read_propagation(root / "Annotation" / f"{seq.name}.propagation.npz", seq,
+                             problems if problems is not None else [])
+
+
 def _read_propagation(path: Path, seq, problems: list) -> tuple:
     """(points3d, points2d, bbox) from a propagation npz laid onto the sequence's frames and birds."""
     if not path.exists():
