@@ -32,3 +32,13 @@ def test_points_source_choice(session):
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert out["points"].startswith("workspace")
+
+
+def test_qa_checks_the_annotations_that_export_uses(session):
+    # runs after test_points_source_choice (module order): the workspace has a propagation
+    r = _pop3d("qa", session, "--predictions", session / "Predictions", "--no-plots", "--json")
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["points"].startswith("workspace")
+    r = _pop3d("qa", session, "--predictions", session / "Predictions", "--no-plots", "--json",
+               "--points", "published")
+    assert json.loads(r.stdout)["points"] == "published"

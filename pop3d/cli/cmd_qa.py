@@ -24,6 +24,10 @@ def register(sub) -> None:
     p.add_argument("--mapping", type=Path, help="YAML mapping of individuals/keypoints to birds/keypoints")
     p.add_argument("--camera", help="camera of a single prediction file without CamN in its name")
     p.add_argument("--workspace", type=Path, help="write here instead of <sequence>/POP3DAP_Data")
+    p.add_argument("--points", choices=("auto", "workspace", "published"), default="auto",
+                   help="the annotations to check: pop3d's propagation in the workspace, the "
+                        "published Annotation/ files, or auto: the workspace's when `pop3d run` "
+                        "has written them (default; export uses the same ones)")
     p.add_argument("--alpha", type=float, default=0.05, help="GESD significance (default 0.05)")
     p.add_argument("--max-outliers", type=float, default=0.2,
                    help="GESD maximum outlier fraction (default 0.2)")
@@ -93,6 +97,7 @@ def run_qa_cmd(args) -> int:
 
     steps = tqdm(total=4, desc="qa", file=sys.stderr, disable=args.json or None)
     seq = read_sequence(args.sequence)
+    seq, source = _with_points(seq, args.points, args.workspace)
     steps.update(1)
     pred = _predictions(seq, args.predictions, args.mapping, args.camera) if args.predictions else None
     steps.update(1)
@@ -106,11 +111,12 @@ def run_qa_cmd(args) -> int:
     steps.update(1)
     steps.close()
     summary = dict(result.summary)
+    summary["points"] = source
     summary["files"] = {k: str(v) for k, v in files.items()}
     if args.json:
         print_json(summary)
     else:
-        print(f"{seq.name}: {len(result.flags)} flag rows; "
+        print(f"{seq.name} ({source} points): {len(result.flags)} flag rows; "
               f"{summary['filtered_percent']}% of (frame, bird, body part) filtered")
         for reason, n in summary["flags_by_reason"].items():
             print(f"  {reason:<16}{n:>8}")
@@ -166,19 +172,29 @@ def run_gapfill_eval(args) -> int:
     return 0
 
 
-def _gapfill_points(seq, choice: str, workspace):
-    """(points3d, source name) for gapfill-eval."""
+def _with_points(seq, choice: str, workspace):
+    """The sequence with the chosen annotations (see ``--points``) and their source name."""
+    import dataclasses
+
     from ..errors import Pop3dError
     from ..state.session import read_workspace_points
 
     if choice != "published":
-        p3 = read_workspace_points(seq, workspace)[0]
+        p3, p2, box = read_workspace_points(seq, workspace)
         if p3 is not None:
-            return p3, "workspace (pop3d propagation)"
+            box = seq.bbox if box is None else box
+            return dataclasses.replace(seq, points3d=p3, points2d=p2, bbox=box), \
+                "workspace (pop3d propagation)"
         if choice == "workspace":
             raise Pop3dError(f"{seq.path}: no propagation results in the workspace; run `pop3d run` "
                              "first or use --points published")
-    return seq.points3d, "published"
+    return seq, "published"
+
+
+def _gapfill_points(seq, choice: str, workspace):
+    """(points3d, source name) for gapfill-eval."""
+    seq, source = _with_points(seq, choice, workspace)
+    return seq.points3d, source
 
 
 def run_pose_variation(args) -> int:
