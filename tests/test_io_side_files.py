@@ -84,6 +84,12 @@ def test_info_command_prints_summary_and_problems(tmp_path):
     r = subprocess.run([sys.executable, "-m", "pop3d", "info", str(tmp_path), "--json"],
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
+    quick = json.loads(r.stdout)["sequences"][0]  # a root: a quick look without parsing tables
+    assert quick["quick"] and [c["frames"] for c in quick["cameras"]] == [5, 5, 5, 5]
+    assert quick["birds"] == ["452_0107", "54_0107"] and quick["problems"] == []
+    r = subprocess.run([sys.executable, "-m", "pop3d", "info", str(tmp_path), "--json", "--full"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)["sequences"][0]
     assert s["birds"] == ["452_0107", "54_0107"] and s["frames"] == 5
     assert [c["frames"] for c in s["cameras"]] == [5, 5, 5, 5]

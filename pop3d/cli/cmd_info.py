@@ -15,6 +15,9 @@ def register(sub) -> None:
                                    "and any problem found.")
     p.add_argument("path", type=Path, help="dataset root, sequence folder, or N6000 .json")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
+    p.add_argument("--full", action="store_true",
+                   help="for a dataset root, read every sequence's tables too (missing data, "
+                        "consistency checks); slow on the whole published dataset")
     p.set_defaults(func=run)
 
 
@@ -31,12 +34,15 @@ def run(args) -> int:
         for s in seqs:
             if not s.exists():
                 summaries.append({"name": s.name, "path": str(s), "problems": ["folder missing"]})
-                continue
-            summaries.append(_sequence_summary(read_sequence(s)))
+            elif args.full:
+                summaries.append(_sequence_summary(read_sequence(s)))
+            else:
+                summaries.append(_quick_summary(s))
         if args.json:
             print_json({"root": str(path), "sequences": summaries})
         else:
-            print(f"dataset root {path}: {len(seqs)} sequence(s)")
+            print(f"dataset root {path}: {len(seqs)} sequence(s)"
+                  + ("" if args.full else " (quick look; --full or `pop3d info SEQUENCE` reads the data)"))
             for s in summaries:
                 _print_summary(s)
         return 0
@@ -56,10 +62,45 @@ def _sequence_summary(seq) -> dict:
     return s
 
 
+def _quick_summary(seq_dir: Path) -> dict:
+    """Metadata, cameras, calibration and frame counts of a sequence without parsing its tables."""
+    from ..io.dataset import camera_names
+    from ..io.layout import sequence_files
+    from ..io.metadata import metadata_row_for
+
+    meta = metadata_row_for(seq_dir) or {}
+    problems, cams = [], []
+    for cam in camera_names(seq_dir, seq_dir.name):
+        f = sequence_files(seq_dir, seq_dir.name, cam)
+        missing = [k for k in ("intrinsics", "extrinsics", "sync", "keypoint2d", "keypoint3d", "bbox")
+                   if not f[k].exists()]
+        if missing:
+            problems.append(f"{cam}: missing {', '.join(missing)}")
+        rows = _count_rows(f["keypoint2d"]) if f["keypoint2d"].exists() else 0
+        cams.append({"name": cam, "frames": rows, "video": f["video"].exists()})
+    if len({c["frames"] for c in cams}) > 1:
+        problems.append("cameras have different frame counts")
+    return {"name": seq_dir.name, "path": str(seq_dir), "birds": list(meta.get("Subjects", [])),
+            "cameras": cams, "problems": problems, "quick": True}
+
+
+def _count_rows(path: Path) -> int:
+    with path.open("rb") as fh:
+        n = sum(chunk.count(b"\n") for chunk in iter(lambda: fh.read(1 << 20), b""))
+    return max(n - 1, 0)
+
+
 def _print_summary(s: dict) -> None:
     print(f"\n{s['name']}  ({s['path']})")
     if "birds" not in s:
         print("  problems: " + "; ".join(s["problems"]))
+        return
+    if s.get("quick"):
+        cams = ", ".join(f"{c['name']} {c['frames']} frames{'' if c['video'] else ' (no video)'}"
+                         for c in s["cameras"])
+        print(f"  {len(s['birds'])} bird(s): {', '.join(s['birds'])}; {cams}")
+        for p in s["problems"]:
+            print(f"   - {p}")
         return
     print(f"  species {s['species']}, {len(s['birds'])} bird(s): {', '.join(s['birds'])}")
     print(f"  {s['frames']} video frames, {s['points_per_bird']} points per bird")
