@@ -20,6 +20,8 @@ import sys
 import time
 from pathlib import Path
 
+from pop3d.cli import size_type
+
 __all__ = ["main", "demo_path"]
 
 _T0 = time.perf_counter()
@@ -35,7 +37,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="where the demo lives (default: $XDG_CACHE_HOME/pop3d/%s)" % DEMO_VERSION)
     p.add_argument("--workspace", type=Path, default=None, help="workspace folder (default: POP3DAP_Data)")
     p.add_argument("--frame", type=int, default=0, help="frame to show first")
-    p.add_argument("--size", default="1800x1000", help="window size WxH (default 1800x1000)")
+    p.add_argument("--size", type=size_type, default="1800x1000", help="window size WxH (default 1800x1000)")
     p.add_argument("--screenshot", type=Path, default=None, metavar="FILE.png",
                    help="wait until every panel has rendered, save the whole window as PNG, exit")
     p.add_argument("--timeout", type=float, default=120.0,
@@ -95,14 +97,6 @@ def _only_sequence(root: Path) -> Path:
     return resolve_sequence_dir(root)
 
 
-def _size(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise SystemExit(f"pop3d-app: --size must be WxH, got {text!r}") from None
-    return w, h
-
-
 def main(argv=None) -> int:
     """Entry point of ``pop3d-app``; returns the exit code."""
     args = _parser().parse_args(argv)
@@ -145,7 +139,7 @@ def _run(app, session, args, vtk_ok, vtk_reason, timings) -> int:
     from .main_window import MainWindow
 
     win = MainWindow(session, vtk=vtk_ok, vtk_reason=vtk_reason, defer_scene=True, tools=True)
-    win.resize(*_size(args.size))
+    win.resize(*args.size)
     session.playhead.frame = args.frame
     win.show()
     win.load_predictions_in_background()

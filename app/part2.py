@@ -237,7 +237,7 @@ class Part2:
         """Show the workspace's propagated results (with the fixes on top); False if there are none."""
         s = self.session
         n_problems = len(s.problems)
-        if not s.reload_propagation(self.root):
+        if not s.reload_propagation(self.root, emit=False):  # refresh_views redraws once
             self.last_error = "; ".join(s.problems[n_problems:]) or "no propagation results"
             return False
         self._base.clear()

@@ -15,3 +15,5 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 if importlib.util.find_spec("PySide6") is not None:
     from app_fixtures import *  # noqa: F401,F403
+
+from video_fixtures import camera_video, open_gop_video, reference_frames, video_dir  # noqa: E402,F401

@@ -1,6 +1,5 @@
 """Species files drive the point layout; malformed files give clear errors."""
 
-import numpy as np
 import pytest
 
 from pop3d.errors import SpeciesError

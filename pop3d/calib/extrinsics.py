@@ -156,7 +156,7 @@ def points_from_mocap(mocap, label: str, sync, video_frames) -> np.ndarray:
     (N, 3) float64 world mm, linearly interpolated at the fractional mo-cap
     frame; NaN outside the sync range or where the marker is missing.
     """
-    from .ledsync import interpolate_points
+    from .synccheck import interpolate_points
 
     col = mocap.points[:, [mocap.index(label)]]
     return interpolate_points(col, mocap.first_frame, sync.video_to_mocap(video_frames))[:, 0]

@@ -35,7 +35,8 @@ from .synccheck import best_lag, interpolate_points, reprojection_scorer
 
 __all__ = [
     "video_flash_signal", "detect_video_flashes", "mocap_marker_count", "detect_mocap_flashes",
-    "SyncResult", "synchronise", "grid_index", "leading_flash", "reprojection_scorer", "best_lag", "write_sync_array",
+    "SyncResult", "synchronise", "grid_index", "leading_flash", "reprojection_scorer", "best_lag",
+    "interpolate_points", "write_sync_array",
 ]
 
 

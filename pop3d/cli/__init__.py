@@ -19,7 +19,7 @@ import sys
 from .._version import __version__
 from ..errors import Pop3dError
 
-__all__ = ["main", "build_parser", "print_json"]
+__all__ = ["main", "build_parser", "print_json", "size_type"]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -32,6 +32,17 @@ def build_parser() -> argparse.ArgumentParser:
         if info.name.startswith("cmd_"):
             importlib.import_module(f"{__name__}.{info.name}").register(sub)
     return parser
+
+
+def size_type(text: str) -> tuple[int, int]:
+    """argparse ``type=`` for image/window sizes written ``WxH`` (e.g. ``960x540``)."""
+    try:
+        w, h = (int(v) for v in str(text).lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WxH (e.g. 960x540), got {text!r}") from None
+    if w <= 0 or h <= 0:
+        raise argparse.ArgumentTypeError(f"sizes must be positive, got {text!r}")
+    return w, h
 
 
 def _plain(o):

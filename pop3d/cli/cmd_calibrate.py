@@ -9,6 +9,8 @@ import numpy as np
 
 from pop3d.errors import Pop3dError
 
+from . import size_type
+
 __all__ = ["register"]
 
 
@@ -20,14 +22,6 @@ def register(subparsers) -> None:
     _register_intrinsics(sub)
     _register_extrinsics(sub)
     _register_convert(sub)
-
-
-def _size(text):
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise Pop3dError(f"--size must look like 3840x2160, got {text!r}") from None
-    return w, h
 
 
 # ----------------------------------------------------------------------------- intrinsics
@@ -116,7 +110,7 @@ def _register_extrinsics(sub) -> None:
     q.add_argument("--marker", help="marker label in the mo-cap file (e.g. 452_0107:bp1)")
     q.add_argument("--sync", type=Path, help="this camera's SyncArray pickle")
     q.add_argument("--ransac-px", type=float, default=8.0, help="RANSAC inlier threshold (default 8 px)")
-    q.add_argument("--size", help="image size WxH if the intrinsics file has none")
+    q.add_argument("--size", type=size_type, help="image size WxH if the intrinsics file has none")
     q.add_argument("--out", type=Path, required=True, help="calibration file to write (any format)")
     q.add_argument("--plot", type=Path, help="PNG with errors per click and their spread")
     q.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
@@ -137,7 +131,7 @@ def run_extrinsics(args) -> int:
     from pop3d.calib import extrinsics
     from pop3d.calib.formats import read_calibration, write_calibration
 
-    cam = _pick_camera(read_calibration(args.intrinsics, _size(args.size) if args.size else None),
+    cam = _pick_camera(read_calibration(args.intrinsics, args.size),
                        args.camera, args.intrinsics)
     volume = None
     if args.points:
@@ -199,7 +193,7 @@ def _register_convert(sub) -> None:
                     "suffix = a folder of <prefix>-CamN-Intrinsics.p / -Extrinsics.p).")
     q.add_argument("inp", type=Path, metavar="IN")
     q.add_argument("out", type=Path, metavar="OUT")
-    q.add_argument("--size", help="image size WxH for formats that do not store it (.mat, pickles)")
+    q.add_argument("--size", type=size_type, help="image size WxH for formats that do not store it (.mat, pickles)")
     q.add_argument("--prefix", default="T", help="sequence prefix of pickle names (default T)")
     q.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
     q.set_defaults(func=run_convert)
@@ -209,7 +203,7 @@ def run_convert(args) -> int:
     """Read and write calibrations; exit code 0."""
     from pop3d.calib.formats import read_calibration, write_calibration
 
-    cams = read_calibration(args.inp, _size(args.size) if args.size else None)
+    cams = read_calibration(args.inp, args.size)
     written = write_calibration(args.out, cams, prefix=args.prefix)
     if args.json:
         from pop3d.cli import print_json

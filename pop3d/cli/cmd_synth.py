@@ -2,21 +2,12 @@
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 from ..errors import Pop3dError
-from . import print_json
+from . import print_json, size_type
 
 __all__ = ["register"]
-
-
-def _resolution(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected WxH (e.g. 960x540), got {text!r}") from None
-    return w, h
 
 
 def register(sub) -> None:
@@ -32,7 +23,7 @@ def register(sub) -> None:
                    help="video duration in s (default 20); the ~5 s LED period is adjusted "
                         "to divide it, and the video runs from flash to flash")
     p.add_argument("--seed", type=int, default=1, help="random seed; output is deterministic")
-    p.add_argument("--resolution", type=_resolution, default=(3840, 2160), metavar="WxH",
+    p.add_argument("--resolution", type=size_type, default=(3840, 2160), metavar="WxH",
                    help="image size (default 3840x2160; K scales with it)")
     p.add_argument("--faults", type=float, default=0.03, metavar="FRACTION",
                    help="share of video frames with a corrupted mo-cap pose (default 0.03)")
@@ -69,7 +60,7 @@ def run(args) -> int:
               f"{len(summary['cameras'])} cameras {summary['resolution'][0]}x{summary['resolution'][1]}, "
               f"{summary['video_frames']} video frames at 29.97 fps, "
               f"{summary['mocap_frames']} mo-cap frames at 100 Hz")
-        print(f"  faults (mo-cap rows): " + ", ".join(f"{k} {v}" for k, v in sorted(f.items())))
+        print("  faults (mo-cap rows): " + ", ".join(f"{k} {v}" for k, v in sorted(f.items())))
         print(f"  videos: {'yes' if summary['video'] else 'no (--no-video)'}; "
               f"took {summary['seconds']:.1f} s")
     return 0

@@ -233,9 +233,10 @@ class Session:
         session.problems = problems
         return session
 
-    def reload_propagation(self, workspace_root=None) -> bool:
+    def reload_propagation(self, workspace_root=None, emit: bool = True) -> bool:
         """Lay the workspace's propagated results (``Annotation/T.propagation.npz``) onto
-        the shown arrays, in place, and emit ``data_changed``.
+        the shown arrays, in place, and emit ``data_changed`` (unless ``emit=False``, for a
+        caller that changes more before redrawing).
 
         Returns False (arrays unchanged, the reason appended to :attr:`problems`) when
         there are none or they do not fit the sequence.
@@ -253,7 +254,8 @@ class Session:
         self.points2d[...] = p2[:, : self.n_frames]
         if box is not None and self.bbox is not None:
             self.bbox[...] = box[:, : self.n_frames]
-        self.data_changed.emit()
+        if emit:
+            self.data_changed.emit()
         return True
 
     # ------------------------------------------------------------ properties
@@ -334,7 +336,7 @@ class Session:
         expanded : bool
             One flag lane per reason (True) or one lane for all flags (False).
         """
-        f, nbird = self.n_frames, len(self.birds)
+        f = self.n_frames
         reasons = self.flags.reasons if expanded else ()
         gaps = self.gaps().any(axis=-1)
         names, birds, kinds, masks = [], [], [], []
