@@ -1,17 +1,72 @@
 """Atomic file writes: a temporary file in the same folder, fsync, then rename.
 
 A crash or a full disk in the middle of a save leaves the previous file intact,
-never a half-written one.
+never a half-written one. :func:`commit_set` commits several files together: all of
+them are written and fsynced first, then an intent record lists the renames, then
+the renames run; a crash during the renames is rolled forward by
+:func:`recover` (called by every step before it writes), so a reader never sees a
+mixed set of old and new outputs after the next run starts. Leftover ``.tmp`` files
+from a crash are removed by :func:`recover` too.
+
+Errors of the machine (disk full, read-only folder, no permission) are raised as
+:class:`~pop3d.errors.EnvironmentProblem` naming the folder and the fix; tests inject
+them with :func:`inject_fault` (CI runs as root, where ``chmod`` cannot make a folder
+read-only).
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
+import json
 import os
 import tempfile
+import time
 from pathlib import Path
 
-__all__ = ["atomic_write", "write_text", "write_bytes"]
+from .errors import EnvironmentProblem
+
+__all__ = ["atomic_write", "write_text", "write_bytes", "commit_set", "FileSet", "recover",
+           "inject_fault", "environment_problem", "INTENT_NAME"]
+
+#: Name of the intent record of a commit in progress (in the set's root folder).
+INTENT_NAME = ".pop3d-commit.json"
+_TMP_SUFFIX = ".tmp"
+_ENV_ERRNOS = {errno.ENOSPC, errno.EROFS, errno.EACCES, errno.EPERM, errno.EDQUOT}
+_faults: list[tuple[int, int]] = []  # (errno, writes to let through first), set by inject_fault
+
+
+def environment_problem(exc: OSError, folder) -> EnvironmentProblem | OSError:
+    """Turn a disk-full / read-only / permission error into a one-line :class:`EnvironmentProblem`.
+
+    Other ``OSError`` values are returned unchanged (they are bugs or bad input).
+    """
+    if exc.errno not in _ENV_ERRNOS:
+        return exc
+    what = {errno.ENOSPC: "the disk is full", errno.EDQUOT: "the disk quota is exceeded",
+            errno.EROFS: "the folder is on a read-only file system"}.get(exc.errno, "no permission to write")
+    return EnvironmentProblem(f"{folder}: cannot write: {what} ({os.strerror(exc.errno)}); free space, "
+                              "or write elsewhere with --workspace DIR (or --out DIR)")
+
+
+@contextlib.contextmanager
+def inject_fault(code: int = errno.ENOSPC, after: int = 0):
+    """Test hook: the write after ``after`` successful atomic writes fails with ``OSError(code)``."""
+    _faults.append((code, after))
+    try:
+        yield
+    finally:
+        _faults.clear()
+
+
+def _maybe_fault(path: Path) -> None:
+    if not _faults:
+        return
+    code, after = _faults[0]
+    if after > 0:
+        _faults[0] = (code, after - 1)
+        return
+    raise OSError(code, os.strerror(code), str(path))
 
 
 @contextlib.contextmanager
@@ -33,22 +88,168 @@ def atomic_write(path, mode: str = "w", encoding: str | None = "utf-8", newline:
         Write to it; on normal exit it is flushed, fsynced and renamed.
     """
     path = Path(path)
+    try:
+        with _staged(path, mode, encoding, newline) as (fh, tmp):
+            yield fh
+        os.replace(tmp, path)
+    except OSError as exc:
+        raise environment_problem(exc, path.parent) from exc
+    _fsync_dir(path.parent)
+
+
+@contextlib.contextmanager
+def _staged(path: Path, mode: str, encoding, newline):
+    """A fsynced temporary file beside ``path``: yields (file, temp path); removed on error."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    _maybe_fault(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=_TMP_SUFFIX, dir=path.parent)
     os.fchmod(fd, 0o666 & ~_UMASK)  # mkstemp makes 0600; give the usual permissions
     binary = "b" in mode
     try:
         with os.fdopen(fd, "wb" if binary else "w",
                        **({} if binary else {"encoding": encoding, "newline": newline})) as fh:
-            yield fh
+            yield fh, tmp
             fh.flush()
             os.fsync(fh.fileno())
-        os.replace(tmp, path)
-        _fsync_dir(path.parent)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+
+
+class FileSet:
+    """Files written together and committed together (see :func:`commit_set`).
+
+    Parameters
+    ----------
+    root : Path
+        The folder that owns the set (a workspace, an export folder); every file must
+        lie inside it, and the intent record of the commit is written there.
+    """
+
+    def __init__(self, root):
+        self.root = Path(root)
+        self._staged: list[tuple[str, Path]] = []
+
+    @contextlib.contextmanager
+    def open(self, path, mode: str = "w", encoding: str | None = "utf-8", newline: str | None = ""):
+        """Stage ``path`` (inside :attr:`root`): yields a file; nothing is visible before commit."""
+        from .names import inside_root
+
+        target = Path(path)
+        if not target.is_absolute():
+            target = self.root / target
+        inside_root(self.root, os.path.relpath(target, self.root))
+        try:
+            with _staged(target, mode, encoding, newline) as (fh, tmp):
+                yield fh
+        except OSError as exc:
+            raise environment_problem(exc, target.parent) from exc
+        self._staged.append((tmp, target))
+
+    def write_text(self, path, text: str) -> Path:
+        """Stage ``text`` for ``path``."""
+        with self.open(path, "w") as fh:
+            fh.write(text)
+        return Path(path)
+
+    def write_bytes(self, path, data: bytes) -> Path:
+        """Stage ``data`` for ``path``."""
+        with self.open(path, "wb") as fh:
+            fh.write(data)
+        return Path(path)
+
+    @property
+    def paths(self) -> list[Path]:
+        """The final paths staged so far."""
+        return [t for _, t in self._staged]
+
+    def commit(self) -> None:
+        """Make every staged file visible: intent record, renames, then the record is removed."""
+        if not self._staged:
+            return
+        intent = self.root / INTENT_NAME
+        pairs = [[str(tmp), str(target)] for tmp, target in self._staged]
+        try:
+            write_text(intent, json.dumps({"renames": pairs}))
+            for tmp, target in self._staged:
+                os.replace(tmp, target)
+            for folder in {t.parent for _, t in self._staged}:
+                _fsync_dir(folder)
+            intent.unlink()
+        except OSError as exc:
+            raise environment_problem(exc, self.root) from exc
+        self._staged.clear()
+
+    def abort(self) -> None:
+        """Remove every staged temporary file; the previous files stay as they were."""
+        for tmp, _ in self._staged:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(tmp)
+        self._staged.clear()
+
+
+@contextlib.contextmanager
+def commit_set(root):
+    """Write several files and commit them together.
+
+    Examples
+    --------
+    >>> with commit_set(workspace.root) as files:               # doctest: +SKIP
+    ...     files.write_text(workspace.path("QA", "flags.csv"), flags_csv)
+    ...     with files.open(workspace.path("QA", "report.json")) as fh:
+    ...         fh.write(report)
+
+    On an exception inside the block nothing is committed and the temporary files are
+    removed; on normal exit all files are renamed into place (rolled forward by
+    :func:`recover` if the process dies during the renames).
+    """
+    recover(root, stale_after_s=600.0)
+    fs = FileSet(root)
+    try:
+        yield fs
+    except BaseException:
+        fs.abort()
+        raise
+    fs.commit()
+
+
+def recover(root, stale_after_s: float = 0.0) -> list[Path]:
+    """Finish a commit that a crash interrupted, and remove leftover temporary files.
+
+    Parameters
+    ----------
+    root : Path
+        The folder of a :class:`FileSet` (its intent record is there).
+    stale_after_s : float
+        Only temporary files older than this are removed (another process may be
+        writing; the workspace lock makes 0 safe for pop3d's own steps).
+
+    Returns
+    -------
+    list of Path
+        The files that were committed by rolling forward.
+    """
+    root = Path(root)
+    done: list[Path] = []
+    intent = root / INTENT_NAME
+    if intent.is_file():
+        try:
+            pairs = json.loads(intent.read_text(encoding="utf-8"))["renames"]
+        except (ValueError, KeyError, TypeError, UnicodeDecodeError):
+            pairs = []
+        for tmp, target in pairs:
+            if os.path.exists(tmp):
+                os.replace(tmp, target)
+                done.append(Path(target))
+        intent.unlink()
+    if root.is_dir():
+        now = time.time()
+        for tmp in root.rglob(f".*{_TMP_SUFFIX}"):
+            with contextlib.suppress(OSError):
+                if tmp.is_file() and not tmp.is_symlink() and now - tmp.stat().st_mtime >= stale_after_s:
+                    tmp.unlink()
+    return done
 
 
 def _read_umask() -> int:

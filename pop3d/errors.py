@@ -8,11 +8,41 @@ from __future__ import annotations
 
 from pathlib import Path
 
-__all__ = ["Pop3dError", "FormatError", "SpeciesError", "UnsafePickleError"]
+__all__ = ["Pop3dError", "FormatError", "SpeciesError", "UnsafePickleError", "EmptyResultError",
+           "EnvironmentProblem", "ConflictError", "exit_code"]
 
 
 class Pop3dError(Exception):
-    """Base class of every error caused by user input (files, options, data)."""
+    """Base class of every error caused by user input (files, options, data).
+
+    The command line prints it as one line and exits with :attr:`exit_code`
+    (2: bad input or usage; subclasses use 3 and 4, see :func:`exit_code`).
+    """
+
+    exit_code = 2
+
+
+class EnvironmentProblem(Pop3dError):
+    """The machine, not the input: disk full, read-only folder, no display (exit 3).
+
+    The message names the folder and the fix (for example ``--workspace DIR``).
+    """
+
+    exit_code = 3
+
+
+class EmptyResultError(Pop3dError):
+    """The step ran but its result is empty or unusable (exit 4); the message says why."""
+
+    exit_code = 4
+
+
+class ConflictError(Pop3dError):
+    """A save found the file changed on disk in the same rows it changes (exit 2)."""
+
+    def __init__(self, message: str, conflicts=()):
+        self.conflicts = list(conflicts)
+        super().__init__(message)
 
 
 class FormatError(Pop3dError, ValueError):
@@ -48,3 +78,10 @@ class SpeciesError(FormatError):
 
 class UnsafePickleError(FormatError):
     """A pickle tried to load something other than numpy arrays and plain containers."""
+
+
+def exit_code(exc: BaseException) -> int:
+    """The command-line exit code for ``exc`` (DEVELOPERS.md: 1 bug, 2 input, 3 environment, 4 empty)."""
+    if isinstance(exc, Pop3dError):
+        return exc.exit_code
+    return 1

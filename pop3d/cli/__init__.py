@@ -3,7 +3,10 @@
 Sub-commands live in ``pop3d/cli/cmd_*.py``; each module defines
 ``register(subparsers)`` that adds its commands with ``set_defaults(func=...)``,
 where ``func(args) -> int`` is the exit code. User mistakes (``Pop3dError``) are
-printed as one line on stderr with exit code 2, never as a traceback.
+printed as one line on stderr, never as a traceback, with the exit codes of
+DEVELOPERS.md: 0 done; 1 a bug (an unexpected exception); 2 bad input or usage;
+3 the environment (disk full, read-only, no display); 4 the step ran but its result
+is empty or unusable (:class:`~pop3d.errors.EmptyResultError`).
 """
 
 from __future__ import annotations
@@ -17,17 +20,25 @@ import pkgutil
 import sys
 
 from .._version import __version__
+from ..atomic import environment_problem
 from ..errors import Pop3dError
 
 __all__ = ["main", "build_parser", "print_json", "size_type"]
 
 
+class _OneLineParser(argparse.ArgumentParser):
+    """argparse that reports a usage mistake in one line (exit 2), not the whole usage."""
+
+    def error(self, message: str):  # noqa: D102 - argparse API
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The full parser, with every ``cmd_*`` module's sub-commands."""
-    parser = argparse.ArgumentParser(
+    parser = _OneLineParser(
         prog="pop3d", description="Mo-cap + multi-camera video -> keypoint datasets (3D-POP method).")
     parser.add_argument("--version", action="version", version=f"pop3d {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_OneLineParser)
     for info in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):
         if info.name.startswith("cmd_"):
             importlib.import_module(f"{__name__}.{info.name}").register(sub)
@@ -65,6 +76,10 @@ def print_json(obj) -> None:
     print(json.dumps(_plain(obj), indent=2, allow_nan=False))
 
 
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
 def main(argv=None) -> int:
     """Entry point of the ``pop3d`` command."""
     parser = build_parser()
@@ -75,8 +90,14 @@ def main(argv=None) -> int:
     try:
         return int(args.func(args) or 0)
     except Pop3dError as exc:
-        print(f"pop3d {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+        print(f"pop3d {args.command}: error: {_one_line(exc)}", file=sys.stderr)
+        return exc.exit_code
+    except OSError as exc:
+        problem = environment_problem(exc, os.path.dirname(exc.filename or "") or ".")
+        if problem is exc:
+            raise
+        print(f"pop3d {args.command}: error: {_one_line(problem)}", file=sys.stderr)
+        return problem.exit_code
     except KeyboardInterrupt:
         print(f"pop3d {args.command}: interrupted", file=sys.stderr)
         return 130
