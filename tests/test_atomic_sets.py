@@ -1,0 +1,95 @@
+"""Commit-a-set, roll-forward recovery and injected machine faults (pop3d.atomic)."""
+
+import errno
+import json
+import os
+
+import pytest
+
+from pop3d.atomic import INTENT_NAME, atomic_write, commit_set, inject_fault, recover, write_text
+from pop3d.errors import EnvironmentProblem
+
+
+def _tmp_files(root):
+    return sorted(p.name for p in root.rglob("*.tmp"))
+
+
+def test_set_commits_all_files_together(tmp_path):
+    write_text(tmp_path / "a.csv", "old a\n")
+    with commit_set(tmp_path) as files:
+        files.write_text(tmp_path / "a.csv", "new a\n")
+        files.write_text("sub/b.json", "{}")
+        assert (tmp_path / "a.csv").read_text() == "old a\n"   # nothing visible before the commit
+        assert not (tmp_path / "sub" / "b.json").exists()
+    assert (tmp_path / "a.csv").read_text() == "new a\n"
+    assert (tmp_path / "sub" / "b.json").read_text() == "{}"
+    assert _tmp_files(tmp_path) == [] and not (tmp_path / INTENT_NAME).exists()
+
+
+def test_error_inside_the_set_commits_nothing(tmp_path):
+    write_text(tmp_path / "a.csv", "old a\n")
+    with pytest.raises(RuntimeError):
+        with commit_set(tmp_path) as files:
+            files.write_text(tmp_path / "a.csv", "new a\n")
+            raise RuntimeError("step failed")
+    assert (tmp_path / "a.csv").read_text() == "old a\n"
+    assert _tmp_files(tmp_path) == []
+
+
+@pytest.mark.parametrize("code", [errno.ENOSPC, errno.EROFS])
+def test_disk_full_or_read_only_is_an_environment_problem(tmp_path, code):
+    write_text(tmp_path / "a.csv", "old a\n")
+    with pytest.raises(EnvironmentProblem) as info:
+        with inject_fault(code, after=1):
+            with commit_set(tmp_path) as files:
+                files.write_text(tmp_path / "a.csv", "new a\n")
+                files.write_text(tmp_path / "b.csv", "new b\n")   # this one fails
+    msg = str(info.value)
+    assert str(tmp_path) in msg and "--workspace" in msg and "\n" not in msg
+    assert info.value.exit_code == 3
+    assert (tmp_path / "a.csv").read_text() == "old a\n" and not (tmp_path / "b.csv").exists()
+    assert _tmp_files(tmp_path) == []
+
+
+def test_atomic_write_fault_keeps_the_old_file(tmp_path):
+    write_text(tmp_path / "a.csv", "old\n")
+    with pytest.raises(EnvironmentProblem):
+        with inject_fault(errno.ENOSPC):
+            with atomic_write(tmp_path / "a.csv") as fh:
+                fh.write("new\n")
+    assert (tmp_path / "a.csv").read_text() == "old\n"
+
+
+def test_recover_rolls_an_interrupted_commit_forward_and_cleans_temps(tmp_path):
+    # a crash after the intent record and the first rename: b's temp is still there
+    (tmp_path / "a.csv").write_text("new a\n")
+    tmp_b = tmp_path / ".b.csv.x1.tmp"
+    tmp_b.write_text("new b\n")
+    (tmp_path / "b.csv").write_text("old b\n")
+    (tmp_path / INTENT_NAME).write_text(json.dumps({"renames": [
+        [str(tmp_path / ".a.csv.x0.tmp"), str(tmp_path / "a.csv")], [str(tmp_b), str(tmp_path / "b.csv")]]}))
+    leftover = tmp_path / "deep" / ".c.csv.x2.tmp"
+    leftover.parent.mkdir()
+    leftover.write_text("half")
+    done = recover(tmp_path)
+    assert [p.name for p in done] == ["b.csv"]
+    assert (tmp_path / "b.csv").read_text() == "new b\n"
+    assert not (tmp_path / INTENT_NAME).exists() and not leftover.exists()
+
+
+def test_recent_temps_of_another_writer_are_left_alone(tmp_path):
+    fresh = tmp_path / ".x.csv.busy.tmp"
+    fresh.write_text("being written")
+    recover(tmp_path, stale_after_s=600)
+    assert fresh.exists()
+    os.utime(fresh, (1, 1))
+    recover(tmp_path, stale_after_s=600)
+    assert not fresh.exists()
+
+
+def test_set_refuses_a_target_outside_its_root(tmp_path):
+    from pop3d.errors import Pop3dError
+    with pytest.raises(Pop3dError, match="outside"):
+        with commit_set(tmp_path / "ws") as files:
+            files.write_text(tmp_path / "ws" / ".." / "escape.txt", "x")
+    assert not (tmp_path / "escape.txt").exists()
