@@ -102,7 +102,9 @@ def _staged(path: Path, mode: str, encoding, newline):
     """A fsynced temporary file beside ``path``: yields (file, temp path); removed on error."""
     path.parent.mkdir(parents=True, exist_ok=True)
     _maybe_fault(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=_TMP_SUFFIX, dir=path.parent)
+    # the writer's pid is in the name, so recover() can tell a crashed writer's leftovers
+    # (its process is gone) from another live writer's temporary file
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}-", suffix=_TMP_SUFFIX, dir=path.parent)
     os.fchmod(fd, 0o666 & ~_UMASK)  # mkstemp makes 0600; give the usual permissions
     binary = "b" in mode
     try:
@@ -172,6 +174,10 @@ class FileSet:
         pairs = [[str(tmp), str(target)] for tmp, target in self._staged]
         try:
             write_text(intent, json.dumps({"renames": pairs}))
+        except BaseException:
+            self.abort()
+            raise
+        try:
             for tmp, target in self._staged:
                 os.replace(tmp, target)
             for folder in {t.parent for _, t in self._staged}:
@@ -222,8 +228,9 @@ def recover(root, stale_after_s: float = 0.0) -> list[Path]:
     root : Path
         The folder of a :class:`FileSet` (its intent record is there).
     stale_after_s : float
-        Only temporary files older than this are removed (another process may be
-        writing; the workspace lock makes 0 safe for pop3d's own steps).
+        A temporary file whose writer (the pid in its name) is no longer running is
+        removed at once; one of a live process (or of unknown origin) only when it
+        is older than this.
 
     Returns
     -------
@@ -247,9 +254,29 @@ def recover(root, stale_after_s: float = 0.0) -> list[Path]:
         now = time.time()
         for tmp in root.rglob(f".*{_TMP_SUFFIX}"):
             with contextlib.suppress(OSError):
-                if tmp.is_file() and not tmp.is_symlink() and now - tmp.stat().st_mtime >= stale_after_s:
+                if not tmp.is_file() or tmp.is_symlink():
+                    continue
+                if not _writer_alive(tmp) or now - tmp.stat().st_mtime >= stale_after_s:
                     tmp.unlink()
     return done
+
+
+def _writer_alive(tmp: Path) -> bool:
+    """Whether the process that created ``tmp`` (pid in its name) may still be writing it."""
+    stem = tmp.name[: -len(_TMP_SUFFIX)]
+    pid_part = stem.rsplit(".", 1)[-1].split("-", 1)[0]
+    if not pid_part.isdigit():
+        return True  # not one of ours, or an older name: leave it to the age rule
+    pid = int(pid_part)
+    if pid == os.getpid():
+        return True  # another thread of this process may be writing it
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def _read_umask() -> int:

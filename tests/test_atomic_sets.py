@@ -93,3 +93,26 @@ def test_set_refuses_a_target_outside_its_root(tmp_path):
         with commit_set(tmp_path / "ws") as files:
             files.write_text(tmp_path / "ws" / ".." / "escape.txt", "x")
     assert not (tmp_path / "escape.txt").exists()
+
+
+def test_leftovers_of_a_dead_writer_go_at_once_a_live_writers_stay(tmp_path):
+    import subprocess
+    import sys
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                          text=True).stdout.strip()
+    crashed = tmp_path / f".flags.csv.{dead}-abc123.tmp"
+    crashed.write_text("half")
+    live = tmp_path / f".flags.csv.{os.getpid()}-def456.tmp"
+    live.write_text("being written")
+    with commit_set(tmp_path) as files:          # the next run cleans up what a crash left
+        files.write_text("flags.csv", "frame,bird\n")
+    assert not crashed.exists() and live.exists()
+
+
+def test_a_failed_intent_record_leaves_no_temporary_files(tmp_path):
+    with pytest.raises(EnvironmentProblem):
+        with inject_fault(errno.ENOSPC, after=2):   # a.csv, b.csv staged; the intent record fails
+            with commit_set(tmp_path) as files:
+                files.write_text("a.csv", "a")
+                files.write_text("b.csv", "b")
+    assert _tmp_files(tmp_path) == [] and not (tmp_path / "a.csv").exists()
