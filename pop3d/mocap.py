@@ -6,7 +6,35 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["MocapData"]
+__all__ = ["MocapData", "check_frame_order"]
+
+
+def check_frame_order(frames, path, first_line: int | None = None, column: str = "Frame") -> None:
+    """Refuse mo-cap frame numbers that repeat or go backwards.
+
+    Unsorted or repeated frames would map video frames to the wrong mo-cap rows and give
+    an all-NaN propagation; the reader refuses them instead, naming the line.
+
+    Parameters
+    ----------
+    frames : (T,) int
+        The file's frame numbers, in file order.
+    path : str or Path
+        The file, for the message.
+    first_line : int, optional
+        1-based line of the first data row (``None``: lines are not named).
+    """
+    from .errors import FormatError
+
+    f = np.asarray(frames, dtype=np.int64).ravel()
+    step = np.diff(f)
+    if not (step <= 0).any():
+        return
+    k = int(np.argmax(step <= 0)) + 1
+    what = "a repeated frame" if step[k - 1] == 0 else "unsorted"
+    raise FormatError(path, f"frame numbers do not increase ({f[k - 1]} then {f[k]}: {what}); "
+                            "sort the export or remove the repeated rows",
+                      line=None if first_line is None else first_line + k, column=column)
 
 
 @dataclass

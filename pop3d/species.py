@@ -20,7 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from ._paths import resource_path
-from .errors import SpeciesError
+from .errors import FormatError, SpeciesError
+from .names import check_name
 
 __all__ = ["RigidBody", "Keypoint", "Species", "read_species", "write_species", "default_species"]
 
@@ -184,6 +185,48 @@ def _req(table: dict, key: str, kind, path, where: str):
     return value
 
 
+def _tables(data: dict, key: str, path, required: bool) -> list[dict]:
+    """The array of tables ``key`` (``[[bodies]]``), each entry checked to be a table."""
+    value = data.get(key, None if required else [])
+    if value is None:
+        raise SpeciesError(path, f"top level: missing field {key!r}")
+    if not isinstance(value, list):
+        raise SpeciesError(path, f"top level: field {key!r} must be an array of tables "
+                                 f"([[{key}]]), got {type(value).__name__}")
+    for i, t in enumerate(value, 1):
+        if not isinstance(t, dict):
+            raise SpeciesError(path, f"{key} #{i} must be a table, got {type(t).__name__}")
+    return value
+
+
+def _strings(value, path, where: str, kind: str = "point") -> tuple[str, ...]:
+    """A list of names, each checked as a body-part name (it becomes column and file names)."""
+    if not isinstance(value, list):
+        raise SpeciesError(path, f"{where} must be a list of names, got {type(value).__name__}")
+    for v in value:
+        if not isinstance(v, str):
+            raise SpeciesError(path, f"{where}: {v!r} is not a name (text)")
+        _part_name(v, path, where, kind)
+    return tuple(value)
+
+
+def _part_name(name: str, path, where: str, kind: str = "point") -> str:
+    try:
+        return check_name(name, f"body-part ({kind})", path, column=where)
+    except FormatError as exc:
+        raise SpeciesError(path, str(exc).split(": ", 1)[1], column=where) from None
+
+
+def _edges(data: dict, key: str, path) -> tuple[tuple[str, str], ...]:
+    value = data.get(key, [])
+    if not isinstance(value, list):
+        raise SpeciesError(path, f"{key} must be a list of [name, name] pairs")
+    for e in value:
+        if not (isinstance(e, list) and len(e) == 2 and all(isinstance(n, str) for n in e)):
+            raise SpeciesError(path, f"{key}: edge {e!r} is not a pair of point names")
+    return tuple(tuple(e) for e in value)
+
+
 _FIELDS = {"top level": {"name", "bodies", "keypoints", "skeleton", "flip_pairs"},
            "bodies": {"name", "prefix", "markers"}, "keypoints": {"name", "body", "color"}}
 
@@ -197,35 +240,36 @@ def _no_unknown(table: dict, kind: str, path, where: str) -> None:
 
 def _parse(data: dict, path) -> Species:
     _no_unknown(data, "top level", path, "top level")
-    name = _req(data, "name", str, path, "top level")
-    bodies_raw = _req(data, "bodies", list, path, "top level")
+    name = _part_name(_req(data, "name", str, path, "top level"), path, "name", "species")
+    bodies_raw = _tables(data, "bodies", path, required=True)
     if not bodies_raw:
         raise SpeciesError(path, "at least one [[bodies]] table is required")
     bodies = []
     for i, b in enumerate(bodies_raw, 1):
         where = f"bodies #{i}"
         _no_unknown(b, "bodies", path, where)
-        markers = tuple(_req(b, "markers", list, path, where))
+        markers = _strings(_req(b, "markers", list, path, where), path, f"{where}.markers", "marker")
         if len(markers) < 3:
             raise SpeciesError(path, f"{where}: a rigid body needs at least 3 markers "
                                      f"for a 6-DOF pose, got {len(markers)}")
-        bodies.append(RigidBody(_req(b, "name", str, path, where),
-                                _req(b, "prefix", str, path, where), markers))
+        bodies.append(RigidBody(_part_name(_req(b, "name", str, path, where), path, f"{where}.name", "body"),
+                                _part_name(_req(b, "prefix", str, path, where), path, f"{where}.prefix",
+                                           "body prefix"), markers))
     prefixes = {b.prefix for b in bodies}
     kps = []
-    for i, k in enumerate(data.get("keypoints", []), 1):
+    for i, k in enumerate(_tables(data, "keypoints", path, required=False), 1):
         where = f"keypoints #{i}"
         _no_unknown(k, "keypoints", path, where)
         body = _req(k, "body", str, path, where)
         if body not in prefixes:
             raise SpeciesError(path, f"{where}: body {body!r} is not one of {sorted(prefixes)}")
         color = k.get("color", "#ffffff")
-        if not re.fullmatch(r"#[0-9a-fA-F]{6}", str(color)):
+        if not (isinstance(color, str) and re.fullmatch(r"#[0-9a-fA-F]{6}", color)):
             raise SpeciesError(path, f"{where}: color {color!r} is not #rrggbb")
-        kps.append(Keypoint(_req(k, "name", str, path, where), body, color))
-    species = Species(name, tuple(bodies), tuple(kps),
-                      tuple(tuple(e) for e in data.get("skeleton", [])),
-                      tuple(tuple(e) for e in data.get("flip_pairs", [])), str(path))
+        kp_name = _part_name(_req(k, "name", str, path, where), path, f"{where}.name", "keypoint")
+        kps.append(Keypoint(kp_name, body, color))
+    species = Species(name, tuple(bodies), tuple(kps), _edges(data, "skeleton", path),
+                      _edges(data, "flip_pairs", path), str(path))
     _validate(species, path)
     return species
 
@@ -255,11 +299,15 @@ def read_species(path) -> Species:
     """
     path = Path(path)
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
+        data = tomllib.loads(path.read_bytes().decode("utf-8"))
+    except (FileNotFoundError, IsADirectoryError):
         raise SpeciesError(path, "species file not found") from None
+    except UnicodeDecodeError as exc:
+        raise SpeciesError(path, f"not UTF-8 text ({exc.reason} at byte {exc.start})") from None
     except tomllib.TOMLDecodeError as exc:
         raise SpeciesError(path, f"not valid TOML: {exc}") from None
+    except RecursionError:
+        raise SpeciesError(path, "not valid TOML: nested too deeply") from None
     return _parse(data, path)
 
 

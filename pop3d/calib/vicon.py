@@ -26,7 +26,9 @@ from pathlib import Path
 import numpy as np
 
 from pop3d.errors import FormatError
-from pop3d.mocap import MocapData
+from pop3d.io.csvtable import MAX_FRAME
+from pop3d.mocap import MocapData, check_frame_order
+from pop3d.names import check_name
 
 __all__ = ["read_vicon_csv", "write_vicon_csv", "UNIT_TO_MM"]
 
@@ -38,16 +40,26 @@ def _blank(row: list[str]) -> bool:
 
 
 class _Rows:
-    """Lines of a CSV file, split into cells only when looked at (files reach 100+ MB)."""
+    """Lines of a CSV file, split into cells only when looked at (files reach 100+ MB).
 
-    def __init__(self, text: str):
-        self.lines = text.splitlines()
+    Lines end at ``\n`` (and a ``\r`` before it) only: ``str.splitlines`` would also
+    split at ``\u2028``, form feeds and other separators and silently cut a data row.
+    """
+
+    def __init__(self, text: str, path=None):
+        self.lines = [ln[:-1] if ln.endswith("\r") else ln for ln in text.split("\n")]
+        if self.lines and not self.lines[-1]:
+            self.lines.pop()
+        self.path = path
 
     def __len__(self) -> int:
         return len(self.lines)
 
     def __getitem__(self, i: int) -> list[str]:
-        return next(csv.reader([self.lines[i]]), [])
+        try:
+            return next(csv.reader([self.lines[i]]), [])
+        except csv.Error as exc:
+            raise FormatError(self.path, f"not a valid CSV line: {exc}", line=i + 1) from None
 
     def head(self, i: int) -> tuple[str, bool]:
         """First cell (stripped) and whether the rest of the line is empty."""
@@ -105,7 +117,10 @@ def read_vicon_csv(path, rate: float | None = None) -> MocapData:
         text = path.read_text(encoding="utf-8-sig", errors="replace")
     except FileNotFoundError:
         raise FormatError(path, "file not found") from None
-    rows = _Rows(text)
+    if "\0" in text:
+        raise FormatError(path, "contains a NUL byte (not a text file)",
+                          line=text.count("\n", 0, text.index("\0")) + 1)
+    rows = _Rows(text, path)
     sections = _find_sections(rows)
     if "Trajectories" not in sections:
         have = ", ".join(sections) or "none"
@@ -120,9 +135,45 @@ def read_vicon_csv(path, rate: float | None = None) -> MocapData:
     end = start
     while end < len(rows) and not rows.blank(end):
         end += 1
+    if end == start:
+        raise FormatError(path, "the Trajectories section has no data rows", line=start + 1)
+    _check_section_end(path, rows, end, sections)
     frames, points = _parse_data(path, rows, start, end, cols)
     return MocapData(labels, points * scale, frames, file_rate, source=str(path),
                      extra={"sections": list(sections)})
+
+
+def _check_section_end(path, rows, end: int, sections: dict) -> None:
+    """A blank line ends the data only if what follows is another section (or nothing).
+
+    Data rows after a blank line (a frame number first) mean the blank line is damage
+    inside the data: refuse rather than silently drop the rest of the trajectories.
+    """
+    nxt = end
+    while nxt < len(rows) and rows.blank(nxt):
+        nxt += 1
+    if nxt >= len(rows) or nxt in sections.values():
+        return
+    first, _ = rows.head(nxt)
+    if _is_number(first):
+        raise FormatError(path, f"blank line inside the Trajectories data (data continues at line "
+                                f"{nxt + 1}); remove it or re-export", line=end + 1)
+
+
+def _check_label(path, label: str, line: int, column: int) -> str:
+    """A marker label becomes bird and file names: ``Subject:Marker`` parts must be safe names.
+
+    Vicon's unlabelled trajectories (``*12``) are kept: they never name a bird.
+    """
+    if label.startswith("*") and label[1:].isdigit():
+        return label
+    parts = label.split(":")
+    if len(parts) > 2:
+        raise FormatError(path, f"mo-cap label {label!r} has more than one ':'", line=line,
+                          column=column)
+    for part in parts:
+        check_name(part, "mo-cap label", path, line=line, column=column)
+    return label
 
 
 def _parse_rate(path, rows, i) -> float:
@@ -152,8 +203,11 @@ def _parse_header(path, rows, i):
             continue
         if axes[j:j + 3] != ["X", "Y", "Z"]:
             raise FormatError(path, f"marker {name!r} is not followed by X,Y,Z columns", line=i + 2, column=j + 1)
-        labels.append(name)
+        labels.append(_check_label(path, name, i + 1, j + 1))
         cols.append(j)
+    if len(set(labels)) != len(labels):
+        dup = next(lab for lab in labels if labels.count(lab) > 1)
+        raise FormatError(path, f"marker {dup!r} appears twice in the header", line=i + 1)
     if not labels:
         raise FormatError(path, "no marker names in the Trajectories header", line=i + 1)
     return labels, np.asarray(cols), i + 1
@@ -178,21 +232,27 @@ def _parse_data(path, rows, start, end, cols):
     try:
         df = pd.read_csv(io.StringIO(body), header=None, names=names, usecols=list(keep),
                          dtype=np.float64, skipinitialspace=True, index_col=False)
-    except ValueError:
+    except (ValueError, OverflowError):
         line, col, cell = _first_bad_cell(rows, start, end, keep)
         raise FormatError(path, f"not a number: {cell!r}", line=line, column=col) from None
     values = df[list(keep)].to_numpy(dtype=np.float64) if len(df) else np.empty((0, keep.size))
     if np.isnan(values[:, 0]).any():
         raise FormatError(path, "empty Frame cell", line=start + int(np.argmax(np.isnan(values[:, 0]))) + 1,
                           column="Frame")
-    frames = values[:, 0].astype(np.int64)
+    f = values[:, 0]
+    bad = (f != np.round(f)) | (f < 0) | (f > MAX_FRAME)
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise FormatError(path, f"frame number {f[k]:g} is not an integer in 0..{MAX_FRAME}",
+                          line=start + k + 1, column="Frame")
+    if np.isinf(values).any():
+        k, j = (int(v[0]) for v in np.nonzero(np.isinf(values)))
+        raise FormatError(path, "infinite value", line=start + k + 1, column=int(keep[j]) + 1)
+    frames = f.astype(np.int64)
     subframe = np.nan_to_num(values[:, 1])
     if np.any(subframe != 0):  # sub-frames: keep the frame samples only
         values, frames = values[subframe == 0], frames[subframe == 0]
-    if np.any(np.diff(frames) <= 0):
-        k = int(np.argmax(np.diff(frames) <= 0)) + 1
-        raise FormatError(path, f"frame numbers do not increase ({frames[k - 1]} then {frames[k]})",
-                          line=start + k + 1, column="Frame")
+    check_frame_order(frames, path, first_line=start + 1)
     return frames, values[:, 2:].reshape(len(frames), len(cols), 3)
 
 

@@ -11,6 +11,7 @@ non-numeric cells, a missing or non-integer ``frame`` column.
 
 from __future__ import annotations
 
+import csv
 import io
 import re
 from dataclasses import dataclass, field
@@ -58,6 +59,40 @@ def _check_field_counts(path: Path, raw: bytes) -> None:
             raise FormatError(path, f"expected {expected + 1} fields, found {n + 1}", line=i)
 
 
+#: Largest accepted frame number (video frames from 0, Vicon frames from 1).
+MAX_FRAME = 2**31 - 1
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split())[:200]
+
+
+def _check_text(path: Path, raw: bytes) -> None:
+    """Refuse bytes that are not UTF-8 text or that hold NUL bytes, naming the line."""
+    try:
+        raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise FormatError(path, f"not UTF-8 text ({exc.reason})",
+                          line=raw.count(b"\n", 0, exc.start) + 1) from None
+    nul = raw.find(b"\0")
+    if nul >= 0:
+        raise FormatError(path, "contains a NUL byte", line=raw.count(b"\n", 0, nul) + 1)
+
+
+def _check_header(path: Path, raw: bytes) -> None:
+    """Column names must be unique (pandas would silently rename a repeated ``a`` to ``a.1``)."""
+    first = raw.split(b"\n", 1)[0].rstrip(b"\r").decode("utf-8")
+    try:
+        names = next(csv.reader([first]), [])
+    except csv.Error as exc:
+        raise FormatError(path, f"cannot parse the header: {exc}", line=1) from None
+    seen = set()
+    for name in names:
+        if name.strip() and name in seen:
+            raise FormatError(path, f"column {name!r} appears twice", line=1)
+        seen.add(name)
+
+
 def _first_bad_cell(path: Path, df: pd.DataFrame, col: str):
     series = df[col]
     num = pd.to_numeric(series, errors="coerce")
@@ -87,13 +122,19 @@ def read_table(path, required_frame: bool = True, frame_column: str = "frame") -
         raw = path.read_bytes()
     except FileNotFoundError:
         raise FormatError(path, "file not found") from None
+    except IsADirectoryError:
+        raise FormatError(path, "is a folder, not a CSV file") from None
+    if raw.startswith(b"\xef\xbb\xbf"):
+        raw = raw[3:]
     if not raw.strip():
         raise FormatError(path, "file is empty")
+    _check_text(path, raw)
     _check_field_counts(path, raw)
+    _check_header(path, raw)
     try:
-        df = pd.read_csv(io.BytesIO(raw), low_memory=False)
-    except (pd.errors.ParserError, UnicodeDecodeError) as exc:
-        raise FormatError(path, f"cannot parse CSV: {exc}") from None
+        df = pd.read_csv(io.BytesIO(raw), low_memory=False, encoding="utf-8")
+    except (ValueError, OverflowError, UnicodeDecodeError) as exc:  # ParserError, EmptyDataError
+        raise FormatError(path, f"cannot parse CSV: {_one_line(exc)}") from None
     keep = [c for c in df.columns if str(c).strip() and not str(c).startswith("Unnamed")]
     warnings = []
     if frame_column in keep:
@@ -103,7 +144,14 @@ def read_table(path, required_frame: bool = True, frame_column: str = "frame") -
             raise FormatError(path, f"frame must be an integer, got {df[frame_column].iloc[row]!r}",
                               line=row + 2, column=frame_column)
         if not np.all(fr == np.round(fr)):
-            raise FormatError(path, "frame values must be integers", column=frame_column)
+            row = int(np.flatnonzero((fr != np.round(fr)).to_numpy())[0])
+            raise FormatError(path, "frame values must be integers", line=row + 2,
+                              column=frame_column)
+        out_of_range = ((fr < 0) | (fr > MAX_FRAME)).to_numpy()
+        if out_of_range.any():
+            row = int(np.flatnonzero(out_of_range)[0])
+            raise FormatError(path, f"frame {df[frame_column].iloc[row]!r} is outside 0..{MAX_FRAME}",
+                              line=row + 2, column=frame_column)
         frames = fr.to_numpy().astype(np.int64)
         keep.remove(frame_column)
     elif required_frame:
@@ -119,6 +167,9 @@ def read_table(path, required_frame: bool = True, frame_column: str = "frame") -
                 raise _first_bad_cell(path, df, col)
             s = num
         values[:, j] = s.to_numpy(dtype=np.float64)
+    if np.isinf(values).any():
+        row, j = (int(v[0]) for v in np.nonzero(np.isinf(values)))
+        raise FormatError(path, "infinite value", line=row + 2, column=str(keep[j]))
     if len(frames) and np.any(np.diff(frames) != 1):
         warnings.append(f"{path}: frame column is not consecutive "
                         f"({frames[0]}..{frames[-1]}, {len(frames)} rows)")

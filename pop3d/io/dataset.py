@@ -15,6 +15,7 @@ import numpy as np
 
 from ..camera import Camera
 from ..errors import FormatError, Pop3dError
+from ..names import check_name, inside_root
 from ..sequence import Sequence
 from ..species import Species, default_species
 from .calibration import (DEFAULT_SIZE, read_extrinsics, read_intrinsics, read_sidecar, read_sync,
@@ -57,7 +58,7 @@ def camera_names(seq_dir, trial: str) -> list[str]:
         for p in (d / sub).glob(f"{trial}-Cam*"):
             m = pat.match(p.name)
             if m:
-                names.add(m.group(1))
+                names.add(check_name(m.group(1), "camera", p))
     return sorted(names, key=lambda n: int(n[3:]))
 
 
@@ -101,6 +102,36 @@ def _fill_points(table, birds, points, coords, n_frames, problems) -> np.ndarray
     bi, pi, ci = index[ok].T
     out[rows[:, None], bi[None], pi[None], ci[None]] = vals
     return out
+
+
+#: A table may skip frames (dropped rows are reported), but its largest frame number
+#: must stay within this many times its row count (plus :data:`_FRAME_SLACK`): an
+#: absurd ``frame 99999999`` must not make the reader allocate hundreds of GiB.
+_FRAME_SPREAD = 2
+_FRAME_SLACK = 1000
+
+
+def _frame_count(tables) -> int:
+    """F, the video frames the sequence's 2D tables span (largest frame number + 1).
+
+    Raises
+    ------
+    FormatError
+        When a table's frame numbers reach far beyond its rows (naming file and line).
+    """
+    n = 0
+    for t in tables:
+        if not len(t.frames):
+            continue
+        top = int(t.frames.max())
+        limit = _FRAME_SPREAD * len(t.frames) + _FRAME_SLACK
+        if top >= limit:
+            row = int(np.argmax(t.frames))
+            raise FormatError(t.path, f"frame {top} is far beyond the {len(t.frames)} rows of the "
+                                      f"table (at most {limit - 1} accepted)", line=row + 2,
+                              column="frame")
+        n = max(n, top + 1)
+    return n
 
 
 def _row_positions(table, n_frames, problems) -> np.ndarray:
@@ -154,6 +185,7 @@ def read_sequence(path, species: Species | None = None) -> Sequence:
         species = _sidecar_species(seq_dir) or default_species()
     points = species.point_names
     meta = metadata_row_for(seq_dir) or {}
+    check_name(trial, "sequence", seq_dir)
     if not TRIAL_RE.match(trial):
         problems.append(f"folder name {trial!r} is not SequenceS_nNN_DDMMYYYY")
     cams = camera_names(seq_dir, trial)
@@ -165,10 +197,13 @@ def read_sequence(path, species: Species | None = None) -> Sequence:
     if not birds:
         cols = next(iter(tables2d.values())).columns if tables2d else []
         birds = infer_birds(cols, points, "xy")
+        where = next(iter(tables2d.values())).path if tables2d else seq_dir
+        for b in birds:
+            check_name(b, "bird", where, line=1)
         problems.append("no metadata row: bird IDs taken from the CSV columns")
     cameras, syncs = zip(*(_read_camera(seq_dir, trial, c, problems) for c in cams))
     counts = [len(tables2d[c].frames) if c in tables2d else 0 for c in cams]
-    n_frames = max([int(t.frames.max()) + 1 for t in tables2d.values() if len(t.frames)] + [0])
+    n_frames = _frame_count(tables2d.values())
     if len(set(counts)) > 1:
         problems.append(f"cameras have different frame counts {dict(zip(cams, counts))}; "
                         "shorter ones are padded with NaN")
@@ -206,10 +241,13 @@ def _sidecar_species(seq_dir) -> Species | None:
     from ..species import read_species
 
     side = read_sidecar(seq_dir)
-    sp = side.get("species_file")
+    sp = side.get("species_file") if isinstance(side, dict) else None
     if sp:
-        p = Path(seq_dir) / "POP3DAP_Data" / sp
-        return read_species(p)
+        if not isinstance(sp, str):
+            raise FormatError(Path(seq_dir).joinpath("POP3DAP_Data", "pop3d_sequence.json"),
+                              f"species_file must be text, got {type(sp).__name__}",
+                              column="species_file")
+        return read_species(inside_root(Path(seq_dir) / "POP3DAP_Data", sp))
     return None
 
 

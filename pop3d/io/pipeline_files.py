@@ -21,7 +21,8 @@ import numpy as np
 
 from ..atomic import write_text
 from ..errors import FormatError
-from ..mocap import MocapData
+from ..mocap import MocapData, check_frame_order
+from ..names import check_name
 from .csvtable import read_table, write_table
 
 __all__ = ["read_raw_tracking", "write_raw_tracking", "read_marker_template",
@@ -53,7 +54,7 @@ def read_raw_tracking(path, rate: float = 100.0) -> MocapData:
     if not path.exists():
         raise FormatError(path, "file not found")
     with path.open("rb") as fh:
-        header = fh.readline().decode("utf-8", "replace").strip().split(",")
+        header = fh.readline(1 << 20).decode("utf-8", "replace").lstrip("\ufeff").strip().split(",")
     frame_col = "Frame" if "Frame" in header else ("frame" if "frame" in header else None)
     if frame_col is None:
         raise FormatError(path, "no 'Frame' column", line=1)
@@ -68,7 +69,8 @@ def read_raw_tracking(path, rate: float = 100.0) -> MocapData:
         if [c[-2:] for c in trip] != ["_x", "_y", "_z"] or any(c[:-2] != base for c in trip):
             raise FormatError(path, f"columns {trip} are not one marker's _x,_y,_z", line=1,
                               column=trip[0])
-        labels.append(base)
+        labels.append(check_name(base, "mo-cap label", path, line=1, column=trip[0]))
+    check_frame_order(tab.frames, path, first_line=2, column=frame_col)
     pts = tab.values.reshape(len(tab.frames), len(labels), 3)
     return MocapData(labels, pts, tab.frames, rate, str(path))
 
@@ -102,16 +104,13 @@ def read_marker_template(path, markers=None) -> dict[str, np.ndarray]:
     if not path.exists():
         raise FormatError(path, "marker template not found")
     entries = []
-    for i, line in enumerate(path.read_text().splitlines(), start=1):
+    for i, line in enumerate(_text_lines(path), start=1):
         if not line.strip() or line.lstrip().startswith("#"):
             continue
         m = _LINE.match(line)
         if not m:
             raise FormatError(path, f"expected 'name=value', got {line!r}", line=i)
-        try:
-            entries.append((m.group(1), float(m.group(2)), i))
-        except ValueError:
-            raise FormatError(path, f"value {m.group(2)!r} is not a number", line=i) from None
+        entries.append((m.group(1), _number(path, m.group(2), i), i))
     out: dict[str, np.ndarray] = {}
     if markers is not None:
         for mk in markers:
@@ -131,6 +130,31 @@ def read_marker_template(path, markers=None) -> dict[str, np.ndarray]:
             raise FormatError(path, f"marker {base!r} lacks some of x, y, z")
         out[base.rsplit("_", 1)[-1] if "_" in base else base] = np.array([g["x"], g["y"], g["z"]])
     return out
+
+
+def _text_lines(path: Path) -> list[str]:
+    """Lines of a UTF-8 text file, split at ``\n`` only (a ``\u2028`` or form feed stays
+    inside its line instead of silently splitting it)."""
+    try:
+        text = path.read_bytes().decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise FormatError(path, f"not UTF-8 text ({exc.reason})") from None
+    except IsADirectoryError:
+        raise FormatError(path, "is a folder, not a text file") from None
+    if "\0" in text:
+        raise FormatError(path, "contains a NUL byte", line=text.count("\n", 0, text.index("\0")) + 1)
+    return [ln.rstrip("\r") for ln in text.split("\n")]
+
+
+def _number(path: Path, text: str, line: int) -> float:
+    """A finite float written in ``text``, else FormatError naming the line."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise FormatError(path, f"value {text.strip()[:40]!r} is not a number", line=line) from None
+    if not np.isfinite(value):
+        raise FormatError(path, f"value {text.strip()[:40]!r} is not a finite number", line=line)
+    return value
 
 
 def write_marker_template(path, bird: str, markers: dict) -> Path:
@@ -153,19 +177,20 @@ def read_custom_features(path, bird: str | None = None) -> dict[str, np.ndarray]
     if not path.exists():
         raise FormatError(path, "keypoint template not found")
     out: dict[str, np.ndarray] = {}
-    for i, line in enumerate(path.read_text().splitlines(), start=1):
+    for i, line in enumerate(_text_lines(path), start=1):
         if not line.strip() or line.lstrip().startswith("#"):
             continue
         if line.count("=") != 1:
             raise FormatError(path, f"expected '<bird>_<keypoint>=x,y,z', got {line!r}", line=i)
         name, vals = (s.strip() for s in line.split("="))
         parts = vals.split(",")
-        try:
-            xyz = np.array([float(p) for p in parts])
-        except ValueError:
-            raise FormatError(path, f"coordinates {vals!r} are not numbers", line=i) from None
+        xyz = np.array([_number(path, p, i) for p in parts])
         if xyz.size != 3:
             raise FormatError(path, f"expected 3 coordinates, got {xyz.size}", line=i)
+        check_name(name, "keypoint", path, line=i)
+        if name in out or (bird is not None and name.startswith(bird + "_")
+                           and name[len(bird) + 1:] in out):
+            raise FormatError(path, f"keypoint {name!r} is defined twice", line=i)
         if bird is not None:
             if not name.startswith(bird + "_"):
                 continue
