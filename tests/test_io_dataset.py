@@ -103,3 +103,62 @@ def test_relative_paths_resolve(tmp_path, monkeypatch):
     d = pop3d.write_sequence(small_sequence(n_frames=3), tmp_path)
     monkeypatch.chdir(d)
     assert pop3d.read_sequence(".").name == "Sequence7_n02_01072022"
+
+
+@pytest.mark.parametrize("raw, message", [
+    (b"\xef\xbb\xbf", "file is empty"),
+    (b"\xef\xbb\xbf\n\n", "file is empty"),
+    (b",frame,a_x\n0,0,1.0\n1,1,\xff\xfe\n", "line 3: not UTF-8"),
+    (b",frame,a_x\n0,0,1\x00\n", "line 2: contains a NUL byte"),
+    (b",frame,a_x,a_x\n0,0,1,2\n", "column 'a_x' appears twice"),
+    (b",frame,a_x\n0,-1,1\n", "line 2, column 'frame': frame -1 is outside"),
+    (b",frame,a_x\n0,1e30,1\n", "line 2, column 'frame'"),
+    (b",frame,a_x\n0,0.5,1\n", "line 2, column 'frame': frame values must be integers"),
+    (b",frame,a_x\n0,0,1\n1,1,inf\n", "line 3, column 'a_x': infinite value"),
+    (b",frame,a_x\n0,0,\"" + b"9" * 200000 + b"\"\n", "a_x"),
+])
+def test_malformed_tables_give_one_clear_error(tmp_path, raw, message):
+    p = tmp_path / "t.csv"
+    p.write_bytes(raw)
+    with pytest.raises(FormatError, match=message) as e:
+        read_table(p)
+    assert str(e.value).startswith(str(p)) and "\n" not in str(e.value)
+
+
+def test_absurd_frame_number_is_refused_before_allocating(tmp_path):
+    seq = small_sequence(n_frames=4)
+    d = pop3d.write_sequence(seq, tmp_path)
+    f = d / "Annotation" / f"{seq.name}-Cam2-Keypoint2D.csv"
+    lines = f.read_text().split("\n")
+    lines[3] = "2,99999999," + lines[3].split(",", 2)[2]
+    f.write_text("\n".join(lines))
+    with pytest.raises(FormatError, match=r"Cam2-Keypoint2D.csv, line 4, column 'frame': frame 99999999 "
+                                          r"is far beyond the 4 rows"):
+        pop3d.read_sequence(d)
+    lines[3] = "2,40," + lines[3].split(",", 2)[2]  # a few dropped rows are fine (reported)
+    f.write_text("\n".join(lines))
+    back = pop3d.read_sequence(d)
+    assert back.n_frames == 41 and any("not consecutive" in p for p in back.problems)
+
+
+@pytest.mark.parametrize("raw, message", [
+    (b"\xef\xbb\xbf", "missing column"),
+    (b"Sequence,ViconTrial,SonyVideoName,IndividualNum,Date,Subjects\n1,\xff,v,1,01072022,a\n",
+     "not UTF-8"),
+    (b"Sequence,ViconTrial,SonyVideoName,IndividualNum,Date,Subjects\n1,t,v,1,01072022,a\x00\n",
+     "line 2"),
+    (b"Sequence,ViconTrial,SonyVideoName,IndividualNum,Date,Subjects\n1,\"" + b"x" * 200000
+     + b"\",v,1,01072022,a\n", "field larger than field limit"),
+    (b"Sequence,ViconTrial,SonyVideoName,IndividualNum,Date,Subjects\n1,t,v,1,01072022,a,extra\n",
+     "line 2: 7 fields, expected 6"),
+    (b"Sequence,ViconTrial,SonyVideoName,IndividualNum,Date,Subjects\n1,t,v,\xd9\xa1,01072022,a\n",
+     "IndividualNum"),
+])
+def test_malformed_metadata_gives_one_clear_error(tmp_path, raw, message):
+    from pop3d.io.metadata import read_metadata
+
+    p = tmp_path / "Pop3DMetadata.csv"
+    p.write_bytes(raw)
+    with pytest.raises(FormatError, match=message) as e:
+        read_metadata(p)
+    assert str(e.value).startswith(str(p)) and "\n" not in str(e.value)

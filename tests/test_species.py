@@ -73,3 +73,23 @@ def test_keypoint_on_unknown_body_and_bad_toml(tmp_path):
                  'skeleton = []\n')
     with pytest.raises(SpeciesError, match="unknown field 'skeleton'"):
         read_species(p)
+
+
+@pytest.mark.parametrize("text, message", [
+    (b'name = "x"\nbodies = ["hd"]\n', "bodies #1 must be a table"),
+    (b'name = "x"\nbodies = 3\n', "must be an array of tables"),
+    (b'name = 3\n', "field 'name' must be str"),
+    (b'name = "x"\nskeleton = [1]\n[[bodies]]\nname = "a"\nprefix = "a"\nmarkers = ["a1","a2","a3"]\n',
+     "edge 1 is not a pair"),
+    (b'name = "x"\n[[bodies]]\nname = "a"\nprefix = "a"\nmarkers = ["a1", 2, "a3"]\n', "2 is not a name"),
+    (b'name = "x"\n[[bodies]]\nname = "a"\nprefix = "a"\nmarkers = ["a1","a2","a3"]\n'
+     b'[[keypoints]]\nname = "a_b"\nbody = "a"\ncolor = 7\n', "color 7"),
+    (b'name = "\xff"\n', "not UTF-8"),
+    (b'x = ' + b'[' * 5000, "not valid TOML"),
+])
+def test_type_confusion_and_bad_bytes_give_one_clear_error(tmp_path, text, message):
+    p = tmp_path / "bad.toml"
+    p.write_bytes(text)
+    with pytest.raises(SpeciesError, match=message) as e:
+        read_species(p)
+    assert str(e.value).startswith(str(p)) and "\n" not in str(e.value)

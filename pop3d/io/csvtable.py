@@ -150,7 +150,7 @@ def read_table(path, required_frame: bool = True, frame_column: str = "frame") -
         out_of_range = ((fr < 0) | (fr > MAX_FRAME)).to_numpy()
         if out_of_range.any():
             row = int(np.flatnonzero(out_of_range)[0])
-            raise FormatError(path, f"frame {df[frame_column].iloc[row]!r} is outside 0..{MAX_FRAME}",
+            raise FormatError(path, f"frame {fr.iloc[row]:g} is outside 0..{MAX_FRAME}",
                               line=row + 2, column=frame_column)
         frames = fr.to_numpy().astype(np.int64)
         keep.remove(frame_column)
