@@ -5,11 +5,14 @@ Each check returns human-readable problems; none modifies the data.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from .sequence import Sequence
 
-__all__ = ["check_sequence", "reprojection_consistency"]
+__all__ = ["check_sequence", "reprojection_consistency", "check_video", "check_videos",
+           "check_image_sizes", "check_table_rows", "count_rows"]
 
 
 def reprojection_consistency(seq: Sequence, max_frames: int = 200) -> np.ndarray:
@@ -32,9 +35,128 @@ def reprojection_consistency(seq: Sequence, max_frames: int = 200) -> np.ndarray
     return out
 
 
+def check_video(path) -> tuple[str | None, tuple[int, int] | None, int]:
+    """Whether a video can be used: (problem or None, (W, H) px or None, frames in its header).
+
+    Zero-byte files, files that are not videos and truncated MP4s are found without
+    decoding (:func:`pop3d.video.index.check_container`), then the header is opened.
+    """
+    import av
+
+    from .errors import FormatError
+    from .video.index import check_container
+
+    path = Path(path)
+    try:
+        check_container(path)
+        with av.open(str(path)) as c:
+            if not c.streams.video:
+                return f"{path.name}: no video stream", None, 0
+            s = c.streams.video[0]
+            size = (int(s.codec_context.width), int(s.codec_context.height))
+            if min(size) <= 0:
+                return f"{path.name}: video stream has no frame size", None, 0
+            return None, size, int(s.frames or 0)
+    except FormatError as exc:
+        return f"{path.name}: {str(exc).split(': ', 1)[-1]}", None, 0
+    except (av.FFmpegError, OSError, ValueError, UnicodeDecodeError) as exc:
+        return f"{path.name}: not a readable video ({' '.join(str(exc).split())[:120]})", None, 0
+
+
+def _probe_videos(seq: Sequence) -> list:
+    """:func:`check_video` of each camera's video ((None, None, 0) where there is none)."""
+    return [check_video(p) if p is not None and Path(p).exists() else (None, None, 0)
+            for p in seq.video_paths]
+
+
+def check_videos(seq: Sequence, probes=None) -> list[str]:
+    """Problems of the sequence's videos: unreadable, truncated, or shorter than the tables."""
+    problems = []
+    probes = _probe_videos(seq) if probes is None else probes
+    for ci, (path, (problem, _, frames)) in enumerate(zip(seq.video_paths, probes)):
+        if problem:
+            problems.append(problem)
+            continue
+        rows = seq.frame_counts[ci] if ci < len(seq.frame_counts) else 0
+        if frames and rows > frames:
+            problems.append(f"{Path(path).name}: {frames} frames, but the Keypoint2D table has "
+                            f"{rows} rows")
+    return problems
+
+
+def check_image_sizes(seq: Sequence, probes=None) -> list[str]:
+    """Videos whose resolution differs from the size their calibration was made for.
+
+    The calibration's size is pop3d's sidecar ``image_size`` where present; in any case
+    the principal point must lie near the image centre (it does not when K belongs to
+    another resolution: keypoints would be drawn in the wrong frame).
+    """
+    from .io.calibration import read_sidecar
+
+    problems = []
+    try:
+        sizes = (read_sidecar(seq.path).get("image_size") or {}) if seq.path else {}
+    except Exception:  # noqa: BLE001 - the reader reports a broken sidecar
+        sizes = {}
+    probes = _probe_videos(seq) if probes is None else probes
+    for cam, (_, video, _) in zip(seq.cameras, probes):
+        if video is None:
+            continue
+        want = sizes.get(cam.name) if isinstance(sizes, dict) else None
+        if isinstance(want, list) and len(want) == 2 and tuple(want) != video:
+            problems.append(f"{cam.name}: video is {video[0]}x{video[1]} px but the calibration is "
+                            f"for {want[0]}x{want[1]} px (rescale the calibration or the video)")
+            continue
+        cx, cy = cam.K[0, 2], cam.K[1, 2]
+        if abs(cx - video[0] / 2) > 0.2 * video[0] or abs(cy - video[1] / 2) > 0.2 * video[1]:
+            problems.append(f"{cam.name}: principal point ({cx:.0f}, {cy:.0f}) px is far from the "
+                            f"centre of the {video[0]}x{video[1]} video: the calibration is "
+                            "probably for another resolution")
+    return problems
+
+
+def check_table_rows(seq: Sequence) -> list[str]:
+    """Annotation tables of every camera that hold fewer rows than the sequence has frames.
+
+    The reader reads one camera's Keypoint3D (3D is stored once); this counts the rows
+    of the others' too, without parsing them.
+    """
+    from .io.layout import sequence_files
+
+    problems = []
+    if seq.path is None:
+        return problems
+    for ci, cam in enumerate(seq.cameras):
+        f = sequence_files(seq.path, seq.name, cam.name)
+        for key in ("keypoint3d", "bbox"):
+            if not f[key].exists():
+                continue
+            rows = count_rows(f[key])
+            if rows < seq.n_frames:
+                what = "header only, no rows" if rows == 0 else f"{rows} rows"
+                msg = f"{f[key].name}: {what} for {seq.n_frames} video frames"
+                if not any(p.startswith(msg) for p in seq.problems):
+                    problems.append(msg)
+    return problems
+
+
+def count_rows(path) -> int:
+    """Data lines of a CSV (lines after the header, a last line without ``\\n`` counted)."""
+    n, last = 0, b"\n"
+    with Path(path).open("rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            n += chunk.count(b"\n")
+            last = chunk[-1:]
+    if last != b"\n":
+        n += 1
+    return max(n - 1, 0)
+
+
 def check_sequence(seq: Sequence) -> list[str]:
     """Problems found in a sequence beyond those the reader already reported."""
-    problems: list[str] = []
+    probes = _probe_videos(seq)
+    problems: list[str] = (check_videos(seq, probes) + check_image_sizes(seq, probes)
+                           + check_table_rows(seq))
     for cam in seq.cameras:
         c = cam.center
         if not (0 < c[2] < 10000):

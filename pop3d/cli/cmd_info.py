@@ -64,6 +64,7 @@ def _sequence_summary(seq) -> dict:
 
 def _quick_summary(seq_dir: Path) -> dict:
     """Metadata, cameras, calibration and frame counts of a sequence without parsing its tables."""
+    from ..checks import check_video, count_rows
     from ..io.dataset import camera_names
     from ..io.layout import sequence_files
     from ..io.metadata import metadata_row_for
@@ -76,18 +77,19 @@ def _quick_summary(seq_dir: Path) -> dict:
                    if not f[k].exists()]
         if missing:
             problems.append(f"{cam}: missing {', '.join(missing)}")
-        rows = _count_rows(f["keypoint2d"]) if f["keypoint2d"].exists() else 0
+        rows = count_rows(f["keypoint2d"]) if f["keypoint2d"].exists() else 0
+        for key in ("keypoint3d", "bbox"):
+            if f[key].exists() and (n := count_rows(f[key])) < rows:
+                problems.append(f"{f[key].name}: {n} rows, Keypoint2D has {rows}")
+        if f["video"].exists():
+            problem, _, _ = check_video(f["video"])
+            if problem:
+                problems.append(problem)
         cams.append({"name": cam, "frames": rows, "video": f["video"].exists()})
     if len({c["frames"] for c in cams}) > 1:
         problems.append("cameras have different frame counts")
     return {"name": seq_dir.name, "path": str(seq_dir), "birds": list(meta.get("Subjects", [])),
             "cameras": cams, "problems": problems, "quick": True}
-
-
-def _count_rows(path: Path) -> int:
-    with path.open("rb") as fh:
-        n = sum(chunk.count(b"\n") for chunk in iter(lambda: fh.read(1 << 20), b""))
-    return max(n - 1, 0)
 
 
 def _print_summary(s: dict) -> None:

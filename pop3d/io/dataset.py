@@ -143,6 +143,10 @@ def _row_positions(table, n_frames, problems) -> np.ndarray:
     if np.unique(rows).size != rows.size:
         raise FormatError(table.path, "duplicate frame numbers", column="frame")
     problems.extend(table.warnings)
+    if rows.size < n_frames:
+        what = "header only, no rows" if rows.size == 0 else f"{rows.size} rows"
+        problems.append(f"{table.path.name}: {what} for {n_frames} video frames "
+                        "(the missing frames are left NaN)")
     return rows
 
 

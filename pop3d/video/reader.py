@@ -85,8 +85,11 @@ class VideoReader:
         self.index = index if index is not None else load_index(self.path, use_cache=use_cache)
         try:
             self._container = av.open(str(self.path))
-        except (av.FFmpegError, OSError) as exc:
+        except (av.FFmpegError, OSError, ValueError, UnicodeDecodeError) as exc:
             raise FormatError(self.path, f"cannot open video: {exc}") from exc
+        if not self._container.streams.video:
+            self._container.close()
+            raise FormatError(self.path, "no video stream")
         self._stream = self._container.streams.video[0]
         cc = self._stream.codec_context
         cc.thread_type = "AUTO"
