@@ -55,12 +55,24 @@ def test_real_ids_stay_valid(tmp_path):
 
 
 def test_bird_from_csv_header_is_checked(tmp_path):
-    seq = small_sequence(n_frames=3, birds=("452_0107", EVIL))
+    seq = small_sequence(n_frames=3)
     d = pop3d.write_sequence(seq, tmp_path / "Sequence7_n02_01072022")  # no metadata: from headers
+    for f in (d / "Annotation").glob("*.csv"):
+        f.write_text(f.read_text().replace("54_0107", EVIL))
     with pytest.raises(FormatError) as e:
         pop3d.read_sequence(d)
     msg = _one_line(e)
     assert "Keypoint2D.csv, line 1" in msg and "bird name '../../../../x/b'" in msg
+
+
+def test_writers_refuse_hostile_names(tmp_path):
+    from pop3d.io.pipeline_files import write_marker_template
+
+    with pytest.raises(FormatError, match="bird name"):
+        pop3d.write_sequence(small_sequence(n_frames=3, birds=("452_0107", EVIL)), tmp_path)
+    with pytest.raises(FormatError, match="bird name"):
+        write_marker_template(tmp_path / "x.mp", EVIL, {"hd1": [0, 0, 0]})
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_bird_from_metadata_is_checked_by_read_sequence(tmp_path):

@@ -200,7 +200,8 @@ def encode_table(frames, values, decimals: int = 6, index: bool = True,
 
 
 def write_table(path, frames, columns, values, float_format: str = "%.6f",
-                index: bool = True, frame_column: str = "frame", encoded: bytes | None = None) -> Path:
+                index: bool = True, frame_column: str = "frame", encoded: bytes | None = None,
+                files=None) -> Path:
     """Write a table in the published layout, atomically.
 
     Header ``,frame,<columns>`` (blank-named pandas index column first, unless
@@ -216,6 +217,8 @@ def write_table(path, frames, columns, values, float_format: str = "%.6f",
         (exact round trips, slower).
     encoded : bytes, optional
         A body from :func:`encode_table` to reuse (identical tables in several files).
+    files : pop3d.atomic.FileSet, optional
+        Stage the file in this set (committed with the others) instead of writing it now.
     """
     frames = np.asarray(frames, dtype=np.int64)
     head = ([""] if index else []) + [frame_column] + list(columns)
@@ -227,7 +230,7 @@ def write_table(path, frames, columns, values, float_format: str = "%.6f",
         fixed = re.fullmatch(r"%\.(\d+)f", float_format)
         encoded = (encode_table(frames, values, int(fixed.group(1)), index) if fixed
                    else _printf_body(frames, values, float_format, index))
-    with atomic_write(path, "wb") as fh:
+    with (files.open(path, "wb") if files is not None else atomic_write(path, "wb")) as fh:
         fh.write((",".join(head) + "\n").encode())
         fh.write(encoded)
     return Path(path)

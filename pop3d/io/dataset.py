@@ -8,6 +8,7 @@ writes a sequence folder (if ``path`` is named like a trial) or a dataset root
 
 from __future__ import annotations
 
+import json
 import re
 from pathlib import Path
 
@@ -16,10 +17,11 @@ import numpy as np
 from ..camera import Camera
 from ..errors import FormatError, Pop3dError
 from ..names import check_name, inside_root
+from ..pickles import dumps_pickle
 from ..sequence import Sequence
 from ..species import Species, default_species
-from .calibration import (DEFAULT_SIZE, read_extrinsics, read_intrinsics, read_sidecar, read_sync,
-                          video_size, write_camera_pickles, write_sidecar, write_sync)
+from .calibration import (DEFAULT_SIZE, SIDECAR, read_extrinsics, read_intrinsics, read_sidecar,
+                          read_sync, video_size)
 from .csvtable import read_table, write_table
 from .layout import (TRIAL_RE, columns_2d, columns_3d, columns_bbox, infer_birds,
                      parse_bbox_columns, parse_point_columns, sequence_files)
@@ -255,7 +257,7 @@ def _sidecar_species(seq_dir) -> Species | None:
     return None
 
 
-def write_sequence(seq: Sequence, path, float_format: str = "%.6f") -> Path:
+def write_sequence(seq: Sequence, path, float_format: str = "%.6f", files=None) -> Path:
     """Write a sequence in the published layout; returns the sequence folder.
 
     Per camera: Intrinsics/Extrinsics/SyncArray pickles and the four Annotation
@@ -263,13 +265,31 @@ def write_sequence(seq: Sequence, path, float_format: str = "%.6f") -> Path:
     to every camera's Keypoint3D file, as published. If ``path`` is not named like
     a trial, it is taken as a dataset root and the metadata row is merged into its
     ``Pop3DMetadata.csv``.
+
+    All files are committed together (:func:`pop3d.atomic.commit_set` rooted at
+    ``path``): a full disk or a read-only folder leaves the previous files as they
+    were, never a mix. Bird and camera names are checked (they become file names).
+
+    Parameters
+    ----------
+    files : pop3d.atomic.FileSet, optional
+        Stage the files in this set (the caller commits it with its own files).
     """
+    from ..atomic import commit_set
+
     path = Path(path)
+    for b in seq.birds:
+        check_name(b, "bird", path)
+    for cam in seq.cameras:
+        check_name(cam.name, "camera", path)
+    if files is None:
+        with commit_set(path) as fs:
+            return write_sequence(seq, path, float_format, fs)
     if TRIAL_RE.match(path.name):
         seq_dir = path
     else:
-        seq_dir = path / ("Pigeon%02d" % len(seq.birds)) / seq.name
-        _merge_metadata(path, seq)
+        seq_dir = inside_root(path, "Pigeon%02d" % len(seq.birds), check_name(seq.name, "sequence"))
+        _merge_metadata(path, seq, files)
     trial = seq_dir.name
     F = seq.n_frames
     frames = np.arange(F)
@@ -278,19 +298,25 @@ def write_sequence(seq: Sequence, path, float_format: str = "%.6f") -> Path:
     v3 = seq.points3d.reshape(F, -1)
     for ci, cam in enumerate(seq.cameras):
         f = sequence_files(seq_dir, trial, cam.name)
-        write_camera_pickles(cam, f["intrinsics"], f["extrinsics"])
+        files.write_bytes(f["intrinsics"], dumps_pickle((cam.K.copy(), cam.dist.reshape(1, -1).copy())))
+        files.write_bytes(f["extrinsics"], dumps_pickle((cam.rvec.reshape(3, 1).copy(),
+                                                         cam.tvec.reshape(3, 1).copy())))
         if seq.sync and seq.sync[ci] is not None:
-            write_sync(seq.sync[ci], f["sync"])
-        write_table(f["keypoint2d"], frames, c2, seq.points2d[ci].reshape(F, -1), float_format)
+            files.write_bytes(f["sync"], dumps_pickle(seq.sync[ci].to_arrays()))
+        write_table(f["keypoint2d"], frames, c2, seq.points2d[ci].reshape(F, -1), float_format,
+                    files=files)
         filt = seq.points2d_filtered if seq.points2d_filtered is not None else seq.points2d
-        write_table(f["keypoint2d_filtered"], frames, c2, filt[ci].reshape(F, -1), float_format)
-        write_table(f["keypoint3d"], frames, c3, v3, float_format)
-        write_table(f["bbox"], frames, cb, seq.bbox[ci].reshape(F, -1), float_format)
-    write_sidecar(seq_dir, {"image_size": {c.name: list(c.size) for c in seq.cameras}})
+        write_table(f["keypoint2d_filtered"], frames, c2, filt[ci].reshape(F, -1), float_format,
+                    files=files)
+        write_table(f["keypoint3d"], frames, c3, v3, float_format, files=files)
+        write_table(f["bbox"], frames, cb, seq.bbox[ci].reshape(F, -1), float_format, files=files)
+    side = read_sidecar(seq_dir)
+    side.update({"image_size": {c.name: list(c.size) for c in seq.cameras}})
+    files.write_text(seq_dir.joinpath(*SIDECAR), json.dumps(side, indent=2) + "\n")
     return seq_dir
 
 
-def _merge_metadata(root: Path, seq: Sequence) -> None:
+def _merge_metadata(root: Path, seq: Sequence, files) -> None:
     meta = root / METADATA_NAME
     rows = read_metadata(meta) if meta.exists() else []
     m = TRIAL_RE.match(seq.name)
@@ -302,4 +328,4 @@ def _merge_metadata(root: Path, seq: Sequence) -> None:
            "IndividualNum": str(len(seq.birds)), "Date": m["date"], "Subjects": list(seq.birds)}
     rows = [r for r in rows if r["Sequence"] != row["Sequence"]] + [row]
     rows.sort(key=lambda r: int(r["Sequence"]))
-    write_metadata(meta, rows)
+    write_metadata(meta, rows, files)

@@ -89,8 +89,11 @@ def _metadata_row(path: Path, row: dict, i: int) -> dict | None:
     return rec
 
 
-def write_metadata(path, rows) -> Path:
-    """Write rows (dicts; ``Subjects`` a list or ``;``-string) with the published header."""
+def write_metadata(path, rows, files=None) -> Path:
+    """Write rows (dicts; ``Subjects`` a list or ``;``-string) with the published header.
+
+    With ``files`` (a :class:`pop3d.atomic.FileSet`) the file is staged in that set.
+    """
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(METADATA_HEADER)
@@ -99,6 +102,8 @@ def write_metadata(path, rows) -> Path:
         subj = ";".join(subj) if not isinstance(subj, str) else subj
         w.writerow([r.get("Sequence", ""), r.get("ViconTrial", ""), r.get("SonyVideoName", ""),
                     r.get("IndividualNum", len(subj.split(";"))), r.get("Date", ""), subj])
+    if files is not None:
+        return files.write_text(path, buf.getvalue())
     return write_text(path, buf.getvalue())
 
 

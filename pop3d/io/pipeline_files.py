@@ -75,11 +75,24 @@ def read_raw_tracking(path, rate: float = 100.0) -> MocapData:
     return MocapData(labels, pts, tab.frames, rate, str(path))
 
 
-def write_raw_tracking(path, mocap: MocapData) -> Path:
-    """Write ``Raw3DTrackingData.csv`` (``Frame`` first, no index column)."""
+def write_raw_tracking(path, mocap: MocapData, files=None) -> Path:
+    """Write ``Raw3DTrackingData.csv`` (``Frame`` first, no index column).
+
+    With ``files`` (a :class:`pop3d.atomic.FileSet`) the file is staged in that set
+    and appears together with the set's other files.
+    """
+    for lab in mocap.labels:
+        check_name(lab, "mo-cap label", path)
     cols = [f"{lab}_{c}" for lab in mocap.labels for c in "xyz"]
     return write_table(path, mocap.frames, cols, mocap.points.reshape(mocap.n_frames, -1),
-                       "%.4f", index=False, frame_column="Frame")
+                       "%.4f", index=False, frame_column="Frame", files=files)
+
+
+def _write_lines(path, lines: list[str], files) -> Path:
+    text = "\n".join(lines) + "\n"
+    if files is not None:
+        return files.write_text(path, text)
+    return write_text(path, text)
 
 
 _LINE = re.compile(r"^\s*([^=\s]+)\s*=\s*(.+?)\s*$")
@@ -157,11 +170,15 @@ def _number(path: Path, text: str, line: int) -> float:
     return value
 
 
-def write_marker_template(path, bird: str, markers: dict) -> Path:
-    """Write a ``.mp`` template: ``<bird>_<marker>_<c>=value`` lines, body frame mm."""
+def write_marker_template(path, bird: str, markers: dict, files=None) -> Path:
+    """Write a ``.mp`` template: ``<bird>_<marker>_<c>=value`` lines, body frame mm.
+
+    ``bird`` must be a safe name (it names the file); ``files`` stages it in a FileSet.
+    """
+    check_name(bird, "bird", path)
     lines = [f"{bird}_{name}_{c}={float(v)!r}" for name, xyz in markers.items()
              for c, v in zip("xyz", np.asarray(xyz, dtype=float))]
-    return write_text(path, "\n".join(lines) + "\n")
+    return _write_lines(path, lines, files)
 
 
 def read_custom_features(path, bird: str | None = None) -> dict[str, np.ndarray]:
@@ -199,8 +216,12 @@ def read_custom_features(path, bird: str | None = None) -> dict[str, np.ndarray]
     return out
 
 
-def write_custom_features(path, bird: str, keypoints: dict) -> Path:
-    """Write a keypoint template in the reference format (``<bird>_<kp>=x,y,z``)."""
+def write_custom_features(path, bird: str, keypoints: dict, files=None) -> Path:
+    """Write a keypoint template in the reference format (``<bird>_<kp>=x,y,z``).
+
+    ``bird`` must be a safe name (it names the file); ``files`` stages it in a FileSet.
+    """
+    check_name(bird, "bird", path)
     lines = [f"{bird}_{name}=" + ",".join(repr(float(v)) for v in np.asarray(xyz, dtype=float))
              for name, xyz in keypoints.items()]
-    return write_text(path, "\n".join(lines) + "\n")
+    return _write_lines(path, lines, files)

@@ -25,7 +25,7 @@ import av
 import numpy as np
 
 from pop3d.atomic import atomic_write
-from pop3d.errors import FormatError, Pop3dError
+from pop3d.errors import EnvironmentProblem, FormatError, Pop3dError
 
 __all__ = ["VideoIndex", "build_index", "load_index", "sidecar_path", "cache_dir", "check_container"]
 
@@ -321,6 +321,6 @@ def load_index(path: str | Path, use_cache: bool = True, rebuild: bool = False,
         try:
             _write_sidecar(index, target)
             break
-        except OSError:
-            continue  # read-only folder: try the cache folder
+        except (OSError, EnvironmentProblem):
+            continue  # read-only folder or full disk: try the cache folder, else keep it in memory
     return index
