@@ -118,3 +118,22 @@ def test_mutated_files_give_data_or_one_clear_error(seeds, name):
 
     _read(seeds, name, original)  # the seed itself is valid
     check()
+
+
+def test_damaged_video_index_sidecar_is_rebuilt(tmp_path, monkeypatch):
+    import os
+    import random
+
+    from pop3d.fuzzing import random_mutations
+    from pop3d.video.index import load_index, sidecar_path
+    from pop3d.video.testvideo import write_test_video
+
+    monkeypatch.setenv("POP3D_CACHE_DIR", str(tmp_path / "cache"))
+    video = write_test_video(tmp_path / "v.mp4", 6, (64, 48), gop=3)
+    load_index(video)
+    side = sidecar_path(video)
+    original = side.read_bytes()
+    for k in range(60):
+        side.write_bytes(mutate(original, random_mutations(random.Random(k))))
+        os.utime(side)
+        assert load_index(video).n_frames == 6

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import zipfile
 from dataclasses import dataclass
 from functools import cached_property
 from fractions import Fraction
@@ -283,8 +284,8 @@ def _read_sidecar(target: Path, video: Path) -> VideoIndex | None:
                                Fraction(*map(int, z["time_base"])), tuple(map(int, z["size"])),
                                Fraction(*map(int, z["fps"])), int(z["file_size"]),
                                int(z["mtime_ns"]), str(z["codec"]))
-    except (OSError, KeyError, ValueError, EOFError):
-        return None
+    except (OSError, KeyError, ValueError, EOFError, TypeError, ZeroDivisionError, zipfile.BadZipFile):
+        return None  # damaged or foreign sidecar: rebuild the index
     return index if index.matches(video) else None
 
 
