@@ -31,6 +31,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections import Counter
 from concurrent.futures import ThreadPoolExecutor
@@ -165,9 +166,9 @@ def worker(name: str, seed_dir: Path, rel: str, start: int, stop: int, timeout: 
 
     limit = int(memory_gib * (1 << 30))
     resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
-    os.environ["POP3D_CACHE_DIR"] = tempfile.mkdtemp(prefix="pop3d-fuzz-cache-")
+    work = Path(tempfile.mkdtemp(prefix=f"work-{name}-", dir=seed_dir))  # removed with the seeds
+    os.environ["POP3D_CACHE_DIR"] = str(work / "cache")
     read = _reader(name)
-    work = Path(tempfile.mkdtemp(prefix=f"pop3d-fuzz-{name}-"))
     if name == "sequence":
         shutil.copytree(seed_dir / "root", work / "root")
         target = work / rel
@@ -199,6 +200,29 @@ def worker(name: str, seed_dir: Path, rel: str, start: int, stop: int, timeout: 
 
 
 # ----- parent: restart workers after crashes, count ----------------------------------------
+def _watch(cmd, silence_s: float):
+    """Run a worker; kill it when it prints nothing for ``silence_s`` (a hang inside C code,
+    where the worker's own alarm cannot fire). Returns (stdout lines, exit code or "hang", stderr)."""
+    err = tempfile.TemporaryFile("w+")  # a pipe could fill up and stall a chatty worker
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, text=True, cwd=REPO)
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(iter(proc.stdout.readline, "")), daemon=True)
+    reader.start()
+    seen, quiet_since = 0, time.monotonic()
+    while proc.poll() is None:
+        time.sleep(0.5)
+        if len(lines) != seen:
+            seen, quiet_since = len(lines), time.monotonic()
+        elif time.monotonic() - quiet_since > silence_s:
+            proc.kill()
+            proc.wait()
+            reader.join(5)
+            return lines, "hang", ""
+    reader.join(10)
+    err.seek(0)
+    return lines, proc.returncode, err.read()[-2000:]
+
+
 def run_importer(name, seed_dir, rel, cases, timeout, memory_gib) -> dict:
     counts, kinds, crashes = Counter(), Counter(), []
     k = -1  # case -1 is the seed itself: it must be valid
@@ -208,9 +232,9 @@ def run_importer(name, seed_dir, rel, cases, timeout, memory_gib) -> dict:
         cmd = [sys.executable, __file__, "--worker", name, "--seed-dir", str(seed_dir), "--rel", rel,
                "--start", str(k), "--stop", str(cases), "--timeout", str(timeout),
                "--memory-gib", str(memory_gib)]
-        proc = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO)
+        lines, returncode, stderr = _watch(cmd, timeout + 30)
         last = k - 1
-        for line in proc.stdout.splitlines():
+        for line in lines:
             try:
                 idx, status, detail = json.loads(line)
             except ValueError:
@@ -226,10 +250,10 @@ def run_importer(name, seed_dir, rel, cases, timeout, memory_gib) -> dict:
             break
         crash_at = last + 1
         if crash_at >= 0:
-            counts["crash"] += 1
-            crashes.append((crash_at, proc.returncode))
+            counts["hang" if returncode == "hang" else "crash"] += 1
+            crashes.append((crash_at, returncode))
         else:
-            seed_status = f"worker died ({proc.returncode}): {proc.stderr.strip()[-200:]}"
+            seed_status = f"worker died ({returncode}): {stderr.strip()[-200:]}"
         k = crash_at + 1
     return {"importer": name, "cases": cases, "seed": seed_status, "counts": dict(counts),
             "kinds": kinds.most_common(3), "crashes": crashes[:5], "s": time.perf_counter() - t0}
