@@ -157,7 +157,8 @@ def _reader(name: str):
 
 
 # ----- worker: run cases start..stop-1 of one importer, one line per case -------------------
-def worker(name: str, seed_dir: Path, rel: str, start: int, stop: int, timeout: int, memory_gib: float):
+def worker(name: str, seed_dir: Path, rel: str, start: int, stop: int, timeout: int, memory_gib: float,
+           first: int = 0):
     import resource
     import signal
 
@@ -180,7 +181,7 @@ def worker(name: str, seed_dir: Path, rel: str, start: int, stop: int, timeout: 
         raise TimeoutError("case took too long")
 
     signal.signal(signal.SIGALRM, alarm)
-    for k in range(start, stop):
+    for k in ([-1] if start < 0 else []) + list(range(max(start, first), stop)):
         ops = random_mutations(random.Random(f"{name}:{k}"))
         target.write_bytes(mutate(original, ops) if k >= 0 else original)
         signal.alarm(timeout)
@@ -223,7 +224,7 @@ def _watch(cmd, silence_s: float):
     return lines, proc.returncode, err.read()[-2000:]
 
 
-def run_importer(name, seed_dir, rel, cases, timeout, memory_gib) -> dict:
+def run_importer(name, seed_dir, rel, cases, timeout, memory_gib, first: int = 0) -> dict:
     counts, kinds, crashes = Counter(), Counter(), []
     k = -1  # case -1 is the seed itself: it must be valid
     seed_status = None
@@ -231,7 +232,7 @@ def run_importer(name, seed_dir, rel, cases, timeout, memory_gib) -> dict:
     while k < cases:
         cmd = [sys.executable, __file__, "--worker", name, "--seed-dir", str(seed_dir), "--rel", rel,
                "--start", str(k), "--stop", str(cases), "--timeout", str(timeout),
-               "--memory-gib", str(memory_gib)]
+               "--memory-gib", str(memory_gib), "--first", str(first)]
         lines, returncode, stderr = _watch(cmd, timeout + 30)
         last = k - 1
         for line in lines:
@@ -248,20 +249,22 @@ def run_importer(name, seed_dir, rel, cases, timeout, memory_gib) -> dict:
                 kinds[re.sub(r"\d+", "#", detail)[:80]] += 1
         if last >= cases - 1:
             break
-        crash_at = last + 1
+        crash_at = -1 if last < -1 else (first if last == -1 else last + 1)
         if crash_at >= 0:
             counts["hang" if returncode == "hang" else "crash"] += 1
             crashes.append((crash_at, returncode))
         else:
             seed_status = f"worker died ({returncode}): {stderr.strip()[-200:]}"
-        k = crash_at + 1
-    return {"importer": name, "cases": cases, "seed": seed_status, "counts": dict(counts),
+        k = max(crash_at + 1, first)
+    return {"importer": name, "cases": cases - first, "seed": seed_status, "counts": dict(counts),
             "kinds": kinds.most_common(3), "crashes": crashes[:5], "s": time.perf_counter() - t0}
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--cases", type=int, default=400, help="cases per importer (default 400)")
+    p.add_argument("--first", type=int, default=0,
+                   help="first case to run (to reproduce one: --first K --cases K+1)")
     p.add_argument("--only", help="comma-separated importers (default: all)")
     p.add_argument("--jobs", type=int, default=2, help="importers fuzzed at once (default 2)")
     p.add_argument("--timeout", type=int, default=20, help="seconds per case before it is a hang")
@@ -274,7 +277,7 @@ def main(argv=None) -> int:
     p.add_argument("--stop", type=int, default=0, help=argparse.SUPPRESS)
     a = p.parse_args(argv)
     if a.worker:
-        worker(a.worker, a.seed_dir, a.rel, a.start, a.stop, a.timeout, a.memory_gib)
+        worker(a.worker, a.seed_dir, a.rel, a.start, a.stop, a.timeout, a.memory_gib, a.first)
         return 0
     seed_dir = Path(tempfile.mkdtemp(prefix="pop3d-fuzz-seeds-"))
     try:
@@ -282,7 +285,7 @@ def main(argv=None) -> int:
         names = a.only.split(",") if a.only else list(seeds)
         with ThreadPoolExecutor(a.jobs) as pool:
             results = list(pool.map(lambda n: run_importer(n, seed_dir, seeds[n], a.cases, a.timeout,
-                                                           a.memory_gib), names))
+                                                           a.memory_gib, a.first), names))
     finally:
         shutil.rmtree(seed_dir, ignore_errors=True)
     head = f"{'importer':16} {'cases':>5} {'valid':>5} {'clear':>5} {'traceback':>9} {'hang':>4} {'crash':>5} {'s':>5}"
@@ -302,7 +305,9 @@ def main(argv=None) -> int:
         for kind, n in r["kinds"]:
             print(f"  {r['importer']}: {n} x {kind}")
         for case, rc in r["crashes"]:
-            print(f"  {r['importer']}: crash at case {case} (exit {rc})")
+            what = "hang" if rc == "hang" else f"crash (exit {rc})"
+            print(f"  {r['importer']}: {what} at case {case}; reproduce: --only {r['importer']} "
+                  f"--first {case} --cases {case + 1}")
     if a.json:
         print(json.dumps(results, default=str))
     return 0
