@@ -8,6 +8,7 @@ writes a sequence folder (if ``path`` is named like a trial) or a dataset root
 
 from __future__ import annotations
 
+import json
 import re
 from pathlib import Path
 
@@ -15,10 +16,12 @@ import numpy as np
 
 from ..camera import Camera
 from ..errors import FormatError, Pop3dError
+from ..names import check_name, inside_root
+from ..pickles import dumps_pickle
 from ..sequence import Sequence
 from ..species import Species, default_species
-from .calibration import (DEFAULT_SIZE, read_extrinsics, read_intrinsics, read_sidecar, read_sync,
-                          video_size, write_camera_pickles, write_sidecar, write_sync)
+from .calibration import (DEFAULT_SIZE, SIDECAR, read_extrinsics, read_intrinsics, read_sidecar,
+                          read_sync, video_size)
 from .csvtable import read_table, write_table
 from .layout import (TRIAL_RE, columns_2d, columns_3d, columns_bbox, infer_birds,
                      parse_bbox_columns, parse_point_columns, sequence_files)
@@ -57,7 +60,7 @@ def camera_names(seq_dir, trial: str) -> list[str]:
         for p in (d / sub).glob(f"{trial}-Cam*"):
             m = pat.match(p.name)
             if m:
-                names.add(m.group(1))
+                names.add(check_name(m.group(1), "camera", p))
     return sorted(names, key=lambda n: int(n[3:]))
 
 
@@ -103,6 +106,36 @@ def _fill_points(table, birds, points, coords, n_frames, problems) -> np.ndarray
     return out
 
 
+#: A table may skip frames (dropped rows are reported), but its largest frame number
+#: must stay within this many times its row count (plus :data:`_FRAME_SLACK`): an
+#: absurd ``frame 99999999`` must not make the reader allocate hundreds of GiB.
+_FRAME_SPREAD = 2
+_FRAME_SLACK = 1000
+
+
+def _frame_count(tables) -> int:
+    """F, the video frames the sequence's 2D tables span (largest frame number + 1).
+
+    Raises
+    ------
+    FormatError
+        When a table's frame numbers reach far beyond its rows (naming file and line).
+    """
+    n = 0
+    for t in tables:
+        if not len(t.frames):
+            continue
+        top = int(t.frames.max())
+        limit = _FRAME_SPREAD * len(t.frames) + _FRAME_SLACK
+        if top >= limit:
+            row = int(np.argmax(t.frames))
+            raise FormatError(t.path, f"frame {top} is far beyond the {len(t.frames)} rows of the "
+                                      f"table (at most {limit - 1} accepted)", line=row + 2,
+                              column="frame")
+        n = max(n, top + 1)
+    return n
+
+
 def _row_positions(table, n_frames, problems) -> np.ndarray:
     rows = table.frames
     bad = (rows < 0) | (rows >= n_frames)
@@ -112,6 +145,10 @@ def _row_positions(table, n_frames, problems) -> np.ndarray:
     if np.unique(rows).size != rows.size:
         raise FormatError(table.path, "duplicate frame numbers", column="frame")
     problems.extend(table.warnings)
+    if rows.size < n_frames:
+        what = "header only, no rows" if rows.size == 0 else f"{rows.size} rows"
+        problems.append(f"{table.path.name}: {what} for {n_frames} video frames "
+                        "(the missing frames are left NaN)")
     return rows
 
 
@@ -154,6 +191,7 @@ def read_sequence(path, species: Species | None = None) -> Sequence:
         species = _sidecar_species(seq_dir) or default_species()
     points = species.point_names
     meta = metadata_row_for(seq_dir) or {}
+    check_name(trial, "sequence", seq_dir)
     if not TRIAL_RE.match(trial):
         problems.append(f"folder name {trial!r} is not SequenceS_nNN_DDMMYYYY")
     cams = camera_names(seq_dir, trial)
@@ -165,10 +203,13 @@ def read_sequence(path, species: Species | None = None) -> Sequence:
     if not birds:
         cols = next(iter(tables2d.values())).columns if tables2d else []
         birds = infer_birds(cols, points, "xy")
+        where = next(iter(tables2d.values())).path if tables2d else seq_dir
+        for b in birds:
+            check_name(b, "bird", where, line=1)
         problems.append("no metadata row: bird IDs taken from the CSV columns")
     cameras, syncs = zip(*(_read_camera(seq_dir, trial, c, problems) for c in cams))
     counts = [len(tables2d[c].frames) if c in tables2d else 0 for c in cams]
-    n_frames = max([int(t.frames.max()) + 1 for t in tables2d.values() if len(t.frames)] + [0])
+    n_frames = _frame_count(tables2d.values())
     if len(set(counts)) > 1:
         problems.append(f"cameras have different frame counts {dict(zip(cams, counts))}; "
                         "shorter ones are padded with NaN")
@@ -206,14 +247,17 @@ def _sidecar_species(seq_dir) -> Species | None:
     from ..species import read_species
 
     side = read_sidecar(seq_dir)
-    sp = side.get("species_file")
+    sp = side.get("species_file") if isinstance(side, dict) else None
     if sp:
-        p = Path(seq_dir) / "POP3DAP_Data" / sp
-        return read_species(p)
+        if not isinstance(sp, str):
+            raise FormatError(Path(seq_dir).joinpath("POP3DAP_Data", "pop3d_sequence.json"),
+                              f"species_file must be text, got {type(sp).__name__}",
+                              column="species_file")
+        return read_species(inside_root(Path(seq_dir) / "POP3DAP_Data", sp))
     return None
 
 
-def write_sequence(seq: Sequence, path, float_format: str = "%.6f") -> Path:
+def write_sequence(seq: Sequence, path, float_format: str = "%.6f", files=None) -> Path:
     """Write a sequence in the published layout; returns the sequence folder.
 
     Per camera: Intrinsics/Extrinsics/SyncArray pickles and the four Annotation
@@ -221,13 +265,31 @@ def write_sequence(seq: Sequence, path, float_format: str = "%.6f") -> Path:
     to every camera's Keypoint3D file, as published. If ``path`` is not named like
     a trial, it is taken as a dataset root and the metadata row is merged into its
     ``Pop3DMetadata.csv``.
+
+    All files are committed together (:func:`pop3d.atomic.commit_set` rooted at
+    ``path``): a full disk or a read-only folder leaves the previous files as they
+    were, never a mix. Bird and camera names are checked (they become file names).
+
+    Parameters
+    ----------
+    files : pop3d.atomic.FileSet, optional
+        Stage the files in this set (the caller commits it with its own files).
     """
+    from ..atomic import commit_set
+
     path = Path(path)
+    for b in seq.birds:
+        check_name(b, "bird", path)
+    for cam in seq.cameras:
+        check_name(cam.name, "camera", path)
+    if files is None:
+        with commit_set(path) as fs:
+            return write_sequence(seq, path, float_format, fs)
     if TRIAL_RE.match(path.name):
         seq_dir = path
     else:
-        seq_dir = path / ("Pigeon%02d" % len(seq.birds)) / seq.name
-        _merge_metadata(path, seq)
+        seq_dir = inside_root(path, "Pigeon%02d" % len(seq.birds), check_name(seq.name, "sequence"))
+        _merge_metadata(path, seq, files)
     trial = seq_dir.name
     F = seq.n_frames
     frames = np.arange(F)
@@ -236,19 +298,25 @@ def write_sequence(seq: Sequence, path, float_format: str = "%.6f") -> Path:
     v3 = seq.points3d.reshape(F, -1)
     for ci, cam in enumerate(seq.cameras):
         f = sequence_files(seq_dir, trial, cam.name)
-        write_camera_pickles(cam, f["intrinsics"], f["extrinsics"])
+        files.write_bytes(f["intrinsics"], dumps_pickle((cam.K.copy(), cam.dist.reshape(1, -1).copy())))
+        files.write_bytes(f["extrinsics"], dumps_pickle((cam.rvec.reshape(3, 1).copy(),
+                                                         cam.tvec.reshape(3, 1).copy())))
         if seq.sync and seq.sync[ci] is not None:
-            write_sync(seq.sync[ci], f["sync"])
-        write_table(f["keypoint2d"], frames, c2, seq.points2d[ci].reshape(F, -1), float_format)
+            files.write_bytes(f["sync"], dumps_pickle(seq.sync[ci].to_arrays()))
+        write_table(f["keypoint2d"], frames, c2, seq.points2d[ci].reshape(F, -1), float_format,
+                    files=files)
         filt = seq.points2d_filtered if seq.points2d_filtered is not None else seq.points2d
-        write_table(f["keypoint2d_filtered"], frames, c2, filt[ci].reshape(F, -1), float_format)
-        write_table(f["keypoint3d"], frames, c3, v3, float_format)
-        write_table(f["bbox"], frames, cb, seq.bbox[ci].reshape(F, -1), float_format)
-    write_sidecar(seq_dir, {"image_size": {c.name: list(c.size) for c in seq.cameras}})
+        write_table(f["keypoint2d_filtered"], frames, c2, filt[ci].reshape(F, -1), float_format,
+                    files=files)
+        write_table(f["keypoint3d"], frames, c3, v3, float_format, files=files)
+        write_table(f["bbox"], frames, cb, seq.bbox[ci].reshape(F, -1), float_format, files=files)
+    side = read_sidecar(seq_dir)
+    side.update({"image_size": {c.name: list(c.size) for c in seq.cameras}})
+    files.write_text(seq_dir.joinpath(*SIDECAR), json.dumps(side, indent=2) + "\n")
     return seq_dir
 
 
-def _merge_metadata(root: Path, seq: Sequence) -> None:
+def _merge_metadata(root: Path, seq: Sequence, files) -> None:
     meta = root / METADATA_NAME
     rows = read_metadata(meta) if meta.exists() else []
     m = TRIAL_RE.match(seq.name)
@@ -260,4 +328,4 @@ def _merge_metadata(root: Path, seq: Sequence) -> None:
            "IndividualNum": str(len(seq.birds)), "Date": m["date"], "Subjects": list(seq.birds)}
     rows = [r for r in rows if r["Sequence"] != row["Sequence"]] + [row]
     rows.sort(key=lambda r: int(r["Sequence"]))
-    write_metadata(meta, rows)
+    write_metadata(meta, rows, files)
