@@ -23,7 +23,7 @@ from psygnal import Signal
 from ..atomic import write_text
 from ..errors import FormatError, Pop3dError
 
-__all__ = ["FixStore", "SetFix", "apply_fixes", "read_fixes", "write_fixes", "load_fixes"]
+__all__ = ["FixStore", "SetFix", "apply_fixes", "read_fixes", "write_fixes", "load_fixes", "fixes_text"]
 
 _FIELDS = ["frame", "bird", "keypoint", "x", "y", "z"]
 
@@ -162,34 +162,46 @@ def apply_fixes(points3d, points2d, cameras, keypoint_point_index, store: FixSto
     return p3, p2
 
 
-def write_fixes(path, store: FixStore) -> Path:
-    """Write every fix to ``path`` (``QA/fixes.csv``), atomically, full float precision."""
+def fixes_text(store: FixStore) -> str:
+    """The CSV text of every fix, full float precision."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(_FIELDS)
     for frame, bird, kp, X in store.rows():
         w.writerow([frame, bird, kp, *(repr(float(v)) for v in X)])
-    return write_text(path, buf.getvalue())
+    return buf.getvalue()
 
 
-def read_fixes(path, store: FixStore) -> list[tuple]:
-    """Parse a fixes CSV into (frame, bird, keypoint, (3,) mm) rows; FormatError names file and line."""
+def write_fixes(path, store: FixStore) -> Path:
+    """Write every fix to ``path`` (``QA/fixes.csv``), atomically, full float precision."""
+    return write_text(path, fixes_text(store))
+
+
+def read_fixes(path, store: FixStore, n_frames: int | None = None) -> list[tuple]:
+    """Parse a fixes CSV into (frame, bird, keypoint, (3,) mm) rows; FormatError names file and line.
+
+    A frame outside ``0 .. n_frames-1`` (when given) is refused.
+    """
+    from ..workspace.flags import check_frame
+    from .verdicts import csv_rows
+
     path = Path(path)
     if not path.exists():
         raise FormatError(path, "fixes file not found")
-    rows = list(csv.reader(path.read_text(encoding="utf-8").splitlines()))
-    if not rows:
+    numbered = csv_rows(path)
+    if not numbered:
         return []
-    if [h.strip() for h in rows[0]] != _FIELDS:
+    if [h.strip().lstrip("\ufeff") for h in numbered[0][1]] != _FIELDS:
         raise FormatError(path, f"header must be {','.join(_FIELDS)}", line=1)
     out = []
-    for i, row in enumerate(rows[1:], start=2):
+    for i, row in numbered[1:]:
         if not any(v.strip() for v in row):
             continue
         if len(row) != len(_FIELDS):
             raise FormatError(path, f"expected {len(_FIELDS)} fields, got {len(row)}", line=i)
+        frame = check_frame(path, row[0], i, n_frames)
         try:
-            key = store.check(int(row[0]), row[1].strip(), row[2].strip())
+            key = store.check(frame, row[1].strip(), row[2].strip())
             X = np.array([float(v) for v in row[3:]])
             if not np.isfinite(X).all():
                 raise Pop3dError(f"point {X.tolist()} is not finite")
@@ -199,7 +211,7 @@ def read_fixes(path, store: FixStore) -> list[tuple]:
     return out
 
 
-def load_fixes(path, store: FixStore) -> None:
+def load_fixes(path, store: FixStore, n_frames: int | None = None) -> None:
     """Fill ``store`` from a fixes CSV (no undo step: this is the saved state)."""
-    for frame, bird, kp, X in read_fixes(path, store):
+    for frame, bird, kp, X in read_fixes(path, store, n_frames):
         store._pts[(frame, bird, kp)] = X

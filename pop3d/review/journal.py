@@ -1,30 +1,36 @@
 """Write-ahead journal of edits: a kill -9 loses at most the gesture in progress.
 
-Every command is encoded as one JSON line, appended and fsynced **before** it
-is applied; undo and redo are journaled the same way. The journal starts with
-a snapshot of the saved state, so reopening = snapshot + replay of the records.
-A torn last line (the process died while writing it) is ignored.
+Every step of the one undo :class:`~pop3d.state.history.History` is encoded as
+one JSON line, appended and fsynced **before** the History applies it: the
+journal observes the History through its hook (:meth:`History.observe`), so
+there is one push API (``history.push`` / ``undo`` / ``redo`` / ``group``) and
+no second undo stack. The journal starts with a snapshot of the state and the
+fingerprints of the files that state was based on, so reopening = snapshot +
+replay of the records, when those files are unchanged (see
+:meth:`pop3d.review.document.EditDocument.open`).
 
-:class:`JournaledHistory` wraps the shared :class:`~pop3d.state.history.History`:
-the app and tests push, undo and redo through it. The History has no hook that
-announces a push before it is applied, nor a public view of its top command,
-so the wrapper keeps the encoded undo/redo stacks itself; anything pushed on
-the History directly (bypassing the wrapper) is caught by a length check and
-answered with a fresh snapshot (:meth:`JournaledHistory.sync`).
+A torn last line (the process died while writing it) is ignored. A corrupt or
+non-UTF-8 record in the middle is skipped (the records after it are kept), a
+dated copy of the damaged file is kept beside it, and :attr:`Journal.problems`
+says so; the journal is then rewritten from the recovered state, never dropping
+later records.
 
 Records::
 
-    {"op": "snapshot", "state": {...}}          first line
+    {"op": "snapshot", "state": {...}, "based_on": {name: fingerprint}, "saved": bool}   first line
     {"op": "push", "cmd": {...}}                a command, before it is applied
     {"op": "undo", "cmd": {...}} / "redo"       the command undone / redone
     {"op": "gbegin", "text": "..."}, {"op": "gpush", "cmd": {...}}, {"op": "gend"} / {"op": "gabort"}
+    {"op": "seal"}                              end of a gesture (drags merge up to it)
+    {"op": "saved", "files": {name: fingerprint}}   a file was saved (its new fingerprint)
 """
 
 from __future__ import annotations
 
-import contextlib
+import datetime as _dt
 import json
 import os
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -36,7 +42,19 @@ from ..state.history import Group
 from .fixes import SetFix
 from .verdicts import SetVerdict
 
-__all__ = ["Journal", "JournaledHistory", "encode_command", "decode_command"]
+__all__ = ["Journal", "HistoryJournal", "encode_command", "decode_command", "dated_name"]
+
+
+def dated_name(path: Path, what: str) -> Path:
+    """``<stem>.<what>-<UTC date-time>.jsonl`` beside ``path`` (unique)."""
+    stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%d-%H%M%S")
+    base = path.name.removesuffix(".jsonl")
+    out = path.with_name(f"{base}.{what}-{stamp}.jsonl")
+    n = 1
+    while out.exists():
+        n += 1
+        out = path.with_name(f"{base}.{what}-{stamp}-{n}.jsonl")
+    return out
 
 
 class Journal:
@@ -45,12 +63,18 @@ class Journal:
     Parameters
     ----------
     path : str or Path, e.g. ``<workspace>/autosave/<trial>.journal.jsonl``
+
+    Attributes
+    ----------
+    problems : list of str, records that could not be used (one line each)
+    damaged_copy : Path or None, the copy kept of a damaged journal
     """
 
     def __init__(self, path):
         self.path = Path(path)
         self._fh = None
         self.problems: list[str] = []
+        self.damaged_copy: Path | None = None
 
     def append(self, record: dict) -> None:
         """Write one record and fsync it (the edit is durable when this returns)."""
@@ -61,28 +85,51 @@ class Journal:
         self._fh.flush()
         os.fsync(self._fh.fileno())
 
-    def reset(self, state: dict) -> None:
-        """Replace the journal by one snapshot record, atomically."""
+    def reset(self, state: dict, based_on: dict | None = None, saved: bool = False) -> None:
+        """Replace the journal by one snapshot record, atomically.
+
+        ``based_on``: {name: fingerprint dict} of the files the state was read from or
+        saved to; ``saved``: the state equals those files (nothing unsaved).
+        """
         self.close()
-        write_text(self.path, json.dumps({"op": "snapshot", "state": state}, separators=(",", ":")) + "\n")
+        rec = {"op": "snapshot", "state": state, "based_on": based_on or {}, "saved": bool(saved)}
+        write_text(self.path, json.dumps(rec, separators=(",", ":")) + "\n")
 
     def records(self) -> list[dict]:
-        """Every complete record; a torn or corrupt tail is dropped (and noted in :attr:`problems`)."""
+        """Every usable record; damaged ones are skipped and noted (see the module docstring)."""
         if not self.path.exists():
             return []
-        out = []
-        lines = self.path.read_text(encoding="utf-8").split("\n")
-        for i, line in enumerate(lines, start=1):
-            if not line.strip():
+        lines = self.path.read_bytes().split(b"\n")
+        last = max((i for i, ln in enumerate(lines) if ln.strip()), default=-1)
+        out, damaged = [], False
+        for i, raw in enumerate(lines):
+            if not raw.strip():
                 continue
             try:
-                out.append(json.loads(line))
-            except ValueError:
-                last = all(not rest.strip() for rest in lines[i:])
-                self.problems.append(f"{self.path}, line {i}: {'torn last record' if last else 'corrupt record'}"
-                                     " ignored (with everything after it)")
-                break
+                rec = json.loads(raw.decode("utf-8"))
+                if not isinstance(rec, dict):
+                    raise ValueError("not a record")
+                out.append(rec)
+            except ValueError as exc:  # UnicodeDecodeError is a ValueError
+                kind = "not UTF-8" if isinstance(exc, UnicodeDecodeError) else "corrupt"
+                if i == last and kind == "corrupt":
+                    self.problems.append(f"{self.path}, line {i + 1}: torn last record ignored")
+                    continue
+                damaged = True
+                self.problems.append(f"{self.path}, line {i + 1}: {kind} record skipped "
+                                     "(the records after it are kept)")
+        if damaged:
+            self.damaged_copy = dated_name(self.path, "damaged")
+            shutil.copy2(self.path, self.damaged_copy)
+            self.problems.append(f"{self.path}: a copy of the damaged journal is kept as {self.damaged_copy}")
         return out
+
+    def set_aside(self) -> Path:
+        """Move the journal to a dated copy beside it (``<T>.journal.set-aside-<date>.jsonl``)."""
+        self.close()
+        dest = dated_name(self.path, "set-aside")
+        os.replace(self.path, dest)
+        return dest
 
     def close(self) -> None:
         """Close the file handle (appending reopens it)."""
@@ -152,104 +199,68 @@ def decode_command(rec: dict, stores: dict):
     return cmd
 
 
-# ----- the wrapper -------------------------------------------------------------------
-class JournaledHistory:
-    """Push, undo and redo on a History, journaling each step before applying it.
+# ----- the observer -----------------------------------------------------------------
+class HistoryJournal:
+    """Journals every step of a History before the History applies it (an observer of its hook).
 
     Parameters
     ----------
     history : pop3d.state.history.History
     journal : Journal
     stores : dict, see :func:`decode_command`
-    snapshot : callable () -> dict, the current state (for :meth:`sync`)
+    snapshot : callable () -> None
+        Rewrites the journal as a snapshot of the current state; called after a step
+        whose command cannot be encoded (a command of another kind pushed on the History).
     """
 
     def __init__(self, history, journal: Journal, stores: dict, snapshot):
         self.history, self.journal, self.stores = history, journal, stores
         self._snapshot = snapshot
-        self._undo: list[dict] = []
-        self._redo: list[dict] = []
-        self._group: list | None = None
+        self._opaque = False
         self.replaying = False
+        history.observe(self)
+
+    def detach(self) -> None:
+        """Stop journaling this History."""
+        self.history.unobserve(self)
 
     def _log(self, record: dict) -> None:
         if not self.replaying:
             self.journal.append(record)
 
-    def sync(self) -> None:
-        """If the History was changed behind the journal's back, snapshot the current state."""
-        if len(self.history) != len(self._undo) and self._group is None:
-            self.journal.reset(self._snapshot())
-            self._undo = [None] * len(self.history)  # not replayable, but counted
-            self._redo = []
-
-    def push(self, cmd) -> None:
-        """Journal ``cmd`` then push it (apply)."""
-        self.sync()
-        enc = encode_command(cmd)
-        if self._group is not None:
-            self._log({"op": "gpush", "cmd": enc})
-            self.history.push(cmd)
-            self._group.append(enc)
-            return
-        self._log({"op": "push", "cmd": enc})
-        self.history.push(cmd)
-        self._undo.append(enc)
-        self._redo.clear()
-
-    @contextlib.contextmanager
-    def group(self, text: str):
-        """One undo step for every push in the block (journaled as a unit; rolled back on error)."""
-        if self._group is not None:
-            yield
-            return
-        self.sync()
-        self._log({"op": "gbegin", "text": text})
-        self._group = []
+    def _encode(self, cmd):
         try:
-            with self.history.group(text):
-                yield
-        except BaseException:
-            self._group = None
+            return encode_command(cmd)
+        except Pop3dError:
+            self._opaque = True
+            return None
+
+    def __call__(self, stage: str, event: str, payload=None) -> None:
+        if self.replaying:
+            return
+        if stage == "after":
+            if self._opaque and not self.history.in_group:
+                self._opaque = False
+                self._snapshot()
+            return
+        if event in ("push", "undo", "redo"):
+            enc = self._encode(payload)
+            if enc is not None:
+                op = "gpush" if event == "push" and self.history.in_group else event
+                self._log({"op": op, "cmd": enc})
+        elif event == "group_begin":
+            self._log({"op": "gbegin", "text": payload})
+        elif event == "group_end":
+            self._log({"op": "gend"})
+        elif event == "group_abort":
             self._log({"op": "gabort"})
-            raise
-        cmds, self._group = self._group, None
-        self._log({"op": "gend"})
-        if cmds:
-            self._undo.append({"type": "Group", "text": text, "commands": cmds})
-            self._redo.clear()
-
-    def undo(self) -> bool:
-        """Journal then undo one step; False when there is nothing to undo."""
-        self.sync()
-        if not self.history.can_undo:
-            return False
-        enc = self._undo.pop() if self._undo else None
-        if enc is not None:
-            self._log({"op": "undo", "cmd": enc})
-        self.history.undo()
-        self._redo.append(enc)
-        if enc is None and not self.replaying:  # a step the journal cannot encode: snapshot after it
-            self.journal.reset(self._snapshot())
-        return True
-
-    def redo(self) -> bool:
-        """Journal then redo one step; False when there is nothing to redo."""
-        self.sync()
-        if not self.history.can_redo:
-            return False
-        enc = self._redo.pop() if self._redo else None
-        if enc is not None:
-            self._log({"op": "redo", "cmd": enc})
-        self.history.redo()
-        self._undo.append(enc)
-        if enc is None and not self.replaying:
-            self.journal.reset(self._snapshot())
-        return True
+        elif event == "seal":
+            self._log({"op": "seal"})
 
     # ----- replay -----------------------------------------------------------------
     def replay(self, records: list[dict]) -> int:
-        """Re-apply journal records after the snapshot; returns how many steps were replayed."""
+        """Re-apply journal records after the snapshot on the History; returns the steps replayed."""
+        h = self.history
         self.replaying = True
         n = 0
         try:
@@ -257,22 +268,30 @@ class JournaledHistory:
             text = ""
             for rec in records:
                 op = rec.get("op")
-                if op == "push":
-                    self.push(decode_command(rec["cmd"], self.stores))
-                elif op in ("undo", "redo"):
-                    self._replay_undo_redo(op, rec["cmd"])
-                elif op == "gbegin":
-                    pending, text = [], rec.get("text", "")
-                elif op == "gpush" and pending is not None:
-                    pending.append(rec["cmd"])
-                elif op == "gabort":
-                    pending = None
-                elif op == "gend" and pending is not None:
-                    with self.group(text):
-                        for enc in pending:
-                            self.push(decode_command(enc, self.stores))
-                    pending = None
-                else:
+                try:
+                    if op == "push":
+                        h.push(decode_command(rec["cmd"], self.stores))
+                    elif op in ("undo", "redo"):
+                        self._replay_undo_redo(op, rec["cmd"])
+                    elif op == "gbegin":
+                        pending, text = [], rec.get("text", "")
+                    elif op == "gpush" and pending is not None:
+                        pending.append(rec["cmd"])
+                    elif op == "gabort":
+                        pending = None
+                    elif op == "gend" and pending is not None:
+                        with h.group(text):
+                            for enc in pending:
+                                h.push(decode_command(enc, self.stores))
+                        pending = None
+                    elif op == "seal":
+                        h.seal()
+                        continue
+                    else:
+                        continue
+                except (Pop3dError, KeyError, TypeError, ValueError) as exc:
+                    self.journal.problems.append(f"{self.journal.path}: a {op} record could not be replayed "
+                                                 f"({exc}); skipped")
                     continue
                 n += 1
         finally:
@@ -280,10 +299,18 @@ class JournaledHistory:
         return n
 
     def _replay_undo_redo(self, op: str, enc: dict) -> None:
-        stack = self._undo if op == "undo" else self._redo
-        if stack and stack[-1] == enc:
-            (self.undo if op == "undo" else self.redo)()
+        h = self.history
+        nxt = h.top if op == "undo" else (h._redo[-1] if h.can_redo else None)
+        if nxt is not None and self._same(nxt, enc):
+            (h.undo if op == "undo" else h.redo)()
         elif op == "undo":  # undoing a step from before the snapshot: apply its inverse
             decode_command(enc, self.stores).undo()
         else:
-            self.push(decode_command(enc, self.stores))
+            h.push(decode_command(enc, self.stores))
+
+    @staticmethod
+    def _same(cmd, enc: dict) -> bool:
+        try:
+            return encode_command(cmd) == enc
+        except Pop3dError:
+            return False

@@ -8,7 +8,9 @@ One row per (video frame, bird, body part): ``frame,bird,body_part,verdict,note`
   ``QA/fixes.csv``, :mod:`pop3d.review.fixes`).
 * ``body_part`` is a rigid-body prefix (``hd``, ``bp``), a keypoint name
   (``hd_beak``) or empty for the whole bird.
-* ``note`` is free text (optional column).
+* ``note`` is free text (optional column): any characters, including line breaks,
+  form feeds, ``\u2028`` and quotes, round-trip (written and read with the ``csv``
+  module, never split into lines first).
 
 Every change goes through :class:`SetVerdict` on the shared undo
 :class:`~pop3d.state.history.History`; :attr:`VerdictStore.changed` fires on
@@ -28,7 +30,7 @@ from ..atomic import write_text
 from ..errors import FormatError, Pop3dError
 
 __all__ = ["VERDICTS", "VerdictStore", "SetVerdict", "read_verdicts", "write_verdicts", "load_verdicts",
-           "normalise_verdict"]
+           "normalise_verdict", "verdicts_text"]
 
 #: the verdicts a user can give
 VERDICTS = ("accept", "reject", "fix")
@@ -128,24 +130,46 @@ class SetVerdict:
         self.store._put(self.key, self.old)
 
 
-def write_verdicts(path, store: VerdictStore) -> Path:
-    """Write every verdict to ``path`` (``QA/verdicts.csv``), atomically."""
+def verdicts_text(store: VerdictStore) -> str:
+    """The CSV text of every verdict (quoted as the ``csv`` module does)."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(_FIELDS)
     for row in store.rows():
         w.writerow(row)
-    return write_text(path, buf.getvalue())
+    return buf.getvalue()
 
 
-def _parse_row(path, i: int, get: dict, store: VerdictStore) -> tuple:
+def write_verdicts(path, store: VerdictStore) -> Path:
+    """Write every verdict to ``path`` (``QA/verdicts.csv``), atomically."""
+    return write_text(path, verdicts_text(store))
+
+
+def csv_rows(path) -> list[tuple[int, list[str]]]:
+    """(line number, fields) of every record of a CSV file, read with the ``csv`` module.
+
+    Quoted fields may hold line breaks; the line number is where the record starts.
+    Raises FormatError naming the file for bytes that are not UTF-8.
+    """
+    path = Path(path)
     try:
-        frame = int(get["frame"])
-        if frame < 0:
-            raise ValueError
-    except ValueError:
-        raise FormatError(path, f"frame must be an integer >= 0, got {get['frame']!r}", line=i,
-                          column="frame") from None
+        with open(path, encoding="utf-8", newline="") as fh:
+            reader = csv.reader(fh)
+            out, line = [], 1
+            for row in reader:
+                out.append((line, row))
+                line = reader.line_num + 1
+    except UnicodeDecodeError as exc:
+        raise FormatError(path, f"not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    except csv.Error as exc:
+        raise FormatError(path, f"not a CSV file ({exc})", line=line) from None
+    return out
+
+
+def _parse_row(path, i: int, get: dict, store: VerdictStore, n_frames=None) -> tuple:
+    from ..workspace.flags import check_frame
+
+    frame = check_frame(path, get["frame"], i, n_frames)
     for col, part in (("bird", ""), ("body_part", get["body_part"])):
         try:
             store.check(frame, get["bird"], part)
@@ -158,33 +182,38 @@ def _parse_row(path, i: int, get: dict, store: VerdictStore) -> tuple:
     return frame, get["bird"], get["body_part"], verdict, get.get("note", "")
 
 
-def read_verdicts(path, store: VerdictStore) -> list[tuple]:
+def read_verdicts(path, store: VerdictStore, n_frames: int | None = None) -> list[tuple]:
     """Parse a verdicts CSV into (frame, bird, body_part, verdict, note) rows for ``store``.
 
     Raises :class:`FormatError` naming the file, line and column for a missing
-    column, a bad frame, an unknown bird or body part, or an unknown verdict.
+    column, a bad frame (not an integer, or outside ``0 .. n_frames-1`` when given),
+    an unknown bird or body part, or an unknown verdict. Notes keep every character.
     """
     path = Path(path)
     if not path.exists():
         raise FormatError(path, "verdicts file not found")
-    rows = list(csv.reader(path.read_text(encoding="utf-8").splitlines()))
-    if not rows:
+    numbered = csv_rows(path)
+    if not numbered:
         return []
-    head = [h.strip() for h in rows[0]]
+    rows = [r for _, r in numbered]
+    head = [h.strip().lstrip("\ufeff") for h in rows[0]]
     missing = [c for c in _FIELDS[:4] if c not in head]
     if missing:
         raise FormatError(path, f"missing column(s) {', '.join(missing)} (have {','.join(head)})", line=1)
     pos = {c: head.index(c) for c in _FIELDS if c in head}
     out = []
-    for i, row in enumerate(rows[1:], start=2):
+    for i, row in numbered[1:]:
         if not any(v.strip() for v in row):
             continue
         row = row + [""] * (len(head) - len(row))
-        out.append(_parse_row(path, i, {c: row[j].strip() for c, j in pos.items()}, store))
+        get = {c: row[j].strip() for c, j in pos.items()}
+        if "note" in pos:
+            get["note"] = row[pos["note"]]  # free text: kept exactly
+        out.append(_parse_row(path, i, get, store, n_frames))
     return out
 
 
-def load_verdicts(path, store: VerdictStore) -> None:
+def load_verdicts(path, store: VerdictStore, n_frames: int | None = None) -> None:
     """Fill ``store`` from a verdicts CSV (no undo step: this is the saved state)."""
-    for frame, bird, part, verdict, note in read_verdicts(path, store):
+    for frame, bird, part, verdict, note in read_verdicts(path, store, n_frames):
         store._rows[store.check(frame, bird, part)] = (verdict, note)

@@ -9,6 +9,15 @@ offered to the top's ``merge``; if that returns True it is not stacked.
 
 ``History.changed`` (psygnal) fires after every push, undo, redo, clean-mark
 change or clear, so menus update without polling.
+
+Observers (:meth:`History.observe`) see every step *before* it is applied and
+again after: ``observer(stage, event, payload)`` with ``stage`` ``"before"`` or
+``"after"`` and ``event`` one of ``push`` (payload: the command), ``undo`` /
+``redo`` (the command about to be undone / redone), ``group_begin`` (the text),
+``group_end`` / ``group_abort`` (the Group), ``seal``, ``clear``. The edit
+journal (:mod:`pop3d.review.journal`) is such an observer: it writes each step
+to disk before the History applies it. An observer that raises in ``before``
+stops the step (nothing is applied).
 """
 
 from __future__ import annotations
@@ -72,6 +81,31 @@ class History:
         self._clean_index: int | None = 0
         self._group: Group | None = None
         self._sealed = False
+        self._observers: list = []
+
+    # ----- observers ---------------------------------------------------------
+    def observe(self, observer) -> None:
+        """Call ``observer(stage, event, payload)`` around every step (see the module docstring)."""
+        self._observers.append(observer)
+
+    def unobserve(self, observer) -> None:
+        """Stop calling ``observer``."""
+        if observer in self._observers:
+            self._observers.remove(observer)
+
+    def _notify(self, stage: str, event: str, payload=None) -> None:
+        for obs in list(self._observers):
+            obs(stage, event, payload)
+
+    @property
+    def in_group(self) -> bool:
+        """True inside :meth:`group`."""
+        return self._group is not None
+
+    @property
+    def top(self):
+        """The command the next undo reverts (None when none)."""
+        return self._undo[-1] if self._undo else None
 
     # ----- queries -----------------------------------------------------------
     @property
@@ -108,11 +142,14 @@ class History:
 
         If ``cmd.redo()`` raises, nothing is stacked and the error propagates.
         """
+        self._notify("before", "push", cmd)
         cmd.redo()
         if self._group is not None:
             self._group.commands.append(cmd)
+            self._notify("after", "push", cmd)
             return
         self._stack(cmd)
+        self._notify("after", "push", cmd)
         self.changed.emit()
 
     def _stack(self, cmd) -> None:
@@ -133,6 +170,8 @@ class History:
 
     def seal(self) -> None:
         """End the current gesture: the next push never merges into the top command."""
+        if not self._sealed:
+            self._notify("before", "seal")
         self._sealed = True
 
     @contextlib.contextmanager
@@ -141,27 +180,33 @@ class History:
         if self._group is not None:  # nested: join the outer group
             yield self._group
             return
+        self._notify("before", "group_begin", text)
         self._group = grp = Group(text)
         try:
             yield grp
         except BaseException:
             self._group = None
+            self._notify("before", "group_abort", grp)
             grp.undo()
             raise
+        self._notify("before", "group_end", grp)
         self._group = None
         if grp.commands:
             self._sealed = True
             self._stack(grp)
             self._sealed = True
+            self._notify("after", "group_end", grp)
             self.changed.emit()
 
     def undo(self) -> bool:
         """Undo one step; False when there is nothing to undo."""
         if not self._undo:
             return False
+        self._notify("before", "undo", self._undo[-1])
         cmd = self._undo.pop()
         cmd.undo()
         self._redo.append(cmd)
+        self._notify("after", "undo", cmd)
         self._sealed = True
         self.changed.emit()
         return True
@@ -170,9 +215,11 @@ class History:
         """Redo one step; False when there is nothing to redo."""
         if not self._redo:
             return False
+        self._notify("before", "redo", self._redo[-1])
         cmd = self._redo.pop()
         cmd.redo()
         self._undo.append(cmd)
+        self._notify("after", "redo", cmd)
         self._sealed = True
         self.changed.emit()
         return True
@@ -185,6 +232,7 @@ class History:
 
     def clear(self) -> None:
         """Forget every step (the data stays as it is, and counts as clean)."""
+        self._notify("before", "clear")
         self._undo.clear()
         self._redo.clear()
         self._clean_index = 0

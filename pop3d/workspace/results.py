@@ -1,0 +1,225 @@
+"""The one reader and the one writer of each workspace result (methods of :class:`Workspace`).
+
+Each function takes the workspace first (they are bound as ``Workspace`` methods).
+Readers record the fingerprint of what they read (``ws.reads``); a missing file
+reads as None / False. Frames outside ``0 .. F-1`` are refused naming the file
+(:func:`pop3d.workspace.flags.check_frame`), never dropped.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..atomic import write_text
+from ..errors import FormatError
+from .flags import Flags, flags_text, read_flags_table
+
+__all__ = ["read_annotations", "write_annotations", "read_verdicts", "write_verdicts", "rejected_mask",
+           "read_fixes", "write_fixes", "read_flags", "write_flags", "read_propagation",
+           "read_propagation_arrays", "write_propagation", "read_qa_report", "write_qa_report"]
+
+
+# ----- manual clicks -------------------------------------------------------------------
+def read_annotations(ws, store) -> bool:
+    """Fill an :class:`~pop3d.pipeline.annotations.AnnotationStore` from ``Data/<T>.annotations.csv``.
+
+    Returns False (store unchanged) when there is no such file.
+    """
+    from ..pipeline.annotations import read_annotations as parse
+
+    p = ws.annotations_path
+    ws.note_read(p)
+    if not p.exists():
+        return False
+    parse(p, store).redo()
+    return True
+
+
+def write_annotations(ws, store) -> Path:
+    """Write every click of ``store`` to ``Data/<T>.annotations.csv``, atomically."""
+    from ..pipeline.annotations import write_annotations as write
+
+    return write(ws.path("Data", ws.annotations_path.name), store)
+
+
+# ----- verdicts -------------------------------------------------------------------------
+def read_verdicts(ws, store, n_frames: int | None = None) -> bool:
+    """Fill a :class:`~pop3d.review.verdicts.VerdictStore` from ``QA/verdicts.csv`` (False: no file)."""
+    from ..review.verdicts import load_verdicts
+
+    p = ws.verdicts_path
+    ws.note_read(p)
+    if not p.exists():
+        return False
+    load_verdicts(p, store, n_frames=n_frames)
+    return True
+
+
+def write_verdicts(ws, store) -> Path:
+    """Write every verdict of ``store`` to ``QA/verdicts.csv``, atomically."""
+    from ..review.verdicts import verdicts_text
+
+    return write_text(ws.path("QA", "verdicts.csv"), verdicts_text(store))
+
+
+def rejected_mask(ws, birds, species, n_frames: int):
+    """(F, B, K) bool: keypoints with a ``reject`` verdict, or None without ``QA/verdicts.csv``.
+
+    ``body_part`` is a keypoint, a body prefix (all its keypoints) or empty (every keypoint);
+    verdict synonyms are those of :func:`pop3d.review.verdicts.normalise_verdict`.
+    """
+    from ..review.verdicts import VerdictStore
+
+    kps = list(species.keypoint_names)
+    store = VerdictStore(list(birds), [b.prefix for b in species.bodies] + kps)
+    if not read_verdicts(ws, store, n_frames):
+        return None
+    kb = np.asarray(species.keypoint_body)
+    prefixes = {b.prefix: i for i, b in enumerate(species.bodies)}
+    out = np.zeros((int(n_frames), len(birds), len(kps)), bool)
+    for frame, bird, part, verdict, _ in store.rows():
+        if verdict != "reject":
+            continue
+        if part == "":
+            sel = np.ones(len(kps), bool)
+        elif part in prefixes:
+            sel = kb == prefixes[part]
+        else:
+            sel = np.array([k == part for k in kps])
+        out[frame, list(birds).index(bird)] |= sel
+    return out
+
+
+# ----- fixes ----------------------------------------------------------------------------
+def read_fixes(ws, store, n_frames: int | None = None) -> bool:
+    """Fill a :class:`~pop3d.review.fixes.FixStore` from ``QA/fixes.csv`` (False: no file)."""
+    from ..review.fixes import load_fixes
+
+    p = ws.fixes_path
+    ws.note_read(p)
+    if not p.exists():
+        return False
+    load_fixes(p, store, n_frames=n_frames)
+    return True
+
+
+def write_fixes(ws, store) -> Path:
+    """Write every fix of ``store`` to ``QA/fixes.csv``, atomically."""
+    from ..review.fixes import fixes_text
+
+    return write_text(ws.path("QA", "fixes.csv"), fixes_text(store))
+
+
+# ----- QA flags -------------------------------------------------------------------------
+def read_flags(ws, birds, species, n_frames: int | None = None) -> Flags | None:
+    """The QA flags of ``QA/flags.csv`` (:class:`~pop3d.workspace.flags.Flags`), or None without one."""
+    p = ws.flags_path
+    ws.note_read(p)
+    if not p.exists():
+        return None
+    return read_flags_table(p, birds, species, n_frames)
+
+
+def write_flags(ws, table, files=None) -> Path:
+    """Write a flags table (DataFrame, ``frame,bird,body_part,reason,score``) to ``QA/flags.csv``.
+
+    ``files``: a :class:`pop3d.atomic.FileSet` to stage it in (committed with the set).
+    """
+    p = ws.path("QA", "flags.csv")
+    if files is not None:
+        files.write_text(p, flags_text(table))
+        return p
+    return write_text(p, flags_text(table))
+
+
+# ----- propagation ----------------------------------------------------------------------
+def read_propagation_arrays(ws):
+    """What ``pop3d propagate`` wrote: (Propagation, camera names), or (None, None) without a file."""
+    from ..pipeline.outputs import read_propagation_npz
+
+    p = ws.propagation_path
+    ws.note_read(p)
+    if not p.exists():
+        return None, None
+    return read_propagation_npz(p)
+
+
+def write_propagation(ws, prop, cam_names, provenance: dict | None = None) -> Path:
+    """Write ``Annotation/<T>.propagation.npz`` (see :mod:`pop3d.pipeline.outputs`), atomically."""
+    from ..pipeline.outputs import write_propagation_npz
+
+    return write_propagation_npz(ws.path("Annotation", ws.propagation_path.name), prop, cam_names, provenance)
+
+
+def read_propagation(ws, seq):
+    """pop3d's propagated results laid onto the sequence's frames, birds, points and cameras.
+
+    Returns
+    -------
+    points3d : (F, B, P, 3) float64 world mm, NaN = missing (birds absent from the file too)
+    points2d : (C, F, B, P, 2) float64 px
+    bbox : (C, F, B, 4) float64 px
+    All three None when the workspace has no ``Annotation/<T>.propagation.npz``.
+
+    Raises
+    ------
+    FormatError
+        The file does not read, names a bird, point or camera the sequence lacks
+        (or lacks one of its points or cameras), or has frames outside ``0 .. F-1``.
+    """
+    path = ws.propagation_path
+    try:
+        prop, cams = read_propagation_arrays(ws)
+    except (OSError, ValueError, KeyError) as exc:
+        if isinstance(exc, FormatError):
+            raise
+        raise FormatError(path, f"unreadable propagation results ({exc})") from None
+    if prop is None:
+        return None, None, None
+    F, birds, pts = int(seq.points3d.shape[0]), list(seq.birds), list(seq.point_names)
+    extra = sorted(set(prop.birds) - set(birds))
+    if extra:
+        raise FormatError(path, f"birds {extra} are not in the sequence", column="birds")
+    try:
+        pi = [list(prop.point_names).index(n) for n in pts]
+        ci = [list(cams).index(c.name) for c in seq.cameras]
+    except ValueError as exc:
+        raise FormatError(path, f"does not match the sequence ({exc})", column="point_names/cameras") from None
+    rows = np.asarray(prop.frames, np.int64)
+    bad = (rows < 0) | (rows >= F)
+    if bad.any():
+        raise FormatError(path, f"frame {int(rows[bad][0])} is outside 0..{F - 1} (the sequence's video "
+                          "frames)", column="frames")
+    bi = np.array([birds.index(b) for b in prop.birds], np.int64)
+    C, B, P = len(ci), len(birds), len(pts)
+    p3, p2, box = np.full((F, B, P, 3), np.nan), np.full((C, F, B, P, 2), np.nan), np.full((C, F, B, 4), np.nan)
+    p3[rows[:, None], bi[None]] = prop.points3d[:, :, pi]
+    p2[:, rows[:, None], bi[None]] = prop.points2d[ci][:, :, :, pi]
+    box[:, rows[:, None], bi[None]] = prop.bbox[ci]
+    return p3, p2, box
+
+
+# ----- QA report ------------------------------------------------------------------------
+def read_qa_report(ws) -> dict | None:
+    """``QA/qa_report.json`` as a dict, or None without one."""
+    p = ws.qa_report_path
+    ws.note_read(p)
+    if not p.exists():
+        return None
+    try:
+        return json.loads(p.read_text(encoding="utf-8"))
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise FormatError(p, f"not a JSON report ({exc})") from None
+
+
+def write_qa_report(ws, report: dict, files=None) -> Path:
+    """Write ``QA/qa_report.json`` (``files``: a FileSet to stage it in)."""
+    p = ws.path("QA", "qa_report.json")
+    text = json.dumps(report, indent=2, default=str) + "\n"
+    if files is not None:
+        files.write_text(p, text)
+        return p
+    return write_text(p, text)
