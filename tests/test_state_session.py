@@ -6,6 +6,7 @@ import pytest
 from app_fixtures import fake_sequence, fake_session, make_fake_sequence  # noqa: F401
 from pop3d.errors import FormatError
 from pop3d.state.session import Flags, Session, read_flags_table
+from pop3d.workspace import Workspace
 
 
 def test_lanes_show_flags_and_gaps(fake_session):
@@ -112,9 +113,10 @@ def test_propagation_npz_is_laid_onto_frames_and_birds(tmp_path, fake_sequence):
     box = seq.bbox[:, frames][:, :, order]
     vis = np.isfinite(p2).all(-1)
     prop = Propagation([seq.birds[i] for i in order], list(seq.point_names), frames, p3, p2, vis, box)
-    path = write_propagation_npz(tmp_path / "T.propagation.npz", prop, [c.name for c in seq.cameras])
+    ws = Workspace(root=tmp_path, trial="T")
+    write_propagation_npz(ws.path("Annotation", "T.propagation.npz"), prop, [c.name for c in seq.cameras])
     problems = []
-    a3, a2, abox = _read_propagation(path, seq, problems)
+    a3, a2, abox = _read_propagation(ws, seq, problems)
     assert problems == []
     assert np.isnan(a3[:5]).all() and np.isnan(a3[41:]).all()
     assert np.allclose(a3[5:41], seq.points3d[5:41] + 1.0, equal_nan=True)
@@ -127,8 +129,8 @@ def test_propagation_npz_is_laid_onto_frames_and_birds(tmp_path, fake_sequence):
 def test_propagation_npz_mismatch_is_reported(tmp_path, fake_sequence):
     from pop3d.state.session import _read_propagation
 
-    bad = tmp_path / "T.propagation.npz"
-    bad.write_bytes(b"not an npz")
+    ws = Workspace(root=tmp_path, trial="T")
+    ws.path("Annotation", "T.propagation.npz").write_bytes(b"not an npz")
     problems = []
-    assert _read_propagation(bad, fake_sequence, problems) == (None, None, None)
+    assert _read_propagation(ws, fake_sequence, problems) == (None, None, None)
     assert "unreadable" in problems[0]

@@ -4,13 +4,14 @@ Keypoints come from the sequence's workspace when ``pop3d run`` has written
 propagated results there (the native ``<workspace>/Annotation/<T>.propagation.npz``,
 else ``<workspace>/Annotation/<T>-CamN-Keypoint2D.csv`` and ``-Keypoint3D.csv``,
 the published layout), else from the published ``Annotation/`` files. QA marks
-come from ``<workspace>/QA/flags.csv``
-(a ``frame`` column; every flagged frame is excluded) and
-``<workspace>/QA/verdicts.csv`` (``frame,bird,body_part,verdict``; verdicts
-``reject``/``rejected``/``bad``/``wrong``/``fail`` reject; ``body_part`` is a
-keypoint name, a body prefix such as ``hd``, or empty/``all``). Manual
-corrections in ``<workspace>/QA/fixes.csv`` (:mod:`pop3d.review.fixes`) are laid
-over the keypoints (a ``fix`` verdict is therefore not a rejection).
+come from ``<workspace>/QA/flags.csv`` (every flagged frame is excluded) and
+``<workspace>/QA/verdicts.csv`` (``reject`` and its synonyms, see
+:func:`pop3d.review.verdicts.normalise_verdict`; ``body_part`` is a keypoint name, a
+body prefix such as ``hd``, or empty/``all``). Manual corrections in
+``<workspace>/QA/fixes.csv`` (:mod:`pop3d.review.fixes`) are laid over the keypoints
+(a ``fix`` verdict is therefore not a rejection). Every workspace file is read through
+:class:`pop3d.workspace.Workspace` (one reader each; frames outside the sequence are
+refused naming the file).
 Ground-truth visibility of synthetic sessions is used when the session has it
 (``GroundTruth/visibility.npz`` with a ``visibility`` (C, F, B, K) array: codes 0/1/2,
 or booleans as ``pop3d synth`` writes them, True = seen, False = hidden).
@@ -21,14 +22,13 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
 from ..errors import FormatError, Pop3dError
+from ..workspace import Workspace
+from ..workspace.results import rejected_mask_file
 from .source import ExportSource, build_source
 
-__all__ = ["load_source", "load_sources", "read_flags", "read_verdicts", "REJECT"]
-
-REJECT = {"reject", "rejected", "bad", "wrong", "fail", "failed"}
+__all__ = ["load_source", "load_sources", "read_verdicts"]
 
 
 def load_sources(path, species=None, workspace=None, sequences=None,
@@ -82,17 +82,16 @@ def load_source(path, species=None, workspace=None, filtered: bool = False) -> E
     import pop3d
 
     seq = pop3d.read_sequence(path, species=species) if species else pop3d.read_sequence(path)
-    ws = Path(workspace) if workspace else Path(seq.path) / "POP3DAP_Data"
+    ws = Workspace(seq.path, workspace)
     inputs = [p for c in seq.camera_names for p in _published_files(seq, c)]
     p2, p3, used = _propagated(seq, ws)
     if filtered and not used:
         if seq.points2d_filtered is None:
             raise Pop3dError(f"{seq.path}: --filtered: no Keypoint2DFiltered CSVs")
         p2 = seq.points2d_filtered
-    fixes = ws / "QA" / "fixes.csv"
-    if fixes.exists():
-        p3, p2 = _apply_fixes(seq, p3, p2, fixes)
-        inputs.append(fixes)
+    if ws.fixes_path.exists():
+        p3, p2 = _apply_fixes(seq, p3, p2, ws)
+        inputs.append(ws.fixes_path)
     inputs += used
     vis, vis_file = _ground_truth_visibility(seq)
     if vis_file:
@@ -100,12 +99,14 @@ def load_source(path, species=None, workspace=None, filtered: bool = False) -> E
     F, B, K = p3.shape[0], len(seq.birds), len(seq.species.keypoint_names)
     flagged = np.zeros(F, dtype=bool)
     rejected = np.zeros((F, B, K), dtype=bool)
-    if (ws / "QA" / "flags.csv").exists():
-        flagged = read_flags(ws / "QA" / "flags.csv", F)
-        inputs.append(ws / "QA" / "flags.csv")
-    if (ws / "QA" / "verdicts.csv").exists():
-        rejected = read_verdicts(ws / "QA" / "verdicts.csv", seq.birds, seq.species, F)
-        inputs.append(ws / "QA" / "verdicts.csv")
+    flags = ws.read_flags(seq.birds, seq.species, F)
+    if flags is not None:
+        flagged = flags.frame_mask(F)
+        inputs.append(ws.flags_path)
+    rej = ws.rejected_mask(seq.birds, seq.species, F)
+    if rej is not None:
+        rejected = rej
+        inputs.append(ws.verdicts_path)
     src = build_source(seq.name, seq.species, seq.birds, seq.camera_names,
                        [c.size for c in seq.cameras], p2, points3d=p3, cameras=list(seq.cameras),
                        visibility=vis, video_paths=list(seq.video_paths), flagged=flagged,
@@ -117,12 +118,12 @@ def load_source(path, species=None, workspace=None, filtered: bool = False) -> E
     return src
 
 
-def _apply_fixes(seq, p3, p2, path):
+def _apply_fixes(seq, p3, p2, ws):
     """Lay the manual corrections of ``QA/fixes.csv`` over the keypoints."""
-    from ..review.fixes import FixStore, apply_fixes, load_fixes
+    from ..review.fixes import FixStore, apply_fixes
 
     store = FixStore(seq.birds, seq.species.keypoint_names)
-    load_fixes(path, store)
+    ws.read_fixes(store, seq.n_frames)
     return apply_fixes(p3, p2, seq.cameras, seq.species.keypoint_point_index, store,
                        birds=seq.birds)
 
@@ -134,16 +135,15 @@ def _published_files(seq, cam) -> list[Path]:
     return [f[k] for k in ("intrinsics", "extrinsics", "keypoint2d", "keypoint3d")]
 
 
-def _propagated(seq, ws: Path):
+def _propagated(seq, ws: Workspace):
     """(points2d (C,F,B,P,2), points3d (F,B,P,3), files used) from the workspace, else published."""
     from ..io.csvtable import read_table
     from ..io.layout import parse_point_columns
 
-    ann = ws / "Annotation"
-    npz = ann / f"{seq.name}.propagation.npz"
-    if npz.exists():
-        p2, p3 = _propagation_npz(seq, npz)
-        return p2, p3, [npz]
+    ann = ws.root / "Annotation"
+    p3, p2, _ = ws.read_propagation(seq)
+    if p3 is not None:
+        return p2, p3, [ws.propagation_path]
     files2d = [ann / f"{seq.name}-{c}-Keypoint2D.csv" for c in seq.camera_names]
     file3d = ann / f"{seq.name}-{seq.camera_names[0]}-Keypoint3D.csv"
     if not (file3d.exists() and all(f.exists() for f in files2d)):
@@ -167,28 +167,6 @@ def _propagated(seq, ws: Path):
     return p2, fill(file3d, "xyz"), files2d + [file3d]
 
 
-def _propagation_npz(seq, path):
-    """(points2d (C,F,B,P,2), points3d (F,B,P,3)) from ``pop3d run``'s native npz, in seq order."""
-    from ..pipeline.outputs import read_propagation_npz
-
-    prop, cams = read_propagation_npz(path)
-    F, pts = seq.n_frames, list(seq.species.point_names)
-    try:
-        bi = [list(prop.birds).index(b) for b in seq.birds]
-        pi = [list(prop.point_names).index(n) for n in pts]
-        ci = [cams.index(c) for c in seq.camera_names]
-    except ValueError as exc:
-        raise FormatError(path, f"does not match the sequence ({exc})") from None
-    rows = np.asarray(prop.frames, dtype=np.int64)
-    if rows.size and (rows.min() < 0 or rows.max() >= F):
-        raise FormatError(path, f"frames outside 0..{F - 1}")
-    p3 = np.full((F, len(bi), len(pi), 3), np.nan)
-    p2 = np.full((len(ci), F, len(bi), len(pi), 2), np.nan)
-    p3[rows] = prop.points3d[:, bi][:, :, pi]
-    p2[:, rows] = prop.points2d[ci][:, :, bi][:, :, :, pi]
-    return p2, p3
-
-
 def _ground_truth_visibility(seq):
     """(C, F, B, K) int8 or None, and the file it came from."""
     p = Path(seq.path) / "GroundTruth" / "visibility.npz"
@@ -206,52 +184,6 @@ def _ground_truth_visibility(seq):
     return v.astype(np.int8), p
 
 
-def read_flags(path, n_frames: int) -> np.ndarray:
-    """(F,) bool: frames named in a QA flags CSV (``frame`` column required)."""
-    df = pd.read_csv(path)
-    if "frame" not in df.columns:
-        raise FormatError(path, f"missing column 'frame' (have {list(df.columns)})", line=1)
-    fr = _int_column(df, "frame", path)
-    out = np.zeros(n_frames, dtype=bool)
-    out[fr[(fr >= 0) & (fr < n_frames)]] = True
-    return out
-
-
 def read_verdicts(path, birds, species, n_frames: int) -> np.ndarray:
-    """(F, B, K) bool: keypoints with a rejecting verdict in ``QA/verdicts.csv``."""
-    df = pd.read_csv(path, dtype=str, keep_default_na=False)
-    for col in ("frame", "bird", "body_part", "verdict"):
-        if col not in df.columns:
-            raise FormatError(path, f"missing column {col!r} (have {list(df.columns)})", line=1)
-    fr = _int_column(df, "frame", path)
-    names = list(species.keypoint_names)
-    kb = np.asarray(species.keypoint_body)
-    prefixes = {b.prefix: i for i, b in enumerate(species.bodies)}
-    out = np.zeros((n_frames, len(birds), len(names)), dtype=bool)
-    for i, (f, b, part, verdict) in enumerate(zip(fr, df["bird"], df["body_part"], df["verdict"])):
-        if verdict.strip().lower() not in REJECT or not 0 <= f < n_frames:
-            continue
-        b, part = b.strip(), part.strip()
-        if b and b not in birds:
-            raise FormatError(path, f"unknown bird {b!r}", line=i + 2, column="bird")
-        bsel = [birds.index(b)] if b else list(range(len(birds)))
-        if part in ("", "all", "bird"):
-            ksel = np.ones(len(names), dtype=bool)
-        elif part in prefixes:
-            ksel = kb == prefixes[part]
-        elif part in names:
-            ksel = np.asarray([n == part for n in names])
-        else:
-            raise FormatError(path, f"unknown body_part {part!r}", line=i + 2, column="body_part")
-        out[f, bsel] |= ksel
-    return out
-
-
-def _int_column(df, col, path) -> np.ndarray:
-    v = pd.to_numeric(df[col], errors="coerce").to_numpy(dtype=float)
-    bad = ~np.isfinite(v) | (v != np.round(v))
-    if bad.any():
-        i = int(np.argmax(bad))
-        raise FormatError(path, f"{col} must be an integer, got {df[col].iloc[i]!r}", line=i + 2,
-                          column=col)
-    return v.astype(np.int64)
+    """(F, B, K) bool: keypoints with a rejecting verdict in a verdicts CSV (the workspace's one reader)."""
+    return rejected_mask_file(path, birds, species, n_frames)

@@ -4,7 +4,9 @@
 one sequence. It adds no maths of its own: it picks the arrays to show
 (propagated results from the workspace when they exist, else the published
 ones), reads the QA flags, derives the timeline lanes and owns the single
-:class:`~pop3d.state.playhead.Playhead`.
+:class:`~pop3d.state.playhead.Playhead`. Workspace files are read only through
+:class:`pop3d.workspace.Workspace`; :meth:`Session.poll_workspace` (the app calls it
+every second) reloads what another process (the CLI, a batch) changed on disk.
 
 GUI-free: numpy, pandas and psygnal only.
 """
@@ -17,49 +19,12 @@ from pathlib import Path
 import numpy as np
 from psygnal import Signal
 
-from ..errors import FormatError
+from ..errors import Pop3dError
+from ..workspace import Workspace
+from ..workspace.flags import Flags, read_flags_table
 from .playhead import Playhead
 
-__all__ = ["Flags", "Lanes", "Session", "read_flags_table"]
-
-
-@dataclass(frozen=True)
-class Flags:
-    """QA flags, one row per (video frame, bird, body part, reason).
-
-    Attributes
-    ----------
-    frame : (N,) int64
-        Video frame index.
-    bird : (N,) int64
-        Index into ``Session.birds``.
-    body : (N,) int64
-        Index into ``species.bodies``; -1 when the flag is for the whole bird.
-    reason : (N,) str (object)
-        Why the frame was flagged (e.g. ``"gesd_detector"``, ``"fit_residual"``).
-    score : (N,) float64
-        The flag's score (NaN when not given).
-    """
-
-    frame: np.ndarray
-    bird: np.ndarray
-    body: np.ndarray
-    reason: np.ndarray
-    score: np.ndarray
-
-    @classmethod
-    def empty(cls) -> Flags:
-        """A table without rows."""
-        i = np.zeros(0, np.int64)
-        return cls(i, i.copy(), i.copy(), np.zeros(0, object), np.zeros(0))
-
-    def __len__(self) -> int:
-        return int(self.frame.size)
-
-    @property
-    def reasons(self) -> tuple[str, ...]:
-        """Distinct reasons, sorted."""
-        return tuple(sorted(set(self.reason.tolist())))
+__all__ = ["Flags", "Lanes", "Session", "read_flags_table", "read_workspace_points"]
 
 
 @dataclass(frozen=True)
@@ -82,56 +47,6 @@ class Lanes:
     bird: np.ndarray
     kind: tuple[str, ...]
     masks: np.ndarray = field(repr=False)
-
-
-def read_flags_table(path, birds, species) -> Flags:
-    """Read a QA flags CSV (``frame,bird,body_part,reason,score``).
-
-    Parameters
-    ----------
-    path : str or Path
-        The ``QA/flags.csv`` file.
-    birds : sequence of str
-        Bird IDs in session order (``bird`` column values are looked up here).
-    species : pop3d.species.Species
-        For the ``body_part`` prefixes.
-
-    Raises
-    ------
-    FormatError
-        Naming the file, line and column for a missing column, an unknown bird
-        or body part, or a non-integer frame.
-    """
-    import pandas as pd
-
-    path = Path(path)
-    df = pd.read_csv(path, dtype={"bird": str, "body_part": str, "reason": str})
-    for col in ("frame", "bird", "body_part", "reason"):
-        if col not in df.columns:
-            raise FormatError(path, f"missing column {col!r} (have {list(df.columns)})")
-    frames = pd.to_numeric(df["frame"], errors="coerce").to_numpy(float)
-    bad = ~np.isfinite(frames) | (frames != np.round(frames))
-    if bad.any():
-        raise FormatError(path, "frame is not an integer", line=int(np.argmax(bad)) + 2, column="frame")
-    bird_pos = {b: i for i, b in enumerate(birds)}
-    bird = _lookup(df["bird"].astype(str).str.strip(), bird_pos, path, "bird")
-    body_pos = {b.prefix: i for i, b in enumerate(species.bodies)}
-    body_pos.update({"": -1, "nan": -1, "all": -1, "bird": -1})
-    body = _lookup(df["body_part"].fillna("").astype(str).str.strip(), body_pos, path, "body_part")
-    score = (pd.to_numeric(df["score"], errors="coerce").to_numpy(float)
-             if "score" in df.columns else np.full(len(df), np.nan))
-    reason = df["reason"].fillna("").astype(str).to_numpy(object)
-    return Flags(frames.astype(np.int64), bird, body, reason, score)
-
-
-def _lookup(values, table: dict, path, column: str) -> np.ndarray:
-    out = values.map(table)
-    missing = out.isna().to_numpy()
-    if missing.any():
-        i = int(np.argmax(missing))
-        raise FormatError(path, f"unknown {column} {values.iloc[i]!r} (known: {sorted(k for k in table if k)})",
-                          line=i + 2, column=column)
-    return out.to_numpy(np.int64)
 
 
 class Session:
@@ -187,6 +102,8 @@ class Session:
         self.annotated = np.zeros((f, b), bool) if annotated is None else np.asarray(annotated, bool)
         self.verdicts = np.zeros((f, b), bool) if verdicts is None else np.asarray(verdicts, bool)
         self.workspace_root = None if workspace_root is None else Path(workspace_root)
+        self.workspace = None if self.workspace_root is None else Workspace(
+            getattr(sequence, "path", None), self.workspace_root, trial=getattr(sequence, "name", None))
         self.playhead = Playhead(f)
         self.problems: list[str] = []
         self.selected_bird: int | None = None
@@ -223,15 +140,44 @@ class Session:
         import pop3d
 
         seq = pop3d.read_sequence(path, species=species) if species else pop3d.read_sequence(path)
-        root = Path(workspace) if workspace else Path(seq.path) / "POP3DAP_Data"
+        ws = Workspace(seq.path, workspace)
         problems: list[str] = []
-        flags_path = root / "QA" / "flags.csv"
-        flags = read_flags_table(flags_path, seq.birds, seq.species) if flags_path.exists() else None
-        arrays = _read_propagation(root / "Annotation" / f"{seq.name}.propagation.npz", seq, problems)
+        flags = ws.read_flags(seq.birds, seq.species, seq.n_frames)
+        arrays = _read_propagation(ws, seq, problems)
         pred = _read_predictions(Path(seq.path) / "Predictions", seq, problems) if predictions else None
-        session = cls(seq, *arrays, flags=flags, predictions=pred, workspace_root=root)
+        session = cls(seq, *arrays, flags=flags, predictions=pred, workspace_root=ws.root)
+        session.workspace = ws
         session.problems = problems
         return session
+
+    def poll_workspace(self) -> list[Path]:
+        """Reload the workspace results another process changed on disk; returns the changed files.
+
+        Cheap when nothing changed (a ``stat`` per file read); the app calls it every
+        second, so a change made by the CLI shows within 2 s. The propagated arrays and
+        the flags are reloaded (``data_changed`` emitted once); a file that no longer
+        reads is reported in :attr:`problems` and the shown data stay as they were.
+        """
+        ws = self.workspace
+        if ws is None:
+            return []
+        changed = ws.changed_since()
+        if not changed:
+            return []
+        names = {p.name for p in changed}
+        if ws.propagation_path.name in names:
+            self.reload_propagation(emit=False)
+        if ws.flags_path.name in names:
+            try:
+                flags = ws.read_flags(self.birds, self.species, self.n_frames)
+                self.flags = Flags.empty() if flags is None else flags
+            except Pop3dError as exc:
+                self.problems = self.problems + [f"flags not reloaded: {exc}"]
+        for p in changed:  # what was not reloaded above is taken as seen
+            if p.name not in (ws.flags_path.name, ws.propagation_path.name):
+                ws.note_read(p)
+        self.data_changed.emit()
+        return changed
 
     def reload_propagation(self, workspace_root=None, emit: bool = True) -> bool:
         """Lay the workspace's propagated results (``Annotation/T.propagation.npz``) onto
@@ -245,8 +191,9 @@ class Session:
         if root is None:
             return False
         problems: list[str] = []
-        p3, p2, box = _read_propagation(root / "Annotation" / f"{self.sequence.name}.propagation.npz",
-                                        self.sequence, problems)
+        ws = self.workspace if self.workspace is not None and self.workspace.root == root else Workspace(
+            getattr(self.sequence, "path", None), root, trial=getattr(self.sequence, "name", None))
+        p3, p2, box = _read_propagation(ws, self.sequence, problems)
         if p3 is None:
             self.problems = self.problems + (problems or ["no propagation results"])
             return False
@@ -412,47 +359,22 @@ def read_workspace_points(seq, workspace_root=None, problems: list | None = None
     (points3d (F, B, P, 3) world mm, points2d (C, F, B, P, 2) px, bbox (C, F, B, 4) px),
     or (None, None, None) when the workspace holds no usable ``T.propagation.npz``.
     """
-    root = Path(workspace_root) if workspace_root else Path(seq.path) / "POP3DAP_Data"
-    return _read_propagation(root / "Annotation" / f"{seq.name}.propagation.npz", seq,
-                             problems if problems is not None else [])
+    return _read_propagation(Workspace(seq.path, workspace_root), seq, problems if problems is not None else [])
 
 
-def _read_propagation(path: Path, seq, problems: list) -> tuple:
-    """(points3d, points2d, bbox) from a propagation npz laid onto the sequence's frames and birds."""
-    if not path.exists():
-        return None, None, None
-    from ..pipeline.outputs import read_propagation_npz
-
+def _read_propagation(ws: Workspace, seq, problems: list) -> tuple:
+    """(points3d, points2d, bbox) through the workspace's one reader; a file that does not fit is a problem."""
     try:
-        prop, cams = read_propagation_npz(path)
-    except (OSError, ValueError, KeyError) as exc:
-        problems.append(f"{path}: unreadable ({exc}); showing the published points")
+        return ws.read_propagation(seq)
+    except Pop3dError as exc:
+        problems.append(f"{exc}; showing the published points")
         return None, None, None
-    pos = {b: i for i, b in enumerate(seq.birds)}
-    if set(prop.birds) - set(pos) or list(prop.point_names) != list(seq.point_names) \
-            or len(cams) != len(seq.cameras):
-        problems.append(f"{path}: birds, points or cameras differ from the sequence; "
-                        "showing the published points")
-        return None, None, None
-    f = seq.points3d.shape[0]
-    frames = np.asarray(prop.frames, np.int64)
-    keep = (frames >= 0) & (frames < f)
-    bi = np.array([pos[b] for b in prop.birds], np.int64)
-    c, b, p = len(cams), len(seq.birds), len(seq.point_names)
-    p3 = np.full((f, b, p, 3), np.nan)
-    p2 = np.full((c, f, b, p, 2), np.nan)
-    box = np.full((c, f, b, 4), np.nan)
-    p3[frames[keep][:, None], bi[None]] = prop.points3d[keep]
-    p2[:, frames[keep][:, None], bi[None]] = prop.points2d[:, keep]
-    box[:, frames[keep][:, None], bi[None]] = prop.bbox[:, keep]
-    return p3, p2, box
 
 
 def _read_predictions(folder: Path, seq, problems: list):
     """(C, F, B, K, 2) px detector predictions from ``Predictions/``, or None."""
     if not folder.is_dir():
         return None
-    from ..errors import Pop3dError
     from ..qa.predictions import load_predictions
 
     cams = [c.name for c in seq.cameras]

@@ -53,7 +53,7 @@ class Flags:
     frame : (N,) int64
         Video frame index.
     bird : (N,) int64
-        Index into the session's birds.
+        Index into the session's birds; -1 for a flag of the whole frame (empty ``bird``).
     body : (N,) int64
         Index into ``species.bodies``; -1 when the flag is for the whole bird.
     reason : (N,) str (object)
@@ -124,7 +124,7 @@ def read_flags_table(path, birds, species, n_frames: int | None = None) -> Flags
         if col not in head:
             raise FormatError(path, f"missing column {col!r} (have {head})", line=1)
     pos = {c: head.index(c) for c in FLAG_FIELDS if c in head}
-    bird_pos = {b: i for i, b in enumerate(birds)}
+    bird_pos = {b: i for i, b in enumerate(birds)} | {"": -1}
     body_pos = {b.prefix: i for i, b in enumerate(species.bodies)} | {k: -1 for k in _WHOLE_BIRD}
     cols: dict[str, list] = {c: [] for c in FLAG_FIELDS}
     for line, row in enumerate(rows[1:], start=2):

@@ -18,6 +18,7 @@ from ..errors import FormatError
 from .flags import Flags, flags_text, read_flags_table
 
 __all__ = ["read_annotations", "write_annotations", "read_verdicts", "write_verdicts", "rejected_mask",
+           "rejected_mask_file",
            "read_fixes", "write_fixes", "read_flags", "write_flags", "read_propagation",
            "read_propagation_arrays", "write_propagation", "read_qa_report", "write_qa_report"]
 
@@ -71,12 +72,19 @@ def rejected_mask(ws, birds, species, n_frames: int):
     ``body_part`` is a keypoint, a body prefix (all its keypoints) or empty (every keypoint);
     verdict synonyms are those of :func:`pop3d.review.verdicts.normalise_verdict`.
     """
-    from ..review.verdicts import VerdictStore
+    ws.note_read(ws.verdicts_path)
+    if not ws.verdicts_path.exists():
+        return None
+    return rejected_mask_file(ws.verdicts_path, birds, species, n_frames)
+
+
+def rejected_mask_file(path, birds, species, n_frames: int) -> np.ndarray:
+    """:func:`rejected_mask` of one verdicts file (the parser of :mod:`pop3d.review.verdicts`)."""
+    from ..review.verdicts import VerdictStore, load_verdicts
 
     kps = list(species.keypoint_names)
     store = VerdictStore(list(birds), [b.prefix for b in species.bodies] + kps)
-    if not read_verdicts(ws, store, n_frames):
-        return None
+    load_verdicts(path, store, n_frames)
     kb = np.asarray(species.keypoint_body)
     prefixes = {b.prefix: i for i, b in enumerate(species.bodies)}
     out = np.zeros((int(n_frames), len(birds), len(kps)), bool)
