@@ -28,14 +28,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import atomic_write, write_text
+from ..atomic import write_text
 from ..errors import Pop3dError
 from ..io.pipeline_files import (
     custom_features_path, marker_template_path, raw_tracking_path, read_custom_features, read_marker_template,
     read_raw_tracking, write_custom_features)
 from ..workspace import Workspace
-from .annotations import AnnotationStore, read_annotations, read_reference_csv
-from .outputs import write_annotation, write_propagation_npz
+from .annotations import AnnotationStore, read_reference_csv
+from .outputs import write_annotation
 from .poses import PoseSeries, drop_suspect, fit_poses, poses_at_video_frames, smooth_poses
 from .propagate import body_points, propagate
 from .template import body_noise, read_template_json, solve_templates, write_template_json
@@ -95,18 +95,27 @@ def open_context(seq_path, workspace=None) -> Context:
     if not seq.sync or any(s is None for s in seq.sync):
         missing = [c.name for c, s in zip(seq.cameras, seq.sync or [None] * len(seq.cameras)) if s is None]
         raise Pop3dError(f"{seq.path}: no SyncArray for {', '.join(missing)}: cannot map video to mo-cap time")
+    ws = Workspace(seq.path, workspace)
     markers = {}
     for bird in seq.birds:
         p = marker_template_path(seq.path, bird)
         markers[bird] = read_marker_template(p, markers=[m for b in seq.species.bodies for m in b.markers])
-    return Context(seq, Workspace(seq.path, workspace), markers)
+        ws.note_read(p)
+    _note_sequence_files(ws, seq)
+    return Context(seq, ws, markers)
+
+
+def _note_sequence_files(ws, seq) -> None:
+    """Record the published files a step reads (calibration, sync) as inputs of its outputs."""
+    from ..io.layout import sequence_files
+
+    for cam in seq.camera_names:
+        for key, p in sequence_files(seq.path, seq.name, cam).items():
+            if key in ("intrinsics", "extrinsics", "sync") and Path(p).exists():
+                ws.note_read(p)
 
 
 # ----- poses ----------------------------------------------------------------------
-def _poses_path(ctx):
-    return ctx.ws.path("Data", f"{ctx.trial}.poses.npz")
-
-
 def step_poses(ctx: Context, smooth_frames: float = 0.0) -> PoseSeries:
     """Fit every body in every mo-cap frame and save ``Data/T.poses.npz``.
 
@@ -114,23 +123,16 @@ def step_poses(ctx: Context, smooth_frames: float = 0.0) -> PoseSeries:
     (:func:`pop3d.pipeline.poses.smooth_poses`), 0 = none.
     """
     mocap = read_raw_tracking(raw_tracking_path(ctx.seq.path))
+    ctx.ws.note_read(raw_tracking_path(ctx.seq.path))
     poses = smooth_poses(fit_poses(mocap, ctx.markers, ctx.seq.species, birds=ctx.seq.birds), smooth_frames)
-    with atomic_write(_poses_path(ctx), "wb") as fh:
-        np.savez(fh, R=poses.R, t=poses.t, residual=poses.residual, n_markers=poses.n_markers,
-                 frames=poses.frames, birds=np.array(poses.birds), bodies=np.array(poses.bodies),
-                 problems=np.array(poses.problems, dtype=str))
+    ctx.ws.write_poses(poses)
     return poses
 
 
 def load_poses(ctx: Context) -> PoseSeries:
     """Poses from ``Data/T.poses.npz``, fitting them first when the file is missing."""
-    p = _poses_path(ctx)
-    if not p.exists():
-        return step_poses(ctx)
-    with np.load(p, allow_pickle=False) as z:
-        poses = PoseSeries(list(z["birds"].tolist()), list(z["bodies"].tolist()), z["frames"], z["R"], z["t"],
-                           z["residual"], z["n_markers"], z["frames"].copy(), list(z["problems"].tolist()))
-    if poses.birds != list(ctx.seq.birds):
+    poses = ctx.ws.read_poses()
+    if poses is None or poses.birds != list(ctx.seq.birds):
         return step_poses(ctx)
     return poses
 
@@ -140,15 +142,15 @@ def load_annotations(ctx: Context) -> AnnotationStore:
     """The manual clicks: native ``Data/T.annotations.csv``, else reference ``Data/CamN_T.csv``."""
     sp = ctx.seq.species
     store = AnnotationStore([c.name for c in ctx.seq.cameras], ctx.seq.birds, list(sp.keypoint_names))
-    native = ctx.ws.path("Data", f"{ctx.trial}.annotations.csv", mkdir=False)
-    if native.exists():
-        read_annotations(native, store).redo()
+    native = ctx.ws.annotations_path
+    if ctx.ws.read_annotations(store):
         return store
     found = False
     for cam in store.cameras:
         ref = ctx.ws.path("Data", f"{cam}_{ctx.trial}.csv", mkdir=False)
         if ref.exists():
             read_reference_csv(ref, store, cam).redo()
+            ctx.ws.note_read(ref)
             found = True
     if not found:
         raise Pop3dError(f"no manual annotations: neither {native} nor {native.parent}/CamN_{ctx.trial}.csv "
@@ -203,6 +205,7 @@ def read_timing(ctx) -> dict:
     """Sync model and time offset (mo-cap frames) found by ``pop3d template``; defaults if none."""
     p = _timing_path(ctx)
     if p.exists():
+        ctx.ws.note_read(p)
         return json.loads(p.read_text())
     return {"model": "auto", "offset_mocap_frames": 0.0}
 
@@ -328,8 +331,10 @@ def keypoint_templates(ctx: Context, folder=None) -> dict:
         native, ref = folder / f"{bird}.template.json", custom_features_path(folder, bird)
         if native.exists():
             out[bird] = read_template_json(native)
+            ctx.ws.note_read(native)
         elif ref.exists():
             out[bird] = read_custom_features(ref, bird=bird)
+            ctx.ws.note_read(ref)
         else:
             raise Pop3dError(f"no keypoint template for bird {bird} in {folder} "
                              "(run `pop3d template`, or pass --templates DIR of the same bird-day)")
@@ -385,8 +390,9 @@ def step_propagate(ctx: Context, poses=None, templates_dir=None, clamp: bool = F
     if write_csv:
         written = write_annotation(ctx.ws.annotation_dir(), ctx.trial, names, prop,
                                    points3d_per_cam=p3_per_cam, progress=progress)
-    npz = write_propagation_npz(ctx.ws.path("Annotation", f"{ctx.trial}.propagation.npz"), prop, names,
-                                ctx.ws.provenance("propagate", {"clamp": clamp}))
+    npz = ctx.ws.write_propagation(prop, names, ctx.ws.provenance(
+        "propagate", {"clamp": clamp, "keep_suspect": keep_suspect, "offset": offset, "templates_dir":
+                      None if templates_dir is None else str(templates_dir)}))
     no_sync = ~np.isfinite(prop.points3d[..., 0]).any((1, 2))
     return {"frames": F, "birds": B, "cameras": C, "files": [str(p) for p in written + [npz]],
             "frames_without_any_pose": int(no_sync.sum()), "visible_fraction": float(vis.mean()),

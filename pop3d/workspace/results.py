@@ -17,7 +17,7 @@ from ..atomic import write_text
 from ..errors import FormatError
 from .flags import Flags, flags_text, read_flags_table
 
-__all__ = ["read_annotations", "write_annotations", "read_verdicts", "write_verdicts", "rejected_mask",
+__all__ = ["read_poses", "write_poses", "read_annotations", "write_annotations", "read_verdicts", "write_verdicts", "rejected_mask",
            "rejected_mask_file",
            "read_fixes", "write_fixes", "read_flags", "write_flags", "read_propagation",
            "read_propagation_arrays", "write_propagation", "read_qa_report", "write_qa_report"]
@@ -44,6 +44,35 @@ def write_annotations(ws, store) -> Path:
     from ..pipeline.annotations import write_annotations as write
 
     return write(ws.path("Data", ws.annotations_path.name), store)
+
+
+# ----- poses ----------------------------------------------------------------------------
+def read_poses(ws):
+    """The poses ``pop3d poses`` wrote (``Data/<T>.poses.npz``) as a PoseSeries, or None without a file."""
+    from ..pipeline.poses import PoseSeries
+
+    p = ws.poses_path
+    ws.note_read(p)
+    if not p.exists():
+        return None
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            return PoseSeries(list(z["birds"].tolist()), list(z["bodies"].tolist()), z["frames"], z["R"], z["t"],
+                              z["residual"], z["n_markers"], z["frames"].copy(), list(z["problems"].tolist()))
+    except (OSError, ValueError, KeyError) as exc:
+        raise FormatError(p, f"unreadable poses ({exc}); delete it to fit the poses again") from None
+
+
+def write_poses(ws, poses) -> Path:
+    """Write a PoseSeries to ``Data/<T>.poses.npz``, atomically."""
+    from ..atomic import atomic_write
+
+    p = ws.path("Data", ws.poses_path.name)
+    with atomic_write(p, "wb") as fh:
+        np.savez(fh, R=poses.R, t=poses.t, residual=poses.residual, n_markers=poses.n_markers,
+                 frames=poses.frames, birds=np.array(poses.birds), bodies=np.array(poses.bodies),
+                 problems=np.array(poses.problems, dtype=str))
+    return p
 
 
 # ----- verdicts -------------------------------------------------------------------------
