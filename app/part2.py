@@ -40,12 +40,44 @@ log = logging.getLogger(__name__)
 
 def workspace_for(session) -> Path:
     """Where a session's edits go: its workspace, else ``<sequence>/POP3DAP_Data``, else a new temp folder."""
+    from pop3d.workspace import default_root
+
     if session.workspace_root is not None:
         return Path(session.workspace_root)
     seq_path = Path(getattr(session.sequence, "path", ""))
     if seq_path.is_dir():
-        return seq_path / "POP3DAP_Data"
+        return default_root(seq_path)
     return Path(tempfile.mkdtemp(prefix="pop3d-unsaved-"))  # a sequence with no folder (made in memory)
+
+
+def interactive() -> bool:
+    """True when a person can answer a dialog (a display, not offscreen/minimal, not a screenshot run)."""
+    import os
+
+    app = QtWidgets.QApplication.instance()
+    if app is None or os.environ.get("POP3D_NONINTERACTIVE"):
+        return False
+    return QtGui.QGuiApplication.platformName() not in ("offscreen", "minimal", "")
+
+
+def ask_stale_journal(parent):
+    """An ``on_stale`` for :meth:`EditDocument.open`: asks restore over / merge / set aside (interactive only)."""
+    def ask(doc, changed) -> str:
+        box = QtWidgets.QMessageBox(parent)
+        box.setWindowTitle("Autosave is older than the files")
+        names = ", ".join(doc.workspace.root.joinpath(n).name for n in changed)
+        box.setText(f"The files ({names}) changed on disk after the autosave of unsaved edits was written "
+                    "(another program, or pop3d on the command line).")
+        box.setInformativeText("Restore over: show the autosave, replacing the newer files' content.\n"
+                               "Merge: the newer files plus your unsaved edits.\n"
+                               "Set aside: the newer files; the autosave is kept as a dated copy.")
+        buttons = {box.addButton("Restore over", QtWidgets.QMessageBox.ButtonRole.DestructiveRole): "restore",
+                   box.addButton("Merge", QtWidgets.QMessageBox.ButtonRole.AcceptRole): "merge",
+                   box.addButton("Set aside", QtWidgets.QMessageBox.ButtonRole.RejectRole): "aside"}
+        box.exec()
+        return buttons.get(box.clickedButton(), "aside")
+
+    return ask
 
 
 class Part2:
@@ -67,10 +99,7 @@ class Part2:
         self.window = window
         s = self.session = window.session
         self.root = Path(workspace) if workspace is not None else workspace_for(s)
-        trial = getattr(s.sequence, "name", "sequence")
-        self.doc = EditDocument.open(self.root, trial, [c.name for c in s.cameras], s.birds, s.species)
-        if self.doc.problems:
-            log.warning("; ".join(self.doc.problems))
+        self.doc = self._open_doc(self.root)
         self.templates_dir = None
         self.last_template = None
         self.last_error = ""
@@ -97,8 +126,38 @@ class Part2:
         if "[*]" not in window.windowTitle():
             window.setWindowTitle(window.windowTitle() + " [*]")  # unsaved edits show as '*'
         window.installEventFilter(_CloseWatcher(self, window))
-        if self.doc.recovered:
+        if self.doc.notice:
+            window.statusBar().showMessage(self.doc.notice, 15000)
+        elif self.doc.recovered:
             window.statusBar().showMessage(f"recovered {self.doc.recovered} unsaved edits from the journal", 10000)
+        self.poll_timer = QtCore.QTimer(window)
+        self.poll_timer.setInterval(1000)  # a change made by the CLI shows within 2 s
+        self.poll_timer.timeout.connect(self.poll_workspace)
+        self.poll_timer.start()
+
+    def _open_doc(self, root) -> EditDocument:
+        """Open the edits of ``root``; a stale journal is asked about when a person is there, else set aside."""
+        s = self.session
+        doc = EditDocument.open(root, getattr(s.sequence, "name", "sequence"), [c.name for c in s.cameras],
+                                s.birds, s.species, on_stale=ask_stale_journal(self.window) if interactive() else None,
+                                n_frames=s.n_frames)
+        for line in doc.problems + ([doc.notice] if doc.notice else []):
+            log.warning(line)
+        return doc
+
+    def poll_workspace(self) -> list:
+        """Show what another process changed in the workspace (flags, propagation); called every second."""
+        s = self.session
+        if s.workspace is None or Path(s.workspace.root) != Path(self.root):
+            return []
+        changed = s.poll_workspace()
+        if any(p.name == s.workspace.propagation_path.name for p in changed):
+            self._base.clear()
+            self._apply_all_fixes()
+            self.refresh_views()
+        if any(p.name == s.workspace.flags_path.name for p in changed):
+            self.review_panel.reload()
+        return changed
 
     def set_workspace(self, root) -> None:
         """Edit into another workspace: the current document is closed (its journal kept), the other opened."""
@@ -112,8 +171,7 @@ class Part2:
             f, b = key
             s.points3d[f, b], s.points2d[:, f, b] = self._base.pop(key)
         self.root = root
-        self.doc = EditDocument.open(root, getattr(s.sequence, "name", "sequence"), [c.name for c in s.cameras],
-                                     s.birds, s.species)
+        self.doc = self._open_doc(root)
         self.controller.set_doc(self.doc)
         self._wire(self.doc, True)
         self._update_lanes()
@@ -195,8 +253,15 @@ class Part2:
 
     # ------------------------------------------------------------ actions
     def save(self) -> list[Path]:
-        """Save clicks, verdicts and fixes (atomically) and start a new journal."""
-        paths = self.doc.save()
+        """Save clicks, verdicts and fixes (compare-and-swap, merged with changes on disk) and start a new journal."""
+        from pop3d.errors import ConflictError
+
+        try:
+            paths = self.doc.save()
+        except ConflictError as exc:
+            self.last_error = str(exc)
+            self.window.statusBar().showMessage(f"not saved: {exc}", 20000)
+            return []
         self.window.statusBar().showMessage(f"saved {', '.join(p.name for p in paths)} in {self.root}", 5000)
         return paths
 
@@ -275,6 +340,7 @@ class Part2:
         if getattr(self, "_shut", False):
             return
         self._shut = True
+        self.poll_timer.stop()
         self.runner.shutdown()
         self.controller.detach()
         self.doc.close()
@@ -325,17 +391,23 @@ class Part2:
                 s.annotated[frame] = row
                 s.data_changed.emit()
 
-    def _on_verdict_changed(self, frame: int, _bird: str) -> None:
-        from pop3d.review.verdicts import write_verdicts
+    def _save_now(self, name: str) -> None:
+        """Save one file at once (export reads it), merged with what another process wrote meanwhile."""
+        from pop3d.errors import ConflictError
 
-        write_verdicts(self.doc.verdicts_path, self.doc.verdicts)  # export reads it at once
+        try:
+            self.doc.save((name,))
+        except ConflictError as exc:  # kept in the journal; Save reports it again
+            self.last_error = str(exc)
+            self.window.statusBar().showMessage(f"{name} not saved: {exc}", 20000)
+
+    def _on_verdict_changed(self, frame: int, _bird: str) -> None:
+        self._save_now("verdicts")
         self.session.verdicts[:] = self.doc.verdicts.frame_mask(self.session.n_frames)
         self.session.data_changed.emit()
 
     def _on_fix_changed(self, frame: int, bird: str) -> None:
-        from pop3d.review.fixes import write_fixes
-
-        write_fixes(self.doc.fixes_path, self.doc.fixes)
+        self._save_now("fixes")
         self._apply_fix_rows(frame, self.session.birds.index(bird))
         if frame == self.session.playhead.frame:
             self.refresh_views()
@@ -345,10 +417,13 @@ class Part2:
         self.annotation_panel.show_template(summary)
 
     def _on_qa(self, result: dict) -> None:
-        from pop3d.state.session import read_flags_table
+        from pop3d.workspace import Workspace
 
         s = self.session
-        s.set_flags(read_flags_table(result["flags"], s.birds, s.species))
+        ws = s.workspace if s.workspace is not None and s.workspace.root == self.root else Workspace(
+            getattr(s.sequence, "path", None), self.root, trial=getattr(s.sequence, "name", None))
+        flags = ws.read_flags(s.birds, s.species, s.n_frames)
+        s.set_flags(flags if flags is not None else s.flags)
         self.review_panel.reload()
 
     def _on_gapfill(self, result) -> None:

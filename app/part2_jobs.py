@@ -45,27 +45,12 @@ def propagate_job(seq_path, root, templates_dir):
 
 
 def qa_job(seq_path, root):
-    """Run QA (detector flags when ``Predictions/`` exists, mo-cap flags, gaps); returns the flags path."""
-    from pop3d.io.dataset import read_sequence
-    from pop3d.qa.mocapqa import load_mocap_quality
-    from pop3d.qa.report import run_qa, write_qa
-    from pop3d.workspace import Workspace
+    """The one QA step (:func:`pop3d.qa.step.qa_steps`: the points export uses, ``Predictions/`` when
+    present, the mo-cap checks); returns the flags path and row count."""
+    from pop3d.qa.step import qa_steps
 
-    yield 0.05, "reading the sequence"
-    seq = read_sequence(seq_path)
-    pred = None
-    folder = Path(seq.path) / "Predictions"
-    if folder.is_dir():
-        from pop3d.qa.predictions import load_predictions
-
-        yield 0.2, "reading predictions"
-        pred = load_predictions(folder, seq.camera_names, seq.birds, seq.species.keypoint_names, seq.n_frames)
-    yield 0.4, "mo-cap quality"
-    mocap = load_mocap_quality(seq)
-    yield 0.6, "flags"
-    result = run_qa(seq, pred, mocap)
-    files = write_qa(seq, result, Workspace(seq.path, root), plots=False)
-    return {"flags": str(files["flags"]), "rows": len(result.flags)}
+    outcome = yield from qa_steps(seq_path, root, plots=False)
+    return {"flags": str(outcome.files["flags"]), "rows": len(outcome.result.flags), "points": outcome.points}
 
 
 def gapfill_job(points3d, species):

@@ -20,7 +20,8 @@ def register(sub) -> None:
                                    "(the user's decisions) is never touched.")
     p.add_argument("sequence", type=Path, help="sequence folder")
     p.add_argument("--predictions", type=Path,
-                   help="folder of per-camera files (*CamN*.csv/.h5: DLC, SLEAP, 3D-POP layout) or one file")
+                   help="folder of per-camera files (*CamN*.csv/.h5: DLC, SLEAP, 3D-POP layout) or one file "
+                        "(default: <sequence>/Predictions/ when present)")
     p.add_argument("--mapping", type=Path, help="YAML mapping of individuals/keypoints to birds/keypoints")
     p.add_argument("--camera", help="camera of a single prediction file without CamN in its name")
     p.add_argument("--workspace", type=Path, help="write here instead of <sequence>/POP3DAP_Data")
@@ -89,34 +90,29 @@ def _predictions(seq, path, mapping, camera=None):
 def run_qa_cmd(args) -> int:
     from tqdm import tqdm
 
-    from ..io.dataset import read_sequence
     from ..qa.flags import FlagConfig
-    from ..qa.mocapqa import load_mocap_quality
-    from ..qa.report import run_qa, write_qa
-    from ..workspace import Workspace
+    from ..qa.step import qa_steps
 
-    steps = tqdm(total=4, desc="qa", file=sys.stderr, disable=args.json or None)
-    seq = read_sequence(args.sequence)
-    seq, source = _with_points(seq, args.points, args.workspace)
-    steps.update(1)
-    pred = _predictions(seq, args.predictions, args.mapping, args.camera) if args.predictions else None
-    steps.update(1)
-    mocap = load_mocap_quality(seq)
     cfg = FlagConfig(alpha=args.alpha, max_outlier_fraction=args.max_outliers,
                      min_keypoints=args.min_keypoints, min_cameras=args.min_cameras,
                      likelihood_threshold=args.likelihood)
-    result = run_qa(seq, pred, mocap, cfg)
-    steps.update(1)
-    files = write_qa(seq, result, Workspace(seq.path, args.workspace), plots=not args.no_plots)
-    steps.update(1)
-    steps.close()
-    summary = dict(result.summary)
-    summary["points"] = source
-    summary["files"] = {k: str(v) for k, v in files.items()}
+    bar = tqdm(total=100, desc="qa", file=sys.stderr, disable=args.json or None)
+    gen = qa_steps(args.sequence, args.workspace, predictions=args.predictions or "auto",
+                   mapping=args.mapping, camera=args.camera, points=args.points, cfg=cfg,
+                   plots=not args.no_plots)
+    while True:
+        try:
+            frac, _ = next(gen)
+            bar.update(round(100 * frac) - bar.n)
+        except StopIteration as stop:
+            outcome = stop.value
+            break
+    bar.close()
+    result, files, summary = outcome.result, outcome.files, outcome.summary()
     if args.json:
         print_json(summary)
     else:
-        print(f"{seq.name} ({source} points): {len(result.flags)} flag rows; "
+        print(f"{outcome.sequence.name} ({outcome.points} points): {len(result.flags)} flag rows; "
               f"{summary['filtered_percent']}% of (frame, bird, body part) filtered")
         for reason, n in summary["flags_by_reason"].items():
             print(f"  {reason:<16}{n:>8}")
@@ -174,21 +170,10 @@ def run_gapfill_eval(args) -> int:
 
 def _with_points(seq, choice: str, workspace):
     """The sequence with the chosen annotations (see ``--points``) and their source name."""
-    import dataclasses
+    from ..qa.step import choose_points
+    from ..workspace import Workspace
 
-    from ..errors import Pop3dError
-    from ..state.session import read_workspace_points
-
-    if choice != "published":
-        p3, p2, box = read_workspace_points(seq, workspace)
-        if p3 is not None:
-            box = seq.bbox if box is None else box
-            return dataclasses.replace(seq, points3d=p3, points2d=p2, bbox=box), \
-                "workspace (pop3d propagation)"
-        if choice == "workspace":
-            raise Pop3dError(f"{seq.path}: no propagation results in the workspace; run `pop3d run` "
-                             "first or use --points published")
-    return seq, "published"
+    return choose_points(seq, choice, Workspace(seq.path, workspace))
 
 
 def _gapfill_points(seq, choice: str, workspace):

@@ -1,0 +1,153 @@
+"""The one QA step: what ``pop3d qa``, the app's QA job and the demo all run.
+
+:func:`qa_steps` reads the sequence, picks the points export uses (pop3d's
+propagation in the workspace when ``pop3d run`` wrote it, else the published
+``Annotation/`` files; ``points=``), the detector predictions (``predictions="auto"``:
+``<sequence>/Predictions/`` when present), the mo-cap quality (rigid-fit residuals and
+marker distances from ``POP3DAP_Data/Data``), runs every flag
+(:func:`pop3d.qa.report.run_qa`) and writes the results into the workspace
+(:func:`pop3d.qa.report.write_qa`) under the workspace lock. The report's provenance
+lists every file read. It is a generator yielding ``(fraction, message)`` progress;
+:func:`step_qa` runs it to the end.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+from ..errors import Pop3dError
+
+__all__ = ["QaOutcome", "qa_steps", "step_qa", "choose_points", "POINT_CHOICES"]
+
+#: the ``points`` choices: auto (workspace when present), workspace, published
+POINT_CHOICES = ("auto", "workspace", "published")
+
+
+@dataclasses.dataclass
+class QaOutcome:
+    """What one QA step did.
+
+    Attributes
+    ----------
+    sequence : pop3d.sequence.Sequence, with the points that were checked
+    result : pop3d.qa.report.QaResult
+    files : dict name -> Path, every file written
+    points : str, which points were checked (``"workspace (pop3d propagation)"`` or ``"published"``)
+    predictions : Path or None, the predictions used
+    """
+
+    sequence: object
+    result: object
+    files: dict
+    points: str
+    predictions: Path | None
+
+    def summary(self) -> dict:
+        """JSON-ready summary (the QA summary plus points, predictions and files)."""
+        out = dict(self.result.summary)
+        out["points"] = self.points
+        out["predictions"] = None if self.predictions is None else str(self.predictions)
+        out["files"] = {k: str(v) for k, v in self.files.items()}
+        return out
+
+
+def choose_points(seq, choice: str, ws):
+    """The sequence with the annotations to check (``choice`` in :data:`POINT_CHOICES`) and their source name.
+
+    Raises
+    ------
+    Pop3dError
+        ``choice="workspace"`` without propagation results.
+    """
+    if choice not in POINT_CHOICES:
+        raise Pop3dError(f"points must be one of {', '.join(POINT_CHOICES)}, got {choice!r}")
+    if choice != "published":
+        p3, p2, box = ws.read_propagation(seq)
+        if p3 is not None:
+            box = seq.bbox if box is None else box
+            return dataclasses.replace(seq, points3d=p3, points2d=p2, bbox=box), "workspace (pop3d propagation)"
+        if choice == "workspace":
+            raise Pop3dError(f"{seq.path}: no propagation results in the workspace; run `pop3d run` "
+                             "first or use --points published")
+    return seq, "published"
+
+
+def _prediction_source(seq, predictions) -> Path | None:
+    if predictions is None:
+        return None
+    if isinstance(predictions, str) and predictions == "auto":
+        folder = Path(seq.path) / "Predictions"
+        return folder if folder.is_dir() else None
+    return Path(predictions)
+
+
+def _note_inputs(ws, seq, pred_path) -> None:
+    from ..io import pipeline_files as pf
+    from ..io.layout import sequence_files
+
+    for cam in seq.camera_names:
+        for key, p in sequence_files(seq.path, seq.name, cam).items():
+            if key in ("intrinsics", "extrinsics", "sync", "keypoint2d", "keypoint3d") and Path(p).exists():
+                ws.note_read(p)
+    for p in [pf.raw_tracking_path(seq.path)] + [pf.marker_template_path(seq.path, b) for b in seq.birds]:
+        if Path(p).exists():
+            ws.note_read(p)
+    if pred_path is not None:
+        files = sorted(pred_path.iterdir()) if pred_path.is_dir() else [pred_path]
+        for p in files:
+            if p.is_file():
+                ws.note_read(p)
+
+
+def qa_steps(sequence, workspace=None, predictions="auto", mapping=None, camera=None, points: str = "auto",
+             cfg=None, plots: bool = True):
+    """Run QA on one sequence; a generator of ``(fraction, message)`` returning a :class:`QaOutcome`.
+
+    Parameters
+    ----------
+    sequence : str or Path, the sequence folder
+    workspace : str or Path, optional, default ``<sequence>/POP3DAP_Data``
+    predictions : "auto", str or Path, or None
+        ``"auto"``: ``<sequence>/Predictions/`` when present; a folder or file; None: none.
+    mapping, camera : see :func:`pop3d.qa.predictions.load_predictions`
+    points : one of :data:`POINT_CHOICES`
+    cfg : pop3d.qa.flags.FlagConfig, optional
+    plots : bool, write the PNG plots
+    """
+    from ..io.dataset import read_sequence
+    from ..lock import workspace_lock
+    from ..workspace import Workspace
+    from .mocapqa import load_mocap_quality
+    from .predictions import load_predictions
+    from .report import run_qa, write_qa
+
+    yield 0.05, "reading the sequence"
+    seq = read_sequence(sequence)
+    ws = Workspace(seq.path, workspace)
+    seq, source = choose_points(seq, points, ws)
+    pred_path = _prediction_source(seq, predictions)
+    pred = None
+    if pred_path is not None:
+        yield 0.2, "reading predictions"
+        pred = load_predictions(pred_path, seq.camera_names, seq.birds, seq.species.keypoint_names,
+                                seq.n_frames, mapping=mapping, camera=camera)
+    yield 0.4, "mo-cap quality"
+    mocap = load_mocap_quality(seq)
+    _note_inputs(ws, seq, pred_path)
+    yield 0.6, "flags"
+    result = run_qa(seq, pred, mocap, cfg)
+    yield 0.85, "writing the results"
+    with workspace_lock(ws.root):
+        files = write_qa(seq, result, ws, plots=plots)
+    return QaOutcome(seq, result, files, source, pred_path)
+
+
+def step_qa(sequence, **kwargs) -> QaOutcome:
+    """:func:`qa_steps` run to the end (same parameters)."""
+    gen = qa_steps(sequence, **kwargs)
+    while True:
+        try:
+            next(gen)
+        except StopIteration as stop:
+            return stop.value
