@@ -150,3 +150,45 @@ def test_kill_9_loses_nothing_that_was_journaled(tmp_path):
     assert doc.verdicts.get(3, BIRDS[1], "bp") == ("reject", "swap")
     assert len(doc.annotations) == 20 and len(doc.verdicts) == 1
     assert doc.recovered == 23  # 21 pushes, an undo and a redo
+
+
+def test_a_corrupt_or_non_utf8_record_is_skipped_and_the_later_ones_kept(tmp_path):
+    doc = _open(tmp_path)
+    for i in range(3):
+        doc.edits.push(SetPoint(doc.annotations, 0, i, 0, "hd_beak", (i + 1.0, 2.0)))
+    doc.close()
+    lines = doc.journal.path.read_bytes().split(b"\n")
+    lines[2] = b'{"op":"push","cmd":{"type":"SetPoint","c":0,"f":1\xff\xfe'  # the second click: damaged bytes
+    lines.insert(3, b"this is not json")
+    doc.journal.path.write_bytes(b"\n".join(lines))
+    damaged = doc.journal.path.read_bytes()
+    doc2 = _open(tmp_path)
+    assert doc2.annotations.get(0, 0, 0, "hd_beak") == (1.0, 2.0)
+    assert doc2.annotations.get(0, 1, 0, "hd_beak") is None  # the damaged record only
+    assert doc2.annotations.get(0, 2, 0, "hd_beak") == (3.0, 2.0)  # a later record is kept
+    assert any("not UTF-8" in p for p in doc2.problems) and any("corrupt record" in p for p in doc2.problems)
+    copies = list((tmp_path / "autosave").glob("T.journal.damaged-*.jsonl"))
+    assert len(copies) == 1 and copies[0].read_bytes() == damaged
+    assert any(str(copies[0]) in p for p in doc2.problems)
+    doc2.close()
+    doc3 = _open(tmp_path)  # rewritten from the recovered state: nothing later was dropped
+    assert doc3.annotations.get(0, 2, 0, "hd_beak") == (3.0, 2.0) and not doc3.problems
+
+
+def test_the_journal_observes_the_one_history_drags_and_seals_included(tmp_path):
+    doc = _open(tmp_path)
+    assert doc.edits is doc.history  # one push API
+    a, h = doc.annotations, doc.history
+    for x in (1.0, 2.0, 3.0):  # one drag: merges into one undo step
+        h.push(SetPoint(a, 0, 4, 0, "hd_beak", (x, 0.0), drag=1))
+    h.seal()  # the gesture ends: the next drag of the same point is a new step
+    for x in (4.0, 5.0):
+        h.push(SetPoint(a, 0, 4, 0, "hd_beak", (x, 0.0), drag=1))
+    assert len(h) == 2
+    doc.close()
+    doc2 = _open(tmp_path)
+    assert len(doc2.history) == 2 and doc2.annotations.get(0, 4, 0, "hd_beak") == (5.0, 0.0)
+    doc2.history.undo()
+    assert doc2.annotations.get(0, 4, 0, "hd_beak") == (3.0, 0.0)
+    doc2.history.undo()
+    assert doc2.annotations.get(0, 4, 0, "hd_beak") is None

@@ -51,6 +51,30 @@ def test_export_honours_rejected_verdicts(tmp_path):
     assert rej.sum() == head.sum()
 
 
+@pytest.mark.parametrize("note", ["two\r\nlines", "cr\ronly", "lf\nonly", "form\x0cfeed", "line\u2028sep",
+                                  'say "hi", then \'bye\'', "  spaces kept  ", "", "para\u2029graph\x1c"])
+def test_verdict_notes_with_any_characters_round_trip(tmp_path, note):
+    st = _store()
+    SetVerdict(st, 4, BIRDS[0], "hd", "reject", note=note).redo()
+    SetVerdict(st, 5, BIRDS[1], "", "accept", note="after").redo()
+    p = write_verdicts(tmp_path / "QA" / "verdicts.csv", st)
+    st2 = _store()
+    load_verdicts(p, st2)
+    assert st2.rows() == st.rows() and st2.get(4, BIRDS[0], "hd") == ("reject", note)
+
+
+def test_verdict_frames_outside_the_sequence_are_refused_with_the_line(tmp_path):
+    p = tmp_path / "verdicts.csv"
+    p.write_text('frame,bird,body_part,verdict,note\n1,452_0107,hd,reject,"a\nb"\n12,452_0107,hd,reject,\n')
+    with pytest.raises(FormatError, match=r"line 4, column 'frame'.*outside 0\.\.9"):
+        read_verdicts(p, _store(), n_frames=10)
+    with pytest.raises(FormatError, match=r"line 4, column 'frame'"):
+        export_read_verdicts(p, BIRDS, default_species(), 10)  # export: the same reader, the same rule
+    p.write_bytes(b"frame,bird,body_part,verdict\n1,452_0107,hd,reject\xff\n")
+    with pytest.raises(FormatError, match="not UTF-8"):
+        read_verdicts(p, _store())
+
+
 @pytest.mark.parametrize("text, column", [
     ("frame,bird,body_part,verdict\nx,452_0107,hd,reject\n", "frame"),
     ("frame,bird,body_part,verdict\n1,999_0107,hd,reject\n", "bird"),

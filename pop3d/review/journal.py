@@ -150,8 +150,12 @@ def _pt(v):
 def encode_command(cmd) -> dict:
     """A JSON-able dict for a command of the annotation, verdict or fix stores (or a Group of them)."""
     if isinstance(cmd, SetPoint):
-        return {"type": "SetPoint", "c": cmd.c, "f": cmd.frame, "b": cmd.b, "k": cmd.k,
-                "new": _val(cmd.new), "old": _val(cmd.old)}
+        rec = {"type": "SetPoint", "c": cmd.c, "f": cmd.frame, "b": cmd.b, "k": cmd.k,
+               "new": _val(cmd.new), "old": _val(cmd.old)}
+        drag = None if cmd.merge_key is None else cmd.merge_key[1]
+        if isinstance(drag, (int, str)):
+            rec["drag"] = drag  # replayed drags merge as they did
+        return rec
     if isinstance(cmd, SetPoints):  # ClearPoints too
         return {"type": "SetPoints", "text": cmd.text,
                 "items": [[c, f, b, k, _val(v), _val(o)] for c, f, b, k, v, o in cmd.items]}
@@ -177,7 +181,8 @@ def decode_command(rec: dict, stores: dict):
     """
     kind = rec.get("type")
     if kind == "SetPoint":
-        cmd = SetPoint(stores["annotations"], rec["c"], rec["f"], rec["b"], rec["k"], _tup(rec["new"]))
+        cmd = SetPoint(stores["annotations"], rec["c"], rec["f"], rec["b"], rec["k"], _tup(rec["new"]),
+                       drag=rec.get("drag"))
         cmd.old = _tup(rec["old"])
     elif kind == "SetPoints":
         cmd = SetPoints(stores["annotations"], [], text=rec["text"])

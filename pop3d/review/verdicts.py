@@ -134,9 +134,10 @@ def verdicts_text(store: VerdictStore) -> str:
     """The CSV text of every verdict (quoted as the ``csv`` module does)."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
+    quoted = csv.writer(buf, lineterminator="\n", quoting=csv.QUOTE_ALL)  # a bare \r is not quoted otherwise
     w.writerow(_FIELDS)
     for row in store.rows():
-        w.writerow(row)
+        (quoted if "\r" in row[4] else w).writerow(row)
     return buf.getvalue()
 
 
