@@ -46,8 +46,6 @@ class QaOutcome:
     def summary(self) -> dict:
         """JSON-ready summary (the QA summary plus points, predictions and files)."""
         out = dict(self.result.summary)
-        out["points"] = self.points
-        out["predictions"] = None if self.predictions is None else str(self.predictions)
         out["files"] = {k: str(v) for k, v in self.files.items()}
         return out
 
@@ -137,6 +135,8 @@ def qa_steps(sequence, workspace=None, predictions="auto", mapping=None, camera=
     _note_inputs(ws, seq, pred_path)
     yield 0.6, "flags"
     result = run_qa(seq, pred, mocap, cfg)
+    result.summary["points"] = source  # the report says what was checked
+    result.summary["predictions"] = None if pred_path is None else str(pred_path)
     yield 0.85, "writing the results"
     with workspace_lock(ws.root):
         files = write_qa(seq, result, ws, plots=plots)
