@@ -51,11 +51,18 @@ def workspace_for(session) -> Path:
 
 
 def interactive() -> bool:
-    """True when a person can answer a dialog (a display, not offscreen/minimal, not a screenshot run)."""
+    """True when a person can answer a dialog.
+
+    False without a display (offscreen/minimal platform), under tests (pytest), with
+    ``POP3D_NONINTERACTIVE`` set (batch) and for ``pop3d-app --screenshot``.
+    """
     import os
+    import sys
 
     app = QtWidgets.QApplication.instance()
-    if app is None or os.environ.get("POP3D_NONINTERACTIVE"):
+    if app is None or os.environ.get("POP3D_NONINTERACTIVE") or os.environ.get("PYTEST_CURRENT_TEST"):
+        return False
+    if "--screenshot" in sys.argv:
         return False
     return QtGui.QGuiApplication.platformName() not in ("offscreen", "minimal", "")
 
@@ -146,8 +153,14 @@ class Part2:
         return doc
 
     def poll_workspace(self) -> list:
-        """Show what another process changed in the workspace (flags, propagation); called every second."""
+        """Show what another process changed in the workspace (edits, flags, propagation); called every second."""
         s = self.session
+        if self.doc.reload_changed():  # verdicts, fixes or clicks written by another process
+            self._update_lanes()
+            self._apply_all_fixes()
+            self.annotation_panel.fill_frames()
+            self.review_panel.refresh_verdicts()
+            self.refresh_views()
         if s.workspace is None or Path(s.workspace.root) != Path(self.root):
             return []
         changed = s.poll_workspace()

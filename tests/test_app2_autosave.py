@@ -85,3 +85,36 @@ def test_kill_9_then_reopen_restores_the_work(tmp_path):
     assert after["recovered"] == 4 and after["modified"] and after["lane"]
     x, y = before["annotations"][0][4]
     assert any(abs(px - 0.5 - x) < 1e-9 and abs(py - 0.5 - y) < 1e-9 for px, py in after["drawn"])
+
+
+_STALE = textwrap.dedent("""
+    import sys
+    sys.path[:0] = [%(repo)r, %(tests)r]
+    from app_fixtures import make_fake_sequence
+    from PySide6 import QtWidgets
+    from app.main_window import MainWindow
+    from app.part2 import install
+    from pop3d.state.session import Session
+
+    app = QtWidgets.QApplication([])
+    win = MainWindow(Session(make_fake_sequence()), vtk=False)
+    p2 = install(win, workspace=%(root)r)
+    print(p2.doc.notice)
+    print(win.statusBar().currentMessage())
+    print(len(p2.doc.annotations), p2.doc.verdicts.get(30, p2.doc.verdicts.birds[1], "bp"))
+""")
+
+
+def test_a_screenshot_or_test_run_sets_a_stale_journal_aside_and_says_so(tmp_path):
+    r = _run(tmp_path, "edit")  # clicks and a verdict, then kill -9: the journal holds them
+    assert r.returncode == -signal.SIGKILL, r.stderr[-3000:]
+    verdicts = tmp_path / "QA" / "verdicts.csv"
+    verdicts.write_text(verdicts.read_text() + "31,100_0107,hd,accept,added on disk\n")
+    code = _STALE % {"repo": str(REPO), "tests": str(REPO / "tests"), "root": str(tmp_path)}
+    env = dict(os.environ, POP3D_NONINTERACTIVE="1")
+    r2 = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, env=env)
+    assert r2.returncode == 0, r2.stderr[-3000:]
+    notice, status, state = r2.stdout.strip().splitlines()[-3:]
+    assert "set aside" in notice and status == notice  # one line, shown in the status bar
+    assert state.startswith("0 ")  # the unsaved clicks are in the dated copy, not over the files
+    assert list((tmp_path / "autosave").glob("*.set-aside-*.jsonl"))

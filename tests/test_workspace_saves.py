@@ -210,3 +210,19 @@ def test_kill_9_during_a_save_leaves_a_valid_file(tmp_path):
             assert len(read_verdicts(path, VerdictStore(BIRDS))) == 3000
         doc = _open(root)  # reopens cleanly: the edits are in the files or the journal
         assert len(doc.verdicts) == 3000
+
+
+def test_an_open_document_takes_in_rows_another_process_saved(tmp_path):
+    doc = _open(tmp_path)
+    doc.history.push(SetPoint(doc.annotations, 0, 5, 0, "hd_beak", (10.0, 20.0)))  # unsaved
+    assert doc.reload_changed() == []
+    _add_verdict_on_disk(tmp_path, "8,452_0107,hd,reject,by the CLI")
+    seen = []
+    doc.verdicts.changed.connect(lambda f, b: seen.append((f, b)))
+    assert doc.reload_changed() == ["verdicts"] and seen == [(8, BIRDS[0])]
+    assert doc.verdicts.get(8, BIRDS[0], "hd") == ("reject", "by the CLI")
+    assert doc.annotations.get(0, 5, 0, "hd_beak") == (10.0, 20.0) and doc.reload_changed() == []
+    doc.close()
+    doc2 = _open(tmp_path)  # the journal was based on the file as taken in: restored, not stale
+    assert doc2.notice == "" and doc2.annotations.get(0, 5, 0, "hd_beak") == (10.0, 20.0)
+    assert doc2.verdicts.get(8, BIRDS[0], "hd") == ("reject", "by the CLI")

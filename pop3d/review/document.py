@@ -252,6 +252,32 @@ class EditDocument:
             self.journal.append({"op": "saved", "files": {n: self.base_fps[n].to_dict() for n in names}})
         return [self._path(n) for n in names]
 
+    def reload_changed(self) -> list[str]:
+        """Take in what another process changed in the three files since they were loaded or saved.
+
+        Rows changed on disk only are laid into the stores (no undo step; the views update
+        through the stores' signals); unsaved edits stay. Rows changed on both sides stay as
+        edited here (the next save reports them). Cheap when nothing changed (a ``stat``
+        per file): the app calls it every second. Returns the names of the files taken in.
+        """
+        if self._saving:
+            return []
+        changed = [n for n in FILES if self.workspace.changed_since([self.base_fps[n]])]
+        if not changed:
+            return []
+        self._saving = True  # no save from the stores' signals while the rows come in
+        try:
+            fps = {n: fingerprint(self._path(n)) for n in changed}
+            try:
+                self._merge_from_disk(changed)
+            except ConflictError:
+                return []
+            self.base_fps.update(fps)
+        finally:
+            self._saving = False
+        self._reset_journal(saved=self.rows() == self.base_rows)
+        return changed
+
     def _merge_from_disk(self, names) -> bool:
         """Merge rows changed on disk since load into the stores; True when any came in."""
         plans, conflicts = {}, []
