@@ -120,3 +120,18 @@ def test_session_reloads_propagation_written_by_another_process(tmp_path, seq_pa
     assert np.allclose(session.points3d, seq.points3d + 2.0, equal_nan=True)
     meta = json.loads(str(np.load(ws.propagation_path)["provenance"]))
     assert meta["step"] == "propagate"
+
+
+def test_qa_outputs_are_one_commit_a_failure_leaves_the_previous_set(tmp_path, seq_path):
+    import errno
+
+    from pop3d.atomic import inject_fault
+    from pop3d.errors import EnvironmentProblem
+    from pop3d.qa.step import step_qa
+
+    first = step_qa(seq_path, workspace=tmp_path, plots=False)
+    before = {p: Path(p).read_bytes() for p in first.files.values()}
+    with inject_fault(errno.ENOSPC, after=2), pytest.raises(EnvironmentProblem, match="disk is full"):
+        step_qa(seq_path, workspace=tmp_path, plots=False, points="published", cfg=None, predictions=None)
+    assert {p: Path(p).read_bytes() for p in first.files.values()} == before  # not a mixed set
+    assert not list(tmp_path.rglob(".*.tmp"))

@@ -6,8 +6,10 @@ propagation in the workspace when ``pop3d run`` wrote it, else the published
 ``<sequence>/Predictions/`` when present), the mo-cap quality (rigid-fit residuals and
 marker distances from ``POP3DAP_Data/Data``), runs every flag
 (:func:`pop3d.qa.report.run_qa`) and writes the results into the workspace
-(:func:`pop3d.qa.report.write_qa`) under the workspace lock. The report's provenance
-lists every file read. It is a generator yielding ``(fraction, message)`` progress;
+(:func:`write_qa_outputs`: flags, filtered 2D and report committed together with
+:func:`pop3d.atomic.commit_set` under the workspace lock; a reader never sees the
+flags of one run with the report of another). The report's provenance lists every
+file read. It is a generator yielding ``(fraction, message)`` progress;
 :func:`step_qa` runs it to the end.
 """
 
@@ -18,7 +20,7 @@ from pathlib import Path
 
 from ..errors import Pop3dError
 
-__all__ = ["QaOutcome", "qa_steps", "step_qa", "choose_points", "POINT_CHOICES"]
+__all__ = ["QaOutcome", "qa_steps", "step_qa", "choose_points", "write_qa_outputs", "POINT_CHOICES"]
 
 #: the ``points`` choices: auto (workspace when present), workspace, published
 POINT_CHOICES = ("auto", "workspace", "published")
@@ -114,11 +116,10 @@ def qa_steps(sequence, workspace=None, predictions="auto", mapping=None, camera=
     plots : bool, write the PNG plots
     """
     from ..io.dataset import read_sequence
-    from ..lock import workspace_lock
     from ..workspace import Workspace
     from .mocapqa import load_mocap_quality
     from .predictions import load_predictions
-    from .report import run_qa, write_qa
+    from .report import run_qa
 
     yield 0.05, "reading the sequence"
     seq = read_sequence(sequence)
@@ -138,9 +139,49 @@ def qa_steps(sequence, workspace=None, predictions="auto", mapping=None, camera=
     result.summary["points"] = source  # the report says what was checked
     result.summary["predictions"] = None if pred_path is None else str(pred_path)
     yield 0.85, "writing the results"
-    with workspace_lock(ws.root):
-        files = write_qa(seq, result, ws, plots=plots)
+    files = write_qa_outputs(seq, result, ws, plots=plots)
     return QaOutcome(seq, result, files, source, pred_path)
+
+
+def write_qa_outputs(seq, result, ws, plots: bool = True) -> dict:
+    """Write ``QA/flags.csv``, ``QA/<T>-CamN-Keypoint2DFiltered.csv``, the plots and ``QA/qa_report.json``.
+
+    The flags, the filtered 2D and the report are one commit (:func:`pop3d.atomic.commit_set`,
+    under the workspace lock); the PNG plots are written first, each atomically.
+
+    Returns
+    -------
+    dict name -> Path of every file written
+    """
+    import numpy as np
+
+    from ..atomic import commit_set
+    from ..io.csvtable import encode_table
+    from ..io.layout import columns_2d
+    from ..lock import workspace_lock
+    from .report import filtered_points2d
+
+    plot_files = {}
+    if plots:
+        from .plots import write_plots
+
+        plot_files = write_plots(seq, result, ws)
+    filt = filtered_points2d(seq.points2d, result.masks, seq.species)
+    head = (",".join(["", "frame"] + list(columns_2d(seq.birds, seq.point_names))) + "\n").encode()
+    frames = np.arange(seq.n_frames)
+    out = {}
+    with workspace_lock(ws.root), commit_set(ws.root) as files:
+        out["flags"] = ws.write_flags(result.flags, files=files)
+        for c, cam in enumerate(seq.camera_names):
+            p = ws.path("QA", f"{seq.name}-{cam}-Keypoint2DFiltered.csv")
+            files.write_bytes(p, head + encode_table(frames, filt[c].reshape(seq.n_frames, -1)))
+            out[f"filtered_{cam}"] = p
+        out.update(plot_files)
+        report = dict(result.summary)
+        report["files"] = {k: str(v) for k, v in out.items()}
+        report["provenance"] = ws.provenance("qa", result.summary.get("config"))
+        out["report"] = ws.write_qa_report(report, files=files)
+    return out
 
 
 def step_qa(sequence, **kwargs) -> QaOutcome:
