@@ -135,3 +135,23 @@ def test_qa_outputs_are_one_commit_a_failure_leaves_the_previous_set(tmp_path, s
         step_qa(seq_path, workspace=tmp_path, plots=False, points="published", cfg=None, predictions=None)
     assert {p: Path(p).read_bytes() for p in first.files.values()} == before  # not a mixed set
     assert not list(tmp_path.rglob(".*.tmp"))
+
+
+def test_writers_never_leave_the_workspace(tmp_path):
+    import os
+
+    from pop3d.errors import Pop3dError
+    from pop3d.review.verdicts import VerdictStore
+
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    root = tmp_path / "ws"
+    root.mkdir()
+    os.symlink(outside, root / "QA")  # a link out of the workspace
+    with pytest.raises(Pop3dError, match="refusing to write outside"):
+        Workspace(root=root, trial="T").write_verdicts(VerdictStore(["452_0107"]))
+    assert not list(outside.iterdir())
+    with pytest.raises(FormatError, match="sequence name"):
+        Workspace(root=root, trial="../../x")
+    with pytest.raises(FormatError, match="bird name '../evil'"):
+        Workspace(root=root, trial="T").template_path("../evil")

@@ -28,6 +28,7 @@ from .._version import __version__
 from ..atomic import write_text
 from ..errors import Pop3dError
 from ..fingerprint import Fingerprint, fingerprint
+from ..names import check_name, inside_root
 
 __all__ = ["Workspace", "file_fingerprint", "DEFAULT_NAME", "default_root"]
 
@@ -70,7 +71,7 @@ class Workspace:
             raise Pop3dError("a workspace needs a sequence folder or a root folder")
         self.sequence_path = None if sequence_path is None else Path(sequence_path)
         self.root = Path(root) if root is not None else default_root(self.sequence_path)
-        self._trial = trial
+        self._trial = None if trial is None else check_name(str(trial), "sequence")
         self.reads: dict[str, Fingerprint] = {}
 
     def __repr__(self) -> str:
@@ -84,8 +85,9 @@ class Workspace:
         return self.sequence_path.name if self.sequence_path is not None else self.root.name
 
     def path(self, *parts: str, mkdir: bool = True) -> Path:
-        """A path inside the workspace; its folder is created unless ``mkdir=False``."""
-        p = self.root.joinpath(*parts)
+        """A path inside the workspace (never through a symbolic link out of it); its folder is
+        created unless ``mkdir=False``."""
+        p = inside_root(self.root, *parts)
         self._guard(p)
         if mkdir:
             p.parent.mkdir(parents=True, exist_ok=True)
@@ -158,8 +160,6 @@ class Workspace:
 
     def template_path(self, bird: str) -> Path:
         """``Data/<bird>.template.json``."""
-        from ..names import check_name
-
         return self.root / "Data" / f"{check_name(bird, 'bird')}.template.json"
 
     # ----- fingerprints --------------------------------------------------------------
