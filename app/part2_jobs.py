@@ -7,8 +7,6 @@ applied on the GUI thread by :class:`app.part2.Part2`.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 
 __all__ = ["template_job", "propagate_job", "qa_job", "gapfill_job"]
