@@ -155,3 +155,22 @@ def test_writers_never_leave_the_workspace(tmp_path):
         Workspace(root=root, trial="../../x")
     with pytest.raises(FormatError, match="bird name '../evil'"):
         Workspace(root=root, trial="T").template_path("../evil")
+
+
+def test_pipeline_outputs_record_their_inputs_parameters_and_version(tmp_path, seq_path):
+    from pop3d import __version__
+    from pop3d.cli import main as cli
+    from pop3d.io.dataset import read_sequence
+
+    ws = Workspace(seq_path, tmp_path)
+    assert cli(["annotate-sim", str(seq_path), "--workspace", str(tmp_path), "--frames", "4", "--seed", "1"]) == 0
+    assert cli(["run", str(seq_path), "--workspace", str(tmp_path)]) == 0
+    prov = json.loads(str(np.load(ws.propagation_path)["provenance"]))
+    names = {Path(fp["path"]).name for fp in prov["inputs"]}
+    bird = read_sequence(seq_path).birds[0]
+    assert prov["version"] == __version__ and prov["parameters"]["clamp"] is False
+    assert {f"{bird}.template.json", f"{bird}.mp", "Raw3DTrackingData.csv"} <= names
+    assert any(n.endswith("-SyncArray.p") for n in names) and any(n.endswith("-Intrinsics.p") for n in names)
+    template = json.loads((tmp_path / "Data" / f"{bird}.template.json").read_text())
+    tprov = template.get("provenance", template)
+    assert ws.annotations_path.name in {Path(fp["path"]).name for fp in tprov["inputs"]}
