@@ -293,7 +293,8 @@ class Part2:
 
     def build_template(self) -> None:
         """Solve the keypoint templates from the ticked frames in the background."""
-        self.doc.save()
+        if not self.save():  # refused (rows changed on both sides): the status bar says which
+            return
         self.runner.start("template", template_job, Path(self.session.sequence.path), self.root,
                           self.template_store(), on_done=self._on_template)
 
