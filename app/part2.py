@@ -72,7 +72,7 @@ def ask_stale_journal(parent):
     def ask(doc, changed) -> str:
         box = QtWidgets.QMessageBox(parent)
         box.setWindowTitle("Autosave is older than the files")
-        names = ", ".join(doc.workspace.root.joinpath(n).name for n in changed)
+        names = ", ".join(doc.path_of(n).name for n in changed)
         box.setText(f"The files ({names}) changed on disk after the autosave of unsaved edits was written "
                     "(another program, or pop3d on the command line).")
         box.setInformativeText("Restore over: show the autosave, replacing the newer files' content.\n"

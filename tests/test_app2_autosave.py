@@ -118,3 +118,28 @@ def test_a_screenshot_or_test_run_sets_a_stale_journal_aside_and_says_so(tmp_pat
     assert "set aside" in notice and status == notice  # one line, shown in the status bar
     assert state.startswith("0 ")  # the unsaved clicks are in the dated copy, not over the files
     assert list((tmp_path / "autosave").glob("*.set-aside-*.jsonl"))
+
+
+def test_the_stale_journal_dialog_offers_restore_merge_and_set_aside(tmp_path):
+    code = textwrap.dedent("""
+        import sys
+        sys.path[:0] = [%(repo)r]
+        from PySide6 import QtCore, QtWidgets
+        from app.part2 import ask_stale_journal
+        from pop3d.review.document import EditDocument
+        from pop3d.species import default_species
+
+        app = QtWidgets.QApplication([])
+        doc = EditDocument(%(root)r, "T", ["Cam1"], ["452_0107"], default_species())
+        def press():
+            box = app.activeModalWidget()
+            print(box.text())
+            print(sorted(b.text() for b in box.buttons()))
+            next(b for b in box.buttons() if b.text() == "Merge").click()
+        QtCore.QTimer.singleShot(300, press)
+        print(ask_stale_journal(None)(doc, ["verdicts"]))
+    """) % {"repo": str(REPO), "root": str(tmp_path)}
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-3000:]
+    text, buttons, choice = r.stdout.strip().splitlines()[-3:]
+    assert "verdicts.csv" in text and buttons == "['Merge', 'Restore over', 'Set aside']" and choice == "merge"

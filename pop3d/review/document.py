@@ -121,6 +121,10 @@ class EditDocument:
         """``QA/fixes.csv``."""
         return self.workspace.fixes_path
 
+    def path_of(self, name: str) -> Path:
+        """The file of ``name`` (one of :data:`FILES`)."""
+        return self._path(name)
+
     def _path(self, name: str) -> Path:
         return {"annotations": self.annotations_path, "verdicts": self.verdicts_path,
                 "fixes": self.fixes_path}[name]
