@@ -77,8 +77,12 @@ def _template_args(p):
                    help="video/mo-cap offset in mo-cap frames: auto (estimate from the clicks), none, or a number")
     p.add_argument("--sync-model", choices=("auto", "line", "piecewise"), default="auto",
                    help="video->mo-cap map: one line through all flashes, or piecewise (default auto)")
-    p.add_argument("--max-uncertainty", type=float, default=3.0, metavar="MM",
-                   help="do not place keypoints less certain than this (sqrt of the covariance trace, default 3 mm)")
+    p.add_argument("--max-uncertainty", type=float, default=None, metavar="MM",
+                   help="refuse level: do not place keypoints less certain than this (sqrt of the covariance "
+                        "trace; default 6.93 mm, from the error budget in docs/pipeline.md)")
+    p.add_argument("--good-uncertainty", type=float, default=None, metavar="MM",
+                   help="good level: placed keypoints less certain than this are marked uncertain "
+                        "(default 3.46 mm, docs/pipeline.md)")
 
 
 def _propagate_args(p):
@@ -114,7 +118,7 @@ def _do(step, ctx, args, bar=None, cache=None):
         cache.setdefault("store", steps.load_annotations(ctx))
         offset = args.time_offset if args.time_offset in ("auto", "none") else _number(args.time_offset)
         return steps.step_template(ctx, cache["store"], cache.get("poses"), args.sigma_px, offset, args.sync_model,
-                                   args.max_uncertainty)
+                                   args.max_uncertainty, args.good_uncertainty)
     prog = (lambda cam: bar.set_postfix_str(f"wrote {cam}")) if bar is not None else None
     return steps.step_propagate(ctx, cache.get("poses"), args.templates, args.clamp, not args.no_csv, prog,
                                 args.keep_suspect, args.offset)
@@ -135,14 +139,46 @@ def _report(step, summary):
                                f"valid, residual median {s['residual_mm_median']} mm",
             "triangulate": lambda s: f"{s['triangulated']}/{s['points']} clicked points triangulated",
             "template": lambda s: f"{s['placed']}/{s['keypoints']} keypoints placed, "
-                                  f"click noise {s['sigma_click_px']:.2f} px",
+                                  f"click noise {s['sigma_click_px']:.2f} px (levels: good <= "
+                                  f"{s['levels']['good_mm']:.2f} mm, refused > {s['levels']['refuse_mm']:.2f} mm)",
             "propagate": lambda s: f"{s['frames']} frames x {s['birds']} birds x {s['cameras']} cameras, "
                                    f"{len(s['files'])} files"}[step]
     print(f"{step}: {line(summary)}")
+    for bird, st in (summary.get("per_bird") or {}).items():
+        print(f"  {bird}: {_bird_line(st) if step == 'template' else _propagated_line(st)}")
     for msg in probs[:20]:
         print(f"  warning: {msg}")
     if len(probs) > 20:
         print(f"  ... {len(probs) - 20} more (see --json)")
+
+
+def _bird_line(st) -> str:
+    """One bird's template outcome: placed (good, uncertain), refused with reasons, not clicked."""
+    if st["placed"] + st["refused"] == 0:
+        return f"not annotated ({st['not_clicked']} keypoints not clicked)"
+    refused = [f"{k} ({v['reason']})" for k, v in st["keypoints"].items()
+               if v["status"] == "refused" and v["reason"] != "not clicked"]
+    uncertain = [k for k, v in st["keypoints"].items() if v["status"] == "uncertain"]
+    text = f"{st['placed']} placed ({st['good']} good, {st['uncertain']} uncertain"
+    text += f": {', '.join(uncertain)})" if uncertain else ")"
+    if refused:
+        text += f"; {len(refused)} refused: " + "; ".join(refused)
+    if st["not_clicked"]:
+        text += f"; {st['not_clicked']} not clicked"
+    return text
+
+
+def _propagated_line(st) -> str:
+    return (f"{st['keypoints_with_template']} keypoint templates, keypoints in {st['frames_with_a_keypoint']} "
+            f"frames ({st['keypoint_frames']} keypoint-frames)")
+
+
+def _empty(summary) -> None:
+    """Exit 4 (the step ran, its result is unusable) with the step's reason."""
+    from ..errors import EmptyResultError
+
+    if summary.get("empty"):
+        raise EmptyResultError(summary["empty"])
 
 
 def _run_step(args) -> int:
@@ -153,6 +189,7 @@ def _run_step(args) -> int:
         summary = _do(args.step, ctx, args, bar)
         bar.update()
     print_json(summary) if args.json else _report(args.step, summary)
+    _empty(summary)
     return 0
 
 
@@ -165,11 +202,15 @@ def _run_all(args) -> int:
         for step in bar:
             bar.set_description(step)
             out[step] = _do(step, ctx, args, bar, cache)
+            if out[step].get("empty"):
+                break  # nothing to propagate: say why (exit 4) instead of writing all-NaN tables
     if args.json:
         print_json(out)
     else:
-        for step in _STEPS:
+        for step in out:
             _report(step, out[step])
+    for summary in out.values():
+        _empty(summary)
     return 0
 
 

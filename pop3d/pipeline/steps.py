@@ -10,7 +10,8 @@ Outputs (workspace, default ``<seq>/POP3DAP_Data``):
 ``Data/T.poses.npz``               poses per mo-cap frame (``pop3d poses``)
 ``Data/T.triangulated.csv``        triangulated clicks, flags (``pop3d triangulate``)
 ``Data/<bird>.customFeatures.txt`` keypoint template, reference format
-``Data/<bird>.template.json``      the same with covariance, uncertainty, disagreeing views
+``Data/<bird>.template.json``      the same with covariance, uncertainty, status, disagreeing views
+``Data/T.template_status.csv``     status of every bird's keypoints (good | uncertain | refused, why)
 ``Data/T.customFeatures.txt``      all birds' templates (reference)
 ``Annotation/T-CamN-*.csv``        propagated results, published layout
 ``Annotation/T.propagation.npz``   the same arrays, native (``pop3d propagate``)
@@ -38,7 +39,9 @@ from .annotations import AnnotationStore, read_annotations, read_reference_csv
 from .outputs import write_annotation, write_propagation_npz
 from .poses import PoseSeries, drop_suspect, fit_poses, poses_at_video_frames, smooth_poses
 from .propagate import body_points, propagate
-from .template import body_noise, read_template_json, solve_templates, write_template_json
+from .template import (
+    GOOD, REFUSED, UNCERTAIN, TemplateLevels, body_noise, read_template_json, solve_templates,
+    write_template_json, write_template_status)
 from .triangulate import Flag, triangulate_points
 
 __all__ = ["Context", "open_context", "load_annotations", "step_poses", "step_triangulate", "step_template",
@@ -208,7 +211,7 @@ def read_timing(ctx) -> dict:
 
 
 def _solve_at(ctx, poses, frames, xy, noise, offset, model, sigma, reject=True, suspect_factor=5.0,
-              max_uncertainty_mm=3.0):
+              levels=None):
     sp = ctx.seq.species
     vp = poses_at_video_frames(poses, ctx.seq.sync[0], frames=frames, model=model, offset=offset,
                                nominal_ratio=ctx._ratio)
@@ -220,7 +223,7 @@ def _solve_at(ctx, poses, frames, xy, noise, offset, model, sigma, reject=True, 
     vp.t[suspect] = np.nan
     sol = solve_templates(xy, vp.R, vp.t, sp.keypoint_body, ctx.seq.cameras, noise, birds=ctx.seq.birds,
                           keypoints=list(sp.keypoint_names), frames=frames, sigma_click_px=sigma, reject=reject,
-                          max_uncertainty_mm=max_uncertainty_mm)
+                          levels=levels)
     return sol, vp, suspect
 
 
@@ -260,12 +263,17 @@ def estimate_time_offset(ctx, poses, frames, xy, noise, model="auto", sigma=None
 
 
 def step_template(ctx: Context, store=None, poses=None, sigma_click_px=None, time_offset="auto",
-                  model: str = "auto", max_uncertainty_mm: float = 3.0) -> dict:
+                  model: str = "auto", max_uncertainty_mm: float | None = None,
+                  good_uncertainty_mm: float | None = None) -> dict:
     """Solve every bird's keypoint template from the clicks; write reference + native files.
 
     ``time_offset``: "auto" (estimate from the clicks, see :func:`estimate_time_offset`),
     "none" (0), or a number of mo-cap frames. The offset and sync model go to
     ``Data/T.timing.json`` and are used by :func:`step_propagate`.
+    ``max_uncertainty_mm`` / ``good_uncertainty_mm``: refuse and good levels
+    (default :class:`~pop3d.pipeline.template.TemplateLevels`, from the error budget).
+    Every keypoint's status goes to ``Data/T.template_status.csv``; the summary has
+    it per bird, and ``empty`` says why when no keypoint at all is placed.
     """
     store = store or load_annotations(ctx)
     poses = poses or load_poses(ctx)
@@ -279,8 +287,8 @@ def step_template(ctx: Context, store=None, poses=None, sigma_click_px=None, tim
         offset, curve = estimate_time_offset(ctx, poses, frames, xy, noise, model, sigma)
     else:
         offset, curve = (0.0 if time_offset in (None, "none") else float(time_offset)), {}
-    sol, vp, suspect = _solve_at(ctx, poses, frames, xy, noise, offset, model, sigma_click_px,
-                                 max_uncertainty_mm=max_uncertainty_mm)
+    levels = _levels(max_uncertainty_mm, good_uncertainty_mm)
+    sol, vp, suspect = _solve_at(ctx, poses, frames, xy, noise, offset, model, sigma_click_px, levels=levels)
     write_text(_timing_path(ctx), json.dumps({"model": model, "offset_mocap_frames": offset,
                                               "nominal_ratio": ctx._ratio,
                                               "search": curve}, indent=1) + "\n")
@@ -304,12 +312,58 @@ def step_template(ctx: Context, store=None, poses=None, sigma_click_px=None, tim
             all_lines += [f"{bird}_{k}=" + ",".join(repr(float(v)) for v in p) for k, p in kps.items()]
         write_template_json(ctx.ws.path("Data", f"{bird}.template.json"), bird, sp.keypoint_names, sol, b, prov)
     write_text(ctx.ws.path("Data", f"{ctx.trial}.customFeatures.txt"), "\n".join(all_lines) + "\n")
-    unc = sol.uncertainty_mm
+    write_template_status(ctx.ws.path("Data", f"{ctx.trial}.template_status.csv"), ctx.seq.birds,
+                          sp.keypoint_names, sol)
+    unc = np.where(sol.placed, sol.uncertainty_mm, np.nan)
+    names = list(sp.keypoint_names)
+    placed = int(sol.placed.sum())
     return {"frames": frames.tolist(), "sigma_click_px": sol.sigma_click_px, "time_offset_mocap_frames": offset,
-            "placed": int(np.isfinite(sol.points[..., 0]).sum()), "keypoints": int(sol.points[..., 0].size),
+            "placed": placed, "keypoints": int(sol.points[..., 0].size), "levels": levels.to_dict(),
             "uncertainty_mm": {bird: {k: (None if not np.isfinite(unc[b, i]) else round(float(unc[b, i]), 3))
-                                      for i, k in enumerate(sp.keypoint_names)} for b, bird in enumerate(ctx.seq.birds)},
+                                      for i, k in enumerate(names)} for b, bird in enumerate(ctx.seq.birds)},
+            "n_views_frames": {bird: {k: [int(sol.n_obs[b, i]), int(sol.n_frames[b, i])] for i, k in enumerate(names)}
+                               for b, bird in enumerate(ctx.seq.birds)},
+            "per_bird": _bird_status(ctx.seq.birds, names, sol),
+            "empty": None if placed else _why_empty(sol),
             "disagreeing": sol.disagreeing, "problems": problems}
+
+
+def _levels(max_uncertainty_mm, good_uncertainty_mm) -> TemplateLevels:
+    d = TemplateLevels()
+    refuse = d.refuse_mm if max_uncertainty_mm is None else float(max_uncertainty_mm)
+    good = min(d.good_mm, refuse) if good_uncertainty_mm is None else float(good_uncertainty_mm)
+    return TemplateLevels(good, refuse)
+
+
+def _bird_status(birds, names, sol) -> dict:
+    """Per bird: counts of good / uncertain / refused / not clicked keypoints, and each one's status and reason."""
+    out = {}
+    for b, bird in enumerate(birds):
+        st = sol.status[b]
+        clicked = sol.n_clicks[b] > 0
+        out[bird] = {"placed": int(sol.placed[b].sum()), GOOD: int((st == GOOD).sum()),
+                     UNCERTAIN: int((st == UNCERTAIN).sum()), REFUSED: int(((st == REFUSED) & clicked).sum()),
+                     "not_clicked": int((~clicked).sum()),
+                     "keypoints": {k: {"status": str(st[i]), "reason": str(sol.reason[b, i]),
+                                       "uncertainty_mm": (None if not np.isfinite(sol.uncertainty_mm[b, i])
+                                                          else round(float(sol.uncertainty_mm[b, i]), 3)),
+                                       "n_views": int(sol.n_obs[b, i])} for i, k in enumerate(names)}}
+    return out
+
+
+def _why_empty(sol) -> str:
+    """One line: why no keypoint of any bird was placed (the reasons, most frequent first)."""
+    clicked = sol.n_clicks > 0
+    if not clicked.any():
+        return "no keypoint placed: the annotations have no click on any keypoint"
+    reasons: dict = {}
+    for r in sol.reason[clicked]:
+        key = r.split(" (")[0] if r.startswith("uncertainty") else r
+        key = f"uncertainty above the refuse level {sol.levels.refuse_mm:.2f} mm" if key.startswith("uncertainty") else key
+        reasons[key] = reasons.get(key, 0) + 1
+    parts = ", ".join(f"{n} {why}" for why, n in sorted(reasons.items(), key=lambda kv: -kv[1]))
+    return (f"no keypoint placed ({int(clicked.sum())} clicked keypoints refused: {parts}); "
+            "click more frames or views (see Data/*.template_status.csv)")
 
 
 def _keep_original(path: Path) -> None:
@@ -388,7 +442,18 @@ def step_propagate(ctx: Context, poses=None, templates_dir=None, clamp: bool = F
     npz = write_propagation_npz(ctx.ws.path("Annotation", f"{ctx.trial}.propagation.npz"), prop, names,
                                 ctx.ws.provenance("propagate", {"clamp": clamp}))
     no_sync = ~np.isfinite(prop.points3d[..., 0]).any((1, 2))
+    kp_ok = np.isfinite(prop.points3d[:, :, sp.keypoint_point_index, 0])  # (F, B, K)
+    per_bird = {bird: {"keypoints_with_template": int(np.isfinite(bp[b, sp.keypoint_point_index, 0]).sum()),
+                       "frames_with_a_keypoint": int(kp_ok[:, b].any(1).sum()),
+                       "keypoint_frames": int(kp_ok[:, b].sum())} for b, bird in enumerate(seq.birds)}
+    empty = None
+    if not kp_ok.any():
+        n_tmpl = int(np.isfinite(bp[:, sp.keypoint_point_index, 0]).sum())
+        empty = ("the propagation has no finite keypoint: " +
+                 ("no bird has a placed keypoint template (see Data/*.template_status.csv)" if n_tmpl == 0 else
+                  f"{n_tmpl} keypoint templates but no frame has a pose of their body "
+                  f"({int(no_sync.sum())} of {F} frames without any pose)"))
     return {"frames": F, "birds": B, "cameras": C, "files": [str(p) for p in written + [npz]],
             "frames_without_any_pose": int(no_sync.sum()), "visible_fraction": float(vis.mean()),
             "sync_groups": len(groups), "time_offset_mocap_frames": timing["offset_mocap_frames"],
-            "suspect_mocap_fits_dropped": n_suspect}
+            "suspect_mocap_fits_dropped": n_suspect, "per_bird": per_bird, "empty": empty}

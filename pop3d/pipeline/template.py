@@ -22,10 +22,17 @@ The covariance of p is the inverse of the GLS normal matrix (mm^2); its 90%
 region is the ellipsoid ``d^T cov^-1 d <= chi2_3(0.9) = 6.25``. Views whose
 standardised residual exceeds chi2_2(0.999) are reported as disagreeing and left
 out of a second solve.
+
+Each keypoint gets a status from its RMS uncertainty u = sqrt(trace cov) and the
+error budget (:class:`TemplateLevels`, docs/pipeline.md): ``good`` (its 90% error
+radius within the paper's template error, 5 mm), ``uncertain`` (placed, but its
+90% radius is up to twice that) or ``refused`` (not placed, with the reason).
 """
 
 from __future__ import annotations
 
+import csv
+import io
 import json
 import warnings
 from dataclasses import dataclass, field
@@ -34,15 +41,53 @@ from pathlib import Path
 import numpy as np
 
 from ..atomic import write_text
-from ..errors import FormatError
+from ..errors import FormatError, Pop3dError
 from ..lens import lens_of, project_jacobian
 from .triangulate import triangulate_points
 
-__all__ = ["BodyNoise", "body_noise", "TemplateSolution", "solve_templates", "write_template_json",
-           "read_template_json", "CHI2_3_90"]
+__all__ = ["BodyNoise", "body_noise", "TemplateLevels", "TemplateSolution", "solve_templates",
+           "write_template_json", "read_template_json", "write_template_status", "read_template_status",
+           "CHI2_3_90", "GOOD", "UNCERTAIN", "REFUSED", "STATUS_COLUMNS"]
 
 CHI2_3_90 = 6.251388631170325  # chi-square, 3 dof, 90% quantile
 _CHI2_2_999 = 13.815510557964274
+#: 90% error radius / RMS error of an isotropic 3D Gaussian: sqrt(chi2_3(0.9) / 3) = 1.4435
+R90_PER_RMS = float(np.sqrt(CHI2_3_90 / 3.0))
+#: the error of the 3D-POP paper's keypoint templates against the truth (about 5 mm); they were used
+PAPER_TEMPLATE_ERROR_MM = 5.0
+GOOD, UNCERTAIN, REFUSED = "good", "uncertain", "refused"
+#: columns of ``Data/<trial>.template_status.csv`` (read by export to leave out uncertain keypoints)
+STATUS_COLUMNS = ("bird", "keypoint", "status", "uncertainty_mm", "n_views", "reason")
+
+
+@dataclass(frozen=True)
+class TemplateLevels:
+    """Good and refuse levels of a keypoint's RMS 3D uncertainty u = sqrt(trace cov), mm.
+
+    From the error budget ``E`` (default: the paper's template error, 5 mm) and the
+    90% radius of an isotropic error with RMS u, ``r90 = u * sqrt(chi2_3(0.9) / 3)``:
+
+    * good:      r90 <= E,   i.e. u <= E / 1.4435 = 3.46 mm;
+    * uncertain: E < r90 <= 2 E (placed, marked), u <= 6.93 mm;
+    * refused:   r90 > 2 E (not placed).
+    """
+
+    good_mm: float = PAPER_TEMPLATE_ERROR_MM / R90_PER_RMS
+    refuse_mm: float = 2.0 * PAPER_TEMPLATE_ERROR_MM / R90_PER_RMS
+
+    def __post_init__(self):
+        if not (0 < self.good_mm <= self.refuse_mm):
+            raise Pop3dError(f"template levels must satisfy 0 < good <= refuse, got good {self.good_mm:g} mm, "
+                             f"refuse {self.refuse_mm:g} mm")
+
+    @classmethod
+    def from_budget(cls, error_mm: float = PAPER_TEMPLATE_ERROR_MM) -> "TemplateLevels":
+        """Levels for an error budget of ``error_mm`` (90% radius good up to E, refused above 2 E)."""
+        return cls(float(error_mm) / R90_PER_RMS, 2.0 * float(error_mm) / R90_PER_RMS)
+
+    def to_dict(self) -> dict:
+        return {"good_mm": round(self.good_mm, 4), "refuse_mm": round(self.refuse_mm, 4),
+                "rule": "u = sqrt(trace cov); good if u <= good_mm, uncertain up to refuse_mm, refused above"}
 
 
 @dataclass(frozen=True)
@@ -68,19 +113,23 @@ def body_noise(marker_pts, residual, n_used) -> BodyNoise:
 
     Parameters
     ----------
-    marker_pts : (B, NB, M, 3) float64, template markers, body mm
+    marker_pts : (B, NB, M, 3) float64, template markers, body mm; NaN rows pad
+        bodies with fewer than M markers
     residual : (T, B, NB) float64, RMS fit residuals, mm (NaN = no fit)
     n_used : (T, B, NB) int, markers used per fit
 
-    Fits with fewer than 4 markers or a residual above 5x the body's median
-    (faults, not noise) are left out of the pooled estimate.
+    Fits with fewer than min(4, the body's markers) markers or a residual above
+    5x the body's median (faults, not noise) are left out of the pooled estimate.
     """
     a = np.asarray(marker_pts, np.float64)
-    c = a.mean(axis=2)
-    q = a - c[:, :, None]
+    have = np.isfinite(a).all(-1)  # (B, NB, M)
+    nm = have.sum(2)
+    a = np.where(have[..., None], a, 0.0)
+    c = a.sum(axis=2) / np.maximum(nm, 1)[..., None]
+    q = np.where(have[..., None], a - c[:, :, None], 0.0)
     L = (np.einsum("bjmi,bjmi->bjm", q, q)[..., None, None] * np.eye(3)
          - np.einsum("bjmi,bjmk->bjmik", q, q)).sum(2)
-    ok = np.isfinite(residual) & (n_used >= 4)
+    ok = np.isfinite(residual) & (n_used >= np.clip(nm, 3, 4)[None])
     with np.errstate(invalid="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         med = np.nanmedian(np.where(ok, residual, np.nan), axis=0)
@@ -90,7 +139,7 @@ def body_noise(marker_pts, residual, n_used) -> BodyNoise:
     dof = np.where(ok, 3 * n - 6, 0).sum(0)
     with np.errstate(invalid="ignore", divide="ignore"):
         sigma = np.sqrt(ss / dof)
-    return BodyNoise(np.where(dof > 0, sigma, 0.0), c, np.linalg.inv(L), np.full(c.shape[:2], a.shape[2]))
+    return BodyNoise(np.where(dof > 0, sigma, 0.0), c, np.linalg.pinv(L), np.maximum(nm, 1))
 
 
 @dataclass
@@ -109,6 +158,10 @@ class TemplateSolution:
     problems : list of str, one message per keypoint that could not be placed or had disagreeing views
     disagreeing : list of dict, {bird, keypoint, camera, frame, residual_px}
     cost : float, total GLS chi-square of the used clicks (NaN when views were rejected)
+    status : (B, K) str, ``good`` | ``uncertain`` | ``refused`` (:class:`TemplateLevels`)
+    reason : (B, K) str, why (the uncertainty against the levels, or why it is not placed)
+    n_clicks : (B, K) int64, clicks given (all frames and views, before any check)
+    levels : TemplateLevels used
     """
 
     points: np.ndarray
@@ -122,6 +175,15 @@ class TemplateSolution:
     problems: list = field(default_factory=list)
     disagreeing: list = field(default_factory=list)
     cost: float = float("nan")
+    status: np.ndarray | None = None
+    reason: np.ndarray | None = None
+    n_clicks: np.ndarray | None = None
+    levels: TemplateLevels = field(default_factory=TemplateLevels)
+
+    @property
+    def placed(self) -> np.ndarray:
+        """(B, K) bool: keypoints with a template point (good or uncertain)."""
+        return np.isfinite(self.points).all(-1)
 
     @property
     def uncertainty_mm(self) -> np.ndarray:
@@ -233,8 +295,8 @@ def _gls(p, R, t, uv, obs, lenses, noise_b, sig_c, iterations=20):
 
 def solve_templates(clicks, R, t, keypoint_body, cameras, noise: BodyNoise, birds=None, keypoints=None,
                     frames=None, sigma_click_px: float | None = None, outlier_px: float = 10.0,
-                    max_condition: float = 1e8, max_uncertainty_mm: float = 3.0,
-                    reject: bool = True) -> TemplateSolution:
+                    max_condition: float = 1e8, max_uncertainty_mm: float | None = None,
+                    reject: bool = True, levels: TemplateLevels | None = None) -> TemplateSolution:
     """Solve every keypoint template from all annotated frames and views.
 
     Parameters
@@ -249,8 +311,10 @@ def solve_templates(clicks, R, t, keypoint_body, cameras, noise: BodyNoise, bird
     sigma_click_px : float, optional, click noise (default: estimated from the data)
     outlier_px : float, triangulation outlier threshold used for the click-noise estimate
     max_condition : float, larger normal-matrix condition numbers mean "not constrained"
-    max_uncertainty_mm : float, keypoints less certain than this (sqrt trace cov) are not placed
+    max_uncertainty_mm : float, optional, refuse level: keypoints less certain than this
+        (sqrt trace cov, mm) are not placed (default ``levels.refuse_mm``)
     reject : bool, leave out disagreeing views and solve again
+    levels : TemplateLevels, optional, good/refuse levels (default: the error budget, docs/pipeline.md)
 
     Returns
     -------
@@ -258,6 +322,9 @@ def solve_templates(clicks, R, t, keypoint_body, cameras, noise: BodyNoise, bird
     """
     clicks = np.asarray(clicks, np.float64)
     C, Fa, B, K, _ = clicks.shape
+    levels = levels or TemplateLevels()
+    if max_uncertainty_mm is not None:
+        levels = TemplateLevels(min(levels.good_mm, float(max_uncertainty_mm)), float(max_uncertainty_mm))
     birds = birds or [str(b) for b in range(B)]
     keypoints = keypoints or [str(k) for k in range(K)]
     frames = list(range(Fa)) if frames is None else [int(f) for f in frames]
@@ -268,6 +335,7 @@ def solve_templates(clicks, R, t, keypoint_body, cameras, noise: BodyNoise, bird
     tm = t[:, :, kb].transpose(1, 2, 0, 3).reshape(M, Fa, 3)
     uv = clicks.transpose(2, 3, 1, 0, 4).reshape(M, Fa, C, 2)
     pose_ok = np.isfinite(tm).all(-1) & np.isfinite(Rm).all((-1, -2))
+    n_clicks = np.isfinite(uv).all(-1).sum((1, 2))
     obs = np.isfinite(uv).all(-1) & pose_ok[..., None]
     uv = np.where(obs[..., None], uv, 0.0)
     Rm = np.where(pose_ok[..., None, None], Rm, np.eye(3))
@@ -296,7 +364,7 @@ def solve_templates(clicks, R, t, keypoint_body, cameras, noise: BodyNoise, bird
     else:
         obs2 = obs
     sol = _finish(p, H, r, obs, obs2, bad, z2, birds, keypoints, frames, cameras, sig_c, max_condition,
-                  max_uncertainty_mm, (B, K, C, Fa))
+                  levels, n_clicks, (B, K, C, Fa))
     for b, j, f in zip(*np.nonzero(bad_frames)):
         sol.problems.append(f"{birds[b]} body {j} frame {frames[f]}: the clicks disagree with the pose as a whole "
                             "(a displaced or swapped marker?); frame left out for that body")
@@ -305,35 +373,51 @@ def solve_templates(clicks, R, t, keypoint_body, cameras, noise: BodyNoise, bird
 
 
 def _finish(p, H, r, obs, used, bad, z2, birds, keypoints, frames, cameras, sig_c, max_condition,
-            max_unc, shape):
+            levels, n_clicks, shape):
     B, K, C, Fa = shape
     M = B * K
     rn = np.linalg.norm(r.reshape(M, Fa, C, 2), axis=-1)
     n_obs = used.sum((1, 2))
-    ev = np.linalg.eigvalsh(H)
-    cond = ev[:, -1] / np.maximum(ev[:, 0], 1e-300)
-    placed = (n_obs >= 2) & (ev[:, 0] > 0) & (cond < max_condition)
+    finite = np.isfinite(H).all((1, 2)) & np.isfinite(p).all(1)
+    ev = np.full((M, 3), np.nan)
+    ev[finite] = np.linalg.eigvalsh(H[finite])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cond = ev[:, -1] / np.maximum(ev[:, 0], 1e-300)
+        fixed = finite & (n_obs >= 2) & (ev[:, 0] > 0) & (cond < max_condition)
     cov = np.full((M, 3, 3), np.nan)
-    cov[placed] = np.linalg.inv(H[placed])
+    cov[fixed] = np.linalg.inv(H[fixed])
     unc = np.sqrt(np.trace(cov, axis1=1, axis2=2))
-    vague = placed & (unc > max_unc)
-    placed &= ~vague
+    vague = fixed & (unc > levels.refuse_mm)
+    placed = fixed & ~vague
+    uncertain = placed & (unc > levels.good_mm)
     pts = np.where(placed[:, None], p, np.nan)
+    status = np.where(placed, np.where(uncertain, UNCERTAIN, GOOD), REFUSED).astype(object)
+    reason = np.empty(M, dtype=object)
     problems, disagreeing = [], []
     for m in range(M):
         b, k = divmod(m, K)
         name = f"{birds[b]} {keypoints[k]}"
-        if n_obs[m] == 0:
-            if obs[m].any():
-                problems.append(f"{name}: every click disagrees with the others; not placed")
-            continue
-        if vague[m]:
-            problems.append(f"{name}: uncertainty {unc[m]:.1f} mm > {max_unc:g} mm (seen in {n_obs[m]} views of "
-                            f"{used[m].any(1).sum()} frames; click it in more views); not placed")
-        elif not placed[m]:
-            why = ("clicked in one view of one frame only" if n_obs[m] < 2 else
-                   "the clicks do not fix the point (rays nearly parallel / one view with little motion)")
-            problems.append(f"{name}: {why}; not placed")
+        nf = int(used[m].any(1).sum())
+        if placed[m]:
+            lvl = (f"above the good level {levels.good_mm:.2f} mm" if uncertain[m] else
+                   f"within the good level {levels.good_mm:.2f} mm")
+            reason[m] = f"uncertainty {unc[m]:.2f} mm {lvl} ({n_obs[m]} views, {nf} frames)"
+        elif n_clicks[m] == 0:
+            reason[m] = "not clicked"
+        elif n_obs[m] == 0 and not obs[m].any():
+            reason[m] = "no usable mo-cap pose at its clicked frames"
+            problems.append(f"{name}: {reason[m]}; not placed")
+        elif n_obs[m] == 0:
+            reason[m] = "every click disagrees with the others"
+            problems.append(f"{name}: {reason[m]}; not placed")
+        elif vague[m]:
+            reason[m] = (f"uncertainty {unc[m]:.1f} mm > refuse level {levels.refuse_mm:.2f} mm (seen in "
+                         f"{n_obs[m]} views of {nf} frames; click it in more views)")
+            problems.append(f"{name}: {reason[m]}; not placed")
+        else:
+            reason[m] = ("clicked in one view of one frame only" if n_obs[m] < 2 else
+                         "the clicks do not fix the point (rays nearly parallel / one view with little motion)")
+            problems.append(f"{name}: {reason[m]}; not placed")
         for f, c in zip(*np.nonzero(bad[m])):
             disagreeing.append({"bird": birds[b], "keypoint": keypoints[k], "camera": cameras[c].name or str(c),
                                 "frame": frames[f], "residual_px": float(rn[m, f, c]),
@@ -343,34 +427,106 @@ def _finish(p, H, r, obs, used, bad, z2, birds, keypoints, frames, cameras, sig_
     with np.errstate(invalid="ignore"):
         rms = np.sqrt(np.where(used, rn**2, 0.0).sum((1, 2)) / np.maximum(n_obs, 1))
     res = np.where(obs, rn, np.nan).reshape(B, K, Fa, C).transpose(3, 2, 0, 1)
-    cov[~placed] = np.nan
+    keep_cov = fixed  # refused for vagueness: the covariance says how vague (reported, not used)
+    cov[~keep_cov] = np.nan
     return TemplateSolution(points=pts.reshape(B, K, 3), cov=cov.reshape(B, K, 3, 3),
                             n_obs=n_obs.reshape(B, K), n_frames=used.any(2).sum(1).reshape(B, K),
                             rms_px=np.where(n_obs > 0, rms, np.nan).reshape(B, K), residuals=res,
                             used=used.reshape(B, K, Fa, C).transpose(3, 2, 0, 1), sigma_click_px=sig_c,
-                            problems=problems, disagreeing=disagreeing)
+                            problems=problems, disagreeing=disagreeing, status=status.reshape(B, K),
+                            reason=reason.reshape(B, K), n_clicks=np.asarray(n_clicks).reshape(B, K),
+                            levels=levels)
+
+
+def _num(v, nd=4):
+    return round(float(v), nd) if np.isfinite(v) else None
 
 
 def write_template_json(path, bird: str, keypoints, sol: TemplateSolution, b: int, provenance=None) -> Path:
-    """Native template file: points, covariance, uncertainty and disagreeing views of one bird."""
+    """Native template file of one bird: every keypoint with its status and reason.
+
+    Placed keypoints (``good`` / ``uncertain``) carry the point, covariance,
+    uncertainty, views, frames and RMS residual; ``refused`` ones have
+    ``xyz_mm: null`` and say why.
+    """
     entries = {}
     for k, name in enumerate(keypoints):
-        if not np.isfinite(sol.points[b, k]).all():
-            continue
-        entries[name] = {"xyz_mm": sol.points[b, k].tolist(), "cov_mm2": sol.cov[b, k].tolist(),
-                         "uncertainty_mm": float(sol.uncertainty_mm[b, k]), "n_views": int(sol.n_obs[b, k]),
-                         "n_frames": int(sol.n_frames[b, k]), "rms_px": float(sol.rms_px[b, k])}
-    doc = {"format": "pop3d-keypoint-template", "version": 1, "bird": bird, "units": "mm, body frame",
-           "sigma_click_px": sol.sigma_click_px, "keypoints": entries,
+        st = sol.status[b, k] if sol.status is not None else (GOOD if sol.placed[b, k] else REFUSED)
+        e = {"status": str(st), "reason": str(sol.reason[b, k]) if sol.reason is not None else "",
+             "uncertainty_mm": _num(sol.uncertainty_mm[b, k]), "n_views": int(sol.n_obs[b, k]),
+             "n_frames": int(sol.n_frames[b, k])}
+        if st != REFUSED:
+            e.update({"xyz_mm": sol.points[b, k].tolist(), "cov_mm2": sol.cov[b, k].tolist(),
+                      "rms_px": float(sol.rms_px[b, k])})
+        else:
+            e.update({"xyz_mm": None, "cov_mm2": None})
+        entries[name] = e
+    doc = {"format": "pop3d-keypoint-template", "version": 2, "bird": bird, "units": "mm, body frame",
+           "sigma_click_px": sol.sigma_click_px, "levels": sol.levels.to_dict(), "keypoints": entries,
            "disagreeing": [d for d in sol.disagreeing if d["bird"] == bird], "provenance": provenance or {}}
     return write_text(path, json.dumps(doc, indent=1) + "\n")
 
 
-def read_template_json(path) -> dict:
-    """Keypoint name -> (3,) body mm from a native template file."""
+def read_template_json(path, with_status: bool = False) -> dict:
+    """Keypoint name -> (3,) body mm of the placed keypoints of a native template file.
+
+    ``with_status``: also return {name: status} (``good`` / ``uncertain`` / ``refused``).
+    Files of version 1 (no status) count every listed keypoint as good.
+    """
     path = Path(path)
     try:
         doc = json.loads(path.read_text())
-        return {k: np.asarray(v["xyz_mm"], np.float64) for k, v in doc["keypoints"].items()}
-    except (OSError, ValueError, KeyError, TypeError) as exc:
+        pts, status = {}, {}
+        for k, v in doc["keypoints"].items():
+            status[k] = str(v.get("status", GOOD))
+            if v.get("xyz_mm") is not None and status[k] != REFUSED:
+                xyz = np.asarray(v["xyz_mm"], np.float64)
+                if xyz.shape != (3,):
+                    raise ValueError(f"keypoint {k}: xyz_mm must have 3 values")
+                pts[k] = xyz
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
         raise FormatError(path, f"not a pop3d keypoint template ({exc})") from None
+    return (pts, status) if with_status else pts
+
+
+def write_template_status(path, birds, keypoints, sol: TemplateSolution) -> Path:
+    """``Data/<trial>.template_status.csv``: one row per bird and keypoint (:data:`STATUS_COLUMNS`).
+
+    ``uncertainty_mm`` is empty where none could be computed; ``n_views`` counts
+    the clicks used in the final solve.
+    """
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(STATUS_COLUMNS)
+    for b, bird in enumerate(birds):
+        for k, name in enumerate(keypoints):
+            u = sol.uncertainty_mm[b, k]
+            w.writerow([bird, name, sol.status[b, k], f"{u:.4f}" if np.isfinite(u) else "",
+                        int(sol.n_obs[b, k]), sol.reason[b, k]])
+    return write_text(path, buf.getvalue())
+
+
+def read_template_status(path) -> dict:
+    """(bird, keypoint) -> {status, uncertainty_mm (float or NaN), n_views, reason} of a status file."""
+    path = Path(path)
+    try:
+        with path.open(newline="") as fh:
+            rows = list(csv.reader(fh))
+    except (OSError, UnicodeDecodeError) as exc:
+        raise FormatError(path, f"cannot read ({exc})") from None
+    if not rows or tuple(rows[0]) != STATUS_COLUMNS:
+        raise FormatError(path, f"header must be {','.join(STATUS_COLUMNS)}", line=1)
+    out = {}
+    for i, row in enumerate(rows[1:], 2):
+        if len(row) != len(STATUS_COLUMNS):
+            raise FormatError(path, f"expected {len(STATUS_COLUMNS)} fields, got {len(row)}", line=i)
+        bird, kp, st, u, nv, why = row
+        if st not in (GOOD, UNCERTAIN, REFUSED):
+            raise FormatError(path, f"status must be good, uncertain or refused, got {st!r}", line=i,
+                              column="status")
+        try:
+            out[(bird, kp)] = {"status": st, "uncertainty_mm": float(u) if u else float("nan"),
+                               "n_views": int(nv), "reason": why}
+        except ValueError as exc:
+            raise FormatError(path, str(exc), line=i) from None
+    return out

@@ -50,32 +50,49 @@ def _gt_templates(seq):
     return json.loads(p.read_text())
 
 
-def _template_metrics(ctx, gt):
+def _template_errors(ctx, gt):
+    """(B, K) error (mm), inside-90%-ellipsoid flag, uncertainty (mm) and status of every keypoint template."""
     sp, seq = ctx.seq.species, ctx.seq
     K = len(sp.keypoint_names)
-    err = np.full((len(seq.birds), K), np.nan)
-    inside = np.full((len(seq.birds), K), np.nan)
-    unc = np.full((len(seq.birds), K), np.nan)
+    err, inside, unc = (np.full((len(seq.birds), K), np.nan) for _ in range(3))
+    status = np.full((len(seq.birds), K), "refused", dtype=object)
     for b, bird in enumerate(seq.birds):
         p = ctx.ws.path("Data", f"{bird}.template.json", mkdir=False)
         if not p.exists():
             continue
         doc = json.loads(p.read_text())["keypoints"]
-        for k, name in enumerate(sp.keypoint_names):
-            if name not in doc:
+        for k, kp in enumerate(sp.keypoints):
+            e = doc.get(kp.name)
+            if not e or e.get("xyz_mm") is None:
                 continue
-            true = np.asarray(gt[bird]["bodies"][name.split("_", 1)[0]][name])
-            d = np.asarray(doc[name]["xyz_mm"]) - true
-            cov = np.asarray(doc[name]["cov_mm2"])
+            true = np.asarray(gt[bird]["bodies"][kp.body][kp.name])
+            d = np.asarray(e["xyz_mm"]) - true
+            cov = np.asarray(e["cov_mm2"])
             err[b, k] = np.linalg.norm(d)
-            unc[b, k] = doc[name]["uncertainty_mm"]
+            unc[b, k] = e["uncertainty_mm"]
+            status[b, k] = e.get("status", "good")
             inside[b, k] = float(d @ np.linalg.solve(cov, d) <= CHI2_3_90)
+    return err, inside, unc, status
+
+
+def _template_metrics(ctx, gt):
+    sp = ctx.seq.species
+    err, inside, unc, status = _template_errors(ctx, gt)
     rm = _rms(err, axis=0)
-    return {"rmse_mm": {n: (None if not np.isfinite(v) else round(float(v), 3)) for n, v in zip(sp.keypoint_names, rm)},
-            "rmse_mm_max": None if not np.isfinite(rm).any() else round(float(np.nanmax(rm)), 3),
-            "coverage90": None if not np.isfinite(inside).any() else round(float(np.nanmean(inside)), 3),
-            "uncertainty_mm_mean": None if not np.isfinite(unc).any() else round(float(np.nanmean(unc)), 3),
-            "placed": int(np.isfinite(err).sum()), "keypoints": int(err.size)}
+    good = np.where(status == "good", err, np.nan)
+
+    def r(v):
+        return None if not np.isfinite(v) else round(float(v), 3)
+
+    return {"rmse_mm": {n: r(v) for n, v in zip(sp.keypoint_names, rm)},
+            "rmse_mm_max": None if not np.isfinite(rm).any() else r(np.nanmax(rm)),
+            "rmse_mm_good": r(_rms(good)) if np.isfinite(good).any() else None,
+            "error_mm_median": r(np.nanmedian(err)) if np.isfinite(err).any() else None,
+            "error_mm_max": r(np.nanmax(err)) if np.isfinite(err).any() else None,
+            "coverage90": None if not np.isfinite(inside).any() else r(np.nanmean(inside)),
+            "uncertainty_mm_mean": None if not np.isfinite(unc).any() else r(np.nanmean(unc)),
+            "placed": int(np.isfinite(err).sum()), "good": int((status == "good").sum()),
+            "uncertain": int((status == "uncertain").sum()), "keypoints": int(err.size)}
 
 
 def _fault_frames(seq, F):
