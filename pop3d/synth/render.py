@@ -298,8 +298,18 @@ class CameraRenderer:
         return np.clip(col, 0, 255).astype(np.uint8)
 
     def _remap_roi(self, out, canvas, xs, ys):
-        """Re-distort the part of ``out`` whose source lies in the pinhole box of xs, ys."""
-        x0, x1, y0, y1 = xs.min() - 2, xs.max() + 3, ys.min() - 2, ys.max() + 3
+        """Re-distort the part of ``out`` whose source lies in the pinhole box of xs, ys.
+
+        The box is clipped to the canvas (a bird at the canvas border: a negative
+        start would wrap around and select nothing).
+        """
+        if len(xs) == 0:
+            return
+        hp, wp = self._fwd[0].shape
+        x0, x1 = max(int(xs.min()) - 2, 0), min(int(xs.max()) + 3, wp)
+        y0, y1 = max(int(ys.min()) - 2, 0), min(int(ys.max()) + 3, hp)
+        if x1 <= x0 or y1 <= y0:
+            return
         h, w = out.shape[:2]
         fx, fy = self._fwd[0][y0:y1, x0:x1], self._fwd[1][y0:y1, x0:x1]
         u0, u1 = max(int(np.floor(fx.min())) - 1, 0), min(int(np.ceil(fx.max())) + 2, w)
