@@ -1,0 +1,102 @@
+"""Any body plan through the method: synth --no-video -> annotate-sim -> run -> validate.
+
+Random plans (seeded): 1-3 rigid bodies of 3-5 markers (a 3-marker body in every
+other plan, the minimum for a rigid body), 1-30 keypoints, with or without a
+skeleton and left/right pairs, a head in most. The accuracy budget of issue 20:
+3D RMSE of the propagated keypoints <= 3 mm at 0.3 mm marker jitter and clicks
+sigma 0.5 px at 960x540.
+"""
+
+import contextlib
+import csv
+import io
+import json
+
+import numpy as np
+import pytest
+
+from pop3d.cli import main as cli
+from pop3d.pipeline.template import STATUS_COLUMNS
+from pop3d.species import Keypoint, RigidBody, Species, default_species, read_species, write_species
+
+
+def random_plan(seed: int) -> Species:
+    """A valid random body plan; every other seed has a body with exactly 3 markers."""
+    rng = np.random.default_rng(seed)
+    nb = int(rng.integers(1, 4))
+    head = nb > 1 and rng.random() < 0.7
+    bodies = []
+    for j in range(nb):
+        name, prefix = ("head", "hd") if head and j == nb - 1 else (f"part{j}", f"p{j}")
+        n = 3 if (j == nb - 1 and seed % 2 == 0) else int(rng.integers(3, 6))
+        bodies.append(RigidBody(name, prefix, tuple(f"{prefix}m{i}" for i in range(1, n + 1))))
+    K = int(rng.integers(1, 31))
+    kps = tuple(Keypoint(f"{bodies[b].prefix}_k{i}", bodies[b].prefix, f"#{int(rng.integers(0, 2**24)):06x}")
+                for i, b in enumerate(rng.integers(0, nb, K)))
+    names = [k.name for k in kps]
+    skeleton = tuple((names[i], names[j]) for i, j in rng.integers(0, K, (int(rng.integers(0, K + 1)), 2))
+                     if i != j) if rng.random() < 0.7 else ()
+    perm = rng.permutation(K)
+    pairs = tuple((names[perm[2 * i]], names[perm[2 * i + 1]])
+                  for i in range(int(rng.integers(0, K // 2 + 1)))) if rng.random() < 0.6 else ()
+    return Species(f"plan{seed}", tuple(bodies), kps, skeleton, pairs)
+
+
+def _cli(*args):
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(io.StringIO()):
+        rc = cli([str(a) for a in args])
+    return rc, out.getvalue()
+
+
+@pytest.mark.parametrize("seed", [2, 3, 4, 5, 6, 7])
+def test_random_plan_meets_the_accuracy_budget(tmp_path, seed):
+    sp = random_plan(seed)
+    plan = write_species(sp, tmp_path / "plan.toml")
+    assert read_species(plan) == sp
+    rc, _ = _cli("synth", tmp_path / "DS", "--birds", 2, "--seconds", 4, "--seed", seed, "--resolution", "960x540",
+                 "--no-video", "--species", plan, "--jitter", 0.3)
+    assert rc == 0
+    seq = next((tmp_path / "DS").glob("*/Sequence*"))
+    assert _cli("annotate-sim", seq, "--frames", 8, "--noise-px", 0.5, "--seed", 3)[0] == 0
+    rc, out = _cli("run", seq, "--json")
+    assert rc == 0, out[-2000:]
+    summary = json.loads(out)
+    assert summary["template"]["placed"] > 0
+    rc, out = _cli("validate", seq, "--json")
+    assert rc == 0
+    res = json.loads(out)
+    assert res["propagation"]["rmse_3d_mm_clean"] <= 3.0, (sp, res["propagation"])
+    assert res["template"]["error_mm_max"] <= 10.0, res["template"]
+    # the outputs follow the plan: every bird x keypoint in the status file, the plan's points propagated
+    with (seq / "POP3DAP_Data" / "Data" / f"{seq.name}.template_status.csv").open() as fh:
+        rows = list(csv.reader(fh))
+    assert tuple(rows[0]) == STATUS_COLUMNS
+    assert [r[1] for r in rows[1:]] == list(sp.keypoint_names) * 2
+    with np.load(seq / "POP3DAP_Data" / "Annotation" / f"{seq.name}.propagation.npz") as z:
+        assert z["points3d"].shape[2] == sp.n_points
+
+
+def test_three_marker_body_with_dropouts_is_a_gap_not_a_crash(tmp_path):
+    """Issue 20: a 3-marker head stopped `run` with LinAlgError; a frame missing one marker is a gap."""
+    base = default_species()
+    head = RigidBody("head", "hd", ("hd1", "hd2", "hd3"))
+    sp = Species("head3", (base.bodies[0], head), base.keypoints, base.skeleton, base.flip_pairs)
+    plan = write_species(sp, tmp_path / "head3.toml")
+    assert _cli("synth", tmp_path / "DS", "--birds", 2, "--seconds", 4, "--seed", 1, "--resolution", "960x540",
+                "--no-video", "--species", plan)[0] == 0
+    seq = next((tmp_path / "DS").glob("*/Sequence*"))
+    assert _cli("annotate-sim", seq, "--frames", 5, "--noise-px", 0.5, "--seed", 3)[0] == 0
+    rc, out = _cli("run", seq, "--json")
+    assert rc == 0, out[-2000:]
+    summary = json.loads(out)
+    with np.load(seq / "POP3DAP_Data" / "Data" / f"{seq.name}.poses.npz") as z:
+        t, n = z["t"][:, :, 1], z["n_markers"][:, :, 1]
+    assert (n < 3).any(), "the session should have head frames with a marker missing"
+    assert np.isnan(t[n < 3]).all() and np.isfinite(t[n == 3]).all()
+    assert summary["template"]["placed"] >= 14
+    with np.load(seq / "POP3DAP_Data" / "Annotation" / f"{seq.name}.propagation.npz") as z:
+        p3 = z["points3d"]
+    hd = sp.body_point_index("hd")
+    frames_gap = np.isnan(p3[:, :, hd, 0]).all(-1)
+    assert frames_gap.any() and np.isfinite(p3[~frames_gap][:, hd[3:]]).any()
