@@ -100,3 +100,20 @@ def test_three_marker_body_with_dropouts_is_a_gap_not_a_crash(tmp_path):
     hd = sp.body_point_index("hd")
     frames_gap = np.isnan(p3[:, :, hd, 0]).all(-1)
     assert frames_gap.any() and np.isfinite(p3[~frames_gap][:, hd[3:]]).any()
+
+
+def test_pose_variation_planes_follow_the_plan():
+    from pop3d._paths import resource_path
+    from pop3d.qa.posevar import PLANES, default_planes, pose_variation
+
+    assert default_planes(default_species()) == PLANES
+    song = read_species(resource_path("species", "songbird.toml"))
+    assert default_planes(song) == PLANES  # it has the pigeon's plane points
+    one = read_species(resource_path("species", "one-body.toml"))
+    assert default_planes(one) == {"torso": ("tr_neck", "tr_leftShoulder", "tr_rightShoulder")}
+    for seed in range(2, 8):
+        sp = random_plan(seed)
+        pts = np.random.default_rng(seed).normal(0, 50, (20, 2, sp.n_points, 3))
+        res = pose_variation(pts, sp)  # never "the species has no point hd_beak"
+        assert set(res) == set(default_planes(sp))
+        assert all(v.n_valid == 40 for v in res.values())

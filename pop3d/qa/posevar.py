@@ -8,6 +8,10 @@ axes (``arccos(n . e)``, radians in code, degrees in reports); the reference
 script stored the direction cosines themselves, with the x/z labels swapped.
 The number of unique orientations counts distinct (x, y, z) angle triples
 after binning to ``bin_deg`` (1 degree by default).
+
+Other body plans (:func:`default_planes`): one plane per rigid body with three
+keypoints: its first left/right pair (left first) with the body's first other
+keypoint as origin, else its first three keypoints; the plane is named after the body.
 """
 
 from __future__ import annotations
@@ -18,13 +22,32 @@ import numpy as np
 
 from pop3d.errors import Pop3dError
 
-__all__ = ["PLANES", "PlaneVariation", "plane_normals", "pose_variation"]
+__all__ = ["PLANES", "PlaneVariation", "plane_normals", "pose_variation", "default_planes"]
 
 #: plane name -> (origin, pt1, pt2) keypoint names (pigeon body plan)
 PLANES = {
     "head": ("hd_beak", "hd_leftEye", "hd_rightEye"),
     "body": ("bp_tail", "bp_leftShoulder", "bp_rightShoulder"),
 }
+
+
+def default_planes(species) -> dict:
+    """Plane name -> (origin, pt1, pt2) for ``species``: :data:`PLANES` for the pigeon's points, else per body."""
+    names = set(species.point_names)
+    if all(n in names for plane in PLANES.values() for n in plane):
+        return dict(PLANES)
+    out = {}
+    for body in species.bodies:
+        kps = [k.name for k in species.keypoints if k.body == body.prefix]
+        if len(kps) < 3:
+            continue
+        pair = next(((a, b) for a, b in species.flip_pairs if a in kps and b in kps), None)
+        if pair is not None:
+            origin = next(k for k in kps if k not in pair)
+            out[body.name] = (origin, *pair)
+        else:
+            out[body.name] = tuple(kps[:3])
+    return out
 
 
 @dataclass(frozen=True)
@@ -96,14 +119,14 @@ def pose_variation(points, species, planes=None, bin_deg: float = 1.0) -> dict:
     ----------
     points : (F, B, P, 3) float64, world mm, NaN = missing
     species : pop3d.species.Species
-    planes : dict name -> (origin, pt1, pt2), optional (default :data:`PLANES`)
+    planes : dict name -> (origin, pt1, pt2), optional (default :func:`default_planes`)
     bin_deg : float, bin width in degrees for histograms and unique orientations
 
     Returns
     -------
     dict name -> PlaneVariation
     """
-    planes = PLANES if planes is None else planes
+    planes = default_planes(species) if planes is None else planes
     edges = np.arange(0.0, 180.0 + bin_deg, bin_deg)
     out = {}
     for name, (o, a, b) in planes.items():
