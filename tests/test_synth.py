@@ -269,6 +269,14 @@ def test_cli_json_and_errors(tmp_path, capsys):
     assert out["resolution"] == [960, 540] and out["video"] is False and len(out["birds"]) == 1
     assert main(["synth", str(tmp_path / "y"), "--resolution", "961x540", "--no-video"]) == 2
     assert "resolution" in capsys.readouterr().err
+    assert main(["synth", str(tmp_path / "z"), "--seconds", "1201", "--no-video"]) == 2
+    assert "--seconds must be 0.5-1200" in capsys.readouterr().err
+
+
+def test_sessions_up_to_the_papers_longest_are_accepted():
+    from pop3d.synth import _check
+
+    assert _check(10, 1200, (3840, 2160), 0.03) == (3840, 2160)  # 20 min, 35,964 frames
 
 
 def _beak_scene(cam, rng):

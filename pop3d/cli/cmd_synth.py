@@ -20,7 +20,7 @@ def register(sub) -> None:
     p.add_argument("out", type=Path, help="dataset root to write (created if needed)")
     p.add_argument("--birds", type=int, default=3, help="number of birds, 1-12 (default 3)")
     p.add_argument("--seconds", type=float, default=20.0,
-                   help="video duration in s (default 20); the ~5 s LED period is adjusted "
+                   help="video duration in s, 0.5-1200 (default 20); the ~5 s LED period is adjusted "
                         "to divide it, and the video runs from flash to flash")
     p.add_argument("--seed", type=int, default=1, help="random seed; output is deterministic")
     p.add_argument("--resolution", type=size_type, default=(3840, 2160), metavar="WxH",

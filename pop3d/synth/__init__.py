@@ -24,6 +24,8 @@ from ..species import Species, default_species, read_species
 __all__ = ["synthesize", "run_synthesis", "SynthResult"]
 
 _STREAMS = ("clocks", "rig", "birds", "motion", "mocap", "detector", "render")
+#: longest session, s: the paper's longest sequence (20 min, 35,964 frames at 29.97 fps)
+MAX_SECONDS = 1200.0
 
 
 class SynthResult(dict):
@@ -33,8 +35,9 @@ class SynthResult(dict):
 def _check(birds, seconds, resolution, faults) -> tuple[int, int]:
     if not 1 <= int(birds) <= 12:
         raise Pop3dError(f"--birds must be 1-12, got {birds}")
-    if not 0.5 <= float(seconds) <= 600:
-        raise Pop3dError(f"--seconds must be 0.5-600, got {seconds}")
+    if not 0.5 <= float(seconds) <= MAX_SECONDS:
+        raise Pop3dError(f"--seconds must be 0.5-{MAX_SECONDS:g} (the paper's longest sequence is 20 min), "
+                         f"got {seconds}")
     if not 0 <= float(faults) <= 0.5:
         raise Pop3dError(f"--faults must be a fraction 0-0.5, got {faults}")
     w, h = (int(v) for v in resolution)
