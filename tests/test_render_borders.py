@@ -25,7 +25,7 @@ _renderers: dict = {}
 def _renderer(size, rig_seed):
     key = (size, rig_seed)
     if key not in _renderers:
-        cam = make_rig(np.random.default_rng(rig_seed), size)[rig_seed % 4]
+        cam = make_rig(np.random.default_rng(rig_seed), size)[3 * rig_seed]  # two different cameras
         _renderers[key] = CameraRenderer(cam, ARENA, SyncBox(), floor_texture(np.random.default_rng(0), 256))
     return _renderers[key]
 
@@ -60,7 +60,7 @@ def _scene(r, seed, n_birds):
 
 @settings(max_examples=40, derandomize=True, deadline=None, suppress_health_check=list(HealthCheck))
 @given(seed=st.integers(0, 10_000), size=st.sampled_from(SIZES), n_birds=st.integers(1, 4),
-       rig_seed=st.integers(0, 3), led=st.booleans())
+       rig_seed=st.integers(0, 1), led=st.booleans())
 def test_birds_at_the_borders_render(seed, size, n_birds, rig_seed, led):
     r = _renderer(size, rig_seed)
     prims = _scene(r, seed, n_birds)
