@@ -219,9 +219,9 @@ def visibility(prims: Primitives, cam, points, chunk: int = 60) -> np.ndarray:
         occl = (disc >= 0) & (depth > 1.0) & (depth < z[ni, ri] - VIS_TOL_MM)
         hidden = np.zeros(z.shape, bool)
         hidden[ni[occl], ri[occl]] = True
-        out[sl] = (~hidden & (z > 1.0)).reshape(-1, B, P)
-    px = project_cv(cam, points, float32=False)
-    with np.errstate(invalid="ignore"):
-        inside = (px[..., 0] >= 0) & (px[..., 1] >= 0) & (px[..., 0] <= cam.size[0]) \
-            & (px[..., 1] <= cam.size[1])
-    return out & inside
+        px = project_cv(cam, points[sl], float32=False)  # per block: the whole session's 2D is GBs at 20 min
+        with np.errstate(invalid="ignore"):
+            inside = (px[..., 0] >= 0) & (px[..., 1] >= 0) & (px[..., 0] <= cam.size[0]) \
+                & (px[..., 1] <= cam.size[1])
+        out[sl] = (~hidden & (z > 1.0)).reshape(-1, B, P) & inside
+    return out
