@@ -222,7 +222,9 @@ def _run_validate(args) -> int:
         print_json(res)
         return 0
     t, p = res["template"], res.get("propagation", {})
-    print(f"{res['sequence']}: template RMSE max {t['rmse_mm_max']} mm, coverage90 {t['coverage90']}")
+    print(f"{res['sequence']}: template RMSE max {t['rmse_mm_max']} mm, coverage90 {t['coverage90']}; "
+          f"{t['placed']}/{t['keypoints']} placed ({t['good']} good, {t['uncertain']} uncertain), "
+          f"error median {t['error_mm_median']} mm, max {t['error_mm_max']} mm")
     if "rmse_2d_px_clean" in p:
         print(f"  propagation: 2D {p['rmse_2d_px_clean']} px, 3D {p['rmse_3d_mm_clean']} mm (fault-free frames)")
     print(f"  poses: worst ratio vs exact fit {res['poses']['worst_ratio']}")
