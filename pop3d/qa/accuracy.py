@@ -11,8 +11,14 @@ Unit: (video frame, bird, body part). Truth sets:
   frames without any listed fault; a flag there is a real annotation error.
 
 Recall is reported on ``corrupted``; precision against ``faulty`` (strict) and
-``wrong``. Groups: ``detector`` (reasons in :data:`pop3d.qa.flags.DETECTOR`),
-``detector_free`` (:data:`pop3d.qa.flags.DETECTOR_FREE`) and ``combined``.
+``wrong``. Groups of the reviewer flags (``QA/flags.csv``, "the annotation is
+wrong here"): ``detector`` (reasons in :data:`pop3d.qa.flags.DETECTOR`),
+``detector_free`` (:data:`pop3d.qa.flags.DETECTOR_FREE`) and ``combined``; and,
+when its table is given, ``gesd_filter``: the paper's filter
+(:data:`pop3d.qa.flags.GESD_FILTER`, ``QA/gesd_filter.csv``) with the same
+measures, plus ``detector_error``: the share of its units where the annotation is
+fine (not ``wrong``) and a detector gross error lies on the body part, i.e. what the
+filter removes because the detector, not the annotation, was wrong.
 """
 
 from __future__ import annotations
@@ -24,7 +30,7 @@ import pandas as pd
 
 from pop3d.errors import Pop3dError
 
-from .flags import DETECTOR, DETECTOR_FREE
+from .flags import DETECTOR, DETECTOR_FREE, GESD_FILTER
 
 __all__ = ["GROUPS", "true_points3d", "truth_units", "flag_units", "flag_accuracy"]
 
@@ -92,25 +98,57 @@ def flag_units(flags: pd.DataFrame, reasons, shape, birds, bodies) -> np.ndarray
     return _unit_mask(flags[flags["reason"].isin(list(reasons))], shape, birds, bodies)
 
 
-def flag_accuracy(seq, flags: pd.DataFrame, wrong_mm: float = 10.0) -> dict:
+def _detector_gross(seq, shape) -> np.ndarray | None:
+    """(F, B, NB) bool: a simulated detector gross error on the body part in some camera."""
+    path = Path(seq.path) / "GroundTruth" / "predictions_truth.npz"
+    if not path.exists():
+        return None
+    with np.load(path, allow_pickle=False) as z:
+        if "gross" not in z:
+            return None
+        g = np.asarray(z["gross"], bool).any(0)                                  # (F, B, K)
+    kb = np.asarray(seq.species.keypoint_body)
+    out = np.stack([g[..., kb == n].any(-1) for n in range(shape[2])], -1)
+    return out[:shape[0]] if out.shape == shape else None
+
+
+def _measures(m, truth) -> dict:
+    n = int(m.sum())
+    return {"flagged": n,
+            "recall_corrupted": float((m & truth["corrupted"]).sum() / max(truth["corrupted"].sum(), 1)),
+            "precision_faulty": float((m & truth["faulty"]).sum() / n) if n else float("nan"),
+            "precision_wrong": float((m & truth["wrong"]).sum() / n) if n else float("nan")}
+
+
+def flag_accuracy(seq, flags: pd.DataFrame, wrong_mm: float = 10.0,
+                  filter_flags: pd.DataFrame | None = None) -> dict:
     """Recall on corrupted poses and precision per group of reasons.
+
+    Parameters
+    ----------
+    seq : pop3d.sequence.Sequence, synthetic (``GroundTruth/``), with the points QA checked
+    flags : the reviewer flags (``QA/flags.csv``)
+    filter_flags : the paper's GESD filter (``QA/gesd_filter.csv``), optional
 
     Returns
     -------
     dict group -> {"flagged", "recall_corrupted", "precision_faulty", "precision_wrong"},
-    plus "n_corrupted", "n_faulty", "n_wrong"
+    plus "n_corrupted", "n_faulty", "n_wrong"; with ``filter_flags`` also "gesd_filter"
+    (the same, plus "detector_error": share of its units on fine annotations with a
+    detector gross error, NaN when unknown)
     """
     truth = truth_units(seq, wrong_mm)
     bodies = [b.prefix for b in seq.species.bodies]
     shape = truth["corrupted"].shape
     out = {f"n_{k}": int(v.sum()) for k, v in truth.items()}
     for group, reasons in GROUPS.items():
-        m = flag_units(flags, reasons, shape, seq.birds, bodies)
-        n = int(m.sum())
-        out[group] = {
-            "flagged": n,
-            "recall_corrupted": float((m & truth["corrupted"]).sum() / max(truth["corrupted"].sum(), 1)),
-            "precision_faulty": float((m & truth["faulty"]).sum() / n) if n else float("nan"),
-            "precision_wrong": float((m & truth["wrong"]).sum() / n) if n else float("nan"),
-        }
+        out[group] = _measures(flag_units(flags, reasons, shape, seq.birds, bodies), truth)
+    if filter_flags is not None:
+        m = flag_units(filter_flags, GESD_FILTER, shape, seq.birds, bodies)
+        res = _measures(m, truth)
+        gross = _detector_gross(seq, shape)
+        n = res["flagged"]
+        res["detector_error"] = (float((m & ~truth["wrong"] & gross).sum() / n)
+                                 if n and gross is not None else float("nan"))
+        out["gesd_filter"] = res
     return out

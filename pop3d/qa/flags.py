@@ -1,6 +1,14 @@
 """Outlier flags per (video frame, bird, body part), each with a reason and a score.
 
-Detector flags (reason ``detector``)
+Two views of the detector (docs/qa.md):
+
+* reviewer flags (``QA/flags.csv``, :data:`DETECTOR`): ``detector_3d``, "the
+  annotation is wrong here", tested in 3D against the triangulated predictions
+  (:mod:`pop3d.qa.detector3d`);
+* the paper's GESD filter (``QA/gesd_filter.csv``, :data:`GESD_FILTER`): reason
+  ``detector`` below; it blanks what the detector disagrees with, whoever is wrong.
+
+The paper's GESD filter (reason ``detector``)
     1. error e[c,f,b,k] = |prediction - propagated keypoint| (px), divided by the
        bird's size in that image (``size_px = fx * L_b / depth``, L_b the bird's
        RMS keypoint radius in mm), so near and far birds are tested alike;
@@ -15,11 +23,6 @@ Detector flags (reason ``detector``)
        a single camera votes by chance about as often as real faults occur,
        two agreeing cameras almost never do. Score: the median normalised error
        of the voting cameras (bird sizes).
-    ``detector_consensus`` adds a body-level test: per camera the median error
-    of the body's keypoints, then the median over cameras (>= ``min_cameras``),
-    GESD per body part over all frames and birds. Averaging over keypoints and
-    cameras makes it about twice as sensitive to moderate pose errors, and the
-    medians ignore a gross error in one keypoint or one camera.
     Where a posed body part cannot be tested in enough cameras because its
     predictions are unsure, it gets reason ``low_likelihood`` (score: share of
     unsure keypoints) instead of silently passing.
@@ -44,13 +47,15 @@ import pandas as pd
 from .gaps import gap_runs
 from .gesd import gesd
 
-__all__ = ["FlagConfig", "FLAG_COLUMNS", "DETECTOR_FREE", "DETECTOR", "bird_size_px",
-           "detector_errors", "gesd_outliers", "detector_flags", "consensus_flags", "residual_flags", "marker_distance_flags",
-           "motion_flags", "gap_flags", "flag_rows"]
+__all__ = ["FlagConfig", "FLAG_COLUMNS", "DETECTOR_FREE", "DETECTOR", "GESD_FILTER", "REVIEW",
+           "bird_size_px", "detector_errors", "gesd_outliers", "detector_flags", "residual_flags",
+           "marker_distance_flags", "motion_flags", "gap_flags", "flag_rows"]
 
 FLAG_COLUMNS = ["frame", "bird", "body_part", "reason", "score"]
 DETECTOR_FREE = ("residual", "marker_distance", "speed", "angular_speed")
-DETECTOR = ("detector", "detector_consensus")
+DETECTOR = ("detector_3d",)          #: reviewer flags from the detector ("the annotation is wrong")
+GESD_FILTER = ("detector",)          #: the paper's GESD filter (QA/gesd_filter.csv)
+REVIEW = DETECTOR + DETECTOR_FREE    #: reviewer flags that claim an annotation error
 
 
 @dataclass
@@ -67,6 +72,8 @@ class FlagConfig:
     max_speed_mm_s: float = 4000.0
     max_angular_speed_deg_s: float = 4000.0
     fps: float = 30.0
+    detector_min_error_mm: float = 10.0
+    detector_inlier_sigmas: float = 3.5
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -182,48 +189,6 @@ def detector_flags(err, unsure, outlier, keypoint_body, n_bodies: int, posed, cf
     low = posed & (n_testable < cfg.min_cameras) & ((n_unsure >= cfg.min_keypoints).any(0))
     low_score = n_unsure.sum(0) / np.maximum(per_body * err.shape[0], 1)
     return {"detector": (flagged, np.nan_to_num(score)), "low_likelihood": (low & ~flagged, low_score)}
-
-
-def consensus_flags(err, keypoint_body, n_bodies: int, posed, cfg: FlagConfig, problems: list):
-    """Body-level test: GESD on the camera-median of each body's median keypoint error.
-
-    More sensitive than the per-keypoint rule to moderate pose errors seen by
-    every camera (noise averages over keypoints and cameras), and robust to a
-    gross detector error in one keypoint or one camera (medians).
-
-    Parameters
-    ----------
-    err : (C, F, B, K) float64, normalised errors, NaN = not tested
-    keypoint_body : (K,) int
-    n_bodies : int
-    posed : (F, B, NB) bool
-    cfg : FlagConfig
-
-    Returns
-    -------
-    mask (F, B, NB) bool, score (F, B, NB) float64 (bird sizes)
-    """
-    onehot = (np.asarray(keypoint_body)[:, None] == np.arange(n_bodies)[None]).astype(np.int64)
-    n_tested = np.einsum("cfbk,kn->cfbn", np.isfinite(err).astype(np.int64), onehot)
-    per_cam = np.where(n_tested >= cfg.min_keypoints, _body_median(err, onehot), np.nan)
-    enough = np.isfinite(per_cam).sum(0) >= cfg.min_cameras
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        stat = np.where(enough, _nanmedian_small(per_cam, axis=0), np.nan)    # (F, B, NB)
-    mask = np.zeros(stat.shape, dtype=bool)
-    for n in range(n_bodies):
-        x = stat[:, :, n].ravel()
-        m = int(np.isfinite(x).sum())
-        if m < 10:
-            problems.append(f"body part {n}: only {m} frames testable in {cfg.min_cameras}+ cameras; "
-                            "consensus test skipped")
-            continue
-        res = gesd(x, max_outliers=int(cfg.max_outlier_fraction * m), alpha=cfg.alpha)
-        flat = np.zeros(x.size, dtype=bool)
-        flat[res.outliers] = True
-        flat &= x > np.nanmedian(x)
-        mask[:, :, n] = flat.reshape(stat.shape[:2])
-    return mask & posed, np.nan_to_num(stat)
 
 
 def _nanmedian_small(x, axis: int) -> np.ndarray:

@@ -32,12 +32,14 @@ class MocapQuality:
     deviation : (F, B, NB) float64, largest |inter-marker distance - template|, mm
     mocap_rows : (F,) float64, mo-cap frame used for each video frame (NaN = no sync)
     problems : list of str
+    inputs : list of Path, the raw tracking and marker template files read
     """
 
     residual: np.ndarray
     deviation: np.ndarray
     mocap_rows: np.ndarray
     problems: list = field(default_factory=list)
+    inputs: list = field(default_factory=list)
 
 
 def marker_distance_deviation(template, measured) -> np.ndarray:
@@ -145,4 +147,6 @@ def load_mocap_quality(seq, rows: str = "round") -> MocapQuality | None:
         templates[bird] = pf.read_marker_template(p)
     mocap = pf.read_raw_tracking(raw)
     time = sync.video_to_mocap(np.arange(seq.n_frames))
-    return mocap_quality(mocap, templates, seq.species, seq.birds, time, rows)
+    out = mocap_quality(mocap, templates, seq.species, seq.birds, time, rows)
+    out.inputs = [Path(raw)] + [Path(pf.marker_template_path(seq.path, b)) for b in seq.birds]
+    return out

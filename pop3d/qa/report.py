@@ -2,35 +2,42 @@
 
 Outputs in the workspace (default ``<sequence>/POP3DAP_Data/QA/``):
 
-- ``flags.csv``: ``frame,bird,body_part,reason,score``, one row per flagged
-  (video frame, bird, body part, reason); rewritten on every run;
+- ``flags.csv``: the reviewer flags, "the annotation is wrong here":
+  ``frame,bird,body_part,reason,score``, one row per flagged (video frame, bird,
+  body part, reason); rewritten on every run;
+- ``gesd_filter.csv``: the paper's GESD filter (reason ``detector``), same columns:
+  units where the detector disagrees with the annotation, whoever is wrong;
 - ``verdicts.csv``: the user's decisions on flags; QA never reads or writes it;
 - ``<trial>-CamN-Keypoint2DFiltered.csv``: the propagated 2D with every point
-  of a flagged body part blanked (reasons in ``FILTER_REASONS``);
-- ``qa_report.json`` and ``qa_*.png`` (matplotlib, Agg backend).
+  of a flagged body part blanked (reasons in ``FILTER_REASONS``: the GESD filter
+  and the reviewer flags except ``gap`` and ``low_likelihood``);
+- ``qa_report.json`` (strict JSON: NaN written as null) and ``qa_*.png``
+  (matplotlib, Agg backend).
 """
 
 from __future__ import annotations
 
 import json
+import math
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from pop3d.atomic import atomic_write
 
-from .flags import (FLAG_COLUMNS, FlagConfig, bird_size_px, consensus_flags, detector_errors,
-                    detector_flags,
+from .detector3d import annotation_test
+from .flags import (FLAG_COLUMNS, FlagConfig, bird_size_px, detector_errors, detector_flags,
                     flag_rows, gap_flags, gesd_outliers, marker_distance_flags, motion_flags,
                     residual_flags)
 from .gaps import body_missing, gap_statistics
 
-__all__ = ["QaResult", "FILTER_REASONS", "run_qa", "write_qa", "filtered_points2d"]
+__all__ = ["QaResult", "FILTER_REASONS", "run_qa", "write_qa", "filtered_points2d", "json_ready"]
 
 #: reasons whose body parts are blanked in Keypoint2DFiltered
-FILTER_REASONS = ("detector", "detector_consensus", "residual", "marker_distance", "speed", "angular_speed")
+FILTER_REASONS = ("detector", "detector_3d", "residual", "marker_distance", "speed", "angular_speed")
 
 
 @dataclass
@@ -39,11 +46,14 @@ class QaResult:
 
     Attributes
     ----------
-    flags : pandas.DataFrame, columns ``FLAG_COLUMNS``
-    masks : dict reason -> (F, B, NB) bool
+    flags : pandas.DataFrame, columns ``FLAG_COLUMNS``: reviewer flags ("annotation wrong")
+    masks : dict reason -> (F, B, NB) bool, reviewer flags
     errors : (C, F, B, K) float64 or None, normalised detector errors (bird sizes)
     summary : dict, JSON-ready
     problems : list of str
+    filter_flags : pandas.DataFrame, columns ``FLAG_COLUMNS``: the paper's GESD filter
+    filter_masks : dict reason -> (F, B, NB) bool, the paper's GESD filter
+    inputs : list of Path, prediction and mo-cap files the run read
     """
 
     flags: pd.DataFrame
@@ -51,6 +61,9 @@ class QaResult:
     errors: np.ndarray | None
     summary: dict
     problems: list = field(default_factory=list)
+    filter_flags: pd.DataFrame = field(default_factory=lambda: pd.DataFrame(columns=FLAG_COLUMNS))
+    filter_masks: dict = field(default_factory=dict)
+    inputs: list = field(default_factory=list)
 
 
 def run_qa(seq, predictions=None, mocap=None, cfg: FlagConfig | None = None) -> QaResult:
@@ -71,8 +84,8 @@ def run_qa(seq, predictions=None, mocap=None, cfg: FlagConfig | None = None) -> 
     bodies = [b.prefix for b in sp.bodies]
     missing = body_missing(seq.points3d, sp)
     posed = ~missing
-    problems = []
-    flags, errors = {}, None
+    problems, inputs = [], []
+    flags, filt, errors, det3 = {}, {}, None, None
     if predictions is not None:
         kp = sp.keypoint_point_index
         size = bird_size_px(seq.points3d, seq.cameras, kp)
@@ -80,10 +93,14 @@ def run_qa(seq, predictions=None, mocap=None, cfg: FlagConfig | None = None) -> 
                                          seq.points2d[:, :, :, kp], size, cfg.likelihood_threshold)
         outl = gesd_outliers(errors, cfg.alpha, cfg.max_outlier_fraction, problems,
                              (seq.camera_names, sp.keypoint_names))
-        flags.update(detector_flags(errors, unsure, outl, sp.keypoint_body, len(bodies), posed, cfg))
-        flags["detector_consensus"] = consensus_flags(errors, sp.keypoint_body, len(bodies), posed,
-                                                      cfg, problems)
+        paper = detector_flags(errors, unsure, outl, sp.keypoint_body, len(bodies), posed, cfg)
+        filt["detector"] = paper["detector"]
+        det3 = annotation_test(predictions.points_px, predictions.likelihood, seq.cameras,
+                               seq.points3d[:, :, kp], size, sp, posed, cfg)
+        flags["detector_3d"] = (det3.mask, det3.score)
+        flags["low_likelihood"] = paper["low_likelihood"]
         problems += list(predictions.problems)
+        inputs += [Path(p) for p in predictions.sources if p]
     else:
         problems.append("no predictions: detector flags skipped")
     if mocap is not None:
@@ -91,19 +108,27 @@ def run_qa(seq, predictions=None, mocap=None, cfg: FlagConfig | None = None) -> 
                                            cfg.max_outlier_fraction, problems)
         flags["marker_distance"] = marker_distance_flags(mocap.deviation, cfg.marker_distance_mm)
         problems += list(mocap.problems)
+        inputs += list(getattr(mocap, "inputs", []))
     else:
         problems.append("no raw mo-cap/templates (POP3DAP_Data/Data): residual and marker-distance "
                         "flags skipped")
     flags.update(motion_flags(seq.points3d, sp, cfg))
     flags["gap"] = gap_flags(missing)
     table = flag_rows(flags, seq.birds, bodies)
+    filter_table = flag_rows(filt, seq.birds, bodies)
     masks = {r: m for r, (m, _) in flags.items()}
-    summary = _summary(seq, table, masks, cfg, problems, time.perf_counter() - t0)
+    filter_masks = {r: m for r, (m, _) in filt.items()}
+    summary = _summary(seq, table, {**masks, **filter_masks}, cfg, problems, time.perf_counter() - t0)
+    summary["gesd_filter"] = {"units": int(sum(m.sum() for m in filter_masks.values())),
+                              "meaning": "the paper's GESD filter: the detector disagrees with the "
+                                         "annotation in >= 2 cameras (either may be wrong)"}
+    if det3 is not None:
+        summary["detector_3d"] = det3.summary(sp.keypoint_names)
     if errors is not None:
         from .rigidity import rigidity_report
 
         summary["rigidity"] = rigidity_report(errors, sp.keypoint_names).summary(seq.birds)
-    return QaResult(table, masks, errors, summary, problems)
+    return QaResult(table, masks, errors, summary, problems, filter_table, filter_masks, inputs)
 
 
 def _summary(seq, table, masks, cfg, problems, seconds) -> dict:
@@ -114,6 +139,7 @@ def _summary(seq, table, masks, cfg, problems, seconds) -> dict:
         if r in masks:
             filt |= masks[r]
     return {"sequence": seq.name, "frames": int(seq.n_frames), "birds": list(seq.birds),
+            "flags_meaning": "a flag in flags.csv says: the annotation is wrong here",
             "flags_by_reason": {k: int(v) for k, v in by_reason.items()},
             "filtered_units": int(filt.sum()),
             "filtered_percent": round(100.0 * float(filt.mean()), 3) if filt.size else 0.0,
@@ -143,14 +169,58 @@ def filtered_points2d(points2d, masks: dict, species) -> np.ndarray:
     return np.where(per_point[None, ..., None], np.nan, points2d)
 
 
-def write_qa(seq, result: QaResult, workspace, plots: bool = True) -> dict:
-    """Write flags.csv, the filtered 2D CSVs, the JSON report and the plots.
+def json_ready(obj):
+    """``obj`` with NaN/inf floats as None and numpy scalars/arrays as Python values (strict JSON)."""
+    if isinstance(obj, dict):
+        return {str(k): json_ready(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_ready(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return json_ready(obj.tolist())
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj
+
+
+def _points_files(seq, workspace) -> list:
+    """The annotation files QA checked by default: pop3d's propagation when present, else published."""
+    from pop3d.io.layout import sequence_files
+
+    prop = Path(workspace.root) / "Annotation" / f"{seq.name}.propagation.npz"
+    if prop.exists():
+        return [prop]
+    out = []
+    for cam in seq.camera_names:
+        f = sequence_files(seq.path, seq.name, cam)
+        out += [f["keypoint2d"], f["keypoint3d"]]
+    return out
+
+
+def _calibration_files(seq) -> list:
+    from pop3d.io.layout import sequence_files
+
+    out = []
+    for cam in seq.camera_names:
+        f = sequence_files(seq.path, seq.name, cam)
+        out += [f["intrinsics"], f["extrinsics"], f["sync"]]
+    return out
+
+
+def write_qa(seq, result: QaResult, workspace, plots: bool = True, points_files=None) -> dict:
+    """Write flags.csv, gesd_filter.csv, the filtered 2D CSVs, the JSON report and the plots.
 
     Parameters
     ----------
     seq : pop3d.sequence.Sequence
     result : QaResult
     workspace : pop3d.workspace.Workspace
+    points_files : list of Path, optional
+        The annotation files checked (provenance); default: the workspace's
+        propagation when present, else the published Keypoint2D/3D files.
 
     Returns
     -------
@@ -164,7 +234,11 @@ def write_qa(seq, result: QaResult, workspace, plots: bool = True) -> dict:
     with atomic_write(flags_path, "w") as fh:
         result.flags.to_csv(fh, index=False, columns=FLAG_COLUMNS, lineterminator="\n")
     out["flags"] = flags_path
-    filt = filtered_points2d(seq.points2d, result.masks, seq.species)
+    gesd_path = workspace.path("QA", "gesd_filter.csv")
+    with atomic_write(gesd_path, "w") as fh:
+        result.filter_flags.to_csv(fh, index=False, columns=FLAG_COLUMNS, lineterminator="\n")
+    out["gesd_filter"] = gesd_path
+    filt = filtered_points2d(seq.points2d, {**result.masks, **result.filter_masks}, seq.species)
     cols = columns_2d(seq.birds, seq.point_names)
     for c, cam in enumerate(seq.camera_names):
         p = workspace.path("QA", f"{seq.name}-{cam}-Keypoint2DFiltered.csv")
@@ -175,9 +249,11 @@ def write_qa(seq, result: QaResult, workspace, plots: bool = True) -> dict:
         out.update(write_plots(seq, result, workspace))
     report = dict(result.summary)
     report["files"] = {k: str(v) for k, v in out.items()}
-    report["provenance"] = workspace.provenance("qa", result.summary.get("config"))
+    points = _points_files(seq, workspace) if points_files is None else list(points_files)
+    inputs = [Path(p) for p in points] + _calibration_files(seq) + list(result.inputs)
+    report["provenance"] = workspace.provenance("qa", result.summary.get("config"), inputs)
     rp = workspace.path("QA", "qa_report.json")
     with atomic_write(rp, "w") as fh:
-        fh.write(json.dumps(report, indent=2, default=str) + "\n")
+        fh.write(json.dumps(json_ready(report), indent=2, allow_nan=False, default=str) + "\n")
     out["report"] = rp
     return out

@@ -1,0 +1,261 @@
+"""Reviewer flag ``detector_3d``: is the annotation wrong, given every camera's detector?
+
+A flag means "the annotation is wrong here": the detector's predictions of a body
+part, triangulated in 3D from the views that agree with each other, put at least
+``min_keypoints`` of its keypoints more than ``detector_min_error_mm`` from the
+annotated keypoints, and the annotation explains the predictions significantly
+worse than the triangulated points do. Steps, per (video frame, bird, keypoint):
+
+1. noise model: a correct prediction misses the true point by a 2D Gaussian of
+   sigma ``s_k * size`` px (``size = fx * L / depth`` the bird's size in that
+   image, :func:`pop3d.qa.flags.bird_size_px`), widened by ``1 / sqrt(likelihood)``;
+   ``s_k`` per keypoint is estimated from the data (median error / 1.1774, the
+   Rayleigh median). Predictions below ``likelihood_threshold`` are not used.
+2. known detector failures are explained away, view by view: a prediction that
+   misses its own annotated keypoint (z > ``detector_inlier_sigmas``) but lands on
+   the annotated left/right partner (a swap) or on the same keypoint of another bird
+   (a bird taken for another) is not evidence against the annotation. This holds
+   when the detector makes the same mistake in every view.
+3. robust triangulation: all remaining views, and where one of them is off by
+   more than ``detector_inlier_sigmas`` sigmas, every pair and leave-one-out subset;
+   the subset with the most inlier views (then the lowest chi-square) wins. A
+   keypoint is tested when >= 2 views agree.
+4. a keypoint *refutes* the annotation when at least 2 of the agreeing views miss
+   the annotated keypoint by more than ``detector_inlier_sigmas`` and the agreeing
+   views outnumber those that confirm it (the annotation wins ties: two
+   independent gross errors can meet on an epipolar line; with two views, one
+   gross error always can);
+5. test: ``D = sum over inlier views of z_annotation^2 - z_triangulated^2``
+   (likelihood-weighted, in sigmas), summed over the body part's tested keypoints,
+   is chi-square with ``3 x tested keypoints`` degrees of freedom when the
+   annotation is right; flagged when its p-value is below ``alpha / units tested``
+   (Bonferroni over the sequence) *and* >= ``min_keypoints`` keypoints refute the
+   annotation by more than ``detector_min_error_mm``. Score: RMS 3D distance (mm)
+   between the annotated and the triangulated keypoints.
+"""
+
+from __future__ import annotations
+
+import itertools
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.stats import chi2
+
+__all__ = ["Detector3D", "keypoint_partner", "noise_scale", "explained_by_detector",
+           "robust_triangulation", "annotation_test"]
+
+RAYLEIGH_MEDIAN = float(np.sqrt(2.0 * np.log(2.0)))   #: median of |N(0, I_2)|
+
+
+@dataclass
+class Detector3D:
+    """What the 3D test saw.
+
+    Attributes
+    ----------
+    mask : (F, B, NB) bool, flagged body parts
+    score : (F, B, NB) float64, RMS annotation - triangulation distance, mm (0 where untested)
+    distance : (F, B, K) float64, |triangulated - annotated keypoint|, mm, NaN = not tested
+    explained : (C, F, B, K) bool, predictions explained as a detector swap
+    noise : (K,) float64, per-keypoint noise scale, bird sizes
+    """
+
+    mask: np.ndarray
+    score: np.ndarray
+    distance: np.ndarray
+    explained: np.ndarray
+    noise: np.ndarray
+
+    def summary(self, keypoints) -> dict:
+        """JSON-ready counts and the noise model."""
+        return {"flagged_units": int(self.mask.sum()),
+                "tested_keypoints": int(np.isfinite(self.distance).sum()),
+                "explained_predictions": int(self.explained.sum()),
+                "noise_bird_sizes": {k: _none(v) for k, v in zip(keypoints, self.noise)}}
+
+
+def _none(v):
+    return None if not np.isfinite(v) else round(float(v), 5)
+
+
+def keypoint_partner(species) -> np.ndarray:
+    """(K,) int: index of each keypoint's left/right partner (itself if none)."""
+    names = list(species.keypoint_names)
+    out = np.arange(len(names))
+    for a, b in species.flip_pairs:
+        if a in names and b in names:
+            out[names.index(a)], out[names.index(b)] = names.index(b), names.index(a)
+    return out
+
+
+def noise_scale(pred_px, ann_px, size_px, usable) -> np.ndarray:
+    """Per-keypoint detector noise sigma in bird sizes (robust: Rayleigh median).
+
+    Parameters
+    ----------
+    pred_px, ann_px : (C, F, B, K, 2) float64, px
+    size_px : (C, F, B) float64, px
+    usable : (C, F, B, K) bool
+
+    Returns
+    -------
+    (K,) float64, NaN where a keypoint has no usable prediction
+    """
+    e = np.linalg.norm(pred_px - ann_px, axis=-1) / size_px[..., None]
+    e = np.where(usable, e, np.nan)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return np.nanmedian(e.reshape(-1, e.shape[-1]), axis=0) / RAYLEIGH_MEDIAN
+
+
+def explained_by_detector(pred_px, ann_px, sigma_px, partner, z_in: float) -> np.ndarray:
+    """Predictions that miss their keypoint but hit its partner or another bird's.
+
+    Parameters
+    ----------
+    pred_px, ann_px : (C, F, B, K, 2) float64, px
+    sigma_px : (C, F, B, K) float64, px
+    partner : (K,) int
+    z_in : float, inlier radius in sigmas
+
+    Returns
+    -------
+    (C, F, B, K) bool
+    """
+    z_self = np.linalg.norm(pred_px - ann_px, axis=-1) / sigma_px
+    hit = np.zeros(z_self.shape, bool)
+    swapped = partner != np.arange(partner.size)
+    z_p = np.linalg.norm(pred_px - ann_px[:, :, :, partner], axis=-1) / sigma_px
+    hit |= swapped & (z_p <= z_in)
+    B = pred_px.shape[2]
+    for shift in range(1, B):
+        other = np.roll(ann_px, shift, axis=2)                       # bird b - shift
+        hit |= np.linalg.norm(pred_px - other, axis=-1) / sigma_px <= z_in
+    with np.errstate(invalid="ignore"):
+        return (z_self > z_in) & hit
+
+
+def _z(X, px, sigma, cams) -> np.ndarray:
+    """(C, N) reprojection error of X (N, 3) in sigmas."""
+    proj = np.stack([cam.project(X) for cam in cams])
+    return np.linalg.norm(proj - px, axis=-1) / sigma
+
+
+def robust_triangulation(px, sigma, cams, z_in: float):
+    """Triangulate N points from the views that agree (most inliers, then lowest chi-square).
+
+    Parameters
+    ----------
+    px : (C, N, 2) float64, px, NaN = view not used
+    sigma : (C, N) float64, px
+    cams : sequence of C Camera
+    z_in : float, inlier radius in sigmas
+
+    Returns
+    -------
+    X : (N, 3) float64, world mm, NaN where fewer than 2 views agree
+    inlier : (C, N) bool
+    """
+    from pop3d.pipeline.triangulate import triangulate_points
+
+    C, N = px.shape[:2]
+    obs = np.isfinite(px).all(-1)
+    X = triangulate_points(px, cams, robust=False).points
+    z = _z(X, px, sigma, cams)
+    with np.errstate(invalid="ignore"):
+        inl = obs & (z <= z_in)
+        todo = np.flatnonzero((obs.sum(0) >= 3) & (np.where(obs, z, 0.0).max(0) > z_in))
+    if todo.size:
+        subsets = list(itertools.combinations(range(C), 2))
+        subsets += [tuple(sorted(set(range(C)) - {c})) for c in range(C)] if C > 3 else []
+        sub_px, sub_sig, sub_obs = px[:, todo], sigma[:, todo], obs[:, todo]
+        key = np.stack([np.full(todo.size, -1.0), np.full(todo.size, np.inf)])
+        best = np.zeros((C, todo.size), bool)
+        for views in subsets:
+            m = np.zeros((C, 1), bool)
+            m[list(views)] = True
+            Xs = triangulate_points(np.where(m[..., None], sub_px, np.nan), cams, robust=False).points
+            zs = _z(Xs, sub_px, sub_sig, cams)
+            with np.errstate(invalid="ignore"):
+                i = sub_obs & (zs <= z_in)
+            n, c2 = i.sum(0).astype(float), np.where(i, zs ** 2, 0.0).sum(0)
+            better = (n >= 2) & ((n > key[0]) | ((n == key[0]) & (c2 < key[1])))
+            key[:, better] = np.stack([n, c2])[:, better]
+            best[:, better] = i[:, better]
+        keep = best.sum(0) >= 2
+        Xf = triangulate_points(np.where(best[..., None], sub_px, np.nan), cams, robust=False).points
+        X[todo[keep]] = Xf[keep]
+        X[todo[~keep]] = np.nan
+        inl[:, todo] = best & keep
+    X[inl.sum(0) < 2] = np.nan
+    return X, inl & np.isfinite(X).all(-1)[None]
+
+
+def annotation_test(pred_px, likelihood, cams, ann3, size_px, species, posed, cfg) -> Detector3D:
+    """The ``detector_3d`` reviewer flag (see the module docstring).
+
+    Parameters
+    ----------
+    pred_px : (C, F, B, K, 2) float64, px, NaN = missing
+    likelihood : (C, F, B, K) float64
+    cams : sequence of C Camera
+    ann3 : (F, B, K, 3) float64, annotated keypoints, world mm, NaN = missing
+    size_px : (C, F, B) float64, bird size in each image, px
+    species : pop3d.species.Species
+    posed : (F, B, NB) bool
+    cfg : pop3d.qa.flags.FlagConfig
+    """
+    cams = list(cams)
+    C, F, B, K = np.shape(likelihood)
+    ann_px = np.stack([cam.project(ann3) for cam in cams])                # (C, F, B, K, 2)
+    with np.errstate(invalid="ignore"):
+        usable = (np.isfinite(pred_px).all(-1) & np.isfinite(ann_px).all(-1)
+                  & (np.asarray(likelihood) >= cfg.likelihood_threshold) & np.isfinite(size_px)[..., None])
+    noise = noise_scale(pred_px, ann_px, size_px, usable)
+    weight = np.clip(np.nan_to_num(likelihood), 1e-3, 1.0)
+    sigma = noise[None, None, None] * size_px[..., None] / np.sqrt(weight)
+    z_in = cfg.detector_inlier_sigmas
+    explained = usable & explained_by_detector(pred_px, ann_px, sigma, keypoint_partner(species), z_in)
+    kb = np.asarray(species.keypoint_body)
+    obs = usable & ~explained & posed[:, :, kb][None]
+    cand = obs.sum(0) >= 2                                                # (F, B, K)
+    f, b, k = np.nonzero(cand)
+    px = np.where(obs[:, f, b, k, None], pred_px[:, f, b, k], np.nan)
+    X, inl = robust_triangulation(px, sigma[:, f, b, k], cams, z_in)
+    z_ann = np.linalg.norm(ann_px[:, f, b, k] - pred_px[:, f, b, k], axis=-1) / sigma[:, f, b, k]
+    z_tri = _z(X, pred_px[:, f, b, k], sigma[:, f, b, k], cams)
+    with np.errstate(invalid="ignore"):
+        support = (obs[:, f, b, k] & (z_ann <= z_in)).sum(0)
+        against = (inl & (z_ann > z_in)).sum(0)
+    d2 = np.where(inl, z_ann ** 2 - z_tri ** 2, 0.0).sum(0)              # (N,)
+    tested = inl.sum(0) >= 2
+    dist = np.full((F, B, K), np.nan)
+    dist[f[tested], b[tested], k[tested]] = np.linalg.norm(X - ann3[f, b, k], axis=-1)[tested]
+    stat = np.zeros((F, B, K))
+    stat[f[tested], b[tested], k[tested]] = d2[tested]
+    refuted = np.zeros((F, B, K), bool)
+    refuted[f, b, k] = tested & (against >= 2) & (inl.sum(0) > support)
+    return _body_decision(stat, dist, refuted, kb, posed, explained, noise, cfg)
+
+
+def _body_decision(stat, dist, refuted, kb, posed, explained, noise, cfg) -> Detector3D:
+    """Combine per-keypoint statistics into body-part flags (chi-square, Bonferroni, effect size)."""
+    NB = posed.shape[-1]
+    mask = np.zeros(posed.shape, bool)
+    score = np.zeros(posed.shape)
+    n_kp = np.stack([np.isfinite(dist[..., kb == n]).sum(-1) for n in range(NB)], -1)
+    testable = posed & (n_kp >= cfg.min_keypoints)
+    level = cfg.alpha / max(int(testable.sum()), 1)
+    for n in range(NB):
+        d = dist[..., kb == n]
+        total = stat[..., kb == n].sum(-1)
+        with np.errstate(invalid="ignore"):
+            p = chi2.sf(total, np.maximum(3 * n_kp[..., n], 1))
+            far = ((d > cfg.detector_min_error_mm) & refuted[..., kb == n]).sum(-1)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            score[..., n] = np.nan_to_num(np.sqrt(np.nanmean(d ** 2, axis=-1)))
+        mask[..., n] = testable[..., n] & (p < level) & (far >= cfg.min_keypoints)
+    return Detector3D(mask, score, dist, explained, noise)
