@@ -98,15 +98,15 @@ def flag_units(flags: pd.DataFrame, reasons, shape, birds, bodies) -> np.ndarray
     return _unit_mask(flags[flags["reason"].isin(list(reasons))], shape, birds, bodies)
 
 
-def _detector_gross(seq, shape) -> np.ndarray | None:
+def _detector_gross(seq, shape, gross=None) -> np.ndarray | None:
     """(F, B, NB) bool: a simulated detector gross error on the body part in some camera."""
     path = Path(seq.path) / "GroundTruth" / "predictions_truth.npz"
-    if not path.exists():
+    if gross is None and path.exists():
+        with np.load(path, allow_pickle=False) as z:
+            gross = z["gross"] if "gross" in z else None
+    if gross is None:
         return None
-    with np.load(path, allow_pickle=False) as z:
-        if "gross" not in z:
-            return None
-        g = np.asarray(z["gross"], bool).any(0)                                  # (F, B, K)
+    g = np.asarray(gross, bool).any(0)                                           # (F, B, K)
     kb = np.asarray(seq.species.keypoint_body)
     out = np.stack([g[..., kb == n].any(-1) for n in range(shape[2])], -1)
     return out[:shape[0]] if out.shape == shape else None
@@ -121,7 +121,7 @@ def _measures(m, truth) -> dict:
 
 
 def flag_accuracy(seq, flags: pd.DataFrame, wrong_mm: float = 10.0,
-                  filter_flags: pd.DataFrame | None = None) -> dict:
+                  filter_flags: pd.DataFrame | None = None, detector_gross=None) -> dict:
     """Recall on corrupted poses and precision per group of reasons.
 
     Parameters
@@ -129,6 +129,8 @@ def flag_accuracy(seq, flags: pd.DataFrame, wrong_mm: float = 10.0,
     seq : pop3d.sequence.Sequence, synthetic (``GroundTruth/``), with the points QA checked
     flags : the reviewer flags (``QA/flags.csv``)
     filter_flags : the paper's GESD filter (``QA/gesd_filter.csv``), optional
+    detector_gross : (C, F, B, K) bool, optional, the detector's gross errors
+        (default: ``GroundTruth/predictions_truth.npz``)
 
     Returns
     -------
@@ -146,7 +148,7 @@ def flag_accuracy(seq, flags: pd.DataFrame, wrong_mm: float = 10.0,
     if filter_flags is not None:
         m = flag_units(filter_flags, GESD_FILTER, shape, seq.birds, bodies)
         res = _measures(m, truth)
-        gross = _detector_gross(seq, shape)
+        gross = _detector_gross(seq, shape, detector_gross)
         n = res["flagged"]
         res["detector_error"] = (float((m & ~truth["wrong"] & gross).sum() / n)
                                  if n and gross is not None else float("nan"))

@@ -14,8 +14,11 @@ worse than the triangulated points do. Steps, per (video frame, bird, keypoint):
 2. known detector failures are explained away, view by view: a prediction that
    misses its own annotated keypoint (z > ``detector_inlier_sigmas``) but lands on
    the annotated left/right partner (a swap) or on the same keypoint of another bird
-   (a bird taken for another) is not evidence against the annotation. This holds
-   when the detector makes the same mistake in every view.
+   (a bird taken for another, noise at the larger of the two birds' sizes) is not
+   evidence against the annotation; and again in 3D after step 3: a triangulated
+   keypoint within ``detector_min_error_mm`` of its annotated partner or of another
+   bird's keypoint does not refute the annotation. This holds when the detector
+   makes the same mistake in every view.
 3. robust triangulation: all remaining views, and where one of them is off by
    more than ``detector_inlier_sigmas`` sigmas, every pair and leave-one-out subset;
    the subset with the most inlier views (then the lowest chi-square) wins. A
@@ -31,7 +34,11 @@ worse than the triangulated points do. Steps, per (video frame, bird, keypoint):
    annotation is right; flagged when its p-value is below ``alpha / units tested``
    (Bonferroni over the sequence) *and* >= ``min_keypoints`` keypoints refute the
    annotation by more than ``detector_min_error_mm``. Score: RMS 3D distance (mm)
-   between the annotated and the triangulated keypoints.
+   between the annotated and the triangulated keypoints. A body the detector puts
+   more than ``detector_max_error_sizes`` bird radii (RMS keypoint radius) away is
+   another animal taken for this one (its own annotation missing), not flagged but
+   counted (``elsewhere``): a pose that far off is a marker-assignment fault, which
+   the mo-cap flags see.
 """
 
 from __future__ import annotations
@@ -60,6 +67,8 @@ class Detector3D:
     distance : (F, B, K) float64, |triangulated - annotated keypoint|, mm, NaN = not tested
     explained : (C, F, B, K) bool, predictions explained as a detector swap
     noise : (K,) float64, per-keypoint noise scale, bird sizes
+    elsewhere : (F, B, NB) bool, the detector agrees on a body more than
+        ``detector_max_error_sizes`` bird radii away: another animal, not flagged
     """
 
     mask: np.ndarray
@@ -67,12 +76,14 @@ class Detector3D:
     distance: np.ndarray
     explained: np.ndarray
     noise: np.ndarray
+    elsewhere: np.ndarray
 
     def summary(self, keypoints) -> dict:
         """JSON-ready counts and the noise model."""
         return {"flagged_units": int(self.mask.sum()),
                 "tested_keypoints": int(np.isfinite(self.distance).sum()),
                 "explained_predictions": int(self.explained.sum()),
+                "elsewhere_units": int(self.elsewhere.sum()),
                 "noise_bird_sizes": {k: _none(v) for k, v in zip(keypoints, self.noise)}}
 
 
@@ -132,7 +143,8 @@ def explained_by_detector(pred_px, ann_px, sigma_px, partner, z_in: float) -> np
     B = pred_px.shape[2]
     for shift in range(1, B):
         other = np.roll(ann_px, shift, axis=2)                       # bird b - shift
-        hit |= np.linalg.norm(pred_px - other, axis=-1) / sigma_px <= z_in
+        scale = np.fmax(sigma_px, np.roll(sigma_px, shift, axis=2))   # noise at either bird's size
+        hit |= np.linalg.norm(pred_px - other, axis=-1) / scale <= z_in
     with np.errstate(invalid="ignore"):
         return (z_self > z_in) & hit
 
@@ -235,12 +247,34 @@ def annotation_test(pred_px, likelihood, cams, ann3, size_px, species, posed, cf
     dist[f[tested], b[tested], k[tested]] = np.linalg.norm(X - ann3[f, b, k], axis=-1)[tested]
     stat = np.zeros((F, B, K))
     stat[f[tested], b[tested], k[tested]] = d2[tested]
+    alt = _alternative_distance(X, ann3, f, b, k, keypoint_partner(species))
+    with np.errstate(invalid="ignore"):
+        swapped3d = alt <= cfg.detector_min_error_mm
     refuted = np.zeros((F, B, K), bool)
-    refuted[f, b, k] = tested & (against >= 2) & (inl.sum(0) > support)
-    return _body_decision(stat, dist, refuted, kb, posed, explained, noise, cfg)
+    refuted[f, b, k] = tested & (against >= 2) & (inl.sum(0) > support) & ~swapped3d
+    return _body_decision(stat, dist, refuted, kb, posed, explained, noise, _bird_radius(ann3), cfg)
 
 
-def _body_decision(stat, dist, refuted, kb, posed, explained, noise, cfg) -> Detector3D:
+def _alternative_distance(X, ann3, f, b, k, partner) -> np.ndarray:
+    """(N,) mm from each triangulated keypoint to the nearest known detector confusion:
+    its annotated left/right partner, or the same keypoint of another bird."""
+    B = ann3.shape[1]
+    d = [np.where(partner[k] != k, np.linalg.norm(X - ann3[f, b, partner[k]], axis=-1), np.inf)]
+    d += [np.linalg.norm(X - ann3[f, (b + s) % B, k], axis=-1) for s in range(1, B)]
+    d = np.stack(d)
+    return np.where(np.isfinite(d), d, np.inf).min(axis=0)
+
+
+def _bird_radius(ann3) -> np.ndarray:
+    """(B,) mm: each bird's RMS keypoint radius (median over frames)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        centre = np.nanmean(ann3, axis=2, keepdims=True)
+        radius = np.sqrt(np.nanmean(((ann3 - centre) ** 2).sum(-1), axis=2))      # (F, B)
+        return np.nanmedian(radius, axis=0)
+
+
+def _body_decision(stat, dist, refuted, kb, posed, explained, noise, radius, cfg) -> Detector3D:
     """Combine per-keypoint statistics into body-part flags (chi-square, Bonferroni, effect size)."""
     NB = posed.shape[-1]
     mask = np.zeros(posed.shape, bool)
@@ -258,4 +292,7 @@ def _body_decision(stat, dist, refuted, kb, posed, explained, noise, cfg) -> Det
             warnings.simplefilter("ignore", RuntimeWarning)
             score[..., n] = np.nan_to_num(np.sqrt(np.nanmean(d ** 2, axis=-1)))
         mask[..., n] = testable[..., n] & (p < level) & (far >= cfg.min_keypoints)
-    return Detector3D(mask, score, dist, explained, noise)
+    with np.errstate(invalid="ignore"):
+        elsewhere = mask & (score > cfg.detector_max_error_sizes * radius[None, :, None])
+    return Detector3D(mask & ~elsewhere, np.where(elsewhere, 0.0, score), dist, explained, noise,
+                      elsewhere)

@@ -74,6 +74,7 @@ class FlagConfig:
     fps: float = 30.0
     detector_min_error_mm: float = 10.0
     detector_inlier_sigmas: float = 3.5
+    detector_max_error_sizes: float = 3.0
 
     def as_dict(self) -> dict:
         return asdict(self)

@@ -10,6 +10,11 @@ Model, per camera, frame, bird and keypoint (truth = the true 2D point):
 * gross errors (``gross_rate``, default 3 % per keypoint): the point lands on its
   left/right partner (or another keypoint) or anywhere in the bird's box grown by
   30 %, with a likelihood of 0.2-0.9;
+* correlated gross errors (``correlated_rate``, default 0: off): runs of 1-15
+  frames in which the detector makes the *same* mistake in every camera, as real
+  detectors do: the bird is mirrored (every left/right pair swapped, 60 %) or
+  taken for another bird (its keypoints land on that bird's, 40 %), confidently
+  (likelihood 0.85-1.0). ``correlated_rate`` is the share of (frame, bird) affected;
 * points outside the image: empty (NaN) x, y and likelihood.
 """
 
@@ -22,7 +27,7 @@ import pandas as pd
 
 from ..atomic import atomic_write
 
-__all__ = ["Detections", "simulate_detector", "write_dlc_csv", "REF_LENGTH_PX"]
+__all__ = ["Detections", "simulate_detector", "correlated_errors", "write_dlc_csv", "REF_LENGTH_PX"]
 
 REF_LENGTH_PX = 2600.0 * 250.0 / 3500.0  #: bird length at 3.5 m from a 4K camera
 
@@ -36,10 +41,12 @@ class Detections:
     likelihood : (C, F, B, K) float64.
     gross : (C, F, B, K) bool, gross errors.
     sigma : (C, F, B, K) float64, px, noise sigma used.
+    correlated : (C, F, B, K) bool, gross errors made alike in every camera (also in ``gross``).
     """
 
-    def __init__(self, xy, likelihood, gross, sigma):
+    def __init__(self, xy, likelihood, gross, sigma, correlated=None):
         self.xy, self.likelihood, self.gross, self.sigma = xy, likelihood, gross, sigma
+        self.correlated = np.zeros(gross.shape, bool) if correlated is None else correlated
 
 
 def _partner(species) -> np.ndarray:
@@ -51,8 +58,51 @@ def _partner(species) -> np.ndarray:
     return out
 
 
+def correlated_errors(species, true_kp2d, sigma, rng: np.random.Generator, rate: float,
+                      max_frames: int = 15):
+    """Gross errors made alike in every camera: mirrored birds and birds taken for others.
+
+    Parameters
+    ----------
+    species : Species
+    true_kp2d : (C, F, B, K, 2) float64 px, true keypoint projections (NaN outside the image)
+    sigma : (C, F, B, K) float64 px, detector noise of a visible point (the detector is
+        as sure of its mistake as of a clear view)
+    rng : numpy Generator
+    rate : float, share of (frame, bird) in such a run
+    max_frames : int, runs last 1..max_frames frames
+
+    Returns
+    -------
+    xy : (C, F, B, K, 2) float64 px, the wrong detections (NaN where not affected)
+    mask : (C, F, B, K) bool, affected and inside the image
+    """
+    C, F, B, K = sigma.shape
+    event = np.zeros((F, B), np.int8)                     # 0 none, 1 mirrored, 2 another bird
+    other = np.zeros((F, B), np.int64)
+    mean_len = (1 + max_frames) / 2
+    starts = np.argwhere(rng.random((F, B)) < rate / mean_len)
+    kinds = np.where((rng.random(len(starts)) < 0.6) | (B < 2), 1, 2)
+    lengths = rng.integers(1, max_frames + 1, len(starts))
+    shifts = rng.integers(1, max(B, 2), len(starts))
+    for (f, b), kind, n, sh in zip(starts, kinds, lengths, shifts):
+        event[f:f + n, b] = kind
+        other[f:f + n, b] = (b + sh) % B
+    partner = _partner(species)
+    mirrored = true_kp2d[:, :, :, partner]
+    fb = np.arange(F)[:, None]
+    taken = true_kp2d[:, fb, other]                        # (C, F, B, K, 2)
+    wrong = np.where((event == 1)[None, :, :, None, None], mirrored, taken)
+    wrong = wrong + rng.normal(size=wrong.shape) * sigma[..., None]
+    moved = np.where((event == 1)[..., None], partner != np.arange(K), True)   # (F, B, K)
+    mask = (event > 0)[None, ..., None] & moved[None] & np.isfinite(wrong).all(-1) \
+        & np.isfinite(true_kp2d).all(-1)
+    return np.where(mask[..., None], wrong, np.nan), mask
+
+
 def simulate_detector(species, cams, true2d, visible, depth, scales, rng: np.random.Generator,
-                      sigma_4k: float = 3.0, gross_rate: float = 0.03) -> Detections:
+                      sigma_4k: float = 3.0, gross_rate: float = 0.03,
+                      correlated_rate: float = 0.0) -> Detections:
     """Simulate detections.
 
     Parameters
@@ -68,6 +118,9 @@ def simulate_detector(species, cams, true2d, visible, depth, scales, rng: np.ran
         Noise sigma (px) for a typical bird at 4K.
     gross_rate : float
         Probability of a gross error per keypoint.
+    correlated_rate : float
+        Share of (frame, bird) with the same gross error in every camera (see
+        :func:`correlated_errors`); 0 leaves the random stream untouched.
     """
     kp = species.keypoint_point_index
     t = true2d[:, :, :, kp]
@@ -89,11 +142,18 @@ def simulate_detector(species, cams, true2d, visible, depth, scales, rng: np.ran
     wrong = np.where((rng.random(vis.shape) < 0.4)[..., None], swap, anywhere)
     xy = np.where(gross[..., None], wrong, xy)
     lik = np.where(gross, rng.uniform(0.2, 0.9, vis.shape), lik)
+    corr = np.zeros(vis.shape, bool)
+    if correlated_rate > 0:
+        visible_sigma = np.broadcast_to((sigma_4k * length / REF_LENGTH_PX)[..., None], vis.shape)
+        cxy, corr = correlated_errors(species, t, visible_sigma, rng, correlated_rate)
+        xy = np.where(corr[..., None], cxy, xy)
+        lik = np.where(corr, rng.uniform(0.85, 1.0, vis.shape), lik)
+        gross |= corr
     missing = ~np.all(np.isfinite(t), axis=-1) | ~np.all(np.isfinite(xy), axis=-1)
     xy[missing] = np.nan
     lik[missing] = np.nan
     gross &= ~missing
-    return Detections(xy, lik, gross, sigma)
+    return Detections(xy, lik, gross, sigma, corr & ~missing)
 
 
 def write_dlc_csv(path, xy, likelihood, birds, bodyparts, scorer: str = "DLC_pop3dSynth") -> None:
