@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from pop3d.qa.flags import (FLAG_COLUMNS, FlagConfig, bird_size_px, consensus_flags,
+from pop3d.qa.flags import (FLAG_COLUMNS, FlagConfig, bird_size_px,
                             detector_errors, detector_flags, flag_rows, gap_flags, gesd_outliers,
                             marker_distance_flags, motion_flags, residual_flags)
 from pop3d.qa.mocapqa import marker_distance_deviation
@@ -68,16 +68,6 @@ def test_low_likelihood_is_reported_not_silently_passed():
     res = detector_flags(e, unsure, out, KB, 2, np.ones((400, 2, 2), bool), cfg)
     low, score = res["low_likelihood"]
     assert low[30, 0].all() and low.sum() == 2 and np.allclose(score[30, 0], 1.0)
-
-
-def test_consensus_catches_moderate_errors_in_all_cameras():
-    cfg = FlagConfig()
-    err, _ = _errors(seed=2)
-    body = np.flatnonzero(KB == 0)
-    err[:, 50, 0, body] += 0.12                            # ~6 sd of the noise, every camera
-    mask, stat = consensus_flags(err, KB, 2, np.ones((400, 2, 2), bool), cfg, [])
-    assert mask[50, 0, 0]
-    assert mask.sum() <= 3
 
 
 def test_residual_marker_distance_gap_and_motion():

@@ -170,6 +170,13 @@ def robust_triangulation(px, sigma, cams, z_in: float):
     X : (N, 3) float64, world mm, NaN where fewer than 2 views agree
     inlier : (C, N) bool
     """
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)                  # all-NaN views
+        return _robust_triangulation(px, sigma, cams, z_in)
+
+
+def _robust_triangulation(px, sigma, cams, z_in: float):
+    """:func:`robust_triangulation` without the warnings filter."""
     from pop3d.pipeline.triangulate import triangulate_points
 
     C, N = px.shape[:2]
