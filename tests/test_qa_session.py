@@ -42,13 +42,16 @@ def qa(session):
 
 def test_flag_accuracy_targets(session, qa):
     _, seq, _ = session
-    acc = flag_accuracy(seq, qa.flags)
+    acc = flag_accuracy(seq, qa.flags, filter_flags=qa.filter_flags)
     assert acc["n_corrupted"] >= 20
     free, comb, det = acc["detector_free"], acc["combined"], acc["detector"]
     assert free["recall_corrupted"] >= 0.95 and free["precision_faulty"] >= 0.90
-    assert comb["recall_corrupted"] >= 0.95 and comb["precision_wrong"] >= 0.85
-    # the detector alone sees only the larger corruptions, but what it flags is mostly wrong
-    assert det["recall_corrupted"] >= 0.2 and det["precision_wrong"] >= 0.8
+    assert comb["recall_corrupted"] >= 0.95 and comb["precision_wrong"] >= 0.95
+    # on the published points the detector sees the larger corruptions and the sync errors;
+    # what it flags is wrong (> 10 mm from the truth)
+    assert det["recall_corrupted"] >= 0.2 and det["precision_wrong"] >= 0.95
+    assert acc["gesd_filter"]["flagged"] > 0 and set(qa.filter_flags["reason"]) == {"detector"}
+    assert not set(qa.flags["reason"]) & {"detector", "detector_consensus"}
 
 
 def test_gapfill_targets(session):
@@ -75,11 +78,23 @@ def test_cli_qa_writes_flags_and_keeps_verdicts(session, capsys):
     flags = pd.read_csv(path / "POP3DAP_Data" / "QA" / "flags.csv", dtype={"bird": str})
     assert list(flags.columns) == ["frame", "bird", "body_part", "reason", "score"]
     assert set(flags["body_part"]) <= {"bp", "hd"} and set(flags["bird"]) <= set(seq.birds)
-    assert {"detector", "residual", "gap"} <= set(flags["reason"])
+    assert {"detector_3d", "residual", "gap"} <= set(flags["reason"])
     assert not flags.duplicated(["frame", "bird", "body_part", "reason"]).any()
     assert out["flags_by_reason"]["residual"] == int((flags["reason"] == "residual").sum())
     assert verdicts.read_bytes() == before
     qa_dir = path / "POP3DAP_Data" / "QA"
+    gesd = pd.read_csv(qa_dir / "gesd_filter.csv", dtype={"bird": str})
+    assert list(gesd.columns) == list(flags.columns) and set(gesd["reason"]) <= {"detector"}
+
+    def no_nan(name):
+        raise AssertionError(f"qa_report.json holds a bare {name}")
+
+    report = json.loads((qa_dir / "qa_report.json").read_text(), parse_constant=no_nan)
+    inputs = {p["path"] for p in report["provenance"]["inputs"]}
+    assert any("Predictions" in p for p in inputs) and any(p.endswith("Raw3DTrackingData.csv") for p in inputs)
+    assert any(p.endswith("-Keypoint3D.csv") for p in inputs) and all("sha256" in p for p in
+                                                                    report["provenance"]["inputs"])
+    assert report["flags_meaning"].startswith("a flag in flags.csv says")
     for name in ("qa_report.json", "qa_flags.png", "qa_errors.png", "qa_gaps.png",
                  f"{seq.name}-Cam1-Keypoint2DFiltered.csv"):
         assert (qa_dir / name).exists(), name
