@@ -2,7 +2,7 @@
 
 Run: .venv/bin/python benchmarks/qa_accuracy.py [--n-seeds 20] [--seeds 11,12] [--birds 3]
      [--seconds 20] [--resolution 960x540] [--frames 6] [--noise-px 0.5]
-     [--correlated-rate 0.03] [--points workspace|published]
+     [--correlated-rate 0.03] [--points workspace|published] [--gapfill]
 
 Each seed (drawn at random unless ``--seeds``; printed so a run can be repeated):
 ``pop3d synth --no-video`` (3 % corrupted poses, detector sigma 3 px at 4K with 3 %
@@ -15,6 +15,8 @@ against ``GroundTruth/faults.csv``: recall on corrupted poses, precision against
 the listed faults and against "annotation wrong" (faults or > 10 mm from the
 truth), for the reviewer flags (``flags.csv``) and the paper's GESD filter.
 Prints every seed and the mean, sd, min, 10th percentile and max over seeds.
+``--gapfill`` also runs the paper's gap-fill evaluation (gap seed = session seed)
+against the mo-cap-derived points and against the true points.
 QA itself reads nothing from ``GroundTruth/``; only this scoring (and the
 correlated-error simulation) does.
 """
@@ -36,6 +38,7 @@ from pop3d.cli import main as cli
 from pop3d.io.dataset import read_sequence
 from pop3d.io.metadata import find_sequences
 from pop3d.qa.accuracy import flag_accuracy, true_points3d
+from pop3d.qa.gapfill_eval import evaluate_gapfill
 from pop3d.qa.mocapqa import load_mocap_quality
 from pop3d.qa.predictions import load_predictions
 from pop3d.qa.report import run_qa
@@ -94,6 +97,11 @@ def one(root: Path, seed: int, args) -> dict:
     for name, p, g in (("independent", pred, None), ("correlated", corr, gross)):
         res = run_qa(seq, p, mocap)
         out[name] = flag_accuracy(seq, res.flags, filter_flags=res.filter_flags, detector_gross=g)
+    if args.gapfill:
+        for ref, reference in (("gap_mocap", None), ("gap_truth", true_points3d(seq))):
+            ev = evaluate_gapfill(seq.points3d, seq.species, pred, seq.cameras, seed=seed,
+                                  reference=reference)
+            out[ref], out["methods"] = ev.mean_rmse, ev.methods
     return out
 
 
@@ -120,6 +128,7 @@ def main() -> None:
                     help="share of (frame, bird) with a correlated detector error (default 0.03)")
     ap.add_argument("--points", choices=("workspace", "published"), default="workspace",
                     help="score pop3d's propagation (default, what export uses) or the published points")
+    ap.add_argument("--gapfill", action="store_true", help="also the gap-fill evaluation (RMSE mm)")
     args = ap.parse_args()
     args.resolution = tuple(int(v) for v in args.resolution.lower().split("x"))
     if args.seeds:
@@ -139,6 +148,9 @@ def main() -> None:
                             for g in ("combined", "detector", "gesd_filter"))
             print(f"seed {seed} {mode:<11} corrupted {a['n_corrupted']} faulty {a['n_faulty']} "
                   f"wrong {a['n_wrong']} | {line}", flush=True)
+        if args.gapfill:
+            print(f"seed {seed} gap fill RMSE mm vs mo-cap / truth: " + ", ".join(
+                f"{m} {a:.2f}/{b:.2f}" for m, a, b in zip(r["methods"], r["gap_mocap"], r["gap_truth"])))
     print(f"\n{len(seeds)} seeds, {time.perf_counter() - t0:.0f} s; figures: recall on corrupted poses, "
           "precision vs listed faults, precision vs 'annotation wrong'")
     for mode in ("independent", "correlated"):
@@ -148,6 +160,10 @@ def main() -> None:
             for m in MEASURES:
                 print(f"    {m:<17} {_spread([r[mode][g][m] for r in rows])}")
         print(f"  gesd_filter detector_error {_spread([r[mode]['gesd_filter']['detector_error'] for r in rows])}")
+    if args.gapfill:
+        for ref in ("gap_mocap", "gap_truth"):
+            for i, m in enumerate(rows[0]["methods"]):
+                print(f"{ref} {m:<7} {_spread([r[ref][i] for r in rows])}")
 
 
 if __name__ == "__main__":

@@ -176,12 +176,23 @@ def robust_triangulation(px, sigma, cams, z_in: float):
 
 
 def _robust_triangulation(px, sigma, cams, z_in: float):
-    """:func:`robust_triangulation` without the warnings filter."""
-    from pop3d.pipeline.triangulate import triangulate_points
+    """:func:`robust_triangulation` without the warnings filter (linear DLT on undistorted
+    points, each pixel undistorted once for all view subsets)."""
+    from pop3d.lens import lens_of, undistort
+    from pop3d.pipeline.triangulate import _linear, _normaliser
 
     C, N = px.shape[:2]
+    lenses = [lens_of(cam) for cam in cams]
     obs = np.isfinite(px).all(-1)
-    X = triangulate_points(px, cams, robust=False).points
+    norm_xy = np.stack([undistort(ln, px[c]) for c, ln in enumerate(lenses)]).reshape(C, N, 2)
+    centre, scale = _normaliser(lenses)
+
+    def solve(use):
+        X = _linear(norm_xy, use, lenses, centre, scale)
+        X[use.sum(0) < 2] = np.nan
+        return X
+
+    X = solve(obs)
     z = _z(X, px, sigma, cams)
     with np.errstate(invalid="ignore"):
         inl = obs & (z <= z_in)
@@ -190,25 +201,29 @@ def _robust_triangulation(px, sigma, cams, z_in: float):
         subsets = list(itertools.combinations(range(C), 2))
         subsets += [tuple(sorted(set(range(C)) - {c})) for c in range(C)] if C > 3 else []
         sub_px, sub_sig, sub_obs = px[:, todo], sigma[:, todo], obs[:, todo]
+        sub_xy = norm_xy[:, todo]
         key = np.stack([np.full(todo.size, -1.0), np.full(todo.size, np.inf)])
         best = np.zeros((C, todo.size), bool)
         for views in subsets:
             m = np.zeros((C, 1), bool)
             m[list(views)] = True
-            Xs = triangulate_points(np.where(m[..., None], sub_px, np.nan), cams, robust=False).points
+            use = sub_obs & m
+            Xs = _linear(sub_xy, use, lenses, centre, scale)
             zs = _z(Xs, sub_px, sub_sig, cams)
             with np.errstate(invalid="ignore"):
-                i = sub_obs & (zs <= z_in)
+                i = sub_obs & (zs <= z_in) & (use.sum(0) >= 2)
             n, c2 = i.sum(0).astype(float), np.where(i, zs ** 2, 0.0).sum(0)
             better = (n >= 2) & ((n > key[0]) | ((n == key[0]) & (c2 < key[1])))
             key[:, better] = np.stack([n, c2])[:, better]
             best[:, better] = i[:, better]
         keep = best.sum(0) >= 2
-        Xf = triangulate_points(np.where(best[..., None], sub_px, np.nan), cams, robust=False).points
+        Xf = _linear(sub_xy, best, lenses, centre, scale)
         X[todo[keep]] = Xf[keep]
         X[todo[~keep]] = np.nan
         inl[:, todo] = best & keep
-    X[inl.sum(0) < 2] = np.nan
+    with np.errstate(invalid="ignore"):
+        behind = np.stack([cam.to_camera(X)[..., 2] <= 0 for cam in cams]) & inl
+    X[(inl.sum(0) < 2) | behind.any(0)] = np.nan
     return X, inl & np.isfinite(X).all(-1)[None]
 
 
