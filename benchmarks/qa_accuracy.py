@@ -46,7 +46,7 @@ from pop3d.state.session import read_workspace_points
 from pop3d.synth import synthesize
 from pop3d.synth.detector import correlated_errors
 
-MEASURES = ("recall_corrupted", "precision_faulty", "precision_wrong")
+MEASURES = ("recall_corrupted", "recall_wrong", "precision_faulty", "precision_wrong")
 
 
 def _quiet(argv) -> None:
@@ -152,7 +152,7 @@ def main() -> None:
             print(f"seed {seed} gap fill RMSE mm vs mo-cap / truth: " + ", ".join(
                 f"{m} {a:.2f}/{b:.2f}" for m, a, b in zip(r["methods"], r["gap_mocap"], r["gap_truth"])))
     print(f"\n{len(seeds)} seeds, {time.perf_counter() - t0:.0f} s; figures: recall on corrupted poses, "
-          "precision vs listed faults, precision vs 'annotation wrong'")
+          "recall on 'annotation wrong', precision vs listed faults, precision vs 'annotation wrong'")
     for mode in ("independent", "correlated"):
         print(f"{mode} detector errors" + (f" (+{args.correlated_rate:g} correlated)" if mode == "correlated" else ""))
         for g in ("combined", "detector", "detector_free", "gesd_filter"):

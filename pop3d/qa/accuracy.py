@@ -116,6 +116,7 @@ def _measures(m, truth) -> dict:
     n = int(m.sum())
     return {"flagged": n,
             "recall_corrupted": float((m & truth["corrupted"]).sum() / max(truth["corrupted"].sum(), 1)),
+            "recall_wrong": float((m & truth["wrong"]).sum() / max(truth["wrong"].sum(), 1)),
             "precision_faulty": float((m & truth["faulty"]).sum() / n) if n else float("nan"),
             "precision_wrong": float((m & truth["wrong"]).sum() / n) if n else float("nan")}
 
@@ -134,7 +135,8 @@ def flag_accuracy(seq, flags: pd.DataFrame, wrong_mm: float = 10.0,
 
     Returns
     -------
-    dict group -> {"flagged", "recall_corrupted", "precision_faulty", "precision_wrong"},
+    dict group -> {"flagged", "recall_corrupted", "recall_wrong", "precision_faulty",
+    "precision_wrong"},
     plus "n_corrupted", "n_faulty", "n_wrong"; with ``filter_flags`` also "gesd_filter"
     (the same, plus "detector_error": share of its units on fine annotations with a
     detector gross error, NaN when unknown)
