@@ -127,3 +127,10 @@ def test_report_values_are_strict_json():
     assert rep == {"a": None, "b": [1.5, None], "c": [1, 2], "d": {"e": 3}}
     json.dumps(rep, allow_nan=False)
     assert not math.isnan(json.loads(json.dumps(rep))["b"][0])
+
+
+def test_nothing_to_test_is_no_flag_and_no_crash():
+    truth, ann, px, pred, lik = _scene(seed=6)
+    res = _run(ann, np.full_like(pred, np.nan), np.full_like(lik, np.nan))
+    assert not res.mask.any() and np.isnan(res.distance).all() and np.isnan(res.noise).all()
+    json.dumps(json_ready(res.summary(SP.keypoint_names)), allow_nan=False)

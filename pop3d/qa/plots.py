@@ -49,11 +49,12 @@ def _errors_plot(result, names, path):
 def _flags_plot(result, seq, path):
     fig = _figure(10, 4)
     ax = fig.add_subplot(111)
-    reasons = [r for r, m in result.masks.items()]
-    for i, r in enumerate(reasons):
-        f = np.flatnonzero(result.masks[r].any(axis=(1, 2)))
+    lanes = dict(result.masks)
+    lanes.update({f"GESD filter ({r})": m for r, m in getattr(result, "filter_masks", {}).items()})
+    for i, (r, m) in enumerate(lanes.items()):
+        f = np.flatnonzero(m.any(axis=(1, 2)))
         ax.scatter(f, np.full(f.size, i), s=2, marker="|")
-    ax.set_yticks(range(len(reasons)), reasons)
+    ax.set_yticks(range(len(lanes)), list(lanes))
     ax.set_xlabel("video frame")
     ax.set_xlim(0, max(seq.n_frames, 1))
     ax.set_title("flags over time (any bird / body part)")
