@@ -135,18 +135,18 @@ def explained_by_detector(pred_px, ann_px, sigma_px, partner, z_in: float) -> np
     -------
     (C, F, B, K) bool
     """
-    z_self = np.linalg.norm(pred_px - ann_px, axis=-1) / sigma_px
-    hit = np.zeros(z_self.shape, bool)
-    swapped = partner != np.arange(partner.size)
-    z_p = np.linalg.norm(pred_px - ann_px[:, :, :, partner], axis=-1) / sigma_px
-    hit |= swapped & (z_p <= z_in)
-    B = pred_px.shape[2]
-    for shift in range(1, B):
-        other = np.roll(ann_px, shift, axis=2)                       # bird b - shift
-        scale = np.fmax(sigma_px, np.roll(sigma_px, shift, axis=2))   # noise at either bird's size
-        hit |= np.linalg.norm(pred_px - other, axis=-1) / scale <= z_in
     with np.errstate(invalid="ignore"):
-        return (z_self > z_in) & hit
+        miss = np.linalg.norm(pred_px - ann_px, axis=-1) / sigma_px > z_in
+        c, f, b, k = np.nonzero(miss)                                  # only misses can be explained
+        p, sig = pred_px[c, f, b, k], sigma_px[c, f, b, k]
+        hit = (partner[k] != k) & (np.linalg.norm(p - ann_px[c, f, b, partner[k]], axis=-1) / sig <= z_in)
+        for shift in range(1, pred_px.shape[2]):
+            o = (b - shift) % pred_px.shape[2]                         # another bird
+            scale = np.fmax(sig, sigma_px[c, f, o, k])                 # noise at either bird's size
+            hit |= np.linalg.norm(p - ann_px[c, f, o, k], axis=-1) / scale <= z_in
+    out = np.zeros(miss.shape, bool)
+    out[c[hit], f[hit], b[hit], k[hit]] = True
+    return out
 
 
 def _z(X, px, sigma, cams) -> np.ndarray:
@@ -269,11 +269,11 @@ def annotation_test(pred_px, likelihood, cams, ann3, size_px, species, posed, cf
     dist[f[tested], b[tested], k[tested]] = np.linalg.norm(X - ann3[f, b, k], axis=-1)[tested]
     stat = np.zeros((F, B, K))
     stat[f[tested], b[tested], k[tested]] = d2[tested]
-    alt = _alternative_distance(X, ann3, f, b, k, keypoint_partner(species))
-    with np.errstate(invalid="ignore"):
-        swapped3d = alt <= cfg.detector_min_error_mm
+    maybe = np.flatnonzero(tested & (against >= 2) & (inl.sum(0) > support))
+    alt = _alternative_distance(X[maybe], ann3, f[maybe], b[maybe], k[maybe], keypoint_partner(species))
     refuted = np.zeros((F, B, K), bool)
-    refuted[f, b, k] = tested & (against >= 2) & (inl.sum(0) > support) & ~swapped3d
+    keep = maybe[~(alt <= cfg.detector_min_error_mm)]
+    refuted[f[keep], b[keep], k[keep]] = True
     return _body_decision(stat, dist, refuted, kb, posed, explained, noise, _bird_radius(ann3), cfg)
 
 
