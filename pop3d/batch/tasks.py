@@ -1,0 +1,252 @@
+"""What runs on a Dask worker: one batch task (a sequence x step, x camera for video steps).
+
+:func:`run_task` takes the task dict of :mod:`pop3d.batch.plan` and the status records of
+its dependencies, and returns a small status record; it never raises, so one broken
+sequence cannot stop the others. Each step function here returns
+``(inputs, outputs, summary)`` after calling the same library functions as the
+single-sequence command (``pop3d video-index``, ``proxies``, ``run``, ``qa``,
+``gapfill-eval``), or raises :class:`NotReady` when the sequence lacks what the step needs.
+"""
+
+from __future__ import annotations
+
+import errno
+import json
+import time
+import traceback
+from pathlib import Path
+
+from ..errors import Pop3dError
+from ..workspace import Workspace
+from .records import fingerprints, read_record, record_path, stale_reason, write_record
+
+__all__ = ["run_task", "NotReady", "STEP_INPUTS"]
+
+
+class NotReady(Exception):
+    """The sequence is not ready for this step (the task is ``skipped`` with this reason)."""
+
+
+def _result(task: dict, status: str, error: str | None = None, kind: str | None = None,
+            reason: str | None = None, seconds: float = 0.0, summary: dict | None = None) -> dict:
+    return {"key": task["key"], "sequence": task["sequence"], "step": task["step"], "camera": task["camera"],
+            "status": status, "error": error, "kind": kind, "reason": reason,
+            "seconds": round(seconds, 3), "summary": summary or {}}
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+def _classify(exc: BaseException) -> tuple[str, str]:
+    """(kind, one-line message): input (exit 2), environment (3), empty (4) or bug (1)."""
+    if isinstance(exc, Pop3dError):
+        kind = {3: "environment", 4: "empty"}.get(getattr(exc, "exit_code", 2), "input")
+        return kind, _one_line(exc)
+    if isinstance(exc, MemoryError) or (isinstance(exc, OSError) and exc.errno in (
+            errno.ENOSPC, errno.EROFS, errno.EACCES, errno.EDQUOT)):
+        return "environment", f"{type(exc).__name__}: {_one_line(exc)}"
+    frame = traceback.extract_tb(exc.__traceback__)[-1:] or None
+    where = f" (at {Path(frame[0].filename).name}:{frame[0].lineno})" if frame else ""
+    return "bug", f"{type(exc).__name__}: {_one_line(exc)}{where}"
+
+
+def run_task(task: dict, *dependencies: dict) -> dict:
+    """Run one task unless its record is current; return its status record (never raises).
+
+    Parameters
+    ----------
+    task : dict, from :func:`pop3d.batch.plan.plan_tasks` (plus ``force``: ignore records).
+    dependencies : status records of the tasks it depends on.
+
+    Returns
+    -------
+    dict with ``key, sequence, step, camera, status`` (done | skipped | failed), ``error``
+    (one line), ``kind`` (input | environment | empty | bug | dependency), ``reason``
+    (why it was skipped, or why it ran again), ``seconds`` and a small ``summary``.
+    """
+    t0 = time.perf_counter()
+    failed = [d for d in dependencies if d.get("status") == "failed"]
+    if failed:
+        res = _result(task, "failed", f"not run: {failed[0]['key']} failed: {failed[0]['error']}", "dependency")
+        res["blocked_by"] = failed[0]["key"]
+        return res
+    try:
+        params = json.loads(json.dumps(task.get("params") or {}))
+        seq = Path(task["sequence_path"])
+        ws = Workspace(seq, task.get("workspace"))
+        inputs = fingerprints(STEP_INPUTS[task["step"]](task, seq, ws))
+        rec = record_path(ws.root, task["step"], task["camera"])
+        why = "--force" if task.get("force") else stale_reason(read_record(rec), params, inputs)
+        if why is None:
+            return _result(task, "skipped", reason="up to date", seconds=time.perf_counter() - t0)
+        outputs, summary = STEPS[task["step"]](task, seq, ws, params)
+        write_record(ws.root, task["step"], task["camera"], params, inputs, outputs, summary)
+        return _result(task, "done", reason=why, seconds=time.perf_counter() - t0, summary=summary)
+    except NotReady as exc:
+        return _result(task, "skipped", reason=_one_line(exc), seconds=time.perf_counter() - t0)
+    except Exception as exc:  # noqa: BLE001 - a task reports, it never takes the batch down
+        kind, msg = _classify(exc)
+        return _result(task, "failed", msg, kind, seconds=time.perf_counter() - t0)
+
+
+# ----- inputs of each step (fingerprinted before it runs) -------------------------------
+def _files(folder: Path, pattern: str = "*") -> list[Path]:
+    return sorted(p for p in folder.glob(pattern) if p.is_file()) if folder.is_dir() else []
+
+
+def _video_inputs(task, seq, ws) -> list[Path]:
+    video = Path(task["video"])
+    if not video.is_file():
+        raise NotReady(f"no video {video.relative_to(seq) if video.is_relative_to(seq) else video}")
+    return [video]
+
+
+def _clicks(seq: Path, ws: Workspace) -> list[Path]:
+    data = ws.root / "Data"
+    native = data / f"{seq.name}.annotations.csv"
+    return [native] if native.is_file() else _files(data, f"Cam*_{seq.name}.csv")
+
+
+def _run_inputs(task, seq, ws) -> list[Path]:
+    clicks = _clicks(seq, ws)
+    if not clicks:
+        raise NotReady(f"no manual clicks ({ws.root / 'Data' / (seq.name + '.annotations.csv')} or "
+                       "CamN_<trial>.csv): click in the app or run `pop3d annotate-sim`")
+    data = seq / "POP3DAP_Data" / "Data"
+    return clicks + _files(seq / "CalibrationInfo") + _files(data, "*.mp") + _files(data, "Raw3DTrackingData.csv")
+
+
+def _predictions_folder(task, seq) -> Path:
+    p = Path(task["params"].get("predictions") or "Predictions")
+    return p if p.is_absolute() else seq / p
+
+
+def _points_inputs(seq, ws) -> list[Path]:
+    return _files(ws.root / "Annotation") + _files(seq / "Annotation", "*Keypoint*.csv") + \
+        _files(seq / "Annotation", "*BBox.csv") + _files(seq / "CalibrationInfo")
+
+
+def _qa_inputs(task, seq, ws) -> list[Path]:
+    pred = _files(_predictions_folder(task, seq))
+    if not pred:
+        raise NotReady(f"no predictions for detector QA in {_predictions_folder(task, seq)}")
+    data = seq / "POP3DAP_Data" / "Data"
+    return pred + _points_inputs(seq, ws) + _files(data, "*.mp") + _files(data, "Raw3DTrackingData.csv")
+
+
+def _gapfill_inputs(task, seq, ws) -> list[Path]:
+    return _files(_predictions_folder(task, seq)) + _points_inputs(seq, ws)
+
+
+STEP_INPUTS = {"video-index": _video_inputs, "proxies": _video_inputs, "run": _run_inputs,
+               "qa": _qa_inputs, "gapfill": _gapfill_inputs}
+
+
+# ----- the steps ---------------------------------------------------------------------
+def _step_video_index(task, seq, ws, params):
+    from ..video.index import load_index, sidecar_path
+
+    idx = load_index(task["video"], rebuild=bool(params.get("rebuild")))
+    side = sidecar_path(task["video"])
+    side = side if side.exists() else sidecar_path(task["video"], in_cache=True)
+    return [side], {"frames": idx.n_frames, "fps": float(idx.fps), "gaps": int(len(idx.gaps()))}
+
+
+def _step_proxies(task, seq, ws, params):
+    from ..video.proxy import make_proxies
+
+    proxy = make_proxies([task["video"]], ws, int(params.get("width", 960)),
+                         threads=params.get("threads", "auto"))[0]
+    return [proxy], {"proxy": str(proxy)}
+
+
+def _step_run(task, seq, ws, params):
+    from ..pipeline import steps
+
+    ctx = steps.open_context(seq, task.get("workspace"))
+    poses = steps.step_poses(ctx, float(params.get("smooth", 0.0)))
+    store = steps.load_annotations(ctx)
+    tri = steps.step_triangulate(ctx, store)
+    offset = params.get("time_offset", "auto")
+    offset = offset if offset in ("auto", "none") else float(offset)
+    tpl = steps.step_template(ctx, store, poses, params.get("sigma_px"), offset, params.get("sync_model", "auto"),
+                              float(params.get("max_uncertainty", 3.0)))
+    prop = steps.step_propagate(ctx, poses, params.get("templates"), bool(params.get("clamp", False)))
+    data = ws.data_dir()
+    outputs = [data / f"{seq.name}.poses.npz", data / f"{seq.name}.triangulated.csv",
+               data / f"{seq.name}.timing.json", *prop["files"]]
+    return outputs, {"triangulated": tri["triangulated"], "placed": tpl["placed"], "keypoints": tpl["keypoints"],
+                     "frames": prop["frames"], "visible_fraction": round(prop["visible_fraction"], 4)}
+
+
+def _with_workspace_points(seq_obj, workspace):
+    """The sequence with pop3d's propagation when the workspace has it (as ``pop3d qa --points auto``)."""
+    import dataclasses
+
+    from ..state.session import read_workspace_points
+
+    p3, p2, box = read_workspace_points(seq_obj, workspace)
+    if p3 is None:
+        return seq_obj, "published"
+    return dataclasses.replace(seq_obj, points3d=p3, points2d=p2, bbox=seq_obj.bbox if box is None else box), \
+        "workspace (pop3d propagation)"
+
+
+def _load_predictions(task, seq_obj, seq):
+    from ..qa.predictions import load_predictions
+
+    folder = _predictions_folder(task, seq)
+    if not _files(folder):
+        return None
+    return load_predictions(folder, seq_obj.camera_names, seq_obj.birds, seq_obj.species.keypoint_names,
+                            seq_obj.n_frames, mapping=task["params"].get("mapping"))
+
+
+def _step_qa(task, seq, ws, params):
+    from ..io.dataset import read_sequence
+    from ..qa.flags import FlagConfig
+    from ..qa.mocapqa import load_mocap_quality
+    from ..qa.report import run_qa, write_qa
+
+    seq_obj, source = _with_workspace_points(read_sequence(seq), task.get("workspace"))
+    pred = _load_predictions(task, seq_obj, seq)
+    cfg = FlagConfig(**{k: params[k] for k in ("alpha", "max_outlier_fraction", "min_keypoints", "min_cameras",
+                                               "likelihood_threshold") if k in params})
+    result = run_qa(seq_obj, pred, load_mocap_quality(seq_obj), cfg)
+    files = write_qa(seq_obj, result, ws, plots=bool(params.get("plots", False)))
+    return list(files.values()), {"points": source, "flag_rows": int(len(result.flags)),
+                                  "filtered_percent": result.summary.get("filtered_percent")}
+
+
+def _step_gapfill(task, seq, ws, params):
+    from ..atomic import commit_set
+    from ..io.dataset import read_sequence
+    from ..qa.gapfill_eval import METHODS, evaluate_gapfill
+
+    seq_obj, source = _with_workspace_points(read_sequence(seq), task.get("workspace"))
+    pred = _load_predictions(task, seq_obj, seq)
+    res = evaluate_gapfill(seq_obj.points3d, seq_obj.species, pred, seq_obj.cameras,
+                           seed=int(params.get("seed", 0)), methods=METHODS if pred is not None else ("linear", "spline"),
+                           likelihood_threshold=float(params.get("likelihood", 0.8)), progress=False)
+    out = {**res.as_dict(), "sequence": seq.name, "points": source, "against": "mocap",
+           "provenance": ws.provenance("gapfill-eval", params)}
+    target = ws.path("QA", "gapfill_eval.json")
+    with commit_set(ws.root) as files:
+        files.write_text(target, json.dumps(_plain(out), indent=1, allow_nan=False) + "\n")
+    return [target], {"points": source, "mean_rmse_mm": _plain(out["mean_rmse_mm"])}
+
+
+def _plain(o):
+    """Strict-JSON copy (NaN -> None), as ``pop3d gapfill-eval --json`` prints."""
+    if isinstance(o, dict):
+        return {str(k): _plain(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_plain(v) for v in o]
+    if isinstance(o, float) and o != o:
+        return None
+    return o
+
+
+STEPS = {"video-index": _step_video_index, "proxies": _step_proxies, "run": _step_run, "qa": _step_qa,
+         "gapfill": _step_gapfill}

@@ -1,0 +1,92 @@
+"""``pop3d batch ROOT --steps ...``: run steps over every sequence of a dataset root on Dask."""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+from ..errors import Pop3dError
+from . import print_json
+
+__all__ = ["register"]
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "batch", help="run steps over every sequence of a dataset root (Dask; resumable)",
+        description="Run STEPs (video-index, proxies, run, qa, gapfill) over every sequence of ROOT as "
+                    "Dask distributed tasks: one per sequence x step (x camera for the video steps), the "
+                    "steps of a sequence as task dependencies. By default a private LocalCluster on this "
+                    "machine; --scheduler uses an existing (trusted) cluster. Tasks whose inputs, "
+                    "parameters and pop3d version are unchanged since they finished are skipped, so an "
+                    "interrupted batch continues when rerun. A broken sequence fails only its own tasks. "
+                    "Exit 0 when nothing failed, else 1 (a bug), 3 (environment), 2 (bad input) or 4 "
+                    "(empty result), the worst first. See docs/batch.md.")
+    p.add_argument("root", type=Path, help="dataset root (Pop3DMetadata.csv + PigeonNN/<trial>/) or one sequence")
+    p.add_argument("--steps", required=True, help="comma-separated, among video-index, proxies, run, qa, gapfill")
+    c = p.add_argument_group("cluster")
+    c.add_argument("--workers", type=int, default=None,
+                   help="LocalCluster worker processes, one thread each (default: CPU count, at most 8)")
+    c.add_argument("--memory-limit", default="auto",
+                   help="per LocalCluster worker, e.g. 2GB (default auto: the machine's memory shared)")
+    c.add_argument("--scheduler", metavar="ADDRESS",
+                   help="use an existing Dask scheduler (tcp://host:8786 or tls://...; trusted clusters only)")
+    p.add_argument("--workspace-root", type=Path, default=None,
+                   help="write each sequence's workspace to DIR/<trial> (default <sequence>/POP3DAP_Data)")
+    p.add_argument("--force", action="store_true", help="run every task even if it is up to date")
+    s = p.add_argument_group("step options")
+    s.add_argument("--predictions", default="Predictions",
+                   help="detector predictions folder, relative to each sequence or absolute "
+                        "(default Predictions; qa is skipped where it is empty)")
+    s.add_argument("--proxy-width", type=int, default=960, help="proxies: width in px (default 960)")
+    s.add_argument("--qa-plots", action="store_true", help="qa: also write the PNG plots")
+    s.add_argument("--seed", type=int, default=0, help="gapfill: seed of the removed gaps (default 0)")
+    p.add_argument("--json", action="store_true",
+                   help='print {"scheduler": ..., "tasks": [{"sequence", "step", "camera", "status", "error", ...}]}')
+    p.set_defaults(func=run_batch_cmd)
+
+
+def _params(args) -> dict:
+    if args.proxy_width < 16 or args.proxy_width % 2:
+        raise Pop3dError(f"--proxy-width: must be an even number >= 16, got {args.proxy_width}")
+    return {"proxies": {"width": args.proxy_width, "threads": 1},
+            "qa": {"predictions": args.predictions, "plots": bool(args.qa_plots)},
+            "gapfill": {"predictions": args.predictions, "seed": args.seed}}
+
+
+def run_batch_cmd(args) -> int:
+    from ..batch.plan import parse_steps, plan_tasks
+
+    steps = parse_steps(args.steps)
+    tasks = plan_tasks(args.root, steps, _params(args), args.workspace_root)
+    if not tasks:
+        raise Pop3dError(f"{args.root}: nothing to do (no sequences)")
+    from ..batch.cluster import check_workers, open_cluster
+    from ..batch.runner import batch_exit_code, run_batch
+
+    workers = args.workers if args.workers is not None else min(os.cpu_count() or 1, 8)
+    with open_cluster(args.scheduler, workers, args.memory_limit) as cluster:
+        n = check_workers(cluster, args.root)
+        if not args.json:
+            print(f"scheduler: {cluster.description}, {n} worker(s)", file=sys.stderr)
+        if cluster.dashboard:
+            print(f"dashboard: {cluster.dashboard}", file=sys.stderr)
+        results = run_batch(cluster.client, tasks, force=args.force, progress=not args.json)
+    code = batch_exit_code(results)
+    if args.json:
+        print_json({"scheduler": cluster.description, "tasks": results, "exit_code": code})
+    else:
+        _print_summary(results)
+    return code
+
+
+def _print_summary(results: list[dict]) -> None:
+    counts = {s: sum(r["status"] == s for r in results) for s in ("done", "skipped", "failed")}
+    print(f"{len(results)} tasks: {counts['done']} done, {counts['skipped']} skipped, {counts['failed']} failed")
+    for r in results:
+        if r["status"] == "skipped" and r["reason"] != "up to date":
+            print(f"  skipped {r['key']}: {r['reason']}")
+    for r in results:
+        if r["status"] == "failed":
+            print(f"pop3d batch: failed: {r['key']}: {r['error']}", file=sys.stderr)
