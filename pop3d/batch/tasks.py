@@ -14,6 +14,7 @@ import errno
 import json
 import time
 import traceback
+import warnings
 from pathlib import Path
 
 from ..errors import Pop3dError
@@ -75,13 +76,15 @@ def run_task(task: dict, *dependencies: dict) -> dict:
         params = json.loads(json.dumps(task.get("params") or {}))
         seq = Path(task["sequence_path"])
         ws = Workspace(seq, task.get("workspace"))
-        inputs = fingerprints(STEP_INPUTS[task["step"]](task, seq, ws))
+        inputs = fingerprints(STEP_INPUTS[task["step"]](task, seq, ws), seq)
         rec = record_path(ws.root, task["step"], task["camera"])
-        why = "--force" if task.get("force") else stale_reason(read_record(rec), params, inputs)
+        why = "--force" if task.get("force") else stale_reason(read_record(rec), params, inputs, seq)
         if why is None:
             return _result(task, "skipped", reason="up to date", seconds=time.perf_counter() - t0)
-        outputs, summary = STEPS[task["step"]](task, seq, ws, params)
-        write_record(ws.root, task["step"], task["camera"], params, inputs, outputs, summary)
+        with warnings.catch_warnings():  # numpy's empty-slice warnings would flood the terminal from every worker
+            warnings.simplefilter("ignore", RuntimeWarning)
+            outputs, summary = STEPS[task["step"]](task, seq, ws, params)
+        write_record(ws.root, task["step"], task["camera"], params, inputs, outputs, seq, summary)
         return _result(task, "done", reason=why, seconds=time.perf_counter() - t0, summary=summary)
     except NotReady as exc:
         return _result(task, "skipped", reason=_one_line(exc), seconds=time.perf_counter() - t0)

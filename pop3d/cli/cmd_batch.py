@@ -39,6 +39,9 @@ def register(sub) -> None:
     s.add_argument("--predictions", default="Predictions",
                    help="detector predictions folder, relative to each sequence or absolute "
                         "(default Predictions; qa is skipped where it is empty)")
+    s.add_argument("--time-offset", default="auto",
+                   help="run: video/mo-cap offset in mo-cap frames: auto (estimate from the clicks), none, "
+                        "or a number (as `pop3d run --time-offset`)")
     s.add_argument("--proxy-width", type=int, default=960, help="proxies: width in px (default 960)")
     s.add_argument("--qa-plots", action="store_true", help="qa: also write the PNG plots")
     s.add_argument("--seed", type=int, default=0, help="gapfill: seed of the removed gaps (default 0)")
@@ -50,7 +53,13 @@ def register(sub) -> None:
 def _params(args) -> dict:
     if args.proxy_width < 16 or args.proxy_width % 2:
         raise Pop3dError(f"--proxy-width: must be an even number >= 16, got {args.proxy_width}")
-    return {"proxies": {"width": args.proxy_width, "threads": 1},
+    offset = args.time_offset
+    if offset not in ("auto", "none"):
+        try:
+            offset = float(offset)
+        except ValueError:
+            raise Pop3dError(f"--time-offset must be auto, none or a number of mo-cap frames, got {offset!r}") from None
+    return {"proxies": {"width": args.proxy_width, "threads": 1}, "run": {"time_offset": offset},
             "qa": {"predictions": args.predictions, "plots": bool(args.qa_plots)},
             "gapfill": {"predictions": args.predictions, "seed": args.seed}}
 

@@ -1,0 +1,97 @@
+"""Batch figures: scheduler overhead per task, and throughput of `pop3d batch` with 1 and 2 workers.
+
+    python benchmarks/bench_batch.py [--sequences 4 --seconds 4 --birds 1] [--trivial 500] [--keep DIR]
+
+1. Start a LocalCluster of 2 worker processes (timed), run ``--trivial`` no-op tasks
+   through it: the scheduler's own cost per task.
+2. Synthesise a root of ``--sequences`` sequences (960x540, no video) with simulated
+   clicks, then run the steps run, qa and gapfill over it with 1 and then 2 workers
+   (``force``: every task runs), and once more with every task up to date (the cost of
+   the resumption check). Prints wall time, tasks per minute and the median seconds
+   of each step's task.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+
+def _noop(i):
+    return i
+
+
+def scheduler_overhead(n: int) -> dict:
+    from pop3d.batch.cluster import open_cluster
+
+    t0 = time.perf_counter()
+    with open_cluster(None, 2, "auto") as cl:
+        client = cl.client
+        client.wait_for_workers(2)
+        start = time.perf_counter() - t0
+        client.gather(client.map(_noop, range(20)))          # warm the workers
+        t1 = time.perf_counter()
+        client.gather(client.map(_noop, range(n), pure=False))
+        per = (time.perf_counter() - t1) / n
+    return {"cluster_start_s": round(start, 2), "trivial_tasks": n, "ms_per_task": round(1e3 * per, 2)}
+
+
+def make_root(folder: Path, n: int, seconds: float, birds: int) -> Path:
+    from pop3d.pipeline.simulate import annotate_sim
+    from pop3d.pipeline.steps import open_context
+    from pop3d.synth import run_synthesis
+
+    root = folder / "root"
+    for k in range(1, n + 1):
+        seq, _ = run_synthesis(root, birds=birds, seconds=seconds, seed=k, resolution=(960, 540), video=False,
+                               progress=False, sequence=k)
+        annotate_sim(open_context(seq), 5, 2.0, 0)
+    return root
+
+
+def batch_run(root: Path, workers: int, force: bool) -> dict:
+    from pop3d.batch.cluster import check_workers, open_cluster
+    from pop3d.batch.plan import plan_tasks
+    from pop3d.batch.runner import run_batch
+
+    tasks = plan_tasks(root, ["run", "qa", "gapfill"], {"run": {"time_offset": "auto"}})
+    t0 = time.perf_counter()
+    with open_cluster(None, workers, "auto") as cl:
+        check_workers(cl, root)
+        t1 = time.perf_counter()
+        res = run_batch(cl.client, tasks, force=force, progress=False)
+        wall = time.perf_counter() - t1
+    total = time.perf_counter() - t0
+    per_step = {s: round(statistics.median(r["seconds"] for r in res if r["step"] == s), 2)
+                for s in ("run", "qa", "gapfill")}
+    status = {s: sum(r["status"] == s for r in res) for s in ("done", "skipped", "failed")}
+    return {"workers": workers, "tasks": len(res), "status": status, "tasks_wall_s": round(wall, 1),
+            "with_cluster_s": round(total, 1), "tasks_per_min": round(60 * len(res) / wall, 1),
+            "median_task_s": per_step}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sequences", type=int, default=4)
+    ap.add_argument("--seconds", type=float, default=4.0)
+    ap.add_argument("--birds", type=int, default=1)
+    ap.add_argument("--trivial", type=int, default=500)
+    ap.add_argument("--keep", type=Path, help="build the root in this folder (default: a temporary one)")
+    args = ap.parse_args()
+    print("scheduler:", scheduler_overhead(args.trivial), flush=True)
+    with tempfile.TemporaryDirectory(prefix="pop3d-bench-batch-") as tmp:
+        folder = args.keep or Path(tmp)
+        t0 = time.perf_counter()
+        root = make_root(folder, args.sequences, args.seconds, args.birds)
+        print(f"root: {args.sequences} sequences x {args.seconds:g} s x {args.birds} bird(s), "
+              f"made in {time.perf_counter() - t0:.1f} s", flush=True)
+        for workers in (1, 2):
+            print("batch:", batch_run(root, workers, force=True), flush=True)
+        print("up to date:", batch_run(root, 2, force=False), flush=True)
+
+
+if __name__ == "__main__":
+    main()
