@@ -9,7 +9,8 @@ One JSON file per task in the sequence's workspace, ``batch/<step>[-<camera>].js
 A task is skipped when its record is *current*: same pop3d version and parameters,
 the same set of input files with unchanged content (:mod:`pop3d.fingerprint`), and
 every output still present. Paths are relative to the sequence folder (absolute
-outside it), so a dataset copied or mounted elsewhere keeps its records. Records are committed with :func:`pop3d.atomic.commit_set`
+outside it), so a dataset copied or mounted elsewhere keeps its records. Records
+are committed with :func:`pop3d.atomic.commit_set`
 under :func:`pop3d.lock.workspace_lock`, after the step's own outputs, so a task
 killed midway has no record and runs again.
 """

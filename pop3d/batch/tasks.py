@@ -229,8 +229,9 @@ def _step_gapfill(task, seq, ws, params):
 
     seq_obj, source = _with_workspace_points(read_sequence(seq), task.get("workspace"))
     pred = _load_predictions(task, seq_obj, seq)
+    methods = METHODS if pred is not None else ("linear", "spline")
     res = evaluate_gapfill(seq_obj.points3d, seq_obj.species, pred, seq_obj.cameras,
-                           seed=int(params.get("seed", 0)), methods=METHODS if pred is not None else ("linear", "spline"),
+                           seed=int(params.get("seed", 0)), methods=methods,
                            likelihood_threshold=float(params.get("likelihood", 0.8)), progress=False)
     out = {**res.as_dict(), "sequence": seq.name, "points": source, "against": "mocap",
            "provenance": ws.provenance("gapfill-eval", params)}

@@ -93,9 +93,11 @@ def run_batch_cmd(args) -> int:
 def _print_summary(results: list[dict]) -> None:
     counts = {s: sum(r["status"] == s for r in results) for s in ("done", "skipped", "failed")}
     print(f"{len(results)} tasks: {counts['done']} done, {counts['skipped']} skipped, {counts['failed']} failed")
-    for r in results:
-        if r["status"] == "skipped" and r["reason"] != "up to date":
-            print(f"  skipped {r['key']}: {r['reason']}")
+    not_ready = [r for r in results if r["status"] == "skipped" and r["reason"] != "up to date"]
+    for r in not_ready[:20]:
+        print(f"  skipped {r['key']}: {r['reason']}")
+    if len(not_ready) > 20:
+        print(f"  ... {len(not_ready) - 20} more skipped (see --json)")
     for r in results:
         if r["status"] == "failed":
             print(f"pop3d batch: failed: {r['key']}: {r['error']}", file=sys.stderr)
