@@ -7,13 +7,14 @@
 2. Synthesise a root of ``--sequences`` sequences (960x540, no video) with simulated
    clicks, then run the steps run, qa and gapfill over it with 1 and then 2 workers
    (``force``: every task runs), and once more with every task up to date (the cost of
-   the resumption check). Prints wall time, tasks per minute and the median seconds
-   of each step's task.
+   the resumption check). Prints wall time, tasks per minute, and the median wall and
+   CPU seconds of each step's task (CPU time is the robust figure on a loaded machine).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import tempfile
 import time
@@ -65,12 +66,14 @@ def batch_run(root: Path, workers: int, force: bool) -> dict:
         res = run_batch(cl.client, tasks, force=force, progress=False)
         wall = time.perf_counter() - t1
     total = time.perf_counter() - t0
-    per_step = {s: round(statistics.median(r["seconds"] for r in res if r["step"] == s), 2)
-                for s in ("run", "qa", "gapfill")}
+    steps = ("run", "qa", "gapfill")
+    per_step = {s: round(statistics.median(r["seconds"] for r in res if r["step"] == s), 2) for s in steps}
+    cpu_step = {s: round(statistics.median(r["cpu_s"] for r in res if r["step"] == s), 2) for s in steps}
     status = {s: sum(r["status"] == s for r in res) for s in ("done", "skipped", "failed")}
     return {"workers": workers, "tasks": len(res), "status": status, "tasks_wall_s": round(wall, 1),
             "with_cluster_s": round(total, 1), "tasks_per_min": round(60 * len(res) / wall, 1),
-            "median_task_s": per_step}
+            "median_task_s": per_step, "median_task_cpu_s": cpu_step,
+            "sum_task_cpu_s": round(sum(r["cpu_s"] for r in res), 1)}
 
 
 def main() -> None:
@@ -81,6 +84,7 @@ def main() -> None:
     ap.add_argument("--trivial", type=int, default=500)
     ap.add_argument("--keep", type=Path, help="build the root in this folder (default: a temporary one)")
     args = ap.parse_args()
+    print(f"load average at start: {os.getloadavg()[0]:.1f} ({os.cpu_count()} CPUs)")
     print("scheduler:", scheduler_overhead(args.trivial), flush=True)
     with tempfile.TemporaryDirectory(prefix="pop3d-bench-batch-") as tmp:
         folder = args.keep or Path(tmp)
@@ -91,6 +95,7 @@ def main() -> None:
         for workers in (1, 2):
             print("batch:", batch_run(root, workers, force=True), flush=True)
         print("up to date:", batch_run(root, 2, force=False), flush=True)
+    print(f"load average at end: {os.getloadavg()[0]:.1f}")
 
 
 if __name__ == "__main__":

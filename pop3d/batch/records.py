@@ -10,9 +10,8 @@ A task is skipped when its record is *current*: same pop3d version and parameter
 the same set of input files with unchanged content (:mod:`pop3d.fingerprint`), and
 every output still present. Paths are relative to the sequence folder (absolute
 outside it), so a dataset copied or mounted elsewhere keeps its records. Records
-are committed with :func:`pop3d.atomic.commit_set`
-under :func:`pop3d.lock.workspace_lock`, after the step's own outputs, so a task
-killed midway has no record and runs again.
+are committed with :func:`pop3d.atomic.commit_set` under :func:`pop3d.lock.workspace_lock`,
+after the step's own outputs, so a task killed midway has no record and runs again.
 """
 
 from __future__ import annotations

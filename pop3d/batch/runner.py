@@ -28,7 +28,7 @@ def _lost(task: dict, exc: BaseException) -> dict:
     msg = " ".join(str(exc).split())
     return {"key": task["key"], "sequence": task["sequence"], "step": task["step"], "camera": task["camera"],
             "status": "failed", "error": f"{name}: {msg}" if msg else name, "kind": kind, "reason": None,
-            "seconds": 0.0, "summary": {}}
+            "seconds": 0.0, "cpu_s": 0.0, "summary": {}}
 
 
 def run_batch(client, tasks: list[dict], force: bool = False, progress: bool = True) -> list[dict]:

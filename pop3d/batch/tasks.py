@@ -29,10 +29,11 @@ class NotReady(Exception):
 
 
 def _result(task: dict, status: str, error: str | None = None, kind: str | None = None,
-            reason: str | None = None, seconds: float = 0.0, summary: dict | None = None) -> dict:
+            reason: str | None = None, t0: tuple | None = None, summary: dict | None = None) -> dict:
+    wall, cpu = (time.perf_counter() - t0[0], time.process_time() - t0[1]) if t0 else (0.0, 0.0)
     return {"key": task["key"], "sequence": task["sequence"], "step": task["step"], "camera": task["camera"],
             "status": status, "error": error, "kind": kind, "reason": reason,
-            "seconds": round(seconds, 3), "summary": summary or {}}
+            "seconds": round(wall, 3), "cpu_s": round(cpu, 3), "summary": summary or {}}
 
 
 def _one_line(exc: BaseException) -> str:
@@ -64,9 +65,10 @@ def run_task(task: dict, *dependencies: dict) -> dict:
     -------
     dict with ``key, sequence, step, camera, status`` (done | skipped | failed), ``error``
     (one line), ``kind`` (input | environment | empty | bug | dependency), ``reason``
-    (why it was skipped, or why it ran again), ``seconds`` and a small ``summary``.
+    (why it was skipped, or why it ran again), ``seconds`` (wall), ``cpu_s`` (CPU time of the
+    worker process) and a small ``summary``.
     """
-    t0 = time.perf_counter()
+    t0 = (time.perf_counter(), time.process_time())
     failed = [d for d in dependencies if d.get("status") == "failed"]
     if failed:
         res = _result(task, "failed", f"not run: {failed[0]['key']} failed: {failed[0]['error']}", "dependency")
@@ -80,17 +82,17 @@ def run_task(task: dict, *dependencies: dict) -> dict:
         rec = record_path(ws.root, task["step"], task["camera"])
         why = "--force" if task.get("force") else stale_reason(read_record(rec), params, inputs, seq)
         if why is None:
-            return _result(task, "skipped", reason="up to date", seconds=time.perf_counter() - t0)
+            return _result(task, "skipped", reason="up to date", t0=t0)
         with warnings.catch_warnings():  # numpy's empty-slice warnings would flood the terminal from every worker
             warnings.simplefilter("ignore", RuntimeWarning)
             outputs, summary = STEPS[task["step"]](task, seq, ws, params)
         write_record(ws.root, task["step"], task["camera"], params, inputs, outputs, seq, summary)
-        return _result(task, "done", reason=why, seconds=time.perf_counter() - t0, summary=summary)
+        return _result(task, "done", reason=why, t0=t0, summary=summary)
     except NotReady as exc:
-        return _result(task, "skipped", reason=_one_line(exc), seconds=time.perf_counter() - t0)
+        return _result(task, "skipped", reason=_one_line(exc), t0=t0)
     except Exception as exc:  # noqa: BLE001 - a task reports, it never takes the batch down
         kind, msg = _classify(exc)
-        return _result(task, "failed", msg, kind, seconds=time.perf_counter() - t0)
+        return _result(task, "failed", msg, kind, t0=t0)
 
 
 # ----- inputs of each step (fingerprinted before it runs) -------------------------------
