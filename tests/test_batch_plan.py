@@ -9,7 +9,8 @@ import pytest
 
 from pop3d._version import __version__
 from pop3d.batch.plan import parse_steps, plan_tasks, task_key
-from pop3d.batch.records import fingerprints, read_record, record_path, stale_reason, write_record
+from pop3d.batch.records import (fingerprints, forget_record, read_record, record_path, stale_reason,
+                                 write_record)
 from pop3d.batch.runner import batch_exit_code
 from pop3d.batch.tasks import run_task
 from pop3d.errors import Pop3dError
@@ -87,6 +88,8 @@ def test_record_current_until_something_changes(tmp_path):
     out.unlink()
     assert stale_reason(rec, {"k": 1}, fingerprints(files, tmp_path), tmp_path) == "output missing: ws/out.npz"
     assert stale_reason(None, {}, [], tmp_path) == "no record of a finished run"
+    forget_record(tmp_path / "ws", "run")
+    assert not path.exists()
 
 
 def test_records_survive_a_moved_root(tmp_path):
@@ -144,3 +147,15 @@ def test_exit_code_worst_cause_first():
     assert batch_exit_code([{"status": "failed", "kind": "input"}, {"status": "failed", "kind": "bug"}]) == 1
     assert batch_exit_code([{"status": "failed", "kind": "dependency", "cause": "environment"},
                             {"status": "failed", "kind": "input"}]) == 3
+
+
+def test_dask_is_imported_only_when_a_batch_starts():
+    import subprocess
+    import sys
+
+    code = ("import sys, pop3d.cli, pop3d.batch.plan, pop3d.batch.tasks, pop3d.batch.runner\n"
+            "pop3d.cli.build_parser()\n"
+            "print(sorted(m for m in ('dask', 'distributed') if m in sys.modules))\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.strip() == "[]"

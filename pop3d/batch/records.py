@@ -25,7 +25,7 @@ from ..atomic import commit_set
 from ..fingerprint import Fingerprint, fingerprint
 from ..lock import workspace_lock
 
-__all__ = ["record_path", "read_record", "stale_reason", "write_record", "fingerprints"]
+__all__ = ["record_path", "read_record", "stale_reason", "write_record", "forget_record", "fingerprints"]
 
 RECORD_FOLDER = "batch"
 
@@ -103,3 +103,12 @@ def write_record(workspace_root, step: str, camera: str | None, params: dict, in
     with workspace_lock(root), commit_set(root) as files:
         files.write_text(path, json.dumps(rec, indent=1, default=str) + "\n")
     return path
+
+
+def forget_record(workspace_root, step: str, camera: str | None = None) -> None:
+    """Remove a task's record before it runs again (a failed rerun must not leave an old claim)."""
+    root = Path(workspace_root)
+    path = record_path(root, step, camera)
+    if path.exists():
+        with workspace_lock(root):
+            path.unlink(missing_ok=True)

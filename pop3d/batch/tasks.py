@@ -19,7 +19,7 @@ from pathlib import Path
 
 from ..errors import Pop3dError
 from ..workspace import Workspace
-from .records import fingerprints, read_record, record_path, stale_reason, write_record
+from .records import fingerprints, forget_record, read_record, record_path, stale_reason, write_record
 
 __all__ = ["run_task", "NotReady", "STEP_INPUTS"]
 
@@ -83,6 +83,7 @@ def run_task(task: dict, *dependencies: dict) -> dict:
         why = "--force" if task.get("force") else stale_reason(read_record(rec), params, inputs, seq)
         if why is None:
             return _result(task, "skipped", reason="up to date", t0=t0)
+        forget_record(ws.root, task["step"], task["camera"])   # outputs about to change: no stale claim
         with warnings.catch_warnings():  # numpy's empty-slice warnings would flood the terminal from every worker
             warnings.simplefilter("ignore", RuntimeWarning)
             outputs, summary = STEPS[task["step"]](task, seq, ws, params)
