@@ -78,10 +78,11 @@ def open_cluster(scheduler: str | None = None, workers: int = 2, memory_limit: s
     try:
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
                                memory_limit=memory_limit, local_directory=scratch,
-                               dashboard_address="127.0.0.1:0" if _has_bokeh() else None,
+                               dashboard_address="127.0.0.1:0",   # its HTTP server too: local, free port
                                silence_logs=logging.ERROR)
         client = Client(cluster)
-        yield Cluster(client, f"LocalCluster ({workers} worker processes, memory limit {memory_limit} each) "
+        yield Cluster(client, f"LocalCluster ({workers} worker process{'es' if workers != 1 else ''}, memory limit "
+                              f"{memory_limit} each) "
                               f"{cluster.scheduler_address}", _dashboard(client))
     finally:
         if client is not None:
