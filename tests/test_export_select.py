@@ -144,12 +144,13 @@ def test_split_by_sequence_has_no_leakage():
 
 
 def test_split_by_frame_reports_shared_sequences_and_blocks_stay_together(src):
-    sel = select([src], SelectOptions(split_by="frame", split_block=10, max_overlap=None,
+    sel = select([src], SelectOptions(split_by="frame", split_block=4, max_overlap=None,
                                       exclude_partial=False))
     blocks = {}
     for r, sp in zip(sel.images["row"].tolist(), sel.images["split"].tolist()):
-        blocks.setdefault(src.frames[r] // 10, set()).add(sp)
+        blocks.setdefault(src.frames[r] // 4, set()).add(sp)
     assert all(len(v) == 1 for v in blocks.values())
+    assert not sel.explain["splits"]["notes"]          # 40 frames: 10 blocks of 4 suffice
     assert sel.leakage["leaks"]
     assert src.name in next(iter(sel.leakage["sequences"].values()))
 

@@ -51,6 +51,9 @@ def register(subparsers) -> None:
     g.add_argument("--keep-gaps", action="store_true", help="keep frames with mo-cap gaps")
     g.add_argument("--keep-flagged", action="store_true", help="keep frames flagged in QA")
     g.add_argument("--keep-rejected", action="store_true", help="keep rejected QA verdicts")
+    g.add_argument("--exclude-uncertain", action="store_true",
+                   help="export keypoints marked uncertain in <workspace>/Data/<trial>."
+                        "template_status.csv as not labelled (v=0, no 3D)")
     g.add_argument("--drop-occluded", action="store_true",
                    help="export occluded keypoints as not labelled (v=0)")
     g.add_argument("--min-keypoints", type=int, default=1,
@@ -76,6 +79,12 @@ def register(subparsers) -> None:
     i.add_argument("--no-images", action="store_true", help="write labels only")
     i.add_argument("--jobs", type=int, default=2, help="videos decoded at once (default 2)")
     i.add_argument("--scorer", default="pop3d", help="DeepLabCut scorer name")
+    i.add_argument("--rescale-to-video", action="store_true",
+                   help="when a video's size differs from its calibration's, scale the "
+                        "keypoints to the video (default: refuse)")
+    i.add_argument("--n6000-nulls", action="store_true",
+                   help="n6000: write missing keypoints as null (default: left out, as the "
+                        "official ImageReader needs)")
     p.set_defaults(func=run_export_cmd)
 
 
@@ -122,17 +131,20 @@ def options_from_args(args):
         max_overlap=None if args.max_overlap < 0 else args.max_overlap,
         include_occluded=not args.drop_occluded, min_keypoints=args.min_keypoints,
         box_margin=args.box_margin, split_by=None if args.split == "none" else args.split,
-        split_fractions=_fractions(args.fractions), split_block=args.split_block)
+        split_fractions=_fractions(args.fractions), split_block=args.split_block,
+        exclude_uncertain=args.exclude_uncertain)
     images = None if args.no_images else ImageSettings(args.image_format or "", args.quality,
                                                        args.jobs)
     return ExportOptions(args.format, args.out, sel,
                          CropSettings(args.crop_margin, args.crop_size or None), images,
-                         args.scorer)
+                         args.scorer, rescale=args.rescale_to_video,
+                         n6000_nulls=args.n6000_nulls)
 
 
 def run_export_cmd(args) -> int:
-    """Run one export; exit code 0."""
+    """Run one export; exit code 0, 4 when nothing would be exported (with the reason)."""
     from pop3d.cli import print_json
+    from pop3d.errors import EmptyResultError
     from pop3d.export.loading import load_sources
     from pop3d.export.run import run_export
 
@@ -146,6 +158,8 @@ def run_export_cmd(args) -> int:
         print_json(summary)
     else:
         _print_summary(summary)
+    if summary["explain"]["empty"]:
+        raise EmptyResultError(f"nothing to export: {summary['explain']['empty']}")
     return 0
 
 
@@ -155,8 +169,26 @@ def _print_summary(s: dict) -> None:
         print(f"{split:>6}: {c['images']} images, {c['instances']} bird instances, "
               f"{c['sequences']} sequences, {c['birds']} birds", file=out)
     ex = {k: v for k, v in s["excluded"].items() if v}
+    why = s["explain"]
+    fun = why["funnel"]
+    if fun["too_few_keypoints"]:
+        ex = {"too_few_keypoints": fun["too_few_keypoints"], **ex}
+    if fun["sampled_out"]:
+        ex["sampled_out"] = fun["sampled_out"]
     if ex:
-        print("excluded: " + ", ".join(f"{k} {v}" for k, v in ex.items()), file=out)
+        print(f"excluded {why['unit']}: " + ", ".join(f"{k} {v}" for k, v in ex.items()),
+              file=out)
+    for name, k in why["keypoints"].items():
+        if k["placed"] < k["total"] or k["uncertain"]:
+            unc = f", {k['uncertain']} uncertain" + (" (dropped)" if k["uncertain_dropped"]
+                                                     else "") if k["uncertain"] else ""
+            print(f"{name}: {k['placed']} of {k['total']} keypoints placed{unc}", file=out)
+    for name, birds in why["birds"].items():
+        zero = [b for b, n in birds.items() if n == 0]
+        if zero and len(zero) < len(birds):
+            print(f"{name}: no instance of bird(s) {', '.join(zero)}", file=out)
+    for note in why["splits"]["notes"] + s.get("rescaled", []):
+        print(f"note: {note}", file=out)
     leak = s["leakage"]
     for key in ("sequences", "birds", "individuals", "recordings"):
         for pair, names in leak[key].items():

@@ -114,7 +114,19 @@ def load_source(path, species=None, workspace=None, filtered: bool = False) -> E
                        inputs=[Path(p) for p in inputs if Path(p).exists()])
     src.sequence = seq
     src.keypoint_source = "propagated" if used else "published"
+    _template_status(src, ws)
     return src
+
+
+def _template_status(src, ws: Path) -> None:
+    """Attach the uncertain keypoints of ``Data/<trial>.template_status.csv`` (if any)."""
+    from .template_status import read_template_status, status_path
+
+    p = status_path(ws, src.name)
+    if p.exists():
+        src.uncertain = read_template_status(p, src.birds, src.keypoint_names)["uncertain"]
+        src.status_file = p
+        src.inputs.append(p)
 
 
 def _apply_fixes(seq, p3, p2, path):

@@ -14,13 +14,15 @@ import json
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
-from ..errors import Pop3dError
+from ..errors import EmptyResultError, Pop3dError
+from ..names import check_name, inside_root
 from .coco import coco_image_name, write_coco
 from .dlc import dlc_image_name, write_dlc
 from .images import ImageSettings, extract_images, prune_images
 from .lift3d import write_lift3d
 from .manifest import MANIFEST, build_manifest, write_manifest
 from .records import CropSettings, build_records, write_image_index
+from .resolution import match_video_sizes
 from .select import SelectOptions, select
 from .threedpop import n6000_image_name, n6000_mixed_records, write_3dpop, write_n6000
 from .yolo import write_yolo, yolo_image_name
@@ -46,6 +48,12 @@ class ExportOptions:
     images : ImageSettings or None (None: labels only, no image files).
     scorer : str, DeepLabCut scorer name.
     hash_videos : bool, hash the videos in the manifest.
+    rescale : bool
+        When a video's size differs from its calibration's, scale the keypoints and
+        cameras to the video (said in the summary) instead of refusing.
+    n6000_nulls : bool
+        N6000: write missing keypoints as ``null`` (the official ``ImageReader``
+        cannot draw those); by default they are left out of the JSON.
     """
 
     format: str
@@ -55,6 +63,8 @@ class ExportOptions:
     images: ImageSettings | None = field(default_factory=ImageSettings)
     scorer: str = "pop3d"
     hash_videos: bool = True
+    rescale: bool = False
+    n6000_nulls: bool = False
 
 
 def _check(opt: ExportOptions) -> ExportOptions:
@@ -62,6 +72,8 @@ def _check(opt: ExportOptions) -> ExportOptions:
         raise Pop3dError(f"unknown export format {opt.format!r}; choose from {', '.join(FORMATS)}")
     if opt.format == "n6000" and opt.select.crop:
         raise Pop3dError("the n6000 format holds full frames; drop --crop")
+    if opt.format == "n6000":
+        opt = replace(opt, select=replace(opt.select, whole_frames=True))
     if opt.format in _NO_IMAGES:
         opt = replace(opt, images=None)
     return opt
@@ -84,32 +96,44 @@ def run_export(sources, options: ExportOptions, dry_run: bool = False, progress:
 
     Returns
     -------
-    dict: ``counts`` per split, ``excluded``, ``leakage``, ``images``, ``outputs``, ``out``.
+    dict: ``counts`` per split, ``excluded``, ``explain`` (why: see
+    :mod:`pop3d.export.explain`; ``explain["empty"]`` is the reason of an empty
+    dry run), ``rescaled``, ``leakage``, ``images``, ``outputs``, ``out``.
+
+    Raises
+    ------
+    EmptyResultError
+        (exit 4) Not a dry run and no image or no bird instance would be exported.
     """
     opt = _check(options)
+    namer = _NAMERS.get(opt.format)
+    sources, rescaled = match_video_sizes(sources, opt.rescale) \
+        if opt.images is not None and namer else (list(sources), [])
     sel = select(sources, opt.select)
     summary = {"format": opt.format, "out": str(opt.out), "counts": sel.counts(),
-               "excluded": sel.excluded, "leakage": sel.leakage, "dry_run": dry_run}
+               "excluded": sel.excluded, "explain": sel.explain, "rescaled": rescaled,
+               "leakage": sel.leakage, "dry_run": dry_run}
     if dry_run:
         return summary
+    if sel.explain["empty"]:
+        raise EmptyResultError(f"nothing to export: {sel.explain['empty']}")
     out = Path(opt.out)
     out.mkdir(parents=True, exist_ok=True)
-    _forget_previous(out)
     records = build_records(sel, opt.crop)
     ext = (opt.images.format if opt.images else "") or ("png" if opt.format == "dlc" else "jpg")
-    namer = _NAMERS.get(opt.format)
     for r in records:
-        r.file_name = namer(r, ext) if namer else ""
+        r.file_name = _safe_name(out, r, namer(r, ext)) if namer else ""
+    _forget_previous(out)
     mixed = n6000_mixed_records(records, opt.select.seed, ext) if opt.format == "n6000" else {}
     img_counts = None
     names = [r.file_name for r in records] + [r.file_name for r in mixed.values()]
     pruned = prune_images(out, names)
     if opt.images is not None and namer:
         settings = replace(opt.images, format=ext)
-        img_counts = _images(records + list(mixed.values()), sources, out, settings, progress,
+        img_counts = _images(records + list(mixed.values()), sel.sources, out, settings, progress,
                              on_image)
         img_counts["pruned"] = pruned
-    outputs = _write_labels(opt, sel, records, mixed, sources, out)
+    outputs = _write_labels(opt, sel, records, mixed, sel.sources, out)
     if namer:
         outputs.append(write_image_index(records + list(mixed.values()), out))
     params = {"crop": asdict(opt.crop), "images": asdict(opt.images) if opt.images else None,
@@ -142,10 +166,21 @@ def _write_labels(opt, sel, records, mixed, sources, out) -> list:
     if fmt == "dlc":
         return write_dlc(records, sources, species, out, sel.splits, opt.scorer)
     if fmt == "n6000":
-        return write_n6000(records, mixed, sources, species, out, sel.splits)
+        return write_n6000(records, mixed, sources, species, out, sel.splits,
+                           nulls=opt.n6000_nulls)
     if fmt == "3dpop":
         return write_3dpop(sel, out)
     return write_lift3d(sel, out)
+
+
+def _safe_name(out: Path, rec, rel: str) -> str:
+    """``rel`` after checking the names it is made of and that it stays inside ``out``."""
+    check_name(rec.sequence, "sequence")
+    check_name(rec.camera, "camera")
+    for inst in rec.instances:
+        check_name(inst.bird, "bird")
+    inside_root(out, rel)
+    return rel
 
 
 def _forget_previous(out: Path) -> None:

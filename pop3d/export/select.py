@@ -23,12 +23,14 @@ import numpy as np
 
 from ..errors import Pop3dError
 from .boxes import box_overlap, export_boxes
+from .explain import check_shares, explain_selection
 from .sampling import sample_frames
 from .split import assign_splits, leakage_report
+from .template_status import drop_uncertain
 
 __all__ = ["SelectOptions", "Selection", "select"]
 
-REASONS = ("flagged", "rejected", "gap", "overlap", "partial", "mixed_split")
+REASONS = ("flagged", "rejected", "gap", "overlap", "partial", "mixed_split", "other_view")
 
 
 @dataclass
@@ -62,7 +64,15 @@ class SelectOptions:
     split_fractions : dict of str -> float
         Split names and shares (default train/val/test 0.6/0.3/0.1, as 3D-POP).
     split_block : int
-        Frames per block when splitting by frame (adjacent frames stay together).
+        Frames per block when splitting by frame (adjacent frames stay together);
+        made smaller, and said so, when a sequence has too few blocks for the shares.
+    exclude_uncertain : bool
+        Export keypoints whose template is marked ``uncertain`` in
+        ``Data/<trial>.template_status.csv`` as not labelled (v = 0, no 3D).
+    whole_frames : bool
+        A frame is exported in every selected camera or in none (N6000: a frame
+        lists all cameras); a frame excluded in one view is dropped in all
+        (counted as ``other_view``).
     """
 
     cameras: tuple | None = None
@@ -84,6 +94,8 @@ class SelectOptions:
     split_by: str | None = None
     split_fractions: dict = field(default_factory=lambda: {"train": 0.6, "val": 0.3, "test": 0.1})
     split_block: int = 300
+    exclude_uncertain: bool = False
+    whole_frames: bool = False
 
     def to_dict(self) -> dict:
         """Plain-JSON form."""
@@ -111,6 +123,9 @@ class Selection:
         Images (full frames) or instances (crops) dropped by each rule.
     leakage : dict
         See :func:`pop3d.export.split.leakage_report`.
+    explain : dict
+        Why the export holds what it holds (:mod:`pop3d.export.explain`): keypoints
+        placed per sequence, the selection funnel, instances per bird, split notes.
     """
 
     sources: list
@@ -121,6 +136,7 @@ class Selection:
     labelled: list
     excluded: dict
     leakage: dict
+    explain: dict = field(default_factory=dict)
 
     @property
     def splits(self) -> list[str]:
@@ -154,28 +170,57 @@ def select(sources, options: SelectOptions | None = None) -> Selection:
     Returns
     -------
     Selection
+
+    Raises
+    ------
+    Pop3dError
+        Unknown names, sequences of different body plans, or split shares that
+        cannot be honoured (a split with a positive share would get no image).
     """
     opt = options or SelectOptions()
     if not sources:
         raise Pop3dError("export: no sequences to export")
     _check_names(sources, opt)
-    tables, boxes, labelled = [], [], []
+    _check_species(sources)
+    if opt.exclude_uncertain:
+        sources = [drop_uncertain(s) for s in sources]
+    tables, boxes, labelled, funnels = [], [], [], []
     excluded = dict.fromkeys(REASONS, 0)
     for si, src in enumerate(sources):
-        keep, box, lab, reasons = _instances(src, opt)
+        keep, box, lab, reasons, funnel = _instances(src, opt)
         for k, v in reasons.items():
             excluded[k] += v
+        before = int(keep.any(-1).sum() if not opt.crop else keep.sum())
         keep = _apply_sampling(src, opt, keep, si)
-        tables.append(_image_table(si, keep, opt.crop))
+        after = int(keep.any(-1).sum() if not opt.crop else keep.sum())
+        funnel["sampled_out"] = before - after
+        funnels.append(funnel)
+        tables.append(_image_table(si, keep, opt, src))
         boxes.append(box)
         labelled.append(lab)
     images, instances = _concat(tables)
-    images["split"] = assign_splits(sources, images, instances, opt)
+    notes: list[str] = []
+    images["split"] = assign_splits(sources, images, instances, opt, notes)
+    if opt.whole_frames:
+        images["split"] = _one_split_per_frame(images, instances)
     mixed = images["split"] == ""
     excluded["mixed_split"] = int(mixed.sum())
     images, instances = _drop_images(images, instances, mixed)
     leak = leakage_report(sources, images, instances)
-    return Selection(list(sources), opt, images, instances, boxes, labelled, excluded, leak)
+    sel = Selection(list(sources), opt, images, instances, boxes, labelled, excluded, leak)
+    sel.explain = explain_selection(sel, funnels, notes)
+    if not sel.explain["empty"]:
+        check_shares(sel)
+    return sel
+
+
+def _check_species(sources) -> None:
+    """One export holds one body plan (its keypoint list is the format's schema)."""
+    plans = {(s.species.name, tuple(s.keypoint_names)) for s in sources}
+    if len(plans) > 1:
+        names = ", ".join(sorted({f"{s.name} ({s.species.name})" for s in sources}))
+        raise Pop3dError(f"export: the sequences have different body plans ({names}); "
+                         "export each species separately (--sequences)")
 
 
 def _check_names(sources, opt) -> None:
@@ -196,14 +241,16 @@ def _instances(src, opt):
     -------
     keep : (C, F, B) bool, per instance (crop) or per image broadcast over B (full frame)
     boxes : (C, F, B, 4), labelled : (C, F, B, K), reasons : dict of counts
+    funnel : dict, images (full frames) or instances (crops) in the user's subset and
+        without enough labelled keypoints there.
     """
     vis = src.visibility
     lab = vis >= (1 if opt.include_occluded else 2)
     box = export_boxes(src.points2d, lab, src.image_sizes, margin=opt.box_margin)
-    cand = lab.sum(axis=-1) >= max(opt.min_keypoints, 1)              # (C, F, B)
-    cand &= _axis_mask(src.camera_names, opt.cameras)[:, None, None]
-    cand &= _axis_mask(src.birds, opt.birds)[None, None, :]
-    cand &= _frame_mask(src.frames, opt)[None, :, None]
+    subset = (_axis_mask(src.camera_names, opt.cameras)[:, None, None]
+              & _frame_mask(src.frames, opt)[None, :, None]
+              & _axis_mask(src.birds, opt.birds)[None, None, :])          # (C, F, B)
+    cand = subset & (lab.sum(axis=-1) >= max(opt.min_keypoints, 1))
     rules = _rules(src, opt, box, lab, cand)
     reasons = {}
     if opt.crop:
@@ -211,15 +258,23 @@ def _instances(src, opt):
         for name, mask in rules.items():
             reasons[name] = int((cand & mask).sum())
             bad |= mask
-        return cand & ~bad, box, lab, reasons
+        funnel = {"in_subset": int(subset.sum()), "too_few_keypoints": int((subset & ~cand).sum())}
+        return cand & ~bad, box, lab, reasons, funnel
     img = cand.any(axis=-1)                                            # (C, F)
+    n_sub = int(subset.any(axis=-1).sum())
+    funnel = {"in_subset": n_sub, "too_few_keypoints": n_sub - int(img.sum())}
     bad = np.zeros_like(img)
     for name, mask in rules.items():
         m = (mask & cand).any(axis=-1) if mask.ndim == 3 else mask
         reasons[name] = int((img & m).sum())
         bad |= m
-    keep = cand & (img & ~bad)[..., None]
-    return keep, box, lab, reasons
+    good = img & ~bad
+    if opt.whole_frames:
+        frame_ok = good.any(axis=0) & ~(img & bad).any(axis=0)          # (F,)
+        reasons["other_view"] = int((good & ~frame_ok[None]).sum())
+        good = img & frame_ok[None]
+    keep = cand & good[..., None]
+    return keep, box, lab, reasons, funnel
 
 
 def _rules(src, opt, box, lab, cand) -> dict:
@@ -271,19 +326,44 @@ def _apply_sampling(src, opt, keep, si) -> np.ndarray:
     return keep & mask[None, :, None]
 
 
-def _image_table(si, keep, crop):
-    """Image and instance rows of one source from its keep mask (C, F, B)."""
+def _image_table(si, keep, opt, src):
+    """Image and instance rows of one source from its keep mask (C, F, B).
+
+    With ``opt.whole_frames`` every selected camera has an image of each kept frame
+    (possibly with no bird in it).
+    """
     c, f, b = np.nonzero(keep)
-    if crop:
+    if opt.crop:
         img = {"source": np.full(c.size, si), "camera": c, "row": f, "bird": b}
         inst = {"image": np.arange(c.size), "bird": b}
         return img, inst
-    ic, ifr = np.nonzero(keep.any(axis=-1))
+    has = keep.any(axis=-1)
+    if opt.whole_frames:
+        has = _axis_mask(src.camera_names, opt.cameras)[:, None] & has.any(axis=0)[None]
+    ic, ifr = np.nonzero(has)
     img = {"source": np.full(ic.size, si), "camera": ic, "row": ifr, "bird": np.full(ic.size, -1)}
     # instance -> image index: images are in (c, f) lexicographic order, as are nonzero's rows.
     key_img = ic * keep.shape[1] + ifr
     inst = {"image": np.searchsorted(key_img, c * keep.shape[1] + f), "bird": b}
     return img, inst
+
+
+def _one_split_per_frame(images, instances) -> np.ndarray:
+    """Whole frames: every image of a frame takes the split of its birds' images.
+
+    A frame whose birds fall in several splits (or in none) gets ``""`` (mixed) in
+    all its views.
+    """
+    names, code = np.unique(images["split"].astype(str), return_inverse=True)
+    _, frame = np.unique(images["source"] * (1 << 32) + images["row"], return_inverse=True)
+    has = np.zeros(code.size, dtype=bool)
+    has[instances["image"]] = True
+    lo = np.full(frame.max(initial=-1) + 1, names.size)
+    hi = np.full(lo.size, -1)
+    np.minimum.at(lo, frame[has], code[has])
+    np.maximum.at(hi, frame[has], code[has])
+    one = (lo == hi)[frame]
+    return np.where(one, names[np.clip(hi, 0, None)][frame] if names.size else "", "").astype(object)
 
 
 def _concat(tables):

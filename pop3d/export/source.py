@@ -75,6 +75,10 @@ class ExportSource:
         The sequence read (needed by the 3D-POP layout writer).
     keypoint_source : str
         ``"propagated"`` (workspace), ``"published"`` or ``"arrays"``.
+    uncertain : (B, K) bool or None
+        Keypoints whose template is marked uncertain (``Data/<trial>.template_status.csv``).
+    status_file : Path or None
+        That file, when the sequence has one.
     """
 
     name: str
@@ -98,6 +102,8 @@ class ExportSource:
     inputs: list = field(default_factory=list)
     sequence: object = None
     keypoint_source: str = "arrays"
+    uncertain: np.ndarray | None = None
+    status_file: Path | None = None
 
     @property
     def n_frames(self) -> int:

@@ -7,7 +7,10 @@ the split fractions:
 - ``bird``: bird IDs (a crop goes to its bird's split; a full frame showing
   birds of different splits is dropped and counted as ``mixed_split``);
 - ``frame``: blocks of ``split_block`` consecutive frames of each sequence
-  (adjacent frames are near-duplicates, so single frames would leak).
+  (adjacent frames are near-duplicates, so single frames would leak). A
+  sequence whose selected frames span fewer blocks than the shares need
+  (``ceil(1 / smallest share)``: 10 for 0.6/0.3/0.1) is cut into that many
+  smaller blocks instead, and a note says so (:func:`frame_blocks`).
 
 The leakage check lists, for every pair of splits, the sequences, bird IDs,
 individuals (the ring number before the first ``_`` of a 3D-POP bird ID:
@@ -23,7 +26,7 @@ import numpy as np
 
 from .sampling import sequence_rng
 
-__all__ = ["assign_splits", "leakage_report", "split_units"]
+__all__ = ["assign_splits", "leakage_report", "split_units", "frame_blocks", "blocks_needed"]
 
 
 def split_units(units, fractions: dict, seed: int, salt: str = "") -> dict:
@@ -62,7 +65,48 @@ def split_units(units, fractions: dict, seed: int, salt: str = "") -> dict:
     return out
 
 
-def assign_splits(sources, images, instances, opt) -> np.ndarray:
+def blocks_needed(fractions: dict) -> int:
+    """Blocks a sequence needs so that every positive share gets its part: ceil(1 / min share)."""
+    share = np.array([f for f in fractions.values() if f > 0], dtype=np.float64)
+    share /= share.sum()
+    return int(np.ceil(1.0 / share.min() - 1e-9))
+
+
+def frame_blocks(frames, block: int, fractions: dict, name: str = "", notes=None) -> np.ndarray:
+    """Block number of every selected frame of one sequence.
+
+    Parameters
+    ----------
+    frames : (N,) int, video frame numbers of the selected images.
+    block : int, wanted frames per block (``--split-block``).
+    fractions : dict, split shares.
+    name : str, sequence name (for the note).
+    notes : list, optional; a sentence is appended when the block size is adapted.
+
+    Returns
+    -------
+    (N,) int64 block ids. Blocks of ``block`` frames from frame 0; when that gives
+    fewer blocks than :func:`blocks_needed`, the span of the selected frames is cut
+    into that many equal blocks (at least one frame each).
+    """
+    f = np.asarray(frames, dtype=np.int64)
+    block = max(int(block), 1)
+    ids = f // block
+    need = blocks_needed(fractions)
+    if f.size == 0 or np.unique(ids).size >= need:
+        return ids
+    span = int(f.max() - f.min() + 1)
+    small = max(span // need, 1)
+    ids = (f - f.min()) // small
+    if notes is not None:
+        shares = "/".join(f"{v:g}" for v in fractions.values())
+        notes.append(f"{name}: --split-block {block} gives {np.unique(f // block).size} "
+                     f"block(s), the shares {shares} need {need}; used blocks of {small} "
+                     f"frames ({np.unique(ids).size} blocks)")
+    return ids
+
+
+def assign_splits(sources, images, instances, opt, notes=None) -> np.ndarray:
     """Split name of every image.
 
     Parameters
@@ -70,6 +114,7 @@ def assign_splits(sources, images, instances, opt) -> np.ndarray:
     sources : list of ExportSource
     images, instances : dict of arrays (see :class:`pop3d.export.select.Selection`).
     opt : SelectOptions
+    notes : list, optional; sentences about adapted block sizes are appended.
 
     Returns
     -------
@@ -86,7 +131,10 @@ def assign_splits(sources, images, instances, opt) -> np.ndarray:
         out = np.empty(n, dtype=object)
         for si, src in enumerate(sources):
             sel = images["source"] == si
-            block = src.frames[images["row"][sel]] // max(int(opt.split_block), 1)
+            if not sel.any():
+                continue
+            block = frame_blocks(src.frames[images["row"][sel]], opt.split_block, fr, src.name,
+                                 notes)
             m = split_units(sorted(set(block.tolist())), fr, seed, src.name)
             out[sel] = [m[b] for b in block.tolist()]
         return out

@@ -14,8 +14,12 @@ each split's rows. Unlike the published TrainingSplit, no cut videos are made an
 ``<Split>-2D.json`` (one seeded-random view per frame, its image copied to
 ``<Split>/MixedViews/Cam<k>-<T>-F<frame>.jpg``); images ``<Split>/CamN/<T>-F<frame>.jpg``;
 calibration pickles under ``Calibration/``. Keypoints only (no markers), names
-without the bird ID; missing values are ``null`` (the published JSON has none,
-because it sampled complete frames only).
+without the bird ID. Every frame lists all selected cameras in ``CameraData``
+(in camera order, as the official ``ImageReader`` expects), each with its image;
+a bird appears in a camera's ``BBox``/``Keypoint2D`` where it is labelled there.
+Missing keypoints are left out of their bird's dict (the published JSON has
+none, because it sampled complete frames only, and ``ImageReader`` cannot draw
+a ``null``); ``nulls=True`` writes them as ``null`` instead.
 """
 
 from __future__ import annotations
@@ -58,7 +62,7 @@ def write_3dpop(selection, out) -> list[Path]:
         keep[rows] = True
         sub = _masked(seq, keep)
         seq_dir = write_sequence(sub, out, float_format="%.6f")
-        written.append(seq_dir)
+        written.append(_write_species(seq, seq_dir))
         _link_videos(seq, seq_dir)
         if selection.splits == ["all"]:
             continue
@@ -77,6 +81,16 @@ def write_3dpop(selection, out) -> list[Path]:
                 write_table(f"{stem}-Keypoint3D.csv", r, c3, sub.points3d[r].reshape(r.size, -1))
                 write_table(f"{stem}-BBox.csv", r, cb, sub.bbox[ci, r].reshape(r.size, -1))
     return written
+
+
+def _write_species(seq, seq_dir: Path) -> Path:
+    """Write the body plan beside the sequence, so ``read_sequence`` reads it back."""
+    from ..io.calibration import write_sidecar
+    from ..species import write_species
+
+    p = write_species(seq.species, seq_dir / "POP3DAP_Data" / "species.toml")
+    write_sidecar(seq_dir, {"species_file": "species.toml"})
+    return Path(p) if p else seq_dir / "POP3DAP_Data" / "species.toml"
 
 
 def _masked(seq, keep):
@@ -120,28 +134,34 @@ def n6000_mixed_records(records, seed: int, ext: str = "jpg") -> dict:
     out = {}
     for key, recs in sorted(groups.items()):
         rng = sequence_rng(seed, f"mixed:{recs[0].sequence}:{recs[0].frame}")
-        pick = recs[int(rng.integers(len(recs)))]
+        views = [r for r in recs if r.instances] or recs
+        pick = views[int(rng.integers(len(views)))]
         mixed = dataclasses.replace(pick, file_name=f"{_split_dir(pick.split)}/MixedViews/"
                                     f"{pick.camera}-{pick.sequence}-F{pick.frame}.{ext}")
         out[key] = mixed
     return out
 
 
-def _kp_dict(names, arr) -> dict:
-    return {n: (None if np.isnan(v).any() else [float(round(x, 6)) for x in v])
-            for n, v in zip(names, arr)}
+def _kp_dict(names, arr, nulls: bool = False) -> dict:
+    """{name: [x, y(, z)]}; missing keypoints are left out (``null`` with ``nulls``)."""
+    miss = np.isnan(arr).any(axis=-1)
+    return {n: (None if m else [float(round(x, 6)) for x in v])
+            for n, v, m in zip(names, arr, miss) if nulls or not m}
 
 
-def _cam_entry(rec, names) -> dict:
+def _cam_entry(rec, names, nulls: bool = False) -> dict:
     box = {i.bird: [round(float(i.bbox[0]), 4), round(float(i.bbox[1]), 4),
                     round(float(i.bbox[0] + i.bbox[2]), 4), round(float(i.bbox[1] + i.bbox[3]), 4)]
            for i in rec.instances}
-    kp = {i.bird: _kp_dict(names, i.keypoints) for i in rec.instances}
+    kp = {i.bird: _kp_dict(names, i.keypoints, nulls) for i in rec.instances}
     return {"CamName": rec.camera, "Path": rec.file_name, "BBox": box, "Keypoint2D": kp}
 
 
-def write_n6000(records, mixed, sources, species, out, splits) -> list[Path]:
-    """Write ``Annotation/<Split>-3D.json`` / ``-2D.json`` and copy calibration pickles."""
+def write_n6000(records, mixed, sources, species, out, splits, nulls: bool = False) -> list[Path]:
+    """Write ``Annotation/<Split>-3D.json`` / ``-2D.json`` and copy calibration pickles.
+
+    ``nulls``: write missing keypoints as ``null`` instead of leaving them out.
+    """
     out = Path(out)
     names = list(species.keypoint_names)
     import datetime as _dt
@@ -160,11 +180,11 @@ def write_n6000(records, mixed, sources, species, out, splits) -> list[Path]:
                 continue
             src = sources[si]
             birds = sorted({i.bird for r in recs for i in r.instances}, key=src.birds.index)
-            k3 = {b: _kp_dict(names, src.points3d[row, src.birds.index(b)]) for b in birds} \
-                if src.points3d is not None else {}
+            k3 = {b: _kp_dict(names, src.points3d[row, src.birds.index(b)], nulls)
+                  for b in birds} if src.points3d is not None else {}
             entry = {"Image-ID": len(ann3), "BirdID": birds, "Keypoint3D": k3}
-            ann3.append({**entry, "CameraData": [_cam_entry(r, names) for r in recs]})
-            m = _cam_entry(mixed[(si, row)], names)
+            ann3.append({**entry, "CameraData": [_cam_entry(r, names, nulls) for r in recs]})
+            m = _cam_entry(mixed[(si, row)], names, nulls)
             ann2.append({**entry, "Path": m["Path"], "Keypoint2D": m["Keypoint2D"],
                          "BBox": m["BBox"]})
         for kind, ann in (("3D", ann3), ("2D", ann2)):

@@ -83,8 +83,11 @@ def write_yolo(records, species, out, splits, pose: bool) -> list[Path]:
     for rec in records:
         write_text(out / label_path(rec.file_name), "\n".join(yolo_lines(rec, pose)) + "\n")
     names = splits if splits != ["all"] else ["all"]
-    data = {"path": str(out.resolve()),
-            "train": f"images/{'train' if 'train' in names else names[0]}",
+    # No ``path`` key: Ultralytics then takes the folder of data.yaml as the dataset
+    # root, so a moved or copied export still works (a relative ``path`` would be
+    # taken relative to Ultralytics' settings ``datasets_dir``, an absolute one breaks
+    # when the folder moves).
+    data = {"train": f"images/{'train' if 'train' in names else names[0]}",
             "val": f"images/{'val' if 'val' in names else names[0]}",
             "names": {0: species.name}}
     if "test" in names:
