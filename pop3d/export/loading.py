@@ -112,10 +112,21 @@ def load_source(path, species=None, workspace=None, filtered: bool = False) -> E
                        rejected=rejected, path=Path(seq.path),
                        recording=seq.metadata.get("ViconTrial") or None,
                        inputs=[Path(p) for p in inputs if Path(p).exists()])
-    src.sequence = seq
+    src.sequence = _exported_sequence(seq, p2, p3) if used or fixes.exists() else seq
     src.keypoint_source = "propagated" if used else "published"
     _template_status(src, ws)
     return src
+
+
+def _exported_sequence(seq, p2, p3):
+    """The sequence with the points the export uses (for the 3D-POP layout writer)."""
+    import dataclasses
+
+    from ..bbox import published_bbox
+
+    box = np.stack([published_bbox(p2[c], seq.species.point_is_marker)
+                    for c in range(len(seq.cameras))])
+    return dataclasses.replace(seq, points2d=p2, points3d=p3, points2d_filtered=None, bbox=box)
 
 
 def _template_status(src, ws: Path) -> None:

@@ -1,8 +1,11 @@
 """3D-POP layout subsets and the N6000-style image JSON.
 
 ``3dpop``: a dataset root (``Pop3DMetadata.csv``, ``PigeonNN/<trial>/``) written
-by the reader's own writer (:func:`pop3d.write_sequence`), so ``pop3d.read_sequence``
-reads it back. Rows keep their video frame numbers (they index the original
+by the reader's own writer (:func:`pop3d.write_sequence`), with the body plan in
+``POP3DAP_Data/species.toml``, so ``pop3d.read_sequence`` reads it back. It holds
+the points the export uses (the workspace's propagation and fixes when present,
+boxes by the published rule from them; uncertain keypoints blanked with
+``--exclude-uncertain``). Rows keep their video frame numbers (they index the original
 videos, linked under ``Videos/``); frames that are not selected (in any camera)
 are empty. With splits, ``TrainingSplit/<Train|Val|Test>/<T>-CamN-*.csv`` hold
 each split's rows. Unlike the published TrainingSplit, no cut videos are made and
@@ -61,6 +64,8 @@ def write_3dpop(selection, out) -> list[Path]:
         keep = np.zeros(seq.n_frames, dtype=bool)
         keep[rows] = True
         sub = _masked(seq, keep)
+        if selection.options.exclude_uncertain and src.uncertain is not None:
+            _blank_keypoints(sub, src.uncertain)
         seq_dir = write_sequence(sub, out, float_format="%.6f")
         written.append(_write_species(seq, seq_dir))
         _link_videos(seq, seq_dir)
@@ -81,6 +86,16 @@ def write_3dpop(selection, out) -> list[Path]:
                 write_table(f"{stem}-Keypoint3D.csv", r, c3, sub.points3d[r].reshape(r.size, -1))
                 write_table(f"{stem}-BBox.csv", r, cb, sub.bbox[ci, r].reshape(r.size, -1))
     return written
+
+
+def _blank_keypoints(seq, mask) -> None:
+    """Empty (NaN), in place, the keypoints ``mask`` (B, K) of every frame and camera."""
+    b, k = np.nonzero(mask)
+    p = np.asarray(seq.species.keypoint_point_index)[k]
+    seq.points3d[:, b, p] = np.nan
+    seq.points2d[:, :, b, p] = np.nan
+    if seq.points2d_filtered is not None:
+        seq.points2d_filtered[:, :, b, p] = np.nan
 
 
 def _write_species(seq, seq_dir: Path) -> Path:
