@@ -32,6 +32,7 @@ _API = {
     "FormatError": "pop3d.errors",
     "read_sequence": "pop3d.io.dataset",
     "write_sequence": "pop3d.io.dataset",
+    "read_dataset": "pop3d.io.dataset_index",
     "read_metadata": "pop3d.io.metadata",
     "find_sequences": "pop3d.io.metadata",
     "read_n6000": "pop3d.io.n6000",

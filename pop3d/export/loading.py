@@ -106,8 +106,9 @@ def load_source(path, species=None, workspace=None, filtered: bool = False) -> E
     if (ws / "QA" / "verdicts.csv").exists():
         rejected = read_verdicts(ws / "QA" / "verdicts.csv", seq.birds, seq.species, F)
         inputs.append(ws / "QA" / "verdicts.csv")
+    cams = _label_frame_cameras(seq)
     src = build_source(seq.name, seq.species, seq.birds, seq.camera_names,
-                       [c.size for c in seq.cameras], p2, points3d=p3, cameras=list(seq.cameras),
+                       [c.size for c in cams], p2, points3d=p3, cameras=cams,
                        visibility=vis, video_paths=list(seq.video_paths), flagged=flagged,
                        rejected=rejected, path=Path(seq.path),
                        recording=seq.metadata.get("ViconTrial") or None,
@@ -116,6 +117,27 @@ def load_source(path, species=None, workspace=None, filtered: bool = False) -> E
     src.keypoint_source = "propagated" if used else "published"
     _template_status(src, ws)
     return src
+
+
+def _label_frame_cameras(seq) -> list:
+    """Cameras sized as the calibration (and keypoints) were made for.
+
+    ``read_sequence`` sizes a camera by its video; the sidecar's ``image_size`` is
+    the size the keypoints refer to. Where they differ, the export checks the video
+    against it (:mod:`pop3d.export.resolution`).
+    """
+    from ..camera import Camera
+    from ..io.calibration import read_sidecar
+
+    sizes = read_sidecar(seq.path).get("image_size", {}) if seq.path else {}
+    out = []
+    for cam in seq.cameras:
+        size = sizes.get(cam.name)
+        if size and tuple(int(v) for v in size) != tuple(cam.size):
+            cam = Camera(cam.K, cam.dist, cam.rvec, cam.tvec, tuple(int(v) for v in size),
+                         cam.name)
+        out.append(cam)
+    return out
 
 
 def _exported_sequence(seq, p2, p3):

@@ -1,11 +1,11 @@
 """Video size against calibration size: refuse a mismatch, or rescale explicitly.
 
-Keypoints are in the pixel frame of the calibration. When a sequence's video has
-another size (a proxy, a re-encode, a swapped file), images cut from it would
-not match their labels. The calibration size is the one recorded in the
-sequence sidecar (``POP3DAP_Data/pop3d_sequence.json``, ``image_size``, written
-with the calibration); without it, a principal point far from the video's
-centre (more than 20 % of the side) gives the mismatch away.
+Keypoints are in the pixel frame of the calibration: the size recorded in the
+sequence sidecar (``POP3DAP_Data/pop3d_sequence.json``, ``image_size``; the
+export source's ``image_sizes``). When a sequence's video has another size (a
+proxy, a re-encode, a swapped file), images cut from it would not match their
+labels. Without a recorded size, a principal point far from the video's centre
+(more than 20 % of the side) gives the mismatch away.
 
 By default :func:`match_video_sizes` refuses (one line naming the video, both
 sizes and ``--rescale-to-video``). With ``rescale=True`` it scales the keypoints
@@ -20,22 +20,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..camera import Camera, scale_pixels
+from ..camera import scale_pixels
 from ..errors import Pop3dError
 
-__all__ = ["calibration_size", "match_video_sizes"]
+__all__ = ["match_video_sizes"]
 
 _CENTRE_TOLERANCE = 0.2
-
-
-def calibration_size(src, c: int):
-    """(W, H) the calibration of camera ``c`` was made for, or None if not recorded."""
-    from ..io.calibration import read_sidecar
-
-    if src.path is None:
-        return None
-    size = read_sidecar(src.path).get("image_size", {}).get(src.camera_names[c])
-    return (int(size[0]), int(size[1])) if size else None
 
 
 def _video_size(src, c: int):
@@ -48,10 +38,9 @@ def _video_size(src, c: int):
 
 def _off_centre(cam, size) -> bool:
     """The principal point is far from the centre of a ``size`` image."""
-    cx, cy = cam.K[0, 2], cam.K[1, 2]
     w, h = size
-    return abs((cx + 0.5) / w - 0.5) > _CENTRE_TOLERANCE or abs((cy + 0.5) / h - 0.5) > \
-        _CENTRE_TOLERANCE
+    return (abs((cam.K[0, 2] + 0.5) / w - 0.5) > _CENTRE_TOLERANCE
+            or abs((cam.K[1, 2] + 0.5) / h - 0.5) > _CENTRE_TOLERANCE)
 
 
 def match_video_sizes(sources, rescale: bool = False):
@@ -69,7 +58,8 @@ def match_video_sizes(sources, rescale: bool = False):
     Raises
     ------
     Pop3dError
-        A mismatch without ``rescale``, or one whose calibration size is unknown.
+        A mismatch without ``rescale``, or a video whose calibration size is unknown
+        and whose principal point is far off its centre.
     """
     out, notes = [], []
     for src in sources:
@@ -78,17 +68,15 @@ def match_video_sizes(sources, rescale: bool = False):
             video = _video_size(src, c)
             if video is None:
                 continue
-            calib = calibration_size(src, c)
+            calib = tuple(int(v) for v in src.image_sizes[c])
             cam = src.cameras[c] if src.cameras else None
-            if calib is None:
+            if calib == tuple(video):
                 if cam is not None and _off_centre(cam, video):
                     raise Pop3dError(
                         f"{src.video_paths[c]}: the {video[0]}x{video[1]} video does not match "
-                        f"the calibration of {name} (principal point {cam.K[0, 2]:.0f}, "
-                        f"{cam.K[1, 2]:.0f} px is far from its centre); export a video at the "
-                        "calibration's size")
-                continue
-            if tuple(calib) == tuple(video):
+                        f"the calibration of {src.name} {name} (principal point "
+                        f"{cam.K[0, 2]:.0f}, {cam.K[1, 2]:.0f} px is far from its centre); "
+                        "use the video the calibration was made for")
                 continue
             if not rescale:
                 raise Pop3dError(
@@ -96,7 +84,7 @@ def match_video_sizes(sources, rescale: bool = False):
                     f"calibration of {src.name} {name} is {calib[0]}x{calib[1]}; keypoints "
                     "would not match the images: use the original video, or "
                     "--rescale-to-video to scale the keypoints to the video")
-            scale[c] = (video[0] / calib[0], video[1] / calib[1], calib, video)
+            scale[c] = (video[0] / calib[0], video[1] / calib[1], video)
             notes.append(f"{src.name} {name}: keypoints rescaled from the {calib[0]}x{calib[1]} "
                          f"calibration to the {video[0]}x{video[1]} video")
         out.append(_rescaled(src, scale) if scale else src)
@@ -104,15 +92,14 @@ def match_video_sizes(sources, rescale: bool = False):
 
 
 def _rescaled(src, scale: dict):
-    """A copy of ``src`` with cameras in ``scale`` ({c: (sx, sy, calib, video)}) rescaled."""
+    """A copy of ``src`` with the cameras in ``scale`` ({c: (sx, sy, video)}) rescaled."""
     p2 = src.points2d.copy()
     sizes = src.image_sizes.copy()
     cams = list(src.cameras) if src.cameras else None
-    for c, (sx, sy, calib, video) in scale.items():
+    for c, (sx, sy, video) in scale.items():
         p2[c] = scale_pixels(p2[c], sx, sy)
         sizes[c] = video
         if cams is not None:
-            cam = cams[c]
-            base = Camera(cam.K, cam.dist, cam.rvec, cam.tvec, tuple(calib), cam.name)
-            cams[c] = base.scaled(sx, sy)
+            sc = cams[c].scaled(sx, sy)
+            cams[c] = type(sc)(sc.K, sc.dist, sc.rvec, sc.tvec, tuple(video), sc.name)
     return dataclasses.replace(src, points2d=np.asarray(p2), image_sizes=sizes, cameras=cams)
