@@ -5,8 +5,9 @@ It records the software (pop3d, Python, numpy, OpenCV, PyAV versions), the
 command line, the inputs (path, size and sha256; files larger than
 ``full_hash_limit`` get ``sha256_head_tail``, the hash of their size and first
 and last 8 MiB, so hashing 4K videos does not dominate the export), the
-selection and image parameters, counts per split, exclusions, the leakage
-report, and the annotation files written (with sha256).
+selection and image parameters, counts per split, exclusions and their
+explanation (:mod:`pop3d.export.explain`), the leakage report, and the annotation
+files written (with sha256).
 """
 
 from __future__ import annotations
@@ -104,6 +105,7 @@ def build_manifest(selection, fmt: str, out, outputs, params: dict, images: dict
         "parameters": params,
         "counts": selection.counts(),
         "excluded": selection.excluded,
+        "explain": selection.explain,
         "leakage": selection.leakage,
         "images": images,
         "outputs": rel,

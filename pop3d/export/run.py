@@ -137,7 +137,8 @@ def run_export(sources, options: ExportOptions, dry_run: bool = False, progress:
     if namer:
         outputs.append(write_image_index(records + list(mixed.values()), out))
     params = {"crop": asdict(opt.crop), "images": asdict(opt.images) if opt.images else None,
-              "image_ext": ext, "scorer": opt.scorer}
+              "image_ext": ext, "scorer": opt.scorer, "rescaled": rescaled,
+              "n6000_nulls": opt.n6000_nulls}
     man = build_manifest(sel, opt.format, out, outputs, params, img_counts, opt.hash_videos)
     outputs.append(write_manifest(man, out))
     summary.update(images=img_counts, outputs=[str(p) for p in outputs])
