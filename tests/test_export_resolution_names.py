@@ -103,3 +103,28 @@ def test_off_centre_principal_point_gives_an_unrecorded_mismatch_away(seq_dir):
     src.cameras[1].K[0, 2] = 2 * src.cameras[1].K[0, 2] + 0.5     # calibrated at twice the width
     with pytest.raises(Pop3dError, match="Cam2.*principal point"):
         match_video_sizes([src])
+
+
+def test_a_tampered_manifest_or_journal_deletes_nothing_outside(tmp_path):
+    from pop3d.export.images import JOURNAL
+
+    out = tmp_path / "exp"
+    (out / JOURNAL).parent.mkdir(parents=True)
+    victims = [tmp_path / "victim.txt", tmp_path / "victim.jpg"]
+    for v in victims:
+        v.write_text("keep me")
+    (out / "manifest.json").write_text(json.dumps({"outputs": [{"path": "../victim.txt"}]}))
+    (out / JOURNAL).write_text("0123456789abcdef ../victim.jpg\n")
+    opt = ExportOptions("coco", out, SelectOptions(max_overlap=None, exclude_partial=False),
+                        images=None)
+    run_export([demo_source(4, 1)], opt, progress=False)
+    assert all(v.read_text() == "keep me" for v in victims)
+    assert (out / "annotations.json").exists()
+
+
+def test_unsafe_sequence_or_camera_names_are_refused_for_label_formats(tmp_path):
+    src = demo_source(4, 1, name="../Sequence1_n01_01072022")
+    opt = ExportOptions("lift3d", tmp_path / "o", SelectOptions(max_overlap=None,
+                                                                exclude_partial=False))
+    with pytest.raises(FormatError, match="sequence name"):
+        run_export([src], opt, progress=False)

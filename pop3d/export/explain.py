@@ -128,10 +128,15 @@ def check_shares(sel) -> None:
     if not empty:
         return
     shares = "/".join(f"{v:g}" for v in opt.split_fractions.values())
-    units = {"sequence": f"{len(sel.sources)} sequence(s)",
-             "bird": f"{len({b for s in sel.sources for b in s.birds})} bird ID(s)",
+    n = {"sequence": len(sel.sources), "bird": len({b for s in sel.sources for b in s.birds}),
+         "frame": 0}[opt.split_by]
+    units = {"sequence": f"{n} sequence(s)", "bird": f"{n} bird ID(s)",
              "frame": "the selected frames"}[opt.split_by]
+    if opt.split_by == "frame":
+        fix = "select more frames, or give --fractions with fewer non-zero shares"
+    elif n <= 1:
+        fix = "use --split frame"
+    else:
+        fix = "give --fractions with fewer non-zero shares (e.g. 0.7,0.3,0), or use --split frame"
     raise Pop3dError(f"--split {opt.split_by}: the shares {shares} cannot be honoured: "
-                     f"{units} leave split(s) {', '.join(empty)} without images; give "
-                     f"--fractions with fewer non-zero shares (e.g. 0.7,0.3,0) or split "
-                     f"{'by frame' if opt.split_by != 'frame' else 'a longer selection'}")
+                     f"{units} leave split(s) {', '.join(empty)} without images; {fix}")

@@ -26,6 +26,7 @@ import numpy as np
 
 from ..atomic import write_bytes
 from ..errors import Pop3dError
+from ..names import inside_root
 
 __all__ = ["ImageSettings", "extract_images", "render_crop", "prune_images", "JOURNAL"]
 
@@ -139,8 +140,13 @@ def prune_images(out, keep) -> int:
             continue
         if parts[1] in keep:
             kept.append(line)
-        elif (out / parts[1]).is_file():
-            (out / parts[1]).unlink()
+            continue
+        try:
+            target = inside_root(out, parts[1])      # a tampered journal deletes nothing outside
+        except Pop3dError:
+            continue
+        if target.is_file():
+            target.unlink()
             removed += 1
     write_bytes(path, ("\n".join(kept) + "\n" if kept else "").encode())
     return removed
@@ -251,7 +257,7 @@ def _extract_video(video, recs, out, settings, journal, progress, on_image, stop
             ok, buf = cv2.imencode("." + settings.format, crop, params)
             if not ok:
                 raise Pop3dError(f"cannot encode {rec.file_name}")
-            write_bytes(out / rec.file_name, buf.tobytes())
+            write_bytes(inside_root(out, rec.file_name), buf.tobytes())
             journal.add(key, rec.file_name)
             written += 1
             if progress is not None:

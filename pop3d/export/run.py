@@ -107,6 +107,7 @@ def run_export(sources, options: ExportOptions, dry_run: bool = False, progress:
     """
     opt = _check(options)
     namer = _NAMERS.get(opt.format)
+    _check_names(sources)
     sources, rescaled = match_video_sizes(sources, opt.rescale) \
         if opt.images is not None and namer else (list(sources), [])
     sel = select(sources, opt.select)
@@ -174,6 +175,16 @@ def _write_labels(opt, sel, records, mixed, sources, out) -> list:
     return write_lift3d(sel, out)
 
 
+def _check_names(sources) -> None:
+    """Sequence, camera and bird names become file and folder names: refuse unsafe ones."""
+    for src in sources:
+        check_name(src.name, "sequence", src.path)
+        for cam in src.camera_names:
+            check_name(cam, "camera", src.path)
+        for bird in src.birds:
+            check_name(bird, "bird", src.path)
+
+
 def _safe_name(out: Path, rec, rel: str) -> str:
     """``rel`` after checking the names it is made of and that it stays inside ``out``."""
     check_name(rec.sequence, "sequence")
@@ -189,9 +200,12 @@ def _forget_previous(out: Path) -> None:
     man = out / MANIFEST
     if not man.exists():
         return
-    with contextlib.suppress(ValueError, OSError):
+    with contextlib.suppress(ValueError, OSError, TypeError, KeyError, AttributeError):
         for rec in json.loads(man.read_text(encoding="utf-8")).get("outputs", []):
-            p = out / rec["path"]
+            try:
+                p = inside_root(out, rec["path"])     # never delete outside the export
+            except Pop3dError:
+                continue
             if p.is_file():
                 p.unlink()
     man.unlink()
