@@ -9,8 +9,10 @@ relative to their centroid, rotated about the vertical so that the direction
 from the first rigid body to the second (pigeon: backpack -> head) points along
 +x, and divided by the bird's size. K-means (k = K) on these descriptors groups
 similar poses; the instance nearest each cluster centre gives one frame, so
-rare poses are as likely to be drawn as common ones. Missing slots (several
-centres in one frame) are filled at random.
+rare poses are as likely to be drawn as common ones. Only keypoints present in
+at least half of the instances describe a pose (a keypoint never placed does
+not turn the sampling random). Missing slots (several centres in one frame) are
+filled at random.
 """
 
 from __future__ import annotations
@@ -68,7 +70,7 @@ def pose_descriptors(points3d, keypoint_body) -> np.ndarray:
     c = p.mean(axis=1, keepdims=True)
     q = p - c
     body = np.asarray(keypoint_body)
-    if body.max(initial=0) >= 1:
+    if (body == 0).any() and (body == 1).any():
         fwd = p[:, body == 1].mean(axis=1) - p[:, body == 0].mean(axis=1)
     else:
         fwd = q[:, 0]
@@ -87,8 +89,16 @@ def _stratified(src, rows, keep, k, rng) -> np.ndarray:
     """K rows spread over pose clusters of the kept instances."""
     inst = keep[:, rows].any(axis=0)                                   # (N, B)
     ri, bi = np.nonzero(inst)
-    desc = pose_descriptors(src.points3d[rows[ri], bi], src.species.keypoint_body)
-    ok = ~np.isnan(desc).any(axis=1)
+    pts = src.points3d[rows[ri], bi]                                   # (n, K, 3)
+    # Describe poses by the keypoints most instances have: one keypoint that was never
+    # placed (a refused template) must not make every descriptor NaN.
+    cols = (~np.isnan(pts).any(axis=-1)).mean(axis=0) >= 0.5 if len(pts) else \
+        np.zeros(pts.shape[1], dtype=bool)
+    if cols.any():
+        desc = pose_descriptors(pts[:, cols], np.asarray(src.species.keypoint_body)[cols])
+        ok = ~np.isnan(desc).any(axis=1)
+    else:
+        desc, ok = np.zeros((len(pts), 0)), np.zeros(len(pts), dtype=bool)
     chosen: list[int] = []
     if ok.sum() >= k:
         data = desc[ok]
