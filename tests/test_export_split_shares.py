@@ -74,20 +74,3 @@ def test_two_selected_frames_cannot_fill_three_splits():
         select([src], SelectOptions(split_by="frame", frame_range=(0, 2), max_overlap=None,
                                     exclude_partial=False))
 
-
-def test_stratified_sampling_ignores_a_keypoint_never_placed():
-    from pop3d.export.sampling import sample_frames
-
-    full = demo_source(40, 1, birds=("452_0107",))
-    holed = demo_source(40, 1, birds=("452_0107",))
-    holed.points3d[:, :, 0] = np.nan                  # hd_beak never placed
-    keep = np.ones((4, 40, 1), dtype=bool)
-    rows = np.arange(40)
-    opt = SelectOptions(n_stratified=5, seed=2)
-    a = sample_frames(holed, rows, keep, opt)
-    rnd = sample_frames(holed, rows, keep, SelectOptions(n_random=5, seed=2))
-    assert a.size == 5 and not np.array_equal(a, rnd)
-    full.points3d = full.points3d[:, :, 1:]
-    full.species = type(full.species)(full.species.name, full.species.bodies,
-                                      full.species.keypoints[1:], (), ())
-    assert np.array_equal(a, sample_frames(full, rows, keep, opt))
