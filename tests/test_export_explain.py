@@ -55,6 +55,10 @@ def test_no_keypoint_placed_exits_4_naming_the_status_file(seq_dir, tmp_path, ca
     assert "0 of 18 keypoints placed in the template" in err and str(status) in err
     assert len(err.strip().splitlines()) == 1
     assert not (tmp_path / "o" / "annotations.json").exists()
+    rc = main(["export", str(seq_dir), "--format", "coco", "--out", str(tmp_path / "o"),
+               "--json"])
+    assert rc == 4
+    assert json.loads(capsys.readouterr().out)["explain"]["keypoints"][seq_dir.name]["placed"] == 0
 
 
 def test_dry_run_json_explains_the_empty_export(seq_dir, capsys):

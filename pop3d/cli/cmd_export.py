@@ -153,7 +153,12 @@ def run_export_cmd(args) -> int:
     opt = options_from_args(args)
     sources = load_sources(args.source, workspace=args.workspace,
                            sequences=_names(args.sequences), filtered=args.filtered)
-    summary = run_export(sources, opt, dry_run=args.dry_run, progress=not args.json)
+    try:
+        summary = run_export(sources, opt, dry_run=args.dry_run, progress=not args.json)
+    except EmptyResultError as exc:
+        if args.json and getattr(exc, "summary", None):
+            print_json(exc.summary)
+        raise
     if args.json:
         print_json(summary)
     else:

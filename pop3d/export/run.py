@@ -117,7 +117,9 @@ def run_export(sources, options: ExportOptions, dry_run: bool = False, progress:
     if dry_run:
         return summary
     if sel.explain["empty"]:
-        raise EmptyResultError(f"nothing to export: {sel.explain['empty']}")
+        err = EmptyResultError(f"nothing to export: {sel.explain['empty']}")
+        err.summary = summary                   # the CLI still prints it with --json
+        raise err
     out = Path(opt.out)
     out.mkdir(parents=True, exist_ok=True)
     records = build_records(sel, opt.crop)
