@@ -153,3 +153,15 @@ def test_template_status_errors_name_the_line(tmp_path):
 def test_a_user_subset_that_selects_nothing_says_so():
     sel = select([demo_source(10, 2)], SelectOptions(frame_range=(50, 60)))
     assert sel.explain["empty"].startswith("the selection holds no images")
+
+
+def test_a_sequence_that_contributes_nothing_is_named(tmp_path, capsys):
+    write_demo_sequence(tmp_path, n_frames=6, n_birds=1, videos=False)
+    second = write_demo_sequence(tmp_path, n_frames=6, n_birds=1, videos=False, sequence=2)
+    _workspace_without_keypoints(second)
+    rc = main(["export", str(tmp_path), "--format", "coco", "--dry-run", "--max-overlap", "-1",
+               "--keep-partial"])
+    text = capsys.readouterr().out
+    assert rc == 0
+    assert f"{second.name}: nothing exported from this sequence" in text
+    assert f"{second.name}: 0 of 9 keypoints placed" in text

@@ -192,6 +192,8 @@ def _print_summary(s: dict) -> None:
         zero = [b for b, n in birds.items() if n == 0]
         if zero and len(zero) < len(birds):
             print(f"{name}: no instance of bird(s) {', '.join(zero)}", file=out)
+        elif zero and len(why["birds"]) > 1 and not why["empty"]:
+            print(f"{name}: nothing exported from this sequence", file=out)
     for note in why["splits"]["notes"] + s.get("rescaled", []):
         print(f"note: {note}", file=out)
     leak = s["leakage"]
