@@ -362,8 +362,10 @@ def _one_split_per_frame(images, instances) -> np.ndarray:
     hi = np.full(lo.size, -1)
     np.minimum.at(lo, frame[has], code[has])
     np.maximum.at(hi, frame[has], code[has])
+    if names.size == 0:
+        return images["split"].copy()
     one = (lo == hi)[frame]
-    return np.where(one, names[np.clip(hi, 0, None)][frame] if names.size else "", "").astype(object)
+    return np.where(one, names[np.clip(hi, 0, None)][frame], "").astype(object)
 
 
 def _concat(tables):
