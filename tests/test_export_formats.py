@@ -219,14 +219,14 @@ def test_n6000_json_round_trip(sources, tmp_path):
         src = next(s for s in sources if s.name == seq)
         r = src.frame_row([frame])[0]
         for bird, kps in e["Keypoint3D"].items():
-            p3 = np.array([kps[n] for n in names], dtype=float)
-            assert np.abs(p3 - src.points3d[r, src.birds.index(bird)]).max() < 1e-5
+            p3 = np.array([kps.get(n) or [np.nan] * 3 for n in names], dtype=float)
+            np.testing.assert_allclose(p3, src.points3d[r, src.birds.index(bird)], atol=1e-5)
         for cd in e["CameraData"]:
             assert cd["Path"].startswith("Train/" + cd["CamName"] + "/")
             for bird, kps in cd["Keypoint2D"].items():
                 t = _truth(sources, seq, cd["CamName"], frame, bird)
                 for k, n in enumerate(names):
-                    if kps[n] is not None:
+                    if kps.get(n) is not None:
                         assert np.abs(np.array(kps[n]) - t[k]).max() < TOL
                 x1, y1, x2, y2 = cd["BBox"][bird]
                 assert x1 < x2 and y1 < y2

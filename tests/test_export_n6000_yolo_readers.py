@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import yaml
 
+import pop3d
 from pop3d.cli import main
 from pop3d.export.demo import demo_source, write_demo_sequence
 from pop3d.export.select import SelectOptions, select
@@ -108,3 +109,30 @@ def test_moved_yolo_export_still_finds_its_images(seq_dir, tmp_path):
     for img in images:                               # Ultralytics' img2label_paths
         label = Path(str(img).replace(f"{os.sep}images{os.sep}", f"{os.sep}labels{os.sep}"))
         assert label.with_suffix(".txt").is_file()
+
+
+def test_n6000_without_nulls_reads_back_in_pop3d_with_nan(tmp_path):
+    from pop3d.export.run import ExportOptions, run_export
+
+    src = demo_source(6, 2)
+    src.visibility[:, :, 0, 0] = 0                   # hd_beak of the first bird never labelled
+    opt = ExportOptions("n6000", tmp_path / "n", SelectOptions(max_overlap=None,
+                                                              exclude_partial=False),
+                        images=None)
+    run_export([src], opt, progress=False)
+    back = pop3d.read_n6000(tmp_path / "n" / "Annotation" / "All-3D.json")
+    assert back.images
+    for img in back.images:
+        frame = int(img.views[0]["path"].rsplit("-F", 1)[1].split(".")[0])
+        r = src.frame_row([frame])[0]
+        for c, view in enumerate(img.views):
+            assert view["camera"] == src.camera_names[c]
+            for bi, bird in enumerate(img.birds):
+                b = src.birds.index(bird)
+                got, want = view["keypoints2d"][bi], src.points2d[c, r, b]
+                lab = src.visibility[c, r, b] > 0
+                if not np.isfinite(view["bbox"][bi]).any():
+                    continue                          # bird not labelled in this view
+                assert np.isnan(got[~lab]).all()
+                np.testing.assert_allclose(got[lab], want[lab], atol=1e-4)
+        assert np.isnan(view["keypoints2d"][img.birds.index(src.birds[0]), 0]).all()
