@@ -107,15 +107,60 @@ def load_source(path, species=None, workspace=None, filtered: bool = False) -> E
     if rej is not None:
         rejected = rej
         inputs.append(ws.verdicts_path)
+    cams = _label_frame_cameras(seq)
     src = build_source(seq.name, seq.species, seq.birds, seq.camera_names,
-                       [c.size for c in seq.cameras], p2, points3d=p3, cameras=list(seq.cameras),
+                       [c.size for c in cams], p2, points3d=p3, cameras=cams,
                        visibility=vis, video_paths=list(seq.video_paths), flagged=flagged,
                        rejected=rejected, path=Path(seq.path),
                        recording=seq.metadata.get("ViconTrial") or None,
                        inputs=[Path(p) for p in inputs if Path(p).exists()])
-    src.sequence = seq
+    src.sequence = _exported_sequence(seq, p2, p3) if used or ws.fixes_path.exists() else seq
     src.keypoint_source = "propagated" if used else "published"
+    _template_status(src, ws.root)
     return src
+
+
+def _label_frame_cameras(seq) -> list:
+    """Cameras sized as the calibration (and keypoints) were made for.
+
+    ``read_sequence`` sizes a camera by its video; the sidecar's ``image_size`` is
+    the size the keypoints refer to. Where they differ, the export checks the video
+    against it (:mod:`pop3d.export.resolution`).
+    """
+    from ..camera import Camera
+    from ..io.calibration import read_sidecar
+
+    sizes = read_sidecar(seq.path).get("image_size", {}) if seq.path else {}
+    out = []
+    for cam in seq.cameras:
+        size = sizes.get(cam.name)
+        if size and tuple(int(v) for v in size) != tuple(cam.size):
+            cam = Camera(cam.K, cam.dist, cam.rvec, cam.tvec, tuple(int(v) for v in size),
+                         cam.name)
+        out.append(cam)
+    return out
+
+
+def _exported_sequence(seq, p2, p3):
+    """The sequence with the points the export uses (for the 3D-POP layout writer)."""
+    import dataclasses
+
+    from ..bbox import published_bbox
+
+    box = np.stack([published_bbox(p2[c], seq.species.point_is_marker)
+                    for c in range(len(seq.cameras))])
+    return dataclasses.replace(seq, points2d=p2, points3d=p3, points2d_filtered=None, bbox=box)
+
+
+def _template_status(src, ws: Path) -> None:
+    """Attach the uncertain keypoints of ``Data/<trial>.template_status.csv`` (if any)."""
+    from .template_status import read_template_status, status_path
+
+    p = status_path(ws, src.name)
+    if p.exists():
+        src.uncertain = read_template_status(p, src.birds, src.keypoint_names)["uncertain"]
+        src.status_file = p
+        src.inputs.append(p)
 
 
 def _apply_fixes(seq, p3, p2, ws):
