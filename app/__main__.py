@@ -75,18 +75,12 @@ def demo_path(where: Path | None = None, log=print) -> Path:
 
 
 def _demo_qa(seq_dir: Path, log) -> None:
-    """Run QA on the fresh demo (detector + mo-cap-free flags) so the timeline has flags."""
-    import pop3d
+    """Run the one QA step (detector and mo-cap checks) on the fresh demo so the timeline has flags."""
     from pop3d.errors import Pop3dError
-    from pop3d.qa.predictions import load_predictions
-    from pop3d.qa.report import run_qa, write_qa
-    from pop3d.workspace import Workspace
+    from pop3d.qa.step import step_qa
 
-    seq = pop3d.read_sequence(seq_dir)
     try:
-        pred = load_predictions(seq_dir / "Predictions", [c.name for c in seq.cameras], list(seq.birds),
-                                list(seq.species.keypoint_names), seq.n_frames)
-        write_qa(seq, run_qa(seq, predictions=pred), Workspace(seq_dir), plots=False)
+        step_qa(seq_dir, plots=False)
     except Pop3dError as exc:  # the demo still opens, without flags
         log(f"pop3d-app: QA on the demo failed, the timeline will show no flags: {exc}")
 
@@ -102,6 +96,8 @@ def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     if not args.demo and not args.path:
         _parser().error("give a PATH or --demo")
+    if args.screenshot is not None:  # nobody to ask: a stale journal is set aside, never restored
+        os.environ["POP3D_NONINTERACTIVE"] = "1"
     from .gl_check import check_system, configure_vtk
 
     check = check_system()

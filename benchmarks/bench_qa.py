@@ -3,7 +3,7 @@
 Run: .venv/bin/python benchmarks/bench_qa.py [--frames 36000] [--birds 10] [--write]
 Builds the arrays directly (smooth random walks seen by the synthetic 4K rig,
 detector noise 3 px with 3 % gross errors, mo-cap residuals with 3 % faults),
-then times :func:`pop3d.qa.report.run_qa` and, with ``--write``, :func:`write_qa`
+then times :func:`pop3d.qa.report.run_qa` and, with ``--write``, :func:`pop3d.qa.step.write_qa_outputs`
 (flags.csv, 4 filtered CSVs, JSON, plots) into a temporary folder.
 """
 
@@ -18,7 +18,8 @@ import numpy as np
 
 from pop3d.qa.mocapqa import MocapQuality
 from pop3d.qa.predictions import Predictions
-from pop3d.qa.report import run_qa, write_qa
+from pop3d.qa.report import run_qa
+from pop3d.qa.step import write_qa_outputs
 from pop3d.sequence import Sequence
 from pop3d.species import default_species
 from pop3d.synth.rig import make_rig
@@ -68,8 +69,8 @@ def main() -> None:
           f"({result.summary['filtered_percent']}% of units filtered)")
     if args.write:
         t0 = time.perf_counter()
-        write_qa(seq, result, Workspace(seq.path))
-        print(f"write_qa (flags.csv, 4 x Keypoint2DFiltered, JSON, plots): {time.perf_counter() - t0:.1f} s")
+        write_qa_outputs(seq, result, Workspace(seq.path))
+        print(f"write_qa_outputs (flags.csv, gesd_filter.csv, 4 x Keypoint2DFiltered, JSON, plots): {time.perf_counter() - t0:.1f} s")
 
 
 if __name__ == "__main__":

@@ -55,8 +55,6 @@ def test_write_sequence_commits_all_or_nothing(tmp_path, code, what, after):
     assert np.allclose(pop3d.read_sequence(tmp_path).points3d, new.points3d, equal_nan=True)
 
 
-@pytest.mark.xfail(strict=True, reason="atomic.FileSet.commit does not remove the staged files "
-                                       "when the intent record itself cannot be written (lead's atomic.py)")
 def test_fault_at_the_commit_record_leaves_no_tmp_files(tmp_path):
     n_files = 4 * 7 + 2  # per camera 3 pickles + 4 tables, the sidecar and the metadata
     with inject_fault(errno.ENOSPC, after=n_files), pytest.raises(EnvironmentProblem):

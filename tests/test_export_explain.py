@@ -9,6 +9,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
+import pop3d
+
 from pop3d.cli import main
 from pop3d.export.demo import demo_source, write_demo_sequence
 from pop3d.export.loading import load_source
@@ -77,8 +79,9 @@ def test_dry_run_json_explains_the_empty_export(seq_dir, capsys):
 def test_all_frames_excluded_by_verdicts_exits_4_with_counts(seq_dir, tmp_path, capsys):
     qa = seq_dir / "POP3DAP_Data" / "QA"
     qa.mkdir(parents=True)
+    birds = pop3d.read_sequence(seq_dir).birds
     (qa / "verdicts.csv").write_text("frame,bird,body_part,verdict\n" +
-                                     "".join(f"{f},,,reject\n" for f in range(10)))
+                                     "".join(f"{f},{b},,reject\n" for f in range(10) for b in birds))
     rc = main(["export", str(seq_dir), "--format", "coco", "--out", str(tmp_path / "o"),
                "--max-overlap", "-1", "--keep-partial"])
     err = capsys.readouterr().err
@@ -139,14 +142,15 @@ def test_every_keypoint_uncertain_and_dropped_is_empty(seq_dir, capsys):
 
 def test_template_status_errors_name_the_line(tmp_path):
     p = tmp_path / "s.csv"
-    p.write_text("bird,keypoint,status\n450_0107,hd_beak,good\n450_0107,hd_beak,maybe\n")
+    head = "bird,keypoint,status,uncertainty_mm,n_views,reason\n"
+    p.write_text(head + "450_0107,hd_beak,good,1.0,3,\n450_0107,hd_eye,maybe,1.0,3,\n")
     with pytest.raises(FormatError, match=r"line 3.*status"):
         read_template_status(p, ("450_0107",), ("hd_beak",))
-    p.write_text("bird,keypoint,status\n999_0107,hd_beak,good\n")
+    p.write_text(head + "999_0107,hd_beak,good,1.0,3,\n")
     with pytest.raises(FormatError, match=r"line 2.*unknown bird"):
         read_template_status(p, ("450_0107",), ("hd_beak",))
     p.write_text("bird,status\n")
-    with pytest.raises(FormatError, match="missing column"):
+    with pytest.raises(FormatError, match="header must be"):
         read_template_status(p, ("450_0107",), ("hd_beak",))
 
 

@@ -18,6 +18,7 @@ import warnings
 from pathlib import Path
 
 from ..errors import Pop3dError
+from ..jsonsafe import dumps, plain
 from ..workspace import Workspace
 from .records import fingerprints, forget_record, read_record, record_path, stale_reason, write_record
 
@@ -188,15 +189,9 @@ def _step_run(task, seq, ws, params):
 
 def _with_workspace_points(seq_obj, workspace):
     """The sequence with pop3d's propagation when the workspace has it (as ``pop3d qa --points auto``)."""
-    import dataclasses
+    from ..qa.step import choose_points
 
-    from ..state.session import read_workspace_points
-
-    p3, p2, box = read_workspace_points(seq_obj, workspace)
-    if p3 is None:
-        return seq_obj, "published"
-    return dataclasses.replace(seq_obj, points3d=p3, points2d=p2, bbox=seq_obj.bbox if box is None else box), \
-        "workspace (pop3d propagation)"
+    return choose_points(seq_obj, "auto", Workspace(seq_obj.path, workspace))
 
 
 def _load_predictions(task, seq_obj, seq):
@@ -210,19 +205,16 @@ def _load_predictions(task, seq_obj, seq):
 
 
 def _step_qa(task, seq, ws, params):
-    from ..io.dataset import read_sequence
     from ..qa.flags import FlagConfig
-    from ..qa.mocapqa import load_mocap_quality
-    from ..qa.report import run_qa, write_qa
+    from ..qa.step import step_qa
 
-    seq_obj, source = _with_workspace_points(read_sequence(seq), task.get("workspace"))
-    pred = _load_predictions(task, seq_obj, seq)
     cfg = FlagConfig(**{k: params[k] for k in ("alpha", "max_outlier_fraction", "min_keypoints", "min_cameras",
                                                "likelihood_threshold") if k in params})
-    result = run_qa(seq_obj, pred, load_mocap_quality(seq_obj), cfg)
-    files = write_qa(seq_obj, result, ws, plots=bool(params.get("plots", False)))
-    return list(files.values()), {"points": source, "flag_rows": int(len(result.flags)),
-                                  "filtered_percent": result.summary.get("filtered_percent")}
+    folder = _predictions_folder(task, seq)
+    out = step_qa(seq, workspace=task.get("workspace"), predictions=folder if _files(folder) else None,
+                  mapping=params.get("mapping"), cfg=cfg, plots=bool(params.get("plots", False)))
+    return list(out.files.values()), {"points": out.points, "flag_rows": int(len(out.result.flags)),
+                                      "filtered_percent": out.result.summary.get("filtered_percent")}
 
 
 def _step_gapfill(task, seq, ws, params):
@@ -240,19 +232,8 @@ def _step_gapfill(task, seq, ws, params):
            "provenance": ws.provenance("gapfill-eval", params)}
     target = ws.path("QA", "gapfill_eval.json")
     with commit_set(ws.root) as files:
-        files.write_text(target, json.dumps(_plain(out), indent=1, allow_nan=False) + "\n")
-    return [target], {"points": source, "mean_rmse_mm": _plain(out["mean_rmse_mm"])}
-
-
-def _plain(o):
-    """Strict-JSON copy (NaN -> None), as ``pop3d gapfill-eval --json`` prints."""
-    if isinstance(o, dict):
-        return {str(k): _plain(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_plain(v) for v in o]
-    if isinstance(o, float) and o != o:
-        return None
-    return o
+        files.write_text(target, dumps(out, indent=1) + "\n")
+    return [target], {"points": source, "mean_rmse_mm": plain(out["mean_rmse_mm"])}
 
 
 STEPS = {"video-index": _step_video_index, "proxies": _step_proxies, "run": _step_run, "qa": _step_qa,

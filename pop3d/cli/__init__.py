@@ -22,6 +22,7 @@ import sys
 from .._version import __version__
 from ..atomic import environment_problem
 from ..errors import Pop3dError
+from ..jsonsafe import dumps
 
 __all__ = ["main", "build_parser", "print_json", "size_type"]
 
@@ -56,24 +57,9 @@ def size_type(text: str) -> tuple[int, int]:
     return w, h
 
 
-def _plain(o):
-    """JSON-ready copy: numpy values to Python, NaN/inf to null (strict JSON), paths to str."""
-    if isinstance(o, dict):
-        return {str(k): _plain(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_plain(v) for v in o]
-    if hasattr(o, "tolist"):
-        return _plain(o.tolist())
-    if isinstance(o, float):
-        return o if math.isfinite(o) else None
-    if o is None or isinstance(o, (bool, int, str)):
-        return o
-    return str(o)
-
-
 def print_json(obj) -> None:
     """Print a JSON summary on stdout (strict JSON: numpy converted, NaN as null)."""
-    print(json.dumps(_plain(obj), indent=2, allow_nan=False))
+    print(dumps(obj))
 
 
 def _one_line(exc: BaseException) -> str:

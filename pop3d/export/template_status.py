@@ -10,19 +10,17 @@ levels) or ``refused`` (not placed). Without the file nothing is uncertain.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
-import io
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import FormatError
+from ..pipeline.template_files import read_template_status as _read_status_rows
 
 __all__ = ["STATUSES", "status_path", "read_template_status", "drop_uncertain"]
 
 STATUSES = ("good", "uncertain", "refused")
-_REQUIRED = ("bird", "keypoint", "status")
 
 
 def status_path(workspace, trial: str) -> Path:
@@ -31,7 +29,9 @@ def status_path(workspace, trial: str) -> Path:
 
 
 def read_template_status(path, birds, keypoint_names) -> dict[str, np.ndarray]:
-    """Read a template status file.
+    """The status file as masks over this sequence's birds and keypoints.
+
+    The file is read by its one reader, :func:`pop3d.pipeline.template_files.read_template_status`.
 
     Parameters
     ----------
@@ -47,35 +47,18 @@ def read_template_status(path, birds, keypoint_names) -> dict[str, np.ndarray]:
     Raises
     ------
     FormatError
-        Not UTF-8, a missing column, an unknown bird, keypoint or status (naming the line).
+        A malformed file, or a bird or keypoint this sequence does not have (naming the line).
     """
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise FormatError(path, f"not UTF-8 text ({exc.reason})") from None
-    reader = csv.DictReader(io.StringIO(text, newline=""))
-    header = [h.strip() for h in (reader.fieldnames or [])]
-    missing = [c for c in _REQUIRED if c not in header]
-    if missing:
-        raise FormatError(path, f"missing column(s) {', '.join(missing)} (have {header})", line=1)
+    rows = _read_status_rows(path)
     bi = {b: i for i, b in enumerate(birds)}
     ki = {k: i for i, k in enumerate(keypoint_names)}
     out = {s: np.zeros((len(birds), len(keypoint_names)), dtype=bool) for s in STATUSES}
-    for line, row in enumerate(reader, start=2):
-        row = {(k or "").strip(): (v or "").strip() if isinstance(v, str) else "" for k, v in
-               row.items()}
-        if not any(row.values()):
-            continue
-        for col, table, what in (("bird", bi, "bird"), ("keypoint", ki, "keypoint")):
-            if row[col] not in table:
-                raise FormatError(path, f"unknown {what} {row[col]!r}; known: "
-                                        f"{', '.join(table)}", line=line, column=col)
-        status = row["status"].lower()
-        if status not in out:
-            raise FormatError(path, f"status {row['status']!r} is not one of "
-                                    f"{', '.join(STATUSES)}", line=line, column="status")
-        out[status][bi[row["bird"]], ki[row["keypoint"]]] = True
+    for line, ((bird, kp), row) in enumerate(rows.items(), start=2):
+        for value, col, table in ((bird, "bird", bi), (kp, "keypoint", ki)):
+            if value not in table:
+                raise FormatError(path, f"unknown {col} {value!r}; known: {', '.join(table)}",
+                                  line=line, column=col)
+        out[row["status"]][bi[bird], ki[kp]] = True
     return out
 
 

@@ -101,7 +101,7 @@ def read_template_status(path) -> dict:
     """(bird, keypoint) -> {status, uncertainty_mm (float or NaN), n_views, reason} of a status file."""
     path = Path(path)
     try:
-        with path.open(newline="") as fh:
+        with path.open(newline="", encoding="utf-8") as fh:
             rows = list(csv.reader(fh))
     except (OSError, UnicodeDecodeError) as exc:
         raise FormatError(path, f"cannot read ({exc})") from None

@@ -17,7 +17,6 @@ Outputs in the workspace (default ``<sequence>/POP3DAP_Data/QA/``):
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import dataclass, field
@@ -26,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from pop3d.atomic import atomic_write
+from pop3d.jsonsafe import plain
 
 from .detector3d import annotation_test
 from .flags import (FLAG_COLUMNS, FlagConfig, bird_size_px, detector_errors, detector_flags,
@@ -34,7 +33,10 @@ from .flags import (FLAG_COLUMNS, FlagConfig, bird_size_px, detector_errors, det
                     residual_flags)
 from .gaps import body_missing, gap_statistics
 
-__all__ = ["QaResult", "FILTER_REASONS", "run_qa", "write_qa", "filtered_points2d", "json_ready"]
+__all__ = ["QaResult", "FILTER_REASONS", "run_qa", "filtered_points2d", "json_ready"]
+
+#: strict JSON copy (NaN as null): the one implementation is :func:`pop3d.jsonsafe.plain`
+json_ready = plain
 
 #: reasons whose body parts are blanked in Keypoint2DFiltered
 FILTER_REASONS = ("detector", "detector_3d", "residual", "marker_distance", "speed", "angular_speed")
@@ -167,93 +169,3 @@ def filtered_points2d(points2d, masks: dict, species) -> np.ndarray:
             unit |= masks[r]
     per_point = unit[:, :, np.asarray(species.point_body)]                 # (F, B, P)
     return np.where(per_point[None, ..., None], np.nan, points2d)
-
-
-def json_ready(obj):
-    """``obj`` with NaN/inf floats as None and numpy scalars/arrays as Python values (strict JSON)."""
-    if isinstance(obj, dict):
-        return {str(k): json_ready(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [json_ready(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return json_ready(obj.tolist())
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    if isinstance(obj, Path):
-        return str(obj)
-    return obj
-
-
-def _points_files(seq, workspace) -> list:
-    """The annotation files QA checked by default: pop3d's propagation when present, else published."""
-    from pop3d.io.layout import sequence_files
-
-    prop = Path(workspace.root) / "Annotation" / f"{seq.name}.propagation.npz"
-    if prop.exists():
-        return [prop]
-    out = []
-    for cam in seq.camera_names:
-        f = sequence_files(seq.path, seq.name, cam)
-        out += [f["keypoint2d"], f["keypoint3d"]]
-    return out
-
-
-def _calibration_files(seq) -> list:
-    from pop3d.io.layout import sequence_files
-
-    out = []
-    for cam in seq.camera_names:
-        f = sequence_files(seq.path, seq.name, cam)
-        out += [f["intrinsics"], f["extrinsics"], f["sync"]]
-    return out
-
-
-def write_qa(seq, result: QaResult, workspace, plots: bool = True, points_files=None) -> dict:
-    """Write flags.csv, gesd_filter.csv, the filtered 2D CSVs, the JSON report and the plots.
-
-    Parameters
-    ----------
-    seq : pop3d.sequence.Sequence
-    result : QaResult
-    workspace : pop3d.workspace.Workspace
-    points_files : list of Path, optional
-        The annotation files checked (provenance); default: the workspace's
-        propagation when present, else the published Keypoint2D/3D files.
-
-    Returns
-    -------
-    dict name -> path of every file written
-    """
-    from pop3d.io.csvtable import write_table
-    from pop3d.io.layout import columns_2d
-
-    out = {}
-    flags_path = workspace.path("QA", "flags.csv")
-    with atomic_write(flags_path, "w") as fh:
-        result.flags.to_csv(fh, index=False, columns=FLAG_COLUMNS, lineterminator="\n")
-    out["flags"] = flags_path
-    gesd_path = workspace.path("QA", "gesd_filter.csv")
-    with atomic_write(gesd_path, "w") as fh:
-        result.filter_flags.to_csv(fh, index=False, columns=FLAG_COLUMNS, lineterminator="\n")
-    out["gesd_filter"] = gesd_path
-    filt = filtered_points2d(seq.points2d, {**result.masks, **result.filter_masks}, seq.species)
-    cols = columns_2d(seq.birds, seq.point_names)
-    for c, cam in enumerate(seq.camera_names):
-        p = workspace.path("QA", f"{seq.name}-{cam}-Keypoint2DFiltered.csv")
-        write_table(p, np.arange(seq.n_frames), cols, filt[c].reshape(seq.n_frames, -1))
-        out[f"filtered_{cam}"] = p
-    if plots:
-        from .plots import write_plots
-        out.update(write_plots(seq, result, workspace))
-    report = dict(result.summary)
-    report["files"] = {k: str(v) for k, v in out.items()}
-    points = _points_files(seq, workspace) if points_files is None else list(points_files)
-    inputs = [Path(p) for p in points] + _calibration_files(seq) + list(result.inputs)
-    report["provenance"] = workspace.provenance("qa", result.summary.get("config"), inputs)
-    rp = workspace.path("QA", "qa_report.json")
-    with atomic_write(rp, "w") as fh:
-        fh.write(json.dumps(json_ready(report), indent=2, allow_nan=False, default=str) + "\n")
-    out["report"] = rp
-    return out

@@ -144,7 +144,8 @@ def qa_steps(sequence, workspace=None, predictions="auto", mapping=None, camera=
 
 
 def write_qa_outputs(seq, result, ws, plots: bool = True) -> dict:
-    """Write ``QA/flags.csv``, ``QA/<T>-CamN-Keypoint2DFiltered.csv``, the plots and ``QA/qa_report.json``.
+    """Write ``QA/flags.csv``, ``QA/gesd_filter.csv``, ``QA/<T>-CamN-Keypoint2DFiltered.csv``, the plots
+    and ``QA/qa_report.json`` (the one writer of QA results).
 
     The flags, the filtered 2D and the report are one commit (:func:`pop3d.atomic.commit_set`,
     under the workspace lock); the PNG plots are written first, each atomically.
@@ -166,12 +167,13 @@ def write_qa_outputs(seq, result, ws, plots: bool = True) -> dict:
         from .plots import write_plots
 
         plot_files = write_plots(seq, result, ws)
-    filt = filtered_points2d(seq.points2d, result.masks, seq.species)
+    filt = filtered_points2d(seq.points2d, {**result.masks, **result.filter_masks}, seq.species)
     head = (",".join(["", "frame"] + list(columns_2d(seq.birds, seq.point_names))) + "\n").encode()
     frames = np.arange(seq.n_frames)
     out = {}
     with workspace_lock(ws.root), commit_set(ws.root) as files:
         out["flags"] = ws.write_flags(result.flags, files=files)
+        out["gesd_filter"] = ws.write_flags(result.filter_flags, files=files, name="gesd_filter.csv")
         for c, cam in enumerate(seq.camera_names):
             p = ws.path("QA", f"{seq.name}-{cam}-Keypoint2DFiltered.csv")
             files.write_bytes(p, head + encode_table(frames, filt[c].reshape(seq.n_frames, -1)))
@@ -179,6 +181,9 @@ def write_qa_outputs(seq, result, ws, plots: bool = True) -> dict:
         out.update(plot_files)
         report = dict(result.summary)
         report["files"] = {k: str(v) for k, v in out.items()}
+        for p in result.inputs:  # prediction and mo-cap files run_qa read
+            if Path(p).exists():
+                ws.note_read(p)
         report["provenance"] = ws.provenance("qa", result.summary.get("config"))
         out["report"] = ws.write_qa_report(report, files=files)
     return out

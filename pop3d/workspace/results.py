@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..jsonsafe import dumps
 from ..atomic import write_text
 from ..errors import FormatError
 from .flags import Flags, flags_text, read_flags_table
@@ -160,12 +161,13 @@ def read_flags(ws, birds, species, n_frames: int | None = None) -> Flags | None:
     return read_flags_table(p, birds, species, n_frames)
 
 
-def write_flags(ws, table, files=None) -> Path:
-    """Write a flags table (DataFrame, ``frame,bird,body_part,reason,score``) to ``QA/flags.csv``.
+def write_flags(ws, table, files=None, name: str = "flags.csv") -> Path:
+    """Write a flags table (DataFrame, ``frame,bird,body_part,reason,score``) to ``QA/<name>``.
 
+    ``name``: ``flags.csv`` (the reviewer's flags) or ``gesd_filter.csv`` (the paper's GESD filter).
     ``files``: a :class:`pop3d.atomic.FileSet` to stage it in (committed with the set).
     """
-    p = ws.path("QA", "flags.csv")
+    p = ws.path("QA", name)
     if files is not None:
         files.write_text(p, flags_text(table))
         return p
@@ -255,7 +257,7 @@ def read_qa_report(ws) -> dict | None:
 def write_qa_report(ws, report: dict, files=None) -> Path:
     """Write ``QA/qa_report.json`` (``files``: a FileSet to stage it in)."""
     p = ws.path("QA", "qa_report.json")
-    text = json.dumps(report, indent=2, default=str) + "\n"
+    text = dumps(report) + "\n"
     if files is not None:
         files.write_text(p, text)
         return p
