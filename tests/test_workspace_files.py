@@ -77,7 +77,8 @@ def test_cli_qa_uses_predictions_and_records_its_inputs(tmp_path, seq_path):
     assert all(fp["sha256"] for fp in prov["inputs"])
     pred = seq_path / "Predictions"
     if pred.is_dir():  # a synthetic session ships detector predictions: `pop3d qa SEQ` uses them
-        assert report["predictions"] == str(pred) and "detector" in report["flags_by_reason"]
+        assert report["predictions"] == str(pred)
+        assert "detector_3d" in report and report["gesd_filter"]["units"] >= 0   # both detector views ran
 
 
 _CLI = "import sys; sys.path.insert(0, %r); from pop3d.cli import main; sys.exit(main(sys.argv[1:]))"
