@@ -160,13 +160,13 @@ def test_cli_intrinsics(board_dir, tmp_path):
     png = tmp_path / "cov.png"
     r = _cli("calibrate", "intrinsics", board_dir, "--squares", "8x11", "--square-mm", "24",
              "--marker-mm", "18.75", "--dictionary", "DICT_4X4_1000", "--out", out, "--json",
-             "--plot", png)
+             "--plot", png, "--name", "Cam3")
     assert r.returncode == 0, r.stderr
     summary = json.loads(r.stdout)
     assert summary["n_images"] >= 12 and summary["rms"] < 0.5
     doc = tomllib.loads(out.read_text())
     cams = [v for v in doc.values() if isinstance(v, dict) and "matrix" in v]
-    assert len(cams) == 1
+    assert len(cams) == 1 and cams[0]["name"] == "Cam3"
     K = np.array(cams[0]["matrix"])
     assert abs(K[0, 0] / TRUE_K[0, 0] - 1) < 0.002 and cams[0]["size"] == [1280, 720]
     assert len(cams[0]["distortions"]) == 5

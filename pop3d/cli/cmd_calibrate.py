@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import sys
 from pathlib import Path
 
@@ -43,12 +44,37 @@ def _register_intrinsics(sub) -> None:
     q.add_argument("--min-images", type=int, default=5, help="fewest views accepted (default 5)")
     q.add_argument("--reject-px", type=float, default=1.0,
                    help="drop views above this RMS and 3x the median (default 1.0 px)")
-    q.add_argument("--name", default="Cam1", help="camera name in the output (default Cam1)")
+    q.add_argument("--name", help="camera name in the output, e.g. Cam2 (default: from the source's path, "
+                                  "board/Cam2/ or T-Cam2.mp4; required when the path names no camera)")
     q.add_argument("--out", type=Path, required=True, help="calibration file to write (e.g. calib.toml)")
     q.add_argument("--pickle", type=Path, help="also write the dataset's Intrinsics pickle here")
     q.add_argument("--plot", type=Path, help="PNG with per-image errors and board coverage")
     q.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
     q.set_defaults(func=run_intrinsics)
+
+
+_CAM_IN_PATH = re.compile(r"(?i)(?:^|[^a-z0-9])cam(?:era)?[ _-]?0*(\d+)(?![0-9])")
+
+
+def camera_name(name: str | None, source) -> str:
+    """The camera a board source belongs to: ``name`` if given, else ``CamN`` read from the path.
+
+    The nearest path component naming a camera wins (``board/Cam2/``, ``T-Cam2.mp4``,
+    ``camera_3``). Raises Pop3dError when neither gives one: defaulting every camera
+    to Cam1 made the calibrations of a rig overwrite each other.
+    """
+    from pop3d.names import check_name
+
+    if name is not None:
+        return check_name(name, "camera", "--name")
+    parts = Path(source).parts
+    for part in reversed(parts):
+        stem = Path(part).stem if part == parts[-1] else part
+        m = _CAM_IN_PATH.search(stem)
+        if m and int(m.group(1)) > 0:
+            return f"Cam{int(m.group(1))}"
+    raise Pop3dError(f"{source}: the path names no camera (such as board/Cam2/ or T-Cam2.mp4); "
+                     "pass --name CamN")
 
 
 def run_intrinsics(args) -> int:
@@ -63,11 +89,12 @@ def run_intrinsics(args) -> int:
     spec = charuco.BoardSpec(sx, sy, args.square_mm, args.marker_mm, args.dictionary, args.legacy)
     if args.step < 1:
         raise Pop3dError("--step must be >= 1")
+    name = camera_name(args.name, args.source)
     with tqdm(desc="detecting board", unit="img", file=sys.stderr, disable=None) as bar:
         dets, size, n = charuco.detect_source(args.source, spec, args.step, bar)
     res = charuco.calibrate_intrinsics(dets, spec, size, min_views=args.min_images, reject_px=args.reject_px,
                                        max_views=args.max_images, source=args.source)
-    cam = Camera(res.K, res.dist, np.zeros(3), np.zeros(3), res.size, args.name)
+    cam = Camera(res.K, res.dist, np.zeros(3), np.zeros(3), res.size, name)
     written = write_calibration(args.out, [cam], error=res.rms)
     if args.pickle:
         from pop3d.pickles import dump_pickle
@@ -195,6 +222,8 @@ def _register_convert(sub) -> None:
     q.add_argument("out", type=Path, metavar="OUT")
     q.add_argument("--size", type=size_type, help="image size WxH for formats that do not store it (.mat, pickles)")
     q.add_argument("--prefix", default="T", help="sequence prefix of pickle names (default T)")
+    q.add_argument("--overwrite", action="store_true",
+                   help="replace pickles in OUT that hold another camera (a different K)")
     q.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
     q.set_defaults(func=run_convert)
 
@@ -204,6 +233,8 @@ def run_convert(args) -> int:
     from pop3d.calib.formats import read_calibration, write_calibration
 
     cams = read_calibration(args.inp, args.size)
+    if args.out.suffix == "":
+        check_pickle_targets(args.out, cams, args.prefix, args.overwrite)
     written = write_calibration(args.out, cams, prefix=args.prefix)
     if args.json:
         from pop3d.cli import print_json
@@ -212,3 +243,35 @@ def run_convert(args) -> int:
     else:
         print(f"{len(cams)} camera(s): {', '.join(c.name for c in cams)} -> " + ", ".join(str(p) for p in written))
     return 0
+
+
+def check_pickle_targets(folder, cams, prefix: str, overwrite: bool = False) -> None:
+    """Refuse to write a pickle folder where two cameras share a name or a camera's pickles hold another camera.
+
+    Cameras of one rig have nearly the same K, so K cannot tell "Cam1 recalibrated"
+    from "Cam2 misnamed Cam1": any existing Intrinsics pickle with a different K or
+    distortion is refused unless ``overwrite`` (the same content again is fine).
+
+    Raises
+    ------
+    Pop3dError
+        Two input cameras would get the same ``<prefix>-CamN-Intrinsics.p``, or an
+        existing one there holds other intrinsics.
+    """
+    from pop3d.io.calibration import read_intrinsics
+
+    names = [c.name if re.fullmatch(r"Cam\d+", c.name or "") else f"Cam{i + 1}" for i, c in enumerate(cams)]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise Pop3dError(f"{len(cams)} cameras but the names {', '.join(dup)} repeat: each would overwrite "
+                         "the other's pickles; name each camera (calibrate intrinsics --name CamN)")
+    for name, cam in zip(names, cams):
+        path = Path(folder) / f"{prefix}-{name}-Intrinsics.p"
+        if overwrite or not path.exists():
+            continue
+        K_old, d_old = read_intrinsics(path)
+        if not (np.allclose(K_old, cam.K, rtol=1e-9, atol=1e-9)
+                and np.allclose(d_old.ravel(), np.ravel(cam.dist), rtol=1e-9, atol=1e-12)):
+            raise Pop3dError(f"{path}: already holds other intrinsics (fx {K_old[0, 0]:.2f} cx {K_old[0, 2]:.2f}, "
+                             f"new {name} fx {cam.K[0, 0]:.2f} cx {cam.K[0, 2]:.2f}); if this is another camera, "
+                             "name it (calibrate intrinsics --name CamN); to replace it, pass --overwrite")
