@@ -89,7 +89,7 @@ def run_intrinsics(args) -> int:
     spec = charuco.BoardSpec(sx, sy, args.square_mm, args.marker_mm, args.dictionary, args.legacy)
     if args.step < 1:
         raise Pop3dError("--step must be >= 1")
-    name = camera_name(args.name, args.source)
+    name = camera_name(args.name, args.source) if args.source.exists() else None  # missing: said below
     with tqdm(desc="detecting board", unit="img", file=sys.stderr, disable=None) as bar:
         dets, size, n = charuco.detect_source(args.source, spec, args.step, bar)
     res = charuco.calibrate_intrinsics(dets, spec, size, min_views=args.min_images, reject_px=args.reject_px,
