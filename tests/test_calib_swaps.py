@@ -136,12 +136,18 @@ def test_cli_import_and_repair(tmp_path, capsys):
     s = json.loads(capsys.readouterr().out)
     assert s["birds"] == ["452_0107", "47_0107"] and s["unassigned"] == ["sync:LED1", "sync:LED2"]
     assert (tdir / "47_0107.mp").exists() and read_raw_tracking(raw).labels[0] == "452_0107_bp1"
+    kept = read_raw_tracking(raw)
+    assert kept.labels[-2:] == ["sync_LED1", "sync_LED2"]  # the sync object stays usable for sync
+    from pop3d.cli.cmd_sync import sync_columns
+
+    assert sync_columns(kept.labels, "sync") == [16, 17]
+    np.testing.assert_allclose(kept.points[:, -2:], m.points[:, -2:], atol=1e-3)
     fixed = tmp_path / "fixed.csv"
     assert main(["repair-swaps", str(raw), "--templates", str(tdir), "--out", str(fixed),
                  "--report", str(tmp_path / "swaps.csv"), "--json"]) == 0
     s = json.loads(capsys.readouterr().out)
     assert [(e["bird"], e["body"], e["start_frame"], e["end_frame"]) for e in s["events"]] == [("47_0107", "bp", 451, 480)]
     back = read_raw_tracking(fixed)
-    np.testing.assert_allclose(back.points, truth[:, :16], atol=1e-3)
+    np.testing.assert_allclose(back.points, truth, atol=1e-3)  # the sync columns pass through repairs too
     assert main(["import-mocap", str(tmp_path / "nope.csv")]) == 2
     assert "not found" in capsys.readouterr().err

@@ -136,14 +136,26 @@ def assign_markers(labels, species=None, mapping=None) -> MarkerAssignment:
     return MarkerAssignment(birds, markers, bodies, index, unassigned)
 
 
-def to_raw_tracking(mocap: MocapData, assignment: MarkerAssignment) -> MocapData:
-    """Reorder to the dataset's ``Raw3DTrackingData.csv`` naming: ``<bird>_<marker>`` per bird, body order."""
+def to_raw_tracking(mocap: MocapData, assignment: MarkerAssignment, keep_unassigned: bool = False) -> MocapData:
+    """Reorder to the dataset's ``Raw3DTrackingData.csv`` naming: ``<bird>_<marker>`` per bird, body order.
+
+    With ``keep_unassigned`` the labels that are no bird's marker (the LED sync
+    object) follow, named ``Subject_Marker`` (``:`` -> ``_``), so that the written
+    file can be synchronised again (``pop3d sync ... --sync-object Subject``).
+    """
     labels, cols = [], []
     for b, bird in enumerate(assignment.birds):
         for m, mk in enumerate(assignment.markers):
             labels.append(f"{bird}_{mk}")
             cols.append(assignment.index[b, m])
-    cols = np.asarray(cols)
+    if keep_unassigned:
+        for lab in assignment.unassigned:
+            name = lab.replace(":", "_")
+            if name in labels:
+                raise Pop3dError(f"mo-cap label {lab!r} would be written as {name!r}, which is taken")
+            labels.append(name)
+            cols.append(mocap.labels.index(lab))
+    cols = np.asarray(cols, dtype=np.int64)
     pts = np.where((cols >= 0)[None, :, None], mocap.points[:, np.maximum(cols, 0)], np.nan)
     return MocapData(labels, pts, mocap.frames.copy(), mocap.rate, mocap.source)
 

@@ -23,6 +23,9 @@ def register(subparsers) -> None:
     p.add_argument("--out", type=Path, help="Raw3DTrackingData.csv to write")
     p.add_argument("--templates", type=Path, help="folder for <bird>.mp templates")
     p.add_argument("--calm-window", type=int, default=100, help="frames in the calm stretch (default 100)")
+    p.add_argument("--drop-unassigned", action="store_true",
+                   help="leave out labels that are no bird's marker (default: kept as Subject_Marker, "
+                        "so the LED sync object can be used for sync again)")
     p.set_defaults(func=run_import)
 
     q = subparsers.add_parser(
@@ -76,7 +79,8 @@ def run_import(args) -> int:
     mocap, assignment = _load(args)
     written = []
     if args.out:
-        written.append(write_raw_tracking(args.out, to_raw_tracking(mocap, assignment)))
+        raw = to_raw_tracking(mocap, assignment, keep_unassigned=not args.drop_unassigned)
+        written.append(write_raw_tracking(args.out, raw))
     if args.templates:
         for bird, tmpl in build_templates(mocap, assignment, args.calm_window).items():
             if tmpl:
@@ -89,7 +93,8 @@ def run_import(args) -> int:
     lines = [f"{args.file}: {mocap.n_frames} frames at {mocap.rate:g} Hz from frame {mocap.first_frame}, "
              f"{len(mocap.labels)} markers; birds {', '.join(assignment.birds)}"]
     if assignment.unassigned:
-        lines.append("not assigned: " + ", ".join(assignment.unassigned))
+        kept = "left out" if args.drop_unassigned else "kept as they are (e.g. the sync object)"
+        lines.append("not assigned to a bird, " + kept + ": " + ", ".join(assignment.unassigned))
     lines += [f"wrote {p}" for p in written]
     _print(args, summary, lines)
     return 0
