@@ -36,6 +36,10 @@ def register(sub) -> None:
     p.add_argument("--no-video", action="store_true", help="skip rendering the videos (fast)")
     p.add_argument("--workers", type=int, default=2,
                    help="processes rendering cameras in parallel (default 2)")
+    p.add_argument("--raw", action="store_true",
+                   help="also write the raw materials of the recording to OUT/raw/<trial>/: videos/, "
+                        "mocap/<trial>.csv (Vicon Nexus), board/CamN/ (ChArUco views), marker_clicks.csv "
+                        "(input of `pop3d assemble`)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
     p.set_defaults(func=run)
@@ -51,6 +55,10 @@ def run(args) -> int:
         resolution=args.resolution, faults=args.faults, video=not args.no_video,
         species=args.species, progress=not (args.no_progress or args.json), jitter=args.jitter,
         sigma_px=args.detector_sigma, sequence=args.sequence, workers=max(1, args.workers))
+    if args.raw:
+        from ..synth.raw import write_raw
+
+        summary["raw"] = str(write_raw(seq_dir, args.out, seed=args.seed))
     if args.json:
         print_json(summary)
     else:
@@ -63,4 +71,6 @@ def run(args) -> int:
         print("  faults (mo-cap rows): " + ", ".join(f"{k} {v}" for k, v in sorted(f.items())))
         print(f"  videos: {'yes' if summary['video'] else 'no (--no-video)'}; "
               f"took {summary['seconds']:.1f} s")
+        if args.raw:
+            print(f"  raw materials: {summary['raw']}")
     return 0
