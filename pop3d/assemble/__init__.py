@@ -77,8 +77,62 @@ def click_lag_ms(cam, mi, clicks, sync_res, lags_ms=np.arange(-50.0, 50.5, 1.0))
     return float(lags_ms[k]), float(errs[k])
 
 
+def flash_window(res) -> tuple[float, float]:
+    """Offsets ``a`` (mo-cap frames at video frame 0, drift as fitted) that put every matched flash
+    inside its video frame and its mo-cap frame (onsets known to +-half a frame in each)."""
+    v, m = res.pairs[:, 0], res.pairs[:, 1]
+    lo = np.max(m - 0.5 - res.b * (v + 0.5))
+    hi = np.min(m + 0.5 - res.b * (v - 0.5))
+    return float(lo), float(hi)
+
+
+def refine_with_blobs(video, cam0, posed, mi, res, srep, erep, limits: Limits):
+    """Pose and time offset of one camera from every mo-cap marker found in its video.
+
+    The time offset that minimises the markers' reprojection error must agree with
+    the flashes (:func:`flash_window`, with ``limits.lag_agree_ms`` slack); the sync
+    ``res`` is moved to it. Returns the refined camera.
+    """
+    from ..sync import SyncMap
+    from .blobs import find_marker_blobs, lag_from_blobs, pose_from_blobs
+
+    a_idx = mi.assignment.index
+    cols = np.unique(a_idx[a_idx >= 0])
+    found = find_marker_blobs(video, posed, mi.mocap, cols, res.sync.video_to_mocap)
+    erep.figures["n_blobs"] = int(found.frames.size)
+    if found.frames.size < 50:
+        erep.warnings.append(f"only {found.frames.size} markers found in the video: pose from the clicks alone")
+        return posed
+    rate, a0, b = mi.mocap.rate, res.a, res.b
+    cam, lag = posed, 0.0
+    for lags in (np.arange(-40.0, 40.5, 1.0), np.arange(-3.0, 3.01, 0.1)):
+        fit, (px, X) = pose_from_blobs(cam0, found, mi.mocap, lambda f: a0 + b * f + lag * rate / 1e3)
+        cam = fit.camera(cam0)
+        lag, _ = lag_from_blobs(cam, found, mi.mocap, a0, b, lag + lags)
+    fit, (px, X) = pose_from_blobs(cam0, found, mi.mocap, lambda f: a0 + b * f + lag * rate / 1e3)
+    cam = fit.camera(cam0)
+    lo, hi = flash_window(res)
+    a = a0 + lag * rate / 1e3
+    slack = limits.lag_agree_ms * rate / 1e3
+    srep.figures.update(marker_lag_ms=lag, flash_window_ms=[(lo - a0) / rate * 1e3, (hi - a0) / rate * 1e3])
+    if not lo - slack <= a <= hi + slack:
+        raise EmptyResultError(f"sync {cam.name}: the markers in the video reproject best {lag:+.1f} ms from the flash "
+                               f"sync, outside what the flashes allow ({(lo - a0) / rate * 1e3:+.1f} to "
+                               f"{(hi - a0) / rate * 1e3:+.1f} ms): wrong LED box, shift or mo-cap file?")
+    res.a = a
+    res.sync = SyncMap(res.sync.video_frames, a + b * res.sync.video_frames.astype(np.float64))
+    erep.figures.update(n_inliers=int(fit.inliers.sum()), rms_px=float(fit.rms_px),
+                        image_coverage=float(fit.image_coverage),
+                        centre_mm=[round(float(v), 2) for v in fit.center])
+    erep.warnings = [w for w in erep.warnings if "clicks cover" not in w]
+    if fit.image_coverage < limits.click_coverage_warn:
+        erep.warnings.append(f"the markers cover {100 * fit.image_coverage:.1f}% of the image: the pose is less "
+                             "certain far from where the birds walked")
+    return cam
+
+
 def assemble(raw_dir, out_root, species=None, spec=None, clicks=None, led_box="auto", trial=None,
-             sync_object=None, limits: Limits | None = None, progress=None) -> AssembleResult:
+             sync_object=None, limits: Limits | None = None, progress=None, blobs: bool = False) -> AssembleResult:
     """Build the sequence of ``raw_dir`` under the dataset root ``out_root``.
 
     Parameters
@@ -89,6 +143,10 @@ def assemble(raw_dir, out_root, species=None, spec=None, clicks=None, led_box="a
     clicks : path, optional (default ``raw_dir/marker_clicks.csv``).
     led_box : ``"auto"`` or (x, y, w, h) px, the same box for every camera.
     progress : callable(str), optional, told each step as it starts.
+    blobs : bool
+        Also refine each camera's pose and time offset on every mo-cap marker found
+        in its video (:mod:`pop3d.assemble.blobs`; off by default: at 1280x720 the
+        markers of a body lie 1-6 px apart and few are found reliably).
 
     Raises
     ------
@@ -130,6 +188,9 @@ def assemble(raw_dir, out_root, species=None, spec=None, clicks=None, led_box="a
         if abs(lag) > limits.lag_agree_ms:
             raise EmptyResultError(f"sync {cam.name}: the clicked markers reproject best {lag:+.0f} ms away from "
                                    f"the flash sync (limit {limits.lag_agree_ms:.0f} ms): wrong LED box or shift?")
+        if blobs:
+            say(f"markers in the video {cam.name}")
+            posed_cam = refine_with_blobs(raw.videos[cam.name], cam, posed_cam, mi, res, srep, erep, limits)
         reports.append(erep)
         syncs.append(res)
         signals.append(signal)

@@ -52,8 +52,9 @@ class StepReport:
         keys = {"intrinsics": ("n_views", "rms_px", "coverage", "fx", "cx", "cy"),
                 "mocap": ("birds", "n_frames", "rate", "seen_fraction_min", "longest_gap_frames"),
                 "sync": ("led_box", "n_video_flashes", "n_mocap_flashes", "n_pairs", "max_abs_residual_ms",
-                         "drift_ppm", "offset_s", "click_lag_ms"),
-                "extrinsics": ("n_clicks", "n_inliers", "rms_px", "image_coverage", "centre_mm")}[self.step]
+                         "drift_ppm", "offset_s", "click_lag_ms", "marker_lag_ms"),
+                "extrinsics": ("n_clicks", "n_blobs", "n_inliers", "rms_px", "image_coverage",
+                               "centre_mm")}[self.step]
         return who + ": " + ", ".join(f"{k} {_fmt(f[k])}" for k in keys if k in f)
 
 
@@ -215,6 +216,8 @@ def sync_step(video, name: str, mi: MocapImport, led_box, limits: Limits, thresh
     except Pop3dError as exc:
         raise EmptyResultError(f"sync {name} (LED box {box}): {exc}") from None
     summ = res.summary()
+    chosen = next(c for c in res.candidates if c["shift"] == res.shift)
+    summ["n_pairs"] = int(chosen["n_pairs"])  # matched flashes, a flash lit at the start included
     rep = StepReport("sync", name, {
         "led_box": list(box), "n_video_flashes": int(v_on.size + (v_lead is not None)),
         "n_mocap_flashes": int(with_lead.size), "n_pairs": summ["n_pairs"], "shift": res.shift,

@@ -30,6 +30,9 @@ def register(subparsers) -> None:
     p.add_argument("--led-box", default="auto",
                    help="auto (find the flashing LED in each video) or x,y,w,h px for every camera (default auto)")
     p.add_argument("--sync-object", help="subject of the LED sync object in the mo-cap (default: found)")
+    p.add_argument("--markers-in-video", action="store_true",
+                   help="also find every mo-cap marker in the videos (bright blobs near their projections) to refine "
+                        "each pose and time offset (reads each video again; needs markers several px apart)")
     p.add_argument("--trial", help="trial name SequenceS_nNN_DDMMYYYY (default: the RAW_TRIAL folder's name)")
     p.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
     p.set_defaults(func=run)
@@ -52,7 +55,7 @@ def run(args) -> int:
     spec = charuco.BoardSpec(sx, sy, args.square_mm, args.marker_mm, args.dictionary)
     box = parse_led_box(args.led_box)
     res = assemble(args.raw, args.out, species=_species(args.species), spec=spec, clicks=args.clicks,
-                   led_box=box, trial=args.trial, sync_object=args.sync_object,
+                   led_box=box, trial=args.trial, sync_object=args.sync_object, blobs=args.markers_in_video,
                    progress=None if args.json else (lambda s: print(f"... {s}", file=sys.stderr, flush=True)))
     if args.json:
         from pop3d.cli import print_json

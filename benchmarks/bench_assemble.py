@@ -1,0 +1,101 @@
+"""How close does ``pop3d assemble`` get to the truth of a ``pop3d synth --raw`` session?
+
+    PYTHONPATH=. .venv/bin/python benchmarks/bench_assemble.py --seed 77 --birds 2 --seconds 10 \
+        --resolution 1280x720 [--work DIR] [--reuse]
+
+Prints, per camera: intrinsics (fx, fy error %, principal point px), pose (camera
+centre mm, rotation deg), sync (largest error of the written SyncArray and of the
+fitted map at the flashes, ms; drift error ppm), and the step timings. The goals
+(issue 21): fx within 0.1 %, principal point within 1 px, centres within 4 mm and
+0.05 deg, sync within 2 ms at every flash, drift within 20 ppm.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+ROOT = Path(__file__).parents[1]
+sys.path.insert(0, str(ROOT))
+
+from pop3d.io.calibration import read_sidecar  # noqa: E402
+from pop3d.io.dataset import read_sequence  # noqa: E402
+from pop3d.pickles import load_pickle  # noqa: E402
+from pop3d.synth.raw import _cameras  # noqa: E402
+
+
+def _run(*args) -> float:
+    t = time.perf_counter()
+    r = subprocess.run([sys.executable, "-m", "pop3d", *map(str, args)], capture_output=True, text=True, cwd=ROOT)
+    if r.returncode != 0:
+        sys.exit(f"pop3d {' '.join(map(str, args[:2]))} failed ({r.returncode}): {r.stderr.strip()[-800:]}")
+    return time.perf_counter() - t
+
+
+def evaluate(seq_dir: Path, built: Path) -> list[dict]:
+    """Per camera, the errors of the assembled sequence ``built`` against the truth of ``seq_dir``."""
+    truth = json.loads((seq_dir / "GroundTruth" / "truth.json").read_text())
+    clocks = truth["clocks"]
+    true_cams = {c.name: c for c in _cameras(truth)}
+    seq = read_sequence(built)
+    side = {r["camera"]: r for r in read_sidecar(built)["assembly"] if r["step"] == "sync"}
+    rows = []
+    for cam in seq.cameras:
+        t = true_cams[cam.name]
+        R1, R2 = cv2.Rodrigues(cam.rvec)[0], cv2.Rodrigues(t.rvec)[0]
+        ang = np.degrees(np.arccos(np.clip((np.trace(R1 @ R2.T) - 1) / 2, -1, 1)))
+        v, m = load_pickle(built / "CalibrationInfo" / f"{seq.name}-{cam.name}-SyncArray.p")
+        true_m = clocks["mocap_first_frame"] + (clocks["video_t0"] + np.asarray(v) / clocks["video_rate_true"]) \
+            * clocks["mocap_rate"]
+        b_true = clocks["mocap_rate"] / clocks["video_rate_true"]
+        fps = clocks["video_fps"]
+        drift_true = (b_true * fps / clocks["mocap_rate"] - 1) * 1e6
+        rows.append({
+            "camera": cam.name,
+            "fx_pct": 100 * (cam.K[0, 0] / t.K[0, 0] - 1), "fy_pct": 100 * (cam.K[1, 1] / t.K[1, 1] - 1),
+            "pp_px": float(np.hypot(*(cam.K[:2, 2] - t.K[:2, 2]))),
+            "centre_mm": float(np.linalg.norm(cam.center - t.center)), "angle_deg": float(ang),
+            "sync_array_ms": float(np.max(np.abs(m - true_m)) / clocks["mocap_rate"] * 1e3),
+            "drift_err_ppm": float(side[cam.name]["drift_ppm"] - drift_true),
+            "click_lag_ms": side[cam.name].get("click_lag_ms"),
+        })
+    return rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seed", type=int, default=77)
+    ap.add_argument("--birds", type=int, default=2)
+    ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--resolution", default="1280x720")
+    ap.add_argument("--work", type=Path, help="folder to keep the session in (default: a temporary one)")
+    ap.add_argument("--reuse", action="store_true", help="reuse the session in --work")
+    a = ap.parse_args()
+    work = a.work or Path(tempfile.mkdtemp(prefix="bench-assemble-"))
+    ds, out = work / "synth", work / "assembled"
+    t_synth = 0.0
+    if not (a.reuse and ds.exists()):
+        t_synth = _run("synth", ds, "--birds", a.birds, "--seconds", a.seconds, "--seed", a.seed,
+                       "--resolution", a.resolution, "--raw", "--no-progress")
+    raw = next((ds / "raw").iterdir())
+    seq_dir = next(ds.glob(f"Pigeon*/{raw.name}"))
+    t_asm = _run("assemble", raw, "--out", out)
+    rows = evaluate(seq_dir, next(out.glob(f"Pigeon*/{raw.name}")))
+    print(f"session seed {a.seed}, {a.birds} birds, {a.seconds:g} s, {a.resolution}; synth {t_synth:.0f} s, "
+          f"assemble {t_asm:.0f} s (shared 2-core machine)")
+    keys = ["fx_pct", "fy_pct", "pp_px", "centre_mm", "angle_deg", "sync_array_ms", "drift_err_ppm", "click_lag_ms"]
+    print("camera " + " ".join(f"{k:>13}" for k in keys))
+    for r in rows:
+        print(f"{r['camera']:6} " + " ".join(f"{r[k]:13.4f}" if r[k] is not None else f"{'-':>13}" for k in keys))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,124 @@
+"""``pop3d assemble``: a recording's raw materials (``pop3d synth --raw``) -> a sequence, checked against the truth."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pop3d.assemble import parse_led_box
+from pop3d.assemble.inputs import read_clicks
+from pop3d.errors import FormatError, Pop3dError
+from pop3d.io.calibration import read_sidecar
+from pop3d.io.dataset import read_sequence
+from pop3d.io.pipeline_files import raw_tracking_path, read_raw_tracking
+from pop3d.pickles import load_pickle
+from pop3d.synth.raw import _cameras
+
+ROOT = Path(__file__).parents[1]
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "pop3d", *map(str, args)], capture_output=True, text=True, cwd=ROOT)
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory):
+    """A 10 s, 1-bird, 640x360 session with its raw materials, assembled once."""
+    work = tmp_path_factory.mktemp("assemble")
+    r = _cli("synth", work / "ds", "--birds", "1", "--seconds", "10", "--seed", "58", "--resolution", "640x360",
+             "--raw", "--no-progress", "--json")
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    seq, raw = Path(s["sequence"]), Path(s["raw"])
+    r = _cli("assemble", raw, "--out", work / "built", "--json")
+    assert r.returncode == 0, r.stderr
+    return seq, raw, json.loads(r.stdout), work
+
+
+def test_writes_a_readable_sequence(recording):
+    seq, raw, summary, work = recording
+    built = Path(summary["sequence"])
+    assert built.name == seq.name and built.parent.name == seq.parent.name
+    got = read_sequence(built)
+    assert [c.name for c in got.cameras] == ["Cam1", "Cam2", "Cam3", "Cam4"]
+    assert got.birds == read_sequence(seq).birds and got.metadata["Subjects"] == got.birds
+    assert all(s is not None for s in got.sync) and all(p.exists() for p in got.video_paths)
+    mocap = read_raw_tracking(raw_tracking_path(built))
+    assert [lab for lab in mocap.labels if lab.startswith("SyncBox_")]  # the sync object is kept
+    for b in got.birds:
+        assert (raw_tracking_path(built).parent / f"{b}.mp").exists()
+    side = read_sidecar(built)
+    assert side["species_file"] == "species.toml" and side["image_size"]["Cam1"] == [640, 360]
+    steps = {(s["step"], s["camera"]) for s in side["assembly"]}
+    assert ("mocap", None) in steps and ("sync", "Cam4") in steps and ("extrinsics", "Cam2") in steps
+    assert not list(work.rglob(".pop3d-assemble-*")) and not list(work.rglob("*.tmp"))
+
+
+def test_close_to_the_truth(recording):
+    seq, raw, summary, work = recording
+    truth = json.loads((seq / "GroundTruth" / "truth.json").read_text())
+    clocks = truth["clocks"]
+    built = read_sequence(Path(summary["sequence"]))
+    for cam, true in zip(built.cameras, _cameras(truth)):
+        assert abs(cam.K[0, 0] / true.K[0, 0] - 1) < 0.002, cam.name
+        assert np.hypot(*(cam.K[:2, 2] - true.K[:2, 2])) < 2.0, cam.name
+        assert np.linalg.norm(cam.center - true.center) < 25.0, cam.name
+        v, m = load_pickle(Path(summary["sequence"]) / "CalibrationInfo" / f"{built.name}-{cam.name}-SyncArray.p")
+        true_m = clocks["mocap_first_frame"] + (clocks["video_t0"] + v / clocks["video_rate_true"]) * clocks["mocap_rate"]
+        assert np.abs(m - true_m).max() / clocks["mocap_rate"] * 1e3 < 12.0, cam.name  # ms
+
+
+def test_refuses_a_wrong_led_box_and_writes_nothing(recording, tmp_path):
+    seq, raw, summary, work = recording
+    r = _cli("assemble", raw, "--out", tmp_path / "x", "--led-box", "0,0,8,8")
+    assert r.returncode in (2, 4) and "Traceback" not in r.stderr and "sync Cam1" in r.stderr
+    assert not list((tmp_path / "x").rglob("*.p"))
+
+
+def test_refuses_clicks_that_do_not_fit(recording, tmp_path):
+    seq, raw, summary, work = recording
+    rows = (raw / "marker_clicks.csv").read_text().splitlines()
+    head, body = rows[0], rows[1:]
+    rng = np.random.default_rng(0)
+    xy = [r.rsplit(",", 2) for r in body]
+    perm = rng.permutation(len(body))
+    bad = [f"{xy[i][0]},{xy[j][1]},{xy[j][2]}" for i, j in zip(range(len(body)), perm)]  # clicks swapped around
+    (tmp_path / "bad.csv").write_text("\n".join([head] + bad) + "\n")
+    r = _cli("assemble", raw, "--out", tmp_path / "y", "--clicks", tmp_path / "bad.csv")
+    assert r.returncode == 4 and "extrinsics" in r.stderr, r.stderr
+    assert not (tmp_path / "y" / "Pop3DMetadata.csv").exists()
+
+
+def test_missing_board_views_named(recording, tmp_path):
+    seq, raw, summary, work = recording
+    copy = tmp_path / raw.name
+    shutil.copytree(raw, copy, ignore=shutil.ignore_patterns("*.mp4"))
+    shutil.rmtree(copy / "board" / "Cam3")
+    (copy / "videos").mkdir(exist_ok=True)
+    for v in (raw / "videos").glob("*.mp4"):
+        (copy / "videos" / v.name).symlink_to(v)
+    r = _cli("assemble", copy, "--out", tmp_path / "z")
+    assert r.returncode == 2 and "board" in r.stderr and "Cam3" in r.stderr
+
+
+def test_parse_led_box_and_clicks(tmp_path):
+    assert parse_led_box("auto") == "auto" and parse_led_box("10, 20,30,40") == (10, 20, 30, 40)
+    for bad in ("1,2,3", "a,b,c,d", "0,0,0,5"):
+        with pytest.raises(Pop3dError, match="--led-box"):
+            parse_led_box(bad)
+    p = tmp_path / "c.csv"
+    p.write_text("camera,frame,subject,marker,x,y\nCam1,3,b1,bp1,10.5,20\nCam1,x,b1,bp1,1,2\n")
+    with pytest.raises(FormatError, match="line 3"):
+        read_clicks(p)
+    p.write_text("camera,frame,subject,marker,x,y\nCam1,3,b1,bp1,10.5,20\n../e,4,b1,bp1,1,2\n")
+    with pytest.raises(FormatError, match="camera name"):
+        read_clicks(p)
+    p.write_text("frame,u_px,v_px\n1,2,3\n")
+    with pytest.raises(FormatError, match="header"):
+        read_clicks(p)
