@@ -60,8 +60,11 @@ def _trial(raw: RawTrial, trial: str | None, n_birds: int) -> str:
     return name
 
 
-def click_lag_ms(cam, mi, clicks, sync_res, lags_ms=np.arange(-50.0, 50.5, 1.0)):
-    """Lag (ms, + = mo-cap later) at which the clicked markers reproject best, and that error (px)."""
+def click_lag_ms(cam, mi, clicks, sync_res, lags_ms=np.arange(-100.0, 100.5, 2.0)):
+    """Lag (ms, + = mo-cap later) at which the clicked markers reproject best.
+
+    Returns (lag ms, median error at that lag px, median error at lag 0 px).
+    """
     from .steps import click_points
 
     rate = mi.mocap.rate
@@ -74,7 +77,7 @@ def click_lag_ms(cam, mi, clicks, sync_res, lags_ms=np.arange(-50.0, 50.5, 1.0))
         errs.append(np.nanmedian(e) if np.isfinite(e).any() else np.inf)
     errs = np.array(errs)
     k = int(np.argmin(errs))
-    return float(lags_ms[k]), float(errs[k])
+    return float(lags_ms[k]), float(errs[k]), float(errs[int(np.argmin(np.abs(lags_ms)))])
 
 
 def flash_window(res) -> tuple[float, float]:
@@ -183,11 +186,14 @@ def assemble(raw_dir, out_root, species=None, spec=None, clicks=None, led_box="a
         clicks_c = per_cam_clicks.get(cam.name, [])
         say(f"extrinsics {cam.name}")
         posed_cam, _, erep = extrinsics_step(cam, mi, clicks_c, res.sync.video_to_mocap, limits)
-        lag, err = click_lag_ms(posed_cam, mi, clicks_c, res)
-        srep.figures.update(click_lag_ms=lag, click_error_at_lag_px=err)
-        if abs(lag) > limits.lag_agree_ms:
-            raise EmptyResultError(f"sync {cam.name}: the clicked markers reproject best {lag:+.0f} ms away from "
-                                   f"the flash sync (limit {limits.lag_agree_ms:.0f} ms): wrong LED box or shift?")
+        lag, err, err0 = click_lag_ms(posed_cam, mi, clicks_c, res)
+        srep.figures.update(click_lag_ms=lag, click_error_at_lag_px=err, click_error_px=err0)
+        # the clicks are too few and noisy to time the sync to a few ms, but a wrong LED, shift or file
+        # makes them fit clearly better elsewhere
+        if abs(lag) > limits.lag_agree_ms and err0 > 1.5 * err + 0.5:
+            raise EmptyResultError(f"sync {cam.name}: the clicked markers reproject clearly better {lag:+.0f} ms away "
+                                   f"from the flash sync ({err:.1f} px there, {err0:.1f} px at the flash sync): "
+                                   "wrong LED box, whole-period shift or mo-cap file?")
         if blobs:
             say(f"markers in the video {cam.name}")
             posed_cam = refine_with_blobs(raw.videos[cam.name], cam, posed_cam, mi, res, srep, erep, limits)

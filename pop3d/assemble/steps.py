@@ -27,6 +27,7 @@ class Limits:
     flash_residual_ms: float = 25.0
     max_drift_ppm: float = 200.0
     click_rms_px: float = 3.0
+    click_ransac_px: float = 8.0
     min_clicks: int = 6
     click_coverage_warn: float = 0.15
     lag_agree_ms: float = 20.0
@@ -282,7 +283,7 @@ def extrinsics_step(cam, mi: MocapImport, clicks, video_to_mocap, limits: Limits
                                f"synchronised (need {limits.min_clicks})")
     a = mi.assignment
     volume = mi.mocap.points[:, a.index[a.index >= 0]].reshape(-1, 3)
-    res = extrinsics.solve_extrinsics(X[ok], px[ok], cam.K, cam.dist, cam.size, 8.0, volume)
+    res = extrinsics.solve_extrinsics(X[ok], px[ok], cam.K, cam.dist, cam.size, limits.click_ransac_px, volume)
     out = res.camera(cam)
     rep = StepReport("extrinsics", cam.name, {
         "n_clicks": len(clicks), "n_inliers": int(res.inliers.sum()), "rms_px": float(res.rms_px),
