@@ -268,6 +268,16 @@ def test_sync_on_pop3d_synthetic_session(tmp_path):
     true_m = clocks["mocap_first_frame"] + t_video * clocks["mocap_rate"]
     # the synthetic camera samples instantly (no partial frames): +-half a video frame per flash
     assert np.abs(mocap - true_m).max() < 2.5
+    assert abs(s["drift_ppm"]) <= 200  # 10 s of flashes cannot measure the drift: held to what clocks do
+    # --box auto: the LED is found from flashes on the mo-cap's period, and gives the same sync
+    r = subprocess.run([sys.executable, "-m", "pop3d", "sync", next((seq / "Videos").glob("*-Cam1.mp4")),
+                        seq / "POP3DAP_Data" / "Data" / "Raw3DTrackingData.csv", "--box", "auto",
+                        "--sync-object", "SyncBox", "--out", tmp_path / "auto.p", "--json"],
+                       capture_output=True, text=True, cwd=root)
+    assert r.returncode == 0, r.stderr
+    bx, by, bw, bh = json.loads(r.stdout)["box"]
+    assert bx <= x < bx + bw and by <= y < by + bh and bw * bh < 0.05 * 320 * 180
+    np.testing.assert_array_equal(load_pickle(tmp_path / "auto.p")[1], mocap)
 
 
 def test_cli_sync_check_resolves_missed_first_flash(tmp_path):

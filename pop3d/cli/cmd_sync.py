@@ -24,13 +24,17 @@ def register(subparsers) -> None:
                     "by projecting markers into the video, or --shift to force it.")
     p.add_argument("video", type=Path)
     p.add_argument("mocap", type=Path, help="Vicon CSV, C3D or Raw3DTrackingData.csv")
-    p.add_argument("--box", required=True, help="x,y,w,h of the LED in the video, px")
+    p.add_argument("--box", required=True,
+                   help="x,y,w,h of the LED in the video, px, or auto (found from flashes on the mo-cap's period)")
     p.add_argument("--sync-object", required=True, help="subject name of the sync object in the mo-cap")
     p.add_argument("--threshold", type=float, default=30.0, help="brightness rise of a flash (default 30)")
     p.add_argument("--on", type=int, default=6, help="sync markers seen when lit (default 6)")
     p.add_argument("--off", type=int, default=4, help="sync markers seen when dark (default 4)")
     p.add_argument("--fps", type=float, help="video frame rate (default: from the file)")
     p.add_argument("--shift", type=int, help="force the whole-period shift (see --json 'candidates')")
+    p.add_argument("--max-drift-ppm", type=float, default=200.0,
+                   help="largest clock drift accepted (default 200 ppm); when the flashes span too short a time "
+                        "to measure the drift to this, the nominal rates are used")
     p.add_argument("--check-camera", type=Path, help="calibration of this camera (any format)")
     p.add_argument("--camera", help="camera name inside --check-camera (default: the first)")
     p.add_argument("--check-points", type=Path, help="CSV frame,label,u_px,v_px of markers seen in the video")
@@ -90,14 +94,24 @@ def run(args) -> int:
     from pop3d.calib import ledsync
     from pop3d.calib.importers import read_mocap
 
-    box = _box(args.box)
+    box = "auto" if args.box.strip().lower() == "auto" else _box(args.box)
     mocap = read_mocap(args.mocap)
     fps = args.fps or ledsync.video_fps(args.video)
-    with tqdm(desc="reading video", unit="frame", file=sys.stderr, disable=None) as bar:
-        signal = ledsync.video_flash_signal(args.video, box, bar)
-    v_on = ledsync.detect_video_flashes(signal, args.threshold)
     count = ledsync.mocap_marker_count(mocap.points[:, sync_columns(mocap.labels, args.sync_object)])
     m_on = ledsync.detect_mocap_flashes(count, mocap.frames, args.on, args.off)
+    m_lead = mocap.frames[0] - 0.5 if ledsync.leading_flash(count, (args.on - args.off) / 2) else None
+    with tqdm(desc="reading video", unit="frame", file=sys.stderr, disable=None) as bar:
+        if box == "auto":
+            _, pm, _ = ledsync.grid_index(m_on if m_lead is None else np.concatenate([[m_lead], m_on]))
+            lit = count > (args.on + args.off) / 2
+            d = np.diff(np.concatenate([[0], lit.astype(np.int8), [0]]))
+            runs = np.flatnonzero(d == -1) - np.flatnonzero(d == 1)
+            found = ledsync.find_led_box(args.video, args.threshold, pm / mocap.rate * fps,
+                                         float(np.median(runs)) / mocap.rate * fps, progress=bar)
+            box, signal = found.box, found.signal
+        else:
+            signal = ledsync.video_flash_signal(args.video, box, bar)
+    v_on = ledsync.detect_video_flashes(signal, args.threshold)
     scorer = check = None
     if args.check_camera and args.check_points:
         from pop3d.calib.formats import read_calibration
@@ -110,9 +124,9 @@ def run(args) -> int:
     elif args.check_camera or args.check_points:
         raise Pop3dError("--check-camera and --check-points go together")
     v_lead = -0.5 if ledsync.leading_flash(signal, args.threshold) else None
-    m_lead = mocap.frames[0] - 0.5 if ledsync.leading_flash(count, (args.on - args.off) / 2) else None
     res = ledsync.synchronise(v_on, m_on, fps, mocap.rate, scorer=scorer, shift=args.shift,
-                              video_leading=v_lead, mocap_leading=m_lead)
+                              video_leading=v_lead, mocap_leading=m_lead, max_drift_ppm=args.max_drift_ppm,
+                              period_from_mocap=True)
     for name, lead in (("video", v_lead), ("mo-cap", m_lead)):
         if lead is not None:
             res.warnings.append(f"the {name} starts during a flash: it is matched but not used in the fit")
@@ -128,7 +142,7 @@ def run(args) -> int:
         plot_sync(res, signal, v_on, count, mocap.frames, m_on, args.plot, args.threshold)
     summary = {**res.summary(), "n_video_flashes": int(v_on.size), "n_mocap_flashes": int(m_on.size),
                "video_starts_lit": v_lead is not None, "mocap_starts_lit": m_lead is not None,
-               "rounding_ms": err_ms, "check": check, "written": str(args.out)}
+               "rounding_ms": err_ms, "check": check, "box": list(box), "written": str(args.out)}
     if args.json:
         from pop3d.cli import print_json
 
