@@ -10,7 +10,9 @@ is not good enough: :class:`~pop3d.errors.EmptyResultError`, exit 4):
 4. extrinsics per camera from the clicks on mo-cap markers (3D through the
    sync), then a check that the clicked markers reproject best at the sync's
    time offset (the lag that minimises their reprojection error must agree
-   with the flashes);
+   with the flashes), and the offset moved to that lag within the window the
+   flashes allow (each matched flash inside its video and mo-cap frame), the
+   pose solved again;
 5. every file written together (:func:`pop3d.atomic.commit_set`): the metadata
    row, ``CalibrationInfo/`` pickles and SyncArrays, ``Videos/``,
    ``POP3DAP_Data/Data/Raw3DTrackingData.csv`` (sync object included),
@@ -74,10 +76,37 @@ def click_lag_ms(cam, mi, clicks, sync_res, lags_ms=np.arange(-100.0, 100.5, 2.0
             return sync_res.a + sync_res.b * np.asarray(f, float) + lag * rate / 1e3
         _, px, X, _ = click_points(mi, clicks, v2m)
         e = np.linalg.norm(cam.project(X) - px, axis=1)
-        errs.append(np.nanmedian(e) if np.isfinite(e).any() else np.inf)
-    errs = np.array(errs)
-    k = int(np.argmin(errs))
-    return float(lags_ms[k]), float(errs[k]), float(errs[int(np.argmin(np.abs(lags_ms)))])
+        e = e[np.isfinite(e)]
+        errs.append((np.mean(np.minimum(e, 5.0) ** 2), np.median(e)) if e.size else (np.inf, np.inf))
+    cost, med = np.array(errs).T  # mean squared error, capped at 5 px (a swapped marker counts little)
+    k = int(np.argmin(cost))
+    return float(lags_ms[k]), float(med[k]), float(med[int(np.argmin(np.abs(lags_ms)))])
+
+
+def _move_sync(res, a: float) -> None:
+    """Set the offset of a SyncResult (mo-cap frame at video frame 0) and its flash table."""
+    from ..sync import SyncMap
+
+    res.a = float(a)
+    res.sync = SyncMap(res.sync.video_frames, res.a + res.b * res.sync.video_frames.astype(np.float64))
+
+
+def refine_offset_with_clicks(cam, posed, mi, clicks, res, srep, limits: Limits):
+    """Move the time offset to where the clicked markers reproject best, inside the window the
+    flashes allow (:func:`flash_window`), re-solving the pose once; returns the posed camera."""
+    lo, hi = flash_window(res)
+    rate, a0 = mi.mocap.rate, res.a
+    if lo > hi:  # the flashes disagree with each other by more than their frames: keep their fit
+        srep.warnings.append("the flashes' frame windows do not overlap: the offset is not refined by the clicks")
+        return posed, None
+    for lags in (np.arange(-20.0, 20.25, 0.5), np.arange(-4.0, 4.05, 0.1)):
+        lag, _, _ = click_lag_ms(posed, mi, clicks, res, lags)
+        _move_sync(res, np.clip(res.a + lag * rate / 1e3, lo, hi))
+        posed, _, erep = extrinsics_step(cam, mi, clicks, res.sync.video_to_mocap, limits)
+    srep.figures.update(offset_moved_ms=(res.a - a0) / rate * 1e3,
+                        flash_window_ms=[(lo - a0) / rate * 1e3, (hi - a0) / rate * 1e3],
+                        offset_s=float(res.offset_s))
+    return posed, erep
 
 
 def flash_window(res) -> tuple[float, float]:
@@ -194,6 +223,9 @@ def assemble(raw_dir, out_root, species=None, spec=None, clicks=None, led_box="a
             raise EmptyResultError(f"sync {cam.name}: the clicked markers reproject clearly better {lag:+.0f} ms away "
                                    f"from the flash sync ({err:.1f} px there, {err0:.1f} px at the flash sync): "
                                    "wrong LED box, whole-period shift or mo-cap file?")
+        moved, new_rep = refine_offset_with_clicks(cam, posed_cam, mi, clicks_c, res, srep, limits)
+        if new_rep is not None:
+            posed_cam, erep = moved, new_rep
         if blobs:
             say(f"markers in the video {cam.name}")
             posed_cam = refine_with_blobs(raw.videos[cam.name], cam, posed_cam, mi, res, srep, erep, limits)

@@ -53,7 +53,7 @@ class StepReport:
         keys = {"intrinsics": ("n_views", "rms_px", "coverage", "fx", "cx", "cy"),
                 "mocap": ("birds", "n_frames", "rate", "seen_fraction_min", "longest_gap_frames"),
                 "sync": ("led_box", "n_video_flashes", "n_mocap_flashes", "n_pairs", "max_abs_residual_ms",
-                         "drift_ppm", "offset_s", "click_lag_ms", "marker_lag_ms"),
+                         "drift_ppm", "offset_s", "click_lag_ms", "offset_moved_ms", "marker_lag_ms"),
                 "extrinsics": ("n_clicks", "n_blobs", "n_inliers", "rms_px", "image_coverage",
                                "centre_mm")}[self.step]
         return who + ": " + ", ".join(f"{k} {_fmt(f[k])}" for k in keys if k in f)
