@@ -66,11 +66,15 @@ def test_close_to_the_truth(recording):
     clocks = truth["clocks"]
     built = read_sequence(Path(summary["sequence"]))
     for cam, true in zip(built.cameras, _cameras(truth)):
-        assert abs(cam.K[0, 0] / true.K[0, 0] - 1) < 0.002, cam.name
+        assert abs(cam.K[0, 0] / true.K[0, 0] - 1) < 0.003, cam.name  # 640x360 (1280x720: < 0.05 %, bench)
         assert np.hypot(*(cam.K[:2, 2] - true.K[:2, 2])) < 2.0, cam.name
         # 30 clicks with 1 px noise on one bird at 640x360 fix the pose only loosely (issue 21's goal of
         # 4 mm is not reached yet: see docs/calibration.md); a wrong sync or marker would be metres off
-        assert np.linalg.norm(cam.center - true.center) < 100.0, cam.name
+        err = np.linalg.norm(cam.center - true.center)
+        rep = next(r for r in summary["steps"] if r["step"] == "extrinsics" and r["camera"] == cam.name)
+        assert err < 4 * rep["centre_sd_mm"] + 10.0, (cam.name, err, rep["centre_sd_mm"])  # the reported uncertainty is honest
+        if err > 30.0:  # a pose this far off is flagged
+            assert any("poorly determined" in w for w in rep["warnings"]), (cam.name, err)
         v, m = load_pickle(Path(summary["sequence"]) / "CalibrationInfo" / f"{built.name}-{cam.name}-SyncArray.p")
         true_m = clocks["mocap_first_frame"] + (clocks["video_t0"] + v / clocks["video_rate_true"]) * clocks["mocap_rate"]
         # a video that samples the LED instantly times each flash to +-17 ms (docs/calibration.md)

@@ -31,6 +31,7 @@ class Limits:
     min_clicks: int = 6
     click_coverage_warn: float = 0.15
     lag_agree_ms: float = 20.0
+    centre_sd_warn_mm: float = 10.0
 
 
 @dataclass
@@ -55,7 +56,7 @@ class StepReport:
                 "sync": ("led_box", "n_video_flashes", "n_mocap_flashes", "n_pairs", "max_abs_residual_ms",
                          "drift_ppm", "offset_s", "click_lag_ms", "offset_moved_ms", "marker_lag_ms"),
                 "extrinsics": ("n_clicks", "n_blobs", "n_inliers", "rms_px", "image_coverage",
-                               "centre_mm")}[self.step]
+                               "centre_mm", "centre_sd_mm")}[self.step]
         return who + ": " + ", ".join(f"{k} {_fmt(f[k])}" for k in keys if k in f)
 
 
@@ -270,6 +271,33 @@ def click_points(mi: MocapImport, clicks, video_to_mocap):
     return frames, px, X, cols
 
 
+def centre_sd_mm(cam, X, sigma_px: float) -> float:
+    """1-sigma uncertainty of a camera's centre (mm, root of the covariance trace) from PnP on ``X`` (N, 3)
+    with ``sigma_px`` image noise, by linearising the projections in (rvec, tvec)."""
+    from ..camera import Camera
+
+    p0 = np.concatenate([np.ravel(cam.rvec), np.ravel(cam.tvec)])
+    steps = np.array([1e-6] * 3 + [1e-3] * 3)
+
+    def at(p):
+        return Camera(cam.K, cam.dist, p[:3], p[3:], cam.size, cam.name)
+
+    base = at(p0)
+    J = np.empty((2 * len(X), 6))
+    Jc = np.empty((3, 6))
+    for i in range(6):
+        q = p0.copy()
+        q[i] += steps[i]
+        moved = at(q)
+        J[:, i] = ((moved.project(X) - base.project(X)) / steps[i]).ravel()
+        Jc[:, i] = (moved.center - base.center) / steps[i]
+    try:
+        cov = np.linalg.inv(J.T @ J) * sigma_px ** 2
+    except np.linalg.LinAlgError:
+        return float("inf")
+    return float(np.sqrt(np.trace(Jc @ cov @ Jc.T)))
+
+
 def extrinsics_step(cam, mi: MocapImport, clicks, video_to_mocap, limits: Limits):
     """Pose of one camera from its clicks on mo-cap markers; returns (Camera, (px, X), report)."""
     from ..calib import extrinsics
@@ -283,12 +311,22 @@ def extrinsics_step(cam, mi: MocapImport, clicks, video_to_mocap, limits: Limits
                                f"synchronised (need {limits.min_clicks})")
     a = mi.assignment
     volume = mi.mocap.points[:, a.index[a.index >= 0]].reshape(-1, 3)
-    res = extrinsics.solve_extrinsics(X[ok], px[ok], cam.K, cam.dist, cam.size, limits.click_ransac_px, volume)
+    try:
+        res = extrinsics.solve_extrinsics(X[ok], px[ok], cam.K, cam.dist, cam.size, limits.click_ransac_px, volume)
+    except EmptyResultError:
+        raise
+    except Pop3dError as exc:
+        raise EmptyResultError(f"extrinsics {cam.name}: {exc}") from None
     out = res.camera(cam)
     rep = StepReport("extrinsics", cam.name, {
         "n_clicks": len(clicks), "n_inliers": int(res.inliers.sum()), "rms_px": float(res.rms_px),
         "image_coverage": float(res.image_coverage), "volume_coverage": float(res.volume_coverage),
         "centre_mm": [round(float(v), 2) for v in res.center]})
+    sd = centre_sd_mm(out, X[ok][res.inliers], max(float(res.rms_px), 0.5))
+    rep.figures["centre_sd_mm"] = sd
+    if sd > limits.centre_sd_warn_mm:
+        rep.warnings.append(f"the pose is poorly determined by these clicks: camera centre +-{sd:.0f} mm (1 sigma); "
+                            "click markers over more of the image, nearer and farther from the camera")
     if res.inliers.sum() < limits.min_clicks or res.rms_px > limits.click_rms_px:
         raise EmptyResultError(f"extrinsics {cam.name}: {int(res.inliers.sum())} clicks fit, RMS {res.rms_px:.1f} px "
                                f"(need {limits.min_clicks} within {limits.click_rms_px} px): wrong clicks or sync?")
