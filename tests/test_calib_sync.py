@@ -321,3 +321,20 @@ def test_cli_sync_check_resolves_missed_first_flash(tmp_path):
     s = json.loads(r.stdout)
     assert not s["ambiguous"] and s["shift"] == 1 and s["check"]["median_px"] < 3
     assert abs(s["check"]["best_lag_ms"]) <= 10
+
+
+def test_bird_in_the_box_with_the_mocap_period():
+    """Spurious video flashes from a bird (and a missed one) break the video's own median period,
+    not the mo-cap's: on the mo-cap period the trains still match, and the drift is held to the bound."""
+    fps, rate = 30000 / 1001, 100.0
+    t = 1.3 + 5.0 * np.arange(4)                                   # LED onsets, s on the mo-cap clock
+    m_on = np.floor(t * rate) + 0.5 + 1000
+    video = (t - 0.9) * fps
+    v_on = np.sort(np.concatenate([np.floor(video[[0, 1, 3]]) + 0.5,           # flash 3 hidden by the bird
+                                   np.floor(video[0]) + [20.5, 41.5, 62.5]]))  # the bird walking through
+    with pytest.raises(Pop3dError):
+        ledsync.synchronise(v_on, m_on, fps, rate, max_drift_ppm=200)
+    res = ledsync.synchronise(v_on, m_on, fps, rate, max_drift_ppm=200, period_from_mocap=True)
+    assert res.shift == 0 and len(res.spurious_video) == 3 and abs(res.drift_ppm) <= 200
+    true_a = 1000 + 0.9 * rate                                      # mo-cap frame at video frame 0
+    assert abs(res.a - true_a) < 0.5 * rate / fps + 0.5                # within the frame quantisation
