@@ -31,12 +31,13 @@ import numpy as np
 from pop3d.errors import Pop3dError
 from pop3d.sync import SyncMap
 
+from .ledfind import LedBox, find_led_box
 from .synccheck import best_lag, interpolate_points, reprojection_scorer
 
 __all__ = [
     "video_flash_signal", "detect_video_flashes", "mocap_marker_count", "detect_mocap_flashes",
     "SyncResult", "synchronise", "grid_index", "leading_flash", "reprojection_scorer", "best_lag",
-    "interpolate_points", "write_sync_array",
+    "interpolate_points", "write_sync_array", "find_led_box", "LedBox",
 ]
 
 
@@ -310,7 +311,8 @@ def _polygon_centroid(pts):
 
 def synchronise(video_onsets, mocap_onsets, fps: float, rate: float, scorer=None,
                 max_drift_ppm: float = 1000.0, rel_tol: float = 1.5, shift: int | None = None,
-                video_leading: float | None = None, mocap_leading: float | None = None) -> SyncResult:
+                video_leading: float | None = None, mocap_leading: float | None = None,
+                period_from_mocap: bool = False) -> SyncResult:
     """Match two flash trains and fit ``mocap = a + b video``.
 
     Parameters
@@ -332,16 +334,26 @@ def synchronise(video_onsets, mocap_onsets, fps: float, rate: float, scorer=None
         Approximate onset of a flash already lit in the first frame (see
         :func:`leading_flash`): its onset is unknown, so it counts when the
         trains are matched but not in the fit.
+    period_from_mocap : bool
+        Put the video flashes on the mo-cap's flash period (converted with the
+        nominal rates) instead of their own median interval: the sync object's
+        marker count is reliable, while a bird in the LED box adds or hides
+        video flashes. The fitted drift is then also held within
+        ``max_drift_ppm``: when the matched flashes span too short a time to
+        measure it that well, the drift is set to 0 (nominal rates) and only the
+        offset is fitted (a warning says so).
 
     Returns
     -------
     SyncResult
     """
     v_on, m_on, cen_v, cen_m = _with_leading(video_onsets, video_leading, mocap_onsets, mocap_leading)
-    iv, pv, _ = grid_index(v_on)
     im, pm, _ = grid_index(m_on)
+    iv, pv, _ = grid_index(v_on, pm / rate * fps if period_from_mocap else None)
     ratio = pm / pv
-    if abs(ratio * fps / rate - 1) * 1e6 > max_drift_ppm:
+    span = max(float(np.ptp(v_on[iv >= 0])), 1.0)
+    quantisation_ppm = 1.5e6 / span if period_from_mocap else 0.0  # whole-frame onsets move the period
+    if abs(ratio * fps / rate - 1) * 1e6 > max_drift_ppm + quantisation_ppm:
         raise Pop3dError(f"flash period is {pv / fps:.3f} s in the video but {pm / rate:.3f} s in the "
                          f"mo-cap: wrong --fps/rate or not the same LED")
     gv, gm, cv, cm = v_on[iv >= 0], m_on[im >= 0], cen_v[iv >= 0], cen_m[im >= 0]
@@ -363,7 +375,25 @@ def synchronise(video_onsets, mocap_onsets, fps: float, rate: float, scorer=None
             raise Pop3dError(f"shift {shift} leaves fewer than 3 matched flashes")
     if not cands:
         raise Pop3dError(f"the flash trains do not overlap (video {len(gv)}, mo-cap {len(gm)} flashes)")
+    if period_from_mocap:
+        cands = [_bound_drift(c, gv, gm, fps, rate, max_drift_ppm) for c in cands]
     return _choose(cands, gv, gm, nv, nm, fps, rate, scorer, rel_tol, v_on[iv < 0], m_on[im < 0])
+
+
+def _bound_drift(c, gv, gm, fps, rate, max_drift_ppm):
+    """Hold a candidate's drift within the bound: refit the offset alone at the nominal rate
+    when the fitted drift is beyond it or the flashes span too short a time to measure it
+    to the bound (timing +-1 video frame over the span)."""
+    v, m = gv[c["jv"]], gm[c["jm"]]
+    span_s = np.ptp(v) / fps if v.size else 0.0
+    drift = (c["b"] * fps / rate - 1.0) * 1e6
+    resolvable = span_s > 0 and (1.0 / fps) / span_s * 1e6 < max_drift_ppm
+    if resolvable and abs(drift) <= max_drift_ppm:
+        return c
+    b = rate / fps
+    lo, hi = np.max(m - 0.5 - b * (v + 0.5)), np.min(m + 0.5 - b * (v - 0.5))  # every flash within its frames
+    a = 0.5 * (lo + hi) if lo <= hi else float(np.median(m - b * v))
+    return {**c, "a": float(a), "b": float(b), "drift_fixed": True}
 
 
 def _with_leading(v_on, v_lead, m_on, m_lead):
@@ -412,6 +442,11 @@ def _choose(cands, gv, gm, nv, nm, fps, rate, scorer, rel_tol, spur_v, spur_m) -
                         f"({', '.join(str(c['shift']) for c in rivals)}); chose {rivals[0]['shift']}. "
                         "Check with projected markers (--check-camera, --check-points) or force one with --shift")
     c = rivals[0]
+    if c.get("drift_fixed"):
+        warnings.append(f"the matched flashes span {np.ptp(gv[c['jv']]) / fps:.1f} s: too short to measure the "
+                        "clock drift within the bound, so the nominal rates are used (drift 0) and only the "
+                        "offset is fitted")
+        return _result(c, gv, gm, nv, fps, rate, cands, ambiguous, warnings, spur_v, spur_m)
     a, b, e = _feasible_centre(gv[c["jv"]], gm[c["jm"]], c["a"], c["b"])
     if e < 0.75:  # errors bounded by the frame quantisation: the minimax fit is sharper
         c = {**c, "a": a, "b": b}

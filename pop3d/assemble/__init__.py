@@ -1,0 +1,254 @@
+"""``pop3d assemble``: build a sequence in the published layout from a recording's raw materials.
+
+Steps (each reports its figures and refuses, with the reason, a result that
+is not good enough: :class:`~pop3d.errors.EmptyResultError`, exit 4):
+
+1. intrinsics per camera from its ChArUco board views;
+2. mo-cap import: markers assigned to birds, templates, gaps, the sync object;
+3. sync per camera from the LED flashes (the LED found in the image with
+   ``led_box="auto"``), drift held within what clocks can do;
+4. extrinsics per camera from the clicks on mo-cap markers (3D through the
+   sync), then a check that the clicked markers reproject best at the sync's
+   time offset (the lag that minimises their reprojection error must agree
+   with the flashes), and the offset moved to that lag within the window the
+   flashes allow (each matched flash inside its video and mo-cap frame), the
+   pose solved again;
+5. every file written together (:func:`pop3d.atomic.commit_set`): the metadata
+   row, ``CalibrationInfo/`` pickles and SyncArrays, ``Videos/``,
+   ``POP3DAP_Data/Data/Raw3DTrackingData.csv`` (sync object included),
+   ``<bird>.mp`` templates, ``species.toml`` and the sidecar.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import EmptyResultError, Pop3dError
+from .inputs import RawTrial, find_raw_trial, read_clicks
+from .steps import Limits, StepReport, extrinsics_step, intrinsics_step, mocap_step, sync_step
+
+__all__ = ["assemble", "AssembleResult", "Limits", "StepReport", "find_raw_trial"]
+
+
+@dataclass
+class AssembleResult:
+    """What :func:`assemble` built: the sequence folder, cameras, syncs and the per-step reports."""
+
+    seq_dir: Path
+    cameras: list
+    syncs: list
+    reports: list = field(default_factory=list)
+    written: list = field(default_factory=list)
+
+    def summary(self) -> dict:
+        """JSON-ready."""
+        return {"sequence": str(self.seq_dir), "cameras": [c.name for c in self.cameras],
+                "steps": [r.as_dict() for r in self.reports], "written": [str(p) for p in self.written]}
+
+
+def _trial(raw: RawTrial, trial: str | None, n_birds: int) -> str:
+    from ..io.layout import TRIAL_RE
+
+    name = trial or raw.root.name
+    m = TRIAL_RE.match(name)
+    if not m:
+        raise Pop3dError(f"{raw.root}: the trial name {name!r} is not SequenceS_nNN_DDMMYYYY; pass --trial")
+    if int(m["n"]) != n_birds:
+        raise Pop3dError(f"trial {name!r} says {int(m['n'])} birds but the mo-cap has {n_birds}")
+    return name
+
+
+def click_lag_ms(cam, mi, clicks, sync_res, lags_ms=np.arange(-100.0, 100.5, 2.0)):
+    """Lag (ms, + = mo-cap later) at which the clicked markers reproject best.
+
+    Returns (lag ms, median error at that lag px, median error at lag 0 px).
+    """
+    from .steps import click_points
+
+    rate = mi.mocap.rate
+    errs = []
+    for lag in lags_ms:
+        def v2m(f, lag=lag):
+            return sync_res.a + sync_res.b * np.asarray(f, float) + lag * rate / 1e3
+        _, px, X, _ = click_points(mi, clicks, v2m)
+        e = np.linalg.norm(cam.project(X) - px, axis=1)
+        e = e[np.isfinite(e)]
+        errs.append((np.mean(np.minimum(e, 5.0) ** 2), np.median(e)) if e.size else (np.inf, np.inf))
+    cost, med = np.array(errs).T  # mean squared error, capped at 5 px (a swapped marker counts little)
+    k = int(np.argmin(cost))
+    return float(lags_ms[k]), float(med[k]), float(med[int(np.argmin(np.abs(lags_ms)))])
+
+
+def _move_sync(res, a: float) -> None:
+    """Set the offset of a SyncResult (mo-cap frame at video frame 0) and its flash table."""
+    from ..sync import SyncMap
+
+    res.a = float(a)
+    res.sync = SyncMap(res.sync.video_frames, res.a + res.b * res.sync.video_frames.astype(np.float64))
+
+
+def refine_offset_with_clicks(cam, posed, mi, clicks, res, srep, limits: Limits):
+    """Move the time offset to where the clicked markers reproject best, inside the window the
+    flashes allow (:func:`flash_window`), re-solving the pose once; returns the posed camera."""
+    lo, hi = flash_window(res)
+    rate, a0 = mi.mocap.rate, res.a
+    if lo > hi:  # the flashes disagree with each other by more than their frames: keep their fit
+        srep.warnings.append("the flashes' frame windows do not overlap: the offset is not refined by the clicks")
+        return posed, None
+    for lags in (np.arange(-20.0, 20.25, 0.5), np.arange(-4.0, 4.05, 0.1)):
+        lag, _, _ = click_lag_ms(posed, mi, clicks, res, lags)
+        _move_sync(res, np.clip(res.a + lag * rate / 1e3, lo, hi))
+        posed, _, erep = extrinsics_step(cam, mi, clicks, res.sync.video_to_mocap, limits)
+    srep.figures.update(offset_moved_ms=(res.a - a0) / rate * 1e3,
+                        flash_window_ms=[(lo - a0) / rate * 1e3, (hi - a0) / rate * 1e3],
+                        offset_s=float(res.offset_s))
+    return posed, erep
+
+
+def flash_window(res) -> tuple[float, float]:
+    """Offsets ``a`` (mo-cap frames at video frame 0, drift as fitted) that put every matched flash
+    inside its video frame and its mo-cap frame (onsets known to +-half a frame in each)."""
+    v, m = res.pairs[:, 0], res.pairs[:, 1]
+    lo = np.max(m - 0.5 - res.b * (v + 0.5))
+    hi = np.min(m + 0.5 - res.b * (v - 0.5))
+    return float(lo), float(hi)
+
+
+def refine_with_blobs(video, cam0, posed, mi, res, srep, erep, limits: Limits):
+    """Pose and time offset of one camera from every mo-cap marker found in its video.
+
+    The time offset that minimises the markers' reprojection error must agree with
+    the flashes (:func:`flash_window`, with ``limits.lag_agree_ms`` slack); the sync
+    ``res`` is moved to it. Returns the refined camera.
+    """
+    from ..sync import SyncMap
+    from .blobs import find_marker_blobs, lag_from_blobs, pose_from_blobs
+
+    a_idx = mi.assignment.index
+    cols = np.unique(a_idx[a_idx >= 0])
+    found = find_marker_blobs(video, posed, mi.mocap, cols, res.sync.video_to_mocap)
+    erep.figures["n_blobs"] = int(found.frames.size)
+    if found.frames.size < 50:
+        erep.warnings.append(f"only {found.frames.size} markers found in the video: pose from the clicks alone")
+        return posed
+    rate, a0, b = mi.mocap.rate, res.a, res.b
+    cam, lag = posed, 0.0
+    for lags in (np.arange(-40.0, 40.5, 1.0), np.arange(-3.0, 3.01, 0.1)):
+        fit, (px, X) = pose_from_blobs(cam0, found, mi.mocap, lambda f: a0 + b * f + lag * rate / 1e3)
+        cam = fit.camera(cam0)
+        lag, _ = lag_from_blobs(cam, found, mi.mocap, a0, b, lag + lags)
+    fit, (px, X) = pose_from_blobs(cam0, found, mi.mocap, lambda f: a0 + b * f + lag * rate / 1e3)
+    cam = fit.camera(cam0)
+    lo, hi = flash_window(res)
+    a = a0 + lag * rate / 1e3
+    slack = limits.lag_agree_ms * rate / 1e3
+    srep.figures.update(marker_lag_ms=lag, flash_window_ms=[(lo - a0) / rate * 1e3, (hi - a0) / rate * 1e3])
+    if not lo - slack <= a <= hi + slack:
+        raise EmptyResultError(f"sync {cam.name}: the markers in the video reproject best {lag:+.1f} ms from the flash "
+                               f"sync, outside what the flashes allow ({(lo - a0) / rate * 1e3:+.1f} to "
+                               f"{(hi - a0) / rate * 1e3:+.1f} ms): wrong LED box, shift or mo-cap file?")
+    res.a = a
+    res.sync = SyncMap(res.sync.video_frames, a + b * res.sync.video_frames.astype(np.float64))
+    erep.figures.update(n_inliers=int(fit.inliers.sum()), rms_px=float(fit.rms_px),
+                        image_coverage=float(fit.image_coverage),
+                        centre_mm=[round(float(v), 2) for v in fit.center])
+    erep.warnings = [w for w in erep.warnings if "clicks cover" not in w]
+    if fit.image_coverage < limits.click_coverage_warn:
+        erep.warnings.append(f"the markers cover {100 * fit.image_coverage:.1f}% of the image: the pose is less "
+                             "certain far from where the birds walked")
+    return cam
+
+
+def assemble(raw_dir, out_root, species=None, spec=None, clicks=None, led_box="auto", trial=None,
+             sync_object=None, limits: Limits | None = None, progress=None, blobs: bool = False) -> AssembleResult:
+    """Build the sequence of ``raw_dir`` under the dataset root ``out_root``.
+
+    Parameters
+    ----------
+    raw_dir : path, see :mod:`pop3d.assemble.inputs`.
+    species : Species, optional (pigeon).
+    spec : pop3d.calib.charuco.BoardSpec, optional (8x11, 24 mm, 18.75 mm, DICT_4X4_1000).
+    clicks : path, optional (default ``raw_dir/marker_clicks.csv``).
+    led_box : ``"auto"`` or (x, y, w, h) px, the same box for every camera.
+    progress : callable(str), optional, told each step as it starts.
+    blobs : bool
+        Also refine each camera's pose and time offset on every mo-cap marker found
+        in its video (:mod:`pop3d.assemble.blobs`; off by default: at 1280x720 the
+        markers of a body lie 1-6 px apart and few are found reliably).
+
+    Raises
+    ------
+    EmptyResultError
+        A step's result is not good enough (nothing is written).
+    """
+    from ..calib.charuco import BoardSpec
+    from ..species import default_species
+
+    say = progress or (lambda text: None)
+    limits = limits or Limits()
+    species = species or default_species()
+    spec = spec or BoardSpec()
+    raw = find_raw_trial(raw_dir, clicks)
+    if raw.clicks is None:
+        raise Pop3dError(f"{raw.root}: no marker_clicks.csv (camera,frame,subject,marker,x,y); pass --clicks")
+    per_cam_clicks = read_clicks(raw.clicks)
+    reports: list[StepReport] = []
+    cams = []
+    for name in raw.cameras:
+        say(f"intrinsics {name}")
+        cam, rep = intrinsics_step(raw.boards[name], name, spec, limits)
+        cams.append(cam)
+        reports.append(rep)
+    say("mo-cap")
+    mi, rep = mocap_step(raw.mocap, species, limits, sync_object)
+    reports.append(rep)
+    name = _trial(raw, trial, len(mi.assignment.birds))
+    syncs, signals, posed = [], [], []
+    for cam in cams:
+        say(f"sync {cam.name}")
+        res, signal, srep = sync_step(raw.videos[cam.name], cam.name, mi, led_box, limits)
+        reports.append(srep)
+        clicks_c = per_cam_clicks.get(cam.name, [])
+        say(f"extrinsics {cam.name}")
+        posed_cam, _, erep = extrinsics_step(cam, mi, clicks_c, res.sync.video_to_mocap, limits)
+        lag, err, err0 = click_lag_ms(posed_cam, mi, clicks_c, res)
+        srep.figures.update(click_lag_ms=lag, click_error_at_lag_px=err, click_error_px=err0)
+        # the clicks are too few and noisy to time the sync to a few ms, but a wrong LED, shift or file
+        # makes them fit clearly better elsewhere
+        if abs(lag) > limits.lag_agree_ms and err0 > 1.5 * err + 0.5:
+            raise EmptyResultError(f"sync {cam.name}: the clicked markers reproject clearly better {lag:+.0f} ms away "
+                                   f"from the flash sync ({err:.1f} px there, {err0:.1f} px at the flash sync): "
+                                   "wrong LED box, whole-period shift or mo-cap file?")
+        moved, new_rep = refine_offset_with_clicks(cam, posed_cam, mi, clicks_c, res, srep, limits)
+        if new_rep is not None:
+            posed_cam, erep = moved, new_rep
+        if blobs:
+            say(f"markers in the video {cam.name}")
+            posed_cam = refine_with_blobs(raw.videos[cam.name], cam, posed_cam, mi, res, srep, erep, limits)
+        reports.append(erep)
+        syncs.append(res)
+        signals.append(signal)
+        posed.append(posed_cam)
+    from .writeout import write_assembled
+
+    say("writing")
+    seq_dir, written = write_assembled(out_root, name, raw, species, mi, posed, syncs, signals, reports)
+    return AssembleResult(seq_dir, posed, syncs, reports, written)
+
+
+def parse_led_box(text: str):
+    """``auto`` or ``x,y,w,h`` (px) -> ``"auto"`` or a 4-tuple of int."""
+    if text.strip().lower() == "auto":
+        return "auto"
+    parts = re.split(r"\s*,\s*", text.strip())
+    try:
+        box = tuple(int(v) for v in parts)
+    except ValueError:
+        box = ()
+    if len(box) != 4 or box[2] <= 0 or box[3] <= 0 or min(box[:2]) < 0:
+        raise Pop3dError(f"--led-box must be auto or x,y,w,h in px (w, h > 0), got {text!r}")
+    return box
