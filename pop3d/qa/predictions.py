@@ -1,5 +1,11 @@
 """Read 2D detector predictions (DeepLabCut, SLEAP, 3D-POP layout) and map them to a sequence.
 
+Formats: DeepLabCut CSV (single/multi-animal, row labels in one or three
+columns) and H5 (pandas table or fixed format, read with h5py only), SLEAP
+analysis H5 (any ``dims`` order) and ``.slp`` (sleap-io, optional), and the
+3D-POP ``Keypoint2D`` CSV layout. HDF5 files are parsed in a child process
+(:mod:`pop3d.guard`) so a corrupt file cannot crash pop3d; nothing is unpickled.
+
 Every reader returns a :class:`RawPredictions` (the file's own individuals and
 body parts); :func:`map_predictions` maps those onto the sequence's birds and
 keypoints (by name, by a mapping file, or by order for a single animal) and
@@ -21,7 +27,7 @@ import pandas as pd
 from pop3d.errors import FormatError, Pop3dError
 
 __all__ = ["RawPredictions", "Predictions", "read_prediction_file", "read_dlc_csv", "read_dlc_h5",
-           "read_sleap_h5", "read_keypoint2d_csv", "read_mapping", "map_predictions",
+           "read_sleap_h5", "read_sleap_slp", "read_keypoint2d_csv", "read_mapping", "map_predictions",
            "find_camera_files", "load_predictions"]
 
 _CAM = re.compile(r"cam(\d+)", re.IGNORECASE)
@@ -77,41 +83,58 @@ class Predictions:
     problems: list = field(default_factory=list)
 
 
-def _frame_numbers(index, path) -> np.ndarray:
-    """Video frame numbers from a DLC index (ints, or image names ending in digits)."""
-    if isinstance(index, pd.MultiIndex):
-        index = index.get_level_values(-1)
-    values = list(index)
-    try:
-        return np.asarray(values, dtype=np.int64)
-    except (TypeError, ValueError):
-        pass
-    out = []
-    for v in values:
-        m = re.search(r"(\d+)\D*$", str(v))
-        if m is None:
+_HEADER_NAMES = ("scorer", "individuals", "bodyparts", "coords")
+_FIRST_DIGITS = re.compile(r"\D*(\d+)")
+
+
+def _frame_numbers(index: list, path) -> np.ndarray:
+    """Video frame numbers from DLC row labels.
+
+    The last index level is an int or an image name (``img0012.png``, or
+    ``labeled-data/<video>/img0012.png`` in one or three columns): the first
+    run of digits in the file name is the 0-based video frame.
+    """
+    out = np.empty(len(index), dtype=np.int64)
+    for i, row in enumerate(index):
+        v = row[-1] if isinstance(row, tuple) else row
+        if isinstance(v, (int, np.integer)):
+            out[i] = int(v)
+            continue
+        m = _FIRST_DIGITS.match(str(v).replace("\\", "/").rsplit("/", 1)[-1])
+        if m is None or len(m.group(1)) > 12:
             raise FormatError(path, f"cannot read a frame number from row label {v!r}")
-        out.append(int(m.group(1)))
-    return np.asarray(out, dtype=np.int64)
+        out[i] = int(m.group(1))
+    return out
 
 
-def _from_dlc_frame(df: pd.DataFrame, path) -> RawPredictions:
-    """DLC table (MultiIndex columns [scorer,] [individuals,] bodyparts, coords)."""
-    cols = df.columns
-    names = [n.lower() if n else "" for n in cols.names]
-    if "coords" in names:
-        coords = cols.get_level_values(names.index("coords"))
-    else:
-        coords = cols.get_level_values(-1)
-    parts = cols.get_level_values(names.index("bodyparts") if "bodyparts" in names else -2)
-    if "individuals" in names:
-        inds = cols.get_level_values(names.index("individuals"))
-    else:
-        inds = pd.Index([""] * len(cols))
-    individuals = list(dict.fromkeys(inds))
-    bodyparts = list(dict.fromkeys(parts))
-    frames = _frame_numbers(df.index, path)
-    values = df.to_numpy(dtype=np.float64, na_value=np.nan)
+def _from_dlc_table(columns: list, level_names: list, index: list, values: np.ndarray,
+                    path) -> RawPredictions:
+    """DLC columns ([scorer,] [individuals,] bodyparts, coords) -> RawPredictions.
+
+    Parameters
+    ----------
+    columns : list of M tuples of str, one entry per column level
+    level_names : list of str, names of the column levels ("" if unnamed)
+    index : list of N row labels (tuples)
+    values : (N, M) float64, NaN = missing
+    """
+    path = Path(path)
+    if not columns or len({len(c) for c in columns}) != 1 or len(columns[0]) < 2:
+        raise FormatError(path, "not a DeepLabCut table (columns are not scorer/bodyparts/coords)")
+    n_lev = len(columns[0])
+    names = [str(n).lower() for n in level_names] if len(level_names) == n_lev else [""] * n_lev
+    if not {"bodyparts", "coords"} <= set(names):  # unnamed levels: DLC's own order
+        names = list(_HEADER_NAMES[-n_lev:]) if n_lev <= 4 else names
+    if not {"bodyparts", "coords"} <= set(names):
+        raise FormatError(path, f"column levels {level_names} have no 'bodyparts'/'coords'")
+    coords = [c[names.index("coords")] for c in columns]
+    parts = [c[names.index("bodyparts")] for c in columns]
+    inds = [c[names.index("individuals")] for c in columns] if "individuals" in names \
+        else [""] * len(columns)
+    individuals, bodyparts = list(dict.fromkeys(inds)), list(dict.fromkeys(parts))
+    frames = _frame_numbers(index, path)
+    if values.shape != (len(frames), len(columns)):
+        raise FormatError(path, f"{values.shape} values for {len(frames)} rows x {len(columns)} columns")
     xy = np.full((len(frames), len(individuals), len(bodyparts), 2), np.nan)
     lik = np.full(xy.shape[:3], np.nan)
     i_of = {n: i for i, n in enumerate(individuals)}
@@ -126,11 +149,29 @@ def _from_dlc_frame(df: pd.DataFrame, path) -> RawPredictions:
         elif coord in ("likelihood", "score", "confidence"):
             lik[:, i, j] = values[:, c]
             has_lik = True
-    return RawPredictions(frames, individuals, bodyparts, xy, lik, Path(path), has_lik)
+    return RawPredictions(frames, individuals, bodyparts, xy, lik, path, has_lik)
+
+
+def _csv_rows(path) -> list:
+    """All rows of a CSV (UTF-8, BOM allowed); FormatError on bad text or fields."""
+    import csv
+
+    try:
+        with open(path, encoding="utf-8-sig", newline="") as fh:
+            return list(csv.reader(fh))
+    except UnicodeDecodeError as exc:
+        raise FormatError(path, f"not UTF-8 text (byte {exc.start})") from None
+    except csv.Error as exc:
+        raise FormatError(path, f"not a readable CSV ({exc})") from None
 
 
 def read_dlc_csv(path) -> RawPredictions:
-    """Read a DeepLabCut CSV (single-animal: 3 header rows; multi-animal: 4).
+    """Read a DeepLabCut CSV.
+
+    Header rows ``scorer``, optional ``individuals``, ``bodyparts``, ``coords``;
+    row labels in one column (``img0012.png``, a frame number, or the path
+    ``labeled-data/<video>/img0012.png``) or in three (DeepLabCut's
+    ``CollectedData`` layout: ``labeled-data``, video, image). Empty cells are NaN.
 
     Parameters
     ----------
@@ -141,75 +182,130 @@ def read_dlc_csv(path) -> RawPredictions:
     RawPredictions
     """
     path = Path(path)
-    with open(path, encoding="utf-8") as fh:
-        heads = [fh.readline().split(",")[0].strip().lower() for _ in range(4)]
-    if heads[0] != "scorer":
+    rows = _csv_rows(path)
+    if not rows or not rows[0] or rows[0][0].strip().lower() != "scorer":
         raise FormatError(path, "not a DeepLabCut CSV: the first cell is not 'scorer'", line=1)
-    n_head = 4 if heads[1] == "individuals" else 3
+    n_head = 0
+    while n_head < min(len(rows), 4) and rows[n_head] and \
+            rows[n_head][0].strip().lower() in _HEADER_NAMES[n_head:]:
+        n_head += 1
+    head = rows[:n_head]
+    level_names = [r[0].strip().lower() for r in head]
+    if level_names[-1] != "coords" or "bodyparts" not in level_names:
+        raise FormatError(path, "the header rows must be scorer, [individuals,] bodyparts, coords",
+                          line=n_head)
+    first = head[0]
+    n_idx = 1
+    while n_idx < len(first) and not first[n_idx].strip():
+        n_idx += 1
+    width = len(first)
+    if n_idx >= width or any(len(r) != width for r in head):
+        raise FormatError(path, "the header rows have different lengths or no data column", line=1)
+    columns = [tuple(r[c].strip() for r in head) for c in range(n_idx, width)]
+    body = rows[n_head:]
+    while body and not any(cell.strip() for cell in body[-1]):
+        body.pop()  # trailing blank lines
+    for i, r in enumerate(body):
+        if len(r) != width:
+            raise FormatError(path, f"{len(r)} fields, the header has {width}", line=n_head + i + 1)
+    index = [tuple(r[:n_idx]) for r in body]
+    values = _csv_numbers(path, [r[n_idx:] for r in body], n_head, n_idx)
+    return _from_dlc_table(columns, level_names, index, values.reshape(len(body), len(columns)), path)
+
+
+def _csv_numbers(path, cells: list, n_head: int, n_idx: int) -> np.ndarray:
+    """(N, M) float64 from text cells ('' = NaN); FormatError names the first bad cell."""
+    arr = np.array(cells, dtype=str) if cells else np.zeros((0, 0), dtype=str)
+    arr = np.char.strip(arr)
+    arr[arr == ""] = "nan"
     try:
-        df = pd.read_csv(path, header=list(range(n_head)), index_col=0)
-    except (ValueError, pd.errors.ParserError) as exc:
-        raise FormatError(path, f"cannot parse the DeepLabCut header: {exc}") from None
-    names = ["scorer", "individuals", "bodyparts", "coords"] if n_head == 4 else \
-        ["scorer", "bodyparts", "coords"]
-    df.columns = df.columns.set_names(names)
-    return _from_dlc_frame(df, path)
+        return arr.astype(np.float64)
+    except ValueError:
+        for i, row in enumerate(cells):
+            for j, v in enumerate(row):
+                try:
+                    float(v.strip() or "nan")
+                except ValueError:
+                    raise FormatError(path, f"{v[:40]!r} is not a number", line=n_head + i + 1,
+                                      column=n_idx + j + 1) from None
+        raise
 
 
 def read_dlc_h5(path) -> RawPredictions:
-    """Read a DeepLabCut H5 (pandas HDF, key ``df_with_missing`` or the only key)."""
-    path = Path(path)
-    try:
-        with pd.HDFStore(path, mode="r") as store:
-            keys = store.keys()
-            key = "/df_with_missing" if "/df_with_missing" in keys else (keys[0] if keys else None)
-            if key is None:
-                raise FormatError(path, "the HDF file holds no table")
-            df = store[key]
-    except (OSError, KeyError, TypeError) as exc:
-        raise FormatError(path, f"cannot read the DeepLabCut H5 file: {exc}") from None
-    if not isinstance(df.columns, pd.MultiIndex):
-        raise FormatError(path, "not a DeepLabCut table (columns are not scorer/bodyparts/coords)")
-    return _from_dlc_frame(df, path)
+    """Read a DeepLabCut H5 (pandas table or fixed format, key ``df_with_missing`` or the only one).
 
+    Read with h5py in a child process (:mod:`pop3d.io.h5tables`, :func:`pop3d.guard.guarded`):
+    never pandas or PyTables, which unpickle data from the file.
+    """
+    from pop3d.guard import guarded
+    from pop3d.io.h5tables import check_hdf5, read_pandas_table
 
-def _decode(names) -> list:
-    return [n.decode() if isinstance(n, bytes) else str(n) for n in names]
+    path = check_hdf5(path)
+    t = guarded(read_pandas_table, path, what="HDF5 file")
+    return _from_dlc_table(t["columns"], t["level_names"], t["index"], t["values"], path)
 
 
 def read_sleap_h5(path) -> RawPredictions:
     """Read a SLEAP analysis H5 (``tracks``, ``point_scores``, ``node_names``, ``track_names``).
 
-    ``tracks`` is stored as (tracks, 2, nodes, frames) by SLEAP's default
-    (MATLAB-compatible) export, or (frames, nodes, 2, tracks); both are accepted.
+    Any axis order: the ``dims`` attribute of sleap-io's files (presets
+    "matlab" and "standard"), else SLEAP's own layouts (``transpose`` true:
+    (tracks, 2, nodes, frames); false: (frames, nodes, 2, tracks)).
+    Read with h5py in a child process.
     """
-    import h5py
+    from pop3d.guard import guarded
+    from pop3d.io.h5tables import check_hdf5, read_sleap_analysis
 
-    path = Path(path)
-    with h5py.File(path, "r") as f:
-        if "tracks" not in f or "node_names" not in f:
-            raise FormatError(path, "not a SLEAP analysis file (no 'tracks'/'node_names')")
-        tracks = f["tracks"][()].astype(np.float64)
-        nodes = _decode(f["node_names"][()])
-        names = _decode(f["track_names"][()]) if "track_names" in f else []
-        scores = f["point_scores"][()].astype(np.float64) if "point_scores" in f else None
-    J = len(nodes)
-    if tracks.ndim != 4:
-        raise FormatError(path, f"'tracks' has shape {tracks.shape}, expected 4 dimensions")
-    if tracks.shape[1] == 2 and tracks.shape[2] == J:
-        xy = tracks.transpose(3, 0, 2, 1)                  # (F, I, J, 2)
-        lik = scores.transpose(2, 0, 1) if scores is not None else None
-    elif tracks.shape[2] == 2 and tracks.shape[1] == J:
-        xy = tracks.transpose(0, 3, 1, 2)
-        lik = scores.transpose(0, 2, 1) if scores is not None else None
-    else:
-        raise FormatError(path, f"'tracks' shape {tracks.shape} does not fit {J} nodes")
+    path = check_hdf5(path)
+    d = guarded(read_sleap_analysis, path, what="HDF5 file")
+    xy = d["tracks"].transpose(3, 0, 2, 1)                    # (F, I, J, 2)
+    scores = d["scores"]
+    lik = scores.transpose(2, 0, 1) if scores is not None else np.where(np.isfinite(xy[..., 0]), 1.0, np.nan)
     n_ind = xy.shape[1]
-    names = names if len(names) == n_ind else [f"track_{i}" for i in range(n_ind)]
-    if lik is None:
-        lik = np.where(np.isfinite(xy[..., 0]), 1.0, np.nan)
+    names = d["names"] if len(d["names"]) == n_ind else [f"track_{i}" for i in range(n_ind)]
     frames = np.arange(xy.shape[0], dtype=np.int64)
-    return RawPredictions(frames, names, nodes, xy, lik, path, scores is not None)
+    return RawPredictions(frames, names, d["nodes"], xy, lik, path, scores is not None)
+
+
+def _slp_arrays(path) -> dict:
+    """(child process) A SLEAP ``.slp`` through sleap-io, as plain arrays."""
+    import sleap_io as sio
+
+    labels = sio.load_slp(str(path))
+    if not labels.videos or not labels.skeletons:
+        raise FormatError(path, "the SLEAP file has no video or no skeleton")
+    if len(labels.videos) > 1:
+        raise FormatError(path, f"the SLEAP file has {len(labels.videos)} videos; pop3d reads one "
+                                "camera per file")
+    arr = np.asarray(labels.numpy(untracked=not labels.tracks, return_confidence=True),
+                     dtype=np.float64)                        # (F, I, J, 3)
+    names = [t.name for t in labels.tracks] if labels.tracks else [""] * arr.shape[1]
+    return {"xy": arr[..., :2], "scores": arr[..., 2], "names": [str(n) for n in names],
+            "nodes": [str(n) for n in labels.skeletons[0].node_names]}
+
+
+def read_sleap_slp(path) -> RawPredictions:
+    """Read a SLEAP ``.slp`` labels/predictions file with sleap-io (``pip install pop3d[sleap]``).
+
+    One video per file; tracked instances by track name (untracked: one
+    individual per instance slot, named ""). Parsed in a child process.
+    """
+    from pop3d.guard import guarded
+    from pop3d.io.h5tables import check_hdf5
+
+    try:
+        import sleap_io  # noqa: F401
+    except ImportError:
+        raise Pop3dError(f"{path}: reading SLEAP .slp files needs sleap-io: "
+                         "pip install pop3d[sleap]") from None
+    path = check_hdf5(path)
+    d = guarded(_slp_arrays, path, what="SLEAP file")
+    xy, scores = d["xy"], d["scores"]
+    names = d["names"] if len(d["names"]) > 1 or d["names"] != [""] else [""]
+    if names.count("") > 1:
+        names = [f"instance_{i}" for i in range(len(names))]
+    frames = np.arange(xy.shape[0], dtype=np.int64)
+    return RawPredictions(frames, names, d["nodes"], xy, scores, path, True)
 
 
 def read_keypoint2d_csv(path, birds, point_names) -> RawPredictions:
@@ -224,11 +320,19 @@ def read_keypoint2d_csv(path, birds, point_names) -> RawPredictions:
         Point names (keypoints, optionally markers) the columns may use.
     """
     path = Path(path)
-    df = pd.read_csv(path)
+    try:
+        df = pd.read_csv(path, encoding="utf-8-sig")
+    except (ValueError, UnicodeDecodeError, pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
+        raise FormatError(path, f"not a readable CSV ({type(exc).__name__}: "
+                                f"{str(exc).splitlines()[0] if str(exc) else ''})") from None
     df = df.loc[:, [c for c in df.columns if c and not str(c).startswith("Unnamed")]]
     if "frame" not in df.columns:
         raise FormatError(path, "no 'frame' column", column="frame")
-    frames = df["frame"].to_numpy(dtype=np.int64)
+    try:
+        frames = df["frame"].to_numpy(dtype=np.int64)
+        df = df.drop(columns="frame").apply(pd.to_numeric, errors="raise")
+    except (ValueError, TypeError) as exc:
+        raise FormatError(path, f"a cell is not a number ({exc})") from None
     birds, parts = list(birds), list(point_names)
     xy = np.full((len(frames), len(birds), len(parts), 2), np.nan)
     lik = np.full(xy.shape[:3], np.nan)
@@ -254,19 +358,28 @@ def read_prediction_file(path, birds=(), point_names=()) -> RawPredictions:
     if not path.is_file():
         raise Pop3dError(f"{path}: prediction file not found")
     suffix = path.suffix.lower()
+    if suffix == ".slp":
+        return read_sleap_slp(path)
     if suffix in (".h5", ".hdf5", ".hdf"):
-        import h5py
-
-        with h5py.File(path, "r") as f:
-            sleap = "tracks" in f
-        return read_sleap_h5(path) if sleap else read_dlc_h5(path)
+        return read_sleap_h5(path) if _is_sleap_analysis(path) else read_dlc_h5(path)
     if suffix == ".csv":
-        with open(path, encoding="utf-8") as fh:
-            first = fh.readline().split(",")[0].strip().lower()
+        try:
+            with open(path, encoding="utf-8-sig") as fh:
+                first = fh.readline(4096).split(",")[0].strip().lower()
+        except UnicodeDecodeError:
+            raise FormatError(path, "not UTF-8 text", line=1) from None
         if first == "scorer":
             return read_dlc_csv(path)
         return read_keypoint2d_csv(path, birds, point_names)
-    raise FormatError(path, f"unknown prediction file type {suffix!r} (want .csv, .h5)")
+    raise FormatError(path, f"unknown prediction file type {suffix!r} (want .csv, .h5, .slp)")
+
+
+def _is_sleap_analysis(path) -> bool:
+    """Whether an HDF5 file has SLEAP's ``tracks`` dataset (checked in a child process)."""
+    from pop3d.guard import guarded
+    from pop3d.io.h5tables import check_hdf5, has_dataset
+
+    return guarded(has_dataset, check_hdf5(path), "tracks", what="HDF5 file")
 
 
 def read_mapping(path) -> dict:
@@ -321,6 +434,17 @@ def _map_individuals(raw: RawPredictions, birds, explicit: dict, problems: list)
     return _match(inds, birds, explicit, "individual", problems, raw.path)
 
 
+def _check_mapping_targets(mapping: dict, birds, keypoints) -> None:
+    """A mapping may only name birds and keypoints the sequence has (Pop3dError otherwise)."""
+    for key, targets, what in (("individuals", birds, "bird"), ("keypoints", keypoints, "keypoint")):
+        known = {str(t).lower() for t in targets}
+        known |= {str(t).split("_", 1)[1].lower() for t in targets if "_" in str(t)}
+        bad = [v for v in mapping.get(key, {}).values() if str(v).lower() not in known]
+        if bad:
+            raise Pop3dError(f"the prediction mapping names {what} {bad[0]!r}, which the sequence "
+                             f"does not have (it has: {', '.join(map(str, targets))})")
+
+
 def map_predictions(raws: dict, cameras, birds, keypoints, n_frames: int,
                     mapping: dict | None = None) -> Predictions:
     """Stack per-camera raw predictions onto the sequence's cameras, birds and keypoints.
@@ -335,7 +459,9 @@ def map_predictions(raws: dict, cameras, birds, keypoints, n_frames: int,
         As returned by :func:`read_mapping`.
     """
     mapping = mapping or {"individuals": {}, "keypoints": {}}
+    _check_mapping_targets(mapping, birds, keypoints)
     C, B, K = len(cameras), len(birds), len(keypoints)
+    placed = False
     pts = np.full((C, n_frames, B, K, 2), np.nan)
     lik = np.full((C, n_frames, B, K), np.nan)
     problems, sources = [], []
@@ -364,6 +490,7 @@ def map_predictions(raws: dict, cameras, birds, keypoints, n_frames: int,
         jj = np.array(list(kmap), dtype=int)
         kk = np.array(list(kmap.values()), dtype=int)
         if ii.size and jj.size:
+            placed = True
             sub = raw.xy[rows][:, ii][:, :, jj]
             pts[c, frames[:, None, None], bb[None, :, None], kk[None, None, :]] = sub
             lsub = raw.likelihood[rows][:, ii][:, :, jj]
@@ -372,6 +499,12 @@ def map_predictions(raws: dict, cameras, birds, keypoints, n_frames: int,
             lik[c, frames[:, None, None], bb[None, :, None], kk[None, None, :]] = lsub
         if not raw.has_likelihood:
             problems.append(f"{raw.path.name}: no likelihood column; predictions treated as confident")
+    if not placed and any(sources):
+        unmatched = [p for p in problems if "matches none" in p]
+        raise Pop3dError("the predictions match none of the sequence's birds "
+                         f"({', '.join(birds)}) or keypoints: "
+                         + (unmatched[0] if unmatched else "no row inside the sequence's frames")
+                         + "; give a mapping file (--mapping, see docs/qa.md)")
     bad = ~np.isfinite(pts).all(-1)
     pts[bad] = np.nan
     lik[bad] = np.nan
@@ -388,7 +521,7 @@ def find_camera_files(folder, cameras) -> dict:
     out = {}
     wanted = {int(m.group(1)): c for c in cameras if (m := _CAM.search(c))}
     for p in sorted(folder.iterdir()):
-        if p.suffix.lower() not in (".csv", ".h5", ".hdf5") or p.name.startswith("."):
+        if p.suffix.lower() not in (".csv", ".h5", ".hdf5", ".slp") or p.name.startswith("."):
             continue
         m = list(_CAM.finditer(p.stem))
         if not m:
