@@ -16,7 +16,13 @@ individuals, bodyparts, coords)`` for a multi-animal one. Coordinates are px
 with OpenCV pixel centres; keypoints that are not labelled are NaN (DeepLabCut
 has no visibility flag, so occluded points are present unless the export
 drops them). ``pd.read_hdf(path)`` and ``pd.read_csv(path, header=[0, 1, 2(, 3)],
-index_col=[0, 1, 2])`` read the files back as DeepLabCut does.
+index_col=[0, 1, 2])`` read the files back as DeepLabCut does; pop3d reads them
+back with :func:`pop3d.qa.predictions.read_prediction_file` (h5py, no pandas).
+
+:func:`dlc_table` and :func:`write_dlc_tables` are the one DeepLabCut writer of
+pop3d: the labelled data here and the simulated detector's predictions
+(:func:`write_dlc_predictions`, DeepLabCut's ``analyze_videos`` layout: an
+integer frame index and ``x, y, likelihood`` per body part).
 
 Multi-animal ``individuals``: the bird IDs when every sequence has the same
 birds; otherwise slots ``bird1..birdN`` filled in ``Subjects`` order (and
@@ -33,9 +39,10 @@ import numpy as np
 import pandas as pd
 import yaml
 
-from ..atomic import write_text
+from ..atomic import atomic_write, write_text
 
-__all__ = ["dlc_image_name", "write_dlc", "read_dlc_labels"]
+__all__ = ["dlc_image_name", "write_dlc", "read_dlc_labels", "dlc_table", "write_dlc_tables",
+           "write_dlc_predictions"]
 
 
 def dlc_image_name(rec, ext: str = "png") -> str:
@@ -84,38 +91,110 @@ def write_dlc(records, sources, species, out, splits, scorer: str = "pop3d") -> 
     return written
 
 
-def _frame(recs, sources, parts, scorer, individuals, slot, multi) -> pd.DataFrame:
-    """One video's labels as DeepLabCut's DataFrame."""
-    K = len(parts)
-    index = pd.MultiIndex.from_tuples([tuple(r.file_name.split("/")) for r in recs])
-    if not multi:
-        cols = pd.MultiIndex.from_product([[scorer], parts, ["x", "y"]],
+def dlc_table(values, index, scorer: str, bodyparts, coords=("x", "y"),
+              individuals=None) -> pd.DataFrame:
+    """DeepLabCut's DataFrame.
+
+    Parameters
+    ----------
+    values : (N, I, K, len(coords)) float64 (px; likelihood in [0, 1]), NaN = missing;
+        (N, K, len(coords)) when ``individuals`` is None
+    index : pandas Index or list of row labels (ints, or tuples such as
+        ``("labeled-data", video, image)`` for a MultiIndex)
+    scorer : str
+    bodyparts : (K,) str
+    coords : names of the last column level
+    individuals : (I,) str, or None for a single-animal table
+    """
+    values = np.asarray(values, dtype=np.float64)
+    if individuals is None:
+        cols = pd.MultiIndex.from_product([[scorer], list(bodyparts), list(coords)],
                                           names=["scorer", "bodyparts", "coords"])
+    else:
+        cols = pd.MultiIndex.from_product([[scorer], list(individuals), list(bodyparts), list(coords)],
+                                          names=["scorer", "individuals", "bodyparts", "coords"])
+    if not isinstance(index, pd.Index):
+        index = pd.MultiIndex.from_tuples(index) if index and isinstance(index[0], tuple) \
+            else pd.Index(index)
+    return pd.DataFrame(values.reshape(len(index), -1), index=index, columns=cols)
+
+
+def _frame(recs, sources, parts, scorer, individuals, slot, multi) -> pd.DataFrame:
+    """One video's labels as DeepLabCut's DataFrame (row index labeled-data, video, image)."""
+    K = len(parts)
+    index = [tuple(r.file_name.split("/")) for r in recs]
+    if not multi:
         data = np.full((len(recs), K, 2), np.nan)
         for i, r in enumerate(recs):
             if r.instances:
                 data[i] = r.instances[0].keypoints
-        return pd.DataFrame(data.reshape(len(recs), -1), index=index, columns=cols)
-    cols = pd.MultiIndex.from_product([[scorer], individuals, parts, ["x", "y"]],
-                                      names=["scorer", "individuals", "bodyparts", "coords"])
+        return dlc_table(data, index, scorer, parts)
     data = np.full((len(recs), len(individuals), K, 2), np.nan)
     pos = {n: i for i, n in enumerate(individuals)}
     for i, r in enumerate(recs):
         m = slot[r.sequence]
         for inst in r.instances:
             data[i, pos[m[inst.bird]]] = inst.keypoints
-    return pd.DataFrame(data.reshape(len(recs), -1), index=index, columns=cols)
+    return dlc_table(data, index, scorer, parts, individuals=individuals)
+
+
+def write_dlc_tables(df: pd.DataFrame, stem, h5: bool = True, csv: bool = True,
+                     h5_format: str = "fixed", float_format: str | None = None) -> list[Path]:
+    """Write ``stem.h5`` (key ``df_with_missing``) and/or ``stem.csv`` atomically.
+
+    ``h5_format`` "fixed" is what DeepLabCut's labelling tools write,
+    "table" what ``analyze_videos`` writes. Empty CSV fields for NaN.
+    """
+    stem = Path(stem)
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    out = []
+    if h5:
+        path = stem.with_suffix(".h5")
+        tmp = path.with_name(f".{path.name}.tmp")
+        try:
+            df.to_hdf(tmp, key="df_with_missing", mode="w", format=h5_format)
+            os.replace(tmp, path)
+        finally:
+            tmp.unlink(missing_ok=True)
+        out.append(path)
+    if csv:
+        with atomic_write(stem.with_suffix(".csv"), "w") as fh:
+            df.to_csv(fh, float_format=float_format)
+        out.append(stem.with_suffix(".csv"))
+    return out
 
 
 def _write_df(df: pd.DataFrame, stem: Path) -> list[Path]:
     """Write ``stem.h5`` and ``stem.csv`` atomically."""
-    stem.parent.mkdir(parents=True, exist_ok=True)
-    h5 = stem.with_suffix(".h5")
-    tmp = h5.with_name(f".{h5.name}.tmp")
-    df.to_hdf(tmp, key="df_with_missing", mode="w")
-    os.replace(tmp, h5)
-    csv = write_text(stem.with_suffix(".csv"), df.to_csv())
-    return [h5, csv]
+    return write_dlc_tables(df, stem)
+
+
+def write_dlc_predictions(path, xy, likelihood, individuals, bodyparts,
+                          scorer: str = "DLC_pop3d") -> Path:
+    """Write one video's predictions as DeepLabCut's ``analyze_videos`` does.
+
+    Integer frame index 0..F-1, columns (scorer, individuals, bodyparts, coords)
+    with ``x, y, likelihood``. ``.csv`` or ``.h5`` (table format) by suffix.
+
+    Parameters
+    ----------
+    path : str or Path
+    xy : (F, I, K, 2) float px, NaN = missing
+    likelihood : (F, I, K) float
+    individuals : (I,) str, bodyparts : (K,) str
+    """
+    path = Path(path)
+    xy = np.asarray(xy, dtype=np.float64)
+    F = xy.shape[0]
+    values = np.concatenate([xy, np.asarray(likelihood, dtype=np.float64)[..., None]], axis=-1)
+    df = dlc_table(values, pd.RangeIndex(F), scorer, bodyparts, ("x", "y", "likelihood"),
+                   individuals=individuals)
+    suffix = path.suffix.lower()
+    if suffix not in (".csv", ".h5"):
+        raise ValueError(f"{path}: DeepLabCut predictions are .csv or .h5")
+    write_dlc_tables(df, path.with_suffix(""), h5=suffix == ".h5", csv=suffix == ".csv",
+                     h5_format="table", float_format="%.4f")
+    return path
 
 
 def _config(out, records, sources, species, scorer, multi, individuals, identity) -> dict:
@@ -148,5 +227,18 @@ def _config(out, records, sources, species, scorer, multi, individuals, identity
 
 
 def read_dlc_labels(h5_path) -> pd.DataFrame:
-    """Read a ``CollectedData_<scorer>.h5`` exactly as DeepLabCut does."""
-    return pd.read_hdf(h5_path)
+    """Read a ``CollectedData_<scorer>.h5`` as DeepLabCut's DataFrame, with h5py only.
+
+    Never ``pd.read_hdf`` (PyTables unpickles data from the file); parsed in a
+    child process (:func:`pop3d.guard.guarded`).
+    """
+    from ..guard import guarded
+    from ..io.h5tables import read_pandas_table
+
+    t = guarded(read_pandas_table, Path(h5_path), what="HDF5 file")
+    names = t["level_names"] if any(t["level_names"]) else None
+    cols = pd.MultiIndex.from_tuples(t["columns"], names=names)
+    rows = t["index"]
+    index = pd.MultiIndex.from_tuples(rows) if rows and len(rows[0]) > 1 else \
+        pd.Index([r[0] for r in rows])
+    return pd.DataFrame(t["values"], index=index, columns=cols)

@@ -18,9 +18,6 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
-import pandas as pd
-
-from ..atomic import atomic_write
 
 __all__ = ["Detections", "simulate_detector", "write_dlc_csv", "REF_LENGTH_PX"]
 
@@ -99,9 +96,9 @@ def simulate_detector(species, cams, true2d, visible, depth, scales, rng: np.ran
 def write_dlc_csv(path, xy, likelihood, birds, bodyparts, scorer: str = "DLC_pop3dSynth") -> None:
     """Write one camera's detections as a DeepLabCut multi-animal CSV.
 
-    Four header rows (scorer / individuals / bodyparts / coords with x, y,
-    likelihood), then one row per video frame indexed ``img00000.png`` ...;
-    empty fields for NaN.
+    DeepLabCut's own ``analyze_videos`` layout (:func:`pop3d.export.dlc.write_dlc_predictions`):
+    four header rows (scorer / individuals / bodyparts / coords with x, y,
+    likelihood), then one row per video frame indexed 0..F-1; empty fields for NaN.
 
     Parameters
     ----------
@@ -109,11 +106,6 @@ def write_dlc_csv(path, xy, likelihood, birds, bodyparts, scorer: str = "DLC_pop
     likelihood : (F, B, K) float
     birds : (B,) str, bodyparts : (K,) str
     """
-    F, B, K = likelihood.shape
-    cols = pd.MultiIndex.from_tuples([(scorer, b, k, c) for b in birds for k in bodyparts
-                                      for c in ("x", "y", "likelihood")],
-                                     names=["scorer", "individuals", "bodyparts", "coords"])
-    values = np.concatenate([xy, likelihood[..., None]], axis=-1).reshape(F, -1)
-    df = pd.DataFrame(values, columns=cols, index=[f"img{f:05d}.png" for f in range(F)])
-    with atomic_write(path, "w") as fh:
-        df.to_csv(fh, float_format="%.4f")
+    from ..export.dlc import write_dlc_predictions
+
+    write_dlc_predictions(path, xy, likelihood, birds, bodyparts, scorer)
