@@ -21,11 +21,12 @@ import signal
 from pathlib import Path
 from typing import Callable
 
-from .errors import FormatError, Pop3dError
+from .errors import FormatError, Pop3dError, SpeciesError, UnsafePickleError
 from .pickles import loads_pickle
 
 __all__ = ["guarded"]
 
+_FORMAT_ERRORS = {c.__name__: c for c in (FormatError, UnsafePickleError, SpeciesError)}
 _PRELOAD = ["numpy", "h5py", "pop3d.guard", "pop3d.io.h5tables"]  # imported once by the fork server
 _CTX = None
 
@@ -53,7 +54,8 @@ def _child(conn, func, args) -> None:
     try:
         out = ("ok", func(*args))
     except FormatError as exc:
-        out = ("format", _split(exc))
+        out = ("format", (type(exc).__name__ if type(exc).__name__ in _FORMAT_ERRORS else "FormatError",
+                          *_split(exc)))
     except Pop3dError as exc:
         out = ("pop3d", str(exc))
     except Exception as exc:  # noqa: BLE001 - reported to the parent as a format error
@@ -118,8 +120,8 @@ def guarded(func: Callable, path, *args, what: str = "file", timeout_s: float = 
     if kind == "ok":
         return value
     if kind == "format":
-        p, msg, line, column = value
-        raise FormatError(p, msg, line=line, column=column)
+        cls, p, msg, line, column = value
+        raise _FORMAT_ERRORS.get(cls, FormatError)(p, msg, line=line, column=column)
     if kind == "pop3d":
         raise Pop3dError(value)
     raise FormatError(path, f"cannot read this {what} ({value}); it may be corrupt")
