@@ -1,23 +1,27 @@
 """Run a crash-prone third-party parse (HDF5, ezc3d) in a child process.
 
 C libraries such as HDF5 (through h5py) and ezc3d can crash the whole process
-(SIGSEGV, abort) on a corrupt file. :func:`guarded` runs a parsing function in a
-child forked from a small fork server (safe with threads, as in the app), sends
-the result back as a pickle that the parent loads with pop3d's restricted
-loader (so the result must be numeric numpy arrays and plain values), and turns
-a crash or a hang into one :class:`~pop3d.errors.FormatError` naming the file.
-A :class:`~pop3d.errors.Pop3dError` raised in the child is raised again in the
-parent with the same message; any other exception becomes a FormatError too.
+(SIGSEGV, abort) on a corrupt file. :func:`guarded` forks a child that runs the
+parsing function and sends the result back as a pickle, which the parent loads
+with pop3d's restricted loader (so the result must be numeric numpy arrays and
+plain values); a crash or a hang of the child becomes one
+:class:`~pop3d.errors.FormatError` naming the file. A
+:class:`~pop3d.errors.Pop3dError` raised in the child is raised again in the
+parent with the same message; any other exception becomes a FormatError.
 
-``POP3D_GUARD=0`` in the environment runs the parse in-process (debugging).
+A plain ``os.fork`` (no multiprocessing): nothing is re-imported, the child
+never runs the caller's ``__main__`` again, and it exits with ``os._exit``.
+Where there is no fork (Windows) or ``POP3D_GUARD=0`` is set, the parse runs
+in-process.
 """
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import os
 import pickle
+import select
 import signal
+import time
 from pathlib import Path
 from typing import Callable
 
@@ -27,19 +31,6 @@ from .pickles import loads_pickle
 __all__ = ["guarded"]
 
 _FORMAT_ERRORS = {c.__name__: c for c in (FormatError, UnsafePickleError, SpeciesError)}
-_PRELOAD = ["numpy", "h5py", "pop3d.guard", "pop3d.io.h5tables"]  # imported once by the fork server
-_CTX = None
-
-
-def _context():
-    global _CTX
-    if _CTX is None:
-        if "forkserver" in mp.get_all_start_methods():
-            _CTX = mp.get_context("forkserver")
-            _CTX.set_forkserver_preload(_PRELOAD)
-        else:  # Windows: no fork
-            _CTX = mp.get_context("spawn")
-    return _CTX
 
 
 def _split(exc: FormatError) -> tuple:
@@ -50,7 +41,8 @@ def _split(exc: FormatError) -> tuple:
             text[len(prefix):] if text.startswith(prefix) else text, exc.line, exc.column)
 
 
-def _child(conn, func, args) -> None:
+def _outcome(func, args) -> bytes:
+    """(child) The pickled outcome of ``func(*args)``: ("ok", value) or an error tuple."""
     try:
         out = ("ok", func(*args))
     except FormatError as exc:
@@ -61,11 +53,43 @@ def _child(conn, func, args) -> None:
     except Exception as exc:  # noqa: BLE001 - reported to the parent as a format error
         out = ("other", f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}")
     try:
-        data = pickle.dumps(out, protocol=4)
+        return pickle.dumps(out, protocol=4)
     except Exception as exc:  # noqa: BLE001
-        data = pickle.dumps(("other", f"unpicklable result ({exc})"), protocol=4)
-    conn.send_bytes(data)
-    conn.close()
+        return pickle.dumps(("other", f"unpicklable result ({type(exc).__name__})"), protocol=4)
+
+
+def _run_child(func, args, fd: int) -> None:
+    """(child) Run, write the outcome to ``fd``, exit without cleanup handlers."""
+    try:
+        data = _outcome(func, args)
+        view = memoryview(data)
+        while view:
+            view = view[os.write(fd, view):]
+    finally:
+        os._exit(0)
+
+
+def _collect(fd: int, pid: int, timeout_s: float) -> tuple[bytes | None, int, bool]:
+    """(parent) Read the child's bytes until EOF or the deadline; (data, wait status, killed)."""
+    chunks, deadline, killed = [], time.monotonic() + timeout_s, False
+    try:
+        while True:
+            left = deadline - time.monotonic()
+            ready = select.select([fd], [], [], max(left, 0))[0] if left > 0 else []
+            if not ready:
+                os.kill(pid, signal.SIGKILL)
+                killed = True
+                break
+            chunk = os.read(fd, 1 << 20)
+            if not chunk:
+                break
+            chunks.append(chunk)
+    finally:
+        os.close(fd)
+        _, status = os.waitpid(pid, 0)
+    data = b"".join(chunks)
+    ok = not killed and os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0 and data
+    return (data if ok else None), status, killed
 
 
 def _signal_name(code: int) -> str:
@@ -75,14 +99,14 @@ def _signal_name(code: int) -> str:
         return f"signal {-code}"
 
 
-def guarded(func: Callable, path, *args, what: str = "file", timeout_s: float = 120.0):
-    """``func(path, *args)`` in a child process; its crash becomes a FormatError.
+def guarded(func: Callable, path, *args, what: str = "file", timeout_s: float = 60.0):
+    """``func(path, *args)`` in a forked child process; its crash becomes a FormatError.
 
     Parameters
     ----------
     func : callable
-        A module-level function (importable by name) returning numeric numpy
-        arrays and plain values (tuples, lists, dicts, str, numbers).
+        Returns numeric numpy arrays and plain values (tuples, lists, dicts,
+        str, numbers); it may raise Pop3dError/FormatError.
     path : str or Path
         The file being parsed (named in errors).
     what : str
@@ -91,31 +115,23 @@ def guarded(func: Callable, path, *args, what: str = "file", timeout_s: float = 
         A parse running longer is killed and reported.
     """
     path = Path(path)
-    if os.environ.get("POP3D_GUARD", "1") == "0":
+    if not hasattr(os, "fork") or os.environ.get("POP3D_GUARD", "1") == "0":
         return func(path, *args)
-    ctx = _context()
-    recv, send = ctx.Pipe(duplex=False)
-    proc = ctx.Process(target=_child, args=(send, func, (path, *args)), daemon=True)
-    proc.start()
-    send.close()
-    data = None
-    try:
-        if recv.poll(timeout_s):
-            data = recv.recv_bytes()
-    except EOFError:  # the child died before sending
-        pass
-    finally:
-        recv.close()
-        proc.join(5)
-        if proc.is_alive():
-            proc.kill()
-            proc.join()
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # child
+        os.close(r)
+        _run_child(func, (path, *args), w)
+    os.close(w)
+    data, status, killed = _collect(r, pid, timeout_s)
     if data is None:
-        if proc.exitcode is not None and proc.exitcode < 0 and proc.exitcode != -signal.SIGKILL:
-            raise FormatError(path, f"the {what} parser crashed ({_signal_name(proc.exitcode)}) on "
-                                    "this file; it is corrupt")
-        raise FormatError(path, f"the {what} parser did not finish (ran past {timeout_s:g} s or "
-                                "was killed); the file may be corrupt")
+        if killed:
+            raise FormatError(path, f"the {what} parser ran past {timeout_s:g} s and was stopped; "
+                                    "the file may be corrupt")
+        if os.WIFSIGNALED(status):
+            raise FormatError(path, f"the {what} parser crashed ({_signal_name(-os.WTERMSIG(status))}) "
+                                    "on this file; it is corrupt")
+        raise FormatError(path, f"the {what} parser stopped without a result; the file may be corrupt")
     kind, value = loads_pickle(data, f"{path} (parse result)")
     if kind == "ok":
         return value
