@@ -90,3 +90,47 @@ def test_bad_files(tmp_path):
     (tmp_path / "empty").mkdir()
     with pytest.raises(FormatError, match="Intrinsics.p"):
         formats.read_calibration(tmp_path / "empty")
+
+
+def test_anipose_fisheye_is_refused_clearly(tmp_path):
+    """aniposelib's FisheyeCamera tables (``fisheye = true``): never read as pinhole cameras."""
+    from pathlib import Path
+
+    path = Path(__file__).parent / "data" / "anipose_fisheye_calibration.toml"
+    with pytest.raises(FormatError, match=r"column 'cam_0': a fisheye camera \(fisheye = true"):
+        formats.read_calibration(path)
+    text = path.read_text().replace("fisheye = true", "fisheye = false")
+    (tmp_path / "pinhole.toml").write_text(text)
+    assert [c.name for c in formats.read_calibration(tmp_path / "pinhole.toml")] == ["A", "B"]
+
+
+def test_convert_refuses_fisheye_with_exit_2(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    src = Path(__file__).parent / "data" / "anipose_fisheye_calibration.toml"
+    r = subprocess.run([sys.executable, "-m", "pop3d", "calibrate", "convert", str(src), str(tmp_path / "o.yaml")],
+                       capture_output=True, text=True)
+    assert r.returncode == 2, r.stderr
+    assert "fisheye" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "o.yaml").exists()
+
+
+def test_anipose_toml_round_trip_is_exact(tmp_path):
+    cams = _cams()
+    cams[0] = Camera(cams[0].K, cams[0].dist, [0.1 + 0.2, 1 / 3, -2e-17], [1e-300, 3475.123456789012, -0.0],
+                     (3840, 2160), "Cam1")
+    formats.write_anipose_toml(tmp_path / "a.toml", cams, error=0.123456789)
+    back = formats.read_anipose_toml(tmp_path / "a.toml")
+    for a, b in zip(cams, back):
+        for f in ("K", "dist", "rvec", "tvec"):
+            assert np.array_equal(getattr(a, f), getattr(b, f))
+    formats.write_anipose_toml(tmp_path / "b.toml", back, error=0.123456789)
+    assert (tmp_path / "a.toml").read_text() == (tmp_path / "b.toml").read_text()
+
+
+def test_anipose_toml_not_utf8(tmp_path):
+    (tmp_path / "c.toml").write_bytes(b"[cam_0]\nname = \"\xff\"\n")
+    with pytest.raises(FormatError, match="not UTF-8"):
+        formats.read_calibration(tmp_path / "c.toml")

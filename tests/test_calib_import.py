@@ -158,3 +158,36 @@ def test_c3d_rotations_passed_through(tmp_path):
     assert back.extra["rotation_labels"] == ["body"] and back.extra["rotations"].shape == (3, 1, 4, 4)
     np.testing.assert_allclose(back.extra["rotations"][0, 0], np.eye(4))
     assert back.extra["rotations"][1, 0, 0, 3] == 12.5
+
+
+def test_c3d_truncated_inside_the_data_is_refused(tmp_path):
+    """ezc3d pads a short file and rewrites its frame count: pop3d checks the raw header."""
+    m = _mocap()
+    good = write_c3d(tmp_path / "t.c3d", m).read_bytes()
+    from pop3d.calib.c3d import read_c3d_header
+
+    h = read_c3d_header(tmp_path / "t.c3d")
+    end = (h["data_start"] - 1) * 512 + m.points.shape[0] * m.points.shape[1] * 16
+    for cut in (end - 16, (h["data_start"] - 1) * 512 + 40):
+        (tmp_path / "cut.c3d").write_bytes(good[:cut])
+        with pytest.raises(FormatError, match=r"cut\.c3d: file is truncated"):
+            read_c3d(tmp_path / "cut.c3d")
+
+
+def test_c3d_label_that_is_not_text(tmp_path):
+    m = MocapData(["zzbeak", "tail"], np.ones((3, 2, 3)), np.arange(1, 4), 100.0)
+    data = write_c3d(tmp_path / "l.c3d", m).read_bytes()
+    i = data.find(b"zzbeak")
+    (tmp_path / "bad.c3d").write_bytes(data[:i] + b"\xff\xfe" + data[i + 2:])
+    with pytest.raises(FormatError, match=r"bad\.c3d, column 'POINT:LABELS': entry 1 is not valid text"):
+        read_c3d(tmp_path / "bad.c3d")
+
+
+def test_c3d_written_frame_fields_are_int16(tmp_path):
+    import ezc3d
+
+    write_c3d(tmp_path / "t.c3d", _mocap(first=70001))
+    trial = ezc3d.c3d(str(tmp_path / "t.c3d"))["parameters"]["TRIAL"]
+    for name in ("ACTUAL_START_FIELD", "ACTUAL_END_FIELD"):
+        assert trial[name]["type"] == 2  # INT (int16), as Vicon writes it; 4 would be FLOAT
+    assert [int(v) & 0xFFFF for v in trial["ACTUAL_START_FIELD"]["value"]] == [70001 & 0xFFFF, 1]

@@ -9,7 +9,11 @@ coordinates, ``K`` upper triangular with optional skew ``K[0, 1]``, distortion
   per camera with ``name``, ``size`` [W, H], ``matrix`` (K), ``distortions``,
   ``rotation`` (Rodrigues vector) and ``translation``; already OpenCV's
   convention. Translation is in the unit of the board used (mm if the square
-  size was given in mm); nothing is converted.
+  size was given in mm); nothing is converted. Cameras with ``fisheye = true``
+  (aniposelib's ``FisheyeCamera``, OpenCV's ``cv2.fisheye`` model with 4
+  coefficients) are refused with a clear error: pop3d's camera model is the
+  pinhole + radial/tangential one, and reading them as pinhole cameras would
+  be off by pixels (convert never drops the flag silently).
 * **OpenCV YAML/XML** (``cv2.FileStorage``): per camera ``camera_matrix``,
   ``distortion_coefficients``, ``rvec`` (or a 3x3 ``R``), ``tvec``,
   ``image_width``, ``image_height``; one camera at the top level (as written
@@ -82,15 +86,21 @@ def read_anipose_toml(path) -> list[Camera]:
 
     path = Path(path)
     try:
-        doc = tomllib.loads(path.read_text())
+        doc = tomllib.loads(path.read_bytes().decode("utf-8"))
     except FileNotFoundError:
         raise FormatError(path, "file not found") from None
+    except UnicodeDecodeError as exc:
+        raise FormatError(path, f"not UTF-8 text (byte {exc.start})") from None
     except tomllib.TOMLDecodeError as exc:
         raise FormatError(path, f"not valid TOML: {exc}") from None
     cams = []
     for key, tab in doc.items():
         if not isinstance(tab, dict) or "matrix" not in tab:
             continue
+        if tab.get("fisheye", False) is not False:
+            raise FormatError(path, "a fisheye camera (fisheye = true, OpenCV's cv2.fisheye model): "
+                                    "pop3d supports pinhole cameras with k1, k2, p1, p2, k3 distortion "
+                                    "only; calibrate without fisheye", column=key)
         try:
             K = np.asarray(tab["matrix"], dtype=np.float64)
             dist = np.asarray(tab.get("distortions", [0.0] * 5), dtype=np.float64)
