@@ -231,7 +231,11 @@ def write_c3d(path, mocap: MocapData) -> Path:
     t, m = mocap.points.shape[:2]
     pts = np.ones((4, m, t))
     pts[:3] = mocap.points.transpose(2, 1, 0)
+    missing = ~np.isfinite(pts[:3]).all(axis=0)             # (M, T)
+    pts[:3, missing] = 0.0                                  # as Vicon writes a gap: zeros, residual -1
     c["data"]["points"] = pts
+    c["data"]["meta_points"] = {"residuals": np.where(missing, -1.0, 0.0)[None],
+                                "camera_masks": np.zeros((7, m, t), dtype=bool)}
     first = int(mocap.first_frame)
     c["header"]["points"]["first_frame"] = max(first - 1, 0) if first < 65535 else 0
     last = first + t - 1
