@@ -239,6 +239,9 @@ def read_dlc_labels(h5_path) -> pd.DataFrame:
     names = t["level_names"] if any(t["level_names"]) else None
     cols = pd.MultiIndex.from_tuples(t["columns"], names=names)
     rows = t["index"]
-    index = pd.MultiIndex.from_tuples(rows) if rows and len(rows[0]) > 1 else \
-        pd.Index([r[0] for r in rows])
+    if isinstance(rows, np.ndarray):
+        index = pd.Index(rows)
+    else:
+        index = pd.MultiIndex.from_tuples(rows) if rows and len(rows[0]) > 1 else \
+            pd.Index([r[0] for r in rows])
     return pd.DataFrame(t["values"], index=index, columns=cols)

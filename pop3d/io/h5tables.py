@@ -157,7 +157,7 @@ def _table_layout(f, group, path) -> dict:
     level_names = info.get(1, {}).get("names") if isinstance(info, dict) and isinstance(info.get(1), dict) else None
     return {"values": np.concatenate(values, axis=1) if values else np.zeros((len(data), 0)),
             "columns": columns, "level_names": _level_names(level_names, columns),
-            "index": [tuple(r) for r in zip(*rows)] if rows else []}
+            "index": _compact_index([tuple(r) for r in zip(*rows)] if rows else [])}
 
 
 def _level_names(names, columns) -> list:
@@ -224,7 +224,14 @@ def _fixed_layout(group, path) -> dict:
                                     f"{len(items)} columns", column=f"block{b}_values")
         values[:, [pos[t] for t in items]] = block
     return {"values": values, "columns": [tuple(str(x) for x in c) for c in columns],
-            "level_names": level_names, "index": index}
+            "level_names": level_names, "index": _compact_index(index)}
+
+
+def _compact_index(index: list):
+    """One level of ints -> an (N,) int64 array (cheap to send from the child); else as is."""
+    if index and all(len(r) == 1 and type(r[0]) is int for r in index):
+        return np.array([r[0] for r in index], dtype=np.int64)
+    return index
 
 
 def read_pandas_table(path, key: str | None = None) -> dict:
@@ -241,7 +248,8 @@ def read_pandas_table(path, key: str | None = None) -> dict:
     dict
         ``values`` (N, M) float64 (NaN = missing), ``columns`` list of M tuples
         of str (one per column level), ``level_names`` list of str,
-        ``index`` list of N tuples (row labels: str or int, one per index level).
+        ``index`` list of N tuples (row labels: str or int, one per index level),
+        or an (N,) int64 array when the rows are labelled by one integer level.
     """
     import h5py
 

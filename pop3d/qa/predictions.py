@@ -94,6 +94,8 @@ def _frame_numbers(index: list, path) -> np.ndarray:
     ``labeled-data/<video>/img0012.png`` in one or three columns): the first
     run of digits in the file name is the 0-based video frame.
     """
+    if isinstance(index, np.ndarray) and index.dtype.kind in "iu":
+        return index.astype(np.int64)
     out = np.empty(len(index), dtype=np.int64)
     for i, row in enumerate(index):
         v = row[-1] if isinstance(row, tuple) else row
@@ -152,13 +154,14 @@ def _from_dlc_table(columns: list, level_names: list, index: list, values: np.nd
     return RawPredictions(frames, individuals, bodyparts, xy, lik, path, has_lik)
 
 
-def _csv_rows(path) -> list:
-    """All rows of a CSV (UTF-8, BOM allowed); FormatError on bad text or fields."""
+def _csv_head(path, n: int = 4) -> list:
+    """The first ``n`` rows of a CSV (UTF-8, BOM allowed); FormatError on bad text or fields."""
     import csv
+    import itertools
 
     try:
         with open(path, encoding="utf-8-sig", newline="") as fh:
-            return list(csv.reader(fh))
+            return list(itertools.islice(csv.reader(fh), n))
     except UnicodeDecodeError as exc:
         raise FormatError(path, f"not UTF-8 text (byte {exc.start})") from None
     except csv.Error as exc:
@@ -182,53 +185,50 @@ def read_dlc_csv(path) -> RawPredictions:
     RawPredictions
     """
     path = Path(path)
-    rows = _csv_rows(path)
-    if not rows or not rows[0] or rows[0][0].strip().lower() != "scorer":
+    head = _csv_head(path)
+    if not head or not head[0] or head[0][0].strip().lower() != "scorer":
         raise FormatError(path, "not a DeepLabCut CSV: the first cell is not 'scorer'", line=1)
     n_head = 0
-    while n_head < min(len(rows), 4) and rows[n_head] and \
-            rows[n_head][0].strip().lower() in _HEADER_NAMES[n_head:]:
+    while n_head < len(head) and head[n_head] and \
+            head[n_head][0].strip().lower() in _HEADER_NAMES[n_head:]:
         n_head += 1
-    head = rows[:n_head]
+    head = head[:n_head]
     level_names = [r[0].strip().lower() for r in head]
     if level_names[-1] != "coords" or "bodyparts" not in level_names:
         raise FormatError(path, "the header rows must be scorer, [individuals,] bodyparts, coords",
                           line=n_head)
-    first = head[0]
+    first, width = head[0], len(head[0])
     n_idx = 1
-    while n_idx < len(first) and not first[n_idx].strip():
+    while n_idx < width and not first[n_idx].strip():
         n_idx += 1
-    width = len(first)
     if n_idx >= width or any(len(r) != width for r in head):
         raise FormatError(path, "the header rows have different lengths or no data column", line=1)
     columns = [tuple(r[c].strip() for r in head) for c in range(n_idx, width)]
-    body = rows[n_head:]
-    while body and not any(cell.strip() for cell in body[-1]):
-        body.pop()  # trailing blank lines
-    for i, r in enumerate(body):
-        if len(r) != width:
-            raise FormatError(path, f"{len(r)} fields, the header has {width}", line=n_head + i + 1)
-    index = [tuple(r[:n_idx]) for r in body]
-    values = _csv_numbers(path, [r[n_idx:] for r in body], n_head, n_idx)
-    return _from_dlc_table(columns, level_names, index, values.reshape(len(body), len(columns)), path)
+    index, values = _csv_body(path, n_head, n_idx, width)
+    return _from_dlc_table(columns, level_names, index, values, path)
 
 
-def _csv_numbers(path, cells: list, n_head: int, n_idx: int) -> np.ndarray:
-    """(N, M) float64 from text cells ('' = NaN); FormatError names the first bad cell."""
-    arr = np.array(cells, dtype=str) if cells else np.zeros((0, 0), dtype=str)
-    arr = np.char.strip(arr)
-    arr[arr == ""] = "nan"
+def _csv_body(path, n_head: int, n_idx: int, width: int) -> tuple[list, np.ndarray]:
+    """Row labels (N tuples of str) and (N, width - n_idx) float64 values (empty = NaN)."""
     try:
-        return arr.astype(np.float64)
-    except ValueError:
-        for i, row in enumerate(cells):
-            for j, v in enumerate(row):
-                try:
-                    float(v.strip() or "nan")
-                except ValueError:
-                    raise FormatError(path, f"{v[:40]!r} is not a number", line=n_head + i + 1,
-                                      column=n_idx + j + 1) from None
-        raise
+        body = pd.read_csv(path, header=None, skiprows=n_head, encoding="utf-8-sig", engine="c",
+                           dtype={i: str for i in range(n_idx)}, names=range(width))
+    except pd.errors.EmptyDataError:
+        return [], np.zeros((0, width - n_idx))
+    except (ValueError, UnicodeDecodeError, pd.errors.ParserError, OverflowError) as exc:
+        msg = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
+        raise FormatError(path, f"not a readable DeepLabCut CSV ({msg[:200]})") from None
+    labels = body.iloc[:, :n_idx].fillna("").astype(str)
+    index = list(labels.itertuples(index=False, name=None))
+    vals = body.iloc[:, n_idx:]
+    for c in [c for c in vals.columns if vals[c].dtype.kind not in "fiub"]:
+        conv = pd.to_numeric(vals[c], errors="coerce")
+        bad = np.flatnonzero(conv.isna().to_numpy() & vals[c].notna().to_numpy())
+        if bad.size:
+            raise FormatError(path, f"{str(vals[c].iloc[bad[0]])[:40]!r} is not a number",
+                              line=n_head + int(bad[0]) + 1, column=int(c) + 1)
+        vals[c] = conv
+    return index, vals.to_numpy(dtype=np.float64)
 
 
 def read_dlc_h5(path) -> RawPredictions:
