@@ -72,10 +72,12 @@ def _run_child(func, args, fd: int) -> None:
 def _collect(fd: int, pid: int, timeout_s: float) -> tuple[bytes | None, int, bool]:
     """(parent) Read the child's bytes until EOF or the deadline; (data, wait status, killed)."""
     chunks, deadline, killed = [], time.monotonic() + timeout_s, False
+    poller = select.poll()  # not select.select: no FD_SETSIZE limit in processes with many files
+    poller.register(fd, select.POLLIN | select.POLLHUP)
     try:
         while True:
             left = deadline - time.monotonic()
-            ready = select.select([fd], [], [], max(left, 0))[0] if left > 0 else []
+            ready = poller.poll(max(left, 0) * 1000) if left > 0 else []
             if not ready:
                 os.kill(pid, signal.SIGKILL)
                 killed = True
@@ -115,7 +117,7 @@ def guarded(func: Callable, path, *args, what: str = "file", timeout_s: float = 
         A parse running longer is killed and reported.
     """
     path = Path(path)
-    if not hasattr(os, "fork") or os.environ.get("POP3D_GUARD", "1") == "0":
+    if not hasattr(os, "fork") or not hasattr(select, "poll") or os.environ.get("POP3D_GUARD", "1") == "0":
         return func(path, *args)
     r, w = os.pipe()
     pid = os.fork()

@@ -138,3 +138,26 @@ def test_bad_files(tmp_path):
     (tmp_path / "empty").mkdir()
     with pytest.raises(Pop3dError, match="no prediction file"):
         load_predictions(tmp_path / "empty", CAMS, BIRDS, KPS, F)
+
+
+@pytest.mark.parametrize("text,match", [
+    ("\ufeff", "first cell is not 'scorer'"),
+    ("scorer,s,s\nbodyparts,a,a\ncoords,x,y\n0,1.5,oops\n", r"line 4, column 3: 'oops' is not a number"),
+    ("scorer,s,s\nbodyparts,a,a\ncoords,x,y\n0,1,2,3,4\n", "data rows have 5 fields"),
+    ("scorer,s,s\nbodyparts,a,a\ncoords,x,y\n0,1,2\n1,1,2,3\n", "not a readable DeepLabCut CSV"),
+    ("scorer,s,s\nbodyparts,a,a\n", "header rows must be scorer"),
+])
+def test_dlc_csv_bad_files_are_one_line(tmp_path, text, match):
+    path = tmp_path / "p-Cam1.csv"
+    path.write_text(text, encoding="utf-8")
+    with pytest.raises(FormatError, match=match) as info:
+        read_dlc_csv(path)
+    assert "\n" not in str(info.value)
+
+
+def test_dlc_csv_blank_lines_and_line_separator(tmp_path):
+    path = tmp_path / "p-Cam1.csv"
+    path.write_text("scorer,s,s\nbodyparts,a\u2028b,a\u2028b\ncoords,x,y\n0,1,2\n\n3,4,5\n", encoding="utf-8")
+    raw = read_dlc_csv(path)
+    assert raw.frames.tolist() == [0, 3] and raw.bodyparts == ["a\u2028b"]
+    np.testing.assert_array_equal(raw.xy[:, 0, 0], [[1, 2], [4, 5]])

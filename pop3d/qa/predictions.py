@@ -212,12 +212,15 @@ def _csv_body(path, n_head: int, n_idx: int, width: int) -> tuple[list, np.ndarr
     """Row labels (N tuples of str) and (N, width - n_idx) float64 values (empty = NaN)."""
     try:
         body = pd.read_csv(path, header=None, skiprows=n_head, encoding="utf-8-sig", engine="c",
-                           dtype={i: str for i in range(n_idx)}, names=range(width))
+                           dtype={i: str for i in range(n_idx)})
     except pd.errors.EmptyDataError:
         return [], np.zeros((0, width - n_idx))
     except (ValueError, UnicodeDecodeError, pd.errors.ParserError, OverflowError) as exc:
         msg = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
         raise FormatError(path, f"not a readable DeepLabCut CSV ({msg[:200]})") from None
+    if body.shape[1] != width:
+        raise FormatError(path, f"the data rows have {body.shape[1]} fields, the header has {width}",
+                          line=n_head + 1)
     labels = body.iloc[:, :n_idx].fillna("").astype(str)
     index = list(labels.itertuples(index=False, name=None))
     vals = body.iloc[:, n_idx:]
