@@ -94,6 +94,56 @@ def _check_size(path: Path, h: dict, param_frames: int | None = None) -> int:
     return n_frames
 
 
+def _check_parameters(path: Path, h: dict) -> None:
+    """Walk the parameter section (record chain) and refuse what does not fit its blocks.
+
+    Layout (C3D user guide): byte 2 of the section = number of 512-byte blocks;
+    records from byte 4: name length (int8, negative = locked), group id (int8,
+    negative = a group), name, int16 offset to the next record (0 = last); a
+    parameter then has its type (-1 char, 1 byte, 2 int16, 4 float), the number
+    of dimensions (at most 7), the dimensions (uint8 each), the data and its
+    description, all before the next record.
+    """
+    start = (h["param_block"] - 1) * 512
+    with open(path, "rb") as fh:
+        fh.seek(start)
+        sec = fh.read(512)
+        n_blocks = sec[2] if len(sec) > 2 else 0
+        end = start + n_blocks * 512
+        if n_blocks == 0 or end > h["size"] or h["data_start"] - 1 < h["param_block"] - 1 + n_blocks \
+                and h["n_points"] + h["analog_per_frame"] > 0:
+            raise FormatError(path, f"the parameter section ({n_blocks} blocks from block "
+                                    f"{h['param_block']}) does not fit the file or overlaps the data")
+        sec += fh.read(n_blocks * 512 - len(sec))
+    order, pos, n = h["order"], 4, 0
+    while pos + 2 <= len(sec) and n < 10000:
+        n_chars = abs(struct.unpack_from("b", sec, pos)[0])
+        group = struct.unpack_from("b", sec, pos + 1)[0]
+        if n_chars == 0:
+            return
+        here = pos + 2 + n_chars
+        if here + 2 > len(sec):
+            break
+        step, = struct.unpack_from(order + "h", sec, here)
+        if step == 0:
+            return
+        if group > 0:  # a parameter: its data must fit before the next record
+            if here + 4 > len(sec):
+                break
+            kind, n_dims = struct.unpack_from("bB", sec, here + 2)
+            dims = sec[here + 4: here + 4 + n_dims]
+            size = abs(kind) * int(np.prod(list(dims), dtype=np.int64)) if n_dims else abs(kind)
+            if kind not in (-1, 1, 2, 4) or n_dims > 7 or len(dims) != n_dims \
+                    or 4 + n_dims + size + 1 > step or here + 4 + n_dims + size > len(sec):
+                raise FormatError(path, f"parameter record {n + 1} (type {kind}, dimensions "
+                                        f"{list(dims[:8])}{'...' if n_dims > 8 else ''}) does not "
+                                        "fit the parameter section")
+        if step < 0 or here + step > len(sec):
+            break
+        pos, n = here + step, n + 1
+    raise FormatError(path, f"the parameter section's record {n + 1} points outside the section")
+
+
 def _param(c, group: str, name: str, default=None):
     try:
         return c["parameters"][group][name]["value"]
@@ -175,6 +225,7 @@ def read_c3d(path) -> MocapData:
     path = Path(path)
     header = read_c3d_header(path)
     _check_size(path, header)
+    _check_parameters(path, header)
     d = guarded(_parse_c3d, path, what="C3D file")
     n_frames = _check_size(path, header, d["frames_param"])
     rate = d["rate"]
