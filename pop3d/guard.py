@@ -10,7 +10,9 @@ plain values); a crash or a hang of the child becomes one
 parent with the same message; any other exception becomes a FormatError.
 
 A plain ``os.fork`` (no multiprocessing): nothing is re-imported, the child
-never runs the caller's ``__main__`` again, and it exits with ``os._exit``.
+never runs the caller's ``__main__`` again, and it exits with ``os._exit``. The
+child's address space is capped (what it maps + 4 GiB), so a size read from a
+corrupt file fails fast instead of swapping.
 Where there is no fork (Windows) or ``POP3D_GUARD=0`` is set, the parse runs
 in-process.
 """
@@ -58,9 +60,28 @@ def _outcome(func, args) -> bytes:
         return pickle.dumps(("other", f"unpicklable result ({type(exc).__name__})"), protocol=4)
 
 
+_EXTRA_MEMORY = 4 << 30  #: address space a parse may add (bytes): a corrupt size fails fast
+
+
+def _limit_memory() -> None:
+    """(child) Cap the address space at what the process maps now + 4 GiB (Linux)."""
+    try:
+        import resource
+
+        with open("/proc/self/statm") as fh:
+            mapped = int(fh.read().split()[0]) * os.sysconf("SC_PAGE_SIZE")
+        limit = mapped + _EXTRA_MEMORY
+        soft, hard = resource.getrlimit(resource.RLIMIT_AS)
+        if hard == resource.RLIM_INFINITY or limit < hard:
+            resource.setrlimit(resource.RLIMIT_AS, (limit, hard))
+    except (OSError, ValueError, ImportError):
+        pass  # no /proc or no limit: the timeout still applies
+
+
 def _run_child(func, args, fd: int) -> None:
     """(child) Run, write the outcome to ``fd``, exit without cleanup handlers."""
     try:
+        _limit_memory()
         data = _outcome(func, args)
         view = memoryview(data)
         while view:
