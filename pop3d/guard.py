@@ -1,29 +1,33 @@
 """Run a crash-prone third-party parse (HDF5, ezc3d) in a child process.
 
 C libraries such as HDF5 (through h5py) and ezc3d can crash the whole process
-(SIGSEGV, abort) on a corrupt file. :func:`guarded` forks a child that runs the
-parsing function and sends the result back as a pickle, which the parent loads
+(SIGSEGV, abort) on a corrupt file. :func:`guarded` starts a child interpreter
+(``python -m pop3d.guard``) that runs the parsing function and sends the result
+back as a pickle, which the parent loads
 with pop3d's restricted loader (so the result must be numeric numpy arrays and
 plain values); a crash or a hang of the child becomes one
 :class:`~pop3d.errors.FormatError` naming the file. A
 :class:`~pop3d.errors.Pop3dError` raised in the child is raised again in the
 parent with the same message; any other exception becomes a FormatError.
 
-A plain ``os.fork`` (no multiprocessing): nothing is re-imported, the child
-never runs the caller's ``__main__`` again, and it exits with ``os._exit``. The
-child's address space is capped (what it maps + 4 GiB), so a size read from a
-corrupt file fails fast instead of swapping.
-Where there is no fork (Windows) or ``POP3D_GUARD=0`` is set, the parse runs
-in-process.
+A fresh interpreter, not ``os.fork``: forking a process that has other threads
+(the app's decode workers, Qt, VTK, Dask) copies locks that those threads hold,
+and the child can wait on them for ever. The child imports only the parser's
+module (never the caller's ``__main__``), reads its arguments from stdin and
+writes the outcome to stdout. Its address space is capped (what it maps + 4
+GiB), so a size read from a corrupt file fails fast instead of swapping. Start-up
+costs about 0.3-0.6 s per guarded file. Where ``POP3D_GUARD=0`` is set, the parse
+runs in-process.
 """
 
 from __future__ import annotations
 
+import importlib
 import os
 import pickle
-import select
 import signal
-import time
+import subprocess
+import sys
 from pathlib import Path
 from typing import Callable
 
@@ -78,41 +82,21 @@ def _limit_memory() -> None:
         pass  # no /proc or no limit: the timeout still applies
 
 
-def _run_child(func, args, fd: int) -> None:
-    """(child) Run, write the outcome to ``fd``, exit without cleanup handlers."""
-    try:
-        _limit_memory()
-        data = _outcome(func, args)
-        view = memoryview(data)
-        while view:
-            view = view[os.write(fd, view):]
-    finally:
-        os._exit(0)
+def _child_main() -> None:
+    """(child) ``python -m pop3d.guard``: stdin = pickle of (module, name, args); stdout = outcome."""
+    _limit_memory()
+    module, name, args = pickle.loads(sys.stdin.buffer.read())  # from our own parent: trusted
+    func = getattr(importlib.import_module(module), name)
+    sys.stdout.buffer.write(_outcome(func, args))
+    sys.stdout.buffer.flush()
 
 
-def _collect(fd: int, pid: int, timeout_s: float) -> tuple[bytes | None, int, bool]:
-    """(parent) Read the child's bytes until EOF or the deadline; (data, wait status, killed)."""
-    chunks, deadline, killed = [], time.monotonic() + timeout_s, False
-    poller = select.poll()  # not select.select: no FD_SETSIZE limit in processes with many files
-    poller.register(fd, select.POLLIN | select.POLLHUP)
-    try:
-        while True:
-            left = deadline - time.monotonic()
-            ready = poller.poll(max(left, 0) * 1000) if left > 0 else []
-            if not ready:
-                os.kill(pid, signal.SIGKILL)
-                killed = True
-                break
-            chunk = os.read(fd, 1 << 20)
-            if not chunk:
-                break
-            chunks.append(chunk)
-    finally:
-        os.close(fd)
-        _, status = os.waitpid(pid, 0)
-    data = b"".join(chunks)
-    ok = not killed and os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0 and data
-    return (data if ok else None), status, killed
+def _child_env() -> dict:
+    """The parent's environment and import path, so the child imports the same modules."""
+    env = dict(os.environ)
+    paths = [p or os.getcwd() for p in sys.path if not p or os.path.isdir(p)]
+    env["PYTHONPATH"] = os.pathsep.join(dict.fromkeys(paths))
+    return env
 
 
 def _signal_name(code: int) -> str:
@@ -123,12 +107,12 @@ def _signal_name(code: int) -> str:
 
 
 def guarded(func: Callable, path, *args, what: str = "file", timeout_s: float = 60.0):
-    """``func(path, *args)`` in a forked child process; its crash becomes a FormatError.
+    """``func(path, *args)`` in a child interpreter; its crash or hang becomes a FormatError.
 
     Parameters
     ----------
     func : callable
-        Returns numeric numpy arrays and plain values (tuples, lists, dicts,
+        A module-level function (the child imports it by name). Returns numeric numpy arrays and plain values (tuples, lists, dicts,
         str, numbers); it may raise Pop3dError/FormatError.
     path : str or Path
         The file being parsed (named in errors).
@@ -138,21 +122,19 @@ def guarded(func: Callable, path, *args, what: str = "file", timeout_s: float = 
         A parse running longer is killed and reported.
     """
     path = Path(path)
-    if not hasattr(os, "fork") or not hasattr(select, "poll") or os.environ.get("POP3D_GUARD", "1") == "0":
+    if os.environ.get("POP3D_GUARD", "1") == "0":
         return func(path, *args)
-    r, w = os.pipe()
-    pid = os.fork()
-    if pid == 0:  # child
-        os.close(r)
-        _run_child(func, (path, *args), w)
-    os.close(w)
-    data, status, killed = _collect(r, pid, timeout_s)
-    if data is None:
-        if killed:
-            raise FormatError(path, f"the {what} parser ran past {timeout_s:g} s and was stopped; "
-                                    "the file may be corrupt")
-        if os.WIFSIGNALED(status):
-            raise FormatError(path, f"the {what} parser crashed ({_signal_name(-os.WTERMSIG(status))}) "
+    request = pickle.dumps((func.__module__, func.__qualname__, (path, *args)), protocol=4)
+    try:
+        child = subprocess.run([sys.executable, "-m", "pop3d.guard"], input=request, capture_output=True,
+                               timeout=timeout_s, env=_child_env(), check=False)
+    except subprocess.TimeoutExpired:
+        raise FormatError(path, f"the {what} parser ran past {timeout_s:g} s and was stopped; "
+                                "the file may be corrupt") from None
+    data = child.stdout
+    if child.returncode != 0 or not data:
+        if child.returncode < 0:
+            raise FormatError(path, f"the {what} parser crashed ({_signal_name(child.returncode)}) "
                                     "on this file; it is corrupt")
         raise FormatError(path, f"the {what} parser stopped without a result; the file may be corrupt")
     kind, value = loads_pickle(data, f"{path} (parse result)")
@@ -164,3 +146,7 @@ def guarded(func: Callable, path, *args, what: str = "file", timeout_s: float = 
     if kind == "pop3d":
         raise Pop3dError(value)
     raise FormatError(path, f"cannot read this {what} ({value}); it may be corrupt")
+
+
+if __name__ == "__main__":  # the child interpreter of guarded()
+    _child_main()

@@ -38,6 +38,7 @@ import numpy as np
 from pop3d.atomic import atomic_write, write_text
 from pop3d.camera import Camera
 from pop3d.errors import FormatError, Pop3dError
+from pop3d.names import check_name
 
 __all__ = ["read_calibration", "write_calibration", "read_anipose_toml", "write_anipose_toml",
            "read_opencv_yaml", "write_opencv_yaml", "read_label3d_mat", "write_label3d_mat",
@@ -171,16 +172,21 @@ def read_opencv_yaml(path) -> list[Camera]:
     path = Path(path)
     if not path.exists():
         raise FormatError(path, "file not found")
+    # OpenCV's parser reports damage as cv2.error or as SystemError ("returned a result
+    # with an exception set"), from the constructor or from any node access
+    bad = (cv2.error, SystemError, ValueError, TypeError, OverflowError)
     try:
         fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-    except cv2.error as exc:
-        raise FormatError(path, f"not an OpenCV YAML/XML file ({exc.err})") from None
+    except bad as exc:
+        raise FormatError(path, f"not an OpenCV YAML/XML file ({_first_line(exc)})") from None
     try:
         root = fs.root()
         if _node_mat(root, _K_KEYS) is not None:
-            return [_read_cv_camera(path, root, path.stem)]
-        cams = [_read_cv_camera(path, root.getNode(k), k) for k in root.keys()
+            return [_read_cv_camera(path, root, check_name(path.stem, "camera", path))]
+        cams = [_read_cv_camera(path, root.getNode(k), check_name(k, "camera", path)) for k in root.keys()
                 if root.getNode(k).isMap() and _node_mat(root.getNode(k), _K_KEYS) is not None]
+    except bad as exc:
+        raise FormatError(path, f"not a valid OpenCV camera file ({_first_line(exc)})") from None
     finally:
         fs.release()
     if not cams:
@@ -247,21 +253,33 @@ def read_label3d_mat(path, size=None) -> list[Camera]:
     import scipy.io
 
     path = Path(path)
+    if not path.is_file():
+        raise FormatError(path, "file not found")
     try:
         mat = scipy.io.loadmat(str(path), squeeze_me=True, struct_as_record=False)
-    except FileNotFoundError:
-        raise FormatError(path, "file not found") from None
-    except (ValueError, TypeError, OSError, NotImplementedError) as exc:
-        raise FormatError(path, f"not a readable MATLAB file ({exc})") from None
-    names = [str(n) for n in np.atleast_1d(mat.get("camnames", []))]
-    for key in ("params", "camParams"):
-        if key in mat:
-            cells = np.atleast_1d(mat[key])
-            return [_from_matlab(path, vars(c) if not isinstance(c, dict) else c, size,
-                                 names[i] if i < len(names) else f"Cam{i + 1}") for i, c in enumerate(cells)]
-    if "K" in mat:
-        return [_from_matlab(path, mat, size, path.stem)]
+    except Exception as exc:  # noqa: BLE001 - scipy's MAT parser fails on damaged files with
+        # MatReadError, ValueError, IndexError, even UnboundLocalError: all mean "not readable"
+        raise FormatError(path, f"not a readable MATLAB file ({type(exc).__name__}: {_first_line(exc)})") from None
+    try:
+        names = [str(n) for n in np.atleast_1d(mat.get("camnames", []))]
+        for key in ("params", "camParams"):
+            if key in mat:
+                cells = np.atleast_1d(mat[key])
+                return [_from_matlab(path, vars(c) if not isinstance(c, dict) else c, size,
+                                     check_name(names[i] if i < len(names) else f"Cam{i + 1}", "camera", path,
+                                                column="camnames"))
+                        for i, c in enumerate(cells)]
+        if "K" in mat:
+            return [_from_matlab(path, mat, size, check_name(path.stem, "camera", path))]
+    except (ValueError, TypeError, KeyError, IndexError, AttributeError) as exc:
+        raise FormatError(path, f"not a Label3D/DANNCE camera file ({type(exc).__name__}: {_first_line(exc)})") \
+            from None
     raise FormatError(path, "no 'params'/'camParams' cell and no 'K' variable")
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return text[0][:200] if text else type(exc).__name__
 
 
 def write_label3d_mat(path, cameras) -> Path:
