@@ -23,7 +23,9 @@ from pop3d.mocap import MocapData
 from pop3d.pickles import dumps_pickle, loads_pickle
 from pop3d.qa.predictions import read_prediction_file
 
-FUZZ = settings(derandomize=True, max_examples=40, deadline=None, database=None,
+# 20 cases per importer in the suite (the guarded H5/C3D parses start a child interpreter each);
+# benchmarks/bench_fuzz_binary_importers.py runs 400
+FUZZ = settings(derandomize=True, max_examples=20, deadline=None, database=None,
                 suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 
 MUTATIONS = st.tuples(
