@@ -5,6 +5,7 @@ Usage::
     pop3d-app PATH                     # a sequence folder or a dataset root
     pop3d-app --demo                   # generate (once, cached) and open a synthetic session
     pop3d-app --demo --screenshot shot.png   # render everything, save the window, exit 0
+    pop3d-app SEQ --screenshot shot.png --dump-state state.json   # and what the window holds, as JSON
 
 System libraries are checked before Qt is imported, so a missing one gives
 the Debian packages to install instead of a Qt abort.
@@ -20,9 +21,9 @@ import sys
 import time
 from pathlib import Path
 
-from pop3d.cli import size_type
+from pop3d.sizes import size_type
 
-__all__ = ["main", "demo_path"]
+__all__ = ["main", "demo_path", "build_window"]
 
 _T0 = time.perf_counter()
 DEMO_VERSION = "demo-v1"
@@ -40,6 +41,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--size", type=size_type, default="1800x1000", help="window size WxH (default 1800x1000)")
     p.add_argument("--screenshot", type=Path, default=None, metavar="FILE.png",
                    help="wait until every panel has rendered, save the whole window as PNG, exit")
+    p.add_argument("--dump-state", type=Path, default=None, metavar="FILE.json",
+                   help="wait like --screenshot, write what the window holds as JSON (frame, selected bird, "
+                        "annotated frames, verdicts, flags, live 3D points, fingerprints of the files loaded), exit")
     p.add_argument("--timeout", type=float, default=120.0,
                    help="seconds --screenshot waits for the panels (default 120)")
     p.add_argument("--timing", action="store_true",
@@ -96,7 +100,7 @@ def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     if not args.demo and not args.path:
         _parser().error("give a PATH or --demo")
-    if args.screenshot is not None:  # nobody to ask: a stale journal is set aside, never restored
+    if args.screenshot is not None or args.dump_state is not None:  # nobody to ask: a stale journal is set aside, never restored
         os.environ["POP3D_NONINTERACTIVE"] = "1"
     from .gl_check import check_system, configure_vtk
 
@@ -129,17 +133,27 @@ def main(argv=None) -> int:
     return _run(app, session, args, vtk_ok, vtk_reason, timings)
 
 
-def _run(app, session, args, vtk_ok, vtk_reason, timings) -> int:
-    from PySide6 import QtCore
+def build_window(session, size=(1800, 1000), frame: int = 0, vtk_ok: bool = True, vtk_reason: str = ""):
+    """The window exactly as ``pop3d-app`` builds it: deferred 3D panel, annotation tools (docks hidden), shown.
 
+    The tests build it with this function, so they see what a user sees.
+    """
     from .main_window import MainWindow
 
     win = MainWindow(session, vtk=vtk_ok, vtk_reason=vtk_reason, defer_scene=True, tools=True)
-    win.resize(*args.size)
-    session.playhead.frame = args.frame
+    win.resize(*size)
+    session.playhead.frame = frame
     win.show()
     win.load_predictions_in_background()
+    return win
+
+
+def _run(app, session, args, vtk_ok, vtk_reason, timings) -> int:
+    from PySide6 import QtCore
+
+    win = build_window(session, args.size, args.frame, vtk_ok, vtk_reason)
     result = {"rc": 0}
+    exits = args.screenshot is not None or args.dump_state is not None
 
     def on_settled(frame: int) -> None:
         if "all_panels_s" not in timings:
@@ -147,7 +161,7 @@ def _run(app, session, args, vtk_ok, vtk_reason, timings) -> int:
             timings["all_panels_s"] = time.perf_counter() - _T0
             if args.timing:
                 print(json.dumps({k: round(v, 3) for k, v in timings.items()}), flush=True)
-        if args.screenshot is not None and not result.get("saved"):
+        if exits and not result.get("saved"):
             result["saved"] = True
             QtCore.QTimer.singleShot(0, lambda: finish(0))
 
@@ -155,8 +169,14 @@ def _run(app, session, args, vtk_ok, vtk_reason, timings) -> int:
         if rc:
             print(f"pop3d-app: panels did not all render within {args.timeout:g} s "
                   f"(shown: {win.frames_shown()}); saving what is there", file=sys.stderr)
-        win.save_screenshot(args.screenshot)
-        print(f"pop3d-app: wrote {args.screenshot}", file=sys.stderr)
+        if args.screenshot is not None:
+            win.save_screenshot(args.screenshot)
+            print(f"pop3d-app: wrote {args.screenshot}", file=sys.stderr)
+        if args.dump_state is not None:
+            from .state_dump import write_window_state
+
+            write_window_state(win, args.dump_state)
+            print(f"pop3d-app: wrote {args.dump_state}", file=sys.stderr)
         result["rc"] = rc
         win.close()
         app.quit()
@@ -168,7 +188,7 @@ def _run(app, session, args, vtk_ok, vtk_reason, timings) -> int:
     win.grid.frame_shown.connect(on_view)
     QtCore.QTimer.singleShot(0, lambda: on_view(0, session.playhead.frame))  # frames already cached
     win.settled.connect(on_settled)
-    if args.screenshot is not None:
+    if exits:
         timer = QtCore.QTimer(win)
         timer.setSingleShot(True)
         timer.timeout.connect(lambda: None if result.get("saved") else (result.update(saved=True), finish(1)))

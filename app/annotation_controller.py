@@ -1,9 +1,10 @@
 """AnnotationController: clicks and drags in the video views become undoable commands.
 
-Mouse, in any video view while annotating (:attr:`AnnotationController.enabled`):
+Mouse, in any video view in annotation mode (:attr:`AnnotationController.enabled`,
+on while the Annotate dock is shown; otherwise a click only pans, as without the tools):
 
 * left click (press and release within a few screen pixels): place the current
-  keypoint of the current bird at the clicked image pixel (``app.pixels``:
+  keypoint of the session's selected bird at the clicked image pixel (``app.pixels``:
   scene px -> OpenCV px, at any zoom and on proxies, since the scene is in
   original-image units);
 * left drag that starts on a click of the current bird: move it; only a preview
@@ -16,7 +17,11 @@ Every edit goes through the document's journaled history
 of the current frame are triangulated (:func:`pop3d.review.live.live_triangulation`);
 the controller draws, in every view, the clicks (``+``), the reprojection of each
 triangulated keypoint (``o``) and the residual (a line from click to
-reprojection), and puts the 3D points into the 3D panel.
+reprojection), and gives the 3D points to the 3D panel (``set_live_points``), also
+to a panel that is built later (the ``scene_ready`` signal).
+
+The controller uses only the public methods of the views (``add_overlay``,
+``scene_to_px``, ``px_to_widget``) and of the 3D panel (``set_live_points``).
 """
 
 from __future__ import annotations
@@ -28,30 +33,13 @@ from PySide6 import QtCore
 from pop3d.pipeline.annotations import NOT_VISIBLE, SetPoint
 from pop3d.review.live import LiveResult, update_live
 
-from .pixels import cv_to_scene, scene_to_cv
+from .pixels import cv_to_scene
 
 __all__ = ["AnnotationController"]
 
 _CLICK_TOL = 4.0  # screen px between press and release for a click
 _GRAB_TOL = 9.0  # screen px from a click to start dragging it
 _Ev = QtCore.QEvent.Type
-
-
-def _points_polydata(points, colors):
-    """vtkPolyData of (N, 3) world mm points with (N, 3) uint8 RGB point colours."""
-    from vtkmodules.util.numpy_support import numpy_to_vtk
-    from vtkmodules.vtkCommonCore import vtkPoints
-    from vtkmodules.vtkCommonDataModel import vtkPolyData
-
-    pd = vtkPolyData()
-    pts = vtkPoints()
-    pts.SetData(numpy_to_vtk(np.ascontiguousarray(points, np.float64).reshape(-1, 3), deep=True))
-    pd.SetPoints(pts)
-    if len(colors):
-        rgb = numpy_to_vtk(np.ascontiguousarray(colors, np.uint8).reshape(-1, 3), deep=True)
-        rgb.SetName("rgb")
-        pd.GetPointData().SetScalars(rgb)
-    return pd
 
 
 class _ViewOverlay:
@@ -64,8 +52,7 @@ class _ViewOverlay:
         self.reproj = pg.ScatterPlotItem(symbol="o", size=9, pxMode=True, brush=None)
         self.residual = pg.PlotCurveItem(pen=pg.mkPen(255, 60, 60, width=1.5), connect="pairs")
         for z, it in enumerate((self.residual, self.reproj, self.clicks, self.current)):
-            it.setZValue(100 + z)
-            view.vb.addItem(it)
+            view.add_overlay(it, 100 + z)
 
 
 class AnnotationController(QtCore.QObject):
@@ -73,8 +60,15 @@ class AnnotationController(QtCore.QObject):
 
     Parameters
     ----------
-    window : app.main_window.MainWindow
+    session : Session
+        Its Playhead is the frame annotated, its selected bird the bird annotated.
     doc : pop3d.review.document.EditDocument
+    views : list of VideoView
+        One per camera.
+    scene : ScenePanel or ScenePlaceholder
+        The 3D panel now.
+    scene_ready : Qt signal (object), optional
+        Emits the final 3D panel when it is built later; the live points move to it.
 
     Signals
     -------
@@ -87,33 +81,29 @@ class AnnotationController(QtCore.QObject):
     live_changed = QtCore.Signal(object)
     selection_changed = QtCore.Signal()
 
-    def __init__(self, window, doc, parent=None) -> None:
-        super().__init__(parent or window)
-        self.window, self.doc = window, doc
-        self.session = window.session
+    def __init__(self, session, doc, views, scene, scene_ready=None, parent=None) -> None:
+        super().__init__(parent)
+        self.session, self.doc, self.views, self.scene = session, doc, list(views), scene
         self.cameras = list(self.session.cameras)
         self.species = self.session.species
-        self.enabled = True
-        self.bird = 0
+        self.enabled = False  # annotation mode: the tools turn it on with the Annotate dock
         self.keypoint = 0
         self.active_camera = 0
         self.live: LiveResult | None = None
         self._drag = None  # (camera, keypoint, old value, start screen pos)
         self._press = None  # (camera, screen pos)
         self._colors = [k.rgb for k in self.species.keypoints]
-        self._overlays = [_ViewOverlay(v) for v in window.grid.views]
+        self._overlays = [_ViewOverlay(v) for v in self.views]
         self._scenes = {}
-        for v in window.grid.views:
-            scene = v.scene()
-            scene.installEventFilter(self)
-            self._scenes[scene] = v
-        self._actor = self._make_actor()
-        self._render_timer = QtCore.QTimer(self)  # one 3D render for a burst of changes, after the 2D paint
-        self._render_timer.setSingleShot(True)
-        self._render_timer.setInterval(0)
-        self._render_timer.timeout.connect(lambda: self.window.scene.render_now())
+        for v in self.views:
+            gscene = v.scene()
+            gscene.installEventFilter(self)
+            self._scenes[gscene] = v
+        if scene_ready is not None:
+            scene_ready.connect(self.set_scene)
         doc.annotations.changed.connect(self._on_store_changed)
         self.session.playhead.frame_changed.connect(self._on_frame_changed)
+        self.session.selection_changed.connect(self._on_bird_selected)
         self.refresh()
 
     # ----------------------------------------------------------- selection
@@ -122,12 +112,20 @@ class AnnotationController(QtCore.QObject):
         """The current video frame (the session's Playhead)."""
         return self.session.playhead.frame
 
+    @property
+    def bird(self) -> int:
+        """The bird annotated: the session's selected bird (the first when none is selected)."""
+        b = self.session.selected_bird
+        return 0 if b is None else int(b)
+
     def set_bird(self, bird: int) -> None:
-        """Annotate bird ``bird`` (index); also selects it in the session."""
-        self.bird = int(bird) % len(self.session.birds)
-        self.session.select_bird(self.bird)
-        self.selection_changed.emit()
-        self.refresh()
+        """Annotate bird ``bird`` (index, wrapping): selects it in the session, which every panel follows."""
+        self.session.select_bird(int(bird) % len(self.session.birds))
+
+    def set_scene(self, scene) -> None:
+        """Show the live points in another 3D panel (the one built after the views)."""
+        self.scene = scene
+        self._draw_3d()
 
     def set_keypoint(self, k: int) -> None:
         """Annotate keypoint ``k`` (index in the species' annotation order)."""
@@ -141,6 +139,8 @@ class AnnotationController(QtCore.QObject):
         """Click keypoint (default: the current one) of the current bird at ``xy_px`` (OpenCV px)."""
         k = self.keypoint if keypoint is None else int(keypoint)
         self.active_camera = int(camera)
+        if self.session.selected_bird is None:  # the bird annotated is the one every panel shows selected
+            self.session.select_bird(0)
         self.doc.edits.push(SetPoint(self.doc.annotations, camera, self.frame, self.bird, k,
                                      tuple(float(v) for v in xy_px)))
 
@@ -167,14 +167,11 @@ class AnnotationController(QtCore.QObject):
     # ------------------------------------------------------ mouse mapping
     def scene_pos_to_px(self, camera: int, scene_pos) -> np.ndarray:
         """A QGraphicsScene position in a view -> (2,) OpenCV px of the original image."""
-        p = self.window.grid.views[camera].vb.mapSceneToView(scene_pos)
-        return scene_to_cv(np.array([p.x(), p.y()]))
+        return self.views[camera].scene_to_px(scene_pos)
 
     def px_to_widget(self, camera: int, xy_px) -> QtCore.QPointF:
         """(2,) OpenCV px -> position in the view widget (for hit tests and tests)."""
-        v = self.window.grid.views[camera]
-        x, y = cv_to_scene(np.asarray(xy_px, float))
-        return QtCore.QPointF(v.mapFromScene(v.vb.mapViewToScene(QtCore.QPointF(x, y))))
+        return self.views[camera].px_to_widget(xy_px)
 
     def eventFilter(self, obj, event):  # noqa: N802 (Qt override)
         view = self._scenes.get(obj)
@@ -228,8 +225,7 @@ class AnnotationController(QtCore.QObject):
         ok = np.flatnonzero(np.isfinite(pts).all(-1))
         if not len(ok):
             return None
-        v = self.window.grid.views[camera]
-        here = v.mapFromScene(scene_pos)
+        here = self.views[camera].mapFromScene(scene_pos)
         best, best_d = None, _GRAB_TOL
         for k in ok:
             w = self.px_to_widget(camera, pts[k])
@@ -269,17 +265,6 @@ class AnnotationController(QtCore.QObject):
         seg = np.stack([clicks[both], rp[both]], 1).reshape(-1, 2)
         ov.residual.setData(seg[:, 0], seg[:, 1], connect="pairs")
 
-    def _make_actor(self):
-        scene = getattr(self.window, "scene", None)
-        if scene is None or not hasattr(scene, "renderer"):
-            return None
-        from .vtk_geometry import glyph_actor
-
-        actor, mapper = glyph_actor(14.0)  # unlit: the keypoint colour exactly
-        scene.renderer.AddActor(actor)
-        self._mapper = mapper
-        return actor
-
     def live_points_3d(self) -> tuple[np.ndarray, np.ndarray]:
         """What the 3D panel shows: (N, 3) world mm and (N, 3) uint8 RGB of the triangulated clicks."""
         pts = self.live.points.reshape(-1, 3)
@@ -288,12 +273,8 @@ class AnnotationController(QtCore.QObject):
         return pts[ok], cols[ok]
 
     def _draw_3d(self) -> None:
-        if self._actor is None:
-            return
-        pts, cols = self.live_points_3d()
-        self._mapper.SetInputData(_points_polydata(pts, cols))
-        self._actor.SetVisibility(bool(len(pts)))
-        self._render_timer.start()
+        if self.live is not None:
+            self.scene.set_live_points(*self.live_points_3d())
 
     # ----------------------------------------------------------- handlers
     def _on_store_changed(self, _camera: int, frame: int) -> None:
@@ -301,6 +282,10 @@ class AnnotationController(QtCore.QObject):
             self.refresh()
 
     def _on_frame_changed(self, _frame: int) -> None:
+        self.refresh()
+
+    def _on_bird_selected(self, _bird) -> None:
+        self.selection_changed.emit()
         self.refresh()
 
     def set_doc(self, doc) -> None:
@@ -315,5 +300,6 @@ class AnnotationController(QtCore.QObject):
         """Disconnect from the document and the session (before the window closes)."""
         self.doc.annotations.changed.disconnect(self._on_store_changed)
         self.session.playhead.frame_changed.disconnect(self._on_frame_changed)
-        for scene in self._scenes:
-            scene.removeEventFilter(self)
+        self.session.selection_changed.disconnect(self._on_bird_selected)
+        for gscene in self._scenes:
+            gscene.removeEventFilter(self)

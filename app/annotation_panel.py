@@ -14,7 +14,7 @@
 * Propagate runs :func:`pop3d.pipeline.steps.step_propagate` in the background;
   the views update when it is done.
 
-The panel holds no data: it reads the document and calls the :class:`~app.part2.Part2` actions.
+The panel holds no data: it reads the document and calls the :class:`~app.annotation_tools.AnnotationTools` actions.
 """
 
 from __future__ import annotations
@@ -36,14 +36,14 @@ class AnnotationPanel(QtWidgets.QWidget):
 
     Parameters
     ----------
-    part2 : app.part2.Part2
+    tools : app.annotation_tools.AnnotationTools
     """
 
-    def __init__(self, part2, parent=None) -> None:
+    def __init__(self, tools, parent=None) -> None:
         super().__init__(parent)
-        self.part2 = part2
-        self.ctrl = part2.controller
-        self.session = part2.window.session
+        self.tools = tools
+        self.ctrl = tools.controller
+        self.session = tools.window.session
         self.suggested: list[int] = []
         self.rejected_frames: set[int] = set()
         lay = QtWidgets.QVBoxLayout(self)
@@ -61,7 +61,7 @@ class AnnotationPanel(QtWidgets.QWidget):
     @property
     def doc(self):
         """The edit document (Part2's current one)."""
-        return self.part2.doc
+        return self.tools.doc
 
     # ------------------------------------------------------------ building
     def _build_picker(self):
@@ -121,9 +121,9 @@ class AnnotationPanel(QtWidgets.QWidget):
         lay = QtWidgets.QVBoxLayout(box)
         row = QtWidgets.QHBoxLayout()
         self.template_button = QtWidgets.QPushButton("Build template", box)
-        self.template_button.clicked.connect(lambda: self.part2.build_template())
+        self.template_button.clicked.connect(lambda: self.tools.build_template())
         self.propagate_button = QtWidgets.QPushButton("Propagate", box)
-        self.propagate_button.clicked.connect(lambda: self.part2.propagate())
+        self.propagate_button.clicked.connect(lambda: self.tools.propagate())
         self.reuse_button = QtWidgets.QPushButton("Templates from...", box)
         self.reuse_button.clicked.connect(self._choose_templates)
         for w in (self.template_button, self.propagate_button, self.reuse_button):
@@ -232,7 +232,7 @@ class AnnotationPanel(QtWidgets.QWidget):
         folder = QtWidgets.QFileDialog.getExistingDirectory(self, "Data folder with <bird>.template.json "
                                                             "of the same bird-day")
         if folder:
-            self.part2.templates_dir = folder
+            self.tools.templates_dir = folder
             self.template_label.setText(f"propagation uses the templates in {folder}")
 
     # ------------------------------------------------------------ handlers

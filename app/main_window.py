@@ -17,6 +17,7 @@ from PySide6 import QtCore, QtGui, QtWidgets
 
 from .frame_source import FrameSource
 from .proxy_builder import ProxyBuilder, needs_proxy
+from .scene_placeholder import ScenePlaceholder
 from .timeline_view import TimelineView
 from .transport_bar import TransportBar
 from .video_grid import VideoGrid
@@ -45,16 +46,26 @@ class MainWindow(QtWidgets.QMainWindow):
         Build the 3D panel (and import VTK) only after the video views show their first
         frame, so they appear sooner (``pop3d-app`` does this); ``is_settled`` waits for it.
     tools : bool
-        Add the annotation, review, job, export and wizard tools (:func:`app.part2.install`),
+        Add the annotation, review, job, export and wizard tools (:meth:`add_tools`),
         with their docks hidden until asked for (``pop3d-app`` does this).
+
+    Attributes
+    ----------
+    scene : ScenePanel or ScenePlaceholder
+        The 3D panel; a placeholder (same methods, draws nothing) while it loads or without VTK.
+    tools : app.annotation_tools.AnnotationTools or None
 
     Signals
     -------
     settled(int)
         Every panel shows this frame (the current one).
+    scene_ready(object)
+        The final 3D panel is in place (emitted once, after a deferred build; never
+        when ``vtk`` is False: the placeholder stays).
     """
 
     settled = QtCore.Signal(int)
+    scene_ready = QtCore.Signal(object)
     _predictions_read = QtCore.Signal(object, object)  # array or None, problems (from a thread)
 
     def __init__(self, session, sources=None, vtk: bool = True, vtk_reason: str = "",
@@ -81,19 +92,35 @@ class MainWindow(QtWidgets.QMainWindow):
             QtCore.QTimer.singleShot(0, self._maybe_build_scene)  # cached frames were shown already
         self.transport.playing_changed.connect(
             lambda on: [v.set_paused(not on) for v in self.grid.views])
-        if self.scene is not None and hasattr(self.scene, "rendered"):
-            self.scene.rendered.connect(self._check_settled)
+        self.scene.rendered.connect(self._check_settled)
         self._on_frame_changed(session.playhead.frame)
         self.proxies = None
         self._start_proxies()
         self._predictions_read.connect(self._on_predictions_read, QtCore.Qt.ConnectionType.QueuedConnection)
-        if tools:  # annotation, review, background jobs, export and wizards (app part 2)
-            from .part2 import install
+        self.tools = None
+        if tools:
+            self.add_tools(show=False)  # docks hidden until asked for (F2 / F3)
 
-            install(self, show=False)  # docks hidden until asked for (F2 / F3)
+    def add_tools(self, workspace=None, show: bool | None = None):
+        """Add (once) the annotation, review, job, export and wizard tools; returns them (also ``tools``).
+
+        Calling it again returns the same tools, moved to ``workspace`` when one is given.
+        ``show`` shows or hides the Annotate/Review docks, and with them annotation mode
+        (default: shown on the first call, unchanged afterwards); F2 and F3 toggle them.
+        """
+        from .annotation_tools import AnnotationTools
+
+        if self.tools is None:
+            self.tools = AnnotationTools(self.session, self, workspace)
+            show = True if show is None else show
             bar = self.menuBar()  # keep Help the last menu
             bar.removeAction(self._help_menu.menuAction())
             bar.addMenu(self._help_menu)
+        elif workspace is not None:
+            self.tools.set_workspace(workspace)
+        if show is not None:
+            self.tools.show_docks(show)
+        return self.tools
 
     def load_predictions_in_background(self) -> threading.Thread:
         """Read the session's detector predictions off the GUI thread, then show them."""
@@ -119,14 +146,12 @@ class MainWindow(QtWidgets.QMainWindow):
         f = self.session.playhead.frame
         if self._scene_pending:
             return False
-        scene_ok = self.scene is None or not hasattr(self.scene, "rendered_frame") \
-            or self.scene.rendered_frame == f
-        return self.grid.all_shown(f) and scene_ok and self.timeline.drawn_frame == f
+        return self.grid.all_shown(f) and self.scene.shows_frame(f) and self.timeline.drawn_frame == f
 
     def frames_shown(self) -> dict[str, int]:
         """Frame each panel shows, by panel name."""
         out = {v.cam.name or f"view{v.camera}": v.shown_frame for v in self.grid.views}
-        if self.scene is not None and hasattr(self.scene, "rendered_frame"):
+        if self.scene.paints_outside_qt:
             out["3d"] = self.scene.rendered_frame
         out["timeline"] = self.timeline.drawn_frame
         out["spinbox"] = self.transport._spin.value()
@@ -140,7 +165,7 @@ class MainWindow(QtWidgets.QMainWindow):
         its pixels are read with vtkWindowToImageFilter and drawn over the grab.
         """
         img = self.grab().toImage().convertToFormat(QtGui.QImage.Format.Format_RGB888)
-        if self.scene is not None and hasattr(self.scene, "grab_image") and self.scene.isVisible():
+        if self.scene.paints_outside_qt and self.scene.isVisible():
             self.scene.render_now()
             arr = np.ascontiguousarray(self.scene.grab_image())
             h, w = arr.shape[:2]
@@ -190,14 +215,15 @@ class MainWindow(QtWidgets.QMainWindow):
         if getattr(self, "_shut", False):
             return
         self._shut = True
+        if self.tools is not None:
+            self.tools.shutdown()
         self.transport.detach()
         self.grid.detach()
         self.session.playhead.frame_changed.disconnect(self._on_frame_changed)
         self.session.selection_changed.disconnect(self._on_selection_changed)
         if self.proxies is not None:
             self.proxies.cancel()
-        if self.scene is not None and hasattr(self.scene, "finalize"):
-            self.scene.finalize()
+        self.scene.finalize()
         for s in self.sources:
             if s is not None:
                 s.close()
@@ -260,11 +286,8 @@ class MainWindow(QtWidgets.QMainWindow):
             return ScenePanel(self.session, parent=self)
         return self._placeholder(f"3D panel unavailable:\n{reason}")
 
-    def _placeholder(self, text: str) -> QtWidgets.QLabel:
-        label = QtWidgets.QLabel(text, self)
-        label.setWordWrap(True)
-        label.setAlignment(QtCore.Qt.AlignmentFlag.AlignCenter)
-        return label
+    def _placeholder(self, text: str) -> ScenePlaceholder:
+        return ScenePlaceholder(text, self)
 
     def _maybe_build_scene(self, *_) -> None:
         """Deferred 3D panel: build it once every view shows its first frame."""
@@ -284,6 +307,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self._scene_pending = False
         self.scene.rendered.connect(self._check_settled)
         self.scene.show()
+        self.scene_ready.emit(self.scene)
 
     def _layout_panels(self) -> None:
         top = self._top = QtWidgets.QSplitter(QtCore.Qt.Orientation.Horizontal, self)

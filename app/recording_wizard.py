@@ -60,7 +60,7 @@ def _intrinsics_job(sources, spec, step, names):
 def _sync_job(video, box, mocap_path, sync_object, threshold=30.0):
     from pop3d.calib import ledsync
     from pop3d.calib.importers import read_mocap
-    from pop3d.cli.cmd_sync import sync_columns
+    from pop3d.sync_markers import sync_columns
 
     yield 0.1, "reading the mo-cap"
     mocap = read_mocap(mocap_path)

@@ -69,14 +69,14 @@ class ReviewPanel(QtWidgets.QWidget):
 
     Parameters
     ----------
-    part2 : app.part2.Part2
+    tools : app.annotation_tools.AnnotationTools
     """
 
-    def __init__(self, part2, parent=None) -> None:
+    def __init__(self, tools, parent=None) -> None:
         super().__init__(parent)
-        self.part2 = part2
-        self.window = part2.window
-        self.session = part2.window.session
+        self.tools = tools
+        self.window = tools.window
+        self.session = tools.window.session
         self.rows = np.zeros(0, np.int64)  # indices into session.flags of the listed rows
         lay = QtWidgets.QVBoxLayout(self)
         lay.setContentsMargins(4, 4, 4, 4)
@@ -110,8 +110,8 @@ class ReviewPanel(QtWidgets.QWidget):
 
     @property
     def doc(self):
-        """The edit document (Part2's current one)."""
-        return self.part2.doc
+        """The edit document (the tools' current one)."""
+        return self.tools.doc
 
     # ------------------------------------------------------------ building
     def _build_filters(self):
@@ -256,7 +256,7 @@ class ReviewPanel(QtWidgets.QWidget):
             return
         frame, bird, _ = key
         b = self.session.birds.index(bird)
-        self.part2.controller.set_bird(b)
+        self.session.select_bird(b)  # the one selected bird: views, 3D panel, annotation
         self.session.playhead.frame = frame
         self.update_side_by_side()
 

@@ -62,6 +62,8 @@ class ScenePanel(QtWidgets.QWidget):
     """
 
     rendered = QtCore.Signal(int)
+    #: drawn by VTK outside Qt: a window grab pastes :meth:`grab_image` over it
+    paints_outside_qt = True
 
     def __init__(self, session=None, trail: int = 30, parent=None) -> None:
         super().__init__(parent)
@@ -106,6 +108,10 @@ class ScenePanel(QtWidgets.QWidget):
         self._picker.AddPickList(self._kp_actor)
         self._picker.AddPickList(self._mk_actor)
         self._picker.PickFromListOn()
+        self._live_actor, self._live_mapper = glyph_actor(14.0)  # unlit: the keypoint colour exactly
+        self._live_actor.SetVisibility(False)
+        self._ren.AddActor(self._live_actor)
+        self.live_points = np.zeros((0, 3))
         if session is not None:
             self.set_session(session)
 
@@ -134,6 +140,20 @@ class ScenePanel(QtWidgets.QWidget):
         self._fill(session.playhead.frame)
         self._reset_camera(session)
         self.render_now()
+
+    def set_live_points(self, points, colors) -> None:
+        """Show the live triangulation of the clicks: (N, 3) world mm, (N, 3) uint8 RGB; renders soon (throttled)."""
+        points = np.asarray(points, np.float64).reshape(-1, 3)
+        if not len(points) and not len(self.live_points):
+            return  # nothing shown before or now: no render (playback over unannotated frames)
+        self.live_points = points
+        self._live_mapper.SetInputData(polydata(points, colors=colors))
+        self._live_actor.SetVisibility(bool(len(points)))
+        self._on_data_changed()  # one coalesced render, after the 2D paint, at most every min_interval_ms
+
+    def shows_frame(self, frame: int) -> bool:
+        """True when the last render was of ``frame``."""
+        return self.rendered_frame == frame
 
     def render_now(self) -> None:
         """Render the scene once (when the widget is shown)."""

@@ -21,7 +21,7 @@ import pyqtgraph as pg
 from PySide6 import QtCore, QtGui, QtWidgets
 
 from .colors import bird_color
-from .pixels import cv_to_scene, image_rect
+from .pixels import cv_to_scene, image_rect, scene_to_cv
 
 __all__ = ["VideoView", "OVERLAYS"]
 
@@ -127,6 +127,21 @@ class VideoView(pg.GraphicsLayoutWidget):
         item = self._scatter[name]
         x, y = item.getData()
         return np.stack([x, y], -1) if x is not None else np.zeros((0, 2))
+
+    def add_overlay(self, item, z: float = 100.0) -> None:
+        """Draw another tool's graphics item over the image (scene px, see :mod:`app.pixels`)."""
+        item.setZValue(z)
+        self.vb.addItem(item)
+
+    def scene_to_px(self, scene_pos) -> np.ndarray:
+        """A QGraphicsScene position (a mouse event's ``scenePos``) -> (2,) OpenCV px of the original image."""
+        p = self.vb.mapSceneToView(scene_pos)
+        return scene_to_cv(np.array([p.x(), p.y()]))
+
+    def px_to_widget(self, xy_px) -> QtCore.QPointF:
+        """(2,) OpenCV px of the original image -> position in this widget (hit tests, tests)."""
+        x, y = cv_to_scene(np.asarray(xy_px, float))
+        return QtCore.QPointF(self.mapFromScene(self.vb.mapViewToScene(QtCore.QPointF(x, y))))
 
     def set_source(self, source) -> None:
         """Switch to another decoder (e.g. a proxy once it exists) and show the current frame."""

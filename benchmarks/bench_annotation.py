@@ -93,7 +93,6 @@ def bench_click(n=72, vtk=True):
 
     vtk_ok = configure_vtk()[0] and vtk
     from app.main_window import MainWindow
-    from app.part2 import install
     from app_fixtures import make_fake_sequence
     from pop3d.state.session import Session
 
@@ -104,7 +103,7 @@ def bench_click(n=72, vtk=True):
     for _ in range(20):
         app.processEvents()
     with tempfile.TemporaryDirectory() as tmp:
-        p2 = install(win, workspace=tmp)
+        p2 = win.add_tools(workspace=tmp)
         ctrl = p2.controller
         s = win.session
         rng = np.random.default_rng(0)

@@ -1,4 +1,4 @@
-"""Fixtures of the part-2 app tests: the shared window with part 2 installed, helpers to click like a user."""
+"""Fixtures of the part-2 app tests: the shared window with its annotation tools added, helpers to click like a user."""
 
 from __future__ import annotations
 
@@ -9,15 +9,14 @@ from PySide6.QtTest import QTest
 
 from app_fixtures import *  # noqa: F401,F403  (app_window, vtk_gl, ...)
 
-__all__ = ["part2", "click_view", "zoom_view", "press_key"]
+__all__ = ["tools", "click_view", "zoom_view", "press_key"]
 
 
 @pytest.fixture(scope="session")
-def part2(app_window, tmp_path_factory):
-    """Part 2 installed on the shared window, editing into a temporary workspace."""
-    from app.part2 import install
+def tools(app_window, tmp_path_factory):
+    """The annotation tools of the shared window, editing into a temporary workspace."""
 
-    p2 = install(app_window, workspace=tmp_path_factory.mktemp("workspace"))
+    p2 = app_window.add_tools(workspace=tmp_path_factory.mktemp("workspace"))
     return p2
 
 
@@ -33,7 +32,7 @@ def zoom_view(view, center_px, width_px) -> None:
 
 def click_view(controller, camera: int, xy_px, button=QtCore.Qt.MouseButton.LeftButton):
     """Click the viewport of a view where image pixel ``xy_px`` is shown; returns the widget point used."""
-    view = controller.window.grid.views[camera]
+    view = controller.views[camera]
     w = controller.px_to_widget(camera, xy_px)
     pt = QtCore.QPoint(int(round(w.x())), int(round(w.y())))
     QTest.mouseClick(view.viewport(), button, QtCore.Qt.KeyboardModifier.NoModifier, pt)

@@ -16,8 +16,8 @@ def _go(qtbot, win, frame):
 
 
 @pytest.mark.parametrize("zoom_width", [None, 40.0, 9.0])
-def test_click_adds_annotation_where_clicked_and_undo_redo(qtbot, app_window, part2, zoom_width):
-    win, ctrl, store = app_window, part2.controller, part2.doc.annotations
+def test_click_adds_annotation_where_clicked_and_undo_redo(qtbot, app_window, tools, zoom_width):
+    win, ctrl, store = app_window, tools.controller, tools.doc.annotations
     frame = {None: 3, 40.0: 4, 9.0: 7}[zoom_width]
     _go(qtbot, win, frame)
     ctrl.set_bird(0)
@@ -47,10 +47,10 @@ def test_click_adds_annotation_where_clicked_and_undo_redo(qtbot, app_window, pa
     view.reset_zoom()
 
 
-def test_drag_moves_a_click_as_one_undo_step(qtbot, app_window, part2):
+def test_drag_moves_a_click_as_one_undo_step(qtbot, app_window, tools):
     from PySide6.QtTest import QTest
 
-    win, ctrl, store, h = app_window, part2.controller, part2.doc.annotations, part2.doc.history
+    win, ctrl, store, h = app_window, tools.controller, tools.doc.annotations, tools.doc.history
     _go(qtbot, win, 9)
     ctrl.set_bird(0)
     ctrl.set_keypoint(0)
@@ -78,8 +78,8 @@ def test_drag_moves_a_click_as_one_undo_step(qtbot, app_window, part2):
     assert store.get(0, 9, 0, 0) is None
 
 
-def test_two_views_give_3d_point_and_reprojections_within_a_pixel(qtbot, app_window, part2):
-    win, ctrl, store = app_window, part2.controller, part2.doc.annotations
+def test_two_views_give_3d_point_and_reprojections_within_a_pixel(qtbot, app_window, tools):
+    win, ctrl, store = app_window, tools.controller, tools.doc.annotations
     s = win.session
     frame, bird = 20, 1  # (bird 1's head is missing on frames 10-14)
     _go(qtbot, win, frame)
@@ -103,8 +103,9 @@ def test_two_views_give_3d_point_and_reprojections_within_a_pixel(qtbot, app_win
     assert (live.residual[[0, 2], bird, k] < 0.5).all()
     pts, cols = ctrl.live_points_3d()
     assert np.allclose(pts, live.points[bird, k][None]) and tuple(cols[0]) == s.species.keypoints[k].rgb
-    if hasattr(win.scene, "grab_image"):
-        qtbot.waitUntil(lambda: not ctrl._render_timer.isActive(), timeout=5000)  # the coalesced 3D render
+    assert np.allclose(win.scene.live_points, pts)  # given to the 3D panel (or its placeholder)
+    if win.scene.paints_outside_qt:
+        win.scene.render_now()
         img = win.scene.grab_image()
         u, v = np.round(win.scene.world_to_pixel(pts)[0]).astype(int)
         patch = img[max(v - 2, 0):v + 3, max(u - 2, 0):u + 3].reshape(-1, 3).astype(int)
@@ -114,28 +115,27 @@ def test_two_views_give_3d_point_and_reprojections_within_a_pixel(qtbot, app_win
     assert store.get(0, frame, bird, k) is None
 
 
-def test_switching_workspace_shows_its_edits(qtbot, app_window, part2, tmp_path):
-    from app.part2 import install
+def test_switching_workspace_shows_its_edits(qtbot, app_window, tools, tmp_path):
     from pop3d.pipeline.annotations import SetPoint
     from pop3d.review.document import EditDocument
 
-    s, ctrl = app_window.session, part2.controller
+    s, ctrl = app_window.session, tools.controller
     other = EditDocument.open(tmp_path, s.sequence.name, [c.name for c in s.cameras], s.birds, s.species)
     other.edits.push(SetPoint(other.annotations, 2, 33, 1, "bp_tail", (55.5, 66.25)))
     other.close()  # not saved: it comes from the journal
-    first = part2.root
+    first = tools.root
     _go(qtbot, app_window, 33)
-    assert install(app_window, workspace=tmp_path) is part2 and part2.root == tmp_path
+    assert app_window.add_tools(workspace=tmp_path) is tools and tools.root == tmp_path
     k = list(s.species.keypoint_names).index("bp_tail")
     assert np.allclose(ctrl.live.clicks[2, 1, k], (55.5, 66.25)) and s.annotated[33, 1]
     drawn = np.stack(ctrl._overlays[2].clicks.getData(), -1) - 0.5
     assert np.isclose(drawn, (55.5, 66.25)).all(-1).any()
-    install(app_window, workspace=first)
-    assert part2.root == first and np.isnan(ctrl.live.clicks[2, 1, k]).all() and not s.annotated[33, 1]
+    app_window.add_tools(workspace=first)
+    assert tools.root == first and np.isnan(ctrl.live.clicks[2, 1, k]).all() and not s.annotated[33, 1]
 
 
-def test_not_visible_and_delete_keys_act_on_the_last_view(qtbot, app_window, part2):
-    win, ctrl, store = app_window, part2.controller, part2.doc.annotations
+def test_not_visible_and_delete_keys_act_on_the_last_view(qtbot, app_window, tools):
+    win, ctrl, store = app_window, tools.controller, tools.doc.annotations
     _go(qtbot, win, 40)
     ctrl.set_bird(1)
     press_key(win, "5")
@@ -144,9 +144,9 @@ def test_not_visible_and_delete_keys_act_on_the_last_view(qtbot, app_window, par
     assert ctrl.active_camera == 3 and store.get(3, 40, 1, 4) is not None
     press_key(win, "N")
     assert store.get(3, 40, 1, 4) == "not_visible"
-    assert "not visible in 1" in part2.annotation_panel.kp_list.item(4).text()
+    assert "not visible in 1" in tools.annotation_panel.kp_list.item(4).text()
     press_key(win, "Del")
     assert store.get(3, 40, 1, 4) is None
     for _ in range(3):
         press_key(win, "Ctrl+Z")
-    assert store.get(3, 40, 1, 4) is None and not part2.session.annotated[40, 1]
+    assert store.get(3, 40, 1, 4) is None and not tools.session.annotated[40, 1]

@@ -20,7 +20,6 @@ _APP = textwrap.dedent("""
     from PySide6 import QtCore, QtWidgets
     from PySide6.QtTest import QTest
     from app.main_window import MainWindow
-    from app.part2 import install
     from pop3d.state.session import Flags, Session
     import numpy as np
 
@@ -30,7 +29,7 @@ _APP = textwrap.dedent("""
     win.resize(1400, 900)
     win.show()
     QTest.qWaitForWindowExposed(win)
-    p2 = install(win, workspace=%(root)r)
+    p2 = win.add_tools(workspace=%(root)r)
     ctrl = p2.controller
     Left, NoMod = QtCore.Qt.MouseButton.LeftButton, QtCore.Qt.KeyboardModifier.NoModifier
 
@@ -93,12 +92,11 @@ _STALE = textwrap.dedent("""
     from app_fixtures import make_fake_sequence
     from PySide6 import QtWidgets
     from app.main_window import MainWindow
-    from app.part2 import install
     from pop3d.state.session import Session
 
     app = QtWidgets.QApplication([])
     win = MainWindow(Session(make_fake_sequence()), vtk=False)
-    p2 = install(win, workspace=%(root)r)
+    p2 = win.add_tools(workspace=%(root)r)
     print(p2.doc.notice)
     print(win.statusBar().currentMessage())
     print(len(p2.doc.annotations), p2.doc.verdicts.get(30, p2.doc.verdicts.birds[1], "bp"))
@@ -125,7 +123,7 @@ def test_the_stale_journal_dialog_offers_restore_merge_and_set_aside(tmp_path):
         import sys
         sys.path[:0] = [%(repo)r]
         from PySide6 import QtCore, QtWidgets
-        from app.part2 import ask_stale_journal
+        from app.annotation_tools import ask_stale_journal
         from pop3d.review.document import EditDocument
         from pop3d.species import default_species
 

@@ -13,7 +13,6 @@ pytestmark = [pytest.mark.gui, pytest.mark.slow]
 def synth_window(qapp, tmp_path_factory):
     """A window (no VTK panel) over a small synthetic sequence without video, part 2 installed."""
     from app.main_window import MainWindow
-    from app.part2 import install
     from pop3d.state.session import Session
     from pop3d.synth import synthesize
 
@@ -22,7 +21,7 @@ def synth_window(qapp, tmp_path_factory):
     win = MainWindow(Session.open(seq_path), vtk=False)
     win.resize(1400, 900)
     win.show()
-    p2 = install(win)
+    p2 = win.add_tools()
     yield win, p2
     win.close()
     qapp.processEvents()

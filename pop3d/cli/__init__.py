@@ -23,6 +23,7 @@ from .._version import __version__
 from ..atomic import environment_problem
 from ..errors import Pop3dError
 from ..jsonsafe import dumps
+from ..sizes import size_type  # noqa: F401  (moved to the backend; re-exported for the commands)
 
 __all__ = ["main", "build_parser", "print_json", "size_type"]
 
@@ -44,17 +45,6 @@ def build_parser() -> argparse.ArgumentParser:
         if info.name.startswith("cmd_"):
             importlib.import_module(f"{__name__}.{info.name}").register(sub)
     return parser
-
-
-def size_type(text: str) -> tuple[int, int]:
-    """argparse ``type=`` for image/window sizes written ``WxH`` (e.g. ``960x540``)."""
-    try:
-        w, h = (int(v) for v in str(text).lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected WxH (e.g. 960x540), got {text!r}") from None
-    if w <= 0 or h <= 0:
-        raise argparse.ArgumentTypeError(f"sizes must be positive, got {text!r}")
-    return w, h
 
 
 def print_json(obj) -> None:

@@ -57,13 +57,7 @@ def _box(text):
     return box
 
 
-def sync_columns(labels, name: str) -> list[int]:
-    """Columns of the sync object's markers (``NAME:marker`` or ``NAME_marker``)."""
-    cols = [i for i, lab in enumerate(labels) if lab.startswith(name + ":") or lab.startswith(name + "_")]
-    if not cols:
-        subjects = sorted({lab.split(":")[0] if ":" in lab else lab.rsplit("_", 1)[0] for lab in labels})
-        raise Pop3dError(f"no markers of sync object {name!r}; subjects in the file: {', '.join(subjects)}")
-    return cols
+from pop3d.sync_markers import sync_columns  # noqa: E402,F401  (moved to the backend; re-exported)
 
 
 def _read_check_points(path, labels):

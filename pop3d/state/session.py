@@ -235,6 +235,57 @@ class Session:
             self.selected_bird = bird
             self.selection_changed.emit(bird)
 
+    def set_lanes(self, annotated=None, verdicts=None) -> None:
+        """Replace the (F, B) bool masks of annotated frames and/or frames with a verdict.
+
+        Emits ``data_changed`` once when either changed (the timeline's lanes redraw).
+        """
+        changed = False
+        for name, new in (("annotated", annotated), ("verdicts", verdicts)):
+            if new is None:
+                continue
+            new = np.asarray(new, bool).reshape(getattr(self, name).shape)
+            if not np.array_equal(new, getattr(self, name)):
+                setattr(self, name, new.copy())
+                changed = True
+        if changed:
+            self.data_changed.emit()
+
+    def set_annotated_frame(self, frame: int, row) -> None:
+        """Set which birds (B,) bool have clicks in video frame ``frame``; emits ``data_changed`` on change."""
+        row = np.asarray(row, bool)
+        if 0 <= frame < self.n_frames and not np.array_equal(self.annotated[frame], row):
+            self.annotated[frame] = row
+            self.data_changed.emit()
+
+    def set_bird_points(self, frame: int, bird: int, points3d, points2d, emit: bool = True) -> None:
+        """Replace one bird's points in one frame: (P, 3) world mm and (C, P, 2) px, NaN = missing.
+
+        Emits ``data_changed`` unless ``emit`` is False (a caller that changes many, then calls
+        :meth:`notify_points_changed` once).
+        """
+        self.points3d[frame, bird] = points3d
+        self.points2d[:, frame, bird] = points2d
+        if emit:
+            self.data_changed.emit()
+
+    def fill_points(self, where, points3d) -> int:
+        """Replace the 3D points where ``where`` (F, B, P) bool is True by ``points3d`` (F, B, P, 3) world mm.
+
+        The 2D points there become the projections in every camera. Returns how many
+        point values changed; emits ``data_changed``.
+        """
+        where = np.asarray(where, bool)
+        self.points3d[where] = np.asarray(points3d, float)[where]
+        for c, cam in enumerate(self.cameras):
+            self.points2d[c][where] = cam.project(self.points3d[where])
+        self.data_changed.emit()
+        return int(where.sum())
+
+    def notify_points_changed(self) -> None:
+        """Say that points changed (after :meth:`set_bird_points` with ``emit=False``)."""
+        self.data_changed.emit()
+
     def read_predictions(self, problems: list | None = None):
         """Read ``<sequence>/Predictions/`` (any thread; touches no session state).
 

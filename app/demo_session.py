@@ -2,7 +2,7 @@
 
 Usage (under a display, e.g. ``xvfb-run -a -s '-screen 0 1920x1080x24'``)::
 
-    python -m app.part2_demo docs/images
+    python -m app.demo_session docs/images
 
 writes ``annotation.png`` (clicks in three views of one bird, live reprojections
 and residuals, the triangulated points in the 3D panel) and ``review.png``
@@ -49,8 +49,7 @@ def main(argv=None) -> int:
     from pop3d.state.session import Session
 
     from .main_window import MainWindow
-    from .part2 import install
-    from .part2_jobs import qa_job
+    from .background_jobs import qa_job
 
     app = QtWidgets.QApplication.instance() or QtWidgets.QApplication([])
     ws = Path(tempfile.mkdtemp(prefix="pop3d-shots-"))
@@ -59,7 +58,7 @@ def main(argv=None) -> int:
     win = MainWindow(session, vtk=vtk_ok, vtk_reason=reason)
     win.resize(1900, 1040)
     win.show()
-    p2 = install(win, workspace=ws)
+    p2 = win.add_tools(workspace=ws)
     frame, bird = 150, 0
     session.playhead.frame = frame
     _wait(app, win, frame)

@@ -2,7 +2,7 @@
 
 Each is a generator: it yields ``(fraction, message)`` progress and returns its
 result. They touch no widget and no Session: inputs are copies, results are
-applied on the GUI thread by :class:`app.part2.Part2`.
+applied on the GUI thread by :class:`app.annotation_tools.AnnotationTools`.
 """
 
 from __future__ import annotations

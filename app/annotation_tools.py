@@ -1,6 +1,10 @@
-"""Part 2 of the app: annotation, templates, propagation, QA review, verdicts, export, wizards.
+"""The app's annotation and review tools: annotation, templates, propagation, QA review, verdicts, export, wizards.
 
-:func:`install` adds everything to an existing :class:`~app.main_window.MainWindow`:
+:class:`AnnotationTools` is a component owned by the main window
+(:meth:`~app.main_window.MainWindow.add_tools`), built from explicit dependencies:
+the session, the edit document of the workspace, the video views and the 3D panel
+(with the window's ``scene_ready`` signal, so a 3D panel built later gets the live
+points too). It adds:
 
 * an **Annotate** dock (:class:`~app.annotation_panel.AnnotationPanel`) and the
   :class:`~app.annotation_controller.AnnotationController` over the video views;
@@ -14,7 +18,10 @@
 
 All edits live in a :class:`pop3d.review.document.EditDocument` in the
 session's workspace: journaled before they are applied, recovered on the next
-start after a crash.
+start after a crash. Every change of the session's arrays goes through a
+``Session`` method that emits its event (``set_lanes``, ``set_annotated_frame``,
+``set_bird_points``, ``fill_points``, ``select_bird``); clicks annotate only in
+annotation mode (the Annotate dock shown).
 """
 
 from __future__ import annotations
@@ -31,9 +38,9 @@ from pop3d.review.document import EditDocument
 from .annotation_controller import AnnotationController
 from .annotation_panel import AnnotationPanel
 from .job_runner import JobBar, JobRunner
-from .part2_jobs import gapfill_job, propagate_job, qa_job, template_job
+from .background_jobs import gapfill_job, propagate_job, qa_job, template_job
 
-__all__ = ["install", "Part2", "workspace_for"]
+__all__ = ["AnnotationTools", "workspace_for"]
 
 log = logging.getLogger(__name__)
 
@@ -87,8 +94,16 @@ def ask_stale_journal(parent):
     return ask
 
 
-class Part2:
-    """Everything part 2 adds to one MainWindow (see the module docstring).
+class AnnotationTools:
+    """The annotation and review tools of one MainWindow (see the module docstring).
+
+    Parameters
+    ----------
+    session : Session
+    window : MainWindow
+        Gives the video views, the 3D panel, its ``scene_ready`` signal, the menu and status bars.
+    workspace : path, optional
+        Where edits go (default :func:`workspace_for`).
 
     Attributes
     ----------
@@ -102,9 +117,9 @@ class Part2:
     last_template : dict or None, the summary of the last template build
     """
 
-    def __init__(self, window, workspace=None) -> None:
+    def __init__(self, session, window, workspace=None) -> None:
         self.window = window
-        s = self.session = window.session
+        s = self.session = session
         self.root = Path(workspace) if workspace is not None else workspace_for(s)
         self.doc = self._open_doc(self.root)
         self.templates_dir = None
@@ -112,7 +127,8 @@ class Part2:
         self.last_error = ""
         self._base: dict = {}  # (frame, bird) -> propagated rows overwritten by fixes
         self.runner = JobRunner(window)
-        self.controller = AnnotationController(window, self.doc)
+        self.controller = AnnotationController(s, self.doc, window.grid.views, window.scene,
+                                               scene_ready=window.scene_ready, parent=window)
         self.annotation_panel = AnnotationPanel(self)
         from .review_panel import ReviewPanel
 
@@ -122,6 +138,7 @@ class Part2:
         self.review_dock = self._dock("Review", self.review_panel, right)
         window.tabifyDockWidget(self.annotation_dock, self.review_dock)
         self.annotation_dock.raise_()
+        self.annotation_dock.toggleViewAction().toggled.connect(self._set_annotation_mode)
         self.job_bar = JobBar(self.runner, window)
         window.statusBar().addWidget(self.job_bar)
         self.runner.failed.connect(self._on_job_failed)
@@ -132,7 +149,6 @@ class Part2:
         self._on_history()
         if "[*]" not in window.windowTitle():
             window.setWindowTitle(window.windowTitle() + " [*]")  # unsaved edits show as '*'
-        window.installEventFilter(_CloseWatcher(self, window))
         if self.doc.notice:
             window.statusBar().showMessage(self.doc.notice, 15000)
         elif self.doc.recovered:
@@ -182,7 +198,7 @@ class Part2:
         self.doc.close()
         for key in list(self._base):  # back to the propagated values before applying the new fixes
             f, b = key
-            s.points3d[f, b], s.points2d[:, f, b] = self._base.pop(key)
+            s.set_bird_points(f, b, *self._base.pop(key), emit=False)
         self.root = root
         self.doc = self._open_doc(root)
         self.controller.set_doc(self.doc)
@@ -204,11 +220,16 @@ class Part2:
 
     # ------------------------------------------------------------ building
     def show_docks(self, visible: bool) -> None:
-        """Show (Annotate raised) or hide the Annotate and Review docks."""
+        """Show (Annotate raised) or hide the Annotate and Review docks; annotation mode follows."""
         self.annotation_dock.setVisible(visible)
         self.review_dock.setVisible(visible)
         if visible:
             self.annotation_dock.raise_()
+        self._set_annotation_mode(visible)
+
+    def _set_annotation_mode(self, on: bool) -> None:
+        """Clicks in the views annotate (True) or only pan (False)."""
+        self.controller.enabled = bool(on)
 
     def _dock(self, title, widget, area) -> QtWidgets.QDockWidget:
         dock = QtWidgets.QDockWidget(title, self.window)
@@ -239,7 +260,7 @@ class Part2:
         kp = edit.addMenu("Keypoint")
         for k, name in enumerate(self.session.species.keypoint_names[:9]):
             self._action(kp, name, str(k + 1), lambda k=k: c.set_keypoint(k))
-        self._action(edit, "Next bird to annotate", "Ctrl+Tab", lambda: c.set_bird(c.bird + 1))
+        self._action(edit, "Next bird to annotate", "Ctrl+Tab", lambda: c.set_bird(c.bird + 1))  # the session's bird
         ann = bar.addMenu("&Annotate")
         show_ann = self.annotation_dock.toggleViewAction()
         show_ann.setText("Annotation panel")
@@ -325,8 +346,8 @@ class Part2:
         return True
 
     def refresh_views(self) -> None:
-        """Redraw every panel from the session arrays (after they changed in place)."""
-        self.session.data_changed.emit()  # the views, 3D panel and timeline redraw on it
+        """Redraw every panel from the session arrays (after ``set_bird_points(..., emit=False)``)."""
+        self.session.notify_points_changed()
 
     def open_export(self):
         from .export_dialog import ExportDialog
@@ -372,8 +393,7 @@ class Part2:
         base3, base2 = self._base[key]
         p3, p2 = apply_fixes(base3[None, None], base2[:, None, None], s.cameras, s.species.keypoint_point_index,
                              self.doc.fixes, birds=[s.birds[b]], frames=[frame])
-        s.points3d[frame, b] = p3[0, 0]
-        s.points2d[:, frame, b] = p2[:, 0, 0]
+        s.set_bird_points(frame, b, p3[0, 0], p2[:, 0, 0], emit=False)  # the caller redraws once
 
     def _apply_all_fixes(self) -> None:
         for f, bird, _, _ in self.doc.fixes.rows():
@@ -391,19 +411,16 @@ class Part2:
     def _update_lanes(self) -> None:
         s = self.session
         frames, _, st = self.doc.annotations.arrays()
-        s.annotated[:] = False
+        annotated = np.zeros_like(s.annotated)
         ok = frames < s.n_frames
-        s.annotated[frames[ok]] = st[:, ok].any(axis=(0, 3))
-        s.verdicts[:] = self.doc.verdicts.frame_mask(s.n_frames)
+        annotated[frames[ok]] = st[:, ok].any(axis=(0, 3))
+        s.set_lanes(annotated=annotated, verdicts=self.doc.verdicts.frame_mask(s.n_frames))  # the timeline redraws
 
     def _on_annotation_changed(self, _c, frame: int) -> None:
         s = self.session
         if frame < s.n_frames:
             _, _, st = self.doc.annotations.arrays([frame])
-            row = st[:, 0].any(axis=(0, 2))
-            if not np.array_equal(s.annotated[frame], row):
-                s.annotated[frame] = row
-                s.data_changed.emit()
+            s.set_annotated_frame(frame, st[:, 0].any(axis=(0, 2)))
 
     def _save_now(self, name: str) -> None:
         """Save one file at once (export reads it), merged with what another process wrote meanwhile."""
@@ -417,8 +434,7 @@ class Part2:
 
     def _on_verdict_changed(self, frame: int, _bird: str) -> None:
         self._save_now("verdicts")
-        self.session.verdicts[:] = self.doc.verdicts.frame_mask(self.session.n_frames)
-        self.session.data_changed.emit()
+        self.session.set_lanes(verdicts=self.doc.verdicts.frame_mask(self.session.n_frames))
 
     def _on_fix_changed(self, frame: int, bird: str) -> None:
         self._save_now("fixes")
@@ -442,44 +458,10 @@ class Part2:
 
     def _on_gapfill(self, result) -> None:
         s = self.session
-        filled = (result.method > 0) & (result.method < 255)
-        s.points3d[filled] = result.points[filled]
-        for c, cam in enumerate(s.cameras):
-            s.points2d[c][filled] = cam.project(result.points[filled])
-        self.refresh_views()
-        self.window.statusBar().showMessage(f"gap filling: {int(filled.sum())} point values filled", 5000)
+        n = s.fill_points((result.method > 0) & (result.method < 255), result.points)
+        self.window.statusBar().showMessage(f"gap filling: {n} point values filled", 5000)
 
     def _on_job_failed(self, name: str, msg: str) -> None:
         self.last_error = msg
         log.warning("%s failed: %s", name, msg)
         self.window.statusBar().showMessage(f"{name} failed: {msg.splitlines()[0]}", 15000)
-
-
-class _CloseWatcher(QtCore.QObject):
-    """Shuts part 2 down when the window closes (MainWindow has no hook for it)."""
-
-    def __init__(self, part2, parent):
-        super().__init__(parent)
-        self.part2 = part2
-
-    def eventFilter(self, obj, event):  # noqa: N802 (Qt override)
-        if event.type() == QtCore.QEvent.Type.Close:
-            self.part2.shutdown()
-        return False
-
-
-def install(window, workspace=None, show: bool | None = None) -> Part2:
-    """Add part 2 (docks, menus, shortcuts, background jobs) to a MainWindow; returns it (also ``window.part2``).
-
-    Calling it again returns the installed one, moved to ``workspace`` when one is given.
-    ``show`` shows or hides the Annotate/Review docks (default: shown on a first install,
-    unchanged afterwards); the Annotate and Review menus toggle them (F2, F3).
-    """
-    if getattr(window, "part2", None) is None:
-        window.part2 = Part2(window, workspace)
-        show = True if show is None else show
-    elif workspace is not None:
-        window.part2.set_workspace(workspace)
-    if show is not None:
-        window.part2.show_docks(show)
-    return window.part2
