@@ -61,7 +61,7 @@ def interactive() -> bool:
     """True when a person can answer a dialog.
 
     False without a display (offscreen/minimal platform), under tests (pytest), with
-    ``POP3D_NONINTERACTIVE`` set (batch) and for ``pop3d-app --screenshot``.
+    ``POP3D_NONINTERACTIVE`` set (batch) and for ``pop3d-app --screenshot`` or ``--dump-state``.
     """
     import os
     import sys
@@ -69,7 +69,7 @@ def interactive() -> bool:
     app = QtWidgets.QApplication.instance()
     if app is None or os.environ.get("POP3D_NONINTERACTIVE") or os.environ.get("PYTEST_CURRENT_TEST"):
         return False
-    if "--screenshot" in sys.argv:
+    if "--screenshot" in sys.argv or "--dump-state" in sys.argv:
         return False
     return QtGui.QGuiApplication.platformName() not in ("offscreen", "minimal", "")
 

@@ -127,3 +127,38 @@ def test_deferred_3d_panel_is_built_after_the_first_frames(app_synth_root, qtbot
         assert win.scene.grab_image().mean() > 5
     finally:
         win.close()
+
+
+def test_dump_state_writes_what_the_window_holds(tmp_path, vtk_gl):
+    """``SEQ --screenshot --dump-state``: clicked frames per bird, live 3D points in the deferred
+    VTK panel, verdicts, flags and the fingerprints of the workspace files the window loaded."""
+    import json
+
+    from pop3d.cli import main as cli
+    from pop3d.io.dataset import resolve_sequence_dir
+    from pop3d.synth import synthesize
+
+    synthesize(tmp_path / "data", birds=2, seconds=2, seed=5, resolution=(960, 540), video=False, progress=False)
+    seq = resolve_sequence_dir(tmp_path / "data")
+    assert cli(["annotate-sim", str(seq), "--frames", "3", "--noise-px", "0.5"]) == 0
+    from pop3d.review.document import EditDocument
+    from pop3d.io.dataset import read_sequence
+    from pop3d.workspace import default_root
+
+    sq = read_sequence(seq)
+    doc = EditDocument.open(default_root(seq), sq.name, [c.name for c in sq.cameras], sq.birds, sq.species)
+    frames, _, st = doc.annotations.arrays()
+    doc.close()
+    clicked = (st == 1).any(axis=(0, 3))
+    frame = int(frames[0])
+    shot, dump = tmp_path / "shot.png", tmp_path / "state.json"
+    r = _run_app(seq, "--frame", frame, "--size", "1400x900", "--screenshot", shot, "--dump-state", dump)
+    assert r.returncode == 0, r.stderr[-2000:]
+    state = json.loads(dump.read_text())
+    assert state["frame"] == frame and state["selected_bird"] is None and state["scene"] == "vtk"
+    assert state["annotated_frames"] == {b: frames[clicked[:, i]].tolist() for i, b in enumerate(sq.birds)}
+    assert state["live_points_3d"] > 0  # the clicks of the frame, triangulated, in the 3D panel
+    assert state["verdicts"] == {} and state["flags"] == 0
+    ann = [fp for p, fp in state["fingerprints"].items() if p.endswith(f"{sq.name}.annotations.csv")]
+    assert len(ann) == 1 and ann[0]["sha256"] and ann[0]["size"] > 0
+    assert cv2.imread(str(shot)).shape == (900, 1400, 3)
