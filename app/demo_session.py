@@ -73,7 +73,6 @@ def main(argv=None) -> int:
                 slip = [9.0, -6.0] if (name == "hd_beak" and c == 2) else rng.normal(0, 0.6, 2)
                 ctrl.place(c, uv + slip, keypoint=k)
     ctrl.set_keypoint(0)
-    from PySide6 import QtCore
 
     for c, view in enumerate(win.grid.views):  # zoom onto the bird, as a user would to click
         pts = session.points2d[c, frame, bird]
@@ -81,8 +80,7 @@ def main(argv=None) -> int:
         if len(pts):
             lo, hi = pts.min(0), pts.max(0)
             m = 0.6 * max(hi - lo) + 10
-            view.vb.setRange(QtCore.QRectF(lo[0] - m, lo[1] - m, hi[0] - lo[0] + 2 * m, hi[1] - lo[1] + 2 * m),
-                             padding=0)
+            view.show_region((lo + hi) / 2, max(hi - lo) + 2 * m)
     _wait(app, win, frame)
     out.mkdir(parents=True, exist_ok=True)
     win.save_screenshot(out / "annotation.png")

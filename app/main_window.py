@@ -154,8 +154,7 @@ class MainWindow(QtWidgets.QMainWindow):
         if self.scene.paints_outside_qt:
             out["3d"] = self.scene.rendered_frame
         out["timeline"] = self.timeline.drawn_frame
-        out["spinbox"] = self.transport._spin.value()
-        out["slider"] = self.transport._slider.value()
+        out["spinbox"], out["slider"] = self.transport.shown_frames()
         return out
 
     def grab_composite(self) -> QtGui.QImage:

@@ -100,6 +100,10 @@ class TransportBar(QtWidgets.QWidget):
         if ok:
             self.ph.frame = n
 
+    def shown_frames(self) -> tuple[int, int]:
+        """The frames the spin box and the slider show (they follow the Playhead)."""
+        return self._spin.value(), self._slider.value()
+
     def shortcut_table(self) -> list[tuple[str, str]]:
         """(keys, what it does) for every shortcut, for the help dialog."""
         return [(", ".join(s.toString() for s in a.shortcuts()), a.text().replace("&", ""))

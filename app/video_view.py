@@ -128,6 +128,12 @@ class VideoView(pg.GraphicsLayoutWidget):
         x, y = item.getData()
         return np.stack([x, y], -1) if x is not None else np.zeros((0, 2))
 
+    def show_region(self, center_px, width_px: float) -> None:
+        """Zoom to ``width_px`` image pixels around ``center_px`` (OpenCV px of the original image)."""
+        x, y = cv_to_scene(np.asarray(center_px, float))
+        h = width_px * self.cam.size[1] / self.cam.size[0]
+        self.vb.setRange(QtCore.QRectF(x - width_px / 2, y - h / 2, width_px, h), padding=0)
+
     def add_overlay(self, item, z: float = 100.0) -> None:
         """Draw another tool's graphics item over the image (scene px, see :mod:`app.pixels`)."""
         item.setZValue(z)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 from PySide6 import QtCore
 from PySide6.QtTest import QTest
@@ -22,11 +21,7 @@ def tools(app_window, tmp_path_factory):
 
 def zoom_view(view, center_px, width_px) -> None:
     """Show ``width_px`` image pixels around ``center_px`` (OpenCV px) in a VideoView."""
-    from app.pixels import cv_to_scene
-
-    x, y = cv_to_scene(np.asarray(center_px, float))
-    h = width_px * view.cam.size[1] / view.cam.size[0]
-    view.vb.setRange(QtCore.QRectF(x - width_px / 2, y - h / 2, width_px, h), padding=0)
+    view.show_region(center_px, width_px)
     QtCore.QCoreApplication.processEvents()
 
 
