@@ -2,7 +2,7 @@
 
 Usage (under a display, e.g. ``xvfb-run -a -s '-screen 0 1920x1080x24'``)::
 
-    python -m app.part2_demo docs/images
+    python -m app.demo_session docs/images
 
 writes ``annotation.png`` (clicks in three views of one bird, live reprojections
 and residuals, the triangulated points in the 3D panel) and ``review.png``
@@ -49,8 +49,7 @@ def main(argv=None) -> int:
     from pop3d.state.session import Session
 
     from .main_window import MainWindow
-    from .part2 import install
-    from .part2_jobs import qa_job
+    from .background_jobs import qa_job
 
     app = QtWidgets.QApplication.instance() or QtWidgets.QApplication([])
     ws = Path(tempfile.mkdtemp(prefix="pop3d-shots-"))
@@ -59,7 +58,7 @@ def main(argv=None) -> int:
     win = MainWindow(session, vtk=vtk_ok, vtk_reason=reason)
     win.resize(1900, 1040)
     win.show()
-    p2 = install(win, workspace=ws)
+    p2 = win.add_tools(workspace=ws)
     frame, bird = 150, 0
     session.playhead.frame = frame
     _wait(app, win, frame)
@@ -74,7 +73,6 @@ def main(argv=None) -> int:
                 slip = [9.0, -6.0] if (name == "hd_beak" and c == 2) else rng.normal(0, 0.6, 2)
                 ctrl.place(c, uv + slip, keypoint=k)
     ctrl.set_keypoint(0)
-    from PySide6 import QtCore
 
     for c, view in enumerate(win.grid.views):  # zoom onto the bird, as a user would to click
         pts = session.points2d[c, frame, bird]
@@ -82,8 +80,7 @@ def main(argv=None) -> int:
         if len(pts):
             lo, hi = pts.min(0), pts.max(0)
             m = 0.6 * max(hi - lo) + 10
-            view.vb.setRange(QtCore.QRectF(lo[0] - m, lo[1] - m, hi[0] - lo[0] + 2 * m, hi[1] - lo[1] + 2 * m),
-                             padding=0)
+            view.show_region((lo + hi) / 2, max(hi - lo) + 2 * m)
     _wait(app, win, frame)
     out.mkdir(parents=True, exist_ok=True)
     win.save_screenshot(out / "annotation.png")
