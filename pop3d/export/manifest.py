@@ -107,6 +107,7 @@ def build_manifest(selection, fmt: str, out, outputs, params: dict, images: dict
         "excluded": selection.excluded,
         "explain": selection.explain,
         "leakage": selection.leakage,
+        "split_members": selection.members,
         "images": images,
         "outputs": rel,
     }

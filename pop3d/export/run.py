@@ -80,7 +80,7 @@ def _check(opt: ExportOptions) -> ExportOptions:
 
 
 def run_export(sources, options: ExportOptions, dry_run: bool = False, progress: bool = True,
-               on_image=None) -> dict:
+               on_image=None, units: dict | None = None) -> dict:
     """Export some sequences.
 
     Parameters
@@ -93,6 +93,10 @@ def run_export(sources, options: ExportOptions, dry_run: bool = False, progress:
         Show a tqdm bar on stderr while extracting images.
     on_image : callable(record), optional
         Called after every image (tests interrupt the export with it).
+    units : dict, optional
+        ``sources`` is one shard of a larger export: the sequence names and bird IDs of
+        the whole export, over which the splits are assigned (see
+        :func:`pop3d.export.select.select` and :mod:`pop3d.export.shards`).
 
     Returns
     -------
@@ -110,7 +114,7 @@ def run_export(sources, options: ExportOptions, dry_run: bool = False, progress:
     _check_names(sources)
     sources, rescaled = match_video_sizes(sources, opt.rescale) \
         if opt.images is not None and namer else (list(sources), [])
-    sel = select(sources, opt.select)
+    sel = select(sources, opt.select, units)
     summary = {"format": opt.format, "out": str(opt.out), "counts": sel.counts(),
                "excluded": sel.excluded, "explain": sel.explain, "rescaled": rescaled,
                "leakage": sel.leakage, "dry_run": dry_run}

@@ -25,7 +25,7 @@ from ..errors import Pop3dError
 from .boxes import box_overlap, export_boxes
 from .explain import check_shares, explain_selection
 from .sampling import sample_frames
-from .split import assign_splits, leakage_report
+from .split import assign_splits, leakage_from_members, split_members
 from .template_status import drop_uncertain
 
 __all__ = ["SelectOptions", "Selection", "select"]
@@ -126,6 +126,9 @@ class Selection:
     explain : dict
         Why the export holds what it holds (:mod:`pop3d.export.explain`): keypoints
         placed per sequence, the selection funnel, instances per bird, split notes.
+    members : dict
+        Per split, the sequences, birds, individuals and recordings of its instances
+        (:func:`pop3d.export.split.split_members`; the shards of a batch export merge them).
     """
 
     sources: list
@@ -137,6 +140,7 @@ class Selection:
     excluded: dict
     leakage: dict
     explain: dict = field(default_factory=dict)
+    members: dict = field(default_factory=dict)
 
     @property
     def splits(self) -> list[str]:
@@ -159,13 +163,19 @@ class Selection:
         return out
 
 
-def select(sources, options: SelectOptions | None = None) -> Selection:
+def select(sources, options: SelectOptions | None = None, units: dict | None = None) -> Selection:
     """Apply the selection rules, sampling and splitting to some sequences.
 
     Parameters
     ----------
     sources : list of ExportSource
     options : SelectOptions, optional
+    units : dict, optional
+        ``sources`` is one shard of a larger export (``pop3d batch --steps export``):
+        the sequence names and bird IDs of the whole export
+        (``{"sequences": [...], "birds": [...]}``). Splits are assigned over those, as
+        the export of the whole root assigns them; the split shares are checked by the
+        merge (one shard may rightly hold a single split).
 
     Returns
     -------
@@ -200,16 +210,17 @@ def select(sources, options: SelectOptions | None = None) -> Selection:
         labelled.append(lab)
     images, instances = _concat(tables)
     notes: list[str] = []
-    images["split"] = assign_splits(sources, images, instances, opt, notes)
+    images["split"] = assign_splits(sources, images, instances, opt, notes, units)
     if opt.whole_frames:
         images["split"] = _one_split_per_frame(images, instances)
     mixed = images["split"] == ""
     excluded["mixed_split"] = int(mixed.sum())
     images, instances = _drop_images(images, instances, mixed)
-    leak = leakage_report(sources, images, instances)
-    sel = Selection(list(sources), opt, images, instances, boxes, labelled, excluded, leak)
+    members = split_members(sources, images, instances)
+    sel = Selection(list(sources), opt, images, instances, boxes, labelled, excluded,
+                    leakage_from_members(members), members=members)
     sel.explain = explain_selection(sel, funnels, notes)
-    if not sel.explain["empty"]:
+    if not sel.explain["empty"] and units is None:
         check_shares(sel)
     return sel
 

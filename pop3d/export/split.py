@@ -26,7 +26,8 @@ import numpy as np
 
 from .sampling import sequence_rng
 
-__all__ = ["assign_splits", "leakage_report", "split_units", "frame_blocks", "blocks_needed"]
+__all__ = ["assign_splits", "leakage_report", "split_units", "frame_blocks", "blocks_needed",
+           "split_members", "leakage_from_members"]
 
 
 def split_units(units, fractions: dict, seed: int, salt: str = "") -> dict:
@@ -106,7 +107,7 @@ def frame_blocks(frames, block: int, fractions: dict, name: str = "", notes=None
     return ids
 
 
-def assign_splits(sources, images, instances, opt, notes=None) -> np.ndarray:
+def assign_splits(sources, images, instances, opt, notes=None, units: dict | None = None) -> np.ndarray:
     """Split name of every image.
 
     Parameters
@@ -115,6 +116,10 @@ def assign_splits(sources, images, instances, opt, notes=None) -> np.ndarray:
     images, instances : dict of arrays (see :class:`pop3d.export.select.Selection`).
     opt : SelectOptions
     notes : list, optional; sentences about adapted block sizes are appended.
+    units : dict, optional
+        The units of the whole export when ``sources`` is one shard of it
+        (``{"sequences": [...], "birds": [...]}``, every name of the root): the splits
+        are then assigned over those, exactly as an export of the whole root does.
 
     Returns
     -------
@@ -125,7 +130,8 @@ def assign_splits(sources, images, instances, opt, notes=None) -> np.ndarray:
         return np.full(n, "all", dtype=object)
     fr, seed = opt.split_fractions, opt.seed
     if opt.split_by == "sequence":
-        m = split_units(sorted({s.name for s in sources}), fr, seed)
+        names = (units or {}).get("sequences") or {s.name for s in sources}
+        m = split_units(sorted(set(names)), fr, seed)
         return np.array([m[sources[i].name] for i in images["source"]], dtype=object)
     if opt.split_by == "frame":
         out = np.empty(n, dtype=object)
@@ -139,13 +145,13 @@ def assign_splits(sources, images, instances, opt, notes=None) -> np.ndarray:
             out[sel] = [m[b] for b in block.tolist()]
         return out
     if opt.split_by == "bird":
-        return _bird_splits(sources, images, instances, fr, seed)
+        return _bird_splits(sources, images, instances, fr, seed, (units or {}).get("birds"))
     raise ValueError(f"unknown split_by {opt.split_by!r}")
 
 
-def _bird_splits(sources, images, instances, fractions, seed) -> np.ndarray:
+def _bird_splits(sources, images, instances, fractions, seed, all_birds=None) -> np.ndarray:
     """Split by bird ID; full frames with birds of several splits get ``""``."""
-    ids = sorted({b for s in sources for b in s.birds})
+    ids = sorted(set(all_birds or ()) | {b for s in sources for b in s.birds})
     m = split_units(ids, fractions, seed)
     inst_split = np.array([m[sources[images["source"][i]].birds[b]]
                            for i, b in zip(instances["image"], instances["bird"])], dtype=object)
@@ -167,14 +173,13 @@ def _individual(bird_id: str) -> str:
     return head if sep and tail.isdigit() and len(tail) == 4 else bird_id
 
 
-def leakage_report(sources, images, instances) -> dict:
-    """What several splits share.
+def split_members(sources, images, instances) -> dict:
+    """Per split, the sequences, bird IDs, individuals and recordings its bird instances belong to.
 
     Returns
     -------
-    dict with keys ``sequences``, ``birds``, ``individuals``, ``recordings``, each a
-    dict ``"a|b" -> sorted list`` for every pair of splits sharing something, and
-    ``leaks`` (bool): True if any pair shares a sequence, bird or individual.
+    dict split -> {"sequences", "birds", "individuals", "recordings"} -> sorted list (plain JSON,
+    so that shards of one export can be merged: :func:`leakage_from_members`).
     """
     per: dict[str, dict[str, set]] = {}
     for i, b in zip(instances["image"].tolist(), instances["bird"].tolist()):
@@ -187,6 +192,12 @@ def leakage_report(sources, images, instances) -> dict:
         d["individuals"].add(_individual(src.birds[b]))
         if src.recording:
             d["recordings"].add(src.recording)
+    return {s: {k: sorted(v) for k, v in d.items()} for s, d in per.items()}
+
+
+def leakage_from_members(members: dict) -> dict:
+    """The leakage report (see :func:`leakage_report`) of :func:`split_members`' result."""
+    per = {s: {k: set(v) for k, v in d.items()} for s, d in members.items()}
     report = {k: {} for k in ("sequences", "birds", "individuals", "recordings")}
     for a, b in combinations(sorted(per), 2):
         for key in report:
@@ -195,3 +206,15 @@ def leakage_report(sources, images, instances) -> dict:
                 report[key][f"{a}|{b}"] = shared
     report["leaks"] = any(report[k] for k in ("sequences", "birds", "individuals"))
     return report
+
+
+def leakage_report(sources, images, instances) -> dict:
+    """What several splits share.
+
+    Returns
+    -------
+    dict with keys ``sequences``, ``birds``, ``individuals``, ``recordings``, each a
+    dict ``"a|b" -> sorted list`` for every pair of splits sharing something, and
+    ``leaks`` (bool): True if any pair shares a sequence, bird or individual.
+    """
+    return leakage_from_members(split_members(sources, images, instances))
