@@ -8,8 +8,15 @@ A task is a plain dict (it travels to a Dask worker as is)::
 
 Dependencies are between the steps of one sequence, in the order of :data:`STEPS`:
 ``proxies`` of a camera needs that camera's ``video-index``; ``qa`` and ``gapfill``
-need ``run`` (they check its propagation). Only the steps asked for are planned; a
+need ``run`` (they check its propagation); ``export`` (one shard per sequence) needs
+``run`` and ``qa`` (their keypoints and flags). Only the steps asked for are planned; a
 step whose prerequisite is not in the batch uses what is already in the workspace.
+
+``export`` also plans one ``export-merge`` task (``sequence`` None) that depends on every
+shard and merges them into the export folder (:mod:`pop3d.export.shards`). Its
+parameters hold the split units of the whole root (every sequence name and bird ID),
+listed here, before any task runs, so each shard assigns the same splits as
+``pop3d export ROOT``.
 """
 
 from __future__ import annotations
@@ -21,10 +28,12 @@ from ..errors import Pop3dError
 __all__ = ["STEPS", "VIDEO_STEPS", "parse_steps", "plan_tasks", "task_key"]
 
 #: Every batch step, in dependency order.
-STEPS = ("video-index", "proxies", "run", "qa", "gapfill")
+STEPS = ("video-index", "proxies", "run", "qa", "gapfill", "export")
 #: Steps planned once per camera.
 VIDEO_STEPS = ("video-index", "proxies")
-_NEEDS = {"proxies": ("video-index",), "qa": ("run",), "gapfill": ("run",)}
+_NEEDS = {"proxies": ("video-index",), "qa": ("run",), "gapfill": ("run",), "export": ("run", "qa")}
+#: Key of the task that merges the export shards.
+MERGE_KEY = "export-merge"
 
 
 def parse_steps(text: str) -> list[str]:
@@ -68,7 +77,8 @@ def plan_tasks(root, steps, params: dict | None = None, workspace_root=None) -> 
     steps : list of str
         Steps among :data:`STEPS` (see :func:`parse_steps`).
     params : dict, optional
-        Per-step parameters, ``{step: {name: value}}`` (plain JSON values).
+        Per-step parameters, ``{step: {name: value}}`` (plain JSON values); ``export``
+        needs ``{"options": ExportOptions as a plain dict}`` (:func:`pop3d.export.shards.options_to_dict`).
     workspace_root : Path, optional
         Workspaces go to ``<workspace_root>/<trial>`` instead of ``<sequence>/POP3DAP_Data``.
     """
@@ -76,9 +86,17 @@ def plan_tasks(root, steps, params: dict | None = None, workspace_root=None) -> 
     from ..io.layout import sequence_files
     from ..names import check_name
 
-    params = params or {}
+    params = {k: dict(v) for k, v in (params or {}).items()}
     tasks: list[dict] = []
-    for seq in sequence_folders(root):
+    folders = sequence_folders(root)
+    if "export" in steps:
+        from ..export.shards import check_shard_format, export_units
+
+        if not (params.get("export") or {}).get("options"):
+            raise Pop3dError("--steps export needs the export options (--format and --out)")
+        check_shard_format(params["export"]["options"]["format"])
+        params["export"]["units"] = export_units(folders)
+    for seq in folders:
         check_name(seq.name, "sequence", where=str(seq))
         ws = str(Path(workspace_root) / seq.name) if workspace_root is not None else None
         cams = camera_names(seq, seq.name)
@@ -90,4 +108,17 @@ def plan_tasks(root, steps, params: dict | None = None, workspace_root=None) -> 
                     "sequence_path": str(seq), "step": step, "camera": cam,
                     "video": str(sequence_files(seq, seq.name, cam)["video"]) if cam else None,
                     "workspace": ws, "params": dict(params.get(step, {})), "deps": deps})
+    if "export" in steps:
+        tasks.append(_merge_task(folders, tasks, params["export"]))
     return tasks
+
+
+def _merge_task(folders, tasks, export: dict) -> dict:
+    """The task that merges the shards (its record lives in ``<out>/.shards/batch/``)."""
+    from ..export.shards import SHARDS
+
+    out = Path(export["options"]["out"]).resolve()
+    return {"key": MERGE_KEY, "sequence": None, "sequence_path": str(out), "step": MERGE_KEY, "camera": None,
+            "video": None, "workspace": str(out / SHARDS),
+            "params": {**export, "sequences": [f.name for f in folders]},
+            "deps": [t["key"] for t in tasks if t["step"] == "export"]}

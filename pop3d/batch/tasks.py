@@ -146,8 +146,29 @@ def _gapfill_inputs(task, seq, ws) -> list[Path]:
     return _files(_predictions_folder(task, seq)) + _points_inputs(seq, ws)
 
 
+def _export_inputs(task, seq, ws) -> list[Path]:
+    """Everything :func:`pop3d.export.loading.load_source` may read, plus the videos when cutting images."""
+    from ..io.dataset import camera_names
+    from ..io.layout import sequence_files
+    from ..io.metadata import METADATA_NAME
+
+    files = _files(seq / "Annotation") + _files(seq / "CalibrationInfo") + _files(ws.root / "Annotation") + \
+        _files(ws.root / "Data") + _files(ws.root / "QA") + _files(seq.parent.parent, METADATA_NAME)
+    if task["params"]["options"].get("images"):
+        files += [p for c in camera_names(seq, seq.name) if (p := Path(sequence_files(seq, seq.name, c)["video"])).is_file()]
+    return files
+
+
+def _merge_inputs(task, out, ws) -> list[Path]:
+    from ..export.manifest import MANIFEST
+    from ..export.shards import shard_folder
+
+    return [p for s in task["params"]["sequences"] if (p := shard_folder(out, s) / MANIFEST).is_file()]
+
+
 STEP_INPUTS = {"video-index": _video_inputs, "proxies": _video_inputs, "run": _run_inputs,
-               "qa": _qa_inputs, "gapfill": _gapfill_inputs}
+               "qa": _qa_inputs, "gapfill": _gapfill_inputs, "export": _export_inputs,
+               "export-merge": _merge_inputs}
 
 
 # ----- the steps ---------------------------------------------------------------------
@@ -220,14 +241,17 @@ def _step_qa(task, seq, ws, params):
 def _step_gapfill(task, seq, ws, params):
     from ..atomic import commit_set
     from ..io.dataset import read_sequence
-    from ..qa.gapfill_eval import METHODS, evaluate_gapfill
+    from ..qa.gapfill_eval import METHODS, SequenceTooShort, evaluate_gapfill
 
     seq_obj, source = _with_workspace_points(read_sequence(seq), task.get("workspace"))
     pred = _load_predictions(task, seq_obj, seq)
     methods = METHODS if pred is not None else ("linear", "spline")
-    res = evaluate_gapfill(seq_obj.points3d, seq_obj.species, pred, seq_obj.cameras,
-                           seed=int(params.get("seed", 0)), methods=methods,
-                           likelihood_threshold=float(params.get("likelihood", 0.8)), progress=False)
+    try:
+        res = evaluate_gapfill(seq_obj.points3d, seq_obj.species, pred, seq_obj.cameras,
+                               seed=int(params.get("seed", 0)), methods=methods,
+                               likelihood_threshold=float(params.get("likelihood", 0.8)), progress=False)
+    except SequenceTooShort as exc:
+        raise NotReady(_one_line(exc)) from None
     out = {**res.as_dict(), "sequence": seq.name, "points": source, "against": "mocap",
            "provenance": ws.provenance("gapfill-eval", params)}
     target = ws.path("QA", "gapfill_eval.json")
@@ -236,5 +260,25 @@ def _step_gapfill(task, seq, ws, params):
     return [target], {"points": source, "mean_rmse_mm": plain(out["mean_rmse_mm"])}
 
 
+def _step_export(task, seq, ws, params):
+    from ..errors import EmptyResultError
+    from ..export.shards import export_shard, options_from_dict
+
+    try:
+        summary = export_shard(seq, task.get("workspace"), options_from_dict(params["options"]), params["units"])
+    except EmptyResultError as exc:
+        raise NotReady(f"nothing of this sequence is exported ({_one_line(exc)})") from None
+    counts = {s: c["images"] for s, c in summary["counts"].items()}
+    return [Path(p) for p in summary["outputs"]], {"images": counts, "shard": str(Path(summary["out"]))}
+
+
+def _step_export_merge(task, out, ws, params):
+    from ..export.shards import merge_shards
+
+    res = merge_shards(out, params["sequences"], params["units"])
+    return [Path(p) for p in res["outputs"]], {"shards": res["shards"], "leaks": res["leakage"]["leaks"],
+                                               "images": {s: c["images"] for s, c in res["counts"].items()}}
+
+
 STEPS = {"video-index": _step_video_index, "proxies": _step_proxies, "run": _step_run, "qa": _step_qa,
-         "gapfill": _step_gapfill}
+         "gapfill": _step_gapfill, "export": _step_export, "export-merge": _step_export_merge}

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import argparse
 import os
+import shlex
 import sys
 from pathlib import Path
 
@@ -15,16 +17,19 @@ __all__ = ["register"]
 def register(sub) -> None:
     p = sub.add_parser(
         "batch", help="run steps over every sequence of a dataset root (Dask; resumable)",
-        description="Run STEPs (video-index, proxies, run, qa, gapfill) over every sequence of ROOT as "
+        description="Run STEPs (video-index, proxies, run, qa, gapfill, export) over every sequence of ROOT as "
                     "Dask distributed tasks: one per sequence x step (x camera for the video steps), the "
-                    "steps of a sequence as task dependencies. By default a private LocalCluster on this "
+                    "steps of a sequence as task dependencies. export makes one combined export of ROOT in --out, as "
+                    "`pop3d export ROOT` does, from per-sequence shards (splits assigned over the whole root "
+                    "first) and a merge task. By default a private LocalCluster on this "
                     "machine; --scheduler uses an existing (trusted) cluster. Tasks whose inputs, "
                     "parameters and pop3d version are unchanged since they finished are skipped, so an "
                     "interrupted batch continues when rerun. A broken sequence fails only its own tasks. "
                     "Exit 0 when nothing failed, else 1 (a bug), 3 (environment), 2 (bad input) or 4 "
                     "(empty result), the worst first. See docs/batch.md.")
     p.add_argument("root", type=Path, help="dataset root (Pop3DMetadata.csv + PigeonNN/<trial>/) or one sequence")
-    p.add_argument("--steps", required=True, help="comma-separated, among video-index, proxies, run, qa, gapfill")
+    p.add_argument("--steps", required=True,
+                   help="comma-separated, among video-index, proxies, run, qa, gapfill, export")
     c = p.add_argument_group("cluster")
     c.add_argument("--workers", type=int, default=None,
                    help="LocalCluster worker processes, one thread each (default: CPU count, at most 8)")
@@ -45,6 +50,12 @@ def register(sub) -> None:
     s.add_argument("--proxy-width", type=int, default=960, help="proxies: width in px (default 960)")
     s.add_argument("--qa-plots", action="store_true", help="qa: also write the PNG plots")
     s.add_argument("--seed", type=int, default=0, help="gapfill: seed of the removed gaps (default 0)")
+    s.add_argument("--format", choices=("coco", "yolo", "yolo-pose"),
+                   help="export: format of the combined export (as `pop3d export --format`)")
+    s.add_argument("--out", type=Path, help="export: the export folder (shards in OUT/.shards/<trial>)")
+    s.add_argument("--export-options", default="", metavar="'OPTIONS'",
+                   help="export: more `pop3d export` options in one quoted string, e.g. "
+                        "'--split sequence --fractions 0.7,0.3,0 --crop --every 5'")
     p.add_argument("--json", action="store_true",
                    help='print {"scheduler": ..., "tasks": [{"sequence", "step", "camera", "status", "error", ...}]}')
     p.set_defaults(func=run_batch_cmd)
@@ -59,9 +70,42 @@ def _params(args) -> dict:
             offset = float(offset)
         except ValueError:
             raise Pop3dError(f"--time-offset must be auto, none or a number of mo-cap frames, got {offset!r}") from None
-    return {"proxies": {"width": args.proxy_width, "threads": 1}, "run": {"time_offset": offset},
-            "qa": {"predictions": args.predictions, "plots": bool(args.qa_plots)},
-            "gapfill": {"predictions": args.predictions, "seed": args.seed}}
+    out = {"proxies": {"width": args.proxy_width, "threads": 1}, "run": {"time_offset": offset},
+           "qa": {"predictions": args.predictions, "plots": bool(args.qa_plots)},
+           "gapfill": {"predictions": args.predictions, "seed": args.seed}}
+    from ..batch.plan import parse_steps
+
+    if "export" in parse_steps(args.steps):
+        from ..export.shards import options_to_dict
+
+        out["export"] = {"options": options_to_dict(_export_options(args))}
+    return out
+
+
+class _RaisingParser(argparse.ArgumentParser):
+    def error(self, message):
+        raise Pop3dError(f"--export-options: {message}")
+
+
+def _export_options(args):
+    """ExportOptions from --format, --out and --export-options (parsed by `pop3d export`'s own parser)."""
+    from .cmd_export import options_from_args, register as register_export
+
+    if args.format is None or args.out is None:
+        raise Pop3dError("--steps export needs --format and --out")
+    parser = _RaisingParser(prog="pop3d batch")
+    register_export(parser.add_subparsers(parser_class=_RaisingParser))
+    try:
+        extra = shlex.split(args.export_options or "")
+    except ValueError as exc:
+        raise Pop3dError(f"--export-options: {exc}") from None
+    ns = parser.parse_args(["export", str(args.root), "--format", args.format, "--out",
+                            str(args.out.resolve()), *extra])
+    for name in ("sequences", "workspace", "dry_run", "filtered", "json"):
+        if getattr(ns, name):
+            raise Pop3dError(f"--export-options: --{name.replace('_', '-')} is not available in a batch "
+                             "(the batch exports every sequence of ROOT)")
+    return options_from_args(ns)
 
 
 def run_batch_cmd(args) -> int:

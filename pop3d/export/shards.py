@@ -184,15 +184,13 @@ def _merge_yolo(shards: list[Path], out: Path, files: list[str], splits: list[st
     for shard in shards:
         for f, *_ in _image_rows(shard):
             _link(shard / label_path(f), inside_root(out, label_path(f)))
-    data = yaml.safe_load((shards[0] / "data.yaml").read_text(encoding="utf-8"))
+    shard = yaml.safe_load((shards[0] / "data.yaml").read_text(encoding="utf-8"))
     names = splits or ["all"]
-    data["train"] = f"images/{'train' if 'train' in names else names[0]}"
-    data["val"] = f"images/{'val' if 'val' in names else names[0]}"
-    data.pop("test", None)
-    if "test" in names:
+    data = {"train": f"images/{'train' if 'train' in names else names[0]}",
+            "val": f"images/{'val' if 'val' in names else names[0]}", "names": shard["names"]}
+    if "test" in names:                                  # the key order of pop3d.export.yolo.write_yolo
         data["test"] = "images/test"
-    order = ["train", "val", "test", "names", "kpt_shape", "flip_idx", "kpt_names"]
-    data = {k: data[k] for k in order if k in data} | {k: v for k, v in data.items() if k not in order}
+    data |= {k: v for k, v in shard.items() if k not in ("train", "val", "test", "names")}
     return [write_text(out / "data.yaml", yaml.safe_dump(data, sort_keys=False))]
 
 

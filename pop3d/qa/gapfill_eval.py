@@ -23,13 +23,18 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.ndimage import binary_dilation
 
-from pop3d.errors import Pop3dError
+from pop3d.errors import EmptyResultError, Pop3dError
 
 from .gaps import fill_gaps
 
-__all__ = ["GapfillEval", "paper_gaps", "reference_gaps", "triangulate_predictions", "evaluate_gapfill"]
+__all__ = ["SequenceTooShort", "GapfillEval",
+           "paper_gaps", "reference_gaps", "triangulate_predictions", "evaluate_gapfill"]
 
 METHODS = ("linear", "spline", "hybrid")
+
+
+class SequenceTooShort(EmptyResultError):
+    """The sequence has too few frames for the evaluation's gaps (exit 4; ``pop3d batch`` skips it)."""
 
 
 def paper_gaps(n_frames: int, rng, fraction: float = 0.25, min_len: int = 30,
@@ -42,7 +47,7 @@ def paper_gaps(n_frames: int, rng, fraction: float = 0.25, min_len: int = 30,
     """
     target = int(round(fraction * n_frames))
     if target < min_len:
-        raise Pop3dError(f"gap-fill evaluation: {n_frames} frames are too few for {fraction:.0%} "
+        raise SequenceTooShort(f"gap-fill evaluation: {n_frames} frames are too few for {fraction:.0%} "
                          f"in gaps of {min_len}-{max_len} frames")
     lengths = []
     while sum(lengths) < target:
@@ -51,7 +56,7 @@ def paper_gaps(n_frames: int, rng, fraction: float = 0.25, min_len: int = 30,
         lengths[-1] = max(min_len, lengths[-1] - (sum(lengths) - target))
     free = n_frames - sum(lengths) - (len(lengths) + 1)
     if not lengths or free < 0:
-        raise Pop3dError(f"gap-fill evaluation: {n_frames} frames are too few for {fraction:.0%} "
+        raise SequenceTooShort(f"gap-fill evaluation: {n_frames} frames are too few for {fraction:.0%} "
                          f"in gaps of {min_len}-{max_len} frames")
     cuts = np.sort(rng.integers(0, free + 1, len(lengths) + 1))
     slack = np.diff(np.r_[0, cuts[:-1], free])                    # extra frames before each gap
