@@ -190,7 +190,7 @@ def select(sources, options: SelectOptions | None = None, units: dict | None = N
     opt = options or SelectOptions()
     if not sources:
         raise Pop3dError("export: no sequences to export")
-    _check_names(sources, opt)
+    _check_names(sources, opt, units)
     _check_species(sources)
     if opt.exclude_uncertain:
         sources = [drop_uncertain(s) for s in sources]
@@ -234,10 +234,10 @@ def _check_species(sources) -> None:
                          "export each species separately (--sequences)")
 
 
-def _check_names(sources, opt) -> None:
-    """Unknown camera or bird names are user mistakes."""
-    cams = {c for s in sources for c in s.camera_names}
-    birds = {b for s in sources for b in s.birds}
+def _check_names(sources, opt, units=None) -> None:
+    """Unknown camera or bird names (in the whole export, for a shard) are user mistakes."""
+    cams = {c for s in sources for c in s.camera_names} | set((units or {}).get("cameras") or ())
+    birds = {b for s in sources for b in s.birds} | set((units or {}).get("birds") or ())
     for kind, wanted, known in (("camera", opt.cameras, cams), ("bird", opt.birds, birds)):
         missing = sorted(set(wanted or ()) - known)
         if missing:

@@ -51,18 +51,24 @@ def shard_folder(out, sequence: str) -> Path:
 
 
 def export_units(sequence_folders) -> dict:
-    """The split units of a root: ``{"sequences": [trial, ...], "birds": [bird ID, ...]}``.
+    """The units of a root: ``{"sequences": [trial, ...], "birds": [bird ID, ...], "cameras": [...]}``.
 
     Bird IDs come from the metadata's ``Subjects`` (a shard whose sequence has other
-    birds refuses, so a bird split can never differ from the whole root's).
+    birds refuses a bird split, so it can never differ from the whole root's). The
+    cameras and birds also let a shard accept ``--birds``/``--cameras`` names that only
+    other sequences have.
     """
+    from ..io.dataset import camera_names
     from ..io.metadata import metadata_row_for
 
     birds: set[str] = set()
+    cams: set[str] = set()
     for seq in sequence_folders:
         row = metadata_row_for(seq)
         birds.update((row or {}).get("Subjects") or ())
-    return {"sequences": sorted(Path(s).name for s in sequence_folders), "birds": sorted(birds)}
+        cams.update(camera_names(Path(seq), Path(seq).name))
+    return {"sequences": sorted(Path(s).name for s in sequence_folders), "birds": sorted(birds),
+            "cameras": sorted(cams)}
 
 
 def options_to_dict(opt) -> dict:
