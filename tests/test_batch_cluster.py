@@ -180,3 +180,33 @@ def test_existing_scheduler(done, tmp_path, capsys):
         assert Path(tasks[f"proxies:{SEQS[0]}:Cam{c}"]["summary"]["proxy"]).is_file()
         assert "no video" in tasks[f"video-index:{SEQS[1]}:Cam{c}"]["reason"]
     assert {tasks[f"run:{n}"]["status"] for n in SEQS} == {"skipped"}
+
+
+def test_export_step_on_the_cluster_equals_export_of_the_root(clicked_root, done, tmp_path, capsys):
+    """--steps export: shards (published keypoints), one merge; then all up to date; an empty export exits 4."""
+    root = _copy(clicked_root, tmp_path)
+    direct, merged = tmp_path / "direct", tmp_path / "merged"
+    assert main(["export", str(root), "--format", "coco", "--out", str(direct), "--split", "sequence",
+                 "--no-images"]) == 0
+    args = ("--steps", "export", "--format", "coco", "--out", str(merged),
+            "--export-options=--split sequence --no-images")
+    code, tasks, _ = _batch(root, *args, capsys=capsys)
+    assert code == 0 and len(tasks) == 4
+    assert {t["status"] for t in tasks.values()} == {"done"}
+    assert tasks["export-merge"]["sequence"] is None and tasks["export-merge"]["summary"]["shards"] == 3
+    for name in ("annotations.json", "annotations_train.json", "annotations_val.json", "annotations_test.json",
+                 "images.csv"):
+        assert (direct / name).read_bytes() == (merged / name).read_bytes(), name
+    a, b = (json.loads((d / "manifest.json").read_text()) for d in (direct, merged))
+    assert a["counts"] == b["counts"] and a["leakage"] == b["leakage"] and not b["leakage"]["leaks"]
+    assert b["sources"][0]["keypoints"] == a["sources"][0]["keypoints"]
+    code, tasks, _ = _batch(root, *args, capsys=capsys)
+    assert code == 0 and {t["reason"] for t in tasks.values()} == {"up to date"}
+    assert main(["batch", str(root), "--steps", "export", "--format", "coco"]) == 2      # no --out: one line
+    assert "--steps export needs --format and --out" in capsys.readouterr().err
+    # The done root (run with --time-offset none) placed no keypoint: pop3d export exits 4, so does the batch.
+    assert main(["export", str(done[0]), "--format", "coco", "--out", str(tmp_path / "e"), "--no-images"]) == 4
+    code, tasks, _ = _batch(done[0], "--steps", "export", "--format", "coco", "--out", str(tmp_path / "e2"),
+                            "--export-options=--no-images", capsys=capsys)
+    assert code == 4 and tasks["export-merge"]["kind"] == "empty"
+    assert {t["status"] for k, t in tasks.items() if k != "export-merge"} == {"skipped"}

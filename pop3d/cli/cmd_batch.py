@@ -54,8 +54,8 @@ def register(sub) -> None:
                    help="export: format of the combined export (as `pop3d export --format`)")
     s.add_argument("--out", type=Path, help="export: the export folder (shards in OUT/.shards/<trial>)")
     s.add_argument("--export-options", default="", metavar="'OPTIONS'",
-                   help="export: more `pop3d export` options in one quoted string, e.g. "
-                        "'--split sequence --fractions 0.7,0.3,0 --crop --every 5'")
+                   help="export: more `pop3d export` options in one quoted string, written with '=', e.g. "
+                        "--export-options='--split sequence --fractions 0.7,0.3,0 --crop --every 5'")
     p.add_argument("--json", action="store_true",
                    help='print {"scheduler": ..., "tasks": [{"sequence", "step", "camera", "status", "error", ...}]}')
     p.set_defaults(func=run_batch_cmd)
