@@ -25,7 +25,7 @@ from pathlib import Path
 
 from ..errors import Pop3dError
 
-__all__ = ["STEPS", "VIDEO_STEPS", "parse_steps", "plan_tasks", "task_key"]
+__all__ = ["STEPS", "VIDEO_STEPS", "MERGE_KEY", "parse_steps", "plan_tasks", "task_key"]
 
 #: Every batch step, in dependency order.
 STEPS = ("video-index", "proxies", "run", "qa", "gapfill", "export")

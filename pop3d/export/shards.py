@@ -292,10 +292,10 @@ def merge_shards(out, sequences: list[str], units: dict | None = None, command=N
     present = {s for m in manifests for s in m["counts"]}
     splits = [s for s in order if s in present]
     _check_shares(manifests[0]["selection"], splits, units or {})
-    _forget_previous(out)
     rows = [r for s in shards for r in _image_rows(s)]
     files = [r[0] for r in rows]
-    pruned = _prune(out, set(files))
+    pruned = _prune(out, set(files))          # before the old images.csv goes with the old manifest
+    _forget_previous(out)
     with_images = manifests[0].get("images") is not None
     if with_images:
         for shard in shards:
