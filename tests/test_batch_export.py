@@ -115,3 +115,31 @@ def test_gapfill_on_a_too_short_sequence_is_skipped(tmp_path):
     res = run_task(task)
     assert res["status"] == "skipped" and res["error"] is None
     assert "too few" in res["reason"]
+
+
+def _run_all(tasks):
+    results = {}
+    for t in tasks:
+        results[t["key"]] = run_task(t, *[results[d] for d in t["deps"]])
+    return results
+
+
+def test_broken_sequence_fails_its_shard_and_the_merge_only(video_root, tmp_path):
+    import shutil
+
+    root = tmp_path / "root"
+    shutil.copytree(video_root, root, ignore=shutil.ignore_patterns("*.mp4"))
+    opt = ExportOptions("coco", tmp_path / "out", SelectOptions(split_by="frame", every=10), images=None)
+    params = {"export": {"options": options_to_dict(opt)}}
+    tasks = plan_tasks(root, ["export"], params)
+    broken = next(t for t in tasks if t["step"] == "export")
+    for f in (Path(broken["sequence_path"]) / "Annotation").glob("*Keypoint3D*.csv"):
+        f.write_text("not,a\nkeypoint,file,at,all\n")
+    res = _run_all(tasks)
+    assert res[broken["key"]]["status"] == "failed" and res[broken["key"]]["kind"] == "input"
+    assert "\n" not in res[broken["key"]]["error"]
+    others = [r for k, r in res.items() if k not in (broken["key"], MERGE_KEY)]
+    assert [r["status"] for r in others] == ["done", "done"]
+    assert res[MERGE_KEY]["status"] == "failed" and res[MERGE_KEY]["blocked_by"] == broken["key"]
+    again = _run_all(tasks)                                              # the others are not redone
+    assert [again[r["key"]]["reason"] for r in others] == ["up to date", "up to date"]
