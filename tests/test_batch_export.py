@@ -65,6 +65,12 @@ def test_batch_export_equals_export_of_the_root(video_root, tmp_path, fmt, split
     again = _batch_export(video_root, merged, fmt, split, 4)             # resumable: records are current
     assert {r["status"] for r in again.values()} == {"skipped"}
     assert {r["reason"] for r in again.values()} == {"up to date"}
+    if fmt == "coco":                          # other options: shards and merge run again, stale images go
+        fewer = _batch_export(video_root, merged, fmt, split, 8)
+        assert {r["reason"] for r in fewer.values()} == {"parameters changed"}
+        listed = {ln.split(",")[0] for ln in (merged / "images.csv").read_text().splitlines()[1:]}
+        assert {n for n in _files(merged) if n.startswith("images/")} == listed
+        assert 0 < len(listed) < sum(1 for n in names if n.startswith("images/"))
 
 
 def test_shard_splits_come_from_the_whole_root(video_root, tmp_path):
