@@ -155,7 +155,8 @@ def _export_inputs(task, seq, ws) -> list[Path]:
     files = _files(seq / "Annotation") + _files(seq / "CalibrationInfo") + _files(ws.root / "Annotation") + \
         _files(ws.root / "Data") + _files(ws.root / "QA") + _files(seq.parent.parent, METADATA_NAME)
     if task["params"]["options"].get("images"):
-        files += [p for c in camera_names(seq, seq.name) if (p := Path(sequence_files(seq, seq.name, c)["video"])).is_file()]
+        videos = [Path(sequence_files(seq, seq.name, c)["video"]) for c in camera_names(seq, seq.name)]
+        files += [p for p in videos if p.is_file()]
     return files
 
 
