@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from pop3d.calib import extrinsics
+from pop3d.calib.synccheck import interpolate_points
 from pop3d.camera import Camera
 from pop3d.errors import FormatError, Pop3dError
 from pop3d.mocap import MocapData
@@ -156,3 +157,48 @@ def test_cli_extrinsics_and_convert(tmp_path, capsys):
     assert main(["calibrate", "extrinsics", "--intrinsics", str(tmp_path / "intr.toml"), "--out",
                  str(tmp_path / "x.toml")]) == 2
     assert "--points" in capsys.readouterr().err
+
+
+def _ring_cameras():
+    out = []
+    for ang in (0, 120):
+        a = np.radians(ang)
+        centre = np.array([2500 * np.cos(a), 2500 * np.sin(a), 1500.0])
+        z = -centre / np.linalg.norm(centre)
+        x = np.cross(z, [0, 0, 1.0]); x /= np.linalg.norm(x)
+        R = np.stack([x, np.cross(z, x), z])
+        out.append(Camera(K, DIST, cv2.Rodrigues(R)[0].ravel(), -R @ centre, SIZE, f"Cam{len(out) + 1}"))
+    return out
+
+
+def test_refine_poses_and_offsets_recovers_pose_and_lag():
+    """Moving markers seen by two cameras whose clocks are 7 ms and -4 ms off, 0.5 px noise and
+    5 % gross mismatches: poses and time offsets come back together (world fixed by the mo-cap)."""
+    rng = np.random.default_rng(3)
+    rate, T, M = 100.0, 400, 6
+    t = np.arange(T) / rate
+    phase = rng.uniform(0, 2 * np.pi, M)
+    pts = np.stack([600 * np.cos(1.5 * t[:, None] + phase), 600 * np.sin(1.1 * t[:, None] + phase),
+                    300 + 200 * np.sin(2.3 * t[:, None] + phase)], -1)  # (T, M, 3), up to ~1 m/s
+    true = _ring_cameras()
+    lags_true = [7.0, -4.0]
+    obs, start = [], []
+    for cam, lag in zip(true, lags_true):
+        n = 300
+        mf = rng.uniform(5, T - 6, n)
+        col = rng.integers(0, M, n)
+        X = interpolate_points(pts[:, col], 0, mf + lag * rate / 1e3)[np.arange(n), np.arange(n)]
+        px = cam.project(X) + rng.normal(0, 0.5, (n, 2))
+        bad = rng.random(n) < 0.05
+        px[bad] += rng.uniform(-40, 40, (bad.sum(), 2))
+        obs.append(extrinsics.CameraObservations(mf, col, px))
+        start.append(cam.with_pose(cam.rvec + rng.normal(0, 0.005, 3), cam.tvec + rng.normal(0, 15, 3)))
+    cams, lags, errs = extrinsics.refine_poses_and_offsets(start, obs, pts, 0, rate, [(-20, 20), (-20, 20)])
+    for c, tc, lag, lag_t, e in zip(cams, true, lags, lags_true, errs):
+        assert np.linalg.norm(c.center - tc.center) < 3.0
+        assert _angle_deg(c.rvec, tc.rvec) < 0.05
+        assert abs(lag - lag_t) < 0.5
+        assert np.median(e) < 1.0
+    # the bounds hold: a window that excludes the true lag stops at its edge
+    _, lags, _ = extrinsics.refine_poses_and_offsets(start, obs, pts, 0, rate, [(-20, 3), (-20, 20)])
+    assert lags[0] <= 3.0 + 1e-6

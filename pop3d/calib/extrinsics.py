@@ -27,7 +27,8 @@ from pop3d.camera import Camera
 from pop3d.errors import FormatError, Pop3dError
 
 __all__ = ["ExtrinsicsResult", "solve_extrinsics", "read_correspondences_csv", "write_correspondences_csv",
-           "points_from_mocap", "volume_coverage", "image_coverage", "refine_cameras"]
+           "points_from_mocap", "volume_coverage", "image_coverage", "refine_cameras", "CameraObservations",
+           "refine_poses_and_offsets"]
 
 MIN_POINTS = 6
 
@@ -291,3 +292,81 @@ def refine_cameras(cameras, points2d, points3d, fixed=None, loss: str = "huber",
     res = residuals(sol.x).reshape(-1, 2)
     rms = np.array([np.sqrt(np.mean(np.sum(res[ci == c] ** 2, 1))) if np.any(ci == c) else np.nan for c in range(C)])
     return out, X, rms
+
+
+@dataclass
+class CameraObservations:
+    """Mo-cap markers seen by one camera: at mo-cap frames ``mocap_frames`` (N,) (through the camera's
+    sync, at lag 0), marker columns ``columns`` (N,) of the mo-cap array, seen at ``px`` (N, 2)."""
+
+    mocap_frames: np.ndarray
+    columns: np.ndarray
+    px: np.ndarray
+
+
+def _marker_at(points, first_frame: int, columns, frames) -> np.ndarray:
+    """(N, 3) position of marker ``columns[i]`` at fractional mo-cap frame ``frames[i]`` (linear; NaN outside)."""
+    f = np.asarray(frames, float) - first_frame
+    t = points.shape[0]
+    ok = np.isfinite(f) & (f >= 0) & (f <= t - 1)
+    i0 = np.clip(np.floor(np.where(ok, f, 0)).astype(int), 0, max(t - 2, 0))
+    w = (np.where(ok, f, 0) - i0)[:, None]
+    out = points[i0, columns] * (1 - w) + points[np.minimum(i0 + 1, t - 1), columns] * w
+    out[~ok] = np.nan
+    return out
+
+
+def refine_poses_and_offsets(cameras, observations, points, first_frame: int, rate: float, lag_bounds_ms,
+                             f_scale: float = 1.0):
+    """Bundle adjustment of every camera's pose and time offset on mo-cap markers (world fixed).
+
+    Parameters
+    ----------
+    cameras : list of C Camera (intrinsics kept, first poses).
+    observations : list of C CameraObservations.
+    points : (T, M, 3) float64 mo-cap trajectories, world mm, NaN = missing.
+    first_frame : int, mo-cap frame number of ``points[0]``; rate : float, mo-cap Hz.
+    lag_bounds_ms : list of C (lo, hi) ms, where each camera's time offset may move
+        (+ = mo-cap later), e.g. the window its flashes allow.
+    f_scale : float, px, scale of the robust (Cauchy) loss: a swapped or mismatched marker counts little.
+
+    Returns
+    -------
+    cameras : list of C Camera with refined poses
+    lags_ms : (C,) float64 time offset of each camera
+    errors_px : list of C (N,) reprojection errors after refinement
+    """
+    from scipy.optimize import least_squares
+    from scipy.sparse import lil_matrix
+
+    pts = np.asarray(points, float)
+    C = len(cameras)
+    sizes = [o.px.shape[0] for o in observations]
+    offs = np.concatenate([[0], np.cumsum(sizes)])
+
+    def project(c, theta):
+        o = observations[c]
+        X = _marker_at(pts, first_frame, o.columns, o.mocap_frames + theta[6] * rate / 1e3)
+        return cameras[c].with_pose(theta[:3], theta[3:6]).project(X) - o.px
+
+    def residuals(theta):
+        r = [project(c, theta[7 * c:7 * c + 7]) for c in range(C)]
+        return np.nan_to_num(np.concatenate(r).ravel(), nan=0.0) if r else np.zeros(0)
+
+    sp = lil_matrix((2 * offs[-1], 7 * C), dtype=np.int8)
+    for c in range(C):
+        sp[2 * offs[c]:2 * offs[c + 1], 7 * c:7 * c + 7] = 1
+    theta0 = np.concatenate([np.r_[cameras[c].rvec, cameras[c].tvec,
+                                   np.clip(0.0, lag_bounds_ms[c][0], lag_bounds_ms[c][1] - 1e-7)]
+                             for c in range(C)])
+    lo = np.concatenate([np.r_[np.full(6, -np.inf), lag_bounds_ms[c][0]] for c in range(C)])
+    hi = np.concatenate([np.r_[np.full(6, np.inf), lag_bounds_ms[c][1]] for c in range(C)])
+    sol = least_squares(residuals, theta0, jac_sparsity=sp.tocsr(), bounds=(lo, np.maximum(hi, lo + 1e-6)),
+                        loss="cauchy", f_scale=f_scale, x_scale="jac", method="trf", ftol=1e-10, xtol=1e-10)
+    out, lags, errs = [], np.empty(C), []
+    for c in range(C):
+        th = sol.x[7 * c:7 * c + 7]
+        out.append(cameras[c].with_pose(th[:3], th[3:6]))
+        lags[c] = th[6]
+        errs.append(np.linalg.norm(project(c, th), axis=1))
+    return out, lags, errs
