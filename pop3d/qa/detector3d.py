@@ -184,7 +184,9 @@ def _robust_triangulation(px, sigma, cams, z_in: float):
     C, N = px.shape[:2]
     lenses = [lens_of(cam) for cam in cams]
     obs = np.isfinite(px).all(-1)
-    norm_xy = np.stack([undistort(ln, px[c]) for c, ln in enumerate(lenses)]).reshape(C, N, 2)
+    norm_xy = np.full((C, N, 2), np.nan)
+    for c, ln in enumerate(lenses):      # only the observed pixels (NaN stays NaN; same iterations)
+        norm_xy[c, obs[c]] = undistort(ln, px[c, obs[c]])
     centre, scale = _normaliser(lenses)
 
     def solve(use):
@@ -227,6 +229,11 @@ def _robust_triangulation(px, sigma, cams, z_in: float):
     return X, inl & np.isfinite(X).all(-1)[None]
 
 
+#: frames per block of :func:`annotation_test`: bounds its memory (a 36k-frame, 10-bird
+#: sequence in one block needs several GiB) without changing any result
+CHUNK_FRAMES = 1024
+
+
 def annotation_test(pred_px, likelihood, cams, ann3, size_px, species, posed, cfg) -> Detector3D:
     """The ``detector_3d`` reviewer flag (see the module docstring).
 
@@ -240,18 +247,53 @@ def annotation_test(pred_px, likelihood, cams, ann3, size_px, species, posed, cf
     species : pop3d.species.Species
     posed : (F, B, NB) bool
     cfg : pop3d.qa.flags.FlagConfig
+
+    The frames are processed in blocks of :data:`CHUNK_FRAMES` (every step but the
+    noise model and the Bonferroni level is per frame), so memory stays bounded.
     """
     cams = list(cams)
-    C, F, B, K = np.shape(likelihood)
+    likelihood = np.asarray(likelihood)
+    C, F, B, K = likelihood.shape
+    blocks = [slice(s, min(s + CHUNK_FRAMES, F)) for s in range(0, F, CHUNK_FRAMES)]
+    err = np.full((C, F, B, K), np.nan)
+    for sl in blocks:
+        ann_px, usable = _usable(pred_px[:, sl], likelihood[:, sl], cams, ann3[sl], size_px[:, sl], cfg)
+        with np.errstate(invalid="ignore"):
+            e = np.linalg.norm(pred_px[:, sl] - ann_px, axis=-1) / size_px[:, sl, :, None]
+        err[:, sl] = np.where(usable, e, np.nan)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        noise = np.nanmedian(err.reshape(-1, K), axis=0) / RAYLEIGH_MEDIAN     # = noise_scale(...)
+    del err
+    stat, dist = np.zeros((F, B, K)), np.full((F, B, K), np.nan)
+    refuted, explained = np.zeros((F, B, K), bool), np.zeros((C, F, B, K), bool)
+    for sl in blocks:
+        _test_block(pred_px[:, sl], likelihood[:, sl], cams, ann3[sl], size_px[:, sl], species, posed[sl],
+                    cfg, noise, (stat[sl], dist[sl], refuted[sl], explained[:, sl]))
+    kb = np.asarray(species.keypoint_body)
+    return _body_decision(stat, dist, refuted, kb, posed, explained, noise, _bird_radius(ann3), cfg)
+
+
+def _usable(pred_px, likelihood, cams, ann3, size_px, cfg):
+    """Annotated keypoints projected (C, F, B, K, 2) px, and the usable predictions (C, F, B, K)."""
     ann_px = np.stack([cam.project(ann3) for cam in cams])                # (C, F, B, K, 2)
     with np.errstate(invalid="ignore"):
         usable = (np.isfinite(pred_px).all(-1) & np.isfinite(ann_px).all(-1)
-                  & (np.asarray(likelihood) >= cfg.likelihood_threshold) & np.isfinite(size_px)[..., None])
-    noise = noise_scale(pred_px, ann_px, size_px, usable)
+                  & (likelihood >= cfg.likelihood_threshold) & np.isfinite(size_px)[..., None])
+    return ann_px, usable
+
+
+def _test_block(pred_px, likelihood, cams, ann3, size_px, species, posed, cfg, noise, out) -> None:
+    """Steps 2-4 of the module docstring on a block of frames; fills ``out`` =
+    (stat, dist, refuted, explained) views of the block."""
+    stat, dist, refuted, explained_out = out
+    F, B, K = ann3.shape[:3]
+    ann_px, usable = _usable(pred_px, likelihood, cams, ann3, size_px, cfg)
     weight = np.clip(np.nan_to_num(likelihood), 1e-3, 1.0)
     sigma = noise[None, None, None] * size_px[..., None] / np.sqrt(weight)
     z_in = cfg.detector_inlier_sigmas
     explained = usable & explained_by_detector(pred_px, ann_px, sigma, keypoint_partner(species), z_in)
+    explained_out[...] = explained
     kb = np.asarray(species.keypoint_body)
     obs = usable & ~explained & posed[:, :, kb][None]
     cand = obs.sum(0) >= 2                                                # (F, B, K)
@@ -265,16 +307,12 @@ def annotation_test(pred_px, likelihood, cams, ann3, size_px, species, posed, cf
         against = (inl & (z_ann > z_in)).sum(0)
     d2 = np.where(inl, z_ann ** 2 - z_tri ** 2, 0.0).sum(0)              # (N,)
     tested = inl.sum(0) >= 2
-    dist = np.full((F, B, K), np.nan)
     dist[f[tested], b[tested], k[tested]] = np.linalg.norm(X - ann3[f, b, k], axis=-1)[tested]
-    stat = np.zeros((F, B, K))
     stat[f[tested], b[tested], k[tested]] = d2[tested]
     maybe = np.flatnonzero(tested & (against >= 2) & (inl.sum(0) > support))
     alt = _alternative_distance(X[maybe], ann3, f[maybe], b[maybe], k[maybe], keypoint_partner(species))
-    refuted = np.zeros((F, B, K), bool)
     keep = maybe[~(alt <= cfg.detector_min_error_mm)]
     refuted[f[keep], b[keep], k[keep]] = True
-    return _body_decision(stat, dist, refuted, kb, posed, explained, noise, _bird_radius(ann3), cfg)
 
 
 def _alternative_distance(X, ann3, f, b, k, partner) -> np.ndarray:

@@ -1,0 +1,89 @@
+"""End-to-end wall time and peak RSS of each step at the paper's scale (issue 15).
+
+For each length it makes a synthetic session (``pop3d synth --birds 10 --no-video``,
+4K by default), simulated clicks, then times ``pop3d run``, ``pop3d qa`` and
+``pop3d export --format coco --no-images``, each as its own process; the peak
+RSS is that process's ``ru_maxrss`` (``os.wait4``).  Growth with sequence length
+should be linear.
+
+    PYTHONPATH=. python benchmarks/bench_e2e.py --seconds 300 1200
+    PYTHONPATH=. python benchmarks/bench_e2e.py --seconds 300 --keep /tmp/e2e   # reuse the session
+
+Prints one table row per step and length, plus the load average.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+STEPS = ("run", "qa", "export")
+
+
+def timed(argv: list[str]) -> tuple[float, float, int]:
+    """Run ``python -m pop3d argv``; return (wall s, peak RSS GiB, exit code)."""
+    start = time.perf_counter()
+    proc = subprocess.Popen([sys.executable, "-m", "pop3d", *argv],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    _, status, usage = os.wait4(proc.pid, 0)
+    wall = time.perf_counter() - start
+    err = proc.stderr.read().decode(errors="replace") if proc.stderr else ""
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    if proc.returncode != 0:
+        print(f"  pop3d {' '.join(argv)} -> exit {proc.returncode}: {err.strip()[-400:]}")
+    return wall, usage.ru_maxrss / 2**20, proc.returncode
+
+
+def session(root: Path, seconds: float, birds: int, resolution: str) -> tuple[Path, list]:
+    rows = []
+    if not any(root.glob("Pigeon*/Sequence*")):
+        rows.append(("synth", *timed(["synth", str(root), "--birds", str(birds), "--seconds",
+                                      str(seconds), "--no-video", "--resolution", resolution,
+                                      "--no-progress"])))
+    seq = next(root.glob("Pigeon*/Sequence*"))
+    if not (seq / "POP3DAP_Data" / "Data" / f"{seq.name}.annotations.csv").exists():
+        rows.append(("annotate-sim", *timed(["annotate-sim", str(seq)])))
+    return seq, rows
+
+
+def step_argv(step: str, seq: Path, out: Path) -> list[str]:
+    if step == "export":
+        return ["export", str(seq), "--format", "coco", "--no-images", "--out", str(out)]
+    return [step, str(seq)]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--seconds", type=float, nargs="+", default=[300, 1200])
+    parser.add_argument("--birds", type=int, default=10)
+    parser.add_argument("--resolution", default="3840x2160")
+    parser.add_argument("--steps", nargs="+", default=list(STEPS), choices=STEPS)
+    parser.add_argument("--keep", type=Path, help="folder for the sessions (kept, reused)")
+    args = parser.parse_args()
+    base = args.keep or Path(tempfile.mkdtemp(prefix="pop3d_e2e_"))
+    print(f"load average before: {os.getloadavg()}")
+    print(f"{'length':>8} {'step':>13} {'wall s':>8} {'peak GiB':>9} {'rc':>3}")
+    try:
+        for seconds in args.seconds:
+            root = base / f"s{int(seconds)}"
+            seq, rows = session(root, seconds, args.birds, args.resolution)
+            for step in args.steps:
+                out = base / f"coco{int(seconds)}"
+                shutil.rmtree(out, ignore_errors=True)
+                rows.append((step, *timed(step_argv(step, seq, out))))
+            for name, wall, rss, rc in rows:
+                print(f"{seconds:>7.0f}s {name:>13} {wall:8.1f} {rss:9.2f} {rc:3d}", flush=True)
+    finally:
+        if args.keep is None:
+            shutil.rmtree(base, ignore_errors=True)
+    print(f"load average after: {os.getloadavg()}")
+
+
+if __name__ == "__main__":
+    main()
