@@ -164,7 +164,7 @@ def _read_bbox(table, birds, n_frames, problems) -> np.ndarray:
     return out
 
 
-def read_sequence(path, species: Species | None = None) -> Sequence:
+def read_sequence(path, species: Species | None = None, tables: str = "all") -> Sequence:
     """Load a sequence (real or synthetic) in the published layout.
 
     Parameters
@@ -173,6 +173,11 @@ def read_sequence(path, species: Species | None = None) -> Sequence:
         Sequence folder, or a dataset root with one sequence.
     species : Species, optional
         Body plan; default: the sidecar's species file if any, else pigeon.
+    tables : "all" or "2d"
+        ``"2d"``: read only the Keypoint2D tables (they give the frame count and
+        the birds, and are validated as always); the 3D and boxes are left NaN
+        and the filtered 2D None. For steps that need only calibration, sync and
+        the frame count (``pop3d run``): about a quarter of the reading.
 
     Returns
     -------
@@ -184,6 +189,8 @@ def read_sequence(path, species: Species | None = None) -> Sequence:
     Pop3dError / FormatError
         For unusable input, naming the file, line and column.
     """
+    if tables not in ("all", "2d"):
+        raise ValueError(f"tables must be 'all' or '2d', got {tables!r}")
     seq_dir = resolve_sequence_dir(path)
     trial = seq_dir.name
     problems: list[str] = []
@@ -222,6 +229,8 @@ def read_sequence(path, species: Species | None = None) -> Sequence:
             p2[ci] = _fill_points(tables2d[c], birds, points, "xy", n_frames, problems)
         else:
             problems.append(f"{c}: no Keypoint2D CSV")
+        if tables == "2d":
+            continue
         if files[c]["keypoint2d_filtered"].exists():
             if p2f is None:
                 p2f = np.full_like(p2, np.nan)
@@ -229,7 +238,8 @@ def read_sequence(path, species: Species | None = None) -> Sequence:
                                    n_frames, problems)
         if files[c]["bbox"].exists():
             box[ci] = _read_bbox(read_table(files[c]["bbox"]), birds, n_frames, problems)
-    p3 = _read_3d(files, cams, birds, points, n_frames, problems)
+    p3 = (_read_3d(files, cams, birds, points, n_frames, problems) if tables != "2d"
+          else np.full((n_frames, B, P, 3), np.nan))
     return Sequence(trial, seq_dir, species, birds, list(cameras), p3, p2, box, p2f, list(syncs),
                     counts, [files[c]["video"] for c in cams], meta, problems)
 
