@@ -43,9 +43,31 @@ def _category(species) -> dict:
             "skeleton": skel, "flip_pairs": flips}
 
 
+def _keypoint_lists(instances) -> tuple[list, list]:
+    """COCO ``keypoints`` lists (x, y rounded to 4 decimals, 0, 0 where v = 0, then int v)
+    and ``num_keypoints`` of every instance, computed for all instances at once."""
+    if not instances:
+        return [], []
+    if len({np.shape(inst.keypoints) for inst in instances}) > 1:   # mixed body plans: one by one
+        pairs = [_keypoint_lists([inst]) for inst in instances]
+        return [p[0][0] for p in pairs], [p[1][0] for p in pairs]
+    vis = np.stack([np.asarray(inst.visibility) for inst in instances])          # (N, K)
+    kp = np.stack([np.asarray(inst.keypoints, dtype=np.float64) for inst in instances])  # (N, K, 2)
+    kp = np.round(np.where(vis[..., None] > 0, kp, 0.0), 4)
+    trips = np.concatenate([kp, vis[..., None].astype(np.float64)], axis=2).reshape(len(instances), -1)
+    ints = vis.astype(np.float64).astype(np.int64).tolist()
+    lists = []
+    for row, v in zip(trips.tolist(), ints):
+        row[2::3] = v
+        lists.append(row)
+    return lists, (vis > 0).sum(axis=1).tolist()
+
+
 def coco_dict(records, species, description: str = "pop3d export") -> dict:
     """The COCO dictionary of some image records."""
     images, anns = [], []
+    kps, counts = _keypoint_lists([inst for rec in records for inst in rec.instances])
+    n = 0
     for rec in records:
         images.append({"id": rec.index + 1, "file_name": rec.file_name, "width": rec.width,
                        "height": rec.height, "sequence": rec.sequence, "camera": rec.camera,
@@ -53,15 +75,12 @@ def coco_dict(records, species, description: str = "pop3d export") -> dict:
                        "crop": rec.window.as_list() if rec.window else None,
                        "bird": rec.instances[0].bird if rec.window and rec.instances else None})
         for inst in rec.instances:
-            kp = np.where(inst.visibility[:, None] > 0, inst.keypoints, 0.0)
-            trip = np.concatenate([np.round(kp, 4), inst.visibility[:, None]], axis=1)
             x, y, w, h = (round(float(v), 4) for v in inst.bbox)
             anns.append({"id": len(anns) + 1, "image_id": rec.index + 1, "category_id": 1,
-                         "keypoints": [float(v) if i % 3 < 2 else int(v)
-                                       for i, v in enumerate(trip.ravel())],
-                         "num_keypoints": int((inst.visibility > 0).sum()),
+                         "keypoints": kps[n], "num_keypoints": counts[n],
                          "bbox": [x, y, w, h], "area": round(w * h, 4), "iscrowd": 0,
                          "bird": inst.bird})
+            n += 1
     return {"info": {"description": description, "version": "1.0"}, "licenses": [],
             "images": images, "annotations": anns, "categories": [_category(species)]}
 
