@@ -121,3 +121,21 @@ def test_video_index_is_kept_in_memory_when_no_sidecar_can_be_written(tmp_path, 
         assert load_index(video).n_frames == 6
     assert not sidecar_path(video).exists() and not sidecar_path(video, in_cache=True).exists()
     assert _tmp_files(tmp_path) == []
+
+
+@pytest.mark.parametrize("after", [0, 4, 12])
+def test_a_failed_propagation_leaves_the_previous_set_whole(annotated, tmp_path, capsys, after):
+    """The 12 Annotation CSVs and the npz of `pop3d propagate` are one set: all new or all old."""
+    root = tmp_path / "data"
+    shutil.copytree(annotated, root)
+    seq = next(root.glob("Pigeon01/Sequence*"))
+    assert main(["run", str(seq)]) == 0
+    out = seq / "POP3DAP_Data" / "Annotation"
+    before = {p.name: p.stat().st_mtime_ns for p in out.iterdir()}
+    assert len(before) == 13
+    capsys.readouterr()
+    with inject_fault(errno.ENOSPC, after=after):
+        rc = main(["propagate", str(seq), "--clamp"])
+    assert rc == 3
+    assert {p.name: p.stat().st_mtime_ns for p in out.iterdir()} == before   # nothing replaced
+    assert _tmp_files(root) == []

@@ -39,7 +39,7 @@ def annotation_paths(folder, trial: str, cam: str) -> dict[str, Path]:
 
 
 def write_annotation(folder, trial: str, cam_names, prop: Propagation, points3d_per_cam=None,
-                     progress=None) -> list[Path]:
+                     progress=None, files=None) -> list[Path]:
     """Write the published-layout CSVs of every camera.
 
     Parameters
@@ -51,6 +51,8 @@ def write_annotation(folder, trial: str, cam_names, prop: Propagation, points3d_
     points3d_per_cam : list of C (F, B, P, 3) arrays, optional
         3D per camera when cameras have different syncs (default: ``prop.points3d`` for all).
     progress : callable, optional, called with a short label after each file
+    files : pop3d.atomic.FileSet, optional
+        Stage the files in this set (committed together with the rest of the step's outputs).
 
     Returns
     -------
@@ -66,18 +68,22 @@ def write_annotation(folder, trial: str, cam_names, prop: Propagation, points3d_
         key = id(X)
         if key not in cache:
             cache[key] = encode_table(prop.frames, X.reshape(F, -1))
-        write_table(paths["Keypoint3D"], prop.frames, h3, None, encoded=cache[key])
-        write_table(paths["Keypoint2D"], prop.frames, h2, prop.points2d[ci].reshape(F, -1))
-        write_table(paths["BBox"], prop.frames, hb, prop.bbox[ci].reshape(F, -1))
+        write_table(paths["Keypoint3D"], prop.frames, h3, None, encoded=cache[key], files=files)
+        write_table(paths["Keypoint2D"], prop.frames, h2, prop.points2d[ci].reshape(F, -1), files=files)
+        write_table(paths["BBox"], prop.frames, hb, prop.bbox[ci].reshape(F, -1), files=files)
         written += [paths["Keypoint2D"], paths["Keypoint3D"], paths["BBox"]]
         if progress is not None:
             progress(cam)
     return written
 
 
-def write_propagation_npz(path, prop: Propagation, cam_names, provenance: dict | None = None) -> Path:
-    """Save a :class:`Propagation` as an uncompressed npz (fast to load), atomically."""
-    with atomic_write(path, "wb") as fh:
+def write_propagation_npz(path, prop: Propagation, cam_names, provenance: dict | None = None,
+                          files=None) -> Path:
+    """Save a :class:`Propagation` as an uncompressed npz (fast to load), atomically.
+
+    ``files``: a :class:`pop3d.atomic.FileSet` to stage it in (committed with the set).
+    """
+    with (atomic_write(path, "wb") if files is None else files.open(path, "wb")) as fh:
         np.savez(fh, points3d=prop.points3d, points2d=prop.points2d, visible=prop.visible, bbox=prop.bbox,
                  frames=prop.frames, birds=np.array(prop.birds), point_names=np.array(prop.point_names),
                  cameras=np.array(list(cam_names)), provenance=np.array(json.dumps(provenance or {})))

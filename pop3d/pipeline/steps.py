@@ -29,8 +29,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import write_text
+from ..atomic import commit_set, write_text
 from ..errors import Pop3dError
+from ..lock import workspace_lock
 from ..io.pipeline_files import (
     custom_features_path, marker_template_path, raw_tracking_path, read_custom_features, read_marker_template,
     read_raw_tracking, write_custom_features)
@@ -293,9 +294,8 @@ def step_template(ctx: Context, store=None, poses=None, sigma_click_px=None, tim
         offset, curve = (0.0 if time_offset in (None, "none") else float(time_offset)), {}
     levels = _levels(max_uncertainty_mm, good_uncertainty_mm)
     sol, vp, suspect = _solve_at(ctx, poses, frames, xy, noise, offset, model, sigma_click_px, levels=levels)
-    write_text(_timing_path(ctx), json.dumps({"model": model, "offset_mocap_frames": offset,
-                                              "nominal_ratio": ctx._ratio,
-                                              "search": curve}, indent=1) + "\n")
+    timing = json.dumps({"model": model, "offset_mocap_frames": offset, "nominal_ratio": ctx._ratio,
+                         "search": curve}, indent=1) + "\n"
     no_pose = ~np.isfinite(vp.t[..., 0]) & ~suspect
     problems = list(sol.problems) + [p for p in vp.problems if p.startswith("sync")]
     for f, b, j in zip(*np.nonzero(suspect)):
@@ -307,17 +307,22 @@ def step_template(ctx: Context, store=None, poses=None, sigma_click_px=None, tim
     all_lines = []
     prov = ctx.ws.provenance("template", {"sigma_click_px": sol.sigma_click_px, "frames": frames.tolist(),
                                          "time_offset_mocap_frames": offset, "sync_model": model})
-    for b, bird in enumerate(ctx.seq.birds):
-        kps = {k: sol.points[b, i] for i, k in enumerate(sp.keypoint_names) if np.isfinite(sol.points[b, i]).all()}
-        if kps:
-            out = custom_features_path(ctx.ws.data_dir(), bird)
-            _keep_original(out)
-            write_custom_features(out, bird, kps)
-            all_lines += [f"{bird}_{k}=" + ",".join(repr(float(v)) for v in p) for k, p in kps.items()]
-        write_template_json(ctx.ws.path("Data", f"{bird}.template.json"), bird, sp.keypoint_names, sol, b, prov)
-    write_text(ctx.ws.path("Data", f"{ctx.trial}.customFeatures.txt"), "\n".join(all_lines) + "\n")
-    write_template_status(ctx.ws.path("Data", f"{ctx.trial}.template_status.csv"), ctx.seq.birds,
-                          sp.keypoint_names, sol)
+    # every bird's template files, the status table and the timing are one set
+    with workspace_lock(ctx.ws.root), commit_set(ctx.ws.root) as files:
+        files.write_text(_timing_path(ctx), timing)
+        for b, bird in enumerate(ctx.seq.birds):
+            kps = {k: sol.points[b, i] for i, k in enumerate(sp.keypoint_names)
+                   if np.isfinite(sol.points[b, i]).all()}
+            if kps:
+                out = custom_features_path(ctx.ws.data_dir(), bird)
+                _keep_original(out)
+                write_custom_features(out, bird, kps, files=files)
+                all_lines += [f"{bird}_{k}=" + ",".join(repr(float(v)) for v in p) for k, p in kps.items()]
+            write_template_json(ctx.ws.path("Data", f"{bird}.template.json"), bird, sp.keypoint_names, sol, b, prov,
+                                files=files)
+        files.write_text(ctx.ws.path("Data", f"{ctx.trial}.customFeatures.txt"), "\n".join(all_lines) + "\n")
+        write_template_status(ctx.ws.path("Data", f"{ctx.trial}.template_status.csv"), ctx.seq.birds,
+                              sp.keypoint_names, sol, files=files)
     unc = np.where(sol.placed, sol.uncertainty_mm, np.nan)
     names = list(sp.keypoint_names)
     placed = int(sol.placed.sum())
@@ -442,12 +447,14 @@ def step_propagate(ctx: Context, poses=None, templates_dir=None, clamp: bool = F
     vis = prop.visible
     names = [c.name for c in seq.cameras]
     written = []
-    if write_csv:
-        written = write_annotation(ctx.ws.annotation_dir(), ctx.trial, names, prop,
-                                   points3d_per_cam=p3_per_cam, progress=progress)
-    npz = ctx.ws.write_propagation(prop, names, ctx.ws.provenance(
-        "propagate", {"clamp": clamp, "keep_suspect": keep_suspect, "offset": offset, "templates_dir":
-                      None if templates_dir is None else str(templates_dir)}))
+    # the CSVs and the npz are one set: a failure (disk full, read-only) leaves the previous set whole
+    with workspace_lock(ctx.ws.root), commit_set(ctx.ws.root) as files:
+        if write_csv:
+            written = write_annotation(ctx.ws.annotation_dir(), ctx.trial, names, prop,
+                                       points3d_per_cam=p3_per_cam, progress=progress, files=files)
+        npz = ctx.ws.write_propagation(prop, names, ctx.ws.provenance(
+            "propagate", {"clamp": clamp, "keep_suspect": keep_suspect, "offset": offset, "templates_dir":
+                          None if templates_dir is None else str(templates_dir)}), files=files)
     no_sync = ~np.isfinite(prop.points3d[..., 0]).any((1, 2))
     kp_ok = np.isfinite(prop.points3d[:, :, sp.keypoint_point_index, 0])  # (F, B, K)
     per_bird = {bird: {"keypoints_with_template": int(np.isfinite(bp[b, sp.keypoint_point_index, 0]).sum()),

@@ -33,7 +33,7 @@ def _num(v, nd=4):
     return round(float(v), nd) if np.isfinite(v) else None
 
 
-def write_template_json(path, bird: str, keypoints, sol, b: int, provenance=None) -> Path:
+def write_template_json(path, bird: str, keypoints, sol, b: int, provenance=None, files=None) -> Path:
     """Native template file of one bird: every keypoint with its status and reason.
 
     Placed keypoints (``good`` / ``uncertain``) carry the point, covariance,
@@ -55,7 +55,8 @@ def write_template_json(path, bird: str, keypoints, sol, b: int, provenance=None
     doc = {"format": "pop3d-keypoint-template", "version": 2, "bird": bird, "units": "mm, body frame",
            "sigma_click_px": sol.sigma_click_px, "levels": sol.levels.to_dict(), "keypoints": entries,
            "disagreeing": [d for d in sol.disagreeing if d["bird"] == bird], "provenance": provenance or {}}
-    return write_text(path, json.dumps(doc, indent=1) + "\n")
+    text = json.dumps(doc, indent=1) + "\n"
+    return files.write_text(path, text) if files is not None else write_text(path, text)
 
 
 def read_template_json(path, with_status: bool = False) -> dict:
@@ -80,7 +81,7 @@ def read_template_json(path, with_status: bool = False) -> dict:
     return (pts, status) if with_status else pts
 
 
-def write_template_status(path, birds, keypoints, sol) -> Path:
+def write_template_status(path, birds, keypoints, sol, files=None) -> Path:
     """``Data/<trial>.template_status.csv``: one row per bird and keypoint (:data:`STATUS_COLUMNS`).
 
     ``uncertainty_mm`` is empty where none could be computed; ``n_views`` counts
@@ -94,7 +95,7 @@ def write_template_status(path, birds, keypoints, sol) -> Path:
             u = sol.uncertainty_mm[b, k]
             w.writerow([bird, name, sol.status[b, k], f"{u:.4f}" if np.isfinite(u) else "",
                         int(sol.n_obs[b, k]), sol.reason[b, k]])
-    return write_text(path, buf.getvalue())
+    return files.write_text(path, buf.getvalue()) if files is not None else write_text(path, buf.getvalue())
 
 
 def read_template_status(path) -> dict:

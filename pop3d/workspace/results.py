@@ -186,11 +186,13 @@ def read_propagation_arrays(ws):
     return read_propagation_npz(p)
 
 
-def write_propagation(ws, prop, cam_names, provenance: dict | None = None) -> Path:
-    """Write ``Annotation/<T>.propagation.npz`` (see :mod:`pop3d.pipeline.outputs`), atomically."""
+def write_propagation(ws, prop, cam_names, provenance: dict | None = None, files=None) -> Path:
+    """Write ``Annotation/<T>.propagation.npz`` (see :mod:`pop3d.pipeline.outputs`), atomically
+    (``files``: a FileSet to stage it in)."""
     from ..pipeline.outputs import write_propagation_npz
 
-    return write_propagation_npz(ws.path("Annotation", ws.propagation_path.name), prop, cam_names, provenance)
+    return write_propagation_npz(ws.path("Annotation", ws.propagation_path.name), prop, cam_names, provenance,
+                                 files=files)
 
 
 def read_propagation(ws, seq):
