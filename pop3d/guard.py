@@ -13,7 +13,7 @@ parent with the same message; any other exception becomes a FormatError.
 A fresh interpreter, not ``os.fork``: forking a process that has other threads
 (the app's decode workers, Qt, VTK, Dask) copies locks that those threads hold,
 and the child can wait on them for ever. The child imports only the parser's
-module (never the caller's ``__main__``), reads its arguments from stdin and
+module (never the caller's ``__main__``), reads its arguments (JSON) from stdin and
 writes the outcome to stdout. Its address space is capped (what it maps + 4
 GiB), so a size read from a corrupt file fails fast instead of swapping. Start-up
 costs about 0.3-0.6 s per guarded file. Where ``POP3D_GUARD=0`` is set, the parse
@@ -23,6 +23,7 @@ runs in-process.
 from __future__ import annotations
 
 import importlib
+import json
 import os
 import pickle
 import signal
@@ -83,11 +84,11 @@ def _limit_memory() -> None:
 
 
 def _child_main() -> None:
-    """(child) ``python -m pop3d.guard``: stdin = pickle of (module, name, args); stdout = outcome."""
+    """(child) ``python -m pop3d.guard``: stdin = JSON {module, name, path, args}; stdout = outcome."""
     _limit_memory()
-    module, name, args = pickle.loads(sys.stdin.buffer.read())  # from our own parent: trusted
-    func = getattr(importlib.import_module(module), name)
-    sys.stdout.buffer.write(_outcome(func, args))
+    req = json.loads(sys.stdin.buffer.read())
+    func = getattr(importlib.import_module(req["module"]), req["name"])
+    sys.stdout.buffer.write(_outcome(func, (Path(req["path"]), *req["args"])))
     sys.stdout.buffer.flush()
 
 
@@ -124,7 +125,9 @@ def guarded(func: Callable, path, *args, what: str = "file", timeout_s: float = 
     path = Path(path)
     if os.environ.get("POP3D_GUARD", "1") == "0":
         return func(path, *args)
-    request = pickle.dumps((func.__module__, func.__qualname__, (path, *args)), protocol=4)
+    # JSON, not a pickle: the request needs only names, the path and plain arguments
+    request = json.dumps({"module": func.__module__, "name": func.__qualname__, "path": str(path),
+                          "args": list(args)}).encode()
     try:
         child = subprocess.run([sys.executable, "-m", "pop3d.guard"], input=request, capture_output=True,
                                timeout=timeout_s, env=_child_env(), check=False)
