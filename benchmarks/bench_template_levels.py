@@ -50,14 +50,15 @@ def one_seed(seed: int, noise_px: float, root: Path) -> list[dict]:
     gt = json.loads((seq / "GroundTruth" / "templates.json").read_text())
     rows = []
     for b, bird in enumerate(ctx.seq.birds):
-        doc = json.loads(ctx.ws.path("Data", f"{bird}.template.json", mkdir=False).read_text())["keypoints"]
+        doc = ctx.ws.read_template_doc(bird)["keypoints"]
         for k, kp in enumerate(ctx.seq.species.keypoints):
             e = doc[kp.name]
             err = np.nan
             if e["xyz_mm"] is not None:
                 err = float(np.linalg.norm(np.asarray(e["xyz_mm"]) - gt[bird]["bodies"][kp.body][kp.name]))
             rows.append({"seed": seed, "bird": bird, "keypoint": kp.name, "clicks": int(clicks[b, k]),
-                         "status": e["status"], "uncertainty_mm": e["uncertainty_mm"], "error_mm": err})
+                         "status": e["status"], "uncertainty_mm": e["uncertainty_mm"], "error_mm": err,
+                         "p_beyond": e.get("p_beyond"), "tail_refused": e["reason"].startswith("P(error")})
     return rows
 
 
@@ -88,6 +89,10 @@ def main(argv=None) -> int:
     print(f"over {len(seeds)} seeds ({time.perf_counter() - t0:.0f} s): placed {len(pl)}/{len(el)} = "
           f"{100 * len(pl) / max(len(el), 1):.1f}% (target >= 90%), error median {np.median(err):.2f} mm "
           f"(target <= 5), max {err.max():.2f} mm, over 10 mm: {(err > 10).sum()} (target 0)")
+    tail = [x for x in el if x["tail_refused"]]
+    expected = sum(x["p_beyond"] for x in pl if x["p_beyond"] is not None)
+    print(f"  refused by the two-view tail rule (P(error > 10 mm) > 5%): {len(tail)}; expected number of "
+          f"placed keypoints over 10 mm from their covariances: {expected:.2f}")
     print(f"  good: {len(good)} keypoints, error median {np.median(good):.2f} max {good.max():.2f} mm; "
           f"uncertain: {len(unc)}, median {np.median(unc) if len(unc) else float('nan'):.2f} "
           f"max {unc.max() if len(unc) else float('nan'):.2f} mm")

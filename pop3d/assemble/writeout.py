@@ -8,7 +8,7 @@ import tempfile
 from pathlib import Path
 
 from ..atomic import commit_set
-from ..io.layout import TRIAL_RE, sequence_files
+from ..io.layout import TRIAL_RE, sequence_files, workspace_dir
 from ..names import check_name, inside_root
 
 __all__ = ["write_assembled"]
@@ -63,9 +63,9 @@ def write_assembled(root, trial: str, raw, species, mi, cams, syncs, signals, re
             p = raw_csv.parent / f"{bird}.mp"
             write_marker_template(p, bird, mi.templates[bird])
             staged[raw_tracking_path(seq_dir).parent / p.name] = p
-        sp = scratch / "POP3DAP_Data" / "species.toml"
+        sp = workspace_dir(scratch) / "species.toml"
         write_species(species, sp)
-        staged[seq_dir / "POP3DAP_Data" / "species.toml"] = sp
+        staged[workspace_dir(seq_dir) / "species.toml"] = sp
         side = scratch.joinpath(*SIDECAR)
         side.write_text(json.dumps({
             "species_file": "species.toml", "image_size": {c.name: list(c.size) for c in cams},

@@ -18,6 +18,7 @@ import warnings
 from pathlib import Path
 
 from ..errors import Pop3dError
+from ..io.layout import mocap_data_dir
 from ..jsonsafe import dumps, plain
 from ..workspace import Workspace
 from .records import fingerprints, forget_record, read_record, record_path, stale_reason, write_record
@@ -120,7 +121,7 @@ def _run_inputs(task, seq, ws) -> list[Path]:
     if not clicks:
         raise NotReady(f"no manual clicks ({ws.root / 'Data' / (seq.name + '.annotations.csv')} or "
                        "CamN_<trial>.csv): click in the app or run `pop3d annotate-sim`")
-    data = seq / "POP3DAP_Data" / "Data"
+    data = mocap_data_dir(seq)
     return clicks + _files(seq / "CalibrationInfo") + _files(data, "*.mp") + _files(data, "Raw3DTrackingData.csv")
 
 
@@ -138,7 +139,7 @@ def _qa_inputs(task, seq, ws) -> list[Path]:
     pred = _files(_predictions_folder(task, seq))
     if not pred:
         raise NotReady(f"no predictions for detector QA in {_predictions_folder(task, seq)}")
-    data = seq / "POP3DAP_Data" / "Data"
+    data = mocap_data_dir(seq)
     return pred + _points_inputs(seq, ws) + _files(data, "*.mp") + _files(data, "Raw3DTrackingData.csv")
 
 

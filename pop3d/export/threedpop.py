@@ -101,11 +101,12 @@ def _blank_keypoints(seq, mask) -> None:
 def _write_species(seq, seq_dir: Path) -> Path:
     """Write the body plan beside the sequence, so ``read_sequence`` reads it back."""
     from ..io.calibration import write_sidecar
+    from ..io.layout import workspace_dir
     from ..species import write_species
 
-    p = write_species(seq.species, seq_dir / "POP3DAP_Data" / "species.toml")
+    p = write_species(seq.species, workspace_dir(seq_dir) / "species.toml")
     write_sidecar(seq_dir, {"species_file": "species.toml"})
-    return Path(p) if p else seq_dir / "POP3DAP_Data" / "species.toml"
+    return Path(p) if p else workspace_dir(seq_dir) / "species.toml"
 
 
 def _masked(seq, keep):

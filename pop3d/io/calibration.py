@@ -21,12 +21,13 @@ from ..camera import Camera
 from ..errors import FormatError
 from ..pickles import dump_pickle, load_pickle
 from ..sync import SyncMap
+from .layout import WORKSPACE_NAME
 
 __all__ = ["read_intrinsics", "read_extrinsics", "read_sync", "write_camera_pickles",
            "write_sync", "video_size", "read_sidecar", "write_sidecar", "DEFAULT_SIZE"]
 
 DEFAULT_SIZE = (3840, 2160)
-SIDECAR = ("POP3DAP_Data", "pop3d_sequence.json")
+SIDECAR = (WORKSPACE_NAME, "pop3d_sequence.json")
 
 
 def _pair(path, obj, what: str):

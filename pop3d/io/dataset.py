@@ -23,7 +23,7 @@ from ..species import Species, default_species
 from .calibration import (DEFAULT_SIZE, SIDECAR, read_extrinsics, read_intrinsics, read_sidecar,
                           read_sync, video_size)
 from .csvtable import read_table, write_table
-from .layout import (TRIAL_RE, columns_2d, columns_3d, columns_bbox, infer_birds,
+from .layout import (TRIAL_RE, workspace_dir, columns_2d, columns_3d, columns_bbox, infer_birds,
                      parse_bbox_columns, parse_point_columns, sequence_files)
 from .metadata import (METADATA_NAME, find_sequences, metadata_row_for, read_metadata,
                        write_metadata)
@@ -260,10 +260,10 @@ def _sidecar_species(seq_dir) -> Species | None:
     sp = side.get("species_file") if isinstance(side, dict) else None
     if sp:
         if not isinstance(sp, str):
-            raise FormatError(Path(seq_dir).joinpath("POP3DAP_Data", "pop3d_sequence.json"),
+            raise FormatError(Path(seq_dir).joinpath(*SIDECAR),
                               f"species_file must be text, got {type(sp).__name__}",
                               column="species_file")
-        return read_species(inside_root(Path(seq_dir) / "POP3DAP_Data", sp))
+        return read_species(inside_root(workspace_dir(seq_dir), sp))
     return None
 
 

@@ -15,11 +15,26 @@ import numpy as np
 
 __all__ = [
     "columns_2d", "columns_3d", "columns_bbox", "parse_point_columns", "parse_bbox_columns",
-    "infer_birds", "trial_name", "TRIAL_RE", "sequence_files", "BBOX_FIELDS",
+    "infer_birds", "trial_name", "TRIAL_RE", "sequence_files", "BBOX_FIELDS", "WORKSPACE_NAME",
+    "workspace_dir", "mocap_data_dir",
 ]
+
+#: The reference pipeline's folder inside a sequence (raw mo-cap, marker templates, pop3d's
+#: default workspace): the only place the name is spelled (``pop3d.workspace.DEFAULT_NAME``).
+WORKSPACE_NAME = "POP3DAP_Data"
 
 BBOX_FIELDS = ("x", "y", "w", "h")
 TRIAL_RE = re.compile(r"^Sequence(?P<seq>\d+)_n(?P<n>\d{2,})_(?P<date>\d{8})$")
+
+
+def workspace_dir(seq_dir) -> Path:
+    """``<sequence>/`` + :data:`WORKSPACE_NAME`: the reference's data folder, pop3d's default workspace."""
+    return Path(seq_dir) / WORKSPACE_NAME
+
+
+def mocap_data_dir(seq_dir) -> Path:
+    """``<sequence>/<WORKSPACE_NAME>/Data``: raw mo-cap (``Raw3DTrackingData.csv``) and ``<bird>.mp``."""
+    return workspace_dir(seq_dir) / "Data"
 
 
 def trial_name(sequence: int | str, n_birds: int, date: str) -> str:

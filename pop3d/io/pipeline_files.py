@@ -24,6 +24,7 @@ from ..errors import FormatError
 from ..mocap import MocapData, check_frame_order
 from ..names import check_name
 from .csvtable import read_table, write_table
+from .layout import mocap_data_dir
 
 __all__ = ["read_raw_tracking", "write_raw_tracking", "read_marker_template",
            "write_marker_template", "read_custom_features", "write_custom_features",
@@ -32,12 +33,12 @@ __all__ = ["read_raw_tracking", "write_raw_tracking", "read_marker_template",
 
 def raw_tracking_path(seq_dir) -> Path:
     """``<seq>/POP3DAP_Data/Data/Raw3DTrackingData.csv``."""
-    return Path(seq_dir) / "POP3DAP_Data" / "Data" / "Raw3DTrackingData.csv"
+    return mocap_data_dir(seq_dir) / "Raw3DTrackingData.csv"
 
 
 def marker_template_path(seq_dir, bird: str) -> Path:
     """``<seq>/POP3DAP_Data/Data/<bird>.mp``."""
-    return Path(seq_dir) / "POP3DAP_Data" / "Data" / f"{bird}.mp"
+    return mocap_data_dir(seq_dir) / f"{bird}.mp"
 
 
 def custom_features_path(data_dir, bird: str) -> Path:

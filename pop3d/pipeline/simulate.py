@@ -18,7 +18,7 @@ import numpy as np
 from ..errors import Pop3dError
 from ..io.csvtable import read_table
 from ..io.layout import columns_2d, columns_3d, sequence_files
-from .annotations import NOT_VISIBLE, AnnotationStore, SetPoints, write_annotations, write_reference_csv
+from .annotations import NOT_VISIBLE, AnnotationStore, SetPoints
 
 __all__ = ["read_truth_points", "choose_frames", "simulate_clicks", "annotate_sim"]
 
@@ -116,8 +116,8 @@ def annotate_sim(ctx, n_frames: int = 5, noise_px: float = 2.0, seed: int = 0, h
         history.push(cmd)
     else:
         cmd.redo()
-    native = write_annotations(ctx.ws.path("Data", f"{seq.name}.annotations.csv"), store)
-    refs = [write_reference_csv(ctx.ws.path("Data", f"{c}_{seq.name}.csv"), store, c) for c in store.cameras]
+    native = ctx.ws.write_annotations(store)
+    refs = ctx.ws.write_reference_annotations(store)
     _, _, st = store.arrays()
     return {"frames": frames.tolist(), "clicks": int((st == 1).sum()), "not_visible": int((st == 2).sum()),
             "noise_px": noise_px, "seed": seed, "files": [str(native)] + [str(r) for r in refs]}

@@ -1,10 +1,12 @@
 """The pipeline steps on a sequence folder and its workspace (what ``pop3d run`` does).
 
-Inputs (the sequence's ``POP3DAP_Data/Data/``): ``Raw3DTrackingData.csv``,
-``<bird>.mp``; manual clicks in the workspace ``Data/T.annotations.csv`` (native)
-or, if that is absent, the reference ``Data/CamN_T.csv`` files.
+Inputs (the sequence's reference data folder, :func:`pop3d.io.layout.mocap_data_dir`):
+``Raw3DTrackingData.csv``, ``<bird>.mp``; manual clicks in the workspace
+``Data/T.annotations.csv`` (native) or, if that is absent, the reference
+``Data/CamN_T.csv`` files. Every workspace file is read and written through the
+:class:`~pop3d.workspace.Workspace` (its one reader and writer).
 
-Outputs (workspace, default ``<seq>/POP3DAP_Data``):
+Outputs (workspace, default the sequence's data folder):
 
 =================================  ===========================================
 ``Data/T.poses.npz``               poses per mo-cap frame (``pop3d poses``)
@@ -21,8 +23,8 @@ Outputs (workspace, default ``<seq>/POP3DAP_Data``):
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
-import json
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,17 +34,13 @@ import numpy as np
 from ..atomic import commit_set, write_text
 from ..errors import Pop3dError
 from ..lock import workspace_lock
-from ..io.pipeline_files import (
-    custom_features_path, marker_template_path, raw_tracking_path, read_custom_features, read_marker_template,
-    read_raw_tracking, write_custom_features)
+from ..io.pipeline_files import marker_template_path, raw_tracking_path, read_marker_template, read_raw_tracking
 from ..workspace import Workspace
-from .annotations import AnnotationStore, read_reference_csv
+from .annotations import AnnotationStore
 from .outputs import write_annotation
 from .poses import PoseSeries, drop_suspect, fit_poses, poses_at_video_frames, smooth_poses
 from .propagate import body_points, propagate
-from .template import (
-    GOOD, REFUSED, UNCERTAIN, TemplateLevels, body_noise, read_template_json, solve_templates,
-    write_template_json, write_template_status)
+from .template import GOOD, REFUSED, UNCERTAIN, TemplateLevels, body_noise, solve_templates
 from .triangulate import Flag, triangulate_points
 
 __all__ = ["Context", "open_context", "load_annotations", "step_poses", "step_triangulate", "step_template",
@@ -150,14 +148,7 @@ def load_annotations(ctx: Context) -> AnnotationStore:
     native = ctx.ws.annotations_path
     if ctx.ws.read_annotations(store):
         return store
-    found = False
-    for cam in store.cameras:
-        ref = ctx.ws.path("Data", f"{cam}_{ctx.trial}.csv", mkdir=False)
-        if ref.exists():
-            read_reference_csv(ref, store, cam).redo()
-            ctx.ws.note_read(ref)
-            found = True
-    if not found:
+    if not ctx.ws.read_reference_annotations(store):
         raise Pop3dError(f"no manual annotations: neither {native} nor {native.parent}/CamN_{ctx.trial}.csv "
                          "(click in the app, or run `pop3d annotate-sim`)")
     return store
@@ -202,17 +193,9 @@ def _marker_array(ctx):
     return out
 
 
-def _timing_path(ctx):
-    return ctx.ws.path("Data", f"{ctx.trial}.timing.json")
-
-
 def read_timing(ctx) -> dict:
     """Sync model and time offset (mo-cap frames) found by ``pop3d template``; defaults if none."""
-    p = _timing_path(ctx)
-    if p.exists():
-        ctx.ws.note_read(p)
-        return json.loads(p.read_text())
-    return {"model": "auto", "offset_mocap_frames": 0.0}
+    return ctx.ws.read_timing()
 
 
 def _solve_at(ctx, poses, frames, xy, noise, offset, model, sigma, reject=True, suspect_factor=5.0,
@@ -294,8 +277,7 @@ def step_template(ctx: Context, store=None, poses=None, sigma_click_px=None, tim
         offset, curve = (0.0 if time_offset in (None, "none") else float(time_offset)), {}
     levels = _levels(max_uncertainty_mm, good_uncertainty_mm)
     sol, vp, suspect = _solve_at(ctx, poses, frames, xy, noise, offset, model, sigma_click_px, levels=levels)
-    timing = json.dumps({"model": model, "offset_mocap_frames": offset, "nominal_ratio": ctx._ratio,
-                         "search": curve}, indent=1) + "\n"
+    timing = {"model": model, "offset_mocap_frames": offset, "nominal_ratio": ctx._ratio, "search": curve}
     no_pose = ~np.isfinite(vp.t[..., 0]) & ~suspect
     problems = list(sol.problems) + [p for p in vp.problems if p.startswith("sync")]
     for f, b, j in zip(*np.nonzero(suspect)):
@@ -304,25 +286,11 @@ def step_template(ctx: Context, store=None, poses=None, sigma_click_px=None, tim
     for f, b, j in zip(*np.nonzero(no_pose)):
         problems.append(f"frame {frames[f]}: no pose for {ctx.seq.birds[b]}_{poses.bodies[j]} "
                         "(markers missing or outside the flashes); its clicks are unused")
-    all_lines = []
     prov = ctx.ws.provenance("template", {"sigma_click_px": sol.sigma_click_px, "frames": frames.tolist(),
-                                         "time_offset_mocap_frames": offset, "sync_model": model})
-    # every bird's template files, the status table and the timing are one set
-    with workspace_lock(ctx.ws.root), commit_set(ctx.ws.root) as files:
-        files.write_text(_timing_path(ctx), timing)
-        for b, bird in enumerate(ctx.seq.birds):
-            kps = {k: sol.points[b, i] for i, k in enumerate(sp.keypoint_names)
-                   if np.isfinite(sol.points[b, i]).all()}
-            if kps:
-                out = custom_features_path(ctx.ws.data_dir(), bird)
-                _keep_original(out)
-                write_custom_features(out, bird, kps, files=files)
-                all_lines += [f"{bird}_{k}=" + ",".join(repr(float(v)) for v in p) for k, p in kps.items()]
-            write_template_json(ctx.ws.path("Data", f"{bird}.template.json"), bird, sp.keypoint_names, sol, b, prov,
-                                files=files)
-        files.write_text(ctx.ws.path("Data", f"{ctx.trial}.customFeatures.txt"), "\n".join(all_lines) + "\n")
-        write_template_status(ctx.ws.path("Data", f"{ctx.trial}.template_status.csv"), ctx.seq.birds,
-                              sp.keypoint_names, sol, files=files)
+                                         "time_offset_mocap_frames": offset, "sync_model": model,
+                                         "levels": levels.to_dict()})
+    # every bird's template files, the status table and the timing are one set (the workspace's writer)
+    ctx.ws.write_templates(sol, ctx.seq.birds, list(sp.keypoint_names), timing, prov)
     unc = np.where(sol.placed, sol.uncertainty_mm, np.nan)
     names = list(sp.keypoint_names)
     placed = int(sol.placed.sum())
@@ -341,7 +309,7 @@ def _levels(max_uncertainty_mm, good_uncertainty_mm) -> TemplateLevels:
     d = TemplateLevels()
     refuse = d.refuse_mm if max_uncertainty_mm is None else float(max_uncertainty_mm)
     good = min(d.good_mm, refuse) if good_uncertainty_mm is None else float(good_uncertainty_mm)
-    return TemplateLevels(good, refuse)
+    return dataclasses.replace(d, good_mm=good, refuse_mm=refuse)
 
 
 def _bird_status(birds, names, sol) -> dict:
@@ -375,28 +343,14 @@ def _why_empty(sol) -> str:
             "click more frames or views (see Data/*.template_status.csv)")
 
 
-def _keep_original(path: Path) -> None:
-    """Before pop3d first overwrites a template it did not write, keep it as ``<name>.orig``."""
-    orig = path.with_name(path.name + ".orig")
-    if path.exists() and not orig.exists() and not path.with_name(path.name.replace(
-            ".customFeatures.txt", ".template.json")).exists():
-        orig.write_bytes(path.read_bytes())
-
-
 def keypoint_templates(ctx: Context, folder=None) -> dict:
     """Each bird's keypoint template: ``folder`` (another sequence of the same bird-day) or the workspace."""
     out = {}
-    folder = Path(folder) if folder is not None else ctx.ws.data_dir()
     for bird in ctx.seq.birds:
-        native, ref = folder / f"{bird}.template.json", custom_features_path(folder, bird)
-        if native.exists():
-            out[bird] = read_template_json(native)
-            ctx.ws.note_read(native)
-        elif ref.exists():
-            out[bird] = read_custom_features(ref, bird=bird)
-            ctx.ws.note_read(ref)
-        else:
-            raise Pop3dError(f"no keypoint template for bird {bird} in {folder} "
+        out[bird] = ctx.ws.read_template(bird, folder)
+        if out[bird] is None:
+            where = folder if folder is not None else ctx.ws.root / "Data"
+            raise Pop3dError(f"no keypoint template for bird {bird} in {where} "
                              "(run `pop3d template`, or pass --templates DIR of the same bird-day)")
     return out
 

@@ -26,63 +26,31 @@ out of a second solve.
 Each keypoint gets a status from its RMS uncertainty u = sqrt(trace cov) and the
 error budget (:class:`TemplateLevels`, docs/pipeline.md): ``good`` (its 90% error
 radius within the paper's template error, 5 mm), ``uncertain`` (placed, but its
-90% radius is up to twice that) or ``refused`` (not placed, with the reason).
+90% radius is up to twice that) or ``refused`` (not placed, with the reason; also when an
+error beyond twice the budget has a probability over 5%, the two-view depth rule of
+:mod:`pop3d.pipeline.template_levels`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import Pop3dError
 from ..lens import lens_of, project_jacobian
 from .template_files import (  # the files; re-exported here
     GOOD, REFUSED, STATUS_COLUMNS, UNCERTAIN, read_template_json, read_template_status, write_template_json,
     write_template_status)
+from .template_levels import CHI2_3_90, PAPER_TEMPLATE_ERROR_MM, R90_PER_RMS, TemplateLevels, tail_probability
 from .triangulate import triangulate_points
 
 __all__ = ["BodyNoise", "body_noise", "TemplateLevels", "TemplateSolution", "solve_templates",
            "write_template_json", "read_template_json", "write_template_status", "read_template_status",
-           "CHI2_3_90", "GOOD", "UNCERTAIN", "REFUSED", "STATUS_COLUMNS"]
+           "CHI2_3_90", "R90_PER_RMS", "PAPER_TEMPLATE_ERROR_MM", "GOOD", "UNCERTAIN", "REFUSED", "STATUS_COLUMNS"]
 
-CHI2_3_90 = 6.251388631170325  # chi-square, 3 dof, 90% quantile
 _CHI2_2_999 = 13.815510557964274
-#: 90% error radius / RMS error of an isotropic 3D Gaussian: sqrt(chi2_3(0.9) / 3) = 1.4435
-R90_PER_RMS = float(np.sqrt(CHI2_3_90 / 3.0))
-#: the error of the 3D-POP paper's keypoint templates against the truth (about 5 mm); they were used
-PAPER_TEMPLATE_ERROR_MM = 5.0
-
-
-@dataclass(frozen=True)
-class TemplateLevels:
-    """Good and refuse levels of a keypoint's RMS 3D uncertainty u = sqrt(trace cov), mm.
-
-    From the error budget ``E`` (default: the paper's template error, 5 mm) and the
-    90% radius of an isotropic error with RMS u, ``r90 = u * sqrt(chi2_3(0.9) / 3)``:
-
-    * good:      r90 <= E,   i.e. u <= E / 1.4435 = 3.46 mm;
-    * uncertain: E < r90 <= 2 E (placed, marked), u <= 6.93 mm;
-    * refused:   r90 > 2 E (not placed).
-    """
-
-    good_mm: float = PAPER_TEMPLATE_ERROR_MM / R90_PER_RMS
-    refuse_mm: float = 2.0 * PAPER_TEMPLATE_ERROR_MM / R90_PER_RMS
-
-    def __post_init__(self):
-        if not (0 < self.good_mm <= self.refuse_mm):
-            raise Pop3dError(f"template levels must satisfy 0 < good <= refuse, got good {self.good_mm:g} mm, "
-                             f"refuse {self.refuse_mm:g} mm")
-
-    @classmethod
-    def from_budget(cls, error_mm: float = PAPER_TEMPLATE_ERROR_MM) -> "TemplateLevels":
-        """Levels for an error budget of ``error_mm`` (90% radius good up to E, refused above 2 E)."""
-        return cls(float(error_mm) / R90_PER_RMS, 2.0 * float(error_mm) / R90_PER_RMS)
-
-    def to_dict(self) -> dict:
-        return {"good_mm": round(self.good_mm, 4), "refuse_mm": round(self.refuse_mm, 4),
-                "rule": "u = sqrt(trace cov); good if u <= good_mm, uncertain up to refuse_mm, refused above"}
 
 
 @dataclass(frozen=True)
@@ -157,6 +125,8 @@ class TemplateSolution:
     reason : (B, K) str, why (the uncertainty against the levels, or why it is not placed)
     n_clicks : (B, K) int64, clicks given (all frames and views, before any check)
     levels : TemplateLevels used
+    p_beyond : (B, K) float64, probability that the point is more than ``levels.beyond_mm`` off
+        (:func:`~pop3d.pipeline.template_levels.tail_probability`); NaN where not solved
     """
 
     points: np.ndarray
@@ -174,6 +144,7 @@ class TemplateSolution:
     reason: np.ndarray | None = None
     n_clicks: np.ndarray | None = None
     levels: TemplateLevels = field(default_factory=TemplateLevels)
+    p_beyond: np.ndarray | None = None
 
     @property
     def placed(self) -> np.ndarray:
@@ -319,7 +290,8 @@ def solve_templates(clicks, R, t, keypoint_body, cameras, noise: BodyNoise, bird
     C, Fa, B, K, _ = clicks.shape
     levels = levels or TemplateLevels()
     if max_uncertainty_mm is not None:
-        levels = TemplateLevels(min(levels.good_mm, float(max_uncertainty_mm)), float(max_uncertainty_mm))
+        levels = dataclasses.replace(levels, good_mm=min(levels.good_mm, float(max_uncertainty_mm)),
+                                     refuse_mm=float(max_uncertainty_mm))
     birds = birds or [str(b) for b in range(B)]
     keypoints = keypoints or [str(k) for k in range(K)]
     frames = list(range(Fa)) if frames is None else [int(f) for f in frames]
@@ -382,7 +354,11 @@ def _finish(p, H, r, obs, used, bad, z2, birds, keypoints, frames, cameras, sig_
     cov = np.full((M, 3, 3), np.nan)
     cov[fixed] = np.linalg.inv(H[fixed])
     unc = np.sqrt(np.trace(cov, axis1=1, axis2=2))
-    vague = fixed & (unc > levels.refuse_mm)
+    p_beyond = np.full(M, np.nan)
+    cheap = fixed & (unc <= levels.refuse_mm)  # the tail is only needed where u does not refuse already
+    p_beyond[cheap] = tail_probability(cov[cheap], levels.beyond_mm)
+    p_beyond[fixed & ~cheap] = 1.0
+    vague = fixed & levels.refuses(unc, p_beyond)
     placed = fixed & ~vague
     uncertain = placed & (unc > levels.good_mm)
     pts = np.where(placed[:, None], p, np.nan)
@@ -405,9 +381,16 @@ def _finish(p, H, r, obs, used, bad, z2, birds, keypoints, frames, cameras, sig_
         elif n_obs[m] == 0:
             reason[m] = "every click disagrees with the others"
             problems.append(f"{name}: {reason[m]}; not placed")
-        elif vague[m]:
+        elif vague[m] and unc[m] > levels.refuse_mm:
             reason[m] = (f"uncertainty {unc[m]:.1f} mm > refuse level {levels.refuse_mm:.2f} mm (seen in "
                          f"{n_obs[m]} views of {nf} frames; click it in more views)")
+            problems.append(f"{name}: {reason[m]}; not placed")
+        elif vague[m]:
+            long_axis = float(np.sqrt(np.linalg.eigvalsh(cov[m])[-1]))
+            reason[m] = (f"P(error > {levels.beyond_mm:g} mm) = {100 * p_beyond[m]:.1f}% > "
+                         f"{100 * levels.max_beyond_p:g}% (uncertainty {unc[m]:.1f} mm, {long_axis:.1f} mm along "
+                         f"its least-fixed direction: rays at a small angle; seen in {n_obs[m]} views of {nf} "
+                         "frames; click it in a view at a wider angle)")
             problems.append(f"{name}: {reason[m]}; not placed")
         else:
             reason[m] = ("clicked in one view of one frame only" if n_obs[m] < 2 else
@@ -430,5 +413,5 @@ def _finish(p, H, r, obs, used, bad, z2, birds, keypoints, frames, cameras, sig_
                             used=used.reshape(B, K, Fa, C).transpose(3, 2, 0, 1), sigma_click_px=sig_c,
                             problems=problems, disagreeing=disagreeing, status=status.reshape(B, K),
                             reason=reason.reshape(B, K), n_clicks=np.asarray(n_clicks).reshape(B, K),
-                            levels=levels)
+                            levels=levels, p_beyond=p_beyond.reshape(B, K))
 

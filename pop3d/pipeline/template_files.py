@@ -45,7 +45,8 @@ def write_template_json(path, bird: str, keypoints, sol, b: int, provenance=None
         st = sol.status[b, k] if sol.status is not None else (GOOD if sol.placed[b, k] else REFUSED)
         e = {"status": str(st), "reason": str(sol.reason[b, k]) if sol.reason is not None else "",
              "uncertainty_mm": _num(sol.uncertainty_mm[b, k]), "n_views": int(sol.n_obs[b, k]),
-             "n_frames": int(sol.n_frames[b, k])}
+             "n_frames": int(sol.n_frames[b, k]),
+             "p_beyond": None if sol.p_beyond is None else _num(sol.p_beyond[b, k], 6)}
         if st != REFUSED:
             e.update({"xyz_mm": sol.points[b, k].tolist(), "cov_mm2": sol.cov[b, k].tolist(),
                       "rms_px": float(sol.rms_px[b, k])})

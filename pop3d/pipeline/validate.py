@@ -27,7 +27,6 @@ from ..errors import Pop3dError
 from ..geometry import rotation_angle
 from ..io.pipeline_files import raw_tracking_path, read_raw_tracking
 from .kabsch import kabsch
-from .outputs import read_propagation_npz
 from .poses import marker_labels
 from .simulate import read_truth_points
 from .steps import load_poses
@@ -57,10 +56,10 @@ def _template_errors(ctx, gt):
     err, inside, unc = (np.full((len(seq.birds), K), np.nan) for _ in range(3))
     status = np.full((len(seq.birds), K), "refused", dtype=object)
     for b, bird in enumerate(seq.birds):
-        p = ctx.ws.path("Data", f"{bird}.template.json", mkdir=False)
-        if not p.exists():
+        doc = ctx.ws.read_template_doc(bird)
+        if doc is None:
             continue
-        doc = json.loads(p.read_text())["keypoints"]
+        doc = doc["keypoints"]
         for k, kp in enumerate(sp.keypoints):
             e = doc.get(kp.name)
             if not e or e.get("xyz_mm") is None:
@@ -108,10 +107,9 @@ def _fault_frames(seq, F):
 
 def _propagation_metrics(ctx):
     seq, sp = ctx.seq, ctx.seq.species
-    p = ctx.ws.path("Annotation", f"{seq.name}.propagation.npz", mkdir=False)
-    if not p.exists():
-        raise Pop3dError(f"{p}: missing; run `pop3d propagate` first")
-    prop, _ = read_propagation_npz(p)
+    prop, _ = ctx.ws.read_propagation_arrays()
+    if prop is None:
+        raise Pop3dError(f"{ctx.ws.propagation_path}: missing; run `pop3d propagate` first")
     t2 = read_truth_points(seq, "2d")
     t3 = read_truth_points(seq, "3d")
     F = min(prop.points3d.shape[0], t3.shape[0])

@@ -16,9 +16,8 @@ from ..atomic import atomic_write, write_text
 from ..io.calibration import write_sidecar
 from ..io.csvtable import write_table
 from ..io.dataset import write_sequence
-from ..io.layout import columns_2d, columns_3d, columns_bbox, sequence_files
-from ..io.pipeline_files import (custom_features_path, marker_template_path, raw_tracking_path,
-                                 write_custom_features, write_marker_template, write_raw_tracking)
+from ..io.layout import columns_2d, columns_3d, columns_bbox, sequence_files, workspace_dir
+from ..io.pipeline_files import marker_template_path, raw_tracking_path, write_marker_template, write_raw_tracking
 from ..sequence import Sequence
 from ..species import write_species
 from ..sync import SyncMap
@@ -38,15 +37,19 @@ def write_published(root: Path, trial: str, species, birds, cams, ann, clocks, m
     seq = Sequence(trial, root, species, list(birds), list(cams), ann.points3d, ann.points2d, ann.bbox,
                    None, [sync] * len(cams), [ann.points3d.shape[0]] * len(cams), [], dict(metadata))
     seq_dir = write_sequence(seq, root)
-    write_species(species, seq_dir / "POP3DAP_Data" / "species.toml")
+    write_species(species, workspace_dir(seq_dir) / "species.toml")
     write_sidecar(seq_dir, {"species_file": "species.toml", "synthetic": True})
     return seq_dir
 
 
 def write_side_files(seq_dir: Path, species, templates, mocap) -> None:
-    """``POP3DAP_Data/Data``: Raw3DTrackingData.csv, ``<bird>.mp``, ``<bird>.customFeatures.txt``."""
+    """The reference data folder (:func:`pop3d.io.layout.mocap_data_dir`): Raw3DTrackingData.csv,
+    ``<bird>.mp``, and the reference keypoint templates ``<bird>.customFeatures.txt`` (written by the
+    default workspace's template writer)."""
+    from ..workspace import Workspace
+
     write_raw_tracking(raw_tracking_path(seq_dir), mocap)
-    data_dir = raw_tracking_path(seq_dir).parent
+    ws = Workspace(seq_dir)
     for tp in templates:
         markers, kps = {}, {}
         for k, body in enumerate(species.bodies):
@@ -56,7 +59,7 @@ def write_side_files(seq_dir: Path, species, templates, mocap) -> None:
             names = [kp.name for kp in species.keypoints if kp.body == body.prefix]
             kps.update({name: pts[nm + i] for i, name in enumerate(names)})
         write_marker_template(marker_template_path(seq_dir, tp.bird_id), tp.bird_id, markers)
-        write_custom_features(custom_features_path(data_dir, tp.bird_id), tp.bird_id, kps)
+        ws.write_custom_features(tp.bird_id, kps)
 
 
 def write_predictions(seq_dir: Path, trial: str, cams, species, birds, det) -> None:

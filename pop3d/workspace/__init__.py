@@ -28,18 +28,19 @@ from .._version import __version__
 from ..atomic import write_text
 from ..errors import Pop3dError
 from ..fingerprint import Fingerprint, fingerprint
+from ..io.layout import WORKSPACE_NAME, workspace_dir
 from ..names import check_name, inside_root
 
 __all__ = ["Workspace", "file_fingerprint", "DEFAULT_NAME", "default_root"]
 
-#: The workspace folder inside a sequence, as in the reference pipeline.
-DEFAULT_NAME = "POP3DAP_Data"
+#: The workspace folder inside a sequence, as in the reference pipeline (defined in pop3d.io.layout).
+DEFAULT_NAME = WORKSPACE_NAME
 _PUBLISHED = ("Annotation", "CalibrationInfo", "Videos", "TrainingSplit")
 
 
 def default_root(sequence_path) -> Path:
     """``<sequence>/POP3DAP_Data``."""
-    return Path(sequence_path) / DEFAULT_NAME
+    return workspace_dir(sequence_path)
 
 
 def file_fingerprint(path) -> dict:
@@ -222,4 +223,8 @@ class Workspace:
     from .results import (read_annotations, read_fixes, read_flags, read_poses,  # noqa: E402
                           read_propagation, read_propagation_arrays, read_qa_report, read_verdicts,
                           rejected_mask, write_annotations, write_fixes, write_flags, write_poses,
-                          write_propagation, write_qa_report, write_verdicts)
+                          write_propagation, write_qa_report, write_verdicts, read_reference_annotations,
+                          write_reference_annotations)
+    from .templates import (custom_features_path, read_template, read_template_doc,  # noqa: E402
+                            read_template_status, read_timing, template_status_path, timing_path,
+                            write_custom_features, write_templates)

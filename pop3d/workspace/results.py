@@ -18,7 +18,8 @@ from ..atomic import write_text
 from ..errors import FormatError
 from .flags import Flags, flags_text, read_flags_table
 
-__all__ = ["read_poses", "write_poses", "read_annotations", "write_annotations", "read_verdicts", "write_verdicts", "rejected_mask",
+__all__ = ["read_poses", "write_poses", "read_annotations", "write_annotations", "read_reference_annotations",
+           "write_reference_annotations", "read_verdicts", "write_verdicts", "rejected_mask",
            "rejected_mask_file",
            "read_fixes", "write_fixes", "read_flags", "write_flags", "read_propagation",
            "read_propagation_arrays", "write_propagation", "read_qa_report", "write_qa_report"]
@@ -45,6 +46,30 @@ def write_annotations(ws, store) -> Path:
     from ..pipeline.annotations import write_annotations as write
 
     return write(ws.path("Data", ws.annotations_path.name), store)
+
+
+def read_reference_annotations(ws, store) -> bool:
+    """Fill ``store`` from the reference clicks ``Data/<camera>_<T>.csv`` of each of its cameras.
+
+    Returns False (store unchanged) when no camera has such a file.
+    """
+    from ..pipeline.annotations import read_reference_csv
+
+    found = False
+    for cam in store.cameras:
+        p = ws.root / "Data" / f"{cam}_{ws.trial}.csv"
+        ws.note_read(p)
+        if p.exists():
+            read_reference_csv(p, store, cam).redo()
+            found = True
+    return found
+
+
+def write_reference_annotations(ws, store) -> list[Path]:
+    """Write ``Data/<camera>_<T>.csv`` (the reference format; "not visible" is not stored) per camera."""
+    from ..pipeline.annotations import write_reference_csv
+
+    return [write_reference_csv(ws.path("Data", f"{cam}_{ws.trial}.csv"), store, cam) for cam in store.cameras]
 
 
 # ----- poses ----------------------------------------------------------------------------

@@ -1,0 +1,126 @@
+"""Template levels from the error budget: which keypoint templates are good, uncertain or refused.
+
+A solved keypoint has a point p (body mm) and a covariance ``cov`` (3, 3) mm^2
+(:func:`pop3d.pipeline.template.solve_templates`). Its error ``d = p - truth`` is
+modelled as ``N(0, cov)``; the status compares it with the error budget ``E``, the
+error of the 3D-POP paper's own templates against the truth (5 mm; they were used):
+
+* ``u = sqrt(trace cov)`` (mm), the RMS 3D error expected from the solve;
+* good: the 90% radius of an isotropic error with RMS u, ``1.4435 u``, within E;
+* refused when ``u`` is above the refuse level (90% radius over 2 E), **or** when the
+  probability that the error is larger than 2 E, ``P(|d| > 2E)`` computed exactly from
+  the eigenvalues of ``cov`` (:func:`tail_probability`), is over ``max_beyond_p`` (5%).
+
+The second refusal is the ray-geometry rule. A keypoint clicked in two views only is
+fixed along its depth by the angle between the two rays; with a small angle that
+direction's standard deviation is several times the other two (e.g. 2, 2, 5.5 mm at
+960x540), ``u`` stays below the refuse level, yet one such template in ten is more than
+2 E off. The tail probability sees the long axis; ``u`` averages it away.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import Pop3dError
+
+__all__ = ["TemplateLevels", "tail_probability", "CHI2_3_90", "R90_PER_RMS", "PAPER_TEMPLATE_ERROR_MM",
+           "MAX_BEYOND_P"]
+
+CHI2_3_90 = 6.251388631170325  # chi-square, 3 dof, 90% quantile
+#: 90% error radius / RMS error of an isotropic 3D Gaussian: sqrt(chi2_3(0.9) / 3) = 1.4435
+R90_PER_RMS = float(np.sqrt(CHI2_3_90 / 3.0))
+#: the error of the 3D-POP paper's keypoint templates against the truth (about 5 mm); they were used
+PAPER_TEMPLATE_ERROR_MM = 5.0
+#: largest accepted probability that a placed template is more than 2 E from the truth
+MAX_BEYOND_P = 0.05
+
+
+@dataclass(frozen=True)
+class TemplateLevels:
+    """Good and refuse levels of a keypoint template (docs/pipeline.md, "Levels from the error budget").
+
+    Attributes
+    ----------
+    good_mm : float, u = sqrt(trace cov) at or below this is good (default E / 1.4435 = 3.46 mm)
+    refuse_mm : float, u above this is refused (default 2 E / 1.4435 = 6.93 mm)
+    beyond_mm : float, the error that must be unlikely: 2 E (default 10 mm)
+    max_beyond_p : float, refused when P(|d| > beyond_mm) is above this (default 0.05)
+    """
+
+    good_mm: float = PAPER_TEMPLATE_ERROR_MM / R90_PER_RMS
+    refuse_mm: float = 2.0 * PAPER_TEMPLATE_ERROR_MM / R90_PER_RMS
+    beyond_mm: float = 2.0 * PAPER_TEMPLATE_ERROR_MM
+    max_beyond_p: float = MAX_BEYOND_P
+
+    def __post_init__(self):
+        if not (0 < self.good_mm <= self.refuse_mm):
+            raise Pop3dError(f"template levels must satisfy 0 < good <= refuse, got good {self.good_mm:g} mm, "
+                             f"refuse {self.refuse_mm:g} mm")
+        if not (self.beyond_mm > 0 and 0 < self.max_beyond_p <= 1):
+            raise Pop3dError(f"template tail rule needs beyond_mm > 0 and 0 < max_beyond_p <= 1, got "
+                             f"{self.beyond_mm:g} mm, {self.max_beyond_p:g}")
+
+    @classmethod
+    def from_budget(cls, error_mm: float = PAPER_TEMPLATE_ERROR_MM,
+                    max_beyond_p: float = MAX_BEYOND_P) -> "TemplateLevels":
+        """Levels for an error budget of ``error_mm`` (90% radius good up to E, refused above 2 E or when
+        an error beyond 2 E has a probability over ``max_beyond_p``)."""
+        e = float(error_mm)
+        return cls(e / R90_PER_RMS, 2.0 * e / R90_PER_RMS, 2.0 * e, float(max_beyond_p))
+
+    def refuses(self, u_mm, p_beyond) -> np.ndarray:
+        """(...,) bool: too vague to place (``u_mm`` over the refuse level or ``p_beyond`` over its limit)."""
+        return (np.asarray(u_mm) > self.refuse_mm) | (np.asarray(p_beyond) > self.max_beyond_p)
+
+    def to_dict(self) -> dict:
+        return {"good_mm": round(self.good_mm, 4), "refuse_mm": round(self.refuse_mm, 4),
+                "beyond_mm": round(self.beyond_mm, 4), "max_beyond_p": self.max_beyond_p,
+                "rule": "u = sqrt(trace cov); good if u <= good_mm; refused if u > refuse_mm or "
+                        "P(|error| > beyond_mm) > max_beyond_p (error ~ N(0, cov)); uncertain otherwise"}
+
+
+def tail_probability(cov, radius_mm: float, step: float = 0.25, u_max: float = 4e4) -> np.ndarray:
+    """Probability that a Gaussian error ``d ~ N(0, cov)`` is longer than ``radius_mm``.
+
+    ``|d|^2 = sum_j l_j z_j^2`` (l_j the eigenvalues of cov, z_j standard normal) is a
+    weighted sum of chi-square(1) variables; its tail is Imhof's (1961) integral
+
+        P(|d|^2 > r^2) = 1/2 + 1/pi * int_0^inf sin(theta(u)) / (u rho(u)) du,
+        theta(u) = 1/2 sum_j atan(l_j u) - 1/2 u,  rho(u) = prod_j (1 + l_j^2 u^2)^(1/4),
+
+    with l_j scaled by 1/r^2, integrated by the trapezoid rule (error < 1e-4).
+
+    Parameters
+    ----------
+    cov : (..., 3, 3) float64, covariance, mm^2 (NaN gives NaN)
+    radius_mm : float, mm
+
+    Returns
+    -------
+    (...,) float64 in [0, 1]
+    """
+    cov = np.asarray(cov, np.float64)
+    flat = cov.reshape(-1, 3, 3)
+    out = np.full(len(flat), np.nan)
+    ok = np.isfinite(flat).all((1, 2))
+    if ok.any():
+        lam = np.clip(np.linalg.eigvalsh(flat[ok]), 0.0, None) / float(radius_mm) ** 2
+        out[ok] = [_imhof(lv, step, u_max) for lv in lam]
+    return np.clip(out, 0.0, 1.0).reshape(cov.shape[:-2])
+
+
+def _imhof(lam, step, u_max) -> float:
+    """P(sum lam_j z_j^2 > 1) for (3,) eigenvalues lam >= 0 (already divided by r^2)."""
+    s = float(lam.sum())
+    if s > 50.0:  # RMS error over 7 radii: the tail is essentially 1 (and the integrand oscillates fast)
+        return 1.0
+    h = step / (1.0 + s)  # theta'(u) <= (s + 1) / 2: about 25 points per oscillation or more
+    envelope = np.sqrt(np.prod(np.maximum(lam, 1e-12)))  # |f(u)| <= u^-2.5 / envelope
+    u = np.arange(h, min(u_max, (1e7 / envelope) ** 0.4) + h, h)
+    lu = np.outer(u, lam)
+    f = np.sin(0.5 * np.arctan(lu).sum(1) - 0.5 * u) / (u * np.prod((1.0 + lu**2) ** 0.25, axis=1))
+    integral = h * (0.5 * (0.5 * s - 0.5) + f[:-1].sum() + 0.5 * f[-1])  # f(0+) = (s - 1) / 2
+    return 0.5 + integral / np.pi
