@@ -205,7 +205,7 @@ def _step_run(task, seq, ws, params):
     prop = steps.step_propagate(ctx, poses, params.get("templates"), bool(params.get("clamp", False)))
     data = ws.data_dir()
     outputs = [data / f"{seq.name}.poses.npz", data / f"{seq.name}.triangulated.csv",
-               data / f"{seq.name}.timing.json", *prop["files"]]
+               ws.timing_path(), *prop["files"]]
     return outputs, {"triangulated": tri["triangulated"], "placed": tpl["placed"], "keypoints": tpl["keypoints"],
                      "frames": prop["frames"], "visible_fraction": round(prop["visible_fraction"], 4)}
 

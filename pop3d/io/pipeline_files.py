@@ -28,7 +28,7 @@ from .layout import mocap_data_dir
 
 __all__ = ["read_raw_tracking", "write_raw_tracking", "read_marker_template",
            "write_marker_template", "read_custom_features", "write_custom_features",
-           "raw_tracking_path", "marker_template_path", "custom_features_path"]
+           "raw_tracking_path", "marker_template_path"]
 
 
 def raw_tracking_path(seq_dir) -> Path:
@@ -39,11 +39,6 @@ def raw_tracking_path(seq_dir) -> Path:
 def marker_template_path(seq_dir, bird: str) -> Path:
     """``<seq>/POP3DAP_Data/Data/<bird>.mp``."""
     return mocap_data_dir(seq_dir) / f"{bird}.mp"
-
-
-def custom_features_path(data_dir, bird: str) -> Path:
-    """``<data_dir>/<bird>.customFeatures.txt``."""
-    return Path(data_dir) / f"{bird}.customFeatures.txt"
 
 
 def read_raw_tracking(path, rate: float = 100.0) -> MocapData:
