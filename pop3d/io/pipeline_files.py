@@ -26,7 +26,7 @@ from ..names import check_name
 from .csvtable import read_table, write_table
 from .layout import mocap_data_dir
 
-__all__ = ["read_raw_tracking", "write_raw_tracking", "read_marker_template",
+__all__ = ["read_raw_tracking", "read_raw_tracking_labels", "write_raw_tracking", "read_marker_template",
            "write_marker_template", "read_custom_features", "write_custom_features",
            "raw_tracking_path", "marker_template_path"]
 
@@ -47,6 +47,24 @@ def read_raw_tracking(path, rate: float = 100.0) -> MocapData:
     Columns after ``Frame`` must come in ``_x, _y, _z`` triplets of one marker.
     """
     path = Path(path)
+    frame_col = _frame_column(path)
+    tab = read_table(path, frame_column=frame_col)
+    labels = _marker_labels(path, tab.columns)
+    check_frame_order(tab.frames, path, first_line=2, column=frame_col)
+    pts = tab.values.reshape(len(tab.frames), len(labels), 3)
+    return MocapData(labels, pts, tab.frames, rate, str(path))
+
+
+def read_raw_tracking_labels(path) -> list[str]:
+    """The marker labels (``<bird>_<marker>``) of a ``Raw3DTrackingData.csv``, from its header only."""
+    path = Path(path)
+    frame_col = _frame_column(path)
+    with path.open("rb") as fh:
+        header = fh.readline(1 << 24).decode("utf-8", "replace").lstrip("\ufeff").strip().split(",")
+    return _marker_labels(path, [c for c in header if c not in (frame_col, "")])
+
+
+def _frame_column(path: Path) -> str:
     if not path.exists():
         raise FormatError(path, "file not found")
     with path.open("rb") as fh:
@@ -54,8 +72,11 @@ def read_raw_tracking(path, rate: float = 100.0) -> MocapData:
     frame_col = "Frame" if "Frame" in header else ("frame" if "frame" in header else None)
     if frame_col is None:
         raise FormatError(path, "no 'Frame' column", line=1)
-    tab = read_table(path, frame_column=frame_col)
-    cols = tab.columns
+    return frame_col
+
+
+def _marker_labels(path: Path, cols) -> list[str]:
+    """Labels of the ``_x, _y, _z`` column triplets (after ``Frame``)."""
     if len(cols) % 3:
         raise FormatError(path, f"{len(cols)} marker columns is not a multiple of 3", line=1)
     labels = []
@@ -66,9 +87,7 @@ def read_raw_tracking(path, rate: float = 100.0) -> MocapData:
             raise FormatError(path, f"columns {trip} are not one marker's _x,_y,_z", line=1,
                               column=trip[0])
         labels.append(check_name(base, "mo-cap label", path, line=1, column=trip[0]))
-    check_frame_order(tab.frames, path, first_line=2, column=frame_col)
-    pts = tab.values.reshape(len(tab.frames), len(labels), 3)
-    return MocapData(labels, pts, tab.frames, rate, str(path))
+    return labels
 
 
 def write_raw_tracking(path, mocap: MocapData, files=None) -> Path:
