@@ -1,10 +1,12 @@
-"""Any body plan through the method: synth --no-video -> annotate-sim -> run -> validate.
+"""Any body plan through the method: synth --no-video -> annotate-sim -> run -> validate -> export.
 
 Random plans (seeded): 1-3 rigid bodies of 3-5 markers (a 3-marker body in every
 other plan, the minimum for a rigid body), 1-30 keypoints, with or without a
 skeleton and left/right pairs, a head in most. The accuracy budget of issue 20:
 3D RMSE of the propagated keypoints <= 3 mm at 0.3 mm marker jitter and clicks
-sigma 0.5 px at 960x540.
+sigma 0.5 px at 960x540; and every export format carries the plan's keypoints (COCO
+names and skeleton, YOLO-pose ``kpt_shape`` / ``flip_idx``, DLC bodyparts, the 3D-POP
+layout read back, N6000 and lift3d keypoint names).
 """
 
 import contextlib
@@ -13,7 +15,11 @@ import io
 import json
 
 import numpy as np
+import pandas as pd
 import pytest
+import yaml
+
+import pop3d
 
 from pop3d.cli import main as cli
 from pop3d.pipeline.template import STATUS_COLUMNS
@@ -75,6 +81,40 @@ def test_random_plan_meets_the_accuracy_budget(tmp_path, seed):
     assert [r[1] for r in rows[1:]] == list(sp.keypoint_names) * 2
     with np.load(seq / "POP3DAP_Data" / "Annotation" / f"{seq.name}.propagation.npz") as z:
         assert z["points3d"].shape[2] == sp.n_points
+    _exports_follow_the_plan(sp, seq, tmp_path)
+
+
+FORMATS = ("coco", "yolo-pose", "yolo", "dlc", "3dpop", "n6000", "lift3d")
+
+
+def _exports_follow_the_plan(sp, seq, tmp_path):
+    """Every export format (no images) exits 0 and carries exactly the plan's keypoints."""
+    names = list(sp.keypoint_names)
+    out = {}
+    for fmt in FORMATS:
+        out[fmt] = tmp_path / f"export-{fmt}"
+        rc, text = _cli("export", seq, "--format", fmt, "--out", out[fmt], "--no-images", "--json")
+        assert rc == 0, (fmt, text[-1000:])
+    cat = json.loads((out["coco"] / "annotations.json").read_text())["categories"][0]
+    assert cat["keypoints"] == names
+    assert cat["skeleton"] == [[names.index(a) + 1, names.index(b) + 1] for a, b in sp.skeleton]
+    data = yaml.safe_load((out["yolo-pose"] / "data.yaml").read_text())
+    flip = list(range(len(names)))
+    for a, b in sp.flip_pairs:
+        flip[names.index(a)], flip[names.index(b)] = names.index(b), names.index(a)
+    assert data["kpt_shape"] == [len(names), 3] and data["flip_idx"] == flip
+    assert any((out["yolo"] / "labels").rglob("*.txt"))
+    cfg = yaml.safe_load((out["dlc"] / "config.yaml").read_text())
+    assert (cfg["multianimalbodyparts"] if cfg["multianimalproject"] else cfg["bodyparts"]) == names
+    df = pd.read_csv(next((out["dlc"] / "labeled-data").rglob("CollectedData_*.csv")), header=[0, 1, 2, 3],
+                     index_col=[0, 1, 2])
+    assert list(dict.fromkeys(df.columns.get_level_values("bodyparts"))) == names
+    back = pop3d.read_sequence(pop3d.find_sequences(out["3dpop"])[0])
+    assert tuple(back.point_names) == tuple(sp.point_names) and np.isfinite(back.points3d).any()
+    ann = json.loads(next((out["n6000"] / "Annotation").glob("*-3D.json")).read_text())
+    assert ann["info"]["Keypoints"] == names
+    with np.load(next((out["lift3d"] / "lift3d").rglob("*.npz"))) as z:
+        assert z["keypoint_names"].tolist() == names and z["points3d"].shape[-2] == len(names)
 
 
 def test_three_marker_body_with_dropouts_is_a_gap_not_a_crash(tmp_path):
