@@ -11,7 +11,8 @@ repeated) it runs the commands of issue 12 in a temporary folder:
 
 and compares ``Data/<bird>.template.json`` with ``GroundTruth/templates.json``.
 A keypoint counts as "clicked in >= 2 views" when it has at least two clicks over
-all annotated frames and cameras. Printed: per seed the share placed (good or
+all annotated frames and cameras (the share is also printed for keypoints clicked
+by at least two distinct cameras: one camera in several frames rarely fixes a point). Printed: per seed the share placed (good or
 uncertain) and the largest error; over all seeds the share placed, the median
 and largest error, and how many are over 10 mm (targets: >= 90%, <= 5 mm, none).
 """
@@ -47,6 +48,7 @@ def one_seed(seed: int, noise_px: float, root: Path) -> list[dict]:
     ctx = open_context(seq)
     _, xy, _ = load_annotations(ctx).arrays()
     clicks = np.isfinite(xy[..., 0]).sum((0, 1))  # (B, K)
+    cameras = np.isfinite(xy[..., 0]).any(1).sum(0)  # (B, K) distinct cameras that clicked it
     gt = json.loads((seq / "GroundTruth" / "templates.json").read_text())
     rows = []
     for b, bird in enumerate(ctx.seq.birds):
@@ -56,7 +58,7 @@ def one_seed(seed: int, noise_px: float, root: Path) -> list[dict]:
             err = np.nan
             if e["xyz_mm"] is not None:
                 err = float(np.linalg.norm(np.asarray(e["xyz_mm"]) - gt[bird]["bodies"][kp.body][kp.name]))
-            rows.append({"seed": seed, "bird": bird, "keypoint": kp.name, "clicks": int(clicks[b, k]),
+            rows.append({"seed": seed, "bird": bird, "keypoint": kp.name, "clicks": int(clicks[b, k]), "cameras": int(cameras[b, k]),
                          "status": e["status"], "uncertainty_mm": e["uncertainty_mm"], "error_mm": err,
                          "p_beyond": e.get("p_beyond"), "tail_refused": e["reason"].startswith("P(error")})
     return rows
@@ -89,6 +91,10 @@ def main(argv=None) -> int:
     print(f"over {len(seeds)} seeds ({time.perf_counter() - t0:.0f} s): placed {len(pl)}/{len(el)} = "
           f"{100 * len(pl) / max(len(el), 1):.1f}% (target >= 90%), error median {np.median(err):.2f} mm "
           f"(target <= 5), max {err.max():.2f} mm, over 10 mm: {(err > 10).sum()} (target 0)")
+    el2 = [x for x in el if x["cameras"] >= 2]
+    print(f"  counting only keypoints clicked by >= 2 distinct cameras: placed "
+          f"{sum(x['status'] != 'refused' for x in el2)}/{len(el2)} = "
+          f"{100 * sum(x['status'] != 'refused' for x in el2) / max(len(el2), 1):.1f}%")
     tail = [x for x in el if x["tail_refused"]]
     expected = sum(x["p_beyond"] for x in pl if x["p_beyond"] is not None)
     print(f"  refused by the two-view tail rule (P(error > 10 mm) > 5%): {len(tail)}; expected number of "
