@@ -102,7 +102,11 @@ def test_the_template_files_are_one_commit(solved, tmp_path):
         if name.name.endswith("annotations.csv"):
             (tmp_path / "Data").mkdir(exist_ok=True)
             (tmp_path / "Data" / name.name).write_bytes(name.read_bytes())
+    bird = ctx.seq.birds[0]
+    theirs = ctx.ws.write_custom_features(bird, {"hd_beak": [1.0, 2.0, 3.0]}).read_bytes()  # not pop3d's
     step_template(ctx, time_offset="none")
+    orig = ctx.ws.custom_features_path(bird).with_name(f"{bird}.customFeatures.txt.orig")
+    assert orig.read_bytes() == theirs  # kept before pop3d first overwrote it
     before = {p: p.read_bytes() for p in (tmp_path / "Data").iterdir() if "template" in p.name or
               "customFeatures" in p.name or "timing" in p.name}
     assert len(before) >= 4
@@ -110,6 +114,8 @@ def test_the_template_files_are_one_commit(solved, tmp_path):
         step_template(ctx, time_offset=1.0)
     assert {p: p.read_bytes() for p in before} == before  # not a mixed set
     assert not list(tmp_path.rglob(".*.tmp"))
+    step_template(ctx, time_offset="none")
+    assert orig.read_bytes() == theirs  # only the first overwrite keeps a copy
 
 
 def test_no_pipeline_module_opens_the_template_files_itself():
