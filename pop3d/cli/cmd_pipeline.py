@@ -79,7 +79,9 @@ def _template_args(p):
                    help="video->mo-cap map: one line through all flashes, or piecewise (default auto)")
     p.add_argument("--max-uncertainty", type=float, default=None, metavar="MM",
                    help="refuse level: do not place keypoints less certain than this (sqrt of the covariance "
-                        "trace; default 6.93 mm, from the error budget in docs/pipeline.md)")
+                        "trace; default 6.93 mm, from the error budget in docs/pipeline.md); keypoints whose "
+                        "error has a probability over 5%% of exceeding 10 mm (two views at a small angle) are "
+                        "refused too")
     p.add_argument("--good-uncertainty", type=float, default=None, metavar="MM",
                    help="good level: placed keypoints less certain than this are marked uncertain "
                         "(default 3.46 mm, docs/pipeline.md)")
