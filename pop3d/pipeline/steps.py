@@ -199,7 +199,7 @@ def read_timing(ctx) -> dict:
 
 
 def _solve_at(ctx, poses, frames, xy, noise, offset, model, sigma, reject=True, suspect_factor=5.0,
-              levels=None):
+              levels=None, tail=True):
     sp = ctx.seq.species
     vp = poses_at_video_frames(poses, ctx.seq.sync[0], frames=frames, model=model, offset=offset,
                                nominal_ratio=ctx._ratio)
@@ -211,7 +211,7 @@ def _solve_at(ctx, poses, frames, xy, noise, offset, model, sigma, reject=True, 
     vp.t[suspect] = np.nan
     sol = solve_templates(xy, vp.R, vp.t, sp.keypoint_body, ctx.seq.cameras, noise, birds=ctx.seq.birds,
                           keypoints=list(sp.keypoint_names), frames=frames, sigma_click_px=sigma, reject=reject,
-                          levels=levels)
+                          levels=levels, tail=tail)
     return sol, vp, suspect
 
 
@@ -225,7 +225,7 @@ def estimate_time_offset(ctx, poses, frames, xy, noise, model="auto", sigma=None
     chi-square by more than 4 (else 0).
     """
     def cost(d):
-        return _solve_at(ctx, poses, frames, xy, noise, d, model, sigma, reject=False)[0].cost
+        return _solve_at(ctx, poses, frames, xy, noise, d, model, sigma, reject=False, tail=False)[0].cost
 
     grid = np.arange(-span, span + 1e-9, 0.5)
     costs = np.array([cost(d) for d in grid])
@@ -271,7 +271,8 @@ def step_template(ctx: Context, store=None, poses=None, sigma_click_px=None, tim
         raise Pop3dError("no annotated frames")
     noise = body_noise(_marker_array(ctx), poses.residual, poses.n_markers)
     if time_offset == "auto":
-        sigma = sigma_click_px or _solve_at(ctx, poses, frames, xy, noise, 0.0, model, None)[0].sigma_click_px
+        sigma = sigma_click_px or _solve_at(ctx, poses, frames, xy, noise, 0.0, model, None,
+                                            tail=False)[0].sigma_click_px
         offset, curve = estimate_time_offset(ctx, poses, frames, xy, noise, model, sigma)
     else:
         offset, curve = (0.0 if time_offset in (None, "none") else float(time_offset)), {}

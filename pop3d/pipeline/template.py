@@ -262,7 +262,8 @@ def _gls(p, R, t, uv, obs, lenses, noise_b, sig_c, iterations=20):
 def solve_templates(clicks, R, t, keypoint_body, cameras, noise: BodyNoise, birds=None, keypoints=None,
                     frames=None, sigma_click_px: float | None = None, outlier_px: float = 10.0,
                     max_condition: float = 1e8, max_uncertainty_mm: float | None = None,
-                    reject: bool = True, levels: TemplateLevels | None = None) -> TemplateSolution:
+                    reject: bool = True, levels: TemplateLevels | None = None,
+                    tail: bool = True) -> TemplateSolution:
     """Solve every keypoint template from all annotated frames and views.
 
     Parameters
@@ -281,6 +282,8 @@ def solve_templates(clicks, R, t, keypoint_body, cameras, noise: BodyNoise, bird
         (sqrt trace cov, mm) are not placed (default ``levels.refuse_mm``)
     reject : bool, leave out disagreeing views and solve again
     levels : TemplateLevels, optional, good/refuse levels (default: the error budget, docs/pipeline.md)
+    tail : bool, apply the tail rule (P(error > beyond_mm) from the covariance); False leaves
+        ``p_beyond`` NaN and judges by ``u`` only (cheaper: the time-offset search needs only the cost)
 
     Returns
     -------
@@ -331,7 +334,7 @@ def solve_templates(clicks, R, t, keypoint_body, cameras, noise: BodyNoise, bird
     else:
         obs2 = obs
     sol = _finish(p, H, r, obs, obs2, bad, z2, birds, keypoints, frames, cameras, sig_c, max_condition,
-                  levels, n_clicks, (B, K, C, Fa))
+                  levels, n_clicks, (B, K, C, Fa), tail)
     for b, j, f in zip(*np.nonzero(bad_frames)):
         sol.problems.append(f"{birds[b]} body {j} frame {frames[f]}: the clicks disagree with the pose as a whole "
                             "(a displaced or swapped marker?); frame left out for that body")
@@ -340,7 +343,7 @@ def solve_templates(clicks, R, t, keypoint_body, cameras, noise: BodyNoise, bird
 
 
 def _finish(p, H, r, obs, used, bad, z2, birds, keypoints, frames, cameras, sig_c, max_condition,
-            levels, n_clicks, shape):
+            levels, n_clicks, shape, tail=True):
     B, K, C, Fa = shape
     M = B * K
     rn = np.linalg.norm(r.reshape(M, Fa, C, 2), axis=-1)
@@ -355,10 +358,11 @@ def _finish(p, H, r, obs, used, bad, z2, birds, keypoints, frames, cameras, sig_
     cov[fixed] = np.linalg.inv(H[fixed])
     unc = np.sqrt(np.trace(cov, axis1=1, axis2=2))
     p_beyond = np.full(M, np.nan)
-    cheap = fixed & (unc <= levels.refuse_mm)  # the tail is only needed where u does not refuse already
-    p_beyond[cheap] = tail_probability(cov[cheap], levels.beyond_mm)
-    p_beyond[fixed & ~cheap] = 1.0
-    vague = fixed & levels.refuses(unc, p_beyond)
+    need = fixed & (unc <= levels.refuse_mm)  # the tail is only needed where u does not refuse already
+    if tail:
+        p_beyond[need] = tail_probability(cov[need], levels.beyond_mm)
+        p_beyond[fixed & ~need] = 1.0
+    vague = fixed & levels.refuses(unc, np.where(np.isfinite(p_beyond), p_beyond, 0.0))
     placed = fixed & ~vague
     uncertain = placed & (unc > levels.good_mm)
     pts = np.where(placed[:, None], p, np.nan)
