@@ -66,7 +66,7 @@ def _pair(separation_mm):
     return cams
 
 
-def _solve(cams, sigma_px, seed=0, n_frames=5):
+def _solve(cams, sigma_px, seed=0, n_frames=5, tail=True):
     rng = np.random.default_rng(seed)
     markers = rng.normal(0, 15, (1, 1, 4, 3))
     truth = np.array([[[30.0, 10.0, 5.0]]])
@@ -78,7 +78,7 @@ def _solve(cams, sigma_px, seed=0, n_frames=5):
     clicks += rng.normal(0, sigma_px, clicks.shape)
     noise = body_noise(markers, np.full((100, 1, 1), 0.05), np.full((100, 1, 1), 4))
     return solve_templates(clicks, R, t, np.array([0]), cams, noise, birds=["b"], keypoints=["hd_beak"],
-                           sigma_click_px=sigma_px)
+                           sigma_click_px=sigma_px, tail=tail)
 
 
 def test_narrow_pair_is_refused_with_the_reason_wide_pair_is_placed(tmp_path):
@@ -103,3 +103,13 @@ def test_placed_keypoints_obey_the_tail_limit():
         sol = _solve(_pair(sep), sigma, seed=int(sep + sigma))
         placed = sol.placed[0, 0]
         assert placed == (sol.p_beyond[0, 0] <= 0.05 and sol.uncertainty_mm[0, 0] <= TemplateLevels().refuse_mm)
+
+
+def test_without_the_tail_rule_only_u_decides_and_the_cost_is_the_same():
+    cams = _pair(300.0)
+    with_rule = _solve(cams, 3.0)
+    without = _solve(cams, 3.0, tail=False)
+    assert with_rule.status[0, 0] == "refused" and without.status[0, 0] == "uncertain"
+    assert np.isnan(without.p_beyond[0, 0])
+    assert without.cost == pytest.approx(with_rule.cost)
+
