@@ -2,8 +2,8 @@
 
 A workspace holds everything pop3d writes for one sequence: manual annotations,
 templates, propagated results, QA results, verdicts, fixes, proxies, autosave. By
-default it is the sequence's ``POP3DAP_Data/`` folder (:data:`DEFAULT_NAME`, the only
-place the name is spelled); any other folder can be given (datasets often sit on
+default it is the sequence's ``POP3DAP_Data/`` folder (:data:`DEFAULT_NAME`, spelled
+once as :data:`pop3d.io.layout.WORKSPACE_NAME`); any other folder can be given (datasets often sit on
 read-only shares). The published files (``Annotation/``, ``CalibrationInfo/``,
 ``Videos/`` of the sequence) are never written by pipeline steps:
 :meth:`Workspace.path` refuses them.
