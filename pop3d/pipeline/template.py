@@ -26,63 +26,31 @@ out of a second solve.
 Each keypoint gets a status from its RMS uncertainty u = sqrt(trace cov) and the
 error budget (:class:`TemplateLevels`, docs/pipeline.md): ``good`` (its 90% error
 radius within the paper's template error, 5 mm), ``uncertain`` (placed, but its
-90% radius is up to twice that) or ``refused`` (not placed, with the reason).
+90% radius is up to twice that) or ``refused`` (not placed, with the reason; also when an
+error beyond twice the budget has a probability over 5%, the two-view depth rule of
+:mod:`pop3d.pipeline.template_levels`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import Pop3dError
 from ..lens import lens_of, project_jacobian
 from .template_files import (  # the files; re-exported here
     GOOD, REFUSED, STATUS_COLUMNS, UNCERTAIN, read_template_json, read_template_status, write_template_json,
     write_template_status)
+from .template_levels import CHI2_3_90, PAPER_TEMPLATE_ERROR_MM, R90_PER_RMS, TemplateLevels, tail_probability
 from .triangulate import triangulate_points
 
 __all__ = ["BodyNoise", "body_noise", "TemplateLevels", "TemplateSolution", "solve_templates",
            "write_template_json", "read_template_json", "write_template_status", "read_template_status",
-           "CHI2_3_90", "GOOD", "UNCERTAIN", "REFUSED", "STATUS_COLUMNS"]
+           "CHI2_3_90", "R90_PER_RMS", "PAPER_TEMPLATE_ERROR_MM", "GOOD", "UNCERTAIN", "REFUSED", "STATUS_COLUMNS"]
 
-CHI2_3_90 = 6.251388631170325  # chi-square, 3 dof, 90% quantile
 _CHI2_2_999 = 13.815510557964274
-#: 90% error radius / RMS error of an isotropic 3D Gaussian: sqrt(chi2_3(0.9) / 3) = 1.4435
-R90_PER_RMS = float(np.sqrt(CHI2_3_90 / 3.0))
-#: the error of the 3D-POP paper's keypoint templates against the truth (about 5 mm); they were used
-PAPER_TEMPLATE_ERROR_MM = 5.0
-
-
-@dataclass(frozen=True)
-class TemplateLevels:
-    """Good and refuse levels of a keypoint's RMS 3D uncertainty u = sqrt(trace cov), mm.
-
-    From the error budget ``E`` (default: the paper's template error, 5 mm) and the
-    90% radius of an isotropic error with RMS u, ``r90 = u * sqrt(chi2_3(0.9) / 3)``:
-
-    * good:      r90 <= E,   i.e. u <= E / 1.4435 = 3.46 mm;
-    * uncertain: E < r90 <= 2 E (placed, marked), u <= 6.93 mm;
-    * refused:   r90 > 2 E (not placed).
-    """
-
-    good_mm: float = PAPER_TEMPLATE_ERROR_MM / R90_PER_RMS
-    refuse_mm: float = 2.0 * PAPER_TEMPLATE_ERROR_MM / R90_PER_RMS
-
-    def __post_init__(self):
-        if not (0 < self.good_mm <= self.refuse_mm):
-            raise Pop3dError(f"template levels must satisfy 0 < good <= refuse, got good {self.good_mm:g} mm, "
-                             f"refuse {self.refuse_mm:g} mm")
-
-    @classmethod
-    def from_budget(cls, error_mm: float = PAPER_TEMPLATE_ERROR_MM) -> "TemplateLevels":
-        """Levels for an error budget of ``error_mm`` (90% radius good up to E, refused above 2 E)."""
-        return cls(float(error_mm) / R90_PER_RMS, 2.0 * float(error_mm) / R90_PER_RMS)
-
-    def to_dict(self) -> dict:
-        return {"good_mm": round(self.good_mm, 4), "refuse_mm": round(self.refuse_mm, 4),
-                "rule": "u = sqrt(trace cov); good if u <= good_mm, uncertain up to refuse_mm, refused above"}
 
 
 @dataclass(frozen=True)
@@ -157,6 +125,8 @@ class TemplateSolution:
     reason : (B, K) str, why (the uncertainty against the levels, or why it is not placed)
     n_clicks : (B, K) int64, clicks given (all frames and views, before any check)
     levels : TemplateLevels used
+    p_beyond : (B, K) float64, probability that the point is more than ``levels.beyond_mm`` off
+        (:func:`~pop3d.pipeline.template_levels.tail_probability`); NaN where not solved
     """
 
     points: np.ndarray
@@ -174,6 +144,7 @@ class TemplateSolution:
     reason: np.ndarray | None = None
     n_clicks: np.ndarray | None = None
     levels: TemplateLevels = field(default_factory=TemplateLevels)
+    p_beyond: np.ndarray | None = None
 
     @property
     def placed(self) -> np.ndarray:
@@ -291,7 +262,8 @@ def _gls(p, R, t, uv, obs, lenses, noise_b, sig_c, iterations=20):
 def solve_templates(clicks, R, t, keypoint_body, cameras, noise: BodyNoise, birds=None, keypoints=None,
                     frames=None, sigma_click_px: float | None = None, outlier_px: float = 10.0,
                     max_condition: float = 1e8, max_uncertainty_mm: float | None = None,
-                    reject: bool = True, levels: TemplateLevels | None = None) -> TemplateSolution:
+                    reject: bool = True, levels: TemplateLevels | None = None,
+                    tail: bool = True) -> TemplateSolution:
     """Solve every keypoint template from all annotated frames and views.
 
     Parameters
@@ -310,6 +282,8 @@ def solve_templates(clicks, R, t, keypoint_body, cameras, noise: BodyNoise, bird
         (sqrt trace cov, mm) are not placed (default ``levels.refuse_mm``)
     reject : bool, leave out disagreeing views and solve again
     levels : TemplateLevels, optional, good/refuse levels (default: the error budget, docs/pipeline.md)
+    tail : bool, apply the tail rule (P(error > beyond_mm) from the covariance); False leaves
+        ``p_beyond`` NaN and judges by ``u`` only (cheaper: the time-offset search needs only the cost)
 
     Returns
     -------
@@ -319,7 +293,8 @@ def solve_templates(clicks, R, t, keypoint_body, cameras, noise: BodyNoise, bird
     C, Fa, B, K, _ = clicks.shape
     levels = levels or TemplateLevels()
     if max_uncertainty_mm is not None:
-        levels = TemplateLevels(min(levels.good_mm, float(max_uncertainty_mm)), float(max_uncertainty_mm))
+        levels = dataclasses.replace(levels, good_mm=min(levels.good_mm, float(max_uncertainty_mm)),
+                                     refuse_mm=float(max_uncertainty_mm))
     birds = birds or [str(b) for b in range(B)]
     keypoints = keypoints or [str(k) for k in range(K)]
     frames = list(range(Fa)) if frames is None else [int(f) for f in frames]
@@ -359,7 +334,7 @@ def solve_templates(clicks, R, t, keypoint_body, cameras, noise: BodyNoise, bird
     else:
         obs2 = obs
     sol = _finish(p, H, r, obs, obs2, bad, z2, birds, keypoints, frames, cameras, sig_c, max_condition,
-                  levels, n_clicks, (B, K, C, Fa))
+                  levels, n_clicks, (B, K, C, Fa), tail)
     for b, j, f in zip(*np.nonzero(bad_frames)):
         sol.problems.append(f"{birds[b]} body {j} frame {frames[f]}: the clicks disagree with the pose as a whole "
                             "(a displaced or swapped marker?); frame left out for that body")
@@ -368,7 +343,7 @@ def solve_templates(clicks, R, t, keypoint_body, cameras, noise: BodyNoise, bird
 
 
 def _finish(p, H, r, obs, used, bad, z2, birds, keypoints, frames, cameras, sig_c, max_condition,
-            levels, n_clicks, shape):
+            levels, n_clicks, shape, tail=True):
     B, K, C, Fa = shape
     M = B * K
     rn = np.linalg.norm(r.reshape(M, Fa, C, 2), axis=-1)
@@ -382,7 +357,12 @@ def _finish(p, H, r, obs, used, bad, z2, birds, keypoints, frames, cameras, sig_
     cov = np.full((M, 3, 3), np.nan)
     cov[fixed] = np.linalg.inv(H[fixed])
     unc = np.sqrt(np.trace(cov, axis1=1, axis2=2))
-    vague = fixed & (unc > levels.refuse_mm)
+    p_beyond = np.full(M, np.nan)
+    need = fixed & (unc <= levels.refuse_mm)  # the tail is only needed where u does not refuse already
+    if tail:
+        p_beyond[need] = tail_probability(cov[need], levels.beyond_mm)
+        p_beyond[fixed & ~need] = 1.0
+    vague = fixed & levels.refuses(unc, np.where(np.isfinite(p_beyond), p_beyond, 0.0))
     placed = fixed & ~vague
     uncertain = placed & (unc > levels.good_mm)
     pts = np.where(placed[:, None], p, np.nan)
@@ -405,9 +385,16 @@ def _finish(p, H, r, obs, used, bad, z2, birds, keypoints, frames, cameras, sig_
         elif n_obs[m] == 0:
             reason[m] = "every click disagrees with the others"
             problems.append(f"{name}: {reason[m]}; not placed")
-        elif vague[m]:
+        elif vague[m] and unc[m] > levels.refuse_mm:
             reason[m] = (f"uncertainty {unc[m]:.1f} mm > refuse level {levels.refuse_mm:.2f} mm (seen in "
                          f"{n_obs[m]} views of {nf} frames; click it in more views)")
+            problems.append(f"{name}: {reason[m]}; not placed")
+        elif vague[m]:
+            long_axis = float(np.sqrt(np.linalg.eigvalsh(cov[m])[-1]))
+            reason[m] = (f"P(error > {levels.beyond_mm:g} mm) = {100 * p_beyond[m]:.1f}% > "
+                         f"{100 * levels.max_beyond_p:g}% (uncertainty {unc[m]:.1f} mm, {long_axis:.1f} mm along "
+                         f"its least-fixed direction: rays at a small angle; seen in {n_obs[m]} views of {nf} "
+                         "frames; click it in a view at a wider angle)")
             problems.append(f"{name}: {reason[m]}; not placed")
         else:
             reason[m] = ("clicked in one view of one frame only" if n_obs[m] < 2 else
@@ -430,5 +417,5 @@ def _finish(p, H, r, obs, used, bad, z2, birds, keypoints, frames, cameras, sig_
                             used=used.reshape(B, K, Fa, C).transpose(3, 2, 0, 1), sigma_click_px=sig_c,
                             problems=problems, disagreeing=disagreeing, status=status.reshape(B, K),
                             reason=reason.reshape(B, K), n_clicks=np.asarray(n_clicks).reshape(B, K),
-                            levels=levels)
+                            levels=levels, p_beyond=p_beyond.reshape(B, K))
 
