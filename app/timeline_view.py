@@ -9,6 +9,12 @@ that a frame is wider than a pixel, columns are exactly one frame each.
 
 Frame i is centred at x = i (it spans [i - 0.5, i + 0.5)). Left click or drag
 seeks, the wheel zooms the frame axis, right or middle drag pans.
+
+A lane that tells its events apart (``Lanes.codes``: the verdict lane) is drawn
+as one layer per code in its row, in :data:`VERDICT_COLORS` (a screen column
+with several shows the most serious: reject over fix over accept). The rule for
+these colours: every pair of accept, reject, fix and the playhead's
+:data:`PLAYHEAD_COLOR` is at least 20 apart in CIEDE2000 (a test computes it).
 """
 
 from __future__ import annotations
@@ -21,9 +27,14 @@ from PySide6 import QtCore, QtGui
 
 from .colors import LANE_COLORS, bird_color
 
-__all__ = ["TimelineView"]
+__all__ = ["TimelineView", "VERDICT_COLORS", "PLAYHEAD_COLOR"]
 
 _BG = (np.array([[38, 40, 44, 255], [48, 50, 56, 255]], np.uint8))  # alternating per bird
+#: verdict lane colours by :data:`pop3d.state.session.VERDICT_CODES` code (1 accept, 2 reject, 3 fix)
+VERDICT_COLORS = {1: (60, 200, 80), 2: (235, 50, 70), 3: (60, 140, 255)}
+#: the current-frame cursor
+PLAYHEAD_COLOR = (255, 255, 255)
+_LAYER_ORDER = (1, 3, 2)  # drawn in this order: a pooled column shows reject over fix over accept
 
 
 class _LaneViewBox(pg.ViewBox):
@@ -86,11 +97,13 @@ class TimelineView(pg.PlotWidget):
         self._image = pg.ImageItem(axisOrder="row-major")
         self.addItem(self._image)
         self._cursor = pg.InfiniteLine(pos=0, angle=90, movable=False,
-                                       pen=pg.mkPen((255, 255, 255), width=2))
+                                       pen=pg.mkPen(PLAYHEAD_COLOR, width=2))
         self.addItem(self._cursor)
         self._session = None
         self._expanded = False
         self._cumsum = np.zeros((0, 1), np.int32)
+        self._layer_row = np.zeros(0, np.intp)
+        self._n_rows = 0
         self._colors = np.zeros((0, 4), np.uint8)
         self._rows_bg = np.zeros((0, 4), np.uint8)
         self.lanes = None
@@ -142,11 +155,14 @@ class TimelineView(pg.PlotWidget):
         """
         self.lanes = lanes
         masks = np.asarray(lanes.masks, bool)
-        cs = np.zeros((masks.shape[0], masks.shape[1] + 1), np.int32)
-        np.cumsum(masks, axis=1, out=cs[:, 1:])
+        layers, rows, colors = self._layers(lanes, masks)
+        cs = np.zeros((len(layers), masks.shape[1] + 1), np.int32)
+        if layers:
+            np.cumsum(np.stack(layers), axis=1, out=cs[:, 1:])
         self._cumsum = cs
-        self._colors = np.array([self._lane_color(k, b) for k, b in zip(lanes.kind, lanes.bird)],
-                                np.uint8).reshape(-1, 4)
+        self._layer_row = np.array(rows, np.intp)
+        self._colors = np.array(colors, np.uint8).reshape(-1, 4)
+        self._n_rows = masks.shape[0]
         self._rows_bg = _BG[np.asarray(lanes.bird, np.int64) % 2] if len(lanes.bird) else _BG[:0]
         axis = self.getPlotItem().getAxis("left")
         axis.setTicks([[(i + 0.5, n) for i, n in enumerate(lanes.names)]])
@@ -154,6 +170,20 @@ class TimelineView(pg.PlotWidget):
         self._vb.setLimits(xMin=-0.5, xMax=max(masks.shape[1], 1) - 0.5,
                            minXRange=min(5, max(masks.shape[1], 1)))
         self.redraw()
+
+    def _layers(self, lanes, masks):
+        """(masks, row of each, RGBA of each): one per lane, or one per code of a lane with codes."""
+        layers, rows, colors = [], [], []
+        codes = lanes.codes
+        for r, (kind, bird) in enumerate(zip(lanes.kind, lanes.bird)):
+            lane_codes = None if codes is None or kind != "verdicts" else np.asarray(codes[r])
+            if lane_codes is None or not lane_codes.any():
+                layers.append(masks[r]), rows.append(r), colors.append(self._lane_color(kind, bird))
+                continue
+            for code in _LAYER_ORDER:
+                layers.append(masks[r] & (lane_codes == code)), rows.append(r)
+                colors.append((*VERDICT_COLORS[code], 255))
+        return layers, rows, colors
 
     def show_range(self, first: float, last: float) -> None:
         """Zoom the frame axis to [first, last] (frames, inclusive)."""
@@ -167,7 +197,7 @@ class TimelineView(pg.PlotWidget):
     def redraw(self) -> None:
         """Re-pool the visible range into the lane image."""
         t0 = time.perf_counter()
-        n_lanes, n_frames = self._cumsum.shape[0], self._cumsum.shape[1] - 1
+        n_lanes, n_frames = self._n_rows, self._cumsum.shape[1] - 1
         if n_lanes == 0 or n_frames <= 0:
             self._image.clear()
             return
@@ -177,8 +207,11 @@ class TimelineView(pg.PlotWidget):
         width_px = max(1, int(self._vb.width()))
         n_cols = max(1, min(width_px, i1 - i0))
         edges = np.rint(np.linspace(i0, i1, n_cols + 1)).astype(np.intp)
-        hit = (self._cumsum[:, edges[1:]] - self._cumsum[:, edges[:-1]]) > 0  # (L, n_cols)
-        img = np.where(hit[:, :, None], self._colors[:, None, :], self._rows_bg[:, None, :])
+        hit = (self._cumsum[:, edges[1:]] - self._cumsum[:, edges[:-1]]) > 0  # (layers, n_cols)
+        top = np.full((n_lanes, n_cols), -1, np.intp)  # the layer shown in each row and column
+        for i, r in enumerate(self._layer_row):
+            top[r][hit[i]] = i
+        img = np.where((top >= 0)[:, :, None], self._colors[np.maximum(top, 0)], self._rows_bg[:, None, :])
         self._image.setImage(img, autoLevels=False, levels=(0, 255))
         self._image.setRect(QtCore.QRectF(i0 - 0.5, 0, i1 - i0, n_lanes))
         self.last_draw_ms = (time.perf_counter() - t0) * 1e3

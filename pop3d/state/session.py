@@ -24,7 +24,10 @@ from ..workspace import Workspace
 from ..workspace.flags import Flags, read_flags_table
 from .playhead import Playhead
 
-__all__ = ["Flags", "Lanes", "Session", "read_flags_table", "read_workspace_points"]
+__all__ = ["Flags", "Lanes", "Session", "read_flags_table", "read_workspace_points", "VERDICT_CODES"]
+
+#: codes of :attr:`Session.verdict_kinds` (0 = no verdict)
+VERDICT_CODES = {"accept": 1, "reject": 2, "fix": 3}
 
 
 @dataclass(frozen=True)
@@ -41,12 +44,16 @@ class Lanes:
         (L,) ``"flags"``, ``"flags:<reason>"``, ``"gaps"``, ``"annotated"`` or ``"verdicts"``.
     masks : (L, F) bool
         True where the lane has an event at that frame.
+    codes : (L, F) uint8 or None
+        What the event is where a lane tells events apart: for ``"verdicts"`` lanes the
+        :data:`VERDICT_CODES` (1 accept, 2 reject, 3 fix); 0 elsewhere. None: events are alike.
     """
 
     names: tuple[str, ...]
     bird: np.ndarray
     kind: tuple[str, ...]
     masks: np.ndarray = field(repr=False)
+    codes: np.ndarray | None = field(default=None, repr=False)
 
 
 class Session:
@@ -68,6 +75,8 @@ class Session:
         Frames with manual annotations per bird.
     verdicts : (F, B) bool, optional
         Frames with a QA verdict per bird.
+    verdict_kinds : (F, B) uint8, optional
+        Which verdict (:data:`VERDICT_CODES`; the last given when a frame has several), 0 = none.
     predictions : (C, F, B, K, 2) float64 px, optional
         Detector predictions per camera (NaN = none).
 
@@ -87,7 +96,7 @@ class Session:
     data_changed = Signal()
 
     def __init__(self, sequence, points3d=None, points2d=None, bbox=None, flags: Flags | None = None,
-                 annotated=None, verdicts=None, predictions=None, workspace_root=None) -> None:
+                 annotated=None, verdicts=None, predictions=None, workspace_root=None, verdict_kinds=None) -> None:
         self.sequence = sequence
         self.species = sequence.species
         self.birds = tuple(sequence.birds)
@@ -101,6 +110,8 @@ class Session:
         f, b = self.n_frames, len(self.birds)
         self.annotated = np.zeros((f, b), bool) if annotated is None else np.asarray(annotated, bool)
         self.verdicts = np.zeros((f, b), bool) if verdicts is None else np.asarray(verdicts, bool)
+        self.verdict_kinds = self.verdicts.astype(np.uint8) if verdict_kinds is None \
+            else np.asarray(verdict_kinds, np.uint8)
         self.workspace_root = None if workspace_root is None else Path(workspace_root)
         self.workspace = None if self.workspace_root is None else Workspace(
             getattr(sequence, "path", None), self.workspace_root, trial=getattr(sequence, "name", None))
@@ -235,16 +246,24 @@ class Session:
             self.selected_bird = bird
             self.selection_changed.emit(bird)
 
-    def set_lanes(self, annotated=None, verdicts=None) -> None:
+    def set_lanes(self, annotated=None, verdicts=None, verdict_kinds=None) -> None:
         """Replace the (F, B) bool masks of annotated frames and/or frames with a verdict.
 
-        Emits ``data_changed`` once when either changed (the timeline's lanes redraw).
+        ``verdict_kinds`` (F, B) uint8 (:data:`VERDICT_CODES`) says which verdict; given alone,
+        ``verdicts`` follows it (kind > 0). Emits ``data_changed`` once when any changed
+        (the timeline's lanes redraw).
         """
+        if verdict_kinds is not None and verdicts is None:
+            verdicts = np.asarray(verdict_kinds) > 0
+        elif verdicts is not None and verdict_kinds is None:  # kinds unknown: keep those still there
+            verdicts = np.asarray(verdicts, bool).reshape(self.verdicts.shape)
+            verdict_kinds = np.where(verdicts, np.maximum(self.verdict_kinds, 1), 0)
         changed = False
-        for name, new in (("annotated", annotated), ("verdicts", verdicts)):
+        for name, new, dtype in (("annotated", annotated, bool), ("verdicts", verdicts, bool),
+                                 ("verdict_kinds", verdict_kinds, np.uint8)):
             if new is None:
                 continue
-            new = np.asarray(new, bool).reshape(getattr(self, name).shape)
+            new = np.asarray(new, dtype).reshape(getattr(self, name).shape)
             if not np.array_equal(new, getattr(self, name)):
                 setattr(self, name, new.copy())
                 changed = True
@@ -352,7 +371,11 @@ class Session:
                             ("verdicts", self.verdicts[:, b])):
                 masks.append(m), kinds.append(kind), birds.append(b), names.append(f"{bird} {kind}")
         arr = np.array(masks, bool).reshape(len(masks), f) if masks else np.zeros((0, f), bool)
-        return Lanes(tuple(names), np.array(birds, np.int64), tuple(kinds), arr)
+        codes = np.zeros(arr.shape, np.uint8)
+        vl = np.array([k == "verdicts" for k in kinds], bool)
+        if vl.any():
+            codes[vl] = np.where(self.verdicts.T, self.verdict_kinds.T, 0)
+        return Lanes(tuple(names), np.array(birds, np.int64), tuple(kinds), arr, codes)
 
     def body_axes(self, frame: int) -> tuple[np.ndarray, np.ndarray]:
         """Origin and orientation of every rigid body at one frame.

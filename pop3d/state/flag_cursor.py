@@ -1,0 +1,188 @@
+"""Walking the QA flags one at a time: the current flag, next / previous, next unreviewed, and what it is about.
+
+A flag is a row of :class:`~pop3d.workspace.flags.Flags` (video frame, bird, body
+part, reason, score). :class:`FlagCursor` orders the rows by (frame, bird, body,
+reason) and derives the *current* flag from the session itself, the playhead's
+frame and the selected bird, so a flag chosen anywhere (the review list, the
+timeline, a key) is the current one everywhere. Moving to a flag sets the frame
+and selects its bird.
+
+What a flag is about (:meth:`FlagCursor.describe`): the bird, the reason, the
+score, the keypoints of the flagged body part (every keypoint for a whole-bird
+flag) and the views that see them at that frame, with the detector's distance in
+pixels per view when predictions are loaded.
+
+GUI-free: numpy only; the app's flag strip draws it and dispatches its keys here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["FlagCursor", "FlagInfo"]
+
+
+@dataclass(frozen=True)
+class FlagInfo:
+    """One flag as a reviewer reads it.
+
+    Attributes
+    ----------
+    row : int
+        Index into ``session.flags``.
+    position : int
+        0-based place in the cursor's order; ``count`` flags in all.
+    count : int
+    frame : int
+        Video frame.
+    bird : str
+        Bird ID ("" for a flag of the whole frame).
+    part : str
+        Body prefix, or "" for the whole bird.
+    reason : str
+    score : float
+        NaN when the flag has none.
+    keypoints : tuple of str
+        Keypoints of the flagged part.
+    views : tuple of str
+        Cameras whose image contains at least one of those keypoints at ``frame``,
+        each with the detector's median distance, e.g. ``"Cam2 (14.2 px)"``, when known.
+    """
+
+    row: int
+    position: int
+    count: int
+    frame: int
+    bird: str
+    part: str
+    reason: str
+    score: float
+    keypoints: tuple[str, ...]
+    views: tuple[str, ...]
+
+
+class FlagCursor:
+    """The current QA flag of a :class:`~pop3d.state.session.Session` and moves between flags.
+
+    Parameters
+    ----------
+    session : Session
+        Its ``flags``, ``playhead`` and ``selected_bird`` are read at each call, so new
+        flags (a QA run, a reload) need no notification.
+    """
+
+    def __init__(self, session) -> None:
+        self.session = session
+
+    # ------------------------------------------------------------ order
+    def order(self) -> np.ndarray:
+        """(N,) int64 flag rows sorted by frame, bird, body part (the walking order)."""
+        fl = self.session.flags
+        return np.lexsort((fl.body, fl.bird, fl.frame)).astype(np.int64) if len(fl) else np.zeros(0, np.int64)
+
+    def current(self) -> int | None:
+        """The flag row at the current frame for the selected bird (the first of several), or None.
+
+        With no bird selected, or none of its flags at this frame, the first flag of the frame.
+        """
+        s = self.session
+        order = self.order()
+        here = order[s.flags.frame[order] == s.playhead.frame]
+        if here.size == 0:
+            return None
+        mine = here[s.flags.bird[here] == s.selected_bird] if s.selected_bird is not None else here[:0]
+        return int(mine[0] if mine.size else here[0])
+
+    def step(self, direction: int, skip=None) -> int | None:
+        """The next (+1) or previous (-1) flag row after the current position, or None at the end.
+
+        ``skip(row) -> bool`` leaves rows out (e.g. those already reviewed). The position is
+        the current flag when there is one, else the current frame.
+        """
+        order = self.order()
+        if order.size == 0:
+            return None
+        pos = self._position(order)
+        idx = np.arange(order.size)
+        if direction > 0:
+            after = idx[idx > pos] if isinstance(pos, int) else idx[self._frames(order) > pos]
+        else:
+            after = idx[idx < pos][::-1] if isinstance(pos, int) else idx[self._frames(order) < pos][::-1]
+        for i in after:
+            if skip is None or not skip(int(order[i])):
+                return int(order[i])
+        return None
+
+    def go(self, row: int | None) -> int | None:
+        """Make ``row`` the current flag: select its bird, then move the playhead to its frame."""
+        if row is None:
+            return None
+        s = self.session
+        bird = int(s.flags.bird[row])
+        if bird >= 0:
+            s.select_bird(bird)
+        s.playhead.frame = int(s.flags.frame[row])
+        return row
+
+    def key(self, row: int) -> tuple[int, str, str]:
+        """(frame, bird name, body prefix or "") of a flag row: the key verdicts are stored under."""
+        s = self.session
+        b = int(s.flags.bird[row])
+        return int(s.flags.frame[row]), (s.birds[b] if b >= 0 else ""), self._part(row)
+
+    # ------------------------------------------------------------ description
+    def describe(self, row: int) -> FlagInfo:
+        """What flag ``row`` is about (see :class:`FlagInfo`)."""
+        s, fl = self.session, self.session.flags
+        order = self.order()
+        frame, bird, part = self.key(row)
+        names = [k.name for k in s.species.keypoints if not part or k.body == part]
+        return FlagInfo(row=int(row), position=int(np.flatnonzero(order == row)[0]), count=int(order.size),
+                        frame=frame, bird=bird, part=part, reason=str(fl.reason[row]),
+                        score=float(fl.score[row]), keypoints=tuple(names),
+                        views=self._views(frame, int(fl.bird[row]), names))
+
+    def _views(self, frame: int, bird: int, names) -> tuple[str, ...]:
+        """Cameras whose image holds the keypoints ``names`` of ``bird`` at ``frame`` (with the detector's px)."""
+        s = self.session
+        if bird < 0 or not 0 <= frame < s.n_frames:
+            return ()
+        kp_names = list(s.species.keypoint_names)
+        k_idx = np.array([kp_names.index(n) for n in names], np.intp)
+        p_idx = np.asarray(s.species.keypoint_point_index, np.intp)[k_idx]
+        out = []
+        for c, cam in enumerate(s.cameras):
+            xy = s.points2d[c, frame, bird, p_idx]  # (K', 2) px
+            w, h = cam.size
+            inside = np.isfinite(xy).all(-1) & (xy[:, 0] >= 0) & (xy[:, 1] >= 0) & (xy[:, 0] < w) & (xy[:, 1] < h)
+            if not inside.any():
+                continue
+            name = cam.name or f"camera {c + 1}"
+            dist = self._detector_px(c, frame, bird, k_idx, xy)
+            out.append(name if dist is None else f"{name} ({dist:.1f} px)")
+        return tuple(out)
+
+    def _detector_px(self, c: int, frame: int, bird: int, k_idx, xy) -> float | None:
+        pred = self.session.predictions
+        if pred is None or frame >= pred.shape[1]:
+            return None
+        d = np.linalg.norm(pred[c, frame, bird, k_idx] - xy, axis=-1)
+        d = d[np.isfinite(d)]
+        return float(np.median(d)) if d.size else None
+
+    # ------------------------------------------------------------ helpers
+    def _part(self, row: int) -> str:
+        body = int(self.session.flags.body[row])
+        return "" if body < 0 else self.session.species.bodies[body].prefix
+
+    def _frames(self, order) -> np.ndarray:
+        return self.session.flags.frame[order]
+
+    def _position(self, order):
+        """Index into ``order`` of the current flag (int), or the current frame as a float when none."""
+        cur = self.current()
+        if cur is not None:
+            return int(np.flatnonzero(order == cur)[0])
+        return float(self.session.playhead.frame)
