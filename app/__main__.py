@@ -38,7 +38,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="where the demo lives (default: $XDG_CACHE_HOME/pop3d/%s)" % DEMO_VERSION)
     p.add_argument("--workspace", type=Path, default=None, help="workspace folder (default: POP3DAP_Data)")
     p.add_argument("--frame", type=int, default=0, help="frame to show first")
-    p.add_argument("--size", type=size_type, default="1800x1000", help="window size WxH (default 1800x1000)")
+    p.add_argument("--size", type=size_type, default=None,
+                   help="window size WxH (default: as last time, else 1800x1000; --screenshot: 1800x1000)")
     p.add_argument("--screenshot", type=Path, default=None, metavar="FILE.png",
                    help="wait until every panel has rendered, save the whole window as PNG, exit")
     p.add_argument("--dump-state", type=Path, default=None, metavar="FILE.json",
@@ -133,25 +134,42 @@ def main(argv=None) -> int:
     return _run(app, session, args, vtk_ok, vtk_reason, timings)
 
 
-def build_window(session, size=(1800, 1000), frame: int = 0, vtk_ok: bool = True, vtk_reason: str = ""):
+def build_window(session, size=(1800, 1000), frame: int = 0, vtk_ok: bool = True, vtk_reason: str = "",
+                 settings=None):
     """The window exactly as ``pop3d-app`` builds it: deferred 3D panel, annotation tools (docks hidden), shown.
 
-    The tests build it with this function, so they see what a user sees.
+    The tests build it with this function, so they see what a user sees. ``size`` (W, H):
+    None restores the size saved last time (else 1800x1000). The layout (docks,
+    splitters, 3D panel) is restored from and saved on close to ``settings`` (default
+    :func:`app.window_layout.app_settings`; none when ``POP3D_NONINTERACTIVE`` is set:
+    ``--screenshot`` and ``--dump-state`` runs neither read nor write it).
     """
     from .main_window import MainWindow
+    from .window_layout import app_settings, restore_layout
 
     win = MainWindow(session, vtk=vtk_ok, vtk_reason=vtk_reason, defer_scene=True, tools=True)
-    win.resize(*size)
+    win.resize(*(size or (1800, 1000)))
+    if settings is None and not os.environ.get("POP3D_NONINTERACTIVE"):
+        settings = app_settings()
+    if settings is not None:
+        restore_layout(win, settings, geometry=size is None)
+        win.layout_settings = settings
     session.playhead.frame = frame
     win.show()
     win.load_predictions_in_background()
     return win
 
 
+def exits_early(args) -> bool:
+    """True for ``--screenshot`` / ``--dump-state`` runs (render, save, exit)."""
+    return args.screenshot is not None or args.dump_state is not None
+
+
 def _run(app, session, args, vtk_ok, vtk_reason, timings) -> int:
     from PySide6 import QtCore
 
-    win = build_window(session, args.size, args.frame, vtk_ok, vtk_reason)
+    size = args.size if args.size is not None or not exits_early(args) else (1800, 1000)
+    win = build_window(session, size, args.frame, vtk_ok, vtk_reason)
     result = {"rc": 0}
     exits = args.screenshot is not None or args.dump_state is not None
 

@@ -1,7 +1,8 @@
 """AnnotationPanel: bird and keypoint picker, frames to annotate, template building and propagation.
 
-* Bird (combo) and keypoint (list; keys 1-9 pick the first nine): the list shows
-  each keypoint's live status in the current frame (views clicked, residual).
+* Bird (combo) and keypoint (list; keys 1-9 pick the first nine, ` and ~ step
+  through all of them, a click in the list picks any): the list shows each
+  keypoint's live status in the current frame (views clicked, residual).
 * Not visible / Delete act on the current keypoint in the last view clicked.
 * Frames: the annotated frames of the bird (a tick = used for the template:
   untick to reject a frame) and suggested frames (:func:`pop3d.review.suggest.suggest_frames`);
@@ -10,7 +11,10 @@
   (:func:`pop3d.pipeline.steps.step_template`), saved per bird in the workspace
   (``Data/<bird>.template.json``, reusable for every sequence of the same bird-day:
   "Templates from..." picks another sequence's ``Data`` folder); the table shows
-  each keypoint's uncertainty (mm) and the clicks that disagree.
+  for the current bird each keypoint's status (good / uncertain / refused), its
+  uncertainty (mm), the clicks used, the reason the command line prints, what
+  to do next (:mod:`pop3d.state.template_report`) and the clicks that disagree;
+  the line under it counts over the annotated birds only.
 * Propagate runs :func:`pop3d.pipeline.steps.step_propagate` in the background;
   the views update when it is done.
 
@@ -22,7 +26,12 @@ from __future__ import annotations
 import numpy as np
 from PySide6 import QtCore, QtGui, QtWidgets
 
-__all__ = ["AnnotationPanel"]
+__all__ = ["AnnotationPanel", "TEMPLATE_COLUMNS"]
+
+#: columns of the template table
+TEMPLATE_COLUMNS = ("keypoint", "status", "uncert. mm", "views", "frames", "reason", "what next",
+                    "disagreeing clicks")
+_STATUS_COLORS = {"good": (120, 220, 120), "uncertain": (240, 200, 80), "refused": (255, 120, 90)}
 
 
 def _swatch(rgb) -> QtGui.QIcon:
@@ -55,7 +64,7 @@ class AnnotationPanel(QtWidgets.QWidget):
         lay.addWidget(self._build_template(), 3)
         self.ctrl.live_changed.connect(self._on_live)
         self.ctrl.selection_changed.connect(self._sync_selection)
-        self.fill_frames()  # Part2 calls it again whenever the clicks change
+        self.fill_frames()  # the tools call it again whenever the clicks change
         self._on_live(self.ctrl.live)
 
     @property
@@ -128,10 +137,13 @@ class AnnotationPanel(QtWidgets.QWidget):
         self.reuse_button.clicked.connect(self._choose_templates)
         for w in (self.template_button, self.propagate_button, self.reuse_button):
             row.addWidget(w)
-        self.template_table = QtWidgets.QTableWidget(0, 5, box)
-        self.template_table.setHorizontalHeaderLabels(["keypoint", "uncert. mm", "views", "frames",
-                                                       "disagreeing clicks"])
-        self.template_table.horizontalHeader().setStretchLastSection(True)
+        self.template_table = QtWidgets.QTableWidget(0, len(TEMPLATE_COLUMNS), box)
+        self.template_table.setHorizontalHeaderLabels(list(TEMPLATE_COLUMNS))
+        head = self.template_table.horizontalHeader()
+        head.setSectionResizeMode(QtWidgets.QHeaderView.ResizeMode.ResizeToContents)  # never clipped: it scrolls
+        head.setStretchLastSection(False)
+        self.template_table.setHorizontalScrollBarPolicy(QtCore.Qt.ScrollBarPolicy.ScrollBarAsNeeded)
+        self.template_table.setTextElideMode(QtCore.Qt.TextElideMode.ElideNone)
         self.template_table.verticalHeader().setVisible(False)
         self.template_table.itemDoubleClicked.connect(self._go_to_disagreeing)
         self.template_label = QtWidgets.QLabel("", box)
@@ -179,7 +191,7 @@ class AnnotationPanel(QtWidgets.QWidget):
         s = self.session
         sug = suggest_frames(s.points3d, s.cameras, s.species, self.ctrl.bird, n=self.n_suggest.value(),
                              annotated=self.annotated_frames())
-        self.suggested = sug.frames.tolist()
+        self.suggested = sorted(int(f) for f in sug.frames)
         self.fill_frames()
         return self.suggested
 
@@ -195,33 +207,36 @@ class AnnotationPanel(QtWidgets.QWidget):
 
     # ------------------------------------------------------------ template
     def show_template(self, summary: dict) -> None:
-        """Fill the table from a :func:`~pop3d.pipeline.steps.step_template` summary."""
+        """Fill the table from a :func:`~pop3d.pipeline.steps.step_template` summary (the current bird)."""
+        from pop3d.state.template_report import annotated_birds, template_headline, template_rows
+
         bird = self.session.birds[self.ctrl.bird]
-        unc = summary.get("uncertainty_mm", {}).get(bird, {})
         dis = [d for d in summary.get("disagreeing", []) if d["bird"] == bird]
-        names = list(self.ctrl.species.keypoint_names)
+        frames = summary.get("n_views_frames", {}).get(bird, {})
+        rows = template_rows(summary, bird) if bird in annotated_birds(summary) else []
         t = self.template_table
-        t.setRowCount(len(names))
-        for r, name in enumerate(names):
-            u = unc.get(name)
-            bad = [d for d in dis if d["keypoint"] == name]
-            cells = [name, "not placed" if u is None else f"{u:.2f}", "", "",
+        t.setRowCount(len(rows))
+        for r, row in enumerate(rows):
+            bad = [d for d in dis if d["keypoint"] == row.keypoint]
+            cells = [row.keypoint, row.status, "-" if row.uncertainty_mm is None else f"{row.uncertainty_mm:.2f}",
+                     str(row.n_views), str((frames.get(row.keypoint) or ["", ""])[1]), row.reason, row.next_step,
                      "; ".join(f"{d['camera']} f{d['frame']} ({d['residual_px']:.1f} px)" for d in bad)]
             for c, text in enumerate(cells):
                 item = QtWidgets.QTableWidgetItem(text)
                 item.setFlags(item.flags() & ~QtCore.Qt.ItemFlag.ItemIsEditable)
+                item.setToolTip(f"{row.keypoint}: {row.status}; {row.reason}" + (f"; {row.next_step}" if
+                                                                                  row.next_step else ""))
                 if bad:
                     item.setData(QtCore.Qt.ItemDataRole.UserRole, int(bad[0]["frame"]))
-                    item.setForeground(QtGui.QColor(255, 120, 90))
+                if c == 1 or bad:
+                    item.setForeground(QtGui.QColor(*_STATUS_COLORS.get(row.status, (255, 120, 90))))
                 t.setItem(r, c, item)
-        info = summary.get("n_views_frames", {}).get(bird, {})
-        for r, name in enumerate(names):
-            if name in info:
-                t.item(r, 2).setText(str(info[name][0]))
-                t.item(r, 3).setText(str(info[name][1]))
+        t.resizeColumnsToContents()
+        head = template_headline(summary)
+        mine = "" if rows else f"{bird}: not annotated (no keypoint clicked). "
         self.template_label.setText(
-            f"click noise {summary.get('sigma_click_px', float('nan')):.2f} px; placed {summary.get('placed')} of "
-            f"{summary.get('keypoints')} keypoints; saved per bird in {self.doc.root / 'Data'}")
+            f"{mine}{head}; click noise {summary.get('sigma_click_px', float('nan')):.2f} px; "
+            f"saved per bird in {self.doc.root / 'Data'}")
 
     def _go_to_disagreeing(self, item) -> None:
         f = item.data(QtCore.Qt.ItemDataRole.UserRole)
@@ -240,6 +255,8 @@ class AnnotationPanel(QtWidgets.QWidget):
         if index >= 0 and index != self.ctrl.bird:
             self.ctrl.set_bird(index)
             self.fill_frames()
+            if self.tools.last_template:
+                self.show_template(self.tools.last_template)
 
     def _sync_selection(self) -> None:
         if self.kp_list.currentRow() != self.ctrl.keypoint:

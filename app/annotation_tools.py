@@ -12,9 +12,15 @@ points too). It adds:
 * a job bar in the status bar (:class:`~app.job_runner.JobBar`): propagation,
   template building, QA and gap filling run in the background with Cancel;
 * menus and shortcuts: Edit (Undo Ctrl+Z, Redo Ctrl+Shift+Z / Ctrl+Y, Save Ctrl+S,
-  keypoints 1-9, Not visible N, Delete Del), Annotate (Build template Ctrl+T,
-  Propagate Ctrl+P, Suggest frames), Review (Accept A, Reject R, Fix X, Run QA,
+  keypoints 1-9, next / previous keypoint ` and Shift+` for any number of keypoints,
+  Not visible N, Delete Del), Annotate (panel F2, Build template Ctrl+T,
+  Propagate Ctrl+P, Suggest frames), Review (panel F3, Accept A, Reject R, Fix X,
+  each moving on to the next unreviewed flag, Next unreviewed flag U, Run QA,
   Fill gaps), Tools (Export, Species editor, New recording).
+
+F2 and F3 open their dock, bring it to the front when it is open behind the
+other one, and close it when it is in front. The docks scroll rather than
+squeeze the videos.
 
 All edits live in a :class:`pop3d.review.document.EditDocument` in the
 session's workspace: journaled before they are applied, recovered on the next
@@ -37,12 +43,17 @@ from pop3d.review.document import EditDocument
 
 from .annotation_controller import AnnotationController
 from .annotation_panel import AnnotationPanel
+from .stale_journal_dialog import ask_stale_journal
+from .flag_review import FlagReview
 from .job_runner import JobBar, JobRunner
 from .background_jobs import gapfill_job, propagate_job, qa_job, template_job
 
-__all__ = ["AnnotationTools", "workspace_for"]
+__all__ = ["AnnotationTools", "workspace_for", "JOB_MESSAGE_MS"]
 
 log = logging.getLogger(__name__)
+
+#: how long a finished job's line stays in the status bar (ms)
+JOB_MESSAGE_MS = 15000
 
 
 def workspace_for(session) -> Path:
@@ -74,26 +85,6 @@ def interactive() -> bool:
     return QtGui.QGuiApplication.platformName() not in ("offscreen", "minimal", "")
 
 
-def ask_stale_journal(parent):
-    """An ``on_stale`` for :meth:`EditDocument.open`: asks restore over / merge / set aside (interactive only)."""
-    def ask(doc, changed) -> str:
-        box = QtWidgets.QMessageBox(parent)
-        box.setWindowTitle("Autosave is older than the files")
-        names = ", ".join(doc.path_of(n).name for n in changed)
-        box.setText(f"The files ({names}) changed on disk after the autosave of unsaved edits was written "
-                    "(another program, or pop3d on the command line).")
-        box.setInformativeText("Restore over: show the autosave, replacing the newer files' content.\n"
-                               "Merge: the newer files plus your unsaved edits.\n"
-                               "Set aside: the newer files; the autosave is kept as a dated copy.")
-        buttons = {box.addButton("Restore over", QtWidgets.QMessageBox.ButtonRole.DestructiveRole): "restore",
-                   box.addButton("Merge", QtWidgets.QMessageBox.ButtonRole.AcceptRole): "merge",
-                   box.addButton("Set aside", QtWidgets.QMessageBox.ButtonRole.RejectRole): "aside"}
-        box.exec()
-        return buttons.get(box.clickedButton(), "aside")
-
-    return ask
-
-
 class AnnotationTools:
     """The annotation and review tools of one MainWindow (see the module docstring).
 
@@ -113,6 +104,8 @@ class AnnotationTools:
     runner : JobRunner
     annotation_panel : AnnotationPanel
     review_panel : ReviewPanel
+    flag_review : app.flag_review.FlagReview
+        Verdict keys that move on to the next unreviewed flag; the verdict lane's kinds.
     templates_dir : str or None, folder of templates reused for propagation (None: the workspace)
     last_template : dict or None, the summary of the last template build
     """
@@ -133,15 +126,22 @@ class AnnotationTools:
         from .review_panel import ReviewPanel
 
         self.review_panel = ReviewPanel(self)
+        self.flag_review = FlagReview(self)
         right = QtCore.Qt.DockWidgetArea.RightDockWidgetArea
         self.annotation_dock = self._dock("Annotate", self.annotation_panel, right)
         self.review_dock = self._dock("Review", self.review_panel, right)
         window.tabifyDockWidget(self.annotation_dock, self.review_dock)
+        self._dock_sized = False
         self.annotation_dock.raise_()
         self.annotation_dock.toggleViewAction().toggled.connect(self._set_annotation_mode)
         self.job_bar = JobBar(self.runner, window)
         window.statusBar().addWidget(self.job_bar)
         self.runner.failed.connect(self._on_job_failed)
+        self._job_label_timer = QtCore.QTimer(window)
+        self._job_label_timer.setSingleShot(True)
+        self._job_label_timer.timeout.connect(lambda: self.job_bar.label.setText(""))
+        for sig in (self.runner.finished, self.runner.failed, self.runner.cancelled):
+            sig.connect(lambda *_: self._job_label_timer.start(JOB_MESSAGE_MS))
         self._build_menus()
         self._wire(self.doc, True)
         self._update_lanes()
@@ -225,8 +225,27 @@ class AnnotationTools:
         self.review_dock.setVisible(visible)
         if visible:
             self.annotation_dock.raise_()
+            self._size_docks()
         self._set_annotation_mode(visible)
 
+    def toggle_dock(self, dock) -> None:
+        """F2 / F3: open ``dock``; bring it to the front when open behind the other; close it when in front."""
+        if not dock.toggleViewAction().isChecked():
+            dock.show()
+            dock.raise_()
+            self._size_docks()
+        elif not dock.isVisible() or dock.visibleRegion().isEmpty():
+            dock.raise_()
+        else:
+            dock.hide()
+
+    def _size_docks(self) -> None:
+        """The first time a dock opens: a quarter of the window wide (320-460 px), the rest for the videos."""
+        if self._dock_sized:
+            return
+        self._dock_sized = True
+        width = min(max(self.window.width() // 4, 320), 460)
+        self.window.resizeDocks([self.annotation_dock], [width], QtCore.Qt.Orientation.Horizontal)
     def _set_annotation_mode(self, on: bool) -> None:
         """Clicks in the views annotate (True) or only pan (False)."""
         self.controller.enabled = bool(on)
@@ -234,7 +253,12 @@ class AnnotationTools:
     def _dock(self, title, widget, area) -> QtWidgets.QDockWidget:
         dock = QtWidgets.QDockWidget(title, self.window)
         dock.setObjectName(f"dock_{title.lower()}")
-        dock.setWidget(widget)
+        scroll = QtWidgets.QScrollArea(dock)  # a narrow dock scrolls its panel instead of taking the videos' room
+        scroll.setWidgetResizable(True)
+        scroll.setFrameShape(QtWidgets.QFrame.Shape.NoFrame)
+        scroll.setWidget(widget)
+        scroll.setMinimumWidth(280)
+        dock.setWidget(scroll)
         self.window.addDockWidget(area, dock)
         return dock
 
@@ -260,24 +284,23 @@ class AnnotationTools:
         kp = edit.addMenu("Keypoint")
         for k, name in enumerate(self.session.species.keypoint_names[:9]):
             self._action(kp, name, str(k + 1), lambda k=k: c.set_keypoint(k))
+        n_kp = len(self.session.species.keypoint_names)
+        self._action(kp, "Next keypoint (any number: also the list in the Annotate panel)", "`",
+                     lambda: c.set_keypoint((c.keypoint + 1) % n_kp))
+        self._action(kp, "Previous keypoint", "~", lambda: c.set_keypoint((c.keypoint - 1) % n_kp))
         self._action(edit, "Next bird to annotate", "Ctrl+Tab", lambda: c.set_bird(c.bird + 1))  # the session's bird
         ann = bar.addMenu("&Annotate")
-        show_ann = self.annotation_dock.toggleViewAction()
-        show_ann.setText("Annotation panel")
-        show_ann.setShortcut(QtGui.QKeySequence("F2"))
-        ann.addAction(show_ann)
+        self._action(ann, "Annotation panel (open / to the front / close)", "F2",
+                     lambda: self.toggle_dock(self.annotation_dock))
         self._action(ann, "Suggest frames", None, self.annotation_panel.suggest)
         self._action(ann, "Build template", "Ctrl+T", self.build_template)
         self._action(ann, "Propagate", "Ctrl+P", self.propagate)
         rev = bar.addMenu("&Review")
-        show_rev = self.review_dock.toggleViewAction()
-        show_rev.setText("Review panel")
-        show_rev.setShortcut(QtGui.QKeySequence("F3"))
-        rev.addAction(show_rev)
-        rp = self.review_panel
-        self._action(rev, "Accept flagged frame", "A", lambda: rp.give_verdict("accept"))
-        self._action(rev, "Reject flagged frame", "R", lambda: rp.give_verdict("reject"))
-        self._action(rev, "Fix flagged frame from the clicks", "X", lambda: rp.give_verdict("fix"))
+        self._action(rev, "Review panel (open / to the front / close)", "F3", lambda: self.toggle_dock(self.review_dock))
+        self._action(rev, "Accept flagged frame, next unreviewed", "A", lambda: self.flag_review.act("accept"))
+        self._action(rev, "Reject flagged frame, next unreviewed", "R", lambda: self.flag_review.act("reject"))
+        self._action(rev, "Fix flagged frame from the clicks, next unreviewed", "X", lambda: self.flag_review.act("fix"))
+        self._action(rev, "Next unreviewed flag", "U", lambda: self.flag_review.act("next_unreviewed"))
         self._action(rev, "Run QA", None, self.run_qa)
         self._action(rev, "Fill gaps (linear, display)", None, self.fill_gaps)
         tools = bar.addMenu("&Tools")
@@ -414,7 +437,7 @@ class AnnotationTools:
         annotated = np.zeros_like(s.annotated)
         ok = frames < s.n_frames
         annotated[frames[ok]] = st[:, ok].any(axis=(0, 3))
-        s.set_lanes(annotated=annotated, verdicts=self.doc.verdicts.frame_mask(s.n_frames))  # the timeline redraws
+        s.set_lanes(annotated=annotated, verdict_kinds=self.flag_review.verdict_kinds())  # the timeline redraws
 
     def _on_annotation_changed(self, _c, frame: int) -> None:
         s = self.session
@@ -434,7 +457,8 @@ class AnnotationTools:
 
     def _on_verdict_changed(self, frame: int, _bird: str) -> None:
         self._save_now("verdicts")
-        self.session.set_lanes(verdicts=self.doc.verdicts.frame_mask(self.session.n_frames))
+        self.session.set_lanes(verdict_kinds=self.flag_review.verdict_kinds())
+        self.window.flag_strip.refresh()
 
     def _on_fix_changed(self, frame: int, bird: str) -> None:
         self._save_now("fixes")
@@ -443,8 +467,13 @@ class AnnotationTools:
             self.refresh_views()
 
     def _on_template(self, summary: dict) -> None:
+        from pop3d.state.template_report import template_headline
+
         self.last_template = summary
         self.annotation_panel.show_template(summary)
+        line = f"template: {template_headline(summary)}"
+        self.job_bar.label.setText(line)  # instead of "template: done"; cleared after JOB_MESSAGE_MS
+        self.window.statusBar().showMessage(line, JOB_MESSAGE_MS)
 
     def _on_qa(self, result: dict) -> None:
         from pop3d.workspace import Workspace

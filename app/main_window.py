@@ -1,9 +1,17 @@
 """MainWindow: the video grid, the 3D panel, the timeline and the transport bar of one session.
 
-Layout: video grid (left) and 3D panel (right) over the timeline, with the
-transport bar at the bottom. Every panel follows the session's Playhead; the
-window reports when all of them show the current frame (:attr:`settled`),
-which the screenshot path and the tests wait on.
+Layout: video grid (left) and 3D panel (right) over the timeline, the flag
+strip (:class:`~app.flag_strip.FlagStrip`) and the transport bar at the bottom.
+Every panel follows the session's Playhead; the window reports when all of them
+show the current frame (:attr:`settled`), which the screenshot path and the
+tests wait on.
+
+The layout serves the video: the grid keeps the width the user gave it and the
+tool docks (Annotate, Review) take their room from the 3D panel, which
+collapses (hides) when less than :data:`SCENE_MIN_WIDTH` px would be left; only
+then does the grid shrink. F4 shows or hides the 3D panel by hand. The layout
+(docks, splitters, 3D panel shown, window geometry) is kept in ``QSettings``
+(:mod:`app.window_layout`); a saved layout that does not restore is ignored.
 """
 
 from __future__ import annotations
@@ -15,6 +23,8 @@ from pathlib import Path
 import numpy as np
 from PySide6 import QtCore, QtGui, QtWidgets
 
+from .flag_strip import FlagStrip
+from .window_layout import SCENE_MIN_WIDTH, PanelFit
 from .frame_source import FrameSource
 from .proxy_builder import ProxyBuilder, needs_proxy
 from .scene_placeholder import ScenePlaceholder
@@ -23,7 +33,7 @@ from .transport_bar import TransportBar
 from .video_grid import VideoGrid
 from .video_view import OVERLAYS
 
-__all__ = ["MainWindow"]
+__all__ = ["MainWindow", "SCENE_MIN_WIDTH"]
 
 log = logging.getLogger(__name__)
 
@@ -80,6 +90,8 @@ class MainWindow(QtWidgets.QMainWindow):
             else self._make_scene(vtk, vtk_reason)
         self.timeline = TimelineView(session, self)
         self.transport = TransportBar(session, self)
+        self.flag_strip = FlagStrip(session, self.transport.flags, self)
+        self.flag_strip.requested.connect(self._on_strip_request)
         self._layout_panels()
         self._build_menus()
         self._status = QtWidgets.QLabel(self)
@@ -98,6 +110,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self._start_proxies()
         self._predictions_read.connect(self._on_predictions_read, QtCore.Qt.ConnectionType.QueuedConnection)
         self.tools = None
+        self.layout_settings = None  # the QSettings the layout is saved to on close (restore_layout)
         if tools:
             self.add_tools(show=False)  # docks hidden until asked for (F2 / F3)
 
@@ -116,6 +129,9 @@ class MainWindow(QtWidgets.QMainWindow):
             bar = self.menuBar()  # keep Help the last menu
             bar.removeAction(self._help_menu.menuAction())
             bar.addMenu(self._help_menu)
+            for dock in (self.tools.annotation_dock, self.tools.review_dock):
+                dock.visibilityChanged.connect(self.panels.fit_soon)
+            self.flag_strip.set_verdict_source(self.tools.flag_review.verdict_of)
         elif workspace is not None:
             self.tools.set_workspace(workspace)
         if show is not None:
@@ -146,7 +162,8 @@ class MainWindow(QtWidgets.QMainWindow):
         f = self.session.playhead.frame
         if self._scene_pending:
             return False
-        return self.grid.all_shown(f) and self.scene.shows_frame(f) and self.timeline.drawn_frame == f
+        scene_ok = self.scene.shows_frame(f) or not self.scene.isVisible()  # a hidden 3D panel waits for nothing
+        return self.grid.all_shown(f) and scene_ok and self.timeline.drawn_frame == f
 
     def frames_shown(self) -> dict[str, int]:
         """Frame each panel shows, by panel name."""
@@ -191,19 +208,29 @@ class MainWindow(QtWidgets.QMainWindow):
             fh.write(bytes(buf.data()))
         return path
 
+    def help_rows(self) -> list[tuple[str, str, str]]:
+        """(menu, keys, what it does) of every shortcut, each action once, in menu order."""
+        seen, rows = set(), []
+        for menu, keys, text, act in _menu_shortcuts(self.menuBar()):
+            if id(act) not in seen:
+                seen.add(id(act))
+                rows.append((menu, keys, text))
+        return rows
+
     def show_help(self) -> None:
-        """A dialog listing every keyboard shortcut."""
-        rows = self.transport.shortcut_table() + _menu_shortcuts(self.menuBar())
-        html = "<table>" + "".join(f"<tr><td><b>{k}</b>&nbsp;&nbsp;</td><td>{t}</td></tr>"
-                                   for k, t in rows) + "</table>"
-        html += "<p>Mouse: wheel zooms, drag pans, double click maximises a view; " \
-                "click or drag in the timeline seeks; click a bird in the 3D panel to select it.</p>"
-        box = QtWidgets.QMessageBox(self)
-        box.setWindowTitle("Keyboard shortcuts")
-        box.setTextFormat(QtCore.Qt.TextFormat.RichText)
-        box.setText(html)
-        box.open()
-        self._help_box = box
+        """A dialog listing every keyboard shortcut once, by menu; it scrolls and fits the window."""
+        from .help_dialog import HelpDialog
+
+        self._help_box = HelpDialog(self.help_rows(), self)
+        self._help_box.open()
+
+    def fit_panels(self) -> None:
+        """Split the top row again (grid first, 3D panel gets the rest or is hidden)."""
+        self.panels.fit()
+
+    def set_scene_wanted(self, on: bool) -> None:
+        """Show (when there is room) or hide the 3D panel (F4)."""
+        self.panels.set_scene_wanted(on)
 
     def closeEvent(self, event):  # noqa: N802 (Qt override)
         self.shutdown()
@@ -214,6 +241,11 @@ class MainWindow(QtWidgets.QMainWindow):
         if getattr(self, "_shut", False):
             return
         self._shut = True
+        if self.layout_settings is not None:
+            from .window_layout import save_layout
+
+            save_layout(self, self.layout_settings)
+        self.flag_strip.detach()
         if self.tools is not None:
             self.tools.shutdown()
         self.transport.detach()
@@ -305,7 +337,8 @@ class MainWindow(QtWidgets.QMainWindow):
         placeholder.deleteLater()
         self._scene_pending = False
         self.scene.rendered.connect(self._check_settled)
-        self.scene.show()
+        self.scene.setVisible(placeholder.isVisible())
+        self.panels.scene_replaced()
         self.scene_ready.emit(self.scene)
 
     def _layout_panels(self) -> None:
@@ -314,7 +347,9 @@ class MainWindow(QtWidgets.QMainWindow):
         top.addWidget(self.scene)
         top.setStretchFactor(0, 3)
         top.setStretchFactor(1, 2)
+        top.setCollapsible(0, False)
         top.setSizes([1100, 700])
+        self.panels = PanelFit(self, top)
         main = QtWidgets.QSplitter(QtCore.Qt.Orientation.Vertical, self)
         main.addWidget(top)
         main.addWidget(self.timeline)
@@ -325,6 +360,7 @@ class MainWindow(QtWidgets.QMainWindow):
         lay = QtWidgets.QVBoxLayout(central)
         lay.setContentsMargins(2, 2, 2, 2)
         lay.addWidget(main, 1)
+        lay.addWidget(self.flag_strip)
         lay.addWidget(self.transport)
         self.setCentralWidget(central)
 
@@ -345,6 +381,8 @@ class MainWindow(QtWidgets.QMainWindow):
             a.setChecked(True)
             self._view_actions.append(a)
         view.addSeparator()
+        self.scene_action = self._add(view, "Show the 3D panel", "F4", self.panels.set_scene_wanted, checkable=True)
+        self.scene_action.setChecked(True)
         follow = self._add(view, "&Follow selected bird", "Z", self.grid.set_follow, checkable=True)
         nxt = self._add(view, "Select next bird", "Tab", self._select_next_bird)
         expand = self._add(view, "&Expand timeline lanes by reason", "E", self.timeline.set_expanded,
@@ -379,9 +417,18 @@ class MainWindow(QtWidgets.QMainWindow):
         cur = self.session.selected_bird
         self.session.select_bird(0 if cur is None else (cur + 1) % n)
 
+    def _on_strip_request(self, action: str) -> None:
+        """A flag strip button: move between flags here, verdicts in the annotation tools."""
+        if action in ("previous", "next"):
+            self.transport.jump_flag(-1 if action == "previous" else 1)
+        elif self.tools is not None:
+            self.tools.flag_review.act(action)
+        else:
+            self.statusBar().showMessage("verdicts need the annotation tools (F3)", 5000)
+
     def _on_frame_changed(self, frame: int) -> None:
         s = self.session
-        bird = "-" if s.selected_bird is None else s.birds[s.selected_bird]
+        bird = "none selected (Tab)" if s.selected_bird is None else s.birds[s.selected_bird]
         self._status.setText(f"frame {frame} / {s.n_frames - 1}   t = {frame / s.fps:.3f} s   bird {bird}")
         QtCore.QTimer.singleShot(0, self._check_settled)
 
@@ -393,13 +440,13 @@ class MainWindow(QtWidgets.QMainWindow):
             self.settled.emit(self.session.playhead.frame)
 
 
-def _menu_shortcuts(widget) -> list[tuple[str, str]]:
-    """(keys, text) of every action with a shortcut in a menu bar or menu, depth first."""
+def _menu_shortcuts(widget, title: str = "") -> list[tuple]:
+    """(menu title, keys, text, action) of every action with a shortcut in a menu bar or menu, depth first."""
     rows = []
     for act in widget.actions():
         if act.menu() is not None:
-            rows += _menu_shortcuts(act.menu())
+            rows += _menu_shortcuts(act.menu(), title or act.text().replace("&", ""))
         elif act.shortcuts():
             keys = ", ".join(k.toString() for k in act.shortcuts())
-            rows.append((keys, act.text().replace("&", "")))
+            rows.append((title, keys, act.text().replace("&", ""), act))
     return rows

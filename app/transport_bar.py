@@ -13,6 +13,8 @@ import time
 
 from PySide6 import QtCore, QtGui, QtWidgets
 
+from pop3d.state.flag_cursor import FlagCursor
+
 __all__ = ["TransportBar", "SPEEDS"]
 
 #: playback speed factors offered
@@ -35,6 +37,8 @@ class TransportBar(QtWidgets.QWidget):
     loop : bool
         Loop inside ``playhead.loop_range`` while playing.
     actions : dict of str -> QAction
+    flags : pop3d.state.flag_cursor.FlagCursor
+        The current QA flag; PgDown / PgUp walk it (selecting each flag's bird).
     """
 
     playing_changed = QtCore.Signal(bool)
@@ -45,6 +49,7 @@ class TransportBar(QtWidgets.QWidget):
         self.ph = session.playhead
         self.speed = 1.0
         self.loop = False
+        self.flags = FlagCursor(session)
         self._t0, self._played = 0.0, 0
         self._timer = QtCore.QTimer(self)
         self._timer.setTimerType(QtCore.Qt.TimerType.PreciseTimer)
@@ -87,11 +92,12 @@ class TransportBar(QtWidgets.QWidget):
         if self.playing:
             self._timer.setInterval(self._interval_ms())
 
-    def jump_flag(self, direction: int) -> None:
-        """Go to the next (+1) or previous (-1) flagged frame, if any."""
-        target = self.ph.next_in(self.session.flag_frames, direction)
-        if target is not None:
-            self.ph.frame = target
+    def jump_flag(self, direction: int, skip=None) -> int | None:
+        """Go to the next (+1) or previous (-1) flag and select its bird; returns its row (None: no more).
+
+        Several flags of one frame are visited one by one. ``skip(row)`` leaves rows out.
+        """
+        return self.flags.go(self.flags.step(direction, skip))
 
     def go_to_dialog(self) -> None:
         """Ask for a frame number and go there."""

@@ -75,6 +75,7 @@ class FlagCursor:
 
     def __init__(self, session) -> None:
         self.session = session
+        self._last: int | None = None  # the row moved to last: tells apart flags of one frame and bird
 
     # ------------------------------------------------------------ order
     def order(self) -> np.ndarray:
@@ -92,6 +93,9 @@ class FlagCursor:
         here = order[s.flags.frame[order] == s.playhead.frame]
         if here.size == 0:
             return None
+        last = self._last
+        if last is not None and last in here and (s.selected_bird is None or s.flags.bird[last] == s.selected_bird):
+            return int(last)
         mine = here[s.flags.bird[here] == s.selected_bird] if s.selected_bird is not None else here[:0]
         return int(mine[0] if mine.size else here[0])
 
@@ -120,6 +124,7 @@ class FlagCursor:
         if row is None:
             return None
         s = self.session
+        self._last = int(row)
         bird = int(s.flags.bird[row])
         if bird >= 0:
             s.select_bird(bird)
