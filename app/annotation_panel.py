@@ -29,7 +29,7 @@ from PySide6 import QtCore, QtGui, QtWidgets
 __all__ = ["AnnotationPanel", "TEMPLATE_COLUMNS"]
 
 #: columns of the template table
-TEMPLATE_COLUMNS = ("keypoint", "status", "uncert. mm", "views", "frames", "reason", "what next",
+TEMPLATE_COLUMNS = ("keypoint", "uncert. mm", "status", "views", "frames", "reason", "what next",
                     "disagreeing clicks")
 _STATUS_COLORS = {"good": (120, 220, 120), "uncertain": (240, 200, 80), "refused": (255, 120, 90)}
 
@@ -218,7 +218,7 @@ class AnnotationPanel(QtWidgets.QWidget):
         t.setRowCount(len(rows))
         for r, row in enumerate(rows):
             bad = [d for d in dis if d["keypoint"] == row.keypoint]
-            cells = [row.keypoint, row.status, "-" if row.uncertainty_mm is None else f"{row.uncertainty_mm:.2f}",
+            cells = [row.keypoint, "-" if row.uncertainty_mm is None else f"{row.uncertainty_mm:.2f}", row.status,
                      str(row.n_views), str((frames.get(row.keypoint) or ["", ""])[1]), row.reason, row.next_step,
                      "; ".join(f"{d['camera']} f{d['frame']} ({d['residual_px']:.1f} px)" for d in bad)]
             for c, text in enumerate(cells):
@@ -228,7 +228,7 @@ class AnnotationPanel(QtWidgets.QWidget):
                                                                                   row.next_step else ""))
                 if bad:
                     item.setData(QtCore.Qt.ItemDataRole.UserRole, int(bad[0]["frame"]))
-                if c == 1 or bad:
+                if c == 2 or bad:
                     item.setForeground(QtGui.QColor(*_STATUS_COLORS.get(row.status, (255, 120, 90))))
                 t.setItem(r, c, item)
         t.resizeColumnsToContents()

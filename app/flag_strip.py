@@ -100,7 +100,7 @@ class FlagStrip(QtWidgets.QFrame):
         for name in ("accept", "reject", "fix"):
             self.buttons[name].setEnabled(row is not None)
         if row is None:
-            self._show(f"no flag at frame {self.session.playhead.frame} ({n} flags: PgDown goes to the next)", "")
+            self._show(f"no flag at this frame ({n} flags: PgDown goes to the next, U to the next unreviewed)", "")
             return
         info = self.cursor.describe(row)
         verdict = self._verdict_of(row)
@@ -116,6 +116,8 @@ class FlagStrip(QtWidgets.QFrame):
         self._show("  |  ".join(parts), rich)
 
     def _show(self, plain: str, rich: str) -> None:
+        if plain == self.text:  # during playback most frames have no flag: nothing to redo
+            return
         self.text = plain
         self.label.setText(rich or html.escape(plain))
         self.label.setToolTip(plain)

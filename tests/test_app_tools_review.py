@@ -71,7 +71,10 @@ def test_fix_from_clicks_replaces_the_propagated_keypoints(qtbot, app_window, to
         zoom_view(win.grid.views[c], uv, 24.0)
         click_view(ctrl, c, uv)
         win.grid.views[c].reset_zoom()
-    press_key(win, "X")
+    press_key(win, "X")  # the verdict, then on to the next unreviewed flag
+    assert s.playhead.frame != 45 and tools.flag_review.verdict_of(win.transport.flags.current()) is None
+    s.playhead.frame = 45
+    qtbot.waitUntil(lambda: win.grid.all_shown(45), timeout=20000)
     fixed = tools.doc.fixes.get(45, s.birds[0], "hd_nose")
     assert fixed is not None and np.linalg.norm(fixed - moved) < 10
     assert tools.doc.verdicts.get(45, s.birds[0], "")[0] == "fix"

@@ -42,7 +42,7 @@ def run_batch(client, tasks: list[dict], force: bool = False, progress: bool = T
     progress : bool, a tqdm bar over tasks on stderr (shown only on a terminal).
     """
     from dask.distributed import as_completed
-    from tqdm import tqdm
+    from ..progress import progress_bar as tqdm  # only on a terminal
 
     token = uuid.uuid4().hex[:8]
     futures, by_future = {}, {}

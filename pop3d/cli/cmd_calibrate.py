@@ -79,7 +79,7 @@ def camera_name(name: str | None, source) -> str:
 
 def run_intrinsics(args) -> int:
     """Detect, calibrate, write; exit code 0."""
-    from tqdm import tqdm
+    from ..progress import progress_bar as tqdm  # only on a terminal
 
     from pop3d.calib import charuco
     from pop3d.calib.formats import write_calibration

@@ -182,7 +182,7 @@ def _empty(summary) -> None:
 
 
 def _run_step(args) -> int:
-    from tqdm import tqdm
+    from ..progress import progress_bar as tqdm  # only on a terminal
 
     ctx = _ctx(args)
     with tqdm(total=1, desc=args.step, file=sys.stderr, disable=None) as bar:
@@ -194,7 +194,7 @@ def _run_step(args) -> int:
 
 
 def _run_all(args) -> int:
-    from tqdm import tqdm
+    from ..progress import progress_bar as tqdm  # only on a terminal
 
     ctx = _ctx(args)
     out, cache = {}, {}

@@ -88,7 +88,7 @@ def _predictions(seq, path, mapping, camera=None):
 
 
 def run_qa_cmd(args) -> int:
-    from tqdm import tqdm
+    from ..progress import progress_bar as tqdm  # only on a terminal
 
     from ..qa.flags import FlagConfig
     from ..qa.step import qa_steps

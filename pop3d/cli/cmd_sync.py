@@ -83,7 +83,7 @@ def _read_check_points(path, labels):
 
 def run(args) -> int:
     """Detect, match, fit and write; exit code 0."""
-    from tqdm import tqdm
+    from ..progress import progress_bar as tqdm  # only on a terminal
 
     from pop3d.calib import ledsync
     from pop3d.calib.importers import read_mocap

@@ -54,7 +54,7 @@ def _threads(value: str):
 
 def run_proxies(args) -> int:
     """Make the proxies of one sequence; exit code 0."""
-    from tqdm import tqdm
+    from ..progress import progress_bar as tqdm  # only on a terminal
 
     from pop3d.video.proxy import make_proxies, proxy_path
     from pop3d.workspace import Workspace
@@ -94,7 +94,7 @@ def run_video_index(args) -> int:
     """Index videos and report what was found; exit code 0."""
     from pop3d.video.index import load_index, sidecar_path
 
-    from tqdm import tqdm
+    from ..progress import progress_bar as tqdm  # only on a terminal
 
     records, lines = [], []
     for video in args.videos:

@@ -155,7 +155,7 @@ def run_export(sources, options: ExportOptions, dry_run: bool = False, progress:
 def _images(records, sources, out, settings, progress, on_image):
     bar = None
     if progress:
-        from tqdm import tqdm
+        from ..progress import progress_bar as tqdm  # only on a terminal
         bar = tqdm(total=len(records), unit="img", desc="export images")
     try:
         return extract_images(records, sources, out, settings, bar, on_image)

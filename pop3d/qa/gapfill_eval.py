@@ -192,7 +192,7 @@ def evaluate_gapfill(points3d, species, predictions=None, cameras=None, seed: in
     rmse = np.full((K, len(methods)), np.nan)
     cover = np.zeros((K, len(methods)))
     sel = removed[:, :, None] & np.isfinite(truth).all(-1)                         # (F, B, K)
-    from tqdm import tqdm
+    from ..progress import progress_bar as tqdm  # only on a terminal
 
     for j, m in enumerate(tqdm(methods, desc="gap fill", file=sys.stderr, disable=not progress)):
         tri = None

@@ -95,7 +95,7 @@ def _init_job(args) -> None:
 def _render_camera(i: int) -> dict:
     """Render and encode camera ``i`` of the session in ``_JOB`` (runs in a worker)."""
     import cv2
-    from tqdm import tqdm
+    from ..progress import progress_bar as tqdm  # only on a terminal
 
     from .render import CameraRenderer, encode_video
 
