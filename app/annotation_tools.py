@@ -240,11 +240,11 @@ class AnnotationTools:
             dock.hide()
 
     def _size_docks(self) -> None:
-        """The first time a dock opens: a quarter of the window wide (320-460 px), the rest for the videos."""
+        """The first time a dock opens: 2/9 of the window wide (300-420 px), the rest for the videos."""
         if self._dock_sized:
             return
         self._dock_sized = True
-        width = min(max(self.window.width() // 4, 320), 460)
+        width = min(max(self.window.width() * 2 // 9, 300), 420)
         self.window.resizeDocks([self.annotation_dock], [width], QtCore.Qt.Orientation.Horizontal)
     def _set_annotation_mode(self, on: bool) -> None:
         """Clicks in the views annotate (True) or only pan (False)."""

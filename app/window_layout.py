@@ -21,7 +21,7 @@ __all__ = ["SCENE_MIN_WIDTH", "LAYOUT_VERSION", "split_top", "PanelFit", "app_se
            "restore_layout"]
 
 #: below this width the 3D panel is hidden and the video grid gets its room (px)
-SCENE_MIN_WIDTH = 240
+SCENE_MIN_WIDTH = 200
 #: saved layouts of another version are ignored
 LAYOUT_VERSION = 1
 _GROUP = "layout"
