@@ -119,6 +119,8 @@ class Session:
         self.problems: list[str] = []
         self.selected_bird: int | None = None
         self._axes_ref: dict[int, np.ndarray] | None = None
+        self._gaps: np.ndarray | None = None  # derived from the points: forgotten whenever they may have changed
+        self._points_kept = False  # True while an event that leaves the points alone is emitted
         self.data_changed.connect(self._forget_derived)
 
     # -------------------------------------------------------------- loading
@@ -268,14 +270,14 @@ class Session:
                 setattr(self, name, new.copy())
                 changed = True
         if changed:
-            self.data_changed.emit()
+            self._emit_points_kept()
 
     def set_annotated_frame(self, frame: int, row) -> None:
         """Set which birds (B,) bool have clicks in video frame ``frame``; emits ``data_changed`` on change."""
         row = np.asarray(row, bool)
         if 0 <= frame < self.n_frames and not np.array_equal(self.annotated[frame], row):
             self.annotated[frame] = row
-            self.data_changed.emit()
+            self._emit_points_kept()
 
     def set_bird_points(self, frame: int, bird: int, points3d, points2d, emit: bool = True) -> None:
         """Replace one bird's points in one frame: (P, 3) world mm and (C, P, 2) px, NaN = missing.
@@ -323,12 +325,22 @@ class Session:
         self.data_changed.emit()
 
     def _forget_derived(self) -> None:
-        self._axes_ref = None
+        if not self._points_kept:
+            self._axes_ref = None
+            self._gaps = None
+
+    def _emit_points_kept(self) -> None:
+        """Emit ``data_changed`` for a change that leaves the points alone (what is derived from them stays)."""
+        self._points_kept = True
+        try:
+            self.data_changed.emit()
+        finally:
+            self._points_kept = False
 
     def set_flags(self, flags: Flags) -> None:
         """Replace the QA flags and emit ``data_changed``."""
         self.flags = flags
-        self.data_changed.emit()
+        self._emit_points_kept()
 
     # --------------------------------------------------------- derived data
     @property
@@ -337,13 +349,20 @@ class Session:
         return np.unique(self.flags.frame)
 
     def gaps(self) -> np.ndarray:
-        """(F, B, NB) bool: True where a rigid body has no pose (all its points NaN)."""
+        """(F, B, NB) bool: True where a rigid body has no pose (all its points NaN).
+
+        Kept until ``data_changed`` says the points may have changed (a new verdict, click or
+        flag does not recompute it: 0.25 s at 36,000 frames x 10 birds).
+        """
+        if self._gaps is not None:
+            return self._gaps.copy()
         nb = len(self.species.bodies)
         finite = np.isfinite(self.points3d).all(axis=-1)  # (F, B, P)
         out = np.empty(finite.shape[:2] + (nb,), bool)
         for bi in range(nb):
             out[:, :, bi] = ~finite[:, :, self.species.point_body == bi].any(axis=-1)
-        return out
+        self._gaps = out
+        return out.copy()
 
     def lanes(self, expanded: bool = False) -> Lanes:
         """Timeline lanes, grouped per bird.
