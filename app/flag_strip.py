@@ -1,10 +1,11 @@
 """FlagStrip: one line under the videos saying what the current QA flag is about, with the review keys.
 
 For the current flag (:class:`pop3d.state.flag_cursor.FlagCursor`: the playhead's
-frame and the selected bird) it shows the position among all flags, the bird (in
-its identity colour), the body part, the reason, the score, the keypoints, the
-views that see them (with the detector's distance when loaded) and the verdict
-given so far. Buttons: previous / next flag (PgUp / PgDown), next unreviewed
+frame and the selected bird) it shows on two lines the position among all flags,
+the frame, the bird (in its identity colour), the body part, the verdict given so
+far and the reasons with their scores; then the keypoints and the views that see
+them (with the detector's distance when loaded). A narrow window cuts the lines:
+the tooltip has all of it. Buttons: previous / next flag (PgUp / PgDown), next unreviewed
 flag (U) and the verdicts accept (A), reject (R), fix (X), which move on to the
 next unreviewed flag.
 
@@ -65,7 +66,8 @@ class FlagStrip(QtWidgets.QFrame):
         self.label = QtWidgets.QLabel(self)
         self.label.setTextFormat(QtCore.Qt.TextFormat.RichText)
         self.label.setMinimumWidth(50)
-        self.label.setSizePolicy(QtWidgets.QSizePolicy.Policy.Ignored, QtWidgets.QSizePolicy.Policy.Preferred)
+        self.label.setSizePolicy(QtWidgets.QSizePolicy.Policy.Ignored, QtWidgets.QSizePolicy.Policy.Fixed)
+        self.label.setFixedHeight(2 * self.label.fontMetrics().lineSpacing() + 4)  # two lines; all of it in the tooltip
         lay.addWidget(self.label, 1)
         self.buttons = {}
         for name, text, tip in ACTIONS:
@@ -79,6 +81,7 @@ class FlagStrip(QtWidgets.QFrame):
         session.playhead.frame_changed.connect(self.refresh)
         session.selection_changed.connect(self.refresh)
         session.data_changed.connect(self.refresh)
+        cursor.moved.connect(self.refresh)  # another flag of the same frame and bird
         self.refresh()
 
     def set_verdict_source(self, verdict_of) -> None:
@@ -92,6 +95,7 @@ class FlagStrip(QtWidgets.QFrame):
         s.playhead.frame_changed.disconnect(self.refresh)
         s.selection_changed.disconnect(self.refresh)
         s.data_changed.disconnect(self.refresh)
+        self.cursor.moved.disconnect(self.refresh)
 
     def refresh(self, *_) -> None:
         """Redraw for the current flag."""
@@ -104,16 +108,18 @@ class FlagStrip(QtWidgets.QFrame):
             return
         info = self.cursor.describe(row)
         verdict = self._verdict_of(row)
-        score = "-" if not np.isfinite(info.score) else f"{info.score:.3g}"
-        parts = [f"flag {info.position + 1}/{info.count}", f"frame {info.frame}", f"bird {info.bird or '(all)'}",
-                 f"part {info.part or 'whole bird'}", f"reason {info.reason}", f"score {score}",
-                 f"keypoints {', '.join(info.keypoints) or '-'}",
-                 f"views {', '.join(info.views) or 'none sees it'}", f"verdict {verdict or 'none yet'}"]
+        reasons = ", ".join(f"{r} ({'-' if not np.isfinite(v) else f'{v:.3g}'})"
+                            for r, v in zip(info.reason.split(", "), info.scores))
+        first = [f"flag {info.position + 1}/{info.count}", f"frame {info.frame}", f"bird {info.bird or '(all)'}",
+                 f"part {info.part or 'whole bird'}", f"verdict {verdict or 'none yet'}", f"reason {reasons}"]
+        second = [f"keypoints {', '.join(info.keypoints) or '-'}", f"views {', '.join(info.views) or 'none sees it'}"]
         b = int(self.session.flags.bird[row])
         color = "#%02x%02x%02x" % bird_color(b) if b >= 0 else "#dddddd"
-        rich = "  |  ".join(html.escape(p) for p in parts)
-        rich = rich.replace(html.escape(parts[2]), f"<b style='color:{color}'>{html.escape(parts[2])}</b>", 1)
-        self._show("  |  ".join(parts), rich)
+        lines = [[html.escape(p) for p in first], [html.escape(p) for p in second]]
+        lines[0][2] = f"<b style='color:{color}'>{lines[0][2]}</b>"
+        sep = " &nbsp;|&nbsp; "
+        self._show("  |  ".join(first) + "\n" + "  |  ".join(second),
+                   sep.join(lines[0]) + "<br>" + sep.join(lines[1]))
 
     def _show(self, plain: str, rich: str) -> None:
         if plain == self.text:  # during playback most frames have no flag: nothing to redo

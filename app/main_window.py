@@ -298,7 +298,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.proxies = ProxyBuilder(todo, root / "proxies", parent=self)
         self.proxies.progress.connect(
             lambda d, t: self.statusBar().showMessage(f"making playback proxies: {100 * d // max(t, 1)}%"))
-        self.proxies.failed.connect(lambda m: self.statusBar().showMessage(f"proxies failed: {m}"))
+        self.proxies.failed.connect(lambda m: self.statusBar().showMessage(f"proxies failed: {m}", 20000))
         self.proxies.finished.connect(self._use_proxies)
         self.proxies.start()
 

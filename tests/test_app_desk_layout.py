@@ -159,7 +159,7 @@ def test_flag_strip_after_pgdown_selects_the_bird_and_says_why(desk, qtbot):
     assert s.selected_bird == 1
     text = win.flag_strip.text
     bp = [k.name for k in s.species.keypoints if k.body == "bp"]
-    for part in (f"bird {s.birds[1]}", "reason gesd", "score 4.25", "part bp", "keypoints " + ", ".join(bp),
+    for part in (f"bird {s.birds[1]}", "reason gesd (4.25)", "part bp", "keypoints " + ", ".join(bp),
                  "flag 3/4"):
         assert part in text, (part, text)
     assert "views Cam" in text, text
@@ -278,3 +278,13 @@ def test_help_lists_each_shortcut_once_and_fits_the_window(desk, qtbot):
     assert box.height() <= win.height() and "PgDown" in box.text()
     box.close()
     _resize(qtbot, win, 1800, 1000)
+
+
+def test_suggested_frames_are_listed_in_order(desk, qtbot):
+    _win, tools = desk
+    panel = tools.annotation_panel
+    got = panel.suggest()
+    assert got == sorted(got) and len(got) >= 2
+    listed = [panel.frame_list.item(i).data(QtCore.Qt.ItemDataRole.UserRole) for i in range(panel.frame_list.count())
+              if "suggested" in panel.frame_list.item(i).text()]
+    assert listed == sorted(listed)

@@ -87,7 +87,7 @@ def view_quality(points3d, cameras, species, bird: int, margin: float = 0.02):
                   & (uv[..., 1] >= margin * H) & (uv[..., 1] <= (1 - margin) * H) & front)
         good = inside.all(-1) & np.isfinite(uv).all((-1, -2))
         with np.errstate(invalid="ignore"):
-            diag = np.linalg.norm(np.nanmax(uv, 1) - np.nanmin(uv, 1), axis=-1)
+            diag = np.linalg.norm(uv.max(1) - uv.min(1), axis=-1)  # used where every point is finite only
         views += good
         size = np.where(good, np.fmin(size, diag), size)
     return views, np.where(np.isfinite(size), size, np.nan)

@@ -1,8 +1,9 @@
 """Walking the QA flags one at a time: the current flag, next / previous, next unreviewed, and what it is about.
 
-A flag is a row of :class:`~pop3d.workspace.flags.Flags` (video frame, bird, body
-part, reason, score). :class:`FlagCursor` orders the rows by (frame, bird, body,
-reason) and derives the *current* flag from the session itself, the playhead's
+A flag is a (video frame, bird, body part) of :class:`~pop3d.workspace.flags.Flags`
+with every reason and score given for it (one row each in ``QA/flags.csv``; a
+verdict is given to the whole). :class:`FlagCursor` orders the flags by (frame,
+bird, body part), names each by its first row, and derives the *current* flag from the session itself, the playhead's
 frame and the selected bird, so a flag chosen anywhere (the review list, the
 timeline, a key) is the current one everywhere. Moving to a flag sets the frame
 and selects its bird.
@@ -20,6 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from psygnal import Signal
 
 __all__ = ["FlagCursor", "FlagInfo"]
 
@@ -42,8 +44,11 @@ class FlagInfo:
     part : str
         Body prefix, or "" for the whole bird.
     reason : str
+        Every reason given for this frame, bird and part, comma separated.
     score : float
-        NaN when the flag has none.
+        The first reason's score; NaN when it has none.
+    scores : tuple of float
+        One per reason.
     keypoints : tuple of str
         Keypoints of the flagged part.
     views : tuple of str
@@ -59,6 +64,7 @@ class FlagInfo:
     part: str
     reason: str
     score: float
+    scores: tuple[float, ...]
     keypoints: tuple[str, ...]
     views: tuple[str, ...]
 
@@ -71,7 +77,14 @@ class FlagCursor:
     session : Session
         Its ``flags``, ``playhead`` and ``selected_bird`` are read at each call, so new
         flags (a QA run, a reload) need no notification.
+
+    Signals
+    -------
+    moved(int)
+        :meth:`go` made this row the current flag (also when frame and bird stay the same).
     """
+
+    moved = Signal(int)
 
     def __init__(self, session) -> None:
         self.session = session
@@ -79,9 +92,20 @@ class FlagCursor:
 
     # ------------------------------------------------------------ order
     def order(self) -> np.ndarray:
-        """(N,) int64 flag rows sorted by frame, bird, body part (the walking order)."""
+        """(N,) int64 the first row of each (frame, bird, body part), sorted by them (the walking order)."""
         fl = self.session.flags
-        return np.lexsort((fl.body, fl.bird, fl.frame)).astype(np.int64) if len(fl) else np.zeros(0, np.int64)
+        if not len(fl):
+            return np.zeros(0, np.int64)
+        rows = np.lexsort((np.arange(len(fl)), fl.body, fl.bird, fl.frame))
+        key = np.stack([fl.frame[rows], fl.bird[rows], fl.body[rows]], axis=1)
+        first = np.ones(len(rows), bool)
+        first[1:] = (key[1:] != key[:-1]).any(axis=1)
+        return rows[first].astype(np.int64)
+
+    def rows_of(self, row: int) -> np.ndarray:
+        """(n,) int64 every row with the frame, bird and body part of ``row`` (its reasons), file order."""
+        fl = self.session.flags
+        return np.flatnonzero((fl.frame == fl.frame[row]) & (fl.bird == fl.bird[row]) & (fl.body == fl.body[row]))
 
     def current(self) -> int | None:
         """The flag row at the current frame for the selected bird (the first of several), or None.
@@ -129,6 +153,7 @@ class FlagCursor:
         if bird >= 0:
             s.select_bird(bird)
         s.playhead.frame = int(s.flags.frame[row])
+        self.moved.emit(int(row))
         return row
 
     def key(self, row: int) -> tuple[int, str, str]:
@@ -144,10 +169,13 @@ class FlagCursor:
         order = self.order()
         frame, bird, part = self.key(row)
         names = [k.name for k in s.species.keypoints if not part or k.body == part]
-        return FlagInfo(row=int(row), position=int(np.flatnonzero(order == row)[0]), count=int(order.size),
-                        frame=frame, bird=bird, part=part, reason=str(fl.reason[row]),
-                        score=float(fl.score[row]), keypoints=tuple(names),
-                        views=self._views(frame, int(fl.bird[row]), names))
+        same = self.rows_of(row)
+        first = int(same[0])
+        pos = np.flatnonzero(order == first)
+        return FlagInfo(row=first, position=int(pos[0]) if pos.size else -1, count=int(order.size),
+                        frame=frame, bird=bird, part=part, reason=", ".join(str(fl.reason[r]) for r in same),
+                        score=float(fl.score[first]), scores=tuple(float(fl.score[r]) for r in same),
+                        keypoints=tuple(names), views=self._views(frame, int(fl.bird[row]), names))
 
     def _views(self, frame: int, bird: int, names) -> tuple[str, ...]:
         """Cameras whose image holds the keypoints ``names`` of ``bird`` at ``frame`` (with the detector's px)."""
