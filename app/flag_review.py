@@ -42,6 +42,10 @@ class FlagReview:
         got = self.tools.doc.verdicts.get(*self.cursor.key(row))
         return None if got is None else got[0]
 
+    def reviewed(self, row: int) -> bool:
+        """True when flag ``row`` has a verdict."""
+        return self.verdict_of(row) is not None
+
     def act(self, action: str) -> bool:
         """``accept`` / ``reject`` / ``fix`` the current flag, then go to the next unreviewed one;
         or ``next_unreviewed``. False (the status bar says why) when nothing was done."""
@@ -55,10 +59,9 @@ class FlagReview:
             if not self._select(row) or not rp.give_verdict(action):
                 bar.showMessage(rp.message.text() or "no verdict given", 8000)
                 return False
-        unreviewed = lambda r: self.verdict_of(r) is not None  # noqa: E731 (a skip predicate)
-        nxt = self.tools.window.transport.jump_flag(1, skip=unreviewed)
+        nxt = self.tools.window.transport.jump_flag(1, skip=self.reviewed)
         if nxt is None:
-            nxt = self.cursor.go(self.cursor.step(-1, skip=unreviewed))
+            nxt = self.cursor.go(self.cursor.step(-1, skip=self.reviewed))
         if nxt is None:
             bar.showMessage("every flag has a verdict", 8000)
             return action != "next_unreviewed"

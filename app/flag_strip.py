@@ -114,7 +114,7 @@ class FlagStrip(QtWidgets.QFrame):
                  f"part {info.part or 'whole bird'}", f"verdict {verdict or 'none yet'}", f"reason {reasons}"]
         second = [f"keypoints {', '.join(info.keypoints) or '-'}", f"views {', '.join(info.views) or 'none sees it'}"]
         b = int(self.session.flags.bird[row])
-        color = "#%02x%02x%02x" % bird_color(b) if b >= 0 else "#dddddd"
+        color = "#{:02x}{:02x}{:02x}".format(*bird_color(b)) if b >= 0 else "#dddddd"
         lines = [[html.escape(p) for p in first], [html.escape(p) for p in second]]
         lines[0][2] = f"<b style='color:{color}'>{lines[0][2]}</b>"
         sep = " &nbsp;|&nbsp; "
