@@ -1,7 +1,8 @@
 """The main window's layout: how the top row is split, and keeping the layout between sessions.
 
 * :func:`split_top` is the rule (pure arithmetic, tested alone): the video grid
-  keeps the width the user gave it; the 3D panel gets what is left, and is hidden
+  keeps its width (a share of the window's width: 61 % unless the user dragged
+  it elsewhere); the 3D panel gets what is left, and is hidden
   when that is less than :data:`SCENE_MIN_WIDTH` px (or the user hid it, F4); only
   then does the grid get less than its width. So opening a tool dock takes its
   room from the 3D panel first.
@@ -52,15 +53,16 @@ class PanelFit(QtCore.QObject):
 
     Attributes
     ----------
-    grid_width : int
-        The grid's width as the user left it (px).
+    grid_fraction : float
+        The grid's width as a share of the window's width (the user's drag keeps it); docks do
+        not change the window's width, so opening one leaves the grid as it is.
     scene_wanted : bool
     """
 
     def __init__(self, window, splitter) -> None:
         super().__init__(window)
         self.window, self.splitter = window, splitter
-        self.grid_width = 1100
+        self.grid_fraction = 1100 / 1800
         self.scene_wanted = True
         self._busy = False
         splitter.splitterMoved.connect(self._on_moved)
@@ -83,6 +85,11 @@ class PanelFit(QtCore.QObject):
         finally:
             self._busy = False
         QtCore.QTimer.singleShot(0, w._check_settled)
+
+    @property
+    def grid_width(self) -> int:
+        """The width the grid keeps now (px)."""
+        return int(round(self.grid_fraction * self.window.width()))
 
     def fit_soon(self, *_) -> None:
         """Split once the current events are done (after a dock changed the room)."""
@@ -110,7 +117,7 @@ class PanelFit(QtCore.QObject):
         if self._busy:
             return
         grid, scene = self.splitter.sizes()
-        self.grid_width = int(grid)
+        self.grid_fraction = grid / max(self.window.width(), 1)
         if scene == 0 and self.scene_wanted:
             self.set_scene_wanted(False)
 
@@ -128,7 +135,7 @@ def save_layout(window, settings: QtCore.QSettings) -> None:
     settings.setValue("state", window.saveState(LAYOUT_VERSION))
     settings.setValue("top", window._top.saveState())
     settings.setValue("main", window._top.parentWidget().saveState())
-    settings.setValue("grid_width", int(window.panels.grid_width))
+    settings.setValue("grid_fraction", float(window.panels.grid_fraction))
     settings.setValue("scene_wanted", bool(window.panels.scene_wanted))
     settings.endGroup()
     settings.sync()
@@ -143,24 +150,24 @@ def restore_layout(window, settings: QtCore.QSettings, geometry: bool = True) ->
         return False
     settings.beginGroup(_GROUP)
     try:
-        got = {k: settings.value(k) for k in ("version", "geometry", "state", "top", "main", "grid_width",
+        got = {k: settings.value(k) for k in ("version", "geometry", "state", "top", "main", "grid_fraction",
                                               "scene_wanted")}
     finally:
         settings.endGroup()
     try:
         if int(got["version"]) != LAYOUT_VERSION:
             return False
-        grid_width = int(got["grid_width"])
+        grid_fraction = float(got["grid_fraction"])
         wanted = str(got["scene_wanted"]).lower() in ("true", "1")
     except (TypeError, ValueError):
         return False
     blobs = [got[k] for k in ("geometry", "state", "top", "main")]
-    if grid_width < 0 or not all(isinstance(b, (QtCore.QByteArray, bytes)) for b in blobs):
+    if not 0.0 < grid_fraction <= 1.0 or not all(isinstance(b, (QtCore.QByteArray, bytes)) for b in blobs):
         return False
-    return _apply(window, blobs, grid_width, wanted, geometry)
+    return _apply(window, blobs, grid_fraction, wanted, geometry)
 
 
-def _apply(window, blobs, grid_width: int, wanted: bool, geometry: bool) -> bool:
+def _apply(window, blobs, grid_fraction: float, wanted: bool, geometry: bool) -> bool:
     geo, state, top, main = (QtCore.QByteArray(b) for b in blobs)
     before = window.saveState(LAYOUT_VERSION), window._top.saveState(), window._top.parentWidget().saveState()
     ok = window.restoreState(state, LAYOUT_VERSION) and window._top.restoreState(top) \
@@ -172,6 +179,6 @@ def _apply(window, blobs, grid_width: int, wanted: bool, geometry: bool) -> bool
         return False
     if geometry:
         window.restoreGeometry(geo)
-    window.panels.grid_width = grid_width
+    window.panels.grid_fraction = grid_fraction
     window.panels.set_scene_wanted(wanted)
     return True

@@ -132,14 +132,14 @@ def test_layout_restored_from_settings_and_a_corrupt_one_ignored(desk, qtbot, se
     qtbot.waitUntil(lambda: win.scene.isVisible(), timeout=5000)
     def snapshot():
         return (tools.annotation_dock.toggleViewAction().isChecked(), tools.review_dock.toggleViewAction().isChecked(),
-                win.panels.scene_wanted, win.panels.grid_width, win.size().toTuple(), win.scene.isVisible())
+                win.panels.scene_wanted, win.panels.grid_fraction, win.size().toTuple(), win.scene.isVisible())
 
     before = snapshot()
     settings.setValue("layout/state", QtCore.QByteArray(b"\x00garbage, not a Qt layout"))
     settings.sync()
     assert not restore_layout(win, settings, geometry=False)  # ignored: the layout stays as it is
     assert snapshot() == before and win.panels.scene_wanted
-    settings.setValue("layout/grid_width", "wide")
+    settings.setValue("layout/grid_fraction", "wide")
     assert not restore_layout(win, settings, geometry=False)
     with open(settings.fileName(), "wb") as fh:  # not even an INI file
         fh.write(bytes(range(256)) * 4)
