@@ -44,6 +44,7 @@ from pop3d.review.document import EditDocument
 from .annotation_controller import AnnotationController
 from .annotation_panel import AnnotationPanel
 from .stale_journal_dialog import ask_stale_journal
+from .tool_docks import first_width, make_dock, toggle_dock
 from .flag_review import FlagReview
 from .job_runner import JobBar, JobRunner
 from .background_jobs import gapfill_job, propagate_job, qa_job, template_job
@@ -128,8 +129,8 @@ class AnnotationTools:
         self.review_panel = ReviewPanel(self)
         self.flag_review = FlagReview(self)
         right = QtCore.Qt.DockWidgetArea.RightDockWidgetArea
-        self.annotation_dock = self._dock("Annotate", self.annotation_panel, right)
-        self.review_dock = self._dock("Review", self.review_panel, right)
+        self.annotation_dock = make_dock(window, "Annotate", self.annotation_panel, right)
+        self.review_dock = make_dock(window, "Review", self.review_panel, right)
         window.tabifyDockWidget(self.annotation_dock, self.review_dock)
         self._dock_sized = False
         self.annotation_dock.raise_()
@@ -230,37 +231,19 @@ class AnnotationTools:
 
     def toggle_dock(self, dock) -> None:
         """F2 / F3: open ``dock``; bring it to the front when open behind the other; close it when in front."""
-        if not dock.toggleViewAction().isChecked():
-            dock.show()
-            dock.raise_()
+        if toggle_dock(dock):
             self._size_docks()
-        elif not dock.isVisible() or dock.visibleRegion().isEmpty():
-            dock.raise_()
-        else:
-            dock.hide()
 
     def _size_docks(self) -> None:
-        """The first time a dock opens: 2/9 of the window wide (300-420 px), the rest for the videos."""
-        if self._dock_sized:
-            return
-        self._dock_sized = True
-        width = min(max(self.window.width() * 2 // 9, 300), 420)
-        self.window.resizeDocks([self.annotation_dock], [width], QtCore.Qt.Orientation.Horizontal)
+        """The first time a dock opens: see :func:`app.tool_docks.first_width`."""
+        if not self._dock_sized:
+            self._dock_sized = True
+            self.window.resizeDocks([self.annotation_dock], [first_width(self.window.width())],
+                                    QtCore.Qt.Orientation.Horizontal)
+
     def _set_annotation_mode(self, on: bool) -> None:
         """Clicks in the views annotate (True) or only pan (False)."""
         self.controller.enabled = bool(on)
-
-    def _dock(self, title, widget, area) -> QtWidgets.QDockWidget:
-        dock = QtWidgets.QDockWidget(title, self.window)
-        dock.setObjectName(f"dock_{title.lower()}")
-        scroll = QtWidgets.QScrollArea(dock)  # a narrow dock scrolls its panel instead of taking the videos' room
-        scroll.setWidgetResizable(True)
-        scroll.setFrameShape(QtWidgets.QFrame.Shape.NoFrame)
-        scroll.setWidget(widget)
-        scroll.setMinimumWidth(280)
-        dock.setWidget(scroll)
-        self.window.addDockWidget(area, dock)
-        return dock
 
     def _action(self, menu, text, keys, handler) -> QtGui.QAction:
         act = QtGui.QAction(text, self.window)

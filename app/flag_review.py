@@ -38,8 +38,11 @@ class FlagReview:
         return self.tools.window.transport.flags
 
     def verdict_of(self, row: int) -> str | None:
-        """The verdict given to flag ``row`` of ``session.flags`` (None: not reviewed)."""
-        got = self.tools.doc.verdicts.get(*self.cursor.key(row))
+        """The verdict given to flag ``row`` of ``session.flags`` (None: not reviewed, or a whole-frame flag)."""
+        frame, bird, part = self.cursor.key(row)
+        if not bird:  # a flag of the whole frame: verdicts are given per bird
+            return None
+        got = self.tools.doc.verdicts.get(frame, bird, part)
         return None if got is None else got[0]
 
     def reviewed(self, row: int) -> bool:
@@ -56,6 +59,9 @@ class FlagReview:
                 bar.showMessage("no flag at this frame: PgDown goes to the next one", 5000)
                 return False
             rp = self.tools.review_panel
+            if not self.cursor.key(row)[1]:
+                bar.showMessage("a flag of the whole frame: select a bird's flag for a verdict", 8000)
+                return False
             if not self._select(row) or not rp.give_verdict(action):
                 bar.showMessage(rp.message.text() or "no verdict given", 8000)
                 return False

@@ -22,7 +22,9 @@ def window_state(win) -> dict:
     (bird -> sorted video frames with at least one clicked keypoint), ``verdicts``
     (verdict -> count), ``flags`` (number of QA flags), ``live_points_3d`` (points in
     the 3D panel), ``fingerprints`` (path -> fingerprint dict of the files loaded),
-    ``workspace`` (folder of the edits or None), ``scene`` (``vtk`` or ``placeholder``).
+    ``workspace`` (folder of the edits or None), ``scene`` (``vtk`` or ``placeholder``),
+    ``scene_shown`` (the 3D panel has room and is shown), ``flag_strip`` (what the flag strip says),
+    ``view_widths`` (px of each video view).
     """
     s, tools = win.session, win.tools
     sel = s.selected_bird
@@ -30,7 +32,8 @@ def window_state(win) -> dict:
            "annotated_frames": {b: [] for b in s.birds}, "verdicts": {}, "flags": int(len(s.flags.frame)),
            "live_points_3d": int(len(win.scene.live_points)),
            "scene": "vtk" if win.scene.paints_outside_qt else "placeholder",
-           "workspace": None, "fingerprints": {}}
+           "workspace": None, "fingerprints": {}, "scene_shown": bool(win.scene.isVisible()),
+           "flag_strip": win.flag_strip.text, "view_widths": [int(v.width()) for v in win.grid.views]}
     fps = dict(s.workspace.reads) if s.workspace is not None else {}
     if tools is not None:
         frames, _, st = tools.doc.annotations.arrays()
