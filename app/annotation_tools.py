@@ -328,7 +328,7 @@ class AnnotationTools:
     def propagate(self) -> None:
         """Propagate the templates to every frame in the background; the views update when done."""
         self.runner.start("propagate", propagate_job, Path(self.session.sequence.path), self.root,
-                          self.templates_dir, on_done=lambda _r: self.reload_propagation())
+                          self.templates_dir, on_done=self._on_propagated)
 
     def run_qa(self) -> None:
         """Run QA in the background; the review panel and timeline update when done."""
@@ -456,6 +456,14 @@ class AnnotationTools:
         self.annotation_panel.show_template(summary)
         line = f"template: {template_headline(summary)}"
         self.job_bar.label.setText(line)  # instead of "template: done"; cleared after JOB_MESSAGE_MS
+        self.window.statusBar().showMessage(line, JOB_MESSAGE_MS)
+
+    def _on_propagated(self, summary: dict) -> None:
+        from pop3d.state.template_report import propagation_headline
+
+        self.reload_propagation()
+        line = f"propagate: {propagation_headline(summary or {})}"
+        self.job_bar.label.setText(line)  # instead of "propagate: done"; cleared after JOB_MESSAGE_MS
         self.window.statusBar().showMessage(line, JOB_MESSAGE_MS)
 
     def _on_qa(self, result: dict) -> None:

@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from pop3d.state.template_report import annotated_birds, next_step, template_headline, template_rows
+from pop3d.state.template_report import (annotated_birds, next_step, propagation_headline, template_headline,
+                                         template_rows)
 
 
 @pytest.fixture(scope="module")
@@ -58,3 +59,12 @@ def test_nothing_placed_says_why():
     assert "check its clicks" in template_rows(empty, "b")[0].next_step
     assert template_headline({"per_bird": {}, "empty": None}).startswith("no keypoint clicked")
     assert next_step("good", "anything") == ""
+
+
+def test_propagation_headline_names_birds_without_a_template():
+    s = {"frames": 300, "empty": None, "per_bird": {
+        "a": {"keypoints_with_template": 9, "frames_with_a_keypoint": 280, "keypoint_frames": 2500},
+        "b": {"keypoints_with_template": 0, "frames_with_a_keypoint": 0, "keypoint_frames": 0}}}
+    line = propagation_headline(s)
+    assert line.startswith("a: 9 keypoints in 280 of 300 frames") and "no template for b" in line
+    assert propagation_headline({"empty": "the propagation has no finite keypoint: x"}).startswith("the propagation")

@@ -7,15 +7,20 @@ and says it the way ``pop3d template`` does on the command line. Counts cover th
 birds that were annotated (at least one keypoint clicked) only: a bird nobody
 clicked is "not annotated", never "0 of 9 placed".
 
+The propagation step's summary is said the same way (:func:`propagation_headline`):
+keypoints propagated per bird with a template, the birds without one, and why
+nothing was propagated when that is so.
+
 GUI-free: the app's annotation panel shows :func:`template_rows` as a table and
-:func:`template_headline` in the status bar.
+:func:`template_headline` / :func:`propagation_headline` in the status bar.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["TemplateRow", "template_rows", "template_headline", "annotated_birds", "next_step"]
+__all__ = ["TemplateRow", "template_rows", "template_headline", "annotated_birds", "next_step",
+           "propagation_headline"]
 
 
 @dataclass(frozen=True)
@@ -102,4 +107,19 @@ def template_headline(summary: dict) -> str:
         text += "; " + (summary.get("empty") or "click more frames or views")
     elif refused or unc:
         text += "; see the Annotate panel for what to do next"
+    return text
+
+
+def propagation_headline(summary: dict) -> str:
+    """One line after ``step_propagate``: the birds with keypoint templates, their frames, those without."""
+    if summary.get("empty"):
+        return str(summary["empty"])
+    per = summary.get("per_bird") or {}
+    have = {b: st for b, st in per.items() if int(st.get("keypoints_with_template", 0)) > 0}
+    parts = [f"{b}: {st['keypoints_with_template']} keypoints in {st['frames_with_a_keypoint']} of "
+             f"{summary.get('frames', '?')} frames" for b, st in have.items()]
+    missing = [b for b in per if b not in have]
+    text = "; ".join(parts) or "no keypoint propagated"
+    if missing:
+        text += f"; no template for {', '.join(missing)} (annotate and build the template first)"
     return text
