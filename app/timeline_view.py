@@ -23,7 +23,7 @@ import time
 
 import numpy as np
 import pyqtgraph as pg
-from PySide6 import QtCore, QtGui
+from PySide6 import QtCore, QtGui, QtWidgets
 
 from .colors import LANE_COLORS, bird_color
 
@@ -112,6 +112,9 @@ class TimelineView(pg.PlotWidget):
         self._vb.sigXRangeChanged.connect(self._on_range_changed)
         self._vb.sigResized.connect(self._on_range_changed)
         self._vb.seek_requested.connect(self._on_seek)
+        self.verdict_legend = QtWidgets.QLabel(_legend_html(), self)  # what the verdict colours mean
+        self.verdict_legend.setAttribute(QtCore.Qt.WidgetAttribute.WA_TransparentForMouseEvents)
+        self.verdict_legend.adjustSize()
         if session is not None:
             self.set_session(session)
 
@@ -221,6 +224,12 @@ class TimelineView(pg.PlotWidget):
         """Frame under scene x (frames are centred on integers)."""
         return int(np.floor(x + 0.5))
 
+    def resizeEvent(self, ev):  # noqa: N802 (Qt override)
+        super().resizeEvent(ev)
+        legend = self.__dict__.get("verdict_legend")  # None while the base class is built
+        if legend is not None:
+            legend.move(2, max(self.height() - legend.height() - 1, 0))  # the empty corner under the lane names
+
     # ---------------------------------------------------------- handlers
     def _lane_color(self, kind: str, bird: int) -> tuple[int, int, int, int]:
         rgb = bird_color(bird) if kind.startswith("flags") else LANE_COLORS.get(kind, (200, 200, 200))
@@ -240,3 +249,10 @@ class TimelineView(pg.PlotWidget):
             span = x1 - x0
             self._vb.setXRange(frame - span * 0.1, frame + span * 0.9, padding=0)
         self.drawn_frame = int(frame)
+
+
+def _legend_html() -> str:
+    """'verdict: accept reject fix', each word in its lane colour."""
+    words = [f"<span style='color:#{r:02x}{g:02x}{b:02x}'>{name}</span>"
+             for name, (r, g, b) in zip(("accept", "reject", "fix"), (VERDICT_COLORS[c] for c in (1, 2, 3)))]
+    return "<span style='color:#aaaaaa; font-size:7pt'>verdicts:<br>" + " ".join(words) + "</span>"

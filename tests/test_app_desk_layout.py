@@ -288,3 +288,17 @@ def test_suggested_frames_are_listed_in_order(desk, qtbot):
     listed = [panel.frame_list.item(i).data(QtCore.Qt.ItemDataRole.UserRole) for i in range(panel.frame_list.count())
               if "suggested" in panel.frame_list.item(i).text()]
     assert listed == sorted(listed)
+
+
+def test_a_finished_job_line_leaves_the_status_bar(desk, qtbot):
+    from app.annotation_tools import JOB_MESSAGE_MS
+
+    _win, tools = desk
+    with qtbot.waitSignal(tools.runner.finished, timeout=20000):
+        tools.runner.start("noop", lambda: 1)
+    assert tools.job_bar.label.text() == "noop: done"
+    timer = tools._job_label_timer
+    assert timer.isActive() and timer.interval() == JOB_MESSAGE_MS
+    timer.start(20)  # the same timer, sooner
+    qtbot.waitUntil(lambda: tools.job_bar.label.text() == "", timeout=5000)
+    timer.setInterval(JOB_MESSAGE_MS)
