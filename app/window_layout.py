@@ -181,4 +181,6 @@ def _apply(window, blobs, grid_fraction: float, wanted: bool, geometry: bool) ->
         window.restoreGeometry(geo)
     window.panels.grid_fraction = grid_fraction
     window.panels.set_scene_wanted(wanted)
+    if window.tools is not None:
+        window.tools._dock_sized = True  # the docks keep the restored width
     return True
