@@ -302,3 +302,24 @@ def test_a_finished_job_line_leaves_the_status_bar(desk, qtbot):
     timer.start(20)  # the same timer, sooner
     qtbot.waitUntil(lambda: tools.job_bar.label.text() == "", timeout=5000)
     timer.setInterval(JOB_MESSAGE_MS)
+
+
+def test_layout_saved_on_close_is_the_next_windows(qapp, qtbot, tmp_path):
+    """Two sessions in a row (without VTK, cheap): what the first left is how the second opens."""
+    from app.__main__ import build_window
+    from app_fixtures import make_fake_sequence
+    from pop3d.state.session import Session
+
+    store = QtCore.QSettings(str(tmp_path / "layout.ini"), QtCore.QSettings.Format.IniFormat)
+    first = build_window(Session(make_fake_sequence()), (1400, 900), 0, False, "not needed", settings=store)
+    assert not first.tools.review_dock.toggleViewAction().isChecked() and first.panels.scene_wanted
+    first.tools.toggle_dock(first.tools.review_dock)
+    first.set_scene_wanted(False)
+    first.close()
+    again = QtCore.QSettings(str(tmp_path / "layout.ini"), QtCore.QSettings.Format.IniFormat)
+    second = build_window(Session(make_fake_sequence()), (1400, 900), 0, False, "not needed", settings=again)
+    try:
+        qtbot.waitUntil(lambda: second.tools.review_dock.isVisible(), timeout=5000)
+        assert not second.panels.scene_wanted and not second.scene_action.isChecked()
+    finally:
+        second.close()
