@@ -22,6 +22,7 @@ a shared machine inflate every figure.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import time
@@ -117,11 +118,10 @@ def main(argv=None) -> int:
     from PySide6 import QtWidgets
 
     app = QtWidgets.QApplication.instance() or QtWidgets.QApplication([])
-    out = {"load_average_1min_start": os.getloadavg()[0]}
-    out.update(bench(app, make_session(args.frames, args.birds), args.repeats))
-    out["load_average_1min_end"] = os.getloadavg()[0]
-    for k, v in out.items():
-        print(f"{k:32s} {v:.2f}" if isinstance(v, float) else f"{k:32s} {v}")
+    load_before = os.getloadavg()[0]
+    figures = bench(app, make_session(args.frames, args.birds), args.repeats)
+    figures = {"load_average_1min_start": load_before, **figures, "load_average_1min_end": os.getloadavg()[0]}
+    print(json.dumps({k: round(v, 2) if isinstance(v, float) else v for k, v in figures.items()}, indent=1))
     return 0
 
 
