@@ -102,6 +102,7 @@ class TimelineView(pg.PlotWidget):
         self._session = None
         self._expanded = False
         self._cumsum = np.zeros((0, 1), np.int32)
+        self._layer_masks: list = []
         self._layer_row = np.zeros(0, np.intp)
         self._n_rows = 0
         self._colors = np.zeros((0, 4), np.uint8)
@@ -159,10 +160,8 @@ class TimelineView(pg.PlotWidget):
         self.lanes = lanes
         masks = np.asarray(lanes.masks, bool)
         layers, rows, colors = self._layers(lanes, masks)
-        cs = np.zeros((len(layers), masks.shape[1] + 1), np.int32)
-        if layers:
-            np.cumsum(np.stack(layers), axis=1, out=cs[:, 1:])
-        self._cumsum = cs
+        self._cumsum = self._sums(layers, masks.shape[1])
+        self._layer_masks = [m.copy() for m in layers]  # copies: a caller may change its masks in place
         self._layer_row = np.array(rows, np.intp)
         self._colors = np.array(colors, np.uint8).reshape(-1, 4)
         self._n_rows = masks.shape[0]
@@ -173,6 +172,19 @@ class TimelineView(pg.PlotWidget):
         self._vb.setLimits(xMin=-0.5, xMax=max(masks.shape[1], 1) - 0.5,
                            minXRange=min(5, max(masks.shape[1], 1)))
         self.redraw()
+
+    def _sums(self, layers, n_frames: int) -> np.ndarray:
+        """(layers, F + 1) int32 running counts; only the layers that changed since the last call are redone
+        (a verdict changes one lane: 36,000 frames x 60 layers cost 12 ms in full)."""
+        old = self._layer_masks
+        cs = self._cumsum
+        same_shape = len(old) == len(layers) and cs.shape == (len(layers), n_frames + 1)
+        if not same_shape:
+            cs = np.zeros((len(layers), n_frames + 1), np.int32)
+        for i, m in enumerate(layers):
+            if not same_shape or not np.array_equal(m, old[i]):
+                np.cumsum(m, out=cs[i, 1:])
+        return cs
 
     def _layers(self, lanes, masks):
         """(masks, row of each, RGBA of each): one per lane, or one per code of a lane with codes."""

@@ -323,3 +323,20 @@ def test_layout_saved_on_close_is_the_next_windows(qapp, qtbot, tmp_path):
         assert not second.panels.scene_wanted and not second.scene_action.isChecked()
     finally:
         second.close()
+
+
+def test_timeline_redoes_the_counts_of_a_lane_changed_in_place(qapp):
+    from app.timeline_view import TimelineView
+    from pop3d.state.session import Lanes
+
+    masks = np.zeros((3, 100), bool)
+    masks[0, 10] = True
+    tl = TimelineView()
+    try:
+        tl.set_lanes(Lanes(("a", "b", "c"), np.array([0, 0, 1]), ("flags", "gaps", "flags"), masks))
+        assert tl._cumsum[:, -1].tolist() == [1, 0, 0]
+        masks[1, 20:30] = True  # the same array, changed
+        tl.set_lanes(Lanes(("a", "b", "c"), np.array([0, 0, 1]), ("flags", "gaps", "flags"), masks))
+        assert tl._cumsum[:, -1].tolist() == [1, 10, 0] and tl._cumsum[1, 25] == 5
+    finally:
+        tl.close()
