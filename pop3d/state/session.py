@@ -24,7 +24,10 @@ from ..workspace import Workspace
 from ..workspace.flags import Flags, read_flags_table
 from .playhead import Playhead
 
-__all__ = ["Flags", "Lanes", "Session", "read_flags_table", "read_workspace_points"]
+__all__ = ["Flags", "Lanes", "Session", "read_flags_table", "read_workspace_points", "VERDICT_CODES"]
+
+#: codes of :attr:`Session.verdict_kinds` (0 = no verdict)
+VERDICT_CODES = {"accept": 1, "reject": 2, "fix": 3}
 
 
 @dataclass(frozen=True)
@@ -41,12 +44,16 @@ class Lanes:
         (L,) ``"flags"``, ``"flags:<reason>"``, ``"gaps"``, ``"annotated"`` or ``"verdicts"``.
     masks : (L, F) bool
         True where the lane has an event at that frame.
+    codes : (L, F) uint8 or None
+        What the event is where a lane tells events apart: for ``"verdicts"`` lanes the
+        :data:`VERDICT_CODES` (1 accept, 2 reject, 3 fix); 0 elsewhere. None: events are alike.
     """
 
     names: tuple[str, ...]
     bird: np.ndarray
     kind: tuple[str, ...]
     masks: np.ndarray = field(repr=False)
+    codes: np.ndarray | None = field(default=None, repr=False)
 
 
 class Session:
@@ -68,6 +75,8 @@ class Session:
         Frames with manual annotations per bird.
     verdicts : (F, B) bool, optional
         Frames with a QA verdict per bird.
+    verdict_kinds : (F, B) uint8, optional
+        Which verdict (:data:`VERDICT_CODES`; the last given when a frame has several), 0 = none.
     predictions : (C, F, B, K, 2) float64 px, optional
         Detector predictions per camera (NaN = none).
 
@@ -87,7 +96,7 @@ class Session:
     data_changed = Signal()
 
     def __init__(self, sequence, points3d=None, points2d=None, bbox=None, flags: Flags | None = None,
-                 annotated=None, verdicts=None, predictions=None, workspace_root=None) -> None:
+                 annotated=None, verdicts=None, predictions=None, workspace_root=None, verdict_kinds=None) -> None:
         self.sequence = sequence
         self.species = sequence.species
         self.birds = tuple(sequence.birds)
@@ -101,6 +110,8 @@ class Session:
         f, b = self.n_frames, len(self.birds)
         self.annotated = np.zeros((f, b), bool) if annotated is None else np.asarray(annotated, bool)
         self.verdicts = np.zeros((f, b), bool) if verdicts is None else np.asarray(verdicts, bool)
+        self.verdict_kinds = self.verdicts.astype(np.uint8) if verdict_kinds is None \
+            else np.asarray(verdict_kinds, np.uint8)
         self.workspace_root = None if workspace_root is None else Path(workspace_root)
         self.workspace = None if self.workspace_root is None else Workspace(
             getattr(sequence, "path", None), self.workspace_root, trial=getattr(sequence, "name", None))
@@ -108,6 +119,8 @@ class Session:
         self.problems: list[str] = []
         self.selected_bird: int | None = None
         self._axes_ref: dict[int, np.ndarray] | None = None
+        self._gaps: np.ndarray | None = None  # derived from the points: forgotten whenever they may have changed
+        self._points_kept = False  # True while an event that leaves the points alone is emitted
         self.data_changed.connect(self._forget_derived)
 
     # -------------------------------------------------------------- loading
@@ -235,28 +248,36 @@ class Session:
             self.selected_bird = bird
             self.selection_changed.emit(bird)
 
-    def set_lanes(self, annotated=None, verdicts=None) -> None:
+    def set_lanes(self, annotated=None, verdicts=None, verdict_kinds=None) -> None:
         """Replace the (F, B) bool masks of annotated frames and/or frames with a verdict.
 
-        Emits ``data_changed`` once when either changed (the timeline's lanes redraw).
+        ``verdict_kinds`` (F, B) uint8 (:data:`VERDICT_CODES`) says which verdict; given alone,
+        ``verdicts`` follows it (kind > 0). Emits ``data_changed`` once when any changed
+        (the timeline's lanes redraw).
         """
+        if verdict_kinds is not None and verdicts is None:
+            verdicts = np.asarray(verdict_kinds) > 0
+        elif verdicts is not None and verdict_kinds is None:  # kinds unknown: keep those still there
+            verdicts = np.asarray(verdicts, bool).reshape(self.verdicts.shape)
+            verdict_kinds = np.where(verdicts, np.maximum(self.verdict_kinds, 1), 0)
         changed = False
-        for name, new in (("annotated", annotated), ("verdicts", verdicts)):
+        for name, new, dtype in (("annotated", annotated, bool), ("verdicts", verdicts, bool),
+                                 ("verdict_kinds", verdict_kinds, np.uint8)):
             if new is None:
                 continue
-            new = np.asarray(new, bool).reshape(getattr(self, name).shape)
+            new = np.asarray(new, dtype).reshape(getattr(self, name).shape)
             if not np.array_equal(new, getattr(self, name)):
                 setattr(self, name, new.copy())
                 changed = True
         if changed:
-            self.data_changed.emit()
+            self._emit_points_kept()
 
     def set_annotated_frame(self, frame: int, row) -> None:
         """Set which birds (B,) bool have clicks in video frame ``frame``; emits ``data_changed`` on change."""
         row = np.asarray(row, bool)
         if 0 <= frame < self.n_frames and not np.array_equal(self.annotated[frame], row):
             self.annotated[frame] = row
-            self.data_changed.emit()
+            self._emit_points_kept()
 
     def set_bird_points(self, frame: int, bird: int, points3d, points2d, emit: bool = True) -> None:
         """Replace one bird's points in one frame: (P, 3) world mm and (C, P, 2) px, NaN = missing.
@@ -304,12 +325,22 @@ class Session:
         self.data_changed.emit()
 
     def _forget_derived(self) -> None:
-        self._axes_ref = None
+        if not self._points_kept:
+            self._axes_ref = None
+            self._gaps = None
+
+    def _emit_points_kept(self) -> None:
+        """Emit ``data_changed`` for a change that leaves the points alone (what is derived from them stays)."""
+        self._points_kept = True
+        try:
+            self.data_changed.emit()
+        finally:
+            self._points_kept = False
 
     def set_flags(self, flags: Flags) -> None:
         """Replace the QA flags and emit ``data_changed``."""
         self.flags = flags
-        self.data_changed.emit()
+        self._emit_points_kept()
 
     # --------------------------------------------------------- derived data
     @property
@@ -318,13 +349,20 @@ class Session:
         return np.unique(self.flags.frame)
 
     def gaps(self) -> np.ndarray:
-        """(F, B, NB) bool: True where a rigid body has no pose (all its points NaN)."""
+        """(F, B, NB) bool: True where a rigid body has no pose (all its points NaN).
+
+        Kept until ``data_changed`` says the points may have changed (a new verdict, click or
+        flag does not recompute it: 0.25 s at 36,000 frames x 10 birds).
+        """
+        if self._gaps is not None:
+            return self._gaps.copy()
         nb = len(self.species.bodies)
         finite = np.isfinite(self.points3d).all(axis=-1)  # (F, B, P)
         out = np.empty(finite.shape[:2] + (nb,), bool)
         for bi in range(nb):
             out[:, :, bi] = ~finite[:, :, self.species.point_body == bi].any(axis=-1)
-        return out
+        self._gaps = out
+        return out.copy()
 
     def lanes(self, expanded: bool = False) -> Lanes:
         """Timeline lanes, grouped per bird.
@@ -352,7 +390,11 @@ class Session:
                             ("verdicts", self.verdicts[:, b])):
                 masks.append(m), kinds.append(kind), birds.append(b), names.append(f"{bird} {kind}")
         arr = np.array(masks, bool).reshape(len(masks), f) if masks else np.zeros((0, f), bool)
-        return Lanes(tuple(names), np.array(birds, np.int64), tuple(kinds), arr)
+        codes = np.zeros(arr.shape, np.uint8)
+        vl = np.array([k == "verdicts" for k in kinds], bool)
+        if vl.any():
+            codes[vl] = np.where(self.verdicts.T, self.verdict_kinds.T, 0)
+        return Lanes(tuple(names), np.array(birds, np.int64), tuple(kinds), arr, codes)
 
     def body_axes(self, frame: int) -> tuple[np.ndarray, np.ndarray]:
         """Origin and orientation of every rigid body at one frame.
