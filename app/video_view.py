@@ -6,10 +6,15 @@ stretched over ``image_rect(camera.size)``, and every overlay is placed with
 ``cv_to_scene``. Overlays are drawn from the session arrays of the frame whose
 image is on screen, so image and overlays never disagree.
 
-Overlays, each toggleable (:meth:`set_overlay`): ``keypoints``, ``skeleton``,
-``markers``, ``boxes`` (with the bird ID), ``predictions`` (detector). Mouse:
-wheel zooms, drag pans, double click asks to maximise. ``follow`` keeps the
-selected bird's box in view (a zoomed crop that follows it).
+Overlay layers (:data:`pop3d.state.layers.LAYERS`; visibility in the session's
+shared :class:`~pop3d.state.layers.Layers`, so one toggle hides a layer in every
+view): ``keypoints`` (filled in the keypoint colour, ringed in the bird's),
+``skeleton``, ``markers``, ``boxes``, ``ids`` (bird names placed by
+:func:`pop3d.labels_layout.place_labels`: no label on another or on a box line),
+``predictions`` (detector). Clicks and reprojections belong to the annotation
+controller. Symbols and widths: :data:`app.overlay_style.STYLES`. Mouse: wheel
+zooms, drag pans, double click asks to maximise. ``follow`` keeps the selected
+bird's box in view (a zoomed crop that follows it).
 """
 
 from __future__ import annotations
@@ -20,20 +25,25 @@ import numpy as np
 import pyqtgraph as pg
 from PySide6 import QtCore, QtGui, QtWidgets
 
-from .colors import bird_color
+from pop3d.labels_layout import place_labels
+from pop3d.state.layers import layers_for
+
+from .colors import bird_color, keypoint_colors
+from .overlay_style import MARKER_FILL, SELECTED_WIDTH, STYLES
 from .pixels import cv_to_scene, image_rect, scene_to_cv
 
 __all__ = ["VideoView", "OVERLAYS"]
 
-#: overlay names, in menu order
+#: overlay names of the View menu, in menu order (every layer: pop3d.state.layers.LAYERS)
 OVERLAYS = ("keypoints", "skeleton", "markers", "boxes", "predictions")
+_LABEL_GAP = 2.0  # screen px between an ID label and any box line or other label
 
 
 @dataclass
 class _BirdItems:
     skeleton: pg.PlotCurveItem
     box: pg.PlotCurveItem
-    label: QtWidgets.QGraphicsSimpleTextItem
+    label: QtWidgets.QGraphicsRectItem  # dark backing with the name as its child
 
 
 class VideoView(pg.GraphicsLayoutWidget):
@@ -71,7 +81,7 @@ class VideoView(pg.GraphicsLayoutWidget):
         self.follow = False
         self.paused = True  # the main window clears it during playback
         self.full_res = False  # whether the image on screen is a full-resolution decode
-        self.visible_overlays = {name: True for name in OVERLAYS}
+        self.layers = layers_for(session)
         self._title = QtWidgets.QLabel(self.cam.name or f"camera {camera + 1}", self)
         self._title.setStyleSheet("color: #e0e0e0; background: rgba(0, 0, 0, 140); padding: 1px 4px;")
         self._title.move(4, 4)
@@ -85,11 +95,12 @@ class VideoView(pg.GraphicsLayoutWidget):
         session.playhead.frame_changed.connect(self._on_frame_changed)
         session.selection_changed.connect(self._on_selection_changed)
         session.data_changed.connect(self._on_data_changed)
+        self.layers.changed.connect(self._on_layer_changed)
         if source is not None:
             source.frame_ready.connect(self._on_frame_ready)
             source.full_ready.connect(self._on_full_ready)
             source.failed.connect(self._on_failed)
-        self.vb.sigRangeChanged.connect(lambda *_: self._maybe_full())
+        self.vb.sigRangeChanged.connect(lambda *_: (self._maybe_full(), self._place_ids()))
         self._fit_timer = QtCore.QTimer(self)  # debounces resizes before re-decoding at the new size
         self._fit_timer.setSingleShot(True)
         self._fit_timer.setInterval(150)
@@ -98,12 +109,27 @@ class VideoView(pg.GraphicsLayoutWidget):
 
     # ------------------------------------------------------------ public
     def set_overlay(self, name: str, visible: bool) -> None:
-        """Show or hide one overlay (see :data:`OVERLAYS`)."""
-        if name not in self.visible_overlays:
-            raise KeyError(f"unknown overlay {name!r}; one of {OVERLAYS}")
-        self.visible_overlays[name] = bool(visible)
-        if self.shown_frame >= 0:
-            self._draw_overlays(self.shown_frame)
+        """Show or hide one overlay layer in every view of the session (see :data:`pop3d.state.layers.LAYERS`)."""
+        self.layers.set_visible(name, visible)
+
+    @property
+    def visible_overlays(self) -> dict[str, bool]:
+        """{layer: shown} (a copy of the session's :class:`~pop3d.state.layers.Layers`)."""
+        return self.layers.as_dict()
+
+    def id_label_rects(self) -> dict[int, QtCore.QRectF]:
+        """Widget rectangles of the ID labels now shown, by bird index (tests, screenshots)."""
+        out = {}
+        for b, items in enumerate(self._birds):
+            if items.label.isVisible():
+                r = items.label.rect()
+                tl = self.vb.mapViewToDevice(items.label.pos())
+                out[b] = QtCore.QRectF(tl.x(), tl.y(), r.width(), r.height())
+        return out
+
+    def box_rects(self) -> dict[int, QtCore.QRectF]:
+        """Widget rectangles of the boxes of the shown frame, by bird index (drawn or not)."""
+        return self.box_rects_at(self.shown_frame)
 
     def set_follow(self, follow: bool) -> None:
         """Keep the selected bird's box in view (True) or show the whole frame (False)."""
@@ -118,7 +144,7 @@ class VideoView(pg.GraphicsLayoutWidget):
         self.vb.setRange(QtCore.QRectF(*image_rect(self.cam.size)), padding=0)
 
     def overlay_points(self, name: str) -> np.ndarray:
-        """Scene positions now drawn by an overlay scatter (``keypoints``, ``markers``...).
+        """Scene positions now drawn by an overlay scatter (``keypoints``, ``markers``, ``predictions``).
 
         Returns
         -------
@@ -169,6 +195,7 @@ class VideoView(pg.GraphicsLayoutWidget):
         self.session.playhead.frame_changed.disconnect(self._on_frame_changed)
         self.session.selection_changed.disconnect(self._on_selection_changed)
         self.session.data_changed.disconnect(self._on_data_changed)
+        self.layers.changed.disconnect(self._on_layer_changed)
         if self.source is not None:
             self.source.frame_ready.disconnect(self._on_frame_ready)
             self.source.full_ready.disconnect(self._on_full_ready)
@@ -206,31 +233,48 @@ class VideoView(pg.GraphicsLayoutWidget):
         self.image = None
 
     def _build_overlays(self) -> None:
-        nb = len(self.session.birds)
-        self._brushes = [pg.mkBrush(*bird_color(b)) for b in range(nb)]
-        self._pens = [pg.mkPen(*bird_color(b), width=2) for b in range(nb)]
-        self._pens_selected = [pg.mkPen(*bird_color(b), width=4) for b in range(nb)]
-        self._scatter = {
-            "keypoints": pg.ScatterPlotItem(size=6, pen=pg.mkPen(0, 0, 0, 200, width=1), pxMode=True),
-            "markers": pg.ScatterPlotItem(size=4, brush=pg.mkBrush(235, 235, 235), pxMode=True),
-            "predictions": pg.ScatterPlotItem(size=9, symbol="x", pxMode=True),
-        }
+        nb, sp = len(self.session.birds), self.session.species
+        ident = [bird_color(b) for b in range(nb)]
+        kpc = keypoint_colors([k.rgb for k in sp.keypoints])
+        st = STYLES
+        self._id_pen = {n: [pg.mkPen(*c, width=st[n].width) for c in ident] for n in ("keypoints", "markers")}
+        self._kp_brush = [pg.mkBrush(*c) for c in kpc]
+        self._pred_pen = [pg.mkPen(*c, width=st["predictions"].width) for c in kpc]
+        # point index (P) -> keypoint index (K), -1 for markers
+        self._point_kp = np.full(sp.n_points, -1, np.intp)
+        self._point_kp[sp.keypoint_point_index] = np.arange(len(sp.keypoints))
+        self._pens = [pg.mkPen(*c, width=st["skeleton"].width) for c in ident]
+        self._pens_selected = [pg.mkPen(*c, width=SELECTED_WIDTH) for c in ident]
+        self._scatter = {n: pg.ScatterPlotItem(symbol=st[n].symbol, size=st[n].size, pxMode=True)
+                         for n in ("keypoints", "markers", "predictions")}
+        self._scatter["markers"].setBrush(pg.mkBrush(*MARKER_FILL))
         self._label_font = QtGui.QFont()
         self._label_font.setBold(True)
         self._birds = []
         for b in range(nb):
             skel = pg.PlotCurveItem(pen=self._pens[b], connect="pairs")
-            box = pg.PlotCurveItem(pen=pg.mkPen(*bird_color(b), width=1))  # solid: dashes paint slowly
-            label = QtWidgets.QGraphicsSimpleTextItem(self.session.birds[b])  # cheaper than pg.TextItem
-            label.setBrush(QtGui.QBrush(QtGui.QColor(*bird_color(b))))
-            label.setFont(self._label_font)
-            label.setFlag(QtWidgets.QGraphicsItem.GraphicsItemFlag.ItemIgnoresTransformations)
-            label.setTransform(QtGui.QTransform.fromTranslate(0, -label.boundingRect().height()))
+            box = pg.PlotCurveItem(pen=pg.mkPen(*ident[b], width=st["boxes"].width))  # solid: dashes paint slowly
+            label = self._id_label(self.session.birds[b], ident[b])
             for it in (skel, box, label):
                 self.vb.addItem(it)
             self._birds.append(_BirdItems(skel, box, label))
         for it in self._scatter.values():
             self.vb.addItem(it)
+
+    def _id_label(self, text: str, rgb) -> QtWidgets.QGraphicsRectItem:
+        """A bird's name in its colour on a dark backing, of constant screen size."""
+        name = QtWidgets.QGraphicsSimpleTextItem(text)  # cheaper than pg.TextItem
+        name.setBrush(QtGui.QBrush(QtGui.QColor(*rgb)))
+        name.setFont(self._label_font)
+        r = name.boundingRect()
+        back = QtWidgets.QGraphicsRectItem(0.0, 0.0, r.width() + 4.0, r.height() + 1.0)
+        back.setBrush(QtGui.QBrush(QtGui.QColor(0, 0, 0, 160)))
+        back.setPen(QtGui.QPen(QtCore.Qt.PenStyle.NoPen))
+        back.setFlag(QtWidgets.QGraphicsItem.GraphicsItemFlag.ItemIgnoresTransformations)
+        name.setParentItem(back)
+        name.setPos(2.0, 0.0)
+        back.setZValue(20)
+        return back
 
     # ----------------------------------------------------------- drawing
     def set_paused(self, paused: bool) -> None:
@@ -276,16 +320,19 @@ class VideoView(pg.GraphicsLayoutWidget):
             self._set_image(image, full=True)
 
     def _draw_overlays(self, frame: int) -> None:
-        s, sp, on = self.session, self.session.species, self.visible_overlays
+        s, sp, on = self.session, self.session.species, self.layers.as_dict()
         pts = cv_to_scene(s.points2d[self.camera, frame])  # (B, P, 2)
         nb = pts.shape[0]
         ok = np.isfinite(pts).all(-1)
         birds = np.broadcast_to(np.arange(nb)[:, None], ok.shape)
         kp = ok & ~sp.point_is_marker[None] if on["keypoints"] else np.zeros_like(ok)
-        self._scatter["keypoints"].setData(pos=pts[kp], brush=[self._brushes[b] for b in birds[kp]])
+        kidx = np.broadcast_to(self._point_kp[None], ok.shape)[kp]
+        self._scatter["keypoints"].setData(pos=pts[kp], brush=[self._kp_brush[k] for k in kidx],
+                                           pen=[self._id_pen["keypoints"][b] for b in birds[kp]])
         mk = ok & sp.point_is_marker[None] if on["markers"] else np.zeros_like(ok)
-        self._scatter["markers"].setData(pos=pts[mk], pen=[self._pens[b] for b in birds[mk]])
-        self._draw_predictions(frame)
+        self._scatter["markers"].setData(pos=pts[mk], pen=[self._id_pen["markers"][b] for b in birds[mk]],
+                                         brush=pg.mkBrush(*MARKER_FILL))
+        self._draw_predictions(frame, on["predictions"])
         edges = sp.skeleton_index
         selected = s.selected_bird
         for b, items in enumerate(self._birds):
@@ -295,37 +342,71 @@ class VideoView(pg.GraphicsLayoutWidget):
             if not on["skeleton"]:
                 seg = seg[:0]
             items.skeleton.setData(seg[:, 0], seg[:, 1], connect="pairs")
-            self._draw_box(b, items, frame)
+            self._draw_box(b, items, frame, on["boxes"])
+        self._place_ids(frame)
 
-    def _draw_box(self, b: int, items: _BirdItems, frame: int) -> None:
-        box = None if self.session.bbox is None else self.session.bbox[self.camera, frame, b]
-        if not self.visible_overlays["boxes"] or box is None or not np.isfinite(box).all():
+    def _box(self, b: int, frame: int):
+        """(4,) OpenCV px box of bird ``b`` at ``frame`` in this camera, or None."""
+        if self.session.bbox is None or frame < 0:
+            return None
+        box = self.session.bbox[self.camera, frame, b]
+        return box if np.isfinite(box).all() else None
+
+    def _draw_box(self, b: int, items: _BirdItems, frame: int, shown: bool) -> None:
+        box = self._box(b, frame)
+        if not shown or box is None:
             items.box.setData([], [])
-            items.label.setVisible(False)
             return
         x, y = cv_to_scene(box[:2])
         w, h = box[2:]
         items.box.setData([x, x + w, x + w, x, x], [y, y, y + h, y + h, y])
-        items.label.setPos(x, y)
-        items.label.setVisible(True)
 
-    def _draw_predictions(self, frame: int) -> None:
+    def _place_ids(self, frame: int | None = None) -> None:
+        """Put each ID label next to its box, clear of other labels and of every box line (screen px)."""
+        frame = self.shown_frame if frame is None else frame
+        if not getattr(self, "_birds", None):
+            return
+        boxes = np.full((len(self._birds), 4), np.nan)
+        sizes = np.array([[it.label.rect().width(), it.label.rect().height()] for it in self._birds])
+        for b, r in self.box_rects_at(frame).items():
+            boxes[b] = r.x(), r.y(), r.width(), r.height()
+        show = self.layers.visible("ids")
+        pos = place_labels(boxes, sizes, gap=_LABEL_GAP, bounds=(0, 0, self.width(), self.height()))
+        for b, items in enumerate(self._birds):
+            ok = show and np.isfinite(pos[b]).all()
+            items.label.setVisible(bool(ok))
+            if ok:
+                items.label.setPos(self.vb.mapDeviceToView(QtCore.QPointF(*pos[b])))
+
+    def box_rects_at(self, frame: int) -> dict[int, QtCore.QRectF]:
+        """Widget rectangles of the boxes at ``frame``, by bird index."""
+        out = {}
+        for b in range(len(self._birds)):
+            box = self._box(b, frame)
+            if box is not None:
+                x, y = cv_to_scene(box[:2])
+                a = self.vb.mapViewToDevice(QtCore.QPointF(x, y))
+                c = self.vb.mapViewToDevice(QtCore.QPointF(x + box[2], y + box[3]))
+                out[b] = QtCore.QRectF(a, c).normalized()
+        return out
+
+    def _draw_predictions(self, frame: int, shown: bool) -> None:
         pred = self.session.predictions
         item = self._scatter["predictions"]
-        if pred is None or not self.visible_overlays["predictions"]:
+        if pred is None or not shown:
             item.setData(pos=np.zeros((0, 2)))
             return
         p = cv_to_scene(pred[self.camera, frame])  # (B, K, 2)
         ok = np.isfinite(p).all(-1)
-        birds = np.broadcast_to(np.arange(p.shape[0])[:, None], ok.shape)[ok]
-        item.setData(pos=p[ok], pen=[self._pens[b] for b in birds], brush=None)
+        kk = np.broadcast_to(np.arange(p.shape[1])[None], ok.shape)[ok]
+        item.setData(pos=p[ok], pen=[self._pred_pen[k] for k in kk], brush=None)
 
     def _follow(self, frame: int) -> None:
         b = self.session.selected_bird
         if b is None or self.session.bbox is None:
             return
-        box = self.session.bbox[self.camera, frame, b]
-        if not np.isfinite(box).all():
+        box = self._box(b, frame)
+        if box is None:
             return
         x, y = cv_to_scene(box[:2])
         m = 0.25 * max(box[2], box[3])
@@ -353,6 +434,10 @@ class VideoView(pg.GraphicsLayoutWidget):
         self._title.adjustSize()
 
     def _on_data_changed(self) -> None:
+        if self.shown_frame >= 0:
+            self._draw_overlays(self.shown_frame)
+
+    def _on_layer_changed(self, _name: str, _on: bool) -> None:
         if self.shown_frame >= 0:
             self._draw_overlays(self.shown_frame)
 
