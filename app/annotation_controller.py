@@ -15,9 +15,11 @@ on while the Annotate dock is shown; otherwise a click only pans, as without the
 Every edit goes through the document's journaled history
 (:class:`pop3d.review.journal.JournaledHistory`). After each change the clicks
 of the current frame are triangulated (:func:`pop3d.review.live.live_triangulation`);
-the controller draws, in every view, the clicks (``+``), the reprojection of each
-triangulated keypoint (``o``) and the residual (a line from click to
-reprojection), and gives the 3D points to the 3D panel (``set_live_points``), also
+the controller draws, in every view, the clicks (``+``, layer ``clicks``), the
+reprojection of each triangulated keypoint (a ring, layer ``reprojections``) and the
+residual (a line from click to reprojection, with the reprojections), in the
+keypoints' display colours (:func:`app.colors.keypoint_colors`; symbols from
+:data:`app.overlay_style.STYLES`), and gives the 3D points to the 3D panel (``set_live_points``), also
 to a panel that is built later (the ``scene_ready`` signal).
 
 The controller uses only the public methods of the views (``add_overlay``,
@@ -32,7 +34,10 @@ from PySide6 import QtCore
 
 from pop3d.pipeline.annotations import NOT_VISIBLE, SetPoint
 from pop3d.review.live import LiveResult, update_live
+from pop3d.state.layers import layers_for
 
+from .colors import keypoint_colors
+from .overlay_style import STYLES
 from .pixels import cv_to_scene
 
 __all__ = ["AnnotationController"]
@@ -46,11 +51,12 @@ class _ViewOverlay:
     """The overlay items the controller owns in one VideoView."""
 
     def __init__(self, view):
-        self.clicks = pg.ScatterPlotItem(symbol="+", size=15, pxMode=True)
+        ck, rp = STYLES["clicks"], STYLES["reprojections"]
+        self.clicks = pg.ScatterPlotItem(symbol=ck.symbol, size=ck.size, pxMode=True)
         self.current = pg.ScatterPlotItem(symbol="o", size=19, pxMode=True, brush=None,
                                           pen=pg.mkPen(255, 255, 255, width=2))
-        self.reproj = pg.ScatterPlotItem(symbol="o", size=9, pxMode=True, brush=None)
-        self.residual = pg.PlotCurveItem(pen=pg.mkPen(255, 60, 60, width=1.5), connect="pairs")
+        self.reproj = pg.ScatterPlotItem(symbol=rp.symbol, size=rp.size, pxMode=True, brush=None)
+        self.residual = pg.PlotCurveItem(pen=pg.mkPen(255, 60, 60, width=1.0), connect="pairs")
         for z, it in enumerate((self.residual, self.reproj, self.clicks, self.current)):
             view.add_overlay(it, 100 + z)
 
@@ -92,7 +98,10 @@ class AnnotationController(QtCore.QObject):
         self.live: LiveResult | None = None
         self._drag = None  # (camera, keypoint, old value, start screen pos)
         self._press = None  # (camera, screen pos)
-        self._colors = [k.rgb for k in self.species.keypoints]
+        self._colors = keypoint_colors([k.rgb for k in self.species.keypoints])
+        self.layers = layers_for(self.session)
+        self._click_pens = [pg.mkPen(*c, width=STYLES["clicks"].width) for c in self._colors]
+        self._reproj_pens = [pg.mkPen(*c, width=STYLES["reprojections"].width) for c in self._colors]
         self._overlays = [_ViewOverlay(v) for v in self.views]
         self._scenes = {}
         for v in self.views:
@@ -104,6 +113,7 @@ class AnnotationController(QtCore.QObject):
         doc.annotations.changed.connect(self._on_store_changed)
         self.session.playhead.frame_changed.connect(self._on_frame_changed)
         self.session.selection_changed.connect(self._on_bird_selected)
+        self.layers.changed.connect(self._on_layer_changed)
         self.refresh()
 
     # ----------------------------------------------------------- selection
@@ -251,16 +261,16 @@ class AnnotationController(QtCore.QObject):
     def _draw_view(self, c: int, ov: _ViewOverlay) -> None:
         live = self.live
         clicks = cv_to_scene(live.clicks[c])  # (B, K, 2)
-        ok = np.isfinite(clicks).all(-1)
+        ok = np.isfinite(clicks).all(-1) & self.layers.visible("clicks")
         kk = np.broadcast_to(np.arange(clicks.shape[1])[None], ok.shape)[ok]
-        ov.clicks.setData(pos=clicks[ok], pen=[pg.mkPen(*self._colors[k], width=2) for k in kk])
+        ov.clicks.setData(pos=clicks[ok], pen=[self._click_pens[k] for k in kk])
         cur = clicks[self.bird, self.keypoint]
-        ov.current.setData(pos=cur[None] if np.isfinite(cur).all() else np.zeros((0, 2)),
+        ov.current.setData(pos=cur[None] if ok[self.bird, self.keypoint] else np.zeros((0, 2)),
                            pen=pg.mkPen(255, 255, 255, width=2))
         rp = cv_to_scene(live.reprojected[c])
-        okr = np.isfinite(rp).all(-1)
+        okr = np.isfinite(rp).all(-1) & self.layers.visible("reprojections")
         kr = np.broadcast_to(np.arange(rp.shape[1])[None], okr.shape)[okr]
-        ov.reproj.setData(pos=rp[okr], pen=[pg.mkPen(*self._colors[k], width=1.5) for k in kr])
+        ov.reproj.setData(pos=rp[okr], pen=[self._reproj_pens[k] for k in kr])
         both = ok & okr
         seg = np.stack([clicks[both], rp[both]], 1).reshape(-1, 2)
         ov.residual.setData(seg[:, 0], seg[:, 1], connect="pairs")
@@ -284,6 +294,11 @@ class AnnotationController(QtCore.QObject):
     def _on_frame_changed(self, _frame: int) -> None:
         self.refresh()
 
+    def _on_layer_changed(self, name: str, _on: bool) -> None:
+        if name in ("clicks", "reprojections"):
+            for c, ov in enumerate(self._overlays):
+                self._draw_view(c, ov)
+
     def _on_bird_selected(self, _bird) -> None:
         self.selection_changed.emit()
         self.refresh()
@@ -301,5 +316,6 @@ class AnnotationController(QtCore.QObject):
         self.doc.annotations.changed.disconnect(self._on_store_changed)
         self.session.playhead.frame_changed.disconnect(self._on_frame_changed)
         self.session.selection_changed.disconnect(self._on_bird_selected)
+        self.layers.changed.disconnect(self._on_layer_changed)
         for gscene in self._scenes:
             gscene.removeEventFilter(self)

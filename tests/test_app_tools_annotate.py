@@ -6,6 +6,7 @@ from PySide6 import QtCore
 
 from app_tools_fixtures import *  # noqa: F401,F403
 from app_tools_fixtures import click_view, press_key, zoom_view
+from app.colors import keypoint_colors
 
 pytestmark = pytest.mark.gui
 
@@ -102,14 +103,15 @@ def test_two_views_give_3d_point_and_reprojections_within_a_pixel(qtbot, app_win
     # residual shown in the clicked views is small; the 3D panel holds the point in its keypoint colour
     assert (live.residual[[0, 2], bird, k] < 0.5).all()
     pts, cols = ctrl.live_points_3d()
-    assert np.allclose(pts, live.points[bird, k][None]) and tuple(cols[0]) == s.species.keypoints[k].rgb
+    drawn_rgb = keypoint_colors([kp.rgb for kp in s.species.keypoints])[k]  # the plan colour, off identity colours
+    assert np.allclose(pts, live.points[bird, k][None]) and tuple(cols[0]) == drawn_rgb
     assert np.allclose(win.scene.live_points, pts)  # given to the 3D panel (or its placeholder)
     if win.scene.paints_outside_qt:
         win.scene.render_now()
         img = win.scene.grab_image()
         u, v = np.round(win.scene.world_to_pixel(pts)[0]).astype(int)
         patch = img[max(v - 2, 0):v + 3, max(u - 2, 0):u + 3].reshape(-1, 3).astype(int)
-        assert (np.abs(patch - np.array(s.species.keypoints[k].rgb)).sum(-1) < 40).any()
+        assert (np.abs(patch - np.array(drawn_rgb)).sum(-1) < 40).any()
     for c in (0, 2):
         ctrl.undo()
     assert store.get(0, frame, bird, k) is None
