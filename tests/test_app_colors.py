@@ -3,7 +3,9 @@
 import numpy as np
 import pytest
 
-from app.colors import IDENTITY, MIN_DELTA_E, delta_e2000, keypoint_colors, srgb_to_lab
+from app.colors import IDENTITY, MIN_DELTA_E, keypoint_colors
+from pop3d.color_difference import delta_e2000_lab as delta_e2000
+from pop3d.color_difference import srgb_to_lab
 
 # Sharma, Wu and Dalal (2005), "The CIEDE2000 color-difference formula: implementation notes,
 # supplementary test data, and mathematical observations", Table 1: L1 a1 b1 L2 a2 b2 dE00.
