@@ -6,6 +6,12 @@ glyphs for flagged body parts, selection box) are refilled from the session's
 arrays when the frame or the selection changes, followed by one ``Render()``.
 Nothing renders on a timer. Multisampling is off (3-4x faster on software GL).
 
+On open the view is fitted to the arena, every camera, frustum and camera label
+(:meth:`ScenePanel.fit_view`, refitted on resize until the user moves the view);
+:meth:`ScenePanel.focus_selected` (key C, :attr:`ScenePanel.focus_action`) brings the
+selected bird to the centre, close up. Hovering a keypoint names it (bird and
+keypoint, :meth:`ScenePanel.hover`).
+
 Keypoints are drawn unlit in their bird's identity colour, so a projected
 keypoint lands on a pixel of exactly that colour (the tests rely on it).
 Clicking a bird's point (without dragging) selects that bird everywhere.
@@ -16,9 +22,8 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from PySide6 import QtCore, QtWidgets
-
 import vtkmodules.qt
+from PySide6 import QtCore, QtGui, QtWidgets
 
 vtkmodules.qt.PyQtImpl = "PySide6"
 
@@ -28,18 +33,33 @@ import vtkmodules.vtkRenderingOpenGL2  # noqa: E402,F401
 from vtkmodules.qt.QVTKRenderWindowInteractor import QVTKRenderWindowInteractor  # noqa: E402
 from vtkmodules.util.numpy_support import vtk_to_numpy  # noqa: E402
 from vtkmodules.vtkCommonDataModel import vtkPolyData  # noqa: E402
-from vtkmodules.vtkFiltersSources import vtkPlaneSource  # noqa: E402
 from vtkmodules.vtkInteractionStyle import vtkInteractorStyleTrackballCamera  # noqa: E402
 from vtkmodules.vtkRenderingCore import (  # noqa: E402
-    vtkActor, vtkBillboardTextActor3D, vtkPointPicker, vtkPolyDataMapper, vtkRenderer,
-    vtkWindowToImageFilter)
+    vtkPointPicker,
+    vtkRenderer,
+    vtkTextActor,
+    vtkWindowToImageFilter,
+)
 
-from .colors import BACKGROUND, FLAG_COLOR, FLOOR, as_float, bird_color  # noqa: E402
-from .vtk_geometry import box_edges, glyph_actor, line_actor, polydata  # noqa: E402
+from .colors import BACKGROUND, FLAG_COLOR, as_float, bird_color  # noqa: E402
+from .vtk_geometry import (  # noqa: E402
+    axes_polydata,
+    glyph_actor,
+    line_actor,
+    polydata,
+    selection_box_polydata,
+    skeleton_polydata,
+    trail_polydata,
+)
+from .vtk_rig import floor_actors, frusta_actors  # noqa: E402
+from .vtk_view_fit import fit_camera, focus_camera  # noqa: E402
 
-__all__ = ["ScenePanel"]
+__all__ = ["ScenePanel", "FOCUS_KEY"]
 
-_AXIS_RGB = np.array([[230, 60, 60], [60, 200, 60], [70, 110, 255]], np.uint8)
+_AXIS_RGB = np.array([[230, 60, 60], [60, 200, 60], [70, 110, 255]], np.uint8)  # x, y, z body axes
+#: shortcut of "centre the 3D view on the selected bird"
+FOCUS_KEY = "C"
+_HOVER_MS = 40.0  # at most one hover pick per this many ms
 
 
 class ScenePanel(QtWidgets.QWidget):
@@ -89,6 +109,13 @@ class ScenePanel(QtWidgets.QWidget):
         iren.SetInteractorStyle(vtkInteractorStyleTrackballCamera())
         iren.AddObserver("LeftButtonPressEvent", self._on_press, 1.0)
         iren.AddObserver("LeftButtonReleaseEvent", self._on_release, 1.0)
+        iren.AddObserver("MouseMoveEvent", self._on_move, 1.0)
+        iren.AddObserver("MouseWheelForwardEvent", self._on_user_view, 1.0)
+        iren.AddObserver("MouseWheelBackwardEvent", self._on_user_view, 1.0)
+        self._user_view = False  # the user moved the view: no refit on resize
+        self._last_hover = 0.0
+        self._fit_points = np.zeros((0, 3))
+        self._label_points = np.zeros((0, 3))
         self._picker = vtkPointPicker()
         self._picker.SetTolerance(0.01)
         self._static: list = []
@@ -112,6 +139,18 @@ class ScenePanel(QtWidgets.QWidget):
         self._live_actor.SetVisibility(False)
         self._ren.AddActor(self._live_actor)
         self.live_points = np.zeros((0, 3))
+        self.hover_text = vtkTextActor()
+        self.hover_text.GetTextProperty().SetFontSize(15)
+        self.hover_text.GetTextProperty().SetColor(1.0, 1.0, 0.85)
+        self.hover_text.GetTextProperty().SetBackgroundColor(0.0, 0.0, 0.0)
+        self.hover_text.GetTextProperty().SetBackgroundOpacity(0.6)
+        self.hover_text.SetVisibility(False)
+        self._ren.AddViewProp(self.hover_text)
+        self.focus_action = QtGui.QAction("Centre 3D view on the selected bird", self)
+        self.focus_action.setShortcut(QtGui.QKeySequence(FOCUS_KEY))
+        self.focus_action.setShortcutContext(QtCore.Qt.ShortcutContext.WindowShortcut)
+        self.focus_action.triggered.connect(lambda _=False: self.focus_selected())
+        self.addAction(self.focus_action)
         if session is not None:
             self.set_session(session)
 
@@ -138,8 +177,63 @@ class ScenePanel(QtWidgets.QWidget):
         session.selection_changed.connect(self._on_selection_changed)
         session.data_changed.connect(self._on_data_changed)
         self._fill(session.playhead.frame)
-        self._reset_camera(session)
+        self._user_view = False
+        self.fit_view()
         self.render_now()
+
+    def fit_view(self) -> bool:
+        """Fit the view to the arena, every camera, frustum and camera label (the view on open).
+
+        Returns False while the panel has no size yet (it fits again when shown or resized).
+        """
+        w, h = self.render_window.GetSize()
+        if self._session is None or w < 20 or h < 20 or not self.isVisible():
+            self._reset_camera(self._session) if self._session is not None else None
+            return False
+        lo, hi = self._arena
+        fit_camera(self._ren, self._fit_points, self._label_points, (lo + hi) / 2)
+        return True
+
+    def focus_selected(self) -> bool:
+        """Centre the view on the selected bird, close up (direction kept); renders.
+
+        Returns
+        -------
+        bool
+            False when no bird is selected or it has no point at this frame.
+        """
+        s = self._session
+        if s is None or s.selected_bird is None:
+            return False
+        pts = s.points3d[s.playhead.frame, s.selected_bird]
+        pts = pts[np.isfinite(pts).all(1)]
+        if not len(pts):
+            return False
+        focus_camera(self._ren, pts)
+        self._user_view = True
+        self.render_now()
+        return True
+
+    def hover(self, x: int, y: int) -> str | None:
+        """Name the keypoint under display position (x, y from the bottom) next to it, or hide the name.
+
+        Returns
+        -------
+        str or None
+            ``"<bird>  <keypoint>"`` shown, or None.
+        """
+        text = None
+        if self._session is not None and self._picker.Pick(x, y, 0, self._ren):
+            hit = self._pick_points.get(id(self._picker.GetActor()))
+            pid = self._picker.GetPointId()
+            if hit is not None and 0 <= pid < len(hit[0]):
+                b, p = int(hit[0][pid]), int(hit[1][pid])
+                text = f"{self._session.birds[b]}  {self._session.species.point_names[p]}"
+        self.hover_text.SetVisibility(text is not None)
+        if text is not None:
+            self.hover_text.SetInput(text)
+            self.hover_text.SetPosition(x + 12, y + 8)
+        return text
 
     def set_live_points(self, points, colors) -> None:
         """Show the live triangulation of the clicks: (N, 3) world mm, (N, 3) uint8 RGB; renders soon (throttled)."""
@@ -216,7 +310,7 @@ class ScenePanel(QtWidgets.QWidget):
 
     def showEvent(self, event):  # noqa: N802 (Qt override)
         super().showEvent(event)
-        QtCore.QTimer.singleShot(0, self.render_now)
+        QtCore.QTimer.singleShot(0, lambda: (None if self._user_view else self.fit_view(), self.render_now()))
 
     # ------------------------------------------------------- static scene
     def _build_static(self, session) -> None:
@@ -229,58 +323,12 @@ class ScenePanel(QtWidgets.QWidget):
             pts[np.isfinite(pts).all(1), :2]
         lo, hi = (xy.min(0), xy.max(0)) if len(xy) else (np.array([-2000.0] * 2), np.array([2000.0] * 2))
         self._arena = (lo, hi)
-        self._static += self._floor(lo, hi)
-        self._static += self._frusta(session.cameras, depth=0.12 * float(np.max(hi - lo)))
+        floor, corners = floor_actors(lo, hi)
+        frusta, frustum_points, self._label_points = frusta_actors(session.cameras, 0.12 * float(np.max(hi - lo)))
+        self._static += floor + frusta
+        self._fit_points = np.vstack([corners, frustum_points])
         for a in self._static:
             self._ren.AddViewProp(a)
-
-    def _floor(self, lo, hi) -> list:
-        step = 500.0
-        lo, hi = np.floor(lo / step) * step, np.ceil(hi / step) * step
-        plane = vtkPlaneSource()
-        plane.SetOrigin(lo[0], lo[1], -1.0)
-        plane.SetPoint1(hi[0], lo[1], -1.0)
-        plane.SetPoint2(lo[0], hi[1], -1.0)
-        m = vtkPolyDataMapper()
-        m.SetInputConnection(plane.GetOutputPort())
-        solid = vtkActor()
-        solid.SetMapper(m)
-        solid.GetProperty().SetColor(*as_float(FLOOR))
-        solid.GetProperty().SetLighting(False)
-        gx = np.arange(lo[0], hi[0] + 1, step)
-        gy = np.arange(lo[1], hi[1] + 1, step)
-        seg = [((x, lo[1], 0), (x, hi[1], 0)) for x in gx] + [((lo[0], y, 0), (hi[0], y, 0)) for y in gy]
-        p = np.array(seg, float).reshape(-1, 3)
-        grid, gm = line_actor(1.0)
-        gm.SetInputData(polydata(p, np.arange(len(p)).reshape(-1, 2),
-                                  cell_colors=np.full((len(seg), 3), 110, np.uint8)))
-        return [solid, grid]
-
-    def _frusta(self, cameras, depth: float) -> list:
-        out = []
-        pts, lines = [], []
-        for cam in cameras:
-            w, h = cam.size
-            corners = np.array([[-0.5, -0.5], [w - 0.5, -0.5], [w - 0.5, h - 0.5], [-0.5, h - 0.5]])
-            ray = cam.rays(corners)
-            c = cam.center
-            far = c + ray * depth
-            base = len(pts)
-            pts.extend([c, *far])
-            lines.extend([(base, base + i) for i in range(1, 5)])
-            lines.extend([(base + i, base + 1 + i % 4) for i in range(1, 5)])
-            label = vtkBillboardTextActor3D()
-            label.SetInput(cam.name or "camera")
-            label.SetPosition(*(c + np.array([0, 0, 0.15 * depth])))
-            label.GetTextProperty().SetFontSize(16)
-            label.GetTextProperty().SetColor(0.95, 0.95, 0.8)
-            out.append(label)
-        if pts:
-            actor, mapper = line_actor(2.0)
-            mapper.SetInputData(polydata(np.array(pts), np.array(lines),
-                                          cell_colors=np.full((len(lines), 3), (235, 220, 120), np.uint8)))
-            out.append(actor)
-        return out
 
     def _reset_camera(self, session) -> None:
         """Look at the arena from above one long side, the floor filling the panel."""
@@ -310,6 +358,8 @@ class ScenePanel(QtWidgets.QWidget):
         self._mk_mapper.SetInputData(polydata(pts[mk], colors=np.full((mk.sum(), 3), 225, np.uint8)))
         # point ids of the pick list: keypoints then markers
         self._pick_birds = {id(self._kp_actor): birds[kp], id(self._mk_actor): birds[mk]}
+        point = np.broadcast_to(np.arange(p)[None], (nb, p))
+        self._pick_points = {id(self._kp_actor): (birds[kp], point[kp]), id(self._mk_actor): (birds[mk], point[mk])}
         self._skel_mapper.SetInputData(self._skeleton(pts, cols))
         self._axes_mapper.SetInputData(self._axes(frame))
         self._trail_mapper.SetInputData(self._trail(frame, cols))
@@ -317,40 +367,16 @@ class ScenePanel(QtWidgets.QWidget):
         self._sel_mapper.SetInputData(self._selection_box(pts))
 
     def _skeleton(self, pts, cols) -> vtkPolyData:
-        nb, p = pts.shape[:2]
-        e = self._session.species.skeleton_index  # (E, 2)
-        flat = pts.reshape(-1, 3)
-        idx = (np.arange(nb)[:, None, None] * p + e[None]).reshape(-1, 2)
-        good = np.isfinite(flat[idx]).all(axis=(1, 2))
-        edge_bird = np.repeat(np.arange(nb), len(e))[good]
-        return polydata(flat, idx[good], cell_colors=cols[edge_bird])
+        return skeleton_polydata(pts, self._session.species.skeleton_index, cols)
 
     def _axes(self, frame: int) -> vtkPolyData:
-        origin, rot = self._session.body_axes(frame)  # (B, NB, 3), (B, NB, 3, 3)
-        o = origin.reshape(-1, 3)
-        r = rot.reshape(-1, 3, 3)
-        good = np.isfinite(o).all(1) & np.isfinite(r).all(axis=(1, 2))
-        o, r = o[good], r[good]
-        tips = o[:, None, :] + 60.0 * r.transpose(0, 2, 1)  # columns of R are the body axes
-        pts = np.concatenate([o[:, None], tips], axis=1).reshape(-1, 3)
-        base = np.arange(len(o))[:, None] * 4
-        lines = np.stack([np.repeat(base, 3, 1), base + np.arange(1, 4)], -1).reshape(-1, 2)
-        return polydata(pts, lines, cell_colors=np.tile(_AXIS_RGB, (len(o), 1)))
+        return axes_polydata(*self._session.body_axes(frame), _AXIS_RGB)
 
     def _trail(self, frame: int, cols) -> vtkPolyData:
         """Line segments joining each bird's keypoint centroid over the last ``trail`` frames."""
         s = self._session
-        kp = s.points3d[max(0, frame - self.trail): frame + 1][:, :, ~s.species.point_is_marker]
-        n, nb = kp.shape[:2]  # (N, B, K, 3)
-        finite = np.isfinite(kp).all(-1, keepdims=True)
-        count = finite.sum(2)
-        centre = np.where(finite, kp, 0.0).sum(2) / np.maximum(count, 1)  # (N, B, 3)
-        centre[count[..., 0] == 0] = np.nan
-        flat = centre.transpose(1, 0, 2).reshape(-1, 3)  # bird-major
-        a = (np.arange(nb)[:, None] * n + np.arange(max(n - 1, 0))[None]).ravel()
-        good = np.isfinite(flat[a]).all(1) & np.isfinite(flat[a + 1]).all(1)
-        a = a[good]
-        return polydata(np.nan_to_num(flat), np.stack([a, a + 1], 1), cell_colors=cols[a // max(n, 1)])
+        return trail_polydata(s.points3d[max(0, frame - self.trail): frame + 1][:, :, ~s.species.point_is_marker],
+                              cols)
 
     def _flag_centres(self, frame: int) -> np.ndarray:
         s = self._session
@@ -368,11 +394,7 @@ class ScenePanel(QtWidgets.QWidget):
 
     def _selection_box(self, pts) -> vtkPolyData:
         b = self._session.selected_bird
-        sel = pts[b][np.isfinite(pts[b]).all(1)] if b is not None else np.zeros((0, 3))
-        if not len(sel):
-            return polydata(np.zeros((0, 3)))
-        corners, edges = box_edges(sel.min(0) - 30, sel.max(0) + 30)
-        return polydata(corners, edges, cell_colors=np.full((len(edges), 3), (255, 255, 120), np.uint8))
+        return selection_box_polydata(pts[b] if b is not None else np.zeros((0, 3)))
 
     # ---------------------------------------------------------- handlers
     def _on_frame_changed(self, frame: int) -> None:
@@ -404,11 +426,32 @@ class ScenePanel(QtWidgets.QWidget):
     def _on_press(self, iren, _event) -> None:
         self._press = iren.GetEventPosition()
 
+    def _on_user_view(self, *_):
+        self._user_view = True
+
+    def _on_move(self, iren, _event) -> None:
+        if self._press is not None:  # rotating
+            return
+        now = time.perf_counter()
+        if (now - self._last_hover) * 1e3 < _HOVER_MS:
+            return
+        self._last_hover = now
+        was = self.hover_text.GetVisibility()
+        if self.hover(*iren.GetEventPosition()) is not None or was:
+            self.render_window.Render()
+
+    def resizeEvent(self, event):  # noqa: N802 (Qt override)
+        super().resizeEvent(event)
+        if self._session is not None and not self._user_view:
+            QtCore.QTimer.singleShot(0, lambda: self.fit_view() and self.render_now())
+
     def _on_release(self, iren, _event) -> None:
         pos = iren.GetEventPosition()
         if self._press is None or self._session is None:
             return
-        if abs(pos[0] - self._press[0]) + abs(pos[1] - self._press[1]) > 3:
+        press, self._press = self._press, None
+        if abs(pos[0] - press[0]) + abs(pos[1] - press[1]) > 3:
+            self._user_view = True  # a drag rotated the view: keep it from now on (no refit on resize)
             return  # a drag (rotation), not a click
         self.pick(pos[0], pos[1])
 

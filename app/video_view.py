@@ -100,7 +100,7 @@ class VideoView(pg.GraphicsLayoutWidget):
             source.frame_ready.connect(self._on_frame_ready)
             source.full_ready.connect(self._on_full_ready)
             source.failed.connect(self._on_failed)
-        self.vb.sigRangeChanged.connect(lambda *_: (self._maybe_full(), self._place_ids()))
+        self.vb.sigRangeChanged.connect(lambda *_: self._on_range_changed())
         self._fit_timer = QtCore.QTimer(self)  # debounces resizes before re-decoding at the new size
         self._fit_timer.setSingleShot(True)
         self._fit_timer.setInterval(150)
@@ -436,6 +436,24 @@ class VideoView(pg.GraphicsLayoutWidget):
     def _on_data_changed(self) -> None:
         if self.shown_frame >= 0:
             self._draw_overlays(self.shown_frame)
+
+    def _on_range_changed(self) -> None:
+        self._maybe_full()
+        scale = self.symbol_scale()
+        if abs(scale - getattr(self, "_scale", 0.0)) > 0.02 and getattr(self, "_scatter", None):
+            self._scale = scale
+            for name, item in self._scatter.items():
+                item.setSize(STYLES[name].size * scale)
+        self._place_ids()
+
+    def symbol_scale(self) -> float:
+        """Symbol size factor: screen px per image px, clamped to [0.5, 1.5].
+
+        At the whole-frame view of a 960 px video in a 450 px view (0.47) symbols are
+        half size, so they do not bury a bird a few pixels tall; zoomed in they grow.
+        """
+        (x0, x1), _ = self.vb.viewRange()
+        return float(np.clip(self.vb.width() / max(x1 - x0, 1e-9), 0.5, 1.5))
 
     def _on_layer_changed(self, _name: str, _on: bool) -> None:
         if self.shown_frame >= 0:

@@ -12,7 +12,8 @@ from vtkmodules.vtkCommonDataModel import vtkCellArray, vtkPolyData
 from vtkmodules.vtkFiltersSources import vtkSphereSource
 from vtkmodules.vtkRenderingCore import vtkActor, vtkGlyph3DMapper, vtkPolyDataMapper
 
-__all__ = ["polydata", "glyph_actor", "line_actor", "box_edges"]
+__all__ = ["polydata", "glyph_actor", "line_actor", "box_edges", "skeleton_polydata", "axes_polydata",
+           "trail_polydata", "selection_box_polydata"]
 
 
 def polydata(points, lines=None, colors=None, cell_colors=None) -> vtkPolyData:
@@ -91,3 +92,67 @@ def box_edges(lo, hi) -> tuple[np.ndarray, np.ndarray]:
     edges = np.array([(0, 1), (2, 3), (4, 5), (6, 7), (0, 2), (1, 3), (4, 6), (5, 7),
                       (0, 4), (1, 5), (2, 6), (3, 7)])
     return corners, edges
+
+
+def skeleton_polydata(pts, edges, cols) -> vtkPolyData:
+    """Skeleton segments of every bird.
+
+    Parameters
+    ----------
+    pts : (B, P, 3) float64, world mm, NaN = missing (segments with a NaN end are left out)
+    edges : (E, 2) int, indices into P
+    cols : (B, 3) uint8, one colour per bird
+    """
+    nb, p = pts.shape[:2]
+    e = np.asarray(edges, np.intp).reshape(-1, 2)
+    flat = pts.reshape(-1, 3)
+    idx = (np.arange(nb)[:, None, None] * p + e[None]).reshape(-1, 2)
+    good = np.isfinite(flat[idx]).all(axis=(1, 2))
+    edge_bird = np.repeat(np.arange(nb), len(e))[good]
+    return polydata(flat, idx[good], cell_colors=cols[edge_bird])
+
+
+def axes_polydata(origin, rot, axis_rgb, length: float = 60.0) -> vtkPolyData:
+    """Body axes: ``length`` mm segments along the columns of each rotation.
+
+    Parameters
+    ----------
+    origin : (B, NB, 3) float64, world mm; rot : (B, NB, 3, 3); axis_rgb : (3, 3) uint8 (x, y, z)
+    """
+    o, r = origin.reshape(-1, 3), rot.reshape(-1, 3, 3)
+    good = np.isfinite(o).all(1) & np.isfinite(r).all(axis=(1, 2))
+    o, r = o[good], r[good]
+    tips = o[:, None, :] + length * r.transpose(0, 2, 1)  # columns of R are the body axes
+    pts = np.concatenate([o[:, None], tips], axis=1).reshape(-1, 3)
+    base = np.arange(len(o))[:, None] * 4
+    lines = np.stack([np.repeat(base, 3, 1), base + np.arange(1, 4)], -1).reshape(-1, 2)
+    return polydata(pts, lines, cell_colors=np.tile(axis_rgb, (len(o), 1)))
+
+
+def trail_polydata(kp, cols) -> vtkPolyData:
+    """Segments joining each bird's keypoint centroid frame to frame.
+
+    Parameters
+    ----------
+    kp : (N, B, K, 3) float64, world mm, the last N frames' keypoints (NaN = missing)
+    cols : (B, 3) uint8
+    """
+    n, nb = kp.shape[:2]
+    finite = np.isfinite(kp).all(-1, keepdims=True)
+    count = finite.sum(2)
+    centre = np.where(finite, kp, 0.0).sum(2) / np.maximum(count, 1)  # (N, B, 3)
+    centre[count[..., 0] == 0] = np.nan
+    flat = centre.transpose(1, 0, 2).reshape(-1, 3)  # bird-major
+    a = (np.arange(nb)[:, None] * n + np.arange(max(n - 1, 0))[None]).ravel()
+    good = np.isfinite(flat[a]).all(1) & np.isfinite(flat[a + 1]).all(1)
+    a = a[good]
+    return polydata(np.nan_to_num(flat), np.stack([a, a + 1], 1), cell_colors=cols[a // max(n, 1)])
+
+
+def selection_box_polydata(pts, pad: float = 30.0) -> vtkPolyData:
+    """A box ``pad`` mm around one bird's finite points (P, 3) world mm; empty without any."""
+    sel = pts[np.isfinite(pts).all(1)]
+    if not len(sel):
+        return polydata(np.zeros((0, 3)))
+    corners, edges = box_edges(sel.min(0) - pad, sel.max(0) + pad)
+    return polydata(corners, edges, cell_colors=np.full((len(edges), 3), (255, 255, 120), np.uint8))

@@ -2,7 +2,7 @@
 
 import pytest
 
-from pop3d.state.layers import LAYERS, LAYER_TITLES, Layers, layers_for
+from pop3d.state.layers import LAYER_TITLES, LAYERS, Layers, layers_for
 
 
 def test_layers_emit_only_real_changes():
