@@ -134,7 +134,8 @@ def main(argv=None) -> int:
 
 
 def build_window(session, size=(1800, 1000), frame: int = 0, vtk_ok: bool = True, vtk_reason: str = ""):
-    """The window exactly as ``pop3d-app`` builds it: deferred 3D panel, annotation tools (docks hidden), shown.
+    """The window exactly as ``pop3d-app`` builds it: deferred 3D panel, annotation tools (docks hidden),
+    overlay legend (hidden, Ctrl+L), shown.
 
     The tests build it with this function, so they see what a user sees.
     """
@@ -144,6 +145,9 @@ def build_window(session, size=(1800, 1000), frame: int = 0, vtk_ok: bool = True
     win.resize(*size)
     session.playhead.frame = frame
     win.show()
+    from .overlay_legend import install as install_legend
+
+    install_legend(win)  # the overlay legend dock, hidden until Ctrl+L (View > Show legend)
     win.load_predictions_in_background()
     return win
 

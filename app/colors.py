@@ -18,7 +18,7 @@ from pop3d.color_difference import srgb_to_lab
 
 __all__ = ["IDENTITY", "bird_color", "hex_to_rgb", "as_float", "LANE_COLORS",
            "FLAG_COLOR", "BACKGROUND", "FLOOR", "MIN_DELTA_E",
-           "keypoint_colors"]
+           "keypoint_colors", "next_keypoint_colour"]
 
 #: Distinct, saturated identity colours (ten, then repeated); tab10 without grey.
 IDENTITY = (
@@ -103,3 +103,13 @@ def _safe_grid(identity: tuple, min_delta: float) -> np.ndarray:
     grid = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3).astype(np.float64)
     d = delta_e2000(srgb_to_lab(grid)[:, None], srgb_to_lab(np.asarray(identity, float))[None]).min(1)
     return grid[d >= min_delta]
+
+
+def next_keypoint_colour(used, identity=IDENTITY, min_delta: float = MIN_DELTA_E) -> tuple[int, int, int]:
+    """A colour for a new keypoint: the safe colour (>= ``min_delta`` from every identity colour)
+    farthest (CIEDE2000) from the keypoint colours ``used`` ((N, 3) ints 0-255)."""
+    cand = _safe_grid(tuple(map(tuple, np.asarray(identity, int))), float(min_delta))
+    if not len(used):
+        return tuple(int(v) for v in cand[int(np.argmax(srgb_to_lab(cand)[:, 0]))])  # the lightest
+    d = delta_e2000(srgb_to_lab(cand)[:, None], srgb_to_lab(np.asarray(used, float))[None]).min(1)
+    return tuple(int(v) for v in cand[int(np.argmax(d))])

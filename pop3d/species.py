@@ -23,7 +23,13 @@ from ._paths import resource_path
 from .errors import FormatError, SpeciesError
 from .names import check_name
 
-__all__ = ["RigidBody", "Keypoint", "Species", "read_species", "write_species", "default_species"]
+__all__ = ["RigidBody", "Keypoint", "Species", "read_species", "write_species", "default_species",
+           "MAX_KEYPOINTS", "MIN_MARKERS"]
+
+#: a plan has at most this many keypoints (K)
+MAX_KEYPOINTS = 30
+#: a rigid body needs at least this many markers for a 6-DOF pose
+MIN_MARKERS = 3
 
 _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9]*(_[A-Za-z0-9]+)*$")
 
@@ -249,8 +255,8 @@ def _parse(data: dict, path) -> Species:
         where = f"bodies #{i}"
         _no_unknown(b, "bodies", path, where)
         markers = _strings(_req(b, "markers", list, path, where), path, f"{where}.markers", "marker")
-        if len(markers) < 3:
-            raise SpeciesError(path, f"{where}: a rigid body needs at least 3 markers "
+        if len(markers) < MIN_MARKERS:
+            raise SpeciesError(path, f"{where}: a rigid body needs at least {MIN_MARKERS} markers "
                                      f"for a 6-DOF pose, got {len(markers)}")
         bodies.append(RigidBody(_part_name(_req(b, "name", str, path, where), path, f"{where}.name", "body"),
                                 _part_name(_req(b, "prefix", str, path, where), path, f"{where}.prefix",
@@ -275,6 +281,8 @@ def _parse(data: dict, path) -> Species:
 
 
 def _validate(sp: Species, path) -> None:
+    if len(sp.keypoints) > MAX_KEYPOINTS:
+        raise SpeciesError(path, f"keypoints: {len(sp.keypoints)} keypoints, at most {MAX_KEYPOINTS} are supported")
     names = sp.point_names
     if len(set(names)) != len(names):
         dup = sorted({n for n in names if names.count(n) > 1})

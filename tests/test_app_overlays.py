@@ -32,7 +32,8 @@ def win(qapp, tmp_path_factory, vtk_gl):  # noqa: F811
     while not (w.scene.paints_outside_qt and w.is_settled()) and not deadline.hasExpired():
         qapp.processEvents()
     assert w.scene.paints_outside_qt and w.is_settled()
-    overlay_legend.install(w, show=True)
+    assert not w.legend_dock.isVisible()  # the app installs the legend hidden (Ctrl+L shows it)
+    assert overlay_legend.install(w, show=True) is w.legend_dock
     qapp.processEvents()
     yield w
     w.close()
