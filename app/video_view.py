@@ -118,14 +118,11 @@ class VideoView(pg.GraphicsLayoutWidget):
         return self.layers.as_dict()
 
     def id_label_rects(self) -> dict[int, QtCore.QRectF]:
-        """Widget rectangles of the ID labels now shown, by bird index (tests, screenshots)."""
-        out = {}
-        for b, items in enumerate(self._birds):
-            if items.label.isVisible():
-                r = items.label.rect()
-                tl = self.vb.mapViewToDevice(items.label.pos())
-                out[b] = QtCore.QRectF(tl.x(), tl.y(), r.width(), r.height())
-        return out
+        """Widget rectangles where the ID labels now shown are painted, by bird index (tests, screenshots)."""
+        self.vb.updateMatrix()
+        vt = self.viewportTransform()  # an ItemIgnoresTransformations item's scene rect means nothing: use the device one
+        return {b: it.label.deviceTransform(vt).mapRect(it.label.rect())
+                for b, it in enumerate(self._birds) if it.label.isVisible()}
 
     def box_rects(self) -> dict[int, QtCore.QRectF]:
         """Widget rectangles of the boxes of the shown frame, by bird index (drawn or not)."""
@@ -368,9 +365,12 @@ class VideoView(pg.GraphicsLayoutWidget):
             return
         boxes = np.full((len(self._birds), 4), np.nan)
         sizes = np.array([[it.label.rect().width(), it.label.rect().height()] for it in self._birds])
+        here = QtCore.QRectF(self.rect())
         for b, r in self.box_rects_at(frame).items():
-            boxes[b] = r.x(), r.y(), r.width(), r.height()
+            if r.intersects(here):  # a box out of sight gets no label (it would name nothing)
+                boxes[b] = r.x(), r.y(), r.width(), r.height()
         show = self.layers.visible("ids")
+        self.vb.updateMatrix()  # a range change maps lazily: place with the transform about to be painted
         pos = place_labels(boxes, sizes, gap=_LABEL_GAP, bounds=(0, 0, self.width(), self.height()))
         for b, items in enumerate(self._birds):
             ok = show and np.isfinite(pos[b]).all()
@@ -380,6 +380,7 @@ class VideoView(pg.GraphicsLayoutWidget):
 
     def box_rects_at(self, frame: int) -> dict[int, QtCore.QRectF]:
         """Widget rectangles of the boxes at ``frame``, by bird index."""
+        self.vb.updateMatrix()
         out = {}
         for b in range(len(self._birds)):
             box = self._box(b, frame)

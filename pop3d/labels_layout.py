@@ -81,7 +81,8 @@ def place_labels(boxes, sizes, gap: float = 2.0, bounds=None, order=None, rings:
     gap : float
         Clearance kept from box lines and other labels, px.
     bounds : (x0, y0, x1, y1) float, optional
-        Preferred area (the widget): candidates leaving it are tried only after those inside.
+        Preferred area (the widget): among candidates outside other boxes (then among the
+        others), those inside it come first.
     order : (N,) int, optional
         Placement order (first placed gets its preferred spot); default: boxes top to bottom.
     rings : int
@@ -116,14 +117,14 @@ def place_labels(boxes, sizes, gap: float = 2.0, bounds=None, order=None, rings:
 
 
 def _best(rects, ok, obstacles, own, bounds) -> np.ndarray:
-    """The first acceptable candidate, preferring those in ``bounds`` and outside other boxes."""
+    """The first acceptable candidate: outside other boxes first, then in ``bounds`` first."""
     inside_other = (rects_overlap(rects[:, None], obstacles[None]) & ~np.all(obstacles[None] == own, -1)).any(1)
     tiers = [ok & ~inside_other, ok]
     if bounds is not None:
         x0, y0, x1, y1 = bounds
         inb = (rects[:, 0] >= x0) & (rects[:, 1] >= y0) & (rects[:, 0] + rects[:, 2] <= x1) \
             & (rects[:, 1] + rects[:, 3] <= y1)
-        tiers = [t & inb for t in tiers] + tiers
+        tiers = [tiers[0] & inb, tiers[0], tiers[1] & inb, tiers[1]]
     for t in tiers:
         idx = np.flatnonzero(t)
         if len(idx):

@@ -140,25 +140,54 @@ def test_keypoints_drawn_far_from_every_identity_colour(win):
         assert v._pens[0].widthF() <= 1.0 and v._id_pen["keypoints"][0].widthF() <= 1.5  # thin at 1x
 
 
+def _painted_boxes(view, frame):
+    """Widget rectangles (x, y, w, h) of the boxes of ``frame``, mapped like a click (px_to_widget)."""
+    out = {}
+    for b in range(len(view.session.birds)):
+        box = view.session.bbox[view.camera, frame, b]
+        if np.isfinite(box).all():
+            a, c = view.px_to_widget(box[:2]), view.px_to_widget(box[:2] + box[2:])
+            out[b] = np.array([a.x(), a.y(), c.x() - a.x(), c.y() - a.y()])
+    return out
+
+
+def _painted_labels(view):
+    """Widget rectangles (x, y, w, h) where the shown ID labels are painted (from the graphics scene)."""
+    view.grab()  # paint: the view's transform is the one on screen
+    out = {}
+    for b, it in enumerate(view._birds):
+        if it.label.isVisible():
+            r = it.label.deviceTransform(view.viewportTransform()).mapRect(it.label.rect())
+            out[b] = np.array([r.x(), r.y(), r.width(), r.height()], float)
+    return out
+
+
 def test_id_labels_cross_no_label_and_no_box_line(win, qtbot):
     from pop3d.labels_layout import crosses_outline, rects_overlap
 
-    def r4(r):
-        return np.array([r.x(), r.y(), r.width(), r.height()])
-
     checked = 0
+    s = win.session
     for frame in (0, 15, 30, 45, 60, 75):
-        win.session.playhead.frame = frame
+        s.playhead.frame = frame
         qtbot.waitUntil(lambda: all(v.shown_frame == frame for v in win.grid.views), timeout=10000)
-        for v in win.grid.views:
-            labels = {b: r4(r) for b, r in v.id_label_rects().items()}
-            boxes = [r4(r) for r in v.box_rects().values()]
-            assert set(labels) == set(v.box_rects())  # every bird with a box has its name
-            for b, lab in labels.items():
-                assert not any(crosses_outline(lab, box) for box in boxes), (frame, v.camera, b)
-                assert not any(rects_overlap(lab, o) for c, o in labels.items() if c != b), (frame, v.camera, b)
-                checked += 1
-    assert checked >= 6 * 4 * 2
+        for zoom in (False, True):
+            for v in win.grid.views:
+                if zoom:  # zoomed on a bird: labels move with the view, not with the image
+                    box = s.bbox[v.camera, frame, 0]
+                    v.show_region(box[:2] + box[2:] / 2, 3 * box[2])
+                QtCore.QCoreApplication.processEvents()
+                labels = _painted_labels(v)
+                assert set(labels) == set(v.id_label_rects())
+                boxes = _painted_boxes(v, frame)
+                seen = {b for b, r in boxes.items() if r[0] < v.width() and r[1] < v.height()
+                        and r[0] + r[2] > 0 and r[1] + r[3] > 0}
+                assert set(labels) == seen  # every bird whose box is in sight has its name, no other
+                for b, lab in labels.items():
+                    assert not any(crosses_outline(lab, box) for box in boxes.values()), (frame, v.camera, b, zoom)
+                    assert not any(rects_overlap(lab, o) for c, o in labels.items() if c != b), (frame, v.camera, b)
+                    checked += 1
+                v.reset_zoom()
+    assert checked >= 6 * 4 * 2 * 2
 
 
 def test_3d_panel_opens_fitted_to_every_camera_with_birds_large_enough(win):

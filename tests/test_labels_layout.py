@@ -61,3 +61,13 @@ def test_crossing_and_overlap_predicates():
     assert crosses_outline([-10, -10, 200, 200], box)  # covers the whole box
     assert not crosses_outline([120, 40, 20, 10], box)  # outside
     assert rects_overlap([0, 0, 10, 10], [9, 9, 5, 5]) and not rects_overlap([0, 0, 10, 10], [11, 0, 5, 5])
+
+
+def test_a_label_is_not_put_on_another_bird_to_stay_on_screen():
+    # a zoomed view (289 x 345 px): bird 1's box is off to the right, bird 0's box is in sight
+    boxes = np.array([[86, 125, 117, 95], [412, 177, 127, 105], [290, 98, 116, 98]], float)
+    sizes = np.array([[60, 15], [68, 15], [60, 15]], float)
+    pos = place_labels(boxes, sizes, gap=2, bounds=(0, 0, 289, 345))
+    rects = np.concatenate([pos, sizes], 1)
+    assert not rects_overlap(rects[1], boxes[0]) and not rects_overlap(rects[1], boxes[2])
+    assert rects_overlap(rects[1], boxes[1], margin=80)  # next to its own box
