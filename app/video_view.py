@@ -25,10 +25,10 @@ import numpy as np
 import pyqtgraph as pg
 from PySide6 import QtCore, QtGui, QtWidgets
 
-from pop3d.labels_layout import place_labels
 from pop3d.state.layers import layers_for
 
 from .colors import bird_color, keypoint_colors
+from .id_labels import box_rects, make_label, painted_rects, place_id_labels
 from .overlay_style import MARKER_FILL, SELECTED_WIDTH, STYLES
 from .pixels import cv_to_scene, image_rect, scene_to_cv
 
@@ -36,7 +36,6 @@ __all__ = ["VideoView", "OVERLAYS"]
 
 #: overlay names of the View menu, in menu order (every layer: pop3d.state.layers.LAYERS)
 OVERLAYS = ("keypoints", "skeleton", "markers", "boxes", "predictions")
-_LABEL_GAP = 2.0  # screen px between an ID label and any box line or other label
 
 
 @dataclass
@@ -120,13 +119,7 @@ class VideoView(pg.GraphicsLayoutWidget):
     def id_label_rects(self) -> dict[int, QtCore.QRectF]:
         """Widget rectangles where the ID labels now shown are painted, by bird index (tests, screenshots)."""
         self.vb.updateMatrix()
-        vt = self.viewportTransform()  # an ItemIgnoresTransformations item's scene rect means nothing: use the device one
-        return {b: it.label.deviceTransform(vt).mapRect(it.label.rect())
-                for b, it in enumerate(self._birds) if it.label.isVisible()}
-
-    def box_rects(self) -> dict[int, QtCore.QRectF]:
-        """Widget rectangles of the boxes of the shown frame, by bird index (drawn or not)."""
-        return self.box_rects_at(self.shown_frame)
+        return painted_rects(self, [it.label for it in self._birds])
 
     def set_follow(self, follow: bool) -> None:
         """Keep the selected bird's box in view (True) or show the whole frame (False)."""
@@ -251,27 +244,12 @@ class VideoView(pg.GraphicsLayoutWidget):
         for b in range(nb):
             skel = pg.PlotCurveItem(pen=self._pens[b], connect="pairs")
             box = pg.PlotCurveItem(pen=pg.mkPen(*ident[b], width=st["boxes"].width))  # solid: dashes paint slowly
-            label = self._id_label(self.session.birds[b], ident[b])
+            label = make_label(self.session.birds[b], ident[b], self._label_font)
             for it in (skel, box, label):
                 self.vb.addItem(it)
             self._birds.append(_BirdItems(skel, box, label))
         for it in self._scatter.values():
             self.vb.addItem(it)
-
-    def _id_label(self, text: str, rgb) -> QtWidgets.QGraphicsRectItem:
-        """A bird's name in its colour on a dark backing, of constant screen size."""
-        name = QtWidgets.QGraphicsSimpleTextItem(text)  # cheaper than pg.TextItem
-        name.setBrush(QtGui.QBrush(QtGui.QColor(*rgb)))
-        name.setFont(self._label_font)
-        r = name.boundingRect()
-        back = QtWidgets.QGraphicsRectItem(0.0, 0.0, r.width() + 4.0, r.height() + 1.0)
-        back.setBrush(QtGui.QBrush(QtGui.QColor(0, 0, 0, 160)))
-        back.setPen(QtGui.QPen(QtCore.Qt.PenStyle.NoPen))
-        back.setFlag(QtWidgets.QGraphicsItem.GraphicsItemFlag.ItemIgnoresTransformations)
-        name.setParentItem(back)
-        name.setPos(2.0, 0.0)
-        back.setZValue(20)
-        return back
 
     # ----------------------------------------------------------- drawing
     def set_paused(self, paused: bool) -> None:
@@ -360,36 +338,10 @@ class VideoView(pg.GraphicsLayoutWidget):
 
     def _place_ids(self, frame: int | None = None) -> None:
         """Put each ID label next to its box, clear of other labels and of every box line (screen px)."""
-        frame = self.shown_frame if frame is None else frame
-        if not getattr(self, "_birds", None):
-            return
-        boxes = np.full((len(self._birds), 4), np.nan)
-        sizes = np.array([[it.label.rect().width(), it.label.rect().height()] for it in self._birds])
-        here = QtCore.QRectF(self.rect())
-        for b, r in self.box_rects_at(frame).items():
-            if r.intersects(here):  # a box out of sight gets no label (it would name nothing)
-                boxes[b] = r.x(), r.y(), r.width(), r.height()
-        show = self.layers.visible("ids")
-        self.vb.updateMatrix()  # a range change maps lazily: place with the transform about to be painted
-        pos = place_labels(boxes, sizes, gap=_LABEL_GAP, bounds=(0, 0, self.width(), self.height()))
-        for b, items in enumerate(self._birds):
-            ok = show and np.isfinite(pos[b]).all()
-            items.label.setVisible(bool(ok))
-            if ok:
-                items.label.setPos(self.vb.mapDeviceToView(QtCore.QPointF(*pos[b])))
-
-    def box_rects_at(self, frame: int) -> dict[int, QtCore.QRectF]:
-        """Widget rectangles of the boxes at ``frame``, by bird index."""
-        self.vb.updateMatrix()
-        out = {}
-        for b in range(len(self._birds)):
-            box = self._box(b, frame)
-            if box is not None:
-                x, y = cv_to_scene(box[:2])
-                a = self.vb.mapViewToDevice(QtCore.QPointF(x, y))
-                c = self.vb.mapViewToDevice(QtCore.QPointF(x + box[2], y + box[3]))
-                out[b] = QtCore.QRectF(a, c).normalized()
-        return out
+        if getattr(self, "_birds", None):
+            frame = self.shown_frame if frame is None else frame
+            boxes = [self._box(b, frame) for b in range(len(self._birds))]
+            place_id_labels(self, [it.label for it in self._birds], box_rects(self, boxes), self.layers.visible("ids"))
 
     def _draw_predictions(self, frame: int, shown: bool) -> None:
         pred = self.session.predictions
