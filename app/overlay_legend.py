@@ -13,9 +13,12 @@ identity colours. Its checkboxes write the session's shared
 
 from __future__ import annotations
 
+import numpy as np
 from PySide6 import QtCore, QtGui, QtWidgets
 
-from pop3d.state.layers import LAYER_TITLES, layers_for
+from pop3d.color_difference import delta_e2000_lab as delta_e2000
+from pop3d.color_difference import srgb_to_lab
+from pop3d.state.layers import LAYER_HELP, LAYER_TITLES, layers_for
 
 from .colors import bird_color, keypoint_colors
 from .overlay_style import MARKER_FILL, STYLES
@@ -53,22 +56,24 @@ class OverlayLegend(QtWidgets.QWidget):
         lay.setContentsMargins(4, 4, 4, 4)
         lay.addWidget(_heading("Layers", self))
         self.checks: dict[str, QtWidgets.QCheckBox] = {}
+        sample = _sample_colour(self.colors, bird_color(0))
         for name in self.layers.names:
             box = QtWidgets.QCheckBox(LAYER_TITLES.get(name, name), self)
-            box.setIcon(layer_icon(name, self.colors[0] if self.colors else (255, 255, 255), bird_color(0)))
+            box.setIcon(layer_icon(name, sample, bird_color(0)))
             box.setIconSize(QtCore.QSize(_ICON, _ICON))
+            box.setToolTip(LAYER_HELP.get(name, ""))
             box.setChecked(self.layers.visible(name))
             box.toggled.connect(lambda on, n=name: self.layers.set_visible(n, on))
             self.checks[name] = box
             lay.addWidget(box)
-        lay.addWidget(_heading(f"Keypoints of the {sp.name} plan", self))
+        lay.addWidget(_heading(f"Keypoints ({sp.name})", self))
         self.keypoint_list = _list(self)
         for k, (kp, rgb) in enumerate(zip(sp.keypoints, self.colors)):
             item = QtWidgets.QListWidgetItem(layer_icon("keypoints", rgb, (150, 150, 150)), f"{k + 1}  {kp.name}")
             item.setData(QtCore.Qt.ItemDataRole.UserRole, rgb)
             self.keypoint_list.addItem(item)
         lay.addWidget(self.keypoint_list, 2)
-        lay.addWidget(_heading("Birds (ring, box and ID colour)", self))
+        lay.addWidget(_heading("Birds", self))
         self.bird_list = _list(self)
         for b, name in enumerate(session.birds):
             self.bird_list.addItem(QtWidgets.QListWidgetItem(layer_icon("boxes", (0, 0, 0), bird_color(b)), name))
@@ -136,6 +141,14 @@ def _draw_symbol(p: QtGui.QPainter, symbol: str, c: float, r: float) -> None:
     else:  # "+"
         p.drawLine(QtCore.QPointF(c - r, c), QtCore.QPointF(c + r, c))
         p.drawLine(QtCore.QPointF(c, c - r), QtCore.QPointF(c, c + r))
+
+
+def _sample_colour(colors, identity) -> tuple[int, int, int]:
+    """The keypoint colour that stands out most against ``identity`` (for the layer icons)."""
+    if not colors:
+        return (255, 255, 255)
+    d = delta_e2000(srgb_to_lab(np.array(colors, float)), srgb_to_lab(np.array(identity, float))[None])
+    return tuple(colors[int(np.argmax(d))])
 
 
 def _heading(text: str, parent) -> QtWidgets.QLabel:

@@ -2,7 +2,7 @@
 
 import pytest
 
-from pop3d.state.layers import LAYER_TITLES, LAYERS, Layers, layers_for
+from pop3d.state.layers import LAYER_HELP, LAYER_TITLES, LAYERS, Layers, layers_for
 
 
 def test_layers_emit_only_real_changes():
@@ -17,7 +17,7 @@ def test_layers_emit_only_real_changes():
     assert lay.as_dict()["markers"] is False and lay.as_dict()["keypoints"] is True
     with pytest.raises(KeyError, match="unknown overlay layer 'nope'"):
         lay.set_visible("nope", True)
-    assert set(LAYER_TITLES) == set(LAYERS)
+    assert set(LAYER_TITLES) == set(LAYERS) == set(LAYER_HELP)
 
 
 def test_one_shared_layers_per_owner():

@@ -11,21 +11,27 @@ import weakref
 
 from psygnal import Signal
 
-__all__ = ["LAYERS", "LAYER_TITLES", "Layers", "layers_for"]
+__all__ = ["LAYERS", "LAYER_TITLES", "LAYER_HELP", "Layers", "layers_for"]
 
 #: layer names, in legend order
 LAYERS = ("keypoints", "skeleton", "markers", "boxes", "ids", "predictions", "clicks", "reprojections")
 
-#: what the legend says for each layer
+#: what the legend says for each layer (short: the legend dock stays narrow)
 LAYER_TITLES = {
-    "keypoints": "Keypoints (mo-cap, ringed in the bird's colour)",
-    "skeleton": "Skeleton",
-    "markers": "Mo-cap markers",
-    "boxes": "Bounding boxes",
-    "ids": "Bird IDs",
-    "predictions": "Detector predictions",
-    "clicks": "Clicks (annotations)",
-    "reprojections": "Reprojections of the clicks (and residuals)",
+    "keypoints": "Keypoints", "skeleton": "Skeleton", "markers": "Mo-cap markers", "boxes": "Boxes",
+    "ids": "Bird IDs", "predictions": "Detector predictions", "clicks": "Clicks", "reprojections": "Reprojections",
+}
+
+#: the legend's tooltip for each layer
+LAYER_HELP = {
+    "keypoints": "Keypoints from mo-cap: filled in the keypoint's colour, ringed in the bird's colour",
+    "skeleton": "Skeleton edges of the species plan, in the bird's colour (thicker: the selected bird)",
+    "markers": "Mo-cap markers: small grey squares ringed in the bird's colour",
+    "boxes": "Bounding boxes, in the bird's colour",
+    "ids": "Bird names, placed clear of other names and of box lines",
+    "predictions": "Detector predictions (x), in the keypoint's colour",
+    "clicks": "Your clicks (+), in the keypoint's colour; the white ring is the current keypoint",
+    "reprojections": "Reprojection of the triangulated clicks (ring) and the residual line to each click",
 }
 
 
