@@ -54,16 +54,17 @@ def crosses_outline(rect, box, margin: float = 0.0) -> np.ndarray:
     return rects_overlap(r, b, margin) & ~inside
 
 
-def _candidates(box, size, gap: float, rings: int) -> np.ndarray:
-    """(M, 2) top-left corners to try for a label of ``size`` at ``box``, best first."""
+def _candidates(box, size, gap: float, rings: int, first: int = 0) -> np.ndarray:
+    """(M, 2) top-left corners to try for a label of ``size`` at ``box``, best first: the 7 next to the
+    box (``rings == 0``), or those of rings ``first`` .. ``rings`` further out."""
     x, y, w, h = box
     lw, lh = size
     gap = gap + 0.5  # the checks count a rectangle exactly ``gap`` away as touching
     above, below = y - lh - gap, y + h + gap
     left, right = x, x + w - lw
     out = [(left, above), (right, above), (left, below), (right, below),
-           (x - lw - gap, y), (x + w + gap, y), (x + gap, y + gap)]
-    for k in range(1, rings + 1):
+           (x - lw - gap, y), (x + w + gap, y), (x + gap, y + gap)] if first == 0 else []
+    for k in range(max(first, 1), rings + 1):
         dy, dx = k * (lh + gap), k * (lw + gap) / 2
         out += [(left, above - dy), (right, above - dy), (left, below + dy), (right, below + dy),
                 (x - lw - gap - dx, y), (x + w + gap + dx, y),
@@ -104,20 +105,26 @@ def place_labels(boxes, sizes, gap: float = 2.0, bounds=None, order=None, rings:
     placed: list[np.ndarray] = []
     usable = set(live.tolist())
     for i in (int(i) for i in order if int(i) in usable):
-        cand = _candidates(boxes[i], sizes[i], gap, rings)
-        rects = np.concatenate([cand, np.broadcast_to(sizes[i], cand.shape)], 1)  # (M, 4)
-        ok = ~crosses_outline(rects[:, None], obstacles[None], gap).any(1)
-        if placed:
-            ok &= ~rects_overlap(rects[:, None], np.array(placed)[None], gap).any(1)
-        out[i] = _best(rects, ok, obstacles, boxes[i], bounds)
+        for first, last in ((0, 0), (1, rings)):  # next to the box first: most labels end there, cheaply
+            cand = _candidates(boxes[i], sizes[i], gap, last, first)
+            rects = np.concatenate([cand, np.broadcast_to(sizes[i], cand.shape)], 1)  # (M, 4)
+            ok = ~crosses_outline(rects[:, None], obstacles[None], gap).any(1)
+            if placed:
+                ok &= ~rects_overlap(rects[:, None], np.array(placed)[None], gap).any(1)
+            out[i] = _best(rects, ok, obstacles, boxes[i], bounds, strict=first == 0)
+            if np.isfinite(out[i]).all():
+                break
         if not np.isfinite(out[i]).all():
             out[i] = _above_everything(boxes[i], sizes[i], obstacles, placed, gap)
         placed.append(np.r_[out[i], sizes[i]])
     return out
 
 
-def _best(rects, ok, obstacles, own, bounds) -> np.ndarray:
-    """The first acceptable candidate: outside other boxes first, then in ``bounds`` first."""
+def _best(rects, ok, obstacles, own, bounds, strict: bool = False) -> np.ndarray:
+    """The first acceptable candidate: outside other boxes first, then in ``bounds`` first.
+
+    ``strict``: only a candidate outside other boxes and in ``bounds`` will do (the first, near ring:
+    anything less waits for the rings further out)."""
     inside_other = (rects_overlap(rects[:, None], obstacles[None]) & ~np.all(obstacles[None] == own, -1)).any(1)
     tiers = [ok & ~inside_other, ok]
     if bounds is not None:
@@ -125,6 +132,8 @@ def _best(rects, ok, obstacles, own, bounds) -> np.ndarray:
         inb = (rects[:, 0] >= x0) & (rects[:, 1] >= y0) & (rects[:, 0] + rects[:, 2] <= x1) \
             & (rects[:, 1] + rects[:, 3] <= y1)
         tiers = [tiers[0] & inb, tiers[0], tiers[1] & inb, tiers[1]]
+    if strict:
+        tiers = tiers[:1]
     for t in tiers:
         idx = np.flatnonzero(t)
         if len(idx):
