@@ -80,7 +80,8 @@ def fit_camera(renderer, points, labels, centre, azimuth: float = -90.0, elevati
 
 
 def focus_camera(renderer, points, share: float = 0.35) -> None:
-    """Move the camera (direction kept) so ``points`` (one bird, world mm) are centred and span ``share`` of the panel."""
+    """Move the camera (direction kept) so ``points`` (one bird, world mm) are centred and span
+    ``share`` of the panel."""
     cam = renderer.GetActiveCamera()
     pts = np.asarray(points, float).reshape(-1, 3)
     centre = pts.mean(0)

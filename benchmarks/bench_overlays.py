@@ -38,10 +38,10 @@ def _time(fn, n: int) -> list[float]:
 
 
 def main() -> int:
+    from app_fixtures import make_fake_sequence
     from PySide6 import QtWidgets
 
     from app.video_view import VideoView
-    from app_fixtures import make_fake_sequence
     from pop3d.labels_layout import place_labels
     from pop3d.state.session import Session
 
@@ -58,7 +58,8 @@ def main() -> int:
     for n in (3, 12):
         boxes = np.concatenate([rng.uniform(0, 400, (n, 2)), rng.uniform(30, 90, (n, 2))], 1)
         sizes = np.full((n, 2), (60.0, 15.0))
-        print(f"place_labels, {n} boxes:", _ms(_time(lambda i: place_labels(boxes, sizes, bounds=(0, 0, 450, 260)), 300)))
+        samples = _time(lambda i: place_labels(boxes, sizes, bounds=(0, 0, 450, 260)), 300)
+        print(f"place_labels, {n} boxes:", _ms(samples))
     view.detach()
     return 0
 

@@ -50,7 +50,8 @@ def test_editor_lists_every_problem_in_the_dialog(qtbot):
     assert any("at most 30" in p for p in ed.problems())
 
 
-def test_new_plan_opens_with_its_colours_and_skeleton_and_keypoint_ten_is_annotated(qtbot, tmp_path, vtk_gl):  # noqa: F811
+def test_new_plan_opens_with_its_colours_and_skeleton_and_keypoint_11_is_annotated(
+        qtbot, tmp_path, vtk_gl):  # noqa: F811
     from app import overlay_legend
     from app.__main__ import build_window
     from app.colors import IDENTITY, MIN_DELTA_E, keypoint_colors
