@@ -140,14 +140,13 @@ def build_window(session, size=(1800, 1000), frame: int = 0, vtk_ok: bool = True
     The tests build it with this function, so they see what a user sees.
     """
     from .main_window import MainWindow
+    from .overlay_legend import install as install_legend
 
     win = MainWindow(session, vtk=vtk_ok, vtk_reason=vtk_reason, defer_scene=True, tools=True)
+    install_legend(win)  # overlay legend dock, hidden until Ctrl+L; before any saved layout is restored
     win.resize(*size)
     session.playhead.frame = frame
     win.show()
-    from .overlay_legend import install as install_legend
-
-    install_legend(win)  # the overlay legend dock, hidden until Ctrl+L (View > Show legend)
     win.load_predictions_in_background()
     return win
 
