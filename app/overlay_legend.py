@@ -168,8 +168,9 @@ def _list(parent) -> QtWidgets.QListWidget:
 def install(window, show: bool = False) -> QtWidgets.QDockWidget:
     """Add the legend of ``window.session`` as a dock of ``window`` (a MainWindow), once.
 
-    Adds "Show legend" (:data:`LEGEND_KEY`) to the View menu, and keeps the View menu's
-    "Show <layer>" checkboxes in step with the legend's. Returns the dock (``window.legend_dock``).
+    Adds "Show legend" (:data:`LEGEND_KEY`) and the 3D panel's "Centre 3D view on the selected
+    bird" (its own action, key C, once the panel is built) to the View menu, and keeps the View
+    menu's "Show <layer>" checkboxes in step with the legend's. Returns the dock (``window.legend_dock``).
     """
     dock = getattr(window, "legend_dock", None)
     if dock is not None:
@@ -193,9 +194,21 @@ def install(window, show: bool = False) -> QtWidgets.QDockWidget:
                       if a.menu() is not None and a.text().replace("&", "") == "View"), None)
     if view_menu is not None:
         view_menu.addAction(act)
+        _add_scene_focus(window, view_menu)
     _sync_view_menu(window, legend.layers)
     window.legend_dock, window.legend = dock, legend
     return dock
+
+
+def _add_scene_focus(window, view_menu) -> None:
+    """List the 3D panel's focus action in the View menu (the same QAction: one shortcut, no ambiguity)."""
+    def add(scene) -> None:
+        act = getattr(scene, "focus_action", None)
+        if act is not None and act not in view_menu.actions():
+            view_menu.addAction(act)
+
+    add(window.scene)
+    window.scene_ready.connect(add)
 
 
 def _sync_view_menu(window, layers) -> None:

@@ -218,6 +218,8 @@ def test_focus_on_the_selected_bird_moves_the_focal_point_to_it(win, qtbot):
     pts = s.points3d[f, 1]
     pts = pts[np.isfinite(pts).all(1)]
     before = scene.world_to_pixel(pts)
+    view_menu = next(a.menu() for a in win.menuBar().actions() if a.text().replace("&", "") == "View")
+    assert scene.focus_action in view_menu.actions()  # listed in the View menu (and so in the help)
     press_key(win, "C")
     cam = scene.renderer.GetActiveCamera()
     assert np.allclose(cam.GetFocalPoint(), pts.mean(0), atol=1e-6)
