@@ -113,6 +113,10 @@ class ScenePanel(QtWidgets.QWidget):
         iren.AddObserver("MouseWheelForwardEvent", self._on_user_view, 1.0)
         iren.AddObserver("MouseWheelBackwardEvent", self._on_user_view, 1.0)
         self._user_view = False  # the user moved the view: no refit on resize
+        self._refit = QtCore.QTimer(self)  # owned by the panel: never fires after it is gone
+        self._refit.setSingleShot(True)
+        self._refit.setInterval(0)
+        self._refit.timeout.connect(self._refit_now)
         self._last_hover = 0.0
         self._fit_points = np.zeros((0, 3))
         self._label_points = np.zeros((0, 3))
@@ -310,7 +314,9 @@ class ScenePanel(QtWidgets.QWidget):
 
     def showEvent(self, event):  # noqa: N802 (Qt override)
         super().showEvent(event)
-        QtCore.QTimer.singleShot(0, lambda: (None if self._user_view else self.fit_view(), self.render_now()))
+        if not self._user_view:
+            self._refit.start()
+        QtCore.QTimer.singleShot(0, self.render_now)
 
     # ------------------------------------------------------- static scene
     def _build_static(self, session) -> None:
@@ -443,7 +449,11 @@ class ScenePanel(QtWidgets.QWidget):
     def resizeEvent(self, event):  # noqa: N802 (Qt override)
         super().resizeEvent(event)
         if self._session is not None and not self._user_view:
-            QtCore.QTimer.singleShot(0, lambda: self.fit_view() and self.render_now())
+            self._refit.start()
+
+    def _refit_now(self) -> None:
+        if self._session is not None and not self._user_view and self.fit_view():
+            self.render_now()
 
     def _on_release(self, iren, _event) -> None:
         pos = iren.GetEventPosition()
