@@ -106,9 +106,11 @@ def _safe_grid(identity: tuple, min_delta: float) -> np.ndarray:
 
 
 def next_keypoint_colour(used, identity=IDENTITY, min_delta: float = MIN_DELTA_E) -> tuple[int, int, int]:
-    """A colour for a new keypoint: the safe colour (>= ``min_delta`` from every identity colour)
-    farthest (CIEDE2000) from the keypoint colours ``used`` ((N, 3) ints 0-255)."""
+    """A colour for a new keypoint: the safe colour (>= ``min_delta`` from every identity colour, and
+    not dark: L* >= 40, so it shows on dark fur and feathers) farthest (CIEDE2000) from the keypoint
+    colours ``used`` ((N, 3) ints 0-255)."""
     cand = _safe_grid(tuple(map(tuple, np.asarray(identity, int))), float(min_delta))
+    cand = cand[srgb_to_lab(cand)[:, 0] >= 40.0]
     if not len(used):
         return tuple(int(v) for v in cand[int(np.argmax(srgb_to_lab(cand)[:, 0]))])  # the lightest
     d = delta_e2000(srgb_to_lab(cand)[:, None], srgb_to_lab(np.asarray(used, float))[None]).min(1)

@@ -48,6 +48,14 @@ def _rows(t: QtWidgets.QTableWidget) -> list[list[str]]:
     return out
 
 
+def _show_colour(item: QtWidgets.QTableWidgetItem) -> None:
+    """Paint a colour cell in its colour (a swatch), text readable on it."""
+    col = QtGui.QColor(item.text())
+    if col.isValid():
+        item.setBackground(col)
+        item.setForeground(QtGui.QColor("black" if col.lightness() > 120 else "white"))
+
+
 def _escape(text: str) -> str:
     return text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
 
@@ -79,6 +87,8 @@ class SpeciesEditor(QtWidgets.QDialog):
         self.keypoints = _table(["name", "body", "colour"],
                                 [(k.name, k.body, k.color) for k in species.keypoints], self)
         self.keypoints.cellDoubleClicked.connect(self._pick_colour)
+        for r in range(self.keypoints.rowCount()):
+            _show_colour(self.keypoints.item(r, 2))
         self.skeleton = _table(["from", "to"], [list(e) for e in species.skeleton], self)
         self.pairs = _table(["left", "right"], [list(e) for e in species.flip_pairs], self)
         tabs = QtWidgets.QTabWidget(self)
@@ -211,6 +221,8 @@ class SpeciesEditor(QtWidgets.QDialog):
         t.insertRow(r)
         for c, v in enumerate(values):
             t.setItem(r, c, QtWidgets.QTableWidgetItem(str(v)))
+        if t is self.keypoints:
+            _show_colour(t.item(r, 2))
 
     def _add_row(self, t: QtWidgets.QTableWidget) -> None:
         """An empty row; a keypoint row starts with the last body and a fresh colour."""
@@ -243,6 +255,7 @@ class SpeciesEditor(QtWidgets.QDialog):
         col = QtWidgets.QColorDialog.getColor(QtGui.QColor(item.text()), self)
         if col.isValid():
             item.setText(col.name())
+            _show_colour(item)
             self.keypoints.setItem(r, 2, item)
 
     def _open(self) -> None:
