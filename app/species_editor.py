@@ -22,7 +22,15 @@ from pathlib import Path
 from PySide6 import QtGui, QtWidgets
 
 from pop3d.errors import Pop3dError
-from pop3d.species import MAX_KEYPOINTS, MIN_MARKERS, Keypoint, RigidBody, Species, read_species, write_species
+from pop3d.species import (
+    MAX_KEYPOINTS,
+    MIN_MARKERS,
+    Keypoint,
+    RigidBody,
+    Species,
+    read_species,
+    write_species,
+)
 
 from .colors import next_keypoint_colour
 
