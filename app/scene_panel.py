@@ -41,6 +41,8 @@ from vtkmodules.vtkRenderingCore import (  # noqa: E402
     vtkWindowToImageFilter,
 )
 
+from pop3d.state.layers import layers_for  # noqa: E402
+
 from .colors import BACKGROUND, FLAG_COLOR, as_float, bird_color  # noqa: E402
 from .vtk_geometry import (  # noqa: E402
     axes_polydata,
@@ -175,7 +177,11 @@ class ScenePanel(QtWidgets.QWidget):
             self._session.playhead.frame_changed.disconnect(self._on_frame_changed)
             self._session.selection_changed.disconnect(self._on_selection_changed)
             self._session.data_changed.disconnect(self._on_data_changed)
+            self._layers.changed.disconnect(self._on_layer_changed)
         self._session = session
+        self._layers = layers_for(session)
+        self._layers.changed.connect(self._on_layer_changed)
+        self._on_layer_changed()
         self._build_static(session)
         session.playhead.frame_changed.connect(self._on_frame_changed)
         session.selection_changed.connect(self._on_selection_changed)
@@ -246,7 +252,8 @@ class ScenePanel(QtWidgets.QWidget):
             return  # nothing shown before or now: no render (playback over unannotated frames)
         self.live_points = points
         self._live_mapper.SetInputData(polydata(points, colors=colors))
-        self._live_actor.SetVisibility(bool(len(points)))
+        self._live_actor.SetVisibility(bool(len(points)) and self._layers.visible("clicks")
+                                       if self._session is not None else bool(len(points)))
         self._on_data_changed()  # one coalesced render, after the 2D paint, at most every min_interval_ms
 
     def shows_frame(self, frame: int) -> bool:
@@ -309,6 +316,7 @@ class ScenePanel(QtWidgets.QWidget):
             self._session.playhead.frame_changed.disconnect(self._on_frame_changed)
             self._session.selection_changed.disconnect(self._on_selection_changed)
             self._session.data_changed.disconnect(self._on_data_changed)
+            self._layers.changed.disconnect(self._on_layer_changed)
             self._session = None
         self._vtk.Finalize()
 
@@ -419,6 +427,15 @@ class ScenePanel(QtWidgets.QWidget):
         if self._session is not None:
             self._fill(self._session.playhead.frame)
             self.render_now()
+
+    def _on_layer_changed(self, *_) -> None:
+        """The keypoints, markers and skeleton layers switch their 3D actors too."""
+        for name, actor in (("keypoints", self._kp_actor), ("markers", self._mk_actor),
+                            ("skeleton", self._skel_actor), ("clicks", self._live_actor)):
+            on = self._layers.visible(name)
+            actor.SetVisibility(on and (name != "clicks" or bool(len(self.live_points))))
+        if self._session is not None and self.rendered_frame >= 0:
+            self._on_data_changed()
 
     def _on_data_changed(self) -> None:
         """Arrays or flags changed in place: redraw the current frame (camera kept)."""

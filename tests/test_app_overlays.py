@@ -51,6 +51,11 @@ def _n(data) -> int:
     return 0 if data[0] is None else len(data[0])
 
 
+def _scene_actor(scene, name):
+    return {"keypoints": scene._kp_actor, "markers": scene._mk_actor, "skeleton": scene._skel_actor,
+            "clicks": scene._live_actor}[name]
+
+
 def _layer_items(win, name):
     """Number of items each video view now draws for layer ``name``."""
     ctrl = win.tools.controller
@@ -111,10 +116,14 @@ def test_each_toggle_hides_its_layer_in_all_four_views(win, qtbot):
             assert len(before) == 4 and min(before) > 0, (name, before)
             win.legend.checks[name].click()
             assert not win.grid.views[0].layers.visible(name)
+            if name in ("keypoints", "markers", "skeleton", "clicks"):  # the 3D panel follows these
+                assert not _scene_actor(win.scene, name).GetVisibility(), name
             assert _layer_items(win, name) == [0, 0, 0, 0], name
             assert all(n == name or min(_layer_items(win, n)) > 0 for n in ("keypoints", "boxes")), name
             win.legend.checks[name].click()
             assert _layer_items(win, name) == before, name
+            if name in ("keypoints", "markers", "skeleton", "clicks"):
+                assert _scene_actor(win.scene, name).GetVisibility(), name
         # the View menu follows a legend toggle, and the legend follows the View menu
         view_act = next(a for a in win._view_actions if a.text() == "Show keypoints")
         win.legend.checks["keypoints"].click()
