@@ -136,7 +136,8 @@ def main(argv=None) -> int:
 
 def build_window(session, size=(1800, 1000), frame: int = 0, vtk_ok: bool = True, vtk_reason: str = "",
                  settings=None):
-    """The window exactly as ``pop3d-app`` builds it: deferred 3D panel, annotation tools (docks hidden), shown.
+    """The window exactly as ``pop3d-app`` builds it: deferred 3D panel, annotation tools (docks hidden),
+    overlay legend (hidden, Ctrl+L), shown.
 
     The tests build it with this function, so they see what a user sees. ``size`` (W, H):
     None restores the size saved last time (else 1800x1000). The layout (docks,
@@ -145,9 +146,11 @@ def build_window(session, size=(1800, 1000), frame: int = 0, vtk_ok: bool = True
     ``--screenshot`` and ``--dump-state`` runs neither read nor write it).
     """
     from .main_window import MainWindow
+    from .overlay_legend import install as install_legend
     from .window_layout import app_settings, restore_layout
 
     win = MainWindow(session, vtk=vtk_ok, vtk_reason=vtk_reason, defer_scene=True, tools=True)
+    install_legend(win)  # before the layout is restored, so the saved layout includes the legend
     win.resize(*(size or (1800, 1000)))
     if settings is None and not os.environ.get("POP3D_NONINTERACTIVE"):
         settings = app_settings()
