@@ -11,7 +11,12 @@ from __future__ import annotations
 import importlib.util
 import os
 
+import tempfile
+
 os.environ.setdefault("MPLBACKEND", "Agg")
+# The app's per-user settings (saved window layout, QSettings) go to a private folder, so that
+# no test reads a layout saved by a user or by another test run.
+os.environ["XDG_CONFIG_HOME"] = tempfile.mkdtemp(prefix="pop3d-test-config-")
 
 if importlib.util.find_spec("PySide6") is not None:
     from app_fixtures import *  # noqa: F401,F403

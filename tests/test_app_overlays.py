@@ -215,7 +215,8 @@ def test_3d_panel_opens_fitted_to_every_camera_with_birds_large_enough(win):
         p = p[np.isfinite(p).all(1)]
         if len(p) >= 6:
             heights.append(np.ptp(scene.world_to_pixel(p)[:, 1]))
-    assert heights and np.median(heights) >= 0.018 * h, (heights, h)  # ~12 px in a 700 px panel, was ~7 before
+    # fitted to the whole rig, birds scale with the panel's short side: ~12 px in a 420x660 panel, was ~7 before
+    assert heights and np.median(heights) >= 0.025 * min(w, h), (heights, w, h)
     img = scene.grab_image()
     assert img.mean() > 5
 
