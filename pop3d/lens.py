@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["Lens", "lens_of", "distort", "distort_jacobian", "undistort", "project", "project_xy",
-           "project_jacobian"]
+           "project_jacobian", "project_jacobian_parts"]
 
 
 @dataclass(frozen=True)
@@ -106,24 +106,9 @@ def distort_jacobian(lens: Lens, x, y):
     xd, yd : (...) float64
     J : (..., 2, 2) float64, d(xd, yd) / d(x, y)
     """
-    k1, k2, k3, k4, k5, k6 = lens.k
-    p1, p2 = lens.p
-    r2 = x * x + y * y
-    rad, num, den = _radial(lens, r2)
-    dnum = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)
-    if den is None:
-        drad = dnum
-    else:
-        dden = k4 + r2 * (2.0 * k5 + 3.0 * k6 * r2)
-        drad = (dnum * den - num * dden) / (den * den)
-    xy = x * y
-    xd = x * rad + 2.0 * p1 * xy + p2 * (r2 + 2.0 * x * x)
-    yd = y * rad + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * xy
+    xd, yd, (a, b, c, d) = _distort_parts(lens, x, y)
     J = np.empty(np.shape(x) + (2, 2))
-    J[..., 0, 0] = rad + 2.0 * x * x * drad + 2.0 * p1 * y + 6.0 * p2 * x
-    J[..., 0, 1] = 2.0 * xy * drad + 2.0 * p1 * x + 2.0 * p2 * y
-    J[..., 1, 0] = 2.0 * xy * drad + 2.0 * p1 * x + 2.0 * p2 * y
-    J[..., 1, 1] = rad + 2.0 * y * y * drad + 6.0 * p1 * y + 2.0 * p2 * x
+    J[..., 0, 0], J[..., 0, 1], J[..., 1, 0], J[..., 1, 1] = a, b, c, d
     return xd, yd, J
 
 
@@ -149,11 +134,11 @@ def undistort(lens: Lens, px, iterations: int = 20, tol: float = 1e-14):
     if not (np.any(lens.k) or np.any(lens.p)):
         return np.stack([x, y], axis=-1)
     for _ in range(iterations):
-        fx_, fy_, J = distort_jacobian(lens, x, y)
+        fx_, fy_, (a, b, c, d) = _distort_parts(lens, x, y)
         ex, ey = fx_ - xd, fy_ - yd
-        det = J[..., 0, 0] * J[..., 1, 1] - J[..., 0, 1] * J[..., 1, 0]
-        dx = (J[..., 1, 1] * ex - J[..., 0, 1] * ey) / det
-        dy = (J[..., 0, 0] * ey - J[..., 1, 0] * ex) / det
+        det = a * d - b * c
+        dx = (d * ex - b * ey) / det
+        dy = (a * ey - c * ex) / det
         x -= dx
         y -= dy
         step = np.nanmax(np.abs(dx) + np.abs(dy)) if dx.size else 0.0
@@ -242,3 +227,60 @@ def project_jacobian(lens: Lens, points):
     A[..., 1, :] *= lens.fy
     J = A @ lens.R
     return px, J, Z
+
+
+def project_jacobian_parts(lens: Lens, x0, x1, x2):
+    """:func:`project_jacobian` on coordinate arrays, every term a separate (N,) array.
+
+    The same numbers as :func:`project_jacobian` without (N, 2, 3) blocks or batched
+    small matrix products: element-wise arithmetic only (several times faster on
+    large N; what the vectorised Gauss-Newton of :mod:`pop3d.pipeline.triangulate` uses).
+
+    Parameters
+    ----------
+    x0, x1, x2 : (N,) float64, world mm (X, Y, Z)
+
+    Returns
+    -------
+    u, v : (N,) float64, pixels
+    z : (N,) float64, depth along the optical axis, mm
+    ju, jv : tuple of 3 (N,) float64, d(u)/d(X, Y, Z) and d(v)/d(X, Y, Z), px per mm
+    """
+    R, t = lens.R, lens.t
+    Z = x0 * R[2, 0] + x1 * R[2, 1] + x2 * R[2, 2] + t[2]
+    iz = 1.0 / Z
+    x = (x0 * R[0, 0] + x1 * R[0, 1] + x2 * R[0, 2] + t[0]) * iz
+    y = (x0 * R[1, 0] + x1 * R[1, 1] + x2 * R[1, 2] + t[1]) * iz
+    xd, yd, (a, b, c, d) = _distort_parts(lens, x, y)
+    u = lens.fx * xd + lens.skew * yd + lens.cx
+    v = lens.fy * yd + lens.cy
+    # d(xd, yd) / d(X_c) = Jd @ [[1/Z, 0, -x/Z], [0, 1/Z, -y/Z]]
+    ex = (a * iz, b * iz, -(a * x + b * y) * iz)
+    ey = (c * iz, d * iz, -(c * x + d * y) * iz)
+    cu = [lens.fx * ex[i] + lens.skew * ey[i] for i in range(3)] if lens.skew else \
+        [lens.fx * ex[i] for i in range(3)]
+    cv = [lens.fy * ey[i] for i in range(3)]
+    ju = tuple(cu[0] * R[0, j] + cu[1] * R[1, j] + cu[2] * R[2, j] for j in range(3))
+    jv = tuple(cv[0] * R[0, j] + cv[1] * R[1, j] + cv[2] * R[2, j] for j in range(3))
+    return u, v, Z, ju, jv
+
+
+def _distort_parts(lens: Lens, x, y):
+    """Distorted coordinates and the four entries of their Jacobian (see :func:`distort_jacobian`)."""
+    k1, k2, k3, k4, k5, k6 = lens.k
+    p1, p2 = lens.p
+    r2 = x * x + y * y
+    rad, num, den = _radial(lens, r2)
+    dnum = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)
+    if den is None:
+        drad = dnum
+    else:
+        dden = k4 + r2 * (2.0 * k5 + 3.0 * k6 * r2)
+        drad = (dnum * den - num * dden) / (den * den)
+    xy = x * y
+    xd = x * rad + 2.0 * p1 * xy + p2 * (r2 + 2.0 * x * x)
+    yd = y * rad + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * xy
+    off = 2.0 * xy * drad + 2.0 * p1 * x + 2.0 * p2 * y
+    a = rad + 2.0 * x * x * drad + 2.0 * p1 * y + 6.0 * p2 * x
+    d = rad + 2.0 * y * y * drad + 6.0 * p1 * y + 2.0 * p2 * x
+    return xd, yd, (a, off, off, d)

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..lens import lens_of, project, project_jacobian, undistort
+from ..lens import lens_of, project_jacobian_parts, project_xy, undistort
 
 __all__ = ["Flag", "Triangulation", "triangulate", "triangulate_points", "dlt"]
 
@@ -156,57 +156,97 @@ def _linear(norm_xy, obs, lenses, c, s):
         return c + s * h[:, :3] / h[:, 3:4]
 
 
-def _refine(X, px, obs, lenses, iterations=10, tol_mm=1e-5):
+def _refine(X, px, obs, lenses, iterations=10, tol_mm=1e-7):
     """Gauss-Newton/LM on the pixel reprojection error of the observed views.
 
-    Points whose step falls below ``tol_mm`` leave the active set, so later
-    iterations only touch the few that still move.
+    All points at once: the 3x3 normal equations are accumulated entry by entry
+    (six unique entries of J^T J, three of J^T r) and solved in closed form, so
+    every operation is element-wise over points. Each iteration projects once:
+    the Jacobian at the candidate serves the next step when the candidate is
+    accepted. Points whose step falls below ``tol_mm`` leave the active set.
+
+    Parameters
+    ----------
+    X : (N, 3) float64, world mm, finite start
+    px : (C, N, 2) float64, pixels; obs : (C, N) bool
+    lenses : C :class:`pop3d.lens.Lens`
+
+    Returns
+    -------
+    (N, 3) float64, world mm
     """
-    X = X.copy()
-    lam = np.full(len(X), 1e-6)
+    X = np.array(X, dtype=np.float64)
+    w = obs.astype(np.float64)
+    pu = np.where(obs, px[..., 0], 0.0)
+    pv = np.where(obs, px[..., 1], 0.0)
     act = np.arange(len(X))
-
-    def cost(Y, idx):
-        r = _residual_vectors(Y, px[:, idx], obs[:, idx], lenses)
-        return np.nansum((r**2).sum(-1), axis=0)
-
-    cur = cost(X, act)
+    lam = np.full(len(X), 1e-6)
+    cur, Hg = _normal_equations(X.T, pu, pv, w, lenses)
     for _ in range(iterations):
         if len(act) == 0:
             break
-        Xa, oa = X[act], obs[:, act]
-        H = np.zeros((len(act), 3, 3))
-        g = np.zeros((len(act), 3))
-        for ci, ln in enumerate(lenses):
-            m = oa[ci]
-            p, J, _ = project_jacobian(ln, Xa)
-            r = np.where(m[:, None], p - px[ci, act], 0.0)
-            J = J * m[:, None, None]
-            Jt = J.transpose(0, 2, 1)
-            H += Jt @ J
-            g += (Jt @ r[..., None])[..., 0]
-        la = lam[act]
-        Hd = H + la[:, None, None] * np.einsum("nii->ni", H)[:, :, None] * np.eye(3) + 1e-12 * np.eye(3)
-        ok = np.isfinite(Hd).all((1, 2)) & np.isfinite(g).all(1)
-        dX = np.zeros_like(Xa)
-        dX[ok] = -np.linalg.solve(Hd[ok], g[ok][..., None])[..., 0]
-        new = cost(Xa + dX, act)
+        dX = _solve3(Hg, lam)
+        new, Hg_new = _normal_equations(X[act].T + dX, pu[:, act], pv[:, act], w[:, act], lenses)
         better = new <= cur
-        X[act[better]] += dX[better]
+        X[act[better]] += dX.T[better]
         cur = np.where(better, new, cur)
-        lam[act] = np.where(better, la * 0.3, la * 10.0)
-        moving = np.abs(dX).max(1) >= tol_mm
-        act, cur = act[moving], cur[moving]
+        Hg = np.where(better, Hg_new, Hg)
+        lam = np.where(better, lam * 0.3, lam * 10.0)
+        moving = np.abs(dX).max(0) >= tol_mm
+        act, cur, lam, Hg = act[moving], cur[moving], lam[moving], Hg[:, moving]
     return X
 
 
-def _residual_vectors(X, px, obs, lenses):
-    """(C, N, 2) reprojection error vectors, NaN where not observed."""
-    out = np.full(px.shape, np.nan)
+def _normal_equations(Xt, pu, pv, w, lenses):
+    """Cost (N,) px^2 and (9, N): J^T J entries 00, 01, 02, 11, 12, 22, then J^T r."""
+    cost = 0.0
+    Hg = np.zeros((9, Xt.shape[1]))
     for ci, ln in enumerate(lenses):
-        p, _ = project(ln, X)
-        out[ci] = np.where(obs[ci][:, None], p - px[ci], np.nan)
-    return out
+        u, v, _, ju, jv = project_jacobian_parts(ln, Xt[0], Xt[1], Xt[2])
+        m = w[ci]
+        ru, rv = np.where(m > 0, u - pu[ci], 0.0), np.where(m > 0, v - pv[ci], 0.0)
+        ju = [j * m for j in ju]
+        jv = [j * m for j in jv]
+        cost = cost + (ru * ru + rv * rv)
+        for k, (a, b) in enumerate(((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))):
+            Hg[k] += ju[a] * ju[b] + jv[a] * jv[b]
+        for a in range(3):
+            Hg[6 + a] += ju[a] * ru + jv[a] * rv
+    return cost, Hg
+
+
+def _solve3(Hg, lam):
+    """(3, N) damped Gauss-Newton steps -(H + lam diag(H) + 1e-12 I)^-1 g, closed form.
+
+    Non-finite systems give a zero step (the point stays where it is).
+    """
+    a00, a01, a02, a11, a12, a22, g0, g1, g2 = Hg
+    d0 = a00 * (1.0 + lam) + 1e-12
+    d1 = a11 * (1.0 + lam) + 1e-12
+    d2 = a22 * (1.0 + lam) + 1e-12
+    c00 = d1 * d2 - a12 * a12
+    c01 = a02 * a12 - a01 * d2
+    c02 = a01 * a12 - a02 * d1
+    c11 = d0 * d2 - a02 * a02
+    c12 = a01 * a02 - d0 * a12
+    c22 = d0 * d1 - a01 * a01
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        det = d0 * c00 + a01 * c01 + a02 * c02
+        dX = -np.array([c00 * g0 + c01 * g1 + c02 * g2, c01 * g0 + c11 * g1 + c12 * g2,
+                        c02 * g0 + c12 * g1 + c22 * g2]) / det
+    dX[:, ~np.isfinite(dX).all(0)] = 0.0
+    return dX
+
+
+def _residuals(X, px, obs, lenses):
+    """Reprojection error (C, N) px (NaN where not observed) and depth (C, N) mm."""
+    C, N = obs.shape
+    res, depth = np.empty((C, N)), np.empty((C, N))
+    for ci, ln in enumerate(lenses):
+        u, v, depth[ci] = project_xy(ln, X)
+        r = np.hypot(u - px[ci, :, 0], v - px[ci, :, 1])
+        res[ci] = np.where(obs[ci], r, np.nan)
+    return res, depth
 
 
 def _solve(norm_xy, px, obs, lenses, c, s, refine):
@@ -220,7 +260,7 @@ def _solve(norm_xy, px, obs, lenses, c, s, refine):
 def _robust(X, norm_xy, px, obs, lenses, c, s, refine, outlier_px):
     """Re-solve points whose worst view exceeds ``outlier_px`` from view subsets."""
     C = len(lenses)
-    res = np.linalg.norm(_residual_vectors(X, px, obs, lenses), axis=-1)
+    res = _residuals(X, px, obs, lenses)[0]
     n_obs = obs.sum(0)
     todo = np.flatnonzero((n_obs >= 3) & (np.nanmax(np.where(obs, res, 0.0), axis=0) > outlier_px))
     used = obs.copy()
@@ -228,26 +268,29 @@ def _robust(X, norm_xy, px, obs, lenses, c, s, refine, outlier_px):
         return X, used
     subsets = [set(p) for p in itertools.combinations(range(C), 2)]
     subsets += [set(range(C)) - {k} for k in range(C)] if C > 3 else []
-    best_key = np.full((len(todo), 2), [-1.0, np.inf])
+    S, T = len(subsets), len(todo)
+    o_t, px_t = obs[:, todo], px[:, todo]
+    # every subset's problem side by side (C, S*T): one solve for all of them
+    member = np.array([[ci in sub for sub in subsets] for ci in range(C)])      # (C, S)
+    o_all = (member[:, :, None] & o_t[:, None, :]).reshape(C, S * T)
+    tile = lambda a: np.broadcast_to(a[:, None], (C, S) + a.shape[1:]).reshape((C, S * T) + a.shape[2:])  # noqa: E731
+    Xs_all = _solve(tile(norm_xy[:, todo]), tile(px_t), o_all, lenses, c, s, refine)
+    r_all = _residuals(Xs_all, tile(px_t), tile(o_t), lenses)[0].reshape(C, S, T)
+    Xs_all = Xs_all.reshape(S, T, 3)
+    valid_all = o_all.reshape(C, S, T).sum(0) >= 2                               # (S, T)
+    best_key = np.full((T, 2), [-1.0, np.inf])
     best_X = X[todo].copy()
-    best_used = obs[:, todo].copy()
-    for sub in subsets:
-        m = np.zeros((C, 1), bool)
-        m[list(sub)] = True
-        o = obs[:, todo] & m
-        valid = o.sum(0) >= 2
-        if not valid.any():
-            continue
-        Xs = _solve(norm_xy[:, todo], px[:, todo], o, lenses, c, s, refine)
-        r = np.linalg.norm(_residual_vectors(Xs, px[:, todo], obs[:, todo], lenses), axis=-1)
-        inl = obs[:, todo] & (r <= outlier_px)
-        n_in = inl.sum(0).astype(float)
+    best_used = o_t.copy()
+    for k in range(S):
+        r, valid = r_all[:, k], valid_all[k]
+        inl = o_t & (r <= outlier_px)
         cnt = inl.sum(0)
+        n_in = cnt.astype(float)
         err = np.where(cnt > 0, np.where(inl, r, 0.0).sum(0) / np.maximum(cnt, 1), np.inf)
         better = valid & ((n_in > best_key[:, 0]) | ((n_in == best_key[:, 0]) & (err < best_key[:, 1])))
         best_key[better] = np.stack([n_in, err], 1)[better]
         best_used[:, better] = inl[:, better]
-        best_X[better] = Xs[better]
+        best_X[better] = Xs_all[k][better]
     # final solve on each winner's inliers (when it has >= 2), else keep all views
     enough = best_used.sum(0) >= 2
     final_obs = np.where(enough[None], best_used, obs[:, todo])
@@ -261,13 +304,12 @@ def _robust(X, norm_xy, px, obs, lenses, c, s, refine, outlier_px):
 def _max_ray_angle(X, used, lenses):
     """(N,) largest angle (degrees) between the rays of two used views."""
     d = np.array([X - ln.center for ln in lenses])  # (C, N, 3)
-    d /= np.linalg.norm(d, axis=-1, keepdims=True)
-    best = np.zeros(len(X))
+    d /= np.sqrt(np.einsum("cni,cni->cn", d, d))[..., None]
+    low = np.ones(len(X))                           # smallest cosine = largest angle
     for a, b in itertools.combinations(range(len(lenses)), 2):
-        cosang = np.clip((d[a] * d[b]).sum(-1), -1.0, 1.0)
-        ang = np.degrees(np.arccos(cosang))
-        best = np.where(used[a] & used[b], np.fmax(best, ang), best)
-    return best
+        cosang = np.einsum("ni,ni->n", d[a], d[b])
+        low = np.where(used[a] & used[b], np.fmin(low, cosang), low)
+    return np.degrees(np.arccos(np.clip(low, -1.0, 1.0)))
 
 
 def triangulate_points(points_2d, cameras, *, refine: bool = True, robust: bool = True,
@@ -310,8 +352,7 @@ def triangulate_points(points_2d, cameras, *, refine: bool = True, robust: bool 
         X, used = _robust(X, norm_xy, px, obs_ok, lenses, c, s, refine, outlier_px)
     rejected = (obs_ok & ~used).any(0)
     flags[rejected] |= Flag.VIEW_REJECTED
-    res = np.linalg.norm(_residual_vectors(X, px, obs, lenses), axis=-1)
-    depth = np.array([project(ln, X)[1] for ln in lenses])
+    res, depth = _residuals(X, px, obs, lenses)
     behind = (used & ~(depth > 0)).any(0) & ~few
     flags[behind] |= Flag.BEHIND_CAMERA
     ang = _max_ray_angle(X, used, lenses)
