@@ -25,11 +25,12 @@ shared machine depends on the other jobs.
 from __future__ import annotations
 
 import argparse
+import importlib
 import os
 import subprocess
 import sys
+import tempfile
 import time
-import types
 from pathlib import Path
 
 import numpy as np
@@ -38,21 +39,20 @@ REPO = Path(__file__).resolve().parents[1]
 BASELINE = "e3d996d"
 
 
-def load_baseline(rev: str):
-    """The ``triangulate`` module of git revision ``rev`` (with its own ``lens``)."""
-    def source(path):
-        return subprocess.run(["git", "-C", str(REPO), "show", f"{rev}:{path}"], check=True,
-                              capture_output=True, text=True).stdout
+def load_baseline(rev: str, tmp: Path):
+    """The ``triangulate`` module of git revision ``rev`` (with its own ``lens``).
 
-    lens = types.ModuleType("pop3d_baseline_lens")
-    sys.modules[lens.__name__] = lens               # dataclasses look their module up
-    exec(compile(source("pop3d/lens.py"), f"{rev}:pop3d/lens.py", "exec"), lens.__dict__)
-    tri_src = source("pop3d/pipeline/triangulate.py").replace("from ..lens import",
-                                                             "from pop3d_baseline_lens import")
-    tri = types.ModuleType("pop3d_baseline_triangulate")
-    sys.modules[tri.__name__] = tri
-    exec(compile(tri_src, f"{rev}:pop3d/pipeline/triangulate.py", "exec"), tri.__dict__)
-    return tri
+    Both files are written from git into ``tmp`` as a private package and imported.
+    """
+    pkg = tmp / "pop3d_baseline"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    for path, name in (("pop3d/lens.py", "lens.py"), ("pop3d/pipeline/triangulate.py", "triangulate.py")):
+        text = subprocess.run(["git", "-C", str(REPO), "show", f"{rev}:{path}"], check=True,
+                              capture_output=True, text=True).stdout
+        (pkg / name).write_text(text.replace("from ..lens import", "from .lens import"))
+    sys.path.insert(0, str(tmp))
+    return importlib.import_module("pop3d_baseline.triangulate")
 
 
 def scene(n: int, outliers: float, seed: int = 0):
@@ -130,7 +130,8 @@ def main() -> None:
     sys.path.insert(0, str(REPO))
     from pop3d.pipeline import triangulate as new_mod
 
-    old_mod = load_baseline(args.baseline)
+    tmp = tempfile.TemporaryDirectory()
+    old_mod = load_baseline(args.baseline, Path(tmp.name))
     cams, X, px, bad = scene(args.points, args.outliers)
     print(f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs (shared machine: "
           "wall times depend on the other jobs)")

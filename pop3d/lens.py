@@ -19,8 +19,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Lens", "lens_of", "distort", "distort_jacobian", "undistort", "project", "project_xy",
-           "project_jacobian", "project_jacobian_parts"]
+__all__ = [
+    "Lens",
+    "distort",
+    "distort_jacobian",
+    "lens_of",
+    "project",
+    "project_jacobian",
+    "project_jacobian_parts",
+    "project_xy",
+    "undistort",
+]
 
 
 @dataclass(frozen=True)

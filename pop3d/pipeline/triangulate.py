@@ -25,7 +25,7 @@ import numpy as np
 
 from ..lens import lens_of, project_jacobian_parts, project_xy, undistort
 
-__all__ = ["Flag", "Triangulation", "triangulate", "triangulate_points", "dlt"]
+__all__ = ["Flag", "Triangulation", "dlt", "triangulate", "triangulate_points"]
 
 
 class Flag(enum.IntFlag):
@@ -100,7 +100,7 @@ def dlt(norm_xy, obs, Ps):
     # sum_c r0 r0^T + r1 r1^T with r0 = u P3 - P1, r1 = v P3 - P2, expanded so that
     # M = features (N, 4C) @ constants (4C, 16): one BLAS product for all points.
     P1, P2, P3 = Ps[:, 0], Ps[:, 1], Ps[:, 2]  # (C, 4)
-    outer = lambda a, b: np.einsum("ci,cj->cij", a, b)  # noqa: E731
+    outer = lambda a, b: np.einsum("ci,cj->cij", a, b)
     consts = np.stack([outer(P3, P3), -(outer(P3, P1) + outer(P1, P3)),
                        -(outer(P3, P2) + outer(P2, P3)), outer(P1, P1) + outer(P2, P2)], axis=1)
     w = obs.astype(np.float64)
@@ -268,29 +268,8 @@ def _robust(X, norm_xy, px, obs, lenses, c, s, refine, outlier_px):
         return X, used
     subsets = [set(p) for p in itertools.combinations(range(C), 2)]
     subsets += [set(range(C)) - {k} for k in range(C)] if C > 3 else []
-    S, T = len(subsets), len(todo)
-    o_t, px_t = obs[:, todo], px[:, todo]
-    # every subset's problem side by side (C, S*T): one solve for all of them
-    member = np.array([[ci in sub for sub in subsets] for ci in range(C)])      # (C, S)
-    o_all = (member[:, :, None] & o_t[:, None, :]).reshape(C, S * T)
-    tile = lambda a: np.broadcast_to(a[:, None], (C, S) + a.shape[1:]).reshape((C, S * T) + a.shape[2:])  # noqa: E731
-    Xs_all = _solve(tile(norm_xy[:, todo]), tile(px_t), o_all, lenses, c, s, refine)
-    r_all = _residuals(Xs_all, tile(px_t), tile(o_t), lenses)[0].reshape(C, S, T)
-    Xs_all = Xs_all.reshape(S, T, 3)
-    valid_all = o_all.reshape(C, S, T).sum(0) >= 2                               # (S, T)
-    best_key = np.full((T, 2), [-1.0, np.inf])
-    best_X = X[todo].copy()
-    best_used = o_t.copy()
-    for k in range(S):
-        r, valid = r_all[:, k], valid_all[k]
-        inl = o_t & (r <= outlier_px)
-        cnt = inl.sum(0)
-        n_in = cnt.astype(float)
-        err = np.where(cnt > 0, np.where(inl, r, 0.0).sum(0) / np.maximum(cnt, 1), np.inf)
-        better = valid & ((n_in > best_key[:, 0]) | ((n_in == best_key[:, 0]) & (err < best_key[:, 1])))
-        best_key[better] = np.stack([n_in, err], 1)[better]
-        best_used[:, better] = inl[:, better]
-        best_X[better] = Xs_all[k][better]
+    best_used = _best_subsets(subsets, norm_xy[:, todo], px[:, todo], obs[:, todo], lenses,
+                              (c, s), refine, outlier_px)
     # final solve on each winner's inliers (when it has >= 2), else keep all views
     enough = best_used.sum(0) >= 2
     final_obs = np.where(enough[None], best_used, obs[:, todo])
@@ -299,6 +278,38 @@ def _robust(X, norm_xy, px, obs, lenses, c, s, refine, outlier_px):
     X[todo] = Xf
     used[:, todo] = final_obs
     return X, used
+
+
+def _best_subsets(subsets, norm_xy, px, obs, lenses, norm, refine, outlier_px):
+    """(C, T) inliers of the best view subset of each of T points.
+
+    Every subset's problem is laid side by side ((C, S*T) arrays) and solved once;
+    the subset with the most views within ``outlier_px`` wins, then the lowest mean
+    inlier error (the first such subset on ties).
+    """
+    C, T = obs.shape
+    S = len(subsets)
+    member = np.array([[ci in sub for sub in subsets] for ci in range(C)])      # (C, S)
+    o_all = (member[:, :, None] & obs[:, None, :]).reshape(C, S * T)
+
+    def tile(a):
+        return np.broadcast_to(a[:, None], (C, S) + a.shape[1:]).reshape((C, S * T) + a.shape[2:])
+
+    Xs = _solve(tile(norm_xy), tile(px), o_all, lenses, *norm, refine)
+    r_all = _residuals(Xs, tile(px), tile(obs), lenses)[0].reshape(C, S, T)
+    valid_all = o_all.reshape(C, S, T).sum(0) >= 2                               # (S, T)
+    best_key = np.full((T, 2), [-1.0, np.inf])
+    best_used = obs.copy()
+    for k in range(S):
+        r, valid = r_all[:, k], valid_all[k]
+        inl = obs & (r <= outlier_px)
+        cnt = inl.sum(0)
+        n_in = cnt.astype(float)
+        err = np.where(cnt > 0, np.where(inl, r, 0.0).sum(0) / np.maximum(cnt, 1), np.inf)
+        better = valid & ((n_in > best_key[:, 0]) | ((n_in == best_key[:, 0]) & (err < best_key[:, 1])))
+        best_key[better] = np.stack([n_in, err], 1)[better]
+        best_used[:, better] = inl[:, better]
+    return best_used
 
 
 def _max_ray_angle(X, used, lenses):
