@@ -22,16 +22,26 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import write_text
 from .boxes import CropWindow, from_crop
 
-__all__ = ["coco_image_name", "coco_dict", "write_coco", "read_coco_keypoints"]
+__all__ = ["coco_dict", "coco_image_name", "coco_names", "read_coco_keypoints", "write_coco"]
 
 
 def coco_image_name(rec, ext: str = "jpg") -> str:
     """Relative image path of a record."""
     bird = f"_{rec.instances[0].bird}" if rec.window is not None and rec.instances else ""
     return f"images/{rec.split}/{rec.sequence}/{rec.camera}/F{rec.frame:06d}{bird}.{ext}"
+
+
+def coco_names(table, ext: str = "jpg") -> list[str]:
+    """:func:`coco_image_name` of every image of a RecordTable, (N,) str."""
+    seqs, cams = table.names("sequence"), table.names("camera")
+    birds = table.names("bird")
+    first = table.starts[:-1]
+    own = (table.window[:, 2] > 0) & (table.starts[1:] > first)
+    tags = [f"_{birds[j]}" if o else "" for j, o in zip(first.tolist(), own.tolist())]
+    return [f"images/{sp}/{sq}/{cm}/F{fr:06d}{tag}.{ext}" for sp, sq, cm, fr, tag in
+            zip(table.split.tolist(), seqs, cams, table.frame.tolist(), tags)]
 
 
 def _category(species) -> dict:
@@ -63,34 +73,49 @@ def _keypoint_lists(instances) -> tuple[list, list]:
     return lists, (vis > 0).sum(axis=1).tolist()
 
 
+def _image_entry(rec) -> dict:
+    return {"id": rec.index + 1, "file_name": rec.file_name, "width": rec.width,
+            "height": rec.height, "sequence": rec.sequence, "camera": rec.camera,
+            "frame": rec.frame, "split": rec.split,
+            "crop": rec.window.as_list() if rec.window else None,
+            "bird": rec.instances[0].bird if rec.window and rec.instances else None}
+
+
+def _annotation_entry(rec, inst, ann_id: int, keypoints: list, count: int) -> dict:
+    x, y, w, h = (round(float(v), 4) for v in inst.bbox)
+    return {"id": ann_id, "image_id": rec.index + 1, "category_id": 1,
+            "keypoints": keypoints, "num_keypoints": count,
+            "bbox": [x, y, w, h], "area": round(w * h, 4), "iscrowd": 0, "bird": inst.bird}
+
+
+def _header(description: str) -> dict:
+    return {"info": {"description": description, "version": "1.0"}, "licenses": []}
+
+
 def coco_dict(records, species, description: str = "pop3d export") -> dict:
-    """The COCO dictionary of some image records."""
+    """The COCO dictionary of some image records (:func:`write_coco` writes its JSON text)."""
     images, anns = [], []
     kps, counts = _keypoint_lists([inst for rec in records for inst in rec.instances])
     n = 0
     for rec in records:
-        images.append({"id": rec.index + 1, "file_name": rec.file_name, "width": rec.width,
-                       "height": rec.height, "sequence": rec.sequence, "camera": rec.camera,
-                       "frame": rec.frame, "split": rec.split,
-                       "crop": rec.window.as_list() if rec.window else None,
-                       "bird": rec.instances[0].bird if rec.window and rec.instances else None})
+        images.append(_image_entry(rec))
         for inst in rec.instances:
-            x, y, w, h = (round(float(v), 4) for v in inst.bbox)
-            anns.append({"id": len(anns) + 1, "image_id": rec.index + 1, "category_id": 1,
-                         "keypoints": kps[n], "num_keypoints": counts[n],
-                         "bbox": [x, y, w, h], "area": round(w * h, 4), "iscrowd": 0,
-                         "bird": inst.bird})
+            anns.append(_annotation_entry(rec, inst, len(anns) + 1, kps[n], counts[n]))
             n += 1
-    return {"info": {"description": description, "version": "1.0"}, "licenses": [],
-            "images": images, "annotations": anns, "categories": [_category(species)]}
+    return {**_header(description), "images": images, "annotations": anns,
+            "categories": [_category(species)]}
 
 
-def write_coco(records, species, out, splits) -> list[Path]:
+def write_coco(table, species, out, splits, description: str = "pop3d export") -> list[Path]:
     """Write ``annotations.json`` and one ``annotations_<split>.json`` per split.
+
+    The JSON is streamed into the atomic temporary file (:mod:`pop3d.export.coco_stream`):
+    the same text as ``json.dumps(coco_dict(records, species))`` without a dictionary
+    per instance.
 
     Parameters
     ----------
-    records : list of ImageRecord (file names set).
+    table : RecordTable (file names set).
     species : Species
     out : Path
     splits : list of str, split names ("all" alone = no split files).
@@ -99,13 +124,14 @@ def write_coco(records, species, out, splits) -> list[Path]:
     -------
     list of Path written.
     """
+    from .coco_stream import write_coco_json
+
     out = Path(out)
-    written = [write_text(out / "annotations.json", json.dumps(coco_dict(records, species)))]
+    head, cat = _header(description), _category(species)
+    written = [write_coco_json(out / "annotations.json", table, None, head, cat)]
     if splits != ["all"]:
         for s in splits:
-            sub = [r for r in records if r.split == s]
-            written.append(write_text(out / f"annotations_{s}.json",
-                                      json.dumps(coco_dict(sub, species))))
+            written.append(write_coco_json(out / f"annotations_{s}.json", table, s, head, cat))
     return written
 
 

@@ -16,12 +16,12 @@ from pathlib import Path
 
 from ..errors import EmptyResultError, Pop3dError
 from ..names import check_name, inside_root
-from .coco import coco_image_name, write_coco
+from .coco import coco_image_name, coco_names, write_coco
 from .dlc import dlc_image_name, write_dlc
 from .images import ImageSettings, extract_images, prune_images
 from .lift3d import write_lift3d
 from .manifest import MANIFEST, build_manifest, write_manifest
-from .records import CropSettings, build_records, write_image_index
+from .records import CropSettings, build_table, check_file_names, write_image_index
 from .resolution import match_video_sizes
 from .select import SelectOptions, select
 from .threedpop import n6000_image_name, n6000_mixed_records, write_3dpop, write_n6000
@@ -126,23 +126,33 @@ def run_export(sources, options: ExportOptions, dry_run: bool = False, progress:
         raise err
     out = Path(opt.out)
     out.mkdir(parents=True, exist_ok=True)
-    records = build_records(sel, opt.crop)
+    table = build_table(sel, opt.crop)
     ext = (opt.images.format if opt.images else "") or ("png" if opt.format == "dlc" else "jpg")
-    for r in records:
-        r.file_name = _safe_name(out, r, namer(r, ext)) if namer else ""
+    streamed = opt.format == "coco"            # COCO is written from the arrays
+    records = None if streamed else table.records()
+    if streamed:
+        table.file_names = coco_names(table, ext)
+        check_file_names(out, table)
+    else:
+        for r in records:
+            r.file_name = _safe_name(out, r, namer(r, ext)) if namer else ""
     _forget_previous(out)
     mixed = n6000_mixed_records(records, opt.select.seed, ext) if opt.format == "n6000" else {}
     img_counts = None
-    names = [r.file_name for r in records] + [r.file_name for r in mixed.values()]
+    names = (table.file_names if streamed else [r.file_name for r in records]) + \
+        [r.file_name for r in mixed.values()]
     pruned = prune_images(out, names)
     if opt.images is not None and namer:
         settings = replace(opt.images, format=ext)
+        if streamed:
+            records = table.records()
         img_counts = _images(records + list(mixed.values()), sel.sources, out, settings, progress,
                              on_image)
         img_counts["pruned"] = pruned
-    outputs = _write_labels(opt, sel, records, mixed, sel.sources, out)
+    outputs = _write_labels(opt, sel, table if streamed else records, mixed, sel.sources, out)
     if namer:
-        outputs.append(write_image_index(records + list(mixed.values()), out))
+        outputs.append(write_image_index(table if streamed else records + list(mixed.values()),
+                                         out))
     params = {"crop": asdict(opt.crop), "images": asdict(opt.images) if opt.images else None,
               "image_ext": ext, "scorer": opt.scorer, "rescaled": rescaled,
               "n6000_nulls": opt.n6000_nulls}
