@@ -16,9 +16,16 @@ from pathlib import Path
 import numpy as np
 
 from ..atomic import atomic_write
-from .coco import _annotation_entry, _image_entry, _keypoint_lists
-from .json_numbers import (int_chars, literal, representable, round4_chars, rounded4,
-                           rows_to_bytes, strings_chars)
+from .coco import _annotation_entry, _keypoint_lists
+from .json_numbers import (
+    int_chars,
+    literal,
+    representable,
+    round4_chars,
+    rounded4,
+    rows_to_bytes,
+    strings_chars,
+)
 
 __all__ = ["CHUNK", "write_coco_json"]
 
