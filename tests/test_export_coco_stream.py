@@ -37,7 +37,8 @@ def test_numbers_are_written_as_repr_writes_them():
                          3839.99995, 999999999.9999, 100.0]])
     assert _text(v, True) == [repr(round(float(x), 4)) for x in v]
     assert _text(v, False) == [repr(float(x)) for x in np.round(v, 4)]
-    n = np.array([0, 7, 10, 99, 100, 123456789, -5, -120])
+    n = np.array([0, 7, 10, 99, 100, 9999, 10000, 10001, 99990000, 100000000, 123456789,
+                  12345678901, -5, -120, -10000])
     assert [rows_to_bytes([c[None]]).decode() for c in int_chars(n)] == [str(x) for x in n]
 
 

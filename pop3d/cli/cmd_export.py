@@ -152,7 +152,8 @@ def run_export_cmd(args) -> int:
         raise Pop3dError("--out is required (or use --dry-run)")
     opt = options_from_args(args)
     sources = load_sources(args.source, workspace=args.workspace,
-                           sequences=_names(args.sequences), filtered=args.filtered)
+                           sequences=_names(args.sequences), filtered=args.filtered,
+                           keep_sequence=args.format == "3dpop")
     try:
         summary = run_export(sources, opt, dry_run=args.dry_run, progress=not args.json)
     except EmptyResultError as exc:

@@ -41,16 +41,41 @@ def literal(text: str, shape) -> np.ndarray:
     return np.broadcast_to(b, tuple(shape) + b.shape)
 
 
-def _digits(n: np.ndarray, keep_first: bool = True) -> np.ndarray:
-    """Decimal digits of non-negative int64 ``n`` (...,) -> (..., D) uint8, leading zeros as NUL."""
+def _table(width: int, pad_leading: bool) -> np.ndarray:
+    """(10**width, width) uint8: the digits of 0 .. 10**width - 1, zero-filled, or with
+    leading zeros as NUL (``pad_leading``; 0 itself keeps its last digit)."""
+    n = np.arange(10 ** width, dtype=np.int64)
+    pw = 10 ** np.arange(width - 1, -1, -1, dtype=np.int64)
+    d = ((n[:, None] // pw) % 10 + 48).astype(np.uint8)
+    if pad_leading:
+        keep = n[:, None] >= pw
+        keep[:, -1] = True
+        d = np.where(keep, d, 0).astype(np.uint8)
+    return d
+
+
+_FULL, _PAD = _table(4, False), _table(4, True)
+_FRAC = _table(4, False)
+_FRAC = np.where((np.arange(10000)[:, None] % (10 * _FRAC_POW)) != 0, _FRAC, 0).astype(np.uint8)
+_FRAC[:, 0] = _table(4, False)[:, 0]          # the first fractional digit is always written
+
+
+def _digits(n: np.ndarray) -> np.ndarray:
+    """Decimal digits of non-negative int64 ``n`` (...,) -> (..., 4G) uint8, leading zeros as NUL.
+
+    Groups of four digits through lookup tables (``str(n)`` once the NULs are dropped).
+    """
     top = int(n.max(initial=0))
-    D = max(len(str(top)), 1)
-    pw = 10 ** np.arange(D - 1, -1, -1, dtype=np.int64)
-    d = (n[..., None] // pw) % 10
-    keep = n[..., None] >= pw
-    if keep_first:
-        keep[..., -1] = True
-    return np.where(keep, d + 48, 0).astype(np.uint8)
+    groups = max((len(str(top)) + 3) // 4, 1)
+    if groups == 1:
+        return _PAD[n]
+    out = []
+    for k in range(groups - 1, -1, -1):
+        g = (n // 10 ** (4 * k)) % 10000
+        # zero-filled below a written group; no leading zeros in the top one; empty above
+        top = _PAD[g] if k == 0 else np.where((n >= 10 ** (4 * k))[..., None], _PAD[g], 0)
+        out.append(np.where((n >= 10 ** (4 * k + 4))[..., None], _FULL[g], top))
+    return np.concatenate(out, axis=-1).astype(np.uint8)
 
 
 def int_chars(values) -> np.ndarray:
@@ -89,12 +114,8 @@ def round4_chars(values, python: bool = True) -> np.ndarray:
     n = _scaled(v, python)
     whole, frac = n // 10000, n % 10000
     sign = np.where(np.signbit(v), 45, 0).astype(np.uint8)[..., None]
-    f = (frac[..., None] // _FRAC_POW) % 10
-    keep = (frac[..., None] % (10 * _FRAC_POW)) != 0          # a non-zero digit here or after
-    keep[..., 0] = True
-    fd = np.where(keep, f + 48, 0).astype(np.uint8)
     dot = np.full(v.shape + (1,), 46, dtype=np.uint8)
-    return np.concatenate([sign, _digits(whole), dot, fd], axis=-1)
+    return np.concatenate([sign, _digits(whole), dot, _FRAC[frac]], axis=-1)
 
 
 def rounded4(values, python: bool = True) -> np.ndarray:

@@ -32,7 +32,7 @@ __all__ = ["load_source", "load_sources", "read_verdicts"]
 
 
 def load_sources(path, species=None, workspace=None, sequences=None,
-                 filtered: bool = False) -> list[ExportSource]:
+                 filtered: bool = False, keep_sequence: bool = True) -> list[ExportSource]:
     """Every sequence below ``path`` (a sequence folder or a dataset root).
 
     Parameters
@@ -44,6 +44,9 @@ def load_sources(path, species=None, workspace=None, sequences=None,
         Keep these sequences only: trial names (``Sequence5_n05_01072022``) or numbers (``5``).
     filtered : bool
         Use the published ``Keypoint2DFiltered`` (GESD-filtered) 2D instead of ``Keypoint2D``.
+    keep_sequence : bool
+        Keep the sequence read on each source (``ExportSource.sequence``: only the
+        3D-POP layout writer needs it); False saves its memory and the boxes it needs.
     """
     from ..io.dataset import resolve_sequence_dir
     from ..io.metadata import find_sequences
@@ -61,7 +64,7 @@ def load_sources(path, species=None, workspace=None, sequences=None,
         seqs = _pick(seqs, sequences)
     if workspace is not None and len(seqs) > 1:
         raise Pop3dError("--workspace names one sequence's workspace; give one sequence folder")
-    return [load_source(p, species, workspace, filtered) for p in seqs]
+    return [load_source(p, species, workspace, filtered, keep_sequence) for p in seqs]
 
 
 def _pick(seqs, wanted) -> list[Path]:
@@ -77,11 +80,20 @@ def _pick(seqs, wanted) -> list[Path]:
     return out
 
 
-def load_source(path, species=None, workspace=None, filtered: bool = False) -> ExportSource:
-    """One sequence, with propagated keypoints, visibility and QA marks when present."""
-    import pop3d
+def load_source(path, species=None, workspace=None, filtered: bool = False,
+                keep_sequence: bool = True) -> ExportSource:
+    """One sequence, with propagated keypoints, visibility and QA marks when present.
 
-    seq = pop3d.read_sequence(path, species=species) if species else pop3d.read_sequence(path)
+    With pop3d's propagation in the workspace (and not ``filtered``) only the published
+    Keypoint2D tables are read (for the frame count and the birds): the keypoints,
+    3D and boxes come from the workspace.
+    """
+    import pop3d
+    from ..io.dataset import resolve_sequence_dir
+
+    probe = Workspace(resolve_sequence_dir(path), workspace)
+    tables = "2d" if probe.propagation_path.exists() and not filtered else "all"
+    seq = pop3d.read_sequence(path, species=species, tables=tables)
     ws = Workspace(seq.path, workspace)
     inputs = [p for c in seq.camera_names for p in _published_files(seq, c)]
     p2, p3, used = _propagated(seq, ws)
@@ -114,7 +126,8 @@ def load_source(path, species=None, workspace=None, filtered: bool = False) -> E
                        rejected=rejected, path=Path(seq.path),
                        recording=seq.metadata.get("ViconTrial") or None,
                        inputs=[Path(p) for p in inputs if Path(p).exists()])
-    src.sequence = _exported_sequence(seq, p2, p3) if used or ws.fixes_path.exists() else seq
+    if keep_sequence:
+        src.sequence = _exported_sequence(seq, p2, p3) if used or ws.fixes_path.exists() else seq
     src.keypoint_source = "propagated" if used else "published"
     _template_status(src, ws.root)
     return src

@@ -152,12 +152,15 @@ class Selection:
     def counts(self) -> dict:
         """Per split: images, instances, sequences, birds."""
         out = {}
+        img_split = self.images["split"]
+        ii, bb = self.instances["image"], self.instances["bird"]
         for s in self.splits:
-            im = np.flatnonzero(self.images["split"] == s)
-            inst = np.isin(self.instances["image"], im)
+            mine = img_split == s
+            im = np.flatnonzero(mine)
+            inst = mine[ii]
             src = self.images["source"][im]
-            birds = {self.sources[self.images["source"][i]].birds[b]
-                     for i, b in zip(self.instances["image"][inst], self.instances["bird"][inst])}
+            pairs = np.unique(np.stack([self.images["source"][ii[inst]], bb[inst]]), axis=1)
+            birds = {self.sources[si].birds[b] for si, b in pairs.T.tolist()}
             out[s] = {"images": int(im.size), "instances": int(inst.sum()),
                       "sequences": len(set(src.tolist())), "birds": len(birds)}
         return out

@@ -182,9 +182,15 @@ def split_members(sources, images, instances) -> dict:
     so that shards of one export can be merged: :func:`leakage_from_members`).
     """
     per: dict[str, dict[str, set]] = {}
-    for i, b in zip(instances["image"].tolist(), instances["bird"].tolist()):
-        split = images["split"][i]
-        src = sources[images["source"][i]]
+    img = np.asarray(instances["image"], dtype=np.int64)
+    names, code = np.unique(np.asarray(images["split"], dtype=str), return_inverse=True)
+    src_of = np.asarray(images["source"], dtype=np.int64)
+    bmax = max((len(s.birds) for s in sources), default=0) + 1
+    key = (code.ravel()[img] * len(sources) + src_of[img]) * bmax + np.asarray(instances["bird"])
+    uniq, first = np.unique(key, return_index=True)
+    for k in uniq[np.argsort(first)].tolist():  # each (split, source, bird) once, in order
+        split, rest = str(names[k // bmax // len(sources)]), k // bmax
+        src, b = sources[rest % len(sources)], k % bmax
         d = per.setdefault(split, {"sequences": set(), "birds": set(), "individuals": set(),
                                    "recordings": set()})
         d["sequences"].add(src.name)
