@@ -19,6 +19,7 @@ or booleans as ``pop3d synth`` writes them, True = seen, False = hidden).
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -94,6 +95,9 @@ def load_source(path, species=None, workspace=None, filtered: bool = False,
     probe = Workspace(resolve_sequence_dir(path), workspace)
     tables = "2d" if probe.propagation_path.exists() and not filtered else "all"
     seq = pop3d.read_sequence(path, species=species, tables=tables)
+    if tables == "2d" and not keep_sequence:
+        # the propagation supersedes the published 2D: free it before reading that
+        seq = dataclasses.replace(seq, points2d=np.broadcast_to(np.nan, seq.points2d.shape))
     ws = Workspace(seq.path, workspace)
     inputs = [p for c in seq.camera_names for p in _published_files(seq, c)]
     p2, p3, used = _propagated(seq, ws)
@@ -156,8 +160,6 @@ def _label_frame_cameras(seq) -> list:
 
 def _exported_sequence(seq, p2, p3):
     """The sequence with the points the export uses (for the 3D-POP layout writer)."""
-    import dataclasses
-
     from ..bbox import published_bbox
 
     box = np.stack([published_bbox(p2[c], seq.species.point_is_marker)

@@ -159,8 +159,9 @@ class Selection:
             im = np.flatnonzero(mine)
             inst = mine[ii]
             src = self.images["source"][im]
-            pairs = np.unique(np.stack([self.images["source"][ii[inst]], bb[inst]]), axis=1)
-            birds = {self.sources[si].birds[b] for si, b in pairs.T.tolist()}
+            width = max(len(s.birds) for s in self.sources) + 1
+            pairs = np.unique(self.images["source"][ii[inst]] * width + bb[inst]).tolist()
+            birds = {self.sources[k // width].birds[k % width] for k in pairs}
             out[s] = {"images": int(im.size), "instances": int(inst.sum()),
                       "sequences": len(set(src.tolist())), "birds": len(birds)}
         return out

@@ -236,6 +236,11 @@ def read_propagation(ws, seq):
                           "frames)", column="frames")
     bi = np.array([birds.index(b) for b in prop.birds], np.int64)
     C, B, P = len(ci), len(birds), len(pts)
+    if np.shape(prop.points2d) == (C, F, B, P, 2) and np.shape(prop.points3d) == (F, B, P, 3) \
+            and all(np.array_equal(a, np.arange(n)) for a, n in ((rows, F), (bi, B), (pi, P), (ci, C))):
+        # already in the sequence's order (what pop3d run writes): no copy
+        return (np.asarray(prop.points3d, np.float64), np.asarray(prop.points2d, np.float64),
+                np.asarray(prop.bbox, np.float64))
     p3, p2, box = np.full((F, B, P, 3), np.nan), np.full((C, F, B, P, 2), np.nan), np.full((C, F, B, 4), np.nan)
     p3[rows[:, None], bi[None]] = prop.points3d[:, :, pi]
     p2[:, rows[:, None], bi[None]] = prop.points2d[ci][:, :, :, pi]
