@@ -85,19 +85,15 @@ def load_source(path, species=None, workspace=None, filtered: bool = False,
                 keep_sequence: bool = True) -> ExportSource:
     """One sequence, with propagated keypoints, visibility and QA marks when present.
 
-    With pop3d's propagation in the workspace (and not ``filtered``) only the published
-    Keypoint2D tables are read (for the frame count and the birds): the keypoints,
+    With pop3d's propagation in the workspace (and not ``filtered``) no published table
+    values are read (the frame count comes from the Keypoint2D tables): the keypoints,
     3D and boxes come from the workspace.
     """
-    import pop3d
     from ..io.dataset import resolve_sequence_dir
 
     probe = Workspace(resolve_sequence_dir(path), workspace)
-    tables = "2d" if probe.propagation_path.exists() and not filtered else "all"
-    seq = pop3d.read_sequence(path, species=species, tables=tables)
-    if tables == "2d" and not keep_sequence:
-        # the propagation supersedes the published 2D: free it before reading that
-        seq = dataclasses.replace(seq, points2d=np.broadcast_to(np.nan, seq.points2d.shape))
+    propagated = probe.propagation_path.exists() and not filtered
+    seq = _read(path, species, "none" if propagated else "all")
     ws = Workspace(seq.path, workspace)
     inputs = [p for c in seq.camera_names for p in _published_files(seq, c)]
     p2, p3, used = _propagated(seq, ws)
@@ -135,6 +131,22 @@ def load_source(path, species=None, workspace=None, filtered: bool = False,
     src.keypoint_source = "propagated" if used else "published"
     _template_status(src, ws.root)
     return src
+
+
+def _read(path, species, tables: str):
+    """``read_sequence(path, species, tables)``; ``"none"`` (no table values: the frame
+    counts from the Keypoint2D line counts) where that reader has it, else ``"2d"`` with
+    the published 2D dropped (the propagation supersedes it) before the propagation is read.
+    """
+    import pop3d
+
+    try:
+        return pop3d.read_sequence(path, species=species, tables=tables)
+    except ValueError as exc:
+        if tables != "none" or isinstance(exc, Pop3dError) or "tables must be" not in str(exc):
+            raise
+    seq = pop3d.read_sequence(path, species=species, tables="2d")
+    return dataclasses.replace(seq, points2d=np.broadcast_to(np.nan, seq.points2d.shape))
 
 
 def _label_frame_cameras(seq) -> list:
