@@ -14,6 +14,16 @@ Writes a numbered 4K H.264 test video (B-frames, GOP 30) in a temporary folder, 
 5. full-frame JPEG export, every frame.
 
 Prints one line per figure. Numbers depend on the machine load: run it alone.
+
+Labels only (issue 15: COCO at 36,000 frames x 10 birds)::
+
+    .venv/bin/python benchmarks/bench_export.py --labels SEQ [--workspace WS] [--baseline REV]
+
+runs ``pop3d export SEQ --format coco --no-images`` as its own process and prints its
+wall time, CPU time (user + system) and peak RSS (``os.wait4``) with the load average;
+with ``--baseline REV`` the same export with the code of git revision REV first (the
+tree of REV extracted into a temporary folder), then whether ``annotations.json`` and
+``images.csv`` are byte-identical.
 """
 
 from __future__ import annotations
@@ -84,6 +94,72 @@ def occlusion_agreement(seq_dir) -> None:
             print("  per keypoint: " + ", ".join(per))
 
 
+def _timed_export(code: Path, seq: Path, workspace, out: Path) -> tuple[float, float, float, int]:
+    """(wall s, CPU s, peak RSS GiB, exit code) of one labels-only COCO export with ``code``."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+
+    shutil.rmtree(out, ignore_errors=True)
+    argv = [sys.executable, "-m", "pop3d", "export", str(seq), "--format", "coco", "--no-images",
+            "--out", str(out)] + (["--workspace", str(workspace)] if workspace else [])
+    env = {**os.environ, "PYTHONPATH": str(code)}
+    t = time.perf_counter()
+    proc = subprocess.Popen(argv, env=env, cwd=code, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE)
+    _, status, usage = os.wait4(proc.pid, 0)
+    wall = time.perf_counter() - t
+    rc = os.waitstatus_to_exitcode(status)
+    if rc:
+        print(f"  exit {rc}: {proc.stderr.read().decode(errors='replace').strip()[-400:]}")
+    return wall, usage.ru_utime + usage.ru_stime, usage.ru_maxrss / 2**20, rc
+
+
+def labels(seq: Path, workspace, baseline: str | None) -> None:
+    """Print the figures of the labels-only COCO export (and of a baseline revision)."""
+    import os
+    import subprocess
+
+    repo = Path(__file__).resolve().parents[1]
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        runs = [("this tree", repo)]
+        if baseline:
+            code = tmp / "baseline"
+            code.mkdir()
+            tar = subprocess.run(["git", "-C", str(repo), "archive", baseline], check=True,
+                                 capture_output=True).stdout
+            subprocess.run(["tar", "-x", "-C", str(code)], input=tar, check=True)
+            runs.insert(0, (f"baseline {baseline}", code))
+        outs = []
+        for label, code in runs:
+            load = os.getloadavg()[0]
+            out = tmp / f"out{len(outs)}"
+            wall, cpu, rss, rc = _timed_export(code, seq, workspace, out)
+            print(f"{label:>20}: {wall:6.1f} s wall, {cpu:6.1f} s CPU, peak RSS {rss:.2f} GiB, "
+                  f"exit {rc} (load average {load:.1f} before; shared machine)")
+            outs.append(out)
+        if baseline:
+            for name in ("annotations.json", "images.csv"):
+                a, b = (o / name for o in outs)
+                same = a.exists() and b.exists() and _same_bytes(a, b)
+                print(f"{name}: {'byte-identical' if same else 'DIFFERENT'} "
+                      f"({b.stat().st_size / 2**20:.0f} MiB)")
+
+
+def _same_bytes(a: Path, b: Path) -> bool:
+    if a.stat().st_size != b.stat().st_size:
+        return False
+    with a.open("rb") as fa, b.open("rb") as fb:
+        while True:
+            x, y = fa.read(1 << 24), fb.read(1 << 24)
+            if x != y:
+                return False
+            if not x:
+                return True
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=60)
@@ -92,7 +168,15 @@ def main() -> None:
     ap.add_argument("--video", type=Path, help="reuse this test video (written if missing)")
     ap.add_argument("--occlusion-session", type=Path, metavar="SEQ",
                     help="only compare the occlusion rule with a `pop3d synth` session's truth")
+    ap.add_argument("--labels", type=Path, metavar="SEQ",
+                    help="only time `pop3d export SEQ --format coco --no-images` (see above)")
+    ap.add_argument("--workspace", type=Path, help="with --labels: the sequence's workspace")
+    ap.add_argument("--baseline", metavar="REV",
+                    help="with --labels: also run git revision REV and compare the outputs")
     args = ap.parse_args()
+    if args.labels:
+        labels(args.labels, args.workspace, args.baseline)
+        return
     if args.occlusion_session:
         occlusion_agreement(args.occlusion_session)
         return
