@@ -303,8 +303,7 @@ def write_image_index(records, out) -> Path:
     out : Path, export folder
     """
     rows = _table_rows(records) if isinstance(records, RecordTable) else _record_rows(records)
-    lines = ["file,split,sequence,camera,frame,bird,crop_x0,crop_y0,crop_side,crop_out"]
-    lines += [",".join(str(v) for v in row) for row in rows]
+    lines = ["file,split,sequence,camera,frame,bird,crop_x0,crop_y0,crop_side,crop_out", *rows]
     return write_text(Path(out) / "images.csv", "\n".join(lines) + "\n")
 
 
@@ -312,15 +311,17 @@ def _record_rows(records):
     for r in records:
         crop = r.window.as_list() if r.window else ["", "", "", ""]
         bird = r.instances[0].bird if r.window and r.instances else ""
-        yield [r.file_name, r.split, r.sequence, r.camera, r.frame, bird, *crop]
+        yield ",".join(str(v) for v in [r.file_name, r.split, r.sequence, r.camera, r.frame, bird,
+                                        *crop])
 
 
 def _table_rows(t: RecordTable):
+    """The CSV lines of :func:`_record_rows`, from the arrays."""
     birds = t.names("bird")
     first = t.starts[:-1]
     has = (t.window[:, 2] > 0) & (t.starts[1:] > first)
     crop_bird = [birds[j] if h else "" for j, h in zip(first.tolist(), has.tolist())]
-    windows = [w if w[2] > 0 else ["", "", "", ""] for w in t.window.tolist()]
-    for row in zip(t.file_names, t.split.tolist(), t.names("sequence"), t.names("camera"),
-                   t.frame.tolist(), crop_bird, windows):
-        yield [*row[:6], *row[6]]
+    windows = [f"{w[0]},{w[1]},{w[2]},{w[3]}" if w[2] > 0 else ",,," for w in t.window.tolist()]
+    for fn, sp, sq, cm, fr, bd, win in zip(t.file_names, t.split.tolist(), t.names("sequence"),
+                                           t.names("camera"), t.frame.tolist(), crop_bird, windows):
+        yield f"{fn},{sp},{sq},{cm},{fr},{bd},{win}"

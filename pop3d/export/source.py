@@ -232,11 +232,13 @@ def _partial(p2, inside, p3, cameras) -> np.ndarray:
     """(C, F, B) bool: bird partly in the image (some keypoints in, some out)."""
     some_in = inside.any(axis=-1)
     if p3 is not None and cameras is not None:
+        from ..lens import project
+
         valid = ~np.isnan(p3).any(axis=-1)                              # (F, B, K)
         out = []
-        for c, cam in enumerate(cameras):
-            proj = cam.project(p3)
-            ok = in_image_mask(proj[None], np.asarray([cam.size]))[0] & cam.in_front(p3)
+        for cam in cameras:
+            proj, z = project(cam.lens, p3)                             # px, depth mm (once)
+            ok = in_image_mask(proj[None], np.asarray([cam.size]))[0] & (z > 1.0)
             out.append((valid & ~ok).any(axis=-1))
         return some_in & np.stack(out)
     # Without 3D: a keypoint missing in this view but present in another view.
