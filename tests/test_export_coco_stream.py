@@ -87,3 +87,26 @@ def test_export_names_and_index_match_the_records(sources, tmp_path):
     rows = (tmp_path / "c" / "images.csv").read_text().splitlines()[1:]
     assert [r.split(",")[0] for r in rows] == [im["file_name"] for im in data["images"]]
     assert all(r.split(",")[5] == im["bird"] for r, im in zip(rows, data["images"]))
+
+
+def test_sleap_io_reads_the_streamed_file(sources, tmp_path):
+    import cv2
+    import sleap_io as sio
+
+    out = tmp_path / "coco"
+    opt = ExportOptions("coco", out, SelectOptions(max_overlap=None), images=None)
+    run_export(sources, opt, progress=False)
+    data = json.loads((out / "annotations.json").read_text())
+    for im in data["images"]:                   # sleap-io skips images it cannot find
+        p = out / im["file_name"]
+        p.parent.mkdir(parents=True, exist_ok=True)
+        cv2.imwrite(str(p), np.zeros((8, 8, 3), np.uint8))
+    labels = sio.load_coco(str(out / "annotations.json"))
+    got = np.concatenate([np.stack([i.numpy() for i in lf.instances])
+                          for lf in labels.labeled_frames])
+    assert got.shape == (len(data["annotations"]), 9, 2)
+    assert labels.skeletons[0].node_names == list(sources[0].keypoint_names)
+    want = np.array([a["keypoints"] for a in data["annotations"]], dtype=float).reshape(-1, 9, 3)
+    seen = want[..., 2] > 0                     # same order: images, then their annotations
+    np.testing.assert_array_equal(np.isfinite(got[..., 0]), seen)
+    np.testing.assert_allclose(got[seen], want[..., :2][seen], atol=1e-3)   # float32 in sleap-io
