@@ -89,11 +89,7 @@ def load_source(path, species=None, workspace=None, filtered: bool = False,
     values are read (the frame count comes from the Keypoint2D tables): the keypoints,
     3D and boxes come from the workspace.
     """
-    from ..io.dataset import resolve_sequence_dir
-
-    probe = Workspace(resolve_sequence_dir(path), workspace)
-    propagated = probe.propagation_path.exists() and not filtered
-    seq = _read(path, species, "none" if propagated else "all")
+    seq = _read(path, species, workspace, filtered)
     ws = Workspace(seq.path, workspace)
     inputs = [p for c in seq.camera_names for p in _published_files(seq, c)]
     p2, p3, used = _propagated(seq, ws)
@@ -133,13 +129,19 @@ def load_source(path, species=None, workspace=None, filtered: bool = False,
     return src
 
 
-def _read(path, species, tables: str):
-    """``read_sequence(path, species, tables)``; ``"none"`` (no table values: the frame
-    counts from the Keypoint2D line counts) where that reader has it, else ``"2d"`` with
-    the published 2D dropped (the propagation supersedes it) before the propagation is read.
+def _read(path, species, workspace, filtered: bool):
+    """The sequence, read as far as the export needs it.
+
+    All tables, unless the workspace has pop3d's propagation (and not ``filtered``): then
+    ``read_sequence(tables="none")`` (no table values: the frame counts from the Keypoint2D
+    line counts) where that reader has it, else ``"2d"`` with the published 2D dropped (the
+    propagation supersedes it) before the propagation is read.
     """
     import pop3d
+    from ..io.dataset import resolve_sequence_dir
 
+    probe = Workspace(resolve_sequence_dir(path), workspace)
+    tables = "none" if probe.propagation_path.exists() and not filtered else "all"
     try:
         return pop3d.read_sequence(path, species=species, tables=tables)
     except ValueError as exc:

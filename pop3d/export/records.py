@@ -206,20 +206,8 @@ def build_table(selection, crop: CropSettings | None = None) -> RecordTable:
     kp, vis, box = _gather(selection, ii, bb)
     n_img = im["source"].size
     windows = np.full((n_img, 4), -1, dtype=np.int64)
-    is_crop = im["bird"] >= 0
-    if is_crop.any():
-        own = np.full((n_img, 4), np.nan)
-        mine = bb == im["bird"][ii]
-        own[ii[mine]] = box[mine]
-        windows[is_crop] = crop_windows(own[is_crop], crop.margin, crop.size)
-        inst_crop = is_crop[ii]
-        w = windows[ii[inst_crop]]
-        k = points_to_crops(kp[inst_crop], w)
-        out = w[:, 3, None, None] - 0.5
-        inside = ((k >= -0.5) & (k <= out)).all(-1)
-        vis[inst_crop] = np.where(inside, vis[inst_crop], 0)
-        kp[inst_crop] = np.where(vis[inst_crop][..., None] > 0, k, np.nan)
-        box[inst_crop] = boxes_to_crops(box[inst_crop], w)
+    if (im["bird"] >= 0).any():
+        _into_crops(im["bird"], ii, bb, kp, vis, box, windows, crop)
     src_i, cam_i, row_i = (np.asarray(im[k], dtype=np.int64) for k in ("source", "camera", "row"))
     frames, width, height = _frames_and_sizes(selection.sources, src_i, cam_i, row_i)
     crop_img = windows[:, 2] > 0
@@ -229,6 +217,26 @@ def build_table(selection, crop: CropSettings | None = None) -> RecordTable:
                        row_i, frames, width, height, windows, np.asarray(im["bird"], dtype=np.int64),
                        ii.astype(np.int64), bb.astype(np.int64), kp, vis, box,
                        np.searchsorted(ii, np.arange(n_img + 1)).astype(np.int64))
+
+
+def _into_crops(crop_bird, ii, bb, kp, vis, box, windows, crop: CropSettings) -> None:
+    """Cut the crop windows (N, 4) of crop images and map their instances into them, in place.
+
+    Keypoints that fall outside their crop become not labelled (v = 0, NaN).
+    """
+    is_crop = crop_bird >= 0
+    own = np.full((windows.shape[0], 4), np.nan)
+    mine = bb == crop_bird[ii]
+    own[ii[mine]] = box[mine]
+    windows[is_crop] = crop_windows(own[is_crop], crop.margin, crop.size)
+    inst_crop = is_crop[ii]
+    w = windows[ii[inst_crop]]
+    k = points_to_crops(kp[inst_crop], w)
+    out = w[:, 3, None, None] - 0.5
+    inside = ((k >= -0.5) & (k <= out)).all(-1)
+    vis[inst_crop] = np.where(inside, vis[inst_crop], 0)
+    kp[inst_crop] = np.where(vis[inst_crop][..., None] > 0, k, np.nan)
+    box[inst_crop] = boxes_to_crops(box[inst_crop], w)
 
 
 def _frames_and_sizes(sources, src_i, cam_i, row_i):

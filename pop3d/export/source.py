@@ -19,8 +19,14 @@ import numpy as np
 
 from .occlusion import estimate_occlusion
 
-__all__ = ["ExportSource", "build_source", "in_image_mask", "VIS_MISSING", "VIS_OCCLUDED",
-           "VIS_VISIBLE"]
+__all__ = [
+    "VIS_MISSING",
+    "VIS_OCCLUDED",
+    "VIS_VISIBLE",
+    "ExportSource",
+    "build_source",
+    "in_image_mask",
+]
 
 VIS_MISSING, VIS_OCCLUDED, VIS_VISIBLE = 0, 1, 2
 
