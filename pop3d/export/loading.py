@@ -138,6 +138,7 @@ def _read(path, species, workspace, filtered: bool):
     propagation supersedes it) before the propagation is read.
     """
     import pop3d
+
     from ..io.dataset import resolve_sequence_dir
 
     probe = Workspace(resolve_sequence_dir(path), workspace)
