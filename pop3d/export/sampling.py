@@ -21,7 +21,6 @@ import warnings
 import zlib
 
 import numpy as np
-from scipy.cluster.vq import kmeans2
 
 __all__ = ["sample_frames", "pose_descriptors", "sequence_rng"]
 
@@ -103,6 +102,8 @@ def _stratified(src, rows, keep, k, rng) -> np.ndarray:
     if ok.sum() >= k:
         data = desc[ok]
         seed = int(rng.integers(2**31 - 1))
+        from scipy.cluster.vq import kmeans2      # scipy only for --stratified (its import is slow)
+
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)      # "one of the clusters is empty"
             centres, _ = kmeans2(data, k, seed=seed, minit="++")
