@@ -22,7 +22,7 @@ import zlib
 
 import numpy as np
 
-__all__ = ["sample_frames", "pose_descriptors", "sequence_rng"]
+__all__ = ["pose_descriptors", "sample_frames", "sequence_rng"]
 
 
 def sequence_rng(seed: int, name: str) -> np.random.Generator:
@@ -102,7 +102,9 @@ def _stratified(src, rows, keep, k, rng) -> np.ndarray:
     if ok.sum() >= k:
         data = desc[ok]
         seed = int(rng.integers(2**31 - 1))
-        from scipy.cluster.vq import kmeans2      # scipy only for --stratified (its import is slow)
+        from scipy.cluster.vq import (
+            kmeans2,  # scipy only for --stratified (its import is slow)
+        )
 
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)      # "one of the clusters is empty"
