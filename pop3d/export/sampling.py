@@ -102,9 +102,8 @@ def _stratified(src, rows, keep, k, rng) -> np.ndarray:
     if ok.sum() >= k:
         data = desc[ok]
         seed = int(rng.integers(2**31 - 1))
-        from scipy.cluster.vq import (
-            kmeans2,  # scipy only for --stratified (its import is slow)
-        )
+        # scipy only here, for --stratified: its import is slow
+        from scipy.cluster.vq import kmeans2
 
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)      # "one of the clusters is empty"
