@@ -13,6 +13,10 @@ coordinates ([0, W] x [0, H]), clamped. The category's ``skeleton`` is 1-based,
 as COCO's. Extra fields (ignored by pycocotools) make every image traceable:
 ``sequence``, ``camera``, ``frame``, ``split`` and ``crop`` = [x0, y0, side, out]
 (source px offset and side of the crop, and its output side; null for full frames).
+
+:func:`coco_dict` is the dictionary of some image records (the definition of the
+content); :func:`write_coco` writes exactly its ``json.dumps`` text, streamed from a
+:class:`~pop3d.export.records.RecordTable` by :mod:`pop3d.export.coco_stream`.
 """
 
 from __future__ import annotations
