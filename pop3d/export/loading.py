@@ -19,6 +19,7 @@ or booleans as ``pop3d synth`` writes them, True = seen, False = hidden).
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -32,7 +33,7 @@ __all__ = ["load_source", "load_sources", "read_verdicts"]
 
 
 def load_sources(path, species=None, workspace=None, sequences=None,
-                 filtered: bool = False) -> list[ExportSource]:
+                 filtered: bool = False, keep_sequence: bool = True) -> list[ExportSource]:
     """Every sequence below ``path`` (a sequence folder or a dataset root).
 
     Parameters
@@ -44,6 +45,9 @@ def load_sources(path, species=None, workspace=None, sequences=None,
         Keep these sequences only: trial names (``Sequence5_n05_01072022``) or numbers (``5``).
     filtered : bool
         Use the published ``Keypoint2DFiltered`` (GESD-filtered) 2D instead of ``Keypoint2D``.
+    keep_sequence : bool
+        Keep the sequence read on each source (``ExportSource.sequence``: only the
+        3D-POP layout writer needs it); False saves its memory and the boxes it needs.
     """
     from ..io.dataset import resolve_sequence_dir
     from ..io.metadata import find_sequences
@@ -61,7 +65,7 @@ def load_sources(path, species=None, workspace=None, sequences=None,
         seqs = _pick(seqs, sequences)
     if workspace is not None and len(seqs) > 1:
         raise Pop3dError("--workspace names one sequence's workspace; give one sequence folder")
-    return [load_source(p, species, workspace, filtered) for p in seqs]
+    return [load_source(p, species, workspace, filtered, keep_sequence) for p in seqs]
 
 
 def _pick(seqs, wanted) -> list[Path]:
@@ -77,11 +81,15 @@ def _pick(seqs, wanted) -> list[Path]:
     return out
 
 
-def load_source(path, species=None, workspace=None, filtered: bool = False) -> ExportSource:
-    """One sequence, with propagated keypoints, visibility and QA marks when present."""
-    import pop3d
+def load_source(path, species=None, workspace=None, filtered: bool = False,
+                keep_sequence: bool = True) -> ExportSource:
+    """One sequence, with propagated keypoints, visibility and QA marks when present.
 
-    seq = pop3d.read_sequence(path, species=species) if species else pop3d.read_sequence(path)
+    With pop3d's propagation in the workspace (and not ``filtered``) no published table
+    values are read (the frame count comes from the Keypoint2D tables): the keypoints,
+    3D and boxes come from the workspace.
+    """
+    seq = _read(path, species, workspace, filtered)
     ws = Workspace(seq.path, workspace)
     inputs = [p for c in seq.camera_names for p in _published_files(seq, c)]
     p2, p3, used = _propagated(seq, ws)
@@ -114,10 +122,34 @@ def load_source(path, species=None, workspace=None, filtered: bool = False) -> E
                        rejected=rejected, path=Path(seq.path),
                        recording=seq.metadata.get("ViconTrial") or None,
                        inputs=[Path(p) for p in inputs if Path(p).exists()])
-    src.sequence = _exported_sequence(seq, p2, p3) if used or ws.fixes_path.exists() else seq
+    if keep_sequence:
+        src.sequence = _exported_sequence(seq, p2, p3) if used or ws.fixes_path.exists() else seq
     src.keypoint_source = "propagated" if used else "published"
     _template_status(src, ws.root)
     return src
+
+
+def _read(path, species, workspace, filtered: bool):
+    """The sequence, read as far as the export needs it.
+
+    All tables, unless the workspace has pop3d's propagation (and not ``filtered``): then
+    ``read_sequence(tables="none")`` (no table values: the frame counts from the Keypoint2D
+    line counts) where that reader has it, else ``"2d"`` with the published 2D dropped (the
+    propagation supersedes it) before the propagation is read.
+    """
+    import pop3d
+
+    from ..io.dataset import resolve_sequence_dir
+
+    probe = Workspace(resolve_sequence_dir(path), workspace)
+    tables = "none" if probe.propagation_path.exists() and not filtered else "all"
+    try:
+        return pop3d.read_sequence(path, species=species, tables=tables)
+    except ValueError as exc:
+        if tables != "none" or isinstance(exc, Pop3dError) or "tables must be" not in str(exc):
+            raise
+    seq = pop3d.read_sequence(path, species=species, tables="2d")
+    return dataclasses.replace(seq, points2d=np.broadcast_to(np.nan, seq.points2d.shape))
 
 
 def _label_frame_cameras(seq) -> list:
@@ -143,8 +175,6 @@ def _label_frame_cameras(seq) -> list:
 
 def _exported_sequence(seq, p2, p3):
     """The sequence with the points the export uses (for the 3D-POP layout writer)."""
-    import dataclasses
-
     from ..bbox import published_bbox
 
     box = np.stack([published_bbox(p2[c], seq.species.point_is_marker)

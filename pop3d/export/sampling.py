@@ -21,9 +21,8 @@ import warnings
 import zlib
 
 import numpy as np
-from scipy.cluster.vq import kmeans2
 
-__all__ = ["sample_frames", "pose_descriptors", "sequence_rng"]
+__all__ = ["pose_descriptors", "sample_frames", "sequence_rng"]
 
 
 def sequence_rng(seed: int, name: str) -> np.random.Generator:
@@ -103,6 +102,9 @@ def _stratified(src, rows, keep, k, rng) -> np.ndarray:
     if ok.sum() >= k:
         data = desc[ok]
         seed = int(rng.integers(2**31 - 1))
+        # scipy only here, for --stratified: its import is slow
+        from scipy.cluster.vq import kmeans2
+
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)      # "one of the clusters is empty"
             centres, _ = kmeans2(data, k, seed=seed, minit="++")

@@ -152,12 +152,16 @@ class Selection:
     def counts(self) -> dict:
         """Per split: images, instances, sequences, birds."""
         out = {}
+        img_split = self.images["split"]
+        ii, bb = self.instances["image"], self.instances["bird"]
         for s in self.splits:
-            im = np.flatnonzero(self.images["split"] == s)
-            inst = np.isin(self.instances["image"], im)
+            mine = img_split == s
+            im = np.flatnonzero(mine)
+            inst = mine[ii]
             src = self.images["source"][im]
-            birds = {self.sources[self.images["source"][i]].birds[b]
-                     for i, b in zip(self.instances["image"][inst], self.instances["bird"][inst])}
+            width = max(len(s.birds) for s in self.sources) + 1
+            pairs = np.unique(self.images["source"][ii[inst]] * width + bb[inst]).tolist()
+            birds = {self.sources[k // width].birds[k % width] for k in pairs}
             out[s] = {"images": int(im.size), "instances": int(inst.sum()),
                       "sequences": len(set(src.tolist())), "birds": len(birds)}
         return out
