@@ -89,7 +89,7 @@ def test_shard_splits_come_from_the_whole_root(video_root, tmp_path):
         summary = export_shard(seq, None, opt, units)
         assert list(summary["counts"]) == [want[seq.name]]
     with pytest.raises(Pop3dError, match="not merged from shards"):
-        export_shard(seqs[0], None, ExportOptions("dlc", tmp_path / "o2"), units)
+        export_shard(seqs[0], None, ExportOptions("tiff", tmp_path / "o2"), units)
 
 
 def test_empty_shards_skipped_and_merge_refuses_an_empty_split(video_root, tmp_path):

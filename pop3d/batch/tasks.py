@@ -161,10 +161,9 @@ def _export_inputs(task, seq, ws) -> list[Path]:
 
 
 def _merge_inputs(task, out, ws) -> list[Path]:
-    from ..export.manifest import MANIFEST
-    from ..export.shards import shard_folder
+    from ..export.shards import shard_manifest
 
-    return [p for s in task["params"]["sequences"] if (p := shard_folder(out, s) / MANIFEST).is_file()]
+    return [p for s in task["params"]["sequences"] if (p := shard_manifest(out, s)) is not None]
 
 
 STEP_INPUTS = {"video-index": _video_inputs, "proxies": _video_inputs, "run": _run_inputs,

@@ -50,7 +50,7 @@ def register(sub) -> None:
     s.add_argument("--proxy-width", type=int, default=960, help="proxies: width in px (default 960)")
     s.add_argument("--qa-plots", action="store_true", help="qa: also write the PNG plots")
     s.add_argument("--seed", type=int, default=0, help="gapfill: seed of the removed gaps (default 0)")
-    s.add_argument("--format", choices=("coco", "yolo", "yolo-pose"),
+    s.add_argument("--format", choices=("coco", "dlc", "yolo", "yolo-pose", "3dpop", "n6000", "lift3d"),
                    help="export: format of the combined export (as `pop3d export --format`)")
     s.add_argument("--out", type=Path, help="export: the export folder (shards in OUT/.shards/<trial>)")
     s.add_argument("--export-options", default="", metavar="'OPTIONS'",

@@ -26,7 +26,8 @@ integer frame index and ``x, y, likelihood`` per body part).
 
 Multi-animal ``individuals``: the bird IDs when every sequence has the same
 birds; otherwise slots ``bird1..birdN`` filled in ``Subjects`` order (and
-``identity: false``), with the slot -> bird mapping in ``splits.json``.
+``identity: false``), with the slot -> bird mapping of every sequence with exported
+images in ``splits.json``.
 """
 
 from __future__ import annotations
@@ -42,7 +43,7 @@ import yaml
 from ..atomic import atomic_write, write_text
 
 __all__ = ["dlc_image_name", "write_dlc", "read_dlc_labels", "dlc_table", "write_dlc_tables",
-           "write_dlc_predictions"]
+           "write_dlc_predictions", "dlc_individuals", "dlc_config", "dlc_splits_text"]
 
 
 def dlc_image_name(rec, ext: str = "png") -> str:
@@ -51,15 +52,29 @@ def dlc_image_name(rec, ext: str = "png") -> str:
     return f"labeled-data/{rec.sequence}-{rec.camera}/img{rec.frame:06d}{bird}.{ext}"
 
 
-def _individuals(records, sources) -> tuple[list[str], bool, dict]:
-    """Individual names, whether they are identities, and the per-sequence slot map."""
-    sets = {tuple(sources[r.source].birds) for r in records}
+def dlc_individuals(bird_lists: dict) -> tuple[list[str], bool, dict]:
+    """Individual names, whether they are identities, and the slot map of each sequence.
+
+    Parameters
+    ----------
+    bird_lists : dict, ``{sequence: [bird ID, ...]}`` of the sequences with exported images.
+
+    Returns
+    -------
+    (individuals, identity, ``{sequence: {bird: individual}}``): the bird IDs when every
+    sequence has the same birds, else slots ``bird1..birdN`` in ``Subjects`` order.
+    """
+    sets = {tuple(b) for b in bird_lists.values()}
     if len(sets) == 1:
         birds = list(next(iter(sets)))
-        return birds, True, {s.name: {b: b for b in s.birds} for s in sources}
-    n = max(len(b) for b in sets)
-    slots = [f"bird{i + 1}" for i in range(n)]
-    return slots, False, {s.name: {b: slots[i] for i, b in enumerate(s.birds)} for s in sources}
+        return birds, True, {s: {b: b for b in birds} for s in bird_lists}
+    slots = [f"bird{i + 1}" for i in range(max(len(b) for b in sets))]
+    return slots, False, {s: {b: slots[i] for i, b in enumerate(birds)} for s, birds in bird_lists.items()}
+
+
+def _individuals(records, sources) -> tuple[list[str], bool, dict]:
+    used = sorted({r.source for r in records})
+    return dlc_individuals({sources[i].name: list(sources[i].birds) for i in used})
 
 
 def write_dlc(records, sources, species, out, splits, scorer: str = "pop3d") -> list[Path]:
@@ -86,9 +101,13 @@ def write_dlc(records, sources, species, out, splits, scorer: str = "pop3d") -> 
     cfg = _config(out, records, sources, species, scorer, multi, individuals, identity)
     written.append(write_text(out / "config.yaml", yaml.safe_dump(cfg, sort_keys=False)))
     split_map = {s: [r.file_name for r in records if r.split == s] for s in splits}
-    written.append(write_text(out / "splits.json", json.dumps(
-        {"splits": split_map, "individual_slots": slot}, indent=1)))
+    written.append(write_text(out / "splits.json", dlc_splits_text(split_map, slot)))
     return written
+
+
+def dlc_splits_text(split_map: dict, slots: dict) -> str:
+    """``splits.json``: image paths per split and the individual slot of each sequence's birds."""
+    return json.dumps({"splits": split_map, "individual_slots": slots}, indent=1)
 
 
 def dlc_table(values, index, scorer: str, bodyparts, coords=("x", "y"),
@@ -208,14 +227,19 @@ def _config(out, records, sources, species, scorer, multi, individuals, identity
         w, h = (int(v) for v in src.image_sizes[r.camera_index])
         videos[key] = {"crop": f"0, {w}, 0, {h}"}
     skeleton = [[a, b] for a, b in species.skeleton if a in parts and b in parts]
+    return dlc_config(out, videos, parts, skeleton, scorer, multi, individuals, identity)
+
+
+def dlc_config(out, video_sets: dict, parts, skeleton, scorer, multi, individuals, identity) -> dict:
+    """DeepLabCut ``config.yaml`` content from its parts (also used by the batch merge)."""
     cfg = {"Task": "pop3d", "scorer": scorer, "date": "export", "multianimalproject": multi,
            "identity": identity if multi else None, "project_path": str(Path(out).resolve()),
-           "video_sets": videos}
+           "video_sets": video_sets}
     if multi:
-        cfg.update({"individuals": individuals, "uniquebodyparts": [],
-                    "multianimalbodyparts": parts, "bodyparts": "MULTI!"})
+        cfg.update({"individuals": list(individuals), "uniquebodyparts": [],
+                    "multianimalbodyparts": list(parts), "bodyparts": "MULTI!"})
     else:
-        cfg["bodyparts"] = parts
+        cfg["bodyparts"] = list(parts)
     cfg.update({"start": 0, "stop": 1, "numframes2pick": 20, "skeleton": skeleton,
                 "skeleton_color": "black", "pcutoff": 0.6, "dotsize": 12, "alphavalue": 0.7,
                 "colormap": "rainbow", "TrainingFraction": [0.95], "iteration": 0,

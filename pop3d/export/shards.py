@@ -11,20 +11,19 @@ No task holds the whole dataset:
 3. :func:`merge_shards` puts the shards together in ``<out>``: images are hard-linked
    (copied across file systems), COCO image and annotation ids renumbered in sequence
    order (the ids the export of the whole root gives), YOLO labels linked and
-   ``data.yaml`` written for the splits present, ``images.csv`` concatenated, and one
-   manifest with the counts, exclusions and leakage report of the whole export. The
-   split shares are checked on the merged result.
+   ``data.yaml`` written for the splits present, the other formats by
+   :mod:`pop3d.export.merge_formats` (DeepLabCut tables with the export's individuals,
+   N6000 JSON renumbered, lift3d npz and 3dpop sequence folders linked),
+   ``images.csv`` concatenated, and one manifest with the counts, exclusions and
+   leakage report of the whole export. The split shares are checked on the merged result.
 
-Formats: ``coco``, ``yolo`` and ``yolo-pose`` (the others need the whole root at once:
-use ``pop3d export ROOT``).
+Every format of ``pop3d export`` (:data:`SHARD_FORMATS`); the merged files equal those of
+``pop3d export ROOT`` (``tests/test_batch_export.py``).
 """
 
 from __future__ import annotations
 
-import errno
 import json
-import os
-import shutil
 from dataclasses import asdict, replace
 from pathlib import Path
 
@@ -34,20 +33,32 @@ from ..atomic import write_text
 from ..errors import Pop3dError
 from ..names import check_name, inside_root
 from .manifest import MANIFEST, file_hash, write_manifest
+from .merge_formats import MERGERS, link_file
 
-__all__ = ["SHARD_FORMATS", "SHARDS", "shard_folder", "export_units", "options_to_dict", "options_from_dict",
+__all__ = ["SHARD_FORMATS", "SHARDS", "shard_folder", "shard_manifest", "export_units", "options_to_dict", "options_from_dict",
            "export_shard", "merge_shards"]
 
-#: Formats a batch export can merge from shards.
-SHARD_FORMATS = ("coco", "yolo", "yolo-pose")
+#: Formats a batch export can merge from shards (every format of ``pop3d export``).
+SHARD_FORMATS = ("coco", "yolo", "yolo-pose", "dlc", "3dpop", "n6000", "lift3d")
 #: Folder of the shards inside the export folder.
 SHARDS = ".shards"
+
+
+#: Subfolder of a 3dpop shard: a dataset root (the shard folder, named like a trial, would be
+#: taken for the sequence folder itself by ``write_sequence``).
+DATASET = "dataset"
 
 
 def shard_folder(out, sequence: str) -> Path:
     """``<out>/.shards/<sequence>`` (the name checked)."""
     check_name(sequence, "sequence")
     return inside_root(Path(out), SHARDS, sequence)
+
+
+def shard_manifest(out, sequence: str) -> Path | None:
+    """The manifest of a finished shard (``<shard>/manifest.json``, 3dpop ``<shard>/dataset/...``), else None."""
+    folder = shard_folder(out, sequence)
+    return next((p for p in (folder / MANIFEST, folder / DATASET / MANIFEST) if p.is_file()), None)
 
 
 def export_units(sequence_folders) -> dict:
@@ -98,8 +109,8 @@ def options_from_dict(d: dict):
 def check_shard_format(fmt: str) -> None:
     """Refuse a format the merge cannot build from shards."""
     if fmt not in SHARD_FORMATS:
-        raise Pop3dError(f"batch export: format {fmt!r} is not merged from shards (only "
-                         f"{', '.join(SHARD_FORMATS)}); use `pop3d export ROOT --format {fmt}`")
+        raise Pop3dError(f"batch export: format {fmt!r} is not merged from shards (choose from "
+                         f"{', '.join(SHARD_FORMATS)})")
 
 
 def export_shard(sequence_path, workspace, options, units: dict) -> dict:
@@ -124,23 +135,9 @@ def export_shard(sequence_path, workspace, options, units: dict) -> dict:
                          "a bird split over shards needs every bird listed there")
     shard = shard_folder(options.out, name)
     (shard / MANIFEST).unlink(missing_ok=True)
-    return run_export(src, replace(options, out=shard), progress=False, units=units)
-
-
-def _link(src: Path, dst: Path) -> None:
-    """Hard-link ``src`` to ``dst`` (replacing it), a copy where links are impossible."""
-    if dst.exists() and os.path.samefile(src, dst):
-        return
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    tmp = dst.with_name(f".{dst.name}.link")
-    tmp.unlink(missing_ok=True)
-    try:
-        os.link(src, tmp)
-    except OSError as exc:
-        if exc.errno not in (errno.EXDEV, errno.EPERM, errno.EMLINK, errno.ENOTSUP):
-            raise
-        shutil.copy2(src, tmp)
-    os.replace(tmp, dst)
+    (shard / DATASET / MANIFEST).unlink(missing_ok=True)
+    target = shard / DATASET if options.format == "3dpop" else shard
+    return run_export(src, replace(options, out=target), progress=False, units=units)
 
 
 def _read_json(path: Path) -> dict:
@@ -189,7 +186,7 @@ def _merge_yolo(shards: list[Path], out: Path, files: list[str], splits: list[st
             old.unlink()
     for shard in shards:
         for f, *_ in _image_rows(shard):
-            _link(shard / label_path(f), inside_root(out, label_path(f)))
+            link_file(shard / label_path(f), inside_root(out, label_path(f)))
     shard = yaml.safe_load((shards[0] / "data.yaml").read_text(encoding="utf-8"))
     names = splits or ["all"]
     data = {"train": f"images/{'train' if 'train' in names else names[0]}",
@@ -280,8 +277,7 @@ def merge_shards(out, sequences: list[str], units: dict | None = None, command=N
     from .split import leakage_from_members
 
     out = Path(out)
-    shards = [shard_folder(out, s) for s in sequences]
-    shards = [s for s in shards if (s / MANIFEST).is_file()]
+    shards = [m.parent for s in sequences if (m := shard_manifest(out, s)) is not None]
     if not shards:
         raise EmptyResultError("nothing to export: no sequence of the root has an exported image or bird")
     manifests = [_read_json(s / MANIFEST) for s in shards]
@@ -292,7 +288,10 @@ def merge_shards(out, sequences: list[str], units: dict | None = None, command=N
     present = {s for m in manifests for s in m["counts"]}
     splits = [s for s in order if s in present]
     _check_shares(manifests[0]["selection"], splits, units or {})
-    rows = [r for s in shards for r in _image_rows(s)]
+    has_index = (shards[0] / "images.csv").is_file()          # not for 3dpop / lift3d (no images)
+    rows = [r for s in shards for r in _image_rows(s)] if has_index else []
+    if fmt == "n6000":                       # as run_export lists them: every view, then the mixed views
+        rows = [r for r in rows if "/MixedViews/" not in r[0]] + [r for r in rows if "/MixedViews/" in r[0]]
     files = [r[0] for r in rows]
     pruned = _prune(out, set(files))          # before the old images.csv goes with the old manifest
     _forget_previous(out)
@@ -300,10 +299,16 @@ def merge_shards(out, sequences: list[str], units: dict | None = None, command=N
     if with_images:
         for shard in shards:
             for f, *_ in _image_rows(shard):
-                _link(shard / f, inside_root(out, f))
-    outputs = _merge_coco(shards, out, splits) if fmt == "coco" else _merge_yolo(shards, out, files, splits)
-    header = (shards[0] / "images.csv").read_text(encoding="utf-8").splitlines()[0]
-    outputs.append(write_text(out / "images.csv", "\n".join([header] + [",".join(r) for r in rows]) + "\n"))
+                link_file(shard / f, inside_root(out, f))
+    if fmt == "coco":
+        outputs = _merge_coco(shards, out, splits)
+    elif fmt in ("yolo", "yolo-pose"):
+        outputs = _merge_yolo(shards, out, files, splits)
+    else:
+        outputs = MERGERS[fmt](shards, out, files, splits, manifests)
+    if has_index:
+        header = (shards[0] / "images.csv").read_text(encoding="utf-8").splitlines()[0]
+        outputs.append(write_text(out / "images.csv", "\n".join([header] + [",".join(r) for r in rows]) + "\n"))
     members = _members(manifests)
     man = _merged_manifest(manifests, out, outputs, members, splits, pruned, command)
     outputs.append(write_manifest(man, out))

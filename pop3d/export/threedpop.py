@@ -7,7 +7,7 @@ the points the export uses (the workspace's propagation and fixes when present,
 boxes by the published rule from them; uncertain keypoints blanked with
 ``--exclude-uncertain``). Rows keep their video frame numbers (they index the original
 videos, linked under ``Videos/``); frames that are not selected (in any camera)
-are empty. With splits, ``TrainingSplit/<Train|Val|Test>/<T>-CamN-*.csv`` hold
+are empty; a sequence with no selected frame is left out. With splits, ``TrainingSplit/<Train|Val|Test>/<T>-CamN-*.csv`` hold
 each split's rows. Unlike the published TrainingSplit, no cut videos are made and
 ``frame`` is not renumbered.
 
@@ -61,6 +61,8 @@ def write_3dpop(selection, out) -> list[Path]:
             raise Pop3dError(f"{src.name}: the 3dpop format needs a sequence read from disk")
         sel = im["source"] == si
         rows = np.unique(im["row"][sel])
+        if rows.size == 0:                # nothing selected: no empty sequence in the subset
+            continue
         keep = np.zeros(seq.n_frames, dtype=bool)
         keep[rows] = True
         sub = _masked(seq, keep)
