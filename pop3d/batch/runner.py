@@ -31,7 +31,8 @@ def _lost(task: dict, exc: BaseException) -> dict:
             "seconds": 0.0, "cpu_s": 0.0, "summary": {}}
 
 
-def run_batch(client, tasks: list[dict], force: bool = False, progress: bool = True) -> list[dict]:
+def run_batch(client, tasks: list[dict], force: bool = False, progress: bool = True,
+              on_result=None) -> list[dict]:
     """Run every task on ``client``; return their status records in plan order.
 
     Parameters
@@ -40,6 +41,7 @@ def run_batch(client, tasks: list[dict], force: bool = False, progress: bool = T
     tasks : list of dict, from :func:`pop3d.batch.plan.plan_tasks` (prerequisites first).
     force : bool, run every task even if its record is current.
     progress : bool, a tqdm bar over tasks on stderr (shown only on a terminal).
+    on_result : callable(dict), optional, called with each status record as its task finishes.
     """
     from dask.distributed import as_completed
     from tqdm import tqdm
@@ -62,6 +64,8 @@ def run_batch(client, tasks: list[dict], force: bool = False, progress: bool = T
             except Exception as exc:  # noqa: BLE001 - a lost worker fails its task, not the batch
                 res = _lost(task, exc)
             results[task["key"]] = res
+            if on_result is not None:
+                on_result(res)
             bar.update()
             bar.set_postfix_str(f"{task['key']} {res['status']}")
     except BaseException:

@@ -58,6 +58,10 @@ def register(sub) -> None:
                         "--export-options='--split sequence --fractions 0.7,0.3,0 --crop --every 5'")
     p.add_argument("--json", action="store_true",
                    help='print {"scheduler": ..., "tasks": [{"sequence", "step", "camera", "status", "error", ...}]}')
+    p.add_argument("--events", action="store_true",
+                   help='print one JSON object a line as the batch goes: {"event": "planned", "tasks": [...]}, '
+                        '{"event": "scheduler", ...}, {"event": "task", ...status record} per finished task, '
+                        '{"event": "finished", "exit_code": N} (for the app and other front ends)')
     p.set_defaults(func=run_batch_cmd)
 
 
@@ -118,6 +122,10 @@ def run_batch_cmd(args) -> int:
     from ..batch.cluster import check_workers, open_cluster
     from ..batch.runner import batch_exit_code, run_batch
 
+    emit = _event if args.events else None
+    if emit:
+        emit({"event": "planned", "tasks": [{k: t[k] for k in ("key", "sequence", "step", "camera")}
+                                            for t in tasks]})
     workers = args.workers if args.workers is not None else min(os.cpu_count() or 1, 8)
     with open_cluster(args.scheduler, workers, args.memory_limit) as cluster:
         n = check_workers(cluster, args.root)
@@ -125,13 +133,27 @@ def run_batch_cmd(args) -> int:
             print(f"scheduler: {cluster.description}, {n} worker(s)", file=sys.stderr)
         if cluster.dashboard:
             print(f"dashboard: {cluster.dashboard}", file=sys.stderr)
-        results = run_batch(cluster.client, tasks, force=args.force, progress=not args.json)
+        if emit:
+            emit({"event": "scheduler", "scheduler": cluster.description, "workers": n,
+                  "dashboard": cluster.dashboard})
+        results = run_batch(cluster.client, tasks, force=args.force, progress=not (args.json or args.events),
+                            on_result=(lambda r: emit({"event": "task", **r})) if emit else None)
     code = batch_exit_code(results)
+    if emit:
+        emit({"event": "finished", "exit_code": code,
+              "counts": {s: sum(r["status"] == s for r in results) for s in ("done", "skipped", "failed")}})
     if args.json:
         print_json({"scheduler": cluster.description, "tasks": results, "exit_code": code})
     else:
         _print_summary(results)
     return code
+
+
+def _event(obj: dict) -> None:
+    """One JSON line on stdout, flushed (a front end reads them as they come)."""
+    from ..jsonsafe import dumps
+
+    print(dumps(obj, indent=None), flush=True)
 
 
 def _print_summary(results: list[dict]) -> None:
