@@ -1,6 +1,7 @@
 """Batch figures: scheduler overhead per task, and throughput of `pop3d batch` with 1 and 2 workers.
 
     python benchmarks/bench_batch.py [--sequences 4 --seconds 4 --birds 1] [--trivial 500] [--keep DIR]
+    python benchmarks/bench_batch.py --memory [--seconds 1200 --birds 10] [--keep DIR]
 
 1. Start a LocalCluster of 2 worker processes (timed), run ``--trivial`` no-op tasks
    through it: the scheduler's own cost per task.
@@ -9,6 +10,14 @@
    (``force``: every task runs), and once more with every task up to date (the cost of
    the resumption check). Prints wall time, tasks per minute, and the median wall and
    CPU seconds of each step's task (CPU time is the robust figure on a loaded machine).
+
+``--memory``: the peak memory of one task of a long sequence (default 36,000 frames, 20 min at
+29.97 fps, 10 birds, no video). One sequence is synthesised with simulated clicks, then each
+task (run, qa, gapfill, and one export shard + merge per format, labels only, every frame of
+the published keypoints) runs alone
+on a LocalCluster of one worker process that is restarted before every task; the worker's
+peak resident set size (``ru_maxrss``, Dask's own runtime included) is printed per task
+against the 2 GB goal.
 """
 
 from __future__ import annotations
@@ -76,6 +85,56 @@ def batch_run(root: Path, workers: int, force: bool) -> dict:
             "sum_task_cpu_s": round(sum(r["cpu_s"] for r in res), 1)}
 
 
+def _peak_rss_mb() -> float:
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def memory_per_task(folder: Path, seconds: float, birds: int, limit_mb: float = 2048.0) -> list[dict]:
+    """Peak RSS of a fresh worker running each task of one long sequence (see the module docstring)."""
+    from pop3d.batch.cluster import open_cluster
+    from pop3d.batch.plan import plan_tasks
+    from pop3d.batch.tasks import run_task
+    from pop3d.export.run import ExportOptions
+    from pop3d.export.shards import options_to_dict
+
+    root = folder / "root"
+    if not root.is_dir():
+        t0 = time.perf_counter()
+        make_root(folder, 1, seconds, birds)
+        print(f"root: 1 sequence x {seconds:g} s x {birds} birds, made in {time.perf_counter() - t0:.0f} s", flush=True)
+    else:                                                   # a root made earlier (--keep): clicks if missing
+        from pop3d.batch.plan import sequence_folders
+        from pop3d.pipeline.simulate import annotate_sim
+        from pop3d.pipeline.steps import open_context
+
+        for seq in sequence_folders(root):
+            if not any((seq / "POP3DAP_Data" / "Data").glob("*.annotations.csv")):
+                annotate_sim(open_context(seq), 5, 2.0, 0)
+    plans = [plan_tasks(root, ["run", "qa", "gapfill"], {"run": {"time_offset": "auto"}})]
+    for fmt in ("coco", "yolo-pose", "dlc", "3dpop", "n6000", "lift3d"):
+        opt = options_to_dict(ExportOptions(fmt, folder / f"export-{fmt}", images=None, hash_videos=False))
+        # an empty workspace: the published keypoints of every frame, whatever the template placed
+        plans.append(plan_tasks(root, ["export"], {"export": {"options": opt}}, folder / "export-workspaces"))
+    rows = []
+    for tasks in plans:
+        for t in tasks:                     # a fresh worker per task: its peak is this task's
+            with open_cluster(None, 1, f"{int(limit_mb * 4)}MB") as cl:   # far above the goal: never killed
+                client = cl.client
+                client.wait_for_workers(1)
+                base = max(client.run(_peak_rss_mb).values())
+                res = client.submit(run_task, {**t, "force": True}, pure=False).result()
+                peak = max(client.run(_peak_rss_mb).values())
+            label = t["step"] if t["step"] not in ("export", "export-merge") else \
+                f"{t['step']} {t['params']['options']['format']}"
+            rows.append({"task": label, "status": res["status"], "error": res["error"] or res["reason"],
+                         "seconds": res["seconds"], "idle_worker_mb": round(base), "peak_mb": round(peak),
+                         "under_goal": peak < limit_mb})
+            print("memory:", rows[-1], flush=True)
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sequences", type=int, default=4)
@@ -83,8 +142,18 @@ def main() -> None:
     ap.add_argument("--birds", type=int, default=1)
     ap.add_argument("--trivial", type=int, default=500)
     ap.add_argument("--keep", type=Path, help="build the root in this folder (default: a temporary one)")
+    ap.add_argument("--memory", action="store_true",
+                    help="peak memory per task of one long sequence (use with --seconds 1200 --birds 10)")
     args = ap.parse_args()
     print(f"load average at start: {os.getloadavg()[0]:.1f} ({os.cpu_count()} CPUs)")
+    if args.memory:
+        with tempfile.TemporaryDirectory(prefix="pop3d-bench-mem-") as tmp:
+            rows = memory_per_task(args.keep or Path(tmp), args.seconds, args.birds)
+        worst = max(rows, key=lambda r: r["peak_mb"])
+        print(f"largest: {worst['task']} {worst['peak_mb']} MB; every task under 2 GB: "
+              f"{all(r['under_goal'] for r in rows)}")
+        print(f"load average at end: {os.getloadavg()[0]:.1f}")
+        return
     print("scheduler:", scheduler_overhead(args.trivial), flush=True)
     with tempfile.TemporaryDirectory(prefix="pop3d-bench-batch-") as tmp:
         folder = args.keep or Path(tmp)
