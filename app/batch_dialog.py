@@ -230,7 +230,7 @@ class BatchDialog(QtWidgets.QDialog):
         self.cancel_button.setEnabled(False)
         self.batch_ended.emit(self.exit_code)
 
-    def closeEvent(self, event) -> None:  # noqa: N802 - Qt's name
+    def closeEvent(self, event) -> None:
         self.cancel()
         super().closeEvent(event)
 

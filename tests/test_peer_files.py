@@ -14,8 +14,13 @@ import pandas as pd
 import pytest
 
 from pop3d.errors import FormatError
+from pop3d.qa.prediction_files import (
+    read_dlc_csv,
+    read_dlc_h5,
+    read_prediction_file,
+    read_sleap_h5,
+)
 from pop3d.qa.predictions import load_predictions
-from pop3d.qa.prediction_files import read_dlc_csv, read_dlc_h5, read_prediction_file, read_sleap_h5
 
 DATA = Path(__file__).parent / "data"
 
