@@ -16,7 +16,7 @@
 task (run, qa, gapfill, and one export shard + merge per format, labels only, every frame of
 the published keypoints) runs alone
 on a LocalCluster of one worker process that is restarted before every task; the worker's
-peak resident set size (``ru_maxrss``, Dask's own runtime included) is printed per task
+peak resident set size (``VmHWM``, Dask's own runtime included) is printed per task
 against the 2 GB goal.
 """
 
@@ -86,9 +86,13 @@ def batch_run(root: Path, workers: int, force: bool) -> dict:
 
 
 def _peak_rss_mb() -> float:
-    import resource
-
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    """Peak resident set of this process since it started (``VmHWM``; ``ru_maxrss`` would
+    include the parent's peak, which Linux carries over a fork and exec)."""
+    with open("/proc/self/status", encoding="ascii") as fh:
+        for line in fh:
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024.0
+    raise RuntimeError("no VmHWM in /proc/self/status (Linux only)")
 
 
 def memory_per_task(folder: Path, seconds: float, birds: int, limit_mb: float = 2048.0) -> list[dict]:
