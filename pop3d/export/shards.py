@@ -155,25 +155,51 @@ def _image_rows(shard: Path) -> list[list[str]]:
 
 
 def _merge_coco(shards: list[Path], out: Path, splits: list[str]) -> list[Path]:
-    """COCO files of the shards, image ids offset by the images of earlier shards, annotation ids renumbered."""
+    """COCO files of the shards, image ids offset by the images of earlier shards, annotation ids renumbered.
+
+    Streamed: the file is written item by item with ``json.dumps``'s own separators (the same
+    bytes as one ``json.dumps`` of the whole document), holding one shard's JSON at a time.
+    """
+    from ..atomic import atomic_write
+
+    offsets, total = [], 0
+    for shard in shards:
+        offsets.append(total)
+        total += len(_image_rows(shard))
     written = []
     for name in ["annotations.json"] + ([f"annotations_{s}.json" for s in splits] if splits != ["all"] else []):
-        merged, offset = None, 0
-        for shard in shards:
-            n_images = len(_image_rows(shard))
-            path = shard / name
-            if path.exists():
-                d = _read_json(path)
-                if merged is None:
-                    merged = {**d, "images": [], "annotations": []}
-                merged["images"] += [{**im, "id": im["id"] + offset} for im in d["images"]]
-                for a in d["annotations"]:
-                    merged["annotations"].append({**a, "id": len(merged["annotations"]) + 1,
-                                                  "image_id": a["image_id"] + offset})
-            offset += n_images
-        if merged is not None:
-            written.append(write_text(out / name, json.dumps(merged)))
+        present = [(shard / name, off) for shard, off in zip(shards, offsets) if (shard / name).exists()]
+        if not present:
+            continue
+        doc = _read_json(present[0][0])
+        keys, first = list(doc), {k: v for k, v in doc.items() if k not in ("images", "annotations")}
+        del doc                                         # one shard's JSON at a time
+        with atomic_write(out / name, "w") as fh:
+            fh.write("{")
+            for i, key in enumerate(keys):
+                fh.write(("" if i == 0 else ", ") + json.dumps(key) + ": ")
+                if key in ("images", "annotations"):
+                    _stream_items(fh, present, key)
+                else:
+                    fh.write(json.dumps(first[key]))
+            fh.write("}")
+        written.append(out / name)
     return written
+
+
+def _stream_items(fh, present: list, key: str) -> None:
+    """Write the JSON list ``key`` of every shard file, ids made those of the whole export."""
+    fh.write("[")
+    n = 0
+    for path, offset in present:
+        for item in _read_json(path)[key]:
+            if key == "images":
+                item = {**item, "id": item["id"] + offset}
+            else:
+                item = {**item, "id": n + 1, "image_id": item["image_id"] + offset}
+            fh.write((", " if n else "") + json.dumps(item))
+            n += 1
+    fh.write("]")
 
 
 def _merge_yolo(shards: list[Path], out: Path, files: list[str], splits: list[str]) -> list[Path]:
