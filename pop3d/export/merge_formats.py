@@ -10,7 +10,7 @@ or a sequence: they read the shards' label files only.
   ``bird1..birdN`` when the sequences have different birds; the shard's own H5 read with
   h5py); ``config.yaml`` (video sets of every shard) and ``splits.json`` written anew.
 - ``n6000``: ``Annotation/<Split>-3D.json`` / ``-2D.json`` concatenated in sequence order with
-  ``Image-ID`` renumbered; ``Calibration/`` pickles linked.
+  ``Image-ID`` renumbered (streamed, one shard in memory); ``Calibration/`` pickles linked.
 - ``lift3d``: the per-sequence npz files linked, ``lift3d/index.json`` concatenated.
 - ``3dpop``: each shard's ``PigeonNN/<trial>/`` tree linked (the ``Videos/`` symlinks
   recreated), the rows of ``Pop3DMetadata.csv`` merged as ``write_sequence`` merges them.
@@ -131,23 +131,33 @@ def _relabel_dlc(h5: Path, out: Path, rel: Path, scorer, individuals, slot: dict
 
 # ----- N6000 -----------------------------------------------------------------------------------
 def merge_n6000(shards, out: Path, files, splits, manifests) -> list[Path]:
-    """``Annotation/<Split>-3D.json`` / ``-2D.json`` concatenated, ``Image-ID`` renumbered."""
+    """``Annotation/<Split>-3D.json`` / ``-2D.json`` concatenated, ``Image-ID`` renumbered.
+
+    Streamed (the bytes of one ``json.dumps`` of the document): one shard's JSON in memory at a time.
+    """
+    from ..atomic import atomic_write
+
     written = []
     for s in splits:
         for kind in ("3D", "2D"):
             name = f"{s.capitalize()}-{kind}.json"
-            info, ann = None, []
-            for shard in shards:
-                path = shard / "Annotation" / name
-                if path.is_file():
-                    d = _json(path)
-                    info = info or d["info"]
-                    ann += d["Annotations"]
-            if info is None:
+            paths = [p for p in (shard / "Annotation" / name for shard in shards) if p.is_file()]
+            if not paths:
                 continue
-            ann = [{**a, "Image-ID": i} for i, a in enumerate(ann)]
-            data = {"info": {**info, "TotalImages": len(ann)}, "Annotations": ann}
-            written.append(write_text(out / "Annotation" / name, json.dumps(data)))
+            sizes, info = [], None
+            for p in paths:                              # first pass: the total the header states
+                d = _json(p)
+                info = info or d["info"]
+                sizes.append(len(d["Annotations"]))
+            with atomic_write(out / "Annotation" / name, "w") as fh:
+                fh.write('{"info": ' + json.dumps({**info, "TotalImages": sum(sizes)}) + ', "Annotations": [')
+                n = 0
+                for p in paths:
+                    for a in _json(p)["Annotations"]:
+                        fh.write((", " if n else "") + json.dumps({**a, "Image-ID": n}))
+                        n += 1
+                fh.write("]}")
+            written.append(out / "Annotation" / name)
     for shard in shards:
         if (shard / "Calibration").is_dir():
             link_tree(shard / "Calibration", out, Path("Calibration"))
