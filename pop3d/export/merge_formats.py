@@ -149,6 +149,7 @@ def merge_n6000(shards, out: Path, files, splits, manifests) -> list[Path]:
                 d = _json(p)
                 info = info or d["info"]
                 sizes.append(len(d["Annotations"]))
+                del d
             with atomic_write(out / "Annotation" / name, "w") as fh:
                 fh.write('{"info": ' + json.dumps({**info, "TotalImages": sum(sizes)}) + ', "Annotations": [')
                 n = 0
