@@ -16,7 +16,7 @@ points too). It adds:
   Not visible N, Delete Del), Annotate (panel F2, Build template Ctrl+T,
   Propagate Ctrl+P, Suggest frames), Review (panel F3, Accept A, Reject R, Fix X,
   each moving on to the next unreviewed flag, Next unreviewed flag U, Run QA,
-  Fill gaps), Tools (Export, Species editor, New recording).
+  Fill gaps), Tools (Export, Species editor, New recording, Batch).
 
 F2 and F3 open their dock, bring it to the front when it is open behind the
 other one, and close it when it is in front. The docks scroll rather than
@@ -48,6 +48,7 @@ from .tool_docks import first_width, make_dock, toggle_dock
 from .flag_review import FlagReview
 from .job_runner import JobBar, JobRunner
 from .background_jobs import gapfill_job, propagate_job, qa_job, template_job
+from .batch_dialog import install_batch_action
 
 __all__ = ["AnnotationTools", "workspace_for", "JOB_MESSAGE_MS"]
 
@@ -290,6 +291,7 @@ class AnnotationTools:
         self._action(tools, "Export dataset...", None, self.open_export)
         self._action(tools, "Species editor...", None, self.open_species_editor)
         self._action(tools, "New recording...", None, self.open_wizard)
+        self.batch_action = install_batch_action(tools, self.window)
 
     # ------------------------------------------------------------ actions
     def save(self) -> list[Path]:

@@ -200,7 +200,7 @@ def _step_run(task, seq, ws, params):
     offset = params.get("time_offset", "auto")
     offset = offset if offset in ("auto", "none") else float(offset)
     tpl = steps.step_template(ctx, store, poses, params.get("sigma_px"), offset, params.get("sync_model", "auto"),
-                              float(params.get("max_uncertainty", 3.0)))
+                              params.get("max_uncertainty"), params.get("good_uncertainty"))
     prop = steps.step_propagate(ctx, poses, params.get("templates"), bool(params.get("clamp", False)))
     data = ws.data_dir()
     outputs = [data / f"{seq.name}.poses.npz", data / f"{seq.name}.triangulated.csv",
