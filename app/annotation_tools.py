@@ -377,6 +377,7 @@ class AnnotationTools:
         self._shut = True
         self.poll_timer.stop()
         self.runner.shutdown()
+        self.review_panel.shutdown()  # the full-resolution crop thread
         self.controller.detach()
         self.doc.close()
 

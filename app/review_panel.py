@@ -3,8 +3,12 @@
 * The list has one row per flag (``QA/flags.csv``: frame, bird, body part,
   reason, score) and the verdict given to its (frame, bird, body part); filter
   by bird, reason and minimum score. Selecting a row jumps there (frame and bird).
-* Side by side, for one camera: the frame cropped to the bird with the
-  propagated keypoints (left) and with the detector's predictions (right).
+* Side by side, for one camera (:class:`~app.review_crop.ReviewCrops`): the bird
+  with the propagated keypoints (left) and with the detector's predictions
+  (right), zoomable. The playback (proxy) frame is shown at once; the crop of
+  the ORIGINAL video at full resolution replaces it when decoded
+  (:class:`pop3d.video.crops.CropPrefetcher`, a background thread), and the
+  crops of the next flags are prefetched, so arriving at one shows it at once.
 * Verdict buttons (keys A / R / X): accept, reject, fix. *Fix* stores the
   3D keypoints triangulated from the clicks made in this frame
   (:mod:`pop3d.review.fixes`, applied on top of every later propagation)
@@ -14,54 +18,23 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
-import pyqtgraph as pg
 from PySide6 import QtCore, QtWidgets
 
 from pop3d.review.fixes import SetFix
 from pop3d.review.verdicts import SetVerdict
 
 from .colors import bird_color
-from .pixels import cv_to_scene, image_rect
+from .review_crop import ReviewCrops
 
 __all__ = ["ReviewPanel", "VERDICT_COLUMN"]
 
 _COLS = ["frame", "bird", "body part", "verdict", "reason", "score"]
 VERDICT_COLUMN = 3
-
-
-class _SideBySide(pg.GraphicsLayoutWidget):
-    """Two crops of one camera's frame: propagated keypoints | detector predictions."""
-
-    def __init__(self, parent=None) -> None:
-        super().__init__(parent)
-        self.setMinimumHeight(180)
-        self.boxes, self.images, self.points = [], [], []
-        for col, title in enumerate(("annotation", "prediction")):
-            self.addLabel(title, row=0, col=col, size="8pt")
-            vb = self.addViewBox(row=1, col=col, lockAspect=True, invertY=True, enableMenu=False)
-            img = pg.ImageItem(axisOrder="row-major")
-            sc = pg.ScatterPlotItem(size=7, pxMode=True, symbol="o" if col == 0 else "x")
-            vb.addItem(img)
-            vb.addItem(sc)
-            self.boxes.append(vb)
-            self.images.append(img)
-            self.points.append(sc)
-
-    def show_crop(self, image, cam, box, annotation_px, prediction_px, color) -> None:
-        """Show ``image`` (any decoded size) of ``cam`` cropped to ``box`` (x, y, w, h px) with both point sets."""
-        for img, sc, vb, pts in zip(self.images, self.points, self.boxes, (annotation_px, prediction_px)):
-            if image is not None:
-                img.setImage(image, autoLevels=False, levels=(0, 255))
-                img.setRect(QtCore.QRectF(*image_rect(cam.size)))
-            p = cv_to_scene(np.zeros((0, 2)) if pts is None else np.asarray(pts, float).reshape(-1, 2))
-            p = p[np.isfinite(p).all(-1)]
-            sc.setData(pos=p, brush=pg.mkBrush(*color), pen=pg.mkPen(*color, width=2))
-            if box is not None and np.isfinite(box).all():
-                x, y = cv_to_scene(box[:2])
-                vb.setRange(QtCore.QRectF(x, y, max(box[2], 4), max(box[3], 4)), padding=0.05)
-            else:
-                vb.setRange(QtCore.QRectF(*image_rect(cam.size)), padding=0)
+#: flags ahead (and behind) of the selected one whose full-resolution crops are prefetched
+PREFETCH_AHEAD, PREFETCH_BEHIND = 3, 1
 
 
 class ReviewPanel(QtWidgets.QWidget):
@@ -70,7 +43,15 @@ class ReviewPanel(QtWidgets.QWidget):
     Parameters
     ----------
     tools : app.annotation_tools.AnnotationTools
+
+    Attributes
+    ----------
+    side : ReviewCrops
+    crops : pop3d.video.crops.CropPrefetcher or None
+        Full-resolution crops of the original videos (made on the first selected flag).
     """
+
+    _crop_ready = QtCore.Signal(object)  # Crop, from the prefetch thread
 
     def __init__(self, tools, parent=None) -> None:
         super().__init__(parent)
@@ -93,12 +74,14 @@ class ReviewPanel(QtWidgets.QWidget):
         cam_row = QtWidgets.QHBoxLayout()
         self.camera_box = QtWidgets.QComboBox(self)
         self.camera_box.addItems([c.name or f"camera {i + 1}" for i, c in enumerate(self.session.cameras)])
-        self.camera_box.currentIndexChanged.connect(lambda _i: self.update_side_by_side())
+        self.camera_box.currentIndexChanged.connect(lambda _i: self._on_camera())
         cam_row.addWidget(QtWidgets.QLabel("camera", self))
         cam_row.addWidget(self.camera_box, 1)
         lay.addLayout(cam_row)
-        self.side = _SideBySide(self)
+        self.side = ReviewCrops(self)
         lay.addWidget(self.side, 2)
+        self.crops = None
+        self._crop_ready.connect(self._on_crop, QtCore.Qt.ConnectionType.QueuedConnection)
         lay.addLayout(self._build_verdicts())
         self.message = QtWidgets.QLabel("", self)
         self.message.setWordWrap(True)
@@ -259,22 +242,92 @@ class ReviewPanel(QtWidgets.QWidget):
         self.session.select_bird(b)  # the one selected bird: views, 3D panel, annotation
         self.session.playhead.frame = frame
         self.update_side_by_side()
+        if self._prefetcher() is not None:
+            self.crops.prefetch(self.prefetch_plan())
+
+    def _on_camera(self) -> None:
+        self.update_side_by_side()
+        if self.crops is not None:
+            self.crops.prefetch(self.prefetch_plan())
 
     def update_side_by_side(self) -> None:
-        """Redraw the two crops for the selected row in the chosen camera."""
+        """Redraw the two crops for the selected row in the chosen camera.
+
+        The full-resolution crop is shown when cached, else the playback frame, and the
+        crop is asked for (it replaces the proxy when it arrives).
+        """
         key = self.key()
         if key is None:
             return
         frame, bird, _ = key
         s, c = self.session, self.camera
         b = s.birds.index(bird)
+        box = self._box(c, frame, b)
+        crop = None
+        if box is not None and self._prefetcher() is not None and self.crops.videos[c] is not None:
+            crop = self.crops.request(c, frame, box)
         view = self.window.grid.views[c]
         image = view.image if view.shown_frame == frame else None
         kp = s.species.keypoint_point_index
         ann = s.points2d[c, frame, b, kp] if frame < s.n_frames else None
         pred = None if s.predictions is None else s.predictions[c, frame, b]
-        box = None if s.bbox is None else s.bbox[c, frame, b]
-        self.side.show_crop(image, s.cameras[c], box, ann, pred, bird_color(b))
+        self.side.show_crop((c, frame, None if box is None else tuple(box)), s.cameras[c].size, box,
+                            ann, pred, bird_color(b), crop=crop, proxy_image=image)
+
+    def prefetch_plan(self) -> list[tuple[int, int, np.ndarray]]:
+        """(camera, frame, box) crops worth decoding now, most wanted first.
+
+        The next flags in the list in the chosen camera, then the selected flag's other
+        cameras, then the next flags' other cameras, then the previous flag.
+        """
+        r = self.table.currentRow()
+        if not 0 <= r < len(self.rows):
+            return []
+        ahead = [self.key(i) for i in range(r + 1, min(r + 1 + PREFETCH_AHEAD, len(self.rows)))]
+        behind = [self.key(i) for i in range(max(r - PREFETCH_BEHIND, 0), r)]
+        cams = [self.camera] + [c for c in range(self.session.n_cameras) if c != self.camera]
+        order = ([(k, cams[0]) for k in ahead] + [(self.key(r), c) for c in cams[1:]]
+                 + [(k, c) for k in ahead for c in cams[1:]] + [(k, c) for k in behind for c in cams])
+        out = []
+        for (frame, bird, _), c in order:
+            box = self._box(c, frame, self.session.birds.index(bird))
+            if box is not None:
+                out.append((c, frame, box))
+        return out
+
+    def _box(self, c: int, frame: int, b: int):
+        s = self.session
+        if s.bbox is None or frame >= s.n_frames:
+            return None
+        box = np.asarray(s.bbox[c, frame, b], float)
+        return box if np.isfinite(box).all() and (box[2:] > 0).all() else None
+
+    def _prefetcher(self):
+        """The crop prefetcher over the cameras' original videos (made on first use)."""
+        if self.crops is None:
+            videos = []
+            for src in self.window.sources:
+                path = None if src is None else (src.original or src.path)
+                videos.append(path if path is not None and Path(path).exists() else None)
+            if not any(v is not None for v in videos):
+                return None
+            from pop3d.video.crops import CropPrefetcher
+
+            self.crops = CropPrefetcher(videos, on_crop=self._crop_ready.emit, threads="auto")
+        return self.crops
+
+    def _on_crop(self, crop) -> None:
+        from pop3d.video.crops import crop_key
+
+        shown = self.side.shown_key
+        if shown is not None and shown[2] is not None and crop.key == crop_key(*shown):
+            self.update_side_by_side()
+
+    def shutdown(self) -> None:
+        """Stop the crop thread (before the window closes its videos)."""
+        if self.crops is not None:
+            self.crops.on_crop = None
+            self.crops.close()
 
     def _on_data_changed(self) -> None:
         self.update_side_by_side()
