@@ -156,7 +156,7 @@ class ReviewCrops(QtWidgets.QWidget):
 
     def _set_pixels(self, image, rect) -> None:
         for img in self.images:
-            img.setImage(image, autoLevels=False, levels=(0, 255))
+            img.setImage(image, autoLevels=False)  # uint8 without levels: no per-frame conversion
             img.setRect(QtCore.QRectF(*(float(v) for v in rect)))
 
     def _set_points(self, annotation_px, prediction_px, color) -> None:

@@ -44,6 +44,24 @@ class VideoGrid(QtWidgets.QWidget):
             self._layout.addWidget(v, i // cols, i % cols)
             v.maximise_requested.connect(self.toggle_maximise)
             v.shown.connect(self.frame_shown)
+            v.shown.connect(self._on_view_shown)
+        self.paint_now = True
+
+    def _on_view_shown(self, _camera: int, frame: int) -> None:
+        """Once every view holds the current frame, paint them now, in this call.
+
+        Otherwise Qt paints them on a later pass of the event loop, after whatever else was
+        queued for the same frame change (the 3D panel's render takes 20-90 ms with software
+        GL): the new frame would reach the screen that much later. Costs a second, later
+        paint of each view (about 1 ms), so it is skipped during playback.
+        """
+        if not self.paint_now or frame != self.session.playhead.frame or not self.all_shown(frame):
+            return
+        if not all(v.paused for v in self.views):  # playing: paint order matters less than CPU
+            return
+        for v in self.views:
+            if v.isVisible():
+                v.viewport().repaint()
 
     def toggle_maximise(self, camera: int) -> None:
         """Show ``camera`` alone, or all cameras again if it already is."""

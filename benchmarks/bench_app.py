@@ -8,14 +8,20 @@ Figures:
 
 * timeline: full redraw (new lanes + repaint) of 36,000 frames x 10 birds with
   5% of (frame, bird) flagged, and zoom/pan frames per second;
-* 4-view step +-1 from the cache: key press to the last paint of all four
-  views (p50 / p95), 960x540 barcode videos (proxy-like: H.264, GOP 10);
+* 4-view step +-1 from the cache, 200 steps: key press to the first paint of the
+  new frame in the last of the four views (p50 / p95 wall ms, and the GUI thread's
+  CPU ms per step, which other jobs on a shared machine inflate much less),
+  960x540 barcode videos (proxy-like: H.264, GOP 10, no B-frames);
 * 3D panel: render time per frame change;
 * playback at 1x (29.97 fps): distinct frames shown per second in each view;
 * first frame after start on the demo (``python -m app --demo --timing``),
   when the demo exists or ``--demo`` is given;
 * the 1-minute load average before and after, since other jobs on a shared
   machine inflate every figure.
+
+``--busy 2`` runs the window figures a second time with two CPU-bound processes
+beside it (the "loaded" figures of issue 18); the first pass is "idle" only if the
+load average says the machine was idle.
 """
 
 from __future__ import annotations
@@ -77,18 +83,80 @@ def bench_timeline(app, n_frames=36000, n_birds=10, flagged=0.05, repeats=15):
             "timeline_frames": n_frames, "timeline_flag_fraction": flagged}
 
 
-def _paint_spy(view, stamps):
+def _paint_spy(view, stamps, expect):
+    """Stamp the first paint of each view's image once it shows frame ``expect[0]``."""
     item = view.image_item
     original = item.paint
 
     def paint(*a, **k):
         original(*a, **k)
-        stamps[view.camera] = time.perf_counter()
+        if view.shown_frame == expect[0] and view.camera not in stamps:
+            stamps[view.camera] = time.perf_counter()
 
     item.paint = paint
 
 
-def bench_window(app, n_frames=300, size=(960, 540), steps=60):
+class CpuSplit:
+    """GUI-thread CPU time spent in the panels' handlers, by panel (patched on the classes).
+
+    ``views``: the four views' frame handlers (image + overlays); ``paint``: their paint
+    events; ``scene``: the 3D panel's deferred render; ``timeline`` / ``transport``: their
+    frame handlers. The rest of a step is Qt's event loop, the window and the key press.
+    """
+
+    def __init__(self):
+        from app.scene_panel import ScenePanel
+        from app.timeline_view import TimelineView
+        from app.transport_bar import TransportBar
+        from app.video_view import VideoView
+
+        self.ms = {}
+        self._patched = []
+        for name, cls, meth in (("views", VideoView, "_on_frame_changed"), ("paint", VideoView, "paintEvent"),
+                                ("scene", ScenePanel, "_deferred_render"),
+                                ("timeline", TimelineView, "_on_frame_changed"),
+                                ("transport", TransportBar, "_on_frame_changed")):
+            self._wrap(name, cls, meth)
+
+    def _wrap(self, name, cls, meth):
+        original = getattr(cls, meth)
+        ms = self.ms
+
+        def timed(*a, **k):
+            c0 = time.thread_time()
+            try:
+                return original(*a, **k)
+            finally:
+                ms[name] = ms.get(name, 0.0) + (time.thread_time() - c0) * 1e3
+
+        setattr(cls, meth, timed)
+        self._patched.append((cls, meth, original))
+
+    def take(self) -> dict:
+        out = dict(self.ms)
+        self.ms.clear()  # the wrappers hold this dict
+        return out
+
+    def restore(self) -> None:
+        for cls, meth, original in self._patched:
+            setattr(cls, meth, original)
+
+
+def make_videos(folder: Path, n_frames=300, size=(960, 540)) -> list:
+    """Four proxy-like barcode videos (H.264, GOP 10, no B-frames), reused between runs."""
+    from pop3d.video.testvideo import write_test_video
+
+    folder.mkdir(parents=True, exist_ok=True)
+    out = []
+    for c in range(4):
+        p = folder / f"Cam{c + 1}-{n_frames}-{size[0]}x{size[1]}.mp4"
+        if not p.exists():
+            write_test_video(p, n_frames, size=size, gop=10, b_frames=False)
+        out.append(p)
+    return out
+
+
+def bench_window(app, videos, n_frames=300, size=(960, 540), steps=200):
     from PySide6 import QtCore
     from PySide6.QtTest import QTest
 
@@ -96,13 +164,10 @@ def bench_window(app, n_frames=300, size=(960, 540), steps=60):
     from app.main_window import MainWindow
     from pop3d.state.session import Session
 
-    tmp = Path(tempfile.mkdtemp(prefix="bench_app_"))
     seq = af.make_fake_sequence(n_frames=n_frames, n_birds=3, size=size)
-    from pop3d.video.testvideo import write_test_video
-
-    seq.video_paths = [write_test_video(tmp / f"Cam{c + 1}.mp4", n_frames, size=size, gop=10,
-                                        b_frames=False) for c in range(4)]
+    seq.video_paths = list(videos)
     session = Session(seq)
+    split = CpuSplit()
     win = MainWindow(session)
     win.resize(1800, 1000)
     win.show()
@@ -116,9 +181,9 @@ def bench_window(app, n_frames=300, size=(960, 540), steps=60):
                 raise TimeoutError(f"not settled on {frame}: {win.frames_shown()}")
 
     settle(0)
-    stamps = {}
+    stamps, expect = {}, [-1]
     for v in win.grid.views:
-        _paint_spy(v, stamps)
+        _paint_spy(v, stamps, expect)
     # let the views settle on their decode size, then fill the caches around frame 100
     t0 = time.perf_counter()
     while time.perf_counter() - t0 < 0.5:
@@ -127,36 +192,49 @@ def bench_window(app, n_frames=300, size=(960, 540), steps=60):
     settle(100)
     for s in win.sources:
         s.worker.wait_idle(30)
-    lat, scene_ms = [], []
+    lat, cpu, scene_ms, parts = [], [], [], {}
     target = win.grid.views[0]
     for k in range(steps):
         forward = (k // 10) % 2 == 0
         key = QtCore.Qt.Key.Key_Right if forward else QtCore.Qt.Key.Key_Left
-        expect = session.playhead.frame + (1 if forward else -1)
+        expect[0] = session.playhead.frame + (1 if forward else -1)
         stamps.clear()
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         QTest.keyClick(target, key)
-        while len(stamps) < 4 or not win.is_settled():
+        while len(stamps) < 4:
             app.processEvents()
             if time.perf_counter() - t0 > 10:
                 raise TimeoutError("views did not repaint")
-        assert session.playhead.frame == expect
         lat.append(max(stamps.values()) - t0)
-        if win.scene is not None:
+        cpu.append(time.thread_time() - c0)
+        for name, v in split.take().items():  # CPU up to the last view's paint, by panel
+            parts[f"in_step_{name}"] = parts.get(f"in_step_{name}", 0.0) + v
+        assert session.playhead.frame == expect[0]
+        while not win.is_settled():  # the 3D panel and the timeline follow before the next key
+            app.processEvents()
+            if time.perf_counter() - t0 > 10:
+                raise TimeoutError(f"not settled: {win.frames_shown()}")
+        for name, v in split.take().items():  # CPU after the last paint (e.g. the 3D panel)
+            parts[f"after_{name}"] = parts.get(f"after_{name}", 0.0) + v
+        if k % 10 == 0 and getattr(win.scene, "paints_outside_qt", False):
             t1 = time.perf_counter()
             win.scene.render_window.Render()
             scene_ms.append(time.perf_counter() - t1)
     decoded = win.sources[0].decoded_size
-    play = _bench_playback(app, win, session)
+    play = _bench_playback(app, win, session, split)
     win.close()
-    return {"step_from_cache_ms_p50": _pct(lat, 50), "step_from_cache_ms_p95": _pct(lat, 95),
+    split.restore()
+    parts = {f"gui_cpu_ms_per_step_{k}": v / steps for k, v in sorted(parts.items())}
+    return {"step_ms_p50": _pct(lat, 50), "step_ms_p95": _pct(lat, 95),
+            "step_gui_cpu_ms_p50": _pct(cpu, 50), "step_gui_cpu_ms_p95": _pct(cpu, 95),
             "step_video_size": f"{size[0]}x{size[1]}", "step_decoded_size": f"{decoded[0]}x{decoded[1]}",
             "steps": steps,
-            "scene_render_ms_p50": _pct(scene_ms, 50) if scene_ms else None, **play}
+            "scene_render_ms_p50": _pct(scene_ms, 50) if scene_ms else None, **parts, **play}
 
 
-def _bench_playback(app, win, session, seconds=4.0):
-    """Play at 1x (29.97 fps) for ``seconds``: frames shown per second in each view."""
+def _bench_playback(app, win, session, split, seconds=4.0):
+    """Play at 1x (29.97 fps) for ``seconds``: frames shown per second in each view,
+    and where the CPU went (GUI thread by panel, whole process), in ms per second."""
     shown = {v.camera: set() for v in win.grid.views}
 
     def record(cam, frame):
@@ -164,15 +242,25 @@ def _bench_playback(app, win, session, seconds=4.0):
 
     win.grid.frame_shown.connect(record)
     session.playhead.frame = 0
+    settle_until = time.perf_counter() + 2.0
+    while not win.is_settled() and time.perf_counter() < settle_until:
+        app.processEvents()
+    split.take()
     win.transport.play(True)
-    t0 = time.perf_counter()
+    t0, c0, p0 = time.perf_counter(), time.thread_time(), os.times()
     while time.perf_counter() - t0 < seconds:
         app.processEvents()
     win.transport.play(False)
     elapsed = time.perf_counter() - t0
+    gui, p1 = time.thread_time() - c0, os.times()
+    proc = p1.user + p1.system - p0.user - p0.system
+    parts = {f"playback_gui_cpu_ms_per_s_{k}": v / elapsed for k, v in sorted(split.take().items())}
     win.grid.frame_shown.disconnect(record)
     fps = [len(f) / elapsed for f in shown.values()]
-    return {"playback_1x_fps_per_view_min": min(fps), "playback_playhead_fps": session.playhead.frame / elapsed}
+    return {"playback_1x_fps_per_view_min": min(fps), "playback_1x_fps_per_view_max": max(fps),
+            "playback_playhead_fps": session.playhead.frame / elapsed,
+            "playback_gui_cpu_ms_per_s": gui / elapsed * 1e3, "playback_process_cpu_ms_per_s": proc / elapsed * 1e3,
+            **parts}
 
 
 def bench_first_frame(demo: bool):
@@ -189,22 +277,54 @@ def bench_first_frame(demo: bool):
     return json.loads(lines[-1])
 
 
+def busy_processes(n: int) -> list:
+    """Start ``n`` CPU-bound Python processes (the "loaded" condition); stop them with :func:`stop`."""
+    return [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(n)]
+
+
+def stop(procs) -> None:
+    for pr in procs:
+        pr.kill()
+        pr.wait()
+
+
+def _window_pass(app, videos, steps, label, busy=0):
+    procs = busy_processes(busy)
+    try:
+        time.sleep(1.0 if busy else 0.0)
+        out = {"load_average_1min": os.getloadavg()[0], "busy_processes": busy}
+        out.update(bench_window(app, videos, steps=steps))
+    finally:
+        stop(procs)
+    return {f"{label}_{k}": v for k, v in out.items()}
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--demo", action="store_true", help="also time the demo start (generates it if needed)")
     p.add_argument("--skip-window", action="store_true")
+    p.add_argument("--skip-timeline", action="store_true")
+    p.add_argument("--steps", type=int, default=200, help="key presses timed (default 200)")
+    p.add_argument("--busy", type=int, default=0,
+                   help="also run the window figures with this many busy processes beside it (issue 18: 2)")
+    p.add_argument("--videos", type=Path, default=Path(tempfile.gettempdir()) / "pop3d-bench-app",
+                   help="where the test videos are made once and reused")
     args = p.parse_args(argv)
     from PySide6 import QtWidgets
 
     app = QtWidgets.QApplication.instance() or QtWidgets.QApplication([])
-    out = {"load_average_1min_start": os.getloadavg()[0]}
-    out.update(bench_timeline(app))
+    out = {"load_average_1min_start": os.getloadavg()[0], "cpu_count": os.cpu_count()}
+    if not args.skip_timeline:
+        out.update(bench_timeline(app))
     if not args.skip_window:
-        out.update(bench_window(app))
+        videos = make_videos(args.videos)
+        out.update(_window_pass(app, videos, args.steps, "plain"))
+        if args.busy:
+            out.update(_window_pass(app, videos, args.steps, "loaded", args.busy))
     out.update(bench_first_frame(args.demo))
     out["load_average_1min_end"] = os.getloadavg()[0]
     for k, v in out.items():
-        print(f"{k:32s} {v:.2f}" if isinstance(v, float) else f"{k:32s} {v}")
+        print(f"{k:40s} {v:.2f}" if isinstance(v, float) else f"{k:40s} {v}")
     return 0
 
 

@@ -1,10 +1,12 @@
-"""Frame-exact video access without Qt: index sidecars, reader, cache, decode workers, proxies.
+"""Frame-exact video access without Qt: index sidecars, reader, cache, decode workers, proxies,
+full-resolution crops.
 
 Frame n is always the n-th frame in presentation order of the file (from the
 packet timestamps), never time x fps. See ``docs/video.md``.
 """
 
 from pop3d.video.cache import FrameCache
+from pop3d.video.crops import Crop, CropPrefetcher, crop_at, crop_bounds
 from pop3d.video.index import VideoIndex, build_index, load_index
 from pop3d.video.proxy import ProxyCancelled, find_proxy, make_proxies, make_proxy
 from pop3d.video.reader import VideoReader, convert_frame
@@ -13,4 +15,5 @@ from pop3d.video.worker import DecodeWorker
 
 __all__ = ["FrameCache", "VideoIndex", "build_index", "load_index", "VideoReader",
            "convert_frame", "read_barcode", "write_test_video", "DecodeWorker", "make_proxy",
-           "make_proxies", "find_proxy", "ProxyCancelled"]
+           "make_proxies", "find_proxy", "ProxyCancelled", "Crop", "CropPrefetcher", "crop_at",
+           "crop_bounds"]
