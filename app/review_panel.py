@@ -242,7 +242,7 @@ class ReviewPanel(QtWidgets.QWidget):
         self.session.select_bird(b)  # the one selected bird: views, 3D panel, annotation
         self.session.playhead.frame = frame
         self.update_side_by_side()
-        if self._prefetcher() is not None:
+        if self.isVisible() and self._prefetcher() is not None:
             self.crops.prefetch(self.prefetch_plan())
 
     def _on_camera(self) -> None:
@@ -257,7 +257,7 @@ class ReviewPanel(QtWidgets.QWidget):
         crop is asked for (it replaces the proxy when it arrives).
         """
         key = self.key()
-        if key is None:
+        if key is None or not self.isVisible():  # hidden: nothing to decode (showEvent redraws)
             return
         frame, bird, _ = key
         s, c = self.session, self.camera
@@ -328,6 +328,10 @@ class ReviewPanel(QtWidgets.QWidget):
         if self.crops is not None:
             self.crops.on_crop = None
             self.crops.close()
+
+    def showEvent(self, event):  # noqa: N802 (Qt override)
+        super().showEvent(event)
+        QtCore.QTimer.singleShot(0, self.update_side_by_side)
 
     def _on_data_changed(self) -> None:
         self.update_side_by_side()
