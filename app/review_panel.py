@@ -29,7 +29,7 @@ from pop3d.review.verdicts import SetVerdict
 from .colors import bird_color
 from .review_crop import ReviewCrops
 
-__all__ = ["ReviewPanel", "VERDICT_COLUMN"]
+__all__ = ["VERDICT_COLUMN", "ReviewPanel"]
 
 _COLS = ["frame", "bird", "body part", "verdict", "reason", "score"]
 VERDICT_COLUMN = 3
@@ -329,7 +329,7 @@ class ReviewPanel(QtWidgets.QWidget):
             self.crops.on_crop = None
             self.crops.close()
 
-    def showEvent(self, event):  # noqa: N802 (Qt override)
+    def showEvent(self, event):
         super().showEvent(event)
         QtCore.QTimer.singleShot(0, self.update_side_by_side)
 

@@ -157,10 +157,10 @@ def make_videos(folder: Path, n_frames=300, size=(960, 540)) -> list:
 
 
 def bench_window(app, videos, n_frames=300, size=(960, 540), steps=200):
+    import app_fixtures as af
     from PySide6 import QtCore
     from PySide6.QtTest import QTest
 
-    import app_fixtures as af
     from app.main_window import MainWindow
     from pop3d.state.session import Session
 
@@ -270,7 +270,7 @@ def bench_first_frame(demo: bool):
     with tempfile.TemporaryDirectory() as d:
         r = subprocess.run([sys.executable, "-m", "app", "--demo", "--timing", "--screenshot",
                             str(Path(d) / "shot.png")], cwd=REPO, capture_output=True, text=True,
-                           timeout=600)
+                           timeout=600, check=False)
     lines = [ln for ln in r.stdout.splitlines() if ln.startswith("{")]
     if r.returncode or not lines:
         return {"first_video_frame_s": f"failed (rc {r.returncode}): {r.stderr[-300:]}"}

@@ -108,7 +108,7 @@ def run_app(seq: Path, timeout: float = 300.0) -> dict:
     """Open ``seq`` in a fresh app process; the figures it printed."""
     code = _CHILD.format(repo=str(REPO), path=str(seq), timeout=timeout)
     env = dict(os.environ, POP3D_NONINTERACTIVE="1")
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=timeout + 60,
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=timeout + 60, check=False,
                        cwd=REPO, env=env)
     lines = [ln for ln in r.stdout.splitlines() if ln.startswith("RESULT ")]
     if r.returncode or not lines:

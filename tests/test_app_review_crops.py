@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 from PySide6 import QtCore, QtGui, QtWidgets
 
-from app_fixtures import vtk_gl  # noqa: F401
 from app.review_panel import PREFETCH_AHEAD
 
 pytestmark = pytest.mark.gui
@@ -82,9 +81,10 @@ def test_views_play_proxies_smaller_than_the_originals(review):
 
 
 def test_crop_is_full_resolution_and_not_an_upscaled_proxy(qtbot, review):
+    import cv2
+
     from pop3d.video.crops import crop_bounds
     from pop3d.video.reader import VideoReader
-    import cv2
 
     rp, s = review.tools.review_panel, review.session
     rp.camera_box.setCurrentIndex(1)

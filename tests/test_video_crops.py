@@ -6,12 +6,11 @@ import threading
 
 import numpy as np
 import pytest
+from video_fixtures import N_FRAMES
 
 from pop3d.video.crops import CropPrefetcher, crop_at, crop_bounds, crop_key
 from pop3d.video.reader import VideoReader
 from pop3d.video.testvideo import read_barcode, write_test_video
-
-from video_fixtures import N_FRAMES
 
 pytestmark = pytest.mark.video
 

@@ -13,7 +13,6 @@ from pop3d.video.reader import VideoReader, convert_frame
 from pop3d.video.testvideo import read_barcode, write_test_video
 from pop3d.video.worker import DecodeWorker
 
-__all__ = ["FrameCache", "VideoIndex", "build_index", "load_index", "VideoReader",
-           "convert_frame", "read_barcode", "write_test_video", "DecodeWorker", "make_proxy",
-           "make_proxies", "find_proxy", "ProxyCancelled", "Crop", "CropPrefetcher", "crop_at",
-           "crop_bounds"]
+__all__ = ["Crop", "CropPrefetcher", "DecodeWorker", "FrameCache", "ProxyCancelled", "VideoIndex",
+           "VideoReader", "build_index", "convert_frame", "crop_at", "crop_bounds", "find_proxy",
+           "load_index", "make_proxies", "make_proxy", "read_barcode", "write_test_video"]

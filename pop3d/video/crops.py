@@ -24,7 +24,7 @@ import numpy as np
 
 from pop3d.video.reader import VideoReader, convert_frame
 
-__all__ = ["Crop", "crop_bounds", "crop_at", "CropPrefetcher", "crop_key"]
+__all__ = ["Crop", "CropPrefetcher", "crop_at", "crop_bounds", "crop_key"]
 
 CropCallback = Callable[["Crop"], None]
 ErrorCallback = Callable[[int, int, Exception], None]
@@ -99,8 +99,8 @@ def crop_bounds(box, size, margin: float = 0.25, min_side: int = 48) -> tuple[in
     m = margin * max(w, h, 0.0)
     half_w, half_h = max(w / 2 + m, min_side / 2), max(h / 2 + m, min_side / 2)
     cx, cy = x + w / 2, y + h / 2
-    x0, x1 = int(math.floor(cx - half_w + 0.5)), int(math.ceil(cx + half_w + 0.5))
-    y0, y1 = int(math.floor(cy - half_h + 0.5)), int(math.ceil(cy + half_h + 0.5))
+    x0, x1 = math.floor(cx - half_w + 0.5), math.ceil(cx + half_w + 0.5)
+    y0, y1 = math.floor(cy - half_h + 0.5), math.ceil(cy + half_h + 0.5)
     x0, y0 = min(max(x0, 0), W - 1), min(max(y0, 0), H - 1)
     return x0, y0, max(min(x1, W), x0 + 1), max(min(y1, H), y0 + 1)
 
