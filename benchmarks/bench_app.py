@@ -156,7 +156,7 @@ def make_videos(folder: Path, n_frames=300, size=(960, 540)) -> list:
     return out
 
 
-def bench_window(app, videos, n_frames=300, size=(960, 540), steps=200):
+def bench_window(app, videos, n_frames=300, size=(960, 540), steps=200, scene_play_interval_ms=None):
     import app_fixtures as af
     from PySide6 import QtCore
     from PySide6.QtTest import QTest
@@ -222,6 +222,12 @@ def bench_window(app, videos, n_frames=300, size=(960, 540), steps=200):
             scene_ms.append(time.perf_counter() - t1)
     decoded = win.sources[0].decoded_size
     play = _bench_playback(app, win, session, split)
+    if scene_play_interval_ms is not None and hasattr(win.scene, "min_interval_ms"):
+        default = win.scene.min_interval_ms  # experiment: the 3D panel rendering less often
+        win.scene.min_interval_ms = scene_play_interval_ms
+        more = _bench_playback(app, win, session, split)
+        win.scene.min_interval_ms = default
+        play.update({f"scene_every_{scene_play_interval_ms:.0f}ms_{k}": v for k, v in more.items()})
     win.close()
     split.restore()
     parts = {f"gui_cpu_ms_per_step_{k}": v / steps for k, v in sorted(parts.items())}
@@ -288,12 +294,12 @@ def stop(procs) -> None:
         pr.wait()
 
 
-def _window_pass(app, videos, steps, label, busy=0):
+def _window_pass(app, videos, steps, label, busy=0, scene_play_interval_ms=None):
     procs = busy_processes(busy)
     try:
         time.sleep(1.0 if busy else 0.0)
         out = {"load_average_1min": os.getloadavg()[0], "busy_processes": busy}
-        out.update(bench_window(app, videos, steps=steps))
+        out.update(bench_window(app, videos, steps=steps, scene_play_interval_ms=scene_play_interval_ms))
     finally:
         stop(procs)
     return {f"{label}_{k}": v for k, v in out.items()}
@@ -307,6 +313,8 @@ def main(argv=None) -> int:
     p.add_argument("--steps", type=int, default=200, help="key presses timed (default 200)")
     p.add_argument("--busy", type=int, default=0,
                    help="also run the window figures with this many busy processes beside it (issue 18: 2)")
+    p.add_argument("--scene-play-interval", type=float, default=None, metavar="MS",
+                   help="also play with the 3D panel rendering at most every MS ms (an experiment)")
     p.add_argument("--videos", type=Path, default=Path(tempfile.gettempdir()) / "pop3d-bench-app",
                    help="where the test videos are made once and reused")
     args = p.parse_args(argv)
@@ -318,9 +326,9 @@ def main(argv=None) -> int:
         out.update(bench_timeline(app))
     if not args.skip_window:
         videos = make_videos(args.videos)
-        out.update(_window_pass(app, videos, args.steps, "plain"))
+        out.update(_window_pass(app, videos, args.steps, "plain", 0, args.scene_play_interval))
         if args.busy:
-            out.update(_window_pass(app, videos, args.steps, "loaded", args.busy))
+            out.update(_window_pass(app, videos, args.steps, "loaded", args.busy, args.scene_play_interval))
     out.update(bench_first_frame(args.demo))
     out["load_average_1min_end"] = os.getloadavg()[0]
     for k, v in out.items():
