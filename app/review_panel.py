@@ -27,6 +27,7 @@ from pop3d.review.fixes import SetFix
 from pop3d.review.verdicts import SetVerdict
 
 from .colors import bird_color
+from .flag_table import FlagTable
 from .review_crop import ReviewCrops
 
 __all__ = ["VERDICT_COLUMN", "ReviewPanel"]
@@ -62,13 +63,7 @@ class ReviewPanel(QtWidgets.QWidget):
         lay = QtWidgets.QVBoxLayout(self)
         lay.setContentsMargins(4, 4, 4, 4)
         lay.addLayout(self._build_filters())
-        self.table = QtWidgets.QTableWidget(0, len(_COLS), self)
-        self.table.setHorizontalHeaderLabels(_COLS)
-        self.table.setSelectionBehavior(QtWidgets.QAbstractItemView.SelectionBehavior.SelectRows)
-        self.table.setSelectionMode(QtWidgets.QAbstractItemView.SelectionMode.SingleSelection)
-        self.table.setEditTriggers(QtWidgets.QAbstractItemView.EditTrigger.NoEditTriggers)
-        self.table.verticalHeader().setVisible(False)
-        self.table.horizontalHeader().setSectionResizeMode(QtWidgets.QHeaderView.ResizeMode.ResizeToContents)
+        self.table = FlagTable(_COLS, self)  # cells made when shown: fast for any number of flags
         self.table.currentCellChanged.connect(lambda r, *_: self._on_row(r))
         lay.addWidget(self.table, 3)
         cam_row = QtWidgets.QHBoxLayout()
@@ -156,16 +151,24 @@ class ReviewPanel(QtWidgets.QWidget):
             keep &= np.nan_to_num(fl.score, nan=-np.inf) >= self.score_filter.value()
         idx = np.flatnonzero(keep)
         self.rows = idx[np.lexsort((fl.bird[idx], fl.frame[idx]))]
-        t = self.table
-        t.blockSignals(True)
-        t.setRowCount(len(self.rows))
-        for r, i in enumerate(self.rows):
-            vals = [str(fl.frame[i]), self.session.birds[fl.bird[i]], self._part(i) or "all", "", str(fl.reason[i]),
-                    "" if not np.isfinite(fl.score[i]) else f"{fl.score[i]:.3g}"]
-            for c, text in enumerate(vals):
-                t.setItem(r, c, QtWidgets.QTableWidgetItem(text))
-        t.blockSignals(False)
+        self._fill()
         self.refresh_verdicts()
+
+    def _fill(self) -> None:
+        """List ``self.rows``; the table asks :meth:`_cell` for the rows on screen only."""
+        fl = self.session.flags
+        parts = ["all"] + [b.prefix or "all" for b in self.session.species.bodies]
+        cols = (fl.frame[self.rows].astype(str), np.asarray(self.session.birds, object)[fl.bird[self.rows]],
+                np.asarray(parts, object)[fl.body[self.rows] + 1], None, fl.reason[self.rows].astype(str),
+                np.array([f"{v:.3g}" if np.isfinite(v) else "" for v in fl.score[self.rows]], object))
+        self._columns = cols
+        self.table.set_rows(len(self.rows), self._cell)
+
+    def _cell(self, r: int, c: int) -> str:
+        if c == VERDICT_COLUMN:
+            got = self.doc.verdicts.get(*self.key(r))
+            return "" if got is None else got[0]
+        return str(self._columns[c][r])
 
     def _part(self, i: int) -> str:
         body = int(self.session.flags.body[i])
@@ -181,12 +184,8 @@ class ReviewPanel(QtWidgets.QWidget):
         return int(fl.frame[i]), self.session.birds[fl.bird[i]], self._part(i)
 
     def refresh_verdicts(self) -> None:
-        """Show the current verdict of every listed row."""
-        for r in range(len(self.rows)):
-            got = self.doc.verdicts.get(*self.key(r))
-            item = self.table.item(r, VERDICT_COLUMN)
-            if item is not None:
-                item.setText("" if got is None else got[0])
+        """Show the current verdict of every listed row (the rows on screen are asked again)."""
+        self.table.refresh_column(VERDICT_COLUMN)
 
     def select_row(self, r: int) -> None:
         """Select a listed row (jumps to its frame and bird)."""

@@ -12,7 +12,9 @@ process started and in MiB:
 * ``first_frame_s``: every video view shows the first frame (target <= 5 s);
 * ``all_panels_s``: the deferred 3D panel has rendered it too;
 * ``rss_*_mib`` after each step and ``peak_rss_mib`` (VmHWM; target < 2.5 GB = 2384 MiB);
-* ``timeline_redraw_ms``: one full repaint of the timeline at that length.
+* ``timeline_redraw_ms``: one full repaint of the timeline at that length;
+* ``review_list_s``: the Review dock listing QA flags on 5% of the (frame, bird) pairs
+  (18,000 at 36k frames x 10 birds), as after ``pop3d qa``.
 
 Run under X (``xvfb-run -a -s '-screen 0 1920x1080x24'``). Report the load average printed
 with it: on a shared 2-core machine every figure grows with the other jobs.
@@ -84,6 +86,20 @@ for _ in range(5):
     tl.repaint()
     redraw.append(time.perf_counter() - t)
 out["timeline_redraw_ms"] = round(sorted(redraw)[2] * 1e3, 1)
+import numpy as np
+from pop3d.state.session import Flags
+rng = np.random.default_rng(0)
+f, b = np.nonzero(rng.random((session.n_frames, len(session.birds))) < {flag_share})
+n = len(f)
+session.set_flags(Flags(f.astype(np.int64), b.astype(np.int64), np.full(n, -1, np.int64),
+                        np.array(["gesd"] * n, object), rng.random(n)))
+t = time.perf_counter() + 2
+while time.perf_counter() < t:  # the panels redraw for the new flags first
+    app.processEvents()
+t = time.perf_counter()
+win.tools.review_panel.reload()
+out["review_flags"] = n
+out["review_list_s"] = round(time.perf_counter() - t, 3)
 out["peak_rss_mib"] = round(rss()["VmHWM"], 1)
 win.close()
 print("RESULT " + json.dumps(out))
@@ -104,9 +120,9 @@ def ensure_sequence(data: Path, birds: int, seconds: float) -> Path:
     return resolve_sequence_dir(data)
 
 
-def run_app(seq: Path, timeout: float = 300.0) -> dict:
+def run_app(seq: Path, timeout: float = 300.0, flag_share: float = 0.05) -> dict:
     """Open ``seq`` in a fresh app process; the figures it printed."""
-    code = _CHILD.format(repo=str(REPO), path=str(seq), timeout=timeout)
+    code = _CHILD.format(repo=str(REPO), path=str(seq), timeout=timeout, flag_share=flag_share)
     env = dict(os.environ, POP3D_NONINTERACTIVE="1")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=timeout + 60, check=False,
                        cwd=REPO, env=env)
