@@ -337,4 +337,9 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    rc = main()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    # leave without interpreter finalisation: Qt and VTK objects garbage-collected while Python
+    # shuts down abort the process ("PyThreadState_Get: ... GIL is released") after the figures
+    os._exit(rc)
