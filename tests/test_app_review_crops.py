@@ -121,7 +121,7 @@ def test_proxy_crop_first_then_replaced_by_full(qtbot, review):
     qtbot.waitUntil(lambda: win.grid.all_shown(frame), timeout=30000)
     rp._prefetcher().prefetch([])
     rp.crops.wait_idle(30)
-    rp.crops._cache.clear()  # nothing decoded: the crop must be made now
+    rp.crops.clear()  # nothing decoded: the crop must be made now
     rp.select_row(3)
     assert rp.side.resolution == "proxy"  # at once, from the proxy frame
     assert rp.side.images[0].image.shape[:2] == win.grid.views[0].image.shape[:2]

@@ -223,6 +223,12 @@ class CropPrefetcher:
             self._cond.notify_all()
         return len(todo)
 
+    def clear(self) -> None:
+        """Forget every cached crop (and error), e.g. after the videos changed on disk."""
+        with self._cond:
+            self._cache.clear()
+            self.errors.clear()
+
     def cached(self) -> list[tuple]:
         """Keys of the cached crops."""
         with self._cond:
