@@ -283,6 +283,43 @@ def bench_first_frame(demo: bool):
     return json.loads(lines[-1])
 
 
+def bench_crops(folder: Path, size=(3840, 2160), n_frames=60, gop=30) -> dict:
+    """Full-resolution review crops from an original (4K, GOP 30): cold request, prefetch, arrival."""
+    from pop3d.video.crops import CropPrefetcher
+    from pop3d.video.testvideo import write_test_video
+
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / f"orig-{size[0]}x{size[1]}-g{gop}-{n_frames}.mp4"
+    if not path.exists():
+        write_test_video(path, n_frames, size=size, gop=gop)
+    box = (size[0] * 0.45, size[1] * 0.4, size[0] * 0.06, size[1] * 0.1)
+    got = []
+    p = CropPrefetcher([path], on_crop=got.append, threads="auto")
+    try:
+        t0 = time.perf_counter()
+        p.request(0, n_frames - 2, box)  # the index is loaded and the file opened on first use
+        p.wait_idle(120)
+        first = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        p.request(0, gop - 2, box)  # a seek back and a GOP decoded
+        p.wait_idle(120)
+        cold = time.perf_counter() - t0
+        flags = [(0, f, box) for f in (5, 20, 35, 50)]
+        t0 = time.perf_counter()
+        p.prefetch(flags)
+        p.wait_idle(300)
+        fill = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        hit = p.request(0, 35, box)
+        arrive = time.perf_counter() - t0
+    finally:
+        p.close()
+    return {"crop_video": f"{size[0]}x{size[1]} GOP {gop}", "crop_first_request_s": first,
+            "crop_cold_request_s": cold, "crop_prefetch_4_flags_s": fill,
+            "crop_arrival_at_prefetched_flag_ms": arrive * 1e3 if hit is not None else "miss",
+            "crop_px": f"{got[-1].width}x{got[-1].height}" if got else "none"}
+
+
 def busy_processes(n: int) -> list:
     """Start ``n`` CPU-bound Python processes (the "loaded" condition); stop them with :func:`stop`."""
     return [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(n)]
@@ -315,6 +352,7 @@ def main(argv=None) -> int:
                    help="also run the window figures with this many busy processes beside it (issue 18: 2)")
     p.add_argument("--scene-play-interval", type=float, default=None, metavar="MS",
                    help="also play with the 3D panel rendering at most every MS ms (an experiment)")
+    p.add_argument("--crops", action="store_true", help="also time full-resolution review crops from a 4K original")
     p.add_argument("--videos", type=Path, default=Path(tempfile.gettempdir()) / "pop3d-bench-app",
                    help="where the test videos are made once and reused")
     args = p.parse_args(argv)
@@ -329,6 +367,8 @@ def main(argv=None) -> int:
         out.update(_window_pass(app, videos, args.steps, "plain", 0, args.scene_play_interval))
         if args.busy:
             out.update(_window_pass(app, videos, args.steps, "loaded", args.busy, args.scene_play_interval))
+    if args.crops:
+        out.update(bench_crops(args.videos))
     out.update(bench_first_frame(args.demo))
     out["load_average_1min_end"] = os.getloadavg()[0]
     for k, v in out.items():
