@@ -140,7 +140,7 @@ class ReviewCrops(QtWidgets.QWidget):
                 img.clear()
             self.resolution, self.crop = "none", None
         self._set_points(annotation_px, prediction_px, color)
-        self._set_label(cam_size, proxy_image)
+        self._set_label(cam_size, proxy_image, box is not None and np.isfinite(box).all())
         if key != self.shown_key:
             self.shown_key = key
             self._fit_rect = self._rect_for(box, cam_size, crop)
@@ -165,16 +165,17 @@ class ReviewCrops(QtWidgets.QWidget):
             p = p[np.isfinite(p).all(-1)]
             sc.setData(pos=p, brush=pg.mkBrush(*color, 90), pen=pg.mkPen(*color, width=2))
 
-    def _set_label(self, cam_size, proxy_image) -> None:
+    def _set_label(self, cam_size, proxy_image, has_box: bool) -> None:
         w, h = cam_size
         if self.resolution == "full":
             c = self.crop
             text = f"full resolution {w}x{h}: crop {c.width}x{c.height} px at ({c.x0}, {c.y0})"
         elif self.resolution == "proxy":
             ph, pw = proxy_image.shape[:2]
-            text = f"proxy {pw}x{ph} (full resolution {w}x{h} loading...)"
+            text = (f"proxy {pw}x{ph} (full resolution {w}x{h} loading...)" if has_box else
+                    f"proxy {pw}x{ph}: no box for this bird in this camera (whole frame)")
         else:
-            text = "decoding..."
+            text = "decoding..." if has_box else "no box for this bird in this camera"
         self.label.setText(text)
 
     @staticmethod
