@@ -178,6 +178,18 @@ def test_zoom_buttons_and_wheel_change_the_crop_scale(qtbot, review):
     assert side.zoom() == pytest.approx(1.0, rel=0.1)
 
 
+def test_a_bird_without_a_box_shows_the_whole_proxy_frame_and_says_why(qtbot):
+    from app.review_crop import ReviewCrops
+
+    side = ReviewCrops()
+    qtbot.addWidget(side)
+    proxy = np.zeros((270, 480, 3), np.uint8)
+    side.show_crop((0, 3, None), FULL, None, np.full((2, 2), np.nan), None, (200, 40, 40), proxy_image=proxy)
+    assert side.resolution == "proxy" and "no box" in side.label.text()
+    (x0, x1), (y0, y1) = side.boxes[0].viewRange()
+    assert x1 - x0 >= FULL[0] * 0.95 or y1 - y0 >= FULL[1] * 0.95  # the whole frame is in view
+
+
 def test_screenshot_of_review_with_a_flagged_frame(qtbot, review, tmp_path):
     """The window with a flagged frame under review (DESK_REVIEW_SHOTS=folder keeps the PNGs)."""
     import os
