@@ -76,6 +76,7 @@ class ReviewPanel(QtWidgets.QWidget):
         self.side = ReviewCrops(self)
         lay.addWidget(self.side, 2)
         self.crops = None
+        self._no_videos = False
         self._crop_ready.connect(self._on_crop, QtCore.Qt.ConnectionType.QueuedConnection)
         lay.addLayout(self._build_verdicts())
         self.message = QtWidgets.QLabel("", self)
@@ -303,12 +304,13 @@ class ReviewPanel(QtWidgets.QWidget):
 
     def _prefetcher(self):
         """The crop prefetcher over the cameras' original videos (made on first use)."""
-        if self.crops is None:
+        if self.crops is None and not self._no_videos:
             videos = []
             for src in self.window.sources:
                 path = None if src is None else (src.original or src.path)
                 videos.append(path if path is not None and Path(path).exists() else None)
             if not any(v is not None for v in videos):
+                self._no_videos = True  # asked on every redraw: look once
                 return None
             from pop3d.video.crops import CropPrefetcher
 
