@@ -109,7 +109,7 @@ class ReviewCrops(QtWidgets.QWidget):
 
     # ------------------------------------------------------------ showing
     def show_crop(self, key, cam_size, box, annotation_px, prediction_px, color,
-                  crop=None, proxy_image=None) -> None:
+                  crop=None, proxy_image=None, failed: str | None = None) -> None:
         """Show one camera's bird.
 
         Parameters
@@ -128,6 +128,8 @@ class ReviewCrops(QtWidgets.QWidget):
             Full-resolution pixels (preferred).
         proxy_image : (h, w, 3) uint8, optional
             The playback frame of any size, stretched over the whole original image.
+        failed : str, optional
+            Why the full-resolution crop cannot be made (shown instead of "loading").
         """
         if crop is not None:
             self._set_pixels(crop.image, (crop.x0, crop.y0, crop.width, crop.height))
@@ -141,6 +143,8 @@ class ReviewCrops(QtWidgets.QWidget):
             self.resolution, self.crop = "none", None
         self._set_points(annotation_px, prediction_px, color)
         self._set_label(cam_size, proxy_image, box is not None and np.isfinite(box).all())
+        if failed and self.resolution != "full":
+            self.label.setText(f"{self.resolution}: full resolution unavailable: {failed}")
         if key != self.shown_key:
             self.shown_key = key
             self._fit_rect = self._rect_for(box, cam_size, crop)

@@ -53,6 +53,7 @@ class ReviewPanel(QtWidgets.QWidget):
     """
 
     _crop_ready = QtCore.Signal(object)  # Crop, from the prefetch thread
+    _crop_failed = QtCore.Signal(int, int, str)  # camera, frame, message, from the prefetch thread
 
     def __init__(self, tools, parent=None) -> None:
         super().__init__(parent)
@@ -78,6 +79,7 @@ class ReviewPanel(QtWidgets.QWidget):
         self.crops = None
         self._no_videos = False
         self._crop_ready.connect(self._on_crop, QtCore.Qt.ConnectionType.QueuedConnection)
+        self._crop_failed.connect(self._on_crop_failed, QtCore.Qt.ConnectionType.QueuedConnection)
         lay.addLayout(self._build_verdicts())
         self.message = QtWidgets.QLabel("", self)
         self.message.setWordWrap(True)
@@ -263,16 +265,20 @@ class ReviewPanel(QtWidgets.QWidget):
         s, c = self.session, self.camera
         b = s.birds.index(bird)
         box = self._box(c, frame, b)
-        crop = None
+        crop = failed = None
         if box is not None and self._prefetcher() is not None and self.crops.videos[c] is not None:
+            from pop3d.video.crops import crop_key
+
             crop = self.crops.request(c, frame, box)
+            failed = self.crops.errors.get(crop_key(c, frame, box))
         view = self.window.grid.views[c]
         image = view.image if view.shown_frame == frame else None
         kp = s.species.keypoint_point_index
         ann = s.points2d[c, frame, b, kp] if frame < s.n_frames else None
         pred = None if s.predictions is None else s.predictions[c, frame, b]
         self.side.show_crop((c, frame, None if box is None else tuple(box)), s.cameras[c].size, box,
-                            ann, pred, bird_color(b), crop=crop, proxy_image=image)
+                            ann, pred, bird_color(b), crop=crop, proxy_image=image,
+                            failed=None if failed is None else str(failed))
 
     def prefetch_plan(self) -> list[tuple[int, int, np.ndarray]]:
         """(camera, frame, box) crops worth decoding now, most wanted first.
@@ -314,7 +320,8 @@ class ReviewPanel(QtWidgets.QWidget):
                 return None
             from pop3d.video.crops import CropPrefetcher
 
-            self.crops = CropPrefetcher(videos, on_crop=self._crop_ready.emit, threads="auto")
+            self.crops = CropPrefetcher(videos, on_crop=self._crop_ready.emit, threads="auto",
+                                        on_error=lambda c, f, e: self._crop_failed.emit(c, f, str(e)))
         return self.crops
 
     def _on_crop(self, crop) -> None:
@@ -324,10 +331,15 @@ class ReviewPanel(QtWidgets.QWidget):
         if shown is not None and shown[2] is not None and crop.key == crop_key(*shown):
             self.update_side_by_side()
 
+    def _on_crop_failed(self, camera: int, frame: int, _message: str) -> None:
+        shown = self.side.shown_key
+        if shown is not None and shown[:2] == (camera, frame):
+            self.update_side_by_side()  # says why instead of "loading"
+
     def shutdown(self) -> None:
         """Stop the crop thread (before the window closes its videos)."""
         if self.crops is not None:
-            self.crops.on_crop = None
+            self.crops.on_crop = self.crops.on_error = None
             self.crops.close()
 
     def showEvent(self, event):

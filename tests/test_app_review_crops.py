@@ -190,6 +190,18 @@ def test_a_bird_without_a_box_shows_the_whole_proxy_frame_and_says_why(qtbot):
     assert x1 - x0 >= FULL[0] * 0.95 or y1 - y0 >= FULL[1] * 0.95  # the whole frame is in view
 
 
+def test_a_failed_full_resolution_decode_is_said_not_loading(qtbot):
+    from app.review_crop import ReviewCrops
+
+    side = ReviewCrops()
+    qtbot.addWidget(side)
+    proxy = np.zeros((270, 480, 3), np.uint8)
+    side.show_crop((0, 3, (10.0, 10.0, 50.0, 50.0)), FULL, np.array([10.0, 10, 50, 50]), None, None, (200, 40, 40),
+                   proxy_image=proxy, failed="Cam1.mp4: cannot open video")
+    assert side.resolution == "proxy"
+    assert "unavailable: Cam1.mp4: cannot open video" in side.label.text() and "loading" not in side.label.text()
+
+
 def test_screenshot_of_review_with_a_flagged_frame(qtbot, review, tmp_path):
     """The window with a flagged frame under review (DESK_REVIEW_SHOTS=folder keeps the PNGs)."""
     import os

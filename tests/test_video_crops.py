@@ -113,6 +113,11 @@ def test_errors_are_reported_and_the_thread_lives_on(tmp_path, camera_video):
     try:
         assert p.request(0, 3, (0, 0, 10, 10)) is None
         assert p.wait_idle(30) and errors == [(0, 3)]
+        assert p.request(0, 3, (0, 0, 10, 10)) is None  # not retried on every redraw
+        assert p.wait_idle(30) and errors == [(0, 3)]
+        p.clear()
+        p.request(0, 3, (0, 0, 10, 10))  # clear() forgets the failure: tried again
+        assert p.wait_idle(30) and errors == [(0, 3), (0, 3)]
         p.request(1, 3, (0, 0, 320, 30))
         assert p.wait_idle(30) and read_barcode(p.get(1, 3, (0, 0, 320, 30)).image) == 3
     finally:

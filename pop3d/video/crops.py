@@ -196,11 +196,15 @@ class CropPrefetcher:
     def request(self, camera: int, frame: int, box) -> Crop | None:
         """The crop now if cached; else None, it is decoded next and ``on_crop`` delivers it.
 
-        A newer request replaces a pending one (and stops its decode).
+        A newer request replaces a pending one (and stops its decode). A crop whose decode
+        failed (see :attr:`errors`) is not asked for again until :meth:`clear`.
         """
         crop = self.get(camera, frame, box)
+        key = crop_key(camera, frame, box)
         with self._cond:
-            self._request = None if crop is not None else (crop_key(camera, frame, box), box)
+            if key in self.errors:  # failed once: not retried on every redraw (clear() forgets)
+                return None
+            self._request = None if crop is not None else (key, box)
             self._cond.notify_all()
         return crop
 
