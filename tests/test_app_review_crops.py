@@ -207,9 +207,11 @@ def test_screenshot_of_review_with_a_flagged_frame(qtbot, review, tmp_path):
     import os
 
     rp = review.tools.review_panel
+    qtbot.waitUntil(lambda: review.session.predictions is not None, timeout=60000)  # read in the background
     rp.camera_box.setCurrentIndex(0)
     rp.select_row(2)
     _wait_full(qtbot, rp)
+    assert len(rp.side.points[1].getData()[0]) > 0  # the detector's points are drawn on the right
     rp.side.zoom_by(1.5)
     qtbot.waitUntil(lambda: review.grid.all_shown(rp.key()[0]), timeout=30000)
     out = os.environ.get("DESK_REVIEW_SHOTS")
