@@ -12,7 +12,6 @@ process started and in MiB:
 * ``first_frame_s``: every video view shows the first frame (target <= 5 s);
 * ``all_panels_s``: the deferred 3D panel has rendered it too;
 * ``rss_*_mib`` after each step and ``peak_rss_mib`` (VmHWM; target < 2.5 GB = 2384 MiB);
-* ``timeline_redraw_ms``: one full repaint of the timeline at that length;
 * ``review_list_s``: the Review dock listing QA flags on 5% of the (frame, bird) pairs
   (18,000 at 36k frames x 10 birds), as after ``pop3d qa``.
 
@@ -79,13 +78,6 @@ mark("first_frame")
 while not win.is_settled() and time.perf_counter() < deadline:
     app.processEvents()
 mark("all_panels")
-tl = win.timeline
-redraw = []
-for _ in range(5):
-    t = time.perf_counter()
-    tl.repaint()
-    redraw.append(time.perf_counter() - t)
-out["timeline_redraw_ms"] = round(sorted(redraw)[2] * 1e3, 1)
 import numpy as np
 from pop3d.state.session import Flags
 rng = np.random.default_rng(0)
