@@ -92,6 +92,8 @@ class MainWindow(QtWidgets.QMainWindow):
             QtCore.QTimer.singleShot(0, self._maybe_build_scene)  # cached frames were shown already
         self.transport.playing_changed.connect(
             lambda on: [v.set_paused(not on) for v in self.grid.views])
+        self.transport.playing_changed.connect(  # 3D panel at 2 renders/s while playing (bench_app: 10 -> 27 fps/view)
+            lambda on: setattr(self.scene, "min_interval_ms", 500.0 if on else 100.0))
         self.scene.rendered.connect(self._check_settled)
         self._on_frame_changed(session.playhead.frame)
         self.proxies = None

@@ -223,10 +223,8 @@ def bench_window(app, videos, n_frames=300, size=(960, 540), steps=200, scene_pl
     decoded = win.sources[0].decoded_size
     play = _bench_playback(app, win, session, split)
     if scene_play_interval_ms is not None and hasattr(win.scene, "min_interval_ms"):
-        default = win.scene.min_interval_ms  # experiment: the 3D panel rendering less often
-        win.scene.min_interval_ms = scene_play_interval_ms
-        more = _bench_playback(app, win, session, split)
-        win.scene.min_interval_ms = default
+        # experiment: the 3D panel at another render interval while playing (100 = before the app's 500)
+        more = _bench_playback(app, win, session, split, scene_interval_ms=scene_play_interval_ms)
         play.update({f"scene_every_{scene_play_interval_ms:.0f}ms_{k}": v for k, v in more.items()})
     win.close()
     split.restore()
@@ -238,7 +236,7 @@ def bench_window(app, videos, n_frames=300, size=(960, 540), steps=200, scene_pl
             "scene_render_ms_p50": _pct(scene_ms, 50) if scene_ms else None, **parts, **play}
 
 
-def _bench_playback(app, win, session, split, seconds=4.0):
+def _bench_playback(app, win, session, split, seconds=4.0, scene_interval_ms=None):
     """Play at 1x (29.97 fps) for ``seconds``: frames shown per second in each view,
     and where the CPU went (GUI thread by panel, whole process), in ms per second."""
     shown = {v.camera: set() for v in win.grid.views}
@@ -253,6 +251,8 @@ def _bench_playback(app, win, session, split, seconds=4.0):
         app.processEvents()
     split.take()
     win.transport.play(True)
+    if scene_interval_ms is not None:  # after play(), which sets the app's own interval
+        win.scene.min_interval_ms = scene_interval_ms
     t0, c0, p0 = time.perf_counter(), time.thread_time(), os.times()
     while time.perf_counter() - t0 < seconds:
         app.processEvents()
@@ -351,7 +351,8 @@ def main(argv=None) -> int:
     p.add_argument("--busy", type=int, default=0,
                    help="also run the window figures with this many busy processes beside it (issue 18: 2)")
     p.add_argument("--scene-play-interval", type=float, default=None, metavar="MS",
-                   help="also play with the 3D panel rendering at most every MS ms (an experiment)")
+                   help="also play with the 3D panel rendering at most every MS ms (the app: 500 while "
+                        "playing; 100 was the interval before)")
     p.add_argument("--crops", action="store_true", help="also time full-resolution review crops from a 4K original")
     p.add_argument("--videos", type=Path, default=Path(tempfile.gettempdir()) / "pop3d-bench-app",
                    help="where the test videos are made once and reused")
