@@ -3,8 +3,12 @@
 * The list has one row per flag (``QA/flags.csv``: frame, bird, body part,
   reason, score) and the verdict given to its (frame, bird, body part); filter
   by bird, reason and minimum score. Selecting a row jumps there (frame and bird).
-* Side by side, for one camera: the frame cropped to the bird with the
-  propagated keypoints (left) and with the detector's predictions (right).
+* Side by side, for one camera (:class:`~app.review_crop.ReviewCrops`): the bird
+  with the propagated keypoints (left) and with the detector's predictions
+  (right), zoomable. The playback (proxy) frame is shown at once; the crop of
+  the ORIGINAL video at full resolution replaces it when decoded
+  (:class:`pop3d.video.crops.CropPrefetcher`, a background thread), and the
+  crops of the next flags are prefetched, so arriving at one shows it at once.
 * Verdict buttons (keys A / R / X): accept, reject, fix. *Fix* stores the
   3D keypoints triangulated from the clicks made in this frame
   (:mod:`pop3d.review.fixes`, applied on top of every later propagation)
@@ -14,54 +18,24 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
-import pyqtgraph as pg
 from PySide6 import QtCore, QtWidgets
 
 from pop3d.review.fixes import SetFix
 from pop3d.review.verdicts import SetVerdict
 
 from .colors import bird_color
-from .pixels import cv_to_scene, image_rect
+from .flag_table import FlagTable
+from .review_crop import ReviewCrops
 
-__all__ = ["ReviewPanel", "VERDICT_COLUMN"]
+__all__ = ["VERDICT_COLUMN", "ReviewPanel"]
 
 _COLS = ["frame", "bird", "body part", "verdict", "reason", "score"]
 VERDICT_COLUMN = 3
-
-
-class _SideBySide(pg.GraphicsLayoutWidget):
-    """Two crops of one camera's frame: propagated keypoints | detector predictions."""
-
-    def __init__(self, parent=None) -> None:
-        super().__init__(parent)
-        self.setMinimumHeight(180)
-        self.boxes, self.images, self.points = [], [], []
-        for col, title in enumerate(("annotation", "prediction")):
-            self.addLabel(title, row=0, col=col, size="8pt")
-            vb = self.addViewBox(row=1, col=col, lockAspect=True, invertY=True, enableMenu=False)
-            img = pg.ImageItem(axisOrder="row-major")
-            sc = pg.ScatterPlotItem(size=7, pxMode=True, symbol="o" if col == 0 else "x")
-            vb.addItem(img)
-            vb.addItem(sc)
-            self.boxes.append(vb)
-            self.images.append(img)
-            self.points.append(sc)
-
-    def show_crop(self, image, cam, box, annotation_px, prediction_px, color) -> None:
-        """Show ``image`` (any decoded size) of ``cam`` cropped to ``box`` (x, y, w, h px) with both point sets."""
-        for img, sc, vb, pts in zip(self.images, self.points, self.boxes, (annotation_px, prediction_px)):
-            if image is not None:
-                img.setImage(image, autoLevels=False, levels=(0, 255))
-                img.setRect(QtCore.QRectF(*image_rect(cam.size)))
-            p = cv_to_scene(np.zeros((0, 2)) if pts is None else np.asarray(pts, float).reshape(-1, 2))
-            p = p[np.isfinite(p).all(-1)]
-            sc.setData(pos=p, brush=pg.mkBrush(*color), pen=pg.mkPen(*color, width=2))
-            if box is not None and np.isfinite(box).all():
-                x, y = cv_to_scene(box[:2])
-                vb.setRange(QtCore.QRectF(x, y, max(box[2], 4), max(box[3], 4)), padding=0.05)
-            else:
-                vb.setRange(QtCore.QRectF(*image_rect(cam.size)), padding=0)
+#: flags ahead (and behind) of the selected one whose full-resolution crops are prefetched
+PREFETCH_AHEAD, PREFETCH_BEHIND = 3, 1
 
 
 class ReviewPanel(QtWidgets.QWidget):
@@ -70,7 +44,16 @@ class ReviewPanel(QtWidgets.QWidget):
     Parameters
     ----------
     tools : app.annotation_tools.AnnotationTools
+
+    Attributes
+    ----------
+    side : ReviewCrops
+    crops : pop3d.video.crops.CropPrefetcher or None
+        Full-resolution crops of the original videos (made on the first selected flag).
     """
+
+    _crop_ready = QtCore.Signal(object)  # Crop, from the prefetch thread
+    _crop_failed = QtCore.Signal(int, int, str)  # camera, frame, message, from the prefetch thread
 
     def __init__(self, tools, parent=None) -> None:
         super().__init__(parent)
@@ -81,24 +64,22 @@ class ReviewPanel(QtWidgets.QWidget):
         lay = QtWidgets.QVBoxLayout(self)
         lay.setContentsMargins(4, 4, 4, 4)
         lay.addLayout(self._build_filters())
-        self.table = QtWidgets.QTableWidget(0, len(_COLS), self)
-        self.table.setHorizontalHeaderLabels(_COLS)
-        self.table.setSelectionBehavior(QtWidgets.QAbstractItemView.SelectionBehavior.SelectRows)
-        self.table.setSelectionMode(QtWidgets.QAbstractItemView.SelectionMode.SingleSelection)
-        self.table.setEditTriggers(QtWidgets.QAbstractItemView.EditTrigger.NoEditTriggers)
-        self.table.verticalHeader().setVisible(False)
-        self.table.horizontalHeader().setSectionResizeMode(QtWidgets.QHeaderView.ResizeMode.ResizeToContents)
+        self.table = FlagTable(_COLS, self)  # cells made when shown: fast for any number of flags
         self.table.currentCellChanged.connect(lambda r, *_: self._on_row(r))
         lay.addWidget(self.table, 3)
         cam_row = QtWidgets.QHBoxLayout()
         self.camera_box = QtWidgets.QComboBox(self)
         self.camera_box.addItems([c.name or f"camera {i + 1}" for i, c in enumerate(self.session.cameras)])
-        self.camera_box.currentIndexChanged.connect(lambda _i: self.update_side_by_side())
+        self.camera_box.currentIndexChanged.connect(lambda _i: self._on_camera())
         cam_row.addWidget(QtWidgets.QLabel("camera", self))
         cam_row.addWidget(self.camera_box, 1)
         lay.addLayout(cam_row)
-        self.side = _SideBySide(self)
+        self.side = ReviewCrops(self)
         lay.addWidget(self.side, 2)
+        self.crops = None
+        self._no_videos = False
+        self._crop_ready.connect(self._on_crop, QtCore.Qt.ConnectionType.QueuedConnection)
+        self._crop_failed.connect(self._on_crop_failed, QtCore.Qt.ConnectionType.QueuedConnection)
         lay.addLayout(self._build_verdicts())
         self.message = QtWidgets.QLabel("", self)
         self.message.setWordWrap(True)
@@ -173,16 +154,24 @@ class ReviewPanel(QtWidgets.QWidget):
             keep &= np.nan_to_num(fl.score, nan=-np.inf) >= self.score_filter.value()
         idx = np.flatnonzero(keep)
         self.rows = idx[np.lexsort((fl.bird[idx], fl.frame[idx]))]
-        t = self.table
-        t.blockSignals(True)
-        t.setRowCount(len(self.rows))
-        for r, i in enumerate(self.rows):
-            vals = [str(fl.frame[i]), self.session.birds[fl.bird[i]], self._part(i) or "all", "", str(fl.reason[i]),
-                    "" if not np.isfinite(fl.score[i]) else f"{fl.score[i]:.3g}"]
-            for c, text in enumerate(vals):
-                t.setItem(r, c, QtWidgets.QTableWidgetItem(text))
-        t.blockSignals(False)
+        self._fill()
         self.refresh_verdicts()
+
+    def _fill(self) -> None:
+        """List ``self.rows``; the table asks :meth:`_cell` for the rows on screen only."""
+        fl = self.session.flags
+        parts = ["all"] + [b.prefix or "all" for b in self.session.species.bodies]
+        cols = (fl.frame[self.rows].astype(str), np.asarray(self.session.birds, object)[fl.bird[self.rows]],
+                np.asarray(parts, object)[fl.body[self.rows] + 1], None, fl.reason[self.rows].astype(str),
+                np.array([f"{v:.3g}" if np.isfinite(v) else "" for v in fl.score[self.rows]], object))
+        self._columns = cols
+        self.table.set_rows(len(self.rows), self._cell)
+
+    def _cell(self, r: int, c: int) -> str:
+        if c == VERDICT_COLUMN:
+            got = self.doc.verdicts.get(*self.key(r))
+            return "" if got is None else got[0]
+        return str(self._columns[c][r])
 
     def _part(self, i: int) -> str:
         body = int(self.session.flags.body[i])
@@ -198,12 +187,8 @@ class ReviewPanel(QtWidgets.QWidget):
         return int(fl.frame[i]), self.session.birds[fl.bird[i]], self._part(i)
 
     def refresh_verdicts(self) -> None:
-        """Show the current verdict of every listed row."""
-        for r in range(len(self.rows)):
-            got = self.doc.verdicts.get(*self.key(r))
-            item = self.table.item(r, VERDICT_COLUMN)
-            if item is not None:
-                item.setText("" if got is None else got[0])
+        """Show the current verdict of every listed row (the rows on screen are asked again)."""
+        self.table.refresh_column(VERDICT_COLUMN)
 
     def select_row(self, r: int) -> None:
         """Select a listed row (jumps to its frame and bird)."""
@@ -259,22 +244,107 @@ class ReviewPanel(QtWidgets.QWidget):
         self.session.select_bird(b)  # the one selected bird: views, 3D panel, annotation
         self.session.playhead.frame = frame
         self.update_side_by_side()
+        if self.isVisible() and self._prefetcher() is not None:
+            self.crops.prefetch(self.prefetch_plan())
+
+    def _on_camera(self) -> None:
+        self.update_side_by_side()
+        if self.crops is not None:
+            self.crops.prefetch(self.prefetch_plan())
 
     def update_side_by_side(self) -> None:
-        """Redraw the two crops for the selected row in the chosen camera."""
+        """Redraw the two crops for the selected row in the chosen camera.
+
+        The full-resolution crop is shown when cached, else the playback frame, and the
+        crop is asked for (it replaces the proxy when it arrives).
+        """
         key = self.key()
-        if key is None:
+        if key is None or not self.isVisible():  # hidden: nothing to decode (showEvent redraws)
             return
         frame, bird, _ = key
         s, c = self.session, self.camera
         b = s.birds.index(bird)
+        box = self._box(c, frame, b)
+        crop = failed = None
+        if box is not None and self._prefetcher() is not None and self.crops.videos[c] is not None:
+            from pop3d.video.crops import crop_key
+
+            crop = self.crops.request(c, frame, box)
+            failed = self.crops.errors.get(crop_key(c, frame, box))
         view = self.window.grid.views[c]
         image = view.image if view.shown_frame == frame else None
         kp = s.species.keypoint_point_index
         ann = s.points2d[c, frame, b, kp] if frame < s.n_frames else None
         pred = None if s.predictions is None else s.predictions[c, frame, b]
-        box = None if s.bbox is None else s.bbox[c, frame, b]
-        self.side.show_crop(image, s.cameras[c], box, ann, pred, bird_color(b))
+        self.side.show_crop((c, frame, None if box is None else tuple(box)), s.cameras[c].size, box,
+                            ann, pred, bird_color(b), crop=crop, proxy_image=image,
+                            failed=None if failed is None else str(failed))
+
+    def prefetch_plan(self) -> list[tuple[int, int, np.ndarray]]:
+        """(camera, frame, box) crops worth decoding now, most wanted first.
+
+        The next flags in the list in the chosen camera, then the selected flag's other
+        cameras, then the next flags' other cameras, then the previous flag.
+        """
+        r = self.table.currentRow()
+        if not 0 <= r < len(self.rows):
+            return []
+        ahead = [self.key(i) for i in range(r + 1, min(r + 1 + PREFETCH_AHEAD, len(self.rows)))]
+        behind = [self.key(i) for i in range(max(r - PREFETCH_BEHIND, 0), r)]
+        cams = [self.camera] + [c for c in range(self.session.n_cameras) if c != self.camera]
+        order = ([(k, cams[0]) for k in ahead] + [(self.key(r), c) for c in cams[1:]]
+                 + [(k, c) for k in ahead for c in cams[1:]] + [(k, c) for k in behind for c in cams])
+        out = []
+        for (frame, bird, _), c in order:
+            box = self._box(c, frame, self.session.birds.index(bird))
+            if box is not None:
+                out.append((c, frame, box))
+        return out
+
+    def _box(self, c: int, frame: int, b: int):
+        s = self.session
+        if s.bbox is None or frame >= s.n_frames:
+            return None
+        box = np.asarray(s.bbox[c, frame, b], float)
+        return box if np.isfinite(box).all() and (box[2:] > 0).all() else None
+
+    def _prefetcher(self):
+        """The crop prefetcher over the cameras' original videos (made on first use)."""
+        if self.crops is None and not self._no_videos:
+            videos = []
+            for src in self.window.sources:
+                path = None if src is None else (src.original or src.path)
+                videos.append(path if path is not None and Path(path).exists() else None)
+            if not any(v is not None for v in videos):
+                self._no_videos = True  # asked on every redraw: look once
+                return None
+            from pop3d.video.crops import CropPrefetcher
+
+            self.crops = CropPrefetcher(videos, on_crop=self._crop_ready.emit, threads="auto",
+                                        on_error=lambda c, f, e: self._crop_failed.emit(c, f, str(e)))
+        return self.crops
+
+    def _on_crop(self, crop) -> None:
+        from pop3d.video.crops import crop_key
+
+        shown = self.side.shown_key
+        if shown is not None and shown[2] is not None and crop.key == crop_key(*shown):
+            self.update_side_by_side()
+
+    def _on_crop_failed(self, camera: int, frame: int, _message: str) -> None:
+        shown = self.side.shown_key
+        if shown is not None and shown[:2] == (camera, frame):
+            self.update_side_by_side()  # says why instead of "loading"
+
+    def shutdown(self) -> None:
+        """Stop the crop thread (before the window closes its videos)."""
+        if self.crops is not None:
+            self.crops.on_crop = self.crops.on_error = None
+            self.crops.close()
+
+    def showEvent(self, event):
+        super().showEvent(event)
+        QtCore.QTimer.singleShot(0, self.update_side_by_side)
 
     def _on_data_changed(self) -> None:
         self.update_side_by_side()
