@@ -20,6 +20,7 @@ import json
 import math
 import os
 import re
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +29,11 @@ import pytest
 from pop3d.cli import main
 
 GOLDEN = Path(__file__).parent / "data" / "golden_outputs.json"
+#: length of the folder path the golden file was generated in: paths are replaced by
+#: ``<ROOT>`` in text, but they still set the length of the npz's provenance string (its
+#: dtype) and so the npz's size that later fingerprints record; the chain runs in a
+#: folder of this length so those match whatever pytest's temporary folder is.
+ROOT_LENGTH = 57
 TOL = 1e-6  # per number, mm or px
 # Keys whose values change from run to run (time stamps, durations, file times,
 # hashes of zip containers, interpreter details): dropped before summarising.
@@ -147,8 +153,17 @@ def compare(got: dict, want: dict, where: str = "") -> list[str]:
     return problems
 
 
+def _root_of_golden_length(tmp_path: Path) -> Path:
+    """A new folder whose absolute path has :data:`ROOT_LENGTH` characters."""
+    base = tmp_path if len(str(tmp_path)) <= ROOT_LENGTH - 2 else Path(tempfile.mkdtemp(prefix="g", dir="/tmp"))
+    folder = base / ("g" * (ROOT_LENGTH - len(str(base)) - 1))
+    folder.mkdir()
+    assert len(str(folder)) == ROOT_LENGTH, folder
+    return folder
+
+
 def test_outputs_match_golden(tmp_path):
-    got = run_chain(tmp_path)
+    got = run_chain(_root_of_golden_length(tmp_path))
     if os.environ.get("POP3D_GOLDEN_UPDATE"):
         GOLDEN.write_text(json.dumps(got, indent=1, sort_keys=True) + "\n")
         pytest.skip(f"golden outputs written to {GOLDEN}")
