@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["RigidFit", "kabsch", "apply_rigid", "rotation_of"]
+__all__ = ["RigidFit", "kabsch", "apply_rigid"]
 
 #: smallest second singular value (mm) of the used template markers, centred;
 #: below it the markers are collinear and the rotation about their line is free.
@@ -82,7 +82,12 @@ def kabsch(template, measured, min_markers: int = 3) -> RigidFit:
     ac = (a - ca[:, None]) * wf
     bc = (b - cb[:, None]) * wf
     H = np.einsum("tmi,tmj->tij", ac, bc)  # Umeyama eq. (38), transposed
-    R = rotation_of(H)
+    U, S, Vt = np.linalg.svd(H)
+    d = np.sign(np.linalg.det(Vt.transpose(0, 2, 1) @ U.transpose(0, 2, 1)))
+    d[d == 0] = 1.0
+    D = np.ones((len(d), 3))
+    D[:, 2] = d  # eq. (39): reflection guard
+    R = (Vt.transpose(0, 2, 1) * D[:, None, :]) @ U.transpose(0, 2, 1)
     t = cb - np.einsum("tij,tj->ti", R, ca)
     fitted = np.einsum("tij,tmj->tmi", R, template) + t[:, None]
     err2 = np.where(w, ((fitted - measured) ** 2).sum(-1), 0.0)
@@ -93,91 +98,6 @@ def kabsch(template, measured, min_markers: int = 3) -> RigidFit:
     t[bad] = np.nan
     residual[bad] = np.nan
     return RigidFit(R=R, t=t, residual=residual, n_used=n.astype(np.int64))
-
-
-def rotation_of(H) -> np.ndarray:
-    """(T, 3, 3) rotations maximising ``trace(R @ H)``: ``R = V D U^T`` for ``H = U S V^T``.
-
-    ``D = diag(1, 1, sign det(V U^T))`` is the reflection guard of Umeyama eq. (39).
-    Where ``det H`` is clearly positive the rotation is the transposed orthogonal
-    polar factor of ``H``, found by Higham's scaled Newton iteration
-    (``X <- (g X + X^-T / g) / 2``) on whole arrays: a few elementwise passes instead
-    of one LAPACK SVD per frame. Rows where it does not converge to 1e-15, and rank
-    deficient or reflected ``H`` (3 markers, collinear or noisy layouts), take the SVD.
-
-    Parameters
-    ----------
-    H : (T, 3, 3) float64, cross-covariance of centred template and measured markers
-
-    Returns
-    -------
-    (T, 3, 3) float64
-    """
-    H = np.asarray(H, dtype=np.float64)
-    R = np.empty_like(H)
-    scale = np.sqrt(_sq(H))
-    with np.errstate(all="ignore"):
-        X = H / scale[:, None, None]
-        det0 = _det(X)
-        polar = np.isfinite(det0) & (det0 > 1e-6)
-        Q, ok = _polar_newton(X[polar])
-    idx = np.flatnonzero(polar)
-    R[idx[ok]] = Q[ok].transpose(0, 2, 1)
-    rest = np.setdiff1d(np.arange(len(H)), idx[ok], assume_unique=True)
-    if rest.size:
-        R[rest] = _rotation_svd(H[rest])
-    return R
-
-
-def _sq(X):
-    """(N,) squared Frobenius norms of (N, 3, 3) ``X``."""
-    X9 = X.reshape(len(X), 9)
-    return np.einsum("ni,ni->n", X9, X9)
-
-
-def _det(X):
-    return (X[:, 0, 0] * (X[:, 1, 1] * X[:, 2, 2] - X[:, 1, 2] * X[:, 2, 1])
-            - X[:, 0, 1] * (X[:, 1, 0] * X[:, 2, 2] - X[:, 1, 2] * X[:, 2, 0])
-            + X[:, 0, 2] * (X[:, 1, 0] * X[:, 2, 1] - X[:, 1, 1] * X[:, 2, 0]))
-
-
-def _inv_transpose(X):
-    """(N, 3, 3) ``X^-T`` from the cofactors (``X^-T = cof(X) / det X``)."""
-    C = np.empty_like(X)
-    for i in range(3):
-        i1, i2 = (i + 1) % 3, (i + 2) % 3
-        for j in range(3):
-            j1, j2 = (j + 1) % 3, (j + 2) % 3
-            C[:, i, j] = X[:, i1, j1] * X[:, i2, j2] - X[:, i1, j2] * X[:, i2, j1]
-    det = (X[:, 0] * C[:, 0]).sum(-1)
-    return C / det[:, None, None]
-
-
-def _polar_newton(X, iterations: int = 30):
-    """Orthogonal polar factors of (N, 3, 3) ``X`` with ``det X > 0``, and (N,) bool converged."""
-    step = np.zeros(len(X))
-    for k in range(iterations):
-        Y = _inv_transpose(X)
-        if k < 6:  # Higham's Frobenius-norm scaling; unscaled near convergence
-            g = np.sqrt(np.sqrt(_sq(Y) / _sq(X)))[:, None, None]
-            nxt = 0.5 * (g * X + Y / g)
-        else:
-            nxt = 0.5 * (X + Y)
-        step = np.abs(nxt - X).reshape(len(X), 9).max(1)
-        X = nxt
-        if not (step >= 1e-15).any():
-            break
-    return X, (step < 1e-15) & np.isfinite(X).all((1, 2))
-
-
-def _rotation_svd(H):
-    """:func:`rotation_of` by one SVD per row (the reference computation)."""
-    U, S, Vt = np.linalg.svd(H)
-    d = np.sign(np.linalg.det(Vt.transpose(0, 2, 1) @ U.transpose(0, 2, 1)))
-    d[d == 0] = 1.0
-    D = np.ones((len(d), 3))
-    D[:, 2] = d  # eq. (39): reflection guard
-    return (Vt.transpose(0, 2, 1) * D[:, None, :]) @ U.transpose(0, 2, 1)
 
 
 def _spread(template, w):
