@@ -24,7 +24,7 @@ from ..atomic import atomic_write
 from ..errors import FormatError
 from ._fastcsv import encode_rows
 
-__all__ = ["Table", "read_table", "write_table", "encode_table"]
+__all__ = ["Table", "read_table", "write_table", "encode_table", "table_extent"]
 
 
 @dataclass
@@ -174,6 +174,40 @@ def read_table(path, required_frame: bool = True, frame_column: str = "frame") -
         warnings.append(f"{path}: frame column is not consecutive "
                         f"({frames[0]}..{frames[-1]}, {len(frames)} rows)")
     return Table(path, frames, [str(c) for c in keep], values, warnings)
+
+
+def table_extent(path, frame_column: str = "frame"):
+    """(data rows, last row's frame number, column names) of a published-layout CSV, cheaply.
+
+    Counts the lines and parses only the header and the last row, for steps that need
+    a table's length but not its values (``read_sequence(tables="none")``). Returns
+    None when that is not enough to be sure: no ``frame`` column, quotes or blank
+    lines in the file, or a last frame number that is not ``rows - 1`` (the caller
+    then reads the table in full, with all its checks).
+    """
+    raw = Path(path).read_bytes()
+    if raw.startswith(b"\xef\xbb\xbf"):
+        raw = raw[3:]
+    if b'"' in raw or b"\r" in raw or b"\n\n" in raw.rstrip(b"\n") or not raw.endswith(b"\n"):
+        return None
+    head, _, body = raw.partition(b"\n")
+    try:
+        names = head.decode("utf-8").split(",")
+    except UnicodeDecodeError:
+        return None
+    rows = body.count(b"\n")
+    if frame_column not in names or rows == 0:
+        return None
+    last = body[body.rfind(b"\n", 0, len(body) - 1) + 1:-1].split(b",")
+    col = names.index(frame_column)
+    try:
+        frame = int(last[col]) if len(last) == len(names) else None
+    except ValueError:
+        frame = None
+    if frame != rows - 1:
+        return None
+    keep = [c for c in names if c.strip() and not c.startswith("Unnamed") and c != frame_column]
+    return rows, frame, keep
 
 
 def encode_table(frames, values, decimals: int = 6, index: bool = True,

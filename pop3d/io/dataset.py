@@ -22,7 +22,7 @@ from ..sequence import Sequence
 from ..species import Species, default_species
 from .calibration import (DEFAULT_SIZE, SIDECAR, read_extrinsics, read_intrinsics, read_sidecar,
                           read_sync, video_size)
-from .csvtable import read_table, write_table
+from .csvtable import read_table, table_extent, write_table
 from .layout import (TRIAL_RE, columns_2d, columns_3d, columns_bbox, infer_birds,
                      parse_bbox_columns, parse_point_columns, sequence_files)
 from .metadata import (METADATA_NAME, find_sequences, metadata_row_for, read_metadata,
@@ -173,11 +173,15 @@ def read_sequence(path, species: Species | None = None, tables: str = "all") -> 
         Sequence folder, or a dataset root with one sequence.
     species : Species, optional
         Body plan; default: the sidecar's species file if any, else pigeon.
-    tables : "all" or "2d"
+    tables : "all", "2d" or "none"
         ``"2d"``: read only the Keypoint2D tables (they give the frame count and
         the birds, and are validated as always); the 3D and boxes are left NaN
-        and the filtered 2D None. For steps that need only calibration, sync and
-        the frame count (``pop3d run``): about a quarter of the reading.
+        and the filtered 2D None. ``"none"``: no table values at all, for steps
+        that need only calibration, sync and the frame count (``pop3d run``,
+        ``pop3d qa`` on a workspace's propagation): the Keypoint2D tables' lengths
+        come from their line counts (:func:`pop3d.io.csvtable.table_extent`; a
+        table where that is not certain is read in full) and the points are
+        read-only all-NaN arrays that take no memory.
 
     Returns
     -------
@@ -189,8 +193,8 @@ def read_sequence(path, species: Species | None = None, tables: str = "all") -> 
     Pop3dError / FormatError
         For unusable input, naming the file, line and column.
     """
-    if tables not in ("all", "2d"):
-        raise ValueError(f"tables must be 'all' or '2d', got {tables!r}")
+    if tables not in ("all", "2d", "none"):
+        raise ValueError(f"tables must be 'all', '2d' or 'none', got {tables!r}")
     seq_dir = resolve_sequence_dir(path)
     trial = seq_dir.name
     problems: list[str] = []
@@ -205,22 +209,30 @@ def read_sequence(path, species: Species | None = None, tables: str = "all") -> 
     if not cams:
         raise Pop3dError(f"{seq_dir}: no CalibrationInfo/{trial}-CamN-* files")
     files = {c: sequence_files(seq_dir, trial, c) for c in cams}
-    tables2d = {c: read_table(files[c]["keypoint2d"]) for c in cams if files[c]["keypoint2d"].exists()}
+    present = [c for c in cams if files[c]["keypoint2d"].exists()]
+    extents = {c: table_extent(files[c]["keypoint2d"]) for c in present} if tables == "none" else {}
+    extents = {c: e for c, e in extents.items() if e is not None}
+    tables2d = {c: read_table(files[c]["keypoint2d"]) for c in present if c not in extents}
     birds = list(meta.get("Subjects") or [])
     if not birds:
-        cols = next(iter(tables2d.values())).columns if tables2d else []
+        cols = (next(iter(tables2d.values())).columns if tables2d else
+                next(iter(extents.values()))[2] if extents else [])
         birds = infer_birds(cols, points, "xy")
         where = next(iter(tables2d.values())).path if tables2d else seq_dir
         for b in birds:
             check_name(b, "bird", where, line=1)
         problems.append("no metadata row: bird IDs taken from the CSV columns")
     cameras, syncs = zip(*(_read_camera(seq_dir, trial, c, problems) for c in cams))
-    counts = [len(tables2d[c].frames) if c in tables2d else 0 for c in cams]
-    n_frames = _frame_count(tables2d.values())
+    counts = [len(tables2d[c].frames) if c in tables2d else extents[c][0] if c in extents else 0
+              for c in cams]
+    n_frames = max([_frame_count(tables2d.values())] + [e[1] + 1 for e in extents.values()])
     if len(set(counts)) > 1:
         problems.append(f"cameras have different frame counts {dict(zip(cams, counts))}; "
                         "shorter ones are padded with NaN")
     C, B, P = len(cams), len(birds), len(points)
+    if tables == "none":
+        return _without_tables(trial, seq_dir, species, birds, cameras, syncs, counts, n_frames,
+                               [files[c]["video"] for c in cams], meta, problems)
     p2 = np.full((C, n_frames, B, P, 2), np.nan)
     p2f = None
     box = np.full((C, n_frames, B, 4), np.nan)
@@ -242,6 +254,18 @@ def read_sequence(path, species: Species | None = None, tables: str = "all") -> 
           else np.full((n_frames, B, P, 3), np.nan))
     return Sequence(trial, seq_dir, species, birds, list(cameras), p3, p2, box, p2f, list(syncs),
                     counts, [files[c]["video"] for c in cams], meta, problems)
+
+
+def _without_tables(trial, seq_dir, species, birds, cameras, syncs, counts, n_frames, videos, meta,
+                    problems) -> Sequence:
+    """A Sequence whose points are read-only all-NaN views (``tables="none"``)."""
+    C, B, P = len(cameras), len(birds), len(species.point_names)
+    nan = np.full((), np.nan)
+    p2 = np.broadcast_to(nan, (C, n_frames, B, P, 2))
+    p3 = np.broadcast_to(nan, (n_frames, B, P, 3))
+    box = np.broadcast_to(nan, (C, n_frames, B, 4))
+    return Sequence(trial, seq_dir, species, birds, list(cameras), p3, p2, box, None, list(syncs),
+                    counts, videos, meta, problems)
 
 
 def _read_3d(files, cams, birds, points, n_frames, problems) -> np.ndarray:

@@ -92,11 +92,11 @@ class Context:
 
 
 def open_context(seq_path, workspace=None) -> Context:
-    """Read the sequence (calibration, sync, frame count: not its published 3D and boxes),
+    """Read the sequence (calibration, sync, frame count: no published table values),
     its marker templates, and open the workspace."""
     from ..io.dataset import read_sequence
 
-    seq = read_sequence(seq_path, tables="2d")
+    seq = read_sequence(seq_path, tables="none")
     if not seq.sync or any(s is None for s in seq.sync):
         missing = [c.name for c, s in zip(seq.cameras, seq.sync or [None] * len(seq.cameras)) if s is None]
         raise Pop3dError(f"{seq.path}: no SyncArray for {', '.join(missing)}: cannot map video to mo-cap time")
