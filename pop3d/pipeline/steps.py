@@ -215,14 +215,19 @@ def read_timing(ctx) -> dict:
     return {"model": "auto", "offset_mocap_frames": 0.0}
 
 
+def _median_residual(poses):
+    """(B, NB) median marker-fit residual of each body over the mo-cap frames, mm."""
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return np.nanmedian(poses.residual, axis=0)
+
+
 def _solve_at(ctx, poses, frames, xy, noise, offset, model, sigma, reject=True, suspect_factor=5.0,
-              levels=None):
+              levels=None, med=None):
     sp = ctx.seq.species
     vp = poses_at_video_frames(poses, ctx.seq.sync[0], frames=frames, model=model, offset=offset,
                                nominal_ratio=ctx._ratio)
-    with np.errstate(invalid="ignore"), warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        med = np.nanmedian(poses.residual, axis=0)
+    med = _median_residual(poses) if med is None else med
     suspect = np.isfinite(vp.t[..., 0]) & (vp.residual > suspect_factor * np.maximum(med, 1e-6))
     vp.R[suspect] = np.nan
     vp.t[suspect] = np.nan
@@ -232,17 +237,20 @@ def _solve_at(ctx, poses, frames, xy, noise, offset, model, sigma, reject=True, 
     return sol, vp, suspect
 
 
-def estimate_time_offset(ctx, poses, frames, xy, noise, model="auto", sigma=None, span=6.0):
+def estimate_time_offset(ctx, poses, frames, xy, noise, model="auto", sigma=None, span=6.0, med=None):
     """Time offset (mo-cap frames) between video and mo-cap that best explains the clicks.
 
     The flash pairs are quantised (a video frame sees a flash up to 33 ms after it
     starts), so the sync map can be off by a constant. The total GLS chi-square of
     the template solve is minimised over the offset (grid of 0.5 frames over
     +-``span``, then golden-section); the offset is kept only if it lowers the
-    chi-square by more than 4 (else 0).
+    chi-square by more than 4 (else 0). ``med``: the bodies' median fit residuals
+    (computed once here when not given).
     """
+    med = _median_residual(poses) if med is None else med
+
     def cost(d):
-        return _solve_at(ctx, poses, frames, xy, noise, d, model, sigma, reject=False)[0].cost
+        return _solve_at(ctx, poses, frames, xy, noise, d, model, sigma, reject=False, med=med)[0].cost
 
     grid = np.arange(-span, span + 1e-9, 0.5)
     costs = np.array([cost(d) for d in grid])
@@ -287,13 +295,15 @@ def step_template(ctx: Context, store=None, poses=None, sigma_click_px=None, tim
     if len(frames) == 0:
         raise Pop3dError("no annotated frames")
     noise = body_noise(_marker_array(ctx), poses.residual, poses.n_markers)
+    med = _median_residual(poses)
     if time_offset == "auto":
-        sigma = sigma_click_px or _solve_at(ctx, poses, frames, xy, noise, 0.0, model, None)[0].sigma_click_px
-        offset, curve = estimate_time_offset(ctx, poses, frames, xy, noise, model, sigma)
+        sigma = sigma_click_px or _solve_at(ctx, poses, frames, xy, noise, 0.0, model, None, med=med)[0].sigma_click_px
+        offset, curve = estimate_time_offset(ctx, poses, frames, xy, noise, model, sigma, med=med)
     else:
         offset, curve = (0.0 if time_offset in (None, "none") else float(time_offset)), {}
     levels = _levels(max_uncertainty_mm, good_uncertainty_mm)
-    sol, vp, suspect = _solve_at(ctx, poses, frames, xy, noise, offset, model, sigma_click_px, levels=levels)
+    sol, vp, suspect = _solve_at(ctx, poses, frames, xy, noise, offset, model, sigma_click_px, levels=levels,
+                                 med=med)
     timing = json.dumps({"model": model, "offset_mocap_frames": offset, "nominal_ratio": ctx._ratio,
                          "search": curve}, indent=1) + "\n"
     no_pose = ~np.isfinite(vp.t[..., 0]) & ~suspect
