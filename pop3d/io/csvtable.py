@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import csv
 import io
+import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -211,12 +212,14 @@ def table_extent(path, frame_column: str = "frame"):
 
 
 def encode_table(frames, values, decimals: int = 6, index: bool = True,
-                 block: int = 1024) -> bytes:
+                 block: int = 1024, workers: int | None = None) -> bytes:
     """The body (no header) of a published-layout table as bytes.
 
     Rows are ``[index,]frame,values...`` with ``%.{decimals}f`` numbers and NaN as
     empty fields, encoded by the vectorised fixed-point encoder (:mod:`._fastcsv`,
-    about 5 M values/s, text identical to printf).
+    about 5 M values/s, text identical to printf). Blocks of ``block`` rows are
+    encoded by ``workers`` threads (default: up to 4, one per core; numpy releases
+    the GIL in the encoder's passes), so a long table uses every core.
 
     Parameters
     ----------
@@ -225,12 +228,20 @@ def encode_table(frames, values, decimals: int = 6, index: bool = True,
     """
     frames = np.asarray(frames, dtype=np.int64)
     values = np.asarray(values, dtype=np.float64)
-    chunks = []
-    for s in range(0, frames.size, block):
+
+    def one(s):
         e = min(frames.size, s + block)
         ints = np.column_stack(([np.arange(s, e)] if index else []) + [frames[s:e]])
-        chunks.append(encode_rows(values[s:e], decimals, ints))
-    return b"".join(chunks)
+        return encode_rows(values[s:e], decimals, ints)
+
+    starts = range(0, frames.size, block)
+    workers = min(4, os.cpu_count() or 1) if workers is None else int(workers)
+    if workers <= 1 or len(starts) < 4:
+        return b"".join(one(s) for s in starts)
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(workers) as ex:
+        return b"".join(ex.map(one, starts))
 
 
 def write_table(path, frames, columns, values, float_format: str = "%.6f",
