@@ -115,15 +115,18 @@ def qa_steps(sequence, workspace=None, predictions="auto", mapping=None, camera=
     cfg : pop3d.qa.flags.FlagConfig, optional
     plots : bool, write the PNG plots
     """
-    from ..io.dataset import read_sequence
+    from ..io.dataset import read_sequence, resolve_sequence_dir
     from ..workspace import Workspace
     from .mocapqa import load_mocap_quality
     from .predictions import load_predictions
     from .report import run_qa
 
     yield 0.05, "reading the sequence"
-    seq = read_sequence(sequence)
-    ws = Workspace(seq.path, workspace)
+    seq_dir = resolve_sequence_dir(sequence)
+    ws = Workspace(seq_dir, workspace)
+    # the workspace's propagation replaces the published points: then read no table values
+    lean = points != "published" and ws.propagation_path.exists()
+    seq = read_sequence(seq_dir, tables="none" if lean else "all")
     seq, source = choose_points(seq, points, ws)
     pred_path = _prediction_source(seq, predictions)
     pred = None
