@@ -12,6 +12,7 @@ interpolation uses).
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -19,7 +20,7 @@ import numpy as np
 
 from pop3d.errors import Pop3dError
 
-__all__ = ["MocapQuality", "marker_distance_deviation", "mocap_quality", "load_mocap_quality"]
+__all__ = ["MocapQuality", "marker_distance_deviation", "mocap_quality", "load_mocap_quality", "reusable_poses"]
 
 
 @dataclass
@@ -88,7 +89,8 @@ def _at_video(values, idx):
     return np.fmax(padded[take[:, 0]], padded[take[:, 1]])
 
 
-def mocap_quality(mocap, templates: dict, species, birds, mocap_time, rows: str = "round") -> MocapQuality:
+def mocap_quality(mocap, templates: dict, species, birds, mocap_time, rows: str = "round",
+                  poses=None) -> MocapQuality:
     """Residuals and inter-marker distance changes at video frames.
 
     Parameters
@@ -99,10 +101,14 @@ def mocap_quality(mocap, templates: dict, species, birds, mocap_time, rows: str 
     birds : sequence of str (B)
     mocap_time : (F,) float64, fractional mo-cap frame of each video frame (NaN = no sync)
     rows : {"round", "bracket"}
+    poses : pop3d.pipeline.poses.PoseSeries, optional
+        The rigid fits of exactly this mo-cap data and these templates (``pop3d run``'s,
+        see :func:`reusable_poses`); default: fitted here.
     """
     from pop3d.pipeline.poses import fit_poses, marker_labels, template_markers
 
-    poses = fit_poses(mocap, templates, species, birds=list(birds))
+    if poses is None:
+        poses = fit_poses(mocap, templates, species, birds=list(birds))
     T, B, NB = poses.residual.shape
     dev = np.full((T, B, NB), np.nan)
     for b, bird in enumerate(birds):
@@ -117,13 +123,40 @@ def mocap_quality(mocap, templates: dict, species, birds, mocap_time, rows: str 
                         list(poses.problems))
 
 
-def load_mocap_quality(seq, rows: str = "round") -> MocapQuality | None:
+def reusable_poses(ws, seq, raw, template_paths):
+    """``pop3d run``'s poses (``Data/<T>.poses.npz``) when they were fitted from the current files, else None.
+
+    They are reused when the file is newer than the raw tracking and every marker
+    template (so it was fitted after they last changed) and has the sequence's birds
+    and bodies; :func:`load_mocap_quality` also checks that they cover the same
+    mo-cap frames. The file is not listed among the QA inputs: it is a cache of a
+    function of the raw tracking and the templates, which are listed.
+    """
+    p = ws.poses_path
+    if not p.exists():
+        return None
+    newest_input = max(Path(f).stat().st_mtime_ns for f in [raw, *template_paths])
+    if p.stat().st_mtime_ns < newest_input:
+        return None
+    poses = ws.read_poses()
+    ws.reads.pop(os.path.abspath(p), None)
+    bodies = [b.prefix for b in seq.species.bodies]
+    if poses is None or list(poses.birds) != list(seq.birds) or list(poses.bodies) != bodies:
+        return None
+    return poses
+
+
+def load_mocap_quality(seq, rows: str = "round", ws=None) -> MocapQuality | None:
     """Mo-cap quality of a sequence from its ``POP3DAP_Data/Data`` files, or None.
 
     Parameters
     ----------
     seq : pop3d.sequence.Sequence
         Its first camera's sync maps video frames to mo-cap frames.
+
+    ws : pop3d.workspace.Workspace, optional
+        Reuse its poses file when it was fitted from the current files (:func:`reusable_poses`)
+        instead of fitting every body in every mo-cap frame again.
 
     Returns
     -------
@@ -147,6 +180,10 @@ def load_mocap_quality(seq, rows: str = "round") -> MocapQuality | None:
         templates[bird] = pf.read_marker_template(p)
     mocap = pf.read_raw_tracking(raw)
     time = sync.video_to_mocap(np.arange(seq.n_frames))
-    out = mocap_quality(mocap, templates, seq.species, seq.birds, time, rows)
+    paths = [pf.marker_template_path(seq.path, b) for b in seq.birds]
+    poses = reusable_poses(ws, seq, raw, paths) if ws is not None else None
+    if poses is not None and not np.array_equal(poses.frames, mocap.frames.astype(np.float64)):
+        poses = None
+    out = mocap_quality(mocap, templates, seq.species, seq.birds, time, rows, poses=poses)
     out.inputs = [Path(raw)] + [Path(pf.marker_template_path(seq.path, b)) for b in seq.birds]
     return out

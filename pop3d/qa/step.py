@@ -135,7 +135,7 @@ def qa_steps(sequence, workspace=None, predictions="auto", mapping=None, camera=
         pred = load_predictions(pred_path, seq.camera_names, seq.birds, seq.species.keypoint_names,
                                 seq.n_frames, mapping=mapping, camera=camera)
     yield 0.4, "mo-cap quality"
-    mocap = load_mocap_quality(seq)
+    mocap = load_mocap_quality(seq, ws=ws)
     _note_inputs(ws, seq, pred_path)
     yield 0.6, "flags"
     result = run_qa(seq, pred, mocap, cfg)
