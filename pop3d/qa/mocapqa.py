@@ -56,11 +56,11 @@ def marker_distance_deviation(template, measured) -> np.ndarray:
     (T,) float64 mm, NaN where fewer than 2 markers are seen
     """
     tm = np.asarray(template, dtype=np.float64)
-    d_t = np.linalg.norm(tm[:, None] - tm[None], axis=-1)
-    d_m = np.linalg.norm(measured[:, :, None] - measured[:, None], axis=-1)
-    dev = np.abs(d_m - d_t)
-    iu = np.triu_indices(tm.shape[0], 1)
-    dev = dev[:, iu[0], iu[1]]
+    measured = np.asarray(measured, dtype=np.float64)
+    i, j = np.triu_indices(tm.shape[0], 1)
+    d_t = np.linalg.norm(tm[i] - tm[j], axis=-1)                          # (pairs,)
+    diff = measured[:, i] - measured[:, j]                                # (T, pairs, 3)
+    dev = np.abs(np.sqrt((diff * diff).sum(-1)) - d_t)
     ok = np.isfinite(dev)
     return np.where(ok.any(-1), np.where(ok, dev, -np.inf).max(-1), np.nan)
 
