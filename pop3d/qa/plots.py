@@ -84,7 +84,7 @@ def _posevar_plot(seq, path):
     for i, (name, pv) in enumerate(res.items()):
         for k, axis in enumerate("xyz"):
             ax = fig.add_subplot(len(res), 3, 3 * i + k + 1)
-            ax.bar(pv.bin_edges_deg[:-1], pv.histograms[k], width=1.0, align="edge")
+            ax.stairs(pv.histograms[k], pv.bin_edges_deg, fill=True)  # one artist, not a bar per bin
             ax.set_title(f"{name} normal vs {axis} ({pv.unique_orientations} unique)", fontsize=8)
             ax.set_xlabel("degrees", fontsize=8)
     fig.tight_layout()
