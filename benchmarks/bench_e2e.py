@@ -3,11 +3,14 @@
 For each length it makes a synthetic session (``pop3d synth --birds 10 --no-video``,
 4K by default), simulated clicks, then times ``pop3d run``, ``pop3d qa`` and
 ``pop3d export --format coco --no-images``, each as its own process; the peak
-RSS is that process's ``ru_maxrss`` (``os.wait4``).  Growth with sequence length
-should be linear.
+RSS is that process's ``ru_maxrss`` and its CPU time ``ru_utime + ru_stime``
+(``os.wait4``).  Growth with sequence length should be linear.  On a shared,
+loaded machine the wall time mostly measures the load: the CPU column is the
+figure to compare between runs there (on an idle machine wall ~ CPU + disk waits).
 
     PYTHONPATH=. python benchmarks/bench_e2e.py --seconds 300 1200
     PYTHONPATH=. python benchmarks/bench_e2e.py --seconds 300 --keep /tmp/e2e   # reuse the session
+    PYTHONPATH=. python benchmarks/bench_e2e.py --seconds 1200 --steps run qa --repeat 2
 
 Prints one table row per step and length, plus the load average.
 """
@@ -26,8 +29,8 @@ from pathlib import Path
 STEPS = ("run", "qa", "export")
 
 
-def timed(argv: list[str]) -> tuple[float, float, int]:
-    """Run ``python -m pop3d argv``; return (wall s, peak RSS GiB, exit code)."""
+def timed(argv: list[str]) -> tuple[float, float, float, int, float]:
+    """Run ``python -m pop3d argv``; return (wall s, CPU s, peak RSS GiB, exit code, 1-min load after)."""
     start = time.perf_counter()
     proc = subprocess.Popen([sys.executable, "-m", "pop3d", *argv],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
@@ -37,7 +40,8 @@ def timed(argv: list[str]) -> tuple[float, float, int]:
     proc.returncode = os.waitstatus_to_exitcode(status)
     if proc.returncode != 0:
         print(f"  pop3d {' '.join(argv)} -> exit {proc.returncode}: {err.strip()[-400:]}")
-    return wall, usage.ru_maxrss / 2**20, proc.returncode
+    return (wall, usage.ru_utime + usage.ru_stime, usage.ru_maxrss / 2**20, proc.returncode,
+            os.getloadavg()[0])
 
 
 def session(root: Path, seconds: float, birds: int, resolution: str) -> tuple[Path, list]:
@@ -65,20 +69,22 @@ def main() -> None:
     parser.add_argument("--resolution", default="3840x2160")
     parser.add_argument("--steps", nargs="+", default=list(STEPS), choices=STEPS)
     parser.add_argument("--keep", type=Path, help="folder for the sessions (kept, reused)")
+    parser.add_argument("--repeat", type=int, default=1, help="time each step this many times")
     args = parser.parse_args()
     base = args.keep or Path(tempfile.mkdtemp(prefix="pop3d_e2e_"))
     print(f"load average before: {os.getloadavg()}")
-    print(f"{'length':>8} {'step':>13} {'wall s':>8} {'peak GiB':>9} {'rc':>3}")
+    print(f"{'length':>8} {'step':>13} {'wall s':>8} {'CPU s':>7} {'peak GiB':>9} {'rc':>3} {'load':>5}")
     try:
         for seconds in args.seconds:
             root = base / f"s{int(seconds)}"
             seq, rows = session(root, seconds, args.birds, args.resolution)
-            for step in args.steps:
+            for step in [s for s in args.steps for _ in range(max(1, args.repeat))]:
                 out = base / f"coco{int(seconds)}"
                 shutil.rmtree(out, ignore_errors=True)
                 rows.append((step, *timed(step_argv(step, seq, out))))
-            for name, wall, rss, rc in rows:
-                print(f"{seconds:>7.0f}s {name:>13} {wall:8.1f} {rss:9.2f} {rc:3d}", flush=True)
+            for name, wall, cpu, rss, rc, load in rows:
+                print(f"{seconds:>7.0f}s {name:>13} {wall:8.1f} {cpu:7.1f} {rss:9.2f} {rc:3d} {load:5.1f}",
+                      flush=True)
     finally:
         if args.keep is None:
             shutil.rmtree(base, ignore_errors=True)
