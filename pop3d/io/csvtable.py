@@ -25,7 +25,7 @@ from ..atomic import atomic_write
 from ..errors import FormatError
 from ._fastcsv import encode_rows
 
-__all__ = ["Table", "read_table", "write_table", "encode_table", "table_extent"]
+__all__ = ["Table", "read_table", "write_table", "encode_table", "encode_blocks", "table_extent"]
 
 
 @dataclass
@@ -217,14 +217,24 @@ def encode_table(frames, values, decimals: int = 6, index: bool = True,
 
     Rows are ``[index,]frame,values...`` with ``%.{decimals}f`` numbers and NaN as
     empty fields, encoded by the vectorised fixed-point encoder (:mod:`._fastcsv`,
-    about 5 M values/s, text identical to printf). Blocks of ``block`` rows are
-    encoded by ``workers`` threads (default: up to 4, one per core; numpy releases
-    the GIL in the encoder's passes), so a long table uses every core.
+    about 5 M values/s, text identical to printf); see :func:`encode_blocks`.
 
     Parameters
     ----------
     frames : (N,) int
     values : (N, K) float
+    """
+    return b"".join(encode_blocks(frames, values, decimals, index, block, workers))
+
+
+def encode_blocks(frames, values, decimals: int = 6, index: bool = True, block: int = 1024,
+                  workers: int | None = None):
+    """:func:`encode_table` as an iterator of byte chunks (``block`` rows each, in order).
+
+    The blocks are encoded by ``workers`` threads (default: up to 4, one per core;
+    numpy releases the GIL in the encoder's passes) a few blocks ahead of the
+    consumer, so a writer overlaps encoding with disk writes and never holds more
+    than a few blocks of text.
     """
     frames = np.asarray(frames, dtype=np.int64)
     values = np.asarray(values, dtype=np.float64)
@@ -234,14 +244,22 @@ def encode_table(frames, values, decimals: int = 6, index: bool = True,
         ints = np.column_stack(([np.arange(s, e)] if index else []) + [frames[s:e]])
         return encode_rows(values[s:e], decimals, ints)
 
-    starts = range(0, frames.size, block)
+    starts = list(range(0, frames.size, block))
     workers = min(4, os.cpu_count() or 1) if workers is None else int(workers)
     if workers <= 1 or len(starts) < 4:
-        return b"".join(one(s) for s in starts)
+        yield from (one(s) for s in starts)
+        return
     from concurrent.futures import ThreadPoolExecutor
 
+    ahead = 2 * workers
     with ThreadPoolExecutor(workers) as ex:
-        return b"".join(ex.map(one, starts))
+        pending = [ex.submit(one, s) for s in starts[:ahead]]
+        for i in range(len(starts)):
+            chunk = pending[i].result()
+            pending[i] = None
+            if i + ahead < len(starts):
+                pending.append(ex.submit(one, starts[i + ahead]))
+            yield chunk
 
 
 def write_table(path, frames, columns, values, float_format: str = "%.6f",
@@ -273,11 +291,14 @@ def write_table(path, frames, columns, values, float_format: str = "%.6f",
             raise ValueError(f"values {values.shape} do not match {frames.size} frames x "
                              f"{len(columns)} columns")
         fixed = re.fullmatch(r"%\.(\d+)f", float_format)
-        encoded = (encode_table(frames, values, int(fixed.group(1)), index) if fixed
-                   else _printf_body(frames, values, float_format, index))
+        chunks = (encode_blocks(frames, values, int(fixed.group(1)), index) if fixed
+                  else [_printf_body(frames, values, float_format, index)])
+    else:
+        chunks = [encoded]
     with (files.open(path, "wb") if files is not None else atomic_write(path, "wb")) as fh:
         fh.write((",".join(head) + "\n").encode())
-        fh.write(encoded)
+        for chunk in chunks:  # streamed: the whole text is never held at once
+            fh.write(chunk)
     return Path(path)
 
 

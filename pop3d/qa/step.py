@@ -160,7 +160,7 @@ def write_qa_outputs(seq, result, ws, plots: bool = True) -> dict:
     import numpy as np
 
     from ..atomic import commit_set
-    from ..io.csvtable import encode_table
+    from ..io.csvtable import encode_blocks
     from ..io.layout import columns_2d
     from ..lock import workspace_lock
     from .report import filtered_points2d
@@ -179,7 +179,10 @@ def write_qa_outputs(seq, result, ws, plots: bool = True) -> dict:
         out["gesd_filter"] = ws.write_flags(result.filter_flags, files=files, name="gesd_filter.csv")
         for c, cam in enumerate(seq.camera_names):
             p = ws.path("QA", f"{seq.name}-{cam}-Keypoint2DFiltered.csv")
-            files.write_bytes(p, head + encode_table(frames, filt[c].reshape(seq.n_frames, -1)))
+            with files.open(p, "wb") as fh:  # streamed block by block
+                fh.write(head)
+                for chunk in encode_blocks(frames, filt[c].reshape(seq.n_frames, -1)):
+                    fh.write(chunk)
             out[f"filtered_{cam}"] = p
         out.update(plot_files)
         report = dict(result.summary)
