@@ -49,9 +49,10 @@ class Table:
 
 
 def _check_field_counts(path: Path, raw: bytes) -> None:
-    lines = raw.split(b"\n")
-    expected = lines[0].count(b",")
-    for i, line in enumerate(lines[1:], start=2):
+    lines = io.BytesIO(raw)  # one line at a time: no list of every line of a large file
+    expected = lines.readline().count(b",")
+    for i, line in enumerate(lines, start=2):
+        line = line.rstrip(b"\n")
         line = line.rstrip(b"\r")
         if not line:
             continue
@@ -71,7 +72,8 @@ def _one_line(exc: BaseException) -> str:
 def _check_text(path: Path, raw: bytes) -> None:
     """Refuse bytes that are not UTF-8 text or that hold NUL bytes, naming the line."""
     try:
-        raw.decode("utf-8")
+        if not raw.isascii():  # ASCII is UTF-8: no decoded copy of a large file needed
+            raw.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise FormatError(path, f"not UTF-8 text ({exc.reason})",
                           line=raw.count(b"\n", 0, exc.start) + 1) from None
@@ -127,7 +129,7 @@ def read_table(path, required_frame: bool = True, frame_column: str = "frame") -
         raise FormatError(path, "is a folder, not a CSV file") from None
     if raw.startswith(b"\xef\xbb\xbf"):
         raw = raw[3:]
-    if not raw.strip():
+    if not raw or raw.isspace():
         raise FormatError(path, "file is empty")
     _check_text(path, raw)
     _check_field_counts(path, raw)
