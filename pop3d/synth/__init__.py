@@ -118,7 +118,7 @@ def run_synthesis(out, birds=3, seconds=20.0, seed=1, resolution=(3840, 2160), f
     jit = np.broadcast_to(np.asarray(jitter, dtype=float), (3,)).copy()
     t0 = time.perf_counter()
     session = _session.simulate(sp, int(birds), float(seconds), size, float(faults), jit,
-                                float(sigma_px), rngs, _date(rngs["birds"]), int(sequence))
+                                float(sigma_px), rngs, _date(rngs["birds"]), int(sequence), keep_prims=video)
     params = dict(version=__version__, seed=int(seed), birds=int(birds),
                   seconds_requested=float(seconds), resolution=list(size), faults=float(faults),
                   video=bool(video), sigma_px_4k=float(sigma_px), jitter_mm=jit.tolist(),

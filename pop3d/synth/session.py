@@ -39,7 +39,7 @@ class Session:
     mocap: object
     published: object
     truth: object
-    prims: object
+    prims: object  # None when not kept (no video to render)
     visible: np.ndarray
     detections: object
     ref_frames: np.ndarray
@@ -52,8 +52,14 @@ class Session:
         return [t.bird_id for t in self.templates]
 
 
-def simulate(sp, n_birds, seconds, size, faults, jitter, sigma_px, rngs, date, sequence) -> Session:
-    """Simulate the rig, birds, clocks, motion, mo-cap, annotations, visibility and detector."""
+def simulate(sp, n_birds, seconds, size, faults, jitter, sigma_px, rngs, date, sequence,
+             keep_prims: bool = True) -> Session:
+    """Simulate the rig, birds, clocks, motion, mo-cap, annotations, visibility and detector.
+
+    ``keep_prims``: keep the birds' render primitives (every ellipsoid at every video
+    frame, ~0.9 GB at 20 min x 10 birds) in the session; only rendering the videos
+    needs them after the visibility, so ``--no-video`` drops them (``Session.prims`` None).
+    """
     tick = time.perf_counter()
     clocks = make_clocks(seconds, rngs["clocks"])
     cams = make_rig(rngs["rig"], size)
@@ -73,6 +79,8 @@ def simulate(sp, n_birds, seconds, size, faults, jitter, sigma_px, rngs, date, s
     truth = true_annotation(sp, templates, poses_v, cams)
     prims = bird_primitives(sp, templates, roles, poses_v)
     visible = np.stack([visibility(prims, cam, truth.points3d) for cam in cams])
+    if not keep_prims:
+        prims = None
     k_trunk = roles.index("trunk")
     depth = np.stack([cam.to_camera(poses_v[1][:, :, k_trunk])[..., 2] for cam in cams])
     det = simulate_detector(sp, cams, truth.points2d, visible, depth, [t.scale for t in templates],
