@@ -236,6 +236,9 @@ def read_propagation(ws, seq):
                           "frames)", column="frames")
     bi = np.array([birds.index(b) for b in prop.birds], np.int64)
     C, B, P = len(ci), len(birds), len(pts)
+    if (np.array_equal(rows, np.arange(F)) and np.array_equal(bi, np.arange(B)) and pi == list(range(P))
+            and ci == list(range(C)) and prop.points2d.shape[0] == C):
+        return prop.points3d, prop.points2d, prop.bbox  # already in the sequence's order: no copies
     p3, p2, box = np.full((F, B, P, 3), np.nan), np.full((C, F, B, P, 2), np.nan), np.full((C, F, B, 4), np.nan)
     p3[rows[:, None], bi[None]] = prop.points3d[:, :, pi]
     p2[:, rows[:, None], bi[None]] = prop.points2d[ci][:, :, :, pi]
