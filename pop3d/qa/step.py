@@ -127,15 +127,15 @@ def qa_steps(sequence, workspace=None, predictions="auto", mapping=None, camera=
     # the workspace's propagation replaces the published points: then read no table values
     lean = points != "published" and ws.propagation_path.exists()
     seq = read_sequence(seq_dir, tables="none" if lean else "all")
+    yield 0.1, "mo-cap quality"
+    mocap = load_mocap_quality(seq, ws=ws)  # first: its large transient read meets little else in memory
     seq, source = choose_points(seq, points, ws)
     pred_path = _prediction_source(seq, predictions)
     pred = None
     if pred_path is not None:
-        yield 0.2, "reading predictions"
+        yield 0.3, "reading predictions"
         pred = load_predictions(pred_path, seq.camera_names, seq.birds, seq.species.keypoint_names,
                                 seq.n_frames, mapping=mapping, camera=camera)
-    yield 0.4, "mo-cap quality"
-    mocap = load_mocap_quality(seq, ws=ws)
     _note_inputs(ws, seq, pred_path)
     yield 0.6, "flags"
     result = run_qa(seq, pred, mocap, cfg)
