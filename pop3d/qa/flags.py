@@ -121,7 +121,12 @@ def detector_errors(pred_px, likelihood, prop_px, size_px, threshold: float):
     err : (C, F, B, K) float64, bird sizes, NaN = not tested
     unsure : (C, F, B, K) bool, predicted and posed but below the threshold
     """
-    e = np.linalg.norm(np.asarray(pred_px) - np.asarray(prop_px), axis=-1) / size_px[..., None]
+    d = np.subtract(pred_px, prop_px)            # in place from here: one (C, F, B, K, 2) temporary
+    np.square(d, out=d)
+    e = d.sum(-1)                                 # = np.linalg.norm(..., axis=-1) ** 2, same order
+    del d
+    np.sqrt(e, out=e)
+    e /= np.asarray(size_px)[..., None]
     unsure = np.isfinite(e) & (np.asarray(likelihood) < threshold)
     return np.where(unsure, np.nan, e), unsure
 
