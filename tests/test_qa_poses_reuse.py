@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from pop3d.cli import main
-from pop3d.io.dataset import read_sequence
 from pop3d.io import pipeline_files as pf
+from pop3d.io.dataset import read_sequence
 from pop3d.pipeline import poses as poses_module
 from pop3d.qa.mocapqa import load_mocap_quality
 from pop3d.workspace import Workspace
