@@ -85,13 +85,19 @@ def project_cv(cam, points, float32: bool = True) -> np.ndarray:
     """
     p = np.asarray(points, dtype=np.float64)
     flat = p.reshape(-1, 3)
-    ok = np.all(np.isfinite(flat), axis=1)
+    ok = np.flatnonzero(np.all(np.isfinite(flat), axis=1))
     out = np.full((flat.shape[0], 2), np.nan)
-    if ok.any():
-        src = flat[ok].astype(np.float32 if float32 else np.float64)
+    # in blocks: cv2 also returns the (2N, 15) Jacobian, 1.5 GB for a 20-min, 10-bird session at once
+    for s in range(0, ok.size, PROJECT_BLOCK):
+        rows = ok[s:s + PROJECT_BLOCK]
+        src = flat[rows].astype(np.float32 if float32 else np.float64)
         px, _ = cv2.projectPoints(src, cam.rvec, cam.tvec, cam.K, cam.dist)
-        out[ok] = px.reshape(-1, 2)
+        out[rows] = px.reshape(-1, 2)
     return out.reshape(p.shape[:-1] + (2,))
+
+
+#: points per ``cv2.projectPoints`` call in :func:`project_cv` (its Jacobian: 240 bytes a point)
+PROJECT_BLOCK = 1 << 18
 
 
 def _annotate(species: Species, points3d, cams, float32: bool) -> Annotation:
