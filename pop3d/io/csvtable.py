@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import csv
 import io
+import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,7 +25,7 @@ from ..atomic import atomic_write
 from ..errors import FormatError
 from ._fastcsv import encode_rows
 
-__all__ = ["Table", "read_table", "write_table", "encode_table"]
+__all__ = ["Table", "read_table", "write_table", "encode_table", "encode_blocks", "table_extent"]
 
 
 @dataclass
@@ -48,9 +49,10 @@ class Table:
 
 
 def _check_field_counts(path: Path, raw: bytes) -> None:
-    lines = raw.split(b"\n")
-    expected = lines[0].count(b",")
-    for i, line in enumerate(lines[1:], start=2):
+    lines = io.BytesIO(raw)  # one line at a time: no list of every line of a large file
+    expected = lines.readline().count(b",")
+    for i, line in enumerate(lines, start=2):
+        line = line.rstrip(b"\n")
         line = line.rstrip(b"\r")
         if not line:
             continue
@@ -70,7 +72,8 @@ def _one_line(exc: BaseException) -> str:
 def _check_text(path: Path, raw: bytes) -> None:
     """Refuse bytes that are not UTF-8 text or that hold NUL bytes, naming the line."""
     try:
-        raw.decode("utf-8")
+        if not raw.isascii():  # ASCII is UTF-8: no decoded copy of a large file needed
+            raw.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise FormatError(path, f"not UTF-8 text ({exc.reason})",
                           line=raw.count(b"\n", 0, exc.start) + 1) from None
@@ -126,7 +129,7 @@ def read_table(path, required_frame: bool = True, frame_column: str = "frame") -
         raise FormatError(path, "is a folder, not a CSV file") from None
     if raw.startswith(b"\xef\xbb\xbf"):
         raw = raw[3:]
-    if not raw.strip():
+    if not raw or raw.isspace():
         raise FormatError(path, "file is empty")
     _check_text(path, raw)
     _check_field_counts(path, raw)
@@ -176,27 +179,89 @@ def read_table(path, required_frame: bool = True, frame_column: str = "frame") -
     return Table(path, frames, [str(c) for c in keep], values, warnings)
 
 
+def table_extent(path, frame_column: str = "frame"):
+    """(data rows, last row's frame number, column names) of a published-layout CSV, cheaply.
+
+    Counts the lines and parses only the header and the last row, for steps that need
+    a table's length but not its values (``read_sequence(tables="none")``). Returns
+    None when that is not enough to be sure: no ``frame`` column, quotes or blank
+    lines in the file, or a last frame number that is not ``rows - 1`` (the caller
+    then reads the table in full, with all its checks).
+    """
+    raw = Path(path).read_bytes()
+    if raw.startswith(b"\xef\xbb\xbf"):
+        raw = raw[3:]
+    if b'"' in raw or b"\r" in raw or b"\n\n" in raw.rstrip(b"\n") or not raw.endswith(b"\n"):
+        return None
+    head, _, body = raw.partition(b"\n")
+    try:
+        names = head.decode("utf-8").split(",")
+    except UnicodeDecodeError:
+        return None
+    rows = body.count(b"\n")
+    if frame_column not in names or rows == 0:
+        return None
+    last = body[body.rfind(b"\n", 0, len(body) - 1) + 1:-1].split(b",")
+    col = names.index(frame_column)
+    try:
+        frame = int(last[col]) if len(last) == len(names) else None
+    except ValueError:
+        frame = None
+    if frame != rows - 1:
+        return None
+    keep = [c for c in names if c.strip() and not c.startswith("Unnamed") and c != frame_column]
+    return rows, frame, keep
+
+
 def encode_table(frames, values, decimals: int = 6, index: bool = True,
-                 block: int = 1024) -> bytes:
+                 block: int = 1024, workers: int | None = None) -> bytes:
     """The body (no header) of a published-layout table as bytes.
 
     Rows are ``[index,]frame,values...`` with ``%.{decimals}f`` numbers and NaN as
     empty fields, encoded by the vectorised fixed-point encoder (:mod:`._fastcsv`,
-    about 5 M values/s, text identical to printf).
+    about 5 M values/s, text identical to printf); see :func:`encode_blocks`.
 
     Parameters
     ----------
     frames : (N,) int
     values : (N, K) float
     """
+    return b"".join(encode_blocks(frames, values, decimals, index, block, workers))
+
+
+def encode_blocks(frames, values, decimals: int = 6, index: bool = True, block: int = 1024,
+                  workers: int | None = None):
+    """:func:`encode_table` as an iterator of byte chunks (``block`` rows each, in order).
+
+    The blocks are encoded by ``workers`` threads (default: up to 4, one per core;
+    numpy releases the GIL in the encoder's passes) a few blocks ahead of the
+    consumer, so a writer overlaps encoding with disk writes and never holds more
+    than a few blocks of text.
+    """
     frames = np.asarray(frames, dtype=np.int64)
     values = np.asarray(values, dtype=np.float64)
-    chunks = []
-    for s in range(0, frames.size, block):
+
+    def one(s):
         e = min(frames.size, s + block)
         ints = np.column_stack(([np.arange(s, e)] if index else []) + [frames[s:e]])
-        chunks.append(encode_rows(values[s:e], decimals, ints))
-    return b"".join(chunks)
+        return encode_rows(values[s:e], decimals, ints)
+
+    starts = list(range(0, frames.size, block))
+    workers = min(4, os.cpu_count() or 1) if workers is None else int(workers)
+    if workers <= 1 or len(starts) < 4:
+        yield from (one(s) for s in starts)
+        return
+    from concurrent.futures import ThreadPoolExecutor
+
+    ahead = 2 * workers
+    with ThreadPoolExecutor(workers) as ex:
+        pending = [ex.submit(one, s) for s in starts[:ahead]]
+        for i in range(len(starts)):
+            chunk = pending[i].result()
+            pending[i] = None
+            if i + ahead < len(starts):
+                pending.append(ex.submit(one, starts[i + ahead]))
+            yield chunk
 
 
 def write_table(path, frames, columns, values, float_format: str = "%.6f",
@@ -228,11 +293,14 @@ def write_table(path, frames, columns, values, float_format: str = "%.6f",
             raise ValueError(f"values {values.shape} do not match {frames.size} frames x "
                              f"{len(columns)} columns")
         fixed = re.fullmatch(r"%\.(\d+)f", float_format)
-        encoded = (encode_table(frames, values, int(fixed.group(1)), index) if fixed
-                   else _printf_body(frames, values, float_format, index))
+        chunks = (encode_blocks(frames, values, int(fixed.group(1)), index) if fixed
+                  else [_printf_body(frames, values, float_format, index)])
+    else:
+        chunks = [encoded]
     with (files.open(path, "wb") if files is not None else atomic_write(path, "wb")) as fh:
         fh.write((",".join(head) + "\n").encode())
-        fh.write(encoded)
+        for chunk in chunks:  # streamed: the whole text is never held at once
+            fh.write(chunk)
     return Path(path)
 
 

@@ -115,24 +115,27 @@ def qa_steps(sequence, workspace=None, predictions="auto", mapping=None, camera=
     cfg : pop3d.qa.flags.FlagConfig, optional
     plots : bool, write the PNG plots
     """
-    from ..io.dataset import read_sequence
+    from ..io.dataset import read_sequence, resolve_sequence_dir
     from ..workspace import Workspace
     from .mocapqa import load_mocap_quality
     from .predictions import load_predictions
     from .report import run_qa
 
     yield 0.05, "reading the sequence"
-    seq = read_sequence(sequence)
-    ws = Workspace(seq.path, workspace)
+    seq_dir = resolve_sequence_dir(sequence)
+    ws = Workspace(seq_dir, workspace)
+    # the workspace's propagation replaces the published points: then read no table values
+    lean = points != "published" and ws.propagation_path.exists()
+    seq = read_sequence(seq_dir, tables="none" if lean else "all")
+    yield 0.1, "mo-cap quality"
+    mocap = load_mocap_quality(seq, ws=ws)  # first: its large transient read meets little else in memory
     seq, source = choose_points(seq, points, ws)
     pred_path = _prediction_source(seq, predictions)
     pred = None
     if pred_path is not None:
-        yield 0.2, "reading predictions"
+        yield 0.3, "reading predictions"
         pred = load_predictions(pred_path, seq.camera_names, seq.birds, seq.species.keypoint_names,
                                 seq.n_frames, mapping=mapping, camera=camera)
-    yield 0.4, "mo-cap quality"
-    mocap = load_mocap_quality(seq)
     _note_inputs(ws, seq, pred_path)
     yield 0.6, "flags"
     result = run_qa(seq, pred, mocap, cfg)
@@ -157,7 +160,7 @@ def write_qa_outputs(seq, result, ws, plots: bool = True) -> dict:
     import numpy as np
 
     from ..atomic import commit_set
-    from ..io.csvtable import encode_table
+    from ..io.csvtable import encode_blocks
     from ..io.layout import columns_2d
     from ..lock import workspace_lock
     from .report import filtered_points2d
@@ -176,7 +179,10 @@ def write_qa_outputs(seq, result, ws, plots: bool = True) -> dict:
         out["gesd_filter"] = ws.write_flags(result.filter_flags, files=files, name="gesd_filter.csv")
         for c, cam in enumerate(seq.camera_names):
             p = ws.path("QA", f"{seq.name}-{cam}-Keypoint2DFiltered.csv")
-            files.write_bytes(p, head + encode_table(frames, filt[c].reshape(seq.n_frames, -1)))
+            with files.open(p, "wb") as fh:  # streamed block by block
+                fh.write(head)
+                for chunk in encode_blocks(frames, filt[c].reshape(seq.n_frames, -1)):
+                    fh.write(chunk)
             out[f"filtered_{cam}"] = p
         out.update(plot_files)
         report = dict(result.summary)
