@@ -47,6 +47,8 @@ def _parser() -> argparse.ArgumentParser:
                         "annotated frames, verdicts, flags, live 3D points, fingerprints of the files loaded), exit")
     p.add_argument("--timeout", type=float, default=120.0,
                    help="seconds --screenshot waits for the panels (default 120)")
+    p.add_argument("--default-layout", action="store_true",
+                   help="start with the default window layout (the saved one is neither read nor overwritten)")
     p.add_argument("--timing", action="store_true",
                    help="print start-up timings as JSON on stdout (s since start: demo ready, "
                         "first frame in all video views, all panels rendered)")
@@ -103,6 +105,8 @@ def main(argv=None) -> int:
         _parser().error("give a PATH or --demo")
     if args.screenshot is not None or args.dump_state is not None:  # nobody to ask: a stale journal is set aside, never restored
         os.environ["POP3D_NONINTERACTIVE"] = "1"
+    if args.default_layout:
+        os.environ["POP3D_DEFAULT_LAYOUT"] = "1"
     from .gl_check import check_system, configure_vtk
 
     check = check_system()
@@ -142,7 +146,8 @@ def build_window(session, size=(1800, 1000), frame: int = 0, vtk_ok: bool = True
     The tests build it with this function, so they see what a user sees. ``size`` (W, H):
     None restores the size saved last time (else 1800x1000). The layout (docks,
     splitters, 3D panel) is restored from and saved on close to ``settings`` (default
-    :func:`app.window_layout.app_settings`; none when ``POP3D_NONINTERACTIVE`` is set:
+    :func:`app.window_layout.app_settings`; none when ``POP3D_NONINTERACTIVE`` or
+    ``POP3D_DEFAULT_LAYOUT`` (``--default-layout``) is set:
     ``--screenshot`` and ``--dump-state`` runs neither read nor write it).
     """
     from .main_window import MainWindow
@@ -152,7 +157,7 @@ def build_window(session, size=(1800, 1000), frame: int = 0, vtk_ok: bool = True
     win = MainWindow(session, vtk=vtk_ok, vtk_reason=vtk_reason, defer_scene=True, tools=True)
     install_legend(win)  # before the layout is restored, so the saved layout includes the legend
     win.resize(*(size or (1800, 1000)))
-    if settings is None and not os.environ.get("POP3D_NONINTERACTIVE"):
+    if settings is None and not (os.environ.get("POP3D_NONINTERACTIVE") or os.environ.get("POP3D_DEFAULT_LAYOUT")):
         settings = app_settings()
     if settings is not None:
         restore_layout(win, settings, geometry=size is None)

@@ -14,9 +14,11 @@ import os
 import tempfile
 
 os.environ.setdefault("MPLBACKEND", "Agg")
-# The app's per-user settings (saved window layout, QSettings) go to a private folder, so that
-# no test reads a layout saved by a user or by another test run.
+# The app's per-user settings (QSettings) go to a private folder, and windows start with the
+# default layout (as ``pop3d-app --default-layout``), so that no test reads a layout saved by a
+# user or by an earlier test; the layout tests pass their own settings to ``build_window``.
 os.environ["XDG_CONFIG_HOME"] = tempfile.mkdtemp(prefix="pop3d-test-config-")
+os.environ["POP3D_DEFAULT_LAYOUT"] = "1"
 
 if importlib.util.find_spec("PySide6") is not None:
     from app_fixtures import *  # noqa: F401,F403
