@@ -164,7 +164,8 @@ def refine_with_blobs(video, cam0, posed, mi, res, srep, erep, limits: Limits):
 
 
 def assemble(raw_dir, out_root, species=None, spec=None, clicks=None, led_box="auto", trial=None,
-             sync_object=None, limits: Limits | None = None, progress=None, blobs: bool = False) -> AssembleResult:
+             sync_object=None, limits: Limits | None = None, progress=None, blobs: bool = False,
+             mapping=None) -> AssembleResult:
     """Build the sequence of ``raw_dir`` under the dataset root ``out_root``.
 
     Parameters
@@ -174,6 +175,7 @@ def assemble(raw_dir, out_root, species=None, spec=None, clicks=None, led_box="a
     spec : pop3d.calib.charuco.BoardSpec, optional (8x11, 24 mm, 18.75 mm, DICT_4X4_1000).
     clicks : path, optional (default ``raw_dir/marker_clicks.csv``).
     led_box : ``"auto"`` or (x, y, w, h) px, the same box for every camera.
+    mapping : path, optional, mo-cap labels -> bodies and markers (:func:`pop3d.calib.assign.read_mapping`).
     progress : callable(str), optional, told each step as it starts.
     blobs : bool
         Also refine each camera's pose and time offset on every mo-cap marker found
@@ -204,7 +206,10 @@ def assemble(raw_dir, out_root, species=None, spec=None, clicks=None, led_box="a
         cams.append(cam)
         reports.append(rep)
     say("mo-cap")
-    mi, rep = mocap_step(raw.mocap, species, limits, sync_object)
+    from ..calib.assign import read_mapping
+
+    mi, rep = mocap_step(raw.mocap, species, limits, sync_object,
+                         mapping=read_mapping(mapping, species) if mapping else None)
     reports.append(rep)
     name = _trial(raw, trial, len(mi.assignment.birds))
     syncs, signals, posed = [], [], []

@@ -136,14 +136,16 @@ def _sync_object(mocap, unassigned, name: str | None):
     return best[0], best[1]
 
 
-def mocap_step(path, species, limits: Limits, sync_object: str | None = None, calm_window: int = 100):
-    """Read the mo-cap export, assign markers to birds, build templates; returns (MocapImport, report)."""
+def mocap_step(path, species, limits: Limits, sync_object: str | None = None, calm_window: int = 100,
+               mapping=None):
+    """Read the mo-cap export, assign markers to birds (by name, or ``mapping`` label -> (bird, marker),
+    see :func:`pop3d.calib.assign.read_mapping`), build templates; returns (MocapImport, report)."""
     from ..calib.assign import assign_markers, build_templates
     from ..calib.importers import read_mocap
 
     mocap = read_mocap(path)
     try:
-        assignment = assign_markers(mocap.labels, species)
+        assignment = assign_markers(mocap.labels, species, mapping)
     except Pop3dError as exc:
         raise EmptyResultError(f"mo-cap {path}: {exc}") from None
     templates = build_templates(mocap, assignment, min(calm_window, mocap.n_frames))

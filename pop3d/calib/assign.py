@@ -3,8 +3,10 @@
 Labels are matched to the species' markers by name: a label is split into a
 subject and a marker name at ``:`` (Vicon ``Subject:Marker``) or at the last
 ``_`` (``452_0107_bp1``); the subject loses a trailing ``_<body prefix>``
-(Vicon objects named ``452_0107_hd``). A mapping file overrides names:
-a CSV with the header ``label,bird,marker``.
+(Vicon objects named ``452_0107_hd``). A mapping file overrides names
+(:func:`read_mapping`): a CSV ``label,bird,marker``, ``label,body,marker`` (a new
+species' labels mapped to the plan's bodies and markers, the bird from the label's
+subject) or ``label,bird,body,marker``.
 
 A template is built from a *calm stretch*: the window of frames where all the
 body's markers are seen and the distances between them vary least. The
@@ -25,7 +27,7 @@ from pop3d.errors import FormatError, Pop3dError
 from pop3d.mocap import MocapData
 
 __all__ = ["MarkerAssignment", "assign_markers", "read_mapping", "to_raw_tracking",
-           "calm_window", "build_template", "build_templates"]
+           "calm_window", "build_template", "build_template_for", "build_templates"]
 
 
 @dataclass
@@ -59,23 +61,74 @@ class MarkerAssignment:
                             for k, b in enumerate(self.birds)}}
 
 
-def read_mapping(path) -> dict[str, tuple[str, str]]:
-    """``label -> (bird, marker)`` from a CSV with the header ``label,bird,marker``."""
+def _label_subject(label: str) -> str:
+    """The subject of a mo-cap label: before ``:`` (Vicon), else before the last ``_``."""
+    return label.rsplit(":", 1)[0] if ":" in label else label.rpartition("_")[0]
+
+
+def read_mapping(path, species=None) -> dict[str, tuple[str, str]]:
+    """``label -> (bird, marker)`` from a mapping CSV.
+
+    Headers: ``label,bird,marker``; ``label,body,marker`` (the bird is the
+    label's subject: ``Bird7:HeadFront`` -> ``Bird7``); ``label,bird,body,marker``.
+    ``body`` is a rigid body of ``species`` (prefix or name) and ``marker`` one of
+    its markers; with ``species`` given every marker is checked against the plan.
+
+    Raises
+    ------
+    FormatError
+        Naming the line and column of a bad row (unknown body or marker, label
+        mapped twice, no subject in the label).
+    """
     path = Path(path)
     try:
-        rows = list(csv.reader(path.open(newline="")))
+        rows = list(csv.reader(path.open(newline="", encoding="utf-8-sig")))
     except FileNotFoundError:
         raise FormatError(path, "file not found") from None
-    if not rows or [c.strip().lower() for c in rows[0][:3]] != ["label", "bird", "marker"]:
-        raise FormatError(path, "the header must be label,bird,marker", line=1)
-    out = {}
+    except (UnicodeDecodeError, csv.Error) as exc:
+        raise FormatError(path, f"not a CSV text file ({exc})") from None
+    header = [c.strip().lower() for c in rows[0]] if rows else []
+    if header not in (["label", "bird", "marker"], ["label", "body", "marker"], ["label", "bird", "body", "marker"]):
+        raise FormatError(path, "the header must be label,bird,marker or label,body,marker or "
+                                "label,bird,body,marker", line=1)
+    if "body" in header and species is None:
+        raise FormatError(path, "a mapping with a body column needs the species (--species)", line=1)
+    out: dict[str, tuple[str, str]] = {}
     for i, r in enumerate(rows[1:], start=2):
         if not any(c.strip() for c in r):
             continue
-        if len(r) < 3 or not all(c.strip() for c in r[:3]):
-            raise FormatError(path, "expected label,bird,marker", line=i)
-        out[r[0].strip()] = (r[1].strip(), r[2].strip())
+        if len(r) != len(header) or not all(c.strip() for c in r):
+            raise FormatError(path, f"expected {len(header)} non-empty fields ({','.join(header)})", line=i)
+        row = dict(zip(header, (c.strip() for c in r)))
+        out_row = _mapping_row(path, i, row, species)
+        if row["label"] in out:
+            raise FormatError(path, f"label {row['label']!r} is mapped twice", line=i, column="label")
+        out[row["label"]] = out_row
     return out
+
+
+def _mapping_row(path, line: int, row: dict, species) -> tuple[str, str]:
+    """(bird, marker) of one mapping row, checked against the plan."""
+    bird = row.get("bird") or _label_subject(row["label"])
+    if not bird:
+        raise FormatError(path, f"label {row['label']!r} has no subject (Subject:Marker); add a bird column",
+                          line=line, column="label")
+    if species is None:
+        return bird, row["marker"]
+    if "body" in row:
+        try:
+            body = species.bodies[species.body_index(row["body"])]
+        except KeyError:
+            raise FormatError(path, f"{row['body']!r} is no rigid body of {species.name} "
+                                    f"({', '.join(b.prefix for b in species.bodies)})", line=line,
+                              column="body") from None
+        names = body.markers
+    else:
+        names = [m for b in species.bodies for m in b.markers]
+    if row["marker"] not in names:
+        raise FormatError(path, f"{row['marker']!r} is not one of the markers {', '.join(names)}", line=line,
+                          column="marker")
+    return bird, row["marker"]
 
 
 def _split(label: str, markers: set[str], prefixes: set[str]):
@@ -222,16 +275,22 @@ def build_template(points, window: int = 100) -> np.ndarray:
     return ref
 
 
+def build_template_for(mocap: MocapData, assignment: MarkerAssignment, bird: str, window: int = 100) -> dict:
+    """One bird's template ``{marker: (3,) mm}`` from each body's calmest stretch (bodies with a missing
+    marker left out); raises Pop3dError if a body's markers are never all seen for ``window`` frames."""
+    tmpl = {}
+    for body in dict.fromkeys(assignment.marker_body):
+        cols = assignment.columns(bird, body)
+        if (cols < 0).any():
+            continue
+        names = [m for m, bb in zip(assignment.markers, assignment.marker_body) if bb == body]
+        try:
+            tmpl.update(zip(names, build_template(mocap.points[:, cols], window)))
+        except Pop3dError as exc:
+            raise Pop3dError(f"template of {bird} {body}: {exc}") from None
+    return tmpl
+
+
 def build_templates(mocap: MocapData, assignment: MarkerAssignment, window: int = 100):
     """Templates of every bird: ``{bird: {marker: (3,) mm}}`` (bodies with a missing marker are skipped)."""
-    out = {}
-    for b, bird in enumerate(assignment.birds):
-        tmpl = {}
-        for body in dict.fromkeys(assignment.marker_body):
-            cols = assignment.columns(bird, body)
-            if (cols < 0).any():
-                continue
-            names = [m for m, bb in zip(assignment.markers, assignment.marker_body) if bb == body]
-            tmpl.update(zip(names, build_template(mocap.points[:, cols], window)))
-        out[bird] = tmpl
-    return out
+    return {bird: build_template_for(mocap, assignment, bird, window) for bird in assignment.birds}

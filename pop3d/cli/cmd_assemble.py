@@ -29,6 +29,8 @@ def register(subparsers) -> None:
     p.add_argument("--clicks", type=Path, help="clicks CSV (default RAW_TRIAL/marker_clicks.csv)")
     p.add_argument("--led-box", default="auto",
                    help="auto (find the flashing LED in each video) or x,y,w,h px for every camera (default auto)")
+    p.add_argument("--mapping", type=Path,
+                   help="mo-cap labels -> the plan's bodies and markers: CSV label,body,marker (or label,bird,marker)")
     p.add_argument("--sync-object", help="subject of the LED sync object in the mo-cap (default: found)")
     p.add_argument("--markers-in-video", action="store_true",
                    help="also find every mo-cap marker in the videos (bright blobs near their projections) to refine "
@@ -55,7 +57,7 @@ def run(args) -> int:
     spec = charuco.BoardSpec(sx, sy, args.square_mm, args.marker_mm, args.dictionary)
     box = parse_led_box(args.led_box)
     res = assemble(args.raw, args.out, species=_species(args.species), spec=spec, clicks=args.clicks,
-                   led_box=box, trial=args.trial, sync_object=args.sync_object, blobs=args.markers_in_video,
+                   led_box=box, trial=args.trial, sync_object=args.sync_object, blobs=args.markers_in_video, mapping=args.mapping,
                    progress=None if args.json else (lambda s: print(f"... {s}", file=sys.stderr, flush=True)))
     if args.json:
         from pop3d.cli import print_json

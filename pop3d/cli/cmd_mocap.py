@@ -16,13 +16,18 @@ def register(subparsers) -> None:
     p = subparsers.add_parser(
         "import-mocap", help="read a Vicon CSV / C3D, assign markers to birds, write Raw3DTrackingData.csv + templates",
         description="Read FILE (Vicon Nexus CSV, C3D, or Raw3DTrackingData.csv), match its markers to birds and "
-                    "rigid bodies by name (Subject:bp1, 452_0107_hd2 ...) or a --mapping CSV (label,bird,marker), "
-                    "and write the dataset's Raw3DTrackingData.csv (<bird>_<marker>_x/_y/_z) and, with "
-                    "--templates, one <bird>.mp marker template per bird from the calmest stretch.")
+                    "rigid bodies by name (Subject:bp1, 452_0107_hd2 ...) or a --mapping CSV (label,bird,marker; "
+                    "label,body,marker for a new species' labels, the bird from the label's subject; or "
+                    "label,bird,body,marker), and write the dataset's Raw3DTrackingData.csv "
+                    "(<bird>_<marker>_x/_y/_z) and, with --templates, a <bird>.mp marker template for every bird "
+                    "that has none there, from the calmest stretch (all markers seen, least motion relative to "
+                    "the body).")
     _common(p)
     p.add_argument("--out", type=Path, help="Raw3DTrackingData.csv to write")
     p.add_argument("--templates", type=Path, help="folder for <bird>.mp templates")
     p.add_argument("--calm-window", type=int, default=100, help="frames in the calm stretch (default 100)")
+    p.add_argument("--rebuild-templates", action="store_true",
+                   help="replace the .mp templates already in --templates (default: kept)")
     p.add_argument("--drop-unassigned", action="store_true",
                    help="leave out labels that are no bird's marker (default: kept as Subject_Marker, "
                         "so the LED sync object can be used for sync again)")
@@ -47,7 +52,8 @@ def _common(p) -> None:
     p.add_argument("file", type=Path, metavar="FILE", help="Vicon CSV, C3D or Raw3DTrackingData.csv")
     p.add_argument("--rate", type=float, help="expected mo-cap rate, Hz (checked; raw CSV: its rate)")
     p.add_argument("--species", type=Path, help="species TOML (default: pigeon)")
-    p.add_argument("--mapping", type=Path, help="CSV label,bird,marker overriding name matching")
+    p.add_argument("--mapping", type=Path,
+                   help="CSV label,bird,marker | label,body,marker | label,bird,body,marker overriding name matching")
     p.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
 
 
@@ -58,7 +64,7 @@ def _load(args):
 
     species = read_species(args.species) if args.species else default_species()
     mocap = read_mocap(args.file, args.rate)
-    mapping = read_mapping(args.mapping) if args.mapping else None
+    mapping = read_mapping(args.mapping, species) if args.mapping else None
     return mocap, assign_markers(mocap.labels, species, mapping)
 
 
@@ -81,23 +87,45 @@ def run_import(args) -> int:
     if args.out:
         raw = to_raw_tracking(mocap, assignment, keep_unassigned=not args.drop_unassigned)
         written.append(write_raw_tracking(args.out, raw))
+    kept = []
     if args.templates:
-        for bird, tmpl in build_templates(mocap, assignment, args.calm_window).items():
-            if tmpl:
-                written.append(write_marker_template(args.templates / f"{bird}.mp", bird, tmpl))
+        written_t, kept = _write_templates(mocap, assignment, args.templates, args.calm_window,
+                                           args.rebuild_templates)
+        written += written_t
     seen = np.isfinite(mocap.points).all(-1).mean(0)
     summary = {"file": str(args.file), "rate": mocap.rate, "first_frame": mocap.first_frame,
                "n_frames": mocap.n_frames, "labels": mocap.labels,
                "seen_fraction": dict(zip(mocap.labels, seen.round(4).tolist())),
-               **assignment.summary(), "written": [str(p) for p in written]}
+               **assignment.summary(), "written": [str(p) for p in written],
+               "templates_kept": [str(p) for p in kept]}
     lines = [f"{args.file}: {mocap.n_frames} frames at {mocap.rate:g} Hz from frame {mocap.first_frame}, "
              f"{len(mocap.labels)} markers; birds {', '.join(assignment.birds)}"]
     if assignment.unassigned:
         kept = "left out" if args.drop_unassigned else "kept as they are (e.g. the sync object)"
         lines.append("not assigned to a bird, " + kept + ": " + ", ".join(assignment.unassigned))
-    lines += [f"wrote {p}" for p in written]
+    lines += [f"wrote {p}" for p in written] + [f"kept {p} (already there; --rebuild-templates replaces it)"
+                                                for p in kept]
     _print(args, summary, lines)
     return 0
+
+
+def _write_templates(mocap, assignment, folder, window: int, rebuild: bool):
+    """Write ``<bird>.mp`` for every bird without one in ``folder`` (all with ``rebuild``); (written, kept)."""
+    from pop3d.calib.assign import build_template_for
+    from pop3d.io.pipeline_files import write_marker_template
+    from pop3d.names import check_name, inside_root
+
+    folder = Path(folder)
+    written, kept = [], []
+    for bird in assignment.birds:
+        path = inside_root(folder, check_name(bird, "bird", mocap.source or None) + ".mp")
+        if path.exists() and not rebuild:
+            kept.append(path)
+            continue
+        tmpl = build_template_for(mocap, assignment, bird, window)
+        if tmpl:
+            written.append(write_marker_template(path, bird, tmpl))
+    return written, kept
 
 
 def _read_templates(folder, assignment):
