@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -78,6 +79,7 @@ def main() -> None:
     ap.add_argument("--resolution", default="1280x720")
     ap.add_argument("--work", type=Path, help="folder to keep the session in (default: a temporary one)")
     ap.add_argument("--reuse", action="store_true", help="reuse the session in --work")
+    ap.add_argument("--markers-in-video", action="store_true", help="pass --markers-in-video to assemble")
     a = ap.parse_args()
     work = a.work or Path(tempfile.mkdtemp(prefix="bench-assemble-"))
     ds, out = work / "synth", work / "assembled"
@@ -87,7 +89,9 @@ def main() -> None:
                        "--resolution", a.resolution, "--raw", "--no-progress")
     raw = next((ds / "raw").iterdir())
     seq_dir = next(ds.glob(f"Pigeon*/{raw.name}"))
-    t_asm = _run("assemble", raw, "--out", out)
+    if out.exists():
+        shutil.rmtree(out)
+    t_asm = _run("assemble", raw, "--out", out, *(["--markers-in-video"] if a.markers_in_video else []))
     rows = evaluate(seq_dir, next(out.glob(f"Pigeon*/{raw.name}")))
     print(f"session seed {a.seed}, {a.birds} birds, {a.seconds:g} s, {a.resolution}; synth {t_synth:.0f} s, "
           f"assemble {t_asm:.0f} s (shared 2-core machine)")

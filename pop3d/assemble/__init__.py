@@ -29,6 +29,7 @@ import numpy as np
 
 from ..errors import EmptyResultError, Pop3dError
 from .inputs import RawTrial, find_raw_trial, read_clicks
+from .joint import flash_window, move_sync
 from .steps import Limits, StepReport, extrinsics_step, intrinsics_step, mocap_step, sync_step
 
 __all__ = ["assemble", "AssembleResult", "Limits", "StepReport", "find_raw_trial"]
@@ -83,14 +84,6 @@ def click_lag_ms(cam, mi, clicks, sync_res, lags_ms=np.arange(-100.0, 100.5, 2.0
     return float(lags_ms[k]), float(med[k]), float(med[int(np.argmin(np.abs(lags_ms)))])
 
 
-def _move_sync(res, a: float) -> None:
-    """Set the offset of a SyncResult (mo-cap frame at video frame 0) and its flash table."""
-    from ..sync import SyncMap
-
-    res.a = float(a)
-    res.sync = SyncMap(res.sync.video_frames, res.a + res.b * res.sync.video_frames.astype(np.float64))
-
-
 def refine_offset_with_clicks(cam, posed, mi, clicks, res, srep, limits: Limits):
     """Move the time offset to where the clicked markers reproject best, inside the window the
     flashes allow (:func:`flash_window`), re-solving the pose once; returns the posed camera."""
@@ -101,66 +94,12 @@ def refine_offset_with_clicks(cam, posed, mi, clicks, res, srep, limits: Limits)
         return posed, None
     for lags in (np.arange(-20.0, 20.25, 0.5), np.arange(-4.0, 4.05, 0.1)):
         lag, _, _ = click_lag_ms(posed, mi, clicks, res, lags)
-        _move_sync(res, np.clip(res.a + lag * rate / 1e3, lo, hi))
+        move_sync(res, np.clip(res.a + lag * rate / 1e3, lo, hi))
         posed, _, erep = extrinsics_step(cam, mi, clicks, res.sync.video_to_mocap, limits)
     srep.figures.update(offset_moved_ms=(res.a - a0) / rate * 1e3,
                         flash_window_ms=[(lo - a0) / rate * 1e3, (hi - a0) / rate * 1e3],
                         offset_s=float(res.offset_s))
     return posed, erep
-
-
-def flash_window(res) -> tuple[float, float]:
-    """Offsets ``a`` (mo-cap frames at video frame 0, drift as fitted) that put every matched flash
-    inside its video frame and its mo-cap frame (onsets known to +-half a frame in each)."""
-    v, m = res.pairs[:, 0], res.pairs[:, 1]
-    lo = np.max(m - 0.5 - res.b * (v + 0.5))
-    hi = np.min(m + 0.5 - res.b * (v - 0.5))
-    return float(lo), float(hi)
-
-
-def refine_with_blobs(video, cam0, posed, mi, res, srep, erep, limits: Limits):
-    """Pose and time offset of one camera from every mo-cap marker found in its video.
-
-    The time offset that minimises the markers' reprojection error must agree with
-    the flashes (:func:`flash_window`, with ``limits.lag_agree_ms`` slack); the sync
-    ``res`` is moved to it. Returns the refined camera.
-    """
-    from ..sync import SyncMap
-    from .blobs import find_marker_blobs, lag_from_blobs, pose_from_blobs
-
-    a_idx = mi.assignment.index
-    cols = np.unique(a_idx[a_idx >= 0])
-    found = find_marker_blobs(video, posed, mi.mocap, cols, res.sync.video_to_mocap)
-    erep.figures["n_blobs"] = int(found.frames.size)
-    if found.frames.size < 50:
-        erep.warnings.append(f"only {found.frames.size} markers found in the video: pose from the clicks alone")
-        return posed
-    rate, a0, b = mi.mocap.rate, res.a, res.b
-    cam, lag = posed, 0.0
-    for lags in (np.arange(-40.0, 40.5, 1.0), np.arange(-3.0, 3.01, 0.1)):
-        fit, (px, X) = pose_from_blobs(cam0, found, mi.mocap, lambda f: a0 + b * f + lag * rate / 1e3)
-        cam = fit.camera(cam0)
-        lag, _ = lag_from_blobs(cam, found, mi.mocap, a0, b, lag + lags)
-    fit, (px, X) = pose_from_blobs(cam0, found, mi.mocap, lambda f: a0 + b * f + lag * rate / 1e3)
-    cam = fit.camera(cam0)
-    lo, hi = flash_window(res)
-    a = a0 + lag * rate / 1e3
-    slack = limits.lag_agree_ms * rate / 1e3
-    srep.figures.update(marker_lag_ms=lag, flash_window_ms=[(lo - a0) / rate * 1e3, (hi - a0) / rate * 1e3])
-    if not lo - slack <= a <= hi + slack:
-        raise EmptyResultError(f"sync {cam.name}: the markers in the video reproject best {lag:+.1f} ms from the flash "
-                               f"sync, outside what the flashes allow ({(lo - a0) / rate * 1e3:+.1f} to "
-                               f"{(hi - a0) / rate * 1e3:+.1f} ms): wrong LED box, shift or mo-cap file?")
-    res.a = a
-    res.sync = SyncMap(res.sync.video_frames, a + b * res.sync.video_frames.astype(np.float64))
-    erep.figures.update(n_inliers=int(fit.inliers.sum()), rms_px=float(fit.rms_px),
-                        image_coverage=float(fit.image_coverage),
-                        centre_mm=[round(float(v), 2) for v in fit.center])
-    erep.warnings = [w for w in erep.warnings if "clicks cover" not in w]
-    if fit.image_coverage < limits.click_coverage_warn:
-        erep.warnings.append(f"the markers cover {100 * fit.image_coverage:.1f}% of the image: the pose is less "
-                             "certain far from where the birds walked")
-    return cam
 
 
 def assemble(raw_dir, out_root, species=None, spec=None, clicks=None, led_box="auto", trial=None,
@@ -212,7 +151,7 @@ def assemble(raw_dir, out_root, species=None, spec=None, clicks=None, led_box="a
                          mapping=read_mapping(mapping, species) if mapping else None)
     reports.append(rep)
     name = _trial(raw, trial, len(mi.assignment.birds))
-    syncs, signals, posed = [], [], []
+    syncs, signals, posed, sreps, ereps = [], [], [], [], []
     for cam in cams:
         say(f"sync {cam.name}")
         res, signal, srep = sync_step(raw.videos[cam.name], cam.name, mi, led_box, limits)
@@ -231,18 +170,43 @@ def assemble(raw_dir, out_root, species=None, spec=None, clicks=None, led_box="a
         moved, new_rep = refine_offset_with_clicks(cam, posed_cam, mi, clicks_c, res, srep, limits)
         if new_rep is not None:
             posed_cam, erep = moved, new_rep
-        if blobs:
-            say(f"markers in the video {cam.name}")
-            posed_cam = refine_with_blobs(raw.videos[cam.name], cam, posed_cam, mi, res, srep, erep, limits)
         reports.append(erep)
         syncs.append(res)
         signals.append(signal)
         posed.append(posed_cam)
+        sreps.append(srep)
+        ereps.append(erep)
+    if blobs:
+        posed = _refine_on_markers(raw, cams, posed, mi, syncs, per_cam_clicks, limits, sreps, ereps, say)
     from .writeout import write_assembled
 
     say("writing")
     seq_dir, written = write_assembled(out_root, name, raw, species, mi, posed, syncs, signals, reports)
     return AssembleResult(seq_dir, posed, syncs, reports, written)
+
+
+def _refine_on_markers(raw, cams, posed, mi, syncs, per_cam_clicks, limits, sreps, ereps, say):
+    """Markers found in every video, then every pose and time offset refined together on them."""
+    from .blobs import find_marker_blobs
+    from .joint import observations_of, refine_all_cameras
+
+    a_idx = mi.assignment.index
+    cols = np.unique(a_idx[a_idx >= 0])
+    obs = []
+    for cam, res, erep in zip(posed, syncs, ereps):
+        say(f"markers in the video {cam.name}")
+        found = find_marker_blobs(raw.videos[cam.name], cam, mi.mocap, cols, res.sync.video_to_mocap)
+        erep.figures["n_blobs"] = int(found.frames.size)
+        obs.append(observations_of(mi, per_cam_clicks.get(cam.name, []), found, res))
+    say("all cameras together")
+    out = refine_all_cameras(posed, mi, syncs, obs, limits, sreps, ereps)
+    for cam, erep in zip(out, ereps):
+        erep.warnings = [w for w in erep.warnings if "clicks cover" not in w]
+        cov = erep.figures["image_coverage"]
+        if cov < limits.click_coverage_warn:
+            erep.warnings.append(f"the markers seen by {cam.name} cover {100 * cov:.1f}% of the image: the pose "
+                                 "is less certain far from where the birds walked")
+    return out
 
 
 def parse_led_box(text: str):

@@ -19,7 +19,7 @@ import numpy as np
 from ..calib.synccheck import interpolate_points
 from ..errors import Pop3dError
 
-__all__ = ["MarkerBlobs", "find_marker_blobs", "pose_from_blobs", "lag_from_blobs"]
+__all__ = ["MarkerBlobs", "find_marker_blobs", "static_background", "pose_from_blobs", "lag_from_blobs"]
 
 
 @dataclass
@@ -40,30 +40,63 @@ class MarkerBlobs:
         return out
 
 
-def _centroid(win: np.ndarray, background: float) -> tuple[float, float]:
-    w = np.clip(win - background, 0, None)
+def _half_max_centroid(win: np.ndarray) -> tuple[float, float, float]:
+    """Centroid (x, y) px of the pixels above half the peak of ``win`` (background removed), and the peak."""
+    peak = float(win.max())
+    w = np.clip(win - 0.5 * peak, 0, None)
     s = w.sum()
-    if s <= 0:
-        return 0.0, 0.0
     yy, xx = np.mgrid[:win.shape[0], :win.shape[1]]
-    return float((w * xx).sum() / s), float((w * yy).sum() / s)
+    return float((w * xx).sum() / s), float((w * yy).sum() / s), peak
 
 
-def find_marker_blobs(video, cam, mocap, columns, video_to_mocap, step: int = 2, search_px: float = 3.0,
-                      contrast: float = 35.0) -> MarkerBlobs:
+def static_background(video, n: int = 48) -> np.ndarray:
+    """(H, W) float32 grey per-pixel median of ``n`` frames spread over the video: what never moves."""
+    import av
+
+    try:
+        container = av.open(str(video))
+    except (av.error.FFmpegError, OSError) as exc:
+        raise Pop3dError(f"{video}: cannot open video ({exc})") from None
+    with container:
+        stream = container.streams.video[0]
+        total = stream.frames or 0
+        step = max(1, total // n) if total else 5
+        frames = [f.to_ndarray(format="gray") for k, f in enumerate(container.decode(stream)) if k % step == 0]
+    if not frames:
+        raise Pop3dError(f"{video}: no frames")
+    return np.median(np.stack(frames[:n]), axis=0).astype(np.float32)
+
+
+def _visible_apart(uv: np.ndarray, size, r: int, apart_px: float) -> np.ndarray:
+    """(M,) bool: projection inside the image by ``r + 3`` px and no other marker within ``apart_px``."""
+    w, h = size
+    ok = np.isfinite(uv).all(1) & (uv[:, 0] >= r + 3) & (uv[:, 0] < w - r - 4) \
+        & (uv[:, 1] >= r + 3) & (uv[:, 1] < h - r - 4)
+    d = np.linalg.norm(uv[:, None] - uv[None], axis=-1) + np.eye(len(uv)) * 1e9
+    return ok & (np.nanmin(np.where(np.isfinite(d), d, 1e9), axis=1) > apart_px)
+
+
+def find_marker_blobs(video, cam, mocap, columns, video_to_mocap, step: int = 1, search_px: float = 3.0,
+                      contrast: float = 12.0, apart_px: float = 5.0) -> MarkerBlobs:
     """Bright blobs at the projections of mo-cap markers ``columns`` in every ``step``-th frame.
+
+    The static background (per-pixel median over the video) is subtracted, so a
+    marker stands out against the bird as against the wall; its centre is the
+    centroid of the pixels above half its peak (the whole ball, not its highlight).
 
     Parameters
     ----------
     cam : Camera with a first pose.
     mocap : MocapData; columns : (M,) int its bird-marker columns.
     video_to_mocap : callable (N,) video frames -> (N,) mo-cap frames (the first sync).
-    contrast : float, grey levels the peak must stand above the window's median.
+    search_px : float, how far from its projection a marker is looked for.
+    contrast : float, grey levels the peak must stand above the background.
+    apart_px : float, markers whose projections lie closer than this are skipped.
     """
     import av
 
     r = int(np.ceil(search_px))
-    w, h = cam.size
+    bg = static_background(video)
     frames, cols, pxs = [], [], []
     try:
         container = av.open(str(video))
@@ -77,26 +110,22 @@ def find_marker_blobs(video, cam, mocap, columns, video_to_mocap, step: int = 2,
                 continue
             X = interpolate_points(mocap.points[:, columns], mocap.first_frame, video_to_mocap(np.array([k], float)))[0]
             uv = cam.project(X)
-            ok = np.isfinite(uv).all(1) & (uv[:, 0] >= r + 2) & (uv[:, 0] < w - r - 3) \
-                & (uv[:, 1] >= r + 2) & (uv[:, 1] < h - r - 3)
+            ok = _visible_apart(uv, cam.size, r, apart_px)
             if not ok.any():
                 continue
-            d = np.linalg.norm(uv[:, None] - uv[None], axis=-1) + np.eye(len(uv)) * 1e9
-            ok &= np.nanmin(np.where(np.isfinite(d), d, 1e9), axis=1) > 2 * search_px + 2
-            img = frame.to_ndarray(format="gray").astype(np.float32)
+            diff = frame.to_ndarray(format="gray").astype(np.float32) - bg
             for j in np.flatnonzero(ok):
                 cx, cy = int(round(uv[j, 0])), int(round(uv[j, 1]))
-                win = img[cy - r - 2:cy + r + 3, cx - r - 2:cx + r + 3]
-                inner = win[2:-2, 2:-2]
+                inner = diff[cy - r:cy + r + 1, cx - r:cx + r + 1]
                 iy, ix = np.unravel_index(int(np.argmax(inner)), inner.shape)
-                bg = float(np.median(win))
-                if inner[iy, ix] - bg < contrast:
+                py, px_ = cy - r + iy, cx - r + ix
+                win = diff[py - 2:py + 3, px_ - 2:px_ + 3]
+                if win.shape != (5, 5) or inner[iy, ix] < contrast:
                     continue
-                y0, x0 = iy + 2 - 1, ix + 2 - 1
-                dx, dy = _centroid(win[y0:y0 + 3, x0:x0 + 3], bg)
+                dx, dy, _ = _half_max_centroid(win)
                 frames.append(k)
                 cols.append(columns[j])
-                pxs.append((cx - r - 2 + x0 + dx, cy - r - 2 + y0 + dy))
+                pxs.append((px_ - 2 + dx, py - 2 + dy))
     return MarkerBlobs(np.array(frames, dtype=np.int64), np.array(cols, dtype=np.int64),
                        np.array(pxs, dtype=np.float64).reshape(-1, 2))
 
