@@ -59,13 +59,19 @@ def evaluate(seq_dir: Path, built: Path) -> list[dict]:
         b_true = clocks["mocap_rate"] / clocks["video_rate_true"]
         fps = clocks["video_fps"]
         drift_true = (b_true * fps / clocks["mocap_rate"] - 1) * 1e6
+        flashes = np.asarray(v, dtype=np.float64)
+        fit = side[cam.name]["map_a"] + side[cam.name]["map_b"] * flashes
+        drift = side[cam.name]["drift_ppm"]
         rows.append({
             "camera": cam.name,
             "fx_pct": 100 * (cam.K[0, 0] / t.K[0, 0] - 1), "fy_pct": 100 * (cam.K[1, 1] / t.K[1, 1] - 1),
             "pp_px": float(np.hypot(*(cam.K[:2, 2] - t.K[:2, 2]))),
             "centre_mm": float(np.linalg.norm(cam.center - t.center)), "angle_deg": float(ang),
             "sync_array_ms": float(np.max(np.abs(m - true_m)) / clocks["mocap_rate"] * 1e3),
-            "drift_err_ppm": float(side[cam.name]["drift_ppm"] - drift_true),
+            "map_at_flashes_ms": float(np.max(np.abs(fit - true_m)) / clocks["mocap_rate"] * 1e3),
+            "drift_err_ppm": None if drift is None else float(drift - drift_true), "drift_true_ppm": drift_true,
+            "drift_bound_ppm": side[cam.name].get("drift_bound_ppm"),
+            "marker_lag_ms": side[cam.name].get("marker_lag_ms"),
             "click_lag_ms": side[cam.name].get("click_lag_ms"),
         })
     return rows
@@ -95,10 +101,13 @@ def main() -> None:
     rows = evaluate(seq_dir, next(out.glob(f"Pigeon*/{raw.name}")))
     print(f"session seed {a.seed}, {a.birds} birds, {a.seconds:g} s, {a.resolution}; synth {t_synth:.0f} s, "
           f"assemble {t_asm:.0f} s (shared 2-core machine)")
-    keys = ["fx_pct", "fy_pct", "pp_px", "centre_mm", "angle_deg", "sync_array_ms", "drift_err_ppm", "click_lag_ms"]
-    print("camera " + " ".join(f"{k:>13}" for k in keys))
+    keys = ["fx_pct", "fy_pct", "pp_px", "centre_mm", "angle_deg", "sync_array_ms", "map_at_flashes_ms",
+            "drift_err_ppm", "drift_true_ppm", "drift_bound_ppm", "click_lag_ms", "marker_lag_ms"]
+    print("camera " + " ".join(f"{k[:13]:>13}" for k in keys))
     for r in rows:
         print(f"{r['camera']:6} " + " ".join(f"{r[k]:13.4f}" if r[k] is not None else f"{'-':>13}" for k in keys))
+    print("drift_err_ppm '-': drift not claimed (held at 0 within drift_bound_ppm); SyncArray pairs are whole "
+          "mo-cap frames (rounding up to ~1.7 ms), map_at_flashes_ms is the fitted map")
 
 
 if __name__ == "__main__":

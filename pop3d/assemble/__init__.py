@@ -178,6 +178,8 @@ def assemble(raw_dir, out_root, species=None, spec=None, clicks=None, led_box="a
         ereps.append(erep)
     if blobs:
         posed = _refine_on_markers(raw, cams, posed, mi, syncs, per_cam_clicks, limits, sreps, ereps, say)
+    for srep, res in zip(sreps, syncs):
+        srep.figures.update(map_a=float(res.a), map_b=float(res.b))  # mo-cap frame = a + b * video frame
     from .writeout import write_assembled
 
     say("writing")

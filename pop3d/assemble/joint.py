@@ -73,8 +73,9 @@ def refine_all_cameras(cams, mi, syncs, obs, limits, reports_sync, reports_ext):
     slack = limits.lag_agree_ms
     bounds = [((lo - r.a) / rate * 1e3 - slack, (hi - r.a) / rate * 1e3 + slack) for r, (lo, hi) in
               zip(syncs, windows)]
-    out, lags, errs = refine_poses_and_offsets(cams, obs, mi.mocap.points, mi.mocap.first_frame, rate, bounds)
-    refined = []
+    drift_bounds = [(-limits.max_drift_ppm - r.drift_ppm, limits.max_drift_ppm - r.drift_ppm) for r in syncs]
+    out, lags, errs, (drifts, drift_sd) = refine_poses_and_offsets(
+        cams, obs, mi.mocap.points, mi.mocap.first_frame, rate, bounds, drift_bounds_ppm=drift_bounds)
     for c, (cam, r, (lo, hi)) in enumerate(zip(out, syncs, windows)):
         lo_ms, hi_ms = (lo - r.a) / rate * 1e3, (hi - r.a) / rate * 1e3
         e = errs[c]
@@ -92,6 +93,28 @@ def refine_all_cameras(cams, mi, syncs, obs, limits, reports_sync, reports_ext):
         if not lo_ms <= lags[c] <= hi_ms:
             reports_sync[c].warnings.append(f"the markers reproject best {lags[c]:+.1f} ms from the flash fit, "
                                             f"outside the flashes' window ({lo_ms:+.1f} to {hi_ms:+.1f} ms)")
-        move_sync(r, r.a + lags[c] * rate / 1e3)
-        refined.append(cam)
-    return refined
+        m_ref = float(np.mean(obs[c].mocap_frames)) if obs[c].mocap_frames.size else r.a
+        _apply_time(r, lags[c] * rate / 1e3, drifts[c], drift_sd[c], m_ref, limits, reports_sync[c])
+    return out
+
+
+def _apply_time(res, shift_frames: float, drift_ppm: float, drift_sd: float, m_ref: float, limits, rep) -> None:
+    """Move the sync ``res`` by the markers' shift at mo-cap frame ``m_ref``; take their drift only when
+    it is measured to ``limits.drift_claim_sd_ppm`` (1 sigma), else keep the rates and say what is bounded."""
+    rep.figures.update(marker_drift_ppm=float(drift_ppm), marker_drift_sd_ppm=float(drift_sd))
+    claimed = bool(np.isfinite(drift_sd) and drift_sd <= limits.drift_claim_sd_ppm)
+    d = drift_ppm * 1e-6 if claimed else 0.0
+    # m' = m + shift + d (m - m_ref) with m = a + b v
+    a_new = res.a + shift_frames + d * (res.a - m_ref)
+    res.b = res.b * (1 + d)
+    move_sync(res, a_new)
+    rep.figures.update(drift_ppm=float(res.drift_ppm) if claimed or not rep.figures.get("drift_held") else None,
+                       offset_s=float(res.offset_s), drift_claimed=claimed)
+    if claimed:
+        rep.figures["drift_held"] = False
+        rep.figures.pop("drift_bound_ppm", None)
+        rep.figures.pop("sync_bound_ms", None)
+        rep.warnings = [w for w in rep.warnings if "too short to measure the clock drift" not in w]
+    elif rep.figures.get("drift_held"):
+        rep.warnings.append(f"the markers measure the drift to only +-{drift_sd:.0f} ppm (1 sigma; "
+                            f"{limits.drift_claim_sd_ppm:g} needed): no drift is claimed")

@@ -32,6 +32,7 @@ class Limits:
     click_coverage_warn: float = 0.15
     lag_agree_ms: float = 20.0
     centre_sd_warn_mm: float = 10.0
+    drift_claim_sd_ppm: float = 6.0
 
 
 @dataclass
@@ -54,7 +55,8 @@ class StepReport:
         keys = {"intrinsics": ("n_views", "rms_px", "coverage", "fx", "cx", "cy"),
                 "mocap": ("birds", "n_frames", "rate", "seen_fraction_min", "longest_gap_frames"),
                 "sync": ("led_box", "n_video_flashes", "n_mocap_flashes", "n_pairs", "max_abs_residual_ms",
-                         "drift_ppm", "offset_s", "click_lag_ms", "offset_moved_ms", "marker_lag_ms"),
+                         "drift_ppm", "drift_bound_ppm", "marker_drift_ppm", "marker_drift_sd_ppm", "offset_s",
+                         "click_lag_ms", "offset_moved_ms", "marker_lag_ms"),
                 "extrinsics": ("n_clicks", "n_blobs", "n_inliers", "rms_px", "image_coverage",
                                "centre_mm", "centre_sd_mm")}[self.step]
         return who + ": " + ", ".join(f"{k} {_fmt(f[k])}" for k in keys if k in f)
@@ -229,18 +231,37 @@ def sync_step(video, name: str, mi: MocapImport, led_box, limits: Limits, thresh
         "drift_ppm": float(res.drift_ppm), "offset_s": float(res.offset_s),
         "spurious_video": summ["spurious_video"], "filled": summ["filled"]})
     rep.warnings += [w for w in res.warnings if "outside the flashes" not in w]
+    _drift_figures(rep, res, float(np.ptp(with_lead)) / rate, limits)
     if summ["n_pairs"] < limits.min_flashes:
         raise EmptyResultError(f"sync {name}: {summ['n_pairs']} flashes matched (need {limits.min_flashes}); "
                                f"check the LED box {box}")
     if summ["max_abs_residual_ms"] > limits.flash_residual_ms:
         raise EmptyResultError(f"sync {name}: a flash is {summ['max_abs_residual_ms']:.1f} ms off the fit (limit "
                                f"{limits.flash_residual_ms} ms); is the LED box {box} on the LED?")
-    if abs(res.drift_ppm) > limits.max_drift_ppm:
+    if abs(res.drift_ppm) > limits.max_drift_ppm + 1e-6:
         raise EmptyResultError(f"sync {name}: drift {res.drift_ppm:.0f} ppm is more than clocks drift "
                                f"({limits.max_drift_ppm:.0f} ppm)")
     if res.ambiguous:
         rep.warnings.append("the whole-period shift is ambiguous; checked against the clicks below")
     return res, signal, rep
+
+
+def _drift_figures(rep: StepReport, res, span_s: float, limits: Limits) -> None:
+    """Drift in the report: measured, or (flashes too few or too close) not claimed, with its bound.
+
+    When the drift is held at 0, ``drift_ppm`` is None and ``drift_bound_ppm`` is what clocks can do
+    (``limits.max_drift_ppm``); ``sync_bound_ms`` is what that bound allows at the far end of the
+    flashes from their middle.
+    """
+    held = any("too short to measure the clock drift" in w for w in res.warnings)
+    rep.figures["drift_held"] = held
+    if not held:
+        return
+    rep.figures.update(drift_ppm=None, drift_bound_ppm=float(limits.max_drift_ppm),
+                       sync_bound_ms=float(limits.max_drift_ppm * 1e-6 * span_s / 2 * 1e3))
+    rep.warnings.append(f"drift not identified from these flashes: held at 0 (the clocks' bound +-"
+                        f"{limits.max_drift_ppm:.0f} ppm allows +-{rep.figures['sync_bound_ms']:.1f} ms over the "
+                        "flashes' span); no drift is claimed. Record longer, or use --markers-in-video")
 
 
 # ----------------------------------------------------------------------------- extrinsics

@@ -317,7 +317,7 @@ def _marker_at(points, first_frame: int, columns, frames) -> np.ndarray:
 
 
 def refine_poses_and_offsets(cameras, observations, points, first_frame: int, rate: float, lag_bounds_ms,
-                             f_scale: float = 1.0):
+                             f_scale: float = 1.0, drift_bounds_ppm=None):
     """Bundle adjustment of every camera's pose and time offset on mo-cap markers (world fixed).
 
     Parameters
@@ -329,44 +329,77 @@ def refine_poses_and_offsets(cameras, observations, points, first_frame: int, ra
     lag_bounds_ms : list of C (lo, hi) ms, where each camera's time offset may move
         (+ = mo-cap later), e.g. the window its flashes allow.
     f_scale : float, px, scale of the robust (Cauchy) loss: a swapped or mismatched marker counts little.
+    drift_bounds_ppm : list of C (lo, hi) ppm, optional
+        Also fit a clock drift per camera within these bounds: an observation at mo-cap
+        frame ``m`` moves by ``lag + drift * 1e-6 * (m - m_ref)`` (``m_ref`` the
+        camera's mean observed frame, so the lag is the offset at mid-recording).
 
     Returns
     -------
     cameras : list of C Camera with refined poses
-    lags_ms : (C,) float64 time offset of each camera
+    lags_ms : (C,) float64 time offset of each camera (at its mean observed frame with a drift)
     errors_px : list of C (N,) reprojection errors after refinement
+    drifts : (C,) float64 ppm and (C,) their 1-sigma, ppm (only with ``drift_bounds_ppm``)
     """
     from scipy.optimize import least_squares
     from scipy.sparse import lil_matrix
 
     pts = np.asarray(points, float)
-    C = len(cameras)
+    C, P = len(cameras), 7 if drift_bounds_ppm is None else 8
     sizes = [o.px.shape[0] for o in observations]
     offs = np.concatenate([[0], np.cumsum(sizes)])
+    ref = [float(np.mean(o.mocap_frames)) if o.mocap_frames.size else 0.0 for o in observations]
 
     def project(c, theta):
         o = observations[c]
-        X = _marker_at(pts, first_frame, o.columns, o.mocap_frames + theta[6] * rate / 1e3)
+        shift = theta[6] * rate / 1e3
+        if P == 8:
+            shift = shift + theta[7] * 1e-6 * (o.mocap_frames - ref[c])
+        X = _marker_at(pts, first_frame, o.columns, o.mocap_frames + shift)
         return cameras[c].with_pose(theta[:3], theta[3:6]).project(X) - o.px
 
     def residuals(theta):
-        r = [project(c, theta[7 * c:7 * c + 7]) for c in range(C)]
+        r = [project(c, theta[P * c:P * c + P]) for c in range(C)]
         return np.nan_to_num(np.concatenate(r).ravel(), nan=0.0) if r else np.zeros(0)
 
-    sp = lil_matrix((2 * offs[-1], 7 * C), dtype=np.int8)
+    sp = lil_matrix((2 * offs[-1], P * C), dtype=np.int8)
     for c in range(C):
-        sp[2 * offs[c]:2 * offs[c + 1], 7 * c:7 * c + 7] = 1
+        sp[2 * offs[c]:2 * offs[c + 1], P * c:P * c + P] = 1
+    bounds = [list(lag_bounds_ms[c]) + (list(drift_bounds_ppm[c]) if P == 8 else []) for c in range(C)]
     theta0 = np.concatenate([np.r_[cameras[c].rvec, cameras[c].tvec,
-                                   np.clip(0.0, lag_bounds_ms[c][0], lag_bounds_ms[c][1] - 1e-7)]
+                                   [np.clip(0.0, b0, b1 - 1e-7) for b0, b1 in zip(bounds[c][::2], bounds[c][1::2])]]
                              for c in range(C)])
-    lo = np.concatenate([np.r_[np.full(6, -np.inf), lag_bounds_ms[c][0]] for c in range(C)])
-    hi = np.concatenate([np.r_[np.full(6, np.inf), lag_bounds_ms[c][1]] for c in range(C)])
+    lo = np.concatenate([np.r_[np.full(6, -np.inf), bounds[c][::2]] for c in range(C)])
+    hi = np.concatenate([np.r_[np.full(6, np.inf), bounds[c][1::2]] for c in range(C)])
     sol = least_squares(residuals, theta0, jac_sparsity=sp.tocsr(), bounds=(lo, np.maximum(hi, lo + 1e-6)),
                         loss="cauchy", f_scale=f_scale, x_scale="jac", method="trf", ftol=1e-10, xtol=1e-10)
     out, lags, errs = [], np.empty(C), []
     for c in range(C):
-        th = sol.x[7 * c:7 * c + 7]
+        th = sol.x[P * c:P * c + P]
         out.append(cameras[c].with_pose(th[:3], th[3:6]))
         lags[c] = th[6]
         errs.append(np.linalg.norm(project(c, th), axis=1))
-    return out, lags, errs
+    if P == 7:
+        return out, lags, errs
+    drifts = sol.x[7::8].copy()
+    return out, lags, errs, (drifts, _drift_sigma(sol, P, C, errs, f_scale))
+
+
+def _drift_sigma(sol, P: int, C: int, errs, f_scale: float) -> np.ndarray:
+    """(C,) 1-sigma of each camera's drift (ppm) from the Jacobian at the solution, the inliers' scatter."""
+    J = sol.jac.tocsc() if hasattr(sol.jac, "tocsc") else sol.jac
+    out = np.full(C, np.inf)
+    for c in range(C):
+        cols = slice(P * c, P * c + P)
+        Jc = J[:, cols]
+        Jc = Jc.toarray() if hasattr(Jc, "toarray") else np.asarray(Jc)
+        rows = np.abs(Jc).sum(1) > 0
+        e = errs[c][np.isfinite(errs[c])]
+        inl = e[e < 3 * f_scale]
+        sigma = float(np.sqrt(np.mean(inl ** 2) / 2)) if inl.size else np.inf  # px per axis
+        try:
+            cov = np.linalg.inv(Jc[rows].T @ Jc[rows]) * sigma ** 2
+        except np.linalg.LinAlgError:
+            continue
+        out[c] = float(np.sqrt(max(cov[7, 7], 0.0)))
+    return out
