@@ -3,18 +3,27 @@
 Pages (each runs the same :mod:`pop3d.calib` functions as the ``pop3d calibrate``,
 ``pop3d sync`` and ``pop3d mocap`` commands, in the background with progress):
 
-1. **Recording**: the camera videos (or intrinsics image folders), the mo-cap
-   file (Vicon CSV, C3D or raw tracking CSV), the ChArUco board, the output folder.
+1. **Recording**: the recording videos, the board views (one folder or video per
+   camera, separately), the mo-cap file (Vicon CSV, C3D or raw tracking CSV), the
+   marker clicks, the ChArUco board, the trial name and the dataset root.
 2. **Intrinsics**: board detection in every source, with a gallery of detections
    (corners drawn), then the calibration (RMS per camera).
-3. **Sync**: the LED box per video; flashes in video and mo-cap matched
+3. **Sync LED** (:class:`app.led_box_page.LedBoxPage`): the LED box dragged on the
+   first frame of a video, or found automatically.
+4. **Sync**: flashes in video and mo-cap matched in the LED box
    (:func:`pop3d.calib.ledsync.synchronise`); the sync plot is shown.
-4. **Extrinsics**: click a tracked marker in a camera's frames (any number of
+5. **Extrinsics**: click a tracked marker in a camera's frames (any number of
    frames); its mo-cap positions at those video frames give the camera pose
    (:func:`pop3d.calib.extrinsics.solve_extrinsics`).
-5. **Mo-cap import**: markers assigned to birds, label swaps repaired
+6. **Mo-cap import**: markers assigned to birds, label swaps repaired
    (:func:`pop3d.calib.swaps.repair_swaps`), ``Raw3DTrackingData.csv`` and
-   ``<bird>.mp`` templates written; "Finish" hands the folder on to annotation.
+   ``<bird>.mp`` templates written.
+7. **Assemble** (:class:`app.assemble_page.AssemblePage`): ``pop3d assemble`` on the same
+   inputs, writing the same files; "Finish" hands the sequence on to annotation.
+
+Pages 2, 4, 5 and 6 look at single steps (detections, the sync plot, a pose from
+hand clicks); the sequence is written by page 7. A failed step shows its reason on its
+page; long steps run in the background with progress and Cancel (the job bar).
 
 What each page computed is kept in :attr:`RecordingWizard.results`.
 """
@@ -64,6 +73,11 @@ def _sync_job(video, box, mocap_path, sync_object, threshold=30.0):
 
     yield 0.1, "reading the mo-cap"
     mocap = read_mocap(mocap_path)
+    if box == "auto":  # the block that flashes on a regular period
+        yield 0.2, "finding the LED"
+        from pop3d.calib.ledfind import find_led_box
+
+        box = find_led_box(video, threshold).box
     yield 0.3, "reading the LED in the video"
     signal = ledsync.video_flash_signal(video, box)
     v_on = ledsync.detect_video_flashes(signal, threshold)
@@ -99,13 +113,21 @@ def _import_job(mocap_path, species, out_folder):
 class _FilesPage(QtWidgets.QWizardPage):
     def __init__(self, wiz):
         super().__init__(wiz)
-        self.setTitle("Recording: videos, mo-cap, board")
+        self.setTitle("Recording: videos, board views, mo-cap, clicks")
         form = QtWidgets.QFormLayout(self)
         self.videos = QtWidgets.QListWidget(self)
-        add = QtWidgets.QPushButton("Add videos or image folders...", self)
+        add = QtWidgets.QPushButton("Add recording videos (T-CamN.mp4)...", self)
         add.clicked.connect(self._add)
+        self.boards = QtWidgets.QListWidget(self)
+        add_boards = QtWidgets.QPushButton("Add board views (one folder or video per camera, e.g. board/Cam1)...",
+                                           self)
+        add_boards.clicked.connect(self._add_boards)
         self.mocap = QtWidgets.QLineEdit(self)
-        self.out = QtWidgets.QLineEdit(str(Path.cwd() / "NewSequence"), self)
+        self.clicks = QtWidgets.QLineEdit(self)
+        self.clicks.setPlaceholderText("marker_clicks.csv: camera,frame,subject,marker,x,y")
+        self.trial = QtWidgets.QLineEdit(self)
+        self.trial.setPlaceholderText("SequenceS_nNN_DDMMYYYY (default: the mo-cap file's name)")
+        self.out = QtWidgets.QLineEdit(str(Path.cwd() / "NewDataset"), self)
         self.squares = QtWidgets.QLineEdit("8x11", self)
         self.square_mm = QtWidgets.QDoubleSpinBox(self)
         self.square_mm.setRange(0.1, 1000)
@@ -115,8 +137,9 @@ class _FilesPage(QtWidgets.QWizardPage):
         self.marker_mm.setValue(18.75)
         self.dictionary = QtWidgets.QLineEdit("DICT_4X4_1000", self)
         self.legacy = QtWidgets.QCheckBox("board printed with OpenCV < 4.6 (legacy pattern)", self)
-        for label, w in (("videos", self.videos), ("", add), ("mo-cap file", self.mocap),
-                         ("output sequence folder", self.out), ("board squares", self.squares),
+        for label, w in (("recording videos", self.videos), ("", add), ("board views", self.boards),
+                         ("", add_boards), ("mo-cap file", self.mocap), ("marker clicks", self.clicks),
+                         ("trial", self.trial), ("dataset root (output)", self.out), ("board squares", self.squares),
                          ("square mm", self.square_mm), ("marker mm", self.marker_mm),
                          ("dictionary", self.dictionary), ("", self.legacy)):
             form.addRow(label, w)
@@ -126,8 +149,35 @@ class _FilesPage(QtWidgets.QWizardPage):
         for f in files:
             self.videos.addItem(f)
 
+    def _add_boards(self):
+        folder = QtWidgets.QFileDialog.getExistingDirectory(self, "Board views of one camera")
+        if folder:
+            self.boards.addItem(folder)
+
     def sources(self) -> list[str]:
+        """The recording videos."""
         return [self.videos.item(i).text() for i in range(self.videos.count())]
+
+    def board_sources(self) -> list[str]:
+        """The board views, one folder (or video) per camera."""
+        return [self.boards.item(i).text() for i in range(self.boards.count())]
+
+    def raw_trial(self):
+        """The inputs as a :class:`pop3d.assemble.RawTrial` (cameras from the file names)."""
+        from pop3d.assemble.inputs import _camera_of, raw_trial_from
+        from pop3d.errors import Pop3dError
+
+        boards = {}
+        for b in self.board_sources():
+            cam = _camera_of(Path(b))
+            if cam is None:
+                raise Pop3dError(f"{b}: the board views' path names no camera (e.g. board/Cam2)")
+            boards[cam] = Path(b)
+        raw = raw_trial_from(self.sources(), Path("."), self.mocap.text().strip(), self.clicks.text().strip() or None,
+                             boards=boards)
+        if not self.trial.text().strip():
+            self.trial.setText(raw.mocap.stem)
+        return raw
 
     def spec(self):
         from pop3d.calib.charuco import BoardSpec, parse_squares
@@ -161,9 +211,11 @@ class _IntrinsicsPage(QtWidgets.QWizardPage):
         lay.addWidget(self.gallery, 1)
 
     def run(self):
+        from pop3d.assemble.inputs import _camera_of
+
         p = self.wiz.files
-        names = [f"Cam{i + 1}" for i in range(len(p.sources()))]
-        self.wiz.runner.start("intrinsics", _intrinsics_job, p.sources(), p.spec(), self.step.value(), names,
+        names = [_camera_of(Path(b)) or f"Cam{i + 1}" for i, b in enumerate(p.board_sources())]
+        self.wiz.runner.start("intrinsics", _intrinsics_job, p.board_sources(), p.spec(), self.step.value(), names,
                               on_done=self.show_results)
 
     def show_results(self, out: dict):
@@ -189,7 +241,6 @@ class _SyncPage(QtWidgets.QWizardPage):
         form = QtWidgets.QFormLayout(self)
         self.camera = QtWidgets.QSpinBox(self)
         self.camera.setRange(1, 99)
-        self.box = QtWidgets.QLineEdit("0,0,32,32", self)
         self.sync_object = QtWidgets.QLineEdit("LED", self)
         self.run_button = QtWidgets.QPushButton("Find flashes and synchronise", self)
         self.run_button.clicked.connect(self.run)
@@ -197,14 +248,14 @@ class _SyncPage(QtWidgets.QWizardPage):
         self.summary.setWordWrap(True)
         self.plot = QtWidgets.QLabel(self)
         self.plot.setMinimumHeight(200)
-        for label, w in (("camera", self.camera), ("LED box x,y,w,h px", self.box),
+        for label, w in (("camera", self.camera),
                          ("sync object in the mo-cap", self.sync_object), ("", self.run_button),
                          ("", self.summary), ("", self.plot)):
             form.addRow(label, w)
 
     def run(self):
         video = self.wiz.files.sources()[self.camera.value() - 1]
-        box = tuple(int(v) for v in self.box.text().split(","))
+        box = self.wiz.led.box()
         self.wiz.runner.start("sync", _sync_job, video, box, self.wiz.files.mocap.text(),
                               self.sync_object.text().strip(), on_done=self.show_results)
 
@@ -327,7 +378,9 @@ class _ImportPage(QtWidgets.QWizardPage):
     def run(self):
         from pop3d.species import default_species
 
-        out = Path(self.wiz.files.out.text()) / "POP3DAP_Data" / "Data"
+        from pop3d.io.pipeline_files import raw_tracking_path
+
+        out = raw_tracking_path(self.wiz.files.out.text()).parent
         self.wiz.runner.start("mo-cap import", _import_job, self.wiz.files.mocap.text(),
                               self.wiz.species or default_species(), out, on_done=self.show_results)
 
@@ -359,15 +412,33 @@ class RecordingWizard(QtWidgets.QWizard):
         self.species = species
         self.results: dict = {}
         self.runner = JobRunner(self)
+        from .assemble_page import AssemblePage
+        from .led_box_page import LedBoxPage
+
         self.files = _FilesPage(self)
         self.intrinsics = _IntrinsicsPage(self)
+        self.led = LedBoxPage(self)
         self.sync = _SyncPage(self)
         self.extrinsics = _ExtrinsicsPage(self)
         self.mocap_import = _ImportPage(self)
-        for page in (self.files, self.intrinsics, self.sync, self.extrinsics, self.mocap_import):
+        self.assemble = AssemblePage(self)
+        for page in (self.files, self.intrinsics, self.led, self.sync, self.extrinsics, self.mocap_import,
+                     self.assemble):
             self.addPage(page)
         self.job_bar = JobBar(self.runner, self)
         self.setSideWidget(self.job_bar)
-        self.runner.failed.connect(lambda name, msg: QtWidgets.QMessageBox.warning(
-            self, f"{name} failed", msg.splitlines()[0]))
-        self.finished.connect(lambda ok: self.sequence_ready.emit(self.files.out.text()) if ok else None)
+        self.runner.failed.connect(self.show_error)
+        self.finished.connect(self._on_finished)
+
+    def show_error(self, name: str, message: str) -> None:
+        """A failed step: its reason on the page it belongs to (never a blocking dialog)."""
+        page = self.assemble if name == "assemble" else self.currentPage()
+        if hasattr(page, "show_error"):
+            page.show_error(message)
+        else:
+            self.job_bar.label.setText(f"{name} failed: {message.splitlines()[0]}")
+
+    def _on_finished(self, ok) -> None:
+        res = self.assemble.result
+        if ok and res is not None:
+            self.sequence_ready.emit(str(res.seq_dir))

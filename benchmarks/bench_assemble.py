@@ -7,7 +7,9 @@ Prints, per camera: intrinsics (fx, fy error %, principal point px), pose (camer
 centre mm, rotation deg), sync (largest error of the written SyncArray and of the
 fitted map at the flashes, ms; drift error ppm), and the step timings. The goals
 (issue 21): fx within 0.1 %, principal point within 1 px, centres within 4 mm and
-0.05 deg, sync within 2 ms at every flash, drift within 20 ppm.
+0.05 deg, sync within 2 ms at every flash, drift within 20 ppm; and the acceptance: after
+``annotate-sim`` (the original's GroundTruth/ copied in), ``run`` and ``validate``, the assembled
+sequence's propagated 2D and 3D errors within 1.3x of the original's (``--acceptance FRAMES``).
 """
 
 from __future__ import annotations
@@ -77,6 +79,35 @@ def evaluate(seq_dir: Path, built: Path) -> list[dict]:
     return rows
 
 
+def _json(*args) -> dict:
+    r = subprocess.run([sys.executable, "-m", "pop3d", *map(str, args), "--json"], capture_output=True, text=True,
+                       cwd=ROOT)
+    if r.returncode != 0:
+        sys.exit(f"pop3d {' '.join(map(str, args[:2]))} failed ({r.returncode}): {r.stderr.strip()[-800:]}")
+    return json.loads(r.stdout)
+
+
+def acceptance(seq_dir: Path, built: Path, frames: int, work: Path) -> dict:
+    """Propagated 2D (px) and 3D (mm) errors of the original and the assembled sequence after the same
+    ``annotate-sim`` (the original's GroundTruth/ copied into the assembled one), ``run`` and ``validate``.
+
+    Each runs in its own workspace under ``work`` (the sequences' own files are not touched)."""
+    if not (built / "GroundTruth").exists():
+        shutil.copytree(seq_dir / "GroundTruth", built / "GroundTruth")
+    out = {}
+    for key, seq in (("original", seq_dir), ("assembled", built)):
+        ws = work / f"ws-{key}"
+        if ws.exists():
+            shutil.rmtree(ws)
+        _json("annotate-sim", seq, "--workspace", ws, "--frames", frames, "--seed", 0)
+        _json("run", seq, "--workspace", ws)
+        p = _json("validate", seq, "--workspace", ws).get("propagation", {})
+        out[key] = {"2d_px": p.get("rmse_2d_px_clean"), "3d_mm": p.get("rmse_3d_mm_clean")}
+    out["ratio_2d"] = out["assembled"]["2d_px"] / out["original"]["2d_px"]
+    out["ratio_3d"] = out["assembled"]["3d_mm"] / out["original"]["3d_mm"]
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seed", type=int, default=77)
@@ -86,6 +117,8 @@ def main() -> None:
     ap.add_argument("--work", type=Path, help="folder to keep the session in (default: a temporary one)")
     ap.add_argument("--reuse", action="store_true", help="reuse the session in --work")
     ap.add_argument("--markers-in-video", action="store_true", help="pass --markers-in-video to assemble")
+    ap.add_argument("--acceptance", type=int, default=20, metavar="FRAMES",
+                    help="annotated frames of the 1.3x acceptance (annotate-sim, run, validate; 0: skip; default 20)")
     a = ap.parse_args()
     work = a.work or Path(tempfile.mkdtemp(prefix="bench-assemble-"))
     ds, out = work / "synth", work / "assembled"
@@ -106,6 +139,13 @@ def main() -> None:
     print("camera " + " ".join(f"{k[:13]:>13}" for k in keys))
     for r in rows:
         print(f"{r['camera']:6} " + " ".join(f"{r[k]:13.4f}" if r[k] is not None else f"{'-':>13}" for k in keys))
+    if a.acceptance:
+        acc = acceptance(seq_dir, next(out.glob(f"Pigeon*/{raw.name}")), a.acceptance, work)
+        o, b = acc["original"], acc["assembled"]
+        verdict = "met" if max(acc["ratio_2d"], acc["ratio_3d"]) <= 1.3 else "MISSED"
+        print(f"acceptance ({a.acceptance} annotated frames): propagated 2D {o['2d_px']:.3f} -> {b['2d_px']:.3f} px "
+              f"(x{acc['ratio_2d']:.2f}), 3D {o['3d_mm']:.3f} -> {b['3d_mm']:.3f} mm (x{acc['ratio_3d']:.2f}); "
+              f"target x1.3: {verdict}")
     print("drift_err_ppm '-': drift not claimed (held at 0 within drift_bound_ppm); SyncArray pairs are whole "
           "mo-cap frames (rounding up to ~1.7 ms), map_at_flashes_ms is the fitted map")
 

@@ -72,7 +72,7 @@ def test_wizard_intrinsics_gallery_and_mocap_import(qtbot, tmp_path):
         cv2.imwrite(str(folder / f"view{i}.png"), render_view(flat, r, t, rng=rng))
     wiz = RecordingWizard()
     qtbot.addWidget(wiz)
-    wiz.files.videos.addItem(str(folder))
+    wiz.files.boards.addItem(str(folder))  # board views, separate from the recording videos
     wiz.files.out.setText(str(tmp_path / "NewSeq"))
     wiz.intrinsics.run()
     qtbot.waitUntil(lambda: "intrinsics" in wiz.results, timeout=240000)

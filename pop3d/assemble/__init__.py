@@ -32,7 +32,7 @@ from .inputs import RawTrial, find_raw_trial, read_clicks
 from .joint import flash_window, move_sync
 from .steps import Limits, StepReport, extrinsics_step, intrinsics_step, mocap_step, sync_step
 
-__all__ = ["assemble", "AssembleResult", "Limits", "StepReport", "find_raw_trial"]
+__all__ = ["assemble", "AssembleResult", "Limits", "StepReport", "find_raw_trial", "RawTrial", "parse_led_box"]
 
 
 @dataclass
@@ -109,7 +109,8 @@ def assemble(raw_dir, out_root, species=None, spec=None, clicks=None, led_box="a
 
     Parameters
     ----------
-    raw_dir : path, see :mod:`pop3d.assemble.inputs`.
+    raw_dir : path (see :mod:`pop3d.assemble.inputs`) or a RawTrial (videos, board views, mo-cap
+        and clicks chosen one by one, as the recording wizard does).
     species : Species, optional (pigeon).
     spec : pop3d.calib.charuco.BoardSpec, optional (8x11, 24 mm, 18.75 mm, DICT_4X4_1000).
     clicks : path, optional (default ``raw_dir/marker_clicks.csv``).
@@ -133,7 +134,7 @@ def assemble(raw_dir, out_root, species=None, spec=None, clicks=None, led_box="a
     limits = limits or Limits()
     species = species or default_species()
     spec = spec or BoardSpec()
-    raw = find_raw_trial(raw_dir, clicks)
+    raw = raw_dir if isinstance(raw_dir, RawTrial) else find_raw_trial(raw_dir, clicks)
     if raw.clicks is None:
         raise Pop3dError(f"{raw.root}: no marker_clicks.csv (camera,frame,subject,marker,x,y); pass --clicks")
     per_cam_clicks = read_clicks(raw.clicks)

@@ -18,7 +18,7 @@ from pathlib import Path
 from ..errors import FormatError, Pop3dError
 from ..names import check_name
 
-__all__ = ["RawTrial", "find_raw_trial", "read_clicks", "CLICK_COLUMNS"]
+__all__ = ["RawTrial", "find_raw_trial", "raw_trial_from", "read_clicks", "CLICK_COLUMNS"]
 
 CLICK_COLUMNS = ["camera", "frame", "subject", "marker", "x", "y"]
 _VIDEO_SUFFIXES = {".mp4", ".mov", ".avi", ".mkv", ".m4v"}
@@ -72,6 +72,34 @@ def find_raw_trial(root, clicks=None) -> RawTrial:
     clicks = Path(clicks) if clicks else (root / "marker_clicks.csv")
     cams = sorted(videos, key=lambda c: int(re.sub(r"\D", "", c)))
     return RawTrial(root, cams, videos, boards, found[0], clicks if clicks.exists() else None)
+
+
+def raw_trial_from(videos, board_root, mocap, clicks=None, boards: dict | None = None) -> RawTrial:
+    """A RawTrial from inputs chosen one by one: recording videos (named by camera), a folder of board
+    views with one ``CamN/`` per camera (or ``boards``: camera -> folder or video), the mo-cap file and
+    the clicks CSV (optional)."""
+    found = {}
+    for v in map(Path, videos):
+        cam = _camera_of(v)
+        if cam is None or not v.is_file():
+            raise Pop3dError(f"{v}: not a video named by its camera (e.g. T-Cam1.mp4)")
+        if cam in found:
+            raise Pop3dError(f"two videos for {cam} ({found[cam].name}, {v.name})")
+        found[cam] = v
+    if not found:
+        raise Pop3dError("no recording videos chosen")
+    boards = {cam: Path(boards[cam]) if boards and cam in boards else Path(board_root) / cam for cam in found}
+    for cam, d in boards.items():
+        if not d.exists():
+            raise Pop3dError(f"{d}: no board views for {cam} (a {cam}/ folder with images or a video)")
+    mocap = Path(mocap)
+    if not mocap.is_file():
+        raise Pop3dError(f"{mocap}: no such mo-cap file")
+    clicks = Path(clicks) if clicks else None
+    if clicks is not None and not clicks.is_file():
+        raise Pop3dError(f"{clicks}: no such clicks file")
+    cams = sorted(found, key=lambda c: int(re.sub(r"\D", "", c)))
+    return RawTrial(mocap.parent, cams, found, boards, mocap, clicks)
 
 
 def read_clicks(path) -> dict[str, list[tuple]]:
