@@ -39,7 +39,7 @@ def assemble_job(raw, out_root, kwargs, n_steps: int):
     def work() -> None:
         try:
             box["result"] = assemble(raw, out_root, progress=say, **kwargs)
-        except BaseException as exc:  # handed to the job's thread below
+        except BaseException as exc:  # noqa: BLE001 (handed to the job's thread below, Cancelled included)
             box["error"] = exc
 
     t = threading.Thread(target=work, daemon=True)
@@ -83,7 +83,7 @@ class AssemblePage(QtWidgets.QWizardPage):
             lay.addWidget(w)
         lay.addWidget(self.report, 1)
 
-    def isComplete(self) -> bool:  # noqa: N802 (Qt)
+    def isComplete(self) -> bool:
         return self.result is not None
 
     def show_error(self, message: str) -> None:
@@ -104,8 +104,8 @@ class AssemblePage(QtWidgets.QWizardPage):
         files = self.wiz.files
         try:
             raw = files.raw_trial()
-            kwargs = dict(species=self.wiz.species, spec=files.spec(), led_box=self.wiz.led.box(),
-                          trial=files.trial.text().strip() or None, blobs=self.markers.isChecked())
+            kwargs = {"species": self.wiz.species, "spec": files.spec(), "led_box": self.wiz.led.box(),
+                      "trial": files.trial.text().strip() or None, "blobs": self.markers.isChecked()}
         except (Pop3dError, ValueError) as exc:
             self.show_error(str(exc))
             return

@@ -65,7 +65,7 @@ class LedBoxPage(QtWidgets.QWizardPage):
         lay.addWidget(self.note)
         self._on_auto(True)
 
-    def initializePage(self) -> None:  # noqa: N802 (Qt)
+    def initializePage(self) -> None:
         videos = self.wiz.files.sources()
         self.camera.blockSignals(True)
         self.camera.clear()
@@ -102,7 +102,7 @@ class LedBoxPage(QtWidgets.QWizardPage):
         if self.auto.isChecked():
             return "auto"
         (x, y), (w, h) = self.roi.pos(), self.roi.size()
-        return int(round(x)), int(round(y)), max(int(round(w)), 1), max(int(round(h)), 1)
+        return round(x), round(y), max(round(w), 1), max(round(h), 1)
 
     def _on_auto(self, on: bool) -> None:
         self.roi.setVisible(not on)

@@ -54,7 +54,7 @@ def test_drift_and_offset_of_each_camera_come_back_with_the_pose():
         px[bad] += rng.uniform(-30, 30, (bad.sum(), 2))
         obs.append(extrinsics.CameraObservations(mf, col, px))
         start.append(cam.with_pose(cam.rvec + rng.normal(0, 0.003, 3), cam.tvec + rng.normal(0, 20, 3)))
-    cams, got_lags, errs, (got_drifts, sd) = extrinsics.refine_poses_and_offsets(
+    cams, got_lags, _, (got_drifts, sd) = extrinsics.refine_poses_and_offsets(
         start, obs, pts, 0, rate, [(-20, 20)] * 2, drift_bounds_ppm=[(-200, 200)] * 2)
     for c, tc, lag, lag_t, d, d_t, s in zip(cams, true, got_lags, lags, got_drifts, drifts, sd):
         assert np.linalg.norm(c.center - tc.center) < 3.0

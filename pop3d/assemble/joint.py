@@ -66,7 +66,7 @@ def refine_all_cameras(cams, mi, syncs, obs, limits, reports_sync, reports_ext):
         A camera whose markers reproject best at the edge of what its flashes allow by more than
         ``limits.lag_agree_ms`` (wrong LED box, whole-period shift, or mo-cap file).
     """
-    from ..calib.extrinsics import refine_poses_and_offsets, image_coverage
+    from ..calib.extrinsics import image_coverage, refine_poses_and_offsets
 
     rate = mi.mocap.rate
     windows = [flash_window(r) for r in syncs]

@@ -19,7 +19,12 @@ __all__ = ["StepReport", "Limits", "intrinsics_step", "mocap_step", "sync_step",
 
 @dataclass
 class Limits:
-    """What a step must reach to be accepted (px, ms, ppm, shares of the image)."""
+    """What a step must reach to be accepted (px, ms, ppm, shares of the image).
+
+    ``max_drift_ppm`` is what clocks can drift (the bound held when the drift is not
+    identified); ``drift_claim_sd_ppm`` the 1-sigma to which the markers in the video
+    must measure a drift before it is claimed.
+    """
 
     board_rms_px: float = 1.0
     board_coverage: float = 0.3
@@ -63,6 +68,8 @@ class StepReport:
 
 
 def _fmt(v) -> str:
+    if v is None:
+        return "not claimed"
     if isinstance(v, float):
         return f"{v:.4g}"
     if isinstance(v, (list, tuple)):

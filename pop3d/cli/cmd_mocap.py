@@ -79,8 +79,8 @@ def _print(args, summary, lines) -> None:
 
 def run_import(args) -> int:
     """Read, assign, write; exit code 0."""
-    from pop3d.calib.assign import build_templates, to_raw_tracking
-    from pop3d.io.pipeline_files import write_marker_template, write_raw_tracking
+    from pop3d.calib.assign import to_raw_tracking
+    from pop3d.io.pipeline_files import write_raw_tracking
 
     mocap, assignment = _load(args)
     written = []
