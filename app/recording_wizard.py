@@ -66,26 +66,19 @@ def _intrinsics_job(sources, spec, step, names):
     return out
 
 
-def _sync_job(video, box, mocap_path, sync_object, threshold=30.0):
+def _sync_job(video, box, mocap_path, sync_object, species, name, threshold=30.0):
+    """The sync step of ``pop3d assemble`` on one video (mo-cap flashes on its period, the LED found
+    when ``box`` is ``"auto"``), with what the sync plot needs."""
+    from pop3d.assemble.steps import Limits, mocap_flashes, mocap_step, sync_step
     from pop3d.calib import ledsync
-    from pop3d.calib.importers import read_mocap
-    from pop3d.sync_markers import sync_columns
 
     yield 0.1, "reading the mo-cap"
-    mocap = read_mocap(mocap_path)
-    if box == "auto":  # the block that flashes on a regular period
-        yield 0.2, "finding the LED"
-        from pop3d.calib.ledfind import find_led_box
-
-        box = find_led_box(video, threshold).box
-    yield 0.3, "reading the LED in the video"
-    signal = ledsync.video_flash_signal(video, box)
-    v_on = ledsync.detect_video_flashes(signal, threshold)
-    count = ledsync.mocap_marker_count(mocap.points[:, sync_columns(mocap.labels, sync_object)])
-    m_on = ledsync.detect_mocap_flashes(count, mocap.frames)
-    yield 0.8, "matching flashes"
-    res = ledsync.synchronise(v_on, m_on, ledsync.video_fps(video), mocap.rate)
-    return {"result": res, "signal": signal, "v_on": v_on, "count": count, "frames": mocap.frames, "m_on": m_on}
+    mi, _ = mocap_step(mocap_path, species, Limits(), sync_object or None)
+    yield 0.3, "the LED in the video"
+    res, signal, rep = sync_step(video, name, mi, box, Limits(), threshold)
+    count = ledsync.mocap_marker_count(mi.mocap.points[:, mi.sync_columns])
+    return {"result": res, "report": rep, "signal": signal, "v_on": ledsync.detect_video_flashes(signal, threshold),
+            "count": count, "frames": mi.mocap.frames, "m_on": mocap_flashes(mi)[0]}
 
 
 def _import_job(mocap_path, species, out_folder):
@@ -241,7 +234,8 @@ class _SyncPage(QtWidgets.QWizardPage):
         form = QtWidgets.QFormLayout(self)
         self.camera = QtWidgets.QSpinBox(self)
         self.camera.setRange(1, 99)
-        self.sync_object = QtWidgets.QLineEdit("LED", self)
+        self.sync_object = QtWidgets.QLineEdit("", self)
+        self.sync_object.setPlaceholderText("found automatically (the subject whose marker count flashes)")
         self.run_button = QtWidgets.QPushButton("Find flashes and synchronise", self)
         self.run_button.clicked.connect(self.run)
         self.summary = QtWidgets.QLabel("", self)
@@ -256,8 +250,16 @@ class _SyncPage(QtWidgets.QWizardPage):
     def run(self):
         video = self.wiz.files.sources()[self.camera.value() - 1]
         box = self.wiz.led.box()
+        from pop3d.species import default_species
+
+        self.summary.setText("")
         self.wiz.runner.start("sync", _sync_job, video, box, self.wiz.files.mocap.text(),
-                              self.sync_object.text().strip(), on_done=self.show_results)
+                              self.sync_object.text().strip(), self.wiz.species or default_species(),
+                              f"Cam{self.camera.value()}", on_done=self.show_results)
+
+    def show_error(self, message: str) -> None:
+        """A failed sync: the reason on the page."""
+        self.summary.setText(f"<span style='color:#c00'>{message.splitlines()[0]}</span>")
 
     def show_results(self, out: dict):
         import tempfile
@@ -266,10 +268,8 @@ class _SyncPage(QtWidgets.QWizardPage):
 
         self.wiz.results.setdefault("sync", {})[self.camera.value()] = out
         res = out["result"]
-        s = res.summary()
-        self.summary.setText(f"{s['n_pairs']} flash pairs, offset {s['offset_s']:.4f} s, "
-                             f"drift {s['drift_ppm']:.1f} ppm, "
-                             f"rms {s['rms_ms']:.2f} ms{'; AMBIGUOUS shift' if s['ambiguous'] else ''}")
+        rep = out["report"]
+        self.summary.setText("\n".join([rep.line()] + [f"warning: {w}" for w in rep.warnings]))
         png = Path(tempfile.mkdtemp()) / "sync.png"
         plot_sync(res, out["signal"], out["v_on"], out["count"], out["frames"], out["m_on"], png)
         self.plot.setPixmap(QtGui.QPixmap(str(png)).scaledToWidth(700))

@@ -78,10 +78,10 @@ def test_wizard_writes_what_assemble_writes(qtbot, session):
             wiz.led.roi.setPos([led[0] + 0.4, led[1] - 0.3])  # a drag lands between pixels: snapped
             assert wiz.led.box() == tuple(led)
         if page is wiz.sync:
-            wiz.sync.sync_object.setText("SyncBox")
-            wiz.sync.run()
+            wiz.sync.run()  # the drawn box, the sync object found in the mo-cap
             _wait_done(qtbot, wiz)
-            assert "flash pairs" in wiz.sync.summary.text()
+            assert f"led_box [{' '.join(map(str, led))}]" in wiz.sync.summary.text(), wiz.sync.summary.text()
+            assert "n_pairs 3" in wiz.sync.summary.text()
         if page is wiz.assemble:
             assert not page.isComplete()
             page.run()

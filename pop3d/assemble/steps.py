@@ -14,7 +14,7 @@ import numpy as np
 from ..errors import EmptyResultError, Pop3dError
 
 __all__ = ["StepReport", "Limits", "intrinsics_step", "mocap_step", "sync_step", "extrinsics_step",
-           "MocapImport"]
+           "MocapImport", "mocap_flashes"]
 
 
 @dataclass
@@ -182,7 +182,9 @@ def mocap_step(path, species, limits: Limits, sync_object: str | None = None, ca
 
 
 # ----------------------------------------------------------------------------- sync
-def _mocap_flashes(mi: MocapImport):
+def mocap_flashes(mi: MocapImport):
+    """Flash onsets in the mo-cap (frames), the onset of a flash lit at its start (or None), and the
+    median lit run (frames), from the sync object's marker count."""
     from ..calib import ledsync
 
     count = ledsync.mocap_marker_count(mi.mocap.points[:, mi.sync_columns])
@@ -208,7 +210,7 @@ def sync_step(video, name: str, mi: MocapImport, led_box, limits: Limits, thresh
 
     fps = ledsync.video_fps(video)
     rate = mi.mocap.rate
-    m_on, m_lead, lit_m = _mocap_flashes(mi)
+    m_on, m_lead, lit_m = mocap_flashes(mi)
     with_lead = m_on if m_lead is None else np.concatenate([[m_lead], m_on])
     if with_lead.size < limits.min_flashes:
         raise EmptyResultError(f"sync {name}: only {with_lead.size} flash(es) in the mo-cap (need "
