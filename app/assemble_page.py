@@ -104,7 +104,7 @@ class AssemblePage(QtWidgets.QWizardPage):
         files = self.wiz.files
         try:
             raw = files.raw_trial()
-            kwargs = {"species": self.wiz.species, "spec": files.spec(), "led_box": self.wiz.led.box(),
+            kwargs = {"species": self.wiz.species, "spec": files.spec(), "led_box": self.wiz.led.led_boxes(),
                       "trial": files.trial.text().strip() or None, "blobs": self.markers.isChecked()}
         except (Pop3dError, ValueError) as exc:
             self.show_error(str(exc))

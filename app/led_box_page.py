@@ -3,8 +3,9 @@
 The box is a rectangle dragged (moved, resized) over the first frame of the
 chosen camera's video; it is in whole image pixels, ``(x, y, w, h)``, the pixels
 ``x .. x + w - 1`` by ``y .. y + h - 1`` (as ``pop3d assemble --led-box x,y,w,h``
-reads it). With "find the LED automatically" (the default) the assemble step
-looks for the flashing LED itself (``--led-box auto``).
+reads it). Each camera has its own box (the LED is elsewhere in every view); a
+camera left on "find the LED automatically" (the default) has the assemble step
+look for the flashing LED itself (``--led-box auto``).
 """
 
 from __future__ import annotations
@@ -39,12 +40,14 @@ class LedBoxPage(QtWidgets.QWizardPage):
     def __init__(self, wiz) -> None:
         super().__init__(wiz)
         self.wiz = wiz
+        self.boxes: dict[str, tuple] = {}  # camera -> drawn box
+        self._names: list[str] = []
         self.setTitle("Sync LED: draw a box around the LED on the first frame")
         lay = QtWidgets.QVBoxLayout(self)
         row = QtWidgets.QHBoxLayout()
         self.camera = QtWidgets.QComboBox(self)
         self.camera.currentIndexChanged.connect(self.show_frame)
-        self.auto = QtWidgets.QCheckBox("find the LED automatically in every video", self)
+        self.auto = QtWidgets.QCheckBox("find the LED automatically in this video", self)
         self.auto.setChecked(True)
         self.auto.toggled.connect(self._on_auto)
         row.addWidget(QtWidgets.QLabel("video", self))
@@ -66,12 +69,30 @@ class LedBoxPage(QtWidgets.QWizardPage):
         self._on_auto(True)
 
     def initializePage(self) -> None:
+        from pop3d.assemble.inputs import _camera_of
+
         videos = self.wiz.files.sources()
+        self._names = [_camera_of(Path(v)) or f"Cam{i + 1}" for i, v in enumerate(videos)]
         self.camera.blockSignals(True)
         self.camera.clear()
         self.camera.addItems([Path(v).name for v in videos])
         self.camera.blockSignals(False)
         self.show_frame()
+
+    def current_camera(self) -> str | None:
+        """The camera of the video shown."""
+        i = self.camera.currentIndex()
+        return self._names[i] if 0 <= i < len(self._names) else None
+
+    def led_boxes(self):
+        """``"auto"`` when no box is drawn, else ``{camera: (x, y, w, h) or "auto"}`` for every camera."""
+        if not self.boxes:
+            return "auto"
+        return {name: self.boxes.get(name, "auto") for name in self._names}
+
+    def box_for(self, camera: str):
+        """The drawn box of ``camera`` or ``"auto"``."""
+        return self.boxes.get(camera, "auto")
 
     def show_frame(self) -> None:
         """Show the first frame of the chosen video (an error is written on the page)."""
@@ -88,17 +109,25 @@ class LedBoxPage(QtWidgets.QWizardPage):
             return
         self.image.setImage(img)
         self.vb.autoRange()
+        drawn = self.boxes.get(self.current_camera())
+        self.auto.blockSignals(True)
+        self.auto.setChecked(drawn is None)
+        self.auto.blockSignals(False)
+        if drawn is not None:
+            self.roi.setPos(list(drawn[:2]), finish=False)
+            self.roi.setSize(list(drawn[2:]))
+        self.roi.setVisible(drawn is not None)
         self._on_roi()
 
     def set_box(self, box) -> None:
-        """Place the rectangle at ``(x, y, w, h)`` px and stop finding the LED automatically."""
+        """Place the rectangle of the camera shown at ``(x, y, w, h)`` px (no longer found automatically)."""
         x, y, w, h = (float(v) for v in box)
         self.auto.setChecked(False)
         self.roi.setPos([x, y], finish=False)
         self.roi.setSize([w, h])
 
     def box(self):
-        """``"auto"`` or ``(x, y, w, h)`` whole pixels (the ImageItem's pixel j spans [j, j + 1))."""
+        """The camera shown: ``"auto"`` or ``(x, y, w, h)`` whole pixels (ImageItem pixel j spans [j, j + 1))."""
         if self.auto.isChecked():
             return "auto"
         (x, y), (w, h) = self.roi.pos(), self.roi.size()
@@ -109,6 +138,11 @@ class LedBoxPage(QtWidgets.QWizardPage):
         self._on_roi()
 
     def _on_roi(self, *_):
-        b = self.box()
-        self.note.setText("the assemble step finds the flashing LED in every video" if b == "auto" else
-                          f"LED box x {b[0]}, y {b[1]}, w {b[2]}, h {b[3]} px (the same box for every camera)")
+        name, b = self.current_camera(), self.box()
+        if name is not None:
+            if b == "auto":
+                self.boxes.pop(name, None)
+            else:
+                self.boxes[name] = b
+        self.note.setText(f"the assemble step finds the flashing LED in {name}'s video" if b == "auto" else
+                          f"{name}: LED box x {b[0]}, y {b[1]}, w {b[2]}, h {b[3]} px")

@@ -249,7 +249,7 @@ class _SyncPage(QtWidgets.QWizardPage):
 
     def run(self):
         video = self.wiz.files.sources()[self.camera.value() - 1]
-        box = self.wiz.led.box()
+        box = self.wiz.led.box_for(f"Cam{self.camera.value()}")
         from pop3d.species import default_species
 
         self.summary.setText("")

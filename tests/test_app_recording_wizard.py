@@ -77,6 +77,11 @@ def test_wizard_writes_what_assemble_writes(qtbot, session):
             assert wiz.led.box() == tuple(led)
             wiz.led.roi.setPos([led[0] + 0.4, led[1] - 0.3])  # a drag lands between pixels: snapped
             assert wiz.led.box() == tuple(led)
+            wiz.led.camera.setCurrentIndex(1)  # another view: its own box, found automatically here
+            assert wiz.led.auto.isChecked() and not wiz.led.roi.isVisible()
+            wiz.led.camera.setCurrentIndex(0)
+            assert not wiz.led.auto.isChecked() and wiz.led.box() == tuple(led)
+            assert wiz.led.led_boxes() == {"Cam1": tuple(led), "Cam2": "auto", "Cam3": "auto", "Cam4": "auto"}
         if page is wiz.sync:
             wiz.sync.run()  # the drawn box, the sync object found in the mo-cap
             _wait_done(qtbot, wiz)

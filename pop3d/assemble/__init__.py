@@ -114,7 +114,8 @@ def assemble(raw_dir, out_root, species=None, spec=None, clicks=None, led_box="a
     species : Species, optional (pigeon).
     spec : pop3d.calib.charuco.BoardSpec, optional (8x11, 24 mm, 18.75 mm, DICT_4X4_1000).
     clicks : path, optional (default ``raw_dir/marker_clicks.csv``).
-    led_box : ``"auto"`` or (x, y, w, h) px, the same box for every camera.
+    led_box : ``"auto"`` or (x, y, w, h) px, the same box for every camera, or a dict
+        camera -> box or ``"auto"`` (cameras not in it: ``"auto"``).
     mapping : path, optional, mo-cap labels -> bodies and markers (:func:`pop3d.calib.assign.read_mapping`).
     progress : callable(str), optional, told each step as it starts.
     blobs : bool
@@ -155,7 +156,8 @@ def assemble(raw_dir, out_root, species=None, spec=None, clicks=None, led_box="a
     syncs, signals, posed, sreps, ereps = [], [], [], [], []
     for cam in cams:
         say(f"sync {cam.name}")
-        res, signal, srep = sync_step(raw.videos[cam.name], cam.name, mi, led_box, limits)
+        box = led_box.get(cam.name, "auto") if isinstance(led_box, dict) else led_box
+        res, signal, srep = sync_step(raw.videos[cam.name], cam.name, mi, box, limits)
         reports.append(srep)
         clicks_c = per_cam_clicks.get(cam.name, [])
         say(f"extrinsics {cam.name}")
