@@ -128,8 +128,12 @@ def test_wizard_errors_on_the_page_and_cancel_writes_nothing(qtbot, session, tmp
     # a step that refuses: too few clicks (the reason is on the page, no dialog)
     clicks = tmp_path / "few.csv"
     clicks.write_text("".join((raw / "marker_clicks.csv").read_text().splitlines(keepends=True)[:4]))
+    _fill(wiz, raw, tmp_path / "out")  # every video twice now
+    wiz.assemble.run()
+    assert "two videos for Cam1" in wiz.assemble.error.text() and not wiz.runner.is_running()
+    wiz.files.videos.clear()
+    wiz.files.boards.clear()
     _fill(wiz, raw, tmp_path / "out")
-    wiz.files.mocap.setText(str(next((raw / "mocap").glob("*.csv"))))
     wiz.files.clicks.setText(str(clicks))
     wiz.assemble.run()
     _wait_done(qtbot, wiz)
