@@ -61,3 +61,4 @@ def test_drift_and_offset_of_each_camera_come_back_with_the_pose():
         assert abs(lag - lag_t) < 0.3
         assert abs(d - d_t) < 10.0
         assert 0 < s < 15.0 and abs(d - d_t) < 4 * s + 1.0  # the stated uncertainty covers the error
+

@@ -6,9 +6,7 @@ The observations of a camera are its clicks and the markers found in its video
 :func:`pop3d.calib.extrinsics.refine_poses_and_offsets` adjusts, for all cameras
 in one bundle adjustment, the six pose parameters and the time offset of each,
 the offset bounded by the window its flashes allow (:func:`flash_window`), and the
-drift. The markers found in the video may all sit a little off their centres the
-same way (shading of the ball); one image offset per camera takes that up, fixed by
-the clicks (which aim at the centre). The
+drift. The
 offset at which the markers reproject best is then the check of the flash sync:
 it is bounded by the flashes, and a camera whose markers pull hard against the
 bound is reported.
@@ -54,9 +52,7 @@ def observations_of(mi, clicks, blobs, res):
         cols += blobs.columns.tolist()
         px += blobs.px.tolist()
     f = np.asarray(frames, dtype=np.float64)
-    detected = np.arange(f.size) >= len(clicks)
-    return CameraObservations(res.a + res.b * f, np.asarray(cols, dtype=np.int64), np.asarray(px).reshape(-1, 2),
-                              detected)
+    return CameraObservations(res.a + res.b * f, np.asarray(cols, dtype=np.int64), np.asarray(px).reshape(-1, 2))
 
 
 def refine_all_cameras(cams, mi, syncs, obs, limits, reports_sync, reports_ext):
@@ -79,11 +75,8 @@ def refine_all_cameras(cams, mi, syncs, obs, limits, reports_sync, reports_ext):
     bounds = [((lo - r.a) / rate * 1e3 - slack, (hi - r.a) / rate * 1e3 + slack) for r, (lo, hi) in
               zip(syncs, windows)]
     drift_bounds = [(-limits.max_drift_ppm - r.drift_ppm, limits.max_drift_ppm - r.drift_ppm) for r in syncs]
-    with_bias = all(o.detected is not None and o.detected.any() and (~o.detected).sum() >= limits.min_clicks
-                    for o in obs)
-    out, lags, errs, (drifts, drift_sd), *bias = refine_poses_and_offsets(
-        cams, obs, mi.mocap.points, mi.mocap.first_frame, rate, bounds, drift_bounds_ppm=drift_bounds,
-        detector_bias=with_bias)
+    out, lags, errs, (drifts, drift_sd) = refine_poses_and_offsets(
+        cams, obs, mi.mocap.points, mi.mocap.first_frame, rate, bounds, drift_bounds_ppm=drift_bounds)
     for c, (cam, r, (lo, hi)) in enumerate(zip(out, syncs, windows)):
         lo_ms, hi_ms = (lo - r.a) / rate * 1e3, (hi - r.a) / rate * 1e3
         e = errs[c]
@@ -94,8 +87,6 @@ def refine_all_cameras(cams, mi, syncs, obs, limits, reports_sync, reports_ext):
             rms_px=float(np.sqrt(np.mean(e[inl] ** 2))) if inl.any() else float("nan"),
             image_coverage=image_coverage(obs[c].px[inl], cam.size),
             centre_mm=[round(float(v), 2) for v in cam.center])
-        if bias:
-            reports_ext[c].figures["marker_offset_px"] = [round(float(v), 3) for v in bias[0][c]]
         if not lo_ms - slack + 1e-3 < lags[c] < hi_ms + slack - 1e-3:
             raise EmptyResultError(f"sync {cam.name}: the markers reproject best at the edge of what the flashes "
                                    f"allow ({lo_ms:+.1f} to {hi_ms:+.1f} ms, +-{slack:g} ms): wrong LED box, "

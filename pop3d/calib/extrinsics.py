@@ -297,16 +297,11 @@ def refine_cameras(cameras, points2d, points3d, fixed=None, loss: str = "huber",
 @dataclass
 class CameraObservations:
     """Mo-cap markers seen by one camera: at mo-cap frames ``mocap_frames`` (N,) (through the camera's
-    sync, at lag 0), marker columns ``columns`` (N,) of the mo-cap array, seen at ``px`` (N, 2).
-
-    ``detected`` (N,) bool, optional: observations made by a detector that may place every marker
-    a little off its centre the same way (shading); see ``refine_poses_and_offsets(detector_bias=True)``.
-    """
+    sync, at lag 0), marker columns ``columns`` (N,) of the mo-cap array, seen at ``px`` (N, 2)."""
 
     mocap_frames: np.ndarray
     columns: np.ndarray
     px: np.ndarray
-    detected: np.ndarray | None = None
 
 
 def _marker_at(points, first_frame: int, columns, frames) -> np.ndarray:
@@ -322,7 +317,7 @@ def _marker_at(points, first_frame: int, columns, frames) -> np.ndarray:
 
 
 def refine_poses_and_offsets(cameras, observations, points, first_frame: int, rate: float, lag_bounds_ms,
-                             f_scale: float = 1.0, drift_bounds_ppm=None, detector_bias: bool = False):
+                             f_scale: float = 1.0, drift_bounds_ppm=None):
     """Bundle adjustment of every camera's pose and time offset on mo-cap markers (world fixed).
 
     Parameters
@@ -338,10 +333,6 @@ def refine_poses_and_offsets(cameras, observations, points, first_frame: int, ra
         Also fit a clock drift per camera within these bounds: an observation at mo-cap
         frame ``m`` moves by ``lag + drift * 1e-6 * (m - m_ref)`` (``m_ref`` the
         camera's mean observed frame, so the lag is the offset at mid-recording).
-    detector_bias : bool
-        Also fit, per camera, one image offset (px) of the ``detected`` observations: the
-        others (clicks) fix where the markers' centres are, the detected ones add the
-        geometry over the whole recording. Each camera then needs both kinds.
 
     Returns
     -------
@@ -349,15 +340,12 @@ def refine_poses_and_offsets(cameras, observations, points, first_frame: int, ra
     lags_ms : (C,) float64 time offset of each camera (at its mean observed frame with a drift)
     errors_px : list of C (N,) reprojection errors after refinement
     drifts : (C,) float64 ppm and (C,) their 1-sigma, ppm (only with ``drift_bounds_ppm``)
-    biases : (C, 2) float64 px, the detector's offset per camera (only with ``detector_bias``)
     """
     from scipy.optimize import least_squares
     from scipy.sparse import lil_matrix
 
     pts = np.asarray(points, float)
-    C = len(cameras)
-    T = 7 if drift_bounds_ppm is None else 8  # index of the first bias parameter
-    P = T + 2 * bool(detector_bias)
+    C, P = len(cameras), 7 if drift_bounds_ppm is None else 8
     sizes = [o.px.shape[0] for o in observations]
     offs = np.concatenate([[0], np.cumsum(sizes)])
     ref = [float(np.mean(o.mocap_frames)) if o.mocap_frames.size else 0.0 for o in observations]
@@ -365,13 +353,10 @@ def refine_poses_and_offsets(cameras, observations, points, first_frame: int, ra
     def project(c, theta):
         o = observations[c]
         shift = theta[6] * rate / 1e3
-        if T == 8:
+        if P == 8:
             shift = shift + theta[7] * 1e-6 * (o.mocap_frames - ref[c])
         X = _marker_at(pts, first_frame, o.columns, o.mocap_frames + shift)
-        seen = o.px
-        if P > T and o.detected is not None:
-            seen = o.px - np.where(o.detected[:, None], theta[T:T + 2][None, :], 0.0)
-        return cameras[c].with_pose(theta[:3], theta[3:6]).project(X) - seen
+        return cameras[c].with_pose(theta[:3], theta[3:6]).project(X) - o.px
 
     def residuals(theta):
         r = [project(c, theta[P * c:P * c + P]) for c in range(C)]
@@ -380,8 +365,7 @@ def refine_poses_and_offsets(cameras, observations, points, first_frame: int, ra
     sp = lil_matrix((2 * offs[-1], P * C), dtype=np.int8)
     for c in range(C):
         sp[2 * offs[c]:2 * offs[c + 1], P * c:P * c + P] = 1
-    bounds = [list(lag_bounds_ms[c]) + (list(drift_bounds_ppm[c]) if T == 8 else []) + [-5.0, 5.0] * (P - T)
-              for c in range(C)]
+    bounds = [list(lag_bounds_ms[c]) + (list(drift_bounds_ppm[c]) if P == 8 else []) for c in range(C)]
     theta0 = np.concatenate([np.r_[cameras[c].rvec, cameras[c].tvec,
                                    [np.clip(0.0, b0, b1 - 1e-7) for b0, b1 in zip(bounds[c][::2], bounds[c][1::2])]]
                              for c in range(C)])
@@ -395,12 +379,9 @@ def refine_poses_and_offsets(cameras, observations, points, first_frame: int, ra
         out.append(cameras[c].with_pose(th[:3], th[3:6]))
         lags[c] = th[6]
         errs.append(np.linalg.norm(project(c, th), axis=1))
-    ret = [out, lags, errs]
-    if T == 8:
-        ret.append((sol.x[7::P].copy(), _drift_sigma(sol, P, C, errs, f_scale)))
-    if P > T:
-        ret.append(np.stack([sol.x[P * c + T:P * c + T + 2] for c in range(C)]))
-    return tuple(ret)
+    if P == 7:
+        return out, lags, errs
+    return out, lags, errs, (sol.x[7::8].copy(), _drift_sigma(sol, P, C, errs, f_scale))
 
 
 def _drift_sigma(sol, P: int, C: int, errs, f_scale: float) -> np.ndarray:
