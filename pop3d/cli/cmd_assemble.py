@@ -33,8 +33,9 @@ def register(subparsers) -> None:
                    help="mo-cap labels -> the plan's bodies and markers: CSV label,body,marker (or label,bird,marker)")
     p.add_argument("--sync-object", help="subject of the LED sync object in the mo-cap (default: found)")
     p.add_argument("--markers-in-video", action="store_true",
-                   help="also find every mo-cap marker in the videos (bright blobs near their projections) to refine "
-                        "each pose and time offset (reads each video again; needs markers several px apart)")
+                   help="also find every mo-cap marker in the videos (against the static background, near their "
+                        "projections) and refine all cameras' poses, time offsets and drifts together on them "
+                        "(reads each video twice more; a drift is claimed only when measured to 6 ppm)")
     p.add_argument("--trial", help="trial name SequenceS_nNN_DDMMYYYY (default: the RAW_TRIAL folder's name)")
     p.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
     p.set_defaults(func=run)
