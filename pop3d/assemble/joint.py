@@ -75,8 +75,14 @@ def refine_all_cameras(cams, mi, syncs, obs, limits, reports_sync, reports_ext):
     bounds = [((lo - r.a) / rate * 1e3 - slack, (hi - r.a) / rate * 1e3 + slack) for r, (lo, hi) in
               zip(syncs, windows)]
     drift_bounds = [(-limits.max_drift_ppm - r.drift_ppm, limits.max_drift_ppm - r.drift_ppm) for r in syncs]
-    out, lags, errs, (drifts, drift_sd) = refine_poses_and_offsets(
+    _, _, _, (fitted, drift_sd) = refine_poses_and_offsets(
         cams, obs, mi.mocap.points, mi.mocap.first_frame, rate, bounds, drift_bounds_ppm=drift_bounds)
+    # a drift that is not claimed must not bend the poses and offsets: solve again with every drift
+    # held (the claimed ones at their value, the others at the flash fit's)
+    claimed = np.isfinite(drift_sd) & (drift_sd <= limits.drift_claim_sd_ppm)
+    held = [(d - 1e-3, d + 1e-3) for d in np.where(claimed, fitted, 0.0)]
+    out, lags, errs, _ = refine_poses_and_offsets(
+        cams, obs, mi.mocap.points, mi.mocap.first_frame, rate, bounds, drift_bounds_ppm=held)
     for c, (cam, r, (lo, hi)) in enumerate(zip(out, syncs, windows)):
         lo_ms, hi_ms = (lo - r.a) / rate * 1e3, (hi - r.a) / rate * 1e3
         e = errs[c]
@@ -95,7 +101,7 @@ def refine_all_cameras(cams, mi, syncs, obs, limits, reports_sync, reports_ext):
             reports_sync[c].warnings.append(f"the markers reproject best {lags[c]:+.1f} ms from the flash fit, "
                                             f"outside the flashes' window ({lo_ms:+.1f} to {hi_ms:+.1f} ms)")
         m_ref = float(np.mean(obs[c].mocap_frames)) if obs[c].mocap_frames.size else r.a
-        _apply_time(r, lags[c] * rate / 1e3, drifts[c], drift_sd[c], m_ref, limits, reports_sync[c])
+        _apply_time(r, lags[c] * rate / 1e3, fitted[c], drift_sd[c], m_ref, limits, reports_sync[c])
     return out
 
 
