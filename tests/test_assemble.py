@@ -134,3 +134,24 @@ def test_parse_led_box_and_clicks(tmp_path):
     p.write_text("frame,u_px,v_px\n1,2,3\n")
     with pytest.raises(FormatError, match="header"):
         read_clicks(p)
+
+
+def test_markers_in_video_refine_all_cameras_together(recording, tmp_path):
+    """--markers-in-video: markers found in every video, all cameras refined together; the drift of
+    10 s is not claimed, the offsets stay where the flashes allow, and the poses stay near the truth."""
+    from pop3d.assemble import assemble
+
+    seq, raw, _, _ = recording
+    res = assemble(raw, tmp_path / "built", blobs=True)
+    truth = json.loads((seq / "GroundTruth" / "truth.json").read_text())
+    by_cam = {c.name: c for c in _cameras(truth)}
+    for cam in res.cameras:
+        ext = next(r for r in res.reports if r.step == "extrinsics" and r.camera == cam.name).figures
+        sync = next(r for r in res.reports if r.step == "sync" and r.camera == cam.name)
+        assert "n_blobs" in ext and ext["n_observations"] >= ext["n_clicks"]
+        lo, hi = sync.figures["flash_window_ms"]
+        assert lo - 20 <= sync.figures["marker_lag_ms"] <= hi + 20
+        assert sync.figures["drift_ppm"] is None and not sync.figures["drift_claimed"]
+        assert sync.figures["marker_drift_sd_ppm"] > 6.0
+        assert any("no drift is claimed" in w for w in sync.warnings)
+        assert np.linalg.norm(cam.center - by_cam[cam.name].center) < 100.0, cam.name
