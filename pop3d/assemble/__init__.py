@@ -204,7 +204,17 @@ def _refine_on_markers(raw, cams, posed, mi, syncs, per_cam_clicks, limits, srep
         erep.figures["n_blobs"] = int(found.frames.size)
         obs.append(observations_of(mi, per_cam_clicks.get(cam.name, []), found, res))
     say("all cameras together")
+    before = [(r.a, r.b, _click_median_px(c, mi, per_cam_clicks.get(c.name, []), r)) for c, r in zip(posed, syncs)]
     out = refine_all_cameras(posed, mi, syncs, obs, limits, sreps, ereps)
+    for k, (cam, res, (a, b, med0)) in enumerate(zip(out, syncs, before)):
+        med = _click_median_px(cam, mi, per_cam_clicks.get(cam.name, []), res)
+        if med > 1.5 * med0 + 0.5:  # the markers found pull the pose away from what the clicks show
+            res.b = b
+            move_sync(res, a)
+            out[k] = posed[k]
+            ereps[k].warnings.append(f"the markers found in the video fit the clicks worse (median {med:.1f} px, "
+                                     f"{med0:.1f} px from the clicks alone): pose and sync from the clicks kept")
+            ereps[k].figures["markers_rejected"] = True
     for cam, erep in zip(out, ereps):
         erep.warnings = [w for w in erep.warnings if "clicks cover" not in w]
         cov = erep.figures["image_coverage"]
@@ -212,6 +222,16 @@ def _refine_on_markers(raw, cams, posed, mi, syncs, per_cam_clicks, limits, srep
             erep.warnings.append(f"the markers seen by {cam.name} cover {100 * cov:.1f}% of the image: the pose "
                                  "is less certain far from where the birds walked")
     return out
+
+
+def _click_median_px(cam, mi, clicks, res) -> float:
+    """Median reprojection error (px) of ``clicks`` under ``cam`` and the sync ``res``."""
+    from .steps import click_points
+
+    _, px, X, _ = click_points(mi, clicks, res.sync.video_to_mocap)
+    e = np.linalg.norm(cam.project(X) - px, axis=1)
+    e = e[np.isfinite(e)]
+    return float(np.median(e)) if e.size else float("inf")
 
 
 def parse_led_box(text: str):
