@@ -79,6 +79,11 @@ def test_close_to_the_truth(recording):
         true_m = clocks["mocap_first_frame"] + (clocks["video_t0"] + v / clocks["video_rate_true"]) * clocks["mocap_rate"]
         # a video that samples the LED instantly times each flash to +-17 ms (docs/calibration.md)
         assert np.abs(m - true_m).max() / clocks["mocap_rate"] * 1e3 < 20.0, cam.name  # ms
+        # 3 flashes in 10 s cannot identify a drift: none is claimed, and the report gives the bound
+        srep = next(r for r in summary["steps"] if r["step"] == "sync" and r["camera"] == cam.name)
+        assert srep["drift_ppm"] is None and srep["drift_held"] and srep["drift_bound_ppm"] == 200.0
+        assert any("no drift is claimed" in w for w in srep["warnings"])
+        assert srep["map_b"] == pytest.approx(clocks["mocap_rate"] / clocks["video_fps"])  # nominal rates
 
 
 def test_refuses_a_wrong_led_box_and_writes_nothing(recording, tmp_path):
@@ -129,3 +134,26 @@ def test_parse_led_box_and_clicks(tmp_path):
     p.write_text("frame,u_px,v_px\n1,2,3\n")
     with pytest.raises(FormatError, match="header"):
         read_clicks(p)
+
+
+def test_markers_in_video_refine_all_cameras_together(recording, tmp_path):
+    """--markers-in-video: markers found in every video, all cameras refined together; the drift of
+    10 s is not claimed, the offsets stay where the flashes allow, the poses within their stated uncertainty."""
+    from pop3d.assemble import assemble
+
+    seq, raw, _, _ = recording
+    res = assemble(raw, tmp_path / "built", blobs=True)
+    truth = json.loads((seq / "GroundTruth" / "truth.json").read_text())
+    by_cam = {c.name: c for c in _cameras(truth)}
+    for cam in res.cameras:
+        ext = next(r for r in res.reports if r.step == "extrinsics" and r.camera == cam.name).figures
+        sync = next(r for r in res.reports if r.step == "sync" and r.camera == cam.name)
+        assert "n_blobs" in ext and ext["n_observations"] >= ext["n_clicks"]
+        lo, hi = sync.figures["flash_window_ms"]
+        assert lo - 20 <= sync.figures["marker_lag_ms"] <= hi + 20
+        assert sync.figures["drift_ppm"] is None and not sync.figures["drift_claimed"]
+        assert sync.figures["marker_drift_sd_ppm"] > 6.0
+        assert any("no drift is claimed" in w for w in sync.warnings)
+        # the reported uncertainty stays honest (at 640x360 a body's markers are 1 px apart: few are found)
+        err = np.linalg.norm(cam.center - by_cam[cam.name].center)
+        assert err < 4 * ext["centre_sd_mm"] + 10.0, (cam.name, err, ext["centre_sd_mm"])

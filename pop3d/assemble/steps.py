@@ -14,12 +14,17 @@ import numpy as np
 from ..errors import EmptyResultError, Pop3dError
 
 __all__ = ["StepReport", "Limits", "intrinsics_step", "mocap_step", "sync_step", "extrinsics_step",
-           "MocapImport"]
+           "MocapImport", "mocap_flashes"]
 
 
 @dataclass
 class Limits:
-    """What a step must reach to be accepted (px, ms, ppm, shares of the image)."""
+    """What a step must reach to be accepted (px, ms, ppm, shares of the image).
+
+    ``max_drift_ppm`` is what clocks can drift (the bound held when the drift is not
+    identified); ``drift_claim_sd_ppm`` the 1-sigma to which the markers in the video
+    must measure a drift before it is claimed.
+    """
 
     board_rms_px: float = 1.0
     board_coverage: float = 0.3
@@ -32,6 +37,7 @@ class Limits:
     click_coverage_warn: float = 0.15
     lag_agree_ms: float = 20.0
     centre_sd_warn_mm: float = 10.0
+    drift_claim_sd_ppm: float = 6.0
 
 
 @dataclass
@@ -54,13 +60,16 @@ class StepReport:
         keys = {"intrinsics": ("n_views", "rms_px", "coverage", "fx", "cx", "cy"),
                 "mocap": ("birds", "n_frames", "rate", "seen_fraction_min", "longest_gap_frames"),
                 "sync": ("led_box", "n_video_flashes", "n_mocap_flashes", "n_pairs", "max_abs_residual_ms",
-                         "drift_ppm", "offset_s", "click_lag_ms", "offset_moved_ms", "marker_lag_ms"),
+                         "drift_ppm", "drift_bound_ppm", "marker_drift_ppm", "marker_drift_sd_ppm", "offset_s",
+                         "click_lag_ms", "offset_moved_ms", "marker_lag_ms"),
                 "extrinsics": ("n_clicks", "n_blobs", "n_inliers", "rms_px", "image_coverage",
                                "centre_mm", "centre_sd_mm")}[self.step]
         return who + ": " + ", ".join(f"{k} {_fmt(f[k])}" for k in keys if k in f)
 
 
 def _fmt(v) -> str:
+    if v is None:
+        return "not claimed"
     if isinstance(v, float):
         return f"{v:.4g}"
     if isinstance(v, (list, tuple)):
@@ -136,14 +145,16 @@ def _sync_object(mocap, unassigned, name: str | None):
     return best[0], best[1]
 
 
-def mocap_step(path, species, limits: Limits, sync_object: str | None = None, calm_window: int = 100):
-    """Read the mo-cap export, assign markers to birds, build templates; returns (MocapImport, report)."""
+def mocap_step(path, species, limits: Limits, sync_object: str | None = None, calm_window: int = 100,
+               mapping=None):
+    """Read the mo-cap export, assign markers to birds (by name, or ``mapping`` label -> (bird, marker),
+    see :func:`pop3d.calib.assign.read_mapping`), build templates; returns (MocapImport, report)."""
     from ..calib.assign import assign_markers, build_templates
     from ..calib.importers import read_mocap
 
     mocap = read_mocap(path)
     try:
-        assignment = assign_markers(mocap.labels, species)
+        assignment = assign_markers(mocap.labels, species, mapping)
     except Pop3dError as exc:
         raise EmptyResultError(f"mo-cap {path}: {exc}") from None
     templates = build_templates(mocap, assignment, min(calm_window, mocap.n_frames))
@@ -171,7 +182,9 @@ def mocap_step(path, species, limits: Limits, sync_object: str | None = None, ca
 
 
 # ----------------------------------------------------------------------------- sync
-def _mocap_flashes(mi: MocapImport):
+def mocap_flashes(mi: MocapImport):
+    """Flash onsets in the mo-cap (frames), the onset of a flash lit at its start (or None), and the
+    median lit run (frames), from the sync object's marker count."""
     from ..calib import ledsync
 
     count = ledsync.mocap_marker_count(mi.mocap.points[:, mi.sync_columns])
@@ -197,7 +210,7 @@ def sync_step(video, name: str, mi: MocapImport, led_box, limits: Limits, thresh
 
     fps = ledsync.video_fps(video)
     rate = mi.mocap.rate
-    m_on, m_lead, lit_m = _mocap_flashes(mi)
+    m_on, m_lead, lit_m = mocap_flashes(mi)
     with_lead = m_on if m_lead is None else np.concatenate([[m_lead], m_on])
     if with_lead.size < limits.min_flashes:
         raise EmptyResultError(f"sync {name}: only {with_lead.size} flash(es) in the mo-cap (need "
@@ -227,18 +240,37 @@ def sync_step(video, name: str, mi: MocapImport, led_box, limits: Limits, thresh
         "drift_ppm": float(res.drift_ppm), "offset_s": float(res.offset_s),
         "spurious_video": summ["spurious_video"], "filled": summ["filled"]})
     rep.warnings += [w for w in res.warnings if "outside the flashes" not in w]
+    _drift_figures(rep, res, float(np.ptp(with_lead)) / rate, limits)
     if summ["n_pairs"] < limits.min_flashes:
         raise EmptyResultError(f"sync {name}: {summ['n_pairs']} flashes matched (need {limits.min_flashes}); "
                                f"check the LED box {box}")
     if summ["max_abs_residual_ms"] > limits.flash_residual_ms:
         raise EmptyResultError(f"sync {name}: a flash is {summ['max_abs_residual_ms']:.1f} ms off the fit (limit "
                                f"{limits.flash_residual_ms} ms); is the LED box {box} on the LED?")
-    if abs(res.drift_ppm) > limits.max_drift_ppm:
+    if abs(res.drift_ppm) > limits.max_drift_ppm + 1e-6:
         raise EmptyResultError(f"sync {name}: drift {res.drift_ppm:.0f} ppm is more than clocks drift "
                                f"({limits.max_drift_ppm:.0f} ppm)")
     if res.ambiguous:
         rep.warnings.append("the whole-period shift is ambiguous; checked against the clicks below")
     return res, signal, rep
+
+
+def _drift_figures(rep: StepReport, res, span_s: float, limits: Limits) -> None:
+    """Drift in the report: measured, or (flashes too few or too close) not claimed, with its bound.
+
+    When the drift is held at 0, ``drift_ppm`` is None and ``drift_bound_ppm`` is what clocks can do
+    (``limits.max_drift_ppm``); ``sync_bound_ms`` is what that bound allows at the far end of the
+    flashes from their middle.
+    """
+    held = any("too short to measure the clock drift" in w for w in res.warnings)
+    rep.figures["drift_held"] = held
+    if not held:
+        return
+    rep.figures.update(drift_ppm=None, drift_bound_ppm=float(limits.max_drift_ppm),
+                       sync_bound_ms=float(limits.max_drift_ppm * 1e-6 * span_s / 2 * 1e3))
+    rep.warnings.append(f"drift not identified from these flashes: held at 0 (the clocks' bound +-"
+                        f"{limits.max_drift_ppm:.0f} ppm allows +-{rep.figures['sync_bound_ms']:.1f} ms over the "
+                        "flashes' span); no drift is claimed. Record longer, or use --markers-in-video")
 
 
 # ----------------------------------------------------------------------------- extrinsics
