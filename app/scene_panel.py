@@ -49,7 +49,9 @@ from .vtk_geometry import (  # noqa: E402
     glyph_actor,
     line_actor,
     polydata,
+    live_point_actor,
     selection_box_polydata,
+    vertex_polydata,
     skeleton_polydata,
     trail_polydata,
 )
@@ -141,9 +143,17 @@ class ScenePanel(QtWidgets.QWidget):
         self._picker.AddPickList(self._kp_actor)
         self._picker.AddPickList(self._mk_actor)
         self._picker.PickFromListOn()
-        self._live_actor, self._live_mapper = glyph_actor(14.0)  # unlit: the keypoint colour exactly
+        self._live_actor, self._live_mapper = live_point_actor(9.0)  # unlit: the keypoint colour exactly
         self._live_actor.SetVisibility(False)
-        self._ren.AddActor(self._live_actor)
+        # the point being clicked is drawn on top of everything (an overlay layer sharing the camera),
+        # so the selection box and the bird's own glyphs never hide it
+        self._live_ren = vtkRenderer()
+        self._live_ren.SetLayer(1)
+        self._live_ren.InteractiveOff()
+        self._live_ren.SetActiveCamera(self._ren.GetActiveCamera())
+        rw.SetNumberOfLayers(2)
+        rw.AddRenderer(self._live_ren)
+        self._live_ren.AddActor(self._live_actor)
         self.live_points = np.zeros((0, 3))
         self.hover_text = vtkTextActor()
         self.hover_text.GetTextProperty().SetFontSize(15)
@@ -251,7 +261,7 @@ class ScenePanel(QtWidgets.QWidget):
         if not len(points) and not len(self.live_points):
             return  # nothing shown before or now: no render (playback over unannotated frames)
         self.live_points = points
-        self._live_mapper.SetInputData(polydata(points, colors=colors))
+        self._live_mapper.SetInputData(vertex_polydata(points, colors))
         self._live_actor.SetVisibility(bool(len(points)) and self._layers.visible("clicks")
                                        if self._session is not None else bool(len(points)))
         self._on_data_changed()  # one coalesced render, after the 2D paint, at most every min_interval_ms

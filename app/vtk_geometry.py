@@ -13,7 +13,7 @@ from vtkmodules.vtkFiltersSources import vtkSphereSource
 from vtkmodules.vtkRenderingCore import vtkActor, vtkGlyph3DMapper, vtkPolyDataMapper
 
 __all__ = ["polydata", "glyph_actor", "line_actor", "box_edges", "skeleton_polydata", "axes_polydata",
-           "trail_polydata", "selection_box_polydata"]
+           "trail_polydata", "selection_box_polydata", "vertex_polydata", "live_point_actor"]
 
 
 def polydata(points, lines=None, colors=None, cell_colors=None) -> vtkPolyData:
@@ -46,6 +46,31 @@ def polydata(points, lines=None, colors=None, cell_colors=None) -> vtkPolyData:
             v.SetName("rgb")
             target.SetScalars(v)
     return pd
+
+
+def vertex_polydata(points, colors) -> vtkPolyData:
+    """Points with one vertex cell each (drawn as screen-sized points): (N, 3) world mm, (N, 3) uint8 RGB."""
+    pd = polydata(points, colors=colors)
+    n = len(np.asarray(points).reshape(-1, 3))
+    verts = vtkCellArray()
+    verts.SetData(numpy_to_vtkIdTypeArray(np.arange(n + 1, dtype=np.int64), deep=True),
+                  numpy_to_vtkIdTypeArray(np.arange(n, dtype=np.int64), deep=True))
+    pd.SetVerts(verts)
+    return pd
+
+
+def live_point_actor(size_px: float):
+    """Unlit round points ``size_px`` pixels wide whatever the zoom (the point being clicked): (actor, mapper)."""
+    mapper = vtkPolyDataMapper()
+    mapper.SetScalarModeToUsePointData()
+    mapper.SetColorModeToDirectScalars()
+    actor = vtkActor()
+    actor.SetMapper(mapper)
+    prop = actor.GetProperty()
+    prop.SetLighting(False)
+    prop.SetPointSize(size_px)
+    prop.SetRenderPointsAsSpheres(True)
+    return actor, mapper
 
 
 def glyph_actor(radius: float, lit: bool = False, wire: bool = False, opacity: float = 1.0):
