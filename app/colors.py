@@ -16,7 +16,7 @@ import numpy as np
 from pop3d.color_difference import delta_e2000_lab as delta_e2000
 from pop3d.color_difference import srgb_to_lab
 
-__all__ = ["IDENTITY", "bird_color", "hex_to_rgb", "as_float", "LANE_COLORS",
+__all__ = ["IDENTITY", "bird_color", "as_float", "LANE_COLORS",
            "FLAG_COLOR", "BACKGROUND", "FLOOR", "MIN_DELTA_E",
            "keypoint_colors", "next_keypoint_colour"]
 
@@ -43,12 +43,6 @@ FLOOR = (70, 74, 80)
 def bird_color(index: int) -> tuple[int, int, int]:
     """Identity colour of bird ``index`` (cycles after ten birds)."""
     return IDENTITY[int(index) % len(IDENTITY)]
-
-
-def hex_to_rgb(value: str) -> tuple[int, int, int]:
-    """``"#rrggbb"`` -> (r, g, b)."""
-    h = value.lstrip("#")
-    return int(h[0:2], 16), int(h[2:4], 16), int(h[4:6], 16)
 
 
 def as_float(rgb) -> tuple[float, float, float]:

@@ -1,107 +1,120 @@
-"""Screenshots of part 2 on the demo session: annotation mode and the review panel.
+"""The README's screenshots, taken on the shipped window (``build_window``) over the demo session.
 
 Usage (under a display, e.g. ``xvfb-run -a -s '-screen 0 1920x1080x24'``)::
 
     python -m app.demo_session docs/images
 
-writes ``annotation.png`` (clicks in three views of one bird, live reprojections
-and residuals, the triangulated points in the 3D panel) and ``review.png``
-(QA flags of the demo listed, one selected, annotation vs prediction side by side).
-Edits and QA results go to a temporary workspace, never the cached demo.
+writes
+
+* ``app-demo.png``: the whole window at 1800x1000 (four views, 3D panel, timeline);
+* ``annotation.png``: annotation mode (F2): clicks in three views of one bird, live
+  reprojections, the keypoint list;
+* ``review.png``: review mode (F3) on a flagged frame reached with PgDown: the flag strip,
+  the full-resolution crops side by side, the verdict lane;
+* ``app-1024x700.png``: both docks open in a 1024x700 window;
+* ``species-editor.png``: the species editor on the demo's body plan.
+
+The demo's workspace is copied to a temporary folder first: clicks and verdicts never reach
+the cached demo.
 """
 
 from __future__ import annotations
 
+import shutil
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
+from PySide6 import QtCore, QtWidgets
+from PySide6.QtTest import QTest
+
+from pop3d.io.layout import WORKSPACE_NAME
+from pop3d.state.session import Session
+
+from .__main__ import build_window, demo_path
+from .gl_check import configure_vtk
 
 __all__ = ["main"]
 
 
-def _wait(app, win, frame, timeout_s=60.0):
-    import time
-
-    from PySide6.QtTest import QTest
-
+def _settle(app, win, timeout_s: float = 60.0) -> None:
+    """Process events until every view shows the playhead's frame and the 3D panel has rendered."""
     t0 = time.perf_counter()
     while time.perf_counter() - t0 < timeout_s:
         app.processEvents()
-        if win.session.playhead.frame == frame and win.is_settled():
+        if win.is_settled():
             break
         QTest.qWait(20)
-    for _ in range(10):
-        app.processEvents()
+    QTest.qWait(200)
+    app.processEvents()
 
 
-def main(argv=None) -> int:
-    """Write the two screenshots into the folder ``argv[0]`` (default ``docs/images``)."""
-    argv = sys.argv[1:] if argv is None else argv
-    out = Path(argv[0] if argv else "docs/images")
-    from .__main__ import demo_path
-    from .gl_check import configure_vtk
+def _key(win, key, app) -> None:
+    QTest.keyClick(win, key)
+    _settle(app, win)
 
-    vtk_ok, reason = configure_vtk()
-    from PySide6 import QtWidgets
 
-    from pop3d.state.session import Session
-
-    from .main_window import MainWindow
-    from .background_jobs import qa_job
-
-    app = QtWidgets.QApplication.instance() or QtWidgets.QApplication([])
-    ws = Path(tempfile.mkdtemp(prefix="pop3d-shots-"))
-    seq = demo_path()
-    session = Session.open(seq, workspace=ws)
-    win = MainWindow(session, vtk=vtk_ok, vtk_reason=reason)
-    win.resize(1900, 1040)
-    win.show()
-    p2 = win.add_tools(workspace=ws)
-    frame, bird = 150, 0
-    session.playhead.frame = frame
-    _wait(app, win, frame)
-    ctrl, sp = p2.controller, session.species
+def _click_bird(win, frame: int, bird: int) -> None:
+    """Simulated clicks of every keypoint of ``bird`` in three views (0.6 px noise), zoomed in as a user would."""
+    s, ctrl = win.session, win.tools.controller
     ctrl.set_bird(bird)
     rng = np.random.default_rng(0)
-    for k, name in enumerate(sp.keypoint_names):
-        p = sp.keypoint_point_index[k]
+    for k in range(len(s.species.keypoint_names)):
+        p = s.species.keypoint_point_index[k]
         for c in (0, 1, 2):
-            uv = session.points2d[c, frame, bird, p]
+            uv = s.points2d[c, frame, bird, p]
             if np.isfinite(uv).all():
-                slip = [9.0, -6.0] if (name == "hd_beak" and c == 2) else rng.normal(0, 0.6, 2)
-                ctrl.place(c, uv + slip, keypoint=k)
+                ctrl.place(c, uv + rng.normal(0, 0.6, 2), keypoint=k)
     ctrl.set_keypoint(0)
-
-    for c, view in enumerate(win.grid.views):  # zoom onto the bird, as a user would to click
-        pts = session.points2d[c, frame, bird]
+    for c, view in enumerate(win.grid.views):
+        pts = s.points2d[c, frame, bird]
         pts = pts[np.isfinite(pts).all(-1)]
         if len(pts):
             lo, hi = pts.min(0), pts.max(0)
-            m = 0.6 * max(hi - lo) + 10
-            view.show_region((lo + hi) / 2, max(hi - lo) + 2 * m)
-    _wait(app, win, frame)
+            view.show_region((lo + hi) / 2, 2.2 * max(hi - lo) + 20)
+
+
+def main(argv=None) -> int:
+    """Write the screenshots into the folder ``argv[0]`` (default ``docs/images``)."""
+    argv = sys.argv[1:] if argv is None else argv
+    out = Path(argv[0] if argv else "docs/images")
     out.mkdir(parents=True, exist_ok=True)
+    app = QtWidgets.QApplication.instance() or QtWidgets.QApplication([])
+    vtk_ok, reason = configure_vtk()
+    seq = demo_path()
+    ws = Path(tempfile.mkdtemp(prefix="pop3d-shots-")) / WORKSPACE_NAME
+    shutil.copytree(seq / WORKSPACE_NAME, ws, ignore=shutil.ignore_patterns("autosave"))
+    session = Session.open(seq, workspace=ws)
+    win = build_window(session, (1800, 1000), 150, vtk_ok, reason, settings=None)
+    _settle(app, win)
+    win.save_screenshot(out / "app-demo.png")
+
+    _key(win, QtCore.Qt.Key.Key_F2, app)
+    _click_bird(win, 150, 0)
+    _settle(app, win)
     win.save_screenshot(out / "annotation.png")
-    gen = qa_job(Path(seq), ws)
-    try:
-        while True:
-            next(gen)
-    except StopIteration as stop:
-        p2._on_qa(stop.value)
-    p2.review_dock.raise_()
-    rp = p2.review_panel
-    if rp.table.rowCount():
-        rp.select_row(0)
-        rp.give_verdict("accept")
-        rp.select_row(min(3, rp.table.rowCount() - 1))
-        rp.give_verdict("reject")
-    _wait(app, win, session.playhead.frame)
-    rp.update_side_by_side()
-    _wait(app, win, session.playhead.frame)
+    for view in win.grid.views:
+        view.reset_zoom()
+
+    _key(win, QtCore.Qt.Key.Key_F3, app)
+    _key(win, QtCore.Qt.Key.Key_PageDown, app)
+    _key(win, QtCore.Qt.Key.Key_PageDown, app)
+    QTest.qWait(3000)  # the full-resolution crop of the flagged frame
+    _settle(app, win)
     win.save_screenshot(out / "review.png")
-    print(f"wrote {out / 'annotation.png'} and {out / 'review.png'} (workspace {ws})")
+
+    win.resize(1024, 700)
+    _settle(app, win)
+    win.save_screenshot(out / "app-1024x700.png")
+
+    dlg = win.tools.open_species_editor()
+    QTest.qWait(300)
+    dlg.grab().save(str(out / "species-editor.png"))
+    dlg.close()
+    names = ", ".join(p.name for p in sorted(out.glob("*.png")))
+    print(f"wrote {names} in {out} (workspace {ws})")
     win.close()
     return 0
 

@@ -123,7 +123,7 @@ class JobRunner(QtCore.QObject):
 
     def cancel(self, name: str | None = None) -> None:
         """Cancel the job ``name`` (or every job); it stops at its next yield."""
-        for jid, (n, _, worker) in list(self._jobs.items()):
+        for n, _, worker in list(self._jobs.values()):
             if name is None or n == name:
                 worker.stop.set()
         if name is None:

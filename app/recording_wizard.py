@@ -52,7 +52,7 @@ def _intrinsics_job(sources, spec, step, names):
     for i, (src, name) in enumerate(zip(sources, names)):
         dets, gallery, size = [], [], None
         detector = cv2.aruco.CharucoDetector(spec.board())
-        for name_i, gray, size in charuco.iter_images(src, step):
+        for name_i, gray, size in charuco.iter_images(src, step):  # noqa: B007 (size: the last image's, used below)
             d = charuco.detect_board(gray, spec, name_i, detector)
             if d is not None:
                 dets.append(d)

@@ -27,7 +27,7 @@ def _numpy_loop(x: np.ndarray, r: int) -> list[int]:
     out = []
     for _ in range(r):
         v = x[keep]
-        m, s = v.mean(), v.std(ddof=1)
+        m, _s = v.mean(), v.std(ddof=1)  # the reference loop computes both
         dev = np.where(keep, np.abs(x - m), -1.0)
         j = int(np.argmax(dev))
         out.append(j)

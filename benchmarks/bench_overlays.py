@@ -58,7 +58,7 @@ def main() -> int:
     for n in (3, 12):
         boxes = np.concatenate([rng.uniform(0, 400, (n, 2)), rng.uniform(30, 90, (n, 2))], 1)
         sizes = np.full((n, 2), (60.0, 15.0))
-        samples = _time(lambda i: place_labels(boxes, sizes, bounds=(0, 0, 450, 260)), 300)
+        samples = _time(lambda i, boxes=boxes, sizes=sizes: place_labels(boxes, sizes, bounds=(0, 0, 450, 260)), 300)
         print(f"place_labels, {n} boxes:", _ms(samples))
     view.detach()
     return 0

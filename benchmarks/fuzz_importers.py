@@ -66,8 +66,6 @@ def _dlc_frame():
 
 def write_seeds(d: Path) -> dict[str, str]:
     """Write the seed files into ``d``; returns importer name -> seed file (relative)."""
-    import numpy as np
-
     import pop3d
     from _factory import small_sequence
     from pop3d._paths import resource_path

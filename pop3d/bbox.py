@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["published_bbox", "forward_fill"]
+__all__ = ["published_bbox", "forward_fill", "rule_boxes"]
 
 
 def forward_fill(values, valid, axis: int = 0) -> np.ndarray:
@@ -34,6 +34,35 @@ def forward_fill(values, valid, axis: int = 0) -> np.ndarray:
     gathered = np.take_along_axis(values, np.maximum(idx, 0)[..., None], axis=0)
     gathered[idx < 0] = np.nan
     return np.moveaxis(gathered, 0, axis)
+
+
+def rule_boxes(u, v, valid, offset: float, top: float, clamp_to=None) -> np.ndarray:
+    """The published box rule on one block: the points' extent, widened and clamped at 0.
+
+    ``x = max(min u - offset, 0)``, ``y = max(min v - top, 0)``, right and bottom edges
+    ``max(max u + offset, 0)`` and ``max(max v + offset, 0)`` (also ``<= clamp_to`` (W, H) when
+    given); NaN points are ignored.
+
+    Parameters
+    ----------
+    u, v : (..., P) float64 px, NaN = missing
+    valid : (...) bool, where a box is defined (elsewhere NaN)
+    offset, top : float, margins in px (60 and 40 in the reference)
+
+    Returns
+    -------
+    (..., 4) float64: x, y, w, h in px.
+    """
+    lx = np.maximum(np.fmin.reduce(u, axis=-1) - offset, 0)
+    ly = np.maximum(np.fmin.reduce(v, axis=-1) - top, 0)
+    rx = np.maximum(np.fmax.reduce(u, axis=-1) + offset, 0)
+    ry = np.maximum(np.fmax.reduce(v, axis=-1) + offset, 0)
+    if clamp_to is not None:
+        np.minimum(rx, clamp_to[0], out=rx)
+        np.minimum(ry, clamp_to[1], out=ry)
+    box = np.stack([lx, ly, rx - lx, ry - ly], axis=-1)
+    box[~np.asarray(valid, bool)] = np.nan
+    return box
 
 
 def published_bbox(points2d, marker_mask, offset: float = 60.0, top: float | None = None,
@@ -57,17 +86,7 @@ def published_bbox(points2d, marker_mask, offset: float = 60.0, top: float | Non
     """
     p = np.asarray(points2d, dtype=np.float64)
     top = offset - round(offset / 3) if top is None else top
-    with np.errstate(invalid="ignore"):
-        valid = np.all(np.isfinite(p[:, :, np.asarray(marker_mask)]), axis=(2, 3))
-        lo = np.nanmin(np.where(np.isfinite(p), p, np.inf), axis=2)
-        hi = np.nanmax(np.where(np.isfinite(p), p, -np.inf), axis=2)
-    lx = np.maximum(lo[..., 0] - offset, 0)
-    ly = np.maximum(lo[..., 1] - top, 0)
-    rx = np.maximum(hi[..., 0] + offset, 0)
-    ry = np.maximum(hi[..., 1] + offset, 0)
-    if clamp_to is not None:
-        rx = np.minimum(rx, clamp_to[0])
-        ry = np.minimum(ry, clamp_to[1])
-    box = np.stack([lx, ly, rx - lx, ry - ly], axis=-1)
-    box[~valid] = np.nan
+    valid = np.all(np.isfinite(p[:, :, np.asarray(marker_mask)]), axis=(2, 3))
+    p = np.where(np.isfinite(p), p, np.nan)
+    box = rule_boxes(p[..., 0], p[..., 1], valid, offset, top, clamp_to)
     return forward_fill(box, valid, axis=0)

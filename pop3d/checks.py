@@ -126,7 +126,7 @@ def check_table_rows(seq: Sequence) -> list[str]:
     problems = []
     if seq.path is None:
         return problems
-    for ci, cam in enumerate(seq.cameras):
+    for cam in seq.cameras:
         f = sequence_files(seq.path, seq.name, cam.name)
         for key in ("keypoint3d", "bbox"):
             if not f[key].exists():

@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = [
-    "rodrigues_to_matrix", "matrix_to_rodrigues", "matrix_to_quat", "quat_to_matrix",
-    "slerp", "rotation_angle", "apply_pose", "invert_pose",
+    "rodrigues_to_matrix", "matrix_to_quat", "quat_to_matrix",
+    "slerp", "rotation_angle",
 ]
 
 
@@ -94,15 +94,6 @@ def quat_to_matrix(q) -> np.ndarray:
     ], -2)
 
 
-def matrix_to_rodrigues(R) -> np.ndarray:
-    """Rotation matrices to rotation vectors, (..., 3, 3) -> (..., 3) radians."""
-    q = matrix_to_quat(R)
-    s = np.linalg.norm(q[..., 1:], axis=-1)
-    angle = 2 * np.arctan2(s, q[..., 0])
-    scale = np.where(s < 1e-12, 2.0, angle / np.where(s < 1e-12, 1.0, s))
-    return q[..., 1:] * scale[..., None]
-
-
 def slerp(q0, q1, w) -> np.ndarray:
     """Spherical linear interpolation between unit quaternions.
 
@@ -141,26 +132,3 @@ def rotation_angle(R_a, R_b=None) -> np.ndarray:
     c = (np.trace(R, axis1=-2, axis2=-1) - 1) / 2
     return np.arccos(np.clip(c, -1.0, 1.0))
 
-
-def apply_pose(R, t, points) -> np.ndarray:
-    """``R @ p + t`` for body-frame points.
-
-    Parameters
-    ----------
-    R : (..., 3, 3)
-    t : (..., 3)
-    points : (..., N, 3) or (N, 3)
-        Broadcast against the leading dimensions of ``R``.
-
-    Returns
-    -------
-    (..., N, 3) float64
-    """
-    p = np.asarray(points, np.float64)
-    return np.einsum("...ij,...nj->...ni", R, p) + np.asarray(t)[..., None, :]
-
-
-def invert_pose(R, t):
-    """Inverse of ``x -> R x + t``: returns ``(R^T, -R^T t)``."""
-    Rt = np.swapaxes(np.asarray(R, np.float64), -1, -2)
-    return Rt, -np.einsum("...ij,...j->...i", Rt, t)

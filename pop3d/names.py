@@ -16,7 +16,7 @@ from pathlib import Path
 
 from .errors import FormatError, Pop3dError
 
-__all__ = ["MAX_NAME_LENGTH", "check_name", "is_safe_name", "inside_root"]
+__all__ = ["MAX_NAME_LENGTH", "camera_name", "check_name", "is_safe_name", "inside_root"]
 
 #: Longest accepted name, in UTF-8 bytes. File systems allow 255 bytes per component;
 #: pop3d adds prefixes and suffixes (``<trial>-<camera>-<name>.csv``), so keep room.
@@ -103,3 +103,25 @@ def inside_root(root, *parts, follow_symlinks: bool = False) -> Path:
         raise Pop3dError(f"{target}: refusing to write outside {root_p}"
                          + (" (a symbolic link points out of it)" if ".." not in target.parts else ""))
     return target
+
+
+_CAM_IN_PATH = re.compile(r"(?i)(?:^|[^a-z0-9])cam(?:era)?[ _-]?0*(\d+)(?![0-9])")
+
+
+def camera_name(name: str | None, source) -> str:
+    """The camera a board source belongs to: ``name`` if given, else ``CamN`` read from the path.
+
+    The nearest path component naming a camera wins (``board/Cam2/``, ``T-Cam2.mp4``,
+    ``camera_3``). Raises Pop3dError when neither gives one: defaulting every camera
+    to Cam1 made the calibrations of a rig overwrite each other.
+    """
+    if name is not None:
+        return check_name(name, "camera", "--name")
+    parts = Path(source).parts
+    for part in reversed(parts):
+        stem = Path(part).stem if part == parts[-1] else part
+        m = _CAM_IN_PATH.search(stem)
+        if m and int(m.group(1)) > 0:
+            return f"Cam{int(m.group(1))}"
+    raise Pop3dError(f"{source}: the path names no camera (such as board/Cam2/ or T-Cam2.mp4); "
+                     "pass --name CamN")

@@ -88,12 +88,6 @@ class Sequence:
             return self.metadata["Date"]
         return self.name.rsplit("_", 1)[-1]
 
-    def workspace(self, root=None):
-        """The :class:`~pop3d.workspace.Workspace` of this sequence."""
-        from .workspace import Workspace
-
-        return Workspace(self.path, root)
-
     def keypoints3d(self) -> np.ndarray:
         """(F, B, K, 3) world mm: the keypoints only, in annotation order."""
         return self.points3d[:, :, self.species.keypoint_point_index]

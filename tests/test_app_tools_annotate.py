@@ -112,7 +112,7 @@ def test_two_views_give_3d_point_and_reprojections_within_a_pixel(qtbot, app_win
         u, v = np.round(win.scene.world_to_pixel(pts)[0]).astype(int)
         patch = img[max(v - 2, 0):v + 3, max(u - 2, 0):u + 3].reshape(-1, 3).astype(int)
         assert (np.abs(patch - np.array(drawn_rgb)).sum(-1) < 40).any()
-    for c in (0, 2):
+    for _ in (0, 2):  # one undo per clicked view
         ctrl.undo()
     assert store.get(0, frame, bird, k) is None
 

@@ -61,7 +61,7 @@ def board_poses(n, sx, sy, square_mm, seed=0):
     rng = np.random.default_rng(seed)
     bw, bh = sx * square_mm, sy * square_mm
     rvecs, tvecs = [], []
-    for i in range(n):
+    for _ in range(n):
         ang = np.deg2rad(rng.uniform(-35, 35, 3) * np.array([1, 1, 0.5]))
         R, _ = cv2.Rodrigues(ang)
         z = rng.uniform(450, 750)

@@ -91,12 +91,14 @@ def test_refine_cameras():
         a = np.radians(ang)
         centre = np.array([2500 * np.cos(a), 2500 * np.sin(a), 1500.0])
         z = -centre / np.linalg.norm(centre)
-        x = np.cross(z, [0, 0, 1.0]); x /= np.linalg.norm(x)
+        x = np.cross(z, [0, 0, 1.0])
+        x /= np.linalg.norm(x)
         y = np.cross(z, x)
         R = np.stack([x, y, z])
         cams_true.append(Camera(K, DIST, cv2.Rodrigues(R)[0].ravel(), -R @ centre, SIZE, f"Cam{len(cams_true) + 1}"))
     X = rng.uniform(-600, 600, (60, 3)) + [0, 0, 300]
-    fixed = np.zeros(60, bool); fixed[:8] = True
+    fixed = np.zeros(60, bool)
+    fixed[:8] = True
     obs = np.stack([c.project(X) for c in cams_true]) + rng.normal(0, 0.5, (4, 60, 2))
     start = [c.with_pose(c.rvec + rng.normal(0, 0.01, 3), c.tvec + rng.normal(0, 20, 3)) for c in cams_true]
     X0 = X + rng.normal(0, 10, X.shape) * (~fixed)[:, None]
@@ -165,7 +167,8 @@ def _ring_cameras():
         a = np.radians(ang)
         centre = np.array([2500 * np.cos(a), 2500 * np.sin(a), 1500.0])
         z = -centre / np.linalg.norm(centre)
-        x = np.cross(z, [0, 0, 1.0]); x /= np.linalg.norm(x)
+        x = np.cross(z, [0, 0, 1.0])
+        x /= np.linalg.norm(x)
         R = np.stack([x, np.cross(z, x), z])
         out.append(Camera(K, DIST, cv2.Rodrigues(R)[0].ravel(), -R @ centre, SIZE, f"Cam{len(out) + 1}"))
     return out

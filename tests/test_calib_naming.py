@@ -11,7 +11,7 @@ import pytest
 
 from pop3d.calib.formats import write_calibration
 from pop3d.camera import Camera
-from pop3d.cli.cmd_calibrate import camera_name
+from pop3d.names import camera_name
 from pop3d.errors import FormatError, Pop3dError
 from pop3d.io.calibration import read_intrinsics
 

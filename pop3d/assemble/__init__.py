@@ -63,7 +63,11 @@ def _trial(raw: RawTrial, trial: str | None, n_birds: int) -> str:
     return name
 
 
-def click_lag_ms(cam, mi, clicks, sync_res, lags_ms=np.arange(-100.0, 100.5, 2.0)):
+#: lags tried by :func:`click_lag_ms`, ms (every 2 ms over +-100 ms)
+CLICK_LAGS_MS = np.arange(-100.0, 100.5, 2.0)
+
+
+def click_lag_ms(cam, mi, clicks, sync_res, lags_ms=CLICK_LAGS_MS):
     """Lag (ms, + = mo-cap later) at which the clicked markers reproject best.
 
     Returns (lag ms, median error at that lag px, median error at lag 0 px).

@@ -37,7 +37,7 @@ class RawTrial:
 
 
 def _camera_of(path: Path) -> str | None:
-    from ..cli.cmd_calibrate import camera_name
+    from ..names import camera_name
 
     try:
         return camera_name(None, path.name)

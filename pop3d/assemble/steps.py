@@ -127,7 +127,7 @@ def _longest_run(missing: np.ndarray) -> int:
 
 
 def _sync_object(mocap, unassigned, name: str | None):
-    from ..cli.cmd_sync import sync_columns
+    from ..sync_markers import sync_columns
 
     if name:
         return name, sync_columns(mocap.labels, name)
@@ -292,7 +292,7 @@ def click_points(mi: MocapImport, clicks, video_to_mocap):
     frames = np.array([int(c[0]) for c in clicks], dtype=np.int64)
     px = np.array([[float(c[3]), float(c[4])] for c in clicks]).reshape(-1, 2)
     cols = []
-    for fr, subj, mk, *_ in clicks:
+    for _frame, subj, mk, *_ in clicks:
         if subj not in a.birds or mk not in a.markers:
             raise EmptyResultError(f"clicks: {subj}:{mk} is no marker of the mo-cap's birds ({', '.join(a.birds)})")
         cols.append(int(a.index[a.birds.index(subj), a.markers.index(mk)]))

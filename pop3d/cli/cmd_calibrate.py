@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from pop3d.errors import Pop3dError
+from pop3d.names import camera_name
 
 from . import size_type
 
@@ -53,28 +54,6 @@ def _register_intrinsics(sub) -> None:
     q.set_defaults(func=run_intrinsics)
 
 
-_CAM_IN_PATH = re.compile(r"(?i)(?:^|[^a-z0-9])cam(?:era)?[ _-]?0*(\d+)(?![0-9])")
-
-
-def camera_name(name: str | None, source) -> str:
-    """The camera a board source belongs to: ``name`` if given, else ``CamN`` read from the path.
-
-    The nearest path component naming a camera wins (``board/Cam2/``, ``T-Cam2.mp4``,
-    ``camera_3``). Raises Pop3dError when neither gives one: defaulting every camera
-    to Cam1 made the calibrations of a rig overwrite each other.
-    """
-    from pop3d.names import check_name
-
-    if name is not None:
-        return check_name(name, "camera", "--name")
-    parts = Path(source).parts
-    for part in reversed(parts):
-        stem = Path(part).stem if part == parts[-1] else part
-        m = _CAM_IN_PATH.search(stem)
-        if m and int(m.group(1)) > 0:
-            return f"Cam{int(m.group(1))}"
-    raise Pop3dError(f"{source}: the path names no camera (such as board/Cam2/ or T-Cam2.mp4); "
-                     "pass --name CamN")
 
 
 def run_intrinsics(args) -> int:

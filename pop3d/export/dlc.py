@@ -19,10 +19,10 @@ drops them). ``pd.read_hdf(path)`` and ``pd.read_csv(path, header=[0, 1, 2(, 3)]
 index_col=[0, 1, 2])`` read the files back as DeepLabCut does; pop3d reads them
 back with :func:`pop3d.qa.predictions.read_prediction_file` (h5py, no pandas).
 
-:func:`dlc_table` and :func:`write_dlc_tables` are the one DeepLabCut writer of
-pop3d: the labelled data here and the simulated detector's predictions
-(:func:`write_dlc_predictions`, DeepLabCut's ``analyze_videos`` layout: an
-integer frame index and ``x, y, likelihood`` per body part).
+:func:`~pop3d.io.dlc_tables.dlc_table` and :func:`~pop3d.io.dlc_tables.write_dlc_tables`
+(in :mod:`pop3d.io.dlc_tables`) are the one DeepLabCut writer of pop3d: the labelled data
+here and the simulated detector's predictions (``write_dlc_predictions``, DeepLabCut's
+``analyze_videos`` layout: an integer frame index and ``x, y, likelihood`` per body part).
 
 Multi-animal ``individuals``: the bird IDs when every sequence has the same
 birds; otherwise slots ``bird1..birdN`` filled in ``Subjects`` order (and
@@ -33,14 +33,14 @@ images in ``splits.json``.
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import yaml
 
-from ..atomic import atomic_write, write_text
+from ..atomic import write_text
+from ..io.dlc_tables import dlc_table, write_dlc_predictions, write_dlc_tables
 
 __all__ = ["dlc_image_name", "write_dlc", "read_dlc_labels", "dlc_table", "write_dlc_tables",
            "write_dlc_predictions", "dlc_individuals", "dlc_config", "dlc_splits_text"]
@@ -110,34 +110,6 @@ def dlc_splits_text(split_map: dict, slots: dict) -> str:
     return json.dumps({"splits": split_map, "individual_slots": slots}, indent=1)
 
 
-def dlc_table(values, index, scorer: str, bodyparts, coords=("x", "y"),
-              individuals=None) -> pd.DataFrame:
-    """DeepLabCut's DataFrame.
-
-    Parameters
-    ----------
-    values : (N, I, K, len(coords)) float64 (px; likelihood in [0, 1]), NaN = missing;
-        (N, K, len(coords)) when ``individuals`` is None
-    index : pandas Index or list of row labels (ints, or tuples such as
-        ``("labeled-data", video, image)`` for a MultiIndex)
-    scorer : str
-    bodyparts : (K,) str
-    coords : names of the last column level
-    individuals : (I,) str, or None for a single-animal table
-    """
-    values = np.asarray(values, dtype=np.float64)
-    if individuals is None:
-        cols = pd.MultiIndex.from_product([[scorer], list(bodyparts), list(coords)],
-                                          names=["scorer", "bodyparts", "coords"])
-    else:
-        cols = pd.MultiIndex.from_product([[scorer], list(individuals), list(bodyparts), list(coords)],
-                                          names=["scorer", "individuals", "bodyparts", "coords"])
-    if not isinstance(index, pd.Index):
-        index = pd.MultiIndex.from_tuples(index) if index and isinstance(index[0], tuple) \
-            else pd.Index(index)
-    return pd.DataFrame(values.reshape(len(index), -1), index=index, columns=cols)
-
-
 def _frame(recs, sources, parts, scorer, individuals, slot, multi) -> pd.DataFrame:
     """One video's labels as DeepLabCut's DataFrame (row index labeled-data, video, image)."""
     K = len(parts)
@@ -157,63 +129,9 @@ def _frame(recs, sources, parts, scorer, individuals, slot, multi) -> pd.DataFra
     return dlc_table(data, index, scorer, parts, individuals=individuals)
 
 
-def write_dlc_tables(df: pd.DataFrame, stem, h5: bool = True, csv: bool = True,
-                     h5_format: str = "fixed", float_format: str | None = None) -> list[Path]:
-    """Write ``stem.h5`` (key ``df_with_missing``) and/or ``stem.csv`` atomically.
-
-    ``h5_format`` "fixed" is what DeepLabCut's labelling tools write,
-    "table" what ``analyze_videos`` writes. Empty CSV fields for NaN.
-    """
-    stem = Path(stem)
-    stem.parent.mkdir(parents=True, exist_ok=True)
-    out = []
-    if h5:
-        path = stem.with_suffix(".h5")
-        tmp = path.with_name(f".{path.name}.tmp")
-        try:
-            df.to_hdf(tmp, key="df_with_missing", mode="w", format=h5_format)
-            os.replace(tmp, path)
-        finally:
-            tmp.unlink(missing_ok=True)
-        out.append(path)
-    if csv:
-        with atomic_write(stem.with_suffix(".csv"), "w") as fh:
-            df.to_csv(fh, float_format=float_format)
-        out.append(stem.with_suffix(".csv"))
-    return out
-
-
 def _write_df(df: pd.DataFrame, stem: Path) -> list[Path]:
     """Write ``stem.h5`` and ``stem.csv`` atomically."""
     return write_dlc_tables(df, stem)
-
-
-def write_dlc_predictions(path, xy, likelihood, individuals, bodyparts,
-                          scorer: str = "DLC_pop3d") -> Path:
-    """Write one video's predictions as DeepLabCut's ``analyze_videos`` does.
-
-    Integer frame index 0..F-1, columns (scorer, individuals, bodyparts, coords)
-    with ``x, y, likelihood``. ``.csv`` or ``.h5`` (table format) by suffix.
-
-    Parameters
-    ----------
-    path : str or Path
-    xy : (F, I, K, 2) float px, NaN = missing
-    likelihood : (F, I, K) float
-    individuals : (I,) str, bodyparts : (K,) str
-    """
-    path = Path(path)
-    xy = np.asarray(xy, dtype=np.float64)
-    F = xy.shape[0]
-    values = np.concatenate([xy, np.asarray(likelihood, dtype=np.float64)[..., None]], axis=-1)
-    df = dlc_table(values, pd.RangeIndex(F), scorer, bodyparts, ("x", "y", "likelihood"),
-                   individuals=individuals)
-    suffix = path.suffix.lower()
-    if suffix not in (".csv", ".h5"):
-        raise ValueError(f"{path}: DeepLabCut predictions are .csv or .h5")
-    write_dlc_tables(df, path.with_suffix(""), h5=suffix == ".h5", csv=suffix == ".csv",
-                     h5_format="table", float_format="%.4f")
-    return path
 
 
 def _config(out, records, sources, species, scorer, multi, individuals, identity) -> dict:

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["RigidFit", "kabsch", "apply_rigid"]
+__all__ = ["RigidFit", "kabsch"]
 
 #: smallest second singular value (mm) of the used template markers, centred;
 #: below it the markers are collinear and the rotation about their line is free.
@@ -112,20 +112,3 @@ def _spread(template, w):
         out[code == c] = np.linalg.svd(a, compute_uv=False)[1]
     return out
 
-
-def apply_rigid(R, t, points):
-    """Transform body-frame points to world: ``R @ p + t``.
-
-    Parameters
-    ----------
-    R : (..., 3, 3) float64
-    t : (..., 3) float64, mm
-    points : (..., N, 3) float64, body mm (broadcast against R's leading axes)
-
-    Returns
-    -------
-    (..., N, 3) float64, world mm; NaN where the pose is NaN.
-    """
-    R = np.asarray(R, dtype=np.float64)
-    t = np.asarray(t, dtype=np.float64)
-    return np.einsum("...ij,...nj->...ni", R, points) + t[..., None, :]

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..bbox import forward_fill
+from ..bbox import forward_fill, rule_boxes
 from ..errors import Pop3dError
 from ..lens import lens_of, project_xy
 from .poses import template_markers
@@ -114,20 +114,6 @@ def world_points(R, t, body_pts, point_body) -> np.ndarray:
     return out
 
 
-def _boxes(u, v, valid, offset, top, clamp_to):
-    """Published-rule boxes of one block: (f, B, P) raw px -> (f, B, 4), NaN where invalid."""
-    lx = np.maximum(np.fmin.reduce(u, axis=-1) - offset, 0)
-    ly = np.maximum(np.fmin.reduce(v, axis=-1) - top, 0)
-    rx = np.maximum(np.fmax.reduce(u, axis=-1) + offset, 0)
-    ry = np.maximum(np.fmax.reduce(v, axis=-1) + offset, 0)
-    if clamp_to is not None:
-        np.minimum(rx, clamp_to[0], out=rx)
-        np.minimum(ry, clamp_to[1], out=ry)
-    box = np.stack([lx, ly, rx - lx, ry - ly], axis=-1)
-    box[~valid] = np.nan
-    return box
-
-
 def project_all(points3d, cameras, marker_mask, clamp: bool = False, offset: float = 60.0,
                 top: float | None = None, min_depth: float = 1.0, chunk: int = 512, dtype=np.float64):
     """2D, visibility and published-rule boxes in every camera.
@@ -168,7 +154,7 @@ def project_all(points3d, cameras, marker_mask, clamp: bool = False, offset: flo
             front = z > min_depth
             ok = body_ok[s:e] & front[..., midx].all(-1)
             u[~front] = np.nan
-            box[ci, s:e] = _boxes(u, v, ok, offset, top, (W, H) if clamp else None)
+            box[ci, s:e] = rule_boxes(u, v, ok, offset, top, (W, H) if clamp else None)
             valid[ci, s:e] = ok
             vis_b = front & (u >= 0) & (u <= W) & (v >= 0) & (v <= H)
             o = out[ci, s:e]

@@ -100,7 +100,9 @@ def dlt(norm_xy, obs, Ps):
     # sum_c r0 r0^T + r1 r1^T with r0 = u P3 - P1, r1 = v P3 - P2, expanded so that
     # M = features (N, 4C) @ constants (4C, 16): one BLAS product for all points.
     P1, P2, P3 = Ps[:, 0], Ps[:, 1], Ps[:, 2]  # (C, 4)
-    outer = lambda a, b: np.einsum("ci,cj->cij", a, b)
+    def outer(a, b):
+        return np.einsum("ci,cj->cij", a, b)
+
     consts = np.stack([outer(P3, P3), -(outer(P3, P1) + outer(P1, P3)),
                        -(outer(P3, P2) + outer(P2, P3)), outer(P1, P1) + outer(P2, P2)], axis=1)
     w = obs.astype(np.float64)

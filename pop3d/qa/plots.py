@@ -51,7 +51,7 @@ def _flags_plot(result, seq, path):
     ax = fig.add_subplot(111)
     lanes = dict(result.masks)
     lanes.update({f"GESD filter ({r})": m for r, m in getattr(result, "filter_masks", {}).items()})
-    for i, (r, m) in enumerate(lanes.items()):
+    for i, m in enumerate(lanes.values()):
         f = np.flatnonzero(m.any(axis=(1, 2)))
         ax.scatter(f, np.full(f.size, i), s=2, marker="|")
     ax.set_yticks(range(len(lanes)), list(lanes))

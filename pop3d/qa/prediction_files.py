@@ -15,7 +15,7 @@ coordinates), which is what DeepLabCut and SLEAP write for full-frame videos.
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np

@@ -17,7 +17,6 @@ Outputs in the workspace (default ``<sequence>/POP3DAP_Data/QA/``):
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path

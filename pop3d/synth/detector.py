@@ -166,6 +166,6 @@ def write_dlc_csv(path, xy, likelihood, birds, bodyparts, scorer: str = "DLC_pop
     likelihood : (F, B, K) float
     birds : (B,) str, bodyparts : (K,) str
     """
-    from ..export.dlc import write_dlc_predictions
+    from ..io.dlc_tables import write_dlc_predictions
 
     write_dlc_predictions(path, xy, likelihood, birds, bodyparts, scorer)

@@ -154,28 +154,6 @@ def quadrics(prims: Primitives, Rc, tc) -> tuple[np.ndarray, np.ndarray]:
     return A, c
 
 
-def ray_hits(d, A, c) -> np.ndarray:
-    """Nearest entry depth of pinhole rays into ellipsoids (inf = miss).
-
-    Parameters
-    ----------
-    d : (n, R, 3) ray directions with z = 1 (depth = ray parameter).
-    A : (n, E, 3, 3), c : (n, E, 3), camera frame.
-
-    Returns
-    -------
-    (n, R, E) float64 depth, mm.
-    """
-    Ad = d[:, None] @ A  # (n, E, R, 3); A is symmetric
-    a = np.sum(Ad * d[:, None], axis=-1)
-    b = np.sum(Ad * c[:, :, None, :], axis=-1)
-    cc = np.sum((c[:, :, None, :] @ A)[:, :, 0] * c, axis=-1) - 1.0
-    disc = b * b - a * cc[..., None]
-    with np.errstate(invalid="ignore"):
-        s = (b - np.sqrt(disc)) / a
-    return np.swapaxes(np.where(disc >= 0, s, np.inf), 1, 2)
-
-
 def visibility(prims: Primitives, cam, points, chunk: int = 60) -> np.ndarray:
     """True visibility of points in one camera.
 

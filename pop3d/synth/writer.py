@@ -17,7 +17,9 @@ from ..io.calibration import write_sidecar
 from ..io.csvtable import write_table
 from ..io.dataset import write_sequence
 from ..io.layout import columns_2d, columns_3d, columns_bbox, sequence_files, workspace_dir
-from ..io.pipeline_files import marker_template_path, raw_tracking_path, write_marker_template, write_raw_tracking
+from ..io.pipeline_files import (marker_template_path, raw_tracking_path, write_custom_features, write_marker_template,
+                                 write_raw_tracking)
+from ..names import check_name
 from ..sequence import Sequence
 from ..species import write_species
 from ..sync import SyncMap
@@ -45,11 +47,9 @@ def write_published(root: Path, trial: str, species, birds, cams, ann, clocks, m
 def write_side_files(seq_dir: Path, species, templates, mocap) -> None:
     """The reference data folder (:func:`pop3d.io.layout.mocap_data_dir`): Raw3DTrackingData.csv,
     ``<bird>.mp``, and the reference keypoint templates ``<bird>.customFeatures.txt`` (written by the
-    default workspace's template writer)."""
-    from ..workspace import Workspace
-
+    reference format's writer, as the published dataset holds them)."""
     write_raw_tracking(raw_tracking_path(seq_dir), mocap)
-    ws = Workspace(seq_dir)
+    data = workspace_dir(seq_dir) / "Data"
     for tp in templates:
         markers, kps = {}, {}
         for k, body in enumerate(species.bodies):
@@ -59,7 +59,8 @@ def write_side_files(seq_dir: Path, species, templates, mocap) -> None:
             names = [kp.name for kp in species.keypoints if kp.body == body.prefix]
             kps.update({name: pts[nm + i] for i, name in enumerate(names)})
         write_marker_template(marker_template_path(seq_dir, tp.bird_id), tp.bird_id, markers)
-        ws.write_custom_features(tp.bird_id, kps)
+        bird = check_name(tp.bird_id, "bird")
+        write_custom_features(data / f"{bird}.customFeatures.txt", bird, kps)
 
 
 def write_predictions(seq_dir: Path, trial: str, cams, species, birds, det) -> None:

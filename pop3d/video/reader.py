@@ -124,7 +124,7 @@ class VideoReader:
     # -- decoding ---------------------------------------------------------------
     def frame(self, n: int) -> av.VideoFrame:
         """Decode and return frame ``n`` as an ``av.VideoFrame`` (display order)."""
-        for _, frame in self.walk(n):
+        for _, frame in self.walk(n):  # noqa: B007 (the walk ends on frame n: the one returned)
             pass
         return frame
 
