@@ -11,7 +11,7 @@ file N times (byte flips, insertions, truncation; seeded numpy RNG) and counts
 
 A crash of HDF5 or ezc3d cannot end the run: they parse in a guarded child
 process and a crash counts as ``clear``. The seed files are those of
-``tests/test_fuzz_binary_importers.py``.
+``tests/formats/test_fuzz_binary_importers.py``.
 
 Run::
 

@@ -18,7 +18,7 @@ No task holds the whole dataset:
    leakage report of the whole export. The split shares are checked on the merged result.
 
 Every format of ``pop3d export`` (:data:`SHARD_FORMATS`); the merged files equal those of
-``pop3d export ROOT`` (``tests/test_batch_export.py``).
+``pop3d export ROOT`` (``tests/batch/test_batch_export.py``).
 """
 
 from __future__ import annotations

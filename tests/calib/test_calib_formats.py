@@ -96,7 +96,7 @@ def test_anipose_fisheye_is_refused_clearly(tmp_path):
     """aniposelib's FisheyeCamera tables (``fisheye = true``): never read as pinhole cameras."""
     from pathlib import Path
 
-    path = Path(__file__).parent / "data" / "anipose_fisheye_calibration.toml"
+    path = Path(__file__).parents[1] / "data" / "anipose_fisheye_calibration.toml"
     with pytest.raises(FormatError, match=r"column 'cam_0': a fisheye camera \(fisheye = true"):
         formats.read_calibration(path)
     text = path.read_text().replace("fisheye = true", "fisheye = false")
@@ -109,7 +109,7 @@ def test_convert_refuses_fisheye_with_exit_2(tmp_path):
     import sys
     from pathlib import Path
 
-    src = Path(__file__).parent / "data" / "anipose_fisheye_calibration.toml"
+    src = Path(__file__).parents[1] / "data" / "anipose_fisheye_calibration.toml"
     r = subprocess.run([sys.executable, "-m", "pop3d", "calibrate", "convert", str(src), str(tmp_path / "o.yaml")],
                        capture_output=True, text=True)
     assert r.returncode == 2, r.stderr

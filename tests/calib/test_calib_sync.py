@@ -208,7 +208,7 @@ def test_cli_sync(tmp_path):
     r = subprocess.run([sys.executable, "-m", "pop3d", "sync", tmp_path / "v.mp4", tmp_path / "trial.csv",
                         "--box", "38,8,16,16", "--sync-object", "syncbox", "--out", out, "--json",
                         "--plot", tmp_path / "sync.png"], capture_output=True, text=True,
-                       cwd=Path(__file__).parents[1])
+                       cwd=Path(__file__).parents[2])
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)
     assert s["n_pairs"] == 8 and s["shift"] == 0 and abs(s["drift_ppm"] - DRIFT * 1e6) < 200
@@ -216,7 +216,7 @@ def test_cli_sync(tmp_path):
     assert np.abs(mocap - true_map(video)).max() < 0.6   # mo-cap frames (short clip: 8 flashes)
     r = subprocess.run([sys.executable, "-m", "pop3d", "sync", tmp_path / "v.mp4", tmp_path / "trial.csv",
                         "--box", "38,8,16,16", "--sync-object", "nobody", "--out", out],
-                       capture_output=True, text=True, cwd=Path(__file__).parents[1])
+                       capture_output=True, text=True, cwd=Path(__file__).parents[2])
     assert r.returncode == 2 and "syncbox" in r.stderr and "Traceback" not in r.stderr
 
 
@@ -245,7 +245,7 @@ def test_sync_on_pop3d_synthetic_session(tmp_path):
     import sys
     from pathlib import Path
 
-    root = Path(__file__).parents[1]
+    root = Path(__file__).parents[2]
     r = subprocess.run([sys.executable, "-m", "pop3d", "synth", tmp_path / "ds", "--birds", "1", "--seconds", "10",
                         "--resolution", "320x180", "--no-progress", "--json"], capture_output=True, text=True, cwd=root)
     assert r.returncode == 0, r.stderr
@@ -312,7 +312,7 @@ def test_cli_sync_check_resolves_missed_first_flash(tmp_path):
         f"{f},b:bp1,{u},{v}\n" for f, (u, v) in zip(vf, uv.reshape(-1, 2))))
     args = [sys.executable, "-m", "pop3d", "sync", tmp_path / "v.mp4", tmp_path / "trial.csv", "--box", "38,8,16,16",
             "--sync-object", "box", "--out", tmp_path / "s.p", "--json"]
-    root = Path(__file__).parents[1]
+    root = Path(__file__).parents[2]
     plain = json.loads(subprocess.run(args, capture_output=True, text=True, cwd=root).stdout)
     assert plain["ambiguous"]
     r = subprocess.run(args + ["--check-camera", tmp_path / "cam.toml", "--check-points", tmp_path / "seen.csv"],

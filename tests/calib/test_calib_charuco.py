@@ -152,7 +152,7 @@ def test_wrong_board_and_empty_folder(board_dir, tmp_path):
 def _cli(*args):
     """Run the real ``pop3d`` command in a subprocess (exit code, stdout, stderr)."""
     return subprocess.run([sys.executable, "-m", "pop3d", *map(str, args)],
-                          capture_output=True, text=True, cwd=Path(__file__).parents[1])
+                          capture_output=True, text=True, cwd=Path(__file__).parents[2])
 
 
 def test_cli_intrinsics(board_dir, tmp_path):

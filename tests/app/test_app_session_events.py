@@ -9,7 +9,7 @@ import numpy as np
 
 from app_fixtures import make_fake_sequence
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 def _session():

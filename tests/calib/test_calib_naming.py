@@ -18,7 +18,7 @@ from pop3d.io.calibration import read_intrinsics
 
 def _cli(*args):
     return subprocess.run([sys.executable, "-m", "pop3d", *map(str, args)],
-                          capture_output=True, text=True, cwd=Path(__file__).parents[1])
+                          capture_output=True, text=True, cwd=Path(__file__).parents[2])
 
 
 @pytest.mark.parametrize("source,name", [

@@ -19,7 +19,7 @@ from pop3d.cli import main
 pytest.importorskip("distributed")
 
 SEQS = ("Sequence1_n01_07072022", "Sequence2_n01_02072022", "Sequence3_n01_25072022")
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 def _seq(root: Path, name: str) -> Path:

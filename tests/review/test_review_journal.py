@@ -18,7 +18,7 @@ from pop3d.state.history import History
 
 CAMS = ["Cam1", "Cam2", "Cam3", "Cam4"]
 BIRDS = ["452_0107", "453_0107"]
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 def _open(root):

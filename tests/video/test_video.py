@@ -1,5 +1,5 @@
 """Tests of pop3d.video: frame-exact reading, index sidecars, cache, proxies, commands
-(the decode worker: tests/test_video_worker.py)."""
+(the decode worker: tests/video/test_video_worker.py)."""
 
 from __future__ import annotations
 

@@ -13,7 +13,7 @@ from app.colors import BACKGROUND
 from app_fixtures import app_synth_root  # noqa: F401
 
 pytestmark = [pytest.mark.gui, pytest.mark.video, pytest.mark.slow]
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 def _run_app(*args, timeout=300):

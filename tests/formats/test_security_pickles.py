@@ -23,7 +23,7 @@ try:
 except ImportError:  # numpy 1
     from numpy.core.multiarray import _reconstruct
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 class _Reduce:

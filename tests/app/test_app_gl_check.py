@@ -6,7 +6,7 @@ from pathlib import Path
 
 from app.gl_check import CORE_LIBS, OSMESA, XCB_LIBS, check_system, configure_vtk, qt_platform
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 def test_all_present_is_ok():

@@ -16,7 +16,7 @@ from PySide6 import QtWidgets
 from pop3d.io.calibration import read_sidecar
 from pop3d.pickles import load_pickle
 
-ROOT = Path(__file__).parents[1]
+ROOT = Path(__file__).parents[2]
 
 
 def _cli(*args):

@@ -16,7 +16,7 @@ from pop3d.calib.vicon import read_vicon_csv
 from pop3d.io.pipeline_files import raw_tracking_path, read_raw_tracking
 from pop3d.synth.raw import _cameras, _true_markers, nexus_labels
 
-ROOT = Path(__file__).parents[1]
+ROOT = Path(__file__).parents[2]
 
 
 @pytest.fixture(scope="module")

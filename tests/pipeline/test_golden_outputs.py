@@ -10,7 +10,7 @@ columns, row order and file names must stay the same.
 
 Regenerate (only when an output change is intended, and say so in the commit)::
 
-    POP3D_GOLDEN_UPDATE=1 python -m pytest tests/test_golden_outputs.py
+    POP3D_GOLDEN_UPDATE=1 python -m pytest tests/pipeline/test_golden_outputs.py
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ import pytest
 
 from pop3d.cli import main
 
-GOLDEN = Path(__file__).parent / "data" / "golden_outputs.json"
+GOLDEN = Path(__file__).parents[1] / "data" / "golden_outputs.json"
 #: length of the folder path the golden file was generated in: paths are replaced by
 #: ``<ROOT>`` in text, but they still set the length of the npz's provenance string (its
 #: dtype) and so the npz's size that later fingerprints record; the chain runs in a

@@ -23,7 +23,7 @@ from pop3d.calib.c3d import read_c3d, write_c3d
 from pop3d.mocap import MocapData
 from pop3d.qa.predictions import load_predictions, read_dlc_csv, read_prediction_file
 
-DATA = Path(__file__).parent / "data"
+DATA = Path(__file__).parents[1] / "data"
 
 
 # ----------------------------------------------------------------------------- C3D

@@ -13,7 +13,7 @@ from pop3d.errors import EnvironmentProblem, FormatError
 from pop3d.pipeline.steps import keypoint_templates, open_context, step_template
 from pop3d.workspace import Workspace
 
-POP3D = Path(__file__).resolve().parents[1] / "pop3d"
+POP3D = Path(__file__).resolve().parents[2] / "pop3d"
 
 
 @pytest.fixture(scope="module")
@@ -128,7 +128,10 @@ def test_no_pipeline_module_opens_the_template_files_itself():
         code = re.sub(r'"""[\s\S]*?"""', "", p.read_text())  # docstrings may name the files
         code = "\n".join(line for line in code.splitlines() if not line.lstrip().startswith("#"))
         offenders += [f"{p.relative_to(POP3D)}: {m.group(0)}" for m in pat.finditer(code)]
-    allowed = {"export/template_status.py"}  # export's status path (see docs/architecture.md)
+    # export's status path (see docs/architecture.md); the synthetic writer, which writes the published
+    # dataset's own reference templates beside its mo-cap (pop3d.synth may not import the workspace,
+    # an import contract)
+    allowed = {"export/template_status.py", "synth/writer.py"}
     assert [o for o in offenders if o.split(":")[0] not in allowed] == []
 
 

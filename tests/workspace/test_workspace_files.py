@@ -12,7 +12,7 @@ import pytest
 from pop3d.errors import FormatError
 from pop3d.workspace import DEFAULT_NAME, Workspace
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")

@@ -22,7 +22,7 @@ from pop3d.qa.prediction_files import (
 )
 from pop3d.qa.predictions import load_predictions
 
-DATA = Path(__file__).parent / "data"
+DATA = Path(__file__).parents[1] / "data"
 
 
 def _dlc_peer_arrays(df: pd.DataFrame, individuals, bodyparts):

@@ -20,7 +20,7 @@ from pop3d.io.pipeline_files import raw_tracking_path, read_raw_tracking
 from pop3d.pickles import load_pickle
 from pop3d.synth.raw import _cameras
 
-ROOT = Path(__file__).parents[1]
+ROOT = Path(__file__).parents[2]
 
 
 def _cli(*args):

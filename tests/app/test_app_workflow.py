@@ -22,7 +22,7 @@ from app_tools_fixtures import click_view, press_key, zoom_view  # noqa: F401
 from app_fixtures import vtk_gl  # noqa: F401
 
 pytestmark = [pytest.mark.gui, pytest.mark.slow]
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture
