@@ -27,7 +27,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from PySide6 import QtCore, QtWidgets
+from PySide6 import QtGui, QtWidgets
 from PySide6.QtTest import QTest
 
 from pop3d.io.layout import WORKSPACE_NAME
@@ -51,8 +51,13 @@ def _settle(app, win, timeout_s: float = 60.0) -> None:
     app.processEvents()
 
 
-def _key(win, key, app) -> None:
-    QTest.keyClick(win, key)
+def _key(win, shortcut: str, app) -> None:
+    """Trigger the window's action bound to ``shortcut`` (as pressing it does), then settle."""
+    seq = QtGui.QKeySequence(shortcut)
+    actions = [a for a in win.findChildren(QtGui.QAction) if seq in a.shortcuts()]
+    if not actions:
+        raise RuntimeError(f"no action is bound to {shortcut}")
+    actions[0].trigger()
     _settle(app, win)
 
 
@@ -91,16 +96,16 @@ def main(argv=None) -> int:
     _settle(app, win)
     win.save_screenshot(out / "app-demo.png")
 
-    _key(win, QtCore.Qt.Key.Key_F2, app)
+    _key(win, "F2", app)
     _click_bird(win, 150, 0)
     _settle(app, win)
     win.save_screenshot(out / "annotation.png")
     for view in win.grid.views:
         view.reset_zoom()
 
-    _key(win, QtCore.Qt.Key.Key_F3, app)
-    _key(win, QtCore.Qt.Key.Key_PageDown, app)
-    _key(win, QtCore.Qt.Key.Key_PageDown, app)
+    _key(win, "F3", app)
+    _key(win, "PgDown", app)
+    _key(win, "PgDown", app)
     QTest.qWait(3000)  # the full-resolution crop of the flagged frame
     _settle(app, win)
     win.save_screenshot(out / "review.png")

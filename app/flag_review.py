@@ -31,6 +31,13 @@ class FlagReview:
 
     def __init__(self, tools) -> None:
         self.tools = tools
+        # the review list (and its full-resolution crops) follows the flag keys
+        self.cursor.moved.connect(self._follow)
+
+    def _follow(self, row: int) -> None:
+        rp = self.tools.review_panel
+        if np.flatnonzero(rp.rows == row).size:
+            self._select(row)
 
     @property
     def cursor(self):

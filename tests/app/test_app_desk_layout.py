@@ -164,6 +164,7 @@ def test_flag_strip_after_pgdown_selects_the_bird_and_says_why(desk, qtbot):
         assert part in text, (part, text)
     assert "views Cam" in text, text
     assert f"bird {s.birds[1]}" in win._status.text() and "bird -" not in win._status.text()
+    assert _tools.review_panel.key() == (30, s.birds[1], "bp")  # the review list (and its crops) follows
     press_key(win, "PgUp")
     _wait(qtbot, win, 6)
     assert s.selected_bird == 0 and "reason fit_residual" in win.flag_strip.text
