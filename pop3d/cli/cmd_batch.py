@@ -47,6 +47,10 @@ def register(sub) -> None:
     s.add_argument("--time-offset", default="auto",
                    help="run: video/mo-cap offset in mo-cap frames: auto (estimate from the clicks), none, "
                         "or a number (as `pop3d run --time-offset`)")
+    s.add_argument("--max-uncertainty", type=float, default=None, metavar="MM",
+                   help="run: refuse level of the templates (as `pop3d run --max-uncertainty`; default 6.93 mm)")
+    s.add_argument("--good-uncertainty", type=float, default=None, metavar="MM",
+                   help="run: good level of the templates (as `pop3d run --good-uncertainty`; default 3.46 mm)")
     s.add_argument("--proxy-width", type=int, default=960, help="proxies: width in px (default 960)")
     s.add_argument("--qa-plots", action="store_true", help="qa: also write the PNG plots")
     s.add_argument("--seed", type=int, default=0, help="gapfill: seed of the removed gaps (default 0)")
@@ -74,7 +78,8 @@ def _params(args) -> dict:
             offset = float(offset)
         except ValueError:
             raise Pop3dError(f"--time-offset must be auto, none or a number of mo-cap frames, got {offset!r}") from None
-    out = {"proxies": {"width": args.proxy_width, "threads": 1}, "run": {"time_offset": offset},
+    out = {"proxies": {"width": args.proxy_width, "threads": 1}, "run": {"time_offset": offset, "max_uncertainty": args.max_uncertainty,
+                                                                 "good_uncertainty": args.good_uncertainty},
            "qa": {"predictions": args.predictions, "plots": bool(args.qa_plots)},
            "gapfill": {"predictions": args.predictions, "seed": args.seed}}
     from ..batch.plan import parse_steps

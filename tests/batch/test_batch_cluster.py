@@ -204,9 +204,14 @@ def test_export_step_on_the_cluster_equals_export_of_the_root(clicked_root, done
     assert code == 0 and {t["reason"] for t in tasks.values()} == {"up to date"}
     assert main(["batch", str(root), "--steps", "export", "--format", "coco"]) == 2      # no --out: one line
     assert "--steps export needs --format and --out" in capsys.readouterr().err
-    # The done root (run with --time-offset none) placed no keypoint: pop3d export exits 4, so does the batch.
-    assert main(["export", str(done[0]), "--format", "coco", "--out", str(tmp_path / "e"), "--no-images"]) == 4
-    code, tasks, _ = _batch(done[0], "--steps", "export", "--format", "coco", "--out", str(tmp_path / "e2"),
+    # A root whose templates refuse every keypoint (a refuse level of 1 um): pop3d export exits 4, so does the batch.
+    empty = _copy(done[0], tmp_path / "refused")
+    code, tasks, _ = _batch(empty, "--steps", "run", "--time-offset", "none", "--max-uncertainty", "0.001",
+                            "--good-uncertainty", "0.0005", capsys=capsys)
+    runs = [t for t in tasks.values() if t["step"] == "run"]
+    assert runs and all(t["status"] == "done" and t["summary"]["placed"] == 0 for t in runs), tasks
+    assert main(["export", str(empty), "--format", "coco", "--out", str(tmp_path / "e"), "--no-images"]) == 4
+    code, tasks, _ = _batch(empty, "--steps", "export", "--format", "coco", "--out", str(tmp_path / "e2"),
                             "--export-options=--no-images", capsys=capsys)
     assert code == 4 and tasks["export-merge"]["kind"] == "empty"
     assert {t["status"] for k, t in tasks.items() if k != "export-merge"} == {"skipped"}

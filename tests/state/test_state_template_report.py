@@ -10,15 +10,17 @@ from pop3d.state.template_report import (annotated_birds, next_step, propagation
 @pytest.fixture(scope="module")
 def summary(tmp_path_factory):
     """A template build where bird 0 has three keypoints clicked well and one in a single view; bird 1 none."""
-    from pop3d.io.dataset import resolve_sequence_dir
+    from pop3d.io.dataset import read_sequence, resolve_sequence_dir
     from pop3d.pipeline.annotations import AnnotationStore, SetPoints
     from pop3d.pipeline.steps import load_poses, open_context, step_template
     from pop3d.synth import synthesize
 
     root = tmp_path_factory.mktemp("tpl")
     synthesize(root / "data", birds=2, seconds=3, seed=5, resolution=(960, 540), video=False, progress=False)
-    ctx = open_context(resolve_sequence_dir(root / "data"), root / "ws")
-    seq, sp = ctx.seq, ctx.seq.species
+    path = resolve_sequence_dir(root / "data")
+    ctx = open_context(path, root / "ws")
+    seq = read_sequence(path)  # with its published tables (the run's context reads none): the clicks come from them
+    sp = seq.species
     store = AnnotationStore([c.name for c in seq.cameras], seq.birds, list(sp.keypoint_names))
     frames = list(range(10, seq.points3d.shape[0], 15))[:4]
     entries = [(c, f, 0, k, tuple(seq.points2d[c, f, 0, sp.keypoint_point_index[k]]))
