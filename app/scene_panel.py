@@ -37,10 +37,10 @@ from vtkmodules.vtkInteractionStyle import vtkInteractorStyleTrackballCamera  # 
 from vtkmodules.vtkRenderingCore import (  # noqa: E402
     vtkPointPicker,
     vtkRenderer,
-    vtkTextActor,
     vtkWindowToImageFilter,
 )
 
+from pop3d.state.flag_cursor import flag_centres  # noqa: E402
 from pop3d.state.layers import layers_for  # noqa: E402
 
 from .colors import BACKGROUND, FLAG_COLOR, as_float, bird_color  # noqa: E402
@@ -49,7 +49,9 @@ from .vtk_geometry import (  # noqa: E402
     glyph_actor,
     line_actor,
     polydata,
+    hover_label,
     live_point_actor,
+    overlay_renderer,
     selection_box_polydata,
     vertex_polydata,
     skeleton_polydata,
@@ -147,20 +149,10 @@ class ScenePanel(QtWidgets.QWidget):
         self._live_actor.SetVisibility(False)
         # the point being clicked is drawn on top of everything (an overlay layer sharing the camera),
         # so the selection box and the bird's own glyphs never hide it
-        self._live_ren = vtkRenderer()
-        self._live_ren.SetLayer(1)
-        self._live_ren.InteractiveOff()
-        self._live_ren.SetActiveCamera(self._ren.GetActiveCamera())
-        rw.SetNumberOfLayers(2)
-        rw.AddRenderer(self._live_ren)
+        self._live_ren = overlay_renderer(rw, self._ren)
         self._live_ren.AddActor(self._live_actor)
         self.live_points = np.zeros((0, 3))
-        self.hover_text = vtkTextActor()
-        self.hover_text.GetTextProperty().SetFontSize(15)
-        self.hover_text.GetTextProperty().SetColor(1.0, 1.0, 0.85)
-        self.hover_text.GetTextProperty().SetBackgroundColor(0.0, 0.0, 0.0)
-        self.hover_text.GetTextProperty().SetBackgroundOpacity(0.6)
-        self.hover_text.SetVisibility(False)
+        self.hover_text = hover_label()
         self._ren.AddViewProp(self.hover_text)
         self.focus_action = QtGui.QAction("Centre 3D view on the selected bird", self)
         self.focus_action.setShortcut(QtGui.QKeySequence(FOCUS_KEY))
@@ -387,7 +379,7 @@ class ScenePanel(QtWidgets.QWidget):
         self._skel_mapper.SetInputData(self._skeleton(pts, cols))
         self._axes_mapper.SetInputData(self._axes(frame))
         self._trail_mapper.SetInputData(self._trail(frame, cols))
-        self._err_mapper.SetInputData(polydata(self._flag_centres(frame)))
+        self._err_mapper.SetInputData(polydata(flag_centres(self._session, frame)))
         self._sel_mapper.SetInputData(self._selection_box(pts))
 
     def _skeleton(self, pts, cols) -> vtkPolyData:
@@ -401,20 +393,6 @@ class ScenePanel(QtWidgets.QWidget):
         s = self._session
         return trail_polydata(s.points3d[max(0, frame - self.trail): frame + 1][:, :, ~s.species.point_is_marker],
                               cols)
-
-    def _flag_centres(self, frame: int) -> np.ndarray:
-        s = self._session
-        fl = s.flags
-        rows = np.flatnonzero(fl.frame == frame)
-        out = []
-        for r in rows:
-            b, body = int(fl.bird[r]), int(fl.body[r])
-            sel = s.species.point_body == body if body >= 0 else slice(None)
-            pts = s.points3d[frame, b][sel]
-            pts = pts[np.isfinite(pts).all(1)]
-            if len(pts):
-                out.append(pts.mean(0))
-        return np.array(out, float).reshape(-1, 3)
 
     def _selection_box(self, pts) -> vtkPolyData:
         b = self._session.selected_bird

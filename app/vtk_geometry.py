@@ -10,10 +10,11 @@ from vtkmodules.util.numpy_support import numpy_to_vtk, numpy_to_vtkIdTypeArray
 from vtkmodules.vtkCommonCore import vtkPoints
 from vtkmodules.vtkCommonDataModel import vtkCellArray, vtkPolyData
 from vtkmodules.vtkFiltersSources import vtkSphereSource
-from vtkmodules.vtkRenderingCore import vtkActor, vtkGlyph3DMapper, vtkPolyDataMapper
+from vtkmodules.vtkRenderingCore import vtkActor, vtkGlyph3DMapper, vtkPolyDataMapper, vtkRenderer, vtkTextActor
 
 __all__ = ["polydata", "glyph_actor", "line_actor", "box_edges", "skeleton_polydata", "axes_polydata",
-           "trail_polydata", "selection_box_polydata", "vertex_polydata", "live_point_actor"]
+           "trail_polydata", "selection_box_polydata", "vertex_polydata", "live_point_actor",
+           "overlay_renderer", "hover_label"]
 
 
 def polydata(points, lines=None, colors=None, cell_colors=None) -> vtkPolyData:
@@ -71,6 +72,29 @@ def live_point_actor(size_px: float):
     prop.SetPointSize(size_px)
     prop.SetRenderPointsAsSpheres(True)
     return actor, mapper
+
+
+def overlay_renderer(render_window, under) -> vtkRenderer:
+    """A renderer drawn on top of ``under`` (layer 1, same camera, not interactive), added to ``render_window``."""
+    ren = vtkRenderer()
+    ren.SetLayer(1)
+    ren.InteractiveOff()
+    ren.SetActiveCamera(under.GetActiveCamera())
+    render_window.SetNumberOfLayers(2)
+    render_window.AddRenderer(ren)
+    return ren
+
+
+def hover_label() -> vtkTextActor:
+    """The hidden text actor that names the point under the mouse (light text on a dark box)."""
+    text = vtkTextActor()
+    prop = text.GetTextProperty()
+    prop.SetFontSize(15)
+    prop.SetColor(1.0, 1.0, 0.85)
+    prop.SetBackgroundColor(0.0, 0.0, 0.0)
+    prop.SetBackgroundOpacity(0.6)
+    text.SetVisibility(False)
+    return text
 
 
 def glyph_actor(radius: float, lit: bool = False, wire: bool = False, opacity: float = 1.0):

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from psygnal import Signal
 
-__all__ = ["FlagCursor", "FlagInfo"]
+__all__ = ["flag_centres", "FlagCursor", "FlagInfo"]
 
 
 @dataclass(frozen=True)
@@ -219,3 +219,17 @@ class FlagCursor:
         if cur is not None:
             return int(np.flatnonzero(order == cur)[0])
         return float(self.session.playhead.frame)
+
+
+def flag_centres(session, frame: int) -> np.ndarray:
+    """(N, 3) world mm: the centre of each flagged bird (or body) at ``frame``, from its finite points."""
+    fl = session.flags
+    out = []
+    for r in np.flatnonzero(fl.frame == frame):
+        b, body = int(fl.bird[r]), int(fl.body[r])
+        sel = session.species.point_body == body if body >= 0 else slice(None)
+        pts = session.points3d[frame, b][sel]
+        pts = pts[np.isfinite(pts).all(1)]
+        if len(pts):
+            out.append(pts.mean(0))
+    return np.array(out, float).reshape(-1, 3)

@@ -11,6 +11,7 @@ from PySide6 import QtCore, QtGui
 
 from app.colors import LANE_COLORS, bird_color
 from app_fixtures import *  # noqa: F401,F403
+from pop3d.state.flag_cursor import flag_centres
 from pop3d.video.testvideo import read_barcode
 
 pytestmark = pytest.mark.gui
@@ -292,7 +293,7 @@ def test_3d_trail_axes_and_error_glyphs(app_window, qtbot):
     assert scene._trail(35, cols).GetNumberOfLines() == 2 * 30  # 30 segments per bird
     assert scene._axes(35).GetNumberOfLines() == 2 * 2 * 3  # 2 birds x 2 bodies x 3 axes
     assert scene._axes(12).GetNumberOfLines() == 3 * 3  # bird 2's head has no pose there
-    assert len(scene._flag_centres(30)) == 1 and len(scene._flag_centres(29)) == 0
+    assert len(flag_centres(win.session, 30)) == 1 and len(flag_centres(win.session, 29)) == 0
     _seek(qtbot, win, 30)
     assert scene._err_mapper.GetInput().GetNumberOfPoints() == 1
 
