@@ -5,8 +5,6 @@ board views and recording videos are separate inputs, errors show on the page, C
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -15,12 +13,9 @@ from PySide6 import QtWidgets
 
 from pop3d.io.calibration import read_sidecar
 from pop3d.pickles import load_pickle
+from cli_runner import run_command as _cli
 
 ROOT = Path(__file__).parents[2]
-
-
-def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "pop3d", *map(str, args)], capture_output=True, text=True, cwd=ROOT)
 
 
 @pytest.fixture(scope="module")

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -19,12 +17,9 @@ from pop3d.io.dataset import read_sequence
 from pop3d.io.pipeline_files import raw_tracking_path, read_raw_tracking
 from pop3d.pickles import load_pickle
 from pop3d.synth.raw import _cameras
+from cli_runner import run_command as _cli
 
 ROOT = Path(__file__).parents[2]
-
-
-def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "pop3d", *map(str, args)], capture_output=True, text=True, cwd=ROOT)
 
 
 @pytest.fixture(scope="module")

@@ -8,10 +8,7 @@ plane and sampling the flat board image with ``cv2.remap``.
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 import tomllib
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -19,6 +16,7 @@ import pytest
 
 from pop3d.calib import charuco
 from pop3d.errors import Pop3dError
+from cli_runner import run_command as _cli
 
 PX_PER_MM = 5.0
 TRUE_K = np.array([[1000.0, 0.0, 652.3], [0.0, 1003.0, 371.8], [0.0, 0.0, 1.0]])
@@ -147,12 +145,6 @@ def test_wrong_board_and_empty_folder(board_dir, tmp_path):
         charuco.BoardSpec(dictionary="DICT_NOPE")
     with pytest.raises(Pop3dError, match="8x11"):
         charuco.parse_squares("8by11")
-
-
-def _cli(*args):
-    """Run the real ``pop3d`` command in a subprocess (exit code, stdout, stderr)."""
-    return subprocess.run([sys.executable, "-m", "pop3d", *map(str, args)],
-                          capture_output=True, text=True, cwd=Path(__file__).parents[2])
 
 
 def test_cli_intrinsics(board_dir, tmp_path):

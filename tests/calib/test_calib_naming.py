@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,11 +11,7 @@ from pop3d.camera import Camera
 from pop3d.names import camera_name
 from pop3d.errors import FormatError, Pop3dError
 from pop3d.io.calibration import read_intrinsics
-
-
-def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "pop3d", *map(str, args)],
-                          capture_output=True, text=True, cwd=Path(__file__).parents[2])
+from cli_runner import run_command as _cli
 
 
 @pytest.mark.parametrize("source,name", [

@@ -1,24 +1,15 @@
 """``pop3d species set|show``: a sequence's body plan, checked against its mo-cap and tables (issue 20)."""
 
-import contextlib
 import errno
-import io
 import json
 import shutil
 
 import pytest
 
-from pop3d.cli import main as cli
 from pop3d.io.calibration import SIDECAR, read_sidecar
 from pop3d.io.dataset import read_sequence
 from pop3d.io.layout import workspace_dir
-
-
-def _cli(*args):
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        rc = cli([str(a) for a in args])
-    return rc, out.getvalue(), err.getvalue()
+from cli_runner import run_in_process as _cli
 
 
 @pytest.fixture(scope="module")

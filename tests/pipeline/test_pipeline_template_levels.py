@@ -5,26 +5,17 @@ The session is issue 12's: ``synth --birds 2 --seconds 4 --seed 31 --resolution 
 3 mm refusal it placed 0 of 18 keypoints and exited 0.
 """
 
-import contextlib
 import csv
-import io
 import json
 import re
 
 import numpy as np
 import pytest
 
-from pop3d.cli import main as cli
 from pop3d.errors import FormatError, Pop3dError
 from pop3d.pipeline.template import (
     CHI2_3_90, STATUS_COLUMNS, TemplateLevels, read_template_json, read_template_status)
-
-
-def _cli(*args):
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        rc = cli([str(a) for a in args])
-    return rc, out.getvalue(), err.getvalue()
+from cli_runner import run_in_process as _cli
 
 
 @pytest.fixture(scope="module")

@@ -9,9 +9,7 @@ names and skeleton, YOLO-pose ``kpt_shape`` / ``flip_idx``, DLC bodyparts, the 3
 layout read back, N6000 and lift3d keypoint names).
 """
 
-import contextlib
 import csv
-import io
 import json
 
 import numpy as np
@@ -21,9 +19,9 @@ import yaml
 
 import pop3d
 
-from pop3d.cli import main as cli
 from pop3d.pipeline.template import STATUS_COLUMNS
 from pop3d.species import Keypoint, RigidBody, Species, default_species, read_species, write_species
+from cli_runner import run_in_process as _cli
 
 
 def random_plan(seed: int) -> Species:
@@ -48,28 +46,21 @@ def random_plan(seed: int) -> Species:
     return Species(f"plan{seed}", tuple(bodies), kps, skeleton, pairs)
 
 
-def _cli(*args):
-    out = io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(io.StringIO()):
-        rc = cli([str(a) for a in args])
-    return rc, out.getvalue()
-
-
 @pytest.mark.parametrize("seed", [2, 3, 4, 5, 6, 7])
 def test_random_plan_meets_the_accuracy_budget(tmp_path, seed):
     sp = random_plan(seed)
     plan = write_species(sp, tmp_path / "plan.toml")
     assert read_species(plan) == sp
-    rc, _ = _cli("synth", tmp_path / "DS", "--birds", 2, "--seconds", 4, "--seed", seed, "--resolution", "960x540",
+    rc, _, _ = _cli("synth", tmp_path / "DS", "--birds", 2, "--seconds", 4, "--seed", seed, "--resolution", "960x540",
                  "--no-video", "--species", plan, "--jitter", 0.3)
     assert rc == 0
     seq = next((tmp_path / "DS").glob("*/Sequence*"))
     assert _cli("annotate-sim", seq, "--frames", 8, "--noise-px", 0.5, "--seed", 3)[0] == 0
-    rc, out = _cli("run", seq, "--json")
+    rc, out, _ = _cli("run", seq, "--json")
     assert rc == 0, out[-2000:]
     summary = json.loads(out)
     assert summary["template"]["placed"] > 0
-    rc, out = _cli("validate", seq, "--json")
+    rc, out, _ = _cli("validate", seq, "--json")
     assert rc == 0
     res = json.loads(out)
     assert res["propagation"]["rmse_3d_mm_clean"] <= 3.0, (sp, res["propagation"])
@@ -93,7 +84,7 @@ def _exports_follow_the_plan(sp, seq, tmp_path):
     out = {}
     for fmt in FORMATS:
         out[fmt] = tmp_path / f"export-{fmt}"
-        rc, text = _cli("export", seq, "--format", fmt, "--out", out[fmt], "--no-images", "--json")
+        rc, text, _ = _cli("export", seq, "--format", fmt, "--out", out[fmt], "--no-images", "--json")
         assert rc == 0, (fmt, text[-1000:])
     cat = json.loads((out["coco"] / "annotations.json").read_text())["categories"][0]
     assert cat["keypoints"] == names
@@ -127,7 +118,7 @@ def test_three_marker_body_with_dropouts_is_a_gap_not_a_crash(tmp_path):
                 "--no-video", "--species", plan)[0] == 0
     seq = next((tmp_path / "DS").glob("*/Sequence*"))
     assert _cli("annotate-sim", seq, "--frames", 5, "--noise-px", 0.5, "--seed", 3)[0] == 0
-    rc, out = _cli("run", seq, "--json")
+    rc, out, _ = _cli("run", seq, "--json")
     assert rc == 0, out[-2000:]
     summary = json.loads(out)
     with np.load(seq / "POP3DAP_Data" / "Data" / f"{seq.name}.poses.npz") as z:
