@@ -134,8 +134,7 @@ def _read(path, species, workspace, filtered: bool):
 
     All tables, unless the workspace has pop3d's propagation (and not ``filtered``): then
     ``read_sequence(tables="none")`` (no table values: the frame counts from the Keypoint2D
-    line counts) where that reader has it, else ``"2d"`` with the published 2D dropped (the
-    propagation supersedes it) before the propagation is read.
+    line counts; the propagation supersedes the published points).
     """
     import pop3d
 
@@ -143,13 +142,7 @@ def _read(path, species, workspace, filtered: bool):
 
     probe = Workspace(resolve_sequence_dir(path), workspace)
     tables = "none" if probe.propagation_path.exists() and not filtered else "all"
-    try:
-        return pop3d.read_sequence(path, species=species, tables=tables)
-    except ValueError as exc:
-        if tables != "none" or isinstance(exc, Pop3dError) or "tables must be" not in str(exc):
-            raise
-    seq = pop3d.read_sequence(path, species=species, tables="2d")
-    return dataclasses.replace(seq, points2d=np.broadcast_to(np.nan, seq.points2d.shape))
+    return pop3d.read_sequence(path, species=species, tables=tables)
 
 
 def _label_frame_cameras(seq) -> list:
