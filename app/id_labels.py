@@ -13,7 +13,7 @@ from PySide6 import QtCore, QtGui, QtWidgets
 
 from pop3d.labels_layout import place_labels
 
-from .pixels import cv_to_scene
+from .pixels import cv_to_scene, image_rect
 
 __all__ = ["make_label", "place_id_labels", "painted_rects", "box_rects"]
 
@@ -53,7 +53,9 @@ def place_id_labels(view, labels, box_rects: dict, shown: bool) -> None:
     for b, r in box_rects.items():
         if r.intersects(here):  # a box out of sight gets no label (it would name nothing)
             boxes[b] = r.x(), r.y(), r.width(), r.height()
-    pos = place_labels(boxes, sizes, gap=GAP, bounds=(0, 0, view.width(), view.height()))
+    shown_image = view.vb.mapViewToDevice(QtCore.QRectF(*image_rect(view.cam.size))).boundingRect() & here
+    bounds = (shown_image.left(), shown_image.top(), shown_image.right(), shown_image.bottom())
+    pos = place_labels(boxes, sizes, gap=GAP, bounds=bounds)  # on the picture, never on the margin above it
     for b, item in enumerate(labels):
         ok = shown and np.isfinite(pos[b]).all()
         item.setVisible(bool(ok))
