@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path[:0] = [str(ROOT), str(ROOT / "tests")]
+sys.path[:0] = [str(ROOT), str(ROOT / "tests"), str(ROOT / "tests" / "calib")]  # the calibration tests' renderers
 
 import test_calib_charuco as tc  # noqa: E402
 import test_calib_extrinsics as te  # noqa: E402

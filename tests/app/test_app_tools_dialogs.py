@@ -62,7 +62,7 @@ def test_wizard_intrinsics_gallery_and_mocap_import(qtbot, tmp_path):
 
     from app.recording_wizard import RecordingWizard
     from pop3d.synth import synthesize
-    from test_calib_charuco import SPEC, board_image, board_poses, render_view
+    from board_views import SPEC, board_image, board_poses, render_view
 
     folder = tmp_path / "boards"
     folder.mkdir()
