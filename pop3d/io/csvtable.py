@@ -104,7 +104,8 @@ def _first_bad_cell(path: Path, df: pd.DataFrame, col: str):
     return FormatError(path, f"non-numeric value {series.iloc[row]!r}", line=row + 2, column=col)
 
 
-def read_table(path, required_frame: bool = True, frame_column: str = "frame") -> Table:
+def read_table(path, required_frame: bool = True, frame_column: str = "frame",
+               max_rows: int | None = None) -> Table:
     """Read a published-layout CSV.
 
     Parameters
@@ -114,6 +115,9 @@ def read_table(path, required_frame: bool = True, frame_column: str = "frame") -
         Raise if there is no ``frame`` column (else rows are numbered 0..N-1).
     frame_column : str
         Name of the frame column (``Frame`` in Raw3DTrackingData).
+    max_rows : int, optional
+        Read only the header and the first ``max_rows`` lines after it (with every check
+        on those), for a first look at a large table (the app's first frame).
 
     Raises
     ------
@@ -122,7 +126,7 @@ def read_table(path, required_frame: bool = True, frame_column: str = "frame") -
     """
     path = Path(path)
     try:
-        raw = path.read_bytes()
+        raw = path.read_bytes() if max_rows is None else _read_head(path, max_rows)
     except FileNotFoundError:
         raise FormatError(path, "file not found") from None
     except IsADirectoryError:
@@ -177,6 +181,27 @@ def read_table(path, required_frame: bool = True, frame_column: str = "frame") -
         warnings.append(f"{path}: frame column is not consecutive "
                         f"({frames[0]}..{frames[-1]}, {len(frames)} rows)")
     return Table(path, frames, [str(c) for c in keep], values, warnings)
+
+
+def _read_head(path: Path, max_rows: int, chunk: int = 1 << 16) -> bytes:
+    """The first ``max_rows + 1`` lines of a file (the header and ``max_rows`` rows)."""
+    want = max(0, int(max_rows)) + 1
+    parts, lines = [], 0
+    with open(path, "rb") as fh:
+        while lines < want:
+            part = fh.read(chunk)
+            if not part:
+                break
+            parts.append(part)
+            lines += part.count(b"\n")
+            chunk = min(chunk * 2, 1 << 24)
+    raw = b"".join(parts)
+    end = -1
+    for _ in range(want):
+        end = raw.find(b"\n", end + 1)
+        if end < 0:
+            return raw
+    return raw[:end + 1]
 
 
 def table_extent(path, frame_column: str = "frame"):

@@ -24,9 +24,11 @@ from .calibration import (DEFAULT_SIZE, SIDECAR, read_extrinsics, read_intrinsic
                           read_sync, video_size)
 from .csvtable import read_table, table_extent, write_table
 from .layout import (TRIAL_RE, workspace_dir, columns_2d, columns_3d, columns_bbox, infer_birds,
-                     parse_bbox_columns, parse_point_columns, sequence_files)
+                     sequence_files)
 from .metadata import (METADATA_NAME, find_sequences, metadata_row_for, read_metadata,
                        write_metadata)
+from .seqtables import (Landed, TableJob, frame_count, lay_table, read_jobs, same_bytes, table_jobs,
+                        twin_of)
 
 __all__ = ["read_sequence", "write_sequence", "resolve_sequence_dir", "camera_names"]
 
@@ -88,83 +90,8 @@ def _read_camera(seq_dir: Path, trial: str, cam: str, problems: list) -> tuple[C
     return Camera(K, dist, rvec, tvec, size, cam), sync
 
 
-def _fill_points(table, birds, points, coords, n_frames, problems) -> np.ndarray:
-    out = np.full((n_frames, len(birds), len(points), len(coords)), np.nan)
-    index, unknown = parse_point_columns(table.columns, birds, points, coords)
-    if unknown:
-        problems.append(f"{table.path.name}: {len(unknown)} unknown column(s), e.g. {unknown[0]!r}")
-    expected = len(birds) * len(points) * len(coords)
-    found = int((index[:, 0] >= 0).sum())
-    if found < expected:
-        problems.append(f"{table.path.name}: {expected - found} expected column(s) missing "
-                        "(left NaN)")
-    rows = _row_positions(table, n_frames, problems)
-    ok = index[:, 0] >= 0
-    vals = table.values[:, ok]
-    bi, pi, ci = index[ok].T
-    out[rows[:, None], bi[None], pi[None], ci[None]] = vals
-    return out
-
-
-#: A table may skip frames (dropped rows are reported), but its largest frame number
-#: must stay within this many times its row count (plus :data:`_FRAME_SLACK`): an
-#: absurd ``frame 99999999`` must not make the reader allocate hundreds of GiB.
-_FRAME_SPREAD = 2
-_FRAME_SLACK = 1000
-
-
-def _frame_count(tables) -> int:
-    """F, the video frames the sequence's 2D tables span (largest frame number + 1).
-
-    Raises
-    ------
-    FormatError
-        When a table's frame numbers reach far beyond its rows (naming file and line).
-    """
-    n = 0
-    for t in tables:
-        if not len(t.frames):
-            continue
-        top = int(t.frames.max())
-        limit = _FRAME_SPREAD * len(t.frames) + _FRAME_SLACK
-        if top >= limit:
-            row = int(np.argmax(t.frames))
-            raise FormatError(t.path, f"frame {top} is far beyond the {len(t.frames)} rows of the "
-                                      f"table (at most {limit - 1} accepted)", line=row + 2,
-                              column="frame")
-        n = max(n, top + 1)
-    return n
-
-
-def _row_positions(table, n_frames, problems) -> np.ndarray:
-    rows = table.frames
-    bad = (rows < 0) | (rows >= n_frames)
-    if bad.any():
-        raise FormatError(table.path, f"frame {int(rows[bad][0])} is outside 0..{n_frames - 1}",
-                          column="frame")
-    if np.unique(rows).size != rows.size:
-        raise FormatError(table.path, "duplicate frame numbers", column="frame")
-    problems.extend(table.warnings)
-    if rows.size < n_frames:
-        what = "header only, no rows" if rows.size == 0 else f"{rows.size} rows"
-        problems.append(f"{table.path.name}: {what} for {n_frames} video frames "
-                        "(the missing frames are left NaN)")
-    return rows
-
-
-def _read_bbox(table, birds, n_frames, problems) -> np.ndarray:
-    out = np.full((n_frames, len(birds), 4), np.nan)
-    index, unknown = parse_bbox_columns(table.columns, birds)
-    if unknown:
-        problems.append(f"{table.path.name}: {len(unknown)} unknown column(s), e.g. {unknown[0]!r}")
-    rows = _row_positions(table, n_frames, problems)
-    ok = index[:, 0] >= 0
-    bi, fi = index[ok].T
-    out[rows[:, None], bi[None], fi[None]] = table.values[:, ok]
-    return out
-
-
-def read_sequence(path, species: Species | None = None, tables: str = "all") -> Sequence:
+def read_sequence(path, species: Species | None = None, tables: str = "all",
+                  workers: int | None = None) -> Sequence:
     """Load a sequence (real or synthetic) in the published layout.
 
     Parameters
@@ -182,6 +109,9 @@ def read_sequence(path, species: Species | None = None, tables: str = "all") -> 
         come from their line counts (:func:`pop3d.io.csvtable.table_extent`; a
         table where that is not certain is read in full) and the points are
         read-only all-NaN arrays that take no memory.
+    workers : int, optional
+        Threads that parse the tables (default: one per core, at most 4); 1 reads them
+        one after the other.
 
     Returns
     -------
@@ -212,7 +142,7 @@ def read_sequence(path, species: Species | None = None, tables: str = "all") -> 
     present = [c for c in cams if files[c]["keypoint2d"].exists()]
     extents = {c: table_extent(files[c]["keypoint2d"]) for c in present} if tables == "none" else {}
     extents = {c: e for c, e in extents.items() if e is not None}
-    tables2d = {c: read_table(files[c]["keypoint2d"]) for c in present if c not in extents}
+    tables2d = _read_tables_2d(files, [c for c in present if c not in extents], workers)
     birds = list(meta.get("Subjects") or [])
     if not birds:
         cols = (next(iter(tables2d.values())).columns if tables2d else
@@ -225,35 +155,83 @@ def read_sequence(path, species: Species | None = None, tables: str = "all") -> 
     cameras, syncs = zip(*(_read_camera(seq_dir, trial, c, problems) for c in cams))
     counts = [len(tables2d[c].frames) if c in tables2d else extents[c][0] if c in extents else 0
               for c in cams]
-    n_frames = max([_frame_count(tables2d.values())] + [e[1] + 1 for e in extents.values()])
+    n_frames = max([frame_count(tables2d.values())] + [e[1] + 1 for e in extents.values()])
     if len(set(counts)) > 1:
         problems.append(f"cameras have different frame counts {dict(zip(cams, counts))}; "
                         "shorter ones are padded with NaN")
     C, B, P = len(cams), len(birds), len(points)
+    videos = [files[c]["video"] for c in cams]
     if tables == "none":
         return _without_tables(trial, seq_dir, species, birds, cameras, syncs, counts, n_frames,
-                               [files[c]["video"] for c in cams], meta, problems)
+                               videos, meta, problems)
     p2 = np.full((C, n_frames, B, P, 2), np.nan)
-    p2f = None
-    box = np.full((C, n_frames, B, 4), np.nan)
+    laid = {}
     for ci, c in enumerate(cams):
         if c in tables2d:
-            p2[ci] = _fill_points(tables2d[c], birds, points, "xy", n_frames, problems)
+            mine: list[str] = []
+            rows, vals = lay_table(tables2d.pop(c), "keypoint2d", birds, points, n_frames, mine)
+            p2[ci][rows] = vals
+            laid[ci] = Landed(TableJob("keypoint2d", ci, files[c]["keypoint2d"]), rows, vals, mine)
+            problems.extend(mine)
         else:
             problems.append(f"{c}: no Keypoint2D CSV")
-        if tables == "2d":
-            continue
-        if files[c]["keypoint2d_filtered"].exists():
-            if p2f is None:
-                p2f = np.full_like(p2, np.nan)
-            p2f[ci] = _fill_points(read_table(files[c]["keypoint2d_filtered"]), birds, points, "xy",
-                                   n_frames, problems)
-        if files[c]["bbox"].exists():
-            box[ci] = _read_bbox(read_table(files[c]["bbox"]), birds, n_frames, problems)
-    p3 = (_read_3d(files, cams, birds, points, n_frames, problems) if tables != "2d"
-          else np.full((n_frames, B, P, 3), np.nan))
-    return Sequence(trial, seq_dir, species, birds, list(cameras), p3, p2, box, p2f, list(syncs),
-                    counts, [files[c]["video"] for c in cams], meta, problems)
+    seq = Sequence(trial, seq_dir, species, birds, list(cameras),
+                   np.full((n_frames, B, P, 3), np.nan), p2, np.full((C, n_frames, B, 4), np.nan),
+                   None, list(syncs), counts, videos, meta, problems)
+    if tables == "all":
+        _read_rest(seq, files, laid, workers, problems)
+    return seq
+
+
+def _read_rest(seq: Sequence, files, laid: dict, workers, problems: list) -> None:
+    """The 3D, box and filtered tables into ``seq`` (a filtered file equal to its Keypoint2D: not parsed)."""
+    cams = seq.camera_names
+    jobs = table_jobs(files, cams, ("keypoint3d", "bbox", "keypoint2d_filtered"))
+    twins = [twin_of(la, j.path) for j in jobs if j.kind == "keypoint2d_filtered"
+             for la in [laid.get(j.camera)] if la is not None and same_bytes(la.job.path, j.path)]
+    jobs = [j for j in jobs if all(t.job.path != j.path for t in twins)]
+    landed = list(read_jobs(jobs, seq.birds, seq.point_names, seq.n_frames, workers=workers))
+    landed.sort(key=lambda la: jobs.index(la.job))
+    lay_landed(seq, landed + twins, problems)
+    if not any(j.kind == "keypoint3d" for j in jobs):
+        problems.append("no Keypoint3D CSV in any camera: 3D left NaN")
+
+
+def _read_tables_2d(files, cams, workers) -> dict:
+    """The Keypoint2D tables of ``cams`` (they give F and the birds), read concurrently."""
+    if len(cams) < 2 or workers == 1:
+        return {c: read_table(files[c]["keypoint2d"]) for c in cams}
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(workers, thread_name_prefix="read-table") as ex:
+        return dict(zip(cams, ex.map(lambda c: read_table(files[c]["keypoint2d"]), cams)))
+
+
+def lay_landed(seq: Sequence, landed, problems: list, keep=None) -> None:
+    """Copy landed tables (:class:`pop3d.io.seqtables.Landed`) into ``seq``'s arrays.
+
+    ``keep`` (F, B) bool, optional: (frame, bird) pairs to leave as they are (edited
+    since the sequence was opened). Allocates ``points2d_filtered`` on the first such table.
+    """
+    for la in landed:
+        kind, ci = la.job.kind, la.job.camera
+        if kind == "keypoint3d":
+            dst = seq.points3d
+        elif kind == "keypoint2d":
+            dst = seq.points2d[ci]
+        elif kind == "bbox":
+            dst = seq.bbox[ci]
+        else:
+            if seq.points2d_filtered is None:
+                seq.points2d_filtered = np.full(seq.points2d.shape, np.nan)
+            dst = seq.points2d_filtered[ci]
+        vals = la.values
+        if keep is not None and kind != "keypoint2d_filtered" and keep[la.rows].any():
+            held = keep[la.rows]
+            vals = vals.copy()
+            vals[held] = dst[la.rows][held]
+        dst[la.rows] = vals
+        problems.extend(la.problems)
 
 
 def _without_tables(trial, seq_dir, species, birds, cameras, syncs, counts, n_frames, videos, meta,
@@ -266,15 +244,6 @@ def _without_tables(trial, seq_dir, species, birds, cameras, syncs, counts, n_fr
     box = np.broadcast_to(nan, (C, n_frames, B, 4))
     return Sequence(trial, seq_dir, species, birds, list(cameras), p3, p2, box, None, list(syncs),
                     counts, videos, meta, problems)
-
-
-def _read_3d(files, cams, birds, points, n_frames, problems) -> np.ndarray:
-    for c in cams:
-        if files[c]["keypoint3d"].exists():
-            return _fill_points(read_table(files[c]["keypoint3d"]), birds, points, "xyz",
-                                n_frames, problems)
-    problems.append("no Keypoint3D CSV in any camera: 3D left NaN")
-    return np.full((n_frames, len(birds), len(points), 3), np.nan)
 
 
 def _sidecar_species(seq_dir) -> Species | None:
