@@ -142,6 +142,7 @@ def read_table(path, required_frame: bool = True, frame_column: str = "frame",
         df = pd.read_csv(io.BytesIO(raw), low_memory=False, encoding="utf-8")
     except (ValueError, OverflowError, UnicodeDecodeError) as exc:  # ParserError, EmptyDataError
         raise FormatError(path, f"cannot parse CSV: {_one_line(exc)}") from None
+    del raw  # the text is parsed: free it before the values are copied out (peak memory)
     keep = [c for c in df.columns if str(c).strip() and not str(c).startswith("Unnamed")]
     warnings = []
     if frame_column in keep:

@@ -207,12 +207,14 @@ def _read_tables_2d(files, cams, workers) -> dict:
         return dict(zip(cams, ex.map(lambda c: read_table(files[c]["keypoint2d"]), cams)))
 
 
-def lay_landed(seq: Sequence, landed, problems: list, keep=None) -> None:
+def lay_landed(seq: Sequence, landed, problems: list, keep: dict | None = None) -> None:
     """Copy landed tables (:class:`pop3d.io.seqtables.Landed`) into ``seq``'s arrays.
 
-    ``keep`` (F, B) bool, optional: (frame, bird) pairs to leave as they are (edited
-    since the sequence was opened). Allocates ``points2d_filtered`` on the first such table.
+    ``keep`` maps a kind (``"keypoint2d"``, ``"keypoint3d"``, ``"bbox"``) to an (F, B) bool
+    mask of (frame, bird) pairs to leave as they are (edited since the sequence was
+    opened). Allocates ``points2d_filtered`` on the first such table.
     """
+    keep = keep or {}
     for la in landed:
         kind, ci = la.job.kind, la.job.camera
         if kind == "keypoint3d":
@@ -226,8 +228,8 @@ def lay_landed(seq: Sequence, landed, problems: list, keep=None) -> None:
                 seq.points2d_filtered = np.full(seq.points2d.shape, np.nan)
             dst = seq.points2d_filtered[ci]
         vals = la.values
-        if keep is not None and kind != "keypoint2d_filtered" and keep[la.rows].any():
-            held = keep[la.rows]
+        held = keep[kind][la.rows] if kind in keep else None
+        if held is not None and held.any():
             vals = vals.copy()
             vals[held] = dst[la.rows][held]
         dst[la.rows] = vals

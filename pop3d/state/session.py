@@ -13,48 +13,23 @@ GUI-free: numpy, pandas and psygnal only.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from psygnal import Signal
 
 from ..errors import Pop3dError
+from ..io.dataset import lay_landed
 from ..workspace import Workspace
 from ..workspace.flags import Flags, read_flags_table
+from .body_axes import body_axes
+from .lanes import VERDICT_CODES, Lanes, session_lanes
 from .playhead import Playhead
+from .table_loader import LoadState, TableLoader, start_loader
+from .session_files import (read_predictions_or_none, read_propagation_or_none,
+                            read_workspace_points)
 
 __all__ = ["Flags", "Lanes", "Session", "read_flags_table", "read_workspace_points", "VERDICT_CODES"]
-
-#: codes of :attr:`Session.verdict_kinds` (0 = no verdict)
-VERDICT_CODES = {"accept": 1, "reject": 2, "fix": 3}
-
-
-@dataclass(frozen=True)
-class Lanes:
-    """Timeline lanes: boolean event masks over the frames.
-
-    Attributes
-    ----------
-    names : tuple of str
-        (L,) lane labels, e.g. ``"452_0107 flags"``.
-    bird : (L,) int64
-        Bird index of each lane.
-    kind : tuple of str
-        (L,) ``"flags"``, ``"flags:<reason>"``, ``"gaps"``, ``"annotated"`` or ``"verdicts"``.
-    masks : (L, F) bool
-        True where the lane has an event at that frame.
-    codes : (L, F) uint8 or None
-        What the event is where a lane tells events apart: for ``"verdicts"`` lanes the
-        :data:`VERDICT_CODES` (1 accept, 2 reject, 3 fix); 0 elsewhere. None: events are alike.
-    """
-
-    names: tuple[str, ...]
-    bird: np.ndarray
-    kind: tuple[str, ...]
-    masks: np.ndarray = field(repr=False)
-    codes: np.ndarray | None = field(default=None, repr=False)
-
 
 class Session:
     """One open sequence with the arrays the views show.
@@ -94,6 +69,8 @@ class Session:
     selection_changed = Signal(object)
     #: arrays, flags, annotations or verdicts changed in place: every view redraws
     data_changed = Signal()
+    #: the background table load moved on (a LoadState: tables landed, finished, failed)
+    tables_changed = Signal(object)
 
     def __init__(self, sequence, points3d=None, points2d=None, bbox=None, flags: Flags | None = None,
                  annotated=None, verdicts=None, predictions=None, workspace_root=None, verdict_kinds=None) -> None:
@@ -121,11 +98,15 @@ class Session:
         self._axes_ref: dict[int, np.ndarray] | None = None
         self._gaps: np.ndarray | None = None  # derived from the points: forgotten whenever they may have changed
         self._points_kept = False  # True while an event that leaves the points alone is emitted
+        self.loader: TableLoader | None = None  # background table load (Session.open(background=True))
+        self._load_seen: LoadState | None = None
+        self._edited = np.zeros((f, b), bool)  # (frame, bird) edited while tables were loading
         self.data_changed.connect(self._forget_derived)
 
     # -------------------------------------------------------------- loading
     @classmethod
-    def open(cls, path, species=None, workspace=None, predictions: bool = True) -> Session:
+    def open(cls, path, species=None, workspace=None, predictions: bool = True, background: bool = False,
+             reader=None, workers: int | None = None) -> Session:
         """Read a sequence and whatever results its workspace holds.
 
         Loaded when present: propagated arrays (``<workspace>/Annotation/T.propagation.npz``,
@@ -144,6 +125,17 @@ class Session:
             Read the detector predictions now. The app passes False and loads them in the
             background with :meth:`read_predictions` / :meth:`set_predictions` (reading DLC
             CSVs is slow), so the first frame is not kept waiting.
+        background : bool
+            Read only what the first frame needs now (calibration, sync, frame count, birds
+            and the first :data:`~pop3d.state.table_loader.HEAD_ROWS` rows of each table) and
+            the tables on a worker thread (:attr:`loader`); the owner lays them in with
+            :meth:`land_tables` (the app: from a timer). A table that fails to read is
+            reported in :attr:`loading` (its ``error``), not raised.
+        reader : callable, optional
+            ``reader(path, max_rows=None) -> Table`` for the tables (default
+            :func:`pop3d.io.csvtable.read_table`).
+        workers : int, optional
+            Threads that parse the tables (default one per core, at most 4).
 
         Raises
         ------
@@ -152,16 +144,61 @@ class Session:
         """
         import pop3d
 
-        seq = pop3d.read_sequence(path, species=species) if species else pop3d.read_sequence(path)
+        tables = "none" if background else "all"
+        seq = pop3d.read_sequence(path, species=species, tables=tables, workers=workers)
+        loader = start_loader(seq, reader, workers) if background else None
         ws = Workspace(seq.path, workspace)
         problems: list[str] = []
         flags = ws.read_flags(seq.birds, seq.species, seq.n_frames)
-        arrays = _read_propagation(ws, seq, problems)
-        pred = _read_predictions(Path(seq.path) / "Predictions", seq, problems) if predictions else None
+        arrays = read_propagation_or_none(ws, seq, problems)
+        pred = read_predictions_or_none(Path(seq.path) / "Predictions", seq, problems) if predictions else None
         session = cls(seq, *arrays, flags=flags, predictions=pred, workspace_root=ws.root)
         session.workspace = ws
         session.problems = problems
+        session.loader = loader
         return session
+
+    # ------------------------------------------------------ background load
+    @property
+    def loading(self) -> LoadState | None:
+        """Where the background table load stands (None: the tables were read at open)."""
+        return None if self.loader is None else self.loader.state
+
+    def land_tables(self) -> LoadState | None:
+        """Lay the tables the loader has read into the arrays (call on the thread that owns the session).
+
+        A (frame, bird) edited since the open (:meth:`set_bird_points`, :meth:`fill_points`,
+        :meth:`reload_propagation`) keeps its edit. Emits ``data_changed`` when a table
+        landed and ``tables_changed(LoadState)`` when anything changed; returns the state.
+        """
+        if self.loader is None:
+            return None
+        before = self._load_seen
+        landed = self.loader.take()
+        if landed:
+            keep = {k: self._edited for k, shown in self._shown_kinds().items() if shown}
+            lay_landed(self.sequence, landed, self.sequence.problems, keep)
+            self.data_changed.emit()
+        state = self._load_seen = self.loader.state
+        if state != before:
+            self.tables_changed.emit(state)
+        return state
+
+    def cancel_loading(self) -> None:
+        """Stop the background load (tables already read are still laid in by :meth:`land_tables`)."""
+        if self.loader is not None:
+            self.loader.cancel()
+
+    def _shown_kinds(self) -> dict[str, bool]:
+        """Which tables' arrays are the ones the views draw (not replaced by propagated results)."""
+        seq = self.sequence
+        return {"keypoint3d": self.points3d is seq.points3d, "keypoint2d": self.points2d is seq.points2d,
+                "bbox": self.bbox is seq.bbox}
+
+    def _note_edit(self, where) -> None:
+        """(F, B) bool or (frame, bird): keep these pairs when tables land later."""
+        if self.loader is not None and not self.loader.state.finished:
+            self._edited[where] = True
 
     def poll_workspace(self) -> list[Path]:
         """Reload the workspace results another process changed on disk; returns the changed files.
@@ -206,10 +243,11 @@ class Session:
         problems: list[str] = []
         ws = self.workspace if self.workspace is not None and self.workspace.root == root else Workspace(
             getattr(self.sequence, "path", None), root, trial=getattr(self.sequence, "name", None))
-        p3, p2, box = _read_propagation(ws, self.sequence, problems)
+        p3, p2, box = read_propagation_or_none(ws, self.sequence, problems)
         if p3 is None:
             self.problems = self.problems + (problems or ["no propagation results"])
             return False
+        self._note_edit(slice(None))
         self.points3d[...] = p3[: self.n_frames]
         self.points2d[...] = p2[:, : self.n_frames]
         if box is not None and self.bbox is not None:
@@ -285,6 +323,7 @@ class Session:
         Emits ``data_changed`` unless ``emit`` is False (a caller that changes many, then calls
         :meth:`notify_points_changed` once).
         """
+        self._note_edit((frame, bird))
         self.points3d[frame, bird] = points3d
         self.points2d[:, frame, bird] = points2d
         if emit:
@@ -297,6 +336,7 @@ class Session:
         point values changed; emits ``data_changed``.
         """
         where = np.asarray(where, bool)
+        self._note_edit(where.any(axis=-1))
         self.points3d[where] = np.asarray(points3d, float)[where]
         for c, cam in enumerate(self.cameras):
             self.points2d[c][where] = cam.project(self.points3d[where])
@@ -316,7 +356,7 @@ class Session:
             None when there is no such folder or it cannot be used (reason appended to
             ``problems``).
         """
-        return _read_predictions(Path(self.sequence.path) / "Predictions", self.sequence,
+        return read_predictions_or_none(Path(self.sequence.path) / "Predictions", self.sequence,
                                  self.problems if problems is None else problems)
 
     def set_predictions(self, predictions) -> None:
@@ -365,117 +405,18 @@ class Session:
         return out.copy()
 
     def lanes(self, expanded: bool = False) -> Lanes:
-        """Timeline lanes, grouped per bird.
+        """Timeline lanes, grouped per bird (:func:`pop3d.state.lanes.session_lanes`).
 
         Parameters
         ----------
         expanded : bool
             One flag lane per reason (True) or one lane for all flags (False).
         """
-        f = self.n_frames
-        reasons = self.flags.reasons if expanded else ()
-        gaps = self.gaps().any(axis=-1)
-        names, birds, kinds, masks = [], [], [], []
-        fl = self.flags
-        ok = (fl.frame >= 0) & (fl.frame < f)
-        for b, bird in enumerate(self.birds):
-            sel = ok & (fl.bird == b)
-            groups = [(f"flags:{r}", sel & (fl.reason == r)) for r in reasons] or [("flags", sel)]
-            for kind, rows in groups:
-                m = np.zeros(f, bool)
-                m[fl.frame[rows]] = True
-                masks.append(m), kinds.append(kind), birds.append(b)
-                names.append(f"{bird} {kind.replace('flags:', '')}")
-            for kind, m in (("gaps", gaps[:, b]), ("annotated", self.annotated[:, b]),
-                            ("verdicts", self.verdicts[:, b])):
-                masks.append(m), kinds.append(kind), birds.append(b), names.append(f"{bird} {kind}")
-        arr = np.array(masks, bool).reshape(len(masks), f) if masks else np.zeros((0, f), bool)
-        codes = np.zeros(arr.shape, np.uint8)
-        vl = np.array([k == "verdicts" for k in kinds], bool)
-        if vl.any():
-            codes[vl] = np.where(self.verdicts.T, self.verdict_kinds.T, 0)
-        return Lanes(tuple(names), np.array(birds, np.int64), tuple(kinds), arr, codes)
+        return session_lanes(self, expanded)
 
     def body_axes(self, frame: int) -> tuple[np.ndarray, np.ndarray]:
-        """Origin and orientation of every rigid body at one frame.
-
-        The orientation is the rigid fit (Kabsch, :func:`pop3d.pipeline.kabsch.kabsch`)
-        of the body's marker layout at its first complete frame onto the current
-        markers, so the axes turn with the body; the origin is the fitted marker centroid.
-
-        Returns
-        -------
-        origin : (B, NB, 3) float64, world mm, NaN = missing
-        rotation : (B, NB, 3, 3) float64, NaN = missing
-        """
-        from ..pipeline.kabsch import kabsch
-
-        sp = self.species
-        nbirds, nb = len(self.birds), len(sp.bodies)
-        origin = np.full((nbirds, nb, 3), np.nan)
-        rot = np.full((nbirds, nb, 3, 3), np.nan)
-        for bi in range(nb):
-            ii = sp.body_marker_index(bi)
-            ref = self._marker_reference(bi, ii)  # (B, M, 3) centred
-            cur = self.points3d[frame][:, ii]  # (B, M, 3)
-            fit = kabsch(ref, cur)
-            rot[:, bi] = fit.R
-            origin[:, bi] = fit.t  # the template is centred: its origin is the marker centroid
-        return origin, rot
-
-    def _marker_reference(self, body: int, idx: np.ndarray) -> np.ndarray:
-        """(B, M, 3) marker layout of each bird's body at its first complete frame, centred."""
+        """Origin (B, NB, 3) world mm and rotation (B, NB, 3, 3) of every rigid body at one frame,
+        NaN = missing (:func:`pop3d.state.body_axes.body_axes`)."""
         if self._axes_ref is None:
             self._axes_ref = {}
-        if body not in self._axes_ref:
-            pts = self.points3d[:, :, idx]  # (F, B, M, 3)
-            full = np.isfinite(pts).all(axis=(-1, -2))  # (F, B)
-            first = np.argmax(full, axis=0)
-            layout = pts[first, np.arange(pts.shape[1])]
-            layout = layout - layout.mean(axis=1, keepdims=True)
-            layout[~full.any(axis=0)] = np.nan
-            self._axes_ref[body] = layout
-        return self._axes_ref[body]
-
-
-def read_workspace_points(seq, workspace_root=None, problems: list | None = None) -> tuple:
-    """pop3d's propagated results of a sequence, laid onto its frames and birds.
-
-    Parameters
-    ----------
-    seq : Sequence
-    workspace_root : str or Path, optional
-        Default ``<sequence>/POP3DAP_Data``.
-
-    Returns
-    -------
-    (points3d (F, B, P, 3) world mm, points2d (C, F, B, P, 2) px, bbox (C, F, B, 4) px),
-    or (None, None, None) when the workspace holds no usable ``T.propagation.npz``.
-    """
-    return _read_propagation(Workspace(seq.path, workspace_root), seq, problems if problems is not None else [])
-
-
-def _read_propagation(ws: Workspace, seq, problems: list) -> tuple:
-    """(points3d, points2d, bbox) through the workspace's one reader; a file that does not fit is a problem."""
-    try:
-        return ws.read_propagation(seq)
-    except Pop3dError as exc:
-        problems.append(f"{exc}; showing the published points")
-        return None, None, None
-
-
-def _read_predictions(folder: Path, seq, problems: list):
-    """(C, F, B, K, 2) px detector predictions from ``Predictions/``, or None."""
-    if not folder.is_dir():
-        return None
-    from ..qa.predictions import load_predictions
-
-    cams = [c.name for c in seq.cameras]
-    try:
-        pred = load_predictions(folder, cams, list(seq.birds), list(seq.species.keypoint_names),
-                                seq.points3d.shape[0])
-    except Pop3dError as exc:
-        problems.append(f"predictions not shown: {exc}")
-        return None
-    problems.extend(pred.problems)
-    return pred.points_px
+        return body_axes(self.points3d, self.species, frame, self._axes_ref)

@@ -103,7 +103,7 @@ def test_empty_flags():
 def test_propagation_npz_is_laid_onto_frames_and_birds(tmp_path, fake_sequence):
     from pop3d.pipeline.outputs import write_propagation_npz
     from pop3d.pipeline.propagate import Propagation
-    from pop3d.state.session import _read_propagation
+    from pop3d.state.session_files import read_propagation_or_none as _read_propagation
 
     seq = fake_sequence
     frames = np.arange(5, 41)
@@ -127,7 +127,7 @@ def test_propagation_npz_is_laid_onto_frames_and_birds(tmp_path, fake_sequence):
 
 
 def test_propagation_npz_mismatch_is_reported(tmp_path, fake_sequence):
-    from pop3d.state.session import _read_propagation
+    from pop3d.state.session_files import read_propagation_or_none as _read_propagation
 
     ws = Workspace(root=tmp_path, trial="T")
     ws.path("Annotation", "T.propagation.npz").write_bytes(b"not an npz")

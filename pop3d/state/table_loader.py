@@ -1,0 +1,168 @@
+"""A sequence's tables read on a worker thread while the app already shows the first frame.
+
+:meth:`Session.open(..., background=True) <pop3d.state.session.Session.open>` reads what
+the first frame needs (calibration, sync, frame count, birds: ``read_sequence(tables="none")``,
+sub-second) and the first :data:`HEAD_ROWS` rows of every table (so the first frames
+already show their points), then starts a :class:`TableLoader`. The loader's thread
+parses the tables (:func:`pop3d.io.seqtables.read_jobs`, all checks kept) and queues each
+one as it lands; the session's owner takes them on its own thread
+(:meth:`Session.land_tables <pop3d.state.session.Session.land_tables>`, the app calls it
+from a timer), so the arrays the views draw are only ever written on the GUI thread.
+
+GUI-free: threads, numpy and psygnal only.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from ..errors import Pop3dError
+from ..io.csvtable import read_table
+from ..io.dataset import lay_landed
+from ..io.layout import sequence_files
+from ..io.seqtables import Landed, read_jobs, table_jobs
+
+__all__ = ["LoadState", "TableLoader", "HEAD_ROWS", "sequence_jobs", "start_loader"]
+
+#: Rows of every table read before the window opens (frames 0..HEAD_ROWS-1 show at once).
+HEAD_ROWS = 64
+
+
+@dataclass(frozen=True)
+class LoadState:
+    """Where a background load stands.
+
+    Attributes
+    ----------
+    done, total : int
+        Tables landed (taken by the owner) and tables in all.
+    finished : bool
+        The loader's thread has stopped (done, cancelled or failed) and nothing is left to take.
+    cancelled : bool
+    error : str or None
+        One line naming the file, line and column of the table that could not be read.
+    """
+
+    done: int
+    total: int
+    finished: bool = False
+    cancelled: bool = False
+    error: str | None = None
+
+    @property
+    def fraction(self) -> float:
+        """done / total (1 when there is nothing to load)."""
+        return self.done / self.total if self.total else 1.0
+
+
+def sequence_jobs(seq, kinds=("keypoint2d", "keypoint3d", "bbox", "keypoint2d_filtered")) -> list:
+    """:class:`~pop3d.io.seqtables.TableJob` list of a sequence's existing tables of ``kinds``."""
+    cams = [c.name for c in seq.cameras]
+    files = {c: sequence_files(seq.path, seq.name, c) for c in cams}
+    return table_jobs(files, cams, kinds)
+
+
+class TableLoader:
+    """Reads tables on one worker thread (which parses on ``workers`` threads); the owner takes them.
+
+    Parameters
+    ----------
+    jobs : list of TableJob
+    birds, points : sequences of str
+        The sequence's birds (B) and points (P), in its order.
+    n_frames : int
+        F; a table with a frame outside 0..F-1 fails the load (naming the file).
+    reader : callable, optional
+        ``reader(path) -> Table``, default :func:`pop3d.io.csvtable.read_table`. A caller
+        may wrap it (a test slows it down to see the window before the tables).
+    workers : int, optional
+        Parsing threads (default one per core, at most 4).
+    """
+
+    def __init__(self, jobs, birds, points, n_frames: int, reader: Callable = read_table,
+                 workers: int | None = None) -> None:
+        self.jobs = list(jobs)
+        self._args = (list(birds), list(points), int(n_frames), reader, workers)
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._cancel = threading.Event()
+        self._stopped = threading.Event()
+        self._taken = 0
+        self._error: str | None = None
+        self._thread = threading.Thread(target=self._run, name="load-tables", daemon=True)
+
+    def start(self) -> TableLoader:
+        """Start the worker thread; returns self."""
+        self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        birds, points, n_frames, reader, workers = self._args
+        try:
+            for landed in read_jobs(self.jobs, birds, points, n_frames, reader, workers,
+                                    cancelled=self._cancel.is_set):
+                self._queue.put(landed)
+        except Pop3dError as exc:
+            self._error = str(exc)
+        except (OSError, MemoryError) as exc:
+            self._error = f"tables not loaded: {type(exc).__name__}: {exc}"
+        except Exception as exc:  # a bug: say so in the window instead of dying silently in a thread
+            self._error = f"tables not loaded (internal error, please report): {type(exc).__name__}: {exc}"
+            raise
+        finally:
+            self._stopped.set()
+
+    def take(self) -> list[Landed]:
+        """The tables landed since the last call (any thread; the owner lays them out)."""
+        out = []
+        while True:
+            try:
+                out.append(self._queue.get_nowait())
+            except queue.Empty:
+                break
+        self._taken += len(out)
+        return out
+
+    def cancel(self) -> None:
+        """Start no further table; the ones being parsed finish (a few seconds at most) and are dropped."""
+        self._cancel.set()
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Block until the worker thread stopped; True if it did within ``timeout`` s."""
+        return self._stopped.wait(timeout)
+
+    @property
+    def state(self) -> LoadState:
+        """:class:`LoadState` as of the last :meth:`take`."""
+        total = len(self.jobs) + sum(j.also is not None for j in self.jobs)
+        finished = self._stopped.is_set() and self._queue.empty()
+        return LoadState(self._taken, total, finished, self._cancel.is_set(), self._error)
+
+
+def start_loader(seq, reader: Callable | None = None, workers: int | None = None,
+                 head_rows: int = HEAD_ROWS) -> TableLoader:
+    """Give a ``read_sequence(tables="none")`` sequence writable arrays, its first rows, and a started loader.
+
+    The points, boxes (NaN) and the first ``head_rows`` rows of every Keypoint2D,
+    Keypoint3D and BBox table are laid in now (checked as always; a first look that
+    fails is left to the full read, which reports it); the loader reads every table
+    in full. The filtered 2D arrive with the loader (``points2d_filtered`` is None until then).
+    """
+    reader = read_table if reader is None else reader
+    seq.points3d = np.full(seq.points3d.shape, np.nan)
+    seq.points2d = np.full(seq.points2d.shape, np.nan)
+    seq.bbox = np.full(seq.bbox.shape, np.nan)
+    jobs = sequence_jobs(seq)
+    birds, points, n_frames = list(seq.birds), list(seq.point_names), seq.n_frames
+    first = [j for j in jobs if j.kind != "keypoint2d_filtered"]
+    try:
+        head = list(read_jobs([type(j)(j.kind, j.camera, j.path) for j in first], birds, points,
+                              n_frames, reader, workers, max_rows=head_rows))
+        lay_landed(seq, head, [])
+    except Pop3dError:
+        pass  # the full read below raises it again, naming file, line and column
+    return TableLoader(jobs, birds, points, n_frames, reader, workers).start()
