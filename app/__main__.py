@@ -131,7 +131,7 @@ def main(argv=None) -> int:
         app.setApplicationName("pop3d")
         from pop3d.state.session import Session
 
-        session = Session.open(path, workspace=args.workspace, predictions=False)
+        session = Session.open(path, workspace=args.workspace, predictions=False, background=True)
     except Pop3dError as exc:
         print(f"pop3d-app: {exc}", file=sys.stderr)
         return 2

@@ -24,6 +24,7 @@ import numpy as np
 from PySide6 import QtCore, QtGui, QtWidgets
 
 from .flag_strip import FlagStrip
+from .load_status import LoadStatus
 from .window_layout import SCENE_MIN_WIDTH, PanelFit
 from .frame_source import FrameSource
 from .proxy_builder import ProxyBuilder, needs_proxy
@@ -96,6 +97,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self._build_menus()
         self._status = QtWidgets.QLabel(self)
         self.statusBar().addPermanentWidget(self._status)
+        self.load_status = LoadStatus.attach(self) if session.loader is not None else None
         session.playhead.frame_changed.connect(self._on_frame_changed)
         session.selection_changed.connect(self._on_selection_changed)
         self.grid.frame_shown.connect(self._check_settled)
@@ -150,6 +152,10 @@ class MainWindow(QtWidgets.QMainWindow):
         thread.start()
         return thread
 
+    def tables_loading(self) -> bool:
+        """True while the background load still has tables to lay in."""
+        return self.load_status is not None and self.load_status.loading()
+
     def _on_predictions_read(self, predictions, problems) -> None:
         if getattr(self, "_shut", False):
             return
@@ -160,9 +166,9 @@ class MainWindow(QtWidgets.QMainWindow):
 
     # ------------------------------------------------------------ public
     def is_settled(self) -> bool:
-        """True when views, 3D panel and timeline all show the current frame."""
+        """True when views, 3D panel and timeline all show the current frame (and the tables have landed)."""
         f = self.session.playhead.frame
-        if self._scene_pending:
+        if self._scene_pending or self.tables_loading():
             return False
         scene_ok = self.scene.shows_frame(f) or not self.scene.isVisible()  # a hidden 3D panel waits for nothing
         return self.grid.all_shown(f) and scene_ok and self.timeline.drawn_frame == f
@@ -243,6 +249,8 @@ class MainWindow(QtWidgets.QMainWindow):
         if getattr(self, "_shut", False):
             return
         self._shut = True
+        if self.load_status is not None:  # the loader's thread finishes the tables being read, then stops
+            self.load_status.stop()
         if self.layout_settings is not None:
             from .window_layout import save_layout
 

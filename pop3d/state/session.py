@@ -100,7 +100,8 @@ class Session:
         self._points_kept = False  # True while an event that leaves the points alone is emitted
         self.loader: TableLoader | None = None  # background table load (Session.open(background=True))
         self._load_seen: LoadState | None = None
-        self._edited = np.zeros((f, b), bool)  # (frame, bird) edited while tables were loading
+        self._edited = np.zeros((f, b), bool)  # (frame, bird) points edited while tables were loading
+        self._edited_boxes = np.zeros((f, b), bool)  # boxes likewise (propagated results laid in)
         self.data_changed.connect(self._forget_derived)
 
     # -------------------------------------------------------------- loading
@@ -176,7 +177,8 @@ class Session:
         before = self._load_seen
         landed = self.loader.take()
         if landed:
-            keep = {k: self._edited for k, shown in self._shown_kinds().items() if shown}
+            masks = {"keypoint3d": self._edited, "keypoint2d": self._edited, "bbox": self._edited_boxes}
+            keep = {k: masks[k] for k, shown in self._shown_kinds().items() if shown}
             lay_landed(self.sequence, landed, self.sequence.problems, keep)
             self.data_changed.emit()
         state = self._load_seen = self.loader.state
@@ -195,10 +197,12 @@ class Session:
         return {"keypoint3d": self.points3d is seq.points3d, "keypoint2d": self.points2d is seq.points2d,
                 "bbox": self.bbox is seq.bbox}
 
-    def _note_edit(self, where) -> None:
-        """(F, B) bool or (frame, bird): keep these pairs when tables land later."""
+    def _note_edit(self, where, boxes: bool = False) -> None:
+        """(F, B) bool or (frame, bird): keep these pairs' points (and ``boxes``) when tables land later."""
         if self.loader is not None and not self.loader.state.finished:
             self._edited[where] = True
+            if boxes:
+                self._edited_boxes[where] = True
 
     def poll_workspace(self) -> list[Path]:
         """Reload the workspace results another process changed on disk; returns the changed files.
@@ -247,7 +251,7 @@ class Session:
         if p3 is None:
             self.problems = self.problems + (problems or ["no propagation results"])
             return False
-        self._note_edit(slice(None))
+        self._note_edit(slice(None), boxes=box is not None)
         self.points3d[...] = p3[: self.n_frames]
         self.points2d[...] = p2[:, : self.n_frames]
         if box is not None and self.bbox is not None:
