@@ -2,15 +2,20 @@
 
 Opens a 36,000-frame, 10-bird sequence (``pop3d synth --birds 10 --seconds 1200 --no-video``,
 made once into ``--data`` when missing) in a fresh ``pop3d-app`` process, the way
-``pop3d-app PATH`` does (``app.__main__.build_window``), and prints, in seconds since the
-process started and in MiB:
+``pop3d-app PATH`` does (``Session.open(..., background=True)``, ``app.__main__.build_window``;
+``--mode blocking``: every table read before the window, as before issue 15; ``--mode both``
+runs one after the other), and prints, in seconds since the process started and in MiB:
 
 * ``imports_s``: Qt, pyqtgraph and the app imported;
-* ``read_sequence_s``: ``pop3d.read_sequence`` (the published CSVs: pop3d/io);
-* ``session_rest_s``: the rest of ``Session.open`` (workspace: flags, propagation);
+* ``read_sequence_s``: ``pop3d.read_sequence`` (background: ``tables="none"``; blocking: all tables);
+* ``session_rest_s``: the rest of ``Session.open`` (background: the first rows of each table and
+  the loader started; workspace: flags, propagation);
 * ``window_s``: ``build_window`` (views, timeline, tools; the 3D panel is deferred);
-* ``first_frame_s``: every video view shows the first frame (target <= 5 s);
+* ``first_frame_s``: every video view shows the first frame with its keypoints drawn (target <= 5 s);
+* ``tables_loaded_s``: every table has landed (background), with ``gui_tick_gap_ms_*``: the
+  largest gaps between the ticks of a 20 ms GUI timer until then (the window never freezes);
 * ``all_panels_s``: the deferred 3D panel has rendered it too;
+* ``timeline_redraw_ms_p50/p95``: 40 zooms and pans of the window's timeline (target <= 50 ms);
 * ``rss_*_mib`` after each step and ``peak_rss_mib`` (VmHWM; target < 2.5 GB = 2384 MiB);
 * ``review_list_s``: the Review dock listing QA flags on 5% of the (frame, bird) pairs
   (18,000 at 36k frames x 10 birds), as after ``pop3d qa``.
@@ -50,6 +55,7 @@ vtk_ok, reason = configure_vtk()
 from PySide6 import QtCore, QtWidgets
 app = QtWidgets.QApplication.instance() or QtWidgets.QApplication(["pop3d-app"])
 import pyqtgraph  # noqa: F401
+import numpy as np
 from app.__main__ import build_window
 from pop3d.state.session import Session
 import pop3d
@@ -64,7 +70,9 @@ def timed_read(*a, **k):
         split["read"] = time.perf_counter() - t
 pop3d.read_sequence = timed_read
 t = time.perf_counter()
-session = Session.open({path!r}, predictions=False)
+background = {mode!r} == "background"
+session = Session.open({path!r}, predictions=False, background=background)
+out["mode"] = {mode!r}
 out["read_sequence_s"] = round(split["read"], 3)
 out["session_rest_s"] = round(time.perf_counter() - t - split["read"], 3)
 out["frames"], out["birds"] = int(session.n_frames), len(session.birds)
@@ -72,13 +80,38 @@ mark("session")
 win = build_window(session, (1800, 1000), 0, vtk_ok, reason)
 mark("window")
 deadline = time.perf_counter() + {timeout}
-while not win.grid.all_shown(0) and time.perf_counter() < deadline:
+ticks = []
+tick = QtCore.QTimer()
+tick.setInterval(20)
+tick.timeout.connect(lambda: ticks.append(time.perf_counter()))
+tick.start()
+view = win.grid.views[0]
+while not (win.grid.all_shown(0) and len(view.overlay_points("keypoints"))) and time.perf_counter() < deadline:
     app.processEvents()
 mark("first_frame")
+out["first_frame_keypoints_drawn"] = int(len(view.overlay_points("keypoints")))
+redraw = []
+while win.tables_loading() and time.perf_counter() < deadline:
+    app.processEvents()
+mark("tables_loaded")
+gaps = np.diff(ticks) * 1e3 if len(ticks) > 1 else np.zeros(1)
+out["gui_tick_gap_ms_p95"] = round(float(np.percentile(gaps, 95)), 1)
+out["gui_tick_gap_ms_max"] = round(float(gaps.max()), 1)
+tick.stop()
 while not win.is_settled() and time.perf_counter() < deadline:
     app.processEvents()
 mark("all_panels")
-import numpy as np
+n = session.n_frames
+tl = win.timeline
+for k in range(40):  # zoom in and out around the middle, then pan (as benchmarks/bench_timeline.py)
+    span = n * (0.5 + 0.45 * np.cos(k / 6)) if k < 20 else 3000
+    start = (k - 20) * (n // 40) if k >= 20 else (n - span) / 2
+    t = time.perf_counter()
+    tl.show_range(start, start + span)
+    tl.repaint()
+    redraw.append((time.perf_counter() - t) * 1e3)
+out["timeline_redraw_ms_p50"] = round(float(np.percentile(redraw, 50)), 1)
+out["timeline_redraw_ms_p95"] = round(float(np.percentile(redraw, 95)), 1)
 from pop3d.state.session import Flags
 rng = np.random.default_rng(0)
 f, b = np.nonzero(rng.random((session.n_frames, len(session.birds))) < {flag_share})
@@ -112,9 +145,10 @@ def ensure_sequence(data: Path, birds: int, seconds: float) -> Path:
     return resolve_sequence_dir(data)
 
 
-def run_app(seq: Path, timeout: float = 300.0, flag_share: float = 0.05) -> dict:
-    """Open ``seq`` in a fresh app process; the figures it printed."""
-    code = _CHILD.format(repo=str(REPO), path=str(seq), timeout=timeout, flag_share=flag_share)
+def run_app(seq: Path, timeout: float = 300.0, flag_share: float = 0.05, mode: str = "background") -> dict:
+    """Open ``seq`` in a fresh app process (``mode``: "background" as ``pop3d-app`` does, or
+    "blocking": every table read before the window); the figures it printed."""
+    code = _CHILD.format(repo=str(REPO), path=str(seq), timeout=timeout, flag_share=flag_share, mode=mode)
     env = dict(os.environ, POP3D_NONINTERACTIVE="1")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=timeout + 60, check=False,
                        cwd=REPO, env=env)
@@ -132,11 +166,14 @@ def main(argv=None) -> int:
     p.add_argument("--birds", type=int, default=10)
     p.add_argument("--seconds", type=float, default=1200.0, help="1200 s = 35,964 frames at 29.97 fps")
     p.add_argument("--repeat", type=int, default=1)
+    p.add_argument("--mode", choices=("background", "blocking", "both"), default="background",
+                   help="open as pop3d-app does (tables in the background), read every table first, or both")
     args = p.parse_args(argv)
     seq = args.sequence or ensure_sequence(args.data, args.birds, args.seconds)
-    for k in range(args.repeat):
+    modes = ("blocking", "background") if args.mode == "both" else (args.mode,)
+    for k, mode in ((k, m) for k in range(args.repeat) for m in modes):
         load0 = os.getloadavg()[0]
-        res = run_app(seq)
+        res = run_app(seq, mode=mode)
         res = {"run": k, "load_average_1min_start": load0, **res, "load_average_1min_end": os.getloadavg()[0]}
         for key, v in res.items():
             print(f"{key:28s} {v:.2f}" if isinstance(v, float) else f"{key:28s} {v}")

@@ -30,7 +30,7 @@ __all__ = ["TableJob", "Landed", "table_jobs", "read_job", "read_jobs", "frame_c
 
 #: columns of each kind's values: x/y (2D px), x/y/z (3D world mm), the box fields
 _COORDS = {"keypoint2d": "xy", "keypoint2d_filtered": "xy", "keypoint3d": "xyz", "bbox": None}
-_READ_ORDER = ("keypoint2d", "keypoint3d", "bbox", "keypoint2d_filtered")
+_READ_ORDER = ("keypoint3d", "keypoint2d", "bbox", "keypoint2d_filtered")  # 3D first: timeline gaps, 3D panel
 
 
 @dataclass(frozen=True)
@@ -182,7 +182,7 @@ def lay_table(table, kind: str, birds, points, n_frames: int, problems: list,
     ok = index[:, 0] >= 0
     out = np.full((rows.size,) + shape, np.nan)
     at = (np.arange(rows.size)[:, None],) + tuple(i[None] for i in index[ok].T)
-    out[at] = table.values[:, ok]
+    out[at] = table.values if ok.all() else table.values[:, ok]  # no copy of a table without unknown columns
     return rows, out
 
 

@@ -129,9 +129,10 @@ class Session:
         background : bool
             Read only what the first frame needs now (calibration, sync, frame count, birds
             and the first :data:`~pop3d.state.table_loader.HEAD_ROWS` rows of each table) and
-            the tables on a worker thread (:attr:`loader`); the owner lays them in with
-            :meth:`land_tables` (the app: from a timer). A table that fails to read is
-            reported in :attr:`loading` (its ``error``), not raised.
+            the tables the views draw (Keypoint2D, Keypoint3D, BBox; not the filtered 2D:
+            ``sequence.points2d_filtered`` stays None) on a worker thread (:attr:`loader`);
+            the owner lays them in with :meth:`land_tables` (the app: from a timer). A table
+            that fails to read is reported in :attr:`loading` (its ``error``), not raised.
         reader : callable, optional
             ``reader(path, max_rows=None) -> Table`` for the tables (default
             :func:`pop3d.io.csvtable.read_table`).
@@ -180,8 +181,13 @@ class Session:
             masks = {"keypoint3d": self._edited, "keypoint2d": self._edited, "bbox": self._edited_boxes}
             keep = {k: masks[k] for k, shown in self._shown_kinds().items() if shown}
             lay_landed(self.sequence, landed, self.sequence.problems, keep)
-            self.data_changed.emit()
+            if any(la.job.kind == "keypoint3d" for la in landed) and self._shown_kinds()["keypoint3d"]:
+                self.data_changed.emit()
+            else:  # 2D or boxes only: what is derived from the 3D points (gaps, body axes) stays
+                self._emit_points_kept()
         state = self._load_seen = self.loader.state
+        if state.finished and not (before is not None and before.finished):
+            self.sequence.problems.extend(self.loader.missing())
         if state != before:
             self.tables_changed.emit(state)
         return state

@@ -27,7 +27,7 @@ from ..io.dataset import lay_landed
 from ..io.layout import sequence_files
 from ..io.seqtables import Landed, read_jobs, table_jobs
 
-__all__ = ["LoadState", "TableLoader", "HEAD_ROWS", "sequence_jobs", "start_loader"]
+__all__ = ["LoadState", "TableLoader", "HEAD_ROWS", "SHOWN_KINDS", "sequence_jobs", "start_loader"]
 
 #: Rows of every table read before the window opens (frames 0..HEAD_ROWS-1 show at once).
 HEAD_ROWS = 64
@@ -60,7 +60,11 @@ class LoadState:
         return self.done / self.total if self.total else 1.0
 
 
-def sequence_jobs(seq, kinds=("keypoint2d", "keypoint3d", "bbox", "keypoint2d_filtered")) -> list:
+#: the tables a session shows (the filtered 2D are not drawn: 390 MB at 36k frames x 10 birds saved)
+SHOWN_KINDS = ("keypoint2d", "keypoint3d", "bbox")
+
+
+def sequence_jobs(seq, kinds=SHOWN_KINDS) -> list:
     """:class:`~pop3d.io.seqtables.TableJob` list of a sequence's existing tables of ``kinds``."""
     cams = [c.name for c in seq.cameras]
     files = {c: sequence_files(seq.path, seq.name, c) for c in cams}
@@ -92,6 +96,7 @@ class TableLoader:
         self._cancel = threading.Event()
         self._stopped = threading.Event()
         self._taken = 0
+        self._landed: set = set()
         self._error: str | None = None
         self._thread = threading.Thread(target=self._run, name="load-tables", daemon=True)
 
@@ -125,6 +130,18 @@ class TableLoader:
             except queue.Empty:
                 break
         self._taken += len(out)
+        self._landed.update(la.job.path for la in out)
+        return out
+
+    def missing(self) -> list[str]:
+        """Problems for a load that stopped short: the error, and the tables never laid in."""
+        out = [self._error] if self._error else []
+        done = {la for la in self._landed}
+        lost = [j.path.name for j in self.jobs if j.path not in done]
+        lost += [j.also.name for j in self.jobs if j.also is not None and j.also not in done]
+        if lost and (self._cancel.is_set() or self._error):
+            why = "cancelled" if self._cancel.is_set() and not self._error else "the load failed"
+            out.append(f"tables not loaded ({why}; shown empty): {', '.join(lost)}")
         return out
 
     def cancel(self) -> None:
@@ -150,7 +167,8 @@ def start_loader(seq, reader: Callable | None = None, workers: int | None = None
     The points, boxes (NaN) and the first ``head_rows`` rows of every Keypoint2D,
     Keypoint3D and BBox table are laid in now (checked as always; a first look that
     fails is left to the full read, which reports it); the loader reads every table
-    in full. The filtered 2D arrive with the loader (``points2d_filtered`` is None until then).
+    in full. The filtered 2D are not read (``points2d_filtered`` stays None: no view draws
+    them; the steps that use them read the files themselves).
     """
     reader = read_table if reader is None else reader
     seq.points3d = np.full(seq.points3d.shape, np.nan)
@@ -158,10 +176,8 @@ def start_loader(seq, reader: Callable | None = None, workers: int | None = None
     seq.bbox = np.full(seq.bbox.shape, np.nan)
     jobs = sequence_jobs(seq)
     birds, points, n_frames = list(seq.birds), list(seq.point_names), seq.n_frames
-    first = [j for j in jobs if j.kind != "keypoint2d_filtered"]
     try:
-        head = list(read_jobs([type(j)(j.kind, j.camera, j.path) for j in first], birds, points,
-                              n_frames, reader, workers, max_rows=head_rows))
+        head = list(read_jobs(jobs, birds, points, n_frames, reader, workers, max_rows=head_rows))
         lay_landed(seq, head, [])
     except Pop3dError:
         pass  # the full read below raises it again, naming file, line and column
