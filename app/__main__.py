@@ -131,7 +131,8 @@ def main(argv=None) -> int:
         app.setApplicationName("pop3d")
         from pop3d.state.session import Session
 
-        session = Session.open(path, workspace=args.workspace, predictions=False, background=True)
+        session = Session.open(path, workspace=args.workspace, predictions=False, background=True,
+                               start_loading=False)  # the window starts it once the first frame is drawn
     except Pop3dError as exc:
         print(f"pop3d-app: {exc}", file=sys.stderr)
         return 2

@@ -43,7 +43,20 @@ class LoadStatus(QtWidgets.QWidget):
         self.finished.connect(lambda _s: window._check_settled())
         self._timer.start()
         self.show_state(window.session.loading)
+        if not window.session.loader.started:  # Session.open(..., start_loading=False), as pop3d-app does
+            self._grid = window.grid
+            window.grid.frame_shown.connect(self._start_after_first_frame)
+            QtCore.QTimer.singleShot(0, self._start_after_first_frame)  # frames already shown
         return self
+
+    def _start_after_first_frame(self, *_) -> None:
+        """Start the load once every view shows the current frame (so it does not compete with it)."""
+        grid = getattr(self, "_grid", None)
+        if grid is None or not grid.all_shown(self.session.playhead.frame):
+            return
+        grid.frame_shown.disconnect(self._start_after_first_frame)
+        self._grid = None
+        self.session.start_loading()
 
     def __init__(self, session, parent=None) -> None:
         super().__init__(parent)
@@ -79,6 +92,9 @@ class LoadStatus(QtWidgets.QWidget):
     def stop(self) -> None:
         """The window closes: cancel the load and stop laying tables in."""
         self._timer.stop()
+        if getattr(self, "_grid", None) is not None:
+            self._grid.frame_shown.disconnect(self._start_after_first_frame)
+            self._grid = None
         self.session.cancel_loading()
 
     def _cancel(self) -> None:

@@ -71,7 +71,7 @@ def timed_read(*a, **k):
 pop3d.read_sequence = timed_read
 t = time.perf_counter()
 background = {mode!r} == "background"
-session = Session.open({path!r}, predictions=False, background=background)
+session = Session.open({path!r}, predictions=False, background=background, start_loading=False)
 out["mode"] = {mode!r}
 out["read_sequence_s"] = round(split["read"], 3)
 out["session_rest_s"] = round(time.perf_counter() - t - split["read"], 3)

@@ -25,7 +25,7 @@ from ..workspace.flags import Flags, read_flags_table
 from .body_axes import body_axes
 from .lanes import VERDICT_CODES, Lanes, session_lanes
 from .playhead import Playhead
-from .table_loader import LoadState, TableLoader, start_loader
+from .table_loader import LoadState, TableLoader, prepare_loader
 from .session_files import (read_predictions_or_none, read_propagation_or_none,
                             read_workspace_points)
 
@@ -107,7 +107,7 @@ class Session:
     # -------------------------------------------------------------- loading
     @classmethod
     def open(cls, path, species=None, workspace=None, predictions: bool = True, background: bool = False,
-             reader=None, workers: int | None = None) -> Session:
+             reader=None, workers: int | None = None, start_loading: bool = True) -> Session:
         """Read a sequence and whatever results its workspace holds.
 
         Loaded when present: propagated arrays (``<workspace>/Annotation/T.propagation.npz``,
@@ -127,17 +127,23 @@ class Session:
             background with :meth:`read_predictions` / :meth:`set_predictions` (reading DLC
             CSVs is slow), so the first frame is not kept waiting.
         background : bool
-            Read only what the first frame needs now (calibration, sync, frame count, birds
-            and the first :data:`~pop3d.state.table_loader.HEAD_ROWS` rows of each table) and
-            the tables the views draw (Keypoint2D, Keypoint3D, BBox; not the filtered 2D:
-            ``sequence.points2d_filtered`` stays None) on a worker thread (:attr:`loader`);
-            the owner lays them in with :meth:`land_tables` (the app: from a timer). A table
+            Read only what the first frame needs now (calibration, sync, frame count, birds,
+            the workspace's results and the first :data:`~pop3d.state.table_loader.HEAD_ROWS`
+            rows of each table the views draw) and those tables in full on a worker thread
+            (:attr:`loader`); the owner lays them in with :meth:`land_tables` (the app: from
+            a timer). The tables the views draw: Keypoint3D and Keypoint2D unless propagated
+            results replace them, BBox unless those carry boxes; never the filtered 2D. The
+            sequence's arrays of the tables not read stay read-only all-NaN views
+            (``points2d_filtered`` None): the steps that need them read the files. A table
             that fails to read is reported in :attr:`loading` (its ``error``), not raised.
         reader : callable, optional
             ``reader(path, max_rows=None) -> Table`` for the tables (default
             :func:`pop3d.io.csvtable.read_table`).
         workers : int, optional
             Threads that parse the tables (default one per core, at most 4).
+        start_loading : bool
+            Start the loader now; False: the owner calls :meth:`start_loading` (the app: once
+            the first frame is drawn, so the load does not compete with it).
 
         Raises
         ------
@@ -148,11 +154,16 @@ class Session:
 
         tables = "none" if background else "all"
         seq = pop3d.read_sequence(path, species=species, tables=tables, workers=workers)
-        loader = start_loader(seq, reader, workers) if background else None
         ws = Workspace(seq.path, workspace)
         problems: list[str] = []
         flags = ws.read_flags(seq.birds, seq.species, seq.n_frames)
         arrays = read_propagation_or_none(ws, seq, problems)
+        loader = None
+        if background:
+            kinds = [k for k, a in zip(("keypoint3d", "keypoint2d", "bbox"), arrays) if a is None]
+            loader = prepare_loader(seq, kinds, reader, workers)
+            if start_loading:
+                loader.start()
         pred = read_predictions_or_none(Path(seq.path) / "Predictions", seq, problems) if predictions else None
         session = cls(seq, *arrays, flags=flags, predictions=pred, workspace_root=ws.root)
         session.workspace = ws
@@ -191,6 +202,11 @@ class Session:
         if state != before:
             self.tables_changed.emit(state)
         return state
+
+    def start_loading(self) -> None:
+        """Start the background load (once; :meth:`open` with ``start_loading=False``)."""
+        if self.loader is not None and not self.loader.started:
+            self.loader.start()
 
     def cancel_loading(self) -> None:
         """Stop the background load (tables already read are still laid in by :meth:`land_tables`)."""

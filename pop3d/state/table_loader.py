@@ -27,7 +27,7 @@ from ..io.dataset import lay_landed
 from ..io.layout import sequence_files
 from ..io.seqtables import Landed, read_jobs, table_jobs
 
-__all__ = ["LoadState", "TableLoader", "HEAD_ROWS", "SHOWN_KINDS", "sequence_jobs", "start_loader"]
+__all__ = ["LoadState", "TableLoader", "HEAD_ROWS", "SHOWN_KINDS", "sequence_jobs", "prepare_loader"]
 
 #: Rows of every table read before the window opens (frames 0..HEAD_ROWS-1 show at once).
 HEAD_ROWS = 64
@@ -101,9 +101,15 @@ class TableLoader:
         self._thread = threading.Thread(target=self._run, name="load-tables", daemon=True)
 
     def start(self) -> TableLoader:
-        """Start the worker thread; returns self."""
-        self._thread.start()
+        """Start the worker thread (once); returns self."""
+        if not self.started:
+            self._thread.start()
         return self
+
+    @property
+    def started(self) -> bool:
+        """The worker thread has been started."""
+        return self._thread.ident is not None
 
     def _run(self) -> None:
         birds, points, n_frames, reader, workers = self._args
@@ -149,36 +155,36 @@ class TableLoader:
         self._cancel.set()
 
     def wait(self, timeout: float | None = None) -> bool:
-        """Block until the worker thread stopped; True if it did within ``timeout`` s."""
-        return self._stopped.wait(timeout)
+        """Block until the worker thread stopped (True if it did within ``timeout`` s; at once without jobs)."""
+        return not self.jobs or self._stopped.wait(timeout)
 
     @property
     def state(self) -> LoadState:
         """:class:`LoadState` as of the last :meth:`take`."""
         total = len(self.jobs) + sum(j.also is not None for j in self.jobs)
-        finished = self._stopped.is_set() and self._queue.empty()
+        finished = (self._stopped.is_set() or not self.jobs) and self._queue.empty()
         return LoadState(self._taken, total, finished, self._cancel.is_set(), self._error)
 
 
-def start_loader(seq, reader: Callable | None = None, workers: int | None = None,
-                 head_rows: int = HEAD_ROWS) -> TableLoader:
-    """Give a ``read_sequence(tables="none")`` sequence writable arrays, its first rows, and a started loader.
+def prepare_loader(seq, kinds=SHOWN_KINDS, reader: Callable | None = None, workers: int | None = None,
+                   head_rows: int = HEAD_ROWS) -> TableLoader:
+    """Give a ``read_sequence(tables="none")`` sequence writable arrays for ``kinds``, their first
+    rows, and a loader (not started) for the rest.
 
-    The points, boxes (NaN) and the first ``head_rows`` rows of every Keypoint2D,
-    Keypoint3D and BBox table are laid in now (checked as always; a first look that
-    fails is left to the full read, which reports it); the loader reads every table
-    in full. The filtered 2D are not read (``points2d_filtered`` stays None: no view draws
-    them; the steps that use them read the files themselves).
+    ``kinds``: of ``"keypoint3d"``, ``"keypoint2d"``, ``"bbox"``. Their arrays become NaN
+    (F, B, P, 3), (C, F, B, P, 2), (C, F, B, 4) and the first ``head_rows`` rows of each
+    table are laid in now (checked as always; a first look that fails is left to the full
+    read, which reports it). The other arrays stay as they are (read-only NaN views).
     """
     reader = read_table if reader is None else reader
-    seq.points3d = np.full(seq.points3d.shape, np.nan)
-    seq.points2d = np.full(seq.points2d.shape, np.nan)
-    seq.bbox = np.full(seq.bbox.shape, np.nan)
-    jobs = sequence_jobs(seq)
+    attr = {"keypoint3d": "points3d", "keypoint2d": "points2d", "bbox": "bbox"}
+    for k in kinds:
+        setattr(seq, attr[k], np.full(getattr(seq, attr[k]).shape, np.nan))
+    jobs = sequence_jobs(seq, tuple(kinds))
     birds, points, n_frames = list(seq.birds), list(seq.point_names), seq.n_frames
     try:
         head = list(read_jobs(jobs, birds, points, n_frames, reader, workers, max_rows=head_rows))
         lay_landed(seq, head, [])
     except Pop3dError:
-        pass  # the full read below raises it again, naming file, line and column
-    return TableLoader(jobs, birds, points, n_frames, reader, workers).start()
+        pass  # the full read raises it again, naming file, line and column
+    return TableLoader(jobs, birds, points, n_frames, reader, workers)

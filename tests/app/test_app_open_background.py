@@ -61,10 +61,13 @@ def test_first_frame_before_the_tables_then_overlays_as_they_land(app_synth_root
 
     full = Session.open(app_synth_root)
     reader = GatedReader()
-    session = Session.open(app_synth_root, predictions=False, background=True, reader=reader)
+    session = Session.open(app_synth_root, predictions=False, background=True, reader=reader,
+                           start_loading=False)  # as pop3d-app opens it: the window starts the load
+    assert not session.loader.started
     win = _window(session, qtbot, monkeypatch)
     try:
         drawn = _keypoints_at(win, qtbot, 0)  # the first frame, with its points (first rows read)
+        qtbot.waitUntil(lambda: session.loader.started, timeout=10000)  # once the first frame is drawn
         assert win.tables_loading() and reader.full_reads == 0
         assert win.load_status.isVisible() and win.load_status.cancel_button.isVisible()
         assert len(drawn) > 0 and np.abs(drawn - _drawn(full, 0, 0)).max() < 0.05
