@@ -71,7 +71,8 @@ def timed_read(*a, **k):
 pop3d.read_sequence = timed_read
 t = time.perf_counter()
 background = {mode!r} == "background"
-session = Session.open({path!r}, predictions=False, background=background, start_loading=False)
+session = Session.open({path!r}, workspace={workspace!r}, predictions=False, background=background,
+                       start_loading=False)
 out["mode"] = {mode!r}
 out["read_sequence_s"] = round(split["read"], 3)
 out["session_rest_s"] = round(time.perf_counter() - t - split["read"], 3)
@@ -94,9 +95,11 @@ redraw = []
 while win.tables_loading() and time.perf_counter() < deadline:
     app.processEvents()
 mark("tables_loaded")
-gaps = np.diff(ticks) * 1e3 if len(ticks) > 1 else np.zeros(1)
-out["gui_tick_gap_ms_p95"] = round(float(np.percentile(gaps, 95)), 1)
-out["gui_tick_gap_ms_max"] = round(float(gaps.max()), 1)
+out["tables_read"] = session.loading.total if session.loading is not None else "all, before the window"
+if len(ticks) > 1:  # the GUI thread's responsiveness while the tables loaded
+    gaps = np.diff(ticks) * 1e3
+    out["gui_tick_gap_ms_p95"] = round(float(np.percentile(gaps, 95)), 1)
+    out["gui_tick_gap_ms_max"] = round(float(gaps.max()), 1)
 tick.stop()
 while not win.is_settled() and time.perf_counter() < deadline:
     app.processEvents()
@@ -145,10 +148,12 @@ def ensure_sequence(data: Path, birds: int, seconds: float) -> Path:
     return resolve_sequence_dir(data)
 
 
-def run_app(seq: Path, timeout: float = 300.0, flag_share: float = 0.05, mode: str = "background") -> dict:
+def run_app(seq: Path, timeout: float = 300.0, flag_share: float = 0.05, mode: str = "background",
+            workspace: Path | None = None) -> dict:
     """Open ``seq`` in a fresh app process (``mode``: "background" as ``pop3d-app`` does, or
     "blocking": every table read before the window); the figures it printed."""
-    code = _CHILD.format(repo=str(REPO), path=str(seq), timeout=timeout, flag_share=flag_share, mode=mode)
+    code = _CHILD.format(repo=str(REPO), path=str(seq), timeout=timeout, flag_share=flag_share, mode=mode,
+                         workspace=None if workspace is None else str(workspace))
     env = dict(os.environ, POP3D_NONINTERACTIVE="1")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=timeout + 60, check=False,
                        cwd=REPO, env=env)
@@ -168,12 +173,15 @@ def main(argv=None) -> int:
     p.add_argument("--repeat", type=int, default=1)
     p.add_argument("--mode", choices=("background", "blocking", "both"), default="background",
                    help="open as pop3d-app does (tables in the background), read every table first, or both")
+    p.add_argument("--workspace", type=Path, default=None,
+                   help="workspace folder (default the sequence's POP3DAP_Data; an empty folder: the published "
+                        "tables are shown, as before 'pop3d run', so they are all loaded)")
     args = p.parse_args(argv)
     seq = args.sequence or ensure_sequence(args.data, args.birds, args.seconds)
     modes = ("blocking", "background") if args.mode == "both" else (args.mode,)
     for k, mode in ((k, m) for k in range(args.repeat) for m in modes):
         load0 = os.getloadavg()[0]
-        res = run_app(seq, mode=mode)
+        res = run_app(seq, mode=mode, workspace=args.workspace)
         res = {"run": k, "load_average_1min_start": load0, **res, "load_average_1min_end": os.getloadavg()[0]}
         for key, v in res.items():
             print(f"{key:28s} {v:.2f}" if isinstance(v, float) else f"{key:28s} {v}")

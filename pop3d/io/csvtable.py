@@ -96,12 +96,67 @@ def _check_header(path: Path, raw: bytes) -> None:
         seen.add(name)
 
 
-def _first_bad_cell(path: Path, df: pd.DataFrame, col: str):
+def _first_bad_cell(path: Path, df: pd.DataFrame, col: str, offset: int = 0):
     series = df[col]
     num = pd.to_numeric(series, errors="coerce")
     bad = num.isna() & series.notna() & (series.astype(str).str.strip() != "")
     row = int(np.flatnonzero(bad.to_numpy())[0])
-    return FormatError(path, f"non-numeric value {series.iloc[row]!r}", line=row + 2, column=col)
+    return FormatError(path, f"non-numeric value {series.iloc[row]!r}", line=offset + row + 2, column=col)
+
+
+#: rows pandas parses at a time: its tokenizer holds about three times a chunk's text, so a
+#: whole 200 MB table at once would need 600 MB more than the values (peak memory)
+PARSE_ROWS = 4096
+
+
+def _parse_chunks(path: Path, raw: bytes):
+    """DataFrames of :data:`PARSE_ROWS` rows (at least one, maybe empty: a header-only file)."""
+    try:
+        with pd.read_csv(io.BytesIO(raw), low_memory=False, encoding="utf-8", chunksize=PARSE_ROWS) as chunks:
+            n = 0
+            for chunk in chunks:
+                n += 1
+                yield chunk
+        if n == 0:
+            yield pd.read_csv(io.BytesIO(raw), nrows=0, encoding="utf-8")
+    except (ValueError, OverflowError, UnicodeDecodeError) as exc:  # ParserError, EmptyDataError
+        raise FormatError(path, f"cannot parse CSV: {_one_line(exc)}") from None
+
+
+def _chunk_values(path: Path, df: pd.DataFrame, keep: list, frame_column: str, offset: int):
+    """(frames (N,) int64, values (N, K) float64) of one parsed chunk; errors name the file's line."""
+    if frame_column in keep:
+        fr = pd.to_numeric(df[frame_column], errors="coerce")
+        if fr.isna().any():
+            row = int(np.flatnonzero(fr.isna().to_numpy())[0])
+            raise FormatError(path, f"frame must be an integer, got {df[frame_column].iloc[row]!r}",
+                              line=offset + row + 2, column=frame_column)
+        if not np.all(fr == np.round(fr)):
+            row = int(np.flatnonzero((fr != np.round(fr)).to_numpy())[0])
+            raise FormatError(path, "frame values must be integers", line=offset + row + 2,
+                              column=frame_column)
+        out_of_range = ((fr < 0) | (fr > MAX_FRAME)).to_numpy()
+        if out_of_range.any():
+            row = int(np.flatnonzero(out_of_range)[0])
+            raise FormatError(path, f"frame {fr.iloc[row]:g} is outside 0..{MAX_FRAME}",
+                              line=offset + row + 2, column=frame_column)
+        frames = fr.to_numpy().astype(np.int64)
+    else:
+        frames = np.arange(offset, offset + len(df), dtype=np.int64)
+    cols = [c for c in keep if c != frame_column]
+    values = np.empty((len(df), len(cols)), dtype=np.float64)
+    for j, col in enumerate(cols):
+        s = df[col]
+        if s.dtype.kind not in "fiub":
+            num = pd.to_numeric(s, errors="coerce")
+            if (num.isna() & s.notna() & (s.astype(str).str.strip() != "")).any():
+                raise _first_bad_cell(path, df, col, offset)
+            s = num
+        values[:, j] = s.to_numpy(dtype=np.float64)
+    if np.isinf(values).any():
+        row, j = (int(v[0]) for v in np.nonzero(np.isinf(values)))
+        raise FormatError(path, "infinite value", line=offset + row + 2, column=str(cols[j]))
+    return frames, values
 
 
 def read_table(path, required_frame: bool = True, frame_column: str = "frame",
@@ -138,46 +193,23 @@ def read_table(path, required_frame: bool = True, frame_column: str = "frame",
     _check_text(path, raw)
     _check_field_counts(path, raw)
     _check_header(path, raw)
-    try:
-        df = pd.read_csv(io.BytesIO(raw), low_memory=False, encoding="utf-8")
-    except (ValueError, OverflowError, UnicodeDecodeError) as exc:  # ParserError, EmptyDataError
-        raise FormatError(path, f"cannot parse CSV: {_one_line(exc)}") from None
-    del raw  # the text is parsed: free it before the values are copied out (peak memory)
-    keep = [c for c in df.columns if str(c).strip() and not str(c).startswith("Unnamed")]
+    frames_parts, value_parts, keep = [], [], None
+    offset = 0  # data rows before the chunk (its first row is on line offset + 2)
+    for df in _parse_chunks(path, raw):
+        if keep is None:
+            keep = [c for c in df.columns if str(c).strip() and not str(c).startswith("Unnamed")]
+            if frame_column not in keep and required_frame:
+                raise FormatError(path, f"no {frame_column!r} column (header must be "
+                                        f"',{frame_column},<columns>...')", line=1)
+        fr, vals = _chunk_values(path, df, keep, frame_column, offset)
+        frames_parts.append(fr)
+        value_parts.append(vals)
+        offset += len(df)
+    del raw
+    keep = [c for c in (keep or []) if c != frame_column]
+    frames = np.concatenate(frames_parts) if len(frames_parts) != 1 else frames_parts[0]
+    values = np.concatenate(value_parts) if len(value_parts) != 1 else value_parts[0]
     warnings = []
-    if frame_column in keep:
-        fr = pd.to_numeric(df[frame_column], errors="coerce")
-        if fr.isna().any():
-            row = int(np.flatnonzero(fr.isna().to_numpy())[0])
-            raise FormatError(path, f"frame must be an integer, got {df[frame_column].iloc[row]!r}",
-                              line=row + 2, column=frame_column)
-        if not np.all(fr == np.round(fr)):
-            row = int(np.flatnonzero((fr != np.round(fr)).to_numpy())[0])
-            raise FormatError(path, "frame values must be integers", line=row + 2,
-                              column=frame_column)
-        out_of_range = ((fr < 0) | (fr > MAX_FRAME)).to_numpy()
-        if out_of_range.any():
-            row = int(np.flatnonzero(out_of_range)[0])
-            raise FormatError(path, f"frame {fr.iloc[row]:g} is outside 0..{MAX_FRAME}",
-                              line=row + 2, column=frame_column)
-        frames = fr.to_numpy().astype(np.int64)
-        keep.remove(frame_column)
-    elif required_frame:
-        raise FormatError(path, f"no {frame_column!r} column (header must be ',{frame_column},<columns>...')", line=1)
-    else:
-        frames = np.arange(len(df), dtype=np.int64)
-    values = np.empty((len(df), len(keep)), dtype=np.float64)
-    for j, col in enumerate(keep):
-        s = df[col]
-        if s.dtype.kind not in "fiub":
-            num = pd.to_numeric(s, errors="coerce")
-            if (num.isna() & s.notna() & (s.astype(str).str.strip() != "")).any():
-                raise _first_bad_cell(path, df, col)
-            s = num
-        values[:, j] = s.to_numpy(dtype=np.float64)
-    if np.isinf(values).any():
-        row, j = (int(v[0]) for v in np.nonzero(np.isinf(values)))
-        raise FormatError(path, "infinite value", line=row + 2, column=str(keep[j]))
     if len(frames) and np.any(np.diff(frames) != 1):
         warnings.append(f"{path}: frame column is not consecutive "
                         f"({frames[0]}..{frames[-1]}, {len(frames)} rows)")

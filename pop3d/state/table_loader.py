@@ -14,6 +14,7 @@ GUI-free: threads, numpy and psygnal only.
 
 from __future__ import annotations
 
+import os
 import queue
 import threading
 from dataclasses import dataclass
@@ -85,12 +86,15 @@ class TableLoader:
         ``reader(path) -> Table``, default :func:`pop3d.io.csvtable.read_table`. A caller
         may wrap it (a test slows it down to see the window before the tables).
     workers : int, optional
-        Parsing threads (default one per core, at most 4).
+        Parsing threads (default: one per core but one, at most 4: a core stays free for the
+        GUI thread, and each parse holds about 2.5 times its table in memory).
     """
 
     def __init__(self, jobs, birds, points, n_frames: int, reader: Callable = read_table,
                  workers: int | None = None) -> None:
         self.jobs = list(jobs)
+        if workers is None:
+            workers = min(4, max(1, (os.cpu_count() or 1) - 1))
         self._args = (list(birds), list(points), int(n_frames), reader, workers)
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self._cancel = threading.Event()

@@ -82,3 +82,24 @@ def test_first_rows_read_is_checked_like_a_full_read(root, tmp_path):
     with pytest.raises(FormatError, match="line 6"):
         read_table(bad, max_rows=10)
     assert read_table(bad, max_rows=3).values.shape[0] == 3  # the bad line lies beyond the rows read
+
+
+def test_a_table_parsed_in_chunks_reads_the_same_and_names_the_line(root, tmp_path, monkeypatch):
+    import pop3d.io.csvtable as ct
+
+    k3 = next((_seq_dir(root) / "Annotation").glob("*-Cam1-Keypoint3D.csv"))
+    whole = read_table(k3)
+    monkeypatch.setattr(ct, "PARSE_ROWS", 7)
+    chunked = read_table(k3)
+    np.testing.assert_array_equal(chunked.values, whole.values)
+    np.testing.assert_array_equal(chunked.frames, whole.frames)
+    assert chunked.columns == whole.columns
+    lines = k3.read_text().splitlines(keepends=True)
+    cells = lines[29].split(",")
+    cells[4] = "abc"
+    lines[29] = ",".join(cells)
+    bad = tmp_path / k3.name
+    bad.write_text("".join(lines))
+    with pytest.raises(FormatError, match="line 30") as err:
+        read_table(bad)
+    assert "abc" in str(err.value)
