@@ -84,7 +84,8 @@ def _check_text(path: Path, raw: bytes) -> None:
 
 def _check_header(path: Path, raw: bytes) -> None:
     """Column names must be unique (pandas would silently rename a repeated ``a`` to ``a.1``)."""
-    first = raw.split(b"\n", 1)[0].rstrip(b"\r").decode("utf-8")
+    end = raw.find(b"\n")
+    first = (raw if end < 0 else raw[:end]).rstrip(b"\r").decode("utf-8")  # no copy of the rest
     try:
         names = next(csv.reader([first]), [])
     except csv.Error as exc:
@@ -193,22 +194,24 @@ def read_table(path, required_frame: bool = True, frame_column: str = "frame",
     _check_text(path, raw)
     _check_field_counts(path, raw)
     _check_header(path, raw)
-    frames_parts, value_parts, keep = [], [], None
+    most = raw.count(b"\n") + 1  # data rows at most (blank lines are skipped)
+    frames = values = None
+    keep: list = []
     offset = 0  # data rows before the chunk (its first row is on line offset + 2)
     for df in _parse_chunks(path, raw):
-        if keep is None:
+        if values is None:
             keep = [c for c in df.columns if str(c).strip() and not str(c).startswith("Unnamed")]
             if frame_column not in keep and required_frame:
                 raise FormatError(path, f"no {frame_column!r} column (header must be "
                                         f"',{frame_column},<columns>...')", line=1)
-        fr, vals = _chunk_values(path, df, keep, frame_column, offset)
-        frames_parts.append(fr)
-        value_parts.append(vals)
-        offset += len(df)
+            frames = np.empty(most, np.int64)  # filled chunk by chunk: no second copy of the values
+            values = np.empty((most, len([c for c in keep if c != frame_column])), np.float64)
+        end = offset + len(df)
+        frames[offset:end], values[offset:end] = _chunk_values(path, df, keep, frame_column, offset)
+        offset = end
     del raw
-    keep = [c for c in (keep or []) if c != frame_column]
-    frames = np.concatenate(frames_parts) if len(frames_parts) != 1 else frames_parts[0]
-    values = np.concatenate(value_parts) if len(value_parts) != 1 else value_parts[0]
+    keep = [c for c in keep if c != frame_column]
+    frames, values = frames[:offset], values[:offset]
     warnings = []
     if len(frames) and np.any(np.diff(frames) != 1):
         warnings.append(f"{path}: frame column is not consecutive "

@@ -180,9 +180,12 @@ def lay_table(table, kind: str, birds, points, n_frames: int, problems: list,
         problems.append(f"{table.path.name}: {len(unknown)} unknown column(s), e.g. {unknown[0]!r}")
     rows = row_positions(table, n_frames, problems, prefix)
     ok = index[:, 0] >= 0
+    if ok.all() and len(ok) == int(np.prod(shape)) and \
+            np.array_equal(np.ravel_multi_index(tuple(index.T), shape), np.arange(len(ok))):
+        return rows, table.values.reshape((rows.size,) + shape)  # published column order: a view, no copy
     out = np.full((rows.size,) + shape, np.nan)
     at = (np.arange(rows.size)[:, None],) + tuple(i[None] for i in index[ok].T)
-    out[at] = table.values if ok.all() else table.values[:, ok]  # no copy of a table without unknown columns
+    out[at] = table.values[:, ok]
     return rows, out
 
 
