@@ -190,9 +190,12 @@ def _read_rest(seq: Sequence, files, laid: dict, workers, problems: list) -> Non
     twins = [twin_of(la, j.path) for j in jobs if j.kind == "keypoint2d_filtered"
              for la in [laid.get(j.camera)] if la is not None and same_bytes(la.job.path, j.path)]
     jobs = [j for j in jobs if all(t.job.path != j.path for t in twins)]
-    landed = list(read_jobs(jobs, seq.birds, seq.point_names, seq.n_frames, workers=workers))
-    landed.sort(key=lambda la: jobs.index(la.job))
-    lay_landed(seq, landed + twins, problems)
+    found: dict[int, list[str]] = {}  # each table's problems, reported in job order
+    for la in read_jobs(jobs, seq.birds, seq.point_names, seq.n_frames, workers=workers):
+        lay_landed(seq, [la], found.setdefault(jobs.index(la.job), []))  # laid as it lands: one at a time in memory
+    for i in sorted(found):
+        problems.extend(found[i])
+    lay_landed(seq, twins, problems)
     if not any(j.kind == "keypoint3d" for j in jobs):
         problems.append("no Keypoint3D CSV in any camera: 3D left NaN")
 

@@ -226,17 +226,20 @@ def read_jobs(jobs, birds, points, n_frames: int, reader: Callable = read_table,
 
     with ThreadPoolExecutor(workers, thread_name_prefix="read-table") as ex:
         try:
-            futures = [ex.submit(one, j) for j in jobs]
-            order = {f: i for i, f in enumerate(futures)}
-            pending = set(futures)
+            order = {ex.submit(one, j): i for i, j in enumerate(jobs)}
+            pending = set(order)
             while pending:
                 done, pending = wait(pending, return_when=FIRST_COMPLETED)
                 for fut in sorted(done, key=order.__getitem__):
+                    del order[fut]  # no reference to a landed table is kept here (memory)
                     landed = fut.result()
+                    del fut
                     if landed is None:
                         continue
                     yield landed
                     if landed.job.also is not None:
                         yield twin_of(landed, landed.job.also)
+                    del landed
+                del done
         finally:
             ex.shutdown(wait=True, cancel_futures=True)
