@@ -171,7 +171,9 @@ def read_sequence(path, species: Species | None = None, tables: str = "all",
             mine: list[str] = []
             rows, vals = lay_table(tables2d.pop(c), "keypoint2d", birds, points, n_frames, mine)
             p2[ci][rows] = vals
-            laid[ci] = Landed(TableJob("keypoint2d", ci, files[c]["keypoint2d"]), rows, vals, mine)
+            same = rows.size == n_frames and np.array_equal(rows, np.arange(n_frames))
+            laid[ci] = Landed(TableJob("keypoint2d", ci, files[c]["keypoint2d"]), rows,
+                              p2[ci] if same else p2[ci][rows], mine)  # a view: the table itself is freed
             problems.extend(mine)
         else:
             problems.append(f"{c}: no Keypoint2D CSV")
