@@ -16,7 +16,8 @@ runs one after the other), and prints, in seconds since the process started and 
   largest gaps between the ticks of a 20 ms GUI timer until then (the window never freezes);
 * ``all_panels_s``: the deferred 3D panel has rendered it too;
 * ``timeline_redraw_ms_p50/p95``: 40 zooms and pans of the window's timeline (target <= 50 ms);
-* ``rss_*_mib`` after each step and ``peak_rss_mib`` (VmHWM; target < 2.5 GB = 2384 MiB);
+* ``rss_*_mib`` after each step and ``peak_rss_mib`` (VmHWM; target < 2.5 GB = 2384 MiB), with
+  ``peak_rss_at_s`` when it was reached (sampled every 50 ms);
 * ``review_list_s``: the Review dock listing QA flags on 5% of the (frame, bird) pairs
   (18,000 at 36k frames x 10 birds), as after ``pop3d qa``.
 
@@ -45,6 +46,18 @@ out = {{}}
 def rss():
     fields = dict(l.split(":", 1) for l in open("/proc/self/status") if l.startswith(("VmRSS", "VmHWM")))
     return {{k: int(v.split()[0]) / 1024 for k, v in fields.items()}}
+
+_peak = [0.0, 0.0]
+def _watch():  # when the resident size peaks (VmHWM says how high, not when)
+    import threading
+    def run():
+        while True:
+            r = rss()["VmRSS"]
+            if r > _peak[0]:
+                _peak[0], _peak[1] = r, time.perf_counter() - t0
+            time.sleep(0.05)
+    threading.Thread(target=run, daemon=True).start()
+_watch()
 
 def mark(name):
     out[name + "_s"] = round(time.perf_counter() - t0, 3)
@@ -129,6 +142,7 @@ win.tools.review_panel.reload()
 out["review_flags"] = n
 out["review_list_s"] = round(time.perf_counter() - t, 3)
 out["peak_rss_mib"] = round(rss()["VmHWM"], 1)
+out["peak_rss_at_s"] = round(_peak[1], 2)
 win.close()
 print("RESULT " + json.dumps(out))
 """

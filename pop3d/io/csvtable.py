@@ -249,20 +249,23 @@ def table_extent(path, frame_column: str = "frame"):
     lines in the file, or a last frame number that is not ``rows - 1`` (the caller
     then reads the table in full, with all its checks).
     """
-    raw = Path(path).read_bytes()
-    if raw.startswith(b"\xef\xbb\xbf"):
-        raw = raw[3:]
-    if b'"' in raw or b"\r" in raw or b"\n\n" in raw.rstrip(b"\n") or not raw.endswith(b"\n"):
+    raw = Path(path).read_bytes()  # scanned in place below: no copy of the file's text
+    start = 3 if raw.startswith(b"\xef\xbb\xbf") else 0
+    if b'"' in raw or b"\r" in raw or not raw.endswith(b"\n"):
         return None
-    head, _, body = raw.partition(b"\n")
+    blank = raw.find(b"\n\n", start)
+    if blank >= 0 and raw[blank:].strip(b"\n"):  # a blank line before the end
+        return None
+    head_end = raw.find(b"\n", start)
     try:
-        names = head.decode("utf-8").split(",")
+        names = raw[start:head_end].decode("utf-8").split(",")
     except UnicodeDecodeError:
         return None
-    rows = body.count(b"\n")
+    rows = raw.count(b"\n", head_end + 1)
     if frame_column not in names or rows == 0:
         return None
-    last = body[body.rfind(b"\n", 0, len(body) - 1) + 1:-1].split(b",")
+    k = raw.rfind(b"\n", head_end + 1, len(raw) - 1)
+    last = raw[(k + 1 if k >= 0 else head_end + 1):-1].split(b",")
     col = names.index(frame_column)
     try:
         frame = int(last[col]) if len(last) == len(names) else None
