@@ -195,11 +195,11 @@ def read_table(path, required_frame: bool = True, frame_column: str = "frame",
     _check_field_counts(path, raw)
     _check_header(path, raw)
     most = raw.count(b"\n") + 1  # data rows at most (blank lines are skipped)
-    frames = values = None
+    frames, values = np.empty(0, np.int64), np.empty((0, 0))
     keep: list = []
     offset = 0  # data rows before the chunk (its first row is on line offset + 2)
-    for df in _parse_chunks(path, raw):
-        if values is None:
+    for n, df in enumerate(_parse_chunks(path, raw)):
+        if n == 0:
             keep = [c for c in df.columns if str(c).strip() and not str(c).startswith("Unnamed")]
             if frame_column not in keep and required_frame:
                 raise FormatError(path, f"no {frame_column!r} column (header must be "

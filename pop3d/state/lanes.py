@@ -62,11 +62,16 @@ def session_lanes(session, expanded: bool = False) -> Lanes:
         for kind, rows in groups:
             m = np.zeros(f, bool)
             m[fl.frame[rows]] = True
-            masks.append(m), kinds.append(kind), birds.append(b)
+            masks.append(m)
+            kinds.append(kind)
+            birds.append(b)
             names.append(f"{bird} {kind.replace('flags:', '')}")
         for kind, m in (("gaps", gaps[:, b]), ("annotated", session.annotated[:, b]),
                         ("verdicts", session.verdicts[:, b])):
-            masks.append(m), kinds.append(kind), birds.append(b), names.append(f"{bird} {kind}")
+            masks.append(m)
+            kinds.append(kind)
+            birds.append(b)
+            names.append(f"{bird} {kind}")
     arr = np.array(masks, bool).reshape(len(masks), f) if masks else np.zeros((0, f), bool)
     codes = np.zeros(arr.shape, np.uint8)
     vl = np.array([k == "verdicts" for k in kinds], bool)
