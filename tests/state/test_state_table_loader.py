@@ -115,3 +115,19 @@ def test_a_bad_table_fails_the_load_naming_file_and_line(sequence, tmp_path):
     state = _land_all(s)
     assert state.finished and k3.name in state.error and "line 121" in state.error
     assert any(k3.name in p and "line 121" in p for p in s.sequence.problems)
+
+
+def test_with_propagated_results_only_the_tables_they_lack_are_read(sequence, tmp_path):
+    """After ``pop3d run`` the views draw the propagated points: the published 2D/3D are not read."""
+    ws = tmp_path / "ws"
+    assert main(["annotate-sim", str(sequence), "--workspace", str(ws)]) == 0
+    assert main(["run", str(sequence), "--workspace", str(ws), "--no-csv"]) == 0
+    full = Session.open(sequence, workspace=ws)
+    s = Session.open(sequence, workspace=ws, background=True)
+    read = {j.kind for j in s.loader.jobs}
+    assert "keypoint3d" not in read and "keypoint2d" not in read
+    assert read == (set() if full.bbox is not full.sequence.bbox else {"bbox"})
+    _land_all(s)
+    for name in ("points3d", "points2d", "bbox"):
+        np.testing.assert_array_equal(getattr(s, name), getattr(full, name))
+    assert s.sequence.points3d is not s.points3d and np.isnan(s.sequence.points3d).all()
