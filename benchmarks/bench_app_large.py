@@ -13,7 +13,8 @@ runs one after the other), and prints, in seconds since the process started and 
 * ``window_s``: ``build_window`` (views, timeline, tools; the 3D panel is deferred);
 * ``first_frame_s``: every video view shows the first frame with its keypoints drawn (target <= 5 s);
 * ``tables_loaded_s``: every table has landed (background), with ``gui_tick_gap_ms_*``: the
-  largest gaps between the ticks of a 20 ms GUI timer until then (the window never freezes);
+  largest gaps between the ticks of a 20 ms GUI timer until then (the window never freezes),
+  when the longest began and when the deferred 3D panel was built (``scene_built_s``);
 * ``all_panels_s``: the deferred 3D panel has rendered it too;
 * ``timeline_redraw_ms_p50/p95``: 40 zooms and pans of the window's timeline (target <= 50 ms);
 * ``rss_*_mib`` after each step and ``peak_rss_mib`` (VmHWM; target < 2.5 GB = 2384 MiB), with
@@ -93,6 +94,8 @@ out["frames"], out["birds"] = int(session.n_frames), len(session.birds)
 mark("session")
 win = build_window(session, (1800, 1000), 0, vtk_ok, reason)
 mark("window")
+scene_built = []
+win.scene_ready.connect(lambda _s: scene_built.append(time.perf_counter()))
 deadline = time.perf_counter() + {timeout}
 ticks = []
 tick = QtCore.QTimer()
@@ -113,6 +116,8 @@ if len(ticks) > 1:  # the GUI thread's responsiveness while the tables loaded
     gaps = np.diff(ticks) * 1e3
     out["gui_tick_gap_ms_p95"] = round(float(np.percentile(gaps, 95)), 1)
     out["gui_tick_gap_ms_max"] = round(float(gaps.max()), 1)
+    out["gui_tick_gap_max_at_s"] = round(ticks[int(np.argmax(gaps))] - t0, 2)  # when the longest gap began
+    out["scene_built_s"] = round(scene_built[0] - t0, 2) if scene_built else None
 tick.stop()
 while not win.is_settled() and time.perf_counter() < deadline:
     app.processEvents()

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Lanes", "VERDICT_CODES", "session_lanes"]
+__all__ = ["Lanes", "VERDICT_CODES", "session_lanes", "body_gaps"]
 
 #: codes of :attr:`Session.verdict_kinds` (0 = no verdict)
 VERDICT_CODES = {"accept": 1, "reject": 2, "fix": 3}
@@ -78,3 +78,13 @@ def session_lanes(session, expanded: bool = False) -> Lanes:
     if vl.any():
         codes[vl] = np.where(session.verdicts.T, session.verdict_kinds.T, 0)
     return Lanes(tuple(names), np.array(birds, np.int64), tuple(kinds), arr, codes)
+
+
+def body_gaps(points3d, species) -> np.ndarray:
+    """(F, B, NB) bool: True where a rigid body has no pose (all its points NaN in ``points3d`` (F, B, P, 3))."""
+    nb = len(species.bodies)
+    finite = np.isfinite(points3d).all(axis=-1)  # (F, B, P)
+    out = np.empty(finite.shape[:2] + (nb,), bool)
+    for bi in range(nb):
+        out[:, :, bi] = ~finite[:, :, species.point_body == bi].any(axis=-1)
+    return out

@@ -22,7 +22,7 @@ from ..errors import Pop3dError
 from ..workspace import Workspace
 from ..workspace.flags import Flags, read_flags_table
 from .body_axes import body_axes
-from .lanes import VERDICT_CODES, Lanes, session_lanes
+from .lanes import VERDICT_CODES, Lanes, body_gaps, session_lanes
 from .playhead import Playhead
 from .session_loading import TableLanding
 from .table_loader import LoadState, TableLoader, prepare_loader
@@ -365,15 +365,9 @@ class Session(TableLanding):
         Kept until ``data_changed`` says the points may have changed (a new verdict, click or
         flag does not recompute it: 0.25 s at 36,000 frames x 10 birds).
         """
-        if self._gaps is not None:
-            return self._gaps.copy()
-        nb = len(self.species.bodies)
-        finite = np.isfinite(self.points3d).all(axis=-1)  # (F, B, P)
-        out = np.empty(finite.shape[:2] + (nb,), bool)
-        for bi in range(nb):
-            out[:, :, bi] = ~finite[:, :, self.species.point_body == bi].any(axis=-1)
-        self._gaps = out
-        return out.copy()
+        if self._gaps is None:
+            self._gaps = body_gaps(self.points3d, self.species)
+        return self._gaps.copy()
 
     def lanes(self, expanded: bool = False) -> Lanes:
         """Timeline lanes, grouped per bird (:func:`pop3d.state.lanes.session_lanes`).

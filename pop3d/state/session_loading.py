@@ -31,6 +31,8 @@ class TableLanding:
     bbox: np.ndarray | None
     _edited: np.ndarray  # (F, B) bool: points edited while loading
     _edited_boxes: np.ndarray  # (F, B) bool: boxes likewise
+    _gaps: np.ndarray | None
+    _axes_ref: dict | None
     _load_seen: LoadState | None
     data_changed: Any
     tables_changed: Any
@@ -56,9 +58,14 @@ class TableLanding:
             masks = {"keypoint3d": self._edited, "keypoint2d": self._edited, "bbox": self._edited_boxes}
             keep = {k: masks[k] for k, shown in self._shown_kinds().items() if shown}
             lay_landed(self.sequence, landed, self.sequence.problems, keep)
-            if any(la.job.kind == "keypoint3d" for la in landed) and self._shown_kinds()["keypoint3d"]:
+            new_3d = [la for la in landed if la.job.kind == "keypoint3d"] if self._shown_kinds()["keypoint3d"] else []
+            derived = self.loader.derived.pop(new_3d[0].job.path, None) if new_3d else None
+            if derived is not None and not self._edited.any():  # the worker derived them from these very points
+                self._gaps, self._axes_ref = derived["gaps"], derived["axes"]
+                new_3d = []
+            if new_3d:
                 self.data_changed.emit()
-            else:  # 2D or boxes only: what is derived from the 3D points (gaps, body axes) stays
+            else:  # 2D or boxes only (or 3D with its gaps and body axes derived): those stay
                 self._emit_points_kept()
         state = self._load_seen = self.loader.state
         if state.finished and not (before is not None and before.finished):

@@ -88,11 +88,18 @@ class TableLoader:
     workers : int, optional
         Parsing threads (default: one per core but one, at most 4: a core stays free for the
         GUI thread, and each parse holds about 2.5 times its table in memory).
+    species : pop3d.species.Species, optional
+        When given, the gaps and body-axis references of a landed 3D table covering every
+        frame are computed on the worker thread (:attr:`derived`).
     """
 
     def __init__(self, jobs, birds, points, n_frames: int, reader: Callable = read_table,
-                 workers: int | None = None) -> None:
+                 workers: int | None = None, species=None) -> None:
         self.jobs = list(jobs)
+        self.species = species
+        #: 3D table path -> what the session derives from its points (see :func:`derive_3d`),
+        #: computed on the worker thread so that the GUI thread need not
+        self.derived: dict = {}
         if workers is None:
             workers = min(4, max(1, (os.cpu_count() or 1) - 1))
         self._args = (list(birds), list(points), int(n_frames), reader, workers)
@@ -120,6 +127,8 @@ class TableLoader:
         try:
             for landed in read_jobs(self.jobs, birds, points, n_frames, reader, workers,
                                     cancelled=self._cancel.is_set):
+                if landed.job.kind == "keypoint3d" and self.species is not None:
+                    self.derived[landed.job.path] = derive_3d(landed, n_frames, self.species)
                 self._queue.put(landed)
         except Pop3dError as exc:
             self._error = str(exc)
@@ -191,4 +200,18 @@ def prepare_loader(seq, kinds=SHOWN_KINDS, reader: Callable | None = None, worke
         lay_landed(seq, head, [])
     except Pop3dError:
         pass  # the full read raises it again, naming file, line and column
-    return TableLoader(jobs, birds, points, n_frames, reader, workers)
+    return TableLoader(jobs, birds, points, n_frames, reader, workers, seq.species)
+
+
+def derive_3d(landed: Landed, n_frames: int, species) -> dict | None:
+    """What a session derives from a 3D table covering frames 0..F-1 in order: ``gaps``
+    (:func:`pop3d.state.lanes.body_gaps`) and ``axes`` (body index -> marker reference,
+    :func:`pop3d.state.body_axes.marker_reference`); None for a table with other rows."""
+    from .body_axes import marker_reference
+    from .lanes import body_gaps
+
+    if landed.rows.size != n_frames or not np.array_equal(landed.rows, np.arange(n_frames)):
+        return None
+    pts = landed.values
+    axes = {bi: marker_reference(pts, species.body_marker_index(bi)) for bi in range(len(species.bodies))}
+    return {"gaps": body_gaps(pts, species), "axes": axes}

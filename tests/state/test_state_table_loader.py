@@ -62,6 +62,10 @@ def test_background_open_ends_with_what_a_full_open_reads(sequence):
     for name in ("points3d", "points2d", "bbox"):
         np.testing.assert_array_equal(getattr(s, name), getattr(full, name))
     assert s.sequence.points2d_filtered is None  # not drawn, not read (the steps read the files)
+    assert s._gaps is not None  # derived on the loader's thread, not recomputed on the owner's
+    np.testing.assert_array_equal(s.gaps(), full.gaps())
+    for a, b in zip(s.body_axes(HEAD_ROWS + 3), full.body_axes(HEAD_ROWS + 3)):
+        np.testing.assert_array_equal(a, b)
     assert sorted(s.sequence.problems) == sorted(p for p in full.sequence.problems if "Filtered" not in p)
     assert seen and seen[-1] == state
 
