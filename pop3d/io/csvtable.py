@@ -106,20 +106,29 @@ def _first_bad_cell(path: Path, df: pd.DataFrame, col: str, offset: int = 0):
 
 
 #: rows pandas parses at a time: its tokenizer holds about three times a chunk's text, so a
-#: whole 200 MB table at once would need 600 MB more than the values (peak memory)
-PARSE_ROWS = 4096
+#: whole 200 MB table at once would need 600 MB more than the values (peak memory; measured:
+#: 1,024 rows of a 206 MB Keypoint3D table peak 40 MB below 4,096 and 340 MB below one chunk)
+PARSE_ROWS = 1024
 
 
-def _parse_chunks(path: Path, raw: bytes):
-    """DataFrames of :data:`PARSE_ROWS` rows (at least one, maybe empty: a header-only file)."""
+def _parse_chunks(path: Path, source):
+    """DataFrames of :data:`PARSE_ROWS` rows (at least one, maybe empty: a header-only file).
+
+    ``source``: the checked bytes, or ``path`` itself (pandas then reads the file a buffer at
+    a time, so its whole text is not held while it is parsed).
+    """
+    def src():
+        return io.BytesIO(source) if isinstance(source, bytes) else source
+
     try:
-        with pd.read_csv(io.BytesIO(raw), low_memory=False, encoding="utf-8", chunksize=PARSE_ROWS) as chunks:
+        with pd.read_csv(src(), low_memory=False, encoding="utf-8", chunksize=PARSE_ROWS,
+                         compression=None) as chunks:  # never by the file name: the bytes checked are parsed
             n = 0
             for chunk in chunks:
                 n += 1
                 yield chunk
         if n == 0:
-            yield pd.read_csv(io.BytesIO(raw), nrows=0, encoding="utf-8")
+            yield pd.read_csv(src(), nrows=0, encoding="utf-8", compression=None)
     except (ValueError, OverflowError, UnicodeDecodeError) as exc:  # ParserError, EmptyDataError
         raise FormatError(path, f"cannot parse CSV: {_one_line(exc)}") from None
 
@@ -182,12 +191,14 @@ def read_table(path, required_frame: bool = True, frame_column: str = "frame",
     """
     path = Path(path)
     try:
+        before = path.stat()
         raw = path.read_bytes() if max_rows is None else _read_head(path, max_rows)
     except FileNotFoundError:
         raise FormatError(path, "file not found") from None
     except IsADirectoryError:
         raise FormatError(path, "is a folder, not a CSV file") from None
-    if raw.startswith(b"\xef\xbb\xbf"):
+    bom = raw.startswith(b"\xef\xbb\xbf")
+    if bom:
         raw = raw[3:]
     if not raw or raw.isspace():
         raise FormatError(path, "file is empty")
@@ -195,10 +206,13 @@ def read_table(path, required_frame: bool = True, frame_column: str = "frame",
     _check_field_counts(path, raw)
     _check_header(path, raw)
     most = raw.count(b"\n") + 1  # data rows at most (blank lines are skipped)
+    whole = max_rows is None and not bom and len(raw) == before.st_size
+    source = path if whole else raw  # the whole checked file: pandas re-reads it, its text is freed
+    del raw
     frames, values = np.empty(0, np.int64), np.empty((0, 0))
     keep: list = []
     offset = 0  # data rows before the chunk (its first row is on line offset + 2)
-    for n, df in enumerate(_parse_chunks(path, raw)):
+    for n, df in enumerate(_parse_chunks(path, source)):
         if n == 0:
             keep = [c for c in df.columns if str(c).strip() and not str(c).startswith("Unnamed")]
             if frame_column not in keep and required_frame:
@@ -209,7 +223,8 @@ def read_table(path, required_frame: bool = True, frame_column: str = "frame",
         end = offset + len(df)
         frames[offset:end], values[offset:end] = _chunk_values(path, df, keep, frame_column, offset)
         offset = end
-    del raw
+    if whole and _changed(path, before):
+        raise FormatError(path, "the file changed while it was being read; read it again")
     keep = [c for c in keep if c != frame_column]
     frames, values = frames[:offset], values[:offset]
     warnings = []
@@ -217,6 +232,12 @@ def read_table(path, required_frame: bool = True, frame_column: str = "frame",
         warnings.append(f"{path}: frame column is not consecutive "
                         f"({frames[0]}..{frames[-1]}, {len(frames)} rows)")
     return Table(path, frames, [str(c) for c in keep], values, warnings)
+
+
+def _changed(path: Path, before: os.stat_result) -> bool:
+    """True when the file's size, modification time or inode differ from ``before``."""
+    now = path.stat()
+    return (now.st_size, now.st_mtime_ns, now.st_ino) != (before.st_size, before.st_mtime_ns, before.st_ino)
 
 
 def _read_head(path: Path, max_rows: int, chunk: int = 1 << 16) -> bytes:

@@ -103,3 +103,23 @@ def test_a_table_parsed_in_chunks_reads_the_same_and_names_the_line(root, tmp_pa
     with pytest.raises(FormatError, match="line 30") as err:
         read_table(bad)
     assert "abc" in str(err.value)
+
+
+def test_a_table_that_changes_while_it_is_parsed_is_refused(root, tmp_path, monkeypatch):
+    import shutil
+
+    import pop3d.io.csvtable as ct
+
+    k3 = tmp_path / "t-Keypoint3D.csv"
+    shutil.copy(next((_seq_dir(root) / "Annotation").glob("*-Cam1-Keypoint3D.csv")), k3)
+    real, n_cols = ct.pd.read_csv, len(read_table(k3).columns)
+
+    def read_csv(*a, **k):  # another program appends a row after the checks, before the parse
+        with open(k3, "a") as fh:
+            fh.write("999,999" + ",1" * n_cols + "\n")
+        monkeypatch.setattr(ct.pd, "read_csv", real)
+        return real(*a, **k)
+
+    monkeypatch.setattr(ct.pd, "read_csv", read_csv)
+    with pytest.raises(FormatError, match="changed while it was being read"):
+        read_table(k3)
