@@ -6,6 +6,8 @@ VTK builders, no Qt. Besides the actors they return the points the view fit
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from vtkmodules.vtkFiltersSources import vtkPlaneSource
 from vtkmodules.vtkRenderingCore import (
@@ -17,7 +19,7 @@ from vtkmodules.vtkRenderingCore import (
 from .colors import FLOOR, as_float
 from .vtk_geometry import line_actor, polydata
 
-__all__ = ["floor_actors", "frusta_actors"]
+__all__ = ["floor_actors", "frusta_actors", "Rig", "rig_actors"]
 
 _FRUSTUM_RGB = (235, 220, 120)
 
@@ -86,3 +88,36 @@ def frusta_actors(cameras, depth: float) -> tuple[list, np.ndarray, np.ndarray]:
                                      cell_colors=np.full((len(lines), 3), _FRUSTUM_RGB, np.uint8)))
         out.append(actor)
     return out, np.array(pts, float).reshape(-1, 3), np.array(anchors, float).reshape(-1, 3)
+
+
+@dataclass
+class Rig:
+    """The static scene of a session.
+
+    Attributes
+    ----------
+    actors : list of vtkProp
+        Floor, grid, frusta and camera names.
+    arena : ((2,), (2,)) float64
+        World mm (x, y) box holding every camera centre and every tracked point.
+    fit_points : (N, 3) float64
+        World mm that the view fit keeps inside the panel (floor and frustum corners, camera centres).
+    label_points : (C, 3) float64
+        World mm anchors of the camera names.
+    """
+
+    actors: list
+    arena: tuple[np.ndarray, np.ndarray]
+    fit_points: np.ndarray
+    label_points: np.ndarray
+
+
+def rig_actors(cameras, points3d) -> Rig:
+    """The floor under the arena (cameras and points, ``points3d`` (..., 3) world mm, NaN missing) and the frusta."""
+    centres = np.array([c.center for c in cameras]).reshape(-1, 3)
+    pts = np.asarray(points3d).reshape(-1, 3)
+    xy = np.vstack([centres[:, :2], pts[np.isfinite(pts).all(1), :2]])
+    lo, hi = (xy.min(0), xy.max(0)) if len(xy) else (np.array([-2000.0] * 2), np.array([2000.0] * 2))
+    floor, corners = floor_actors(lo, hi)
+    frusta, frustum_points, label_points = frusta_actors(cameras, 0.12 * float(np.max(hi - lo)))
+    return Rig(floor + frusta, (lo, hi), np.vstack([corners, frustum_points]), label_points)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["project", "fit_camera", "focus_camera"]
+__all__ = ["project", "fit_camera", "focus_camera", "overview_camera"]
 
 _MARGIN = 0.05  # share of the panel kept free on each side
 _LABEL_PX = (34.0, 22.0)  # half width and height above the anchor of a camera label, px
@@ -91,4 +91,21 @@ def focus_camera(renderer, points, share: float = 0.35) -> None:
     dist = size / share / (2 * np.tan(np.radians(cam.GetViewAngle() / 2)))
     cam.SetFocalPoint(*centre)
     cam.SetPosition(*(centre + direction * dist))
+    renderer.ResetCameraClippingRange()
+
+
+def overview_camera(renderer, lo, hi) -> None:
+    """Look at the arena [lo, hi] (world mm, x and y) from above one long side, the floor filling the panel.
+
+    The view before the panel has a size (:func:`fit_camera` needs the final one).
+    """
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    centre = np.array([*(lo + hi) / 2, 0.0])
+    span = float(np.max(hi - lo))
+    cam = renderer.GetActiveCamera()
+    cam.SetFocalPoint(*centre)
+    cam.SetPosition(*(centre + np.array([0.2 * span, -0.9 * span, 0.75 * span])))
+    cam.SetViewUp(0, 0, 1)
+    renderer.ResetCamera(lo[0], hi[0], lo[1], hi[1], 0.0, 0.1 * span)
+    cam.Zoom(1.35)
     renderer.ResetCameraClippingRange()

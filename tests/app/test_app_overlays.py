@@ -52,8 +52,7 @@ def _n(data) -> int:
 
 
 def _scene_actor(scene, name):
-    return {"keypoints": scene._kp_actor, "markers": scene._mk_actor, "skeleton": scene._skel_actor,
-            "clicks": scene._live_actor}[name]
+    return scene.actors.actor[name]
 
 
 def _layer_items(win, name):

@@ -290,12 +290,13 @@ def test_3d_trail_axes_and_error_glyphs(app_window, qtbot):
     win = app_window
     scene = win.scene
     cols = np.array([bird_color(b) for b in range(2)], np.uint8)
-    assert scene._trail(35, cols).GetNumberOfLines() == 2 * 30  # 30 segments per bird
-    assert scene._axes(35).GetNumberOfLines() == 2 * 2 * 3  # 2 birds x 2 bodies x 3 axes
-    assert scene._axes(12).GetNumberOfLines() == 3 * 3  # bird 2's head has no pose there
+    actors, s = scene.actors, win.session
+    assert actors.trail(s, 35, scene.trail, cols).GetNumberOfLines() == 2 * 30  # 30 segments per bird
+    assert actors.axes(s, 35).GetNumberOfLines() == 2 * 2 * 3  # 2 birds x 2 bodies x 3 axes
+    assert actors.axes(s, 12).GetNumberOfLines() == 3 * 3  # bird 2's head has no pose there
     assert len(flag_centres(win.session, 30)) == 1 and len(flag_centres(win.session, 29)) == 0
     _seek(qtbot, win, 30)
-    assert scene._err_mapper.GetInput().GetNumberOfPoints() == 1
+    assert actors.actor["flags"].GetMapper().GetInput().GetNumberOfPoints() == 1
 
 
 def test_selection_thickens_skeleton(app_window, qtbot):
