@@ -19,30 +19,20 @@ bird's box in view (a zoomed crop that follows it).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import pyqtgraph as pg
-from PySide6 import QtCore, QtGui, QtWidgets
+from PySide6 import QtCore, QtWidgets
 
 from pop3d.state.layers import layers_for
 
-from .colors import bird_color, keypoint_colors
-from .id_labels import box_rects, make_label, painted_rects, place_id_labels
-from .overlay_style import MARKER_FILL, SELECTED_WIDTH, STYLES
+from .id_labels import box_rects, painted_rects, place_id_labels
 from .pixels import cv_to_scene, image_rect, scene_to_cv
+from .video_overlays import FrameOverlays
 
 __all__ = ["VideoView", "OVERLAYS"]
 
 #: overlay names of the View menu, in menu order (every layer: pop3d.state.layers.LAYERS)
 OVERLAYS = ("keypoints", "skeleton", "markers", "boxes", "predictions")
-
-
-@dataclass
-class _BirdItems:
-    skeleton: pg.PlotCurveItem
-    box: pg.PlotCurveItem
-    label: QtWidgets.QGraphicsRectItem  # dark backing with the name as its child
 
 
 class VideoView(pg.GraphicsLayoutWidget):
@@ -63,12 +53,14 @@ class VideoView(pg.GraphicsLayoutWidget):
         Frame whose image and overlays are on screen (-1 before the first).
     image : (H, W, 3) uint8 or None
         The image on screen (as decoded, e.g. proxy size).
+    overlays : FrameOverlays
+        The per-bird overlay items (points, skeletons, boxes, ID labels).
     """
 
     shown = QtCore.Signal(int, int)  # camera, frame
     maximise_requested = QtCore.Signal(int)
 
-    def __init__(self, session, camera: int, source=None, parent=None) -> None:
+    def __init__(self, session, camera: int, source=None, parent: QtWidgets.QWidget | None = None) -> None:
         super().__init__(parent)
         self.setBackground((16, 16, 18))
         self.session = session
@@ -89,7 +81,7 @@ class VideoView(pg.GraphicsLayoutWidget):
         self.image_item = pg.ImageItem(axisOrder="row-major")
         self.vb.addItem(self.image_item)
         self._blank()
-        self._build_overlays()
+        self.overlays = FrameOverlays(self.vb, session, self.camera)
         self.vb.setRange(QtCore.QRectF(*image_rect(self.cam.size)), padding=0)
         session.playhead.frame_changed.connect(self._on_frame_changed)
         session.selection_changed.connect(self._on_selection_changed)
@@ -119,7 +111,7 @@ class VideoView(pg.GraphicsLayoutWidget):
     def id_label_rects(self) -> dict[int, QtCore.QRectF]:
         """Widget rectangles where the ID labels now shown are painted, by bird index (tests, screenshots)."""
         self.vb.updateMatrix()
-        return painted_rects(self, [it.label for it in self._birds])
+        return painted_rects(self, [it.label for it in self.overlays.birds])
 
     def set_follow(self, follow: bool) -> None:
         """Keep the selected bird's box in view (True) or show the whole frame (False)."""
@@ -140,9 +132,7 @@ class VideoView(pg.GraphicsLayoutWidget):
         -------
         (N, 2) float64, scene px (subtract 0.5 for OpenCV px).
         """
-        item = self._scatter[name]
-        x, y = item.getData()
-        return np.stack([x, y], -1) if x is not None else np.zeros((0, 2))
+        return self.overlays.points(name)
 
     def show_region(self, center_px, width_px: float) -> None:
         """Zoom to ``width_px`` image pixels around ``center_px`` (OpenCV px of the original image)."""
@@ -222,35 +212,6 @@ class VideoView(pg.GraphicsLayoutWidget):
         self._set_image(img, full=False)
         self.image = None
 
-    def _build_overlays(self) -> None:
-        nb, sp = len(self.session.birds), self.session.species
-        ident = [bird_color(b) for b in range(nb)]
-        kpc = keypoint_colors([k.rgb for k in sp.keypoints])
-        st = STYLES
-        self._id_pen = {n: [pg.mkPen(*c, width=st[n].width) for c in ident] for n in ("keypoints", "markers")}
-        self._kp_brush = [pg.mkBrush(*c) for c in kpc]
-        self._pred_pen = [pg.mkPen(*c, width=st["predictions"].width) for c in kpc]
-        # point index (P) -> keypoint index (K), -1 for markers
-        self._point_kp = np.full(sp.n_points, -1, np.intp)
-        self._point_kp[sp.keypoint_point_index] = np.arange(len(sp.keypoints))
-        self._pens = [pg.mkPen(*c, width=st["skeleton"].width) for c in ident]
-        self._pens_selected = [pg.mkPen(*c, width=SELECTED_WIDTH) for c in ident]
-        self._scatter = {n: pg.ScatterPlotItem(symbol=st[n].symbol, size=st[n].size, pxMode=True)
-                         for n in ("keypoints", "markers", "predictions")}
-        self._scatter["markers"].setBrush(pg.mkBrush(*MARKER_FILL))
-        self._label_font = QtGui.QFont()
-        self._label_font.setBold(True)
-        self._birds = []
-        for b in range(nb):
-            skel = pg.PlotCurveItem(pen=self._pens[b], connect="pairs")
-            box = pg.PlotCurveItem(pen=pg.mkPen(*ident[b], width=st["boxes"].width))  # solid: dashes paint slowly
-            label = make_label(self.session.birds[b], ident[b], self._label_font)
-            for it in (skel, box, label):
-                self.vb.addItem(it)
-            self._birds.append(_BirdItems(skel, box, label))
-        for it in self._scatter.values():
-            self.vb.addItem(it)
-
     # ----------------------------------------------------------- drawing
     def set_paused(self, paused: bool) -> None:
         """Playback state: full-resolution frames are decoded only while paused."""
@@ -295,70 +256,22 @@ class VideoView(pg.GraphicsLayoutWidget):
             self._set_image(image, full=True)
 
     def _draw_overlays(self, frame: int) -> None:
-        s, sp, on = self.session, self.session.species, self.layers.as_dict()
-        pts = cv_to_scene(s.points2d[self.camera, frame])  # (B, P, 2)
-        nb = pts.shape[0]
-        ok = np.isfinite(pts).all(-1)
-        birds = np.broadcast_to(np.arange(nb)[:, None], ok.shape)
-        kp = ok & ~sp.point_is_marker[None] if on["keypoints"] else np.zeros_like(ok)
-        kidx = np.broadcast_to(self._point_kp[None], ok.shape)[kp]
-        self._scatter["keypoints"].setData(pos=pts[kp], brush=[self._kp_brush[k] for k in kidx],
-                                           pen=[self._id_pen["keypoints"][b] for b in birds[kp]])
-        mk = ok & sp.point_is_marker[None] if on["markers"] else np.zeros_like(ok)
-        self._scatter["markers"].setData(pos=pts[mk], pen=[self._id_pen["markers"][b] for b in birds[mk]],
-                                         brush=pg.mkBrush(*MARKER_FILL))
-        self._draw_predictions(frame, on["predictions"])
-        edges = sp.skeleton_index
-        selected = s.selected_bird
-        for b, items in enumerate(self._birds):
-            items.skeleton.setPen(self._pens_selected[b] if b == selected else self._pens[b])
-            seg = pts[b][edges] if len(edges) else np.zeros((0, 2, 2))  # (E, 2, 2)
-            seg = seg[np.isfinite(seg).all(axis=(1, 2))].reshape(-1, 2)
-            if not on["skeleton"]:
-                seg = seg[:0]
-            items.skeleton.setData(seg[:, 0], seg[:, 1], connect="pairs")
-            self._draw_box(b, items, frame, on["boxes"])
+        self.overlays.draw(frame, self.layers.as_dict())
         self._place_ids(frame)
-
-    def _box(self, b: int, frame: int):
-        """(4,) OpenCV px box of bird ``b`` at ``frame`` in this camera, or None."""
-        if self.session.bbox is None or frame < 0:
-            return None
-        box = self.session.bbox[self.camera, frame, b]
-        return box if np.isfinite(box).all() else None
-
-    def _draw_box(self, b: int, items: _BirdItems, frame: int, shown: bool) -> None:
-        box = self._box(b, frame)
-        if not shown or box is None:
-            items.box.setData([], [])
-            return
-        x, y = cv_to_scene(box[:2])
-        w, h = box[2:]
-        items.box.setData([x, x + w, x + w, x, x], [y, y, y + h, y + h, y])
 
     def _place_ids(self, frame: int | None = None) -> None:
         """Put each ID label next to its box, clear of other labels and of every box line (screen px)."""
-        if getattr(self, "_birds", None):
+        overlays = getattr(self, "overlays", None)  # None while the base class is being built
+        if overlays is not None and overlays.birds:
             frame = self.shown_frame if frame is None else frame
-            boxes = [self._box(b, frame) for b in range(len(self._birds))]
-            place_id_labels(self, [it.label for it in self._birds], box_rects(self, boxes), self.layers.visible("ids"))
-
-    def _draw_predictions(self, frame: int, shown: bool) -> None:
-        pred = self.session.predictions
-        item = self._scatter["predictions"]
-        if pred is None or not shown:
-            item.setData(pos=np.zeros((0, 2)))
-            return
-        p = cv_to_scene(pred[self.camera, frame])  # (B, K, 2)
-        ok = np.isfinite(p).all(-1)
-        kk = np.broadcast_to(np.arange(p.shape[1])[None], ok.shape)[ok]
-        item.setData(pos=p[ok], pen=[self._pred_pen[k] for k in kk], brush=None)
+            boxes = [overlays.box(b, frame) for b in range(len(overlays.birds))]
+            place_id_labels(self, [it.label for it in overlays.birds], box_rects(self, boxes), self.layers.visible("ids"))
 
     def _follow(self, frame: int) -> None:
         b = self.session.selected_bird
         if b is None or self.session.bbox is None:
             return
-        box = self._box(b, frame)
+        box = self.overlays.box(b, frame)
         if box is None:
             return
         x, y = cv_to_scene(box[:2])
@@ -392,11 +305,8 @@ class VideoView(pg.GraphicsLayoutWidget):
 
     def _on_range_changed(self) -> None:
         self._maybe_full()
-        scale = self.symbol_scale()
-        if abs(scale - getattr(self, "_scale", 0.0)) > 0.02 and getattr(self, "_scatter", None):
-            self._scale = scale
-            for name, item in self._scatter.items():
-                item.setSize(STYLES[name].size * scale)
+        if getattr(self, "overlays", None) is not None:  # None while the overlays are being built
+            self.overlays.scale_symbols(self.symbol_scale())
         self._place_ids()
 
     def symbol_scale(self) -> float:

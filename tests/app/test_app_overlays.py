@@ -63,9 +63,9 @@ def _layer_items(win, name):
         if name in ("keypoints", "markers", "predictions"):
             out.append(len(v.overlay_points(name)))
         elif name == "skeleton":
-            out.append(sum(_n(it.skeleton.getData()) for it in v._birds))
+            out.append(sum(_n(it.skeleton.getData()) for it in v.overlays.birds))
         elif name == "boxes":
-            out.append(sum(_n(it.box.getData()) for it in v._birds))
+            out.append(sum(_n(it.box.getData()) for it in v.overlays.birds))
         elif name == "ids":
             out.append(len(v.id_label_rects()))
         elif name == "clicks":
@@ -139,13 +139,13 @@ def test_keypoints_drawn_far_from_every_identity_colour(win):
     from pop3d.color_difference import delta_e2000
 
     for v in win.grid.views:
-        data = v._scatter["keypoints"].data
+        data = v.overlays.scatter["keypoints"].data
         assert len(data)
         fills = np.array([b.color().getRgb()[:3] for b in data["brush"]], float)
         rims = {tuple(p.color().getRgb()[:3]) for p in data["pen"]}
         assert rims <= set(IDENTITY)  # identity is the outline
         assert delta_e2000(fills[:, None], np.array(IDENTITY, float)[None]).min() >= MIN_DELTA_E
-        assert v._pens[0].widthF() <= 1.0 and v._id_pen["keypoints"][0].widthF() <= 1.5  # thin at 1x
+        assert v.overlays.pens[0].widthF() <= 1.0 and v.overlays.id_pen["keypoints"][0].widthF() <= 1.5  # thin at 1x
 
 
 def _painted_boxes(view, frame):
@@ -163,7 +163,7 @@ def _painted_labels(view):
     """Widget rectangles (x, y, w, h) where the shown ID labels are painted (from the graphics scene)."""
     view.grab()  # paint: the view's transform is the one on screen
     out = {}
-    for b, it in enumerate(view._birds):
+    for b, it in enumerate(view.overlays.birds):
         if it.label.isVisible():
             r = it.label.deviceTransform(view.viewportTransform()).mapRect(it.label.rect())
             out[b] = np.array([r.x(), r.y(), r.width(), r.height()], float)

@@ -90,9 +90,9 @@ def test_new_plan_opens_with_its_colours_and_skeleton_and_keypoint_11_is_annotat
         drawn = keypoint_colors([k.rgb for k in sp.keypoints])
         assert [c for _, c in win.legend.keypoint_entries()] == drawn
         view = win.grid.views[0]
-        fills = {b.color().getRgb()[:3] for b in view._scatter["keypoints"].data["brush"]}
+        fills = {b.color().getRgb()[:3] for b in view.overlays.scatter["keypoints"].data["brush"]}
         assert fills <= set(drawn) and len(fills) > 9
-        seg = view._birds[0].skeleton.getData()[0]
+        seg = view.overlays.birds[0].skeleton.getData()[0]
         f = session.playhead.frame
         edges = sp.skeleton_index
         ends = session.points2d[0, f, 0][edges]

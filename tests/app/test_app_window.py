@@ -305,11 +305,11 @@ def test_selection_thickens_skeleton(app_window, qtbot):
     view = win.grid.views[0]
     win.session.select_bird(1)
     try:
-        assert view._birds[1].skeleton.opts["pen"].width() == 2  # thin at 1x: the bird stays visible
-        assert view._birds[0].skeleton.opts["pen"].width() == 1
+        assert view.overlays.birds[1].skeleton.opts["pen"].width() == 2  # thin at 1x: the bird stays visible
+        assert view.overlays.birds[0].skeleton.opts["pen"].width() == 1
     finally:
         win.session.select_bird(None)
-    assert view._birds[1].skeleton.opts["pen"].width() == 1
+    assert view.overlays.birds[1].skeleton.opts["pen"].width() == 1
 
 
 def test_loop_range_speed_and_go_to(app_window, qtbot, monkeypatch):
