@@ -33,58 +33,39 @@ annotation mode (the Annotate dock shown).
 from __future__ import annotations
 
 import logging
-import tempfile
 from pathlib import Path
 
 import numpy as np
-from PySide6 import QtCore, QtGui, QtWidgets
+from PySide6 import QtCore, QtWidgets
 
+from pop3d.errors import ConflictError
+from pop3d.pipeline.annotations import AnnotationStore, SetPoints
 from pop3d.review.document import EditDocument
+from pop3d.state.template_report import propagation_headline, template_headline
+from pop3d.workspace import Workspace
 
 from .annotation_controller import AnnotationController
 from .annotation_panel import AnnotationPanel
-from .stale_journal_dialog import ask_stale_journal
-from .tool_docks import first_width, make_dock, toggle_dock
+from .background_jobs import gapfill_job, propagate_job, qa_job, template_job
+from .edit_workspace import open_document, workspace_for
+from .fixed_points import FixedPoints
 from .flag_review import FlagReview
 from .job_runner import JobBar, JobRunner
-from .background_jobs import gapfill_job, propagate_job, qa_job, template_job
-from .batch_dialog import install_batch_action
+from .review_panel import ReviewPanel
+from .species_editor import SpeciesEditor
+from .tool_docks import first_width, make_dock, toggle_dock
+from .tool_menus import build_tool_menus
 
-__all__ = ["AnnotationTools", "workspace_for", "JOB_MESSAGE_MS"]
+__all__ = ["AnnotationTools", "JOB_MESSAGE_MS"]
 
 log = logging.getLogger(__name__)
 
+# Imported when opened, not here: the export dialog (pop3d.export, ~360 ms) and the recording wizard
+# (pop3d.assemble, pop3d.calib, ~670 ms): extra import time on top of the window's modules, min of 3 runs
+# (/tmp/hyg/lazycost.sh, load 17 on 2 cores); neither is needed to show the window.
+
 #: how long a finished job's line stays in the status bar (ms)
 JOB_MESSAGE_MS = 15000
-
-
-def workspace_for(session) -> Path:
-    """Where a session's edits go: its workspace, else ``<sequence>/POP3DAP_Data``, else a new temp folder."""
-    from pop3d.workspace import default_root
-
-    if session.workspace_root is not None:
-        return Path(session.workspace_root)
-    seq_path = Path(getattr(session.sequence, "path", ""))
-    if seq_path.is_dir():
-        return default_root(seq_path)
-    return Path(tempfile.mkdtemp(prefix="pop3d-unsaved-"))  # a sequence with no folder (made in memory)
-
-
-def interactive() -> bool:
-    """True when a person can answer a dialog.
-
-    False without a display (offscreen/minimal platform), under tests (pytest), with
-    ``POP3D_NONINTERACTIVE`` set (batch) and for ``pop3d-app --screenshot`` or ``--dump-state``.
-    """
-    import os
-    import sys
-
-    app = QtWidgets.QApplication.instance()
-    if app is None or os.environ.get("POP3D_NONINTERACTIVE") or os.environ.get("PYTEST_CURRENT_TEST"):
-        return False
-    if "--screenshot" in sys.argv or "--dump-state" in sys.argv:
-        return False
-    return QtGui.QGuiApplication.platformName() not in ("offscreen", "minimal", "")
 
 
 class AnnotationTools:
@@ -110,72 +91,76 @@ class AnnotationTools:
         Verdict keys that move on to the next unreviewed flag; the verdict lane's kinds.
     templates_dir : str or None, folder of templates reused for propagation (None: the workspace)
     last_template : dict or None, the summary of the last template build
+    fixed : FixedPoints
+        The document's fixes laid over the session's propagated points.
     """
 
-    def __init__(self, session, window, workspace=None) -> None:
+    def __init__(self, session, window: QtWidgets.QMainWindow, workspace=None) -> None:
         self.window = window
         s = self.session = session
         self.root = Path(workspace) if workspace is not None else workspace_for(s)
-        self.doc = self._open_doc(self.root)
+        self.doc: EditDocument = open_document(self.root, s, window)
         self.templates_dir = None
         self.last_template = None
         self.last_error = ""
-        self._base: dict = {}  # (frame, bird) -> propagated rows overwritten by fixes
+        self._shut = False
+        self.fixed = FixedPoints(s)
         self.runner = JobRunner(window)
         self.controller = AnnotationController(s, self.doc, window.grid.views, window.scene,
                                                scene_ready=window.scene_ready, parent=window)
         self.annotation_panel = AnnotationPanel(self)
-        from .review_panel import ReviewPanel
-
         self.review_panel = ReviewPanel(self)
         self.flag_review = FlagReview(self)
-        right = QtCore.Qt.DockWidgetArea.RightDockWidgetArea
-        self.annotation_dock = make_dock(window, "Annotate", self.annotation_panel, right)
-        self.review_dock = make_dock(window, "Review", self.review_panel, right)
-        window.tabifyDockWidget(self.annotation_dock, self.review_dock)
-        self._dock_sized = False
-        self.annotation_dock.raise_()
-        self.annotation_dock.toggleViewAction().toggled.connect(self._set_annotation_mode)
-        self.job_bar = JobBar(self.runner, window)
-        window.statusBar().addWidget(self.job_bar)
-        self.runner.failed.connect(self._on_job_failed)
-        self._job_label_timer = QtCore.QTimer(window)
-        self._job_label_timer.setSingleShot(True)
-        self._job_label_timer.timeout.connect(lambda: self.job_bar.label.setText(""))
-        for sig in (self.runner.finished, self.runner.failed, self.runner.cancelled):
-            sig.connect(lambda *_: self._job_label_timer.start(JOB_MESSAGE_MS))
-        self._build_menus()
+        self._build_docks()
+        self._build_job_bar()
+        self.undo_action, self.redo_action, self.batch_action = build_tool_menus(self)
         self._wire(self.doc, True)
         self._update_lanes()
-        self._apply_all_fixes()
+        self.fixed.apply_all(self.doc.fixes)
         self._on_history()
-        if "[*]" not in window.windowTitle():
-            window.setWindowTitle(window.windowTitle() + " [*]")  # unsaved edits show as '*'
-        if self.doc.notice:
-            window.statusBar().showMessage(self.doc.notice, 15000)
-        elif self.doc.recovered:
-            window.statusBar().showMessage(f"recovered {self.doc.recovered} unsaved edits from the journal", 10000)
+        self._show_opened()
         self.poll_timer = QtCore.QTimer(window)
         self.poll_timer.setInterval(1000)  # a change made by the CLI shows within 2 s
         self.poll_timer.timeout.connect(self.poll_workspace)
         self.poll_timer.start()
 
-    def _open_doc(self, root) -> EditDocument:
-        """Open the edits of ``root``; a stale journal is asked about when a person is there, else set aside."""
-        s = self.session
-        doc = EditDocument.open(root, getattr(s.sequence, "name", "sequence"), [c.name for c in s.cameras],
-                                s.birds, s.species, on_stale=ask_stale_journal(self.window) if interactive() else None,
-                                n_frames=s.n_frames)
-        for line in doc.problems + ([doc.notice] if doc.notice else []):
-            log.warning(line)
-        return doc
+    def _build_docks(self) -> None:
+        """The Annotate and Review docks, tabbed on the right (Annotate in front); Annotate shown = annotation mode."""
+        w, right = self.window, QtCore.Qt.DockWidgetArea.RightDockWidgetArea
+        self.annotation_dock = make_dock(w, "Annotate", self.annotation_panel, right)
+        self.review_dock = make_dock(w, "Review", self.review_panel, right)
+        w.tabifyDockWidget(self.annotation_dock, self.review_dock)
+        self._dock_sized = False
+        self.annotation_dock.raise_()
+        self.annotation_dock.toggleViewAction().toggled.connect(self._set_annotation_mode)
+
+    def _build_job_bar(self) -> None:
+        """The job bar in the status bar; a finished job's line is cleared after :data:`JOB_MESSAGE_MS`."""
+        self.job_bar = JobBar(self.runner, self.window)
+        self.window.statusBar().addWidget(self.job_bar)
+        self.runner.failed.connect(self._on_job_failed)
+        self._job_label_timer = QtCore.QTimer(self.window)
+        self._job_label_timer.setSingleShot(True)
+        self._job_label_timer.timeout.connect(lambda: self.job_bar.label.setText(""))
+        for sig in (self.runner.finished, self.runner.failed, self.runner.cancelled):
+            sig.connect(lambda *_: self._job_label_timer.start(JOB_MESSAGE_MS))
+
+    def _show_opened(self) -> None:
+        """'*' in the title for unsaved edits; the document's notice or recovered edits in the status bar."""
+        w = self.window
+        if "[*]" not in w.windowTitle():
+            w.setWindowTitle(w.windowTitle() + " [*]")  # unsaved edits show as '*'
+        if self.doc.notice:
+            w.statusBar().showMessage(self.doc.notice, 15000)
+        elif self.doc.recovered:
+            w.statusBar().showMessage(f"recovered {self.doc.recovered} unsaved edits from the journal", 10000)
 
     def poll_workspace(self) -> list:
         """Show what another process changed in the workspace (edits, flags, propagation); called every second."""
         s = self.session
         if self.doc.reload_changed():  # verdicts, fixes or clicks written by another process
             self._update_lanes()
-            self._apply_all_fixes()
+            self.fixed.apply_all(self.doc.fixes)
             self.annotation_panel.fill_frames()
             self.review_panel.refresh_verdicts()
             self.refresh_views()
@@ -183,8 +168,8 @@ class AnnotationTools:
             return []
         changed = s.poll_workspace()
         if any(p.name == s.workspace.propagation_path.name for p in changed):
-            self._base.clear()
-            self._apply_all_fixes()
+            self.fixed.forget()
+            self.fixed.apply_all(self.doc.fixes)
             self.refresh_views()
         if any(p.name == s.workspace.flags_path.name for p in changed):
             self.review_panel.reload()
@@ -195,18 +180,15 @@ class AnnotationTools:
         root = Path(root)
         if root == self.root:
             return
-        s = self.session
         self._wire(self.doc, False)
         self.doc.close()
-        for key in list(self._base):  # back to the propagated values before applying the new fixes
-            f, b = key
-            s.set_bird_points(f, b, *self._base.pop(key), emit=False)
+        self.fixed.restore()  # back to the propagated values before applying the new fixes
         self.root = root
-        self.doc = self._open_doc(root)
+        self.doc = open_document(root, self.session, self.window)
         self.controller.set_doc(self.doc)
         self._wire(self.doc, True)
         self._update_lanes()
-        self._apply_all_fixes()
+        self.fixed.apply_all(self.doc.fixes)
         self.annotation_panel.fill_frames()
         self.review_panel.refresh_verdicts()
         self._on_history()
@@ -246,58 +228,9 @@ class AnnotationTools:
         """Clicks in the views annotate (True) or only pan (False)."""
         self.controller.enabled = bool(on)
 
-    def _action(self, menu, text, keys, handler) -> QtGui.QAction:
-        act = QtGui.QAction(text, self.window)
-        if keys:
-            act.setShortcuts([QtGui.QKeySequence(k) for k in ([keys] if isinstance(keys, str) else keys)])
-            act.setShortcutContext(QtCore.Qt.ShortcutContext.WindowShortcut)
-        act.triggered.connect(lambda _=False: handler())
-        menu.addAction(act)
-        self.window.addAction(act)
-        return act
-
-    def _build_menus(self) -> None:
-        bar, c = self.window.menuBar(), self.controller
-        edit = bar.addMenu("&Edit")
-        self.undo_action = self._action(edit, "Undo", "Ctrl+Z", c.undo)
-        self.redo_action = self._action(edit, "Redo", ["Ctrl+Shift+Z", "Ctrl+Y"], c.redo)
-        self._action(edit, "Save annotations, verdicts and fixes", "Ctrl+S", self.save)
-        edit.addSeparator()
-        self._action(edit, "Mark keypoint not visible (in the last view clicked)", "N", c.mark_not_visible)
-        self._action(edit, "Delete keypoint (in the last view clicked)", "Del", c.delete)
-        kp = edit.addMenu("Keypoint")
-        for k, name in enumerate(self.session.species.keypoint_names[:9]):
-            self._action(kp, name, str(k + 1), lambda k=k: c.set_keypoint(k))
-        n_kp = len(self.session.species.keypoint_names)
-        self._action(kp, "Next keypoint (any number: also the list in the Annotate panel)", "`",
-                     lambda: c.set_keypoint((c.keypoint + 1) % n_kp))
-        self._action(kp, "Previous keypoint", "~", lambda: c.set_keypoint((c.keypoint - 1) % n_kp))
-        self._action(edit, "Next bird to annotate", "Ctrl+Tab", lambda: c.set_bird(c.bird + 1))  # the session's bird
-        ann = bar.addMenu("&Annotate")
-        self._action(ann, "Annotation panel (open / to the front / close)", "F2",
-                     lambda: self.toggle_dock(self.annotation_dock))
-        self._action(ann, "Suggest frames", None, self.annotation_panel.suggest)
-        self._action(ann, "Build template", "Ctrl+T", self.build_template)
-        self._action(ann, "Propagate", "Ctrl+P", self.propagate)
-        rev = bar.addMenu("&Review")
-        self._action(rev, "Review panel (open / to the front / close)", "F3", lambda: self.toggle_dock(self.review_dock))
-        self._action(rev, "Accept flagged frame, next unreviewed", "A", lambda: self.flag_review.act("accept"))
-        self._action(rev, "Reject flagged frame, next unreviewed", "R", lambda: self.flag_review.act("reject"))
-        self._action(rev, "Fix flagged frame from the clicks, next unreviewed", "X", lambda: self.flag_review.act("fix"))
-        self._action(rev, "Next unreviewed flag", "U", lambda: self.flag_review.act("next_unreviewed"))
-        self._action(rev, "Run QA", None, self.run_qa)
-        self._action(rev, "Fill gaps (linear, display)", None, self.fill_gaps)
-        tools = bar.addMenu("&Tools")
-        self._action(tools, "Export dataset...", None, self.open_export)
-        self._action(tools, "Species editor...", None, self.open_species_editor)
-        self._action(tools, "New recording...", None, self.open_wizard)
-        self.batch_action = install_batch_action(tools, self.window)
-
     # ------------------------------------------------------------ actions
     def save(self) -> list[Path]:
         """Save clicks, verdicts and fixes (compare-and-swap, merged with changes on disk) and start a new journal."""
-        from pop3d.errors import ConflictError
-
         try:
             paths = self.doc.save()
         except ConflictError as exc:
@@ -307,10 +240,8 @@ class AnnotationTools:
         self.window.statusBar().showMessage(f"saved {', '.join(p.name for p in paths)} in {self.root}", 5000)
         return paths
 
-    def template_store(self):
+    def template_store(self) -> AnnotationStore:
         """A copy of the clicks of the frames ticked for the template (for a worker thread)."""
-        from pop3d.pipeline.annotations import AnnotationStore, SetPoints
-
         a = self.doc.annotations
         frames = self.annotation_panel.template_frames()
         store = AnnotationStore(a.cameras, a.birds, a.keypoints)
@@ -348,8 +279,8 @@ class AnnotationTools:
         if not s.reload_propagation(self.root, emit=False):  # refresh_views redraws once
             self.last_error = "; ".join(s.problems[n_problems:]) or "no propagation results"
             return False
-        self._base.clear()
-        self._apply_all_fixes()
+        self.fixed.forget()
+        self.fixed.apply_all(self.doc.fixes)
         self.refresh_views()
         return True
 
@@ -357,22 +288,23 @@ class AnnotationTools:
         """Redraw every panel from the session arrays (after ``set_bird_points(..., emit=False)``)."""
         self.session.notify_points_changed()
 
-    def open_export(self):
-        from .export_dialog import ExportDialog
+    def open_export(self) -> QtWidgets.QDialog:
+        """Open the export dialog (not modal) on the session and this workspace."""
+        from .export_dialog import ExportDialog  # lazy: ~360 ms (see the comment at the imports)
 
         dlg = ExportDialog(self.session, self.root, self.window)
         dlg.show()
         return dlg
 
-    def open_species_editor(self):
-        from .species_editor import SpeciesEditor
-
+    def open_species_editor(self) -> QtWidgets.QDialog:
+        """Open the species editor (not modal) on the session's body plan."""
         dlg = SpeciesEditor(self.session.species, self.window)
         dlg.show()
         return dlg
 
-    def open_wizard(self):
-        from .recording_wizard import RecordingWizard
+    def open_wizard(self) -> QtWidgets.QWizard:
+        """Open the new-recording wizard (not modal)."""
+        from .recording_wizard import RecordingWizard  # lazy: ~670 ms (see the comment at the imports)
 
         wiz = RecordingWizard(self.window)
         wiz.show()
@@ -380,7 +312,7 @@ class AnnotationTools:
 
     def shutdown(self) -> None:
         """Stop jobs, detach, close the journal (unsaved edits stay in it for recovery)."""
-        if getattr(self, "_shut", False):
+        if self._shut:
             return
         self._shut = True
         self.poll_timer.stop()
@@ -388,25 +320,6 @@ class AnnotationTools:
         self.review_panel.shutdown()  # the full-resolution crop thread
         self.controller.detach()
         self.doc.close()
-
-    # ------------------------------------------------------------ fixes
-    def _apply_fix_rows(self, frame: int, b: int) -> None:
-        from pop3d.review.fixes import apply_fixes
-
-        s = self.session
-        if frame >= s.n_frames:
-            return
-        key = (frame, b)
-        if key not in self._base:
-            self._base[key] = (s.points3d[frame, b].copy(), s.points2d[:, frame, b].copy())
-        base3, base2 = self._base[key]
-        p3, p2 = apply_fixes(base3[None, None], base2[:, None, None], s.cameras, s.species.keypoint_point_index,
-                             self.doc.fixes, birds=[s.birds[b]], frames=[frame])
-        s.set_bird_points(frame, b, p3[0, 0], p2[:, 0, 0], emit=False)  # the caller redraws once
-
-    def _apply_all_fixes(self) -> None:
-        for f, bird, _, _ in self.doc.fixes.rows():
-            self._apply_fix_rows(f, self.session.birds.index(bird))
 
     # ------------------------------------------------------------ handlers
     def _on_history(self) -> None:
@@ -433,8 +346,6 @@ class AnnotationTools:
 
     def _save_now(self, name: str) -> None:
         """Save one file at once (export reads it), merged with what another process wrote meanwhile."""
-        from pop3d.errors import ConflictError
-
         try:
             self.doc.save((name,))
         except ConflictError as exc:  # kept in the journal; Save reports it again
@@ -448,13 +359,11 @@ class AnnotationTools:
 
     def _on_fix_changed(self, frame: int, bird: str) -> None:
         self._save_now("fixes")
-        self._apply_fix_rows(frame, self.session.birds.index(bird))
+        self.fixed.apply(self.doc.fixes, frame, self.session.birds.index(bird))
         if frame == self.session.playhead.frame:
             self.refresh_views()
 
     def _on_template(self, summary: dict) -> None:
-        from pop3d.state.template_report import template_headline
-
         self.last_template = summary
         self.annotation_panel.show_template(summary)
         line = f"template: {template_headline(summary)}"
@@ -462,16 +371,12 @@ class AnnotationTools:
         self.window.statusBar().showMessage(line, JOB_MESSAGE_MS)
 
     def _on_propagated(self, summary: dict) -> None:
-        from pop3d.state.template_report import propagation_headline
-
         self.reload_propagation()
         line = f"propagate: {propagation_headline(summary or {})}"
         self.job_bar.label.setText(line)  # instead of "propagate: done"; cleared after JOB_MESSAGE_MS
         self.window.statusBar().showMessage(line, JOB_MESSAGE_MS)
 
     def _on_qa(self, result: dict) -> None:
-        from pop3d.workspace import Workspace
-
         s = self.session
         ws = s.workspace if s.workspace is not None and s.workspace.root == self.root else Workspace(
             getattr(s.sequence, "path", None), self.root, trial=getattr(s.sequence, "name", None))
