@@ -16,8 +16,11 @@ import numpy as np
 import pyqtgraph as pg
 from PySide6 import QtCore, QtWidgets
 
+from pop3d.errors import Pop3dError
+from pop3d.export.loading import load_source
 from pop3d.export.run import FORMATS, ExportOptions, run_export
 from pop3d.export.select import SelectOptions, select
+from pop3d.video.reader import VideoReader
 
 from .job_runner import JobBar, JobRunner
 from .pixels import cv_to_scene
@@ -132,16 +135,12 @@ class ExportDialog(QtWidgets.QDialog):
     def sources(self) -> list:
         """The export sources (loaded once from the session's sequence and workspace)."""
         if self._sources is None:
-            from pop3d.export.loading import load_source
-
             self._sources = [load_source(self.session.sequence.path, workspace=self.workspace)]
         return self._sources
 
     # ----------------------------------------------------------- actions
     def preview(self) -> dict | None:
         """Counts per split and sample images; writes nothing."""
-        from pop3d.errors import Pop3dError
-
         try:
             opt = self.options()
             self.summary = run_export(self.sources(), opt, dry_run=True, progress=False)
@@ -196,8 +195,6 @@ class ExportDialog(QtWidgets.QDialog):
         w, h = (int(v) for v in src.image_sizes[c])
         if src.video_paths and Path(src.video_paths[c]).exists():
             try:
-                from pop3d.video.reader import VideoReader
-
                 return VideoReader(src.video_paths[c]).read(int(src.frames[row]))
             except Exception:  # a sample that cannot be decoded is drawn on grey
                 pass

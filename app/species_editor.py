@@ -17,6 +17,7 @@ The ``add_*`` methods fill the tables as a user does (scripts, tests).
 
 from __future__ import annotations
 
+import tempfile
 from pathlib import Path
 
 from PySide6 import QtGui, QtWidgets
@@ -190,8 +191,6 @@ class SpeciesEditor(QtWidgets.QDialog):
 
     def species(self) -> Species:
         """The species in the tables, checked (SpeciesError / Pop3dError naming the problem)."""
-        import tempfile
-
         bodies = tuple(RigidBody(n, p, tuple(m.strip() for m in ms.split(",") if m.strip()))
                        for n, p, ms in _rows(self.bodies))
         kps = tuple(Keypoint(n, b, c or "#ffffff") for n, b, c in _rows(self.keypoints))
