@@ -62,7 +62,7 @@ log = logging.getLogger(__name__)
 
 # Imported when opened, not here: the export dialog (pop3d.export, ~360 ms) and the recording wizard
 # (pop3d.assemble, pop3d.calib, ~670 ms): extra import time on top of the window's modules, min of 3 runs
-# (/tmp/hyg/lazycost.sh, load 17 on 2 cores); neither is needed to show the window.
+# (benchmarks/bench_app_imports.py, load 17 on 2 cores); neither is needed to show the window.
 
 #: how long a finished job's line stays in the status bar (ms)
 JOB_MESSAGE_MS = 15000

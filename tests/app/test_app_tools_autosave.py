@@ -123,7 +123,7 @@ def test_the_stale_journal_dialog_offers_restore_merge_and_set_aside(tmp_path):
         import sys
         sys.path[:0] = [%(repo)r]
         from PySide6 import QtCore, QtWidgets
-        from app.annotation_tools import ask_stale_journal
+        from app.stale_journal_dialog import ask_stale_journal
         from pop3d.review.document import EditDocument
         from pop3d.species import default_species
 
