@@ -26,6 +26,9 @@ from __future__ import annotations
 import numpy as np
 from PySide6 import QtCore, QtGui, QtWidgets
 
+from pop3d.review.suggest import suggest_frames
+from pop3d.state.template_report import annotated_birds, template_headline, template_rows
+
 __all__ = ["AnnotationPanel", "TEMPLATE_COLUMNS"]
 
 #: columns of the template table
@@ -186,8 +189,6 @@ class AnnotationPanel(QtWidgets.QWidget):
 
     def suggest(self) -> list[int]:
         """Suggest frames for the current bird (diverse orientations, seen well)."""
-        from pop3d.review.suggest import suggest_frames
-
         s = self.session
         sug = suggest_frames(s.points3d, s.cameras, s.species, self.ctrl.bird, n=self.n_suggest.value(),
                              annotated=self.annotated_frames())
@@ -208,8 +209,6 @@ class AnnotationPanel(QtWidgets.QWidget):
     # ------------------------------------------------------------ template
     def show_template(self, summary: dict) -> None:
         """Fill the table from a :func:`~pop3d.pipeline.steps.step_template` summary (the current bird)."""
-        from pop3d.state.template_report import annotated_birds, template_headline, template_rows
-
         bird = self.session.birds[self.ctrl.bird]
         dis = [d for d in summary.get("disagreeing", []) if d["bird"] == bird]
         frames = summary.get("n_views_frames", {}).get(bird, {})

@@ -16,6 +16,11 @@ import threading
 
 from PySide6 import QtWidgets
 
+from pop3d.assemble import assemble
+from pop3d.errors import Pop3dError
+
+from .job_runner import Cancelled
+
 __all__ = ["AssemblePage", "assemble_job"]
 
 
@@ -25,10 +30,6 @@ def assemble_job(raw, out_root, kwargs, n_steps: int):
     Closing the generator (Cancel) stops the assembly at its next step; nothing is
     written then (the files are committed together at the end).
     """
-    from pop3d.assemble import assemble
-
-    from .job_runner import Cancelled
-
     stop, said, box = threading.Event(), queue.Queue(), {}
 
     def say(text: str) -> None:
@@ -95,8 +96,6 @@ class AssemblePage(QtWidgets.QWizardPage):
 
     def run(self) -> None:
         """Start the assembly in the background (Cancel in the job bar stops it)."""
-        from pop3d.errors import Pop3dError
-
         self.error.setText("")
         self.report.clear()
         self.result = None

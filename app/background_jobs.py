@@ -1,4 +1,4 @@
-"""The background jobs of part 2 (run by :class:`app.job_runner.JobRunner` in worker threads).
+"""The background jobs of the annotation and review tools (run by :class:`app.job_runner.JobRunner` in worker threads).
 
 Each is a generator: it yields ``(fraction, message)`` progress and returns its
 result. They touch no widget and no Session: inputs are copies, results are
@@ -10,6 +10,10 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["template_job", "propagate_job", "qa_job", "gapfill_job"]
+
+# The steps are imported inside the jobs (in the worker thread, when a job starts): on top of the
+# window's modules pop3d.pipeline.steps costs ~60 ms, pop3d.qa.step ~1.4 s and pop3d.qa.gaps ~0.9 s
+# (benchmarks/bench_app_imports.py, min of 3, load 11-17 on 2 cores), and the window needs none of them.
 
 
 def template_job(seq_path, root, store):

@@ -24,6 +24,7 @@ from PySide6 import QtCore, QtGui, QtWidgets
 
 from pop3d.batch.plan import STEPS
 from pop3d.export.run import FORMATS
+from pop3d.io.metadata import METADATA_NAME
 
 __all__ = ["BatchDialog", "install_batch_action", "dataset_root_of"]
 
@@ -33,8 +34,6 @@ _COLOURS = {"done": "#1b7f3b", "skipped": "#8a6d00", "failed": "#b00020", "runni
 
 def dataset_root_of(sequence_path) -> Path:
     """The dataset root above a sequence folder (``ROOT/PigeonNN/<trial>``), else the sequence itself."""
-    from pop3d.io.metadata import METADATA_NAME
-
     seq = Path(sequence_path).resolve()
     root = seq.parent.parent
     return root if (root / METADATA_NAME).is_file() else seq

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from pop3d.state.session import VERDICT_CODES
+
 __all__ = ["FlagReview"]
 
 _RANK = {1: 0, 3: 1, 2: 2}  # VERDICT_CODES by seriousness: accept < fix < reject
@@ -94,8 +96,6 @@ class FlagReview:
 
     def verdict_kinds(self) -> np.ndarray:
         """(F, B) uint8 :data:`~pop3d.state.session.VERDICT_CODES` per frame and bird (0: none)."""
-        from pop3d.state.session import VERDICT_CODES
-
         s = self.tools.session
         kinds = np.zeros((s.n_frames, len(s.birds)), np.uint8)
         for frame, bird, _part, verdict, _note in self.tools.doc.verdicts.rows():

@@ -67,8 +67,10 @@ class FrameSource(QtCore.QObject):
     def __init__(self, path, camera: int = 0, max_width: int = 960, worker_kwargs=None,
                  original=None, parent=None) -> None:
         super().__init__(parent)
-        from pop3d.video.worker import DecodeWorker
+        # lazy: the decoder imports av (~200 ms on top of the window's modules, benchmarks/bench_app_imports.py),
+        # which a session without videos never needs
         from pop3d.video.index import load_index
+        from pop3d.video.worker import DecodeWorker
 
         self.path = Path(path)
         self.camera = int(camera)
@@ -121,7 +123,7 @@ class FrameSource(QtCore.QObject):
         if self.original is None or self.original == self.path:
             return self.worker
         if self._full_worker is None:
-            from pop3d.video.worker import DecodeWorker
+            from pop3d.video.worker import DecodeWorker  # lazy: av (see __init__)
 
             self._full_worker = DecodeWorker(self.original, camera=self.camera, on_full=self._on_full,
                                              on_error=self._on_error, cache_frames=3, read_ahead=1,

@@ -14,6 +14,8 @@ from pathlib import Path
 
 from PySide6 import QtCore
 
+from pop3d.errors import Pop3dError
+
 __all__ = ["ProxyBuilder", "needs_proxy"]
 
 
@@ -69,8 +71,7 @@ class ProxyBuilder(QtCore.QObject):
             self._thread.join(wait)
 
     def _run(self) -> None:
-        from pop3d.errors import Pop3dError
-        from pop3d.video.proxy import ProxyCancelled, make_proxies
+        from pop3d.video.proxy import ProxyCancelled, make_proxies  # lazy: imports av (~125-200 ms), only for proxies
 
         try:
             paths = make_proxies([p for _, p in self.videos], self.folder, self.width,

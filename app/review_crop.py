@@ -187,7 +187,7 @@ class ReviewCrops(QtWidgets.QWidget):
         if crop is not None:
             return QtCore.QRectF(crop.x0, crop.y0, crop.width, crop.height)
         if box is not None and np.isfinite(box).all():
-            from pop3d.video.crops import crop_bounds
+            from pop3d.video.crops import crop_bounds  # lazy: imports av (~125-200 ms), not needed without videos
 
             x0, y0, x1, y1 = crop_bounds(box, cam_size)
             return QtCore.QRectF(x0, y0, x1 - x0, y1 - y0)

@@ -24,11 +24,15 @@ import numpy as np
 from PySide6 import QtCore, QtWidgets
 
 from pop3d.review.fixes import SetFix
+from pop3d.review.live import live_triangulation
 from pop3d.review.verdicts import SetVerdict
 
 from .colors import bird_color
 from .flag_table import FlagTable
 from .review_crop import ReviewCrops
+
+# pop3d.video.crops is imported where a crop is made: it imports av (~125-200 ms on top of the window's
+# modules, benchmarks/bench_app_imports.py), which a session without videos never needs.
 
 __all__ = ["VERDICT_COLUMN", "ReviewPanel"]
 
@@ -220,8 +224,6 @@ class ReviewPanel(QtWidgets.QWidget):
         return True
 
     def _fix_points(self, frame: int, bird: str, part: str) -> list:
-        from pop3d.review.live import live_triangulation
-
         live = live_triangulation(self.doc.annotations, frame, self.session.cameras)
         b = self.session.birds.index(bird)
         sp = self.session.species
@@ -267,7 +269,7 @@ class ReviewPanel(QtWidgets.QWidget):
         box = self._box(c, frame, b)
         crop = failed = None
         if box is not None and self._prefetcher() is not None and self.crops.videos[c] is not None:
-            from pop3d.video.crops import crop_key
+            from pop3d.video.crops import crop_key  # lazy: needs av (see the module's imports)
 
             crop = self.crops.request(c, frame, box)
             failed = self.crops.errors.get(crop_key(c, frame, box))
@@ -318,14 +320,14 @@ class ReviewPanel(QtWidgets.QWidget):
             if not any(v is not None for v in videos):
                 self._no_videos = True  # asked on every redraw: look once
                 return None
-            from pop3d.video.crops import CropPrefetcher
+            from pop3d.video.crops import CropPrefetcher  # lazy: needs av (see the module's imports)
 
             self.crops = CropPrefetcher(videos, on_crop=self._crop_ready.emit, threads="auto",
                                         on_error=lambda c, f, e: self._crop_failed.emit(c, f, str(e)))
         return self.crops
 
     def _on_crop(self, crop) -> None:
-        from pop3d.video.crops import crop_key
+        from pop3d.video.crops import crop_key  # lazy: needs av (see the module's imports)
 
         shown = self.side.shown_key
         if shown is not None and shown[2] is not None and crop.key == crop_key(*shown):

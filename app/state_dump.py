@@ -11,6 +11,9 @@ from __future__ import annotations
 from collections import Counter
 from pathlib import Path
 
+from pop3d.atomic import write_text
+from pop3d.jsonsafe import dumps
+
 
 __all__ = ["window_state", "write_window_state"]
 
@@ -49,9 +52,6 @@ def window_state(win) -> dict:
 
 def write_window_state(win, path) -> Path:
     """Write :func:`window_state` as strict JSON (atomically); returns the path."""
-    from pop3d.atomic import write_text
-    from pop3d.jsonsafe import dumps
-
     path = Path(path)
     write_text(path, dumps(window_state(win), indent=2) + "\n")
     return path

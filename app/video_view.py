@@ -265,7 +265,8 @@ class VideoView(pg.GraphicsLayoutWidget):
         if overlays is not None and overlays.birds:
             frame = self.shown_frame if frame is None else frame
             boxes = [overlays.box(b, frame) for b in range(len(overlays.birds))]
-            place_id_labels(self, [it.label for it in overlays.birds], box_rects(self, boxes), self.layers.visible("ids"))
+            place_id_labels(self, [it.label for it in overlays.birds], box_rects(self, boxes),
+                            self.layers.visible("ids"))
 
     def _follow(self, frame: int) -> None:
         b = self.session.selected_bird
