@@ -79,7 +79,7 @@ class SpeciesEditor(QtWidgets.QDialog):
     parent : QWidget, optional
     """
 
-    def __init__(self, species: Species | None = None, parent=None) -> None:
+    def __init__(self, species: Species | None = None, parent: QtWidgets.QWidget | None = None) -> None:
         super().__init__(parent)
         species = species or Species("new_species", (), ())
         self.setWindowTitle("Species editor")
@@ -103,19 +103,7 @@ class SpeciesEditor(QtWidgets.QDialog):
         tabs = QtWidgets.QTabWidget(self)
         for title, t in (("Rigid bodies", self.bodies), ("Keypoints", self.keypoints),
                          ("Skeleton", self.skeleton), ("Left/right pairs", self.pairs)):
-            page = QtWidgets.QWidget(tabs)
-            pl = QtWidgets.QVBoxLayout(page)
-            pl.addWidget(t)
-            row = QtWidgets.QHBoxLayout()
-            for text, fn in (("Add row", lambda _=False, t=t: self._add_row(t)),
-                             ("Remove row", lambda _=False, t=t: t.removeRow(max(t.currentRow(), 0))),
-                             ("Up", lambda _=False, t=t: self._move(t, -1)),
-                             ("Down", lambda _=False, t=t: self._move(t, 1))):
-                b = QtWidgets.QPushButton(text, page)
-                b.clicked.connect(fn)
-                row.addWidget(b)
-            pl.addLayout(row)
-            tabs.addTab(page, title)
+            tabs.addTab(self._table_page(t, tabs), title)
         lay.addWidget(tabs, 1)
         self.message = QtWidgets.QLabel("", self)
         self.message.setWordWrap(True)
@@ -127,6 +115,22 @@ class SpeciesEditor(QtWidgets.QDialog):
             b.clicked.connect(lambda _=False, fn=fn: fn())
             buttons.addWidget(b)
         lay.addLayout(buttons)
+
+    def _table_page(self, t: QtWidgets.QTableWidget, tabs: QtWidgets.QTabWidget) -> QtWidgets.QWidget:
+        """A tab page: table ``t`` with Add row, Remove row, Up and Down buttons under it."""
+        page = QtWidgets.QWidget(tabs)
+        pl = QtWidgets.QVBoxLayout(page)
+        pl.addWidget(t)
+        row = QtWidgets.QHBoxLayout()
+        for text, fn in (("Add row", lambda _=False, t=t: self._add_row(t)),
+                         ("Remove row", lambda _=False, t=t: t.removeRow(max(t.currentRow(), 0))),
+                         ("Up", lambda _=False, t=t: self._move(t, -1)),
+                         ("Down", lambda _=False, t=t: self._move(t, 1))):
+            b = QtWidgets.QPushButton(text, page)
+            b.clicked.connect(fn)
+            row.addWidget(b)
+        pl.addLayout(row)
+        return page
 
     # ------------------------------------------------------- filling in
     def add_body(self, name: str, prefix: str, markers) -> None:

@@ -119,8 +119,29 @@ class TransportBar(QtWidgets.QWidget):
     def _build(self) -> None:
         lay = QtWidgets.QHBoxLayout(self)
         lay.setContentsMargins(4, 2, 4, 2)
+        for name, text, keys, handler, label in self._action_spec():
+            act = QtGui.QAction(text, self)
+            act.setShortcuts([QtGui.QKeySequence(k) for k in keys])
+            act.setShortcutContext(QtCore.Qt.ShortcutContext.WindowShortcut)
+            act.triggered.connect(lambda _=False, h=handler: h())
+            self.actions[name] = act
+            if label:
+                btn = QtWidgets.QToolButton(self)
+                btn.setText(label)
+                btn.setToolTip(f"{text} ({', '.join(keys)})")
+                btn.clicked.connect(lambda _=False, h=handler: h())
+                btn.setFocusPolicy(QtCore.Qt.FocusPolicy.NoFocus)
+                lay.addWidget(btn)
+                if name == "play":
+                    self._play_btn = btn
+        self._build_frame_fields(lay)
+        self._build_speed_and_loop(lay)
+        self._on_loop_changed(*self.ph.loop_range)
+
+    def _action_spec(self) -> list:
+        """(name, text, shortcuts, handler, button label or None) of every transport action, in button order."""
         ph = self.ph
-        spec = [  # name, text, shortcuts, handler, button label
+        return [
             ("play", "Play / pause", ["Space"], self.toggle_play, "Play"),
             ("back10", "Step back 10 frames", ["Shift+Left"], lambda: ph.step(-10), "-10"),
             ("back1", "Step back 1 frame", ["Left", ","], lambda: ph.step(-1), "-1"),
@@ -137,21 +158,10 @@ class TransportBar(QtWidgets.QWidget):
             ("faster", "Faster", ["+", "="], lambda: self._speed_step(1), None),
             ("slower", "Slower", ["-"], lambda: self._speed_step(-1), None),
         ]
-        for name, text, keys, handler, label in spec:
-            act = QtGui.QAction(text, self)
-            act.setShortcuts([QtGui.QKeySequence(k) for k in keys])
-            act.setShortcutContext(QtCore.Qt.ShortcutContext.WindowShortcut)
-            act.triggered.connect(lambda _=False, h=handler: h())
-            self.actions[name] = act
-            if label:
-                btn = QtWidgets.QToolButton(self)
-                btn.setText(label)
-                btn.setToolTip(f"{text} ({', '.join(keys)})")
-                btn.clicked.connect(lambda _=False, h=handler: h())
-                btn.setFocusPolicy(QtCore.Qt.FocusPolicy.NoFocus)
-                lay.addWidget(btn)
-                if name == "play":
-                    self._play_btn = btn
+
+    def _build_frame_fields(self, lay: QtWidgets.QHBoxLayout) -> None:
+        """The frame slider, the frame spin box and the last frame's number."""
+        ph = self.ph
         self._slider = QtWidgets.QSlider(QtCore.Qt.Orientation.Horizontal, self)
         self._slider.setRange(0, ph.n_frames - 1)
         self._slider.setFocusPolicy(QtCore.Qt.FocusPolicy.NoFocus)
@@ -165,6 +175,9 @@ class TransportBar(QtWidgets.QWidget):
         lay.addWidget(self._spin)
         self._total = QtWidgets.QLabel(f"/ {ph.n_frames - 1}", self)
         lay.addWidget(self._total)
+
+    def _build_speed_and_loop(self, lay: QtWidgets.QHBoxLayout) -> None:
+        """The speed box, the loop check box and the loop range's label."""
         self._speed = QtWidgets.QComboBox(self)
         for s in SPEEDS:
             self._speed.addItem(f"{s:g}x", s)
@@ -178,7 +191,6 @@ class TransportBar(QtWidgets.QWidget):
         lay.addWidget(self._loop_box)
         self._loop_label = QtWidgets.QLabel(self)
         lay.addWidget(self._loop_label)
-        self._on_loop_changed(*ph.loop_range)
 
     # ---------------------------------------------------------- handlers
     def _interval_ms(self) -> int:
