@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import logging
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from PySide6 import QtCore, QtWidgets
@@ -55,6 +56,9 @@ from .review_panel import ReviewPanel
 from .species_editor import SpeciesEditor
 from .tool_docks import first_width, make_dock, toggle_dock
 from .tool_menus import build_tool_menus
+
+if TYPE_CHECKING:
+    from pop3d.state.session import Session
 
 __all__ = ["AnnotationTools", "JOB_MESSAGE_MS"]
 
@@ -95,7 +99,7 @@ class AnnotationTools:
         The document's fixes laid over the session's propagated points.
     """
 
-    def __init__(self, session, window: QtWidgets.QMainWindow, workspace=None) -> None:
+    def __init__(self, session: Session, window: QtWidgets.QMainWindow, workspace: str | Path | None = None) -> None:
         self.window = window
         s = self.session = session
         self.root = Path(workspace) if workspace is not None else workspace_for(s)
@@ -175,7 +179,7 @@ class AnnotationTools:
             self.review_panel.reload()
         return changed
 
-    def set_workspace(self, root) -> None:
+    def set_workspace(self, root: str | Path) -> None:
         """Edit into another workspace: the current document is closed (its journal kept), the other opened."""
         root = Path(root)
         if root == self.root:
@@ -212,7 +216,7 @@ class AnnotationTools:
             self._size_docks()
         self._set_annotation_mode(visible)
 
-    def toggle_dock(self, dock) -> None:
+    def toggle_dock(self, dock: QtWidgets.QDockWidget) -> None:
         """F2 / F3: open ``dock``; bring it to the front when open behind the other; close it when in front."""
         if toggle_dock(dock):
             self._size_docks()

@@ -16,7 +16,7 @@ import threading
 
 from PySide6 import QtWidgets
 
-from pop3d.assemble import assemble
+from pop3d.assemble import AssembleResult, assemble
 from pop3d.errors import Pop3dError
 
 from .job_runner import Cancelled
@@ -65,7 +65,7 @@ def assemble_job(raw, out_root, kwargs, n_steps: int):
 class AssemblePage(QtWidgets.QWizardPage):
     """Run the assembly; show its report, refusals and errors on the page."""
 
-    def __init__(self, wiz) -> None:
+    def __init__(self, wiz: QtWidgets.QWizard) -> None:
         super().__init__(wiz)
         self.wiz = wiz
         self.result = None
@@ -112,7 +112,7 @@ class AssemblePage(QtWidgets.QWizardPage):
         self.wiz.runner.start("assemble", assemble_job, raw, files.out.text(), kwargs, n_steps,
                               on_done=self.show_result)
 
-    def show_result(self, res) -> None:
+    def show_result(self, res: AssembleResult) -> None:
         """The report of every step and the files written."""
         self.result = res
         lines = []

@@ -11,6 +11,7 @@ background (:class:`~app.job_runner.JobRunner`) with progress and Cancel.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pyqtgraph as pg
@@ -24,6 +25,9 @@ from pop3d.video.reader import VideoReader
 
 from .job_runner import JobBar, JobRunner
 from .pixels import cv_to_scene
+
+if TYPE_CHECKING:
+    from pop3d.state.session import Session
 
 __all__ = ["ExportDialog"]
 
@@ -44,7 +48,8 @@ class ExportDialog(QtWidgets.QDialog):
     sources : list of ExportSource, optional (default: loaded from the session's sequence)
     """
 
-    def __init__(self, session, workspace, parent=None, sources=None) -> None:
+    def __init__(self, session: Session, workspace: str | Path, parent: QtWidgets.QWidget | None = None,
+                 sources: list | None = None) -> None:
         super().__init__(parent)
         self.setWindowTitle("Export dataset")
         self.resize(900, 700)

@@ -9,6 +9,7 @@ coverage of the clicks.
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 import pyqtgraph as pg
 from PySide6 import QtWidgets
 
@@ -80,7 +81,7 @@ class ExtrinsicsPage(QtWidgets.QWizardPage):
             return
         self.image.setImage(img, autoLevels=False, levels=(0, 255))
 
-    def add_click(self, frame: int, xy_px) -> None:
+    def add_click(self, frame: int, xy_px: npt.ArrayLike) -> None:
         """Record the marker at ``xy_px`` (OpenCV px) in video frame ``frame``."""
         self.clicks[int(frame)] = np.asarray(xy_px, float)
         pts = cv_to_scene(np.array(list(self.clicks.values())).reshape(-1, 2))

@@ -9,9 +9,14 @@ the caller redraws once after a batch (``emit=False`` here).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from pop3d.review.fixes import apply_fixes
+from pop3d.review.fixes import FixStore, apply_fixes
+
+if TYPE_CHECKING:
+    from pop3d.state.session import Session
 
 __all__ = ["FixedPoints"]
 
@@ -24,11 +29,11 @@ class FixedPoints:
     session : Session
     """
 
-    def __init__(self, session) -> None:
+    def __init__(self, session: Session) -> None:
         self.session = session
         self._base: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}  # (frame, bird) -> (P,3), (C,P,2)
 
-    def apply(self, fixes, frame: int, bird: int) -> None:
+    def apply(self, fixes: FixStore, frame: int, bird: int) -> None:
         """Lay ``fixes`` (a fixes store) of bird index ``bird`` at ``frame`` over its propagated points."""
         s = self.session
         if frame >= s.n_frames:
@@ -41,7 +46,7 @@ class FixedPoints:
                              fixes, birds=[s.birds[bird]], frames=[frame])
         s.set_bird_points(frame, bird, p3[0, 0], p2[:, 0, 0], emit=False)  # the caller redraws once
 
-    def apply_all(self, fixes) -> None:
+    def apply_all(self, fixes: FixStore) -> None:
         """Lay every row of ``fixes`` over the propagated points."""
         for f, bird, _, _ in fixes.rows():
             self.apply(fixes, f, self.session.birds.index(bird))

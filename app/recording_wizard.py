@@ -34,6 +34,8 @@ from __future__ import annotations
 
 from PySide6 import QtCore, QtWidgets
 
+from pop3d.species import Species
+
 from .assemble_page import AssemblePage
 from .extrinsics_page import ExtrinsicsPage
 from .intrinsics_page import IntrinsicsPage
@@ -57,7 +59,7 @@ class RecordingWizard(QtWidgets.QWizard):
 
     sequence_ready = QtCore.Signal(str)
 
-    def __init__(self, parent: QtWidgets.QWidget | None = None, species=None) -> None:
+    def __init__(self, parent: QtWidgets.QWidget | None = None, species: Species | None = None) -> None:
         super().__init__(parent)
         self.setWindowTitle("New recording")
         self.resize(960, 760)

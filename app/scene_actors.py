@@ -8,7 +8,10 @@ no Qt: :class:`~app.scene_panel.ScenePanel` owns one and renders after :meth:`Sc
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+import numpy.typing as npt
 from vtkmodules.vtkCommonDataModel import vtkPolyData
 from vtkmodules.vtkRenderingCore import vtkActor, vtkPointPicker, vtkRenderer, vtkRenderWindow
 
@@ -28,6 +31,9 @@ from .vtk_geometry import (
     trail_polydata,
     vertex_polydata,
 )
+
+if TYPE_CHECKING:
+    from pop3d.state.session import Session
 
 __all__ = ["SceneActors", "LAYER_ACTORS"]
 
@@ -82,7 +88,7 @@ class SceneActors:
         self.picker.PickFromListOn()
         self._picked: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # id(actor) -> (birds, points) per glyph
 
-    def fill(self, session, frame: int, trail: int) -> None:
+    def fill(self, session: Session, frame: int, trail: int) -> None:
         """Refill every actor from ``session`` at ``frame`` (``trail`` past frames in the trails)."""
         sp = session.species
         pts = session.points3d[frame]  # (B, P, 3)
@@ -111,17 +117,17 @@ class SceneActors:
         return np.array([bird_color(b) for b in range(n_birds)], np.uint8).reshape(-1, 3)
 
     @staticmethod
-    def axes(session, frame: int) -> vtkPolyData:
+    def axes(session: Session, frame: int) -> vtkPolyData:
         """Each rigid body's x, y, z axes at ``frame`` (red, green, blue segments)."""
         return axes_polydata(*session.body_axes(frame), _AXIS_RGB)
 
     @staticmethod
-    def trail(session, frame: int, length: int, cols) -> vtkPolyData:
+    def trail(session: Session, frame: int, length: int, cols: np.ndarray) -> vtkPolyData:
         """Line segments joining each bird's keypoint centroid over the last ``length`` frames."""
         kp = ~session.species.point_is_marker
         return trail_polydata(session.points3d[max(0, frame - length): frame + 1][:, :, kp], cols)
 
-    def set_live(self, points, colors, shown: bool) -> None:
+    def set_live(self, points: npt.ArrayLike, colors: npt.ArrayLike, shown: bool) -> None:
         """Show the live points: (N, 3) world mm, (N, 3) uint8 RGB (``shown``: the clicks layer is on)."""
         self.live_points = np.asarray(points, np.float64).reshape(-1, 3)
         self._mapper["clicks"].SetInputData(vertex_polydata(self.live_points, colors))

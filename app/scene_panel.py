@@ -20,8 +20,10 @@ Clicking a bird's point (without dragging) selects that bird everywhere.
 from __future__ import annotations
 
 import time
+from typing import TYPE_CHECKING
 
 import numpy as np
+import numpy.typing as npt
 import vtkmodules.qt
 from PySide6 import QtCore, QtGui, QtWidgets
 
@@ -42,6 +44,9 @@ from .scene_actors import SceneActors  # noqa: E402
 from .vtk_geometry import hover_label  # noqa: E402
 from .vtk_rig import rig_actors  # noqa: E402
 from .vtk_view_fit import fit_camera, focus_camera, overview_camera, project  # noqa: E402
+
+if TYPE_CHECKING:
+    from pop3d.state.session import Session
 
 __all__ = ["ScenePanel", "FOCUS_KEY"]
 
@@ -77,7 +82,8 @@ class ScenePanel(QtWidgets.QWidget):
     #: drawn by VTK outside Qt: a window grab pastes :meth:`grab_image` over it
     paints_outside_qt = True
 
-    def __init__(self, session=None, trail: int = 30, parent: QtWidgets.QWidget | None = None) -> None:
+    def __init__(self, session: Session | None = None, trail: int = 30,
+                 parent: QtWidgets.QWidget | None = None) -> None:
         super().__init__(parent)
         self.trail = int(trail)
         self.rendered_frame = -1
@@ -143,7 +149,7 @@ class ScenePanel(QtWidgets.QWidget):
         """(N, 3) float64 world mm: the live triangulation of the clicks now shown."""
         return self.actors.live_points
 
-    def set_session(self, session) -> None:
+    def set_session(self, session: Session) -> None:
         """Build the scene of ``session`` and follow its Playhead and selection."""
         if self._session is not None:
             self._disconnect()
@@ -230,7 +236,7 @@ class ScenePanel(QtWidgets.QWidget):
         self._session.select_bird(hit[0])
         return hit[0]
 
-    def set_live_points(self, points, colors) -> None:
+    def set_live_points(self, points: npt.ArrayLike, colors: npt.ArrayLike) -> None:
         """Show the live triangulation of the clicks: (N, 3) world mm, (N, 3) uint8 RGB; renders soon (throttled)."""
         points = np.asarray(points, np.float64).reshape(-1, 3)
         if not len(points) and not len(self.live_points):
@@ -267,7 +273,7 @@ class ScenePanel(QtWidgets.QWidget):
         arr = vtk_to_numpy(img.GetPointData().GetScalars()).reshape(h, w, -1)[:, :, :3]
         return np.ascontiguousarray(arr[::-1])
 
-    def world_to_pixel(self, points) -> np.ndarray:
+    def world_to_pixel(self, points: npt.ArrayLike) -> np.ndarray:
         """Project world points through the VTK camera to panel pixels.
 
         Parameters

@@ -18,6 +18,7 @@ The ``add_*`` methods fill the tables as a user does (scripts, tests).
 from __future__ import annotations
 
 import tempfile
+from collections.abc import Iterable
 from pathlib import Path
 
 from PySide6 import QtGui, QtWidgets
@@ -133,7 +134,7 @@ class SpeciesEditor(QtWidgets.QDialog):
         return page
 
     # ------------------------------------------------------- filling in
-    def add_body(self, name: str, prefix: str, markers) -> None:
+    def add_body(self, name: str, prefix: str, markers: Iterable[str]) -> None:
         """Append a rigid body row (``markers``: names, at least 3)."""
         self._append(self.bodies, [name, prefix, ", ".join(markers)])
 
@@ -218,7 +219,7 @@ class SpeciesEditor(QtWidgets.QDialog):
                              f"{len(sp.flip_pairs)} left/right pairs")
         return True
 
-    def save(self, path) -> Path | None:
+    def save(self, path: str | Path) -> Path | None:
         """Check and write the species to ``path`` (TOML, atomic); None (and the problems shown) when invalid."""
         if not self.check():
             return None

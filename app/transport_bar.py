@@ -10,10 +10,15 @@ window adds to itself so they work everywhere) and are listed by
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 from PySide6 import QtCore, QtGui, QtWidgets
 
 from pop3d.state.flag_cursor import FlagCursor
+
+if TYPE_CHECKING:
+    from pop3d.state.session import Session
 
 __all__ = ["TransportBar", "SPEEDS"]
 
@@ -43,7 +48,7 @@ class TransportBar(QtWidgets.QWidget):
 
     playing_changed = QtCore.Signal(bool)
 
-    def __init__(self, session, parent=None) -> None:
+    def __init__(self, session: Session, parent: QtWidgets.QWidget | None = None) -> None:
         super().__init__(parent)
         self.session = session
         self.ph = session.playhead
@@ -92,7 +97,7 @@ class TransportBar(QtWidgets.QWidget):
         if self.playing:
             self._timer.setInterval(self._interval_ms())
 
-    def jump_flag(self, direction: int, skip=None) -> int | None:
+    def jump_flag(self, direction: int, skip: Callable[[int], bool] | None = None) -> int | None:
         """Go to the next (+1) or previous (-1) flag and select its bird; returns its row (None: no more).
 
         Several flags of one frame are visited one by one. ``skip(row)`` leaves rows out.

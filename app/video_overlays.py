@@ -11,6 +11,7 @@ the ID labels (which need its screen geometry). Symbols and widths:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pyqtgraph as pg
@@ -20,6 +21,9 @@ from .colors import bird_color, keypoint_colors
 from .id_labels import make_label
 from .overlay_style import MARKER_FILL, SELECTED_WIDTH, STYLES
 from .pixels import cv_to_scene
+
+if TYPE_CHECKING:
+    from pop3d.state.session import Session
 
 __all__ = ["BirdItems", "FrameOverlays", "SCATTERS"]
 
@@ -51,7 +55,7 @@ class FrameOverlays:
         Identity-coloured rings of ``keypoints`` and ``markers``, by bird.
     """
 
-    def __init__(self, view_box: pg.ViewBox, session, camera: int) -> None:
+    def __init__(self, view_box: pg.ViewBox, session: Session, camera: int) -> None:
         self.session = session
         self.camera = int(camera)
         nb, sp = len(session.birds), session.species

@@ -19,15 +19,23 @@ bird's box in view (a zoomed crop that follows it).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+import numpy.typing as npt
 import pyqtgraph as pg
-from PySide6 import QtCore, QtWidgets
+from PySide6 import QtCore, QtGui, QtWidgets
 
 from pop3d.state.layers import layers_for
 
 from .id_labels import box_rects, painted_rects, place_id_labels
 from .pixels import cv_to_scene, image_rect, scene_to_cv
 from .video_overlays import FrameOverlays
+
+if TYPE_CHECKING:
+    from pop3d.state.session import Session
+
+    from .frame_source import FrameSource
 
 __all__ = ["VideoView", "OVERLAYS"]
 
@@ -60,7 +68,8 @@ class VideoView(pg.GraphicsLayoutWidget):
     shown = QtCore.Signal(int, int)  # camera, frame
     maximise_requested = QtCore.Signal(int)
 
-    def __init__(self, session, camera: int, source=None, parent: QtWidgets.QWidget | None = None) -> None:
+    def __init__(self, session: Session, camera: int, source: FrameSource | None = None,
+                 parent: QtWidgets.QWidget | None = None) -> None:
         super().__init__(parent)
         self.setBackground((16, 16, 18))
         self.session = session
@@ -134,28 +143,28 @@ class VideoView(pg.GraphicsLayoutWidget):
         """
         return self.overlays.points(name)
 
-    def show_region(self, center_px, width_px: float) -> None:
+    def show_region(self, center_px: npt.ArrayLike, width_px: float) -> None:
         """Zoom to ``width_px`` image pixels around ``center_px`` (OpenCV px of the original image)."""
         x, y = cv_to_scene(np.asarray(center_px, float))
         h = width_px * self.cam.size[1] / self.cam.size[0]
         self.vb.setRange(QtCore.QRectF(x - width_px / 2, y - h / 2, width_px, h), padding=0)
 
-    def add_overlay(self, item, z: float = 100.0) -> None:
+    def add_overlay(self, item: QtWidgets.QGraphicsItem, z: float = 100.0) -> None:
         """Draw another tool's graphics item over the image (scene px, see :mod:`app.pixels`)."""
         item.setZValue(z)
         self.vb.addItem(item)
 
-    def scene_to_px(self, scene_pos) -> np.ndarray:
+    def scene_to_px(self, scene_pos: QtCore.QPointF) -> np.ndarray:
         """A QGraphicsScene position (a mouse event's ``scenePos``) -> (2,) OpenCV px of the original image."""
         p = self.vb.mapSceneToView(scene_pos)
         return scene_to_cv(np.array([p.x(), p.y()]))
 
-    def px_to_widget(self, xy_px) -> QtCore.QPointF:
+    def px_to_widget(self, xy_px: npt.ArrayLike) -> QtCore.QPointF:
         """(2,) OpenCV px of the original image -> position in this widget (hit tests, tests)."""
         x, y = cv_to_scene(np.asarray(xy_px, float))
         return QtCore.QPointF(self.mapFromScene(self.vb.mapViewToScene(QtCore.QPointF(x, y))))
 
-    def set_source(self, source) -> None:
+    def set_source(self, source: FrameSource | None) -> None:
         """Switch to another decoder (e.g. a proxy once it exists) and show the current frame."""
         if self.source is not None:
             self.source.frame_ready.disconnect(self._on_frame_ready)
@@ -181,11 +190,11 @@ class VideoView(pg.GraphicsLayoutWidget):
             self.source.full_ready.disconnect(self._on_full_ready)
             self.source.failed.disconnect(self._on_failed)
 
-    def closeEvent(self, event):  # noqa: N802 (Qt override)
+    def closeEvent(self, event: QtGui.QCloseEvent) -> None:  # noqa: N802 (Qt override)
         self._fit_timer.stop()
         super().closeEvent(event)
 
-    def resizeEvent(self, event):  # noqa: N802 (Qt override)
+    def resizeEvent(self, event: QtGui.QResizeEvent) -> None:  # noqa: N802 (Qt override)
         super().resizeEvent(event)
         timer = getattr(self, "_fit_timer", None)  # None while the base class is being built
         if timer is not None and self.source is not None:
@@ -200,7 +209,7 @@ class VideoView(pg.GraphicsLayoutWidget):
             self.full_res = False
             self._on_frame_changed(self.session.playhead.frame)
 
-    def mouseDoubleClickEvent(self, event):  # noqa: N802 (Qt override)
+    def mouseDoubleClickEvent(self, event: QtGui.QMouseEvent) -> None:  # noqa: N802 (Qt override)
         self.maximise_requested.emit(self.camera)
         event.accept()
 
