@@ -60,6 +60,8 @@ from .tool_menus import build_tool_menus
 if TYPE_CHECKING:
     from pop3d.state.session import Session
 
+    from .main_window import MainWindow
+
 __all__ = ["AnnotationTools", "JOB_MESSAGE_MS"]
 
 log = logging.getLogger(__name__)
@@ -99,13 +101,13 @@ class AnnotationTools:
         The document's fixes laid over the session's propagated points.
     """
 
-    def __init__(self, session: Session, window: QtWidgets.QMainWindow, workspace: str | Path | None = None) -> None:
+    def __init__(self, session: Session, window: MainWindow, workspace: str | Path | None = None) -> None:
         self.window = window
         s = self.session = session
         self.root = Path(workspace) if workspace is not None else workspace_for(s)
         self.doc: EditDocument = open_document(self.root, s, window)
-        self.templates_dir = None
-        self.last_template = None
+        self.templates_dir: str | None = None
+        self.last_template: dict | None = None
         self.last_error = ""
         self._shut = False
         self.fixed = FixedPoints(s)

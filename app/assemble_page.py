@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import queue
 import threading
+from typing import TYPE_CHECKING
 
 from PySide6 import QtWidgets
 
@@ -20,6 +21,9 @@ from pop3d.assemble import AssembleResult, assemble
 from pop3d.errors import Pop3dError
 
 from .job_runner import Cancelled
+
+if TYPE_CHECKING:
+    from .recording_wizard import RecordingWizard
 
 __all__ = ["AssemblePage", "assemble_job"]
 
@@ -65,7 +69,7 @@ def assemble_job(raw, out_root, kwargs, n_steps: int):
 class AssemblePage(QtWidgets.QWizardPage):
     """Run the assembly; show its report, refusals and errors on the page."""
 
-    def __init__(self, wiz: QtWidgets.QWizard) -> None:
+    def __init__(self, wiz: RecordingWizard) -> None:
         super().__init__(wiz)
         self.wiz = wiz
         self.result = None

@@ -8,6 +8,8 @@ coverage of the clicks.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import numpy.typing as npt
 import pyqtgraph as pg
@@ -18,6 +20,9 @@ from pop3d.calib.importers import read_mocap
 from pop3d.video.reader import VideoReader
 
 from .pixels import cv_to_scene, scene_to_cv
+
+if TYPE_CHECKING:
+    from .recording_wizard import RecordingWizard
 
 __all__ = ["ExtrinsicsPage", "MIN_CLICKS"]
 
@@ -34,7 +39,7 @@ class ExtrinsicsPage(QtWidgets.QWizardPage):
         Video frame -> the marker's OpenCV px position clicked there.
     """
 
-    def __init__(self, wiz: QtWidgets.QWizard) -> None:
+    def __init__(self, wiz: RecordingWizard) -> None:
         super().__init__(wiz)
         self.wiz = wiz
         self.setTitle("Extrinsics: click a tracked marker")

@@ -7,11 +7,16 @@ px, coverage) and a gallery of detections with their corners drawn.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import pyqtgraph as pg
 from PySide6 import QtWidgets
 
 from .pixels import cv_to_scene
 from .recording_jobs import intrinsics_job
+
+if TYPE_CHECKING:
+    from .recording_wizard import RecordingWizard
 
 __all__ = ["IntrinsicsPage"]
 
@@ -19,7 +24,7 @@ __all__ = ["IntrinsicsPage"]
 class IntrinsicsPage(QtWidgets.QWizardPage):
     """Page 2 of :class:`~app.recording_wizard.RecordingWizard`: detect the board, calibrate each camera."""
 
-    def __init__(self, wiz: QtWidgets.QWizard) -> None:
+    def __init__(self, wiz: RecordingWizard) -> None:
         super().__init__(wiz)
         self.wiz = wiz
         self.setTitle("Intrinsics: board detections and calibration")

@@ -8,12 +8,17 @@ page lists the birds, the swaps repaired, the unassigned labels and the files wr
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from PySide6 import QtWidgets
 
 from pop3d.io.pipeline_files import raw_tracking_path
 from pop3d.species import default_species
 
 from .recording_jobs import import_job
+
+if TYPE_CHECKING:
+    from .recording_wizard import RecordingWizard
 
 __all__ = ["MocapImportPage"]
 
@@ -23,7 +28,7 @@ _EVENTS_SHOWN = 50  # label swaps listed one by one
 class MocapImportPage(QtWidgets.QWizardPage):
     """Page 6 of :class:`~app.recording_wizard.RecordingWizard`: import the mo-cap, repair swaps, write templates."""
 
-    def __init__(self, wiz: QtWidgets.QWizard) -> None:
+    def __init__(self, wiz: RecordingWizard) -> None:
         super().__init__(wiz)
         self.wiz = wiz
         self.setTitle("Mo-cap import and swap repair")

@@ -8,6 +8,7 @@ the trial name and the dataset root. The later pages read them from here.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from PySide6 import QtWidgets
 
@@ -16,13 +17,16 @@ from pop3d.assemble.inputs import _camera_of, raw_trial_from
 from pop3d.calib.charuco import BoardSpec, parse_squares
 from pop3d.errors import Pop3dError
 
+if TYPE_CHECKING:
+    from .recording_wizard import RecordingWizard
+
 __all__ = ["RecordingFilesPage"]
 
 
 class RecordingFilesPage(QtWidgets.QWizardPage):
     """Page 1 of :class:`~app.recording_wizard.RecordingWizard`: videos, board views, mo-cap, clicks, board."""
 
-    def __init__(self, wiz: QtWidgets.QWizard) -> None:
+    def __init__(self, wiz: RecordingWizard) -> None:
         super().__init__(wiz)
         self.setTitle("Recording: videos, board views, mo-cap, clicks")
         form = QtWidgets.QFormLayout(self)

@@ -7,7 +7,7 @@ and ``pop3d mocap`` commands.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Generator
 from pathlib import Path
 
 import cv2
@@ -25,7 +25,7 @@ _GALLERY = 6  # detections shown per camera
 _THUMB_PX = 160  # gallery thumbnail width
 
 
-def intrinsics_job(sources, spec: charuco.BoardSpec, step: int, names) -> Iterator[tuple[float, str]]:
+def intrinsics_job(sources, spec: charuco.BoardSpec, step: int, names) -> Generator[tuple[float, str], None, dict]:
     """Board detection in every ``step``-th image of each source, then the calibration of each camera.
 
     Returns
@@ -36,7 +36,9 @@ def intrinsics_job(sources, spec: charuco.BoardSpec, step: int, names) -> Iterat
     """
     out = {}
     for i, (src, name) in enumerate(zip(sources, names)):
-        dets, gallery, size = [], [], None
+        dets: list = []
+        gallery: list = []
+        size = None
         detector = cv2.aruco.CharucoDetector(spec.board())
         for name_i, gray, size in charuco.iter_images(src, step):  # noqa: B007 (size: the last image's, used below)
             d = charuco.detect_board(gray, spec, name_i, detector)
@@ -58,7 +60,7 @@ def _thumbnail(gray, corners_px):
 
 
 def sync_job(video, box, mocap_path, sync_object, species, name: str,
-             threshold: float = 30.0) -> Iterator[tuple[float, str]]:
+             threshold: float = 30.0) -> Generator[tuple[float, str], None, dict]:
     """The sync step of ``pop3d assemble`` on one video (mo-cap flashes on its period, the LED found
     when ``box`` is ``"auto"``), with what the sync plot needs."""
     yield 0.1, "reading the mo-cap"
@@ -70,7 +72,7 @@ def sync_job(video, box, mocap_path, sync_object, species, name: str,
             "count": count, "frames": mi.mocap.frames, "m_on": mocap_flashes(mi)[0]}
 
 
-def import_job(mocap_path, species, out_folder) -> Iterator[tuple[float, str]]:
+def import_job(mocap_path, species, out_folder) -> Generator[tuple[float, str], None, dict]:
     """Mo-cap import: markers assigned to birds, label swaps repaired, raw tracking and ``<bird>.mp`` written."""
     yield 0.1, "reading the mo-cap"
     mocap = read_mocap(mocap_path)

@@ -91,7 +91,7 @@ class ScenePanel(QtWidgets.QWidget):
         self._render_pending = False
         self._last_render = 0.0
         self._last_hover = 0.0
-        self._session = None
+        self._session: Session | None = None
         self._press = None
         self._user_view = False  # the user moved the view: no refit on resize
         self._static: list = []

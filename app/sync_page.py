@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from PySide6 import QtGui, QtWidgets
 
@@ -18,13 +19,16 @@ from pop3d.species import default_species
 
 from .recording_jobs import sync_job
 
+if TYPE_CHECKING:
+    from .recording_wizard import RecordingWizard
+
 __all__ = ["SyncPage"]
 
 
 class SyncPage(QtWidgets.QWizardPage):
     """Page 4 of :class:`~app.recording_wizard.RecordingWizard`: synchronise one camera with the mo-cap."""
 
-    def __init__(self, wiz: QtWidgets.QWizard) -> None:
+    def __init__(self, wiz: RecordingWizard) -> None:
         super().__init__(wiz)
         self.wiz = wiz
         self.setTitle("Sync: LED flashes in video and mo-cap")
