@@ -167,9 +167,12 @@ class ScenePanel(QtWidgets.QWidget):
         self.render_now()
 
     def _disconnect(self) -> None:
-        self._session.playhead.frame_changed.disconnect(self._on_frame_changed)
-        self._session.selection_changed.disconnect(self._on_selection_changed)
-        self._session.data_changed.disconnect(self._on_data_changed)
+        s = self._session
+        if s is None:
+            return
+        s.playhead.frame_changed.disconnect(self._on_frame_changed)
+        s.selection_changed.disconnect(self._on_selection_changed)
+        s.data_changed.disconnect(self._on_data_changed)
         self._layers.changed.disconnect(self._on_layer_changed)
 
     def fit_view(self) -> bool:
@@ -214,8 +217,9 @@ class ScenePanel(QtWidgets.QWidget):
         str or None
             ``"<bird>  <keypoint>"`` shown, or None.
         """
-        hit = self.actors.point_at(x, y) if self._session is not None else None
-        text = None if hit is None else f"{self._session.birds[hit[0]]}  {self._session.species.point_names[hit[1]]}"
+        s = self._session
+        hit = self.actors.point_at(x, y) if s is not None else None
+        text = None if s is None or hit is None else f"{s.birds[hit[0]]}  {s.species.point_names[hit[1]]}"
         self.hover_text.SetVisibility(text is not None)
         if text is not None:
             self.hover_text.SetInput(text)
@@ -230,8 +234,8 @@ class ScenePanel(QtWidgets.QWidget):
         int or None
             The bird index picked (also set as the session's selection), or None.
         """
-        hit = self.actors.point_at(x, y)
-        if hit is None:
+        hit = self.actors.point_at(x, y) if self._session is not None else None
+        if self._session is None or hit is None:
             return None
         self._session.select_bird(hit[0])
         return hit[0]
