@@ -23,11 +23,19 @@ The panel holds no data: it reads the document and calls the :class:`~app.annota
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from PySide6 import QtCore, QtGui, QtWidgets
 
 from pop3d.review.suggest import suggest_frames
 from pop3d.state.template_report import annotated_birds, template_headline, template_rows
+
+if TYPE_CHECKING:
+    from pop3d.review.document import EditDocument
+
+    from .annotation_tools import AnnotationTools
+
 
 __all__ = ["AnnotationPanel", "TEMPLATE_COLUMNS"]
 
@@ -51,7 +59,7 @@ class AnnotationPanel(QtWidgets.QWidget):
     tools : app.annotation_tools.AnnotationTools
     """
 
-    def __init__(self, tools, parent=None) -> None:
+    def __init__(self, tools: AnnotationTools, parent: QtWidgets.QWidget | None = None) -> None:
         super().__init__(parent)
         self.tools = tools
         self.ctrl = tools.controller
@@ -71,8 +79,8 @@ class AnnotationPanel(QtWidgets.QWidget):
         self._on_live(self.ctrl.live)
 
     @property
-    def doc(self):
-        """The edit document (Part2's current one)."""
+    def doc(self) -> EditDocument:
+        """The edit document (the tools' current one)."""
         return self.tools.doc
 
     # ------------------------------------------------------------ building

@@ -55,7 +55,7 @@ class BatchDialog(QtWidgets.QDialog):
 
     batch_ended = QtCore.Signal(int)
 
-    def __init__(self, root, parent=None) -> None:
+    def __init__(self, root: str | Path, parent: QtWidgets.QWidget | None = None) -> None:
         super().__init__(parent)
         self.setWindowTitle("Batch over the dataset")
         self.resize(820, 600)
@@ -229,7 +229,7 @@ class BatchDialog(QtWidgets.QDialog):
         self.cancel_button.setEnabled(False)
         self.batch_ended.emit(self.exit_code)
 
-    def closeEvent(self, event) -> None:
+    def closeEvent(self, event: QtGui.QCloseEvent) -> None:  # noqa: N802 (Qt override)
         self.cancel()
         super().closeEvent(event)
 

@@ -12,9 +12,17 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from pop3d.state.session import VERDICT_CODES
+
+if TYPE_CHECKING:
+    from pop3d.state.flag_cursor import FlagCursor
+
+    from .annotation_tools import AnnotationTools
+
 
 __all__ = ["FlagReview"]
 
@@ -31,7 +39,7 @@ class FlagReview:
         flag cursor and status bar).
     """
 
-    def __init__(self, tools) -> None:
+    def __init__(self, tools: AnnotationTools) -> None:
         self.tools = tools
         # the review list (and its full-resolution crops) follows the flag keys
         self.cursor.moved.connect(self._follow)
@@ -42,7 +50,7 @@ class FlagReview:
             self._select(row)
 
     @property
-    def cursor(self):
+    def cursor(self) -> FlagCursor:
         """The window's :class:`~pop3d.state.flag_cursor.FlagCursor`."""
         return self.tools.window.transport.flags
 

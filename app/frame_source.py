@@ -64,8 +64,8 @@ class FrameSource(QtCore.QObject):
     _full_from_worker = QtCore.Signal(int, int, object)
     _error_from_worker = QtCore.Signal(int, int, str)
 
-    def __init__(self, path, camera: int = 0, max_width: int = 960, worker_kwargs=None,
-                 original=None, parent=None) -> None:
+    def __init__(self, path: str | Path, camera: int = 0, max_width: int = 960, worker_kwargs: dict | None = None,
+                 original: str | Path | None = None, parent: QtCore.QObject | None = None) -> None:
         super().__init__(parent)
         # lazy: the decoder imports av (~200 ms on top of the window's modules, benchmarks/bench_app_imports.py),
         # which a session without videos never needs

@@ -10,6 +10,7 @@ that could be mistaken for a finished one.
 from __future__ import annotations
 
 import threading
+from collections.abc import Iterable
 from pathlib import Path
 
 from PySide6 import QtCore
@@ -49,7 +50,8 @@ class ProxyBuilder(QtCore.QObject):
     finished = QtCore.Signal(object)
     failed = QtCore.Signal(str)
 
-    def __init__(self, videos, folder, width: int = 960, parent=None) -> None:
+    def __init__(self, videos: Iterable[tuple[int, str | Path]], folder: str | Path, width: int = 960,
+                 parent: QtCore.QObject | None = None) -> None:
         super().__init__(parent)
         self.videos = [(int(c), Path(p)) for c, p in videos]
         self.folder = Path(folder)

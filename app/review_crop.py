@@ -16,11 +16,17 @@ crop over its own source rectangle, so points need only ``cv_to_scene``.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import pyqtgraph as pg
 from PySide6 import QtCore, QtWidgets
 
 from .pixels import cv_to_scene, image_rect
+
+if TYPE_CHECKING:
+    from pop3d.video.crops import Crop
+
 
 __all__ = ["ReviewCrops"]
 
@@ -41,7 +47,7 @@ class ReviewCrops(QtWidgets.QWidget):
         (camera, frame, box) shown; the view is fitted to the box when it changes.
     """
 
-    def __init__(self, parent=None) -> None:
+    def __init__(self, parent: QtWidgets.QWidget | None = None) -> None:
         super().__init__(parent)
         self.resolution, self.crop, self.shown_key = "none", None, None
         self._fit_rect: QtCore.QRectF | None = None
@@ -108,8 +114,9 @@ class ReviewCrops(QtWidgets.QWidget):
         return (x1 - x0) / max(self.boxes[0].width(), 1.0)
 
     # ------------------------------------------------------------ showing
-    def show_crop(self, key, cam_size, box, annotation_px, prediction_px, color,
-                  crop=None, proxy_image=None, failed: str | None = None) -> None:
+    def show_crop(self, key: tuple, cam_size: tuple[int, int], box: np.ndarray | None,
+                  annotation_px: np.ndarray | None, prediction_px: np.ndarray | None, color: tuple[int, int, int],
+                  crop: Crop | None = None, proxy_image: np.ndarray | None = None, failed: str | None = None) -> None:
         """Show one camera's bird.
 
         Parameters

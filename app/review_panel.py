@@ -19,9 +19,10 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-from PySide6 import QtCore, QtWidgets
+from PySide6 import QtCore, QtGui, QtWidgets
 
 from pop3d.review.fixes import SetFix
 from pop3d.review.live import live_triangulation
@@ -33,6 +34,12 @@ from .review_crop import ReviewCrops
 
 # pop3d.video.crops is imported where a crop is made: it imports av (~125-200 ms on top of the window's
 # modules, benchmarks/bench_app_imports.py), which a session without videos never needs.
+
+if TYPE_CHECKING:
+    from pop3d.review.document import EditDocument
+
+    from .annotation_tools import AnnotationTools
+
 
 __all__ = ["VERDICT_COLUMN", "ReviewPanel"]
 
@@ -59,7 +66,7 @@ class ReviewPanel(QtWidgets.QWidget):
     _crop_ready = QtCore.Signal(object)  # Crop, from the prefetch thread
     _crop_failed = QtCore.Signal(int, int, str)  # camera, frame, message, from the prefetch thread
 
-    def __init__(self, tools, parent=None) -> None:
+    def __init__(self, tools: AnnotationTools, parent: QtWidgets.QWidget | None = None) -> None:
         super().__init__(parent)
         self.tools = tools
         self.window = tools.window
@@ -94,7 +101,7 @@ class ReviewPanel(QtWidgets.QWidget):
         self.reload()
 
     @property
-    def doc(self):
+    def doc(self) -> EditDocument:
         """The edit document (the tools' current one)."""
         return self.tools.doc
 
@@ -181,7 +188,7 @@ class ReviewPanel(QtWidgets.QWidget):
         body = int(self.session.flags.body[i])
         return "" if body < 0 else self.session.species.bodies[body].prefix
 
-    def key(self, r: int | None = None):
+    def key(self, r: int | None = None) -> tuple[int, str, str] | None:
         """(frame, bird name, body part) of a listed row (default: the selected one), or None."""
         r = self.table.currentRow() if r is None else r
         if not 0 <= r < len(self.rows):
@@ -199,7 +206,7 @@ class ReviewPanel(QtWidgets.QWidget):
         self.table.setCurrentCell(r, 0)
 
     # ------------------------------------------------------------ verdicts
-    def give_verdict(self, verdict) -> bool:
+    def give_verdict(self, verdict: str | None) -> bool:
         """Record ``verdict`` (accept / reject / fix, None clears) for the selected row; undoable."""
         key = self.key()
         if key is None:
@@ -344,7 +351,7 @@ class ReviewPanel(QtWidgets.QWidget):
             self.crops.on_crop = self.crops.on_error = None
             self.crops.close()
 
-    def showEvent(self, event):
+    def showEvent(self, event: QtGui.QShowEvent) -> None:  # noqa: N802 (Qt override)
         super().showEvent(event)
         QtCore.QTimer.singleShot(0, self.update_side_by_side)
 
