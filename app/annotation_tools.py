@@ -40,14 +40,14 @@ import numpy as np
 from PySide6 import QtCore, QtWidgets
 
 from pop3d.errors import ConflictError
-from pop3d.pipeline.annotations import AnnotationStore, SetPoints
+from pop3d.pipeline.annotations import AnnotationStore
 from pop3d.review.document import EditDocument
 from pop3d.state.template_report import propagation_headline, template_headline
 from pop3d.workspace import Workspace
 
 from .annotation_controller import AnnotationController
 from .annotation_panel import AnnotationPanel
-from .background_jobs import gapfill_job, propagate_job, qa_job, template_job
+from .background_jobs import clicks_copy, gapfill_job, propagate_job, qa_job, template_job
 from .edit_workspace import open_document, workspace_for
 from .fixed_points import FixedPoints
 from .flag_review import FlagReview
@@ -248,14 +248,7 @@ class AnnotationTools:
 
     def template_store(self) -> AnnotationStore:
         """A copy of the clicks of the frames ticked for the template (for a worker thread)."""
-        a = self.doc.annotations
-        frames = self.annotation_panel.template_frames()
-        store = AnnotationStore(a.cameras, a.birds, a.keypoints)
-        fr, xy, st = a.arrays(frames)
-        entries = [(int(c), int(fr[i]), int(b), int(k), "not_visible" if st[c, i, b, k] == 2 else tuple(xy[c, i, b, k]))
-                   for c, i, b, k in zip(*st.nonzero())]
-        SetPoints(store, entries).redo()
-        return store
+        return clicks_copy(self.doc.annotations, self.annotation_panel.template_frames())
 
     def build_template(self) -> None:
         """Solve the keypoint templates from the ticked frames in the background."""

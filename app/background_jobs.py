@@ -7,9 +7,13 @@ applied on the GUI thread by :class:`app.annotation_tools.AnnotationTools`.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
-__all__ = ["template_job", "propagate_job", "qa_job", "gapfill_job"]
+from pop3d.pipeline.annotations import AnnotationStore, SetPoints
+
+__all__ = ["template_job", "propagate_job", "qa_job", "gapfill_job", "clicks_copy"]
 
 # The steps are imported inside the jobs (in the worker thread, when a job starts): on top of the
 # window's modules pop3d.pipeline.steps costs ~60 ms, pop3d.qa.step ~1.4 s and pop3d.qa.gaps ~0.9 s
@@ -61,3 +65,14 @@ def gapfill_job(points3d, species):
 
     yield 0.1, "filling gaps"
     return fill_gaps(points3d, "linear", species=species)
+
+
+def clicks_copy(annotations: AnnotationStore, frames: Sequence[int]) -> AnnotationStore:
+    """A new store holding the clicks of ``annotations`` at ``frames`` (the input of :func:`template_job`)."""
+    a = annotations
+    store = AnnotationStore(a.cameras, a.birds, a.keypoints)
+    fr, xy, st = a.arrays(frames)
+    entries = [(int(c), int(fr[i]), int(b), int(k), "not_visible" if st[c, i, b, k] == 2 else tuple(xy[c, i, b, k]))
+               for c, i, b, k in zip(*st.nonzero())]
+    SetPoints(store, entries).redo()
+    return store
