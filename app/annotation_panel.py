@@ -23,8 +23,19 @@ The panel holds no data: it reads the document and calls the :class:`~app.annota
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from PySide6 import QtCore, QtGui, QtWidgets
+
+from pop3d.review.suggest import suggest_frames
+from pop3d.state.template_report import annotated_birds, template_headline, template_rows
+
+if TYPE_CHECKING:
+    from pop3d.review.document import EditDocument
+
+    from .annotation_tools import AnnotationTools
+
 
 __all__ = ["AnnotationPanel", "TEMPLATE_COLUMNS"]
 
@@ -48,7 +59,7 @@ class AnnotationPanel(QtWidgets.QWidget):
     tools : app.annotation_tools.AnnotationTools
     """
 
-    def __init__(self, tools, parent=None) -> None:
+    def __init__(self, tools: AnnotationTools, parent: QtWidgets.QWidget | None = None) -> None:
         super().__init__(parent)
         self.tools = tools
         self.ctrl = tools.controller
@@ -68,8 +79,8 @@ class AnnotationPanel(QtWidgets.QWidget):
         self._on_live(self.ctrl.live)
 
     @property
-    def doc(self):
-        """The edit document (Part2's current one)."""
+    def doc(self) -> EditDocument:
+        """The edit document (the tools' current one)."""
         return self.tools.doc
 
     # ------------------------------------------------------------ building
@@ -186,8 +197,6 @@ class AnnotationPanel(QtWidgets.QWidget):
 
     def suggest(self) -> list[int]:
         """Suggest frames for the current bird (diverse orientations, seen well)."""
-        from pop3d.review.suggest import suggest_frames
-
         s = self.session
         sug = suggest_frames(s.points3d, s.cameras, s.species, self.ctrl.bird, n=self.n_suggest.value(),
                              annotated=self.annotated_frames())
@@ -208,8 +217,6 @@ class AnnotationPanel(QtWidgets.QWidget):
     # ------------------------------------------------------------ template
     def show_template(self, summary: dict) -> None:
         """Fill the table from a :func:`~pop3d.pipeline.steps.step_template` summary (the current bird)."""
-        from pop3d.state.template_report import annotated_birds, template_headline, template_rows
-
         bird = self.session.birds[self.ctrl.bird]
         dis = [d for d in summary.get("disagreeing", []) if d["bird"] == bird]
         frames = summary.get("n_views_frames", {}).get(bird, {})

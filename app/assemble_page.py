@@ -13,8 +13,17 @@ from __future__ import annotations
 
 import queue
 import threading
+from typing import TYPE_CHECKING
 
 from PySide6 import QtWidgets
+
+from pop3d.assemble import AssembleResult, assemble
+from pop3d.errors import Pop3dError
+
+from .job_runner import Cancelled
+
+if TYPE_CHECKING:
+    from .recording_wizard import RecordingWizard
 
 __all__ = ["AssemblePage", "assemble_job"]
 
@@ -25,10 +34,6 @@ def assemble_job(raw, out_root, kwargs, n_steps: int):
     Closing the generator (Cancel) stops the assembly at its next step; nothing is
     written then (the files are committed together at the end).
     """
-    from pop3d.assemble import assemble
-
-    from .job_runner import Cancelled
-
     stop, said, box = threading.Event(), queue.Queue(), {}
 
     def say(text: str) -> None:
@@ -64,7 +69,7 @@ def assemble_job(raw, out_root, kwargs, n_steps: int):
 class AssemblePage(QtWidgets.QWizardPage):
     """Run the assembly; show its report, refusals and errors on the page."""
 
-    def __init__(self, wiz) -> None:
+    def __init__(self, wiz: RecordingWizard) -> None:
         super().__init__(wiz)
         self.wiz = wiz
         self.result = None
@@ -95,8 +100,6 @@ class AssemblePage(QtWidgets.QWizardPage):
 
     def run(self) -> None:
         """Start the assembly in the background (Cancel in the job bar stops it)."""
-        from pop3d.errors import Pop3dError
-
         self.error.setText("")
         self.report.clear()
         self.result = None
@@ -113,7 +116,7 @@ class AssemblePage(QtWidgets.QWizardPage):
         self.wiz.runner.start("assemble", assemble_job, raw, files.out.text(), kwargs, n_steps,
                               on_done=self.show_result)
 
-    def show_result(self, res) -> None:
+    def show_result(self, res: AssembleResult) -> None:
         """The report of every step and the files written."""
         self.result = res
         lines = []

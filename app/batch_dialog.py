@@ -24,6 +24,7 @@ from PySide6 import QtCore, QtGui, QtWidgets
 
 from pop3d.batch.plan import STEPS
 from pop3d.export.run import FORMATS
+from pop3d.io.metadata import METADATA_NAME
 
 __all__ = ["BatchDialog", "install_batch_action", "dataset_root_of"]
 
@@ -33,8 +34,6 @@ _COLOURS = {"done": "#1b7f3b", "skipped": "#8a6d00", "failed": "#b00020", "runni
 
 def dataset_root_of(sequence_path) -> Path:
     """The dataset root above a sequence folder (``ROOT/PigeonNN/<trial>``), else the sequence itself."""
-    from pop3d.io.metadata import METADATA_NAME
-
     seq = Path(sequence_path).resolve()
     root = seq.parent.parent
     return root if (root / METADATA_NAME).is_file() else seq
@@ -56,7 +55,7 @@ class BatchDialog(QtWidgets.QDialog):
 
     batch_ended = QtCore.Signal(int)
 
-    def __init__(self, root, parent=None) -> None:
+    def __init__(self, root: str | Path, parent: QtWidgets.QWidget | None = None) -> None:
         super().__init__(parent)
         self.setWindowTitle("Batch over the dataset")
         self.resize(820, 600)
@@ -230,7 +229,7 @@ class BatchDialog(QtWidgets.QDialog):
         self.cancel_button.setEnabled(False)
         self.batch_ended.emit(self.exit_code)
 
-    def closeEvent(self, event) -> None:
+    def closeEvent(self, event: QtGui.QCloseEvent) -> None:  # noqa: N802 (Qt override)
         self.cancel()
         super().closeEvent(event)
 

@@ -10,9 +10,12 @@ that could be mistaken for a finished one.
 from __future__ import annotations
 
 import threading
+from collections.abc import Iterable
 from pathlib import Path
 
 from PySide6 import QtCore
+
+from pop3d.errors import Pop3dError
 
 __all__ = ["ProxyBuilder", "needs_proxy"]
 
@@ -47,7 +50,8 @@ class ProxyBuilder(QtCore.QObject):
     finished = QtCore.Signal(object)
     failed = QtCore.Signal(str)
 
-    def __init__(self, videos, folder, width: int = 960, parent=None) -> None:
+    def __init__(self, videos: Iterable[tuple[int, str | Path]], folder: str | Path, width: int = 960,
+                 parent: QtCore.QObject | None = None) -> None:
         super().__init__(parent)
         self.videos = [(int(c), Path(p)) for c, p in videos]
         self.folder = Path(folder)
@@ -69,8 +73,7 @@ class ProxyBuilder(QtCore.QObject):
             self._thread.join(wait)
 
     def _run(self) -> None:
-        from pop3d.errors import Pop3dError
-        from pop3d.video.proxy import ProxyCancelled, make_proxies
+        from pop3d.video.proxy import ProxyCancelled, make_proxies  # lazy: imports av (~125-200 ms), only for proxies
 
         try:
             paths = make_proxies([p for _, p in self.videos], self.folder, self.width,

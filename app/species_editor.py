@@ -17,6 +17,8 @@ The ``add_*`` methods fill the tables as a user does (scripts, tests).
 
 from __future__ import annotations
 
+import tempfile
+from collections.abc import Iterable
 from pathlib import Path
 
 from PySide6 import QtGui, QtWidgets
@@ -78,7 +80,7 @@ class SpeciesEditor(QtWidgets.QDialog):
     parent : QWidget, optional
     """
 
-    def __init__(self, species: Species | None = None, parent=None) -> None:
+    def __init__(self, species: Species | None = None, parent: QtWidgets.QWidget | None = None) -> None:
         super().__init__(parent)
         species = species or Species("new_species", (), ())
         self.setWindowTitle("Species editor")
@@ -102,19 +104,7 @@ class SpeciesEditor(QtWidgets.QDialog):
         tabs = QtWidgets.QTabWidget(self)
         for title, t in (("Rigid bodies", self.bodies), ("Keypoints", self.keypoints),
                          ("Skeleton", self.skeleton), ("Left/right pairs", self.pairs)):
-            page = QtWidgets.QWidget(tabs)
-            pl = QtWidgets.QVBoxLayout(page)
-            pl.addWidget(t)
-            row = QtWidgets.QHBoxLayout()
-            for text, fn in (("Add row", lambda _=False, t=t: self._add_row(t)),
-                             ("Remove row", lambda _=False, t=t: t.removeRow(max(t.currentRow(), 0))),
-                             ("Up", lambda _=False, t=t: self._move(t, -1)),
-                             ("Down", lambda _=False, t=t: self._move(t, 1))):
-                b = QtWidgets.QPushButton(text, page)
-                b.clicked.connect(fn)
-                row.addWidget(b)
-            pl.addLayout(row)
-            tabs.addTab(page, title)
+            tabs.addTab(self._table_page(t, tabs), title)
         lay.addWidget(tabs, 1)
         self.message = QtWidgets.QLabel("", self)
         self.message.setWordWrap(True)
@@ -127,8 +117,24 @@ class SpeciesEditor(QtWidgets.QDialog):
             buttons.addWidget(b)
         lay.addLayout(buttons)
 
+    def _table_page(self, t: QtWidgets.QTableWidget, tabs: QtWidgets.QTabWidget) -> QtWidgets.QWidget:
+        """A tab page: table ``t`` with Add row, Remove row, Up and Down buttons under it."""
+        page = QtWidgets.QWidget(tabs)
+        pl = QtWidgets.QVBoxLayout(page)
+        pl.addWidget(t)
+        row = QtWidgets.QHBoxLayout()
+        for text, fn in (("Add row", lambda _=False, t=t: self._add_row(t)),
+                         ("Remove row", lambda _=False, t=t: t.removeRow(max(t.currentRow(), 0))),
+                         ("Up", lambda _=False, t=t: self._move(t, -1)),
+                         ("Down", lambda _=False, t=t: self._move(t, 1))):
+            b = QtWidgets.QPushButton(text, page)
+            b.clicked.connect(fn)
+            row.addWidget(b)
+        pl.addLayout(row)
+        return page
+
     # ------------------------------------------------------- filling in
-    def add_body(self, name: str, prefix: str, markers) -> None:
+    def add_body(self, name: str, prefix: str, markers: Iterable[str]) -> None:
         """Append a rigid body row (``markers``: names, at least 3)."""
         self._append(self.bodies, [name, prefix, ", ".join(markers)])
 
@@ -190,8 +196,6 @@ class SpeciesEditor(QtWidgets.QDialog):
 
     def species(self) -> Species:
         """The species in the tables, checked (SpeciesError / Pop3dError naming the problem)."""
-        import tempfile
-
         bodies = tuple(RigidBody(n, p, tuple(m.strip() for m in ms.split(",") if m.strip()))
                        for n, p, ms in _rows(self.bodies))
         kps = tuple(Keypoint(n, b, c or "#ffffff") for n, b, c in _rows(self.keypoints))
@@ -215,7 +219,7 @@ class SpeciesEditor(QtWidgets.QDialog):
                              f"{len(sp.flip_pairs)} left/right pairs")
         return True
 
-    def save(self, path) -> Path | None:
+    def save(self, path: str | Path) -> Path | None:
         """Check and write the species to ``path`` (TOML, atomic); None (and the problems shown) when invalid."""
         if not self.check():
             return None
