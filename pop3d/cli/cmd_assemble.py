@@ -5,6 +5,9 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from ..species import default_species, read_species
+from . import print_json
+
 __all__ = ["register"]
 
 
@@ -42,8 +45,6 @@ def register(subparsers) -> None:
 
 
 def _species(text):
-    from pop3d.species import default_species, read_species
-
     if text is None or text.strip().lower() == default_species().name.lower():
         return default_species()
     return read_species(Path(text))
@@ -51,8 +52,8 @@ def _species(text):
 
 def run(args) -> int:
     """Assemble; exit 0, or 4 with the reason when a step is not good enough."""
-    from pop3d.assemble import assemble, parse_led_box
-    from pop3d.calib import charuco
+    from ..assemble import assemble, parse_led_box  # pandas, scipy: deferred, +0.6 s on `pop3d --help`
+    from ..calib import charuco  # cv2: deferred, +0.1 s on `pop3d --help` (-X importtime)
 
     sx, sy = charuco.parse_squares(args.board)
     spec = charuco.BoardSpec(sx, sy, args.square_mm, args.marker_mm, args.dictionary)
@@ -61,8 +62,6 @@ def run(args) -> int:
                    led_box=box, trial=args.trial, sync_object=args.sync_object, blobs=args.markers_in_video, mapping=args.mapping,
                    progress=None if args.json else (lambda s: print(f"... {s}", file=sys.stderr, flush=True)))
     if args.json:
-        from pop3d.cli import print_json
-
         print_json(res.summary())
         return 0
     for rep in res.reports:

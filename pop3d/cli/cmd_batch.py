@@ -8,8 +8,14 @@ import shlex
 import sys
 from pathlib import Path
 
+from ..batch.cluster import check_workers, open_cluster
+from ..batch.plan import parse_steps, plan_tasks
+from ..batch.runner import batch_exit_code, run_batch
 from ..errors import Pop3dError
+from ..jsonsafe import dumps
 from . import print_json
+from .cmd_export import options_from_args
+from .cmd_export import register as register_export
 
 __all__ = ["register"]
 
@@ -82,10 +88,9 @@ def _params(args) -> dict:
                                                                  "good_uncertainty": args.good_uncertainty},
            "qa": {"predictions": args.predictions, "plots": bool(args.qa_plots)},
            "gapfill": {"predictions": args.predictions, "seed": args.seed}}
-    from ..batch.plan import parse_steps
 
     if "export" in parse_steps(args.steps):
-        from ..export.shards import options_to_dict
+        from ..export.shards import options_to_dict  # cv2, yaml: deferred, only with export
 
         out["export"] = {"options": options_to_dict(_export_options(args))}
     return out
@@ -98,8 +103,6 @@ class _RaisingParser(argparse.ArgumentParser):
 
 def _export_options(args):
     """ExportOptions from --format, --out and --export-options (parsed by `pop3d export`'s own parser)."""
-    from .cmd_export import options_from_args, register as register_export
-
     if args.format is None or args.out is None:
         raise Pop3dError("--steps export needs --format and --out")
     parser = _RaisingParser(prog="pop3d batch")
@@ -118,15 +121,10 @@ def _export_options(args):
 
 
 def run_batch_cmd(args) -> int:
-    from ..batch.plan import parse_steps, plan_tasks
-
     steps = parse_steps(args.steps)
     tasks = plan_tasks(args.root, steps, _params(args), args.workspace_root)
     if not tasks:
         raise Pop3dError(f"{args.root}: nothing to do (no sequences)")
-    from ..batch.cluster import check_workers, open_cluster
-    from ..batch.runner import batch_exit_code, run_batch
-
     emit = _event if args.events else None
     if emit:
         emit({"event": "planned", "tasks": [{k: t[k] for k in ("key", "sequence", "step", "camera")}
@@ -156,8 +154,6 @@ def run_batch_cmd(args) -> int:
 
 def _event(obj: dict) -> None:
     """One JSON line on stdout, flushed (a front end reads them as they come)."""
-    from ..jsonsafe import dumps
-
     print(dumps(obj, indent=None), flush=True)
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import re
 import sys
 from pathlib import Path
@@ -11,7 +12,15 @@ import numpy as np
 from pop3d.errors import Pop3dError
 from pop3d.names import camera_name
 
-from . import size_type
+from ..calib.formats import read_calibration, write_calibration
+from ..calib.importers import read_mocap
+from ..calib.plots import plot_extrinsics, plot_intrinsics
+from ..camera import Camera
+from ..errors import FormatError
+from ..io.calibration import read_intrinsics, read_sync
+from ..pickles import dump_pickle
+from ..progress import progress_bar as tqdm  # only on a terminal
+from . import print_json, size_type
 
 __all__ = ["register"]
 
@@ -58,11 +67,7 @@ def _register_intrinsics(sub) -> None:
 
 def run_intrinsics(args) -> int:
     """Detect, calibrate, write; exit code 0."""
-    from ..progress import progress_bar as tqdm  # only on a terminal
-
-    from pop3d.calib import charuco
-    from pop3d.calib.formats import write_calibration
-    from pop3d.camera import Camera
+    from ..calib import charuco  # cv2: deferred, +0.1 s on `pop3d --help` (-X importtime)
 
     sx, sy = charuco.parse_squares(args.squares)
     spec = charuco.BoardSpec(sx, sy, args.square_mm, args.marker_mm, args.dictionary, args.legacy)
@@ -76,19 +81,13 @@ def run_intrinsics(args) -> int:
     cam = Camera(res.K, res.dist, np.zeros(3), np.zeros(3), res.size, name)
     written = write_calibration(args.out, [cam], error=res.rms)
     if args.pickle:
-        from pop3d.pickles import dump_pickle
-
         dump_pickle((res.K.copy(), res.dist.reshape(1, 5).copy()), args.pickle)
         written.append(args.pickle)
     if args.plot:
-        from pop3d.calib.plots import plot_intrinsics
-
         plot_intrinsics(res, dets, args.plot)
     summary = {**res.summary(), "n_looked_at": n, "n_detected": len(dets), "board": dict(vars(spec)),
                "written": [str(p) for p in written]}
     if args.json:
-        from pop3d.cli import print_json
-
         print_json(summary)
     else:
         print(f"board found in {len(dets)}/{n} images: {len(res.used)} used, {len(res.rejected)} rejected "
@@ -134,8 +133,7 @@ def _pick_camera(cams, name, path):
 
 def run_extrinsics(args) -> int:
     """Solve PnP, write the camera; exit code 0."""
-    from pop3d.calib import extrinsics
-    from pop3d.calib.formats import read_calibration, write_calibration
+    from ..calib import extrinsics  # cv2: deferred, +0.1 s on `pop3d --help` (-X importtime)
 
     cam = _pick_camera(read_calibration(args.intrinsics, args.size),
                        args.camera, args.intrinsics)
@@ -143,9 +141,6 @@ def run_extrinsics(args) -> int:
     if args.points:
         px, X, _ = extrinsics.read_correspondences_csv(args.points)
     elif args.clicks and args.mocap and args.marker and args.sync:
-        from pop3d.calib.importers import read_mocap
-        from pop3d.io.calibration import read_sync
-
         frames, px = _read_clicks(args.clicks)
         mocap = read_mocap(args.mocap)
         if args.marker not in mocap.labels:
@@ -158,12 +153,8 @@ def run_extrinsics(args) -> int:
     out = res.camera(cam)
     written = write_calibration(args.out, [out], error=res.rms_px)
     if args.plot:
-        from pop3d.calib.plots import plot_extrinsics
-
         plot_extrinsics(res, px, cam.size, args.plot)
     if args.json:
-        from pop3d.cli import print_json
-
         print_json({**res.summary(), "written": [str(p) for p in written]})
     else:
         c = res.center
@@ -174,10 +165,6 @@ def run_extrinsics(args) -> int:
 
 
 def _read_clicks(path):
-    import csv
-
-    from pop3d.errors import FormatError
-
     try:
         rows = list(csv.DictReader(Path(path).open(newline="")))
     except FileNotFoundError:
@@ -209,15 +196,11 @@ def _register_convert(sub) -> None:
 
 def run_convert(args) -> int:
     """Read and write calibrations; exit code 0."""
-    from pop3d.calib.formats import read_calibration, write_calibration
-
     cams = read_calibration(args.inp, args.size)
     if args.out.suffix == "":
         check_pickle_targets(args.out, cams, args.prefix, args.overwrite)
     written = write_calibration(args.out, cams, prefix=args.prefix)
     if args.json:
-        from pop3d.cli import print_json
-
         print_json({"cameras": [c.name for c in cams], "written": [str(p) for p in written]})
     else:
         print(f"{len(cams)} camera(s): {', '.join(c.name for c in cams)} -> " + ", ".join(str(p) for p in written))
@@ -237,8 +220,6 @@ def check_pickle_targets(folder, cams, prefix: str, overwrite: bool = False) -> 
         Two input cameras would get the same ``<prefix>-CamN-Intrinsics.p``, or an
         existing one there holds other intrinsics.
     """
-    from pop3d.io.calibration import read_intrinsics
-
     names = [c.name if re.fullmatch(r"Cam\d+", c.name or "") else f"Cam{i + 1}" for i, c in enumerate(cams)]
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:

@@ -7,6 +7,12 @@ from pathlib import Path
 
 from pop3d.errors import Pop3dError
 
+from ..errors import EmptyResultError
+from ..export.loading import load_sources
+from ..export.records import CropSettings
+from ..export.select import SelectOptions
+from . import print_json
+
 __all__ = ["register"]
 
 _FORMATS = ("coco", "dlc", "yolo", "yolo-pose", "3dpop", "n6000", "lift3d")
@@ -114,10 +120,8 @@ def _fractions(text) -> dict:
 
 def options_from_args(args):
     """ExportOptions from parsed arguments."""
-    from pop3d.export.images import ImageSettings
-    from pop3d.export.records import CropSettings
-    from pop3d.export.run import ExportOptions
-    from pop3d.export.select import SelectOptions
+    from ..export.images import ImageSettings  # cv2: deferred, +0.1 s on `pop3d --help`
+    from ..export.run import ExportOptions  # cv2, pandas: deferred, +0.6 s on `pop3d --help`
 
     for name in ("every", "jobs", "split_block", "min_keypoints"):
         if getattr(args, name) < 1:
@@ -143,10 +147,7 @@ def options_from_args(args):
 
 def run_export_cmd(args) -> int:
     """Run one export; exit code 0, 4 when nothing would be exported (with the reason)."""
-    from pop3d.cli import print_json
-    from pop3d.errors import EmptyResultError
-    from pop3d.export.loading import load_sources
-    from pop3d.export.run import run_export
+    from ..export.run import run_export  # cv2, pandas: deferred, +0.6 s on `pop3d --help`
 
     if args.out is None and not args.dry_run:
         raise Pop3dError("--out is required (or use --dry-run)")

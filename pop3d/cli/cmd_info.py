@@ -4,6 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..checks import check_sequence, check_video, count_rows
+from ..io.layout import sequence_files
+from ..io.metadata import METADATA_NAME, find_sequences, metadata_row_for
+from ..io.n6000 import read_n6000
 from . import print_json
 
 __all__ = ["register"]
@@ -25,8 +29,7 @@ def run(args) -> int:
     path: Path = args.path
     if path.suffix.lower() == ".json":
         return _info_n6000(path, args.json)
-    from ..io.dataset import read_sequence
-    from ..io.metadata import METADATA_NAME, find_sequences
+    from ..io.dataset import read_sequence  # pandas: deferred, +0.45 s on `pop3d --help`
 
     if (path / METADATA_NAME).exists() and not (path / "CalibrationInfo").is_dir():
         seqs = find_sequences(path)
@@ -55,8 +58,6 @@ def run(args) -> int:
 
 
 def _sequence_summary(seq) -> dict:
-    from ..checks import check_sequence
-
     s = seq.summary()
     s["problems"] = list(seq.problems) + check_sequence(seq)
     return s
@@ -64,10 +65,7 @@ def _sequence_summary(seq) -> dict:
 
 def _quick_summary(seq_dir: Path) -> dict:
     """Metadata, cameras, calibration and frame counts of a sequence without parsing its tables."""
-    from ..checks import check_video, count_rows
-    from ..io.dataset import camera_names
-    from ..io.layout import sequence_files
-    from ..io.metadata import metadata_row_for
+    from ..io.dataset import camera_names  # pandas: deferred, +0.45 s on `pop3d --help`
 
     meta = metadata_row_for(seq_dir) or {}
     problems, cams = [], []
@@ -122,8 +120,6 @@ def _print_summary(s: dict) -> None:
 
 
 def _info_n6000(path: Path, as_json: bool) -> int:
-    from ..io.n6000 import read_n6000
-
     ds = read_n6000(path)
     birds = {b for im in ds.images for b in im.birds}
     cams = sorted({v["camera"] for im in ds.images for v in im.views if v["camera"]})

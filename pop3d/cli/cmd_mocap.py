@@ -8,6 +8,13 @@ import numpy as np
 
 from pop3d.errors import Pop3dError
 
+from ..calib.assign import assign_markers, build_template_for, read_mapping, to_raw_tracking
+from ..calib.importers import read_mocap
+from ..calib.swaps import repair_swaps, write_swap_report
+from ..names import check_name, inside_root
+from ..species import default_species, read_species
+from . import print_json
+
 __all__ = ["register"]
 
 
@@ -58,10 +65,6 @@ def _common(p) -> None:
 
 
 def _load(args):
-    from pop3d.calib.assign import assign_markers, read_mapping
-    from pop3d.calib.importers import read_mocap
-    from pop3d.species import default_species, read_species
-
     species = read_species(args.species) if args.species else default_species()
     mocap = read_mocap(args.file, args.rate)
     mapping = read_mapping(args.mapping, species) if args.mapping else None
@@ -70,8 +73,6 @@ def _load(args):
 
 def _print(args, summary, lines) -> None:
     if args.json:
-        from pop3d.cli import print_json
-
         print_json(summary)
     else:
         print("\n".join(lines))
@@ -79,8 +80,7 @@ def _print(args, summary, lines) -> None:
 
 def run_import(args) -> int:
     """Read, assign, write; exit code 0."""
-    from pop3d.calib.assign import to_raw_tracking
-    from pop3d.io.pipeline_files import write_raw_tracking
+    from ..io.pipeline_files import write_raw_tracking  # pandas: deferred, +0.45 s on `pop3d --help`
 
     mocap, assignment = _load(args)
     written = []
@@ -111,9 +111,7 @@ def run_import(args) -> int:
 
 def _write_templates(mocap, assignment, folder, window: int, rebuild: bool):
     """Write ``<bird>.mp`` for every bird without one in ``folder`` (all with ``rebuild``); (written, kept)."""
-    from pop3d.calib.assign import build_template_for
-    from pop3d.io.pipeline_files import write_marker_template
-    from pop3d.names import check_name, inside_root
+    from ..io.pipeline_files import write_marker_template  # pandas: deferred, +0.45 s on `pop3d --help`
 
     folder = Path(folder)
     written, kept = [], []
@@ -129,7 +127,7 @@ def _write_templates(mocap, assignment, folder, window: int, rebuild: bool):
 
 
 def _read_templates(folder, assignment):
-    from pop3d.io.pipeline_files import read_marker_template
+    from ..io.pipeline_files import read_marker_template  # pandas: deferred, +0.45 s on `pop3d --help`
 
     out = {}
     for bird in assignment.birds:
@@ -142,17 +140,15 @@ def _read_templates(folder, assignment):
 
 def run_repair(args) -> int:
     """Repair swaps, write data and report; exit code 0."""
-    from pop3d.calib.swaps import repair_swaps, write_swap_report
-
     mocap, assignment = _load(args)
     templates = _read_templates(args.templates, assignment) if args.templates else None
     fixed, events, stats = repair_swaps(mocap, assignment, templates, args.tol_mm, args.margin_mm, args.calm_window)
     if args.out.suffix.lower() == ".c3d":
-        from pop3d.calib.c3d import write_c3d
+        from ..calib.c3d import write_c3d  # ezc3d, pandas: deferred, +0.6 s on `pop3d --help`
 
         write_c3d(args.out, fixed)
     else:
-        from pop3d.io.pipeline_files import write_raw_tracking
+        from ..io.pipeline_files import write_raw_tracking  # pandas: deferred, +0.45 s on `pop3d --help`
 
         write_raw_tracking(args.out, fixed)
     if args.report:

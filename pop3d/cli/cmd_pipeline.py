@@ -5,6 +5,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from ..errors import EmptyResultError, Pop3dError
+from ..progress import progress_bar as tqdm  # only on a terminal
 from . import print_json
 
 __all__ = ["register"]
@@ -101,13 +103,13 @@ def _propagate_args(p):
 
 
 def _ctx(args):
-    from ..pipeline.steps import open_context
+    from ..pipeline.steps import open_context  # pandas: deferred, +0.45 s on `pop3d --help`
 
     return open_context(Path(args.sequence).resolve(), args.workspace)
 
 
 def _do(step, ctx, args, bar=None, cache=None):
-    from ..pipeline import steps
+    from ..pipeline import steps  # pandas: deferred, +0.45 s on `pop3d --help`
 
     cache = {} if cache is None else cache
     if step == "poses":
@@ -127,8 +129,6 @@ def _do(step, ctx, args, bar=None, cache=None):
 
 
 def _number(text):
-    from ..errors import Pop3dError
-
     try:
         return float(text)
     except ValueError:
@@ -177,15 +177,11 @@ def _propagated_line(st) -> str:
 
 def _empty(summary) -> None:
     """Exit 4 (the step ran, its result is unusable) with the step's reason."""
-    from ..errors import EmptyResultError
-
     if summary.get("empty"):
         raise EmptyResultError(summary["empty"])
 
 
 def _run_step(args) -> int:
-    from ..progress import progress_bar as tqdm  # only on a terminal
-
     ctx = _ctx(args)
     with tqdm(total=1, desc=args.step, file=sys.stderr, disable=None) as bar:
         summary = _do(args.step, ctx, args, bar)
@@ -196,8 +192,6 @@ def _run_step(args) -> int:
 
 
 def _run_all(args) -> int:
-    from ..progress import progress_bar as tqdm  # only on a terminal
-
     ctx = _ctx(args)
     out, cache = {}, {}
     with tqdm(_STEPS, desc="pipeline", file=sys.stderr, disable=None) as bar:
@@ -217,7 +211,7 @@ def _run_all(args) -> int:
 
 
 def _run_validate(args) -> int:
-    from ..pipeline.validate import validate
+    from ..pipeline.validate import validate  # pandas: deferred, +0.45 s on `pop3d --help`
 
     res = validate(_ctx(args))
     if args.json:
@@ -234,7 +228,7 @@ def _run_validate(args) -> int:
 
 
 def _run_sim(args) -> int:
-    from ..pipeline.simulate import annotate_sim
+    from ..pipeline.simulate import annotate_sim  # pandas: deferred, +0.45 s on `pop3d --help`
 
     res = annotate_sim(_ctx(args), args.frames, args.noise_px, args.seed)
     if args.json:

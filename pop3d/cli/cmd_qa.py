@@ -5,6 +5,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from ..progress import progress_bar as tqdm  # only on a terminal
+from ..workspace import Workspace
 from . import print_json
 
 __all__ = ["register"]
@@ -81,17 +83,15 @@ def register(sub) -> None:
 
 
 def _predictions(seq, path, mapping, camera=None):
-    from ..qa.predictions import load_predictions
+    from ..qa.predictions import load_predictions  # scipy.stats, pandas: deferred, +1.3 s on `pop3d --help`
 
     return load_predictions(path, seq.camera_names, seq.birds, seq.species.keypoint_names,
                             seq.n_frames, mapping=mapping, camera=camera)
 
 
 def run_qa_cmd(args) -> int:
-    from ..progress import progress_bar as tqdm  # only on a terminal
-
-    from ..qa.flags import FlagConfig
-    from ..qa.step import qa_steps
+    from ..qa.flags import FlagConfig  # scipy.stats, pandas: deferred, +1.3 s on `pop3d --help`
+    from ..qa.step import qa_steps  # scipy.stats, pandas: deferred, +1.3 s on `pop3d --help`
 
     cfg = FlagConfig(alpha=args.alpha, max_outlier_fraction=args.max_outliers,
                      min_keypoints=args.min_keypoints, min_cameras=args.min_cameras,
@@ -123,8 +123,8 @@ def run_qa_cmd(args) -> int:
 
 
 def run_gaps(args) -> int:
-    from ..io.dataset import read_sequence
-    from ..qa.gaps import gap_statistics
+    from ..io.dataset import read_sequence  # scipy.stats, pandas: deferred, +1.3 s on `pop3d --help`
+    from ..qa.gaps import gap_statistics  # scipy.stats, pandas: deferred, +1.3 s on `pop3d --help`
 
     seq = read_sequence(args.sequence)
     stats = gap_statistics(seq.points3d, seq.species, seq.birds)
@@ -137,8 +137,8 @@ def run_gaps(args) -> int:
 
 
 def run_gapfill_eval(args) -> int:
-    from ..io.dataset import read_sequence
-    from ..qa.gapfill_eval import METHODS, evaluate_gapfill
+    from ..io.dataset import read_sequence  # scipy.stats, pandas: deferred, +1.3 s on `pop3d --help`
+    from ..qa.gapfill_eval import METHODS, evaluate_gapfill  # scipy.stats, pandas: deferred, +1.3 s on `pop3d --help`
 
     seq = read_sequence(args.sequence)
     points, source = _gapfill_points(seq, args.points, args.workspace)
@@ -146,7 +146,7 @@ def run_gapfill_eval(args) -> int:
     methods = METHODS if pred is not None else ("linear", "spline")
     reference = None
     if args.against == "truth":
-        from ..qa.accuracy import true_points3d
+        from ..qa.accuracy import true_points3d  # scipy.stats, pandas: deferred, +1.3 s on `pop3d --help`
 
         reference = true_points3d(seq)
     res = evaluate_gapfill(points, seq.species, pred, seq.cameras, seed=args.seed,
@@ -170,8 +170,7 @@ def run_gapfill_eval(args) -> int:
 
 def _with_points(seq, choice: str, workspace):
     """The sequence with the chosen annotations (see ``--points``) and their source name."""
-    from ..qa.step import choose_points
-    from ..workspace import Workspace
+    from ..qa.step import choose_points  # scipy.stats, pandas: deferred, +1.3 s on `pop3d --help`
 
     return choose_points(seq, choice, Workspace(seq.path, workspace))
 
@@ -183,8 +182,8 @@ def _gapfill_points(seq, choice: str, workspace):
 
 
 def run_pose_variation(args) -> int:
-    from ..io.dataset import read_sequence
-    from ..qa.posevar import pose_variation
+    from ..io.dataset import read_sequence  # scipy.stats, pandas: deferred, +1.3 s on `pop3d --help`
+    from ..qa.posevar import pose_variation  # scipy.stats, pandas: deferred, +1.3 s on `pop3d --help`
 
     seq = read_sequence(args.sequence)
     res = pose_variation(seq.points3d, seq.species, bin_deg=args.bin)

@@ -19,7 +19,15 @@ import json
 import tempfile
 from pathlib import Path
 
+from .._paths import resource_path
+from ..atomic import commit_set
 from ..errors import Pop3dError
+from ..io.calibration import SIDECAR, read_sidecar
+from ..io.layout import workspace_dir
+from ..names import check_name
+from ..pipeline.poses import marker_labels
+from ..species import read_species, write_species
+from . import print_json
 
 __all__ = ["register", "resolve_plan", "check_plan_against_mocap", "set_species"]
 
@@ -42,10 +50,6 @@ def register(sub) -> None:
 
 def resolve_plan(text: str):
     """A :class:`~pop3d.species.Species` from a TOML path or a shipped plan's name; and its source path."""
-    from .._paths import resource_path
-    from ..names import check_name
-    from ..species import read_species
-
     p = Path(text)
     if p.suffix.lower() == ".toml" or p.exists():
         return read_species(p), p
@@ -65,9 +69,12 @@ def check_plan_against_mocap(seq_dir, species, birds) -> dict:
     Returns {"birds": [...], "markers": n, "raw_labels": bool}; raises :class:`Pop3dError`
     naming the bird, body and marker when one is missing (nothing is written then).
     """
-    from ..io.pipeline_files import (marker_template_path, raw_tracking_path, read_marker_template,
-                                     read_raw_tracking_labels)
-    from ..pipeline.poses import marker_labels
+    from ..io.pipeline_files import (  # pandas: deferred, +0.45 s on `pop3d --help`
+        marker_template_path,
+        raw_tracking_path,
+        read_marker_template,
+        read_raw_tracking_labels,
+    )
 
     raw = raw_tracking_path(seq_dir)
     labels = read_raw_tracking_labels(raw) if raw.exists() else None
@@ -97,11 +104,7 @@ def set_species(seq_dir, species) -> dict:
 
     Returns the summary (files written, the mo-cap check, problems reading the sequence with the plan).
     """
-    from ..atomic import commit_set
-    from ..io.calibration import SIDECAR, read_sidecar
-    from ..io.dataset import read_sequence
-    from ..io.layout import workspace_dir
-    from ..species import write_species
+    from ..io.dataset import read_sequence  # pandas: deferred, +0.45 s on `pop3d --help`
 
     seq = read_sequence(seq_dir, species=species, tables="2d")  # birds; the published 2D read with the plan
     check = check_plan_against_mocap(seq.path, species, seq.birds)
@@ -143,8 +146,6 @@ def _print_plan(d: dict) -> None:
 
 
 def _cmd_set(args) -> int:
-    from . import print_json
-
     species, src = resolve_plan(args.plan)
     res = set_species(args.sequence, species)
     res["source"] = str(src)
@@ -158,14 +159,11 @@ def _cmd_set(args) -> int:
 
 
 def _cmd_show(args) -> int:
-    from . import print_json
-
     target = args.target
     if target.suffix.lower() == ".toml":
         species, source, fit = resolve_plan(str(target))[0], str(target), None
     else:
-        from ..io.calibration import read_sidecar
-        from ..io.dataset import read_sequence
+        from ..io.dataset import read_sequence  # pandas: deferred, +0.45 s on `pop3d --help`
 
         seq = read_sequence(target, tables="2d")
         species = seq.species

@@ -2,12 +2,22 @@
 
 from __future__ import annotations
 
+import csv
 import sys
 from pathlib import Path
 
 import numpy as np
 
 from pop3d.errors import FormatError, Pop3dError
+
+from ..calib import ledsync
+from ..calib.formats import read_calibration
+from ..calib.importers import read_mocap
+from ..calib.plots import plot_sync
+from ..progress import progress_bar as tqdm  # only on a terminal
+from ..sync_markers import sync_columns  # noqa: F401  (moved to the backend; re-exported)
+from . import print_json
+from .cmd_calibrate import _pick_camera
 
 __all__ = ["register"]
 
@@ -57,12 +67,9 @@ def _box(text):
     return box
 
 
-from pop3d.sync_markers import sync_columns  # noqa: E402,F401  (moved to the backend; re-exported)
 
 
 def _read_check_points(path, labels):
-    import csv
-
     try:
         rows = list(csv.DictReader(Path(path).open(newline="")))
     except FileNotFoundError:
@@ -83,11 +90,6 @@ def _read_check_points(path, labels):
 
 def run(args) -> int:
     """Detect, match, fit and write; exit code 0."""
-    from ..progress import progress_bar as tqdm  # only on a terminal
-
-    from pop3d.calib import ledsync
-    from pop3d.calib.importers import read_mocap
-
     box = "auto" if args.box.strip().lower() == "auto" else _box(args.box)
     mocap = read_mocap(args.mocap)
     fps = args.fps or ledsync.video_fps(args.video)
@@ -108,10 +110,6 @@ def run(args) -> int:
     v_on = ledsync.detect_video_flashes(signal, args.threshold)
     scorer = check = None
     if args.check_camera and args.check_points:
-        from pop3d.calib.formats import read_calibration
-
-        from .cmd_calibrate import _pick_camera
-
         cam = _pick_camera(read_calibration(args.check_camera), args.camera, args.check_camera)
         frames, names, obs = _read_check_points(args.check_points, mocap.labels)
         scorer = ledsync.reprojection_scorer(cam, mocap.select(names), mocap.frames, frames, obs)
@@ -131,15 +129,11 @@ def run(args) -> int:
         raise Pop3dError("--reach must be >= 0")
     err_ms = ledsync.write_sync_array(args.out, res, args.reach, signal.size)
     if args.plot:
-        from pop3d.calib.plots import plot_sync
-
         plot_sync(res, signal, v_on, count, mocap.frames, m_on, args.plot, args.threshold)
     summary = {**res.summary(), "n_video_flashes": int(v_on.size), "n_mocap_flashes": int(m_on.size),
                "video_starts_lit": v_lead is not None, "mocap_starts_lit": m_lead is not None,
                "rounding_ms": err_ms, "check": check, "box": list(box), "written": str(args.out)}
     if args.json:
-        from pop3d.cli import print_json
-
         print_json(summary)
     else:
         print(f"{v_on.size} video / {m_on.size} mo-cap flashes, {len(res.pairs)} matched (shift {res.shift}); "

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import Pop3dError
+from ..synth import run_synthesis
 from . import print_json, size_type
 
 __all__ = ["register"]
@@ -46,8 +47,6 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from ..synth import run_synthesis
-
     if args.out.exists() and not args.out.is_dir():
         raise Pop3dError(f"{args.out}: exists and is not a folder")
     seq_dir, summary = run_synthesis(
@@ -56,7 +55,7 @@ def run(args) -> int:
         species=args.species, progress=not (args.no_progress or args.json), jitter=args.jitter,
         sigma_px=args.detector_sigma, sequence=args.sequence, workers=max(1, args.workers))
     if args.raw:
-        from ..synth.raw import write_raw
+        from ..synth.raw import write_raw  # cv2, pandas: deferred, +0.6 s on `pop3d --help`
 
         summary["raw"] = str(write_raw(seq_dir, args.out, seed=args.seed))
     if args.json:

@@ -7,6 +7,10 @@ from pathlib import Path
 
 from pop3d.errors import Pop3dError
 
+from ..progress import progress_bar as tqdm  # only on a terminal
+from ..workspace import Workspace
+from . import print_json
+
 __all__ = ["register"]
 
 
@@ -54,10 +58,7 @@ def _threads(value: str):
 
 def run_proxies(args) -> int:
     """Make the proxies of one sequence; exit code 0."""
-    from ..progress import progress_bar as tqdm  # only on a terminal
-
-    from pop3d.video.proxy import make_proxies, proxy_path
-    from pop3d.workspace import Workspace
+    from ..video.proxy import make_proxies, proxy_path  # av, cv2: deferred, +0.2 s on `pop3d --help`
 
     threads = _threads(args.threads)
     if args.width < 16 or args.width % 2:
@@ -81,7 +82,7 @@ def run_proxies(args) -> int:
 
 
 def _sequence_videos(sequence: Path) -> list[Path]:
-    from pop3d.io.dataset import read_sequence
+    from ..io.dataset import read_sequence  # pandas: deferred, +0.45 s on `pop3d --help`
 
     seq = read_sequence(sequence)
     videos = [Path(v) for v in seq.video_paths if v is not None and Path(v).exists()]
@@ -92,9 +93,8 @@ def _sequence_videos(sequence: Path) -> list[Path]:
 
 def run_video_index(args) -> int:
     """Index videos and report what was found; exit code 0."""
-    from pop3d.video.index import load_index, sidecar_path
+    from ..video.index import load_index, sidecar_path  # av, cv2: deferred, +0.2 s on `pop3d --help`
 
-    from ..progress import progress_bar as tqdm  # only on a terminal
 
     records, lines = [], []
     for video in args.videos:
@@ -127,8 +127,6 @@ def run_video_index(args) -> int:
 
 
 def _emit(args, summary: dict, lines: list[str]) -> None:
-    from pop3d.cli import print_json
-
     if args.json:
         print_json(summary)
     else:
