@@ -93,11 +93,11 @@ def bench_click(n=72, vtk=True):
 
     vtk_ok = configure_vtk()[0] and vtk
     from app.main_window import MainWindow
-    from app_fixtures import make_fake_sequence
+    from pop3d.synth.builder import walking_sequence
     from pop3d.state.session import Session
 
     app = QtWidgets.QApplication.instance() or QtWidgets.QApplication([])
-    win = MainWindow(Session(make_fake_sequence()), vtk=vtk_ok)
+    win = MainWindow(Session(walking_sequence()), vtk=vtk_ok)
     win.resize(1800, 1000)
     win.show()
     for _ in range(20):

@@ -157,14 +157,14 @@ def make_videos(folder: Path, n_frames=300, size=(960, 540)) -> list:
 
 
 def bench_window(app, videos, n_frames=300, size=(960, 540), steps=200, scene_play_interval_ms=None):
-    import app_fixtures as af
+    from pop3d.synth.builder import walking_sequence
     from PySide6 import QtCore
     from PySide6.QtTest import QTest
 
     from app.main_window import MainWindow
     from pop3d.state.session import Session
 
-    seq = af.make_fake_sequence(n_frames=n_frames, n_birds=3, size=size)
+    seq = walking_sequence(n_frames=n_frames, n_birds=3, size=size)
     seq.video_paths = list(videos)
     session = Session(seq)
     split = CpuSplit()

@@ -38,7 +38,7 @@ def _time(fn, n: int) -> list[float]:
 
 
 def main() -> int:
-    from app_fixtures import make_fake_sequence
+    from pop3d.synth.builder import walking_sequence
     from PySide6 import QtWidgets
 
     from app.video_view import VideoView
@@ -46,7 +46,7 @@ def main() -> int:
     from pop3d.state.session import Session
 
     app = QtWidgets.QApplication.instance() or QtWidgets.QApplication([])
-    session = Session(make_fake_sequence(n_frames=60, n_birds=3))
+    session = Session(walking_sequence(n_frames=60, n_birds=3))
     view = VideoView(session, 0)
     view.resize(450, 260)
     view.show()

@@ -67,7 +67,7 @@ def _dlc_frame():
 def write_seeds(d: Path) -> dict[str, str]:
     """Write the seed files into ``d``; returns importer name -> seed file (relative)."""
     import pop3d
-    from _factory import small_sequence
+    from pop3d.synth.builder import small_sequence
     from pop3d._paths import resource_path
     from pop3d.calib.c3d import write_c3d
     from pop3d.calib.formats import write_anipose_toml, write_label3d_mat, write_opencv_yaml

@@ -25,6 +25,7 @@ import time
 from pathlib import Path
 
 from .errors import EnvironmentProblem
+from .names import inside_root
 
 __all__ = ["atomic_write", "write_text", "write_bytes", "commit_set", "FileSet", "recover",
            "inject_fault", "environment_problem", "INTENT_NAME"]
@@ -128,7 +129,6 @@ class FileSet:
         The folder that owns the set (a workspace, an export folder); every file must
         lie inside it, and the intent record of the commit is written there.
     """
-
     def __init__(self, root):
         self.root = Path(root)
         self._staged: list[tuple[str, Path]] = []
@@ -136,8 +136,6 @@ class FileSet:
     @contextlib.contextmanager
     def open(self, path, mode: str = "w", encoding: str | None = "utf-8", newline: str | None = ""):
         """Stage ``path`` (inside :attr:`root`): yields a file; nothing is visible before commit."""
-        from .names import inside_root
-
         target = Path(path)
         if not target.is_absolute():
             target = self.root / target

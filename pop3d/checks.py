@@ -9,7 +9,11 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import FormatError
+from .io.calibration import read_sidecar
+from .io.layout import sequence_files
 from .sequence import Sequence
+from .video.probe import probe_video
 
 __all__ = ["check_sequence", "reprojection_consistency", "check_video", "check_videos",
            "check_image_sizes", "check_table_rows", "count_rows"]
@@ -39,28 +43,15 @@ def check_video(path) -> tuple[str | None, tuple[int, int] | None, int]:
     """Whether a video can be used: (problem or None, (W, H) px or None, frames in its header).
 
     Zero-byte files, files that are not videos and truncated MP4s are found without
-    decoding (:func:`pop3d.video.index.check_container`), then the header is opened.
+    decoding (:func:`pop3d.video.index.check_container`), then the header is opened
+    (:func:`pop3d.video.probe.probe_video`).
     """
-    import av
-
-    from .errors import FormatError
-    from .video.index import check_container
-
     path = Path(path)
     try:
-        check_container(path)
-        with av.open(str(path)) as c:
-            if not c.streams.video:
-                return f"{path.name}: no video stream", None, 0
-            s = c.streams.video[0]
-            size = (int(s.codec_context.width), int(s.codec_context.height))
-            if min(size) <= 0:
-                return f"{path.name}: video stream has no frame size", None, 0
-            return None, size, int(s.frames or 0)
+        info = probe_video(path)
     except FormatError as exc:
         return f"{path.name}: {str(exc).split(': ', 1)[-1]}", None, 0
-    except (av.FFmpegError, OSError, ValueError, UnicodeDecodeError) as exc:
-        return f"{path.name}: not a readable video ({' '.join(str(exc).split())[:120]})", None, 0
+    return None, info.size, info.n_frames
 
 
 def _probe_videos(seq: Sequence) -> list:
@@ -91,8 +82,6 @@ def check_image_sizes(seq: Sequence, probes=None) -> list[str]:
     the principal point must lie near the image centre (it does not when K belongs to
     another resolution: keypoints would be drawn in the wrong frame).
     """
-    from .io.calibration import read_sidecar
-
     problems = []
     try:
         sizes = (read_sidecar(seq.path).get("image_size") or {}) if seq.path else {}
@@ -121,8 +110,6 @@ def check_table_rows(seq: Sequence) -> list[str]:
     The reader reads one camera's Keypoint3D (3D is stored once); this counts the rows
     of the others' too, without parsing them.
     """
-    from .io.layout import sequence_files
-
     problems = []
     if seq.path is None:
         return problems

@@ -6,6 +6,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .errors import FormatError
+
 __all__ = ["MocapData", "check_frame_order"]
 
 
@@ -24,8 +26,6 @@ def check_frame_order(frames, path, first_line: int | None = None, column: str =
     first_line : int, optional
         1-based line of the first data row (``None``: lines are not named).
     """
-    from .errors import FormatError
-
     f = np.asarray(frames, dtype=np.int64).ravel()
     step = np.diff(f)
     if not (step <= 0).any():
@@ -54,7 +54,6 @@ class MocapData:
     source : str
         File it was read from.
     """
-
     labels: list[str]
     points: np.ndarray
     frames: np.ndarray

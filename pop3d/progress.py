@@ -28,7 +28,7 @@ def progress_bar(*args, disable=None, file=None, **kwargs):
     ``disable=True`` keeps it off on a terminal too (``--json``, ``progress=False``).
     Takes every other ``tqdm`` argument; a disabled bar still counts and iterates.
     """
-    from tqdm import tqdm
+    from tqdm import tqdm  # deferred: +0.09 s on `pop3d --help`
 
     file = sys.stderr if file is None else file
     return tqdm(*args, file=file, disable=bool(disable) or not on_terminal(file), **kwargs)

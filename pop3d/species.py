@@ -18,8 +18,10 @@ from functools import cached_property
 from pathlib import Path
 
 import numpy as np
+import tomli_w
 
 from ._paths import resource_path
+from .atomic import write_text
 from .errors import FormatError, SpeciesError
 from .names import check_name
 
@@ -47,7 +49,6 @@ class RigidBody:
     markers : tuple of str
         Marker point names in template order ("hd1", ..., "hd4"); at least 3.
     """
-
     name: str
     prefix: str
     markers: tuple[str, ...]
@@ -66,7 +67,6 @@ class Keypoint:
     color : str
         RGB hex colour for drawing ("#0000ff").
     """
-
     name: str
     body: str
     color: str = "#ffffff"
@@ -94,7 +94,6 @@ class Species:
     flip_pairs : tuple of (str, str)
         Left/right pairs, for horizontal-flip augmentation.
     """
-
     name: str
     bodies: tuple[RigidBody, ...]
     keypoints: tuple[Keypoint, ...]
@@ -321,10 +320,6 @@ def read_species(path) -> Species:
 
 def write_species(species: Species, path) -> Path:
     """Write a species file (atomically) that :func:`read_species` reads back."""
-    import tomli_w
-
-    from .atomic import write_text
-
     data = {
         "name": species.name,
         "bodies": [{"name": b.name, "prefix": b.prefix, "markers": list(b.markers)}

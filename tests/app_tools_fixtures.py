@@ -1,12 +1,10 @@
-"""Fixtures of the part-2 app tests: the shared window with its annotation tools added, helpers to click like a user."""
+"""Fixtures of the annotation-tool tests (a plugin of tests/conftest.py): the shared window with its annotation tools added, helpers to click like a user."""
 
 from __future__ import annotations
 
 import pytest
 from PySide6 import QtCore
 from PySide6.QtTest import QTest
-
-from app_fixtures import *  # noqa: F401,F403  (app_window, vtk_gl, ...)
 
 __all__ = ["tools", "click_view", "zoom_view", "press_key"]
 

@@ -1,16 +1,21 @@
 """Shared test configuration.
 
-* GUI fixtures (Qt, VTK GL probe, app window) come from ``app_fixtures`` when
-  PySide6 is installed.
-* Synthetic sessions are generated once per test session (``--no-video`` at 4K
-  for accuracy tests; a short low-resolution session with video for GUI/video).
+Shared fixtures are pytest plugins (``pytest_plugins``), not star imports:
+
+* ``sequence_fixtures``: a real small Sequence and a Session over it (no Qt);
+* ``video_fixtures``: small test videos like camera files (session-scoped);
+* ``app_fixtures`` and ``app_tools_fixtures``: Qt/VTK, the shared app window and its
+  annotation tools, when PySide6 is installed.
+
+Helpers that are not fixtures (``click_view``, ``write_test_videos``, the calibration
+renderers in ``board_views``...) are imported by name from these modules. ``tests/`` and the
+repository root are on ``sys.path`` through ``pythonpath`` in pyproject.toml.
 """
 
 from __future__ import annotations
 
 import importlib.util
 import os
-
 import tempfile
 
 os.environ.setdefault("MPLBACKEND", "Agg")
@@ -20,7 +25,6 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 os.environ["XDG_CONFIG_HOME"] = tempfile.mkdtemp(prefix="pop3d-test-config-")
 os.environ["POP3D_DEFAULT_LAYOUT"] = "1"
 
+pytest_plugins = ["sequence_fixtures", "video_fixtures"]
 if importlib.util.find_spec("PySide6") is not None:
-    from app_fixtures import *  # noqa: F401,F403
-
-from video_fixtures import camera_video, open_gop_video, reference_frames, video_dir  # noqa: E402,F401
+    pytest_plugins += ["app_fixtures", "app_tools_fixtures"]

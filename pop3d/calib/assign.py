@@ -25,6 +25,8 @@ import numpy as np
 
 from pop3d.errors import FormatError, Pop3dError
 from pop3d.mocap import MocapData
+from pop3d.pipeline.kabsch import kabsch
+from pop3d.species import default_species
 
 __all__ = ["MarkerAssignment", "assign_markers", "read_mapping", "to_raw_tracking",
            "calm_window", "build_template", "build_template_for", "build_templates"]
@@ -42,7 +44,6 @@ class MarkerAssignment:
     index : (B, Ms) int64 column into the mo-cap labels, -1 = not in the file.
     unassigned : list of str, labels that match no bird marker (e.g. the sync object).
     """
-
     birds: list[str]
     markers: list[str]
     marker_body: list[str]
@@ -163,7 +164,6 @@ def assign_markers(labels, species=None, mapping=None) -> MarkerAssignment:
         No bird found, or one bird marker claimed by two labels.
     """
     if species is None:
-        from pop3d.species import default_species
 
         species = default_species()
     markers = [m for b in species.bodies for m in b.markers]
@@ -262,8 +262,6 @@ def build_template(points, window: int = 100) -> np.ndarray:
     -------
     (M, 3) float64 body-frame positions, mm (centroid at the origin).
     """
-    from pop3d.pipeline.kabsch import kabsch
-
     s = calm_window(points, window)
     seg = points[s:s + window]
     ref = seg[0] - seg[0].mean(0)

@@ -23,7 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
+from pop3d.atomic import atomic_write
 from pop3d.errors import FormatError
+from pop3d.guard import guarded
 from pop3d.mocap import MocapData
 
 from .vicon import UNIT_TO_MM
@@ -173,7 +175,7 @@ def _texts(path, values, field: str) -> list[str]:
 
 def _parse_c3d(path) -> dict:
     """(child process) The parts of a C3D file pop3d uses, parsed by ezc3d, as plain arrays."""
-    import ezc3d
+    import ezc3d  # deferred: the parse runs in a guarded child (pop3d.guard)
 
     try:
         c = ezc3d.c3d(str(path))
@@ -220,8 +222,6 @@ def read_c3d(path) -> MocapData:
         Corrupt or truncated file, missing rate, unknown units, labels that
         are not text, a crash of the parser.
     """
-    from pop3d.guard import guarded
-
     path = Path(path)
     header = read_c3d_header(path)
     _check_size(path, header)
@@ -270,10 +270,8 @@ def write_c3d(path, mocap: MocapData) -> Path:
     path : str or Path
     mocap : MocapData
     """
-    import ezc3d
+    import ezc3d  # deferred: only to write a C3D file
     from ezc3d import ezc3d as swig
-
-    from pop3d.atomic import atomic_write
 
     c = ezc3d.c3d()
     c["parameters"]["POINT"]["RATE"]["value"] = [float(mocap.rate)]

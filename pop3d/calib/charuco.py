@@ -21,6 +21,7 @@ import cv2
 import numpy as np
 
 from pop3d.errors import Pop3dError
+from pop3d.video.probe import iter_frames
 
 __all__ = [
     "BoardSpec", "Detection", "IntrinsicsResult", "parse_squares", "iter_images",
@@ -192,19 +193,9 @@ def iter_images(source, step: int = 1):
 
 
 def _iter_video(path: Path, step: int):
-    import av
-
-    try:
-        container = av.open(str(path))
-    except (av.error.FFmpegError, OSError) as exc:
-        raise Pop3dError(f"{path}: not a readable image folder or video ({exc})") from None
-    with container:
-        if not container.streams.video:
-            raise Pop3dError(f"{path}: no video stream")
-        for n, frame in enumerate(container.decode(video=0)):
-            if n % step == 0:
-                gray = frame.to_ndarray(format="gray")
-                yield f"frame {n}", gray, (gray.shape[1], gray.shape[0])
+    """Every ``step``-th frame of a video as (name, (H, W) uint8 grey, (W, H)); FormatError naming the file."""
+    for n, gray in iter_frames(path, "gray", step):
+        yield f"frame {n}", gray, (gray.shape[1], gray.shape[0])
 
 
 def detect_board(gray: np.ndarray, spec: BoardSpec, name: str = "",

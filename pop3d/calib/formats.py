@@ -30,14 +30,18 @@ coordinates, ``K`` upper triangular with optional skew ``K[0, 1]``, distortion
 
 from __future__ import annotations
 
+import io
 import re
+import tomllib
 from pathlib import Path
 
 import numpy as np
+import tomli_w
 
 from pop3d.atomic import atomic_write, write_text
 from pop3d.camera import Camera
 from pop3d.errors import FormatError, Pop3dError
+from pop3d.io.calibration import DEFAULT_SIZE, read_extrinsics, read_intrinsics, write_camera_pickles
 from pop3d.names import check_name
 
 __all__ = ["read_calibration", "write_calibration", "read_anipose_toml", "write_anipose_toml",
@@ -83,8 +87,6 @@ def _camera_names(cameras) -> list[str]:
 # ----------------------------------------------------------------------------- Anipose
 def read_anipose_toml(path) -> list[Camera]:
     """Cameras from an Anipose ``calibration.toml`` (tables with a ``matrix``)."""
-    import tomllib
-
     path = Path(path)
     try:
         doc = tomllib.loads(path.read_bytes().decode("utf-8"))
@@ -118,8 +120,6 @@ def read_anipose_toml(path) -> list[Camera]:
 
 def write_anipose_toml(path, cameras, error: float | None = None, extra: dict | None = None) -> Path:
     """Write cameras as an Anipose ``calibration.toml`` (tables ``cam_0`` ...)."""
-    import tomli_w
-
     doc = {}
     for i, (cam, name) in enumerate(zip(cameras, _camera_names(cameras))):
         doc[f"cam_{i}"] = {
@@ -156,7 +156,7 @@ def _read_cv_camera(path, node, name) -> Camera:
     rvec = _node_mat(node, ("rvec", "rotation"))
     R = _node_mat(node, ("R", "rotation_matrix"))
     if rvec is None and R is not None:
-        import cv2
+        import cv2  # deferred: +0.1 s on `pop3d --help` (the CLI imports this module)
 
         rvec = cv2.Rodrigues(np.asarray(R, dtype=np.float64))[0]
     tvec = _node_mat(node, ("tvec", "T", "translation"))
@@ -167,7 +167,7 @@ def _read_cv_camera(path, node, name) -> Camera:
 
 def read_opencv_yaml(path) -> list[Camera]:
     """Cameras from an OpenCV FileStorage YAML/XML file (one camera or one map per camera)."""
-    import cv2
+    import cv2  # deferred: +0.1 s on `pop3d --help` (the CLI imports this module)
 
     path = Path(path)
     if not path.exists():
@@ -196,7 +196,7 @@ def read_opencv_yaml(path) -> list[Camera]:
 
 def write_opencv_yaml(path, cameras) -> Path:
     """Write one FileStorage map per camera (``.yaml`` or ``.xml``)."""
-    import cv2
+    import cv2  # deferred: +0.1 s on `pop3d --help` (the CLI imports this module)
 
     path = Path(path)
     tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
@@ -219,7 +219,7 @@ def write_opencv_yaml(path, cameras) -> Path:
 
 # ----------------------------------------------------------------------------- Label3D / DANNCE
 def _from_matlab(path, s, size, name) -> Camera:
-    import cv2
+    import cv2  # deferred: +0.1 s on `pop3d --help` (the CLI imports this module)
 
     def get(key, default=None):
         if key in s:
@@ -250,7 +250,7 @@ def read_label3d_mat(path, size=None) -> list[Camera]:
     size : (W, H), optional
         Image size (not stored in these files); (0, 0) if not given.
     """
-    import scipy.io
+    import scipy.io  # deferred: +0.5 s, only for .mat files
 
     path = Path(path)
     if not path.is_file():
@@ -284,9 +284,7 @@ def _first_line(exc: BaseException) -> str:
 
 def write_label3d_mat(path, cameras) -> Path:
     """Write a Label3D/DANNCE ``.mat``: ``params`` cell of structs + ``camnames`` (MATLAB convention)."""
-    import io
-
-    import scipy.io
+    import scipy.io  # deferred: +0.5 s, only for .mat files
 
     cells = np.empty(len(cameras), dtype=object)
     for i, cam in enumerate(cameras):
@@ -307,8 +305,6 @@ def write_label3d_mat(path, cameras) -> Path:
 # ----------------------------------------------------------------------------- dataset pickles
 def read_dataset_pickles(folder, size=None) -> list[Camera]:
     """Cameras from ``<T>-CamN-Intrinsics.p`` / ``-Extrinsics.p`` pairs in a folder (CamN order)."""
-    from pop3d.io.calibration import DEFAULT_SIZE, read_extrinsics, read_intrinsics
-
     folder = Path(folder)
     found = {}
     for p in folder.glob("*-Intrinsics.p"):
@@ -329,8 +325,6 @@ def read_dataset_pickles(folder, size=None) -> list[Camera]:
 
 def write_dataset_pickles(folder, cameras, prefix: str = "T") -> list[Path]:
     """Write ``<prefix>-CamN-Intrinsics.p`` and ``-Extrinsics.p`` per camera (published shapes)."""
-    from pop3d.io.calibration import write_camera_pickles
-
     folder = Path(folder)
     out = []
     for i, cam in enumerate(cameras):

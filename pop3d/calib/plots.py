@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import numpy as np
+
+from pop3d.atomic import write_bytes
 
 __all__ = ["plot_intrinsics", "plot_sync", "plot_extrinsics"]
 
 
 def _figure(rows: int, cols: int = 1, size=(9, 6)):
-    import matplotlib
+    import matplotlib  # deferred: +0.3 s, only with --plot
 
     matplotlib.use("Agg", force=False)
     from matplotlib.figure import Figure
@@ -20,10 +23,6 @@ def _figure(rows: int, cols: int = 1, size=(9, 6)):
 
 
 def _save(fig, path) -> Path:
-    import io
-
-    from pop3d.atomic import write_bytes
-
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
     return write_bytes(path, buf.getvalue())

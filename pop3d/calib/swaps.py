@@ -12,12 +12,16 @@ reported as ambiguous.
 
 from __future__ import annotations
 
+import csv
 import itertools
 from dataclasses import dataclass
 
 import numpy as np
 
+from pop3d.atomic import atomic_write
 from pop3d.mocap import MocapData
+
+from .assign import build_templates
 
 __all__ = ["SwapEvent", "distance_jumps", "best_labelling", "repair_body", "repair_swaps", "write_swap_report"]
 
@@ -34,7 +38,6 @@ class SwapEvent:
     labels_after : list of str, which recorded label now fills each slot.
     error_before_mm, error_after_mm : float, worst distance misfit in the stretch.
     """
-
     bird: str
     body: str
     start_frame: int
@@ -157,8 +160,6 @@ def repair_swaps(mocap: MocapData, assignment, templates=None, tol_mm: float = 6
     events : list of SwapEvent
     stats : dict with frames changed and ambiguous frames per bird/body
     """
-    from .assign import build_templates
-
     templates = templates or build_templates(mocap, assignment, window)
     pts = mocap.points.copy()
     events, stats = [], {}
@@ -182,10 +183,6 @@ def repair_swaps(mocap: MocapData, assignment, templates=None, tol_mm: float = 6
 
 def write_swap_report(path, events) -> None:
     """CSV report: one row per swap event."""
-    import csv
-
-    from pop3d.atomic import atomic_write
-
     with atomic_write(path, "w") as fh:
         w = csv.writer(fh, lineterminator="\n")
         w.writerow(["bird", "body", "start_frame", "end_frame", "labels_before", "labels_after",

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pop3d.atomic import atomic_write
 from pop3d.errors import FormatError
 from pop3d.io.csvtable import MAX_FRAME
 from pop3d.mocap import MocapData, check_frame_order
@@ -45,7 +46,6 @@ class _Rows:
     Lines end at ``\n`` (and a ``\r`` before it) only: ``str.splitlines`` would also
     split at ``\u2028``, form feeds and other separators and silently cut a data row.
     """
-
     def __init__(self, text: str, path=None):
         self.lines = [ln[:-1] if ln.endswith("\r") else ln for ln in text.split("\n")]
         if self.lines and not self.lines[-1]:
@@ -224,7 +224,7 @@ def _parse_units(path, rows, i, cols):
 
 
 def _parse_data(path, rows, start, end, cols):
-    import pandas as pd
+    import pandas as pd  # deferred: +0.45 s, only for the CSV writer
 
     keep = np.concatenate([[0, 1], (cols[:, None] + np.arange(3)).ravel()])
     body = "\n".join(rows.lines[start:end])
@@ -276,8 +276,6 @@ def write_vicon_csv(path, mocap: MocapData, extra_sections: bool = False) -> Pat
     extra_sections : bool
         Also write a small ``Devices`` section before it (for tests of readers).
     """
-    from pop3d.atomic import atomic_write
-
     m = len(mocap.labels)
     with atomic_write(path, "w") as fh:
         w = csv.writer(fh, lineterminator="\n")

@@ -10,7 +10,6 @@ from pathlib import Path
 
 from ..batch.cluster import check_workers, open_cluster
 from ..batch.plan import parse_steps, plan_tasks
-from ..batch.runner import batch_exit_code, run_batch
 from ..errors import Pop3dError
 from ..jsonsafe import dumps
 from . import print_json
@@ -121,6 +120,8 @@ def _export_options(args):
 
 
 def run_batch_cmd(args) -> int:
+    from ..batch.runner import batch_exit_code, run_batch  # psygnal via pop3d.workspace: deferred, +0.07 s on `pop3d --help`
+
     steps = parse_steps(args.steps)
     tasks = plan_tasks(args.root, steps, _params(args), args.workspace_root)
     if not tasks:

@@ -8,7 +8,6 @@ from pathlib import Path
 from pop3d.errors import Pop3dError
 
 from ..errors import EmptyResultError
-from ..export.loading import load_sources
 from ..export.records import CropSettings
 from ..export.select import SelectOptions
 from . import print_json
@@ -147,6 +146,7 @@ def options_from_args(args):
 
 def run_export_cmd(args) -> int:
     """Run one export; exit code 0, 4 when nothing would be exported (with the reason)."""
+    from ..export.loading import load_sources  # psygnal via pop3d.workspace: deferred, +0.07 s on `pop3d --help`
     from ..export.run import run_export  # cv2, pandas: deferred, +0.6 s on `pop3d --help`
 
     if args.out is None and not args.dry_run:

@@ -6,7 +6,6 @@ import sys
 from pathlib import Path
 
 from ..progress import progress_bar as tqdm  # only on a terminal
-from ..workspace import Workspace
 from . import print_json
 
 __all__ = ["register"]
@@ -171,6 +170,7 @@ def run_gapfill_eval(args) -> int:
 def _with_points(seq, choice: str, workspace):
     """The sequence with the chosen annotations (see ``--points``) and their source name."""
     from ..qa.step import choose_points  # scipy.stats, pandas: deferred, +1.3 s on `pop3d --help`
+    from ..workspace import Workspace  # psygnal: deferred, +0.07 s on `pop3d --help`
 
     return choose_points(seq, choice, Workspace(seq.path, workspace))
 

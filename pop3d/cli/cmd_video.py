@@ -8,7 +8,6 @@ from pathlib import Path
 from pop3d.errors import Pop3dError
 
 from ..progress import progress_bar as tqdm  # only on a terminal
-from ..workspace import Workspace
 from . import print_json
 
 __all__ = ["register"]
@@ -59,6 +58,7 @@ def _threads(value: str):
 def run_proxies(args) -> int:
     """Make the proxies of one sequence; exit code 0."""
     from ..video.proxy import make_proxies, proxy_path  # av, cv2: deferred, +0.2 s on `pop3d --help`
+    from ..workspace import Workspace  # psygnal: deferred, +0.07 s on `pop3d --help`
 
     threads = _threads(args.threads)
     if args.width < 16 or args.width % 2:

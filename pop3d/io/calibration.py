@@ -17,10 +17,12 @@ from pathlib import Path
 
 import numpy as np
 
+from ..atomic import write_text
 from ..camera import Camera
 from ..errors import FormatError
 from ..pickles import dump_pickle, load_pickle
 from ..sync import SyncMap
+from ..video.probe import probe_video
 from .layout import WORKSPACE_NAME
 
 __all__ = ["read_intrinsics", "read_extrinsics", "read_sync", "write_camera_pickles",
@@ -79,12 +81,8 @@ def write_sync(sync: SyncMap, path) -> None:
 def video_size(path) -> tuple[int, int] | None:
     """(W, H) of a video's first video stream, or None if it cannot be opened."""
     try:
-        import av
-
-        with av.open(str(path)) as c:
-            s = c.streams.video[0]
-            return int(s.codec_context.width), int(s.codec_context.height)
-    except Exception:  # noqa: BLE001 - missing or unreadable video: caller warns
+        return probe_video(path).size
+    except FormatError:  # missing or unreadable video: caller warns
         return None
 
 
@@ -101,8 +99,6 @@ def read_sidecar(seq_dir) -> dict:
 
 def write_sidecar(seq_dir, data: dict) -> Path:
     """Write the sidecar atomically (merging with what is there)."""
-    from ..atomic import write_text
-
     cur = read_sidecar(seq_dir)
     cur.update(data)
     return write_text(Path(seq_dir).joinpath(*SIDECAR), json.dumps(cur, indent=2) + "\n")

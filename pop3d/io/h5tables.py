@@ -22,6 +22,7 @@ plain values and numeric arrays, so it can run in a child process
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -58,7 +59,7 @@ def check_hdf5(path) -> Path:
 
 def has_dataset(path, name: str) -> bool:
     """Whether the HDF5 file has a dataset ``name`` (FormatError if it cannot be opened)."""
-    import h5py
+    import h5py  # deferred: +0.1 s, and the parse runs in a guarded child (pop3d.guard)
 
     path = check_hdf5(path)
     try:
@@ -103,7 +104,7 @@ def _labels(value, path, field: str) -> list:
 
 
 def _numeric(ds, path, field: str) -> np.ndarray:
-    import h5py
+    import h5py  # deferred: +0.1 s, and the parse runs in a guarded child (pop3d.guard)
 
     if not isinstance(ds, h5py.Dataset):
         raise FormatError(path, "expected a dataset", column=field)
@@ -169,7 +170,7 @@ def _level_names(names, columns) -> list:
 
 def _axis(group, axis: str, path) -> tuple[list, list]:
     """(labels as tuples of str/int, level names) of a fixed-format axis."""
-    import h5py
+    import h5py  # deferred: +0.1 s, and the parse runs in a guarded child (pop3d.guard)
 
     variety = _text(group.attrs.get(f"{axis}_variety", b"regular"), path, f"{axis}_variety")
     if variety == "regular":
@@ -201,7 +202,7 @@ def _axis(group, axis: str, path) -> tuple[list, list]:
 
 
 def _fixed_layout(group, path) -> dict:
-    import h5py
+    import h5py  # deferred: +0.1 s, and the parse runs in a guarded child (pop3d.guard)
 
     columns, level_names = _axis(group, "axis0", path)
     index, _ = _axis(group, "axis1", path)
@@ -251,7 +252,7 @@ def read_pandas_table(path, key: str | None = None) -> dict:
         ``index`` list of N tuples (row labels: str or int, one per index level),
         or an (N,) int64 array when the rows are labelled by one integer level.
     """
-    import h5py
+    import h5py  # deferred: +0.1 s, and the parse runs in a guarded child (pop3d.guard)
 
     path = check_hdf5(path)
     try:
@@ -277,8 +278,6 @@ def read_pandas_table(path, key: str | None = None) -> dict:
 
 def _dims(ds, path, field: str):
     """The ``dims`` attribute (a JSON list of names) of a SLEAP dataset, or None."""
-    import json
-
     if "dims" not in ds.attrs:
         return None
     raw = ds.attrs["dims"]
@@ -301,7 +300,7 @@ def read_sleap_analysis(path) -> dict:
         ``tracks`` (I, 2, J, F) float64 px (tracks, xy, nodes, frames), ``scores``
         (I, J, F) float64 or None, ``nodes`` (J) str, ``names`` (I) str.
     """
-    import h5py
+    import h5py  # deferred: +0.1 s, and the parse runs in a guarded child (pop3d.guard)
 
     path = check_hdf5(path)
     try:

@@ -185,7 +185,7 @@ def smooth_poses(poses: PoseSeries, sigma_frames: float, suspect_factor: float =
     ``suspect_factor`` x the body's median residual (swaps, displaced markers) are
     neither used for their neighbours nor smoothed themselves (QA still sees them).
     """
-    from scipy.ndimage import gaussian_filter1d
+    from scipy.ndimage import gaussian_filter1d  # deferred: +0.5 s, only when smoothing
 
     if not sigma_frames:
         return poses

@@ -4,13 +4,42 @@ Modules: :mod:`.verdicts` (``QA/verdicts.csv``), :mod:`.fixes` (``QA/fixes.csv``
 :mod:`.journal` (write-ahead journal over the undo History), :mod:`.document`
 (the three stores + History + journal of one sequence), :mod:`.suggest`
 (frames to annotate), :mod:`.live` (triangulation of one frame's clicks).
+
+The names below load lazily: ``pop3d.workspace`` reads and writes the verdict and fix files
+through :mod:`.verdicts` and :mod:`.fixes`, while :mod:`.document` is built on the
+``Workspace``; importing the whole package from either side would be an import cycle.
 """
 
-from .document import EditDocument
-from .fixes import FixStore, SetFix, apply_fixes
-from .live import LiveResult, live_triangulation
-from .suggest import suggest_frames
-from .verdicts import VERDICTS, SetVerdict, VerdictStore
+from __future__ import annotations
 
-__all__ = ["EditDocument", "FixStore", "SetFix", "apply_fixes", "LiveResult", "live_triangulation",
-           "suggest_frames", "VERDICTS", "SetVerdict", "VerdictStore"]
+import importlib
+from typing import Any
+
+_API = {
+    "EditDocument": "document",
+    "FixStore": "fixes",
+    "SetFix": "fixes",
+    "apply_fixes": "fixes",
+    "LiveResult": "live",
+    "live_triangulation": "live",
+    "suggest_frames": "suggest",
+    "VERDICTS": "verdicts",
+    "SetVerdict": "verdicts",
+    "VerdictStore": "verdicts",
+}
+
+__all__ = list(_API)
+
+
+def __getattr__(name: str) -> Any:
+    try:
+        module = _API[name]
+    except KeyError:
+        raise AttributeError(f"module 'pop3d.review' has no attribute {name!r}") from None
+    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return __all__

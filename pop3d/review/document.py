@@ -31,6 +31,7 @@ files of one save are committed together (:func:`pop3d.atomic.commit_set`).
 from __future__ import annotations
 
 import os
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -39,7 +40,7 @@ from ..atomic import commit_set
 from ..errors import ConflictError
 from ..fingerprint import Fingerprint, fingerprint
 from ..lock import workspace_lock
-from ..pipeline.annotations import NOT_VISIBLE, AnnotationStore
+from ..pipeline.annotations import NOT_VISIBLE, AnnotationStore, write_annotations
 from ..state.history import History
 from ..workspace import Workspace
 from ..workspace.merge import merge_rows
@@ -81,7 +82,6 @@ class EditDocument:
     notice : str, one line about a stale journal ("" when none)
     stale : list of str, names of the files that changed since the journal (empty when none)
     """
-
     def __init__(self, root, trial: str, cameras, birds, species, history: History | None = None,
                  n_frames: int | None = None):
         self.root, self.trial, self.species = Path(root), str(trial), species
@@ -380,10 +380,6 @@ class EditDocument:
 
 def _annotations_text(store: AnnotationStore) -> str:
     """The native annotation CSV text (the format of :func:`pop3d.pipeline.annotations.write_annotations`)."""
-    import tempfile
-
-    from ..pipeline.annotations import write_annotations
-
     with tempfile.TemporaryDirectory(prefix="pop3d-ann-") as tmp:
         p = write_annotations(Path(tmp) / "a.csv", store)
         return p.read_text(encoding="utf-8")

@@ -22,6 +22,7 @@ from psygnal import Signal
 
 from ..atomic import write_text
 from ..errors import FormatError, Pop3dError
+from .verdicts import csv_rows
 
 __all__ = ["FixStore", "SetFix", "apply_fixes", "read_fixes", "write_fixes", "load_fixes", "fixes_text"]
 
@@ -36,7 +37,6 @@ class FixStore:
     birds : sequence of str, (B,) bird IDs
     keypoints : sequence of str, (K,) keypoint names
     """
-
     changed = Signal(int, str)  # video frame, bird
 
     def __init__(self, birds, keypoints):
@@ -182,8 +182,7 @@ def read_fixes(path, store: FixStore, n_frames: int | None = None) -> list[tuple
 
     A frame outside ``0 .. n_frames-1`` (when given) is refused.
     """
-    from ..workspace.flags import check_frame
-    from .verdicts import csv_rows
+    from ..workspace.flags import check_frame  # here, not at the top: pop3d.workspace imports this module (cycle)
 
     path = Path(path)
     if not path.exists():

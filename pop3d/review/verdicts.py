@@ -58,7 +58,6 @@ class VerdictStore:
         Allowed ``body_part`` values besides ``""``: body prefixes and keypoint names
         (empty: anything).
     """
-
     changed = Signal(int, str)  # video frame, bird
 
     def __init__(self, birds, body_parts=()):
@@ -168,7 +167,7 @@ def csv_rows(path) -> list[tuple[int, list[str]]]:
 
 
 def _parse_row(path, i: int, get: dict, store: VerdictStore, n_frames=None) -> tuple:
-    from ..workspace.flags import check_frame
+    from ..workspace.flags import check_frame  # here, not at the top: pop3d.workspace imports this module (cycle)
 
     frame = check_frame(path, get["frame"], i, n_frames)
     for col, part in (("bird", ""), ("body_part", get["body_part"])):

@@ -1,18 +1,41 @@
 """Frame-exact video access without Qt: index sidecars, reader, cache, decode workers, proxies,
-full-resolution crops.
+full-resolution crops, and the one probe/scan/writer of :mod:`pop3d.video.probe`.
 
 Frame n is always the n-th frame in presentation order of the file (from the
 packet timestamps), never time x fps. See ``docs/video.md``.
+
+The names below load lazily: :mod:`pop3d.video.probe` alone must not import PyAV and
+OpenCV (the reader, index and proxies do), since ``pop3d --help`` imports it.
 """
 
-from pop3d.video.cache import FrameCache
-from pop3d.video.crops import Crop, CropPrefetcher, crop_at, crop_bounds
-from pop3d.video.index import VideoIndex, build_index, load_index
-from pop3d.video.proxy import ProxyCancelled, find_proxy, make_proxies, make_proxy
-from pop3d.video.reader import VideoReader, convert_frame
-from pop3d.video.testvideo import read_barcode, write_test_video
-from pop3d.video.worker import DecodeWorker
+from __future__ import annotations
 
-__all__ = ["Crop", "CropPrefetcher", "DecodeWorker", "FrameCache", "ProxyCancelled", "VideoIndex",
-           "VideoReader", "build_index", "convert_frame", "crop_at", "crop_bounds", "find_proxy",
-           "load_index", "make_proxies", "make_proxy", "read_barcode", "write_test_video"]
+import importlib
+from typing import Any
+
+_API = {
+    "Crop": "crops", "CropPrefetcher": "crops", "crop_at": "crops", "crop_bounds": "crops",
+    "DecodeWorker": "worker",
+    "FrameCache": "cache",
+    "ProxyCancelled": "proxy", "find_proxy": "proxy", "make_proxies": "proxy", "make_proxy": "proxy",
+    "VideoIndex": "index", "build_index": "index", "load_index": "index",
+    "VideoReader": "reader", "convert_frame": "reader",
+    "read_barcode": "testvideo", "write_test_video": "testvideo",
+    "VideoInfo": "probe", "probe_video": "probe", "iter_frames": "probe", "h264_writer": "probe",
+}
+
+__all__ = sorted(_API)
+
+
+def __getattr__(name: str) -> Any:
+    try:
+        module = _API[name]
+    except KeyError:
+        raise AttributeError(f"module 'pop3d.video' has no attribute {name!r}") from None
+    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return __all__

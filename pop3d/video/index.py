@@ -26,7 +26,9 @@ import av
 import numpy as np
 
 from pop3d.atomic import atomic_write
-from pop3d.errors import EnvironmentProblem, FormatError, Pop3dError
+from pop3d.errors import EnvironmentProblem, FormatError
+
+from .probe import check_container, video_stat
 
 __all__ = ["VideoIndex", "build_index", "load_index", "sidecar_path", "cache_dir", "check_container"]
 
@@ -123,56 +125,7 @@ def _nominal_fps(pts: np.ndarray, time_base: Fraction, fallback) -> Fraction:
     return Fraction(1) / (step * time_base)
 
 
-_MP4_SUFFIXES = (".mp4", ".mov", ".m4v")
-_FIRST_BOXES = {b"ftyp", b"moov", b"mdat", b"free", b"skip", b"wide", b"pnot", b"uuid", b"junk"}
 _AV_ERRORS = (av.FFmpegError, OSError, ValueError, UnicodeDecodeError)
-
-
-def check_container(path: str | Path) -> None:
-    """Check a video file's structure before FFmpeg parses it.
-
-    A zero-byte file is refused; for MP4/MOV files the top-level boxes are walked
-    (a few reads, no decoding): each must fit in the file and a ``moov`` (index) box
-    must be present, so a truncated copy or a file that is not a video is refused
-    here instead of being half-read (or crashing FFmpeg) later.
-
-    Raises
-    ------
-    FormatError
-        Naming the file and what is wrong (zero bytes, not an MP4, truncated).
-    """
-    path = Path(path)
-    size = _stat(path).st_size
-    if size == 0:
-        raise FormatError(path, "video file is empty (0 bytes)")
-    if path.suffix.lower() not in _MP4_SUFFIXES:
-        return
-    types = []
-    with path.open("rb") as fh:
-        pos = 0
-        while pos < size and len(types) < 100000:
-            fh.seek(pos)
-            head = fh.read(16)
-            if len(head) < 8:
-                raise FormatError(path, f"truncated MP4: {size - pos} stray byte(s) at byte {pos}")
-            n, kind = int.from_bytes(head[:4], "big"), head[4:8]
-            if not all(32 <= b < 127 for b in kind) or (pos == 0 and kind not in _FIRST_BOXES):
-                raise FormatError(path, f"not an MP4 video (no valid box at byte {pos})")
-            if n == 1:
-                n = int.from_bytes(head[8:16], "big") if len(head) == 16 else 0
-            elif n == 0:
-                n = size - pos
-            if n < 8:
-                raise FormatError(path, f"not an MP4 video (box {kind.decode()!r} at byte {pos} "
-                                        f"has size {n})")
-            if pos + n > size:
-                raise FormatError(path, f"truncated video: box {kind.decode()!r} at byte {pos} needs "
-                                        f"{n} bytes, the file ends {pos + n - size} bytes early")
-            types.append(kind)
-            pos += n
-    if b"moov" not in types:
-        raise FormatError(path, "incomplete video: no 'moov' (index) box; the recording or "
-                                "copy did not finish")
 
 
 def build_index(path: str | Path, progress=None) -> VideoIndex:
@@ -198,7 +151,7 @@ def build_index(path: str | Path, progress=None) -> VideoIndex:
         or repeat timestamps.
     """
     path = Path(path)
-    st = _stat(path)
+    st = video_stat(path)
     check_container(path)
     try:
         container = av.open(str(path))
@@ -239,13 +192,6 @@ def _demux_index(path: Path, container, st, progress) -> VideoIndex:
         raise FormatError(path, f"two packets share the timestamp {pts[dup]} (frame {dup})")
     return VideoIndex(path, pts, key, Fraction(tb), size, _nominal_fps(pts, Fraction(tb), rate),
                       st.st_size, st.st_mtime_ns, codec)
-
-
-def _stat(path: Path) -> os.stat_result:
-    try:
-        return path.stat()
-    except FileNotFoundError:
-        raise Pop3dError(f"{path}: video file not found") from None
 
 
 def cache_dir() -> Path:
@@ -309,7 +255,7 @@ def load_index(path: str | Path, use_cache: bool = True, rebuild: bool = False,
     index : VideoIndex
     """
     path = Path(path)
-    _stat(path)
+    video_stat(path)
     if not use_cache:
         return build_index(path, progress)
     targets = (sidecar_path(path), sidecar_path(path, in_cache=True))

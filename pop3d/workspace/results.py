@@ -13,9 +13,15 @@ from pathlib import Path
 
 import numpy as np
 
-from ..jsonsafe import dumps
-from ..atomic import write_text
+from ..atomic import atomic_write, write_text
 from ..errors import FormatError
+from ..jsonsafe import dumps
+from ..pipeline.annotations import read_annotations as parse
+from ..pipeline.annotations import read_reference_csv, write_reference_csv
+from ..pipeline.annotations import write_annotations as write
+from ..pipeline.poses import PoseSeries
+from ..review.fixes import fixes_text, load_fixes
+from ..review.verdicts import VerdictStore, load_verdicts, verdicts_text
 from .flags import Flags, flags_text, read_flags_table
 
 __all__ = ["read_poses", "write_poses", "read_annotations", "write_annotations", "read_reference_annotations",
@@ -31,8 +37,6 @@ def read_annotations(ws, store) -> bool:
 
     Returns False (store unchanged) when there is no such file.
     """
-    from ..pipeline.annotations import read_annotations as parse
-
     p = ws.annotations_path
     ws.note_read(p)
     if not p.exists():
@@ -43,8 +47,6 @@ def read_annotations(ws, store) -> bool:
 
 def write_annotations(ws, store) -> Path:
     """Write every click of ``store`` to ``Data/<T>.annotations.csv``, atomically."""
-    from ..pipeline.annotations import write_annotations as write
-
     return write(ws.path("Data", ws.annotations_path.name), store)
 
 
@@ -53,8 +55,6 @@ def read_reference_annotations(ws, store) -> bool:
 
     Returns False (store unchanged) when no camera has such a file.
     """
-    from ..pipeline.annotations import read_reference_csv
-
     found = False
     for cam in store.cameras:
         p = ws.root / "Data" / f"{cam}_{ws.trial}.csv"
@@ -67,16 +67,12 @@ def read_reference_annotations(ws, store) -> bool:
 
 def write_reference_annotations(ws, store) -> list[Path]:
     """Write ``Data/<camera>_<T>.csv`` (the reference format; "not visible" is not stored) per camera."""
-    from ..pipeline.annotations import write_reference_csv
-
     return [write_reference_csv(ws.path("Data", f"{cam}_{ws.trial}.csv"), store, cam) for cam in store.cameras]
 
 
 # ----- poses ----------------------------------------------------------------------------
 def read_poses(ws):
     """The poses ``pop3d poses`` wrote (``Data/<T>.poses.npz``) as a PoseSeries, or None without a file."""
-    from ..pipeline.poses import PoseSeries
-
     p = ws.poses_path
     ws.note_read(p)
     if not p.exists():
@@ -91,8 +87,6 @@ def read_poses(ws):
 
 def write_poses(ws, poses) -> Path:
     """Write a PoseSeries to ``Data/<T>.poses.npz``, atomically."""
-    from ..atomic import atomic_write
-
     p = ws.path("Data", ws.poses_path.name)
     with atomic_write(p, "wb") as fh:
         np.savez(fh, R=poses.R, t=poses.t, residual=poses.residual, n_markers=poses.n_markers,
@@ -104,8 +98,6 @@ def write_poses(ws, poses) -> Path:
 # ----- verdicts -------------------------------------------------------------------------
 def read_verdicts(ws, store, n_frames: int | None = None) -> bool:
     """Fill a :class:`~pop3d.review.verdicts.VerdictStore` from ``QA/verdicts.csv`` (False: no file)."""
-    from ..review.verdicts import load_verdicts
-
     p = ws.verdicts_path
     ws.note_read(p)
     if not p.exists():
@@ -116,8 +108,6 @@ def read_verdicts(ws, store, n_frames: int | None = None) -> bool:
 
 def write_verdicts(ws, store) -> Path:
     """Write every verdict of ``store`` to ``QA/verdicts.csv``, atomically."""
-    from ..review.verdicts import verdicts_text
-
     return write_text(ws.path("QA", "verdicts.csv"), verdicts_text(store))
 
 
@@ -135,8 +125,6 @@ def rejected_mask(ws, birds, species, n_frames: int):
 
 def rejected_mask_file(path, birds, species, n_frames: int) -> np.ndarray:
     """:func:`rejected_mask` of one verdicts file (the parser of :mod:`pop3d.review.verdicts`)."""
-    from ..review.verdicts import VerdictStore, load_verdicts
-
     kps = list(species.keypoint_names)
     store = VerdictStore(list(birds), [b.prefix for b in species.bodies] + kps)
     load_verdicts(path, store, n_frames)
@@ -159,8 +147,6 @@ def rejected_mask_file(path, birds, species, n_frames: int) -> np.ndarray:
 # ----- fixes ----------------------------------------------------------------------------
 def read_fixes(ws, store, n_frames: int | None = None) -> bool:
     """Fill a :class:`~pop3d.review.fixes.FixStore` from ``QA/fixes.csv`` (False: no file)."""
-    from ..review.fixes import load_fixes
-
     p = ws.fixes_path
     ws.note_read(p)
     if not p.exists():
@@ -171,8 +157,6 @@ def read_fixes(ws, store, n_frames: int | None = None) -> bool:
 
 def write_fixes(ws, store) -> Path:
     """Write every fix of ``store`` to ``QA/fixes.csv``, atomically."""
-    from ..review.fixes import fixes_text
-
     return write_text(ws.path("QA", "fixes.csv"), fixes_text(store))
 
 
@@ -202,19 +186,23 @@ def write_flags(ws, table, files=None, name: str = "flags.csv") -> Path:
 # ----- propagation ----------------------------------------------------------------------
 def read_propagation_arrays(ws):
     """What ``pop3d propagate`` wrote: (Propagation, camera names), or (None, None) without a file."""
-    from ..pipeline.outputs import read_propagation_npz
-
     p = ws.propagation_path
     ws.note_read(p)
     if not p.exists():
         return None, None
+    from ..pipeline.outputs import (
+        read_propagation_npz,  # pandas: deferred, +0.45 s on `pop3d --help` (via pop3d.io.csvtable)
+    )
+
     return read_propagation_npz(p)
 
 
 def write_propagation(ws, prop, cam_names, provenance: dict | None = None, files=None) -> Path:
     """Write ``Annotation/<T>.propagation.npz`` (see :mod:`pop3d.pipeline.outputs`), atomically
     (``files``: a FileSet to stage it in)."""
-    from ..pipeline.outputs import write_propagation_npz
+    from ..pipeline.outputs import (
+        write_propagation_npz,  # pandas: deferred, +0.45 s on `pop3d --help` (via pop3d.io.csvtable)
+    )
 
     return write_propagation_npz(ws.path("Annotation", ws.propagation_path.name), prop, cam_names, provenance,
                                  files=files)

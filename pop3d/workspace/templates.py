@@ -21,8 +21,14 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
+
+from ..atomic import commit_set, write_bytes
 from ..errors import FormatError, Pop3dError
+from ..lock import workspace_lock
 from ..names import check_name
+from ..pipeline.template_files import GOOD, read_template_json, write_template_json, write_template_status
+from ..pipeline.template_files import read_template_status as parse
 
 __all__ = ["custom_features_path", "template_status_path", "timing_path", "read_template", "read_template_doc",
            "read_template_status", "read_timing", "write_templates", "write_custom_features"]
@@ -52,8 +58,7 @@ def read_template(ws, bird: str, folder=None, with_status: bool = False):
     ``<bird>.customFeatures.txt`` (every keypoint there counts as good).
     ``with_status``: return ``(points, {name: status})``.
     """
-    from ..io.pipeline_files import read_custom_features
-    from ..pipeline.template_files import GOOD, read_template_json
+    from ..io.pipeline_files import read_custom_features  # pandas: deferred, +0.45 s on `pop3d --help`
 
     native = (Path(folder) / f"{check_name(bird, 'bird')}.template.json" if folder is not None
               else ws.template_path(bird))
@@ -76,8 +81,6 @@ def read_template_doc(ws, bird: str) -> dict | None:
     ``n_frames``, ``p_beyond`` and, for placed keypoints, ``xyz_mm`` (3,) body mm and
     ``cov_mm2`` (3, 3) mm^2 (``None`` for refused ones).
     """
-    from ..pipeline.template_files import read_template_json
-
     p = ws.template_path(bird)
     ws.note_read(p)
     if not p.exists():
@@ -92,7 +95,6 @@ def read_template_doc(ws, bird: str) -> dict | None:
 def read_template_status(ws) -> dict | None:
     """(bird, keypoint) -> {status, uncertainty_mm, n_views, reason} of ``Data/<T>.template_status.csv``,
     or None without one."""
-    from ..pipeline.template_files import read_template_status as parse
 
     p = template_status_path(ws)
     ws.note_read(p)
@@ -122,12 +124,7 @@ def write_templates(ws, sol, birds, keypoint_names, timing: dict, provenance: di
     overwrites a ``<bird>.customFeatures.txt`` it did not write, the original is kept as
     ``<bird>.customFeatures.txt.orig``.
     """
-    import numpy as np
-
-    from ..atomic import commit_set
-    from ..io.pipeline_files import write_custom_features as write_ref
-    from ..lock import workspace_lock
-    from ..pipeline.template_files import write_template_json, write_template_status
+    from ..io.pipeline_files import write_custom_features as write_ref  # pandas: deferred, +0.45 s on `pop3d --help`
 
     if sol.points.shape[:2] != (len(birds), len(keypoint_names)):
         raise Pop3dError(f"template solution has shape {sol.points.shape[:2]}, expected "
@@ -155,15 +152,13 @@ def write_custom_features(ws, bird: str, keypoints: dict, files=None) -> Path:
 
     ``keypoints``: name without the bird prefix -> (3,) body mm; ``files``: a FileSet to stage it in.
     """
-    from ..io.pipeline_files import write_custom_features as write_ref
+    from ..io.pipeline_files import write_custom_features as write_ref  # pandas: deferred, +0.45 s on `pop3d --help`
 
     return write_ref(ws.path("Data", custom_features_path(ws, bird).name), bird, keypoints, files=files)
 
 
 def _keep_original(ref: Path, native: Path) -> None:
     """Keep a template pop3d did not write (no native file beside it) as ``<name>.orig``, once."""
-    from ..atomic import write_bytes
-
     orig = ref.with_name(ref.name + ".orig")
     if ref.exists() and not orig.exists() and not native.exists():
         write_bytes(orig, ref.read_bytes())

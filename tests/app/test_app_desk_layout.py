@@ -17,7 +17,6 @@ import pytest
 from PySide6 import QtCore
 
 from app_tools_fixtures import press_key
-from app_fixtures import vtk_gl  # noqa: F401
 
 pytestmark = [pytest.mark.gui]
 
@@ -308,17 +307,17 @@ def test_a_finished_job_line_leaves_the_status_bar(desk, qtbot):
 def test_layout_saved_on_close_is_the_next_windows(qapp, qtbot, tmp_path):
     """Two sessions in a row (without VTK, cheap): what the first left is how the second opens."""
     from app.__main__ import build_window
-    from app_fixtures import make_fake_sequence
+    from pop3d.synth.builder import walking_sequence
     from pop3d.state.session import Session
 
     store = QtCore.QSettings(str(tmp_path / "layout.ini"), QtCore.QSettings.Format.IniFormat)
-    first = build_window(Session(make_fake_sequence()), (1400, 900), 0, False, "not needed", settings=store)
+    first = build_window(Session(walking_sequence()), (1400, 900), 0, False, "not needed", settings=store)
     assert not first.tools.review_dock.toggleViewAction().isChecked() and first.panels.scene_wanted
     first.tools.toggle_dock(first.tools.review_dock)
     first.set_scene_wanted(False)
     first.close()
     again = QtCore.QSettings(str(tmp_path / "layout.ini"), QtCore.QSettings.Format.IniFormat)
-    second = build_window(Session(make_fake_sequence()), (1400, 900), 0, False, "not needed", settings=again)
+    second = build_window(Session(walking_sequence()), (1400, 900), 0, False, "not needed", settings=again)
     try:
         qtbot.waitUntil(lambda: second.tools.review_dock.isVisible(), timeout=5000)
         assert not second.panels.scene_wanted and not second.scene_action.isChecked()

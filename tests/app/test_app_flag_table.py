@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-from app_tools_fixtures import *
 
 from app.flag_table import FlagTable
 from app.review_panel import VERDICT_COLUMN

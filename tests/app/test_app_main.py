@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 from app.colors import BACKGROUND
-from app_fixtures import app_synth_root  # noqa: F401
 
 pytestmark = [pytest.mark.gui, pytest.mark.video, pytest.mark.slow]
 REPO = Path(__file__).resolve().parents[2]

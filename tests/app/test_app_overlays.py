@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 from PySide6 import QtCore
 
-from app_fixtures import vtk_gl  # noqa: F401
 from app_tools_fixtures import press_key
 
 pytestmark = [pytest.mark.gui]

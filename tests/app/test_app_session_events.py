@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from app_fixtures import make_fake_sequence
+from pop3d.synth.builder import walking_sequence
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -15,7 +15,7 @@ REPO = Path(__file__).resolve().parents[2]
 def _session():
     from pop3d.state.session import Session
 
-    s = Session(make_fake_sequence(n_frames=20))
+    s = Session(walking_sequence(n_frames=20))
     events = []
     s.data_changed.connect(lambda: events.append("data"))
     s.selection_changed.connect(lambda b: events.append(("bird", b)))

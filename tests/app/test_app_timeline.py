@@ -5,7 +5,6 @@ import pytest
 from PySide6 import QtCore
 
 from app.timeline_view import TimelineView
-from app_fixtures import fake_sequence, fake_session  # noqa: F401
 from pop3d.state.session import Lanes
 
 pytestmark = pytest.mark.gui

@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 from PySide6 import QtCore
 
-from app_tools_fixtures import *  # noqa: F401,F403
 from app_tools_fixtures import click_view, press_key, zoom_view
 from app.colors import keypoint_colors
 

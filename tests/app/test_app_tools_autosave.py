@@ -16,7 +16,7 @@ REPO = Path(__file__).resolve().parents[2]
 _APP = textwrap.dedent("""
     import json, os, signal, sys
     sys.path[:0] = [%(repo)r, %(tests)r]
-    from app_fixtures import make_fake_sequence
+    from pop3d.synth.builder import walking_sequence
     from PySide6 import QtCore, QtWidgets
     from PySide6.QtTest import QTest
     from app.main_window import MainWindow
@@ -25,7 +25,7 @@ _APP = textwrap.dedent("""
 
     app = QtWidgets.QApplication([])
     flags = Flags(np.array([30]), np.array([1]), np.array([0]), np.array(["gesd"], object), np.ones(1))
-    win = MainWindow(Session(make_fake_sequence(), flags=flags), vtk=False)
+    win = MainWindow(Session(walking_sequence(), flags=flags), vtk=False)
     win.resize(1400, 900)
     win.show()
     QTest.qWaitForWindowExposed(win)
@@ -89,13 +89,13 @@ def test_kill_9_then_reopen_restores_the_work(tmp_path):
 _STALE = textwrap.dedent("""
     import sys
     sys.path[:0] = [%(repo)r, %(tests)r]
-    from app_fixtures import make_fake_sequence
+    from pop3d.synth.builder import walking_sequence
     from PySide6 import QtWidgets
     from app.main_window import MainWindow
     from pop3d.state.session import Session
 
     app = QtWidgets.QApplication([])
-    win = MainWindow(Session(make_fake_sequence()), vtk=False)
+    win = MainWindow(Session(walking_sequence()), vtk=False)
     p2 = win.add_tools(workspace=%(root)r)
     print(p2.doc.notice)
     print(win.statusBar().currentMessage())

@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 from PySide6 import QtWidgets
 
-from app_tools_fixtures import *  # noqa: F401,F403
 from pop3d.species import default_species, read_species
 
 pytestmark = pytest.mark.gui

@@ -3,7 +3,6 @@
 import numpy as np
 import pytest
 
-from app_tools_fixtures import *  # noqa: F401,F403
 from app.review_panel import VERDICT_COLUMN
 from app_tools_fixtures import click_view, press_key, zoom_view
 from pop3d.export.loading import read_verdicts as export_read_verdicts

@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 from PySide6 import QtCore
 
-from app_tools_fixtures import *  # noqa: F401,F403
 
 pytestmark = [pytest.mark.gui, pytest.mark.slow]
 

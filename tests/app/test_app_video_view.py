@@ -7,7 +7,8 @@ from PySide6 import QtCore
 
 from app.frame_source import FrameSource, view_size_for
 from app.video_view import VideoView
-from app_fixtures import make_fake_sequence, write_test_videos
+from app_fixtures import write_test_videos
+from pop3d.synth.builder import walking_sequence
 from pop3d.state.session import Session
 from pop3d.video.testvideo import read_barcode
 
@@ -21,7 +22,7 @@ def videos(tmp_path_factory):
 
 @pytest.fixture
 def view(qtbot, videos):
-    seq = make_fake_sequence(n_frames=40)
+    seq = walking_sequence(n_frames=40)
     session = Session(seq)
     src = FrameSource(videos[1], camera=1, max_width=160)  # decodes at 160x90, full is 320x180
     v = VideoView(session, 1, src)
@@ -79,7 +80,7 @@ def test_proxies_are_made_in_the_background_and_used(qtbot, tmp_path):
     """Videos wider than 960 px get a 960 px proxy; the views switch to it, frame-exact."""
     from app.main_window import MainWindow
 
-    seq = make_fake_sequence(n_frames=16, size=(1280, 720))
+    seq = walking_sequence(n_frames=16, size=(1280, 720))
     seq.video_paths = write_test_videos(tmp_path / "videos", 16, (1280, 720))
     session = Session(seq, workspace_root=tmp_path / "ws")
     win = MainWindow(session, vtk=False, vtk_reason="not needed")
@@ -104,7 +105,7 @@ def test_proxies_are_made_in_the_background_and_used(qtbot, tmp_path):
 
 
 def test_decodes_at_the_size_it_is_shown(qtbot, videos):
-    seq = make_fake_sequence(n_frames=40)
+    seq = walking_sequence(n_frames=40)
     session = Session(seq)
     src = FrameSource(videos[0], camera=0, max_width=320)
     v = VideoView(session, 0, src)

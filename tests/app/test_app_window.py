@@ -10,7 +10,6 @@ import pytest
 from PySide6 import QtCore, QtGui
 
 from app.colors import LANE_COLORS, bird_color
-from app_fixtures import *  # noqa: F401,F403
 from pop3d.state.flag_cursor import flag_centres
 from pop3d.video.testvideo import read_barcode
 

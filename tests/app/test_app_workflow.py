@@ -18,8 +18,7 @@ import numpy as np
 import pytest
 from PySide6 import QtCore
 
-from app_tools_fixtures import click_view, press_key, zoom_view  # noqa: F401
-from app_fixtures import vtk_gl  # noqa: F401
+from app_tools_fixtures import click_view, press_key, zoom_view
 
 pytestmark = [pytest.mark.gui, pytest.mark.slow]
 REPO = Path(__file__).resolve().parents[2]

@@ -28,7 +28,7 @@ from pop3d.io.pipeline_files import (read_custom_features, read_marker_template,
 from pop3d.mocap import MocapData
 from pop3d.species import read_species
 
-from _factory import small_sequence
+from pop3d.synth.builder import small_sequence
 
 POS = st.integers(0, 1 << 20)
 MUTATION = st.one_of(

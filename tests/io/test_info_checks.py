@@ -14,7 +14,7 @@ from pop3d.species import default_species
 from pop3d.sync import SyncMap
 from pop3d.video.testvideo import write_test_video
 
-from _factory import ring_cameras
+from pop3d.synth.builder import ring_cameras
 
 SIZE = (320, 180)
 TRIAL = "Sequence7_n01_01072022"

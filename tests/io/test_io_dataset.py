@@ -7,7 +7,7 @@ import pop3d
 from pop3d.errors import FormatError, Pop3dError
 from pop3d.io.csvtable import read_table
 
-from _factory import small_sequence
+from pop3d.synth.builder import small_sequence
 
 
 def _eq(a, b, tol):

@@ -15,7 +15,7 @@ from pop3d.io.pipeline_files import read_custom_features, read_raw_tracking
 from pop3d.mocap import MocapData
 from pop3d.species import read_species
 
-from _factory import small_sequence
+from pop3d.synth.builder import small_sequence
 
 EVIL = "../../../../x/b"
 HEADER = "Sequence,ViconTrial,SonyVideoName,IndividualNum,Date,Subjects\n"

@@ -14,7 +14,7 @@ from pop3d.io.pipeline_files import (read_custom_features, read_marker_template,
                                      write_raw_tracking)
 from pop3d.mocap import MocapData
 
-from _factory import small_sequence
+from pop3d.synth.builder import small_sequence
 
 
 def test_raw_tracking_round_trip_keeps_vicon_frame_numbers(tmp_path):

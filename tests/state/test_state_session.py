@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from app_fixtures import fake_sequence, fake_session, make_fake_sequence  # noqa: F401
+from pop3d.synth.builder import walking_sequence
 from pop3d.errors import FormatError
 from pop3d.state.session import Flags, Session, read_flags_table
 from pop3d.workspace import Workspace
@@ -53,7 +53,7 @@ def test_select_bird_signal(fake_session):
 
 
 def test_body_axes_follow_rotation():
-    seq = make_fake_sequence(n_frames=40, n_birds=1)
+    seq = walking_sequence(n_frames=40, n_birds=1)
     s = Session(seq)
     o0, r0 = s.body_axes(0)
     o1, r1 = s.body_axes(30)

@@ -16,7 +16,7 @@ from pop3d.video.index import load_index, sidecar_path
 from pop3d.video.reader import VideoReader
 from pop3d.video.testvideo import read_barcode, render_test_frame, write_test_video
 
-from video_fixtures import DROP, GOP, N_FRAMES  # the fixtures themselves come via conftest
+from video_fixtures import DROP, GOP, N_FRAMES
 
 pytestmark = pytest.mark.video
 

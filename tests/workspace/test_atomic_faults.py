@@ -17,7 +17,7 @@ from pop3d.errors import EnvironmentProblem
 from pop3d.io.pipeline_files import write_raw_tracking
 from pop3d.mocap import MocapData
 
-from _factory import small_sequence
+from pop3d.synth.builder import small_sequence
 
 SYNTH = ["--birds", "1", "--seconds", "2", "--resolution", "960x540", "--no-video", "--no-progress"]
 
