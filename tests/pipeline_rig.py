@@ -6,8 +6,9 @@ import cv2
 import numpy as np
 
 from pop3d.camera import Camera
+from pop3d.synth.rig import look_at  # noqa: F401  (the one look-at builder; the tail-rule test imports it from here)
 
-# seq 59 intrinsics (reference notes §8)
+# the published 3D-POP intrinsics of sequence 59 (CalibrationInfo pickles)
 INTRINSICS = [
     (2619.567, 2610.734, 1876.943, 1064.693, [0.0333, -0.0933, -0.0017, -0.0054, 0.1101]),
     (2624.912, 2619.302, 1916.155, 1075.291, [0.0314, -0.0267, 0.0016, 0.0037, 0.0047]),
@@ -16,18 +17,6 @@ INTRINSICS = [
 ]
 CENTRES = np.array([[1972.0, -2469, 1574], [-1963, -2288, 1606], [-1667, 3981, 1591], [2095, 3815, 1530]])
 TARGET = np.array([0.0, 700.0, 150.0])
-
-
-def look_at(centre, target):
-    """World -> camera (rvec, tvec) for a camera at ``centre`` looking at ``target`` (y down)."""
-    z = target - centre
-    z = z / np.linalg.norm(z)
-    x = np.cross(z, [0.0, 0.0, 1.0])
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    R = np.stack([x, y, z])
-    rvec = cv2.Rodrigues(R)[0].ravel()
-    return rvec, -R @ centre
 
 
 def rig(scale: float = 1.0, skew: float = 0.0):

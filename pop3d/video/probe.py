@@ -130,8 +130,10 @@ def probe_video(path: str | Path) -> VideoInfo:
 
     Raises
     ------
+    Pop3dError
+        Naming the file when it does not exist.
     FormatError
-        Naming the file: missing, empty, truncated, not a video, no video stream, no frame size.
+        Naming the file: empty, truncated, not a video, no video stream, no frame size.
     """
     import av
 
@@ -177,7 +179,8 @@ def iter_frames(path: str | Path, fmt: str = "rgb24", step: int = 1,
     Raises
     ------
     FormatError
-        Naming the file when it cannot be opened, has no video stream, or breaks off.
+        Naming the file when it cannot be opened (missing included), has no video stream,
+        or breaks off.
     """
     import av
 
