@@ -1,6 +1,6 @@
 """Bounding boxes: the published 3D-POP rule, and clean boxes for export.
 
-Published rule (reference notes §4.8, verified on the published data): per camera,
+Published rule (of the 3D-POP reference code, verified on the published data): per camera,
 frame and bird, over **all** P projected points (markers included, before the
 out-of-image NaN test): ``x = minx - 60``, ``y = miny - 40``, right ``maxx + 60``,
 bottom ``maxy + 60``; negative corner coordinates are clamped to 0 (both corners),

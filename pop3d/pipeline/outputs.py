@@ -1,6 +1,6 @@
 """Writing propagation results: the published ``Annotation/`` layout and a native npz.
 
-Published layout (reference notes §1.4), one set per camera ``CamN`` in the
+Published layout (as in the 3D-POP dataset, docs/dataset.md), one set per camera ``CamN`` in the
 workspace's ``Annotation/`` folder (never the sequence's own ``Annotation/``):
 
 * ``T-CamN-Keypoint2D.csv``: ``,frame,<bird>_<point>_x,<bird>_<point>_y,...`` px,

@@ -1,6 +1,6 @@
 """Annotation arrays: what the reference pipeline publishes, and the truth.
 
-Published (reference notes §4.4-4.8): per 100 Hz mo-cap frame and rigid body, a
+Published (the 3D-POP reference code): per 100 Hz mo-cap frame and rigid body, a
 rigid fit (Arun/Kabsch) of the template markers to the measured markers (NaN
 when any marker is missing); every point is the template transformed by that
 pose; video frame ``f`` takes the mo-cap frame ``round(sync(f))``; 2D is

@@ -14,7 +14,7 @@ Markers sit on short posts above the backpack / head in a random, non-symmetric
 configuration per bird: every pair distance differs from every other by at least
 2.5 mm, and the sorted distances differ from every other bird's by at least 2 mm,
 so a label swap or a wrong bird is always geometrically detectable. Distances
-follow the reference notes §3.1 (backpack 23-47 mm, head 17-35 mm).
+follow the published 3D-POP marker templates (backpack 23-47 mm, head 17-35 mm).
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 Four cameras stand outside the corners of a 3.6 m x 4.2 m arena, 1.53-1.61 m
 high, looking in about 33 degrees down, with intrinsics and distortion drawn
-around the published 3D-POP calibrations (reference notes §8, seq 59 table):
+around the published 3D-POP calibrations (the CalibrationInfo pickles of sequence 59):
 fx ~ 2615 px at 3840x2160, cx, cy near the centre, 5 distortion terms.
 """
 

@@ -162,7 +162,7 @@ def reference_mocap_frames(clocks: Clocks) -> np.ndarray:
     """(F,) int64 mo-cap frame numbers the reference pipeline uses per video frame.
 
     ``round(sync(f))``: piecewise-linear interpolation between the SyncArray
-    flashes, rounded to the nearest 100 Hz frame (reference notes §1.6). Every
+    flashes, rounded to the nearest 100 Hz frame (as the 3D-POP reference code does). Every
     synthetic video frame lies between the first and the last flash.
     """
     from ..sync import SyncMap
