@@ -18,6 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from . import lens as _lens
 from .geometry import rodrigues_to_matrix
@@ -25,7 +26,7 @@ from .geometry import rodrigues_to_matrix
 __all__ = ["Camera", "scale_pixels"]
 
 
-def scale_pixels(px, sx: float, sy: float | None = None) -> np.ndarray:
+def scale_pixels(px: ArrayLike, sx: float, sy: float | None = None) -> np.ndarray:
     """Map pixel coordinates to an image scaled by ``s`` (pixel-centre aware).
 
     ``x' = (x + 0.5) * s - 0.5``: plain ``x * s`` is 1.5 px off for a quarter-size
@@ -104,12 +105,12 @@ class Camera:
         """(3,) unit viewing direction in world coordinates."""
         return self._R[2].copy()
 
-    def to_camera(self, points) -> np.ndarray:
+    def to_camera(self, points: ArrayLike) -> np.ndarray:
         """World mm -> camera frame mm, (..., 3) -> (..., 3)."""
         p = np.asarray(points, dtype=np.float64)
         return p @ self._R.T + self.tvec
 
-    def in_front(self, points, min_depth: float = 1.0) -> np.ndarray:
+    def in_front(self, points: ArrayLike, min_depth: float = 1.0) -> np.ndarray:
         """(...,) bool: point is at least ``min_depth`` mm in front of the camera."""
         return self.to_camera(points)[..., 2] > min_depth
 
@@ -118,7 +119,7 @@ class Camera:
         """The unpacked numbers for :mod:`pop3d.lens` (made afresh: K and dist may change)."""
         return _lens.lens_of(self)
 
-    def project(self, points) -> np.ndarray:
+    def project(self, points: ArrayLike) -> np.ndarray:
         """Project world points to pixels, with distortion and skew.
 
         Parameters
@@ -132,7 +133,7 @@ class Camera:
         """
         return _lens.project(self.lens, points)[0]
 
-    def pixels_to_normalized(self, px) -> np.ndarray:
+    def pixels_to_normalized(self, px: ArrayLike) -> np.ndarray:
         """px -> distorted normalised coordinates (inverse of K, with skew)."""
         p = np.asarray(px, dtype=np.float64)
         K = self.K
@@ -140,7 +141,7 @@ class Camera:
         x = (p[..., 0] - K[0, 2] - K[0, 1] * y) / K[0, 0]
         return np.stack([x, y], axis=-1)
 
-    def undistort_points(self, px) -> np.ndarray:
+    def undistort_points(self, px: ArrayLike) -> np.ndarray:
         """px -> undistorted normalised coordinates ``X/Z, Y/Z``, (..., 2) -> (..., 2).
 
         Newton's method to convergence (OpenCV's default of 5 fixed-point
@@ -148,13 +149,13 @@ class Camera:
         """
         return _lens.undistort(self.lens, px)
 
-    def rays(self, px) -> np.ndarray:
+    def rays(self, px: ArrayLike) -> np.ndarray:
         """Unit viewing rays in world coordinates through pixels, (..., 2) -> (..., 3)."""
         xy = self.undistort_points(px)
         d = np.concatenate([xy, np.ones(xy.shape[:-1] + (1,))], axis=-1) @ self._R
         return d / np.linalg.norm(d, axis=-1, keepdims=True)
 
-    def in_image(self, px) -> np.ndarray:
+    def in_image(self, px: ArrayLike) -> np.ndarray:
         """(...,) bool: 0 <= x <= W and 0 <= y <= H (the published rule)."""
         p = np.asarray(px)
         w, h = self.size
@@ -173,6 +174,7 @@ class Camera:
         size = (int(round(self.size[0] * sx)), int(round(self.size[1] * sy)))
         return Camera(K, self.dist.copy(), self.rvec.copy(), self.tvec.copy(), size, self.name)
 
-    def with_pose(self, rvec, tvec) -> "Camera":
+    def with_pose(self, rvec: ArrayLike, tvec: ArrayLike) -> "Camera":
         """A copy with other extrinsics."""
-        return Camera(self.K.copy(), self.dist.copy(), rvec, tvec, self.size, self.name)
+        return Camera(self.K.copy(), self.dist.copy(), np.asarray(rvec, dtype=np.float64),
+                      np.asarray(tvec, dtype=np.float64), self.size, self.name)

@@ -62,11 +62,13 @@ def _probe_videos(seq: Sequence) -> list:
 
 def check_videos(seq: Sequence, probes=None) -> list[str]:
     """Problems of the sequence's videos: unreadable, truncated, or shorter than the tables."""
-    problems = []
+    problems: list[str] = []
     probes = _probe_videos(seq) if probes is None else probes
     for ci, (path, (problem, _, frames)) in enumerate(zip(seq.video_paths, probes)):
         if problem:
             problems.append(problem)
+            continue
+        if path is None:  # no video for this camera (probed as (None, None, 0))
             continue
         rows = seq.frame_counts[ci] if ci < len(seq.frame_counts) else 0
         if frames and rows > frames:
@@ -110,7 +112,7 @@ def check_table_rows(seq: Sequence) -> list[str]:
     The reader reads one camera's Keypoint3D (3D is stored once); this counts the rows
     of the others' too, without parsing them.
     """
-    problems = []
+    problems: list[str] = []
     if seq.path is None:
         return problems
     for cam in seq.cameras:

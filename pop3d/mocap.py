@@ -2,16 +2,19 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .errors import FormatError
 
 __all__ = ["MocapData", "check_frame_order"]
 
 
-def check_frame_order(frames, path, first_line: int | None = None, column: str = "Frame") -> None:
+def check_frame_order(frames: ArrayLike, path: str | Path | None, first_line: int | None = None, column: str = "Frame") -> None:
     """Refuse mo-cap frame numbers that repeat or go backwards.
 
     Unsorted or repeated frames would map video frames to the wrong mo-cap rows and give
@@ -89,7 +92,7 @@ class MocapData:
         except ValueError:
             raise KeyError(f"no marker {label!r} in {self.source or 'mo-cap data'}") from None
 
-    def select(self, labels) -> np.ndarray:
+    def select(self, labels: Sequence[str]) -> np.ndarray:
         """(T, len(labels), 3) trajectories of the named markers (NaN for unknown names)."""
         out = np.full((self.n_frames, len(labels), 3), np.nan)
         pos = {n: i for i, n in enumerate(self.labels)}
@@ -98,7 +101,7 @@ class MocapData:
                 out[:, j] = self.points[:, pos[n]]
         return out
 
-    def row_of(self, frames) -> np.ndarray:
+    def row_of(self, frames: ArrayLike) -> np.ndarray:
         """Row indices of file frame numbers (assumes consecutive frames); -1 if absent."""
         f = np.asarray(frames, dtype=np.int64)
         rows = f - self.first_frame

@@ -34,6 +34,7 @@ import math
 import pickle
 import pickletools
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -246,7 +247,7 @@ def loads_pickle(data: bytes, source: str = "<bytes>", plain: bool = False):
         raise FormatError(source, f"not a readable pickle ({type(exc).__name__}: {msg})") from None
 
 
-def load_pickle(path):
+def load_pickle(path: str | Path) -> Any:
     """Load a calibration or sync pickle safely.
 
     Raises
@@ -282,6 +283,6 @@ def dumps_pickle(obj) -> bytes:
     return bytes(out)
 
 
-def dump_pickle(obj, path) -> Path:
+def dump_pickle(obj: object, path: str | Path) -> Path:
     """Write ``obj`` atomically as a numpy-1-readable pickle."""
     return write_bytes(path, dumps_pickle(obj))

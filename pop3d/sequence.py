@@ -52,7 +52,7 @@ class Sequence:
     """
 
     name: str
-    path: Path
+    path: Path | None
     species: Species
     birds: list[str]
     cameras: list[Camera]
@@ -62,7 +62,7 @@ class Sequence:
     points2d_filtered: np.ndarray | None = None
     sync: list[SyncMap | None] = field(default_factory=list)
     frame_counts: list[int] = field(default_factory=list)
-    video_paths: list[Path] = field(default_factory=list)
+    video_paths: list[Path | None] = field(default_factory=list)
     metadata: dict = field(default_factory=dict)
     problems: list[str] = field(default_factory=list)
 

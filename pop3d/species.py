@@ -296,7 +296,7 @@ def _validate(sp: Species, path) -> None:
                 raise SpeciesError(path, f"{field_name}: edge {list(e)} names an unknown point")
 
 
-def read_species(path) -> Species:
+def read_species(path: str | Path) -> Species:
     """Read a species (body-plan) TOML file.
 
     Raises
@@ -318,7 +318,7 @@ def read_species(path) -> Species:
     return _parse(data, path)
 
 
-def write_species(species: Species, path) -> Path:
+def write_species(species: Species, path: str | Path) -> Path:
     """Write a species file (atomically) that :func:`read_species` reads back."""
     data = {
         "name": species.name,

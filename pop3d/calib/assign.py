@@ -169,7 +169,8 @@ def assign_markers(labels, species=None, mapping=None) -> MarkerAssignment:
     markers = [m for b in species.bodies for m in b.markers]
     bodies = [b.prefix for b in species.bodies for _ in b.markers]
     mset, prefixes = set(markers), {b.prefix for b in species.bodies}
-    found, unassigned = {}, []
+    found: dict = {}
+    unassigned: list = []
     for col, lab in enumerate(labels):
         hit = (mapping or {}).get(lab) or _split(lab, mset, prefixes)
         if hit is None or hit[1] not in mset:
@@ -276,7 +277,7 @@ def build_template(points, window: int = 100) -> np.ndarray:
 def build_template_for(mocap: MocapData, assignment: MarkerAssignment, bird: str, window: int = 100) -> dict:
     """One bird's template ``{marker: (3,) mm}`` from each body's calmest stretch (bodies with a missing
     marker left out); raises Pop3dError if a body's markers are never all seen for ``window`` frames."""
-    tmpl = {}
+    tmpl: dict = {}
     for body in dict.fromkeys(assignment.marker_body):
         cols = assignment.columns(bird, body)
         if (cols < 0).any():

@@ -200,7 +200,7 @@ def _parse_c3d(path) -> dict:
     return out
 
 
-def read_c3d(path) -> MocapData:
+def read_c3d(path: str | Path) -> MocapData:
     """Read marker trajectories from a C3D file.
 
     Parameters

@@ -72,7 +72,7 @@ class _Rows:
 
 def _find_sections(rows: _Rows) -> dict[str, int]:
     """Section name -> row index, for rows holding one word followed by a rate row."""
-    found = {}
+    found: dict = {}
     for i in range(len(rows) - 1):
         first, alone = rows.head(i)
         if first and alone and not _is_number(first):
@@ -90,7 +90,7 @@ def _is_number(text: str) -> bool:
     return True
 
 
-def read_vicon_csv(path, rate: float | None = None) -> MocapData:
+def read_vicon_csv(path: str | Path, rate: float | None = None) -> MocapData:
     """Read the ``Trajectories`` section of a Vicon Nexus CSV export.
 
     Parameters

@@ -19,7 +19,7 @@ import sys
 
 from .._version import __version__
 from ..atomic import environment_problem
-from ..errors import Pop3dError
+from ..errors import EnvironmentProblem, Pop3dError
 from ..jsonsafe import dumps
 from ..sizes import size_type  # noqa: F401  (moved to the backend; re-exported for the commands)
 
@@ -68,7 +68,7 @@ def main(argv=None) -> int:
         return exc.exit_code
     except OSError as exc:
         problem = environment_problem(exc, os.path.dirname(exc.filename or "") or ".")
-        if problem is exc:
+        if problem is exc or not isinstance(problem, EnvironmentProblem):
             raise
         print(f"pop3d {args.command}: error: {_one_line(problem)}", file=sys.stderr)
         return problem.exit_code

@@ -78,7 +78,7 @@ def run_intrinsics(args) -> int:
         dets, size, n = charuco.detect_source(args.source, spec, args.step, bar)
     res = charuco.calibrate_intrinsics(dets, spec, size, min_views=args.min_images, reject_px=args.reject_px,
                                        max_views=args.max_images, source=args.source)
-    cam = Camera(res.K, res.dist, np.zeros(3), np.zeros(3), res.size, name)
+    cam = Camera(res.K, res.dist, np.zeros(3), np.zeros(3), res.size, name or "")
     written = write_calibration(args.out, [cam], error=res.rms)
     if args.pickle:
         dump_pickle((res.K.copy(), res.dist.reshape(1, 5).copy()), args.pickle)

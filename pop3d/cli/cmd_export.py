@@ -158,8 +158,9 @@ def run_export_cmd(args) -> int:
     try:
         summary = run_export(sources, opt, dry_run=args.dry_run, progress=not args.json)
     except EmptyResultError as exc:
-        if args.json and getattr(exc, "summary", None):
-            print_json(exc.summary)
+        partial = getattr(exc, "summary", None)
+        if args.json and partial:
+            print_json(partial)
         raise
     if args.json:
         print_json(summary)

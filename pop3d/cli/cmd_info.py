@@ -46,8 +46,8 @@ def run(args) -> int:
         else:
             print(f"dataset root {path}: {len(seqs)} sequence(s)"
                   + ("" if args.full else " (quick look; --full or `pop3d info SEQUENCE` reads the data)"))
-            for s in summaries:
-                _print_summary(s)
+            for row in summaries:
+                _print_summary(row)
         return 0
     summary = _sequence_summary(read_sequence(path))
     if args.json:

@@ -101,8 +101,8 @@ def run_import(args) -> int:
     lines = [f"{args.file}: {mocap.n_frames} frames at {mocap.rate:g} Hz from frame {mocap.first_frame}, "
              f"{len(mocap.labels)} markers; birds {', '.join(assignment.birds)}"]
     if assignment.unassigned:
-        kept = "left out" if args.drop_unassigned else "kept as they are (e.g. the sync object)"
-        lines.append("not assigned to a bird, " + kept + ": " + ", ".join(assignment.unassigned))
+        how = "left out" if args.drop_unassigned else "kept as they are (e.g. the sync object)"
+        lines.append("not assigned to a bird, " + how + ": " + ", ".join(assignment.unassigned))
     lines += [f"wrote {p}" for p in written] + [f"kept {p} (already there; --rebuild-templates replaces it)"
                                                 for p in kept]
     _print(args, summary, lines)

@@ -193,7 +193,8 @@ def _run_step(args) -> int:
 
 def _run_all(args) -> int:
     ctx = _ctx(args)
-    out, cache = {}, {}
+    out: dict = {}
+    cache: dict = {}
     with tqdm(_STEPS, desc="pipeline", file=sys.stderr, disable=None) as bar:
         for step in bar:
             bar.set_description(step)

@@ -120,7 +120,7 @@ def set_species(seq_dir, species) -> dict:
         text = write_species(species, Path(tmp) / "species.toml").read_text(encoding="utf-8")
     with commit_set(root) as files:
         sp_path = files.write_text(root / "species.toml", text)
-        side_path = files.write_text(Path(seq.path).joinpath(*SIDECAR), json.dumps(side, indent=2) + "\n")
+        side_path = files.write_text(Path(seq.path or seq_dir).joinpath(*SIDECAR), json.dumps(side, indent=2) + "\n")
     back = read_sequence(seq.path, tables="2d").species
     if back != species:
         raise Pop3dError(f"{sp_path}: written, but the sequence reads another plan back ({back.name})")

@@ -61,7 +61,7 @@ class Dataset:
         return [s for s in self.sequences if not s.exists]
 
 
-def read_dataset(root) -> Dataset:
+def read_dataset(root: str | Path) -> Dataset:
     """Read a dataset root's metadata and locate its sequences.
 
     Parameters

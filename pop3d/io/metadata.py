@@ -23,7 +23,7 @@ METADATA_NAME = "Pop3DMetadata.csv"
 METADATA_HEADER = ["Sequence", "ViconTrial", "SonyVideoName", "IndividualNum", "Date", "Subjects"]
 
 
-def read_metadata(path) -> list[dict]:
+def read_metadata(path: str | Path) -> list[dict]:
     """Rows of a metadata CSV as dicts of strings (``Subjects`` split into a list).
 
     Bird IDs (``Subjects``) and the trial name they form with ``Sequence`` and ``Date``
@@ -89,7 +89,7 @@ def _metadata_row(path: Path, row: dict, i: int) -> dict | None:
     return rec
 
 
-def write_metadata(path, rows, files=None) -> Path:
+def write_metadata(path: str | Path, rows, files=None) -> Path:
     """Write rows (dicts; ``Subjects`` a list or ``;``-string) with the published header.
 
     With ``files`` (a :class:`pop3d.atomic.FileSet`) the file is staged in that set.
@@ -107,12 +107,12 @@ def write_metadata(path, rows, files=None) -> Path:
     return write_text(path, buf.getvalue())
 
 
-def sequence_dir(root, row: dict) -> Path:
+def sequence_dir(root: str | Path, row: dict) -> Path:
     """``<root>/Pigeon%02d/<TrialName>`` for a metadata row."""
     return Path(root) / ("Pigeon%02d" % int(row["IndividualNum"])) / row["TrialName"]
 
 
-def find_sequences(root) -> list[Path]:
+def find_sequences(root: str | Path) -> list[Path]:
     """Sequence folders of a dataset root (from its metadata, else by folder name)."""
     root = Path(root)
     meta = root / METADATA_NAME
@@ -124,7 +124,7 @@ def find_sequences(root) -> list[Path]:
     return found
 
 
-def metadata_row_for(seq_dir) -> dict | None:
+def metadata_row_for(seq_dir: str | Path) -> dict | None:
     """The metadata row of a sequence folder, looked up two levels up (None if absent)."""
     seq_dir = Path(seq_dir)
     meta = seq_dir.parent.parent / METADATA_NAME

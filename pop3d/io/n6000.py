@@ -161,7 +161,7 @@ def _image(path, a, i: int, names, kind: str) -> N6000Image:
     return img
 
 
-def read_n6000(path) -> N6000Set:
+def read_n6000(path: str | Path) -> N6000Set:
     """Read an N6000-style JSON (2D or 3D kind, detected from the entries).
 
     Raises

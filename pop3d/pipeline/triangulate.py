@@ -19,11 +19,17 @@ from __future__ import annotations
 
 import enum
 import itertools
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..lens import lens_of, project_jacobian_parts, project_xy, undistort
+
+if TYPE_CHECKING:
+    from ..camera import Camera
 
 __all__ = ["Flag", "Triangulation", "dlt", "triangulate", "triangulate_points"]
 
@@ -41,7 +47,7 @@ class Flag(enum.IntFlag):
     @classmethod
     def describe(cls, value: int) -> str:
         """Readable list of the flags set in ``value``."""
-        names = [f.name.lower().replace("_", " ") for f in cls if f and value & f]
+        names = [(f.name or "").lower().replace("_", " ") for f in cls if f and value & f]
         return ", ".join(names) if names else "ok"
 
 
@@ -378,7 +384,7 @@ def triangulate_points(points_2d, cameras, *, refine: bool = True, robust: bool 
                          flags=flags, max_angle_deg=ang)
 
 
-def triangulate(points_2d, cameras) -> np.ndarray:
+def triangulate(points_2d: ArrayLike, cameras: Sequence[Camera]) -> np.ndarray:
     """Triangulate N points seen in up to C cameras.
 
     Parameters

@@ -55,7 +55,7 @@ def ring_cameras(n: int = 4, size: tuple[int, int] = (3840, 2160), radius_mm: fl
         a = 2 * np.pi * (i + 0.5) / n
         centre = np.array([radius_mm * np.cos(a), radius_mm * np.sin(a), height_mm])
         rvec, tvec = look_at(centre, np.zeros(3))
-        cams.append(Camera(K, list(RING_DISTORTION), rvec, tvec, size, f"Cam{i + 1}"))
+        cams.append(Camera(K, np.array(RING_DISTORTION), rvec, tvec, size, f"Cam{i + 1}"))
     return cams
 
 
@@ -84,7 +84,7 @@ def _padded_boxes(points2d: np.ndarray, pad_px: float) -> np.ndarray:
 
 
 def sequence_from_points(points3d: np.ndarray, cameras: list[Camera], birds: Seq[str], name: str = "SynthSeq",
-                         species: Species | None = None, sync: list[SyncMap | None] | None = None,
+                         species: Species | None = None, sync: Seq[SyncMap | None] | None = None,
                          box_pad_px: float | None = None, hide_outside: bool = True,
                          path: Path | None = None) -> Sequence:
     """A Sequence seeing ``points3d`` with ``cameras`` (no files, no video).

@@ -169,7 +169,8 @@ def _demux_index(path: Path, container, st, progress) -> VideoIndex:
         if not container.streams.video:
             raise FormatError(path, "no video stream")
         stream = container.streams.video[0]
-        pts_list, key_list = [], []
+        pts_list: list = []
+        key_list: list = []
         for packet in container.demux(stream):
             if packet.size == 0 and packet.pts is None:
                 continue  # the flush packet at the end

@@ -59,7 +59,7 @@ def check_container(path: str | Path) -> None:
         raise FormatError(path, "video file is empty (0 bytes)")
     if path.suffix.lower() not in _MP4_SUFFIXES:
         return
-    types = []
+    types: list[bytes] = []
     with path.open("rb") as fh:
         pos = 0
         while pos < size and len(types) < 100000:

@@ -38,12 +38,12 @@ DEFAULT_NAME = WORKSPACE_NAME
 _PUBLISHED = ("Annotation", "CalibrationInfo", "Videos", "TrainingSplit")
 
 
-def default_root(sequence_path) -> Path:
+def default_root(sequence_path: str | Path) -> Path:
     """``<sequence>/POP3DAP_Data``."""
     return workspace_dir(sequence_path)
 
 
-def file_fingerprint(path) -> dict:
+def file_fingerprint(path: str | Path) -> dict:
     """The JSON record of one input file (:func:`pop3d.fingerprint.fingerprint` as a dict)."""
     return fingerprint(path).to_dict()
 
@@ -67,11 +67,15 @@ class Workspace:
         Every file read through this workspace, as it was read.
     """
 
-    def __init__(self, sequence_path=None, root=None, trial: str | None = None):
-        if sequence_path is None and root is None:
-            raise Pop3dError("a workspace needs a sequence folder or a root folder")
+    def __init__(self, sequence_path: str | Path | None = None, root: str | Path | None = None,
+                 trial: str | None = None) -> None:
         self.sequence_path = None if sequence_path is None else Path(sequence_path)
-        self.root = Path(root) if root is not None else default_root(self.sequence_path)
+        if root is not None:
+            self.root = Path(root)
+        elif self.sequence_path is not None:
+            self.root = default_root(self.sequence_path)
+        else:
+            raise Pop3dError("a workspace needs a sequence folder or a root folder")
         self._trial = None if trial is None else check_name(str(trial), "sequence")
         self.reads: dict[str, Fingerprint] = {}
 
@@ -164,7 +168,7 @@ class Workspace:
         return self.root / "Data" / f"{check_name(bird, 'bird')}.template.json"
 
     # ----- fingerprints --------------------------------------------------------------
-    def note_read(self, path) -> Fingerprint:
+    def note_read(self, path: str | Path) -> Fingerprint:
         """Record that ``path`` was read (its fingerprint now) and return the fingerprint."""
         fp = fingerprint(path)
         self.reads[fp.path] = fp
