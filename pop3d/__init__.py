@@ -13,9 +13,8 @@ The public API is flat and loaded lazily::
 
 from __future__ import annotations
 
-import importlib
-
 from ._version import __version__
+from .lazy import lazy_exports
 
 _API = {
     "Camera": "pop3d.camera",
@@ -47,16 +46,4 @@ _API = {
 
 __all__ = sorted(_API) + ["__version__"]
 
-
-def __getattr__(name: str):
-    try:
-        module = _API[name]
-    except KeyError:
-        raise AttributeError(f"module 'pop3d' has no attribute {name!r}") from None
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__():
-    return __all__
+__getattr__, __dir__ = lazy_exports(__name__, _API, globals())

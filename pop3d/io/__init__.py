@@ -7,32 +7,15 @@ The names below load lazily (as ``pop3d``'s own API does): ``pop3d.io.layout`` o
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from ..lazy import lazy_exports
 
 _API = {
-    "read_sequence": "dataset",
-    "write_sequence": "dataset",
-    "resolve_sequence_dir": "dataset",
+    "read_sequence": "dataset", "write_sequence": "dataset", "resolve_sequence_dir": "dataset",
     "read_dataset": "dataset_index",
-    "read_metadata": "metadata",
-    "write_metadata": "metadata",
-    "find_sequences": "metadata",
+    "read_metadata": "metadata", "write_metadata": "metadata", "find_sequences": "metadata",
     "read_n6000": "n6000",
 }
 
 __all__ = sorted(_API)
 
-
-def __getattr__(name: str) -> Any:
-    try:
-        module = _API[name]
-    except KeyError:
-        raise AttributeError(f"module 'pop3d.io' has no attribute {name!r}") from None
-    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return __all__
+__getattr__, __dir__ = lazy_exports(__name__, _API, globals())

@@ -12,34 +12,16 @@ through :mod:`.verdicts` and :mod:`.fixes`, while :mod:`.document` is built on t
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from ..lazy import lazy_exports
 
 _API = {
     "EditDocument": "document",
-    "FixStore": "fixes",
-    "SetFix": "fixes",
-    "apply_fixes": "fixes",
-    "LiveResult": "live",
-    "live_triangulation": "live",
+    "FixStore": "fixes", "SetFix": "fixes", "apply_fixes": "fixes",
+    "LiveResult": "live", "live_triangulation": "live",
     "suggest_frames": "suggest",
-    "VERDICTS": "verdicts",
-    "SetVerdict": "verdicts",
-    "VerdictStore": "verdicts",
+    "VERDICTS": "verdicts", "SetVerdict": "verdicts", "VerdictStore": "verdicts",
 }
 
 __all__ = list(_API)
 
-
-def __getattr__(name: str) -> Any:
-    try:
-        module = _API[name]
-    except KeyError:
-        raise AttributeError(f"module 'pop3d.review' has no attribute {name!r}") from None
-    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return __all__
+__getattr__, __dir__ = lazy_exports(__name__, _API, globals())

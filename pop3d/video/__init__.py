@@ -10,8 +10,7 @@ OpenCV (the reader, index and proxies do), since ``pop3d --help`` imports it.
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from ..lazy import lazy_exports
 
 _API = {
     "Crop": "crops", "CropPrefetcher": "crops", "crop_at": "crops", "crop_bounds": "crops",
@@ -26,16 +25,4 @@ _API = {
 
 __all__ = sorted(_API)
 
-
-def __getattr__(name: str) -> Any:
-    try:
-        module = _API[name]
-    except KeyError:
-        raise AttributeError(f"module 'pop3d.video' has no attribute {name!r}") from None
-    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return __all__
+__getattr__, __dir__ = lazy_exports(__name__, _API, globals())
