@@ -19,7 +19,7 @@ import numpy as np
 
 from ..atomic import write_text
 from ..camera import Camera
-from ..errors import FormatError
+from ..errors import FormatError, Pop3dError
 from ..pickles import dump_pickle, load_pickle
 from ..sync import SyncMap
 from ..video.probe import probe_video
@@ -82,7 +82,7 @@ def video_size(path) -> tuple[int, int] | None:
     """(W, H) of a video's first video stream, or None if it cannot be opened."""
     try:
         return probe_video(path).size
-    except FormatError:  # missing or unreadable video: caller warns
+    except Pop3dError:  # missing or unreadable video (FormatError included): caller warns
         return None
 
 

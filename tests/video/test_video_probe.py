@@ -61,3 +61,16 @@ def test_writer_round_trip(tmp_path):
     assert info.size == (160, 120) and info.n_frames == 12
     assert info.fps == pytest.approx(float(Fraction(30000, 1001)), rel=1e-3)
     assert [read_barcode(img) for _, img in iter_frames(path)] == list(range(12))
+
+
+def test_the_callers_keep_their_contracts(tmp_path, camera_video):
+    from pop3d.checks import check_video
+    from pop3d.io.calibration import video_size
+
+    assert video_size(camera_video) == (320, 240)
+    assert video_size(tmp_path / "missing.mp4") is None
+    empty = tmp_path / "Cam1.mp4"
+    empty.write_bytes(b"")
+    assert video_size(empty) is None
+    assert check_video(empty) == ("Cam1.mp4: video file is empty (0 bytes)", None, 0)
+    assert check_video(camera_video) == (None, (320, 240), N_FRAMES)
