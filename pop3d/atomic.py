@@ -37,7 +37,7 @@ _ENV_ERRNOS = {errno.ENOSPC, errno.EROFS, errno.EACCES, errno.EPERM, errno.EDQUO
 _faults: list[tuple[int, int]] = []  # (errno, writes to let through first), set by inject_fault
 
 
-def environment_problem(exc: OSError, folder) -> EnvironmentProblem | OSError:
+def environment_problem(exc: OSError, folder: str | Path) -> EnvironmentProblem | OSError:
     """Turn a disk-full / read-only / permission error into a one-line :class:`EnvironmentProblem`.
 
     Other ``OSError`` values are returned unchanged (they are bugs or bad input).
@@ -71,7 +71,7 @@ def _maybe_fault(path: Path) -> None:
 
 
 @contextlib.contextmanager
-def atomic_write(path, mode: str = "w", encoding: str | None = "utf-8", newline: str | None = ""):
+def atomic_write(path: str | Path, mode: str = "w", encoding: str | None = "utf-8", newline: str | None = ""):
     """Open a temporary file for writing and move it over ``path`` on success.
 
     Parameters
@@ -134,7 +134,7 @@ class FileSet:
         self._staged: list[tuple[str, Path]] = []
 
     @contextlib.contextmanager
-    def open(self, path, mode: str = "w", encoding: str | None = "utf-8", newline: str | None = ""):
+    def open(self, path: str | Path, mode: str = "w", encoding: str | None = "utf-8", newline: str | None = ""):
         """Stage ``path`` (inside :attr:`root`): yields a file; nothing is visible before commit."""
         target = Path(path)
         if not target.is_absolute():
@@ -147,13 +147,13 @@ class FileSet:
             raise environment_problem(exc, target.parent) from exc
         self._staged.append((tmp, target))
 
-    def write_text(self, path, text: str) -> Path:
+    def write_text(self, path: str | Path, text: str) -> Path:
         """Stage ``text`` for ``path``."""
         with self.open(path, "w") as fh:
             fh.write(text)
         return Path(path)
 
-    def write_bytes(self, path, data: bytes) -> Path:
+    def write_bytes(self, path: str | Path, data: bytes) -> Path:
         """Stage ``data`` for ``path``."""
         with self.open(path, "wb") as fh:
             fh.write(data)
@@ -194,7 +194,7 @@ class FileSet:
 
 
 @contextlib.contextmanager
-def commit_set(root):
+def commit_set(root: str | Path):
     """Write several files and commit them together.
 
     Examples
@@ -218,7 +218,7 @@ def commit_set(root):
     fs.commit()
 
 
-def recover(root, stale_after_s: float = 0.0) -> list[Path]:
+def recover(root: str | Path, stale_after_s: float = 0.0) -> list[Path]:
     """Finish a commit that a crash interrupted, and remove leftover temporary files.
 
     Parameters
@@ -297,14 +297,14 @@ def _fsync_dir(folder: Path) -> None:
             os.close(dfd)
 
 
-def write_text(path, text: str) -> Path:
+def write_text(path: str | Path, text: str) -> Path:
     """Write ``text`` to ``path`` atomically and return the path."""
     with atomic_write(path, "w") as fh:
         fh.write(text)
     return Path(path)
 
 
-def write_bytes(path, data: bytes) -> Path:
+def write_bytes(path: str | Path, data: bytes) -> Path:
     """Write ``data`` to ``path`` atomically and return the path."""
     with atomic_write(path, "wb") as fh:
         fh.write(data)

@@ -39,7 +39,7 @@ def reprojection_consistency(seq: Sequence, max_frames: int = 200) -> np.ndarray
     return out
 
 
-def check_video(path) -> tuple[str | None, tuple[int, int] | None, int]:
+def check_video(path: str | Path) -> tuple[str | None, tuple[int, int] | None, int]:
     """Whether a video can be used: (problem or None, (W, H) px or None, frames in its header).
 
     Zero-byte files, files that are not videos and truncated MP4s are found without
@@ -129,7 +129,7 @@ def check_table_rows(seq: Sequence) -> list[str]:
     return problems
 
 
-def count_rows(path) -> int:
+def count_rows(path: str | Path) -> int:
     """Data lines of a CSV (lines after the header, a last line without ``\\n`` counted)."""
     n, last = 0, b"\n"
     with Path(path).open("rb") as fh:

@@ -65,7 +65,7 @@ class Fingerprint:
                    sha if isinstance(sha, str) else None)
 
 
-def fingerprint(path, hash_limit: int = HASH_LIMIT) -> Fingerprint:
+def fingerprint(path: str | Path, hash_limit: int = HASH_LIMIT) -> Fingerprint:
     """Fingerprint ``path`` now (a missing file gives size -1)."""
     p = Path(os.path.abspath(path))
     try:

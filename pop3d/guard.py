@@ -107,7 +107,7 @@ def _signal_name(code: int) -> str:
         return f"signal {-code}"
 
 
-def guarded(func: Callable, path, *args, what: str = "file", timeout_s: float = 60.0):
+def guarded(func: Callable, path: str | Path, *args, what: str = "file", timeout_s: float = 60.0):
     """``func(path, *args)`` in a child interpreter; its crash or hang becomes a FormatError.
 
     Parameters

@@ -27,7 +27,7 @@ class LockTimeout(Pop3dError):
 
 
 @contextlib.contextmanager
-def workspace_lock(root, timeout_s: float = 30.0, poll_s: float = 0.02):
+def workspace_lock(root: str | Path, timeout_s: float = 30.0, poll_s: float = 0.02):
     """Hold the exclusive lock of the folder ``root`` (created if needed).
 
     Parameters

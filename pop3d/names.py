@@ -74,7 +74,7 @@ def check_name(name, kind: str, where=None, line: int | None = None, column=None
     return name
 
 
-def inside_root(root, *parts, follow_symlinks: bool = False) -> Path:
+def inside_root(root: str | Path, *parts, follow_symlinks: bool = False) -> Path:
     """``root / parts...`` after checking that it stays inside ``root``.
 
     The target is resolved (``..`` collapsed, and symbolic links followed for every

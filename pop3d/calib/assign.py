@@ -67,7 +67,7 @@ def _label_subject(label: str) -> str:
     return label.rsplit(":", 1)[0] if ":" in label else label.rpartition("_")[0]
 
 
-def read_mapping(path, species=None) -> dict[str, tuple[str, str]]:
+def read_mapping(path: str | Path, species=None) -> dict[str, tuple[str, str]]:
     """``label -> (bird, marker)`` from a mapping CSV.
 
     Headers: ``label,bird,marker``; ``label,body,marker`` (the bird is the

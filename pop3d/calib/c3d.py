@@ -36,7 +36,7 @@ _C3D_KEY = 0x50
 _PROCESSORS = {84: "<", 85: "<", 86: ">"}  # Intel, DEC (VAX floats), MIPS (big-endian)
 
 
-def read_c3d_header(path) -> dict:
+def read_c3d_header(path: str | Path) -> dict:
     """The raw C3D header, parsed without ezc3d.
 
     Returns
@@ -258,7 +258,7 @@ def _int16_words(value: int) -> list[int]:
     return [lo - 0x10000 if lo >= 0x8000 else lo, hi - 0x10000 if hi >= 0x8000 else hi]
 
 
-def write_c3d(path, mocap: MocapData) -> Path:
+def write_c3d(path: str | Path, mocap: MocapData) -> Path:
     """Write ``mocap`` as a C3D file (mm, residual -1 for missing samples).
 
     ``TRIAL:ACTUAL_START_FIELD`` and ``ACTUAL_END_FIELD`` hold the first and last

@@ -50,7 +50,7 @@ __all__ = ["read_calibration", "write_calibration", "read_anipose_toml", "write_
 
 
 # ----------------------------------------------------------------------------- dispatch
-def read_calibration(path, size=None) -> list[Camera]:
+def read_calibration(path: str | Path, size=None) -> list[Camera]:
     """Read cameras from any supported file (by suffix) or a ``CalibrationInfo`` folder."""
     path = Path(path)
     if path.is_dir():
@@ -65,7 +65,7 @@ def read_calibration(path, size=None) -> list[Camera]:
     raise Pop3dError(f"{path}: unknown calibration format (use .toml, .yaml, .xml, .mat or a CalibrationInfo folder)")
 
 
-def write_calibration(path, cameras, prefix: str = "T", error: float | None = None) -> list[Path]:
+def write_calibration(path: str | Path, cameras, prefix: str = "T", error: float | None = None) -> list[Path]:
     """Write cameras in the format given by the suffix (a folder: dataset pickles)."""
     path = Path(path)
     suffix = path.suffix.lower()
@@ -85,7 +85,7 @@ def _camera_names(cameras) -> list[str]:
 
 
 # ----------------------------------------------------------------------------- Anipose
-def read_anipose_toml(path) -> list[Camera]:
+def read_anipose_toml(path: str | Path) -> list[Camera]:
     """Cameras from an Anipose ``calibration.toml`` (tables with a ``matrix``)."""
     path = Path(path)
     try:
@@ -118,7 +118,7 @@ def read_anipose_toml(path) -> list[Camera]:
     return cams
 
 
-def write_anipose_toml(path, cameras, error: float | None = None, extra: dict | None = None) -> Path:
+def write_anipose_toml(path: str | Path, cameras, error: float | None = None, extra: dict | None = None) -> Path:
     """Write cameras as an Anipose ``calibration.toml`` (tables ``cam_0`` ...)."""
     doc = {}
     for i, (cam, name) in enumerate(zip(cameras, _camera_names(cameras))):
@@ -165,7 +165,7 @@ def _read_cv_camera(path, node, name) -> Camera:
                   np.zeros(3) if tvec is None else tvec, (int(w), int(h)), name)
 
 
-def read_opencv_yaml(path) -> list[Camera]:
+def read_opencv_yaml(path: str | Path) -> list[Camera]:
     """Cameras from an OpenCV FileStorage YAML/XML file (one camera or one map per camera)."""
     import cv2  # deferred: +0.1 s on `pop3d --help` (the CLI imports this module)
 
@@ -194,7 +194,7 @@ def read_opencv_yaml(path) -> list[Camera]:
     return cams
 
 
-def write_opencv_yaml(path, cameras) -> Path:
+def write_opencv_yaml(path: str | Path, cameras) -> Path:
     """Write one FileStorage map per camera (``.yaml`` or ``.xml``)."""
     import cv2  # deferred: +0.1 s on `pop3d --help` (the CLI imports this module)
 
@@ -242,7 +242,7 @@ def _from_matlab(path, s, size, name) -> Camera:
     return Camera(K, dist, rvec, t, size or (0, 0), name)
 
 
-def read_label3d_mat(path, size=None) -> list[Camera]:
+def read_label3d_mat(path: str | Path, size=None) -> list[Camera]:
     """Cameras from a Label3D/DANNCE ``.mat`` (``params``/``camParams`` cell, or one struct's fields).
 
     Parameters
@@ -282,7 +282,7 @@ def _first_line(exc: BaseException) -> str:
     return text[0][:200] if text else type(exc).__name__
 
 
-def write_label3d_mat(path, cameras) -> Path:
+def write_label3d_mat(path: str | Path, cameras) -> Path:
     """Write a Label3D/DANNCE ``.mat``: ``params`` cell of structs + ``camnames`` (MATLAB convention)."""
     import scipy.io  # deferred: +0.5 s, only for .mat files
 
@@ -303,7 +303,7 @@ def write_label3d_mat(path, cameras) -> Path:
 
 
 # ----------------------------------------------------------------------------- dataset pickles
-def read_dataset_pickles(folder, size=None) -> list[Camera]:
+def read_dataset_pickles(folder: str | Path, size=None) -> list[Camera]:
     """Cameras from ``<T>-CamN-Intrinsics.p`` / ``-Extrinsics.p`` pairs in a folder (CamN order)."""
     folder = Path(folder)
     found = {}
@@ -323,7 +323,7 @@ def read_dataset_pickles(folder, size=None) -> list[Camera]:
     return cams
 
 
-def write_dataset_pickles(folder, cameras, prefix: str = "T") -> list[Path]:
+def write_dataset_pickles(folder: str | Path, cameras, prefix: str = "T") -> list[Path]:
     """Write ``<prefix>-CamN-Intrinsics.p`` and ``-Extrinsics.p`` per camera (published shapes)."""
     folder = Path(folder)
     out = []

@@ -10,7 +10,7 @@ from pop3d.mocap import MocapData
 __all__ = ["read_mocap", "mocap_kind"]
 
 
-def mocap_kind(path) -> str:
+def mocap_kind(path: str | Path) -> str:
     """``"c3d"``, ``"vicon"`` (a Nexus CSV with a Trajectories section) or ``"raw"`` (Raw3DTrackingData.csv)."""
     path = Path(path)
     if path.suffix.lower() == ".c3d":
@@ -28,7 +28,7 @@ def mocap_kind(path) -> str:
     return "vicon"
 
 
-def read_mocap(path, rate: float | None = None) -> MocapData:
+def read_mocap(path: str | Path, rate: float | None = None) -> MocapData:
     """Read a mo-cap file of any supported kind (see :func:`mocap_kind`).
 
     Parameters

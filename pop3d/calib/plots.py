@@ -28,7 +28,7 @@ def _save(fig, path) -> Path:
     return write_bytes(path, buf.getvalue())
 
 
-def plot_intrinsics(result, detections, path) -> Path:
+def plot_intrinsics(result, detections, path: str | Path) -> Path:
     """Per-image reprojection RMS and board coverage of the image.
 
     Parameters
@@ -53,7 +53,7 @@ def plot_intrinsics(result, detections, path) -> Path:
 
 
 def plot_sync(result, video_signal, video_onsets, mocap_count, mocap_frames, mocap_onsets,
-              path, threshold: float = 30.0) -> Path:
+              path: str | Path, threshold: float = 30.0) -> Path:
     """Video brightness, mo-cap marker count (with detected onsets) and fit residuals.
 
     Parameters
@@ -86,7 +86,7 @@ def plot_sync(result, video_signal, video_onsets, mocap_count, mocap_frames, moc
     return _save(fig, path)
 
 
-def plot_extrinsics(result, points_px, size, path) -> Path:
+def plot_extrinsics(result, points_px, size, path: str | Path) -> Path:
     """Reprojection error per click and where the clicks lie in the image.
 
     Parameters

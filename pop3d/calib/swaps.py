@@ -15,6 +15,7 @@ from __future__ import annotations
 import csv
 import itertools
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -181,7 +182,7 @@ def repair_swaps(mocap: MocapData, assignment, templates=None, tol_mm: float = 6
     return out, events, stats
 
 
-def write_swap_report(path, events) -> None:
+def write_swap_report(path: str | Path, events) -> None:
     """CSV report: one row per swap event."""
     with atomic_write(path, "w") as fh:
         w = csv.writer(fh, lineterminator="\n")

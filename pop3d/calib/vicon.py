@@ -266,7 +266,7 @@ def _first_bad_cell(rows, start, end, keep):
     return start + 1, 1, ""
 
 
-def write_vicon_csv(path, mocap: MocapData, extra_sections: bool = False) -> Path:
+def write_vicon_csv(path: str | Path, mocap: MocapData, extra_sections: bool = False) -> Path:
     """Write ``mocap`` as a Nexus-style CSV (Trajectories section, mm).
 
     Parameters

@@ -112,15 +112,16 @@ def set_species(seq_dir, species) -> dict:
     if mismatch:
         raise Pop3dError(f"{seq.path}: the published Annotation tables do not follow plan {species.name!r}: "
                          f"{mismatch[0]}" + (f" (and {len(mismatch) - 1} more)" if len(mismatch) > 1 else ""))
-    side = read_sidecar(seq.path)
+    seq_path = Path(seq.path or seq_dir)  # a sequence read from disk has its folder
+    side = read_sidecar(seq_path)
     side["species_file"] = "species.toml"
-    root = workspace_dir(seq.path)
+    root = workspace_dir(seq_path)
     root.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:
         text = write_species(species, Path(tmp) / "species.toml").read_text(encoding="utf-8")
     with commit_set(root) as files:
         sp_path = files.write_text(root / "species.toml", text)
-        side_path = files.write_text(Path(seq.path or seq_dir).joinpath(*SIDECAR), json.dumps(side, indent=2) + "\n")
+        side_path = files.write_text(seq_path.joinpath(*SIDECAR), json.dumps(side, indent=2) + "\n")
     back = read_sequence(seq.path, tables="2d").species
     if back != species:
         raise Pop3dError(f"{sp_path}: written, but the sequence reads another plan back ({back.name})")
@@ -167,7 +168,7 @@ def _cmd_show(args) -> int:
 
         seq = read_sequence(target, tables="2d")
         species = seq.species
-        sp_file = read_sidecar(seq.path).get("species_file")
+        sp_file = read_sidecar(seq.path or target).get("species_file")
         source = sp_file or "default (pigeon)"
         try:
             fit = check_plan_against_mocap(seq.path, species, seq.birds)

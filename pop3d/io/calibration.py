@@ -40,7 +40,7 @@ def _pair(path, obj, what: str):
     return np.asarray(obj[0], dtype=np.float64), np.asarray(obj[1], dtype=np.float64)
 
 
-def read_intrinsics(path) -> tuple[np.ndarray, np.ndarray]:
+def read_intrinsics(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """(K (3,3), dist (n,)) from an Intrinsics pickle."""
     K, d = _pair(path, load_pickle(path), "cameraMatrix, distCoeffs")
     if K.shape != (3, 3):
@@ -50,7 +50,7 @@ def read_intrinsics(path) -> tuple[np.ndarray, np.ndarray]:
     return K, d.ravel()
 
 
-def read_extrinsics(path) -> tuple[np.ndarray, np.ndarray]:
+def read_extrinsics(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """(rvec (3,), tvec (3,)) from an Extrinsics pickle (world -> camera, mm)."""
     r, t = _pair(path, load_pickle(path), "rvec, tvec")
     if r.size != 3 or t.size != 3:
@@ -58,7 +58,7 @@ def read_extrinsics(path) -> tuple[np.ndarray, np.ndarray]:
     return r.ravel(), t.ravel()
 
 
-def read_sync(path) -> SyncMap:
+def read_sync(path: str | Path) -> SyncMap:
     """A SyncMap from a SyncArray pickle."""
     v, m = _pair(path, load_pickle(path), "video frames, Vicon frames")
     try:
@@ -73,12 +73,12 @@ def write_camera_pickles(cam: Camera, intrinsics_path, extrinsics_path) -> None:
     dump_pickle((cam.rvec.reshape(3, 1).copy(), cam.tvec.reshape(3, 1).copy()), extrinsics_path)
 
 
-def write_sync(sync: SyncMap, path) -> None:
+def write_sync(sync: SyncMap, path: str | Path) -> None:
     """Write a SyncArray pickle: (video frames int64, Vicon frames int64)."""
     dump_pickle(sync.to_arrays(), path)
 
 
-def video_size(path) -> tuple[int, int] | None:
+def video_size(path: str | Path) -> tuple[int, int] | None:
     """(W, H) of a video's first video stream, or None if it cannot be opened."""
     try:
         return probe_video(path).size
@@ -86,7 +86,7 @@ def video_size(path) -> tuple[int, int] | None:
         return None
 
 
-def read_sidecar(seq_dir) -> dict:
+def read_sidecar(seq_dir: str | Path) -> dict:
     """pop3d's sequence sidecar (image sizes etc.), {} if absent."""
     p = Path(seq_dir).joinpath(*SIDECAR)
     if not p.exists():
@@ -97,7 +97,7 @@ def read_sidecar(seq_dir) -> dict:
         raise FormatError(p, f"not valid JSON: {exc}") from None
 
 
-def write_sidecar(seq_dir, data: dict) -> Path:
+def write_sidecar(seq_dir: str | Path, data: dict) -> Path:
     """Write the sidecar atomically (merging with what is there)."""
     cur = read_sidecar(seq_dir)
     cur.update(data)

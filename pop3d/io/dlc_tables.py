@@ -78,7 +78,7 @@ def write_dlc_tables(df: pd.DataFrame, stem, h5: bool = True, csv: bool = True,
     return out
 
 
-def write_dlc_predictions(path, xy, likelihood, individuals, bodyparts,
+def write_dlc_predictions(path: str | Path, xy, likelihood, individuals, bodyparts,
                           scorer: str = "DLC_pop3d") -> Path:
     """Write one video's predictions as DeepLabCut's ``analyze_videos`` does.
 

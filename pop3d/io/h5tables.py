@@ -36,7 +36,7 @@ HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 _MAX_CELLS = 200_000_000  # 1.6 GB of float64: more is not a predictions file
 
 
-def check_hdf5(path) -> Path:
+def check_hdf5(path: str | Path) -> Path:
     """Refuse a missing file or one without the HDF5 signature (at 0, 512, 1024, ...)."""
     path = Path(path)
     try:
@@ -57,7 +57,7 @@ def check_hdf5(path) -> Path:
     return path
 
 
-def has_dataset(path, name: str) -> bool:
+def has_dataset(path: str | Path, name: str) -> bool:
     """Whether the HDF5 file has a dataset ``name`` (FormatError if it cannot be opened)."""
     import h5py  # deferred: +0.1 s, and the parse runs in a guarded child (pop3d.guard)
 
@@ -235,7 +235,7 @@ def _compact_index(index: list):
     return index
 
 
-def read_pandas_table(path, key: str | None = None) -> dict:
+def read_pandas_table(path: str | Path, key: str | None = None) -> dict:
     """Read a pandas HDF5 frame (table or fixed format) with h5py.
 
     Parameters
@@ -291,7 +291,7 @@ def _dims(ds, path, field: str):
     return dims
 
 
-def read_sleap_analysis(path) -> dict:
+def read_sleap_analysis(path: str | Path) -> dict:
     """Read a SLEAP analysis H5 with h5py (any axis order: ``dims`` attributes or legacy shapes).
 
     Returns

@@ -27,12 +27,12 @@ BBOX_FIELDS = ("x", "y", "w", "h")
 TRIAL_RE = re.compile(r"^Sequence(?P<seq>\d+)_n(?P<n>\d{2,})_(?P<date>\d{8})$")
 
 
-def workspace_dir(seq_dir) -> Path:
+def workspace_dir(seq_dir: str | Path) -> Path:
     """``<sequence>/`` + :data:`WORKSPACE_NAME`: the reference's data folder, pop3d's default workspace."""
     return Path(seq_dir) / WORKSPACE_NAME
 
 
-def mocap_data_dir(seq_dir) -> Path:
+def mocap_data_dir(seq_dir: str | Path) -> Path:
     """``<sequence>/<WORKSPACE_NAME>/Data``: raw mo-cap (``Raw3DTrackingData.csv``) and ``<bird>.mp``."""
     return workspace_dir(seq_dir) / "Data"
 
@@ -107,7 +107,7 @@ def infer_birds(columns, points, coords: str) -> list[str]:
     return birds
 
 
-def sequence_files(seq_dir, trial: str, cam: str) -> dict[str, Path]:
+def sequence_files(seq_dir: str | Path, trial: str, cam: str) -> dict[str, Path]:
     """Paths of one camera's published files in a sequence folder."""
     d = Path(seq_dir)
     stem = f"{trial}-{cam}"

@@ -31,7 +31,7 @@ __all__ = ["read_raw_tracking", "read_raw_tracking_labels", "write_raw_tracking"
            "raw_tracking_path", "marker_template_path"]
 
 
-def raw_tracking_path(seq_dir) -> Path:
+def raw_tracking_path(seq_dir: str | Path) -> Path:
     """``<seq>/POP3DAP_Data/Data/Raw3DTrackingData.csv``."""
     return mocap_data_dir(seq_dir) / "Raw3DTrackingData.csv"
 
@@ -41,7 +41,7 @@ def marker_template_path(seq_dir, bird: str) -> Path:
     return mocap_data_dir(seq_dir) / f"{bird}.mp"
 
 
-def read_raw_tracking(path, rate: float = 100.0) -> MocapData:
+def read_raw_tracking(path: str | Path, rate: float = 100.0) -> MocapData:
     """Read ``Raw3DTrackingData.csv`` into :class:`~pop3d.mocap.MocapData`.
 
     Columns after ``Frame`` must come in ``_x, _y, _z`` triplets of one marker.
@@ -55,7 +55,7 @@ def read_raw_tracking(path, rate: float = 100.0) -> MocapData:
     return MocapData(labels, pts, tab.frames, rate, str(path))
 
 
-def read_raw_tracking_labels(path) -> list[str]:
+def read_raw_tracking_labels(path: str | Path) -> list[str]:
     """The marker labels (``<bird>_<marker>``) of a ``Raw3DTrackingData.csv``, from its header only."""
     path = Path(path)
     frame_col = _frame_column(path)
@@ -90,7 +90,7 @@ def _marker_labels(path: Path, cols) -> list[str]:
     return labels
 
 
-def write_raw_tracking(path, mocap: MocapData, files=None) -> Path:
+def write_raw_tracking(path: str | Path, mocap: MocapData, files=None) -> Path:
     """Write ``Raw3DTrackingData.csv`` (``Frame`` first, no index column).
 
     With ``files`` (a :class:`pop3d.atomic.FileSet`) the file is staged in that set
@@ -113,7 +113,7 @@ def _write_lines(path, lines: list[str], files) -> Path:
 _LINE = re.compile(r"^\s*([^=\s]+)\s*=\s*(.+?)\s*$")
 
 
-def read_marker_template(path, markers=None) -> dict[str, np.ndarray]:
+def read_marker_template(path: str | Path, markers=None) -> dict[str, np.ndarray]:
     """Read a ``.mp`` marker template.
 
     Parameters
@@ -185,7 +185,7 @@ def _number(path: Path, text: str, line: int) -> float:
     return value
 
 
-def write_marker_template(path, bird: str, markers: dict, files=None) -> Path:
+def write_marker_template(path: str | Path, bird: str, markers: dict, files=None) -> Path:
     """Write a ``.mp`` template: ``<bird>_<marker>_<c>=value`` lines, body frame mm.
 
     ``bird`` must be a safe name (it names the file); ``files`` stages it in a FileSet.
@@ -196,7 +196,7 @@ def write_marker_template(path, bird: str, markers: dict, files=None) -> Path:
     return _write_lines(path, lines, files)
 
 
-def read_custom_features(path, bird: str | None = None) -> dict[str, np.ndarray]:
+def read_custom_features(path: str | Path, bird: str | None = None) -> dict[str, np.ndarray]:
     """Read ``<bird>.customFeatures.txt``.
 
     Returns
@@ -231,7 +231,7 @@ def read_custom_features(path, bird: str | None = None) -> dict[str, np.ndarray]
     return out
 
 
-def write_custom_features(path, bird: str, keypoints: dict, files=None) -> Path:
+def write_custom_features(path: str | Path, bird: str, keypoints: dict, files=None) -> Path:
     """Write a keypoint template in the reference format (``<bird>_<kp>=x,y,z``).
 
     ``bird`` must be a safe name (it names the file); ``files`` stages it in a FileSet.

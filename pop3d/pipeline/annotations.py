@@ -218,7 +218,7 @@ class ClearPoints(SetPoints):
 _FIELDS = ["camera", "frame", "bird", "keypoint", "x", "y", "state"]
 
 
-def write_annotations(path, store: AnnotationStore) -> Path:
+def write_annotations(path: str | Path, store: AnnotationStore) -> Path:
     """Write every entry of ``store`` to the native CSV, atomically."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
@@ -234,7 +234,7 @@ def write_annotations(path, store: AnnotationStore) -> Path:
     return write_text(path, buf.getvalue())
 
 
-def read_annotations(path, store: AnnotationStore) -> SetPoints:
+def read_annotations(path: str | Path, store: AnnotationStore) -> SetPoints:
     """Parse a native annotation CSV into a :class:`SetPoints` command for ``store``.
 
     Push the result on a History to apply it (undoable). Unknown cameras, birds
@@ -266,7 +266,7 @@ def read_annotations(path, store: AnnotationStore) -> SetPoints:
 
 
 # ----- reference format --------------------------------------------------------
-def read_reference_csv(path, store: AnnotationStore, cam) -> SetPoints:
+def read_reference_csv(path: str | Path, store: AnnotationStore, cam) -> SetPoints:
     """Parse a reference ``CamN_T.csv`` into a :class:`SetPoints` command (0, 0 = not annotated).
 
     Columns must be ``frame`` then ``<bird>_<keypoint>_x/_y`` pairs of known birds
@@ -307,7 +307,7 @@ def read_reference_csv(path, store: AnnotationStore, cam) -> SetPoints:
     return SetPoints(store, entries, text=f"load {path.name}")
 
 
-def write_reference_csv(path, store: AnnotationStore, cam) -> Path:
+def write_reference_csv(path: str | Path, store: AnnotationStore, cam) -> Path:
     """Write one camera's clicks as a reference ``CamN_T.csv`` (0 = not annotated / not visible)."""
     c = store.index(cam, 0, 0)[0]
     frames, xy, _ = store.arrays()

@@ -25,20 +25,20 @@ from pathlib import Path
 import numpy as np
 
 from ..atomic import atomic_write
-from ..io.layout import columns_2d, columns_3d, columns_bbox
 from ..io.csvtable import encode_table, write_table
+from ..io.layout import columns_2d, columns_3d, columns_bbox
 from .propagate import Propagation
 
 __all__ = ["annotation_paths", "write_annotation", "write_propagation_npz", "read_propagation_npz"]
 
 
-def annotation_paths(folder, trial: str, cam: str) -> dict[str, Path]:
+def annotation_paths(folder: str | Path, trial: str, cam: str) -> dict[str, Path]:
     """The three published-layout files of one camera in ``folder``."""
     folder = Path(folder)
     return {kind: folder / f"{trial}-{cam}-{kind}.csv" for kind in ("Keypoint2D", "Keypoint3D", "BBox")}
 
 
-def write_annotation(folder, trial: str, cam_names, prop: Propagation, points3d_per_cam=None,
+def write_annotation(folder: str | Path, trial: str, cam_names, prop: Propagation, points3d_per_cam=None,
                      progress=None, files=None) -> list[Path]:
     """Write the published-layout CSVs of every camera.
 
@@ -77,7 +77,7 @@ def write_annotation(folder, trial: str, cam_names, prop: Propagation, points3d_
     return written
 
 
-def write_propagation_npz(path, prop: Propagation, cam_names, provenance: dict | None = None,
+def write_propagation_npz(path: str | Path, prop: Propagation, cam_names, provenance: dict | None = None,
                           files=None) -> Path:
     """Save a :class:`Propagation` as an uncompressed npz (fast to load), atomically.
 
@@ -90,7 +90,7 @@ def write_propagation_npz(path, prop: Propagation, cam_names, provenance: dict |
     return Path(path)
 
 
-def read_propagation_npz(path) -> tuple[Propagation, list[str]]:
+def read_propagation_npz(path: str | Path) -> tuple[Propagation, list[str]]:
     """Load what :func:`write_propagation_npz` wrote: (Propagation, camera names)."""
     with np.load(path, allow_pickle=False) as z:
         prop = Propagation(list(z["birds"].tolist()), list(z["point_names"].tolist()), z["frames"],

@@ -131,7 +131,7 @@ class EditDocument:
 
     # ----- open ------------------------------------------------------------------------
     @classmethod
-    def open(cls, root, trial, cameras, birds, species, history=None, on_stale=None,
+    def open(cls, root: str | Path, trial, cameras, birds, species, history=None, on_stale=None,
              n_frames: int | None = None) -> EditDocument:
         """Read the files, then restore the journal when it is based on them (see the module docstring).
 

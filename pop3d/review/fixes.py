@@ -172,12 +172,12 @@ def fixes_text(store: FixStore) -> str:
     return buf.getvalue()
 
 
-def write_fixes(path, store: FixStore) -> Path:
+def write_fixes(path: str | Path, store: FixStore) -> Path:
     """Write every fix to ``path`` (``QA/fixes.csv``), atomically, full float precision."""
     return write_text(path, fixes_text(store))
 
 
-def read_fixes(path, store: FixStore, n_frames: int | None = None) -> list[tuple]:
+def read_fixes(path: str | Path, store: FixStore, n_frames: int | None = None) -> list[tuple]:
     """Parse a fixes CSV into (frame, bird, keypoint, (3,) mm) rows; FormatError names file and line.
 
     A frame outside ``0 .. n_frames-1`` (when given) is refused.
@@ -210,7 +210,7 @@ def read_fixes(path, store: FixStore, n_frames: int | None = None) -> list[tuple
     return out
 
 
-def load_fixes(path, store: FixStore, n_frames: int | None = None) -> None:
+def load_fixes(path: str | Path, store: FixStore, n_frames: int | None = None) -> None:
     """Fill ``store`` from a fixes CSV (no undo step: this is the saved state)."""
     for frame, bird, kp, X in read_fixes(path, store, n_frames):
         store._pts[(frame, bird, kp)] = X

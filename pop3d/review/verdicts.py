@@ -140,12 +140,12 @@ def verdicts_text(store: VerdictStore) -> str:
     return buf.getvalue()
 
 
-def write_verdicts(path, store: VerdictStore) -> Path:
+def write_verdicts(path: str | Path, store: VerdictStore) -> Path:
     """Write every verdict to ``path`` (``QA/verdicts.csv``), atomically."""
     return write_text(path, verdicts_text(store))
 
 
-def csv_rows(path) -> list[tuple[int, list[str]]]:
+def csv_rows(path: str | Path) -> list[tuple[int, list[str]]]:
     """(line number, fields) of every record of a CSV file, read with the ``csv`` module.
 
     Quoted fields may hold line breaks; the line number is where the record starts.
@@ -182,7 +182,7 @@ def _parse_row(path, i: int, get: dict, store: VerdictStore, n_frames=None) -> t
     return frame, get["bird"], get["body_part"], verdict, get.get("note", "")
 
 
-def read_verdicts(path, store: VerdictStore, n_frames: int | None = None) -> list[tuple]:
+def read_verdicts(path: str | Path, store: VerdictStore, n_frames: int | None = None) -> list[tuple]:
     """Parse a verdicts CSV into (frame, bird, body_part, verdict, note) rows for ``store``.
 
     Raises :class:`FormatError` naming the file, line and column for a missing
@@ -213,7 +213,7 @@ def read_verdicts(path, store: VerdictStore, n_frames: int | None = None) -> lis
     return out
 
 
-def load_verdicts(path, store: VerdictStore, n_frames: int | None = None) -> None:
+def load_verdicts(path: str | Path, store: VerdictStore, n_frames: int | None = None) -> None:
     """Fill ``store`` from a verdicts CSV (no undo step: this is the saved state)."""
     for frame, bird, part, verdict, note in read_verdicts(path, store, n_frames):
         store._rows[store.check(frame, bird, part)] = (verdict, note)

@@ -22,7 +22,7 @@ FLAG_FIELDS = ["frame", "bird", "body_part", "reason", "score"]
 _WHOLE_BIRD = ("", "nan", "all", "bird")
 
 
-def check_frame(path, text: str, line: int, n_frames: int | None, column: str = "frame") -> int:
+def check_frame(path: str | Path, text: str, line: int, n_frames: int | None, column: str = "frame") -> int:
     """The one rule for frame numbers in workspace files: an integer in ``0 .. n_frames-1``.
 
     Raises
@@ -90,7 +90,7 @@ class Flags:
         return out
 
 
-def read_flags_table(path, birds, species, n_frames: int | None = None) -> Flags:
+def read_flags_table(path: str | Path, birds, species, n_frames: int | None = None) -> Flags:
     """Read a QA flags CSV (``frame,bird,body_part,reason[,score]``).
 
     Parameters

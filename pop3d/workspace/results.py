@@ -123,7 +123,7 @@ def rejected_mask(ws, birds, species, n_frames: int):
     return rejected_mask_file(ws.verdicts_path, birds, species, n_frames)
 
 
-def rejected_mask_file(path, birds, species, n_frames: int) -> np.ndarray:
+def rejected_mask_file(path: str | Path, birds, species, n_frames: int) -> np.ndarray:
     """:func:`rejected_mask` of one verdicts file (the parser of :mod:`pop3d.review.verdicts`)."""
     kps = list(species.keypoint_names)
     store = VerdictStore(list(birds), [b.prefix for b in species.bodies] + kps)

@@ -34,7 +34,7 @@ __all__ = ["custom_features_path", "template_status_path", "timing_path", "read_
            "read_template_status", "read_timing", "write_templates", "write_custom_features"]
 
 
-def custom_features_path(ws, bird: str, folder=None) -> Path:
+def custom_features_path(ws, bird: str, folder: str | Path | None = None) -> Path:
     """``Data/<bird>.customFeatures.txt`` (or in ``folder``, another sequence's ``Data/``)."""
     base = Path(folder) if folder is not None else ws.root / "Data"
     return base / f"{check_name(bird, 'bird')}.customFeatures.txt"
@@ -50,7 +50,7 @@ def timing_path(ws) -> Path:
     return ws.root / "Data" / f"{ws.trial}.timing.json"
 
 
-def read_template(ws, bird: str, folder=None, with_status: bool = False):
+def read_template(ws, bird: str, folder: str | Path | None = None, with_status: bool = False):
     """The placed keypoints of ``bird``: keypoint name -> (3,) body mm, or None without a template.
 
     ``folder``: another ``Data/`` folder (a sequence of the same bird-day) instead of this
