@@ -9,7 +9,11 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import FormatError
+from .io.calibration import read_sidecar
+from .io.layout import sequence_files
 from .sequence import Sequence
+from .video.probe import probe_video
 
 __all__ = ["check_sequence", "reprojection_consistency", "check_video", "check_videos",
            "check_image_sizes", "check_table_rows", "count_rows"]
@@ -35,32 +39,19 @@ def reprojection_consistency(seq: Sequence, max_frames: int = 200) -> np.ndarray
     return out
 
 
-def check_video(path) -> tuple[str | None, tuple[int, int] | None, int]:
+def check_video(path: str | Path) -> tuple[str | None, tuple[int, int] | None, int]:
     """Whether a video can be used: (problem or None, (W, H) px or None, frames in its header).
 
     Zero-byte files, files that are not videos and truncated MP4s are found without
-    decoding (:func:`pop3d.video.index.check_container`), then the header is opened.
+    decoding (:func:`pop3d.video.index.check_container`), then the header is opened
+    (:func:`pop3d.video.probe.probe_video`).
     """
-    import av
-
-    from .errors import FormatError
-    from .video.index import check_container
-
     path = Path(path)
     try:
-        check_container(path)
-        with av.open(str(path)) as c:
-            if not c.streams.video:
-                return f"{path.name}: no video stream", None, 0
-            s = c.streams.video[0]
-            size = (int(s.codec_context.width), int(s.codec_context.height))
-            if min(size) <= 0:
-                return f"{path.name}: video stream has no frame size", None, 0
-            return None, size, int(s.frames or 0)
+        info = probe_video(path)
     except FormatError as exc:
         return f"{path.name}: {str(exc).split(': ', 1)[-1]}", None, 0
-    except (av.FFmpegError, OSError, ValueError, UnicodeDecodeError) as exc:
-        return f"{path.name}: not a readable video ({' '.join(str(exc).split())[:120]})", None, 0
+    return None, info.size, info.n_frames
 
 
 def _probe_videos(seq: Sequence) -> list:
@@ -71,11 +62,13 @@ def _probe_videos(seq: Sequence) -> list:
 
 def check_videos(seq: Sequence, probes=None) -> list[str]:
     """Problems of the sequence's videos: unreadable, truncated, or shorter than the tables."""
-    problems = []
+    problems: list[str] = []
     probes = _probe_videos(seq) if probes is None else probes
     for ci, (path, (problem, _, frames)) in enumerate(zip(seq.video_paths, probes)):
         if problem:
             problems.append(problem)
+            continue
+        if path is None:  # no video for this camera (probed as (None, None, 0))
             continue
         rows = seq.frame_counts[ci] if ci < len(seq.frame_counts) else 0
         if frames and rows > frames:
@@ -91,8 +84,6 @@ def check_image_sizes(seq: Sequence, probes=None) -> list[str]:
     the principal point must lie near the image centre (it does not when K belongs to
     another resolution: keypoints would be drawn in the wrong frame).
     """
-    from .io.calibration import read_sidecar
-
     problems = []
     try:
         sizes = (read_sidecar(seq.path).get("image_size") or {}) if seq.path else {}
@@ -121,9 +112,7 @@ def check_table_rows(seq: Sequence) -> list[str]:
     The reader reads one camera's Keypoint3D (3D is stored once); this counts the rows
     of the others' too, without parsing them.
     """
-    from .io.layout import sequence_files
-
-    problems = []
+    problems: list[str] = []
     if seq.path is None:
         return problems
     for cam in seq.cameras:
@@ -140,7 +129,7 @@ def check_table_rows(seq: Sequence) -> list[str]:
     return problems
 
 
-def count_rows(path) -> int:
+def count_rows(path: str | Path) -> int:
     """Data lines of a CSV (lines after the header, a last line without ``\\n`` counted)."""
     n, last = 0, b"\n"
     with Path(path).open("rb") as fh:

@@ -25,6 +25,8 @@ import numpy as np
 
 from pop3d.errors import FormatError, Pop3dError
 from pop3d.mocap import MocapData
+from pop3d.pipeline.kabsch import kabsch
+from pop3d.species import default_species
 
 __all__ = ["MarkerAssignment", "assign_markers", "read_mapping", "to_raw_tracking",
            "calm_window", "build_template", "build_template_for", "build_templates"]
@@ -42,7 +44,6 @@ class MarkerAssignment:
     index : (B, Ms) int64 column into the mo-cap labels, -1 = not in the file.
     unassigned : list of str, labels that match no bird marker (e.g. the sync object).
     """
-
     birds: list[str]
     markers: list[str]
     marker_body: list[str]
@@ -66,7 +67,7 @@ def _label_subject(label: str) -> str:
     return label.rsplit(":", 1)[0] if ":" in label else label.rpartition("_")[0]
 
 
-def read_mapping(path, species=None) -> dict[str, tuple[str, str]]:
+def read_mapping(path: str | Path, species=None) -> dict[str, tuple[str, str]]:
     """``label -> (bird, marker)`` from a mapping CSV.
 
     Headers: ``label,bird,marker``; ``label,body,marker`` (the bird is the
@@ -163,13 +164,13 @@ def assign_markers(labels, species=None, mapping=None) -> MarkerAssignment:
         No bird found, or one bird marker claimed by two labels.
     """
     if species is None:
-        from pop3d.species import default_species
 
         species = default_species()
     markers = [m for b in species.bodies for m in b.markers]
     bodies = [b.prefix for b in species.bodies for _ in b.markers]
     mset, prefixes = set(markers), {b.prefix for b in species.bodies}
-    found, unassigned = {}, []
+    found: dict = {}
+    unassigned: list = []
     for col, lab in enumerate(labels):
         hit = (mapping or {}).get(lab) or _split(lab, mset, prefixes)
         if hit is None or hit[1] not in mset:
@@ -262,8 +263,6 @@ def build_template(points, window: int = 100) -> np.ndarray:
     -------
     (M, 3) float64 body-frame positions, mm (centroid at the origin).
     """
-    from pop3d.pipeline.kabsch import kabsch
-
     s = calm_window(points, window)
     seg = points[s:s + window]
     ref = seg[0] - seg[0].mean(0)
@@ -278,7 +277,7 @@ def build_template(points, window: int = 100) -> np.ndarray:
 def build_template_for(mocap: MocapData, assignment: MarkerAssignment, bird: str, window: int = 100) -> dict:
     """One bird's template ``{marker: (3,) mm}`` from each body's calmest stretch (bodies with a missing
     marker left out); raises Pop3dError if a body's markers are never all seen for ``window`` frames."""
-    tmpl = {}
+    tmpl: dict = {}
     for body in dict.fromkeys(assignment.marker_body):
         cols = assignment.columns(bird, body)
         if (cols < 0).any():

@@ -23,7 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
+from pop3d.atomic import atomic_write
 from pop3d.errors import FormatError
+from pop3d.guard import guarded
 from pop3d.mocap import MocapData
 
 from .vicon import UNIT_TO_MM
@@ -34,7 +36,7 @@ _C3D_KEY = 0x50
 _PROCESSORS = {84: "<", 85: "<", 86: ">"}  # Intel, DEC (VAX floats), MIPS (big-endian)
 
 
-def read_c3d_header(path) -> dict:
+def read_c3d_header(path: str | Path) -> dict:
     """The raw C3D header, parsed without ezc3d.
 
     Returns
@@ -173,7 +175,7 @@ def _texts(path, values, field: str) -> list[str]:
 
 def _parse_c3d(path) -> dict:
     """(child process) The parts of a C3D file pop3d uses, parsed by ezc3d, as plain arrays."""
-    import ezc3d
+    import ezc3d  # deferred: the parse runs in a guarded child (pop3d.guard)
 
     try:
         c = ezc3d.c3d(str(path))
@@ -198,7 +200,7 @@ def _parse_c3d(path) -> dict:
     return out
 
 
-def read_c3d(path) -> MocapData:
+def read_c3d(path: str | Path) -> MocapData:
     """Read marker trajectories from a C3D file.
 
     Parameters
@@ -220,8 +222,6 @@ def read_c3d(path) -> MocapData:
         Corrupt or truncated file, missing rate, unknown units, labels that
         are not text, a crash of the parser.
     """
-    from pop3d.guard import guarded
-
     path = Path(path)
     header = read_c3d_header(path)
     _check_size(path, header)
@@ -258,7 +258,7 @@ def _int16_words(value: int) -> list[int]:
     return [lo - 0x10000 if lo >= 0x8000 else lo, hi - 0x10000 if hi >= 0x8000 else hi]
 
 
-def write_c3d(path, mocap: MocapData) -> Path:
+def write_c3d(path: str | Path, mocap: MocapData) -> Path:
     """Write ``mocap`` as a C3D file (mm, residual -1 for missing samples).
 
     ``TRIAL:ACTUAL_START_FIELD`` and ``ACTUAL_END_FIELD`` hold the first and last
@@ -270,10 +270,8 @@ def write_c3d(path, mocap: MocapData) -> Path:
     path : str or Path
     mocap : MocapData
     """
-    import ezc3d
+    import ezc3d  # deferred: only to write a C3D file
     from ezc3d import ezc3d as swig
-
-    from pop3d.atomic import atomic_write
 
     c = ezc3d.c3d()
     c["parameters"]["POINT"]["RATE"]["value"] = [float(mocap.rate)]

@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import numpy as np
+
+from pop3d.atomic import write_bytes
 
 __all__ = ["plot_intrinsics", "plot_sync", "plot_extrinsics"]
 
 
 def _figure(rows: int, cols: int = 1, size=(9, 6)):
-    import matplotlib
+    import matplotlib  # deferred: +0.3 s, only with --plot
 
     matplotlib.use("Agg", force=False)
     from matplotlib.figure import Figure
@@ -20,16 +23,12 @@ def _figure(rows: int, cols: int = 1, size=(9, 6)):
 
 
 def _save(fig, path) -> Path:
-    import io
-
-    from pop3d.atomic import write_bytes
-
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
     return write_bytes(path, buf.getvalue())
 
 
-def plot_intrinsics(result, detections, path) -> Path:
+def plot_intrinsics(result, detections, path: str | Path) -> Path:
     """Per-image reprojection RMS and board coverage of the image.
 
     Parameters
@@ -54,7 +53,7 @@ def plot_intrinsics(result, detections, path) -> Path:
 
 
 def plot_sync(result, video_signal, video_onsets, mocap_count, mocap_frames, mocap_onsets,
-              path, threshold: float = 30.0) -> Path:
+              path: str | Path, threshold: float = 30.0) -> Path:
     """Video brightness, mo-cap marker count (with detected onsets) and fit residuals.
 
     Parameters
@@ -87,7 +86,7 @@ def plot_sync(result, video_signal, video_onsets, mocap_count, mocap_frames, moc
     return _save(fig, path)
 
 
-def plot_extrinsics(result, points_px, size, path) -> Path:
+def plot_extrinsics(result, points_px, size, path: str | Path) -> Path:
     """Reprojection error per click and where the clicks lie in the image.
 
     Parameters

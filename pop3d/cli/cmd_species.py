@@ -19,7 +19,15 @@ import json
 import tempfile
 from pathlib import Path
 
+from .._paths import resource_path
+from ..atomic import commit_set
 from ..errors import Pop3dError
+from ..io.calibration import SIDECAR, read_sidecar
+from ..io.layout import workspace_dir
+from ..names import check_name
+from ..pipeline.poses import marker_labels
+from ..species import read_species, write_species
+from . import print_json
 
 __all__ = ["register", "resolve_plan", "check_plan_against_mocap", "set_species"]
 
@@ -42,10 +50,6 @@ def register(sub) -> None:
 
 def resolve_plan(text: str):
     """A :class:`~pop3d.species.Species` from a TOML path or a shipped plan's name; and its source path."""
-    from .._paths import resource_path
-    from ..names import check_name
-    from ..species import read_species
-
     p = Path(text)
     if p.suffix.lower() == ".toml" or p.exists():
         return read_species(p), p
@@ -65,9 +69,12 @@ def check_plan_against_mocap(seq_dir, species, birds) -> dict:
     Returns {"birds": [...], "markers": n, "raw_labels": bool}; raises :class:`Pop3dError`
     naming the bird, body and marker when one is missing (nothing is written then).
     """
-    from ..io.pipeline_files import (marker_template_path, raw_tracking_path, read_marker_template,
-                                     read_raw_tracking_labels)
-    from ..pipeline.poses import marker_labels
+    from ..io.pipeline_files import (  # pandas: deferred, +0.45 s on `pop3d --help`
+        marker_template_path,
+        raw_tracking_path,
+        read_marker_template,
+        read_raw_tracking_labels,
+    )
 
     raw = raw_tracking_path(seq_dir)
     labels = read_raw_tracking_labels(raw) if raw.exists() else None
@@ -97,11 +104,7 @@ def set_species(seq_dir, species) -> dict:
 
     Returns the summary (files written, the mo-cap check, problems reading the sequence with the plan).
     """
-    from ..atomic import commit_set
-    from ..io.calibration import SIDECAR, read_sidecar
-    from ..io.dataset import read_sequence
-    from ..io.layout import workspace_dir
-    from ..species import write_species
+    from ..io.dataset import read_sequence  # pandas: deferred, +0.45 s on `pop3d --help`
 
     seq = read_sequence(seq_dir, species=species, tables="2d")  # birds; the published 2D read with the plan
     check = check_plan_against_mocap(seq.path, species, seq.birds)
@@ -109,15 +112,16 @@ def set_species(seq_dir, species) -> dict:
     if mismatch:
         raise Pop3dError(f"{seq.path}: the published Annotation tables do not follow plan {species.name!r}: "
                          f"{mismatch[0]}" + (f" (and {len(mismatch) - 1} more)" if len(mismatch) > 1 else ""))
-    side = read_sidecar(seq.path)
+    seq_path = Path(seq.path or seq_dir)  # a sequence read from disk has its folder
+    side = read_sidecar(seq_path)
     side["species_file"] = "species.toml"
-    root = workspace_dir(seq.path)
+    root = workspace_dir(seq_path)
     root.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:
         text = write_species(species, Path(tmp) / "species.toml").read_text(encoding="utf-8")
     with commit_set(root) as files:
         sp_path = files.write_text(root / "species.toml", text)
-        side_path = files.write_text(Path(seq.path).joinpath(*SIDECAR), json.dumps(side, indent=2) + "\n")
+        side_path = files.write_text(seq_path.joinpath(*SIDECAR), json.dumps(side, indent=2) + "\n")
     back = read_sequence(seq.path, tables="2d").species
     if back != species:
         raise Pop3dError(f"{sp_path}: written, but the sequence reads another plan back ({back.name})")
@@ -143,8 +147,6 @@ def _print_plan(d: dict) -> None:
 
 
 def _cmd_set(args) -> int:
-    from . import print_json
-
     species, src = resolve_plan(args.plan)
     res = set_species(args.sequence, species)
     res["source"] = str(src)
@@ -158,18 +160,15 @@ def _cmd_set(args) -> int:
 
 
 def _cmd_show(args) -> int:
-    from . import print_json
-
     target = args.target
     if target.suffix.lower() == ".toml":
         species, source, fit = resolve_plan(str(target))[0], str(target), None
     else:
-        from ..io.calibration import read_sidecar
-        from ..io.dataset import read_sequence
+        from ..io.dataset import read_sequence  # pandas: deferred, +0.45 s on `pop3d --help`
 
         seq = read_sequence(target, tables="2d")
         species = seq.species
-        sp_file = read_sidecar(seq.path).get("species_file")
+        sp_file = read_sidecar(seq.path or target).get("species_file")
         source = sp_file or "default (pigeon)"
         try:
             fit = check_plan_against_mocap(seq.path, species, seq.birds)

@@ -22,6 +22,7 @@ from psygnal import Signal
 
 from ..atomic import write_text
 from ..errors import FormatError, Pop3dError
+from .verdicts import csv_rows
 
 __all__ = ["FixStore", "SetFix", "apply_fixes", "read_fixes", "write_fixes", "load_fixes", "fixes_text"]
 
@@ -36,7 +37,6 @@ class FixStore:
     birds : sequence of str, (B,) bird IDs
     keypoints : sequence of str, (K,) keypoint names
     """
-
     changed = Signal(int, str)  # video frame, bird
 
     def __init__(self, birds, keypoints):
@@ -172,18 +172,17 @@ def fixes_text(store: FixStore) -> str:
     return buf.getvalue()
 
 
-def write_fixes(path, store: FixStore) -> Path:
+def write_fixes(path: str | Path, store: FixStore) -> Path:
     """Write every fix to ``path`` (``QA/fixes.csv``), atomically, full float precision."""
     return write_text(path, fixes_text(store))
 
 
-def read_fixes(path, store: FixStore, n_frames: int | None = None) -> list[tuple]:
+def read_fixes(path: str | Path, store: FixStore, n_frames: int | None = None) -> list[tuple]:
     """Parse a fixes CSV into (frame, bird, keypoint, (3,) mm) rows; FormatError names file and line.
 
     A frame outside ``0 .. n_frames-1`` (when given) is refused.
     """
-    from ..workspace.flags import check_frame
-    from .verdicts import csv_rows
+    from ..workspace.flags import check_frame  # here, not at the top: pop3d.workspace imports this module (cycle)
 
     path = Path(path)
     if not path.exists():
@@ -211,7 +210,7 @@ def read_fixes(path, store: FixStore, n_frames: int | None = None) -> list[tuple
     return out
 
 
-def load_fixes(path, store: FixStore, n_frames: int | None = None) -> None:
+def load_fixes(path: str | Path, store: FixStore, n_frames: int | None = None) -> None:
     """Fill ``store`` from a fixes CSV (no undo step: this is the saved state)."""
     for frame, bird, kp, X in read_fixes(path, store, n_frames):
         store._pts[(frame, bird, kp)] = X
