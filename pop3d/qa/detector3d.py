@@ -48,7 +48,7 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import chi2
+from scipy.special import chdtrc  # = scipy.stats.chi2.sf(x, k), bit for bit; scipy.stats costs ~1 s to import
 
 __all__ = ["Detector3D", "keypoint_partner", "noise_scale", "explained_by_detector",
            "robust_triangulation", "annotation_test"]
@@ -346,7 +346,7 @@ def _body_decision(stat, dist, refuted, kb, posed, explained, noise, radius, cfg
         d = dist[..., kb == n]
         total = stat[..., kb == n].sum(-1)
         with np.errstate(invalid="ignore"):
-            p = chi2.sf(total, np.maximum(3 * n_kp[..., n], 1))
+            p = chdtrc(np.maximum(3 * n_kp[..., n], 1), total)
             far = ((d > cfg.detector_min_error_mm) & refuted[..., kb == n]).sum(-1)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)

@@ -25,8 +25,6 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import CubicSpline
-from scipy.ndimage import uniform_filter1d
 
 from pop3d.errors import Pop3dError
 
@@ -217,6 +215,8 @@ def _fill_series(values: np.ndarray, fill: np.ndarray, method: str, anchors: int
 
 def _spline_gaps(out, values, ok, fill_s, s, t, anchors: int) -> None:
     """Fill each gap of series ``s`` with a local natural cubic spline."""
+    from scipy.interpolate import CubicSpline  # here: `pop3d qa` never fills gaps (0.3-0.5 s import)
+
     known = np.flatnonzero(ok)
     _, start, length = gap_runs(fill_s)
     for a, n in zip(start, length):
@@ -309,6 +309,8 @@ def _rolling_median(x: np.ndarray, size: int) -> np.ndarray:
 
 def _smooth(x: np.ndarray, size: int) -> np.ndarray:
     """NaN-aware moving average over axis 0 (window ``size`` frames)."""
+    from scipy.ndimage import uniform_filter1d
+
     ok = np.isfinite(x)
     num = uniform_filter1d(np.where(ok, x, 0.0), size, axis=0, mode="nearest")
     den = uniform_filter1d(ok.astype(np.float64), size, axis=0, mode="nearest")

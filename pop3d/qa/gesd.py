@@ -33,7 +33,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import special, stats
+from scipy import special
 
 from pop3d.errors import Pop3dError
 
@@ -84,7 +84,8 @@ class GesdResult:
 def gesd_critical_values(n: int, r: int, alpha: float = 0.05) -> np.ndarray:
     """Critical values lambda_1..lambda_r of the two-sided GESD test.
 
-    Student-t quantiles come from ``scipy.stats.t.isf`` for fewer than 1000
+    Student-t quantiles come from ``scipy.special.stdtrit`` (what ``scipy.stats.t.isf``
+    evaluates, bit for bit, without the ~1 s import of ``scipy.stats``) for fewer than 1000
     degrees of freedom and from the Cornish-Fisher expansion of the t quantile
     in the normal quantile (Abramowitz & Stegun 26.7.5, four terms) above; the
     two agree to < 1e-10 relative there, and the expansion is ~10x faster.
@@ -108,7 +109,7 @@ def gesd_critical_values(n: int, r: int, alpha: float = 0.05) -> np.ndarray:
     t = np.empty(r)
     big = df >= 1000
     t[big] = _t_isf_large_df(q[big], df[big])
-    t[~big] = stats.t.isf(q[~big], df[~big])
+    t[~big] = -special.stdtrit(df[~big], q[~big])  # = scipy.stats.t.isf, without importing scipy.stats
     return (n - i) * t / np.sqrt((df + t * t) * (n - i + 1))
 
 

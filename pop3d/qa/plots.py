@@ -37,8 +37,9 @@ def _errors_plot(result, names, path):
     for k, name in enumerate(names):
         x = e[..., k].ravel()
         x = x[np.isfinite(x)]
-        if x.size:
-            ax.hist(np.clip(x, 0, 1.0), bins=100, histtype="step", label=name)
+        if x.size:  # what ax.hist(bins=100, histtype="step") draws, binned by numpy: one artist each
+            counts, edges = np.histogram(np.clip(x, 0, 1.0), bins=100)
+            ax.stairs(counts, edges, label=name)
     ax.set_yscale("log")
     ax.set_xlabel("detector error / bird size (clipped at 1)")
     ax.set_ylabel("predictions")

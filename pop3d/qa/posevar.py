@@ -135,7 +135,16 @@ def pose_variation(points, species, planes=None, bin_deg: float = 1.0) -> dict:
         flat = np.degrees(ang.reshape(-1, 3))
         flat = flat[np.isfinite(flat).all(-1)]
         hist = np.stack([np.histogram(flat[:, k], edges)[0] for k in range(3)])
-        bins = np.floor(flat / bin_deg).astype(np.int64)
-        unique = int(np.unique(bins, axis=0).shape[0]) if bins.size else 0
+        unique = _unique_rows(np.floor(flat / bin_deg).astype(np.int64))
         out[name] = PlaneVariation(name, n, ang, hist, edges, unique, int(flat.shape[0]))
     return out
+
+
+def _unique_rows(bins: np.ndarray) -> int:
+    """Number of distinct rows of an (N, 3) int64 array (``np.unique(axis=0)``, by one int64 key per row)."""
+    if not bins.size:
+        return 0
+    b = bins - bins.min(0)
+    span = b.max(0) + 1
+    key = (b[:, 0] * span[1] + b[:, 1]) * span[2] + b[:, 2]
+    return int(np.unique(key).size)

@@ -84,3 +84,19 @@ def test_keypoint_metrics_2d_and_3d():
     assert m3.unit == "mm" and m3.pck05 is None
     with pytest.raises(Pop3dError, match="differs"):
         keypoint_metrics(np.zeros((2, 2)), np.zeros((3, 2)), ["a", "b"])
+
+
+def test_unique_orientations_match_numpy_unique_rows():
+    """The one-key count equals np.unique(axis=0) on the binned angle triples (random poses, many
+    pairs that share one or two of the three bins)."""
+    rng = np.random.default_rng(3)
+    pts = _pose(F=400, B=3) + rng.normal(0, 4.0, (400, 3, SP.n_points, 3))
+    pts[rng.random((400, 3)) < 0.1, SP.point_index("hd_beak")] = np.nan
+    for bin_deg in (1.0, 5.0, 30.0):
+        res = pose_variation(pts, SP, bin_deg=bin_deg)
+        for pv in res.values():
+            flat = np.degrees(pv.angles.reshape(-1, 3))
+            bins = np.floor(flat[np.isfinite(flat).all(-1)] / bin_deg).astype(np.int64)
+            want = np.unique(bins, axis=0).shape[0]
+            assert pv.unique_orientations == want
+            assert 1 < want < pv.n_valid or bin_deg == 1.0
