@@ -50,6 +50,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import chdtrc  # = scipy.stats.chi2.sf(x, k), bit for bit; scipy.stats costs ~1 s to import
 
+from pop3d.lens import lens_of, project, undistort
+
 __all__ = ["Detector3D", "keypoint_partner", "noise_scale", "explained_by_detector",
            "robust_triangulation", "annotation_test"]
 
@@ -121,7 +123,7 @@ def noise_scale(pred_px, ann_px, size_px, usable) -> np.ndarray:
         return np.nanmedian(e.reshape(-1, e.shape[-1]), axis=0) / RAYLEIGH_MEDIAN
 
 
-def explained_by_detector(pred_px, ann_px, sigma_px, partner, z_in: float) -> np.ndarray:
+def explained_by_detector(pred_px, ann_px, sigma_px, partner, z_in: float, miss_px=None) -> np.ndarray:
     """Predictions that miss their keypoint but hit its partner or another bird's.
 
     Parameters
@@ -130,13 +132,16 @@ def explained_by_detector(pred_px, ann_px, sigma_px, partner, z_in: float) -> np
     sigma_px : (C, F, B, K) float64, px
     partner : (K,) int
     z_in : float, inlier radius in sigmas
+    miss_px : (C, F, B, K) float64, optional, ``|pred_px - ann_px|`` px when the caller has it
 
     Returns
     -------
     (C, F, B, K) bool
     """
+    if miss_px is None:
+        miss_px = np.linalg.norm(pred_px - ann_px, axis=-1)
     with np.errstate(invalid="ignore"):
-        miss = np.linalg.norm(pred_px - ann_px, axis=-1) / sigma_px > z_in
+        miss = miss_px / sigma_px > z_in
         c, f, b, k = np.nonzero(miss)                                  # only misses can be explained
         p, sig = pred_px[c, f, b, k], sigma_px[c, f, b, k]
         hit = (partner[k] != k) & (np.linalg.norm(p - ann_px[c, f, b, partner[k]], axis=-1) / sig <= z_in)
@@ -149,10 +154,10 @@ def explained_by_detector(pred_px, ann_px, sigma_px, partner, z_in: float) -> np
     return out
 
 
-def _z(X, px, sigma, cams) -> np.ndarray:
-    """(C, N) reprojection error of X (N, 3) in sigmas."""
-    proj = np.stack([cam.project(X) for cam in cams])
-    return np.linalg.norm(proj - px, axis=-1) / sigma
+def _z(X, px, sigma, lenses):
+    """(C, N) reprojection error of X (N, 3) in sigmas, and (C, N) depth of X in each camera, mm."""
+    proj, depth = zip(*(project(ln, X) for ln in lenses))
+    return np.linalg.norm(np.stack(proj) - px, axis=-1) / sigma, np.stack(depth)
 
 
 def robust_triangulation(px, sigma, cams, z_in: float):
@@ -169,17 +174,49 @@ def robust_triangulation(px, sigma, cams, z_in: float):
     -------
     X : (N, 3) float64, world mm, NaN where fewer than 2 views agree
     inlier : (C, N) bool
+    z : (C, N) float64, reprojection error of X in sigmas (NaN where X or the view is missing)
     """
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)                  # all-NaN views
         return _robust_triangulation(px, sigma, cams, z_in)
 
 
+def _view_normals(norm_xy, obs, lenses, centre, scale) -> np.ndarray:
+    """(C, 16, N) each view's share of the DLT normal matrix (:func:`pop3d.pipeline.triangulate.dlt`'s
+    ``M``, zero where the view is not observed): any subset's ``M`` is the sum of its views', so
+    every view subset reuses them. Element-wise (``einsum``, no BLAS threads)."""
+    Ps = np.array([np.hstack([ln.R, ((ln.R @ centre + ln.t) / scale)[:, None]]) for ln in lenses])
+    P1, P2, P3 = Ps[:, 0], Ps[:, 1], Ps[:, 2]                              # (C, 4)
+
+    def outer(a, b):
+        return np.einsum("ci,cj->cij", a, b)
+
+    consts = np.stack([outer(P3, P3), -(outer(P3, P1) + outer(P1, P3)),
+                       -(outer(P3, P2) + outer(P2, P3)), outer(P1, P1) + outer(P2, P2)], axis=1)
+    u = np.where(obs, norm_xy[..., 0], 0.0)
+    v = np.where(obs, norm_xy[..., 1], 0.0)
+    feats = np.stack([u * u + v * v, u, v, obs.astype(np.float64)], axis=1)       # (C, 4, N)
+    return np.einsum("cje,cjn->cen", consts.reshape(len(lenses), 4, 16), feats)
+
+
+def _solve_normals(M, centre, scale) -> np.ndarray:
+    """(N, 3) world mm from (16, N) normal matrices: smallest eigenvector as in ``dlt``."""
+    from pop3d.pipeline.triangulate import _adjugate4
+
+    adj = _adjugate4(M.reshape(4, 4, -1))
+    h = adj[:, 3].copy()
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        for _ in range(4):
+            h /= np.sqrt((h * h).sum(0))
+            h = (adj * h[None]).sum(1)
+        h = (h / np.sqrt((h * h).sum(0))).T
+        return centre + scale * h[:, :3] / h[:, 3:4]
+
+
 def _robust_triangulation(px, sigma, cams, z_in: float):
     """:func:`robust_triangulation` without the warnings filter (linear DLT on undistorted
-    points, each pixel undistorted once for all view subsets)."""
-    from pop3d.lens import lens_of, undistort
-    from pop3d.pipeline.triangulate import _linear, _normaliser
+    points, each pixel undistorted once and each view's normal matrix built once for all view subsets)."""
+    from pop3d.pipeline.triangulate import _normaliser
 
     C, N = px.shape[:2]
     lenses = [lens_of(cam) for cam in cams]
@@ -188,45 +225,46 @@ def _robust_triangulation(px, sigma, cams, z_in: float):
     for c, ln in enumerate(lenses):      # only the observed pixels (NaN stays NaN; same iterations)
         norm_xy[c, obs[c]] = undistort(ln, px[c, obs[c]])
     centre, scale = _normaliser(lenses)
-
-    def solve(use):
-        X = _linear(norm_xy, use, lenses, centre, scale)
-        X[use.sum(0) < 2] = np.nan
-        return X
-
-    X = solve(obs)
-    z = _z(X, px, sigma, cams)
+    Mv = _view_normals(norm_xy, obs, lenses, centre, scale)
+    X = _solve_normals(Mv.sum(0), centre, scale)
+    X[obs.sum(0) < 2] = np.nan
+    z, depth = _z(X, px, sigma, lenses)
     with np.errstate(invalid="ignore"):
         inl = obs & (z <= z_in)
         todo = np.flatnonzero((obs.sum(0) >= 3) & (np.where(obs, z, 0.0).max(0) > z_in))
     if todo.size:
-        subsets = list(itertools.combinations(range(C), 2))
-        subsets += [tuple(sorted(set(range(C)) - {c})) for c in range(C)] if C > 3 else []
-        sub_px, sub_sig, sub_obs = px[:, todo], sigma[:, todo], obs[:, todo]
-        sub_xy = norm_xy[:, todo]
-        key = np.stack([np.full(todo.size, -1.0), np.full(todo.size, np.inf)])
-        best = np.zeros((C, todo.size), bool)
-        for views in subsets:
-            m = np.zeros((C, 1), bool)
-            m[list(views)] = True
-            use = sub_obs & m
-            Xs = _linear(sub_xy, use, lenses, centre, scale)
-            zs = _z(Xs, sub_px, sub_sig, cams)
-            with np.errstate(invalid="ignore"):
-                i = sub_obs & (zs <= z_in) & (use.sum(0) >= 2)
-            n, c2 = i.sum(0).astype(float), np.where(i, zs ** 2, 0.0).sum(0)
-            better = (n >= 2) & ((n > key[0]) | ((n == key[0]) & (c2 < key[1])))
-            key[:, better] = np.stack([n, c2])[:, better]
-            best[:, better] = i[:, better]
-        keep = best.sum(0) >= 2
-        Xf = _linear(sub_xy, best, lenses, centre, scale)
-        X[todo[keep]] = Xf[keep]
-        X[todo[~keep]] = np.nan
+        sub_px, sub_sig, sub_obs, sub_M = px[:, todo], sigma[:, todo], obs[:, todo], Mv[:, :, todo]
+        best, keep = _best_subset(sub_px, sub_sig, sub_obs, sub_M, lenses, centre, scale, z_in)
+        X[todo] = np.where(keep[:, None], _solve_normals((sub_M * best[:, None]).sum(0), centre, scale),
+                           np.nan)
         inl[:, todo] = best & keep
+        z[:, todo], depth[:, todo] = _z(X[todo], sub_px, sub_sig, lenses)
     with np.errstate(invalid="ignore"):
-        behind = np.stack([cam.to_camera(X)[..., 2] <= 0 for cam in cams]) & inl
+        behind = (depth <= 0) & inl
     X[(inl.sum(0) < 2) | behind.any(0)] = np.nan
-    return X, inl & np.isfinite(X).all(-1)[None]
+    z[:, ~np.isfinite(X).all(-1)] = np.nan
+    return X, inl & np.isfinite(X).all(-1)[None], z
+
+
+def _best_subset(px, sigma, obs, Mv, lenses, centre, scale, z_in):
+    """(C, N) inlier views of the best view subset (every pair, and every leave-one-out subset
+    when C > 3: most inliers, then lowest chi-square) and (N,) whether it has >= 2 inliers."""
+    C, N = obs.shape
+    subsets = list(itertools.combinations(range(C), 2))
+    subsets += [tuple(sorted(set(range(C)) - {c})) for c in range(C)] if C > 3 else []
+    key = np.stack([np.full(N, -1.0), np.full(N, np.inf)])
+    best = np.zeros((C, N), bool)
+    for views in subsets:
+        use = obs[list(views)]
+        Xs = _solve_normals(Mv[list(views)].sum(0), centre, scale)
+        zs = _z(Xs, px, sigma, lenses)[0]
+        with np.errstate(invalid="ignore"):
+            i = obs & (zs <= z_in) & (use.sum(0) >= 2)
+        n, c2 = i.sum(0).astype(float), np.where(i, zs ** 2, 0.0).sum(0)
+        better = (n >= 2) & ((n > key[0]) | ((n == key[0]) & (c2 < key[1])))
+        key[:, better] = np.stack([n, c2])[:, better]
+        best[:, better] = i[:, better]
+    return best, best.sum(0) >= 2
 
 
 #: frames per block of :func:`annotation_test`: bounds its memory (a 36k-frame, 10-bird
@@ -292,16 +330,17 @@ def _test_block(pred_px, likelihood, cams, ann3, size_px, species, posed, cfg, n
     weight = np.clip(np.nan_to_num(likelihood), 1e-3, 1.0)
     sigma = noise[None, None, None] * size_px[..., None] / np.sqrt(weight)
     z_in = cfg.detector_inlier_sigmas
-    explained = usable & explained_by_detector(pred_px, ann_px, sigma, keypoint_partner(species), z_in)
+    miss_px = np.linalg.norm(pred_px - ann_px, axis=-1)                  # (C, F, B, K) px
+    explained = usable & explained_by_detector(pred_px, ann_px, sigma, keypoint_partner(species), z_in,
+                                               miss_px)
     explained_out[...] = explained
     kb = np.asarray(species.keypoint_body)
     obs = usable & ~explained & posed[:, :, kb][None]
     cand = obs.sum(0) >= 2                                                # (F, B, K)
     f, b, k = np.nonzero(cand)
     px = np.where(obs[:, f, b, k, None], pred_px[:, f, b, k], np.nan)
-    X, inl = robust_triangulation(px, sigma[:, f, b, k], cams, z_in)
-    z_ann = np.linalg.norm(ann_px[:, f, b, k] - pred_px[:, f, b, k], axis=-1) / sigma[:, f, b, k]
-    z_tri = _z(X, pred_px[:, f, b, k], sigma[:, f, b, k], cams)
+    X, inl, z_tri = robust_triangulation(px, sigma[:, f, b, k], cams, z_in)
+    z_ann = miss_px[:, f, b, k] / sigma[:, f, b, k]
     with np.errstate(invalid="ignore"):
         support = (obs[:, f, b, k] & (z_ann <= z_in)).sum(0)
         against = (inl & (z_ann > z_in)).sum(0)

@@ -134,3 +134,33 @@ def test_nothing_to_test_is_no_flag_and_no_crash():
     res = _run(ann, np.full_like(pred, np.nan), np.full_like(lik, np.nan))
     assert not res.mask.any() and np.isnan(res.distance).all() and np.isnan(res.noise).all()
     json.dumps(json_ready(res.summary(SP.keypoint_names)), allow_nan=False)
+
+
+def test_robust_triangulation_matches_the_pipeline_dlt_per_view_subset():
+    """The per-view normal matrices give the pipeline's DLT (pop3d.pipeline.triangulate) for all
+    views, for every subset, and reject a gross view: same points to 1e-9 mm, same inliers."""
+    from pop3d.lens import lens_of, undistort
+    from pop3d.pipeline.triangulate import _linear, _normaliser
+    from pop3d.qa.detector3d import robust_triangulation
+
+    rng = np.random.default_rng(5)
+    N = 2000
+    X = np.stack([rng.uniform(-600, 600, N), rng.uniform(300, 1200, N), rng.uniform(0, 300, N)], -1)
+    px = np.stack([cam.project(X) for cam in CAMS]) + rng.normal(0, 0.5, (len(CAMS), N, 2))
+    px[rng.random((len(CAMS), N)) < 0.15] = np.nan                      # missing views
+    gross = np.zeros((len(CAMS), N), bool)
+    gross[0, :200] = True
+    px[0, :200] += 80.0                                                  # one view far off
+    sigma = np.full((len(CAMS), N), 0.5)
+    got, inl, z = robust_triangulation(px, sigma, CAMS, 3.5)
+    lenses = [lens_of(c) for c in CAMS]
+    obs = np.isfinite(px).all(-1)
+    nxy = np.stack([undistort(ln, p) for ln, p in zip(lenses, px)])
+    centre, scale = _normaliser(lenses)
+    want = _linear(nxy, inl, lenses, centre, scale)                       # the pipeline's DLT, final views
+    ok = np.isfinite(got).all(-1)
+    assert ok.mean() > 0.9
+    np.testing.assert_allclose(got[ok], want[ok], atol=1e-9)
+    assert not (inl & gross).any() and (inl == (obs & ~gross))[:, ok].mean() > 0.99
+    assert np.median(np.linalg.norm(got[ok] - X[ok], axis=-1)) < 3.0                # mm, 0.5 px noise
+    assert np.isfinite(z[inl]).all() and (z[inl] <= 3.5).all()
