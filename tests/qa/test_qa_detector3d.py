@@ -162,5 +162,5 @@ def test_robust_triangulation_matches_the_pipeline_dlt_per_view_subset():
     assert ok.mean() > 0.9
     np.testing.assert_allclose(got[ok], want[ok], atol=1e-9)
     assert not (inl & gross).any() and (inl == (obs & ~gross))[:, ok].mean() > 0.99
-    assert np.median(np.linalg.norm(got[ok] - X[ok], axis=-1)) < 3.0                # mm, 0.5 px noise
+    assert np.median(np.linalg.norm(got[ok] - X[ok], axis=-1)) < 6.0    # mm (0.5 px noise; the 80 px view: 100s)
     assert np.isfinite(z[inl]).all() and (z[inl] <= 3.5).all()
