@@ -179,8 +179,44 @@ def read_dlc_csv(path) -> RawPredictions:
     return _from_dlc_table(columns, level_names, index, values, path)
 
 
-def _csv_body(path, n_head: int, n_idx: int, width: int) -> tuple[list, np.ndarray]:
-    """Row labels (N tuples of str) and (N, width - n_idx) float64 values (empty = NaN)."""
+def _csv_body(path, n_head: int, n_idx: int, width: int) -> tuple[list | np.ndarray, np.ndarray]:
+    """Row labels (N tuples of str, or (N,) int64 frame numbers when the one label column is
+    plain digits) and (N, width - n_idx) float64 values (empty = NaN).
+
+    Read with the values typed float64 up front (no type inference); a file that does not
+    parse that way is read again by :func:`_csv_body_checked`, which names the bad cell.
+    """
+    dtype: dict = {i: str for i in range(n_idx)}
+    dtype.update({i: np.float64 for i in range(n_idx, width)})
+    try:
+        body = pd.read_csv(path, header=None, skiprows=n_head, encoding="utf-8-sig", engine="c",
+                           dtype=dtype)
+    except (ValueError, TypeError, UnicodeDecodeError, pd.errors.ParserError, OverflowError):
+        return _csv_body_checked(path, n_head, n_idx, width)
+    if body.shape[1] != width or any(body[c].dtype != np.float64 for c in body.columns[n_idx:]):
+        return _csv_body_checked(path, n_head, n_idx, width)
+    frames = _digit_labels(body.iloc[:, 0]) if n_idx == 1 else None
+    if frames is None:
+        labels = body.iloc[:, :n_idx].fillna("").astype(str)
+        return list(labels.itertuples(index=False, name=None)), body.iloc[:, n_idx:].to_numpy(np.float64)
+    return frames, body.iloc[:, n_idx:].to_numpy(dtype=np.float64)
+
+
+def _digit_labels(col) -> np.ndarray | None:
+    """(N,) int64 when every row label is 1-12 ASCII digits (a frame number), else None."""
+    labels = np.asarray(col.to_numpy(dtype=object, na_value=""), dtype=str)
+    if not labels.size or np.char.str_len(labels).max() > 12:
+        return None
+    try:
+        ascii_ = labels.astype(np.bytes_)
+    except UnicodeEncodeError:
+        return None
+    return ascii_.astype(np.int64) if np.char.isdigit(ascii_).all() else None
+
+
+def _csv_body_checked(path, n_head: int, n_idx: int, width: int) -> tuple[list, np.ndarray]:
+    """:func:`_csv_body` with type inference: a cell that is not a number raises a
+    :class:`FormatError` naming its line and column."""
     try:
         body = pd.read_csv(path, header=None, skiprows=n_head, encoding="utf-8-sig", engine="c",
                            dtype={i: str for i in range(n_idx)})

@@ -163,12 +163,7 @@ def map_predictions(raws: dict, cameras, birds, keypoints, n_frames: int,
         kk = np.array(list(kmap.values()), dtype=int)
         if ii.size and jj.size:
             placed = True
-            sub = raw.xy[rows][:, ii][:, :, jj]
-            pts[c, frames[:, None, None], bb[None, :, None], kk[None, None, :]] = sub
-            lsub = raw.likelihood[rows][:, ii][:, :, jj]
-            if not raw.has_likelihood:
-                lsub = np.where(np.isfinite(sub[..., 0]), 1.0, np.nan)
-            lik[c, frames[:, None, None], bb[None, :, None], kk[None, None, :]] = lsub
+            _place(pts[c], lik[c], raw, rows, frames, zip(ii, bb), list(zip(jj, kk)))
         if not raw.has_likelihood:
             problems.append(f"{raw.path.name}: no likelihood column; predictions treated as confident")
     if not placed and any(sources):
@@ -185,6 +180,25 @@ def map_predictions(raws: dict, cameras, birds, keypoints, n_frames: int,
     if empty:
         problems.append(f"{len(empty)} all-NaN prediction column(s), e.g. {empty[0]}")
     return Predictions(pts, lik, tuple(cameras), tuple(birds), tuple(keypoints), sources, problems)
+
+
+def _place(pts, lik, raw, rows, frames, birds, keypoints) -> None:
+    """Copy one camera's rows into ``pts`` (F, B, K, 2) and ``lik`` (F, B, K), one (individual,
+    body part) column at a time (slices, not a 3-index scatter of F x B x K points).
+
+    ``birds``: (file individual, bird) index pairs; ``keypoints``: (file body part, keypoint) pairs.
+    """
+    every = rows.size == raw.frames.size and np.array_equal(frames, np.arange(frames.size))
+    at = slice(0, frames.size) if every else frames              # the usual: row r is frame r
+    xy = raw.xy if rows.size == raw.frames.size else raw.xy[rows]
+    conf = raw.likelihood if rows.size == raw.frames.size else raw.likelihood[rows]
+    for i, b in birds:
+        for j, k in keypoints:
+            pts[at, b, k] = xy[:, i, j]
+            if raw.has_likelihood:
+                lik[at, b, k] = conf[:, i, j]
+            else:
+                lik[at, b, k] = np.where(np.isfinite(xy[:, i, j, 0]), 1.0, np.nan)
 
 
 def find_camera_files(folder, cameras) -> dict:

@@ -161,3 +161,25 @@ def test_dlc_csv_blank_lines_and_line_separator(tmp_path):
     raw = read_dlc_csv(path)
     assert raw.frames.tolist() == [0, 3] and raw.bodyparts == ["a\u2028b"]
     np.testing.assert_array_equal(raw.xy[:, 0, 0], [[1, 2], [4, 5]])
+
+
+@pytest.mark.parametrize("labels", [
+    ["5", "0", "3", "1", "9", "2"],                      # shuffled frame numbers, one outside F
+    ["img0005.png", "img0000.png", "img0003.png", "img0001.png", "img0009.png", "img0002.png"],
+    ["٥", "0", "3", "1", "9", "2"],                      # a non-ASCII digit: read by the general path
+])
+def test_dlc_csv_rows_land_on_their_frames(tmp_path, labels):
+    """Digit labels (the fast path), image names and other labels give the same frames; rows in any
+    order land on their frame, a row outside the sequence is dropped, missing frames stay NaN."""
+    xy, lik = _truth(4)
+    df = _dlc_frame(xy, lik, BIRDS, ["beak", "nose", "tail"])
+    df.index = labels
+    df.to_csv(tmp_path / "T-Cam1-DLC.csv")
+    pred = load_predictions(tmp_path / "T-Cam1-DLC.csv", CAMS[:1], BIRDS, KPS, F)
+    frames = [5, 0, 3, 1, 9, 2]
+    for row, f in enumerate(frames):
+        if f < F:
+            np.testing.assert_array_equal(pred.points_px[0, f], xy[row])
+            np.testing.assert_array_equal(pred.likelihood[0, f], lik[row])
+    assert np.isnan(pred.points_px[0, 4]).all() and np.isnan(pred.likelihood[0, 4]).all()
+    assert any("outside frames" in p for p in pred.problems)
