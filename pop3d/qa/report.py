@@ -32,7 +32,7 @@ from .flags import (FLAG_COLUMNS, FlagConfig, bird_size_px, detector_errors, det
                     residual_flags)
 from .gaps import body_missing, gap_statistics
 
-__all__ = ["QaResult", "FILTER_REASONS", "run_qa", "filtered_points2d", "json_ready"]
+__all__ = ["QaResult", "FILTER_REASONS", "run_qa", "filtered_points2d", "filtered_point_mask", "json_ready"]
 
 #: strict JSON copy (NaN as null): the one implementation is :func:`pop3d.jsonsafe.plain`
 json_ready = plain
@@ -161,10 +161,15 @@ def filtered_points2d(points2d, masks: dict, species) -> np.ndarray:
     -------
     (C, F, B, P, 2) float64, px, NaN = missing or filtered out
     """
+    return np.where(filtered_point_mask(masks, species)[None, ..., None], np.nan, points2d)
+
+
+def filtered_point_mask(masks: dict, species) -> np.ndarray:
+    """(F, B, P) bool: the points :func:`filtered_points2d` blanks (every point of a body part
+    flagged for a reason in :data:`FILTER_REASONS`), to filter one camera at a time."""
     F, B, NB = next(iter(masks.values())).shape
     unit = np.zeros((F, B, NB), bool)
     for r in FILTER_REASONS:
         if r in masks:
             unit |= masks[r]
-    per_point = unit[:, :, np.asarray(species.point_body)]                 # (F, B, P)
-    return np.where(per_point[None, ..., None], np.nan, points2d)
+    return unit[:, :, np.asarray(species.point_body)]

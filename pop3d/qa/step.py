@@ -157,33 +157,19 @@ def write_qa_outputs(seq, result, ws, plots: bool = True) -> dict:
     -------
     dict name -> Path of every file written
     """
-    import numpy as np
-
     from ..atomic import commit_set
-    from ..io.csvtable import encode_blocks
-    from ..io.layout import columns_2d
     from ..lock import workspace_lock
-    from .report import filtered_points2d
 
     plot_files = {}
     if plots:
         from .plots import write_plots
 
         plot_files = write_plots(seq, result, ws)
-    filt = filtered_points2d(seq.points2d, {**result.masks, **result.filter_masks}, seq.species)
-    head = (",".join(["", "frame"] + list(columns_2d(seq.birds, seq.point_names))) + "\n").encode()
-    frames = np.arange(seq.n_frames)
     out = {}
     with workspace_lock(ws.root), commit_set(ws.root) as files:
         out["flags"] = ws.write_flags(result.flags, files=files)
         out["gesd_filter"] = ws.write_flags(result.filter_flags, files=files, name="gesd_filter.csv")
-        for c, cam in enumerate(seq.camera_names):
-            p = ws.path("QA", f"{seq.name}-{cam}-Keypoint2DFiltered.csv")
-            with files.open(p, "wb") as fh:  # streamed block by block
-                fh.write(head)
-                for chunk in encode_blocks(frames, filt[c].reshape(seq.n_frames, -1)):
-                    fh.write(chunk)
-            out[f"filtered_{cam}"] = p
+        out.update(_write_filtered(seq, result, ws, files))
         out.update(plot_files)
         report = dict(result.summary)
         report["files"] = {k: str(v) for k, v in out.items()}
@@ -193,6 +179,39 @@ def write_qa_outputs(seq, result, ws, plots: bool = True) -> dict:
         report["provenance"] = ws.provenance("qa", result.summary.get("config"))
         out["report"] = ws.write_qa_report(report, files=files)
     return out
+
+
+def _write_filtered(seq, result, ws, files) -> dict:
+    """Stage ``QA/<T>-CamN-Keypoint2DFiltered.csv`` in ``files``; returns ``filtered_<cam>`` -> Path.
+
+    Two cameras at a time (threads): one camera's encoding overlaps the other's writing and
+    fsync; each camera is filtered on its own (one (F, B, P, 2) copy, not all C at once) and
+    streamed block by block. The bytes are those of one camera after the other.
+    """
+    from concurrent.futures import ThreadPoolExecutor
+
+    import numpy as np
+
+    from ..io.csvtable import encode_blocks
+    from ..io.layout import columns_2d
+    from .report import filtered_point_mask
+
+    blank = filtered_point_mask({**result.masks, **result.filter_masks}, seq.species)[..., None]
+    head = (",".join(["", "frame"] + list(columns_2d(seq.birds, seq.point_names))) + "\n").encode()
+    frames = np.arange(seq.n_frames)
+
+    def one(c: int) -> Path:
+        p = ws.path("QA", f"{seq.name}-{seq.camera_names[c]}-Keypoint2DFiltered.csv")
+        values = np.where(blank, np.nan, seq.points2d[c]).reshape(seq.n_frames, -1)
+        with files.open(p, "wb") as fh:
+            fh.write(head)
+            for chunk in encode_blocks(frames, values):
+                fh.write(chunk)
+        return p
+
+    with ThreadPoolExecutor(2) as pool:
+        paths = list(pool.map(one, range(len(seq.camera_names))))
+    return {f"filtered_{cam}": p for cam, p in zip(seq.camera_names, paths)}
 
 
 def step_qa(sequence, **kwargs) -> QaOutcome:
