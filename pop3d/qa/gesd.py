@@ -171,34 +171,82 @@ def _forward(y: np.ndarray, ilo: np.ndarray, ihi: np.ndarray, r: int):
     """Which end to remove at each step; returns the sides and the final slice.
 
     Only the r + 1 values at each end can ever be removed, so only those (and
-    their prefix sums) are taken into Python floats.
+    their prefix sums) are used. Runs of removals from one end (skewed data such
+    as detector errors: nearly every step removes the top) are found a chunk of
+    candidate steps at a time, evaluating the step's rule in numpy (the same
+    float64 operations) and taking the first step that switches ends; while the
+    removals alternate (runs shorter than :data:`_LONG_RUN`), steps go one at a
+    time in Python floats.
     """
     n = y.size
     k = min(r + 1, n)
     prefix = np.concatenate(([0.0], np.cumsum(y)))
-    p_lo = prefix[:k].tolist()                 # sum of y[:j]
-    p_hi = prefix[::-1][:k].tolist()           # sum of y[:n - j]
-    a = y[:k].tolist()                         # a[j] = y[j]
-    b = y[::-1][:k].tolist()                   # b[j] = y[n - 1 - j]
-    ia = ilo[:k].tolist()
-    ib = ihi[::-1][:k].tolist()
+    ends = (y[:k], y[::-1][:k], prefix[:k], prefix[::-1][:k], ilo[:k], ihi[::-1][:k])
+    lists = None
     jl = jh = 0
-    take_hi = []
+    take_hi: list = []
+    chunk = _LONG_RUN
+    while len(take_hi) < r:
+        side = take_hi[-1] if take_hi else True
+        t = min(chunk, r - len(take_hi))
+        m, stop = _run(ends, n, jl, jh, t, side)
+        take_hi += [side] * m
+        jh, jl = (jh + m, jl) if side else (jh, jl + m)
+        if stop or len(take_hi) == r:
+            break
+        if m == t:
+            chunk *= 2                           # the run goes on: try a longer one
+            continue
+        lists = lists or [e.tolist() for e in ends]
+        jl, jh, stop = _steps(lists, n, jl, jh, r, take_hi)
+        chunk = _LONG_RUN
+        if stop:
+            break
+    return take_hi, jl, n - 1 - jh
+
+
+#: same-end removals in a row after which :func:`_forward` looks for whole runs again
+_LONG_RUN = 32
+
+
+def _steps(lists, n: int, jl: int, jh: int, r: int, take_hi: list):
+    """GESD steps one at a time, appended to ``take_hi`` (True = the top), until :data:`_LONG_RUN`
+    in a row from one end or ``r`` steps; returns (jl, jh, stopped: all remaining values equal)."""
+    a, b, p_lo, p_hi, ia, ib = lists
+    run, last = 0, None
     append = take_hi.append
-    for _ in range(r):
+    while len(take_hi) < r and run < _LONG_RUN:
         lo_v, hi_v = a[jl], b[jh]
         if lo_v == hi_v:
-            break  # all remaining values equal: zero spread, nothing to test
+            return jl, jh, True  # zero spread, nothing to test
         mean = (p_hi[jh] - p_lo[jl]) / (n - jl - jh)
         dlo = mean - lo_v
         dhi = hi_v - mean
-        if dhi > dlo or (dhi == dlo and ib[jh] < ia[jl]):
-            append(True)
+        side = dhi > dlo or (dhi == dlo and ib[jh] < ia[jl])
+        append(side)
+        if side:
             jh += 1
         else:
-            append(False)
             jl += 1
-    return take_hi, jl, n - 1 - jh
+        run, last = (run + 1 if side == last else 1), side
+    return jl, jh, False
+
+
+def _run(ends, n: int, jl: int, jh: int, t: int, side: bool) -> tuple[int, bool]:
+    """How many of the next ``t`` steps remove the top (``side`` True) or the bottom in a row,
+    and whether the test stops at the first step that does not (all remaining values equal)."""
+    a, b, p_lo, p_hi, ia, ib = ends
+    i = np.arange(t)
+    jl_i, jh_i = (np.full(t, jl), jh + i) if side else (jl + i, np.full(t, jh))
+    lo_v, hi_v = a[jl_i], b[jh_i]
+    mean = (p_hi[jh_i] - p_lo[jl_i]) / (n - jl_i - jh_i)
+    dlo = mean - lo_v
+    dhi = hi_v - mean
+    top = (dhi > dlo) | ((dhi == dlo) & (ib[jh_i] < ia[jl_i]))
+    equal = lo_v == hi_v
+    switch = equal | (top != side)
+    first = int(np.argmax(switch)) if switch.any() else t
+    return first, bool(first < t and equal[first])
 
 
 def _backward(y: np.ndarray, take_hi: list, lo: int, hi: int) -> np.ndarray:

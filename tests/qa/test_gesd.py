@@ -163,3 +163,43 @@ def test_top_level_api():
     import pop3d
     res = pop3d.gesd(np.r_[np.zeros(10), np.arange(10) * 0.1, 50.0], max_outliers=3)
     assert res.n_outliers >= 1 and res.outliers[0] == 20
+
+
+def _forward_one_step_at_a_time(y, ilo, ihi, r):
+    """The GESD forward pass as the test defines it, one removal per iteration."""
+    n = y.size
+    prefix = np.concatenate(([0.0], np.cumsum(y)))
+    jl = jh = 0
+    take_hi = []
+    for _ in range(r):
+        lo_v, hi_v = y[jl], y[n - 1 - jh]
+        if lo_v == hi_v:
+            break
+        mean = (prefix[n - jh] - prefix[jl]) / (n - jl - jh)
+        dlo, dhi = mean - lo_v, hi_v - mean
+        top = dhi > dlo or (dhi == dlo and ihi[n - 1 - jh] < ilo[jl])
+        take_hi.append(bool(top))
+        jh, jl = (jh + 1, jl) if top else (jh, jl + 1)
+    return take_hi, jl, n - 1 - jh
+
+
+@pytest.mark.parametrize("kind", ["skewed", "normal", "ties", "mixed", "constant_tail"])
+def test_forward_runs_match_one_step_at_a_time(kind):
+    """The chunked runs of the forward pass take exactly the steps of the plain loop."""
+    import importlib
+
+    mod = importlib.import_module("pop3d.qa.gesd")
+    rng = np.random.default_rng(11)
+    x = {"skewed": np.abs(rng.normal(0, 1, 20000)) ** 2,
+         "normal": rng.normal(0, 1, 20000),
+         "ties": rng.integers(0, 6, 5000).astype(float),
+         "mixed": np.r_[np.abs(rng.normal(0, 1, 20000)), -np.abs(rng.normal(0, 4, 300))],
+         "constant_tail": np.r_[np.zeros(3000), rng.uniform(1, 2, 40)]}[kind]
+    n = x.size
+    order = np.argsort(x)
+    sv = x[order]
+    y = sv - sv[n // 2]
+    asc, desc = mod._tie_orders(sv, order)
+    idx = rng.permutation(n)
+    for r in (0, 1, 31, 33, int(0.2 * n), n - 2):
+        assert mod._forward(y, idx[asc], idx[desc], r) == _forward_one_step_at_a_time(y, idx[asc], idx[desc], r)
