@@ -1,15 +1,32 @@
-"""Whole-sequence QA time: 36,000 frames (20 min at 30 fps), 10 birds, 4 cameras.
+"""Whole-sequence QA time and memory: 36,000 frames (20 min at 30 fps), 10 birds, 4 cameras.
 
-Run: .venv/bin/python benchmarks/bench_qa.py [--frames 36000] [--birds 10] [--write]
-Builds the arrays directly (smooth random walks seen by the synthetic 4K rig,
-detector noise 3 px with 3 % gross errors, mo-cap residuals with 3 % faults),
-then times :func:`pop3d.qa.report.run_qa` and, with ``--write``, :func:`pop3d.qa.step.write_qa_outputs`
-(flags.csv, 4 filtered CSVs, JSON, plots) into a temporary folder.
+Three modes:
+
+    python benchmarks/bench_qa.py [--frames 36000] [--birds 10] [--write]
+    python benchmarks/bench_qa.py --sequence SEQ [--profile OUT.prof]
+    python benchmarks/bench_qa.py --worker ROOT
+
+1. (default) Builds the arrays directly (smooth random walks seen by the synthetic 4K rig,
+   detector noise 3 px with 3 % gross errors, mo-cap residuals with 3 % faults), then times
+   :func:`pop3d.qa.report.run_qa` and, with ``--write``, :func:`pop3d.qa.step.write_qa_outputs`
+   (flags.csv, 4 filtered CSVs, JSON, plots) into a temporary folder.
+2. ``--sequence SEQ``: runs the QA step of ``pop3d qa SEQ`` (:func:`pop3d.qa.step.qa_steps`, in this
+   process; it writes SEQ's ``POP3DAP_Data/QA``) and prints, after each phase, the wall and CPU
+   seconds (user + sys of every thread: the figure to compare on a loaded machine) and the
+   peak resident set (``VmHWM``). ``--profile`` also writes a cProfile (CPU-time clock).
+3. ``--worker ROOT``: the ``qa`` task of every sequence of ROOT (``pop3d batch ROOT --steps qa``'s
+   task) alone on a fresh LocalCluster of one worker process; prints the worker's peak
+   resident set (Dask's runtime included) against issue 16's 2 GB per worker.
+
+On the 36k-frame session of ``pop3d synth --birds 10 --seconds 1200 --no-video`` (after
+``annotate-sim`` and ``run``), compare with ``benchmarks/bench_e2e.py --seconds 1200 --steps qa``,
+which times the ``pop3d qa`` command as its own process.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -39,12 +56,72 @@ def _scene(F: int, B: int, rng):
     return sp, cams, pts3, p2
 
 
+def _peak_gib() -> float:
+    """This process's peak resident set, GiB (``VmHWM``)."""
+    with open("/proc/self/status", encoding="ascii") as fh:
+        return next(int(line.split()[1]) for line in fh if line.startswith("VmHWM:")) / 2**20
+
+
+def phases(sequence: Path, profile: Path | None) -> None:
+    """Wall, CPU and peak RSS after each phase of the QA step (mode 2)."""
+    import cProfile
+
+    from pop3d.qa.step import qa_steps
+
+    prof = cProfile.Profile(time.process_time) if profile else None
+    t0, c0 = time.perf_counter(), time.process_time()
+    gen = qa_steps(sequence)
+    if prof:
+        prof.enable()
+    label = "start"
+    while True:
+        try:
+            _, message = next(gen)
+        except StopIteration as stop:
+            outcome, message = stop.value, "done"
+        print(f"{time.perf_counter() - t0:7.1f} s wall {time.process_time() - c0:7.1f} s CPU "
+              f"{_peak_gib():6.2f} GiB peak  after: {label}", flush=True)
+        if message == "done":
+            break
+        label = message
+    if prof:
+        prof.disable()
+        prof.dump_stats(profile)
+    print(f"{len(outcome.result.flags)} flag rows; load average {os.getloadavg()[0]:.1f}")
+
+
+def worker_peak(root: Path) -> None:
+    """Peak RSS of a fresh Dask worker running each sequence's qa task (mode 3)."""
+    from pop3d.batch.cluster import open_cluster
+    from pop3d.batch.plan import plan_tasks
+    from pop3d.batch.tasks import run_task
+
+    for task in plan_tasks(root, ["qa"], {}):
+        with open_cluster(None, 1, "8GB") as cl:                       # far above the goal: never killed
+            cl.client.wait_for_workers(1)
+            idle = max(cl.client.run(_peak_gib).values())
+            c0 = time.perf_counter()
+            res = cl.client.submit(run_task, {**task, "force": True}, pure=False).result()
+            peak = max(cl.client.run(_peak_gib).values())
+        print(f"{task['sequence']}: qa task {res['status']} {res['error'] or ''} in "
+              f"{time.perf_counter() - c0:.1f} s; worker idle {idle:.2f} GiB, peak {peak:.2f} GiB "
+              f"({'under' if peak * 2**30 < 2e9 else 'OVER'} 2 GB); load average {os.getloadavg()[0]:.1f}",
+              flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", type=int, default=36_000)
     ap.add_argument("--birds", type=int, default=10)
     ap.add_argument("--write", action="store_true")
+    ap.add_argument("--sequence", type=Path, help="time the QA step of this sequence, phase by phase")
+    ap.add_argument("--profile", type=Path, help="with --sequence: write a cProfile (CPU clock) here")
+    ap.add_argument("--worker", type=Path, help="peak RSS of the batch qa task of every sequence of this root")
     args = ap.parse_args()
+    if args.sequence:
+        return phases(args.sequence, args.profile)
+    if args.worker:
+        return worker_peak(args.worker)
     rng = np.random.default_rng(0)
     t0 = time.perf_counter()
     sp, cams, pts3, p2 = _scene(args.frames, args.birds, rng)
