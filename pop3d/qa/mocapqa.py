@@ -110,14 +110,15 @@ def mocap_quality(mocap, templates: dict, species, birds, mocap_time, rows: str 
     if poses is None:
         poses = fit_poses(mocap, templates, species, birds=list(birds))
     T, B, NB = poses.residual.shape
+    idx = _video_rows(mocap.frames, np.asarray(mocap_time, dtype=np.float64), rows)
+    used = np.unique(idx[idx >= 0])                    # distances only at the rows video frames use
     dev = np.full((T, B, NB), np.nan)
     for b, bird in enumerate(birds):
         for k, body in enumerate(species.bodies):
             labels = [marker_labels(mocap.labels, bird, m) for m in body.markers]
             meas = mocap.select([lab or "" for lab in labels])
-            dev[:, b, k] = marker_distance_deviation(
-                template_markers(templates[bird], bird, body.markers), meas)
-    idx = _video_rows(mocap.frames, np.asarray(mocap_time, dtype=np.float64), rows)
+            dev[used, b, k] = marker_distance_deviation(
+                template_markers(templates[bird], bird, body.markers), meas[used])
     return MocapQuality(_at_video(poses.residual, idx), _at_video(dev, idx),
                         np.where(idx[:, 0] >= 0, idx[:, 0], np.nan).astype(np.float64),
                         list(poses.problems))
