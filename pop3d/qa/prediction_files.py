@@ -58,7 +58,7 @@ _HEADER_NAMES = ("scorer", "individuals", "bodyparts", "coords")
 _FIRST_DIGITS = re.compile(r"\D*(\d+)")
 
 
-def _frame_numbers(index: list, path) -> np.ndarray:
+def _frame_numbers(index: list | np.ndarray, path) -> np.ndarray:
     """Video frame numbers from DLC row labels.
 
     The last index level is an int or an image name (``img0012.png``, or
@@ -80,7 +80,7 @@ def _frame_numbers(index: list, path) -> np.ndarray:
     return out
 
 
-def _from_dlc_table(columns: list, level_names: list, index: list, values: np.ndarray,
+def _from_dlc_table(columns: list, level_names: list, index: list | np.ndarray, values: np.ndarray,
                     path) -> RawPredictions:
     """DLC columns ([scorer,] [individuals,] bodyparts, coords) -> RawPredictions.
 
@@ -88,7 +88,7 @@ def _from_dlc_table(columns: list, level_names: list, index: list, values: np.nd
     ----------
     columns : list of M tuples of str, one entry per column level
     level_names : list of str, names of the column levels ("" if unnamed)
-    index : list of N row labels (tuples)
+    index : list of N row labels (tuples), or (N,) int frame numbers
     values : (N, M) float64, NaN = missing
     """
     path = Path(path)
