@@ -41,6 +41,7 @@ from .outputs import write_annotation
 from .poses import PoseSeries, drop_suspect, fit_poses, poses_at_video_frames, smooth_poses
 from .propagate import body_points, propagate
 from .template import GOOD, REFUSED, UNCERTAIN, TemplateLevels, body_noise, solve_templates
+from .template_timing import offset_terms
 from .triangulate import Flag, triangulate_points
 
 __all__ = ["Context", "open_context", "load_annotations", "step_poses", "step_triangulate", "step_template",
@@ -206,17 +207,19 @@ def _median_residual(poses):
 
 
 def _solve_at(ctx, poses, frames, xy, noise, offset, model, sigma, reject=True, suspect_factor=5.0,
-              levels=None, tail=True, med=None):
+              levels=None, tail=True, med=None, curve=None):
     sp = ctx.seq.species
-    vp = poses_at_video_frames(poses, ctx.seq.sync[0], frames=frames, model=model, offset=offset,
-                               nominal_ratio=ctx._ratio)
+    def at(d):
+        return poses_at_video_frames(poses, ctx.seq.sync[0], frames=frames, model=model, offset=d,
+                                     nominal_ratio=ctx._ratio)
+    vp = at(offset)
     med = _median_residual(poses) if med is None else med
     suspect = np.isfinite(vp.t[..., 0]) & (vp.residual > suspect_factor * np.maximum(med, 1e-6))
     vp.R[suspect] = np.nan
     vp.t[suspect] = np.nan
     sol = solve_templates(xy, vp.R, vp.t, sp.keypoint_body, ctx.seq.cameras, noise, birds=ctx.seq.birds,
                           keypoints=list(sp.keypoint_names), frames=frames, sigma_click_px=sigma, reject=reject,
-                          levels=levels, tail=tail)
+                          levels=levels, tail=tail, **offset_terms(at, offset, curve))  # curve: the offset's share
     return sol, vp, suspect
 
 
@@ -287,7 +290,7 @@ def step_template(ctx: Context, store=None, poses=None, sigma_click_px=None, tim
         offset, curve = (0.0 if time_offset in (None, "none") else float(time_offset)), {}
     levels = _levels(max_uncertainty_mm, good_uncertainty_mm)
     sol, vp, suspect = _solve_at(ctx, poses, frames, xy, noise, offset, model, sigma_click_px, levels=levels,
-                                 med=med)
+                                 med=med, curve=curve)
     timing = {"model": model, "offset_mocap_frames": offset, "nominal_ratio": ctx._ratio, "search": curve}
     no_pose = ~np.isfinite(vp.t[..., 0]) & ~suspect
     problems = list(sol.problems) + [p for p in vp.problems if p.startswith("sync")]

@@ -18,7 +18,12 @@ the error model
   ``cov(X) = sigma_m^2 (I / n + [q]x L^-1 [q]x^T)`` with q = p - marker centroid and
   L = sum_i (|a_i|^2 I - a_i a_i^T) over the centred template markers.
 
-The covariance of p is the inverse of the GLS normal matrix (mm^2); its 90%
+* time offset: the video -> mo-cap offset found by the search is one more unknown
+  shared by every keypoint; its spread (linearised, or from the search's chi-square
+  profile when that is wider) is added to each point's covariance
+  (:mod:`pop3d.pipeline.template_timing`).
+
+The covariance of p is the inverse of the GLS normal matrix (mm^2) plus that share; its 90%
 region is the ellipsoid ``d^T cov^-1 d <= chi2_3(0.9) = 6.25``. Views whose
 standardised residual exceeds chi2_2(0.999) are reported as disagreeing and left
 out of a second solve.
@@ -43,6 +48,8 @@ from ..lens import lens_of, project_jacobian
 from .template_files import (  # the files; re-exported here
     GOOD, REFUSED, STATUS_COLUMNS, UNCERTAIN, read_template_json, read_template_status, write_template_json,
     write_template_status)
+from .template_noise import BodyNoise, body_noise
+from .template_timing import long_axis_cause, offset_share
 from .template_levels import CHI2_3_90, PAPER_TEMPLATE_ERROR_MM, R90_PER_RMS, TemplateLevels, tail_probability
 from .triangulate import triangulate_points
 
@@ -51,58 +58,6 @@ __all__ = ["BodyNoise", "body_noise", "TemplateLevels", "TemplateSolution", "sol
            "CHI2_3_90", "R90_PER_RMS", "PAPER_TEMPLATE_ERROR_MM", "GOOD", "UNCERTAIN", "REFUSED", "STATUS_COLUMNS"]
 
 _CHI2_2_999 = 13.815510557964274
-
-
-@dataclass(frozen=True)
-class BodyNoise:
-    """Pose-noise model of each rigid body.
-
-    Attributes
-    ----------
-    sigma_mm : (B, NB) float64, per-axis marker noise from the rigid-fit residuals, mm
-    centroid : (B, NB, 3) float64, marker centroid in the body frame, mm
-    inertia_inv : (B, NB, 3, 3) float64, inverse of sum (|a|^2 I - a a^T) over centred markers, mm^-2
-    n_markers : (B, NB) int64
-    """
-
-    sigma_mm: np.ndarray
-    centroid: np.ndarray
-    inertia_inv: np.ndarray
-    n_markers: np.ndarray
-
-
-def body_noise(marker_pts, residual, n_used) -> BodyNoise:
-    """Pose-noise model from templates and Kabsch residuals.
-
-    Parameters
-    ----------
-    marker_pts : (B, NB, M, 3) float64, template markers, body mm; NaN rows pad
-        bodies with fewer than M markers
-    residual : (T, B, NB) float64, RMS fit residuals, mm (NaN = no fit)
-    n_used : (T, B, NB) int, markers used per fit
-
-    Fits with fewer than min(4, the body's markers) markers or a residual above
-    5x the body's median (faults, not noise) are left out of the pooled estimate.
-    """
-    a = np.asarray(marker_pts, np.float64)
-    have = np.isfinite(a).all(-1)  # (B, NB, M)
-    nm = have.sum(2)
-    a = np.where(have[..., None], a, 0.0)
-    c = a.sum(axis=2) / np.maximum(nm, 1)[..., None]
-    q = np.where(have[..., None], a - c[:, :, None], 0.0)
-    L = (np.einsum("bjmi,bjmi->bjm", q, q)[..., None, None] * np.eye(3)
-         - np.einsum("bjmi,bjmk->bjmik", q, q)).sum(2)
-    ok = np.isfinite(residual) & (n_used >= np.clip(nm, 3, 4)[None])
-    with np.errstate(invalid="ignore"), warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        med = np.nanmedian(np.where(ok, residual, np.nan), axis=0)
-    ok &= residual <= 5.0 * med  # swaps / displaced markers are not noise (see poses.suspect_fits)
-    n = np.where(ok, n_used, 0)
-    ss = np.where(ok, residual**2 * n, 0.0).sum(0)
-    dof = np.where(ok, 3 * n - 6, 0).sum(0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        sigma = np.sqrt(ss / dof)
-    return BodyNoise(np.where(dof > 0, sigma, 0.0), c, np.linalg.pinv(L), np.maximum(nm, 1))
 
 
 @dataclass
@@ -127,6 +82,8 @@ class TemplateSolution:
     levels : TemplateLevels used
     p_beyond : (B, K) float64, probability that the point is more than ``levels.beyond_mm`` off
         (:func:`~pop3d.pipeline.template_levels.tail_probability`); NaN where not solved
+    offset_sd_frames : float, standard deviation of the video -> mo-cap time offset, mo-cap frames
+        (included in ``cov``; NaN when no ``pose_rate`` was given)
     """
 
     points: np.ndarray
@@ -145,6 +102,7 @@ class TemplateSolution:
     n_clicks: np.ndarray | None = None
     levels: TemplateLevels = field(default_factory=TemplateLevels)
     p_beyond: np.ndarray | None = None
+    offset_sd_frames: float = float("nan")
 
     @property
     def placed(self) -> np.ndarray:
@@ -188,8 +146,9 @@ def _initial(X_frames, R, t):
     return p0
 
 
-def _normal_equations(p, R, t, uv, obs, lenses, noise_b, sig_c):
-    """GLS normal matrix H (M,3,3), gradient g (M,3), cost (M,), S (M,Fa,2C,2C), r (M,Fa,2C)."""
+def _normal_equations(p, R, t, uv, obs, lenses, noise_b, sig_c, full=False):
+    """GLS normal matrix H (M,3,3), gradient g (M,3), cost (M,), S (M,Fa,2C,2C), r (M,Fa,2C);
+    with ``full`` also d(px)/d(world) Jf (M,Fa,2C,3) and the weights W = S^-1 (M,Fa,2C,2C)."""
     M, Fa, C = obs.shape
     X = np.einsum("mfij,mj->mfi", R, p) + t
     r = np.zeros((M, Fa, C, 2))
@@ -217,7 +176,7 @@ def _normal_equations(p, R, t, uv, obs, lenses, noise_b, sig_c):
     H = np.einsum("mfai,mfaj->mij", Jp, WJ)
     g = np.einsum("mfai,mfa->mi", WJ, rf)
     cost = np.einsum("mfa,mfab,mfb->m", rf, W, rf)
-    return H, g, cost, S, rf
+    return (H, g, cost, S, rf, Jf, W) if full else (H, g, cost, S, rf)
 
 
 def _bad_frames(r, S, obs, kb, B, K, p_limit=1e-4):
@@ -263,7 +222,8 @@ def solve_templates(clicks, R, t, keypoint_body, cameras, noise: BodyNoise, bird
                     frames=None, sigma_click_px: float | None = None, outlier_px: float = 10.0,
                     max_condition: float = 1e8, max_uncertainty_mm: float | None = None,
                     reject: bool = True, levels: TemplateLevels | None = None,
-                    tail: bool = True) -> TemplateSolution:
+                    tail: bool = True, pose_rate=None, offset_prior_sd: float = np.inf,
+                    offset_sd: float = 0.0) -> TemplateSolution:
     """Solve every keypoint template from all annotated frames and views.
 
     Parameters
@@ -284,6 +244,13 @@ def solve_templates(clicks, R, t, keypoint_body, cameras, noise: BodyNoise, bird
     levels : TemplateLevels, optional, good/refuse levels (default: the error budget, docs/pipeline.md)
     tail : bool, apply the tail rule (P(error > beyond_mm) from the covariance); False leaves
         ``p_beyond`` NaN and judges by ``u`` only (cheaper: the time-offset search needs only the cost)
+    pose_rate : (dR (Fa, B, NB, 3, 3), dt (Fa, B, NB, 3)), optional, pose change per mo-cap frame of
+        time offset (:func:`pop3d.pipeline.template_timing.pose_rate`): the offset is then one more
+        unknown, and its uncertainty is added to every point's covariance
+        (:mod:`pop3d.pipeline.template_timing`)
+    offset_prior_sd : float, mo-cap frames, prior standard deviation of the offset (inf: none)
+    offset_sd : float, mo-cap frames, the offset's spread from the search's chi-square profile
+        (:func:`~pop3d.pipeline.template_timing.profile_sd`); the larger of it and the linearised one is used
 
     Returns
     -------
@@ -333,29 +300,56 @@ def solve_templates(clicks, R, t, keypoint_body, cameras, noise: BodyNoise, bird
         r = _normal_equations(p, Rm, tm, uv, obs, lenses, nb, sig_c)[4]  # residuals of every click
     else:
         obs2 = obs
+    share = None
+    if pose_rate is not None:
+        dR, dt = (np.nan_to_num(np.asarray(a, np.float64)) for a in pose_rate)
+        dRm = dR[:, :, kb].transpose(1, 2, 0, 3, 4).reshape(M, Fa, 3, 3)
+        dtm = dt[:, :, kb].transpose(1, 2, 0, 3).reshape(M, Fa, 3)
+        *_, Jf, W = _normal_equations(p, Rm, tm, uv, obs2, lenses, nb, sig_c, full=True)
+        share = offset_share(H, Jf, W, Rm, dRm, dtm, p, obs2, _fixed(H, p, obs2.sum((1, 2)), max_condition),
+                             offset_prior_sd, offset_sd)
     sol = _finish(p, H, r, obs, obs2, bad, z2, birds, keypoints, frames, cameras, sig_c, max_condition,
-                  levels, n_clicks, (B, K, C, Fa), tail)
+                  levels, n_clicks, (B, K, C, Fa), tail, share)
+    sol.offset_sd_frames = np.nan if share is None else share.sd_frames
     for b, j, f in zip(*np.nonzero(bad_frames)):
         sol.problems.append(f"{birds[b]} body {j} frame {frames[f]}: the clicks disagree with the pose as a whole "
                             "(a displaced or swapped marker?); frame left out for that body")
-    sol.cost = float(np.where(obs2, z2, 0.0).sum()) if not bad.any() else float("nan")
+    sol.cost = _robust_cost(S, r, obs2, bad, int(n_clicks.sum() - obs.sum()))
     return sol
 
 
+def _robust_cost(S, r, used, bad, n_lost) -> float:
+    """GLS chi-square ``r' S^-1 r`` of the used clicks (frame by frame, pose noise shared by its views),
+    each left-out click counted at the rejection level chi2_2(0.999) and each click without a usable pose
+    at its expectation, 2: the time-offset search compares offsets at which different clicks are used,
+    and leaving clicks out must not lower the cost.
+
+    S : (M, Fa, 2C, 2C) px^2 from the solve on ``used``; r : (M, Fa, 2C) px; used, bad : (M, Fa, C) bool
+    """
+    rr = np.where(np.repeat(used, 2, axis=2), r, 0.0)
+    chi2 = np.einsum("mfa,mfa->", rr, np.linalg.solve(S, rr[..., None])[..., 0])
+    return float(chi2 + _CHI2_2_999 * bad.sum() + 2.0 * n_lost)
+
+
+def _fixed(H, p, n_obs, max_condition) -> np.ndarray:
+    """(M,) bool: points the clicks fix (>= 2 views, positive definite, condition under ``max_condition``)."""
+    finite = np.isfinite(H).all((1, 2)) & np.isfinite(p).all(1)
+    ev = np.full((len(H), 3), np.nan)
+    ev[finite] = np.linalg.eigvalsh(H[finite])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cond = ev[:, -1] / np.maximum(ev[:, 0], 1e-300)
+        return finite & (n_obs >= 2) & (ev[:, 0] > 0) & (cond < max_condition)
+
+
 def _finish(p, H, r, obs, used, bad, z2, birds, keypoints, frames, cameras, sig_c, max_condition,
-            levels, n_clicks, shape, tail=True):
+            levels, n_clicks, shape, tail=True, share=None):
     B, K, C, Fa = shape
     M = B * K
     rn = np.linalg.norm(r.reshape(M, Fa, C, 2), axis=-1)
     n_obs = used.sum((1, 2))
-    finite = np.isfinite(H).all((1, 2)) & np.isfinite(p).all(1)
-    ev = np.full((M, 3), np.nan)
-    ev[finite] = np.linalg.eigvalsh(H[finite])
-    with np.errstate(invalid="ignore", divide="ignore"):
-        cond = ev[:, -1] / np.maximum(ev[:, 0], 1e-300)
-        fixed = finite & (n_obs >= 2) & (ev[:, 0] > 0) & (cond < max_condition)
+    fixed = _fixed(H, p, n_obs, max_condition)
     cov = np.full((M, 3, 3), np.nan)
-    cov[fixed] = np.linalg.inv(H[fixed])
+    cov[fixed] = np.linalg.inv(H[fixed]) + (0.0 if share is None else share.cov_add[fixed])
     unc = np.sqrt(np.trace(cov, axis1=1, axis2=2))
     p_beyond = np.full(M, np.nan)
     need = fixed & (unc <= levels.refuse_mm)  # the tail is only needed where u does not refuse already
@@ -393,8 +387,8 @@ def _finish(p, H, r, obs, used, bad, z2, birds, keypoints, frames, cameras, sig_
             long_axis = float(np.sqrt(np.linalg.eigvalsh(cov[m])[-1]))
             reason[m] = (f"P(error > {levels.beyond_mm:g} mm) = {100 * p_beyond[m]:.1f}% > "
                          f"{100 * levels.max_beyond_p:g}% (uncertainty {unc[m]:.1f} mm, {long_axis:.1f} mm along "
-                         f"its least-fixed direction: rays at a small angle; seen in {n_obs[m]} views of {nf} "
-                         "frames; click it in a view at a wider angle)")
+                         f"its least-fixed direction: {long_axis_cause(share, m, long_axis)}; seen in {n_obs[m]} "
+                         f"views of {nf} frames)")
             problems.append(f"{name}: {reason[m]}; not placed")
         else:
             reason[m] = ("clicked in one view of one frame only" if n_obs[m] < 2 else

@@ -54,7 +54,8 @@ def write_template_json(path, bird: str, keypoints, sol, b: int, provenance=None
             e.update({"xyz_mm": None, "cov_mm2": None})
         entries[name] = e
     doc = {"format": "pop3d-keypoint-template", "version": 2, "bird": bird, "units": "mm, body frame",
-           "sigma_click_px": sol.sigma_click_px, "levels": sol.levels.to_dict(), "keypoints": entries,
+           "sigma_click_px": sol.sigma_click_px, "offset_sd_mocap_frames": _num(getattr(sol, "offset_sd_frames", np.nan)),
+           "levels": sol.levels.to_dict(), "keypoints": entries,
            "disagreeing": [d for d in sol.disagreeing if d["bird"] == bird], "provenance": provenance or {}}
     text = json.dumps(doc, indent=1) + "\n"
     return files.write_text(path, text) if files is not None else write_text(path, text)
