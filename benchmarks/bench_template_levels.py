@@ -1,20 +1,27 @@
 """Template levels on real-sized clicks: how many keypoints are placed and how far from the truth.
 
-    python benchmarks/bench_template_levels.py [--seeds 20] [--seed-list 1,2,3] [--noise-px 1]
+    python benchmarks/bench_template_levels.py [--seeds 20] [--draws 4] [--seed-list 1,2,3] [--noise-px 1]
+                                               [--click-seed session|N]
 
 For each seed (drawn at random unless ``--seed-list``; printed so a run can be
 repeated) it runs the commands of issue 12 in a temporary folder:
 
     pop3d synth DS --birds 2 --seconds 4 --seed S --resolution 960x540 --no-video
-    pop3d annotate-sim SEQ --frames 5 --noise-px 1 --seed 3
+    pop3d annotate-sim SEQ --frames 5 --noise-px 1 --seed C
     pop3d run SEQ
 
 and compares ``Data/<bird>.template.json`` with ``GroundTruth/templates.json``.
-A keypoint counts as "clicked in >= 2 views" when it has at least two clicks over
-all annotated frames and cameras (the share is also printed for keypoints clicked
-by at least two distinct cameras: one camera in several frames rarely fixes a point). Printed: per seed the share placed (good or
-uncertain) and the largest error; over all seeds the share placed, the median
-and largest error, and how many are over 10 mm (targets: >= 90%, <= 5 mm, none).
+``C`` is the session's seed S by default (``--click-seed session``): with one fixed
+``C`` (the issue's ``--seed 3``) every session gets the same annotated frames and
+the same click-noise draws, so its keypoints' errors are correlated across seeds.
+
+Two denominators are printed. "Clicked in >= 2 views (over all annotated frames)":
+clicked by at least two distinct cameras, in any frames (the issue's wording: a view
+is a camera); and, as before, keypoints with at least two clicks (one camera in two
+frames counts). Errors and the count over 10 mm are over every placed keypoint. The
+expected count over 10 mm is the sum over placed keypoints of P(error > 10 mm) from
+their covariances. ``--draws N`` repeats the whole set N times with fresh seeds and
+prints one line per draw (targets: >= 90% placed, median <= 5 mm, none over 10 mm).
 """
 
 from __future__ import annotations
@@ -32,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 
-def one_seed(seed: int, noise_px: float, root: Path) -> list[dict]:
+def one_seed(seed: int, noise_px: float, root: Path, click_seed: int | None = None) -> list[dict]:
     """Rows (bird, keypoint, clicks, status, uncertainty_mm, error_mm) of one session."""
     from pop3d.cli import main as cli
     from pop3d.pipeline.steps import load_annotations, open_context
@@ -42,7 +49,8 @@ def one_seed(seed: int, noise_px: float, root: Path) -> list[dict]:
         assert cli(["synth", str(ds), "--birds", "2", "--seconds", "4", "--seed", str(seed),
                     "--resolution", "960x540", "--no-video", "--no-progress"]) == 0
         seq = next(ds.glob("*/Sequence*"))
-        assert cli(["annotate-sim", str(seq), "--frames", "5", "--noise-px", str(noise_px), "--seed", "3"]) == 0
+        assert cli(["annotate-sim", str(seq), "--frames", "5", "--noise-px", str(noise_px), "--seed",
+                    str(seed if click_seed is None else click_seed)]) == 0
         rc = cli(["run", str(seq)])
     assert rc in (0, 4), rc
     ctx = open_context(seq)
@@ -64,44 +72,61 @@ def one_seed(seed: int, noise_px: float, root: Path) -> list[dict]:
     return rows
 
 
+def summary(rows) -> dict:
+    """Share placed (both denominators), median / largest error, count over 10 mm, expected count."""
+    cams2 = [x for x in rows if x["cameras"] >= 2]
+    clicks2 = [x for x in rows if x["clicks"] >= 2]
+    placed = [x for x in rows if x["status"] != "refused"]
+    err = np.array([x["error_mm"] for x in placed])
+    return {"placed_cams": sum(x["status"] != "refused" for x in cams2) / max(len(cams2), 1),
+            "n_cams": len(cams2), "placed_clicks": sum(x["status"] != "refused" for x in clicks2) / max(len(clicks2), 1),
+            "n_clicks": len(clicks2), "n_placed": len(placed),
+            "uncertain": sum(x["status"] == "uncertain" for x in placed),
+            "median": float(np.median(err)) if len(err) else float("nan"),
+            "max": float(err.max()) if len(err) else float("nan"), "over10": int((err > 10).sum()),
+            "expected": float(sum(x["p_beyond"] or 0.0 for x in placed)),
+            "tail_refused": sum(x["tail_refused"] for x in rows)}
+
+
+def print_summary(label: str, s: dict) -> None:
+    print(f"{label}: placed {100 * s['placed_cams']:.1f}% of {s['n_cams']} clicked by >= 2 cameras "
+          f"({100 * s['placed_clicks']:.1f}% of {s['n_clicks']} with >= 2 clicks; {s['uncertain']} of "
+          f"{s['n_placed']} placed uncertain), error median {s['median']:.2f} mm, max {s['max']:.2f} mm, "
+          f"over 10 mm: {s['over10']}, expected over 10 mm {s['expected']:.2f}, tail-refused {s['tail_refused']}",
+          flush=True)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--seeds", type=int, default=20, help="number of random seeds (default 20)")
-    ap.add_argument("--seed-list", default=None, help="comma-separated seeds instead of random ones")
+    ap.add_argument("--seeds", type=int, default=20, help="number of random seeds per draw (default 20)")
+    ap.add_argument("--draws", type=int, default=1, help="independent sets of --seeds seeds (default 1)")
+    ap.add_argument("--seed-list", default=None, help="comma-separated seeds instead of random ones (one draw)")
     ap.add_argument("--noise-px", type=float, default=1.0)
+    ap.add_argument("--click-seed", default="session",
+                    help="annotate-sim --seed: 'session' (the session's seed, default) or a fixed number (the issue: 3)")
+    ap.add_argument("--verbose", action="store_true", help="one line per seed")
     args = ap.parse_args(argv)
-    seeds = ([int(s) for s in args.seed_list.split(",")] if args.seed_list else
-             np.random.default_rng().choice(100_000, args.seeds, replace=False).tolist())
-    print(f"seeds: {','.join(map(str, seeds))}  (load average {os.getloadavg()[0]:.1f})")
-    rows, t0 = [], time.perf_counter()
-    with tempfile.TemporaryDirectory() as tmp:
-        for s in seeds:
-            r = one_seed(s, args.noise_px, Path(tmp))
-            rows += r
-            el = [x for x in r if x["clicks"] >= 2]
-            pl = [x for x in el if x["status"] != "refused"]
-            worst = max((x["error_mm"] for x in pl), default=float("nan"))
-            print(f"  seed {s:6d}: placed {len(pl)}/{len(el)} clicked in >= 2 views "
-                  f"({sum(x['status'] == 'uncertain' for x in pl)} uncertain), largest error {worst:.2f} mm")
-    el = [x for x in rows if x["clicks"] >= 2]
-    pl = [x for x in el if x["status"] != "refused"]
-    err = np.array([x["error_mm"] for x in pl])
-    good = np.array([x["error_mm"] for x in pl if x["status"] == "good"])
-    unc = np.array([x["error_mm"] for x in pl if x["status"] == "uncertain"])
-    print(f"over {len(seeds)} seeds ({time.perf_counter() - t0:.0f} s): placed {len(pl)}/{len(el)} = "
-          f"{100 * len(pl) / max(len(el), 1):.1f}% (target >= 90%), error median {np.median(err):.2f} mm "
-          f"(target <= 5), max {err.max():.2f} mm, over 10 mm: {(err > 10).sum()} (target 0)")
-    el2 = [x for x in el if x["cameras"] >= 2]
-    print(f"  counting only keypoints clicked by >= 2 distinct cameras: placed "
-          f"{sum(x['status'] != 'refused' for x in el2)}/{len(el2)} = "
-          f"{100 * sum(x['status'] != 'refused' for x in el2) / max(len(el2), 1):.1f}%")
-    tail = [x for x in el if x["tail_refused"]]
-    expected = sum(x["p_beyond"] for x in pl if x["p_beyond"] is not None)
-    print(f"  refused by the two-view tail rule (P(error > 10 mm) > 5%): {len(tail)}; expected number of "
-          f"placed keypoints over 10 mm from their covariances: {expected:.2f}")
-    print(f"  good: {len(good)} keypoints, error median {np.median(good):.2f} max {good.max():.2f} mm; "
-          f"uncertain: {len(unc)}, median {np.median(unc) if len(unc) else float('nan'):.2f} "
-          f"max {unc.max() if len(unc) else float('nan'):.2f} mm")
+    click = None if args.click_seed == "session" else int(args.click_seed)
+    rng = np.random.default_rng()
+    draws = ([[int(s) for s in args.seed_list.split(",")]] if args.seed_list else
+             np.split(rng.choice(100_000, args.seeds * args.draws, replace=False), args.draws))
+    t0, totals = time.perf_counter(), []
+    for d, seeds in enumerate(draws):
+        seeds = [int(s) for s in seeds]
+        print(f"draw {d + 1}: seeds {','.join(map(str, seeds))}  (click seed {args.click_seed}, "
+              f"load average {os.getloadavg()[0]:.1f})", flush=True)
+        rows = []
+        with tempfile.TemporaryDirectory() as tmp:
+            for s in seeds:
+                r = one_seed(s, args.noise_px, Path(tmp), click)
+                rows += r
+                if args.verbose:
+                    print_summary(f"  seed {s:6d}", summary(r))
+        totals += rows
+        print_summary(f"draw {d + 1} ({len(seeds)} seeds)", summary(rows))
+    if len(draws) > 1:
+        print_summary(f"all {len(draws)} draws", summary(totals))
+    print(f"{time.perf_counter() - t0:.0f} s, load average {os.getloadavg()[0]:.1f}")
     return 0
 
 
