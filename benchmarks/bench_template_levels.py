@@ -105,6 +105,7 @@ def main(argv=None) -> int:
     ap.add_argument("--click-seed", default="session",
                     help="annotate-sim --seed: 'session' (the session's seed, default) or a fixed number (the issue: 3)")
     ap.add_argument("--verbose", action="store_true", help="one line per seed")
+    ap.add_argument("--rows", default=None, help="write every keypoint's row (JSON lines) to this file")
     args = ap.parse_args(argv)
     click = None if args.click_seed == "session" else int(args.click_seed)
     rng = np.random.default_rng()
@@ -120,6 +121,9 @@ def main(argv=None) -> int:
             for s in seeds:
                 r = one_seed(s, args.noise_px, Path(tmp), click)
                 rows += r
+                if args.rows:
+                    with open(args.rows, "a") as fh:
+                        fh.writelines(json.dumps(x) + "\n" for x in r)
                 if args.verbose:
                     print_summary(f"  seed {s:6d}", summary(r))
         totals += rows

@@ -385,10 +385,10 @@ def _finish(p, H, r, obs, used, bad, z2, birds, keypoints, frames, cameras, sig_
             problems.append(f"{name}: {reason[m]}; not placed")
         elif vague[m]:
             long_axis = float(np.sqrt(np.linalg.eigvalsh(cov[m])[-1]))
+            cause, advice = long_axis_cause(share, m, long_axis)
             reason[m] = (f"P(error > {levels.beyond_mm:g} mm) = {100 * p_beyond[m]:.1f}% > "
                          f"{100 * levels.max_beyond_p:g}% (uncertainty {unc[m]:.1f} mm, {long_axis:.1f} mm along "
-                         f"its least-fixed direction: {long_axis_cause(share, m, long_axis)}; seen in {n_obs[m]} "
-                         f"views of {nf} frames)")
+                         f"its least-fixed direction: {cause}; seen in {n_obs[m]} views of {nf} frames; {advice})")
             problems.append(f"{name}: {reason[m]}; not placed")
         else:
             reason[m] = ("clicked in one view of one frame only" if n_obs[m] < 2 else

@@ -94,14 +94,14 @@ def offset_terms(poses_at, offset: float, curve) -> dict:
             "offset_sd": profile_sd(grid, curve["chi2"], offset) if searched else 0.0}
 
 
-def long_axis_cause(share, m: int, long_axis_mm: float) -> str:
-    """Why point ``m``'s covariance is long, for its refusal message: the time offset when its share
-    (``sd_frames * |gain|``) is most of the long axis, else the ray geometry."""
+def long_axis_cause(share, m: int, long_axis_mm: float) -> tuple[str, str]:
+    """(cause, advice) of point ``m``'s long covariance axis, for its refusal message: the time offset
+    when its share (``sd_frames * |gain|``) is most of the long axis, else the ray geometry."""
     t_mm = 0.0 if share is None else share.sd_frames * float(np.linalg.norm(share.gain[m]))
     if t_mm**2 > 0.5 * long_axis_mm**2:
-        return (f"the video/mo-cap time offset is uncertain by {share.sd_frames:.1f} mo-cap frames, which "
-                f"alone moves it {t_mm:.1f} mm; click frames where the bird moves differently")
-    return "rays at a small angle; click it in a view at a wider angle"
+        return (f"the video/mo-cap time offset is uncertain by {share.sd_frames:.1f} mo-cap frames, which alone "
+                f"moves it {t_mm:.1f} mm", "click frames where the bird moves differently")
+    return "rays at a small angle", "click it in a view at a wider angle"
 
 
 class OffsetShare:

@@ -121,6 +121,6 @@ def test_refusal_message_names_the_time_offset_when_it_makes_the_long_axis():
     gain = np.array([[0.0, 0.0, 3.0], [0.0, 0.0, 0.1]])
     share = OffsetShare(1.5, gain)
     assert share.cov_add[0, 2, 2] == pytest.approx(1.5**2 * 9.0)
-    assert "time offset" in long_axis_cause(share, 0, 4.8)
-    assert "small angle" in long_axis_cause(share, 1, 4.8)
-    assert "small angle" in long_axis_cause(None, 0, 4.8)
+    assert "time offset" in long_axis_cause(share, 0, 4.8)[0]
+    assert "small angle" in long_axis_cause(share, 1, 4.8)[0]
+    assert long_axis_cause(None, 0, 4.8) == ("rays at a small angle", "click it in a view at a wider angle")
