@@ -134,7 +134,7 @@ def _click_sigma(clicks, cameras, outlier_px):
     keep = (n >= 2) & np.isfinite(tr.points).all(1)
     dof = (2 * n - 3)[keep].sum()
     sigma = float(np.sqrt(rss[keep].sum() / dof)) if dof > 0 else np.nan
-    return sigma, tr.points.reshape(clicks.shape[1:-1] + (3,))
+    return sigma, tr.points.reshape(clicks.shape[1:-1] + (3,)), float(dof)
 
 
 def _initial(X_frames, R, t):
@@ -277,8 +277,9 @@ def solve_templates(clicks, R, t, keypoint_body, cameras, noise: BodyNoise, bird
     uv = np.where(obs[..., None], uv, 0.0)
     Rm = np.where(pose_ok[..., None, None], Rm, np.eye(3))
     tm = np.where(pose_ok[..., None], tm, 0.0)
-    sig_est, X_frames = _click_sigma(clicks, cameras, outlier_px)
+    sig_est, X_frames, sig_dof = _click_sigma(clicks, cameras, outlier_px)
     sig_c = float(sigma_click_px) if sigma_click_px is not None else sig_est
+    sig_dof = np.inf if sigma_click_px is not None else sig_dof  # a given noise is known, an estimate is not
     if not np.isfinite(sig_c) or sig_c <= 0:
         sig_c = 1.0
     nb = (noise.sigma_mm[:, kb].reshape(M), noise.centroid[:, kb].reshape(M, 3),
@@ -309,7 +310,7 @@ def solve_templates(clicks, R, t, keypoint_body, cameras, noise: BodyNoise, bird
         share = offset_share(H, Jf, W, Rm, dRm, dtm, p, obs2, _fixed(H, p, obs2.sum((1, 2)), max_condition),
                              offset_prior_sd, offset_sd)
     sol = _finish(p, H, r, obs, obs2, bad, z2, birds, keypoints, frames, cameras, sig_c, max_condition,
-                  levels, n_clicks, (B, K, C, Fa), tail, share)
+                  levels, n_clicks, (B, K, C, Fa), tail, share, sig_dof)
     sol.offset_sd_frames = np.nan if share is None else share.sd_frames
     for b, j, f in zip(*np.nonzero(bad_frames)):
         sol.problems.append(f"{birds[b]} body {j} frame {frames[f]}: the clicks disagree with the pose as a whole "
@@ -342,7 +343,7 @@ def _fixed(H, p, n_obs, max_condition) -> np.ndarray:
 
 
 def _finish(p, H, r, obs, used, bad, z2, birds, keypoints, frames, cameras, sig_c, max_condition,
-            levels, n_clicks, shape, tail=True, share=None):
+            levels, n_clicks, shape, tail=True, share=None, sigma_dof=np.inf):
     B, K, C, Fa = shape
     M = B * K
     rn = np.linalg.norm(r.reshape(M, Fa, C, 2), axis=-1)
@@ -354,7 +355,7 @@ def _finish(p, H, r, obs, used, bad, z2, birds, keypoints, frames, cameras, sig_
     p_beyond = np.full(M, np.nan)
     need = fixed & (unc <= levels.refuse_mm)  # the tail is only needed where u does not refuse already
     if tail:
-        p_beyond[need] = tail_probability(cov[need], levels.beyond_mm)
+        p_beyond[need] = tail_probability(cov[need], levels.beyond_mm, dof=sigma_dof)
         p_beyond[fixed & ~need] = 1.0
     vague = fixed & levels.refuses(unc, np.where(np.isfinite(p_beyond), p_beyond, 0.0))
     placed = fixed & ~vague

@@ -23,6 +23,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.stats import chi2
 
 from ..errors import Pop3dError
 
@@ -82,8 +83,15 @@ class TemplateLevels:
                         "P(|error| > beyond_mm) > max_beyond_p (error ~ N(0, cov)); uncertain otherwise"}
 
 
-def tail_probability(cov, radius_mm: float, step: float = 0.25, u_max: float = 4e4) -> np.ndarray:
+def tail_probability(cov, radius_mm: float, step: float = 0.25, u_max: float = 4e4,
+                     dof: float = np.inf, n_scale: int = 16) -> np.ndarray:
     """Probability that a Gaussian error ``d ~ N(0, cov)`` is longer than ``radius_mm``.
+
+    With a finite ``dof``, ``cov``'s scale is itself an estimate (the click noise sigma^2
+    from ``dof`` degrees of freedom: true cov = cov * dof / chi2_dof): the probability is
+    averaged over ``n_scale`` equal-probability quantiles of that factor (the predictive
+    tail; at dof 200 a session's sigma is off by 5% RMS, and sessions whose sigma came out
+    low would otherwise place keypoints whose true tail is over the limit).
 
     ``|d|^2 = sum_j l_j z_j^2`` (l_j the eigenvalues of cov, z_j standard normal) is a
     weighted sum of chi-square(1) variables; its tail is Imhof's (1961) integral
@@ -108,7 +116,9 @@ def tail_probability(cov, radius_mm: float, step: float = 0.25, u_max: float = 4
     ok = np.isfinite(flat).all((1, 2))
     if ok.any():
         lam = np.clip(np.linalg.eigvalsh(flat[ok]), 0.0, None) / float(radius_mm) ** 2
-        out[ok] = [_imhof(lv, step, u_max) for lv in lam]
+        scales = [1.0] if not np.isfinite(dof) or dof <= 0 else \
+            dof / chi2.ppf((np.arange(n_scale) + 0.5) / n_scale, dof)
+        out[ok] = [np.mean([_imhof(lv * f, step, u_max) for f in scales]) for lv in lam]
     return np.clip(out, 0.0, 1.0).reshape(cov.shape[:-2])
 
 

@@ -113,3 +113,19 @@ def test_without_the_tail_rule_only_u_decides_and_the_cost_is_the_same():
     assert np.isnan(without.p_beyond[0, 0])
     assert without.cost == pytest.approx(with_rule.cost)
 
+
+
+def test_tail_with_an_estimated_noise_scale_is_the_scale_mixture():
+    # cov's scale estimated with dof degrees of freedom: the true cov is cov * dof / chi2_dof
+    rng = np.random.default_rng(8)
+    cov = np.diag([2.0**2, 2.2**2, 4.5**2])
+    dof = 60
+    f = dof / rng.chisquare(dof, 200_000)
+    z = rng.standard_normal((200_000, 3)) * np.sqrt(np.diag(cov)) * np.sqrt(f)[:, None]
+    mc = (np.linalg.norm(z, axis=1) > 10.0).mean()
+    known = tail_probability(cov, 10.0)
+    estimated = tail_probability(cov, 10.0, dof=dof)
+    assert estimated == pytest.approx(mc, abs=2e-3)
+    assert estimated > known * 1.05  # an estimated scale widens the tail
+    assert tail_probability(cov, 10.0, dof=np.inf) == known
+    assert tail_probability(cov, 10.0, dof=1e7) == pytest.approx(known, abs=1e-4)
