@@ -47,7 +47,7 @@ def body_noise(marker_pts, residual, n_used) -> BodyNoise:
     5x the body's median (faults, not noise) are left out of the pooled estimate.
     """
     a = np.asarray(marker_pts, np.float64)
-    have = np.isfinite(a).all(-1)  # (B, NB, M)
+    have: np.ndarray = np.asarray(np.isfinite(a).all(-1))  # (B, NB, M)
     nm = have.sum(2)
     a = np.where(have[..., None], a, 0.0)
     c = a.sum(axis=2) / np.maximum(nm, 1)[..., None]
