@@ -130,15 +130,25 @@ class FileSet:
         lie inside it, and the intent record of the commit is written there.
     """
     def __init__(self, root):
-        self.root = Path(root)
+        self._given = Path(root)
+        self.root = self._given.absolute()
         self._staged: list[tuple[str, Path]] = []
+
+    def _target(self, path: str | Path) -> Path:
+        """The file ``path`` names: absolute; relative to the current folder when it was built from a
+        relative root (``Path("DS") / "a.csv"`` with root ``"DS"``); else relative to the root."""
+        target = Path(path)
+        if target.is_absolute():
+            return target
+        given = self._given.parts
+        if not self._given.is_absolute() and target.parts[:len(given)] == given:
+            return target.absolute()
+        return self.root / target
 
     @contextlib.contextmanager
     def open(self, path: str | Path, mode: str = "w", encoding: str | None = "utf-8", newline: str | None = ""):
         """Stage ``path`` (inside :attr:`root`): yields a file; nothing is visible before commit."""
-        target = Path(path)
-        if not target.is_absolute():
-            target = self.root / target
+        target = self._target(path)
         inside_root(self.root, os.path.relpath(target, self.root))
         try:
             with _staged(target, mode, encoding, newline) as (fh, tmp):

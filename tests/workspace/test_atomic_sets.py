@@ -3,6 +3,7 @@
 import errno
 import json
 import os
+from pathlib import Path
 
 import pytest
 
@@ -116,3 +117,15 @@ def test_a_failed_intent_record_leaves_no_temporary_files(tmp_path):
                 files.write_text("a.csv", "a")
                 files.write_text("b.csv", "b")
     assert _tmp_files(tmp_path) == [] and not (tmp_path / "a.csv").exists()
+
+
+def test_a_relative_root_writes_where_its_paths_point(tmp_path, monkeypatch):
+    """``commit_set("DS")`` with ``DS / "x"`` writes DS/x, not DS/DS/x (``pop3d synth DS`` did)."""
+    monkeypatch.chdir(tmp_path)
+    root = Path("DS")
+    with commit_set(root) as files:
+        files.write_text(root / "Pigeon01" / "a.txt", "a")
+        files.write_bytes(root / "b.bin", b"b")
+    assert (tmp_path / "DS" / "Pigeon01" / "a.txt").read_text() == "a"
+    assert (tmp_path / "DS" / "b.bin").read_bytes() == b"b"
+    assert not (tmp_path / "DS" / "DS").exists()
