@@ -23,7 +23,11 @@ __all__ = ["flash_window", "move_sync", "observations_of", "refine_all_cameras"]
 
 def flash_window(res) -> tuple[float, float]:
     """Offsets ``a`` (mo-cap frames at video frame 0, drift as fitted) that put every matched flash
-    inside its video frame and its mo-cap frame (onsets known to +-half a frame in each)."""
+    inside its video frame and its mo-cap frame (onsets known to +-half a frame in each), or, when
+    the sync was fitted on the LED edges, inside their boxes (:meth:`SyncResult.edge_window`)."""
+    window = res.edge_window() if hasattr(res, "edge_window") else None
+    if window is not None:
+        return window
     v, m = res.pairs[:, 0], res.pairs[:, 1]
     lo = np.max(m - 0.5 - res.b * (v + 0.5))
     hi = np.min(m + 0.5 - res.b * (v - 0.5))

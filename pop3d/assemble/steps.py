@@ -23,7 +23,10 @@ class Limits:
 
     ``max_drift_ppm`` is what clocks can drift (the bound held when the drift is not
     identified); ``drift_claim_sd_ppm`` the 1-sigma to which the markers in the video
-    must measure a drift before it is claimed.
+    must measure a drift before it is claimed; ``drift_claim_flash_ppm`` the half-width
+    within which every line through the LED edges must put the drift before the flashes
+    claim it. ``exposure`` is the video's exposure as a share of the frame period (1: the
+    shutter is open the whole frame), for timing the partly lit frames.
     """
 
     board_rms_px: float = 1.0
@@ -38,6 +41,8 @@ class Limits:
     lag_agree_ms: float = 20.0
     centre_sd_warn_mm: float = 10.0
     drift_claim_sd_ppm: float = 6.0
+    drift_claim_flash_ppm: float = 20.0
+    exposure: float = 1.0
 
 
 @dataclass
@@ -60,7 +65,7 @@ class StepReport:
         keys = {"intrinsics": ("n_views", "rms_px", "coverage", "fx", "cx", "cy"),
                 "mocap": ("birds", "n_frames", "rate", "seen_fraction_min", "longest_gap_frames"),
                 "sync": ("led_box", "n_video_flashes", "n_mocap_flashes", "n_pairs", "max_abs_residual_ms",
-                         "drift_ppm", "drift_bound_ppm", "marker_drift_ppm", "marker_drift_sd_ppm", "offset_s",
+                         "n_edges", "edge_window_ms", "drift_ppm", "drift_bound_ppm", "flash_drift_halfwidth_ppm", "marker_drift_ppm", "marker_drift_sd_ppm", "offset_s",
                          "click_lag_ms", "offset_moved_ms", "marker_lag_ms"),
                 "extrinsics": ("n_clicks", "n_blobs", "n_inliers", "rms_px", "image_coverage",
                                "centre_mm", "centre_sd_mm")}[self.step]
@@ -182,9 +187,8 @@ def mocap_step(path, species, limits: Limits, sync_object: str | None = None, ca
 
 
 # ----------------------------------------------------------------------------- sync
-def mocap_flashes(mi: MocapImport):
-    """Flash onsets in the mo-cap (frames), the onset of a flash lit at its start (or None), and the
-    median lit run (frames), from the sync object's marker count."""
+def _mocap_count(mi: MocapImport):
+    """The sync object's marker count per mo-cap row and its lit / dark levels."""
     from ..calib import ledsync
 
     count = ledsync.mocap_marker_count(mi.mocap.points[:, mi.sync_columns])
@@ -192,6 +196,15 @@ def mocap_flashes(mi: MocapImport):
     if on <= off:
         raise EmptyResultError(f"mo-cap: the sync object {mi.sync_object!r} never shows more markers than usual "
                                "(no LED flash in the mo-cap)")
+    return count, on, off
+
+
+def mocap_flashes(mi: MocapImport):
+    """Flash onsets in the mo-cap (frames), the onset of a flash lit at its start (or None), and the
+    median lit run (frames), from the sync object's marker count."""
+    from ..calib import ledsync
+
+    count, on, off = _mocap_count(mi)
     m_on = ledsync.detect_mocap_flashes(count, mi.mocap.frames, on, off)
     lit = count > (on + off) / 2
     m_lead = mi.mocap.frames[0] - 0.5 if lit[0] else None
@@ -204,13 +217,19 @@ def sync_step(video, name: str, mi: MocapImport, led_box, limits: Limits, thresh
     """LED sync of one video with the mo-cap; returns (SyncResult, signal, report).
 
     ``led_box`` is ``"auto"`` or (x, y, w, h). The video flashes are put on the
-    mo-cap's flash period and the drift is held within ``limits.max_drift_ppm``.
+    mo-cap's flash period; the line is fitted on the switch-on and switch-off of every
+    matched flash (partly lit video frames time them below a frame, the mo-cap rows to
+    one row), the drift claimed only when those edges bound it within
+    ``limits.drift_claim_flash_ppm`` and otherwise held at 0 within ``limits.max_drift_ppm``.
     """
     from ..calib import ledsync
 
     fps = ledsync.video_fps(video)
     rate = mi.mocap.rate
-    m_on, m_lead, lit_m = mocap_flashes(mi)
+    _, m_lead, lit_m = mocap_flashes(mi)
+    count, on, off = _mocap_count(mi)
+    me = ledsync.mocap_edges(count, mi.mocap.frames, on, off)
+    m_on, m_lead = me.onsets, me.leading
     with_lead = m_on if m_lead is None else np.concatenate([[m_lead], m_on])
     if with_lead.size < limits.min_flashes:
         raise EmptyResultError(f"sync {name}: only {with_lead.size} flash(es) in the mo-cap (need "
@@ -221,11 +240,13 @@ def sync_step(video, name: str, mi: MocapImport, led_box, limits: Limits, thresh
         box, signal = found.box, found.signal
     else:
         box, signal = tuple(led_box), ledsync.video_flash_signal(video, led_box)
-    v_on = ledsync.detect_video_flashes(signal, threshold)
-    v_lead = -0.5 if ledsync.leading_flash(signal, threshold) else None
+    ve = ledsync.video_edges(signal, threshold, limits.exposure)
+    v_on, v_lead = ve.onsets, ve.leading
     try:
         res = ledsync.synchronise(v_on, m_on, fps, rate, max_drift_ppm=limits.max_drift_ppm,
-                                  video_leading=v_lead, mocap_leading=m_lead, period_from_mocap=True)
+                                  video_leading=v_lead, mocap_leading=m_lead, period_from_mocap=True,
+                                  video_edges=ve.edges, mocap_edges=me.edges,
+                                  drift_claim_ppm=limits.drift_claim_flash_ppm)
     except EmptyResultError:
         raise
     except Pop3dError as exc:
@@ -238,7 +259,8 @@ def sync_step(video, name: str, mi: MocapImport, led_box, limits: Limits, thresh
         "n_mocap_flashes": int(with_lead.size), "n_pairs": summ["n_pairs"], "shift": res.shift,
         "max_abs_residual_ms": summ["max_abs_residual_ms"], "rms_ms": summ["rms_ms"],
         "drift_ppm": float(res.drift_ppm), "offset_s": float(res.offset_s),
-        "spurious_video": summ["spurious_video"], "filled": summ["filled"]})
+        "spurious_video": summ["spurious_video"], "filled": summ["filled"], "n_edges": int(len(res.edge_boxes))})
+    _edge_figures(rep, res)
     rep.warnings += [w for w in res.warnings if "outside the flashes" not in w]
     _drift_figures(rep, res, float(np.ptp(with_lead)) / rate, limits)
     if summ["n_pairs"] < limits.min_flashes:
@@ -253,6 +275,16 @@ def sync_step(video, name: str, mi: MocapImport, led_box, limits: Limits, thresh
     if res.ambiguous:
         rep.warnings.append("the whole-period shift is ambiguous; checked against the clicks below")
     return res, signal, rep
+
+
+def _edge_figures(rep: StepReport, res) -> None:
+    """The LED edges' figures: the window of offsets they allow (ms around the fit) and the drift range."""
+    win = res.edge_window()
+    if win is not None:
+        rep.figures["edge_window_ms"] = [(w - res.a) / res.rate * 1e3 for w in win]
+    if res.edge_fit is not None:
+        rep.figures.update(flash_drift_halfwidth_ppm=float(res.edge_fit.drift_halfwidth_ppm),
+                           flash_drift_sd_ppm=float(res.edge_fit.drift_sd_ppm))
 
 
 def _drift_figures(rep: StepReport, res, span_s: float, limits: Limits) -> None:

@@ -31,13 +31,17 @@ import numpy as np
 from pop3d.errors import Pop3dError
 from pop3d.sync import SyncMap
 
+from .flashedges import (FlashEdges, detect_mocap_flashes, detect_video_flashes, grid_index, leading_flash,
+                         mocap_edges, mocap_marker_count, video_edges)
 from .ledfind import LedBox, find_led_box
 from .synccheck import best_lag, interpolate_points, reprojection_scorer
+from .syncfit import bound_drift, edge_rows, feasible_centre, fit_edges, fit_offset_edges, fit_pairs
 
 __all__ = [
     "video_flash_signal", "detect_video_flashes", "mocap_marker_count", "detect_mocap_flashes",
     "SyncResult", "synchronise", "grid_index", "leading_flash", "reprojection_scorer", "best_lag",
-    "interpolate_points", "write_sync_array", "find_led_box", "LedBox",
+    "interpolate_points", "write_sync_array", "find_led_box", "LedBox", "video_edges", "mocap_edges",
+    "FlashEdges",
 ]
 
 
@@ -87,109 +91,6 @@ def video_fps(path) -> float:
     return float(rate)
 
 
-def detect_video_flashes(signal, threshold: float = 30.0, min_gap: int = 5, subframe: bool = True) -> np.ndarray:
-    """Flash onsets in a video brightness signal.
-
-    Parameters
-    ----------
-    signal : (F,) float, max pixel value per frame.
-    threshold : float
-        A rise larger than this between consecutive frames starts a flash.
-    min_gap : int
-        Rises closer than this many frames to the previous one are ignored.
-    subframe : bool
-        Refine the onset from the partly lit frames around it.
-
-    Returns
-    -------
-    (K,) float64 video frame (fractional) at which the LED turned on.
-    """
-    s = np.asarray(signal, dtype=np.float64)
-    if s.size < 3:
-        return np.empty(0)
-    jumps = np.flatnonzero(np.diff(s) > threshold) + 1
-    keep = np.concatenate([[True], np.diff(jumps) >= min_gap]) if jumps.size else jumps.astype(bool)
-    k = jumps[keep]
-    if not subframe or k.size == 0:
-        return k.astype(np.float64) - 0.5
-    lo = s[np.clip(k - 2, 0, None)]
-    hi = np.where(k + 1 < s.size, s[np.clip(k + 1, None, s.size - 1)], np.nan)
-    hi = np.where(np.isfinite(hi), hi, np.nanmedian(hi) if np.isfinite(hi).any() else s[k])  # flash on the last frame
-    span = np.where(hi - lo > threshold, hi - lo, np.nan)
-    lit = np.clip((s[k] - lo) / span, 0, 1) + np.clip((s[np.clip(k - 1, 0, None)] - lo) / span, 0, 1)
-    return np.where(np.isfinite(lit), k + 0.5 - lit, k - 0.5)
-
-
-def mocap_marker_count(points) -> np.ndarray:
-    """(T,) int number of seen markers of the sync object; ``points`` (T, M, 3) mm, NaN = missing."""
-    return np.all(np.isfinite(points), axis=-1).sum(axis=-1)
-
-
-def detect_mocap_flashes(count, frames, on: int = 6, off: int = 4, min_gap: int = 10) -> np.ndarray:
-    """Flash onsets from the sync object's marker count.
-
-    Parameters
-    ----------
-    count : (T,) int, seen markers per mo-cap frame.
-    frames : (T,) int, the file's frame numbers.
-    on, off : int
-        Marker counts with the LEDs lit / dark; above the midpoint counts as lit.
-    min_gap : int
-        Onsets closer than this many mo-cap frames to a previous onset are merged (flicker).
-
-    Returns
-    -------
-    (K,) float64 mo-cap frame number (fractional) of each onset.
-    """
-    lit = np.asarray(count) > (on + off) / 2
-    frames = np.asarray(frames, dtype=np.float64)
-    rise = np.flatnonzero(lit[1:] & ~lit[:-1]) + 1
-    if rise.size:
-        rise = rise[np.concatenate([[True], np.diff(frames[rise]) >= min_gap])]
-    return frames[rise] - 0.5
-
-
-def grid_index(times, period: float | None = None, tol: float = 0.06):
-    """Place flash times on a periodic grid.
-
-    Parameters
-    ----------
-    times : (K,) float, onsets in one system's frames.
-    period : float, optional
-        Guess of the period in the same units (median interval by default).
-    tol : float
-        Largest distance from the grid, as a fraction of the period.
-
-    Returns
-    -------
-    index : (K,) int64 grid index (-1 for flashes off the grid, i.e. spurious)
-    period : float, fitted period
-    origin : float, fitted time of index 0
-    """
-    t = np.asarray(times, dtype=np.float64)
-    if t.size < 3:
-        raise Pop3dError(f"only {t.size} flash(es) found; need at least 3 (check --box and --threshold)")
-    p = float(np.median(np.diff(t))) if period is None else float(period)
-    best = None
-    for t0 in t[: min(6, t.size)]:
-        n = np.rint((t - t0) / p)
-        ok = np.abs(t - t0 - n * p) < tol * p
-        if best is None or ok.sum() > best[1].sum():
-            best = (n, ok)
-    n, ok = best
-    for _ in range(3):  # refine period and origin on the inliers
-        A = np.stack([np.ones(ok.sum()), n[ok]], axis=1)
-        (t0, p), *_ = np.linalg.lstsq(A, t[ok], rcond=None)
-        n = np.rint((t - t0) / p)
-        ok = np.abs(t - t0 - n * p) < tol * p
-    n = n - n[ok].min()
-    idx = np.where(ok, n, -1).astype(np.int64)
-    dup = np.flatnonzero(ok[1:] & ok[:-1] & (np.diff(n) == 0))  # two detections in one slot
-    idx[dup + 1] = -1
-    good = idx >= 0
-    return idx, float(p), float(np.mean(t[good] - idx[good] * p))
-
-
 @dataclass
 class SyncResult:
     """Outcome of :func:`synchronise`.
@@ -212,6 +113,10 @@ class SyncResult:
     candidates : list of dict, one per shift tried (shift, n_pairs, rms_ms, score).
     spurious_video, spurious_mocap : (S,) float64 onsets dropped as off the grid.
     filled : int, grid flashes inside the matched range seen by neither/only one system.
+    edge_boxes : (N, 4) float64, the matched LED edges (video lo, hi, mo-cap lo, hi) the fit used
+        (empty when fitted on onsets alone).
+    edge_fit : EdgeFit or None, the fit on those edges (drift and its spread), see
+        :func:`pop3d.calib.syncfit.fit_edges`.
     """
 
     sync: SyncMap
@@ -228,6 +133,16 @@ class SyncResult:
     spurious_mocap: np.ndarray = field(default_factory=lambda: np.empty(0))
     filled: int = 0
     warnings: list = field(default_factory=list)
+    edge_boxes: np.ndarray = field(default_factory=lambda: np.empty((0, 4)))
+    edge_fit: object = None
+
+    def edge_window(self):
+        """(lo, hi) offsets ``a`` (mo-cap frames, at the current ``b``) that keep every matched LED edge
+        inside its video and mo-cap boxes; None without edges (``lo > hi`` when they disagree)."""
+        if not len(self.edge_boxes):
+            return None
+        _, lo, hi, _ = fit_offset_edges(self.edge_boxes, self.b)
+        return lo, hi
 
     @property
     def offset_s(self) -> float:
@@ -253,66 +168,11 @@ class SyncResult:
         }
 
 
-def _fit_pairs(v, m):
-    """Least squares ``m = a + b v`` with one round of outlier removal; returns a, b, keep mask."""
-    keep = np.ones(v.size, bool)
-    for _ in range(2):
-        A = np.stack([np.ones(keep.sum()), v[keep]], axis=1)
-        (a, b), *_ = np.linalg.lstsq(A, m[keep], rcond=None)
-        res = m - (a + b * v)
-        sigma = max(1.4826 * np.median(np.abs(res[keep] - np.median(res[keep]))), 0.3)
-        keep = np.abs(res) < 5 * sigma
-        if keep.sum() < 2:
-            keep[:] = True
-            break
-    return float(a), float(b), keep
-
-
-def _feasible_centre(v, m, a, b, slack: float = 0.1):
-    """Centre of the (a, b) region where every mo-cap onset lies within its frame.
-
-    Mo-cap onsets are quantised to whole frames (uniform errors): the region
-    ``|m_k - a - b v_k| <= e`` for ``e`` just above its minimax value is a
-    polygon whose centroid is a sharper estimate than least squares.
-    Returns (a, b, e) with ``e`` the minimax error (inf if it fails).
-    """
-    from scipy.optimize import linprog
-    from scipy.spatial import ConvexHull, HalfspaceIntersection
-
-    vc, scale = v.mean(), max(np.ptp(v), 1.0)
-    x = (v - vc) / scale
-    one = np.ones_like(x)
-    A = np.vstack([np.stack([-one, -x], 1), np.stack([one, x], 1)])
-    rhs = np.concatenate([-m, m])
-    sol = linprog([0, 0, 1], A_ub=np.hstack([A, -np.ones((A.shape[0], 1))]), b_ub=rhs,
-                  bounds=[(None, None), (None, None), (0, None)], method="highs")
-    if not sol.success:
-        return a, b, np.inf
-    e = sol.x[2] + slack
-    half = np.hstack([A, -(rhs + e)[:, None]])  # A p - (rhs + e) <= 0
-    try:
-        poly = HalfspaceIntersection(half, sol.x[:2])
-        hull = ConvexHull(poly.intersections)
-    except Exception:  # degenerate region (qhull): keep the least-squares fit
-        return a, b, np.inf
-    pts = poly.intersections[hull.vertices]
-    c0, c1 = _polygon_centroid(pts)
-    return float(c0 - c1 / scale * vc), float(c1 / scale), float(sol.x[2])
-
-
-def _polygon_centroid(pts):
-    x, y = pts[:, 0], pts[:, 1]
-    cross = x * np.roll(y, -1) - np.roll(x, -1) * y
-    area = cross.sum() / 2
-    if abs(area) < 1e-15:
-        return pts.mean(axis=0)
-    return (np.sum((x + np.roll(x, -1)) * cross) / (6 * area), np.sum((y + np.roll(y, -1)) * cross) / (6 * area))
-
-
 def synchronise(video_onsets, mocap_onsets, fps: float, rate: float, scorer=None,
                 max_drift_ppm: float = 1000.0, rel_tol: float = 1.5, shift: int | None = None,
                 video_leading: float | None = None, mocap_leading: float | None = None,
-                period_from_mocap: bool = False) -> SyncResult:
+                period_from_mocap: bool = False, video_edges=None, mocap_edges=None,
+                drift_claim_ppm: float = 20.0) -> SyncResult:
     """Match two flash trains and fit ``mocap = a + b video``.
 
     Parameters
@@ -342,6 +202,14 @@ def synchronise(video_onsets, mocap_onsets, fps: float, rate: float, scorer=None
         ``max_drift_ppm``: when the matched flashes span too short a time to
         measure it that well, the drift is set to 0 (nominal rates) and only the
         offset is fitted (a warning says so).
+    video_edges, mocap_edges : (K, 4) float, optional
+        The switch-on and switch-off intervals of every flash (:func:`video_edges`,
+        :func:`mocap_edges`; rows in the order of the onsets, a leading flash first).
+        With both, the matched flashes' edges give the fit
+        (:func:`pop3d.calib.syncfit.fit_edges`): the drift is fitted when every line
+        through the edges has a drift within ``drift_claim_ppm`` of it, otherwise it is
+        held at 0 (nominal rates; a warning says so) and the offset is the centre of
+        those the edges allow.
 
     Returns
     -------
@@ -364,11 +232,13 @@ def synchronise(video_onsets, mocap_onsets, fps: float, rate: float, scorer=None
         fit = ~cv[jv] & ~cm[jm]
         if common.size < 3 or fit.sum() < 2:
             continue
-        a, b, keep = _fit_pairs(gv[jv[fit]], gm[jm[fit]])
+        a, b, keep = fit_pairs(gv[jv[fit]], gm[jm[fit]])
         res = (gm[jm[fit]] - (a + b * gv[jv[fit]]))[keep]
         cands.append({"shift": d, "n_pairs": int(keep.sum() + (~fit).sum()),
                       "rms_ms": float(np.sqrt(np.mean(res ** 2)) / rate * 1e3), "a": a, "b": b,
-                      "jv": jv[fit][keep], "jm": jm[fit][keep], "span": (int(nv[jv].min()), int(nv[jv].max()))})
+                      "jv": jv[fit][keep], "jm": jm[fit][keep], "span": (int(nv[jv].min()), int(nv[jv].max())),
+                      "jv_e": np.concatenate([jv[~fit], jv[fit][keep]]),
+                      "jm_e": np.concatenate([jm[~fit], jm[fit][keep]])})
     if shift is not None:
         cands = [c for c in cands if c["shift"] == shift]
         if not cands:
@@ -376,24 +246,14 @@ def synchronise(video_onsets, mocap_onsets, fps: float, rate: float, scorer=None
     if not cands:
         raise Pop3dError(f"the flash trains do not overlap (video {len(gv)}, mo-cap {len(gm)} flashes)")
     if period_from_mocap:
-        cands = [_bound_drift(c, gv, gm, fps, rate, max_drift_ppm) for c in cands]
-    return _choose(cands, gv, gm, nv, nm, fps, rate, scorer, rel_tol, v_on[iv < 0], m_on[im < 0])
-
-
-def _bound_drift(c, gv, gm, fps, rate, max_drift_ppm):
-    """Hold a candidate's drift within the bound: refit the offset alone at the nominal rate
-    when the fitted drift is beyond it or the flashes span too short a time to measure it
-    to the bound (timing +-1 video frame over the span)."""
-    v, m = gv[c["jv"]], gm[c["jm"]]
-    span_s = np.ptp(v) / fps if v.size else 0.0
-    drift = (c["b"] * fps / rate - 1.0) * 1e6
-    resolvable = span_s > 0 and (1.0 / fps) / span_s * 1e6 < max_drift_ppm
-    if resolvable and abs(drift) <= max_drift_ppm:
-        return c
-    b = rate / fps
-    lo, hi = np.max(m - 0.5 - b * (v + 0.5)), np.min(m + 0.5 - b * (v - 0.5))  # every flash within its frames
-    a = 0.5 * (lo + hi) if lo <= hi else float(np.median(m - b * v))
-    return {**c, "a": float(a), "b": float(b), "drift_fixed": True}
+        cands = [bound_drift(c, gv, gm, fps, rate, max_drift_ppm) for c in cands]
+    edges = None
+    if video_edges is not None and mocap_edges is not None:
+        ev, em = np.asarray(video_edges, float).reshape(-1, 4), np.asarray(mocap_edges, float).reshape(-1, 4)
+        if len(ev) != len(v_on) or len(em) != len(m_on):
+            raise ValueError(f"edges for {len(ev)} / {len(em)} flashes, onsets for {len(v_on)} / {len(m_on)}")
+        edges = (ev[iv >= 0], em[im >= 0], max_drift_ppm, drift_claim_ppm)
+    return _choose(cands, gv, gm, nv, nm, fps, rate, scorer, rel_tol, v_on[iv < 0], m_on[im < 0], edges)
 
 
 def _with_leading(v_on, v_lead, m_on, m_lead):
@@ -407,21 +267,7 @@ def _with_leading(v_on, v_lead, m_on, m_lead):
     return v_on, m_on, cv, cm
 
 
-def leading_flash(signal, threshold: float = 30.0) -> bool:
-    """True when the first sample is already lit (a flash began before the recording).
-
-    Parameters
-    ----------
-    signal : (F,) float brightness (video) or (T,) marker count (mo-cap).
-    threshold : float
-        Lit = more than this above the dark level (10th percentile); for a
-        marker count pass half the on/off difference.
-    """
-    s = np.asarray(signal, dtype=np.float64)
-    return bool(s.size) and bool(s[0] - np.percentile(s, 10) > threshold)
-
-
-def _choose(cands, gv, gm, nv, nm, fps, rate, scorer, rel_tol, spur_v, spur_m) -> SyncResult:
+def _choose(cands, gv, gm, nv, nm, fps, rate, scorer, rel_tol, spur_v, spur_m, edges=None) -> SyncResult:
     most = max(c["n_pairs"] for c in cands)
     pool = [c for c in cands if c["n_pairs"] >= max(3, most // 2)]
     best_rms = min(c["rms_ms"] for c in pool)
@@ -442,12 +288,18 @@ def _choose(cands, gv, gm, nv, nm, fps, rate, scorer, rel_tol, spur_v, spur_m) -
                         f"({', '.join(str(c['shift']) for c in rivals)}); chose {rivals[0]['shift']}. "
                         "Check with projected markers (--check-camera, --check-points) or force one with --shift")
     c = rivals[0]
+    if edges is not None:
+        c, fit, boxes = _fit_on_edges(c, edges, fps, rate, warnings)
+        if fit is not None:
+            out = _result(c, gv, gm, nv, fps, rate, cands, ambiguous, warnings, spur_v, spur_m)
+            out.edge_boxes, out.edge_fit = boxes, fit
+            return out
     if c.get("drift_fixed"):
         warnings.append(f"the matched flashes span {np.ptp(gv[c['jv']]) / fps:.1f} s: too short to measure the "
                         "clock drift within the bound, so the nominal rates are used (drift 0) and only the "
                         "offset is fitted")
         return _result(c, gv, gm, nv, fps, rate, cands, ambiguous, warnings, spur_v, spur_m)
-    a, b, e = _feasible_centre(gv[c["jv"]], gm[c["jm"]], c["a"], c["b"])
+    a, b, e = feasible_centre(gv[c["jv"]], gm[c["jm"]], c["a"], c["b"])
     if e < 0.75:  # errors bounded by the frame quantisation: the minimax fit is sharper
         c = {**c, "a": a, "b": b}
     if e < 0.35:
@@ -456,6 +308,26 @@ def _choose(cands, gv, gm, nv, nm, fps, rate, scorer, rel_tol, spur_v, spur_m) -
                         f"offset is only known to about +-{0.5e3 / rate:.0f} ms and the drift to about "
                         f"{1e6 / max(np.ptp(gv[c['jv']]) / fps * rate, 1):.0f} ppm; refine with --check-camera")
     return _result(c, gv, gm, nv, fps, rate, cands, ambiguous, warnings, spur_v, spur_m)
+
+
+def _fit_on_edges(c, edges, fps, rate, warnings):
+    """The candidate refitted on its matched flashes' edges: (candidate, EdgeFit or None, boxes)."""
+    ev, em, max_drift, claim = edges
+    boxes = edge_rows(ev[c["jv_e"]], em[c["jm_e"]])
+    fit = fit_edges(boxes, fps, rate, max_drift)
+    if fit is None:
+        return c, None, boxes
+    if fit.drift_halfwidth_ppm <= claim and not fit.bounded_by_clocks:
+        return {**c, "a": fit.a, "b": fit.b, "drift_fixed": False}, fit, boxes
+    b0 = rate / fps
+    a, lo, hi, miss = fit_offset_edges(boxes, b0)
+    warnings.append(f"the LED edges of the matched flashes bound the drift only to +-{fit.drift_halfwidth_ppm:.0f} "
+                    f"ppm ({claim:g} needed): too short to measure the clock drift within the bound, so the "
+                    "nominal rates are used (drift 0) and only the offset is fitted")
+    if miss > 0.1:
+        warnings.append(f"the LED edges disagree by {2 * miss * 1e3 / rate:.1f} ms at the nominal rates (a bird in "
+                        "the LED box, or an exposure other than the one assumed)")
+    return {**c, "a": a, "b": b0, "drift_fixed": True}, fit, boxes
 
 
 def _result(c, gv, gm, nv, fps, rate, cands, ambiguous, warnings, spur_v, spur_m) -> SyncResult:

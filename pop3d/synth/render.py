@@ -128,7 +128,7 @@ class CameraRenderer:
                                       for bg in self.backgrounds]
         self._work = [bg.copy() for bg in self.backgrounds]
         self._out = self.backgrounds_distorted[0].copy()
-        self._out_led, self._dirty = False, []
+        self._out_led, self._dirty = 0.0, []
         self.led_px = self._led_pixel(box)
 
     # ----- static scene ---------------------------------------------------------
@@ -245,13 +245,28 @@ class CameraRenderer:
         size = _SIZES[np.minimum(np.searchsorted(_SIZES, 2 * r + 2), _SIZES.size - 1)]
         return A, c, np.stack([u, v], -1), size
 
-    def render(self, prims: Primitives, prep, n: int, led: bool) -> np.ndarray:
+    def _led_backgrounds(self, led: float):
+        """(distorted background, pinhole work canvas, pinhole background) with the LED lit for a
+        share ``led`` of the exposure: pixel values mix linearly (a linear sensor response)."""
+        if led <= 0 or led >= 1:
+            k = int(led >= 1)
+            return self.backgrounds_distorted[k], self._work[k], self.backgrounds[k]
+
+        def mix(pair):
+            return ((1 - led) * pair[0].astype(np.float32) + led * pair[1] + 0.5).astype(np.uint8)
+
+        pinhole = mix(self.backgrounds)
+        return mix(self.backgrounds_distorted), pinhole.copy(), pinhole
+
+    def render(self, prims: Primitives, prep, n: int, led: float) -> np.ndarray:
         """The distorted BGR frame at time sample ``n``: (H, W, 3) uint8.
 
+        ``led`` is the lit share of the frame's exposure (0-1; a bool works).
         The returned array is reused by the next call (copy it to keep it).
         """
         out = self._out
-        bg = self.backgrounds_distorted[int(led)]
+        led = float(led)
+        bg, canvas, pinhole = self._led_backgrounds(led)
         if led != self._out_led:
             out[:] = bg
             self._out_led = led
@@ -259,7 +274,6 @@ class CameraRenderer:
             for v0, v1, u0, u1 in self._dirty:
                 out[v0:v1, u0:u1] = bg[v0:v1, u0:u1]
         self._dirty = []
-        canvas = self._work[int(led)]
         A, c, uv, size = (x[n] for x in prep)
         hit = self._hits(A, c, uv, size, np.flatnonzero(c[:, 2] > 10.0))
         if hit is None:
@@ -276,7 +290,7 @@ class CameraRenderer:
         for b in np.unique(bird):
             sel = lin[bird == b]
             self._remap_roi(out, canvas, sel % wp, sel // wp)
-        flat[lin] = self.backgrounds[int(led)].reshape(-1, 3)[lin]
+        flat[lin] = pinhole.reshape(-1, 3)[lin]
         return out
 
     def _shade(self, A, c, prims: Primitives, lin, depth, e, dd, flat) -> np.ndarray:

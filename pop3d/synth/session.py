@@ -110,12 +110,12 @@ def _render_camera(i: int) -> dict:
     seq_dir, s, texture, progress = _JOB["args"]
     cv2.setNumThreads(1)
     cam = s.cams[i]
-    led = s.clocks.led_on(s.clocks.video_times())
+    led = s.clocks.led_fraction()  # lit share of each frame's exposure
     r = CameraRenderer(cam, ARENA, s.box, texture)
     prep = r.prepare(s.prims)
     path = sequence_files(seq_dir, s.trial, cam.name)["video"]
     path.parent.mkdir(parents=True, exist_ok=True)
-    frames = (r.render(s.prims, prep, n, bool(led[n])) for n in
+    frames = (r.render(s.prims, prep, n, float(led[n])) for n in
               tqdm(range(s.clocks.n_video), desc=f"render {cam.name}", disable=not progress,
                    leave=False, position=i))
     tmp = path.with_name(f".{path.name}.tmp.mp4")

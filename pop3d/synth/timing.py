@@ -13,6 +13,17 @@ i.e. the camera clock runs ``drift_ppm`` parts per million fast relative to the
 mo-cap clock and its frame 0 falls at a non-integer mo-cap frame.
 
 The sync LED switches on at ``flash_times`` for ``flash_duration`` seconds.
+The LED box runs on its own clock (a microcontroller, not locked to the mo-cap):
+its nominal period is ``led_ppm`` parts per million long on the mo-cap clock, so
+the flashes fall at a different phase of the 100 Hz samples each time.
+
+The mo-cap samples instantly (its strobe is ~1 ms): an LED marker is seen in a
+row when the LED is lit at that row's time. The video has a global shutter open
+for ``exposure`` seconds centred on ``t_video(k)`` (by default the whole frame
+period, 1/29.97 s: indoor auto-exposure at 30 fps); a frame's LED brightness is
+the lit share of its exposure (:meth:`Clocks.led_fraction`), so the frames
+around an onset or an end are partly lit, as on a real camera.
+
 Like the real set-up, a flash is "seen" by each system at the first sample
 taken while the LED is on: the video frame ``ceil((t - t0) * rate)`` and the
 mo-cap frame ``first + ceil(t * 100)``. Those integer pairs are the SyncArray;
@@ -55,6 +66,10 @@ class Clocks:
         LED switch-on times (every flash, also those the video does not see).
     flash_duration : float
         Seconds the LED stays on.
+    exposure : float
+        Video shutter time, s, centred on each frame's time (0: instant samples).
+    led_ppm : float
+        LED clock rate error relative to the mo-cap clock, ppm (its period is that much longer).
     """
 
     mocap_rate: float
@@ -66,6 +81,8 @@ class Clocks:
     n_video: int
     flash_times: tuple[float, ...]
     flash_duration: float
+    exposure: float = 0.0
+    led_ppm: float = 0.0
 
     @property
     def video_rate(self) -> float:
@@ -90,6 +107,19 @@ class Clocks:
         t = np.asarray(times, dtype=np.float64)[..., None]
         f = np.asarray(self.flash_times)
         return np.any((t >= f) & (t < f + self.flash_duration), axis=-1)
+
+    def led_fraction(self, frames=None) -> np.ndarray:
+        """(F,) float64 in [0, 1]: lit share of each video frame's exposure (all frames by default).
+
+        With ``exposure == 0`` this is :meth:`led_on` at the frame times (0 or 1).
+        """
+        c = self.video_times(frames)
+        if self.exposure <= 0:
+            return self.led_on(c).astype(np.float64)
+        f = np.asarray(self.flash_times)
+        lo, hi = c[:, None] - self.exposure / 2, c[:, None] + self.exposure / 2
+        lit = np.clip(np.minimum(hi, f + self.flash_duration) - np.maximum(lo, f), 0, None)
+        return np.clip(lit.sum(axis=1) / self.exposure, 0.0, 1.0)
 
     def sync_arrays(self) -> tuple[np.ndarray, np.ndarray]:
         """The SyncArray payload: (video frame, mo-cap frame number) of each seen flash.
@@ -121,7 +151,8 @@ class Clocks:
 
 
 def make_clocks(seconds: float, rng: np.random.Generator, flash_period: float = 5.0,
-                mocap_first_frame: int | None = None) -> Clocks:
+                mocap_first_frame: int | None = None, exposure_share: float = 1.0,
+                led_ppm: float | None = None) -> Clocks:
     """Draw the clocks of a session.
 
     The video starts on the first seen flash (SyncArray[0][0] == 0, as for the
@@ -138,6 +169,11 @@ def make_clocks(seconds: float, rng: np.random.Generator, flash_period: float = 
         Nominal LED period, s.
     mocap_first_frame : int, optional
         Mo-cap frame number of the first row; drawn (1 or a trial offset) if None.
+    exposure_share : float
+        Video exposure as a share of the frame period (1: the whole frame; 0: instant).
+    led_ppm : float, optional
+        LED clock error, ppm; drawn uniformly in +-2000 (a microcontroller's ceramic
+        resonator is good to about 0.5 %) if None.
     """
     n_periods = max(1, int(round(seconds / flash_period)))
     period = seconds / n_periods
@@ -148,6 +184,9 @@ def make_clocks(seconds: float, rng: np.random.Generator, flash_period: float = 
         mocap_first_frame = 1 if rng.random() < 0.5 else int(rng.integers(200, 5000))
     t_first = float(rng.uniform(0.6, 1.4))
     t0 = t_first + float(rng.uniform(0.05, 0.95)) / rate
+    if led_ppm is None:
+        led_ppm = float(rng.uniform(-2000.0, 2000.0))
+    period *= 1.0 + led_ppm * 1e-6
     last_onset = t_first + n_periods * period
     n_video = int(np.ceil((last_onset - t0) * rate - 1e-9)) + 1
     t_end = t0 + (n_video - 1) / rate + 1.0
@@ -155,7 +194,7 @@ def make_clocks(seconds: float, rng: np.random.Generator, flash_period: float = 
     n_flash = int(np.floor((t_end - t_first) / period)) + 1
     flashes = tuple(t_first + period * np.arange(n_flash))
     return Clocks(100.0, int(mocap_first_frame), n_mocap, fps, drift, t0, n_video,
-                  tuple(float(f) for f in flashes), 0.2)
+                  tuple(float(f) for f in flashes), 0.2, float(exposure_share) / rate, float(led_ppm))
 
 
 def reference_mocap_frames(clocks: Clocks) -> np.ndarray:

@@ -1,0 +1,222 @@
+"""The line ``mocap_frame = a + b * video_frame`` fitted to matched LED flashes.
+
+Two kinds of fit:
+
+* on point onsets (:func:`fit_pairs`: least squares with outlier removal;
+  :func:`feasible_centre`: the centre of the region where every mo-cap onset
+  lies within its frame);
+* on **edge intervals** (:func:`fit_edges`): each switch-on and switch-off of
+  the LED is known to lie in an interval of video frames (a partly lit frame
+  times it to a fraction of a frame; a frame boundary in the shutter's dead time
+  only to that gap) and in an interval of mo-cap frames (between the last dark
+  and the first lit sample). Every line through all the boxes is consistent with
+  the data: the fit is the centroid of that polygon in (offset, rate), the
+  polygon's spread says how well the drift is known, and the clocks' bound
+  (``max_drift_ppm``) closes it when the flashes are too few to.
+
+Units: video frames (0-based, fractional) and mo-cap file frame numbers.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["fit_pairs", "feasible_centre", "polygon_centroid", "bound_drift", "EdgeFit", "fit_edges",
+           "fit_offset_edges", "edge_rows"]
+
+
+def fit_pairs(v, m):
+    """Least squares ``m = a + b v`` with one round of outlier removal; returns a, b, keep mask."""
+    keep = np.ones(v.size, bool)
+    for _ in range(2):
+        A = np.stack([np.ones(keep.sum()), v[keep]], axis=1)
+        (a, b), *_ = np.linalg.lstsq(A, m[keep], rcond=None)
+        res = m - (a + b * v)
+        sigma = max(1.4826 * np.median(np.abs(res[keep] - np.median(res[keep]))), 0.3)
+        keep = np.abs(res) < 5 * sigma
+        if keep.sum() < 2:
+            keep[:] = True
+            break
+    return float(a), float(b), keep
+
+
+def feasible_centre(v, m, a, b, slack: float = 0.1):
+    """Centre of the (a, b) region where every mo-cap onset lies within its frame.
+
+    Mo-cap onsets are quantised to whole frames (uniform errors): the region
+    ``|m_k - a - b v_k| <= e`` for ``e`` just above its minimax value is a
+    polygon whose centroid is a sharper estimate than least squares.
+    Returns (a, b, e) with ``e`` the minimax error (inf if it fails).
+    """
+    v, m = np.asarray(v, float), np.asarray(m, float)
+    rows = np.stack([v, v, m, m], axis=1)
+    fit = _polygon_fit(rows, None, slack)
+    if fit is None:
+        return a, b, np.inf
+    return fit[0], fit[1], fit[2]
+
+
+def polygon_centroid(pts):
+    """Centroid of a polygon given by its (N, 2) vertices in order."""
+    return _moments(pts)[0]
+
+
+def _moments(pts):
+    """Centroid (2,) and covariance (2, 2) of a uniform density over a convex polygon (vertices in order)."""
+    x, y = pts[:, 0], pts[:, 1]
+    x1, y1 = np.roll(x, -1), np.roll(y, -1)
+    cross = x * y1 - x1 * y
+    area = cross.sum() / 2
+    if abs(area) < 1e-15:
+        c = pts.mean(axis=0)
+        return c, np.cov(pts.T) if len(pts) > 1 else np.zeros((2, 2))
+    cx = np.sum((x + x1) * cross) / (6 * area)
+    cy = np.sum((y + y1) * cross) / (6 * area)
+    sxx = np.sum((x * x + x * x1 + x1 * x1) * cross) / (12 * area) - cx * cx
+    syy = np.sum((y * y + y * y1 + y1 * y1) * cross) / (12 * area) - cy * cy
+    sxy = np.sum((x * y1 + 2 * x * y + 2 * x1 * y1 + x1 * y) * cross) / (24 * area) - cx * cy
+    return np.array([cx, cy]), np.array([[sxx, sxy], [sxy, syy]])
+
+
+def _polygon_fit(rows, b_bounds, slack):
+    """The polygon of lines ``m = a + b v`` through every box of ``rows`` (vlo, vhi, mlo, mhi).
+
+    Returns (a, b, e, vertices (P, 2) as (a, b), covariance (2, 2) of (a, b)) or None; ``e``
+    is how far (mo-cap frames) the best line misses the farthest box (0 when one fits all);
+    the polygon is taken with every box widened by ``e + slack``.
+    """
+    from scipy.optimize import linprog
+    from scipy.spatial import ConvexHull, HalfspaceIntersection
+
+    vlo, vhi, mlo, mhi = (np.asarray(c, float) for c in rows.T)
+    vc = float(np.mean(vlo + vhi)) / 2
+    scale = max(float(np.ptp(np.concatenate([vlo, vhi]))), 1.0)
+    xlo, xhi = (vlo - vc) / scale, (vhi - vc) / scale  # m = p0 + p1 x with p0 = a + b vc, p1 = b scale
+    one = np.ones_like(xlo)
+    A = np.vstack([np.stack([one, xlo], 1), np.stack([-one, -xhi], 1)])  # p0 + p1 xlo <= mhi; -(p0 + p1 xhi) <= -mlo
+    rhs = np.concatenate([mhi, -mlo])
+    E = np.ones((A.shape[0], 1))
+    if b_bounds is not None:
+        A = np.vstack([A, [[0, 1], [0, -1]]])
+        rhs = np.concatenate([rhs, [b_bounds[1] * scale, -b_bounds[0] * scale]])
+        E = np.vstack([E, [[0], [0]]])
+    sol = linprog([0, 0, 1], A_ub=np.hstack([A, -E]), b_ub=rhs, bounds=[(None, None), (None, None), (0, None)],
+                  method="highs")
+    if not sol.success:
+        return None
+    e = float(sol.x[2])
+    rhs_e = rhs + (e + slack) * E[:, 0]
+    norm = np.linalg.norm(A, axis=1)  # Chebyshev centre: an interior point for the intersection
+    cheb = linprog([0, 0, -1], A_ub=np.hstack([A, norm[:, None]]), b_ub=rhs_e,
+                   bounds=[(None, None), (None, None), (0, None)], method="highs")
+    if not cheb.success or cheb.x[2] <= 0:
+        return None
+    try:
+        poly = HalfspaceIntersection(np.hstack([A, -rhs_e[:, None]]), cheb.x[:2])
+        pts = poly.intersections[ConvexHull(poly.intersections).vertices]
+    except Exception:  # degenerate region (qhull)
+        return None
+    c, cov = _moments(pts)
+    to_ab = np.array([[1.0, -vc / scale], [0.0, 1.0 / scale]])  # (a, b) = to_ab @ (p0, p1)
+    a, b = to_ab @ c
+    return float(a), float(b), e, pts @ to_ab.T, to_ab @ cov @ to_ab.T
+
+
+@dataclass
+class EdgeFit:
+    """Result of :func:`fit_edges`.
+
+    Attributes
+    ----------
+    a, b : float, ``mocap_frame = a + b * video_frame`` (centroid of the consistent lines).
+    miss : float, mo-cap frames by which the best line misses the farthest edge (0: all consistent).
+    drift_ppm : float, of ``b`` against the nominal rates.
+    drift_sd_ppm : float, 1-sigma spread of the drift over the polygon.
+    drift_halfwidth_ppm : float, half the range of drifts any consistent line has.
+    bounded_by_clocks : bool, the polygon touches the clocks' bound (the flashes alone leave it open).
+    n_edges : int, edges used.
+    """
+
+    a: float
+    b: float
+    miss: float
+    drift_ppm: float
+    drift_sd_ppm: float
+    drift_halfwidth_ppm: float
+    bounded_by_clocks: bool
+    n_edges: int
+
+
+def fit_edges(rows, fps: float, rate: float, max_drift_ppm: float = 200.0, slack: float = 0.01):
+    """Fit ``mocap = a + b video`` to edge intervals, the drift held within ``max_drift_ppm``.
+
+    Parameters
+    ----------
+    rows : (N, 4) float, per edge (video lo, video hi, mo-cap lo, mo-cap hi): video frames and mo-cap
+        frame numbers between which that switch-on or switch-off happened.
+    fps, rate : nominal video and mo-cap rates, Hz.
+    max_drift_ppm : what clocks can drift.
+    slack : mo-cap frames added to every box (numerical room, 0.1 ms at 100 Hz).
+
+    Returns
+    -------
+    EdgeFit, or None when the polygon cannot be built (fewer than 2 edges, degenerate).
+    """
+    rows = np.asarray(rows, float).reshape(-1, 4)
+    if len(rows) < 2:
+        return None
+    b0 = rate / fps
+    bb = (b0 * (1 - max_drift_ppm * 1e-6), b0 * (1 + max_drift_ppm * 1e-6))
+    fit = _polygon_fit(rows, bb, slack)
+    if fit is None:
+        return None
+    a, b, e, pts, cov = fit
+    to_ppm = 1e6 / b0
+    half = float(np.ptp(pts[:, 1])) / 2 * to_ppm
+    touches = bool(pts[:, 1].max() > bb[1] - 1e-9 * b0 or pts[:, 1].min() < bb[0] + 1e-9 * b0)
+    return EdgeFit(a, b, e, (b / b0 - 1) * 1e6, float(np.sqrt(max(cov[1, 1], 0.0))) * to_ppm, half, touches,
+                   len(rows))
+
+
+def fit_offset_edges(rows, b: float) -> tuple[float, float, float, float]:
+    """The offset ``a`` at a held rate ``b``: centre of the offsets that put every edge inside its boxes.
+
+    Returns (a, lo, hi, miss): the window [lo, hi] of consistent offsets (mo-cap frames; when the boxes
+    disagree, ``lo > hi`` and ``miss`` is half the disagreement).
+    """
+    vlo, vhi, mlo, mhi = np.asarray(rows, float).reshape(-1, 4).T
+    lo, hi = float(np.max(mlo - b * vhi)), float(np.min(mhi - b * vlo))
+    return 0.5 * (lo + hi), lo, hi, max(0.0, (lo - hi) / 2)
+
+
+def edge_rows(video_edges, mocap_edges) -> np.ndarray:
+    """(N, 4) boxes of the edges seen by both systems.
+
+    Parameters
+    ----------
+    video_edges, mocap_edges : (K, 4) float, matched flashes in the same order: (on lo, on hi, off lo,
+        off hi), NaN where that edge was not seen (a flash lit at the start or the end).
+    """
+    v, m = np.asarray(video_edges, float).reshape(-1, 4), np.asarray(mocap_edges, float).reshape(-1, 4)
+    on = np.column_stack([v[:, 0], v[:, 1], m[:, 0], m[:, 1]])
+    off = np.column_stack([v[:, 2], v[:, 3], m[:, 2], m[:, 3]])
+    both = np.vstack([on, off])
+    return both[np.isfinite(both).all(axis=1)]
+
+
+def bound_drift(c, gv, gm, fps, rate, max_drift_ppm):
+    """Hold a candidate's drift within the bound: refit the offset alone at the nominal rate
+    when the fitted drift is beyond it or the flashes span too short a time to measure it
+    to the bound (timing +-1 video frame over the span)."""
+    v, m = gv[c["jv"]], gm[c["jm"]]
+    span_s = np.ptp(v) / fps if v.size else 0.0
+    drift = (c["b"] * fps / rate - 1.0) * 1e6
+    resolvable = span_s > 0 and (1.0 / fps) / span_s * 1e6 < max_drift_ppm
+    if resolvable and abs(drift) <= max_drift_ppm:
+        return c
+    b = rate / fps
+    lo, hi = np.max(m - 0.5 - b * (v + 0.5)), np.min(m + 0.5 - b * (v - 0.5))  # every flash within its frames
+    a = 0.5 * (lo + hi) if lo <= hi else float(np.median(m - b * v))
+    return {**c, "a": float(a), "b": float(b), "drift_fixed": True}
