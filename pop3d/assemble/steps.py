@@ -13,8 +13,8 @@ import numpy as np
 
 from ..errors import EmptyResultError, Pop3dError
 
-__all__ = ["StepReport", "Limits", "intrinsics_step", "mocap_step", "sync_step", "extrinsics_step",
-           "MocapImport", "mocap_flashes"]
+__all__ = ["StepReport", "Limits", "intrinsics_step", "mocap_step", "sync_step", "sync_on_signal",
+           "extrinsics_step", "MocapImport", "mocap_flashes"]
 
 
 @dataclass
@@ -213,38 +213,60 @@ def mocap_flashes(mi: MocapImport):
     return m_on, m_lead, float(np.median(runs)) if runs.size else 0.0
 
 
+def _mocap_sync_flashes(mi: MocapImport, name: str, limits: Limits):
+    """The mo-cap's flash edges (FlashEdges), its onsets with a leading flash first, the median lit run."""
+    from ..calib import ledsync
+
+    _, _, lit_m = mocap_flashes(mi)
+    count, on, off = _mocap_count(mi)
+    me = ledsync.mocap_edges(count, mi.mocap.frames, on, off)
+    with_lead = me.onsets if me.leading is None else np.concatenate([[me.leading], me.onsets])
+    if with_lead.size < limits.min_flashes:
+        raise EmptyResultError(f"sync {name}: only {with_lead.size} flash(es) in the mo-cap (need "
+                               f"{limits.min_flashes}); record longer or flash more often")
+    return me, with_lead, lit_m
+
+
 def sync_step(video, name: str, mi: MocapImport, led_box, limits: Limits, threshold: float = 30.0):
     """LED sync of one video with the mo-cap; returns (SyncResult, signal, report).
 
-    ``led_box`` is ``"auto"`` or (x, y, w, h). The video flashes are put on the
-    mo-cap's flash period; the line is fitted on the switch-on and switch-off of every
-    matched flash (partly lit video frames time them below a frame, the mo-cap rows to
-    one row), the drift claimed only when those edges bound it within
-    ``limits.drift_claim_flash_ppm`` and otherwise held at 0 within ``limits.max_drift_ppm``.
+    ``led_box`` is ``"auto"`` or (x, y, w, h); the LED's brightness in it is synchronised
+    by :func:`sync_on_signal`.
     """
     from ..calib import ledsync
 
     fps = ledsync.video_fps(video)
     rate = mi.mocap.rate
-    _, m_lead, lit_m = mocap_flashes(mi)
-    count, on, off = _mocap_count(mi)
-    me = ledsync.mocap_edges(count, mi.mocap.frames, on, off)
-    m_on, m_lead = me.onsets, me.leading
-    with_lead = m_on if m_lead is None else np.concatenate([[m_lead], m_on])
-    if with_lead.size < limits.min_flashes:
-        raise EmptyResultError(f"sync {name}: only {with_lead.size} flash(es) in the mo-cap (need "
-                               f"{limits.min_flashes}); record longer or flash more often")
+    _, with_lead, lit_m = _mocap_sync_flashes(mi, name, limits)
     _, pm, _ = ledsync.grid_index(with_lead)
     if led_box == "auto":
         found = ledsync.find_led_box(video, threshold, pm / rate * fps, lit_m / rate * fps)
         box, signal = found.box, found.signal
     else:
         box, signal = tuple(led_box), ledsync.video_flash_signal(video, led_box)
+    res, rep = sync_on_signal(signal, fps, name, mi, limits, threshold, box)
+    return res, signal, rep
+
+
+def sync_on_signal(signal, fps: float, name: str, mi: MocapImport, limits: Limits, threshold: float = 30.0,
+                   box=None):
+    """LED sync of a video's LED brightness ``signal`` ((F,) max pixel value in the box per frame) with the
+    mo-cap at the video rate ``fps``; returns (SyncResult, report).
+
+    The video flashes are put on the mo-cap's flash period; the line is fitted on the switch-on and
+    switch-off of every matched flash (partly lit video frames time them below a frame, the mo-cap
+    rows to one row), the drift claimed only when those edges bound it within
+    ``limits.drift_claim_flash_ppm`` and otherwise held at 0 within ``limits.max_drift_ppm``.
+    """
+    from ..calib import ledsync
+
+    rate = mi.mocap.rate
+    me, with_lead, _ = _mocap_sync_flashes(mi, name, limits)
     ve = ledsync.video_edges(signal, threshold, limits.exposure)
     v_on, v_lead = ve.onsets, ve.leading
     try:
-        res = ledsync.synchronise(v_on, m_on, fps, rate, max_drift_ppm=limits.max_drift_ppm,
-                                  video_leading=v_lead, mocap_leading=m_lead, period_from_mocap=True,
+        res = ledsync.synchronise(v_on, me.onsets, fps, rate, max_drift_ppm=limits.max_drift_ppm,
+                                  video_leading=v_lead, mocap_leading=me.leading, period_from_mocap=True,
                                   video_edges=ve.edges, mocap_edges=me.edges,
                                   drift_claim_ppm=limits.drift_claim_flash_ppm)
     except EmptyResultError:
@@ -255,7 +277,7 @@ def sync_step(video, name: str, mi: MocapImport, led_box, limits: Limits, thresh
     chosen = next(c for c in res.candidates if c["shift"] == res.shift)
     summ["n_pairs"] = int(chosen["n_pairs"])  # matched flashes, a flash lit at the start included
     rep = StepReport("sync", name, {
-        "led_box": list(box), "n_video_flashes": int(v_on.size + (v_lead is not None)),
+        "led_box": None if box is None else list(box), "n_video_flashes": int(v_on.size + (v_lead is not None)),
         "n_mocap_flashes": int(with_lead.size), "n_pairs": summ["n_pairs"], "shift": res.shift,
         "max_abs_residual_ms": summ["max_abs_residual_ms"], "rms_ms": summ["rms_ms"],
         "drift_ppm": float(res.drift_ppm), "offset_s": float(res.offset_s),
@@ -274,7 +296,7 @@ def sync_step(video, name: str, mi: MocapImport, led_box, limits: Limits, thresh
                                f"({limits.max_drift_ppm:.0f} ppm)")
     if res.ambiguous:
         rep.warnings.append("the whole-period shift is ambiguous; checked against the clicks below")
-    return res, signal, rep
+    return res, rep
 
 
 def _edge_figures(rep: StepReport, res) -> None:
@@ -288,18 +310,24 @@ def _edge_figures(rep: StepReport, res) -> None:
 
 
 def _drift_figures(rep: StepReport, res, span_s: float, limits: Limits) -> None:
-    """Drift in the report: measured, or (flashes too few or too close) not claimed, with its bound.
+    """Drift in the report: claimed, or (flashes too few, too close, or their edges too loose) not, with its
+    bound.
 
-    When the drift is held at 0, ``drift_ppm`` is None and ``drift_bound_ppm`` is what clocks can do
-    (``limits.max_drift_ppm``); ``sync_bound_ms`` is what that bound allows at the far end of the
-    flashes from their middle.
+    When the drift is not claimed, ``drift_ppm`` is None and ``drift_bound_ppm`` is how far it may be:
+    what clocks can do (``limits.max_drift_ppm``) when the flashes do not bound it (it is then held at
+    0), else the half-width the LED edges leave (the map uses their best line); ``sync_bound_ms`` is what
+    that bound allows at the far end of the flashes from their middle.
     """
     held = any("too short to measure the clock drift" in w for w in res.warnings)
-    rep.figures["drift_held"] = held
-    if not held:
+    loose = res.drift_claimed is False and not held
+    rep.figures["drift_held"] = held or loose
+    if not (held or loose):
         return
-    rep.figures.update(drift_ppm=None, drift_bound_ppm=float(limits.max_drift_ppm),
-                       sync_bound_ms=float(limits.max_drift_ppm * 1e-6 * span_s / 2 * 1e3))
+    bound = float(limits.max_drift_ppm) if held else float(res.edge_fit.drift_halfwidth_ppm)
+    rep.figures.update(drift_ppm=None, drift_bound_ppm=bound, sync_bound_ms=float(bound * 1e-6 * span_s / 2 * 1e3))
+    if loose:
+        rep.figures["drift_estimate_ppm"] = float(res.drift_ppm)
+        return
     rep.warnings.append(f"drift not identified from these flashes: held at 0 (the clocks' bound +-"
                         f"{limits.max_drift_ppm:.0f} ppm allows +-{rep.figures['sync_bound_ms']:.1f} ms over the "
                         "flashes' span); no drift is claimed. Record longer, or use --markers-in-video")

@@ -62,20 +62,23 @@ def _runs(lit, min_gap: int):
 
 def _levels(s, threshold: float):
     """Dark level, lit level, and the noise of the lit share (robust sd of the dark frames / span)."""
-    dark = float(np.percentile(s, 10))
-    high = s[s > dark + threshold]
+    low = float(np.percentile(s, 10))
+    high = s[s > low + threshold]
     if not high.size:
-        return dark, np.nan, np.nan
+        return low, np.nan, np.nan
     lit = float(np.median(high))
-    quiet = s[s < dark + 0.25 * (lit - dark)]
-    sd = 1.4826 * float(np.median(np.abs(quiet - np.median(quiet)))) if quiet.size else 0.0
+    quiet = s[s < low + 0.25 * (lit - low)]  # the dark frames: their median is the dark level (not biased low)
+    dark = float(np.median(quiet))
+    sd = 1.4826 * float(np.median(np.abs(quiet - dark)))
     return dark, lit, sd / max(lit - dark, 1e-9)
 
 
 def _on_interval(frac, k: int, E: float, m: float):
     """Video frames between which the LED switched on, the first lit frame being ``k`` (> 0)."""
     p, q = frac[k - 1], frac[k]
-    if p > m:  # switched on during frame k-1's exposure
+    if E >= 0.999:  # no dead time: the lit shares of both frames add up to the time lit after the edge
+        t = k + 0.5 - p - q
+    elif p > m and p >= 1 - q:  # switched on during frame k-1's exposure
         t = k - 1 + E / 2 - E * p
     elif q < 1 - m:  # during frame k's
         t = k + E / 2 - E * q
@@ -87,7 +90,9 @@ def _on_interval(frac, k: int, E: float, m: float):
 def _off_interval(frac, j: int, E: float, m: float):
     """Video frames between which the LED switched off, the last lit frame being ``j`` (< F - 1)."""
     p, q = frac[j + 1], frac[j]
-    if p > m:
+    if E >= 0.999:
+        t = j - 0.5 + p + q
+    elif p > m and p >= 1 - q:
         t = j + 1 - E / 2 + E * p
     elif q < 1 - m:
         t = j - E / 2 + E * q

@@ -117,6 +117,7 @@ class SyncResult:
         (empty when fitted on onsets alone).
     edge_fit : EdgeFit or None, the fit on those edges (drift and its spread), see
         :func:`pop3d.calib.syncfit.fit_edges`.
+    drift_claim_ppm : float, half-width within which the edges must bound the drift to claim it.
     """
 
     sync: SyncMap
@@ -135,6 +136,15 @@ class SyncResult:
     warnings: list = field(default_factory=list)
     edge_boxes: np.ndarray = field(default_factory=lambda: np.empty((0, 4)))
     edge_fit: object = None
+    drift_claim_ppm: float = 20.0
+
+    @property
+    def drift_claimed(self) -> bool | None:
+        """The edges bound the drift within ``drift_claim_ppm`` (None: fitted on onsets alone)."""
+        if self.edge_fit is None:
+            return None
+        f = self.edge_fit
+        return bool(not f.bounded_by_clocks and f.drift_halfwidth_ppm <= self.drift_claim_ppm)
 
     def edge_window(self):
         """(lo, hi) offsets ``a`` (mo-cap frames, at the current ``b``) that keep every matched LED edge
@@ -292,7 +302,7 @@ def _choose(cands, gv, gm, nv, nm, fps, rate, scorer, rel_tol, spur_v, spur_m, e
         c, fit, boxes = _fit_on_edges(c, edges, fps, rate, warnings)
         if fit is not None:
             out = _result(c, gv, gm, nv, fps, rate, cands, ambiguous, warnings, spur_v, spur_m)
-            out.edge_boxes, out.edge_fit = boxes, fit
+            out.edge_boxes, out.edge_fit, out.drift_claim_ppm = boxes, fit, edges[3]
             return out
     if c.get("drift_fixed"):
         warnings.append(f"the matched flashes span {np.ptp(gv[c['jv']]) / fps:.1f} s: too short to measure the "
@@ -317,7 +327,11 @@ def _fit_on_edges(c, edges, fps, rate, warnings):
     fit = fit_edges(boxes, fps, rate, max_drift)
     if fit is None:
         return c, None, boxes
-    if fit.drift_halfwidth_ppm <= claim and not fit.bounded_by_clocks:
+    if not fit.bounded_by_clocks:  # the edges close the polygon: its centroid, the drift claimed if narrow
+        if fit.drift_halfwidth_ppm > claim:
+            warnings.append(f"the LED edges bound the drift to +-{fit.drift_halfwidth_ppm:.0f} ppm ({claim:g} "
+                            f"needed to claim it): the map uses their best line (drift {fit.drift_ppm:+.0f} ppm), "
+                            "no drift is claimed")
         return {**c, "a": fit.a, "b": fit.b, "drift_fixed": False}, fit, boxes
     b0 = rate / fps
     a, lo, hi, miss = fit_offset_edges(boxes, b0)

@@ -65,6 +65,12 @@ def polygon_centroid(pts):
 
 def _moments(pts):
     """Centroid (2,) and covariance (2, 2) of a uniform density over a convex polygon (vertices in order)."""
+    ref = pts.mean(axis=0)  # moments about a point inside: no cancellation far from the origin
+    c, cov = _moments_about_origin(pts - ref)
+    return c + ref, cov
+
+
+def _moments_about_origin(pts):
     x, y = pts[:, 0], pts[:, 1]
     x1, y1 = np.roll(x, -1), np.roll(y, -1)
     cross = x * y1 - x1 * y
