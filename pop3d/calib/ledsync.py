@@ -37,6 +37,9 @@ from .ledfind import LedBox, find_led_box
 from .synccheck import best_lag, interpolate_points, reprojection_scorer
 from .syncfit import bound_drift, edge_rows, feasible_centre, fit_edges, fit_offset_edges, fit_pairs
 
+#: mo-cap frames by which the best line may miss an LED edge's box before the edges count as inconsistent
+EDGE_MISS_FRAMES = 0.1
+
 __all__ = [
     "video_flash_signal", "detect_video_flashes", "mocap_marker_count", "detect_mocap_flashes",
     "SyncResult", "synchronise", "grid_index", "leading_flash", "reprojection_scorer", "best_lag",
@@ -144,7 +147,8 @@ class SyncResult:
         if self.edge_fit is None:
             return None
         f = self.edge_fit
-        return bool(not f.bounded_by_clocks and f.drift_halfwidth_ppm <= self.drift_claim_ppm)
+        return bool(not f.bounded_by_clocks and f.drift_halfwidth_ppm <= self.drift_claim_ppm
+                    and f.miss <= EDGE_MISS_FRAMES)
 
     def edge_window(self):
         """(lo, hi) offsets ``a`` (mo-cap frames, at the current ``b``) that keep every matched LED edge
@@ -327,6 +331,9 @@ def _fit_on_edges(c, edges, fps, rate, warnings):
     fit = fit_edges(boxes, fps, rate, max_drift)
     if fit is None:
         return c, None, boxes
+    if fit.miss > EDGE_MISS_FRAMES:
+        warnings.append(f"no line passes through every LED edge (the farthest is {fit.miss * 1e3 / rate:.1f} ms "
+                        "off): a bird in the LED box, or an exposure other than the one assumed; no drift is claimed")
     if not fit.bounded_by_clocks:  # the edges close the polygon: its centroid, the drift claimed if narrow
         if fit.drift_halfwidth_ppm > claim:
             warnings.append(f"the LED edges bound the drift to +-{fit.drift_halfwidth_ppm:.0f} ppm ({claim:g} "
@@ -334,13 +341,10 @@ def _fit_on_edges(c, edges, fps, rate, warnings):
                             "no drift is claimed")
         return {**c, "a": fit.a, "b": fit.b, "drift_fixed": False}, fit, boxes
     b0 = rate / fps
-    a, lo, hi, miss = fit_offset_edges(boxes, b0)
+    a, _, _, _ = fit_offset_edges(boxes, b0)
     warnings.append(f"the LED edges of the matched flashes bound the drift only to +-{fit.drift_halfwidth_ppm:.0f} "
                     f"ppm ({claim:g} needed): too short to measure the clock drift within the bound, so the "
                     "nominal rates are used (drift 0) and only the offset is fitted")
-    if miss > 0.1:
-        warnings.append(f"the LED edges disagree by {2 * miss * 1e3 / rate:.1f} ms at the nominal rates (a bird in "
-                        "the LED box, or an exposure other than the one assumed)")
     return {**c, "a": a, "b": b0, "drift_fixed": True}, fit, boxes
 
 
