@@ -73,32 +73,42 @@ def _levels(s, threshold: float):
     return dark, lit, sd / max(lit - dark, 1e-9)
 
 
-def _on_interval(frac, k: int, E: float, m: float):
-    """Video frames between which the LED switched on, the first lit frame being ``k`` (> 0)."""
+def _on_interval(frac, k: int, E: float, m: float, w: float):
+    """Video frames between which the LED switched on, the first lit frame being ``k`` (> 0); a lit
+    share counts as partial beyond ``m`` from 0 or 1, and times the edge to +-``w`` (shares)."""
     p, q = frac[k - 1], frac[k]
     if E >= 0.999:  # no dead time: the lit shares of both frames add up to the time lit after the edge
-        t = k + 0.5 - p - q
-    elif p > m and p >= 1 - q:  # switched on during frame k-1's exposure
-        t = k - 1 + E / 2 - E * p
+        t = k + 0.5 - (p if p > m else 0.0) - (q if q < 1 - m else 1.0)
+        return t - E * w, t + E * w
+    dead = (k - 1 + E / 2 - E * w, k - E / 2 + E * w)  # between the two exposures
+    if p > m and p >= 1 - q:  # during frame k-1's exposure
+        t, near = k - 1 + E / 2 - E * p, p < w
     elif q < 1 - m:  # during frame k's
-        t = k + E / 2 - E * q
-    else:  # between the two exposures
-        return k - 1 + E / 2 - E * m, k - E / 2 + E * m
-    return t - E * m, t + E * m
+        t, near = k + E / 2 - E * q, 1 - q < w
+    else:
+        return dead
+    return _widen((t - E * w, t + E * w), dead, near)
 
 
-def _off_interval(frac, j: int, E: float, m: float):
+def _off_interval(frac, j: int, E: float, m: float, w: float):
     """Video frames between which the LED switched off, the last lit frame being ``j`` (< F - 1)."""
     p, q = frac[j + 1], frac[j]
     if E >= 0.999:
-        t = j - 0.5 + p + q
-    elif p > m and p >= 1 - q:
-        t = j + 1 - E / 2 + E * p
+        t = j - 0.5 + (p if p > m else 0.0) + (q if q < 1 - m else 1.0)
+        return t - E * w, t + E * w
+    dead = (j + E / 2 - E * w, j + 1 - E / 2 + E * w)
+    if p > m and p >= 1 - q:
+        t, near = j + 1 - E / 2 + E * p, p < w
     elif q < 1 - m:
-        t = j - E / 2 + E * q
+        t, near = j - E / 2 + E * q, 1 - q < w
     else:
-        return j + E / 2 - E * m, j + 1 - E / 2 + E * m
-    return t - E * m, t + E * m
+        return dead
+    return _widen((t - E * w, t + E * w), dead, near)
+
+
+def _widen(partial, dead, near: bool):
+    """A share within the noise of 0 or 1 may be a clean step: the edge may then also lie in the dead time."""
+    return (min(partial[0], dead[0]), max(partial[1], dead[1])) if near else partial
 
 
 def video_edges(signal, threshold: float = 30.0, exposure: float = 1.0, min_gap: int = 5) -> FlashEdges:
@@ -117,20 +127,21 @@ def video_edges(signal, threshold: float = 30.0, exposure: float = 1.0, min_gap:
     Returns
     -------
     FlashEdges in video frames (0-based, fractional). A frame counts as lit when
-    more than half of its exposure is; the margin of each interval is three times
-    the noise of the lit share (at least 2 %).
+    more than half of its exposure is, partly lit when its share is more than three
+    times its noise (at least 2 %) from 0 and 1; a partly lit frame times the edge to
+    five times that noise (at least 3 %) of the exposure either side.
     """
     s = np.asarray(signal, dtype=np.float64)
     dark, lit, noise = _levels(s, threshold) if s.size >= 3 else (0.0, np.nan, np.nan)
     if not np.isfinite(lit):
         return FlashEdges(np.empty(0), None, np.empty((0, 4)))
     frac = np.clip((s - dark) / (lit - dark), 0.0, 1.0)
-    m = max(3 * noise, 0.02)
+    m, w = max(3 * noise, 0.02), max(5 * noise, 0.03)
     starts, ends = _runs(frac > 0.5, min_gap)
     rows = []
     for k, j in zip(starts, ends):
-        on = _on_interval(frac, int(k), exposure, m) if k > 0 else (np.nan, np.nan)
-        off = _off_interval(frac, int(j), exposure, m) if j < s.size - 1 else (np.nan, np.nan)
+        on = _on_interval(frac, int(k), exposure, m, w) if k > 0 else (np.nan, np.nan)
+        off = _off_interval(frac, int(j), exposure, m, w) if j < s.size - 1 else (np.nan, np.nan)
         rows.append([*on, *off])
     edges = np.array(rows, dtype=np.float64).reshape(-1, 4)
     leading = -0.5 if starts.size and starts[0] == 0 else None

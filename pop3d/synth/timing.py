@@ -119,7 +119,8 @@ class Clocks:
         f = np.asarray(self.flash_times)
         lo, hi = c[:, None] - self.exposure / 2, c[:, None] + self.exposure / 2
         lit = np.clip(np.minimum(hi, f + self.flash_duration) - np.maximum(lo, f), 0, None)
-        return np.clip(lit.sum(axis=1) / self.exposure, 0.0, 1.0)
+        share = np.clip(lit.sum(axis=1) / self.exposure, 0.0, 1.0)
+        return np.where(share > 1 - 1e-9, 1.0, np.where(share < 1e-9, 0.0, share))  # no rounding-error "partial" frames
 
     def sync_arrays(self) -> tuple[np.ndarray, np.ndarray]:
         """The SyncArray payload: (video frame, mo-cap frame number) of each seen flash.

@@ -1,0 +1,154 @@
+"""LED sync on the switch-on and switch-off of every flash, against the simulator's true clocks.
+
+The clocks are those ``pop3d synth`` draws (:func:`pop3d.synth.timing.make_clocks`); the video's
+LED brightness is the lit share of each frame's exposure (as the renderer draws it), the mo-cap's
+sync object is the one the simulator writes (its LED markers seen in the rows sampled while lit).
+"""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from pop3d.assemble.steps import Limits, MocapImport, StepReport, sync_on_signal
+from pop3d.calib import ledsync
+from pop3d.calib.flashedges import mocap_edges, video_edges
+from pop3d.calib.syncfit import fit_edges, polygon_centroid
+from pop3d.mocap import MocapData
+from pop3d.synth.timing import make_clocks
+
+
+def clocks_for(seed, seconds, **kw):
+    return make_clocks(seconds, np.random.default_rng(seed), **kw)
+
+
+def true_edges(c):
+    """(K, 2) true switch-on / switch-off times of every flash in video frames and in mo-cap frame numbers."""
+    f = np.asarray(c.flash_times)
+    t = np.stack([f, f + c.flash_duration], axis=1)
+    return (t - c.video_t0) * c.video_rate, c.mocap_first_frame + t * c.mocap_rate
+
+
+def signal(c, seed=0, dark=120.0):
+    rng = np.random.default_rng(seed)
+    return np.clip(np.rint(dark + (255 - dark) * c.led_fraction() + rng.normal(0, 1.5, c.n_video)), 0, 255)
+
+
+def mocap_import(c):
+    pts = np.zeros((c.n_mocap, 6, 3)) + np.arange(6)[None, :, None]
+    pts[~c.led_on(c.mocap_times()), 4:] = np.nan
+    labels = [f"SyncBox:m{i}" for i in range(1, 5)] + ["SyncBox:led1", "SyncBox:led2"]
+    return MocapImport(MocapData(labels, pts, c.mocap_frames(), c.mocap_rate), None, {}, list(range(6)), "SyncBox")
+
+
+def map_error_ms(res, c):
+    """(K,) error of the fitted map at every flash's first lit video frame, ms."""
+    v = res.sync.video_frames.astype(float)
+    true_m = c.mocap_first_frame + (c.video_t0 + v / c.video_rate) * c.mocap_rate
+    return (res.a + res.b * v - true_m) / c.mocap_rate * 1e3
+
+
+def true_drift_ppm(c):
+    return (c.video_fps / c.video_rate - 1) * 1e6
+
+
+def test_led_fraction_integrates_the_exposure():
+    c = clocks_for(3, 30.0)
+    frac = c.led_fraction()
+    assert c.exposure == pytest.approx(1 / c.video_rate)
+    partial = (frac > 0) & (frac < 1)
+    assert partial.any() and partial.sum() <= 2 * len(c.flash_times)
+    # a whole exposure window per frame: the lit shares add up to the flash's duration in frames
+    lit = [frac[int(v0) - 2:int(v0) + 12].sum() for v0 in true_edges(c)[0][1:-1, 0]]
+    assert np.allclose(lit, c.flash_duration * c.video_rate, atol=1e-6)
+    instant = replace(c, exposure=0.0)
+    assert np.array_equal(instant.led_fraction(), c.led_on(c.video_times()).astype(float))
+
+
+@pytest.mark.parametrize("share", [1.0, 0.5])
+def test_edge_intervals_hold_the_true_edges(share):
+    c = clocks_for(11, 60.0, exposure_share=share)
+    ve = video_edges(signal(c), exposure=share)
+    tv, tm = true_edges(c)
+    assert ve.leading is not None  # the video starts inside its first flash
+    rows = ve.edges
+    seen = tv[:len(rows)]
+    on_ok = np.isnan(rows[:, 0]) | ((rows[:, 0] <= seen[:, 0]) & (seen[:, 0] <= rows[:, 1]))
+    off_ok = np.isnan(rows[:, 2]) | ((rows[:, 2] <= seen[:, 1]) & (seen[:, 1] <= rows[:, 3]))
+    assert on_ok.all() and off_ok.all()
+    width = np.concatenate([rows[:, 1] - rows[:, 0], rows[:, 3] - rows[:, 2]])
+    width = width[np.isfinite(width)]
+    if share == 1.0:  # every edge falls in some frame's exposure: timed to a fraction of a frame
+        assert width.max() < 0.12
+    else:  # half of them fall in the dead time between exposures: only that gap
+        assert 0.3 < np.mean(width > 0.2) < 0.7 and width.max() < 0.6
+    me = mocap_edges(4 + 2 * c.led_on(c.mocap_times()), c.mocap_frames())
+    k = np.searchsorted(tm[:, 0], me.edges[:, 1]) - 1  # the flash each run belongs to
+    inside = (me.edges[:, [0, 2]] <= tm[k]) & (tm[k] <= me.edges[:, [1, 3]])
+    assert (inside | np.isnan(me.edges[:, [0, 2]])).all()
+
+
+def test_polygon_holds_the_true_line_and_its_drift_shrinks_with_length():
+    half = {}
+    for seconds in (60.0, 300.0):
+        c = clocks_for(5, seconds)
+        tv, tm = true_edges(c)
+        ve = video_edges(signal(c))
+        me = mocap_edges(4 + 2 * c.led_on(c.mocap_times()), c.mocap_frames())
+        n = min(len(ve.edges), len(me.edges))
+        rows = ledsync.edge_rows(ve.edges[:n], me.edges[:n])
+        fit = fit_edges(rows, c.video_fps, c.mocap_rate, 200.0)
+        assert fit.miss < 0.05 and not fit.bounded_by_clocks
+        assert abs(fit.drift_ppm - true_drift_ppm(c)) <= fit.drift_halfwidth_ppm + 1e-6
+        half[seconds] = fit.drift_halfwidth_ppm
+    assert half[300.0] < 0.3 * half[60.0]
+    square = np.array([[0, 0], [2, 0], [2, 1], [0, 1]], float) + 1e4
+    assert np.allclose(polygon_centroid(square), [1e4 + 1, 1e4 + 0.5])
+
+
+def test_long_recording_every_flash_within_2ms_and_drift_claimed():
+    c = clocks_for(21, 300.0)
+    res, rep = sync_on_signal(signal(c, 4), c.video_fps, "Cam1", mocap_import(c), Limits())
+    assert isinstance(rep, StepReport)
+    err = map_error_ms(res, c)
+    assert err.size >= len(c.flash_times) - 1 and np.abs(err).max() < 2.0
+    assert res.drift_claimed and rep.figures["drift_ppm"] is not None
+    assert abs(rep.figures["drift_ppm"] - true_drift_ppm(c)) < 20.0
+    assert rep.figures["n_edges"] > 100 and rep.figures["flash_drift_halfwidth_ppm"] <= 20.0
+    lo, hi = rep.figures["edge_window_ms"]
+    assert lo <= 0 <= hi and hi - lo < 3.0
+
+
+def test_short_recording_holds_the_drift_within_the_clocks_bound():
+    c = clocks_for(22, 10.0)
+    res, rep = sync_on_signal(signal(c), c.video_fps, "Cam2", mocap_import(c), Limits())
+    assert rep.figures["drift_ppm"] is None and rep.figures["drift_held"] and rep.figures["drift_bound_ppm"] == 200
+    assert res.b == pytest.approx(c.mocap_rate / c.video_fps)  # nominal rates
+    assert any("too short to measure the clock drift" in w for w in rep.warnings)
+    # the offset stays inside what the edges allow: the true map lies in the reported window
+    lo, hi = res.edge_window()
+    v = res.sync.video_frames.astype(float)
+    true_m = c.mocap_first_frame + (c.video_t0 + v / c.video_rate) * c.mocap_rate
+    assert np.all(lo - 0.02 <= true_m - res.b * v) and np.all(true_m - res.b * v <= hi + 0.02)
+
+
+def test_locked_led_is_not_claimed_sharper_than_it_is():
+    """An LED locked to the mo-cap flashes at one phase of its samples: the edges then leave a whole
+    mo-cap frame of offset open, however long the recording, and the window says so."""
+    c = clocks_for(23, 120.0, led_ppm=0.0)
+    res, rep = sync_on_signal(signal(c), c.video_fps, "Cam3", mocap_import(c), Limits())
+    lo, hi = rep.figures["edge_window_ms"]
+    assert hi - lo > 7.0
+    err = map_error_ms(res, c)
+    assert np.abs(err).max() <= max(-lo, hi) + 0.5
+
+
+def test_wrong_exposure_is_flagged_or_stays_honest():
+    c = clocks_for(24, 120.0, exposure_share=0.4)
+    res, rep = sync_on_signal(signal(c), c.video_fps, "Cam4", mocap_import(c), replace(Limits(), exposure=1.0))
+    fit = res.edge_fit
+    if fit.miss > ledsync.EDGE_MISS_FRAMES:
+        assert not res.drift_claimed and any("no line passes through every LED edge" in w for w in rep.warnings)
+    with_truth = replace(Limits(), exposure=0.4)
+    res2, _ = sync_on_signal(signal(c), c.video_fps, "Cam4", mocap_import(c), with_truth)
+    assert res2.edge_fit.miss < 0.05
