@@ -264,11 +264,13 @@ def sync_on_signal(signal, fps: float, name: str, mi: MocapImport, limits: Limit
     me, with_lead, _ = _mocap_sync_flashes(mi, name, limits)
     ve = ledsync.video_edges(signal, threshold, limits.exposure)
     v_on, v_lead = ve.onsets, ve.leading
+    n_seen = int(np.isfinite(ve.edges[:, [0, 2]]).sum())
+    short = n_seen >= 8 and ve.clean_share > 1 - limits.exposure + 0.25  # more clean steps than the shutter allows
     try:
         res = ledsync.synchronise(v_on, me.onsets, fps, rate, max_drift_ppm=limits.max_drift_ppm,
                                   video_leading=v_lead, mocap_leading=me.leading, period_from_mocap=True,
                                   video_edges=ve.edges, mocap_edges=me.edges,
-                                  drift_claim_ppm=limits.drift_claim_flash_ppm)
+                                  drift_claim_ppm=0.0 if short else limits.drift_claim_flash_ppm)
     except EmptyResultError:
         raise
     except Pop3dError as exc:
@@ -283,6 +285,11 @@ def sync_on_signal(signal, fps: float, name: str, mi: MocapImport, limits: Limit
         "drift_ppm": float(res.drift_ppm), "offset_s": float(res.offset_s),
         "spurious_video": summ["spurious_video"], "filled": summ["filled"], "n_edges": int(len(res.edge_boxes))})
     _edge_figures(rep, res)
+    rep.figures["clean_edge_share"] = ve.clean_share
+    if short:
+        rep.warnings.append(f"{100 * ve.clean_share:.0f}% of the LED edges show no partly lit frame: the exposure is "
+                            f"shorter than the {limits.exposure:g} of a frame assumed (about {1 - ve.clean_share:.2f}); "
+                            "the edges are timed wrongly, no drift is claimed")
     rep.warnings += [w for w in res.warnings if "outside the flashes" not in w]
     _drift_figures(rep, res, float(np.ptp(with_lead)) / rate, limits)
     if summ["n_pairs"] < limits.min_flashes:

@@ -42,11 +42,15 @@ class FlashEdges:
     leading : float or None, approximate onset of a flash already lit at the first sample.
     edges : (K + (leading is not None), 4) float64, (on lo, on hi, off lo, off hi) per flash, the
         leading flash first; frames of that system.
+    clean_share : float, share of the edges with no partly lit frame (video; NaN for the mo-cap). About
+        1 - E for an exposure E of the frame period: a share well above 1 - (the exposure assumed) says
+        the exposure is shorter than assumed.
     """
 
     onsets: np.ndarray
     leading: float | None
     edges: np.ndarray
+    clean_share: float = float("nan")
 
 
 def _runs(lit, min_gap: int):
@@ -138,15 +142,19 @@ def video_edges(signal, threshold: float = 30.0, exposure: float = 1.0, min_gap:
     frac = np.clip((s - dark) / (lit - dark), 0.0, 1.0)
     m, w = max(3 * noise, 0.02), max(5 * noise, 0.03)
     starts, ends = _runs(frac > 0.5, min_gap)
-    rows = []
+    rows, clean = [], []
     for k, j in zip(starts, ends):
         on = _on_interval(frac, int(k), exposure, m, w) if k > 0 else (np.nan, np.nan)
         off = _off_interval(frac, int(j), exposure, m, w) if j < s.size - 1 else (np.nan, np.nan)
         rows.append([*on, *off])
+        if k > 0:
+            clean.append(frac[k - 1] <= m and frac[k] >= 1 - m)
+        if j < s.size - 1:
+            clean.append(frac[j + 1] <= m and frac[j] >= 1 - m)
     edges = np.array(rows, dtype=np.float64).reshape(-1, 4)
     leading = -0.5 if starts.size and starts[0] == 0 else None
     seen = edges[1:] if leading is not None else edges
-    return FlashEdges((seen[:, 0] + seen[:, 1]) / 2, leading, edges)
+    return FlashEdges((seen[:, 0] + seen[:, 1]) / 2, leading, edges, float(np.mean(clean)) if clean else np.nan)
 
 
 def mocap_edges(count, frames, on: int = 6, off: int = 4, min_gap: int = 10) -> FlashEdges:

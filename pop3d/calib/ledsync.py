@@ -120,7 +120,8 @@ class SyncResult:
         (empty when fitted on onsets alone).
     edge_fit : EdgeFit or None, the fit on those edges (drift and its spread), see
         :func:`pop3d.calib.syncfit.fit_edges`.
-    drift_claim_ppm : float, half-width within which the edges must bound the drift to claim it.
+    drift_claim_ppm : float, half-width within which the edges must bound the drift to claim it (every
+        edge consistent with one line, none left out).
     """
 
     sync: SyncMap
@@ -148,7 +149,7 @@ class SyncResult:
             return None
         f = self.edge_fit
         return bool(not f.bounded_by_clocks and f.drift_halfwidth_ppm <= self.drift_claim_ppm
-                    and f.miss <= EDGE_MISS_FRAMES)
+                    and f.miss <= EDGE_MISS_FRAMES and f.kept.all())
 
     def edge_window(self):
         """(lo, hi) offsets ``a`` (mo-cap frames, at the current ``b``) that keep every matched LED edge
@@ -328,9 +329,14 @@ def _fit_on_edges(c, edges, fps, rate, warnings):
     """The candidate refitted on its matched flashes' edges: (candidate, EdgeFit or None, boxes)."""
     ev, em, max_drift, claim = edges
     boxes = edge_rows(ev[c["jv_e"]], em[c["jm_e"]])
-    fit = fit_edges(boxes, fps, rate, max_drift)
+    fit = fit_edges(boxes, fps, rate, max_drift, miss_tol=EDGE_MISS_FRAMES)
     if fit is None:
         return c, None, boxes
+    if not fit.kept.all():
+        warnings.append(f"{int((~fit.kept).sum())} of {fit.kept.size} LED edges left out: no line passes through "
+                        "them and the others (a bird in the LED box, or an exposure other than the one assumed); "
+                        "no drift is claimed")
+        boxes = boxes[fit.kept]
     if fit.miss > EDGE_MISS_FRAMES:
         warnings.append(f"no line passes through every LED edge (the farthest is {fit.miss * 1e3 / rate:.1f} ms "
                         "off): a bird in the LED box, or an exposure other than the one assumed; no drift is claimed")

@@ -143,6 +143,7 @@ class EdgeFit:
     drift_halfwidth_ppm : float, half the range of drifts any consistent line has.
     bounded_by_clocks : bool, the polygon touches the clocks' bound (the flashes alone leave it open).
     n_edges : int, edges used.
+    kept : (N,) bool, the edges used (the others were dropped as outliers).
     """
 
     a: float
@@ -153,9 +154,11 @@ class EdgeFit:
     drift_halfwidth_ppm: float
     bounded_by_clocks: bool
     n_edges: int
+    kept: np.ndarray
 
 
-def fit_edges(rows, fps: float, rate: float, max_drift_ppm: float = 200.0, slack: float = 0.01):
+def fit_edges(rows, fps: float, rate: float, max_drift_ppm: float = 200.0, slack: float = 0.01,
+              miss_tol: float = 0.1):
     """Fit ``mocap = a + b video`` to edge intervals, the drift held within ``max_drift_ppm``.
 
     Parameters
@@ -165,6 +168,8 @@ def fit_edges(rows, fps: float, rate: float, max_drift_ppm: float = 200.0, slack
     fps, rate : nominal video and mo-cap rates, Hz.
     max_drift_ppm : what clocks can drift.
     slack : mo-cap frames added to every box (numerical room, 0.1 ms at 100 Hz).
+    miss_tol : mo-cap frames; while the best line misses an edge's box by more, the farthest edge is
+        dropped (a bird in the LED box during an edge), up to a tenth of the edges.
 
     Returns
     -------
@@ -175,7 +180,17 @@ def fit_edges(rows, fps: float, rate: float, max_drift_ppm: float = 200.0, slack
         return None
     b0 = rate / fps
     bb = (b0 * (1 - max_drift_ppm * 1e-6), b0 * (1 + max_drift_ppm * 1e-6))
+    kept = np.ones(len(rows), bool)
     fit = _polygon_fit(rows, bb, slack)
+    for _ in range(len(rows) // 10 if len(rows) >= 6 else 0):  # up to 10 % of the edges may be outliers
+        if fit is None or fit[2] <= miss_tol:
+            break
+        a, b = fit[0], fit[1]
+        vlo, vhi, mlo, mhi = rows.T
+        off = np.maximum(np.maximum(a + b * vlo - mhi, mlo - a - b * vhi), 0.0)
+        off[~kept] = -np.inf
+        kept[int(np.argmax(off))] = False
+        fit = _polygon_fit(rows[kept], bb, slack)
     if fit is None:
         return None
     a, b, e, pts, cov = fit
@@ -183,7 +198,7 @@ def fit_edges(rows, fps: float, rate: float, max_drift_ppm: float = 200.0, slack
     half = float(np.ptp(pts[:, 1])) / 2 * to_ppm
     touches = bool(pts[:, 1].max() > bb[1] - 1e-9 * b0 or pts[:, 1].min() < bb[0] + 1e-9 * b0)
     return EdgeFit(a, b, e, (b / b0 - 1) * 1e6, float(np.sqrt(max(cov[1, 1], 0.0))) * to_ppm, half, touches,
-                   len(rows))
+                   int(kept.sum()), kept)
 
 
 def fit_offset_edges(rows, b: float) -> tuple[float, float, float, float]:
