@@ -23,7 +23,8 @@ Two sources of the LED signal:
   the mo-cap imported and the LED found in every video (``--led-box auto``), as ``pop3d assemble``
   does.
 
-``--exposure`` sets the simulated shutter (share of the frame period), ``--assume-exposure`` what
+``--flash-period`` sets the LED period (the simulator's is 5 s), to separate the recording's
+length from its number of flashes. ``--exposure`` sets the simulated shutter (share of the frame period), ``--assume-exposure`` what
 the sync assumes; ``--led-ppm`` forces the LED box's clock error (0: an LED locked to the mo-cap,
 every flash at the same phase of the 100 Hz samples).
 """
@@ -50,10 +51,11 @@ from pop3d.synth.timing import Clocks, make_clocks  # noqa: E402
 N_STREAMS = 7  # pop3d.synth._STREAMS: the clocks are the first stream
 
 
-def session_clocks(seed: int, seconds: float, exposure: float, led_ppm: float | None) -> Clocks:
-    """The clocks ``pop3d synth --seed SEED --seconds SECONDS`` draws (exposure / LED clock overridden)."""
+def session_clocks(seed: int, seconds: float, exposure: float, led_ppm: float | None,
+                   flash_period: float = 5.0) -> Clocks:
+    """The clocks ``pop3d synth --seed SEED --seconds SECONDS`` draws (exposure, LED clock, period overridden)."""
     rng = np.random.default_rng(np.random.SeedSequence(int(seed)).spawn(N_STREAMS)[0])
-    return make_clocks(seconds, rng, exposure_share=exposure, led_ppm=led_ppm)
+    return make_clocks(seconds, rng, flash_period=flash_period, exposure_share=exposure, led_ppm=led_ppm)
 
 
 def mocap_import(clocks: Clocks) -> MocapImport:
@@ -94,7 +96,7 @@ def errors(res, clocks: Clocks) -> dict:
 
 
 def run_signal(seed, args, limits) -> list[dict]:
-    clocks = session_clocks(seed, args.seconds, args.exposure, args.led_ppm)
+    clocks = session_clocks(seed, args.seconds, args.exposure, args.led_ppm, args.flash_period)
     mi = mocap_import(clocks)
     rng = np.random.default_rng([seed, 17])
     rows = []
@@ -151,6 +153,7 @@ def main(argv=None) -> int:
     p.add_argument("--exposure", type=float, default=1.0, help="simulated shutter, share of the frame period")
     p.add_argument("--assume-exposure", type=float, default=None, help="what the sync assumes (default: --exposure)")
     p.add_argument("--led-ppm", type=float, default=None, help="LED clock error, ppm (default: drawn, +-2000)")
+    p.add_argument("--flash-period", type=float, default=5.0, help="LED period, s (signal model only; synth: 5)")
     p.add_argument("--video", action="store_true", help="render pop3d synth --raw sessions (slow)")
     p.add_argument("--resolution", default="640x360")
     p.add_argument("--work", type=Path, default=None)
@@ -174,7 +177,7 @@ def main(argv=None) -> int:
                   f"{_fmt(r['edge_drift_halfwidth_ppm']):>6}  " + " ".join(f"{x:+.2f}" for x in r["flash_ms"]))
         rows += got
     s = summary(rows)
-    print(f"\n{args.seconds:g} s, {len(seeds)} seeds, exposure {args.exposure:g} (assumed {assumed:g}), LED clock "
+    print(f"\n{args.seconds:g} s, flashes every {args.flash_period:g} s, {len(seeds)} seeds, exposure {args.exposure:g} (assumed {assumed:g}), LED clock "
           f"{'drawn' if args.led_ppm is None else f'{args.led_ppm:+g} ppm'}"
           f"{', rendered videos ' + args.resolution if args.video else ', LED signal model'}:")
     print(f"  flashes {s['flashes']} on {s['cameras']} cameras: largest error {s['max_flash_ms']:.2f} ms, "

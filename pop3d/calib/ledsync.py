@@ -285,9 +285,11 @@ def _with_leading(v_on, v_lead, m_on, m_lead):
 def _choose(cands, gv, gm, nv, nm, fps, rate, scorer, rel_tol, spur_v, spur_m, edges=None) -> SyncResult:
     most = max(c["n_pairs"] for c in cands)
     pool = [c for c in cands if c["n_pairs"] >= max(3, most // 2)]
-    best_rms = min(c["rms_ms"] for c in pool)
-    limit = max(rel_tol * best_rms, best_rms + 0.5e3 / rate)
-    rivals = [c for c in pool if c["rms_ms"] <= limit]
+    rivals = _rivals_on_edges(pool, edges, fps, rate) if edges is not None else []
+    if not rivals:
+        best_rms = min(c["rms_ms"] for c in pool)
+        limit = max(rel_tol * best_rms, best_rms + 0.5e3 / rate)
+        rivals = [c for c in pool if c["rms_ms"] <= limit]
     warnings, ambiguous = [], False
     if len(rivals) > 1 and scorer is not None:
         for c in rivals:
@@ -323,6 +325,23 @@ def _choose(cands, gv, gm, nv, nm, fps, rate, scorer, rel_tol, spur_v, spur_m, e
                         f"offset is only known to about +-{0.5e3 / rate:.0f} ms and the drift to about "
                         f"{1e6 / max(np.ptp(gv[c['jv']]) / fps * rate, 1):.0f} ppm; refine with --check-camera")
     return _result(c, gv, gm, nv, fps, rate, cands, ambiguous, warnings, spur_v, spur_m)
+
+
+def _rivals_on_edges(pool, edges, fps, rate):
+    """The shifts whose matched flashes' edges one line passes through (none when not even the shift
+    matching the most flashes has such a line).
+
+    Onsets timed to a dead-time gap or a mis-assumed exposure leave the point residuals of the true
+    shift larger than those of a shift that matches a few flashes; the edge boxes do not."""
+    ev, em, max_drift, _ = edges
+    misses = []
+    for c in pool:
+        fit = fit_edges(edge_rows(ev[c["jv_e"]], em[c["jm_e"]]), fps, rate, max_drift, miss_tol=np.inf)
+        misses.append(np.inf if fit is None else fit.miss)
+    most = max(c["n_pairs"] for c in pool)
+    if min(m for c, m in zip(pool, misses) if c["n_pairs"] == most) > EDGE_MISS_FRAMES:
+        return []  # the edges do not fit even the fullest match (a wrong exposure?): they cannot judge the shifts
+    return [c for c, m in zip(pool, misses) if m <= EDGE_MISS_FRAMES]
 
 
 def _fit_on_edges(c, edges, fps, rate, warnings):
