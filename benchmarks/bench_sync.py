@@ -9,7 +9,8 @@ LED edges matched and fitted) for N seeds and prints, per seed and camera, the e
 map at every flash against the synthetic truth (ms), the drift claimed (or not) and its error, and
 the edge fit's drift estimate with its spread (sd and half-width over every line the edges allow),
 then a summary over the seeds: the largest flash error, the share within 2 ms, the empirical sd
-of the drift estimate against the mean sd it reports. Issue 21's goals: every flash within 2 ms,
+of the drift estimate against the mean sd it reports, and how often the true offset leaves the
+window of offsets the edges allow (the window's width is printed per camera). Issue 21's goals: every flash within 2 ms,
 the drift within 20 ppm.
 
 Two sources of the LED signal:
@@ -84,6 +85,9 @@ def errors(res, clocks: Clocks) -> dict:
     drift_true = (b_true * clocks.video_fps / clocks.mocap_rate - 1) * 1e6
     held = not res.drift_claimed
     ef = res.edge_fit
+    win = res.edge_window()
+    a_true = true_m - res.b * v  # the offset that would make the map exact at each flash
+    inside = None if win is None else bool(np.all((a_true >= win[0] - 0.02) & (a_true <= win[1] + 0.02)))
     return {
         "flash_ms": ((fit - true_m) / clocks.mocap_rate * 1e3).round(3).tolist(),
         "drift_true_ppm": drift_true, "drift_claimed": not held,
@@ -92,6 +96,8 @@ def errors(res, clocks: Clocks) -> dict:
         "edge_drift_sd_ppm": None if ef is None else float(ef.drift_sd_ppm),
         "edge_drift_halfwidth_ppm": None if ef is None else float(ef.drift_halfwidth_ppm),
         "n_edges": int(len(res.edge_boxes)), "led_ppm": clocks.led_ppm,
+        "window_ms": None if win is None else float((win[1] - win[0]) / clocks.mocap_rate * 1e3),
+        "truth_in_window": inside,
     }
 
 
@@ -143,7 +149,8 @@ def summary(rows) -> dict:
             "share_within_2ms": float(np.mean(flash <= 2.0)), "p95_flash_ms": float(np.percentile(flash, 95)),
             "edge_drift_err_sd_ppm": float(np.sqrt(np.mean(edge ** 2))) if edge.size else None,
             "edge_drift_sd_reported_ppm": float(np.mean(sd)) if sd.size else None,
-            "claimed": len(claimed), "max_claimed_err_ppm": float(np.max(np.abs(claimed))) if claimed else None}
+            "claimed": len(claimed), "max_claimed_err_ppm": float(np.max(np.abs(claimed))) if claimed else None,
+            "truth_outside_window": sum(r["truth_in_window"] is False for r in rows)}
 
 
 def main(argv=None) -> int:
@@ -165,14 +172,15 @@ def main(argv=None) -> int:
     limits = replace(Limits(), exposure=assumed)
     work = args.work or Path(tempfile.mkdtemp(prefix="bench-sync-"))
     rows = []
-    print(f"{'seed':>5} {'cam':4} {'edges':>5} {'max |flash| ms':>14} {'drift':>10} {'edge fit: err':>13} "
-          f"{'sd':>5} {'half':>6}  flashes (ms)")
+    print(f"{'seed':>5} {'cam':4} {'edges':>5} {'window ms':>9} {'max |flash| ms':>14} {'drift':>10} "
+          f"{'edge fit: err':>13} {'sd':>5} {'half':>6}  flashes (ms)")
     for seed in seeds:
         got = run_video(seed, args, limits, work) if args.video else run_signal(seed, args, limits)
         for r in got:
             f = np.abs(r["flash_ms"])
             drift = f"{r['drift_err_ppm']:+.1f}" if r["drift_claimed"] else "held"
-            print(f"{r['seed']:>5} {r['camera']:4} {r['n_edges']:>5} {f.max():>14.2f} {drift:>10} "
+            win = "-" if r["window_ms"] is None else f"{r['window_ms']:.1f}{'' if r['truth_in_window'] else '!'}"
+            print(f"{r['seed']:>5} {r['camera']:4} {r['n_edges']:>5} {win:>9} {f.max():>14.2f} {drift:>10} "
                   f"{_fmt(r['edge_drift_err_ppm'], '+.1f'):>13} {_fmt(r['edge_drift_sd_ppm']):>5} "
                   f"{_fmt(r['edge_drift_halfwidth_ppm']):>6}  " + " ".join(f"{x:+.2f}" for x in r["flash_ms"]))
         rows += got
@@ -185,6 +193,7 @@ def main(argv=None) -> int:
     print(f"  drift from the edges: error sd {_fmt(s['edge_drift_err_sd_ppm'])} ppm over the seeds, reported sd "
           f"{_fmt(s['edge_drift_sd_reported_ppm'])} ppm (mean); claimed on {s['claimed']} cameras, largest "
           f"claimed error {_fmt(s['max_claimed_err_ppm'])} ppm")
+    print(f"  cameras whose true offset leaves the window the edges allow (marked !): {s['truth_outside_window']}")
     if args.json:
         args.json.write_text(json.dumps({"args": {k: str(v) for k, v in vars(args).items()}, "rows": rows,
                                          "summary": s}, indent=1))

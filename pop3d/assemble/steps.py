@@ -239,12 +239,13 @@ def sync_step(video, name: str, mi: MocapImport, led_box, limits: Limits, thresh
     rate = mi.mocap.rate
     _, with_lead, lit_m = _mocap_sync_flashes(mi, name, limits)
     _, pm, _ = ledsync.grid_index(with_lead)
-    if led_box == "auto":
+    if led_box == "auto":  # the edges are timed on the LED's own block (linear in the lit share)
         found = ledsync.find_led_box(video, threshold, pm / rate * fps, lit_m / rate * fps)
-        box, signal = found.box, found.signal
-    else:
+        box, signal, timing = found.box, found.signal, found.edge_signal
+    else:  # the box's maximum: keep the box tight on the LED
         box, signal = tuple(led_box), ledsync.video_flash_signal(video, led_box)
-    res, rep = sync_on_signal(signal, fps, name, mi, limits, threshold, box)
+        timing = signal
+    res, rep = sync_on_signal(timing, fps, name, mi, limits, threshold, box)
     return res, signal, rep
 
 

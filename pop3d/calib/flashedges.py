@@ -132,15 +132,15 @@ def video_edges(signal, threshold: float = 30.0, exposure: float = 1.0, min_gap:
     -------
     FlashEdges in video frames (0-based, fractional). A frame counts as lit when
     more than half of its exposure is, partly lit when its share is more than three
-    times its noise (at least 2 %) from 0 and 1; a partly lit frame times the edge to
-    five times that noise (at least 3 %) of the exposure either side.
+    times its noise (at least 3 %) from 0 and 1; a partly lit frame times the edge to
+    five times that noise (at least 6 %: video coding) of the exposure either side.
     """
     s = np.asarray(signal, dtype=np.float64)
     dark, lit, noise = _levels(s, threshold) if s.size >= 3 else (0.0, np.nan, np.nan)
     if not np.isfinite(lit):
         return FlashEdges(np.empty(0), None, np.empty((0, 4)))
     frac = np.clip((s - dark) / (lit - dark), 0.0, 1.0)
-    m, w = max(3 * noise, 0.02), max(5 * noise, 0.03)
+    m, w = max(3 * noise, 0.03), max(5 * noise, 0.06)
     starts, ends = _runs(frac > 0.5, min_gap)
     rows, clean = [], []
     for k, j in zip(starts, ends):

@@ -25,12 +25,17 @@ class LedBox:
     signal : (F,) float64, max pixel value inside the box per frame (as :func:`video_flash_signal`).
     onsets : (K,) float64, video frames of the flashes that make the periodic chain.
     n_blocks : int, image blocks that flash with that chain.
+    edge_signal : (F,) float64, the value of the box's block with the largest flash contrast (max over
+        RGB and the block's pixels): on the LED itself, so it rises in proportion to the lit share of
+        the exposure, where the box's maximum does not while a bright background pixel in the box
+        is the brightest (see :func:`pop3d.calib.flashedges.video_edges`).
     """
 
     box: tuple
     signal: np.ndarray
     onsets: np.ndarray
     n_blocks: int
+    edge_signal: np.ndarray | None = None
 
 
 def _read_small(path, step: int, progress=None):
@@ -144,7 +149,10 @@ def find_led_box(path, threshold: float = 30.0, period_frames: float | None = No
     yy, xx = np.nonzero(lab == lab[by, bx])
     y0, y1 = max(yy.min() - 1, 0), min(yy.max() + 2, n_rise.shape[0])
     x0, x1 = max(xx.min() - 1, 0), min(xx.max() + 2, n_rise.shape[1])
-    signal = small[:, y0:y1, x0:x1].max(axis=(1, 2)).astype(np.float64)
+    sub = small[:, y0:y1, x0:x1]
+    signal = sub.max(axis=(1, 2)).astype(np.float64)
+    contrast = sub.max(axis=0).astype(np.float64) - np.median(sub, axis=0)
+    iy, ix = np.unravel_index(int(np.argmax(contrast)), contrast.shape)
     box = (int(x0 * step), int(y0 * step), int(min(x1 * step, size[0]) - x0 * step),
            int(min(y1 * step, size[1]) - y0 * step))
-    return LedBox(box, signal, ch[ch > 0] - 0.5, int(yy.size))
+    return LedBox(box, signal, ch[ch > 0] - 0.5, int(yy.size), sub[:, iy, ix].astype(np.float64))

@@ -79,7 +79,7 @@ def test_edge_intervals_hold_the_true_edges(share):
     width = np.concatenate([rows[:, 1] - rows[:, 0], rows[:, 3] - rows[:, 2]])
     width = width[np.isfinite(width)]
     if share == 1.0:  # every edge falls in some frame's exposure: timed to a fraction of a frame
-        assert width.max() < 0.12
+        assert width.max() < 0.13
     else:  # half of them fall in the dead time between exposures: only that gap
         assert 0.3 < np.mean(width > 0.2) < 0.7 and width.max() < 0.6
     me = mocap_edges(4 + 2 * c.led_on(c.mocap_times()), c.mocap_frames())
