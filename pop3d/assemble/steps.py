@@ -8,10 +8,14 @@ is not good enough to build a sequence on.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 
 from ..errors import EmptyResultError, Pop3dError
+
+if TYPE_CHECKING:
+    from ..mocap import MocapData
 
 __all__ = ["StepReport", "Limits", "intrinsics_step", "mocap_step", "sync_step", "sync_on_signal",
            "extrinsics_step", "MocapImport", "mocap_flashes"]
@@ -187,11 +191,16 @@ def mocap_step(path, species, limits: Limits, sync_object: str | None = None, ca
 
 
 # ----------------------------------------------------------------------------- sync
+def _mocap(mi: MocapImport) -> MocapData:
+    """The imported mo-cap data of ``mi``."""
+    return cast("MocapData", mi.mocap)
+
+
 def _mocap_count(mi: MocapImport):
     """The sync object's marker count per mo-cap row and its lit / dark levels."""
     from ..calib import ledsync
 
-    count = ledsync.mocap_marker_count(mi.mocap.points[:, mi.sync_columns])
+    count = ledsync.mocap_marker_count(_mocap(mi).points[:, mi.sync_columns])
     on, off = int(count.max()), int(np.median(count))
     if on <= off:
         raise EmptyResultError(f"mo-cap: the sync object {mi.sync_object!r} never shows more markers than usual "
@@ -205,9 +214,9 @@ def mocap_flashes(mi: MocapImport):
     from ..calib import ledsync
 
     count, on, off = _mocap_count(mi)
-    m_on = ledsync.detect_mocap_flashes(count, mi.mocap.frames, on, off)
+    m_on = ledsync.detect_mocap_flashes(count, _mocap(mi).frames, on, off)
     lit = count > (on + off) / 2
-    m_lead = mi.mocap.frames[0] - 0.5 if lit[0] else None
+    m_lead = _mocap(mi).frames[0] - 0.5 if lit[0] else None
     d = np.diff(np.concatenate([[0], lit.astype(np.int8), [0]]))
     runs = np.flatnonzero(d == -1) - np.flatnonzero(d == 1)
     return m_on, m_lead, float(np.median(runs)) if runs.size else 0.0
@@ -219,7 +228,7 @@ def _mocap_sync_flashes(mi: MocapImport, name: str, limits: Limits):
 
     _, _, lit_m = mocap_flashes(mi)
     count, on, off = _mocap_count(mi)
-    me = ledsync.mocap_edges(count, mi.mocap.frames, on, off)
+    me = ledsync.mocap_edges(count, _mocap(mi).frames, on, off)
     with_lead = me.onsets if me.leading is None else np.concatenate([[me.leading], me.onsets])
     if with_lead.size < limits.min_flashes:
         raise EmptyResultError(f"sync {name}: only {with_lead.size} flash(es) in the mo-cap (need "
@@ -236,7 +245,7 @@ def sync_step(video, name: str, mi: MocapImport, led_box, limits: Limits, thresh
     from ..calib import ledsync
 
     fps = ledsync.video_fps(video)
-    rate = mi.mocap.rate
+    rate = _mocap(mi).rate
     _, with_lead, lit_m = _mocap_sync_flashes(mi, name, limits)
     _, pm, _ = ledsync.grid_index(with_lead)
     if led_box == "auto":  # the edges are timed on the LED's own block (linear in the lit share)
@@ -261,7 +270,7 @@ def sync_on_signal(signal, fps: float, name: str, mi: MocapImport, limits: Limit
     """
     from ..calib import ledsync
 
-    rate = mi.mocap.rate
+    rate = _mocap(mi).rate
     me, with_lead, _ = _mocap_sync_flashes(mi, name, limits)
     ve = ledsync.video_edges(signal, threshold, limits.exposure)
     v_on, v_lead = ve.onsets, ve.leading

@@ -275,6 +275,7 @@ def grid_index(times, period: float | None = None, tol: float = 0.06):
         ok = np.abs(t - t0 - n * p) < tol * p
         if best is None or ok.sum() > best[1].sum():
             best = (n, ok)
+    assert best is not None  # t has at least 3 onsets
     n, ok = best
     for _ in range(3):  # refine period and origin on the inliers
         A = np.stack([np.ones(ok.sum()), n[ok]], axis=1)

@@ -35,16 +35,14 @@ from .flashedges import (FlashEdges, detect_mocap_flashes, detect_video_flashes,
                          mocap_edges, mocap_marker_count, video_edges)
 from .ledfind import LedBox, find_led_box
 from .synccheck import best_lag, interpolate_points, reprojection_scorer
-from .syncfit import bound_drift, edge_rows, feasible_centre, fit_edges, fit_offset_edges, fit_pairs
-
-#: mo-cap frames by which the best line may miss an LED edge's box before the edges count as inconsistent
-EDGE_MISS_FRAMES = 0.1
+from .syncfit import (EDGE_MISS_FRAMES, EdgeFit, bound_drift, edge_rows, feasible_centre, fit_candidate_on_edges,
+                      fit_edges, fit_offset_edges, fit_pairs, rivals_on_edges)
 
 __all__ = [
     "video_flash_signal", "detect_video_flashes", "mocap_marker_count", "detect_mocap_flashes",
     "SyncResult", "synchronise", "grid_index", "leading_flash", "reprojection_scorer", "best_lag",
     "interpolate_points", "write_sync_array", "find_led_box", "LedBox", "video_edges", "mocap_edges",
-    "FlashEdges",
+    "FlashEdges", "EdgeFit", "fit_edges", "edge_rows", "EDGE_MISS_FRAMES",
 ]
 
 
@@ -139,7 +137,7 @@ class SyncResult:
     filled: int = 0
     warnings: list = field(default_factory=list)
     edge_boxes: np.ndarray = field(default_factory=lambda: np.empty((0, 4)))
-    edge_fit: object = None
+    edge_fit: EdgeFit | None = None
     drift_claim_ppm: float = 20.0
 
     @property
@@ -285,7 +283,7 @@ def _with_leading(v_on, v_lead, m_on, m_lead):
 def _choose(cands, gv, gm, nv, nm, fps, rate, scorer, rel_tol, spur_v, spur_m, edges=None) -> SyncResult:
     most = max(c["n_pairs"] for c in cands)
     pool = [c for c in cands if c["n_pairs"] >= max(3, most // 2)]
-    rivals = _rivals_on_edges(pool, edges, fps, rate) if edges is not None else []
+    rivals = rivals_on_edges(pool, edges, fps, rate) if edges is not None else []
     if not rivals:
         best_rms = min(c["rms_ms"] for c in pool)
         limit = max(rel_tol * best_rms, best_rms + 0.5e3 / rate)
@@ -306,7 +304,7 @@ def _choose(cands, gv, gm, nv, nm, fps, rate, scorer, rel_tol, spur_v, spur_m, e
                         "Check with projected markers (--check-camera, --check-points) or force one with --shift")
     c = rivals[0]
     if edges is not None:
-        c, fit, boxes = _fit_on_edges(c, edges, fps, rate, warnings)
+        c, fit, boxes = fit_candidate_on_edges(c, edges, fps, rate, warnings)
         if fit is not None:
             out = _result(c, gv, gm, nv, fps, rate, cands, ambiguous, warnings, spur_v, spur_m)
             out.edge_boxes, out.edge_fit, out.drift_claim_ppm = boxes, fit, edges[3]
@@ -325,52 +323,6 @@ def _choose(cands, gv, gm, nv, nm, fps, rate, scorer, rel_tol, spur_v, spur_m, e
                         f"offset is only known to about +-{0.5e3 / rate:.0f} ms and the drift to about "
                         f"{1e6 / max(np.ptp(gv[c['jv']]) / fps * rate, 1):.0f} ppm; refine with --check-camera")
     return _result(c, gv, gm, nv, fps, rate, cands, ambiguous, warnings, spur_v, spur_m)
-
-
-def _rivals_on_edges(pool, edges, fps, rate):
-    """The shifts whose matched flashes' edges one line passes through (none when not even the shift
-    matching the most flashes has such a line).
-
-    Onsets timed to a dead-time gap or a mis-assumed exposure leave the point residuals of the true
-    shift larger than those of a shift that matches a few flashes; the edge boxes do not."""
-    ev, em, max_drift, _ = edges
-    misses = []
-    for c in pool:
-        fit = fit_edges(edge_rows(ev[c["jv_e"]], em[c["jm_e"]]), fps, rate, max_drift, miss_tol=np.inf)
-        misses.append(np.inf if fit is None else fit.miss)
-    most = max(c["n_pairs"] for c in pool)
-    if min(m for c, m in zip(pool, misses) if c["n_pairs"] == most) > EDGE_MISS_FRAMES:
-        return []  # the edges do not fit even the fullest match (a wrong exposure?): they cannot judge the shifts
-    return [c for c, m in zip(pool, misses) if m <= EDGE_MISS_FRAMES]
-
-
-def _fit_on_edges(c, edges, fps, rate, warnings):
-    """The candidate refitted on its matched flashes' edges: (candidate, EdgeFit or None, boxes)."""
-    ev, em, max_drift, claim = edges
-    boxes = edge_rows(ev[c["jv_e"]], em[c["jm_e"]])
-    fit = fit_edges(boxes, fps, rate, max_drift, miss_tol=EDGE_MISS_FRAMES)
-    if fit is None:
-        return c, None, boxes
-    if not fit.kept.all():
-        warnings.append(f"{int((~fit.kept).sum())} of {fit.kept.size} LED edges left out: no line passes through "
-                        "them and the others (a bird in the LED box, or an exposure other than the one assumed); "
-                        "no drift is claimed")
-        boxes = boxes[fit.kept]
-    if fit.miss > EDGE_MISS_FRAMES:
-        warnings.append(f"no line passes through every LED edge (the farthest is {fit.miss * 1e3 / rate:.1f} ms "
-                        "off): a bird in the LED box, or an exposure other than the one assumed; no drift is claimed")
-    if not fit.bounded_by_clocks:  # the edges close the polygon: its centroid, the drift claimed if narrow
-        if fit.drift_halfwidth_ppm > claim:
-            warnings.append(f"the LED edges bound the drift to +-{fit.drift_halfwidth_ppm:.0f} ppm ({claim:g} "
-                            f"needed to claim it): the map uses their best line (drift {fit.drift_ppm:+.0f} ppm), "
-                            "no drift is claimed")
-        return {**c, "a": fit.a, "b": fit.b, "drift_fixed": False}, fit, boxes
-    b0 = rate / fps
-    a, _, _, _ = fit_offset_edges(boxes, b0)
-    warnings.append(f"the LED edges of the matched flashes bound the drift only to +-{fit.drift_halfwidth_ppm:.0f} "
-                    f"ppm ({claim:g} needed): too short to measure the clock drift within the bound, so the "
-                    "nominal rates are used (drift 0) and only the offset is fitted")
-    return {**c, "a": a, "b": b0, "drift_fixed": True}, fit, boxes
 
 
 def _result(c, gv, gm, nv, fps, rate, cands, ambiguous, warnings, spur_v, spur_m) -> SyncResult:

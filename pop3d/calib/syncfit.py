@@ -24,7 +24,10 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["fit_pairs", "feasible_centre", "polygon_centroid", "bound_drift", "EdgeFit", "fit_edges",
-           "fit_offset_edges", "edge_rows"]
+           "fit_offset_edges", "edge_rows", "rivals_on_edges", "fit_candidate_on_edges", "EDGE_MISS_FRAMES"]
+
+#: mo-cap frames by which the best line may miss an LED edge's box before the edges count as inconsistent
+EDGE_MISS_FRAMES = 0.1
 
 
 def fit_pairs(v, m):
@@ -241,3 +244,51 @@ def bound_drift(c, gv, gm, fps, rate, max_drift_ppm):
     lo, hi = np.max(m - 0.5 - b * (v + 0.5)), np.min(m + 0.5 - b * (v - 0.5))  # every flash within its frames
     a = 0.5 * (lo + hi) if lo <= hi else float(np.median(m - b * v))
     return {**c, "a": float(a), "b": float(b), "drift_fixed": True}
+
+
+def rivals_on_edges(pool, edges, fps, rate):
+    """The shift candidates (dicts of :func:`pop3d.calib.ledsync.synchronise`) whose matched flashes'
+    edges one line passes through (none when not even the shift matching the most flashes has such a
+    line). ``edges`` is (video edges, mo-cap edges, max drift ppm, drift claim ppm) of the grid flashes.
+
+    Onsets timed to a dead-time gap or a mis-assumed exposure leave the point residuals of the true
+    shift larger than those of a shift that matches a few flashes; the edge boxes do not."""
+    ev, em, max_drift, _ = edges
+    misses = []
+    for c in pool:
+        fit = fit_edges(edge_rows(ev[c["jv_e"]], em[c["jm_e"]]), fps, rate, max_drift, miss_tol=np.inf)
+        misses.append(np.inf if fit is None else fit.miss)
+    most = max(c["n_pairs"] for c in pool)
+    if min(m for c, m in zip(pool, misses) if c["n_pairs"] == most) > EDGE_MISS_FRAMES:
+        return []  # the edges do not fit even the fullest match (a wrong exposure?): they cannot judge the shifts
+    return [c for c, m in zip(pool, misses) if m <= EDGE_MISS_FRAMES]
+
+
+def fit_candidate_on_edges(c, edges, fps, rate, warnings):
+    """A shift candidate refitted on its matched flashes' edges: (candidate, EdgeFit or None, boxes);
+    what is not claimed, and why, is appended to ``warnings``."""
+    ev, em, max_drift, claim = edges
+    boxes = edge_rows(ev[c["jv_e"]], em[c["jm_e"]])
+    fit = fit_edges(boxes, fps, rate, max_drift, miss_tol=EDGE_MISS_FRAMES)
+    if fit is None:
+        return c, None, boxes
+    if not fit.kept.all():
+        warnings.append(f"{int((~fit.kept).sum())} of {fit.kept.size} LED edges left out: no line passes through "
+                        "them and the others (a bird in the LED box, or an exposure other than the one assumed); "
+                        "no drift is claimed")
+        boxes = boxes[fit.kept]
+    if fit.miss > EDGE_MISS_FRAMES:
+        warnings.append(f"no line passes through every LED edge (the farthest is {fit.miss * 1e3 / rate:.1f} ms "
+                        "off): a bird in the LED box, or an exposure other than the one assumed; no drift is claimed")
+    if not fit.bounded_by_clocks:  # the edges close the polygon: its centroid, the drift claimed if narrow
+        if fit.drift_halfwidth_ppm > claim:
+            warnings.append(f"the LED edges bound the drift to +-{fit.drift_halfwidth_ppm:.0f} ppm ({claim:g} "
+                            f"needed to claim it): the map uses their best line (drift {fit.drift_ppm:+.0f} ppm), "
+                            "no drift is claimed")
+        return {**c, "a": fit.a, "b": fit.b, "drift_fixed": False}, fit, boxes
+    b0 = rate / fps
+    a, _, _, _ = fit_offset_edges(boxes, b0)
+    warnings.append(f"the LED edges of the matched flashes bound the drift only to +-{fit.drift_halfwidth_ppm:.0f} "
+                    f"ppm ({claim:g} needed): too short to measure the clock drift within the bound, so the "
+                    "nominal rates are used (drift 0) and only the offset is fitted")
+    return {**c, "a": a, "b": b0, "drift_fixed": True}, fit, boxes
