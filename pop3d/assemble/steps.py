@@ -8,13 +8,17 @@ is not good enough to build a sequence on.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 
 from ..errors import EmptyResultError, Pop3dError
 
-__all__ = ["StepReport", "Limits", "intrinsics_step", "mocap_step", "sync_step", "extrinsics_step",
-           "MocapImport", "mocap_flashes"]
+if TYPE_CHECKING:
+    from ..mocap import MocapData
+
+__all__ = ["StepReport", "Limits", "intrinsics_step", "mocap_step", "sync_step", "sync_on_signal",
+           "extrinsics_step", "MocapImport", "mocap_flashes"]
 
 
 @dataclass
@@ -23,7 +27,10 @@ class Limits:
 
     ``max_drift_ppm`` is what clocks can drift (the bound held when the drift is not
     identified); ``drift_claim_sd_ppm`` the 1-sigma to which the markers in the video
-    must measure a drift before it is claimed.
+    must measure a drift before it is claimed; ``drift_claim_flash_ppm`` the half-width
+    within which every line through the LED edges must put the drift before the flashes
+    claim it. ``exposure`` is the video's exposure as a share of the frame period (1: the
+    shutter is open the whole frame), for timing the partly lit frames.
     """
 
     board_rms_px: float = 1.0
@@ -38,6 +45,8 @@ class Limits:
     lag_agree_ms: float = 20.0
     centre_sd_warn_mm: float = 10.0
     drift_claim_sd_ppm: float = 6.0
+    drift_claim_flash_ppm: float = 20.0
+    exposure: float = 1.0
 
 
 @dataclass
@@ -60,7 +69,7 @@ class StepReport:
         keys = {"intrinsics": ("n_views", "rms_px", "coverage", "fx", "cx", "cy"),
                 "mocap": ("birds", "n_frames", "rate", "seen_fraction_min", "longest_gap_frames"),
                 "sync": ("led_box", "n_video_flashes", "n_mocap_flashes", "n_pairs", "max_abs_residual_ms",
-                         "drift_ppm", "drift_bound_ppm", "marker_drift_ppm", "marker_drift_sd_ppm", "offset_s",
+                         "n_edges", "edge_window_ms", "drift_ppm", "drift_bound_ppm", "flash_drift_halfwidth_ppm", "marker_drift_ppm", "marker_drift_sd_ppm", "offset_s",
                          "click_lag_ms", "offset_moved_ms", "marker_lag_ms"),
                 "extrinsics": ("n_clicks", "n_blobs", "n_inliers", "rms_px", "image_coverage",
                                "centre_mm", "centre_sd_mm")}[self.step]
@@ -182,50 +191,96 @@ def mocap_step(path, species, limits: Limits, sync_object: str | None = None, ca
 
 
 # ----------------------------------------------------------------------------- sync
+def _mocap(mi: MocapImport) -> MocapData:
+    """The imported mo-cap data of ``mi``."""
+    return cast("MocapData", mi.mocap)
+
+
+def _mocap_count(mi: MocapImport):
+    """The sync object's marker count per mo-cap row and its lit / dark levels."""
+    from ..calib import ledsync
+
+    count = ledsync.mocap_marker_count(_mocap(mi).points[:, mi.sync_columns])
+    on, off = int(count.max()), int(np.median(count))
+    if on <= off:
+        raise EmptyResultError(f"mo-cap: the sync object {mi.sync_object!r} never shows more markers than usual "
+                               "(no LED flash in the mo-cap)")
+    return count, on, off
+
+
 def mocap_flashes(mi: MocapImport):
     """Flash onsets in the mo-cap (frames), the onset of a flash lit at its start (or None), and the
     median lit run (frames), from the sync object's marker count."""
     from ..calib import ledsync
 
-    count = ledsync.mocap_marker_count(mi.mocap.points[:, mi.sync_columns])
-    on, off = int(count.max()), int(np.median(count))
-    if on <= off:
-        raise EmptyResultError(f"mo-cap: the sync object {mi.sync_object!r} never shows more markers than usual "
-                               "(no LED flash in the mo-cap)")
-    m_on = ledsync.detect_mocap_flashes(count, mi.mocap.frames, on, off)
+    count, on, off = _mocap_count(mi)
+    m_on = ledsync.detect_mocap_flashes(count, _mocap(mi).frames, on, off)
     lit = count > (on + off) / 2
-    m_lead = mi.mocap.frames[0] - 0.5 if lit[0] else None
+    m_lead = _mocap(mi).frames[0] - 0.5 if lit[0] else None
     d = np.diff(np.concatenate([[0], lit.astype(np.int8), [0]]))
     runs = np.flatnonzero(d == -1) - np.flatnonzero(d == 1)
     return m_on, m_lead, float(np.median(runs)) if runs.size else 0.0
 
 
+def _mocap_sync_flashes(mi: MocapImport, name: str, limits: Limits):
+    """The mo-cap's flash edges (FlashEdges), its onsets with a leading flash first, the median lit run."""
+    from ..calib import ledsync
+
+    _, _, lit_m = mocap_flashes(mi)
+    count, on, off = _mocap_count(mi)
+    me = ledsync.mocap_edges(count, _mocap(mi).frames, on, off)
+    with_lead = me.onsets if me.leading is None else np.concatenate([[me.leading], me.onsets])
+    if with_lead.size < limits.min_flashes:
+        raise EmptyResultError(f"sync {name}: only {with_lead.size} flash(es) in the mo-cap (need "
+                               f"{limits.min_flashes}); record longer or flash more often")
+    return me, with_lead, lit_m
+
+
 def sync_step(video, name: str, mi: MocapImport, led_box, limits: Limits, threshold: float = 30.0):
     """LED sync of one video with the mo-cap; returns (SyncResult, signal, report).
 
-    ``led_box`` is ``"auto"`` or (x, y, w, h). The video flashes are put on the
-    mo-cap's flash period and the drift is held within ``limits.max_drift_ppm``.
+    ``led_box`` is ``"auto"`` or (x, y, w, h); the LED's brightness in it is synchronised
+    by :func:`sync_on_signal`.
     """
     from ..calib import ledsync
 
     fps = ledsync.video_fps(video)
-    rate = mi.mocap.rate
-    m_on, m_lead, lit_m = mocap_flashes(mi)
-    with_lead = m_on if m_lead is None else np.concatenate([[m_lead], m_on])
-    if with_lead.size < limits.min_flashes:
-        raise EmptyResultError(f"sync {name}: only {with_lead.size} flash(es) in the mo-cap (need "
-                               f"{limits.min_flashes}); record longer or flash more often")
+    rate = _mocap(mi).rate
+    _, with_lead, lit_m = _mocap_sync_flashes(mi, name, limits)
     _, pm, _ = ledsync.grid_index(with_lead)
-    if led_box == "auto":
+    if led_box == "auto":  # the edges are timed on the LED's own block (linear in the lit share)
         found = ledsync.find_led_box(video, threshold, pm / rate * fps, lit_m / rate * fps)
-        box, signal = found.box, found.signal
-    else:
+        box, signal, timing = found.box, found.signal, found.edge_signal
+    else:  # the box's maximum: keep the box tight on the LED
         box, signal = tuple(led_box), ledsync.video_flash_signal(video, led_box)
-    v_on = ledsync.detect_video_flashes(signal, threshold)
-    v_lead = -0.5 if ledsync.leading_flash(signal, threshold) else None
+        timing = signal
+    res, rep = sync_on_signal(timing, fps, name, mi, limits, threshold, box)
+    return res, signal, rep
+
+
+def sync_on_signal(signal, fps: float, name: str, mi: MocapImport, limits: Limits, threshold: float = 30.0,
+                   box=None):
+    """LED sync of a video's LED brightness ``signal`` ((F,) max pixel value in the box per frame) with the
+    mo-cap at the video rate ``fps``; returns (SyncResult, report).
+
+    The video flashes are put on the mo-cap's flash period; the line is fitted on the switch-on and
+    switch-off of every matched flash (partly lit video frames time them below a frame, the mo-cap
+    rows to one row), the drift claimed only when those edges bound it within
+    ``limits.drift_claim_flash_ppm`` and otherwise held at 0 within ``limits.max_drift_ppm``.
+    """
+    from ..calib import ledsync
+
+    rate = _mocap(mi).rate
+    me, with_lead, _ = _mocap_sync_flashes(mi, name, limits)
+    ve = ledsync.video_edges(signal, threshold, limits.exposure)
+    v_on, v_lead = ve.onsets, ve.leading
+    n_seen = int(np.isfinite(ve.edges[:, [0, 2]]).sum())
+    short = n_seen >= 8 and ve.clean_share > 1 - limits.exposure + 0.25  # more clean steps than the shutter allows
     try:
-        res = ledsync.synchronise(v_on, m_on, fps, rate, max_drift_ppm=limits.max_drift_ppm,
-                                  video_leading=v_lead, mocap_leading=m_lead, period_from_mocap=True)
+        res = ledsync.synchronise(v_on, me.onsets, fps, rate, max_drift_ppm=limits.max_drift_ppm,
+                                  video_leading=v_lead, mocap_leading=me.leading, period_from_mocap=True,
+                                  video_edges=ve.edges, mocap_edges=me.edges,
+                                  drift_claim_ppm=0.0 if short else limits.drift_claim_flash_ppm)
     except EmptyResultError:
         raise
     except Pop3dError as exc:
@@ -234,11 +289,17 @@ def sync_step(video, name: str, mi: MocapImport, led_box, limits: Limits, thresh
     chosen = next(c for c in res.candidates if c["shift"] == res.shift)
     summ["n_pairs"] = int(chosen["n_pairs"])  # matched flashes, a flash lit at the start included
     rep = StepReport("sync", name, {
-        "led_box": list(box), "n_video_flashes": int(v_on.size + (v_lead is not None)),
+        "led_box": None if box is None else list(box), "n_video_flashes": int(v_on.size + (v_lead is not None)),
         "n_mocap_flashes": int(with_lead.size), "n_pairs": summ["n_pairs"], "shift": res.shift,
         "max_abs_residual_ms": summ["max_abs_residual_ms"], "rms_ms": summ["rms_ms"],
         "drift_ppm": float(res.drift_ppm), "offset_s": float(res.offset_s),
-        "spurious_video": summ["spurious_video"], "filled": summ["filled"]})
+        "spurious_video": summ["spurious_video"], "filled": summ["filled"], "n_edges": int(len(res.edge_boxes))})
+    _edge_figures(rep, res)
+    rep.figures["clean_edge_share"] = ve.clean_share
+    if short:
+        rep.warnings.append(f"{100 * ve.clean_share:.0f}% of the LED edges show no partly lit frame: the exposure is "
+                            f"shorter than the {limits.exposure:g} of a frame assumed (about {1 - ve.clean_share:.2f}); "
+                            "the edges are timed wrongly, no drift is claimed")
     rep.warnings += [w for w in res.warnings if "outside the flashes" not in w]
     _drift_figures(rep, res, float(np.ptp(with_lead)) / rate, limits)
     if summ["n_pairs"] < limits.min_flashes:
@@ -252,22 +313,38 @@ def sync_step(video, name: str, mi: MocapImport, led_box, limits: Limits, thresh
                                f"({limits.max_drift_ppm:.0f} ppm)")
     if res.ambiguous:
         rep.warnings.append("the whole-period shift is ambiguous; checked against the clicks below")
-    return res, signal, rep
+    return res, rep
+
+
+def _edge_figures(rep: StepReport, res) -> None:
+    """The LED edges' figures: the window of offsets they allow (ms around the fit) and the drift range."""
+    win = res.edge_window()
+    if win is not None:
+        rep.figures["edge_window_ms"] = [(w - res.a) / res.rate * 1e3 for w in win]
+    if res.edge_fit is not None:
+        rep.figures.update(flash_drift_halfwidth_ppm=float(res.edge_fit.drift_halfwidth_ppm),
+                           flash_drift_sd_ppm=float(res.edge_fit.drift_sd_ppm))
 
 
 def _drift_figures(rep: StepReport, res, span_s: float, limits: Limits) -> None:
-    """Drift in the report: measured, or (flashes too few or too close) not claimed, with its bound.
+    """Drift in the report: claimed, or (flashes too few, too close, or their edges too loose) not, with its
+    bound.
 
-    When the drift is held at 0, ``drift_ppm`` is None and ``drift_bound_ppm`` is what clocks can do
-    (``limits.max_drift_ppm``); ``sync_bound_ms`` is what that bound allows at the far end of the
-    flashes from their middle.
+    When the drift is not claimed, ``drift_ppm`` is None and ``drift_bound_ppm`` is how far it may be:
+    what clocks can do (``limits.max_drift_ppm``) when the flashes do not bound it (it is then held at
+    0), else the half-width the LED edges leave (the map uses their best line); ``sync_bound_ms`` is what
+    that bound allows at the far end of the flashes from their middle.
     """
     held = any("too short to measure the clock drift" in w for w in res.warnings)
-    rep.figures["drift_held"] = held
-    if not held:
+    loose = res.drift_claimed is False and not held
+    rep.figures["drift_held"] = held or loose
+    if not (held or loose):
         return
-    rep.figures.update(drift_ppm=None, drift_bound_ppm=float(limits.max_drift_ppm),
-                       sync_bound_ms=float(limits.max_drift_ppm * 1e-6 * span_s / 2 * 1e3))
+    bound = float(limits.max_drift_ppm) if held else float(res.edge_fit.drift_halfwidth_ppm)
+    rep.figures.update(drift_ppm=None, drift_bound_ppm=bound, sync_bound_ms=float(bound * 1e-6 * span_s / 2 * 1e3))
+    if loose:
+        rep.figures["drift_estimate_ppm"] = float(res.drift_ppm)
+        return
     rep.warnings.append(f"drift not identified from these flashes: held at 0 (the clocks' bound +-"
                         f"{limits.max_drift_ppm:.0f} ppm allows +-{rep.figures['sync_bound_ms']:.1f} ms over the "
                         "flashes' span); no drift is claimed. Record longer, or use --markers-in-video")
