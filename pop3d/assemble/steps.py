@@ -251,9 +251,9 @@ def sync_step(video, name: str, mi: MocapImport, led_box, limits: Limits, thresh
     if led_box == "auto":  # the edges are timed on the LED's own block (linear in the lit share)
         found = ledsync.find_led_box(video, threshold, pm / rate * fps, lit_m / rate * fps)
         box, signal, timing = found.box, found.signal, found.edge_signal
-    else:  # the box's maximum: keep the box tight on the LED
-        box, signal = tuple(led_box), ledsync.video_flash_signal(video, led_box)
-        timing = signal
+    else:  # a drawn box: timed on its best block too, as a found box is
+        found = ledsync.led_in_box(video, led_box)
+        box, signal, timing = tuple(int(v) for v in led_box), found.signal, found.edge_signal
     res, rep = sync_on_signal(timing, fps, name, mi, limits, threshold, box)
     return res, signal, rep
 

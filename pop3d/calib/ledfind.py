@@ -12,7 +12,7 @@ import numpy as np
 
 from pop3d.errors import Pop3dError
 
-__all__ = ["LedBox", "find_led_box"]
+__all__ = ["LedBox", "find_led_box", "led_in_box"]
 
 
 @dataclass
@@ -149,10 +149,36 @@ def find_led_box(path, threshold: float = 30.0, period_frames: float | None = No
     yy, xx = np.nonzero(lab == lab[by, bx])
     y0, y1 = max(yy.min() - 1, 0), min(yy.max() + 2, n_rise.shape[0])
     x0, x1 = max(xx.min() - 1, 0), min(xx.max() + 2, n_rise.shape[1])
+    return _box_signals(small, (y0, y1, x0, x1), step, size, ch[ch > 0] - 0.5, int(yy.size))
+
+
+def _box_signals(small, blocks, step: int, size, onsets, n_blocks: int) -> LedBox:
+    """The LedBox of the blocks ``(y0, y1, x0, x1)`` of ``small``: the box's maximum and its best block."""
+    y0, y1, x0, x1 = blocks
     sub = small[:, y0:y1, x0:x1]
     signal = sub.max(axis=(1, 2)).astype(np.float64)
     contrast = sub.max(axis=0).astype(np.float64) - np.median(sub, axis=0)
     iy, ix = np.unravel_index(int(np.argmax(contrast)), contrast.shape)
     box = (int(x0 * step), int(y0 * step), int(min(x1 * step, size[0]) - x0 * step),
            int(min(y1 * step, size[1]) - y0 * step))
-    return LedBox(box, signal, ch[ch > 0] - 0.5, int(yy.size), sub[:, iy, ix].astype(np.float64))
+    return LedBox(box, signal, onsets, n_blocks, sub[:, iy, ix].astype(np.float64))
+
+
+def led_in_box(path, box, step: int = 4, progress=None) -> LedBox:
+    """The LED signals of a given box ``(x, y, w, h)`` px (``--led-box x,y,w,h``), as
+    :func:`find_led_box` gives them for the box it finds: the box's maximum per frame and the value of
+    its block with the largest flash contrast (``edge_signal``, the one the edges are timed on). The box
+    is widened to whole ``step`` x ``step`` blocks; a box the finder found gives the same signals.
+
+    Raises
+    ------
+    Pop3dError
+        The box lies outside the image.
+    """
+    small, size = _read_small(path, step, progress)
+    x, y, w, h = (int(v) for v in box)
+    x0, y0 = max(x // step, 0), max(y // step, 0)
+    x1, y1 = min(-(-(x + w) // step), small.shape[2]), min(-(-(y + h) // step), small.shape[1])
+    if x1 <= x0 or y1 <= y0:
+        raise Pop3dError(f"{path}: LED box {tuple(box)} lies outside the {size[0]}x{size[1]} image")
+    return _box_signals(small, (y0, y1, x0, x1), step, size, np.empty(0), (y1 - y0) * (x1 - x0))
