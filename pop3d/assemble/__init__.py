@@ -199,13 +199,18 @@ def _refine_on_markers(raw, cams, posed, mi, syncs, per_cam_clicks, limits, srep
     from .blobs import find_marker_blobs
     from .joint import observations_of, refine_all_cameras
 
+    from ..calib.extrinsics import image_coverage
+
     a_idx = mi.assignment.index
     cols = np.unique(a_idx[a_idx >= 0])
     obs = []
     for cam, res, erep in zip(posed, syncs, ereps):
         say(f"markers in the video {cam.name}")
         found = find_marker_blobs(raw.videos[cam.name], cam, mi.mocap, cols, res.sync.video_to_mocap)
-        erep.figures["n_blobs"] = int(found.frames.size)
+        erep.figures.update(n_blobs=int(found.frames.size), blob_coverage=image_coverage(found.px, cam.size),
+                            n_blob_candidates=found.stats.get("n_candidates", 0),
+                            blob_rms_px=found.stats.get("rms_px", float("nan")),
+                            first_pose_offset_px=found.stats.get("first_pose_offset_px"))
         obs.append(observations_of(mi, per_cam_clicks.get(cam.name, []), found, res))
     say("all cameras together")
     before = [(r.a, r.b, _click_median_px(c, mi, per_cam_clicks.get(c.name, []), r)) for c, r in zip(posed, syncs)]

@@ -1,34 +1,52 @@
 """Mo-cap markers found in the video as bright blobs near their projections.
 
 With a first pose (from the clicks) and a first sync (from the flashes), every
-tracked marker of every bird is projected into every ``step``-th video frame;
-the brightest pixel within ``search_px`` of the projection, if it stands out
-from its surroundings, is refined to a sub-pixel centroid. Markers whose
-projections lie closer than ``2 * search_px`` to another marker's are skipped
-(the blob could be either). The observations then refine the pose
-(all markers, the whole recording) and the time offset (the lag at which the
-markers reproject best).
+tracked marker of every bird is projected into every ``step``-th video frame.
+One pass over the video collects the *candidates*: local maxima of the
+"whiteness" (the darkest of the three colour channels: a grey-white marker is
+bright in all three, the sand floor is not) that stand above their surroundings
+by ``contrast`` grey levels (a local-contrast test, so a marker counts on the
+bird as on the floor), differ from the static background (per-pixel median over
+the video: floor texture and walls never move), and lie within ``search_px`` of
+a projected marker. Each gets a sub-pixel centroid (the pixels above 10 % of its
+peak over the local level, the whole ball rather than its highlight).
+
+:func:`locate_markers` then associates the candidates with the markers over the
+whole recording, coarse to fine: the dominant offset between candidates and
+projections (the first pose's error, nearly a shift over the few per cent of the
+image the birds cover), then nearest projection with a ratio test (the nearest
+marker at most half as far as the second, which must be at least two ball
+diameters away, else the blob could be either or both) and a RANSAC pose over
+all frames, twice with a shrinking radius. The observations then refine all
+cameras together (:mod:`pop3d.assemble.joint`).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 from ..calib.synccheck import interpolate_points
 from ..errors import Pop3dError
 
-__all__ = ["MarkerBlobs", "find_marker_blobs", "static_background", "pose_from_blobs", "lag_from_blobs"]
+__all__ = ["MarkerBlobs", "Candidates", "find_candidates", "associate", "locate_markers", "find_marker_blobs",
+           "static_background", "whiteness", "MARKER_RADIUS_MM"]
+
+MARKER_RADIUS_MM = 4.0  #: retro-reflective balls of 8 mm (3D-POP)
+CENTROID_LEVEL = 0.1  #: share of a blob's peak (over the local level) below which its pixels do not count
 
 
 @dataclass
 class MarkerBlobs:
-    """Observations of mo-cap markers in one video: frames (N,), mo-cap columns (N,), px (N, 2)."""
+    """Observations of mo-cap markers in one video: frames (N,), mo-cap columns (N,), px (N, 2);
+    ``stats`` says how they were found (candidates, offset, matches per pass, RMS)."""
 
     frames: np.ndarray
     columns: np.ndarray
     px: np.ndarray
+    stats: dict = field(default_factory=dict)
 
     def points3d(self, mocap, video_to_mocap) -> np.ndarray:
         """(N, 3) world mm of each observed marker at its frame through ``video_to_mocap``."""
@@ -40,114 +58,235 @@ class MarkerBlobs:
         return out
 
 
-def _half_max_centroid(win: np.ndarray) -> tuple[float, float, float]:
-    """Centroid (x, y) px of the pixels above half the peak of ``win`` (background removed), and the peak."""
-    peak = float(win.max())
-    w = np.clip(win - 0.5 * peak, 0, None)
-    s = w.sum()
-    yy, xx = np.mgrid[:win.shape[0], :win.shape[1]]
-    return float((w * xx).sum() / s), float((w * yy).sum() / s), peak
+@dataclass
+class Candidates:
+    """Bright blobs near projected markers: video frames (N,), sub-pixel centres px (N, 2),
+    contrast (N,) grey levels over the local level."""
+
+    frames: np.ndarray
+    px: np.ndarray
+    contrast: np.ndarray
 
 
-def static_background(video, n: int = 48) -> np.ndarray:
-    """(H, W) float32 grey per-pixel median of ``n`` frames spread over the video: what never moves."""
+def whiteness(bgr: np.ndarray) -> np.ndarray:
+    """(H, W) float32: the darkest channel of a BGR frame (a white marker is bright in all three)."""
+    return bgr.min(axis=2).astype(np.float32)
+
+
+def _open(video):
     import av
 
     try:
-        container = av.open(str(video))
+        return av.open(str(video))
     except (av.error.FFmpegError, OSError) as exc:
         raise Pop3dError(f"{video}: cannot open video ({exc})") from None
+
+
+def static_background(video, n: int = 48) -> np.ndarray:
+    """(H, W) float32 per-pixel median :func:`whiteness` of ``n`` frames spread over the video: what never moves."""
+    container = _open(video)
     with container:
         stream = container.streams.video[0]
         total = stream.frames or 0
         step = max(1, total // n) if total else 5
-        frames = [f.to_ndarray(format="gray") for k, f in enumerate(container.decode(stream)) if k % step == 0]
+        frames = [whiteness(f.to_ndarray(format="bgr24")) for k, f in enumerate(container.decode(stream))
+                  if k % step == 0]
     if not frames:
         raise Pop3dError(f"{video}: no frames")
     return np.median(np.stack(frames[:n]), axis=0).astype(np.float32)
 
 
-def _visible_apart(uv: np.ndarray, size, r: int, apart_px: float) -> np.ndarray:
-    """(M,) bool: projection inside the image by ``r + 3`` px and no other marker within ``apart_px``."""
-    w, h = size
-    ok = np.isfinite(uv).all(1) & (uv[:, 0] >= r + 3) & (uv[:, 0] < w - r - 4) \
-        & (uv[:, 1] >= r + 3) & (uv[:, 1] < h - r - 4)
-    d = np.linalg.norm(uv[:, None] - uv[None], axis=-1) + np.eye(len(uv)) * 1e9
-    return ok & (np.nanmin(np.where(np.isfinite(d), d, 1e9), axis=1) > apart_px)
+def _marker_tracks(cam, mocap, columns, video_to_mocap, n_frames: int):
+    """Mo-cap ``columns`` at every video frame: X (F, M, 3) world mm, their projections (F, M, 2) px and
+    expected ball radii (F, M) px."""
+    mf = video_to_mocap(np.arange(n_frames, dtype=np.float64))
+    X = interpolate_points(mocap.points[:, columns], mocap.first_frame, mf)  # (F, M, 3)
+    uv = cam.project(X.reshape(-1, 3)).reshape(X.shape[0], X.shape[1], 2)
+    z = (X.reshape(-1, 3) @ cam.R.T + cam.tvec)[:, 2].reshape(X.shape[:2])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rad = np.where(z > 0, cam.K[0, 0] * MARKER_RADIUS_MM / z, np.nan)
+    uv[~(z > 0)] = np.nan
+    return X, uv, rad
 
 
-def find_marker_blobs(video, cam, mocap, columns, video_to_mocap, step: int = 1, search_px: float = 3.0,
-                      contrast: float = 12.0, apart_px: float = 5.0) -> MarkerBlobs:
-    """Bright blobs at the projections of mo-cap markers ``columns`` in every ``step``-th frame.
+def _peaks_in(white, bg, box, near, search_px: float, radius: float, contrast: float, bg_contrast: float):
+    """Sub-pixel centres (n, 2) px and contrasts (n,) of the blobs in ``box`` (x0, y0, x1, y1) within
+    ``search_px`` of a point of ``near`` (m, 2)."""
+    x0, y0, x1, y1 = box
+    crop = white[y0:y1, x0:x1]
+    k = 2 * int(np.ceil(2.5 * radius + 1.5)) + 1
+    s = crop - cv2.blur(crop, (k, k))
+    peak = (s >= cv2.dilate(s, np.ones((3, 3), np.uint8))) & (s >= contrast) \
+        & (crop - bg[y0:y1, x0:x1] >= bg_contrast)
+    ys, xs = np.nonzero(peak)
+    if ys.size == 0:
+        return np.empty((0, 2)), np.empty(0)
+    d = np.linalg.norm(np.stack([xs + x0, ys + y0], 1)[:, None] - near[None], axis=-1).min(1)
+    keep = d <= search_px
+    h = int(np.ceil(radius)) + 1
+    out, con = [], []
+    for y, x in zip(ys[keep], xs[keep]):
+        if y < h or x < h or y + h >= s.shape[0] or x + h >= s.shape[1]:
+            continue
+        win = s[y - h:y + h + 1, x - h:x + h + 1]
+        w = np.clip(win - CENTROID_LEVEL * s[y, x], 0, None)
+        yy, xx = np.mgrid[-h:h + 1, -h:h + 1]
+        out.append((x0 + x + (w * xx).sum() / w.sum(), y0 + y + (w * yy).sum() / w.sum()))
+        con.append(float(s[y, x]))
+    return np.asarray(out, float).reshape(-1, 2), np.asarray(con, float)
 
-    The static background (per-pixel median over the video) is subtracted, so a
-    marker stands out against the bird as against the wall; its centre is the
-    centroid of the pixels above half its peak (the whole ball, not its highlight).
 
-    Parameters
-    ----------
-    cam : Camera with a first pose.
-    mocap : MocapData; columns : (M,) int its bird-marker columns.
-    video_to_mocap : callable (N,) video frames -> (N,) mo-cap frames (the first sync).
-    search_px : float, how far from its projection a marker is looked for.
-    contrast : float, grey levels the peak must stand above the background.
-    apart_px : float, markers whose projections lie closer than this are skipped.
-    """
-    import av
-
-    r = int(np.ceil(search_px))
+def find_candidates(video, uv, rad, step: int = 1, search_px: float = 10.0, contrast: float = 12.0,
+                    bg_contrast: float = 8.0) -> Candidates:
+    """One pass over ``video``: the blobs within ``search_px`` of the projections ``uv`` (F, M, 2) px
+    (expected ball radii ``rad`` (F, M) px) of every ``step``-th frame (see the module text)."""
     bg = static_background(video)
-    frames, cols, pxs = [], [], []
-    try:
-        container = av.open(str(video))
-    except (av.error.FFmpegError, OSError) as exc:
-        raise Pop3dError(f"{video}: cannot open video ({exc})") from None
+    h, w = bg.shape
+    frames, pxs, cons = [], [], []
+    container = _open(video)
     with container:
         stream = container.streams.video[0]
         stream.thread_type = "AUTO"
         for k, frame in enumerate(container.decode(stream)):
-            if k % step:
+            if k % step or k >= uv.shape[0]:
                 continue
-            X = interpolate_points(mocap.points[:, columns], mocap.first_frame, video_to_mocap(np.array([k], float)))[0]
-            uv = cam.project(X)
-            ok = _visible_apart(uv, cam.size, r, apart_px)
-            if not ok.any():
+            p = uv[k]
+            p = p[np.isfinite(p).all(1) & (p[:, 0] > -search_px) & (p[:, 0] < w + search_px)
+                  & (p[:, 1] > -search_px) & (p[:, 1] < h + search_px)]
+            if not p.size:
                 continue
-            diff = frame.to_ndarray(format="gray").astype(np.float32) - bg
-            for j in np.flatnonzero(ok):
-                cx, cy = int(round(uv[j, 0])), int(round(uv[j, 1]))
-                inner = diff[cy - r:cy + r + 1, cx - r:cx + r + 1]
-                iy, ix = np.unravel_index(int(np.argmax(inner)), inner.shape)
-                py, px_ = cy - r + iy, cx - r + ix
-                win = diff[py - 2:py + 3, px_ - 2:px_ + 3]
-                if win.shape != (5, 5) or inner[iy, ix] < contrast:
-                    continue
-                dx, dy, _ = _half_max_centroid(win)
-                frames.append(k)
-                cols.append(columns[j])
-                pxs.append((px_ - 2 + dx, py - 2 + dy))
-    return MarkerBlobs(np.array(frames, dtype=np.int64), np.array(cols, dtype=np.int64),
-                       np.array(pxs, dtype=np.float64).reshape(-1, 2))
+            r = float(np.nanmedian(rad[k]))
+            pad = search_px + 3 * r + 6
+            box = (max(int(p[:, 0].min() - pad), 0), max(int(p[:, 1].min() - pad), 0),
+                   min(int(p[:, 0].max() + pad) + 1, w), min(int(p[:, 1].max() + pad) + 1, h))
+            if box[2] - box[0] < 8 or box[3] - box[1] < 8:
+                continue
+            c, con = _peaks_in(whiteness(frame.to_ndarray(format="bgr24")), bg, box, p, search_px, r,
+                               contrast, bg_contrast)
+            frames += [k] * len(c)
+            pxs.append(c)
+            cons.append(con)
+    return Candidates(np.asarray(frames, np.int64), np.concatenate(pxs) if pxs else np.empty((0, 2)),
+                      np.concatenate(cons) if cons else np.empty(0))
 
 
-def pose_from_blobs(cam, blobs: MarkerBlobs, mocap, video_to_mocap, ransac_px: float = 2.0):
-    """Refit ``cam``'s pose on every blob (PnP + RANSAC + LM); returns (ExtrinsicsResult, (px, X))."""
-    from ..calib import extrinsics
+def associate(cands: Candidates, uv, rad, radius_px: float, ratio: float = 0.5, shift=(0.0, 0.0),
+              min_sep_px: float = 0.0):
+    """Candidates matched to markers: (candidate index (n,), marker index (n,)).
 
-    X = blobs.points3d(mocap, video_to_mocap)
+    A candidate is matched to its nearest projection (``uv`` (F, M, 2) px moved by ``shift``) when that
+    is within ``radius_px``, at most ``ratio`` times as far as the second nearest, and the second
+    nearest is at least two ball diameters (``rad`` (F, M) px) and ``min_sep_px`` away; a marker matched by several
+    candidates keeps none (the blob could be a highlight or a neighbour)."""
+    if cands.frames.size == 0:
+        return np.empty(0, np.int64), np.empty(0, np.int64)
+    P = uv[cands.frames] + np.asarray(shift, float)  # (N, M, 2)
+    d = np.linalg.norm(P - cands.px[:, None], axis=-1)
+    d = np.where(np.isfinite(d), d, np.inf)
+    order = np.argsort(d, axis=1)[:, :2]
+    n = np.arange(d.shape[0])
+    j1 = order[:, 0]
+    d1 = d[n, j1]
+    d2 = d[n, order[:, 1]] if d.shape[1] > 1 else np.full(d.shape[0], np.inf)
+    sep = np.linalg.norm(P[n, order[:, 1]] - P[n, j1], axis=-1) if d.shape[1] > 1 else d2
+    r = rad[cands.frames, j1]
+    ok = (d1 <= radius_px) & (d1 <= ratio * d2) & ~(sep < np.maximum(4.0 * np.nan_to_num(r, nan=1.0), min_sep_px))
+    key = cands.frames[ok] * d.shape[1] + j1[ok]
+    uniq, counts = np.unique(key, return_counts=True)
+    single = np.isin(key, uniq[counts == 1])
+    idx = np.flatnonzero(ok)[single]
+    return idx, j1[idx]
+
+
+def _dominant_shift(cands: Candidates, uv, search_px: float, bin_px: float = 0.25) -> np.ndarray:
+    """(2,) px: the first pose's error as one image shift, by voting: every (candidate, projection) pair
+    of a frame within ``search_px`` votes for its offset; the right pairs all vote alike."""
+    d = cands.px[:, None] - uv[cands.frames]  # (N, M, 2)
+    d = d.reshape(-1, 2)
+    d = d[np.isfinite(d).all(1) & (np.abs(d) < search_px).all(1)]
+    if d.shape[0] < 10:
+        return np.zeros(2)
+    bins = int(round(2 * search_px / bin_px))
+    hist, ex, ey = np.histogram2d(d[:, 0], d[:, 1], bins=bins, range=[[-search_px, search_px]] * 2)
+    hist = cv2.GaussianBlur(hist.astype(np.float32), (0, 0), 0.5 / bin_px)
+    ix, iy = np.unravel_index(int(np.argmax(hist)), hist.shape)
+    return np.array([(ex[ix] + ex[ix + 1]) / 2, (ey[iy] + ey[iy + 1]) / 2])
+
+
+def _pose(cam, X, px, inlier_px: float, rounds: int = 4):
+    """(camera, inlier mask): LM from ``cam``'s pose (already within a few px) on the correspondences,
+    trimmed to those within ``inlier_px`` after each round; None with fewer than 12."""
     ok = np.isfinite(X).all(1)
-    res = extrinsics.solve_extrinsics(X[ok], blobs.px[ok], cam.K, cam.dist, cam.size, ransac_px)
-    return res, (blobs.px[ok][res.inliers], X[ok][res.inliers])
+    inl = ok.copy()
+    rvec, tvec = cam.rvec.copy(), cam.tvec.copy()
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-10)
+    for _ in range(rounds):
+        if inl.sum() < 12:
+            return None
+        rvec, tvec = cv2.solvePnPRefineLM(X[inl], px[inl], cam.K, cam.dist, rvec.reshape(3, 1),
+                                          tvec.reshape(3, 1), criteria=crit)
+        proj, _ = cv2.projectPoints(np.where(ok[:, None], X, 0), rvec, tvec, cam.K, cam.dist)
+        inl = ok & (np.linalg.norm(proj.reshape(-1, 2) - px, axis=1) <= inlier_px)
+    return (cam.with_pose(rvec.ravel(), tvec.ravel()), inl) if inl.sum() >= 12 else None
 
 
-def lag_from_blobs(cam, blobs: MarkerBlobs, mocap, sync_a: float, sync_b: float, lags_ms) -> tuple[float, np.ndarray]:
-    """Lag (ms, + = mo-cap later) at which the blobs reproject best; also the median error per lag (px)."""
-    rate = mocap.rate
-    errs = []
-    for lag in lags_ms:
-        X = blobs.points3d(mocap, lambda f, lag=lag: sync_a + sync_b * f + lag * rate / 1e3)
-        e = np.linalg.norm(cam.project(X) - blobs.px, axis=1)
-        e = e[np.isfinite(e)]
-        errs.append(np.mean(np.minimum(e, 3.0) ** 2) if e.size else np.inf)  # robust: errors capped at 3 px
-    errs = np.asarray(errs)
-    return float(lags_ms[int(np.argmin(errs))]), errs
+def locate_markers(cands: Candidates, cam, tracks, columns, search_px: float = 10.0,
+                   radii_px=(2.0, 1.5), rounds: int = 2) -> tuple[MarkerBlobs, object]:
+    """Match the candidates to the markers over the whole recording, coarse to fine (module text).
+
+    Parameters
+    ----------
+    tracks : (X (F, M, 3) world mm of the markers at every video frame, rad (F, M) px ball radii).
+    columns : (M,) int, the mo-cap column of each marker.
+
+    Returns
+    -------
+    MarkerBlobs (the matches of the last pass) and the camera posed on them (``cam`` if too few).
+    """
+    X, rad = tracks
+    stats = {"n_candidates": int(cands.frames.size)}
+    posed, matched, shifts = cam, [], []
+    for _ in range(rounds):  # a wrong first match is voted away in the next round
+        uv = posed.project(X.reshape(-1, 3)).reshape(X.shape[0], X.shape[1], 2)
+        shift = _dominant_shift(cands, uv, search_px)
+        shifts.append([round(float(v), 2) for v in shift])
+        for k, r in enumerate(radii_px):
+            uv = posed.project(X.reshape(-1, 3)).reshape(uv.shape)
+            ci, mj = associate(cands, uv, rad, r, shift=shift if k == 0 else (0.0, 0.0))
+            got = _pose(posed, X[cands.frames[ci], mj], cands.px[ci], r)
+            if got is None:
+                break
+            posed, inl = got
+            matched.append(int(inl.sum()))
+    stats["first_pose_offset_px"] = shifts
+    stats["matches_per_pass"] = matched
+    uv = posed.project(X.reshape(-1, 3)).reshape(uv.shape)
+    ci, mj = associate(cands, uv, rad, radii_px[-1])
+    e = np.linalg.norm(uv[cands.frames[ci], mj] - cands.px[ci], axis=1)
+    stats["rms_px"] = float(np.sqrt(np.mean(e ** 2))) if e.size else float("nan")
+    return MarkerBlobs(cands.frames[ci], np.asarray(columns)[mj], cands.px[ci], stats), posed
+
+
+def find_marker_blobs(video, cam, mocap, columns, video_to_mocap, step: int = 1, search_px: float = 10.0,
+                      contrast: float = 12.0) -> MarkerBlobs:
+    """Mo-cap markers ``columns`` (M,) found in ``video`` near their projections under ``cam``'s first pose.
+
+    Parameters
+    ----------
+    cam : Camera with a first pose (from the clicks).
+    mocap : MocapData; video_to_mocap : callable (N,) video frames -> (N,) mo-cap frames (the first sync).
+    search_px : float, how far from its projection (first pose) a marker is looked for.
+    contrast : float, grey levels a blob must stand above its surroundings.
+
+    Returns
+    -------
+    MarkerBlobs, with ``stats``: candidates, the first pose's offset, matches per pass, RMS px.
+    """
+    columns = np.asarray(columns, np.int64)
+    container = _open(video)
+    with container:
+        n = container.streams.video[0].frames or sum(1 for _ in container.decode(video=0))
+    X, uv, rad = _marker_tracks(cam, mocap, columns, video_to_mocap, n)
+    cands = find_candidates(video, uv, rad, step, search_px, contrast)
+    blobs, _ = locate_markers(cands, cam, (X, rad), columns, search_px)
+    return blobs

@@ -75,13 +75,13 @@ def refine_all_cameras(cams, mi, syncs, obs, limits, reports_sync, reports_ext):
     bounds = [((lo - r.a) / rate * 1e3 - slack, (hi - r.a) / rate * 1e3 + slack) for r, (lo, hi) in
               zip(syncs, windows)]
     drift_bounds = [(-limits.max_drift_ppm - r.drift_ppm, limits.max_drift_ppm - r.drift_ppm) for r in syncs]
-    _, _, _, (fitted, drift_sd) = refine_poses_and_offsets(
+    _, _, _, (fitted, drift_sd, _) = refine_poses_and_offsets(
         cams, obs, mi.mocap.points, mi.mocap.first_frame, rate, bounds, drift_bounds_ppm=drift_bounds)
     # a drift that is not claimed must not bend the poses and offsets: solve again with every drift
     # held (the claimed ones at their value, the others at the flash fit's)
     claimed = np.isfinite(drift_sd) & (drift_sd <= limits.drift_claim_sd_ppm)
     held = [(d - 1e-3, d + 1e-3) for d in np.where(claimed, fitted, 0.0)]
-    out, lags, errs, _ = refine_poses_and_offsets(
+    out, lags, errs, (_, _, centre_sd) = refine_poses_and_offsets(
         cams, obs, mi.mocap.points, mi.mocap.first_frame, rate, bounds, drift_bounds_ppm=held)
     for c, (cam, r, (lo, hi)) in enumerate(zip(out, syncs, windows)):
         lo_ms, hi_ms = (lo - r.a) / rate * 1e3, (hi - r.a) / rate * 1e3
@@ -91,7 +91,7 @@ def refine_all_cameras(cams, mi, syncs, obs, limits, reports_sync, reports_ext):
         reports_ext[c].figures.update(
             n_observations=int(e.size), n_inliers=int(inl.sum()),
             rms_px=float(np.sqrt(np.mean(e[inl] ** 2))) if inl.any() else float("nan"),
-            image_coverage=image_coverage(obs[c].px[inl], cam.size),
+            image_coverage=image_coverage(obs[c].px[inl], cam.size), centre_sd_mm=float(centre_sd[c]),
             centre_mm=[round(float(v), 2) for v in cam.center])
         if not lo_ms - slack + 1e-3 < lags[c] < hi_ms + slack - 1e-3:
             raise EmptyResultError(f"sync {cam.name}: the markers reproject best at the edge of what the flashes "

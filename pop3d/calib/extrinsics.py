@@ -339,7 +339,9 @@ def refine_poses_and_offsets(cameras, observations, points, first_frame: int, ra
     cameras : list of C Camera with refined poses
     lags_ms : (C,) float64 time offset of each camera (at its mean observed frame with a drift)
     errors_px : list of C (N,) reprojection errors after refinement
-    drifts : (C,) float64 ppm and (C,) their 1-sigma, ppm (only with ``drift_bounds_ppm``)
+    drifts : (C,) float64 ppm, (C,) their 1-sigma, ppm, and (C,) the 1-sigma of each camera centre, mm
+        (root of the covariance trace, from the Jacobian and the inliers' scatter; only with
+        ``drift_bounds_ppm``)
     """
     from scipy.optimize import least_squares
     from scipy.sparse import lil_matrix
@@ -381,13 +383,27 @@ def refine_poses_and_offsets(cameras, observations, points, first_frame: int, ra
         errs.append(np.linalg.norm(project(c, th), axis=1))
     if P == 7:
         return out, lags, errs
-    return out, lags, errs, (sol.x[7::8].copy(), _drift_sigma(sol, P, C, errs, f_scale))
+    return out, lags, errs, (sol.x[7::8].copy(), *_sigmas(sol, P, C, errs, f_scale))
 
 
-def _drift_sigma(sol, P: int, C: int, errs, f_scale: float) -> np.ndarray:
-    """(C,) 1-sigma of each camera's drift (ppm) from the Jacobian at the solution, the inliers' scatter."""
+def _centre_jacobian(theta: np.ndarray) -> np.ndarray:
+    """(3, 6) derivative of the camera centre ``-R(rvec)^T tvec`` (mm) by (rvec, tvec), numerically."""
+    def centre(p):
+        return -cv2.Rodrigues(p[:3])[0].T @ p[3:6]
+
+    J = np.empty((3, 6))
+    for i, h in enumerate([1e-7] * 3 + [1e-4] * 3):
+        d = np.zeros(6)
+        d[i] = h
+        J[:, i] = (centre(theta[:6] + d) - centre(theta[:6] - d)) / (2 * h)
+    return J
+
+
+def _sigmas(sol, P: int, C: int, errs, f_scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """(C,) 1-sigma of each camera's drift (ppm) and (C,) of its centre (mm) from the Jacobian at the
+    solution and the inliers' scatter (robust weights ignored: the inliers are what counts)."""
     J = sol.jac.tocsc() if hasattr(sol.jac, "tocsc") else sol.jac
-    out = np.full(C, np.inf)
+    out, centre = np.full(C, np.inf), np.full(C, np.inf)
     for c in range(C):
         cols = slice(P * c, P * c + P)
         Jc = J[:, cols]
@@ -401,4 +417,6 @@ def _drift_sigma(sol, P: int, C: int, errs, f_scale: float) -> np.ndarray:
         except np.linalg.LinAlgError:
             continue
         out[c] = float(np.sqrt(max(cov[7, 7], 0.0)))
-    return out
+        Jc6 = _centre_jacobian(sol.x[cols])
+        centre[c] = float(np.sqrt(max(np.trace(Jc6 @ cov[:6, :6] @ Jc6.T), 0.0)))
+    return out, centre

@@ -35,7 +35,7 @@ def _walk(rate=100.0, seconds=40.0, markers=8, seed=5):
 def test_drift_and_offset_of_each_camera_come_back_with_the_pose():
     """40 s of markers seen by 2 cameras whose clocks are off by (+3, -2) ms and drift (+60, -35) ppm,
     0.4 px noise, 5 % gross mismatches: drift within 10 ppm, offset within 0.3 ms, centre within 3 mm;
-    the stated 1-sigma of the drift covers its error."""
+    the stated 1-sigma of the drift and of the centre cover their errors."""
     rng = np.random.default_rng(11)
     rate = 100.0
     pts = _walk(rate)
@@ -54,10 +54,12 @@ def test_drift_and_offset_of_each_camera_come_back_with_the_pose():
         px[bad] += rng.uniform(-30, 30, (bad.sum(), 2))
         obs.append(extrinsics.CameraObservations(mf, col, px))
         start.append(cam.with_pose(cam.rvec + rng.normal(0, 0.003, 3), cam.tvec + rng.normal(0, 20, 3)))
-    cams, got_lags, _, (got_drifts, sd) = extrinsics.refine_poses_and_offsets(
+    cams, got_lags, _, (got_drifts, sd, centre_sd) = extrinsics.refine_poses_and_offsets(
         start, obs, pts, 0, rate, [(-20, 20)] * 2, drift_bounds_ppm=[(-200, 200)] * 2)
-    for c, tc, lag, lag_t, d, d_t, s in zip(cams, true, got_lags, lags, got_drifts, drifts, sd):
-        assert np.linalg.norm(c.center - tc.center) < 3.0
+    for c, tc, lag, lag_t, d, d_t, s, cs in zip(cams, true, got_lags, lags, got_drifts, drifts, sd, centre_sd):
+        err = np.linalg.norm(c.center - tc.center)
+        assert err < 3.0
+        assert 0 < cs < 3.0 and err < 4 * cs + 0.2  # the predicted centre sd is of the size of the error
         assert abs(lag - lag_t) < 0.3
         assert abs(d - d_t) < 10.0
         assert 0 < s < 15.0 and abs(d - d_t) < 4 * s + 1.0  # the stated uncertainty covers the error
