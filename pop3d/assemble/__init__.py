@@ -201,8 +201,7 @@ def _refine_on_markers(raw, cams, posed, mi, syncs, per_cam_clicks, limits, srep
 
     from ..calib.extrinsics import image_coverage
 
-    a_idx = mi.assignment.index
-    cols = np.unique(a_idx[a_idx >= 0])
+    cols = np.asarray(mi.assignment.index)  # (B, M): the markers of each bird
     obs = []
     for cam, res, erep in zip(posed, syncs, ereps):
         say(f"markers in the video {cam.name}")

@@ -175,12 +175,13 @@ def associate(cands: Candidates, uv, rad, radius_px: float, ratio: float = 0.5, 
     """Candidates matched to markers: (candidate index (n,), marker index (n,)).
 
     A candidate is matched to its nearest projection (``uv`` (F, M, 2) px moved by ``shift``) when that
-    is within ``radius_px``, at most ``ratio`` times as far as the second nearest, and the second
+    is within ``radius_px`` (``shift`` (2,) or (F, M, 2) px), at most ``ratio`` times as far as the second nearest, and the second
     nearest is at least two ball diameters (``rad`` (F, M) px) and ``min_sep_px`` away; a marker matched by several
     candidates keeps none (the blob could be a highlight or a neighbour)."""
     if cands.frames.size == 0:
         return np.empty(0, np.int64), np.empty(0, np.int64)
-    P = uv[cands.frames] + np.asarray(shift, float)  # (N, M, 2)
+    shift = np.asarray(shift, float)
+    P = uv[cands.frames] + (shift[cands.frames] if shift.ndim == 3 else shift)  # (N, M, 2)
     d = np.linalg.norm(P - cands.px[:, None], axis=-1)
     d = np.where(np.isfinite(d), d, np.inf)
     order = np.argsort(d, axis=1)[:, :2]
@@ -213,6 +214,19 @@ def _dominant_shift(cands: Candidates, uv, search_px: float, bin_px: float = 0.2
     return np.array([(ex[ix] + ex[ix + 1]) / 2, (ey[iy] + ey[iy + 1]) / 2])
 
 
+def _local_shifts(cands: Candidates, uv, groups, search_px: float, window: int = 60) -> np.ndarray:
+    """(F, M, 2) px: :func:`_dominant_shift` per group of markers (a bird) and ``window`` frames (the first
+    pose's error differs between a near and a far bird, and as a bird walks)."""
+    out = np.zeros(uv.shape)
+    for g in np.unique(groups):
+        m = groups == g
+        for w0 in range(0, uv.shape[0], window):
+            sel = (cands.frames >= w0) & (cands.frames < w0 + window)
+            sub = Candidates(cands.frames[sel], cands.px[sel], cands.contrast[sel])
+            out[w0:w0 + window, m] = _dominant_shift(sub, uv[:, m], search_px)
+    return out
+
+
 def _pose(cam, X, px, inlier_px: float, rounds: int = 4):
     """(camera, inlier mask): LM from ``cam``'s pose (already within a few px) on the correspondences,
     trimmed to those within ``inlier_px`` after each round; None with fewer than 12."""
@@ -231,13 +245,13 @@ def _pose(cam, X, px, inlier_px: float, rounds: int = 4):
 
 
 def locate_markers(cands: Candidates, cam, tracks, columns, search_px: float = 10.0,
-                   radii_px=(2.0, 1.5), rounds: int = 2) -> tuple[MarkerBlobs, object]:
+                   radii_px=(2.0, 1.5), rounds: int = 2, groups=None) -> tuple[MarkerBlobs, object]:
     """Match the candidates to the markers over the whole recording, coarse to fine (module text).
 
     Parameters
     ----------
     tracks : (X (F, M, 3) world mm of the markers at every video frame, rad (F, M) px ball radii).
-    columns : (M,) int, the mo-cap column of each marker.
+    columns : (M,) int, the mo-cap column of each marker; groups : (M,) int, its bird (default: one).
 
     Returns
     -------
@@ -248,8 +262,9 @@ def locate_markers(cands: Candidates, cam, tracks, columns, search_px: float = 1
     posed, matched, shifts = cam, [], []
     for _ in range(rounds):  # a wrong first match is voted away in the next round
         uv = posed.project(X.reshape(-1, 3)).reshape(X.shape[0], X.shape[1], 2)
-        shift = _dominant_shift(cands, uv, search_px)
-        shifts.append([round(float(v), 2) for v in shift])
+        shift = _local_shifts(cands, uv, np.zeros(uv.shape[1], int) if groups is None else np.asarray(groups),
+                              search_px)
+        shifts.append(round(float(np.median(np.linalg.norm(shift, axis=-1))), 2))
         for k, r in enumerate(radii_px):
             uv = posed.project(X.reshape(-1, 3)).reshape(uv.shape)
             ci, mj = associate(cands, uv, rad, r, shift=shift if k == 0 else (0.0, 0.0))
@@ -258,7 +273,7 @@ def locate_markers(cands: Candidates, cam, tracks, columns, search_px: float = 1
                 break
             posed, inl = got
             matched.append(int(inl.sum()))
-    stats["first_pose_offset_px"] = shifts
+    stats["first_pose_offset_px"] = shifts  # median length of the voted shifts, per round
     stats["matches_per_pass"] = matched
     uv = posed.project(X.reshape(-1, 3)).reshape(uv.shape)
     ci, mj = associate(cands, uv, rad, radii_px[-1])
@@ -269,7 +284,8 @@ def locate_markers(cands: Candidates, cam, tracks, columns, search_px: float = 1
 
 def find_marker_blobs(video, cam, mocap, columns, video_to_mocap, step: int = 1, search_px: float = 10.0,
                       contrast: float = 12.0) -> MarkerBlobs:
-    """Mo-cap markers ``columns`` (M,) found in ``video`` near their projections under ``cam``'s first pose.
+    """Mo-cap markers ``columns`` (M,), or (B, M) one row per bird (-1: none), found in ``video`` near their
+    projections under ``cam``'s first pose.
 
     Parameters
     ----------
@@ -283,10 +299,13 @@ def find_marker_blobs(video, cam, mocap, columns, video_to_mocap, step: int = 1,
     MarkerBlobs, with ``stats``: candidates, the first pose's offset, matches per pass, RMS px.
     """
     columns = np.asarray(columns, np.int64)
+    groups = np.repeat(np.arange(columns.shape[0]), columns.shape[1]) if columns.ndim == 2 else \
+        np.zeros(columns.size, int)
+    groups, columns = groups[columns.ravel() >= 0], columns.ravel()[columns.ravel() >= 0]
     container = _open(video)
     with container:
         n = container.streams.video[0].frames or sum(1 for _ in container.decode(video=0))
     X, uv, rad = _marker_tracks(cam, mocap, columns, video_to_mocap, n)
     cands = find_candidates(video, uv, rad, step, search_px, contrast)
-    blobs, _ = locate_markers(cands, cam, (X, rad), columns, search_px)
+    blobs, _ = locate_markers(cands, cam, (X, rad), columns, search_px, groups=groups)
     return blobs
