@@ -116,21 +116,23 @@ def _peaks_in(white, bg, box, near, search_px: float, radius: float, contrast: f
     crop = white[y0:y1, x0:x1]
     k = 2 * int(np.ceil(2.5 * radius + 1.5)) + 1
     s = crop - cv2.blur(crop, (k, k))
-    peak = (s >= cv2.dilate(s, np.ones((3, 3), np.uint8))) & (s >= contrast) \
-        & (crop - bg[y0:y1, x0:x1] >= bg_contrast)
+    # above the local level and above the static background: floor texture counts in neither peak nor centre
+    both = np.minimum(s, crop - bg[y0:y1, x0:x1])
+    h = int(np.ceil(radius)) + 1
+    peak = (s >= cv2.dilate(s, np.ones((2 * h - 1, 2 * h - 1), np.uint8))) & (s >= contrast) & (both >= bg_contrast)
     ys, xs = np.nonzero(peak)
     if ys.size == 0:
         return np.empty((0, 2)), np.empty(0)
     d = np.linalg.norm(np.stack([xs + x0, ys + y0], 1)[:, None] - near[None], axis=-1).min(1)
     keep = d <= search_px
-    h = int(np.ceil(radius)) + 1
     out, con = [], []
-    for y, x in zip(ys[keep], xs[keep]):
-        if y < h or x < h or y + h >= s.shape[0] or x + h >= s.shape[1]:
+    taken = np.zeros(s.shape, bool)
+    yy, xx = np.mgrid[-h:h + 1, -h:h + 1]
+    for y, x in sorted(zip(ys[keep], xs[keep]), key=lambda p: -s[p]):
+        if y < h or x < h or y + h >= s.shape[0] or x + h >= s.shape[1] or taken[y, x]:
             continue
-        win = s[y - h:y + h + 1, x - h:x + h + 1]
-        w = np.clip(win - CENTROID_LEVEL * s[y, x], 0, None)
-        yy, xx = np.mgrid[-h:h + 1, -h:h + 1]
+        taken[y - h:y + h + 1, x - h:x + h + 1] = True  # one blob per ball
+        w = np.clip(both[y - h:y + h + 1, x - h:x + h + 1] - CENTROID_LEVEL * s[y, x], 0, None)
         out.append((x0 + x + (w * xx).sum() / w.sum(), y0 + y + (w * yy).sum() / w.sum()))
         con.append(float(s[y, x]))
     return np.asarray(out, float).reshape(-1, 2), np.asarray(con, float)
