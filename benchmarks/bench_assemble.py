@@ -4,7 +4,8 @@
         --resolution 1280x720 [--work DIR] [--reuse]
 
 Prints, per camera: intrinsics (fx, fy error %, principal point px), pose (camera
-centre mm, rotation deg), sync (largest error of the written SyncArray and of the
+centre mm, rotation deg; observations, markers found in the video, image coverage,
+RMS px and the predicted centre 1-sigma mm), sync (largest error of the written SyncArray and of the
 fitted map at the flashes, ms; drift error ppm), and the step timings. The goals
 (issue 21): fx within 0.1 %, principal point within 1 px, centres within 4 mm and
 0.05 deg, sync within 2 ms at every flash, drift within 20 ppm; and the acceptance: after
@@ -49,7 +50,9 @@ def evaluate(seq_dir: Path, built: Path) -> list[dict]:
     clocks = truth["clocks"]
     true_cams = {c.name: c for c in _cameras(truth)}
     seq = read_sequence(built)
-    side = {r["camera"]: r for r in read_sidecar(built)["assembly"] if r["step"] == "sync"}
+    rows_side = read_sidecar(built)["assembly"]
+    side = {r["camera"]: r for r in rows_side if r["step"] == "sync"}
+    ext = {r["camera"]: r for r in rows_side if r["step"] == "extrinsics"}
     rows = []
     for cam in seq.cameras:
         t = true_cams[cam.name]
@@ -75,6 +78,9 @@ def evaluate(seq_dir: Path, built: Path) -> list[dict]:
             "drift_bound_ppm": side[cam.name].get("drift_bound_ppm"),
             "marker_lag_ms": side[cam.name].get("marker_lag_ms"),
             "click_lag_ms": side[cam.name].get("click_lag_ms"),
+            "n_obs": ext[cam.name].get("n_observations", ext[cam.name].get("n_inliers")),
+            "n_blobs": ext[cam.name].get("n_blobs"), "coverage": ext[cam.name].get("image_coverage"),
+            "centre_sd_mm": ext[cam.name].get("centre_sd_mm"), "rms_px": ext[cam.name].get("rms_px"),
         })
     return rows
 
@@ -135,7 +141,8 @@ def main() -> None:
     print(f"session seed {a.seed}, {a.birds} birds, {a.seconds:g} s, {a.resolution}; synth {t_synth:.0f} s, "
           f"assemble {t_asm:.0f} s (shared 2-core machine)")
     keys = ["fx_pct", "fy_pct", "pp_px", "centre_mm", "angle_deg", "sync_array_ms", "map_at_flashes_ms",
-            "drift_err_ppm", "drift_true_ppm", "drift_bound_ppm", "click_lag_ms", "marker_lag_ms"]
+            "drift_err_ppm", "drift_true_ppm", "drift_bound_ppm", "click_lag_ms", "marker_lag_ms", "n_obs", "n_blobs",
+            "coverage", "rms_px", "centre_sd_mm"]
     print("camera " + " ".join(f"{k[:13]:>13}" for k in keys))
     for r in rows:
         print(f"{r['camera']:6} " + " ".join(f"{r[k]:13.4f}" if r[k] is not None else f"{'-':>13}" for k in keys))

@@ -12,13 +12,15 @@ a projected marker. Each gets a sub-pixel centroid (the pixels above 10 % of its
 peak over the local level, the whole ball rather than its highlight).
 
 :func:`locate_markers` then associates the candidates with the markers over the
-whole recording, coarse to fine: the dominant offset between candidates and
-projections (the first pose's error, nearly a shift over the few per cent of the
-image the birds cover), then nearest projection with a ratio test (the nearest
-marker at most half as far as the second, which must be at least two ball
-diameters away, else the blob could be either or both) and a RANSAC pose over
-all frames, twice with a shrinking radius. The observations then refine all
-cameras together (:mod:`pop3d.assemble.joint`).
+whole recording, coarse to fine: the first pose's error as an image shift, voted
+by every (candidate, projection) pair per bird and 2 s window (nearly a shift
+over the few per cent of the image a bird covers, but a different one for a near
+and a far bird), then nearest projection with a ratio test (the nearest marker
+at most half as far as the second, which must be at least two ball diameters
+away, else the blob could be either or both) and a robust pose over all frames
+(least squares trimmed to the matches within the radius, a consensus over the
+whole recording), with a shrinking radius, in two rounds. The observations then
+refine all cameras together (:mod:`pop3d.assemble.joint`).
 """
 
 from __future__ import annotations
