@@ -213,8 +213,8 @@ def _dominant_shift(cands: Candidates, uv, search_px: float, bin_px: float = 0.2
         return np.zeros(2)
     bins = int(round(2 * search_px / bin_px))
     hist, ex, ey = np.histogram2d(d[:, 0], d[:, 1], bins=bins, range=[[-search_px, search_px]] * 2)
-    hist = cv2.GaussianBlur(hist.astype(np.float32), (0, 0), 0.5 / bin_px)
-    ix, iy = np.unravel_index(int(np.argmax(hist)), hist.shape)
+    votes = cv2.GaussianBlur(hist.astype(np.float32), (0, 0), 0.5 / bin_px)
+    ix, iy = np.unravel_index(int(np.argmax(votes)), votes.shape)
     return np.array([(ex[ix] + ex[ix + 1]) / 2, (ey[iy] + ey[iy + 1]) / 2])
 
 
@@ -262,7 +262,7 @@ def locate_markers(cands: Candidates, cam, tracks, columns, search_px: float = 1
     MarkerBlobs (the matches of the last pass) and the camera posed on them (``cam`` if too few).
     """
     X, rad = tracks
-    stats = {"n_candidates": int(cands.frames.size)}
+    stats: dict = {"n_candidates": int(cands.frames.size)}
     posed, matched, shifts = cam, [], []
     for _ in range(rounds):  # a wrong first match is voted away in the next round
         uv = posed.project(X.reshape(-1, 3)).reshape(X.shape[0], X.shape[1], 2)
