@@ -124,8 +124,9 @@ def assemble(raw_dir, out_root, species=None, spec=None, clicks=None, led_box="a
     progress : callable(str), optional, told each step as it starts.
     blobs : bool
         Also refine each camera's pose and time offset on every mo-cap marker found
-        in its video (:mod:`pop3d.assemble.blobs`; off by default: at 1280x720 the
-        markers of a body lie 1-6 px apart and few are found reliably).
+        in its video (:mod:`pop3d.assemble.blobs`: about a thousand per camera in 10 s
+        of 2 birds; off by default: it reads every video twice, and at 1280x720, where
+        a marker is 1-3 px across, their centres are biased by up to 1 px).
 
     Raises
     ------
