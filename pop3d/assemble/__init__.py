@@ -124,8 +124,9 @@ def assemble(raw_dir, out_root, species=None, spec=None, clicks=None, led_box="a
     progress : callable(str), optional, told each step as it starts.
     blobs : bool
         Also refine each camera's pose and time offset on every mo-cap marker found
-        in its video (:mod:`pop3d.assemble.blobs`; off by default: at 1280x720 the
-        markers of a body lie 1-6 px apart and few are found reliably).
+        in its video (:mod:`pop3d.assemble.blobs`: about a thousand per camera in 10 s
+        of 2 birds; off by default: it reads every video twice, and at 1280x720, where
+        a marker is 1-3 px across, their centres are biased by up to 1 px).
 
     Raises
     ------
@@ -199,13 +200,17 @@ def _refine_on_markers(raw, cams, posed, mi, syncs, per_cam_clicks, limits, srep
     from .blobs import find_marker_blobs
     from .joint import observations_of, refine_all_cameras
 
-    a_idx = mi.assignment.index
-    cols = np.unique(a_idx[a_idx >= 0])
+    from ..calib.extrinsics import image_coverage
+
+    cols = np.asarray(mi.assignment.index)  # (B, M): the markers of each bird
     obs = []
     for cam, res, erep in zip(posed, syncs, ereps):
         say(f"markers in the video {cam.name}")
         found = find_marker_blobs(raw.videos[cam.name], cam, mi.mocap, cols, res.sync.video_to_mocap)
-        erep.figures["n_blobs"] = int(found.frames.size)
+        erep.figures.update(n_blobs=int(found.frames.size), blob_coverage=image_coverage(found.px, cam.size),
+                            n_blob_candidates=found.stats.get("n_candidates", 0),
+                            blob_rms_px=found.stats.get("rms_px", float("nan")),
+                            first_pose_offset_px=found.stats.get("first_pose_offset_px"))
         obs.append(observations_of(mi, per_cam_clicks.get(cam.name, []), found, res))
     say("all cameras together")
     before = [(r.a, r.b, _click_median_px(c, mi, per_cam_clicks.get(c.name, []), r)) for c, r in zip(posed, syncs)]
