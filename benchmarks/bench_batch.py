@@ -2,6 +2,7 @@
 
     python benchmarks/bench_batch.py [--sequences 4 --seconds 4 --birds 1] [--trivial 500] [--keep DIR]
     python benchmarks/bench_batch.py --memory [--seconds 1200 --birds 10] [--keep DIR]
+    python benchmarks/bench_batch.py --memory --root ROOT [--steps run,qa] [--formats coco,dlc] [--from-workspace]
 
 1. Start a LocalCluster of 2 worker processes (timed), run ``--trivial`` no-op tasks
    through it: the scheduler's own cost per task.
@@ -16,8 +17,10 @@
 task (run, qa, gapfill, and one export shard + merge per format, labels only, every frame of
 the published keypoints) runs alone
 on a LocalCluster of one worker process that is restarted before every task; the worker's
-peak resident set size (``VmHWM``, Dask's own runtime included) is printed per task
-against the 2 GB goal.
+peak resident set size (``VmHWM``, Dask's own runtime included; decimal MB) is printed per
+task against the 2 GB (2,000 MB) goal. ``--root`` measures an existing root instead (e.g. a copy
+of a 36k-frame session with clicks: ``run`` rewrites its workspace); ``--from-workspace`` exports
+what ``run`` wrote there instead of the published keypoints.
 """
 
 from __future__ import annotations
@@ -91,19 +94,27 @@ def _peak_rss_mb() -> float:
     with open("/proc/self/status", encoding="ascii") as fh:
         for line in fh:
             if line.startswith("VmHWM:"):
-                return int(line.split()[1]) / 1024.0
+                return int(line.split()[1]) * 1024 / 1e6         # kB (KiB) -> decimal MB
     raise RuntimeError("no VmHWM in /proc/self/status (Linux only)")
 
 
-def memory_per_task(folder: Path, seconds: float, birds: int, limit_mb: float = 2048.0) -> list[dict]:
-    """Peak RSS of a fresh worker running each task of one long sequence (see the module docstring)."""
+def memory_per_task(folder: Path, seconds: float, birds: int, limit_mb: float = 2000.0, root: Path | None = None,
+                    steps=("run", "qa", "gapfill"), formats=None, published: bool = True) -> list[dict]:
+    """Peak RSS of a fresh worker running each task of one long sequence (see the module docstring).
+
+    ``root``: an existing dataset root (never synthesised; its workspaces are written by ``run``).
+    ``formats``: export formats (default every batch-exportable one, ``pop3d.export.run.FORMATS``).
+    ``published``: export shards from an empty workspace (the published keypoints of every frame);
+    False: from the sequences' own workspaces (what ``run`` wrote).
+    """
     from pop3d.batch.cluster import open_cluster
     from pop3d.batch.plan import plan_tasks
     from pop3d.batch.tasks import run_task
     from pop3d.export.run import ExportOptions
+    from pop3d.export.run import FORMATS
     from pop3d.export.shards import options_to_dict
 
-    root = folder / "root"
+    root = root or folder / "root"
     if not root.is_dir():
         t0 = time.perf_counter()
         make_root(folder, 1, seconds, birds)
@@ -116,11 +127,12 @@ def memory_per_task(folder: Path, seconds: float, birds: int, limit_mb: float = 
         for seq in sequence_folders(root):
             if not any((seq / "POP3DAP_Data" / "Data").glob("*.annotations.csv")):
                 annotate_sim(open_context(seq), 5, 2.0, 0)
-    plans = [plan_tasks(root, ["run", "qa", "gapfill"], {"run": {"time_offset": "auto"}})]
-    for fmt in ("coco", "yolo-pose", "dlc", "3dpop", "n6000", "lift3d"):
+    plans = [plan_tasks(root, list(steps), {"run": {"time_offset": "auto"}})] if steps else []
+    for fmt in FORMATS if formats is None else formats:
         opt = options_to_dict(ExportOptions(fmt, folder / f"export-{fmt}", images=None, hash_videos=False))
         # an empty workspace: the published keypoints of every frame, whatever the template placed
-        plans.append(plan_tasks(root, ["export"], {"export": {"options": opt}}, folder / "export-workspaces"))
+        ws_root = folder / "export-workspaces" if published else None
+        plans.append(plan_tasks(root, ["export"], {"export": {"options": opt}}, ws_root))
     rows = []
     for tasks in plans:
         for t in tasks:                     # a fresh worker per task: its peak is this task's
@@ -148,13 +160,21 @@ def main() -> None:
     ap.add_argument("--keep", type=Path, help="build the root in this folder (default: a temporary one)")
     ap.add_argument("--memory", action="store_true",
                     help="peak memory per task of one long sequence (use with --seconds 1200 --birds 10)")
+    ap.add_argument("--root", type=Path, help="--memory: an existing dataset root (its workspaces are written)")
+    ap.add_argument("--steps", default="run,qa,gapfill", help="--memory: pipeline steps measured (default %(default)s)")
+    ap.add_argument("--formats", help="--memory: export formats, comma-separated (default every one)")
+    ap.add_argument("--from-workspace", action="store_true",
+                    help="--memory: export what run wrote in the workspaces (default: the published keypoints)")
     args = ap.parse_args()
     print(f"load average at start: {os.getloadavg()[0]:.1f} ({os.cpu_count()} CPUs)")
     if args.memory:
         with tempfile.TemporaryDirectory(prefix="pop3d-bench-mem-") as tmp:
-            rows = memory_per_task(args.keep or Path(tmp), args.seconds, args.birds)
+            rows = memory_per_task(args.keep or Path(tmp), args.seconds, args.birds, root=args.root,
+                                   steps=[x for x in args.steps.split(",") if x],
+                                   formats=args.formats.split(",") if args.formats else None,
+                                   published=not args.from_workspace)
         worst = max(rows, key=lambda r: r["peak_mb"])
-        print(f"largest: {worst['task']} {worst['peak_mb']} MB; every task under 2 GB: "
+        print(f"largest: {worst['task']} {worst['peak_mb']} MB; every task under 2 GB (2,000 MB): "
               f"{all(r['under_goal'] for r in rows)}")
         print(f"load average at end: {os.getloadavg()[0]:.1f}")
         return

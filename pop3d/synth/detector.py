@@ -97,6 +97,40 @@ def correlated_errors(species, true_kp2d, sigma, rng: np.random.Generator, rate:
     return np.where(mask[..., None], wrong, np.nan), mask
 
 
+def _gross_errors(species, t, true2d, sigma, gross, rng: np.random.Generator) -> np.ndarray:
+    """(G, 2) px: the wrong detections at the G gross-error entries of ``gross`` (C order).
+
+    A gross error is, with probability 0.4, the point's partner (or the next keypoint)
+    plus noise, else a uniform point in the bird's box grown by 30 %. The random numbers
+    are drawn for every (camera, frame, bird, keypoint), as if for whole arrays, but one
+    camera at a time, and only the gross entries are kept (the same stream and values as
+    whole-array draws: a Generator's draws do not depend on how they are split).
+
+    Parameters
+    ----------
+    t : (C, F, B, K, 2) float64 px, true keypoints; true2d : (C, F, B, P, 2), every point.
+    sigma : (C, F, B, K) float64 px; gross : (C, F, B, K) bool.
+    """
+    partner = _partner(species)
+    K = t.shape[3]
+    other = np.where(partner == np.arange(K), (np.arange(K) + 1) % max(K, 1), partner)
+    c, f, b, k = np.nonzero(gross)
+    cams = np.searchsorted(c, np.arange(t.shape[0] + 1))     # gross entries of camera i: cams[i]:cams[i+1]
+
+    def at_gross(draw):
+        """``draw()`` (one camera's whole array) for each camera in turn, at its gross entries."""
+        return np.concatenate([draw()[f[s:e], b[s:e], k[s:e]] for s, e in zip(cams[:-1], cams[1:])])
+
+    swap = t[c, f, b, other[k]] + at_gross(lambda: rng.normal(size=t.shape[1:])) * sigma[c, f, b, k, None]
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN birds (outside the image)
+        lo, hi = np.nanmin(true2d, axis=3), np.nanmax(true2d, axis=3)
+    grow = 0.3 * (hi - lo)
+    anywhere = (lo - grow)[c, f, b] + at_gross(lambda: rng.random(t.shape[1:])) * (hi - lo + 2 * grow)[c, f, b]
+    choice = at_gross(lambda: rng.random(gross.shape[1:])) < 0.4
+    return np.where(choice[:, None], swap, anywhere)
+
+
 def simulate_detector(species, cams, true2d, visible, depth, scales, rng: np.random.Generator,
                       sigma_4k: float = 3.0, gross_rate: float = 0.03,
                       correlated_rate: float = 0.0) -> Detections:
@@ -125,20 +159,17 @@ def simulate_detector(species, cams, true2d, visible, depth, scales, rng: np.ran
     fx = np.array([c.K[0, 0] for c in cams])[:, None, None]
     length = fx * 250.0 * np.asarray(scales)[None, None, :] / np.maximum(depth, 1.0)
     sigma = (sigma_4k * length / REF_LENGTH_PX)[..., None] * np.where(vis, 1.0, 3.0)
-    xy = t + rng.normal(size=t.shape) * sigma[..., None]
-    lik = np.where(vis, 1.0 - 0.15 * rng.beta(1.0, 4.0, vis.shape), rng.uniform(0.02, 0.45, vis.shape))
+    # in place, in this order: the values (and the random stream) of ``t + N(0, 1) * sigma``
+    xy = rng.normal(size=t.shape)
+    xy *= sigma[..., None]
+    xy += t
+    lik = rng.beta(1.0, 4.0, vis.shape)
+    lik *= 0.15
+    np.subtract(1.0, lik, out=lik)
+    np.copyto(lik, rng.uniform(0.02, 0.45, vis.shape), where=~vis)
     gross = rng.random(vis.shape) < gross_rate
-    partner = _partner(species)
-    other = np.where(partner == np.arange(kp.size), (np.arange(kp.size) + 1) % max(kp.size, 1), partner)
-    swap = t[:, :, :, other] + rng.normal(size=t.shape) * sigma[..., None]
-    with np.errstate(invalid="ignore"), warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN birds (outside the image)
-        lo, hi = np.nanmin(true2d, axis=3), np.nanmax(true2d, axis=3)
-    grow = 0.3 * (hi - lo)
-    anywhere = (lo - grow)[:, :, :, None] + rng.random(t.shape) * (hi - lo + 2 * grow)[:, :, :, None]
-    wrong = np.where((rng.random(vis.shape) < 0.4)[..., None], swap, anywhere)
-    xy = np.where(gross[..., None], wrong, xy)
-    lik = np.where(gross, rng.uniform(0.2, 0.9, vis.shape), lik)
+    xy[gross] = _gross_errors(species, t, true2d, sigma, gross, rng)
+    np.copyto(lik, rng.uniform(0.2, 0.9, vis.shape), where=gross)
     corr = np.zeros(vis.shape, bool)
     if correlated_rate > 0:
         visible_sigma = np.broadcast_to((sigma_4k * length / REF_LENGTH_PX)[..., None], vis.shape)
