@@ -74,15 +74,17 @@ class MocapResult:
     ----------
     data : MocapData
         Measured markers: birds (``<bird>_<marker>``), then the sync box.
-    true_markers : (T, B, Mall, 3) float64
-        True bird markers at the sample times (all bodies, species marker order).
+    true_markers : (T, B, Mall, 3) float64 or None
+        True bird markers at the sample times (all bodies, species marker order); None in
+        a simulated session (:func:`pop3d.synth.session.simulate` drops them once the
+        mo-cap is measured: nothing after needs them, ~250 MB at 20 min x 10 birds).
     faults : pandas.DataFrame
         One row per affected (mo-cap frame, marker), columns ``FAULT_COLUMNS``.
     jitter_mm : (3,) float
     """
 
     data: MocapData
-    true_markers: np.ndarray
+    true_markers: np.ndarray | None
     faults: pd.DataFrame
     jitter_mm: tuple
 

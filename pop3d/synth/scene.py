@@ -17,7 +17,7 @@ import numpy as np
 from .annotate import project_cv
 from .birds import EXTRA, HEAD, TRUNK
 
-__all__ = ["Primitives", "bird_primitives", "visibility", "MARKER_RADIUS", "VIS_TOL_MM",
+__all__ = ["Primitives", "bird_primitives", "neck_lengths", "visibility", "session_visibility", "MARKER_RADIUS", "VIS_TOL_MM",
            "OPAQUE", "MARKER", "PROBE", "SHADOW"]
 
 MARKER_RADIUS = 4.0  #: mm (8 mm retro-reflective balls)
@@ -99,7 +99,31 @@ def _static_parts(species, template, roles, probe: bool):
     return out
 
 
-def bird_primitives(species, templates, roles, poses, probe: bool = False) -> Primitives:
+def _neck(R, t, b, s, k_trunk, k_head):
+    """Neck base and top of bird ``b`` (scale ``s``) at N times, (N, 3) world mm each."""
+    base = np.einsum("nij,j->ni", R[:, b, k_trunk], np.array([50.0, 0, -18]) * s) + t[:, b, k_trunk]
+    top = np.einsum("nij,j->ni", R[:, b, k_head], np.array([-10.0, 0, -8]) * s) + t[:, b, k_head]
+    return base, top
+
+
+def neck_lengths(templates, roles, poses) -> np.ndarray | None:
+    """(B,) mean neck length of each bird over all N times, mm (None without a head).
+
+    The neck's long semi-axis depends on it: pass it to :func:`bird_primitives` of a
+    block of times to get the ellipsoids of those times as the whole series has them.
+    """
+    if HEAD not in roles:
+        return None
+    R, t = poses
+    k_trunk, k_head = roles.index(TRUNK), roles.index(HEAD)
+    out = []
+    for b, tp in enumerate(templates):
+        base, top = _neck(R, t, b, tp.scale, k_trunk, k_head)
+        out.append(np.mean(np.linalg.norm(top - base, axis=-1)))
+    return np.array(out)
+
+
+def bird_primitives(species, templates, roles, poses, probe: bool = False, neck=None) -> Primitives:
     """Ellipsoids of every bird at N times.
 
     Parameters
@@ -110,6 +134,9 @@ def bird_primitives(species, templates, roles, poses, probe: bool = False) -> Pr
     poses : (R (N, B, NB, 3, 3), t (N, B, NB, 3))
     probe : bool
         Add a magenta 3 mm ball drawn on top at each beak keypoint (tests only).
+    neck : (B,) float, optional
+        Mean neck lengths, mm (:func:`neck_lengths` of a longer series of which ``poses``
+        is a block); default the mean over these N times.
     """
     R, t = poses
     N = t.shape[0]
@@ -124,13 +151,13 @@ def bird_primitives(species, templates, roles, poses, probe: bool = False) -> Pr
                 axes.append(a), colors.append(col), kinds.append(kind), birds.append(b)
         s = tp.scale
         if k_head is not None:
-            base = np.einsum("nij,j->ni", R[:, b, k_trunk], np.array([50.0, 0, -18]) * s) + t[:, b, k_trunk]
-            top = np.einsum("nij,j->ni", R[:, b, k_head], np.array([-10.0, 0, -8]) * s) + t[:, b, k_head]
+            base, top = _neck(R, t, b, s, k_trunk, k_head)
             seg = top - base
             length = np.linalg.norm(seg, axis=-1)
             centers.append(0.5 * (base + top))
             rots.append(_frame_from_axis(seg / length[:, None]))
-            axes.append(np.array([np.mean(length) / 2 + 10 * s, 16 * s, 16 * s]))
+            mean = np.mean(length) if neck is None else neck[b]
+            axes.append(np.array([mean / 2 + 10 * s, 16 * s, 16 * s]))
             colors.append(np.array(_NECK_COLOUR, float)), kinds.append(OPAQUE), birds.append(b)
         yaw = np.arctan2(R[:, b, k_trunk, 1, 0], R[:, b, k_trunk, 0, 0])
         c, sn, z = np.cos(yaw), np.sin(yaw), np.zeros(N)
@@ -152,6 +179,28 @@ def quadrics(prims: Primitives, Rc, tc) -> tuple[np.ndarray, np.ndarray]:
     A = np.einsum("neij,ej,nekj->neik", Q, 1.0 / prims.axes**2, Q)
     c = prims.center @ Rc.T + tc
     return A, c
+
+
+def session_visibility(species, templates, roles, poses, cams, points, block: int = 1800) -> np.ndarray:
+    """(C, N, B, P) bool: :func:`visibility` in every camera, without every time's ellipsoids at once.
+
+    The ellipsoids are made ``block`` times at a time (all of them: ~0.8 GB at 20 min x 10
+    birds); each time's visibility depends on that time only, so the result is the same.
+
+    Parameters
+    ----------
+    poses : (R (N, B, NB, 3, 3), t (N, B, NB, 3)); points : (N, B, P, 3) float, world mm (true).
+    """
+    R, t = poses
+    N = t.shape[0]
+    neck = neck_lengths(templates, roles, poses)
+    out = np.empty((len(cams),) + points.shape[:3], bool)
+    for s in range(0, N, block):
+        sl = slice(s, min(N, s + block))
+        prims = bird_primitives(species, templates, roles, (R[sl], t[sl]), neck=neck)
+        for c, cam in enumerate(cams):
+            out[c, sl] = visibility(prims, cam, points[sl])
+    return out
 
 
 def visibility(prims: Primitives, cam, points, chunk: int = 60) -> np.ndarray:

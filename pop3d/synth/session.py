@@ -15,7 +15,7 @@ from .detector import REF_LENGTH_PX, simulate_detector
 from .mocap import SyncBox, simulate_mocap
 from .motion import simulate_motion
 from .rig import ARENA, make_rig
-from .scene import MARKER_RADIUS, VIS_TOL_MM, bird_primitives, visibility
+from .scene import MARKER_RADIUS, VIS_TOL_MM, bird_primitives, session_visibility, visibility
 from .timing import make_clocks, reference_mocap_frames
 from .writer import write_ground_truth, write_predictions, write_published, write_side_files
 
@@ -57,8 +57,9 @@ def simulate(sp, n_birds, seconds, size, faults, jitter, sigma_px, rngs, date, s
     """Simulate the rig, birds, clocks, motion, mo-cap, annotations, visibility and detector.
 
     ``keep_prims``: keep the birds' render primitives (every ellipsoid at every video
-    frame, ~0.9 GB at 20 min x 10 birds) in the session; only rendering the videos
-    needs them after the visibility, so ``--no-video`` drops them (``Session.prims`` None).
+    frame, ~0.8 GB at 20 min x 10 birds) in the session; only rendering the videos
+    needs them after the visibility, so ``--no-video`` never holds them all: the
+    visibility makes them a block of frames at a time (``Session.prims`` None).
     """
     tick = time.perf_counter()
     clocks = make_clocks(seconds, rngs["clocks"])
@@ -73,14 +74,16 @@ def simulate(sp, n_birds, seconds, size, faults, jitter, sigma_px, rngs, date, s
     poses_m = motion.poses(clocks.mocap_times())
     mocap = simulate_mocap(sp, templates, poses_m, clocks, rngs["mocap"], faults, jitter, box)
     n_bird_markers = mocap.true_markers.shape[2]
+    mocap.true_markers = None           # only the measurement needed them
     T = clocks.n_mocap
     measured = mocap.data.points[:, :n_birds * n_bird_markers].reshape(T, n_birds, n_bird_markers, 3)
     published = published_annotation(sp, templates, measured, clocks, cams)
     truth = true_annotation(sp, templates, poses_v, cams)
-    prims = bird_primitives(sp, templates, roles, poses_v)
-    visible = np.stack([visibility(prims, cam, truth.points3d) for cam in cams])
-    if not keep_prims:
-        prims = None
+    if keep_prims:
+        prims = bird_primitives(sp, templates, roles, poses_v)
+        visible = np.stack([visibility(prims, cam, truth.points3d) for cam in cams])
+    else:
+        prims, visible = None, session_visibility(sp, templates, roles, poses_v, cams, truth.points3d)
     k_trunk = roles.index("trunk")
     depth = np.stack([cam.to_camera(poses_v[1][:, :, k_trunk])[..., 2] for cam in cams])
     det = simulate_detector(sp, cams, truth.points2d, visible, depth, [t.scale for t in templates],
