@@ -89,7 +89,7 @@ def load_source(path, species=None, workspace=None, filtered: bool = False,
     values are read (the frame count comes from the Keypoint2D tables): the keypoints,
     3D and boxes come from the workspace.
     """
-    seq = _read(path, species, workspace, filtered)
+    seq = _read(path, species, workspace, filtered, keep_sequence)
     ws = Workspace(seq.path, workspace)
     inputs = [p for c in seq.camera_names for p in _published_files(seq, c)]
     p2, p3, used = _propagated(seq, ws)
@@ -129,19 +129,24 @@ def load_source(path, species=None, workspace=None, filtered: bool = False,
     return src
 
 
-def _read(path, species, workspace, filtered: bool):
+def _read(path, species, workspace, filtered: bool, keep_sequence: bool = True):
     """The sequence, read as far as the export needs it.
 
-    All tables, unless the workspace has pop3d's propagation (and not ``filtered``): then
+    When the workspace has pop3d's propagation (and not ``filtered``),
     ``read_sequence(tables="none")`` (no table values: the frame counts from the Keypoint2D
-    line counts; the propagation supersedes the published points).
+    line counts; the propagation supersedes the published points). Else the published
+    2D and 3D only (``tables="points"``), or every table when ``filtered`` or when the
+    sequence is kept (the 3D-POP layout writes the boxes and the filtered 2D too).
     """
     import pop3d
 
     from ..io.dataset import resolve_sequence_dir
 
     probe = Workspace(resolve_sequence_dir(path), workspace)
-    tables = "none" if probe.propagation_path.exists() and not filtered else "all"
+    if probe.propagation_path.exists() and not filtered:
+        tables = "none"
+    else:
+        tables = "all" if filtered or keep_sequence else "points"
     return pop3d.read_sequence(path, species=species, tables=tables)
 
 

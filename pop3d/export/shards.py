@@ -127,7 +127,7 @@ def export_shard(sequence_path, workspace, options, units: dict) -> dict:
     from .run import run_export
 
     check_shard_format(options.format)
-    src = load_sources(sequence_path, workspace=workspace)
+    src = load_sources(sequence_path, workspace=workspace, keep_sequence=options.format == "3dpop")
     name = src[0].name
     unknown = sorted(set(src[0].birds) - set(units.get("birds") or ()))
     if options.select.split_by == "bird" and unknown:

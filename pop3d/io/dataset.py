@@ -173,10 +173,11 @@ def read_sequence(path, species: Species | None = None, tables: str = "all") -> 
         Sequence folder, or a dataset root with one sequence.
     species : Species, optional
         Body plan; default: the sidecar's species file if any, else pigeon.
-    tables : "all", "2d" or "none"
+    tables : "all", "points", "2d" or "none"
         ``"2d"``: read only the Keypoint2D tables (they give the frame count and
         the birds, and are validated as always); the 3D and boxes are left NaN
-        and the filtered 2D None. ``"none"``: no table values at all, for steps
+        and the filtered 2D None. ``"points"``: the Keypoint2D and Keypoint3D tables
+        (boxes NaN, filtered 2D None: what an export of the published points needs). ``"none"``: no table values at all, for steps
         that need only calibration, sync and the frame count (``pop3d run``,
         ``pop3d qa`` on a workspace's propagation): the Keypoint2D tables' lengths
         come from their line counts (:func:`pop3d.io.csvtable.table_extent`; a
@@ -193,8 +194,8 @@ def read_sequence(path, species: Species | None = None, tables: str = "all") -> 
     Pop3dError / FormatError
         For unusable input, naming the file, line and column.
     """
-    if tables not in ("all", "2d", "none"):
-        raise ValueError(f"tables must be 'all', '2d' or 'none', got {tables!r}")
+    if tables not in ("all", "points", "2d", "none"):
+        raise ValueError(f"tables must be 'all', 'points', '2d' or 'none', got {tables!r}")
     seq_dir = resolve_sequence_dir(path)
     trial = seq_dir.name
     problems: list[str] = []
@@ -238,10 +239,10 @@ def read_sequence(path, species: Species | None = None, tables: str = "all") -> 
     box = np.full((C, n_frames, B, 4), np.nan)
     for ci, c in enumerate(cams):
         if c in tables2d:
-            p2[ci] = _fill_points(tables2d[c], birds, points, "xy", n_frames, problems)
+            p2[ci] = _fill_points(tables2d.pop(c), birds, points, "xy", n_frames, problems)
         else:
             problems.append(f"{c}: no Keypoint2D CSV")
-        if tables == "2d":
+        if tables in ("2d", "points"):
             continue
         if files[c]["keypoint2d_filtered"].exists():
             if p2f is None:
