@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import write_text
+from ..atomic import atomic_write
 from ..errors import Pop3dError
 from .sampling import sequence_rng
 
@@ -178,7 +178,9 @@ def _cam_entry(rec, names, nulls: bool = False) -> dict:
 def write_n6000(records, mixed, sources, species, out, splits, nulls: bool = False) -> list[Path]:
     """Write ``Annotation/<Split>-3D.json`` / ``-2D.json`` and copy calibration pickles.
 
-    ``nulls``: write missing keypoints as ``null`` instead of leaving them out.
+    ``nulls``: write missing keypoints as ``null`` instead of leaving them out. Streamed: each
+    frame's entries are made and written in turn (the bytes of one ``json.dumps`` of the
+    document, without the document in memory).
     """
     out = Path(out)
     names = list(species.keypoint_names)
@@ -192,25 +194,31 @@ def write_n6000(records, mixed, sources, species, out, splits, nulls: bool = Fal
         groups.setdefault((r.source, r.row), []).append(r)
     written = []
     for s in splits:
-        ann3, ann2 = [], []
-        for (si, row), recs in sorted(groups.items()):
-            if recs[0].split != s:
-                continue
-            src = sources[si]
-            birds = sorted({i.bird for r in recs for i in r.instances}, key=src.birds.index)
-            k3 = {b: _kp_dict(names, src.points3d[row, src.birds.index(b)], nulls)
-                  for b in birds} if src.points3d is not None else {}
-            entry = {"Image-ID": len(ann3), "BirdID": birds, "Keypoint3D": k3}
-            ann3.append({**entry, "CameraData": [_cam_entry(r, names, nulls) for r in recs]})
-            m = _cam_entry(mixed[(si, row)], names, nulls)
-            ann2.append({**entry, "Path": m["Path"], "Keypoint2D": m["Keypoint2D"],
-                         "BBox": m["BBox"]})
-        for kind, ann in (("3D", ann3), ("2D", ann2)):
-            data = {"info": {**info, "TotalImages": len(ann)}, "Annotations": ann}
-            written.append(write_text(out / "Annotation" / f"{_split_dir(s)}-{kind}.json",
-                                      json.dumps(data)))
+        keys = [key for key, recs in sorted(groups.items()) if recs[0].split == s]
+        paths = [out / "Annotation" / f"{_split_dir(s)}-{kind}.json" for kind in ("3D", "2D")]
+        with atomic_write(paths[0], "w") as f3, atomic_write(paths[1], "w") as f2:
+            for fh in (f3, f2):
+                fh.write('{"info": ' + json.dumps({**info, "TotalImages": len(keys)}) + ', "Annotations": [')
+            for n, key in enumerate(keys):
+                a3, a2 = _n6000_entries(n, groups[key], mixed[key], sources[key[0]], key[1], names, nulls)
+                f3.write((", " if n else "") + json.dumps(a3))
+                f2.write((", " if n else "") + json.dumps(a2))
+            for fh in (f3, f2):
+                fh.write("]}")
+        written += paths
     _copy_calibration(sources, out)
     return written
+
+
+def _n6000_entries(n: int, recs, mixed_rec, src, row: int, names, nulls: bool) -> tuple[dict, dict]:
+    """The ``-3D.json`` and ``-2D.json`` entries of one frame (image id ``n``, its views ``recs``)."""
+    birds = sorted({i.bird for r in recs for i in r.instances}, key=src.birds.index)
+    k3 = {b: _kp_dict(names, src.points3d[row, src.birds.index(b)], nulls)
+          for b in birds} if src.points3d is not None else {}
+    entry = {"Image-ID": n, "BirdID": birds, "Keypoint3D": k3}
+    m = _cam_entry(mixed_rec, names, nulls)
+    return ({**entry, "CameraData": [_cam_entry(r, names, nulls) for r in recs]},
+            {**entry, "Path": m["Path"], "Keypoint2D": m["Keypoint2D"], "BBox": m["BBox"]})
 
 
 def _copy_calibration(sources, out: Path) -> None:
