@@ -33,6 +33,7 @@ FORMATS = ("coco", "dlc", "yolo", "yolo-pose", "3dpop", "n6000", "lift3d")
 _NAMERS = {"coco": coco_image_name, "dlc": dlc_image_name, "yolo": yolo_image_name,
            "yolo-pose": yolo_image_name, "n6000": n6000_image_name}
 _NO_IMAGES = ("3dpop", "lift3d")
+_STREAMED = ("coco", "yolo", "yolo-pose")      # image names of coco_names, labels from the RecordTable
 
 
 @dataclass
@@ -128,7 +129,7 @@ def run_export(sources, options: ExportOptions, dry_run: bool = False, progress:
     out.mkdir(parents=True, exist_ok=True)
     table = build_table(sel, opt.crop)
     ext = (opt.images.format if opt.images else "") or ("png" if opt.format == "dlc" else "jpg")
-    streamed = opt.format == "coco"            # COCO is written from the arrays
+    streamed = opt.format in _STREAMED         # written from the arrays: no object per bird instance
     records = None if streamed else table.records()
     if streamed:
         table.file_names = coco_names(table, ext)

@@ -24,7 +24,7 @@ import yaml
 from ..atomic import write_text
 from .coco import coco_image_name
 
-__all__ = ["yolo_image_name", "label_path", "yolo_lines", "write_yolo", "read_yolo_labels",
+__all__ = ["yolo_image_name", "label_path", "yolo_lines", "table_lines", "write_yolo", "read_yolo_labels",
            "flip_index"]
 
 
@@ -68,20 +68,47 @@ def yolo_lines(rec, pose: bool) -> list[str]:
     return lines
 
 
+def table_lines(table, i: int, pose: bool) -> list[str]:
+    """:func:`yolo_lines` of image ``i`` of a RecordTable, from its arrays (no record objects)."""
+    w, h = float(table.width[i]), float(table.height[i])
+    lines = []
+    for j in range(int(table.starts[i]), int(table.starts[i + 1])):
+        x, y, bw, bh = table.bbox[j].tolist()
+        vals = [(x + bw / 2) / w, (y + bh / 2) / h, bw / w, bh / h]
+        parts = ["0"] + [f"{v:.8f}" for v in vals]
+        if pose:
+            for (px, py), v in zip(table.keypoints[j].tolist(), table.visibility[j].tolist()):
+                if v > 0:
+                    parts += [f"{px / w:.8f}", f"{py / h:.8f}", str(int(v))]
+                else:
+                    parts += ["0", "0", "0"]
+        lines.append(" ".join(parts))
+    return lines
+
+
 def write_yolo(records, species, out, splits, pose: bool) -> list[Path]:
     """Write every label file and ``data.yaml``.
+
+    ``records``: a list of ImageRecord, or a RecordTable with its ``file_names`` (written
+    from the arrays, one image at a time: no object per bird instance).
 
     Returns
     -------
     list of Path: data.yaml (label files are not listed).
     """
+    from .records import RecordTable
+
     out = Path(out)
-    wanted = {out / label_path(rec.file_name) for rec in records}
+    table = records if isinstance(records, RecordTable) else None
+    names = table.file_names if table is not None else [rec.file_name for rec in records]
+    wanted = {out / label_path(name) for name in names}
     for old in (out / "labels").rglob("*.txt") if (out / "labels").is_dir() else ():
         if old not in wanted:
             old.unlink()                       # labels of an earlier export in this folder
-    for rec in records:
-        write_text(out / label_path(rec.file_name), "\n".join(yolo_lines(rec, pose)) + "\n")
+    del wanted
+    for i, name in enumerate(names):
+        lines = table_lines(table, i, pose) if table is not None else yolo_lines(records[i], pose)
+        write_text(out / label_path(name), "\n".join(lines) + "\n")
     names = splits if splits != ["all"] else ["all"]
     # No ``path`` key: Ultralytics then takes the folder of data.yaml as the dataset
     # root, so a moved or copied export still works (a relative ``path`` would be
