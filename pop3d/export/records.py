@@ -17,7 +17,7 @@ from ..atomic import write_text
 from ..names import check_name, inside_root
 from .boxes import CropWindow, boxes_to_crops, crop_windows, points_to_crops
 
-__all__ = ["CropSettings", "ImageRecord", "Instance", "RecordTable", "build_records", "build_table",
+__all__ = ["CropSettings", "ImageRecord", "Instance", "TableInstance", "RecordTable", "build_records", "build_table",
            "check_file_names", "write_image_index"]
 
 
@@ -60,6 +60,40 @@ class Instance:
     keypoints: np.ndarray
     visibility: np.ndarray
     bbox: np.ndarray
+
+
+class TableInstance(Instance):
+    """An :class:`Instance` read from row ``j`` of a :class:`RecordTable`'s instance arrays.
+
+    Its keypoints, visibility and box are views made when asked: about 60 bytes an
+    instance instead of about 470 for an Instance holding three views (0.6 GB at
+    36,000 frames x 4 cameras x 10 birds). Read-only, like the table's rows.
+    """
+
+    __slots__ = ("_table", "_j", "_bird")
+
+    def __init__(self, table: "RecordTable", j: int, bird: str):
+        self._table, self._j, self._bird = table, j, bird
+
+    @property  # type: ignore[override]
+    def bird(self) -> str:
+        return self._bird
+
+    @property  # type: ignore[override]
+    def bird_index(self) -> int:
+        return int(self._table.inst_bird[self._j])
+
+    @property  # type: ignore[override]
+    def keypoints(self) -> np.ndarray:
+        return self._table.keypoints[self._j]
+
+    @property  # type: ignore[override]
+    def visibility(self) -> np.ndarray:
+        return self._table.visibility[self._j]
+
+    @property  # type: ignore[override]
+    def bbox(self) -> np.ndarray:
+        return self._table.bbox[self._j]
 
 
 @dataclass
@@ -168,9 +202,9 @@ class RecordTable:
         rec = ImageRecord(i, str(self.split[i]), src.name, src.camera_names[c], si, c,
                           int(self.row[i]), int(self.frame[i]), int(self.width[i]),
                           int(self.height[i]), win)
-        rec.instances = [Instance(src.birds[int(self.inst_bird[j])], int(self.inst_bird[j]),
-                                  self.keypoints[j], self.visibility[j], self.bbox[j])
-                         for j in range(self.starts[i], self.starts[i + 1])]
+        birds = self.inst_bird[self.starts[i]:self.starts[i + 1]].tolist()
+        rec.instances = [TableInstance(self, j, src.birds[b])
+                         for j, b in enumerate(birds, start=int(self.starts[i]))]
         if self.file_names:
             rec.file_name = self.file_names[i]
         return rec
