@@ -75,24 +75,24 @@ class TableInstance(Instance):
     def __init__(self, table: "RecordTable", j: int, bird: str):
         self._table, self._j, self._bird = table, j, bird
 
-    @property  # type: ignore[override]
-    def bird(self) -> str:
+    @property
+    def bird(self) -> str:  # type: ignore[override]
         return self._bird
 
-    @property  # type: ignore[override]
-    def bird_index(self) -> int:
+    @property
+    def bird_index(self) -> int:  # type: ignore[override]
         return int(self._table.inst_bird[self._j])
 
-    @property  # type: ignore[override]
-    def keypoints(self) -> np.ndarray:
+    @property
+    def keypoints(self) -> np.ndarray:  # type: ignore[override]
         return self._table.keypoints[self._j]
 
-    @property  # type: ignore[override]
-    def visibility(self) -> np.ndarray:
+    @property
+    def visibility(self) -> np.ndarray:  # type: ignore[override]
         return self._table.visibility[self._j]
 
-    @property  # type: ignore[override]
-    def bbox(self) -> np.ndarray:
+    @property
+    def bbox(self) -> np.ndarray:  # type: ignore[override]
         return self._table.bbox[self._j]
 
 

@@ -73,7 +73,7 @@ def simulate(sp, n_birds, seconds, size, faults, jitter, sigma_px, rngs, date, s
     poses_v = motion.poses(clocks.video_times())
     poses_m = motion.poses(clocks.mocap_times())
     mocap = simulate_mocap(sp, templates, poses_m, clocks, rngs["mocap"], faults, jitter, box)
-    n_bird_markers = mocap.true_markers.shape[2]
+    n_bird_markers = sum(len(body.markers) for body in sp.bodies)
     mocap.true_markers = None           # only the measurement needed them
     T = clocks.n_mocap
     measured = mocap.data.points[:, :n_birds * n_bird_markers].reshape(T, n_birds, n_bird_markers, 3)
