@@ -27,6 +27,7 @@ a ``null``); ``nulls=True`` writes them as ``null`` instead.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import os
@@ -48,9 +49,7 @@ def _split_dir(split: str) -> str:
 
 def write_3dpop(selection, out) -> list[Path]:
     """Write the selected frames of every source in the 3D-POP layout below ``out``."""
-    from ..io.csvtable import write_table
     from ..io.dataset import write_sequence
-    from ..io.layout import columns_2d, columns_3d, columns_bbox
 
     out = Path(out)
     im = selection.images
@@ -65,29 +64,38 @@ def write_3dpop(selection, out) -> list[Path]:
             continue
         keep = np.zeros(seq.n_frames, dtype=bool)
         keep[rows] = True
-        sub = _masked(seq, keep)
-        if selection.options.exclude_uncertain and src.uncertain is not None:
-            _blank_keypoints(sub, src.uncertain)
-        seq_dir = write_sequence(sub, out, float_format="%.6f")
-        written.append(_write_species(seq, seq_dir))
-        _link_videos(seq, seq_dir)
-        if selection.splits == ["all"]:
-            continue
-        birds, pts = seq.birds, seq.point_names
-        c2, c3, cb = columns_2d(birds, pts), columns_3d(birds, pts), columns_bbox(birds)
-        for s in selection.splits:
-            r = np.unique(im["row"][sel & (im["split"] == s)])
-            if r.size == 0:
-                continue
-            d = seq_dir / "TrainingSplit" / _split_dir(s)
-            for ci, cam in enumerate(seq.cameras):
-                stem = d / f"{seq.name}-{cam.name}"
-                p2 = sub.points2d[ci, r].reshape(r.size, -1)
-                write_table(f"{stem}-Keypoint2D.csv", r, c2, p2)
-                write_table(f"{stem}-Keypoint2DFiltered.csv", r, c2, p2)
-                write_table(f"{stem}-Keypoint3D.csv", r, c3, sub.points3d[r].reshape(r.size, -1))
-                write_table(f"{stem}-BBox.csv", r, cb, sub.bbox[ci, r].reshape(r.size, -1))
+        blank = selection.options.exclude_uncertain and src.uncertain is not None
+        with _emptied(seq, keep, copy=blank) as sub:
+            if blank:
+                _blank_keypoints(sub, src.uncertain)
+            seq_dir = write_sequence(sub, out, float_format="%.6f")
+            written.append(_write_species(seq, seq_dir))
+            _link_videos(seq, seq_dir)
+            if selection.splits != ["all"]:
+                _write_training_splits(seq, sub, seq_dir, selection, sel)
     return written
+
+
+def _write_training_splits(seq, sub, seq_dir: Path, selection, sel) -> None:
+    """``TrainingSplit/<Split>/<T>-CamN-*.csv``: the rows of each split (``sub``: the rows emptied)."""
+    from ..io.csvtable import write_table
+    from ..io.layout import columns_2d, columns_3d, columns_bbox
+
+    im = selection.images
+    birds, pts = seq.birds, seq.point_names
+    c2, c3, cb = columns_2d(birds, pts), columns_3d(birds, pts), columns_bbox(birds)
+    for s in selection.splits:
+        r = np.unique(im["row"][sel & (im["split"] == s)])
+        if r.size == 0:
+            continue
+        d = seq_dir / "TrainingSplit" / _split_dir(s)
+        for ci, cam in enumerate(seq.cameras):
+            stem = d / f"{seq.name}-{cam.name}"
+            p2 = sub.points2d[ci, r].reshape(r.size, -1)
+            write_table(f"{stem}-Keypoint2D.csv", r, c2, p2)
+            write_table(f"{stem}-Keypoint2DFiltered.csv", r, c2, p2)
+            write_table(f"{stem}-Keypoint3D.csv", r, c3, sub.points3d[r].reshape(r.size, -1))
+            write_table(f"{stem}-BBox.csv", r, cb, sub.bbox[ci, r].reshape(r.size, -1))
 
 
 def _blank_keypoints(seq, mask) -> None:
@@ -109,6 +117,36 @@ def _write_species(seq, seq_dir: Path) -> Path:
     p = write_species(seq.species, workspace_dir(seq_dir) / "species.toml")
     write_sidecar(seq_dir, {"species_file": "species.toml"})
     return Path(p) if p else workspace_dir(seq_dir) / "species.toml"
+
+
+@contextlib.contextmanager
+def _emptied(seq, keep, copy: bool = False):
+    """The sequence with the rows not in ``keep`` emptied (NaN), while the block runs.
+
+    In place when its arrays are writable and ``copy`` is False: the emptied rows are saved
+    and put back afterwards (a copy of those rows only, not of the whole sequence: at 36,000
+    frames x 10 birds the sequence's arrays are about 1 GB). Else a copy (:func:`_masked`).
+    """
+    arrays = {"points3d": 0, "points2d": 1, "points2d_filtered": 1, "bbox": 1}
+    present = {k: getattr(seq, k) for k in arrays if getattr(seq, k) is not None}
+    if copy or not all(a.flags.writeable for a in present.values()):
+        yield _masked(seq, keep)
+        return
+    drop = np.flatnonzero(~keep)
+    saved = {k: np.take(a, drop, axis=arrays[k]) for k, a in present.items()}
+    try:
+        for k, a in present.items():
+            _put_rows(a, drop, arrays[k], np.nan)
+        yield seq
+    finally:
+        for k, a in present.items():
+            _put_rows(a, drop, arrays[k], saved[k])
+
+
+def _put_rows(a, rows, axis: int, values) -> None:
+    idx = [slice(None)] * a.ndim
+    idx[axis] = rows
+    a[tuple(idx)] = values
 
 
 def _masked(seq, keep):
