@@ -130,7 +130,8 @@ def run_export(sources, options: ExportOptions, dry_run: bool = False, progress:
     table = build_table(sel, opt.crop)
     ext = (opt.images.format if opt.images else "") or ("png" if opt.format == "dlc" else "jpg")
     streamed = opt.format in _STREAMED         # written from the arrays: no object per bird instance
-    records = None if streamed else table.records()
+    # 3dpop and lift3d are written from the selection: no records (~0.3 GB at 36k frames x 10 birds)
+    records = None if streamed else table.records() if namer else []
     if streamed:
         table.file_names = coco_names(table, ext)
         check_file_names(out, table)
