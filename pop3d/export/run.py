@@ -127,11 +127,15 @@ def run_export(sources, options: ExportOptions, dry_run: bool = False, progress:
         raise err
     out = Path(opt.out)
     out.mkdir(parents=True, exist_ok=True)
-    table = build_table(sel, opt.crop)
     ext = (opt.images.format if opt.images else "") or ("png" if opt.format == "dlc" else "jpg")
+    if namer is None:    # 3dpop, lift3d: written from the selection (no image table: ~0.7 GB at 36k x 10 birds)
+        _forget_previous(out)
+        prune_images(out, [])
+        return _finish(opt, sel, out, _write_labels(opt, sel, [], {}, sel.sources, out), ext, rescaled,
+                       None, summary)
+    table = build_table(sel, opt.crop)
     streamed = opt.format in _STREAMED         # written from the arrays: no object per bird instance
-    # 3dpop and lift3d are written from the selection: no records (~0.3 GB at 36k frames x 10 birds)
-    records = None if streamed else table.records() if namer else []
+    records = None if streamed else table.records()
     if streamed:
         table.file_names = coco_names(table, ext)
         check_file_names(out, table)
@@ -155,6 +159,11 @@ def run_export(sources, options: ExportOptions, dry_run: bool = False, progress:
     if namer:
         outputs.append(write_image_index(table if streamed else records + list(mixed.values()),
                                          out))
+    return _finish(opt, sel, out, outputs, ext, rescaled, img_counts, summary)
+
+
+def _finish(opt, sel, out, outputs: list, ext: str, rescaled, img_counts, summary: dict) -> dict:
+    """Write the manifest (last: an interrupted export has none); the summary with the outputs."""
     params = {"crop": asdict(opt.crop), "images": asdict(opt.images) if opt.images else None,
               "image_ext": ext, "scorer": opt.scorer, "rescaled": rescaled,
               "n6000_nulls": opt.n6000_nulls}
