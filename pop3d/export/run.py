@@ -141,14 +141,14 @@ def run_export(sources, options: ExportOptions, dry_run: bool = False, progress:
         check_file_names(out, table)
     else:
         for r in records:
-            r.file_name = _safe_name(out, r, namer(r, ext)) if namer else ""
+            r.file_name = _safe_name(out, r, namer(r, ext))
     _forget_previous(out)
     mixed = n6000_mixed_records(records, opt.select.seed, ext) if opt.format == "n6000" else {}
     img_counts = None
     names = (table.file_names if streamed else [r.file_name for r in records]) + \
         [r.file_name for r in mixed.values()]
     pruned = prune_images(out, names)
-    if opt.images is not None and namer:
+    if opt.images is not None:
         settings = replace(opt.images, format=ext)
         if streamed:
             records = table.records()
@@ -156,9 +156,7 @@ def run_export(sources, options: ExportOptions, dry_run: bool = False, progress:
                              on_image)
         img_counts["pruned"] = pruned
     outputs = _write_labels(opt, sel, table if streamed else records, mixed, sel.sources, out)
-    if namer:
-        outputs.append(write_image_index(table if streamed else records + list(mixed.values()),
-                                         out))
+    outputs.append(write_image_index(table if streamed else records + list(mixed.values()), out))
     return _finish(opt, sel, out, outputs, ext, rescaled, img_counts, summary)
 
 
