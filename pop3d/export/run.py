@@ -33,6 +33,7 @@ FORMATS = ("coco", "dlc", "yolo", "yolo-pose", "3dpop", "n6000", "lift3d")
 _NAMERS = {"coco": coco_image_name, "dlc": dlc_image_name, "yolo": yolo_image_name,
            "yolo-pose": yolo_image_name, "n6000": n6000_image_name}
 _NO_IMAGES = ("3dpop", "lift3d")
+_STREAMED = ("coco", "yolo", "yolo-pose")      # image names of coco_names, labels from the RecordTable
 
 
 @dataclass
@@ -126,23 +127,28 @@ def run_export(sources, options: ExportOptions, dry_run: bool = False, progress:
         raise err
     out = Path(opt.out)
     out.mkdir(parents=True, exist_ok=True)
-    table = build_table(sel, opt.crop)
     ext = (opt.images.format if opt.images else "") or ("png" if opt.format == "dlc" else "jpg")
-    streamed = opt.format == "coco"            # COCO is written from the arrays
+    if namer is None:    # 3dpop, lift3d: written from the selection (no image table: ~0.7 GB at 36k x 10 birds)
+        _forget_previous(out)
+        prune_images(out, [])
+        return _finish(opt, sel, out, _write_labels(opt, sel, [], {}, sel.sources, out), ext, rescaled,
+                       None, summary)
+    table = build_table(sel, opt.crop)
+    streamed = opt.format in _STREAMED         # written from the arrays: no object per bird instance
     records = None if streamed else table.records()
     if streamed:
         table.file_names = coco_names(table, ext)
         check_file_names(out, table)
     else:
         for r in records:
-            r.file_name = _safe_name(out, r, namer(r, ext)) if namer else ""
+            r.file_name = _safe_name(out, r, namer(r, ext))
     _forget_previous(out)
     mixed = n6000_mixed_records(records, opt.select.seed, ext) if opt.format == "n6000" else {}
     img_counts = None
     names = (table.file_names if streamed else [r.file_name for r in records]) + \
         [r.file_name for r in mixed.values()]
     pruned = prune_images(out, names)
-    if opt.images is not None and namer:
+    if opt.images is not None:
         settings = replace(opt.images, format=ext)
         if streamed:
             records = table.records()
@@ -150,9 +156,12 @@ def run_export(sources, options: ExportOptions, dry_run: bool = False, progress:
                              on_image)
         img_counts["pruned"] = pruned
     outputs = _write_labels(opt, sel, table if streamed else records, mixed, sel.sources, out)
-    if namer:
-        outputs.append(write_image_index(table if streamed else records + list(mixed.values()),
-                                         out))
+    outputs.append(write_image_index(table if streamed else records + list(mixed.values()), out))
+    return _finish(opt, sel, out, outputs, ext, rescaled, img_counts, summary)
+
+
+def _finish(opt, sel, out, outputs: list, ext: str, rescaled, img_counts, summary: dict) -> dict:
+    """Write the manifest (last: an interrupted export has none); the summary with the outputs."""
     params = {"crop": asdict(opt.crop), "images": asdict(opt.images) if opt.images else None,
               "image_ext": ext, "scorer": opt.scorer, "rescaled": rescaled,
               "n6000_nulls": opt.n6000_nulls}

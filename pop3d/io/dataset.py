@@ -100,10 +100,11 @@ def read_sequence(path, species: Species | None = None, tables: str = "all",
         Sequence folder, or a dataset root with one sequence.
     species : Species, optional
         Body plan; default: the sidecar's species file if any, else pigeon.
-    tables : "all", "2d" or "none"
+    tables : "all", "points", "2d" or "none"
         ``"2d"``: read only the Keypoint2D tables (they give the frame count and
         the birds, and are validated as always); the 3D and boxes are left NaN
-        and the filtered 2D None. ``"none"``: no table values at all, for steps
+        and the filtered 2D None. ``"points"``: the Keypoint2D and Keypoint3D tables
+        (boxes NaN, filtered 2D None: what an export of the published points needs). ``"none"``: no table values at all, for steps
         that need only calibration, sync and the frame count (``pop3d run``,
         ``pop3d qa`` on a workspace's propagation): the Keypoint2D tables' lengths
         come from their line counts (:func:`pop3d.io.csvtable.table_extent`; a
@@ -123,8 +124,8 @@ def read_sequence(path, species: Species | None = None, tables: str = "all",
     Pop3dError / FormatError
         For unusable input, naming the file, line and column.
     """
-    if tables not in ("all", "2d", "none"):
-        raise ValueError(f"tables must be 'all', '2d' or 'none', got {tables!r}")
+    if tables not in ("all", "points", "2d", "none"):
+        raise ValueError(f"tables must be 'all', 'points', '2d' or 'none', got {tables!r}")
     seq_dir = resolve_sequence_dir(path)
     trial = seq_dir.name
     problems: list[str] = []
@@ -180,15 +181,18 @@ def read_sequence(path, species: Species | None = None, tables: str = "all",
     seq = Sequence(trial, seq_dir, species, birds, list(cameras),
                    np.full((n_frames, B, P, 3), np.nan), p2, np.full((C, n_frames, B, 4), np.nan),
                    None, list(syncs), counts, videos, meta, problems)
-    if tables == "all":
-        _read_rest(seq, files, laid, workers, problems)
+    if tables in ("all", "points"):
+        kinds = ("keypoint3d", "bbox", "keypoint2d_filtered") if tables == "all" else ("keypoint3d",)
+        _read_rest(seq, files, laid, workers, problems, kinds)
     return seq
 
 
-def _read_rest(seq: Sequence, files, laid: dict, workers, problems: list) -> None:
-    """The 3D, box and filtered tables into ``seq`` (a filtered file equal to its Keypoint2D: not parsed)."""
+def _read_rest(seq: Sequence, files, laid: dict, workers, problems: list,
+               kinds=("keypoint3d", "bbox", "keypoint2d_filtered")) -> None:
+    """The ``kinds`` of tables (3D, boxes, filtered 2D) into ``seq`` (a filtered file equal to its
+    Keypoint2D: not parsed)."""
     cams = seq.camera_names
-    jobs = table_jobs(files, cams, ("keypoint3d", "bbox", "keypoint2d_filtered"))
+    jobs = table_jobs(files, cams, kinds)
     twins = [twin_of(la, j.path) for j in jobs if j.kind == "keypoint2d_filtered"
              for la in [laid.get(j.camera)] if la is not None and same_bytes(la.job.path, j.path)]
     jobs = [j for j in jobs if all(t.job.path != j.path for t in twins)]
