@@ -14,7 +14,7 @@ on while the Annotate dock is shown; otherwise a click only pans, as without the
 
 Every edit goes through the document's journaled history
 (:class:`pop3d.review.journal.JournaledHistory`). After each change the clicks
-of the current frame are triangulated (:func:`pop3d.review.live.live_triangulation`);
+of the current frame are triangulated (:func:`pop3d.annotation.live.live_triangulation`);
 the controller draws, in every view, the clicks (``+``, layer ``clicks``), the
 reprojection of each triangulated keypoint (a ring, layer ``reprojections``) and the
 residual (a line from click to reprojection, with the reprojections), in the
@@ -32,8 +32,8 @@ import numpy as np
 import pyqtgraph as pg
 from PySide6 import QtCore
 
-from pop3d.pipeline.annotations import NOT_VISIBLE, SetPoint
-from pop3d.review.live import LiveResult, update_live
+from pop3d.annotation.store import NOT_VISIBLE, SetPoint
+from pop3d.annotation.live import LiveResult, update_live
 from pop3d.state.layers import layers_for
 
 from .colors import keypoint_colors
@@ -79,7 +79,7 @@ class AnnotationController(QtCore.QObject):
     Signals
     -------
     live_changed(object)
-        The :class:`~pop3d.review.live.LiveResult` of the current frame, after every change.
+        The :class:`~pop3d.annotation.live.LiveResult` of the current frame, after every change.
     selection_changed()
         Current bird, keypoint or camera changed.
     """

@@ -5,7 +5,7 @@
   keypoint's live status in the current frame (views clicked, residual).
 * Not visible / Delete act on the current keypoint in the last view clicked.
 * Frames: the annotated frames of the bird (a tick = used for the template:
-  untick to reject a frame) and suggested frames (:func:`pop3d.review.suggest.suggest_frames`);
+  untick to reject a frame) and suggested frames (:func:`pop3d.annotation.suggest.suggest_frames`);
   double click jumps there.
 * Template: built from the ticked frames in the background
   (:func:`pop3d.pipeline.steps.step_template`), saved per bird in the workspace
@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from PySide6 import QtCore, QtGui, QtWidgets
 
-from pop3d.review.suggest import suggest_frames
+from pop3d.annotation.suggest import suggest_frames
 from pop3d.state.template_report import annotated_birds, template_headline, template_rows
 
 if TYPE_CHECKING:

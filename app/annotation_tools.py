@@ -40,7 +40,7 @@ import numpy as np
 from PySide6 import QtCore, QtWidgets
 
 from pop3d.errors import ConflictError
-from pop3d.pipeline.annotations import AnnotationStore
+from pop3d.annotation.store import AnnotationStore
 from pop3d.review.document import EditDocument
 from pop3d.state.template_report import propagation_headline, template_headline
 from pop3d.workspace import Workspace

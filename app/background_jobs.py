@@ -11,7 +11,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from pop3d.pipeline.annotations import AnnotationStore, SetPoints
+from pop3d.annotation.store import AnnotationStore, SetPoints
 
 __all__ = ["template_job", "propagate_job", "qa_job", "gapfill_job", "clicks_copy"]
 

@@ -16,7 +16,7 @@ import pyqtgraph as pg
 from PySide6 import QtWidgets
 
 from pop3d.calib import extrinsics
-from pop3d.calib.importers import read_mocap
+from pop3d.mocap.importers import read_mocap
 from pop3d.video.reader import VideoReader
 
 from .pixels import cv_to_scene, scene_to_cv

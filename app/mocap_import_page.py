@@ -1,6 +1,6 @@
 """MocapImportPage: the recording wizard's mo-cap import and label-swap repair.
 
-Markers assigned to birds, label swaps repaired (:func:`pop3d.calib.swaps.repair_swaps`),
+Markers assigned to birds, label swaps repaired (:func:`pop3d.mocap.swaps.repair_swaps`),
 ``Raw3DTrackingData.csv`` and the ``<bird>.mp`` marker templates written into the
 dataset's workspace (:func:`app.recording_jobs.import_job`, in the background); the
 page lists the birds, the swaps repaired, the unassigned labels and the files written.

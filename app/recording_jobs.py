@@ -14,9 +14,9 @@ import cv2
 
 from pop3d.assemble.steps import Limits, mocap_flashes, mocap_step, sync_step
 from pop3d.calib import charuco, ledsync
-from pop3d.calib.assign import assign_markers, build_templates, to_raw_tracking
-from pop3d.calib.importers import read_mocap
-from pop3d.calib.swaps import repair_swaps
+from pop3d.mocap.assign import assign_markers, build_templates, to_raw_tracking
+from pop3d.mocap.importers import read_mocap
+from pop3d.mocap.swaps import repair_swaps
 from pop3d.io.pipeline_files import write_marker_template, write_raw_tracking
 
 __all__ = ["intrinsics_job", "sync_job", "import_job"]

@@ -17,7 +17,7 @@ Pages (each runs the same :mod:`pop3d.calib` functions as the ``pop3d calibrate`
    camera's frames (any number of frames); its mo-cap positions at those video frames give
    the camera pose (:func:`pop3d.calib.extrinsics.solve_extrinsics`).
 6. **Mo-cap import** (:class:`app.mocap_import_page.MocapImportPage`): markers assigned to
-   birds, label swaps repaired (:func:`pop3d.calib.swaps.repair_swaps`),
+   birds, label swaps repaired (:func:`pop3d.mocap.swaps.repair_swaps`),
    ``Raw3DTrackingData.csv`` and ``<bird>.mp`` templates written.
 7. **Assemble** (:class:`app.assemble_page.AssemblePage`): ``pop3d assemble`` on the same
    inputs, writing the same files; "Finish" hands the sequence on to annotation.

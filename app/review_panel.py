@@ -25,7 +25,7 @@ import numpy as np
 from PySide6 import QtCore, QtGui, QtWidgets
 
 from pop3d.review.fixes import SetFix
-from pop3d.review.live import live_triangulation
+from pop3d.annotation.live import live_triangulation
 from pop3d.review.verdicts import SetVerdict
 
 from .colors import bird_color

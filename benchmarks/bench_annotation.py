@@ -31,7 +31,7 @@ def _ms(samples):
 
 
 def bench_journal(n=200):
-    from pop3d.pipeline.annotations import SetPoint
+    from pop3d.annotation.store import SetPoint
     from pop3d.review.document import EditDocument
     from pop3d.species import default_species
 
@@ -52,8 +52,8 @@ def bench_journal(n=200):
 
 def bench_live(n=200, birds=10):
     from pop3d.export.demo import demo_points3d, demo_rig
-    from pop3d.pipeline.annotations import AnnotationStore, SetPoints
-    from pop3d.review.live import live_triangulation
+    from pop3d.annotation.store import AnnotationStore, SetPoints
+    from pop3d.annotation.live import live_triangulation
     from pop3d.species import default_species
 
     sp, cams = default_species(), demo_rig(size=(3840, 2160))
@@ -76,7 +76,7 @@ def bench_live(n=200, birds=10):
 
 def bench_suggest(frames=36000):
     from pop3d.export.demo import demo_points3d, demo_rig
-    from pop3d.review.suggest import suggest_frames
+    from pop3d.annotation.suggest import suggest_frames
     from pop3d.species import default_species
 
     sp, cams = default_species(), demo_rig(size=(3840, 2160))

@@ -26,7 +26,7 @@ import test_calib_extrinsics as te  # noqa: E402
 import test_calib_sync as ts  # noqa: E402
 
 from pop3d.calib import charuco, extrinsics, ledsync, swaps  # noqa: E402
-from pop3d.calib.vicon import read_vicon_csv, write_vicon_csv  # noqa: E402
+from pop3d.mocap.vicon import read_vicon_csv, write_vicon_csv  # noqa: E402
 from pop3d.mocap import MocapData  # noqa: E402
 
 

@@ -69,9 +69,9 @@ def write_seeds(d: Path) -> dict[str, str]:
     import pop3d
     from pop3d.synth.builder import small_sequence
     from pop3d._paths import resource_path
-    from pop3d.calib.c3d import write_c3d
+    from pop3d.mocap.c3d import write_c3d
     from pop3d.calib.formats import write_anipose_toml, write_label3d_mat, write_opencv_yaml
-    from pop3d.calib.vicon import write_vicon_csv
+    from pop3d.mocap.vicon import write_vicon_csv
     from pop3d.io import pipeline_files as pf
     from pop3d.io.calibration import write_camera_pickles
 
@@ -139,8 +139,8 @@ def _reader(name: str):
             reader = VideoReader(p, index=index, use_cache=False)
             reader.read(index.n_frames - 1)
         return read_video
-    from pop3d.calib.c3d import read_c3d
-    from pop3d.calib.vicon import read_vicon_csv
+    from pop3d.mocap.c3d import read_c3d
+    from pop3d.mocap.vicon import read_vicon_csv
     from pop3d.io.csvtable import read_table
     from pop3d.io.metadata import read_metadata
     from pop3d.qa.predictions import read_dlc_csv, read_dlc_h5

@@ -39,8 +39,8 @@ _API = {
     "dump_pickle": "pop3d.pickles",
     "triangulate": "pop3d.pipeline.triangulate",
     "gesd": "pop3d.qa.gesd",
-    "read_vicon_csv": "pop3d.calib.vicon",
-    "read_c3d": "pop3d.calib.c3d",
+    "read_vicon_csv": "pop3d.mocap.vicon",
+    "read_c3d": "pop3d.mocap.c3d",
     "synthesize": "pop3d.synth",
 }
 

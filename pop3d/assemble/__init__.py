@@ -120,7 +120,7 @@ def assemble(raw_dir, out_root, species=None, spec=None, clicks=None, led_box="a
     clicks : path, optional (default ``raw_dir/marker_clicks.csv``).
     led_box : ``"auto"`` or (x, y, w, h) px, the same box for every camera, or a dict
         camera -> box or ``"auto"`` (cameras not in it: ``"auto"``).
-    mapping : path, optional, mo-cap labels -> bodies and markers (:func:`pop3d.calib.assign.read_mapping`).
+    mapping : path, optional, mo-cap labels -> bodies and markers (:func:`pop3d.mocap.assign.read_mapping`).
     progress : callable(str), optional, told each step as it starts.
     blobs : bool
         Also refine each camera's pose and time offset on every mo-cap marker found
@@ -152,7 +152,7 @@ def assemble(raw_dir, out_root, species=None, spec=None, clicks=None, led_box="a
         cams.append(cam)
         reports.append(rep)
     say("mo-cap")
-    from ..calib.assign import read_mapping
+    from pop3d.mocap.assign import read_mapping
 
     mi, rep = mocap_step(raw.mocap, species, limits, sync_object,
                          mapping=read_mapping(mapping, species) if mapping else None)

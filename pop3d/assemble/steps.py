@@ -157,9 +157,9 @@ def _sync_object(mocap, unassigned, name: str | None):
 def mocap_step(path, species, limits: Limits, sync_object: str | None = None, calm_window: int = 100,
                mapping=None):
     """Read the mo-cap export, assign markers to birds (by name, or ``mapping`` label -> (bird, marker),
-    see :func:`pop3d.calib.assign.read_mapping`), build templates; returns (MocapImport, report)."""
-    from ..calib.assign import assign_markers, build_templates
-    from ..calib.importers import read_mocap
+    see :func:`pop3d.mocap.assign.read_mapping`), build templates; returns (MocapImport, report)."""
+    from pop3d.mocap.assign import assign_markers, build_templates
+    from pop3d.mocap.importers import read_mocap
 
     mocap = read_mocap(path)
     try:

@@ -161,7 +161,7 @@ def read_sequence(path, species: Species | None = None, tables: str = "all",
         problems.append(f"cameras have different frame counts {dict(zip(cams, counts))}; "
                         "shorter ones are padded with NaN")
     C, B, P = len(cams), len(birds), len(points)
-    videos = [files[c]["video"] for c in cams]
+    videos: list[Path | None] = [files[c]["video"] for c in cams]
     if tables == "none":
         return _without_tables(trial, seq_dir, species, birds, cameras, syncs, counts, n_frames,
                                videos, meta, problems)

@@ -36,7 +36,7 @@ from ..errors import Pop3dError
 from ..lock import workspace_lock
 from ..io.pipeline_files import marker_template_path, raw_tracking_path, read_marker_template, read_raw_tracking
 from ..workspace import Workspace
-from .annotations import AnnotationStore
+from pop3d.annotation.store import AnnotationStore
 from .outputs import write_annotation
 from .poses import PoseSeries, drop_suspect, fit_poses, poses_at_video_frames, smooth_poses
 from .propagate import body_points, propagate

@@ -1,9 +1,9 @@
-"""The user's review work, GUI-free: verdicts, manual fixes, the edit journal, frame suggestions, live triangulation.
+"""The user's review work, GUI-free: verdicts, manual fixes, the edit journal.
 
 Modules: :mod:`.verdicts` (``QA/verdicts.csv``), :mod:`.fixes` (``QA/fixes.csv``),
 :mod:`.journal` (write-ahead journal over the undo History), :mod:`.document`
-(the three stores + History + journal of one sequence), :mod:`.suggest`
-(frames to annotate), :mod:`.live` (triangulation of one frame's clicks).
+(the three stores + History + journal of one sequence). Annotation-time code (the click
+store, frame suggestions, live triangulation) is in :mod:`pop3d.annotation`.
 
 The names below load lazily: ``pop3d.workspace`` reads and writes the verdict and fix files
 through :mod:`.verdicts` and :mod:`.fixes`, while :mod:`.document` is built on the
@@ -17,8 +17,6 @@ from ..lazy import lazy_exports
 _API = {
     "EditDocument": "document",
     "FixStore": "fixes", "SetFix": "fixes", "apply_fixes": "fixes",
-    "LiveResult": "live", "live_triangulation": "live",
-    "suggest_frames": "suggest",
     "VERDICTS": "verdicts", "SetVerdict": "verdicts", "VerdictStore": "verdicts",
 }
 

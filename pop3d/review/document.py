@@ -40,7 +40,7 @@ from ..atomic import commit_set
 from ..errors import ConflictError
 from ..fingerprint import Fingerprint, fingerprint
 from ..lock import workspace_lock
-from ..pipeline.annotations import NOT_VISIBLE, AnnotationStore, write_annotations
+from pop3d.annotation.store import NOT_VISIBLE, AnnotationStore, write_annotations
 from ..state.history import History
 from ..workspace import Workspace
 from ..workspace.merge import merge_rows
@@ -379,7 +379,7 @@ class EditDocument:
 
 
 def _annotations_text(store: AnnotationStore) -> str:
-    """The native annotation CSV text (the format of :func:`pop3d.pipeline.annotations.write_annotations`)."""
+    """The native annotation CSV text (the format of :func:`pop3d.annotation.store.write_annotations`)."""
     with tempfile.TemporaryDirectory(prefix="pop3d-ann-") as tmp:
         p = write_annotations(Path(tmp) / "a.csv", store)
         return p.read_text(encoding="utf-8")

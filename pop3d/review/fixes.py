@@ -1,7 +1,7 @@
 """Per-frame manual keypoint corrections that survive re-propagation.
 
 A *fix* is the corrected 3D position of one keypoint of one bird at one video
-frame (world mm), usually triangulated from clicks (:mod:`pop3d.review.live`).
+frame (world mm), usually triangulated from clicks (:mod:`pop3d.annotation.live`).
 Fixes live in the workspace (``QA/fixes.csv``: ``frame,bird,keypoint,x,y,z``)
 apart from the propagated results, and :func:`apply_fixes` lays them on top of
 whatever the propagation produced, so running propagation again (new template,

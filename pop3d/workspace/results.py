@@ -16,9 +16,9 @@ import numpy as np
 from ..atomic import atomic_write, write_text
 from ..errors import FormatError
 from ..jsonsafe import dumps
-from ..pipeline.annotations import read_annotations as parse
-from ..pipeline.annotations import read_reference_csv, write_reference_csv
-from ..pipeline.annotations import write_annotations as write
+from pop3d.annotation.store import read_annotations as parse
+from pop3d.annotation.store import read_reference_csv, write_reference_csv
+from pop3d.annotation.store import write_annotations as write
 from ..pipeline.poses import PoseSeries
 from ..review.fixes import fixes_text, load_fixes
 from ..review.verdicts import VerdictStore, load_verdicts, verdicts_text
@@ -33,7 +33,7 @@ __all__ = ["read_poses", "write_poses", "read_annotations", "write_annotations",
 
 # ----- manual clicks -------------------------------------------------------------------
 def read_annotations(ws, store) -> bool:
-    """Fill an :class:`~pop3d.pipeline.annotations.AnnotationStore` from ``Data/<T>.annotations.csv``.
+    """Fill an :class:`~pop3d.annotation.store.AnnotationStore` from ``Data/<T>.annotations.csv``.
 
     Returns False (store unchanged) when there is no such file.
     """

@@ -203,7 +203,7 @@ def test_verdict_keys_move_to_the_next_unreviewed_flag_in_distinct_colours(desk,
 
 
 def test_template_reasons_and_next_steps_shown_for_a_refused_keypoint(desk, qtbot):
-    from pop3d.pipeline.annotations import AnnotationStore, SetPoints
+    from pop3d.annotation.store import AnnotationStore, SetPoints
     from pop3d.pipeline.steps import load_poses, open_context, step_template
 
     win, tools = desk

@@ -117,7 +117,7 @@ def test_two_views_give_3d_point_and_reprojections_within_a_pixel(qtbot, app_win
 
 
 def test_switching_workspace_shows_its_edits(qtbot, app_window, tools, tmp_path):
-    from pop3d.pipeline.annotations import SetPoint
+    from pop3d.annotation.store import SetPoint
     from pop3d.review.document import EditDocument
 
     s, ctrl = app_window.session, tools.controller

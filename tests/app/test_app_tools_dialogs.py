@@ -96,7 +96,7 @@ def test_wizard_extrinsics_from_a_clicked_marker(qtbot, tmp_path):
 
     from app.recording_wizard import RecordingWizard
     from pop3d.calib.extrinsics import points_from_mocap
-    from pop3d.calib.importers import read_mocap
+    from pop3d.mocap.importers import read_mocap
     from pop3d.io.dataset import read_sequence
     from pop3d.synth import synthesize
 

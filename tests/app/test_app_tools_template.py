@@ -27,7 +27,7 @@ def synth_window(qapp, tmp_path_factory):
 
 
 def _simulated_clicks(p2, n_frames=8, noise_px=0.2, seed=0):
-    from pop3d.pipeline.annotations import SetPoints
+    from pop3d.annotation.store import SetPoints
     from pop3d.pipeline.simulate import choose_frames, read_truth_points, simulate_clicks
 
     seq = p2.session.sequence

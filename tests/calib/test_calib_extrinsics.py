@@ -113,7 +113,7 @@ def test_cli_extrinsics_and_convert(tmp_path, capsys):
     import json
 
     from pop3d.calib.formats import read_calibration, write_calibration
-    from pop3d.calib.vicon import write_vicon_csv
+    from pop3d.mocap.vicon import write_vicon_csv
     from pop3d.cli import main
     from pop3d.io.calibration import write_sync
 

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from pop3d.calib.c3d import read_c3d, write_c3d
-from pop3d.calib.vicon import read_vicon_csv, write_vicon_csv
+from pop3d.mocap.c3d import read_c3d, write_c3d
+from pop3d.mocap.vicon import read_vicon_csv, write_vicon_csv
 from pop3d.errors import FormatError
 from pop3d.mocap import MocapData
 
@@ -125,7 +125,7 @@ def test_c3d_corrupt(tmp_path):
 
 
 def test_read_mocap_dispatch_and_rate(tmp_path):
-    from pop3d.calib.importers import read_mocap
+    from pop3d.mocap.importers import read_mocap
     from pop3d.io.pipeline_files import write_raw_tracking
 
     m = _mocap()
@@ -164,7 +164,7 @@ def test_c3d_truncated_inside_the_data_is_refused(tmp_path):
     """ezc3d pads a short file and rewrites its frame count: pop3d checks the raw header."""
     m = _mocap()
     good = write_c3d(tmp_path / "t.c3d", m).read_bytes()
-    from pop3d.calib.c3d import read_c3d_header
+    from pop3d.mocap.c3d import read_c3d_header
 
     h = read_c3d_header(tmp_path / "t.c3d")
     end = (h["data_start"] - 1) * 512 + m.points.shape[0] * m.points.shape[1] * 16

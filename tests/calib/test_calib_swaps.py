@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from pop3d.calib import assign, swaps
+from pop3d.mocap import assign, swaps
 from pop3d.errors import FormatError, Pop3dError
 from pop3d.mocap import MocapData
 
@@ -121,7 +121,7 @@ def test_report(tmp_path):
 def test_cli_import_and_repair(tmp_path, capsys):
     import json
 
-    from pop3d.calib.vicon import write_vicon_csv
+    from pop3d.mocap.vicon import write_vicon_csv
     from pop3d.cli import main
     from pop3d.io.pipeline_files import read_raw_tracking
 

@@ -192,7 +192,7 @@ def test_cli_sync(tmp_path):
     import sys
     from pathlib import Path
 
-    from pop3d.calib.vicon import write_vicon_csv
+    from pop3d.mocap.vicon import write_vicon_csv
     from pop3d.mocap import MocapData
 
     starts = flash_starts(n=8)
@@ -287,7 +287,7 @@ def test_cli_sync_check_resolves_missed_first_flash(tmp_path):
     from pathlib import Path
 
     from pop3d.calib.formats import write_calibration
-    from pop3d.calib.vicon import write_vicon_csv
+    from pop3d.mocap.vicon import write_vicon_csv
     from pop3d.mocap import MocapData
 
     starts = flash_starts(n=8)

@@ -5,8 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from pop3d.calib import assign
-from pop3d.calib.vicon import write_vicon_csv
+from pop3d.mocap import assign
+from pop3d.mocap.vicon import write_vicon_csv
 from pop3d.cli import main
 from pop3d.errors import FormatError
 from pop3d.io.pipeline_files import read_marker_template, read_raw_tracking

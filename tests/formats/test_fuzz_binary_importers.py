@@ -15,7 +15,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from pop3d.calib.c3d import read_c3d, write_c3d
+from pop3d.mocap.c3d import read_c3d, write_c3d
 from pop3d.calib.formats import read_anipose_toml, write_anipose_toml
 from pop3d.camera import Camera
 from pop3d.errors import Pop3dError

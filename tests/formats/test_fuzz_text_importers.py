@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 
 import pop3d
 from pop3d._paths import resource_path
-from pop3d.calib.vicon import read_vicon_csv, write_vicon_csv
+from pop3d.mocap.vicon import read_vicon_csv, write_vicon_csv
 from pop3d.errors import Pop3dError
 from pop3d.fuzzing import JUNK, NUMBERS, mutate
 from pop3d.io.csvtable import read_table

@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pop3d.calib.c3d import read_c3d, write_c3d
+from pop3d.mocap.c3d import read_c3d, write_c3d
 from pop3d.mocap import MocapData
 from pop3d.qa.predictions import load_predictions, read_dlc_csv, read_prediction_file
 

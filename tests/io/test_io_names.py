@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import pop3d
-from pop3d.calib.vicon import read_vicon_csv, write_vicon_csv
+from pop3d.mocap.vicon import read_vicon_csv, write_vicon_csv
 from pop3d.cli import main
 from pop3d.errors import FormatError, SpeciesError
 from pop3d.io.metadata import read_metadata

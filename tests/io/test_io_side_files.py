@@ -187,7 +187,7 @@ def test_side_file_text_is_split_at_newlines_only_and_must_be_utf8(tmp_path):
     ([1, 3, 2, 4], "line 4, column 'Frame': frame numbers do not increase \\(3 then 2: unsorted\\)"),
 ])
 def test_unsorted_or_repeated_mocap_frames_are_refused(tmp_path, frames, message):
-    from pop3d.calib.vicon import read_vicon_csv, write_vicon_csv
+    from pop3d.mocap.vicon import read_vicon_csv, write_vicon_csv
 
     m = MocapData(["a_hd1"], np.ones((4, 1, 3)), frames)
     with pytest.raises(FormatError, match=message):
@@ -198,14 +198,14 @@ def test_unsorted_or_repeated_mocap_frames_are_refused(tmp_path, frames, message
 
 
 def _vicon_lines(tmp_path, n=6):
-    from pop3d.calib.vicon import write_vicon_csv
+    from pop3d.mocap.vicon import write_vicon_csv
 
     m = MocapData(["s:hd1"], np.arange(n * 3, dtype=float).reshape(n, 1, 3), np.arange(1, n + 1))
     return write_vicon_csv(tmp_path / "v.csv", m).read_text().split("\n")
 
 
 def test_vicon_blank_line_or_line_separator_inside_data_is_refused(tmp_path):
-    from pop3d.calib.vicon import read_vicon_csv
+    from pop3d.mocap.vicon import read_vicon_csv
 
     lines = _vicon_lines(tmp_path)  # rows: 0 section, 1 rate, 2 names, 3 axes, 4 units, 5.. data
     p = tmp_path / "v.csv"

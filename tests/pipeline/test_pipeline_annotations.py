@@ -3,7 +3,7 @@
 import pytest
 
 from pop3d.errors import FormatError, Pop3dError
-from pop3d.pipeline.annotations import (
+from pop3d.annotation.store import (
     NOT_VISIBLE, AnnotationStore, ClearPoints, SetPoint, SetPoints, read_annotations, read_reference_csv,
     write_annotations, write_reference_csv)
 from pop3d.state.history import History

@@ -9,7 +9,7 @@ import textwrap
 from pathlib import Path
 
 
-from pop3d.pipeline.annotations import NOT_VISIBLE, SetPoint, SetPoints
+from pop3d.annotation.store import NOT_VISIBLE, SetPoint, SetPoints
 from pop3d.review.document import EditDocument
 from pop3d.review.fixes import SetFix
 from pop3d.review.verdicts import SetVerdict
@@ -126,7 +126,7 @@ def test_edits_pushed_on_the_history_directly_are_snapshotted(tmp_path):
 _CHILD = textwrap.dedent("""
     import os, signal, sys
     sys.path.insert(0, %(repo)r)
-    from pop3d.pipeline.annotations import SetPoint
+    from pop3d.annotation.store import SetPoint
     from pop3d.review.document import EditDocument
     from pop3d.review.verdicts import SetVerdict
     from pop3d.species import default_species

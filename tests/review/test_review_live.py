@@ -4,10 +4,10 @@ import cv2
 import numpy as np
 
 from pop3d.export.demo import demo_points3d, demo_rig
-from pop3d.pipeline.annotations import AnnotationStore, SetPoint
+from pop3d.annotation.store import AnnotationStore, SetPoint
 from pop3d.pipeline.triangulate import Flag
-from pop3d.review.live import live_triangulation
-from pop3d.review.suggest import body_rotations, suggest_frames
+from pop3d.annotation.live import live_triangulation
+from pop3d.annotation.suggest import body_rotations, suggest_frames
 from pop3d.species import default_species
 
 
@@ -79,7 +79,7 @@ def test_frames_without_views_are_never_suggested():
 
 
 def test_incremental_update_equals_a_full_solve():
-    from pop3d.review.live import update_live
+    from pop3d.annotation.live import update_live
 
     sp, cams = default_species(), demo_rig()
     st = _store(cams, sp)

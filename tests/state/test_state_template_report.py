@@ -11,7 +11,7 @@ from pop3d.state.template_report import (annotated_birds, next_step, propagation
 def summary(tmp_path_factory):
     """A template build where bird 0 has three keypoints clicked well and one in a single view; bird 1 none."""
     from pop3d.io.dataset import read_sequence, resolve_sequence_dir
-    from pop3d.pipeline.annotations import AnnotationStore, SetPoints
+    from pop3d.annotation.store import AnnotationStore, SetPoints
     from pop3d.pipeline.steps import load_poses, open_context, step_template
     from pop3d.synth import synthesize
 

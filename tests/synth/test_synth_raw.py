@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from pop3d.calib import charuco
-from pop3d.calib.vicon import read_vicon_csv
+from pop3d.mocap.vicon import read_vicon_csv
 from pop3d.io.pipeline_files import raw_tracking_path, read_raw_tracking
 from pop3d.synth.raw import _cameras, _true_markers, nexus_labels
 

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from pop3d.errors import ConflictError
-from pop3d.pipeline.annotations import AnnotationStore, SetPoint
+from pop3d.annotation.store import AnnotationStore, SetPoint
 from pop3d.review.document import EditDocument
 from pop3d.review.verdicts import SetVerdict, VerdictStore, read_verdicts
 from pop3d.species import default_species

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..pipeline.triangulate import Flag, triangulate_points
+from pop3d.pipeline.triangulate import Flag, triangulate_points
 
 __all__ = ["LiveResult", "live_triangulation", "update_live", "triangulate_clicks"]
 
@@ -96,7 +96,7 @@ def live_triangulation(store, frame: int, cameras, outlier_px: float = 10.0) -> 
 
     Parameters
     ----------
-    store : pop3d.pipeline.annotations.AnnotationStore
+    store : pop3d.annotation.store.AnnotationStore
     frame : int, video frame
     cameras : sequence of C Camera, in ``store.cameras`` order
     outlier_px : float, see :func:`triangulate_clicks`

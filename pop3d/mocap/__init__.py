@@ -1,4 +1,13 @@
-"""Raw mo-cap marker trajectories, independent of the file they came from."""
+"""Mo-cap import: raw marker trajectories, independent of the file they came from, and their readers.
+
+This module holds ``MocapData`` (trajectories in world mm) and ``check_frame_order``. Submodules:
+
+vicon      Vicon Nexus CSV reader (``read_vicon_csv``)
+c3d        C3D reader and writer (``read_c3d``, ezc3d)
+importers  ``read_mocap``: Vicon CSV, C3D or Raw3DTrackingData.csv by content
+assign     marker-to-bird/body assignment, marker templates from a calm stretch
+swaps      label-swap detection and repair
+"""
 
 from __future__ import annotations
 
@@ -9,7 +18,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .errors import FormatError
+from pop3d.errors import FormatError
 
 __all__ = ["MocapData", "check_frame_order"]
 

@@ -24,8 +24,8 @@ from pathlib import Path
 import numpy as np
 from psygnal import Signal
 
-from ..atomic import write_text
-from ..errors import FormatError, Pop3dError
+from pop3d.atomic import write_text
+from pop3d.errors import FormatError, Pop3dError
 
 __all__ = ["AnnotationStore", "SetPoint", "SetPoints", "ClearPoints", "NOT_VISIBLE",
            "read_annotations", "write_annotations", "read_reference_csv", "write_reference_csv"]

@@ -22,8 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import Pop3dError
-from ..pipeline.kabsch import kabsch
+from pop3d.errors import Pop3dError
+from pop3d.pipeline.kabsch import kabsch
 
 __all__ = ["Suggestion", "body_rotations", "view_quality", "suggest_frames"]
 

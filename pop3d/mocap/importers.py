@@ -40,14 +40,14 @@ def read_mocap(path: str | Path, rate: float | None = None) -> MocapData:
     """
     kind = mocap_kind(path)
     if kind == "c3d":
-        from .c3d import read_c3d  # ezc3d, pandas: deferred, +0.6 s on `pop3d --help`
+        from pop3d.mocap.c3d import read_c3d  # ezc3d, pandas: deferred, +0.6 s on `pop3d --help`
 
         data = read_c3d(path)
         if rate is not None and abs(data.rate - rate) > 1e-6 * rate:
             raise FormatError(path, f"point rate is {data.rate:g} Hz, expected {rate:g} Hz")
         return data
     if kind == "vicon":
-        from .vicon import read_vicon_csv  # pandas: deferred, +0.45 s on `pop3d --help`
+        from pop3d.mocap.vicon import read_vicon_csv  # pandas: deferred, +0.45 s on `pop3d --help`
 
         return read_vicon_csv(path, rate)
     from pop3d.io.pipeline_files import read_raw_tracking  # pandas: deferred, +0.45 s on `pop3d --help`
