@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from pop3d.cli import main as cli
+from pop3d.io.dataset import read_sequence
 from pop3d.pipeline.poses import video_to_mocap
 from pop3d.pipeline.steps import load_annotations, open_context, read_timing
 
@@ -72,7 +73,7 @@ def test_each_step_on_its_own_with_json(session, capsys):
     assert out["triangulated"] > 0 and out["residual_px_median"] < 3.0
     assert cli(["propagate", str(seq), "--json", "--no-csv", "--clamp"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["frames"] == 301 and out["cameras"] == 4 and out["files"][-1].endswith(".propagation.npz")
+    assert out["frames"] == read_sequence(seq, tables="none").n_frames and out["cameras"] == 4 and out["files"][-1].endswith(".propagation.npz")
 
 
 def test_store_reads_native_clicks(session):

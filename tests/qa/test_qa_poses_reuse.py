@@ -21,7 +21,7 @@ def sequence(tmp_path_factory):
     assert main(["synth", str(root), "--birds", "2", "--seconds", "6", "--no-video",
                  "--resolution", "960x540", "--no-progress"]) == 0
     seq = next(root.glob("Pigeon*/Sequence*"))
-    assert main(["annotate-sim", str(seq)]) == 0
+    assert main(["annotate-sim", str(seq), "--frames", "8", "--noise-px", "1"]) == 0
     assert main(["run", str(seq)]) == 0
     return seq
 

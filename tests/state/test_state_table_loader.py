@@ -124,7 +124,7 @@ def test_a_bad_table_fails_the_load_naming_file_and_line(sequence, tmp_path):
 def test_with_propagated_results_only_the_tables_they_lack_are_read(sequence, tmp_path):
     """After ``pop3d run`` the views draw the propagated points: the published 2D/3D are not read."""
     ws = tmp_path / "ws"
-    assert main(["annotate-sim", str(sequence), "--workspace", str(ws)]) == 0
+    assert main(["annotate-sim", str(sequence), "--workspace", str(ws), "--frames", "8", "--noise-px", "1"]) == 0
     assert main(["run", str(sequence), "--workspace", str(ws), "--no-csv"]) == 0
     full = Session.open(sequence, workspace=ws)
     s = Session.open(sequence, workspace=ws, background=True)

@@ -164,7 +164,7 @@ def test_pipeline_outputs_record_their_inputs_parameters_and_version(tmp_path, s
     from pop3d.io.dataset import read_sequence
 
     ws = Workspace(seq_path, tmp_path)
-    assert cli(["annotate-sim", str(seq_path), "--workspace", str(tmp_path), "--frames", "4", "--seed", "1"]) == 0
+    assert cli(["annotate-sim", str(seq_path), "--workspace", str(tmp_path), "--frames", "8", "--noise-px", "1", "--seed", "1"]) == 0
     assert cli(["run", str(seq_path), "--workspace", str(tmp_path)]) == 0
     prov = json.loads(str(np.load(ws.propagation_path)["provenance"]))
     names = {Path(fp["path"]).name for fp in prov["inputs"]}
