@@ -43,6 +43,7 @@ import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.special import chdtrc  # = scipy.stats.chi2.sf(x, k), bit for bit; scipy.stats costs ~1.3 s to import
 
 from ..lens import lens_of, project_jacobian
 from .template_files import (  # the files; re-exported here
@@ -185,8 +186,6 @@ def _bad_frames(r, S, obs, kb, B, K, p_limit=1e-4):
     Per keypoint and frame the GLS statistic r' S^-1 r (2 per view, pose noise
     included) is summed over the body's keypoints and tested against chi-square.
     """
-    from scipy.stats import chi2
-
     M, Fa = r.shape[:2]
     od = np.repeat(obs, 2, axis=2)
     rr = np.where(od, r, 0.0)
@@ -196,7 +195,7 @@ def _bad_frames(r, S, obs, kb, B, K, p_limit=1e-4):
     zs = np.stack([z[:, kb == j].sum(1) for j in range(NB)], 1)
     ns = np.stack([n[:, kb == j].sum(1) for j in range(NB)], 1)
     with np.errstate(invalid="ignore"):
-        return (ns > 3) & (chi2.sf(zs, np.maximum(ns - 3, 1)) < p_limit)
+        return (ns > 3) & (chdtrc(np.maximum(ns - 3, 1), zs) < p_limit)
 
 
 def _gls(p, R, t, uv, obs, lenses, noise_b, sig_c, iterations=20):

@@ -23,7 +23,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import chi2
+from scipy.special import gammaincinv  # 2 gammaincinv(k/2, q) = scipy.stats.chi2.ppf(q, k), bit for bit; scipy.stats costs ~1.3 s to import
 
 from ..errors import Pop3dError
 
@@ -117,7 +117,7 @@ def tail_probability(cov, radius_mm: float, step: float = 0.25, u_max: float = 4
     if ok.any():
         lam = np.clip(np.linalg.eigvalsh(flat[ok]), 0.0, None) / float(radius_mm) ** 2
         scales = [1.0] if not np.isfinite(dof) or dof <= 0 else \
-            dof / chi2.ppf((np.arange(n_scale) + 0.5) / n_scale, dof)
+            dof / (2.0 * gammaincinv(dof / 2.0, (np.arange(n_scale) + 0.5) / n_scale))
         out[ok] = [np.mean([_imhof(lv * f, step, u_max) for f in scales]) for lv in lam]
     return np.clip(out, 0.0, 1.0).reshape(cov.shape[:-2])
 
