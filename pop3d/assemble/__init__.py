@@ -152,7 +152,7 @@ def assemble(raw_dir, out_root, species=None, spec=None, clicks=None, led_box="a
         cams.append(cam)
         reports.append(rep)
     say("mo-cap")
-    from pop3d.mocap.assign import read_mapping
+    from ..mocap.assign import read_mapping
 
     mi, rep = mocap_step(raw.mocap, species, limits, sync_object,
                          mapping=read_mapping(mapping, species) if mapping else None)

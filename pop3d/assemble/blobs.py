@@ -32,6 +32,7 @@ import numpy as np
 
 from ..calib.synccheck import interpolate_points
 from ..errors import Pop3dError
+from ..video.probe import iter_frames, probe_video
 
 __all__ = ["MarkerBlobs", "Candidates", "find_candidates", "associate", "locate_markers", "find_marker_blobs",
            "static_background", "whiteness", "MARKER_RADIUS_MM"]
@@ -75,24 +76,11 @@ def whiteness(bgr: np.ndarray) -> np.ndarray:
     return bgr.min(axis=2).astype(np.float32)
 
 
-def _open(video):
-    import av
-
-    try:
-        return av.open(str(video))
-    except (av.error.FFmpegError, OSError) as exc:
-        raise Pop3dError(f"{video}: cannot open video ({exc})") from None
-
-
 def static_background(video, n: int = 48) -> np.ndarray:
     """(H, W) float32 per-pixel median :func:`whiteness` of ``n`` frames spread over the video: what never moves."""
-    container = _open(video)
-    with container:
-        stream = container.streams.video[0]
-        total = stream.frames or 0
-        step = max(1, total // n) if total else 5
-        frames = [whiteness(f.to_ndarray(format="bgr24")) for k, f in enumerate(container.decode(stream))
-                  if k % step == 0]
+    total = probe_video(video).n_frames
+    step = max(1, total // n) if total else 5
+    frames = [whiteness(image) for _, image in iter_frames(video, "bgr24", step)]
     if not frames:
         raise Pop3dError(f"{video}: no frames")
     return np.median(np.stack(frames[:n]), axis=0).astype(np.float32)
@@ -147,29 +135,24 @@ def find_candidates(video, uv, rad, step: int = 1, search_px: float = 10.0, cont
     bg = static_background(video)
     h, w = bg.shape
     frames, pxs, cons = [], [], []
-    container = _open(video)
-    with container:
-        stream = container.streams.video[0]
-        stream.thread_type = "AUTO"
-        for k, frame in enumerate(container.decode(stream)):
-            if k % step or k >= uv.shape[0]:
-                continue
-            p = uv[k]
-            p = p[np.isfinite(p).all(1) & (p[:, 0] > -search_px) & (p[:, 0] < w + search_px)
-                  & (p[:, 1] > -search_px) & (p[:, 1] < h + search_px)]
-            if not p.size:
-                continue
-            r = float(np.nanmedian(rad[k]))
-            pad = search_px + 3 * r + 6
-            box = (max(int(p[:, 0].min() - pad), 0), max(int(p[:, 1].min() - pad), 0),
-                   min(int(p[:, 0].max() + pad) + 1, w), min(int(p[:, 1].max() + pad) + 1, h))
-            if box[2] - box[0] < 8 or box[3] - box[1] < 8:
-                continue
-            c, con = _peaks_in(whiteness(frame.to_ndarray(format="bgr24")), bg, box, p, search_px, r,
-                               contrast, bg_contrast)
-            frames += [k] * len(c)
-            pxs.append(c)
-            cons.append(con)
+    for k, image in iter_frames(video, "bgr24", step, threads=True):
+        if k >= uv.shape[0]:
+            continue
+        p = uv[k]
+        p = p[np.isfinite(p).all(1) & (p[:, 0] > -search_px) & (p[:, 0] < w + search_px)
+              & (p[:, 1] > -search_px) & (p[:, 1] < h + search_px)]
+        if not p.size:
+            continue
+        r = float(np.nanmedian(rad[k]))
+        pad = search_px + 3 * r + 6
+        box = (max(int(p[:, 0].min() - pad), 0), max(int(p[:, 1].min() - pad), 0),
+               min(int(p[:, 0].max() + pad) + 1, w), min(int(p[:, 1].max() + pad) + 1, h))
+        if box[2] - box[0] < 8 or box[3] - box[1] < 8:
+            continue
+        c, con = _peaks_in(whiteness(image), bg, box, p, search_px, r, contrast, bg_contrast)
+        frames += [k] * len(c)
+        pxs.append(c)
+        cons.append(con)
     return Candidates(np.asarray(frames, np.int64), np.concatenate(pxs) if pxs else np.empty((0, 2)),
                       np.concatenate(cons) if cons else np.empty(0))
 
@@ -306,9 +289,7 @@ def find_marker_blobs(video, cam, mocap, columns, video_to_mocap, step: int = 1,
     groups = np.repeat(np.arange(columns.shape[0]), columns.shape[1]) if columns.ndim == 2 else \
         np.zeros(columns.size, int)
     groups, columns = groups[columns.ravel() >= 0], columns.ravel()[columns.ravel() >= 0]
-    container = _open(video)
-    with container:
-        n = container.streams.video[0].frames or sum(1 for _ in container.decode(video=0))
+    n = probe_video(video).n_frames or sum(1 for _ in iter_frames(video, "gray"))
     X, uv, rad = _marker_tracks(cam, mocap, columns, video_to_mocap, n)
     cands = find_candidates(video, uv, rad, step, search_px, contrast)
     blobs, _ = locate_markers(cands, cam, (X, rad), columns, search_px, groups=groups)

@@ -158,8 +158,8 @@ def mocap_step(path, species, limits: Limits, sync_object: str | None = None, ca
                mapping=None):
     """Read the mo-cap export, assign markers to birds (by name, or ``mapping`` label -> (bird, marker),
     see :func:`pop3d.mocap.assign.read_mapping`), build templates; returns (MocapImport, report)."""
-    from pop3d.mocap.assign import assign_markers, build_templates
-    from pop3d.mocap.importers import read_mocap
+    from ..mocap.assign import assign_markers, build_templates
+    from ..mocap.importers import read_mocap
 
     mocap = read_mocap(path)
     try:

@@ -34,7 +34,7 @@ def write_assembled(root, trial: str, raw, species, mi, cams, syncs, signals, re
     (the sync object kept), ``<bird>.mp``, ``POP3DAP_Data/species.toml``, the sidecar
     ``POP3DAP_Data/pop3d_sequence.json`` (species file, image sizes, the assembly report).
     """
-    from pop3d.mocap.assign import to_raw_tracking
+    from ..mocap.assign import to_raw_tracking
     from ..calib.ledsync import write_sync_array
     from ..io.calibration import SIDECAR, write_camera_pickles
     from ..io.pipeline_files import raw_tracking_path, write_marker_template, write_raw_tracking

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pop3d.errors import Pop3dError
+from pop3d.video.probe import iter_frames, probe_video
 
 __all__ = ["LedBox", "find_led_box", "led_in_box"]
 
@@ -40,24 +41,15 @@ class LedBox:
 
 def _read_small(path, step: int, progress=None):
     """(F, h, w) uint8 max over RGB and over ``step`` x ``step`` blocks of every frame; (W, H)."""
-    import av
-
-    try:
-        container = av.open(str(path))
-    except (av.error.FFmpegError, OSError) as exc:
-        raise Pop3dError(f"{path}: cannot open video ({exc})") from None
+    size = probe_video(path).size
     frames = []
-    with container:
-        stream = container.streams.video[0]
-        stream.thread_type = "AUTO"
-        size = (stream.width, stream.height)
-        for frame in container.decode(stream):
-            img = frame.to_ndarray(format="rgb24").max(axis=2)
-            h, w = -(-img.shape[0] // step) * step, -(-img.shape[1] // step) * step
-            img = np.pad(img, ((0, h - img.shape[0]), (0, w - img.shape[1])))
-            frames.append(img.reshape(h // step, step, w // step, step).max(axis=(1, 3)))
-            if progress is not None:
-                progress.update(1)
+    for _, image in iter_frames(path, "rgb24", threads=True):
+        img = image.max(axis=2)
+        h, w = -(-img.shape[0] // step) * step, -(-img.shape[1] // step) * step
+        img = np.pad(img, ((0, h - img.shape[0]), (0, w - img.shape[1])))
+        frames.append(img.reshape(h // step, step, w // step, step).max(axis=(1, 3)))
+        if progress is not None:
+            progress.update(1)
     if len(frames) < 3:
         raise Pop3dError(f"{path}: only {len(frames)} frame(s)")
     return np.stack(frames), size

@@ -30,6 +30,7 @@ import numpy as np
 
 from pop3d.errors import Pop3dError
 from pop3d.sync import SyncMap
+from pop3d.video.probe import iter_frames, probe_video
 
 from .flashedges import (FlashEdges, detect_mocap_flashes, detect_video_flashes, grid_index, leading_flash,
                          mocap_edges, mocap_marker_count, video_edges)
@@ -59,37 +60,26 @@ def video_flash_signal(path, box, progress=None) -> np.ndarray:
     -------
     (F,) float64, 0-255, one value per frame in display order.
     """
-    import av
-
     x, y, w, h = (int(v) for v in box)
     if w <= 0 or h <= 0 or x < 0 or y < 0:
         raise Pop3dError(f"--box {x},{y},{w},{h}: x, y must be >= 0 and w, h > 0")
-    try:
-        container = av.open(str(path))
-    except (av.error.FFmpegError, OSError) as exc:
-        raise Pop3dError(f"{path}: cannot open video ({exc})") from None
+    W, H = probe_video(path).size
+    if x + w > W or y + h > H:
+        raise Pop3dError(f"{path}: --box {x},{y},{w},{h} leaves the {W}x{H} frame")
     values = []
-    with container:
-        stream = container.streams.video[0]
-        stream.thread_type = "AUTO"
-        if x + w > stream.width or y + h > stream.height:
-            raise Pop3dError(f"{path}: --box {x},{y},{w},{h} leaves the {stream.width}x{stream.height} frame")
-        for frame in container.decode(stream):
-            values.append(frame.to_ndarray(format="rgb24")[y:y + h, x:x + w].max())
-            if progress is not None:
-                progress.update(1)
+    for _, image in iter_frames(path, "rgb24", threads=True):
+        values.append(image[y:y + h, x:x + w].max())
+        if progress is not None:
+            progress.update(1)
     return np.asarray(values, dtype=np.float64)
 
 
 def video_fps(path) -> float:
     """Average frame rate of a video's first stream (e.g. 29.97), Hz."""
-    import av
-
-    with av.open(str(path)) as c:
-        rate = c.streams.video[0].average_rate
+    rate = probe_video(path).fps
     if not rate:
         raise Pop3dError(f"{path}: the video has no frame rate; pass --fps")
-    return float(rate)
+    return rate
 
 
 @dataclass

@@ -13,7 +13,7 @@ from pop3d.errors import Pop3dError
 from pop3d.names import camera_name
 
 from ..calib.formats import read_calibration, write_calibration
-from pop3d.mocap.importers import read_mocap
+from ..mocap.importers import read_mocap
 from ..calib.plots import plot_extrinsics, plot_intrinsics
 from ..camera import Camera
 from ..errors import FormatError

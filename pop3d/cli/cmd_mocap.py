@@ -8,9 +8,9 @@ import numpy as np
 
 from pop3d.errors import Pop3dError
 
-from pop3d.mocap.assign import assign_markers, build_template_for, read_mapping, to_raw_tracking
-from pop3d.mocap.importers import read_mocap
-from pop3d.mocap.swaps import repair_swaps, write_swap_report
+from ..mocap.assign import assign_markers, build_template_for, read_mapping, to_raw_tracking
+from ..mocap.importers import read_mocap
+from ..mocap.swaps import repair_swaps, write_swap_report
 from ..names import check_name, inside_root
 from ..species import default_species, read_species
 from . import print_json
@@ -144,7 +144,7 @@ def run_repair(args) -> int:
     templates = _read_templates(args.templates, assignment) if args.templates else None
     fixed, events, stats = repair_swaps(mocap, assignment, templates, args.tol_mm, args.margin_mm, args.calm_window)
     if args.out.suffix.lower() == ".c3d":
-        from pop3d.mocap.c3d import write_c3d  # ezc3d, pandas: deferred, +0.6 s on `pop3d --help`
+        from ..mocap.c3d import write_c3d  # ezc3d, pandas: deferred, +0.6 s on `pop3d --help`
 
         write_c3d(args.out, fixed)
     else:

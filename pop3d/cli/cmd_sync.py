@@ -12,7 +12,7 @@ from pop3d.errors import FormatError, Pop3dError
 
 from ..calib import ledsync
 from ..calib.formats import read_calibration
-from pop3d.mocap.importers import read_mocap
+from ..mocap.importers import read_mocap
 from ..calib.plots import plot_sync
 from ..progress import progress_bar as tqdm  # only on a terminal
 from ..sync_markers import sync_columns  # noqa: F401  (moved to the backend; re-exported)

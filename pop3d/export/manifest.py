@@ -21,6 +21,7 @@ from pathlib import Path
 
 from .._version import __version__
 from ..atomic import write_text
+from ..video.probe import backend_version
 
 __all__ = ["file_hash", "build_manifest", "write_manifest", "MANIFEST"]
 
@@ -51,11 +52,7 @@ def _versions() -> dict:
 
     out = {"pop3d": __version__, "python": platform.python_version(), "numpy": np.__version__,
            "opencv": cv2.__version__}
-    try:
-        import av
-        out["av"] = av.__version__
-    except ImportError:  # pragma: no cover
-        pass
+    out["av"] = backend_version()
     return out
 
 

@@ -18,7 +18,7 @@ import numpy as np
 from ..errors import Pop3dError
 from ..io.csvtable import read_table
 from ..io.layout import columns_2d, columns_3d, sequence_files
-from pop3d.annotation.store import NOT_VISIBLE, AnnotationStore, SetPoints
+from ..annotation.store import NOT_VISIBLE, AnnotationStore, SetPoints
 
 __all__ = ["read_truth_points", "choose_frames", "simulate_clicks", "annotate_sim"]
 

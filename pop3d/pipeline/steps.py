@@ -34,9 +34,10 @@ import numpy as np
 from ..atomic import commit_set, write_text
 from ..errors import Pop3dError
 from ..lock import workspace_lock
+from ..video.probe import probe_video
 from ..io.pipeline_files import marker_template_path, raw_tracking_path, read_marker_template, read_raw_tracking
 from ..workspace import Workspace
-from pop3d.annotation.store import AnnotationStore
+from ..annotation.store import AnnotationStore
 from .outputs import write_annotation
 from .poses import PoseSeries, drop_suspect, fit_poses, poses_at_video_frames, smooth_poses
 from .propagate import body_points, propagate
@@ -72,14 +73,11 @@ class Context:
         for p in self.seq.video_paths:
             if p is not None and Path(p).exists():
                 try:
-                    import av
-
-                    with av.open(str(p)) as c:
-                        rate = c.streams.video[0].average_rate
-                    if rate:
-                        return 100.0 / float(rate)
-                except Exception:  # noqa: BLE001 - an unreadable video only loses the prior
-                    pass
+                    rate = probe_video(p).fps
+                except Pop3dError:  # an unreadable video only loses the prior
+                    rate = None
+                if rate:
+                    return 100.0 / rate
         return NOMINAL_RATIO
 
     @property

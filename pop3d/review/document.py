@@ -40,7 +40,7 @@ from ..atomic import commit_set
 from ..errors import ConflictError
 from ..fingerprint import Fingerprint, fingerprint
 from ..lock import workspace_lock
-from pop3d.annotation.store import NOT_VISIBLE, AnnotationStore, write_annotations
+from ..annotation.store import NOT_VISIBLE, AnnotationStore, write_annotations
 from ..state.history import History
 from ..workspace import Workspace
 from ..workspace.merge import merge_rows

@@ -37,7 +37,7 @@ import numpy as np
 
 from ..atomic import write_text
 from ..errors import Pop3dError
-from pop3d.annotation.store import SetPoint, SetPoints  # ClearPoints is a SetPoints
+from ..annotation.store import SetPoint, SetPoints  # ClearPoints is a SetPoints
 from ..state.history import Group
 from .fixes import SetFix
 from .verdicts import SetVerdict

@@ -215,7 +215,7 @@ def write_raw(seq_dir, out_root, seed: int = 0, n_views: int = 30, n_clicks: int
             with atomic_write(dst, "wb") as fh, open(video, "rb") as src:
                 shutil.copyfileobj(src, fh, 1 << 20)
     mocap = read_raw_tracking(raw_tracking_path(seq_dir), float(truth["clocks"].get("mocap_rate", 100.0)))
-    from pop3d.mocap.vicon import write_vicon_csv
+    from ..mocap.vicon import write_vicon_csv
 
     (raw / "mocap").mkdir(parents=True, exist_ok=True)
     write_vicon_csv(raw / "mocap" / f"{trial}.csv",

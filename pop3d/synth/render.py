@@ -19,6 +19,7 @@ from fractions import Fraction
 import cv2
 import numpy as np
 
+from ..video.probe import h264_writer
 from .mocap import SyncBox
 from .rig import Arena
 from .scene import MARKER, PROBE, SHADOW, Primitives, quadrics
@@ -388,23 +389,9 @@ def encode_video(path, frames, size, crf: int = 20, preset: str = "ultrafast") -
     -------
     int, frames written.
     """
-    import av
-
-    n = 0
-    with av.open(str(path), "w") as out:
-        stream = out.add_stream("libx264", rate=Fraction(30000, 1001))
-        stream.width, stream.height = int(size[0]), int(size[1])
-        stream.pix_fmt = "yuv420p"
-        stream.codec_context.time_base = Fraction(1001, 30000)
-        stream.options = {"crf": str(crf), "preset": preset, "bf": "2", "g": "60"}
+    options = {"crf": str(crf), "preset": preset, "bf": "2", "g": "60"}
+    with h264_writer(path, size, Fraction(30000, 1001), options) as out:
         for img in frames:
             # BT.601 limited range, as swscale would do, but about twice as fast
-            frame = av.VideoFrame.from_ndarray(cv2.cvtColor(img, cv2.COLOR_BGR2YUV_I420),
-                                               format="yuv420p")
-            frame.pts = n
-            for packet in stream.encode(frame):
-                out.mux(packet)
-            n += 1
-        for packet in stream.encode():
-            out.mux(packet)
-    return n
+            out.write(cv2.cvtColor(img, cv2.COLOR_BGR2YUV_I420), "yuv420p")
+    return out.n_written

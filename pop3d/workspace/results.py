@@ -16,9 +16,9 @@ import numpy as np
 from ..atomic import atomic_write, write_text
 from ..errors import FormatError
 from ..jsonsafe import dumps
-from pop3d.annotation.store import read_annotations as parse
-from pop3d.annotation.store import read_reference_csv, write_reference_csv
-from pop3d.annotation.store import write_annotations as write
+from ..annotation.store import read_annotations as parse
+from ..annotation.store import read_reference_csv, write_reference_csv
+from ..annotation.store import write_annotations as write
 from ..pipeline.poses import PoseSeries
 from ..review.fixes import fixes_text, load_fixes
 from ..review.verdicts import VerdictStore, load_verdicts, verdicts_text
