@@ -378,7 +378,7 @@ class AnnotationTools:
     def _on_qa(self, result: dict) -> None:
         s = self.session
         ws = s.workspace if s.workspace is not None and s.workspace.root == self.root else Workspace(
-            getattr(s.sequence, "path", None), self.root, trial=getattr(s.sequence, "name", None))
+            s.sequence.path, self.root, trial=s.sequence.name)
         flags = ws.read_flags(s.birds, s.species, s.n_frames)
         s.set_flags(flags if flags is not None else s.flags)
         self.review_panel.reload()

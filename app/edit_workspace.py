@@ -30,7 +30,7 @@ def workspace_for(session) -> Path:
     """Where a session's edits go: its workspace, else ``<sequence>/POP3DAP_Data``, else a new temp folder."""
     if session.workspace_root is not None:
         return Path(session.workspace_root)
-    seq_path = Path(getattr(session.sequence, "path", ""))
+    seq_path = Path(session.sequence.path or "")
     if seq_path.is_dir():
         return default_root(seq_path)
     return Path(tempfile.mkdtemp(prefix="pop3d-unsaved-"))  # a sequence with no folder (made in memory)
@@ -54,7 +54,7 @@ def open_document(root, session, parent: QtWidgets.QWidget | None) -> EditDocume
     """Open the edits of ``root`` for ``session``; a stale journal is asked about (dialogs over ``parent``)
     when a person is there, else set aside. Problems and notices are logged."""
     s = session
-    doc = EditDocument.open(root, getattr(s.sequence, "name", "sequence"), [c.name for c in s.cameras],
+    doc = EditDocument.open(root, s.sequence.name, [c.name for c in s.cameras],
                             s.birds, s.species, on_stale=ask_stale_journal(parent) if interactive() else None,
                             n_frames=s.n_frames)
     for line in doc.problems + ([doc.notice] if doc.notice else []):

@@ -83,7 +83,7 @@ class MainWindow(QtWidgets.QMainWindow):
                  defer_scene: bool = False, tools: bool = False, parent=None) -> None:
         super().__init__(parent)
         self.session = session
-        self.setWindowTitle(f"pop3d - {getattr(session.sequence, 'name', '')}")
+        self.setWindowTitle(f"pop3d - {session.sequence.name}")
         self.sources = self._open_sources(session) if sources is None else list(sources)
         self.grid = VideoGrid(session, self.sources, self)
         self._scene_pending = bool(vtk and defer_scene)
@@ -272,7 +272,7 @@ class MainWindow(QtWidgets.QMainWindow):
     # ---------------------------------------------------------- building
     def _open_sources(self, session) -> list:
         out = []
-        for c, path in enumerate(getattr(session.sequence, "video_paths", None) or [None] * session.n_cameras):
+        for c, path in enumerate(session.sequence.video_paths or [None] * session.n_cameras):
             if path is None or not Path(path).exists():
                 out.append(None)
                 continue

@@ -91,7 +91,7 @@ class Session(TableLanding):
             else np.asarray(verdict_kinds, np.uint8)
         self.workspace_root = None if workspace_root is None else Path(workspace_root)
         self.workspace = None if self.workspace_root is None else Workspace(
-            getattr(sequence, "path", None), self.workspace_root, trial=getattr(sequence, "name", None))
+            sequence.path, self.workspace_root, trial=sequence.name)
         self.playhead = Playhead(f)
         self.problems: list[str] = []
         self.selected_bird: int | None = None
@@ -213,7 +213,7 @@ class Session(TableLanding):
             return False
         problems: list[str] = []
         ws = self.workspace if self.workspace is not None and self.workspace.root == root else Workspace(
-            getattr(self.sequence, "path", None), root, trial=getattr(self.sequence, "name", None))
+            self.sequence.path, root, trial=self.sequence.name)
         p3, p2, box = read_propagation_or_none(ws, self.sequence, problems)
         if p3 is None:
             self.problems = self.problems + (problems or ["no propagation results"])
@@ -241,7 +241,7 @@ class Session(TableLanding):
     @property
     def fps(self) -> float:
         """Nominal video rate in frames/s (metadata ``fps`` or 30)."""
-        meta = getattr(self.sequence, "metadata", None) or {}
+        meta = self.sequence.metadata or {}
         try:
             return float(meta.get("fps", 30.0))
         except (TypeError, ValueError):
