@@ -25,8 +25,10 @@ from pathlib import Path
 import numpy as np
 
 from ..atomic import atomic_write
+from ..errors import FormatError
 from ..io.csvtable import encode_table, write_table
 from ..io.layout import columns_2d, columns_3d, columns_bbox
+from ..io.npz import load_npz
 from .propagate import Propagation
 
 __all__ = ["annotation_paths", "write_annotation", "write_propagation_npz", "read_propagation_npz"]
@@ -91,9 +93,20 @@ def write_propagation_npz(path: str | Path, prop: Propagation, cam_names, proven
 
 
 def read_propagation_npz(path: str | Path) -> tuple[Propagation, list[str]]:
-    """Load what :func:`write_propagation_npz` wrote: (Propagation, camera names)."""
-    with np.load(path, allow_pickle=False) as z:
-        prop = Propagation(list(z["birds"].tolist()), list(z["point_names"].tolist()), z["frames"],
-                           z["points3d"], z["points2d"], z["visible"], z["bbox"])
-        cams = list(z["cameras"].tolist())
-    return prop, cams
+    """Load what :func:`write_propagation_npz` wrote: (Propagation, camera names).
+
+    Read with :func:`pop3d.io.npz.load_npz` (one read per array, CRC checked, no unpickling).
+
+    Raises
+    ------
+    FormatError
+        The file is not such an npz (a member missing or unreadable).
+    """
+    z = load_npz(path)
+    missing = [k for k in ("birds", "point_names", "frames", "points3d", "points2d", "visible", "bbox",
+                           "cameras") if k not in z]
+    if missing:
+        raise FormatError(path, f"not a pop3d propagation file: no {missing[0]!r} array")
+    prop = Propagation(list(z["birds"].tolist()), list(z["point_names"].tolist()), z["frames"],
+                       z["points3d"], z["points2d"], z["visible"], z["bbox"])
+    return prop, list(z["cameras"].tolist())
