@@ -35,7 +35,8 @@ def test_click_adds_annotation_where_clicked_and_undo_redo(qtbot, app_window, to
     expected = (sp.x() - 0.5, sp.y() - 0.5)
     got = store.get(1, frame, 0, 2)
     assert got is not None and np.allclose(got, expected, atol=1e-6)
-    tol = 0.75 * (zoom_width or view.cam.size[0]) / view.vb.width()  # a widget pixel, in image px
+    (x0, x1), (y0, y1) = view.vb.viewRange()  # what the view shows, whatever the window's layout made of it
+    tol = 0.75 * max((x1 - x0) / view.vb.width(), (y1 - y0) / view.vb.height())  # a widget pixel, in image px
     assert np.hypot(*(np.asarray(got) - target)) <= tol
     # the click is drawn where it was made
     drawn = np.stack(ctrl._overlays[1].clicks.getData(), -1) - 0.5  # scene px -> OpenCV px
