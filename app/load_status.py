@@ -108,17 +108,21 @@ class LoadStatus(QtWidgets.QWidget):
         if state is None:
             self.hide()
             return
-        self.bar.setRange(0, max(state.total, 1))
+        self.bar.setRange(0, max(state.total, 1) if state.total or not state.checking else 0)  # 0, 0: busy
         self.bar.setValue(state.done)
         busy = not state.finished
         self.bar.setVisible(busy)
         self.cancel_button.setVisible(busy)
-        if state.error:
-            self.label.setText(f"tables not loaded: {state.error}")
-            self.label.setToolTip(state.error)
+        if state.damaged or state.error:
+            text = "; ".join(([state.damaged] if state.damaged else [])
+                              + ([f"tables not loaded: {state.error}"] if state.error else []))
+            self.label.setText(text)
+            self.label.setToolTip(text)
+            self.label.setStyleSheet("color: #c0392b")
         elif busy:
             if not state.cancelled:
-                self.label.setText("loading tables (edits are kept)")
+                self.label.setText("checking the propagated results (CRC-32)" if state.checking
+                                   else "loading tables (edits are kept)")
         elif state.cancelled and state.done < state.total:
             self.label.setText(f"table loading cancelled: {state.done} of {state.total} loaded, "
                                "the rest are shown empty")

@@ -22,6 +22,10 @@ runs one after the other), and prints, in seconds since the process started and 
 * ``review_list_s``: the Review dock listing QA flags on 5% of the (frame, bird) pairs
   (18,000 at 36k frames x 10 birds), as after ``pop3d qa``.
 
+``--cold``: before each run every file of the sequence and the workspace is dropped from the page
+cache (``os.posix_fadvise(..., POSIX_FADV_DONTNEED)``; no root needed), as on the first open after
+``pop3d run`` wrote elsewhere or after a reboot; the count of files and bytes dropped is printed.
+
 Run under X (``xvfb-run -a -s '-screen 0 1920x1080x24'``). Report the load average printed
 with it: on a shared 2-core machine every figure grows with the other jobs.
 """
@@ -167,6 +171,25 @@ def ensure_sequence(data: Path, birds: int, seconds: float) -> Path:
     return resolve_sequence_dir(data)
 
 
+def drop_from_cache(*folders: Path) -> tuple[int, int]:
+    """Drop every file under ``folders`` from the page cache (``POSIX_FADV_DONTNEED``); (files, bytes).
+    (Dirty pages stay: the benchmark's inputs are written long before it runs.)"""
+    files = nbytes = 0
+    seen: set = set()
+    for folder in folders:
+        for p in sorted(Path(folder).rglob("*")):
+            if not p.is_file() or p.stat().st_ino in seen:
+                continue
+            seen.add(p.stat().st_ino)
+            fd = os.open(p, os.O_RDONLY)
+            try:
+                os.posix_fadvise(fd, 0, 0, os.POSIX_FADV_DONTNEED)
+            finally:
+                os.close(fd)
+            files, nbytes = files + 1, nbytes + p.stat().st_size
+    return files, nbytes
+
+
 def run_app(seq: Path, timeout: float = 300.0, flag_share: float = 0.05, mode: str = "background",
             workspace: Path | None = None) -> dict:
     """Open ``seq`` in a fresh app process (``mode``: "background" as ``pop3d-app`` does, or
@@ -195,10 +218,15 @@ def main(argv=None) -> int:
     p.add_argument("--workspace", type=Path, default=None,
                    help="workspace folder (default the sequence's POP3DAP_Data; an empty folder: the published "
                         "tables are shown, as before 'pop3d run', so they are all loaded)")
+    p.add_argument("--cold", action="store_true",
+                   help="drop the sequence's and the workspace's files from the page cache before each run")
     args = p.parse_args(argv)
     seq = args.sequence or ensure_sequence(args.data, args.birds, args.seconds)
     modes = ("blocking", "background") if args.mode == "both" else (args.mode,)
     for k, mode in ((k, m) for k in range(args.repeat) for m in modes):
+        if args.cold:
+            n, size = drop_from_cache(*{seq, args.workspace or seq / "POP3DAP_Data"})
+            print(f"cold: dropped {n} files ({size / 2**20:.0f} MiB) of the sequence and workspace from the page cache")
         load0 = os.getloadavg()[0]
         res = run_app(seq, mode=mode, workspace=args.workspace)
         res = {"run": k, "load_average_1min_start": load0, **res, "load_average_1min_end": os.getloadavg()[0]}

@@ -7,21 +7,36 @@ pop3d writes its npz files uncompressed (``np.savez``), so :func:`load_npz` read
 member straight into its array with one ``readinto`` and checks the member's CRC-32 over the
 same bytes (``zlib.crc32``); a compressed member goes through ``np.load``'s own reader.
 Either way object arrays are refused (nothing is unpickled) and errors name the file.
+
+:func:`map_npz` maps the large stored members instead (``np.memmap``, copy-on-write: only the
+pages a view touches are read, so the app's first frame does not wait for a 609 MB file on a
+cold disk) and leaves their CRC-32 to :meth:`MappedNpz.verify`, which the caller runs later
+(the app: on its loader thread). What is checked when: at open, the zip directory, every
+member's local header and ``.npy`` header (shape, dtype, no object arrays), that each member's
+bytes lie inside the file, and the CRC-32 of the small members; in :meth:`MappedNpz.verify`,
+the CRC-32 of the mapped members, over the very pages mapped. pop3d replaces its files by
+rename, so a mapped file is never truncated under the mapping by pop3d itself.
 """
 
 from __future__ import annotations
 
+import os
 import struct
 import zipfile
 import zlib
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
 from ..errors import FormatError
 
-__all__ = ["load_npz"]
+__all__ = ["load_npz", "map_npz", "MappedNpz"]
+
+#: members of at least this many bytes are mapped by :func:`map_npz` (smaller ones are read)
+MAP_MIN_BYTES = 1 << 20
+_CRC_CHUNK = 1 << 24  # 16 MiB per zlib.crc32 call (it releases the GIL): a cancel is seen within one
 
 _LOCAL_HEADER = struct.Struct("<4s22xHH")  # signature, ..., name length, extra length (30 bytes)
 
@@ -44,24 +59,95 @@ def load_npz(path: str | Path) -> dict[str, np.ndarray]:
         raise FormatError(path, f"unreadable npz archive ({exc})") from None
 
 
-def _member(zf: zipfile.ZipFile, fh, info: zipfile.ZipInfo, path: Path) -> np.ndarray:
+@dataclass
+class MappedNpz:
+    """The arrays of an npz opened by :func:`map_npz`, and the CRC checks still to run.
+
+    Attributes
+    ----------
+    path : Path
+    arrays : dict of str to ndarray
+        By member name without ``.npy``; the large stored members are copy-on-write
+        ``np.memmap`` views (writing to them changes this process's copy, never the file).
+    """
+
+    path: Path
+    arrays: dict[str, np.ndarray]
+    _pending: list[tuple[str, bytes, np.ndarray, int]] = field(default_factory=list, repr=False)
+
+    @property
+    def unchecked(self) -> list[str]:
+        """Members whose CRC-32 :meth:`verify` has yet to check."""
+        return [name for name, *_ in self._pending]
+
+    def verify(self, cancelled: Callable[[], bool] | None = None) -> bool:
+        """Check the CRC-32 of the mapped members (reads them: 0.2-2 s for 609 MB, GIL released).
+
+        Returns False when ``cancelled()`` became true first (the rest stay unchecked).
+
+        Raises
+        ------
+        FormatError
+            ``<file>: <member>.npy: CRC-32 mismatch (the file is damaged)``.
+        """
+        while self._pending:
+            name, header, arr, expected = self._pending[0]
+            crc = zlib.crc32(header)
+            data = _bytes_of(arr)
+            for at in range(0, len(data), _CRC_CHUNK):
+                if cancelled is not None and cancelled():
+                    return False
+                crc = zlib.crc32(data[at:at + _CRC_CHUNK], crc)
+            if crc != expected:
+                raise FormatError(self.path, f"{name}.npy: CRC-32 mismatch (the file is damaged)")
+            self._pending.pop(0)
+        return True
+
+
+def map_npz(path: str | Path, min_bytes: int = MAP_MIN_BYTES) -> MappedNpz:
+    """:func:`load_npz` with the stored members of ``min_bytes`` or more memory-mapped, their
+    CRC-32 left to :meth:`MappedNpz.verify` (see the module docstring for what is checked when).
+
+    Raises
+    ------
+    FormatError
+        As :func:`load_npz`, for everything but the mapped members' CRC; also a member whose
+        bytes reach past the end of the file (it would crash the process when touched).
+    """
+    path = Path(path)
+    out = MappedNpz(path, {})
+    try:
+        with zipfile.ZipFile(path) as zf, open(path, "rb") as fh:
+            size = os.fstat(fh.fileno()).st_size
+            for info in zf.infolist():
+                if info.filename.endswith(".npy"):
+                    out.arrays[info.filename[:-4]] = _member(zf, fh, info, path, (min_bytes, size, out._pending))
+    except zipfile.BadZipFile as exc:
+        raise FormatError(path, f"unreadable npz archive ({exc})") from None
+    return out
+
+
+def _member(zf: zipfile.ZipFile, fh, info: zipfile.ZipInfo, path: Path, mapping=None) -> np.ndarray:
+    """One member's array; ``mapping`` = (min_bytes, file size, pending list): map a large stored
+    member (its CRC job appended to the list) instead of reading it."""
     if info.compress_type != zipfile.ZIP_STORED or info.flag_bits & 0x1:
         with zf.open(info) as member:
             return _checked(path, info, lambda: np.lib.format.read_array(member, allow_pickle=False))
-    fh.seek(info.header_offset)
-    signature, n_name, n_extra = _LOCAL_HEADER.unpack(fh.read(_LOCAL_HEADER.size))
-    if signature != b"PK\x03\x04":
-        raise FormatError(path, f"{info.filename}: bad local zip header")
-    start = info.header_offset + _LOCAL_HEADER.size + n_name + n_extra
-    fh.seek(start)
-    shape, fortran, dtype = _checked(path, info, lambda: _npy_header(fh))
-    header = fh.tell() - start
-    arr = np.empty(shape, dtype, order="F" if fortran else "C")
-    if info.file_size - header != arr.nbytes:
+    start, header, (shape, fortran, dtype) = _stored_header(fh, info, path)
+    nbytes = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+    if info.file_size - header != nbytes:
         raise FormatError(path, f"{info.filename}: {info.file_size - header} data bytes for a "
-                                f"{'x'.join(map(str, shape))} {dtype} array ({arr.nbytes})")
-    flat: Any = arr.reshape(-1, order="A")  # a view; numpy arrays are buffers (the stubs do not say so)
-    data = memoryview(flat).cast("B") if arr.size else memoryview(b"")
+                                f"{'x'.join(map(str, shape))} {dtype} array ({nbytes})")
+    if mapping is not None and nbytes >= mapping[0] and nbytes:
+        if start + info.file_size > mapping[1]:
+            raise FormatError(path, f"{info.filename}: truncated (the file ends inside it)")
+        fh.seek(start)
+        head = fh.read(header)  # np.memmap moves the file position: read first
+        arr = np.memmap(fh, dtype, "c", start + header, shape, "F" if fortran else "C")
+        mapping[2].append((info.filename[:-4], head, arr, info.CRC))
+        return arr
+    arr = np.empty(shape, dtype, order="F" if fortran else "C")
+    data = _bytes_of(arr) if arr.size else memoryview(b"")  # a view; numpy arrays are buffers
     if arr.size and fh.readinto(data) != arr.nbytes:
         raise FormatError(path, f"{info.filename}: truncated")
     fh.seek(start)
@@ -69,6 +155,24 @@ def _member(zf: zipfile.ZipFile, fh, info: zipfile.ZipInfo, path: Path) -> np.nd
     if crc != info.CRC:
         raise FormatError(path, f"{info.filename}: CRC-32 mismatch (the file is damaged)")
     return arr
+
+
+def _stored_header(fh, info: zipfile.ZipInfo, path: Path):
+    """(offset of the member's bytes, length of its .npy header, (shape, fortran, dtype)); fh after the header."""
+    fh.seek(info.header_offset)
+    signature, n_name, n_extra = _LOCAL_HEADER.unpack(fh.read(_LOCAL_HEADER.size))
+    if signature != b"PK\x03\x04":
+        raise FormatError(path, f"{info.filename}: bad local zip header")
+    start = info.header_offset + _LOCAL_HEADER.size + n_name + n_extra
+    fh.seek(start)
+    parsed = _checked(path, info, lambda: _npy_header(fh))
+    return start, fh.tell() - start, parsed
+
+
+def _bytes_of(arr: np.ndarray) -> memoryview:
+    """The array's bytes in memory order, without a copy (C or Fortran contiguous)."""
+    flat: Any = arr.reshape(-1, order="A")
+    return memoryview(flat).cast("B")
 
 
 def _npy_header(fh):

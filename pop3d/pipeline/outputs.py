@@ -28,7 +28,7 @@ from ..atomic import atomic_write
 from ..errors import FormatError
 from ..io.csvtable import encode_table, write_table
 from ..io.layout import columns_2d, columns_3d, columns_bbox
-from ..io.npz import load_npz
+from ..io.npz import load_npz, map_npz
 from .propagate import Propagation
 
 __all__ = ["annotation_paths", "write_annotation", "write_propagation_npz", "read_propagation_npz"]
@@ -92,17 +92,25 @@ def write_propagation_npz(path: str | Path, prop: Propagation, cam_names, proven
     return Path(path)
 
 
-def read_propagation_npz(path: str | Path) -> tuple[Propagation, list[str]]:
+def read_propagation_npz(path: str | Path, checks: list | None = None) -> tuple[Propagation, list[str]]:
     """Load what :func:`write_propagation_npz` wrote: (Propagation, camera names).
 
     Read with :func:`pop3d.io.npz.load_npz` (one read per array, CRC checked, no unpickling).
+    ``checks``: a list to map the large arrays instead (:func:`pop3d.io.npz.map_npz`: pages read
+    when touched); their CRC check, ``verify(cancelled=None) -> bool`` raising FormatError, is
+    appended to it for the caller to run later (the app: on its loader thread).
 
     Raises
     ------
     FormatError
         The file is not such an npz (a member missing or unreadable).
     """
-    z = load_npz(path)
+    if checks is None:
+        z = load_npz(path)
+    else:
+        mapped = map_npz(path)
+        z = mapped.arrays
+        checks.append(mapped.verify)
     missing = [k for k in ("birds", "point_names", "frames", "points3d", "points2d", "visible", "bbox",
                            "cameras") if k not in z]
     if missing:

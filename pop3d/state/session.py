@@ -131,7 +131,9 @@ class Session(TableLanding):
             the workspace's results and the first :data:`~pop3d.state.table_loader.HEAD_ROWS`
             rows of each table the views draw) and those tables in full on a worker thread
             (:attr:`loader`); the owner lays them in with :meth:`land_tables` (the app: from
-            a timer). The tables the views draw: Keypoint3D and Keypoint2D unless propagated
+            a timer). The propagated results are memory-mapped (pages read as the views
+            touch them) and their CRC-32 is checked on that thread first: a damaged file is
+            reported in :attr:`loading` (``damaged``) and :attr:`problems`. The tables the views draw: Keypoint3D and Keypoint2D unless propagated
             results replace them, BBox unless those carry boxes; never the filtered 2D. The
             sequence's arrays of the tables not read stay read-only all-NaN views
             (``points2d_filtered`` None): the steps that need them read the files. A table
@@ -157,11 +159,12 @@ class Session(TableLanding):
         ws = Workspace(seq.path, workspace)
         problems: list[str] = []
         flags = ws.read_flags(seq.birds, seq.species, seq.n_frames)
-        arrays = read_propagation_or_none(ws, seq, problems)
+        checks: list | None = [] if background else None  # background: the propagation mapped, checked later
+        arrays = read_propagation_or_none(ws, seq, problems, checks)
         loader = None
         if background:
             kinds = [k for k, a in zip(("keypoint3d", "keypoint2d", "bbox"), arrays) if a is None]
-            loader = prepare_loader(seq, kinds, reader, workers)
+            loader = prepare_loader(seq, kinds, reader, workers, checks=checks if arrays[0] is not None else ())
             if start_loading:
                 loader.start()
         pred = read_predictions_or_none(Path(seq.path) / "Predictions", seq, problems) if predictions else None

@@ -27,10 +27,13 @@ def read_workspace_points(seq, workspace_root=None, problems: list | None = None
     return read_propagation_or_none(Workspace(seq.path, workspace_root), seq, problems if problems is not None else [])
 
 
-def read_propagation_or_none(ws: Workspace, seq, problems: list) -> tuple:
-    """(points3d, points2d, bbox) through the workspace's one reader; a file that does not fit is a problem."""
+def read_propagation_or_none(ws: Workspace, seq, problems: list, checks: list | None = None) -> tuple:
+    """(points3d, points2d, bbox) through the workspace's one reader; a file that does not fit is a problem.
+
+    ``checks``: map the arrays lazily, their CRC check appended here
+    (:func:`pop3d.workspace.results.read_propagation`)."""
     try:
-        return ws.read_propagation(seq)
+        return ws.read_propagation(seq, checks)
     except Pop3dError as exc:
         problems.append(f"{exc}; showing the published points")
         return None, None, None

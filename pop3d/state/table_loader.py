@@ -47,6 +47,11 @@ class LoadState:
     cancelled : bool
     error : str or None
         One line naming the file, line and column of the table that could not be read.
+    checking : bool
+        The loader's thread is still checking the files already shown (the propagated
+        results' CRC-32) before it reads the tables.
+    damaged : str or None
+        One line naming a shown file that failed its check (its points may be wrong).
     """
 
     done: int
@@ -54,6 +59,8 @@ class LoadState:
     finished: bool = False
     cancelled: bool = False
     error: str | None = None
+    checking: bool = False
+    damaged: str | None = None
 
     @property
     def fraction(self) -> float:
@@ -91,11 +98,18 @@ class TableLoader:
     species : pop3d.species.Species, optional
         When given, the gaps and body-axis references of a landed 3D table covering every
         frame are computed on the worker thread (:attr:`derived`).
+    checks : list of callables, optional
+        ``check(cancelled) -> bool`` run on the worker thread before the tables, raising
+        :class:`~pop3d.errors.Pop3dError` for a damaged file (False: cancelled), e.g.
+        :meth:`pop3d.io.npz.MappedNpz.verify` of the memory-mapped propagated results.
     """
 
     def __init__(self, jobs, birds, points, n_frames: int, reader: Callable = read_table,
-                 workers: int | None = None, species=None) -> None:
+                 workers: int | None = None, species=None, checks=()) -> None:
         self.jobs = list(jobs)
+        self.checks = list(checks)
+        self._checking = threading.Event()
+        self._damaged: str | None = None
         self.species = species
         #: 3D table path -> what the session derives from its points (see :func:`derive_3d`),
         #: computed on the worker thread so that the GUI thread need not
@@ -125,6 +139,7 @@ class TableLoader:
     def _run(self) -> None:
         birds, points, n_frames, reader, workers = self._args
         try:
+            self._run_checks()
             for landed in read_jobs(self.jobs, birds, points, n_frames, reader, workers,
                                     cancelled=self._cancel.is_set):
                 if landed.job.kind == "keypoint3d" and self.species is not None:
@@ -140,6 +155,19 @@ class TableLoader:
         finally:
             self._stopped.set()
 
+    def _run_checks(self) -> None:
+        """The checks, first (a damaged file is reported; the tables are read all the same)."""
+        self._checking.set()
+        try:
+            for check in self.checks:
+                try:
+                    if not check(self._cancel.is_set):
+                        return
+                except Pop3dError as exc:
+                    self._damaged = f"{exc}: the points shown from it may be wrong (run the step again)"
+        finally:
+            self._checking.clear()
+
     def take(self) -> list[Landed]:
         """The tables landed since the last call (any thread; the owner lays them out)."""
         out = []
@@ -154,7 +182,7 @@ class TableLoader:
 
     def missing(self) -> list[str]:
         """Problems for a load that stopped short: the error, and the tables never laid in."""
-        out = [self._error] if self._error else []
+        out = [m for m in (self._damaged, self._error) if m]
         done = {la for la in self._landed}
         lost = [j.path.name for j in self.jobs if j.path not in done]
         lost += [j.also.name for j in self.jobs if j.also is not None and j.also not in done]
@@ -169,18 +197,19 @@ class TableLoader:
 
     def wait(self, timeout: float | None = None) -> bool:
         """Block until the worker thread stopped (True if it did within ``timeout`` s; at once without jobs)."""
-        return not self.jobs or self._stopped.wait(timeout)
+        return not (self.jobs or self.checks) or self._stopped.wait(timeout)
 
     @property
     def state(self) -> LoadState:
         """:class:`LoadState` as of the last :meth:`take`."""
         total = len(self.jobs) + sum(j.also is not None for j in self.jobs)
-        finished = (self._stopped.is_set() or not self.jobs) and self._queue.empty()
-        return LoadState(self._taken, total, finished, self._cancel.is_set(), self._error)
+        finished = (self._stopped.is_set() or not (self.jobs or self.checks)) and self._queue.empty()
+        checking = bool(self.checks) and not self._stopped.is_set() and (self._checking.is_set() or not self.started)
+        return LoadState(self._taken, total, finished, self._cancel.is_set(), self._error, checking, self._damaged)
 
 
 def prepare_loader(seq, kinds=SHOWN_KINDS, reader: Callable | None = None, workers: int | None = None,
-                   head_rows: int = HEAD_ROWS) -> TableLoader:
+                   head_rows: int = HEAD_ROWS, checks=()) -> TableLoader:
     """Give a ``read_sequence(tables="none")`` sequence writable arrays for ``kinds``, their first
     rows, and a loader (not started) for the rest.
 
@@ -188,6 +217,7 @@ def prepare_loader(seq, kinds=SHOWN_KINDS, reader: Callable | None = None, worke
     (F, B, P, 3), (C, F, B, P, 2), (C, F, B, 4) and the first ``head_rows`` rows of each
     table are laid in now (checked as always; a first look that fails is left to the full
     read, which reports it). The other arrays stay as they are (read-only NaN views).
+    ``checks``: see :class:`TableLoader`.
     """
     reader = read_table if reader is None else reader
     attr = {"keypoint3d": "points3d", "keypoint2d": "points2d", "bbox": "bbox"}
@@ -200,7 +230,7 @@ def prepare_loader(seq, kinds=SHOWN_KINDS, reader: Callable | None = None, worke
         lay_landed(seq, head, [])
     except Pop3dError:
         pass  # the full read raises it again, naming file, line and column
-    return TableLoader(jobs, birds, points, n_frames, reader, workers, seq.species)
+    return TableLoader(jobs, birds, points, n_frames, reader, workers, seq.species, checks)
 
 
 def derive_3d(landed: Landed, n_frames: int, species) -> dict | None:

@@ -184,8 +184,11 @@ def write_flags(ws, table, files=None, name: str = "flags.csv") -> Path:
 
 
 # ----- propagation ----------------------------------------------------------------------
-def read_propagation_arrays(ws):
-    """What ``pop3d propagate`` wrote: (Propagation, camera names), or (None, None) without a file."""
+def read_propagation_arrays(ws, checks: list | None = None):
+    """What ``pop3d propagate`` wrote: (Propagation, camera names), or (None, None) without a file.
+
+    ``checks``: map the large arrays, their CRC check appended to this list
+    (:func:`pop3d.pipeline.outputs.read_propagation_npz`)."""
     p = ws.propagation_path
     ws.note_read(p)
     if not p.exists():
@@ -194,7 +197,7 @@ def read_propagation_arrays(ws):
         read_propagation_npz,  # pandas: deferred, +0.45 s on `pop3d --help` (via pop3d.io.csvtable)
     )
 
-    return read_propagation_npz(p)
+    return read_propagation_npz(p, checks)
 
 
 def write_propagation(ws, prop, cam_names, provenance: dict | None = None, files=None) -> Path:
@@ -208,8 +211,13 @@ def write_propagation(ws, prop, cam_names, provenance: dict | None = None, files
                                  files=files)
 
 
-def read_propagation(ws, seq):
+def read_propagation(ws, seq, checks: list | None = None):
     """pop3d's propagated results laid onto the sequence's frames, birds, points and cameras.
+
+    ``checks``: a list to read lazily: the arrays are memory-mapped (copy-on-write) when the
+    file is in the sequence's order, as ``pop3d run`` writes it, and the CRC check of the
+    mapped members is appended to the list for the caller to run (``verify(cancelled=None)``,
+    raising FormatError). Everything else is checked now.
 
     Returns
     -------
@@ -226,7 +234,7 @@ def read_propagation(ws, seq):
     """
     path = ws.propagation_path
     try:
-        prop, cams = read_propagation_arrays(ws)
+        prop, cams = read_propagation_arrays(ws, checks)
     except (OSError, ValueError, KeyError) as exc:
         if isinstance(exc, FormatError):
             raise
