@@ -35,7 +35,7 @@ from ..errors import FormatError
 __all__ = ["load_npz", "map_npz", "MappedNpz"]
 
 #: members of at least this many bytes are mapped by :func:`map_npz` (smaller ones are read)
-MAP_MIN_BYTES = 1 << 20
+MAP_MIN_BYTES = 1 << 16
 _CRC_CHUNK = 1 << 24  # 16 MiB per zlib.crc32 call (it releases the GIL): a cancel is seen within one
 
 _LOCAL_HEADER = struct.Struct("<4s22xHH")  # signature, ..., name length, extra length (30 bytes)
