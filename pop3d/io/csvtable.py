@@ -279,7 +279,9 @@ def table_extent(path, frame_column: str = "frame"):
     be sure: no ``frame`` column, quotes, CR or blank lines where looked, or rows that do
     not fit (the caller then reads the table in full, with all its checks). The rows in
     between are not parsed: a step that uses their values reads the table, checking
-    every line.
+    every line; rows missing there are not seen, and the count is the frame span
+    (last + 1, which ``read_sequence`` takes as F either way). The size bound keeps an
+    absurd last frame (``99999999``) from passing.
     """
     with open(path, "rb") as fh:
         size = os.fstat(fh.fileno()).st_size

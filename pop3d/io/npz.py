@@ -159,8 +159,13 @@ def _member(zf: zipfile.ZipFile, fh, info: zipfile.ZipInfo, path: Path, mapping=
 
 def _stored_header(fh, info: zipfile.ZipInfo, path: Path):
     """(offset of the member's bytes, length of its .npy header, (shape, fortran, dtype)); fh after the header."""
-    fh.seek(info.header_offset)
-    signature, n_name, n_extra = _LOCAL_HEADER.unpack(fh.read(_LOCAL_HEADER.size))
+    raw = b""
+    if info.header_offset >= 0:  # negative: the zip directory does not fit the file (cut or spliced)
+        fh.seek(info.header_offset)
+        raw = fh.read(_LOCAL_HEADER.size)
+    if len(raw) != _LOCAL_HEADER.size:
+        raise FormatError(path, f"{info.filename}: the zip directory points outside the file (truncated?)")
+    signature, n_name, n_extra = _LOCAL_HEADER.unpack(raw)
     if signature != b"PK\x03\x04":
         raise FormatError(path, f"{info.filename}: bad local zip header")
     start = info.header_offset + _LOCAL_HEADER.size + n_name + n_extra
