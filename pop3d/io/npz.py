@@ -14,8 +14,10 @@ cold disk) and leaves their CRC-32 to :meth:`MappedNpz.verify`, which the caller
 (the app: on its loader thread). What is checked when: at open, the zip directory, every
 member's local header and ``.npy`` header (shape, dtype, no object arrays), that each member's
 bytes lie inside the file, and the CRC-32 of the small members; in :meth:`MappedNpz.verify`,
-the CRC-32 of the mapped members, over the very pages mapped. pop3d replaces its files by
-rename, so a mapped file is never truncated under the mapping by pop3d itself.
+the CRC-32 of the mapped members, read from the file opened at the start (the same inode as
+the mapping, even when the file has been replaced since; not from the mapping, whose pages
+this process may have edited). pop3d replaces its files by rename, so a mapped file is
+never truncated under the mapping by pop3d itself.
 """
 
 from __future__ import annotations
@@ -73,7 +75,8 @@ class MappedNpz:
 
     path: Path
     arrays: dict[str, np.ndarray]
-    _pending: list[tuple[str, bytes, np.ndarray, int]] = field(default_factory=list, repr=False)
+    _pending: list[tuple[str, int, int, int]] = field(default_factory=list, repr=False)  # name, at, bytes, CRC
+    _file: Any = field(default=None, repr=False)  # the file the arrays were mapped from, for verify
 
     @property
     def unchecked(self) -> list[str]:
@@ -90,17 +93,31 @@ class MappedNpz:
         FormatError
             ``<file>: <member>.npy: CRC-32 mismatch (the file is damaged)``.
         """
+        try:
+            return self._check_pending(cancelled)
+        except (FormatError, OSError) as exc:
+            self._file.close()
+            if isinstance(exc, FormatError):
+                raise
+            raise FormatError(self.path, f"not checked: {exc}") from None
+
+    def _check_pending(self, cancelled: Callable[[], bool] | None) -> bool:
+        buf = bytearray(_CRC_CHUNK) if self._pending else bytearray()
         while self._pending:
-            name, header, arr, expected = self._pending[0]
-            crc = zlib.crc32(header)
-            data = _bytes_of(arr)
-            for at in range(0, len(data), _CRC_CHUNK):
+            name, start, size, expected = self._pending[0]
+            crc = 0
+            for at in range(start, start + size, _CRC_CHUNK):
                 if cancelled is not None and cancelled():
                     return False
-                crc = zlib.crc32(data[at:at + _CRC_CHUNK], crc)
+                n = os.preadv(self._file.fileno(), [buf], at)  # the GIL is released while it reads
+                want = min(_CRC_CHUNK, start + size - at)
+                if n < want:
+                    raise FormatError(self.path, f"{name}.npy: truncated (the file was cut since it was opened)")
+                crc = zlib.crc32(memoryview(buf)[:want], crc)
             if crc != expected:
                 raise FormatError(self.path, f"{name}.npy: CRC-32 mismatch (the file is damaged)")
             self._pending.pop(0)
+        self._file.close()
         return True
 
 
@@ -115,15 +132,22 @@ def map_npz(path: str | Path, min_bytes: int = MAP_MIN_BYTES) -> MappedNpz:
         bytes reach past the end of the file (it would crash the process when touched).
     """
     path = Path(path)
-    out = MappedNpz(path, {})
+    fh = open(path, "rb")  # one open file for the directory, the maps and the later CRC check
+    out = MappedNpz(path, {}, _file=fh)
     try:
-        with zipfile.ZipFile(path) as zf, open(path, "rb") as fh:
+        with zipfile.ZipFile(fh) as zf:
             size = os.fstat(fh.fileno()).st_size
             for info in zf.infolist():
                 if info.filename.endswith(".npy"):
                     out.arrays[info.filename[:-4]] = _member(zf, fh, info, path, (min_bytes, size, out._pending))
     except zipfile.BadZipFile as exc:
+        fh.close()
         raise FormatError(path, f"unreadable npz archive ({exc})") from None
+    except BaseException:
+        fh.close()
+        raise
+    if not out._pending:
+        fh.close()
     return out
 
 
@@ -141,11 +165,8 @@ def _member(zf: zipfile.ZipFile, fh, info: zipfile.ZipInfo, path: Path, mapping=
     if mapping is not None and nbytes >= mapping[0] and nbytes:
         if start + info.file_size > mapping[1]:
             raise FormatError(path, f"{info.filename}: truncated (the file ends inside it)")
-        fh.seek(start)
-        head = fh.read(header)  # np.memmap moves the file position: read first
-        arr = np.memmap(fh, dtype, "c", start + header, shape, "F" if fortran else "C")
-        mapping[2].append((info.filename[:-4], head, arr, info.CRC))
-        return arr
+        mapping[2].append((info.filename[:-4], start, info.file_size, info.CRC))  # CRC over header + data
+        return np.memmap(fh, dtype, "c", start + header, shape, "F" if fortran else "C")
     arr = np.empty(shape, dtype, order="F" if fortran else "C")
     data = _bytes_of(arr) if arr.size else memoryview(b"")  # a view; numpy arrays are buffers
     if arr.size and fh.readinto(data) != arr.nbytes:

@@ -62,6 +62,8 @@ def test_the_first_frame_from_a_mapped_propagation_equals_an_eager_read(app_synt
     assert _mapped(session.points2d) and _mapped(session.points3d) and not _mapped(eager.points2d)
     assert session.problems == [] and session.loading.checking and not session.loading.finished
     np.testing.assert_array_equal(session.points2d, eager.points2d)
+    edit = session.points2d[:, 3, 0] + 7.0  # an edit before the CRC check: copy-on-write, the file keeps its bytes
+    session.set_bird_points(3, 0, session.points3d[3, 0], edit)
     win = _window(session, qtbot, monkeypatch)
     try:
         drawn, want = _keypoints(win, qtbot), _keypoints_of(eager, 0)
@@ -70,8 +72,6 @@ def test_the_first_frame_from_a_mapped_propagation_equals_an_eager_read(app_synt
         assert session.loading.damaged is None and not session.loading.checking
         qtbot.waitUntil(win.is_settled, timeout=20000)
         assert not win.load_status.isVisible()
-        edit = session.points2d[:, 3, 0] + 7.0
-        session.set_bird_points(3, 0, session.points3d[3, 0], edit)  # copy-on-write: the file keeps its bytes
         np.testing.assert_array_equal(session.points2d[:, 3, 0], edit)
         assert Session.open(app_synth_root, workspace=tmp_path / "ws", predictions=False).points2d[0, 3, 0, 0, 0] \
             == p2[0, 3, 0, 0, 0]

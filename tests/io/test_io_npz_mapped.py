@@ -23,9 +23,24 @@ def test_the_same_arrays_as_an_eager_read_large_ones_mapped(tmp_path):
         np.testing.assert_array_equal(mapped.arrays[k], a)
     assert isinstance(mapped.arrays["big"], np.memmap) and not isinstance(mapped.arrays["small"], np.memmap)
     assert mapped.arrays["fortran"].flags.f_contiguous
-    assert mapped.verify() and mapped.unchecked == []
     mapped.arrays["big"][0, 0, 0] = 1e9  # copy-on-write: this process's copy only
     np.testing.assert_array_equal(load_npz(path)["big"], eager["big"])
+    assert mapped.verify() and mapped.unchecked == []  # the file's bytes are checked, not the edited copy
+
+
+def test_the_check_reads_the_file_that_was_mapped_even_once_replaced(tmp_path):
+    import os
+
+    path, other = tmp_path / "a.npz", tmp_path / "b.npz"
+    _save(path)
+    mapped = map_npz(path)
+    raw = bytearray(path.read_bytes())
+    raw[len(raw) // 4] ^= 0xFF
+    other.write_bytes(bytes(raw))
+    os.replace(other, path)  # as pop3d's writers replace files: the mapping keeps the old inode
+    assert mapped.verify()
+    with pytest.raises(FormatError, match="CRC-32 mismatch"):
+        map_npz(path).verify()
 
 
 def test_a_damaged_mapped_member_fails_its_check_naming_file_and_member(tmp_path):
