@@ -300,8 +300,9 @@ def table_extent(path, frame_column: str = "frame"):
         return None
     first = head[head_end + 1:].split(b"\n")[:-1]  # the last piece is cut short
     last = tail.split(b"\n")[1:-1]  # the first piece is cut short, the file ends with a newline
-    frames = [_frame_of(line, names, frame_column) for line in first + last]
-    if len(first) < 1 or len(last) < 2 or None in frames:
+    found = [_frame_of(line, names, frame_column) for line in first + last]
+    frames = [f for f in found if f is not None]
+    if len(first) < 1 or len(last) < 2 or len(frames) < len(found):
         return None
     head_frames, tail_frames = frames[:len(first)], frames[len(first):]
     top = tail_frames[-1]
