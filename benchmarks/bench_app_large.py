@@ -12,10 +12,12 @@ runs one after the other), and prints, in seconds since the process started and 
   the loader started; workspace: flags, propagation);
 * ``window_s``: ``build_window`` (views, timeline, tools; the 3D panel is deferred);
 * ``first_frame_s``: every video view shows the first frame with its keypoints drawn (target <= 5 s);
-* ``tables_loaded_s``: every table has landed (background), with ``gui_tick_gap_ms_*``: the
-  largest gaps between the ticks of a 20 ms GUI timer until then (the window never freezes),
-  when the longest began and when the deferred 3D panel was built (``scene_built_s``);
-* ``all_panels_s``: the deferred 3D panel has rendered it too;
+* ``tables_loaded_s``: every table has landed (background; after ``pop3d run`` no table is
+  read, but the memory-mapped propagation file's CRC-32 is checked on the loader thread:
+  ``propagation_checked_s``, ``propagation_damaged`` None when it passed);
+* ``all_panels_s``: the deferred 3D panel has rendered it too (built at ``scene_built_s``), with
+  ``gui_tick_gap_ms_*``: the largest gaps between the ticks of a 20 ms GUI timer from the
+  first frame until then (how long the window froze) and when the longest began;
 * ``timeline_redraw_ms_p50/p95``: 40 zooms and pans of the window's timeline (target <= 50 ms);
 * ``rss_*_mib`` after each step and ``peak_rss_mib`` (VmHWM; target < 2.5 GB = 2384 MiB), with
   ``peak_rss_at_s`` when it was reached (sampled every 50 ms);
@@ -105,27 +107,38 @@ ticks = []
 tick = QtCore.QTimer()
 tick.setInterval(20)
 tick.timeout.connect(lambda: ticks.append(time.perf_counter()))
-tick.start()
 view = win.grid.views[0]
 while not (win.grid.all_shown(0) and len(view.overlay_points("keypoints"))) and time.perf_counter() < deadline:
     app.processEvents()
 mark("first_frame")
+tick.start()
 out["first_frame_keypoints_drawn"] = int(len(view.overlay_points("keypoints")))
 redraw = []
+checked = []
+def note_checked():
+    state = session.loading
+    if not checked and state is not None and not state.checking:
+        checked.append(time.perf_counter())
 while win.tables_loading() and time.perf_counter() < deadline:
     app.processEvents()
+    note_checked()
 mark("tables_loaded")
 out["tables_read"] = session.loading.total if session.loading is not None else "all, before the window"
-if len(ticks) > 1:  # the GUI thread's responsiveness while the tables loaded
+while not win.is_settled() and time.perf_counter() < deadline:
+    app.processEvents()
+    note_checked()
+mark("all_panels")
+tick.stop()
+state = session.loading
+if state is not None and session.loader.checks:  # the propagation's CRC-32 (memory-mapped, checked after the frame)
+    out["propagation_checked_s"] = round(checked[0] - t0, 2) if checked else None
+    out["propagation_damaged"] = state.damaged
+if len(ticks) > 1:  # the GUI thread's responsiveness from the first frame until every panel is drawn
     gaps = np.diff(ticks) * 1e3
     out["gui_tick_gap_ms_p95"] = round(float(np.percentile(gaps, 95)), 1)
     out["gui_tick_gap_ms_max"] = round(float(gaps.max()), 1)
-    out["gui_tick_gap_max_at_s"] = round(ticks[int(np.argmax(gaps))] - t0, 2)  # when the longest gap began
-    out["scene_built_s"] = round(scene_built[0] - t0, 2) if scene_built else None
-tick.stop()
-while not win.is_settled() and time.perf_counter() < deadline:
-    app.processEvents()
-mark("all_panels")
+    out["gui_tick_gap_max_at_s"] = round(ticks[int(np.argmax(gaps))] - t0, 2)  # when the longest began
+out["scene_built_s"] = round(scene_built[0] - t0, 2) if scene_built else None
 n = session.n_frames
 tl = win.timeline
 for k in range(40):  # zoom in and out around the middle, then pan (as benchmarks/bench_timeline.py)
