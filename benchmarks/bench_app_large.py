@@ -133,7 +133,8 @@ state = session.loading
 if state is not None and session.loader.checks:  # the propagation's CRC-32 (memory-mapped, checked after the frame)
     out["propagation_checked_s"] = round(checked[0] - t0, 2) if checked else None
     out["propagation_damaged"] = state.damaged
-if len(ticks) > 1:  # the GUI thread's responsiveness from the first frame until every panel is drawn
+if out["all_panels_s"] > out["first_frame_s"]:  # the GUI thread's responsiveness from the first frame until every
+    ticks = [t0 + out["first_frame_s"]] + ticks + [t0 + out["all_panels_s"]]  # panel is drawn (no tick: frozen)
     gaps = np.diff(ticks) * 1e3
     out["gui_tick_gap_ms_p95"] = round(float(np.percentile(gaps, 95)), 1)
     out["gui_tick_gap_ms_max"] = round(float(gaps.max()), 1)
