@@ -1,9 +1,10 @@
-"""table_extent on a table larger than its two sampled ends: the same extent as a full scan, or None."""
+"""pop3d.io.extent.table_extent on a table larger than its two sampled ends: the same extent as a full scan, or None."""
 
 import numpy as np
 import pytest
 
-from pop3d.io.csvtable import EXTENT_SAMPLE_BYTES, _extent_of_text, table_extent, write_table
+from pop3d.io.csvtable import write_table
+from pop3d.io.extent import EXTENT_SAMPLE_BYTES, _extent_of_text, table_extent
 
 
 @pytest.fixture()
