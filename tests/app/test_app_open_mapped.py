@@ -131,3 +131,27 @@ def test_a_truncated_propagation_is_refused_at_open(app_synth_root, tmp_path):
     assert len(session.problems) == 1 and str(path) in session.problems[0]
     assert "showing the published points" in session.problems[0]
     assert not _mapped(session.points2d) and session.loader.jobs  # the published tables are loaded instead
+
+
+def test_a_propagation_rewritten_while_mapped_is_reloaded(app_synth_root, tmp_path):
+    """``pop3d run`` again while the app shows a mapped file: replaced by rename, polled, laid in."""
+    import os
+
+    from pop3d.state.session import Session
+
+    path, _ = _write_propagation(app_synth_root, tmp_path / "ws")
+    session = Session.open(app_synth_root, workspace=tmp_path / "ws", predictions=False, background=True,
+                           start_loading=False)
+    seq = read_sequence(app_synth_root)
+    newer = Propagation(list(seq.birds), list(seq.point_names), np.arange(seq.n_frames), seq.points3d - 5.0,
+                        seq.points2d - 2.0, np.isfinite(seq.points2d).all(-1), seq.bbox)
+    Workspace(seq.path, tmp_path / "ws").write_propagation(newer, seq.camera_names)
+    st = path.stat()
+    os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))  # a second later, as a later run would be
+    assert path.name in {p.name for p in session.poll_workspace()}
+    np.testing.assert_array_equal(session.points2d, seq.points2d - 2.0)
+    session.start_loading()  # the CRC check of the first file, now replaced: it reads the inode it mapped
+    assert session.loader.wait(30)
+    assert session.land_tables().damaged is None
+    np.testing.assert_array_equal(Session.open(app_synth_root, workspace=tmp_path / "ws",
+                                               predictions=False).points2d, seq.points2d - 2.0)
