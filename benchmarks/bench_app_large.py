@@ -26,7 +26,9 @@ runs one after the other), and prints, in seconds since the process started and 
 
 ``--cold``: before each run every file of the sequence and the workspace is dropped from the page
 cache (``os.posix_fadvise(..., POSIX_FADV_DONTNEED)``; no root needed), as on the first open after
-``pop3d run`` wrote elsewhere or after a reboot; the count of files and bytes dropped is printed.
+``pop3d run`` wrote elsewhere or after a reboot; the count of files and bytes dropped is printed
+(``fincore FILE`` shows 0 pages resident after it). In a virtual machine the host may still
+cache the disk: there a dropped 135 MB table read back at about 1 GB/s.
 
 Run under X (``xvfb-run -a -s '-screen 0 1920x1080x24'``). Report the load average printed
 with it: on a shared 2-core machine every figure grows with the other jobs.
