@@ -12,15 +12,23 @@ runs one after the other), and prints, in seconds since the process started and 
   the loader started; workspace: flags, propagation);
 * ``window_s``: ``build_window`` (views, timeline, tools; the 3D panel is deferred);
 * ``first_frame_s``: every video view shows the first frame with its keypoints drawn (target <= 5 s);
-* ``tables_loaded_s``: every table has landed (background), with ``gui_tick_gap_ms_*``: the
-  largest gaps between the ticks of a 20 ms GUI timer until then (the window never freezes),
-  when the longest began and when the deferred 3D panel was built (``scene_built_s``);
-* ``all_panels_s``: the deferred 3D panel has rendered it too;
+* ``tables_loaded_s``: every table has landed (background; after ``pop3d run`` no table is
+  read, but the memory-mapped propagation file's CRC-32 is checked on the loader thread:
+  ``propagation_checked_s``, ``propagation_damaged`` None when it passed);
+* ``all_panels_s``: the deferred 3D panel has rendered it too (built at ``scene_built_s``), with
+  ``gui_tick_gap_ms_*``: the largest gaps between the ticks of a 20 ms GUI timer from the
+  first frame until then (how long the window froze) and when the longest began;
 * ``timeline_redraw_ms_p50/p95``: 40 zooms and pans of the window's timeline (target <= 50 ms);
 * ``rss_*_mib`` after each step and ``peak_rss_mib`` (VmHWM; target < 2.5 GB = 2384 MiB), with
   ``peak_rss_at_s`` when it was reached (sampled every 50 ms);
 * ``review_list_s``: the Review dock listing QA flags on 5% of the (frame, bird) pairs
   (18,000 at 36k frames x 10 birds), as after ``pop3d qa``.
+
+``--cold``: before each run every file of the sequence and the workspace is dropped from the page
+cache (``os.posix_fadvise(..., POSIX_FADV_DONTNEED)``; no root needed), as on the first open after
+``pop3d run`` wrote elsewhere or after a reboot; the count of files and bytes dropped is printed
+(``fincore FILE`` shows 0 pages resident after it). In a virtual machine the host may still
+cache the disk: there a dropped 135 MB table read back at about 1 GB/s.
 
 Run under X (``xvfb-run -a -s '-screen 0 1920x1080x24'``). Report the load average printed
 with it: on a shared 2-core machine every figure grows with the other jobs.
@@ -101,27 +109,39 @@ ticks = []
 tick = QtCore.QTimer()
 tick.setInterval(20)
 tick.timeout.connect(lambda: ticks.append(time.perf_counter()))
-tick.start()
 view = win.grid.views[0]
 while not (win.grid.all_shown(0) and len(view.overlay_points("keypoints"))) and time.perf_counter() < deadline:
     app.processEvents()
 mark("first_frame")
+tick.start()
 out["first_frame_keypoints_drawn"] = int(len(view.overlay_points("keypoints")))
 redraw = []
+checked = []
+def note_checked():
+    state = session.loading
+    if not checked and state is not None and not state.checking:
+        checked.append(time.perf_counter())
 while win.tables_loading() and time.perf_counter() < deadline:
     app.processEvents()
+    note_checked()
 mark("tables_loaded")
 out["tables_read"] = session.loading.total if session.loading is not None else "all, before the window"
-if len(ticks) > 1:  # the GUI thread's responsiveness while the tables loaded
+while not win.is_settled() and time.perf_counter() < deadline:
+    app.processEvents()
+    note_checked()
+mark("all_panels")
+tick.stop()
+state = session.loading
+if state is not None and session.loader.checks:  # the propagation's CRC-32 (memory-mapped, checked after the frame)
+    out["propagation_checked_s"] = round(checked[0] - t0, 2) if checked else None
+    out["propagation_damaged"] = state.damaged
+if out["all_panels_s"] > out["first_frame_s"]:  # the GUI thread's responsiveness from the first frame until every
+    ticks = [t0 + out["first_frame_s"]] + ticks + [t0 + out["all_panels_s"]]  # panel is drawn (no tick: frozen)
     gaps = np.diff(ticks) * 1e3
     out["gui_tick_gap_ms_p95"] = round(float(np.percentile(gaps, 95)), 1)
     out["gui_tick_gap_ms_max"] = round(float(gaps.max()), 1)
-    out["gui_tick_gap_max_at_s"] = round(ticks[int(np.argmax(gaps))] - t0, 2)  # when the longest gap began
-    out["scene_built_s"] = round(scene_built[0] - t0, 2) if scene_built else None
-tick.stop()
-while not win.is_settled() and time.perf_counter() < deadline:
-    app.processEvents()
-mark("all_panels")
+    out["gui_tick_gap_max_at_s"] = round(ticks[int(np.argmax(gaps))] - t0, 2)  # when the longest began
+out["scene_built_s"] = round(scene_built[0] - t0, 2) if scene_built else None
 n = session.n_frames
 tl = win.timeline
 for k in range(40):  # zoom in and out around the middle, then pan (as benchmarks/bench_timeline.py)
@@ -167,6 +187,25 @@ def ensure_sequence(data: Path, birds: int, seconds: float) -> Path:
     return resolve_sequence_dir(data)
 
 
+def drop_from_cache(*folders: Path) -> tuple[int, int]:
+    """Drop every file under ``folders`` from the page cache (``POSIX_FADV_DONTNEED``); (files, bytes).
+    (Dirty pages stay: the benchmark's inputs are written long before it runs.)"""
+    files = nbytes = 0
+    seen: set = set()
+    for folder in folders:
+        for p in sorted(Path(folder).rglob("*")):
+            if not p.is_file() or p.stat().st_ino in seen:
+                continue
+            seen.add(p.stat().st_ino)
+            fd = os.open(p, os.O_RDONLY)
+            try:
+                os.posix_fadvise(fd, 0, 0, os.POSIX_FADV_DONTNEED)
+            finally:
+                os.close(fd)
+            files, nbytes = files + 1, nbytes + p.stat().st_size
+    return files, nbytes
+
+
 def run_app(seq: Path, timeout: float = 300.0, flag_share: float = 0.05, mode: str = "background",
             workspace: Path | None = None) -> dict:
     """Open ``seq`` in a fresh app process (``mode``: "background" as ``pop3d-app`` does, or
@@ -195,10 +234,15 @@ def main(argv=None) -> int:
     p.add_argument("--workspace", type=Path, default=None,
                    help="workspace folder (default the sequence's POP3DAP_Data; an empty folder: the published "
                         "tables are shown, as before 'pop3d run', so they are all loaded)")
+    p.add_argument("--cold", action="store_true",
+                   help="drop the sequence's and the workspace's files from the page cache before each run")
     args = p.parse_args(argv)
     seq = args.sequence or ensure_sequence(args.data, args.birds, args.seconds)
     modes = ("blocking", "background") if args.mode == "both" else (args.mode,)
     for k, mode in ((k, m) for k in range(args.repeat) for m in modes):
+        if args.cold:
+            n, size = drop_from_cache(*{seq, args.workspace or seq / "POP3DAP_Data"})
+            print(f"cold: dropped {n} files ({size / 2**20:.0f} MiB) of the sequence and workspace from the page cache")
         load0 = os.getloadavg()[0]
         res = run_app(seq, mode=mode, workspace=args.workspace)
         res = {"run": k, "load_average_1min_start": load0, **res, "load_average_1min_end": os.getloadavg()[0]}

@@ -24,6 +24,7 @@ import pandas as pd
 from ..atomic import atomic_write
 from ..errors import FormatError
 from ._fastcsv import encode_rows
+from .extent import table_extent  # noqa: F401  (moved to .extent to keep this module short; still exported here)
 
 __all__ = ["Table", "read_table", "write_table", "encode_table", "encode_blocks", "table_extent"]
 
@@ -259,43 +260,6 @@ def _read_head(path: Path, max_rows: int, chunk: int = 1 << 16) -> bytes:
         if end < 0:
             return raw
     return raw[:end + 1]
-
-
-def table_extent(path, frame_column: str = "frame"):
-    """(data rows, last row's frame number, column names) of a published-layout CSV, cheaply.
-
-    Counts the lines and parses only the header and the last row, for steps that need
-    a table's length but not its values (``read_sequence(tables="none")``). Returns
-    None when that is not enough to be sure: no ``frame`` column, quotes or blank
-    lines in the file, or a last frame number that is not ``rows - 1`` (the caller
-    then reads the table in full, with all its checks).
-    """
-    raw = Path(path).read_bytes()  # scanned in place below: no copy of the file's text
-    start = 3 if raw.startswith(b"\xef\xbb\xbf") else 0
-    if b'"' in raw or b"\r" in raw or not raw.endswith(b"\n"):
-        return None
-    blank = raw.find(b"\n\n", start)
-    if blank >= 0 and raw[blank:].strip(b"\n"):  # a blank line before the end
-        return None
-    head_end = raw.find(b"\n", start)
-    try:
-        names = raw[start:head_end].decode("utf-8").split(",")
-    except UnicodeDecodeError:
-        return None
-    rows = raw.count(b"\n", head_end + 1)
-    if frame_column not in names or rows == 0:
-        return None
-    k = raw.rfind(b"\n", head_end + 1, len(raw) - 1)
-    last = raw[(k + 1 if k >= 0 else head_end + 1):-1].split(b",")
-    col = names.index(frame_column)
-    try:
-        frame = int(last[col]) if len(last) == len(names) else None
-    except ValueError:
-        frame = None
-    if frame != rows - 1:
-        return None
-    keep = [c for c in names if c.strip() and not c.startswith("Unnamed") and c != frame_column]
-    return rows, frame, keep
 
 
 def encode_table(frames, values, decimals: int = 6, index: bool = True,
