@@ -41,7 +41,8 @@ from ..annotation.store import AnnotationStore
 from .outputs import write_annotation
 from .poses import PoseSeries, drop_suspect, fit_poses, poses_at_video_frames, smooth_poses
 from .propagate import body_points, propagate
-from .template import GOOD, REFUSED, UNCERTAIN, TemplateLevels, body_noise, solve_templates
+from .template import (GOOD, REFUSED, UNCERTAIN, TemplateLevels, body_noise, click_noise_px, click_triangulation,
+                       solve_templates)
 from .template_timing import offset_terms
 from .triangulate import Flag, triangulate_points
 
@@ -205,7 +206,7 @@ def _median_residual(poses):
 
 
 def _solve_at(ctx, poses, frames, xy, noise, offset, model, sigma, reject=True, suspect_factor=5.0,
-              levels=None, tail=True, med=None, curve=None):
+              levels=None, tail=True, med=None, curve=None, **solve_kw):
     sp = ctx.seq.species
     def at(d):
         return poses_at_video_frames(poses, ctx.seq.sync[0], frames=frames, model=model, offset=d,
@@ -217,24 +218,28 @@ def _solve_at(ctx, poses, frames, xy, noise, offset, model, sigma, reject=True, 
     vp.t[suspect] = np.nan
     sol = solve_templates(xy, vp.R, vp.t, sp.keypoint_body, ctx.seq.cameras, noise, birds=ctx.seq.birds,
                           keypoints=list(sp.keypoint_names), frames=frames, sigma_click_px=sigma, reject=reject,
-                          levels=levels, tail=tail, **offset_terms(at, offset, curve))  # curve: the offset's share
+                          levels=levels, tail=tail, **offset_terms(at, offset, curve),  # curve: the offset's share
+                          **solve_kw)
     return sol, vp, suspect
 
 
-def estimate_time_offset(ctx, poses, frames, xy, noise, model="auto", sigma=None, span=6.0, med=None):
+def estimate_time_offset(ctx, poses, frames, xy, noise, model="auto", sigma=None, span=6.0, med=None, tri=None):
     """Time offset (mo-cap frames) between video and mo-cap that best explains the clicks.
 
     The flash pairs are quantised (a video frame sees a flash up to 33 ms after it
     starts), so the sync map can be off by a constant. The total GLS chi-square of
     the template solve is minimised over the offset (grid of 0.5 frames over
     +-``span``, then golden-section); the offset is kept only if it lowers the
-    chi-square by more than 4 (else 0). ``med``: the bodies' median fit residuals
-    (computed once here when not given).
+    chi-square by more than 4 (else 0). ``med``: the bodies' median fit residuals,
+    ``tri``: the clicks' :func:`~pop3d.pipeline.template.click_triangulation` (each computed
+    once here when not given).
     """
     med = _median_residual(poses) if med is None else med
+    tri = click_triangulation(xy, ctx.seq.cameras) if tri is None else tri
 
     def cost(d):
-        return _solve_at(ctx, poses, frames, xy, noise, d, model, sigma, reject=False, tail=False, med=med)[0].cost
+        return _solve_at(ctx, poses, frames, xy, noise, d, model, sigma, reject=False, tail=False, med=med,
+                         triangulation=tri)[0].cost
 
     grid = np.arange(-span, span + 1e-9, 0.5)
     costs = np.array([cost(d) for d in grid])
@@ -280,15 +285,15 @@ def step_template(ctx: Context, store=None, poses=None, sigma_click_px=None, tim
         raise Pop3dError("no annotated frames")
     noise = body_noise(_marker_array(ctx), poses.residual, poses.n_markers)
     med = _median_residual(poses)
+    tri = click_triangulation(xy, ctx.seq.cameras)  # clicks only: the same at every offset
     if time_offset == "auto":
-        sigma = sigma_click_px or _solve_at(ctx, poses, frames, xy, noise, 0.0, model, None,
-                                            tail=False, med=med)[0].sigma_click_px
-        offset, curve = estimate_time_offset(ctx, poses, frames, xy, noise, model, sigma, med=med)
+        sigma = sigma_click_px or click_noise_px(tri[0])  # the noise the solve at offset 0 would estimate
+        offset, curve = estimate_time_offset(ctx, poses, frames, xy, noise, model, sigma, med=med, tri=tri)
     else:
         offset, curve = (0.0 if time_offset in (None, "none") else float(time_offset)), {}
     levels = _levels(max_uncertainty_mm, good_uncertainty_mm)
     sol, vp, suspect = _solve_at(ctx, poses, frames, xy, noise, offset, model, sigma_click_px, levels=levels,
-                                 med=med, curve=curve)
+                                 med=med, curve=curve, triangulation=tri)
     timing = {"model": model, "offset_mocap_frames": offset, "nominal_ratio": ctx._ratio, "search": curve}
     no_pose = ~np.isfinite(vp.t[..., 0]) & ~suspect
     problems = list(sol.problems) + [p for p in vp.problems if p.startswith("sync")]

@@ -55,6 +55,7 @@ from .template_levels import CHI2_3_90, PAPER_TEMPLATE_ERROR_MM, R90_PER_RMS, Te
 from .triangulate import triangulate_points
 
 __all__ = ["BodyNoise", "body_noise", "TemplateLevels", "TemplateSolution", "solve_templates",
+           "click_triangulation", "click_noise_px",
            "write_template_json", "read_template_json", "write_template_status", "read_template_status",
            "CHI2_3_90", "R90_PER_RMS", "PAPER_TEMPLATE_ERROR_MM", "GOOD", "UNCERTAIN", "REFUSED", "STATUS_COLUMNS"]
 
@@ -124,8 +125,23 @@ class TemplateSolution:
         return out
 
 
-def _click_sigma(clicks, cameras, outlier_px):
-    """Pooled click noise (px) from per-frame multi-view triangulation residuals."""
+def click_triangulation(clicks, cameras, outlier_px: float = 10.0):
+    """Per-frame multi-view triangulation of the clicks and the pooled click noise from its residuals.
+
+    It depends on the clicks and cameras only, so the time-offset search computes it once
+    and passes it to every :func:`solve_templates` (``triangulation=``).
+
+    Parameters
+    ----------
+    clicks : (C, Fa, B, K, 2) float64, px; NaN = no click
+    cameras : list of C Camera
+    outlier_px : float, triangulation outlier threshold, px
+
+    Returns
+    -------
+    (sigma_px, points (Fa, B, K, 3) world mm NaN where not triangulated, dof) : (float, ndarray, float)
+    """
+    clicks = np.asarray(clicks, np.float64)
     C = clicks.shape[0]
     px = clicks.reshape(C, -1, 2)
     tr = triangulate_points(px, cameras, outlier_px=outlier_px)
@@ -136,6 +152,13 @@ def _click_sigma(clicks, cameras, outlier_px):
     dof = (2 * n - 3)[keep].sum()
     sigma = float(np.sqrt(rss[keep].sum() / dof)) if dof > 0 else np.nan
     return sigma, tr.points.reshape(clicks.shape[1:-1] + (3,)), float(dof)
+
+
+def click_noise_px(sigma) -> float:
+    """The click noise a solve uses (px): ``sigma`` (given, or :func:`click_triangulation`'s estimate), 1 px
+    when that is not a positive number (too few multi-view clicks to estimate it)."""
+    sigma = float(sigma)
+    return sigma if np.isfinite(sigma) and sigma > 0 else 1.0
 
 
 def _initial(X_frames, R, t):
@@ -198,7 +221,9 @@ def _bad_frames(r, S, obs, kb, B, K, p_limit=1e-4):
         return (ns > 3) & (chdtrc(np.maximum(ns - 3, 1), zs) < p_limit)
 
 
-def _gls(p, R, t, uv, obs, lenses, noise_b, sig_c, iterations=20):
+def _gls(p, R, t, uv, obs, lenses, noise_b, sig_c, tol=1e-7, iterations=20):
+    """Levenberg-Marquardt on every point at once, until every accepted step is under ``tol`` mm;
+    (p (M, 3), H, S, r) as :func:`_normal_equations`."""
     lam = np.full(len(p), 1e-3)
     H, g, cost, S, r = _normal_equations(p, R, t, uv, obs, lenses, noise_b, sig_c)
     for _ in range(iterations):
@@ -212,7 +237,7 @@ def _gls(p, R, t, uv, obs, lenses, noise_b, sig_c, iterations=20):
         H, g, cost, S, r = (np.where(better.reshape((-1,) + (1,) * (a.ndim - 1)), b, a)
                             for a, b in zip((H, g, cost, S, r), new))
         lam = np.where(better, lam * 0.3, lam * 10)
-        if np.abs(dp[better]).max(initial=0.0) < 1e-7:
+        if np.abs(dp[better]).max(initial=0.0) < tol:
             break
     return p, H, S, r
 
@@ -222,7 +247,7 @@ def solve_templates(clicks, R, t, keypoint_body, cameras, noise: BodyNoise, bird
                     max_condition: float = 1e8, max_uncertainty_mm: float | None = None,
                     reject: bool = True, levels: TemplateLevels | None = None,
                     tail: bool = True, pose_rate=None, offset_prior_sd: float = np.inf,
-                    offset_sd: float = 0.0) -> TemplateSolution:
+                    offset_sd: float = 0.0, triangulation=None, tolerance_mm: float = 1e-7) -> TemplateSolution:
     """Solve every keypoint template from all annotated frames and views.
 
     Parameters
@@ -250,6 +275,9 @@ def solve_templates(clicks, R, t, keypoint_body, cameras, noise: BodyNoise, bird
     offset_prior_sd : float, mo-cap frames, prior standard deviation of the offset (inf: none)
     offset_sd : float, mo-cap frames, the offset's spread from the search's chi-square profile
         (:func:`~pop3d.pipeline.template_timing.profile_sd`); the larger of it and the linearised one is used
+    triangulation : the clicks' :func:`click_triangulation` (with the same ``outlier_px``), optional: computed
+        here when not given
+    tolerance_mm : float, the solve has converged when every accepted step is under this
 
     Returns
     -------
@@ -276,17 +304,15 @@ def solve_templates(clicks, R, t, keypoint_body, cameras, noise: BodyNoise, bird
     uv = np.where(obs[..., None], uv, 0.0)
     Rm = np.where(pose_ok[..., None, None], Rm, np.eye(3))
     tm = np.where(pose_ok[..., None], tm, 0.0)
-    sig_est, X_frames, sig_dof = _click_sigma(clicks, cameras, outlier_px)
-    sig_c = float(sigma_click_px) if sigma_click_px is not None else sig_est
+    sig_est, X_frames, sig_dof = triangulation or click_triangulation(clicks, cameras, outlier_px)
+    sig_c = click_noise_px(sig_est if sigma_click_px is None else sigma_click_px)
     sig_dof = np.inf if sigma_click_px is not None else sig_dof  # a given noise is known, an estimate is not
-    if not np.isfinite(sig_c) or sig_c <= 0:
-        sig_c = 1.0
     nb = (noise.sigma_mm[:, kb].reshape(M), noise.centroid[:, kb].reshape(M, 3),
           noise.inertia_inv[:, kb].reshape(M, 3, 3), noise.n_markers[:, kb].reshape(M))
     X_frames = X_frames.transpose(1, 2, 0, 3).reshape(M, Fa, 3)
     p0 = _initial(np.where(pose_ok[..., None], X_frames, np.nan), Rm, tm)
     p0 = np.where(np.isfinite(p0), p0, nb[1])
-    p, H, S, r = _gls(p0, Rm, tm, uv, obs, lenses, nb, sig_c)
+    p, H, S, r = _gls(p0, Rm, tm, uv, obs, lenses, nb, sig_c, tolerance_mm)
     # disagreeing views: standardised residual per view, then one re-solve without them
     Sv = S.reshape(M, Fa, C, 2, C, 2)[:, :, np.arange(C), :, np.arange(C), :].transpose(1, 2, 0, 3, 4)
     rv = r.reshape(M, Fa, C, 2)
@@ -296,7 +322,7 @@ def solve_templates(clicks, R, t, keypoint_body, cameras, noise: BodyNoise, bird
     bad |= obs & bad_frames[:, kb].reshape(M, Fa)[..., None]
     if bad.any():
         obs2 = obs & ~bad
-        p, H, S, r = _gls(p, Rm, tm, uv, obs2, lenses, nb, sig_c)
+        p, H, S, r = _gls(p, Rm, tm, uv, obs2, lenses, nb, sig_c, tolerance_mm)
         r = _normal_equations(p, Rm, tm, uv, obs, lenses, nb, sig_c)[4]  # residuals of every click
     else:
         obs2 = obs

@@ -23,7 +23,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import gammaincinv  # 2 gammaincinv(k/2, q) = scipy.stats.chi2.ppf(q, k), bit for bit; scipy.stats costs ~1.3 s to import
+from scipy.special import erf, gammaincinv  # 2 gammaincinv(k/2, q) = scipy.stats.chi2.ppf(q, k), bit for bit; scipy.stats costs ~1.3 s to import
 
 from ..errors import Pop3dError
 
@@ -83,8 +83,8 @@ class TemplateLevels:
                         "P(|error| > beyond_mm) > max_beyond_p (error ~ N(0, cov)); uncertain otherwise"}
 
 
-def tail_probability(cov, radius_mm: float, step: float = 0.25, u_max: float = 4e4,
-                     dof: float = np.inf, n_scale: int = 16) -> np.ndarray:
+def tail_probability(cov, radius_mm: float, dof: float = np.inf, n_scale: int = 16,
+                     n_nodes: int = 48) -> np.ndarray:
     """Probability that a Gaussian error ``d ~ N(0, cov)`` is longer than ``radius_mm``.
 
     With a finite ``dof``, ``cov``'s scale is itself an estimate (the click noise sigma^2
@@ -93,13 +93,17 @@ def tail_probability(cov, radius_mm: float, step: float = 0.25, u_max: float = 4
     tail; at dof 200 a session's sigma is off by 5% RMS, and sessions whose sigma came out
     low would otherwise place keypoints whose true tail is over the limit).
 
-    ``|d|^2 = sum_j l_j z_j^2`` (l_j the eigenvalues of cov, z_j standard normal) is a
-    weighted sum of chi-square(1) variables; its tail is Imhof's (1961) integral
+    In the eigenbasis of cov (eigenvalues l_j), ``d = |z| * (sqrt(l_j) n_j)`` with
+    ``|z|^2 ~ chi2_3`` independent of the uniform direction n, so
 
-        P(|d|^2 > r^2) = 1/2 + 1/pi * int_0^inf sin(theta(u)) / (u rho(u)) du,
-        theta(u) = 1/2 sum_j atan(l_j u) - 1/2 u,  rho(u) = prod_j (1 + l_j^2 u^2)^(1/4),
+        P(|d| > r) = 1 - E_n[ F3(r^2 / sum_j l_j n_j^2) ],
+        F3(y) = erf(sqrt(y / 2)) - sqrt(2 y / pi) exp(-y / 2)   (the chi2_3 CDF),
 
-    with l_j scaled by 1/r^2, integrated by the trapezoid rule (error < 1e-4).
+    a smooth integral over one octant of the sphere, done with an ``n_nodes`` x ``n_nodes``
+    Gauss-Legendre product rule in (cos theta, phi) for every keypoint and scale at once
+    (converged to 1e-12 at the eigenvalue spreads of two-view keypoints; it equals Imhof's
+    (1961) integral, which earlier versions summed by the trapezoid rule up to a cut-off,
+    within that cut-off's 1e-7).
 
     Parameters
     ----------
@@ -115,22 +119,27 @@ def tail_probability(cov, radius_mm: float, step: float = 0.25, u_max: float = 4
     out = np.full(len(flat), np.nan)
     ok = np.isfinite(flat).all((1, 2))
     if ok.any():
-        lam = np.clip(np.linalg.eigvalsh(flat[ok]), 0.0, None) / float(radius_mm) ** 2
-        scales = [1.0] if not np.isfinite(dof) or dof <= 0 else \
+        lam = np.clip(np.linalg.eigvalsh(flat[ok]), 0.0, None) / float(radius_mm) ** 2  # ascending
+        scales = np.ones(1) if not np.isfinite(dof) or dof <= 0 else \
             dof / (2.0 * gammaincinv(dof / 2.0, (np.arange(n_scale) + 0.5) / n_scale))
-        out[ok] = [np.mean([_imhof(lv * f, step, u_max) for f in scales]) for lv in lam]
+        lf = lam[:, None, :] * scales[None, :, None]  # (N, S, 3)
+        out[ok] = _beyond_unit(lf.reshape(-1, 3), n_nodes).reshape(len(lam), len(scales)).mean(1)
     return np.clip(out, 0.0, 1.0).reshape(cov.shape[:-2])
 
 
-def _imhof(lam, step, u_max) -> float:
-    """P(sum lam_j z_j^2 > 1) for (3,) eigenvalues lam >= 0 (already divided by r^2)."""
-    s = float(lam.sum())
-    if s > 50.0:  # RMS error over 7 radii: the tail is essentially 1 (and the integrand oscillates fast)
-        return 1.0
-    h = step / (1.0 + s)  # theta'(u) <= (s + 1) / 2: about 25 points per oscillation or more
-    envelope = np.sqrt(np.prod(np.maximum(lam, 1e-12)))  # |f(u)| <= u^-2.5 / envelope
-    u = np.arange(h, min(u_max, (1e7 / envelope) ** 0.4) + h, h)
-    lu = np.outer(u, lam)
-    f = np.sin(0.5 * np.arctan(lu).sum(1) - 0.5 * u) / (u * np.prod((1.0 + lu**2) ** 0.25, axis=1))
-    integral = h * (0.5 * (0.5 * s - 0.5) + f[:-1].sum() + 0.5 * f[-1])  # f(0+) = (s - 1) / 2
-    return 0.5 + integral / np.pi
+def _beyond_unit(lam, n_nodes: int, chunk: int = 1 << 22) -> np.ndarray:
+    """(N,) P(sum_j lam_j z_j^2 > 1) for (N, 3) ascending eigenvalues lam >= 0 (already divided by r^2)."""
+    x, w = np.polynomial.legendre.leggauss(n_nodes)
+    ct, wt = 0.5 * (x + 1.0), 0.5 * w  # cos theta from the largest axis, over [0, 1]
+    ph, wp = 0.25 * np.pi * (x + 1.0), 0.25 * np.pi * w  # phi over [0, pi/2]
+    weight = np.outer(wt, wp) / (0.5 * np.pi)  # uniform on the octant (area pi / 2)
+    out = np.empty(len(lam))
+    step = max(1, chunk // n_nodes**2)
+    for i in range(0, len(lam), step):
+        lm = lam[i:i + step]
+        a = lm[:, 0, None] * np.cos(ph) ** 2 + lm[:, 1, None] * np.sin(ph) ** 2  # (n, P)
+        q = a[:, None, :] * (1.0 - ct**2)[None, :, None] + lm[:, 2, None, None] * (ct**2)[None, :, None]
+        y = 1.0 / np.maximum(q, 1e-300)
+        cdf = erf(np.sqrt(0.5 * y)) - np.sqrt(2.0 * y / np.pi) * np.exp(-0.5 * y)
+        out[i:i + step] = 1.0 - np.einsum("tp,ntp->n", weight, cdf)
+    return out

@@ -9,6 +9,7 @@ are placed.
 import numpy as np
 import pytest
 from pipeline_rig import INTRINSICS, cv_project, look_at
+from scipy.integrate import quad
 from scipy.stats import chi2, norm
 
 from pop3d.camera import Camera
@@ -22,13 +23,39 @@ from pop3d.pipeline.template_levels import TemplateLevels, tail_probability
 def test_tail_probability_equals_the_closed_forms():
     # isotropic sigma: |d|^2 / sigma^2 is chi-square with 3 dof
     for s in (1.0, 3.0, 5.0, 8.0):
-        assert tail_probability(np.eye(3) * s**2, 10.0) == pytest.approx(chi2.sf(100.0 / s**2, 3), abs=2e-4)
-    # one long axis: |d| ~ |N(0, s^2)|
+        assert tail_probability(np.eye(3) * s**2, 10.0) == pytest.approx(chi2.sf(100.0 / s**2, 3), abs=1e-12)
+    # one long axis: |d| ~ |N(0, s^2)| (the two 1e-6 mm^2 axes add 3e-9)
     for s in (2.0, 5.0, 6.0):
         cov = np.diag([1e-6, 1e-6, s**2])
-        assert tail_probability(cov, 10.0) == pytest.approx(2 * norm.sf(10.0 / s), abs=2e-4)
+        assert tail_probability(cov, 10.0) == pytest.approx(2 * norm.sf(10.0 / s), abs=1e-8)
     # two equal axes: |d|^2 / s^2 is chi-square with 2 dof, exp(-r^2 / 2 s^2)
-    assert tail_probability(np.diag([16.0, 16.0, 0.0]), 10.0) == pytest.approx(np.exp(-100 / 32), abs=2e-4)
+    assert tail_probability(np.diag([16.0, 16.0, 0.0]), 10.0) == pytest.approx(np.exp(-100 / 32), abs=1e-12)
+
+
+def _imhof_quadpack(lam) -> float:
+    """P(sum lam_j z_j^2 > 1) by Imhof's (1961) integral, its oscillating tail by QUADPACK's Fourier rule."""
+    def theta(u):
+        return 0.5 * np.arctan(lam * u).sum()
+
+    def rho(u):
+        return np.prod((1.0 + (lam * u) ** 2) ** 0.25)
+
+    head = quad(lambda u: np.sin(theta(u) - 0.5 * u) / (u * rho(u)), 0.0, 1.0, epsabs=1e-14, limit=200)[0]
+    cos_part = quad(lambda u: np.sin(theta(u)) / (u * rho(u)), 1.0, np.inf, weight="cos", wvar=0.5,
+                    epsabs=1e-12, limlst=200)[0]
+    sin_part = quad(lambda u: np.cos(theta(u)) / (u * rho(u)), 1.0, np.inf, weight="sin", wvar=0.5,
+                    epsabs=1e-12, limlst=200)[0]
+    return 0.5 + (head + cos_part - sin_part) / np.pi
+
+
+def test_tail_probability_equals_imhofs_integral_at_every_spread():
+    # eigenvalues of cov / r^2 from 1e-3 to 3, up to 3000 times apart (two views at a small angle and beyond)
+    rng = np.random.default_rng(11)
+    lam = np.sort(np.exp(rng.uniform(np.log(1e-3), np.log(3.0), (40, 3))), axis=1)
+    Q = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+    cov = np.einsum("ij,nj,kj->nik", Q, lam * 10.0**2, Q)
+    want = np.array([_imhof_quadpack(lv) for lv in lam])
+    assert np.abs(tail_probability(cov, 10.0) - want).max() < 1e-9
 
 
 def test_tail_probability_of_a_rotated_covariance_and_nan():

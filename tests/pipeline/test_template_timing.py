@@ -12,7 +12,7 @@ import pytest
 from pipeline_rig import cv_project, rig
 
 from pop3d.geometry import rodrigues_to_matrix
-from pop3d.pipeline.template import body_noise, solve_templates
+from pop3d.pipeline.template import body_noise, click_noise_px, click_triangulation, solve_templates
 from pop3d.pipeline.template_timing import OffsetShare, long_axis_cause, offset_terms, profile_sd
 
 KB = np.array([1, 1, 1, 1, 0, 0, 0, 0, 0])  # head x4, backpack x5
@@ -124,3 +124,17 @@ def test_refusal_message_names_the_time_offset_when_it_makes_the_long_axis():
     assert "time offset" in long_axis_cause(share, 0, 4.8)[0]
     assert "small angle" in long_axis_cause(share, 1, 4.8)[0]
     assert long_axis_cause(None, 0, 4.8) == ("rays at a small angle", "click it in a view at a wider angle")
+
+
+def test_the_search_can_share_one_click_triangulation(cams):
+    # the triangulation depends on the clicks only: computed once, it gives the solves their own result
+    clicks, poses, noise = moving_session(cams, 9)
+    tri = click_triangulation(clicks, cams)
+    assert click_noise_px(tri[0]) == solve_templates(clicks, *poses(0.0), KB, cams, noise).sigma_click_px
+    for d in (-1.5, 0.0, 2.0):
+        own = solve_templates(clicks, *poses(d), KB, cams, noise, sigma_click_px=1.0, reject=False, tail=False)
+        shared = solve_templates(clicks, *poses(d), KB, cams, noise, sigma_click_px=1.0, reject=False, tail=False,
+                                 triangulation=tri)
+        assert shared.cost == own.cost
+        np.testing.assert_array_equal(shared.points, own.points)
+    assert click_noise_px(np.nan) == 1.0 and click_noise_px(0.0) == 1.0 and click_noise_px(0.7) == 0.7
