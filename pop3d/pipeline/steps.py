@@ -237,9 +237,9 @@ def estimate_time_offset(ctx, poses, frames, xy, noise, model="auto", sigma=None
     med = _median_residual(poses) if med is None else med
     tri = click_triangulation(xy, ctx.seq.cameras) if tri is None else tri
 
-    def cost(d):
+    def cost(d):  # only the cost is used: points to 1e-5 mm (solve_templates' tolerance_mm)
         return _solve_at(ctx, poses, frames, xy, noise, d, model, sigma, reject=False, tail=False, med=med,
-                         triangulation=tri)[0].cost
+                         triangulation=tri, tolerance_mm=1e-5)[0].cost
 
     grid = np.arange(-span, span + 1e-9, 0.5)
     costs = np.array([cost(d) for d in grid])

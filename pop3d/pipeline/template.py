@@ -222,23 +222,34 @@ def _bad_frames(r, S, obs, kb, B, K, p_limit=1e-4):
 
 
 def _gls(p, R, t, uv, obs, lenses, noise_b, sig_c, tol=1e-7, iterations=20):
-    """Levenberg-Marquardt on every point at once, until every accepted step is under ``tol`` mm;
-    (p (M, 3), H, S, r) as :func:`_normal_equations`."""
+    """Levenberg-Marquardt on every point at once; (p (M, 3), H, S, r) as :func:`_normal_equations`.
+
+    Each point's problem is its own: a point whose accepted step is under ``tol`` mm is
+    left as it is from then on, and only the others are evaluated again (each point
+    stops at its own tolerance instead of stepping on until the slowest has converged).
+    """
     lam = np.full(len(p), 1e-3)
     H, g, cost, S, r = _normal_equations(p, R, t, uv, obs, lenses, noise_b, sig_c)
+    p = np.array(p, np.float64)
+    act = np.arange(len(p))
     for _ in range(iterations):
-        A = H + lam[:, None, None] * (np.einsum("mii->mi", H)[:, :, None] * np.eye(3)) + 1e-12 * np.eye(3)
-        ok = np.isfinite(A).all((1, 2)) & (obs.sum((1, 2)) > 0)
-        dp = np.zeros_like(p)
-        dp[ok] = -np.linalg.solve(A[ok], g[ok][..., None])[..., 0]
-        new = _normal_equations(p + dp, R, t, uv, obs, lenses, noise_b, sig_c)
-        better = new[2] <= cost
-        p = np.where(better[:, None], p + dp, p)
-        H, g, cost, S, r = (np.where(better.reshape((-1,) + (1,) * (a.ndim - 1)), b, a)
-                            for a, b in zip((H, g, cost, S, r), new))
-        lam = np.where(better, lam * 0.3, lam * 10)
-        if np.abs(dp[better]).max(initial=0.0) < tol:
+        Ha = H[act]
+        A = Ha + lam[act, None, None] * (np.einsum("mii->mi", Ha)[:, :, None] * np.eye(3)) + 1e-12 * np.eye(3)
+        ok = np.isfinite(A).all((1, 2)) & (obs[act].sum((1, 2)) > 0)
+        dp = np.zeros((len(act), 3))
+        dp[ok] = -np.linalg.solve(A[ok], g[act][ok][..., None])[..., 0]
+        new = _normal_equations(p[act] + dp, R[act], t[act], uv[act], obs[act], lenses,
+                                tuple(a[act] for a in noise_b), sig_c)
+        better = new[2] <= cost[act]
+        won = act[better]
+        p[won] += dp[better]
+        for a, b in zip((H, g, cost, S, r), new):
+            a[won] = b[better]
+        lam[act] = np.where(better, lam[act] * 0.3, lam[act] * 10)
+        step = np.abs(dp).max(1)
+        if step[better].max(initial=0.0) < tol:
             break
+        act = act[~(better & (step < tol))]
     return p, H, S, r
 
 
@@ -277,7 +288,8 @@ def solve_templates(clicks, R, t, keypoint_body, cameras, noise: BodyNoise, bird
         (:func:`~pop3d.pipeline.template_timing.profile_sd`); the larger of it and the linearised one is used
     triangulation : the clicks' :func:`click_triangulation` (with the same ``outlier_px``), optional: computed
         here when not given
-    tolerance_mm : float, the solve has converged when every accepted step is under this
+    tolerance_mm : float, a point has converged when its accepted step is under this (the time-offset search,
+        which needs only ``cost``, uses 1e-5 mm: the cost is then within 1e-8 of its minimum)
 
     Returns
     -------

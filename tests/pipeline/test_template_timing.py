@@ -138,3 +138,16 @@ def test_the_search_can_share_one_click_triangulation(cams):
         assert shared.cost == own.cost
         np.testing.assert_array_equal(shared.points, own.points)
     assert click_noise_px(np.nan) == 1.0 and click_noise_px(0.0) == 1.0 and click_noise_px(0.7) == 0.7
+
+
+def test_each_point_stops_at_its_tolerance_and_the_search_cost_is_converged(cams):
+    clicks, poses, noise = moving_session(cams, 12)
+    tight = solve_templates(clicks, *poses(0.7), KB, cams, noise, sigma_click_px=1.0, tolerance_mm=1e-11)
+    usual = solve_templates(clicks, *poses(0.7), KB, cams, noise, sigma_click_px=1.0)
+    np.testing.assert_allclose(usual.points, tight.points, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(usual.cov, tight.cov, rtol=1e-6, atol=0)
+    for d in (-2.0, 0.0, 0.7):
+        kw = {"sigma_click_px": 1.0, "reject": False, "tail": False}
+        exact = solve_templates(clicks, *poses(d), KB, cams, noise, tolerance_mm=1e-11, **kw).cost
+        search = solve_templates(clicks, *poses(d), KB, cams, noise, tolerance_mm=1e-5, **kw).cost
+        assert 0.0 <= search - exact < 1e-6 * max(exact, 1.0)
