@@ -266,7 +266,7 @@ def estimate_time_offset(ctx, poses, frames, xy, noise, model="auto", sigma=None
 
 def step_template(ctx: Context, store=None, poses=None, sigma_click_px=None, time_offset="auto",
                   model: str = "auto", max_uncertainty_mm: float | None = None,
-                  good_uncertainty_mm: float | None = None) -> dict:
+                  good_uncertainty_mm: float | None = None, body_prior: bool | None = None) -> dict:
     """Solve every bird's keypoint template from the clicks; write reference + native files.
 
     ``time_offset``: "auto" (estimate from the clicks, see :func:`estimate_time_offset`),
@@ -274,6 +274,8 @@ def step_template(ctx: Context, store=None, poses=None, sigma_click_px=None, tim
     ``Data/T.timing.json`` and are used by :func:`step_propagate`.
     ``max_uncertainty_mm`` / ``good_uncertainty_mm``: refuse and good levels
     (default :class:`~pop3d.pipeline.template.TemplateLevels`, from the error budget).
+    ``body_prior``: combine each keypoint with the session's other birds (default
+    :data:`~pop3d.pipeline.template_prior.BODY_PLAN_PRIOR`, :mod:`pop3d.pipeline.template_prior`).
     Every keypoint's status goes to ``Data/T.template_status.csv``; the summary has
     it per bird, and ``empty`` says why when no keypoint at all is placed.
     """
@@ -293,7 +295,7 @@ def step_template(ctx: Context, store=None, poses=None, sigma_click_px=None, tim
         offset, curve = (0.0 if time_offset in (None, "none") else float(time_offset)), {}
     levels = _levels(max_uncertainty_mm, good_uncertainty_mm)
     sol, vp, suspect = _solve_at(ctx, poses, frames, xy, noise, offset, model, sigma_click_px, levels=levels,
-                                 med=med, curve=curve, triangulation=tri)
+                                 med=med, curve=curve, triangulation=tri, body_prior=body_prior)
     timing = {"model": model, "offset_mocap_frames": offset, "nominal_ratio": ctx._ratio, "search": curve}
     no_pose = ~np.isfinite(vp.t[..., 0]) & ~suspect
     problems = list(sol.problems) + [p for p in vp.problems if p.startswith("sync")]

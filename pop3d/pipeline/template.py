@@ -51,6 +51,7 @@ from .template_files import (  # the files; re-exported here
     write_template_status)
 from .template_noise import BodyNoise, body_noise
 from .template_timing import long_axis_cause, offset_share
+from .template_prior import BODY_PLAN_PRIOR, BodyPlanPrior, body_plan_prior, combine_prior
 from .template_levels import CHI2_3_90, PAPER_TEMPLATE_ERROR_MM, R90_PER_RMS, TemplateLevels, tail_probability
 from .triangulate import triangulate_points
 
@@ -86,6 +87,8 @@ class TemplateSolution:
         (:func:`~pop3d.pipeline.template_levels.tail_probability`); NaN where not solved
     offset_sd_frames : float, standard deviation of the video -> mo-cap time offset, mo-cap frames
         (included in ``cov``; NaN when no ``pose_rate`` was given)
+    prior : BodyPlanPrior, optional, the body-plan prior combined into ``points`` and ``cov``
+        (:mod:`pop3d.pipeline.template_prior`); None when not used
     """
 
     points: np.ndarray
@@ -105,6 +108,7 @@ class TemplateSolution:
     levels: TemplateLevels = field(default_factory=TemplateLevels)
     p_beyond: np.ndarray | None = None
     offset_sd_frames: float = float("nan")
+    prior: BodyPlanPrior | None = None
 
     @property
     def placed(self) -> np.ndarray:
@@ -258,7 +262,8 @@ def solve_templates(clicks, R, t, keypoint_body, cameras, noise: BodyNoise, bird
                     max_condition: float = 1e8, max_uncertainty_mm: float | None = None,
                     reject: bool = True, levels: TemplateLevels | None = None,
                     tail: bool = True, pose_rate=None, offset_prior_sd: float = np.inf,
-                    offset_sd: float = 0.0, triangulation=None, tolerance_mm: float = 1e-7) -> TemplateSolution:
+                    offset_sd: float = 0.0, triangulation=None, tolerance_mm: float = 1e-7,
+                    body_prior: bool | None = None) -> TemplateSolution:
     """Solve every keypoint template from all annotated frames and views.
 
     Parameters
@@ -288,6 +293,9 @@ def solve_templates(clicks, R, t, keypoint_body, cameras, noise: BodyNoise, bird
         (:func:`~pop3d.pipeline.template_timing.profile_sd`); the larger of it and the linearised one is used
     triangulation : the clicks' :func:`click_triangulation` (with the same ``outlier_px``), optional: computed
         here when not given
+    body_prior : bool, combine each keypoint with the same keypoint of the session's other birds
+        (:mod:`pop3d.pipeline.template_prior`; default ``BODY_PLAN_PRIOR``); solves with ``tail=False``
+        (the offset search: only ``cost``, which the prior does not change) skip it
     tolerance_mm : float, a point has converged when its accepted step is under this (the time-offset search,
         which needs only ``cost``, uses 1e-5 mm: the cost is then within 1e-8 of its minimum)
 
@@ -347,7 +355,8 @@ def solve_templates(clicks, R, t, keypoint_body, cameras, noise: BodyNoise, bird
         share = offset_share(H, Jf, W, Rm, dRm, dtm, p, obs2, _fixed(H, p, obs2.sum((1, 2)), max_condition),
                              offset_prior_sd, offset_sd)
     sol = _finish(p, H, r, obs, obs2, bad, z2, birds, keypoints, frames, cameras, sig_c, max_condition,
-                  levels, n_clicks, (B, K, C, Fa), tail, share, sig_dof)
+                  levels, n_clicks, (B, K, C, Fa), tail, share, sig_dof,
+                  tail and (BODY_PLAN_PRIOR if body_prior is None else body_prior))
     sol.offset_sd_frames = np.nan if share is None else share.sd_frames
     for b, j, f in zip(*np.nonzero(bad_frames)):
         sol.problems.append(f"{birds[b]} body {j} frame {frames[f]}: the clicks disagree with the pose as a whole "
@@ -380,7 +389,7 @@ def _fixed(H, p, n_obs, max_condition) -> np.ndarray:
 
 
 def _finish(p, H, r, obs, used, bad, z2, birds, keypoints, frames, cameras, sig_c, max_condition,
-            levels, n_clicks, shape, tail=True, share=None, sigma_dof=np.inf):
+            levels, n_clicks, shape, tail=True, share=None, sigma_dof=np.inf, body_prior=False):
     B, K, C, Fa = shape
     M = B * K
     rn = np.linalg.norm(r.reshape(M, Fa, C, 2), axis=-1)
@@ -388,6 +397,11 @@ def _finish(p, H, r, obs, used, bad, z2, birds, keypoints, frames, cameras, sig_
     fixed = _fixed(H, p, n_obs, max_condition)
     cov = np.full((M, 3, 3), np.nan)
     cov[fixed] = np.linalg.inv(H[fixed]) + (0.0 if share is None else share.cov_add[fixed])
+    prior = None
+    if body_prior:  # the session's other birds as a prior (pop3d.pipeline.template_prior)
+        prior = body_plan_prior(p.reshape(B, K, 3), cov.reshape(B, K, 3, 3), fixed.reshape(B, K))
+        prior = dataclasses.replace(prior, used=prior.used & fixed)  # combined only where the clicks fix it
+        p, cov = combine_prior(p, cov, prior, prior.used)
     unc = np.sqrt(np.trace(cov, axis1=1, axis2=2))
     p_beyond = np.full(M, np.nan)
     need = fixed & (unc <= levels.refuse_mm)  # the tail is only needed where u does not refuse already
@@ -401,6 +415,10 @@ def _finish(p, H, r, obs, used, bad, z2, birds, keypoints, frames, cameras, sig_
     status = np.where(placed, np.where(uncertain, UNCERTAIN, GOOD), REFUSED).astype(object)
     reason = np.empty(M, dtype=object)
     problems, disagreeing = [], []
+
+    def with_prior(m):
+        return "" if prior is None or not prior.used[m] else "; with the other birds' body-plan prior"
+
     for m in range(M):
         b, k = divmod(m, K)
         name = f"{birds[b]} {keypoints[k]}"
@@ -408,7 +426,7 @@ def _finish(p, H, r, obs, used, bad, z2, birds, keypoints, frames, cameras, sig_
         if placed[m]:
             lvl = (f"above the good level {levels.good_mm:.2f} mm" if uncertain[m] else
                    f"within the good level {levels.good_mm:.2f} mm")
-            reason[m] = f"uncertainty {unc[m]:.2f} mm {lvl} ({n_obs[m]} views, {nf} frames)"
+            reason[m] = f"uncertainty {unc[m]:.2f} mm {lvl} ({n_obs[m]} views, {nf} frames{with_prior(m)})"
         elif n_clicks[m] == 0:
             reason[m] = "not clicked"
         elif n_obs[m] == 0 and not obs[m].any():
@@ -449,5 +467,5 @@ def _finish(p, H, r, obs, used, bad, z2, birds, keypoints, frames, cameras, sig_
                             used=used.reshape(B, K, Fa, C).transpose(3, 2, 0, 1), sigma_click_px=sig_c,
                             problems=problems, disagreeing=disagreeing, status=status.reshape(B, K),
                             reason=reason.reshape(B, K), n_clicks=np.asarray(n_clicks).reshape(B, K),
-                            levels=levels, p_beyond=p_beyond.reshape(B, K))
+                            levels=levels, p_beyond=p_beyond.reshape(B, K), prior=prior)
 

@@ -38,7 +38,9 @@ def write_template_json(path, bird: str, keypoints, sol, b: int, provenance=None
 
     Placed keypoints (``good`` / ``uncertain``) carry the point, covariance,
     uncertainty, views, frames and RMS residual; ``refused`` ones have
-    ``xyz_mm: null`` and say why.
+    ``xyz_mm: null`` and say why. With the body-plan prior
+    (:mod:`pop3d.pipeline.template_prior`) the file has ``body_prior`` (its rule and spread)
+    and each keypoint that used it a ``prior`` (mean, sd and covariance, body mm).
     """
     entries = {}
     for k, name in enumerate(keypoints):
@@ -52,11 +54,18 @@ def write_template_json(path, bird: str, keypoints, sol, b: int, provenance=None
                       "rms_px": float(sol.rms_px[b, k])})
         else:
             e.update({"xyz_mm": None, "cov_mm2": None})
+        m = b * len(keypoints) + k
+        if sol.prior is not None and sol.prior.used[m]:  # the other birds' prior this keypoint was combined with
+            e["prior"] = {"mean_mm": [_num(v) for v in sol.prior.mean[m]],
+                          "sd_mm": [_num(v) for v in np.sqrt(np.diag(sol.prior.cov[m]))],
+                          "cov_mm2": sol.prior.cov[m].tolist()}
         entries[name] = e
     doc = {"format": "pop3d-keypoint-template", "version": 2, "bird": bird, "units": "mm, body frame",
            "sigma_click_px": sol.sigma_click_px, "offset_sd_mocap_frames": _num(getattr(sol, "offset_sd_frames", np.nan)),
            "levels": sol.levels.to_dict(), "keypoints": entries,
            "disagreeing": [d for d in sol.disagreeing if d["bird"] == bird], "provenance": provenance or {}}
+    if sol.prior is not None:
+        doc["body_prior"] = sol.prior.to_dict()
     text = json.dumps(doc, indent=1) + "\n"
     return files.write_text(path, text) if files is not None else write_text(path, text)
 

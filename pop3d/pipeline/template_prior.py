@@ -1,0 +1,162 @@
+"""Body-plan prior of a keypoint template: the same keypoint on the session's other birds.
+
+Birds of one species (and of one session) carry a keypoint at nearly the same place
+in their rigid body's frame; they differ mostly by size. So a keypoint that the clicks
+fix poorly along one axis (two views at a small angle, :mod:`pop3d.pipeline.template_levels`)
+can borrow from the other birds' templates of that keypoint. For bird b, keypoint k:
+
+* the others' clicks-only templates p_o (covariances C_o) of k, o != b (only points the
+  clicks fix by themselves);
+* the between-bird spread of a keypoint at ``m`` (mm from its body's origin), estimated from
+  the session's templates themselves (method of moments, pooled over every keypoint with two
+  or more birds), split into the direction along ``m`` (size: ``kappa_r^2 m m'``) and across it
+  (shape: ``kappa_t^2 (|m|^2 I - m m')``)::
+
+      S_k = sum_b |P_r (p_bk - mean_k)|^2 ,  E S_k = (n_k - 1) kappa_r^2 |m_k|^2 + (1 - 1/n_k) sum_b tr(P_r C_bk)
+
+  (and the same across, with two axes), so ``kappa_r^2 = sum_k (S_k - noise_k) / sum_k (n_k - 1) |m_k|^2``
+  (0 when negative); ``T_k = kappa_r^2 m m' + kappa_t^2 (|m|^2 I - m m')``;
+* the prior ``N(mu, P)``: mu the mean of the p_o weighted by ``(C_o + T_k)^-1``,
+  ``P = T_k + (sum_o (C_o + T_k)^-1)^-1``, combined with the clicks' estimate
+  ``N(p, C)`` as a Gaussian prior in the least squares (information added):
+
+      cov' = (C^-1 + P^-1)^-1,   p' = cov' (C^-1 p + P^-1 mu).
+
+A keypoint the clicks fix well (C small against P) barely moves: its shift is
+``cov' P^-1 (mu - p)``, a fraction ~ C / P of the difference. The prior is left out when
+fewer than ``min_dof`` differences estimate the spread (one bird; too few keypoints) or when the
+birds differ by more than ``MAX_KAPPA`` (25%: their body frames share no body plan), and the
+template's side file states it (mean, spread, kappa) for every keypoint that used it.
+The other birds' errors share the time offset's error (:mod:`pop3d.pipeline.template_timing`);
+that correlation is ignored here (it is small against the spread).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["BODY_PLAN_PRIOR", "BodyPlanPrior", "body_plan_prior", "combine_prior"]
+
+#: default of ``solve_templates(body_prior=...)``: use the session's other birds as a prior
+BODY_PLAN_PRIOR = True
+#: the between-bird spread used is its estimate plus this many standard errors
+SPREAD_Z = 1.0
+#: birds whose keypoints differ by more than this relative spread share no body plan: no prior
+MAX_KAPPA = 0.25
+
+
+@dataclass(frozen=True)
+class BodyPlanPrior:
+    """The prior of every keypoint (B birds x K keypoints flattened to M = B K).
+
+    Attributes
+    ----------
+    mean : (M, 3) float64, body mm; NaN where no prior
+    cov : (M, 3, 3) float64, mm^2; NaN where no prior
+    used : (M,) bool, a prior exists
+    kappa : (2,) float64, relative between-bird spread along / across the keypoint's direction
+        from its body's origin (sd per mm of distance)
+    dof : (2,) float64, degrees of freedom of the two spread estimates
+    """
+
+    mean: np.ndarray
+    cov: np.ndarray
+    used: np.ndarray
+    kappa: np.ndarray
+    dof: np.ndarray
+
+    def to_dict(self) -> dict:
+        return {"kappa_along": round(float(self.kappa[0]), 5), "kappa_across": round(float(self.kappa[1]), 5),
+                "dof": [float(d) for d in self.dof],
+                "rule": "prior of bird b's keypoint k: the other birds' templates of k, weighted by (C + T)^-1, "
+                        "with the between-bird spread T = kappa_along^2 m m' + kappa_across^2 (|m|^2 I - m m') "
+                        "(m: the keypoint's mean position in its body frame), estimated from this session's "
+                        "templates; combined with the clicks as a Gaussian prior"}
+
+
+def _spread(p, cov, have, z: float):
+    """(kappa (2,), dof (2,), m (K, 3)): the between-bird spread along / across each keypoint's mean position,
+    each at its moment estimate plus ``z`` standard errors (a few birds estimate it poorly: a spread taken too
+    small would make the prior, and so the templates' covariances, too confident).
+
+    p : (B, K, 3) mm, cov : (B, K, 3, 3) mm^2, have : (B, K) bool (clicks-only points that are fixed)
+    """
+    n = have.sum(0)
+    w = have[..., None]
+    m = np.where(n[:, None] > 0, (np.where(w, p, 0.0)).sum(0) / np.maximum(n, 1)[:, None], np.nan)
+    ok = (n >= 2) & np.isfinite(m).all(1) & (np.linalg.norm(np.nan_to_num(m), axis=1) > 0)
+    kappa, dof = np.zeros(2), np.zeros(2)
+    if not ok.any():
+        return kappa, dof, m
+    mk, nk = m[ok], n[ok]
+    u = mk / np.linalg.norm(mk, axis=1)[:, None]
+    along = np.einsum("ki,kj->kij", u, u)
+    d = np.where(w[:, ok], p[:, ok] - mk, 0.0)  # (B, k, 3)
+    Cb = np.where(have[:, ok, None, None], np.nan_to_num(cov[:, ok]), 0.0)
+    r2 = (mk**2).sum(1)
+    for i, (Pr, axes) in enumerate(zip((along, np.eye(3) - along), (1, 2))):  # along m (1 axis), across (2)
+        nu = axes * (nk - 1)  # degrees of freedom of each keypoint's scatter
+        scatter = np.einsum("bki,kij,bkj->k", d, Pr, d)
+        noise = (1.0 - 1.0 / nk) * np.einsum("kij,bkji->k", Pr, Cb)
+        k2 = max(0.0, float((scatter - noise).sum()) / float((nu * r2).sum()))
+        se = np.sqrt(float((2.0 * (k2 * nu * r2 + noise) ** 2 / nu).sum())) / float((nu * r2).sum())
+        dof[i], kappa[i] = float(nu.sum()), np.sqrt(k2 + z * se)
+    return kappa, dof, m
+
+
+def body_plan_prior(p, cov, have, min_dof: float = 8.0, z: float = SPREAD_Z,
+                    max_kappa: float = MAX_KAPPA) -> BodyPlanPrior:
+    """Leave-one-bird-out prior of every keypoint from the session's other birds (module docstring).
+
+    Parameters
+    ----------
+    p : (B, K, 3) float64, clicks-only templates, body mm
+    cov : (B, K, 3, 3) float64, their covariances, mm^2
+    have : (B, K) bool, points the clicks fix by themselves (the others are not used)
+    min_dof : float, no prior when the spread along a keypoint's direction has fewer degrees of freedom
+    z : float, the spread used is its estimate plus ``z`` standard errors
+    max_kappa : float, no prior when the birds differ by more than this (relative spread along or across):
+        their body frames do not share a body plan (e.g. mo-cap objects defined per bird)
+
+    Returns
+    -------
+    BodyPlanPrior (flattened to M = B K)
+    """
+    p, cov, have = np.asarray(p, np.float64), np.asarray(cov, np.float64), np.asarray(have, bool)
+    B, K = have.shape
+    kappa, dof, m = _spread(p, cov, have, z)
+    mean, pc = np.full((B, K, 3), np.nan), np.full((B, K, 3, 3), np.nan)
+    if dof[0] >= min_dof and kappa.max() <= max_kappa:
+        for k in range(K):
+            if not np.isfinite(m[k]).all():
+                continue
+            u2 = np.outer(m[k], m[k])
+            T = kappa[0] ** 2 * u2 + kappa[1] ** 2 * ((m[k] @ m[k]) * np.eye(3) - u2)
+            for b in range(B):
+                others = [o for o in range(B) if o != b and have[o, k]]
+                if not others:
+                    continue
+                Wo = np.linalg.inv(cov[others, k] + T)
+                info = Wo.sum(0)
+                mean[b, k] = np.linalg.solve(info, np.einsum("oij,oj->i", Wo, p[others, k]))
+                pc[b, k] = T + np.linalg.inv(info)
+    used = np.isfinite(mean).all(-1).reshape(-1)
+    return BodyPlanPrior(mean.reshape(-1, 3), pc.reshape(-1, 3, 3), used, kappa, dof)
+
+
+def combine_prior(p, cov, prior: BodyPlanPrior, where):
+    """Posterior (p', cov') of the points ``where & prior.used``; the others unchanged.
+
+    p : (M, 3) mm, cov : (M, 3, 3) mm^2, where : (M,) bool
+    """
+    p, cov = np.array(p, np.float64), np.array(cov, np.float64)
+    sel = np.asarray(where, bool) & prior.used
+    if sel.any():
+        Ci, Pi = np.linalg.inv(cov[sel]), np.linalg.inv(prior.cov[sel])
+        post = np.linalg.inv(Ci + Pi)
+        p[sel] = np.einsum("mij,mj->mi", post, np.einsum("mij,mj->mi", Ci, p[sel])
+                           + np.einsum("mij,mj->mi", Pi, prior.mean[sel]))
+        cov[sel] = 0.5 * (post + post.transpose(0, 2, 1))
+    return p, cov
