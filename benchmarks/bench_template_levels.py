@@ -1,7 +1,7 @@
 """Template levels on real-sized clicks: how many keypoints are placed and how far from the truth.
 
     python benchmarks/bench_template_levels.py [--seeds 20] [--draws 4] [--seed-list 1,2,3] [--noise-px 1]
-                                               [--click-seed session|N]
+                                               [--click-seed session|N] [--body-prior on|off]
 
 For each seed (drawn at random unless ``--seed-list``; printed so a run can be
 repeated) it runs the commands of issue 12 in a temporary folder:
@@ -21,7 +21,9 @@ is a camera); and, as before, keypoints with at least two clicks (one camera in 
 frames counts). Errors and the count over 10 mm are over every placed keypoint. The
 expected count over 10 mm is the sum over placed keypoints of P(error > 10 mm) from
 their covariances. ``--draws N`` repeats the whole set N times with fresh seeds and
-prints one line per draw (targets: >= 90% placed, median <= 5 mm, none over 10 mm).
+prints one line per draw (targets: >= 90% placed, median <= 5 mm, none over 10 mm), with the
+calibration of the placed keypoints' covariances (mean Mahalanobis^2 of the error, 3 when
+calibrated; share inside the 90% region). ``--body-prior off`` solves without the body-plan prior.
 """
 
 from __future__ import annotations
@@ -37,6 +39,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+CHI2_3_90 = 6.251388631170325  # chi-square, 3 dof, 90% quantile
 
 
 def one_seed(seed: int, noise_px: float, root: Path, click_seed: int | None = None) -> list[dict]:
@@ -63,12 +67,15 @@ def one_seed(seed: int, noise_px: float, root: Path, click_seed: int | None = No
         doc = ctx.ws.read_template_doc(bird)["keypoints"]
         for k, kp in enumerate(ctx.seq.species.keypoints):
             e = doc[kp.name]
-            err = np.nan
+            err = m2 = np.nan
             if e["xyz_mm"] is not None:
-                err = float(np.linalg.norm(np.asarray(e["xyz_mm"]) - gt[bird]["bodies"][kp.body][kp.name]))
+                d = np.asarray(e["xyz_mm"]) - gt[bird]["bodies"][kp.body][kp.name]
+                err = float(np.linalg.norm(d))
+                m2 = float(d @ np.linalg.solve(np.asarray(e["cov_mm2"]), d))
             rows.append({"seed": seed, "bird": bird, "keypoint": kp.name, "clicks": int(clicks[b, k]), "cameras": int(cameras[b, k]),
                          "status": e["status"], "uncertainty_mm": e["uncertainty_mm"], "error_mm": err,
-                         "p_beyond": e.get("p_beyond"), "tail_refused": e["reason"].startswith("P(error")})
+                         "p_beyond": e.get("p_beyond"), "tail_refused": e["reason"].startswith("P(error"),
+                         "mahalanobis2": m2, "prior": "prior" in e})
     return rows
 
 
@@ -85,14 +92,19 @@ def summary(rows) -> dict:
             "median": float(np.median(err)) if len(err) else float("nan"),
             "max": float(err.max()) if len(err) else float("nan"), "over10": int((err > 10).sum()),
             "expected": float(sum(x["p_beyond"] or 0.0 for x in placed)),
-            "tail_refused": sum(x["tail_refused"] for x in rows)}
+            "tail_refused": sum(x["tail_refused"] for x in rows),
+            "m2": float(np.nanmean([x["mahalanobis2"] for x in placed])) if placed else float("nan"),
+            "in90": float(np.nanmean([x["mahalanobis2"] <= CHI2_3_90 for x in placed])) if placed else float("nan"),
+            "with_prior": sum(x["prior"] for x in placed)}
 
 
 def print_summary(label: str, s: dict) -> None:
     print(f"{label}: placed {100 * s['placed_cams']:.1f}% of {s['n_cams']} clicked by >= 2 cameras "
           f"({100 * s['placed_clicks']:.1f}% of {s['n_clicks']} with >= 2 clicks; {s['uncertain']} of "
           f"{s['n_placed']} placed uncertain), error median {s['median']:.2f} mm, max {s['max']:.2f} mm, "
-          f"over 10 mm: {s['over10']}, expected over 10 mm {s['expected']:.2f}, tail-refused {s['tail_refused']}",
+          f"over 10 mm: {s['over10']}, expected over 10 mm {s['expected']:.2f}, tail-refused {s['tail_refused']}; "
+          f"Mahalanobis^2 mean {s['m2']:.2f} (3), in the 90% region {100 * s['in90']:.1f}%, "
+          f"with the body-plan prior {s['with_prior']}",
           flush=True)
 
 
@@ -104,10 +116,15 @@ def main(argv=None) -> int:
     ap.add_argument("--noise-px", type=float, default=1.0)
     ap.add_argument("--click-seed", default="session",
                     help="annotate-sim --seed: 'session' (the session's seed, default) or a fixed number (the issue: 3)")
+    ap.add_argument("--body-prior", choices=("on", "off"), default="on",
+                    help="the body-plan prior of the templates (pop3d.pipeline.template_prior; default on, as pop3d)")
     ap.add_argument("--verbose", action="store_true", help="one line per seed")
     ap.add_argument("--rows", default=None, help="write every keypoint's row (JSON lines) to this file")
     args = ap.parse_args(argv)
     click = None if args.click_seed == "session" else int(args.click_seed)
+    from pop3d.pipeline import template  # the default solve_templates reads (pop3d.pipeline.template_prior)
+
+    template.BODY_PLAN_PRIOR = args.body_prior == "on"
     rng = np.random.default_rng()
     draws = ([[int(s) for s in args.seed_list.split(",")]] if args.seed_list else
              np.split(rng.choice(100_000, args.seeds * args.draws, replace=False), args.draws))

@@ -223,19 +223,23 @@ def _solve_at(ctx, poses, frames, xy, noise, offset, model, sigma, reject=True, 
     return sol, vp, suspect
 
 
-def estimate_time_offset(ctx, poses, frames, xy, noise, model="auto", sigma=None, span=6.0, med=None, tri=None):
+def _triangulation(ctx, xy):
+    """The clicks' per-frame triangulation and click-noise estimate (:func:`~pop3d.pipeline.template.click_triangulation`)."""
+    return click_triangulation(xy, ctx.seq.cameras)
+
+
+def estimate_time_offset(ctx, poses, frames, xy, noise, model="auto", sigma=None, span=6.0, med=None, *, tri):
     """Time offset (mo-cap frames) between video and mo-cap that best explains the clicks.
 
     The flash pairs are quantised (a video frame sees a flash up to 33 ms after it
     starts), so the sync map can be off by a constant. The total GLS chi-square of
     the template solve is minimised over the offset (grid of 0.5 frames over
     +-``span``, then golden-section); the offset is kept only if it lowers the
-    chi-square by more than 4 (else 0). ``med``: the bodies' median fit residuals,
-    ``tri``: the clicks' :func:`~pop3d.pipeline.template.click_triangulation` (each computed
-    once here when not given).
+    chi-square by more than 4 (else 0). ``med``: the bodies' median fit residuals
+    (computed once here when not given); ``tri``: the clicks'
+    :func:`~pop3d.pipeline.template.click_triangulation` (the same at every offset).
     """
     med = _median_residual(poses) if med is None else med
-    tri = click_triangulation(xy, ctx.seq.cameras) if tri is None else tri
 
     def cost(d):  # only the cost is used: points to 1e-5 mm (solve_templates' tolerance_mm)
         return _solve_at(ctx, poses, frames, xy, noise, d, model, sigma, reject=False, tail=False, med=med,
@@ -287,7 +291,7 @@ def step_template(ctx: Context, store=None, poses=None, sigma_click_px=None, tim
         raise Pop3dError("no annotated frames")
     noise = body_noise(_marker_array(ctx), poses.residual, poses.n_markers)
     med = _median_residual(poses)
-    tri = click_triangulation(xy, ctx.seq.cameras)  # clicks only: the same at every offset
+    tri = _triangulation(ctx, xy)  # clicks only: the same at every offset
     if time_offset == "auto":
         sigma = sigma_click_px or click_noise_px(tri[0])  # the noise the solve at offset 0 would estimate
         offset, curve = estimate_time_offset(ctx, poses, frames, xy, noise, model, sigma, med=med, tri=tri)

@@ -408,7 +408,10 @@ def _finish(p, H, r, obs, used, bad, z2, birds, keypoints, frames, cameras, sig_
     if tail:
         p_beyond[need] = tail_probability(cov[need], levels.beyond_mm, dof=sigma_dof)
         p_beyond[fixed & ~need] = 1.0
-    vague = fixed & levels.refuses(unc, np.where(np.isfinite(p_beyond), p_beyond, 0.0))
+    limit = np.full(M, levels.max_beyond_p)  # the tail limit; stricter with the prior (template_prior)
+    if prior is not None:
+        limit[prior.used] = min(levels.max_beyond_p, prior.max_beyond_p)
+    vague = fixed & ((unc > levels.refuse_mm) | (np.where(np.isfinite(p_beyond), p_beyond, 0.0) > limit))
     placed = fixed & ~vague
     uncertain = placed & (unc > levels.good_mm)
     pts = np.where(placed[:, None], p, np.nan)
@@ -443,7 +446,7 @@ def _finish(p, H, r, obs, used, bad, z2, birds, keypoints, frames, cameras, sig_
             long_axis = float(np.sqrt(np.linalg.eigvalsh(cov[m])[-1]))
             cause, advice = long_axis_cause(share, m, long_axis)
             reason[m] = (f"P(error > {levels.beyond_mm:g} mm) = {100 * p_beyond[m]:.1f}% > "
-                         f"{100 * levels.max_beyond_p:g}% (uncertainty {unc[m]:.1f} mm, {long_axis:.1f} mm along "
+                         f"{100 * limit[m]:g}% (uncertainty {unc[m]:.1f} mm, {long_axis:.1f} mm along "
                          f"its least-fixed direction: {cause}; seen in {n_obs[m]} views of {nf} frames; {advice})")
             problems.append(f"{name}: {reason[m]}; not placed")
         else:

@@ -27,7 +27,12 @@ A keypoint the clicks fix well (C small against P) barely moves: its shift is
 fewer than ``min_dof`` differences estimate the spread (one bird; too few keypoints) or when the
 birds differ by more than ``MAX_KAPPA`` (25%: their body frames share no body plan), and the
 template's side file states it (mean, spread, kappa) for every keypoint that used it.
-The other birds' errors share the time offset's error (:mod:`pop3d.pipeline.template_timing`);
+A keypoint combined with the prior is refused when its probability of an error beyond 2 E is over
+``PRIOR_MAX_BEYOND_P`` (1%; 5% without the prior, :mod:`pop3d.pipeline.template_levels`): the
+tail limit is the trade-off between the share placed and the count beyond 2 E, and with the
+prior a 1% limit still places 96% of the development sessions' keypoints clicked by two or
+more cameras (5%: 97%), while the expected count beyond 10 mm falls from 0.17 to 0.10 per
+20 sessions. The other birds' errors share the time offset's error (:mod:`pop3d.pipeline.template_timing`);
 that correlation is ignored here (it is small against the spread).
 """
 
@@ -45,6 +50,8 @@ BODY_PLAN_PRIOR = True
 SPREAD_Z = 1.0
 #: birds whose keypoints differ by more than this relative spread share no body plan: no prior
 MAX_KAPPA = 0.25
+#: tail limit of keypoints combined with the prior: refused when P(error > 2 E) is over this (5% without it)
+PRIOR_MAX_BEYOND_P = 0.01
 
 
 @dataclass(frozen=True)
@@ -59,6 +66,7 @@ class BodyPlanPrior:
     kappa : (2,) float64, relative between-bird spread along / across the keypoint's direction
         from its body's origin (sd per mm of distance)
     dof : (2,) float64, degrees of freedom of the two spread estimates
+    max_beyond_p : float, tail limit of the keypoints that used the prior (``PRIOR_MAX_BEYOND_P``)
     """
 
     mean: np.ndarray
@@ -66,14 +74,16 @@ class BodyPlanPrior:
     used: np.ndarray
     kappa: np.ndarray
     dof: np.ndarray
+    max_beyond_p: float = PRIOR_MAX_BEYOND_P
 
     def to_dict(self) -> dict:
         return {"kappa_along": round(float(self.kappa[0]), 5), "kappa_across": round(float(self.kappa[1]), 5),
-                "dof": [float(d) for d in self.dof],
+                "dof": [float(d) for d in self.dof], "max_beyond_p": self.max_beyond_p,
                 "rule": "prior of bird b's keypoint k: the other birds' templates of k, weighted by (C + T)^-1, "
                         "with the between-bird spread T = kappa_along^2 m m' + kappa_across^2 (|m|^2 I - m m') "
                         "(m: the keypoint's mean position in its body frame), estimated from this session's "
-                        "templates; combined with the clicks as a Gaussian prior"}
+                        "templates; combined with the clicks as a Gaussian prior; a keypoint that used it is "
+                        "refused when P(|error| > beyond_mm) > max_beyond_p (this one, not the levels')"}
 
 
 def _spread(p, cov, have, z: float):
