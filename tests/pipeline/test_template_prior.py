@@ -15,7 +15,7 @@ from test_pipeline_template import KB
 
 from pop3d.geometry import rodrigues_to_matrix
 from pop3d.pipeline.template import CHI2_3_90, R90_PER_RMS, body_noise, read_template_json, solve_templates, write_template_json
-from pop3d.pipeline.template_prior import body_plan_prior, combine_prior
+from pop3d.pipeline.template_prior import PRIOR_MAX_BEYOND_P, body_plan_prior, combine_prior
 
 PLAN = np.array([[36.0, 0, 0], [18, 0, 5.5], [3, 9.9, 4], [3, -9.9, 4],  # head
                  [35, 40, -34], [35, -40, -34], [73, 0, -33], [50, 0, -96], [-88, 0, -34]])  # backpack
@@ -127,3 +127,17 @@ def test_solve_states_the_prior_in_the_side_file(tmp_path):
     path_off = write_template_json(tmp_path / "c.template.json", "c", [str(k) for k in range(9)], off, 0)
     assert "prior" not in path_off.read_text()  # without the prior the file is as before
     assert read_template_json(path)["7"] is not None or on.status[0, 7] == "refused"
+
+
+def test_a_keypoint_with_the_prior_is_held_to_the_stricter_tail_limit():
+    cams = rig()
+    clicks, R, t, noise, _ = _plan_session(cams, 0, sigma=12.0)  # coarse clicks: tails of 0.5-9%
+    sol = solve_templates(clicks, R, t, KB, cams, noise, sigma_click_px=12.0)
+    used = sol.prior.used.reshape(sol.status.shape)
+    placed = sol.status != "refused"
+    assert used.all() and placed.any()
+    assert (sol.p_beyond[placed] <= PRIOR_MAX_BEYOND_P).all()
+    held = ~placed & (sol.p_beyond > PRIOR_MAX_BEYOND_P) & (sol.p_beyond <= sol.levels.max_beyond_p)
+    assert held.any()  # placed at the levels' 5%, refused at the prior's 1%
+    assert all("> 1%" in r for r in sol.reason[held])
+    assert json.loads(json.dumps(sol.prior.to_dict()))["max_beyond_p"] == PRIOR_MAX_BEYOND_P
