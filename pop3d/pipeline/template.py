@@ -399,7 +399,8 @@ def _finish(p, H, r, obs, used, bad, z2, birds, keypoints, frames, cameras, sig_
     cov[fixed] = np.linalg.inv(H[fixed]) + (0.0 if share is None else share.cov_add[fixed])
     prior = None
     if body_prior:  # the session's other birds as a prior (pop3d.pipeline.template_prior)
-        prior = body_plan_prior(p.reshape(B, K, 3), cov.reshape(B, K, 3, 3), fixed.reshape(B, K))
+        prior = body_plan_prior(p.reshape(B, K, 3), cov.reshape(B, K, 3, 3), fixed.reshape(B, K),
+                                spread_max_mm=levels.refuse_mm)  # placeable points estimate the spread
         prior = dataclasses.replace(prior, used=prior.used & fixed)  # combined only where the clicks fix it
         p, cov = combine_prior(p, cov, prior, prior.used)
     unc = np.sqrt(np.trace(cov, axis1=1, axis2=2))

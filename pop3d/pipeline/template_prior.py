@@ -117,7 +117,7 @@ def _spread(p, cov, have, z: float):
 
 
 def body_plan_prior(p, cov, have, min_dof: float = 8.0, z: float = SPREAD_Z,
-                    max_kappa: float = MAX_KAPPA) -> BodyPlanPrior:
+                    max_kappa: float = MAX_KAPPA, spread_max_mm: float = np.inf) -> BodyPlanPrior:
     """Leave-one-bird-out prior of every keypoint from the session's other birds (module docstring).
 
     Parameters
@@ -129,6 +129,9 @@ def body_plan_prior(p, cov, have, min_dof: float = 8.0, z: float = SPREAD_Z,
     z : float, the spread used is its estimate plus ``z`` standard errors
     max_kappa : float, no prior when the birds differ by more than this (relative spread along or across):
         their body frames do not share a body plan (e.g. mo-cap objects defined per bird)
+    spread_max_mm : float, only points with ``sqrt(trace cov)`` up to this estimate the spread (a point
+        tens of mm uncertain says nothing about how birds differ, and its noise would swamp the estimate;
+        it is still a prior source, weighted by ``(C + T)^-1``)
 
     Returns
     -------
@@ -136,11 +139,14 @@ def body_plan_prior(p, cov, have, min_dof: float = 8.0, z: float = SPREAD_Z,
     """
     p, cov, have = np.asarray(p, np.float64), np.asarray(cov, np.float64), np.asarray(have, bool)
     B, K = have.shape
-    kappa, dof, m = _spread(p, cov, have, z)
+    sharp = have & (np.sqrt(np.trace(np.nan_to_num(cov, nan=np.inf), axis1=-2, axis2=-1)) <= spread_max_mm)
+    kappa, dof, _ = _spread(p, cov, sharp, z)
+    n = have.sum(0)
+    m = np.where(have[..., None], p, 0.0).sum(0) / np.maximum(n, 1)[:, None]  # (K, 3) where n > 0
     mean, pc = np.full((B, K, 3), np.nan), np.full((B, K, 3, 3), np.nan)
     if dof[0] >= min_dof and kappa.max() <= max_kappa:
         for k in range(K):
-            if not np.isfinite(m[k]).all():
+            if n[k] < 1:
                 continue
             u2 = np.outer(m[k], m[k])
             T = kappa[0] ** 2 * u2 + kappa[1] ** 2 * ((m[k] @ m[k]) * np.eye(3) - u2)

@@ -131,8 +131,8 @@ def test_solve_states_the_prior_in_the_side_file(tmp_path):
 
 def test_a_keypoint_with_the_prior_is_held_to_the_stricter_tail_limit():
     cams = rig()
-    clicks, R, t, noise, _ = _plan_session(cams, 0, sigma=12.0)  # coarse clicks: tails of 0.5-9%
-    sol = solve_templates(clicks, R, t, KB, cams, noise, sigma_click_px=12.0)
+    clicks, R, t, noise, _ = _plan_session(cams, 0, sigma=8.0)  # coarse clicks: the two-camera keel at 2.8%
+    sol = solve_templates(clicks, R, t, KB, cams, noise, sigma_click_px=8.0)
     used = sol.prior.used.reshape(sol.status.shape)
     placed = sol.status != "refused"
     assert used.all() and placed.any()
