@@ -49,11 +49,10 @@ from ..lens import lens_of, project_jacobian
 from .template_files import (  # the files; re-exported here
     GOOD, REFUSED, STATUS_COLUMNS, UNCERTAIN, read_template_json, read_template_status, write_template_json,
     write_template_status)
-from .template_noise import BodyNoise, body_noise
+from .template_noise import BodyNoise, body_noise, click_noise_px, click_triangulation
 from .template_timing import long_axis_cause, offset_share
 from .template_prior import BODY_PLAN_PRIOR, BodyPlanPrior, body_plan_prior, combine_prior
 from .template_levels import CHI2_3_90, PAPER_TEMPLATE_ERROR_MM, R90_PER_RMS, TemplateLevels, tail_probability
-from .triangulate import triangulate_points
 
 __all__ = ["BodyNoise", "body_noise", "TemplateLevels", "TemplateSolution", "solve_templates",
            "click_triangulation", "click_noise_px",
@@ -127,42 +126,6 @@ class TemplateSolution:
         out = np.full(d.shape[:-1], np.nan)
         out[ok] = np.einsum("ni,ni->n", d[ok], np.linalg.solve(self.cov[ok], d[ok][..., None])[..., 0])
         return out
-
-
-def click_triangulation(clicks, cameras, outlier_px: float = 10.0):
-    """Per-frame multi-view triangulation of the clicks and the pooled click noise from its residuals.
-
-    It depends on the clicks and cameras only, so the time-offset search computes it once
-    and passes it to every :func:`solve_templates` (``triangulation=``).
-
-    Parameters
-    ----------
-    clicks : (C, Fa, B, K, 2) float64, px; NaN = no click
-    cameras : list of C Camera
-    outlier_px : float, triangulation outlier threshold, px
-
-    Returns
-    -------
-    (sigma_px, points (Fa, B, K, 3) world mm NaN where not triangulated, dof) : (float, ndarray, float)
-    """
-    clicks = np.asarray(clicks, np.float64)
-    C = clicks.shape[0]
-    px = clicks.reshape(C, -1, 2)
-    tr = triangulate_points(px, cameras, outlier_px=outlier_px)
-    res = np.where(tr.used, tr.residuals, np.nan)
-    n = tr.used.sum(0)
-    rss = np.nansum(res**2, axis=0)
-    keep = (n >= 2) & np.isfinite(tr.points).all(1)
-    dof = (2 * n - 3)[keep].sum()
-    sigma = float(np.sqrt(rss[keep].sum() / dof)) if dof > 0 else np.nan
-    return sigma, tr.points.reshape(clicks.shape[1:-1] + (3,)), float(dof)
-
-
-def click_noise_px(sigma) -> float:
-    """The click noise a solve uses (px): ``sigma`` (given, or :func:`click_triangulation`'s estimate), 1 px
-    when that is not a positive number (too few multi-view clicks to estimate it)."""
-    sigma = float(sigma)
-    return sigma if np.isfinite(sigma) and sigma > 0 else 1.0
 
 
 def _initial(X_frames, R, t):

@@ -1,6 +1,8 @@
-"""Pose-noise model of the rigid bodies for the keypoint template solve (:mod:`pop3d.pipeline.template`).
+"""Noise models of the keypoint template solve (:mod:`pop3d.pipeline.template`): rigid-body pose noise and
+click noise.
 
-The marker noise ``sigma_m`` (pooled Kabsch residuals) is propagated to a body point q
+The click noise is pooled from per-frame multi-view triangulation residuals (:func:`click_triangulation`;
+pose errors do not enter them). The marker noise ``sigma_m`` (pooled Kabsch residuals) is propagated to a body point q
 (relative to the marker centroid) as ``cov(X) = sigma_m^2 (I / n + [q]x L^-1 [q]x^T)``,
 L = sum_i (|a_i|^2 I - a_i a_i^T) over the centred template markers.
 """
@@ -12,7 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["BodyNoise", "body_noise"]
+from .triangulate import triangulate_points
+
+__all__ = ["BodyNoise", "body_noise", "click_triangulation", "click_noise_px"]
 
 
 @dataclass(frozen=True)
@@ -65,3 +69,39 @@ def body_noise(marker_pts, residual, n_used) -> BodyNoise:
     with np.errstate(invalid="ignore", divide="ignore"):
         sigma = np.sqrt(ss / dof)
     return BodyNoise(np.where(dof > 0, sigma, 0.0), c, np.linalg.pinv(L), np.maximum(nm, 1))
+
+
+def click_triangulation(clicks, cameras, outlier_px: float = 10.0):
+    """Per-frame multi-view triangulation of the clicks and the pooled click noise from its residuals.
+
+    It depends on the clicks and cameras only, so the time-offset search computes it once
+    and passes it to every :func:`solve_templates` (``triangulation=``).
+
+    Parameters
+    ----------
+    clicks : (C, Fa, B, K, 2) float64, px; NaN = no click
+    cameras : list of C Camera
+    outlier_px : float, triangulation outlier threshold, px
+
+    Returns
+    -------
+    (sigma_px, points (Fa, B, K, 3) world mm NaN where not triangulated, dof) : (float, ndarray, float)
+    """
+    clicks = np.asarray(clicks, np.float64)
+    C = clicks.shape[0]
+    px = clicks.reshape(C, -1, 2)
+    tr = triangulate_points(px, cameras, outlier_px=outlier_px)
+    res = np.where(tr.used, tr.residuals, np.nan)
+    n = tr.used.sum(0)
+    rss = np.nansum(res**2, axis=0)
+    keep = (n >= 2) & np.isfinite(tr.points).all(1)
+    dof = (2 * n - 3)[keep].sum()
+    sigma = float(np.sqrt(rss[keep].sum() / dof)) if dof > 0 else np.nan
+    return sigma, tr.points.reshape(clicks.shape[1:-1] + (3,)), float(dof)
+
+
+def click_noise_px(sigma) -> float:
+    """The click noise a solve uses (px): ``sigma`` (given, or :func:`click_triangulation`'s estimate), 1 px
+    when that is not a positive number (too few multi-view clicks to estimate it)."""
+    sigma = float(sigma)
+    return sigma if np.isfinite(sigma) and sigma > 0 else 1.0
