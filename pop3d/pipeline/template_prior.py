@@ -116,7 +116,7 @@ def _spread(p, cov, have, z: float):
     return kappa, dof, m
 
 
-def body_plan_prior(p, cov, have, min_dof: float = 8.0, z: float = SPREAD_Z,
+def body_plan_prior(p, cov, have, min_dof: float = 5.0, z: float = SPREAD_Z,
                     max_kappa: float = MAX_KAPPA, spread_max_mm: float = np.inf) -> BodyPlanPrior:
     """Leave-one-bird-out prior of every keypoint from the session's other birds (module docstring).
 
