@@ -30,9 +30,9 @@ template's side file states it (mean, spread, kappa) for every keypoint that use
 A keypoint combined with the prior is refused when its probability of an error beyond 2 E is over
 ``PRIOR_MAX_BEYOND_P`` (1%; 5% without the prior, :mod:`pop3d.pipeline.template_levels`): the
 tail limit is the trade-off between the share placed and the count beyond 2 E, and with the
-prior a 1% limit still places 96% of the development sessions' keypoints clicked by two or
-more cameras (5%: 97%), while the expected count beyond 10 mm falls from 0.17 to 0.10 per
-20 sessions. The other birds' errors share the time offset's error (:mod:`pop3d.pipeline.template_timing`);
+prior a 1% limit still placed 96% of the development sessions' keypoints clicked by two or
+more cameras (5%: 97%), while the expected count beyond 10 mm fell from 0.17 to 0.10 per
+20 sessions (docs/pipeline.md, "The body-plan prior"). The other birds' errors share the time offset's error (:mod:`pop3d.pipeline.template_timing`);
 that correlation is ignored here (it is small against the spread).
 """
 
