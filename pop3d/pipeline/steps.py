@@ -41,7 +41,8 @@ from ..annotation.store import AnnotationStore
 from .outputs import write_annotation
 from .poses import PoseSeries, drop_suspect, fit_poses, poses_at_video_frames, smooth_poses
 from .propagate import body_points, propagate
-from .template import GOOD, REFUSED, UNCERTAIN, TemplateLevels, body_noise, solve_templates
+from .template import (GOOD, REFUSED, UNCERTAIN, TemplateLevels, body_noise, click_noise_px, click_triangulation,
+                       solve_templates)
 from .template_timing import offset_terms
 from .triangulate import Flag, triangulate_points
 
@@ -205,7 +206,7 @@ def _median_residual(poses):
 
 
 def _solve_at(ctx, poses, frames, xy, noise, offset, model, sigma, reject=True, suspect_factor=5.0,
-              levels=None, tail=True, med=None, curve=None):
+              levels=None, tail=True, med=None, curve=None, **solve_kw):
     sp = ctx.seq.species
     def at(d):
         return poses_at_video_frames(poses, ctx.seq.sync[0], frames=frames, model=model, offset=d,
@@ -217,11 +218,17 @@ def _solve_at(ctx, poses, frames, xy, noise, offset, model, sigma, reject=True, 
     vp.t[suspect] = np.nan
     sol = solve_templates(xy, vp.R, vp.t, sp.keypoint_body, ctx.seq.cameras, noise, birds=ctx.seq.birds,
                           keypoints=list(sp.keypoint_names), frames=frames, sigma_click_px=sigma, reject=reject,
-                          levels=levels, tail=tail, **offset_terms(at, offset, curve))  # curve: the offset's share
+                          levels=levels, tail=tail, **offset_terms(at, offset, curve),  # curve: the offset's share
+                          **solve_kw)
     return sol, vp, suspect
 
 
-def estimate_time_offset(ctx, poses, frames, xy, noise, model="auto", sigma=None, span=6.0, med=None):
+def _triangulation(ctx, xy):
+    """The clicks' per-frame triangulation and click-noise estimate (:func:`~pop3d.pipeline.template.click_triangulation`)."""
+    return click_triangulation(xy, ctx.seq.cameras)
+
+
+def estimate_time_offset(ctx, poses, frames, xy, noise, model="auto", sigma=None, span=6.0, med=None, *, tri):
     """Time offset (mo-cap frames) between video and mo-cap that best explains the clicks.
 
     The flash pairs are quantised (a video frame sees a flash up to 33 ms after it
@@ -229,12 +236,14 @@ def estimate_time_offset(ctx, poses, frames, xy, noise, model="auto", sigma=None
     the template solve is minimised over the offset (grid of 0.5 frames over
     +-``span``, then golden-section); the offset is kept only if it lowers the
     chi-square by more than 4 (else 0). ``med``: the bodies' median fit residuals
-    (computed once here when not given).
+    (computed once here when not given); ``tri``: the clicks'
+    :func:`~pop3d.pipeline.template.click_triangulation` (the same at every offset).
     """
     med = _median_residual(poses) if med is None else med
 
-    def cost(d):
-        return _solve_at(ctx, poses, frames, xy, noise, d, model, sigma, reject=False, tail=False, med=med)[0].cost
+    def cost(d):  # only the cost is used: points to 1e-5 mm (solve_templates' tolerance_mm)
+        return _solve_at(ctx, poses, frames, xy, noise, d, model, sigma, reject=False, tail=False, med=med,
+                         triangulation=tri, tolerance_mm=1e-5)[0].cost
 
     grid = np.arange(-span, span + 1e-9, 0.5)
     costs = np.array([cost(d) for d in grid])
@@ -261,7 +270,7 @@ def estimate_time_offset(ctx, poses, frames, xy, noise, model="auto", sigma=None
 
 def step_template(ctx: Context, store=None, poses=None, sigma_click_px=None, time_offset="auto",
                   model: str = "auto", max_uncertainty_mm: float | None = None,
-                  good_uncertainty_mm: float | None = None) -> dict:
+                  good_uncertainty_mm: float | None = None, body_prior: bool | None = None) -> dict:
     """Solve every bird's keypoint template from the clicks; write reference + native files.
 
     ``time_offset``: "auto" (estimate from the clicks, see :func:`estimate_time_offset`),
@@ -269,6 +278,8 @@ def step_template(ctx: Context, store=None, poses=None, sigma_click_px=None, tim
     ``Data/T.timing.json`` and are used by :func:`step_propagate`.
     ``max_uncertainty_mm`` / ``good_uncertainty_mm``: refuse and good levels
     (default :class:`~pop3d.pipeline.template.TemplateLevels`, from the error budget).
+    ``body_prior``: combine each keypoint with the session's other birds (default
+    :data:`~pop3d.pipeline.template_prior.BODY_PLAN_PRIOR`, :mod:`pop3d.pipeline.template_prior`).
     Every keypoint's status goes to ``Data/T.template_status.csv``; the summary has
     it per bird, and ``empty`` says why when no keypoint at all is placed.
     """
@@ -280,15 +291,15 @@ def step_template(ctx: Context, store=None, poses=None, sigma_click_px=None, tim
         raise Pop3dError("no annotated frames")
     noise = body_noise(_marker_array(ctx), poses.residual, poses.n_markers)
     med = _median_residual(poses)
+    tri = _triangulation(ctx, xy)  # clicks only: the same at every offset
     if time_offset == "auto":
-        sigma = sigma_click_px or _solve_at(ctx, poses, frames, xy, noise, 0.0, model, None,
-                                            tail=False, med=med)[0].sigma_click_px
-        offset, curve = estimate_time_offset(ctx, poses, frames, xy, noise, model, sigma, med=med)
+        sigma = sigma_click_px or click_noise_px(tri[0])  # the noise the solve at offset 0 would estimate
+        offset, curve = estimate_time_offset(ctx, poses, frames, xy, noise, model, sigma, med=med, tri=tri)
     else:
         offset, curve = (0.0 if time_offset in (None, "none") else float(time_offset)), {}
     levels = _levels(max_uncertainty_mm, good_uncertainty_mm)
     sol, vp, suspect = _solve_at(ctx, poses, frames, xy, noise, offset, model, sigma_click_px, levels=levels,
-                                 med=med, curve=curve)
+                                 med=med, curve=curve, triangulation=tri, body_prior=body_prior)
     timing = {"model": model, "offset_mocap_frames": offset, "nominal_ratio": ctx._ratio, "search": curve}
     no_pose = ~np.isfinite(vp.t[..., 0]) & ~suspect
     problems = list(sol.problems) + [p for p in vp.problems if p.startswith("sync")]

@@ -49,12 +49,13 @@ from ..lens import lens_of, project_jacobian
 from .template_files import (  # the files; re-exported here
     GOOD, REFUSED, STATUS_COLUMNS, UNCERTAIN, read_template_json, read_template_status, write_template_json,
     write_template_status)
-from .template_noise import BodyNoise, body_noise
+from .template_noise import BodyNoise, body_noise, click_noise_px, click_triangulation
 from .template_timing import long_axis_cause, offset_share
+from .template_prior import BODY_PLAN_PRIOR, BodyPlanPrior, body_plan_prior, combine_prior
 from .template_levels import CHI2_3_90, PAPER_TEMPLATE_ERROR_MM, R90_PER_RMS, TemplateLevels, tail_probability
-from .triangulate import triangulate_points
 
 __all__ = ["BodyNoise", "body_noise", "TemplateLevels", "TemplateSolution", "solve_templates",
+           "click_triangulation", "click_noise_px",
            "write_template_json", "read_template_json", "write_template_status", "read_template_status",
            "CHI2_3_90", "R90_PER_RMS", "PAPER_TEMPLATE_ERROR_MM", "GOOD", "UNCERTAIN", "REFUSED", "STATUS_COLUMNS"]
 
@@ -85,6 +86,8 @@ class TemplateSolution:
         (:func:`~pop3d.pipeline.template_levels.tail_probability`); NaN where not solved
     offset_sd_frames : float, standard deviation of the video -> mo-cap time offset, mo-cap frames
         (included in ``cov``; NaN when no ``pose_rate`` was given)
+    prior : BodyPlanPrior, optional, the body-plan prior combined into ``points`` and ``cov``
+        (:mod:`pop3d.pipeline.template_prior`); None when not used
     """
 
     points: np.ndarray
@@ -104,6 +107,7 @@ class TemplateSolution:
     levels: TemplateLevels = field(default_factory=TemplateLevels)
     p_beyond: np.ndarray | None = None
     offset_sd_frames: float = float("nan")
+    prior: BodyPlanPrior | None = None
 
     @property
     def placed(self) -> np.ndarray:
@@ -122,20 +126,6 @@ class TemplateSolution:
         out = np.full(d.shape[:-1], np.nan)
         out[ok] = np.einsum("ni,ni->n", d[ok], np.linalg.solve(self.cov[ok], d[ok][..., None])[..., 0])
         return out
-
-
-def _click_sigma(clicks, cameras, outlier_px):
-    """Pooled click noise (px) from per-frame multi-view triangulation residuals."""
-    C = clicks.shape[0]
-    px = clicks.reshape(C, -1, 2)
-    tr = triangulate_points(px, cameras, outlier_px=outlier_px)
-    res = np.where(tr.used, tr.residuals, np.nan)
-    n = tr.used.sum(0)
-    rss = np.nansum(res**2, axis=0)
-    keep = (n >= 2) & np.isfinite(tr.points).all(1)
-    dof = (2 * n - 3)[keep].sum()
-    sigma = float(np.sqrt(rss[keep].sum() / dof)) if dof > 0 else np.nan
-    return sigma, tr.points.reshape(clicks.shape[1:-1] + (3,)), float(dof)
 
 
 def _initial(X_frames, R, t):
@@ -198,22 +188,35 @@ def _bad_frames(r, S, obs, kb, B, K, p_limit=1e-4):
         return (ns > 3) & (chdtrc(np.maximum(ns - 3, 1), zs) < p_limit)
 
 
-def _gls(p, R, t, uv, obs, lenses, noise_b, sig_c, iterations=20):
+def _gls(p, R, t, uv, obs, lenses, noise_b, sig_c, tol=1e-7, iterations=20):
+    """Levenberg-Marquardt on every point at once; (p (M, 3), H, S, r) as :func:`_normal_equations`.
+
+    Each point's problem is its own: a point whose accepted step is under ``tol`` mm is
+    left as it is from then on, and only the others are evaluated again (each point
+    stops at its own tolerance instead of stepping on until the slowest has converged).
+    """
     lam = np.full(len(p), 1e-3)
     H, g, cost, S, r = _normal_equations(p, R, t, uv, obs, lenses, noise_b, sig_c)
+    p = np.array(p, np.float64)
+    act = np.arange(len(p))
     for _ in range(iterations):
-        A = H + lam[:, None, None] * (np.einsum("mii->mi", H)[:, :, None] * np.eye(3)) + 1e-12 * np.eye(3)
-        ok = np.isfinite(A).all((1, 2)) & (obs.sum((1, 2)) > 0)
-        dp = np.zeros_like(p)
-        dp[ok] = -np.linalg.solve(A[ok], g[ok][..., None])[..., 0]
-        new = _normal_equations(p + dp, R, t, uv, obs, lenses, noise_b, sig_c)
-        better = new[2] <= cost
-        p = np.where(better[:, None], p + dp, p)
-        H, g, cost, S, r = (np.where(better.reshape((-1,) + (1,) * (a.ndim - 1)), b, a)
-                            for a, b in zip((H, g, cost, S, r), new))
-        lam = np.where(better, lam * 0.3, lam * 10)
-        if np.abs(dp[better]).max(initial=0.0) < 1e-7:
+        Ha = H[act]
+        A = Ha + lam[act, None, None] * (np.einsum("mii->mi", Ha)[:, :, None] * np.eye(3)) + 1e-12 * np.eye(3)
+        ok = np.isfinite(A).all((1, 2)) & (obs[act].sum((1, 2)) > 0)
+        dp = np.zeros((len(act), 3))
+        dp[ok] = -np.linalg.solve(A[ok], g[act][ok][..., None])[..., 0]
+        new = _normal_equations(p[act] + dp, R[act], t[act], uv[act], obs[act], lenses,
+                                tuple(a[act] for a in noise_b), sig_c)
+        better = new[2] <= cost[act]
+        won = act[better]
+        p[won] += dp[better]
+        for a, b in zip((H, g, cost, S, r), new):
+            a[won] = b[better]
+        lam[act] = np.where(better, lam[act] * 0.3, lam[act] * 10)
+        step = np.abs(dp).max(1)
+        if step[better].max(initial=0.0) < tol:
             break
+        act = act[~(better & (step < tol))]
     return p, H, S, r
 
 
@@ -222,7 +225,8 @@ def solve_templates(clicks, R, t, keypoint_body, cameras, noise: BodyNoise, bird
                     max_condition: float = 1e8, max_uncertainty_mm: float | None = None,
                     reject: bool = True, levels: TemplateLevels | None = None,
                     tail: bool = True, pose_rate=None, offset_prior_sd: float = np.inf,
-                    offset_sd: float = 0.0) -> TemplateSolution:
+                    offset_sd: float = 0.0, triangulation=None, tolerance_mm: float = 1e-7,
+                    body_prior: bool | None = None) -> TemplateSolution:
     """Solve every keypoint template from all annotated frames and views.
 
     Parameters
@@ -250,6 +254,13 @@ def solve_templates(clicks, R, t, keypoint_body, cameras, noise: BodyNoise, bird
     offset_prior_sd : float, mo-cap frames, prior standard deviation of the offset (inf: none)
     offset_sd : float, mo-cap frames, the offset's spread from the search's chi-square profile
         (:func:`~pop3d.pipeline.template_timing.profile_sd`); the larger of it and the linearised one is used
+    triangulation : the clicks' :func:`click_triangulation` (with the same ``outlier_px``), optional: computed
+        here when not given
+    body_prior : bool, combine each keypoint with the same keypoint of the session's other birds
+        (:mod:`pop3d.pipeline.template_prior`; default ``BODY_PLAN_PRIOR``); solves with ``tail=False``
+        (the offset search: only ``cost``, which the prior does not change) skip it
+    tolerance_mm : float, a point has converged when its accepted step is under this (the time-offset search,
+        which needs only ``cost``, uses 1e-5 mm: the cost is then within 1e-8 of its minimum)
 
     Returns
     -------
@@ -276,17 +287,15 @@ def solve_templates(clicks, R, t, keypoint_body, cameras, noise: BodyNoise, bird
     uv = np.where(obs[..., None], uv, 0.0)
     Rm = np.where(pose_ok[..., None, None], Rm, np.eye(3))
     tm = np.where(pose_ok[..., None], tm, 0.0)
-    sig_est, X_frames, sig_dof = _click_sigma(clicks, cameras, outlier_px)
-    sig_c = float(sigma_click_px) if sigma_click_px is not None else sig_est
+    sig_est, X_frames, sig_dof = triangulation or click_triangulation(clicks, cameras, outlier_px)
+    sig_c = click_noise_px(sig_est if sigma_click_px is None else sigma_click_px)
     sig_dof = np.inf if sigma_click_px is not None else sig_dof  # a given noise is known, an estimate is not
-    if not np.isfinite(sig_c) or sig_c <= 0:
-        sig_c = 1.0
     nb = (noise.sigma_mm[:, kb].reshape(M), noise.centroid[:, kb].reshape(M, 3),
           noise.inertia_inv[:, kb].reshape(M, 3, 3), noise.n_markers[:, kb].reshape(M))
     X_frames = X_frames.transpose(1, 2, 0, 3).reshape(M, Fa, 3)
     p0 = _initial(np.where(pose_ok[..., None], X_frames, np.nan), Rm, tm)
     p0 = np.where(np.isfinite(p0), p0, nb[1])
-    p, H, S, r = _gls(p0, Rm, tm, uv, obs, lenses, nb, sig_c)
+    p, H, S, r = _gls(p0, Rm, tm, uv, obs, lenses, nb, sig_c, tolerance_mm)
     # disagreeing views: standardised residual per view, then one re-solve without them
     Sv = S.reshape(M, Fa, C, 2, C, 2)[:, :, np.arange(C), :, np.arange(C), :].transpose(1, 2, 0, 3, 4)
     rv = r.reshape(M, Fa, C, 2)
@@ -296,7 +305,7 @@ def solve_templates(clicks, R, t, keypoint_body, cameras, noise: BodyNoise, bird
     bad |= obs & bad_frames[:, kb].reshape(M, Fa)[..., None]
     if bad.any():
         obs2 = obs & ~bad
-        p, H, S, r = _gls(p, Rm, tm, uv, obs2, lenses, nb, sig_c)
+        p, H, S, r = _gls(p, Rm, tm, uv, obs2, lenses, nb, sig_c, tolerance_mm)
         r = _normal_equations(p, Rm, tm, uv, obs, lenses, nb, sig_c)[4]  # residuals of every click
     else:
         obs2 = obs
@@ -309,7 +318,8 @@ def solve_templates(clicks, R, t, keypoint_body, cameras, noise: BodyNoise, bird
         share = offset_share(H, Jf, W, Rm, dRm, dtm, p, obs2, _fixed(H, p, obs2.sum((1, 2)), max_condition),
                              offset_prior_sd, offset_sd)
     sol = _finish(p, H, r, obs, obs2, bad, z2, birds, keypoints, frames, cameras, sig_c, max_condition,
-                  levels, n_clicks, (B, K, C, Fa), tail, share, sig_dof)
+                  levels, n_clicks, (B, K, C, Fa), tail, share, sig_dof,
+                  tail and (BODY_PLAN_PRIOR if body_prior is None else body_prior))
     sol.offset_sd_frames = np.nan if share is None else share.sd_frames
     for b, j, f in zip(*np.nonzero(bad_frames)):
         sol.problems.append(f"{birds[b]} body {j} frame {frames[f]}: the clicks disagree with the pose as a whole "
@@ -342,7 +352,7 @@ def _fixed(H, p, n_obs, max_condition) -> np.ndarray:
 
 
 def _finish(p, H, r, obs, used, bad, z2, birds, keypoints, frames, cameras, sig_c, max_condition,
-            levels, n_clicks, shape, tail=True, share=None, sigma_dof=np.inf):
+            levels, n_clicks, shape, tail=True, share=None, sigma_dof=np.inf, body_prior=False):
     B, K, C, Fa = shape
     M = B * K
     rn = np.linalg.norm(r.reshape(M, Fa, C, 2), axis=-1)
@@ -350,19 +360,32 @@ def _finish(p, H, r, obs, used, bad, z2, birds, keypoints, frames, cameras, sig_
     fixed = _fixed(H, p, n_obs, max_condition)
     cov = np.full((M, 3, 3), np.nan)
     cov[fixed] = np.linalg.inv(H[fixed]) + (0.0 if share is None else share.cov_add[fixed])
+    prior = None
+    if body_prior:  # the session's other birds as a prior (pop3d.pipeline.template_prior)
+        prior = body_plan_prior(p.reshape(B, K, 3), cov.reshape(B, K, 3, 3), fixed.reshape(B, K),
+                                spread_max_mm=levels.refuse_mm)  # placeable points estimate the spread
+        prior = dataclasses.replace(prior, used=prior.used & fixed)  # combined only where the clicks fix it
+        p, cov = combine_prior(p, cov, prior, prior.used)
     unc = np.sqrt(np.trace(cov, axis1=1, axis2=2))
     p_beyond = np.full(M, np.nan)
     need = fixed & (unc <= levels.refuse_mm)  # the tail is only needed where u does not refuse already
     if tail:
         p_beyond[need] = tail_probability(cov[need], levels.beyond_mm, dof=sigma_dof)
         p_beyond[fixed & ~need] = 1.0
-    vague = fixed & levels.refuses(unc, np.where(np.isfinite(p_beyond), p_beyond, 0.0))
+    limit = np.full(M, levels.max_beyond_p)  # the tail limit; stricter with the prior (template_prior)
+    if prior is not None:
+        limit[prior.used] = min(levels.max_beyond_p, prior.max_beyond_p)
+    vague = fixed & ((unc > levels.refuse_mm) | (np.where(np.isfinite(p_beyond), p_beyond, 0.0) > limit))
     placed = fixed & ~vague
     uncertain = placed & (unc > levels.good_mm)
     pts = np.where(placed[:, None], p, np.nan)
     status = np.where(placed, np.where(uncertain, UNCERTAIN, GOOD), REFUSED).astype(object)
     reason = np.empty(M, dtype=object)
     problems, disagreeing = [], []
+
+    def with_prior(m):
+        return "" if prior is None or not prior.used[m] else "; with the other birds' body-plan prior"
+
     for m in range(M):
         b, k = divmod(m, K)
         name = f"{birds[b]} {keypoints[k]}"
@@ -370,7 +393,7 @@ def _finish(p, H, r, obs, used, bad, z2, birds, keypoints, frames, cameras, sig_
         if placed[m]:
             lvl = (f"above the good level {levels.good_mm:.2f} mm" if uncertain[m] else
                    f"within the good level {levels.good_mm:.2f} mm")
-            reason[m] = f"uncertainty {unc[m]:.2f} mm {lvl} ({n_obs[m]} views, {nf} frames)"
+            reason[m] = f"uncertainty {unc[m]:.2f} mm {lvl} ({n_obs[m]} views, {nf} frames{with_prior(m)})"
         elif n_clicks[m] == 0:
             reason[m] = "not clicked"
         elif n_obs[m] == 0 and not obs[m].any():
@@ -387,7 +410,7 @@ def _finish(p, H, r, obs, used, bad, z2, birds, keypoints, frames, cameras, sig_
             long_axis = float(np.sqrt(np.linalg.eigvalsh(cov[m])[-1]))
             cause, advice = long_axis_cause(share, m, long_axis)
             reason[m] = (f"P(error > {levels.beyond_mm:g} mm) = {100 * p_beyond[m]:.1f}% > "
-                         f"{100 * levels.max_beyond_p:g}% (uncertainty {unc[m]:.1f} mm, {long_axis:.1f} mm along "
+                         f"{100 * limit[m]:g}% (uncertainty {unc[m]:.1f} mm, {long_axis:.1f} mm along "
                          f"its least-fixed direction: {cause}; seen in {n_obs[m]} views of {nf} frames; {advice})")
             problems.append(f"{name}: {reason[m]}; not placed")
         else:
@@ -411,5 +434,5 @@ def _finish(p, H, r, obs, used, bad, z2, birds, keypoints, frames, cameras, sig_
                             used=used.reshape(B, K, Fa, C).transpose(3, 2, 0, 1), sigma_click_px=sig_c,
                             problems=problems, disagreeing=disagreeing, status=status.reshape(B, K),
                             reason=reason.reshape(B, K), n_clicks=np.asarray(n_clicks).reshape(B, K),
-                            levels=levels, p_beyond=p_beyond.reshape(B, K))
+                            levels=levels, p_beyond=p_beyond.reshape(B, K), prior=prior)
 
