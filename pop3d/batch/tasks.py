@@ -239,16 +239,31 @@ def _step_qa(task, seq, ws, params):
                                       "filtered_percent": out.result.summary.get("filtered_percent")}
 
 
+def _gapfill_points(seq, workspace):
+    """(sequence without 2D or boxes, (F, B, P, 3) mo-cap points, their source name) for ``gapfill``.
+
+    The points of ``pop3d qa --points auto``: the workspace's propagation when it has one,
+    else the published Keypoint3D (``read_sequence(tables="3d")``). Only the 3D is kept: at
+    36,000 frames x 10 birds the 2D and boxes are ~0.4 GB the evaluation never reads.
+    """
+    from ..io.dataset import read_sequence
+
+    bare = read_sequence(seq, tables="none")
+    chosen, source = _with_workspace_points(bare, workspace)
+    if source == "published":
+        return bare, read_sequence(seq, tables="3d").points3d, source
+    return bare, chosen.points3d, source
+
+
 def _step_gapfill(task, seq, ws, params):
     from ..atomic import commit_set
-    from ..io.dataset import read_sequence
     from ..qa.gapfill_eval import METHODS, SequenceTooShort, evaluate_gapfill
 
-    seq_obj, source = _with_workspace_points(read_sequence(seq), task.get("workspace"))
+    seq_obj, points3d, source = _gapfill_points(seq, task.get("workspace"))
     pred = _load_predictions(task, seq_obj, seq)
     methods = METHODS if pred is not None else ("linear", "spline")
     try:
-        res = evaluate_gapfill(seq_obj.points3d, seq_obj.species, pred, seq_obj.cameras,
+        res = evaluate_gapfill(points3d, seq_obj.species, pred, seq_obj.cameras,
                                seed=int(params.get("seed", 0)), methods=methods,
                                likelihood_threshold=float(params.get("likelihood", 0.8)), progress=False)
     except SequenceTooShort as exc:

@@ -100,7 +100,7 @@ def read_sequence(path, species: Species | None = None, tables: str = "all",
         Sequence folder, or a dataset root with one sequence.
     species : Species, optional
         Body plan; default: the sidecar's species file if any, else pigeon.
-    tables : "all", "points", "2d" or "none"
+    tables : "all", "points", "2d", "3d" or "none"
         ``"2d"``: read only the Keypoint2D tables (they give the frame count and
         the birds, and are validated as always); the 3D and boxes are left NaN
         and the filtered 2D None. ``"points"``: the Keypoint2D and Keypoint3D tables
@@ -109,7 +109,8 @@ def read_sequence(path, species: Species | None = None, tables: str = "all",
         ``pop3d qa`` on a workspace's propagation): the Keypoint2D tables' lengths
         come from their line counts (:func:`pop3d.io.csvtable.table_extent`; a
         table where that is not certain is read in full) and the points are
-        read-only all-NaN arrays that take no memory.
+        read-only all-NaN arrays that take no memory. ``"3d"``: as ``"none"``, plus
+        the Keypoint3D table (the gap-fill evaluation of the published mo-cap).
     workers : int, optional
         Threads that parse the tables (default: one per core, at most 4); 1 reads them
         one after the other.
@@ -124,8 +125,8 @@ def read_sequence(path, species: Species | None = None, tables: str = "all",
     Pop3dError / FormatError
         For unusable input, naming the file, line and column.
     """
-    if tables not in ("all", "points", "2d", "none"):
-        raise ValueError(f"tables must be 'all', 'points', '2d' or 'none', got {tables!r}")
+    if tables not in ("all", "points", "2d", "3d", "none"):
+        raise ValueError(f"tables must be 'all', 'points', '2d', '3d' or 'none', got {tables!r}")
     seq_dir = resolve_sequence_dir(path)
     trial = seq_dir.name
     problems: list[str] = []
@@ -141,7 +142,8 @@ def read_sequence(path, species: Species | None = None, tables: str = "all",
         raise Pop3dError(f"{seq_dir}: no CalibrationInfo/{trial}-CamN-* files")
     files = {c: sequence_files(seq_dir, trial, c) for c in cams}
     present = [c for c in cams if files[c]["keypoint2d"].exists()]
-    extents = {c: table_extent(files[c]["keypoint2d"]) for c in present} if tables == "none" else {}
+    lengths_only = tables in ("none", "3d")
+    extents = {c: table_extent(files[c]["keypoint2d"]) for c in present} if lengths_only else {}
     extents = {c: e for c, e in extents.items() if e is not None}
     tables2d = _read_tables_2d(files, [c for c in present if c not in extents], workers)
     birds = list(meta.get("Subjects") or [])
@@ -162,9 +164,13 @@ def read_sequence(path, species: Species | None = None, tables: str = "all",
                         "shorter ones are padded with NaN")
     C, B, P = len(cams), len(birds), len(points)
     videos: list[Path | None] = [files[c]["video"] for c in cams]
-    if tables == "none":
-        return _without_tables(trial, seq_dir, species, birds, cameras, syncs, counts, n_frames,
-                               videos, meta, problems)
+    if lengths_only:
+        seq = _without_tables(trial, seq_dir, species, birds, cameras, syncs, counts, n_frames,
+                              videos, meta, problems)
+        if tables == "3d":
+            seq.points3d = np.full((n_frames, B, P, 3), np.nan)
+            _read_rest(seq, files, {}, workers, problems, ("keypoint3d",))
+        return seq
     p2 = np.full((C, n_frames, B, P, 2), np.nan)
     laid = {}
     for ci, c in enumerate(cams):

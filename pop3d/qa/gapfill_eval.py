@@ -171,7 +171,7 @@ def evaluate_gapfill(points3d, species, predictions=None, cameras=None, seed: in
     rigid : bool
         Hybrid: fit each body rigidly to its triangulated keypoints (see ``fill_gaps``).
     progress : bool
-        tqdm bar over the methods on stderr.
+        tqdm bar over the birds on stderr.
     """
     pts = np.asarray(points3d, dtype=np.float64)
     F, B = pts.shape[:2]
@@ -185,30 +185,58 @@ def evaluate_gapfill(points3d, species, predictions=None, cameras=None, seed: in
     methods = tuple(methods)
     if "hybrid" in methods and (predictions is None or cameras is None):
         raise Pop3dError("gap-fill evaluation: the hybrid method needs --predictions")
-    gapped = np.where(removed[:, :, None, None], np.nan, pts)
     kp = species.keypoint_point_index
-    truth = (pts if reference is None else np.asarray(reference, dtype=np.float64))[:, :, kp]
+    ref = pts if reference is None else np.asarray(reference, dtype=np.float64)
+    tri = None
+    if "hybrid" in methods:
+        # also a few frames around each gap: the offset to the mo-cap is measured there
+        near = binary_dilation(removed, np.ones((2 * window + 1, 1), bool))
+        tri = triangulate_predictions(predictions.points_px, predictions.likelihood, cameras, near,
+                                      likelihood_threshold)                       # (F, B, K, 3)
+    err, sel = _bird_errors(pts, ref, removed, kp, methods, tri, smooth_frames, window,
+                            species if rigid else None, progress)
     K = kp.size
     rmse = np.full((K, len(methods)), np.nan)
     cover = np.zeros((K, len(methods)))
-    sel = removed[:, :, None] & np.isfinite(truth).all(-1)                         # (F, B, K)
-    from ..progress import progress_bar as tqdm  # only on a terminal
-
-    for j, m in enumerate(tqdm(methods, desc="gap fill", file=sys.stderr, disable=not progress)):
-        tri = None
-        if m == "hybrid":
-            tri = np.full_like(pts, np.nan)
-            # also a few frames around each gap: the offset to the mo-cap is measured there
-            near = binary_dilation(removed, np.ones((2 * window + 1, 1), bool))
-            tri[:, :, kp] = triangulate_predictions(predictions.points_px, predictions.likelihood,
-                                                    cameras, near, likelihood_threshold)
-        res = fill_gaps(gapped, m, triangulated=tri, smooth_frames=smooth_frames, window=window,
-                        species=species if rigid else None)
-        err = np.linalg.norm(res.points[:, :, kp] - truth, axis=-1)
+    for j in range(len(methods)):
         for k in range(K):
-            e = err[..., k][sel[..., k]]
+            e = err[j][..., k][sel[..., k]]
             have = np.isfinite(e)
             cover[k, j] = have.mean() if e.size else np.nan
             rmse[k, j] = np.sqrt(np.mean(e[have] ** 2)) if have.any() else np.nan
     return GapfillEval(tuple(species.keypoint_names), methods, rmse, np.nanmean(rmse, axis=0),
                        sel.reshape(-1, K).sum(0), float(removed.mean()), cover)
+
+
+def _bird_errors(pts, ref, removed, kp, methods, tri, smooth_frames: int, window: int, species,
+                 progress: bool):
+    """Fill every bird's removed frames with each method, one bird at a time.
+
+    Every fill works per point series (:func:`pop3d.qa.gaps.fill_gaps`), so a bird alone
+    gives the values it gives among all birds, with a tenth of the memory at 10 birds
+    (the filled copies of one bird, not of the whole (F, B, P, 3) array per method).
+
+    Returns
+    -------
+    err : (M, F, B, K) float64, mm, distance of each filled keypoint to ``ref`` (NaN unfilled)
+    sel : (F, B, K) bool, removed keypoint values that ``ref`` has
+    """
+    from ..progress import progress_bar as tqdm  # only on a terminal
+
+    F, B = pts.shape[:2]
+    P = pts.shape[2]
+    err = np.full((len(methods), F, B, kp.size), np.nan)
+    sel = np.zeros((F, B, kp.size), bool)
+    for b in tqdm(range(B), desc="gap fill", unit="bird", file=sys.stderr, disable=not progress):
+        truth = ref[:, b:b + 1][:, :, kp]                                        # (F, 1, K, 3)
+        sel[:, b] = removed[:, b, None] & np.isfinite(truth[:, 0]).all(-1)
+        gapped = np.where(removed[:, b:b + 1, None, None], np.nan, pts[:, b:b + 1])
+        for j, m in enumerate(methods):
+            tri_b = None
+            if m == "hybrid":
+                tri_b = np.full((F, 1, P, 3), np.nan)
+                tri_b[:, :, kp] = tri[:, b:b + 1]
+            res = fill_gaps(gapped, m, triangulated=tri_b, smooth_frames=smooth_frames, window=window,
+                            species=species)
+            err[j, :, b] = np.linalg.norm(res.points[:, :, kp] - truth, axis=-1)[:, 0]
+    return err, sel
