@@ -89,7 +89,7 @@ def load_source(path, species=None, workspace=None, filtered: bool = False,
     values are read (the frame count comes from the Keypoint2D tables): the keypoints,
     3D and boxes come from the workspace.
     """
-    seq = _read(path, species, workspace, filtered, keep_sequence)
+    seq = _read(path, species, workspace, filtered)
     ws = Workspace(seq.path, workspace)
     inputs = [p for c in seq.camera_names for p in _published_files(seq, c)]
     p2, p3, used = _propagated(seq, ws)
@@ -123,20 +123,22 @@ def load_source(path, species=None, workspace=None, filtered: bool = False,
                        recording=seq.metadata.get("ViconTrial") or None,
                        inputs=[Path(p) for p in inputs if Path(p).exists()])
     if keep_sequence:
-        src.sequence = _exported_sequence(seq, p2, p3) if used or ws.fixes_path.exists() else seq
+        exported = bool(used) or ws.fixes_path.exists()
+        src.sequence = _exported_sequence(seq, p2, p3) if exported else seq
+        src.layout_on_disk = not exported and seq.points2d_filtered is None and not filtered
     src.keypoint_source = "propagated" if used else "published"
     _template_status(src, ws.root)
     return src
 
 
-def _read(path, species, workspace, filtered: bool, keep_sequence: bool = True):
+def _read(path, species, workspace, filtered: bool):
     """The sequence, read as far as the export needs it.
 
     When the workspace has pop3d's propagation (and not ``filtered``),
     ``read_sequence(tables="none")`` (no table values: the frame counts from the Keypoint2D
     line counts; the propagation supersedes the published points). Else the published
-    2D and 3D only (``tables="points"``), or every table when ``filtered`` or when the
-    sequence is kept (the 3D-POP layout writes the boxes and the filtered 2D too).
+    2D and 3D only (``tables="points"``; a kept sequence's filtered 2D and boxes are read
+    by the 3D-POP layout writer, one camera at a time), or every table when ``filtered``.
     """
     import pop3d
 
@@ -146,7 +148,7 @@ def _read(path, species, workspace, filtered: bool, keep_sequence: bool = True):
     if probe.propagation_path.exists() and not filtered:
         tables = "none"
     else:
-        tables = "all" if filtered or keep_sequence else "points"
+        tables = "all" if filtered else "points"
     return pop3d.read_sequence(path, species=species, tables=tables)
 
 

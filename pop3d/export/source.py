@@ -79,6 +79,9 @@ class ExportSource:
         Files read, for the manifest.
     sequence : pop3d.sequence.Sequence or None
         The sequence read (needed by the 3D-POP layout writer).
+    layout_on_disk : bool
+        ``sequence`` was read without its filtered 2D and boxes: the 3D-POP layout writer
+        reads them from its published files, one camera at a time.
     keypoint_source : str
         ``"propagated"`` (workspace), ``"published"`` or ``"arrays"``.
     uncertain : (B, K) bool or None
@@ -107,6 +110,7 @@ class ExportSource:
     visibility_source: str = "in-image"
     inputs: list = field(default_factory=list)
     sequence: object = None
+    layout_on_disk: bool = False
     keypoint_source: str = "arrays"
     uncertain: np.ndarray | None = None
     status_file: Path | None = None

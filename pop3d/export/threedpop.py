@@ -27,7 +27,6 @@ a ``null``); ``nulls=True`` writes them as ``null`` instead.
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import json
 import os
@@ -64,48 +63,106 @@ def write_3dpop(selection, out) -> list[Path]:
             continue
         keep = np.zeros(seq.n_frames, dtype=bool)
         keep[rows] = True
-        blank = selection.options.exclude_uncertain and src.uncertain is not None
-        with _emptied(seq, keep, copy=blank) as sub:
-            if blank:
-                _blank_keypoints(sub, src.uncertain)
-            seq_dir = write_sequence(sub, out, float_format="%.6f")
-            written.append(_write_species(seq, seq_dir))
-            _link_videos(seq, seq_dir)
-            if selection.splits != ["all"]:
-                _write_training_splits(seq, sub, seq_dir, selection, sel)
+        blank = src.uncertain if selection.options.exclude_uncertain else None
+        arrays = _LayoutArrays(seq, keep, blank, src.layout_on_disk)
+        seq_dir = write_sequence(seq, out, float_format="%.6f", points3d=arrays.points3d,
+                                 camera_arrays=arrays.camera)
+        written.append(_write_species(seq, seq_dir))
+        _link_videos(seq, seq_dir)
+        if selection.splits != ["all"]:
+            _write_training_splits(seq, arrays, seq_dir, selection, sel)
     return written
 
 
-def _write_training_splits(seq, sub, seq_dir: Path, selection, sel) -> None:
-    """``TrainingSplit/<Split>/<T>-CamN-*.csv``: the rows of each split (``sub``: the rows emptied)."""
+class _LayoutArrays:
+    """What the 3D-POP layout holds of one sequence: copies, one camera's at a time.
+
+    The rows not in ``keep`` (F,) are empty (NaN), and so are the keypoints ``blank``
+    (B, K) bool of every frame (``--exclude-uncertain``; boxes are kept); the sequence
+    itself is left as it is. With ``on_disk`` the sequence was read without its filtered
+    2D and boxes (``read_sequence(tables="points")``): they are read from its published
+    files one camera at a time, as ``tables="all"`` would have laid them (at 36,000 frames
+    x 10 birds the four cameras' are ~0.4 GB, never held at once).
+
+    Attributes
+    ----------
+    points3d : (F, B, P, 3) float64, world mm
+    """
+
+    def __init__(self, seq, keep, blank, on_disk: bool):
+        self.seq, self.keep, self.on_disk = seq, keep, on_disk
+        self.blank = None
+        if blank is not None:
+            b, k = np.nonzero(blank)
+            self.blank = (b, np.asarray(seq.species.keypoint_point_index)[k])
+        self.points3d = self._rows(seq.points3d, points=True)
+        self.any_filtered = on_disk and any(self._files(ci)["keypoint2d_filtered"].exists()
+                                            for ci in range(len(seq.cameras)))
+
+    def _files(self, ci: int) -> dict:
+        from ..io.layout import sequence_files
+
+        return sequence_files(self.seq.path, self.seq.name, self.seq.camera_names[ci])
+
+    def _rows(self, a, points: bool, copy: bool = True):
+        """``a`` (F, ...) with the rows not kept (and, for points, the blanked keypoints) NaN
+        (``copy=False``: ``a`` itself, a float64 array of this writer's, is emptied)."""
+        out = np.array(a, dtype=np.float64) if copy else a
+        out[~self.keep] = np.nan
+        if points and self.blank is not None:
+            out[:, self.blank[0], self.blank[1]] = np.nan
+        return out
+
+    def camera(self, ci: int, filtered: bool = True) -> tuple:
+        """(points2d (F, B, P, 2), filtered (F, B, P, 2) or None = points2d, bbox (F, B, 4)) of camera ``ci``.
+
+        ``filtered=False``: None for the filtered 2D (not read).
+        """
+        seq = self.seq
+        p2 = self._rows(seq.points2d[ci], points=True)
+        if not self.on_disk:
+            filt = seq.points2d_filtered
+            filt = None if filt is None or not filtered else self._rows(filt[ci], points=True)
+            return p2, filt, self._rows(seq.bbox[ci], points=False)
+        from ..io.dataset import read_camera_table
+
+        box = read_camera_table(seq, "bbox", ci)
+        box = np.full((seq.n_frames, len(seq.birds), 4), np.nan) if box is None else \
+            self._rows(box, points=False, copy=False)
+        return p2, self._filtered(ci, p2) if filtered and self.any_filtered else None, box
+
+    def _filtered(self, ci: int, p2):
+        """Camera ``ci``'s Keypoint2DFiltered (NaN without the file; ``p2`` when its bytes are the Keypoint2D's)."""
+        from ..io.dataset import read_camera_table
+        from ..io.seqtables import same_bytes
+
+        f = self._files(ci)
+        if not f["keypoint2d_filtered"].exists():
+            return np.full(p2.shape, np.nan)
+        if f["keypoint2d"].exists() and same_bytes(f["keypoint2d"], f["keypoint2d_filtered"]):
+            return p2
+        return self._rows(read_camera_table(self.seq, "keypoint2d_filtered", ci), points=True, copy=False)
+
+
+def _write_training_splits(seq, arrays: _LayoutArrays, seq_dir: Path, selection, sel) -> None:
+    """``TrainingSplit/<Split>/<T>-CamN-*.csv``: the rows of each split (``arrays``: the layout's)."""
     from ..io.csvtable import write_table
     from ..io.layout import columns_2d, columns_3d, columns_bbox
 
     im = selection.images
     birds, pts = seq.birds, seq.point_names
     c2, c3, cb = columns_2d(birds, pts), columns_3d(birds, pts), columns_bbox(birds)
-    for s in selection.splits:
-        r = np.unique(im["row"][sel & (im["split"] == s)])
-        if r.size == 0:
-            continue
-        d = seq_dir / "TrainingSplit" / _split_dir(s)
-        for ci, cam in enumerate(seq.cameras):
-            stem = d / f"{seq.name}-{cam.name}"
-            p2 = sub.points2d[ci, r].reshape(r.size, -1)
+    split_rows = {s: np.unique(im["row"][sel & (im["split"] == s)]) for s in selection.splits}
+    split_rows = {s: r for s, r in split_rows.items() if r.size}
+    for ci, cam in enumerate(seq.cameras):
+        p2_all, _, box = arrays.camera(ci, filtered=False)
+        for s, r in split_rows.items():
+            stem = seq_dir / "TrainingSplit" / _split_dir(s) / f"{seq.name}-{cam.name}"
+            p2 = p2_all[r].reshape(r.size, -1)
             write_table(f"{stem}-Keypoint2D.csv", r, c2, p2)
             write_table(f"{stem}-Keypoint2DFiltered.csv", r, c2, p2)
-            write_table(f"{stem}-Keypoint3D.csv", r, c3, sub.points3d[r].reshape(r.size, -1))
-            write_table(f"{stem}-BBox.csv", r, cb, sub.bbox[ci, r].reshape(r.size, -1))
-
-
-def _blank_keypoints(seq, mask) -> None:
-    """Empty (NaN), in place, the keypoints ``mask`` (B, K) of every frame and camera."""
-    b, k = np.nonzero(mask)
-    p = np.asarray(seq.species.keypoint_point_index)[k]
-    seq.points3d[:, b, p] = np.nan
-    seq.points2d[:, :, b, p] = np.nan
-    if seq.points2d_filtered is not None:
-        seq.points2d_filtered[:, :, b, p] = np.nan
+            write_table(f"{stem}-Keypoint3D.csv", r, c3, arrays.points3d[r].reshape(r.size, -1))
+            write_table(f"{stem}-BBox.csv", r, cb, box[r].reshape(r.size, -1))
 
 
 def _write_species(seq, seq_dir: Path) -> Path:
@@ -117,51 +174,6 @@ def _write_species(seq, seq_dir: Path) -> Path:
     p = write_species(seq.species, workspace_dir(seq_dir) / "species.toml")
     write_sidecar(seq_dir, {"species_file": "species.toml"})
     return Path(p) if p else workspace_dir(seq_dir) / "species.toml"
-
-
-@contextlib.contextmanager
-def _emptied(seq, keep, copy: bool = False):
-    """The sequence with the rows not in ``keep`` emptied (NaN), while the block runs.
-
-    In place when its arrays are writable and ``copy`` is False: the emptied rows are saved
-    and put back afterwards (a copy of those rows only, not of the whole sequence: at 36,000
-    frames x 10 birds the sequence's arrays are about 1 GB). Else a copy (:func:`_masked`).
-    """
-    arrays = {"points3d": 0, "points2d": 1, "points2d_filtered": 1, "bbox": 1}
-    present = {k: getattr(seq, k) for k in arrays if getattr(seq, k) is not None}
-    if copy or not all(a.flags.writeable for a in present.values()):
-        yield _masked(seq, keep)
-        return
-    drop = np.flatnonzero(~keep)
-    saved = {k: np.take(a, drop, axis=arrays[k]) for k, a in present.items()}
-    try:
-        for k, a in present.items():
-            _put_rows(a, drop, arrays[k], np.nan)
-        yield seq
-    finally:
-        for k, a in present.items():
-            _put_rows(a, drop, arrays[k], saved[k])
-
-
-def _put_rows(a, rows, axis: int, values) -> None:
-    idx = [slice(None)] * a.ndim
-    idx[axis] = rows
-    a[tuple(idx)] = values
-
-
-def _masked(seq, keep):
-    """A copy of a sequence with the rows not in ``keep`` emptied (NaN)."""
-    def mask(a, axis):
-        if a is None:
-            return None
-        a = a.copy()
-        idx = [slice(None)] * a.ndim
-        idx[axis] = ~keep
-        a[tuple(idx)] = np.nan
-        return a
-    return dataclasses.replace(seq, points3d=mask(seq.points3d, 0), points2d=mask(seq.points2d, 1),
-                               points2d_filtered=mask(seq.points2d_filtered, 1),
-                               bbox=mask(seq.bbox, 1))
 
 
 def _link_videos(seq, seq_dir: Path) -> None:

@@ -30,7 +30,7 @@ from .metadata import (METADATA_NAME, find_sequences, metadata_row_for, read_met
 from .seqtables import (Landed, TableJob, frame_count, lay_table, read_jobs, same_bytes, table_jobs,
                         twin_of)
 
-__all__ = ["read_sequence", "write_sequence", "resolve_sequence_dir", "camera_names"]
+__all__ = ["read_sequence", "write_sequence", "resolve_sequence_dir", "camera_names", "read_camera_table"]
 
 
 def resolve_sequence_dir(path) -> Path:
@@ -277,7 +277,8 @@ def _sidecar_species(seq_dir) -> Species | None:
     return None
 
 
-def write_sequence(seq: Sequence, path, float_format: str = "%.6f", files=None) -> Path:
+def write_sequence(seq: Sequence, path, float_format: str = "%.6f", files=None, points3d=None,
+                   camera_arrays=None) -> Path:
     """Write a sequence in the published layout; returns the sequence folder.
 
     Per camera: Intrinsics/Extrinsics/SyncArray pickles and the four Annotation
@@ -294,6 +295,12 @@ def write_sequence(seq: Sequence, path, float_format: str = "%.6f", files=None) 
     ----------
     files : pop3d.atomic.FileSet, optional
         Stage the files in this set (the caller commits it with its own files).
+    points3d : (F, B, P, 3) float64, optional
+        World mm written instead of ``seq.points3d``.
+    camera_arrays : callable, optional
+        ``camera_arrays(c)`` -> (points2d (F, B, P, 2) px, filtered (F, B, P, 2) px or None
+        (= points2d), bbox (F, B, 4) px) of camera ``c``, written instead of the sequence's:
+        one camera's arrays at a time in memory (the 3D-POP export writer).
     """
     from ..atomic import commit_set
 
@@ -304,7 +311,7 @@ def write_sequence(seq: Sequence, path, float_format: str = "%.6f", files=None) 
         check_name(cam.name, "camera", path)
     if files is None:
         with commit_set(path) as fs:
-            return write_sequence(seq, path, float_format, fs)
+            return write_sequence(seq, path, float_format, fs, points3d, camera_arrays)
     if TRIAL_RE.match(path.name):
         seq_dir = path
     else:
@@ -315,25 +322,51 @@ def write_sequence(seq: Sequence, path, float_format: str = "%.6f", files=None) 
     frames = np.arange(F)
     birds, points = seq.birds, seq.point_names
     c2, c3, cb = columns_2d(birds, points), columns_3d(birds, points), columns_bbox(birds)
-    v3 = seq.points3d.reshape(F, -1)
+    v3 = (seq.points3d if points3d is None else points3d).reshape(F, -1)
     for ci, cam in enumerate(seq.cameras):
+        p2, filt, box = _sequence_arrays(seq, ci) if camera_arrays is None else camera_arrays(ci)
         f = sequence_files(seq_dir, trial, cam.name)
         files.write_bytes(f["intrinsics"], dumps_pickle((cam.K.copy(), cam.dist.reshape(1, -1).copy())))
         files.write_bytes(f["extrinsics"], dumps_pickle((cam.rvec.reshape(3, 1).copy(),
                                                          cam.tvec.reshape(3, 1).copy())))
         if seq.sync and seq.sync[ci] is not None:
             files.write_bytes(f["sync"], dumps_pickle(seq.sync[ci].to_arrays()))
-        write_table(f["keypoint2d"], frames, c2, seq.points2d[ci].reshape(F, -1), float_format,
-                    files=files)
-        filt = seq.points2d_filtered if seq.points2d_filtered is not None else seq.points2d
-        write_table(f["keypoint2d_filtered"], frames, c2, filt[ci].reshape(F, -1), float_format,
-                    files=files)
+        write_table(f["keypoint2d"], frames, c2, p2.reshape(F, -1), float_format, files=files)
+        write_table(f["keypoint2d_filtered"], frames, c2, (p2 if filt is None else filt).reshape(F, -1),
+                    float_format, files=files)
         write_table(f["keypoint3d"], frames, c3, v3, float_format, files=files)
-        write_table(f["bbox"], frames, cb, seq.bbox[ci].reshape(F, -1), float_format, files=files)
+        write_table(f["bbox"], frames, cb, box.reshape(F, -1), float_format, files=files)
     side = read_sidecar(seq_dir)
     side.update({"image_size": {c.name: list(c.size) for c in seq.cameras}})
     files.write_text(seq_dir.joinpath(*SIDECAR), json.dumps(side, indent=2) + "\n")
     return seq_dir
+
+
+def _sequence_arrays(seq: Sequence, ci: int) -> tuple:
+    """(points2d, filtered or None, bbox) of camera ``ci`` (what :func:`write_sequence` writes)."""
+    filt = seq.points2d_filtered[ci] if seq.points2d_filtered is not None else None
+    return seq.points2d[ci], filt, seq.bbox[ci]
+
+
+def read_camera_table(seq: Sequence, kind: str, camera: int):
+    """One camera's published ``kind`` table on the sequence's frames, birds and points.
+
+    What ``read_sequence(tables="all")`` lays into ``points2d_filtered[camera]``
+    (``kind="keypoint2d_filtered"``) or ``bbox[camera]`` (``"bbox"``), read alone.
+
+    Returns
+    -------
+    (F, B, P, 2) px or (F, B, 4) px float64, NaN = missing; None when the file is missing.
+    """
+    from .seqtables import read_job
+
+    path = sequence_files(seq.path, seq.name, seq.camera_names[camera])[kind]
+    if not path.exists():
+        return None
+    la = read_job(TableJob(kind, camera, path), seq.birds, seq.point_names, seq.n_frames)
+    out = np.full((seq.n_frames,) + la.values.shape[1:], np.nan)
+    out[la.rows] = la.values
+    return out
 
 
 def _merge_metadata(root: Path, seq: Sequence, files) -> None:
