@@ -1,5 +1,5 @@
-"""The 3D-POP layout writer empties the unselected rows of the sequence in place while it
-writes (no copy of a whole sequence): the source's arrays must come back as they were."""
+"""The 3D-POP layout writer empties the unselected rows in copies of one camera's arrays at a
+time (no copy of a whole sequence): the source's arrays stay as they were."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ def _arrays(seq):
     return [None if a is None else a.copy() for a in (seq.points3d, seq.points2d, seq.points2d_filtered, seq.bbox)]
 
 
-def test_rows_emptied_while_written_then_restored(tmp_path):
+def test_unselected_rows_empty_and_the_source_untouched(tmp_path):
     write_demo_sequence(tmp_path / "root", n_frames=20, n_birds=2, videos=False)
     src = load_sources(tmp_path / "root", keep_sequence=True)
     before = _arrays(src[0].sequence)

@@ -29,8 +29,8 @@ def test_points_match_the_full_read(sequence):
 
 
 def test_export_of_published_points_reads_no_boxes(sequence, monkeypatch):
-    """Without a propagation, a COCO export reads the 2D and 3D only; a 3D-POP export (which
-    writes the boxes and the filtered 2D) everything."""
+    """Without a propagation, an export reads the 2D and 3D only; a kept sequence (the 3D-POP
+    layout writes the boxes and the filtered 2D too) leaves those to the writer, one camera at a time."""
     import pop3d
     from pop3d.export.loading import load_source
 
@@ -40,7 +40,8 @@ def test_export_of_published_points_reads_no_boxes(sequence, monkeypatch):
     empty = sequence.parent / "empty-workspace"
     lean = load_source(sequence, workspace=empty, keep_sequence=False)
     kept = load_source(sequence, workspace=empty, keep_sequence=True)
-    assert asked == ["points", "all"]
+    assert asked == ["points", "points"]
     np.testing.assert_array_equal(lean.points2d, kept.points2d)
     np.testing.assert_array_equal(lean.points3d, kept.points3d)
-    assert lean.sequence is None and kept.sequence.points2d_filtered is not None
+    assert lean.sequence is None and kept.sequence.points2d_filtered is None
+    assert kept.layout_on_disk and not lean.layout_on_disk
