@@ -158,9 +158,11 @@ def _merge_coco(shards: list[Path], out: Path, splits: list[str]) -> list[Path]:
     """COCO files of the shards, image ids offset by the images of earlier shards, annotation ids renumbered.
 
     Streamed: the file is written item by item with ``json.dumps``'s own separators (the same
-    bytes as one ``json.dumps`` of the whole document), holding one shard's JSON at a time.
+    bytes as one ``json.dumps`` of the whole document), each shard's items read one at a time
+    (:mod:`pop3d.export.jsonstream`; a 36,000-frame shard's annotations parsed whole are ~1.5 GB).
     """
     from ..atomic import atomic_write
+    from .jsonstream import object_head
 
     offsets, total = [], 0
     for shard in shards:
@@ -171,9 +173,7 @@ def _merge_coco(shards: list[Path], out: Path, splits: list[str]) -> list[Path]:
         present = [(shard / name, off) for shard, off in zip(shards, offsets) if (shard / name).exists()]
         if not present:
             continue
-        doc = _read_json(present[0][0])
-        keys, first = list(doc), {k: v for k, v in doc.items() if k not in ("images", "annotations")}
-        del doc                                         # one shard's JSON at a time
+        keys, first = object_head(present[0][0], ("images", "annotations"))
         with atomic_write(out / name, "w") as fh:
             fh.write("{")
             for i, key in enumerate(keys):
@@ -189,10 +189,12 @@ def _merge_coco(shards: list[Path], out: Path, splits: list[str]) -> list[Path]:
 
 def _stream_items(fh, present: list, key: str) -> None:
     """Write the JSON list ``key`` of every shard file, ids made those of the whole export."""
+    from .jsonstream import list_items
+
     fh.write("[")
     n = 0
     for path, offset in present:
-        for item in _read_json(path)[key]:
+        for item in list_items(path, key):
             if key == "images":
                 item = {**item, "id": item["id"] + offset}
             else:
