@@ -27,6 +27,7 @@ a ``null``); ``nulls=True`` writes them as ``null`` instead.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import os
@@ -65,12 +66,12 @@ def write_3dpop(selection, out) -> list[Path]:
         keep[rows] = True
         blank = src.uncertain if selection.options.exclude_uncertain else None
         arrays = _LayoutArrays(seq, keep, blank, src.layout_on_disk)
-        seq_dir = write_sequence(seq, out, float_format="%.6f", points3d=arrays.points3d,
-                                 camera_arrays=arrays.camera)
-        written.append(_write_species(seq, seq_dir))
-        _link_videos(seq, seq_dir)
-        if selection.splits != ["all"]:
-            _write_training_splits(seq, arrays, seq_dir, selection, sel)
+        with arrays.points3d() as p3:
+            seq_dir = write_sequence(seq, out, float_format="%.6f", points3d=p3, camera_arrays=arrays.camera)
+            written.append(_write_species(seq, seq_dir))
+            _link_videos(seq, seq_dir)
+            if selection.splits != ["all"]:
+                _write_training_splits(seq, arrays, p3, seq_dir, selection, sel)
     return written
 
 
@@ -79,14 +80,10 @@ class _LayoutArrays:
 
     The rows not in ``keep`` (F,) are empty (NaN), and so are the keypoints ``blank``
     (B, K) bool of every frame (``--exclude-uncertain``; boxes are kept); the sequence
-    itself is left as it is. With ``on_disk`` the sequence was read without its filtered
+    is left as it was. With ``on_disk`` the sequence was read without its filtered
     2D and boxes (``read_sequence(tables="points")``): they are read from its published
     files one camera at a time, as ``tables="all"`` would have laid them (at 36,000 frames
     x 10 birds the four cameras' are ~0.4 GB, never held at once).
-
-    Attributes
-    ----------
-    points3d : (F, B, P, 3) float64, world mm
     """
 
     def __init__(self, seq, keep, blank, on_disk: bool):
@@ -95,9 +92,25 @@ class _LayoutArrays:
         if blank is not None:
             b, k = np.nonzero(blank)
             self.blank = (b, np.asarray(seq.species.keypoint_point_index)[k])
-        self.points3d = self._rows(seq.points3d, points=True)
         self.any_filtered = on_disk and any(self._files(ci)["keypoint2d_filtered"].exists()
                                             for ci in range(len(seq.cameras)))
+
+    @contextlib.contextmanager
+    def points3d(self):
+        """(F, B, P, 3) world mm, while the block runs: the sequence's own array with the rows
+        not kept emptied, put back afterwards (a copy of those rows only); a copy when keypoints
+        are blanked or the array is read-only."""
+        p3 = self.seq.points3d
+        if self.blank is not None or not p3.flags.writeable:
+            yield self._rows(p3, points=True)
+            return
+        drop = np.flatnonzero(~self.keep)
+        saved = p3[drop]
+        p3[drop] = np.nan
+        try:
+            yield p3
+        finally:
+            p3[drop] = saved
 
     def _files(self, ci: int) -> dict:
         from ..io.layout import sequence_files
@@ -144,8 +157,8 @@ class _LayoutArrays:
         return self._rows(read_camera_table(self.seq, "keypoint2d_filtered", ci), points=True, copy=False)
 
 
-def _write_training_splits(seq, arrays: _LayoutArrays, seq_dir: Path, selection, sel) -> None:
-    """``TrainingSplit/<Split>/<T>-CamN-*.csv``: the rows of each split (``arrays``: the layout's)."""
+def _write_training_splits(seq, arrays: _LayoutArrays, p3, seq_dir: Path, selection, sel) -> None:
+    """``TrainingSplit/<Split>/<T>-CamN-*.csv``: the rows of each split (``arrays``, ``p3``: the layout's)."""
     from ..io.csvtable import write_table
     from ..io.layout import columns_2d, columns_3d, columns_bbox
 
@@ -161,7 +174,7 @@ def _write_training_splits(seq, arrays: _LayoutArrays, seq_dir: Path, selection,
             p2 = p2_all[r].reshape(r.size, -1)
             write_table(f"{stem}-Keypoint2D.csv", r, c2, p2)
             write_table(f"{stem}-Keypoint2DFiltered.csv", r, c2, p2)
-            write_table(f"{stem}-Keypoint3D.csv", r, c3, arrays.points3d[r].reshape(r.size, -1))
+            write_table(f"{stem}-Keypoint3D.csv", r, c3, p3[r].reshape(r.size, -1))
             write_table(f"{stem}-BBox.csv", r, cb, box[r].reshape(r.size, -1))
 
 

@@ -104,7 +104,7 @@ def read_sequence(path, species: Species | None = None, tables: str = "all",
         ``"2d"``: read only the Keypoint2D tables (they give the frame count and
         the birds, and are validated as always); the 3D and boxes are left NaN
         and the filtered 2D None. ``"points"``: the Keypoint2D and Keypoint3D tables
-        (boxes NaN, filtered 2D None: what an export of the published points needs). ``"none"``: no table values at all, for steps
+        (boxes NaN and read-only, filtered 2D None: what an export of the published points needs). ``"none"``: no table values at all, for steps
         that need only calibration, sync and the frame count (``pop3d run``,
         ``pop3d qa`` on a workspace's propagation): the Keypoint2D tables' lengths
         come from their line counts (:func:`pop3d.io.csvtable.table_extent`; a
@@ -184,9 +184,12 @@ def read_sequence(path, species: Species | None = None, tables: str = "all",
             problems.extend(mine)
         else:
             problems.append(f"{c}: no Keypoint2D CSV")
+    # "points": the boxes are left NaN, read-only (no memory: ~46 MB at 36,000 frames x 10 birds x 4 cameras)
+    box = np.full((C, n_frames, B, 4), np.nan) if tables != "points" else \
+        np.broadcast_to(np.full((), np.nan), (C, n_frames, B, 4))
     seq = Sequence(trial, seq_dir, species, birds, list(cameras),
-                   np.full((n_frames, B, P, 3), np.nan), p2, np.full((C, n_frames, B, 4), np.nan),
-                   None, list(syncs), counts, videos, meta, problems)
+                   np.full((n_frames, B, P, 3), np.nan), p2, box, None, list(syncs), counts, videos, meta,
+                   problems)
     if tables in ("all", "points"):
         kinds = ("keypoint3d", "bbox", "keypoint2d_filtered") if tables == "all" else ("keypoint3d",)
         _read_rest(seq, files, laid, workers, problems, kinds)
