@@ -257,15 +257,21 @@ def _gapfill_points(seq, workspace):
 
 def _step_gapfill(task, seq, ws, params):
     from ..atomic import commit_set
-    from ..qa.gapfill_eval import METHODS, SequenceTooShort, evaluate_gapfill
+    from ..qa.gapfill_eval import (METHODS, SequenceTooShort, detection_views, evaluate_gapfill, removed_pairs,
+                                   triangulate_views)
 
     seq_obj, points3d, source = _gapfill_points(seq, task.get("workspace"))
-    pred = _load_predictions(task, seq_obj, seq)
-    methods = METHODS if pred is not None else ("linear", "spline")
+    seed, threshold = int(params.get("seed", 0)), float(params.get("likelihood", 0.8))
     try:
-        res = evaluate_gapfill(points3d, seq_obj.species, pred, seq_obj.cameras,
-                               seed=int(params.get("seed", 0)), methods=methods,
-                               likelihood_threshold=float(params.get("likelihood", 0.8)), progress=False)
+        removed = removed_pairs(points3d.shape[0], points3d.shape[1], seed)
+        pred = _load_predictions(task, seq_obj, seq)
+        views = detection_views(pred, removed, threshold=threshold) if pred is not None else None
+        del pred                  # ~0.3 GB at 36,000 frames x 10 birds: only the views are triangulated
+        det = triangulate_views(views, seq_obj.cameras) if views is not None else None
+        del views
+        res = evaluate_gapfill(points3d, seq_obj.species, None, seq_obj.cameras, seed=seed,
+                               methods=METHODS if det is not None else ("linear", "spline"),
+                               likelihood_threshold=threshold, progress=False, detections=det)
     except SequenceTooShort as exc:
         raise NotReady(_one_line(exc)) from None
     out = {**res.as_dict(), "sequence": seq.name, "points": source, "against": "mocap",

@@ -28,7 +28,8 @@ from pop3d.errors import EmptyResultError, Pop3dError
 from .gaps import fill_gaps
 
 __all__ = ["SequenceTooShort", "GapfillEval",
-           "paper_gaps", "reference_gaps", "triangulate_predictions", "evaluate_gapfill"]
+           "paper_gaps", "reference_gaps", "removed_pairs", "triangulate_predictions", "detection_views",
+           "triangulate_views", "evaluate_gapfill"]
 
 METHODS = ("linear", "spline", "hybrid")
 
@@ -92,18 +93,56 @@ def triangulate_predictions(pred_px, likelihood, cameras, mask, threshold: float
     -------
     (F, B, K, 3) float64, world mm, NaN elsewhere or where < 2 views agree
     """
-    from pop3d.pipeline.triangulate import triangulate
+    return triangulate_views(_masked_views(pred_px, likelihood, mask, threshold), cameras)
 
+
+def _masked_views(pred_px, likelihood, mask, threshold: float) -> tuple:
+    """(px (C, N, K, 2) NaN below ``threshold``, frames (N,), birds (N,), (F, B, K)) of the ``mask`` pairs."""
     C, F, B, K, _ = pred_px.shape
     f, b = np.nonzero(mask)
     px = pred_px[:, f, b]                                                 # (C, N, K, 2)
     ok = np.asarray(likelihood)[:, f, b] >= threshold
-    px = np.where(ok[..., None], px, np.nan)
+    return np.where(ok[..., None], px, np.nan), f, b, (F, B, K)
+
+
+def detection_views(predictions, removed, window: int = 5, threshold: float = 0.8) -> tuple:
+    """The detector views the hybrid fill triangulates, copied out of ``predictions``.
+
+    The removed (frame, bird) pairs and ``window`` frames on each side (where the offset to
+    the mo-cap is measured). A caller can drop the predictions before
+    :func:`triangulate_views` (at 36,000 frames x 10 birds x 4 cameras they are ~0.3 GB; these
+    views about a third of that).
+
+    Parameters
+    ----------
+    predictions : pop3d.qa.predictions.Predictions
+    removed : (F, B) bool, from :func:`removed_pairs`
+    """
+    near = binary_dilation(removed, np.ones((2 * window + 1, 1), bool))
+    return _masked_views(predictions.points_px, predictions.likelihood, near, threshold)
+
+
+def triangulate_views(views: tuple, cameras) -> np.ndarray:
+    """(F, B, K, 3) world mm from :func:`detection_views`: NaN elsewhere or where < 2 views agree."""
+    from pop3d.pipeline.triangulate import triangulate
+
+    px, f, b, (F, B, K) = views
+    C = px.shape[0]
     out = np.full((F, B, K, 3), np.nan)
     if f.size:
         X = triangulate(px.reshape(C, -1, 2), list(cameras))
         out[f, b] = X.reshape(f.size, K, 3)
     return out
+
+
+def removed_pairs(n_frames: int, n_birds: int, seed: int = 0, mode: str = "paper") -> np.ndarray:
+    """(F, B) bool: the (frame, bird) pairs the evaluation removes (seeded, per bird in turn)."""
+    rng = np.random.default_rng(seed)
+    if mode == "paper":
+        return np.stack([paper_gaps(n_frames, rng) for _ in range(n_birds)], axis=1)
+    if mode == "reference":
+        return np.stack([reference_gaps(n_frames, rng) for _ in range(n_birds)], axis=1)
+    raise Pop3dError(f"gap-fill evaluation: mode must be 'paper' or 'reference', not {mode!r}")
 
 
 @dataclass
@@ -151,7 +190,7 @@ class GapfillEval:
 def evaluate_gapfill(points3d, species, predictions=None, cameras=None, seed: int = 0,
                      mode: str = "paper", methods=METHODS, likelihood_threshold: float = 0.8,
                      smooth_frames: int = 3, window: int = 5, reference=None,
-                     rigid: bool = True, progress: bool = False) -> GapfillEval:
+                     rigid: bool = True, progress: bool = False, detections=None) -> GapfillEval:
     """Run the gap-fill evaluation on one sequence's mo-cap points.
 
     Parameters
@@ -172,27 +211,23 @@ def evaluate_gapfill(points3d, species, predictions=None, cameras=None, seed: in
         Hybrid: fit each body rigidly to its triangulated keypoints (see ``fill_gaps``).
     progress : bool
         tqdm bar over the birds on stderr.
+    detections : (F, B, K, 3) float64, optional
+        Hybrid: the triangulated detections (:func:`triangulate_views` of
+        :func:`detection_views` for the same ``seed``, ``mode``, ``window`` and threshold),
+        instead of ``predictions`` (a caller that made them has dropped the predictions).
     """
     pts = np.asarray(points3d, dtype=np.float64)
     F, B = pts.shape[:2]
-    rng = np.random.default_rng(seed)
-    if mode == "paper":
-        removed = np.stack([paper_gaps(F, rng) for _ in range(B)], axis=1)       # (F, B)
-    elif mode == "reference":
-        removed = np.stack([reference_gaps(F, rng) for _ in range(B)], axis=1)
-    else:
-        raise Pop3dError(f"gap-fill evaluation: mode must be 'paper' or 'reference', not {mode!r}")
+    removed = removed_pairs(F, B, seed, mode)                                       # (F, B)
     methods = tuple(methods)
-    if "hybrid" in methods and (predictions is None or cameras is None):
+    if "hybrid" in methods and detections is None and (predictions is None or cameras is None):
         raise Pop3dError("gap-fill evaluation: the hybrid method needs --predictions")
     kp = species.keypoint_point_index
     ref = pts if reference is None else np.asarray(reference, dtype=np.float64)
     tri = None
     if "hybrid" in methods:
-        # also a few frames around each gap: the offset to the mo-cap is measured there
-        near = binary_dilation(removed, np.ones((2 * window + 1, 1), bool))
-        tri = triangulate_predictions(predictions.points_px, predictions.likelihood, cameras, near,
-                                      likelihood_threshold)                       # (F, B, K, 3)
+        tri = detections if detections is not None else triangulate_views(
+            detection_views(predictions, removed, window, likelihood_threshold), cameras)  # (F, B, K, 3)
     err, sel = _bird_errors(pts, ref, removed, kp, methods, tri, smooth_frames, window,
                             species if rigid else None, progress)
     K = kp.size

@@ -8,7 +8,8 @@ import pytest
 from scipy.ndimage import binary_dilation
 
 from pop3d.io.dataset import read_sequence
-from pop3d.qa.gapfill_eval import METHODS, evaluate_gapfill, paper_gaps, triangulate_predictions
+from pop3d.qa.gapfill_eval import (METHODS, detection_views, evaluate_gapfill, paper_gaps, removed_pairs,
+                                   triangulate_predictions, triangulate_views)
 from pop3d.qa.gaps import fill_gaps
 from pop3d.qa.predictions import load_predictions
 
@@ -60,3 +61,15 @@ def test_one_bird_at_a_time_gives_the_whole_array_figures(session):
     np.testing.assert_array_equal(res.n, n)
     assert (res.coverage > 0).all()
 
+
+
+def test_detections_triangulated_beforehand_give_the_same_figures(session):
+    """``pop3d batch`` triangulates the detector views first and drops the predictions."""
+    seq, pred = session
+    removed = removed_pairs(seq.n_frames, len(seq.birds), seed=3)
+    det = triangulate_views(detection_views(pred, removed), seq.cameras)
+    assert np.isfinite(det).any() and np.isnan(det[~binary_dilation(removed, np.ones((11, 1), bool))]).all()
+    a = evaluate_gapfill(seq.points3d, seq.species, pred, seq.cameras, seed=3)
+    b = evaluate_gapfill(seq.points3d, seq.species, None, seq.cameras, seed=3, detections=det)
+    np.testing.assert_array_equal(a.rmse, b.rmse)
+    np.testing.assert_array_equal(a.coverage, b.coverage)
