@@ -363,6 +363,8 @@ def read_camera_table(seq: Sequence, kind: str, camera: int):
     """
     from .seqtables import read_job
 
+    if seq.path is None:
+        raise Pop3dError(f"{seq.name}: a sequence not read from disk has no published tables")
     path = sequence_files(seq.path, seq.name, seq.camera_names[camera])[kind]
     if not path.exists():
         return None
