@@ -30,7 +30,7 @@ from .metadata import (METADATA_NAME, find_sequences, metadata_row_for, read_met
 from .seqtables import (Landed, TableJob, frame_count, lay_table, read_jobs, same_bytes, table_jobs,
                         twin_of)
 
-__all__ = ["read_sequence", "write_sequence", "resolve_sequence_dir", "camera_names"]
+__all__ = ["read_sequence", "write_sequence", "resolve_sequence_dir", "camera_names", "read_camera_table"]
 
 
 def resolve_sequence_dir(path) -> Path:
@@ -100,16 +100,17 @@ def read_sequence(path, species: Species | None = None, tables: str = "all",
         Sequence folder, or a dataset root with one sequence.
     species : Species, optional
         Body plan; default: the sidecar's species file if any, else pigeon.
-    tables : "all", "points", "2d" or "none"
+    tables : "all", "points", "2d", "3d" or "none"
         ``"2d"``: read only the Keypoint2D tables (they give the frame count and
         the birds, and are validated as always); the 3D and boxes are left NaN
         and the filtered 2D None. ``"points"``: the Keypoint2D and Keypoint3D tables
-        (boxes NaN, filtered 2D None: what an export of the published points needs). ``"none"``: no table values at all, for steps
+        (boxes NaN and read-only, filtered 2D None: what an export of the published points needs). ``"none"``: no table values at all, for steps
         that need only calibration, sync and the frame count (``pop3d run``,
         ``pop3d qa`` on a workspace's propagation): the Keypoint2D tables' lengths
         come from their line counts (:func:`pop3d.io.csvtable.table_extent`; a
         table where that is not certain is read in full) and the points are
-        read-only all-NaN arrays that take no memory.
+        read-only all-NaN arrays that take no memory. ``"3d"``: as ``"none"``, plus
+        the Keypoint3D table (the gap-fill evaluation of the published mo-cap).
     workers : int, optional
         Threads that parse the tables (default: one per core, at most 4); 1 reads them
         one after the other.
@@ -124,8 +125,8 @@ def read_sequence(path, species: Species | None = None, tables: str = "all",
     Pop3dError / FormatError
         For unusable input, naming the file, line and column.
     """
-    if tables not in ("all", "points", "2d", "none"):
-        raise ValueError(f"tables must be 'all', 'points', '2d' or 'none', got {tables!r}")
+    if tables not in ("all", "points", "2d", "3d", "none"):
+        raise ValueError(f"tables must be 'all', 'points', '2d', '3d' or 'none', got {tables!r}")
     seq_dir = resolve_sequence_dir(path)
     trial = seq_dir.name
     problems: list[str] = []
@@ -141,7 +142,8 @@ def read_sequence(path, species: Species | None = None, tables: str = "all",
         raise Pop3dError(f"{seq_dir}: no CalibrationInfo/{trial}-CamN-* files")
     files = {c: sequence_files(seq_dir, trial, c) for c in cams}
     present = [c for c in cams if files[c]["keypoint2d"].exists()]
-    extents = {c: table_extent(files[c]["keypoint2d"]) for c in present} if tables == "none" else {}
+    lengths_only = tables in ("none", "3d")
+    extents = {c: table_extent(files[c]["keypoint2d"]) for c in present} if lengths_only else {}
     extents = {c: e for c, e in extents.items() if e is not None}
     tables2d = _read_tables_2d(files, [c for c in present if c not in extents], workers)
     birds = list(meta.get("Subjects") or [])
@@ -162,9 +164,13 @@ def read_sequence(path, species: Species | None = None, tables: str = "all",
                         "shorter ones are padded with NaN")
     C, B, P = len(cams), len(birds), len(points)
     videos: list[Path | None] = [files[c]["video"] for c in cams]
-    if tables == "none":
-        return _without_tables(trial, seq_dir, species, birds, cameras, syncs, counts, n_frames,
-                               videos, meta, problems)
+    if lengths_only:
+        seq = _without_tables(trial, seq_dir, species, birds, cameras, syncs, counts, n_frames,
+                              videos, meta, problems)
+        if tables == "3d":
+            seq.points3d = np.full((n_frames, B, P, 3), np.nan)
+            _read_rest(seq, files, {}, workers, problems, ("keypoint3d",))
+        return seq
     p2 = np.full((C, n_frames, B, P, 2), np.nan)
     laid = {}
     for ci, c in enumerate(cams):
@@ -178,9 +184,12 @@ def read_sequence(path, species: Species | None = None, tables: str = "all",
             problems.extend(mine)
         else:
             problems.append(f"{c}: no Keypoint2D CSV")
+    # "points": the boxes are left NaN, read-only (no memory: ~46 MB at 36,000 frames x 10 birds x 4 cameras)
+    box = np.full((C, n_frames, B, 4), np.nan) if tables != "points" else \
+        np.broadcast_to(np.full((), np.nan), (C, n_frames, B, 4))
     seq = Sequence(trial, seq_dir, species, birds, list(cameras),
-                   np.full((n_frames, B, P, 3), np.nan), p2, np.full((C, n_frames, B, 4), np.nan),
-                   None, list(syncs), counts, videos, meta, problems)
+                   np.full((n_frames, B, P, 3), np.nan), p2, box, None, list(syncs), counts, videos, meta,
+                   problems)
     if tables in ("all", "points"):
         kinds = ("keypoint3d", "bbox", "keypoint2d_filtered") if tables == "all" else ("keypoint3d",)
         _read_rest(seq, files, laid, workers, problems, kinds)
@@ -271,7 +280,8 @@ def _sidecar_species(seq_dir) -> Species | None:
     return None
 
 
-def write_sequence(seq: Sequence, path, float_format: str = "%.6f", files=None) -> Path:
+def write_sequence(seq: Sequence, path, float_format: str = "%.6f", files=None, points3d=None,
+                   camera_arrays=None) -> Path:
     """Write a sequence in the published layout; returns the sequence folder.
 
     Per camera: Intrinsics/Extrinsics/SyncArray pickles and the four Annotation
@@ -288,6 +298,12 @@ def write_sequence(seq: Sequence, path, float_format: str = "%.6f", files=None) 
     ----------
     files : pop3d.atomic.FileSet, optional
         Stage the files in this set (the caller commits it with its own files).
+    points3d : (F, B, P, 3) float64, optional
+        World mm written instead of ``seq.points3d``.
+    camera_arrays : callable, optional
+        ``camera_arrays(c)`` -> (points2d (F, B, P, 2) px, filtered (F, B, P, 2) px or None
+        (= points2d), bbox (F, B, 4) px) of camera ``c``, written instead of the sequence's:
+        one camera's arrays at a time in memory (the 3D-POP export writer).
     """
     from ..atomic import commit_set
 
@@ -298,7 +314,7 @@ def write_sequence(seq: Sequence, path, float_format: str = "%.6f", files=None) 
         check_name(cam.name, "camera", path)
     if files is None:
         with commit_set(path) as fs:
-            return write_sequence(seq, path, float_format, fs)
+            return write_sequence(seq, path, float_format, fs, points3d, camera_arrays)
     if TRIAL_RE.match(path.name):
         seq_dir = path
     else:
@@ -309,25 +325,53 @@ def write_sequence(seq: Sequence, path, float_format: str = "%.6f", files=None) 
     frames = np.arange(F)
     birds, points = seq.birds, seq.point_names
     c2, c3, cb = columns_2d(birds, points), columns_3d(birds, points), columns_bbox(birds)
-    v3 = seq.points3d.reshape(F, -1)
+    v3 = (seq.points3d if points3d is None else points3d).reshape(F, -1)
     for ci, cam in enumerate(seq.cameras):
+        p2, filt, box = _sequence_arrays(seq, ci) if camera_arrays is None else camera_arrays(ci)
         f = sequence_files(seq_dir, trial, cam.name)
         files.write_bytes(f["intrinsics"], dumps_pickle((cam.K.copy(), cam.dist.reshape(1, -1).copy())))
         files.write_bytes(f["extrinsics"], dumps_pickle((cam.rvec.reshape(3, 1).copy(),
                                                          cam.tvec.reshape(3, 1).copy())))
         if seq.sync and seq.sync[ci] is not None:
             files.write_bytes(f["sync"], dumps_pickle(seq.sync[ci].to_arrays()))
-        write_table(f["keypoint2d"], frames, c2, seq.points2d[ci].reshape(F, -1), float_format,
-                    files=files)
-        filt = seq.points2d_filtered if seq.points2d_filtered is not None else seq.points2d
-        write_table(f["keypoint2d_filtered"], frames, c2, filt[ci].reshape(F, -1), float_format,
-                    files=files)
+        write_table(f["keypoint2d"], frames, c2, p2.reshape(F, -1), float_format, files=files)
+        write_table(f["keypoint2d_filtered"], frames, c2, (p2 if filt is None else filt).reshape(F, -1),
+                    float_format, files=files)
         write_table(f["keypoint3d"], frames, c3, v3, float_format, files=files)
-        write_table(f["bbox"], frames, cb, seq.bbox[ci].reshape(F, -1), float_format, files=files)
+        write_table(f["bbox"], frames, cb, box.reshape(F, -1), float_format, files=files)
     side = read_sidecar(seq_dir)
     side.update({"image_size": {c.name: list(c.size) for c in seq.cameras}})
     files.write_text(seq_dir.joinpath(*SIDECAR), json.dumps(side, indent=2) + "\n")
     return seq_dir
+
+
+def _sequence_arrays(seq: Sequence, ci: int) -> tuple:
+    """(points2d, filtered or None, bbox) of camera ``ci`` (what :func:`write_sequence` writes)."""
+    filt = seq.points2d_filtered[ci] if seq.points2d_filtered is not None else None
+    return seq.points2d[ci], filt, seq.bbox[ci]
+
+
+def read_camera_table(seq: Sequence, kind: str, camera: int):
+    """One camera's published ``kind`` table on the sequence's frames, birds and points.
+
+    What ``read_sequence(tables="all")`` lays into ``points2d_filtered[camera]``
+    (``kind="keypoint2d_filtered"``) or ``bbox[camera]`` (``"bbox"``), read alone.
+
+    Returns
+    -------
+    (F, B, P, 2) px or (F, B, 4) px float64, NaN = missing; None when the file is missing.
+    """
+    from .seqtables import read_job
+
+    if seq.path is None:
+        raise Pop3dError(f"{seq.name}: a sequence not read from disk has no published tables")
+    path = sequence_files(seq.path, seq.name, seq.camera_names[camera])[kind]
+    if not path.exists():
+        return None
+    la = read_job(TableJob(kind, camera, path), seq.birds, seq.point_names, seq.n_frames)
+    out = np.full((seq.n_frames,) + la.values.shape[1:], np.nan)
+    out[la.rows] = la.values
+    return out
 
 
 def _merge_metadata(root: Path, seq: Sequence, files) -> None:
