@@ -7,6 +7,12 @@ whole blocks, written into a byte matrix, and the unwanted leading zeros, plus
 signs and NaN fields are dropped with one boolean mask, so each block is a
 handful of vectorised passes. The text equals ``"%.{d}f"`` formatting, with NaN
 as an empty field (pandas ``to_csv`` style); ``-0.000000`` is written ``0.000000``.
+
+The common case, 6 decimals and integer parts below a million, is packed a whole
+field at a time (:func:`_encode_packed`): each number becomes two little-endian
+64-bit words (sign and 6 integer digits; point, 6 fraction digits and comma) built
+from a 1000-entry table of 3-digit groups, with a keep-mask made the same way, so
+a block costs a few passes over (n, K) arrays instead of one per digit.
 """
 
 from __future__ import annotations
@@ -17,6 +23,21 @@ import numpy as np
 __all__ = ["encode_rows"]
 
 _LIMIT = 2.0e9  # integer part must fit int32
+_U8 = np.dtype("<u8")
+#: ASCII of 000 ... 999, first digit in the lowest byte
+_T3 = np.array([sum(ord(ch) << (8 * k) for k, ch in enumerate(f"{i:03d}")) for i in range(1000)], _U8)
+
+
+def _keep(bytes_kept) -> int:
+    return sum(1 << (8 * k) for k in bytes_kept)
+
+
+#: keep-masks of a number's integer word [pad, '-', 6 digits] by ``8 * neg + digits``
+_KEEP_IP = np.array([_keep(([1] if neg else []) + list(range(8 - nd, 8))) if nd else 0
+                     for neg in (0, 1) for nd in range(8)], _U8)
+#: keep-masks of an integer column's word ['-', 6 digits, ','] by ``8 * neg + digits``
+_KEEP_COL = np.array([_keep(([0] if neg else []) + list(range(7 - nd, 8))) if nd else 0
+                      for neg in (0, 1) for nd in range(8)], _U8)
 
 
 def _digits(a, out):
@@ -93,7 +114,36 @@ def encode_rows(values, decimals: int = 6, int_columns=None) -> bytes:
     if int_columns is not None:
         parts.append(_prepare(np.asarray(int_columns, np.float64), 0))
     parts.append(_prepare(values, decimals))
-    n = len(values)
+    if decimals == 6 and all(pr["D"] <= 6 for pr in parts) and values.shape[1]:
+        return _encode_packed(parts[-1], parts[0] if len(parts) == 2 else None)
+    return _encode_digits(parts, len(values))
+
+
+def _encode_packed(pr, ints):
+    """Rows of 6-decimal numbers (integer parts < 1e6) and integer columns (< 1e6), as packed words."""
+    n, K = pr["ip"].shape
+    J = 0 if ints is None else ints["ip"].shape[1]
+    words = np.empty((n, J + 2 * K), _U8)
+    keep = np.empty((n, J + 2 * K), _U8)
+    if J:
+        ip = ints["ip"]
+        hi = ip // 1000
+        words[:, :J] = (_T3[hi] << np.uint64(8)) | (_T3[ip - hi * 1000] << np.uint64(32)) | np.uint64(0x2C00_0000_0000_002D)
+        keep[:, :J] = _KEEP_COL[ints["nd"] + 8 * ints["neg"]]
+    wv, kv = words[:, J:].reshape(n, K, 2), keep[:, J:].reshape(n, K, 2)
+    hi = pr["ip"] // 1000
+    wv[..., 0] = (_T3[hi] << np.uint64(16)) | (_T3[pr["ip"] - hi * 1000] << np.uint64(40)) | np.uint64(0x2D30)
+    hi = pr["fp"] // 1000
+    wv[..., 1] = (_T3[hi] << np.uint64(8)) | (_T3[pr["fp"] - hi * 1000] << np.uint64(32)) | np.uint64(0x2C00_0000_0000_002E)
+    kv[..., 0] = np.where(pr["nan"], np.uint64(0), _KEEP_IP[pr["nd"] + 8 * pr["neg"]])
+    kv[..., 1] = np.where(pr["nan"], np.uint64(1 << 56), np.uint64(0x0101_0101_0101_0101))
+    raw = words.view(np.uint8).reshape(n, -1)
+    raw[:, -1] = ord("\n")  # the last field's comma
+    return raw[keep.view(np.uint8).reshape(n, -1).view(bool)].tobytes()
+
+
+def _encode_digits(parts, n):
+    """Rows written digit by digit into a byte matrix (any decimals, integer parts < 2e9)."""
     widths = [pr["ip"].shape[1] * pr["W"] for pr in parts]
     buf = np.empty((n, sum(widths)), np.uint8)
     mask = np.empty((n, sum(widths)), bool)
