@@ -154,15 +154,19 @@ def _chunk_values(path: Path, df: pd.DataFrame, keep: list, frame_column: str, o
     else:
         frames = np.arange(offset, offset + len(df), dtype=np.int64)
     cols = [c for c in keep if c != frame_column]
-    values = np.empty((len(df), len(cols)), dtype=np.float64)
-    for j, col in enumerate(cols):
-        s = df[col]
-        if s.dtype.kind not in "fiub":
-            num = pd.to_numeric(s, errors="coerce")
-            if (num.isna() & s.notna() & (s.astype(str).str.strip() != "")).any():
-                raise _first_bad_cell(path, df, col, offset)
-            s = num
-        values[:, j] = s.to_numpy(dtype=np.float64)
+    kinds = dict(zip(df.columns, (d.kind for d in df.dtypes)))
+    if all(kinds[c] in "fiub" for c in cols):  # the common case: every column numeric, one copy
+        values = df[cols].to_numpy(dtype=np.float64)
+    else:
+        values = np.empty((len(df), len(cols)), dtype=np.float64)
+        for j, col in enumerate(cols):
+            s = df[col]
+            if s.dtype.kind not in "fiub":
+                num = pd.to_numeric(s, errors="coerce")
+                if (num.isna() & s.notna() & (s.astype(str).str.strip() != "")).any():
+                    raise _first_bad_cell(path, df, col, offset)
+                s = num
+            values[:, j] = s.to_numpy(dtype=np.float64)
     if np.isinf(values).any():
         row, j = (int(v[0]) for v in np.nonzero(np.isinf(values)))
         raise FormatError(path, "infinite value", line=offset + row + 2, column=str(cols[j]))
