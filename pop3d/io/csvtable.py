@@ -174,7 +174,7 @@ def _chunk_values(path: Path, df: pd.DataFrame, keep: list, frame_column: str, o
 
 
 def read_table(path, required_frame: bool = True, frame_column: str = "frame",
-               max_rows: int | None = None) -> Table:
+               max_rows: int | None = None, rows=None) -> Table:
     """Read a published-layout CSV.
 
     Parameters
@@ -187,6 +187,10 @@ def read_table(path, required_frame: bool = True, frame_column: str = "frame",
     max_rows : int, optional
         Read only the header and the first ``max_rows`` lines after it (with every check
         on those), for a first look at a large table (the app's first frame).
+    rows : (R,) int, optional
+        Only these data rows (0-based, increasing; rows past the end are left out). The
+        whole text is checked, only these rows are parsed (:func:`.csvrows.pick_lines`);
+        an error in them is reported as the whole file's read reports it.
 
     Raises
     ------
@@ -209,10 +213,24 @@ def read_table(path, required_frame: bool = True, frame_column: str = "frame",
     _check_text(path, raw)
     _check_field_counts(path, raw)
     _check_header(path, raw)
+    if rows is not None:
+        return _read_rows(path, raw, rows, required_frame, frame_column)
     most = raw.count(b"\n") + 1  # data rows at most (blank lines are skipped)
     whole = max_rows is None and not bom and len(raw) == before.st_size
     source = path if whole else raw  # the whole checked file: pandas re-reads it, its text is freed
     del raw
+    frames, keep, values = _parse_table(path, source, most, required_frame, frame_column)
+    if whole and _changed(path, before):
+        raise FormatError(path, "the file changed while it was being read; read it again")
+    warnings = []
+    if len(frames) and np.any(np.diff(frames) != 1):
+        warnings.append(f"{path}: frame column is not consecutive "
+                        f"({frames[0]}..{frames[-1]}, {len(frames)} rows)")
+    return Table(path, frames, keep, values, warnings)
+
+
+def _parse_table(path: Path, source, most: int, required_frame: bool, frame_column: str):
+    """(frames (N,), column names, values (N, K)) parsed from ``source`` (checked bytes or the path)."""
     frames, values = np.empty(0, np.int64), np.empty((0, 0))
     keep: list = []
     offset = 0  # data rows before the chunk (its first row is on line offset + 2)
@@ -227,15 +245,25 @@ def read_table(path, required_frame: bool = True, frame_column: str = "frame",
         end = offset + len(df)
         frames[offset:end], values[offset:end] = _chunk_values(path, df, keep, frame_column, offset)
         offset = end
-    if whole and _changed(path, before):
-        raise FormatError(path, "the file changed while it was being read; read it again")
-    keep = [c for c in keep if c != frame_column]
-    frames, values = frames[:offset], values[:offset]
-    warnings = []
-    if len(frames) and np.any(np.diff(frames) != 1):
-        warnings.append(f"{path}: frame column is not consecutive "
-                        f"({frames[0]}..{frames[-1]}, {len(frames)} rows)")
-    return Table(path, frames, [str(c) for c in keep], values, warnings)
+    return frames[:offset], [str(c) for c in keep if c != frame_column], values[:offset]
+
+
+def _read_rows(path: Path, raw: bytes, rows, required_frame: bool, frame_column: str) -> Table:
+    """:func:`read_table` of the checked ``raw`` restricted to data rows ``rows``."""
+    from .csvrows import pick_lines
+
+    picked = pick_lines(raw, rows)
+    if picked is not None:
+        try:
+            frames, keep, values = _parse_table(path, picked, picked.count(b"\n") + 1, required_frame,
+                                                frame_column)
+            return Table(path, frames, keep, values, [])
+        except FormatError:
+            pass  # the whole file's read names the line
+    tab = read_table(path, required_frame, frame_column)
+    take = np.asarray(rows, np.int64)
+    take = take[take < len(tab.frames)]
+    return Table(path, tab.frames[take], tab.columns, tab.values[take], [])
 
 
 def _changed(path: Path, before: os.stat_result) -> bool:

@@ -41,14 +41,15 @@ def marker_template_path(seq_dir, bird: str) -> Path:
     return mocap_data_dir(seq_dir) / f"{bird}.mp"
 
 
-def read_raw_tracking(path: str | Path, rate: float = 100.0) -> MocapData:
+def read_raw_tracking(path: str | Path, rate: float = 100.0, rows=None) -> MocapData:
     """Read ``Raw3DTrackingData.csv`` into :class:`~pop3d.mocap.MocapData`.
 
     Columns after ``Frame`` must come in ``_x, _y, _z`` triplets of one marker.
+    ``rows``: only these data rows (0-based, increasing; see :func:`pop3d.io.csvtable.read_table`).
     """
     path = Path(path)
     frame_col = _frame_column(path)
-    tab = read_table(path, frame_column=frame_col)
+    tab = read_table(path, frame_column=frame_col, rows=rows)
     labels = _marker_labels(path, tab.columns)
     check_frame_order(tab.frames, path, first_line=2, column=frame_col)
     pts = tab.values.reshape(len(tab.frames), len(labels), 3)

@@ -179,12 +179,38 @@ def load_mocap_quality(seq, rows: str = "round", ws=None) -> MocapQuality | None
         if not Path(p).exists():
             return None
         templates[bird] = pf.read_marker_template(p)
-    mocap = pf.read_raw_tracking(raw)
     time = sync.video_to_mocap(np.arange(seq.n_frames))
     paths = [pf.marker_template_path(seq.path, b) for b in seq.birds]
     poses = reusable_poses(ws, seq, raw, paths) if ws is not None else None
-    if poses is not None and not np.array_equal(poses.frames, mocap.frames.astype(np.float64)):
-        poses = None
+    mocap = None if poses is None else _used_rows_only(raw, poses.frames, time, rows)
+    if mocap is None:
+        mocap = pf.read_raw_tracking(raw)
+        if poses is not None and not np.array_equal(poses.frames, mocap.frames.astype(np.float64)):
+            poses = None
     out = mocap_quality(mocap, templates, seq.species, seq.birds, time, rows, poses=poses)
     out.inputs = [Path(raw)] + [Path(pf.marker_template_path(seq.path, b)) for b in seq.birds]
     return out
+
+
+def _used_rows_only(raw, frames, mocap_time, rows: str):
+    """The raw tracking with only the rows video frames use parsed (the others NaN), or None.
+
+    ``frames``: the mo-cap frame numbers of the reusable poses (fitted from this file).
+    Only those rows' markers enter :func:`mocap_quality` once the poses are reused, so
+    about a third of the file is parsed. None (read it all) when the rows read do not
+    have the poses' frame numbers (the file is not the one they were fitted from).
+    """
+    from pop3d.io import pipeline_files as pf
+    from pop3d.mocap import MocapData
+
+    frames = np.asarray(frames, dtype=np.float64)
+    if frames.size == 0:
+        return None
+    idx = _video_rows(frames, mocap_time, rows)
+    used = np.unique(idx[idx >= 0])
+    part = pf.read_raw_tracking(raw, rows=used)
+    if not np.array_equal(part.frames.astype(np.float64), frames[used]):
+        return None
+    points = np.full((frames.size,) + part.points.shape[1:], np.nan)
+    points[used] = part.points
+    return MocapData(part.labels, points, frames.astype(np.int64), part.rate, part.source)

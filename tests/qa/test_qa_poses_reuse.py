@@ -74,3 +74,24 @@ def test_poses_of_other_birds_are_not_reused(sequence, fits, tmp_path):
     other.write_poses(poses)
     load_mocap_quality(seq, ws=other)
     assert fits == [1]
+
+
+def test_reused_poses_parse_only_the_used_rows_with_the_same_quality(sequence, monkeypatch):
+    seq = read_sequence(sequence, tables="none")
+    asked = []
+    real = pf.read_raw_tracking
+
+    def spy(path, rate=100.0, rows=None):
+        asked.append(None if rows is None else len(rows))
+        return real(path, rate, rows=rows)
+
+    monkeypatch.setattr(pf, "read_raw_tracking", spy)
+    for rows in ("round", "bracket"):
+        asked.clear()
+        reused = load_mocap_quality(seq, rows=rows, ws=Workspace(seq.path))
+        n_rows = len(real(pf.raw_tracking_path(seq.path)).frames)
+        assert len(asked) == 1 and asked[0] is not None and asked[0] < n_rows
+        fitted = load_mocap_quality(seq, rows=rows)
+        np.testing.assert_array_equal(reused.deviation, fitted.deviation)
+        np.testing.assert_array_equal(reused.residual, fitted.residual)
+        np.testing.assert_array_equal(reused.mocap_rows, fitted.mocap_rows)

@@ -1,0 +1,38 @@
+"""Picking whole data rows out of a CSV's bytes, so that only those are parsed.
+
+A step that needs a few rows of a large table (``pop3d qa`` needs the mo-cap rows
+the video frames use, about a third of ``Raw3DTrackingData.csv``) still reads and
+checks the whole text, but hands pandas only the header and the wanted lines: the
+parse, most of a read's cost, shrinks with them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["pick_lines"]
+
+
+def line_ends(raw: bytes, block: int = 1 << 24) -> np.ndarray:
+    """(L,) int64 positions of every ``\\n`` in ``raw``, found ``block`` bytes at a time."""
+    data = np.frombuffer(raw, np.uint8)
+    parts = [np.flatnonzero(data[s:s + block] == 10) + s for s in range(0, len(data), block)]
+    return np.concatenate(parts) if parts else np.zeros(0, np.int64)
+
+
+def pick_lines(raw: bytes, rows) -> bytes | None:
+    """The header line and data rows ``rows`` (0-based, increasing; past the end left out) of CSV bytes.
+
+    Returns None when the text is not plain enough to count rows by lines (quotes,
+    carriage returns, blank lines, no final newline): the caller then parses it all.
+    """
+    if not raw.endswith(b"\n") or b'"' in raw or b"\r" in raw or b"\n\n" in raw:
+        return None
+    rows = np.asarray(rows, np.int64)
+    if rows.size and (rows[0] < 0 or np.any(np.diff(rows) <= 0)):
+        raise ValueError("rows must be increasing and non-negative")
+    ends = line_ends(raw)
+    rows = rows[rows < len(ends) - 1]
+    starts = (ends[rows] + 1).tolist()
+    stops = (ends[rows + 1] + 1).tolist()
+    return raw[:ends[0] + 1] + b"".join([raw[a:b] for a, b in zip(starts, stops)])
