@@ -331,7 +331,7 @@ def table_extent(path, frame_column: str = "frame"):
 
 
 def encode_table(frames, values, decimals: int = 6, index: bool = True,
-                 block: int = 1024, workers: int | None = None) -> bytes:
+                 block: int = 512, workers: int | None = None) -> bytes:
     """The body (no header) of a published-layout table as bytes.
 
     Rows are ``[index,]frame,values...`` with ``%.{decimals}f`` numbers and NaN as
@@ -346,7 +346,7 @@ def encode_table(frames, values, decimals: int = 6, index: bool = True,
     return b"".join(encode_blocks(frames, values, decimals, index, block, workers))
 
 
-def encode_blocks(frames, values, decimals: int = 6, index: bool = True, block: int = 1024,
+def encode_blocks(frames, values, decimals: int = 6, index: bool = True, block: int = 512,
                   workers: int | None = None):
     """:func:`encode_table` as an iterator of byte chunks (``block`` rows each, in order).
 

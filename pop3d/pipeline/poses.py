@@ -18,7 +18,9 @@ gets NaN when
 
 from __future__ import annotations
 
+import os
 import warnings
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -127,11 +129,11 @@ def fit_poses(mocap, templates: dict, species, birds=None, min_markers: int = 3)
     birds = list(templates) if birds is None else list(birds)
     bodies = [b.prefix for b in species.bodies]
     T, B, NB = mocap.n_frames, len(birds), len(bodies)
-    R = np.full((T, B, NB, 3, 3), np.nan)
-    t = np.full((T, B, NB, 3), np.nan)
-    res = np.full((T, B, NB), np.nan)
-    n = np.zeros((T, B, NB), np.int64)
-    problems = []
+    R = np.empty((T, B, NB, 3, 3))  # every (bird, body) is filled below
+    t = np.empty((T, B, NB, 3))
+    res = np.empty((T, B, NB))
+    n = np.empty((T, B, NB), np.int64)
+    problems, jobs = [], []  # problems in bird, body order
     for bi, bird in enumerate(birds):
         if bird not in templates:
             raise Pop3dError(f"no marker template (<bird>.mp) for bird {bird}")
@@ -142,13 +144,19 @@ def fit_poses(mocap, templates: dict, species, birds=None, min_markers: int = 3)
             if len(missing) == len(labels):
                 raise Pop3dError(f"{mocap.source or 'mo-cap data'}: no markers of {bird}_{body.prefix} "
                                  f"(looked for {bird}_{body.markers[0]} ...)")
-            if missing:
-                problems.append(f"{bird}_{body.prefix}: markers {missing} are not in the mo-cap data")
-            meas = mocap.select([lab or "" for lab in labels])
-            fit = kabsch(tmpl, meas, min_markers=min_markers)
-            R[:, bi, k], t[:, bi, k], res[:, bi, k], n[:, bi, k] = fit.R, fit.t, fit.residual, fit.n_used
-            if T and not fit.ok.any():
-                problems.append(f"{bird}_{body.prefix}: no frame has {min_markers} or more markers (all NaN)")
+            why = [f"{bird}_{body.prefix}: markers {missing} are not in the mo-cap data"] if missing else []
+            jobs.append((bi, k, tmpl, [lab or "" for lab in labels], why))
+
+    def fit(job):
+        return kabsch(job[2], mocap.select(job[3]), min_markers=min_markers)
+
+    # two bodies at a time: the batched SVD releases the GIL (each fit is independent: same numbers)
+    with ThreadPoolExecutor(min(2, os.cpu_count() or 1)) as pool:
+        for (bi, k, _, _, why), f in zip(jobs, pool.map(fit, jobs)):
+            R[:, bi, k], t[:, bi, k], res[:, bi, k], n[:, bi, k] = f.R, f.t, f.residual, f.n_used
+            problems += why
+            if T and not f.ok.any():
+                problems.append(f"{birds[bi]}_{bodies[k]}: no frame has {min_markers} or more markers (all NaN)")
     frames = mocap.frames.astype(np.float64)
     return PoseSeries(birds, bodies, frames, R, t, res, n, mocap_time=frames.copy(), problems=problems)
 
