@@ -9,7 +9,9 @@ workspace's ``Annotation/`` folder (never the sequence's own ``Annotation/``):
 * ``T-CamN-BBox.csv``: ``,frame,<bird>_BBox_x,_y,_w,_h`` px.
 
 Numbers are written with 6 decimals. When two cameras have identical 3D rows (the
-same sync), the 3D text is encoded once and reused.
+same sync), the 3D text is encoded once and reused. Two cameras are written at a
+time (threads: the encoder and the disk writes release the GIL), the bytes those of
+one camera after the other.
 
 The native ``T.propagation.npz`` holds the arrays themselves (3D stored once,
 at Cam1's sync; the per-camera 3D CSVs differ only if the cameras' syncs do) for the app: ``points3d`` (F, B, P, 3), ``points2d``
@@ -60,22 +62,31 @@ def write_annotation(folder: str | Path, trial: str, cam_names, prop: Propagatio
     -------
     list of written paths
     """
+    from concurrent.futures import ThreadPoolExecutor
+
     F, B, P = prop.points3d.shape[:3]
     h2, h3, hb = (columns_2d(prop.birds, prop.point_names), columns_3d(prop.birds, prop.point_names),
                   columns_bbox(prop.birds))
-    written, cache = [], {}
-    for ci, cam in enumerate(cam_names):
-        paths = annotation_paths(folder, trial, cam)
-        X = prop.points3d if points3d_per_cam is None else points3d_per_cam[ci]
-        key = id(X)
-        if key not in cache:
-            cache[key] = encode_table(prop.frames, X.reshape(F, -1))
-        write_table(paths["Keypoint3D"], prop.frames, h3, None, encoded=cache[key], files=files)
+    per_cam = [prop.points3d if points3d_per_cam is None else points3d_per_cam[ci] for ci in range(len(cam_names))]
+    text3d = {}
+    for X in per_cam:  # cameras with the same 3D share one encoding
+        if id(X) not in text3d:
+            text3d[id(X)] = encode_table(prop.frames, X.reshape(F, -1))
+
+    def one(ci: int) -> list[Path]:
+        paths = annotation_paths(folder, trial, cam_names[ci])
+        write_table(paths["Keypoint3D"], prop.frames, h3, None, encoded=text3d[id(per_cam[ci])], files=files)
         write_table(paths["Keypoint2D"], prop.frames, h2, prop.points2d[ci].reshape(F, -1), files=files)
         write_table(paths["BBox"], prop.frames, hb, prop.bbox[ci].reshape(F, -1), files=files)
-        written += [paths["Keypoint2D"], paths["Keypoint3D"], paths["BBox"]]
-        if progress is not None:
-            progress(cam)
+        return [paths["Keypoint2D"], paths["Keypoint3D"], paths["BBox"]]
+
+    written = []
+    # two cameras at a time: one camera's encoding overlaps the other's writing and fsync
+    with ThreadPoolExecutor(2) as pool:
+        for cam, paths in zip(cam_names, pool.map(one, range(len(cam_names)))):
+            written += paths
+            if progress is not None:
+                progress(cam)
     return written
 
 
