@@ -126,20 +126,33 @@ def _encode_packed(pr, ints):
     words = np.empty((n, J + 2 * K), _U8)
     keep = np.empty((n, J + 2 * K), _U8)
     if J:
-        ip = ints["ip"]
-        hi = ip // 1000
-        words[:, :J] = (_T3[hi] << np.uint64(8)) | (_T3[ip - hi * 1000] << np.uint64(32)) | np.uint64(0x2C00_0000_0000_002D)
+        words[:, :J] = _pack(ints["ip"], 8, 0x2C00_0000_0000_002D)  # '-', 6 digits, ','
         keep[:, :J] = _KEEP_COL[ints["nd"] + 8 * ints["neg"]]
     wv, kv = words[:, J:].reshape(n, K, 2), keep[:, J:].reshape(n, K, 2)
-    hi = pr["ip"] // 1000
-    wv[..., 0] = (_T3[hi] << np.uint64(16)) | (_T3[pr["ip"] - hi * 1000] << np.uint64(40)) | np.uint64(0x2D30)
-    hi = pr["fp"] // 1000
-    wv[..., 1] = (_T3[hi] << np.uint64(8)) | (_T3[pr["fp"] - hi * 1000] << np.uint64(32)) | np.uint64(0x2C00_0000_0000_002E)
-    kv[..., 0] = np.where(pr["nan"], np.uint64(0), _KEEP_IP[pr["nd"] + 8 * pr["neg"]])
-    kv[..., 1] = np.where(pr["nan"], np.uint64(1 << 56), np.uint64(0x0101_0101_0101_0101))
+    wv[..., 0] = _pack(pr["ip"], 16, 0x2D30)  # pad, '-', 6 digits
+    wv[..., 1] = _pack(pr["fp"], 8, 0x2C00_0000_0000_002E)  # '.', 6 digits, ','
+    mask = _KEEP_IP[pr["nd"] + 8 * pr["neg"]]
+    mask[pr["nan"]] = 0
+    kv[..., 0] = mask
+    mask.fill(0x0101_0101_0101_0101)
+    mask[pr["nan"]] = 1 << 56
+    kv[..., 1] = mask
     raw = words.view(np.uint8).reshape(n, -1)
     raw[:, -1] = ord("\n")  # the last field's comma
     return raw[keep.view(np.uint8).reshape(n, -1).view(bool)].tobytes()
+
+
+def _pack(a, shift: int, fixed: int):
+    """(...) uint64 words: the 6 digits of int32 ``a`` (< 1e6) from byte ``shift // 8`` on, OR ``fixed``."""
+    hi = a // 1000
+    lo = a - hi * 1000
+    out = _T3[hi]
+    out <<= np.uint64(shift)
+    low = _T3[lo]
+    low <<= np.uint64(shift + 24)
+    out |= low
+    out |= np.uint64(fixed)
+    return out
 
 
 def _encode_digits(parts, n):
