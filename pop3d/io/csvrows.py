@@ -8,9 +8,17 @@ parse, most of a read's cost, shrinks with them.
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-__all__ = ["pick_lines"]
+from ..errors import FormatError
+
+if TYPE_CHECKING:
+    from .csvtable import Table
+
+__all__ = ["pick_lines", "read_rows"]
 
 
 def line_ends(raw: bytes, block: int = 1 << 24) -> np.ndarray:
@@ -36,3 +44,25 @@ def pick_lines(raw: bytes, rows) -> bytes | None:
     starts = (ends[rows] + 1).tolist()
     stops = (ends[rows + 1] + 1).tolist()
     return raw[:ends[0] + 1] + b"".join([raw[a:b] for a, b in zip(starts, stops)])
+
+
+def read_rows(path: Path, raw: bytes, rows, required_frame: bool, frame_column: str) -> Table:
+    """:func:`~.csvtable.read_table` of the checked text ``raw`` restricted to data rows ``rows``.
+
+    Only the picked lines are parsed; text that cannot be counted by lines, or an error in
+    those lines, goes to the whole file's read (its message names the file's own line).
+    """
+    from .csvtable import Table, _parse_table, read_table
+
+    picked = pick_lines(raw, rows)
+    if picked is not None:
+        try:
+            frames, keep, values = _parse_table(path, picked, picked.count(b"\n") + 1, required_frame,
+                                                frame_column)
+            return Table(path, frames, keep, values, [])
+        except FormatError:
+            pass  # the whole file's read names the line
+    tab = read_table(path, required_frame, frame_column)
+    take = np.asarray(rows, np.int64)
+    take = take[take < len(tab.frames)]
+    return Table(path, tab.frames[take], tab.columns, tab.values[take], [])

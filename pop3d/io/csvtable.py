@@ -214,7 +214,9 @@ def read_table(path, required_frame: bool = True, frame_column: str = "frame",
     _check_field_counts(path, raw)
     _check_header(path, raw)
     if rows is not None:
-        return _read_rows(path, raw, rows, required_frame, frame_column)
+        from .csvrows import read_rows  # the rows' lines only
+
+        return read_rows(path, raw, rows, required_frame, frame_column)
     most = raw.count(b"\n") + 1  # data rows at most (blank lines are skipped)
     whole = max_rows is None and not bom and len(raw) == before.st_size
     source = path if whole else raw  # the whole checked file: pandas re-reads it, its text is freed
@@ -246,24 +248,6 @@ def _parse_table(path: Path, source, most: int, required_frame: bool, frame_colu
         frames[offset:end], values[offset:end] = _chunk_values(path, df, keep, frame_column, offset)
         offset = end
     return frames[:offset], [str(c) for c in keep if c != frame_column], values[:offset]
-
-
-def _read_rows(path: Path, raw: bytes, rows, required_frame: bool, frame_column: str) -> Table:
-    """:func:`read_table` of the checked ``raw`` restricted to data rows ``rows``."""
-    from .csvrows import pick_lines
-
-    picked = pick_lines(raw, rows)
-    if picked is not None:
-        try:
-            frames, keep, values = _parse_table(path, picked, picked.count(b"\n") + 1, required_frame,
-                                                frame_column)
-            return Table(path, frames, keep, values, [])
-        except FormatError:
-            pass  # the whole file's read names the line
-    tab = read_table(path, required_frame, frame_column)
-    take = np.asarray(rows, np.int64)
-    take = take[take < len(tab.frames)]
-    return Table(path, tab.frames[take], tab.columns, tab.values[take], [])
 
 
 def _changed(path: Path, before: os.stat_result) -> bool:

@@ -133,19 +133,8 @@ def fit_poses(mocap, templates: dict, species, birds=None, min_markers: int = 3)
     t = np.empty((T, B, NB, 3))
     res = np.empty((T, B, NB))
     n = np.empty((T, B, NB), np.int64)
-    problems, jobs = [], []  # problems in bird, body order
-    for bi, bird in enumerate(birds):
-        if bird not in templates:
-            raise Pop3dError(f"no marker template (<bird>.mp) for bird {bird}")
-        for k, body in enumerate(species.bodies):
-            tmpl = template_markers(templates[bird], bird, body.markers)
-            labels = [marker_labels(mocap.labels, bird, m) for m in body.markers]
-            missing = [m for m, lab in zip(body.markers, labels) if lab is None]
-            if len(missing) == len(labels):
-                raise Pop3dError(f"{mocap.source or 'mo-cap data'}: no markers of {bird}_{body.prefix} "
-                                 f"(looked for {bird}_{body.markers[0]} ...)")
-            why = [f"{bird}_{body.prefix}: markers {missing} are not in the mo-cap data"] if missing else []
-            jobs.append((bi, k, tmpl, [lab or "" for lab in labels], why))
+    jobs = _body_jobs(mocap, templates, species, birds)
+    problems = []  # in bird, body order
 
     def fit(job):
         return kabsch(job[2], mocap.select(job[3]), min_markers=min_markers)
@@ -159,6 +148,27 @@ def fit_poses(mocap, templates: dict, species, birds=None, min_markers: int = 3)
                 problems.append(f"{birds[bi]}_{bodies[k]}: no frame has {min_markers} or more markers (all NaN)")
     frames = mocap.frames.astype(np.float64)
     return PoseSeries(birds, bodies, frames, R, t, res, n, mocap_time=frames.copy(), problems=problems)
+
+
+def _body_jobs(mocap, templates: dict, species, birds) -> list:
+    """One (bird index, body index, (M, 3) template, mo-cap labels, problems) per body to fit.
+
+    Raises :class:`Pop3dError` for a bird without a template or a body none of whose markers is recorded.
+    """
+    jobs = []
+    for bi, bird in enumerate(birds):
+        if bird not in templates:
+            raise Pop3dError(f"no marker template (<bird>.mp) for bird {bird}")
+        for k, body in enumerate(species.bodies):
+            tmpl = template_markers(templates[bird], bird, body.markers)
+            labels = [marker_labels(mocap.labels, bird, m) for m in body.markers]
+            missing = [m for m, lab in zip(body.markers, labels) if lab is None]
+            if len(missing) == len(labels):
+                raise Pop3dError(f"{mocap.source or 'mo-cap data'}: no markers of {bird}_{body.prefix} "
+                                 f"(looked for {bird}_{body.markers[0]} ...)")
+            why = [f"{bird}_{body.prefix}: markers {missing} are not in the mo-cap data"] if missing else []
+            jobs.append((bi, k, tmpl, [lab or "" for lab in labels], why))
+    return jobs
 
 
 def suspect_fits(poses: PoseSeries, factor: float = 5.0) -> np.ndarray:
