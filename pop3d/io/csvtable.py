@@ -366,7 +366,7 @@ def encode_blocks(frames, values, decimals: int = 6, index: bool = True, block: 
 
 
 def write_table(path, frames, columns, values, float_format: str = "%.6f",
-                index: bool = True, frame_column: str = "frame", encoded: bytes | None = None,
+                index: bool = True, frame_column: str = "frame", encoded: bytes | list | None = None,
                 files=None) -> Path:
     """Write a table in the published layout, atomically.
 
@@ -381,8 +381,9 @@ def write_table(path, frames, columns, values, float_format: str = "%.6f",
     float_format : str
         ``"%.Nf"`` (fast vectorised encoder) or any printf format such as ``"%r"``
         (exact round trips, slower).
-    encoded : bytes, optional
-        A body from :func:`encode_table` to reuse (identical tables in several files).
+    encoded : bytes or list of bytes, optional
+        A body to reuse (identical tables in several files): :func:`encode_table`'s bytes, or
+        :func:`encode_blocks`'s chunks as a list (no joined copy of the whole text).
     files : pop3d.atomic.FileSet, optional
         Stage the file in this set (committed with the others) instead of writing it now.
     """
@@ -397,7 +398,7 @@ def write_table(path, frames, columns, values, float_format: str = "%.6f",
         chunks = (encode_blocks(frames, values, int(fixed.group(1)), index) if fixed
                   else [_printf_body(frames, values, float_format, index)])
     else:
-        chunks = [encoded]
+        chunks = [encoded] if isinstance(encoded, bytes) else encoded
     with (files.open(path, "wb") if files is not None else atomic_write(path, "wb")) as fh:
         fh.write((",".join(head) + "\n").encode())
         for chunk in chunks:  # streamed: the whole text is never held at once

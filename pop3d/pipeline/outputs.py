@@ -28,7 +28,7 @@ import numpy as np
 
 from ..atomic import atomic_write
 from ..errors import FormatError
-from ..io.csvtable import encode_table, write_table
+from ..io.csvtable import encode_blocks, write_table
 from ..io.layout import columns_2d, columns_3d, columns_bbox
 from ..io.npz import load_npz
 from .propagate import Propagation
@@ -71,7 +71,7 @@ def write_annotation(folder: str | Path, trial: str, cam_names, prop: Propagatio
     text3d = {}
     for X in per_cam:  # cameras with the same 3D share one encoding
         if id(X) not in text3d:
-            text3d[id(X)] = encode_table(prop.frames, X.reshape(F, -1))
+            text3d[id(X)] = list(encode_blocks(prop.frames, X.reshape(F, -1)))  # chunks: never joined
 
     def one(ci: int) -> list[Path]:
         paths = annotation_paths(folder, trial, cam_names[ci])
