@@ -155,15 +155,19 @@ def _chunk_values(path: Path, df: pd.DataFrame, keep: list, frame_column: str, o
     else:
         frames = np.arange(offset, offset + len(df), dtype=np.int64)
     cols = [c for c in keep if c != frame_column]
-    values = np.empty((len(df), len(cols)), dtype=np.float64)
-    for j, col in enumerate(cols):
-        s = df[col]
-        if s.dtype.kind not in "fiub":
-            num = pd.to_numeric(s, errors="coerce")
-            if (num.isna() & s.notna() & (s.astype(str).str.strip() != "")).any():
-                raise _first_bad_cell(path, df, col, offset)
-            s = num
-        values[:, j] = s.to_numpy(dtype=np.float64)
+    kinds = dict(zip(df.columns, (d.kind for d in df.dtypes)))
+    if all(kinds[c] in "fiub" for c in cols):  # the common case: every column numeric, one copy
+        values = df[cols].to_numpy(dtype=np.float64)
+    else:
+        values = np.empty((len(df), len(cols)), dtype=np.float64)
+        for j, col in enumerate(cols):
+            s = df[col]
+            if s.dtype.kind not in "fiub":
+                num = pd.to_numeric(s, errors="coerce")
+                if (num.isna() & s.notna() & (s.astype(str).str.strip() != "")).any():
+                    raise _first_bad_cell(path, df, col, offset)
+                s = num
+            values[:, j] = s.to_numpy(dtype=np.float64)
     if np.isinf(values).any():
         row, j = (int(v[0]) for v in np.nonzero(np.isinf(values)))
         raise FormatError(path, "infinite value", line=offset + row + 2, column=str(cols[j]))
@@ -171,7 +175,7 @@ def _chunk_values(path: Path, df: pd.DataFrame, keep: list, frame_column: str, o
 
 
 def read_table(path, required_frame: bool = True, frame_column: str = "frame",
-               max_rows: int | None = None) -> Table:
+               max_rows: int | None = None, rows=None) -> Table:
     """Read a published-layout CSV.
 
     Parameters
@@ -184,6 +188,10 @@ def read_table(path, required_frame: bool = True, frame_column: str = "frame",
     max_rows : int, optional
         Read only the header and the first ``max_rows`` lines after it (with every check
         on those), for a first look at a large table (the app's first frame).
+    rows : (R,) int, optional
+        Only these data rows (0-based, increasing; rows past the end are left out). The
+        whole text is checked, only these rows are parsed (:func:`.csvrows.pick_lines`);
+        an error in them is reported as the whole file's read reports it.
 
     Raises
     ------
@@ -206,10 +214,26 @@ def read_table(path, required_frame: bool = True, frame_column: str = "frame",
     _check_text(path, raw)
     _check_field_counts(path, raw)
     _check_header(path, raw)
+    if rows is not None:
+        from .csvrows import read_rows  # the rows' lines only
+
+        return read_rows(path, raw, rows, required_frame, frame_column)
     most = raw.count(b"\n") + 1  # data rows at most (blank lines are skipped)
     whole = max_rows is None and not bom and len(raw) == before.st_size
     source = path if whole else raw  # the whole checked file: pandas re-reads it, its text is freed
     del raw
+    frames, keep, values = _parse_table(path, source, most, required_frame, frame_column)
+    if whole and _changed(path, before):
+        raise FormatError(path, "the file changed while it was being read; read it again")
+    warnings = []
+    if len(frames) and np.any(np.diff(frames) != 1):
+        warnings.append(f"{path}: frame column is not consecutive "
+                        f"({frames[0]}..{frames[-1]}, {len(frames)} rows)")
+    return Table(path, frames, keep, values, warnings)
+
+
+def _parse_table(path: Path, source, most: int, required_frame: bool, frame_column: str):
+    """(frames (N,), column names, values (N, K)) parsed from ``source`` (checked bytes or the path)."""
     frames, values = np.empty(0, np.int64), np.empty((0, 0))
     keep: list = []
     offset = 0  # data rows before the chunk (its first row is on line offset + 2)
@@ -224,15 +248,7 @@ def read_table(path, required_frame: bool = True, frame_column: str = "frame",
         end = offset + len(df)
         frames[offset:end], values[offset:end] = _chunk_values(path, df, keep, frame_column, offset)
         offset = end
-    if whole and _changed(path, before):
-        raise FormatError(path, "the file changed while it was being read; read it again")
-    keep = [c for c in keep if c != frame_column]
-    frames, values = frames[:offset], values[:offset]
-    warnings = []
-    if len(frames) and np.any(np.diff(frames) != 1):
-        warnings.append(f"{path}: frame column is not consecutive "
-                        f"({frames[0]}..{frames[-1]}, {len(frames)} rows)")
-    return Table(path, frames, [str(c) for c in keep], values, warnings)
+    return frames[:offset], [str(c) for c in keep if c != frame_column], values[:offset]
 
 
 def _changed(path: Path, before: os.stat_result) -> bool:
@@ -263,7 +279,7 @@ def _read_head(path: Path, max_rows: int, chunk: int = 1 << 16) -> bytes:
 
 
 def encode_table(frames, values, decimals: int = 6, index: bool = True,
-                 block: int = 1024, workers: int | None = None) -> bytes:
+                 block: int = 512, workers: int | None = None) -> bytes:
     """The body (no header) of a published-layout table as bytes.
 
     Rows are ``[index,]frame,values...`` with ``%.{decimals}f`` numbers and NaN as
@@ -278,7 +294,7 @@ def encode_table(frames, values, decimals: int = 6, index: bool = True,
     return b"".join(encode_blocks(frames, values, decimals, index, block, workers))
 
 
-def encode_blocks(frames, values, decimals: int = 6, index: bool = True, block: int = 1024,
+def encode_blocks(frames, values, decimals: int = 6, index: bool = True, block: int = 512,
                   workers: int | None = None):
     """:func:`encode_table` as an iterator of byte chunks (``block`` rows each, in order).
 
@@ -314,7 +330,7 @@ def encode_blocks(frames, values, decimals: int = 6, index: bool = True, block: 
 
 
 def write_table(path, frames, columns, values, float_format: str = "%.6f",
-                index: bool = True, frame_column: str = "frame", encoded: bytes | None = None,
+                index: bool = True, frame_column: str = "frame", encoded: bytes | list | None = None,
                 files=None) -> Path:
     """Write a table in the published layout, atomically.
 
@@ -329,8 +345,9 @@ def write_table(path, frames, columns, values, float_format: str = "%.6f",
     float_format : str
         ``"%.Nf"`` (fast vectorised encoder) or any printf format such as ``"%r"``
         (exact round trips, slower).
-    encoded : bytes, optional
-        A body from :func:`encode_table` to reuse (identical tables in several files).
+    encoded : bytes or list of bytes, optional
+        A body to reuse (identical tables in several files): :func:`encode_table`'s bytes, or
+        :func:`encode_blocks`'s chunks as a list (no joined copy of the whole text).
     files : pop3d.atomic.FileSet, optional
         Stage the file in this set (committed with the others) instead of writing it now.
     """
@@ -345,7 +362,7 @@ def write_table(path, frames, columns, values, float_format: str = "%.6f",
         chunks = (encode_blocks(frames, values, int(fixed.group(1)), index) if fixed
                   else [_printf_body(frames, values, float_format, index)])
     else:
-        chunks = [encoded]
+        chunks = [encoded] if isinstance(encoded, bytes) else encoded
     with (files.open(path, "wb") if files is not None else atomic_write(path, "wb")) as fh:
         fh.write((",".join(head) + "\n").encode())
         for chunk in chunks:  # streamed: the whole text is never held at once
