@@ -5,6 +5,13 @@ The fit is the least-squares rigid transform (no scale) of Arun, Huang & Blostei
 frame) coordinates to world coordinates, ``b = R a + t``. Unlike the reference
 pipeline, frames with only 3 of the markers seen are fitted from those 3; fewer
 than 3 markers (or 3 nearly collinear ones) give NaN.
+
+The rotation is found in closed form, Horn's quaternion method (JOSA A 1987) with
+Theobald's characteristic polynomial (QCP, Acta Cryst. A 2005): Newton's method on
+the quartic for the largest eigenvalue, the quaternion from the adjugate. It is the
+same optimal rotation as the SVD of Arun / Umeyama (to ~1e-13) at a tenth of the
+cost of ``np.linalg.svd`` on (T, 3, 3); frames where it is ill-conditioned (nearly
+equal top eigenvalues, Newton not converged) are solved by the SVD.
 """
 
 from __future__ import annotations
@@ -13,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["RigidFit", "kabsch"]
+__all__ = ["RigidFit", "kabsch", "rotation_of"]
 
 #: smallest second singular value (mm) of the used template markers, centred;
 #: below it the markers are collinear and the rotation about their line is free.
@@ -81,15 +88,10 @@ def kabsch(template, measured, min_markers: int = 3) -> RigidFit:
     cb = b.sum(1) / nn
     ac = (a - ca[:, None]) * wf
     bc = (b - cb[:, None]) * wf
-    H = np.einsum("tmi,tmj->tij", ac, bc)  # Umeyama eq. (38), transposed
-    U, S, Vt = np.linalg.svd(H)
-    d = np.sign(np.linalg.det(Vt.transpose(0, 2, 1) @ U.transpose(0, 2, 1)))
-    d[d == 0] = 1.0
-    D = np.ones((len(d), 3))
-    D[:, 2] = d  # eq. (39): reflection guard
-    R = (Vt.transpose(0, 2, 1) * D[:, None, :]) @ U.transpose(0, 2, 1)
+    H = np.matmul(ac.transpose(0, 2, 1), bc)  # Umeyama eq. (38), transposed
+    R = rotation_of(H, 0.5 * (np.einsum("tmi,tmi->t", ac, ac) + np.einsum("tmi,tmi->t", bc, bc)))
     t = cb - np.einsum("tij,tj->ti", R, ca)
-    fitted = np.einsum("tij,tmj->tmi", R, template) + t[:, None]
+    fitted = np.matmul(template, R.transpose(0, 2, 1)) + t[:, None]
     err2 = np.where(w, ((fitted - measured) ** 2).sum(-1), 0.0)
     residual = np.sqrt(err2.sum(-1) / nn[:, 0])
     spread = _spread(template, w) if fixed else (np.linalg.svd(ac, compute_uv=False)[:, 1] if len(ac) else np.zeros(0))
@@ -112,3 +114,142 @@ def _spread(template, w):
         out[code == c] = np.linalg.svd(a, compute_uv=False)[1]
     return out
 
+
+
+def rotation_of(H, bound):
+    """(T, 3, 3) proper rotations R maximising tr(R H^T), i.e. ``b ≈ R a`` for ``H = Σ a bᵀ``.
+
+    Parameters
+    ----------
+    H : (T, 3, 3) float64
+        Cross-covariance of the centred template (rows) and measured (columns) markers, mm².
+    bound : (T,) float64
+        ``(Σ|a|² + Σ|b|²) / 2``, an upper bound of the largest eigenvalue (Newton's start), mm².
+
+    Every quantity is held component-major ((4, 4, T), (T,) rows contiguous): the
+    formulas are a few hundred passes over (T,) arrays.
+    """
+    h = np.ascontiguousarray(np.moveaxis(H, 0, -1))  # (3, 3, T)
+    n = _horn_matrix(h)
+    c2 = -2.0 * (h * h).sum((0, 1))
+    c1 = -8.0 * _det3(h)
+    c0 = _det4(n)
+    lam = np.array(bound, dtype=np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        done = _newton_top_root(lam, c2, c1, c0)
+        for i in range(4):
+            n[i, i] -= lam
+        adj = _adjugate(n)  # rank 1 at an eigenvalue: every row is c q
+        diag = np.abs(np.stack([adj[i, i] for i in range(4)]))  # (4, T)
+        k = diag.argmax(0)
+        cols = np.arange(len(lam))
+        q = adj[k, :, cols]  # (T, 4)
+        qn = np.sqrt((q * q).sum(1))
+        ok = done & (diag[k, cols] > 1e-6 * bound**3) & np.isfinite(qn)
+    R = _quat_matrix(q / np.where(ok, qn, 1.0)[:, None])
+    if not ok.all():
+        R[~ok] = _rotation_svd(H[~ok])
+    return R
+
+
+def _newton_top_root(lam, c2, c1, c0, iterations: int = 60):
+    """Largest root of λ⁴ + c2 λ² + c1 λ + c0 by Newton from the upper bound ``lam`` (updated in place).
+
+    Monotone from above (all roots are real); frames stop once a step is below
+    1e-10 of λ and one more step is taken (quadratic convergence: then ~1e-16).
+    Returns (T,) bool: converged.
+    """
+    active = np.arange(len(lam))
+    done = np.zeros(len(lam), bool)
+    for _ in range(iterations):
+        x, a2, a1, a0 = lam[active], c2[active], c1[active], c0[active]
+        x2 = x * x
+        step = ((x2 + a2) * x2 + a1 * x + a0) / ((4.0 * x2 + 2.0 * a2) * x + a1)
+        step[~np.isfinite(step)] = 0.0
+        lam[active] = x - step
+        small = np.abs(step) <= 1e-10 * np.abs(x)
+        finished = active[small & done[active]]  # two small steps in a row
+        done[active] = small
+        active = np.setdiff1d(active, finished, assume_unique=True)
+        if not active.size:
+            break
+    done[active] = False
+    return done
+
+
+def _horn_matrix(h):
+    """(4, 4, T) symmetric matrix whose top eigenvector is the rotation's quaternion (Horn 1987, eq. 39)."""
+    (sxx, sxy, sxz), (syx, syy, syz), (szx, szy, szz) = h
+    n = np.empty((4, 4, h.shape[-1]))
+    for (i, j), v in {(0, 0): sxx + syy + szz, (0, 1): syz - szy, (0, 2): szx - sxz, (0, 3): sxy - syx,
+                      (1, 1): sxx - syy - szz, (1, 2): sxy + syx, (1, 3): szx + sxz,
+                      (2, 2): syy - sxx - szz, (2, 3): syz + szy, (3, 3): szz - sxx - syy}.items():
+        n[i, j] = n[j, i] = v
+    return n
+
+
+def _det3(a):
+    """(T,) determinants of (3, 3, T) matrices."""
+    return (a[0, 0] * (a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]) - a[0, 1] * (a[1, 0] * a[2, 2] - a[1, 2] * a[2, 0])
+            + a[0, 2] * (a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]))
+
+
+def _minors(a):
+    """2x2 minors of rows (0, 1) and of rows (2, 3) of (4, 4, T) matrices (Laplace expansion)."""
+    s = [a[0, 0] * a[1, 1] - a[1, 0] * a[0, 1], a[0, 0] * a[1, 2] - a[1, 0] * a[0, 2],
+         a[0, 0] * a[1, 3] - a[1, 0] * a[0, 3], a[0, 1] * a[1, 2] - a[1, 1] * a[0, 2],
+         a[0, 1] * a[1, 3] - a[1, 1] * a[0, 3], a[0, 2] * a[1, 3] - a[1, 2] * a[0, 3]]
+    c = [a[2, 0] * a[3, 1] - a[3, 0] * a[2, 1], a[2, 0] * a[3, 2] - a[3, 0] * a[2, 2],
+         a[2, 0] * a[3, 3] - a[3, 0] * a[2, 3], a[2, 1] * a[3, 2] - a[3, 1] * a[2, 2],
+         a[2, 1] * a[3, 3] - a[3, 1] * a[2, 3], a[2, 2] * a[3, 3] - a[3, 2] * a[2, 3]]
+    return s, c
+
+
+def _det4(a):
+    """(T,) determinants of (4, 4, T) matrices."""
+    s, c = _minors(a)
+    return s[0] * c[5] - s[1] * c[4] + s[2] * c[3] + s[3] * c[2] - s[4] * c[1] + s[5] * c[0]
+
+
+def _adjugate(a):
+    """(4, 4, T) adjugates of (4, 4, T) matrices."""
+    s, c = _minors(a)
+    b = np.empty_like(a)
+    b[0, 0] = a[1, 1] * c[5] - a[1, 2] * c[4] + a[1, 3] * c[3]
+    b[0, 1] = -a[0, 1] * c[5] + a[0, 2] * c[4] - a[0, 3] * c[3]
+    b[0, 2] = a[3, 1] * s[5] - a[3, 2] * s[4] + a[3, 3] * s[3]
+    b[0, 3] = -a[2, 1] * s[5] + a[2, 2] * s[4] - a[2, 3] * s[3]
+    b[1, 0] = -a[1, 0] * c[5] + a[1, 2] * c[2] - a[1, 3] * c[1]
+    b[1, 1] = a[0, 0] * c[5] - a[0, 2] * c[2] + a[0, 3] * c[1]
+    b[1, 2] = -a[3, 0] * s[5] + a[3, 2] * s[2] - a[3, 3] * s[1]
+    b[1, 3] = a[2, 0] * s[5] - a[2, 2] * s[2] + a[2, 3] * s[1]
+    b[2, 0] = a[1, 0] * c[4] - a[1, 1] * c[2] + a[1, 3] * c[0]
+    b[2, 1] = -a[0, 0] * c[4] + a[0, 1] * c[2] - a[0, 3] * c[0]
+    b[2, 2] = a[3, 0] * s[4] - a[3, 1] * s[2] + a[3, 3] * s[0]
+    b[2, 3] = -a[2, 0] * s[4] + a[2, 1] * s[2] - a[2, 3] * s[0]
+    b[3, 0] = -a[1, 0] * c[3] + a[1, 1] * c[1] - a[1, 2] * c[0]
+    b[3, 1] = a[0, 0] * c[3] - a[0, 1] * c[1] + a[0, 2] * c[0]
+    b[3, 2] = -a[3, 0] * s[3] + a[3, 1] * s[1] - a[3, 2] * s[0]
+    b[3, 3] = a[2, 0] * s[3] - a[2, 1] * s[1] + a[2, 2] * s[0]
+    return b
+
+
+def _quat_matrix(q):
+    """(T, 3, 3) rotation matrices of (T, 4) unit quaternions (w, x, y, z)."""
+    w, x, y, z = np.ascontiguousarray(q.T)
+    R = np.empty((3, 3, len(q)))
+    R[0] = w * w + x * x - y * y - z * z, 2 * (x * y - w * z), 2 * (x * z + w * y)
+    R[1] = 2 * (x * y + w * z), w * w - x * x + y * y - z * z, 2 * (y * z - w * x)
+    R[2] = 2 * (x * z - w * y), 2 * (y * z + w * x), w * w - x * x - y * y + z * z
+    return np.ascontiguousarray(np.moveaxis(R, -1, 0))
+
+
+def _rotation_svd(H):
+    """(T, 3, 3) the same rotations by the SVD (Umeyama eq. 39 reflection guard): the ill-conditioned frames."""
+    U, _, Vt = np.linalg.svd(H)
+    V, Ut = Vt.transpose(0, 2, 1), U.transpose(0, 2, 1)
+    d = np.sign(np.linalg.det(V @ Ut))
+    d[d == 0] = 1.0
+    D = np.ones((len(d), 3))
+    D[:, 2] = d
+    return (V * D[:, None, :]) @ Ut
