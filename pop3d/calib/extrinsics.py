@@ -320,6 +320,9 @@ def refine_poses_and_offsets(cameras, observations, points, first_frame: int, ra
                              f_scale: float = 1.0, drift_bounds_ppm=None):
     """Bundle adjustment of every camera's pose and time offset on mo-cap markers (world fixed).
 
+    The world is the mo-cap's and every camera has its own clock, so nothing is shared: each
+    camera is solved on its own (:func:`pop3d.calib.posetime.fit_pose_time`).
+
     Parameters
     ----------
     cameras : list of C Camera (intrinsics kept, first poses).
@@ -340,50 +343,18 @@ def refine_poses_and_offsets(cameras, observations, points, first_frame: int, ra
     lags_ms : (C,) float64 time offset of each camera (at its mean observed frame with a drift)
     errors_px : list of C (N,) reprojection errors after refinement
     drifts : (C,) float64 ppm, (C,) their 1-sigma, ppm, and (C,) the 1-sigma of each camera centre, mm
-        (root of the covariance trace, from the Jacobian and the inliers' scatter; only with
-        ``drift_bounds_ppm``)
+        (only with ``drift_bounds_ppm``; see :class:`pop3d.calib.posetime.PoseTimeFit`)
     """
-    from scipy.optimize import least_squares
-    from scipy.sparse import lil_matrix
+    from .posetime import fit_pose_time
 
-    pts = np.asarray(points, float)
-    C, P = len(cameras), 7 if drift_bounds_ppm is None else 8
-    sizes = [o.px.shape[0] for o in observations]
-    offs = np.concatenate([[0], np.cumsum(sizes)])
-    ref = [float(np.mean(o.mocap_frames)) if o.mocap_frames.size else 0.0 for o in observations]
-
-    def project(c, theta):
-        o = observations[c]
-        shift = theta[6] * rate / 1e3
-        if P == 8:
-            shift = shift + theta[7] * 1e-6 * (o.mocap_frames - ref[c])
-        X = _marker_at(pts, first_frame, o.columns, o.mocap_frames + shift)
-        return cameras[c].with_pose(theta[:3], theta[3:6]).project(X) - o.px
-
-    def residuals(theta):
-        r = [project(c, theta[P * c:P * c + P]) for c in range(C)]
-        return np.nan_to_num(np.concatenate(r).ravel(), nan=0.0) if r else np.zeros(0)
-
-    sp = lil_matrix((2 * offs[-1], P * C), dtype=np.int8)
-    for c in range(C):
-        sp[2 * offs[c]:2 * offs[c + 1], P * c:P * c + P] = 1
-    bounds = [list(lag_bounds_ms[c]) + (list(drift_bounds_ppm[c]) if P == 8 else []) for c in range(C)]
-    theta0 = np.concatenate([np.r_[cameras[c].rvec, cameras[c].tvec,
-                                   [np.clip(0.0, b0, b1 - 1e-7) for b0, b1 in zip(bounds[c][::2], bounds[c][1::2])]]
-                             for c in range(C)])
-    lo = np.concatenate([np.r_[np.full(6, -np.inf), bounds[c][::2]] for c in range(C)])
-    hi = np.concatenate([np.r_[np.full(6, np.inf), bounds[c][1::2]] for c in range(C)])
-    sol = least_squares(residuals, theta0, jac_sparsity=sp.tocsr(), bounds=(lo, np.maximum(hi, lo + 1e-6)),
-                        loss="cauchy", f_scale=f_scale, x_scale="jac", method="trf", ftol=1e-10, xtol=1e-10)
-    out, lags, errs = [], np.empty(C), []
-    for c in range(C):
-        th = sol.x[P * c:P * c + P]
-        out.append(cameras[c].with_pose(th[:3], th[3:6]))
-        lags[c] = th[6]
-        errs.append(np.linalg.norm(project(c, th), axis=1))
-    if P == 7:
+    fits = [fit_pose_time(cam, o, points, first_frame, rate, lag_bounds_ms[c],
+                          None if drift_bounds_ppm is None else drift_bounds_ppm[c], f_scale)
+            for c, (cam, o) in enumerate(zip(cameras, observations))]
+    out, lags, errs = [f.camera for f in fits], np.array([f.lag_ms for f in fits]), [f.errors_px for f in fits]
+    if drift_bounds_ppm is None:
         return out, lags, errs
-    return out, lags, errs, (sol.x[7::8].copy(), *_sigmas(sol, P, C, errs, f_scale))
+    return out, lags, errs, tuple(np.array([getattr(f, k) for f in fits])
+                                  for k in ("drift_ppm", "drift_sd_ppm", "centre_sd_mm"))
 
 
 def _centre_jacobian(theta: np.ndarray) -> np.ndarray:
@@ -397,26 +368,3 @@ def _centre_jacobian(theta: np.ndarray) -> np.ndarray:
         d[i] = h
         J[:, i] = (centre(theta[:6] + d) - centre(theta[:6] - d)) / (2 * h)
     return J
-
-
-def _sigmas(sol, P: int, C: int, errs, f_scale: float) -> tuple[np.ndarray, np.ndarray]:
-    """(C,) 1-sigma of each camera's drift (ppm) and (C,) of its centre (mm) from the Jacobian at the
-    solution and the inliers' scatter (robust weights ignored: the inliers are what counts)."""
-    J = sol.jac.tocsc() if hasattr(sol.jac, "tocsc") else sol.jac
-    out, centre = np.full(C, np.inf), np.full(C, np.inf)
-    for c in range(C):
-        cols = slice(P * c, P * c + P)
-        Jc = J[:, cols]
-        Jc = Jc.toarray() if hasattr(Jc, "toarray") else np.asarray(Jc)
-        rows = np.abs(Jc).sum(1) > 0
-        e = errs[c][np.isfinite(errs[c])]
-        inl = e[e < 3 * f_scale]
-        sigma = float(np.sqrt(np.mean(inl ** 2) / 2)) if inl.size else np.inf  # px per axis
-        try:
-            cov = np.linalg.inv(Jc[rows].T @ Jc[rows]) * sigma ** 2
-        except np.linalg.LinAlgError:
-            continue
-        out[c] = float(np.sqrt(max(cov[7, 7], 0.0)))
-        Jc6 = _centre_jacobian(sol.x[cols])
-        centre[c] = float(np.sqrt(max(np.trace(Jc6 @ cov[:6, :6] @ Jc6.T), 0.0)))
-    return out, centre
