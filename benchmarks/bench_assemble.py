@@ -77,12 +77,31 @@ def evaluate(seq_dir: Path, built: Path) -> list[dict]:
             "drift_err_ppm": None if drift is None else float(drift - drift_true), "drift_true_ppm": drift_true,
             "drift_bound_ppm": side[cam.name].get("drift_bound_ppm"),
             "marker_lag_ms": side[cam.name].get("marker_lag_ms"),
+            "marker_lag_sd_ms": side[cam.name].get("marker_lag_sd_ms"),
+            "marker_drift_err_ppm": _minus(side[cam.name].get("marker_drift_ppm"), drift_true),
+            "marker_drift_sd_ppm": side[cam.name].get("marker_drift_sd_ppm"),
+            "marker_sigma_inflation": side[cam.name].get("marker_sigma_inflation"),
+            "flash_edge_miss_ms": side[cam.name].get("flash_edge_miss_ms"),
+            "drift_in_bound": _in_bound(drift, side[cam.name], drift_true,
+                                        (side[cam.name]["map_b"] * fps / clocks["mocap_rate"] - 1) * 1e6),
             "click_lag_ms": side[cam.name].get("click_lag_ms"),
             "n_obs": ext[cam.name].get("n_observations", ext[cam.name].get("n_inliers")),
             "n_blobs": ext[cam.name].get("n_blobs"), "coverage": ext[cam.name].get("image_coverage"),
             "centre_sd_mm": ext[cam.name].get("centre_sd_mm"), "rms_px": ext[cam.name].get("rms_px"),
         })
     return rows
+
+
+def _minus(x, y):
+    return None if x is None else float(x - y)
+
+
+def _in_bound(drift, side: dict, drift_true: float, kept_ppm: float) -> float:
+    """1.0 when the true drift is within what the report says: within 20 ppm (the goal) of a claimed
+    drift, else within ``drift_bound_ppm`` of the rate the map kept (``kept_ppm``)."""
+    if drift is not None and not side.get("drift_held"):
+        return float(abs(drift - drift_true) <= 20.0)
+    return float(abs(kept_ppm - drift_true) <= side.get("drift_bound_ppm", 200.0))
 
 
 def _json(*args) -> dict:
@@ -141,8 +160,9 @@ def main() -> None:
     print(f"session seed {a.seed}, {a.birds} birds, {a.seconds:g} s, {a.resolution}; synth {t_synth:.0f} s, "
           f"assemble {t_asm:.0f} s (shared 2-core machine)")
     keys = ["fx_pct", "fy_pct", "pp_px", "centre_mm", "angle_deg", "sync_array_ms", "map_at_flashes_ms",
-            "drift_err_ppm", "drift_true_ppm", "drift_bound_ppm", "click_lag_ms", "marker_lag_ms", "n_obs", "n_blobs",
-            "coverage", "rms_px", "centre_sd_mm"]
+            "drift_err_ppm", "drift_true_ppm", "drift_bound_ppm", "drift_in_bound", "click_lag_ms", "marker_lag_ms",
+            "marker_lag_sd_ms", "marker_drift_err_ppm", "marker_drift_sd_ppm", "marker_sigma_inflation",
+            "flash_edge_miss_ms", "n_obs", "n_blobs", "coverage", "rms_px", "centre_sd_mm"]
     print("camera " + " ".join(f"{k[:13]:>13}" for k in keys))
     for r in rows:
         print(f"{r['camera']:6} " + " ".join(f"{r[k]:13.4f}" if r[k] is not None else f"{'-':>13}" for k in keys))

@@ -18,7 +18,7 @@ import numpy as np
 
 from ..errors import EmptyResultError
 
-__all__ = ["flash_window", "move_sync", "observations_of", "refine_all_cameras"]
+__all__ = ["flash_window", "move_sync", "observations_of", "refine_all_cameras", "edge_miss_ms"]
 
 
 def flash_window(res) -> tuple[float, float]:
@@ -60,10 +60,15 @@ def observations_of(mi, clicks, blobs, res):
 
 
 def refine_all_cameras(cams, mi, syncs, obs, limits, reports_sync, reports_ext):
-    """Bundle adjustment of all cameras (pose + time offset) on their observations ``obs``.
+    """Every camera's pose, time offset and drift refined on its observations ``obs``.
 
-    The offsets move within each camera's flash window widened by ``limits.lag_agree_ms``;
-    each SyncResult in ``syncs`` is moved to its camera's offset. Returns the refined cameras.
+    Nothing is shared between cameras (the mo-cap holds the world, each camera has its own clock),
+    so each is solved on its own (:func:`pop3d.calib.posetime.fit_pose_time`). The offsets move
+    within each camera's flash window widened by ``limits.lag_agree_ms``; the drift within what
+    clocks can do. A drift is claimed when ``limits.drift_claim_sigmas`` times its 1-sigma (scaled by
+    the scatter of the per-second offsets) is within ``limits.drift_claim_ppm``; a camera whose drift
+    is not claimed is solved again with the drift held, so that it does not bend its pose and offset.
+    Each SyncResult in ``syncs`` is moved to its camera's clock. Returns the refined cameras.
 
     Raises
     ------
@@ -71,49 +76,87 @@ def refine_all_cameras(cams, mi, syncs, obs, limits, reports_sync, reports_ext):
         A camera whose markers reproject best at the edge of what its flashes allow by more than
         ``limits.lag_agree_ms`` (wrong LED box, whole-period shift, or mo-cap file).
     """
-    from ..calib.extrinsics import image_coverage, refine_poses_and_offsets
+    from ..calib.posetime import fit_pose_time
 
-    rate = mi.mocap.rate
+    rate, pts, first = mi.mocap.rate, mi.mocap.points, mi.mocap.first_frame
     windows = [flash_window(r) for r in syncs]
     slack = limits.lag_agree_ms
-    bounds = [((lo - r.a) / rate * 1e3 - slack, (hi - r.a) / rate * 1e3 + slack) for r, (lo, hi) in
-              zip(syncs, windows)]
-    drift_bounds = [(-limits.max_drift_ppm - r.drift_ppm, limits.max_drift_ppm - r.drift_ppm) for r in syncs]
-    _, _, _, (fitted, drift_sd, _) = refine_poses_and_offsets(
-        cams, obs, mi.mocap.points, mi.mocap.first_frame, rate, bounds, drift_bounds_ppm=drift_bounds)
-    # a drift that is not claimed must not bend the poses and offsets: solve again with every drift
-    # held (the claimed ones at their value, the others at the flash fit's)
-    claimed = np.isfinite(drift_sd) & (drift_sd <= limits.drift_claim_sd_ppm)
-    held = [(d - 1e-3, d + 1e-3) for d in np.where(claimed, fitted, 0.0)]
-    out, lags, errs, (_, _, centre_sd) = refine_poses_and_offsets(
-        cams, obs, mi.mocap.points, mi.mocap.first_frame, rate, bounds, drift_bounds_ppm=held)
-    for c, (cam, r, (lo, hi)) in enumerate(zip(out, syncs, windows)):
+    out = []
+    for c, (cam, r, (lo, hi)) in enumerate(zip(cams, syncs, windows)):
         lo_ms, hi_ms = (lo - r.a) / rate * 1e3, (hi - r.a) / rate * 1e3
-        e = errs[c]
-        inl = np.isfinite(e) & (e < 2.0)
-        reports_sync[c].figures.update(marker_lag_ms=float(lags[c]), flash_window_ms=[lo_ms, hi_ms])
-        reports_ext[c].figures.update(
-            n_observations=int(e.size), n_inliers=int(inl.sum()),
-            rms_px=float(np.sqrt(np.mean(e[inl] ** 2))) if inl.any() else float("nan"),
-            image_coverage=image_coverage(obs[c].px[inl], cam.size), centre_sd_mm=float(centre_sd[c]),
-            centre_mm=[round(float(v), 2) for v in cam.center])
-        if not lo_ms - slack + 1e-3 < lags[c] < hi_ms + slack - 1e-3:
+        bounds = (lo_ms - slack, hi_ms + slack)
+        drift_bounds = (-limits.max_drift_ppm - r.drift_ppm, limits.max_drift_ppm - r.drift_ppm)
+        free = fit_pose_time(cam, obs[c], pts, first, rate, bounds, drift_bounds)
+        claimed = bool(np.isfinite(free.drift_sd_ppm)
+                       and limits.drift_claim_sigmas * free.drift_sd_ppm <= limits.drift_claim_ppm)
+        fit = free if claimed else fit_pose_time(free.camera, obs[c], pts, first, rate, bounds)
+        _report_fit(fit, free, obs[c], cam.size, reports_sync[c], reports_ext[c], lo_ms, hi_ms)
+        if not lo_ms - slack + 1e-3 < fit.lag_ms < hi_ms + slack - 1e-3:
             raise EmptyResultError(f"sync {cam.name}: the markers reproject best at the edge of what the flashes "
                                    f"allow ({lo_ms:+.1f} to {hi_ms:+.1f} ms, +-{slack:g} ms): wrong LED box, "
                                    "whole-period shift or mo-cap file?")
-        if not lo_ms <= lags[c] <= hi_ms:
-            reports_sync[c].warnings.append(f"the markers reproject best {lags[c]:+.1f} ms from the flash fit, "
+        if not lo_ms <= fit.lag_ms <= hi_ms:
+            reports_sync[c].warnings.append(f"the markers reproject best {fit.lag_ms:+.1f} ms from the flash fit, "
                                             f"outside the flashes' window ({lo_ms:+.1f} to {hi_ms:+.1f} ms)")
-        m_ref = float(np.mean(obs[c].mocap_frames)) if obs[c].mocap_frames.size else r.a
-        _apply_time(r, lags[c] * rate / 1e3, fitted[c], drift_sd[c], m_ref, limits, reports_sync[c])
+        _apply_time(r, fit.lag_ms * rate / 1e3, free, claimed, fit.ref_frame if obs[c].mocap_frames.size else r.a,
+                    limits, reports_sync[c])
+        reports_sync[c].figures["flash_edge_miss_ms"] = edge_miss_ms(r)
+        _sync_bound(r, fit, free, claimed, limits, reports_sync[c], cam.name)
+        out.append(fit.camera)
     return out
 
 
-def _apply_time(res, shift_frames: float, drift_ppm: float, drift_sd: float, m_ref: float, limits, rep) -> None:
-    """Move the sync ``res`` by the markers' shift at mo-cap frame ``m_ref``; take their drift only when
-    it is measured to ``limits.drift_claim_sd_ppm`` (1 sigma), else keep the rates and say what is bounded."""
-    rep.figures.update(marker_drift_ppm=float(drift_ppm), marker_drift_sd_ppm=float(drift_sd))
-    claimed = bool(np.isfinite(drift_sd) and drift_sd <= limits.drift_claim_sd_ppm)
+def _sync_bound(res, fit, free, claimed: bool, limits, rep, name: str) -> None:
+    """``marker_sync_bound_ms``: how far the map may be off at the farthest flash, ``drift_claim_sigmas``
+    times the offset's 1-sigma plus the drift's bound (claimed: the same sigmas of its 1-sigma; else
+    ``drift_bound_ppm``) over the flash's distance from the markers' mean frame; a warning above
+    ``limits.sync_warn_ms`` (a camera with few markers found)."""
+    k = limits.drift_claim_sigmas
+    far_s = float(np.max(np.abs(res.sync.mocap_frames - fit.ref_frame))) / res.rate if res.sync.mocap_frames.size \
+        else 0.0
+    drift = k * free.drift_sd_ppm if claimed else rep.figures.get("drift_bound_ppm") or limits.max_drift_ppm
+    bound = float(k * fit.lag_sd_ms + drift * 1e-6 * far_s * 1e3)
+    rep.figures["marker_sync_bound_ms"] = bound
+    if not bound <= limits.sync_warn_ms:
+        rep.warnings.append(f"the markers found time {name} only to +-{bound:.1f} ms at the flashes ({k:g} sigma of "
+                            f"their offset, +-{fit.lag_sd_ms:.2f} ms, plus the drift's bound +-{drift:.0f} ppm over "
+                            f"{far_s:.1f} s): more markers (clicks) or a longer recording would time it better")
+
+
+def edge_miss_ms(res) -> float | None:
+    """How far (ms, 0 when through every one) the map ``res`` passes from the farthest of the LED edges'
+    boxes it was fitted on (a switch-on or -off inside its video frames and mo-cap rows): the flash
+    residual of the final map; None without edges."""
+    if not len(res.edge_boxes):
+        return None
+    vlo, vhi, mlo, mhi = np.asarray(res.edge_boxes, float).reshape(-1, 4).T
+    lo, hi = mlo - res.b * vhi, mhi - res.b * vlo  # offsets that put each edge in its box
+    miss = np.maximum(np.maximum(lo - res.a, res.a - hi), 0.0)
+    return float(np.max(miss) / res.rate * 1e3)
+
+
+def _report_fit(fit, free, o, size, rep_sync, rep_ext, lo_ms: float, hi_ms: float) -> None:
+    """The fit's figures: the markers' offset and its 1-sigma (ms), the flash window, and the pose's."""
+    from ..calib.extrinsics import image_coverage
+
+    e = fit.errors_px
+    inl = np.isfinite(e) & (e < 2.0)
+    rep_sync.figures.update(marker_lag_ms=float(fit.lag_ms), marker_lag_sd_ms=float(fit.lag_sd_ms),
+                            flash_window_ms=[lo_ms, hi_ms], marker_sigma_inflation=float(free.inflation))
+    rep_ext.figures.update(
+        n_observations=int(e.size), n_inliers=int(inl.sum()),
+        rms_px=float(np.sqrt(np.mean(e[inl] ** 2))) if inl.any() else float("nan"),
+        image_coverage=image_coverage(o.px[inl], size), centre_sd_mm=float(fit.centre_sd_mm),
+        centre_mm=[round(float(v), 2) for v in fit.camera.center])
+
+
+def _apply_time(res, shift_frames: float, free, claimed: bool, m_ref: float, limits, rep) -> None:
+    """Move the sync ``res`` by the markers' shift at mo-cap frame ``m_ref``; take the drift of the free
+    fit ``free`` (PoseTimeFit) when ``claimed``, else keep the rates and say what is bounded: the
+    clocks' or the flashes' bound, or, when tighter, the markers' (``drift_claim_sigmas`` of their
+    1-sigma, plus how far their estimate is from the rate kept)."""
+    drift_ppm, drift_sd = free.drift_ppm, free.drift_sd_ppm
+    rep.figures.update(marker_drift_ppm=float(res.drift_ppm + drift_ppm), marker_drift_sd_ppm=float(drift_sd))
     d = drift_ppm * 1e-6 if claimed else 0.0
     # m' = m + shift + d (m - m_ref) with m = a + b v
     a_new = res.a + shift_frames + d * (res.a - m_ref)
@@ -123,9 +166,20 @@ def _apply_time(res, shift_frames: float, drift_ppm: float, drift_sd: float, m_r
                        offset_s=float(res.offset_s), drift_claimed=claimed)
     if claimed:
         rep.figures["drift_held"] = False
-        rep.figures.pop("drift_bound_ppm", None)
-        rep.figures.pop("sync_bound_ms", None)
-        rep.warnings = [w for w in rep.warnings if "too short to measure the clock drift" not in w]
-    elif rep.figures.get("drift_held"):
-        rep.warnings.append(f"the markers measure the drift to only +-{drift_sd:.0f} ppm (1 sigma; "
-                            f"{limits.drift_claim_sd_ppm:g} needed): no drift is claimed")
+        for k in ("drift_bound_ppm", "sync_bound_ms", "drift_estimate_ppm"):
+            rep.figures.pop(k, None)
+        # the flashes' "drift not claimed" no longer holds: the markers measured it
+        rep.warnings = [w for w in rep.warnings if "too short to measure the clock drift" not in w
+                        and "no drift is claimed" not in w and "drift not identified" not in w]
+        return
+    if not rep.figures.get("drift_held"):
+        return
+    need = limits.drift_claim_ppm / limits.drift_claim_sigmas
+    rep.warnings.append(f"the markers measure the drift to only +-{drift_sd:.0f} ppm (1 sigma; {need:.1f} "
+                        "needed): no drift is claimed")
+    marker_bound = limits.drift_claim_sigmas * drift_sd + abs(drift_ppm)
+    old = rep.figures.get("drift_bound_ppm")
+    if np.isfinite(marker_bound) and old is not None and marker_bound < old:
+        span = rep.figures["sync_bound_ms"] / old if old else 0.0
+        rep.figures.update(drift_bound_ppm=float(marker_bound), sync_bound_ms=float(marker_bound * span),
+                           drift_bound_from="markers")

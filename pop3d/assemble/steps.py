@@ -26,10 +26,11 @@ class Limits:
     """What a step must reach to be accepted (px, ms, ppm, shares of the image).
 
     ``max_drift_ppm`` is what clocks can drift (the bound held when the drift is not
-    identified); ``drift_claim_sd_ppm`` the 1-sigma to which the markers in the video
-    must measure a drift before it is claimed; ``drift_claim_flash_ppm`` the half-width
-    within which every line through the LED edges must put the drift before the flashes
-    claim it. ``exposure`` is the video's exposure as a share of the frame period (1: the
+    identified); ``drift_claim_ppm`` the bound within which a claimed drift must be:
+    every line through the LED edges within it of the fit (the flashes), or
+    ``drift_claim_sigmas`` times the 1-sigma of the markers in the video within it.
+    ``sync_warn_ms`` is how far the map may be off at a flash before the markers' timing of
+    it is warned about. ``exposure`` is the video's exposure as a share of the frame period (1: the
     shutter is open the whole frame), for timing the partly lit frames.
     """
 
@@ -44,8 +45,9 @@ class Limits:
     click_coverage_warn: float = 0.15
     lag_agree_ms: float = 20.0
     centre_sd_warn_mm: float = 10.0
-    drift_claim_sd_ppm: float = 6.0
-    drift_claim_flash_ppm: float = 20.0
+    drift_claim_ppm: float = 20.0
+    drift_claim_sigmas: float = 3.0
+    sync_warn_ms: float = 2.0
     exposure: float = 1.0
 
 
@@ -69,8 +71,9 @@ class StepReport:
         keys = {"intrinsics": ("n_views", "rms_px", "coverage", "fx", "cx", "cy"),
                 "mocap": ("birds", "n_frames", "rate", "seen_fraction_min", "longest_gap_frames"),
                 "sync": ("led_box", "n_video_flashes", "n_mocap_flashes", "n_pairs", "max_abs_residual_ms",
-                         "n_edges", "edge_window_ms", "drift_ppm", "drift_bound_ppm", "flash_drift_halfwidth_ppm", "marker_drift_ppm", "marker_drift_sd_ppm", "offset_s",
-                         "click_lag_ms", "offset_moved_ms", "marker_lag_ms"),
+                         "n_edges", "edge_window_ms", "drift_ppm", "drift_bound_ppm", "flash_drift_halfwidth_ppm",
+                         "marker_drift_ppm", "marker_drift_sd_ppm", "offset_s", "click_lag_ms", "offset_moved_ms",
+                         "marker_lag_ms", "marker_lag_sd_ms", "marker_sync_bound_ms", "flash_edge_miss_ms"),
                 "extrinsics": ("n_clicks", "n_blobs", "n_inliers", "rms_px", "image_coverage",
                                "centre_mm", "centre_sd_mm")}[self.step]
         return who + ": " + ", ".join(f"{k} {_fmt(f[k])}" for k in keys if k in f)
@@ -266,7 +269,7 @@ def sync_on_signal(signal, fps: float, name: str, mi: MocapImport, limits: Limit
     The video flashes are put on the mo-cap's flash period; the line is fitted on the switch-on and
     switch-off of every matched flash (partly lit video frames time them below a frame, the mo-cap
     rows to one row), the drift claimed only when those edges bound it within
-    ``limits.drift_claim_flash_ppm`` and otherwise held at 0 within ``limits.max_drift_ppm``.
+    ``limits.drift_claim_ppm`` and otherwise held at 0 within ``limits.max_drift_ppm``.
     """
     from ..calib import ledsync
 
@@ -280,7 +283,7 @@ def sync_on_signal(signal, fps: float, name: str, mi: MocapImport, limits: Limit
         res = ledsync.synchronise(v_on, me.onsets, fps, rate, max_drift_ppm=limits.max_drift_ppm,
                                   video_leading=v_lead, mocap_leading=me.leading, period_from_mocap=True,
                                   video_edges=ve.edges, mocap_edges=me.edges,
-                                  drift_claim_ppm=0.0 if short else limits.drift_claim_flash_ppm)
+                                  drift_claim_ppm=0.0 if short else limits.drift_claim_ppm)
     except EmptyResultError:
         raise
     except Pop3dError as exc:

@@ -64,3 +64,44 @@ def test_drift_and_offset_of_each_camera_come_back_with_the_pose():
         assert abs(d - d_t) < 10.0
         assert 0 < s < 15.0 and abs(d - d_t) < 4 * s + 1.0  # the stated uncertainty covers the error
 
+
+
+def _observe(cam, pts, rng, lag_ms, drift_ppm, n=3000, rate=100.0, time_jitter_ms=0.0):
+    """n observations of random markers, 0.4 px noise; each 0.5 s stretch seen ``time_jitter_ms`` (sd)
+    off the camera's clock (errors correlated over a stretch, as a marker finder's are)."""
+    T, M = pts.shape[:2]
+    mf = np.sort(rng.uniform(5, T - 6, n))
+    col = rng.integers(0, M, n)
+    jitter = rng.normal(0, time_jitter_ms, int(T / (0.5 * rate)) + 1)[(mf // (0.5 * rate)).astype(int)]
+    shift = (lag_ms + jitter) * rate / 1e3 + drift_ppm * 1e-6 * (mf - mf.mean())
+    X = interpolate_points(pts[:, col], 0, mf + shift)[np.arange(n), np.arange(n)]
+    return extrinsics.CameraObservations(mf, col, cam.project(X) + rng.normal(0, 0.4, (n, 2)))
+
+
+def test_independent_errors_leave_the_stated_sigmas_as_the_jacobian_gives_them():
+    """Independent pixel noise: the per-second offsets scatter as predicted (inflation near 1)."""
+    from pop3d.calib.posetime import fit_pose_time
+
+    rng = np.random.default_rng(3)
+    pts, cam = _walk(), _cameras()[0]
+    fit = fit_pose_time(cam, _observe(cam, pts, rng, 2.0, 40.0), pts, 0, 100.0, (-20, 20), (-200, 200))
+    assert fit.n_blocks >= 30 and 1.0 <= fit.inflation < 1.6
+    assert abs(fit.drift_ppm - 40.0) < 3 * fit.drift_sd_ppm and abs(fit.lag_ms - 2.0) < 3 * fit.lag_sd_ms
+
+
+def test_errors_correlated_over_stretches_widen_the_stated_sigmas():
+    """Each half second off the clock by its own 3 ms: the Jacobian alone would state the drift and the
+    offset several times too well; scaled by the per-second offsets' scatter, the 1-sigma covers the
+    error over 12 recordings (|z| below 3 on all, rms z below 1.6)."""
+    from pop3d.calib.posetime import fit_pose_time
+
+    pts, cam = _walk(seconds=20.0), _cameras()[1]
+    z, infl = [], []
+    for seed in range(12):
+        rng = np.random.default_rng(100 + seed)
+        o = _observe(cam, pts, rng, -1.0, -30.0, n=2000, time_jitter_ms=3.0)
+        fit = fit_pose_time(cam, o, pts, 0, 100.0, (-20, 20), (-200, 200))
+        z.append((fit.drift_ppm + 30.0) / fit.drift_sd_ppm)
+        infl.append(fit.inflation)
+    assert min(infl) > 4.0
+    assert np.max(np.abs(z)) < 3.0 and np.sqrt(np.mean(np.square(z))) < 1.6, z
