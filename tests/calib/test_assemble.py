@@ -147,8 +147,14 @@ def test_markers_in_video_refine_all_cameras_together(recording, tmp_path):
         lo, hi = sync.figures["flash_window_ms"]
         assert lo - 20 <= sync.figures["marker_lag_ms"] <= hi + 20
         assert sync.figures["drift_ppm"] is None and not sync.figures["drift_claimed"]
-        assert sync.figures["marker_drift_sd_ppm"] > 6.0
+        assert 3 * sync.figures["marker_drift_sd_ppm"] > 20.0  # 3 sigma outside the 20 ppm bound: not claimed
+        assert sync.figures["marker_sigma_inflation"] >= 1.0 and sync.figures["marker_lag_sd_ms"] > 0
         assert any("no drift is claimed" in w for w in sync.warnings)
+        # the map's bound at the flashes: 3 sigma of the offset plus the drift's bound over the flashes
+        bound, miss = sync.figures["marker_sync_bound_ms"], sync.figures["flash_edge_miss_ms"]
+        assert bound >= 3 * sync.figures["marker_lag_sd_ms"]
+        assert (bound > 2.0) == any("the markers found time" in w for w in sync.warnings)
+        assert miss is None or miss >= 0.0
         # the reported uncertainty stays honest (at 640x360 a body's markers are 1 px apart: few are found)
         err = np.linalg.norm(cam.center - by_cam[cam.name].center)
         assert err < 4 * ext["centre_sd_mm"] + 10.0, (cam.name, err, ext["centre_sd_mm"])
