@@ -108,13 +108,19 @@ def refine_all_cameras(cams, mi, syncs, obs, limits, reports_sync, reports_ext):
 
 def _sync_bound(res, fit, free, claimed: bool, limits, rep, name: str) -> None:
     """``marker_sync_bound_ms``: how far the map may be off at the farthest flash, ``drift_claim_sigmas``
-    times the offset's 1-sigma plus the drift's bound (claimed: the same sigmas of its 1-sigma; else
-    ``drift_bound_ppm``) over the flash's distance from the markers' mean frame; a warning above
+    times the offset's 1-sigma plus the drift's bound (claimed by the markers: the same sigmas of its
+    1-sigma; by the flashes: their half-width; else ``drift_bound_ppm``) over the flash's distance from
+    the markers' mean frame; a warning above
     ``limits.sync_warn_ms`` (a camera with few markers found)."""
     k = limits.drift_claim_sigmas
     far_s = float(np.max(np.abs(res.sync.mocap_frames - fit.ref_frame))) / res.rate if res.sync.mocap_frames.size \
         else 0.0
-    drift = k * free.drift_sd_ppm if claimed else rep.figures.get("drift_bound_ppm") or limits.max_drift_ppm
+    if claimed:
+        drift = k * free.drift_sd_ppm
+    elif rep.figures.get("drift_held"):
+        drift = rep.figures.get("drift_bound_ppm") or limits.max_drift_ppm
+    else:  # claimed by the flashes: every line through the LED edges within their half-width
+        drift = rep.figures.get("flash_drift_halfwidth_ppm", limits.max_drift_ppm)
     bound = float(k * fit.lag_sd_ms + drift * 1e-6 * far_s * 1e3)
     rep.figures["marker_sync_bound_ms"] = bound
     if not bound <= limits.sync_warn_ms:
