@@ -87,7 +87,8 @@ def refine_all_cameras(cams, mi, syncs, obs, limits, reports_sync, reports_ext):
         bounds = (lo_ms - slack, hi_ms + slack)
         drift_bounds = (-limits.max_drift_ppm - r.drift_ppm, limits.max_drift_ppm - r.drift_ppm)
         free = fit_pose_time(cam, obs[c], pts, first, rate, bounds, drift_bounds)
-        claimed = bool(np.isfinite(free.drift_sd_ppm)
+        at_bound = min(abs(free.drift_ppm - drift_bounds[0]), abs(free.drift_ppm - drift_bounds[1])) < 1e-3
+        claimed = bool(np.isfinite(free.drift_sd_ppm) and not at_bound  # a drift at the clocks' bound is no measure
                        and limits.drift_claim_sigmas * free.drift_sd_ppm <= limits.drift_claim_ppm)
         fit = free if claimed else fit_pose_time(free.camera, obs[c], pts, first, rate, bounds)
         _report_fit(fit, free, obs[c], cam.size, reports_sync[c], reports_ext[c], lo_ms, hi_ms)
