@@ -214,6 +214,7 @@ def _refine_on_markers(raw, cams, posed, mi, syncs, per_cam_clicks, limits, srep
         obs.append(observations_of(mi, per_cam_clicks.get(cam.name, []), found, res))
     say("all cameras together")
     before = [(r.a, r.b, _click_median_px(c, mi, per_cam_clicks.get(c.name, []), r)) for c, r in zip(posed, syncs)]
+    kept = [(dict(s.figures), list(s.warnings), dict(e.figures)) for s, e in zip(sreps, ereps)]  # the clicks' own
     out = refine_all_cameras(posed, mi, syncs, obs, limits, sreps, ereps)
     for k, (cam, res, (a, b, med0)) in enumerate(zip(out, syncs, before)):
         med = _click_median_px(cam, mi, per_cam_clicks.get(cam.name, []), res)
@@ -221,6 +222,7 @@ def _refine_on_markers(raw, cams, posed, mi, syncs, per_cam_clicks, limits, srep
             res.b = b
             move_sync(res, a)
             out[k] = posed[k]
+            sreps[k].figures, sreps[k].warnings, ereps[k].figures = kept[k]  # what the flashes and clicks said
             ereps[k].warnings.append(f"the markers found in the video fit the clicks worse (median {med:.1f} px, "
                                      f"{med0:.1f} px from the clicks alone): pose and sync from the clicks kept")
             ereps[k].figures["markers_rejected"] = True
