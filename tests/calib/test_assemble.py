@@ -140,9 +140,16 @@ def test_markers_in_video_refine_all_cameras_together(recording, tmp_path):
     res = assemble(raw, tmp_path / "built", blobs=True)
     truth = json.loads((seq / "GroundTruth" / "truth.json").read_text())
     by_cam = {c.name: c for c in _cameras(truth)}
+    rejected = [r.camera for r in res.reports if r.step == "extrinsics" and r.figures.get("markers_rejected")]
+    assert len(rejected) <= 2, rejected  # the markers refine most cameras of this 640x360 session
     for cam in res.cameras:
         ext = next(r for r in res.reports if r.step == "extrinsics" and r.camera == cam.name).figures
         sync = next(r for r in res.reports if r.step == "sync" and r.camera == cam.name)
+        erep = next(r for r in res.reports if r.step == "extrinsics" and r.camera == cam.name)
+        if ext.get("markers_rejected"):  # fits the clicks worse: the flashes' and clicks' figures, said so
+            assert "n_blobs" in ext and "marker_lag_ms" not in sync.figures and "n_observations" not in ext
+            assert any("fit the clicks worse" in w for w in erep.warnings)
+            continue
         assert "n_blobs" in ext and ext["n_observations"] >= ext["n_clicks"]
         lo, hi = sync.figures["flash_window_ms"]
         assert lo - 20 <= sync.figures["marker_lag_ms"] <= hi + 20
