@@ -337,8 +337,11 @@ def write_sync_array(path, result: SyncResult, reach: int = 3, n_video_frames: i
     later (the LED is still lit for flashes of 0.15 s or more), whichever has
     the fitted mo-cap frame closest to a whole number; ``reach=0`` keeps the
     first lit frames; pairs never pass the video's last frame
-    (``n_video_frames - 1``). Returns the largest rounding of the mo-cap
-    frames, ms (at most ~1.7 ms with ``reach=3`` at 30 fps / 100 Hz, 5 ms with 0).
+    (``n_video_frames - 1``). A flash cut by the video's end, whose pair could
+    not move to a later frame and rounds worse than the others may, is left out
+    while two or more pairs remain (its one lit frame would put a rounding of up to
+    5 ms into the file). Returns the largest rounding of the mo-cap frames, ms
+    (at most ~1.7 ms with ``reach=3`` at 30 fps / 100 Hz, 5 ms with 0).
     """
     from pop3d.pickles import dump_pickle
 
@@ -348,7 +351,11 @@ def write_sync_array(path, result: SyncResult, reach: int = 3, n_video_frames: i
     off = np.abs(exact - np.rint(exact))
     if n_video_frames is not None:
         off[(cand > n_video_frames - 1) & (np.arange(reach + 1) > 0)] = np.inf
+    best = np.min(off, axis=1)
+    cut = np.isinf(off[:, 1:]).any(axis=1) & (best > 1.0 / (2 * (reach + 1)))  # frames: the worst reach allows
     video = cand[np.arange(video.size), np.argmin(off, axis=1)]
+    if reach > 0 and cut.any() and (~cut).sum() >= 2:
+        video = video[~cut]
     exact = result.a + result.b * video
     mocap = np.rint(exact).astype(np.int64)
     dump_pickle((video, mocap), path)

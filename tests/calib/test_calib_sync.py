@@ -263,7 +263,9 @@ def test_sync_on_pop3d_synthetic_session(tmp_path):
     assert s["video_starts_lit"] and s["n_flashes"] == 3 and s["shift"] == 0 and not s["ambiguous"]
     video, mocap = load_pickle(tmp_path / "sync.p")
     assert s["first_video_frame"] == 0 and 0 <= video[0] <= 3           # first lit frame (+ reach)
-    assert video[-1] == truth["n_video_frames"] - 1                       # last flash on the last frame
+    # the last flash lit only the video's last frame: its pair is in the file only if it rounds as well as the others
+    assert video.size in (2, 3) and video[-1] <= truth["n_video_frames"] - 1
+    assert (video[-1] == truth["n_video_frames"] - 1) == (video.size == 3)
     t_video = clocks["video_t0"] + video / clocks["video_rate_true"]          # mo-cap clock, s
     true_m = clocks["mocap_first_frame"] + t_video * clocks["mocap_rate"]
     # the synthetic camera samples instantly (no partial frames): +-half a video frame per flash
@@ -338,3 +340,21 @@ def test_bird_in_the_box_with_the_mocap_period():
     assert res.shift == 0 and len(res.spurious_video) == 3 and abs(res.drift_ppm) <= 200
     true_a = 1000 + 0.9 * rate                                      # mo-cap frame at video frame 0
     assert abs(res.a - true_a) < 0.5 * rate / fps + 0.5                # within the frame quantisation
+
+
+def test_write_sync_array_leaves_out_a_flash_cut_by_the_video_end(trains, tmp_path):
+    starts, sig, frames, count = trains
+    res = ledsync.synchronise(ledsync.detect_video_flashes(sig), ledsync.detect_mocap_flashes(count, frames), FPS, RATE)
+    last = int(res.sync.video_frames[-1])
+    for end in range(last + 1, last + 4):  # the video ends on the last flash's first lit frame, or just after
+        full = ledsync.write_sync_array(tmp_path / "full.p", res, 3)
+        err = ledsync.write_sync_array(tmp_path / "cut.p", res, 3, n_video_frames=end)
+        video, mocap = load_pickle(tmp_path / "cut.p")
+        assert video.max() <= end - 1
+        assert err < 1.8 and np.abs(mocap - true_map(video)).max() / RATE * 1e3 < 2.5
+        kept_last = video[-1] >= last
+        exact = res.a + res.b * np.arange(last, end)
+        movable = np.abs(exact - np.rint(exact)).min() <= 1 / 8
+        assert kept_last == movable  # the cut flash stays only where one of its frames rounds as well as the rest
+        assert video.size == res.sync.video_frames.size - (0 if movable else 1)
+        assert full <= 1.8
