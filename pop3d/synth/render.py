@@ -20,6 +20,7 @@ import cv2
 import numpy as np
 
 from ..video.probe import h264_writer
+from . import marker_pixels
 from .mocap import SyncBox
 from .rig import Arena
 from .scene import MARKER, PROBE, SHADOW, Primitives, quadrics
@@ -276,16 +277,25 @@ class CameraRenderer:
                 out[v0:v1, u0:u1] = bg[v0:v1, u0:u1]
         self._dirty = []
         A, c, uv, size = (x[n] for x in prep)
-        hit = self._hits(A, c, uv, size, np.flatnonzero(c[:, 2] > 10.0))
-        if hit is None:
+        idx = np.flatnonzero(c[:, 2] > 10.0)
+        balls = prims.kind[idx] == MARKER  # integrated over the pixel area (pop3d.synth.marker_pixels)
+        hit = self._hits(A, c, uv, size, idx[~balls])
+        samples = self._ball_samples(A, c, uv, size, idx[balls])
+        if hit is None and samples is None:
             return out
-        lin, dep, e, dd = hit
+        lin, dep, e, dd = hit if hit is not None else (np.empty(0, np.int64), np.empty(0), np.empty(0, np.int64),
+                                                       np.empty((0, 3)))
         dep = np.where(prims.kind[e] == PROBE, dep - 1e5, dep)
         order = np.argsort(dep, kind="stable")
         pick = order[np.unique(lin[order], return_index=True)[1]]
         lin, dep, e, dd = lin[pick], dep[pick], e[pick], dd[pick]
         flat = canvas.reshape(-1, 3)
         flat[lin] = self._shade(A, c, prims, lin, dep, e, dd, flat)
+        if samples is not None:
+            px, pe = marker_pixels.composite(
+                flat, lin, dep, samples, lambda q, qd, qe, qr: self._shade(A, c, prims, q, qd, qe, qr, flat),
+                marker_pixels.SUB ** 2)
+            lin, e = np.concatenate([lin, px]), np.concatenate([e, pe])
         wp = self.size_p[0]
         bird = prims.bird[e]
         for b in np.unique(bird):
@@ -335,7 +345,7 @@ class CameraRenderer:
                                       cv2.INTER_LINEAR)
         self._dirty.append((v0, v1, u0, u1))
 
-    def _hits(self, A, c, uv, size, idx):
+    def _hits(self, A, c, uv, size, idx, sub=(0.0, 0.0)):
         """Ray-cast a size x size pixel patch around each ellipsoid in ``idx``.
 
         Ellipsoids are grouped by patch size so that each group is one batched
@@ -345,15 +355,26 @@ class CameraRenderer:
         hits = []
         for s in np.unique(size[idx]):
             g = idx[size[idx] == s]
-            hit = self._patch(A[g], c[g], uv[g], int(s), g)
+            hit = self._patch(A[g], c[g], uv[g], int(s), g, sub)
             if hit is not None:
                 hits.append(hit)
         if not hits:
             return None
         return tuple(np.concatenate(v) for v in zip(*hits))
 
-    def _patch(self, A, c, uv, s: int, g):
-        """Ray-cast an s x s pixel patch around each ellipsoid of group ``g``."""
+    def _ball_samples(self, A, c, uv, size, idx):
+        """Every ray of :data:`marker_pixels.SUB` ``**2`` per pixel of the patches of the balls ``idx``
+        that hits a ball: (canvas pixel, sub-ray, depth mm, primitive, ray), or None."""
+        hits = []
+        for k, sub in enumerate(marker_pixels.sub_offsets()):
+            got = self._hits(A, c, uv, size, idx, sub)
+            if got is not None:
+                hits.append((got[0], np.full(got[0].size, k), *got[1:]))
+        return tuple(np.concatenate(v) for v in zip(*hits)) if hits else None
+
+    def _patch(self, A, c, uv, s: int, g, sub=(0.0, 0.0)):
+        """Ray-cast an s x s pixel patch around each ellipsoid of group ``g``, through the pixel centres
+        moved by ``sub`` (x, y) px."""
         wp, hp = self.size_p
         off = np.arange(s) - s // 2
         x = np.floor(uv[:, 0:1]).astype(int) + off  # (G, s)
@@ -361,8 +382,8 @@ class CameraRenderer:
         X = np.broadcast_to(x[:, None, :], (len(g), s, s)).reshape(len(g), -1)
         Y = np.broadcast_to(y[:, :, None], (len(g), s, s)).reshape(len(g), -1)
         K = self.K
-        yn = (Y - K[1, 2]) / K[1, 1]
-        d = np.stack([(X - K[0, 2] - K[0, 1] * yn) / K[0, 0], yn, np.ones(X.shape)], -1)
+        yn = (Y + sub[1] - K[1, 2]) / K[1, 1]
+        d = np.stack([(X + sub[0] - K[0, 2] - K[0, 1] * yn) / K[0, 0], yn, np.ones(X.shape)], -1)
         Ad = d @ A  # A is symmetric
         a = np.sum(Ad * d, axis=-1)
         b = (Ad @ c[:, :, None])[..., 0]
