@@ -35,7 +35,7 @@ from ..errors import Pop3dError
 from ..video.probe import iter_frames, probe_video
 
 __all__ = ["MarkerBlobs", "Candidates", "find_candidates", "associate", "locate_markers", "find_marker_blobs",
-           "static_background", "whiteness", "MARKER_RADIUS_MM"]
+           "static_background", "static_backgrounds", "whiteness", "luma", "MARKER_RADIUS_MM"]
 
 MARKER_RADIUS_MM = 4.0  #: retro-reflective balls of 8 mm (3D-POP)
 CENTROID_LEVEL = 0.1  #: share of a blob's peak (over the local level) below which its pixels do not count
@@ -76,14 +76,26 @@ def whiteness(bgr: np.ndarray) -> np.ndarray:
     return bgr.min(axis=2).astype(np.float32)
 
 
-def static_background(video, n: int = 48) -> np.ndarray:
-    """(H, W) float32 per-pixel median :func:`whiteness` of ``n`` frames spread over the video: what never moves."""
+def luma(bgr: np.ndarray) -> np.ndarray:
+    """(H, W) float32 brightness of a BGR frame (BT.601 weights): the full-resolution plane of the video
+    (a 4:2:0 video stores colour, hence :func:`whiteness`, at half resolution)."""
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY).astype(np.float32)
+
+
+def static_background(video, n: int = 48, of=whiteness) -> np.ndarray:
+    """(H, W) float32 per-pixel median of ``of`` (:func:`whiteness`, :func:`luma`) of ``n`` frames spread over
+    the video: what never moves."""
+    return static_backgrounds(video, n, (of,))[0]
+
+
+def static_backgrounds(video, n: int = 48, of=(whiteness, luma)) -> list:
+    """:func:`static_background` of each function in ``of``, in one pass over the video."""
     total = probe_video(video).n_frames
     step = max(1, total // n) if total else 5
-    frames = [whiteness(image) for _, image in iter_frames(video, "bgr24", step)]
+    frames = [[f(image) for f in of] for _, image in iter_frames(video, "bgr24", step)][:n]
     if not frames:
         raise Pop3dError(f"{video}: no frames")
-    return np.median(np.stack(frames[:n]), axis=0).astype(np.float32)
+    return [np.median(np.stack([fr[k] for fr in frames]), axis=0).astype(np.float32) for k in range(len(of))]
 
 
 def _marker_tracks(cam, mocap, columns, video_to_mocap, n_frames: int):
@@ -99,15 +111,25 @@ def _marker_tracks(cam, mocap, columns, video_to_mocap, n_frames: int):
     return X, uv, rad
 
 
-def _peaks_in(white, bg, box, near, search_px: float, radius: float, contrast: float, bg_contrast: float):
-    """Sub-pixel centres (n, 2) px and contrasts (n,) of the blobs in ``box`` (x0, y0, x1, y1) within
-    ``search_px`` of a point of ``near`` (m, 2)."""
+def _above(image, bg, box, radius: float):
+    """Over the local level (k x k box mean, k about 5 ball radii) and, where lower, over the static
+    background ``bg``, in ``box``: (over the local level, the lower of both) (h, w) each."""
     x0, y0, x1, y1 = box
-    crop = white[y0:y1, x0:x1]
+    crop = image[y0:y1, x0:x1]
     k = 2 * int(np.ceil(2.5 * radius + 1.5)) + 1
     s = crop - cv2.blur(crop, (k, k))
+    return s, np.minimum(s, crop - bg[y0:y1, x0:x1])
+
+
+def _peaks_in(white, bg, box, near, search_px: float, radius: float, contrast: float, bg_contrast: float,
+              bright=None):
+    """Sub-pixel centres (n, 2) px and contrasts (n,) of the blobs in ``box`` (x0, y0, x1, y1) within
+    ``search_px`` of a point of ``near`` (m, 2). The blobs are peaks of ``white`` (over ``bg``); their centres
+    are taken on ``bright`` ((image, background), e.g. :func:`luma`'s) where given, else on ``white``."""
+    x0, y0, x1, y1 = box
     # above the local level and above the static background: floor texture counts in neither peak nor centre
-    both = np.minimum(s, crop - bg[y0:y1, x0:x1])
+    s, both = _above(white, bg, box, radius)
+    cs, cboth = (s, both) if bright is None else _above(bright[0], bright[1], box, radius)
     h = int(np.ceil(radius)) + 1
     peak = (s >= cv2.dilate(s, np.ones((2 * h - 1, 2 * h - 1), np.uint8))) & (s >= contrast) & (both >= bg_contrast)
     ys, xs = np.nonzero(peak)
@@ -122,7 +144,9 @@ def _peaks_in(white, bg, box, near, search_px: float, radius: float, contrast: f
         if y < h or x < h or y + h >= s.shape[0] or x + h >= s.shape[1] or taken[y, x]:
             continue
         taken[y - h:y + h + 1, x - h:x + h + 1] = True  # one blob per ball
-        w = np.clip(both[y - h:y + h + 1, x - h:x + h + 1] - CENTROID_LEVEL * s[y, x], 0, None)
+        w = np.clip(cboth[y - h:y + h + 1, x - h:x + h + 1] - CENTROID_LEVEL * cs[y, x], 0, None)
+        if w.sum() <= 0:
+            continue
         out.append((x0 + x + (w * xx).sum() / w.sum(), y0 + y + (w * yy).sum() / w.sum()))
         con.append(float(s[y, x]))
     return np.asarray(out, float).reshape(-1, 2), np.asarray(con, float)
@@ -132,7 +156,7 @@ def find_candidates(video, uv, rad, step: int = 1, search_px: float = 10.0, cont
                     bg_contrast: float = 8.0) -> Candidates:
     """One pass over ``video``: the blobs within ``search_px`` of the projections ``uv`` (F, M, 2) px
     (expected ball radii ``rad`` (F, M) px) of every ``step``-th frame (see the module text)."""
-    bg = static_background(video)
+    bg, bg_luma = static_backgrounds(video)
     h, w = bg.shape
     frames, pxs, cons = [], [], []
     for k, image in iter_frames(video, "bgr24", step, threads=True):
@@ -149,7 +173,8 @@ def find_candidates(video, uv, rad, step: int = 1, search_px: float = 10.0, cont
                min(int(p[:, 0].max() + pad) + 1, w), min(int(p[:, 1].max() + pad) + 1, h))
         if box[2] - box[0] < 8 or box[3] - box[1] < 8:
             continue
-        c, con = _peaks_in(whiteness(image), bg, box, p, search_px, r, contrast, bg_contrast)
+        c, con = _peaks_in(whiteness(image), bg, box, p, search_px, r, contrast, bg_contrast,
+                           (luma(image), bg_luma))
         frames += [k] * len(c)
         pxs.append(c)
         cons.append(con)

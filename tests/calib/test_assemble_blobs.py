@@ -84,9 +84,11 @@ def test_a_wrong_first_pose_is_corrected_and_clutter_left_out():
 
 def test_candidates_stand_out_from_the_floor_texture(tmp_path):
     """Grey-white 3 px balls (lit from above) moving over the sand-and-shavings floor of the renderer, in an
-    H.264 video: 90 % are found within 1 px of their centre (its dark lower half is darker than the sand and does
-    not count, so the lit top pulls the centre up, as it would a real marker lit from above: 0.2-0.8 px here);
-    the static floor texture gives no candidate."""
+    H.264 video: every ball is found within 1.5 px of its centre, its centre (taken on the full-resolution
+    brightness, not on the 4:2:0 colour) scatters by under 0.15 px, and is offset only towards the lit top
+    (its dark lower half is darker than the sand and does not count, as for a real marker lit from above:
+    0.2-1 px up, under 0.1 px sideways; a constant offset along the light moves a camera's centre by a
+    fraction of the ball's radius and does not turn it); the static floor texture gives no candidate."""
     rng = np.random.default_rng(4)
     tex = floor_texture(rng, 512)
     floor = cv2.resize(tex, (320, 240), interpolation=cv2.INTER_AREA)
@@ -107,12 +109,15 @@ def test_candidates_stand_out_from_the_floor_texture(tmp_path):
     encode_video(video, frames, (320, 240), crf=18)
     rad = np.full((F, 3), 1.5)
     cands = blobs.find_candidates(video, centres + rng.normal(0, 1.0, centres.shape), rad, search_px=6.0)
-    nearest, extra = [], 0
+    errors, extra = [], 0
     for k in range(5, F - 5):
         got = cands.px[cands.frames == k]
         d = np.linalg.norm(got[:, None] - centres[k][None], axis=-1).reshape(-1, 3)
-        nearest += list(d.min(0)) if d.size else [np.inf] * 3
+        assert d.size
+        errors += list(got[d.argmin(0)] - centres[k])
         extra += int(np.sum(d.min(1) > 1.5))  # floor texture is in the static background
-    nearest = np.asarray(nearest)
-    assert np.mean(nearest < 1.0) >= 0.9 and np.median(nearest) < 0.6, np.round(nearest, 2)
-    assert extra <= 0.03 * nearest.size  # the floor texture gives none (a ball's own second peak may)
+    errors = np.asarray(errors)
+    assert np.all(np.linalg.norm(errors, axis=1) < 1.5), np.round(errors, 2)
+    assert np.all(errors.std(0) < 0.15), errors.std(0)
+    assert -1.0 < errors[:, 1].mean() < -0.2 and abs(errors[:, 0].mean()) < 0.1, errors.mean(0)
+    assert extra <= 0.03 * errors.shape[0]  # the floor texture gives none (a ball's own second peak may)
