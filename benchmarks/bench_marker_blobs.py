@@ -6,8 +6,10 @@ SEQUENCE_DIR is a ``pop3d synth`` sequence (with its ``GroundTruth/``). With the
 starts from its true pose turned by ``--start-deg`` and moved by 10 mm (about what the clicks give), finds
 the markers (:func:`pop3d.assemble.blobs.find_marker_blobs` steps) and poses itself on them. Prints per
 camera: candidates, the voted first-pose shift, matches per pass, observations and their image coverage,
-the detector's error against the true projections (mean, sd px: the bias of a ball lit from above and of
-pixels a ball 1-3 px across covers), the pose's centre (mm) and angle (deg) errors, and seconds.
+the detector's error against the true projections (mean, sd px: the bias of a ball lit from above), the
+pose's centre (mm) and angle (deg) errors, the centre's predicted 1-sigma (from the residuals as if
+independent, and cluster-robust by marker: :func:`pop3d.assemble.blobs.centre_sd_clustered`),
+and seconds.
 """
 
 from __future__ import annotations
@@ -62,13 +64,19 @@ def main() -> None:
         X, uv, rad = blobs._marker_tracks(start, mocap, cols, v2m, cl["n_video"])
         cands = blobs.find_candidates(seq.video_paths[c], uv, rad)
         found, posed = blobs.locate_markers(cands, start, (X, rad), cols, groups=groups)
-        e = found.px - cam.project(found.points3d(mocap, v2m))
+        X3 = found.points3d(mocap, v2m)
+        e = found.px - cam.project(X3)
+        ok = np.isfinite(X3).all(1)
+        sd = blobs.centre_sd_clustered(posed, X3[ok], found.px[ok], found.columns[ok]) \
+            if ok.sum() > 12 else (float("nan"),) * 2
         print(f"{cam.name}: {found.stats['n_candidates']} candidates, shift {found.stats['first_pose_offset_px']} px, "
               f"matches {found.stats['matches_per_pass']}, {found.frames.size} observations covering "
               f"{100 * image_coverage(found.px, cam.size):.1f}% of the image; detector error mean "
               f"{np.round(e.mean(0), 2)} sd {np.round(e.std(0), 2)} px; centre {np.linalg.norm(posed.center - cam.center):.1f} mm "
               f"(start {np.linalg.norm(start.center - cam.center):.0f}), angle {_angle_deg(posed, cam):.3f} deg "
-              f"(start {_angle_deg(start, cam):.2f}); {time.perf_counter() - t0:.0f} s", flush=True)
+              f"(start {_angle_deg(start, cam):.2f}); predicted centre 1-sigma {sd[0]:.1f} mm (independent "
+              f"observations), {sd[1]:.1f} mm (clustered by marker); {time.perf_counter() - t0:.0f} s",
+              flush=True)
     print("(shared machine: see uptime for the load)")
 
 
