@@ -284,7 +284,7 @@ def centre_sd_clustered(cam, X, px, clusters) -> tuple[float, float]:
     p0 = np.concatenate([rvec, tvec])
     steps = np.array([1e-6] * 3 + [1e-3] * 3)
     Jc = np.stack([(centre(p0 + np.eye(6)[i] * steps[i]) - centre(p0)) / steps[i] for i in range(6)], 1)
-    return tuple(float(np.sqrt(np.trace(Jc @ cov @ Jc.T))) for cov in (naive, robust))
+    return float(np.sqrt(np.trace(Jc @ naive @ Jc.T))), float(np.sqrt(np.trace(Jc @ robust @ Jc.T)))
 
 
 def locate_markers(cands: Candidates, cam, tracks, columns, search_px: float = 10.0,
