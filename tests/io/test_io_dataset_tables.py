@@ -33,4 +33,4 @@ def test_2d_only_matches_the_full_read(sequence):
 
 def test_unknown_tables_choice_is_refused(sequence):
     with pytest.raises(ValueError, match="tables"):
-        read_sequence(sequence, tables="3d")
+        read_sequence(sequence, tables="boxes")
