@@ -346,8 +346,8 @@ def test_write_sync_array_leaves_out_a_flash_cut_by_the_video_end(trains, tmp_pa
     starts, sig, frames, count = trains
     res = ledsync.synchronise(ledsync.detect_video_flashes(sig), ledsync.detect_mocap_flashes(count, frames), FPS, RATE)
     last = int(res.sync.video_frames[-1])
+    full = ledsync.write_sync_array(tmp_path / "full.p", res, 3)
     for end in range(last + 1, last + 4):  # the video ends on the last flash's first lit frame, or just after
-        full = ledsync.write_sync_array(tmp_path / "full.p", res, 3)
         err = ledsync.write_sync_array(tmp_path / "cut.p", res, 3, n_video_frames=end)
         video, mocap = load_pickle(tmp_path / "cut.p")
         assert video.max() <= end - 1
