@@ -23,7 +23,7 @@ from pathlib import Path
 
 from pop3d.sizes import size_type
 
-__all__ = ["main", "demo_path", "build_window"]
+__all__ = ["main", "demo_path", "demo_ready", "demo_key", "build_window"]
 
 _T0 = time.perf_counter()
 DEMO_VERSION = "demo-v1"
@@ -65,8 +65,7 @@ def demo_path(where: Path | None = None, log=print) -> Path:
         cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
         where = cache / "pop3d" / DEMO_VERSION
     where = Path(where)
-    done = where / "DONE"
-    if not done.exists():
+    if not demo_ready(where):
         from pop3d.synth import synthesize
 
         log(f"pop3d-app: generating the demo session in {where} (once)...")
@@ -74,11 +73,37 @@ def demo_path(where: Path | None = None, log=print) -> Path:
         shutil.rmtree(tmp, ignore_errors=True)
         seq_dir = synthesize(tmp, birds=3, seconds=10, seed=1, resolution=(960, 540))
         _demo_qa(seq_dir, log)
-        (tmp / "DONE").write_text("ok\n")
+        (tmp / "DONE").write_text(demo_key() + "\n")
         if where.exists():
             shutil.rmtree(where)
         tmp.rename(where)
     return _only_sequence(where)
+
+
+def demo_key() -> str:
+    """What the cached demo was made by: pop3d's version and a digest of the code that writes it.
+
+    The synthesiser, the file formats and QA make the demo's files; a demo made by other
+    code (an older install) is regenerated rather than opened as if it were current.
+    """
+    import hashlib
+
+    import pop3d
+
+    root = Path(pop3d.__file__).parent
+    digest = hashlib.sha256()
+    for sub in ("synth", "io", "qa"):
+        for src in sorted((root / sub).glob("*.py")):
+            digest.update(src.name.encode() + b"\0" + src.read_bytes())
+    return f"pop3d {pop3d.__version__} code {digest.hexdigest()[:16]}"
+
+
+def demo_ready(where: Path) -> bool:
+    """Whether ``where`` holds a complete demo made by this code (its DONE file names :func:`demo_key`)."""
+    try:
+        return (Path(where) / "DONE").read_text().strip() == demo_key()
+    except OSError:
+        return False
 
 
 def _demo_qa(seq_dir: Path, log) -> None:

@@ -270,8 +270,10 @@ def _bench_playback(app, win, session, split, seconds=4.0, scene_interval_ms=Non
 
 
 def bench_first_frame(demo: bool):
-    cache = Path.home() / ".cache" / "pop3d" / "demo-v1" / "DONE"
-    if not demo and not cache.exists():
+    from app.__main__ import DEMO_VERSION, demo_ready
+
+    cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "pop3d" / DEMO_VERSION
+    if not demo and not demo_ready(cache):
         return {"first_video_frame_s": "skipped (no demo yet: run with --demo)"}
     with tempfile.TemporaryDirectory() as d:
         r = subprocess.run([sys.executable, "-m", "app", "--demo", "--timing", "--screenshot",

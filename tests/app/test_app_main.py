@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
+from app.__main__ import demo_key, demo_ready
 from app.colors import BACKGROUND
 
 pytestmark = [pytest.mark.gui, pytest.mark.video, pytest.mark.slow]
@@ -24,7 +25,7 @@ def test_demo_screenshot(app_synth_root, tmp_path, vtk_gl):
     """``--demo --screenshot``: waits for every panel, writes the window with the 3D panel, exits 0."""
     demo = tmp_path / "demo"
     shutil.copytree(app_synth_root, demo)
-    (demo / "DONE").write_text("ok\n")  # an existing demo is reused, not regenerated
+    (demo / "DONE").write_text(demo_key() + "\n")  # an existing demo of this code is reused, not regenerated
     shot = tmp_path / "shot.png"
     r = _run_app("--demo", "--demo-dir", demo, "--screenshot", shot, "--size", "1400x900", "--timing")
     assert r.returncode == 0, r.stderr[-2000:]
@@ -36,6 +37,17 @@ def test_demo_screenshot(app_synth_root, tmp_path, vtk_gl):
     left = img[60:400, 20:500]
     assert left.std() > 10  # video frames are shown
     assert '"all_panels_s"' in r.stdout
+
+
+def test_demo_made_by_other_code_is_not_reused(tmp_path):
+    """A cached demo is current only when its DONE names this code; an older install's demo is remade."""
+    (tmp_path / "DONE").write_text("ok\n")  # what demo-v1 caches of earlier versions hold
+    assert not demo_ready(tmp_path)
+    (tmp_path / "DONE").write_text("pop3d 0.0 code 0123456789abcdef\n")
+    assert not demo_ready(tmp_path)
+    (tmp_path / "DONE").write_text(demo_key() + "\n")
+    assert demo_ready(tmp_path)
+    assert not demo_ready(tmp_path / "missing")
 
 
 def test_bad_path_is_one_clear_line(tmp_path):
