@@ -270,6 +270,8 @@ def _best_subset(px, sigma, obs, Mv, lenses, centre, scale, z_in):
 #: frames per block of :func:`annotation_test`: bounds its memory (a 36k-frame, 10-bird
 #: sequence in one block needs several GiB) without changing any result
 CHUNK_FRAMES = 1024
+#: threads working on blocks of frames at once
+BLOCK_THREADS = 2
 
 
 def annotation_test(pred_px, likelihood, cams, ann3, size_px, species, posed, cfg) -> Detector3D:
@@ -294,22 +296,38 @@ def annotation_test(pred_px, likelihood, cams, ann3, size_px, species, posed, cf
     C, F, B, K = likelihood.shape
     blocks = [slice(s, min(s + CHUNK_FRAMES, F)) for s in range(0, F, CHUNK_FRAMES)]
     err = np.full((C, F, B, K), np.nan)
-    for sl in blocks:
+
+    def errors(sl) -> None:
         ann_px, usable = _usable(pred_px[:, sl], likelihood[:, sl], cams, ann3[sl], size_px[:, sl], cfg)
         with np.errstate(invalid="ignore"):
             e = np.linalg.norm(pred_px[:, sl] - ann_px, axis=-1) / size_px[:, sl, :, None]
         err[:, sl] = np.where(usable, e, np.nan)
+
+    _each_block(errors, blocks)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         noise = np.nanmedian(err.reshape(-1, K), axis=0) / RAYLEIGH_MEDIAN     # = noise_scale(...)
     del err
     stat, dist = np.zeros((F, B, K)), np.full((F, B, K), np.nan)
     refuted, explained = np.zeros((F, B, K), bool), np.zeros((C, F, B, K), bool)
-    for sl in blocks:
-        _test_block(pred_px[:, sl], likelihood[:, sl], cams, ann3[sl], size_px[:, sl], species, posed[sl],
-                    cfg, noise, (stat[sl], dist[sl], refuted[sl], explained[:, sl]))
+    _each_block(lambda sl: _test_block(pred_px[:, sl], likelihood[:, sl], cams, ann3[sl], size_px[:, sl],
+                                       species, posed[sl], cfg, noise,
+                                       (stat[sl], dist[sl], refuted[sl], explained[:, sl])), blocks)
     kb = np.asarray(species.keypoint_body)
     return _body_decision(stat, dist, refuted, kb, posed, explained, noise, _bird_radius(ann3), cfg)
+
+
+def _each_block(work, blocks) -> None:
+    """``work(block)`` for every block of frames, on :data:`BLOCK_THREADS` threads (numpy releases
+    the GIL in its array passes; each block writes only its own frames, so the results are
+    those of one block after the other). NumPy's RuntimeWarnings (all-NaN views) are silenced
+    here, by this thread: ``warnings.catch_warnings`` in the workers would race."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    with warnings.catch_warnings(), ThreadPoolExecutor(BLOCK_THREADS) as pool:
+        warnings.simplefilter("ignore", RuntimeWarning)
+        for done in [pool.submit(work, sl) for sl in blocks]:
+            done.result()
 
 
 def _usable(pred_px, likelihood, cams, ann3, size_px, cfg):
@@ -339,7 +357,7 @@ def _test_block(pred_px, likelihood, cams, ann3, size_px, species, posed, cfg, n
     cand = obs.sum(0) >= 2                                                # (F, B, K)
     f, b, k = np.nonzero(cand)
     px = np.where(obs[:, f, b, k, None], pred_px[:, f, b, k], np.nan)
-    X, inl, z_tri = robust_triangulation(px, sigma[:, f, b, k], cams, z_in)
+    X, inl, z_tri = _robust_triangulation(px, sigma[:, f, b, k], cams, z_in)  # warnings: _each_block
     z_ann = miss_px[:, f, b, k] / sigma[:, f, b, k]
     with np.errstate(invalid="ignore"):
         support = (obs[:, f, b, k] & (z_ann <= z_in)).sum(0)

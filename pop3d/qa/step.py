@@ -151,25 +151,29 @@ def write_qa_outputs(seq, result, ws, plots: bool = True) -> dict:
     and ``QA/qa_report.json`` (the one writer of QA results).
 
     The flags, the filtered 2D and the report are one commit (:func:`pop3d.atomic.commit_set`,
-    under the workspace lock); the PNG plots are written first, each atomically.
+    under the workspace lock); the PNG plots are each written atomically, drawn while the
+    filtered 2D is encoded and written by threads (matplotlib holds the GIL, the encoder
+    and the file writes release it).
 
     Returns
     -------
     dict name -> Path of every file written
     """
+    from concurrent.futures import ThreadPoolExecutor
+
     from ..atomic import commit_set
     from ..lock import workspace_lock
+    from .plots import write_plots
 
-    plot_files = {}
-    if plots:
-        from .plots import write_plots
-
-        plot_files = write_plots(seq, result, ws)
     out = {}
     with workspace_lock(ws.root), commit_set(ws.root) as files:
+        with ThreadPoolExecutor(2) as pool:
+            filtered = _write_filtered(seq, result, ws, files, pool)
+            plot_files = write_plots(seq, result, ws) if plots else {}
+            filtered = {name: job.result() for name, job in filtered.items()}
         out["flags"] = ws.write_flags(result.flags, files=files)
         out["gesd_filter"] = ws.write_flags(result.filter_flags, files=files, name="gesd_filter.csv")
-        out.update(_write_filtered(seq, result, ws, files))
+        out.update(filtered)
         out.update(plot_files)
         report = dict(result.summary)
         report["files"] = {k: str(v) for k, v in out.items()}
@@ -181,15 +185,14 @@ def write_qa_outputs(seq, result, ws, plots: bool = True) -> dict:
     return out
 
 
-def _write_filtered(seq, result, ws, files) -> dict:
-    """Stage ``QA/<T>-CamN-Keypoint2DFiltered.csv`` in ``files``; returns ``filtered_<cam>`` -> Path.
+def _write_filtered(seq, result, ws, files, pool) -> dict:
+    """Stage ``QA/<T>-CamN-Keypoint2DFiltered.csv`` in ``files``, one job per camera on ``pool``;
+    returns ``filtered_<cam>`` -> Future of its Path.
 
-    Two cameras at a time (threads): one camera's encoding overlaps the other's writing and
-    fsync; each camera is filtered on its own (one (F, B, P, 2) copy, not all C at once) and
-    streamed block by block. The bytes are those of one camera after the other.
+    Each camera is filtered on its own (one (F, B, P, 2) copy, not all C at once) and
+    streamed block by block; with two workers one camera's encoding overlaps the other's
+    writing and fsync. The bytes are those of one camera after the other.
     """
-    from concurrent.futures import ThreadPoolExecutor
-
     import numpy as np
 
     from ..io.csvtable import encode_blocks
@@ -209,9 +212,7 @@ def _write_filtered(seq, result, ws, files) -> dict:
                 fh.write(chunk)
         return p
 
-    with ThreadPoolExecutor(2) as pool:
-        paths = list(pool.map(one, range(len(seq.camera_names))))
-    return {f"filtered_{cam}": p for cam, p in zip(seq.camera_names, paths)}
+    return {f"filtered_{cam}": pool.submit(one, c) for c, cam in enumerate(seq.camera_names)}
 
 
 def step_qa(sequence, **kwargs) -> QaOutcome:
