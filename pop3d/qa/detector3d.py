@@ -93,6 +93,30 @@ def _none(v):
     return None if not np.isfinite(v) else round(float(v), 5)
 
 
+def _distance(a, b) -> np.ndarray:
+    """``np.linalg.norm(a - b, axis=-1)`` bit for bit (the same products summed in the same
+    order), one coordinate at a time: numpy's reductions over a last axis of 2 or 3 are slow.
+
+    Parameters
+    ----------
+    a, b : (..., D) float64, D small (2 px or 3 mm)
+    """
+    d = a[..., 0] - b[..., 0]
+    s = d * d
+    for i in range(1, a.shape[-1]):
+        d = a[..., i] - b[..., i]
+        s += d * d
+    return np.sqrt(s)
+
+
+def _finite(a) -> np.ndarray:
+    """``np.isfinite(a).all(-1)`` for a short last axis, one coordinate at a time."""
+    out = np.isfinite(a[..., 0])
+    for i in range(1, a.shape[-1]):
+        out &= np.isfinite(a[..., i])
+    return out
+
+
 def keypoint_partner(species) -> np.ndarray:
     """(K,) int: index of each keypoint's left/right partner (itself if none)."""
     names = list(species.keypoint_names)
@@ -116,7 +140,7 @@ def noise_scale(pred_px, ann_px, size_px, usable) -> np.ndarray:
     -------
     (K,) float64, NaN where a keypoint has no usable prediction
     """
-    e = np.linalg.norm(pred_px - ann_px, axis=-1) / size_px[..., None]
+    e = _distance(pred_px, ann_px) / size_px[..., None]
     e = np.where(usable, e, np.nan)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
@@ -139,25 +163,29 @@ def explained_by_detector(pred_px, ann_px, sigma_px, partner, z_in: float, miss_
     (C, F, B, K) bool
     """
     if miss_px is None:
-        miss_px = np.linalg.norm(pred_px - ann_px, axis=-1)
+        miss_px = _distance(pred_px, ann_px)
+    B, K = sigma_px.shape[2:]
+    ann, sigma = np.reshape(ann_px, (-1, 2)), np.reshape(sigma_px, -1)
     with np.errstate(invalid="ignore"):
         miss = miss_px / sigma_px > z_in
-        c, f, b, k = np.nonzero(miss)                                  # only misses can be explained
-        p, sig = pred_px[c, f, b, k], sigma_px[c, f, b, k]
-        hit = (partner[k] != k) & (np.linalg.norm(p - ann_px[c, f, b, partner[k]], axis=-1) / sig <= z_in)
-        for shift in range(1, pred_px.shape[2]):
-            o = (b - shift) % pred_px.shape[2]                         # another bird
-            scale = np.fmax(sig, sigma_px[c, f, o, k])                 # noise at either bird's size
-            hit |= np.linalg.norm(p - ann_px[c, f, o, k], axis=-1) / scale <= z_in
+        i = np.flatnonzero(miss)                                       # only misses can be explained
+        b, k = (i // K) % B, i % K                                     # flat (C, F, B, K) index
+        p, sig = np.reshape(pred_px, (-1, 2))[i], sigma[i]
+        mate = i + (partner[k] - k)
+        hit = (partner[k] != k) & (_distance(p, ann[mate]) / sig <= z_in)
+        for shift in range(1, B):
+            o = i + (((b - shift) % B) - b) * K                        # another bird
+            scale = np.fmax(sig, sigma[o])                             # noise at either bird's size
+            hit |= _distance(p, ann[o]) / scale <= z_in
     out = np.zeros(miss.shape, bool)
-    out[c[hit], f[hit], b[hit], k[hit]] = True
+    out.reshape(-1)[i[hit]] = True
     return out
 
 
 def _z(X, px, sigma, lenses):
     """(C, N) reprojection error of X (N, 3) in sigmas, and (C, N) depth of X in each camera, mm."""
     proj, depth = zip(*(project(ln, X) for ln in lenses))
-    return np.linalg.norm(np.stack(proj) - px, axis=-1) / sigma, np.stack(depth)
+    return np.stack([_distance(q, p) for q, p in zip(proj, px)]) / sigma, np.stack(depth)
 
 
 def robust_triangulation(px, sigma, cams, z_in: float):
@@ -220,7 +248,7 @@ def _robust_triangulation(px, sigma, cams, z_in: float):
 
     C, N = px.shape[:2]
     lenses = [lens_of(cam) for cam in cams]
-    obs = np.isfinite(px).all(-1)
+    obs = _finite(px)
     norm_xy = np.full((C, N, 2), np.nan)
     for c, ln in enumerate(lenses):      # only the observed pixels (NaN stays NaN; same iterations)
         norm_xy[c, obs[c]] = undistort(ln, px[c, obs[c]])
@@ -242,8 +270,9 @@ def _robust_triangulation(px, sigma, cams, z_in: float):
     with np.errstate(invalid="ignore"):
         behind = (depth <= 0) & inl
     X[(inl.sum(0) < 2) | behind.any(0)] = np.nan
-    z[:, ~np.isfinite(X).all(-1)] = np.nan
-    return X, inl & np.isfinite(X).all(-1)[None], z
+    found = _finite(X)
+    z[:, ~found] = np.nan
+    return X, inl & found[None], z
 
 
 def _best_subset(px, sigma, obs, Mv, lenses, centre, scale, z_in):
@@ -300,7 +329,7 @@ def annotation_test(pred_px, likelihood, cams, ann3, size_px, species, posed, cf
     def errors(sl) -> None:
         ann_px, usable = _usable(pred_px[:, sl], likelihood[:, sl], cams, ann3[sl], size_px[:, sl], cfg)
         with np.errstate(invalid="ignore"):
-            e = np.linalg.norm(pred_px[:, sl] - ann_px, axis=-1) / size_px[:, sl, :, None]
+            e = _distance(pred_px[:, sl], ann_px) / size_px[:, sl, :, None]
         err[:, sl] = np.where(usable, e, np.nan)
 
     _each_block(errors, blocks)
@@ -334,7 +363,7 @@ def _usable(pred_px, likelihood, cams, ann3, size_px, cfg):
     """Annotated keypoints projected (C, F, B, K, 2) px, and the usable predictions (C, F, B, K)."""
     ann_px = np.stack([cam.project(ann3) for cam in cams])                # (C, F, B, K, 2)
     with np.errstate(invalid="ignore"):
-        usable = (np.isfinite(pred_px).all(-1) & np.isfinite(ann_px).all(-1)
+        usable = (_finite(pred_px) & _finite(ann_px)
                   & (likelihood >= cfg.likelihood_threshold) & np.isfinite(size_px)[..., None])
     return ann_px, usable
 
@@ -348,7 +377,7 @@ def _test_block(pred_px, likelihood, cams, ann3, size_px, species, posed, cfg, n
     weight = np.clip(np.nan_to_num(likelihood), 1e-3, 1.0)
     sigma = noise[None, None, None] * size_px[..., None] / np.sqrt(weight)
     z_in = cfg.detector_inlier_sigmas
-    miss_px = np.linalg.norm(pred_px - ann_px, axis=-1)                  # (C, F, B, K) px
+    miss_px = _distance(pred_px, ann_px)                                 # (C, F, B, K) px
     explained = usable & explained_by_detector(pred_px, ann_px, sigma, keypoint_partner(species), z_in,
                                                miss_px)
     explained_out[...] = explained
@@ -364,7 +393,7 @@ def _test_block(pred_px, likelihood, cams, ann3, size_px, species, posed, cfg, n
         against = (inl & (z_ann > z_in)).sum(0)
     d2 = np.where(inl, z_ann ** 2 - z_tri ** 2, 0.0).sum(0)              # (N,)
     tested = inl.sum(0) >= 2
-    dist[f[tested], b[tested], k[tested]] = np.linalg.norm(X - ann3[f, b, k], axis=-1)[tested]
+    dist[f[tested], b[tested], k[tested]] = _distance(X, ann3[f, b, k])[tested]
     stat[f[tested], b[tested], k[tested]] = d2[tested]
     maybe = np.flatnonzero(tested & (against >= 2) & (inl.sum(0) > support))
     alt = _alternative_distance(X[maybe], ann3, f[maybe], b[maybe], k[maybe], keypoint_partner(species))
@@ -376,8 +405,8 @@ def _alternative_distance(X, ann3, f, b, k, partner) -> np.ndarray:
     """(N,) mm from each triangulated keypoint to the nearest known detector confusion:
     its annotated left/right partner, or the same keypoint of another bird."""
     B = ann3.shape[1]
-    d = [np.where(partner[k] != k, np.linalg.norm(X - ann3[f, b, partner[k]], axis=-1), np.inf)]
-    d += [np.linalg.norm(X - ann3[f, (b + s) % B, k], axis=-1) for s in range(1, B)]
+    d = [np.where(partner[k] != k, _distance(X, ann3[f, b, partner[k]]), np.inf)]
+    d += [_distance(X, ann3[f, (b + s) % B, k]) for s in range(1, B)]
     d = np.stack(d)
     return np.where(np.isfinite(d), d, np.inf).min(axis=0)
 
