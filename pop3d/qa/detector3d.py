@@ -52,6 +52,8 @@ from scipy.special import chdtrc  # = scipy.stats.chi2.sf(x, k), bit for bit; sc
 
 from pop3d.lens import lens_of, project, undistort
 
+from .lastaxis import all_finite, distance
+
 __all__ = ["Detector3D", "keypoint_partner", "noise_scale", "explained_by_detector",
            "robust_triangulation", "annotation_test"]
 
@@ -93,30 +95,6 @@ def _none(v):
     return None if not np.isfinite(v) else round(float(v), 5)
 
 
-def _distance(a, b) -> np.ndarray:
-    """``np.linalg.norm(a - b, axis=-1)`` bit for bit (the same products summed in the same
-    order), one coordinate at a time: numpy's reductions over a last axis of 2 or 3 are slow.
-
-    Parameters
-    ----------
-    a, b : (..., D) float64, D small (2 px or 3 mm)
-    """
-    d = a[..., 0] - b[..., 0]
-    s = d * d
-    for i in range(1, a.shape[-1]):
-        d = a[..., i] - b[..., i]
-        s += d * d
-    return np.sqrt(s)
-
-
-def _finite(a) -> np.ndarray:
-    """``np.isfinite(a).all(-1)`` for a short last axis, one coordinate at a time."""
-    out = np.isfinite(a[..., 0])
-    for i in range(1, a.shape[-1]):
-        out &= np.isfinite(a[..., i])
-    return out
-
-
 def keypoint_partner(species) -> np.ndarray:
     """(K,) int: index of each keypoint's left/right partner (itself if none)."""
     names = list(species.keypoint_names)
@@ -140,7 +118,7 @@ def noise_scale(pred_px, ann_px, size_px, usable) -> np.ndarray:
     -------
     (K,) float64, NaN where a keypoint has no usable prediction
     """
-    e = _distance(pred_px, ann_px) / size_px[..., None]
+    e = distance(pred_px, ann_px) / size_px[..., None]
     e = np.where(usable, e, np.nan)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
@@ -163,7 +141,7 @@ def explained_by_detector(pred_px, ann_px, sigma_px, partner, z_in: float, miss_
     (C, F, B, K) bool
     """
     if miss_px is None:
-        miss_px = _distance(pred_px, ann_px)
+        miss_px = distance(pred_px, ann_px)
     B, K = sigma_px.shape[2:]
     ann, sigma = np.reshape(ann_px, (-1, 2)), np.reshape(sigma_px, -1)
     with np.errstate(invalid="ignore"):
@@ -172,11 +150,11 @@ def explained_by_detector(pred_px, ann_px, sigma_px, partner, z_in: float, miss_
         b, k = (i // K) % B, i % K                                     # flat (C, F, B, K) index
         p, sig = np.reshape(pred_px, (-1, 2))[i], sigma[i]
         mate = i + (partner[k] - k)
-        hit = (partner[k] != k) & (_distance(p, ann[mate]) / sig <= z_in)
+        hit = (partner[k] != k) & (distance(p, ann[mate]) / sig <= z_in)
         for shift in range(1, B):
             o = i + (((b - shift) % B) - b) * K                        # another bird
             scale = np.fmax(sig, sigma[o])                             # noise at either bird's size
-            hit |= _distance(p, ann[o]) / scale <= z_in
+            hit |= distance(p, ann[o]) / scale <= z_in
     out = np.zeros(miss.shape, bool)
     out.reshape(-1)[i[hit]] = True
     return out
@@ -185,7 +163,7 @@ def explained_by_detector(pred_px, ann_px, sigma_px, partner, z_in: float, miss_
 def _z(X, px, sigma, lenses):
     """(C, N) reprojection error of X (N, 3) in sigmas, and (C, N) depth of X in each camera, mm."""
     proj, depth = zip(*(project(ln, X) for ln in lenses))
-    return np.stack([_distance(q, p) for q, p in zip(proj, px)]) / sigma, np.stack(depth)
+    return np.stack([distance(q, p) for q, p in zip(proj, px)]) / sigma, np.stack(depth)
 
 
 def robust_triangulation(px, sigma, cams, z_in: float):
@@ -248,7 +226,7 @@ def _robust_triangulation(px, sigma, cams, z_in: float):
 
     C, N = px.shape[:2]
     lenses = [lens_of(cam) for cam in cams]
-    obs = _finite(px)
+    obs = all_finite(px)
     norm_xy = np.full((C, N, 2), np.nan)
     for c, ln in enumerate(lenses):      # only the observed pixels (NaN stays NaN; same iterations)
         norm_xy[c, obs[c]] = undistort(ln, px[c, obs[c]])
@@ -270,7 +248,7 @@ def _robust_triangulation(px, sigma, cams, z_in: float):
     with np.errstate(invalid="ignore"):
         behind = (depth <= 0) & inl
     X[(inl.sum(0) < 2) | behind.any(0)] = np.nan
-    found = _finite(X)
+    found = all_finite(X)
     z[:, ~found] = np.nan
     return X, inl & found[None], z
 
@@ -329,7 +307,7 @@ def annotation_test(pred_px, likelihood, cams, ann3, size_px, species, posed, cf
     def errors(sl) -> None:
         ann_px, usable = _usable(pred_px[:, sl], likelihood[:, sl], cams, ann3[sl], size_px[:, sl], cfg)
         with np.errstate(invalid="ignore"):
-            e = _distance(pred_px[:, sl], ann_px) / size_px[:, sl, :, None]
+            e = distance(pred_px[:, sl], ann_px) / size_px[:, sl, :, None]
         err[:, sl] = np.where(usable, e, np.nan)
 
     _each_block(errors, blocks)
@@ -363,7 +341,7 @@ def _usable(pred_px, likelihood, cams, ann3, size_px, cfg):
     """Annotated keypoints projected (C, F, B, K, 2) px, and the usable predictions (C, F, B, K)."""
     ann_px = np.stack([cam.project(ann3) for cam in cams])                # (C, F, B, K, 2)
     with np.errstate(invalid="ignore"):
-        usable = (_finite(pred_px) & _finite(ann_px)
+        usable = (all_finite(pred_px) & all_finite(ann_px)
                   & (likelihood >= cfg.likelihood_threshold) & np.isfinite(size_px)[..., None])
     return ann_px, usable
 
@@ -377,7 +355,7 @@ def _test_block(pred_px, likelihood, cams, ann3, size_px, species, posed, cfg, n
     weight = np.clip(np.nan_to_num(likelihood), 1e-3, 1.0)
     sigma = noise[None, None, None] * size_px[..., None] / np.sqrt(weight)
     z_in = cfg.detector_inlier_sigmas
-    miss_px = _distance(pred_px, ann_px)                                 # (C, F, B, K) px
+    miss_px = distance(pred_px, ann_px)                                 # (C, F, B, K) px
     explained = usable & explained_by_detector(pred_px, ann_px, sigma, keypoint_partner(species), z_in,
                                                miss_px)
     explained_out[...] = explained
@@ -393,20 +371,20 @@ def _test_block(pred_px, likelihood, cams, ann3, size_px, species, posed, cfg, n
         against = (inl & (z_ann > z_in)).sum(0)
     d2 = np.where(inl, z_ann ** 2 - z_tri ** 2, 0.0).sum(0)              # (N,)
     tested = inl.sum(0) >= 2
-    dist[f[tested], b[tested], k[tested]] = _distance(X, ann3[f, b, k])[tested]
+    dist[f[tested], b[tested], k[tested]] = distance(X, ann3[f, b, k])[tested]
     stat[f[tested], b[tested], k[tested]] = d2[tested]
     maybe = np.flatnonzero(tested & (against >= 2) & (inl.sum(0) > support))
-    alt = _alternative_distance(X[maybe], ann3, f[maybe], b[maybe], k[maybe], keypoint_partner(species))
+    alt = _alternativedistance(X[maybe], ann3, f[maybe], b[maybe], k[maybe], keypoint_partner(species))
     keep = maybe[~(alt <= cfg.detector_min_error_mm)]
     refuted[f[keep], b[keep], k[keep]] = True
 
 
-def _alternative_distance(X, ann3, f, b, k, partner) -> np.ndarray:
+def _alternativedistance(X, ann3, f, b, k, partner) -> np.ndarray:
     """(N,) mm from each triangulated keypoint to the nearest known detector confusion:
     its annotated left/right partner, or the same keypoint of another bird."""
     B = ann3.shape[1]
-    d = [np.where(partner[k] != k, _distance(X, ann3[f, b, partner[k]]), np.inf)]
-    d += [_distance(X, ann3[f, (b + s) % B, k]) for s in range(1, B)]
+    d = [np.where(partner[k] != k, distance(X, ann3[f, b, partner[k]]), np.inf)]
+    d += [distance(X, ann3[f, (b + s) % B, k]) for s in range(1, B)]
     d = np.stack(d)
     return np.where(np.isfinite(d), d, np.inf).min(axis=0)
 

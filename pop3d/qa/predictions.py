@@ -21,6 +21,7 @@ import numpy as np
 
 from pop3d.errors import FormatError, Pop3dError
 
+from .lastaxis import all_finite
 from .prediction_files import (RawPredictions, read_dlc_csv, read_dlc_h5, read_keypoint2d_csv,  # noqa: F401
                                read_prediction_file, read_sleap_h5, read_sleap_slp)
 
@@ -163,7 +164,7 @@ def map_predictions(raws: dict, cameras, birds, keypoints, n_frames: int,
         kk = np.array(list(kmap.values()), dtype=int)
         if ii.size and jj.size:
             placed = True
-            _place(pts[c], lik[c], raw, rows, frames, zip(ii, bb), list(zip(jj, kk)))
+            _place(pts[c], lik[c], raw, rows, frames, (ii, bb), (jj, kk))
         if not raw.has_likelihood:
             problems.append(f"{raw.path.name}: no likelihood column; predictions treated as confident")
     if not placed and any(sources):
@@ -172,7 +173,7 @@ def map_predictions(raws: dict, cameras, birds, keypoints, n_frames: int,
                          f"({', '.join(birds)}) or keypoints: "
                          + (unmatched[0] if unmatched else "no row inside the sequence's frames")
                          + "; give a mapping file (--mapping, see docs/qa.md)")
-    bad = ~np.isfinite(pts).all(-1)
+    bad = ~all_finite(pts)
     pts[bad] = np.nan
     lik[bad] = np.nan
     empty = [f"{cameras[c]}:{birds[b]}:{keypoints[k]}" for c, b, k in
@@ -183,22 +184,27 @@ def map_predictions(raws: dict, cameras, birds, keypoints, n_frames: int,
 
 
 def _place(pts, lik, raw, rows, frames, birds, keypoints) -> None:
-    """Copy one camera's rows into ``pts`` (F, B, K, 2) and ``lik`` (F, B, K), one (individual,
-    body part) column at a time (slices, not a 3-index scatter of F x B x K points).
+    """Copy one camera's rows into ``pts`` (F, B, K, 2) and ``lik`` (F, B, K): when row r is
+    frame r (the usual), every (individual, body part) column in one copy; else one column at a
+    time (slices, not a 3-index scatter of F x B x K points).
 
-    ``birds``: (file individual, bird) index pairs; ``keypoints``: (file body part, keypoint) pairs.
+    ``birds``: (file individuals, birds) index arrays; ``keypoints``: (file body parts, keypoints).
     """
+    (ii, bb), (jj, kk) = birds, keypoints
     every = rows.size == raw.frames.size and np.array_equal(frames, np.arange(frames.size))
-    at = slice(0, frames.size) if every else frames              # the usual: row r is frame r
     xy = raw.xy if rows.size == raw.frames.size else raw.xy[rows]
     conf = raw.likelihood if rows.size == raw.frames.size else raw.likelihood[rows]
-    for i, b in birds:
-        for j, k in keypoints:
-            pts[at, b, k] = xy[:, i, j]
-            if raw.has_likelihood:
-                lik[at, b, k] = conf[:, i, j]
-            else:
-                lik[at, b, k] = np.where(np.isfinite(xy[:, i, j, 0]), 1.0, np.nan)
+    if not raw.has_likelihood:
+        conf = np.where(np.isfinite(xy[..., 0]), 1.0, np.nan)
+    if every:
+        at = slice(0, frames.size)
+        pts[at, bb[:, None], kk[None, :]] = xy[:, ii[:, None], jj[None, :]]
+        lik[at, bb[:, None], kk[None, :]] = conf[:, ii[:, None], jj[None, :]]
+        return
+    for i, b in zip(ii, bb):
+        for j, k in zip(jj, kk):
+            pts[frames, b, k] = xy[:, i, j]
+            lik[frames, b, k] = conf[:, i, j]
 
 
 def find_camera_files(folder, cameras) -> dict:
