@@ -302,19 +302,7 @@ def annotation_test(pred_px, likelihood, cams, ann3, size_px, species, posed, cf
     likelihood = np.asarray(likelihood)
     C, F, B, K = likelihood.shape
     blocks = [slice(s, min(s + CHUNK_FRAMES, F)) for s in range(0, F, CHUNK_FRAMES)]
-    err = np.full((C, F, B, K), np.nan)
-
-    def errors(sl) -> None:
-        ann_px, usable = _usable(pred_px[:, sl], likelihood[:, sl], cams, ann3[sl], size_px[:, sl], cfg)
-        with np.errstate(invalid="ignore"):
-            e = distance(pred_px[:, sl], ann_px) / size_px[:, sl, :, None]
-        err[:, sl] = np.where(usable, e, np.nan)
-
-    _each_block(errors, blocks)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        noise = np.nanmedian(err.reshape(-1, K), axis=0) / RAYLEIGH_MEDIAN     # = noise_scale(...)
-    del err
+    noise = _noise_model(pred_px, likelihood, cams, ann3, size_px, cfg, blocks)
     stat, dist = np.zeros((F, B, K)), np.full((F, B, K), np.nan)
     refuted, explained = np.zeros((F, B, K), bool), np.zeros((C, F, B, K), bool)
     _each_block(lambda sl: _test_block(pred_px[:, sl], likelihood[:, sl], cams, ann3[sl], size_px[:, sl],
@@ -322,6 +310,25 @@ def annotation_test(pred_px, likelihood, cams, ann3, size_px, species, posed, cf
                                        (stat[sl], dist[sl], refuted[sl], explained[:, sl])), blocks)
     kb = np.asarray(species.keypoint_body)
     return _body_decision(stat, dist, refuted, kb, posed, explained, noise, _bird_radius(ann3), cfg)
+
+
+def _noise_model(pred_px, likelihood, cams, ann3, size_px, cfg, blocks) -> np.ndarray:
+    """(K,) :func:`noise_scale` of the usable predictions, their errors found block by block."""
+    C, F, B, K = likelihood.shape
+    err = np.full((C, F, B, K), np.nan)
+    _each_block(lambda sl: _block_errors(pred_px[:, sl], likelihood[:, sl], cams, ann3[sl], size_px[:, sl],
+                                         cfg, err[:, sl]), blocks)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return np.nanmedian(err.reshape(-1, K), axis=0) / RAYLEIGH_MEDIAN
+
+
+def _block_errors(pred_px, likelihood, cams, ann3, size_px, cfg, out) -> None:
+    """Fill ``out`` (C, F', B, K) with a block's usable detector errors in bird sizes (NaN: unusable)."""
+    ann_px, usable = _usable(pred_px, likelihood, cams, ann3, size_px, cfg)
+    with np.errstate(invalid="ignore"):
+        e = distance(pred_px, ann_px) / size_px[..., None]
+    out[...] = np.where(usable, e, np.nan)
 
 
 def _each_block(work, blocks) -> None:

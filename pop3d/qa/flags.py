@@ -46,6 +46,7 @@ import pandas as pd
 
 from .gaps import gap_runs
 from .gesd import gesd
+from .lastaxis import distance
 
 __all__ = ["FlagConfig", "FLAG_COLUMNS", "DETECTOR_FREE", "DETECTOR", "GESD_FILTER", "REVIEW",
            "bird_size_px", "detector_errors", "gesd_outliers", "detector_flags", "residual_flags",
@@ -121,11 +122,7 @@ def detector_errors(pred_px, likelihood, prop_px, size_px, threshold: float):
     err : (C, F, B, K) float64, bird sizes, NaN = not tested
     unsure : (C, F, B, K) bool, predicted and posed but below the threshold
     """
-    d = np.subtract(pred_px, prop_px)            # in place from here: one (C, F, B, K, 2) temporary
-    np.square(d, out=d)
-    e = d.sum(-1)                                 # = np.linalg.norm(..., axis=-1) ** 2, same order
-    del d
-    np.sqrt(e, out=e)
+    e = distance(np.asarray(pred_px), np.asarray(prop_px))   # = np.linalg.norm(...), bit for bit
     e /= np.asarray(size_px)[..., None]
     unsure = np.isfinite(e) & (np.asarray(likelihood) < threshold)
     return np.where(unsure, np.nan, e), unsure
@@ -179,9 +176,9 @@ def detector_flags(err, unsure, outlier, keypoint_body, n_bodies: int, posed, cf
     dict reason -> (mask (F, B, NB) bool, score (F, B, NB) float64)
     """
     onehot = (np.asarray(keypoint_body)[:, None] == np.arange(n_bodies)[None]).astype(np.int64)
-    n_out = np.einsum("cfbk,kn->cfbn", outlier.astype(np.int64), onehot)
-    n_tested = np.einsum("cfbk,kn->cfbn", np.isfinite(err).astype(np.int64), onehot)
-    n_unsure = np.einsum("cfbk,kn->cfbn", unsure.astype(np.int64), onehot)
+    n_out = _per_body(outlier, keypoint_body, n_bodies)
+    n_tested = _per_body(np.isfinite(err), keypoint_body, n_bodies)
+    n_unsure = _per_body(unsure, keypoint_body, n_bodies)
     per_body = np.einsum("kn->n", onehot)
     vote = n_out >= cfg.min_keypoints
     testable = n_tested >= cfg.min_keypoints
@@ -195,6 +192,15 @@ def detector_flags(err, unsure, outlier, keypoint_body, n_bodies: int, posed, cf
     low = posed & (n_testable < cfg.min_cameras) & ((n_unsure >= cfg.min_keypoints).any(0))
     low_score = n_unsure.sum(0) / np.maximum(per_body * err.shape[0], 1)
     return {"detector": (flagged, np.nan_to_num(score)), "low_likelihood": (low & ~flagged, low_score)}
+
+
+def _per_body(mask, keypoint_body, n_bodies: int) -> np.ndarray:
+    """(..., NB) int64 count of each body's keypoints set in ``mask`` (..., K) bool, a keypoint at
+    a time (an integer ``einsum`` with a one-hot matrix, the same counts, is several times slower)."""
+    out = np.zeros(mask.shape[:-1] + (n_bodies,), np.int64)
+    for k, n in enumerate(np.asarray(keypoint_body)):
+        out[..., n] += mask[..., k]
+    return out
 
 
 def _nanmedian_small(x, axis: int) -> np.ndarray:

@@ -12,15 +12,15 @@ interpolation uses).
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from pop3d.errors import Pop3dError
+from pop3d.errors import FormatError, Pop3dError
 
-__all__ = ["MocapQuality", "marker_distance_deviation", "mocap_quality", "load_mocap_quality", "reusable_poses"]
+__all__ = ["MocapQuality", "PoseFits", "marker_distance_deviation", "mocap_quality", "load_mocap_quality",
+           "reusable_poses"]
 
 
 @dataclass
@@ -101,7 +101,7 @@ def mocap_quality(mocap, templates: dict, species, birds, mocap_time, rows: str 
     birds : sequence of str (B)
     mocap_time : (F,) float64, fractional mo-cap frame of each video frame (NaN = no sync)
     rows : {"round", "bracket"}
-    poses : pop3d.pipeline.poses.PoseSeries, optional
+    poses : pop3d.pipeline.poses.PoseSeries or PoseFits, optional
         The rigid fits of exactly this mo-cap data and these templates (``pop3d run``'s,
         see :func:`reusable_poses`); default: fitted here.
     """
@@ -124,8 +124,39 @@ def mocap_quality(mocap, templates: dict, species, birds, mocap_time, rows: str 
                         list(poses.problems))
 
 
-def reusable_poses(ws, seq, raw, template_paths):
-    """``pop3d run``'s poses (``Data/<T>.poses.npz``) when they were fitted from the current files, else None.
+@dataclass
+class PoseFits:
+    """What :func:`mocap_quality` needs of a :class:`pop3d.pipeline.poses.PoseSeries`: its fits.
+
+    Attributes
+    ----------
+    birds, bodies : list of str, (B), (NB)
+    frames : (T,) float64, mo-cap frame numbers
+    residual : (T, B, NB) float64, RMS marker fit residual, mm
+    problems : list of str
+    """
+
+    birds: list
+    bodies: list
+    frames: np.ndarray
+    residual: np.ndarray
+    problems: list
+
+
+def _pose_fits(path) -> PoseFits:
+    """The fits of a poses file (:func:`pop3d.workspace.results.write_poses`), without its
+    rotations and translations (most of its bytes, which QA does not use)."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return PoseFits(list(z["birds"].tolist()), list(z["bodies"].tolist()), z["frames"],
+                            z["residual"], list(z["problems"].tolist()))
+    except (OSError, ValueError, KeyError) as exc:
+        raise FormatError(path, f"unreadable poses ({exc}); delete it to fit the poses again") from None
+
+
+def reusable_poses(ws, seq, raw, template_paths) -> PoseFits | None:
+    """The fits of ``pop3d run``'s poses (``Data/<T>.poses.npz``) when they were fitted from the
+    current files, else None.
 
     They are reused when the file is newer than the raw tracking and every marker
     template (so it was fitted after they last changed) and has the sequence's birds
@@ -139,8 +170,7 @@ def reusable_poses(ws, seq, raw, template_paths):
     newest_input = max(Path(f).stat().st_mtime_ns for f in [raw, *template_paths])
     if p.stat().st_mtime_ns < newest_input:
         return None
-    poses = ws.read_poses()
-    ws.reads.pop(os.path.abspath(p), None)
+    poses = _pose_fits(p)
     bodies = [b.prefix for b in seq.species.bodies]
     if poses is None or list(poses.birds) != list(seq.birds) or list(poses.bodies) != bodies:
         return None
