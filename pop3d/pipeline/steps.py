@@ -26,6 +26,7 @@ import csv
 import dataclasses
 import io
 import warnings
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -424,14 +425,16 @@ def step_propagate(ctx: Context, poses=None, templates_dir=None, clamp: bool = F
     vis = prop.visible
     names = [c.name for c in seq.cameras]
     written = []
-    # the CSVs and the npz are one set: a failure (disk full, read-only) leaves the previous set whole
-    with workspace_lock(ctx.ws.root), commit_set(ctx.ws.root) as files:
+    provenance = ctx.ws.provenance("propagate", {"clamp": clamp, "keep_suspect": keep_suspect, "offset": offset,
+                                                 "templates_dir": None if templates_dir is None else str(templates_dir)})
+    # the CSVs and the npz are one set: a failure (disk full, read-only) leaves the previous set whole;
+    # the npz is written (zlib's CRC and the disk: no GIL) while the CSVs are encoded
+    with workspace_lock(ctx.ws.root), commit_set(ctx.ws.root) as files, ThreadPoolExecutor(1) as pool:
+        npz_job = pool.submit(ctx.ws.write_propagation, prop, names, provenance, files=files)
         if write_csv:
             written = write_annotation(ctx.ws.annotation_dir(), ctx.trial, names, prop,
                                        points3d_per_cam=p3_per_cam, progress=progress, files=files)
-        npz = ctx.ws.write_propagation(prop, names, ctx.ws.provenance(
-            "propagate", {"clamp": clamp, "keep_suspect": keep_suspect, "offset": offset, "templates_dir":
-                          None if templates_dir is None else str(templates_dir)}), files=files)
+        npz = npz_job.result()
     no_sync = ~np.isfinite(prop.points3d[..., 0]).any((1, 2))
     kp_ok = np.isfinite(prop.points3d[:, :, sp.keypoint_point_index, 0])  # (F, B, K)
     per_bird = {bird: {"keypoints_with_template": int(np.isfinite(bp[b, sp.keypoint_point_index, 0]).sum()),
