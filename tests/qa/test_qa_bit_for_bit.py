@@ -1,0 +1,94 @@
+"""The faster QA paths give numpy's own results bit for bit.
+
+The short-last-axis helpers (:mod:`pop3d.qa.lastaxis`) against ``np.linalg.norm`` and
+``np.isfinite(...).all(-1)``; the detector-3D test on two threads against one, block by
+block; the per-body counts against the one-hot ``einsum`` they replace; the
+explained-by-detector test on flat indices against the 4-index loop it replaces.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from test_qa_detector3d import CAMS, SP, _run, _scene
+
+from pop3d.qa import detector3d
+from pop3d.qa.detector3d import explained_by_detector, keypoint_partner
+from pop3d.qa.flags import _per_body
+from pop3d.qa.lastaxis import all_finite, distance
+
+
+def _messy(shape, seed):
+    rng = np.random.default_rng(seed)
+    a = rng.normal(0, 1e3, shape) * 10.0 ** rng.integers(-6, 4, shape)
+    a[rng.random(shape) < 0.1] = np.nan
+    a[rng.random(shape) < 0.01] = np.inf
+    return a
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_distance_is_numpys_norm_bit_for_bit(dim):
+    a, b = _messy((5, 301, 7, dim), 1), _messy((5, 301, 7, dim), 2)
+    with np.errstate(invalid="ignore"):                                  # inf - inf
+        want, got = np.linalg.norm(a - b, axis=-1), distance(a, b)
+        assert got.shape == want.shape
+        assert np.array_equal(got, want, equal_nan=True)
+        assert np.array_equal(distance(a, b[0]), np.linalg.norm(a - b[0], axis=-1), equal_nan=True)
+
+
+def test_all_finite_is_isfinite_all():
+    a = _messy((4, 999, 3), 3)
+    assert np.array_equal(all_finite(a), np.isfinite(a).all(-1))
+    assert np.array_equal(all_finite(a[..., :2]), np.isfinite(a[..., :2]).all(-1))
+
+
+def test_per_body_counts_are_the_einsum_counts():
+    rng = np.random.default_rng(4)
+    mask = rng.random((3, 50, 4, len(SP.keypoint_names))) < 0.3
+    kb = np.asarray(SP.keypoint_body)
+    onehot = (kb[:, None] == np.arange(2)[None]).astype(np.int64)
+    want = np.einsum("cfbk,kn->cfbn", mask.astype(np.int64), onehot)
+    assert np.array_equal(_per_body(mask, kb, 2), want)
+
+
+def _explained_by_index(pred_px, ann_px, sigma_px, partner, z_in):
+    """The 4-index version :func:`explained_by_detector` had before flat indices."""
+    miss_px = np.linalg.norm(pred_px - ann_px, axis=-1)
+    with np.errstate(invalid="ignore"):
+        miss = miss_px / sigma_px > z_in
+        c, f, b, k = np.nonzero(miss)
+        p, sig = pred_px[c, f, b, k], sigma_px[c, f, b, k]
+        hit = (partner[k] != k) & (np.linalg.norm(p - ann_px[c, f, b, partner[k]], axis=-1) / sig <= z_in)
+        for shift in range(1, pred_px.shape[2]):
+            o = (b - shift) % pred_px.shape[2]
+            scale = np.fmax(sig, sigma_px[c, f, o, k])
+            hit |= np.linalg.norm(p - ann_px[c, f, o, k], axis=-1) / scale <= z_in
+    out = np.zeros(miss.shape, bool)
+    out[c[hit], f[hit], b[hit], k[hit]] = True
+    return out
+
+
+def test_explained_by_detector_on_flat_indices_is_the_indexed_test():
+    truth, ann, px, pred, lik = _scene(seed=5, gross=0.2)
+    partner = keypoint_partner(SP)
+    pred[:, 40:60, 1] = px[:, 40:60, 0]                                  # bird 1 taken for bird 0
+    pred[:, 70:80, 0] = px[:, 70:80, 0][:, :, partner]                   # a mirrored bird
+    ann_px = np.stack([cam.project(ann) for cam in CAMS])
+    sigma = np.full(lik.shape, 2.0)
+    want = _explained_by_index(pred, ann_px, sigma, partner, 3.5)
+    got = explained_by_detector(pred, ann_px, sigma, partner, 3.5)
+    assert want.sum() > 100
+    assert np.array_equal(got, want)
+
+
+def test_detector_3d_on_two_threads_is_one_block_after_the_other(monkeypatch):
+    truth, ann, px, pred, lik = _scene(seed=6, gross=0.1)
+    ann[20:40, 0, np.asarray(SP.keypoint_body) == 1] += [25.0, 0, 0]
+    monkeypatch.setattr(detector3d, "CHUNK_FRAMES", 37)                 # 9 blocks, the last short
+    monkeypatch.setattr(detector3d, "BLOCK_THREADS", 1)
+    one = _run(ann, pred, lik)
+    monkeypatch.setattr(detector3d, "BLOCK_THREADS", 2)
+    two = _run(ann, pred, lik)
+    assert one.mask.any()
+    for name in ("mask", "score", "distance", "explained", "noise", "elsewhere"):
+        assert np.array_equal(getattr(one, name), getattr(two, name), equal_nan=True), name
