@@ -108,6 +108,11 @@ def _from_dlc_table(columns: list, level_names: list, index: list | np.ndarray, 
     frames = _frame_numbers(index, path)
     if values.shape != (len(frames), len(columns)):
         raise FormatError(path, f"{values.shape} values for {len(frames)} rows x {len(columns)} columns")
+    if list(zip(inds, parts, coords)) == [(i, j, c) for i in individuals for j in bodyparts
+                                          for c in ("x", "y", "likelihood")]:
+        # DeepLabCut's own layout: x, y, likelihood of each (individual, body part) in order: views
+        v = values.reshape(len(frames), len(individuals), len(bodyparts), 3)
+        return RawPredictions(frames, individuals, bodyparts, v[..., :2], v[..., 2], path, True)
     xy = np.full((len(frames), len(individuals), len(bodyparts), 2), np.nan)
     lik = np.full(xy.shape[:3], np.nan)
     i_of = {n: i for i, n in enumerate(individuals)}
