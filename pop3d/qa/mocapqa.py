@@ -90,7 +90,7 @@ def _at_video(values, idx):
 
 
 def mocap_quality(mocap, templates: dict, species, birds, mocap_time, rows: str = "round",
-                  poses=None) -> MocapQuality:
+                  poses=None, used_only: bool = False) -> MocapQuality:
     """Residuals and inter-marker distance changes at video frames.
 
     Parameters
@@ -104,13 +104,16 @@ def mocap_quality(mocap, templates: dict, species, birds, mocap_time, rows: str 
     poses : pop3d.pipeline.poses.PoseSeries or PoseFits, optional
         The rigid fits of exactly this mo-cap data and these templates (``pop3d run``'s,
         see :func:`reusable_poses`); default: fitted here.
+    used_only : bool
+        ``mocap`` holds only the rows the video frames use, in order, of the mo-cap frames
+        ``poses.frames`` (:func:`_used_rows_only`); ``poses`` required.
     """
     from pop3d.pipeline.poses import fit_poses, marker_labels, template_markers
 
     if poses is None:
         poses = fit_poses(mocap, templates, species, birds=list(birds))
     T, B, NB = poses.residual.shape
-    idx = _video_rows(mocap.frames, np.asarray(mocap_time, dtype=np.float64), rows)
+    idx = _video_rows(poses.frames if used_only else mocap.frames, np.asarray(mocap_time, dtype=np.float64), rows)
     used = np.unique(idx[idx >= 0])                    # distances only at the rows video frames use
     dev = np.full((T, B, NB), np.nan)
     for b, bird in enumerate(birds):
@@ -118,7 +121,7 @@ def mocap_quality(mocap, templates: dict, species, birds, mocap_time, rows: str 
             labels = [marker_labels(mocap.labels, bird, m) for m in body.markers]
             meas = mocap.select([lab or "" for lab in labels])
             dev[used, b, k] = marker_distance_deviation(
-                template_markers(templates[bird], bird, body.markers), meas[used])
+                template_markers(templates[bird], bird, body.markers), meas if used_only else meas[used])
     return MocapQuality(_at_video(poses.residual, idx), _at_video(dev, idx),
                         np.where(idx[:, 0] >= 0, idx[:, 0], np.nan).astype(np.float64),
                         list(poses.problems))
@@ -213,17 +216,18 @@ def load_mocap_quality(seq, rows: str = "round", ws=None) -> MocapQuality | None
     paths = [pf.marker_template_path(seq.path, b) for b in seq.birds]
     poses = reusable_poses(ws, seq, raw, paths) if ws is not None else None
     mocap = None if poses is None else _used_rows_only(raw, poses.frames, time, rows)
+    used_only = mocap is not None
     if mocap is None:
         mocap = pf.read_raw_tracking(raw)
         if poses is not None and not np.array_equal(poses.frames, mocap.frames.astype(np.float64)):
             poses = None
-    out = mocap_quality(mocap, templates, seq.species, seq.birds, time, rows, poses=poses)
+    out = mocap_quality(mocap, templates, seq.species, seq.birds, time, rows, poses=poses, used_only=used_only)
     out.inputs = [Path(raw)] + [Path(pf.marker_template_path(seq.path, b)) for b in seq.birds]
     return out
 
 
 def _used_rows_only(raw, frames, mocap_time, rows: str):
-    """The raw tracking with only the rows video frames use parsed (the others NaN), or None.
+    """The raw tracking's rows that video frames use (only those parsed, in order), or None.
 
     ``frames``: the mo-cap frame numbers of the reusable poses (fitted from this file).
     Only those rows' markers enter :func:`mocap_quality` once the poses are reused, so
@@ -231,7 +235,6 @@ def _used_rows_only(raw, frames, mocap_time, rows: str):
     have the poses' frame numbers (the file is not the one they were fitted from).
     """
     from pop3d.io import pipeline_files as pf
-    from pop3d.mocap import MocapData
 
     frames = np.asarray(frames, dtype=np.float64)
     if frames.size == 0:
@@ -241,6 +244,4 @@ def _used_rows_only(raw, frames, mocap_time, rows: str):
     part = pf.read_raw_tracking(raw, rows=used)
     if not np.array_equal(part.frames.astype(np.float64), frames[used]):
         return None
-    points = np.full((frames.size,) + part.points.shape[1:], np.nan)
-    points[used] = part.points
-    return MocapData(part.labels, points, frames.astype(np.int64), part.rate, part.source)
+    return part
