@@ -295,13 +295,17 @@ def encode_table(frames, values, decimals: int = 6, index: bool = True,
 
 
 def encode_blocks(frames, values, decimals: int = 6, index: bool = True, block: int = 512,
-                  workers: int | None = None):
+                  workers: int | None = None, blank=None):
     """:func:`encode_table` as an iterator of byte chunks (``block`` rows each, in order).
 
     The blocks are encoded by ``workers`` threads (default: up to 4, one per core;
     numpy releases the GIL in the encoder's passes) a few blocks ahead of the
     consumer, so a writer overlaps encoding with disk writes and never holds more
     than a few blocks of text.
+
+    ``values`` may have more than two dimensions (N, ...): each row is its values in C
+    order. ``blank``: bool, broadcastable to ``values``, fields written empty (as NaN),
+    applied a block at a time (no blanked copy of the whole table).
     """
     frames = np.asarray(frames, dtype=np.int64)
     values = np.asarray(values, dtype=np.float64)
@@ -309,7 +313,8 @@ def encode_blocks(frames, values, decimals: int = 6, index: bool = True, block: 
     def one(s):
         e = min(frames.size, s + block)
         ints = np.column_stack(([np.arange(s, e)] if index else []) + [frames[s:e]])
-        return encode_rows(values[s:e], decimals, ints)
+        v = values[s:e] if blank is None else np.where(blank[s:e], np.nan, values[s:e])
+        return encode_rows(v.reshape(e - s, -1), decimals, ints)
 
     starts = list(range(0, frames.size, block))
     workers = min(4, os.cpu_count() or 1) if workers is None else int(workers)

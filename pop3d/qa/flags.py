@@ -107,7 +107,7 @@ def bird_size_px(points3d, cameras, keypoint_index) -> np.ndarray:
     return out
 
 
-def detector_errors(pred_px, likelihood, prop_px, size_px, threshold: float):
+def detector_errors(pred_px, likelihood, prop_px, size_px, threshold: float, keypoint_index=None):
     """Normalised detector errors and the unsure predictions.
 
     Parameters
@@ -116,13 +116,21 @@ def detector_errors(pred_px, likelihood, prop_px, size_px, threshold: float):
     likelihood : (C, F, B, K) float64, NaN = missing
     size_px : (C, F, B) float64, px
     threshold : float, predictions with likelihood below it are not tested
+    keypoint_index : (K,) int, optional
+        ``prop_px`` is (C, F, B, P, 2), every point; these are the keypoints' (no (C, F, B, K, 2) copy)
 
     Returns
     -------
     err : (C, F, B, K) float64, bird sizes, NaN = not tested
     unsure : (C, F, B, K) bool, predicted and posed but below the threshold
     """
-    e = distance(np.asarray(pred_px), np.asarray(prop_px))   # = np.linalg.norm(...), bit for bit
+    pred_px, prop_px = np.asarray(pred_px), np.asarray(prop_px)
+    if keypoint_index is None:
+        e = distance(pred_px, prop_px)                            # = np.linalg.norm(...), bit for bit
+    else:
+        e = np.empty(pred_px.shape[:-1])
+        for j, k in enumerate(keypoint_index):
+            e[..., j] = distance(pred_px[..., j, :], prop_px[..., k, :])
     e /= np.asarray(size_px)[..., None]
     unsure = np.isfinite(e) & (np.asarray(likelihood) < threshold)
     return np.where(unsure, np.nan, e), unsure

@@ -91,7 +91,7 @@ def run_qa(seq, predictions=None, mocap=None, cfg: FlagConfig | None = None) -> 
         kp = sp.keypoint_point_index
         size = bird_size_px(seq.points3d, seq.cameras, kp)
         errors, unsure = detector_errors(predictions.points_px, predictions.likelihood,
-                                         seq.points2d[:, :, :, kp], size, cfg.likelihood_threshold)
+                                         seq.points2d, size, cfg.likelihood_threshold, keypoint_index=kp)
         outl = gesd_outliers(errors, cfg.alpha, cfg.max_outlier_fraction, problems,
                              (seq.camera_names, sp.keypoint_names))
         paper = detector_flags(errors, unsure, outl, sp.keypoint_body, len(bodies), posed, cfg)

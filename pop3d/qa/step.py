@@ -189,8 +189,8 @@ def _write_filtered(seq, result, ws, files, pool) -> dict:
     """Stage ``QA/<T>-CamN-Keypoint2DFiltered.csv`` in ``files``, one job per camera on ``pool``;
     returns ``filtered_<cam>`` -> Future of its Path.
 
-    Each camera is filtered on its own (one (F, B, P, 2) copy, not all C at once) and
-    streamed block by block; with two workers one camera's encoding overlaps the other's
+    Each camera is filtered, encoded and streamed block by block (no filtered copy of its
+    (F, B, P, 2) points); with two workers one camera's encoding overlaps the other's
     writing and fsync. The bytes are those of one camera after the other.
     """
     import numpy as np
@@ -205,10 +205,9 @@ def _write_filtered(seq, result, ws, files, pool) -> dict:
 
     def one(c: int) -> Path:
         p = ws.path("QA", f"{seq.name}-{seq.camera_names[c]}-Keypoint2DFiltered.csv")
-        values = np.where(blank, np.nan, seq.points2d[c]).reshape(seq.n_frames, -1)
         with files.open(p, "wb") as fh:
             fh.write(head)
-            for chunk in encode_blocks(frames, values):
+            for chunk in encode_blocks(frames, seq.points2d[c], blank=blank):
                 fh.write(chunk)
         return p
 

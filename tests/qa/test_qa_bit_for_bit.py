@@ -92,3 +92,29 @@ def test_detector_3d_on_two_threads_is_one_block_after_the_other(monkeypatch):
     assert one.mask.any()
     for name in ("mask", "score", "distance", "explained", "noise", "elsewhere"):
         assert np.array_equal(getattr(one, name), getattr(two, name), equal_nan=True), name
+
+
+def test_detector_errors_of_the_keypoints_among_all_points_are_those_of_a_keypoint_copy():
+    from pop3d.qa.flags import detector_errors
+
+    rng = np.random.default_rng(7)
+    kp = np.asarray(SP.keypoint_point_index)
+    points = _messy((3, 40, 2, SP.n_points, 2), 8)
+    pred = points[:, :, :, kp] + rng.normal(0, 4, (3, 40, 2, kp.size, 2))
+    size, lik = rng.uniform(20, 90, (3, 40, 2)), rng.random((3, 40, 2, kp.size))
+    with np.errstate(invalid="ignore"):
+        want = detector_errors(pred, lik, points[:, :, :, kp], size, 0.5)
+        got = detector_errors(pred, lik, points, size, 0.5, keypoint_index=kp)
+    assert np.array_equal(want[0], got[0], equal_nan=True) and np.array_equal(want[1], got[1])
+
+
+def test_a_blanked_encoding_is_the_encoding_of_the_blanked_table():
+    from pop3d.io.csvtable import encode_blocks
+
+    rng = np.random.default_rng(9)
+    values = np.round(rng.normal(0, 500, (1500, 3, 5, 2)), 3)
+    blank = rng.random((1500, 3, 5, 1)) < 0.2
+    frames = np.arange(1500) + 7
+    want = b"".join(encode_blocks(frames, np.where(blank, np.nan, values).reshape(1500, -1)))
+    got = b"".join(encode_blocks(frames, values, blank=blank))
+    assert b",," in got and got == want
