@@ -111,7 +111,8 @@ def _from_dlc_table(columns: list, level_names: list, index: list | np.ndarray, 
     if list(zip(inds, parts, coords)) == [(i, j, c) for i in individuals for j in bodyparts
                                           for c in ("x", "y", "likelihood")]:
         # DeepLabCut's own layout: x, y, likelihood of each (individual, body part) in order: views
-        v = values.reshape(len(frames), len(individuals), len(bodyparts), 3)
+        # (of the transposed values: no copy of the F-ordered values pandas gives)
+        v = np.moveaxis(values.T.reshape(len(individuals), len(bodyparts), 3, len(frames)), -1, 0)
         return RawPredictions(frames, individuals, bodyparts, v[..., :2], v[..., 2], path, True)
     xy = np.full((len(frames), len(individuals), len(bodyparts), 2), np.nan)
     lik = np.full(xy.shape[:3], np.nan)
@@ -195,16 +196,20 @@ def _csv_body(path, n_head: int, n_idx: int, width: int) -> tuple[list | np.ndar
     dtype.update({i: np.float64 for i in range(n_idx, width)})
     try:
         body = pd.read_csv(path, header=None, skiprows=n_head, encoding="utf-8-sig", engine="c",
-                           dtype=dtype)
+                           dtype=dtype, index_col=0 if n_idx == 1 else None)
     except (ValueError, TypeError, UnicodeDecodeError, pd.errors.ParserError, OverflowError):
         return _csv_body_checked(path, n_head, n_idx, width)
-    if body.shape[1] != width or any(body[c].dtype != np.float64 for c in body.columns[n_idx:]):
+    first = 0 if n_idx == 1 else n_idx               # one label column: the index, not a column
+    if body.shape[1] != width - n_idx + first or any(body[c].dtype != np.float64 for c in body.columns[first:]):
         return _csv_body_checked(path, n_head, n_idx, width)
-    frames = _digit_labels(body.iloc[:, 0]) if n_idx == 1 else None
-    if frames is None:
-        labels = body.iloc[:, :n_idx].fillna("").astype(str)
-        return list(labels.itertuples(index=False, name=None)), body.iloc[:, n_idx:].to_numpy(np.float64)
-    return frames, body.iloc[:, n_idx:].to_numpy(dtype=np.float64)
+    if n_idx == 1:  # the values are one float64 block: taken as they are, (N, M) F-ordered, no copy
+        frames = _digit_labels(body.index)
+        values = body.to_numpy(dtype=np.float64, copy=False)
+        if frames is None:
+            return [(v,) for v in body.index.to_series().fillna("").astype(str)], values
+        return frames, values
+    labels = body.iloc[:, :n_idx].fillna("").astype(str)
+    return list(labels.itertuples(index=False, name=None)), body.iloc[:, n_idx:].to_numpy(np.float64)
 
 
 def _digit_labels(col) -> np.ndarray | None:
