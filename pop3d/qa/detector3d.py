@@ -313,22 +313,30 @@ def annotation_test(pred_px, likelihood, cams, ann3, size_px, species, posed, cf
 
 
 def _noise_model(pred_px, likelihood, cams, ann3, size_px, cfg, blocks) -> np.ndarray:
-    """(K,) :func:`noise_scale` of the usable predictions, their errors found block by block."""
-    C, F, B, K = likelihood.shape
-    err = np.full((C, F, B, K), np.nan)
-    _each_block(lambda sl: _block_errors(pred_px[:, sl], likelihood[:, sl], cams, ann3[sl], size_px[:, sl],
-                                         cfg, err[:, sl]), blocks)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        return np.nanmedian(err.reshape(-1, K), axis=0) / RAYLEIGH_MEDIAN
+    """(K,) :func:`noise_scale` of the usable predictions, their errors found block by block.
+
+    Each keypoint's median is taken over its usable errors gathered from the blocks: the
+    same values as ``np.nanmedian`` of the whole (C, F, B, K) error array (a median does not
+    depend on the order), without that array or nanmedian's per-column copies."""
+    K = likelihood.shape[-1]
+    found: dict = {}
+    _each_block(lambda sl: found.__setitem__(sl.start, _block_errors(
+        pred_px[:, sl], likelihood[:, sl], cams, ann3[sl], size_px[:, sl], cfg)), blocks)
+    median = np.full(K, np.nan)
+    for k in range(K):
+        x = np.concatenate([found[sl.start][k] for sl in blocks])
+        if x.size:
+            median[k] = np.median(x)
+    return median / RAYLEIGH_MEDIAN
 
 
-def _block_errors(pred_px, likelihood, cams, ann3, size_px, cfg, out) -> None:
-    """Fill ``out`` (C, F', B, K) with a block's usable detector errors in bird sizes (NaN: unusable)."""
+def _block_errors(pred_px, likelihood, cams, ann3, size_px, cfg) -> list:
+    """A block's usable detector errors in bird sizes, one (n_k,) array per keypoint (NaN left out)."""
     ann_px, usable = _usable(pred_px, likelihood, cams, ann3, size_px, cfg)
-    with np.errstate(invalid="ignore"):
+    with np.errstate(invalid="ignore", divide="ignore"):
         e = distance(pred_px, ann_px) / size_px[..., None]
-    out[...] = np.where(usable, e, np.nan)
+    keep = usable & ~np.isnan(e)
+    return [e[..., k][keep[..., k]] for k in range(e.shape[-1])]
 
 
 def _each_block(work, blocks) -> None:

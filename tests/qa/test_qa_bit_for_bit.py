@@ -118,3 +118,24 @@ def test_a_blanked_encoding_is_the_encoding_of_the_blanked_table():
     want = b"".join(encode_blocks(frames, np.where(blank, np.nan, values).reshape(1500, -1)))
     got = b"".join(encode_blocks(frames, values, blank=blank))
     assert b",," in got and got == want
+
+
+def test_the_noise_model_is_noise_scale_of_the_usable_predictions(monkeypatch):
+    from pop3d.qa.detector3d import noise_scale
+    from pop3d.qa.flags import FlagConfig, bird_size_px
+
+    truth, ann, px, pred, lik = _scene(seed=10, gross=0.1)
+    rng = np.random.default_rng(11)
+    lik = rng.random(lik.shape)                                          # some below the threshold
+    pred[rng.random(pred.shape[:-1]) < 0.1] = np.nan
+    pts = np.full(ann.shape[:2] + (SP.n_points, 3), np.nan)
+    pts[:, :, SP.keypoint_point_index] = ann
+    size = bird_size_px(pts, CAMS, SP.keypoint_point_index)
+    ann_px = np.stack([cam.project(ann) for cam in CAMS])
+    usable = (np.isfinite(pred).all(-1) & np.isfinite(ann_px).all(-1) & (lik >= 0.5)
+              & np.isfinite(size)[..., None])
+    want = noise_scale(pred, ann_px, size, usable)
+    monkeypatch.setattr(detector3d, "CHUNK_FRAMES", 41)
+    got = detector3d.annotation_test(pred, lik, CAMS, ann, size, SP, np.ones(ann.shape[:2] + (2,), bool),
+                                     FlagConfig()).noise
+    assert np.isfinite(want).all() and np.array_equal(got, want)
