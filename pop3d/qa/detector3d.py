@@ -52,6 +52,8 @@ from scipy.special import chdtrc  # = scipy.stats.chi2.sf(x, k), bit for bit; sc
 
 from pop3d.lens import lens_of, project, undistort
 
+from .lastaxis import all_finite, distance
+
 __all__ = ["Detector3D", "keypoint_partner", "noise_scale", "explained_by_detector",
            "robust_triangulation", "annotation_test"]
 
@@ -116,7 +118,7 @@ def noise_scale(pred_px, ann_px, size_px, usable) -> np.ndarray:
     -------
     (K,) float64, NaN where a keypoint has no usable prediction
     """
-    e = np.linalg.norm(pred_px - ann_px, axis=-1) / size_px[..., None]
+    e = distance(pred_px, ann_px) / size_px[..., None]
     e = np.where(usable, e, np.nan)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
@@ -139,25 +141,29 @@ def explained_by_detector(pred_px, ann_px, sigma_px, partner, z_in: float, miss_
     (C, F, B, K) bool
     """
     if miss_px is None:
-        miss_px = np.linalg.norm(pred_px - ann_px, axis=-1)
+        miss_px = distance(pred_px, ann_px)
+    B, K = sigma_px.shape[2:]
+    ann, sigma = np.reshape(ann_px, (-1, 2)), np.reshape(sigma_px, -1)
     with np.errstate(invalid="ignore"):
         miss = miss_px / sigma_px > z_in
-        c, f, b, k = np.nonzero(miss)                                  # only misses can be explained
-        p, sig = pred_px[c, f, b, k], sigma_px[c, f, b, k]
-        hit = (partner[k] != k) & (np.linalg.norm(p - ann_px[c, f, b, partner[k]], axis=-1) / sig <= z_in)
-        for shift in range(1, pred_px.shape[2]):
-            o = (b - shift) % pred_px.shape[2]                         # another bird
-            scale = np.fmax(sig, sigma_px[c, f, o, k])                 # noise at either bird's size
-            hit |= np.linalg.norm(p - ann_px[c, f, o, k], axis=-1) / scale <= z_in
+        i = np.flatnonzero(miss)                                       # only misses can be explained
+        b, k = (i // K) % B, i % K                                     # flat (C, F, B, K) index
+        p, sig = np.reshape(pred_px, (-1, 2))[i], sigma[i]
+        mate = i + (partner[k] - k)
+        hit = (partner[k] != k) & (distance(p, ann[mate]) / sig <= z_in)
+        for shift in range(1, B):
+            o = i + (((b - shift) % B) - b) * K                        # another bird
+            scale = np.fmax(sig, sigma[o])                             # noise at either bird's size
+            hit |= distance(p, ann[o]) / scale <= z_in
     out = np.zeros(miss.shape, bool)
-    out[c[hit], f[hit], b[hit], k[hit]] = True
+    out.reshape(-1)[i[hit]] = True
     return out
 
 
 def _z(X, px, sigma, lenses):
     """(C, N) reprojection error of X (N, 3) in sigmas, and (C, N) depth of X in each camera, mm."""
     proj, depth = zip(*(project(ln, X) for ln in lenses))
-    return np.linalg.norm(np.stack(proj) - px, axis=-1) / sigma, np.stack(depth)
+    return np.stack([distance(q, p) for q, p in zip(proj, px)]) / sigma, np.stack(depth)
 
 
 def robust_triangulation(px, sigma, cams, z_in: float):
@@ -220,7 +226,7 @@ def _robust_triangulation(px, sigma, cams, z_in: float):
 
     C, N = px.shape[:2]
     lenses = [lens_of(cam) for cam in cams]
-    obs = np.isfinite(px).all(-1)
+    obs = all_finite(px)
     norm_xy = np.full((C, N, 2), np.nan)
     for c, ln in enumerate(lenses):      # only the observed pixels (NaN stays NaN; same iterations)
         norm_xy[c, obs[c]] = undistort(ln, px[c, obs[c]])
@@ -242,8 +248,9 @@ def _robust_triangulation(px, sigma, cams, z_in: float):
     with np.errstate(invalid="ignore"):
         behind = (depth <= 0) & inl
     X[(inl.sum(0) < 2) | behind.any(0)] = np.nan
-    z[:, ~np.isfinite(X).all(-1)] = np.nan
-    return X, inl & np.isfinite(X).all(-1)[None], z
+    found = all_finite(X)
+    z[:, ~found] = np.nan
+    return X, inl & found[None], z
 
 
 def _best_subset(px, sigma, obs, Mv, lenses, centre, scale, z_in):
@@ -270,6 +277,8 @@ def _best_subset(px, sigma, obs, Mv, lenses, centre, scale, z_in):
 #: frames per block of :func:`annotation_test`: bounds its memory (a 36k-frame, 10-bird
 #: sequence in one block needs several GiB) without changing any result
 CHUNK_FRAMES = 1024
+#: threads working on blocks of frames at once
+BLOCK_THREADS = 2
 
 
 def annotation_test(pred_px, likelihood, cams, ann3, size_px, species, posed, cfg) -> Detector3D:
@@ -293,30 +302,61 @@ def annotation_test(pred_px, likelihood, cams, ann3, size_px, species, posed, cf
     likelihood = np.asarray(likelihood)
     C, F, B, K = likelihood.shape
     blocks = [slice(s, min(s + CHUNK_FRAMES, F)) for s in range(0, F, CHUNK_FRAMES)]
-    err = np.full((C, F, B, K), np.nan)
-    for sl in blocks:
-        ann_px, usable = _usable(pred_px[:, sl], likelihood[:, sl], cams, ann3[sl], size_px[:, sl], cfg)
-        with np.errstate(invalid="ignore"):
-            e = np.linalg.norm(pred_px[:, sl] - ann_px, axis=-1) / size_px[:, sl, :, None]
-        err[:, sl] = np.where(usable, e, np.nan)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        noise = np.nanmedian(err.reshape(-1, K), axis=0) / RAYLEIGH_MEDIAN     # = noise_scale(...)
-    del err
+    noise = _noise_model(pred_px, likelihood, cams, ann3, size_px, cfg, blocks)
     stat, dist = np.zeros((F, B, K)), np.full((F, B, K), np.nan)
     refuted, explained = np.zeros((F, B, K), bool), np.zeros((C, F, B, K), bool)
-    for sl in blocks:
-        _test_block(pred_px[:, sl], likelihood[:, sl], cams, ann3[sl], size_px[:, sl], species, posed[sl],
-                    cfg, noise, (stat[sl], dist[sl], refuted[sl], explained[:, sl]))
+    _each_block(lambda sl: _test_block(pred_px[:, sl], likelihood[:, sl], cams, ann3[sl], size_px[:, sl],
+                                       species, posed[sl], cfg, noise,
+                                       (stat[sl], dist[sl], refuted[sl], explained[:, sl])), blocks)
     kb = np.asarray(species.keypoint_body)
     return _body_decision(stat, dist, refuted, kb, posed, explained, noise, _bird_radius(ann3), cfg)
+
+
+def _noise_model(pred_px, likelihood, cams, ann3, size_px, cfg, blocks) -> np.ndarray:
+    """(K,) :func:`noise_scale` of the usable predictions, their errors found block by block.
+
+    Each keypoint's median is taken over its usable errors gathered from the blocks: the
+    same values as ``np.nanmedian`` of the whole (C, F, B, K) error array (a median does not
+    depend on the order), without that array or nanmedian's per-column copies."""
+    K = likelihood.shape[-1]
+    found: dict = {}
+    _each_block(lambda sl: found.__setitem__(sl.start, _block_errors(
+        pred_px[:, sl], likelihood[:, sl], cams, ann3[sl], size_px[:, sl], cfg)), blocks)
+    median = np.full(K, np.nan)
+    for k in range(K):
+        x = np.concatenate([found[sl.start][k] for sl in blocks])
+        if x.size:
+            median[k] = np.median(x)
+    return median / RAYLEIGH_MEDIAN
+
+
+def _block_errors(pred_px, likelihood, cams, ann3, size_px, cfg) -> list:
+    """A block's usable detector errors in bird sizes, one (n_k,) array per keypoint (NaN left out)."""
+    ann_px, usable = _usable(pred_px, likelihood, cams, ann3, size_px, cfg)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        e = distance(pred_px, ann_px) / size_px[..., None]
+    keep = usable & ~np.isnan(e)
+    return [e[..., k][keep[..., k]] for k in range(e.shape[-1])]
+
+
+def _each_block(work, blocks) -> None:
+    """``work(block)`` for every block of frames, on :data:`BLOCK_THREADS` threads (numpy releases
+    the GIL in its array passes; each block writes only its own frames, so the results are
+    those of one block after the other). NumPy's RuntimeWarnings (all-NaN views) are silenced
+    here, by this thread: ``warnings.catch_warnings`` in the workers would race."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    with warnings.catch_warnings(), ThreadPoolExecutor(BLOCK_THREADS) as pool:
+        warnings.simplefilter("ignore", RuntimeWarning)
+        for done in [pool.submit(work, sl) for sl in blocks]:
+            done.result()
 
 
 def _usable(pred_px, likelihood, cams, ann3, size_px, cfg):
     """Annotated keypoints projected (C, F, B, K, 2) px, and the usable predictions (C, F, B, K)."""
     ann_px = np.stack([cam.project(ann3) for cam in cams])                # (C, F, B, K, 2)
     with np.errstate(invalid="ignore"):
-        usable = (np.isfinite(pred_px).all(-1) & np.isfinite(ann_px).all(-1)
+        usable = (all_finite(pred_px) & all_finite(ann_px)
                   & (likelihood >= cfg.likelihood_threshold) & np.isfinite(size_px)[..., None])
     return ann_px, usable
 
@@ -330,7 +370,7 @@ def _test_block(pred_px, likelihood, cams, ann3, size_px, species, posed, cfg, n
     weight = np.clip(np.nan_to_num(likelihood), 1e-3, 1.0)
     sigma = noise[None, None, None] * size_px[..., None] / np.sqrt(weight)
     z_in = cfg.detector_inlier_sigmas
-    miss_px = np.linalg.norm(pred_px - ann_px, axis=-1)                  # (C, F, B, K) px
+    miss_px = distance(pred_px, ann_px)                                 # (C, F, B, K) px
     explained = usable & explained_by_detector(pred_px, ann_px, sigma, keypoint_partner(species), z_in,
                                                miss_px)
     explained_out[...] = explained
@@ -339,27 +379,27 @@ def _test_block(pred_px, likelihood, cams, ann3, size_px, species, posed, cfg, n
     cand = obs.sum(0) >= 2                                                # (F, B, K)
     f, b, k = np.nonzero(cand)
     px = np.where(obs[:, f, b, k, None], pred_px[:, f, b, k], np.nan)
-    X, inl, z_tri = robust_triangulation(px, sigma[:, f, b, k], cams, z_in)
+    X, inl, z_tri = _robust_triangulation(px, sigma[:, f, b, k], cams, z_in)  # warnings: _each_block
     z_ann = miss_px[:, f, b, k] / sigma[:, f, b, k]
     with np.errstate(invalid="ignore"):
         support = (obs[:, f, b, k] & (z_ann <= z_in)).sum(0)
         against = (inl & (z_ann > z_in)).sum(0)
     d2 = np.where(inl, z_ann ** 2 - z_tri ** 2, 0.0).sum(0)              # (N,)
     tested = inl.sum(0) >= 2
-    dist[f[tested], b[tested], k[tested]] = np.linalg.norm(X - ann3[f, b, k], axis=-1)[tested]
+    dist[f[tested], b[tested], k[tested]] = distance(X, ann3[f, b, k])[tested]
     stat[f[tested], b[tested], k[tested]] = d2[tested]
     maybe = np.flatnonzero(tested & (against >= 2) & (inl.sum(0) > support))
-    alt = _alternative_distance(X[maybe], ann3, f[maybe], b[maybe], k[maybe], keypoint_partner(species))
+    alt = _alternativedistance(X[maybe], ann3, f[maybe], b[maybe], k[maybe], keypoint_partner(species))
     keep = maybe[~(alt <= cfg.detector_min_error_mm)]
     refuted[f[keep], b[keep], k[keep]] = True
 
 
-def _alternative_distance(X, ann3, f, b, k, partner) -> np.ndarray:
+def _alternativedistance(X, ann3, f, b, k, partner) -> np.ndarray:
     """(N,) mm from each triangulated keypoint to the nearest known detector confusion:
     its annotated left/right partner, or the same keypoint of another bird."""
     B = ann3.shape[1]
-    d = [np.where(partner[k] != k, np.linalg.norm(X - ann3[f, b, partner[k]], axis=-1), np.inf)]
-    d += [np.linalg.norm(X - ann3[f, (b + s) % B, k], axis=-1) for s in range(1, B)]
+    d = [np.where(partner[k] != k, distance(X, ann3[f, b, partner[k]]), np.inf)]
+    d += [distance(X, ann3[f, (b + s) % B, k]) for s in range(1, B)]
     d = np.stack(d)
     return np.where(np.isfinite(d), d, np.inf).min(axis=0)
 

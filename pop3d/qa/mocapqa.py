@@ -12,15 +12,15 @@ interpolation uses).
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from pop3d.errors import Pop3dError
+from pop3d.errors import FormatError, Pop3dError
 
-__all__ = ["MocapQuality", "marker_distance_deviation", "mocap_quality", "load_mocap_quality", "reusable_poses"]
+__all__ = ["MocapQuality", "PoseFits", "marker_distance_deviation", "mocap_quality", "load_mocap_quality",
+           "reusable_poses"]
 
 
 @dataclass
@@ -90,7 +90,7 @@ def _at_video(values, idx):
 
 
 def mocap_quality(mocap, templates: dict, species, birds, mocap_time, rows: str = "round",
-                  poses=None) -> MocapQuality:
+                  poses=None, used_only: bool = False) -> MocapQuality:
     """Residuals and inter-marker distance changes at video frames.
 
     Parameters
@@ -101,16 +101,19 @@ def mocap_quality(mocap, templates: dict, species, birds, mocap_time, rows: str 
     birds : sequence of str (B)
     mocap_time : (F,) float64, fractional mo-cap frame of each video frame (NaN = no sync)
     rows : {"round", "bracket"}
-    poses : pop3d.pipeline.poses.PoseSeries, optional
+    poses : pop3d.pipeline.poses.PoseSeries or PoseFits, optional
         The rigid fits of exactly this mo-cap data and these templates (``pop3d run``'s,
         see :func:`reusable_poses`); default: fitted here.
+    used_only : bool
+        ``mocap`` holds only the rows the video frames use, in order, of the mo-cap frames
+        ``poses.frames`` (:func:`_used_rows_only`); ``poses`` required.
     """
     from pop3d.pipeline.poses import fit_poses, marker_labels, template_markers
 
     if poses is None:
         poses = fit_poses(mocap, templates, species, birds=list(birds))
     T, B, NB = poses.residual.shape
-    idx = _video_rows(mocap.frames, np.asarray(mocap_time, dtype=np.float64), rows)
+    idx = _video_rows(poses.frames if used_only else mocap.frames, np.asarray(mocap_time, dtype=np.float64), rows)
     used = np.unique(idx[idx >= 0])                    # distances only at the rows video frames use
     dev = np.full((T, B, NB), np.nan)
     for b, bird in enumerate(birds):
@@ -118,14 +121,45 @@ def mocap_quality(mocap, templates: dict, species, birds, mocap_time, rows: str 
             labels = [marker_labels(mocap.labels, bird, m) for m in body.markers]
             meas = mocap.select([lab or "" for lab in labels])
             dev[used, b, k] = marker_distance_deviation(
-                template_markers(templates[bird], bird, body.markers), meas[used])
+                template_markers(templates[bird], bird, body.markers), meas if used_only else meas[used])
     return MocapQuality(_at_video(poses.residual, idx), _at_video(dev, idx),
                         np.where(idx[:, 0] >= 0, idx[:, 0], np.nan).astype(np.float64),
                         list(poses.problems))
 
 
-def reusable_poses(ws, seq, raw, template_paths):
-    """``pop3d run``'s poses (``Data/<T>.poses.npz``) when they were fitted from the current files, else None.
+@dataclass
+class PoseFits:
+    """What :func:`mocap_quality` needs of a :class:`pop3d.pipeline.poses.PoseSeries`: its fits.
+
+    Attributes
+    ----------
+    birds, bodies : list of str, (B), (NB)
+    frames : (T,) float64, mo-cap frame numbers
+    residual : (T, B, NB) float64, RMS marker fit residual, mm
+    problems : list of str
+    """
+
+    birds: list
+    bodies: list
+    frames: np.ndarray
+    residual: np.ndarray
+    problems: list
+
+
+def _pose_fits(path) -> PoseFits:
+    """The fits of a poses file (:func:`pop3d.workspace.results.write_poses`), without its
+    rotations and translations (most of its bytes, which QA does not use)."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return PoseFits(list(z["birds"].tolist()), list(z["bodies"].tolist()), z["frames"],
+                            z["residual"], list(z["problems"].tolist()))
+    except (OSError, ValueError, KeyError) as exc:
+        raise FormatError(path, f"unreadable poses ({exc}); delete it to fit the poses again") from None
+
+
+def reusable_poses(ws, seq, raw, template_paths) -> PoseFits | None:
+    """The fits of ``pop3d run``'s poses (``Data/<T>.poses.npz``) when they were fitted from the
+    current files, else None.
 
     They are reused when the file is newer than the raw tracking and every marker
     template (so it was fitted after they last changed) and has the sequence's birds
@@ -139,8 +173,7 @@ def reusable_poses(ws, seq, raw, template_paths):
     newest_input = max(Path(f).stat().st_mtime_ns for f in [raw, *template_paths])
     if p.stat().st_mtime_ns < newest_input:
         return None
-    poses = ws.read_poses()
-    ws.reads.pop(os.path.abspath(p), None)
+    poses = _pose_fits(p)
     bodies = [b.prefix for b in seq.species.bodies]
     if poses is None or list(poses.birds) != list(seq.birds) or list(poses.bodies) != bodies:
         return None
@@ -183,17 +216,18 @@ def load_mocap_quality(seq, rows: str = "round", ws=None) -> MocapQuality | None
     paths = [pf.marker_template_path(seq.path, b) for b in seq.birds]
     poses = reusable_poses(ws, seq, raw, paths) if ws is not None else None
     mocap = None if poses is None else _used_rows_only(raw, poses.frames, time, rows)
+    used_only = mocap is not None
     if mocap is None:
         mocap = pf.read_raw_tracking(raw)
         if poses is not None and not np.array_equal(poses.frames, mocap.frames.astype(np.float64)):
             poses = None
-    out = mocap_quality(mocap, templates, seq.species, seq.birds, time, rows, poses=poses)
+    out = mocap_quality(mocap, templates, seq.species, seq.birds, time, rows, poses=poses, used_only=used_only)
     out.inputs = [Path(raw)] + [Path(pf.marker_template_path(seq.path, b)) for b in seq.birds]
     return out
 
 
 def _used_rows_only(raw, frames, mocap_time, rows: str):
-    """The raw tracking with only the rows video frames use parsed (the others NaN), or None.
+    """The raw tracking's rows that video frames use (only those parsed, in order), or None.
 
     ``frames``: the mo-cap frame numbers of the reusable poses (fitted from this file).
     Only those rows' markers enter :func:`mocap_quality` once the poses are reused, so
@@ -201,7 +235,6 @@ def _used_rows_only(raw, frames, mocap_time, rows: str):
     have the poses' frame numbers (the file is not the one they were fitted from).
     """
     from pop3d.io import pipeline_files as pf
-    from pop3d.mocap import MocapData
 
     frames = np.asarray(frames, dtype=np.float64)
     if frames.size == 0:
@@ -211,6 +244,4 @@ def _used_rows_only(raw, frames, mocap_time, rows: str):
     part = pf.read_raw_tracking(raw, rows=used)
     if not np.array_equal(part.frames.astype(np.float64), frames[used]):
         return None
-    points = np.full((frames.size,) + part.points.shape[1:], np.nan)
-    points[used] = part.points
-    return MocapData(part.labels, points, frames.astype(np.int64), part.rate, part.source)
+    return part
