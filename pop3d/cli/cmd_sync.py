@@ -49,8 +49,8 @@ def register(subparsers) -> None:
     p.add_argument("--camera", help="camera name inside --check-camera (default: the first)")
     p.add_argument("--check-points", type=Path, help="CSV frame,label,u_px,v_px of markers seen in the video")
     p.add_argument("--reach", type=int, default=3,
-                   help="pairs may move up to this many lit frames past a flash onset so that the integer "
-                        "mo-cap frame is nearly exact (default 3; 0 = first lit frame)")
+                   help="pairs stay on a lit frame up to this many frames past a flash onset when one rounds to "
+                        "a whole mo-cap frame within 0.6 ms, else move to the nearest frame that does (default 3)")
     p.add_argument("--out", type=Path, required=True, help="SyncArray pickle to write (e.g. T-Cam1-SyncArray.p)")
     p.add_argument("--plot", type=Path, help="PNG of both flash signals and the residuals")
     p.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
