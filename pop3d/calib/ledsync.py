@@ -241,7 +241,8 @@ def synchronise(video_onsets, mocap_onsets, fps: float, rate: float, scorer=None
                       "rms_ms": float(np.sqrt(np.mean(res ** 2)) / rate * 1e3), "a": a, "b": b,
                       "jv": jv[fit][keep], "jm": jm[fit][keep], "span": (int(nv[jv].min()), int(nv[jv].max())),
                       "jv_e": np.concatenate([jv[~fit], jv[fit][keep]]),
-                      "jm_e": np.concatenate([jm[~fit], jm[fit][keep]])})
+                      "jm_e": np.concatenate([jm[~fit], jm[fit][keep]]),
+                      "dropped": np.stack([gv[jv[fit][~keep]], (gm[jm[fit]] - (a + b * gv[jv[fit]]))[~keep]], 1)})
     if shift is not None:
         cands = [c for c in cands if c["shift"] == shift]
         if not cands:
@@ -293,6 +294,11 @@ def _choose(cands, gv, gm, nv, nm, fps, rate, scorer, rel_tol, spur_v, spur_m, e
                         f"({', '.join(str(c['shift']) for c in rivals)}); chose {rivals[0]['shift']}. "
                         "Check with projected markers (--check-camera, --check-points) or force one with --shift")
     c = rivals[0]
+    if len(c["dropped"]):
+        warnings.append(f"{len(c['dropped'])} matched flash(es) left out of the fit: timed "
+                        + ", ".join(f"{r * 1e3 / rate:+.0f} ms off the others at video frame {v:.0f}"
+                                    for v, r in c["dropped"])
+                        + " (a bird over the LED, or a dropped frame)")
     if edges is not None:
         c, fit, boxes = fit_candidate_on_edges(c, edges, fps, rate, warnings)
         if fit is not None:

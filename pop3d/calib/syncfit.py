@@ -31,18 +31,39 @@ EDGE_MISS_FRAMES = 0.1
 
 
 def fit_pairs(v, m):
-    """Least squares ``m = a + b v`` with one round of outlier removal; returns a, b, keep mask."""
+    """Least squares ``m = a + b v`` with outlier removal; returns a, b, keep mask.
+
+    The outliers are judged against a robust line first (Theil-Sen: the median of the pairwise slopes),
+    so that one flash timed frames off (a bird over the LED at its switch-on) neither drags the line
+    nor inflates the scatter it is judged by; then least squares on the rest, twice."""
+    v, m = np.asarray(v, float), np.asarray(m, float)
     keep = np.ones(v.size, bool)
+    a, b = _theil_sen(v, m)
     for _ in range(2):
-        A = np.stack([np.ones(keep.sum()), v[keep]], axis=1)
-        (a, b), *_ = np.linalg.lstsq(A, m[keep], rcond=None)
         res = m - (a + b * v)
         sigma = max(1.4826 * np.median(np.abs(res[keep] - np.median(res[keep]))), 0.3)
-        keep = np.abs(res) < 5 * sigma
+        keep = np.abs(res - np.median(res[keep])) < 5 * sigma
         if keep.sum() < 2:
             keep[:] = True
+        A = np.stack([np.ones(keep.sum()), v[keep]], axis=1)
+        (a, b), *_ = np.linalg.lstsq(A, m[keep], rcond=None)
+        if keep.all():
             break
-    return float(a), float(b), keep
+    res = m - (a + b * v)
+    sigma = max(1.4826 * np.median(np.abs(res[keep] - np.median(res[keep]))), 0.3)
+    return float(a), float(b), keep & (np.abs(res) < 5 * sigma)
+
+
+def _theil_sen(v, m):
+    """(a, b) of the Theil-Sen line: b the median slope over all pairs of points, a the median offset."""
+    if v.size < 3:
+        b = (m[-1] - m[0]) / (v[-1] - v[0]) if v.size == 2 and v[-1] != v[0] else 0.0
+        return float(np.median(m - b * v)), float(b)
+    i, j = np.triu_indices(v.size, 1)
+    dv = v[j] - v[i]
+    ok = dv != 0
+    b = float(np.median((m[j] - m[i])[ok] / dv[ok])) if ok.any() else 0.0
+    return float(np.median(m - b * v)), b
 
 
 def feasible_centre(v, m, a, b, slack: float = 0.1):

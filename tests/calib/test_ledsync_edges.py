@@ -152,3 +152,28 @@ def test_wrong_exposure_is_flagged_or_stays_honest():
     with_truth = replace(Limits(), exposure=0.4)
     res2, _ = sync_on_signal(signal(c), c.video_fps, "Cam4", mocap_import(c), with_truth)
     assert res2.edge_fit.miss < 0.05
+
+
+def with_bird_over_switch_on(c, s, flash: int = 2):
+    """``s`` with a bird over the LED from just before a flash's switch-on for 4 frames (the lit shares as
+    measured on a rendered 60 s session, seed 8801 Cam2: its switch-on read 0.6 frame late)."""
+    tv, _ = true_edges(c)
+    k = int(np.ceil(tv[flash, 0] + 0.5))  # the first frame exposed wholly after the switch-on
+    s = s.copy()
+    s[k - 1:k + 3] = np.rint(120 + 135 * np.array([0.25, 0.58, 0.55, 0.5]))
+    return s, k
+
+
+@pytest.mark.parametrize("seed", [43, 33, 34])
+def test_a_bird_over_the_led_at_one_switch_on_leaves_that_flash_out(seed):
+    """One flash timed frames off must neither refuse the camera (seed 43: 'a flash is 25.9 ms off the
+    fit') nor move the whole-period shift (seeds 33, 34: 5 s off), as a least-squares first line let it."""
+    c = clocks_for(seed, 60.0)
+    clean, _ = sync_on_signal(signal(c), c.video_fps, "Cam2", mocap_import(c), Limits())
+    bird, k = with_bird_over_switch_on(c, signal(c))
+    res, rep = sync_on_signal(bird, c.video_fps, "Cam2", mocap_import(c), Limits())
+    assert res.shift == clean.shift and np.array_equal(res.sync.video_frames, clean.sync.video_frames)
+    assert np.abs(map_error_ms(res, c) - map_error_ms(clean, c)).max() < 1.0
+    assert rep.figures["max_abs_residual_ms"] < Limits().flash_residual_ms
+    said = [w for w in rep.warnings if "left out of the fit" in w]
+    assert len(said) == 1 and any(f"at video frame {f}" in said[0] for f in (k - 1, k, k + 1)), rep.warnings
