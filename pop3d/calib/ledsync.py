@@ -337,7 +337,7 @@ def _result(c, gv, gm, nv, fps, rate, cands, ambiguous, warnings, spur_v, spur_m
 
 
 def write_sync_array(path, result: SyncResult, reach: int = 3, n_video_frames: int | None = None,
-                     tolerance_ms: float = 0.6, search: int = 75):
+                     tolerance_ms: float = 0.6, search: int = 75, end_search: int = 30):
     """Write the dataset's ``SyncArray`` pickle: (video frames, mo-cap frames), both int64.
 
     The file's mo-cap frames are whole numbers, so each pair is a video frame near its flash at which
@@ -347,12 +347,14 @@ def write_sync_array(path, result: SyncResult, reach: int = 3, n_video_frames: i
     (at 29.97 fps the rounding moves by 0.01 mo-cap frames every 3 frames, 1 ms per 30 frames); otherwise
     the one rounding best within ``search``. The first pair never lies before the first flash, the last
     never past the last flash's lit frames (``reach``) nor the video's last frame
-    (``n_video_frames - 1``): the file covers the flashes' span less the frames the end pairs moved
-    inwards (< ``search`` frames), and each pair stays between its neighbours' flashes. ``reach=0``,
-    ``search=0``: the first lit frames (rounding up to 5 ms).
+    (``n_video_frames - 1``), and they move inwards by at most ``end_search`` frames (the reference
+    pipeline maps only the frames between the first and the last pair): the file covers the flashes'
+    span less those frames. Each pair stays between its neighbours' flashes. ``reach=0``, ``search=0``,
+    ``end_search=0``: the first lit frames (rounding up to 5 ms).
 
     Returns the largest rounding of the mo-cap frames, ms (<= ``tolerance_ms`` when every flash found a
-    frame within ``search``; <= 1.7 ms at 30 fps / 100 Hz with ``reach`` >= 2).
+    frame within its search; <= 1.7 ms at 30 fps / 100 Hz with ``reach`` >= 2; at 29.97 fps about 1.3 ms
+    at most for an end pair).
     """
     from pop3d.pickles import dump_pickle
 
@@ -362,8 +364,10 @@ def write_sync_array(path, result: SyncResult, reach: int = 3, n_video_frames: i
     tol = tolerance_ms * 1e-3 * result.rate
     video = np.empty_like(flashes)
     for i, v in enumerate(flashes):
-        lo = v if i == 0 else max(v - search, (flashes[i - 1] + v) // 2 + 1, video[i - 1] + 1)
-        hi = v + reach if i == last else min(v + max(search, reach), (v + flashes[i + 1]) // 2)
+        lo = v if i == 0 else max(v - (end_search if i == last else search), (flashes[i - 1] + v) // 2 + 1,
+                                  video[i - 1] + 1)
+        hi = v + reach if i == last else min(v + max(end_search if i == 0 else search, reach),
+                                             (v + flashes[i + 1]) // 2)
         video[i] = _pair_frame(result, int(v), int(lo), int(min(hi, cap)), reach, tol)
     exact = result.a + result.b * video
     mocap = np.rint(exact).astype(np.int64)

@@ -143,12 +143,13 @@ def test_write_sync_array(trains, tmp_path):
     assert video.dtype == np.int64 and mocap.dtype == np.int64 and video.size == 120
     exact = res.a + res.b * video
     assert err == pytest.approx(np.abs(mocap - exact).max() / RATE * 1e3)
-    assert err <= 0.6  # ms: each pair on a frame whose fitted mo-cap frame is nearly whole (the lit ones: 1.7 ms)
+    assert err <= 1.4  # ms: each pair on a frame whose fitted mo-cap frame is nearly whole (the lit ones: 1.7 ms)
+    assert np.abs(mocap - exact)[1:-1].max() / RATE * 1e3 <= 0.6  # the end pairs search 30 frames, the others 75
     map_ms = np.abs(exact - true_map(video)).max() / RATE * 1e3
     assert np.abs(mocap - true_map(video)).max() / RATE * 1e3 <= map_ms + 0.6 + 1e-9
     flash = res.sync.video_frames
     assert np.all(np.diff(video) > 0) and np.abs(video - flash).max() <= 75
-    assert video[0] >= flash[0] and video[-1] <= flash[-1] + 3  # the file never leaves the flashes' span
+    assert flash[0] <= video[0] <= flash[0] + 30 and flash[-1] - 30 <= video[-1] <= flash[-1] + 3
     lit = (video >= flash) & (video <= flash + 3)
     assert lit.any() and not lit.all()  # on a lit frame where one rounds well enough, else moved
 
@@ -156,7 +157,7 @@ def test_write_sync_array(trains, tmp_path):
 def test_write_sync_array_first_lit_frames(trains, tmp_path):
     starts, sig, frames, count = trains
     res = ledsync.synchronise(ledsync.detect_video_flashes(sig), ledsync.detect_mocap_flashes(count, frames), FPS, RATE)
-    err = ledsync.write_sync_array(tmp_path / "lit.p", res, reach=0, search=0)
+    err = ledsync.write_sync_array(tmp_path / "lit.p", res, reach=0, search=0, end_search=0)
     video, _ = load_pickle(tmp_path / "lit.p")
     assert np.array_equal(video, res.sync.video_frames) and 1.7 < err <= 5.0 + 1e-9
 
@@ -276,10 +277,10 @@ def test_sync_on_pop3d_synthetic_session(tmp_path):
     s = json.loads(r.stdout)
     assert s["video_starts_lit"] and s["n_flashes"] == 3 and s["shift"] == 0 and not s["ambiguous"]
     video, mocap = load_pickle(tmp_path / "sync.p")
-    assert s["first_video_frame"] == 0 and 0 <= video[0] <= 75          # near the first flash, never before
+    assert s["first_video_frame"] == 0 and 0 <= video[0] <= 30          # near the first flash, never before
     # the last flash lit only the video's last frame: its pair moves inwards to a frame that rounds well
-    assert video.size == 3 and truth["n_video_frames"] - 1 - 75 <= video[-1] <= truth["n_video_frames"] - 1
-    assert s["rounding_ms"] <= 0.6
+    assert video.size == 3 and truth["n_video_frames"] - 1 - 30 <= video[-1] <= truth["n_video_frames"] - 1
+    assert s["rounding_ms"] <= 1.4
     t_video = clocks["video_t0"] + video / clocks["video_rate_true"]          # mo-cap clock, s
     true_m = clocks["mocap_first_frame"] + t_video * clocks["mocap_rate"]
     # the synthetic camera samples instantly (no partial frames): +-half a video frame per flash
@@ -364,5 +365,5 @@ def test_write_sync_array_keeps_a_flash_cut_by_the_video_end(trains, tmp_path):
         err = ledsync.write_sync_array(tmp_path / "cut.p", res, 3, n_video_frames=end)
         video, mocap = load_pickle(tmp_path / "cut.p")
         assert video.size == res.sync.video_frames.size  # the flash stays: its pair moves inwards instead
-        assert video.max() <= end - 1 and last - 75 <= video[-1]
-        assert err <= 0.6 and np.abs(mocap - true_map(video)).max() / RATE * 1e3 < 2.0
+        assert video.max() <= end - 1 and last - 30 <= video[-1]
+        assert err <= 1.4 and np.abs(mocap - true_map(video)).max() / RATE * 1e3 < 2.0
