@@ -24,6 +24,10 @@ Two sources of the LED signal:
   the mo-cap imported and the LED found in every video (``--led-box auto``), as ``pop3d assemble``
   does.
 
+``--bird-over-led`` puts, in every camera's signal model, a bird over the LED for 4 frames at one
+switch-on (drawn per camera; lit shares 0.25, 0.58, 0.55, 0.5 as read on the rendered 60 s session
+seed 8801, Cam2); refused cameras are counted, a wrong whole-period shift shows as seconds off.
+
 ``--flash-period`` sets the LED period (the simulator's is 5 s), to separate the recording's
 length from its number of flashes. ``--exposure`` sets the simulated shutter (share of the frame period), ``--assume-exposure`` what
 the sync assumes; ``--led-ppm`` forces the LED box's clock error (0: an LED locked to the mo-cap,
@@ -45,6 +49,7 @@ import numpy as np
 ROOT = Path(__file__).parents[1]
 sys.path.insert(0, str(ROOT))
 
+from pop3d.errors import EmptyResultError  # noqa: E402
 from pop3d.assemble.steps import Limits, MocapImport, mocap_step, sync_on_signal, sync_step  # noqa: E402
 from pop3d.mocap import MocapData  # noqa: E402
 from pop3d.synth.timing import Clocks, make_clocks  # noqa: E402
@@ -74,6 +79,17 @@ def led_signal(clocks: Clocks, rng) -> np.ndarray:
     dark = rng.uniform(110, 130)
     s = dark + (255.0 - dark) * clocks.led_fraction() + rng.normal(0, 1.5, clocks.n_video)
     return np.clip(np.rint(s), 0, 255)
+
+
+def bird_over_switch_on(s, clocks: Clocks, rng) -> np.ndarray:
+    """``s`` with a bird over the LED from one frame before a drawn flash's switch-on for 4 frames."""
+    on = (np.asarray(clocks.flash_times) - clocks.video_t0) * clocks.video_rate
+    on = on[(on > 2) & (on < clocks.n_video - 4)]
+    k = int(np.ceil(on[rng.integers(on.size)] + 0.5))
+    dark = float(np.percentile(s, 10))
+    s = s.copy()
+    s[k - 1:k + 3] = np.rint(dark + (255.0 - dark) * np.array([0.25, 0.58, 0.55, 0.5]))
+    return s
 
 
 def errors(res, clocks: Clocks) -> dict:
@@ -107,7 +123,14 @@ def run_signal(seed, args, limits) -> list[dict]:
     rng = np.random.default_rng([seed, 17])
     rows = []
     for cam in ("Cam1", "Cam2", "Cam3", "Cam4"):
-        res, _ = sync_on_signal(led_signal(clocks, rng), clocks.video_fps, cam, mi, limits)
+        s = led_signal(clocks, rng)
+        if args.bird_over_led:
+            s = bird_over_switch_on(s, clocks, rng)
+        try:
+            res, _ = sync_on_signal(s, clocks.video_fps, cam, mi, limits)
+        except EmptyResultError as exc:
+            rows.append({"seed": seed, "camera": cam, "refused": str(exc)})
+            continue
         rows.append({"seed": seed, "camera": cam, **errors(res, clocks)})
     return rows
 
@@ -141,6 +164,8 @@ def _fmt(v, spec=".1f"):
 
 
 def summary(rows) -> dict:
+    refused = sum("refused" in r for r in rows)
+    rows = [r for r in rows if "refused" not in r]
     flash = np.abs(np.concatenate([r["flash_ms"] for r in rows]))
     edge = np.array([r["edge_drift_err_ppm"] for r in rows if r["edge_drift_err_ppm"] is not None])
     sd = np.array([r["edge_drift_sd_ppm"] for r in rows if r["edge_drift_sd_ppm"] is not None])
@@ -150,7 +175,7 @@ def summary(rows) -> dict:
             "edge_drift_err_sd_ppm": float(np.sqrt(np.mean(edge ** 2))) if edge.size else None,
             "edge_drift_sd_reported_ppm": float(np.mean(sd)) if sd.size else None,
             "claimed": len(claimed), "max_claimed_err_ppm": float(np.max(np.abs(claimed))) if claimed else None,
-            "truth_outside_window": sum(r["truth_in_window"] is False for r in rows)}
+            "truth_outside_window": sum(r["truth_in_window"] is False for r in rows), "refused": refused}
 
 
 def main(argv=None) -> int:
@@ -161,6 +186,8 @@ def main(argv=None) -> int:
     p.add_argument("--assume-exposure", type=float, default=None, help="what the sync assumes (default: --exposure)")
     p.add_argument("--led-ppm", type=float, default=None, help="LED clock error, ppm (default: drawn, +-2000)")
     p.add_argument("--flash-period", type=float, default=5.0, help="LED period, s (signal model only; synth: 5)")
+    p.add_argument("--bird-over-led", action="store_true", help="signal model: a bird over the LED at one "
+                   "switch-on per camera")
     p.add_argument("--video", action="store_true", help="render pop3d synth --raw sessions (slow)")
     p.add_argument("--resolution", default="640x360")
     p.add_argument("--work", type=Path, default=None)
@@ -177,6 +204,9 @@ def main(argv=None) -> int:
     for seed in seeds:
         got = run_video(seed, args, limits, work) if args.video else run_signal(seed, args, limits)
         for r in got:
+            if "refused" in r:
+                print(f"{r['seed']:>5} {r['camera']:4} REFUSED: {r['refused']}")
+                continue
             f = np.abs(r["flash_ms"])
             drift = f"{r['drift_err_ppm']:+.1f}" if r["drift_claimed"] else "held"
             win = "-" if r["window_ms"] is None else f"{r['window_ms']:.1f}{'' if r['truth_in_window'] else '!'}"
@@ -194,6 +224,7 @@ def main(argv=None) -> int:
           f"{_fmt(s['edge_drift_sd_reported_ppm'])} ppm (mean); claimed on {s['claimed']} cameras, largest "
           f"claimed error {_fmt(s['max_claimed_err_ppm'])} ppm")
     print(f"  cameras whose true offset leaves the window the edges allow (marked !): {s['truth_outside_window']}")
+    print(f"  cameras refused: {s['refused']}")
     if args.json:
         args.json.write_text(json.dumps({"args": {k: str(v) for k, v in vars(args).items()}, "rows": rows,
                                          "summary": s}, indent=1))

@@ -142,11 +142,14 @@ def video_edges(signal, threshold: float = 30.0, exposure: float = 1.0, min_gap:
     frac = np.clip((s - dark) / (lit - dark), 0.0, 1.0)
     m, w = max(3 * noise, 0.03), max(5 * noise, 0.06)
     starts, ends = _runs(frac > 0.5, min_gap)
-    rows, clean = [], []
+    rows, clean, trusted = [], [], []
     for k, j in zip(starts, ends):
         on = _on_interval(frac, int(k), exposure, m, w) if k > 0 else (np.nan, np.nan)
         off = _off_interval(frac, int(j), exposure, m, w) if j < s.size - 1 else (np.nan, np.nan)
         rows.append([*on, *off])
+        big = max(2 * w, 0.12)  # well beyond the noise
+        trusted.append([k == 0 or _edge_trusted(frac, int(k), int(k) - 1, int(k) + 1, big),
+                        j == s.size - 1 or _edge_trusted(frac, int(j), int(j) + 1, int(j) - 1, big)])
         if k > 0:
             clean.append(frac[k - 1] <= m and frac[k] >= 1 - m)
         if j < s.size - 1:
@@ -154,7 +157,20 @@ def video_edges(signal, threshold: float = 30.0, exposure: float = 1.0, min_gap:
     edges = np.array(rows, dtype=np.float64).reshape(-1, 4)
     leading = -0.5 if starts.size and starts[0] == 0 else None
     seen = edges[1:] if leading is not None else edges
-    return FlashEdges((seen[:, 0] + seen[:, 1]) / 2, leading, edges, float(np.mean(clean)) if clean else np.nan)
+    onsets = (seen[:, 0] + seen[:, 1]) / 2  # every flash keeps its onset (matched on the grid)
+    ok = np.repeat(np.array(trusted, bool).reshape(-1, 2), 2, axis=1)
+    edges[~ok] = np.nan  # an edge the frames around it contradict is not timed (left out of the fit)
+    return FlashEdges(onsets, leading, edges, float(np.mean(clean)) if clean else np.nan)
+
+
+def _edge_trusted(frac, lit: int, dark: int, inner: int, m: float) -> bool:
+    """One switch of the LED lights one exposure partly: an edge between the lit frame ``lit`` and the dark
+    frame ``dark`` is timed only when not both are partly lit (by more than ``m`` from 0 and 1) and the
+    next frame inside the flash, ``inner``, is lit to within ``m`` (a bird over the LED, or light on it,
+    breaks either)."""
+    both = m < frac[dark] < 1 - m and m < frac[lit] < 1 - m
+    inside = not 0 <= inner < frac.size or frac[inner] >= 1 - m
+    return bool(inside and not both)
 
 
 def mocap_edges(count, frames, on: int = 6, off: int = 4, min_gap: int = 10) -> FlashEdges:

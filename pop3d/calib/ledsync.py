@@ -99,6 +99,8 @@ class SyncResult:
         Mo-cap grid index matched to video grid index 0.
     pairs : (N, 2) float64 matched (video, mo-cap) onsets.
     residuals_ms : (N,) float64 mo-cap minus fit, ms.
+    untimed : (N,) bool, pairs whose switch-on edge the frames around it contradict (a bird over the LED):
+        in the onset fit only where too few others are; the edges leave them out.
     ambiguous : bool
         Other whole-period shifts fit as well and nothing told them apart.
     candidates : list of dict, one per shift tried (shift, n_pairs, rms_ms, score).
@@ -129,6 +131,7 @@ class SyncResult:
     edge_boxes: np.ndarray = field(default_factory=lambda: np.empty((0, 4)))
     edge_fit: EdgeFit | None = None
     drift_claim_ppm: float = 20.0
+    untimed: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
 
     @property
     def drift_claimed(self) -> bool | None:
@@ -158,13 +161,17 @@ class SyncResult:
         return (self.b * self.fps / self.rate - 1.0) * 1e6
 
     def summary(self) -> dict:
-        """JSON-ready summary."""
+        """JSON-ready summary; the residuals are those of the flashes whose switch-on was timed (see
+        ``untimed``) while any are."""
+        timed = ~self.untimed if self.untimed.size == self.residuals_ms.size and (~self.untimed).any() else \
+            np.ones(self.residuals_ms.size, bool)
+        res = self.residuals_ms[timed]
         return {
             "offset_s": self.offset_s, "drift_ppm": self.drift_ppm, "a": self.a, "b": self.b,
             "fps": self.fps, "rate": self.rate, "shift": self.shift, "ambiguous": self.ambiguous,
             "n_pairs": int(len(self.pairs)), "n_flashes": int(len(self.sync.video_frames)),
-            "filled": self.filled, "rms_ms": float(np.sqrt(np.mean(self.residuals_ms ** 2))),
-            "max_abs_residual_ms": float(np.max(np.abs(self.residuals_ms))),
+            "filled": self.filled, "rms_ms": float(np.sqrt(np.mean(res ** 2))),
+            "max_abs_residual_ms": float(np.max(np.abs(res))), "n_untimed": int((~timed).sum()),
             "spurious_video": self.spurious_video.tolist(), "spurious_mocap": self.spurious_mocap.tolist(),
             "first_video_frame": self.sync.first, "last_video_frame": self.sync.last,
             "candidates": self.candidates, "warnings": self.warnings,
@@ -218,7 +225,9 @@ def synchronise(video_onsets, mocap_onsets, fps: float, rate: float, scorer=None
     -------
     SyncResult
     """
-    v_on, m_on, cen_v, cen_m = _with_leading(video_onsets, video_leading, mocap_onsets, mocap_leading)
+    v_on, m_on, lead_v, lead_m = _with_leading(video_onsets, video_leading, mocap_onsets, mocap_leading)
+    untimed = _untimed_onsets(video_edges, mocap_edges, v_on, m_on)
+    cen_v, cen_m = (lead_v, lead_m) if untimed is None else (lead_v | untimed[0], lead_m | untimed[1])
     im, pm, _ = grid_index(m_on)
     iv, pv, _ = grid_index(v_on, pm / rate * fps if period_from_mocap else None)
     ratio = pm / pv
@@ -228,18 +237,22 @@ def synchronise(video_onsets, mocap_onsets, fps: float, rate: float, scorer=None
         raise Pop3dError(f"flash period is {pv / fps:.3f} s in the video but {pm / rate:.3f} s in the "
                          f"mo-cap: wrong --fps/rate or not the same LED")
     gv, gm, cv, cm = v_on[iv >= 0], m_on[im >= 0], cen_v[iv >= 0], cen_m[im >= 0]
+    lv, lm = lead_v[iv >= 0], lead_m[im >= 0]
     nv, nm = iv[iv >= 0], im[im >= 0]
     cands = []
     for d in range(int(nm.min() - nv.max()), int(nm.max() - nv.min()) + 1):
         common, jv, jm = np.intersect1d(nv + d, nm, return_indices=True)
-        fit = ~cv[jv] & ~cm[jm]
+        fit = ~cv[jv] & ~cm[jm]  # a switch-on the frames around contradict is matched, its onset not fitted
+        if fit.sum() < 2:  # unless too few would be left: the edges still leave it out of the line
+            fit = ~lv[jv] & ~lm[jm]
         if common.size < 3 or fit.sum() < 2:
             continue
         a, b, keep = fit_pairs(gv[jv[fit]], gm[jm[fit]])
         res = (gm[jm[fit]] - (a + b * gv[jv[fit]]))[keep]
         cands.append({"shift": d, "n_pairs": int(keep.sum() + (~fit).sum()),
                       "rms_ms": float(np.sqrt(np.mean(res ** 2)) / rate * 1e3), "a": a, "b": b,
-                      "jv": jv[fit][keep], "jm": jm[fit][keep], "span": (int(nv[jv].min()), int(nv[jv].max())),
+                      "jv": jv[fit][keep], "jm": jm[fit][keep],
+                      "untimed": (((cv[jv] & ~lv[jv]) | (cm[jm] & ~lm[jm]))[fit])[keep], "span": (int(nv[jv].min()), int(nv[jv].max())),
                       "jv_e": np.concatenate([jv[~fit], jv[fit][keep]]),
                       "jm_e": np.concatenate([jm[~fit], jm[fit][keep]]),
                       "dropped": np.stack([gv[jv[fit][~keep]], (gm[jm[fit]] - (a + b * gv[jv[fit]]))[~keep]], 1)})
@@ -252,12 +265,28 @@ def synchronise(video_onsets, mocap_onsets, fps: float, rate: float, scorer=None
     if period_from_mocap:
         cands = [bound_drift(c, gv, gm, fps, rate, max_drift_ppm) for c in cands]
     edges = None
-    if video_edges is not None and mocap_edges is not None:
+    if untimed is not None:
         ev, em = np.asarray(video_edges, float).reshape(-1, 4), np.asarray(mocap_edges, float).reshape(-1, 4)
-        if len(ev) != len(v_on) or len(em) != len(m_on):
-            raise ValueError(f"edges for {len(ev)} / {len(em)} flashes, onsets for {len(v_on)} / {len(m_on)}")
         edges = (ev[iv >= 0], em[im >= 0], max_drift_ppm, drift_claim_ppm)
-    return _choose(cands, gv, gm, nv, nm, fps, rate, scorer, rel_tol, v_on[iv < 0], m_on[im < 0], edges)
+    out = _choose(cands, gv, gm, nv, nm, fps, rate, scorer, rel_tol, v_on[iv < 0], m_on[im < 0], edges)
+    if untimed is not None and (untimed[0] & ~lead_v).any():
+        out.warnings.append("the switch-on of the flash(es) at video frame(s) "
+                            + ", ".join(f"{v:.0f}" for v in v_on[untimed[0] & ~lead_v])
+                            + " is not timed: the frames around it are not one partly lit frame next to wholly "
+                            "lit ones (a bird over the LED?)")
+    return out
+
+
+def _untimed_onsets(video_edges, mocap_edges, v_on, m_on):
+    """(video, mo-cap) masks of the flashes (leading ones included) whose switch-on edge is NaN (not
+    timed: lit at the start, or contradicted by the frames around it, see
+    :func:`pop3d.calib.flashedges.video_edges`); None without edges."""
+    if video_edges is None or mocap_edges is None:
+        return None
+    ev, em = np.asarray(video_edges, float).reshape(-1, 4), np.asarray(mocap_edges, float).reshape(-1, 4)
+    if len(ev) != len(v_on) or len(em) != len(m_on):
+        raise ValueError(f"edges for {len(ev)} / {len(em)} flashes, onsets for {len(v_on)} / {len(m_on)}")
+    return ~np.isfinite(ev[:, 0]), ~np.isfinite(em[:, 0])
 
 
 def _with_leading(v_on, v_lead, m_on, m_lead):
@@ -332,8 +361,10 @@ def _result(c, gv, gm, nv, fps, rate, cands, ambiguous, warnings, spur_v, spur_m
     res_ms = (gm[jm] - (a + b * gv[jv])) / rate * 1e3
     warnings.append(f"video frames before {video[0]} and after {video[-1]} lie outside the flashes: no sync there")
     table = [{k: v for k, v in x.items() if k in ("shift", "n_pairs", "rms_ms", "score")} for x in cands]
-    return SyncResult(sync, a, b, fps, rate, c["shift"], np.stack([gv[jv], gm[jm]], axis=1), res_ms,
-                      ambiguous, table, spur_v, spur_m, int(grid.size - c["n_pairs"]), warnings)
+    out = SyncResult(sync, a, b, fps, rate, c["shift"], np.stack([gv[jv], gm[jm]], axis=1), res_ms,
+                     ambiguous, table, spur_v, spur_m, int(grid.size - c["n_pairs"]), warnings)
+    out.untimed = c["untimed"]
+    return out
 
 
 def write_sync_array(path, result: SyncResult, reach: int = 3, n_video_frames: int | None = None,

@@ -164,16 +164,19 @@ def with_bird_over_switch_on(c, s, flash: int = 2):
     return s, k
 
 
-@pytest.mark.parametrize("seed", [43, 33, 34])
-def test_a_bird_over_the_led_at_one_switch_on_leaves_that_flash_out(seed):
-    """One flash timed frames off must neither refuse the camera (seed 43: 'a flash is 25.9 ms off the
-    fit') nor move the whole-period shift (seeds 33, 34: 5 s off), as a least-squares first line let it."""
-    c = clocks_for(seed, 60.0)
+@pytest.mark.parametrize("seed, seconds, flash", [(43, 60.0, 2), (33, 60.0, 2), (34, 60.0, 2), (31, 10.0, 1)])
+def test_a_bird_over_the_led_at_one_switch_on_leaves_that_edge_out(seed, seconds, flash):
+    """One switch-on read frames off must neither refuse the camera (60 s seed 43: 'a flash is 25.9 ms off
+    the fit') nor move the whole-period shift (seeds 33, 34: 5 s off) nor the map (10 s: 20 ms off), as
+    they did when its onset and edge went into the fits."""
+    c = clocks_for(seed, seconds)
     clean, _ = sync_on_signal(signal(c), c.video_fps, "Cam2", mocap_import(c), Limits())
-    bird, k = with_bird_over_switch_on(c, signal(c))
+    bird, k = with_bird_over_switch_on(c, signal(c), flash)
+    row = video_edges(bird).edges[flash]
+    assert np.isnan(row[:2]).all() and np.isfinite(row[2:]).all()  # its switch-on not timed, its switch-off kept
     res, rep = sync_on_signal(bird, c.video_fps, "Cam2", mocap_import(c), Limits())
     assert res.shift == clean.shift and np.array_equal(res.sync.video_frames, clean.sync.video_frames)
     assert np.abs(map_error_ms(res, c) - map_error_ms(clean, c)).max() < 1.0
     assert rep.figures["max_abs_residual_ms"] < Limits().flash_residual_ms
-    said = [w for w in rep.warnings if "left out of the fit" in w]
-    assert len(said) == 1 and any(f"at video frame {f}" in said[0] for f in (k - 1, k, k + 1)), rep.warnings
+    said = [w for w in rep.warnings if "is not timed" in w]
+    assert len(said) == 1 and any(f"video frame(s) {f} " in said[0] for f in (k - 1, k)), rep.warnings
