@@ -164,10 +164,10 @@ def with_bird_over_switch_on(c, s, flash: int = 2):
     return s, k
 
 
-@pytest.mark.parametrize("seed, seconds, flash", [(43, 60.0, 2), (33, 60.0, 2), (34, 60.0, 2), (31, 10.0, 1)])
+@pytest.mark.parametrize("seed, seconds, flash", [(43, 60.0, 2), (33, 60.0, 2), (34, 60.0, 2), (34, 10.0, 1)])
 def test_a_bird_over_the_led_at_one_switch_on_leaves_that_edge_out(seed, seconds, flash):
     """One switch-on read frames off must neither refuse the camera (60 s seed 43: 'a flash is 25.9 ms off
-    the fit') nor move the whole-period shift (seeds 33, 34: 5 s off) nor the map (10 s: 20 ms off), as
+    the fit') nor move the whole-period shift (seeds 33, 34: 5 s off) nor the map (10 s seed 34: 19 ms off), as
     they did when its onset and edge went into the fits."""
     c = clocks_for(seed, seconds)
     clean, _ = sync_on_signal(signal(c), c.video_fps, "Cam2", mocap_import(c), Limits())
