@@ -354,7 +354,8 @@ def _result(c, gv, gm, nv, fps, rate, cands, ambiguous, warnings, spur_v, spur_m
     a, b, jv, jm = c["a"], c["b"], c["jv"], c["jm"]
     n_used = nv[jv]
     A = np.stack([np.ones(jv.size), n_used], axis=1)
-    (v0, pv), *_ = np.linalg.lstsq(A, gv[jv], rcond=None)
+    v_grid = np.where(c["untimed"], (gm[jm] - a) / b, gv[jv])  # an untimed onset: where the map puts the mo-cap's
+    (v0, pv), *_ = np.linalg.lstsq(A, v_grid, rcond=None)
     grid = np.arange(c["span"][0], c["span"][1] + 1)
     video = np.maximum(np.ceil(v0 + grid * pv), 0).astype(np.int64)  # first frame at/after each onset
     sync = SyncMap(video, a + b * video.astype(np.float64))
