@@ -1,0 +1,73 @@
+"""The dataset's ``SyncArray`` pickle from a fitted LED sync (:func:`write_sync_array`).
+
+The file holds (video frame, mo-cap frame) pairs, both whole numbers, one per flash; the reference
+pipeline interpolates between them and maps only the frames from the first pair to the last.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from .ledsync import SyncResult
+
+__all__ = ["write_sync_array"]
+
+
+def write_sync_array(path, result: SyncResult, reach: int = 3, n_video_frames: int | None = None,
+                     tolerance_ms: float = 0.6, search: int = 75, end_search: int = 30):
+    """Write the dataset's ``SyncArray`` pickle: (video frames, mo-cap frames), both int64.
+
+    The file's mo-cap frames are whole numbers, so each pair is a video frame near its flash at which
+    the fitted map ``a + b video`` lands within ``tolerance_ms`` of a whole mo-cap frame: the first lit
+    frame of the flash or up to ``reach`` frames later (the LED is still lit) when one of those does
+    (the one rounding best); otherwise the nearest frame within ``search`` frames of the flash that does
+    (at 29.97 fps the rounding moves by 0.01 mo-cap frames every 3 frames, 1 ms per 30 frames); otherwise
+    the one rounding best within ``search``. The first pair never lies before the first flash, the last
+    never past the last flash's lit frames (``reach``) nor the video's last frame
+    (``n_video_frames - 1``), and they move inwards by at most ``end_search`` frames (the reference
+    pipeline maps only the frames between the first and the last pair): the file covers the flashes'
+    span less those frames. Each pair stays between its neighbours' flashes. ``reach=0``, ``search=0``,
+    ``end_search=0``: the first lit frames (rounding up to 5 ms).
+
+    Returns the largest rounding of the mo-cap frames, ms (<= ``tolerance_ms`` when every flash found a
+    frame within its search; <= 1.7 ms at 30 fps / 100 Hz with ``reach`` >= 2; at 29.97 fps about 1.3 ms
+    at most for an end pair).
+    """
+    from pop3d.pickles import dump_pickle
+
+    flashes = result.sync.video_frames.astype(np.int64)
+    last = flashes.size - 1
+    cap = np.inf if n_video_frames is None else n_video_frames - 1
+    tol = tolerance_ms * 1e-3 * result.rate
+    video = np.empty_like(flashes)
+    for i, v in enumerate(flashes):
+        lo = v if i == 0 else max(v - (end_search if i == last else search), (flashes[i - 1] + v) // 2 + 1,
+                                  video[i - 1] + 1)
+        hi = v + reach if i == last else min(v + max(end_search if i == 0 else search, reach),
+                                             (v + flashes[i + 1]) // 2)
+        video[i] = _pair_frame(result, int(v), int(lo), int(min(hi, cap)), reach, tol)
+    exact = result.a + result.b * video
+    mocap = np.rint(exact).astype(np.int64)
+    dump_pickle((video, mocap), path)
+    return float(np.max(np.abs(mocap - exact)) / result.rate * 1e3)
+
+
+def _pair_frame(result: SyncResult, flash: int, lo: int, hi: int, reach: int, tol: float) -> int:
+    """The video frame in ``[lo, hi]`` for the SyncArray pair of the flash whose first lit frame is
+    ``flash`` (see :func:`write_sync_array`; ``tol`` in mo-cap frames)."""
+    if hi < lo:  # the flash's own frame lies past the video's end: keep it as close as the video allows
+        return max(min(flash, hi), 0)
+    frames = np.arange(max(lo, 0), hi + 1)
+    exact = result.a + result.b * frames
+    off = np.abs(exact - np.rint(exact))
+    lit = (frames >= flash) & (frames <= flash + reach)
+    if lit.any() and off[lit].min() <= tol:
+        return int(frames[lit][np.argmin(off[lit])])
+    good = off <= tol
+    if good.any():
+        dist = np.abs(frames - flash) + 0.5 * (frames < flash)  # ties: the later frame (the LED lit)
+        return int(frames[good][np.argmin(dist[good])])
+    return int(frames[np.argmin(off)])
