@@ -47,7 +47,7 @@ def assemble_job(raw, out_root, kwargs, n_steps: int):
         except BaseException as exc:  # noqa: BLE001 (handed to the job's thread below, Cancelled included)
             box["error"] = exc
 
-    t = threading.Thread(target=work, daemon=True)
+    t = threading.Thread(target=work, name="assemble", daemon=True)
     t.start()
     done, text = 0, "starting"
     try:
@@ -60,7 +60,9 @@ def assemble_job(raw, out_root, kwargs, n_steps: int):
             yield min(done / max(n_steps, 1), 0.99), text
     finally:
         stop.set()
-    t.join()
+        # Cancel too waits for the assembly to stop at its next step: a thread left inside OpenCV when
+        # the interpreter exits is unwound through C++ frames and aborts the process.
+        t.join()
     if "error" in box:
         raise box["error"]
     return box["result"]

@@ -5,6 +5,7 @@ board views and recording videos are separate inputs, errors show on the page, C
 from __future__ import annotations
 
 import json
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -142,4 +143,6 @@ def test_wizard_errors_on_the_page_and_cancel_writes_nothing(qtbot, session, tmp
     wiz.job_bar.cancel_button.click()
     _wait_done(qtbot, wiz)
     assert "cancelled" in wiz.job_bar.label.text() and wiz.assemble.result is None
+    # "cancelled" means stopped: no assembly thread is left running (one left inside OpenCV at exit aborts)
+    assert not [t for t in threading.enumerate() if t.name == "assemble"]
     assert not (tmp_path / "out").exists() or not list((tmp_path / "out").rglob("*.p"))
