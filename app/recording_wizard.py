@@ -90,6 +90,7 @@ class RecordingWizard(QtWidgets.QWizard):
             self.job_bar.label.setText(f"{name} failed: {message.splitlines()[0]}")
 
     def _on_finished(self, ok: int) -> None:
+        self.runner.shutdown()  # closed while a step runs: it stops at its next step, nothing left running
         res = self.assemble.result
         if ok and res is not None:
             self.sequence_ready.emit(str(res.seq_dir))
