@@ -215,7 +215,9 @@ def _refine_on_markers(raw, cams, posed, mi, syncs, per_cam_clicks, limits, srep
     say("all cameras together")
     before = [(r.a, r.b, _click_median_px(c, mi, per_cam_clicks.get(c.name, []), r)) for c, r in zip(posed, syncs)]
     kept = [(dict(s.figures), list(s.warnings), dict(e.figures)) for s, e in zip(sreps, ereps)]  # the clicks' own
-    out = refine_all_cameras(posed, mi, syncs, obs, limits, sreps, ereps)
+    obs, points = _shift_found_markers(posed, mi, syncs, obs, [len(per_cam_clicks.get(c.name, [])) for c in posed],
+                                       limits, ereps)
+    out = refine_all_cameras(posed, mi, syncs, obs, limits, sreps, ereps, points)
     for k, (cam, res, (a, b, med0)) in enumerate(zip(out, syncs, before)):
         med = _click_median_px(cam, mi, per_cam_clicks.get(cam.name, []), res)
         if med > 1.5 * med0 + 0.5:  # the markers found pull the pose away from what the clicks show
@@ -233,6 +235,30 @@ def _refine_on_markers(raw, cams, posed, mi, syncs, per_cam_clicks, limits, srep
             erep.warnings.append(f"the markers seen by {cam.name} cover {100 * cov:.1f}% of the image: the pose "
                                  "is less certain far from where the birds walked")
     return out
+
+
+def _shift_found_markers(cams, mi, syncs, obs, n_clicks, limits, ereps):
+    """(observations, points): the markers found pointed at the mo-cap markers moved by the world shift the
+    clicks show (:func:`pop3d.assemble.centreshift.marker_centre_shift`: a ball's lit top), said in every
+    extrinsics report (``marker_centre_shift_mm``, its 1-sigma, the clicks it rests on); unchanged when
+    the clicks cannot tell (fewer than 12 fit)."""
+    from .centreshift import marker_centre_shift, shifted_observations, with_shifted_copy
+    from .joint import lag_bounds_ms
+
+    pts, rate = mi.mocap.points, mi.mocap.rate
+    bounds = lag_bounds_ms(syncs, rate, limits.lag_agree_ms)
+    cs = marker_centre_shift(cams, obs, n_clicks, pts, mi.mocap.first_frame, rate, bounds)
+    if cs is None:
+        for e in ereps:
+            e.warnings.append("too few clicks fit to tell where the markers found sit on the balls: their centres "
+                              "are taken as the mo-cap's (a ball lit from above is found towards its top)")
+        return obs, None
+    for e in ereps:
+        e.figures.update(marker_centre_shift_mm=[round(float(v), 3) for v in cs.shift_mm],
+                         marker_centre_shift_sd_mm=[round(float(v), 3) for v in cs.sd_mm],
+                         marker_centre_shift_clicks=cs.n_clicks)
+    M = pts.shape[1]
+    return [shifted_observations(o, n, M) for o, n in zip(obs, n_clicks)], with_shifted_copy(pts, cs.shift_mm)
 
 
 def _click_median_px(cam, mi, clicks, res) -> float:

@@ -18,7 +18,7 @@ import numpy as np
 
 from ..errors import EmptyResultError
 
-__all__ = ["flash_window", "move_sync", "observations_of", "refine_all_cameras", "edge_miss_ms"]
+__all__ = ["flash_window", "move_sync", "observations_of", "refine_all_cameras", "edge_miss_ms", "lag_bounds_ms"]
 
 
 def flash_window(res) -> tuple[float, float]:
@@ -59,7 +59,16 @@ def observations_of(mi, clicks, blobs, res):
     return CameraObservations(res.a + res.b * f, np.asarray(cols, dtype=np.int64), np.asarray(px).reshape(-1, 2))
 
 
-def refine_all_cameras(cams, mi, syncs, obs, limits, reports_sync, reports_ext):
+def lag_bounds_ms(syncs, rate: float, slack_ms: float) -> list:
+    """Per SyncResult, (lo, hi) ms where its time offset may move: its flash window widened by ``slack_ms``."""
+    out = []
+    for r in syncs:
+        lo, hi = flash_window(r)
+        out.append(((lo - r.a) / rate * 1e3 - slack_ms, (hi - r.a) / rate * 1e3 + slack_ms))
+    return out
+
+
+def refine_all_cameras(cams, mi, syncs, obs, limits, reports_sync, reports_ext, points=None):
     """Every camera's pose, time offset and drift refined on its observations ``obs``.
 
     Nothing is shared between cameras (the mo-cap holds the world, each camera has its own clock),
@@ -68,7 +77,9 @@ def refine_all_cameras(cams, mi, syncs, obs, limits, reports_sync, reports_ext):
     clocks can do. A drift is claimed when ``limits.drift_claim_sigmas`` times its 1-sigma (scaled by
     the scatter of the per-second offsets) is within ``limits.drift_claim_ppm``; a camera whose drift
     is not claimed is solved again with the drift held, so that it does not bend its pose and offset.
-    Each SyncResult in ``syncs`` is moved to its camera's clock. Returns the refined cameras.
+    Each SyncResult in ``syncs`` is moved to its camera's clock. ``points`` (T, M', 3) world mm, the
+    mo-cap markers the observations' columns index (default ``mi.mocap.points``; with the markers found
+    moved by :func:`pop3d.assemble.centreshift.with_shifted_copy`). Returns the refined cameras.
 
     Raises
     ------
@@ -78,7 +89,8 @@ def refine_all_cameras(cams, mi, syncs, obs, limits, reports_sync, reports_ext):
     """
     from ..calib.posetime import fit_pose_time
 
-    rate, pts, first = mi.mocap.rate, mi.mocap.points, mi.mocap.first_frame
+    rate, first = mi.mocap.rate, mi.mocap.first_frame
+    pts = mi.mocap.points if points is None else points
     windows = [flash_window(r) for r in syncs]
     slack = limits.lag_agree_ms
     out = []

@@ -75,7 +75,7 @@ class StepReport:
                          "marker_drift_ppm", "marker_drift_sd_ppm", "offset_s", "click_lag_ms", "offset_moved_ms",
                          "marker_lag_ms", "marker_lag_sd_ms", "marker_sync_bound_ms", "flash_edge_miss_ms"),
                 "extrinsics": ("n_clicks", "n_blobs", "n_inliers", "rms_px", "image_coverage",
-                               "centre_mm", "centre_sd_mm")}[self.step]
+                               "centre_mm", "centre_sd_mm", "marker_centre_shift_mm", "marker_centre_shift_sd_mm")}[self.step]
         return who + ": " + ", ".join(f"{k} {_fmt(f[k])}" for k in keys if k in f)
 
 
