@@ -74,11 +74,21 @@ def test_close_to_the_truth(recording):
         true_m = clocks["mocap_first_frame"] + (clocks["video_t0"] + v / clocks["video_rate_true"]) * clocks["mocap_rate"]
         # a video that samples the LED instantly times each flash to +-17 ms (docs/calibration.md)
         assert np.abs(m - true_m).max() / clocks["mocap_rate"] * 1e3 < 20.0, cam.name  # ms
+        # the pairs span the whole video (its last flash is cut by its end), each on the fitted map
+        n_video = clocks["n_video"]
+        assert v[0] <= 3 and v[-1] >= n_video - 4, (cam.name, v.tolist(), n_video)
+        assert np.all(np.abs(m - (srep_of(summary, cam.name)["map_a"] + srep_of(summary, cam.name)["map_b"] * v))
+                      <= 0.5 + 1e-9), cam.name
         # 3 flashes in 10 s cannot identify a drift: none is claimed, and the report gives the bound
         srep = next(r for r in summary["steps"] if r["step"] == "sync" and r["camera"] == cam.name)
         assert srep["drift_ppm"] is None and srep["drift_held"] and srep["drift_bound_ppm"] == 200.0
         assert any("no drift is claimed" in w for w in srep["warnings"])
         assert srep["map_b"] == pytest.approx(clocks["mocap_rate"] / clocks["video_fps"])  # nominal rates
+
+
+def srep_of(summary, camera):
+    """The sync step's report of ``camera`` in an assemble summary."""
+    return next(r for r in summary["steps"] if r["step"] == "sync" and r["camera"] == camera)
 
 
 def test_refuses_a_wrong_led_box_and_writes_nothing(recording, tmp_path):
