@@ -21,8 +21,12 @@ markers at each step), with its 1-sigma from the clicks' scatter.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from ..camera import Camera
 
 __all__ = ["CentreShift", "marker_centre_shift", "shifted_observations", "with_shifted_copy"]
 
@@ -71,7 +75,8 @@ def _click_residuals(cams, obs, n_clicks, points, first: int, rate: float, bound
     for cam, o, n, b in zip(cams, obs, n_clicks, bounds):
         fit = fit_pose_time(cam, shifted_observations(o, n, M), ext, first, rate, b)
         X = _marker_at(points, first, o.columns[:n], o.mocap_frames[:n] + fit.lag_ms * rate / 1e3)
-        out.append(fit.camera.project(X) - o.px[:n] if n else np.empty((0, 2)))
+        posed = cast("Camera", fit.camera)
+        out.append(posed.project(X) - o.px[:n] if n else np.empty((0, 2)))
     return np.concatenate(out) if out else np.empty((0, 2))
 
 
