@@ -93,8 +93,9 @@ def span_video(path, res, n_video_frames: int) -> float:
     """Give the SyncArray at ``path`` a pair at each end of the video that its flashes' pairs leave out.
 
     A reader has no sync outside the pairs (``SyncMap.video_to_mocap`` is NaN there), and a 10 s recording
-    whose last flash is cut by the video's end keeps pairs only up to the flash before (half the video). Each
-    end pair lies on the fitted map ``res`` (mo-cap frame = a + b * video frame), on whichever of the first or
+    whose last flash is cut by the video's end keeps pairs only up to the flash before (half the video). An
+    end whose first or last :data:`END_REACH` frames hold no pair (a flash pair's reach leaves at most 3 out)
+    gets one: it lies on the fitted map ``res`` (mo-cap frame = a + b * video frame), on whichever of the first or
     last :data:`END_REACH` video frames beyond the pairs rounds its mo-cap frame best, and only when that
     rounds within what a flash pair may (1 / (2 * (END_REACH - 1)) mo-cap frames, ~1.7 ms at 30 fps / 100 Hz). Returns the largest rounding of
     the pairs added, ms (0 when none).
@@ -103,8 +104,10 @@ def span_video(path, res, n_video_frames: int) -> float:
 
     video, mocap = (np.asarray(v, np.int64) for v in load_pickle(path))
     added, worst = [], 0.0
-    for cand in (np.arange(0, min(END_REACH, int(video[0]))),
-                 np.arange(max(n_video_frames - END_REACH, int(video[-1]) + 1), n_video_frames)):
+    lead = np.arange(END_REACH) if video[0] >= END_REACH else np.empty(0, np.int64)
+    tail = np.arange(n_video_frames - END_REACH, n_video_frames) if video[-1] < n_video_frames - END_REACH \
+        else np.empty(0, np.int64)
+    for cand in (lead, tail):
         if not cand.size:
             continue
         exact = res.a + res.b * cand.astype(np.float64)
