@@ -7,13 +7,11 @@ import shutil
 import tempfile
 from pathlib import Path
 
-import numpy as np
-
 from ..atomic import commit_set
 from ..io.layout import TRIAL_RE, sequence_files, workspace_dir
 from ..names import check_name, inside_root
 
-__all__ = ["write_assembled", "span_video", "END_REACH"]
+__all__ = ["write_assembled"]
 
 
 def _metadata_text(root: Path, trial: str, birds, mocap_name: str, scratch: Path) -> bytes:
@@ -55,8 +53,7 @@ def write_assembled(root, trial: str, raw, species, mi, cams, syncs, signals, re
             f, s = sequence_files(seq_dir, trial, cam.name), sequence_files(scratch, trial, cam.name)
             s["sync"].parent.mkdir(parents=True, exist_ok=True)
             write_camera_pickles(cam, s["intrinsics"], s["extrinsics"])
-            rounding[cam.name] = max(write_sync_array(s["sync"], res, 3, signal.size),
-                                     span_video(s["sync"], res, signal.size))
+            rounding[cam.name] = write_sync_array(s["sync"], res, 3, signal.size, span=True)
             staged.update({f[k]: s[k] for k in ("intrinsics", "extrinsics", "sync")})
             staged[f["video"]] = raw.videos[cam.name]
         raw_csv = raw_tracking_path(scratch)
@@ -83,43 +80,6 @@ def write_assembled(root, trial: str, raw, species, mi, cams, syncs, signals, re
             files.write_bytes(root / "Pop3DMetadata.csv", meta)
             written = list(files.paths)
     return seq_dir, written
-
-
-#: frames at each end of the video an end pair may sit on (the best rounded of them)
-END_REACH = 4
-
-
-def span_video(path, res, n_video_frames: int) -> float:
-    """Give the SyncArray at ``path`` a pair at each end of the video that its flashes' pairs leave out.
-
-    A reader has no sync outside the pairs (``SyncMap.video_to_mocap`` is NaN there), and a 10 s recording
-    whose last flash is cut by the video's end keeps pairs only up to the flash before (half the video). An
-    end whose first or last :data:`END_REACH` frames hold no pair (a flash pair's reach leaves at most 3 out)
-    gets one: it lies on the fitted map ``res`` (mo-cap frame = a + b * video frame), on whichever of the first or
-    last :data:`END_REACH` video frames beyond the pairs rounds its mo-cap frame best, and only when that
-    rounds within what a flash pair may (1 / (2 * (END_REACH - 1)) mo-cap frames, ~1.7 ms at 30 fps / 100 Hz). Returns the largest rounding of
-    the pairs added, ms (0 when none).
-    """
-    from ..pickles import dump_pickle, load_pickle
-
-    video, mocap = (np.asarray(v, np.int64) for v in load_pickle(path))
-    added, worst = [], 0.0
-    lead = np.arange(END_REACH) if video[0] >= END_REACH else np.empty(0, np.int64)
-    tail = np.arange(n_video_frames - END_REACH, n_video_frames) if video[-1] < n_video_frames - END_REACH \
-        else np.empty(0, np.int64)
-    for cand in (lead, tail):
-        if not cand.size:
-            continue
-        exact = res.a + res.b * cand.astype(np.float64)
-        off = np.abs(exact - np.rint(exact))
-        k = int(np.argmin(off))
-        if off[k] <= 1.0 / (2 * (END_REACH - 1)):
-            added.append((int(cand[k]), int(np.rint(exact[k]))))
-            worst = max(worst, float(off[k]) / res.rate * 1e3)
-    if added:
-        pairs = sorted(set(zip(video.tolist(), mocap.tolist())) | set(added))
-        dump_pickle((np.array([v for v, _ in pairs], np.int64), np.array([m for _, m in pairs], np.int64)), path)
-    return worst
 
 
 def _json(o):

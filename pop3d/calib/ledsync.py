@@ -35,7 +35,7 @@ from pop3d.video.probe import iter_frames, probe_video
 from .flashedges import (FlashEdges, detect_mocap_flashes, detect_video_flashes, grid_index, leading_flash,
                          mocap_edges, mocap_marker_count, video_edges)
 from .ledfind import LedBox, find_led_box, led_in_box
-from .syncarray import write_sync_array
+from .syncarray import END_REACH, write_sync_array
 from .synccheck import best_lag, interpolate_points, reprojection_scorer
 from .syncfit import (EDGE_MISS_FRAMES, EdgeFit, bound_drift, edge_rows, feasible_centre, fit_candidate_on_edges,
                       fit_edges, fit_offset_edges, fit_pairs, rivals_on_edges)
@@ -43,7 +43,7 @@ from .syncfit import (EDGE_MISS_FRAMES, EdgeFit, bound_drift, edge_rows, feasibl
 __all__ = [
     "video_flash_signal", "detect_video_flashes", "mocap_marker_count", "detect_mocap_flashes",
     "SyncResult", "synchronise", "grid_index", "leading_flash", "reprojection_scorer", "best_lag",
-    "interpolate_points", "write_sync_array", "find_led_box", "led_in_box", "LedBox", "video_edges", "mocap_edges",
+    "interpolate_points", "write_sync_array", "END_REACH", "find_led_box", "led_in_box", "LedBox", "video_edges", "mocap_edges",
     "FlashEdges", "EdgeFit", "fit_edges", "edge_rows", "EDGE_MISS_FRAMES",
 ]
 

@@ -13,11 +13,15 @@ import numpy as np
 if TYPE_CHECKING:
     from .ledsync import SyncResult
 
-__all__ = ["write_sync_array"]
+__all__ = ["write_sync_array", "END_REACH"]
+
+
+#: frames at each end of the video an end pair may sit on (``span=True``; the best rounded of them)
+END_REACH = 4
 
 
 def write_sync_array(path, result: SyncResult, reach: int = 3, n_video_frames: int | None = None,
-                     tolerance_ms: float = 0.6, search: int = 75, end_search: int = 30):
+                     tolerance_ms: float = 0.6, search: int = 75, end_search: int = 30, span: bool = False):
     """Write the dataset's ``SyncArray`` pickle: (video frames, mo-cap frames), both int64.
 
     The file's mo-cap frames are whole numbers, so each pair is a video frame near its flash at which
@@ -31,6 +35,13 @@ def write_sync_array(path, result: SyncResult, reach: int = 3, n_video_frames: i
     pipeline maps only the frames between the first and the last pair): the file covers the flashes'
     span less those frames. Each pair stays between its neighbours' flashes. ``reach=0``, ``search=0``,
     ``end_search=0``: the first lit frames (rounding up to 5 ms).
+
+    ``span=True`` (with ``n_video_frames``) also gives each end of the video that the flashes' pairs leave
+    :data:`END_REACH` frames or more out a pair on the fitted map, so that every frame of the video is
+    synchronised (a reader maps only between the first and last pair; a 10 s recording whose last flash is
+    cut by the video's end would otherwise lose up to a second of sync). Such a pair sits on whichever of
+    the first / last :data:`END_REACH` frames rounds best, and only when that is within what a flash pair
+    may round (1 / (2 (END_REACH - 1)) mo-cap frames, ~1.7 ms at 30 fps / 100 Hz).
 
     Returns the largest rounding of the mo-cap frames, ms (<= ``tolerance_ms`` when every flash found a
     frame within its search; <= 1.7 ms at 30 fps / 100 Hz with ``reach`` >= 2; at 29.97 fps about 1.3 ms
@@ -49,10 +60,29 @@ def write_sync_array(path, result: SyncResult, reach: int = 3, n_video_frames: i
         hi = v + reach if i == last else min(v + max(end_search if i == 0 else search, reach),
                                              (v + flashes[i + 1]) // 2)
         video[i] = _pair_frame(result, int(v), int(lo), int(min(hi, cap)), reach, tol)
+    if span and n_video_frames is not None:
+        video = _with_end_pairs(result, video, int(n_video_frames))
     exact = result.a + result.b * video
     mocap = np.rint(exact).astype(np.int64)
     dump_pickle((video, mocap), path)
     return float(np.max(np.abs(mocap - exact)) / result.rate * 1e3)
+
+
+def _with_end_pairs(result: SyncResult, video: np.ndarray, n_video_frames: int) -> np.ndarray:
+    """``video`` (the pairs' video frames, ascending) with the end pairs of ``span=True`` added."""
+    ends = []
+    if video[0] >= END_REACH:
+        ends.append(np.arange(END_REACH))
+    if video[-1] < n_video_frames - END_REACH:
+        ends.append(np.arange(n_video_frames - END_REACH, n_video_frames))
+    added = []
+    for cand in ends:
+        exact = result.a + result.b * cand.astype(np.float64)
+        off = np.abs(exact - np.rint(exact))
+        k = int(np.argmin(off))
+        if off[k] <= 1.0 / (2 * (END_REACH - 1)):
+            added.append(int(cand[k]))
+    return np.unique(np.concatenate([video, np.asarray(added, np.int64)]))
 
 
 def _pair_frame(result: SyncResult, flash: int, lo: int, hi: int, reach: int, tol: float) -> int:

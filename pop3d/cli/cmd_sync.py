@@ -127,7 +127,7 @@ def run(args) -> int:
         check = {"best_lag_ms": lag, "median_px": scorer(res.sync.video_to_mocap)}
     if args.reach < 0:
         raise Pop3dError("--reach must be >= 0")
-    err_ms = ledsync.write_sync_array(args.out, res, args.reach, signal.size)
+    err_ms = ledsync.write_sync_array(args.out, res, args.reach, signal.size, span=True)
     if args.plot:
         plot_sync(res, signal, v_on, count, mocap.frames, m_on, args.plot, args.threshold)
     summary = {**res.summary(), "n_video_flashes": int(v_on.size), "n_mocap_flashes": int(m_on.size),

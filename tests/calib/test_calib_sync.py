@@ -367,3 +367,16 @@ def test_write_sync_array_keeps_a_flash_cut_by_the_video_end(trains, tmp_path):
         assert video.size == res.sync.video_frames.size  # the flash stays: its pair moves inwards instead
         assert video.max() <= end - 1 and last - 30 <= video[-1]
         assert err <= 1.4 and np.abs(mocap - true_map(video)).max() / RATE * 1e3 < 2.0
+
+def test_write_sync_array_span_reaches_the_video_ends(trains, tmp_path):
+    """``span=True``: the video's ends that the flashes' pairs leave out get a pair on the fitted map."""
+    starts, sig, frames, count = trains
+    res = ledsync.synchronise(ledsync.detect_video_flashes(sig), ledsync.detect_mocap_flashes(count, frames), FPS, RATE)
+    end = int(res.sync.video_frames[-1]) + 40  # 40 frames after the last flash: more than a flash pair reaches
+    ledsync.write_sync_array(tmp_path / "flashes.p", res, 3, n_video_frames=end)
+    err = ledsync.write_sync_array(tmp_path / "span.p", res, 3, n_video_frames=end, span=True)
+    only, _ = load_pickle(tmp_path / "flashes.p")
+    video, mocap = load_pickle(tmp_path / "span.p")
+    assert only[-1] < end - ledsync.END_REACH <= video[-1] <= end - 1  # the end pair within the last frames
+    assert set(only.tolist()) <= set(video.tolist()) and np.all(np.diff(video) > 0)
+    assert err <= 1.7 and np.abs(mocap - true_map(video)).max() / RATE * 1e3 < 2.5
