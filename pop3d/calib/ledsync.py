@@ -361,7 +361,8 @@ def _result(c, gv, gm, nv, fps, rate, cands, ambiguous, warnings, spur_v, spur_m
     video = np.maximum(np.ceil(v0 + grid * pv), 0).astype(np.int64)  # first frame at/after each onset
     sync = SyncMap(video, a + b * video.astype(np.float64))
     res_ms = (gm[jm] - (a + b * gv[jv])) / rate * 1e3
-    warnings.append(f"video frames before {video[0]} and after {video[-1]} lie outside the flashes: no sync there")
+    warnings.append(f"video frames before {video[0]} and after {video[-1]} lie outside the flashes: the written "
+                    "SyncArray's end pairs there are extrapolated on the fitted map")
     table = [{k: v for k, v in x.items() if k in ("shift", "n_pairs", "rms_ms", "score")} for x in cands]
     out = SyncResult(sync, a, b, fps, rate, c["shift"], np.stack([gv[jv], gm[jm]], axis=1), res_ms,
                      ambiguous, table, spur_v, spur_m, int(grid.size - c["n_pairs"]), warnings)
