@@ -217,8 +217,10 @@ class BatchDialog(QtWidgets.QDialog):
         self._read()
         self.exit_code = int(code)
         c = self.counts()
-        if self.cancelled:
+        if self.cancelled and code != 0:
             head = "cancelled"
+        elif self.cancelled:  # it ended on its own before the interrupt reached it: say what happened
+            head = "finished before Cancel took effect"
         elif code == 0:
             head = "finished"
         else:

@@ -197,7 +197,8 @@ def _csv_body(path, n_head: int, n_idx: int, width: int) -> tuple[list | np.ndar
     try:
         body = pd.read_csv(path, header=None, skiprows=n_head, encoding="utf-8-sig", engine="c",
                            dtype=dtype, index_col=0 if n_idx == 1 else None)
-    except (ValueError, TypeError, UnicodeDecodeError, pd.errors.ParserError, OverflowError):
+    except (ValueError, TypeError, IndexError, KeyError, UnicodeDecodeError, pd.errors.ParserError, OverflowError):
+        # (pandas' index_col raises IndexError on some malformed rows): the checked reader names the problem
         return _csv_body_checked(path, n_head, n_idx, width)
     first = 0 if n_idx == 1 else n_idx               # one label column: the index, not a column
     if body.shape[1] != width - n_idx + first or any(body[c].dtype != np.float64 for c in body.columns[first:]):

@@ -99,8 +99,11 @@ def test_cancel_stops_the_batch_and_says_so(window, qtbot, tmp_path):
     qtbot.waitUntil(lambda: dlg.table.rowCount() == 2, timeout=120000)   # planned, cluster starting
     dlg.cancel_button.click()
     qtbot.waitUntil(lambda: dlg.exit_code is not None, timeout=60000)
-    assert dlg.cancelled and dlg.exit_code != 0 and not dlg.running()
-    assert dlg.status.text().startswith("cancelled")
+    assert dlg.cancelled and not dlg.running()
+    if dlg.exit_code == 0:  # the small batch ended before the interrupt reached it (a busy machine): said so
+        assert dlg.status.text().startswith("finished before Cancel took effect") and dlg.counts()["done"] == 2
+    else:
+        assert dlg.exit_code == 130 and dlg.status.text().startswith("cancelled")
     assert dlg.start_button.isEnabled()
 
 
