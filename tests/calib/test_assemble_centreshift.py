@@ -1,6 +1,5 @@
 """The markers found in the video sit off the mo-cap's ball centres (a lit top): the clicks tell by how much."""
 
-import cv2
 import numpy as np
 
 from pop3d.assemble.centreshift import marker_centre_shift, shifted_observations, with_shifted_copy
@@ -8,6 +7,7 @@ from pop3d.calib.extrinsics import CameraObservations
 from pop3d.calib.posetime import fit_pose_time
 from pop3d.calib.synccheck import interpolate_points
 from pop3d.camera import Camera
+from pop3d.synth.rig import look_at
 
 K = np.array([[1310.0, 0, 960.0], [0, 1310.0, 540.0], [0, 0, 1]])
 SIZE = (1920, 1080)
@@ -19,12 +19,8 @@ def _cameras():
     out = []
     for ang in (35, 125, 215, 305):
         a = np.radians(ang)
-        centre = np.array([3200 * np.cos(a), 3200 * np.sin(a), 1550.0])
-        z = -centre / np.linalg.norm(centre)
-        x = np.cross(z, [0, 0, 1.0])
-        x /= np.linalg.norm(x)
-        R = np.stack([x, np.cross(z, x), z])
-        out.append(Camera(K, np.zeros(5), cv2.Rodrigues(R)[0].ravel(), -R @ centre, SIZE, f"Cam{len(out) + 1}"))
+        rvec, tvec = look_at([3200 * np.cos(a), 3200 * np.sin(a), 1550.0], np.zeros(3))
+        out.append(Camera(K, np.zeros(5), rvec, tvec, SIZE, f"Cam{len(out) + 1}"))
     return out
 
 
