@@ -59,13 +59,15 @@ def observations_of(mi, clicks, blobs, res):
     return CameraObservations(res.a + res.b * f, np.asarray(cols, dtype=np.int64), np.asarray(px).reshape(-1, 2))
 
 
+def window_ms(res, rate: float) -> tuple[float, float]:
+    """(lo, hi) ms: the SyncResult's :func:`flash_window` as time offsets from its map (``rate`` Hz mo-cap)."""
+    lo, hi = flash_window(res)
+    return (lo - res.a) / rate * 1e3, (hi - res.a) / rate * 1e3
+
+
 def lag_bounds_ms(syncs, rate: float, slack_ms: float) -> list:
-    """Per SyncResult, (lo, hi) ms where its time offset may move: its flash window widened by ``slack_ms``."""
-    out = []
-    for r in syncs:
-        lo, hi = flash_window(r)
-        out.append(((lo - r.a) / rate * 1e3 - slack_ms, (hi - r.a) / rate * 1e3 + slack_ms))
-    return out
+    """Per SyncResult, (lo, hi) ms where its time offset may move: its :func:`window_ms` widened by ``slack_ms``."""
+    return [(lo - slack_ms, hi + slack_ms) for lo, hi in (window_ms(r, rate) for r in syncs)]
 
 
 def refine_all_cameras(cams, mi, syncs, obs, limits, reports_sync, reports_ext, points=None):
@@ -91,11 +93,10 @@ def refine_all_cameras(cams, mi, syncs, obs, limits, reports_sync, reports_ext, 
 
     rate, first = mi.mocap.rate, mi.mocap.first_frame
     pts = mi.mocap.points if points is None else points
-    windows = [flash_window(r) for r in syncs]
     slack = limits.lag_agree_ms
     out = []
-    for c, (cam, r, (lo, hi)) in enumerate(zip(cams, syncs, windows)):
-        lo_ms, hi_ms = (lo - r.a) / rate * 1e3, (hi - r.a) / rate * 1e3
+    for c, (cam, r) in enumerate(zip(cams, syncs)):
+        lo_ms, hi_ms = window_ms(r, rate)
         bounds = (lo_ms - slack, hi_ms + slack)
         drift_bounds = (-limits.max_drift_ppm - r.drift_ppm, limits.max_drift_ppm - r.drift_ppm)
         free = fit_pose_time(cam, obs[c], pts, first, rate, bounds, drift_bounds)

@@ -41,8 +41,7 @@ def fit_pairs(v, m):
     a, b = _theil_sen(v, m)
     for _ in range(2):
         res = m - (a + b * v)
-        sigma = max(1.4826 * np.median(np.abs(res[keep] - np.median(res[keep]))), 0.3)
-        keep = np.abs(res - np.median(res[keep])) < 5 * sigma
+        keep = np.abs(res - np.median(res[keep])) < 5 * _robust_sigma(res[keep])
         if keep.sum() < 2:
             keep[:] = True
         A = np.stack([np.ones(keep.sum()), v[keep]], axis=1)
@@ -50,8 +49,12 @@ def fit_pairs(v, m):
         if keep.all():
             break
     res = m - (a + b * v)
-    sigma = max(1.4826 * np.median(np.abs(res[keep] - np.median(res[keep]))), 0.3)
-    return float(a), float(b), keep & (np.abs(res) < 5 * sigma)
+    return float(a), float(b), keep & (np.abs(res) < 5 * _robust_sigma(res[keep]))
+
+
+def _robust_sigma(res) -> float:
+    """1.4826 x the median absolute deviation of ``res`` (frames), at least 0.3 frames."""
+    return max(1.4826 * float(np.median(np.abs(res - np.median(res)))), 0.3)
 
 
 def _theil_sen(v, m):

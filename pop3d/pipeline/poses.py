@@ -29,7 +29,7 @@ from ..errors import Pop3dError
 from ..geometry import matrix_to_quat, quat_to_matrix, slerp
 from .kabsch import kabsch
 
-__all__ = ["PoseSeries", "fit_poses", "poses_at_video_frames", "video_to_mocap", "smooth_poses",
+__all__ = ["PoseSeries", "PoseFits", "fit_poses", "poses_at_video_frames", "video_to_mocap", "smooth_poses",
            "suspect_fits", "drop_suspect", "template_markers", "marker_labels"]
 
 
@@ -78,6 +78,26 @@ class PoseSeries:
             "residual_mm_p99": float(np.percentile(res, 99)) if res.size else None,
             "problems": list(self.problems),
         }
+
+
+@dataclass
+class PoseFits:
+    """The fits of a :class:`PoseSeries` without its rotations and translations (what
+    :func:`pop3d.qa.mocapqa.mocap_quality` needs; read by ``Workspace.read_pose_fits``).
+
+    Attributes
+    ----------
+    birds, bodies : list of str, (B), (NB)
+    frames : (T,) float64, mo-cap frame numbers
+    residual : (T, B, NB) float64, RMS marker fit residual, mm
+    problems : list of str
+    """
+
+    birds: list
+    bodies: list
+    frames: np.ndarray
+    residual: np.ndarray
+    problems: list
 
 
 def marker_labels(mocap_labels, bird: str, marker: str) -> str | None:

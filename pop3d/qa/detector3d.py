@@ -389,12 +389,12 @@ def _test_block(pred_px, likelihood, cams, ann3, size_px, species, posed, cfg, n
     dist[f[tested], b[tested], k[tested]] = distance(X, ann3[f, b, k])[tested]
     stat[f[tested], b[tested], k[tested]] = d2[tested]
     maybe = np.flatnonzero(tested & (against >= 2) & (inl.sum(0) > support))
-    alt = _alternativedistance(X[maybe], ann3, f[maybe], b[maybe], k[maybe], keypoint_partner(species))
+    alt = _alternative_distance(X[maybe], ann3, f[maybe], b[maybe], k[maybe], keypoint_partner(species))
     keep = maybe[~(alt <= cfg.detector_min_error_mm)]
     refuted[f[keep], b[keep], k[keep]] = True
 
 
-def _alternativedistance(X, ann3, f, b, k, partner) -> np.ndarray:
+def _alternative_distance(X, ann3, f, b, k, partner) -> np.ndarray:
     """(N,) mm from each triangulated keypoint to the nearest known detector confusion:
     its annotated left/right partner, or the same keypoint of another bird."""
     B = ann3.shape[1]

@@ -14,12 +14,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from pop3d.errors import FormatError, Pop3dError
+from pop3d.errors import Pop3dError
 
-__all__ = ["MocapQuality", "PoseFits", "marker_distance_deviation", "mocap_quality", "load_mocap_quality",
+if TYPE_CHECKING:
+    from pop3d.pipeline.poses import PoseFits
+
+__all__ = ["MocapQuality", "marker_distance_deviation", "mocap_quality", "load_mocap_quality",
            "reusable_poses"]
 
 
@@ -127,36 +131,6 @@ def mocap_quality(mocap, templates: dict, species, birds, mocap_time, rows: str 
                         list(poses.problems))
 
 
-@dataclass
-class PoseFits:
-    """What :func:`mocap_quality` needs of a :class:`pop3d.pipeline.poses.PoseSeries`: its fits.
-
-    Attributes
-    ----------
-    birds, bodies : list of str, (B), (NB)
-    frames : (T,) float64, mo-cap frame numbers
-    residual : (T, B, NB) float64, RMS marker fit residual, mm
-    problems : list of str
-    """
-
-    birds: list
-    bodies: list
-    frames: np.ndarray
-    residual: np.ndarray
-    problems: list
-
-
-def _pose_fits(path) -> PoseFits:
-    """The fits of a poses file (:func:`pop3d.workspace.results.write_poses`), without its
-    rotations and translations (most of its bytes, which QA does not use)."""
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            return PoseFits(list(z["birds"].tolist()), list(z["bodies"].tolist()), z["frames"],
-                            z["residual"], list(z["problems"].tolist()))
-    except (OSError, ValueError, KeyError) as exc:
-        raise FormatError(path, f"unreadable poses ({exc}); delete it to fit the poses again") from None
-
-
 def reusable_poses(ws, seq, raw, template_paths) -> PoseFits | None:
     """The fits of ``pop3d run``'s poses (``Data/<T>.poses.npz``) when they were fitted from the
     current files, else None.
@@ -173,7 +147,7 @@ def reusable_poses(ws, seq, raw, template_paths) -> PoseFits | None:
     newest_input = max(Path(f).stat().st_mtime_ns for f in [raw, *template_paths])
     if p.stat().st_mtime_ns < newest_input:
         return None
-    poses = _pose_fits(p)
+    poses = ws.read_pose_fits()
     bodies = [b.prefix for b in seq.species.bodies]
     if poses is None or list(poses.birds) != list(seq.birds) or list(poses.bodies) != bodies:
         return None

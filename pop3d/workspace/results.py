@@ -19,12 +19,12 @@ from ..jsonsafe import dumps
 from ..annotation.store import read_annotations as parse
 from ..annotation.store import read_reference_csv, write_reference_csv
 from ..annotation.store import write_annotations as write
-from ..pipeline.poses import PoseSeries
+from ..pipeline.poses import PoseFits, PoseSeries
 from ..review.fixes import fixes_text, load_fixes
 from ..review.verdicts import VerdictStore, load_verdicts, verdicts_text
 from .flags import Flags, flags_text, read_flags_table
 
-__all__ = ["read_poses", "write_poses", "read_annotations", "write_annotations", "read_reference_annotations",
+__all__ = ["read_poses", "read_pose_fits", "write_poses", "read_annotations", "write_annotations", "read_reference_annotations",
            "write_reference_annotations", "read_verdicts", "write_verdicts", "rejected_mask",
            "rejected_mask_file",
            "read_fixes", "write_fixes", "read_flags", "write_flags", "read_propagation",
@@ -81,6 +81,21 @@ def read_poses(ws):
         with np.load(p, allow_pickle=False) as z:
             return PoseSeries(list(z["birds"].tolist()), list(z["bodies"].tolist()), z["frames"], z["R"], z["t"],
                               z["residual"], z["n_markers"], z["frames"].copy(), list(z["problems"].tolist()))
+    except (OSError, ValueError, KeyError) as exc:
+        raise FormatError(p, f"unreadable poses ({exc}); delete it to fit the poses again") from None
+
+
+def read_pose_fits(ws) -> PoseFits | None:
+    """The fits of ``Data/<T>.poses.npz`` (birds, bodies, frames, residuals, problems) without its
+    rotations and translations (most of its bytes), or None without a file. Not recorded in
+    ``ws.reads``: QA reuses it as a cache of the raw tracking and the templates, which it records."""
+    p = ws.poses_path
+    if not p.exists():
+        return None
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            return PoseFits(list(z["birds"].tolist()), list(z["bodies"].tolist()), z["frames"], z["residual"],
+                            list(z["problems"].tolist()))
     except (OSError, ValueError, KeyError) as exc:
         raise FormatError(p, f"unreadable poses ({exc}); delete it to fit the poses again") from None
 
