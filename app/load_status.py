@@ -75,23 +75,29 @@ class LoadStatus(QtWidgets.QWidget):
         self._timer = QtCore.QTimer(self)
         self._timer.setInterval(LAND_INTERVAL_MS)
         self._timer.timeout.connect(self.land)
+        self._drawn_finished = False
 
     def loading(self) -> bool:
-        """True while the session's load still has tables to lay in."""
-        state = self.session.loading
-        return state is not None and not state.finished
+        """True until this widget has laid in and drawn the load's final state.
+
+        The loader's own state can be finished a moment before the last tables (and a
+        damaged file's report) reach the window: what counts is what was laid in and shown.
+        """
+        return self.session.loading is not None and not self._drawn_finished
 
     def land(self) -> None:
         """Lay in what has landed (:meth:`Session.land_tables`) and show where the load stands."""
         state = self.session.land_tables()
         self.show_state(state)
         if state is None or state.finished:
+            self._drawn_finished = True
             self._timer.stop()
             self.finished.emit(state)
 
     def stop(self) -> None:
         """The window closes: cancel the load and stop laying tables in."""
         self._timer.stop()
+        self._drawn_finished = True  # nothing more is laid in
         if getattr(self, "_grid", None) is not None:
             self._grid.frame_shown.disconnect(self._start_after_first_frame)
             self._grid = None

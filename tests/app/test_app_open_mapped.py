@@ -155,3 +155,23 @@ def test_a_propagation_rewritten_while_mapped_is_reloaded(app_synth_root, tmp_pa
     assert session.land_tables().damaged is None
     np.testing.assert_array_equal(Session.open(app_synth_root, workspace=tmp_path / "ws",
                                                predictions=False).points2d, seq.points2d - 2.0)
+
+
+def test_the_load_is_not_over_until_the_status_bar_has_shown_its_end(app_synth_root, qtbot, tmp_path):
+    """The loader may finish (its CRC check found the damage) a moment before the window lays
+    its end in: until then the window still counts as loading, so nothing reads a stale label."""
+    from app.load_status import LoadStatus
+    from pop3d.state.session import Session
+
+    path, _ = _write_propagation(app_synth_root, tmp_path / "ws")
+    _damage(path)
+    session = Session.open(app_synth_root, workspace=tmp_path / "ws", predictions=False, background=True,
+                           start_loading=False)
+    status = LoadStatus(session)
+    qtbot.addWidget(status)
+    status.show_state(session.loading)
+    session.start_loading()
+    assert session.loader.wait(30) and session.loading.finished  # the loader is done...
+    assert status.loading() and "CRC-32 mismatch" not in status.label.text()  # ...the window has not shown it
+    status.land()
+    assert not status.loading() and str(path) in status.label.text() and "CRC-32 mismatch" in status.label.text()
