@@ -6,10 +6,10 @@
 
 Runs only the sync step of ``pop3d assemble`` (:func:`pop3d.assemble.steps.sync_on_signal`, the
 LED edges matched and fitted) for N seeds and prints, per seed and camera, the error of the fitted
-map at every flash against the synthetic truth (ms), the drift claimed (or not) and its error, and
-the edge fit's drift estimate with its spread (sd and half-width over every line the edges allow),
+map at every flash against the synthetic truth (ms), the map's drift error (marked ? when not
+identified), the edge fit's drift estimate with its 1-sigma and the half-width of every line the edges allow,
 then a summary over the seeds: the largest flash error, the share within 2 ms, the empirical sd
-of the drift estimate against the mean sd it reports, and how often the true offset leaves the
+of the drift estimate against the mean sd it reports, the share of drifts within 20 ppm, and how often the true offset leaves the
 window of offsets the edges allow (the window's width is printed per camera). Issue 21's goals: every flash within 2 ms,
 the drift within 20 ppm.
 
@@ -99,15 +99,16 @@ def errors(res, clocks: Clocks) -> dict:
     fit = res.a + res.b * v
     b_true = clocks.mocap_rate / clocks.video_rate
     drift_true = (b_true * clocks.video_fps / clocks.mocap_rate - 1) * 1e6
-    held = not res.drift_claimed
+    identified = bool(_identified(res))
     ef = res.edge_fit
     win = res.edge_window()
     a_true = true_m - res.b * v  # the offset that would make the map exact at each flash
     inside = None if win is None else bool(np.all((a_true >= win[0] - 0.02) & (a_true <= win[1] + 0.02)))
     return {
         "flash_ms": ((fit - true_m) / clocks.mocap_rate * 1e3).round(3).tolist(),
-        "drift_true_ppm": drift_true, "drift_claimed": not held,
-        "drift_err_ppm": None if held else float(res.drift_ppm - drift_true),
+        "drift_true_ppm": drift_true, "drift_identified": identified,
+        "drift_err_ppm": float(res.drift_ppm - drift_true),  # the map's drift, identified or not
+        "drift_sd_ppm": getattr(res, "drift_sd_ppm", None),
         "edge_drift_err_ppm": None if ef is None else float(ef.drift_ppm - drift_true),
         "edge_drift_sd_ppm": None if ef is None else float(ef.drift_sd_ppm),
         "edge_drift_halfwidth_ppm": None if ef is None else float(ef.drift_halfwidth_ppm),
@@ -115,6 +116,12 @@ def errors(res, clocks: Clocks) -> dict:
         "window_ms": None if win is None else float((win[1] - win[0]) / clocks.mocap_rate * 1e3),
         "truth_in_window": inside,
     }
+
+
+def _identified(res) -> bool:
+    """The sync says it measured the drift (``drift_identified``; in the code before the clocks' prior,
+    ``drift_claimed``: the map's drift otherwise held at 0 or the edges' centroid)."""
+    return res.drift_identified if hasattr(res, "drift_identified") else res.drift_claimed
 
 
 def run_signal(seed, args, limits) -> list[dict]:
@@ -169,12 +176,16 @@ def summary(rows) -> dict:
     flash = np.abs(np.concatenate([r["flash_ms"] for r in rows]))
     edge = np.array([r["edge_drift_err_ppm"] for r in rows if r["edge_drift_err_ppm"] is not None])
     sd = np.array([r["edge_drift_sd_ppm"] for r in rows if r["edge_drift_sd_ppm"] is not None])
-    claimed = [r["drift_err_ppm"] for r in rows if r["drift_claimed"]]
+    claimed = [r["drift_err_ppm"] for r in rows if r["drift_identified"]]
+    err = np.array([r["drift_err_ppm"] for r in rows])
+    z = np.array([r["drift_err_ppm"] / r["drift_sd_ppm"] for r in rows if r.get("drift_sd_ppm")])
     return {"cameras": len(rows), "flashes": int(flash.size), "max_flash_ms": float(flash.max()),
             "share_within_2ms": float(np.mean(flash <= 2.0)), "p95_flash_ms": float(np.percentile(flash, 95)),
             "edge_drift_err_sd_ppm": float(np.sqrt(np.mean(edge ** 2))) if edge.size else None,
             "edge_drift_sd_reported_ppm": float(np.mean(sd)) if sd.size else None,
             "claimed": len(claimed), "max_claimed_err_ppm": float(np.max(np.abs(claimed))) if claimed else None,
+            "drift_within_20ppm": float(np.mean(np.abs(err) <= 20.0)), "drift_err_rms_ppm": float(np.sqrt(np.mean(err ** 2))),
+            "drift_err_max_ppm": float(np.max(np.abs(err))), "drift_z_rms": float(np.sqrt(np.mean(z ** 2))) if z.size else None,
             "truth_outside_window": sum(r["truth_in_window"] is False for r in rows), "refused": refused}
 
 
@@ -208,7 +219,7 @@ def main(argv=None) -> int:
                 print(f"{r['seed']:>5} {r['camera']:4} REFUSED: {r['refused']}")
                 continue
             f = np.abs(r["flash_ms"])
-            drift = f"{r['drift_err_ppm']:+.1f}" if r["drift_claimed"] else "held"
+            drift = f"{r['drift_err_ppm']:+.1f}{'' if r['drift_identified'] else '?'}"
             win = "-" if r["window_ms"] is None else f"{r['window_ms']:.1f}{'' if r['truth_in_window'] else '!'}"
             print(f"{r['seed']:>5} {r['camera']:4} {r['n_edges']:>5} {win:>9} {f.max():>14.2f} {drift:>10} "
                   f"{_fmt(r['edge_drift_err_ppm'], '+.1f'):>13} {_fmt(r['edge_drift_sd_ppm']):>5} "
@@ -221,8 +232,11 @@ def main(argv=None) -> int:
     print(f"  flashes {s['flashes']} on {s['cameras']} cameras: largest error {s['max_flash_ms']:.2f} ms, "
           f"p95 {s['p95_flash_ms']:.2f} ms, {100 * s['share_within_2ms']:.1f} % within 2 ms")
     print(f"  drift from the edges: error sd {_fmt(s['edge_drift_err_sd_ppm'])} ppm over the seeds, reported sd "
-          f"{_fmt(s['edge_drift_sd_reported_ppm'])} ppm (mean); claimed on {s['claimed']} cameras, largest "
-          f"claimed error {_fmt(s['max_claimed_err_ppm'])} ppm")
+          f"{_fmt(s['edge_drift_sd_reported_ppm'])} ppm (mean); identified on {s['claimed']} cameras, largest "
+          f"identified error {_fmt(s['max_claimed_err_ppm'])} ppm")
+    print(f"  the map's drift (identified or not, marked ?): {100 * s['drift_within_20ppm']:.1f} % within 20 ppm, "
+          f"error rms {s['drift_err_rms_ppm']:.1f} ppm, largest {s['drift_err_max_ppm']:.1f} ppm; error / reported "
+          f"1-sigma rms {_fmt(s['drift_z_rms'], '.2f')}")
     print(f"  cameras whose true offset leaves the window the edges allow (marked !): {s['truth_outside_window']}")
     print(f"  cameras refused: {s['refused']}")
     if args.json:

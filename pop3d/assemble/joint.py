@@ -14,6 +14,8 @@ bound is reported.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from ..errors import EmptyResultError
@@ -76,10 +78,11 @@ def refine_all_cameras(cams, mi, syncs, obs, limits, reports_sync, reports_ext, 
     Nothing is shared between cameras (the mo-cap holds the world, each camera has its own clock),
     so each is solved on its own (:func:`pop3d.calib.posetime.fit_pose_time`). The offsets move
     within each camera's flash window widened by ``limits.lag_agree_ms``; the drift within what
-    clocks can do. A drift is claimed when ``limits.drift_claim_sigmas`` times its 1-sigma (scaled by
-    the scatter of the per-second offsets) is within ``limits.drift_claim_ppm``; a camera whose drift
-    is not claimed is solved again with the drift held, so that it does not bend its pose and offset.
-    Each SyncResult in ``syncs`` is moved to its camera's clock. ``points`` (T, M', 3) world mm, the
+    clocks can do. The markers' drift (its 1-sigma scaled by the scatter of the per-second offsets) is
+    combined with the flashes' (their edges with the clocks' prior, :func:`_marker_drift`); when that
+    differs from the markers' own, the camera is solved again with the drift held there, so that the
+    drift the markers do not measure does not bend its pose and offset. Each SyncResult in ``syncs`` is
+    moved to its camera's clock. ``points`` (T, M', 3) world mm, the
     mo-cap markers the observations' columns index (default ``mi.mocap.points``; with the markers found
     moved by :func:`pop3d.assemble.centreshift.with_shifted_copy`). Returns the refined cameras.
 
@@ -100,10 +103,13 @@ def refine_all_cameras(cams, mi, syncs, obs, limits, reports_sync, reports_ext, 
         bounds = (lo_ms - slack, hi_ms + slack)
         drift_bounds = (-limits.max_drift_ppm - r.drift_ppm, limits.max_drift_ppm - r.drift_ppm)
         free = fit_pose_time(cam, obs[c], pts, first, rate, bounds, drift_bounds)
-        at_bound = min(abs(free.drift_ppm - drift_bounds[0]), abs(free.drift_ppm - drift_bounds[1])) < 1e-3
-        claimed = bool(np.isfinite(free.drift_sd_ppm) and not at_bound  # a drift at the clocks' bound is no measure
-                       and limits.drift_claim_sigmas * free.drift_sd_ppm <= limits.drift_claim_ppm)
-        fit = free if claimed else fit_pose_time(free.camera, obs[c], pts, first, rate, bounds)
+        d, sd = _marker_drift(free, r, drift_bounds)
+        fit = free
+        if not (np.isfinite(free.drift_sd_ppm) and abs(d - free.drift_ppm) <= 0.1 * free.drift_sd_ppm):
+            ref = free.ref_frame
+            held = replace(obs[c], mocap_frames=obs[c].mocap_frames + d * 1e-6 * (obs[c].mocap_frames - ref))
+            fit = fit_pose_time(free.camera, held, pts, first, rate, bounds)
+            fit.ref_frame = ref
         _report_fit(fit, free, obs[c], cam.size, reports_sync[c], reports_ext[c], lo_ms, hi_ms)
         if not lo_ms - slack + 1e-3 < fit.lag_ms < hi_ms + slack - 1e-3:
             raise EmptyResultError(f"sync {cam.name}: the markers reproject best at the edge of what the flashes "
@@ -112,34 +118,43 @@ def refine_all_cameras(cams, mi, syncs, obs, limits, reports_sync, reports_ext, 
         if not lo_ms <= fit.lag_ms <= hi_ms:
             reports_sync[c].warnings.append(f"the markers reproject best {fit.lag_ms:+.1f} ms from the flash fit, "
                                             f"outside the flashes' window ({lo_ms:+.1f} to {hi_ms:+.1f} ms)")
-        _apply_time(r, fit.lag_ms * rate / 1e3, free, claimed, fit.ref_frame if obs[c].mocap_frames.size else r.a,
+        _apply_time(r, fit.lag_ms * rate / 1e3, free, d, sd, fit.ref_frame if obs[c].mocap_frames.size else r.a,
                     limits, reports_sync[c])
         reports_sync[c].figures["flash_edge_miss_ms"] = edge_miss_ms(r)
-        _sync_bound(r, fit, free, claimed, limits, reports_sync[c], cam.name)
+        _sync_bound(r, fit, sd, limits, reports_sync[c], cam.name)
         out.append(fit.camera)
     return out
 
 
-def _sync_bound(res, fit, free, claimed: bool, limits, rep, name: str) -> None:
+def _marker_drift(free, res, drift_bounds) -> tuple[float, float]:
+    """(drift, 1-sigma) ppm relative to the sync ``res``'s: the markers' (the free PoseTimeFit ``free``; none
+    when it ends at the clocks' ``drift_bounds``) combined with the flashes' (0 relative, their 1-sigma
+    with the clocks' prior, :attr:`SyncResult.drift_sd_ppm`), clipped to the drifts the LED edges allow."""
+    from ..calib.syncfit import combine_drift
+
+    at_bound = min(abs(free.drift_ppm - drift_bounds[0]), abs(free.drift_ppm - drift_bounds[1])) < 1e-3
+    meas_sd = np.inf if at_bound else free.drift_sd_ppm  # a drift at the clocks' bound is no measure
+    d, sd = combine_drift(free.drift_ppm, meas_sd, 0.0, res.drift_sd_ppm)
+    if res.edge_fit is not None:
+        lo, hi = (x - res.drift_ppm for x in res.edge_fit.drift_range_ppm)
+        d = float(np.clip(d, lo, hi))
+    return float(np.clip(d, *drift_bounds)), sd
+
+
+def _sync_bound(res, fit, drift_sd: float, limits, rep, name: str) -> None:
     """``marker_sync_bound_ms``: how far the map may be off at the farthest flash, ``drift_claim_sigmas``
-    times the offset's 1-sigma plus the drift's bound (claimed by the markers: the same sigmas of its
-    1-sigma; by the flashes: their half-width; else ``drift_bound_ppm``) over the flash's distance from
-    the markers' mean frame; a warning above
+    times the offset's 1-sigma plus as many of the drift's (``drift_sd`` ppm, markers and flashes
+    combined) over the flash's distance from the markers' mean frame; a warning above
     ``limits.sync_warn_ms`` (a camera with few markers found)."""
     k = limits.drift_claim_sigmas
     far_s = float(np.max(np.abs(res.sync.mocap_frames - fit.ref_frame))) / res.rate if res.sync.mocap_frames.size \
         else 0.0
-    if claimed:
-        drift = k * free.drift_sd_ppm
-    elif rep.figures.get("drift_held"):
-        drift = rep.figures.get("drift_bound_ppm") or limits.max_drift_ppm
-    else:  # claimed by the flashes: every line through the LED edges within their half-width
-        drift = rep.figures.get("flash_drift_halfwidth_ppm", limits.max_drift_ppm)
+    drift = k * drift_sd
     bound = float(k * fit.lag_sd_ms + drift * 1e-6 * far_s * 1e3)
     rep.figures["marker_sync_bound_ms"] = bound
     if not bound <= limits.sync_warn_ms:
         rep.warnings.append(f"the markers found time {name} only to +-{bound:.1f} ms at the flashes ({k:g} sigma of "
-                            f"their offset, +-{fit.lag_sd_ms:.2f} ms, plus the drift's bound +-{drift:.0f} ppm over "
+                            f"their offset, +-{fit.lag_sd_ms:.2f} ms, plus the drift's +-{drift:.0f} ppm over "
                             f"{far_s:.1f} s): more markers (clicks) or a longer recording would time it better")
 
 
@@ -170,36 +185,27 @@ def _report_fit(fit, free, o, size, rep_sync, rep_ext, lo_ms: float, hi_ms: floa
         centre_mm=[round(float(v), 2) for v in fit.camera.center])
 
 
-def _apply_time(res, shift_frames: float, free, claimed: bool, m_ref: float, limits, rep) -> None:
-    """Move the sync ``res`` by the markers' shift at mo-cap frame ``m_ref``; take the drift of the free
-    fit ``free`` (PoseTimeFit) when ``claimed``, else keep the rates and say what is bounded: the
-    clocks' or the flashes' bound, or, when tighter, the markers' (``drift_claim_sigmas`` of their
-    1-sigma, plus how far their estimate is from the rate kept)."""
-    drift_ppm, drift_sd = free.drift_ppm, free.drift_sd_ppm
-    rep.figures.update(marker_drift_ppm=float(res.drift_ppm + drift_ppm), marker_drift_sd_ppm=float(drift_sd))
-    d = drift_ppm * 1e-6 if claimed else 0.0
+def _apply_time(res, shift_frames: float, free, d_ppm: float, sd_ppm: float, m_ref: float, limits, rep) -> None:
+    """Move the sync ``res`` by the markers' shift at mo-cap frame ``m_ref`` and by the drift ``d_ppm``
+    (relative to its own, 1-sigma ``sd_ppm``: the markers' and the flashes' combined, see
+    :func:`_marker_drift`); the report gives the drift, its 1-sigma and whether it is identified
+    (``drift_claim_sigmas`` x the 1-sigma within ``drift_claim_ppm``), and the markers' own figures."""
+    rep.figures.update(marker_drift_ppm=float(res.drift_ppm + free.drift_ppm),
+                       marker_drift_sd_ppm=float(free.drift_sd_ppm))
+    d = d_ppm * 1e-6
     # m' = m + shift + d (m - m_ref) with m = a + b v
     a_new = res.a + shift_frames + d * (res.a - m_ref)
     res.b = res.b * (1 + d)
     move_sync(res, a_new)
-    rep.figures.update(drift_ppm=float(res.drift_ppm) if claimed or not rep.figures.get("drift_held") else None,
-                       offset_s=float(res.offset_s), drift_claimed=claimed)
-    if claimed:
-        rep.figures["drift_held"] = False
-        for k in ("drift_bound_ppm", "sync_bound_ms", "drift_estimate_ppm"):
-            rep.figures.pop(k, None)
-        # the flashes' "drift not claimed" no longer holds: the markers measured it
-        rep.warnings = [w for w in rep.warnings if "too short to measure the clock drift" not in w
-                        and "no drift is claimed" not in w and "drift not identified" not in w]
-        return
-    if not rep.figures.get("drift_held"):
-        return
-    need = limits.drift_claim_ppm / limits.drift_claim_sigmas
-    rep.warnings.append(f"the markers measure the drift to only +-{drift_sd:.0f} ppm (1 sigma; {need:.1f} "
-                        "needed): no drift is claimed")
-    marker_bound = limits.drift_claim_sigmas * drift_sd + abs(drift_ppm)
-    old = rep.figures.get("drift_bound_ppm")
-    if np.isfinite(marker_bound) and old is not None and marker_bound < old:
-        span = rep.figures["sync_bound_ms"] / old if old else 0.0
-        rep.figures.update(drift_bound_ppm=float(marker_bound), sync_bound_ms=float(marker_bound * span),
-                           drift_bound_from="markers")
+    bound = limits.drift_claim_sigmas * sd_ppm
+    ok = bool(np.isfinite(sd_ppm) and bound <= limits.drift_claim_ppm)
+    span = rep.figures["sync_bound_ms"] / rep.figures["drift_bound_ppm"] if rep.figures.get("drift_bound_ppm") else 0.0
+    rep.figures.update(drift_ppm=float(res.drift_ppm), drift_sd_ppm=float(sd_ppm), drift_identified=ok,
+                       drift_bound_ppm=float(bound), sync_bound_ms=float(bound * span),
+                       drift_from="flashes and markers", offset_s=float(res.offset_s))
+    rep.warnings = [w for w in rep.warnings if "drift not identified" not in w]
+    if not ok:
+        need = limits.drift_claim_ppm / limits.drift_claim_sigmas
+        rep.warnings.append(f"drift not identified: the markers and the flashes measure it to {res.drift_ppm:+.0f} "
+                            f"+- {sd_ppm:.0f} ppm (1 sigma; {need:.1f} needed; the markers alone +-"
+                            f"{free.drift_sd_ppm:.0f})")

@@ -25,10 +25,10 @@ __all__ = ["StepReport", "Limits", "intrinsics_step", "mocap_step", "sync_step",
 class Limits:
     """What a step must reach to be accepted (px, ms, ppm, shares of the image).
 
-    ``max_drift_ppm`` is what clocks can drift (the bound held when the drift is not
-    identified); ``drift_claim_ppm`` the bound within which a claimed drift must be:
-    every line through the LED edges within it of the fit (the flashes), or
-    ``drift_claim_sigmas`` times the 1-sigma of the markers in the video within it.
+    ``max_drift_ppm`` is what clocks can drift (a hard bound); the drift is identified when
+    ``drift_claim_sigmas`` times its 1-sigma (the flashes', or with the markers in the video
+    theirs combined) is within ``drift_claim_ppm``; otherwise it is still the estimate, with
+    its 1-sigma, the clocks' prior weighing in.
     ``sync_warn_ms`` is how far the map may be off at a flash before the markers' timing of
     it is warned about. ``exposure`` is the video's exposure as a share of the frame period (1: the
     shutter is open the whole frame), for timing the partly lit frames.
@@ -71,7 +71,8 @@ class StepReport:
         keys = {"intrinsics": ("n_views", "rms_px", "coverage", "fx", "cx", "cy"),
                 "mocap": ("birds", "n_frames", "rate", "seen_fraction_min", "longest_gap_frames"),
                 "sync": ("led_box", "n_video_flashes", "n_mocap_flashes", "n_pairs", "max_abs_residual_ms",
-                         "n_edges", "edge_window_ms", "drift_ppm", "drift_bound_ppm", "flash_drift_halfwidth_ppm",
+                         "n_edges", "edge_window_ms", "drift_ppm", "drift_sd_ppm", "drift_identified",
+                         "flash_drift_halfwidth_ppm",
                          "marker_drift_ppm", "marker_drift_sd_ppm", "offset_s", "click_lag_ms", "offset_moved_ms",
                          "marker_lag_ms", "marker_lag_sd_ms", "marker_sync_bound_ms", "flash_edge_miss_ms"),
                 "extrinsics": ("n_clicks", "n_blobs", "n_inliers", "rms_px", "image_coverage",
@@ -268,8 +269,9 @@ def sync_on_signal(signal, fps: float, name: str, mi: MocapImport, limits: Limit
 
     The video flashes are put on the mo-cap's flash period; the line is fitted on the switch-on and
     switch-off of every matched flash (partly lit video frames time them below a frame, the mo-cap
-    rows to one row), the drift claimed only when those edges bound it within
-    ``limits.drift_claim_ppm`` and otherwise held at 0 within ``limits.max_drift_ppm``.
+    rows to one row), the drift the mean of the lines through those edges weighted by what clocks do
+    (:func:`pop3d.calib.syncfit.drift_posterior`), within ``limits.max_drift_ppm``, reported with its
+    1-sigma and whether it is identified (see :func:`_drift_figures`).
     """
     from ..calib import ledsync
 
@@ -302,7 +304,7 @@ def sync_on_signal(signal, fps: float, name: str, mi: MocapImport, limits: Limit
     if short:
         rep.warnings.append(f"{100 * ve.clean_share:.0f}% of the LED edges show no partly lit frame: the exposure is "
                             f"shorter than the {limits.exposure:g} of a frame assumed (about {1 - ve.clean_share:.2f}); "
-                            "the edges are timed wrongly, no drift is claimed")
+                            "the edges are timed wrongly, the drift is not identified")
     rep.warnings += [w for w in res.warnings if "outside the flashes" not in w]
     _drift_figures(rep, res, float(np.ptp(with_lead)) / rate, limits)
     if summ["n_pairs"] < limits.min_flashes:
@@ -330,27 +332,26 @@ def _edge_figures(rep: StepReport, res) -> None:
 
 
 def _drift_figures(rep: StepReport, res, span_s: float, limits: Limits) -> None:
-    """Drift in the report: claimed, or (flashes too few, too close, or their edges too loose) not, with its
-    bound.
+    """Drift in the report: always the estimate (``drift_ppm``, the edges' lines weighted by what clocks do),
+    its 1-sigma (``drift_sd_ppm``) and whether the flashes identify it (``drift_identified``:
+    ``limits.drift_claim_sigmas`` x the 1-sigma within ``limits.drift_claim_ppm``).
 
-    When the drift is not claimed, ``drift_ppm`` is None and ``drift_bound_ppm`` is how far it may be:
-    what clocks can do (``limits.max_drift_ppm``) when the flashes do not bound it (it is then held at
-    0), else the half-width the LED edges leave (the map uses their best line); ``sync_bound_ms`` is what
-    that bound allows at the far end of the flashes from their middle.
+    ``drift_bound_ppm`` is that many 1-sigmas, ``sync_bound_ms`` what they allow at the far end of the
+    flashes from their middle. Not identified, a warning says how far the drift is known.
     """
-    held = any("too short to measure the clock drift" in w for w in res.warnings)
-    loose = res.drift_claimed is False and not held
-    rep.figures["drift_held"] = held or loose
-    if not (held or loose):
-        return
-    bound = float(limits.max_drift_ppm) if held else float(res.edge_fit.drift_halfwidth_ppm)
-    rep.figures.update(drift_ppm=None, drift_bound_ppm=bound, sync_bound_ms=float(bound * 1e-6 * span_s / 2 * 1e3))
-    if loose:
-        rep.figures["drift_estimate_ppm"] = float(res.drift_ppm)
-        return
-    rep.warnings.append(f"drift not identified from these flashes: held at 0 (the clocks' bound +-"
-                        f"{limits.max_drift_ppm:.0f} ppm allows +-{rep.figures['sync_bound_ms']:.1f} ms over the "
-                        "flashes' span); no drift is claimed. Record longer, or use --markers-in-video")
+    from ..calib.syncfit import CLOCK_PRIOR_SD_PPM
+
+    sd = float(res.drift_sd_ppm)
+    ok = bool(res.drift_identified) and limits.drift_claim_sigmas * sd <= limits.drift_claim_ppm
+    bound = limits.drift_claim_sigmas * sd
+    rep.figures.update(drift_ppm=float(res.drift_ppm), drift_sd_ppm=sd, drift_identified=ok,
+                       drift_prior_sd_ppm=CLOCK_PRIOR_SD_PPM, drift_bound_ppm=float(bound), drift_from="flashes",
+                       sync_bound_ms=float(bound * 1e-6 * span_s / 2 * 1e3))
+    if not ok:
+        rep.warnings.append(f"drift not identified from these flashes: {res.drift_ppm:+.0f} +- {sd:.0f} ppm (1 sigma, "
+                            f"with what clocks do: 0 +- {CLOCK_PRIOR_SD_PPM:g} ppm), +-{rep.figures['sync_bound_ms']:.1f}"
+                            f" ms at {limits.drift_claim_sigmas:g} sigma over the flashes' span. Record longer, or use "
+                            "--markers-in-video")
 
 
 # ----------------------------------------------------------------------------- extrinsics

@@ -37,7 +37,7 @@ from .flashedges import (FlashEdges, detect_mocap_flashes, detect_video_flashes,
 from .ledfind import LedBox, find_led_box, led_in_box
 from .syncarray import END_REACH, write_sync_array
 from .synccheck import best_lag, interpolate_points, reprojection_scorer
-from .syncfit import (EDGE_MISS_FRAMES, EdgeFit, bound_drift, edge_rows, feasible_centre, fit_candidate_on_edges,
+from .syncfit import (CLAIM_SIGMAS, CLOCK_PRIOR_SD_PPM, EDGE_MISS_FRAMES, EdgeFit, bound_drift, edge_rows, feasible_centre, fit_candidate_on_edges,
                       fit_edges, fit_offset_edges, fit_pairs, rivals_on_edges)
 
 __all__ = [
@@ -111,8 +111,8 @@ class SyncResult:
         (empty when fitted on onsets alone).
     edge_fit : EdgeFit or None, the fit on those edges (drift and its spread), see
         :func:`pop3d.calib.syncfit.fit_edges`.
-    drift_claim_ppm : float, half-width within which the edges must bound the drift to claim it (every
-        edge consistent with one line, none left out).
+    drift_claim_ppm : float, the drift is identified when :data:`pop3d.calib.syncfit.CLAIM_SIGMAS` times its
+        1-sigma is within this (every edge consistent with one line, none left out).
     """
 
     sync: SyncMap
@@ -135,13 +135,19 @@ class SyncResult:
     untimed: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
 
     @property
-    def drift_claimed(self) -> bool | None:
-        """The edges bound the drift within ``drift_claim_ppm`` (None: fitted on onsets alone)."""
+    def drift_identified(self) -> bool | None:
+        """The edges measure the drift: ``CLAIM_SIGMAS`` times its posterior 1-sigma within
+        ``drift_claim_ppm``, every edge consistent and none left out (None: fitted on onsets alone)."""
         if self.edge_fit is None:
             return None
         f = self.edge_fit
-        return bool(not f.bounded_by_clocks and f.drift_halfwidth_ppm <= self.drift_claim_ppm
+        return bool(CLAIM_SIGMAS * f.drift_sd_ppm <= self.drift_claim_ppm
                     and f.miss <= EDGE_MISS_FRAMES and f.kept.all())
+
+    @property
+    def drift_sd_ppm(self) -> float:
+        """1-sigma of ``drift_ppm`` (the edges with the clocks' prior; the prior alone without edges), ppm."""
+        return float(self.edge_fit.drift_sd_ppm) if self.edge_fit is not None else CLOCK_PRIOR_SD_PPM
 
     def edge_window(self):
         """(lo, hi) offsets ``a`` (mo-cap frames, at the current ``b``) that keep every matched LED edge
@@ -217,10 +223,10 @@ def synchronise(video_onsets, mocap_onsets, fps: float, rate: float, scorer=None
         The switch-on and switch-off intervals of every flash (:func:`video_edges`,
         :func:`mocap_edges`; rows in the order of the onsets, a leading flash first).
         With both, the matched flashes' edges give the fit
-        (:func:`pop3d.calib.syncfit.fit_edges`): the drift is fitted when every line
-        through the edges has a drift within ``drift_claim_ppm`` of it, otherwise it is
-        held at 0 (nominal rates; a warning says so) and the offset is the centre of
-        those the edges allow.
+        (:func:`pop3d.calib.syncfit.fit_edges`): the mean of the lines through every
+        edge weighted by what clocks do (a Gaussian prior on the drift), with its
+        1-sigma; the drift is identified when 3 x that 1-sigma is within
+        ``drift_claim_ppm`` (a warning says when not).
 
     Returns
     -------

@@ -33,7 +33,10 @@ def write_sync_array(path, result: SyncResult, reach: int = 3, n_video_frames: i
     never past the last flash's lit frames (``reach``) nor the video's last frame
     (``n_video_frames - 1``), and they move inwards by at most ``end_search`` frames (the reference
     pipeline maps only the frames between the first and the last pair): the file covers the flashes'
-    span less those frames. Each pair stays between its neighbours' flashes. ``reach=0``, ``search=0``,
+    span less those frames. With ``span=True`` the video's own end pairs (below) keep that span, so the
+    flashes' end pairs search as far as the others (``search``) and round as well (an end pair held to
+    30 frames rounds up to 1.3 ms at 29.97 fps, which on top of a map 1.46 ms off at the first flash
+    made a pair 2.33 ms off). Each pair stays between its neighbours' flashes. ``reach=0``, ``search=0``,
     ``end_search=0``: the first lit frames (rounding up to 5 ms).
 
     ``span=True`` (with ``n_video_frames``) also gives each end of the video that the flashes' pairs leave
@@ -45,12 +48,14 @@ def write_sync_array(path, result: SyncResult, reach: int = 3, n_video_frames: i
 
     Returns the largest rounding of the mo-cap frames, ms (<= ``tolerance_ms`` when every flash found a
     frame within its search; <= 1.7 ms at 30 fps / 100 Hz with ``reach`` >= 2; at 29.97 fps about 1.3 ms
-    at most for an end pair).
+    at most for a flash's end pair without ``span``, and up to 1.7 ms for the video's end pairs).
     """
     from pop3d.pickles import dump_pickle
 
     flashes = result.sync.video_frames.astype(np.int64)
     last = flashes.size - 1
+    if span and n_video_frames is not None:
+        end_search = max(end_search, search)  # the video's end pairs keep the span: the flashes' may move in
     cap = np.inf if n_video_frames is None else n_video_frames - 1
     tol = tolerance_ms * 1e-3 * result.rate
     video = np.empty_like(flashes)

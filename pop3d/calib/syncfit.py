@@ -10,8 +10,9 @@ Two kinds of fit:
   times it to a fraction of a frame; a frame boundary in the shutter's dead time
   only to that gap) and in an interval of mo-cap frames (between the last dark
   and the first lit sample). Every line through all the boxes is consistent with
-  the data: the fit is the centroid of that polygon in (offset, rate), the
-  polygon's spread says how well the drift is known, and the clocks' bound
+  the data: the fit is the mean of that polygon in (offset, rate) weighted by
+  what clocks do (:data:`CLOCK_PRIOR_SD_PPM`, :func:`drift_posterior`), its
+  spread says how well the drift is known, and the clocks' bound
   (``max_drift_ppm``) closes it when the flashes are too few to.
 
 Units: video frames (0-based, fractional) and mo-cap file frame numbers.
@@ -24,10 +25,23 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["fit_pairs", "feasible_centre", "polygon_centroid", "bound_drift", "EdgeFit", "fit_edges",
-           "fit_offset_edges", "edge_rows", "rivals_on_edges", "fit_candidate_on_edges", "EDGE_MISS_FRAMES"]
+           "fit_offset_edges", "edge_rows", "rivals_on_edges", "fit_candidate_on_edges", "EDGE_MISS_FRAMES",
+           "CLOCK_PRIOR_SD_PPM", "CLAIM_SIGMAS", "drift_posterior", "combine_drift"]
 
 #: mo-cap frames by which the best line may miss an LED edge's box before the edges count as inconsistent
 EDGE_MISS_FRAMES = 0.1
+
+#: 1-sigma (ppm) of the drift between a camera's clock and the mo-cap's before anything is measured: the
+#: Gaussian prior of :func:`drift_posterior`. Both are quartz crystal clocks; a common crystal is sold at
+#: +-20 to +-50 ppm frequency tolerance at 25 C plus +-20 to +-50 ppm stability over its temperature range
+#: (e.g. the HC-49 and 3.2x2.5 mm SMD crystal datasheets of Abracon, Epson, NDK), so one clock is within
+#: about +-50 ppm and the difference of two independent ones has a 1-sigma near 35 ppm. (The simulator
+#: draws the drift uniformly in +-60 ppm, 1-sigma 34.6, ``pop3d.synth.timing.make_clocks``.) The hard
+#: bound stays ``max_drift_ppm`` (200: what any clock can do).
+CLOCK_PRIOR_SD_PPM = 35.0
+
+#: a drift is identified (the data, not the prior, decide it) when this many 1-sigmas are within the claim ppm
+CLAIM_SIGMAS = 3.0
 
 
 def fit_pairs(v, m):
@@ -157,20 +171,78 @@ def _polygon_fit(rows, b_bounds, slack):
     return float(a), float(b), e, pts @ to_ab.T, to_ab @ cov @ to_ab.T
 
 
+def drift_posterior(pts, b0: float, prior_sd_ppm: float = CLOCK_PRIOR_SD_PPM, n: int = 400):
+    """Mean (offset, rate) of the lines in a convex polygon, weighted by a Gaussian prior on the drift.
+
+    The edges say only which lines are possible (every one in the polygon equally: the boxes' errors are
+    uniform), the clocks what drifts are likely (0 +- ``prior_sd_ppm``, :data:`CLOCK_PRIOR_SD_PPM`), so the
+    posterior is the prior restricted to the polygon: its mean is right on average and never leaves the
+    polygon, and a polygon the flashes close tightly is hardly moved by the prior. Sliced at ``n`` rates.
+
+    Parameters
+    ----------
+    pts : (P, 2) float, the polygon's vertices in order, (a mo-cap frames, b mo-cap frames per video frame).
+    b0 : float, the nominal rate (drift 0).
+
+    Returns
+    -------
+    (a, b, drift_ppm, drift_sd_ppm): the posterior means and the drift's posterior 1-sigma.
+    """
+    pts = np.asarray(pts, float)
+    av, bv = pts[:, 0], pts[:, 1]
+    a1, b1 = np.roll(av, -1), np.roll(bv, -1)
+    db = b1 - bv
+    ok = np.abs(db) > 0
+    if not ok.any():
+        c = pts.mean(axis=0)
+        return float(c[0]), float(c[1]), (float(c[1]) / b0 - 1) * 1e6, 0.0
+    bs = bv.min() + (np.arange(n) + 0.5) / n * np.ptp(bv)
+    t = (bs[:, None] - bv[None, ok]) / db[None, ok]
+    a_at = av[None, ok] + t * (a1 - av)[None, ok]
+    inside = (t >= -1e-12) & (t <= 1 + 1e-12)
+    lo, hi = np.where(inside, a_at, np.inf).min(axis=1), np.where(inside, a_at, -np.inf).max(axis=1)
+    length = np.where(np.isfinite(lo) & np.isfinite(hi), np.maximum(hi - lo, 0.0), 0.0)
+    drift = (bs / b0 - 1) * 1e6
+    logw = -0.5 * (drift / prior_sd_ppm) ** 2
+    w = length * np.exp(logw - logw.max())
+    if not w.sum() > 0:
+        c = _moments(pts)[0]
+        return float(c[0]), float(c[1]), (float(c[1]) / b0 - 1) * 1e6, float(np.ptp(drift)) / np.sqrt(12)
+    w = w / w.sum()
+    mid = np.where(length > 0, 0.5 * (lo + hi), 0.0)
+    b, d = float(np.sum(w * bs)), float(np.sum(w * drift))
+    sd = float(np.sqrt(np.sum(w * (drift - d) ** 2) + (np.ptp(drift) / n) ** 2 / 12))
+    return float(np.sum(w * mid)), b, d, sd
+
+
+def combine_drift(measured_ppm: float, measured_sd_ppm: float, prior_ppm: float, prior_sd_ppm: float):
+    """(drift, 1-sigma) ppm: a Gaussian measurement combined with a Gaussian prior (precision-weighted);
+    an infinite or NaN measured 1-sigma leaves the prior."""
+    if not np.isfinite(measured_sd_ppm) or not np.isfinite(measured_ppm):
+        return float(prior_ppm), float(prior_sd_ppm)
+    if measured_sd_ppm <= 0:
+        return float(measured_ppm), 0.0
+    wm, wp = 1.0 / measured_sd_ppm ** 2, 1.0 / prior_sd_ppm ** 2
+    return float((wm * measured_ppm + wp * prior_ppm) / (wm + wp)), float(np.sqrt(1.0 / (wm + wp)))
+
+
 @dataclass
 class EdgeFit:
     """Result of :func:`fit_edges`.
 
     Attributes
     ----------
-    a, b : float, ``mocap_frame = a + b * video_frame`` (centroid of the consistent lines).
+    a, b : float, ``mocap_frame = a + b * video_frame``: the mean of the consistent lines weighted by the
+        clocks' prior on the drift (:func:`drift_posterior`).
     miss : float, mo-cap frames by which the best line misses the farthest edge (0: all consistent).
-    drift_ppm : float, of ``b`` against the nominal rates.
-    drift_sd_ppm : float, 1-sigma spread of the drift over the polygon.
+    drift_ppm : float, of ``b`` against the nominal rates (the posterior mean).
+    drift_sd_ppm : float, its posterior 1-sigma (the edges and the clocks' prior together).
     drift_halfwidth_ppm : float, half the range of drifts any consistent line has.
     bounded_by_clocks : bool, the polygon touches the clocks' bound (the flashes alone leave it open).
     n_edges : int, edges used.
     kept : (N,) bool, the edges used (the others were dropped as outliers).
+    drift_range_ppm : (lo, hi) float, the drifts of the consistent lines.
+    polygon_drift_ppm : float, the polygon's centroid's drift (the edges alone, no prior).
     """
 
     a: float
@@ -182,10 +254,12 @@ class EdgeFit:
     bounded_by_clocks: bool
     n_edges: int
     kept: np.ndarray
+    drift_range_ppm: tuple = (-np.inf, np.inf)
+    polygon_drift_ppm: float = np.nan
 
 
 def fit_edges(rows, fps: float, rate: float, max_drift_ppm: float = 200.0, slack: float = 0.01,
-              miss_tol: float = 0.1):
+              miss_tol: float = 0.1, prior_sd_ppm: float = CLOCK_PRIOR_SD_PPM):
     """Fit ``mocap = a + b video`` to edge intervals, the drift held within ``max_drift_ppm``.
 
     Parameters
@@ -197,6 +271,7 @@ def fit_edges(rows, fps: float, rate: float, max_drift_ppm: float = 200.0, slack
     slack : mo-cap frames added to every box (numerical room, 0.1 ms at 100 Hz).
     miss_tol : mo-cap frames; while the best line misses an edge's box by more, the farthest edge is
         dropped (a bird in the LED box during an edge), up to a tenth of the edges.
+    prior_sd_ppm : the clocks' prior 1-sigma on the drift (:func:`drift_posterior`).
 
     Returns
     -------
@@ -220,12 +295,13 @@ def fit_edges(rows, fps: float, rate: float, max_drift_ppm: float = 200.0, slack
         fit = _polygon_fit(rows[kept], bb, slack)
     if fit is None:
         return None
-    a, b, e, pts, cov = fit
+    _, b_c, e, pts, _ = fit
     to_ppm = 1e6 / b0
     half = float(np.ptp(pts[:, 1])) / 2 * to_ppm
     touches = bool(pts[:, 1].max() > bb[1] - 1e-9 * b0 or pts[:, 1].min() < bb[0] + 1e-9 * b0)
-    return EdgeFit(a, b, e, (b / b0 - 1) * 1e6, float(np.sqrt(max(cov[1, 1], 0.0))) * to_ppm, half, touches,
-                   int(kept.sum()), kept)
+    a, b, drift, sd = drift_posterior(pts, b0, prior_sd_ppm)
+    rng = (float(pts[:, 1].min() / b0 - 1) * 1e6, float(pts[:, 1].max() / b0 - 1) * 1e6)
+    return EdgeFit(a, b, e, drift, sd, half, touches, int(kept.sum()), kept, rng, (b_c / b0 - 1) * 1e6)
 
 
 def fit_offset_edges(rows, b: float) -> tuple[float, float, float, float]:
@@ -289,8 +365,10 @@ def rivals_on_edges(pool, edges, fps, rate):
 
 
 def fit_candidate_on_edges(c, edges, fps, rate, warnings):
-    """A shift candidate refitted on its matched flashes' edges: (candidate, EdgeFit or None, boxes);
-    what is not claimed, and why, is appended to ``warnings``."""
+    """A shift candidate refitted on its matched flashes' edges: (candidate, EdgeFit or None, boxes), its
+    line the posterior mean of :func:`fit_edges` (the clocks' prior within the polygon, also when the
+    polygon touches the clocks' bound on one side or both); edges left out, and a drift not identified
+    (3 x its 1-sigma above ``claim`` ppm), are named in ``warnings``."""
     ev, em, max_drift, claim = edges
     boxes = edge_rows(ev[c["jv_e"]], em[c["jm_e"]])
     fit = fit_edges(boxes, fps, rate, max_drift, miss_tol=EDGE_MISS_FRAMES)
@@ -299,20 +377,15 @@ def fit_candidate_on_edges(c, edges, fps, rate, warnings):
     if not fit.kept.all():
         warnings.append(f"{int((~fit.kept).sum())} of {fit.kept.size} LED edges left out: no line passes through "
                         "them and the others (a bird in the LED box, or an exposure other than the one assumed); "
-                        "no drift is claimed")
+                        "the drift is not identified")
         boxes = boxes[fit.kept]
     if fit.miss > EDGE_MISS_FRAMES:
         warnings.append(f"no line passes through every LED edge (the farthest is {fit.miss * 1e3 / rate:.1f} ms "
-                        "off): a bird in the LED box, or an exposure other than the one assumed; no drift is claimed")
-    if not fit.bounded_by_clocks:  # the edges close the polygon: its centroid, the drift claimed if narrow
-        if fit.drift_halfwidth_ppm > claim:
-            warnings.append(f"the LED edges bound the drift to +-{fit.drift_halfwidth_ppm:.0f} ppm ({claim:g} "
-                            f"needed to claim it): the map uses their best line (drift {fit.drift_ppm:+.0f} ppm), "
-                            "no drift is claimed")
-        return {**c, "a": fit.a, "b": fit.b, "drift_fixed": False}, fit, boxes
-    b0 = rate / fps
-    a, _, _, _ = fit_offset_edges(boxes, b0)
-    warnings.append(f"the LED edges of the matched flashes bound the drift only to +-{fit.drift_halfwidth_ppm:.0f} "
-                    f"ppm ({claim:g} needed): too short to measure the clock drift within the bound, so the "
-                    "nominal rates are used (drift 0) and only the offset is fitted")
-    return {**c, "a": a, "b": b0, "drift_fixed": True}, fit, boxes
+                        "off): a bird in the LED box, or an exposure other than the one assumed; the drift is not identified")
+    if CLAIM_SIGMAS * fit.drift_sd_ppm > claim:
+        how = "close" if not fit.bounded_by_clocks else "leave open, up to the clocks' bound"
+        warnings.append(f"the LED edges {how} the drift to {fit.drift_range_ppm[0]:+.0f} to "
+                        f"{fit.drift_range_ppm[1]:+.0f} ppm: the map uses the drift most likely within that, with "
+                        f"what clocks do (0 +- {CLOCK_PRIOR_SD_PPM:g} ppm), {fit.drift_ppm:+.0f} +- "
+                        f"{fit.drift_sd_ppm:.0f} ppm (1 sigma; {claim / CLAIM_SIGMAS:.1f} needed to identify it)")
+    return {**c, "a": fit.a, "b": fit.b, "drift_fixed": False}, fit, boxes

@@ -1,5 +1,7 @@
 """LED synchronisation on synthetic flash trains with a known clock offset and drift."""
 
+from dataclasses import replace
+
 import cv2
 import numpy as np
 import pytest
@@ -380,3 +382,24 @@ def test_write_sync_array_span_reaches_the_video_ends(trains, tmp_path):
     assert only[-1] < end - ledsync.END_REACH <= video[-1] <= end - 1  # the end pair within the last frames
     assert set(only.tolist()) <= set(video.tolist()) and np.all(np.diff(video) > 0)
     assert err <= 1.7 and np.abs(mocap - true_map(video)).max() / RATE * 1e3 < 2.5
+
+
+def test_write_sync_array_span_lets_the_flashes_end_pairs_round_well(trains, tmp_path):
+    """With ``span=True`` the video's own end pairs keep the file's span, so the first and last flashes'
+    pairs search as far inwards as the others and round within the tolerance like them (without ``span``
+    they stay within 30 frames and round up to 1.3 ms at 29.97 fps)."""
+    starts, sig, frames, count = trains
+    res = ledsync.synchronise(ledsync.detect_video_flashes(sig), ledsync.detect_mocap_flashes(count, frames), FPS, RATE)
+    flash, end = res.sync.video_frames, len(sig)
+    worst = {}
+    for a0 in np.linspace(0.0, 1.0, 21)[:-1]:  # every phase of the first flash within its mo-cap frame
+        r = replace(res, a=res.a + a0)
+        held = ledsync.write_sync_array(tmp_path / "held.p", r, 3, n_video_frames=end)
+        err = ledsync.write_sync_array(tmp_path / "span.p", r, 3, n_video_frames=end, span=True)
+        video, mocap = load_pickle(tmp_path / "span.p")
+        pairs = (video >= flash[0]) & (video <= flash[-1] + 3)
+        rounding = np.abs(mocap - (r.a + r.b * video)) / RATE * 1e3
+        assert rounding[pairs].max() <= 0.6 + 1e-9 and err <= 1.7 + 1e-9
+        assert video[0] <= ledsync.END_REACH and video[-1] >= end - ledsync.END_REACH  # still the whole video
+        worst[a0] = held
+    assert max(worst.values()) > 1.0  # the 30-frame end search alone rounds worse at some phases
