@@ -79,11 +79,16 @@ def test_close_to_the_truth(recording):
         assert v[0] <= 3 and v[-1] >= n_video - 4, (cam.name, v.tolist(), n_video)
         assert np.all(np.abs(m - (srep_of(summary, cam.name)["map_a"] + srep_of(summary, cam.name)["map_b"] * v))
                       <= 0.5 + 1e-9), cam.name
-        # 3 flashes in 10 s cannot identify a drift: none is claimed, and the report gives the bound
+        # 3 flashes in 10 s cannot identify a drift: the estimate (the clocks' prior within what the edges
+        # allow) is the map's, with its 1-sigma, not identified, and the truth within 3 sigma of it
         srep = next(r for r in summary["steps"] if r["step"] == "sync" and r["camera"] == cam.name)
-        assert srep["drift_ppm"] is None and srep["drift_held"] and srep["drift_bound_ppm"] == 200.0
-        assert any("no drift is claimed" in w for w in srep["warnings"])
-        assert srep["map_b"] == pytest.approx(clocks["mocap_rate"] / clocks["video_fps"])  # nominal rates
+        true_drift = (clocks["video_fps"] / clocks["video_rate_true"] - 1) * 1e6
+        assert not srep["drift_identified"] and 20.0 / 3 < srep["drift_sd_ppm"] <= srep["drift_prior_sd_ppm"] + 1e-6
+        assert abs(srep["drift_ppm"] - true_drift) < 3 * srep["drift_sd_ppm"], (cam.name, srep["drift_ppm"], true_drift)
+        assert srep["drift_bound_ppm"] == pytest.approx(3 * srep["drift_sd_ppm"])
+        assert any("drift not identified" in w for w in srep["warnings"])
+        b0 = clocks["mocap_rate"] / clocks["video_fps"]
+        assert (srep["map_b"] / b0 - 1) * 1e6 == pytest.approx(srep["drift_ppm"], abs=1e-6)  # the map uses it
 
 
 def srep_of(summary, camera):
@@ -143,7 +148,8 @@ def test_parse_led_box_and_clicks(tmp_path):
 
 def test_markers_in_video_refine_all_cameras_together(recording, tmp_path):
     """--markers-in-video: markers found in every video, all cameras refined together; the drift of
-    10 s is not claimed, the offsets stay where the flashes allow, the poses within their stated uncertainty."""
+    10 s is not identified (the markers' and the flashes' combined, the truth within 3 sigma), the offsets
+    stay where the flashes allow, the poses within their stated uncertainty."""
     from pop3d.assemble import assemble
 
     seq, raw, _, _ = recording
@@ -163,10 +169,13 @@ def test_markers_in_video_refine_all_cameras_together(recording, tmp_path):
         assert "n_blobs" in ext and ext["n_observations"] >= ext["n_clicks"]
         lo, hi = sync.figures["flash_window_ms"]
         assert lo - 20 <= sync.figures["marker_lag_ms"] <= hi + 20
-        assert sync.figures["drift_ppm"] is None and not sync.figures["drift_claimed"]
-        assert 3 * sync.figures["marker_drift_sd_ppm"] > 20.0  # 3 sigma outside the 20 ppm bound: not claimed
+        f = sync.figures
+        true_drift = (truth["clocks"]["video_fps"] / truth["clocks"]["video_rate_true"] - 1) * 1e6
+        assert not f["drift_identified"] and 3 * f["drift_sd_ppm"] > 20.0  # 3 sigma outside 20 ppm: not identified
+        assert f["drift_sd_ppm"] <= min(f["marker_drift_sd_ppm"], f["drift_prior_sd_ppm"]) + 1e-9  # both weigh in
+        assert abs(f["drift_ppm"] - true_drift) < 3 * f["drift_sd_ppm"], (cam.name, f["drift_ppm"], true_drift)
         assert sync.figures["marker_sigma_inflation"] >= 1.0 and sync.figures["marker_lag_sd_ms"] > 0
-        assert any("no drift is claimed" in w for w in sync.warnings)
+        assert any("drift not identified" in w for w in sync.warnings)
         # the map's bound at the flashes: 3 sigma of the offset plus the drift's bound over the flashes
         bound, miss = sync.figures["marker_sync_bound_ms"], sync.figures["flash_edge_miss_ms"]
         assert bound >= 3 * sync.figures["marker_lag_sd_ms"]

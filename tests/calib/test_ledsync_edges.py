@@ -13,7 +13,7 @@ import pytest
 from pop3d.assemble.steps import Limits, MocapImport, StepReport, sync_on_signal
 from pop3d.calib import ledsync
 from pop3d.calib.flashedges import mocap_edges, video_edges
-from pop3d.calib.syncfit import fit_edges, polygon_centroid
+from pop3d.calib.syncfit import CLOCK_PRIOR_SD_PPM, drift_posterior, fit_edges, polygon_centroid
 from pop3d.mocap import MocapData
 from pop3d.synth.timing import make_clocks
 
@@ -99,37 +99,85 @@ def test_polygon_holds_the_true_line_and_its_drift_shrinks_with_length():
         rows = ledsync.edge_rows(ve.edges[:n], me.edges[:n])
         fit = fit_edges(rows, c.video_fps, c.mocap_rate, 200.0)
         assert fit.miss < 0.05 and not fit.bounded_by_clocks
-        assert abs(fit.drift_ppm - true_drift_ppm(c)) <= fit.drift_halfwidth_ppm + 1e-6
+        lo, hi = fit.drift_range_ppm
+        assert lo - 1e-6 <= true_drift_ppm(c) <= hi + 1e-6 and lo <= fit.drift_ppm <= hi
+        assert abs(fit.polygon_drift_ppm - true_drift_ppm(c)) <= 2 * fit.drift_halfwidth_ppm + 1e-6
         half[seconds] = fit.drift_halfwidth_ppm
     assert half[300.0] < 0.3 * half[60.0]
     square = np.array([[0, 0], [2, 0], [2, 1], [0, 1]], float) + 1e4
     assert np.allclose(polygon_centroid(square), [1e4 + 1, 1e4 + 0.5])
 
 
-def test_long_recording_every_flash_within_2ms_and_drift_claimed():
+def test_long_recording_every_flash_within_2ms_and_drift_identified():
     c = clocks_for(21, 300.0)
     res, rep = sync_on_signal(signal(c, 4), c.video_fps, "Cam1", mocap_import(c), Limits())
     assert isinstance(rep, StepReport)
     err = map_error_ms(res, c)
     assert err.size >= len(c.flash_times) - 1 and np.abs(err).max() < 2.0
-    assert res.drift_claimed and rep.figures["drift_ppm"] is not None
+    assert res.drift_identified and rep.figures["drift_identified"] and 3 * rep.figures["drift_sd_ppm"] <= 20.0
     assert abs(rep.figures["drift_ppm"] - true_drift_ppm(c)) < 20.0
+    assert abs(rep.figures["drift_ppm"] - res.edge_fit.polygon_drift_ppm) < rep.figures["drift_sd_ppm"]  # data decide
     assert rep.figures["n_edges"] > 100 and rep.figures["flash_drift_halfwidth_ppm"] <= 20.0
     lo, hi = rep.figures["edge_window_ms"]
     assert lo <= 0 <= hi and hi - lo < 3.0
 
 
-def test_short_recording_holds_the_drift_within_the_clocks_bound():
+def test_short_recording_takes_the_clocks_prior_within_what_the_edges_allow():
     c = clocks_for(22, 10.0)
     res, rep = sync_on_signal(signal(c), c.video_fps, "Cam2", mocap_import(c), Limits())
-    assert rep.figures["drift_ppm"] is None and rep.figures["drift_held"] and rep.figures["drift_bound_ppm"] == 200
-    assert res.b == pytest.approx(c.mocap_rate / c.video_fps)  # nominal rates
-    assert any("too short to measure the clock drift" in w for w in rep.warnings)
+    f = rep.figures
+    assert not f["drift_identified"] and f["drift_sd_ppm"] == pytest.approx(CLOCK_PRIOR_SD_PPM, rel=0.1)
+    assert abs(f["drift_ppm"]) < f["drift_sd_ppm"] and abs(f["drift_ppm"] - true_drift_ppm(c)) < 3 * f["drift_sd_ppm"]
+    assert f["drift_bound_ppm"] == pytest.approx(3 * f["drift_sd_ppm"])
+    assert res.drift_ppm == pytest.approx(f["drift_ppm"])  # the map uses the estimate
+    assert any("drift not identified" in w for w in rep.warnings)
     # the offset stays inside what the edges allow: the true map lies in the reported window
     lo, hi = res.edge_window()
     v = res.sync.video_frames.astype(float)
     true_m = c.mocap_first_frame + (c.video_t0 + v / c.video_rate) * c.mocap_rate
     assert np.all(lo - 0.02 <= true_m - res.b * v) and np.all(true_m - res.b * v <= hi + 0.02)
+    assert np.abs(map_error_ms(res, c)).max() < 2.0
+
+
+def test_edges_on_one_side_of_zero_drift_keep_the_map_inside_them():
+    """60 s whose edges allow only drifts of +51 to +200 ppm (the clocks' bound closes them on one side):
+    the map's drift is the prior's most likely one within them, so the map passes through every edge (held
+    at 0 before, it missed them and was 4.8 ms off)."""
+    from pop3d.assemble.joint import edge_miss_ms
+
+    c = replace(clocks_for(35, 60.0), drift_ppm=-160.0)  # the video clock 160 ppm slow: drift +160
+    res, rep = sync_on_signal(signal(c), c.video_fps, "Cam2", mocap_import(c), Limits())
+    lo, hi = res.edge_fit.drift_range_ppm
+    assert res.edge_fit.bounded_by_clocks and lo > 0.0
+    assert lo <= res.drift_ppm <= hi and lo <= true_drift_ppm(c) <= hi
+    assert edge_miss_ms(res) == 0.0 and np.abs(map_error_ms(res, c)).max() < 3.0
+    assert not rep.figures["drift_identified"]
+
+
+def test_drift_posterior_weighs_the_prior_in_only_where_the_edges_leave_room():
+    b0 = 100 / 29.97
+    ab = lambda lo_ppm, hi_ppm: np.array([[0, b0 * (1 + lo_ppm * 1e-6)], [1, b0 * (1 + lo_ppm * 1e-6)],  # noqa: E731
+                                          [1, b0 * (1 + hi_ppm * 1e-6)], [0, b0 * (1 + hi_ppm * 1e-6)]])
+    a, _, d, sd = drift_posterior(ab(40, 44), b0)  # narrow: the edges decide
+    assert d == pytest.approx(42, abs=0.05) and sd == pytest.approx(4 / np.sqrt(12), rel=0.02) and a == pytest.approx(0.5)
+    _, _, d, sd = drift_posterior(ab(-200, 200), b0)  # open: the prior, truncated far out
+    assert abs(d) < 0.1 and sd == pytest.approx(CLOCK_PRIOR_SD_PPM, rel=0.01)
+    _, _, d, sd = drift_posterior(ab(50, 200), b0)  # one-sided: inside, near its edge nearest 0
+    assert 50 < d < 50 + 1.2 * sd and sd < 0.5 * CLOCK_PRIOR_SD_PPM
+
+
+def test_stated_drift_sigma_covers_the_truth_over_seeds():
+    """60 s of flashes (drift not identified): the errors of the map's drift over 24 recordings against its
+    stated 1-sigma (the edges with the clocks' prior): neither much too small nor much too large."""
+    z, err = [], []
+    for seed in range(60, 84):
+        c = clocks_for(seed, 60.0)
+        res, _ = sync_on_signal(signal(c, seed), c.video_fps, "Cam1", mocap_import(c), Limits())
+        err.append(res.drift_ppm - true_drift_ppm(c))
+        z.append(err[-1] / res.drift_sd_ppm)
+    z = np.asarray(z)
+    assert 0.5 < np.sqrt(np.mean(z ** 2)) < 1.5 and np.mean(np.abs(z) < 3) >= 0.95
+    assert np.sqrt(np.mean(np.square(err))) < CLOCK_PRIOR_SD_PPM  # better than the prior alone
 
 
 def test_locked_led_is_not_claimed_sharper_than_it_is():
@@ -148,7 +196,7 @@ def test_wrong_exposure_is_flagged_or_stays_honest():
     res, rep = sync_on_signal(signal(c), c.video_fps, "Cam4", mocap_import(c), replace(Limits(), exposure=1.0))
     fit = res.edge_fit
     if fit.miss > ledsync.EDGE_MISS_FRAMES:
-        assert not res.drift_claimed and any("no line passes through every LED edge" in w for w in rep.warnings)
+        assert not res.drift_identified and any("no line passes through every LED edge" in w for w in rep.warnings)
     with_truth = replace(Limits(), exposure=0.4)
     res2, _ = sync_on_signal(signal(c), c.video_fps, "Cam4", mocap_import(c), with_truth)
     assert res2.edge_fit.miss < 0.05
