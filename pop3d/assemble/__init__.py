@@ -6,7 +6,7 @@ is not good enough: :class:`~pop3d.errors.EmptyResultError`, exit 4):
 1. intrinsics per camera from its ChArUco board views;
 2. mo-cap import: markers assigned to birds, templates, gaps, the sync object;
 3. sync per camera from the LED flashes (the LED found in the image with
-   ``led_box="auto"``), drift held within what clocks can do;
+   ``led_box="auto"``), drift the most likely one the LED edges allow given what clocks do, with its 1-sigma;
 4. extrinsics per camera from the clicks on mo-cap markers (3D through the
    sync), then a check that the clicked markers reproject best at the sync's
    time offset (the lag that minimises their reprojection error must agree

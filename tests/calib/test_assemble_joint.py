@@ -2,6 +2,7 @@
 
 import cv2
 import numpy as np
+import pytest
 
 from pop3d.calib import extrinsics
 from pop3d.calib.synccheck import interpolate_points
@@ -105,3 +106,30 @@ def test_errors_correlated_over_stretches_widen_the_stated_sigmas():
         infl.append(fit.inflation)
     assert min(infl) > 4.0
     assert np.max(np.abs(z)) < 3.0 and np.sqrt(np.mean(np.square(z))) < 1.6, z
+
+
+def test_markers_drift_combined_with_the_flashes_and_kept_inside_their_edges():
+    """The drift assemble keeps: the markers' and the flashes' (their edges with the clocks' prior) weighed
+    by their 1-sigmas, never outside the drifts the LED edges allow; the markers' alone when they are sharp,
+    the flashes' alone when the markers end at the clocks' bound."""
+    from dataclasses import replace
+
+    from pop3d.assemble.joint import _marker_drift
+    from pop3d.assemble.steps import Limits, sync_on_signal
+    from pop3d.calib.posetime import PoseTimeFit
+    from test_ledsync_edges import clocks_for, mocap_import, signal
+
+    c = clocks_for(31, 60.0)
+    res, _ = sync_on_signal(signal(c), c.video_fps, "Cam1", mocap_import(c), Limits())
+    lo, hi = (x - res.drift_ppm for x in res.edge_fit.drift_range_ppm)  # relative to the flashes' drift
+    bounds = (-200.0 - res.drift_ppm, 200.0 - res.drift_ppm)
+    fit = PoseTimeFit(_cameras()[0], 0.0, 0.5 * hi, np.zeros(0), 0.0, drift_sd_ppm=3.0)
+    d, sd = _marker_drift(fit, res, bounds)
+    w = res.drift_sd_ppm ** 2 / (res.drift_sd_ppm ** 2 + 9.0)
+    assert d == pytest.approx(w * 0.5 * hi) and sd < 3.0 and w > 0.95  # sharp markers decide
+    d, sd = _marker_drift(replace(fit, drift_ppm=0.5 * hi, drift_sd_ppm=1e3), res, bounds)
+    assert abs(d) < 0.01 * hi and sd == pytest.approx(res.drift_sd_ppm, rel=1e-3)  # loose ones hardly move it
+    d, _ = _marker_drift(replace(fit, drift_ppm=hi + 40.0), res, bounds)
+    assert d == pytest.approx(hi)  # outside what the edges allow: held at their bound
+    d, sd = _marker_drift(replace(fit, drift_ppm=bounds[1]), res, bounds)
+    assert d == 0.0 and sd == pytest.approx(res.drift_sd_ppm)  # at the clocks' bound: no measure
