@@ -383,9 +383,9 @@ def fit_candidate_on_edges(c, edges, fps, rate, warnings):
         warnings.append(f"no line passes through every LED edge (the farthest is {fit.miss * 1e3 / rate:.1f} ms "
                         "off): a bird in the LED box, or an exposure other than the one assumed; the drift is not identified")
     if CLAIM_SIGMAS * fit.drift_sd_ppm > claim:
-        how = "close" if not fit.bounded_by_clocks else "leave open, up to the clocks' bound"
-        warnings.append(f"the LED edges {how} the drift to {fit.drift_range_ppm[0]:+.0f} to "
-                        f"{fit.drift_range_ppm[1]:+.0f} ppm: the map uses the drift most likely within that, with "
+        how = " (the clocks' bound closes that)" if fit.bounded_by_clocks else ""
+        warnings.append(f"the LED edges allow drifts of {fit.drift_range_ppm[0]:+.0f} to "
+                        f"{fit.drift_range_ppm[1]:+.0f} ppm{how}: the map uses the drift most likely within that, with "
                         f"what clocks do (0 +- {CLOCK_PRIOR_SD_PPM:g} ppm), {fit.drift_ppm:+.0f} +- "
                         f"{fit.drift_sd_ppm:.0f} ppm (1 sigma; {claim / CLAIM_SIGMAS:.1f} needed to identify it)")
     return {**c, "a": fit.a, "b": fit.b, "drift_fixed": False}, fit, boxes
