@@ -97,9 +97,9 @@ def _minus(x, y):
 
 
 def _in_bound(drift, side: dict, drift_true: float, kept_ppm: float) -> float:
-    """1.0 when the true drift is within what the report says: within 20 ppm (the goal) of a claimed
-    drift, else within ``drift_bound_ppm`` of the rate the map kept (``kept_ppm``)."""
-    if drift is not None and not side.get("drift_held"):
+    """1.0 when the true drift is within what the report says: within 20 ppm (the goal) of an identified
+    drift, else within ``drift_bound_ppm`` (3 sigma) of the rate the map kept (``kept_ppm``)."""
+    if drift is not None and side.get("drift_identified", not side.get("drift_held")):
         return float(abs(drift - drift_true) <= 20.0)
     return float(abs(kept_ppm - drift_true) <= side.get("drift_bound_ppm", 200.0))
 
@@ -173,7 +173,7 @@ def main() -> None:
         print(f"acceptance ({a.acceptance} annotated frames): propagated 2D {o['2d_px']:.3f} -> {b['2d_px']:.3f} px "
               f"(x{acc['ratio_2d']:.2f}), 3D {o['3d_mm']:.3f} -> {b['3d_mm']:.3f} mm (x{acc['ratio_3d']:.2f}); "
               f"target x1.3: {verdict}")
-    print("drift_err_ppm '-': drift not claimed (held at 0 within drift_bound_ppm); SyncArray pairs are whole "
+    print("drift_err_ppm: the map's drift (drift_bound_ppm: 3 sigma); SyncArray pairs are whole "
           "mo-cap frames (rounding up to ~1.7 ms), map_at_flashes_ms is the fitted map")
 
 
