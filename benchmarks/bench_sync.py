@@ -9,7 +9,8 @@ LED edges matched and fitted) for N seeds and prints, per seed and camera, the e
 map at every flash against the synthetic truth (ms), the map's drift error (marked ? when not
 identified), the edge fit's drift estimate with its 1-sigma and the half-width of every line the edges allow,
 then a summary over the seeds: the largest flash error, the share within 2 ms, the empirical sd
-of the drift estimate against the mean sd it reports, the share of drifts within 20 ppm, and how often the true offset leaves the
+of the drift estimate against the mean sd it reports, the share of drifts within 20 ppm, and how often
+the true offset leaves the
 window of offsets the edges allow (the window's width is printed per camera). Issue 21's goals: every flash within 2 ms,
 the drift within 20 ppm.
 
@@ -184,8 +185,9 @@ def summary(rows) -> dict:
             "edge_drift_err_sd_ppm": float(np.sqrt(np.mean(edge ** 2))) if edge.size else None,
             "edge_drift_sd_reported_ppm": float(np.mean(sd)) if sd.size else None,
             "claimed": len(claimed), "max_claimed_err_ppm": float(np.max(np.abs(claimed))) if claimed else None,
-            "drift_within_20ppm": float(np.mean(np.abs(err) <= 20.0)), "drift_err_rms_ppm": float(np.sqrt(np.mean(err ** 2))),
-            "drift_err_max_ppm": float(np.max(np.abs(err))), "drift_z_rms": float(np.sqrt(np.mean(z ** 2))) if z.size else None,
+            "drift_within_20ppm": float(np.mean(np.abs(err) <= 20.0)),
+            "drift_err_rms_ppm": float(np.sqrt(np.mean(err ** 2))), "drift_err_max_ppm": float(np.max(np.abs(err))),
+            "drift_z_rms": float(np.sqrt(np.mean(z ** 2))) if z.size else None,
             "truth_outside_window": sum(r["truth_in_window"] is False for r in rows), "refused": refused}
 
 

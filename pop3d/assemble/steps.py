@@ -349,9 +349,9 @@ def _drift_figures(rep: StepReport, res, span_s: float, limits: Limits) -> None:
                        sync_bound_ms=float(bound * 1e-6 * span_s / 2 * 1e3))
     if not ok:
         rep.warnings.append(f"drift not identified from these flashes: {res.drift_ppm:+.0f} +- {sd:.0f} ppm (1 sigma, "
-                            f"with what clocks do: 0 +- {CLOCK_PRIOR_SD_PPM:g} ppm), +-{rep.figures['sync_bound_ms']:.1f}"
-                            f" ms at {limits.drift_claim_sigmas:g} sigma over the flashes' span. Record longer, or use "
-                            "--markers-in-video")
+                            f"with what clocks do: 0 +- {CLOCK_PRIOR_SD_PPM:g} ppm), "
+                            f"+-{rep.figures['sync_bound_ms']:.1f} ms at {limits.drift_claim_sigmas:g} sigma over the "
+                            "flashes' span. Record longer, or use --markers-in-video")
 
 
 # ----------------------------------------------------------------------------- extrinsics

@@ -37,8 +37,9 @@ from .flashedges import (FlashEdges, detect_mocap_flashes, detect_video_flashes,
 from .ledfind import LedBox, find_led_box, led_in_box
 from .syncarray import END_REACH, write_sync_array
 from .synccheck import best_lag, interpolate_points, reprojection_scorer
-from .syncfit import (CLAIM_SIGMAS, CLOCK_PRIOR_SD_PPM, EDGE_MISS_FRAMES, EdgeFit, bound_drift, edge_rows, feasible_centre, fit_candidate_on_edges,
-                      fit_edges, fit_offset_edges, fit_pairs, rivals_on_edges)
+from .syncfit import (CLAIM_SIGMAS, CLOCK_PRIOR_SD_PPM, EDGE_MISS_FRAMES, EdgeFit, bound_drift, edge_rows,
+                      feasible_centre, fit_candidate_on_edges, fit_edges, fit_offset_edges, fit_pairs,
+                      rivals_on_edges)
 
 __all__ = [
     "video_flash_signal", "detect_video_flashes", "mocap_marker_count", "detect_mocap_flashes",

@@ -381,7 +381,8 @@ def fit_candidate_on_edges(c, edges, fps, rate, warnings):
         boxes = boxes[fit.kept]
     if fit.miss > EDGE_MISS_FRAMES:
         warnings.append(f"no line passes through every LED edge (the farthest is {fit.miss * 1e3 / rate:.1f} ms "
-                        "off): a bird in the LED box, or an exposure other than the one assumed; the drift is not identified")
+                        "off): a bird in the LED box, or an exposure other than the one assumed; the drift is not "
+                        "identified")
     if CLAIM_SIGMAS * fit.drift_sd_ppm > claim:
         how = " (the clocks' bound closes that)" if fit.bounded_by_clocks else ""
         warnings.append(f"the LED edges allow drifts of {fit.drift_range_ppm[0]:+.0f} to "

@@ -38,8 +38,8 @@ def register(subparsers) -> None:
     p.add_argument("--markers-in-video", action="store_true",
                    help="also find every mo-cap marker in the videos (against the static background, near their "
                         "projections) and refine all cameras' poses, time offsets and drifts together on them "
-                        "(reads each video twice more; the drift, theirs and the flashes' combined, is reported with its "
-                        "1-sigma and identified when 3 sigma is within 20 ppm)")
+                        "(reads each video twice more; the drift, theirs and the flashes' combined, is reported "
+                        "with its 1-sigma and identified when 3 sigma is within 20 ppm)")
     p.add_argument("--trial", help="trial name SequenceS_nNN_DDMMYYYY (default: the RAW_TRIAL folder's name)")
     p.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
     p.set_defaults(func=run)

@@ -159,7 +159,8 @@ def test_drift_posterior_weighs_the_prior_in_only_where_the_edges_leave_room():
     ab = lambda lo_ppm, hi_ppm: np.array([[0, b0 * (1 + lo_ppm * 1e-6)], [1, b0 * (1 + lo_ppm * 1e-6)],  # noqa: E731
                                           [1, b0 * (1 + hi_ppm * 1e-6)], [0, b0 * (1 + hi_ppm * 1e-6)]])
     a, _, d, sd = drift_posterior(ab(40, 44), b0)  # narrow: the edges decide
-    assert d == pytest.approx(42, abs=0.05) and sd == pytest.approx(4 / np.sqrt(12), rel=0.02) and a == pytest.approx(0.5)
+    assert d == pytest.approx(42, abs=0.05) and sd == pytest.approx(4 / np.sqrt(12), rel=0.02)
+    assert a == pytest.approx(0.5)
     _, _, d, sd = drift_posterior(ab(-200, 200), b0)  # open: the prior, truncated far out
     assert abs(d) < 0.1 and sd == pytest.approx(CLOCK_PRIOR_SD_PPM, rel=0.01)
     _, _, d, sd = drift_posterior(ab(50, 200), b0)  # one-sided: inside, near its edge nearest 0
