@@ -10,9 +10,8 @@ map at every flash against the synthetic truth (ms), the map's drift error (mark
 identified), the edge fit's drift estimate with its 1-sigma and the half-width of every line the edges allow,
 then a summary over the seeds: the largest flash error, the share within 2 ms, the empirical sd
 of the drift estimate against the mean sd it reports, the share of drifts within 20 ppm, and how often
-the true offset leaves the
-window of offsets the edges allow (the window's width is printed per camera). Issue 21's goals: every flash within 2 ms,
-the drift within 20 ppm.
+the true offset leaves the window of offsets the edges allow (the window's width is printed per camera).
+Issue 21's goals: every flash within 2 ms, the drift within 20 ppm.
 
 Two sources of the LED signal:
 
