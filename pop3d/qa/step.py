@@ -114,7 +114,18 @@ def qa_steps(sequence, workspace=None, predictions="auto", mapping=None, camera=
     points : one of :data:`POINT_CHOICES`
     cfg : pop3d.qa.flags.FlagConfig, optional
     plots : bool, write the PNG plots
+
+    Freed large arrays are reused inside the process while it runs
+    (:func:`pop3d.qa.heap.reuse_freed_memory`); the results do not depend on it.
     """
+    from .heap import reuse_freed_memory
+
+    with reuse_freed_memory():
+        return (yield from _qa_work(sequence, workspace, predictions, mapping, camera, points, cfg, plots))
+
+
+def _qa_work(sequence, workspace, predictions, mapping, camera, points, cfg, plots):
+    """The body of :func:`qa_steps` (same parameters, same progress and outcome)."""
     from ..io.dataset import read_sequence, resolve_sequence_dir
     from ..workspace import Workspace
     from .mocapqa import load_mocap_quality

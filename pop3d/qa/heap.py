@@ -1,0 +1,85 @@
+"""Reuse freed memory inside the process while a QA run works (glibc's malloc only).
+
+QA makes and drops many large numpy arrays (100-300 MB each at 36k frames x 10 birds).
+glibc serves every block above its mmap threshold (at most 32 MB) with a fresh ``mmap``
+and gives it back with ``munmap`` when numpy frees it, so the next large array is new
+memory again: each of its pages is faulted in and zeroed by the kernel, and on a virtual
+machine that reports free pages to its host (free page reporting) the host backs it
+afresh. ``perf`` put 18-25 % of ``pop3d qa``'s samples there (``init_pages_in_batches``).
+
+:func:`reuse_freed_memory` raises the mmap and trim thresholds for the duration of a run,
+so large blocks come from malloc's heap and freed ones are handed out again without a
+fault; afterwards the thresholds go back to where glibc's own dynamic adjustment takes
+them in a process that has freed large blocks (32 MB and 64 MB), and ``malloc_trim``
+returns the unused heap to the system. It changes where memory comes from, never a
+value: every output is byte for byte the same. The cost is heap fragmentation: the peak
+RSS of ``pop3d qa`` at 36k frames x 10 birds grows by about 0.12 GiB (1.53 -> 1.65 GiB).
+
+Without glibc (macOS, Windows, musl) it does nothing.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import ctypes.util
+import platform
+import threading
+
+__all__ = ["reuse_freed_memory", "HOLD_BYTES"]
+
+#: mmap and trim threshold while a run holds the context: blocks up to 1 GiB come from the heap
+HOLD_BYTES = 1 << 30
+#: (mmap, trim) thresholds restored afterwards: glibc's dynamic maxima (DEFAULT_MMAP_THRESHOLD_MAX
+#: on 64-bit, and twice it), where its adjustment stands once a block that large was freed
+RESTORED_BYTES = (32 << 20, 64 << 20)
+
+_M_TRIM_THRESHOLD = -1
+_M_MMAP_THRESHOLD = -3
+
+_lock = threading.Lock()
+_holders = 0
+
+
+def _glibc():
+    """The C library when it is glibc with ``mallopt`` and ``malloc_trim``, else None."""
+    if platform.system() != "Linux" or platform.libc_ver()[0] != "glibc":
+        return None
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+    except OSError:
+        return None
+    if not (hasattr(libc, "mallopt") and hasattr(libc, "malloc_trim")):
+        return None
+    return libc
+
+
+def _set(libc, mmap_bytes: int, trim_bytes: int) -> None:
+    libc.mallopt(_M_MMAP_THRESHOLD, ctypes.c_int(mmap_bytes))
+    libc.mallopt(_M_TRIM_THRESHOLD, ctypes.c_int(trim_bytes))
+
+
+@contextlib.contextmanager
+def reuse_freed_memory():
+    """Context in which freed large blocks stay in the process for reuse (see the module docstring).
+
+    Nested and concurrent uses are counted: the thresholds are restored and the heap
+    trimmed when the last one leaves.
+    """
+    global _holders
+    libc = _glibc()
+    if libc is None:
+        yield
+        return
+    with _lock:
+        if _holders == 0:
+            _set(libc, HOLD_BYTES, HOLD_BYTES)
+        _holders += 1
+    try:
+        yield
+    finally:
+        with _lock:
+            _holders -= 1
+            if _holders == 0:
+                _set(libc, *RESTORED_BYTES)
+                libc.malloc_trim(ctypes.c_size_t(0))
