@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import threading
 
 import numpy as np
 
@@ -11,10 +12,40 @@ from pop3d.atomic import atomic_write
 from .gaps import body_missing, gap_runs
 from .posevar import PLANES, pose_variation
 
-__all__ = ["write_plots"]
+__all__ = ["write_plots", "import_matplotlib_in_background"]
+
+_importing: list = []  # the background import's thread, while one was started and not joined
+
+
+def _import_matplotlib() -> None:
+    try:
+        import matplotlib.backends.backend_agg  # noqa: F401
+        import matplotlib.figure  # noqa: F401
+    except Exception:  # noqa: BLE001 - the import in _figure raises it again, on the caller's thread
+        pass
+
+
+def import_matplotlib_in_background() -> None:
+    """Start importing matplotlib's Figure and Agg canvas on a daemon thread (about 1 s of CPU,
+    mostly on one core), so that the import overlaps the QA's reading and numpy passes (which
+    release the GIL) instead of delaying the plots; :func:`write_plots` waits for it.
+
+    Call it only where the calling thread imports nothing matplotlib imports until
+    :func:`write_plots` (in ``pop3d qa``: pop3d's own modules), so the two threads never wait
+    on each other's module locks. Does nothing once matplotlib is imported.
+    """
+    import sys
+
+    if "matplotlib.figure" in sys.modules or _importing:
+        return
+    thread = threading.Thread(target=_import_matplotlib, name="pop3d-qa-import-matplotlib", daemon=True)
+    _importing.append(thread)
+    thread.start()
 
 
 def _figure(w=8.0, h=4.0):
+    while _importing:
+        _importing.pop().join()
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 

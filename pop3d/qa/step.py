@@ -129,6 +129,7 @@ def _qa_work(sequence, workspace, predictions, mapping, camera, points, cfg, plo
     from ..io.dataset import read_sequence, resolve_sequence_dir
     from ..workspace import Workspace
     from .mocapqa import load_mocap_quality
+    from .plots import import_matplotlib_in_background
     from .predictions import load_predictions
     from .report import run_qa
 
@@ -138,6 +139,8 @@ def _qa_work(sequence, workspace, predictions, mapping, camera, points, cfg, plo
     # the workspace's propagation replaces the published points: then read no table values
     lean = points != "published" and ws.propagation_path.exists()
     seq = read_sequence(seq_dir, tables="none" if lean else "all")
+    if plots:  # from here on this thread imports only pop3d modules until the plots
+        import_matplotlib_in_background()
     yield 0.1, "mo-cap quality"
     mocap = load_mocap_quality(seq, ws=ws)  # first: its large transient read meets little else in memory
     seq, source = choose_points(seq, points, ws)

@@ -62,3 +62,4 @@ def test_qa_steps_holds_the_context_only_while_it_runs(tmp_path):
     next(gen)
     gen.close()  # a cancelled run (the app drops its generator)
     assert heap._holders == 0
+
