@@ -260,5 +260,18 @@ def load_predictions(path, cameras, birds, keypoints, n_frames: int, mapping=Non
         files = {camera: path}
     else:
         raise Pop3dError(f"{path}: predictions not found")
-    raws = {cam: read_prediction_file(p, birds, keypoints) for cam, p in files.items()}
-    return map_predictions(raws, cameras, birds, keypoints, n_frames, mapping)
+    return map_predictions(_read_files(files, birds, keypoints), cameras, birds, keypoints, n_frames, mapping)
+
+
+def _read_files(files: dict, birds, keypoints) -> dict:
+    """Camera name -> RawPredictions of each file, two files read at a time (pandas' C parser
+    releases the GIL while it tokenises and converts numbers; h5py serialises itself).
+    The values, and the error raised for a bad file (the first in ``files`` order), are those
+    of reading one file after the other."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    if len(files) < 2:
+        return {cam: read_prediction_file(p, birds, keypoints) for cam, p in files.items()}
+    with ThreadPoolExecutor(2) as pool:
+        jobs = {cam: pool.submit(read_prediction_file, p, birds, keypoints) for cam, p in files.items()}
+        return {cam: job.result() for cam, job in jobs.items()}

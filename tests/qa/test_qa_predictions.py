@@ -183,3 +183,25 @@ def test_dlc_csv_rows_land_on_their_frames(tmp_path, labels):
             np.testing.assert_array_equal(pred.likelihood[0, f], lik[row])
     assert np.isnan(pred.points_px[0, 4]).all() and np.isnan(pred.likelihood[0, 4]).all()
     assert any("outside frames" in p for p in pred.problems)
+
+
+def test_files_read_two_at_a_time_equal_one_after_the_other(tmp_path):
+    from pop3d.qa.predictions import _read_files
+
+    cams = ("Cam1", "Cam2", "Cam3", "Cam4")
+    files = {}
+    for c, cam in enumerate(cams):
+        xy, lik = _truth(10 + c)
+        files[cam] = tmp_path / f"T-{cam}-DLC.csv"
+        _dlc_frame(xy, lik, BIRDS, ["beak", "nose", "tail"]).to_csv(files[cam])
+    together = _read_files(files, BIRDS, KPS)
+    assert list(together) == list(cams)
+    for cam, p in files.items():
+        alone = read_prediction_file(p, BIRDS, KPS)
+        np.testing.assert_array_equal(together[cam].xy, alone.xy)
+        np.testing.assert_array_equal(together[cam].likelihood, alone.likelihood)
+        np.testing.assert_array_equal(together[cam].frames, alone.frames)
+    files["Cam2"].write_text("not,a,dlc\n")
+    files["Cam3"].write_text("")
+    with pytest.raises(FormatError, match="Cam2"):  # the first bad file in camera order, as read alone
+        _read_files(files, BIRDS, KPS)
