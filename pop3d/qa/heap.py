@@ -23,7 +23,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import ctypes.util
-import platform
+import os
 import threading
 
 __all__ = ["reuse_freed_memory", "HOLD_BYTES"]
@@ -43,7 +43,10 @@ _holders = 0
 
 def _glibc():
     """The C library when it is glibc with ``mallopt`` and ``malloc_trim``, else None."""
-    if platform.system() != "Linux" or platform.libc_ver()[0] != "glibc":
+    try:
+        if not os.confstr("CS_GNU_LIBC_VERSION").startswith("glibc"):
+            return None
+    except (AttributeError, ValueError, OSError):  # no confstr, or a C library that is not glibc
         return None
     try:
         libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")

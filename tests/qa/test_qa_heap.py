@@ -1,7 +1,6 @@
 """pop3d.qa.heap.reuse_freed_memory: freed large arrays are handed out again without page faults
 while a QA run holds it, and glibc's own behaviour (fresh mmap per large block) is back afterwards."""
 
-import platform
 import resource
 
 import numpy as np
@@ -9,8 +8,7 @@ import pytest
 
 from pop3d.qa import heap
 
-pytestmark = pytest.mark.skipif(platform.system() != "Linux" or platform.libc_ver()[0] != "glibc",
-                                reason="glibc's malloc only")
+pytestmark = pytest.mark.skipif(heap._glibc() is None, reason="glibc's malloc only")
 
 N = (64 << 20) // 8  # 64 MiB of float64: above glibc's largest dynamic mmap threshold (32 MiB)
 
