@@ -153,6 +153,7 @@ def _qa_work(sequence, workspace, predictions, mapping, camera, points, cfg, plo
     _note_inputs(ws, seq, pred_path)
     yield 0.6, "flags"
     result = run_qa(seq, pred, mocap, cfg)
+    del pred, mocap  # ~0.3 GiB at 36k frames x 10 birds, which the writers can reuse
     result.summary["points"] = source  # the report says what was checked
     result.summary["predictions"] = None if pred_path is None else str(pred_path)
     yield 0.85, "writing the results"
