@@ -13,9 +13,12 @@ fault; afterwards the thresholds go back to where glibc's own dynamic adjustment
 them in a process that has freed large blocks (32 MB and 64 MB), and ``malloc_trim``
 returns the unused heap to the system. It changes where memory comes from, never a
 value: every output is byte for byte the same. The cost is heap fragmentation: the peak
-RSS of ``pop3d qa`` at 36k frames x 10 birds grows by about 0.12 GiB (1.53 -> 1.65 GiB).
+RSS of ``pop3d qa`` at 36k frames x 10 birds grows by about 0.15 GiB (1.50-1.53 ->
+1.64-1.70 GiB, 1.76-1.83 GB).
 
-Without glibc (macOS, Windows, musl) it does nothing.
+Without glibc (macOS, Windows, musl) it does nothing, and it leaves the thresholds alone
+where the user set them (``MALLOC_MMAP_THRESHOLD_``, ``MALLOC_TRIM_THRESHOLD_``, or
+``glibc.malloc`` tunables in ``GLIBC_TUNABLES``).
 """
 
 from __future__ import annotations
@@ -39,6 +42,12 @@ _M_MMAP_THRESHOLD = -3
 
 _lock = threading.Lock()
 _holders = 0
+
+
+def _user_tuned() -> bool:
+    """True when the environment sets malloc's thresholds (then they are the user's to keep)."""
+    return ("MALLOC_MMAP_THRESHOLD_" in os.environ or "MALLOC_TRIM_THRESHOLD_" in os.environ
+            or "glibc.malloc." in os.environ.get("GLIBC_TUNABLES", ""))
 
 
 def _glibc():
@@ -70,7 +79,7 @@ def reuse_freed_memory():
     trimmed when the last one leaves.
     """
     global _holders
-    libc = _glibc()
+    libc = None if _user_tuned() else _glibc()
     if libc is None:
         yield
         return

@@ -45,6 +45,14 @@ def test_nested_holders_keep_the_thresholds_until_the_last_leaves():
     assert still <= 2 or still < _faults_of_second_block() // 10
 
 
+@pytest.mark.parametrize("name, value", [("MALLOC_MMAP_THRESHOLD_", "65536"),
+                                         ("GLIBC_TUNABLES", "glibc.malloc.trim_threshold=65536")])
+def test_thresholds_the_user_set_are_left_alone(monkeypatch, name, value):
+    monkeypatch.setenv(name, value)
+    with heap.reuse_freed_memory():
+        assert heap._holders == 0
+
+
 def test_qa_steps_holds_the_context_only_while_it_runs(tmp_path):
     from pop3d.errors import Pop3dError
     from pop3d.qa.step import qa_steps
