@@ -13,8 +13,8 @@ fault; afterwards the thresholds go back to where glibc's own dynamic adjustment
 them in a process that has freed large blocks (32 MB and 64 MB), and ``malloc_trim``
 returns the unused heap to the system. It changes where memory comes from, never a
 value: every output is byte for byte the same. The cost is heap fragmentation: the peak
-RSS of ``pop3d qa`` at 36k frames x 10 birds grows by about 0.15 GiB (1.50-1.53 ->
-1.64-1.70 GiB, 1.76-1.83 GB).
+RSS of ``pop3d qa`` at 36k frames x 10 birds grows by about 0.15-0.2 GiB (1.50-1.53 ->
+1.64-1.74 GiB, 1.76-1.87 GB).
 
 Without glibc (macOS, Windows, musl) it does nothing, and it leaves the thresholds alone
 where the user set them (``MALLOC_MMAP_THRESHOLD_``, ``MALLOC_TRIM_THRESHOLD_``, or
