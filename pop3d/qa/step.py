@@ -114,10 +114,22 @@ def qa_steps(sequence, workspace=None, predictions="auto", mapping=None, camera=
     points : one of :data:`POINT_CHOICES`
     cfg : pop3d.qa.flags.FlagConfig, optional
     plots : bool, write the PNG plots
+
+    Freed large arrays are reused inside the process while it runs
+    (:func:`pop3d.qa.heap.reuse_freed_memory`); the results do not depend on it.
     """
+    from .heap import reuse_freed_memory
+
+    with reuse_freed_memory():
+        return (yield from _qa_work(sequence, workspace, predictions, mapping, camera, points, cfg, plots))
+
+
+def _qa_work(sequence, workspace, predictions, mapping, camera, points, cfg, plots):
+    """The body of :func:`qa_steps` (same parameters, same progress and outcome)."""
     from ..io.dataset import read_sequence, resolve_sequence_dir
     from ..workspace import Workspace
     from .mocapqa import load_mocap_quality
+    from .plots import import_matplotlib_in_background
     from .predictions import load_predictions
     from .report import run_qa
 
@@ -127,6 +139,8 @@ def qa_steps(sequence, workspace=None, predictions="auto", mapping=None, camera=
     # the workspace's propagation replaces the published points: then read no table values
     lean = points != "published" and ws.propagation_path.exists()
     seq = read_sequence(seq_dir, tables="none" if lean else "all")
+    if plots:  # from here on this thread imports only pop3d modules until the plots
+        import_matplotlib_in_background()
     yield 0.1, "mo-cap quality"
     mocap = load_mocap_quality(seq, ws=ws)  # first: its large transient read meets little else in memory
     seq, source = choose_points(seq, points, ws)
@@ -139,6 +153,7 @@ def qa_steps(sequence, workspace=None, predictions="auto", mapping=None, camera=
     _note_inputs(ws, seq, pred_path)
     yield 0.6, "flags"
     result = run_qa(seq, pred, mocap, cfg)
+    del pred, mocap  # ~0.3 GiB at 36k frames x 10 birds, which the writers can reuse
     result.summary["points"] = source  # the report says what was checked
     result.summary["predictions"] = None if pred_path is None else str(pred_path)
     yield 0.85, "writing the results"
