@@ -110,13 +110,26 @@ def board_poses(n: int, spec: BoardSpec, cam: Camera, rng) -> tuple[np.ndarray, 
     return np.array(rvecs), np.array(tvecs)
 
 
+def flat_board(spec: BoardSpec, min_px_per_mm: float) -> tuple[np.ndarray, float]:
+    """The board drawn flat, (h, w) uint8, at a whole number of pixels per square, and its px per mm.
+
+    OpenCV draws each square from ``int(i * side)`` to ``int((i + 1) * side)``; at
+    a fractional side (3840x2160: 530.125 px) the squares' edges then sit up to
+    one pixel from ``i * side`` in a fixed pattern and x and y differ in scale
+    (1.3e-4), so the drawn board was not the board of the calibration (its
+    corners 0.08 px rms off in a 4K view). A whole side draws them exactly.
+    """
+    side = int(np.ceil(min_px_per_mm * spec.square_mm))
+    flat = spec.board().generateImage((spec.squares_x * side, spec.squares_y * side), marginSize=0, borderBits=1)
+    return flat, side / spec.square_mm
+
+
 def write_board_views(folder: Path, cam: Camera, spec: BoardSpec, n_views: int, rng) -> list[Path]:
     """Render ``n_views`` PNGs of the board with ``cam``'s true lens into ``folder``."""
     rays = _rays(cam)
     image_px_per_mm = cam.size[1] * 0.9 / (spec.squares_y * spec.square_mm)  # largest board in the image
-    px_per_mm = max(8.0, 3.0 * image_px_per_mm)  # >= 3 board pixels per image pixel (coarser biases fx)
-    w, h = int(spec.squares_x * spec.square_mm * px_per_mm), int(spec.squares_y * spec.square_mm * px_per_mm)
-    flat = spec.board().generateImage((w, h), marginSize=0, borderBits=1)
+    # >= 3 board pixels per image pixel (coarser biases fx)
+    flat, px_per_mm = flat_board(spec, max(8.0, 3.0 * image_px_per_mm))
     flat = cv2.GaussianBlur(flat, (0, 0), 0.5 * px_per_mm / image_px_per_mm)  # anti-alias
     rvecs, tvecs = board_poses(n_views, spec, cam, rng)
     folder.mkdir(parents=True, exist_ok=True)
