@@ -116,8 +116,9 @@ def flat_board(spec: BoardSpec, min_px_per_mm: float) -> tuple[np.ndarray, float
     OpenCV draws each square from ``int(i * side)`` to ``int((i + 1) * side)``; at
     a fractional side (3840x2160: 530.125 px) the squares' edges then sit up to
     one pixel from ``i * side`` in a fixed pattern and x and y differ in scale
-    (1.3e-4), so the drawn board was not the board of the calibration (its
-    corners 0.08 px rms off in a 4K view). A whole side draws them exactly.
+    (1.3e-4), so the drawn board was not the board of the calibration (a 4K
+    view's corners 0.17 px rms from their true projections, the principal
+    point up to 1.2 px off). A whole side draws them exactly.
     """
     side = int(np.ceil(min_px_per_mm * spec.square_mm))
     flat = spec.board().generateImage((spec.squares_x * side, spec.squares_y * side), marginSize=0, borderBits=1)
