@@ -24,25 +24,44 @@ def _faults_of_second_block() -> int:
     return faults
 
 
+def _in_a_fresh_process(body: str) -> None:
+    """Run ``body`` (asserts) in a new interpreter, as ``pop3d qa`` runs: page-fault counts are
+    per process, and a long test session's other threads and heap would blur them."""
+    import inspect
+    import subprocess
+    import sys
+    import textwrap
+
+    head = (f"import resource\nimport numpy as np\nfrom pop3d.qa import heap\nN = {N}\n"
+            + inspect.getsource(_faults_of_second_block))
+    done = subprocess.run([sys.executable, "-c", head + textwrap.dedent(body)], capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+
+
 def test_freed_block_is_reused_without_faults_inside_and_faulted_afresh_outside():
-    outside_before = _faults_of_second_block()
-    with heap.reuse_freed_memory():
-        _faults_of_second_block()  # the heap grows to hold the first block once
-        inside = _faults_of_second_block()
-    outside_after = _faults_of_second_block()
-    assert outside_before >= 20 and outside_after >= 20  # 32 huge pages or 16,384 small ones
-    assert inside <= max(2, outside_before // 10)
+    _in_a_fresh_process("""
+        outside_before = _faults_of_second_block()
+        with heap.reuse_freed_memory():
+            _faults_of_second_block()  # the heap grows to hold the first block once
+            inside = _faults_of_second_block()
+        outside_after = _faults_of_second_block()
+        assert outside_before >= 20 and outside_after >= 20, (outside_before, outside_after)  # 32 huge / 16,384 small pages
+        assert inside <= max(2, outside_before // 10), (inside, outside_before)
+    """)
 
 
 def test_nested_holders_keep_the_thresholds_until_the_last_leaves():
-    with heap.reuse_freed_memory():
-        _faults_of_second_block()
+    _in_a_fresh_process("""
         with heap.reuse_freed_memory():
-            pass
-        assert heap._holders == 1
-        still = _faults_of_second_block()
-    assert heap._holders == 0
-    assert still <= 2 or still < _faults_of_second_block() // 10
+            _faults_of_second_block()
+            with heap.reuse_freed_memory():
+                pass
+            assert heap._holders == 1
+            still = _faults_of_second_block()
+        assert heap._holders == 0
+        assert still <= 2 or still < _faults_of_second_block() // 10, still
+    """)
 
 
 @pytest.mark.parametrize("name, value", [("MALLOC_MMAP_THRESHOLD_", "65536"),
