@@ -13,6 +13,15 @@ pytestmark = pytest.mark.skipif(heap._glibc() is None, reason="glibc's malloc on
 N = (64 << 20) // 8  # 64 MiB of float64: above glibc's largest dynamic mmap threshold (32 MiB)
 
 
+@pytest.fixture(autouse=True)
+def _thresholds_not_set_by_the_user(monkeypatch):
+    """As a user's shell: no malloc tunables. (Dask's nanny puts ``MALLOC_TRIM_THRESHOLD_`` in
+    ``os.environ`` when it spawns workers, so after the batch tests the context would rightly
+    leave the thresholds alone.)"""
+    for name in ("MALLOC_MMAP_THRESHOLD_", "MALLOC_TRIM_THRESHOLD_", "GLIBC_TUNABLES"):
+        monkeypatch.delenv(name, raising=False)
+
+
 def _faults_of_second_block() -> int:
     """Minor faults while a 64 MiB array is filled right after an equal one was filled and freed."""
     a = np.ones(N)
