@@ -100,37 +100,22 @@ def feasible_centre(v, m, a, b, slack: float = 0.1):
 
 
 def polygon_centroid(pts):
-    """Centroid of a polygon given by its (N, 2) vertices in order."""
-    return _moments(pts)[0]
-
-
-def _moments(pts):
-    """Centroid (2,) and covariance (2, 2) of a uniform density over a convex polygon (vertices in order)."""
+    """Centroid (2,) of a convex polygon given by its (N, 2) vertices in order (its mean vertex when
+    it has no area)."""
     ref = pts.mean(axis=0)  # moments about a point inside: no cancellation far from the origin
-    c, cov = _moments_about_origin(pts - ref)
-    return c + ref, cov
-
-
-def _moments_about_origin(pts):
-    x, y = pts[:, 0], pts[:, 1]
+    x, y = (pts - ref).T
     x1, y1 = np.roll(x, -1), np.roll(y, -1)
     cross = x * y1 - x1 * y
     area = cross.sum() / 2
     if abs(area) < 1e-15:
-        c = pts.mean(axis=0)
-        return c, np.cov(pts.T) if len(pts) > 1 else np.zeros((2, 2))
-    cx = np.sum((x + x1) * cross) / (6 * area)
-    cy = np.sum((y + y1) * cross) / (6 * area)
-    sxx = np.sum((x * x + x * x1 + x1 * x1) * cross) / (12 * area) - cx * cx
-    syy = np.sum((y * y + y * y1 + y1 * y1) * cross) / (12 * area) - cy * cy
-    sxy = np.sum((x * y1 + 2 * x * y + 2 * x1 * y1 + x1 * y) * cross) / (24 * area) - cx * cy
-    return np.array([cx, cy]), np.array([[sxx, sxy], [sxy, syy]])
+        return ref
+    return np.array([np.sum((x + x1) * cross), np.sum((y + y1) * cross)]) / (6 * area) + ref
 
 
 def _polygon_fit(rows, b_bounds, slack):
     """The polygon of lines ``m = a + b v`` through every box of ``rows`` (vlo, vhi, mlo, mhi).
 
-    Returns (a, b, e, vertices (P, 2) as (a, b), covariance (2, 2) of (a, b)) or None; ``e``
+    Returns (a, b, e, vertices (P, 2) as (a, b)) or None, (a, b) the polygon's centroid; ``e``
     is how far (mo-cap frames) the best line misses the farthest box (0 when one fits all);
     the polygon is taken with every box widened by ``e + slack``.
     """
@@ -165,10 +150,9 @@ def _polygon_fit(rows, b_bounds, slack):
         pts = poly.intersections[ConvexHull(poly.intersections).vertices]
     except Exception:  # degenerate region (qhull)
         return None
-    c, cov = _moments(pts)
     to_ab = np.array([[1.0, -vc / scale], [0.0, 1.0 / scale]])  # (a, b) = to_ab @ (p0, p1)
-    a, b = to_ab @ c
-    return float(a), float(b), e, pts @ to_ab.T, to_ab @ cov @ to_ab.T
+    a, b = to_ab @ polygon_centroid(pts)
+    return float(a), float(b), e, pts @ to_ab.T
 
 
 def drift_posterior(pts, b0: float, prior_sd_ppm: float = CLOCK_PRIOR_SD_PPM, n: int = 400):
@@ -206,7 +190,7 @@ def drift_posterior(pts, b0: float, prior_sd_ppm: float = CLOCK_PRIOR_SD_PPM, n:
     logw = -0.5 * (drift / prior_sd_ppm) ** 2
     w = length * np.exp(logw - logw.max())
     if not w.sum() > 0:
-        c = _moments(pts)[0]
+        c = polygon_centroid(pts)
         return float(c[0]), float(c[1]), (float(c[1]) / b0 - 1) * 1e6, float(np.ptp(drift)) / np.sqrt(12)
     w = w / w.sum()
     mid = np.where(length > 0, 0.5 * (lo + hi), 0.0)
@@ -295,7 +279,7 @@ def fit_edges(rows, fps: float, rate: float, max_drift_ppm: float = 200.0, slack
         fit = _polygon_fit(rows[kept], bb, slack)
     if fit is None:
         return None
-    _, b_c, e, pts, _ = fit
+    _, b_c, e, pts = fit
     to_ppm = 1e6 / b0
     half = float(np.ptp(pts[:, 1])) / 2 * to_ppm
     touches = bool(pts[:, 1].max() > bb[1] - 1e-9 * b0 or pts[:, 1].min() < bb[0] + 1e-9 * b0)
