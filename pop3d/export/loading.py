@@ -216,7 +216,7 @@ def _propagated(seq, ws: Workspace):
     from ..io.layout import parse_point_columns
 
     ann = ws.root / "Annotation"
-    p3, p2, _ = ws.read_propagation(seq)
+    p3, p2, _ = ws.read_checked_propagation(seq)  # mapped, CRC-32 checked
     if p3 is not None:
         return p2, p3, [ws.propagation_path]
     files2d = [ann / f"{seq.name}-{c}-Keypoint2D.csv" for c in seq.camera_names]

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["RigidFit", "kabsch", "rotation_of"]
+__all__ = ["RigidFit", "kabsch", "rotation_of", "marker_distance_deviation"]
 
 #: smallest second singular value (mm) of the used template markers, centred;
 #: below it the markers are collinear and the rotation about their line is free.
@@ -253,3 +253,25 @@ def _rotation_svd(H):
     D = np.ones((len(d), 3))
     D[:, 2] = d
     return (V * D[:, None, :]) @ Ut
+
+
+def marker_distance_deviation(template, measured) -> np.ndarray:
+    """Largest change of any inter-marker distance against the template.
+
+    Parameters
+    ----------
+    template : (M, 3) float64, body mm
+    measured : (T, M, 3) float64, world mm, NaN = not seen
+
+    Returns
+    -------
+    (T,) float64 mm, NaN where fewer than 2 markers are seen
+    """
+    tm = np.asarray(template, dtype=np.float64)
+    measured = np.asarray(measured, dtype=np.float64)
+    i, j = np.triu_indices(tm.shape[0], 1)
+    d_t = np.linalg.norm(tm[i] - tm[j], axis=-1)                          # (pairs,)
+    diff = measured[:, i] - measured[:, j]                                # (T, pairs, 3)
+    dev = np.abs(np.sqrt((diff * diff).sum(-1)) - d_t)
+    ok = np.isfinite(dev)
+    return np.where(ok.any(-1), np.where(ok, dev, -np.inf).max(-1), np.nan)

@@ -27,7 +27,7 @@ import numpy as np
 
 from ..errors import Pop3dError
 from ..geometry import matrix_to_quat, quat_to_matrix, slerp
-from .kabsch import kabsch
+from .kabsch import kabsch, marker_distance_deviation
 
 __all__ = ["PoseSeries", "PoseFits", "fit_poses", "poses_at_video_frames", "video_to_mocap", "smooth_poses",
            "suspect_fits", "drop_suspect", "template_markers", "marker_labels"]
@@ -50,6 +50,11 @@ class PoseSeries:
     n_markers : (T, B, NB) int64, markers used in the fit
     mocap_time : (T,) float64, fractional mo-cap frame of each row (= frames for mo-cap poses)
     problems : list of str, warnings found while fitting (all-NaN bodies ...)
+    deviation : (T, B, NB) float64 or None
+        Largest |inter-marker distance - template| of each fit's markers, mm (NaN: fewer
+        than 2 markers seen; :func:`pop3d.pipeline.kabsch.marker_distance_deviation`), a QA
+        signal kept with the fits so that QA need not read the raw markers again; None for
+        poses at video frames and for poses files written before it was kept.
     """
 
     birds: list
@@ -61,6 +66,7 @@ class PoseSeries:
     n_markers: np.ndarray
     mocap_time: np.ndarray | None = None
     problems: list = field(default_factory=list)
+    deviation: np.ndarray | None = None
 
     @property
     def valid(self) -> np.ndarray:
@@ -91,6 +97,7 @@ class PoseFits:
     frames : (T,) float64, mo-cap frame numbers
     residual : (T, B, NB) float64, RMS marker fit residual, mm
     problems : list of str
+    deviation : (T, B, NB) float64 mm or None (see :class:`PoseSeries`)
     """
 
     birds: list
@@ -98,6 +105,7 @@ class PoseFits:
     frames: np.ndarray
     residual: np.ndarray
     problems: list
+    deviation: np.ndarray | None = None
 
 
 def marker_labels(mocap_labels, bird: str, marker: str) -> str | None:
@@ -152,22 +160,26 @@ def fit_poses(mocap, templates: dict, species, birds=None, min_markers: int = 3)
     R = np.empty((T, B, NB, 3, 3))  # every (bird, body) is filled below
     t = np.empty((T, B, NB, 3))
     res = np.empty((T, B, NB))
+    dev = np.empty((T, B, NB))
     n = np.empty((T, B, NB), np.int64)
     jobs = _body_jobs(mocap, templates, species, birds)
     problems = []  # in bird, body order
 
     def fit(job):
-        return kabsch(job[2], mocap.select(job[3]), min_markers=min_markers)
+        measured = mocap.select(job[3])
+        return kabsch(job[2], measured, min_markers=min_markers), marker_distance_deviation(job[2], measured)
 
     # two bodies at a time: the batched SVD releases the GIL (each fit is independent: same numbers)
     with ThreadPoolExecutor(min(2, os.cpu_count() or 1)) as pool:
-        for (bi, k, _, _, why), f in zip(jobs, pool.map(fit, jobs)):
+        for (bi, k, _, _, why), (f, d) in zip(jobs, pool.map(fit, jobs)):
             R[:, bi, k], t[:, bi, k], res[:, bi, k], n[:, bi, k] = f.R, f.t, f.residual, f.n_used
+            dev[:, bi, k] = d
             problems += why
             if T and not f.ok.any():
                 problems.append(f"{birds[bi]}_{bodies[k]}: no frame has {min_markers} or more markers (all NaN)")
     frames = mocap.frames.astype(np.float64)
-    return PoseSeries(birds, bodies, frames, R, t, res, n, mocap_time=frames.copy(), problems=problems)
+    return PoseSeries(birds, bodies, frames, R, t, res, n, mocap_time=frames.copy(), problems=problems,
+                      deviation=dev)
 
 
 def _body_jobs(mocap, templates: dict, species, birds) -> list:
@@ -210,7 +222,7 @@ def drop_suspect(poses: PoseSeries, factor: float = 5.0) -> tuple[PoseSeries, np
     R, t = poses.R.copy(), poses.t.copy()
     R[bad], t[bad] = np.nan, np.nan
     return PoseSeries(list(poses.birds), list(poses.bodies), poses.frames, R, t, poses.residual,
-                      poses.n_markers, poses.mocap_time, list(poses.problems)), bad
+                      poses.n_markers, poses.mocap_time, list(poses.problems), poses.deviation), bad
 
 
 def smooth_poses(poses: PoseSeries, sigma_frames: float, suspect_factor: float = 5.0) -> PoseSeries:
@@ -243,7 +255,7 @@ def smooth_poses(poses: PoseSeries, sigma_frames: float, suspect_factor: float =
     R[~valid] = np.nan
     t[~valid] = np.nan
     return PoseSeries(list(poses.birds), list(poses.bodies), poses.frames, R, t, poses.residual,
-                      poses.n_markers, poses.mocap_time, list(poses.problems))
+                      poses.n_markers, poses.mocap_time, list(poses.problems), poses.deviation)
 
 
 def _rows_of(frames, m):

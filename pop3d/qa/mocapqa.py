@@ -2,7 +2,9 @@
 
 Both come from the raw marker trajectories (``POP3DAP_Data/Data/Raw3DTrackingData.csv``)
 and the per-bird marker templates (``<bird>.mp``), which the published dataset
-may lack; then only the detector and motion flags are available.
+may lack; then only the detector and motion flags are available. ``pop3d run``'s fits
+(``Data/<T>.poses.npz``) carry both signals for every mo-cap frame, and are used
+instead when they were fitted from the current files (:func:`reusable_poses`).
 
 Video frame f is matched to mo-cap frame ``round(sync(f))`` (the reference
 pipeline's rule, which the published points follow) or, with ``rows="bracket"``,
@@ -19,6 +21,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from pop3d.errors import Pop3dError
+from pop3d.pipeline.kabsch import marker_distance_deviation
 
 if TYPE_CHECKING:
     from pop3d.pipeline.poses import PoseFits
@@ -45,28 +48,6 @@ class MocapQuality:
     mocap_rows: np.ndarray
     problems: list = field(default_factory=list)
     inputs: list = field(default_factory=list)
-
-
-def marker_distance_deviation(template, measured) -> np.ndarray:
-    """Largest change of any inter-marker distance against the template.
-
-    Parameters
-    ----------
-    template : (M, 3) float64, body mm
-    measured : (T, M, 3) float64, world mm, NaN = not seen
-
-    Returns
-    -------
-    (T,) float64 mm, NaN where fewer than 2 markers are seen
-    """
-    tm = np.asarray(template, dtype=np.float64)
-    measured = np.asarray(measured, dtype=np.float64)
-    i, j = np.triu_indices(tm.shape[0], 1)
-    d_t = np.linalg.norm(tm[i] - tm[j], axis=-1)                          # (pairs,)
-    diff = measured[:, i] - measured[:, j]                                # (T, pairs, 3)
-    dev = np.abs(np.sqrt((diff * diff).sum(-1)) - d_t)
-    ok = np.isfinite(dev)
-    return np.where(ok.any(-1), np.where(ok, dev, -np.inf).max(-1), np.nan)
 
 
 def _video_rows(mocap_frames, mocap_time, rows: str):
@@ -99,7 +80,8 @@ def mocap_quality(mocap, templates: dict, species, birds, mocap_time, rows: str 
 
     Parameters
     ----------
-    mocap : pop3d.mocap.MocapData
+    mocap : pop3d.mocap.MocapData or None
+        None only with ``poses`` that carry their marker distance deviations.
     templates : dict bird -> {marker: (3,) body mm}
     species : pop3d.species.Species
     birds : sequence of str (B)
@@ -107,7 +89,9 @@ def mocap_quality(mocap, templates: dict, species, birds, mocap_time, rows: str 
     rows : {"round", "bracket"}
     poses : pop3d.pipeline.poses.PoseSeries or PoseFits, optional
         The rigid fits of exactly this mo-cap data and these templates (``pop3d run``'s,
-        see :func:`reusable_poses`); default: fitted here.
+        see :func:`reusable_poses`); default: fitted here. Their ``deviation`` (kept by
+        :func:`pop3d.pipeline.poses.fit_poses`) is used when present, else the distances are
+        measured on ``mocap``.
     used_only : bool
         ``mocap`` holds only the rows the video frames use, in order, of the mo-cap frames
         ``poses.frames`` (:func:`_used_rows_only`); ``poses`` required.
@@ -117,15 +101,18 @@ def mocap_quality(mocap, templates: dict, species, birds, mocap_time, rows: str 
     if poses is None:
         poses = fit_poses(mocap, templates, species, birds=list(birds))
     T, B, NB = poses.residual.shape
-    idx = _video_rows(poses.frames if used_only else mocap.frames, np.asarray(mocap_time, dtype=np.float64), rows)
-    used = np.unique(idx[idx >= 0])                    # distances only at the rows video frames use
-    dev = np.full((T, B, NB), np.nan)
-    for b, bird in enumerate(birds):
-        for k, body in enumerate(species.bodies):
-            labels = [marker_labels(mocap.labels, bird, m) for m in body.markers]
-            meas = mocap.select([lab or "" for lab in labels])
-            dev[used, b, k] = marker_distance_deviation(
-                template_markers(templates[bird], bird, body.markers), meas if used_only else meas[used])
+    own_rows = used_only or poses.deviation is not None
+    idx = _video_rows(poses.frames if own_rows else mocap.frames, np.asarray(mocap_time, dtype=np.float64), rows)
+    dev = poses.deviation
+    if dev is None:  # a poses file written without them: measured at the rows video frames use
+        used = np.unique(idx[idx >= 0])
+        dev = np.full((T, B, NB), np.nan)
+        for b, bird in enumerate(birds):
+            for k, body in enumerate(species.bodies):
+                labels = [marker_labels(mocap.labels, bird, m) for m in body.markers]
+                meas = mocap.select([lab or "" for lab in labels])
+                dev[used, b, k] = marker_distance_deviation(
+                    template_markers(templates[bird], bird, body.markers), meas if used_only else meas[used])
     return MocapQuality(_at_video(poses.residual, idx), _at_video(dev, idx),
                         np.where(idx[:, 0] >= 0, idx[:, 0], np.nan).astype(np.float64),
                         list(poses.problems))
@@ -189,6 +176,10 @@ def load_mocap_quality(seq, rows: str = "round", ws=None) -> MocapQuality | None
     time = sync.video_to_mocap(np.arange(seq.n_frames))
     paths = [pf.marker_template_path(seq.path, b) for b in seq.birds]
     poses = reusable_poses(ws, seq, raw, paths) if ws is not None else None
+    if poses is not None and poses.deviation is not None:  # run's fits carry everything: no markers read
+        out = mocap_quality(None, templates, seq.species, seq.birds, time, rows, poses=poses)
+        out.inputs = [Path(raw)] + [Path(p) for p in paths]
+        return out
     mocap = None if poses is None else _used_rows_only(raw, poses.frames, time, rows)
     used_only = mocap is not None
     if mocap is None:

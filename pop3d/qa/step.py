@@ -63,7 +63,7 @@ def choose_points(seq, choice: str, ws):
     if choice not in POINT_CHOICES:
         raise Pop3dError(f"points must be one of {', '.join(POINT_CHOICES)}, got {choice!r}")
     if choice != "published":
-        p3, p2, box = ws.read_propagation(seq)
+        p3, p2, box = ws.read_checked_propagation(seq)  # mapped, CRC-32 checked
         if p3 is not None:
             box = seq.bbox if box is None else box
             return dataclasses.replace(seq, points3d=p3, points2d=p2, bbox=box), "workspace (pop3d propagation)"

@@ -224,7 +224,7 @@ class Workspace:
         return write_text(self.path(relpath), json.dumps(rec, indent=2, default=str) + "\n")
 
     # ----- readers and writers (one per result; implemented in the sub-modules) ---------
-    from .results import (read_annotations, read_fixes, read_flags, read_pose_fits, read_poses,  # noqa: E402
+    from .results import (read_annotations, read_checked_propagation, read_fixes, read_flags, read_pose_fits, read_poses,  # noqa: E402
                           read_propagation, read_propagation_arrays, read_qa_report, read_verdicts,
                           rejected_mask, write_annotations, write_fixes, write_flags, write_poses,
                           write_propagation, write_qa_report, write_verdicts, read_reference_annotations,

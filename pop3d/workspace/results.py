@@ -27,7 +27,7 @@ from .flags import Flags, flags_text, read_flags_table
 __all__ = ["read_poses", "read_pose_fits", "write_poses", "read_annotations", "write_annotations", "read_reference_annotations",
            "write_reference_annotations", "read_verdicts", "write_verdicts", "rejected_mask",
            "rejected_mask_file",
-           "read_fixes", "write_fixes", "read_flags", "write_flags", "read_propagation",
+           "read_fixes", "write_fixes", "read_flags", "write_flags", "read_propagation", "read_checked_propagation",
            "read_propagation_arrays", "write_propagation", "read_qa_report", "write_qa_report"]
 
 
@@ -80,7 +80,8 @@ def read_poses(ws):
     try:
         with np.load(p, allow_pickle=False) as z:
             return PoseSeries(list(z["birds"].tolist()), list(z["bodies"].tolist()), z["frames"], z["R"], z["t"],
-                              z["residual"], z["n_markers"], z["frames"].copy(), list(z["problems"].tolist()))
+                              z["residual"], z["n_markers"], z["frames"].copy(), list(z["problems"].tolist()),
+                              _deviation(z, p))
     except (OSError, ValueError, KeyError) as exc:
         raise FormatError(p, f"unreadable poses ({exc}); delete it to fit the poses again") from None
 
@@ -95,18 +96,30 @@ def read_pose_fits(ws) -> PoseFits | None:
     try:
         with np.load(p, allow_pickle=False) as z:
             return PoseFits(list(z["birds"].tolist()), list(z["bodies"].tolist()), z["frames"], z["residual"],
-                            list(z["problems"].tolist()))
+                            list(z["problems"].tolist()), _deviation(z, p))
     except (OSError, ValueError, KeyError) as exc:
         raise FormatError(p, f"unreadable poses ({exc}); delete it to fit the poses again") from None
+
+
+def _deviation(z, path) -> np.ndarray | None:
+    """The poses file's (T, B, NB) marker distance deviations (mm), or None in a file written without them."""
+    if "deviation" not in z.files:
+        return None
+    dev = z["deviation"]
+    if dev.shape != z["residual"].shape or dev.dtype.kind != "f":
+        raise FormatError(path, f"deviation has shape {dev.shape} ({dev.dtype}), not the residual's "
+                                f"{z['residual'].shape}", column="deviation")
+    return dev
 
 
 def write_poses(ws, poses) -> Path:
     """Write a PoseSeries to ``Data/<T>.poses.npz``, atomically."""
     p = ws.path("Data", ws.poses_path.name)
     with atomic_write(p, "wb") as fh:
+        extra = {} if poses.deviation is None else {"deviation": poses.deviation}
         np.savez(fh, R=poses.R, t=poses.t, residual=poses.residual, n_markers=poses.n_markers,
                  frames=poses.frames, birds=np.array(poses.birds), bodies=np.array(poses.bodies),
-                 problems=np.array(poses.problems, dtype=str))
+                 problems=np.array(poses.problems, dtype=str), **extra)
     return p
 
 
@@ -282,6 +295,21 @@ def read_propagation(ws, seq, checks: list | None = None):
     p2[:, rows[:, None], bi[None]] = prop.points2d[ci][:, :, :, pi]
     box[:, rows[:, None], bi[None]] = prop.bbox[ci]
     return p3, p2, box
+
+
+def read_checked_propagation(ws, seq):
+    """:func:`read_propagation` with the large arrays memory-mapped (copy-on-write) and their
+    CRC-32 checked now, before any value is used: what a step that reads every value wants.
+
+    At 36,000 frames x 10 birds (609 MB) this takes 0.2-0.3 s instead of 1.3-2.2 s: the pages
+    come from the page cache as they are touched instead of being copied into fresh memory.
+    Same returns and errors as :func:`read_propagation` (a CRC-32 mismatch included).
+    """
+    checks: list = []
+    arrays = read_propagation(ws, seq, checks)
+    for verify in checks:
+        verify()
+    return arrays
 
 
 # ----- QA report ------------------------------------------------------------------------

@@ -76,8 +76,8 @@ def test_poses_of_other_birds_are_not_reused(sequence, fits, tmp_path):
     assert fits == [1]
 
 
-def test_reused_poses_parse_only_the_used_rows_with_the_same_quality(sequence, monkeypatch):
-    seq = read_sequence(sequence, tables="none")
+def _spy_reads(monkeypatch) -> list:
+    """The ``rows`` argument's length (None: the whole file) of every raw tracking read."""
     asked = []
     real = pf.read_raw_tracking
 
@@ -86,12 +86,54 @@ def test_reused_poses_parse_only_the_used_rows_with_the_same_quality(sequence, m
         return real(path, rate, rows=rows)
 
     monkeypatch.setattr(pf, "read_raw_tracking", spy)
+    return asked
+
+
+def test_run_poses_carry_the_marker_distances_so_no_marker_is_read(sequence, monkeypatch):
+    seq = read_sequence(sequence, tables="none")
+    assert Workspace(seq.path).read_pose_fits().deviation is not None
+    asked = _spy_reads(monkeypatch)
     for rows in ("round", "bracket"):
         asked.clear()
         reused = load_mocap_quality(seq, rows=rows, ws=Workspace(seq.path))
-        n_rows = len(real(pf.raw_tracking_path(seq.path)).frames)
-        assert len(asked) == 1 and asked[0] is not None and asked[0] < n_rows
+        assert asked == []
         fitted = load_mocap_quality(seq, rows=rows)
+        assert asked == [None]
         np.testing.assert_array_equal(reused.deviation, fitted.deviation)
         np.testing.assert_array_equal(reused.residual, fitted.residual)
         np.testing.assert_array_equal(reused.mocap_rows, fitted.mocap_rows)
+        assert reused.inputs == fitted.inputs
+
+
+def test_poses_written_without_marker_distances_parse_only_the_used_rows(sequence, monkeypatch, tmp_path):
+    seq = read_sequence(sequence, tables="none")
+    poses = Workspace(seq.path).read_poses()
+    poses.deviation = None  # as pop3d run wrote them before the distances were kept
+    older = Workspace(seq.path, tmp_path / "ws")
+    older.write_poses(poses)
+    newest = max(p.stat().st_mtime_ns for p in [pf.raw_tracking_path(seq.path)]
+                 + [pf.marker_template_path(seq.path, b) for b in seq.birds])
+    os.utime(older.poses_path, ns=(newest + 10**9, newest + 10**9))  # fitted after the inputs changed
+    assert older.read_pose_fits().deviation is None
+    asked = _spy_reads(monkeypatch)
+    n_rows = len(pf.read_raw_tracking(pf.raw_tracking_path(seq.path)).frames)
+    for rows in ("round", "bracket"):
+        asked.clear()
+        measured = load_mocap_quality(seq, rows=rows, ws=older)
+        assert len(asked) == 1 and asked[0] is not None and asked[0] < n_rows
+        kept = load_mocap_quality(seq, rows=rows, ws=Workspace(seq.path))
+        np.testing.assert_array_equal(measured.deviation, kept.deviation)
+        np.testing.assert_array_equal(measured.residual, kept.residual)
+        np.testing.assert_array_equal(measured.mocap_rows, kept.mocap_rows)
+
+
+def test_a_poses_file_with_a_misshapen_deviation_is_refused_naming_it(sequence, tmp_path):
+    from pop3d.errors import FormatError
+
+    seq = read_sequence(sequence, tables="none")
+    poses = Workspace(seq.path).read_poses()
+    poses.deviation = poses.deviation[:, :1]
+    bad = Workspace(seq.path, tmp_path / "ws")
+    bad.write_poses(poses)
+    with pytest.raises(FormatError, match=r"poses\.npz.*deviation has shape"):
+        bad.read_pose_fits()
