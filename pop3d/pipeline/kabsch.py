@@ -271,7 +271,13 @@ def marker_distance_deviation(template, measured) -> np.ndarray:
     measured = np.asarray(measured, dtype=np.float64)
     i, j = np.triu_indices(tm.shape[0], 1)
     d_t = np.linalg.norm(tm[i] - tm[j], axis=-1)                          # (pairs,)
-    diff = measured[:, i] - measured[:, j]                                # (T, pairs, 3)
-    dev = np.abs(np.sqrt((diff * diff).sum(-1)) - d_t)
+    dev = None  # squared distance summed x, y, z in that order (as a sum over the last axis): (T, pairs)
+    for coord in np.moveaxis(measured, -1, 0):                            # (T, M) each
+        d = coord[:, i] - coord[:, j]
+        d *= d
+        dev = d if dev is None else np.add(dev, d, out=dev)
+    np.sqrt(dev, out=dev)
+    dev -= d_t
+    np.abs(dev, out=dev)                                                  # |distance - template|, mm
     ok = np.isfinite(dev)
     return np.where(ok.any(-1), np.where(ok, dev, -np.inf).max(-1), np.nan)
