@@ -11,6 +11,13 @@ figure to compare between runs there (on an idle machine wall ~ CPU + disk waits
     PYTHONPATH=. python benchmarks/bench_e2e.py --seconds 300 1200
     PYTHONPATH=. python benchmarks/bench_e2e.py --seconds 300 --keep /tmp/e2e   # reuse the session
     PYTHONPATH=. python benchmarks/bench_e2e.py --seconds 1200 --steps run qa --repeat 2
+    python benchmarks/bench_e2e.py --seconds 1200 --keep /tmp/e2e --repeat 3 --against /tmp/base
+
+``--against CHECKOUT`` compares this checkout with another one (``git worktree add /tmp/base
+COMMIT``) on the same session: each round runs the steps with this code, then with that code
+(each side's ``qa`` and ``export`` read its own ``run``'s results), so the two sides meet the
+same load. Every step runs from the temporary folder with ``PYTHONPATH`` naming its checkout
+(``python -m`` run inside a checkout would put that checkout first on the path).
 
 Prints one table row per step and length, plus the load average.
 """
@@ -29,10 +36,15 @@ from pathlib import Path
 STEPS = ("run", "qa", "export")
 
 
-def timed(argv: list[str]) -> tuple[float, float, float, int, float]:
-    """Run ``python -m pop3d argv``; return (wall s, CPU s, peak RSS GiB, exit code, 1-min load after)."""
+HERE = Path(__file__).resolve().parents[1]  # this checkout
+
+
+def timed(argv: list[str], code: Path = HERE) -> tuple[float, float, float, int, float]:
+    """Run ``python -m pop3d argv`` with the checkout ``code`` first on the path, from the
+    temporary folder; return (wall s, CPU s, peak RSS GiB, exit code, 1-min load after)."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(code), os.environ.get("PYTHONPATH", "")])}
     start = time.perf_counter()
-    proc = subprocess.Popen([sys.executable, "-m", "pop3d", *argv],
+    proc = subprocess.Popen([sys.executable, "-m", "pop3d", *argv], env=env, cwd=tempfile.gettempdir(),
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     _, status, usage = os.wait4(proc.pid, 0)
     wall = time.perf_counter() - start
@@ -70,20 +82,24 @@ def main() -> None:
     parser.add_argument("--steps", nargs="+", default=list(STEPS), choices=STEPS)
     parser.add_argument("--keep", type=Path, help="folder for the sessions (kept, reused)")
     parser.add_argument("--repeat", type=int, default=1, help="time each step this many times")
+    parser.add_argument("--against", type=Path, help="another checkout to time in turn with this one")
     args = parser.parse_args()
     base = args.keep or Path(tempfile.mkdtemp(prefix="pop3d_e2e_"))
     print(f"load average before: {os.getloadavg()}")
-    print(f"{'length':>8} {'step':>13} {'wall s':>8} {'CPU s':>7} {'peak GiB':>9} {'rc':>3} {'load':>5}")
+    print(f"{'length':>8} {'step':>21} {'wall s':>8} {'CPU s':>7} {'peak GiB':>9} {'rc':>3} {'load':>5}")
     try:
         for seconds in args.seconds:
             root = base / f"s{int(seconds)}"
             seq, rows = session(root, seconds, args.birds, args.resolution)
-            for step in [s for s in args.steps for _ in range(max(1, args.repeat))]:
-                out = base / f"coco{int(seconds)}"
-                shutil.rmtree(out, ignore_errors=True)
-                rows.append((step, *timed(step_argv(step, seq, out))))
+            sides = [("", HERE)] + ([("against ", args.against.resolve())] if args.against else [])
+            for _ in range(max(1, args.repeat)):
+                for label, code in sides:
+                    for step in args.steps:
+                        out = base / f"coco{int(seconds)}"
+                        shutil.rmtree(out, ignore_errors=True)
+                        rows.append((label + step, *timed(step_argv(step, seq, out), code)))
             for name, wall, cpu, rss, rc, load in rows:
-                print(f"{seconds:>7.0f}s {name:>13} {wall:8.1f} {cpu:7.1f} {rss:9.2f} {rc:3d} {load:5.1f}",
+                print(f"{seconds:>7.0f}s {name:>21} {wall:8.1f} {cpu:7.1f} {rss:9.2f} {rc:3d} {load:5.1f}",
                       flush=True)
     finally:
         if args.keep is None:
