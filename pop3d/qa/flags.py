@@ -139,6 +139,10 @@ def detector_errors(pred_px, likelihood, prop_px, size_px, threshold: float, key
 def gesd_outliers(err, alpha: float, max_fraction: float, problems: list, names=None) -> np.ndarray:
     """GESD per camera and keypoint over all frames and birds.
 
+    The C x K series are independent: they are tested on :data:`GESD_THREADS` threads (the
+    sorts and array passes release the GIL) and their problems appended in camera, keypoint
+    order, so the result does not depend on the threads.
+
     Parameters
     ----------
     err : (C, F, B, K) float64, NaN = not tested
@@ -147,23 +151,38 @@ def gesd_outliers(err, alpha: float, max_fraction: float, problems: list, names=
     -------
     (C, F, B, K) bool
     """
+    from concurrent.futures import ThreadPoolExecutor
+
     C, F, B, K = err.shape
     out = np.zeros(err.shape, dtype=bool)
-    for c in range(C):
-        for k in range(K):
-            x = err[c, :, :, k].ravel()
-            n = int(np.isfinite(x).sum())
-            if n < 10:
-                if n:
-                    where = f"{names[0][c]}/{names[1][k]}" if names else f"camera {c}, keypoint {k}"
-                    problems.append(f"{where}: only {n} tested predictions, GESD skipped")
-                continue
-            res = gesd(x, max_outliers=int(max_fraction * n), alpha=alpha)
-            flat = np.zeros(F * B, dtype=bool)
-            flat[res.outliers] = True
-            flat &= x > np.nanmedian(x)            # two-sided test; only large errors are faults
+    series = [(c, k) for c in range(C) for k in range(K)]
+    with ThreadPoolExecutor(GESD_THREADS, thread_name_prefix="pop3d-gesd") as pool:
+        found = list(pool.map(lambda ck: _series_outliers(err[ck[0], :, :, ck[1]], alpha, max_fraction), series))
+    for (c, k), (n, flat) in zip(series, found):
+        if flat is not None:
             out[c, :, :, k] = flat.reshape(F, B)
+        elif n:
+            where = f"{names[0][c]}/{names[1][k]}" if names else f"camera {c}, keypoint {k}"
+            problems.append(f"{where}: only {n} tested predictions, GESD skipped")
     return out
+
+
+#: threads testing the series of :func:`gesd_outliers` at once
+GESD_THREADS = 2
+
+
+def _series_outliers(err, alpha: float, max_fraction: float) -> tuple[int, np.ndarray | None]:
+    """One (F, B) series of :func:`gesd_outliers`: (tested values n, (F * B,) bool large-error
+    outliers), the outliers None when n < 10 (GESD skipped)."""
+    x = err.ravel()
+    n = int(np.isfinite(x).sum())
+    if n < 10:
+        return n, None
+    res = gesd(x, max_outliers=int(max_fraction * n), alpha=alpha)
+    flat = np.zeros(x.size, dtype=bool)
+    flat[res.outliers] = True
+    flat &= x > np.nanmedian(x)            # two-sided test; only large errors are faults
+    return n, flat
 
 
 def detector_flags(err, unsure, outlier, keypoint_body, n_bodies: int, posed, cfg: FlagConfig):

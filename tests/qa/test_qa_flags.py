@@ -42,6 +42,36 @@ def test_agreement_rule_needs_two_cameras():
     assert one[10, 0, 1] and one[20, 1, 1]
 
 
+def test_gesd_outliers_are_those_of_each_series_alone_in_camera_keypoint_order(monkeypatch):
+    """The series are tested on threads: the mask is each series' own GESD, and the problems
+    come in camera, keypoint order whatever thread finished first."""
+    import pop3d.qa.flags as flags
+    from pop3d.qa.gesd import gesd
+
+    cfg = FlagConfig()
+    err, _ = _errors(C=3, F=500, seed=4)
+    err[1, :, :, 2] = np.nan
+    err[1, :4, 0, 2] = 0.1                                # 4 tested: skipped, reported
+    err[0, :, :, 5] = np.nan
+    err[0, :7, 1, 5] = 0.2                                # 7 tested: skipped, reported (first)
+    problems: list = []
+    out = gesd_outliers(err, cfg.alpha, cfg.max_outlier_fraction, problems, (["A", "B", "C"], SP.keypoint_names))
+    assert problems == [f"A/{SP.keypoint_names[5]}: only 7 tested predictions, GESD skipped",
+                        f"B/{SP.keypoint_names[2]}: only 4 tested predictions, GESD skipped"]
+    for c in range(3):
+        for k in range(K):
+            x = err[c, :, :, k].ravel()
+            want = np.zeros(x.size, bool)
+            if np.isfinite(x).sum() >= 10:
+                want[gesd(x, max_outliers=int(cfg.max_outlier_fraction * np.isfinite(x).sum()),
+                          alpha=cfg.alpha).outliers] = True
+                want &= x > np.nanmedian(x)
+            assert np.array_equal(out[c, :, :, k].ravel(), want), (c, k)
+    assert out.sum() > 50
+    monkeypatch.setattr(flags, "GESD_THREADS", 1)
+    assert np.array_equal(gesd_outliers(err, cfg.alpha, cfg.max_outlier_fraction, []), out)
+
+
 def test_independent_gross_errors_rarely_agree():
     cfg = FlagConfig()
     err, _ = _errors(F=3000, seed=1)
