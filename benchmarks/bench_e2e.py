@@ -74,6 +74,19 @@ def step_argv(step: str, seq: Path, out: Path) -> list[str]:
     return [step, str(seq)]
 
 
+def print_medians(seconds: float, rows: list) -> None:
+    """One line per step timed more than once: median, lowest and highest wall and CPU seconds."""
+    import statistics
+
+    for name in dict.fromkeys(r[0] for r in rows):
+        runs = [r for r in rows if r[0] == name]
+        if len(runs) > 1:
+            wall, cpu = [r[1] for r in runs], [r[2] for r in runs]
+            print(f"{seconds:>7.0f}s {name:>21} median wall {statistics.median(wall):.1f} s "
+                  f"({min(wall):.1f}-{max(wall):.1f}), CPU {statistics.median(cpu):.1f} s "
+                  f"({min(cpu):.1f}-{max(cpu):.1f}) over {len(runs)} runs")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seconds", type=float, nargs="+", default=[300, 1200])
@@ -101,6 +114,7 @@ def main() -> None:
             for name, wall, cpu, rss, rc, load in rows:
                 print(f"{seconds:>7.0f}s {name:>21} {wall:8.1f} {cpu:7.1f} {rss:9.2f} {rc:3d} {load:5.1f}",
                       flush=True)
+            print_medians(seconds, rows)
     finally:
         if args.keep is None:
             shutil.rmtree(base, ignore_errors=True)
