@@ -342,8 +342,8 @@ def _drift_figures(rep: StepReport, res, span_s: float, limits: Limits) -> None:
     from ..calib.syncfit import CLOCK_PRIOR_SD_PPM
 
     sd = float(res.drift_sd_ppm)
-    ok = bool(res.drift_identified) and limits.drift_claim_sigmas * sd <= limits.drift_claim_ppm
     bound = limits.drift_claim_sigmas * sd
+    ok = bool(res.drift_identified) and bound <= limits.drift_claim_ppm
     rep.figures.update(drift_ppm=float(res.drift_ppm), drift_sd_ppm=sd, drift_identified=ok,
                        drift_prior_sd_ppm=CLOCK_PRIOR_SD_PPM, drift_bound_ppm=float(bound), drift_from="flashes",
                        sync_bound_ms=float(bound * 1e-6 * span_s / 2 * 1e3))

@@ -255,12 +255,6 @@ def _rotation_svd(H):
     return (V * D[:, None, :]) @ Ut
 
 
-def _squared(d: np.ndarray) -> np.ndarray:
-    """``d * d`` in place (``d`` is a temporary)."""
-    d *= d
-    return d
-
-
 def marker_distance_deviation(template, measured) -> np.ndarray:
     """Largest change of any inter-marker distance against the template.
 
@@ -278,9 +272,9 @@ def marker_distance_deviation(template, measured) -> np.ndarray:
     i, j = np.triu_indices(tm.shape[0], 1)
     d_t = np.linalg.norm(tm[i] - tm[j], axis=-1)                          # (pairs,)
     x, y, z = np.moveaxis(measured, -1, 0)                                # (T, M) each
-    dev = _squared(x[:, i] - x[:, j])  # summed x, y, z in that order (as a sum over the last axis)
-    dev += _squared(y[:, i] - y[:, j])
-    dev += _squared(z[:, i] - z[:, j])                                    # (T, pairs), mm^2
+    dev = np.square(x[:, i] - x[:, j])  # summed x, y, z in that order (as a sum over the last axis)
+    dev += np.square(y[:, i] - y[:, j])
+    dev += np.square(z[:, i] - z[:, j])                                   # (T, pairs), mm^2
     np.sqrt(dev, out=dev)
     dev -= d_t
     np.abs(dev, out=dev)                                                  # |distance - template|, mm

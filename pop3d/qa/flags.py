@@ -152,12 +152,14 @@ def gesd_outliers(err, alpha: float, max_fraction: float, problems: list, names=
     (C, F, B, K) bool
     """
     from concurrent.futures import ThreadPoolExecutor
+    from itertools import repeat
 
     C, F, B, K = err.shape
     out = np.zeros(err.shape, dtype=bool)
     series = [(c, k) for c in range(C) for k in range(K)]
     with ThreadPoolExecutor(GESD_THREADS, thread_name_prefix="pop3d-gesd") as pool:
-        found = list(pool.map(lambda ck: _series_outliers(err[ck[0], :, :, ck[1]], alpha, max_fraction), series))
+        found = list(pool.map(_series_outliers, (err[c, :, :, k] for c, k in series), repeat(alpha),
+                              repeat(max_fraction)))
     for (c, k), (n, flat) in zip(series, found):
         if flat is not None:
             out[c, :, :, k] = flat.reshape(F, B)

@@ -101,8 +101,7 @@ def mocap_quality(mocap, templates: dict, species, birds, mocap_time, rows: str 
     if poses is None:
         poses = fit_poses(mocap, templates, species, birds=list(birds))
     T, B, NB = poses.residual.shape
-    own_rows = used_only or poses.deviation is not None
-    idx = _video_rows(poses.frames if own_rows else mocap.frames, np.asarray(mocap_time, dtype=np.float64), rows)
+    idx = _video_rows(poses.frames, np.asarray(mocap_time, dtype=np.float64), rows)  # = mocap.frames unless used_only
     dev = poses.deviation
     if dev is None:  # a poses file written without them: measured at the rows video frames use
         used = np.unique(idx[idx >= 0])
@@ -176,18 +175,16 @@ def load_mocap_quality(seq, rows: str = "round", ws=None) -> MocapQuality | None
     time = sync.video_to_mocap(np.arange(seq.n_frames))
     paths = [pf.marker_template_path(seq.path, b) for b in seq.birds]
     poses = reusable_poses(ws, seq, raw, paths) if ws is not None else None
-    if poses is not None and poses.deviation is not None:  # run's fits carry everything: no markers read
-        out = mocap_quality(None, templates, seq.species, seq.birds, time, rows, poses=poses)
-        out.inputs = [Path(raw)] + [Path(p) for p in paths]
-        return out
-    mocap = None if poses is None else _used_rows_only(raw, poses.frames, time, rows)
-    used_only = mocap is not None
-    if mocap is None:
-        mocap = pf.read_raw_tracking(raw)
-        if poses is not None and not np.array_equal(poses.frames, mocap.frames.astype(np.float64)):
-            poses = None
+    mocap, used_only = None, False
+    if poses is None or poses.deviation is None:  # else run's fits carry everything: no markers read
+        mocap = None if poses is None else _used_rows_only(raw, poses.frames, time, rows)
+        used_only = mocap is not None
+        if mocap is None:
+            mocap = pf.read_raw_tracking(raw)
+            if poses is not None and not np.array_equal(poses.frames, mocap.frames.astype(np.float64)):
+                poses = None
     out = mocap_quality(mocap, templates, seq.species, seq.birds, time, rows, poses=poses, used_only=used_only)
-    out.inputs = [Path(raw)] + [Path(pf.marker_template_path(seq.path, b)) for b in seq.birds]
+    out.inputs = [Path(raw)] + [Path(p) for p in paths]
     return out
 
 
