@@ -141,9 +141,13 @@ class AnnotationTools:
         self.annotation_dock.toggleViewAction().toggled.connect(self._set_annotation_mode)
 
     def _build_job_bar(self) -> None:
-        """The job bar in the status bar; a finished job's line is cleared after :data:`JOB_MESSAGE_MS`."""
+        """The job bar in the status bar; a finished job's line is cleared after :data:`JOB_MESSAGE_MS`.
+
+        A permanent widget, left of the frame status: QStatusBar hides its other widgets while a
+        temporary message shows, and a relayout (the progress bar appearing) shows them again
+        under the message, so the two lines were drawn over each other."""
         self.job_bar = JobBar(self.runner, self.window)
-        self.window.statusBar().addWidget(self.job_bar)
+        self.window.statusBar().insertPermanentWidget(0, self.job_bar)
         self.runner.failed.connect(self._on_job_failed)
         self._job_label_timer = QtCore.QTimer(self.window)
         self._job_label_timer.setSingleShot(True)
@@ -367,13 +371,11 @@ class AnnotationTools:
         self.annotation_panel.show_template(summary)
         line = f"template: {template_headline(summary)}"
         self.job_bar.label.setText(line)  # instead of "template: done"; cleared after JOB_MESSAGE_MS
-        self.window.statusBar().showMessage(line, JOB_MESSAGE_MS)
 
     def _on_propagated(self, summary: dict) -> None:
         self.reload_propagation()
         line = f"propagate: {propagation_headline(summary or {})}"
         self.job_bar.label.setText(line)  # instead of "propagate: done"; cleared after JOB_MESSAGE_MS
-        self.window.statusBar().showMessage(line, JOB_MESSAGE_MS)
 
     def _on_qa(self, result: dict) -> None:
         s = self.session

@@ -187,6 +187,10 @@ class JobRunner(QtCore.QObject):
         self.cancelled.emit(name)
 
 
+#: widest a JobBar's line is drawn, px (longer lines are clipped)
+LINE_MAX_PX = 640
+
+
 class JobBar(QtWidgets.QWidget):
     """A progress bar, a message and a Cancel button bound to a :class:`JobRunner`."""
 
@@ -196,6 +200,7 @@ class JobBar(QtWidgets.QWidget):
         lay = QtWidgets.QHBoxLayout(self)
         lay.setContentsMargins(0, 0, 0, 0)
         self.label = QtWidgets.QLabel("", self)
+        self.label.setMaximumWidth(LINE_MAX_PX)  # a 10-bird headline clips here instead of widening the window
         self.bar = QtWidgets.QProgressBar(self)
         self.bar.setRange(0, 1000)
         self.bar.setMaximumWidth(220)

@@ -340,3 +340,24 @@ def test_timeline_redoes_the_counts_of_a_lane_changed_in_place(qapp):
         assert tl._cumsum[:, -1].tolist() == [1, 10, 0] and tl._cumsum[1, 25] == 5
     finally:
         tl.close()
+
+
+def test_a_job_line_is_never_drawn_over_a_status_message(desk, qtbot):
+    """A temporary message and a running job: the job bar stays beside the message (QStatusBar's own
+    hiding of its normal widgets was undone by the relayout when the progress bar appeared, and the
+    two lines were drawn over each other)."""
+    import threading
+
+    win, tools = desk
+    bar, job = win.statusBar(), tools.job_bar
+    release = threading.Event()
+    bar.showMessage("a temporary message", 60000)
+    with qtbot.waitSignal(tools.runner.finished, timeout=20000):
+        tools.runner.start("wait", lambda: release.wait(10))
+        qtbot.waitUntil(lambda: job.bar.isVisible(), timeout=5000)
+        qtbot.wait(50)  # the queued relayout that used to show the job bar under the message
+        shown = bar.currentMessage()  # ours, or one the window showed since (detector predictions loaded)
+        left = job.mapTo(bar, QtCore.QPoint(0, 0)).x()
+        assert shown and job.isVisible() and left >= bar.fontMetrics().horizontalAdvance(shown)
+        release.set()
+    bar.clearMessage()
