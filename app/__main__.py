@@ -213,7 +213,7 @@ def _run(app, session, args, vtk_ok, vtk_reason, timings) -> int:
             timings["all_panels_s"] = time.perf_counter() - _T0
             if args.timing:
                 print(json.dumps({k: round(v, 3) for k, v in timings.items()}), flush=True)
-        if exits and not result.get("saved"):
+        if exits and not result.get("saved") and not win.predictions_pending():  # the image shows them
             result["saved"] = True
             QtCore.QTimer.singleShot(0, lambda: finish(0))
 

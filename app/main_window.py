@@ -113,6 +113,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.proxies = None
         self._start_proxies()
         self._predictions_read.connect(self._on_predictions_read, QtCore.Qt.ConnectionType.QueuedConnection)
+        self._predictions_pending = False
         self.tools = None
         self.layout_settings = None  # the QSettings the layout is saved to on close (restore_layout)
         if tools:
@@ -143,7 +144,10 @@ class MainWindow(QtWidgets.QMainWindow):
         return self.tools
 
     def load_predictions_in_background(self) -> threading.Thread:
-        """Read the session's detector predictions off the GUI thread, then show them."""
+        """Read the session's detector predictions off the GUI thread, then show them
+        (:meth:`predictions_pending` until they are laid in; ``settled`` is emitted again then)."""
+        self._predictions_pending = True
+
         def work():
             problems: list[str] = []
             self._predictions_read.emit(self.session.read_predictions(problems), problems)
@@ -156,13 +160,19 @@ class MainWindow(QtWidgets.QMainWindow):
         """True while the background load still has tables to lay in."""
         return self.load_status is not None and self.load_status.loading()
 
+    def predictions_pending(self) -> bool:
+        """True while :meth:`load_predictions_in_background` has not laid its predictions in."""
+        return self._predictions_pending
+
     def _on_predictions_read(self, predictions, problems) -> None:
         if getattr(self, "_shut", False):
             return
+        self._predictions_pending = False
         self.session.problems.extend(problems)
         if predictions is not None:
             self.session.set_predictions(predictions)
             self.statusBar().showMessage("detector predictions loaded", 5000)
+        QtCore.QTimer.singleShot(0, self._check_settled)  # a screenshot waiting for them goes on
 
     # ------------------------------------------------------------ public
     def is_settled(self) -> bool:

@@ -27,7 +27,8 @@ def window_state(win) -> dict:
     the 3D panel), ``fingerprints`` (path -> fingerprint dict of the files loaded),
     ``workspace`` (folder of the edits or None), ``scene`` (``vtk`` or ``placeholder``),
     ``scene_shown`` (the 3D panel has room and is shown), ``flag_strip`` (what the flag strip says),
-    ``view_widths`` (px of each video view).
+    ``view_widths`` (px of each video view), ``predictions_drawn`` (detector points drawn in
+    the video views at this frame).
     """
     s, tools = win.session, win.tools
     sel = s.selected_bird
@@ -36,7 +37,8 @@ def window_state(win) -> dict:
            "live_points_3d": int(len(win.scene.live_points)),
            "scene": "vtk" if win.scene.paints_outside_qt else "placeholder",
            "workspace": None, "fingerprints": {}, "scene_shown": bool(win.scene.isVisible()),
-           "flag_strip": win.flag_strip.text, "view_widths": [int(v.width()) for v in win.grid.views]}
+           "flag_strip": win.flag_strip.text, "view_widths": [int(v.width()) for v in win.grid.views],
+           "predictions_drawn": sum(len(v.overlay_points("predictions")) for v in win.grid.views)}
     fps = dict(s.workspace.reads) if s.workspace is not None else {}
     if tools is not None:
         frames, _, st = tools.doc.annotations.arrays()

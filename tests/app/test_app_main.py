@@ -121,6 +121,43 @@ def test_predictions_load_in_the_background(app_synth_root, qtbot):
         win.close()
 
 
+def test_a_screenshot_waits_for_the_predictions(app_synth_root, tmp_path, vtk_gl):
+    """``--screenshot --dump-state`` save the window once the detector predictions (read on a
+    thread) are drawn, not whichever came first."""
+    import json
+
+    dump = tmp_path / "state.json"
+    r = _run_app(app_synth_root, "--frame", 30, "--size", "1200x800", "--screenshot", tmp_path / "shot.png",
+                 "--dump-state", dump)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert json.loads(dump.read_text())["predictions_drawn"] > 0
+
+
+def test_the_window_is_settled_again_once_slow_predictions_are_drawn(app_synth_root, qtbot, monkeypatch):
+    """While the predictions are read the window says so (the screenshot path waits on it), and it
+    emits ``settled`` again once they are drawn."""
+    import time
+
+    from app.main_window import MainWindow
+    from pop3d.state.session import Session
+
+    session = Session.open(app_synth_root, predictions=False)
+    read = session.read_predictions
+    monkeypatch.setattr(session, "read_predictions", lambda problems: (time.sleep(1.5), read(problems))[1])
+    win = MainWindow(session, vtk=False, vtk_reason="not needed here")
+    qtbot.addWidget(win)
+    win.show()
+    try:
+        qtbot.waitUntil(win.is_settled, timeout=20000)
+        win.load_predictions_in_background()
+        assert win.predictions_pending()
+        with qtbot.waitSignal(win.settled, timeout=60000):
+            qtbot.waitUntil(lambda: not win.predictions_pending(), timeout=60000)
+        assert len(win.grid.views[0].overlay_points("predictions")) > 0
+    finally:
+        win.close()
+
+
 def test_deferred_3d_panel_is_built_after_the_first_frames(app_synth_root, qtbot, vtk_gl):
     from app.main_window import MainWindow
     from app.scene_panel import ScenePanel
