@@ -302,37 +302,42 @@ def annotation_test(pred_px, likelihood, cams, ann3, size_px, species, posed, cf
     likelihood = np.asarray(likelihood)
     C, F, B, K = likelihood.shape
     blocks = [slice(s, min(s + CHUNK_FRAMES, F)) for s in range(0, F, CHUNK_FRAMES)]
-    noise = _noise_model(pred_px, likelihood, cams, ann3, size_px, cfg, blocks)
+    noise, seen = _noise_model(pred_px, likelihood, cams, ann3, size_px, cfg, blocks)
     stat, dist = np.zeros((F, B, K)), np.full((F, B, K), np.nan)
     refuted, explained = np.zeros((F, B, K), bool), np.zeros((C, F, B, K), bool)
     _each_block(lambda sl: _test_block(pred_px[:, sl], likelihood[:, sl], cams, ann3[sl], size_px[:, sl],
-                                       species, posed[sl], cfg, noise,
+                                       species, posed[sl], cfg, noise, seen.pop(sl.start),
                                        (stat[sl], dist[sl], refuted[sl], explained[:, sl])), blocks)
     kb = np.asarray(species.keypoint_body)
     return _body_decision(stat, dist, refuted, kb, posed, explained, noise, _bird_radius(ann3), cfg)
 
 
-def _noise_model(pred_px, likelihood, cams, ann3, size_px, cfg, blocks) -> np.ndarray:
-    """(K,) :func:`noise_scale` of the usable predictions, their errors found block by block.
+def _noise_model(pred_px, likelihood, cams, ann3, size_px, cfg, blocks):
+    """(K,) :func:`noise_scale` of the usable predictions, their errors found block by block,
+    and each block's :func:`_usable` (block start -> (annotated px, usable)) for the test to reuse.
 
     Each keypoint's median is taken over its usable errors gathered from the blocks: the
     same values as ``np.nanmedian`` of the whole (C, F, B, K) error array (a median does not
     depend on the order), without that array or nanmedian's per-column copies."""
     K = likelihood.shape[-1]
     found: dict = {}
-    _each_block(lambda sl: found.__setitem__(sl.start, _block_errors(
-        pred_px[:, sl], likelihood[:, sl], cams, ann3[sl], size_px[:, sl], cfg)), blocks)
+    seen: dict = {}
+
+    def one(sl):
+        seen[sl.start] = _usable(pred_px[:, sl], likelihood[:, sl], cams, ann3[sl], size_px[:, sl], cfg)
+        found[sl.start] = _block_errors(pred_px[:, sl], *seen[sl.start], size_px[:, sl])
+
+    _each_block(one, blocks)
     median = np.full(K, np.nan)
     for k in range(K):
         x = np.concatenate([found[sl.start][k] for sl in blocks])
         if x.size:
             median[k] = np.median(x)
-    return median / RAYLEIGH_MEDIAN
+    return median / RAYLEIGH_MEDIAN, seen
 
 
-def _block_errors(pred_px, likelihood, cams, ann3, size_px, cfg) -> list:
+def _block_errors(pred_px, ann_px, usable, size_px) -> list:
     """A block's usable detector errors in bird sizes, one (n_k,) array per keypoint (NaN left out)."""
-    ann_px, usable = _usable(pred_px, likelihood, cams, ann3, size_px, cfg)
     with np.errstate(invalid="ignore", divide="ignore"):
         e = distance(pred_px, ann_px) / size_px[..., None]
     keep = usable & ~np.isnan(e)
@@ -361,12 +366,12 @@ def _usable(pred_px, likelihood, cams, ann3, size_px, cfg):
     return ann_px, usable
 
 
-def _test_block(pred_px, likelihood, cams, ann3, size_px, species, posed, cfg, noise, out) -> None:
-    """Steps 2-4 of the module docstring on a block of frames; fills ``out`` =
-    (stat, dist, refuted, explained) views of the block."""
+def _test_block(pred_px, likelihood, cams, ann3, size_px, species, posed, cfg, noise, found, out) -> None:
+    """Steps 2-4 of the module docstring on a block of frames, given the block's :func:`_usable`
+    (``found``); fills ``out`` = (stat, dist, refuted, explained) views of the block."""
     stat, dist, refuted, explained_out = out
     F, B, K = ann3.shape[:3]
-    ann_px, usable = _usable(pred_px, likelihood, cams, ann3, size_px, cfg)
+    ann_px, usable = found
     weight = np.clip(np.nan_to_num(likelihood), 1e-3, 1.0)
     sigma = noise[None, None, None] * size_px[..., None] / np.sqrt(weight)
     z_in = cfg.detector_inlier_sigmas
