@@ -218,13 +218,20 @@ def read_table(path, required_frame: bool = True, frame_column: str = "frame",
         from .csvrows import read_rows  # the rows' lines only
 
         return read_rows(path, raw, rows, required_frame, frame_column)
-    most = raw.count(b"\n") + 1  # data rows at most (blank lines are skipped)
-    whole = max_rows is None and not bom and len(raw) == before.st_size
-    source = path if whole else raw  # the whole checked file: pandas re-reads it, its text is freed
-    del raw
-    frames, keep, values = _parse_table(path, source, most, required_frame, frame_column)
-    if whole and _changed(path, before):
-        raise FormatError(path, "the file changed while it was being read; read it again")
+    parsed = None
+    if max_rows is None:  # a large plain table: in parts, on threads
+        from .csvsplit import parse_in_parts
+
+        parsed = parse_in_parts(path, raw, required_frame, frame_column, PARSE_ROWS)
+    if parsed is None:
+        most = raw.count(b"\n") + 1  # data rows at most (blank lines are skipped)
+        whole = max_rows is None and not bom and len(raw) == before.st_size
+        source = path if whole else raw  # the whole checked file: pandas re-reads it, its text is freed
+        del raw
+        parsed = _parse_table(path, source, most, required_frame, frame_column)
+        if whole and _changed(path, before):
+            raise FormatError(path, "the file changed while it was being read; read it again")
+    frames, keep, values = parsed
     warnings = []
     if len(frames) and np.any(np.diff(frames) != 1):
         warnings.append(f"{path}: frame column is not consecutive "
