@@ -368,6 +368,33 @@ def poses_at_video_frames(poses: PoseSeries, sync, n_frames: int | None = None,
     problems = list(poses.problems)
     m = video_to_mocap(sync, video, model, offset, outside, limit, problems, nominal_ratio)
     rows = _rows_of(poses.frames, m)
+    B, NB = poses.t.shape[1:3]
+    R, t = np.empty((F, B, NB, 3, 3)), np.empty((F, B, NB, 3))
+    res, n = np.empty((F, B, NB)), np.empty((F, B, NB), np.asarray(poses.n_markers).dtype)
+    halves = [slice(0, F // 2), slice(F // 2, F)] if F >= _THREADED_FRAMES else [slice(0, F)]
+
+    def one(sl: slice) -> None:
+        R[sl], t[sl], res[sl], n[sl] = _interpolated(poses, rows[sl])
+
+    if len(halves) > 1:  # two threads: element-wise passes, each frame on its own
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(2) as pool:
+            list(pool.map(one, halves))
+    else:
+        one(halves[0])
+    return PoseSeries(list(poses.birds), list(poses.bodies), video, R, t, res, n,
+                      mocap_time=m, problems=problems)
+
+
+#: video frames from which :func:`poses_at_video_frames` interpolates on two threads
+_THREADED_FRAMES = 4096
+
+
+def _interpolated(poses: PoseSeries, rows):
+    """R (F, B, NB, 3, 3), t (F, B, NB, 3) mm, residual (F, B, NB) mm and marker count (F, B, NB)
+    at fractional pose rows ``rows`` (F,) (NaN = none): lerp of t, slerp of R between the two rows."""
+    F = len(rows)
     ok = np.isfinite(rows)
     r = np.where(ok, rows, 0.0)
     i0 = np.floor(r).astype(np.int64)
@@ -389,5 +416,4 @@ def poses_at_video_frames(poses: PoseSeries, sync, n_frames: int | None = None,
     t[~have] = np.nan
     res = np.where(have, np.fmax(poses.residual[i0], np.where(exact, -np.inf, poses.residual[i1])), np.nan)
     n = np.where(have, np.minimum(poses.n_markers[i0], np.where(exact, 99, poses.n_markers[i1])), 0)
-    return PoseSeries(list(poses.birds), list(poses.bodies), video, R, t, res, n,
-                      mocap_time=m, problems=problems)
+    return R, t, res, n

@@ -145,8 +145,9 @@ def project_all(points3d, cameras, marker_mask, clamp: bool = False, offset: flo
     valid = np.empty((C, F, B), dtype=bool)
     body_ok = np.isfinite(points3d[:, :, marker_mask, 0]).all(-1)  # (F, B)
     midx = np.flatnonzero(marker_mask)
-    for ci, cam in enumerate(cameras):
-        lens = lens_of(cam)
+
+    def one(ci: int) -> None:  # fills camera ci's rows only
+        lens = lens_of(cameras[ci])
         W, H = lens.size
         for s in range(0, F, chunk):
             e = min(F, s + chunk)
@@ -161,8 +162,16 @@ def project_all(points3d, cameras, marker_mask, clamp: bool = False, offset: flo
             o[..., 0] = np.where(vis_b, u, np.nan)
             o[..., 1] = np.where(vis_b, v, np.nan)
             vis[ci, s:e] = vis_b
-    for ci in range(C):
         box[ci] = forward_fill(box[ci], valid[ci], axis=0)
+
+    if C > 1 and F > chunk:  # the cameras on two threads (numpy's passes release the GIL)
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(2) as pool:
+            list(pool.map(one, range(C)))
+    else:
+        for ci in range(C):
+            one(ci)
     return out, vis, box
 
 

@@ -121,6 +121,24 @@ def test_fit_poses_and_video_interpolation():
     assert np.isfinite(lin.t[:3, 0, 0]).all()
 
 
+def test_interpolation_on_two_threads_equals_one_pass(monkeypatch):
+    from pop3d.pipeline import poses as poses_module
+
+    sp = default_species()
+    mocap, _ = _mocap(sp, ["1_0107", "22_0107"], 400, np.random.default_rng(4))
+    mocap.points[150:170, 0:3] = np.nan  # a gap in the first half, so the halves differ
+    poses = fit_poses(mocap, {b: {f"{b}_{m}": TMPL[j] for body in sp.bodies for j, m in enumerate(body.markers)}
+                              for b in ["1_0107", "22_0107"]}, sp)
+    sync = SyncMap(np.array([3, 93]), np.array([11, 311]))
+    one = poses_at_video_frames(poses, sync, n_frames=101)
+    monkeypatch.setattr(poses_module, "_THREADED_FRAMES", 8)
+    two = poses_at_video_frames(poses, sync, n_frames=101)
+    for name in ("R", "t", "residual", "n_markers", "mocap_time"):
+        a, b = getattr(one, name), getattr(two, name)
+        assert a.dtype == b.dtype and np.array_equal(a, b, equal_nan=True), name
+    assert np.isnan(one.t[:, 0]).any() and np.isfinite(one.t[:, 0]).any()
+
+
 def test_bad_inputs_are_named():
     sp = default_species()
     rng = np.random.default_rng(4)

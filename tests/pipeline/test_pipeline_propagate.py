@@ -131,3 +131,14 @@ def test_world_points_vectorised_equals_loop(setup):
 def test_csv_encoder_falls_back_for_huge_values():
     v = np.array([[1.5, 3e12, np.nan, -2.0]])
     assert encode_rows(v, 6, np.array([[0, 7]])).decode() == "0,7,1.500000,3000000000000.000000,,-2.000000\n"
+
+
+def test_cameras_on_two_threads_equal_one_pass(setup):
+    """Blocks of 8 frames: the cameras are projected on two threads (F > chunk); one block of
+    all 40 frames: in a loop. Same 2D, visibility and forward-filled boxes."""
+    sp, poses, bp, cams, prop = setup
+    threaded = propagate(poses, bp, sp, cams, chunk=8)
+    assert len(cams) > 1 and prop.points3d.shape[0] > 8
+    for name in ("points2d", "visible", "bbox"):
+        assert np.array_equal(getattr(threaded, name), getattr(prop, name), equal_nan=True), name
+    assert prop.visible.any() and not prop.visible.all()  # bird 3 walks out of Cam1's view
