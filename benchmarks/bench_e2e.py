@@ -19,7 +19,12 @@ COMMIT``) on the same session: each round runs the steps with this code, then wi
 same load. Every step runs from the temporary folder with ``PYTHONPATH`` naming its checkout
 (``python -m`` run inside a checkout would put that checkout first on the path).
 
-Prints one table row per step and length, plus the load average.
+Prints one table row per step and length, plus the load average and ``host s``: the seconds
+of a fixed single-threaded numpy workload timed just before the step (:func:`host_seconds`).
+The machines here run faster and slower by up to 1.5x over the day, CPU time included (other
+tenants share the memory and caches); ``host s`` is a rough gauge of that, one core's worth:
+it does not see everything that slows two busy threads, so compare sides of ``--against``
+over several rounds rather than single rows.
 """
 
 from __future__ import annotations
@@ -56,15 +61,29 @@ def timed(argv: list[str], code: Path = HERE) -> tuple[float, float, float, int,
             os.getloadavg()[0])
 
 
+def host_seconds() -> float:
+    """Seconds of a fixed single-threaded workload (sorts and element-wise passes over 32 MB
+    arrays, about 0.5 s on an unloaded machine here): how fast this machine runs right now."""
+    import numpy as np
+
+    a = np.random.default_rng(0).random(4_000_000)
+    start = time.perf_counter()
+    for _ in range(4):
+        np.sort(a)
+        np.exp(a).sum()
+        (a * a + a).sum()
+    return time.perf_counter() - start
+
+
 def session(root: Path, seconds: float, birds: int, resolution: str) -> tuple[Path, list]:
     rows = []
     if not any(root.glob("Pigeon*/Sequence*")):
         rows.append(("synth", *timed(["synth", str(root), "--birds", str(birds), "--seconds",
                                       str(seconds), "--no-video", "--resolution", resolution,
-                                      "--no-progress"])))
+                                      "--no-progress"]), float("nan")))
     seq = next(root.glob("Pigeon*/Sequence*"))
     if not (seq / "POP3DAP_Data" / "Data" / f"{seq.name}.annotations.csv").exists():
-        rows.append(("annotate-sim", *timed(["annotate-sim", str(seq)])))
+        rows.append(("annotate-sim", *timed(["annotate-sim", str(seq)]), float("nan")))
     return seq, rows
 
 
@@ -75,16 +94,18 @@ def step_argv(step: str, seq: Path, out: Path) -> list[str]:
 
 
 def print_medians(seconds: float, rows: list) -> None:
-    """One line per step timed more than once: median, lowest and highest wall and CPU seconds."""
+    """One line per step timed more than once: median, lowest and highest wall and CPU seconds
+    (and the host workload's seconds beside them)."""
     import statistics
 
     for name in dict.fromkeys(r[0] for r in rows):
         runs = [r for r in rows if r[0] == name]
         if len(runs) > 1:
-            wall, cpu = [r[1] for r in runs], [r[2] for r in runs]
+            wall, cpu, host = [r[1] for r in runs], [r[2] for r in runs], [r[6] for r in runs]
             print(f"{seconds:>7.0f}s {name:>21} median wall {statistics.median(wall):.1f} s "
                   f"({min(wall):.1f}-{max(wall):.1f}), CPU {statistics.median(cpu):.1f} s "
-                  f"({min(cpu):.1f}-{max(cpu):.1f}) over {len(runs)} runs")
+                  f"({min(cpu):.1f}-{max(cpu):.1f}) over {len(runs)} runs; host "
+                  f"{min(host):.2f}-{max(host):.2f} s")
 
 
 def main() -> None:
@@ -99,7 +120,8 @@ def main() -> None:
     args = parser.parse_args()
     base = args.keep or Path(tempfile.mkdtemp(prefix="pop3d_e2e_"))
     print(f"load average before: {os.getloadavg()}")
-    print(f"{'length':>8} {'step':>21} {'wall s':>8} {'CPU s':>7} {'peak GiB':>9} {'rc':>3} {'load':>5}")
+    print(f"{'length':>8} {'step':>21} {'wall s':>8} {'CPU s':>7} {'peak GiB':>9} {'rc':>3} {'load':>5} "
+          f"{'host s':>6}")
     try:
         for seconds in args.seconds:
             root = base / f"s{int(seconds)}"
@@ -110,10 +132,11 @@ def main() -> None:
                     for step in args.steps:
                         out = base / f"coco{int(seconds)}"
                         shutil.rmtree(out, ignore_errors=True)
-                        rows.append((label + step, *timed(step_argv(step, seq, out), code)))
-            for name, wall, cpu, rss, rc, load in rows:
-                print(f"{seconds:>7.0f}s {name:>21} {wall:8.1f} {cpu:7.1f} {rss:9.2f} {rc:3d} {load:5.1f}",
-                      flush=True)
+                        host = host_seconds()
+                        rows.append((label + step, *timed(step_argv(step, seq, out), code), host))
+            for name, wall, cpu, rss, rc, load, host in rows:
+                print(f"{seconds:>7.0f}s {name:>21} {wall:8.1f} {cpu:7.1f} {rss:9.2f} {rc:3d} {load:5.1f} "
+                      f"{host:6.2f}", flush=True)
             print_medians(seconds, rows)
     finally:
         if args.keep is None:
