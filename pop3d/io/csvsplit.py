@@ -49,8 +49,8 @@ def _cuts(raw: bytes) -> list[int]:
     """Byte offsets ``[first data line, ..., len(raw)]`` cutting the data lines into :data:`PARTS` parts."""
     head = raw.index(b"\n") + 1
     size = len(raw) - head
-    inner = [raw.find(b"\n", head + size * i // PARTS) + 1 for i in range(1, PARTS)]
-    return [head] + [c for c in inner if 0 < c < len(raw)] + [len(raw)]
+    inner = {raw.find(b"\n", head + size * i // PARTS) + 1 for i in range(1, PARTS)}  # long lines: fewer cuts
+    return [head] + sorted(c for c in inner if head < c < len(raw)) + [len(raw)]
 
 
 def parse_in_parts(path: Path, raw: bytes, required_frame: bool, frame_column: str, chunk_rows: int):
@@ -80,6 +80,8 @@ def parse_in_parts(path: Path, raw: bytes, required_frame: bool, frame_column: s
 
     def part(i: int) -> int:
         offset = first[i]
+        if cuts[i] == cuts[i + 1]:  # a header and no rows
+            return 0
         stream = io.BufferedReader(_Slice(raw, cuts[i], cuts[i + 1]), 1 << 20)
         try:
             with pd.read_csv(stream, header=None, names=names, low_memory=False, encoding="utf-8",

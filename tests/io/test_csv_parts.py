@@ -77,3 +77,17 @@ def test_a_missing_frame_column_is_named(tmp_path, monkeypatch):
     (tmp_path / "nf.csv").write_text(",a,b\n" + "".join(f"{i},{i}.5,1\n" for i in range(40)))
     with pytest.raises(FormatError, match="no 'frame' column"):
         csvtable.read_table(tmp_path / "nf.csv")
+
+
+def test_long_lines_and_a_header_alone(tmp_path, monkeypatch):
+    monkeypatch.setattr(csvsplit, "SPLIT_BYTES", 64)
+    monkeypatch.setattr(csvsplit, "PARTS", 7)
+    cols = [f"c{j}" for j in range(40)]
+    head = ",frame," + ",".join(cols) + "\n"
+    rows = [f"{i},{i}," + ",".join(f"{i * j}.25" for j in range(40)) + "\n" for i in range(2)]  # 2 rows, 7 parts
+    (tmp_path / "long.csv").write_text(head + "".join(rows))
+    tab = csvtable.read_table(tmp_path / "long.csv")
+    assert tab.frames.tolist() == [0, 1] and tab.values[1, 3] == 3.25 and tab.columns == cols
+    (tmp_path / "head.csv").write_text(head)
+    alone = csvtable.read_table(tmp_path / "head.csv")
+    assert alone.values.shape == (0, 40) and alone.columns == cols
