@@ -296,7 +296,9 @@ def annotation_test(pred_px, likelihood, cams, ann3, size_px, species, posed, cf
     cfg : pop3d.qa.flags.FlagConfig
 
     The frames are processed in blocks of :data:`CHUNK_FRAMES` (every step but the
-    noise model and the Bonferroni level is per frame), so memory stays bounded.
+    noise model and the Bonferroni level is per frame), so memory stays bounded; the
+    annotated keypoints' projections (C, F, B, K, 2) float64 are kept from the noise
+    model's pass to the test's (0.2 GiB at 36,000 frames x 10 birds, one projection less).
     """
     cams = list(cams)
     likelihood = np.asarray(likelihood)
