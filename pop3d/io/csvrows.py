@@ -18,7 +18,7 @@ from ..errors import FormatError
 if TYPE_CHECKING:
     from .csvtable import Table
 
-__all__ = ["pick_lines", "read_rows"]
+__all__ = ["countable_by_lines", "pick_lines", "read_rows"]
 
 
 def line_ends(raw: bytes, block: int = 1 << 24) -> np.ndarray:
@@ -28,13 +28,19 @@ def line_ends(raw: bytes, block: int = 1 << 24) -> np.ndarray:
     return np.concatenate(parts) if parts else np.zeros(0, np.int64)
 
 
+def countable_by_lines(raw: bytes) -> bool:
+    """True when every line of CSV bytes is one record: no quotes, carriage returns or blank
+    lines, and a final newline (so a row's number is the count of newlines before it)."""
+    return raw.endswith(b"\n") and b'"' not in raw and b"\r" not in raw and b"\n\n" not in raw
+
+
 def pick_lines(raw: bytes, rows) -> bytes | None:
     """The header line and data rows ``rows`` (0-based, increasing; past the end left out) of CSV bytes.
 
     Returns None when the text is not plain enough to count rows by lines (quotes,
     carriage returns, blank lines, no final newline): the caller then parses it all.
     """
-    if not raw.endswith(b"\n") or b'"' in raw or b"\r" in raw or b"\n\n" in raw:
+    if not countable_by_lines(raw):
         return None
     rows = np.asarray(rows, np.int64)
     if rows.size and (rows[0] < 0 or np.any(np.diff(rows) <= 0)):

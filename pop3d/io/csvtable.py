@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import csv
 import io
+import itertools
 import os
 import re
 from dataclasses import dataclass, field
@@ -112,26 +113,48 @@ def _first_bad_cell(path: Path, df: pd.DataFrame, col: str, offset: int = 0):
 PARSE_ROWS = 1024
 
 
-def _parse_chunks(path: Path, source):
+def _parse_chunks(path: Path, source, names=None):
     """DataFrames of :data:`PARSE_ROWS` rows (at least one, maybe empty: a header-only file).
 
-    ``source``: the checked bytes, or ``path`` itself (pandas then reads the file a buffer at
-    a time, so its whole text is not held while it is parsed).
+    ``source``: the checked bytes, ``path`` itself (pandas then reads the file a buffer at
+    a time, so its whole text is not held while it is parsed), or a stream of data lines
+    with ``names`` their columns (no header line; :mod:`.csvsplit`'s parts).
     """
     def src():
         return io.BytesIO(source) if isinstance(source, bytes) else source
 
+    head = {} if names is None else {"header": None, "names": names}
     try:
         with pd.read_csv(src(), low_memory=False, encoding="utf-8", chunksize=PARSE_ROWS,
-                         compression=None) as chunks:  # never by the file name: the bytes checked are parsed
+                         compression=None, **head) as chunks:  # never by the file name: the bytes checked are parsed
             n = 0
             for chunk in chunks:
                 n += 1
                 yield chunk
         if n == 0:
-            yield pd.read_csv(src(), nrows=0, encoding="utf-8", compression=None)
+            yield pd.read_csv(src(), nrows=0, encoding="utf-8", compression=None, **head)
     except (ValueError, OverflowError, UnicodeDecodeError) as exc:  # ParserError, EmptyDataError
         raise FormatError(path, f"cannot parse CSV: {_one_line(exc)}") from None
+
+
+def _kept_columns(path: Path, columns, required_frame: bool, frame_column: str) -> list:
+    """The columns a table keeps (index columns dropped: blank or ``Unnamed``); refuses a
+    table without ``frame_column`` when ``required_frame``."""
+    keep = [c for c in columns if str(c).strip() and not str(c).startswith("Unnamed")]
+    if frame_column not in keep and required_frame:
+        raise FormatError(path, f"no {frame_column!r} column (header must be "
+                                f"',{frame_column},<columns>...')", line=1)
+    return keep
+
+
+def _fill_chunks(path: Path, chunks, keep: list, frame_column: str, frames, values, offset: int) -> int:
+    """Write parsed chunks' frames and values into ``frames`` / ``values`` from row ``offset``
+    (the first chunk's first row is on the file's line ``offset + 2``); returns the end row."""
+    for df in chunks:
+        end = offset + len(df)
+        frames[offset:end], values[offset:end] = _chunk_values(path, df, keep, frame_column, offset)
+        offset = end
+    return offset
 
 
 def _chunk_values(path: Path, df: pd.DataFrame, keep: list, frame_column: str, offset: int):
@@ -222,7 +245,7 @@ def read_table(path, required_frame: bool = True, frame_column: str = "frame",
     if max_rows is None:  # a large plain table: in parts, on threads
         from .csvsplit import parse_in_parts
 
-        parsed = parse_in_parts(path, raw, required_frame, frame_column, PARSE_ROWS)
+        parsed = parse_in_parts(path, raw, required_frame, frame_column)
     if parsed is None:
         most = raw.count(b"\n") + 1  # data rows at most (blank lines are skipped)
         whole = max_rows is None and not bom and len(raw) == before.st_size
@@ -241,21 +264,13 @@ def read_table(path, required_frame: bool = True, frame_column: str = "frame",
 
 def _parse_table(path: Path, source, most: int, required_frame: bool, frame_column: str):
     """(frames (N,), column names, values (N, K)) parsed from ``source`` (checked bytes or the path)."""
-    frames, values = np.empty(0, np.int64), np.empty((0, 0))
-    keep: list = []
-    offset = 0  # data rows before the chunk (its first row is on line offset + 2)
-    for n, df in enumerate(_parse_chunks(path, source)):
-        if n == 0:
-            keep = [c for c in df.columns if str(c).strip() and not str(c).startswith("Unnamed")]
-            if frame_column not in keep and required_frame:
-                raise FormatError(path, f"no {frame_column!r} column (header must be "
-                                        f"',{frame_column},<columns>...')", line=1)
-            frames = np.empty(most, np.int64)  # filled chunk by chunk: no second copy of the values
-            values = np.empty((most, len([c for c in keep if c != frame_column])), np.float64)
-        end = offset + len(df)
-        frames[offset:end], values[offset:end] = _chunk_values(path, df, keep, frame_column, offset)
-        offset = end
-    return frames[:offset], [str(c) for c in keep if c != frame_column], values[:offset]
+    chunks = _parse_chunks(path, source)
+    first = next(chunks)  # always one, maybe empty
+    keep = _kept_columns(path, first.columns, required_frame, frame_column)
+    frames = np.empty(most, np.int64)  # filled chunk by chunk: no second copy of the values
+    values = np.empty((most, len([c for c in keep if c != frame_column])), np.float64)
+    end = _fill_chunks(path, itertools.chain([first], chunks), keep, frame_column, frames, values, 0)
+    return frames[:end], [str(c) for c in keep if c != frame_column], values[:end]
 
 
 def _changed(path: Path, before: os.stat_result) -> bool:

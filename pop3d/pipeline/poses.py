@@ -335,6 +335,10 @@ def video_to_mocap(sync, frames, model: str = "auto", offset: float = 0.0, outsi
     return m + offset
 
 
+#: video frames from which :func:`poses_at_video_frames` interpolates on two threads
+_THREADED_FRAMES = 4096
+
+
 def poses_at_video_frames(poses: PoseSeries, sync, n_frames: int | None = None,
                           outside: str = "nan", limit: float = np.inf, frames=None,
                           model: str = "piecewise", offset: float = 0.0,
@@ -385,10 +389,6 @@ def poses_at_video_frames(poses: PoseSeries, sync, n_frames: int | None = None,
         one(halves[0])
     return PoseSeries(list(poses.birds), list(poses.bodies), video, R, t, res, n,
                       mocap_time=m, problems=problems)
-
-
-#: video frames from which :func:`poses_at_video_frames` interpolates on two threads
-_THREADED_FRAMES = 4096
 
 
 def _interpolated(poses: PoseSeries, rows):

@@ -32,7 +32,7 @@ def test_parts_give_the_values_of_one_parse(tmp_path, monkeypatch, parts):
     monkeypatch.setattr(csvsplit, "SPLIT_BYTES", 1024)
     monkeypatch.setattr(csvsplit, "PARTS", parts)
     raw = p.read_bytes()
-    frames, columns, values = csvsplit.parse_in_parts(p, raw, True, "frame", 16)  # it did split
+    frames, columns, values = csvsplit.parse_in_parts(p, raw, True, "frame")  # it did split
     tab = csvtable.read_table(p)
     ref = _one_parse(p)
     assert np.array_equal(frames, np.arange(301) + 7) and columns == list("vwxyz")
@@ -57,7 +57,7 @@ def test_the_first_error_in_the_file_is_reported(tmp_path, monkeypatch):
     assert "line 22" in str(both.value) and "'early'" in str(both.value)
     assert str(both.value) == str(pytest.raises(FormatError, _one_parse, tmp_path / "both.csv").value)
     with pytest.raises(FormatError, match="line 22"):  # from the parts themselves
-        csvsplit.parse_in_parts(tmp_path / "both.csv", (tmp_path / "both.csv").read_bytes(), True, "frame", 16)
+        csvsplit.parse_in_parts(tmp_path / "both.csv", (tmp_path / "both.csv").read_bytes(), True, "frame")
 
 
 def test_text_it_cannot_count_is_parsed_in_one_go(tmp_path, monkeypatch):
@@ -65,7 +65,7 @@ def test_text_it_cannot_count_is_parsed_in_one_go(tmp_path, monkeypatch):
     body = "".join(f"{i},{i},{i}.5\n" for i in range(50))
     for text in (",frame,a\n" + body + "\n" + body, ',frame,a\n0,0,"1"\n' + body,
                  (",frame,a\n" + body).replace("\n", "\r\n"), ",frame,a\n" + body.rstrip("\n")):
-        assert csvsplit.parse_in_parts(tmp_path, text.encode(), True, "frame", 16) is None
+        assert csvsplit.parse_in_parts(tmp_path, text.encode(), True, "frame") is None
     lines = body.splitlines(True)
     (tmp_path / "blank.csv").write_text(",frame,a\n" + "".join(lines[:20]) + "\n" + "".join(lines[20:]))
     tab = csvtable.read_table(tmp_path / "blank.csv")
