@@ -66,7 +66,10 @@ def phases(sequence: Path, profile: Path | None) -> None:
     """Wall, CPU and peak RSS after each phase of the QA step (mode 2)."""
     import cProfile
 
+    from pop3d.qa.heap import one_malloc_arena
     from pop3d.qa.step import qa_steps
+
+    one_malloc_arena()  # as `pop3d qa` does
 
     prof = cProfile.Profile(time.process_time) if profile else None
     t0, c0 = time.perf_counter(), time.process_time()

@@ -90,8 +90,10 @@ def _predictions(seq, path, mapping, camera=None):
 
 def run_qa_cmd(args) -> int:
     from ..qa.flags import FlagConfig  # scipy.stats, pandas: deferred, +1.3 s on `pop3d --help`
+    from ..qa.heap import one_malloc_arena
     from ..qa.step import qa_steps  # scipy.stats, pandas: deferred, +1.3 s on `pop3d --help`
 
+    one_malloc_arena()  # this process runs one QA: its threads share what they free
     cfg = FlagConfig(alpha=args.alpha, max_outlier_fraction=args.max_outliers,
                      min_keypoints=args.min_keypoints, min_cameras=args.min_cameras,
                      likelihood_threshold=args.likelihood)

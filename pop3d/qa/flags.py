@@ -123,17 +123,34 @@ def detector_errors(pred_px, likelihood, prop_px, size_px, threshold: float, key
     -------
     err : (C, F, B, K) float64, bird sizes, NaN = not tested
     unsure : (C, F, B, K) bool, predicted and posed but below the threshold
+
+    The cameras are computed two at a time on threads (numpy's passes release the GIL; each
+    camera writes only its own slice), with the values of one camera after the other and the
+    caller's floating-point error handling (``np.errstate``).
     """
+    from concurrent.futures import ThreadPoolExecutor
+
     pred_px, prop_px = np.asarray(pred_px), np.asarray(prop_px)
-    if keypoint_index is None:
-        e = distance(pred_px, prop_px)                            # = np.linalg.norm(...), bit for bit
-    else:
-        e = np.empty(pred_px.shape[:-1])
-        for j, k in enumerate(keypoint_index):
-            e[..., j] = distance(pred_px[..., j, :], prop_px[..., k, :])
-    e /= np.asarray(size_px)[..., None]
-    unsure = np.isfinite(e) & (np.asarray(likelihood) < threshold)
-    return np.where(unsure, np.nan, e), unsure
+    size_px, likelihood = np.asarray(size_px), np.asarray(likelihood)
+    err = np.empty(pred_px.shape[:-1])
+    unsure = np.empty(err.shape, bool)
+    caller = np.geterr()
+
+    def one(c: int) -> None:
+        e = err[c]
+        with np.errstate(**caller):
+            if keypoint_index is None:
+                e[...] = distance(pred_px[c], prop_px[c])            # = np.linalg.norm(...), bit for bit
+            else:
+                for j, k in enumerate(keypoint_index):
+                    e[..., j] = distance(pred_px[c, ..., j, :], prop_px[c, ..., k, :])
+            e /= size_px[c][..., None]
+            unsure[c] = np.isfinite(e) & (likelihood[c] < threshold)
+        e[unsure[c]] = np.nan
+
+    with ThreadPoolExecutor(2) as pool:
+        list(pool.map(one, range(err.shape[0])))
+    return err, unsure
 
 
 def gesd_outliers(err, alpha: float, max_fraction: float, problems: list, names=None) -> np.ndarray:
@@ -203,7 +220,26 @@ def detector_flags(err, unsure, outlier, keypoint_body, n_bodies: int, posed, cf
     Returns
     -------
     dict reason -> (mask (F, B, NB) bool, score (F, B, NB) float64)
+
+    Every value is per frame: the frames are combined :data:`COMBINE_FRAMES` at a time, so
+    the (C, F, B, ...) temporaries stay small (the QA runs it beside the detector-3D test).
     """
+    F, B = posed.shape[:2]
+    out = {r: (np.zeros((F, B, n_bodies), bool), np.zeros((F, B, n_bodies))) for r in ("detector", "low_likelihood")}
+    for s in range(0, F, COMBINE_FRAMES):
+        at = slice(s, s + COMBINE_FRAMES)
+        part = _combine(err[:, at], unsure[:, at], outlier[:, at], keypoint_body, n_bodies, posed[at], cfg)
+        for reason, (mask, score) in part.items():
+            out[reason][0][at], out[reason][1][at] = mask, score
+    return out
+
+
+#: frames per pass of :func:`detector_flags`
+COMBINE_FRAMES = 4096
+
+
+def _combine(err, unsure, outlier, keypoint_body, n_bodies: int, posed, cfg: FlagConfig):
+    """:func:`detector_flags` on a block of frames (same parameters and result)."""
     onehot = (np.asarray(keypoint_body)[:, None] == np.arange(n_bodies)[None]).astype(np.int64)
     n_out = _per_body(outlier, keypoint_body, n_bodies)
     n_tested = _per_body(np.isfinite(err), keypoint_body, n_bodies)
@@ -215,9 +251,7 @@ def detector_flags(err, unsure, outlier, keypoint_body, n_bodies: int, posed, cf
     need = np.maximum(np.minimum(cfg.min_cameras, n_testable), 1)
     flagged = (votes >= need) & (votes > 0) & posed
     body_err = _body_median(err, onehot)                                   # (C, F, B, NB)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        score = _nanmedian_small(np.where(vote, body_err, np.nan), axis=0)
+    score = _nanmedian_small(np.where(vote, body_err, np.nan), axis=0)
     low = posed & (n_testable < cfg.min_cameras) & ((n_unsure >= cfg.min_keypoints).any(0))
     low_score = n_unsure.sum(0) / np.maximum(per_body * err.shape[0], 1)
     return {"detector": (flagged, np.nan_to_num(score)), "low_likelihood": (low & ~flagged, low_score)}
@@ -234,21 +268,19 @@ def _per_body(mask, keypoint_body, n_bodies: int) -> np.ndarray:
 
 def _nanmedian_small(x, axis: int) -> np.ndarray:
     """Median ignoring NaN along a short axis (NaN where all are NaN); much faster than
-    ``np.nanmedian`` for axes of a few elements."""
+    ``np.nanmedian`` for axes of a few elements. Warns of nothing (floating-point errors are
+    ignored with ``np.errstate``, which is per thread), so threads may call it."""
     x = np.sort(np.moveaxis(np.asarray(x, dtype=np.float64), axis, -1), axis=-1)   # NaN last
     n = np.isfinite(x).sum(-1)
     lo = np.take_along_axis(x, np.maximum((n - 1) // 2, 0)[..., None], -1)[..., 0]
     hi = np.take_along_axis(x, np.maximum(n // 2, 0)[..., None], -1)[..., 0]
-    return np.where(n > 0, 0.5 * (lo + np.where(n > 1, hi, lo)), np.nan)
+    with np.errstate(all="ignore"):
+        return np.where(n > 0, 0.5 * (lo + np.where(n > 1, hi, lo)), np.nan)
 
 
 def _body_median(err, onehot):
     """(C, F, B, NB) median normalised error over each body's tested keypoints."""
-    out = []
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        for n in range(onehot.shape[1]):
-            out.append(_nanmedian_small(err[..., onehot[:, n] == 1], axis=-1))
+    out = [_nanmedian_small(err[..., onehot[:, n] == 1], axis=-1) for n in range(onehot.shape[1])]
     return np.stack(out, axis=-1)
 
 

@@ -28,6 +28,8 @@ import numpy as np
 
 from pop3d.errors import Pop3dError
 
+from .lastaxis import all_finite
+
 __all__ = ["FILL_CODES", "MEASURED", "LINEAR", "SPLINE", "HYBRID", "MISSING", "GapStats",
            "gap_runs", "body_missing", "gap_statistics", "FillResult", "fill_gaps"]
 
@@ -73,8 +75,7 @@ def body_missing(points, species) -> np.ndarray:
     points : (F, B, P, 3) float64, world mm, NaN = missing
     species : pop3d.species.Species
     """
-    pts = np.asarray(points)
-    nan = ~np.isfinite(pts).all(-1)                                # (F, B, P)
+    nan = ~all_finite(np.asarray(points))                          # (F, B, P)
     out = [nan[:, :, species.body_point_index(b)].all(-1) for b in range(len(species.bodies))]
     return np.stack(out, axis=-1)
 
@@ -136,7 +137,7 @@ class GapStats:
         return "\n".join(lines)
 
 
-def gap_statistics(points, species, birds) -> GapStats:
+def gap_statistics(points, species, birds, missing=None) -> GapStats:
     """Gap statistics per bird and rigid body.
 
     Parameters
@@ -144,8 +145,9 @@ def gap_statistics(points, species, birds) -> GapStats:
     points : (F, B, P, 3) float64, world mm, NaN = missing
     species : pop3d.species.Species
     birds : sequence of str (B)
+    missing : (F, B, NB) bool, optional, ``body_missing(points, species)`` when already known
     """
-    miss = body_missing(points, species)                          # (F, B, NB)
+    miss = body_missing(points, species) if missing is None else missing       # (F, B, NB)
     F, B, NB = miss.shape
     series, start, length = gap_runs(miss)
     cat = np.digitize(length, [2, 31])                            # 0: 1, 1: 2-30, 2: >30

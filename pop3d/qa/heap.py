@@ -29,7 +29,7 @@ import ctypes.util
 import os
 import threading
 
-__all__ = ["reuse_freed_memory", "HOLD_BYTES"]
+__all__ = ["reuse_freed_memory", "one_malloc_arena", "HOLD_BYTES"]
 
 #: mmap and trim threshold while a run holds the context: blocks up to 1 GiB come from the heap
 HOLD_BYTES = 1 << 30
@@ -39,6 +39,7 @@ RESTORED_BYTES = (32 << 20, 64 << 20)
 
 _M_TRIM_THRESHOLD = -1
 _M_MMAP_THRESHOLD = -3
+_M_ARENA_MAX = -8
 
 _lock = threading.Lock()
 _holders = 0
@@ -48,6 +49,25 @@ def _user_tuned() -> bool:
     """True when the environment sets malloc's thresholds (then they are the user's to keep)."""
     return ("MALLOC_MMAP_THRESHOLD_" in os.environ or "MALLOC_TRIM_THRESHOLD_" in os.environ
             or "glibc.malloc." in os.environ.get("GLIBC_TUNABLES", ""))
+
+
+def one_malloc_arena() -> bool:
+    """Make every thread of this process allocate from glibc's main arena (``M_ARENA_MAX`` 1);
+    True when it was set.
+
+    A QA run works on three threads (the caller and two workers). With an arena per thread,
+    what one thread frees under :func:`reuse_freed_memory` stays in that thread's arena and
+    serves only it; with one arena every thread reuses it: the peak RSS of ``pop3d qa`` at 36k
+    frames x 10 birds is 1.68-1.69 GiB instead of 1.72-1.85 GiB (its work on a side thread
+    beside the detector-3D test), in the same time. glibc keeps the limit for the rest of the
+    process (``mallopt`` cannot restore "one per core"), so this is for a process that runs QA
+    as its whole work (the ``pop3d qa`` command calls it first), not for the app. Does nothing without glibc, or
+    where the environment sets the limit (``MALLOC_ARENA_MAX``, ``glibc.malloc.arena_max``).
+    """
+    if "MALLOC_ARENA_MAX" in os.environ or "glibc.malloc.arena_max" in os.environ.get("GLIBC_TUNABLES", ""):
+        return False
+    libc = _glibc()
+    return libc is not None and bool(libc.mallopt(_M_ARENA_MAX, ctypes.c_int(1)))
 
 
 def _glibc():

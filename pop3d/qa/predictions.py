@@ -135,9 +135,8 @@ def map_predictions(raws: dict, cameras, birds, keypoints, n_frames: int,
     _check_mapping_targets(mapping, birds, keypoints)
     C, B, K = len(cameras), len(birds), len(keypoints)
     placed = False
-    pts = np.full((C, n_frames, B, K, 2), np.nan)
-    lik = np.full((C, n_frames, B, K), np.nan)
     problems, sources = [], []
+    places: list[tuple | None] = [None] * C
     for c, cam in enumerate(cameras):
         raw = raws.get(cam)
         if raw is None:
@@ -164,7 +163,7 @@ def map_predictions(raws: dict, cameras, birds, keypoints, n_frames: int,
         kk = np.array(list(kmap.values()), dtype=int)
         if ii.size and jj.size:
             placed = True
-            _place(pts[c], lik[c], raw, rows, frames, (ii, bb), (jj, kk))
+            places[c] = (raw, rows, frames, (ii, bb), (jj, kk))
         if not raw.has_likelihood:
             problems.append(f"{raw.path.name}: no likelihood column; predictions treated as confident")
     if not placed and any(sources):
@@ -173,14 +172,40 @@ def map_predictions(raws: dict, cameras, birds, keypoints, n_frames: int,
                          f"({', '.join(birds)}) or keypoints: "
                          + (unmatched[0] if unmatched else "no row inside the sequence's frames")
                          + "; give a mapping file (--mapping, see docs/qa.md)")
-    bad = ~all_finite(pts)
-    pts[bad] = np.nan
-    lik[bad] = np.nan
-    empty = [f"{cameras[c]}:{birds[b]}:{keypoints[k]}" for c, b, k in
-             zip(*np.nonzero(bad.all(axis=1))) if sources[c]]
+    pts, lik, never = _stack(places, n_frames, B, K)
+    empty = [f"{cameras[c]}:{birds[b]}:{keypoints[k]}" for c, b, k in zip(*np.nonzero(never)) if sources[c]]
     if empty:
         problems.append(f"{len(empty)} all-NaN prediction column(s), e.g. {empty[0]}")
     return Predictions(pts, lik, tuple(cameras), tuple(birds), tuple(keypoints), sources, problems)
+
+
+def _stack(places: list, n_frames: int, B: int, K: int):
+    """The (C, F, B, K, 2) px and (C, F, B, K) likelihood arrays of :func:`map_predictions`, NaN
+    where a camera has no prediction or a coordinate is not finite, and (C, B, K) bool: never
+    predicted. ``places``: per camera, :func:`_place`'s arguments after ``pts, lik``, or None.
+
+    Each camera is filled on its own thread, two at a time (numpy's fills and copies release
+    the GIL; a camera writes only its own slice): the values of one camera after the other.
+    """
+    from concurrent.futures import ThreadPoolExecutor
+
+    C = len(places)
+    pts, lik = np.empty((C, n_frames, B, K, 2)), np.empty((C, n_frames, B, K))
+
+    def one(c: int) -> np.ndarray:
+        pts[c].fill(np.nan)
+        lik[c].fill(np.nan)
+        if places[c] is not None:
+            _place(pts[c], lik[c], *places[c])
+        bad = ~all_finite(pts[c])
+        pts[c][bad] = np.nan
+        lik[c][bad] = np.nan
+        return np.asarray(bad.all(axis=0))
+
+    if C < 2:
+        return pts, lik, np.array([one(c) for c in range(C)]).reshape(C, B, K)
+    with ThreadPoolExecutor(2) as pool:
+        return pts, lik, np.stack(list(pool.map(one, range(C))))
 
 
 def _place(pts, lik, raw, rows, frames, birds, keypoints) -> None:

@@ -79,31 +79,78 @@ def run_qa(seq, predictions=None, mocap=None, cfg: FlagConfig | None = None) -> 
         Rigid-fit residuals and marker distances; without it those flags are skipped.
     cfg : FlagConfig, optional
     """
+    from concurrent.futures import ThreadPoolExecutor
+
     cfg = cfg or FlagConfig()
     t0 = time.perf_counter()
     sp = seq.species
     bodies = [b.prefix for b in sp.bodies]
     missing = body_missing(seq.points3d, sp)
-    posed = ~missing
-    problems, inputs = [], []
-    flags, filt, errors, det3 = {}, {}, None, None
-    if predictions is not None:
-        kp = sp.keypoint_point_index
-        size = bird_size_px(seq.points3d, seq.cameras, kp)
-        errors, unsure = detector_errors(predictions.points_px, predictions.likelihood,
-                                         seq.points2d, size, cfg.likelihood_threshold, keypoint_index=kp)
-        outl = gesd_outliers(errors, cfg.alpha, cfg.max_outlier_fraction, problems,
-                             (seq.camera_names, sp.keypoint_names))
-        paper = detector_flags(errors, unsure, outl, sp.keypoint_body, len(bodies), posed, cfg)
-        filt["detector"] = paper["detector"]
-        det3 = annotation_test(predictions.points_px, predictions.likelihood, seq.cameras,
-                               seq.points3d[:, :, kp], size, sp, posed, cfg)
-        flags["detector_3d"] = (det3.mask, det3.score)
-        flags["low_likelihood"] = paper["low_likelihood"]
-        problems += list(predictions.problems)
-        inputs += [Path(p) for p in predictions.sources if p]
-    else:
+    with ThreadPoolExecutor(1, thread_name_prefix="pop3d-qa-pose-flags") as side:
+        poses = side.submit(_pose_flags, seq, mocap, missing, cfg)
+        flags, filt, errors, reports, problems, inputs = _prediction_flags(seq, predictions, ~missing, cfg,
+                                                                           side)
+        more, more_problems, more_inputs = poses.result()
+    flags.update(more)
+    problems += more_problems
+    inputs += more_inputs
+    table = flag_rows(flags, seq.birds, bodies)
+    filter_table = flag_rows(filt, seq.birds, bodies)
+    masks = {r: m for r, (m, _) in flags.items()}
+    filter_masks = {r: m for r, (m, _) in filt.items()}
+    summary = _summary(seq, table, {**masks, **filter_masks}, cfg, problems, time.perf_counter() - t0,
+                       missing)
+    summary["gesd_filter"] = {"units": int(sum(m.sum() for m in filter_masks.values())),
+                              "meaning": "the paper's GESD filter: the detector disagrees with the "
+                                         "annotation in >= 2 cameras (either may be wrong)"}
+    summary.update(reports)
+    return QaResult(table, masks, errors, summary, problems, filter_table, filter_masks, inputs)
+
+
+def _prediction_flags(seq, predictions, posed, cfg, side):
+    """The flags from the detector's predictions (none without them): reviewer flags (reason ->
+    (mask, score)), the paper's filter, the errors (C, F, B, K), the summaries of the
+    detector-3D test and the rigidity report, problems and the files read.
+
+    The paper's flags are combined and the rigidity report computed on the ``side`` executor
+    while this thread runs the detector-3D test (numpy's passes release the GIL; those two
+    set no warnings filter, a process-wide state that the test's threads set)."""
+    from .rigidity import rigidity_report
+
+    sp = seq.species
+    problems, inputs, flags, filt = [], [], {}, {}
+    if predictions is None:
         problems.append("no predictions: detector flags skipped")
+        return flags, filt, None, {}, problems, inputs
+    kp = sp.keypoint_point_index
+    size = bird_size_px(seq.points3d, seq.cameras, kp)
+    errors, unsure = detector_errors(predictions.points_px, predictions.likelihood,
+                                     seq.points2d, size, cfg.likelihood_threshold, keypoint_index=kp)
+    outl = gesd_outliers(errors, cfg.alpha, cfg.max_outlier_fraction, problems,
+                         (seq.camera_names, sp.keypoint_names))
+    paper = side.submit(detector_flags, errors, unsure, outl, sp.keypoint_body, len(sp.bodies), posed, cfg)
+    rigidity = side.submit(rigidity_report, errors, sp.keypoint_names)
+    det3 = annotation_test(predictions.points_px, predictions.likelihood, seq.cameras,
+                           seq.points3d[:, :, kp], size, sp, posed, cfg)
+    paper = paper.result()
+    filt["detector"] = paper["detector"]
+    flags["detector_3d"] = (det3.mask, det3.score)
+    flags["low_likelihood"] = paper["low_likelihood"]
+    problems += list(predictions.problems)
+    inputs += [Path(p) for p in predictions.sources if p]
+    reports = {"detector_3d": det3.summary(sp.keypoint_names),
+               "rigidity": rigidity.result().summary(seq.birds)}
+    return flags, filt, errors, reports, problems, inputs
+
+
+def _pose_flags(seq, mocap, missing, cfg):
+    """The flags that need no predictions: mo-cap (residual, marker distance; skipped without
+    ``mocap``), motion and gaps; with their problems and the files read.
+
+    :func:`run_qa` runs it on a thread beside :func:`_prediction_flags` (numpy's passes release
+    the GIL): it sets no warnings filter (a process-wide state the other thread changes).
+    """
+    flags, problems, inputs = {}, [], []
     if mocap is not None:
         flags["residual"] = residual_flags(mocap.residual, cfg.residual_alpha,
                                            cfg.max_outlier_fraction, problems)
@@ -113,28 +160,14 @@ def run_qa(seq, predictions=None, mocap=None, cfg: FlagConfig | None = None) -> 
     else:
         problems.append("no raw mo-cap/templates (POP3DAP_Data/Data): residual and marker-distance "
                         "flags skipped")
-    flags.update(motion_flags(seq.points3d, sp, cfg))
+    flags.update(motion_flags(seq.points3d, seq.species, cfg))
     flags["gap"] = gap_flags(missing)
-    table = flag_rows(flags, seq.birds, bodies)
-    filter_table = flag_rows(filt, seq.birds, bodies)
-    masks = {r: m for r, (m, _) in flags.items()}
-    filter_masks = {r: m for r, (m, _) in filt.items()}
-    summary = _summary(seq, table, {**masks, **filter_masks}, cfg, problems, time.perf_counter() - t0)
-    summary["gesd_filter"] = {"units": int(sum(m.sum() for m in filter_masks.values())),
-                              "meaning": "the paper's GESD filter: the detector disagrees with the "
-                                         "annotation in >= 2 cameras (either may be wrong)"}
-    if det3 is not None:
-        summary["detector_3d"] = det3.summary(sp.keypoint_names)
-    if errors is not None:
-        from .rigidity import rigidity_report
-
-        summary["rigidity"] = rigidity_report(errors, sp.keypoint_names).summary(seq.birds)
-    return QaResult(table, masks, errors, summary, problems, filter_table, filter_masks, inputs)
+    return flags, problems, inputs
 
 
-def _summary(seq, table, masks, cfg, problems, seconds) -> dict:
+def _summary(seq, table, masks, cfg, problems, seconds, missing) -> dict:
     by_reason = table.groupby("reason").size().to_dict() if len(table) else {}
-    stats = gap_statistics(seq.points3d, seq.species, seq.birds)
+    stats = gap_statistics(seq.points3d, seq.species, seq.birds, missing)
     filt = np.zeros(next(iter(masks.values())).shape, bool)
     for r in FILTER_REASONS:
         if r in masks:

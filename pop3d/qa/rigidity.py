@@ -11,7 +11,6 @@ splitting a keypoint template in two reduces the squared deviation most.
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -54,6 +53,10 @@ class RigidityReport:
         return out
 
 
+#: frames per camera-median pass of :func:`rigidity_report` (bounds its copies: ~12 MB at 10 birds)
+_MEDIAN_FRAMES = 4096
+
+
 def rigidity_report(errors, keypoints, block_frames: int = 900) -> RigidityReport:
     """Median normalised error per time block, bird and keypoint.
 
@@ -62,17 +65,39 @@ def rigidity_report(errors, keypoints, block_frames: int = 900) -> RigidityRepor
     errors : (C, F, B, K) float64, normalised detector errors (bird sizes), NaN = not tested
     keypoints : sequence of str (K)
     block_frames : int, frames per block (900 = 30 s at 30 fps)
+
+    It warns of nothing and sets no warnings filter (a process-wide state), so it may run on
+    a thread beside other work (:func:`pop3d.qa.report.run_qa` does); the medians are
+    ``np.nanmedian``'s and the interquartile range ``np.nanpercentile``'s, bit for bit.
     """
     e = np.asarray(errors, dtype=np.float64)
     C, F, B, K = e.shape
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        per_frame = _nanmedian_small(e, axis=0)                              # (F, B, K)
-        starts = np.arange(0, F, block_frames)
-        med = np.stack([np.nanmedian(per_frame[s:s + block_frames], axis=0) for s in starts])
-        overall = np.nanmedian(per_frame.reshape(-1, K), axis=0)
-        q75, q25 = np.nanpercentile(med.reshape(-1, K), [75, 25], axis=0)
-    return RigidityReport(tuple(keypoints), starts.astype(np.int64), med, overall, q75 - q25)
+    per_frame = np.empty((F, B, K))                       # a block of frames at a time: small copies
+    for s in range(0, F, _MEDIAN_FRAMES):
+        per_frame[s:s + _MEDIAN_FRAMES] = _nanmedian_small(e[:, s:s + _MEDIAN_FRAMES], axis=0)
+    starts = np.arange(0, F, block_frames)
+    med = np.reshape([_nanmedian0(per_frame[s:s + block_frames]) for s in starts], (-1, B, K))
+    rows = per_frame.reshape(-1, K)
+    overall = np.array([_nanmedian0(rows[:, k]) for k in range(K)]).reshape(K)
+    blocks = med.reshape(-1, K)
+    seen = (~np.isnan(blocks)).any(0)                        # nanpercentile warns on the others
+    q = np.full((2, K), np.nan)
+    with np.errstate(all="ignore"):
+        q[:, seen] = np.nanpercentile(blocks[:, seen], [75, 25], axis=0)
+    return RigidityReport(tuple(keypoints), starts.astype(np.int64), med, overall, q[0] - q[1])
+
+
+def _nanmedian0(x) -> np.ndarray:
+    """``np.nanmedian(x, axis=0)`` for (n, ...) float64, bit for bit (NaN missing, infinities
+    kept, NaN where all are NaN), by one sort; without nanmedian's warning or its copy per column."""
+    if len(x) == 0:
+        return np.full(np.shape(x)[1:], np.nan)
+    s = np.sort(x, axis=0)                                                   # NaN last
+    n = (~np.isnan(s)).sum(0)
+    lo = np.take_along_axis(s, np.maximum((n - 1) // 2, 0)[None], 0)[0]
+    hi = np.take_along_axis(s, (n // 2)[None], 0)[0]
+    with np.errstate(all="ignore"):                                          # inf - inf
+        return np.where(n > 0, np.where(n % 2 == 1, lo, (lo + hi) / 2), np.nan)
 
 
 def suggest_split(series) -> tuple[int | None, float]:

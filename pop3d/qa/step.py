@@ -139,8 +139,6 @@ def _qa_work(sequence, workspace, predictions, mapping, camera, points, cfg, plo
     # the workspace's propagation replaces the published points: then read no table values
     lean = points != "published" and ws.propagation_path.exists()
     seq = read_sequence(seq_dir, tables="none" if lean else "all")
-    if plots:  # from here on this thread imports only pop3d modules until the plots
-        import_matplotlib_in_background()
     yield 0.1, "mo-cap quality"
     mocap = load_mocap_quality(seq, ws=ws)  # first: its large transient read meets little else in memory
     seq, source = choose_points(seq, points, ws)
@@ -150,6 +148,8 @@ def _qa_work(sequence, workspace, predictions, mapping, camera, points, cfg, plo
         yield 0.3, "reading predictions"
         pred = load_predictions(pred_path, seq.camera_names, seq.birds, seq.species.keypoint_names,
                                 seq.n_frames, mapping=mapping, camera=camera)
+    if plots:  # beside the flags' first passes, which are numpy's (no GIL), not imports or parsing
+        import_matplotlib_in_background()
     _note_inputs(ws, seq, pred_path)
     yield 0.6, "flags"
     result = run_qa(seq, pred, mocap, cfg)

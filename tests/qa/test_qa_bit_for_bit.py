@@ -139,3 +139,102 @@ def test_the_noise_model_is_noise_scale_of_the_usable_predictions(monkeypatch):
     got = detector3d.annotation_test(pred, lik, CAMS, ann, size, SP, np.ones(ann.shape[:2] + (2,), bool),
                                      FlagConfig()).noise
     assert np.isfinite(want).all() and np.array_equal(got, want)
+
+
+def test_detector_errors_on_threads_are_numpys_norm_over_the_bird_size():
+    from pop3d.qa.flags import detector_errors
+
+    rng = np.random.default_rng(12)
+    pred, prop = _messy((5, 60, 3, 4, 2), 13), _messy((5, 60, 3, 4, 2), 14)
+    size, lik = rng.uniform(20, 90, (5, 60, 3)), rng.random((5, 60, 3, 4))
+    with np.errstate(invalid="ignore", over="ignore"):
+        want = np.linalg.norm(pred - prop, axis=-1) / size[..., None]
+        unsure = np.isfinite(want) & (lik < 0.5)
+        got, got_unsure = detector_errors(pred, lik, prop, size, 0.5)
+    assert unsure.any() and np.array_equal(got_unsure, unsure)
+    assert np.array_equal(got, np.where(unsure, np.nan, want), equal_nan=True)
+
+
+def test_the_papers_flags_in_blocks_of_frames_are_those_of_one_block(monkeypatch):
+    from pop3d.qa import flags
+    from pop3d.qa.flags import FlagConfig, detector_flags
+
+    rng = np.random.default_rng(15)
+    K, kb = len(SP.keypoint_names), np.asarray(SP.keypoint_body)
+    err = rng.gamma(2.0, 0.05, (4, 100, 3, K))
+    err[rng.random(err.shape) < 0.2] = np.nan
+    outlier = np.isfinite(err) & (rng.random(err.shape) < 0.3)
+    err[1:, 10:30] = np.nan                                               # three cameras unsure here
+    unsure = ~np.isfinite(err) & (rng.random(err.shape) < 0.5)
+    unsure[1:, 10:30] = True
+    posed = rng.random((100, 3, 2)) < 0.9
+    one = detector_flags(err, unsure, outlier, kb, 2, posed, FlagConfig())
+    monkeypatch.setattr(flags, "COMBINE_FRAMES", 7)                      # 15 blocks, the last short
+    blocks = detector_flags(err, unsure, outlier, kb, 2, posed, FlagConfig())
+    assert one["detector"][0].any() and one["low_likelihood"][0].any()
+    for reason in one:
+        for a, b in zip(one[reason], blocks[reason]):
+            assert a.dtype == b.dtype and np.array_equal(a, b), reason
+
+
+def _rigidity_by_numpy(errors, block):
+    """The report's arrays as ``np.nanmedian`` and ``np.nanpercentile`` give them."""
+    import warnings
+
+    from pop3d.qa.flags import _nanmedian_small
+
+    K = errors.shape[-1]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        per_frame = _nanmedian_small(errors, axis=0)
+        med = np.stack([np.nanmedian(per_frame[s:s + block], axis=0) for s in range(0, errors.shape[1], block)])
+        overall = np.nanmedian(per_frame.reshape(-1, K), axis=0)
+        q75, q25 = np.nanpercentile(med.reshape(-1, K), [75, 25], axis=0)
+    return med, overall, q75 - q25
+
+
+@pytest.mark.parametrize("frames, birds", [(2000, 3), (901, 1), (40, 2)])
+def test_the_rigidity_report_is_numpys_medians_and_warns_of_nothing(frames, birds, monkeypatch):
+    import warnings
+
+    from pop3d.qa import rigidity
+
+    rng = np.random.default_rng(frames)
+    e = rng.gamma(2, 0.05, (4, frames, birds, 6))
+    e[rng.random(e.shape) < 0.3] = np.nan
+    e[:, :, :, 4] = np.nan                                                # a keypoint never tested
+    e[:, : frames // 2, 0, 3] = np.nan                                    # nor in the first blocks
+    e[rng.random(e.shape) < 0.002] = np.inf
+    monkeypatch.setattr(rigidity, "_MEDIAN_FRAMES", 333)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")                                    # also numpy's RuntimeWarnings
+        got = rigidity.rigidity_report(e, list("abcdef"), block_frames=300)
+    for name, want in zip(("median", "overall", "variability"), _rigidity_by_numpy(e, 300)):
+        assert getattr(got, name).shape == want.shape and getattr(got, name).tobytes() == want.tobytes(), name
+    assert np.isnan(got.overall[4]) and np.isfinite(got.overall[:4]).all()
+
+
+def test_predictions_mapped_together_are_each_camera_mapped_alone():
+    from pathlib import Path
+
+    from pop3d.qa.prediction_files import RawPredictions
+    from pop3d.qa.predictions import map_predictions
+
+    rng = np.random.default_rng(16)
+    cams, birds, kps = ["Cam1", "Cam2", "Cam3"], ["b1", "b2"], ["beak", "nose", "eye"]
+    xy = rng.uniform(0, 3000, (3, 50, 2, 3, 2))
+    xy[rng.random(xy.shape) < 0.05] = np.nan                              # one coordinate: the point goes
+    lik = rng.random((3, 50, 2, 3))
+    raws = {cam: RawPredictions(np.arange(50) if c != 1 else np.arange(50)[::-1] + 3, ["b2", "b1"],
+                                ["eye", "beak", "nose"], xy[c], lik[c], Path(f"{cam}.csv"), True)
+            for c, cam in enumerate(cams) if c != 2}                      # reversed rows, no file for Cam3
+    together = map_predictions(raws, cams, birds, kps, 60)
+    assert "camera Cam3: no prediction file" in together.problems
+    assert np.isnan(together.points_px[2]).all() and np.isnan(together.likelihood[2]).all()
+    for c, cam in enumerate(cams[:2]):
+        alone = map_predictions({cam: raws[cam]}, [cam], birds, kps, 60)
+        assert np.array_equal(together.points_px[c], alone.points_px[0], equal_nan=True)
+        assert np.array_equal(together.likelihood[c], alone.likelihood[0], equal_nan=True)
+    assert np.isfinite(together.points_px[1, 3:53]).any() and np.isnan(together.points_px[1, :3]).all()
+    half = np.isfinite(together.points_px).sum(-1) == 1
+    assert not half.any() and np.isnan(together.likelihood[~np.isfinite(together.points_px[..., 0])]).all()

@@ -97,3 +97,60 @@ def test_qa_steps_holds_the_context_only_while_it_runs(tmp_path):
     gen.close()  # a cancelled run (the app drops its generator)
     assert heap._holders == 0
 
+
+
+_ARENAS = """
+import ctypes, tempfile, threading
+import numpy as np
+from pop3d.qa import heap
+
+def arenas_used_by_threads(n=3):
+    # n threads allocate and hold a 1 MiB array at the same time, then glibc's malloc_info
+    # (XML, one <heap nr=...> per arena) is counted
+    held, ready, go = [], threading.Barrier(n + 1), threading.Event()
+    def work():
+        held.append(np.ones(1 << 17))
+        ready.wait()
+        go.wait()
+    threads = [threading.Thread(target=work) for _ in range(n)]
+    for t in threads:
+        t.start()
+    ready.wait()
+    libc = ctypes.CDLL("libc.so.6")
+    libc.fopen.restype = ctypes.c_void_p
+    with tempfile.NamedTemporaryFile("r") as out:
+        fp = libc.fopen(out.name.encode(), b"w")
+        libc.malloc_info(0, ctypes.c_void_p(fp))
+        libc.fclose(ctypes.c_void_p(fp))
+        xml = open(out.name).read()
+    go.set()
+    for t in threads:
+        t.join()
+    return xml.count("<heap nr=")
+"""
+
+
+def _arenas_in_a_fresh_process(before: str, monkeypatch) -> int:
+    import subprocess
+    import sys
+
+    monkeypatch.delenv("MALLOC_ARENA_MAX", raising=False)
+    done = subprocess.run([sys.executable, "-c", _ARENAS + before + "\nprint(arenas_used_by_threads())"],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    return int(done.stdout.split()[-1])
+
+
+def test_one_malloc_arena_makes_threads_share_the_main_arena(monkeypatch):
+    shared = _arenas_in_a_fresh_process("assert heap.one_malloc_arena()", monkeypatch)
+    own = _arenas_in_a_fresh_process("", monkeypatch)
+    assert shared == 1, shared
+    assert own > 1, own  # glibc's default: threads that allocate at once get arenas of their own
+
+
+def test_one_malloc_arena_leaves_a_users_limit_alone(monkeypatch):
+    monkeypatch.setenv("MALLOC_ARENA_MAX", "4")
+    assert heap.one_malloc_arena() is False
+    monkeypatch.delenv("MALLOC_ARENA_MAX")
+    monkeypatch.setenv("GLIBC_TUNABLES", "glibc.malloc.arena_max=4")
+    assert heap.one_malloc_arena() is False
