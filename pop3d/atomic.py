@@ -99,8 +99,11 @@ def atomic_write(path: str | Path, mode: str = "w", encoding: str | None = "utf-
 
 
 @contextlib.contextmanager
-def _staged(path: Path, mode: str, encoding, newline):
-    """A fsynced temporary file beside ``path``: yields (file, temp path); removed on error."""
+def _staged(path: Path, mode: str, encoding, newline, sync=None):
+    """A fsynced temporary file beside ``path``: yields (file, temp path); removed on error.
+
+    ``sync``: called with a duplicate of the file's descriptor once it is written and flushed,
+    to fsync (and close) it later; default: fsynced here, before the file is closed."""
     path.parent.mkdir(parents=True, exist_ok=True)
     _maybe_fault(path)
     # the writer's pid is in the name, so recover() can tell a crashed writer's leftovers
@@ -113,7 +116,10 @@ def _staged(path: Path, mode: str, encoding, newline):
                        **({} if binary else {"encoding": encoding, "newline": newline})) as fh:
             yield fh, tmp
             fh.flush()
-            os.fsync(fh.fileno())
+            if sync is None:
+                os.fsync(fh.fileno())
+            else:
+                sync(os.dup(fh.fileno()))
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
@@ -133,6 +139,35 @@ class FileSet:
         self._given = Path(root)
         self.root = self._given.absolute()
         self._staged: list[tuple[str, Path]] = []
+        self._syncs: list = []  # (target, Future) of each file's fsync
+        self._syncer = None
+
+    def _sync_later(self, target: Path):
+        """A ``sync`` for :func:`_staged`: the file is fsynced on one of :data:`SYNC_THREADS` threads
+        while the writer goes on (a thread blocked in fsync costs no CPU); :meth:`commit`
+        waits for every fsync before the renames, so each file is on disk before it is visible."""
+        from concurrent.futures import ThreadPoolExecutor
+
+        def sync(fd: int) -> None:
+            if self._syncer is None:
+                self._syncer = ThreadPoolExecutor(SYNC_THREADS, thread_name_prefix="pop3d-fsync")
+            self._syncs.append((target, self._syncer.submit(_fsync_and_close, fd)))
+        return sync
+
+    def _wait_for_syncs(self) -> None:
+        """Wait for every pending fsync; raise the first one's error (after waiting for all)."""
+        failed = None
+        for target, job in self._syncs:
+            try:
+                job.result()
+            except OSError as exc:
+                failed = failed or (target, exc)
+        self._syncs.clear()
+        if self._syncer is not None:
+            self._syncer.shutdown()
+            self._syncer = None
+        if failed is not None:
+            raise environment_problem(failed[1], failed[0].parent) from failed[1]
 
     def _target(self, path: str | Path) -> Path:
         """The file ``path`` names: absolute; relative to the current folder when it was built from a
@@ -151,7 +186,7 @@ class FileSet:
         target = self._target(path)
         inside_root(self.root, os.path.relpath(target, self.root))
         try:
-            with _staged(target, mode, encoding, newline) as (fh, tmp):
+            with _staged(target, mode, encoding, newline, self._sync_later(target)) as (fh, tmp):
                 yield fh
         except OSError as exc:
             raise environment_problem(exc, target.parent) from exc
@@ -175,7 +210,13 @@ class FileSet:
         return [t for _, t in self._staged]
 
     def commit(self) -> None:
-        """Make every staged file visible: intent record, renames, then the record is removed."""
+        """Make every staged file visible once each is fsynced: intent record, renames, then the
+        record is removed."""
+        try:
+            self._wait_for_syncs()
+        except BaseException:
+            self.abort()
+            raise
         if not self._staged:
             return
         intent = self.root / INTENT_NAME
@@ -197,6 +238,8 @@ class FileSet:
 
     def abort(self) -> None:
         """Remove every staged temporary file; the previous files stay as they were."""
+        with contextlib.suppress(OSError):
+            self._wait_for_syncs()
         for tmp, _ in self._staged:
             with contextlib.suppress(FileNotFoundError):
                 os.unlink(tmp)
@@ -296,6 +339,17 @@ def _read_umask() -> int:
 
 
 _UMASK = _read_umask()
+
+
+#: threads fsyncing the files of a :class:`FileSet` while its writers go on
+SYNC_THREADS = 4
+
+
+def _fsync_and_close(fd: int) -> None:
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 def _fsync_dir(folder: Path) -> None:

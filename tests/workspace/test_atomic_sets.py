@@ -129,3 +129,64 @@ def test_a_relative_root_writes_where_its_paths_point(tmp_path, monkeypatch):
     assert (tmp_path / "DS" / "Pigeon01" / "a.txt").read_text() == "a"
     assert (tmp_path / "DS" / "b.bin").read_bytes() == b"b"
     assert not (tmp_path / "DS" / "DS").exists()
+
+
+def test_a_set_renames_only_after_every_file_is_on_disk(tmp_path, monkeypatch):
+    """The files of a set are fsynced on threads while the writer goes on; the renames wait."""
+    import threading
+    import time
+
+    from pop3d import atomic
+
+    synced, renamed_after = set(), []
+    real_fsync, real_replace = os.fsync, os.replace
+    writer = threading.get_ident()
+
+    def slow_fsync(fd):
+        if threading.get_ident() != writer:                              # a set's file, not the folder
+            time.sleep(0.2)
+            real_fsync(fd)
+            synced.add(os.fstat(fd).st_ino)
+            return
+        real_fsync(fd)
+
+    def replace(src, dst):
+        if str(dst).endswith(".csv"):                                    # not the intent record
+            renamed_after.append(os.stat(src).st_ino in synced)
+        real_replace(src, dst)
+
+    monkeypatch.setattr(atomic.os, "fsync", slow_fsync)
+    monkeypatch.setattr(atomic.os, "replace", replace)
+    start = time.perf_counter()
+    with commit_set(tmp_path) as files:
+        for name in "abcd":
+            files.write_text(tmp_path / f"{name}.csv", name * 1000)
+        written = time.perf_counter() - start
+    assert written < 0.2                        # the writer did not wait for the four fsyncs ...
+    assert renamed_after == [True] * 4          # ... the renames did
+    assert [(tmp_path / f"{n}.csv").read_text() for n in "abcd"] == [n * 1000 for n in "abcd"]
+    assert _tmp_files(tmp_path) == [] and not (tmp_path / INTENT_NAME).exists()
+
+
+def test_a_failed_fsync_commits_nothing_and_names_the_folder(tmp_path, monkeypatch):
+    import threading
+
+    from pop3d import atomic
+
+    write_text(tmp_path / "a.csv", "old a\n")
+    real_fsync, writer = os.fsync, threading.get_ident()
+
+    def full(fd):
+        if threading.get_ident() != writer and os.fstat(fd).st_size == len("new b, longer\n"):
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))    # the disk filled as b was flushed
+        real_fsync(fd)
+
+    monkeypatch.setattr(atomic.os, "fsync", full)
+    (tmp_path / "sub").mkdir()
+    with pytest.raises(EnvironmentProblem, match="disk is full") as err:
+        with commit_set(tmp_path) as files:
+            files.write_text(tmp_path / "a.csv", "new a\n")
+            files.write_text(tmp_path / "sub" / "b.csv", "new b, longer\n")
+    assert str(tmp_path / "sub") in str(err.value)
+    assert (tmp_path / "a.csv").read_text() == "old a\n" and not (tmp_path / "sub" / "b.csv").exists()
+    assert _tmp_files(tmp_path) == [] and not (tmp_path / INTENT_NAME).exists()
