@@ -134,17 +134,16 @@ def test_a_relative_root_writes_where_its_paths_point(tmp_path, monkeypatch):
 def test_a_set_renames_only_after_every_file_is_on_disk(tmp_path, monkeypatch):
     """The files of a set are fsynced on threads while the writer goes on; the renames wait."""
     import threading
-    import time
 
     from pop3d import atomic
 
-    synced, renamed_after = set(), []
+    synced, renamed_after, release = set(), [], threading.Event()
     real_fsync, real_replace = os.fsync, os.replace
     writer = threading.get_ident()
 
-    def slow_fsync(fd):
+    def held_fsync(fd):
         if threading.get_ident() != writer:                              # a set's file, not the folder
-            time.sleep(0.2)
+            assert release.wait(30)
             real_fsync(fd)
             synced.add(os.fstat(fd).st_ino)
             return
@@ -155,15 +154,14 @@ def test_a_set_renames_only_after_every_file_is_on_disk(tmp_path, monkeypatch):
             renamed_after.append(os.stat(src).st_ino in synced)
         real_replace(src, dst)
 
-    monkeypatch.setattr(atomic.os, "fsync", slow_fsync)
+    monkeypatch.setattr(atomic.os, "fsync", held_fsync)
     monkeypatch.setattr(atomic.os, "replace", replace)
-    start = time.perf_counter()
     with commit_set(tmp_path) as files:
         for name in "abcd":
             files.write_text(tmp_path / f"{name}.csv", name * 1000)
-        written = time.perf_counter() - start
-    assert written < 0.2                        # the writer did not wait for the four fsyncs ...
-    assert renamed_after == [True] * 4          # ... the renames did
+        assert synced == set()                  # the writer went on while the four fsyncs wait ...
+        release.set()
+    assert renamed_after == [True] * 4          # ... and the renames waited for them
     assert [(tmp_path / f"{n}.csv").read_text() for n in "abcd"] == [n * 1000 for n in "abcd"]
     assert _tmp_files(tmp_path) == [] and not (tmp_path / INTENT_NAME).exists()
 
