@@ -45,10 +45,11 @@ _lock = threading.Lock()
 _holders = 0
 
 
-def _user_tuned() -> bool:
-    """True when the environment sets malloc's thresholds (then they are the user's to keep)."""
-    return ("MALLOC_MMAP_THRESHOLD_" in os.environ or "MALLOC_TRIM_THRESHOLD_" in os.environ
-            or "glibc.malloc." in os.environ.get("GLIBC_TUNABLES", ""))
+def _user_tuned(variables=("MALLOC_MMAP_THRESHOLD_", "MALLOC_TRIM_THRESHOLD_"), tunable="glibc.malloc.") -> bool:
+    """True when the environment sets these malloc settings (then they are the user's to keep):
+    one of the ``variables``, or a ``GLIBC_TUNABLES`` entry starting with ``tunable``
+    (default: the thresholds, or any malloc tunable)."""
+    return any(v in os.environ for v in variables) or tunable in os.environ.get("GLIBC_TUNABLES", "")
 
 
 def one_malloc_arena() -> bool:
@@ -61,10 +62,11 @@ def one_malloc_arena() -> bool:
     frames x 10 birds is 1.68-1.69 GiB instead of 1.72-1.85 GiB (its work on a side thread
     beside the detector-3D test), in the same time. glibc keeps the limit for the rest of the
     process (``mallopt`` cannot restore "one per core"), so this is for a process that runs QA
-    as its whole work (the ``pop3d qa`` command calls it first), not for the app. Does nothing without glibc, or
-    where the environment sets the limit (``MALLOC_ARENA_MAX``, ``glibc.malloc.arena_max``).
+    as its whole work (the ``pop3d qa`` command calls it first), not for the app. Does nothing
+    without glibc, or where the environment sets the limit (``MALLOC_ARENA_MAX``,
+    ``glibc.malloc.arena_max``).
     """
-    if "MALLOC_ARENA_MAX" in os.environ or "glibc.malloc.arena_max" in os.environ.get("GLIBC_TUNABLES", ""):
+    if _user_tuned(("MALLOC_ARENA_MAX",), "glibc.malloc.arena_max"):
         return False
     libc = _glibc()
     return libc is not None and bool(libc.mallopt(_M_ARENA_MAX, ctypes.c_int(1)))

@@ -191,8 +191,9 @@ def _stack(places: list, n_frames: int, B: int, K: int):
 
     C = len(places)
     pts, lik = np.empty((C, n_frames, B, K, 2)), np.empty((C, n_frames, B, K))
+    never = np.empty((C, B, K), bool)
 
-    def one(c: int) -> np.ndarray:
+    def one(c: int) -> None:
         pts[c].fill(np.nan)
         lik[c].fill(np.nan)
         if places[c] is not None:
@@ -200,12 +201,11 @@ def _stack(places: list, n_frames: int, B: int, K: int):
         bad = ~all_finite(pts[c])
         pts[c][bad] = np.nan
         lik[c][bad] = np.nan
-        return np.asarray(bad.all(axis=0))
+        never[c] = bad.all(axis=0)
 
-    if C < 2:
-        return pts, lik, np.array([one(c) for c in range(C)]).reshape(C, B, K)
     with ThreadPoolExecutor(2) as pool:
-        return pts, lik, np.stack(list(pool.map(one, range(C))))
+        list(pool.map(one, range(C)))
+    return pts, lik, never
 
 
 def _place(pts, lik, raw, rows, frames, birds, keypoints) -> None:
