@@ -8,7 +8,7 @@ the markers (:func:`pop3d.assemble.blobs.find_marker_blobs` steps) and poses its
 camera: candidates, the voted first-pose shift, matches per pass, observations and their image coverage,
 the detector's error against the true projections (mean, sd px: the bias of a ball lit from above), the
 pose's centre (mm) and angle (deg) errors, the centre's predicted 1-sigma (from the residuals as if
-independent, and cluster-robust by marker: :func:`pop3d.assemble.blobs.centre_sd_clustered`),
+independent, and cluster-robust by marker: :func:`pop3d.calib.posetime.centre_sd_clustered`),
 and seconds.
 """
 
@@ -27,6 +27,7 @@ ROOT = Path(__file__).parents[1]
 sys.path.insert(0, str(ROOT))
 
 from pop3d.assemble import blobs  # noqa: E402
+from pop3d.calib import posetime  # noqa: E402
 from pop3d.calib.extrinsics import image_coverage  # noqa: E402
 from pop3d.io.dataset import read_sequence  # noqa: E402
 from pop3d.io.pipeline_files import raw_tracking_path, read_raw_tracking  # noqa: E402
@@ -67,7 +68,7 @@ def main() -> None:
         X3 = found.points3d(mocap, v2m)
         e = found.px - cam.project(X3)
         ok = np.isfinite(X3).all(1)
-        sd = blobs.centre_sd_clustered(posed, X3[ok], found.px[ok], found.columns[ok]) \
+        sd = posetime.centre_sd_clustered(posed, X3[ok], found.px[ok], found.columns[ok]) \
             if ok.sum() > 12 else (float("nan"),) * 2
         print(f"{cam.name}: {found.stats['n_candidates']} candidates, shift {found.stats['first_pose_offset_px']} px, "
               f"matches {found.stats['matches_per_pass']}, {found.frames.size} observations covering "

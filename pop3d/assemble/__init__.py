@@ -29,7 +29,7 @@ import numpy as np
 
 from ..errors import EmptyResultError, Pop3dError
 from .inputs import RawTrial, find_raw_trial, read_clicks
-from .joint import flash_window, move_sync
+from .joint import CLICKS_CHI2_LIMIT, clicks_misfit, flash_window, move_sync
 from .steps import Limits, StepReport, extrinsics_step, intrinsics_step, mocap_step, sync_step
 
 __all__ = ["assemble", "AssembleResult", "Limits", "StepReport", "find_raw_trial", "RawTrial", "parse_led_box"]
@@ -213,21 +213,24 @@ def _refine_on_markers(raw, cams, posed, mi, syncs, per_cam_clicks, limits, srep
                             first_pose_offset_px=found.stats.get("first_pose_offset_px"))
         obs.append(observations_of(mi, per_cam_clicks.get(cam.name, []), found, res))
     say("all cameras together")
-    before = [(r.a, r.b, _click_median_px(c, mi, per_cam_clicks.get(c.name, []), r)) for c, r in zip(posed, syncs)]
+    before = [(r.a, r.b, _click_errors_px(c, mi, per_cam_clicks.get(c.name, []), r)) for c, r in zip(posed, syncs)]
     kept = [(dict(s.figures), list(s.warnings), dict(e.figures)) for s, e in zip(sreps, ereps)]  # the clicks' own
     obs, points = _shift_found_markers(posed, mi, syncs, obs, [len(per_cam_clicks.get(c.name, [])) for c in posed],
                                        limits, ereps)
     out = refine_all_cameras(posed, mi, syncs, obs, limits, sreps, ereps, points)
-    for k, (cam, res, (a, b, med0)) in enumerate(zip(out, syncs, before)):
-        med = _click_median_px(cam, mi, per_cam_clicks.get(cam.name, []), res)
-        if med > 1.5 * med0 + 0.5:  # the markers found pull the pose away from what the clicks show
+    for k, (cam, res, (a, b, own)) in enumerate(zip(out, syncs, before)):
+        misfit = clicks_misfit(own, _click_errors_px(cam, mi, per_cam_clicks.get(cam.name, []), res))
+        ereps[k].figures["clicks_misfit_chi2"] = round(misfit, 2)
+        if misfit > CLICKS_CHI2_LIMIT:  # the markers found pull the pose away from what the clicks show
             res.b = b
             move_sync(res, a)
             out[k] = posed[k]
             sreps[k].figures, sreps[k].warnings, ereps[k].figures = kept[k]  # what the flashes and clicks said
-            ereps[k].warnings.append(f"the markers found in the video fit the clicks worse (median {med:.1f} px, "
-                                     f"{med0:.1f} px from the clicks alone): pose and sync from the clicks kept")
-            ereps[k].figures["markers_rejected"] = True
+            ereps[k].warnings.append(
+                f"the markers found in the video fit the clicks worse than the clicks' own pose by a chi-square of "
+                f"{misfit:.0f} (the 0.1% level of the pose's 6 parameters is {CLICKS_CHI2_LIMIT:g}; wrong blobs, "
+                "such as markers too small to see, taken for them): pose and sync from the clicks kept")
+            ereps[k].figures.update(markers_rejected=True, clicks_misfit_chi2=round(misfit, 2))
     for cam, erep in zip(out, ereps):
         erep.warnings = [w for w in erep.warnings if "clicks cover" not in w]
         cov = erep.figures["image_coverage"]
@@ -261,14 +264,13 @@ def _shift_found_markers(cams, mi, syncs, obs, n_clicks, limits, ereps):
     return [shifted_observations(o, n, M) for o, n in zip(obs, n_clicks)], with_shifted_copy(pts, cs.shift_mm)
 
 
-def _click_median_px(cam, mi, clicks, res) -> float:
-    """Median reprojection error (px) of ``clicks`` under ``cam`` and the sync ``res``."""
+def _click_errors_px(cam, mi, clicks, res) -> np.ndarray:
+    """(N,) px: the reprojection error of each of ``clicks`` under ``cam`` and the sync ``res`` (NaN where its
+    marker is not tracked)."""
     from .steps import click_points
 
     _, px, X, _ = click_points(mi, clicks, res.sync.video_to_mocap)
-    e = np.linalg.norm(cam.project(X) - px, axis=1)
-    e = e[np.isfinite(e)]
-    return float(np.median(e)) if e.size else float("inf")
+    return np.linalg.norm(cam.project(X) - px, axis=1) if len(px) else np.empty(0)
 
 
 def parse_led_box(text: str):

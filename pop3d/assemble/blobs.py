@@ -35,7 +35,7 @@ from ..errors import Pop3dError
 from ..video.probe import iter_frames, probe_video
 
 __all__ = ["MarkerBlobs", "Candidates", "find_candidates", "associate", "locate_markers", "find_marker_blobs",
-           "static_background", "static_backgrounds", "centre_sd_clustered", "whiteness", "luma", "MARKER_RADIUS_MM"]
+           "static_background", "static_backgrounds", "whiteness", "luma", "MARKER_RADIUS_MM"]
 
 MARKER_RADIUS_MM = 4.0  #: retro-reflective balls of 8 mm (3D-POP)
 CENTROID_LEVEL = 0.1  #: share of a blob's peak (over the local level) below which its pixels do not count
@@ -254,37 +254,6 @@ def _pose(cam, X, px, inlier_px: float, rounds: int = 4):
         proj, _ = cv2.projectPoints(np.where(ok[:, None], X, 0), rvec, tvec, cam.K, cam.dist)
         inl = ok & (np.linalg.norm(proj.reshape(-1, 2) - px, axis=1) <= inlier_px)
     return (cam.with_pose(rvec.ravel(), tvec.ravel()), inl) if inl.sum() >= 12 else None
-
-
-def centre_sd_clustered(cam, X, px, clusters) -> tuple[float, float]:
-    """1-sigma of a camera's centre (mm, root of the covariance trace) posed on ``X`` (N, 3) world mm seen at
-    ``px`` (N, 2): (from the residuals' RMS as if independent, cluster-robust).
-
-    A marker's detection errors persist while its view (background, neighbours, shading, the video
-    coder's blocks) persists, so its observations are not independent; the cluster-robust (sandwich)
-    covariance sums the residuals' pull per cluster (``clusters`` (N,) int: one per marker) before
-    squaring, so that the claimed sd grows with the errors' correlation instead of shrinking as 1/sqrt(N).
-    """
-    rvec, tvec = np.ravel(cam.rvec).astype(float), np.ravel(cam.tvec).astype(float)
-    proj, jac = cv2.projectPoints(X.astype(np.float64), rvec, tvec, cam.K, cam.dist)
-    r = (px - proj.reshape(-1, 2)).ravel()
-    J = jac[:, :6]
-    bread = np.linalg.inv(J.T @ J)
-    g = (J * r[:, None]).reshape(-1, 2, 6).sum(1)  # (N, 6): each observation's pull
-    _, inv = np.unique(np.asarray(clusters), return_inverse=True)
-    pulls = np.zeros((inv.max() + 1, 6))
-    np.add.at(pulls, inv, g)
-    n_g = pulls.shape[0]
-    robust = bread @ (pulls.T @ pulls) @ bread * (n_g / max(n_g - 1, 1))  # small-sample factor (CR1)
-    naive = bread * (r @ r) / max(r.size - 6, 1)
-
-    def centre(p):
-        return -cv2.Rodrigues(p[:3])[0].T @ p[3:]
-
-    p0 = np.concatenate([rvec, tvec])
-    steps = np.array([1e-6] * 3 + [1e-3] * 3)
-    Jc = np.stack([(centre(p0 + np.eye(6)[i] * steps[i]) - centre(p0)) / steps[i] for i in range(6)], 1)
-    return float(np.sqrt(np.trace(Jc @ naive @ Jc.T))), float(np.sqrt(np.trace(Jc @ robust @ Jc.T)))
 
 
 def locate_markers(cands: Candidates, cam, tracks, columns, search_px: float = 10.0,

@@ -20,7 +20,44 @@ import numpy as np
 
 from ..errors import EmptyResultError
 
-__all__ = ["flash_window", "move_sync", "observations_of", "refine_all_cameras", "edge_miss_ms", "lag_bounds_ms"]
+__all__ = ["CLICKS_CHI2_LIMIT", "clicks_misfit", "flash_window", "move_sync", "observations_of", "refine_all_cameras", "edge_miss_ms", "lag_bounds_ms"]
+
+
+#: how much worse (a chi-square) the clicks may fit the pose refined on the markers found than their own pose
+#: before the markers are taken to disagree with them: the 0.1 % level of chi-square with 6 degrees of freedom
+#: (the pose's parameters; ``scipy.stats.chi2.ppf(0.999, 6)``)
+CLICKS_CHI2_LIMIT = 22.46
+
+
+def clicks_misfit(own_px, refined_px, n_params: int = 6) -> float:
+    """How much worse the clicks fit a refined pose than the pose fitted on them alone, as a chi-square.
+
+    Parameters
+    ----------
+    own_px, refined_px : (N,) float64 px, each click's reprojection error under its own pose and under the
+        refined one (NaN: not compared).
+    n_params : int, the parameters the clicks' own pose was fitted with.
+
+    Returns
+    -------
+    float: ``(S - S0) / s^2``, ``S0`` and ``S`` the clicks' sums of squared errors under both poses and
+    ``s^2 = S0 / (2N - n_params)`` their scatter per axis, over the clicks within 4 sigma of their own
+    pose (sigma from the median error: a mis-clicked marker neither dominates nor hides the difference).
+    When both poses are right it is about chi-square with ``n_params`` degrees of freedom
+    (:data:`CLICKS_CHI2_LIMIT`); 0 when the clicks are too few to say.
+    """
+    e0, e = np.asarray(own_px, float), np.asarray(refined_px, float)
+    ok = np.isfinite(e0) & np.isfinite(e)
+    if ok.any():
+        sigma = float(np.median(e0[ok])) / np.sqrt(2 * np.log(2))  # median of a 2D error of sigma per axis
+        ok &= e0 <= 4 * sigma
+    dof = 2 * int(ok.sum()) - n_params
+    if dof < 1:
+        return 0.0
+    s0 = float(np.sum(e0[ok] ** 2))
+    if s0 <= 0.0:
+        return 0.0 if float(np.sum(e[ok] ** 2)) <= 0.0 else float("inf")
+    return float((np.sum(e[ok] ** 2) - s0) / (s0 / dof))
 
 
 def flash_window(res) -> tuple[float, float]:

@@ -12,7 +12,10 @@ not independent (a ball's centroid moves in steps with the ball, its lit top
 biases it), so the residuals are also read as a time offset per stretch of the
 recording (:data:`BLOCK_S`): their scatter about the fit against what the
 Jacobian predicts for them (``inflation``, a reduced chi-square, at least 1)
-scales the 1-sigmas (``lag_sd_ms``, ``drift_sd_ppm``).
+scales the 1-sigmas (``lag_sd_ms``, ``drift_sd_ppm``). The centre's 1-sigma is at
+least the cluster-robust (sandwich) one with a cluster per marker
+(:func:`centre_sd_clustered`): on a 1280x720 session the Jacobian's alone was 2-4
+times below the centres' errors, the cluster-robust one 0.6-2.3 times.
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["PoseTimeFit", "fit_pose_time", "BLOCK_S"]
+__all__ = ["PoseTimeFit", "fit_pose_time", "centre_sd_clustered", "BLOCK_S"]
 
 #: length of the stretches whose time offsets check the stated 1-sigma, s
 BLOCK_S = 1.0
@@ -33,7 +36,8 @@ class PoseTimeFit:
 
     ``lag_ms``: time offset (+ = mo-cap later) at ``ref_frame``, the camera's mean observed mo-cap frame;
     ``errors_px`` (N,) reprojection errors; ``lag_sd_ms``, ``drift_sd_ppm``, ``centre_sd_mm``: 1-sigmas
-    from the Jacobian and the inliers' scatter, the first two times ``sqrt(inflation)``;
+    from the Jacobian and the inliers' scatter, the first two times ``sqrt(inflation)``, the centre's at
+    least its cluster-robust one (:func:`centre_sd_clustered`, a cluster per marker);
     ``inflation``: the stretches' time offsets' reduced chi-square (at least 1; 1 when fewer than 4
     stretches); ``n_blocks``: those stretches.
     """
@@ -92,6 +96,11 @@ def fit_pose_time(camera, obs, points, first_frame: int, rate: float, lag_bounds
     fit = PoseTimeFit(camera.with_pose(th[:3], th[3:6]), float(th[6]), float(th[7]) if drift else np.nan, err, ref)
     _sigmas(fit, sol, th, err, f_scale, P)
     fit.inflation, fit.n_blocks = _block_inflation(project, th, obs.px, m, err, f_scale, rate, fit.lag_sd_ms)
+    inl = np.isfinite(err) & (err < 3 * f_scale)
+    if inl.sum() >= 12 and np.unique(obs.columns[inl]).size >= 2:  # errors persist per marker: the sandwich
+        X = _marker_at(pts, first_frame, obs.columns[inl], m[inl] + shift(th, m[inl]))
+        robust = centre_sd_clustered(fit.camera, X, obs.px[inl], obs.columns[inl])[1]
+        fit.centre_sd_mm = max(fit.centre_sd_mm, robust) if np.isfinite(robust) else fit.centre_sd_mm
     root = float(np.sqrt(fit.inflation))
     fit.lag_sd_ms *= root
     fit.drift_sd_ppm *= root
@@ -142,3 +151,36 @@ def _block_inflation(project, th, px, frames, err, f_scale: float, rate: float, 
     delta = -g[use] / h[use]  # frames, each stretch's own offset from the fit
     chi2 = float(np.sum(delta ** 2 * h[use] / sigma2) / (use.sum() - 2))
     return max(chi2, 1.0), int(use.sum())
+
+
+def centre_sd_clustered(cam, X, px, clusters) -> tuple[float, float]:
+    """1-sigma of a camera's centre (mm, root of the covariance trace) posed on ``X`` (N, 3) world mm seen at
+    ``px`` (N, 2): (from the residuals' RMS as if independent, cluster-robust).
+
+    A marker's detection errors persist while its view (background, neighbours, shading, the video
+    coder's blocks) persists, so its observations are not independent; the cluster-robust (sandwich)
+    covariance sums the residuals' pull per cluster (``clusters`` (N,) int: one per marker) before
+    squaring, so that the claimed sd grows with the errors' correlation instead of shrinking as 1/sqrt(N).
+    """
+    import cv2
+
+    rvec, tvec = np.ravel(cam.rvec).astype(float), np.ravel(cam.tvec).astype(float)
+    proj, jac = cv2.projectPoints(X.astype(np.float64), rvec, tvec, cam.K, cam.dist)
+    r = (px - proj.reshape(-1, 2)).ravel()
+    J = jac[:, :6]
+    bread = np.linalg.inv(J.T @ J)
+    g = (J * r[:, None]).reshape(-1, 2, 6).sum(1)  # (N, 6): each observation's pull
+    _, inv = np.unique(np.asarray(clusters), return_inverse=True)
+    pulls = np.zeros((inv.max() + 1, 6))
+    np.add.at(pulls, inv, g)
+    n_g = pulls.shape[0]
+    robust = bread @ (pulls.T @ pulls) @ bread * (n_g / max(n_g - 1, 1))  # small-sample factor (CR1)
+    naive = bread * (r @ r) / max(r.size - 6, 1)
+
+    def centre(p):
+        return -cv2.Rodrigues(p[:3])[0].T @ p[3:]
+
+    p0 = np.concatenate([rvec, tvec])
+    steps = np.array([1e-6] * 3 + [1e-3] * 3)
+    Jc = np.stack([(centre(p0 + np.eye(6)[i] * steps[i]) - centre(p0)) / steps[i] for i in range(6)], 1)
+    return float(np.sqrt(np.trace(Jc @ naive @ Jc.T))), float(np.sqrt(np.trace(Jc @ robust @ Jc.T)))

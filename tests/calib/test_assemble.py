@@ -151,6 +151,7 @@ def test_markers_in_video_refine_all_cameras_together(recording, tmp_path):
     10 s is not identified (the markers' and the flashes' combined, the truth within 3 sigma), the offsets
     stay where the flashes allow, the poses within their stated uncertainty."""
     from pop3d.assemble import assemble
+    from pop3d.assemble.joint import CLICKS_CHI2_LIMIT
 
     seq, raw, _, _ = recording
     res = assemble(raw, tmp_path / "built", blobs=True)
@@ -163,10 +164,12 @@ def test_markers_in_video_refine_all_cameras_together(recording, tmp_path):
         sync = next(r for r in res.reports if r.step == "sync" and r.camera == cam.name)
         erep = next(r for r in res.reports if r.step == "extrinsics" and r.camera == cam.name)
         if ext.get("markers_rejected"):  # fits the clicks worse: the flashes' and clicks' figures, said so
+            assert ext["clicks_misfit_chi2"] > CLICKS_CHI2_LIMIT
             assert "n_blobs" in ext and "marker_lag_ms" not in sync.figures and "n_observations" not in ext
             assert any("fit the clicks worse" in w for w in erep.warnings)
             continue
         assert "n_blobs" in ext and ext["n_observations"] >= ext["n_clicks"]
+        assert ext["clicks_misfit_chi2"] <= CLICKS_CHI2_LIMIT  # the clicks agree with the pose the markers gave
         lo, hi = sync.figures["flash_window_ms"]
         assert lo - 20 <= sync.figures["marker_lag_ms"] <= hi + 20
         f = sync.figures

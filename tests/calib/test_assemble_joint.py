@@ -133,3 +133,79 @@ def test_markers_drift_combined_with_the_flashes_and_kept_inside_their_edges():
     assert d == pytest.approx(hi)  # outside what the edges allow: held at their bound
     d, sd = _marker_drift(replace(fit, drift_ppm=bounds[1]), res, bounds)
     assert d == 0.0 and sd == pytest.approx(res.drift_sd_ppm)  # at the clocks' bound: no measure
+
+
+def _clicks_and_own_pose(cam, rng, n=30, mis_click=False):
+    """``n`` markers over the floor, clicked with 1 px noise (one 30 px off with ``mis_click``), and the pose
+    fitted on those clicks alone (LM from the truth, without the mis-click, as the robust fit leaves it out)."""
+    X = np.c_[rng.uniform(-700, 700, (n, 2)), rng.uniform(0, 300, n)]
+    px = cam.project(X) + rng.normal(0, 1.0, (n, 2))
+    if mis_click:
+        px[0] += 30.0
+    use = slice(1 if mis_click else 0, None)
+    rvec, tvec = cv2.solvePnPRefineLM(X[use], px[use], cam.K, cam.dist, cam.rvec.reshape(3, 1).copy(),
+                                      cam.tvec.reshape(3, 1).copy())
+    return X, px, cam.with_pose(rvec.ravel(), tvec.ravel())
+
+
+def _errors(cam, X, px):
+    return np.linalg.norm(cam.project(X) - px, axis=1)
+
+
+def test_clicks_misfit_is_a_chi_square_of_the_pose_when_both_poses_are_right():
+    from pop3d.assemble.joint import CLICKS_CHI2_LIMIT, clicks_misfit
+
+    cam = _cameras()[0]
+    rng = np.random.default_rng(11)
+    stats = []
+    for k in range(300):
+        X, px, own = _clicks_and_own_pose(cam, rng, mis_click=k % 3 == 0)
+        stats.append(clicks_misfit(_errors(own, X, px), _errors(cam, X, px)))  # the refined pose: the truth
+    stats = np.asarray(stats)
+    assert 4.5 < stats.mean() < 7.5 and np.all(stats > -1e-6)  # chi-square with 6 degrees of freedom: mean 6
+    assert np.mean(stats > CLICKS_CHI2_LIMIT) <= 0.01
+    assert clicks_misfit([1.0, 2.0, np.nan], [1.5, 2.5, 3.0]) == 0.0  # 2 clicks cannot judge a pose
+
+
+def test_clicks_misfit_catches_a_pose_turned_about_the_birds_it_was_refined_on():
+    """A pose refined on markers found in one patch of the image (a bird that stays there) and on wrong blobs
+    elsewhere (markers too small to see): turned about that patch, with the centre moved 73 mm along (the
+    failure seen on a 1280x720 session). The clicks over the whole floor show it."""
+    from pop3d.assemble.joint import CLICKS_CHI2_LIMIT, clicks_misfit
+
+    cam = _cameras()[0]
+    rng = np.random.default_rng(12)
+    X, px, own = _clicks_and_own_pose(cam, rng)
+    patch = np.array([300.0, -200.0, 150.0])  # where the markers found were
+    turn = cv2.Rodrigues(np.radians(1.45) * np.array([0.0, 0.0, 1.0]))[0]  # about the world's vertical
+    R = cam.R @ turn.T
+    centre = patch + turn @ (cam.center - patch)
+    turned = cam.with_pose(cv2.Rodrigues(R)[0].ravel(), -R @ centre)
+    assert np.linalg.norm(turned.project(patch[None]) - cam.project(patch[None])) < 0.5  # the patch agrees
+    assert 60.0 < np.linalg.norm(turned.center - cam.center) < 90.0
+    assert clicks_misfit(_errors(own, X, px), _errors(turned, X, px)) > 5 * CLICKS_CHI2_LIMIT
+
+
+def test_errors_persisting_per_marker_widen_the_stated_centre_sigma():
+    """Each marker seen 0.6 px off in its own direction throughout (a finder's bias that persists with the
+    view), 0.2 px noise: the Jacobian alone states the centre several times too well; the cluster-robust
+    1-sigma (a cluster per marker) covers the error over 12 recordings (error / 1-sigma below 3.5 on all, its
+    rms below 1.6, against 3.2 for the Jacobian's; for a 3D error the rms of error / 1-sigma is 1 when the
+    1-sigma is right, and 16 clusters give a rough one)."""
+    from pop3d.calib.posetime import centre_sd_clustered, fit_pose_time
+
+    pts, cam = _walk(seconds=10.0, markers=16), _cameras()[0]
+    ratio, naive = [], []
+    for seed in range(12):
+        rng = np.random.default_rng(200 + seed)
+        o = _observe(cam, pts, rng, 0.0, 0.0, n=2000)
+        X = interpolate_points(pts[:, o.columns], 0, o.mocap_frames)[np.arange(o.columns.size), np.arange(o.columns.size)]
+        bias = rng.normal(0, 0.6, (pts.shape[1], 2))
+        o = extrinsics.CameraObservations(o.mocap_frames, o.columns,
+                                          cam.project(X) + bias[o.columns] + rng.normal(0, 0.2, o.px.shape))
+        fit = fit_pose_time(cam, o, pts, 0, 100.0, (-20, 20))
+        err = np.linalg.norm(fit.camera.center - cam.center)
+        ratio.append(err / fit.centre_sd_mm)
+        naive.append(err / centre_sd_clustered(fit.camera, X, o.px, o.columns)[0])
+    assert np.sqrt(np.mean(np.square(naive))) > 2.5  # the Jacobian alone: several times too sure
+    assert np.max(ratio) < 3.5 and np.sqrt(np.mean(np.square(ratio))) < 1.6, ratio  # 16 clusters: rough
