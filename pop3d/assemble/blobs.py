@@ -44,12 +44,14 @@ CENTROID_LEVEL = 0.1  #: share of a blob's peak (over the local level) below whi
 @dataclass
 class MarkerBlobs:
     """Observations of mo-cap markers in one video: frames (N,), mo-cap columns (N,), px (N, 2);
-    ``stats`` says how they were found (candidates, offset, matches per pass, RMS)."""
+    ``stats`` says how they were found (candidates, offset, matches per pass, RMS); ``radius_px`` (N,) the
+    ball's expected radius in the image (px; empty when not known)."""
 
     frames: np.ndarray
     columns: np.ndarray
     px: np.ndarray
     stats: dict = field(default_factory=dict)
+    radius_px: np.ndarray = field(default_factory=lambda: np.empty(0))
 
     def points3d(self, mocap, video_to_mocap) -> np.ndarray:
         """(N, 3) world mm of each observed marker at its frame through ``video_to_mocap``."""
@@ -291,7 +293,7 @@ def locate_markers(cands: Candidates, cam, tracks, columns, search_px: float = 1
     ci, mj = associate(cands, uv, rad, radii_px[-1])
     e = np.linalg.norm(uv[cands.frames[ci], mj] - cands.px[ci], axis=1)
     stats["rms_px"] = float(np.sqrt(np.mean(e ** 2))) if e.size else float("nan")
-    return MarkerBlobs(cands.frames[ci], np.asarray(columns)[mj], cands.px[ci], stats), posed
+    return MarkerBlobs(cands.frames[ci], np.asarray(columns)[mj], cands.px[ci], stats, rad[cands.frames[ci], mj]), posed
 
 
 def find_marker_blobs(video, cam, mocap, columns, video_to_mocap, step: int = 1, search_px: float = 10.0,

@@ -60,7 +60,7 @@ def shifted_observations(obs, n_clicks: int, n_markers: int):
 
     cols = np.asarray(obs.columns, np.int64).copy()
     cols[n_clicks:] += n_markers
-    return CameraObservations(obs.mocap_frames, cols, obs.px)
+    return CameraObservations(obs.mocap_frames, cols, obs.px, obs.groups)
 
 
 def _click_residuals(cams, obs, n_clicks, points, first: int, rate: float, bounds, shift) -> np.ndarray:

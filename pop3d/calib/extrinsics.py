@@ -297,11 +297,14 @@ def refine_cameras(cameras, points2d, points3d, fixed=None, loss: str = "huber",
 @dataclass
 class CameraObservations:
     """Mo-cap markers seen by one camera: at mo-cap frames ``mocap_frames`` (N,) (through the camera's
-    sync, at lag 0), marker columns ``columns`` (N,) of the mo-cap array, seen at ``px`` (N, 2)."""
+    sync, at lag 0), marker columns ``columns`` (N,) of the mo-cap array, seen at ``px`` (N, 2);
+    ``groups`` (N,) int, optional: observations of a group share one precision, estimated from their
+    residuals, and each weighs by it (clicks, markers found by their balls' size in the image)."""
 
     mocap_frames: np.ndarray
     columns: np.ndarray
     px: np.ndarray
+    groups: np.ndarray | None = None
 
 
 def _marker_at(points, first_frame: int, columns, frames) -> np.ndarray:

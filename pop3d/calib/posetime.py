@@ -61,7 +61,9 @@ def fit_pose_time(camera, obs, points, first_frame: int, rate: float, lag_bounds
     missing; frame ``first_frame`` first, ``rate`` Hz). Cauchy loss of scale ``f_scale`` px.
 
     An observation at mo-cap frame ``m`` is compared with the markers at ``m + lag + drift (m - ref)``
-    (``ref`` its mean frame, so offset and drift are nearly uncorrelated)."""
+    (``ref`` its mean frame, so offset and drift are nearly uncorrelated). With ``obs.groups``, the problem
+    is solved twice: the second time each residual weighs by its group's precision at the first solution
+    (:func:`group_weights`)."""
     from scipy.optimize import least_squares
 
     from .extrinsics import _marker_at
@@ -80,8 +82,10 @@ def fit_pose_time(camera, obs, points, first_frame: int, rate: float, lag_bounds
         X = _marker_at(pts, first_frame, obs.columns, m + shift(th) + dt)
         return camera.with_pose(th[:3], th[3:6]).project(X)
 
+    weight = np.ones(m.size)
+
     def residuals(th):
-        return np.nan_to_num((project(th) - obs.px).ravel(), nan=0.0)
+        return np.nan_to_num(((project(th) - obs.px) * weight[:, None]).ravel(), nan=0.0)
 
     bounds = [tuple(lag_bounds_ms)] + ([tuple(drift_bounds_ppm)] if drift else [])
     lo = np.r_[np.full(6, -np.inf), [b[0] for b in bounds]]
@@ -91,20 +95,47 @@ def fit_pose_time(camera, obs, points, first_frame: int, rate: float, lag_bounds
         return PoseTimeFit(camera, float(th0[6]), float(th0[7]) if drift else np.nan, np.zeros(0), ref)
     sol = least_squares(residuals, th0, bounds=(lo, hi), loss="cauchy", f_scale=f_scale, x_scale="jac",
                         method="trf", ftol=1e-10, xtol=1e-10)
+    if obs.groups is not None:  # each group weighs by its precision, seen in its residuals at the first solution
+        weight[:] = group_weights(np.linalg.norm(project(sol.x) - obs.px, axis=1), obs.groups)
+        sol = least_squares(residuals, sol.x, bounds=(lo, hi), loss="cauchy", f_scale=f_scale, x_scale="jac",
+                            method="trf", ftol=1e-10, xtol=1e-10)
     th = sol.x
     err = np.linalg.norm(project(th) - obs.px, axis=1)
     fit = PoseTimeFit(camera.with_pose(th[:3], th[3:6]), float(th[6]), float(th[7]) if drift else np.nan, err, ref)
-    _sigmas(fit, sol, th, err, f_scale, P)
+    _sigmas(fit, sol, th, err * weight, f_scale, P)
     fit.inflation, fit.n_blocks = _block_inflation(project, th, obs.px, m, err, f_scale, rate, fit.lag_sd_ms)
     inl = np.isfinite(err) & (err < 3 * f_scale)
     if inl.sum() >= 12 and np.unique(obs.columns[inl]).size >= 2:  # errors persist per marker: the sandwich
         X = _marker_at(pts, first_frame, obs.columns[inl], m[inl] + shift(th, m[inl]))
-        robust = centre_sd_clustered(fit.camera, X, obs.px[inl], obs.columns[inl])[1]
+        robust = centre_sd_clustered(fit.camera, X, obs.px[inl], obs.columns[inl], weight[inl])[1]
         fit.centre_sd_mm = max(fit.centre_sd_mm, robust) if np.isfinite(robust) else fit.centre_sd_mm
     root = float(np.sqrt(fit.inflation))
     fit.lag_sd_ms *= root
     fit.drift_sd_ppm *= root
     return fit
+
+
+#: observations a group needs for a precision of its own (else it takes that of all of them)
+GROUP_MIN = 20
+
+
+def group_weights(errors_px, groups) -> np.ndarray:
+    """(N,) weights ``s / s_g``: ``s_g`` the 1-sigma per axis of group ``g`` (``groups`` (N,) int) from its
+    median reprojection error (``errors_px`` (N,) px; a 2D error of sigma per axis has median
+    ``sigma sqrt(2 ln 2)``), ``s`` the median of ``s_g`` over the observations, so that a typical one
+    weighs 1 and the robust loss's scale keeps its meaning. Groups with fewer than :data:`GROUP_MIN`
+    finite errors take the pooled 1-sigma."""
+    e = np.asarray(errors_px, float)
+    g = np.asarray(groups)
+    ok = np.isfinite(e)
+    pooled = float(np.median(e[ok])) if ok.any() else 1.0
+    sd = np.full(e.size, pooled)
+    for k in np.unique(g):
+        sel = (g == k) & ok
+        if sel.sum() >= GROUP_MIN:
+            sd[g == k] = float(np.median(e[sel]))
+    sd = np.maximum(sd, 1e-3) / np.sqrt(2 * np.log(2))
+    return float(np.median(sd)) / sd
 
 
 def _sigmas(fit: PoseTimeFit, sol, th, err, f_scale: float, P: int) -> None:
@@ -153,7 +184,7 @@ def _block_inflation(project, th, px, frames, err, f_scale: float, rate: float, 
     return max(chi2, 1.0), int(use.sum())
 
 
-def centre_sd_clustered(cam, X, px, clusters) -> tuple[float, float]:
+def centre_sd_clustered(cam, X, px, clusters, weights=None) -> tuple[float, float]:
     """1-sigma of a camera's centre (mm, root of the covariance trace) posed on ``X`` (N, 3) world mm seen at
     ``px`` (N, 2): (from the residuals' RMS as if independent, cluster-robust).
 
@@ -161,13 +192,16 @@ def centre_sd_clustered(cam, X, px, clusters) -> tuple[float, float]:
     coder's blocks) persists, so its observations are not independent; the cluster-robust (sandwich)
     covariance sums the residuals' pull per cluster (``clusters`` (N,) int: one per marker) before
     squaring, so that the claimed sd grows with the errors' correlation instead of shrinking as 1/sqrt(N).
+    ``weights`` (N,), optional: each observation's weight in the fit (:func:`group_weights`).
     """
     import cv2
 
     rvec, tvec = np.ravel(cam.rvec).astype(float), np.ravel(cam.tvec).astype(float)
     proj, jac = cv2.projectPoints(X.astype(np.float64), rvec, tvec, cam.K, cam.dist)
-    r = (px - proj.reshape(-1, 2)).ravel()
-    J = jac[:, :6]
+    w = np.ones(len(X)) if weights is None else np.asarray(weights, float)
+    w2 = np.repeat(w, 2)  # a weight per row: x and y
+    r = (px - proj.reshape(-1, 2)).ravel() * w2
+    J = jac[:, :6] * w2[:, None]
     bread = np.linalg.inv(J.T @ J)
     g = (J * r[:, None]).reshape(-1, 2, 6).sum(1)  # (N, 6): each observation's pull
     _, inv = np.unique(np.asarray(clusters), return_inverse=True)

@@ -209,3 +209,37 @@ def test_errors_persisting_per_marker_widen_the_stated_centre_sigma():
         naive.append(err / centre_sd_clustered(fit.camera, X, o.px, o.columns)[0])
     assert np.sqrt(np.mean(np.square(naive))) > 2.5  # the Jacobian alone: several times too sure
     assert np.max(ratio) < 3.5 and np.sqrt(np.mean(np.square(ratio))) < 1.6, ratio  # 16 clusters: rough
+
+
+def test_group_weights_follow_each_groups_scatter():
+    from pop3d.calib.posetime import GROUP_MIN, group_weights
+
+    rng = np.random.default_rng(4)
+    sig = np.r_[np.full(3000, 0.25), np.full(1000, 1.0), np.full(GROUP_MIN - 1, 5.0)]
+    groups = np.r_[np.full(3000, 1), np.full(1000, 0), np.full(GROUP_MIN - 1, 2)]
+    e = np.linalg.norm(rng.normal(0, 1, (sig.size, 2)) * sig[:, None], axis=1)
+    w = group_weights(e, groups)
+    assert abs(w[0] - 1.0) < 0.05 and abs(w[3000] - 0.25) < 0.03  # a typical one weighs 1, clicks by their scatter
+    assert np.all(w[-(GROUP_MIN - 1):] == w[-1]) and w[3000] < w[-1] < w[0]  # too few: the pooled scatter
+
+
+def test_observations_weighed_by_their_groups_precision_pose_the_camera_better():
+    """Half the markers found to 0.2 px, half (smaller balls) to 1 px: weighed by each group's scatter (seen in
+    the residuals), the centre comes closer than with every observation alike (least squares weighs each
+    by its precision; the robust loss alone does not, 1 px is within its scale)."""
+    from pop3d.calib.posetime import fit_pose_time
+
+    pts, cam = _walk(seconds=10.0, markers=16), _cameras()[0]
+    plain, weighed = [], []
+    for seed in range(8):
+        rng = np.random.default_rng(300 + seed)
+        o = _observe(cam, pts, rng, 0.0, 0.0, n=2000)
+        X = interpolate_points(pts[:, o.columns], 0, o.mocap_frames)[np.arange(o.columns.size), np.arange(o.columns.size)]
+        noisy = o.columns >= 8
+        px = cam.project(X) + rng.normal(0, 1.0, o.px.shape) * np.where(noisy, 1.0, 0.2)[:, None]
+        groups = np.where(noisy, 2, 1)
+        for out, g in ((plain, None), (weighed, groups)):
+            fit = fit_pose_time(cam, extrinsics.CameraObservations(o.mocap_frames, o.columns, px, g), pts, 0,
+                                100.0, (-20, 20))
+            out.append(np.linalg.norm(fit.camera.center - cam.center))
+    assert np.mean(weighed) < 0.7 * np.mean(plain), (plain, weighed)
