@@ -93,6 +93,24 @@ def simulate_clicks(truth2d, visibility, in_image, frames, noise_px, rng):
     return entries
 
 
+def _visibility(path: Path, truth_shape, kp) -> tuple[np.ndarray, np.ndarray]:
+    """(visibility (C, F, B, K) bool, in_image (C, F, B, K) bool) of ``visibility.npz``, checked against the
+    ground truth's (C, F, B, K, 2) shape ``truth_shape`` (``kp``: the keypoints' point indices)."""
+    from ..io.npz import load_npz
+
+    C, _, B, K = truth_shape[:4]
+    z = load_npz(path)
+    for name in ("visibility", "in_image"):
+        if name not in z:
+            raise Pop3dError(f"{path}: no {name!r} array")
+    vis, ins = z["visibility"], z["in_image"]
+    for name, a, k in (("visibility", vis, K), ("in_image", ins, int(np.max(kp)) + 1 if len(kp) else 0)):
+        if a.ndim != 4 or a.shape[0] != C or a.shape[2] != B or a.shape[3] < k:
+            raise Pop3dError(f"{path}: {name} has shape {a.shape}, expected ({C}, frames, {B}, {k}) "
+                             "(cameras, frames, birds, points) as the ground truth")
+    return vis.astype(bool), ins[..., kp].astype(bool)
+
+
 def annotate_sim(ctx, n_frames: int = 5, noise_px: float = 2.0, seed: int = 0, history=None) -> dict:
     """Write simulated clicks for a synthetic sequence into the workspace ``Data/``."""
     seq = ctx.seq
@@ -101,10 +119,12 @@ def annotate_sim(ctx, n_frames: int = 5, noise_px: float = 2.0, seed: int = 0, h
         raise Pop3dError(f"{gt}: no visibility.npz (not a pop3d synthetic sequence?)")
     if noise_px < 0:
         raise Pop3dError(f"--noise-px must be >= 0, got {noise_px}")
+    if not seq.birds:
+        raise Pop3dError(f"{seq.path}: no birds known (no metadata row for this sequence in Pop3DMetadata.csv "
+                         "and no bird columns in its tables)")
     kp = seq.species.keypoint_point_index
     truth = read_truth_points(seq)[:, :, :, kp]
-    with np.load(gt / "visibility.npz", allow_pickle=False) as z:
-        vis, ins = z["visibility"], z["in_image"][..., kp]
+    vis, ins = _visibility(gt / "visibility.npz", truth.shape, kp)
     rng = np.random.default_rng(seed)
     s = seq.sync[0]
     F = min(truth.shape[1], vis.shape[1])

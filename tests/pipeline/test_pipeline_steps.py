@@ -102,6 +102,29 @@ def test_unknown_bird_in_clicks_is_named(tmp_path, session, capsys):
     assert "line 2" in err and "999_0101" in err
 
 
+def test_annotate_sim_without_birds_or_with_a_wrong_visibility_is_named(tmp_path, session, capsys):
+    """A sequence copied without its metadata row and tables knows no birds; a visibility.npz of another
+    sequence does not fit the ground truth: each a one-line error naming it (exit 2), not an IndexError."""
+    import shutil
+
+    seq, _ = session
+    bare = tmp_path / "Pigeon02" / seq.name
+    shutil.copytree(seq, bare, ignore=shutil.ignore_patterns("Annotation"))
+    capsys.readouterr()
+    assert cli(["annotate-sim", str(bare), "--workspace", str(tmp_path / "ws")]) == 2
+    assert "no birds known" in capsys.readouterr().err
+    wrong = tmp_path / "wrong" / seq.parent.name / seq.name
+    shutil.copytree(seq.parent.parent, wrong.parent.parent)
+    vis = wrong / "GroundTruth" / "visibility.npz"
+    with np.load(vis) as z:
+        arrays = {k: z[k] for k in z.files}
+    arrays["visibility"] = arrays["visibility"][:, :, :1]  # one bird of two
+    np.savez(vis, **arrays)
+    assert cli(["annotate-sim", str(wrong), "--workspace", str(tmp_path / "ws2")]) == 2
+    err = capsys.readouterr().err
+    assert "visibility.npz" in err and "visibility has shape" in err and "Traceback" not in err
+
+
 def test_propagate_without_template_is_a_clear_error(tmp_path, session, capsys):
     seq, _ = session
     capsys.readouterr()
