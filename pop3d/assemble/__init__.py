@@ -218,6 +218,10 @@ def _refine_on_markers(raw, cams, posed, mi, syncs, per_cam_clicks, limits, srep
     obs, points = _shift_found_markers(posed, mi, syncs, obs, [len(per_cam_clicks.get(c.name, [])) for c in posed],
                                        limits, ereps)
     out = refine_all_cameras(posed, mi, syncs, obs, limits, sreps, ereps, points)
+    for e in ereps:  # the markers found were moved by the shift: its uncertainty moves every camera alike
+        shift_sd = e.figures.get("marker_centre_shift_sd_mm")
+        if shift_sd is not None and "centre_sd_mm" in e.figures:
+            e.figures["centre_sd_mm"] = float(np.hypot(e.figures["centre_sd_mm"], np.linalg.norm(shift_sd)))
     for k, (cam, res, (a, b, own)) in enumerate(zip(out, syncs, before)):
         misfit = clicks_misfit(own, _click_errors_px(cam, mi, per_cam_clicks.get(cam.name, []), res))
         ereps[k].figures["clicks_misfit_chi2"] = round(misfit, 2)
