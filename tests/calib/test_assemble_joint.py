@@ -186,6 +186,13 @@ def test_clicks_misfit_catches_a_pose_turned_about_the_birds_it_was_refined_on()
     assert clicks_misfit(_errors(own, X, px), _errors(turned, X, px)) > 5 * CLICKS_CHI2_LIMIT
 
 
+def _markers_at_their_frames(cam, pts, rng, n=2000):
+    """(observations of :func:`_observe` on the camera's own clock, their markers' world positions (n, 3) mm)."""
+    o = _observe(cam, pts, rng, 0.0, 0.0, n=n)
+    idx = np.arange(o.columns.size)
+    return o, interpolate_points(pts[:, o.columns], 0, o.mocap_frames)[idx, idx]
+
+
 def test_errors_persisting_per_marker_widen_the_stated_centre_sigma():
     """Each marker seen 0.6 px off in its own direction throughout (a finder's bias that persists with the
     view), 0.2 px noise: the Jacobian alone states the centre several times too well; the cluster-robust
@@ -198,8 +205,7 @@ def test_errors_persisting_per_marker_widen_the_stated_centre_sigma():
     ratio, naive = [], []
     for seed in range(12):
         rng = np.random.default_rng(200 + seed)
-        o = _observe(cam, pts, rng, 0.0, 0.0, n=2000)
-        X = interpolate_points(pts[:, o.columns], 0, o.mocap_frames)[np.arange(o.columns.size), np.arange(o.columns.size)]
+        o, X = _markers_at_their_frames(cam, pts, rng)
         bias = rng.normal(0, 0.6, (pts.shape[1], 2))
         o = extrinsics.CameraObservations(o.mocap_frames, o.columns,
                                           cam.project(X) + bias[o.columns] + rng.normal(0, 0.2, o.px.shape))
@@ -233,8 +239,7 @@ def test_observations_weighed_by_their_groups_precision_pose_the_camera_better()
     plain, weighed = [], []
     for seed in range(8):
         rng = np.random.default_rng(300 + seed)
-        o = _observe(cam, pts, rng, 0.0, 0.0, n=2000)
-        X = interpolate_points(pts[:, o.columns], 0, o.mocap_frames)[np.arange(o.columns.size), np.arange(o.columns.size)]
+        o, X = _markers_at_their_frames(cam, pts, rng)
         noisy = o.columns >= 8
         px = cam.project(X) + rng.normal(0, 1.0, o.px.shape) * np.where(noisy, 1.0, 0.2)[:, None]
         groups = np.where(noisy, 2, 1)
