@@ -29,7 +29,7 @@ import numpy as np
 
 from ..errors import EmptyResultError, Pop3dError
 from .inputs import RawTrial, find_raw_trial, read_clicks
-from .joint import CLICKS_CHI2_LIMIT, clicks_misfit, flash_window, move_sync
+from .joint import CLICKS_CHI2_LIMIT, clicks_misfit, flash_window, markers_disagree, move_sync
 from .steps import Limits, StepReport, extrinsics_step, intrinsics_step, mocap_step, sync_step
 
 __all__ = ["assemble", "AssembleResult", "Limits", "StepReport", "find_raw_trial", "RawTrial", "parse_led_box"]
@@ -223,18 +223,19 @@ def _refine_on_markers(raw, cams, posed, mi, syncs, per_cam_clicks, limits, srep
         if shift_sd is not None and "centre_sd_mm" in e.figures:
             e.figures["centre_sd_mm"] = float(np.hypot(e.figures["centre_sd_mm"], np.linalg.norm(shift_sd)))
     for k, (cam, res, (a, b, own)) in enumerate(zip(out, syncs, before)):
-        misfit = clicks_misfit(own, _click_errors_px(cam, mi, per_cam_clicks.get(cam.name, []), res))
-        ereps[k].figures["clicks_misfit_chi2"] = round(misfit, 2)
-        if misfit > CLICKS_CHI2_LIMIT:  # the markers found pull the pose away from what the clicks show
+        misfit, n = clicks_misfit(own, _click_errors_px(cam, mi, per_cam_clicks.get(cam.name, []), res))
+        ereps[k].figures.update(clicks_misfit_chi2=round(misfit, 2), clicks_compared=n)
+        if markers_disagree(misfit, n):  # the markers found pull the pose away from what the clicks show
             res.b = b
             move_sync(res, a)
             out[k] = posed[k]
             sreps[k].figures, sreps[k].warnings, ereps[k].figures = kept[k]  # what the flashes and clicks said
             ereps[k].warnings.append(
                 f"the markers found in the video fit the clicks worse than the clicks' own pose by a chi-square of "
-                f"{misfit:.0f} (the 0.1% level of the pose's 6 parameters is {CLICKS_CHI2_LIMIT:g}; wrong blobs, "
-                "such as markers too small to see, taken for them): pose and sync from the clicks kept")
-            ereps[k].figures.update(markers_rejected=True, clicks_misfit_chi2=round(misfit, 2))
+                f"{misfit:.0f} over {n} clicks (the 0.1% level of the pose's 6 parameters is {CLICKS_CHI2_LIMIT:g}, "
+                f"and {misfit / n:.1f} per click is more than their own scatter; wrong blobs, such as markers too "
+                "small to see, taken for them?): pose and sync from the clicks kept")
+            ereps[k].figures.update(markers_rejected=True, clicks_misfit_chi2=round(misfit, 2), clicks_compared=n)
     for cam, erep in zip(out, ereps):
         erep.warnings = [w for w in erep.warnings if "clicks cover" not in w]
         cov = erep.figures["image_coverage"]

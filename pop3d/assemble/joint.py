@@ -20,16 +20,27 @@ import numpy as np
 
 from ..errors import EmptyResultError
 
-__all__ = ["CLICKS_CHI2_LIMIT", "clicks_misfit", "flash_window", "move_sync", "observations_of", "precision_groups", "refine_all_cameras", "edge_miss_ms", "lag_bounds_ms"]
+__all__ = ["CLICKS_CHI2_LIMIT", "CLICKS_MISFIT_PER_CLICK", "clicks_misfit", "markers_disagree", "flash_window", "move_sync", "observations_of", "precision_groups", "refine_all_cameras", "edge_miss_ms", "lag_bounds_ms"]
 
 
 #: how much worse (a chi-square) the clicks may fit the pose refined on the markers found than their own pose
 #: before the markers are taken to disagree with them: the 0.1 % level of chi-square with 6 degrees of freedom
-#: (the pose's parameters; ``scipy.stats.chi2.ppf(0.999, 6)``)
+#: (the pose's parameters; ``scipy.stats.chi2.ppf(0.999, 6)``) ...
 CLICKS_CHI2_LIMIT = 22.46
+#: ... and, per click, more than this (in the clicks' variance): the refined pose moves them, on average, by
+#: more than their own scatter. A single world shift of the markers found leaves each camera's pose a little
+#: off the clicks (at 3840x2160 seen as chi-squares of 5-23 over 30 clicks, 0.3-0.9 per click, on poses within
+#: 0.7 mm); markers taken for the bird's own edges gave 220 over 30 (7.3 per click) on a pose 73 mm off.
+CLICKS_MISFIT_PER_CLICK = 1.0
 
 
-def clicks_misfit(own_px, refined_px, n_params: int = 6) -> float:
+def markers_disagree(chi2: float, n_clicks: int) -> bool:
+    """Whether the clicks' :func:`clicks_misfit` ``chi2`` over ``n_clicks`` says the markers' pose is wrong:
+    significant (:data:`CLICKS_CHI2_LIMIT`) and material (:data:`CLICKS_MISFIT_PER_CLICK`)."""
+    return chi2 > CLICKS_CHI2_LIMIT and chi2 > CLICKS_MISFIT_PER_CLICK * n_clicks
+
+
+def clicks_misfit(own_px, refined_px, n_params: int = 6) -> tuple[float, int]:
     """How much worse the clicks fit a refined pose than the pose fitted on them alone, as a chi-square.
 
     Parameters
@@ -40,24 +51,26 @@ def clicks_misfit(own_px, refined_px, n_params: int = 6) -> float:
 
     Returns
     -------
-    float: ``(S - S0) / s^2``, ``S0`` and ``S`` the clicks' sums of squared errors under both poses and
-    ``s^2 = S0 / (2N - n_params)`` their scatter per axis, over the clicks within 4 sigma of their own
-    pose (sigma from the median error: a mis-clicked marker neither dominates nor hides the difference).
-    When both poses are right it is about chi-square with ``n_params`` degrees of freedom
-    (:data:`CLICKS_CHI2_LIMIT`); 0 when the clicks are too few to say.
+    chi2 : float, ``(S - S0) / s^2``, ``S0`` and ``S`` the clicks' sums of squared errors under both poses
+        and ``s^2 = S0 / (2n - n_params)`` their scatter per axis, over the ``n`` clicks within 4 sigma of
+        their own pose (sigma from the median error: a mis-clicked marker neither dominates nor hides the
+        difference). When both poses are right it is about chi-square with ``n_params`` degrees of freedom;
+        0 when the clicks are too few to say.
+    n : int, the clicks compared.
     """
     e0, e = np.asarray(own_px, float), np.asarray(refined_px, float)
     ok = np.isfinite(e0) & np.isfinite(e)
     if ok.any():
         sigma = float(np.median(e0[ok])) / np.sqrt(2 * np.log(2))  # median of a 2D error of sigma per axis
         ok &= e0 <= 4 * sigma
-    dof = 2 * int(ok.sum()) - n_params
+    n = int(ok.sum())
+    dof = 2 * n - n_params
     if dof < 1:
-        return 0.0
+        return 0.0, n
     s0 = float(np.sum(e0[ok] ** 2))
     if s0 <= 0.0:
-        return 0.0 if float(np.sum(e[ok] ** 2)) <= 0.0 else float("inf")
-    return float((np.sum(e[ok] ** 2) - s0) / (s0 / dof))
+        return (0.0 if float(np.sum(e[ok] ** 2)) <= 0.0 else float("inf")), n
+    return float((np.sum(e[ok] ** 2) - s0) / (s0 / dof)), n
 
 
 def flash_window(res) -> tuple[float, float]:

@@ -151,7 +151,7 @@ def test_markers_in_video_refine_all_cameras_together(recording, tmp_path):
     10 s is not identified (the markers' and the flashes' combined, the truth within 3 sigma), the offsets
     stay where the flashes allow, the poses within their stated uncertainty."""
     from pop3d.assemble import assemble
-    from pop3d.assemble.joint import CLICKS_CHI2_LIMIT
+    from pop3d.assemble.joint import CLICKS_CHI2_LIMIT, markers_disagree
 
     seq, raw, _, _ = recording
     res = assemble(raw, tmp_path / "built", blobs=True)
@@ -169,7 +169,7 @@ def test_markers_in_video_refine_all_cameras_together(recording, tmp_path):
             assert any("fit the clicks worse" in w for w in erep.warnings)
             continue
         assert "n_blobs" in ext and ext["n_observations"] >= ext["n_clicks"]
-        assert ext["clicks_misfit_chi2"] <= CLICKS_CHI2_LIMIT  # the clicks agree with the pose the markers gave
+        assert not markers_disagree(ext["clicks_misfit_chi2"], ext["clicks_compared"])  # the clicks agree with it
         lo, hi = sync.figures["flash_window_ms"]
         assert lo - 20 <= sync.figures["marker_lag_ms"] <= hi + 20
         f = sync.figures

@@ -153,25 +153,27 @@ def _errors(cam, X, px):
 
 
 def test_clicks_misfit_is_a_chi_square_of_the_pose_when_both_poses_are_right():
-    from pop3d.assemble.joint import CLICKS_CHI2_LIMIT, clicks_misfit
+    from pop3d.assemble.joint import CLICKS_CHI2_LIMIT, clicks_misfit, markers_disagree
 
     cam = _cameras()[0]
     rng = np.random.default_rng(11)
     stats = []
     for k in range(300):
         X, px, own = _clicks_and_own_pose(cam, rng, mis_click=k % 3 == 0)
-        stats.append(clicks_misfit(_errors(own, X, px), _errors(cam, X, px)))  # the refined pose: the truth
+        chi2, n = clicks_misfit(_errors(own, X, px), _errors(cam, X, px))  # the refined pose: the truth
+        assert n >= 27 and not markers_disagree(chi2, n)
+        stats.append(chi2)
     stats = np.asarray(stats)
     assert 4.5 < stats.mean() < 7.5 and np.all(stats > -1e-6)  # chi-square with 6 degrees of freedom: mean 6
     assert np.mean(stats > CLICKS_CHI2_LIMIT) <= 0.01
-    assert clicks_misfit([1.0, 2.0, np.nan], [1.5, 2.5, 3.0]) == 0.0  # 2 clicks cannot judge a pose
+    assert clicks_misfit([1.0, 2.0, np.nan], [1.5, 2.5, 3.0]) == (0.0, 2)  # 2 clicks cannot judge a pose
 
 
 def test_clicks_misfit_catches_a_pose_turned_about_the_birds_it_was_refined_on():
     """A pose refined on markers found in one patch of the image (a bird that stays there) and on wrong blobs
     elsewhere (markers too small to see): turned about that patch, with the centre moved 73 mm along (the
     failure seen on a 1280x720 session). The clicks over the whole floor show it."""
-    from pop3d.assemble.joint import CLICKS_CHI2_LIMIT, clicks_misfit
+    from pop3d.assemble.joint import CLICKS_CHI2_LIMIT, clicks_misfit, markers_disagree
 
     cam = _cameras()[0]
     rng = np.random.default_rng(12)
@@ -183,7 +185,11 @@ def test_clicks_misfit_catches_a_pose_turned_about_the_birds_it_was_refined_on()
     turned = cam.with_pose(cv2.Rodrigues(R)[0].ravel(), -R @ centre)
     assert np.linalg.norm(turned.project(patch[None]) - cam.project(patch[None])) < 0.5  # the patch agrees
     assert 60.0 < np.linalg.norm(turned.center - cam.center) < 90.0
-    assert clicks_misfit(_errors(own, X, px), _errors(turned, X, px)) > 5 * CLICKS_CHI2_LIMIT
+    chi2, n = clicks_misfit(_errors(own, X, px), _errors(turned, X, px))
+    assert chi2 > 5 * CLICKS_CHI2_LIMIT and markers_disagree(chi2, n)
+    # significant but below the clicks' own scatter per click (a 4K camera whose markers' world shift leaves
+    # it a little off the clicks: 23.0 over 30) keeps the markers; material with few clicks does not
+    assert not markers_disagree(23.0, 30) and markers_disagree(25.0, 20) and not markers_disagree(20.0, 10)
 
 
 def _markers_at_their_frames(cam, pts, rng, n=2000):
