@@ -101,7 +101,9 @@ def test_cancel_stops_the_batch_and_says_so(window, qtbot, tmp_path):
     qtbot.waitUntil(lambda: dlg.exit_code is not None, timeout=60000)
     assert dlg.cancelled and not dlg.running()
     if dlg.exit_code == 0:  # the small batch ended before the interrupt reached it (a busy machine): said so
-        assert dlg.status.text().startswith("finished before Cancel took effect") and dlg.counts()["done"] == 2
+        c = dlg.counts()  # the module's root: an earlier test may have left the gap fills up to date (skipped)
+        assert dlg.status.text().startswith("finished before Cancel took effect") and c["done"] + c["skipped"] == 2
+        assert c["failed"] == 0 and f"{c['done']} done, {c['skipped']} skipped" in dlg.status.text()
     else:
         assert dlg.exit_code == 130 and dlg.status.text().startswith("cancelled")
     assert dlg.start_button.isEnabled()
