@@ -224,7 +224,6 @@ def _refine_on_markers(raw, cams, posed, mi, syncs, per_cam_clicks, limits, srep
             e.figures["centre_sd_mm"] = float(np.hypot(e.figures["centre_sd_mm"], np.linalg.norm(shift_sd)))
     for k, (cam, res, (a, b, own)) in enumerate(zip(out, syncs, before)):
         misfit, n = clicks_misfit(own, _click_errors_px(cam, mi, per_cam_clicks.get(cam.name, []), res))
-        ereps[k].figures.update(clicks_misfit_chi2=round(misfit, 2), clicks_compared=n)
         if markers_disagree(misfit, n):  # the markers found pull the pose away from what the clicks show
             res.b = b
             move_sync(res, a)
@@ -235,7 +234,8 @@ def _refine_on_markers(raw, cams, posed, mi, syncs, per_cam_clicks, limits, srep
                 f"{misfit:.0f} over {n} clicks (the 0.1% level of the pose's 6 parameters is {CLICKS_CHI2_LIMIT:g}, "
                 f"and {misfit / n:.1f} per click is more than their own scatter; wrong blobs, such as markers too "
                 "small to see, taken for them?): pose and sync from the clicks kept")
-            ereps[k].figures.update(markers_rejected=True, clicks_misfit_chi2=round(misfit, 2), clicks_compared=n)
+            ereps[k].figures["markers_rejected"] = True
+        ereps[k].figures.update(clicks_misfit_chi2=round(misfit, 2), clicks_compared=n)
     for cam, erep in zip(out, ereps):
         erep.warnings = [w for w in erep.warnings if "clicks cover" not in w]
         cov = erep.figures["image_coverage"]

@@ -20,7 +20,8 @@ import numpy as np
 
 from ..errors import EmptyResultError
 
-__all__ = ["CLICKS_CHI2_LIMIT", "CLICKS_MISFIT_PER_CLICK", "clicks_misfit", "markers_disagree", "flash_window", "move_sync", "observations_of", "precision_groups", "refine_all_cameras", "edge_miss_ms", "lag_bounds_ms"]
+__all__ = ["CLICKS_CHI2_LIMIT", "CLICKS_MISFIT_PER_CLICK", "clicks_misfit", "markers_disagree", "flash_window",
+           "move_sync", "observations_of", "precision_groups", "refine_all_cameras", "edge_miss_ms", "lag_bounds_ms"]
 
 
 #: how much worse (a chi-square) the clicks may fit the pose refined on the markers found than their own pose

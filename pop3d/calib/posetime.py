@@ -196,6 +196,8 @@ def centre_sd_clustered(cam, X, px, clusters, weights=None) -> tuple[float, floa
     """
     import cv2
 
+    from .extrinsics import _centre_jacobian
+
     rvec, tvec = np.ravel(cam.rvec).astype(float), np.ravel(cam.tvec).astype(float)
     proj, jac = cv2.projectPoints(X.astype(np.float64), rvec, tvec, cam.K, cam.dist)
     w = np.ones(len(X)) if weights is None else np.asarray(weights, float)
@@ -210,11 +212,5 @@ def centre_sd_clustered(cam, X, px, clusters, weights=None) -> tuple[float, floa
     n_g = pulls.shape[0]
     robust = bread @ (pulls.T @ pulls) @ bread * (n_g / max(n_g - 1, 1))  # small-sample factor (CR1)
     naive = bread * (r @ r) / max(r.size - 6, 1)
-
-    def centre(p):
-        return -cv2.Rodrigues(p[:3])[0].T @ p[3:]
-
-    p0 = np.concatenate([rvec, tvec])
-    steps = np.array([1e-6] * 3 + [1e-3] * 3)
-    Jc = np.stack([(centre(p0 + np.eye(6)[i] * steps[i]) - centre(p0)) / steps[i] for i in range(6)], 1)
+    Jc = _centre_jacobian(np.concatenate([rvec, tvec]))
     return float(np.sqrt(np.trace(Jc @ naive @ Jc.T))), float(np.sqrt(np.trace(Jc @ robust @ Jc.T)))
