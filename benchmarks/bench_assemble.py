@@ -10,7 +10,12 @@ fitted map at the flashes, ms; drift error ppm), and the step timings. The goals
 (issue 21): fx within 0.1 %, principal point within 1 px, centres within 4 mm and
 0.05 deg, sync within 2 ms at every flash, drift within 20 ppm; and the acceptance: after
 ``annotate-sim`` (the original's GroundTruth/ copied in), ``run`` and ``validate``, the assembled
-sequence's propagated 2D and 3D errors within 1.3x of the original's (``--acceptance FRAMES``).
+sequence's propagated 2D and 3D errors within 1.3x of the original's (``--acceptance FRAMES``),
+per annotate-sim seed (``--click-seeds``), with the body-plan prior (the default) and without it
+on both sides (``run --no-body-prior``). The second is the comparison on equal terms: the synthetic
+original's ``<bird>.mp`` frames are anatomical and alike across birds, so its birds are priors for
+each other, while every assembled ``.mp`` is about its own bird's markers (centroid, world axes at its
+calmest second), and those frames share no body plan (docs/calibration.md, "The acceptance").
 """
 
 from __future__ import annotations
@@ -112,9 +117,10 @@ def _json(*args) -> dict:
     return json.loads(r.stdout)
 
 
-def acceptance(seq_dir: Path, built: Path, frames: int, work: Path) -> dict:
+def acceptance(seq_dir: Path, built: Path, frames: int, work: Path, seed: int = 0, body_prior: bool = True) -> dict:
     """Propagated 2D (px) and 3D (mm) errors of the original and the assembled sequence after the same
-    ``annotate-sim`` (the original's GroundTruth/ copied into the assembled one), ``run`` and ``validate``.
+    ``annotate-sim`` (the original's GroundTruth/ copied into the assembled one; click seed ``seed``), ``run``
+    (``--no-body-prior`` unless ``body_prior``) and ``validate``.
 
     Each runs in its own workspace under ``work`` (the sequences' own files are not touched)."""
     if not (built / "GroundTruth").exists():
@@ -124,13 +130,25 @@ def acceptance(seq_dir: Path, built: Path, frames: int, work: Path) -> dict:
         ws = work / f"ws-{key}"
         if ws.exists():
             shutil.rmtree(ws)
-        _json("annotate-sim", seq, "--workspace", ws, "--frames", frames, "--seed", 0)
-        _json("run", seq, "--workspace", ws)
+        _json("annotate-sim", seq, "--workspace", ws, "--frames", frames, "--seed", seed)
+        _json("run", seq, "--workspace", ws, *([] if body_prior else ["--no-body-prior"]))
         p = _json("validate", seq, "--workspace", ws).get("propagation", {})
         out[key] = {"2d_px": p.get("rmse_2d_px_clean"), "3d_mm": p.get("rmse_3d_mm_clean")}
     out["ratio_2d"] = out["assembled"]["2d_px"] / out["original"]["2d_px"]
     out["ratio_3d"] = out["assembled"]["3d_mm"] / out["original"]["3d_mm"]
     return out
+
+
+def _print_acceptance(frames: int, seeds, seq_dir: Path, built: Path, work: Path) -> None:
+    for body_prior in (True, False):
+        label = "with the body-plan prior" if body_prior else "without it on both (--no-body-prior)"
+        for seed in seeds:
+            acc = acceptance(seq_dir, built, frames, work, seed, body_prior)
+            o, b = acc["original"], acc["assembled"]
+            verdict = "met" if max(acc["ratio_2d"], acc["ratio_3d"]) <= 1.3 else "MISSED"
+            print(f"acceptance ({frames} annotated frames, click seed {seed}, {label}): propagated 2D "
+                  f"{o['2d_px']:.3f} -> {b['2d_px']:.3f} px (x{acc['ratio_2d']:.2f}), 3D {o['3d_mm']:.3f} -> "
+                  f"{b['3d_mm']:.3f} mm (x{acc['ratio_3d']:.2f}); target x1.3: {verdict}", flush=True)
 
 
 def main() -> None:
@@ -141,6 +159,10 @@ def main() -> None:
     ap.add_argument("--resolution", default="1280x720")
     ap.add_argument("--work", type=Path, help="folder to keep the session in (default: a temporary one)")
     ap.add_argument("--reuse", action="store_true", help="reuse the session in --work")
+    ap.add_argument("--reuse-assembled", action="store_true",
+                    help="with --reuse, also reuse the assembled sequence in --work (evaluate only)")
+    ap.add_argument("--click-seeds", default="0", help="annotate-sim seeds of the acceptance, comma-separated "
+                                                      "(default 0)")
     ap.add_argument("--markers-in-video", action="store_true", help="pass --markers-in-video to assemble")
     ap.add_argument("--acceptance", type=int, default=20, metavar="FRAMES",
                     help="annotated frames of the 1.3x acceptance (annotate-sim, run, validate; 0: skip; default 20)")
@@ -153,9 +175,11 @@ def main() -> None:
                        "--resolution", a.resolution, "--raw", "--no-progress")
     raw = next((ds / "raw").iterdir())
     seq_dir = next(ds.glob(f"Pigeon*/{raw.name}"))
-    if out.exists():
-        shutil.rmtree(out)
-    t_asm = _run("assemble", raw, "--out", out, *(["--markers-in-video"] if a.markers_in_video else []))
+    t_asm = 0.0
+    if not (a.reuse and a.reuse_assembled and out.exists()):
+        if out.exists():
+            shutil.rmtree(out)
+        t_asm = _run("assemble", raw, "--out", out, *(["--markers-in-video"] if a.markers_in_video else []))
     rows = evaluate(seq_dir, next(out.glob(f"Pigeon*/{raw.name}")))
     print(f"session seed {a.seed}, {a.birds} birds, {a.seconds:g} s, {a.resolution}; synth {t_synth:.0f} s, "
           f"assemble {t_asm:.0f} s (shared 2-core machine)")
@@ -167,12 +191,8 @@ def main() -> None:
     for r in rows:
         print(f"{r['camera']:6} " + " ".join(f"{r[k]:13.4f}" if r[k] is not None else f"{'-':>13}" for k in keys))
     if a.acceptance:
-        acc = acceptance(seq_dir, next(out.glob(f"Pigeon*/{raw.name}")), a.acceptance, work)
-        o, b = acc["original"], acc["assembled"]
-        verdict = "met" if max(acc["ratio_2d"], acc["ratio_3d"]) <= 1.3 else "MISSED"
-        print(f"acceptance ({a.acceptance} annotated frames): propagated 2D {o['2d_px']:.3f} -> {b['2d_px']:.3f} px "
-              f"(x{acc['ratio_2d']:.2f}), 3D {o['3d_mm']:.3f} -> {b['3d_mm']:.3f} mm (x{acc['ratio_3d']:.2f}); "
-              f"target x1.3: {verdict}")
+        seeds = [int(x) for x in a.click_seeds.split(",")]
+        _print_acceptance(a.acceptance, seeds, seq_dir, next(out.glob(f"Pigeon*/{raw.name}")), work)
     print("drift_err_ppm: the map's drift (drift_bound_ppm: 3 sigma); SyncArray pairs are whole "
           "mo-cap frames (rounding up to ~1.7 ms), map_at_flashes_ms is the fitted map")
 

@@ -87,6 +87,9 @@ def _template_args(p):
     p.add_argument("--good-uncertainty", type=float, default=None, metavar="MM",
                    help="good level: placed keypoints less certain than this are marked uncertain "
                         "(default 3.46 mm, docs/pipeline.md)")
+    p.add_argument("--no-body-prior", dest="body_prior", action="store_false",
+                   help="solve each bird's keypoints from its own clicks only (default: the session's other "
+                        "birds are a prior where their body frames share a body plan, docs/pipeline.md)")
 
 
 def _propagate_args(p):
@@ -122,7 +125,7 @@ def _do(step, ctx, args, bar=None, cache=None):
         cache.setdefault("store", steps.load_annotations(ctx))
         offset = args.time_offset if args.time_offset in ("auto", "none") else _number(args.time_offset)
         return steps.step_template(ctx, cache["store"], cache.get("poses"), args.sigma_px, offset, args.sync_model,
-                                   args.max_uncertainty, args.good_uncertainty)
+                                   args.max_uncertainty, args.good_uncertainty, args.body_prior)
     prog = (lambda cam: bar.set_postfix_str(f"wrote {cam}")) if bar is not None else None
     return steps.step_propagate(ctx, cache.get("poses"), args.templates, args.clamp, not args.no_csv, prog,
                                 args.keep_suspect, args.offset)

@@ -1,7 +1,12 @@
 """Simulated manual annotation from a synthetic sequence's ``GroundTruth/`` (``pop3d annotate-sim``).
 
-Frames: ``n_frames`` video frames between the first and last flash, one drawn at
-random from each of ``n_frames`` equal stretches (a human spreads them too).
+Frames: ``n_frames`` video frames, one drawn at random from each of ``n_frames``
+equal stretches of the video (a human spreads them too), then moved into the span the
+sync maps (between its first and last pair) where outside it. Two sequences of one
+recording whose sync files end differently (``pop3d assemble`` puts its end pairs up to
+a few frames inwards, on frames that round to whole mo-cap frames) so draw the same frames
+and, with the same seed, the same clicks: their templates differ only by what the two
+sequences hold, not by which frames were clicked.
 Clicks: the true 2D of every keypoint that is truly visible (ground-truth
 visibility: inside the image and not occluded) plus Gaussian noise of
 ``noise_px`` per axis; keypoints inside the image but occluded are marked
@@ -59,16 +64,24 @@ def _ordered(tab, cols, d, B, P):
     return out.reshape(F, B, P, d)
 
 
-def choose_frames(first: int, last: int, n: int, rng) -> np.ndarray:
-    """(n,) sorted video frames, one at random from each of n equal stretches of [first, last]."""
+def choose_frames(first: int, last: int, n: int, rng, within: tuple[int, int] | None = None) -> np.ndarray:
+    """(n,) sorted video frames, one at random from each of n equal stretches of [first, last].
+
+    With ``within`` (lo, hi): the draws are then moved into [lo, hi] (clipped); when that makes two of them
+    the same frame (stretches shorter than what lies outside), they are drawn within [lo, hi] instead.
+    """
     if n < 1:
         raise Pop3dError(f"--frames must be at least 1, got {n}")
-    span = last - first + 1
+    lo_in, hi_in = (first, last) if within is None else within
+    span = hi_in - lo_in + 1
     if n > span:
         raise Pop3dError(f"--frames {n} is more than the {span} frames between the first and last flash")
     edges = np.linspace(first, last + 1, n + 1)
     lo, hi = np.ceil(edges[:-1]).astype(int), np.ceil(edges[1:]).astype(int)
-    return np.array([rng.integers(a, max(a + 1, b)) for a, b in zip(lo, hi)], np.int64)
+    frames = np.clip(np.array([rng.integers(a, max(a + 1, b)) for a, b in zip(lo, hi)], np.int64), lo_in, hi_in)
+    if np.unique(frames).size < n:
+        return choose_frames(lo_in, hi_in, n, rng)
+    return frames
 
 
 def simulate_clicks(truth2d, visibility, in_image, frames, noise_px, rng):
@@ -128,7 +141,7 @@ def annotate_sim(ctx, n_frames: int = 5, noise_px: float = 2.0, seed: int = 0, h
     rng = np.random.default_rng(seed)
     s = seq.sync[0]
     F = min(truth.shape[1], vis.shape[1])
-    frames = choose_frames(max(0, s.first), min(s.last, F - 1), n_frames, rng)
+    frames = choose_frames(0, F - 1, n_frames, rng, within=(max(0, s.first), min(s.last, F - 1)))
     store = AnnotationStore([c.name for c in seq.cameras], seq.birds, list(seq.species.keypoint_names))
     cmd = SetPoints(store, simulate_clicks(truth, vis, ins, frames, noise_px, rng),
                     text=f"simulated clicks ({n_frames} frames, {noise_px} px)")

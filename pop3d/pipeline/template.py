@@ -51,7 +51,7 @@ from .template_files import (  # the files; re-exported here
     write_template_status)
 from .template_noise import BodyNoise, body_noise, click_noise_px, click_triangulation
 from .template_timing import long_axis_cause, offset_share
-from .template_prior import BODY_PLAN_PRIOR, BodyPlanPrior, body_plan_prior, combine_prior
+from .template_prior import BODY_PLAN_PRIOR, MAX_KAPPA, BodyPlanPrior, body_plan_prior, combine_prior
 from .template_levels import CHI2_3_90, PAPER_TEMPLATE_ERROR_MM, R90_PER_RMS, TemplateLevels, tail_probability
 
 __all__ = ["BodyNoise", "body_noise", "TemplateLevels", "TemplateSolution", "solve_templates",
@@ -382,6 +382,11 @@ def _finish(p, H, r, obs, used, bad, z2, birds, keypoints, frames, cameras, sig_
     status = np.where(placed, np.where(uncertain, UNCERTAIN, GOOD), REFUSED).astype(object)
     reason = np.empty(M, dtype=object)
     problems, disagreeing = [], []
+    if prior is not None and B >= 2 and not prior.used.any() and prior.kappa.max() > MAX_KAPPA:
+        problems.append(f"no body-plan prior: the birds' keypoints differ by {prior.kappa.max():.0%} of their distance "
+                        f"from the body origin (> {MAX_KAPPA:.0%}), so their body frames share no body plan (each "
+                        "<bird>.mp frame is that bird's own: pop3d assemble puts it about the bird's markers); every "
+                        "keypoint is from its own bird's clicks")
 
     def with_prior(m):
         return "" if prior is None or not prior.used[m] else "; with the other birds' body-plan prior"

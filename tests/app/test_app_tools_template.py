@@ -37,7 +37,8 @@ def _simulated_clicks(p2, n_frames=8, noise_px=0.2, seed=0):
         vis, ins = z["visibility"], z["in_image"][..., kp]
     rng = np.random.default_rng(seed)
     s = seq.sync[0]
-    frames = choose_frames(max(0, s.first), min(s.last, truth.shape[1] - 1), n_frames, rng)
+    F = truth.shape[1]
+    frames = choose_frames(0, F - 1, n_frames, rng, within=(max(0, s.first), min(s.last, F - 1)))  # as annotate-sim
     return SetPoints(p2.doc.annotations, simulate_clicks(truth, vis, ins, frames, noise_px, rng)), frames, truth
 
 

@@ -157,3 +157,20 @@ def test_choose_frames_spreads_and_checks():
     assert len(set(f)) == 5 and all(60 * i <= x < 60 * (i + 1) for i, x in enumerate(f))
     with pytest.raises(Pop3dError, match="--frames"):
         choose_frames(0, 3, 10, np.random.default_rng(0))
+
+
+def test_choose_frames_is_the_same_for_sync_spans_that_end_differently():
+    """An assembled sequence's sync maps frames 2-299 of a 301-frame video whose original maps 0-300: with one
+    seed both draw the same frames (moved inside where a draw falls outside), so their clicks compare."""
+    import numpy as np
+
+    from pop3d.pipeline.simulate import choose_frames
+
+    for seed in range(50):
+        a = choose_frames(0, 300, 20, np.random.default_rng(seed), within=(0, 300))
+        b = choose_frames(0, 300, 20, np.random.default_rng(seed), within=(2, 299))
+        assert ((b >= 2) & (b <= 299)).all() and len(set(b)) == 20
+        assert (a == np.clip(b, 0, 300)).sum() >= 18 and (a[1:-1] == b[1:-1]).all()
+    # stretches shorter than what lies outside: two draws would land on one frame, so drawn inside instead
+    c = choose_frames(0, 29, 10, np.random.default_rng(0), within=(8, 21))
+    assert len(set(c)) == 10 and ((c >= 8) & (c <= 21)).all()

@@ -2,6 +2,7 @@
 
 import hashlib
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -152,3 +153,19 @@ def test_templates_reused_from_another_workspace(tmp_path, session, capsys):
     b = np.load(seq / "POP3DAP_Data" / "Annotation" / f"{seq.name}.propagation.npz")["points3d"]
     # same templates, but ws2 has no timing file (offset 0): close, not identical
     assert np.nanmedian(np.abs(a - b)) < 5.0
+
+
+def test_template_without_the_body_plan_prior(tmp_path, session, capsys):
+    """``--no-body-prior``: every keypoint from its own bird's clicks; the side file has no prior, and the default
+    run (the synthetic birds share a body plan) did use it."""
+    seq, _ = session
+    ws = tmp_path / "ws"
+    shutil.copytree(seq / "POP3DAP_Data" / "Data", ws / "Data")
+    for f in (ws / "Data").glob("*.template.json"):
+        f.unlink()
+    assert cli(["template", str(seq), "--workspace", str(ws), "--no-body-prior"]) == 0
+    bird = read_sequence(seq, tables="none").birds[0]
+    off = json.loads((ws / "Data" / f"{bird}.template.json").read_text())
+    on = json.loads((seq / "POP3DAP_Data" / "Data" / f"{bird}.template.json").read_text())
+    assert "body_prior" not in off and not any("prior" in (k or {}) for k in off["keypoints"].values())
+    assert on["body_prior"]["kappa_across"] < 0.25 and any("prior" in (k or {}) for k in on["keypoints"].values())

@@ -141,3 +141,24 @@ def test_a_keypoint_with_the_prior_is_held_to_the_stricter_tail_limit():
     assert held.any()  # placed at the levels' 5%, refused at the prior's 1%
     assert all("> 1%" in r for r in sol.reason[held])
     assert json.loads(json.dumps(sol.prior.to_dict()))["max_beyond_p"] == PRIOR_MAX_BEYOND_P
+
+
+def test_birds_in_frames_of_their_own_get_no_prior_and_are_told_why():
+    """Each bird's body frames turned and moved at random (as ``pop3d assemble`` writes ``.mp`` about each bird's
+    markers): the templates are the clicks-only ones, and a warning says why."""
+    cams = rig()
+    clicks, R, t, noise, _ = _plan_session(cams, 3)
+    rng = np.random.default_rng(4)
+    B = R.shape[1]
+    Q = rodrigues_to_matrix(rng.normal(0, 1.5, (B, 2, 3)))  # body -> own frame of each bird's body
+    s = rng.normal(0, 25, (B, 2, 3))
+    # world = R (Q^T (x' - s)) + t: the same world points, other body coordinates x' = Q x + s
+    R2 = np.einsum("fbnij,bnkj->fbnik", R, Q)
+    t2 = t - np.einsum("fbnij,bnj->fbni", R2, s)
+    own = solve_templates(clicks, R2, t2, KB, cams, noise, sigma_click_px=1.0)
+    off = solve_templates(clicks, R2, t2, KB, cams, noise, sigma_click_px=1.0, body_prior=False)
+    assert not own.prior.used.any() and own.prior.kappa.max() > 0.25
+    assert np.allclose(np.nan_to_num(own.points), np.nan_to_num(off.points), atol=1e-6)
+    assert any("no body-plan prior" in p and "share no body plan" in p for p in own.problems)
+    same = solve_templates(clicks, R, t, KB, cams, noise, sigma_click_px=1.0)
+    assert not any("no body-plan prior" in p for p in same.problems)
