@@ -2,6 +2,7 @@
 
     python benchmarks/bench_template_levels.py [--seeds 20] [--draws 4] [--seed-list 1,2,3] [--noise-px 1]
                                                [--click-seed session|N] [--body-prior on|off]
+                                               [--body-frames synthetic|own]
 
 For each seed (drawn at random unless ``--seed-list``; printed so a run can be
 repeated) it runs the commands of issue 12 in a temporary folder:
@@ -24,6 +25,10 @@ their covariances. ``--draws N`` repeats the whole set N times with fresh seeds 
 prints one line per draw (targets: >= 90% placed, median <= 5 mm, none over 10 mm), with the
 calibration of the placed keypoints' covariances (mean Mahalanobis^2 of the error, 3 when
 calibrated; share inside the 90% region). ``--body-prior off`` solves without the body-plan prior.
+``--body-frames own`` rewrites every bird's ``<bird>.mp`` before ``run``, each body about its markers'
+centroid and turned at random (as ``pop3d assemble`` writes them, about each bird's own markers: the
+synthetic frames are anatomical and alike across birds, these share no body plan), and compares the
+templates with the truth moved the same way.
 """
 
 from __future__ import annotations
@@ -43,9 +48,32 @@ import numpy as np
 CHI2_3_90 = 6.251388631170325  # chi-square, 3 dof, 90% quantile
 
 
-def one_seed(seed: int, noise_px: float, root: Path, click_seed: int | None = None) -> list[dict]:
+def own_frames(seq: Path, species, rng) -> dict:
+    """Rewrite each bird's ``.mp`` with every body about its markers' centroid, turned at random; returns
+    {bird: {body prefix: (Q (3, 3), c (3,))}}, the new body coordinates being ``Q (x - c)``."""
+    from pop3d.geometry import rodrigues_to_matrix
+    from pop3d.io.pipeline_files import marker_template_path, read_marker_template, write_marker_template
+
+    moves = {}
+    for path in sorted((seq / "POP3DAP_Data" / "Data").glob("*.mp")):
+        bird = path.stem
+        tmpl = read_marker_template(marker_template_path(seq, bird))
+        moves[bird] = {}
+        for body in species.bodies:
+            names = [m for m in body.markers if m in tmpl]
+            c = np.mean([tmpl[m] for m in names], axis=0)
+            Q = rodrigues_to_matrix(rng.normal(0.0, 1.5, 3))
+            moves[bird][body.prefix] = (Q, c)
+            for m in names:
+                tmpl[m] = Q @ (tmpl[m] - c)
+        write_marker_template(path, bird, tmpl)
+    return moves
+
+
+def one_seed(seed: int, noise_px: float, root: Path, click_seed: int | None = None, frames: str = "synthetic") -> list[dict]:
     """Rows (bird, keypoint, clicks, status, uncertainty_mm, error_mm) of one session."""
     from pop3d.cli import main as cli
+    from pop3d.io.dataset import read_sequence
     from pop3d.pipeline.steps import load_annotations, open_context
 
     ds = root / f"DS{seed}"
@@ -53,6 +81,8 @@ def one_seed(seed: int, noise_px: float, root: Path, click_seed: int | None = No
         assert cli(["synth", str(ds), "--birds", "2", "--seconds", "4", "--seed", str(seed),
                     "--resolution", "960x540", "--no-video", "--no-progress"]) == 0
         seq = next(ds.glob("*/Sequence*"))
+        moves = (own_frames(seq, read_sequence(seq, tables="none").species, np.random.default_rng(seed))
+                 if frames == "own" else {})
         assert cli(["annotate-sim", str(seq), "--frames", "5", "--noise-px", str(noise_px), "--seed",
                     str(seed if click_seed is None else click_seed)]) == 0
         rc = cli(["run", str(seq)])
@@ -69,7 +99,11 @@ def one_seed(seed: int, noise_px: float, root: Path, click_seed: int | None = No
             e = doc[kp.name]
             err = m2 = np.nan
             if e["xyz_mm"] is not None:
-                d = np.asarray(e["xyz_mm"]) - gt[bird]["bodies"][kp.body][kp.name]
+                truth = np.asarray(gt[bird]["bodies"][kp.body][kp.name], float)
+                if moves:
+                    Q, c = moves[bird][kp.body]
+                    truth = Q @ (truth - c)
+                d = np.asarray(e["xyz_mm"]) - truth
                 err = float(np.linalg.norm(d))
                 m2 = float(d @ np.linalg.solve(np.asarray(e["cov_mm2"]), d))
             rows.append({"seed": seed, "bird": bird, "keypoint": kp.name, "clicks": int(clicks[b, k]), "cameras": int(cameras[b, k]),
@@ -118,6 +152,8 @@ def main(argv=None) -> int:
                     help="annotate-sim --seed: 'session' (the session's seed, default) or a fixed number (the issue: 3)")
     ap.add_argument("--body-prior", choices=("on", "off"), default="on",
                     help="the body-plan prior of the templates (pop3d.pipeline.template_prior; default on, as pop3d)")
+    ap.add_argument("--body-frames", choices=("synthetic", "own"), default="synthetic",
+                    help="the .mp frames: as synthesised (anatomical, alike across birds) or each bird's own")
     ap.add_argument("--verbose", action="store_true", help="one line per seed")
     ap.add_argument("--rows", default=None, help="write every keypoint's row (JSON lines) to this file")
     args = ap.parse_args(argv)
@@ -136,7 +172,7 @@ def main(argv=None) -> int:
         rows = []
         with tempfile.TemporaryDirectory() as tmp:
             for s in seeds:
-                r = one_seed(s, args.noise_px, Path(tmp), click)
+                r = one_seed(s, args.noise_px, Path(tmp), click, args.body_frames)
                 rows += r
                 if args.rows:
                     with open(args.rows, "a") as fh:

@@ -87,7 +87,7 @@ def _template_args(p):
     p.add_argument("--good-uncertainty", type=float, default=None, metavar="MM",
                    help="good level: placed keypoints less certain than this are marked uncertain "
                         "(default 3.46 mm, docs/pipeline.md)")
-    p.add_argument("--no-body-prior", dest="body_prior", action="store_false",
+    p.add_argument("--no-body-prior", dest="body_prior", action="store_const", const=False, default=None,
                    help="solve each bird's keypoints from its own clicks only (default: the session's other "
                         "birds are a prior where their body frames share a body plan, docs/pipeline.md)")
 

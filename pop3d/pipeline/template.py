@@ -319,7 +319,7 @@ def solve_templates(clicks, R, t, keypoint_body, cameras, noise: BodyNoise, bird
                              offset_prior_sd, offset_sd)
     sol = _finish(p, H, r, obs, obs2, bad, z2, birds, keypoints, frames, cameras, sig_c, max_condition,
                   levels, n_clicks, (B, K, C, Fa), tail, share, sig_dof,
-                  tail and (BODY_PLAN_PRIOR if body_prior is None else body_prior))
+                  tail and (BODY_PLAN_PRIOR if body_prior is None else body_prior), kb)
     sol.offset_sd_frames = np.nan if share is None else share.sd_frames
     for b, j, f in zip(*np.nonzero(bad_frames)):
         sol.problems.append(f"{birds[b]} body {j} frame {frames[f]}: the clicks disagree with the pose as a whole "
@@ -352,7 +352,7 @@ def _fixed(H, p, n_obs, max_condition) -> np.ndarray:
 
 
 def _finish(p, H, r, obs, used, bad, z2, birds, keypoints, frames, cameras, sig_c, max_condition,
-            levels, n_clicks, shape, tail=True, share=None, sigma_dof=np.inf, body_prior=False):
+            levels, n_clicks, shape, tail=True, share=None, sigma_dof=np.inf, body_prior=False, keypoint_body=None):
     B, K, C, Fa = shape
     M = B * K
     rn = np.linalg.norm(r.reshape(M, Fa, C, 2), axis=-1)
@@ -363,7 +363,8 @@ def _finish(p, H, r, obs, used, bad, z2, birds, keypoints, frames, cameras, sig_
     prior = None
     if body_prior:  # the session's other birds as a prior (pop3d.pipeline.template_prior)
         prior = body_plan_prior(p.reshape(B, K, 3), cov.reshape(B, K, 3, 3), fixed.reshape(B, K),
-                                spread_max_mm=levels.refuse_mm)  # placeable points estimate the spread
+                                spread_max_mm=levels.refuse_mm,  # placeable points estimate the spread
+                                keypoint_body=keypoint_body)
         prior = dataclasses.replace(prior, used=prior.used & fixed)  # combined only where the clicks fix it
         p, cov = combine_prior(p, cov, prior, prior.used)
     unc = np.sqrt(np.trace(cov, axis1=1, axis2=2))
@@ -384,9 +385,9 @@ def _finish(p, H, r, obs, used, bad, z2, birds, keypoints, frames, cameras, sig_
     problems, disagreeing = [], []
     if prior is not None and B >= 2 and not prior.used.any() and prior.kappa.max() > MAX_KAPPA:
         problems.append(f"no body-plan prior: the birds' keypoints differ by {prior.kappa.max():.0%} of their distance "
-                        f"from the body origin (> {MAX_KAPPA:.0%}), so their body frames share no body plan (each "
-                        "<bird>.mp frame is that bird's own: pop3d assemble puts it about the bird's markers); every "
-                        "keypoint is from its own bird's clicks")
+                        f"from the body origin (> {MAX_KAPPA:.0%}) in their body frames, and moved onto each other "
+                        "by their other keypoints they still differ too much: no body plan is shared; every keypoint "
+                        "is from its own bird's clicks")
 
     def with_prior(m):
         return "" if prior is None or not prior.used[m] else "; with the other birds' body-plan prior"

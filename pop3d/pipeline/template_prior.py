@@ -34,6 +34,16 @@ prior a 1% limit still placed 96% of the development sessions' keypoints clicked
 more cameras (5%: 97%), while the expected count beyond 10 mm fell from 0.17 to 0.10 per
 20 sessions (docs/pipeline.md, "The body-plan prior"). The other birds' errors share the time offset's error (:mod:`pop3d.pipeline.template_timing`);
 that correlation is ignored here (it is small against the spread).
+
+Body frames that differ between birds (mo-cap objects defined about each bird's own markers,
+as ``pop3d assemble`` writes them) fail the ``MAX_KAPPA`` test as they stand. Then, given each
+keypoint's body, every other bird is moved into bird b's frame by a similarity fit on the body's
+other keypoints, leaving out the one predicted (:mod:`pop3d.pipeline.template_align`; the fit's
+uncertainty joins the moved point's covariance); the spread, now a shape difference after size
+and pose are taken out, is isotropic, ``T = tau^2 I``, estimated from those leave-one-out
+differences as above (``E |d|^2 / 2 = 3 tau^2 + tr(V) / 2``, at +1 standard error), and the prior
+is used when ``tau`` is within ``MAX_KAPPA`` of the bodies' size (the RMS distance of a body's
+keypoints from their centroid); the side file says ``frames_aligned`` and ``spread_mm``.
 """
 
 from __future__ import annotations
@@ -41,6 +51,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from .template_align import aligned_point
 
 __all__ = ["BODY_PLAN_PRIOR", "BodyPlanPrior", "body_plan_prior", "combine_prior"]
 
@@ -60,13 +72,16 @@ class BodyPlanPrior:
 
     Attributes
     ----------
-    mean : (M, 3) float64, body mm; NaN where no prior
+    mean : (M, 3) float64, body mm (each bird's own frame); NaN where no prior
     cov : (M, 3, 3) float64, mm^2; NaN where no prior
     used : (M,) bool, a prior exists
     kappa : (2,) float64, relative between-bird spread along / across the keypoint's direction
         from its body's origin (sd per mm of distance)
     dof : (2,) float64, degrees of freedom of the two spread estimates
     max_beyond_p : float, tail limit of the keypoints that used the prior (``PRIOR_MAX_BEYOND_P``)
+    spread_mm : float, with the other birds moved into each bird's frame by a similarity fit on their other
+        keypoints (the frames as given share no body plan): the between-bird spread per axis, mm, isotropic
+        (``kappa`` then holds it relative to the bodies' size, twice); NaN when the frames were used as given
     """
 
     mean: np.ndarray
@@ -75,15 +90,31 @@ class BodyPlanPrior:
     kappa: np.ndarray
     dof: np.ndarray
     max_beyond_p: float = PRIOR_MAX_BEYOND_P
+    spread_mm: float = np.nan
+
+    @property
+    def frames_aligned(self) -> bool:
+        """The other birds were moved into each bird's frame (the frames as given share no body plan)."""
+        return bool(np.isfinite(self.spread_mm))
 
     def to_dict(self) -> dict:
+        rule = ("prior of bird b's keypoint k: the other birds' templates of k, weighted by (C + T)^-1, "
+                "with the between-bird spread T = kappa_along^2 m m' + kappa_across^2 (|m|^2 I - m m') "
+                "(m: the keypoint's mean position in its body frame), estimated from this session's "
+                "templates; combined with the clicks as a Gaussian prior; a keypoint that used it is "
+                "refused when P(|error| > beyond_mm) > max_beyond_p (this one, not the levels')")
+        if self.frames_aligned:
+            rule = ("prior of bird b's keypoint k: the other birds' templates of k moved into b's body frame by a "
+                    "similarity fit on their other keypoints of that body (leave-one-out; the fit's uncertainty "
+                    "added), weighted by (C + T)^-1, with the between-bird spread T = spread_mm^2 I estimated from "
+                    "this session's leave-one-out differences (kappa: spread_mm over the bodies' size); combined "
+                    "with the clicks as a Gaussian prior; a keypoint that used it is refused when "
+                    "P(|error| > beyond_mm) > max_beyond_p (this one, not the levels')")
         return {"kappa_along": round(float(self.kappa[0]), 5), "kappa_across": round(float(self.kappa[1]), 5),
                 "dof": [float(d) for d in self.dof], "max_beyond_p": self.max_beyond_p,
-                "rule": "prior of bird b's keypoint k: the other birds' templates of k, weighted by (C + T)^-1, "
-                        "with the between-bird spread T = kappa_along^2 m m' + kappa_across^2 (|m|^2 I - m m') "
-                        "(m: the keypoint's mean position in its body frame), estimated from this session's "
-                        "templates; combined with the clicks as a Gaussian prior; a keypoint that used it is "
-                        "refused when P(|error| > beyond_mm) > max_beyond_p (this one, not the levels')"}
+                "frames_aligned": self.frames_aligned,
+                **({"spread_mm": round(float(self.spread_mm), 3)} if self.frames_aligned else {}),
+                "rule": rule}
 
 
 def _spread(p, cov, have, z: float):
@@ -116,8 +147,106 @@ def _spread(p, cov, have, z: float):
     return kappa, dof, m
 
 
+def _spread_matrix(m, kappa) -> np.ndarray:
+    """(..., 3, 3) mm^2 between-bird spread ``T`` of keypoints at (..., 3) ``m`` (module text)."""
+    u2 = np.einsum("...i,...j->...ij", m, m)
+    r2 = np.einsum("...i,...i->...", m, m)[..., None, None]
+    return kappa[0] ** 2 * u2 + kappa[1] ** 2 * (r2 * np.eye(3) - u2)
+
+
+def _combined(sources, T):
+    """(mean (3,), cov (3, 3)) of the prior from ``sources`` [(mean (3,), cov (3, 3))], spread ``T`` (3, 3)."""
+    Wo = np.linalg.inv(np.stack([c for _, c in sources]) + T)
+    info = Wo.sum(0)
+    mean = np.linalg.solve(info, np.einsum("oij,oj->i", Wo, np.stack([q for q, _ in sources])))
+    return mean, T + np.linalg.inv(info)
+
+
+def _prior_as_given(p, cov, have, kappa):
+    """(mean (B, K, 3), cov (B, K, 3, 3)): every bird's prior from the others' points in the frames as given."""
+    B, K = have.shape
+    n = have.sum(0)
+    m = np.where(have[..., None], p, 0.0).sum(0) / np.maximum(n, 1)[:, None]  # (K, 3) where n > 0
+    mean, pc = np.full((B, K, 3), np.nan), np.full((B, K, 3, 3), np.nan)
+    for k in np.nonzero(n >= 1)[0]:
+        T = _spread_matrix(m[k], kappa)
+        for b in range(B):
+            others = [(p[o, k], cov[o, k]) for o in range(B) if o != b and have[o, k]]
+            if others:
+                mean[b, k], pc[b, k] = _combined(others, T)
+    return mean, pc
+
+
+def _moved(p, cov, have, keypoint_body, tau_mm: float | None = None) -> dict:
+    """{(b, o, k): AlignedPoint}: bird o's keypoint k in bird b's frame (leave-one-out fits on the others of
+    its body; ``tau_mm`` the between-bird spread per axis, when known, weighs the fits)."""
+    B, K = have.shape
+    kb = np.asarray(keypoint_body)
+    spread = None if tau_mm is None else (lambda js: np.broadcast_to(tau_mm**2 * np.eye(3), (len(js), 3, 3)))
+    out = {}
+    for b in range(B):
+        for o in range(B):
+            for k in range(K):
+                if o != b and have[o, k]:
+                    a = aligned_point(p, cov, have, np.nonzero(kb == kb[k])[0], b, o, k, spread)
+                    if a is not None:
+                        out[b, o, k] = a
+    return out
+
+
+def _aligned_spread(p, cov, have, moved: dict, z: float) -> tuple[float, float]:
+    """(tau_mm, dof): the between-bird spread per axis, isotropic, from the leave-one-out differences of every
+    pair of birds (b < o) in b's frame, ``|d|^2 / 2`` with ``E = 3 tau^2 + tr(V) / 2`` (V: both points'
+    covariances, the fit's included), at its moment estimate plus ``z`` standard errors."""
+    rows = [(p[b, k] - a.mean, cov[b, k] + a.cov) for (b, o, k), a in moved.items() if b < o and have[b, k]]
+    if not rows:
+        return np.inf, 0.0
+    d, V = (np.stack(x) for x in zip(*rows))
+    scatter, noise = 0.5 * (d**2).sum(1), 0.5 * np.trace(V, axis1=1, axis2=2)
+    n = len(rows)
+    t2 = max(0.0, float((scatter - noise).sum()) / (3.0 * n))
+    se = np.sqrt(float((2.0 * (3.0 * t2 + noise) ** 2 / 3.0).sum())) / (3.0 * n)
+    return float(np.sqrt(t2 + z * se)), 3.0 * n
+
+
+def _body_size_mm(p, have, keypoint_body) -> float:
+    """Median over birds and bodies of the RMS distance of a body's fixed keypoints from their centroid, mm."""
+    kb = np.asarray(keypoint_body)
+    sizes = []
+    for b in range(have.shape[0]):
+        for j in np.unique(kb):
+            q = p[b, (kb == j) & have[b]]
+            if len(q) >= 2:
+                sizes.append(float(np.sqrt(((q - q.mean(0)) ** 2).sum(1).mean())))
+    return float(np.median(sizes)) if sizes else np.nan
+
+
+def _prior_aligned(p, cov, have, moved: dict, tau_mm: float):
+    """(mean (B, K, 3), cov (B, K, 3, 3)): every bird's prior from the others moved into its frame."""
+    B, K = have.shape
+    mean, pc = np.full((B, K, 3), np.nan), np.full((B, K, 3, 3), np.nan)
+    T = tau_mm**2 * np.eye(3)
+    for (b, k) in {(bb, kk) for bb, _, kk in moved}:
+        others = [(a.mean, a.cov) for (bb, o, kk), a in moved.items() if bb == b and kk == k]
+        mean[b, k], pc[b, k] = _combined(others, T)
+    return mean, pc
+
+
+def _aligned(p, cov, have, sharp, keypoint_body, min_dof, z, max_kappa):
+    """(mean, cov, tau_mm, relative spread, dof) of the prior with the others moved into each bird's frame,
+    mean / cov None when the spread is not estimated by ``min_dof`` or is over ``max_kappa`` of the body's size."""
+    first = _moved(p, cov, have, keypoint_body)
+    tau, dof = _aligned_spread(p, cov, sharp, {key: a for key, a in first.items() if sharp[key[1], key[2]]}, z)
+    rel = tau / _body_size_mm(p, sharp, keypoint_body)
+    if not (dof >= min_dof and rel <= max_kappa):
+        return None, None, tau, rel, dof
+    mean, pc = _prior_aligned(p, cov, have, _moved(p, cov, have, keypoint_body, tau), tau)
+    return mean, pc, tau, rel, dof
+
+
 def body_plan_prior(p, cov, have, min_dof: float = 5.0, z: float = SPREAD_Z,
-                    max_kappa: float = MAX_KAPPA, spread_max_mm: float = np.inf) -> BodyPlanPrior:
+                    max_kappa: float = MAX_KAPPA, spread_max_mm: float = np.inf,
+                    keypoint_body=None) -> BodyPlanPrior:
     """Leave-one-bird-out prior of every keypoint from the session's other birds (module docstring).
 
     Parameters
@@ -132,6 +261,9 @@ def body_plan_prior(p, cov, have, min_dof: float = 5.0, z: float = SPREAD_Z,
     spread_max_mm : float, only points with ``sqrt(trace cov)`` up to this estimate the spread (a point
         tens of mm uncertain says nothing about how birds differ, and its noise would swamp the estimate;
         it is still a prior source, weighted by ``(C + T)^-1``)
+    keypoint_body : (K,) int, optional, each keypoint's rigid body: when the frames as given fail
+        ``max_kappa``, the other birds are moved into each bird's frame by similarity fits on the body's
+        other keypoints (:mod:`pop3d.pipeline.template_align`) and tested again
 
     Returns
     -------
@@ -141,25 +273,16 @@ def body_plan_prior(p, cov, have, min_dof: float = 5.0, z: float = SPREAD_Z,
     B, K = have.shape
     sharp = have & (np.sqrt(np.trace(np.nan_to_num(cov, nan=np.inf), axis1=-2, axis2=-1)) <= spread_max_mm)
     kappa, dof, _ = _spread(p, cov, sharp, z)
-    n = have.sum(0)
-    m = np.where(have[..., None], p, 0.0).sum(0) / np.maximum(n, 1)[:, None]  # (K, 3) where n > 0
     mean, pc = np.full((B, K, 3), np.nan), np.full((B, K, 3, 3), np.nan)
+    tau = np.nan
     if dof[0] >= min_dof and kappa.max() <= max_kappa:
-        for k in range(K):
-            if n[k] < 1:
-                continue
-            u2 = np.outer(m[k], m[k])
-            T = kappa[0] ** 2 * u2 + kappa[1] ** 2 * ((m[k] @ m[k]) * np.eye(3) - u2)
-            for b in range(B):
-                others = [o for o in range(B) if o != b and have[o, k]]
-                if not others:
-                    continue
-                Wo = np.linalg.inv(cov[others, k] + T)
-                info = Wo.sum(0)
-                mean[b, k] = np.linalg.solve(info, np.einsum("oij,oj->i", Wo, p[others, k]))
-                pc[b, k] = T + np.linalg.inv(info)
+        mean, pc = _prior_as_given(p, cov, have, kappa)
+    elif keypoint_body is not None and B >= 2:
+        m_al, c_al, tau_al, rel, d_al = _aligned(p, cov, have, sharp, keypoint_body, min_dof, z, max_kappa)
+        if m_al is not None:
+            mean, pc, tau, kappa, dof = m_al, c_al, tau_al, np.array([rel, rel]), np.array([d_al, d_al])
     used = np.isfinite(mean).all(-1).reshape(-1)
-    return BodyPlanPrior(mean.reshape(-1, 3), pc.reshape(-1, 3, 3), used, kappa, dof)
+    return BodyPlanPrior(mean.reshape(-1, 3), pc.reshape(-1, 3, 3), used, kappa, dof, spread_mm=tau)
 
 
 def combine_prior(p, cov, prior: BodyPlanPrior, where):

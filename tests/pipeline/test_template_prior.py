@@ -143,22 +143,56 @@ def test_a_keypoint_with_the_prior_is_held_to_the_stricter_tail_limit():
     assert json.loads(json.dumps(sol.prior.to_dict()))["max_beyond_p"] == PRIOR_MAX_BEYOND_P
 
 
-def test_birds_in_frames_of_their_own_get_no_prior_and_are_told_why():
+def _own_frames(R, t, rng):
+    """The same world points in body frames of each bird's own: x' = Q x + s per bird and body."""
+    B = R.shape[1]
+    Q = rodrigues_to_matrix(rng.normal(0, 1.5, (B, 2, 3)))
+    s = rng.normal(0, 25, (B, 2, 3))
+    R2 = np.einsum("fbnij,bnkj->fbnik", R, Q)  # world = R Q^T (x' - s) + t
+    return R2, t - np.einsum("fbnij,bnj->fbni", R2, s), Q, s
+
+
+def test_birds_in_frames_of_their_own_are_moved_onto_each_other():
     """Each bird's body frames turned and moved at random (as ``pop3d assemble`` writes ``.mp`` about each bird's
-    markers): the templates are the clicks-only ones, and a warning says why."""
+    markers): the frames as given share no body plan, the birds moved onto each other by their other keypoints do,
+    and the prior stays calibrated."""
+    cams = rig()
+    m2, on_err, off_err = [], [], []
+    for seed in range(4):
+        clicks, R, t, noise, truth = _plan_session(cams, 20 + seed)
+        rng = np.random.default_rng(seed)
+        R2, t2, Q, s = _own_frames(R, t, rng)
+        truth2 = np.einsum("bkij,bkj->bki", Q[:, KB], truth) + s[:, KB]
+        on = solve_templates(clicks, R2, t2, KB, cams, noise, sigma_click_px=1.0)
+        off = solve_templates(clicks, R2, t2, KB, cams, noise, sigma_click_px=1.0, body_prior=False)
+        assert on.prior.frames_aligned and on.prior.used.any() and np.isfinite(on.prior.spread_mm)
+        assert on.prior.to_dict()["frames_aligned"] and "similarity fit" in on.prior.to_dict()["rule"]
+        ok = np.isfinite(on.points).all(-1) & np.isfinite(off.points).all(-1)
+        d = on.points - truth2
+        m2 += list(np.einsum("bki,bkij,bkj->bk", d, np.linalg.inv(np.where(ok[..., None, None], on.cov, np.eye(3))), d)[ok])
+        on_err += list(np.linalg.norm(d, axis=-1)[ok])
+        off_err += list(np.linalg.norm(off.points - truth2, axis=-1)[ok])
+        assert not any("no body-plan prior" in p for p in on.problems)
+    assert 1.5 < np.mean(m2) < 4.0
+    assert np.sqrt(np.mean(np.square(on_err))) < 0.9 * np.sqrt(np.mean(np.square(off_err)))  # 0.59 against 0.72 mm
+
+
+def test_birds_without_a_common_plan_get_no_prior_and_are_told_why():
+    """Birds whose keypoints share no plan at all, in frames of their own: no prior either way, and a warning."""
     cams = rig()
     clicks, R, t, noise, _ = _plan_session(cams, 3)
     rng = np.random.default_rng(4)
     B = R.shape[1]
-    Q = rodrigues_to_matrix(rng.normal(0, 1.5, (B, 2, 3)))  # body -> own frame of each bird's body
-    s = rng.normal(0, 25, (B, 2, 3))
-    # world = R (Q^T (x' - s)) + t: the same world points, other body coordinates x' = Q x + s
-    R2 = np.einsum("fbnij,bnkj->fbnik", R, Q)
-    t2 = t - np.einsum("fbnij,bnj->fbni", R2, s)
-    own = solve_templates(clicks, R2, t2, KB, cams, noise, sigma_click_px=1.0)
-    off = solve_templates(clicks, R2, t2, KB, cams, noise, sigma_click_px=1.0, body_prior=False)
-    assert not own.prior.used.any() and own.prior.kappa.max() > 0.25
+    kp = np.where(KB[None, :, None] == 1, rng.normal(0, 25, (B, 9, 3)), rng.normal(0, 70, (B, 9, 3)))
+    X = np.einsum("fbkij,bkj->fbki", R[:, :, KB], kp) + t[:, :, KB]
+    for c, cam in enumerate(cams):
+        px = cv_project(cam, X.reshape(-1, 3)).reshape(X.shape[:-1] + (2,))
+        clicks[c] = np.where(np.isfinite(clicks[c]), px + rng.normal(0, 1.0, px.shape), np.nan)
+    own = solve_templates(clicks, R, t, KB, cams, noise, sigma_click_px=1.0)
+    off = solve_templates(clicks, R, t, KB, cams, noise, sigma_click_px=1.0, body_prior=False)
+    assert not own.prior.used.any() and own.prior.kappa.max() > 0.25 and not own.prior.frames_aligned
     assert np.allclose(np.nan_to_num(own.points), np.nan_to_num(off.points), atol=1e-6)
-    assert any("no body-plan prior" in p and "share no body plan" in p for p in own.problems)
-    same = solve_templates(clicks, R, t, KB, cams, noise, sigma_click_px=1.0)
+    assert any("no body-plan prior" in p and "no body plan is shared" in p for p in own.problems)
+    c3, R3, t3, n3, _ = _plan_session(cams, 3)
+    same = solve_templates(c3, R3, t3, KB, cams, n3, sigma_click_px=1.0)
     assert not any("no body-plan prior" in p for p in same.problems)
