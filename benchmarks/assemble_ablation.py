@@ -16,24 +16,14 @@ are linked, not copied; everything is written under ``WORK/ablation/``.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
-ROOT = Path(__file__).parents[1]
+from bench_assemble import _json  # the same pop3d subprocess, from the repository root
+
 #: copy name -> (cameras, sync, mo-cap files) taken from the assembled sequence
 PARTS = {"original": (0, 0, 0), "cameras": (1, 0, 0), "sync": (0, 1, 0), "mocap": (0, 0, 1), "all": (1, 1, 1)}
-
-
-def _json(*args) -> dict:
-    r = subprocess.run([sys.executable, "-m", "pop3d", *map(str, args), "--json"], capture_output=True, text=True,
-                       cwd=ROOT)
-    if r.returncode != 0:
-        sys.exit(f"pop3d {' '.join(map(str, args[:2]))} failed ({r.returncode}): {r.stderr.strip()[-800:]}")
-    return json.loads(r.stdout)
 
 
 def _hybrid(dest: Path, orig_root: Path, seq_o: Path, seq_a: Path, cams: int, sync: int, mocap: int) -> Path:
