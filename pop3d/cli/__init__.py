@@ -54,6 +54,39 @@ def _one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split()) or type(exc).__name__
 
 
+class _ReaderGone:
+    """``sys.stdout`` that, once its reader has left (``pop3d run SEQ | head``), drops what is printed rather
+    than stopping the command half-way (a run cut after its first step would leave no templates)."""
+
+    def __init__(self, stream) -> None:
+        self._stream, self.gone = stream, False
+
+    def write(self, text: str) -> int:
+        if not self.gone:
+            try:
+                return self._stream.write(text)
+            except BrokenPipeError:
+                self._leave()
+        return len(text)
+
+    def flush(self) -> None:
+        if not self.gone:
+            try:
+                self._stream.flush()
+            except BrokenPipeError:
+                self._leave()
+
+    def _leave(self) -> None:
+        self.gone = True
+        try:  # whatever the stream still holds goes nowhere when it is flushed at exit
+            os.dup2(os.open(os.devnull, os.O_WRONLY), self._stream.fileno())
+        except (OSError, ValueError):  # not a real file (a test's capture): nothing to redirect
+            pass
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
 def main(argv=None) -> int:
     """Entry point of the ``pop3d`` command."""
     parser = build_parser()
@@ -61,11 +94,22 @@ def main(argv=None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 0
+    stdout, sys.stdout = sys.stdout, _ReaderGone(sys.stdout)
+    try:
+        return _run(args)
+    finally:
+        sys.stdout.flush()
+        sys.stdout = stdout
+
+
+def _run(args) -> int:
     try:
         return int(args.func(args) or 0)
     except Pop3dError as exc:
         print(f"pop3d {args.command}: error: {_one_line(exc)}", file=sys.stderr)
         return exc.exit_code
+    except BrokenPipeError:  # stderr's reader left too (`pop3d ... 2>&1 | head`): not an error
+        return 0
     except OSError as exc:
         problem = environment_problem(exc, os.path.dirname(exc.filename or "") or ".")
         if problem is exc or not isinstance(problem, EnvironmentProblem):
@@ -75,9 +119,6 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print(f"pop3d {args.command}: interrupted", file=sys.stderr)
         return 130
-    except BrokenPipeError:  # e.g. `pop3d ... --json | head`: the reader left, not an error
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 0
 
 
 if __name__ == "__main__":  # pragma: no cover
