@@ -52,12 +52,12 @@ def own_frames(seq: Path, species, rng) -> dict:
     """Rewrite each bird's ``.mp`` with every body about its markers' centroid, turned at random; returns
     {bird: {body prefix: (Q (3, 3), c (3,))}}, the new body coordinates being ``Q (x - c)``."""
     from pop3d.geometry import rodrigues_to_matrix
-    from pop3d.io.pipeline_files import marker_template_path, read_marker_template, write_marker_template
+    from pop3d.io.pipeline_files import read_marker_template, write_marker_template
 
     moves = {}
     for path in sorted((seq / "POP3DAP_Data" / "Data").glob("*.mp")):
         bird = path.stem
-        tmpl = read_marker_template(marker_template_path(seq, bird))
+        tmpl = read_marker_template(path)
         moves[bird] = {}
         for body in species.bodies:
             names = [m for m in body.markers if m in tmpl]

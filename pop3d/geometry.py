@@ -11,11 +11,13 @@ import numpy as np
 
 __all__ = [
     "rodrigues_to_matrix", "matrix_to_quat", "quat_to_matrix",
-    "slerp", "rotation_angle",
+    "slerp", "rotation_angle", "skew",
 ]
 
 
-def _skew(v: np.ndarray) -> np.ndarray:
+def skew(v) -> np.ndarray:
+    """(..., 3, 3) cross-product matrices of (..., 3) vectors: ``skew(a) @ b == a x b``."""
+    v = np.asarray(v, np.float64)
     z = np.zeros(v.shape[:-1])
     return np.stack([np.stack([z, -v[..., 2], v[..., 1]], -1),
                      np.stack([v[..., 2], z, -v[..., 0]], -1),
@@ -36,7 +38,7 @@ def rodrigues_to_matrix(rvec) -> np.ndarray:
     """
     r = np.asarray(rvec, dtype=np.float64)
     theta = np.linalg.norm(r, axis=-1)[..., None, None]
-    k = _skew(r)
+    k = skew(r)
     small = theta < 1e-12
     safe = np.where(small, 1.0, theta)
     a = np.where(small, 1.0, np.sin(safe) / safe)

@@ -30,12 +30,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..geometry import rodrigues_to_matrix
+from ..geometry import rodrigues_to_matrix, skew
 
-__all__ = ["MIN_POINTS", "SCALED", "AlignedPoint", "aligned_point", "rigid_fit"]
+__all__ = ["MIN_POINTS", "AlignedPoint", "aligned_point", "rigid_fit"]
 
-#: fit a scale between birds too (they differ mostly by size)
-SCALED = True
 #: fewest keypoints (besides the one predicted) a rigid fit between two birds' frames rests on
 MIN_POINTS = 3
 #: keypoints closer than this to a line (RMS about it, mm) do not fix the rotation about it: no fit
@@ -52,14 +50,6 @@ class AlignedPoint:
 
     mean: np.ndarray
     cov: np.ndarray
-
-
-def _skew(v) -> np.ndarray:
-    """(..., 3, 3) cross-product matrices of (..., 3) vectors: ``_skew(a) @ b == a x b``."""
-    v = np.asarray(v, np.float64)
-    z = np.zeros(v.shape[:-1])
-    return np.stack([np.stack([z, -v[..., 2], v[..., 1]], -1), np.stack([v[..., 2], z, -v[..., 0]], -1),
-                     np.stack([-v[..., 1], v[..., 0], z], -1)], -2)
 
 
 def _umeyama(src, dst, w, scaled: bool):
@@ -79,7 +69,7 @@ def _jacobian(q, scaled: bool) -> np.ndarray:
     (with ``scaled``) and the translation (mm)."""
     q = np.asarray(q, np.float64)
     eye = np.broadcast_to(np.eye(3), q.shape[:-1] + (3, 3))
-    return np.concatenate([-_skew(q)] + ([q[..., None]] if scaled else []) + [eye], -1)
+    return np.concatenate([-skew(q)] + ([q[..., None]] if scaled else []) + [eye], -1)
 
 
 def _cost(src, dst, S, s, R, t) -> float:
@@ -126,7 +116,7 @@ def rigid_fit(src, dst, S, scaled: bool = True):
 
 
 def aligned_point(p, cov, have, body_keypoints, b: int, o: int, k: int, spread=None,
-                  scaled: bool = SCALED) -> AlignedPoint | None:
+                  scaled: bool = True) -> AlignedPoint | None:
     """Bird ``o``'s keypoint ``k`` in bird ``b``'s frame, by a rigid fit on the body's other keypoints.
 
     Parameters

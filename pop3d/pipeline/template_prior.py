@@ -225,9 +225,11 @@ def _prior_aligned(p, cov, have, moved: dict, tau_mm: float):
     """(mean (B, K, 3), cov (B, K, 3, 3)): every bird's prior from the others moved into its frame."""
     B, K = have.shape
     mean, pc = np.full((B, K, 3), np.nan), np.full((B, K, 3, 3), np.nan)
+    sources: dict = {}
+    for (b, _, k), a in moved.items():
+        sources.setdefault((b, k), []).append((a.mean, a.cov))
     T = tau_mm**2 * np.eye(3)
-    for (b, k) in {(bb, kk) for bb, _, kk in moved}:
-        others = [(a.mean, a.cov) for (bb, o, kk), a in moved.items() if bb == b and kk == k]
+    for (b, k), others in sources.items():
         mean[b, k], pc[b, k] = _combined(others, T)
     return mean, pc
 
