@@ -15,9 +15,10 @@ peak over the local level, the whole ball rather than its highlight).
 whole recording, coarse to fine: the first pose's error as an image shift, voted
 by every (candidate, projection) pair per bird and 2 s window (nearly a shift
 over the few per cent of the image a bird covers, but a different one for a near
-and a far bird), then nearest projection with a ratio test (the nearest marker
-at most half as far as the second, which must be at least two ball diameters
-away, else the blob could be either or both) and a robust pose over all frames
+and a far bird; balls under :data:`VOTE_RADIUS_PX` do not vote, a bird with none
+takes the window's shift over every bird), then nearest projection with a ratio
+test (the nearest marker at most half as far as the second, which must be at least
+two ball diameters away, else the blob could be either or both) and a robust pose over all frames
 (least squares trimmed to the matches within the radius, a consensus over the
 whole recording), with a shrinking radius, in two rounds. The observations then
 refine all cameras together (:mod:`pop3d.assemble.joint`).
@@ -39,6 +40,10 @@ __all__ = ["MarkerBlobs", "Candidates", "find_candidates", "associate", "locate_
 
 MARKER_RADIUS_MM = 4.0  #: retro-reflective balls of 8 mm (3D-POP)
 CENTROID_LEVEL = 0.1  #: share of a blob's peak (over the local level) below which its pixels do not count
+#: expected ball radius (px) under which a marker does not vote for its bird's image shift: a ball under 1.6 px
+#: across is not told from the bird's other small bright parts (at 1280x720 a far bird's white cere, 20-40 mm
+#: below its head markers, won its vote in every window, was matched for them, and drew the pose 55 mm off)
+VOTE_RADIUS_PX = 0.8
 
 
 @dataclass
@@ -213,14 +218,15 @@ def associate(cands: Candidates, uv, rad, radius_px: float, ratio: float = 0.5, 
     return idx, j1[idx]
 
 
-def _dominant_shift(cands: Candidates, uv, search_px: float, bin_px: float = 0.25) -> np.ndarray:
+def _dominant_shift(cands: Candidates, uv, search_px: float, bin_px: float = 0.25) -> np.ndarray | None:
     """(2,) px: the first pose's error as one image shift, by voting: every (candidate, projection) pair
-    of a frame within ``search_px`` votes for its offset; the right pairs all vote alike."""
+    of a frame within ``search_px`` votes for its offset; the right pairs all vote alike. None with
+    fewer than 10 votes."""
     d = cands.px[:, None] - uv[cands.frames]  # (N, M, 2)
     d = d.reshape(-1, 2)
     d = d[np.isfinite(d).all(1) & (np.abs(d) < search_px).all(1)]
     if d.shape[0] < 10:
-        return np.zeros(2)
+        return None
     bins = int(round(2 * search_px / bin_px))
     hist, ex, ey = np.histogram2d(d[:, 0], d[:, 1], bins=bins, range=[[-search_px, search_px]] * 2)
     votes = cv2.GaussianBlur(hist.astype(np.float32), (0, 0), 0.5 / bin_px)
@@ -230,14 +236,18 @@ def _dominant_shift(cands: Candidates, uv, search_px: float, bin_px: float = 0.2
 
 def _local_shifts(cands: Candidates, uv, groups, search_px: float, window: int = 60) -> np.ndarray:
     """(F, M, 2) px: :func:`_dominant_shift` per group of markers (a bird) and ``window`` frames (the first
-    pose's error differs between a near and a far bird, and as a bird walks)."""
+    pose's error differs between a near and a far bird, and as a bird walks), voted by the markers whose
+    ``uv`` (F, M, 2) px is finite; a bird with too few votes in a window takes the window's over every
+    bird (0 when that too has too few)."""
     out = np.zeros(uv.shape)
-    for g in np.unique(groups):
-        m = groups == g
-        for w0 in range(0, uv.shape[0], window):
-            sel = (cands.frames >= w0) & (cands.frames < w0 + window)
-            sub = Candidates(cands.frames[sel], cands.px[sel], cands.contrast[sel])
-            out[w0:w0 + window, m] = _dominant_shift(sub, uv[:, m], search_px)
+    for w0 in range(0, uv.shape[0], window):
+        sel = (cands.frames >= w0) & (cands.frames < w0 + window)
+        sub = Candidates(cands.frames[sel], cands.px[sel], cands.contrast[sel])
+        every = _dominant_shift(sub, uv, search_px)
+        for g in np.unique(groups):
+            m = groups == g
+            own = _dominant_shift(sub, uv[:, m], search_px)
+            out[w0:w0 + window, m] = own if own is not None else (every if every is not None else 0.0)
     return out
 
 
@@ -276,7 +286,8 @@ def locate_markers(cands: Candidates, cam, tracks, columns, search_px: float = 1
     posed, matched, shifts = cam, [], []
     for _ in range(rounds):  # a wrong first match is voted away in the next round
         uv = posed.project(X.reshape(-1, 3)).reshape(X.shape[0], X.shape[1], 2)
-        shift = _local_shifts(cands, uv, np.zeros(uv.shape[1], int) if groups is None else np.asarray(groups),
+        voting = np.where((np.nan_to_num(rad, nan=0.0) >= VOTE_RADIUS_PX)[..., None], uv, np.nan)
+        shift = _local_shifts(cands, voting, np.zeros(uv.shape[1], int) if groups is None else np.asarray(groups),
                               search_px)
         shifts.append(round(float(np.median(np.linalg.norm(shift, axis=-1))), 2))
         for k, r in enumerate(radii_px):

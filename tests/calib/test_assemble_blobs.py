@@ -121,3 +121,36 @@ def test_candidates_stand_out_from_the_floor_texture(tmp_path):
     assert np.all(errors.std(0) < 0.15), errors.std(0)
     assert -1.0 < errors[:, 1].mean() < -0.2 and abs(errors[:, 0].mean()) < 0.1, errors.mean(0)
     assert extra <= 0.03 * errors.shape[0]  # the floor texture gives none (a ball's own second peak may)
+
+
+def test_a_far_birds_bright_part_does_not_vote_for_its_markers():
+    """A far bird whose balls are under 1.6 px across (not seen) but whose white cere is, 5-9 px below its
+    markers in every frame (as at 1280x720, where it drew a camera 55 mm off): voting, the cere wins that
+    bird's image shift and is matched for its markers (in this scene 766 matches and a pose 160 mm off).
+    Balls under :data:`VOTE_RADIUS_PX` do not vote: the far bird takes the near bird's shift, its cere stays
+    out, and the pose is what the near bird alone says (a few mm: one bird's 2 s windows)."""
+    rng = np.random.default_rng(11)
+    base = _camera()
+    cam = Camera(np.array([[1300.0, 0, 640], [0, 1300, 360], [0, 0, 1]]), base.dist, base.rvec, base.tvec, SIZE,
+                 "Cam1")  # the near bird's balls 1.3-1.6 px in radius
+    X = _birds()
+    F, M = X.shape[:2]
+    uv = cam.project(X.reshape(-1, 3)).reshape(F, M, 2)
+    z = (X.reshape(-1, 3) @ cam.R.T + cam.tvec)[:, 2].reshape(F, M)
+    rad = cam.K[0, 0] * blobs.MARKER_RADIUS_MM / z
+    rad[:, 8:] = 0.7  # the far bird
+    f0, m0 = np.nonzero(rng.random((F, 8)) < 0.85)
+    below = np.stack([np.zeros(F), 5.0 + 4.0 * np.arange(F) / F], 1)  # (F, 2) px, the cere under the markers
+    f1, m1 = np.nonzero(rng.random((F, 8)) < 0.6)
+    m1 = m1 + 8
+    px = np.concatenate([uv[f0, m0] + rng.normal(0, 0.3, (f0.size, 2)),
+                         uv[f1, m1] + below[f1] + rng.normal(0, 0.3, (f1.size, 2))])
+    frames = np.concatenate([f0, f1])
+    cands = blobs.Candidates(frames, px, np.full(frames.size, 30.0))
+    start = cam.with_pose(cam.rvec + np.radians(0.08) * np.array([0.6, -0.8, 0.0]), cam.tvec + [4.0, -3, 5])
+    found, posed = blobs.locate_markers(cands, start, (X, rad), np.arange(M), groups=np.repeat([0, 1], 8))
+    err = np.linalg.norm(found.px - cam.project(X[found.frames, found.columns]), axis=1)
+    assert np.mean(err > 1.5) < 0.02, np.mean(err > 1.5)
+    assert np.sum(found.columns < 8) > 0.45 * f0.size  # those clear of a neighbour
+    assert np.linalg.norm(posed.center - cam.center) < 8.0
+    assert _angle_deg(posed, cam) < 0.1
