@@ -18,8 +18,8 @@ over the few per cent of the image a bird covers, but a different one for a near
 and a far bird; balls under :data:`VOTE_RADIUS_PX` do not vote, a bird with none
 takes the window's shift over every bird), then nearest projection with a ratio
 test (the nearest marker at most half as far as the second, which must be at least
-two ball diameters away, else the blob could be either or both) and a robust pose over all frames
-(least squares trimmed to the matches within the radius, a consensus over the
+two ball diameters away, else the blob could be either or both) and a robust pose
+over all frames (least squares trimmed to the matches within the radius, a consensus over the
 whole recording), with a shrinking radius, in two rounds. The observations then
 refine all cameras together (:mod:`pop3d.assemble.joint`).
 """
@@ -243,11 +243,10 @@ def _local_shifts(cands: Candidates, uv, groups, search_px: float, window: int =
     for w0 in range(0, uv.shape[0], window):
         sel = (cands.frames >= w0) & (cands.frames < w0 + window)
         sub = Candidates(cands.frames[sel], cands.px[sel], cands.contrast[sel])
-        every = _dominant_shift(sub, uv, search_px)
-        for g in np.unique(groups):
-            m = groups == g
-            own = _dominant_shift(sub, uv[:, m], search_px)
-            out[w0:w0 + window, m] = own if own is not None else (every if every is not None else 0.0)
+        own = {g: _dominant_shift(sub, uv[:, groups == g], search_px) for g in np.unique(groups)}
+        every = _dominant_shift(sub, uv, search_px) if any(v is None for v in own.values()) else None
+        for g, v in own.items():
+            out[w0:w0 + window, groups == g] = v if v is not None else (every if every is not None else 0.0)
     return out
 
 
@@ -284,10 +283,10 @@ def locate_markers(cands: Candidates, cam, tracks, columns, search_px: float = 1
     X, rad = tracks
     stats: dict = {"n_candidates": int(cands.frames.size)}
     posed, matched, shifts = cam, [], []
+    small = ~(np.nan_to_num(rad, nan=0.0) >= VOTE_RADIUS_PX)[..., None]  # (F, M, 1): balls that do not vote
     for _ in range(rounds):  # a wrong first match is voted away in the next round
         uv = posed.project(X.reshape(-1, 3)).reshape(X.shape[0], X.shape[1], 2)
-        voting = np.where((np.nan_to_num(rad, nan=0.0) >= VOTE_RADIUS_PX)[..., None], uv, np.nan)
-        shift = _local_shifts(cands, voting, np.zeros(uv.shape[1], int) if groups is None else np.asarray(groups),
+        shift = _local_shifts(cands, np.where(small, np.nan, uv), np.zeros(uv.shape[1], int) if groups is None else np.asarray(groups),
                               search_px)
         shifts.append(round(float(np.median(np.linalg.norm(shift, axis=-1))), 2))
         for k, r in enumerate(radii_px):

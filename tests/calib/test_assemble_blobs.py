@@ -38,6 +38,14 @@ def _birds(n_frames=300, seed=3):
     return np.concatenate(out, axis=1)
 
 
+def _projections(cam, X):
+    """(uv (F, M, 2) px, expected ball radii (F, M) px) of the markers ``X`` (F, M, 3) world mm under ``cam``."""
+    F, M = X.shape[:2]
+    uv = cam.project(X.reshape(-1, 3)).reshape(F, M, 2)
+    z = (X.reshape(-1, 3) @ cam.R.T + cam.tvec)[:, 2].reshape(F, M)
+    return uv, cam.K[0, 0] * blobs.MARKER_RADIUS_MM / z
+
+
 def _angle_deg(a, b):
     R = cv2.Rodrigues(a.rvec)[0] @ cv2.Rodrigues(b.rvec)[0].T
     return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1))))
@@ -52,9 +60,7 @@ def test_a_wrong_first_pose_is_corrected_and_clutter_left_out():
     cam = _camera()
     X = _birds()
     F, M = X.shape[:2]
-    uv = cam.project(X.reshape(-1, 3)).reshape(F, M, 2)
-    z = (X.reshape(-1, 3) @ cam.R.T + cam.tvec)[:, 2].reshape(F, M)
-    rad = K[0, 0] * blobs.MARKER_RADIUS_MM / z
+    uv, rad = _projections(cam, X)
     seen = rng.random((F, M)) < 0.85
     f_true, m_true = np.nonzero(seen)
     px = [uv[f_true, m_true] + rng.normal(0, 0.3, (f_true.size, 2))]
@@ -135,9 +141,7 @@ def test_a_far_birds_bright_part_does_not_vote_for_its_markers():
                  "Cam1")  # the near bird's balls 1.3-1.6 px in radius
     X = _birds()
     F, M = X.shape[:2]
-    uv = cam.project(X.reshape(-1, 3)).reshape(F, M, 2)
-    z = (X.reshape(-1, 3) @ cam.R.T + cam.tvec)[:, 2].reshape(F, M)
-    rad = cam.K[0, 0] * blobs.MARKER_RADIUS_MM / z
+    uv, rad = _projections(cam, X)
     rad[:, 8:] = 0.7  # the far bird
     f0, m0 = np.nonzero(rng.random((F, 8)) < 0.85)
     below = np.stack([np.zeros(F), 5.0 + 4.0 * np.arange(F) / F], 1)  # (F, 2) px, the cere under the markers
